@@ -1,0 +1,65 @@
+"""Stateful wrapper around the pure sliding-mode laws of :mod:`flightctl.control.smc`.
+
+It owns what persists between ticks: the super-twisting integrals, the idle latch at the end of a
+landing, and nothing else. The outer (position/altitude) and inner (attitude) laws run in the same
+200 Hz tick; the time-scale separation comes from the gains (MODEL.md §6).
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightctl.control.smc import DesignModel, attitude_law, position_law
+from flightctl.types import ControlOutput, Estimate, Reference
+
+
+class SmcController:
+    """Sliding-mode controller producing U1..U4 from an :class:`Estimate` and a :class:`Reference`.
+
+    Parameters
+    ----------
+    controller_cfg : ControllerConfig (switching law, per-axis gains, clamps, feed-forward flags).
+    vehicle : VehicleConfig of the nominal vehicle (the model the controller believes in).
+    idle_below_m : during a landing, idle the motors once the altitude is below this [m].
+    use_disturbance : use the estimator's unmodelled-acceleration estimate as a feed-forward
+        (only meaningful with the Kalman estimator; the raw path reports zeros).
+    """
+
+    def __init__(self, controller_cfg, vehicle, idle_below_m: float = 0.05, use_disturbance: bool = True) -> None:
+        self.cfg = controller_cfg
+        self.law = controller_cfg.switching
+        self.model = DesignModel.from_vehicle(vehicle)
+        self.max_tilt_rad = math.radians(controller_cfg.max_tilt_deg)
+        self.idle_below_m = idle_below_m
+        self.use_dist = use_disturbance and controller_cfg.disturbance_feedforward
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integral states and the idle latch."""
+        self.sta_pos = (0.0, 0.0, 0.0)
+        self.sta_att = (0.0, 0.0, 0.0)
+        self.idle = False
+
+    def update(self, est: Estimate, ref: Reference, omega_r_rad_s: float, dt_s: float) -> ControlOutput:
+        """One control tick: U1 [N], U2..U4 [N m] and the desired attitude [rad].
+
+        omega_r_rad_s is the last *applied* Omega_r = w1 - w2 + w3 - w4 [rad/s] (MODEL.md §5 step 4).
+        """
+        if ref.landing and -est.pos_ned_m[2] < self.idle_below_m:
+            self.idle = True
+        if self.idle:
+            return ControlOutput(self.model.u1_min_n, 0.0, 0.0, 0.0,
+                                 (0.0, 0.0, ref.yaw_rad), (0.0, 0.0, 0.0), True)
+        cfg = self.cfg
+        u1, roll_d, pitch_d, self.sta_pos = position_law(
+            est, ref, cfg.axes, self.law, self.model, self.sta_pos, dt_s,
+            self.max_tilt_rad, cfg.min_vertical_accel_g, self.use_dist)
+        if cfg.attitude_feedforward:
+            rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], 0.0)
+            acc_d = (ref.tilt_accel_ff_rad_s2[0], ref.tilt_accel_ff_rad_s2[1], 0.0)
+        else:
+            rate_d = acc_d = (0.0, 0.0, 0.0)
+        att_d = (roll_d, pitch_d, ref.yaw_rad)
+        u2, u3, u4, nu, self.sta_att = attitude_law(
+            est, att_d, rate_d, acc_d, cfg.axes, self.law, self.model, omega_r_rad_s, self.sta_att, dt_s)
+        return ControlOutput(u1, u2, u3, u4, att_d, nu, False)

@@ -1,0 +1,85 @@
+"""FlightCore: estimator + guidance + sliding-mode controller, with no I/O.
+
+The one core every way of running uses (in-process study, SITL over MAVLink, live, replay): it takes
+typed samples with their timestamps and the actuator feedback, and on each control tick returns the
+estimate, the reference and U1..U4. Time is passed in (``t_us``), never read.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from flightctl.control.controller import SmcController
+from flightctl.estimation.kalman import KalmanEstimator
+from flightctl.estimation.raw import RawEstimator
+from flightctl.guidance.mission import MissionReference
+from flightctl.types import ControlOutput, Estimate, Reference
+
+ESTIMATORS = ("kf", "raw")
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One control tick's result: mission time [s], estimate, reference and controller output."""
+
+    t_s: float
+    est: Estimate
+    ref: Reference
+    out: ControlOutput
+
+
+class FlightCore:
+    """The control stack for one mission.
+
+    Parameters
+    ----------
+    cfg : Config (flightctl.config) — vehicle, controller, estimator, mission.
+    estimator : 'kf' (Kalman filters) or 'raw' (the paper's configuration (a)).
+    switching : override of the controller's switching law (None = params).
+    profile : mission profile name (None = the params' default).
+    t0_us : timestamp of mission time 0 [us].
+    """
+
+    def __init__(self, cfg, estimator: str = "kf", switching: str | None = None,
+                 profile: str | None = None, t0_us: int = 0) -> None:
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+        self.cfg = cfg
+        self.profile = cfg.mission.profiles[profile or cfg.mission.default]
+        ctrl_cfg = cfg.controller
+        if switching is not None:
+            from dataclasses import replace
+            ctrl_cfg = replace(ctrl_cfg, switching=switching)
+        self.mission = MissionReference(self.profile, cfg.vehicle)
+        yaw0 = math.radians(self.profile.heading_deg)
+        start = tuple(self.profile.start_ned_m)
+        if estimator == "kf":
+            self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us)
+        else:
+            self.estimator = RawEstimator(start, yaw0, t0_us)
+        land = [s for s in self.profile.segments if s.kind == "land"]
+        idle_below = land[0].idle_below_m if land else 0.05
+        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator == "kf"))
+        self.t0_us = t0_us
+        self.dt_s = 1.0 / cfg.sim.control_rate_hz
+        self.omega_r = 0.0
+
+    def on_samples(self, samples) -> None:
+        """Feed sensor samples (ImuSample, AttitudeSample, PositionSample, BaroSample)."""
+        self.estimator.process(samples)
+
+    def on_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
+        """Feed the applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s] (actuator feedback)."""
+        self.estimator.set_actuators(u_applied, omega_r_rad_s)
+        self.omega_r = omega_r_rad_s
+
+    def step(self, t_us: int) -> Tick:
+        """Run one control tick at time t_us [us]."""
+        if hasattr(self.estimator, "predict_to"):
+            self.estimator.predict_to(t_us)
+        est = self.estimator.estimate()
+        t_s = (t_us - self.t0_us) * 1e-6
+        ref = self.mission.reference(t_s)
+        out = self.controller.update(est, ref, self.omega_r, self.dt_s)
+        return Tick(t_s, est, ref, out)

@@ -1,0 +1,56 @@
+"""Configuration (a) of the paper's study: the controller on raw measurements (MODEL.md §7).
+
+Position, altitude and angles are the latest samples (zero-order hold); velocities are backward
+finite differences of consecutive position/baro samples; Euler rates are W(eta) times the gyro.
+There is no disturbance estimate (w = 0).
+"""
+
+from __future__ import annotations
+
+from flightctl.frames import body_rates_to_euler_rates
+from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
+
+
+class RawEstimator:
+    """Latest-sample 'estimator' with the same interface as KalmanEstimator."""
+
+    def __init__(self, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0) -> None:
+        self.t_us = t0_us
+        self.pos = list(start_ned_m)
+        self.vel = [0.0, 0.0, 0.0]
+        self.euler = (0.0, 0.0, yaw0_rad)
+        self.rates = (0.0, 0.0, 0.0)
+        self._last_pos = None
+        self._last_baro = None
+        self.rejected: dict = {}
+        self.late = 0
+
+    def set_actuators(self, u_applied, omega_r_rad_s) -> None:
+        """Unused: raw measurements need no model input."""
+
+    def process(self, samples) -> None:
+        """Take the latest samples, in timestamp order."""
+        for s in sorted(samples, key=lambda s: s.t_us):
+            self.t_us = max(self.t_us, s.t_us)
+            if isinstance(s, AttitudeSample):
+                self.euler = s.euler_rad
+            elif isinstance(s, ImuSample):
+                p, q, r = s.gyro_frd_rad_s
+                self.rates = body_rates_to_euler_rates(self.euler[0], self.euler[1], p, q, r)
+            elif isinstance(s, PositionSample):
+                if self._last_pos is not None and s.t_us > self._last_pos[0]:
+                    dt = (s.t_us - self._last_pos[0]) * 1e-6
+                    self.vel[0] = (s.north_m - self._last_pos[1]) / dt
+                    self.vel[1] = (s.east_m - self._last_pos[2]) / dt
+                self._last_pos = (s.t_us, s.north_m, s.east_m)
+                self.pos[0], self.pos[1] = s.north_m, s.east_m
+            elif isinstance(s, BaroSample):
+                d = -s.alt_m
+                if self._last_baro is not None and s.t_us > self._last_baro[0]:
+                    self.vel[2] = (d - self._last_baro[1]) / ((s.t_us - self._last_baro[0]) * 1e-6)
+                self._last_baro = (s.t_us, d)
+                self.pos[2] = d
+
+    def estimate(self) -> Estimate:
+        """The latest raw values as an Estimate."""
+        return Estimate(self.t_us, tuple(self.pos), tuple(self.vel), (0.0, 0.0, 0.0), tuple(self.euler), tuple(self.rates))

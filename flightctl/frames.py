@@ -1,0 +1,77 @@
+"""Frame conventions, stated once (docs/model.md, MODEL.md §1).
+
+* World frame NED: x north, y east, z down. Gravity is +g e_z. Altitude h = -z.
+* Body frame FRD: x forward, y right, z down. Thrust acts along -z_b.
+* Euler angles ZYX (yaw psi, pitch theta, roll phi): R = Rz(psi) Ry(theta) Rx(phi) rotates FRD body
+  vectors into NED. +phi = right side down, +theta = nose up, +psi = clockwise from above, psi = 0 north.
+* Quaternions are (w, x, y, z) and rotate FRD body vectors into NED (MAVLink ATTITUDE_QUATERNION).
+
+All functions use plain floats and ``math`` because they sit in the 1 kHz loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to (-pi, pi] [rad]."""
+    a = math.fmod(angle_rad + math.pi, TWO_PI)
+    if a <= 0.0:
+        a += TWO_PI
+    return a - math.pi
+
+
+def rotation_body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) as a row-major 3x3 tuple of tuples (FRD -> NED)."""
+    cf, sf = math.cos(roll_rad), math.sin(roll_rad)
+    ct, st = math.cos(pitch_rad), math.sin(pitch_rad)
+    cp, sp = math.cos(yaw_rad), math.sin(yaw_rad)
+    return (
+        (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+        (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+        (-st, ct * sf, ct * cf),
+    )
+
+
+def body_rates_to_euler_rates(roll_rad: float, pitch_rad: float, p: float, q: float, r: float) -> tuple:
+    """ZYX Euler rates (phi_dot, theta_dot, psi_dot) [rad/s] from FRD body rates (p, q, r) [rad/s].
+
+    phi_dot = p + s_phi t_theta q + c_phi t_theta r, theta_dot = c_phi q - s_phi r,
+    psi_dot = (s_phi q + c_phi r) / c_theta (MODEL.md §3). Singular at pitch = +-90 deg.
+    """
+    cf, sf = math.cos(roll_rad), math.sin(roll_rad)
+    ct = math.cos(pitch_rad)
+    tt = math.sin(pitch_rad) / ct
+    return (p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct)
+
+
+def euler_rates_to_body_rates(roll_rad: float, pitch_rad: float, droll: float, dpitch: float, dyaw: float) -> tuple:
+    """FRD body rates (p, q, r) [rad/s] from ZYX Euler rates [rad/s] (the inverse of the map above)."""
+    cf, sf = math.cos(roll_rad), math.sin(roll_rad)
+    ct, st = math.cos(pitch_rad), math.sin(pitch_rad)
+    return (droll - st * dyaw, cf * dpitch + sf * ct * dyaw, -sf * dpitch + cf * ct * dyaw)
+
+
+def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple:
+    """Quaternion (w, x, y, z) of ZYX Euler angles, rotating FRD into NED (MODEL.md §10c)."""
+    cf, sf = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    ct, st = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cp, sp = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (
+        cf * ct * cp + sf * st * sp,
+        sf * ct * cp - cf * st * sp,
+        cf * st * cp + sf * ct * sp,
+        cf * ct * sp - sf * st * cp,
+    )
+
+
+def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple:
+    """ZYX Euler angles (roll, pitch, yaw) [rad] of a (w, x, y, z) quaternion (MODEL.md §10)."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw

@@ -1,0 +1,98 @@
+"""Mission profiles as functions of time: timed segments from params/mission.yaml (MODEL.md §9).
+
+Segments:
+* ``goto``: from the previous reference point to ``target_ned_m`` along the smooth 7th-order
+  transition of ``smooth_s`` seconds (0 = the paper's step), then hold until ``end_s``.
+* ``land``: from the previous point descend at ``descent_rate_m_s`` to the ground (down = 0) and
+  stay there; the controller idles the motors once the vehicle is below ``idle_below_m``.
+
+The reference also carries the roll/pitch that its acceleration implies (attitude feed-forward,
+MODEL.md §13) and their first two time derivatives, by central differences of the exact
+inversion (:func:`flightctl.control.tilt.tilt_from_accel`) of the analytic reference acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightctl.control.tilt import tilt_from_accel
+from flightctl.guidance.trajectory import smooth_step
+from flightctl.types import Reference
+
+_FF_STEP_S = 2e-3
+
+
+class MissionReference:
+    """Reference generator for one mission profile.
+
+    Parameters
+    ----------
+    profile : MissionProfile config (heading_deg, start_ned_m, duration_s, segments).
+    vehicle : VehicleConfig of the controller's (nominal) model, for the drag and gravity used in
+        the attitude feed-forward.
+    """
+
+    def __init__(self, profile, vehicle) -> None:
+        self.profile = profile
+        self.yaw_rad = math.radians(profile.heading_deg)
+        self.g = vehicle.gravity_m_s2
+        self.drag_per_kg = tuple(d / vehicle.mass_kg for d in vehicle.linear_drag_n_s_per_m)
+        self.start = tuple(profile.start_ned_m)
+        self._segments = []
+        t0 = 0.0
+        p0 = self.start
+        for seg in profile.segments:
+            if seg.kind == "goto":
+                p1 = tuple(seg.target_ned_m)
+            else:
+                p1 = (p0[0], p0[1], 0.0)
+            self._segments.append((t0, seg, p0, p1))
+            t0, p0 = seg.end_s, p1
+
+    @property
+    def final_goto_target_ned_m(self) -> tuple:
+        """Target of the first goto segment [m, NED]: the step the paper's metrics judge."""
+        for _, seg, _, p1 in self._segments:
+            if seg.kind == "goto":
+                return p1
+        return self.start
+
+    def _kinematics(self, t_s: float):
+        """(pos, vel, acc) NED, phase, landing flag at t_s."""
+        seg_t0, seg, p0, p1 = self._segments[-1]
+        for item in self._segments:
+            if t_s < item[1].end_s:
+                seg_t0, seg, p0, p1 = item
+                break
+        tau = t_s - seg_t0
+        if seg.kind == "goto":
+            s, ds, dds = smooth_step(tau, seg.smooth_s)
+            pos = tuple(a + s * (b - a) for a, b in zip(p0, p1))
+            vel = tuple(ds * (b - a) for a, b in zip(p0, p1))
+            acc = tuple(dds * (b - a) for a, b in zip(p0, p1))
+            return pos, vel, acc, "goto", False
+        d = min(0.0, p0[2] + seg.descent_rate_m_s * max(tau, 0.0))
+        vd = seg.descent_rate_m_s if d < 0.0 else 0.0
+        return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), "land", True
+
+    def _tilt_ff(self, t_s: float) -> tuple:
+        _, vel, acc, _, _ = self._kinematics(t_s)
+        a_n = acc[0] + self.drag_per_kg[0] * vel[0]
+        a_e = acc[1] + self.drag_per_kg[1] * vel[1]
+        a_up = self.g - acc[2] - self.drag_per_kg[2] * vel[2]
+        return tilt_from_accel(a_n, a_e, a_up, self.yaw_rad)
+
+    def reference(self, t_s: float) -> Reference:
+        """Reference at mission time t_s [s] (see module docstring)."""
+        pos, vel, acc, phase, landing = self._kinematics(t_s)
+        h = _FF_STEP_S
+        r0, p0 = self._tilt_ff(t_s)
+        rm, pm = self._tilt_ff(t_s - h)
+        rp, pp = self._tilt_ff(t_s + h)
+        return Reference(
+            pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=self.yaw_rad,
+            tilt_ff_rad=(r0, p0),
+            tilt_rate_ff_rad_s=((rp - rm) / (2 * h), (pp - pm) / (2 * h)),
+            tilt_accel_ff_rad_s2=((rp - 2 * r0 + rm) / (h * h), (pp - 2 * p0 + pm) / (h * h)),
+            phase=phase, landing=landing,
+        )

@@ -1,0 +1,25 @@
+"""Smooth point-to-point reference: the 7th-order (minimum-snap rest-to-rest) polynomial.
+
+s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7, tau = t/T in [0, 1], has zero velocity,
+acceleration and jerk at both ends (MODEL.md §13, item 1). A duration T = 0 gives the paper's step.
+"""
+
+from __future__ import annotations
+
+
+def smooth_step(t_s: float, duration_s: float) -> tuple:
+    """(s, s_dot [1/s], s_ddot [1/s^2]) of the normalised 0 -> 1 transition at time t_s [s]."""
+    if duration_s <= 0.0:
+        return (1.0 if t_s >= 0.0 else 0.0), 0.0, 0.0
+    if t_s <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t_s >= duration_s:
+        return 1.0, 0.0, 0.0
+    u = t_s / duration_s
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u3 * u
+    s = u4 * (35.0 - 84.0 * u + 70.0 * u2 - 20.0 * u3)
+    ds = u3 * (140.0 - 420.0 * u + 420.0 * u2 - 140.0 * u3) / duration_s
+    dds = u2 * (420.0 - 1680.0 * u + 2100.0 * u2 - 840.0 * u3) / (duration_s * duration_s)
+    return s, ds, dds

@@ -1,0 +1,11 @@
+# Mission profiles: a start, a heading and timed segments. Positions NED [m] (down = -altitude).
+default: paper
+profiles:
+  paper:                           # MODEL.md §9: 1 m north, 1 m east, 1 m up; hover; land at 0.25 m/s
+    heading_deg: 90.0              # psi_d, 0 = North, 90 = East [deg]
+    start_ned_m: [0.0, 0.0, 0.0]
+    duration_s: 16.0
+    metrics_window_s: [0.0, 10.0]  # metrics over this window; steady state over its last 4 s [s]
+    segments:
+      - {kind: goto, end_s: 10.0, target_ned_m: [1.0, 1.0, -1.0], smooth_s: 2.4}
+      - {kind: land, end_s: 16.0, descent_rate_m_s: 0.25, idle_below_m: 0.05}

@@ -1,0 +1,158 @@
+"""Truth dynamics of the quadcopter (MODEL.md §3), NED world / FRD body, RK4 integration.
+
+State (plain floats): position n, e, d [m], velocity v_n, v_e, v_d [m/s], ZYX Euler angles
+phi, theta, psi [rad], FRD body rates p, q, r [rad/s], plus the four rotor speeds w_i [rad/s].
+
+    m v_dot = -T R e_z - D (v - v_wind) + m g e_z
+    J_x p_dot = (J_y - J_z) q r + tau_phi - s J_r q Omega_r - K_4 p|p|
+    J_y q_dot = (J_z - J_x) p r + tau_theta + s J_r p Omega_r - K_5 q|q|
+    J_z r_dot = (J_x - J_y) p q + tau_psi - K_6 r|r|
+    (phi, theta, psi)_dot = W(phi, theta) (p, q, r)
+
+with s = +1 for the paper's spin set (rotors 1 and 3 CW from above) and -1 for the mirror set.
+Rotor commands are held constant over a control period (zero-order hold). With a motor time
+constant tau_m > 0 each rotor follows w_dot = (w_cmd - w)/tau_m; this first-order lag is advanced
+exactly over each physics step, and the RK4 step uses the rotor speeds at the step's midpoint
+(second-order accurate, like the rest of the step's coupling to the rotors).
+
+Ground contact (MODEL.md §3): d <= 0. While on the ground, d = 0 and any downward velocity is
+removed; if the thrust cannot lift the weight, the vehicle rests (velocities, rates, roll and pitch
+zero). A touchdown faster than ``crash_speed_m_s`` or a tilt beyond 90 degrees sets ``crashed``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightctl.frames import wrap_pi
+
+
+class QuadDynamics:
+    """Rigid-body quadcopter truth model; :meth:`step` advances it by one physics step.
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig (flightctl.config) of the *true* vehicle.
+    mass_scale : factor on the true mass (model mismatch studies); inertia is unchanged.
+    crash_speed_m_s : touchdown speed above which the landing counts as a crash [m/s].
+    """
+
+    def __init__(self, vehicle, mass_scale: float = 1.0, crash_speed_m_s: float = 2.0) -> None:
+        self.m = vehicle.mass_kg * mass_scale
+        self.g = vehicle.gravity_m_s2
+        self.l = vehicle.arm_length_m
+        self.kt = vehicle.thrust_coeff_n_s2_per_rad2
+        self.kd = vehicle.drag_torque_coeff_nm_s2_per_rad2
+        self.jx, self.jy, self.jz = vehicle.inertia_kg_m2
+        self.jr = vehicle.rotor_inertia_kg_m2
+        self.dn, self.de, self.dd = vehicle.linear_drag_n_s_per_m
+        self.k4, self.k5, self.k6 = vehicle.rotational_drag_nm_s2_per_rad2
+        self.spin = 1.0 if vehicle.front_rear_spin_cw else -1.0
+        self.tau_m = vehicle.motor_time_constant_s
+        self.crash_speed_m_s = crash_speed_m_s
+        self.x = [0.0] * 12
+        self.rotor_rad_s = [vehicle.min_speed_rad_s] * 4
+        self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
+        self.on_ground = True
+        self.crashed = False
+
+    def reset(self, pos_ned_m=(0.0, 0.0, 0.0), euler_rad=(0.0, 0.0, 0.0)) -> None:
+        """Put the vehicle at rest at a position [m, NED] with an attitude [rad]."""
+        self.x = [pos_ned_m[0], pos_ned_m[1], pos_ned_m[2], 0.0, 0.0, 0.0,
+                  euler_rad[0], euler_rad[1], euler_rad[2], 0.0, 0.0, 0.0]
+        self.on_ground = pos_ned_m[2] >= 0.0
+        self.crashed = False
+        self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
+
+    def derivative(self, x, s1, s2, s3, s4, omega_r, wind):
+        """State derivative for squared rotor speeds s_i [rad^2/s^2] and wind (NED) [m/s]."""
+        _, _, _, vn, ve, vd, ph, th, ps, p, q, r = x
+        kt = self.kt
+        thrust = kt * (s1 + s2 + s3 + s4)
+        lkt = self.l * kt
+        tau_p = lkt * (s4 - s2)
+        tau_q = lkt * (s1 - s3)
+        tau_r = self.spin * self.kd * (-s1 + s2 - s3 + s4)
+        gyro = self.spin * self.jr * omega_r
+        cf, sf = math.cos(ph), math.sin(ph)
+        ct, st = math.cos(th), math.sin(th)
+        cp, sp = math.cos(ps), math.sin(ps)
+        m = self.m
+        an = -((cf * st * cp + sf * sp) * thrust + self.dn * (vn - wind[0])) / m
+        ae = -((cf * st * sp - sf * cp) * thrust + self.de * (ve - wind[1])) / m
+        ad = (-(cf * ct) * thrust - self.dd * (vd - wind[2])) / m + self.g
+        jx, jy, jz = self.jx, self.jy, self.jz
+        dp = ((jy - jz) * q * r + tau_p - gyro * q - self.k4 * p * abs(p)) / jx
+        dq = ((jz - jx) * p * r + tau_q + gyro * p - self.k5 * q * abs(q)) / jy
+        dr = ((jx - jy) * p * q + tau_r - self.k6 * r * abs(r)) / jz
+        tt = st / ct
+        return (vn, ve, vd, an, ae, ad,
+                p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct,
+                dp, dq, dr)
+
+    def step(self, rotor_cmd_rad_s, wind_ned_m_s, dt_s: float) -> None:
+        """Advance by dt_s [s] with rotor speed commands [rad/s] and wind velocity (NED) [m/s]."""
+        w = self.rotor_rad_s
+        if self.tau_m > 0.0:
+            half = math.exp(-0.5 * dt_s / self.tau_m)
+            full = half * half
+            mid = [c + (wi - c) * half for wi, c in zip(w, rotor_cmd_rad_s)]
+            self.rotor_rad_s = [c + (wi - c) * full for wi, c in zip(w, rotor_cmd_rad_s)]
+        else:
+            mid = list(rotor_cmd_rad_s)
+            self.rotor_rad_s = mid
+        s1, s2, s3, s4 = (v * v for v in mid)
+        om = mid[0] - mid[1] + mid[2] - mid[3]
+        x = self.x
+        f = self.derivative
+        h2 = 0.5 * dt_s
+        k1 = f(x, s1, s2, s3, s4, om, wind_ned_m_s)
+        k2 = f([a + h2 * b for a, b in zip(x, k1)], s1, s2, s3, s4, om, wind_ned_m_s)
+        k3 = f([a + h2 * b for a, b in zip(x, k2)], s1, s2, s3, s4, om, wind_ned_m_s)
+        k4 = f([a + dt_s * b for a, b in zip(x, k3)], s1, s2, s3, s4, om, wind_ned_m_s)
+        h6 = dt_s / 6.0
+        xn = [a + h6 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+        self._contact(xn, s1 + s2 + s3 + s4)
+        xn[8] = wrap_pi(xn[8])
+        self.accel_ned_m_s2 = ((xn[3] - x[3]) / dt_s, (xn[4] - x[4]) / dt_s, (xn[5] - x[5]) / dt_s)
+        self.x = xn
+        if not self.crashed and (abs(xn[6]) > 0.5 * math.pi or abs(xn[7]) > 0.5 * math.pi
+                                 or not all(map(math.isfinite, xn))):
+            self.crashed = True
+
+    def _contact(self, xn, sum_w_sq: float) -> None:
+        """Ground contact (MODEL.md §3) applied to the post-step state, in place."""
+        if xn[2] < 0.0:
+            self.on_ground = False
+            return
+        if not self.on_ground and xn[5] > self.crash_speed_m_s:
+            self.crashed = True
+        self.on_ground = True
+        xn[2] = 0.0
+        if xn[5] > 0.0:
+            xn[5] = 0.0
+        thrust_up = self.kt * sum_w_sq * math.cos(xn[6]) * math.cos(xn[7])
+        if thrust_up <= self.m * self.g:
+            for i in (3, 4, 5, 6, 7, 9, 10, 11):
+                xn[i] = 0.0
+
+    # Convenience views (tuples, SI) for sensors, logs and tests.
+    @property
+    def pos_ned_m(self) -> tuple:
+        """Position (n, e, d) [m]."""
+        return tuple(self.x[0:3])
+
+    @property
+    def vel_ned_m_s(self) -> tuple:
+        """Velocity (v_n, v_e, v_d) [m/s]."""
+        return tuple(self.x[3:6])
+
+    @property
+    def euler_rad(self) -> tuple:
+        """ZYX Euler angles (roll, pitch, yaw) [rad]."""
+        return tuple(self.x[6:9])
+
+    @property
+    def rates_frd_rad_s(self) -> tuple:
+        """FRD body rates (p, q, r) [rad/s]."""
+        return tuple(self.x[9:12])

@@ -151,7 +151,7 @@ class ControllerConfig:
 class TranslationalFilterConfig:
     """3-state [position, velocity, unmodelled accel w] Kalman filter per NED axis."""
     accel_noise_m_s2: float = _f("m/s^2", "sigma of the velocity random-walk driving noise", 0)
-    w_rate_noise_m_s3: float = _f("m/s^3", "sigma of the w random-walk driving noise", 0)
+    w_rate_noise_m_s3: tuple[float, ...] = _f("m/s^3", "sigma of the w random-walk driving noise, per NED axis", 0, length=3)
     accel_meas_std_m_s2: float = _f("m/s^2", "R of the accelerometer as a measurement of w", 0, lo_open=True)
     position_meas_std_m: float = _f("m", "R of the horizontal position fix", 0, lo_open=True)
     baro_meas_std_m: float = _f("m", "R of the barometric altitude", 0, lo_open=True)

@@ -18,7 +18,10 @@ Multi-rate: :meth:`KalmanEstimator.process` takes samples in any order, sorts th
 predicts both filters to each distinct timestamp, then applies every sample of that time in one
 stacked update per filter. Innovation gating: each sensor group's normalised innovation squared
 (NIS, with the prior innovation covariance) must stay below gate_sigma^2 * dof; a failing group is
-dropped from the update and counted in :attr:`KalmanEstimator.rejected`.
+dropped from the update and counted in :attr:`KalmanEstimator.rejected`. After 10 consecutive
+rejections of one sensor the next sample is accepted ungated (counted in ``gate_resets``), so a
+filter that has drifted (for example through a touchdown it did not model) cannot lock its own
+measurements out.
 """
 
 from __future__ import annotations
@@ -34,6 +37,14 @@ from flightctl.estimation.linalg import discretize
 from flightctl.frames import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
+_LP_ALPHA = 0.1  # low-pass of the measured upward acceleration per IMU sample (~50 ms at 200 Hz)
+_LIFTOFF_FRACTION = 0.5
+_LIFTOFF_MIN_ACCEL_M_S2 = 0.3  # below this predicted climb acceleration the ratio test is noise
+_LIFTOFF_HEIGHT_M = 0.1
+_LIFTOFF_VEL_STD_M_S = 0.1
+_GROUND_TAU_S = 0.02  # on the ground the velocity estimate decays to zero with this time constant
+_TOUCHDOWN_HEIGHT_M = 0.02
+_GATE_RESET_COUNT = 10  # consecutive rejections of one sensor after which it is accepted again
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
 
@@ -59,8 +70,11 @@ class KalmanEstimator:
         self.u_applied = (self.m * self.g, 0.0, 0.0, 0.0)
         self.omega_r = 0.0
         self.rejected: Counter = Counter()
+        self.gate_resets: Counter = Counter()
+        self._consecutive: Counter = Counter()
         self.late = 0
-        self._gyro = None
+        self._landed = start_ned_m[2] >= -_TOUCHDOWN_HEIGHT_M
+        self._a_up_lp = 0.0
         self._cache: dict = {}
 
         ta = est_cfg.attitude
@@ -83,9 +97,13 @@ class KalmanEstimator:
                        "baro": tt.baro_meas_std_m ** 2}
 
     # ----------------------------------------------------------------- model matrices
-    def _matrices(self, dt_us: int) -> tuple:
-        """(F_att, B_att, Q_att, F_trn, B_trn, Q_trn) for a prediction of dt_us, cached."""
-        mats = self._cache.get(dt_us)
+    def _matrices(self, dt_us: int, landed: bool) -> tuple:
+        """(F_att, B_att, Q_att, F_trn, B_trn, Q_trn) for a prediction of dt_us, cached.
+
+        On the ground the translational model is held: velocity decays to zero and w does not
+        drive it (the ground reaction balances every force).
+        """
+        mats = self._cache.get((dt_us, landed))
         if mats is not None:
             return mats
         dt = dt_us * 1e-6
@@ -95,18 +113,21 @@ class KalmanEstimator:
         fa, ba, qa = np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 6))
         tt = self.cfg.translational
         ft, bt, qt = np.zeros((9, 9)), np.zeros((9, 3)), np.zeros((9, 9))
-        qc = np.diag([tt.accel_noise_m_s2 ** 2, tt.w_rate_noise_m_s3 ** 2])
         g = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
         for i in range(3):
             s2 = slice(2 * i, 2 * i + 2)
             fa[s2, s2], ba[s2, i:i + 1], qa[s2, s2] = f2, b2, q2
-            a = np.array([[0.0, 1.0, 0.0], [0.0, self.drag[i], 1.0], [0.0, 0.0, 0.0]])
+            qc = np.diag([tt.accel_noise_m_s2 ** 2, tt.w_rate_noise_m_s3[i] ** 2])
+            if landed:
+                a = np.array([[0.0, 1.0, 0.0], [0.0, -1.0 / _GROUND_TAU_S, 0.0], [0.0, 0.0, 0.0]])
+            else:
+                a = np.array([[0.0, 1.0, 0.0], [0.0, self.drag[i], 1.0], [0.0, 0.0, 0.0]])
             f, b, q = discretize(a, np.array([[0.0], [1.0], [0.0]]), g, qc, dt)
             s3 = slice(3 * i, 3 * i + 3)
             ft[s3, s3], bt[s3, i:i + 1], qt[s3, s3] = f, b, q
         mats = (fa, ba, qa, ft, bt, qt)
         if len(self._cache) < 64:
-            self._cache[dt_us] = mats
+            self._cache[(dt_us, landed)] = mats
         return mats
 
     # ----------------------------------------------------------------- interface
@@ -116,17 +137,50 @@ class KalmanEstimator:
         self.omega_r = omega_r_rad_s
 
     def landed(self) -> bool:
-        """True while the model says the vehicle sits on the ground (height ~0, thrust < weight)."""
+        """True while the estimator holds the vehicle on the ground (see :meth:`_update_landed`)."""
+        return self._landed
+
+    def _update_landed(self, a_up_meas_m_s2: float) -> None:
+        """Ground-contact state of the model, from thrust, height and the measured acceleration.
+
+        On the ground the ground reaction balances the forces, so the model input is zero and the
+        accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
+        nominal weight and the low-passed measured upward acceleration reaches half of what the
+        model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds 0.1 m): thrust alone cannot tell a
+        heavier-than-modelled vehicle still on the pad from one climbing. Touchdown
+        is declared when the height estimate is within 2 cm of the ground and the thrust is below
+        the (nominal) weight.
+        """
+        self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
         x = self.att.x
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
-        return self.trn.x[6] > -0.02 and up < self.m * self.g
+        h = -self.trn.x[6]
+        if self._landed:
+            predicted = up / self.m - self.g
+            if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) or h > _LIFTOFF_HEIGHT_M:
+                self._landed = False
+                self._reopen_after_liftoff()
+        elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
+            self._landed = True
+
+    def _reopen_after_liftoff(self) -> None:
+        """At lift-off the velocity and w become uncertain again: the detection lags the real
+        lift-off, and nothing on the pad said what w is in flight (e.g. a heavier vehicle)."""
+        p = self.trn.P
+        w0 = self.cfg.translational.initial_std[2] ** 2
+        for i in range(3):
+            v, w = 3 * i + 1, 3 * i + 2
+            p[v, :] = p[:, v] = 0.0
+            p[w, :] = p[:, w] = 0.0
+            p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
+            p[w, w] = w0
 
     def predict_to(self, t_us: int) -> None:
         """Propagate both filters to t_us [us] with the current inputs (no-op if not later)."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
             return
-        fa, ba, qa, ft, bt, qt = self._matrices(dt_us)
+        fa, ba, qa, ft, bt, qt = self._matrices(dt_us, self._landed)
         xa = self.att.x
         u = self.model.angular_accel((xa[1], xa[3], xa[5]), self.u_applied[1:], self.omega_r)
         self.att.predict(u=np.array(u), B=ba, F=fa, Q=qa)
@@ -189,6 +243,7 @@ class KalmanEstimator:
             u = self._thrust_gravity_accel()
             a_meas = tuple(rm[k][0] * f[0] + rm[k][1] * f[1] + rm[k][2] * f[2] for k in range(3))
             z = (a_meas[0] - u[0], a_meas[1] - u[1], a_meas[2] + self.g - u[2])
+            self._update_landed(-(a_meas[2] + self.g))
             if not self.landed():
                 trn_rows.insert(0, ("accel", z, None))
         if trn_rows:
@@ -231,11 +286,20 @@ class KalmanEstimator:
         y, si = kf.y, kf.SI
         bad = []
         for name, a, b in groups:
+            if self._consecutive[name] >= _GATE_RESET_COUNT:
+                # A sensor rejected this many times in a row means the estimate, not the sensor,
+                # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
+                self._consecutive[name] = 0
+                self.gate_resets[name] += 1
+                continue
             yy = y[a:b]
             s_blk = kf.S[a:b, a:b]
             nis = float(yy @ np.linalg.solve(s_blk, yy)) if b - a > 1 else float(yy[0] ** 2 / s_blk[0, 0])
             if nis > self.gate2 * (b - a):
                 bad.append(name)
+                self._consecutive[name] += 1
+            else:
+                self._consecutive[name] = 0
         del si
         if bad:
             for name in bad:

@@ -1,0 +1,134 @@
+"""``flightctl study``: the paper's SMC vs SMC-KF study, in-process (no MAVLink).
+
+Runs the paper's scenario (MODEL.md §9) for each configuration of
+:data:`flightctl.simulate.CONFIGS` from the same seed, so every configuration sees the same sensor
+noise and wind, computes the metrics of MODEL.md §9 (:mod:`flightctl.metrics`), prints the table,
+and optionally writes the JSON and the figures that reproduce the paper's Figures 2-12.
+
+``--seeds A-B`` repeats the study over several seeds and reports, per seed and in total, which
+of the issue's targets (:data:`TARGETS`) the best Kalman-filtered configuration meets.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from flightctl.metrics import compute_metrics, format_table
+from flightctl.simulate import CONFIGS, Scenario, simulate
+
+POSITION_AXES = ("north", "east", "alt")
+
+
+@dataclass(frozen=True)
+class Target:
+    """A pass/fail criterion on one configuration's metrics dict."""
+
+    name: str
+    check: Callable[[dict], bool]
+
+
+def _all_axes(key: str, pred) -> Callable[[dict], bool]:
+    return lambda m: all(m[key][ax] is not None and pred(m[key][ax]) for ax in POSITION_AXES)
+
+
+#: Nominal targets of the core issue for the best Kalman-filtered configuration.
+TARGETS = (
+    Target("settle_2pct<=3.0s", _all_axes("settle_2pct_s", lambda v: v <= 3.0)),
+    Target("overshoot<=2%", _all_axes("overshoot_pct", lambda v: v <= 2.0)),
+    Target("rms_ss<=1cm", _all_axes("rms_ss_m", lambda v: v <= 0.010)),
+    Target("U1_tv<=10N/s", lambda m: m["tv_rate"]["U1"] is not None and m["tv_rate"]["U1"] <= 10.0),
+    Target("no_saturation", lambda m: m["sat_frac"] == 0.0),
+    Target("not_crashed", lambda m: not m["crashed"]),
+)
+
+
+def run_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()) -> tuple[dict, dict]:
+    """Simulate each configuration; return ({name: metrics dict}, {name: RunRecord})."""
+    metrics, records = {}, {}
+    for name in configs:
+        if name not in CONFIGS:
+            raise ValueError(f"unknown configuration {name!r}; choose from {', '.join(CONFIGS)}")
+        estimator, law = CONFIGS[name]
+        rec = simulate(cfg, estimator, law, scenario, name)
+        window = tuple(cfg.mission.profiles[scenario.profile or cfg.mission.default].metrics_window_s)
+        m = compute_metrics(rec, window_s=window)
+        m["config"] = name
+        m["estimator"] = estimator
+        m["switching"] = law
+        m["seed"] = rec.meta["seed"]
+        m["wind"] = rec.meta["wind"]
+        m["noise_scale"] = scenario.noise_scale
+        m["mass_scale"] = scenario.mass_scale
+        m["estimator_rejected"] = rec.meta["rejected"]
+        metrics[name] = m
+        records[name] = rec
+    return metrics, records
+
+
+def best_kf(metrics: dict) -> str | None:
+    """The best Kalman-filtered configuration (kf_sat or kf_sta): most targets met, then lowest
+    worst-axis 2 % settling time."""
+    cands = [c for c in ("kf_sat", "kf_sta") if c in metrics]
+    if not cands:
+        return None
+
+    def score(c):
+        m = metrics[c]
+        met = sum(t.check(m) for t in TARGETS)
+        st = max((v if v is not None else 1e9) for v in m["settle_2pct_s"].values())
+        return (-met, st)
+
+    return min(cands, key=score)
+
+
+def chattering_ratio(metrics: dict, name: str) -> float | None:
+    """U1 TV rate of raw_sign divided by that of ``name`` (the '>= 50x' chattering target)."""
+    if "raw_sign" not in metrics or name not in metrics:
+        return None
+    a, b = metrics["raw_sign"]["tv_rate"]["U1"], metrics[name]["tv_rate"]["U1"]
+    if a is None or not b:
+        return None
+    return a / b
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'1-8' -> [1..8]; '1,3,5' -> [1, 3, 5]; '4' -> [4]."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    if not out:
+        raise ValueError(f"no seeds in {text!r}")
+    return out
+
+
+def seeds_report(per_seed: dict[int, dict]) -> str:
+    """Per-seed pass/fail table of :data:`TARGETS` for the best KF configuration, plus totals."""
+    names = [t.name for t in TARGETS]
+    lines = ["seed  config  " + "  ".join(names)]
+    totals = dict.fromkeys(names, 0)
+    for seed, metrics in per_seed.items():
+        best = best_kf(metrics)
+        row = [f"{seed:4d}  {best or '-':6s}"]
+        for t in TARGETS:
+            ok = best is not None and t.check(metrics[best])
+            totals[t.name] += ok
+            row.append(("pass" if ok else "FAIL").center(len(t.name)))
+        lines.append("  ".join(row))
+    n = len(per_seed)
+    lines.append("seeds meeting each target: " + ", ".join(f"{k} {v}/{n}" for k, v in totals.items()))
+    return "\n".join(lines)
+
+
+def write_json(path: Path, payload) -> None:
+    """Write JSON (strict: no NaN) to path, creating parent directories."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n")

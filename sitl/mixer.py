@@ -16,6 +16,9 @@ import math
 from dataclasses import dataclass
 
 
+_TORQUE_BOUND_NM = 1e6
+
+
 @dataclass(frozen=True)
 class MixResult:
     """One mixer evaluation.
@@ -70,7 +73,12 @@ class Mixer:
     def mix(self, u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float) -> MixResult:
         """Saturating allocation of a commanded (U1, U2, U3, U4) to rotor speeds (module docstring)."""
         lo, hi = self.w2_min, self.w2_max
-        u1 = min(max(u1_n, self.u1_min_n), self.u1_max_n)
+        # A non-finite command idles that channel; huge torques are bounded before the inverse so
+        # that nothing overflows (the bound is far beyond any feasible torque).
+        u1 = u1_n if math.isfinite(u1_n) else self.u1_min_n
+        u2_nm, u3_nm, u4_nm = (min(max(u, -_TORQUE_BOUND_NM), _TORQUE_BOUND_NM) if math.isfinite(u) else 0.0
+                               for u in (u2_nm, u3_nm, u4_nm))
+        u1 = min(max(u1, self.u1_min_n), self.u1_max_n)
         base = self.inverse((u1, u2_nm, u3_nm, 0.0))
         dy = self.spin * u4_nm / (4.0 * self.kd)
         yaw_col = (-dy, dy, -dy, dy)

@@ -285,22 +285,26 @@ class KalmanEstimator:
         kf.update(z, R=r, H=h)
         y, si = kf.y, kf.SI
         bad = []
-        for name, a, b in groups:
-            if self._consecutive[name] >= _GATE_RESET_COUNT:
-                # A sensor rejected this many times in a row means the estimate, not the sensor,
-                # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
-                self._consecutive[name] = 0
-                self.gate_resets[name] += 1
-                continue
-            yy = y[a:b]
-            s_blk = kf.S[a:b, a:b]
-            nis = float(yy @ np.linalg.solve(s_blk, yy)) if b - a > 1 else float(yy[0] ** 2 / s_blk[0, 0])
-            if nis > self.gate2 * (b - a):
-                bad.append(name)
-                self._consecutive[name] += 1
-            else:
-                self._consecutive[name] = 0
-        del si
+        # Cheap test first: the stacked NIS bounds the gate of every group jointly; only when it
+        # fails, or a sensor is due its ungated recovery, are the groups examined one by one.
+        joint_ok = float(y @ si @ y) <= self.gate2 * len(y) and len(groups) == 1
+        if not joint_ok or any(self._consecutive[name] for name, _, _ in groups):
+            for name, a, b in groups:
+                if self._consecutive[name] >= _GATE_RESET_COUNT:
+                    # A sensor rejected this many times in a row means the estimate, not the
+                    # sensor, has gone wrong (e.g. after touchdown): accept it and let the filter
+                    # recover.
+                    self._consecutive[name] = 0
+                    self.gate_resets[name] += 1
+                    continue
+                yy = y[a:b]
+                s_blk = kf.S[a:b, a:b]
+                nis = float(yy @ np.linalg.solve(s_blk, yy)) if b - a > 1 else float(yy[0] ** 2 / s_blk[0, 0])
+                if nis > self.gate2 * (b - a):
+                    bad.append(name)
+                    self._consecutive[name] += 1
+                else:
+                    self._consecutive[name] = 0
         if bad:
             for name in bad:
                 self.rejected[name] += 1

@@ -1,0 +1,333 @@
+"""Properties of flightctl.estimation.kalman.KalmanEstimator (MODEL.md §8, §13).
+
+Covariance health under arbitrary multi-rate sample streams, no-op inputs, timestamp ordering,
+late samples, innovation gating, yaw wrapping, and the consistency (NEES) of the filters on seeded
+closed-loop flights of the bundled simulator.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from flightctl.config import load_config
+from flightctl.core import FlightCore
+from flightctl.estimation.kalman import KalmanEstimator
+from flightctl.frames import wrap_pi
+from flightctl.simulate import Scenario, simulate
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+
+CFG = load_config()
+G = CFG.vehicle.gravity_m_s2
+
+SET = settings(max_examples=40, deadline=None, derandomize=True,
+               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+def _est(start=(0.0, 0.0, -1.0), yaw0=0.0, t0_us=0):
+    return KalmanEstimator(CFG.estimator, CFG.vehicle, start, yaw0, t0_us)
+
+
+def _snapshot(est):
+    return (est.att.x.copy(), est.att.P.copy(), est.trn.x.copy(), est.trn.P.copy(), est.t_us, est.late,
+            dict(est.rejected))
+
+
+def _assert_same(a, b):
+    for u, v in zip(a, b):
+        if isinstance(u, np.ndarray):
+            assert np.array_equal(u, v)
+        else:
+            assert u == v
+
+
+def _assert_cov_ok(p, what):
+    assert np.all(np.isfinite(p)), what
+    scale = np.abs(p).max()
+    assert np.abs(p - p.T).max() <= 1e-9 * scale, (what, np.abs(p - p.T).max(), scale)
+    assert np.linalg.eigvalsh(0.5 * (p + p.T)).min() > -1e-12, (what, np.linalg.eigvalsh(p))
+
+
+# --------------------------------------------------------------------------- strategies
+_f = lambda lo, hi: st.floats(min_value=lo, max_value=hi, allow_nan=False)  # noqa: E731
+
+
+def _sample(kind, t_us, draw_vals):
+    if kind == "imu":
+        return ImuSample(t_us, draw_vals[0:3], draw_vals[3:6])
+    if kind == "att":
+        return AttitudeSample(t_us, draw_vals[0:3])
+    if kind == "pos":
+        return PositionSample(t_us, draw_vals[0], draw_vals[1])
+    return BaroSample(t_us, draw_vals[0])
+
+
+@st.composite
+def sample_of(draw, t_us):
+    kind = draw(st.sampled_from(["imu", "att", "pos", "baro"]))
+    if kind == "imu":
+        vals = (draw(_f(-2, 2)), draw(_f(-2, 2)), draw(_f(-2, 2)),
+                draw(_f(-5, 5)), draw(_f(-5, 5)), draw(_f(-20, 0)))
+    elif kind == "att":
+        vals = (draw(_f(-0.6, 0.6)), draw(_f(-0.6, 0.6)), wrap_pi(draw(_f(-math.pi, math.pi))))
+    elif kind == "pos":
+        vals = (draw(_f(-3, 3)), draw(_f(-3, 3)))
+    else:
+        vals = (draw(_f(-0.5, 3)),)
+    return _sample(kind, t_us, vals)
+
+
+@st.composite
+def operations(draw):
+    """A random sequence of process / predict_to / set_actuators calls with increasing base time."""
+    ops = []
+    t = 0
+    for _ in range(draw(st.integers(1, 25))):
+        t += draw(st.integers(0, 30000))
+        what = draw(st.sampled_from(["process", "process", "process", "predict", "actuators"]))
+        if what == "process":
+            n = draw(st.integers(0, 6))
+            samples = [draw(sample_of(max(0, t + draw(st.integers(-20000, 5000))))) for _ in range(n)]
+            ops.append(("process", samples))
+        elif what == "predict":
+            ops.append(("predict", t))
+        else:
+            ops.append(("actuators", (draw(_f(0.66, 29.43)), draw(_f(-4, 4)), draw(_f(-4, 4)),
+                                      draw(_f(-0.8, 0.8))), draw(_f(-50, 50))))
+    return ops
+
+
+def _apply(est, op):
+    if op[0] == "process":
+        est.process(op[1])
+    elif op[0] == "predict":
+        est.predict_to(op[1])
+    else:
+        est.set_actuators(op[1], op[2])
+
+
+# --------------------------------------------------------------------------- covariance health
+@SET
+@given(ops=operations(), start_d=st.sampled_from([0.0, -1.0]), yaw0=_f(-math.pi, math.pi))
+def test_covariances_stay_symmetric_psd(ops, start_d, yaw0):
+    est = _est((0.0, 0.0, start_d), yaw0)
+    for op in ops:
+        _apply(est, op)
+        _assert_cov_ok(est.att.P, ("att", op[0]))
+        _assert_cov_ok(est.trn.P, ("trn", op[0]))
+        assert np.all(np.isfinite(est.att.x)) and np.all(np.isfinite(est.trn.x))
+        assert -math.pi < est.att.x[4] <= math.pi
+
+
+# --------------------------------------------------------------------------- no-ops
+def _hover_samples(t_us, rng, yaw=0.0, n=0.0, e=0.0, h=1.0, with_slow=True):
+    out = [ImuSample(t_us, tuple(rng.normal(0, 0.02, 3)), tuple(np.array([0, 0, -G]) + rng.normal(0, 0.2, 3))),
+           AttitudeSample(t_us, (float(rng.normal(0, 0.01)), float(rng.normal(0, 0.01)),
+                                 wrap_pi(yaw + float(rng.normal(0, 0.01)))))]
+    if with_slow:
+        out += [PositionSample(t_us, n + float(rng.normal(0, 0.02)), e + float(rng.normal(0, 0.02))),
+                BaroSample(t_us, h + float(rng.normal(0, 0.05)))]
+    return out
+
+
+def _warm(est, rng, until_us=500_000, **kw):
+    for t in range(est.t_us + 5000, until_us + 1, 5000):
+        est.process(_hover_samples(t, rng, with_slow=(t % 20000 == 0), **kw))
+
+
+@SET
+@given(ops=operations(), back=st.integers(0, 10**6))
+def test_empty_process_and_past_predict_are_noops(ops, back):
+    est = _est()
+    _warm(est, np.random.default_rng(0), 100_000)
+    for op in ops:
+        _apply(est, op)
+        before = _snapshot(est)
+        est.process([])
+        _assert_same(before, _snapshot(est))
+        est.predict_to(est.t_us - back)
+        _assert_same(before, _snapshot(est))
+    # the comparison is sensitive: a real prediction does change P
+    before = _snapshot(est)
+    est.predict_to(est.t_us + 5000)
+    assert not np.array_equal(before[1], est.att.P)
+    assert not np.array_equal(before[3], est.trn.P)
+
+
+# --------------------------------------------------------------------------- ordering
+@st.composite
+def sample_sets(draw):
+    """Samples with distinct (timestamp, kind), within 0.2 s after the filter time."""
+    keys = draw(st.sets(st.tuples(st.integers(1, 40).map(lambda k: 5000 * k),
+                                  st.sampled_from(["imu", "att", "pos", "baro"])), min_size=1, max_size=30))
+    samples = []
+    for t, kind in sorted(keys):
+        s = draw(sample_of(t))
+        while _kind(s) != kind:      # redraw values of the wanted kind
+            s = draw(sample_of(t))
+        samples.append(s)
+    return samples
+
+
+def _kind(s):
+    return {ImuSample: "imu", AttitudeSample: "att", PositionSample: "pos", BaroSample: "baro"}[type(s)]
+
+
+@SET
+@given(data=st.data(), samples=sample_sets(), start_d=st.sampled_from([0.0, -1.0]))
+def test_shuffled_batch_equals_sorted_batch(data, samples, start_d):
+    shuffled = data.draw(st.permutations(samples))
+    a, b = _est((0.0, 0.0, start_d)), _est((0.0, 0.0, start_d))
+    a.process(sorted(samples, key=lambda s: s.t_us))
+    b.process(list(shuffled))
+    _assert_same(_snapshot(a), _snapshot(b))
+    assert a.t_us == max(s.t_us for s in samples)
+    assert a.late == 0
+
+
+def test_late_samples_are_counted_and_ignored():
+    rng = np.random.default_rng(1)
+    est = _est()
+    _warm(est, rng, 200_000)
+    before = _snapshot(est)
+    # plausible values (inside the gates), so that applying them would visibly move the estimate
+    late = [PositionSample(150_000, 0.03, -0.03), BaroSample(100_000, 1.08),
+            AttitudeSample(199_999, (0.02, -0.02, 0.02)),
+            ImuSample(195_000, (0.03, -0.03, 0.03), (0.2, -0.2, -G + 0.3))]
+    est.process(late)
+    assert est.late == 4
+    _assert_same(before[:5], _snapshot(est)[:5])
+    assert dict(est.rejected) == before[6]
+    # mixed batch: the late ones are dropped, the current ones applied exactly as if alone
+    twin = copy.deepcopy(est)
+    fresh = _hover_samples(205_000, rng)
+    est.process(late[:2] + fresh)
+    twin.process(fresh)
+    assert est.late == 6 and twin.late == 4
+    _assert_same(_snapshot(est)[:5], _snapshot(twin)[:5])
+    # a sample exactly at the filter time is not late
+    est.process([BaroSample(205_000, 1.0)])
+    assert est.late == 6
+
+
+# --------------------------------------------------------------------------- gating
+def test_gating_rejects_outlier_and_accepts_normal_samples():
+    rng = np.random.default_rng(2)
+    est = _est()
+    _warm(est, rng, 500_000)
+    assert sum(est.rejected.values()) == 0           # 0.5 s of nominal samples: none rejected
+    t = est.t_us + 5000
+    twin = copy.deepcopy(est)
+    est.process([PositionSample(t, 10.0, 0.0)])
+    twin.predict_to(t)
+    assert est.rejected["position"] == 1
+    np.testing.assert_allclose(est.trn.x, twin.trn.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(est.trn.P, twin.trn.P, rtol=0, atol=1e-15)
+    # an outlier in one sensor group does not block another group of the same update
+    t += 5000
+    twin, idle = copy.deepcopy(est), copy.deepcopy(est)
+    est.process([PositionSample(t, 0.0, -10.0), BaroSample(t, 1.1)])
+    twin.process([BaroSample(t, 1.1)])
+    idle.predict_to(t)
+    assert est.rejected["position"] == 2 and "baro" not in est.rejected
+    np.testing.assert_allclose(est.trn.x, twin.trn.x, rtol=0, atol=1e-12)
+    assert est.trn.x[6] < idle.trn.x[6] - 1e-4          # the baro (h = 1.1 m) pulled d up
+    # a normal (3 cm off) fix is accepted and pulls the estimate towards it
+    t += 5000
+    twin = copy.deepcopy(est)
+    est.process([PositionSample(t, 0.03, -0.03)])
+    twin.predict_to(t)
+    assert est.rejected["position"] == 2
+    assert est.trn.x[0] > twin.trn.x[0] + 1e-6
+    assert est.trn.x[3] < twin.trn.x[3] - 1e-6
+
+
+# --------------------------------------------------------------------------- yaw wrapping
+@settings(SET, max_examples=25)
+@given(yaw0=_f(math.pi - 0.3, math.pi), delta=_f(-0.3, 0.3), near_minus_pi=st.booleans())
+def test_yaw_estimate_moves_the_short_way_across_pi(yaw0, delta, near_minus_pi):
+    if near_minus_pi:
+        yaw0, delta = wrap_pi(-yaw0 + 1e-9), -delta
+    meas = wrap_pi(yaw0 + delta)
+    est = _est((0.0, 0.0, 0.0), yaw0)
+    rng = np.random.default_rng(4)
+    lo, hi = min(0.0, delta), max(0.0, delta)
+    tol = 0.3 * abs(delta) + 5e-3          # overshoot of the rate state, plus gyro noise
+    for k in range(1, 101):
+        t = 5000 * k
+        est.process([ImuSample(t, tuple(rng.normal(0, 0.02, 3)), (0.0, 0.0, -G)),
+                     AttitudeSample(t, (0.0, 0.0, meas))])
+        y = est.att.x[4]
+        assert -math.pi < y <= math.pi
+        progress = wrap_pi(y - yaw0)
+        assert lo - tol <= progress <= hi + tol, (k, y, yaw0, meas)
+    assert abs(wrap_pi(est.att.x[4] - meas)) < 0.02 * abs(delta) + 5e-3
+    assert abs(est.att.x[5]) < 0.05
+
+
+# --------------------------------------------------------------------------- NEES
+NEES_SEEDS = (1, 2, 3)
+NEES_DURATION_S = 8.0
+NEES_NAMES = ("roll", "pitch", "yaw", "north", "east")
+
+
+def _nees_run(seed):
+    """Fly kf/sat with the bundled simulator, logging the estimator's x and P at every tick.
+
+    The simulator logs the truth of the same tick (the estimator was just predicted to it)."""
+    log = []
+    orig = FlightCore.step
+
+    def step(self, t_us):
+        tick = orig(self, t_us)
+        e = self.estimator
+        log.append((e.att.x.copy(), np.diag(e.att.P).copy(), e.trn.x.copy(), np.diag(e.trn.P).copy()))
+        return tick
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(FlightCore, "step", step)
+        rec = simulate(CFG, "kf", "sat", Scenario(seed=seed, duration_s=NEES_DURATION_S))
+    assert not rec.crashed and len(log) == len(rec.t_s)
+    ax = np.array([r[0] for r in log])
+    ap = np.array([r[1] for r in log])
+    tx = np.array([r[2] for r in log])
+    tp = np.array([r[3] for r in log])
+    err = np.column_stack([rec.euler_rad[:, 0] - ax[:, 0], rec.euler_rad[:, 1] - ax[:, 2],
+                           [wrap_pi(a - b) for a, b in zip(rec.euler_rad[:, 2], ax[:, 4])],
+                           rec.pos_ned_m[:, 0] - tx[:, 0], rec.pos_ned_m[:, 1] - tx[:, 3]])
+    var = np.column_stack([ap[:, 0], ap[:, 2], ap[:, 4], tp[:, 0], tp[:, 3]])
+    assert np.all(var > 0)
+    return rec.t_s, err ** 2 / var
+
+
+@pytest.fixture(scope="module")
+def nees_runs():
+    return {seed: _nees_run(seed) for seed in NEES_SEEDS}
+
+
+def test_nees_mean_per_dof(nees_runs):
+    for seed, (_, nees) in nees_runs.items():
+        mean = nees.mean(axis=0)
+        assert np.all(mean < 3.0), (seed, dict(zip(NEES_NAMES, mean.round(3))))
+        # and not absurdly pessimistic either (P far too large would hide a broken filter)
+        assert np.all(mean > 0.05), (seed, dict(zip(NEES_NAMES, mean.round(3))))
+
+
+def test_nees_tail_and_no_sustained_divergence(nees_runs):
+    pooled = np.vstack([nees for _, nees in nees_runs.values()])
+    p99 = np.percentile(pooled, 99, axis=0)
+    assert np.all(p99 < 15.0), dict(zip(NEES_NAMES, p99.round(2)))
+    for seed, (t, nees) in nees_runs.items():
+        p99 = np.percentile(nees, 99, axis=0)
+        assert np.all(p99 < 20.0), (seed, dict(zip(NEES_NAMES, p99.round(2))))
+        # a filter whose P collapses shows up as a growing NEES: bound every 2 s window's mean
+        n = int(round(2.0 / (t[1] - t[0])))
+        c = np.vstack([np.zeros(nees.shape[1]), np.cumsum(nees, axis=0)])
+        window_means = (c[n:] - c[:-n]) / n
+        worst = window_means.max(axis=0)
+        assert np.all(worst < 8.0), (seed, dict(zip(NEES_NAMES, worst.round(2))))

@@ -14,6 +14,7 @@ the wind, so every configuration of a study sees the same noise.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -84,6 +85,7 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
     pr = sim.physics_rate_hz
     due = {name_: sensors.ticks_per_sample(name_, pr) for name_ in ("gyro", "accelerometer", "attitude", "barometer", "position")}
 
+    sample_every = math.gcd(*due.values())   # no sensor is due between multiples of this
     n_ticks = int(round(duration * sim.control_rate_hz))
     cols = {k: [] for k in ("t", "pos", "vel", "eul", "rat", "rpos", "reul", "epos", "eeul", "ucmd", "uapp", "sat", "ydes")}
     pending = []
@@ -117,7 +119,8 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
         for _ in range(n_sub):
             j += 1
             dyn.step(rotor, wind.velocity_ned(j * h), h)
-            _sample(sensors, due, dyn, j, j * h_us, g, pending)
+            if j % sample_every == 0:
+                _sample(sensors, due, dyn, j, j * h_us, g, pending)
     target = np.array(core.mission.final_goto_target_ned_m, dtype=float)
     a = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k not in ("sat", "ydes")}
     return RunRecord(

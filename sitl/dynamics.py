@@ -26,6 +26,8 @@ import math
 
 from flightctl.frames import wrap_pi
 
+_HALF_PI = 0.5 * math.pi
+
 
 class QuadDynamics:
     """Rigid-body quadcopter truth model; :meth:`step` advances it by one physics step.
@@ -50,6 +52,11 @@ class QuadDynamics:
         self.spin = 1.0 if vehicle.front_rear_spin_cw else -1.0
         self.tau_m = vehicle.motor_time_constant_s
         self.crash_speed_m_s = crash_speed_m_s
+        jx, jy, jz = self.jx, self.jy, self.jz
+        #: constants of :meth:`derivative`, precomputed (index = use there)
+        self._c = (self.kt, self.l * self.kt, self.spin * self.kd, self.spin * self.jr,
+                   self.dn, self.de, self.dd, 1.0 / self.m, self.g,
+                   jy - jz, jz - jx, jx - jy, self.k4, self.k5, self.k6, 1.0 / jx, 1.0 / jy, 1.0 / jz)
         self.x = [0.0] * 12
         self.rotor_rad_s = [vehicle.min_speed_rad_s] * 4
         self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
@@ -65,30 +72,26 @@ class QuadDynamics:
         self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
 
     def derivative(self, x, s1, s2, s3, s4, omega_r, wind):
-        """State derivative for squared rotor speeds s_i [rad^2/s^2] and wind (NED) [m/s]."""
+        """State derivative for squared rotor speeds s_i [rad^2/s^2], Omega_r [rad/s] and wind
+        (NED) [m/s] (MODEL.md §3). Plain floats: this is the simulator's innermost loop."""
         _, _, _, vn, ve, vd, ph, th, ps, p, q, r = x
-        kt = self.kt
-        thrust = kt * (s1 + s2 + s3 + s4)
-        lkt = self.l * kt
-        tau_p = lkt * (s4 - s2)
-        tau_q = lkt * (s1 - s3)
-        tau_r = self.spin * self.kd * (-s1 + s2 - s3 + s4)
-        gyro = self.spin * self.jr * omega_r
+        c = self._c
+        thrust = c[0] * (s1 + s2 + s3 + s4)
         cf, sf = math.cos(ph), math.sin(ph)
         ct, st = math.cos(th), math.sin(th)
         cp, sp = math.cos(ps), math.sin(ps)
-        m = self.m
-        an = -((cf * st * cp + sf * sp) * thrust + self.dn * (vn - wind[0])) / m
-        ae = -((cf * st * sp - sf * cp) * thrust + self.de * (ve - wind[1])) / m
-        ad = (-(cf * ct) * thrust - self.dd * (vd - wind[2])) / m + self.g
-        jx, jy, jz = self.jx, self.jy, self.jz
-        dp = ((jy - jz) * q * r + tau_p - gyro * q - self.k4 * p * abs(p)) / jx
-        dq = ((jz - jx) * p * r + tau_q + gyro * p - self.k5 * q * abs(q)) / jy
-        dr = ((jx - jy) * p * q + tau_r - self.k6 * r * abs(r)) / jz
+        gyro = c[3] * omega_r
+        cfst = cf * st
         tt = st / ct
-        return (vn, ve, vd, an, ae, ad,
-                p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct,
-                dp, dq, dr)
+        sfq_cfr = sf * q + cf * r
+        return (vn, ve, vd,
+                -((cfst * cp + sf * sp) * thrust + c[4] * (vn - wind[0])) * c[7],
+                -((cfst * sp - sf * cp) * thrust + c[5] * (ve - wind[1])) * c[7],
+                (-(cf * ct) * thrust - c[6] * (vd - wind[2])) * c[7] + c[8],
+                p + tt * sfq_cfr, cf * q - sf * r, sfq_cfr / ct,
+                (c[9] * q * r + c[1] * (s4 - s2) - gyro * q - c[12] * p * abs(p)) * c[15],
+                (c[10] * p * r + c[1] * (s1 - s3) + gyro * p - c[13] * q * abs(q)) * c[16],
+                (c[11] * p * q + c[2] * (-s1 + s2 - s3 + s4) - c[14] * r * abs(r)) * c[17])
 
     def step(self, rotor_cmd_rad_s, wind_ned_m_s, dt_s: float) -> None:
         """Advance by dt_s [s] with rotor speed commands [rad/s] and wind velocity (NED) [m/s]."""
@@ -101,23 +104,35 @@ class QuadDynamics:
         else:
             mid = list(rotor_cmd_rad_s)
             self.rotor_rad_s = mid
-        s1, s2, s3, s4 = (v * v for v in mid)
-        om = mid[0] - mid[1] + mid[2] - mid[3]
+        w1, w2, w3, w4 = mid
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        om = w1 - w2 + w3 - w4
         x = self.x
         f = self.derivative
+        wind = wind_ned_m_s
         h2 = 0.5 * dt_s
-        k1 = f(x, s1, s2, s3, s4, om, wind_ned_m_s)
-        k2 = f([a + h2 * b for a, b in zip(x, k1)], s1, s2, s3, s4, om, wind_ned_m_s)
-        k3 = f([a + h2 * b for a, b in zip(x, k2)], s1, s2, s3, s4, om, wind_ned_m_s)
-        k4 = f([a + dt_s * b for a, b in zip(x, k3)], s1, s2, s3, s4, om, wind_ned_m_s)
+        # Classic RK4; the derivative does not depend on position, so stages carry only the
+        # velocity/attitude/rate part (indices 3..11) and positions integrate the stage velocities.
+        k1 = f(x, s1, s2, s3, s4, om, wind)
+        x2 = x[:3] + [x[i] + h2 * k1[i] for i in range(3, 12)]
+        k2 = f(x2, s1, s2, s3, s4, om, wind)
+        x3 = x[:3] + [x[i] + h2 * k2[i] for i in range(3, 12)]
+        k3 = f(x3, s1, s2, s3, s4, om, wind)
+        x4 = x[:3] + [x[i] + dt_s * k3[i] for i in range(3, 12)]
+        k4 = f(x4, s1, s2, s3, s4, om, wind)
         h6 = dt_s / 6.0
-        xn = [a + h6 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
-        self._contact(xn, s1 + s2 + s3 + s4)
-        xn[8] = wrap_pi(xn[8])
-        self.accel_ned_m_s2 = ((xn[3] - x[3]) / dt_s, (xn[4] - x[4]) / dt_s, (xn[5] - x[5]) / dt_s)
+        xn = [x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(12)]
+        if xn[2] >= 0.0 or self.on_ground:
+            self._contact(xn, s1 + s2 + s3 + s4)
+        yaw = xn[8]
+        if yaw > math.pi or yaw <= -math.pi:
+            xn[8] = wrap_pi(yaw)
+        inv = 1.0 / dt_s
+        self.accel_ned_m_s2 = ((xn[3] - x[3]) * inv, (xn[4] - x[4]) * inv, (xn[5] - x[5]) * inv)
         self.x = xn
-        if not self.crashed and (abs(xn[6]) > 0.5 * math.pi or abs(xn[7]) > 0.5 * math.pi
-                                 or not all(map(math.isfinite, xn))):
+        if not self.crashed and (abs(xn[6]) > _HALF_PI or abs(xn[7]) > _HALF_PI or xn[0] != xn[0]):
+            self.crashed = True
+        elif not self.crashed and not math.isfinite(sum(xn)):
             self.crashed = True
 
     def _contact(self, xn, sum_w_sq: float) -> None:

@@ -1,27 +1,27 @@
 """Kalman filters of the estimator (MODEL.md §8 and §13), built on filterpy.
 
-Two linear filters run side by side, each a filterpy ``KalmanFilter`` whose matrices are block
-diagonal (exactly equivalent to one small filter per axis, at a third of the Python overhead):
+One filterpy ``KalmanFilter`` holds 15 states in two independent, block-diagonal parts (exactly
+equivalent to one small filter per axis, since P stays block diagonal, at a fraction of the Python
+overhead: one predict and one stacked update per time step):
 
-* **attitude**, 6 states: (phi, phi_dot, theta, theta_dot, psi, psi_dot) [rad, rad/s]. The input is
-  the design-model angular acceleration of MODEL.md §4 computed from the last *applied* U2..U4 and
-  Omega_r; Q = sigma_u^2 B B^T per axis (paper Eqs. 34-39, corrected A#30-33). Measurements: the
-  AHRS angles and the Euler rates W(eta) * gyro. Yaw is wrapped in the state and the innovation.
-* **translational**, 9 states, per NED axis (position, velocity, unmodelled acceleration w)
+* **attitude**, states 0-5: (phi, phi_dot, theta, theta_dot, psi, psi_dot) [rad, rad/s]. The input is
+  the design-model angular acceleration of MODEL.md §4 from the last *applied* U2..U4 and Omega_r;
+  Q = sigma_u^2 B B^T per axis (paper Eqs. 34-39, corrected A#30-33). Measurements: the AHRS angles
+  and the Euler rates W(eta) * gyro. Yaw is wrapped in the state and in the innovation.
+* **translational**, states 6-14, per NED axis (position, velocity, unmodelled acceleration w)
   [m, m/s, m/s^2] (MODEL.md §13 item 2). It predicts with the applied thrust along the estimated
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
-  to NED, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the position fix and the
-  barometer measure position. On the pad (estimated height ~0, thrust below weight) the ground
-  reaction is part of the model, so the input is zero.
+  to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
+  position fix and the barometer measure position. On the ground the ground reaction is part of the
+  model (:meth:`KalmanEstimator._update_landed`).
 
 Multi-rate: :meth:`KalmanEstimator.process` takes samples in any order, sorts them by timestamp,
-predicts both filters to each distinct timestamp, then applies every sample of that time in one
-stacked update per filter. Innovation gating: each sensor group's normalised innovation squared
-(NIS, with the prior innovation covariance) must stay below gate_sigma^2 * dof; a failing group is
-dropped from the update and counted in :attr:`KalmanEstimator.rejected`. After 10 consecutive
-rejections of one sensor the next sample is accepted ungated (counted in ``gate_resets``), so a
-filter that has drifted (for example through a touchdown it did not model) cannot lock its own
-measurements out.
+predicts to each distinct timestamp, then applies every sample of that time in one stacked update.
+Samples older than the filter time are dropped and counted in ``late``. Innovation gating: each
+sensor group's normalised innovation squared (NIS, with the prior innovation covariance) must stay
+below gate_sigma^2 * dof; a failing group is dropped from the update and counted in ``rejected``.
+After 10 consecutive rejections of one sensor the next sample is accepted ungated (counted in
+``gate_resets``), so a filter that has drifted cannot lock its own measurements out.
 """
 
 from __future__ import annotations
@@ -37,15 +37,36 @@ from flightctl.estimation.linalg import discretize
 from flightctl.frames import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
-_LP_ALPHA = 0.1  # low-pass of the measured upward acceleration per IMU sample (~50 ms at 200 Hz)
+NX = 15
+ATT = slice(0, 6)
+TRN = slice(6, 15)
+_YAW = 4
+_POS = (6, 9, 12)   # position index of each NED axis; velocity +1, w +2
+
+_LP_ALPHA = 0.1     # low-pass of the measured upward acceleration per IMU sample (~50 ms at 200 Hz)
 _LIFTOFF_FRACTION = 0.5
-_LIFTOFF_MIN_ACCEL_M_S2 = 0.3  # below this predicted climb acceleration the ratio test is noise
+_LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
 _LIFTOFF_HEIGHT_M = 0.1
 _LIFTOFF_VEL_STD_M_S = 0.1
-_GROUND_TAU_S = 0.02  # on the ground the velocity estimate decays to zero with this time constant
+_GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
-_GATE_RESET_COUNT = 10  # consecutive rejections of one sensor after which it is accepted again
+_GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
+
+
+class _Block:
+    """Read view of one part (attitude or translational) of the joint filter: ``.x`` and ``.P``."""
+
+    def __init__(self, kf: KalmanFilter, part: slice) -> None:
+        self._kf, self._s = kf, part
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._kf.x[self._s]
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802 (filterpy's name)
+        return self._kf.P[self._s, self._s]
 
 
 class KalmanEstimator:
@@ -77,62 +98,59 @@ class KalmanEstimator:
         self._a_up_lp = 0.0
         self._cache: dict = {}
 
-        ta = est_cfg.attitude
-        self.att = KalmanFilter(dim_x=6, dim_z=6, dim_u=3)
-        x = np.zeros(6)
-        x[4] = wrap_pi(yaw0_rad)
-        self.att.x = x
-        p0 = np.array(ta.initial_std, dtype=float) ** 2
-        self.att.P = np.diag(np.tile(p0, 3))
-        self._att_r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2}
-
-        tt = est_cfg.translational
-        self.trn = KalmanFilter(dim_x=9, dim_z=3, dim_u=3)
-        x = np.zeros(9)
-        x[0::3] = start_ned_m
-        self.trn.x = x
-        p0 = np.array(tt.initial_std, dtype=float) ** 2
-        self.trn.P = np.diag(np.tile(p0, 3))
-        self._trn_r = {"accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
-                       "baro": tt.baro_meas_std_m ** 2}
+        ta, tt = est_cfg.attitude, est_cfg.translational
+        self.kf = KalmanFilter(dim_x=NX, dim_z=6, dim_u=6)
+        x = np.zeros(NX)
+        x[_YAW] = wrap_pi(yaw0_rad)
+        x[list(_POS)] = start_ned_m
+        self.kf.x = x
+        p_att = np.array(ta.initial_std, dtype=float) ** 2
+        p_trn = np.array(tt.initial_std, dtype=float) ** 2
+        self.kf.P = np.diag(np.concatenate([np.tile(p_att, 3), np.tile(p_trn, 3)]))
+        self._r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2,
+                   "accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
+                   "baro": tt.baro_meas_std_m ** 2}
+        self.att = _Block(self.kf, ATT)
+        self.trn = _Block(self.kf, TRN)
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
-        """(F_att, B_att, Q_att, F_trn, B_trn, Q_trn) for a prediction of dt_us, cached.
+        """(F, B, Q) of the joint filter for a prediction of dt_us, cached.
 
-        On the ground the translational model is held: velocity decays to zero and w does not
-        drive it (the ground reaction balances every force).
+        B maps u = (attitude angular accelerations [rad/s^2], thrust+gravity acceleration NED
+        [m/s^2]). On the ground the translational model is held: the velocity decays to zero and
+        w does not drive it (the ground reaction balances every force).
         """
-        mats = self._cache.get((dt_us, landed))
+        key = (dt_us, landed)
+        mats = self._cache.get(key)
         if mats is not None:
             return mats
         dt = dt_us * 1e-6
+        f, b, q = np.zeros((NX, NX)), np.zeros((NX, 6)), np.zeros((NX, NX))
         f2 = np.array([[1.0, dt], [0.0, 1.0]])
         b2 = np.array([[0.5 * dt * dt], [dt]])
         q2 = self.cfg.attitude.angular_accel_noise_rad_s2 ** 2 * (b2 @ b2.T)
-        fa, ba, qa = np.zeros((6, 6)), np.zeros((6, 3)), np.zeros((6, 6))
         tt = self.cfg.translational
-        ft, bt, qt = np.zeros((9, 9)), np.zeros((9, 3)), np.zeros((9, 9))
         g = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
         for i in range(3):
             s2 = slice(2 * i, 2 * i + 2)
-            fa[s2, s2], ba[s2, i:i + 1], qa[s2, s2] = f2, b2, q2
-            qc = np.diag([tt.accel_noise_m_s2 ** 2, tt.w_rate_noise_m_s3[i] ** 2])
+            f[s2, s2], b[s2, i:i + 1], q[s2, s2] = f2, b2, q2
             if landed:
                 a = np.array([[0.0, 1.0, 0.0], [0.0, -1.0 / _GROUND_TAU_S, 0.0], [0.0, 0.0, 0.0]])
             else:
                 a = np.array([[0.0, 1.0, 0.0], [0.0, self.drag[i], 1.0], [0.0, 0.0, 0.0]])
-            f, b, q = discretize(a, np.array([[0.0], [1.0], [0.0]]), g, qc, dt)
-            s3 = slice(3 * i, 3 * i + 3)
-            ft[s3, s3], bt[s3, i:i + 1], qt[s3, s3] = f, b, q
-        mats = (fa, ba, qa, ft, bt, qt)
+            qc = np.diag([tt.accel_noise_m_s2 ** 2, tt.w_rate_noise_m_s3[i] ** 2])
+            fi, bi, qi = discretize(a, np.array([[0.0], [1.0], [0.0]]), g, qc, dt)
+            s3 = slice(_POS[i], _POS[i] + 3)
+            f[s3, s3], b[s3, 3 + i:4 + i], q[s3, s3] = fi, bi, qi
+        mats = (f, b, q)
         if len(self._cache) < 64:
-            self._cache[(dt_us, landed)] = mats
+            self._cache[key] = mats
         return mats
 
     # ----------------------------------------------------------------- interface
     def set_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
-        """Latest applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filters' model inputs."""
+        """Latest applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filter's model inputs."""
         self.u_applied = tuple(u_applied)
         self.omega_r = omega_r_rad_s
 
@@ -146,18 +164,19 @@ class KalmanEstimator:
         On the ground the ground reaction balances the forces, so the model input is zero and the
         accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
         nominal weight and the low-passed measured upward acceleration reaches half of what the
-        model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds 0.1 m): thrust alone cannot tell a
-        heavier-than-modelled vehicle still on the pad from one climbing. Touchdown
-        is declared when the height estimate is within 2 cm of the ground and the thrust is below
-        the (nominal) weight.
+        model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds
+        0.1 m): thrust alone cannot tell a heavier-than-modelled vehicle still on the pad from one
+        climbing. Touchdown: height estimate within 2 cm of the ground and thrust below the
+        nominal weight.
         """
         self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
-        x = self.att.x
+        x = self.kf.x
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
-        h = -self.trn.x[6]
+        h = -x[_POS[2]]
         if self._landed:
             predicted = up / self.m - self.g
-            if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) or h > _LIFTOFF_HEIGHT_M:
+            if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) \
+                    or h > _LIFTOFF_HEIGHT_M:
                 self._landed = False
                 self._reopen_after_liftoff()
         elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
@@ -166,39 +185,39 @@ class KalmanEstimator:
     def _reopen_after_liftoff(self) -> None:
         """At lift-off the velocity and w become uncertain again: the detection lags the real
         lift-off, and nothing on the pad said what w is in flight (e.g. a heavier vehicle)."""
-        p = self.trn.P
+        p = self.kf.P
         w0 = self.cfg.translational.initial_std[2] ** 2
-        for i in range(3):
-            v, w = 3 * i + 1, 3 * i + 2
+        for k in _POS:
+            v, w = k + 1, k + 2
             p[v, :] = p[:, v] = 0.0
             p[w, :] = p[:, w] = 0.0
             p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
             p[w, w] = w0
 
-    def predict_to(self, t_us: int) -> None:
-        """Propagate both filters to t_us [us] with the current inputs (no-op if not later)."""
-        dt_us = t_us - self.t_us
-        if dt_us <= 0:
-            return
-        fa, ba, qa, ft, bt, qt = self._matrices(dt_us, self._landed)
-        xa = self.att.x
-        u = self.model.angular_accel((xa[1], xa[3], xa[5]), self.u_applied[1:], self.omega_r)
-        self.att.predict(u=np.array(u), B=ba, F=fa, Q=qa)
-        self.att.x[4] = wrap_pi(self.att.x[4])
-        self.trn.predict(u=np.array(self._thrust_gravity_accel()), B=bt, F=ft, Q=qt)
-        self.t_us = t_us
-
     def _thrust_gravity_accel(self) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2]."""
-        if self.landed():
+        if self._landed:
             return (0.0, 0.0, 0.0)
-        x = self.att.x
-        r = rotation_body_to_ned(x[0], x[2], x[4])
+        x = self.kf.x
+        r = rotation_body_to_ned(x[0], x[2], x[_YAW])
         k = self.u_applied[0] / self.m
         return (-k * r[0][2], -k * r[1][2], -k * r[2][2] + self.g)
 
+    def predict_to(self, t_us: int) -> None:
+        """Propagate the filter to t_us [us] with the current inputs (no-op if not later)."""
+        dt_us = t_us - self.t_us
+        if dt_us <= 0:
+            return
+        f, b, q = self._matrices(dt_us, self._landed)
+        x = self.kf.x
+        u = self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r) \
+            + self._thrust_gravity_accel()
+        self.kf.predict(u=np.array(u), B=b, F=f, Q=q)
+        self.kf.x[_YAW] = wrap_pi(self.kf.x[_YAW])
+        self.t_us = t_us
+
     def process(self, samples) -> None:
-        """Apply samples (any order): sort by timestamp, predict, stacked gated updates."""
+        """Apply samples (any order): sort by timestamp, predict, one stacked gated update per time."""
         if not samples:
             return
         ordered = sorted(samples, key=lambda s: (s.t_us, _KIND_ORDER[type(s)]))
@@ -217,113 +236,102 @@ class KalmanEstimator:
             self._update_group(group)
 
     def _update_group(self, group) -> None:
-        att_rows, trn_rows = [], []
+        """One stacked, gated update with every sample of one timestamp."""
+        x = self.kf.x
+        rows = []
         imu = None
         for s in group:
             if isinstance(s, ImuSample):
                 imu = s
             elif isinstance(s, AttitudeSample):
-                xa = self.att.x
                 ang = s.euler_rad
-                att_rows.append(("angle", (ang[0], ang[1], xa[4] + wrap_pi(ang[2] - xa[4])), (0, 2, 4)))
+                rows.append(("angle", (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))))
             elif isinstance(s, PositionSample):
-                trn_rows.append(("position", (s.north_m, s.east_m), ((0, 0), (3, 0))))
+                rows.append(("position", (s.north_m, s.east_m)))
             elif isinstance(s, BaroSample):
-                trn_rows.append(("baro", (-s.alt_m,), ((6, 0),)))
+                rows.append(("baro", (-s.alt_m,)))
         if imu is not None:
-            xa = self.att.x
             p, q, r = imu.gyro_frd_rad_s
-            att_rows.append(("rate", body_rates_to_euler_rates(xa[0], xa[2], p, q, r), (1, 3, 5)))
-        if att_rows:
-            self._gated_update(self.att, att_rows, self._att_r, wrap_yaw=True)
-        if imu is not None:
-            xa = self.att.x
-            rm = rotation_body_to_ned(xa[0], xa[2], xa[4])
+            rows.append(("rate", body_rates_to_euler_rates(x[0], x[2], p, q, r)))
+            rm = rotation_body_to_ned(x[0], x[2], x[_YAW])
             f = imu.accel_frd_m_s2
-            u = self._thrust_gravity_accel()
-            a_meas = tuple(rm[k][0] * f[0] + rm[k][1] * f[1] + rm[k][2] * f[2] for k in range(3))
-            z = (a_meas[0] - u[0], a_meas[1] - u[1], a_meas[2] + self.g - u[2])
-            self._update_landed(-(a_meas[2] + self.g))
-            if not self.landed():
-                trn_rows.insert(0, ("accel", z, None))
-        if trn_rows:
-            self._gated_update(self.trn, trn_rows, self._trn_r, wrap_yaw=False)
+            a_meas = [rm[k][0] * f[0] + rm[k][1] * f[1] + rm[k][2] * f[2] for k in range(3)]
+            a_meas[2] += self.g
+            self._update_landed(-a_meas[2])
+            if not self._landed:
+                u = self._thrust_gravity_accel()
+                rows.append(("accel", (a_meas[0] - u[0], a_meas[1] - u[1], a_meas[2] - u[2])))
+        if rows:
+            self._gated_update(rows)
 
-    def _h_rows(self, name, spec, dim_x):
+    def _h_rows(self, name: str) -> np.ndarray:
         """Rows of H for one sensor group."""
         if name == "accel":
-            rows = np.zeros((3, dim_x))
-            for i in range(3):
-                rows[i, 3 * i + 1] = self.drag[i]
-                rows[i, 3 * i + 2] = 1.0
-            return rows
-        idx = spec if name in ("angle", "rate") else tuple(k for k, _ in spec)
-        rows = np.zeros((len(idx), dim_x))
+            h = np.zeros((3, NX))
+            for i, k in enumerate(_POS):
+                h[i, k + 1] = self.drag[i]
+                h[i, k + 2] = 1.0
+            return h
+        idx = {"angle": (0, 2, 4), "rate": (1, 3, 5), "position": _POS[:2], "baro": _POS[2:]}[name]
+        h = np.zeros((len(idx), NX))
         for r, k in enumerate(idx):
-            rows[r, k] = 1.0
-        return rows
+            h[r, k] = 1.0
+        return h
 
-    def _stack(self, kf, rows, rdiag):
-        key = (id(kf),) + tuple(name for name, _, _ in rows)
-        hr = self._cache.get(key)
+    def _stack(self, names: tuple) -> tuple:
+        """(H, R, [(name, first row, end row)]) for a tuple of sensor group names, cached."""
+        hr = self._cache.get(names)
         if hr is None:
             hs, rs, groups, start = [], [], [], 0
-            for name, z, spec in rows:
-                h = self._h_rows(name, spec, kf.dim_x)
+            for name in names:
+                h = self._h_rows(name)
                 hs.append(h)
-                rs.extend([rdiag[name]] * h.shape[0])
+                rs.extend([self._r[name]] * h.shape[0])
                 groups.append((name, start, start + h.shape[0]))
                 start += h.shape[0]
             hr = (np.vstack(hs), np.diag(rs), groups)
-            self._cache[key] = hr
+            self._cache[names] = hr
         return hr
 
-    def _gated_update(self, kf, rows, rdiag, wrap_yaw: bool) -> None:
-        h, r, groups = self._stack(kf, rows, rdiag)
-        z = np.array([v for _, zz, _ in rows for v in zz])
+    def _gated_update(self, rows: list) -> None:
+        kf = self.kf
+        h, r, groups = self._stack(tuple(name for name, _ in rows))
+        z = np.array([v for _, zz in rows for v in zz])
         x0, p0 = kf.x.copy(), kf.P.copy()
         kf.update(z, R=r, H=h)
-        y, si = kf.y, kf.SI
         bad = []
-        # Cheap test first: the stacked NIS bounds the gate of every group jointly; only when it
-        # fails, or a sensor is due its ungated recovery, are the groups examined one by one.
-        joint_ok = float(y @ si @ y) <= self.gate2 * len(y) and len(groups) == 1
-        if not joint_ok or any(self._consecutive[name] for name, _, _ in groups):
-            for name, a, b in groups:
-                if self._consecutive[name] >= _GATE_RESET_COUNT:
-                    # A sensor rejected this many times in a row means the estimate, not the
-                    # sensor, has gone wrong (e.g. after touchdown): accept it and let the filter
-                    # recover.
-                    self._consecutive[name] = 0
-                    self.gate_resets[name] += 1
-                    continue
-                yy = y[a:b]
-                s_blk = kf.S[a:b, a:b]
-                nis = float(yy @ np.linalg.solve(s_blk, yy)) if b - a > 1 else float(yy[0] ** 2 / s_blk[0, 0])
-                if nis > self.gate2 * (b - a):
-                    bad.append(name)
-                    self._consecutive[name] += 1
-                else:
-                    self._consecutive[name] = 0
+        # The filter is block diagonal per axis and every sensor group measures each axis at most
+        # once, so each group's block of S is diagonal: its NIS is a sum of y_i^2 / S_ii.
+        nis_terms = (kf.y * kf.y / np.diag(kf.S)).tolist()
+        for name, a, b in groups:
+            if self._consecutive[name] >= _GATE_RESET_COUNT:
+                # A sensor rejected this many times in a row means the estimate, not the sensor,
+                # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
+                self._consecutive[name] = 0
+                self.gate_resets[name] += 1
+            elif sum(nis_terms[a:b]) > self.gate2 * (b - a):
+                bad.append(name)
+                self._consecutive[name] += 1
+            else:
+                self._consecutive[name] = 0
         if bad:
             for name in bad:
                 self.rejected[name] += 1
             kf.x, kf.P = x0, p0
             keep = [row for row in rows if row[0] not in bad]
             if keep:
-                h, r, _ = self._stack(kf, keep, rdiag)
-                kf.update(np.array([v for _, zz, _ in keep for v in zz]), R=r, H=h)
-        if wrap_yaw:
-            kf.x[4] = wrap_pi(kf.x[4])
+                h, r, _ = self._stack(tuple(name for name, _ in keep))
+                kf.update(np.array([v for _, zz in keep for v in zz]), R=r, H=h)
+        kf.x[_YAW] = wrap_pi(kf.x[_YAW])
 
     def estimate(self) -> Estimate:
         """Current state estimate (at the filter time)."""
-        a, t = self.att.x, self.trn.x
+        x = self.kf.x.tolist()
         return Estimate(
             t_us=self.t_us,
-            pos_ned_m=(float(t[0]), float(t[3]), float(t[6])),
-            vel_ned_m_s=(float(t[1]), float(t[4]), float(t[7])),
-            accel_dist_ned_m_s2=(float(t[2]), float(t[5]), float(t[8])),
-            euler_rad=(float(a[0]), float(a[2]), float(a[4])),
-            euler_rates_rad_s=(float(a[1]), float(a[3]), float(a[5])),
+            pos_ned_m=(x[6], x[9], x[12]),
+            vel_ned_m_s=(x[7], x[10], x[13]),
+            accel_dist_ned_m_s2=(x[8], x[11], x[14]),
+            euler_rad=(x[0], x[2], x[4]),
+            euler_rates_rad_s=(x[1], x[3], x[5]),
         )

@@ -75,6 +75,13 @@ class MissionReference:
         vd = seg.descent_rate_m_s if d < 0.0 else 0.0
         return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), "land", True
 
+    def _steady(self, t_s: float) -> bool:
+        """True when the reference is at rest at t_s (a goto segment after its transition)."""
+        for seg_t0, seg, _, _ in self._segments:
+            if t_s < seg.end_s:
+                return seg.kind == "goto" and t_s - seg_t0 >= seg.smooth_s
+        return False
+
     def _tilt_ff(self, t_s: float) -> tuple:
         _, vel, acc, _, _ = self._kinematics(t_s)
         a_n = acc[0] + self.drag_per_kg[0] * vel[0]
@@ -87,8 +94,11 @@ class MissionReference:
         pos, vel, acc, phase, landing = self._kinematics(t_s)
         h = _FF_STEP_S
         r0, p0 = self._tilt_ff(t_s)
-        rm, pm = self._tilt_ff(t_s - h)
-        rp, pp = self._tilt_ff(t_s + h)
+        if self._steady(t_s - h) and self._steady(t_s + h):
+            rm, pm, rp, pp = r0, p0, r0, p0      # reference at rest around t: no tilt rates
+        else:
+            rm, pm = self._tilt_ff(t_s - h)
+            rp, pp = self._tilt_ff(t_s + h)
         return Reference(
             pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=self.yaw_rad,
             tilt_ff_rad=(r0, p0),

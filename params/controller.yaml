@@ -1,5 +1,6 @@
 # Sliding-mode controller (MODEL.md §6), one (lambda, k, Phi) per axis; e = x_d - x, s = e_dot + lambda e.
 # Units per axis: translational k in m/s^2 and Phi in m/s; angular k in rad/s^2 and Phi in rad/s.
+# Defaults: tuned by a coordinate search over seeds 1-8 (docs/results.md); MODEL.md §6's table is the paper's.
 # Super-twisting (switching: super_twisting): nu += sta_k1 |s|^0.5 sgn(s) + v,  v_dot = sta_k2 sgn(s)
 # (sta_k1 in (m/s^2)/(m/s)^0.5 or (rad/s^2)/(rad/s)^0.5, sta_k2 in m/s^3 or rad/s^3).
 switching: sat                     # sign | sat | super_twisting
@@ -8,9 +9,9 @@ min_vertical_accel_g: 0.1          # a_z' >= this * g in the thrust-vector inver
 attitude_feedforward: true         # feed the tilt (and its rates) implied by the reference into roll/pitch
 disturbance_feedforward: true      # subtract the estimated unmodelled acceleration w (3-state KF only)
 axes:
-  north:    {lambda_per_s: 3.0,  k: 3.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
-  east:     {lambda_per_s: 3.0,  k: 3.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
-  altitude: {lambda_per_s: 4.0,  k: 3.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
-  roll:     {lambda_per_s: 12.0, k: 15.0, boundary_layer: 0.5, sta_k1: 8.0, sta_k2: 20.0}
-  pitch:    {lambda_per_s: 12.0, k: 15.0, boundary_layer: 0.5, sta_k1: 8.0, sta_k2: 20.0}
+  north:    {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
+  east:     {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
+  altitude: {lambda_per_s: 5.0,  k: 2.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
+  roll:     {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
+  pitch:    {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
   yaw:      {lambda_per_s: 2.0,  k: 0.5,  boundary_layer: 0.3, sta_k1: 0.5, sta_k2: 0.5}

@@ -1,0 +1,705 @@
+"""Sans-IO MAVLink 2 codec of the companion: bytes in -> typed events, setpoints and commands -> bytes.
+
+No sockets and no clock: :meth:`Codec.feed` takes the bytes of a datagram (or any chunk of a serial
+stream) and returns events, and every ``encode``/command method returns the bytes of one packet for
+the caller to send (and to log in the .tlog). It wraps pymavlink's generated ``MAVLink`` object of the
+``ardupilotmega`` v2.0 dialect (a superset of ``common``), imported directly so that it does not
+depend on, or change, ``pymavlink.mavutil``'s process-global dialect.
+
+Receiving
+---------
+* Parsing runs pymavlink's ``parse_char`` loop (what ``parse_buffer`` does) with ``robust_parsing``
+  on and inside ``try/except``, so garbage, truncated frames and bad-CRC frames never raise; they are
+  dropped and counted in :class:`CodecStats`. pymavlink drops a whole claimed frame on a CRC error (a
+  spurious start byte in garbage can swallow the real frames after it); the codec rescans the bytes
+  after a rejected start byte, so valid frames embedded in garbage are still decoded. Message ids
+  outside the dialect cannot be CRC-checked, so they are counted and rescanned the same way.
+* Messages from a system other than the target are dropped and counted (``rx_wrong_system``). With
+  ``target_system=0`` the codec locks onto the first HEARTBEAT from an autopilot.
+* Timestamps come from the message (time_boot_ms x 1000, or time_usec), on the autopilot's clock.
+
+Sensor messages become :mod:`flightctl.types` samples, the rest :mod:`flightctl.mavlink.events`:
+
+=========================  ==========================================================================
+HIGHRES_IMU                ImuSample (gyro FRD rad/s, accel FRD m/s^2) when fields_updated has bits 0-5;
+                           BaroSample from pressure_alt (bit 11) if ``baro_from='HIGHRES_IMU'``
+ATTITUDE                   AttitudeSample (roll, pitch, yaw) + BodyRates (rollspeed..)
+ATTITUDE_QUATERNION        AttitudeSample via frames.quaternion_to_euler + BodyRates
+LOCAL_POSITION_NED         PositionSample (x, y) + LocalPosition; BaroSample (-z) if
+                           ``baro_from='LOCAL_POSITION_NED'``
+ALTITUDE                   BaroSample (altitude_local) if ``baro_from='ALTITUDE'`` (the default)
+DISTANCE_SENSOR            RangeSample [m] when orientation is MAV_SENSOR_ROTATION_PITCH_270 (down)
+HEARTBEAT                  Heartbeat (autopilot kind, armed, decoded mode)
+COMMAND_ACK, STATUSTEXT,   CommandAck, StatusText, ParamValue, ExtendedSysState, SysStatus, Timesync
+PARAM_VALUE, EXTENDED_SYS_STATE, SYS_STATUS, TIMESYNC
+ACTUATOR_OUTPUT_STATUS,    ActuatorOutputs
+SERVO_OUTPUT_RAW
+=========================  ==========================================================================
+
+Messages with non-finite sensor fields are dropped and counted (``rx_invalid``).
+
+Sending
+-------
+SET_ATTITUDE_TARGET (rates: type_mask 128; attitude: 7, or 3 with yaw-rate feed-forward),
+SET_ACTUATOR_CONTROL_TARGET group 0, COMMAND_LONG (arm/disarm, DO_SET_MODE, SET_MESSAGE_INTERVAL,
+REQUEST_MESSAGE), PARAM_REQUEST_READ, PARAM_SET, HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) and TIMESYNC.
+
+Signing
+-------
+pymavlink's ``MAVLink`` object has no ``setup_signing`` (that method belongs to ``mavutil``'s
+connections, which also read the wall clock for the initial timestamp); :meth:`Codec.setup_signing`
+sets the same fields and takes the initial timestamp as an argument (:func:`signing_timestamp`).
+Rejected signatures are counted in ``rx_bad_signature`` (signing failures must be loud).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from flightctl.control.mapping import Setpoint
+from flightctl.frames import quaternion_to_euler
+from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
+                                      LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+
+DIALECT = mavlink2
+
+# --------------------------------------------------------------------------------------- constants
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_SENSOR_ROTATION_PITCH_270 = 25
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+MAV_PARAM_TYPE_REAL32 = 9
+ARM_FORCE_MAGIC = 21196.0
+
+ATTITUDE_TARGET_IGNORE_ROLL_RATE = 1
+ATTITUDE_TARGET_IGNORE_PITCH_RATE = 2
+ATTITUDE_TARGET_IGNORE_YAW_RATE = 4
+ATTITUDE_TARGET_IGNORE_THRUST = 64
+ATTITUDE_TARGET_IGNORE_ATTITUDE = 128
+TYPE_MASK_RATES = ATTITUDE_TARGET_IGNORE_ATTITUDE                        # 128
+TYPE_MASK_ATTITUDE = 7                                                   # ignore the three body rates
+TYPE_MASK_ATTITUDE_YAW_FF = ATTITUDE_TARGET_IGNORE_ROLL_RATE | ATTITUDE_TARGET_IGNORE_PITCH_RATE  # 3
+
+HIGHRES_IMU_ACCEL_GYRO_BITS = 0x3F      # fields_updated bits 0-2 (xacc..zacc) and 3-5 (xgyro..zgyro)
+HIGHRES_IMU_PRESSURE_ALT_BIT = 1 << 11
+BARO_SOURCES = ("ALTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED")
+SIGNING_EPOCH_UNIX_S = 1420070400       # 2015-01-01T00:00:00Z
+
+# ------------------------------------------------------------------------------------ mode helpers
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
+                  8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 7: "RTGS",
+                      8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
+PX4_POSCTL_SUB_MODES = {0: "POSCTL", 1: "POSCTL.ORBIT", 2: "POSCTL.SLOW"}
+ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+                    7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
+                    17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL",
+                    22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL",
+                    28: "TURTLE"}
+# MAV_TYPE values flown by ArduCopter (quad, coaxial, helicopter, hexa, octo, tri, dodeca, deca)
+_COPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15, 29, 35})
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4 HEARTBEAT custom_mode: main mode in byte 2, sub mode in byte 3 (``main << 16 | sub << 24``)."""
+    if not (0 <= main <= 255 and 0 <= sub <= 255):
+        raise ValueError(f"PX4 main and sub modes are bytes, got {main!r}, {sub!r}")
+    return (main << 16) | (sub << 24)
+
+
+def decode_px4_mode(custom_mode: int) -> str:
+    """PX4 mode name from a HEARTBEAT custom_mode: 'OFFBOARD', 'AUTO.LAND', 'AUTO.LOITER', 'POSCTL', ...
+
+    Unknown values come back as ``'PX4(main.sub)'``.
+    """
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    if main == 4:
+        return f"AUTO.{PX4_AUTO_SUB_MODES[sub]}" if sub in PX4_AUTO_SUB_MODES else f"PX4({main}.{sub})"
+    if main == 3:
+        return PX4_POSCTL_SUB_MODES.get(sub, f"PX4({main}.{sub})")
+    if main in PX4_MAIN_MODES:
+        return PX4_MAIN_MODES[main]
+    return f"PX4({main}.{sub})"
+
+
+def px4_mode_from_name(name: str) -> tuple:
+    """(main, sub) of a PX4 mode name as :func:`decode_px4_mode` writes it, e.g. 'AUTO.LAND' -> (4, 6)."""
+    for main, n in PX4_MAIN_MODES.items():
+        if n == name and main not in (3, 4):
+            return main, 0
+    for sub, n in PX4_POSCTL_SUB_MODES.items():
+        if n == name:
+            return 3, sub
+    if name.startswith("AUTO."):
+        for sub, n in PX4_AUTO_SUB_MODES.items():
+            if n == name[5:]:
+                return 4, sub
+    raise ValueError(f"unknown PX4 mode {name!r}")
+
+
+def ardupilot_mode_name(mode_number: int) -> str:
+    """ArduCopter mode name of a custom_mode number (4 -> 'GUIDED', 20 -> 'GUIDED_NOGPS', 9 -> 'LAND')."""
+    return ARDUCOPTER_MODES.get(mode_number, f"ArduPilot({mode_number})")
+
+
+def ardupilot_mode_number(name: str) -> int:
+    """ArduCopter custom_mode number of a mode name ('GUIDED_NOGPS' -> 20)."""
+    for number, n in ARDUCOPTER_MODES.items():
+        if n == name:
+            return number
+    raise ValueError(f"unknown ArduCopter mode {name!r}")
+
+
+def autopilot_kind(autopilot_id: int) -> str:
+    """'PX4', 'ArduPilot', 'none' (MAV_AUTOPILOT_INVALID) or 'other' for a MAV_AUTOPILOT value."""
+    return {MAV_AUTOPILOT_PX4: "PX4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot",
+            MAV_AUTOPILOT_INVALID: "none"}.get(autopilot_id, "other")
+
+
+def decode_mode(autopilot_id: int, mav_type: int, base_mode: int, custom_mode: int) -> str:
+    """Mode name from HEARTBEAT fields (PX4 main/sub modes; ArduCopter mode numbers).
+
+    Returns 'UNKNOWN' when the custom-mode flag is clear, and a raw form such as
+    ``'ArduPilot(type 10, mode 4)'`` for vehicles other than copters.
+    """
+    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return "UNKNOWN"
+    if autopilot_id == MAV_AUTOPILOT_PX4:
+        return decode_px4_mode(custom_mode)
+    if autopilot_id == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        if mav_type in _COPTER_TYPES:
+            return ardupilot_mode_name(custom_mode)
+        return f"ArduPilot(type {mav_type}, mode {custom_mode})"
+    return f"custom({custom_mode})"
+
+
+def signing_timestamp(unix_time_us: int) -> int:
+    """MAVLink 2 signing timestamp (10 us units since 2015-01-01 UTC) of a Unix time [us]."""
+    return max(0, (int(unix_time_us) - SIGNING_EPOCH_UNIX_S * 1_000_000) // 10)
+
+
+def timesync_offset_ns(now_ns: int, tc1_ns: int, ts1_ns: int) -> tuple:
+    """Clock offset and round trip from a TIMESYNC reply to our request (ts1 = our send time).
+
+    Parameters
+    ----------
+    now_ns : int
+        Our clock when the reply arrived [ns].
+    tc1_ns : int
+        The remote clock when it replied [ns].
+    ts1_ns : int
+        Our clock when we sent the request (echoed back) [ns].
+
+    Returns
+    -------
+    (offset_ns, rtt_ns)
+        remote_time ~= our_time + offset_ns, assuming a symmetric path.
+    """
+    rtt = now_ns - ts1_ns
+    return tc1_ns - (ts1_ns + rtt // 2), rtt
+
+
+def _enum_name(enum: str, value: int, prefix: str) -> str:
+    entry = mavlink2.enums.get(enum, {}).get(value)
+    return entry.name[len(prefix):] if entry is not None and entry.name.startswith(prefix) else str(value)
+
+
+# ------------------------------------------------------------------------------------------ stats
+@dataclass
+class CodecStats:
+    """Receive and send counters (mutable, owned by one :class:`Codec`).
+
+    Attributes
+    ----------
+    rx_bytes : int
+        Bytes fed.
+    rx_messages : int
+        Valid messages from the target system (decoded into events or not).
+    rx_by_type : dict
+        Message name -> count of valid messages from the target system.
+    rx_bad_crc : int
+        Frames dropped for a bad CRC, a bad length or invalid incompat flags.
+    rx_garbage : int, rx_garbage_bytes : int
+        Runs (and their bytes) skipped while looking for a start marker.
+    rx_unknown : int
+        Frames with a message id outside the dialect.
+    rx_bad_signature : int
+        Frames rejected by MAVLink 2 signing.
+    rx_wrong_system : int
+        Valid messages from another system, dropped.
+    rx_invalid : int
+        Valid messages dropped because a sensor field was not finite.
+    rx_parser_errors : int
+        Unexpected exceptions inside pymavlink (caught; the parser is reset).
+    tx_messages, tx_bytes : int
+        Packets and bytes encoded.
+    tx_by_type : dict
+        Message name -> count encoded.
+    last_error : str or None
+        The last drop reason, for diagnostics.
+    """
+
+    rx_bytes: int = 0
+    rx_messages: int = 0
+    rx_by_type: dict = field(default_factory=dict)
+    rx_bad_crc: int = 0
+    rx_garbage: int = 0
+    rx_garbage_bytes: int = 0
+    rx_unknown: int = 0
+    rx_bad_signature: int = 0
+    rx_wrong_system: int = 0
+    rx_invalid: int = 0
+    rx_parser_errors: int = 0
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    tx_by_type: dict = field(default_factory=dict)
+    last_error: str | None = None
+
+    @property
+    def rx_dropped(self) -> int:
+        """Frames and messages dropped for any reason (garbage runs included)."""
+        return (self.rx_bad_crc + self.rx_garbage + self.rx_unknown + self.rx_bad_signature
+                + self.rx_wrong_system + self.rx_invalid + self.rx_parser_errors)
+
+
+class _Sink:
+    """In-memory 'file' for pymavlink's MAVLink.send: keeps the last packet."""
+
+    __slots__ = ("last",)
+
+    def __init__(self) -> None:
+        self.last = b""
+
+    def write(self, buf: bytes) -> None:
+        self.last = bytes(buf)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+# ------------------------------------------------------------------------------------------ codec
+class Codec:
+    """The companion's sans-IO MAVLink 2 codec.
+
+    Parameters
+    ----------
+    source_system, source_component : int
+        Our ids (defaults 245 and 191 = MAV_COMP_ID_ONBOARD_COMPUTER; pick a system id that no
+        ground station on the link uses).
+    target_system, target_component : int
+        The autopilot. ``target_system=0`` locks onto the first autopilot HEARTBEAT;
+        ``target_component=0`` takes that heartbeat's component.
+    baro_from : str
+        Which message feeds BaroSample: 'ALTITUDE' (altitude_local; default), 'HIGHRES_IMU'
+        (pressure_alt) or 'LOCAL_POSITION_NED' (-z; ArduPilot does not stream ALTITUDE by default).
+    """
+
+    def __init__(self, source_system: int = 245, source_component: int = 191, target_system: int = 0,
+                 target_component: int = 0, baro_from: str = "ALTITUDE") -> None:
+        if baro_from not in BARO_SOURCES:
+            raise ValueError(f"baro_from must be one of {BARO_SOURCES}, got {baro_from!r}")
+        self._sink = _Sink()
+        self._mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
+        self._mav.robust_parsing = True
+        self.target_system = int(target_system)
+        self.target_component = int(target_component)
+        self.baro_from = baro_from
+        self.stats = CodecStats()
+        self._handlers = {
+            "HIGHRES_IMU": self._highres_imu, "ATTITUDE": self._attitude,
+            "ATTITUDE_QUATERNION": self._attitude_quaternion, "LOCAL_POSITION_NED": self._local_position,
+            "ALTITUDE": self._altitude, "DISTANCE_SENSOR": self._distance_sensor, "HEARTBEAT": self._heartbeat,
+            "COMMAND_ACK": self._command_ack, "STATUSTEXT": self._statustext, "PARAM_VALUE": self._param_value,
+            "EXTENDED_SYS_STATE": self._extended_sys_state, "SYS_STATUS": self._sys_status,
+            "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
+            "SERVO_OUTPUT_RAW": self._servo_output_raw,
+        }
+
+    # ------------------------------------------------------------------------------------ signing
+    def setup_signing(self, secret_key: bytes, initial_timestamp: int, link_id: int = 0,
+                      sign_outgoing: bool = True, allow_unsigned=False) -> None:
+        """Enable MAVLink 2 signing (what ``mavutil.mavfile.setup_signing`` does, without the clock).
+
+        Parameters
+        ----------
+        secret_key : bytes
+            32-byte shared key.
+        initial_timestamp : int
+            Signing timestamp to start from, 10 us units since 2015-01-01 (:func:`signing_timestamp`).
+        link_id : int
+            Our link id, 0..255.
+        sign_outgoing : bool
+            Sign the packets we encode.
+        allow_unsigned : bool or callable
+            Accept unsigned (or badly signed) incoming messages: True, False, or ``f(msg_id) -> bool``.
+        """
+        if len(secret_key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(secret_key)}")
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"link_id must be 0..255, got {link_id}")
+        s = self._mav.signing
+        s.secret_key = bytes(secret_key)
+        s.sign_outgoing = bool(sign_outgoing)
+        s.link_id = int(link_id)
+        s.timestamp = int(initial_timestamp)
+        if callable(allow_unsigned):
+            s.allow_unsigned_callback = lambda _mav, msg_id: bool(allow_unsigned(msg_id))
+        elif allow_unsigned:
+            s.allow_unsigned_callback = lambda _mav, _msg_id: True
+        else:
+            s.allow_unsigned_callback = None
+
+    def disable_signing(self) -> None:
+        """Stop signing and stop checking signatures."""
+        s = self._mav.signing
+        s.secret_key, s.sign_outgoing, s.allow_unsigned_callback, s.link_id = None, False, None, 0
+
+    # ------------------------------------------------------------------------------------ receive
+    def feed(self, data: bytes) -> list:
+        """Parse a chunk of received bytes; never raises.
+
+        Parameters
+        ----------
+        data : bytes
+            A datagram or any piece of a byte stream; frames may span calls.
+
+        Returns
+        -------
+        list
+            Events in arrival order: flightctl.types samples and flightctl.mavlink.events objects.
+        """
+        events: list = []
+        self.stats.rx_bytes += len(data)
+        chunk = bytes(data)
+        while True:
+            try:
+                msg = self._mav.parse_char(chunk)
+            except Exception as exc:  # pymavlink should not raise with robust_parsing; never let it out
+                self.stats.rx_parser_errors += 1
+                self.stats.last_error = f"parser: {exc!r}"
+                self._reset_parser()
+                return events
+            chunk = b""
+            if msg is None:
+                return events
+            try:
+                self._dispatch(msg, events)
+            except Exception as exc:  # a malformed field in a valid frame: drop that message only
+                self.stats.rx_parser_errors += 1
+                self.stats.last_error = f"{msg.get_type()}: {exc!r}"
+
+    def _reset_parser(self) -> None:
+        m = self._mav
+        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
+
+    def _rescan(self, frame: bytes) -> None:
+        """Put a rejected frame's bytes after its start marker back in front of the parser's buffer."""
+        m = self._mav
+        m.buf = bytearray(frame[1:]) + m.buf[m.buf_index:]
+        m.buf_index = 0
+        m.expected_length = mavlink2.HEADER_LEN_V1 + 2
+
+    def _dispatch(self, msg, events: list) -> None:
+        st = self.stats
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            reason = str(msg.reason)
+            st.last_error = reason
+            if reason == "Bad prefix":
+                st.rx_garbage += 1
+                st.rx_garbage_bytes += len(msg.data)
+            elif reason == "Invalid signature":
+                st.rx_bad_signature += 1
+            else:
+                st.rx_bad_crc += 1
+                self._rescan(bytes(msg.data))
+            return
+        if mtype.startswith("UNKNOWN_"):
+            st.rx_unknown += 1
+            st.last_error = f"unknown message id {mtype[8:]}"
+            self._rescan(bytes(msg.get_msgbuf()))
+            return
+        src = msg.get_srcSystem()
+        if self.target_system == 0 and mtype == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID:
+            self.target_system = src
+            if self.target_component == 0:
+                self.target_component = msg.get_srcComponent()
+        if self.target_system != 0 and src != self.target_system:
+            st.rx_wrong_system += 1
+            st.last_error = f"{mtype} from system {src}, expected {self.target_system}"
+            return
+        st.rx_messages += 1
+        st.rx_by_type[mtype] = st.rx_by_type.get(mtype, 0) + 1
+        handler = self._handlers.get(mtype)
+        if handler is not None:
+            handler(msg, events)
+
+    def _invalid(self, mtype: str) -> None:
+        self.stats.rx_invalid += 1
+        self.stats.last_error = f"{mtype}: non-finite field"
+
+    # sensor messages ------------------------------------------------------------------------------
+    def _highres_imu(self, m, ev: list) -> None:
+        t_us = int(m.time_usec)
+        if (m.fields_updated & HIGHRES_IMU_ACCEL_GYRO_BITS) == HIGHRES_IMU_ACCEL_GYRO_BITS:
+            vals = (m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc)
+            if not _finite(*vals):
+                self._invalid("HIGHRES_IMU")
+                return
+            ev.append(ImuSample(t_us, vals[:3], vals[3:]))
+        if self.baro_from == "HIGHRES_IMU" and m.fields_updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
+            if _finite(m.pressure_alt):
+                ev.append(BaroSample(t_us, float(m.pressure_alt)))
+            else:
+                self._invalid("HIGHRES_IMU")
+
+    def _attitude(self, m, ev: list) -> None:
+        vals = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+        if not _finite(*vals):
+            self._invalid("ATTITUDE")
+            return
+        t_us = int(m.time_boot_ms) * 1000
+        ev.append(AttitudeSample(t_us, vals[:3]))
+        ev.append(BodyRates(t_us, vals[3:]))
+
+    def _attitude_quaternion(self, m, ev: list) -> None:
+        q = (m.q1, m.q2, m.q3, m.q4)
+        rates = (m.rollspeed, m.pitchspeed, m.yawspeed)
+        norm = math.sqrt(sum(c * c for c in q)) if _finite(*q) else float("nan")
+        if not (_finite(*rates) and math.isfinite(norm) and norm > 0.5):
+            self._invalid("ATTITUDE_QUATERNION")
+            return
+        t_us = int(m.time_boot_ms) * 1000
+        ev.append(AttitudeSample(t_us, quaternion_to_euler(*(c / norm for c in q))))
+        ev.append(BodyRates(t_us, rates))
+
+    def _local_position(self, m, ev: list) -> None:
+        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        if not _finite(*vals):
+            self._invalid("LOCAL_POSITION_NED")
+            return
+        t_us = int(m.time_boot_ms) * 1000
+        ev.append(PositionSample(t_us, vals[0], vals[1]))
+        ev.append(LocalPosition(t_us, vals[:3], vals[3:]))
+        if self.baro_from == "LOCAL_POSITION_NED":
+            ev.append(BaroSample(t_us, -vals[2]))
+
+    def _altitude(self, m, ev: list) -> None:
+        if self.baro_from != "ALTITUDE":
+            return
+        if not _finite(m.altitude_local):
+            self._invalid("ALTITUDE")
+            return
+        ev.append(BaroSample(int(m.time_usec), float(m.altitude_local)))
+
+    def _distance_sensor(self, m, ev: list) -> None:
+        if m.orientation != MAV_SENSOR_ROTATION_PITCH_270:
+            return
+        d, lo, hi = 0.01 * m.current_distance, 0.01 * m.min_distance, 0.01 * m.max_distance
+        ev.append(RangeSample(int(m.time_boot_ms) * 1000, d, lo, hi, int(m.id), lo <= d <= hi))
+
+    def _actuator_output_status(self, m, ev: list) -> None:
+        n = min(int(m.active), len(m.actuator))
+        ev.append(ActuatorOutputs(int(m.time_usec), "ACTUATOR_OUTPUT_STATUS", tuple(m.actuator[:n]), 0,
+                                  int(m.active)))
+
+    def _servo_output_raw(self, m, ev: list) -> None:
+        vals = tuple(float(getattr(m, f"servo{i}_raw")) for i in range(1, 17))
+        ev.append(ActuatorOutputs(int(m.time_usec), "SERVO_OUTPUT_RAW", vals, int(m.port), 16))
+
+    # status messages ------------------------------------------------------------------------------
+    def _heartbeat(self, m, ev: list) -> None:
+        ev.append(Heartbeat(
+            sysid=m.get_srcSystem(), compid=m.get_srcComponent(), autopilot=autopilot_kind(m.autopilot),
+            autopilot_id=m.autopilot, mav_type=m.type, base_mode=m.base_mode, custom_mode=m.custom_mode,
+            system_status=m.system_status, armed=bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+            mode=decode_mode(m.autopilot, m.type, m.base_mode, m.custom_mode)))
+
+    def _command_ack(self, m, ev: list) -> None:
+        ev.append(CommandAck(m.get_srcSystem(), m.get_srcComponent(), m.command, m.result,
+                             _enum_name("MAV_RESULT", m.result, "MAV_RESULT_"), m.progress, m.result_param2,
+                             m.target_system, m.target_component))
+
+    def _statustext(self, m, ev: list) -> None:
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", errors="replace")
+        ev.append(StatusText(m.get_srcSystem(), m.get_srcComponent(), m.severity,
+                             _enum_name("MAV_SEVERITY", m.severity, "MAV_SEVERITY_"), text.rstrip("\x00")))
+
+    def _param_value(self, m, ev: list) -> None:
+        buf = bytes(m.get_msgbuf())
+        header_len = 10 if buf[0] == mavlink2.PROTOCOL_MARKER_V2 else 6
+        raw = buf[header_len:header_len + min(4, buf[1])].ljust(4, b"\x00")  # param_value is the first field
+        ev.append(ParamValue(m.param_id, float(m.param_value), m.param_type, m.param_count, m.param_index, raw))
+
+    def _extended_sys_state(self, m, ev: list) -> None:
+        ev.append(ExtendedSysState(m.landed_state,
+                                   _enum_name("MAV_LANDED_STATE", m.landed_state, "MAV_LANDED_STATE_"),
+                                   m.vtol_state))
+
+    def _sys_status(self, m, ev: list) -> None:
+        present, enabled, health = (m.onboard_control_sensors_present, m.onboard_control_sensors_enabled,
+                                    m.onboard_control_sensors_health)
+        unhealthy = present & enabled & ~health
+        prearm = None
+        if present & enabled & MAV_SYS_STATUS_PREARM_CHECK:
+            prearm = bool(health & MAV_SYS_STATUS_PREARM_CHECK)
+        ev.append(SysStatus(present, enabled, health, unhealthy, prearm, m.load / 10.0,
+                            None if m.voltage_battery == 0xFFFF else m.voltage_battery / 1000.0,
+                            m.battery_remaining, m.drop_rate_comm / 100.0))
+
+    def _timesync(self, m, ev: list) -> None:
+        ev.append(Timesync(int(m.tc1), int(m.ts1)))
+
+    # --------------------------------------------------------------------------------------- send
+    def _pack(self, msg) -> bytes:
+        self._mav.send(msg)
+        st = self.stats
+        st.tx_messages += 1
+        st.tx_bytes += len(self._sink.last)
+        name = msg.get_type()
+        st.tx_by_type[name] = st.tx_by_type.get(name, 0) + 1
+        return self._sink.last
+
+    def set_attitude_target(self, time_boot_ms: int, type_mask: int, q_wxyz, body_rates_frd_rad_s,
+                            thrust_norm: float) -> bytes:
+        """SET_ATTITUDE_TARGET (82) to the target.
+
+        Parameters
+        ----------
+        time_boot_ms : int
+            Our time [ms] (wrapped to 32 bits).
+        type_mask : int
+            ATTITUDE_TARGET_TYPEMASK bits (128 rates, 7 attitude, 3 attitude + yaw-rate feed-forward).
+        q_wxyz : tuple of 4 float
+            Attitude (w, x, y, z), FRD -> NED (identity when ignored).
+        body_rates_frd_rad_s : tuple of 3 float
+            (p, q, r) [rad/s], FRD.
+        thrust_norm : float
+            Normalised thrust 0..1 (scalar; pymavlink 2.4.50 has no thrust_body argument).
+        """
+        msg = self._mav.set_attitude_target_encode(
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component, int(type_mask),
+            [float(c) for c in q_wxyz], *(float(w) for w in body_rates_frd_rad_s), float(thrust_norm))
+        return self._pack(msg)
+
+    def set_actuator_control_target(self, time_usec: int, controls, group_mlx: int = 0) -> bytes:
+        """SET_ACTUATOR_CONTROL_TARGET (139): 8 normalised controls of group ``group_mlx`` [-]."""
+        if len(controls) != 8:
+            raise ValueError(f"need 8 controls, got {len(controls)}")
+        msg = self._mav.set_actuator_control_target_encode(int(time_usec), int(group_mlx), self.target_system,
+                                                          self.target_component, [float(c) for c in controls])
+        return self._pack(msg)
+
+    def encode_setpoint(self, sp: Setpoint) -> bytes:
+        """Bytes of a :class:`~flightctl.control.mapping.Setpoint`.
+
+        'rates' -> SET_ATTITUDE_TARGET type_mask 128 (identity q); 'attitude' -> type_mask 7, or 3 with
+        ``yaw_rate_ff_rad_s`` in body_yaw_rate; 'actuator' -> SET_ACTUATOR_CONTROL_TARGET group 0.
+        ``sp.t_us`` becomes time_boot_ms / time_usec.
+        """
+        if sp.kind == "rates":
+            return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_RATES, (1.0, 0.0, 0.0, 0.0),
+                                            sp.body_rates_frd_rad_s, sp.thrust_norm)
+        if sp.kind == "attitude":
+            if sp.yaw_rate_ff_rad_s is None:
+                return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_ATTITUDE, sp.q_wxyz, (0.0, 0.0, 0.0),
+                                                sp.thrust_norm)
+            return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_ATTITUDE_YAW_FF, sp.q_wxyz,
+                                            (0.0, 0.0, sp.yaw_rate_ff_rad_s), sp.thrust_norm)
+        return self.set_actuator_control_target(sp.t_us, sp.controls)
+
+    def command_long(self, command: int, params=(), confirmation: int = 0) -> bytes:
+        """COMMAND_LONG (76) to the target with up to 7 params (the rest 0)."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+        msg = self._mav.command_long_encode(self.target_system, self.target_component, int(command),
+                                            int(confirmation), *p)
+        return self._pack(msg)
+
+    def arm(self, force: bool = False) -> bytes:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1; ``force`` sets param2 = 21196."""
+        return self.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def disarm(self, force: bool = False) -> bytes:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 0; ``force`` sets param2 = 21196."""
+        return self.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def set_mode_px4(self, name: str) -> bytes:
+        """MAV_CMD_DO_SET_MODE (176) for PX4: param1 = 1 (custom), param2 = main, param3 = sub mode.
+
+        ``name`` as :func:`decode_px4_mode` writes it: 'OFFBOARD', 'AUTO.LAND', 'AUTO.LOITER' (hold), ...
+        """
+        main, sub = px4_mode_from_name(name)
+        return self.command_long(mavlink2.MAV_CMD_DO_SET_MODE,
+                                 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(main), float(sub)))
+
+    def set_mode_ardupilot(self, name: str) -> bytes:
+        """MAV_CMD_DO_SET_MODE (176) for ArduCopter: param1 = 1, param2 = mode number ('GUIDED_NOGPS', 'LAND')."""
+        return self.command_long(mavlink2.MAV_CMD_DO_SET_MODE,
+                                 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(ardupilot_mode_number(name))))
+
+    def set_message_interval(self, message_id: int, interval_us: int) -> bytes:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (511): param1 = message id, param2 = interval [us] (0 default, -1 stop)."""
+        return self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), float(interval_us)))
+
+    def request_message(self, message_id: int, param2: float = 0.0) -> bytes:
+        """MAV_CMD_REQUEST_MESSAGE (512): param1 = message id (e.g. 148 AUTOPILOT_VERSION)."""
+        return self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, (float(message_id), float(param2)))
+
+    def param_request_read(self, name: str, index: int = -1) -> bytes:
+        """PARAM_REQUEST_READ (20) by name (index -1), or by index when ``name`` is ''."""
+        msg = self._mav.param_request_read_encode(self.target_system, self.target_component,
+                                                  name.encode("ascii"), int(index))
+        return self._pack(msg)
+
+    def param_set(self, name: str, value, param_type: int = MAV_PARAM_TYPE_REAL32, bytewise: bool = False) -> bytes:
+        """PARAM_SET (23).
+
+        Parameters
+        ----------
+        name : str
+            Parameter id (<= 16 characters).
+        value : float or int
+            New value.
+        param_type : int
+            MAV_PARAM_TYPE (9 REAL32, 6 INT32, ...).
+        bytewise : bool
+            Pack an integer's bytes into the float field (PX4). Integers whose bit pattern is a
+            signalling NaN cannot survive Python's float conversion and raise ValueError.
+        """
+        if bytewise and param_type != MAV_PARAM_TYPE_REAL32:
+            fmt = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}.get(param_type)
+            if fmt is None:
+                raise ValueError(f"cannot pack MAV_PARAM_TYPE {param_type} bytewise")
+            try:
+                raw = struct.pack(fmt, int(value)).ljust(4, b"\x00")
+            except struct.error as exc:
+                raise ValueError(f"{name} = {value} does not fit MAV_PARAM_TYPE {param_type}: {exc}") from None
+            fvalue = struct.unpack("<f", raw)[0]
+            if struct.pack("<f", fvalue) != raw:
+                raise ValueError(f"integer {value} of {name} is a signalling-NaN bit pattern as a float")
+        else:
+            fvalue = float(value)
+        msg = self._mav.param_set_encode(self.target_system, self.target_component, name.encode("ascii"),
+                                         fvalue, int(param_type))
+        return self._pack(msg)
+
+    def heartbeat(self, system_status: int = mavlink2.MAV_STATE_ACTIVE) -> bytes:
+        """HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER (18), MAV_AUTOPILOT_INVALID (8)."""
+        msg = self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
+                                         int(system_status))
+        return self._pack(msg)
+
+    def timesync(self, tc1_ns: int, ts1_ns: int) -> bytes:
+        """TIMESYNC (111): a request is (0, our time [ns]); a reply is (our time [ns], their ts1)."""
+        return self._pack(self._mav.timesync_encode(int(tc1_ns), int(ts1_ns)))

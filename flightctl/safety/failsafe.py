@@ -1,0 +1,312 @@
+"""Companion failsafe state machine (PX4 ``commander/failsafe`` style), pure and clock-free.
+
+Each control tick the caller passes a :class:`FailsafeInputs` (its own ``now_us``, the ages of the
+last attitude and altitude telemetry, the estimator flag, the autopilot's mode, armed and landed
+state, the position relative to home and the number of operator stop requests) and gets back a
+:class:`FailsafeDecision`: the state, a human reason and what to do (stream setpoints, command the
+autopilot's land mode, disarm). :func:`failsafe_step` is the pure function (memory in, memory out);
+:class:`Failsafe` is a thin wrapper that keeps the memory and gives the same result.
+
+"Engaged" means the autopilot has been seen armed *and* in our offboard mode (PX4 OFFBOARD,
+ArduPilot GUIDED / GUIDED_NOGPS) at least once; before that, not being in offboard is expected
+(we are still streaming setpoints before the mode switch) and never triggers a handback.
+The checks that need a flying vehicle (stale telemetry, geofence) apply only while armed; while
+disarmed they block arming instead (``arm_allowed`` / ``arm_block_reason``).
+
+Transitions (evaluated top to bottom, first match wins):
+
+========  ====================================================  ========  ==============================================
+from      condition                                             to        reason (example)
+========  ====================================================  ========  ==============================================
+any*      stop_requests >= 2 (second Ctrl-C)                    EXIT      "operator stop twice: exit now"
+NOMINAL   stop_requests == 1 (first Ctrl-C / SIGTERM)           LAND      "operator stop: landing"
+NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot took over: mode POSCTL"
+          switched mode)
+NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
+NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
+NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
+NOMINAL   armed and altitude above home > geofence_max_alt_m    LAND      "geofence: altitude 10.4 m > 10.0 m"
+NOMINAL   armed and distance from home > geofence_max_radius_m  LAND      "geofence: 20.3 m from home > 20.0 m"
+NOMINAL   otherwise                                             NOMINAL   None
+LAND      landed and not armed                                  EXIT      "landed and disarmed after: <LAND reason>"
+LAND      armed, land mode seen, now neither land nor offboard  HANDBACK  "pilot took over during landing: mode POSCTL"
+LAND      otherwise (latched: never back to NOMINAL)            LAND      the LAND reason
+HANDBACK  always (terminal: stop streaming, exit cleanly)       HANDBACK  the HANDBACK reason
+EXIT      always (terminal)                                     EXIT      the EXIT reason
+========  ====================================================  ========  ==============================================
+
+``*`` EXIT on a second stop request applies from NOMINAL, LAND and HANDBACK.
+
+Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
+enters LAND, and on entering EXIT from a second stop request (the land command is still sent
+first), in both cases only while armed; ``request_disarm`` in LAND once landed but still armed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+NOMINAL = "NOMINAL"
+LAND = "LAND"
+HANDBACK = "HANDBACK"
+EXIT = "EXIT"
+STATES = (NOMINAL, LAND, HANDBACK, EXIT)
+
+
+@dataclass(frozen=True, slots=True)
+class FailsafeConfig:
+    """Failsafe thresholds.
+
+    Attributes
+    ----------
+    stale_attitude_s : float
+        Attitude telemetry older than this triggers LAND [s].
+    stale_altitude_s : float
+        Altitude / position telemetry older than this triggers LAND [s].
+    geofence_max_alt_m : float
+        Maximum altitude above home (up positive) [m].
+    geofence_max_radius_m : float
+        Maximum horizontal distance from home [m].
+    """
+
+    stale_attitude_s: float = 0.5
+    stale_altitude_s: float = 0.5
+    geofence_max_alt_m: float = 10.0
+    geofence_max_radius_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
+                raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class FailsafeInputs:
+    """What the failsafe sees on one tick.
+
+    Attributes
+    ----------
+    now_us : int
+        Caller's clock at this tick [us] (recorded as the decision and state-entry time).
+    attitude_age_s : float or None
+        Age of the last attitude telemetry at now [s]; None = none received yet.
+    altitude_age_s : float or None
+        Age of the last altitude / position telemetry at now [s]; None = none received yet.
+    estimator_converged : bool
+        The estimator is healthy (converged, innovations in bounds).
+    mode : str
+        Autopilot mode name as decoded from the HEARTBEAT, e.g. 'OFFBOARD', 'POSCTL', 'GUIDED_NOGPS'.
+    in_offboard : bool
+        ``mode`` is our offboard / guided mode.
+    armed : bool
+        The autopilot reports armed.
+    landed : bool
+        The vehicle is on the ground (EXTENDED_SYS_STATE ON_GROUND, or disarmed when not reported).
+    pos_from_home_ned_m : tuple of 3 float or None
+        Position relative to home, NED [m] (altitude = -down); None = unknown (no geofence check).
+    stop_requests : int
+        Operator stop requests so far (Ctrl-C / SIGTERM): 1 = land, >= 2 = exit now.
+    in_land_mode : bool
+        ``mode`` is the autopilot's land mode (PX4 AUTO.LAND, ArduPilot LAND).
+    """
+
+    now_us: int
+    attitude_age_s: float | None
+    altitude_age_s: float | None
+    estimator_converged: bool
+    mode: str
+    in_offboard: bool
+    armed: bool
+    landed: bool = False
+    pos_from_home_ned_m: tuple | None = None
+    stop_requests: int = 0
+    in_land_mode: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class FailsafeMemory:
+    """State carried between ticks (all the failsafe remembers).
+
+    Attributes
+    ----------
+    state : str
+        One of NOMINAL, LAND, HANDBACK, EXIT.
+    reason : str or None
+        Why the current state was entered (None in NOMINAL).
+    since_us : int or None
+        ``now_us`` of the tick that entered the state.
+    engaged : bool
+        Armed and in offboard have been seen together.
+    land_mode_seen : bool
+        The autopilot's land mode has been seen since LAND was entered.
+    """
+
+    state: str = NOMINAL
+    reason: str | None = None
+    since_us: int | None = None
+    engaged: bool = False
+    land_mode_seen: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class FailsafeDecision:
+    """The failsafe's output for one tick.
+
+    Attributes
+    ----------
+    t_us : int
+        ``now_us`` of the tick [us].
+    state : str
+        NOMINAL | LAND | HANDBACK | EXIT.
+    reason : str or None
+        Human reason for a non-NOMINAL state, e.g. "telemetry stale: attitude 0.62 s old > 0.50 s".
+    changed : bool
+        The state changed on this tick.
+    stream_setpoints : bool
+        Keep streaming setpoints (NOMINAL only).
+    command_land : bool
+        Send the autopilot's land command now.
+    request_disarm : bool
+        Landed but still armed: send disarm.
+    arm_allowed : bool
+        Arming may proceed (NOMINAL, estimator converged, fresh telemetry).
+    arm_block_reason : str or None
+        Why arming is refused, e.g. "estimator not converged".
+    engaged : bool
+        Offboard has been engaged (armed and in offboard seen together).
+    """
+
+    t_us: int
+    state: str
+    reason: str | None
+    changed: bool
+    stream_setpoints: bool
+    command_land: bool
+    request_disarm: bool
+    arm_allowed: bool
+    arm_block_reason: str | None
+    engaged: bool
+
+
+def _stale(age_s: float | None, limit_s: float, what: str) -> str | None:
+    if age_s is None:
+        return f"telemetry stale: no {what} received"
+    if not age_s <= limit_s:  # also catches NaN
+        return f"telemetry stale: {what} {age_s:.2f} s old > {limit_s:.2f} s"
+    return None
+
+
+def _geofence(pos: tuple | None, cfg: FailsafeConfig) -> str | None:
+    if pos is None:
+        return None
+    alt_m = -pos[2]
+    if alt_m > cfg.geofence_max_alt_m:
+        return f"geofence: altitude {alt_m:.1f} m > {cfg.geofence_max_alt_m:.1f} m"
+    radius_m = math.hypot(pos[0], pos[1])
+    if radius_m > cfg.geofence_max_radius_m:
+        return f"geofence: {radius_m:.1f} m from home > {cfg.geofence_max_radius_m:.1f} m"
+    return None
+
+
+def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig) -> tuple:
+    """(next_state, reason) for the NOMINAL rows of the table, after the stop requests."""
+    if inp.stop_requests == 1:
+        return LAND, "operator stop: landing"
+    if engaged and not inp.in_offboard:
+        return HANDBACK, f"pilot took over: mode {inp.mode}"
+    if inp.armed:
+        for reason in (_stale(inp.attitude_age_s, cfg.stale_attitude_s, "attitude"),
+                       _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude")):
+            if reason:
+                return LAND, reason
+    if engaged and not inp.estimator_converged:
+        return LAND, "estimator not converged"
+    if inp.armed:
+        reason = _geofence(inp.pos_from_home_ned_m, cfg)
+        if reason:
+            return LAND, reason
+    return NOMINAL, None
+
+
+def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, cfg: FailsafeConfig) -> str | None:
+    if state != NOMINAL:
+        return f"failsafe {state}: {reason}"
+    if not inp.estimator_converged:
+        return "estimator not converged"
+    return (_stale(inp.attitude_age_s, cfg.stale_attitude_s, "attitude")
+            or _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude"))
+
+
+def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig) -> tuple:
+    """One failsafe tick: the transition table of the module docstring.
+
+    Parameters
+    ----------
+    mem : FailsafeMemory
+        State from the previous tick (``FailsafeMemory()`` at start).
+    inp : FailsafeInputs
+        This tick's inputs.
+    cfg : FailsafeConfig
+        Thresholds.
+
+    Returns
+    -------
+    (FailsafeMemory, FailsafeDecision)
+    """
+    engaged = mem.engaged or (inp.armed and inp.in_offboard)
+    state, reason = mem.state, mem.reason
+    land_mode_seen = mem.land_mode_seen
+    command_land = False
+
+    if state != EXIT and inp.stop_requests >= 2:
+        state, reason = EXIT, "operator stop twice: exit now"
+        command_land = inp.armed
+    elif state == NOMINAL:
+        state, reason = _nominal_trigger(inp, engaged, cfg)
+        if state == LAND:
+            command_land = inp.armed
+    elif state == LAND:
+        land_mode_seen = land_mode_seen or inp.in_land_mode
+        if inp.landed and not inp.armed:
+            state, reason = EXIT, f"landed and disarmed after: {mem.reason}"
+        elif inp.armed and land_mode_seen and not inp.in_land_mode and not inp.in_offboard:
+            state, reason = HANDBACK, f"pilot took over during landing: mode {inp.mode}"
+
+    changed = state != mem.state
+    if changed and state == LAND:
+        land_mode_seen = inp.in_land_mode
+    new_mem = replace(mem, state=state, reason=reason, engaged=engaged, land_mode_seen=land_mode_seen,
+                      since_us=inp.now_us if changed else mem.since_us)
+    block = _arm_block(inp, state, reason, cfg)
+    decision = FailsafeDecision(
+        t_us=inp.now_us, state=state, reason=reason, changed=changed,
+        stream_setpoints=state == NOMINAL, command_land=command_land,
+        request_disarm=state == LAND and inp.landed and inp.armed,
+        arm_allowed=block is None, arm_block_reason=block, engaged=engaged)
+    return new_mem, decision
+
+
+class Failsafe:
+    """Stateful wrapper around :func:`failsafe_step` (same results, memory kept here).
+
+    Parameters
+    ----------
+    cfg : FailsafeConfig
+        Thresholds (defaults: 0.5 s stale attitude and altitude, 10 m altitude, 20 m radius).
+    """
+
+    def __init__(self, cfg: FailsafeConfig | None = None) -> None:
+        self.cfg = cfg if cfg is not None else FailsafeConfig()
+        self.memory = FailsafeMemory()
+
+    @property
+    def state(self) -> str:
+        """Current state: NOMINAL | LAND | HANDBACK | EXIT."""
+        return self.memory.state
+
+    def update(self, inp: FailsafeInputs) -> FailsafeDecision:
+        """Run one tick and return the decision."""
+        self.memory, decision = failsafe_step(self.memory, inp, self.cfg)
+        return decision

@@ -1,0 +1,463 @@
+"""Unit tests of flightctl.mavlink.codec: decode, encode, modes, garbage handling, wrong system, signing.
+
+Vehicle-side packets are made with a separate pymavlink MAVLink object (system 1, component 1), and
+the companion's packets are parsed back with another, so each direction is checked against pymavlink
+itself rather than against the codec.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from flightctl.control.mapping import actuator_setpoint, attitude_setpoint, rates_setpoint
+from flightctl.frames import euler_to_quaternion, quaternion_to_euler
+from flightctl.mavlink import (ActuatorOutputs, BodyRates, Codec, CommandAck, ExtendedSysState, Heartbeat,
+                               LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync,
+                               ardupilot_mode_name, ardupilot_mode_number, decode_px4_mode, px4_custom_mode,
+                               px4_mode_from_name, signing_timestamp, timesync_offset_ns)
+from flightctl.mavlink.codec import ARDUCOPTER_MODES
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+
+KEY = bytes(range(32))
+PAD = b"\x00" * 300  # enough non-marker bytes to complete any claimed frame and let the codec rescan
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.last = b""
+
+    def write(self, buf) -> None:
+        self.last = bytes(buf)
+
+
+class Peer:
+    """One side of a link made of plain pymavlink: pack messages to bytes, parse bytes to messages."""
+
+    def __init__(self, sysid: int = 1, compid: int = 1) -> None:
+        self.sink = _Sink()
+        self.mav = mavlink2.MAVLink(self.sink, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+
+    def pack(self, msg) -> bytes:
+        self.mav.send(msg)
+        return self.sink.last
+
+    def parse(self, data: bytes) -> list:
+        return [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+
+
+def px4_heartbeat(v: Peer, custom_mode: int, armed: bool = True) -> bytes:
+    base = 1 | (128 if armed else 0)
+    return v.pack(v.mav.heartbeat_encode(2, 12, base, custom_mode, 4))
+
+
+def attitude(v: Peer, t_ms: int = 1234, rpy=(0.1, -0.2, 1.5), pqr=(0.01, 0.02, -0.03)) -> bytes:
+    return v.pack(v.mav.attitude_encode(t_ms, *rpy, *pqr))
+
+
+def codec() -> Codec:
+    return Codec(target_system=1, target_component=1)
+
+
+def of(events, cls) -> list:
+    return [e for e in events if isinstance(e, cls)]
+
+
+# --------------------------------------------------------------------------------------------- modes
+def test_px4_custom_mode_layout():
+    assert px4_custom_mode(6) == 6 << 16
+    assert px4_custom_mode(4, 6) == (6 << 24) | (4 << 16)
+    assert decode_px4_mode(6 << 16) == "OFFBOARD"
+    assert decode_px4_mode((6 << 24) | (4 << 16)) == "AUTO.LAND"
+    assert decode_px4_mode(px4_custom_mode(4, 3)) == "AUTO.LOITER"
+    assert decode_px4_mode(px4_custom_mode(3)) == "POSCTL"
+    assert decode_px4_mode(px4_custom_mode(42)) == "PX4(42.0)"
+    with pytest.raises(ValueError):
+        px4_custom_mode(256)
+
+
+@pytest.mark.parametrize("name", ["MANUAL", "ALTCTL", "POSCTL", "POSCTL.ORBIT", "ACRO", "OFFBOARD", "STABILIZED",
+                                  "AUTO.READY", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL",
+                                  "AUTO.LAND", "AUTO.PRECLAND", "TERMINATION"])
+def test_px4_mode_names_round_trip(name):
+    assert decode_px4_mode(px4_custom_mode(*px4_mode_from_name(name))) == name
+
+
+def test_ardupilot_modes_round_trip():
+    assert ardupilot_mode_number("GUIDED_NOGPS") == 20 and ardupilot_mode_number("LAND") == 9
+    assert ardupilot_mode_name(4) == "GUIDED" and ardupilot_mode_name(99) == "ArduPilot(99)"
+    for number, name in ARDUCOPTER_MODES.items():
+        assert ardupilot_mode_number(name) == number
+    with pytest.raises(ValueError):
+        ardupilot_mode_number("WARP")
+
+
+# ------------------------------------------------------------------------------------- heartbeats
+def test_px4_heartbeat_decodes_kind_armed_and_mode():
+    v, c = Peer(), codec()
+    ev = c.feed(px4_heartbeat(v, px4_custom_mode(6)) + px4_heartbeat(v, px4_custom_mode(4, 6), armed=False)
+                + px4_heartbeat(v, px4_custom_mode(3)))
+    hb = of(ev, Heartbeat)
+    assert [h.mode for h in hb] == ["OFFBOARD", "AUTO.LAND", "POSCTL"]
+    assert [h.armed for h in hb] == [True, False, True]
+    assert all(h.autopilot == "PX4" and h.is_autopilot and (h.sysid, h.compid) == (1, 1) for h in hb)
+    assert [h.in_offboard for h in hb] == [True, False, False]
+    assert [h.in_land_mode for h in hb] == [False, True, False]
+
+
+def test_ardupilot_heartbeat_decodes_copter_modes():
+    v, c = Peer(), codec()
+    ev = c.feed(b"".join(v.pack(v.mav.heartbeat_encode(2, 3, 1 | 128, n, 4)) for n in (20, 9, 5)))
+    hb = of(ev, Heartbeat)
+    assert [h.mode for h in hb] == ["GUIDED_NOGPS", "LAND", "LOITER"]
+    assert [h.in_offboard for h in hb] == [True, False, False] and hb[1].in_land_mode
+    assert hb[0].autopilot == "ArduPilot"
+
+
+# ---------------------------------------------------------------------------------- sensor samples
+def test_highres_imu_to_imu_sample_with_message_time_and_fields_updated():
+    v, c = Peer(), Codec(target_system=1, baro_from="HIGHRES_IMU")
+    acc, gyro = (0.1, -0.2, -9.81), (0.01, -0.02, 0.03)
+    full = v.pack(v.mav.highres_imu_encode(123_456_789, *acc, *gyro, 0, 0, 0, 1013.0, 0, 12.5, 20.0, 0x1FFF))
+    gyro_only = v.pack(v.mav.highres_imu_encode(123_460_000, *acc, *gyro, 0, 0, 0, 1013.0, 0, 12.5, 20.0, 0x38))
+    ev = c.feed(full + gyro_only)
+    imu = of(ev, ImuSample)
+    assert len(imu) == 1 and imu[0].t_us == 123_456_789
+    assert imu[0].gyro_frd_rad_s == pytest.approx(gyro, rel=1e-6)
+    assert imu[0].accel_frd_m_s2 == pytest.approx(acc, rel=1e-6)
+    assert of(ev, BaroSample) == [BaroSample(123_456_789, 12.5)]  # pressure_alt only where bit 11 is set
+
+
+def test_attitude_to_sample_and_body_rates():
+    v, c = Peer(), codec()
+    ev = c.feed(attitude(v, 4321, (0.1, -0.2, 1.5), (0.01, 0.02, -0.03)))
+    (a,), (r,) = of(ev, AttitudeSample), of(ev, BodyRates)
+    assert a.t_us == r.t_us == 4_321_000
+    assert a.euler_rad == pytest.approx((0.1, -0.2, 1.5), rel=1e-6)
+    assert r.rates_frd_rad_s == pytest.approx((0.01, 0.02, -0.03), rel=1e-6)
+
+
+def test_attitude_quaternion_to_euler():
+    v, c = Peer(), codec()
+    q = euler_to_quaternion(0.2, -0.1, -2.5)
+    ev = c.feed(v.pack(v.mav.attitude_quaternion_encode(77, *q, 0.1, 0.2, 0.3)))
+    (a,) = of(ev, AttitudeSample)
+    assert a.t_us == 77_000
+    assert a.euler_rad == pytest.approx(quaternion_to_euler(*q), abs=1e-6)
+    assert a.euler_rad == pytest.approx((0.2, -0.1, -2.5), abs=1e-6)
+    assert of(ev, BodyRates)[0].rates_frd_rad_s == pytest.approx((0.1, 0.2, 0.3), rel=1e-6)
+
+
+def test_local_position_ned():
+    v = Peer()
+    pkt = v.pack(v.mav.local_position_ned_encode(5000, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3))
+    ev = codec().feed(pkt)
+    assert of(ev, PositionSample) == [PositionSample(5_000_000, 1.0, 2.0)]
+    (lp,) = of(ev, LocalPosition)
+    assert lp.pos_ned_m == pytest.approx((1, 2, -3)) and lp.vel_ned_m_s == pytest.approx((0.1, 0.2, -0.3))
+    assert lp.alt_m == pytest.approx(3.0) and of(ev, BaroSample) == []
+    ev = Codec(target_system=1, baro_from="LOCAL_POSITION_NED").feed(pkt)
+    assert of(ev, BaroSample) == [BaroSample(5_000_000, 3.0)]
+
+
+def test_altitude_local_to_baro_and_nan_is_dropped_and_counted():
+    v, c = Peer(), codec()
+    ev = c.feed(v.pack(v.mav.altitude_encode(9_999_000, 100.0, 500.0, 1.25, 1.2, 0.0, 1.3))
+                + v.pack(v.mav.altitude_encode(10_000_000, 100.0, 500.0, float("nan"), 1.2, 0.0, 1.3)))
+    assert of(ev, BaroSample) == [BaroSample(9_999_000, 1.25)]
+    assert c.stats.rx_invalid == 1 and c.stats.rx_by_type["ALTITUDE"] == 2
+
+
+def test_distance_sensor_downward_in_metres():
+    v, c = Peer(), codec()
+    down = v.pack(v.mav.distance_sensor_encode(300, 10, 400, 123, 0, 7, 25, 0))
+    fwd = v.pack(v.mav.distance_sensor_encode(301, 10, 400, 123, 0, 8, 0, 0))
+    out_of_range = v.pack(v.mav.distance_sensor_encode(302, 10, 400, 500, 0, 7, 25, 0))
+    ev = c.feed(down + fwd + out_of_range)
+    r = of(ev, RangeSample)
+    assert r[0] == RangeSample(300_000, 1.23, 0.10, 4.00, 7, True)
+    assert len(r) == 2 and not r[1].in_range
+
+
+def test_timestamps_come_from_the_message_not_the_arrival_order():
+    v, c = Peer(), codec()
+    ev = c.feed(attitude(v, 2000) + attitude(v, 1000) + attitude(v, 2000))
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [2_000_000, 1_000_000, 2_000_000]
+
+
+# -------------------------------------------------------------------------------- status messages
+def test_status_messages_decode():
+    v, c = Peer(), codec()
+    raw_int = struct.unpack("<f", struct.pack("<i", 12345))[0]
+    data = b"".join([
+        v.pack(v.mav.command_ack_encode(176, 4, 0, 0, 245, 191)),
+        v.pack(v.mav.statustext_encode(4, b"Arming denied: not level")),
+        v.pack(v.mav.param_value_encode(b"MPC_THR_HOVER", 0.42, 9, 900, 12)),
+        v.pack(v.mav.param_value_encode(b"COM_OBL_RC_ACT", raw_int, 6, 900, 13)),
+        v.pack(v.mav.extended_sys_state_encode(0, 1)),
+        v.pack(v.mav.sys_status_encode(0x10000003, 0x10000003, 0x00000003, 250, 16800, -1, 87, 12, 0, 0, 0, 0, 0)),
+        v.pack(v.mav.timesync_encode(0, 123_456_789)),
+        v.pack(v.mav.actuator_output_status_encode(1_000_000, 4, [0.5, 0.6, 0.7, 0.8] + [0.0] * 28)),
+        v.pack(v.mav.servo_output_raw_encode(2_000_000, 0, *range(1100, 1900, 100))),
+    ])
+    ev = c.feed(data)
+    (ack,) = of(ev, CommandAck)
+    assert (ack.command, ack.result, ack.result_name, ack.accepted) == (176, 4, "FAILED", False)
+    assert (ack.target_system, ack.target_component) == (245, 191)
+    (txt,) = of(ev, StatusText)
+    assert (txt.severity, txt.severity_name, txt.text) == (4, "WARNING", "Arming denied: not level")
+    hover, ival = of(ev, ParamValue)
+    assert hover.name == "MPC_THR_HOVER" and hover.value == pytest.approx(0.42) and hover.param_type == 9
+    assert (hover.count, hover.index) == (900, 12)
+    assert ival.as_int(bytewise=True) == 12345
+    (ess,) = of(ev, ExtendedSysState)
+    assert ess.on_ground and ess.landed_state_name == "ON_GROUND"
+    (sys,) = of(ev, SysStatus)
+    assert sys.prearm_ok is False and sys.unhealthy_mask == 0x10000000 and not sys.healthy
+    assert sys.voltage_v == pytest.approx(16.8) and sys.load_pct == pytest.approx(25.0)
+    assert sys.battery_remaining_pct == 87 and sys.drop_rate_comm_pct == pytest.approx(0.12)
+    (ts,) = of(ev, Timesync)
+    assert ts.is_request and ts.ts1_ns == 123_456_789
+    aos, sor = of(ev, ActuatorOutputs)
+    assert aos.source == "ACTUATOR_OUTPUT_STATUS" and aos.values == pytest.approx((0.5, 0.6, 0.7, 0.8))
+    assert aos.t_us == 1_000_000
+    assert sor.source == "SERVO_OUTPUT_RAW" and sor.values[:8] == tuple(float(x) for x in range(1100, 1900, 100))
+    assert sor.t_us == 2_000_000
+    assert c.stats.rx_messages == 9 and c.stats.rx_dropped == 0
+
+
+def test_px4_bytewise_int_params_survive_nan_bit_patterns():
+    """-1 and a signalling-NaN pattern as INT32: decoded from the raw bytes, not the float."""
+    v, c = Peer(), codec()
+    for value in (-1, 0x7F800001):
+        raw = struct.pack("<i", value) if value < 0 else struct.pack("<I", value)
+        pkt = bytearray(v.pack(v.mav.param_value_encode(b"X", 1.0, 6, 1, 0)))
+        # write the raw int bytes into the payload's first field and fix the CRC
+        pkt[10:14] = raw
+        crc = mavlink2.x25crc(bytes(pkt[1:-2]))
+        crc.accumulate(struct.pack("B", mavlink2.MAVLink_param_value_message.crc_extra))
+        pkt[-2:] = struct.pack("<H", crc.crc)
+        (pv,) = of(c.feed(bytes(pkt)), ParamValue)
+        assert pv.as_int(bytewise=True) == struct.unpack("<i", raw)[0]
+
+
+def test_timesync_offset():
+    assert timesync_offset_ns(now_ns=1_000, tc1_ns=10_500, ts1_ns=0) == (10_000, 1_000)
+
+
+# ------------------------------------------------------------------------------------------ encode
+def test_rates_setpoint_encodes_type_mask_128():
+    c, ap = codec(), Peer(sysid=1)
+    sp = rates_setpoint((0.1, -0.2, 0.3), 0.55, 12_345_678)
+    (m,) = ap.parse(c.encode_setpoint(sp))
+    assert m.get_type() == "SET_ATTITUDE_TARGET" and m.type_mask == 128
+    assert (m.target_system, m.target_component) == (1, 1) and m.time_boot_ms == 12_345
+    assert (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate) == pytest.approx((0.1, -0.2, 0.3), rel=1e-6)
+    assert m.thrust == pytest.approx(0.55) and (m.get_srcSystem(), m.get_srcComponent()) == (245, 191)
+
+
+def test_attitude_setpoint_encodes_type_mask_7_or_3_with_yaw_feedforward():
+    c, ap = codec(), Peer()
+    sp = attitude_setpoint((0.1, -0.05, 1.57), 0.5, 1_000_000)
+    (m,) = ap.parse(c.encode_setpoint(sp))
+    assert m.type_mask == 7 and list(m.q) == pytest.approx(sp.q_wxyz, abs=1e-7)
+    sp = attitude_setpoint((0.1, -0.05, 1.57), 0.5, 1_000_000, yaw_rate_ff_rad_s=0.25)
+    (m,) = ap.parse(c.encode_setpoint(sp))
+    assert m.type_mask == 3 and m.body_yaw_rate == pytest.approx(0.25)
+    assert m.type_mask & 128 == 0 and m.type_mask & 4 == 0  # attitude used; yaw rate used as feed-forward
+
+
+def test_actuator_setpoint_encodes_group_0():
+    c, ap = codec(), Peer()
+    (m,) = ap.parse(c.encode_setpoint(actuator_setpoint((0.1, -0.2, 0.3, 0.5, 0, 0, 0, 0), 7_000_001)))
+    assert m.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and m.group_mlx == 0 and m.time_usec == 7_000_001
+    assert list(m.controls) == pytest.approx([0.1, -0.2, 0.3, 0.5, 0, 0, 0, 0], abs=1e-7)
+
+
+def test_commands_encode():
+    c, ap = codec(), Peer()
+    cases = [
+        (c.arm(), 400, [1, 0]), (c.arm(force=True), 400, [1, 21196]), (c.disarm(force=True), 400, [0, 21196]),
+        (c.set_mode_px4("OFFBOARD"), 176, [1, 6, 0]), (c.set_mode_px4("AUTO.LAND"), 176, [1, 4, 6]),
+        (c.set_mode_px4("AUTO.LOITER"), 176, [1, 4, 3]), (c.set_mode_ardupilot("GUIDED_NOGPS"), 176, [1, 20]),
+        (c.set_mode_ardupilot("LAND"), 176, [1, 9]), (c.set_message_interval(105, 5000), 511, [105, 5000]),
+        (c.request_message(148), 512, [148, 0]),
+    ]
+    for data, command, params in cases:
+        (m,) = ap.parse(data)
+        assert m.get_type() == "COMMAND_LONG" and m.command == command
+        got = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
+        assert got == pytest.approx(params + [0] * (7 - len(params)))
+        assert (m.target_system, m.target_component) == (1, 1)
+
+
+def test_params_heartbeat_timesync_encode():
+    c, ap = codec(), Peer()
+    (m,) = ap.parse(c.param_request_read("MPC_THR_HOVER"))
+    assert m.get_type() == "PARAM_REQUEST_READ" and m.param_id == "MPC_THR_HOVER" and m.param_index == -1
+    (m,) = ap.parse(c.param_set("GUID_OPTIONS", 8.0, param_type=2))
+    assert (m.param_id, m.param_value, m.param_type) == ("GUID_OPTIONS", 8.0, 2)
+    (m,) = ap.parse(c.param_set("COM_OBL_RC_ACT", -1, param_type=6, bytewise=True))
+    assert struct.pack("<f", m.param_value) == struct.pack("<i", -1)
+    with pytest.raises(ValueError, match="signalling-NaN"):
+        c.param_set("X", 0x7F800001, param_type=6, bytewise=True)
+    with pytest.raises(ValueError, match="does not fit"):
+        c.param_set("X", 2**31, param_type=6, bytewise=True)
+    (m,) = ap.parse(c.heartbeat())
+    assert (m.type, m.autopilot) == (18, 8)
+    (m,) = ap.parse(c.timesync(0, 42))
+    assert (m.tc1, m.ts1) == (0, 42)
+
+
+def test_sequence_numbers_and_tx_counters():
+    c, ap = codec(), Peer()
+    seqs = [ap.parse(c.heartbeat())[0].get_seq() for _ in range(3)]
+    assert seqs == [0, 1, 2]
+    assert c.stats.tx_messages == 3 and c.stats.tx_by_type == {"HEARTBEAT": 3}
+
+
+def test_companion_packets_round_trip_through_a_codec():
+    """encode -> feed: a second codec playing the vehicle counts every type we send."""
+    c = codec()
+    rx = Codec(target_system=245)
+    data = b"".join([c.encode_setpoint(rates_setpoint((0, 0, 0), 0.5, 0)), c.arm(), c.set_mode_px4("OFFBOARD"),
+                     c.param_request_read("MPC_THR_HOVER"), c.param_set("A", 1.0), c.heartbeat(), c.timesync(0, 1),
+                     c.encode_setpoint(actuator_setpoint((0,) * 8, 0))])
+    ev = rx.feed(data)
+    assert rx.stats.rx_by_type == {"SET_ATTITUDE_TARGET": 1, "COMMAND_LONG": 2, "PARAM_REQUEST_READ": 1,
+                                   "PARAM_SET": 1, "HEARTBEAT": 1, "TIMESYNC": 1, "SET_ACTUATOR_CONTROL_TARGET": 1}
+    assert [type(e) for e in ev] == [Heartbeat, Timesync] and rx.stats.rx_dropped == 0
+
+
+# -------------------------------------------------------------------------------- garbage handling
+def _valid_stream(v: Peer) -> tuple:
+    data = attitude(v, 1) + px4_heartbeat(v, 6 << 16) + attitude(v, 2)
+    return data, 3
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(garbage=st.binary(max_size=600))
+def test_random_bytes_never_raise(garbage):
+    c = codec()
+    c.feed(garbage)
+    c.feed(garbage[: len(garbage) // 2])
+    assert c.stats.rx_bytes == len(garbage) + len(garbage) // 2
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(garbage=st.binary(min_size=1, max_size=400), split=st.integers(0, 1000))
+def test_valid_frames_embedded_in_garbage_are_decoded(garbage, split):
+    v, c = Peer(), codec()
+    good, n = _valid_stream(v)
+    stream = garbage + good + PAD
+    k = split % len(stream)
+    ev = c.feed(stream[:k]) + c.feed(stream[k:])
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [1000, 2000]
+    assert len(of(ev, Heartbeat)) == 1
+    assert c.stats.rx_garbage + c.stats.rx_bad_crc + c.stats.rx_unknown > 0
+
+
+def test_truncated_frame_then_valid_frames():
+    v, c = Peer(), codec()
+    good, _ = _valid_stream(v)
+    truncated = attitude(v, 99)[:-5]
+    ev = c.feed(truncated + good + PAD)
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [1000, 2000]
+    assert c.stats.rx_bad_crc >= 1
+
+
+def test_frames_split_across_feeds_reassemble():
+    v, c = Peer(), codec()
+    good, _ = _valid_stream(v)
+    ev = []
+    for i in range(len(good)):
+        ev += c.feed(good[i:i + 1])
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [1000, 2000] and c.stats.rx_dropped == 0
+
+
+def test_every_single_bit_flip_is_dropped_counted_and_the_next_frame_survives():
+    v = Peer()
+    frame = attitude(v, 5)
+    follow = attitude(v, 6)
+    for i in range(len(frame) * 8):
+        bad = bytearray(frame)
+        bad[i // 8] ^= 1 << (i % 8)
+        c = codec()
+        ev = c.feed(bytes(bad) + follow + PAD)
+        assert [a.t_us for a in of(ev, AttitudeSample)] == [6000], f"bit {i}"
+        assert c.stats.rx_garbage + c.stats.rx_bad_crc + c.stats.rx_unknown >= 1, f"bit {i}"
+
+
+def test_unknown_message_id_is_counted_and_rescanned():
+    v, c = Peer(), codec()
+    payload = b"\x01\x02\x03"
+    header = bytes([0xFD, len(payload), 0, 0, 0, 1, 1]) + (60_000).to_bytes(3, "little")
+    unknown = header + payload + b"\x00\x00"
+    ev = c.feed(unknown + attitude(v, 8))
+    assert c.stats.rx_unknown == 1 and [a.t_us for a in of(ev, AttitudeSample)] == [8000]
+
+
+# ----------------------------------------------------------------------------------- wrong system
+def test_wrong_system_is_dropped_and_counted():
+    v1, v2 = Peer(sysid=1), Peer(sysid=2)
+    c = codec()
+    ev = c.feed(attitude(v2, 1) + px4_heartbeat(v2, 6 << 16) + attitude(v1, 2))
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [2000] and of(ev, Heartbeat) == []
+    assert c.stats.rx_wrong_system == 2 and c.stats.rx_messages == 1
+
+
+def test_target_zero_locks_onto_the_first_autopilot_heartbeat():
+    gcs, ap, other = Peer(sysid=255, compid=190), Peer(sysid=7, compid=1), Peer(sysid=8, compid=1)
+    c = Codec(target_system=0)
+    c.feed(gcs.pack(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4)))
+    assert c.target_system == 0  # a ground station does not lock the codec
+    c.feed(px4_heartbeat(ap, 6 << 16))
+    assert (c.target_system, c.target_component) == (7, 1)
+    ev = c.feed(attitude(other, 1) + attitude(ap, 2))
+    assert [a.t_us for a in of(ev, AttitudeSample)] == [2000] and c.stats.rx_wrong_system == 1
+    (m,) = Peer().parse(c.arm())
+    assert (m.target_system, m.target_component) == (7, 1)
+
+
+# ------------------------------------------------------------------------------------------ signing
+def _signed_vehicle(key: bytes) -> Peer:
+    v = Peer()
+    v.mav.signing.secret_key = key
+    v.mav.signing.sign_outgoing = True
+    v.mav.signing.timestamp = signing_timestamp(1_700_000_000_000_000)
+    return v
+
+
+def test_signed_link_accepts_good_and_rejects_bad_signatures():
+    t0 = signing_timestamp(1_700_000_000_000_000)
+    c = codec()
+    c.setup_signing(KEY, initial_timestamp=t0)
+    ev = c.feed(attitude(_signed_vehicle(KEY), 1))
+    assert len(of(ev, AttitudeSample)) == 1
+    ev = c.feed(attitude(_signed_vehicle(bytes(32)), 2) + attitude(Peer(), 3))  # wrong key, unsigned
+    assert of(ev, AttitudeSample) == [] and c.stats.rx_bad_signature == 2
+    c.setup_signing(KEY, initial_timestamp=t0, allow_unsigned=True)
+    assert len(of(c.feed(attitude(Peer(), 4)), AttitudeSample)) == 1
+
+
+def test_outgoing_packets_are_signed():
+    c = codec()
+    c.setup_signing(KEY, initial_timestamp=signing_timestamp(1_700_000_000_000_000), link_id=3)
+    pkt = c.heartbeat()
+    assert pkt[2] & 0x01 and len(pkt) == 10 + pkt[1] + 2 + 13
+    ap = Peer()
+    ap.mav.signing.secret_key = KEY
+    (m,) = ap.parse(pkt)
+    assert m.get_signed() and m.get_link_id() == 3
+    with pytest.raises(ValueError):
+        c.setup_signing(b"short", initial_timestamp=0)
+
+
+def test_signing_timestamp_epoch():
+    assert signing_timestamp(1_420_070_400_000_000) == 0
+    assert signing_timestamp(1_420_070_401_000_000) == 100_000

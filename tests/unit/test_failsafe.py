@@ -1,0 +1,235 @@
+"""Unit tests of flightctl.safety.failsafe: every row of the transition table, latching, actions."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flightctl.safety import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs,
+                              FailsafeMemory, failsafe_step)
+
+CFG = FailsafeConfig()
+
+#: a healthy tick: armed, in offboard, fresh telemetry, inside the geofence
+FLYING = FailsafeInputs(now_us=1_000_000, attitude_age_s=0.01, altitude_age_s=0.02, estimator_converged=True,
+                        mode="OFFBOARD", in_offboard=True, armed=True, landed=False,
+                        pos_from_home_ned_m=(1.0, 1.0, -1.0), stop_requests=0)
+#: on the pad before arming, not yet in offboard
+PAD = replace(FLYING, mode="POSCTL", in_offboard=False, armed=False, landed=True, pos_from_home_ned_m=(0, 0, 0))
+
+
+def engaged() -> Failsafe:
+    fs = Failsafe()
+    d = fs.update(FLYING)
+    assert d.state == NOMINAL and d.engaged and not d.changed
+    return fs
+
+
+def test_defaults():
+    assert (CFG.stale_attitude_s, CFG.stale_altitude_s) == (0.5, 0.5)
+    assert (CFG.geofence_max_alt_m, CFG.geofence_max_radius_m) == (10.0, 20.0)
+    with pytest.raises(ValueError, match="stale_attitude_s"):
+        FailsafeConfig(stale_attitude_s=0.0)
+
+
+def test_nominal_stays_nominal_and_streams():
+    fs = engaged()
+    for k in range(5):
+        d = fs.update(replace(FLYING, now_us=FLYING.now_us + k * 5000))
+        assert d.state == NOMINAL and d.reason is None and d.stream_setpoints
+        assert not (d.command_land or d.request_disarm or d.changed)
+
+
+# ------------------------------------------------------------------------------------ NOMINAL rows
+def test_row_second_stop_exits_now_and_still_commands_land():
+    d = engaged().update(replace(FLYING, stop_requests=2))
+    assert d.state == EXIT and d.changed and d.command_land and not d.stream_setpoints
+    assert d.reason == "operator stop twice: exit now"
+
+
+def test_row_first_stop_lands():
+    d = engaged().update(replace(FLYING, stop_requests=1))
+    assert (d.state, d.reason) == (LAND, "operator stop: landing")
+    assert d.changed and d.command_land and not d.stream_setpoints
+
+
+def test_row_mode_change_hands_back():
+    d = engaged().update(replace(FLYING, mode="POSCTL", in_offboard=False))
+    assert (d.state, d.reason) == (HANDBACK, "pilot took over: mode POSCTL")
+    assert not d.stream_setpoints and not d.command_land
+
+
+def test_not_in_offboard_before_engagement_is_not_a_handback():
+    fs = Failsafe()
+    for armed in (False, True):  # streaming before the mode switch, armed or not
+        d = fs.update(replace(FLYING, mode="POSCTL", in_offboard=False, armed=armed))
+        assert d.state == NOMINAL and not d.engaged
+    # offboard but not armed yet: still not engaged
+    d = fs.update(replace(FLYING, armed=False))
+    assert d.state == NOMINAL and not d.engaged
+
+
+def test_row_stale_attitude_lands():
+    d = engaged().update(replace(FLYING, attitude_age_s=0.62))
+    assert (d.state, d.reason) == (LAND, "telemetry stale: attitude 0.62 s old > 0.50 s")
+    assert d.command_land
+    d = Failsafe().update(replace(FLYING, attitude_age_s=None))
+    assert (d.state, d.reason) == (LAND, "telemetry stale: no attitude received")
+
+
+def test_row_stale_altitude_lands():
+    d = engaged().update(replace(FLYING, altitude_age_s=0.71))
+    assert (d.state, d.reason) == (LAND, "telemetry stale: altitude 0.71 s old > 0.50 s")
+    d = engaged().update(replace(FLYING, altitude_age_s=float("nan")))
+    assert d.state == LAND
+
+
+def test_stale_limit_is_inclusive_and_configurable():
+    assert engaged().update(replace(FLYING, attitude_age_s=0.5)).state == NOMINAL
+    fs = Failsafe(FailsafeConfig(stale_attitude_s=0.2))
+    fs.update(FLYING)
+    assert fs.update(replace(FLYING, attitude_age_s=0.25)).state == LAND
+
+
+def test_row_estimator_not_converged_lands_when_engaged():
+    d = engaged().update(replace(FLYING, estimator_converged=False))
+    assert (d.state, d.reason) == (LAND, "estimator not converged")
+
+
+def test_row_geofence_altitude_lands():
+    d = engaged().update(replace(FLYING, pos_from_home_ned_m=(0.0, 0.0, -10.4)))
+    assert (d.state, d.reason) == (LAND, "geofence: altitude 10.4 m > 10.0 m")
+
+
+def test_row_geofence_radius_lands():
+    d = engaged().update(replace(FLYING, pos_from_home_ned_m=(12.0, 16.4, -2.0)))
+    assert (d.state, d.reason) == (LAND, "geofence: 20.3 m from home > 20.0 m")
+    assert engaged().update(replace(FLYING, pos_from_home_ned_m=None)).state == NOMINAL
+
+
+def test_priority_handback_wins_over_stale_and_stop_wins_over_all():
+    d = engaged().update(replace(FLYING, mode="POSCTL", in_offboard=False, attitude_age_s=3.0))
+    assert d.state == HANDBACK
+    d = engaged().update(replace(FLYING, stop_requests=1, mode="POSCTL", in_offboard=False, attitude_age_s=3.0))
+    assert d.state == LAND and d.reason == "operator stop: landing"
+
+
+def test_disarmed_checks_block_arming_instead_of_landing():
+    fs = Failsafe()
+    d = fs.update(replace(PAD, estimator_converged=False))
+    assert d.state == NOMINAL and not d.arm_allowed and d.arm_block_reason == "estimator not converged"
+    d = fs.update(replace(PAD, attitude_age_s=2.0))
+    assert d.state == NOMINAL and d.arm_block_reason == "telemetry stale: attitude 2.00 s old > 0.50 s"
+    d = fs.update(replace(PAD, pos_from_home_ned_m=(50.0, 0.0, 0.0)))
+    assert d.state == NOMINAL and d.arm_allowed and d.arm_block_reason is None
+
+
+# --------------------------------------------------------------------------------------- LAND rows
+def landing(reason_inputs=None) -> Failsafe:
+    fs = engaged()
+    d = fs.update(reason_inputs or replace(FLYING, attitude_age_s=0.9))
+    assert d.state == LAND
+    return fs
+
+
+def test_row_land_is_latched_even_when_everything_recovers():
+    fs = landing()
+    for k in range(10):
+        d = fs.update(replace(FLYING, now_us=FLYING.now_us + k, mode="AUTO.LAND", in_offboard=False,
+                              in_land_mode=True))
+        assert d.state == LAND and not d.changed and not d.stream_setpoints and not d.command_land
+        assert d.reason == "telemetry stale: attitude 0.90 s old > 0.50 s"
+    assert fs.memory.since_us == FLYING.now_us
+
+
+def test_row_land_landed_and_disarmed_exits():
+    fs = landing()
+    d = fs.update(replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True, landed=True))
+    assert d.state == LAND and d.request_disarm  # landed but still armed: disarm
+    d = fs.update(replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True, landed=True, armed=False))
+    assert d.state == EXIT and d.changed and not d.request_disarm
+    assert d.reason == "landed and disarmed after: telemetry stale: attitude 0.90 s old > 0.50 s"
+
+
+def test_row_land_disarmed_in_air_does_not_exit():
+    fs = landing()
+    d = fs.update(replace(FLYING, in_land_mode=True, in_offboard=False, armed=False, landed=False))
+    assert d.state == LAND
+
+
+def test_row_land_pilot_takeover_hands_back():
+    fs = landing()
+    fs.update(replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True))
+    d = fs.update(replace(FLYING, mode="POSCTL", in_offboard=False, in_land_mode=False))
+    assert (d.state, d.reason) == (HANDBACK, "pilot took over during landing: mode POSCTL")
+
+
+def test_row_land_before_land_mode_is_seen_no_handback():
+    """Until the autopilot has switched to its land mode, still being in offboard is expected."""
+    fs = landing()
+    d = fs.update(replace(FLYING, mode="OFFBOARD", in_offboard=True))
+    assert d.state == LAND
+    d = fs.update(replace(FLYING, mode="POSCTL", in_offboard=False))  # land command not yet honoured
+    assert d.state == LAND
+
+
+def test_row_land_second_stop_exits():
+    fs = landing(replace(FLYING, stop_requests=1))
+    d = fs.update(replace(FLYING, stop_requests=2))
+    assert d.state == EXIT and d.command_land and d.reason == "operator stop twice: exit now"
+
+
+def test_first_stop_on_the_pad_exits_after_one_tick():
+    fs = Failsafe()
+    d = fs.update(replace(PAD, stop_requests=1))
+    assert d.state == LAND and not d.command_land  # nothing to land
+    assert fs.update(replace(PAD, stop_requests=1)).state == EXIT
+
+
+# ------------------------------------------------------------------------------ terminal states
+def test_row_handback_is_terminal_except_second_stop():
+    fs = engaged()
+    fs.update(replace(FLYING, mode="POSCTL", in_offboard=False))
+    for inp in (FLYING, replace(FLYING, attitude_age_s=5.0), replace(FLYING, stop_requests=1)):
+        d = fs.update(inp)
+        assert d.state == HANDBACK and d.reason == "pilot took over: mode POSCTL" and not d.stream_setpoints
+    assert fs.update(replace(FLYING, stop_requests=2)).state == EXIT
+
+
+def test_row_exit_is_terminal():
+    fs = engaged()
+    fs.update(replace(FLYING, stop_requests=2))
+    for inp in (FLYING, replace(FLYING, stop_requests=3), replace(PAD, stop_requests=0)):
+        d = fs.update(inp)
+        assert d.state == EXIT and not d.changed and not d.command_land
+
+
+# ------------------------------------------------------------------------ pure function == class
+inputs = st.builds(
+    FailsafeInputs, now_us=st.integers(0, 10**9),
+    attitude_age_s=st.one_of(st.none(), st.floats(0, 2)), altitude_age_s=st.one_of(st.none(), st.floats(0, 2)),
+    estimator_converged=st.booleans(), mode=st.sampled_from(["OFFBOARD", "POSCTL", "AUTO.LAND"]),
+    in_offboard=st.booleans(), armed=st.booleans(), landed=st.booleans(),
+    pos_from_home_ned_m=st.one_of(st.none(), st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-15, 1))),
+    stop_requests=st.integers(0, 3), in_land_mode=st.booleans())
+
+
+@settings(max_examples=150, deadline=None)
+@given(seq=st.lists(inputs, min_size=1, max_size=30))
+def test_class_equals_pure_function_and_never_returns_to_nominal(seq):
+    fs, mem = Failsafe(), FailsafeMemory()
+    left_nominal = False
+    for inp in seq:
+        mem, d_pure = failsafe_step(mem, inp, CFG)
+        d = fs.update(inp)
+        assert d == d_pure and fs.memory == mem
+        if left_nominal:
+            assert d.state != NOMINAL
+        left_nominal |= d.state != NOMINAL
+        assert d.stream_setpoints == (d.state == NOMINAL)
+        assert (d.reason is None) == (d.state == NOMINAL)
+        if d.state == EXIT and not d.changed:
+            assert not d.command_land

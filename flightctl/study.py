@@ -110,20 +110,32 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def seeds_report(per_seed: dict[int, dict]) -> str:
-    """Per-seed pass/fail table of :data:`TARGETS` for the best KF configuration, plus totals."""
+    """Per-seed pass/fail table of :data:`TARGETS` for the best KF configuration, plus totals.
+
+    When raw_sign was run too, a last column checks that the best configuration's U1 TV rate is at
+    least 50x lower than raw_sign's (the chattering target)."""
     names = [t.name for t in TARGETS]
+    with_chatter = all("raw_sign" in m for m in per_seed.values())
+    if with_chatter:
+        names.append("chatter>=50x")
     lines = ["seed  config  " + "  ".join(names)]
     totals = dict.fromkeys(names, 0)
+    all_ok = 0
     for seed, metrics in per_seed.items():
         best = best_kf(metrics)
         row = [f"{seed:4d}  {best or '-':6s}"]
-        for t in TARGETS:
-            ok = best is not None and t.check(metrics[best])
-            totals[t.name] += ok
-            row.append(("pass" if ok else "FAIL").center(len(t.name)))
+        checks = [best is not None and t.check(metrics[best]) for t in TARGETS]
+        if with_chatter:
+            ratio = chattering_ratio(metrics, best) if best else None
+            checks.append(ratio is not None and ratio >= 50.0)
+        all_ok += all(checks)
+        for name, ok in zip(names, checks):
+            totals[name] += ok
+            row.append(("pass" if ok else "FAIL").center(len(name)))
         lines.append("  ".join(row))
     n = len(per_seed)
     lines.append("seeds meeting each target: " + ", ".join(f"{k} {v}/{n}" for k, v in totals.items()))
+    lines.append(f"seeds meeting every target: {all_ok}/{n}")
     return "\n".join(lines)
 
 

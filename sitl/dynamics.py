@@ -72,26 +72,29 @@ class QuadDynamics:
         self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
 
     def derivative(self, x, s1, s2, s3, s4, omega_r, wind):
-        """State derivative for squared rotor speeds s_i [rad^2/s^2], Omega_r [rad/s] and wind
-        (NED) [m/s] (MODEL.md §3). Plain floats: this is the simulator's innermost loop."""
-        _, _, _, vn, ve, vd, ph, th, ps, p, q, r = x
+        """Full 12-state derivative (position rates first) for squared rotor speeds s_i
+        [rad^2/s^2], Omega_r [rad/s] and wind (NED) [m/s] (MODEL.md §3)."""
+        return tuple(x[3:6]) + self._accel(*x[3:12], s1 + s2 + s3 + s4, s4 - s2, s1 - s3,
+                                            -s1 + s2 - s3 + s4, omega_r, wind)
+
+    def _accel(self, vn, ve, vd, ph, th, ps, p, q, r, s_sum, s_roll, s_pitch, s_yaw, omega_r, wind):
+        """Derivative of (v_n, v_e, v_d, phi, theta, psi, p, q, r): plain floats, the simulator's
+        innermost loop. s_* are the rotor-speed-squared combinations of the mixer rows."""
         c = self._c
-        thrust = c[0] * (s1 + s2 + s3 + s4)
+        thrust = c[0] * s_sum
         cf, sf = math.cos(ph), math.sin(ph)
         ct, st = math.cos(th), math.sin(th)
         cp, sp = math.cos(ps), math.sin(ps)
         gyro = c[3] * omega_r
         cfst = cf * st
-        tt = st / ct
         sfq_cfr = sf * q + cf * r
-        return (vn, ve, vd,
-                -((cfst * cp + sf * sp) * thrust + c[4] * (vn - wind[0])) * c[7],
+        return (-((cfst * cp + sf * sp) * thrust + c[4] * (vn - wind[0])) * c[7],
                 -((cfst * sp - sf * cp) * thrust + c[5] * (ve - wind[1])) * c[7],
                 (-(cf * ct) * thrust - c[6] * (vd - wind[2])) * c[7] + c[8],
-                p + tt * sfq_cfr, cf * q - sf * r, sfq_cfr / ct,
-                (c[9] * q * r + c[1] * (s4 - s2) - gyro * q - c[12] * p * abs(p)) * c[15],
-                (c[10] * p * r + c[1] * (s1 - s3) + gyro * p - c[13] * q * abs(q)) * c[16],
-                (c[11] * p * q + c[2] * (-s1 + s2 - s3 + s4) - c[14] * r * abs(r)) * c[17])
+                p + st / ct * sfq_cfr, cf * q - sf * r, sfq_cfr / ct,
+                (c[9] * q * r + c[1] * s_roll - gyro * q - c[12] * p * abs(p)) * c[15],
+                (c[10] * p * r + c[1] * s_pitch + gyro * p - c[13] * q * abs(q)) * c[16],
+                (c[11] * p * q + c[2] * s_yaw - c[14] * r * abs(r)) * c[17])
 
     def step(self, rotor_cmd_rad_s, wind_ned_m_s, dt_s: float) -> None:
         """Advance by dt_s [s] with rotor speed commands [rad/s] and wind velocity (NED) [m/s]."""
@@ -106,24 +109,34 @@ class QuadDynamics:
             self.rotor_rad_s = mid
         w1, w2, w3, w4 = mid
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        om = w1 - w2 + w3 - w4
+        sums = (s1 + s2 + s3 + s4, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, w1 - w2 + w3 - w4, wind_ned_m_s)
+        f = self._accel
+        h, h2 = dt_s, 0.5 * dt_s
+        n, e, d, a0, a1, a2, a3, a4, a5, a6, a7, a8 = self.x
+        # Classic RK4. The derivative does not depend on position, so the stages carry the other
+        # nine states and the positions integrate the stage velocities.
+        k1 = f(a0, a1, a2, a3, a4, a5, a6, a7, a8, *sums)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8 = (
+            a0 + h2 * k1[0], a1 + h2 * k1[1], a2 + h2 * k1[2], a3 + h2 * k1[3], a4 + h2 * k1[4],
+            a5 + h2 * k1[5], a6 + h2 * k1[6], a7 + h2 * k1[7], a8 + h2 * k1[8])
+        k2 = f(b0, b1, b2, b3, b4, b5, b6, b7, b8, *sums)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8 = (
+            a0 + h2 * k2[0], a1 + h2 * k2[1], a2 + h2 * k2[2], a3 + h2 * k2[3], a4 + h2 * k2[4],
+            a5 + h2 * k2[5], a6 + h2 * k2[6], a7 + h2 * k2[7], a8 + h2 * k2[8])
+        k3 = f(c0, c1, c2, c3, c4, c5, c6, c7, c8, *sums)
+        d0, d1, d2, d3, d4, d5, d6, d7, d8 = (
+            a0 + h * k3[0], a1 + h * k3[1], a2 + h * k3[2], a3 + h * k3[3], a4 + h * k3[4],
+            a5 + h * k3[5], a6 + h * k3[6], a7 + h * k3[7], a8 + h * k3[8])
+        k4 = f(d0, d1, d2, d3, d4, d5, d6, d7, d8, *sums)
+        h6 = h / 6.0
+        xn = [n + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+              e + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+              d + h6 * (a2 + 2.0 * (b2 + c2) + d2)]
+        x9 = (a0, a1, a2, a3, a4, a5, a6, a7, a8)
+        xn.extend(x9[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(9))
         x = self.x
-        f = self.derivative
-        wind = wind_ned_m_s
-        h2 = 0.5 * dt_s
-        # Classic RK4; the derivative does not depend on position, so stages carry only the
-        # velocity/attitude/rate part (indices 3..11) and positions integrate the stage velocities.
-        k1 = f(x, s1, s2, s3, s4, om, wind)
-        x2 = x[:3] + [x[i] + h2 * k1[i] for i in range(3, 12)]
-        k2 = f(x2, s1, s2, s3, s4, om, wind)
-        x3 = x[:3] + [x[i] + h2 * k2[i] for i in range(3, 12)]
-        k3 = f(x3, s1, s2, s3, s4, om, wind)
-        x4 = x[:3] + [x[i] + dt_s * k3[i] for i in range(3, 12)]
-        k4 = f(x4, s1, s2, s3, s4, om, wind)
-        h6 = dt_s / 6.0
-        xn = [x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(12)]
         if xn[2] >= 0.0 or self.on_ground:
-            self._contact(xn, s1 + s2 + s3 + s4)
+            self._contact(xn, sums[0])
         yaw = xn[8]
         if yaw > math.pi or yaw <= -math.pi:
             xn[8] = wrap_pi(yaw)

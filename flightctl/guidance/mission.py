@@ -39,6 +39,7 @@ class MissionReference:
         self.drag_per_kg = tuple(d / vehicle.mass_kg for d in vehicle.linear_drag_n_s_per_m)
         self.start = tuple(profile.start_ned_m)
         self._segments = []
+        self._rest_tilt: dict = {}
         t0 = 0.0
         p0 = self.start
         for seg in profile.segments:
@@ -75,12 +76,15 @@ class MissionReference:
         vd = seg.descent_rate_m_s if d < 0.0 else 0.0
         return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), "land", True
 
-    def _steady(self, t_s: float) -> bool:
-        """True when the reference is at rest at t_s (a goto segment after its transition)."""
-        for seg_t0, seg, _, _ in self._segments:
+    def _rest_segment(self, t_s: float):
+        """Index of the segment whose reference has no acceleration at t_s (a goto after its
+        transition, or a landing: vertical motion at constant rate), else None."""
+        for i, (seg_t0, seg, _, _) in enumerate(self._segments):
             if t_s < seg.end_s:
-                return seg.kind == "goto" and t_s - seg_t0 >= seg.smooth_s
-        return False
+                if seg.kind == "land" or t_s - seg_t0 >= seg.smooth_s:
+                    return i
+                return None
+        return len(self._segments) - 1 if self._segments[-1][1].kind == "land" else None
 
     def _tilt_ff(self, t_s: float) -> tuple:
         _, vel, acc, _, _ = self._kinematics(t_s)
@@ -93,10 +97,16 @@ class MissionReference:
         """Reference at mission time t_s [s] (see module docstring)."""
         pos, vel, acc, phase, landing = self._kinematics(t_s)
         h = _FF_STEP_S
-        r0, p0 = self._tilt_ff(t_s)
-        if self._steady(t_s - h) and self._steady(t_s + h):
-            rm, pm, rp, pp = r0, p0, r0, p0      # reference at rest around t: no tilt rates
+        rest = self._rest_segment(t_s)
+        if rest is not None and rest == self._rest_segment(t_s - h) == self._rest_segment(t_s + h):
+            # No reference acceleration around t (and, landing, no horizontal motion): the implied
+            # tilt is constant over the segment, so compute it once and feed no tilt rates.
+            tilt = self._rest_tilt.get(rest)
+            if tilt is None:
+                tilt = self._rest_tilt[rest] = self._tilt_ff(t_s)
+            r0, p0 = rm, pm = rp, pp = tilt
         else:
+            r0, p0 = self._tilt_ff(t_s)
             rm, pm = self._tilt_ff(t_s - h)
             rp, pp = self._tilt_ff(t_s + h)
         return Reference(

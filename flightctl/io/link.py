@@ -1,0 +1,128 @@
+"""The MAVLink link at the I/O edge: connection strings, raw bytes in and out.
+
+pymavlink's connections (``mavutil.mavlink_connection``) own the sockets and serial ports; parsing is
+left to :class:`flightctl.mavlink.codec.Codec` so that garbage is counted, not raised. Accepted URLs:
+
+* pymavlink strings: ``udpin:0.0.0.0:14540``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``,
+  serial as ``/dev/ttyACM0,921600`` (or ``/dev/ttyACM0`` at 57600 baud);
+* MAVSDK-style URLs: ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcp://HOST:PORT``,
+  ``serial:///dev/ttyACM0:921600``; the deprecated ``udp://HOST:PORT`` means ``udpin``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+
+
+class LinkError(RuntimeError):
+    """A link could not be opened or used (the message says which URL and why)."""
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """A parsed connection URL: the pymavlink device string and the baud rate (serial only)."""
+
+    device: str
+    baud: int
+    kind: str   # 'udpin' | 'udpout' | 'tcp' | 'tcpin' | 'serial'
+
+
+_MAVSDK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin|serial)://(.+)$")
+
+
+def parse_url(url: str) -> LinkSpec:
+    """Normalise a pymavlink or MAVSDK-style connection URL (module docstring) to a LinkSpec."""
+    url = url.strip()
+    if not url:
+        raise LinkError("empty connection URL")
+    m = _MAVSDK.match(url)
+    if m:
+        scheme, rest = m.groups()
+        if scheme == "serial":
+            path, _, baud = rest.rpartition(":") if re.search(r":\d+$", rest) else (rest, "", "")
+            return LinkSpec(path, int(baud) if baud else 57600, "serial")
+        scheme = "udpin" if scheme == "udp" else scheme
+        if scheme == "udpin" and rest.startswith(":"):
+            rest = "0.0.0.0" + rest          # MAVSDK's udp://:14540 listens on every interface
+        _host_port(rest, url)
+        return LinkSpec(f"{scheme}:{rest}", 0, scheme)
+    for scheme in ("udpin", "udpout", "tcpin", "tcp"):
+        if url.startswith(scheme + ":"):
+            _host_port(url[len(scheme) + 1:], url)
+            return LinkSpec(url, 0, scheme)
+    if url.startswith("udp:"):
+        _host_port(url[4:], url)
+        return LinkSpec("udpin:" + url[4:], 0, "udpin")
+    if url.startswith("/") or url.upper().startswith("COM"):
+        path, _, baud = url.partition(",")
+        try:
+            return LinkSpec(path, int(baud) if baud else 57600, "serial")
+        except ValueError:
+            raise LinkError(f"bad baud rate in {url!r}: expected '/dev/ttyX,BAUD' with an integer BAUD") from None
+    raise LinkError(f"unrecognised connection URL {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
+                    "tcp:HOST:PORT, /dev/ttyX,BAUD or udpin:// / udpout:// URLs")
+
+
+def _host_port(text: str, url: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise LinkError(f"bad HOST:PORT in {url!r}")
+    return host, int(port)
+
+
+class Link:
+    """Raw-bytes MAVLink link over a pymavlink connection (the only place with sockets/serial).
+
+    ``recv()`` returns whatever bytes are waiting (b'' if none) and never blocks longer than the
+    connection's own timeout; ``send(data)`` writes one or more packed frames.
+    """
+
+    def __init__(self, url: str) -> None:
+        from pymavlink import mavutil
+
+        self.spec = parse_url(url)
+        try:
+            if self.spec.kind == "serial":
+                if not os.path.exists(self.spec.device):
+                    raise LinkError(f"serial device {self.spec.device} does not exist")
+                self.conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, source_system=245)
+            else:
+                self.conn = mavutil.mavlink_connection(self.spec.device, source_system=245, source_component=191)
+        except LinkError:
+            raise
+        except Exception as exc:  # pymavlink raises OSError, socket.error, serial errors...
+            raise LinkError(f"cannot open {url!r}: {exc}") from exc
+
+    def fileno(self) -> int:
+        """File descriptor for select()/poll(), or -1 when the connection has none."""
+        try:
+            return self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
+        except Exception:
+            return -1
+
+    def recv(self, max_bytes: int = 65535) -> bytes:
+        """Bytes waiting on the link (b'' when none)."""
+        try:
+            data = self.conn.recv(max_bytes)
+        except (BlockingIOError, TimeoutError):
+            return b""
+        except OSError as exc:
+            raise LinkError(f"receive failed on {self.spec.device}: {exc}") from exc
+        return bytes(data) if data else b""
+
+    def send(self, data: bytes) -> None:
+        """Write packed MAVLink bytes (udpin links answer the last peer heard, as pymavlink does)."""
+        if data:
+            try:
+                self.conn.write(data)
+            except OSError as exc:
+                raise LinkError(f"send failed on {self.spec.device}: {exc}") from exc
+
+    def close(self) -> None:
+        """Close the underlying connection."""
+        try:
+            self.conn.close()
+        except Exception:
+            pass

@@ -49,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, default=None, help="directory for the PNG figures (Figures 2-12)")
     st.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     _add_params_options(st)
+    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
+    pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
+    pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
     return parser
 
 
@@ -98,12 +101,29 @@ def _cmd_study(args) -> int:
     return 0
 
 
+def _cmd_plot(args) -> int:
+    from flightctl.io.flightlog import read_flight_table
+    from flightctl.plots import plot_flight
+
+    try:
+        rec = read_flight_table(args.flight)
+    except (OSError, ValueError) as exc:
+        print(f"flightctl plot: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or args.flight.parent
+    for path in plot_flight(rec, out, prefix=args.flight.stem):
+        print(path)
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
     args = build_parser().parse_args(argv)
     try:
         if args.command == "study":
             return _cmd_study(args)
+        if args.command == "plot":
+            return _cmd_plot(args)
     except ConfigError as exc:
         print(f"flightctl: parameter error: {exc}", file=sys.stderr)
         return 2

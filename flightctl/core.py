@@ -19,6 +19,18 @@ from flightctl.types import ControlOutput, Estimate, Reference
 ESTIMATORS = ("kf", "raw")
 
 
+def _shifted(profile, origin_ned_m):
+    """The profile moved so that its start point is origin_ned_m (NED [m]); None = unchanged."""
+    if origin_ned_m is None:
+        return profile
+    from dataclasses import replace
+
+    delta = tuple(o - s for o, s in zip(origin_ned_m, profile.start_ned_m))
+    segs = tuple(replace(seg, target_ned_m=tuple(t + d for t, d in zip(seg.target_ned_m, delta)))
+                 if seg.target_ned_m is not None else seg for seg in profile.segments)
+    return replace(profile, start_ned_m=tuple(origin_ned_m), segments=segs)
+
+
 @dataclass(frozen=True, slots=True)
 class Tick:
     """One control tick's result: mission time [s], estimate, reference and controller output."""
@@ -38,15 +50,18 @@ class FlightCore:
     estimator : 'kf' (Kalman filters) or 'raw' (the paper's configuration (a)).
     switching : override of the controller's switching law (None = params).
     profile : mission profile name (None = the params' default).
-    t0_us : timestamp of mission time 0 [us].
+    t0_us : timestamp of mission time 0 [us] (see :meth:`start_mission`).
+    origin_ned_m : where the mission's start point really is, NED [m] (a live vehicle's local
+        position on the pad); the whole profile is shifted by origin - profile start. None = as
+        written in the profile.
     """
 
     def __init__(self, cfg, estimator: str = "kf", switching: str | None = None,
-                 profile: str | None = None, t0_us: int = 0) -> None:
+                 profile: str | None = None, t0_us: int = 0, origin_ned_m=None) -> None:
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
         self.cfg = cfg
-        self.profile = cfg.mission.profiles[profile or cfg.mission.default]
+        self.profile = _shifted(cfg.mission.profiles[profile or cfg.mission.default], origin_ned_m)
         ctrl_cfg = cfg.controller
         if switching is not None:
             from dataclasses import replace
@@ -55,15 +70,21 @@ class FlightCore:
         yaw0 = math.radians(self.profile.heading_deg)
         start = tuple(self.profile.start_ned_m)
         if estimator == "kf":
-            self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us)
+            self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us, on_ground=True)
         else:
             self.estimator = RawEstimator(start, yaw0, t0_us)
         land = [s for s in self.profile.segments if s.kind == "land"]
         idle_below = land[0].idle_below_m if land else 0.05
-        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator == "kf"))
+        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator == "kf"),
+                                        ground_down_m=start[2])
         self.t0_us = t0_us
         self.dt_s = 1.0 / cfg.sim.control_rate_hz
         self.omega_r = 0.0
+
+    def start_mission(self, t0_us: int) -> None:
+        """Set mission time 0 to t0_us [us] (e.g. when the autopilot enters offboard)."""
+        self.t0_us = int(t0_us)
+        self.controller.reset()
 
     def on_samples(self, samples) -> None:
         """Feed sensor samples (ImuSample, AttitudeSample, PositionSample, BaroSample)."""

@@ -23,14 +23,17 @@ class SmcController:
     idle_below_m : during a landing, idle the motors once the altitude is below this [m].
     use_disturbance : use the estimator's unmodelled-acceleration estimate as a feed-forward
         (only meaningful with the Kalman estimator; the raw path reports zeros).
+    ground_down_m : down coordinate of the ground [m, NED] (the mission's start point).
     """
 
-    def __init__(self, controller_cfg, vehicle, idle_below_m: float = 0.05, use_disturbance: bool = True) -> None:
+    def __init__(self, controller_cfg, vehicle, idle_below_m: float = 0.05, use_disturbance: bool = True,
+                 ground_down_m: float = 0.0) -> None:
         self.cfg = controller_cfg
         self.law = controller_cfg.switching
         self.model = DesignModel.from_vehicle(vehicle)
         self.max_tilt_rad = math.radians(controller_cfg.max_tilt_deg)
         self.idle_below_m = idle_below_m
+        self.ground_down_m = ground_down_m
         self.use_dist = use_disturbance and controller_cfg.disturbance_feedforward
         self.reset()
 
@@ -45,7 +48,7 @@ class SmcController:
 
         omega_r_rad_s is the last *applied* Omega_r = w1 - w2 + w3 - w4 [rad/s] (MODEL.md §5 step 4).
         """
-        if ref.landing and -est.pos_ned_m[2] < self.idle_below_m:
+        if ref.landing and self.ground_down_m - est.pos_ned_m[2] < self.idle_below_m:
             self.idle = True
         if self.idle:
             return ControlOutput(self.model.u1_min_n, 0.0, 0.0, 0.0,

@@ -77,10 +77,13 @@ class KalmanEstimator:
     est_cfg : EstimatorConfig (params/estimator.yaml).
     vehicle : nominal VehicleConfig (mass, inertia, drag, gravity).
     start_ned_m : known start position [m, NED]; yaw0_rad : known start heading [rad].
+    on_ground : the start position is on the ground (its down coordinate is then the ground of the
+        landed model); None infers it from the start height with the ground at down = 0.
     t0_us : filter time of the initial state [us].
     """
 
-    def __init__(self, est_cfg, vehicle, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0) -> None:
+    def __init__(self, est_cfg, vehicle, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0,
+                 on_ground: bool | None = None) -> None:
         self.cfg = est_cfg
         self.model = DesignModel.from_vehicle(vehicle)
         self.m = vehicle.mass_kg
@@ -94,7 +97,10 @@ class KalmanEstimator:
         self.gate_resets: Counter = Counter()
         self._consecutive: Counter = Counter()
         self.late = 0
-        self._landed = start_ned_m[2] >= -_TOUCHDOWN_HEIGHT_M
+        if on_ground is None:                       # no hint: the ground is at down = 0
+            on_ground = start_ned_m[2] >= -_TOUCHDOWN_HEIGHT_M
+        self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
+        self._landed = bool(on_ground)
         self._a_up_lp = 0.0
         self._cache: dict = {}
 
@@ -172,7 +178,7 @@ class KalmanEstimator:
         self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
         x = self.kf.x
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
-        h = -x[_POS[2]]
+        h = self._ground_d - x[_POS[2]]
         if self._landed:
             predicted = up / self.m - self.g
             if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) \

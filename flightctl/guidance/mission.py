@@ -3,7 +3,8 @@
 Segments:
 * ``goto``: from the previous reference point to ``target_ned_m`` along the smooth 7th-order
   transition of ``smooth_s`` seconds (0 = the paper's step), then hold until ``end_s``.
-* ``land``: from the previous point descend at ``descent_rate_m_s`` to the ground (down = 0) and
+* ``land``: from the previous point descend at ``descent_rate_m_s`` to the ground (the start
+  point's down coordinate) and
   stay there; the controller idles the motors once the vehicle is below ``idle_below_m``.
 
 The reference also carries the roll/pitch that its acceleration implies (attitude feed-forward,
@@ -46,7 +47,7 @@ class MissionReference:
             if seg.kind == "goto":
                 p1 = tuple(seg.target_ned_m)
             else:
-                p1 = (p0[0], p0[1], 0.0)
+                p1 = (p0[0], p0[1], self.start[2])   # the ground is where the mission started
             self._segments.append((t0, seg, p0, p1))
             t0, p0 = seg.end_s, p1
 
@@ -72,8 +73,9 @@ class MissionReference:
             vel = tuple(ds * (b - a) for a, b in zip(p0, p1))
             acc = tuple(dds * (b - a) for a, b in zip(p0, p1))
             return pos, vel, acc, "goto", False
-        d = min(0.0, p0[2] + seg.descent_rate_m_s * max(tau, 0.0))
-        vd = seg.descent_rate_m_s if d < 0.0 else 0.0
+        ground = p1[2]
+        d = min(ground, p0[2] + seg.descent_rate_m_s * max(tau, 0.0))
+        vd = seg.descent_rate_m_s if d < ground else 0.0
         return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), "land", True
 
     def _rest_segment(self, t_s: float):

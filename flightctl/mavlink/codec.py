@@ -314,6 +314,9 @@ class Codec:
         self.target_component = int(target_component)
         self.baro_from = baro_from
         self.stats = CodecStats()
+        #: optional callback receiving the raw bytes of every valid message from the target
+        #: system (e.g. a .tlog writer), called before the message is decoded
+        self.on_message_bytes = None
         self._handlers = {
             "HIGHRES_IMU": self._highres_imu, "ATTITUDE": self._attitude,
             "ATTITUDE_QUATERNION": self._attitude_quaternion, "LOCAL_POSITION_NED": self._local_position,
@@ -439,6 +442,8 @@ class Codec:
             return
         st.rx_messages += 1
         st.rx_by_type[mtype] = st.rx_by_type.get(mtype, 0) + 1
+        if self.on_message_bytes is not None:
+            self.on_message_bytes(bytes(msg.get_msgbuf()))
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, events)

@@ -116,8 +116,129 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def build_fly_parser() -> argparse.ArgumentParser:
+    """Parser of ``flightctl [--connect URL] ...``: fly the mission (the main job)."""
+    from flightctl.companion import OUTPUTS
+
+    p = argparse.ArgumentParser(
+        prog="flightctl",
+        description="Fly the mission with the sliding-mode controller over MAVLink. Without --connect, against "
+                    "the bundled SITL (lockstep). Other commands: flightctl study | plot | sitl (see --help of each).")
+    p.add_argument("--connect", metavar="URL", default=None,
+                   help="autopilot link: udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyACM0,921600, "
+                        "udpin://... (default: start the bundled SITL)")
+    p.add_argument("--output", choices=OUTPUTS, default="rates",
+                   help="setpoints: body rates + thrust (default), attitude + thrust, or actuator controls (U1-U4)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="personality of the bundled SITL (ignored with --connect)")
+    p.add_argument("--realtime", action="store_true", help="bundled SITL at real-time pacing instead of lockstep")
+    p.add_argument("--rate", type=float, default=200.0, help="control loop rate [Hz] (default 200)")
+    p.add_argument("--rate-tau", type=float, default=None,
+                   help="autopilot rate-loop time constant [s] for the rate mapping (default: sitl params)")
+    p.add_argument("--profile", default=None, help="mission profile (default: mission.default in params)")
+    p.add_argument("--dry-run", action="store_true", help="listen, estimate, compute and print; send nothing")
+    p.add_argument("--dry-run-duration", type=float, default=None, help="stop a dry run after this many seconds")
+    p.add_argument("--record", type=Path, default=None, help="directory for flight.tlog and flight.csv")
+    p.add_argument("--json", type=Path, default=None, help="write the flight summary as JSON here")
+    p.add_argument("--seed", type=int, default=None, help="bundled SITL noise seed")
+    _add_params_options(p)
+    return p
+
+
+def _cmd_fly(argv) -> int:
+    import signal
+    import threading
+
+    from flightctl.companion import Companion, CompanionOptions, summary_dict
+    from flightctl.io.link import Link, LinkError
+    from flightctl.study import write_json
+
+    args = build_fly_parser().parse_args(argv)
+    overrides = list(args.overrides)
+    if args.connect is None:
+        overrides.append(f"sitl.autopilot={args.autopilot}")
+    files = dict(parse_file_override(s) for s in args.params_file)
+    cfg = load_config(args.params, files=files, overrides=overrides)
+    server = thread = None
+    tick_source = "wall"
+    try:
+        if args.connect is None:
+            from sitl.server import SitlServer, UdpLinkSpec
+
+            port = _free_udp_port()
+            server = SitlServer(cfg, lockstep=not args.realtime, speed=1.0 if args.realtime else 0.0,
+                                udp_links=[UdpLinkSpec("offboard", "127.0.0.1", port, 0, "onboard")],
+                                tcp_port=0, seed=args.seed, stats_interval_s=0.0)
+            url = f"udpin:127.0.0.1:{port}"
+            link = Link(url)                  # listen before the SITL sends its first telemetry
+            server.open()
+            thread = threading.Thread(target=server.run, name="sitl", daemon=True)
+            thread.start()
+            tick_source = "wall" if args.realtime else "telemetry"
+            print(f"bundled SITL ({args.autopilot}, {'real time' if args.realtime else 'lockstep'}) on {url}")
+        else:
+            link = Link(args.connect)
+    except (LinkError, OSError, RuntimeError) as exc:
+        print(f"flightctl: {exc}", file=sys.stderr)
+        if server is not None:
+            server.request_stop()
+        return 2
+    tau = args.rate_tau
+    if tau is None:
+        tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
+    opts = CompanionOptions(output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
+                            dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=args.record,
+                            profile=args.profile, status_line=sys.stderr.isatty())
+    comp = Companion(cfg, link, opts)
+
+    def on_signal(signum, frame):
+        comp.stop_requests += 1
+        if comp.stop_requests >= 2:
+            comp._command_land()          # a second Ctrl-C exits at once, but lands first
+            raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary = comp.run()
+    except KeyboardInterrupt:
+        summary = comp.summary
+        summary.message = "operator stop twice: land commanded, exited at once"
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        link.close()
+        if server is not None:
+            server.request_stop()
+            thread.join(timeout=5.0)
+    d = summary_dict(summary)
+    print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
+    if d.get("settle_5pct_s"):
+        f = lambda v: "n.s." if v is None else f"{v:.2f}"
+        print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))
+              + f"; failsafe: {summary.failsafe}; loop {summary.loop_rate_hz:.0f} Hz; "
+              f"setpoints sent {summary.setpoints_sent}; link dropped {summary.link.get('rx_dropped', 0)}")
+    if args.json:
+        write_json(args.json, d)
+    return 0 if summary.completed else (3 if summary.failsafe else 1)
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] not in ("study", "plot", "sitl", "-h", "--help"):
+        try:
+            return _cmd_fly(argv)
+        except ConfigError as exc:
+            print(f"flightctl: parameter error: {exc}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     try:
         if args.command == "study":

@@ -54,10 +54,11 @@ class FlightCore:
     origin_ned_m : where the mission's start point really is, NED [m] (a live vehicle's local
         position on the pad); the whole profile is shifted by origin - profile start. None = as
         written in the profile.
+    yaw0_rad : the vehicle's heading at the start [rad] (None = the profile's heading).
     """
 
     def __init__(self, cfg, estimator: str = "kf", switching: str | None = None,
-                 profile: str | None = None, t0_us: int = 0, origin_ned_m=None) -> None:
+                 profile: str | None = None, t0_us: int = 0, origin_ned_m=None, yaw0_rad: float | None = None) -> None:
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
         self.cfg = cfg
@@ -67,7 +68,7 @@ class FlightCore:
             from dataclasses import replace
             ctrl_cfg = replace(ctrl_cfg, switching=switching)
         self.mission = MissionReference(self.profile, cfg.vehicle)
-        yaw0 = math.radians(self.profile.heading_deg)
+        yaw0 = math.radians(self.profile.heading_deg) if yaw0_rad is None else yaw0_rad
         start = tuple(self.profile.start_ned_m)
         if estimator == "kf":
             self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us, on_ground=True)

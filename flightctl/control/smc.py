@@ -144,7 +144,9 @@ def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s
     a_n = nu_n - model.a9 * v[0] - w[0]
     a_e = nu_e - model.a10 * v[1] - w[1]
     a_up = max(g - nu_d + model.a11 * v[2] + w[2], min_up_g * g)
-    roll_d, pitch_d = tilt_from_accel(a_n, a_e, a_up, ref.yaw_rad, max_tilt_rad)
+    # Solve at the *current* heading (MODEL.md §6): while the vehicle is still turning to psi_d, the
+    # commanded acceleration must be resolved in the body axes it actually has.
+    roll_d, pitch_d = tilt_from_accel(a_n, a_e, a_up, est.euler_rad[2], max_tilt_rad)
     phi, theta = est.euler_rad[0], est.euler_rad[1]
     cc = max(math.cos(phi) * math.cos(theta), math.cos(max_tilt_rad))
     u1 = model.mass_kg * a_up / cc

@@ -47,6 +47,7 @@ _LP_ALPHA = 0.1     # low-pass of the measured upward acceleration per IMU sampl
 _LIFTOFF_FRACTION = 0.5
 _LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
 _LIFTOFF_HEIGHT_M = 0.1
+_LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the default sensor) means airborne
 _LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
@@ -102,6 +103,7 @@ class KalmanEstimator:
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
         self._landed = bool(on_ground)
         self._a_up_lp = 0.0
+        self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
 
         ta, tt = est_cfg.attitude, est_cfg.translational
@@ -171,7 +173,7 @@ class KalmanEstimator:
         accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
         nominal weight and the low-passed measured upward acceleration reaches half of what the
         model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds
-        0.1 m): thrust alone cannot tell a heavier-than-modelled vehicle still on the pad from one
+        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled vehicle still on the pad from one
         climbing. Touchdown: height estimate within 2 cm of the ground and thrust below the
         nominal weight.
         """
@@ -182,7 +184,7 @@ class KalmanEstimator:
         if self._landed:
             predicted = up / self.m - self.g
             if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) \
-                    or h > _LIFTOFF_HEIGHT_M:
+                    or h > _LIFTOFF_HEIGHT_M or self._h_meas > _LIFTOFF_BARO_HEIGHT_M:
                 self._landed = False
                 self._reopen_after_liftoff()
         elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
@@ -256,6 +258,7 @@ class KalmanEstimator:
                 rows.append(("position", (s.north_m, s.east_m)))
             elif isinstance(s, BaroSample):
                 rows.append(("baro", (-s.alt_m,)))
+                self._h_meas = self._ground_d + s.alt_m
         if imu is not None:
             p, q, r = imu.gyro_frd_rad_s
             rows.append(("rate", body_rates_to_euler_rates(x[0], x[2], p, q, r)))

@@ -1,0 +1,580 @@
+"""The offboard companion: fly a mission on a PX4 or ArduPilot autopilot over MAVLink.
+
+This is the top layer (it reads the clock and does I/O through :class:`flightctl.io.link.Link`).
+Everything it decides with is the shared core: :class:`flightctl.core.FlightCore` (estimator,
+guidance, sliding-mode controller), :mod:`flightctl.control.mapping` (U1..U4 to SET_ATTITUDE_TARGET
+or SET_ACTUATOR_CONTROL_TARGET, MODEL.md §10), :mod:`flightctl.safety.failsafe` and the sans-IO
+:class:`flightctl.mavlink.codec.Codec`. There is no second estimator or controller here.
+
+Flight sequence (each step has a timeout and a clear message when the autopilot refuses):
+
+1. wait for an autopilot HEARTBEAT, identify PX4 / ArduPilot;
+2. request the telemetry rates, read the hover thrust (MPC_THR_HOVER / MOT_THST_HOVER) and, on
+   ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust);
+3. wait until every telemetry stream is fresh and the estimator has converged;
+4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
+5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
+6. fly the mission profile (mission time 0 = the tick offboard is confirmed);
+7. when the mission's landing has idled the motors on the ground: disarm, write the summary.
+
+Ticks: ``tick_source='wall'`` runs the control loop at ``rate_hz`` on the wall clock (a real
+vehicle); ``'telemetry'`` ticks each time the autopilot's clock (from message timestamps) has
+advanced one control period, which is how a lockstep simulator is flown. Either way the core is
+fed the message timestamps, never the arrival time.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightctl.control import mapping
+from flightctl.core import FlightCore
+from flightctl.frames import euler_rates_to_body_rates
+from flightctl.io.flightlog import FlightTableWriter
+from flightctl.io.link import Link
+from flightctl.io.tlog import TlogWriter
+from flightctl.mavlink import events as ev
+from flightctl.mavlink.codec import Codec
+from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+
+OUTPUTS = ("rates", "attitude", "actuator")
+MAV_RESULT_ACCEPTED = 0
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+LANDED_ON_GROUND = 1
+
+#: Telemetry the companion asks for: message id -> interval [us]
+STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
+
+
+class CompanionError(RuntimeError):
+    """A step of the flight sequence failed; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class CompanionOptions:
+    """Options of a companion run (units in the names)."""
+
+    output: str = "rates"
+    rate_hz: float = 200.0
+    tau_rate_s: float = 0.05
+    tick_source: str = "wall"
+    dry_run: bool = False
+    heartbeat_timeout_s: float = 10.0
+    step_timeout_s: float = 5.0
+    telemetry_timeout_s: float = 10.0
+    land_timeout_s: float = 30.0
+    stream_before_offboard_s: float = 1.5
+    mission_timeout_s: float | None = None
+    record_dir: Path | None = None
+    tlog_max_bytes: int = 50_000_000
+    profile: str | None = None
+    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    limits: mapping.SetpointLimits = field(default_factory=mapping.SetpointLimits)
+    status_line: bool = False
+    dry_run_duration_s: float | None = None
+
+
+@dataclass
+class FlightSummary:
+    """What a flight did; written as JSON by ``--json`` (the study's metric keys plus these)."""
+
+    completed: bool = False
+    failsafe: str | None = None
+    autopilot: str | None = None
+    output: str = ""
+    thrust_calibration: str = ""
+    loop_rate_hz: float = 0.0
+    tick_jitter_ms: dict = field(default_factory=dict)
+    setpoints_sent: int = 0
+    clamps_fired: dict = field(default_factory=dict)
+    link: dict = field(default_factory=dict)
+    estimator_rejected: dict = field(default_factory=dict)
+    message: str = ""
+    metrics: dict = field(default_factory=dict)
+
+
+class Companion:
+    """One flight of the companion over a :class:`Link` (see module docstring).
+
+    Parameters
+    ----------
+    cfg : Config (flightctl.config).
+    link : Link (or anything with recv(), send(bytes), fileno()).
+    opts : CompanionOptions.
+    clock : monotonic clock [s]; wall_us : Unix time [us] for tlog records.
+    log : callable taking one line of text.
+    """
+
+    def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
+                 wall_us=lambda: time.time_ns() // 1000, log=print) -> None:
+        if opts.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
+        if opts.tick_source not in ("wall", "telemetry"):
+            raise ValueError(f"tick_source must be 'wall' or 'telemetry', got {opts.tick_source!r}")
+        self.cfg, self.link, self.opts = cfg, link, opts
+        self.clock, self.wall_us, self.log = clock, wall_us, log
+        self.codec = Codec()
+        self.period_s = 1.0 / opts.rate_hz
+        self.period_us = int(round(1e6 / opts.rate_hz))
+        self.summary = FlightSummary(output=opts.output)
+        self.failsafe = Failsafe(opts.failsafe)
+        self.stop_requests = 0
+        self.core: FlightCore | None = None
+        self.thrust = mapping.ThrustCalibration.from_model(cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2,
+                                                           cfg.vehicle.u1_max_n)
+        # link state
+        self.hb: ev.Heartbeat | None = None
+        self.acks: dict = {}
+        self.params: dict = {}
+        self.statustext: deque = deque(maxlen=20)
+        self.landed_state: int | None = None
+        self.prearm_ok: bool | None = None
+        self.pending: list = []
+        self.last_t_us: dict = {}          # sample kind -> newest message timestamp [us]
+        self.ap_clock = None               # (autopilot t_us, monotonic s) of the newest sample
+        self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
+        self.pos_ned = None
+        self.streaming = False
+        self.decision = None
+        self.marker_us = None              # lockstep: simulation time of the last period marker [us]
+        self.marker_pending = False
+        self.mission_started = False
+        self.mission_t0_us = None
+        self.last_tick_ap_us = None
+        self.tick_times: list = []
+        self.rows = 0
+        self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
+        self.table = self.tlog = None
+        if opts.record_dir is not None:
+            d = Path(opts.record_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            self.table = FlightTableWriter(d / "flight.csv")
+            self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
+            self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_us())
+
+    # ------------------------------------------------------------------------------ link I/O
+    def _send(self, data: bytes) -> None:
+        if self.opts.dry_run or not data:
+            return
+        self.link.send(data)
+        if self.tlog is not None:
+            self.tlog.write(data, self.wall_us())
+
+    def _pump(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for link data, parse it and dispatch the events."""
+        fd = self.link.fileno()
+        if timeout_s > 0:
+            if fd >= 0:
+                select.select([fd], [], [], timeout_s)
+            else:
+                time.sleep(min(timeout_s, 0.001))
+        for _ in range(64):
+            data = self.link.recv()
+            if not data:
+                break
+            for e in self.codec.feed(data):
+                self._on_event(e)
+
+    def _on_event(self, e) -> None:
+        now = self.clock()
+        if isinstance(e, (ImuSample, AttitudeSample, PositionSample, BaroSample)):
+            kind = type(e).__name__
+            self.last_t_us[kind] = (e.t_us, now)
+            if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
+                self.ap_clock = (e.t_us, now)
+            self.pending.append(e)
+        elif isinstance(e, ev.LocalPosition):
+            self.pos_ned = e.pos_ned_m
+            if self.origin is None:
+                self.origin = e.pos_ned_m
+        elif isinstance(e, ev.Heartbeat):
+            if e.is_autopilot:
+                self.hb = e
+        elif isinstance(e, ev.CommandAck):
+            self.acks[e.command] = e
+        elif isinstance(e, ev.StatusText):
+            self.statustext.append(e.text)
+            self.log(f"autopilot: {e.text}")
+        elif isinstance(e, ev.ParamValue):
+            self.params[e.name] = e
+        elif isinstance(e, ev.ExtendedSysState):
+            self.landed_state = e.landed_state
+        elif isinstance(e, ev.SysStatus):
+            self.prearm_ok = e.prearm_ok
+        elif isinstance(e, ev.Timesync) and e.tc1_ns == 0 and self.opts.tick_source == "telemetry":
+            # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
+            self.marker_us = e.ts1_ns // 1000
+            self.marker_pending = True
+
+    def ap_now_us(self) -> int | None:
+        """The autopilot's clock now [us]: the newest message timestamp plus the time since it came."""
+        if self.ap_clock is None:
+            return None
+        t_us, at = self.ap_clock
+        if self.opts.tick_source == "telemetry":
+            return self.marker_us if self.marker_us is not None else t_us
+        return t_us + int((self.clock() - at) * 1e6)
+
+    def _age_s(self, kind: str) -> float | None:
+        v = self.last_t_us.get(kind)
+        now = self.ap_now_us()
+        if v is None or now is None:
+            return None
+        return max(0.0, (now - v[0]) * 1e-6) if self.opts.tick_source == "telemetry" else self.clock() - v[1]
+
+    # ------------------------------------------------------------------------------ the tick
+    def _tick(self) -> None:
+        """One control tick: estimator, controller, mapping, clamps, send, record, failsafe."""
+        t_us = self.ap_now_us()
+        if self.core is None:
+            self._maybe_make_core()
+        if t_us is None or self.core is None:
+            self._advance_lockstep()
+            return
+        self.core.on_samples(self.pending)
+        self.pending = []
+        tick = self.core.step(t_us)
+        out = tick.out
+        sp, u_applied = self._setpoint(tick, t_us)
+        sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
+        for name in report.fired:
+            self.summary.clamps_fired[name] = self.summary.clamps_fired.get(name, 0) + 1
+        decision = self._failsafe_step(t_us)
+        if self.streaming and (decision.stream_setpoints or not self.mission_started):
+            self._send(self.codec.encode_setpoint(sp))
+            self.summary.setpoints_sent += 1
+        else:
+            self._advance_lockstep()
+        self.core.on_actuators(u_applied, 0.0)
+        self.tick_times.append(self.clock())
+        if self.mission_started:
+            self._record(tick, sp)
+        if self.opts.status_line and len(self.tick_times) % 20 == 0:
+            self._status(tick, sp)
+
+    def _advance_lockstep(self) -> None:
+        """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
+        the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
+        if self.opts.tick_source == "telemetry":
+            t = self.marker_us or 0
+            self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
+
+    def _maybe_make_core(self) -> None:
+        if self.origin is None or self.ap_clock is None:
+            return
+        yaw0 = None
+        att = [e for e in self.pending if isinstance(e, AttitudeSample)]
+        if att:
+            yaw0 = att[-1].euler_rad[2]
+        self.core = FlightCore(self.cfg, "kf", profile=self.opts.profile, t0_us=self.ap_clock[0] + 10**12,
+                               origin_ned_m=self.origin, yaw0_rad=yaw0)
+        self.core.estimator.t_us = min(e.t_us for e in self.pending) if self.pending else self.ap_clock[0]
+
+    def _setpoint(self, tick, t_us):
+        """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
+        out, v = tick.out, self.cfg.vehicle
+        if not self.mission_started:
+            idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
+            return idle, (0.0, 0.0, 0.0, 0.0)
+        thrust = self.thrust.normalize(out.u1_n)
+        u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
+        if self.opts.output == "rates":
+            est = tick.est
+            body = euler_rates_to_body_rates(est.euler_rad[0], est.euler_rad[1], *est.euler_rates_rad_s)
+            rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, v.inertia_kg_m2, v.rotor_inertia_kg_m2,
+                                               1.0 if v.front_rear_spin_cw else -1.0, self.opts.tau_rate_s,
+                                               self.period_s, self.opts.limits.rate_max_rad_s)
+            return mapping.rates_setpoint(rates, thrust, t_us), u_app
+        if self.opts.output == "attitude":
+            return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_app
+        controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
+        return mapping.actuator_setpoint(controls, t_us), u_app
+
+    def _failsafe_step(self, t_us: int):
+        hb = self.hb
+        home = None
+        if self.pos_ned is not None and self.origin is not None:
+            home = tuple(p - o for p, o in zip(self.pos_ned, self.origin))
+        d = self.failsafe.update(FailsafeInputs(
+            now_us=t_us, attitude_age_s=self._age_s("AttitudeSample"),
+            altitude_age_s=self._age_s("BaroSample") if "BaroSample" in self.last_t_us else self._age_s("PositionSample"),
+            estimator_converged=self._converged(), mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard),
+            armed=bool(hb and hb.armed), landed=self.landed_state == LANDED_ON_GROUND,
+            pos_from_home_ned_m=home, stop_requests=self.stop_requests, in_land_mode=bool(hb and hb.in_land_mode)))
+        if d.changed and d.state != NOMINAL:
+            self.log(f"failsafe {d.state}: {d.reason}")
+            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self.stop_requests >= 2):
+                self.summary.failsafe = self.summary.failsafe or d.reason
+        if d.command_land:
+            self._command_land()
+        if d.request_disarm:
+            self._send(self.codec.disarm())
+        self.decision = d
+        return d
+
+    def _converged(self) -> bool:
+        core = self.core
+        if core is None:
+            return False
+        p = core.estimator.kf.P
+        return bool(np.all(np.isfinite(p)) and p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
+
+    def _command_land(self) -> None:
+        if self.hb is not None and self.hb.autopilot == "ardupilot":
+            self._send(self.codec.set_mode_ardupilot("LAND"))
+        else:
+            self._send(self.codec.set_mode_px4("AUTO.LAND"))
+
+    # ------------------------------------------------------------------------------ waiting
+    def _run_for(self, seconds: float, until=None, what: str = "") -> bool:
+        """Pump and tick for up to ``seconds``; return True as soon as ``until()`` holds."""
+        end = self.clock() + seconds
+        next_tick = self.clock()
+        while True:
+            if self.stop_requests and not self.mission_started and not (self.hb and self.hb.armed):
+                raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
+            if until is not None and until():
+                return True
+            now = self.clock()
+            if now >= end:
+                return False
+            if self.opts.tick_source == "telemetry":
+                self._pump(min(0.005, end - now))
+                if self.marker_pending:
+                    self.marker_pending = False
+                    self._tick()
+            else:
+                self._pump(max(0.0, min(next_tick, end) - now))
+                if self.clock() >= next_tick:
+                    self._tick()
+                    next_tick += self.period_s
+                    if next_tick < self.clock() - self.period_s:
+                        next_tick = self.clock()     # fell behind: do not burst
+
+    def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
+        """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals."""
+        self.acks.pop(command, None)
+        for _ in range(3):
+            self._send(data)
+            if self._run_for(self.opts.step_timeout_s / 3, lambda: command in self.acks, what):
+                break
+        ack = self.acks.get(command)
+        if ack is None:
+            raise CompanionError(f"{what}: no COMMAND_ACK within {self.opts.step_timeout_s:.1f} s")
+        if ack.result != MAV_RESULT_ACCEPTED:
+            text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
+            raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
+        if accept is not None and not self._run_for(self.opts.step_timeout_s, accept, what):
+            raise CompanionError(f"{what}: acknowledged but not in effect after {self.opts.step_timeout_s:.1f} s")
+
+    # ------------------------------------------------------------------------------ sequence
+    def run(self) -> FlightSummary:
+        """Fly the mission; return the summary (also on failure, with the reason in ``message``)."""
+        try:
+            self._sequence()
+        except CompanionError as exc:
+            self.summary.message = str(exc)
+            self.log(f"flightctl: {exc}")
+            if self.hb is not None and self.hb.armed and not self.opts.dry_run:
+                self._command_land()
+                self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
+        finally:
+            self._finish()
+        return self.summary
+
+    def _sequence(self) -> None:
+        o = self.opts
+        self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
+        if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
+            raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "
+                                 "(check the connection URL and the autopilot's MAVLink port)")
+        self.summary.autopilot = self.hb.autopilot
+        self.log(f"autopilot: {self.hb.autopilot} (system {self.hb.sysid}), mode {self.hb.mode}, "
+                 f"{'armed' if self.hb.armed else 'disarmed'}")
+        if self.hb.armed and not o.dry_run:
+            raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        if not o.dry_run:
+            for mid, us in STREAMS_US.items():
+                self._send(self.codec.set_message_interval(mid, us))
+            self._calibrate_thrust()
+        if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
+            missing = [k for k in ("ImuSample", "AttitudeSample", "PositionSample") if k not in self.last_t_us]
+            raise CompanionError(f"telemetry incomplete after {o.telemetry_timeout_s:.0f} s: missing "
+                                 f"{', '.join(missing) or 'estimator convergence'}")
+        self.log(f"telemetry ok; estimator converged; {self.thrust.describe()}")
+        self.summary.thrust_calibration = self.thrust.describe()
+        if o.dry_run:
+            self._dry_run()
+            return
+        if self.prearm_ok is False:
+            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
+                                 + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
+        self.streaming = True
+        self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
+        ardupilot = self.hb.autopilot == "ardupilot"
+        arm = lambda: self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",  # noqa: E731
+                                    accept=lambda: self.hb is not None and self.hb.armed)
+        if not ardupilot:
+            arm()           # PX4: stream, arm, then OFFBOARD
+        offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")
+        try:
+            self._command(offboard, MAV_CMD_DO_SET_MODE, "offboard", accept=lambda: self.hb.in_offboard)
+        except CompanionError as exc:
+            raise CompanionError(f"offboard rejected: {exc}") from None
+        if ardupilot:
+            arm()           # ArduPilot arms in GUIDED_NOGPS
+        self.mission_t0_us = self.ap_now_us()
+        self.core.start_mission(self.mission_t0_us)
+        self.mission_started = True
+        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints")
+        duration = self.core.profile.duration_s
+        limit = o.mission_timeout_s or duration * 3 + 30.0
+        done = self._run_for(limit, self._mission_over, "flying the mission")
+        state = self.decision.state
+        if state == EXIT:
+            self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
+            return
+        if state == HANDBACK:
+            raise CompanionError(f"handed back to the autopilot: {self.decision.reason}")
+        if state == LAND:
+            self._run_for(o.land_timeout_s, lambda: not self.hb.armed, "landing")
+            self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
+                ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
+            return
+        if not done:
+            raise CompanionError(f"mission not finished within {limit:.0f} s")
+        self.streaming = False
+        if self.hb.armed:
+            self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
+                          accept=lambda: not self.hb.armed)
+        self.summary.completed = True
+        self.summary.message = "mission completed: landed and disarmed"
+        self.log(self.summary.message)
+
+    def _mission_over(self) -> bool:
+        d = getattr(self, "decision", None)
+        if d is not None and d.state != NOMINAL:
+            return True
+        if not self.core.controller.idle:
+            return False
+        on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
+        return on_ground or not self.hb.armed
+
+    def _telemetry_ready(self) -> bool:
+        need = ("ImuSample", "AttitudeSample", "PositionSample")
+        return all(k in self.last_t_us for k in need) and self._converged()
+
+    def _calibrate_thrust(self) -> None:
+        name = "MOT_THST_HOVER" if self.hb.autopilot == "ardupilot" else "MPC_THR_HOVER"
+        self._send(self.codec.param_request_read(name))
+        if self._run_for(2.0, lambda: name in self.params, f"reading {name}"):
+            v = self.params[name].value
+            if 0.0 < v < 1.0:
+                self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
+                                                                   self.cfg.vehicle.gravity_m_s2)
+                if self.hb.autopilot == "ardupilot":
+                    self.thrust = mapping.ThrustCalibration(v, "MPC_THR_HOVER param", self.thrust.mass_kg,
+                                                            self.thrust.g_m_s2)
+        if self.hb.autopilot == "ardupilot":
+            # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust.
+            self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
+            self._run_for(1.0, lambda: "GUID_OPTIONS" in self.params, "setting GUID_OPTIONS")
+
+    def _dry_run(self) -> None:
+        """Listen, estimate, compute and print; send nothing."""
+        self.mission_t0_us = self.ap_now_us()
+        self.core.start_mission(self.mission_t0_us)
+        self.mission_started = True
+        limit = self.opts.dry_run_duration_s or 1e9
+        self._run_for(limit, lambda: self.stop_requests > 0, "dry run")
+        self.summary.completed = True
+        self.summary.message = "dry run: nothing was sent"
+
+    # ------------------------------------------------------------------------------ records
+    def _record(self, tick, sp) -> None:
+        r = self.records
+        r["t"].append(tick.t_s)
+        r["pos"].append(tick.est.pos_ned_m)
+        r["ref"].append(tick.ref.pos_ned_m)
+        r["eul"].append(tick.est.euler_rad)
+        r["des"].append(tick.out.euler_des_rad)
+        r["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
+        if self.table is not None:
+            self.table.write(tick.t_s, tick.est, tick.ref, tick.out, sp.thrust_norm or 0.0, tick.ref.phase,
+                             self.decision.state if self.decision.state != NOMINAL else "")
+
+    def _status(self, tick, sp) -> None:
+        e = tick.est
+        line = (f"\r{tick.ref.phase:5s} t={tick.t_s:6.2f}s h={-e.pos_ned_m[2]:6.3f}m "
+                f"att=({math.degrees(e.euler_rad[0]):5.1f},{math.degrees(e.euler_rad[1]):5.1f},"
+                f"{math.degrees(e.euler_rad[2]):6.1f})deg U1={tick.out.u1_n:5.2f}N "
+                f"rx={self.codec.stats.rx_messages} drop={self.codec.stats.rx_dropped} sent={self.summary.setpoints_sent}")
+        sys.stderr.write(line)
+        sys.stderr.flush()
+
+    def _finish(self) -> None:
+        s = self.summary
+        t = np.diff(np.asarray(self.tick_times)) if len(self.tick_times) > 2 else np.zeros(0)
+        if t.size:
+            s.loop_rate_hz = float(1.0 / t.mean())
+            s.tick_jitter_ms = {"p50": float(np.percentile(np.abs(t - self.period_s), 50) * 1e3),
+                                "p99": float(np.percentile(np.abs(t - self.period_s), 99) * 1e3),
+                                "max": float(np.abs(t - self.period_s).max() * 1e3)}
+        st = self.codec.stats
+        s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
+                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
+        if self.core is not None:
+            s.estimator_rejected = dict(self.core.estimator.rejected)
+        s.metrics = self._metrics()
+        for w in (self.table, self.tlog):
+            if w is not None:
+                w.close()
+        if self.opts.status_line:
+            sys.stderr.write("\n")
+
+    def _metrics(self) -> dict:
+        """The study's position metrics on the estimates (the truth is unknown in flight)."""
+        r = self.records
+        if len(r["t"]) < 10 or self.core is None:
+            return {}
+        from flightctl.metrics import compute_metrics
+        from flightctl.records import RunRecord
+
+        n = len(r["t"])
+        pos, u = np.asarray(r["pos"]), np.asarray(r["u"])
+        rec = RunRecord(
+            t_s=np.asarray(r["t"]), pos_ned_m=pos, vel_ned_m_s=np.zeros((n, 3)), euler_rad=np.asarray(r["eul"]),
+            rates_frd_rad_s=np.zeros((n, 3)), ref_pos_ned_m=np.asarray(r["ref"]), ref_euler_rad=np.asarray(r["des"]),
+            est_pos_ned_m=pos, est_euler_rad=np.asarray(r["eul"]), u_cmd=u, u_applied=u,
+            rotor_sat=np.zeros((n, 4), dtype=bool), yaw_desat=np.zeros(n, dtype=bool),
+            start_ned_m=np.asarray(self.core.profile.start_ned_m), target_ned_m=np.asarray(self.core.mission.final_goto_target_ned_m),
+            heading_ref_rad=self.core.mission.yaw_rad, control_rate_hz=self.opts.rate_hz)
+        window = tuple(self.core.profile.metrics_window_s)
+        if rec.t_s[-1] < window[1]:
+            window = (window[0], float(rec.t_s[-1]))
+        m = compute_metrics(rec, window_s=window)
+        m.pop("sat_frac", None)      # unknown: the autopilot's mixer is not reported here
+        m["truth"] = "estimate"
+        return m
+
+
+def summary_dict(summary: FlightSummary) -> dict:
+    """The summary as a JSON-ready dict (the study's metric keys at the top level)."""
+    d = asdict(summary)
+    metrics = d.pop("metrics") or {}
+    return {**metrics, **d}
+
+
+def open_link(url: str) -> Link:
+    """Open a pymavlink-backed link for a connection URL (see :mod:`flightctl.io.link`)."""
+    return Link(url)

@@ -330,7 +330,7 @@ class Companion:
         return bool(np.all(np.isfinite(p)) and p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
 
     def _command_land(self) -> None:
-        if self.hb is not None and self.hb.autopilot == "ardupilot":
+        if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
             self._send(self.codec.set_mode_ardupilot("LAND"))
         else:
             self._send(self.codec.set_mode_px4("AUTO.LAND"))
@@ -421,7 +421,7 @@ class Companion:
                                  + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
-        ardupilot = self.hb.autopilot == "ardupilot"
+        ardupilot = self.hb.autopilot.lower() == "ardupilot"
         arm = lambda: self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",  # noqa: E731
                                     accept=lambda: self.hb is not None and self.hb.armed)
         if not ardupilot:
@@ -475,17 +475,14 @@ class Companion:
         return all(k in self.last_t_us for k in need) and self._converged()
 
     def _calibrate_thrust(self) -> None:
-        name = "MOT_THST_HOVER" if self.hb.autopilot == "ardupilot" else "MPC_THR_HOVER"
+        name = "MOT_THST_HOVER" if self.hb.autopilot.lower() == "ardupilot" else "MPC_THR_HOVER"
         self._send(self.codec.param_request_read(name))
         if self._run_for(2.0, lambda: name in self.params, f"reading {name}"):
             v = self.params[name].value
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
-                                                                   self.cfg.vehicle.gravity_m_s2)
-                if self.hb.autopilot == "ardupilot":
-                    self.thrust = mapping.ThrustCalibration(v, "MPC_THR_HOVER param", self.thrust.mass_kg,
-                                                            self.thrust.g_m_s2)
-        if self.hb.autopilot == "ardupilot":
+                                                                   self.cfg.vehicle.gravity_m_s2, name)
+        if self.hb.autopilot.lower() == "ardupilot":
             # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust.
             self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
             self._run_for(1.0, lambda: "GUID_OPTIONS" in self.params, "setting GUID_OPTIONS")

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler
 
 SETPOINT_KINDS = ("rates", "attitude", "actuator")
-THRUST_SOURCES = ("MPC_THR_HOVER param", "measured in hover", "model m g / U1_max")
+THRUST_SOURCES = ("MPC_THR_HOVER param", "measured in hover", "model m g / U1_max", "MOT_THST_HOVER param")
 
 
 class SetpointError(ValueError):
@@ -164,9 +164,11 @@ class ThrustCalibration:
             raise ValueError(f"mass and g must be positive, got {self.mass_kg!r} kg, {self.g_m_s2!r} m/s^2")
 
     @classmethod
-    def from_param(cls, mpc_thr_hover: float, mass_kg: float, g_m_s2: float) -> "ThrustCalibration":
-        """From the autopilot's MPC_THR_HOVER parameter (PX4) [-]."""
-        return cls(float(mpc_thr_hover), THRUST_SOURCES[0], mass_kg, g_m_s2)
+    def from_param(cls, hover_thrust: float, mass_kg: float, g_m_s2: float,
+                   name: str = "MPC_THR_HOVER") -> "ThrustCalibration":
+        """From the autopilot's hover-thrust parameter: MPC_THR_HOVER (PX4) or MOT_THST_HOVER
+        (ArduPilot) [-]."""
+        return cls(float(hover_thrust), f"{name} param", mass_kg, g_m_s2)
 
     @classmethod
     def from_measurement(cls, hover_thrust_norm: float, mass_kg: float, g_m_s2: float) -> "ThrustCalibration":

@@ -54,7 +54,9 @@ def test_calibration_records_its_source():
     assert (param.source, meas.source) == ("MPC_THR_HOVER param", "measured in hover")
     assert param.describe() == "hover thrust 0.420 (MPC_THR_HOVER param)"
     assert param.normalize(M_KG * G) == pytest.approx(0.42)
-    assert set(THRUST_SOURCES) == {"MPC_THR_HOVER param", "measured in hover", "model m g / U1_max"}
+    assert set(THRUST_SOURCES) == {"MPC_THR_HOVER param", "measured in hover", "model m g / U1_max",
+                                   "MOT_THST_HOVER param"}
+    assert ThrustCalibration.from_param(0.3, M_KG, G, "MOT_THST_HOVER").source == "MOT_THST_HOVER param"
     with pytest.raises(ValueError, match="source"):
         ThrustCalibration(0.5, "guessed", M_KG, G)
     with pytest.raises(ValueError, match="hover thrust"):

@@ -51,6 +51,7 @@ MAV_RESULT_ACCEPTED = 0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
+_COMMAND_ATTEMPTS = 5
 
 #: Telemetry the companion asks for: message id -> interval [us]
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
@@ -82,6 +83,7 @@ class CompanionOptions:
     limits: mapping.SetpointLimits = field(default_factory=mapping.SetpointLimits)
     status_line: bool = False
     dry_run_duration_s: float | None = None
+    reorder_s: float = 0.025
 
 
 @dataclass
@@ -241,9 +243,8 @@ class Companion:
         if t_us is None or self.core is None:
             self._advance_lockstep()
             return
-        self.core.on_samples(self.pending)
-        self.pending = []
-        tick = self.core.step(t_us)
+        self.core.on_samples(self._release_samples())
+        tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
         out = tick.out
         sp, u_applied = self._setpoint(tick, t_us)
         sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
@@ -261,6 +262,18 @@ class Companion:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
             self._status(tick, sp)
+
+    def _release_samples(self) -> list:
+        """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
+        by ``reorder_s`` (the fusion horizon), so datagrams delayed by jitter are fused in timestamp
+        order rather than dropped as late; the controller uses the estimate extrapolated to now."""
+        if self.opts.tick_source == "telemetry" or self.opts.reorder_s <= 0 or not self.pending:
+            out, self.pending = self.pending, []
+            return out
+        cutoff = max(e.t_us for e in self.pending) - int(self.opts.reorder_s * 1e6)
+        out = [e for e in self.pending if e.t_us <= cutoff]
+        self.pending = [e for e in self.pending if e.t_us > cutoff]
+        return out
 
     def _advance_lockstep(self) -> None:
         """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
@@ -288,15 +301,20 @@ class Companion:
             return idle, (0.0, 0.0, 0.0, 0.0)
         thrust = self.thrust.normalize(out.u1_n)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
+        # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
+        # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
+        # (MODEL.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
+        # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
+        u_est = u_app
         if self.opts.output == "rates":
             est = tick.est
             body = euler_rates_to_body_rates(est.euler_rad[0], est.euler_rad[1], *est.euler_rates_rad_s)
             rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, v.inertia_kg_m2, v.rotor_inertia_kg_m2,
                                                1.0 if v.front_rear_spin_cw else -1.0, self.opts.tau_rate_s,
                                                self.period_s, self.opts.limits.rate_max_rad_s)
-            return mapping.rates_setpoint(rates, thrust, t_us), u_app
+            return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if self.opts.output == "attitude":
-            return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_app
+            return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_est
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
 
@@ -323,11 +341,18 @@ class Companion:
         return d
 
     def _converged(self) -> bool:
+        """Estimator health: before take-off, position and attitude known to 5 cm / 0.05 rad (the
+        arming condition); in flight, only a diverged filter (non-finite, or position sigma over
+        1 m) counts, so that a telemetry gap is reported by the staleness watchdog as what it is."""
         core = self.core
         if core is None:
             return False
         p = core.estimator.kf.P
-        return bool(np.all(np.isfinite(p)) and p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
+        if not np.all(np.isfinite(p)):
+            return False
+        if self.mission_started:
+            return bool(p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)
+        return bool(p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
 
     def _command_land(self) -> None:
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
@@ -364,9 +389,9 @@ class Companion:
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals."""
         self.acks.pop(command, None)
-        for _ in range(3):
+        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands and acks: retry
             self._send(data)
-            if self._run_for(self.opts.step_timeout_s / 3, lambda: command in self.acks, what):
+            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, lambda: command in self.acks, what):
                 break
         ack = self.acks.get(command)
         if ack is None:
@@ -532,6 +557,7 @@ class Companion:
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
+            s.estimator_rejected["late"] = self.core.estimator.late
         s.metrics = self._metrics()
         for w in (self.table, self.tlog):
             if w is not None:

@@ -96,11 +96,18 @@ class FlightCore:
         self.estimator.set_actuators(u_applied, omega_r_rad_s)
         self.omega_r = omega_r_rad_s
 
-    def step(self, t_us: int) -> Tick:
-        """Run one control tick at time t_us [us]."""
-        if hasattr(self.estimator, "predict_to"):
+    def step(self, t_us: int, predict: bool = True) -> Tick:
+        """Run one control tick at time t_us [us].
+
+        With ``predict`` the filter itself is propagated to t_us. A live link passes False: the
+        filter then stays at its fusion horizon (so that telemetry delayed by jitter can still be
+        fused in timestamp order) and the controller acts on the estimate extrapolated to t_us."""
+        if predict and hasattr(self.estimator, "predict_to"):
             self.estimator.predict_to(t_us)
-        est = self.estimator.estimate()
+        if not predict and hasattr(self.estimator, "estimate_at"):
+            est = self.estimator.estimate_at(t_us)
+        else:
+            est = self.estimator.estimate()
         t_s = (t_us - self.t0_us) * 1e-6
         ref = self.mission.reference(t_s)
         out = self.controller.update(est, ref, self.omega_r, self.dt_s)

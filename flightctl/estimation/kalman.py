@@ -333,11 +333,28 @@ class KalmanEstimator:
                 kf.update(np.array([v for _, zz in keep for v in zz]), R=r, H=h)
         kf.x[_YAW] = wrap_pi(kf.x[_YAW])
 
+    def estimate_at(self, t_us: int) -> Estimate:
+        """The estimate propagated to t_us [us] by the model, without changing the filter (for a
+        controller running ahead of a fusion horizon held back to reorder delayed samples)."""
+        dt_us = t_us - self.t_us
+        if dt_us <= 0:
+            return self.estimate()
+        f, b, _ = self._matrices(dt_us, self._landed)
+        x = self.kf.x
+        u = self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r) \
+            + self._thrust_gravity_accel()
+        xp = f @ x + b @ np.array(u)
+        xp[_YAW] = wrap_pi(xp[_YAW])
+        return self._estimate(xp.tolist(), t_us)
+
     def estimate(self) -> Estimate:
         """Current state estimate (at the filter time)."""
-        x = self.kf.x.tolist()
+        return self._estimate(self.kf.x.tolist(), self.t_us)
+
+    def _estimate(self, x: list, t_us: int) -> Estimate:
+        """Estimate of a state vector (list) at t_us."""
         return Estimate(
-            t_us=self.t_us,
+            t_us=t_us,
             pos_ned_m=(x[6], x[9], x[12]),
             vel_ned_m_s=(x[7], x[10], x[13]),
             accel_dist_ned_m_s2=(x[8], x[11], x[14]),

@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
     pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
     pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
+    from sitl.cli import configure_parser as _sitl_options  # the SITL owns its options (sitl/cli.py)
+
+    _sitl_options(sub.add_parser("sitl", help="the bundled SITL: the simulated quadcopter over MAVLink "
+                                              "(same as python -m sitl)"))
     return parser
 
 
@@ -154,7 +158,12 @@ def _cmd_fly(argv) -> int:
     from flightctl.study import write_json
 
     args = build_fly_parser().parse_args(argv)
+    from flightctl.companion import ATTITUDE_OUTPUT_GAINS
+
     overrides = list(args.overrides)
+    if args.output == "attitude":
+        explicit = {o.split("=", 1)[0] for o in overrides}
+        overrides = [o for o in ATTITUDE_OUTPUT_GAINS if o.split("=", 1)[0] not in explicit] + overrides
     if args.connect is None:
         overrides.append(f"sitl.autopilot={args.autopilot}")
     files = dict(parse_file_override(s) for s in args.params_file)
@@ -245,6 +254,10 @@ def main(argv=None) -> int:
             return _cmd_study(args)
         if args.command == "plot":
             return _cmd_plot(args)
+        if args.command == "sitl":
+            from sitl.cli import run as _sitl_run
+
+            return _sitl_run(args)
     except ConfigError as exc:
         print(f"flightctl: parameter error: {exc}", file=sys.stderr)
         return 2

@@ -53,6 +53,13 @@ MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
 _COMMAND_ATTEMPTS = 5
 
+#: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
+#: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
+#: must be slower too (time-scale separation, MODEL.md §6). With the default north/east gains it
+#: oscillated (5 % settling 6-7 s); with these it settles in 1.7 s. Overridden by explicit --set values.
+ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=1.0",
+                         "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
+
 #: Telemetry the companion asks for: message id -> interval [us]
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
@@ -292,6 +299,8 @@ class Companion:
         self.core = FlightCore(self.cfg, "kf", profile=self.opts.profile, t0_us=self.ap_clock[0] + 10**12,
                                origin_ned_m=self.origin, yaw0_rad=yaw0)
         self.core.estimator.t_us = min(e.t_us for e in self.pending) if self.pending else self.ap_clock[0]
+        # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
+        self.core.controller.tilt_at_commanded_heading = self.opts.output == "attitude"
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
@@ -362,23 +371,36 @@ class Companion:
 
     # ------------------------------------------------------------------------------ waiting
     def _run_for(self, seconds: float, until=None, what: str = "") -> bool:
-        """Pump and tick for up to ``seconds``; return True as soon as ``until()`` holds."""
-        end = self.clock() + seconds
-        next_tick = self.clock()
+        """Pump and tick for up to ``seconds``; return True as soon as ``until()`` holds.
+
+        On a live link ``seconds`` is wall time. In lockstep it is simulation time (so that the same
+        seed gives the same flight), with a wall-clock guard of 10x + 5 s in case the simulator stalls.
+        """
+        start_wall = self.clock()
+        next_tick = start_wall
+        lockstep = self.opts.tick_source == "telemetry"
+        start_sim = self.marker_us
         while True:
             if self.stop_requests and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if until is not None and until():
                 return True
             now = self.clock()
-            if now >= end:
-                return False
-            if self.opts.tick_source == "telemetry":
-                self._pump(min(0.005, end - now))
+            if lockstep:
+                if start_sim is None:
+                    start_sim = self.marker_us
+                if start_sim is not None and self.marker_us - start_sim >= seconds * 1e6:
+                    return False
+                if now - start_wall >= 10.0 * seconds + 5.0:
+                    return False
+                self._pump(0.005)
                 if self.marker_pending:
                     self.marker_pending = False
                     self._tick()
             else:
+                end = start_wall + seconds
+                if now >= end:
+                    return False
                 self._pump(max(0.0, min(next_tick, end) - now))
                 if self.clock() >= next_tick:
                     self._tick()

@@ -35,6 +35,9 @@ class SmcController:
         self.idle_below_m = idle_below_m
         self.ground_down_m = ground_down_m
         self.use_dist = use_disturbance and controller_cfg.disturbance_feedforward
+        #: resolve the desired tilt at the commanded heading (an attitude-setpoint output) instead of
+        #: the current one (torque and rate outputs)
+        self.tilt_at_commanded_heading = False
         self.reset()
 
     def reset(self) -> None:
@@ -56,7 +59,8 @@ class SmcController:
         cfg = self.cfg
         u1, roll_d, pitch_d, self.sta_pos = position_law(
             est, ref, cfg.axes, self.law, self.model, self.sta_pos, dt_s,
-            self.max_tilt_rad, cfg.min_vertical_accel_g, self.use_dist)
+            self.max_tilt_rad, cfg.min_vertical_accel_g, self.use_dist,
+            ref.yaw_rad if self.tilt_at_commanded_heading else None)
         if cfg.attitude_feedforward:
             rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], 0.0)
             acc_d = (ref.tilt_accel_ff_rad_s2[0], ref.tilt_accel_ff_rad_s2[1], 0.0)

@@ -114,7 +114,7 @@ class DesignModel:
 
 
 def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s: float,
-                 max_tilt_rad: float, min_up_g: float, use_dist: bool) -> tuple:
+                 max_tilt_rad: float, min_up_g: float, use_dist: bool, tilt_yaw_rad: float | None = None) -> tuple:
     """Outer loop: U1 and the desired roll/pitch from north, east and altitude (Eqs. 28, 32-33).
 
     Parameters
@@ -126,6 +126,9 @@ def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s
     max_tilt_rad : clamp on the desired tilt and the cos(phi)cos(theta) guard [rad].
     min_up_g : floor on the required upward specific force, in units of g.
     use_dist : add the estimated unmodelled acceleration w as a feed-forward.
+    tilt_yaw_rad : heading at which the acceleration is resolved into roll and pitch [rad]; None =
+        the current estimated heading (MODEL.md §6: torque outputs act on the body as it is). An
+        attitude setpoint (roll_d, pitch_d, psi_d) sent whole to an autopilot passes psi_d.
 
     Returns
     -------
@@ -146,7 +149,8 @@ def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s
     a_up = max(g - nu_d + model.a11 * v[2] + w[2], min_up_g * g)
     # Solve at the *current* heading (MODEL.md §6): while the vehicle is still turning to psi_d, the
     # commanded acceleration must be resolved in the body axes it actually has.
-    roll_d, pitch_d = tilt_from_accel(a_n, a_e, a_up, est.euler_rad[2], max_tilt_rad)
+    yaw = est.euler_rad[2] if tilt_yaw_rad is None else tilt_yaw_rad
+    roll_d, pitch_d = tilt_from_accel(a_n, a_e, a_up, yaw, max_tilt_rad)
     phi, theta = est.euler_rad[0], est.euler_rad[1]
     cc = max(math.cos(phi) * math.cos(theta), math.cos(max_tilt_rad))
     u1 = model.mass_kg * a_up / cc

@@ -154,6 +154,9 @@ class Companion:
         self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
         self.pos_ned = None
         self.streaming = False
+        self.bad_setpoints = 0
+        self.mission_done = False
+        self._estimator_failed = False
         self.decision = None
         self.marker_us = None              # lockstep: simulation time of the last period marker [us]
         self.marker_pending = False
@@ -252,9 +255,17 @@ class Companion:
             return
         self.core.on_samples(self._release_samples())
         tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
-        out = tick.out
-        sp, u_applied = self._setpoint(tick, t_us)
-        sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
+        try:
+            sp, u_applied = self._setpoint(tick, t_us)
+            sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
+        except mapping.SetpointError as exc:
+            # a non-finite value in the chain: never send it; land (the failsafe sees the estimator)
+            self.bad_setpoints += 1
+            self.log(f"setpoint not sent: {exc}")
+            self._estimator_failed = True
+            decision = self._failsafe_step(t_us)
+            self._advance_lockstep()
+            return
         for name in report.fired:
             self.summary.clamps_fired[name] = self.summary.clamps_fired.get(name, 0) + 1
         decision = self._failsafe_step(t_us)
@@ -328,6 +339,8 @@ class Companion:
         return mapping.actuator_setpoint(controls, t_us), u_app
 
     def _failsafe_step(self, t_us: int):
+        if self.mission_done and self.decision is not None:
+            return self.decision          # landed and idle: leaving offboard now is expected
         hb = self.hb
         home = None
         if self.pos_ned is not None and self.origin is not None:
@@ -354,7 +367,7 @@ class Companion:
         arming condition); in flight, only a diverged filter (non-finite, or position sigma over
         1 m) counts, so that a telemetry gap is reported by the staleness watchdog as what it is."""
         core = self.core
-        if core is None:
+        if core is None or self._estimator_failed:
             return False
         p = core.estimator.kf.P
         if not np.all(np.isfinite(p)):
@@ -500,6 +513,7 @@ class Companion:
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
+        self.mission_done = True
         self.streaming = False
         if self.hb.armed:
             self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",

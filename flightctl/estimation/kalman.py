@@ -51,6 +51,7 @@ _LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the 
 _LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
+_MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
@@ -336,7 +337,7 @@ class KalmanEstimator:
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a
         controller running ahead of a fusion horizon held back to reorder delayed samples)."""
-        dt_us = t_us - self.t_us
+        dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
         if dt_us <= 0:
             return self.estimate()
         f, b, _ = self._matrices(dt_us, self._landed)

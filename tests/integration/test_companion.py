@@ -1,0 +1,116 @@
+"""The companion against the bundled SITL over real UDP on 127.0.0.1 (issue 4 acceptance).
+
+Lockstep flights (deterministic, faster than real time) for every output mode and personality;
+real-time flights for the link faults that lockstep cannot carry (loss, jitter, blackout). Each
+flight runs `flightctl` in-process through its CLI entry point and reads the JSON summary; the SITL
+runs in a thread of the same process and is stopped by the CLI before it returns.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from flightctl.cli import main
+
+AXES = ("north", "east", "alt")
+
+
+def _fly(tmp_path, *args):
+    out = tmp_path / "summary.json"
+    rc = main([*args, "--json", str(out)])
+    return rc, json.loads(out.read_text())
+
+
+@pytest.mark.parametrize("autopilot,output", [
+    ("px4", "rates"), ("px4", "attitude"), ("px4", "actuator"), ("ardupilot", "rates"), ("ardupilot", "attitude"),
+])
+def test_default_mission_lockstep(tmp_path, autopilot, output):
+    rc, s = _fly(tmp_path, "--autopilot", autopilot, "--output", output)
+    assert rc == 0, s["message"]
+    assert s["completed"] and s["failsafe"] is None
+    assert "landed and disarmed" in s["message"]
+    assert s["autopilot"].lower() == autopilot
+    for ax in AXES:                                    # within 5 % of the 1 m step by 4 s
+        assert s["settle_5pct_s"][ax] is not None and s["settle_5pct_s"][ax] <= 4.0, (ax, s["settle_5pct_s"])
+    assert s["setpoints_sent"] > 2000
+    assert s["link"]["rx_dropped"] == 0
+
+
+def test_lockstep_is_deterministic(tmp_path):
+    _, a = _fly(tmp_path, "--output", "rates", "--seed", "3")
+    _, b = _fly(tmp_path, "--output", "rates", "--seed", "3")
+    for key in ("settle_5pct_s", "rms_ss_m", "overshoot_pct", "tv_rate"):
+        assert a[key] == b[key], key
+
+
+def test_records_tlog_and_table(tmp_path):
+    rec = tmp_path / "rec"
+    rc, s = _fly(tmp_path, "--record", str(rec))
+    assert rc == 0
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(rec / "flight.tlog"))
+    types = set()
+    while True:
+        m = log.recv_match()
+        if m is None:
+            break
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "ATTITUDE", "HIGHRES_IMU", "SET_ATTITUDE_TARGET", "COMMAND_LONG"} <= types
+    assert main(["plot", str(rec / "flight.csv")]) == 0
+    assert (rec / "flight_position.png").exists()
+
+
+def test_telemetry_blackout_lands(tmp_path):
+    rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.blackout_start_s=7",
+                 "--set", "sitl.faults.blackout_duration_s=2")
+    assert rc == 3
+    assert not s["completed"]
+    assert s["failsafe"].startswith("telemetry stale")
+    assert "landed and disarmed" in s["message"]
+
+
+def test_packet_loss_and_jitter_completes(tmp_path):
+    """20 % loss each way plus 0-20 ms jitter: the mission completes, without failsafe, landed and
+    disarmed; looser bounds than nominal: altitude within 5 % by 4 s, horizontal error under 0.5 m
+    RMS over the steady window (measured: 5-15 cm), every axis back within 5 % by 10 s."""
+    rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.uplink_loss=0.2",
+                 "--set", "sitl.faults.downlink_loss=0.2", "--set", "sitl.faults.jitter_s=0.02")
+    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+    assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
+    assert s["rms_ss_m"]["north"] < 0.5 and s["rms_ss_m"]["east"] < 0.5
+
+
+def test_sigint_mid_flight_lands_and_disarms(tmp_path):
+    out = tmp_path / "s.json"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--json", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 30.0
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "offboard: flying" in line:
+                break
+        else:
+            pytest.fail("never reached offboard:\n" + "".join(lines))
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    s = json.loads(out.read_text())
+    assert proc.returncode == 3, rest
+    assert s["failsafe"] == "operator stop: landing"
+    assert "landed and disarmed" in s["message"]

@@ -133,6 +133,8 @@ class Companion:
         self.cfg, self.link, self.opts = cfg, link, opts
         self.clock, self.wall_us, self.log = clock, wall_us, log
         self.codec = Codec()
+        spec = getattr(link, "spec", None)
+        self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         self.summary = FlightSummary(output=opts.output)
@@ -194,7 +196,11 @@ class Companion:
             data = self.link.recv()
             if not data:
                 break
-            for e in self.codec.feed(data):
+            before = self.codec.stats.rx_messages
+            events = self.codec.feed(data, datagram=self._datagrams)
+            if self.codec.stats.rx_messages > before and hasattr(self.link, "accept_peer"):
+                self.link.accept_peer()      # only a valid frame from the autopilot moves the peer
+            for e in events:
                 self._on_event(e)
 
     def _on_event(self, e) -> None:

@@ -73,18 +73,39 @@ def _host_port(text: str, url: str) -> tuple[str, int]:
 
 
 class Link:
-    """Raw-bytes MAVLink link over a pymavlink connection (the only place with sockets/serial).
+    """Raw-bytes MAVLink link (the only place with sockets and serial ports).
 
-    ``recv()`` returns whatever bytes are waiting (b'' if none) and never blocks longer than the
-    connection's own timeout; ``send(data)`` writes one or more packed frames.
+    UDP is handled here directly: ``udpin`` binds and answers the peer it last heard *a valid frame
+    from* (:meth:`accept_peer`, called by the owner once the codec has parsed something), so that
+    garbage from another address cannot hijack the link; ``udpout`` sends to a fixed address. TCP and
+    serial go through pymavlink's connections. ``recv()`` returns whatever bytes are waiting (b'' if
+    none) without blocking; ``send(data)`` writes packed frames.
     """
 
     def __init__(self, url: str) -> None:
-        from pymavlink import mavutil
-
         self.spec = parse_url(url)
+        self.sock = None
+        self.conn = None
+        self.peer = None
+        self.last_from = None
+        kind = self.spec.kind
         try:
-            if self.spec.kind == "serial":
+            if kind in ("udpin", "udpout"):
+                import socket
+
+                host, port = _host_port(self.spec.device.split(":", 1)[1], url)
+                self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+                if kind == "udpin":
+                    self.sock.bind((host, port))
+                else:
+                    self.sock.bind(("", 0))
+                    self.peer = (host, port)
+                self.sock.setblocking(False)
+                return
+            from pymavlink import mavutil
+
+            if kind == "serial":
                 if not os.path.exists(self.spec.device):
                     raise LinkError(f"serial device {self.spec.device} does not exist")
                 self.conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, source_system=245)
@@ -92,18 +113,32 @@ class Link:
                 self.conn = mavutil.mavlink_connection(self.spec.device, source_system=245, source_component=191)
         except LinkError:
             raise
-        except Exception as exc:  # pymavlink raises OSError, socket.error, serial errors...
+        except Exception as exc:  # OSError, socket.error, serial errors...
+            if self.sock is not None:
+                self.sock.close()
             raise LinkError(f"cannot open {url!r}: {exc}") from exc
 
     def fileno(self) -> int:
-        """File descriptor for select()/poll(), or -1 when the connection has none."""
+        """File descriptor for select(), or -1 when the connection has none."""
+        if self.sock is not None:
+            return self.sock.fileno()
         try:
             return self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
         except Exception:
             return -1
 
     def recv(self, max_bytes: int = 65535) -> bytes:
-        """Bytes waiting on the link (b'' when none)."""
+        """Bytes waiting on the link (b'' when none); remembers the sender in ``last_from``."""
+        if self.sock is not None:
+            try:
+                data, self.last_from = self.sock.recvfrom(max_bytes)
+            except (BlockingIOError, InterruptedError):
+                return b""
+            except ConnectionRefusedError:
+                return b""
+            except OSError as exc:
+                raise LinkError(f"receive failed on {self.spec.device}: {exc}") from exc
+            return data
         try:
             data = self.conn.recv(max_bytes)
         except (BlockingIOError, TimeoutError):
@@ -112,17 +147,32 @@ class Link:
             raise LinkError(f"receive failed on {self.spec.device}: {exc}") from exc
         return bytes(data) if data else b""
 
+    def accept_peer(self) -> None:
+        """The last datagram held a valid frame: answer its sender from now on (udpin)."""
+        if self.sock is not None and self.spec.kind == "udpin" and self.last_from is not None:
+            self.peer = self.last_from
+
     def send(self, data: bytes) -> None:
-        """Write packed MAVLink bytes (udpin links answer the last peer heard, as pymavlink does)."""
-        if data:
-            try:
+        """Write packed MAVLink bytes (dropped on a udpin link that has not heard a valid frame yet)."""
+        if not data:
+            return
+        try:
+            if self.sock is not None:
+                if self.peer is not None:
+                    self.sock.sendto(data, self.peer)
+            else:
                 self.conn.write(data)
-            except OSError as exc:
-                raise LinkError(f"send failed on {self.spec.device}: {exc}") from exc
+        except (BlockingIOError, ConnectionRefusedError):
+            pass          # a full buffer or an absent peer: a datagram lost, as UDP may
+        except OSError as exc:
+            raise LinkError(f"send failed on {self.spec.device}: {exc}") from exc
 
     def close(self) -> None:
-        """Close the underlying connection."""
-        try:
-            self.conn.close()
-        except Exception:
-            pass
+        """Close the socket or connection."""
+        if self.sock is not None:
+            self.sock.close()
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except Exception:
+                pass

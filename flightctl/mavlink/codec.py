@@ -367,13 +367,17 @@ class Codec:
         s.secret_key, s.sign_outgoing, s.allow_unsigned_callback, s.link_id = None, False, None, 0
 
     # ------------------------------------------------------------------------------------ receive
-    def feed(self, data: bytes) -> list:
+    def feed(self, data: bytes, datagram: bool = False) -> list:
         """Parse a chunk of received bytes; never raises.
 
         Parameters
         ----------
         data : bytes
             A datagram or any piece of a byte stream; frames may span calls.
+        datagram : bool
+            ``data`` is one whole UDP datagram: no frame continues into the next one, so whatever
+            partial frame is left at its end is dropped (counted as garbage). Without this, a garbage
+            datagram ending in a frame header would swallow the start of the next, valid datagram.
 
         Returns
         -------
@@ -393,12 +397,22 @@ class Codec:
                 return events
             chunk = b""
             if msg is None:
+                if datagram:
+                    self._drop_partial()
                 return events
             try:
                 self._dispatch(msg, events)
             except Exception as exc:  # a malformed field in a valid frame: drop that message only
                 self.stats.rx_parser_errors += 1
                 self.stats.last_error = f"{msg.get_type()}: {exc!r}"
+
+    def _drop_partial(self) -> None:
+        m = self._mav
+        left = len(m.buf) - m.buf_index
+        if left > 0:
+            self.stats.rx_garbage += 1
+            self.stats.rx_garbage_bytes += left
+            self._reset_parser()
 
     def _reset_parser(self) -> None:
         m = self._mav

@@ -114,3 +114,66 @@ def test_sigint_mid_flight_lands_and_disarms(tmp_path):
     assert proc.returncode == 3, rest
     assert s["failsafe"] == "operator stop: landing"
     assert "landed and disarmed" in s["message"]
+
+
+def test_garbage_and_wrong_system_are_dropped_and_counted():
+    """Random datagrams and a foreign vehicle's heartbeats sent to the companion's port during a
+    lockstep flight: the flight completes, nothing is hijacked, and the link counters show them.
+    (The noise starts once the companion has locked onto the SITL's system id: the first autopilot
+    heartbeat wins, as in MAVSDK.)"""
+    import random
+    import socket
+    import threading
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    from flightctl.cli import _free_udp_port
+    from flightctl.companion import Companion, CompanionOptions
+    from flightctl.config import load_config
+    from flightctl.io.link import Link
+    from sitl.server import SitlServer, UdpLinkSpec
+
+    cfg = load_config()
+    port = _free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    srv = SitlServer(cfg, lockstep=True, speed=0.0, udp_links=[UdpLinkSpec("o", "127.0.0.1", port, 0, "onboard")],
+                     tcp_port=0, stats_interval_s=0.0)
+    srv.open()
+    sim = threading.Thread(target=srv.run, daemon=True)
+    sim.start()
+    stop = threading.Event()
+
+    class _Buf:
+        data = b""
+
+        def write(self, b):
+            self.data += b
+
+    def noise():
+        while comp.codec.target_system == 0 and not stop.is_set():   # after the lock onto the SITL
+            time.sleep(0.01)
+        rng = random.Random(7)
+        buf = _Buf()
+        foreign = mav2.MAVLink(buf, srcSystem=42, srcComponent=1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            while not stop.is_set():
+                s.sendto(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))), ("127.0.0.1", port))
+                buf.data = b""
+                foreign.heartbeat_send(2, 12, 1, 0, 3)
+                s.sendto(buf.data, ("127.0.0.1", port))
+                time.sleep(0.01)
+
+    noisy = threading.Thread(target=noise, daemon=True)
+    try:
+        comp = Companion(cfg, link, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
+        noisy.start()
+        s = comp.run()
+    finally:
+        stop.set()
+        noisy.join(2.0)
+        srv.request_stop()
+        sim.join(5.0)
+        link.close()
+    assert s.completed and s.failsafe is None, s.message
+    assert s.autopilot == "PX4"
+    assert s.link["rx_garbage_bytes"] > 0 and s.link["rx_wrong_system"] > 0

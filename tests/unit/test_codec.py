@@ -461,3 +461,26 @@ def test_outgoing_packets_are_signed():
 def test_signing_timestamp_epoch():
     assert signing_timestamp(1_420_070_400_000_000) == 0
     assert signing_timestamp(1_420_070_401_000_000) == 100_000
+
+
+def test_datagram_mode_does_not_let_garbage_swallow_the_next_datagram():
+    """A garbage datagram ending in a frame header (0xFD + a large length) must not eat the valid
+    datagram that follows when the link is datagram-based."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    class _B:
+        data = b""
+
+        def write(self, b):
+            self.data += b
+
+    buf = _B()
+    m = mav2.MAVLink(buf, srcSystem=1, srcComponent=1)
+    m.heartbeat_send(2, 12, 1, 0, 3)
+    valid = buf.data
+    trap = b"\x00\x01\xfd\xff\x00\x00\x07\x01\x01"          # a v2 header claiming a 255-byte payload
+    stream, dgram = Codec(), Codec()
+    assert stream.feed(trap) == [] and dgram.feed(trap, datagram=True) == []
+    assert dgram.stats.rx_garbage_bytes > 0
+    assert len(dgram.feed(valid, datagram=True)) == 1       # decoded at once
+    assert stream.feed(valid) == []                          # swallowed as the trap's payload

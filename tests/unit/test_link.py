@@ -59,7 +59,9 @@ def test_udpin_round_trip_on_loopback():
             if not got:
                 time.sleep(0.01)
         assert got == b"\xfd hello"
-        link.send(b"reply")                    # udpin answers the last peer heard
+        link.send(b"lost")                     # no valid frame heard yet: nobody to answer
+        link.accept_peer()                     # the owner's codec found a valid frame in it
+        link.send(b"reply")
         assert peer.recvfrom(100)[0] == b"reply"
     finally:
         peer.close()

@@ -1,7 +1,7 @@
 """Typed, validated configuration loaded from the YAML files in ``params/``.
 
 Format: one YAML file per section -- ``vehicle``, ``controller``, ``estimator``, ``sensors``, ``sim``,
-``mission`` -- each a mapping whose keys are exactly the attribute names of the matching frozen
+``mission``, ``sitl`` -- each a mapping whose keys are exactly the attribute names of the matching frozen
 dataclass below (``cfg.vehicle.mass_kg``, ``cfg.controller.axes.roll.lambda_per_s``, ...). Nested
 mappings become nested dataclasses, lists of numbers become tuples of floats, ``mission.profiles``
 is a ``dict`` name -> :class:`MissionProfile` and ``segments`` a tuple of :class:`MissionSegment`.
@@ -35,7 +35,7 @@ from typing import Any
 
 import yaml
 
-SECTIONS = ("vehicle", "controller", "estimator", "sensors", "sim", "mission")
+SECTIONS = ("vehicle", "controller", "estimator", "sensors", "sim", "mission", "sitl")
 
 
 class ConfigError(ValueError):
@@ -293,6 +293,185 @@ class MissionConfig:
         return self.profiles[self.default]
 
 
+# -------------------------------------------------------------------------------------------------- sitl
+@dataclass(frozen=True)
+class HomeConfig:
+    """Geodetic origin of the local NED frame, where the simulated vehicle starts."""
+    lat_deg: float = _f("deg", "home latitude (WGS84)", -90, 90)
+    lon_deg: float = _f("deg", "home longitude (WGS84)", -180, 180)
+    alt_amsl_m: float = _f("m", "home altitude above mean sea level", -500, 9000)
+    heading_deg: float = _f("deg", "initial heading psi_0, 0 = North, 90 = East", -360, 360)
+
+
+@dataclass(frozen=True)
+class InnerLoopConfig:
+    """The emulated autopilot's attitude loop and first-order body-rate loop (MODEL.md §10)."""
+    rate_time_constant_s: float = _f("s", "tau_rate: body rates follow w_dot = (w_sp - w) / tau_rate", 0.002, 2)
+    rate_loop_hz: float = _f("Hz", "rate-loop rate; a whole divisor of sim.physics_rate_hz", 1, 100000)
+    max_rate_rad_s: tuple[float, ...] = _f("rad/s", "body-rate setpoint limits p, q, r (MC_*RATE_MAX)", 0,
+                                           lo_open=True, length=3)
+    attitude_gain_per_s: tuple[float, ...] = _f("1/s", "attitude P gains roll, pitch, yaw (MC_ROLL_P ..)", 0,
+                                                lo_open=True, length=3)
+    attitude_loop_hz: float = _f("Hz", "attitude-loop rate; a whole divisor of sim.physics_rate_hz", 1, 100000)
+
+
+@dataclass(frozen=True)
+class PositionLoopConfig:
+    """The emulated autopilot's cascaded position/velocity controller (Hold, Land, Takeoff, RTL, POSCTL)."""
+    loop_hz: float = _f("Hz", "position-loop rate; a whole divisor of sim.physics_rate_hz", 1, 10000)
+    pos_gain_xy_per_s: float = _f("1/s", "horizontal position P gain (MPC_XY_P)", 0, lo_open=True)
+    pos_gain_z_per_s: float = _f("1/s", "vertical position P gain (MPC_Z_P)", 0, lo_open=True)
+    vel_gain_xy_per_s: float = _f("1/s", "horizontal velocity P gain (MPC_XY_VEL_P_ACC)", 0, lo_open=True)
+    vel_gain_z_per_s: float = _f("1/s", "vertical velocity P gain (MPC_Z_VEL_P_ACC)", 0, lo_open=True)
+    vel_int_xy_per_s2: float = _f("1/s^2", "horizontal velocity I gain (MPC_XY_VEL_I_ACC)", 0)
+    vel_int_z_per_s2: float = _f("1/s^2", "vertical velocity I gain (MPC_Z_VEL_I_ACC)", 0)
+    max_speed_xy_m_s: float = _f("m/s", "horizontal speed limit", 0, lo_open=True)
+    max_climb_m_s: float = _f("m/s", "climb-rate limit (MPC_Z_VEL_MAX_UP)", 0, lo_open=True)
+    max_descent_m_s: float = _f("m/s", "descent-rate limit (MPC_Z_VEL_MAX_DN)", 0, lo_open=True)
+    max_tilt_deg: float = _f("deg", "tilt limit of the position controller (MPC_TILTMAX_AIR)", 0, 80, lo_open=True)
+    min_thrust: float = _f("-", "minimum normalised collective thrust in flight (MPC_THR_MIN)", 0, 0.5)
+
+
+@dataclass(frozen=True)
+class Px4Config:
+    """PX4 personality: commander parameters (the PX4 parameter names are in the docs)."""
+    com_of_loss_t_s: float = _f("s", "COM_OF_LOSS_T: offboard setpoint-stream loss timeout", 0, 60, lo_open=True)
+    com_obl_rc_act: int = _f("-", "COM_OBL_RC_ACT: 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, "
+                                  "6 Terminate, 7 Disarm", 0, 7)
+    offboard_min_rate_hz: float = _f("Hz", "setpoint rate below which the offboard stream counts as broken", 0,
+                                     100, lo_open=True)
+    offboard_min_stream_s: float = _f("s", "the stream must have run longer than this before OFFBOARD", 0, 60)
+    com_disarm_land_s: float = _f("s", "COM_DISARM_LAND: auto-disarm delay after landing (0 = off)", 0, 600)
+    com_disarm_prflt_s: float = _f("s", "COM_DISARM_PRFLT: auto-disarm if no takeoff after arming (0 = off)", 0, 600)
+    mis_takeoff_alt_m: float = _f("m", "MIS_TAKEOFF_ALT: default takeoff altitude above home", 0, 1000, lo_open=True)
+    mpc_land_speed_m_s: float = _f("m/s", "MPC_LAND_SPEED: descent rate in Land", 0, 10, lo_open=True)
+    mpc_tko_speed_m_s: float = _f("m/s", "MPC_TKO_SPEED: climb rate in Takeoff", 0, 10, lo_open=True)
+    rtl_return_alt_m: float = _f("m", "RTL_RETURN_ALT: return altitude above home", 0, 1000)
+
+
+@dataclass(frozen=True)
+class ArduPilotConfig:
+    """ArduPilot Copter personality: guided-mode and landing parameters (SI here; native units on the wire)."""
+    guid_options: int = _f("-", "GUID_OPTIONS bitmask; bit 3 (8) = SET_ATTITUDE_TARGET thrust is thrust", 0, 65535)
+    guid_timeout_s: float = _f("s", "GUID_TIMEOUT: attitude-target timeout in GUIDED / GUIDED_NOGPS", 0.1, 5)
+    wpnav_speed_up_m_s: float = _f("m/s", "WPNAV_SPEED_UP: climb rate for thrust = 1 (climb-rate mode)", 0,
+                                   20, lo_open=True)
+    wpnav_speed_dn_m_s: float = _f("m/s", "WPNAV_SPEED_DN: descent rate for thrust = 0 (climb-rate mode)", 0,
+                                   20, lo_open=True)
+    land_speed_m_s: float = _f("m/s", "LAND_SPEED: final descent rate in LAND", 0, 10, lo_open=True)
+    disarm_delay_s: int = _f("s", "DISARM_DELAY: auto-disarm delay when landed (0 = off)", 0, 127)
+    pilot_takeoff_alt_m: float = _f("m", "PILOT_TKOFF_ALT: takeoff altitude when none is given", 0, 1000,
+                                    lo_open=True)
+    rtl_alt_m: float = _f("m", "RTL_ALT: return altitude above home", 0, 1000)
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """A simple battery: linear open-circuit voltage in state of charge, series resistance, current from thrust."""
+    cells: int = _f("-", "series cells", 1, 14)
+    capacity_mah: float = _f("mAh", "capacity", 0, 1e6, lo_open=True)
+    full_cell_v: float = _f("V", "cell open-circuit voltage when full", 2, 5)
+    empty_cell_v: float = _f("V", "cell open-circuit voltage when empty", 2, 5)
+    internal_resistance_ohm: float = _f("ohm", "pack series resistance", 0, 10)
+    hover_current_a: float = _f("A", "current at hover thrust (scales as thrust^1.5)", 0, 1000)
+    avionics_current_a: float = _f("A", "current drawn when disarmed", 0, 100)
+    low_pct: float = _f("%", "remaining charge that raises the low-battery warning", 0, 100)
+    critical_pct: float = _f("%", "remaining charge below which arming is refused", 0, 100)
+
+
+@dataclass(frozen=True)
+class StreamRatesConfig:
+    """Default telemetry rates of one link profile; 0 = not streamed (SET_MESSAGE_INTERVAL changes them)."""
+    heartbeat_hz: float = _f("Hz", "HEARTBEAT", 0, 1000)
+    sys_status_hz: float = _f("Hz", "SYS_STATUS", 0, 1000)
+    highres_imu_hz: float = _f("Hz", "HIGHRES_IMU", 0, 1000)
+    attitude_hz: float = _f("Hz", "ATTITUDE", 0, 1000)
+    attitude_quaternion_hz: float = _f("Hz", "ATTITUDE_QUATERNION", 0, 1000)
+    local_position_ned_hz: float = _f("Hz", "LOCAL_POSITION_NED", 0, 1000)
+    global_position_int_hz: float = _f("Hz", "GLOBAL_POSITION_INT", 0, 1000)
+    altitude_hz: float = _f("Hz", "ALTITUDE", 0, 1000)
+    distance_sensor_hz: float = _f("Hz", "DISTANCE_SENSOR", 0, 1000)
+    scaled_pressure_hz: float = _f("Hz", "SCALED_PRESSURE", 0, 1000)
+    home_position_hz: float = _f("Hz", "HOME_POSITION", 0, 1000)
+    extended_sys_state_hz: float = _f("Hz", "EXTENDED_SYS_STATE", 0, 1000)
+    battery_status_hz: float = _f("Hz", "BATTERY_STATUS", 0, 1000)
+    timesync_hz: float = _f("Hz", "TIMESYNC (requests from the vehicle)", 0, 1000)
+
+
+@dataclass(frozen=True)
+class StreamsConfig:
+    """Link profiles, as PX4 names its MAVLink instance modes."""
+    onboard: StreamRatesConfig = _f(None, "rates for offboard-API links (PX4 'onboard' mode, UDP 14540)")
+    normal: StreamRatesConfig = _f(None, "rates for ground-station links (PX4 'normal' mode, UDP 14550)")
+
+
+@dataclass(frozen=True)
+class UdpLinkConfig:
+    """One UDP MAVLink link; the remote is replaced by the source of valid incoming datagrams, as PX4 does."""
+    enabled: bool = _f(None, "serve this link")
+    remote_host: str = _f(None, "initial destination host (IPv4)")
+    remote_port: int = _f("-", "initial destination UDP port", 1, 65535)
+    local_port: int = _f("-", "local UDP port to bind (0 = any free port)", 0, 65535)
+    streams: str = _f(None, "telemetry profile of this link", choices=("onboard", "normal"))
+
+
+@dataclass(frozen=True)
+class TcpConfig:
+    """Optional TCP server; every accepted connection is a MAVLink link."""
+    port: int = _f("-", "TCP port to listen on (0 = no TCP server)", 0, 65535)
+    host: str = _f(None, "address to listen on (IPv4)")
+    streams: str = _f(None, "telemetry profile of TCP links", choices=("onboard", "normal"))
+
+
+@dataclass(frozen=True)
+class SitlTelemetryConfig:
+    """What the simulated vehicle reports beyond params/sensors.yaml."""
+    velocity_noise_std_m_s: float = _f("m/s", "white noise on the reported NED velocity (emulated EKF)", 0)
+    rangefinder_min_m: float = _f("m", "DISTANCE_SENSOR min_distance", 0)
+    rangefinder_max_m: float = _f("m", "DISTANCE_SENSOR max_distance", 0, lo_open=True)
+    sensor_timeout_s: float = _f("s", "a sensor with no sample for this long is reported unhealthy", 0, 60,
+                                 lo_open=True)
+    mag_field_ned_gauss: tuple[float, ...] = _f("gauss", "Earth magnetic field at home, NED", -1, 1, length=3)
+
+
+@dataclass(frozen=True)
+class SitlFaultsConfig:
+    """Fault injection (MAVLink link, sensors, motors)."""
+    uplink_loss: float = _f("-", "probability that a datagram to the vehicle is lost", 0, 1)
+    downlink_loss: float = _f("-", "probability that a datagram from the vehicle is lost", 0, 1)
+    latency_s: float = _f("s", "added one-way latency, each direction", 0, 10)
+    jitter_s: float = _f("s", "uniform extra latency in [0, jitter_s], each direction", 0, 10)
+    blackout_start_s: float = _f("s", "simulation time at which a link blackout starts", 0)
+    blackout_duration_s: float = _f("s", "blackout length, both directions (0 = none)", 0)
+    sensor_noise_scale: float = _f("-", "factor on every sensor noise standard deviation", 0, 1000)
+    sensor_dropout_prob: float = _f("-", "probability that a sensor sample is lost", 0, 1)
+    sensor_spike_prob: float = _f("-", "probability that a sensor sample is an outlier", 0, 1)
+    sensor_spike_sigma: float = _f("-", "outlier size in multiples of the sensor's noise_std", 0, 1e6)
+    motor_thrust_loss: tuple[float, ...] = _f("-", "thrust lost per rotor 1..4 (0 = healthy, 1 = no thrust)", 0, 1,
+                                              length=4)
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """The bundled SITL: emulated autopilot, links, telemetry, battery and faults (params/sitl.yaml)."""
+    autopilot: str = _f(None, "autopilot personality", choices=("px4", "ardupilot"))
+    system_id: int = _f("-", "MAVLink system id of the vehicle", 1, 255)
+    component_id: int = _f("-", "MAVLink component id of the autopilot", 1, 255)
+    speed: float = _f("-", "real-time factor of the pacing (0 = as fast as possible)", 0, 10000)
+    lockstep: bool = _f(None, "advance one control period per received setpoint (deterministic)")
+    home: HomeConfig = _f(None, "home position and initial heading")
+    inner_loops: InnerLoopConfig = _f(None, "attitude and rate loops")
+    position_loop: PositionLoopConfig = _f(None, "position controller")
+    px4: Px4Config = _f(None, "PX4 personality parameters")
+    ardupilot: ArduPilotConfig = _f(None, "ArduPilot personality parameters")
+    battery: BatteryConfig = _f(None, "battery model")
+    telemetry: SitlTelemetryConfig = _f(None, "telemetry models")
+    streams: StreamsConfig = _f(None, "per-profile telemetry rates")
+    links: dict[str, UdpLinkConfig] = _f(None, "UDP link name -> link")
+    tcp: TcpConfig = _f(None, "TCP server")
+    faults: SitlFaultsConfig = _f(None, "fault injection")
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole configuration; ``sources`` maps each section to the file it was read from."""
@@ -302,6 +481,7 @@ class Config:
     sensors: SensorsConfig = _f(None, "sensors section")
     sim: SimConfig = _f(None, "sim section")
     mission: MissionConfig = _f(None, "mission section")
+    sitl: SitlConfig = _f(None, "sitl section")
     sources: dict[str, Path] = field(default_factory=dict, metadata={"doc": "section -> source file"})
 
 
@@ -529,6 +709,38 @@ def _check(cfg: dict[str, Any], ctx: _Ctx) -> None:
                          f"expected a number in s within ({prev:g}, {p.duration_s:g}] (strictly after the previous "
                          f"segment's end_s, at most {key}.duration_s), got {seg.end_s:g}")
             prev = seg.end_s
+    _check_sitl(cfg["sitl"], sim, ctx)
+
+
+def _check_sitl(sitl: SitlConfig, sim: SimConfig, ctx: _Ctx) -> None:
+    """Cross-field checks of the sitl section: loop rates divide the physics rate, consistent ranges."""
+    for key, rate in (("sitl.inner_loops.rate_loop_hz", sitl.inner_loops.rate_loop_hz),
+                      ("sitl.inner_loops.attitude_loop_hz", sitl.inner_loops.attitude_loop_hz),
+                      ("sitl.position_loop.loop_hz", sitl.position_loop.loop_hz)):
+        ratio = sim.physics_rate_hz / rate
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            ctx.fail((key, "sim.physics_rate_hz"),
+                     f"expected {key} to divide sim.physics_rate_hz ({sim.physics_rate_hz:g} Hz) a whole number of "
+                     f"times, got {rate:g} Hz (ratio {ratio:.4g})")
+    bat = sitl.battery
+    if not bat.empty_cell_v < bat.full_cell_v:
+        ctx.fail(("sitl.battery.empty_cell_v", "sitl.battery.full_cell_v"),
+                 f"expected empty_cell_v < full_cell_v, got {bat.empty_cell_v:g} V and {bat.full_cell_v:g} V")
+    if not bat.critical_pct <= bat.low_pct:
+        ctx.fail(("sitl.battery.critical_pct", "sitl.battery.low_pct"),
+                 f"expected critical_pct <= low_pct, got {bat.critical_pct:g} % and {bat.low_pct:g} %")
+    tel = sitl.telemetry
+    if not tel.rangefinder_min_m < tel.rangefinder_max_m:
+        ctx.fail(("sitl.telemetry.rangefinder_min_m", "sitl.telemetry.rangefinder_max_m"),
+                 f"expected rangefinder_min_m < rangefinder_max_m, got {tel.rangefinder_min_m:g} m and "
+                 f"{tel.rangefinder_max_m:g} m")
+    ports: dict[int, str] = {}
+    for name, link in sitl.links.items():
+        if link.enabled and link.local_port:
+            if link.local_port in ports:
+                ctx.fail((f"sitl.links.{name}.local_port", f"sitl.links.{ports[link.local_port]}.local_port"),
+                         f"expected distinct local UDP ports, got {link.local_port} twice")
+            ports[link.local_port] = name
 
 
 def _parse_key(dotted: str) -> list[str | int]:

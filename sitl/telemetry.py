@@ -1,0 +1,318 @@
+"""Telemetry messages of the simulated vehicle, built from its sensor models (never from the truth).
+
+Each encoder takes the :class:`sitl.vehicle.SimVehicle`, the simulation time ``now_us`` and the link's pymavlink
+``MAVLink`` object, and returns a message object (``mav.<name>_encode(...)``); :mod:`sitl.endpoint` sends it.
+Time fields are simulation time: ``time_boot_ms = t_us // 1000`` and ``time_usec = t_us`` of the sample they
+carry. Units and frames are MAVLink's (MODEL.md §10): NED, FRD, SI except where the message says cm, mm,
+cdeg, 1e-7 deg, hPa, mV, cA.
+
+Sources: gyro, accelerometer, AHRS attitude, barometer and position come from :class:`sitl.sensors.SensorSuite`
+(with its noise and faults); the NED velocity is the truth plus white noise (the emulated EKF); the
+magnetometer is the Earth field at home (``telemetry.mag_field_ned_gauss``) rotated into the body by the AHRS
+attitude; pressure and temperature follow the ISA from the barometric altitude; the downward rangefinder
+reports the barometric height over the flat ground divided by cos(roll) cos(pitch). Geodetic positions use a
+flat Earth about the configured home (WGS84 equatorial radius).
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightctl.frames import euler_to_quaternion, rotation_body_to_ned
+
+__all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "EARTH_RADIUS_M",
+           "ned_to_geodetic", "isa_pressure_pa", "isa_temperature_c", "encode_stream", "encode_autopilot_version",
+           "LinkView"]
+
+EARTH_RADIUS_M = 6378137.0
+
+#: (stream-rate field of StreamRatesConfig, MAVLink message id, name), in emission order.
+STREAMS: tuple[tuple[str, int, str], ...] = (
+    ("heartbeat_hz", 0, "HEARTBEAT"),
+    ("sys_status_hz", 1, "SYS_STATUS"),
+    ("highres_imu_hz", 105, "HIGHRES_IMU"),
+    ("attitude_hz", 30, "ATTITUDE"),
+    ("attitude_quaternion_hz", 31, "ATTITUDE_QUATERNION"),
+    ("local_position_ned_hz", 32, "LOCAL_POSITION_NED"),
+    ("global_position_int_hz", 33, "GLOBAL_POSITION_INT"),
+    ("altitude_hz", 141, "ALTITUDE"),
+    ("distance_sensor_hz", 132, "DISTANCE_SENSOR"),
+    ("scaled_pressure_hz", 29, "SCALED_PRESSURE"),
+    ("home_position_hz", 242, "HOME_POSITION"),
+    ("extended_sys_state_hz", 245, "EXTENDED_SYS_STATE"),
+    ("battery_status_hz", 147, "BATTERY_STATUS"),
+    ("timesync_hz", 111, "TIMESYNC"),
+)
+STREAM_IDS = tuple(s[1] for s in STREAMS)
+MSG_AUTOPILOT_VERSION = 148
+MSG_HOME_POSITION = 242
+
+# MAV_SYS_STATUS_SENSOR bits
+_GYRO, _ACCEL, _MAG, _ABS_PRESSURE, _GPS, _LASER = 1, 2, 4, 8, 32, 256
+_CONTROL = 1024 | 2048 | 4096 | 8192 | 16384 | 32768  # rate, attitude, yaw, z, xy control, motor outputs
+_AHRS, _BATTERY, _PREARM, _GEOFENCE = 0x200000, 0x2000000, 0x10000000, 0x100000
+_PRESENT = _GYRO | _ACCEL | _MAG | _ABS_PRESSURE | _GPS | _LASER | _CONTROL | _AHRS | _BATTERY | _PREARM
+
+# MAV_PROTOCOL_CAPABILITY bits
+_CAP_PARAM_FLOAT, _CAP_COMMAND_INT, _CAP_SET_ATTITUDE_TARGET = 2, 8, 128
+_CAP_SET_ACTUATOR_TARGET, _CAP_PARAM_ENCODE_BYTEWISE, _CAP_MAVLINK2 = 1024, 4096, 8192
+_CAP_PARAM_ENCODE_C_CAST = 131072
+
+
+class LinkView:
+    """Per-link memory the encoders need: which samples HIGHRES_IMU already reported, link quality.
+
+    Attributes
+    ----------
+    imu_sent_t_us : list of 4 int
+        Sample times of accelerometer, gyro, AHRS (magnetometer) and barometer last sent [us].
+    drop_rate_cpct : int
+        Dropped / received frames on this link [c%] (SYS_STATUS.drop_rate_comm).
+    errors_comm : int
+        Dropped frames on this link (SYS_STATUS.errors_comm).
+    """
+
+    __slots__ = ("imu_sent_t_us", "drop_rate_cpct", "errors_comm")
+
+    def __init__(self) -> None:
+        self.imu_sent_t_us = [-1, -1, -1, -1]
+        self.drop_rate_cpct = 0
+        self.errors_comm = 0
+
+
+def _u16(v: float) -> int:
+    return 0 if v != v else min(max(int(v), 0), 65535)
+
+
+def _i16(v: float) -> int:
+    return 0 if v != v else min(max(int(round(v)), -32768), 32767)
+
+
+def _i32(v: float) -> int:
+    return 0 if v != v else min(max(int(round(v)), -2147483648), 2147483647)
+
+
+def _u32(v: float) -> int:
+    return 0 if v != v else min(max(int(v), 0), 4294967295)
+
+
+def ned_to_geodetic(home, north_m: float, east_m: float, up_m: float) -> tuple:
+    """Flat-Earth geodetic position of a local NED point.
+
+    Parameters
+    ----------
+    home : HomeConfig
+        ``lat_deg``, ``lon_deg``, ``alt_amsl_m`` of the local origin.
+    north_m, east_m : float
+        Local position, NED [m].
+    up_m : float
+        Height above the origin [m] (= -d).
+
+    Returns
+    -------
+    tuple
+        (latitude [deg], longitude [deg], altitude AMSL [m]).
+    """
+    lat = home.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return lat, lon, home.alt_amsl_m + up_m
+
+
+def isa_pressure_pa(alt_amsl_m: float) -> float:
+    """ISA static pressure at an altitude AMSL [Pa] (troposphere)."""
+    return 101325.0 * max(1.0 - 2.25577e-5 * alt_amsl_m, 1e-6) ** 5.25588
+
+
+def isa_temperature_c(alt_amsl_m: float) -> float:
+    """ISA temperature at an altitude AMSL [degC] (troposphere)."""
+    return 15.0 - 0.0065 * alt_amsl_m
+
+
+def _heartbeat(vehicle, now_us: int, mav, link: LinkView):
+    ap = vehicle.autopilot
+    px4 = vehicle.personality.value == "px4"
+    base = 1 | ap.mode.base_flags | (128 if ap.armed else 0)
+    return mav.heartbeat_encode(2, 12 if px4 else 3, base, ap.mode.custom_mode, ap.system_status, 3)
+
+
+def _sys_status(vehicle, now_us: int, mav, link: LinkView):
+    h = vehicle.sensed.healthy
+    ap = vehicle.autopilot
+    bat = vehicle.battery
+    health = _CONTROL | _GEOFENCE  # no fence: reported healthy (not present), so GCSs see no breach
+    if h["gyro"]:
+        health |= _GYRO
+    if h["accelerometer"]:
+        health |= _ACCEL
+    if h["attitude"]:
+        health |= _MAG | _AHRS
+    if h["barometer"]:
+        health |= _ABS_PRESSURE | _LASER
+    if h["position"]:
+        health |= _GPS
+    if bat.charge_state < 3:
+        health |= _BATTERY
+    if ap.armed or not ap.prearm_failure():
+        health |= _PREARM
+    return mav.sys_status_encode(_PRESENT, _PRESENT, health, 0, _u16(bat.voltage_v * 1000.0),
+                                 _i16(bat.current_a * 100.0), max(0, min(100, int(bat.remaining_pct))),
+                                 _u16(link.drop_rate_cpct), _u16(link.errors_comm), 0, 0, 0, 0)
+
+
+def _highres_imu(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    sent = link.imu_sent_t_us
+    updated = 0
+    if s.accel_t_us != sent[0]:
+        updated |= 0x7
+    if s.gyro_t_us != sent[1]:
+        updated |= 0x38
+    if s.att_t_us != sent[2]:
+        updated |= 0x1C0
+    if s.baro_t_us != sent[3]:
+        updated |= 0x1A00  # abs pressure, pressure alt, temperature
+    link.imu_sent_t_us = [s.accel_t_us, s.gyro_t_us, s.att_t_us, s.baro_t_us]
+    r = rotation_body_to_ned(*s.euler_rad)
+    bn, be, bd = vehicle.sitl.telemetry.mag_field_ned_gauss
+    mag = (r[0][0] * bn + r[1][0] * be + r[2][0] * bd, r[0][1] * bn + r[1][1] * be + r[2][1] * bd,
+           r[0][2] * bn + r[1][2] * be + r[2][2] * bd)
+    alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
+    t = max(s.accel_t_us, s.gyro_t_us, 0)
+    a, g = s.accel_m_s2, s.gyro_rad_s
+    return mav.highres_imu_encode(t, a[0], a[1], a[2], g[0], g[1], g[2], mag[0], mag[1], mag[2],
+                                  isa_pressure_pa(alt) / 100.0, 0.0, alt, isa_temperature_c(alt), updated, 0)
+
+
+def _attitude(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    e, g = s.euler_rad, s.gyro_rad_s
+    return mav.attitude_encode(_u32(max(s.att_t_us, 0) // 1000), e[0], e[1], e[2], g[0], g[1], g[2])
+
+
+def _attitude_quaternion(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    q = euler_to_quaternion(*s.euler_rad)
+    g = s.gyro_rad_s
+    return mav.attitude_quaternion_encode(_u32(max(s.att_t_us, 0) // 1000), q[0], q[1], q[2], q[3], g[0], g[1], g[2],
+                                          [0.0, 0.0, 0.0, 0.0])
+
+
+def _local_position_ned(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    v = s.vel_ned_m_s
+    t = max(s.pos_t_us, s.baro_t_us, 0)
+    return mav.local_position_ned_encode(_u32(t // 1000), s.north_m, s.east_m, -s.baro_alt_m, v[0], v[1], v[2])
+
+
+def _global_position_int(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    home_d = vehicle.autopilot.home_ned_m[2]
+    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, s.north_m, s.east_m, s.baro_alt_m)
+    v = s.vel_ned_m_s
+    yaw = s.euler_rad[2]
+    hdg = int(round(math.degrees(yaw) * 100.0)) % 36000 if math.isfinite(yaw) else 65535
+    t = max(s.pos_t_us, s.baro_t_us, 0)
+    return mav.global_position_int_encode(_u32(t // 1000), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0),
+                                          _i32((s.baro_alt_m + home_d) * 1000.0), _i16(v[0] * 100.0),
+                                          _i16(v[1] * 100.0), _i16(v[2] * 100.0), hdg)
+
+
+def _altitude(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    h = s.baro_alt_m
+    amsl = vehicle.sitl.home.alt_amsl_m + h
+    rel = h + vehicle.autopilot.home_ned_m[2]
+    return mav.altitude_encode(max(s.baro_t_us, 0), amsl, amsl, h, rel, h, h)
+
+
+def _distance_sensor(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    tel = vehicle.sitl.telemetry
+    c = math.cos(s.euler_rad[0]) * math.cos(s.euler_rad[1])
+    rng = s.baro_alt_m / c if c > 0.1 else tel.rangefinder_max_m
+    valid = tel.rangefinder_min_m <= rng <= tel.rangefinder_max_m
+    rng = min(max(rng, tel.rangefinder_min_m), tel.rangefinder_max_m)
+    return mav.distance_sensor_encode(_u32(max(s.baro_t_us, 0) // 1000), _u16(tel.rangefinder_min_m * 100.0),
+                                      _u16(tel.rangefinder_max_m * 100.0), _u16(rng * 100.0), 0, 0, 25, 255,
+                                      0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 100 if valid else 1)
+
+
+def _scaled_pressure(vehicle, now_us: int, mav, link: LinkView):
+    s = vehicle.sensed
+    alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
+    return mav.scaled_pressure_encode(_u32(max(s.baro_t_us, 0) // 1000), isa_pressure_pa(alt) / 100.0, 0.0,
+                                      _i16(isa_temperature_c(alt) * 100.0), 0)
+
+
+def _home_position(vehicle, now_us: int, mav, link: LinkView):
+    hn, he, hd = vehicle.autopilot.home_ned_m
+    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, hn, he, -hd)
+    return mav.home_position_encode(_i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0), hn, he, hd,
+                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, now_us)
+
+
+def _extended_sys_state(vehicle, now_us: int, mav, link: LinkView):
+    return mav.extended_sys_state_encode(0, int(vehicle.autopilot.landed_state))
+
+
+def _battery_status(vehicle, now_us: int, mav, link: LinkView):
+    bat = vehicle.battery
+    cells = bat.cfg.cells
+    cell_mv = _u16(bat.voltage_v / cells * 1000.0)
+    volts = [cell_mv if i < min(cells, 10) else 65535 for i in range(10)]
+    return mav.battery_status_encode(0, 1, 3, 32767, volts, _i16(bat.current_a * 100.0), _i32(bat.consumed_mah),
+                                     _i32(bat.energy_j / 100.0), max(0, min(100, int(bat.remaining_pct))),
+                                     _i32(bat.time_remaining_s), bat.charge_state, [0, 0, 0, 0], 0, 0)
+
+
+def _timesync(vehicle, now_us: int, mav, link: LinkView):
+    return mav.timesync_encode(0, now_us * 1000)
+
+
+_ENCODERS = {0: _heartbeat, 1: _sys_status, 105: _highres_imu, 30: _attitude, 31: _attitude_quaternion,
+             32: _local_position_ned, 33: _global_position_int, 141: _altitude, 132: _distance_sensor,
+             29: _scaled_pressure, 242: _home_position, 245: _extended_sys_state, 147: _battery_status,
+             111: _timesync}
+
+
+def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):
+    """Encode one streamed message from the vehicle's sensor models.
+
+    Parameters
+    ----------
+    msg_id : int
+        MAVLink message id, one of :data:`STREAM_IDS`.
+    vehicle : SimVehicle (sitl.vehicle)
+        Its ``sensed`` samples, autopilot, battery and config are read.
+    now_us : int
+        Simulation time [us] (TIMESYNC, HOME_POSITION time fields).
+    mav : pymavlink MAVLink
+        The link's encoder (``mav.<name>_encode``).
+    link : LinkView
+        Per-link state (HIGHRES_IMU ``fields_updated``, link quality).
+
+    Returns
+    -------
+    MAVLink_message
+
+    Raises
+    ------
+    KeyError
+        For a message id that is not streamed.
+    """
+    return _ENCODERS[msg_id](vehicle, now_us, mav, link)
+
+
+def encode_autopilot_version(vehicle, mav):
+    """AUTOPILOT_VERSION: capabilities and version of the personality (PX4 v1.13.3 / ArduCopter 4.5.0)."""
+    px4 = vehicle.personality.value == "px4"
+    caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
+    if px4:
+        caps |= _CAP_SET_ACTUATOR_TARGET | _CAP_PARAM_ENCODE_BYTEWISE
+        version = (1 << 24) | (13 << 16) | (3 << 8) | 255
+    else:
+        caps |= _CAP_PARAM_ENCODE_C_CAST
+        version = (4 << 24) | (5 << 16) | (0 << 8) | 255
+    custom = list(b"sitlpy\0\0")
+    uid = 0x5349544C00000000 | vehicle.sitl.system_id
+    return mav.autopilot_version_encode(caps, version, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18)

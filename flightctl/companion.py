@@ -51,7 +51,7 @@ MAV_RESULT_ACCEPTED = 0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
-_COMMAND_ATTEMPTS = 5
+_COMMAND_ATTEMPTS = 8
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -428,14 +428,20 @@ class Companion:
                         next_tick = self.clock()     # fell behind: do not burst
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
-        """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals."""
+        """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.
+
+        On a lossy link the ACK itself may be lost: a command whose effect is already visible
+        (``accept()``, e.g. the heartbeat shows the new mode) counts as done."""
         self.acks.pop(command, None)
+        done = (lambda: command in self.acks or accept()) if accept is not None else (lambda: command in self.acks)
         for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands and acks: retry
             self._send(data)
-            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, lambda: command in self.acks, what):
+            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, done, what):
                 break
         ack = self.acks.get(command)
         if ack is None:
+            if accept is not None and accept():
+                return
             raise CompanionError(f"{what}: no COMMAND_ACK within {self.opts.step_timeout_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
             text = self.statustext[-1] if self.statustext else "no STATUSTEXT"

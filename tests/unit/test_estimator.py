@@ -25,8 +25,12 @@ from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSampl
 CFG = load_config()
 G = CFG.vehicle.gravity_m_s2
 
-SET = settings(max_examples=40, deadline=None, derandomize=True,
-               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+# The sample-set strategies are large by design (a batch of every sensor kind); newer hypothesis
+# versions flag that as a health-check failure (large_base_example), which says nothing about the code.
+_SUPPRESS = [HealthCheck.too_slow, HealthCheck.data_too_large]
+if hasattr(HealthCheck, "large_base_example"):
+    _SUPPRESS.append(HealthCheck.large_base_example)
+SET = settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=_SUPPRESS)
 
 
 def _est(start=(0.0, 0.0, -1.0), yaw0=0.0, t0_us=0):

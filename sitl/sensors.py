@@ -54,6 +54,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from flightctl.frames import wrap_pi
+
 __all__ = ["SENSOR_NAMES", "SensorSpec", "SensorSuite", "specific_force_frd", "wrap_pi"]
 
 #: Sensor names, in the fixed order their random streams are spawned.
@@ -61,24 +63,6 @@ SENSOR_NAMES = ("gyro", "accelerometer", "attitude", "barometer", "position")
 
 _DIMS = {"gyro": 3, "accelerometer": 3, "attitude": 3, "barometer": 1, "position": 2}
 _BLOCK = 4096
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi].
-
-    Parameters
-    ----------
-    angle_rad : float
-        Angle [rad].
-
-    Returns
-    -------
-    float
-        Equivalent angle in (-pi, pi] [rad].
-    """
-    a = math.remainder(angle_rad, _TWO_PI)
-    return math.pi if a <= -math.pi else a
 
 
 def specific_force_frd(

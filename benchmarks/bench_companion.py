@@ -55,8 +55,9 @@ def main() -> None:
     thrust = mapping.ThrustCalibration.from_model(v.mass_kg, v.gravity_m_s2, v.u1_max_n)
     limits = mapping.SetpointLimits()
 
-    def tick(t_us: int) -> bytes:
-        samples = [e for e in codec.feed(_telemetry(t_us)) if isinstance(e, SAMPLES)]
+    def tick(t_us: int, telemetry: bytes | None = None) -> bytes:
+        data_in = _telemetry(t_us) if telemetry is None else telemetry
+        samples = [e for e in codec.feed(data_in) if isinstance(e, SAMPLES)]
         core.on_samples(samples)
         tk = core.step(t_us)
         out = tk.out
@@ -69,8 +70,9 @@ def main() -> None:
 
     costs = []
     for k in range(1, args.ticks + 1):
+        telemetry = _telemetry(k * 5000)          # what the autopilot sends: encoded outside the timing
         t0 = time.perf_counter_ns()
-        tick(k * 5000)
+        tick(k * 5000, telemetry)
         costs.append((time.perf_counter_ns() - t0) / 1000.0)
     c = np.array(costs[100:])
     print(f"per-tick decode -> estimator -> controller -> encode: p50 {np.percentile(c, 50):.0f} us, "

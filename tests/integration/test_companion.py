@@ -177,3 +177,24 @@ def test_garbage_and_wrong_system_are_dropped_and_counted():
     assert s.completed and s.failsafe is None, s.message
     assert s.autopilot == "PX4"
     assert s.link["rx_garbage_bytes"] > 0 and s.link["rx_wrong_system"] > 0
+
+
+def test_connect_to_a_separate_sitl_process(tmp_path):
+    """The real-drone path: `python -m sitl` in its own process (real time, PX4), `flightctl --connect`."""
+    from flightctl.cli import _free_udp_port
+
+    port = _free_udp_port()
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--udp-out", f"127.0.0.1:{port}", "-q",
+                             "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        rc, s = _fly(tmp_path, "--connect", f"udpin:127.0.0.1:{port}")
+    finally:
+        sitl.send_signal(signal.SIGTERM)
+        try:
+            sitl.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sitl.kill()
+            sitl.wait()
+    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+    assert s["autopilot"] == "PX4" and 190.0 < s["loop_rate_hz"] < 210.0
+    assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0

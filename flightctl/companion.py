@@ -105,6 +105,7 @@ class FlightSummary:
     loop_rate_hz: float = 0.0
     tick_jitter_ms: dict = field(default_factory=dict)
     setpoints_sent: int = 0
+    setpoints_refused: int = 0        # non-finite setpoints never sent
     clamps_fired: dict = field(default_factory=dict)
     link: dict = field(default_factory=dict)
     estimator_rejected: dict = field(default_factory=dict)
@@ -156,7 +157,6 @@ class Companion:
         self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
         self.pos_ned = None
         self.streaming = False
-        self.bad_setpoints = 0
         self.mission_done = False
         self._estimator_failed = False
         self.decision = None
@@ -164,9 +164,7 @@ class Companion:
         self.marker_pending = False
         self.mission_started = False
         self.mission_t0_us = None
-        self.last_tick_ap_us = None
         self.tick_times: list = []
-        self.rows = 0
         self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
         self.table = self.tlog = None
         if opts.record_dir is not None:
@@ -266,10 +264,10 @@ class Companion:
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
         except mapping.SetpointError as exc:
             # a non-finite value in the chain: never send it; land (the failsafe sees the estimator)
-            self.bad_setpoints += 1
+            self.summary.setpoints_refused += 1
             self.log(f"setpoint not sent: {exc}")
             self._estimator_failed = True
-            decision = self._failsafe_step(t_us)
+            self._failsafe_step(t_us)
             self._advance_lockstep()
             return
         for name in report.fired:
@@ -281,7 +279,9 @@ class Companion:
         else:
             self._advance_lockstep()
         self.core.on_actuators(u_applied, 0.0)
-        self.tick_times.append(self.clock())
+        # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
+        # says how fast the simulator runs)
+        self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self.clock())
         if self.mission_started:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:

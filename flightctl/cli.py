@@ -158,6 +158,10 @@ def _cmd_fly(argv) -> int:
     from flightctl.study import write_json
 
     args = build_fly_parser().parse_args(argv)
+    if args.dry_run and args.connect is None and not args.realtime:
+        print("flightctl: --dry-run sends nothing, and a lockstep SITL only advances on setpoints: "
+              "use --realtime (or --connect)", file=sys.stderr)
+        return 2
     from flightctl.companion import ATTITUDE_OUTPUT_GAINS
 
     overrides = list(args.overrides)
@@ -221,7 +225,7 @@ def _cmd_fly(argv) -> int:
             thread.join(timeout=5.0)
     d = summary_dict(summary)
     print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
-    if d.get("settle_5pct_s"):
+    if d.get("settle_5pct_s") and not args.dry_run:
         f = lambda v: "n.s." if v is None else f"{v:.2f}"
         print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))
               + f"; failsafe: {summary.failsafe}; loop {summary.loop_rate_hz:.0f} Hz; "
@@ -242,7 +246,7 @@ def _free_udp_port() -> int:
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("study", "plot", "sitl", "-h", "--help"):
+    if not argv or argv[0] not in ("study", "plot", "sitl"):
         try:
             return _cmd_fly(argv)
         except ConfigError as exc:

@@ -198,3 +198,10 @@ def test_connect_to_a_separate_sitl_process(tmp_path):
     assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
     assert s["autopilot"] == "PX4" and 190.0 < s["loop_rate_hz"] < 210.0
     assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
+
+
+def test_dry_run_sends_nothing(tmp_path):
+    rc, s = _fly(tmp_path, "--realtime", "--dry-run", "--dry-run-duration", "2")
+    assert rc == 0 and s["completed"] and s["message"] == "dry run: nothing was sent"
+    assert s["setpoints_sent"] == 0 and s["link"]["rx_messages"] > 300   # it listened and estimated
+    assert main(["--dry-run"]) == 2                                       # lockstep cannot dry-run

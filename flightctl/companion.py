@@ -68,6 +68,10 @@ class CompanionError(RuntimeError):
     """A step of the flight sequence failed; the message says which and why."""
 
 
+class HandbackError(CompanionError):
+    """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
+
+
 @dataclass(frozen=True)
 class CompanionOptions:
     """Options of a companion run (units in the names)."""
@@ -457,6 +461,9 @@ class Companion:
         except CompanionError as exc:
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
+            self.streaming = False
+            if isinstance(exc, HandbackError):
+                return self.summary           # never fight the pilot: no land command, just exit
             if self.hb is not None and self.hb.armed and not self.opts.dry_run:
                 self._command_land()
                 self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
@@ -517,7 +524,7 @@ class Companion:
             self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
             return
         if state == HANDBACK:
-            raise CompanionError(f"handed back to the autopilot: {self.decision.reason}")
+            raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
         if state == LAND:
             self._run_for(o.land_timeout_s, lambda: not self.hb.armed, "landing")
             self.summary.message = f"failsafe: {self.summary.failsafe}; " + \

@@ -205,3 +205,64 @@ def test_dry_run_sends_nothing(tmp_path):
     assert rc == 0 and s["completed"] and s["message"] == "dry run: nothing was sent"
     assert s["setpoints_sent"] == 0 and s["link"]["rx_messages"] > 300   # it listened and estimated
     assert main(["--dry-run"]) == 2                                       # lockstep cannot dry-run
+
+
+def test_mode_change_away_from_offboard_hands_back(tmp_path):
+    """A ground station switches the vehicle to POSCTL mid-mission: the companion stops streaming,
+    sends no land command (it never fights the pilot) and exits with a clear message."""
+    import socket
+    import threading
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    from flightctl.cli import _free_udp_port
+    from flightctl.companion import Companion, CompanionOptions
+    from flightctl.config import load_config
+    from flightctl.io.link import Link
+    from sitl.server import SitlServer, UdpLinkSpec
+
+    cfg = load_config()
+    port, gcs_port = _free_udp_port(), _free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    srv = SitlServer(cfg, lockstep=True, speed=0.0, tcp_port=0, stats_interval_s=0.0,
+                     udp_links=[UdpLinkSpec("o", "127.0.0.1", port, 0, "onboard"),
+                                UdpLinkSpec("gcs", "127.0.0.1", gcs_port, 0, "normal")])
+    srv.open()
+    sim = threading.Thread(target=srv.run, daemon=True)
+    sim.start()
+    comp = Companion(cfg, link, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
+    done = threading.Event()
+
+    class _Buf:
+        data = b""
+
+        def write(self, b):
+            self.data += b
+
+    def pilot():
+        while not comp.mission_started and not done.is_set():
+            time.sleep(0.01)
+        t0 = srv.vehicle.t_us
+        while srv.vehicle.t_us - t0 < 3_000_000 and not done.is_set():   # 3 s of simulated flight
+            time.sleep(0.005)
+        buf = _Buf()
+        gcs = mav2.MAVLink(buf, srcSystem=255, srcComponent=190)
+        gcs.command_long_send(1, 1, 176, 0, 1, 3, 0, 0, 0, 0, 0)         # DO_SET_MODE POSCTL (main mode 3)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", gcs_port))
+            s.sendto(buf.data, ("127.0.0.1", srv.udp_ports["gcs"]))
+
+    gcs_thread = threading.Thread(target=pilot, daemon=True)
+    gcs_thread.start()
+    try:
+        s = comp.run()
+        mode, armed = srv.vehicle.autopilot.mode.name, srv.vehicle.autopilot.armed
+    finally:
+        done.set()
+        gcs_thread.join(5.0)
+        srv.request_stop()
+        sim.join(5.0)
+        link.close()
+    assert not s.completed
+    assert s.message == "handed back to the autopilot: pilot took over: mode POSCTL", s.message
+    assert mode == "POSCTL" and armed          # left flying in the pilot's mode: no land command sent

@@ -11,16 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from flightctl.config import ConfigError, load_config, parse_file_override
+from flightctl.config import ConfigError, add_params_arguments, load_config, parse_file_override
 
 
 def _add_params_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("parameters")
-    g.add_argument("--params", metavar="DIR", help="params directory (default: the project's params/)")
-    g.add_argument("--params-file", metavar="SECTION=PATH", action="append", default=[],
-                   help="replace one params file, e.g. vehicle=heavy.yaml (repeatable)")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
-                   help="override one key, e.g. controller.axes.roll.k=12 (repeatable)")
+    add_params_arguments(p)
 
 
 def _load(args):

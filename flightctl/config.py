@@ -866,3 +866,15 @@ def to_dict(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return copy.deepcopy(obj)
+
+
+def add_params_arguments(parser, example_file: str = "vehicle=heavy.yaml",
+                         example_key: str = "controller.axes.roll.k=12") -> None:
+    """Add the common ``--params DIR``, ``--params-file SECTION=PATH`` and ``--set KEY=VALUE``
+    options to an argparse parser (flightctl's commands and ``python -m sitl`` share them)."""
+    g = parser.add_argument_group("parameters")
+    g.add_argument("--params", metavar="DIR", help="params directory (default: the project's params/)")
+    g.add_argument("--params-file", metavar="SECTION=PATH", action="append", default=[],
+                   help=f"replace one params file, e.g. {example_file} (repeatable)")
+    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
+                   help=f"override one key, e.g. {example_key} (repeatable)")

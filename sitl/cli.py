@@ -16,7 +16,7 @@ import signal
 import sys
 from pathlib import Path
 
-from flightctl.config import ConfigError, load_config, parse_file_override
+from flightctl.config import ConfigError, add_params_arguments, load_config, parse_file_override
 
 __all__ = ["build_parser", "configure_parser", "run", "main", "parse_udp_out", "load_signing_key"]
 
@@ -127,12 +127,7 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key = SHA-256 of TEXT (as MAVProxy 'signing setup' and QGC derive it)")
     g.add_argument("--signing-key-file", metavar="PATH", type=Path, default=None,
                    help="file holding the 32-byte signing key as 64 hex digits")
-    g = p.add_argument_group("parameters")
-    g.add_argument("--params", metavar="DIR", help="params directory (default: the project's params/)")
-    g.add_argument("--params-file", metavar="SECTION=PATH", action="append", default=[],
-                   help="replace one params file, e.g. sitl=my_sitl.yaml (repeatable)")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
-                   help="override one key, e.g. sitl.px4.com_of_loss_t_s=0.5 (repeatable)")
+    add_params_arguments(p, "sitl=my_sitl.yaml", "sitl.px4.com_of_loss_t_s=0.5")
     g = p.add_argument_group("logging")
     g.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     g.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")

@@ -212,16 +212,20 @@ class KalmanEstimator:
         k = self.u_applied[0] / self.m
         return (-k * r[0][2], -k * r[1][2], -k * r[2][2] + self.g)
 
+    def _model_input(self) -> np.ndarray:
+        """u of the prediction: design-model angular accelerations [rad/s^2] from the applied
+        torques, then thrust + gravity acceleration (NED) [m/s^2]."""
+        x = self.kf.x
+        return np.array(self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r)
+                        + self._thrust_gravity_accel())
+
     def predict_to(self, t_us: int) -> None:
         """Propagate the filter to t_us [us] with the current inputs (no-op if not later)."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
             return
         f, b, q = self._matrices(dt_us, self._landed)
-        x = self.kf.x
-        u = self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r) \
-            + self._thrust_gravity_accel()
-        self.kf.predict(u=np.array(u), B=b, F=f, Q=q)
+        self.kf.predict(u=self._model_input(), B=b, F=f, Q=q)
         self.kf.x[_YAW] = wrap_pi(self.kf.x[_YAW])
         self.t_us = t_us
 
@@ -341,10 +345,7 @@ class KalmanEstimator:
         if dt_us <= 0:
             return self.estimate()
         f, b, _ = self._matrices(dt_us, self._landed)
-        x = self.kf.x
-        u = self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r) \
-            + self._thrust_gravity_accel()
-        xp = f @ x + b @ np.array(u)
+        xp = f @ self.kf.x + b @ self._model_input()
         xp[_YAW] = wrap_pi(xp[_YAW])
         return self._estimate(xp.tolist(), t_us)
 

@@ -1,6 +1,8 @@
 """Command-line entry point: ``flightctl <command>``.
 
-Commands: ``study`` (the paper's SMC vs SMC-KF study, in-process). Global params options, on every
+Commands: ``flightctl`` alone flies the mission (against the bundled SITL, or ``--connect URL``);
+``study`` (the paper's SMC vs SMC-KF study, in-process); ``replay`` (a recorded flight through the
+same core); ``plot`` (figures of a flight table); ``sitl`` (the bundled simulator). Global params options, on every
 command: ``--params DIR`` (a params directory), ``--params-file SECTION=PATH`` (replace one file),
 ``--set KEY=VALUE`` (override one key, e.g. ``--set controller.axes.roll.k=12``).
 """
@@ -47,6 +49,26 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
     pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
     pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
+    rp = sub.add_parser("replay", help="replay a recorded flight (.tlog, PX4 .ulg, ArduPilot .bin) through the "
+                                       "estimator and controller, with time from the log")
+    rp.add_argument("file", type=Path, help="the log (format detected from its content)")
+    rp.add_argument("--estimator", choices=("kf", "raw"), default=None,
+                    help="kf: the paper's Kalman filters on the autopilot's attitude and position; raw: an EKF on "
+                         "raw gyro/accelerometer/magnetometer plus barometer (default: the recording's, else kf)")
+    rp.add_argument("--output", choices=("rates", "attitude", "actuator"), default=None,
+                    help="setpoint mapping (default: the recording's, else rates)")
+    rp.add_argument("--rate", type=float, default=None, help="control rate [Hz] (default: the recording's, else 200)")
+    rp.add_argument("--profile", default=None, help="mission profile (default: the recording's, else mission.default)")
+    rp.add_argument("--start", type=float, default=None, metavar="S", help="ULog/DataFlash: start at log time S [s]")
+    rp.add_argument("--end", type=float, default=None, metavar="S", help="ULog/DataFlash: stop at log time S [s]")
+    rp.add_argument("--out", type=Path, default=None,
+                    help="directory for the per-tick table replay.csv (default: <file stem>-replay/ here)")
+    rp.add_argument("--json", type=Path, default=None, help="write the replay summary as JSON here")
+    rp.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write the figures here")
+    rp.add_argument("--compare", action="store_true",
+                    help="print (and with --plot, draw) the estimate against the autopilot's own estimate in the log")
+    rp.add_argument("--quiet", action="store_true", help="do not print the companion's messages")
+    _add_params_options(rp)
     from sitl.cli import configure_parser as _sitl_options  # the SITL owns its options (sitl/cli.py)
 
     _sitl_options(sub.add_parser("sitl", help="the bundled SITL: the simulated quadcopter over MAVLink "
@@ -115,6 +137,64 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_replay(args) -> int:
+    from flightctl.replay.compare import compare, format_compare
+    from flightctl.replay.run import ReplayError, ReplayOptions, replay_file, result_dict
+    from flightctl.study import write_json
+
+    files = dict(parse_file_override(s) for s in args.params_file)
+
+    def cfg_loader(recorded_overrides):
+        return load_config(args.params, files=files, overrides=list(recorded_overrides) + list(args.overrides))
+
+    out = args.out if args.out is not None else Path(f"{args.file.stem}-replay")
+    opts = ReplayOptions(estimator=args.estimator, output=args.output, rate_hz=args.rate, profile=args.profile,
+                         out_dir=out, t_start_s=args.start, t_end_s=args.end)
+    log = (lambda line: None) if args.quiet else (lambda line: print(f"  | {line}"))
+    try:
+        res = replay_file(args.file, cfg_loader, opts, log=log)
+    except ReplayError as exc:
+        print(f"flightctl replay: {exc}", file=sys.stderr)
+        return 2
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    s = res.summary
+    print(f"{args.file}: {res.fmt}, replayed as {res.mode} ({res.messages} items; estimator {res.info['estimator']}, "
+          f"output {res.info['output']})")
+    print(f"ticks {len(res.ticks['t_us'])}; setpoints {s.setpoints_sent}; failsafe: {s.failsafe}; {s.message}")
+    sp = res.setpoints
+    if sp.get("compared") == "bytes":
+        print(f"setpoints vs the recording: {sp['matched']}/{sp['recorded']} identical, {sp['mismatched']} different, "
+              f"{sp['missed']} missing, {sp['extra']} extra" + (f"; first: {sp['first_difference']}"
+                                                                 if sp["first_difference"] else ""))
+    elif sp:
+        print(f"setpoints vs the recording (by time_boot_ms): {sp['reproduced']} of {sp['recorded']} compared, "
+              f"median |diff| {sp['median_abs_diff']}, max {sp['max_abs_diff']}")
+    cmp = compare(res.ticks, res.reference) if (args.compare or args.json) else None
+    if args.compare:
+        print(format_compare(cmp))
+    if res.table is not None and res.table.exists():
+        print(f"table: {res.table}")
+    if args.plot is not None:
+        from flightctl.io.flightlog import read_flight_table
+        from flightctl.plots import plot_compare, plot_flight
+
+        if res.table is not None and res.table.exists() and len(res.ticks["t_us"]) > 1:
+            try:
+                for p in plot_flight(read_flight_table(res.table), args.plot, prefix="replay"):
+                    print(p)
+            except ValueError as exc:
+                print(f"warning: no flight figures: {exc}", file=sys.stderr)
+        if args.compare and cmp.get("samples"):
+            print(plot_compare(cmp["series"], args.plot, faults=cmp["faults"]))
+    if args.json:
+        write_json(args.json, result_dict(res, cmp))
+    if res.mode == "lockstep" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
+        print("the replay does not reproduce the recorded setpoints", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_fly_parser() -> argparse.ArgumentParser:
     """Parser of ``flightctl [--connect URL] ...``: fly the mission (the main job)."""
     from flightctl.companion import OUTPUTS
@@ -140,6 +220,13 @@ def build_fly_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", type=Path, default=None, help="directory for flight.tlog and flight.csv")
     p.add_argument("--json", type=Path, default=None, help="write the flight summary as JSON here")
     p.add_argument("--seed", type=int, default=None, help="bundled SITL noise seed")
+    p.add_argument("--geofence-alt", type=float, default=None, metavar="M",
+                   help="maximum altitude above home [m] before the failsafe lands (default 10)")
+    p.add_argument("--geofence-radius", type=float, default=None, metavar="M",
+                   help="maximum horizontal distance from home [m] before the failsafe lands (default 20)")
+    p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
+                   help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
+                        "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
     _add_params_options(p)
     return p
 
@@ -167,6 +254,18 @@ def _cmd_fly(argv) -> int:
         overrides.append(f"sitl.autopilot={args.autopilot}")
     files = dict(parse_file_override(s) for s in args.params_file)
     cfg = load_config(args.params, files=files, overrides=overrides)
+    from flightctl.safety.failsafe import FailsafeConfig
+
+    fence = {}
+    if args.geofence_alt is not None:
+        fence["geofence_max_alt_m"] = args.geofence_alt
+    if args.geofence_radius is not None:
+        fence["geofence_max_radius_m"] = args.geofence_radius
+    try:
+        failsafe = FailsafeConfig(**fence)
+    except ValueError as exc:
+        print(f"flightctl: {exc}", file=sys.stderr)
+        return 2
     server = thread = None
     tick_source = "wall"
     try:
@@ -194,9 +293,10 @@ def _cmd_fly(argv) -> int:
     tau = args.rate_tau
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
-    opts = CompanionOptions(output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
+    opts = CompanionOptions(failsafe=failsafe, output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
                             dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=args.record,
-                            profile=args.profile, status_line=sys.stderr.isatty())
+                            profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
+                            param_overrides=tuple(overrides))
     comp = Companion(cfg, link, opts)
 
     def on_signal(signum, frame):
@@ -241,7 +341,7 @@ def _free_udp_port() -> int:
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("study", "plot", "sitl"):
+    if not argv or argv[0] not in ("study", "plot", "sitl", "replay"):
         try:
             return _cmd_fly(argv)
         except ConfigError as exc:
@@ -253,6 +353,8 @@ def main(argv=None) -> int:
             return _cmd_study(args)
         if args.command == "plot":
             return _cmd_plot(args)
+        if args.command == "replay":
+            return _cmd_replay(args)
         if args.command == "sitl":
             from sitl.cli import run as _sitl_run
 

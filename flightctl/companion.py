@@ -44,7 +44,9 @@ from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec
 from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
+
+_SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
 
 OUTPUTS = ("rates", "attitude", "actuator")
 MAV_RESULT_ACCEPTED = 0
@@ -95,6 +97,10 @@ class CompanionOptions:
     status_line: bool = False
     dry_run_duration_s: float | None = None
     reorder_s: float = 0.025
+    estimator: str = "kf"
+    record_tlog: bool = True
+    table_name: str = "flight.csv"
+    param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
 
 
 @dataclass
@@ -140,6 +146,7 @@ class Companion:
         self.codec = Codec()
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
+        self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         self.summary = FlightSummary(output=opts.output)
@@ -174,9 +181,11 @@ class Companion:
         if opts.record_dir is not None:
             d = Path(opts.record_dir)
             d.mkdir(parents=True, exist_ok=True)
-            self.table = FlightTableWriter(d / "flight.csv")
-            self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
-            self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_us())
+            self.table = FlightTableWriter(d / opts.table_name)
+            if opts.record_tlog:
+                self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
+                write_meta(d / META_NAME, opts)
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_us())
 
     # ------------------------------------------------------------------------------ link I/O
     def _send(self, data: bytes) -> None:
@@ -187,9 +196,19 @@ class Companion:
             self.tlog.write(data, self.wall_us())
 
     def _pump(self, timeout_s: float) -> None:
-        """Wait up to timeout_s for link data, parse it and dispatch the events."""
-        fd = self.link.fileno()
-        if timeout_s > 0:
+        """Wait up to timeout_s for link data, parse it and dispatch the events.
+
+        A link with ``wait(timeout_s)`` does its own waiting (a replayed log advances its clock); one
+        with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
+        DataFlash log, which is not MAVLink)."""
+        if hasattr(self.link, "wait"):
+            self.link.wait(timeout_s)
+            if hasattr(self.link, "recv_events"):
+                for e in self.link.recv_events():
+                    self._on_event(e)
+                return
+        elif timeout_s > 0:
+            fd = self.link.fileno()
             if fd >= 0:
                 select.select([fd], [], [], timeout_s)
             else:
@@ -199,7 +218,10 @@ class Companion:
             if not data:
                 break
             before = self.codec.stats.rx_messages
-            events = self.codec.feed(data, datagram=self._datagrams)
+            if self._whole_packets:
+                events = self.codec.feed_packet(data)
+            else:
+                events = self.codec.feed(data, datagram=self._datagrams)
             if self.codec.stats.rx_messages > before and hasattr(self.link, "accept_peer"):
                 self.link.accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
@@ -207,7 +229,7 @@ class Companion:
 
     def _on_event(self, e) -> None:
         now = self.clock()
-        if isinstance(e, (ImuSample, AttitudeSample, PositionSample, BaroSample)):
+        if isinstance(e, _SAMPLES):
             kind = type(e).__name__
             self.last_t_us[kind] = (e.t_us, now)
             if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
@@ -263,6 +285,7 @@ class Companion:
             return
         self.core.on_samples(self._release_samples())
         tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
+        self.last_tick = (t_us, tick)
         try:
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
@@ -317,7 +340,7 @@ class Companion:
         att = [e for e in self.pending if isinstance(e, AttitudeSample)]
         if att:
             yaw0 = att[-1].euler_rad[2]
-        self.core = FlightCore(self.cfg, "kf", profile=self.opts.profile, t0_us=self.ap_clock[0] + 10**12,
+        self.core = FlightCore(self.cfg, self.opts.estimator, profile=self.opts.profile, t0_us=self.ap_clock[0] + 10**12,
                                origin_ned_m=self.origin, yaw0_rad=yaw0)
         self.core.estimator.t_us = min(e.t_us for e in self.pending) if self.pending else self.ap_clock[0]
         # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
@@ -379,12 +402,7 @@ class Companion:
         core = self.core
         if core is None or self._estimator_failed:
             return False
-        p = core.estimator.kf.P
-        if not np.all(np.isfinite(p)):
-            return False
-        if self.mission_started:
-            return bool(p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)
-        return bool(p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
+        return bool(core.estimator.converged(in_flight=self.mission_started))
 
     def _command_land(self) -> None:
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
@@ -404,6 +422,8 @@ class Companion:
         lockstep = self.opts.tick_source == "telemetry"
         start_sim = self.marker_us
         while True:
+            if getattr(self.link, "eof", False):
+                return bool(until is not None and until())    # a replayed log has ended
             if self.stop_requests and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if until is not None and until():
@@ -487,7 +507,7 @@ class Companion:
                 self._send(self.codec.set_message_interval(mid, us))
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
-            missing = [k for k in ("ImuSample", "AttitudeSample", "PositionSample") if k not in self.last_t_us]
+            missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
             raise CompanionError(f"telemetry incomplete after {o.telemetry_timeout_s:.0f} s: missing "
                                  f"{', '.join(missing) or 'estimator convergence'}")
         self.log(f"telemetry ok; estimator converged; {self.thrust.describe()}")
@@ -550,9 +570,15 @@ class Companion:
         on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
         return on_ground or not self.hb.armed
 
+    def _needed_telemetry(self) -> tuple:
+        """Sample kinds the estimator needs before arming: the Kalman filter of the paper fuses the
+        autopilot's attitude and position; the raw-sensor estimator needs the IMU and the barometer."""
+        if self.opts.estimator == "raw":
+            return ("ImuSample", "BaroSample")
+        return ("ImuSample", "AttitudeSample", "PositionSample")
+
     def _telemetry_ready(self) -> bool:
-        need = ("ImuSample", "AttitudeSample", "PositionSample")
-        return all(k in self.last_t_us for k in need) and self._converged()
+        return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 
     def _calibrate_thrust(self) -> None:
         name = "MOT_THST_HOVER" if self.hb.autopilot.lower() == "ardupilot" else "MPC_THR_HOVER"
@@ -588,7 +614,8 @@ class Companion:
         r["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
         if self.table is not None:
             self.table.write(tick.t_s, tick.est, tick.ref, tick.out, sp.thrust_norm or 0.0, tick.ref.phase,
-                             self.decision.state if self.decision.state != NOMINAL else "")
+                             self.decision.state if self.decision.state != NOMINAL else "", sp=sp,
+                             t_autopilot_us=tick.est.t_us)
 
     def _status(self, tick, sp) -> None:
         e = tick.est
@@ -644,6 +671,22 @@ class Companion:
         m.pop("sat_frac", None)      # unknown: the autopilot's mixer is not reported here
         m["truth"] = "estimate"
         return m
+
+
+META_NAME = "flight.meta.json"
+#: options a replay needs to run the recorded flight's companion again (flightctl replay)
+META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "dry_run", "profile", "estimator", "reorder_s",
+             "param_overrides")
+
+
+def write_meta(path: Path, opts: CompanionOptions) -> None:
+    """Write the options of a recorded flight next to its .tlog (read back by ``flightctl replay``)."""
+    import json
+
+    d = {k: getattr(opts, k) for k in META_KEYS}
+    d["param_overrides"] = list(d["param_overrides"])
+    d["failsafe"] = asdict(opts.failsafe)
+    Path(path).write_text(json.dumps({"format": "flightctl-flight-meta", "version": 1, "options": d}, indent=1))
 
 
 def summary_dict(summary: FlightSummary) -> dict:

@@ -16,7 +16,7 @@ from flightctl.estimation.raw import RawEstimator
 from flightctl.guidance.mission import MissionReference
 from flightctl.types import ControlOutput, Estimate, Reference
 
-ESTIMATORS = ("kf", "raw")
+ESTIMATORS = ("kf", "none", "raw")
 
 
 def _shifted(profile, origin_ned_m):
@@ -47,7 +47,10 @@ class FlightCore:
     Parameters
     ----------
     cfg : Config (flightctl.config) — vehicle, controller, estimator, mission.
-    estimator : 'kf' (Kalman filters) or 'raw' (the paper's configuration (a)).
+    estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position), 'none'
+        (raw measurements, the paper's configuration (a)) or 'raw' (raw sensors: an attitude EKF on
+        gyro, accelerometer and magnetometer, altitude from barometer plus accelerometer;
+        :mod:`flightctl.estimation.sensor_ekf`).
     switching : override of the controller's switching law (None = params).
     profile : mission profile name (None = the params' default).
     t0_us : timestamp of mission time 0 [us] (see :meth:`start_mission`).
@@ -72,11 +75,15 @@ class FlightCore:
         start = tuple(self.profile.start_ned_m)
         if estimator == "kf":
             self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us, on_ground=True)
+        elif estimator == "raw":
+            from flightctl.estimation.sensor_ekf import SensorEstimator
+
+            self.estimator = SensorEstimator(cfg.estimator.sensor_ekf, start, yaw0, t0_us)
         else:
             self.estimator = RawEstimator(start, yaw0, t0_us)
         land = [s for s in self.profile.segments if s.kind == "land"]
         idle_below = land[0].idle_below_m if land else 0.05
-        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator == "kf"),
+        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator != "none"),
                                         ground_down_m=start[2])
         self.t0_us = t0_us
         self.dt_s = 1.0 / cfg.sim.control_rate_hz

@@ -384,3 +384,39 @@ def plot_flight(rec: RunRecord, out_dir: Path, prefix: str = "flight") -> list[P
         _single_grid(rec, out / f"{prefix}_attitude.png", f"Attitude{tag}", _ANG_LABELS,
                      [_draw_angle(0), _draw_angle(1), _draw_angle(2)]),
     ]
+
+
+def plot_compare(series: dict, out_dir: Path, prefix: str = "replay", faults=()) -> Path:
+    """Our estimate against the autopilot's, from :func:`flightctl.replay.compare.compare`'s ``series``.
+
+    ``<prefix>_compare.png``: roll, pitch, yaw [deg] and altitude [m] vs log time [s], both estimates,
+    with each fault's time marked.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(series["t_us"]) * 1e-6
+    fig = Figure(figsize=(10, 9))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, 1, sharex=True)
+    names = ("roll", "pitch", "yaw")
+    for k, ax in enumerate(axes[:3]):
+        ax.plot(t, np.degrees(series["ref_euler_rad"][:, k]), lw=0.9, label="autopilot")
+        ax.plot(t, np.degrees(series["est_euler_rad"][:, k]), lw=0.9, ls="--", label="flightctl")
+        ax.set_ylabel(f"{names[k]} [deg]")
+    ax = axes[3]
+    if series.get("est_alt_m") is not None and len(series["alt_t_us"]):
+        ta = np.asarray(series["alt_t_us"]) * 1e-6
+        ax.plot(ta, series["ref_alt_m"], lw=0.9, label="autopilot")
+        ax.plot(ta, series["est_alt_m"], lw=0.9, ls="--", label="flightctl (datum aligned)")
+    ax.set_ylabel("altitude [m]")
+    ax.set_xlabel("log time [s]")
+    for f in faults:
+        for a in axes:
+            a.axvline(f["t_us"] * 1e-6, color="r", lw=0.8)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[3].legend(loc="upper right", fontsize=8)
+    axes[0].set_title("estimate vs the autopilot's" + (f" (fault: {faults[0]['kind']})" if faults else ""))
+    fig.tight_layout()
+    path = out / f"{prefix}_compare.png"
+    fig.savefig(path, dpi=90)
+    return path

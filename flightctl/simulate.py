@@ -30,9 +30,9 @@ from sitl.wind import Wind
 
 #: study configurations: name -> (estimator, switching law)
 CONFIGS = {
-    "raw_sign": ("raw", "sign"),
+    "raw_sign": ("none", "sign"),
     "kf_sign": ("kf", "sign"),
-    "raw_sat": ("raw", "sat"),
+    "raw_sat": ("none", "sat"),
     "kf_sat": ("kf", "sat"),
     "kf_sta": ("kf", "super_twisting"),
 }
@@ -60,7 +60,7 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
     Parameters
     ----------
     cfg : Config (flightctl.config).
-    estimator : 'kf' or 'raw'.  switching : 'sign' | 'sat' | 'super_twisting'.
+    estimator : 'kf' or 'none' (raw measurements).  switching : 'sign' | 'sat' | 'super_twisting'.
     scenario : seed, wind, noise and mass-mismatch options.
     """
     sim = cfg.sim

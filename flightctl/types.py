@@ -19,6 +19,14 @@ class ImuSample:
 
 
 @dataclass(frozen=True, slots=True)
+class MagSample:
+    """Magnetometer field [gauss, FRD] (any consistent unit: only its direction is used)."""
+
+    t_us: int
+    mag_frd_gauss: tuple
+
+
+@dataclass(frozen=True, slots=True)
 class AttitudeSample:
     """AHRS attitude: ZYX Euler (roll, pitch, yaw) [rad], yaw in (-pi, pi]."""
 

@@ -9,3 +9,11 @@ profiles:
     segments:
       - {kind: goto, end_s: 10.0, target_ned_m: [1.0, 1.0, -1.0], smooth_s: 2.4}
       - {kind: land, end_s: 16.0, descent_rate_m_s: 0.25, idle_below_m: 0.05}
+  short:                           # a 10 s hop for recorded test flights: 0.5 m north and east, 1 m up; land
+    heading_deg: 90.0
+    start_ned_m: [0.0, 0.0, 0.0]
+    duration_s: 10.0
+    metrics_window_s: [0.0, 5.0]
+    segments:
+      - {kind: goto, end_s: 5.0, target_ned_m: [0.5, 0.5, -1.0], smooth_s: 2.0}
+      - {kind: land, end_s: 10.0, descent_rate_m_s: 0.25, idle_below_m: 0.05}

@@ -233,7 +233,9 @@ class KalmanEstimator:
         """Apply samples (any order): sort by timestamp, predict, one stacked gated update per time."""
         if not samples:
             return
-        ordered = sorted(samples, key=lambda s: (s.t_us, _KIND_ORDER[type(s)]))
+        order = _KIND_ORDER.get
+        # sorted by time, then kind; kinds this filter does not use (MagSample) are ignored
+        ordered = sorted((s for s in samples if type(s) in _KIND_ORDER), key=lambda s: (s.t_us, order(type(s))))
         i = 0
         while i < len(ordered):
             t = ordered[i].t_us
@@ -337,6 +339,18 @@ class KalmanEstimator:
                 h, r, _ = self._stack(tuple(name for name, _ in keep))
                 kf.update(np.array([v for _, zz in keep for v in zz]), R=r, H=h)
         kf.x[_YAW] = wrap_pi(kf.x[_YAW])
+
+    def converged(self, in_flight: bool) -> bool:
+        """Health of the filter. Before take-off (the arming condition): position and attitude known to
+        5 cm / 0.05 rad (1 sigma). In flight only divergence counts (a non-finite covariance, or a
+        position sigma over 1 m), so that a telemetry gap is reported by the staleness watchdog as what
+        it is."""
+        p = self.kf.P
+        if not np.all(np.isfinite(p)):
+            return False
+        if in_flight:
+            return bool(p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)
+        return bool(p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a

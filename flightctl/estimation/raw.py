@@ -51,6 +51,10 @@ class RawEstimator:
                 self._last_baro = (s.t_us, d)
                 self.pos[2] = d
 
+    def converged(self, in_flight: bool) -> bool:
+        """Raw measurements have no convergence: ready once a position and an attitude were seen."""
+        return self._last_pos is not None or in_flight
+
     def estimate(self) -> Estimate:
         """The latest raw values as an Estimate."""
         return Estimate(self.t_us, tuple(self.pos), tuple(self.vel), (0.0, 0.0, 0.0), tuple(self.euler), tuple(self.rates))

@@ -23,7 +23,23 @@ COLUMNS = (
     "des_roll_rad", "des_pitch_rad", "des_yaw_rad",
     "u1_n", "u2_nm", "u3_nm", "u4_nm",
     "thrust_norm", "phase", "failsafe",
+    # the setpoint sent (empty where its kind has no such field) and the tick's autopilot time
+    "sp_rate_p_rad_s", "sp_rate_q_rad_s", "sp_rate_r_rad_s",
+    "sp_att_qw", "sp_att_qx", "sp_att_qy", "sp_att_qz",
+    "sp_ctrl_roll", "sp_ctrl_pitch", "sp_ctrl_yaw", "sp_ctrl_thrust",
+    "t_autopilot_us",
 )
+_BASE = 23   # columns up to "failsafe" (read back by read_flight_table)
+
+
+def _setpoint_cells(sp) -> tuple:
+    """The 11 setpoint cells of a row (empty strings for absent fields)."""
+    if sp is None:
+        return ("",) * 11
+    rates = sp.body_rates_frd_rad_s or ("", "", "")
+    q = sp.q_wxyz or ("", "", "", "")
+    c = tuple(sp.controls[:4]) if sp.controls else ("", "", "", "")
+    return (*rates, *q, *c)
 
 
 class FlightTableWriter:
@@ -38,11 +54,15 @@ class FlightTableWriter:
         self._n = 0
         self._flush_every = flush_every
 
-    def write(self, t_s: float, est, ref, out, thrust_norm: float, phase: str, failsafe: str = "") -> None:
-        """One row: mission time [s], Estimate, Reference, ControlOutput, normalised thrust sent."""
+    def write(self, t_s: float, est, ref, out, thrust_norm: float, phase: str, failsafe: str = "", sp=None,
+              t_autopilot_us: int | None = None) -> None:
+        """One row: mission time [s], Estimate, Reference, ControlOutput, normalised thrust sent, the
+        phase and failsafe state, the Setpoint sent (mapping.Setpoint or None) and the tick's time on
+        the autopilot's clock [us]."""
         self._w.writerow((
             f"{t_s:.6f}", *est.pos_ned_m, *est.vel_ned_m_s, *est.euler_rad, *ref.pos_ned_m,
-            *out.euler_des_rad, out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm, thrust_norm, phase, failsafe))
+            *out.euler_des_rad, out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm, thrust_norm, phase, failsafe,
+            *_setpoint_cells(sp), "" if t_autopilot_us is None else int(t_autopilot_us)))
         self._n += 1
         if self._n % self._flush_every == 0:
             self._f.flush()
@@ -69,7 +89,7 @@ def read_flight_table(path: str | Path, target_ned_m=None, heading_rad: float | 
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
-        if header is None or tuple(header[:len(COLUMNS)]) != COLUMNS:
+        if header is None or tuple(header[:_BASE]) != COLUMNS[:_BASE]:
             raise ValueError(f"{path}: not a flightctl flight table (expected header {','.join(COLUMNS[:4])},...)")
         rows = [r for r in reader if r]
     if not rows:

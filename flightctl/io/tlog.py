@@ -164,3 +164,180 @@ def iter_tlog_records(data: bytes):
             return
         yield t_us, bytes(data[ofs + _TS.size:end])
         ofs = end
+
+
+# ---------------------------------------------------------------------------------------- validating reader
+#: plausible record times: 2000-01-01 .. 2100-01-01 [us since the Unix epoch]
+_T_MIN_US, _T_MAX_US = 946_684_800_000_000, 4_102_444_800_000_000
+#: a record time this far from the previous good one is not a record boundary (resync) [us]
+_T_JUMP_US = 86_400_000_000
+
+
+class TlogRecord:
+    """One valid record: byte ``offset`` of its timestamp in the file, ``t_us`` (Unix [us], link bits
+    cleared), the raw ``packet`` and its header fields ``msgid``, ``sysid``, ``compid``."""
+
+    __slots__ = ("offset", "t_us", "packet", "msgid", "sysid", "compid")
+
+    def __init__(self, offset, t_us, packet, msgid, sysid, compid) -> None:
+        self.offset, self.t_us, self.packet = offset, t_us, packet
+        self.msgid, self.sysid, self.compid = msgid, sysid, compid
+
+
+class TlogScan:
+    """Result of :func:`scan_tlog`: the valid ``records`` in file order, human-readable ``warnings``
+    (each naming byte offsets) and counters: ``bad_crc``, ``garbage_bytes``, ``unknown_msgid``,
+    ``non_monotonic`` (records whose time goes backwards; kept, in file order), ``truncated_bytes``."""
+
+    def __init__(self) -> None:
+        self.records: list = []
+        self.warnings: list = []
+        self.bad_crc = 0
+        self.garbage_bytes = 0
+        self.garbage_regions = 0
+        self.unknown_msgid = 0
+        self.non_monotonic = 0
+        self.truncated_bytes = 0
+
+    @property
+    def clean(self) -> bool:
+        """Nothing was unreadable or out of order."""
+        return not (self.bad_crc or self.garbage_bytes or self.non_monotonic or self.truncated_bytes)
+
+
+def _crc_table():
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
+
+
+def _frame_at(data, ofs: int, n: int):
+    """(size, msgid, sysid, compid, header_len) of the MAVLink frame whose start marker is at ofs, or
+    None if the buffer ends first; raises ValueError without a start marker."""
+    magic = data[ofs]
+    if ofs + 2 > n:
+        return None
+    plen = data[ofs + 1]
+    if magic == 0xFD:
+        if ofs + 10 > n:
+            return None
+        size = 10 + plen + 2 + (13 if data[ofs + 2] & 1 else 0)
+        msgid = data[ofs + 7] | data[ofs + 8] << 8 | data[ofs + 9] << 16
+        return size, msgid, data[ofs + 5], data[ofs + 6], 10
+    if magic == 0xFE:
+        if ofs + 6 > n:
+            return None
+        return 6 + plen + 2, data[ofs + 5], data[ofs + 3], data[ofs + 4], 6
+    raise ValueError(magic)
+
+
+def _crc_ok(data, ofs: int, plen_total: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
+    """X.25 CRC check of the frame at ofs (None: unknown message id, cannot be checked)."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    extra = crcs.get(msgid)
+    if extra is None:
+        return None
+    plen = data[ofs + 1]
+    end = ofs + header_len + plen
+    crc = x25crc(bytes(data[ofs + 1:end]))
+    crc.accumulate(bytes((extra,)))
+    return crc.crc == (data[end] | data[end + 1] << 8)
+
+
+def _record_at(data, p: int, n: int, last_t, crcs: dict):
+    """Classify a candidate record at byte p: (status, fields). status is 'ok', 'unknown' (message
+    id outside the dialect: no CRC check), 'crc' (framing intact, checksum wrong), 'truncated' (a
+    plausible record that the file ends inside) or 'invalid'; fields = (t_us, size, msgid, sysid, compid)."""
+    if p + 8 + 1 > n:
+        return "truncated", None
+    t = int.from_bytes(data[p:p + 8], "big")
+    if not _T_MIN_US <= t <= _T_MAX_US or (last_t is not None and abs(t - last_t) > _T_JUMP_US):
+        return "invalid", None
+    try:
+        fr = _frame_at(data, p + 8, n)
+    except ValueError:
+        return "invalid", None
+    if fr is None:
+        return "truncated", None
+    size, msgid, sysid, compid, hlen = fr
+    if p + 8 + size > n:
+        return "truncated", (t, size, msgid, sysid, compid)
+    ok = _crc_ok(data, p + 8, size, hlen, msgid, crcs)
+    status = "unknown" if ok is None else ("ok" if ok else "crc")
+    return status, (t, size, msgid, sysid, compid)
+
+
+def scan_tlog(data: bytes) -> TlogScan:
+    """Split .tlog bytes into valid records, reporting everything unreadable with its byte offset (pure).
+
+    A record must have a plausible timestamp (years 2000-2100, within a day of the previous good
+    record), a MAVLink start marker and a correct CRC (message ids outside the ``ardupilotmega``
+    dialect cannot be checked; they are kept and counted in ``unknown_msgid``).
+
+    * At a record boundary, a frame whose framing is intact but whose CRC is wrong is dropped and
+      reported ("bad CRC"); the scan goes on at the next record.
+    * Anything else unreadable (inserted bytes, a damaged header) is skipped byte by byte until the
+      next offset where a valid record starts, and reported as one region with its first and last byte.
+    * A record whose time goes backwards is kept in file order and counted (``non_monotonic``).
+    * A truncated last record is reported and dropped.
+
+    Parameters
+    ----------
+    data : bytes
+        The whole file.
+
+    Returns
+    -------
+    TlogScan
+    """
+    crcs = _crc_table()
+    out = TlogScan()
+    n = len(data)
+    ofs = 0
+    last_t = None
+    bad_start = None          # first byte of an unreadable region being skipped
+
+    def close_region(end: int, note: str) -> None:
+        out.garbage_bytes += end - bad_start
+        out.garbage_regions += 1
+        out.warnings.append(f"bytes {bad_start}..{end - 1} ({end - bad_start} bytes) unreadable: {note}")
+
+    while ofs < n:
+        status, f = _record_at(data, ofs, n, last_t, crcs)
+        if status in ("ok", "unknown"):
+            if bad_start is not None:
+                close_region(ofs, f"skipped, resynchronised at byte {ofs}")
+                bad_start = None
+            t, size, msgid, sysid, compid = f
+            if status == "unknown":
+                out.unknown_msgid += 1
+            if last_t is not None and t < last_t:
+                out.non_monotonic += 1
+                if out.non_monotonic <= 10:
+                    out.warnings.append(f"record at byte {ofs}: time goes back by {(last_t - t) / 1e6:.6f} s "
+                                        "(kept in file order)")
+            last_t = t if last_t is None else max(last_t, t)
+            out.records.append(TlogRecord(ofs, t, bytes(data[ofs + 8:ofs + 8 + size]), msgid, sysid, compid))
+            ofs += 8 + size
+            continue
+        if bad_start is None and status == "crc":
+            t, size, msgid, _, _ = f
+            nxt = ofs + 8 + size
+            if nxt >= n or _record_at(data, nxt, n, t, crcs)[0] != "invalid":
+                out.bad_crc += 1
+                out.warnings.append(f"record at byte {ofs}: bad CRC (message id {msgid}): dropped")
+                ofs = nxt
+                continue
+        if bad_start is None and status == "truncated":
+            out.truncated_bytes = n - ofs
+            out.warnings.append(f"file ends inside a record at byte {ofs} ({n - ofs} bytes): truncated, dropped")
+            return out
+        if bad_start is None:
+            bad_start = ofs
+        ofs += 1
+    if bad_start is not None:
+        close_region(n, "skipped to the end of the file")
+    if out.non_monotonic > 10:
+        out.warnings.append(f"{out.non_monotonic} records in all go back in time")
+    return out

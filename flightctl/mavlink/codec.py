@@ -22,6 +22,7 @@ Sensor messages become :mod:`flightctl.types` samples, the rest :mod:`flightctl.
 
 =========================  ==========================================================================
 HIGHRES_IMU                ImuSample (gyro FRD rad/s, accel FRD m/s^2) when fields_updated has bits 0-5;
+                           MagSample (xmag..zmag, gauss) with bits 6-8;
                            BaroSample from pressure_alt (bit 11) if ``baro_from='HIGHRES_IMU'``
 ATTITUDE                   AttitudeSample (roll, pitch, yaw) + BodyRates (rollspeed..)
 ATTITUDE_QUATERNION        AttitudeSample via frames.quaternion_to_euler + BodyRates
@@ -64,7 +65,7 @@ from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 DIALECT = mavlink2
 
@@ -89,6 +90,7 @@ TYPE_MASK_ATTITUDE = 7                                                   # ignor
 TYPE_MASK_ATTITUDE_YAW_FF = ATTITUDE_TARGET_IGNORE_ROLL_RATE | ATTITUDE_TARGET_IGNORE_PITCH_RATE  # 3
 
 HIGHRES_IMU_ACCEL_GYRO_BITS = 0x3F      # fields_updated bits 0-2 (xacc..zacc) and 3-5 (xgyro..zgyro)
+HIGHRES_IMU_MAG_BITS = 0x1C0            # fields_updated bits 6-8 (xmag..zmag)
 HIGHRES_IMU_PRESSURE_ALT_BIT = 1 << 11
 BARO_SOURCES = ("ALTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED")
 SIGNING_EPOCH_UNIX_S = 1420070400       # 2015-01-01T00:00:00Z
@@ -406,6 +408,67 @@ class Codec:
                 self.stats.rx_parser_errors += 1
                 self.stats.last_error = f"{msg.get_type()}: {exc!r}"
 
+    def feed_packet(self, packet: bytes) -> list:
+        """Decode one whole MAVLink packet (a .tlog record); never raises.
+
+        The fast path of a replay: no byte-by-byte framing (the record gave the frame), and a message
+        the codec has no handler for is only counted, not decoded. Results and counters are those
+        :meth:`feed` would give for the same packet.
+
+        Parameters
+        ----------
+        packet : bytes
+            One complete v1 or v2 frame (start marker to CRC, plus the signature if any).
+
+        Returns
+        -------
+        list
+            The events of the message (empty for unhandled, foreign or invalid ones).
+        """
+        events: list = []
+        st = self.stats
+        st.rx_bytes += len(packet)
+        if len(packet) < 8 or packet[0] not in (0xFD, 0xFE):
+            st.rx_garbage += 1
+            st.rx_garbage_bytes += len(packet)
+            return events
+        if packet[0] == 0xFD:
+            if len(packet) < 12:
+                st.rx_garbage += 1
+                st.rx_garbage_bytes += len(packet)
+                return events
+            msgid = packet[7] | packet[8] << 8 | packet[9] << 16
+            src = packet[5]
+        else:
+            msgid, src = packet[5], packet[3]
+        cls = mavlink2.mavlink_map.get(msgid)
+        if (cls is not None and cls.msgname not in self._handlers and self.target_system != 0
+                and self._mav.signing.secret_key is None and self.on_message_bytes is None):
+            if src != self.target_system:
+                st.rx_wrong_system += 1
+                return events
+            st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
+            st.rx_by_type[cls.msgname] = st.rx_by_type.get(cls.msgname, 0) + 1
+            return events
+        try:
+            msg = self._mav.decode(bytearray(packet))
+        except Exception as exc:
+            text = str(exc)
+            st.last_error = text
+            if "signature" in text.lower():
+                st.rx_bad_signature += 1
+            elif "Unknown MAVLink message ID" in text or cls is None:
+                st.rx_unknown += 1
+            else:
+                st.rx_bad_crc += 1
+            return events
+        try:
+            self._dispatch(msg, events)
+        except Exception as exc:
+            st.rx_parser_errors += 1
+            st.last_error = f"{msg.get_type()}: {exc!r}"
+        return events
+
     def _drop_partial(self) -> None:
         m = self._mav
         left = len(m.buf) - m.buf_index
@@ -475,6 +538,12 @@ class Codec:
                 self._invalid("HIGHRES_IMU")
                 return
             ev.append(ImuSample(t_us, vals[:3], vals[3:]))
+        if (m.fields_updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
+            mag = (m.xmag, m.ymag, m.zmag)
+            if _finite(*mag):
+                ev.append(MagSample(t_us, mag))
+            else:
+                self._invalid("HIGHRES_IMU")
         if self.baro_from == "HIGHRES_IMU" and m.fields_updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
             if _finite(m.pressure_alt):
                 ev.append(BaroSample(t_us, float(m.pressure_alt)))

@@ -1,0 +1,1 @@
+"""Replay of recorded flights through the companion, estimator and controller (``flightctl replay``)."""

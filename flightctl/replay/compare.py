@@ -1,0 +1,183 @@
+"""The estimator against the autopilot's own estimate in the same log, and fault detection (pure).
+
+``flightctl replay --compare`` reports, for the estimate the replayed companion computed at each control
+tick against the attitude and altitude the autopilot logged:
+
+* roll, pitch and yaw error: RMS and maximum [deg] (yaw error wrapped to (-180, 180]);
+* altitude error: RMS and maximum [m], after aligning the two datums at a single instant (the first
+  reference sample inside the replayed span; the offset is reported). The offset is never fitted over
+  the flight, which would hide drift.
+
+Faults (:func:`detect_faults`) are reported with their time, never raised:
+
+* ``attitude beyond limits``: the autopilot's or our roll or pitch beyond ``tilt_limit_deg`` (a flip,
+  a crash, or a vehicle on its side);
+* ``estimate diverges``: our roll or pitch differs from the autopilot's by more than ``diverge_deg`` for
+  at least ``diverge_s``.
+
+The error figures are computed over the span before the first fault minus ``fault_margin_s`` (what a
+crash does to the attitude is not an estimation error), and also over the whole span for completeness.
+Times are on the autopilot's (log's) clock [us]; angles ZYX Euler [rad] in, [deg] out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _wrap_rad(x: np.ndarray) -> np.ndarray:
+    return (x + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _interp_angles(t_query: np.ndarray, t: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """Linear interpolation of wrapped angles [rad] (through their unwrapped form), wrapped back."""
+    return _wrap_rad(np.interp(t_query, t, np.unwrap(ang)))
+
+
+def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np.ndarray,
+                  tilt_limit_deg: float = 60.0, diverge_deg: float = 20.0, diverge_s: float = 1.0) -> list:
+    """Faults in a flight (see module docstring).
+
+    Parameters
+    ----------
+    t_us : (n,) int array
+        Sample times [us] (ascending), common to both series.
+    ref_euler_rad, est_euler_rad : (n, 3) arrays
+        The autopilot's and our ZYX Euler angles [rad] at those times.
+    tilt_limit_deg, diverge_deg : float
+        Limits [deg]. diverge_s : float, how long the divergence must last [s].
+
+    Returns
+    -------
+    list of dict
+        ``{"t_us", "kind", "text"}``, the first occurrence of each kind, in time order.
+    """
+    out = []
+    if len(t_us) == 0:
+        return out
+    lim = math.radians(tilt_limit_deg)
+    for name, eul in (("the autopilot's", ref_euler_rad), ("our", est_euler_rad)):
+        beyond = np.flatnonzero((np.abs(eul[:, 0]) > lim) | (np.abs(eul[:, 1]) > lim))
+        if beyond.size:
+            i = int(beyond[0])
+            out.append({"t_us": int(t_us[i]), "kind": "attitude beyond limits",
+                        "text": f"attitude beyond limits at t={t_us[i] * 1e-6:.2f} s: {name} roll "
+                                f"{math.degrees(eul[i, 0]):.0f} deg, pitch {math.degrees(eul[i, 1]):.0f} deg "
+                                f"(limit {tilt_limit_deg:.0f} deg)"})
+    d = np.abs(_wrap_rad(est_euler_rad[:, :2] - ref_euler_rad[:, :2])).max(axis=1)
+    over = d > math.radians(diverge_deg)
+    start = None
+    for i in range(len(t_us)):
+        if over[i]:
+            if start is None:
+                start = i
+            if (t_us[i] - t_us[start]) * 1e-6 >= diverge_s:
+                out.append({"t_us": int(t_us[start]), "kind": "estimate diverges",
+                            "text": f"estimate diverges from the autopilot's at t={t_us[start] * 1e-6:.2f} s: "
+                                    f"roll/pitch differ by more than {diverge_deg:.0f} deg for {diverge_s:.1f} s"})
+                break
+        else:
+            start = None
+    out.sort(key=lambda f: f["t_us"])
+    # one report per kind: keep the earliest "attitude beyond limits"
+    seen, unique = set(), []
+    for f in out:
+        if f["kind"] not in seen:
+            seen.add(f["kind"])
+            unique.append(f)
+    return unique
+
+
+def _stats_deg(err_rad: np.ndarray) -> dict:
+    e = np.degrees(err_rad)
+    return {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(np.max(np.abs(e)))}
+
+
+def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, **fault_limits) -> dict:
+    """Our estimate against the autopilot's (see module docstring).
+
+    Parameters
+    ----------
+    ticks : dict
+        ``t_us`` (n,) [us], ``euler_rad`` (n, 3), ``alt_m`` (n,) [m, up]: the estimate at each tick.
+    reference : dict
+        ``att_t_us``, ``att_euler_rad`` (m, 3), ``alt_t_us``, ``alt_m``: the autopilot's estimate.
+    fault_margin_s : float
+        The error window ends this long before the first fault [s].
+    **fault_limits
+        Passed to :func:`detect_faults`.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``span_s`` (start, end) [s], ``window_s`` (start, end) [s], ``roll_deg``,
+        ``pitch_deg``, ``yaw_deg`` (each ``{"rms", "max"}`` over the window), ``alt_m`` (``{"rms", "max",
+        "offset"}`` or None), ``whole`` (the same figures over the whole span), ``faults``.
+    """
+    t = np.asarray(ticks["t_us"], dtype=np.int64)
+    if t.size < 2:
+        return {"samples": 0, "faults": [], "note": "too few control ticks to compare"}
+    order = np.argsort(t, kind="stable")
+    t, eul, alt = t[order], np.asarray(ticks["euler_rad"])[order], np.asarray(ticks["alt_m"])[order]
+    rt = np.asarray(reference.get("att_t_us", []), dtype=np.int64)
+    re = np.asarray(reference.get("att_euler_rad", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+    inside = (rt >= t[0]) & (rt <= t[-1])
+    rt, re = rt[inside], re[inside]
+    if rt.size < 2:
+        return {"samples": 0, "faults": [], "note": "no reference attitude inside the replayed span"}
+    ours = np.column_stack([_interp_angles(rt.astype(float), t.astype(float), eul[:, k]) for k in range(3)])
+    faults = detect_faults(rt, re, ours, **fault_limits)
+    end_us = rt[-1]
+    if faults:
+        end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
+    win = rt <= end_us
+    err = _wrap_rad(ours - re)
+
+    at = np.asarray(reference.get("alt_t_us", []), dtype=np.int64)
+    av = np.asarray(reference.get("alt_m", []), dtype=float)
+    a_in = (at >= t[0]) & (at <= t[-1])
+    at, av = at[a_in], av[a_in]
+    alt_err = None
+    if at.size >= 2:
+        ours_alt = np.interp(at.astype(float), t.astype(float), alt)
+        offset = float(av[0] - ours_alt[0])               # the datums, aligned at one instant
+        alt_err = ours_alt + offset - av
+
+    def figures(mask_att, mask_alt) -> dict:
+        d = {k: _stats_deg(err[mask_att, i]) for i, k in enumerate(("roll_deg", "pitch_deg", "yaw_deg"))}
+        if alt_err is not None and np.any(mask_alt):
+            e = alt_err[mask_alt]
+            d["alt_m"] = {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(np.max(np.abs(e))),
+                          "offset": offset}
+        else:
+            d["alt_m"] = None
+        return d
+
+    if not np.any(win):
+        win = np.ones_like(win)
+    res = {"samples": int(win.sum()), "span_s": (float(t[0] * 1e-6), float(t[-1] * 1e-6)),
+           "window_s": (float(rt[0] * 1e-6), float(rt[win][-1] * 1e-6))}
+    res.update(figures(win, at <= end_us if alt_err is not None else None))
+    res["whole"] = figures(np.ones(rt.size, dtype=bool), np.ones(at.size, dtype=bool) if alt_err is not None else None)
+    res["faults"] = faults
+    res["series"] = {"t_us": rt, "ref_euler_rad": re, "est_euler_rad": ours,
+                     "alt_t_us": at, "ref_alt_m": av, "est_alt_m": None if alt_err is None else alt_err + av}
+    return res
+
+
+def format_compare(c: dict) -> str:
+    """A few lines of text for the terminal."""
+    if not c.get("samples"):
+        return f"compare: {c.get('note', 'nothing to compare')}"
+    lines = [f"estimate vs the autopilot's, {c['window_s'][0]:.1f}-{c['window_s'][1]:.1f} s "
+             f"({c['samples']} reference samples):"]
+    for k in ("roll_deg", "pitch_deg", "yaw_deg"):
+        lines.append(f"  {k[:-4]:5s} RMS {c[k]['rms']:6.2f} deg   max {c[k]['max']:6.2f} deg")
+    a = c.get("alt_m")
+    if a:
+        lines.append(f"  alt   RMS {a['rms']:6.3f} m     max {a['max']:6.3f} m   (datum offset {a['offset']:+.2f} m)")
+    for f in c.get("faults", []):
+        lines.append(f"  FAULT: {f['text']}")
+    return "\n".join(lines)

@@ -1,0 +1,327 @@
+"""``flightctl replay``: run a recorded flight's telemetry through the companion, the estimator and the
+controller, exactly as in flight, with time taken from the log.
+
+Replay is the third way to run the one core (after the in-process study and the live companion): it
+builds the same :class:`flightctl.companion.Companion` on a replay link (:mod:`flightctl.replay.link`)
+and a replay clock, so the flight sequence, the tick schedule, the estimator, the controller, the
+setpoint mapping, the clamps and the failsafe are the live code. Nothing is transmitted.
+
+How each kind of log is replayed:
+
+==========================================  =================================================================
+a .tlog ``flightctl`` recorded in lockstep  the whole flight sequence again, order-driven; every packet the
+                                            companion sends is compared byte for byte with the recorded one
+a .tlog ``flightctl`` recorded in real time the flight sequence again, time-driven by the record times; the
+                                            setpoints are compared with the recorded ones by their
+                                            time_boot_ms (equal within a tolerance: the live ticks fell a
+                                            few hundred microseconds after the times the replay ticks at)
+any other .tlog, a PX4 .ulg, an ArduPilot   a dry run (``--dry-run``: listen, estimate, compute, send
+.bin                                        nothing), time-driven by the log's timestamps
+==========================================  =================================================================
+
+The options of a flightctl recording (output mode, rate, estimator, --set overrides) are read from the
+``flight.meta.json`` written next to its .tlog; explicit options override them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSummary
+from flightctl.io.tlog import scan_tlog
+from flightctl.mavlink import events as ev
+from flightctl.safety.failsafe import FailsafeConfig
+from flightctl.replay.link import LockstepReplayLink, ReplayClock, TimedEventLink, TimedReplayLink
+from flightctl.types import AttitudeSample
+
+COMPANION_SYSID, COMPANION_COMPID = 245, 191
+_MSG_HEARTBEAT, _MSG_TIMESYNC = 0, 111
+_MSG_SET_ATTITUDE_TARGET, _MSG_SET_ACTUATOR_CONTROL_TARGET = 82, 139
+
+
+class ReplayError(RuntimeError):
+    """Nothing usable in the file (the CLI exits 2 with this message)."""
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """What to replay and how (None = from the recording's meta file, else the default).
+
+    estimator : 'kf' | 'raw'; output : 'rates' | 'attitude' | 'actuator'; rate_hz : control rate [Hz];
+    out_dir : directory for the table (replay.csv); t_start_s / t_end_s : a window of a ULog or
+    DataFlash log, in seconds of log time (None = all).
+    """
+
+    estimator: str | None = None
+    output: str | None = None
+    rate_hz: float | None = None
+    profile: str | None = None
+    out_dir: Path | None = None
+    t_start_s: float | None = None
+    t_end_s: float | None = None
+
+
+@dataclass
+class ReplayResult:
+    """The outcome of one replay.
+
+    Attributes
+    ----------
+    fmt : 'tlog' | 'ulog' | 'dataflash'; mode : 'lockstep' | 'timed' | 'dry-run'.
+    summary : the companion's FlightSummary of the replayed flight.
+    warnings : what was unreadable in the file (with byte offsets) or missing.
+    setpoints : comparison of the sent setpoints with the recorded ones (flightctl recordings).
+    ticks : per-tick series: 't_us' (autopilot clock), 'euler_rad' (n,3), 'alt_m', 'setpoint' rows.
+    reference : the autopilot's own estimate from the log: 'att_t_us', 'att_euler_rad', 'alt_t_us', 'alt_m'.
+    table : path of the per-tick table, if written.
+    messages : input items (records or samples) replayed.
+    """
+
+    fmt: str
+    mode: str
+    summary: FlightSummary
+    warnings: list
+    setpoints: dict
+    ticks: dict
+    reference: dict
+    table: Path | None
+    messages: int
+    info: dict = field(default_factory=dict)
+
+
+class _ReplayCompanion(Companion):
+    """The companion with two taps for the replay: every tick's estimate (not only the mission's) and
+    the autopilot's own attitude and altitude as they arrive (the reference of ``--compare``)."""
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self.tap = {"t_us": [], "euler": [], "alt": [], "u": []}
+        self.ref_att: list = []
+        self.ref_alt: list = []
+
+    def _on_event(self, e) -> None:
+        if isinstance(e, AttitudeSample):
+            self.ref_att.append((e.t_us, *e.euler_rad))
+        elif isinstance(e, ev.LocalPosition):
+            self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
+        super()._on_event(e)
+
+    def _tick(self) -> None:
+        self.last_tick = None
+        super()._tick()
+        if self.last_tick is not None:
+            t_us, tick = self.last_tick
+            self.tap["t_us"].append(t_us)
+            self.tap["euler"].append(tick.est.euler_rad)
+            self.tap["alt"].append(-tick.est.pos_ned_m[2])
+            self.tap["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
+
+
+def _read_meta(path: Path) -> dict:
+    meta = path.with_name(META_NAME)
+    if not meta.exists():
+        return {}
+    try:
+        d = json.loads(meta.read_text())
+        return dict(d.get("options", {}))
+    except (OSError, ValueError) as exc:
+        raise ReplayError(f"{meta}: unreadable flight meta file: {exc}") from None
+
+
+def _is_ours(r) -> bool:
+    return r.sysid == COMPANION_SYSID and r.compid == COMPANION_COMPID
+
+
+def _infer_output(records) -> str:
+    """The output mode of a flightctl recording, from the setpoints it sent."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    mav = mavlink2.MAVLink(None)
+    attitude = False
+    for r in records:
+        if not _is_ours(r):
+            continue
+        if r.msgid == _MSG_SET_ACTUATOR_CONTROL_TARGET:
+            return "actuator"
+        if r.msgid == _MSG_SET_ATTITUDE_TARGET:
+            try:
+                m = mav.decode(bytearray(r.packet))
+            except Exception:
+                continue
+            if m.type_mask in (3, 7):
+                attitude = True
+    return "attitude" if attitude else "rates"
+
+
+def load_replay_config(cfg_loader, meta: dict):
+    """The flight's config: ``cfg_loader(extra_overrides)`` with the recording's --set overrides first."""
+    return cfg_loader(list(meta.get("param_overrides", [])))
+
+
+def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lambda s: None) -> ReplayResult:
+    """Replay one log file (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        A .tlog, .ulg or .bin file (the format is detected from the content).
+    cfg_loader : callable(list of str) -> Config
+        Loads the params with extra ``--set`` overrides (the recording's, applied before the user's).
+    opts : ReplayOptions
+    log : callable taking one line of text (the companion's messages).
+
+    Raises
+    ------
+    ReplayError
+        When the file holds nothing usable.
+    """
+    from flightctl.logs import LogFormatError, detect_format, read_log
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ReplayError(f"{path}: {exc.strerror or exc}") from None
+    fmt = detect_format(path)
+    if fmt is None:
+        raise ReplayError(f"{path}: not a .tlog, ULog or DataFlash log (first bytes {data[:8].hex(' ') or 'none'})")
+    warnings: list = []
+    clock = ReplayClock()
+    meta: dict = {}
+    if fmt == "tlog":
+        scan = scan_tlog(data)
+        warnings += scan.warnings
+        if not scan.records:
+            raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
+        records = scan.records
+        ours = [r for r in records if _is_ours(r)]
+        markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)
+        if ours:
+            meta = _read_meta(path)
+        est = opts.estimator or meta.get("estimator", "kf")
+        if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
+            mode = "lockstep"
+            link = LockstepReplayLink(records, _is_ours, clock)
+        else:
+            mode = "timed" if ours else "dry-run"
+            items = [(r.t_us * 1e-6, r.packet) for r in records if not _is_ours(r)]
+            link = TimedReplayLink(items, clock)
+        output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
+        n_items = len(records)
+        reference = None
+    else:
+        try:
+            logdata = read_log(path, t_start_s=opts.t_start_s, t_end_s=opts.t_end_s)
+        except LogFormatError as exc:
+            raise ReplayError(str(exc)) from None
+        warnings += list(logdata.warnings)
+        if not logdata.events:
+            raise ReplayError(f"{path}: no samples in the log")
+        mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
+        link = TimedEventLink([(e.t_us * 1e-6, e) for e in logdata.events], clock)
+        n_items = len(logdata.events)
+        reference = dict(logdata.reference)
+    cfg = load_replay_config(cfg_loader, meta)
+    tau = meta.get("tau_rate_s")
+    if tau is None:
+        tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
+    copts = CompanionOptions(
+        output=output, rate_hz=opts.rate_hz or meta.get("rate_hz", 200.0), tau_rate_s=tau,
+        tick_source="telemetry" if mode == "lockstep" else "wall", dry_run=(mode == "dry-run"),
+        profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
+        record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
+        failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
+        heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
+    comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log)
+    summary = comp.run()
+    setpoints = _compare_setpoints(link, records if fmt == "tlog" else [], mode)
+    if reference is None:
+        reference = _reference_from_taps(comp)
+    ticks = {"t_us": np.asarray(comp.tap["t_us"], dtype=np.int64),
+             "euler_rad": np.asarray(comp.tap["euler"], dtype=float).reshape(-1, 3),
+             "alt_m": np.asarray(comp.tap["alt"], dtype=float),
+             "u": np.asarray(comp.tap["u"], dtype=float).reshape(-1, 4)}
+    table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
+    missing = [k for k in comp._needed_telemetry() if k not in comp.last_t_us]
+    if missing:
+        warnings.append(f"missing message types for the '{est}' estimator: {', '.join(missing)}")
+    return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
+                        reference=reference, table=table, messages=n_items,
+                        info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us})
+
+
+def _reference_from_taps(comp: _ReplayCompanion) -> dict:
+    att = np.asarray(comp.ref_att, dtype=float).reshape(-1, 4)
+    alt = np.asarray(comp.ref_alt, dtype=float).reshape(-1, 2)
+    return {"att_t_us": att[:, 0].astype(np.int64), "att_euler_rad": att[:, 1:4],
+            "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
+
+
+def _setpoint_fields(mav, packet: bytes):
+    """(time_boot_ms, values) of a sent setpoint packet, or None for anything else."""
+    try:
+        m = mav.decode(bytearray(packet))
+    except Exception:
+        return None
+    if m.get_msgId() == _MSG_SET_ATTITUDE_TARGET:
+        if m.type_mask == 0xC7:       # the lockstep null setpoint
+            return None
+        return m.time_boot_ms, (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
+    if m.get_msgId() == _MSG_SET_ACTUATOR_CONTROL_TARGET:
+        return m.time_usec // 1000, tuple(m.controls[:4])
+    return None
+
+
+def _compare_setpoints(link, records: list, mode: str) -> dict:
+    """Setpoints reproduced against recorded (flightctl recordings only)."""
+    if mode == "dry-run":
+        return {}
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    mav = mavlink2.MAVLink(None)
+    if mode == "lockstep":
+        return {"compared": "bytes", "matched": link.matched, "mismatched": link.mismatched,
+                "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
+                "recorded": sum(1 for r in records if _is_ours(r))}
+    rec = {}
+    for r in records:
+        if _is_ours(r):
+            f = _setpoint_fields(mav, r.packet)
+            if f is not None:
+                rec.setdefault(f[0], f[1])
+    diffs, unmatched = [], 0
+    for _, pkt in link.sent:
+        f = _setpoint_fields(mav, pkt)
+        if f is None:
+            continue
+        want = rec.get(f[0])
+        if want is None:
+            unmatched += 1
+            continue
+        diffs.append(max(abs(a - b) for a, b in zip(f[1], want)))
+    d = np.asarray(diffs)
+    return {"compared": "time_boot_ms", "recorded": len(rec), "reproduced": int(d.size), "unmatched": unmatched,
+            "max_abs_diff": float(d.max()) if d.size else None,
+            "p99_abs_diff": float(np.percentile(d, 99)) if d.size else None,
+            "median_abs_diff": float(np.median(d)) if d.size else None}
+
+
+def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:
+    """The replay summary as a JSON-ready dict: the flight summary's keys (the study's metric keys at
+    the top level), plus format, mode, warnings, setpoint reproduction and the comparison figures."""
+    from flightctl.companion import summary_dict
+
+    d = summary_dict(res.summary)
+    d.update({"file_format": res.fmt, "replay_mode": res.mode, "items": res.messages, "warnings": list(res.warnings),
+              "ticks": int(len(res.ticks["t_us"])), "setpoints_vs_recording": res.setpoints,
+              "estimator": res.info.get("estimator"), "output": res.info.get("output")})
+    if comparison is not None:
+        d["compare"] = {k: v for k, v in comparison.items() if k != "series"}
+    return d
+
+
+__all__ = ["ReplayError", "ReplayOptions", "ReplayResult", "replay_file", "result_dict"]

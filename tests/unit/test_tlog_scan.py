@@ -1,0 +1,92 @@
+"""scan_tlog: every unreadable part of a .tlog is reported with its byte offset, and the rest is kept.
+
+The damaged files are made from a golden flight (tests/data/golden/nominal/flight.tlog)."""
+
+from __future__ import annotations
+
+import random
+import re
+from pathlib import Path
+
+import pytest
+
+from flightctl.io.tlog import scan_tlog
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden" / "nominal" / "flight.tlog"
+
+
+@pytest.fixture(scope="module")
+def good():
+    data = GOLDEN.read_bytes()
+    scan = scan_tlog(data)
+    return data, scan
+
+
+def _offsets(records):
+    return [r.offset for r in records]
+
+
+def test_clean_file_has_no_warnings(good):
+    data, scan = good
+    assert scan.clean and scan.warnings == []
+    assert len(scan.records) > 10_000
+    # records tile the file exactly
+    end = scan.records[-1].offset + 8 + len(scan.records[-1].packet)
+    assert end == len(data)
+    assert all(b.offset == a.offset + 8 + len(a.packet) for a, b in zip(scan.records, scan.records[1:]))
+
+
+def test_truncated_file_keeps_every_whole_record(good):
+    data, scan = good
+    cut_rec = scan.records[len(scan.records) * 6 // 10]
+    cut = cut_rec.offset + 8 + 5                       # inside a record's packet
+    s = scan_tlog(data[:cut])
+    assert _offsets(s.records) == [r.offset for r in scan.records if r.offset < cut_rec.offset]
+    assert s.truncated_bytes == 13
+    assert any(f"at byte {cut_rec.offset}" in w and "truncated" in w for w in s.warnings), s.warnings
+
+
+def test_inserted_garbage_is_skipped_and_located(good):
+    data, scan = good
+    at_rec = scan.records[len(scan.records) * 4 // 10]
+    junk = bytes(random.Random(7).getrandbits(8) for _ in range(500))
+    bad = data[:at_rec.offset] + junk + data[at_rec.offset:]
+    s = scan_tlog(bad)
+    # every original record is recovered (shifted by the junk after the insertion point)
+    assert len(s.records) == len(scan.records)
+    assert s.garbage_bytes == 500 and s.garbage_regions == 1
+    w = [w for w in s.warnings if "unreadable" in w]
+    assert w and f"bytes {at_rec.offset}..{at_rec.offset + 499}" in w[0], s.warnings
+
+
+def test_bad_crc_record_is_dropped_and_named(good):
+    data, scan = good
+    victim = scan.records[1234]
+    b = bytearray(data)
+    b[victim.offset + 8 + 11] ^= 0xFF                  # a payload byte (v2 header is 10 bytes)
+    s = scan_tlog(bytes(b))
+    assert s.bad_crc == 1
+    assert len(s.records) == len(scan.records) - 1
+    assert victim.offset not in _offsets(s.records)
+    assert any(f"record at byte {victim.offset}: bad CRC" in w for w in s.warnings), s.warnings
+
+
+def test_time_going_backwards_is_kept_and_counted(good):
+    data, scan = good
+    b = bytearray(data)
+    r = scan.records[500]
+    t_back = scan.records[400].t_us
+    b[r.offset:r.offset + 8] = t_back.to_bytes(8, "big")
+    s = scan_tlog(bytes(b))
+    assert len(s.records) == len(scan.records)
+    assert s.non_monotonic == 1
+    assert any(f"record at byte {r.offset}: time goes back" in w for w in s.warnings)
+
+
+@pytest.mark.parametrize("blob", [b"", b"hello world\n" * 50, bytes(random.Random(3).getrandbits(8) for _ in range(4000))])
+def test_not_a_tlog_has_no_records(blob):
+    s = scan_tlog(blob)
+    assert s.records == []
+    if blob:
+        assert s.garbage_bytes == len(blob)
+        assert re.search(r"bytes 0\.\.\d+", s.warnings[0])

@@ -168,11 +168,51 @@ class AttitudeFilterConfig:
 
 
 @dataclass(frozen=True)
+class SensorEkfConfig:
+    """Raw-sensor estimator (flightctl.estimation.sensor_ekf): attitude error-state EKF on gyro, accelerometer
+    and magnetometer, altitude KF on barometer plus accelerometer, horizontal KF on position fixes."""
+    gravity_m_s2: float = _f("m/s^2", "gravitational acceleration g", 1, 20)
+    gyro_noise_rad_s: float = _f("rad/s/sqrt(Hz)", "gyro white-noise density (angle random walk)", 0, lo_open=True)
+    gyro_bias_rw_rad_s2: float = _f("rad/s^2/sqrt(Hz)", "gyro bias random-walk density", 0)
+    gyro_bias_limit_rad_s: float = _f("rad/s", "clamp on each estimated gyro bias component", 0, 1, lo_open=True)
+    accel_dir_std: float = _f("-", "R of the unit gravity direction per update (~rad of tilt)", 0, 1, lo_open=True)
+    accel_inflation_m_s2: float = _f("m/s^2", "| |f| - g | at which the gravity-direction sigma doubles", 0,
+                                     lo_open=True)
+    accel_skip_m_s2: float = _f("m/s^2", "skip the gravity update when | |f| - g | exceeds this", 0, lo_open=True)
+    accel_update_every: int = _f("-", "gravity update every N IMU samples (mean specific force of the N)", 1, 1000)
+    mag_std_rad: float = _f("rad", "R of the magnetometer heading", 0, lo_open=True)
+    mag_min_interval_s: float = _f("s", "minimum time between two magnetometer heading updates", 0, 10)
+    declination_rad: float = _f("rad", "magnetic declination, east positive (true = magnetic + declination)",
+                                -3.1416, 3.1416)
+    vert_accel_noise_m_s2: float = _f("m/s^2/sqrt(Hz)", "vertical accelerometer white-noise density", 0,
+                                      lo_open=True)
+    vert_accel_bias_rw_m_s3: float = _f("m/s^3/sqrt(Hz)", "vertical accelerometer bias random-walk density", 0)
+    baro_std_m: float = _f("m", "R of the barometric altitude", 0, lo_open=True)
+    horiz_accel_noise_m_s2: float = _f("m/s^2/sqrt(Hz)", "horizontal white-acceleration density of the N/E "
+                                                         "constant-velocity filter", 0, lo_open=True)
+    position_std_m: float = _f("m", "R of the horizontal position fix", 0, lo_open=True)
+    initial_tilt_std_rad: float = _f("rad", "P0 sigma of roll and pitch (after the accelerometer initialisation)",
+                                     0, lo_open=True)
+    initial_yaw_std_rad: float = _f("rad", "P0 sigma of yaw (yaw0, before any magnetometer)", 0, lo_open=True)
+    initial_gyro_bias_std_rad_s: float = _f("rad/s", "P0 sigma of each gyro bias", 0, lo_open=True)
+    initial_pos_std_m: float = _f("m", "P0 sigma of the start position, each NED axis", 0, lo_open=True)
+    initial_vel_std_m_s: float = _f("m/s", "P0 sigma of the start velocity, each NED axis", 0, lo_open=True)
+    initial_accel_bias_std_m_s2: float = _f("m/s^2", "P0 sigma of the vertical accelerometer bias", 0,
+                                            lo_open=True)
+    gate_sigma: float = _f("-", "innovation gate: reject when NIS > gate_sigma^2 per dof", 0, lo_open=True)
+    gate_reset_count: int = _f("-", "consecutive rejections of a sensor after which its next sample is fused "
+                                    "ungated, with the covariance opened by the innovation", 1, 100000)
+    max_imu_gap_s: float = _f("s", "IMU intervals longer than this are not integrated (counted as gaps)", 0, 10,
+                              lo_open=True)
+
+
+@dataclass(frozen=True)
 class EstimatorConfig:
     """Kalman filter settings (params/estimator.yaml)."""
     translational: TranslationalFilterConfig = _f(None, "translational filters")
     attitude: AttitudeFilterConfig = _f(None, "attitude filters")
     gate_sigma: float = _f("-", "innovation gate: reject when NIS > gate_sigma^2 per dof", 0, lo_open=True)
+    sensor_ekf: SensorEkfConfig = _f(None, "raw-sensor estimator (estimator 'raw')")
 
 
 # ----------------------------------------------------------------------------------------------- sensors

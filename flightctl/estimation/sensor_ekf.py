@@ -1,0 +1,669 @@
+"""Estimator on raw sensors: attitude error-state EKF, altitude KF and horizontal KF, on filterpy.
+
+:class:`SensorEstimator` uses the gyro, accelerometer, magnetometer, barometer and (when present) a
+horizontal position fix. It never uses :class:`~flightctl.types.AttitudeSample`, the autopilot's own
+attitude estimate. Frames: NED world, FRD body, ZYX Euler angles; units SI (see :mod:`flightctl.frames`).
+
+Attitude: error-state (multiplicative) EKF
+------------------------------------------
+*Nominal state*: the unit quaternion q (FRD body -> NED) and the gyro bias b [rad/s, FRD], held as
+plain floats. At every IMU sample q is integrated exactly over the sample's interval with the
+bias-corrected rate w = gyro - b (q <- q (x) exp(w dt / 2)); the sample's rate is taken as the mean
+over the interval that ends at its timestamp (PX4's delta-angle convention).
+
+*Error state* (a filterpy ``ExtendedKalmanFilter``, 6 states): dtheta = (dN, dE, dD) [rad], the small
+rotation *in the NED frame* with R_true = exp([dtheta x]) R, and db = b_true - b [rad/s]. Its
+dynamics, dtheta_dot = -R db - R n_g, db_dot = n_b, give per IMU step F_k = [[I, -R_k dt_k], [0, I]].
+Why this formulation: (1) a quaternion has no gimbal lock and integrates exactly with a few floats;
+(2) with the error expressed in NED, F_k products compose by *adding* the -R_k dt_k blocks, so the
+covariance can be propagated exactly over any number of IMU samples in one filterpy ``predict``
+with M = -sum(R_k dt_k) and the accumulated Q (lazily, just before an update or a covariance query).
+The state is thus predicted at every IMU sample while the 6x6 covariance arithmetic runs only at the
+update rate -- this is what keeps the estimator near 12 us per IMU sample in pure Python. (3) In NED,
+dD *is* the yaw error and (dN, dE) the tilt error, so the gravity update cannot see yaw and the
+heading update can be kept off the tilt exactly. After each update the error is injected into the
+nominal state (q <- exp(dtheta) (x) q, b <- b + db) and reset to zero.
+
+Process noise: gyro white noise density ``gyro_noise_rad_s`` (angle random walk; Q_theta =
+sigma_g^2 T I) and bias random walk ``gyro_bias_rw_rad_s2`` (Q_b = sigma_b^2 T I, with its small
+T/2 M and T/3 M M^T coupling terms).
+
+*Gravity update* (every ``accel_update_every`` IMU samples): the mean of the specific force rotated
+to NED with the nominal attitude over the window, u = mean(R f) / |mean(R f)|, should be (0, 0, -1).
+The tilt error that rotates u onto (0, 0, -1) is a direct, exact measurement of (dN, dE): the 2-D
+measurement z = (u_N, u_E) * angle / sin(angle) with H = [[0, 1, 0, 0, 0, 0], [-1, 0, 0, 0, 0, 0]]
+(small errors: u_N = dE, u_E = -dN). Averaging in NED is immune to the rotation during the window.
+Its sigma ``accel_dir_std`` is inflated by (1 + | |f| - g | / accel_inflation_m_s2) when the vehicle
+accelerates, and the update is skipped (counted in ``accel_skipped``) beyond ``accel_skip_m_s2``.
+
+*Heading update* (magnetometer, at most every ``mag_min_interval_s``): the field rotated to NED with
+the nominal attitude has horizontal direction atan2(m_E, m_N), which should equal the declination;
+the difference is the yaw error dD (H = e_3). The gain rows of dN and dE are set to zero (the
+covariance is updated with the Joseph form, valid for any gain), so a magnetometer can never tilt
+roll or pitch; it still corrects the gyro biases through their correlation with yaw. Without a
+magnetometer yaw integrates the gyro from ``yaw0_rad``. Roll and pitch are initialised from the
+first accelerometer sample, yaw from the first magnetometer sample.
+
+Altitude and horizontal position
+--------------------------------
+*Altitude* (filterpy ``KalmanFilter``, error state of (down position [m], down velocity [m/s],
+vertical accelerometer bias b_a [m/s^2])): predicted at every IMU sample with the accelerometer
+rotated to NED with the EKF attitude plus gravity, a_D = (R f)_D + g - b_a; white acceleration noise
+``vert_accel_noise_m_s2`` and bias random walk ``vert_accel_bias_rw_m_s3``. The model is linear and
+time invariant, so F(T) and Q(T) over the accumulated interval (closed form) are exact. Updated by
+the barometer, down = -alt_m (``baro_std_m``).
+
+*North/east* are not observable from IMU and barometer: a constant-velocity filter per axis
+(filterpy ``KalmanFilter``, states (N, vN, E, vE), white acceleration ``horiz_accel_noise_m_s2``)
+fuses :class:`~flightctl.types.PositionSample` fixes; without fixes it holds the start position with
+a growing covariance.
+
+Robustness
+----------
+Innovation gating: a measurement whose normalised innovation squared (NIS, with the prior
+innovation covariance) exceeds gate_sigma^2 per degree of freedom is dropped and counted in
+``rejected[name]`` (names 'accel', 'mag', 'baro', 'position'). After ``gate_reset_count`` consecutive
+rejections of one sensor the next sample is fused ungated with the measured states' variances
+opened by the squared innovation (counted in ``gate_resets``), so the filter cannot lock itself out.
+Non-finite samples are rejected and counted ('imu', 'mag', 'baro', 'position'); samples older than the
+filter time are dropped and counted in ``late``. An IMU interval longer than ``max_imu_gap_s`` (or a
+``predict_to`` beyond it) is not integrated: the attitude is held, the altitude and position coast
+on their velocity, the covariances grow with the elapsed time, and the gap is counted in ``gaps``.
+
+Limits: the gravity update assumes the mean specific force is gravity; a sustained horizontal
+acceleration (which leaves |f| near g) biases the tilt towards it, which only the gate and the noise
+weighting limit (no velocity aiding). The heading update needs a calibrated magnetometer free of
+motor interference, and its tilt compensation uses the estimated roll/pitch. The altitude is the
+barometer's (its datum, drift and prop-wash errors included), smoothed by the accelerometer. The
+tilt-altitude coupling is neglected in the covariance (second order).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+from flightctl.frames import body_rates_to_euler_rates, euler_to_quaternion, quaternion_to_euler, wrap_pi
+from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
+
+_MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
+_ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
+_PITCH_LIMIT = 0.5 * math.pi - 1e-6  # Euler rates are singular at +-90 deg pitch
+_H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+_H_BARO = np.array([[1.0, 0.0, 0.0]])
+_H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+_ZERO2 = np.zeros(2)
+
+
+def _sort_key(s) -> tuple:
+    return (s.t_us, _ORDER.get(type(s), 9))
+
+
+def _h_acc(_x):
+    """Jacobian of the gravity-direction measurement (constant in the error state)."""
+    return _H_ACC
+
+
+def _hx_acc(_x):
+    """Predicted gravity-direction measurement of the (zero) error state."""
+    return _ZERO2
+
+
+def _rotation(w: float, x: float, y: float, z: float) -> tuple:
+    """Row-major FRD -> NED rotation matrix (9 floats) of a unit quaternion (w, x, y, z)."""
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def _rotvec_quat(hx: float, hy: float, hz: float) -> tuple:
+    """Quaternion exp of the *half* rotation vector (hx, hy, hz) [rad]: (cos|h|, sin|h| h/|h|)."""
+    n2 = hx * hx + hy * hy + hz * hz
+    if n2 < 1e-8:
+        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+    else:
+        a = math.sqrt(n2)
+        c, s = math.cos(a), math.sin(a) / a
+    return c, hx * s, hy * s, hz * s
+
+
+class SensorEstimator:
+    """Raw-sensor estimator: attitude EKF + altitude KF + horizontal KF (see the module docstring).
+
+    Parameters
+    ----------
+    ekf_cfg : SensorEkfConfig (params/estimator.yaml, section ``sensor_ekf``).
+    start_ned_m : start position, NED [m]; held (north/east) until position fixes arrive.
+    yaw0_rad : start heading [rad], used until the first magnetometer sample (or for good without one).
+    t0_us : initial filter time [us] (the caller may also set ``t_us`` before the first process()).
+
+    Attributes
+    ----------
+    t_us : filter time [us]. rejected : Counter, sensor name -> samples rejected by the innovation gate
+    or as non-finite. gate_resets : Counter of ungated re-acceptances. late : samples older than the
+    filter time, dropped. gaps : IMU intervals longer than max_imu_gap_s, not integrated.
+    accel_skipped : gravity updates skipped because | |f| - g | was too large.
+    att_kf, alt_kf, hor_kf : the filterpy filters of the error states (see :attr:`att_P` etc.).
+    """
+
+    def __init__(self, ekf_cfg, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0) -> None:
+        c = self.cfg = ekf_cfg
+        self.g = float(c.gravity_m_s2)
+        self.t_us = int(t0_us)
+        self.rejected: Counter = Counter()
+        self.gate_resets: Counter = Counter()
+        self._consecutive: Counter = Counter()
+        self.late = 0
+        self.gaps = 0
+        self.accel_skipped = 0
+        self._gate2 = c.gate_sigma ** 2
+        self._gap_us = int(round(c.max_imu_gap_s * 1e6))
+        self._mag_interval_us = int(round(c.mag_min_interval_s * 1e6))
+        self._acc_every = int(c.accel_update_every)
+        self._qg = c.gyro_noise_rad_s ** 2
+        self._qb = c.gyro_bias_rw_rad_s2 ** 2
+        self._qa = c.vert_accel_noise_m_s2 ** 2
+        self._qab = c.vert_accel_bias_rw_m_s3 ** 2
+        self._qh = c.horiz_accel_noise_m_s2 ** 2
+        self._r_mag = c.mag_std_rad ** 2
+        self._r_baro = c.baro_std_m ** 2
+        self._r_pos = c.position_std_m ** 2
+        self._bias_lim = c.gyro_bias_limit_rad_s
+
+        # nominal states (floats)
+        self._q = euler_to_quaternion(0.0, 0.0, wrap_pi(yaw0_rad))
+        self._r = _rotation(*self._q)
+        self._b = [0.0, 0.0, 0.0]
+        n0, e0, d0 = (float(v) for v in start_ned_m)
+        self._alt = [d0, 0.0, 0.0]             # down [m], down velocity [m/s], vertical accel bias [m/s^2]
+        self._hor = [n0, 0.0, e0, 0.0]         # north [m], vN [m/s], east [m], vE [m/s]
+        self._a_d = 0.0                        # last down acceleration used [m/s^2]
+        # lazily propagated covariances: accumulated M = -sum(R dt) and intervals [s]
+        self._m = [0.0] * 9
+        self._t_att = 0.0
+        self._t_alt = 0.0
+        self._t_hor = 0.0
+        # IMU bookkeeping
+        self._t_imu: int | None = None
+        self._g_raw = (0.0, 0.0, 0.0)
+        self._f_raw = (0.0, 0.0, -self.g)
+        self._acc_sum = [0.0, 0.0, 0.0]
+        self._acc_n = 0
+        self._tilt_init = False
+        self._mag_init = False
+        self._t_mag: int | None = None
+        self._pos_seen = False
+
+        self.att_kf = ExtendedKalmanFilter(dim_x=6, dim_z=2)
+        self.att_kf.x = np.zeros(6)
+        self.att_kf.P = np.diag([c.initial_tilt_std_rad ** 2] * 2 + [c.initial_yaw_std_rad ** 2]
+                                + [c.initial_gyro_bias_std_rad_s ** 2] * 3)
+        self._f6 = np.eye(6)
+        self._q6 = np.zeros((6, 6))
+        self._r_acc = np.eye(2)
+        self.alt_kf = KalmanFilter(dim_x=3, dim_z=1)
+        self.alt_kf.x = np.zeros(3)
+        self.alt_kf.P = np.diag([c.initial_pos_std_m ** 2, c.initial_vel_std_m_s ** 2,
+                                 c.initial_accel_bias_std_m_s2 ** 2])
+        self.hor_kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.hor_kf.x = np.zeros(4)
+        self.hor_kf.P = np.diag([c.initial_pos_std_m ** 2, c.initial_vel_std_m_s ** 2] * 2)
+        self._handlers = {ImuSample: self._on_imu, MagSample: self._on_mag, BaroSample: self._on_baro,
+                          PositionSample: self._on_position}
+
+    # ------------------------------------------------------------------------------ interface
+    def set_actuators(self, u_applied, omega_r_rad_s) -> None:
+        """No-op: the raw-sensor filters need no model input (kept for the estimator interface)."""
+
+    def process(self, samples) -> None:
+        """Fuse samples (ImuSample, MagSample, BaroSample, PositionSample; any order).
+
+        They are sorted by t_us [us]; the filter is predicted to each and updated. AttitudeSample is
+        ignored (it is the autopilot's estimate); samples older than the filter time count in ``late``.
+        """
+        if not samples:
+            return
+        if len(samples) > 1:
+            samples = sorted(samples, key=_sort_key)
+        handlers = self._handlers
+        for s in samples:
+            h = handlers.get(type(s))
+            if h is None:
+                continue
+            if s.t_us < self.t_us:
+                self.late += 1
+                continue
+            h(s)
+
+    def predict_to(self, t_us: int) -> None:
+        """Propagate to t_us [us] with the last IMU sample (no-op if t_us <= t_us of the filter).
+
+        The last gyro/accelerometer values are integrated for at most max_imu_gap_s after their
+        timestamp; beyond it the attitude is held and altitude/position coast on their velocity.
+        """
+        if t_us <= self.t_us:
+            return
+        if self._t_imu is not None:
+            end = min(t_us, self._t_imu + self._gap_us)
+            if end > self.t_us:
+                self._propagate(end, self._g_raw, self._f_raw)
+        if t_us > self.t_us:
+            self._coast(t_us)
+
+    def estimate(self) -> Estimate:
+        """State at the filter time: NED position [m] and velocity [m/s], ZYX Euler angles [rad]
+        (yaw in (-pi, pi]) and Euler rates [rad/s] from the bias-corrected gyro; no disturbance (zeros)."""
+        h, a = self._hor, self._alt
+        return self._make(self.t_us, self._q, (h[0], h[2], a[0]), (h[1], h[3], a[1]))
+
+    def estimate_at(self, t_us: int) -> Estimate:
+        """The estimate extrapolated to t_us [us] (at most 100 ms ahead) with the last bias-corrected
+        gyro and the last down acceleration, without changing the filter."""
+        dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)
+        if dt_us <= 0:
+            return self.estimate()
+        dt = dt_us * 1e-6
+        q = self._q
+        if self._t_imu is not None and self.t_us - self._t_imu < self._gap_us:
+            b, g = self._b, self._g_raw
+            dq = _rotvec_quat(0.5 * dt * (g[0] - b[0]), 0.5 * dt * (g[1] - b[1]), 0.5 * dt * (g[2] - b[2]))
+            q = _qmul(q, dq)
+            a_d = self._a_d
+        else:
+            a_d = 0.0
+        h, al = self._hor, self._alt
+        pos = (h[0] + h[1] * dt, h[2] + h[3] * dt, al[0] + al[1] * dt + 0.5 * a_d * dt * dt)
+        vel = (h[1], h[3], al[1] + a_d * dt)
+        return self._make(t_us, q, pos, vel)
+
+    def converged(self, in_flight: bool) -> bool:
+        """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
+        sigma once a magnetometer is fused) and altitude sigma < 0.05 m. In flight: everything finite
+        and the altitude sigma (and the north/east sigma, once position fixes are fused) < 1 m."""
+        self._flush()
+        pa, pz, ph = self.att_kf.P, self.alt_kf.P, self.hor_kf.P
+        nominal = list(self._q) + self._b + self._alt + self._hor
+        if not (math.isfinite(sum(nominal)) and np.isfinite(pa).all() and np.isfinite(pz).all()
+                and np.isfinite(ph).all()):
+            return False
+        if in_flight:
+            ok = pz[0, 0] < 1.0
+            if self._pos_seen:
+                ok = ok and ph[0, 0] < 1.0 and ph[2, 2] < 1.0
+            return bool(ok)
+        ok = self._tilt_init and max(pa[0, 0], pa[1, 1]) < 0.05 ** 2 and pz[0, 0] < 0.05 ** 2
+        if self._mag_init:
+            ok = ok and pa[2, 2] < 0.05 ** 2
+        return bool(ok)
+
+    # ------------------------------------------------------------------------------ covariance views
+    @property
+    def att_P(self) -> np.ndarray:  # noqa: N802 (filter notation)
+        """Covariance of (dN, dE, dD [rad], db [rad/s]) at the filter time (propagated on access)."""
+        self._flush()
+        return self.att_kf.P
+
+    @property
+    def alt_P(self) -> np.ndarray:  # noqa: N802
+        """Covariance of (down [m], down velocity [m/s], vertical accel bias [m/s^2]) at the filter time."""
+        self._flush()
+        return self.alt_kf.P
+
+    @property
+    def hor_P(self) -> np.ndarray:  # noqa: N802
+        """Covariance of (north [m], vN [m/s], east [m], vE [m/s]) at the filter time."""
+        self._flush()
+        return self.hor_kf.P
+
+    @property
+    def gyro_bias_rad_s(self) -> tuple:
+        """Estimated gyro bias (FRD) [rad/s]."""
+        return tuple(self._b)
+
+    @property
+    def accel_bias_down_m_s2(self) -> float:
+        """Estimated vertical (down) accelerometer bias [m/s^2]."""
+        return self._alt[2]
+
+    # ------------------------------------------------------------------------------ prediction
+    def _propagate(self, t_end: int, gyro: tuple, accel: tuple) -> None:
+        """Integrate the nominal states from the filter time to t_end [us] with one IMU sample
+        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms."""
+        dt = (t_end - self.t_us) * 1e-6
+        b = self._b
+        h = 0.5 * dt
+        hx, hy, hz = h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])
+        n2 = hx * hx + hy * hy + hz * hz
+        if n2 < 1e-8:
+            dw, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+        else:
+            a = math.sqrt(n2)
+            dw, s = math.cos(a), math.sin(a) / a
+        dx, dy, dz = hx * s, hy * s, hz * s
+        qw, qx, qy, qz = self._q
+        w = qw * dw - qx * dx - qy * dy - qz * dz
+        x = qw * dx + qx * dw + qy * dz - qz * dy
+        y = qw * dy - qx * dz + qy * dw + qz * dx
+        z = qw * dz + qx * dy - qy * dx + qz * dw
+        k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w * k, x * k, y * k, z * k
+        self._q = (w, x, y, z)
+        r = self._r = _rotation(w, x, y, z)
+        m = self._m
+        m[0] -= r[0] * dt; m[1] -= r[1] * dt; m[2] -= r[2] * dt    # noqa: E702
+        m[3] -= r[3] * dt; m[4] -= r[4] * dt; m[5] -= r[5] * dt    # noqa: E702
+        m[6] -= r[6] * dt; m[7] -= r[7] * dt; m[8] -= r[8] * dt    # noqa: E702
+        self._t_att += dt
+        al = self._alt
+        a_d = self._a_d = r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - al[2]
+        al[0] += (al[1] + 0.5 * a_d * dt) * dt
+        al[1] += a_d * dt
+        self._t_alt += dt
+        hr = self._hor
+        hr[0] += hr[1] * dt
+        hr[2] += hr[3] * dt
+        self._t_hor += dt
+        self.t_us = t_end
+
+    def _coast(self, t_end: int) -> None:
+        """Advance to t_end [us] without IMU data: attitude held, altitude/position on their velocity;
+        the covariances grow with the elapsed time."""
+        dt = (t_end - self.t_us) * 1e-6
+        if dt <= 0.0:
+            return
+        if self._t_imu is None:               # the filters start at the first IMU sample
+            self.t_us = t_end
+            return
+        r, m = self._r, self._m
+        for i in range(9):
+            m[i] -= r[i] * dt
+        self._t_att += dt
+        al = self._alt
+        al[0] += al[1] * dt
+        self._a_d = 0.0
+        self._t_alt += dt
+        hr = self._hor
+        hr[0] += hr[1] * dt
+        hr[2] += hr[3] * dt
+        self._t_hor += dt
+        self.t_us = t_end
+
+    def _flush(self) -> None:
+        """Propagate the three covariances over their accumulated intervals (exact; see module doc)."""
+        if self._t_att > 0.0:
+            self._flush_att()
+        if self._t_alt > 0.0:
+            self._flush_alt()
+        if self._t_hor > 0.0:
+            self._flush_hor()
+
+    def _flush_att(self) -> None:
+        """One filterpy predict of the attitude error over the accumulated interval T: F = [[I, M], [0, I]],
+        Q = [[sg^2 T I + sb^2 T/3 M M^T, sb^2 T/2 M], [., sb^2 T I]] (M = -sum R dt)."""
+        t = self._t_att
+        mm = np.array(self._m).reshape(3, 3)
+        f, q = self._f6, self._q6
+        f[0:3, 3:6] = mm
+        qb = self._qb * t
+        q[0:3, 0:3] = (qb / 3.0) * (mm @ mm.T)
+        q[0, 0] += self._qg * t
+        q[1, 1] += self._qg * t
+        q[2, 2] += self._qg * t
+        q[0:3, 3:6] = (0.5 * qb) * mm
+        q[3:6, 0:3] = q[0:3, 3:6].T
+        q[3, 3] = q[4, 4] = q[5, 5] = qb
+        kf = self.att_kf
+        kf.F, kf.Q = f, q
+        kf.predict()
+        self._m = [0.0] * 9
+        self._t_att = 0.0
+
+    def _flush_alt(self) -> None:
+        """One filterpy predict of the altitude error over T: exact F(T), Q(T) of the LTI model."""
+        t = self._t_alt
+        t2, t3 = t * t, t * t * t
+        qa, qb = self._qa, self._qab
+        f = np.array([[1.0, t, -0.5 * t2], [0.0, 1.0, -t], [0.0, 0.0, 1.0]])
+        q = np.array([[qa * t3 / 3.0 + qb * t2 * t3 / 20.0, qa * t2 / 2.0 + qb * t2 * t2 / 8.0, -qb * t3 / 6.0],
+                      [qa * t2 / 2.0 + qb * t2 * t2 / 8.0, qa * t + qb * t3 / 3.0, -qb * t2 / 2.0],
+                      [-qb * t3 / 6.0, -qb * t2 / 2.0, qb * t]])
+        self.alt_kf.predict(F=f, Q=q)
+        self._t_alt = 0.0
+
+    def _flush_hor(self) -> None:
+        """One filterpy predict of the north/east constant-velocity error over T (exact)."""
+        t = self._t_hor
+        qh = self._qh
+        f = np.array([[1.0, t, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, t], [0.0, 0.0, 0.0, 1.0]])
+        a, b, c = qh * t * t * t / 3.0, qh * t * t / 2.0, qh * t
+        q = np.array([[a, b, 0.0, 0.0], [b, c, 0.0, 0.0], [0.0, 0.0, a, b], [0.0, 0.0, b, c]])
+        self.hor_kf.predict(F=f, Q=q)
+        self._t_hor = 0.0
+
+    # ------------------------------------------------------------------------------ sample handlers
+    def _on_imu(self, s: ImuSample) -> None:
+        """Integrate one IMU sample over the interval ending at its timestamp; gravity update every N."""
+        t = s.t_us
+        gyro, accel = s.gyro_frd_rad_s, s.accel_frd_m_s2
+        if not math.isfinite(gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1] + accel[2]):
+            self.rejected["imu"] += 1
+            return
+        last = self._t_imu
+        if last is None or t - last > self._gap_us:
+            if last is not None:
+                self.gaps += 1
+            self._coast(t)                    # before the first IMU sample: time only, no growth
+            self._acc_sum = [0.0, 0.0, 0.0]
+            self._acc_n = 0
+        elif t > self.t_us:
+            self._propagate(t, gyro, accel)
+        self._t_imu = t
+        self._g_raw, self._f_raw = gyro, accel
+        if not self._tilt_init:
+            self._init_tilt(accel)
+            return
+        r, sm = self._r, self._acc_sum
+        f0, f1, f2 = accel
+        sm[0] += r[0] * f0 + r[1] * f1 + r[2] * f2
+        sm[1] += r[3] * f0 + r[4] * f1 + r[5] * f2
+        sm[2] += r[6] * f0 + r[7] * f1 + r[8] * f2
+        self._acc_n += 1
+        if self._acc_n >= self._acc_every:
+            self._gravity_update()
+
+    def _init_tilt(self, f: tuple) -> None:
+        """Roll and pitch from one specific-force sample (at rest (0, 0, -g) level); yaw kept."""
+        fx, fy, fz = f
+        if math.sqrt(fx * fx + fy * fy + fz * fz) < 0.5 * self.g:   # free fall: no gravity direction
+            return
+        roll = math.atan2(-fy, -fz)
+        pitch = math.atan2(fx, math.hypot(fy, fz))
+        yaw = quaternion_to_euler(*self._q)[2]
+        self._q = euler_to_quaternion(roll, pitch, yaw)
+        self._r = _rotation(*self._q)
+        self._tilt_init = True
+
+    def _gravity_update(self) -> None:
+        """Tilt update from the mean NED specific force of the last accel_update_every samples."""
+        n = self._acc_n
+        sn, se, sd = (v / n for v in self._acc_sum)
+        self._acc_sum = [0.0, 0.0, 0.0]
+        self._acc_n = 0
+        norm = math.sqrt(sn * sn + se * se + sd * sd)
+        dev = abs(norm - self.g)
+        if dev > self.cfg.accel_skip_m_s2 or norm <= 0.0:
+            self.accel_skipped += 1
+            return
+        un, ue = sn / norm, se / norm
+        sin_a = math.hypot(un, ue)
+        if sin_a > 1e-9:                      # exact tilt error angle / sin(angle)
+            k = math.atan2(sin_a, -sd / norm) / sin_a
+            un, ue = un * k, ue * k
+        sig = self.cfg.accel_dir_std * (1.0 + dev / self.cfg.accel_inflation_m_s2)
+        r = sig * sig
+        self._flush_att()
+        kf = self.att_kf
+        p = kf.P
+        s00, s01, s11 = p[1, 1] + r, -p[1, 0], p[0, 0] + r
+        det = s00 * s11 - s01 * s01
+        nis = (s11 * un * un - 2.0 * s01 * un * ue + s00 * ue * ue) / det
+        ok, reset = self._gate("accel", nis, 2)
+        if not ok:
+            return
+        if reset:
+            p[0, 0] += ue * ue
+            p[1, 1] += un * un
+        ra = self._r_acc
+        ra[0, 0] = ra[1, 1] = r
+        kf.update(np.array((un, ue)), _h_acc, _hx_acc, R=ra)
+        self._inject_att(kf.x)
+
+    def _on_mag(self, s: MagSample) -> None:
+        """Heading update (yaw only) from the field direction; the first sample sets the yaw."""
+        mx, my, mz = s.mag_frd_gauss
+        if not math.isfinite(mx + my + mz):
+            self.rejected["mag"] += 1
+            return
+        if not self._tilt_init:
+            return
+        t = s.t_us
+        if self._mag_init and self._t_mag is not None and t - self._t_mag < self._mag_interval_us:
+            return
+        self.predict_to(t)
+        r = self._r
+        mn = r[0] * mx + r[1] * my + r[2] * mz
+        me = r[3] * mx + r[4] * my + r[5] * mz
+        hn = math.hypot(mn, me)
+        if hn <= 1e-3 * math.sqrt(mx * mx + my * my + mz * mz):   # field (nearly) vertical: no heading
+            return
+        self._t_mag = t
+        y = wrap_pi(self.cfg.declination_rad - math.atan2(me, mn))
+        self._flush_att()
+        kf = self.att_kf
+        p = kf.P
+        if not self._mag_init:                # first sample: take its heading, yaw uncorrelated
+            self._mag_init = True
+            self._rotate_ned(0.0, 0.0, y)
+            p[2, :] = 0.0
+            p[:, 2] = 0.0
+            p[2, 2] = self._r_mag
+            return
+        ok, reset = self._gate("mag", y * y / (p[2, 2] + self._r_mag), 1)
+        if not ok:
+            return
+        if reset:
+            p[2, 2] += y * y
+        pc = p[:, 2].copy()
+        sv = pc[2] + self._r_mag
+        k = pc / sv
+        k[0] = k[1] = 0.0                     # yaw only: never tilt roll/pitch
+        kf.P = p - np.outer(k, pc) - np.outer(pc, k) + sv * np.outer(k, k)   # Joseph form for this gain
+        self._inject_att(k * y)
+
+    def _on_baro(self, s: BaroSample) -> None:
+        """Altitude update: down = -alt_m [m]."""
+        alt = s.alt_m
+        if not math.isfinite(alt):
+            self.rejected["baro"] += 1
+            return
+        self.predict_to(s.t_us)
+        self._flush_alt()
+        kf = self.alt_kf
+        y = -alt - self._alt[0]
+        ok, reset = self._gate("baro", y * y / (kf.P[0, 0] + self._r_baro), 1)
+        if not ok:
+            return
+        if reset:
+            kf.P[0, 0] += y * y
+        kf.update(np.array((y,)), R=self._r_baro, H=_H_BARO)
+        dx = kf.x
+        al = self._alt
+        al[0] += dx[0]
+        al[1] += dx[1]
+        al[2] += dx[2]
+        kf.x = np.zeros(3)
+
+    def _on_position(self, s: PositionSample) -> None:
+        """North/east update from a horizontal position fix [m]."""
+        n, e = s.north_m, s.east_m
+        if not math.isfinite(n + e):
+            self.rejected["position"] += 1
+            return
+        self.predict_to(s.t_us)
+        self._flush_hor()
+        kf, hr = self.hor_kf, self._hor
+        yn, ye = n - hr[0], e - hr[2]
+        p = kf.P
+        s00, s01, s11 = p[0, 0] + self._r_pos, p[0, 2], p[2, 2] + self._r_pos
+        nis = (s11 * yn * yn - 2.0 * s01 * yn * ye + s00 * ye * ye) / (s00 * s11 - s01 * s01)
+        ok, reset = self._gate("position", nis, 2)
+        if not ok:
+            return
+        if reset:
+            p[0, 0] += yn * yn
+            p[2, 2] += ye * ye
+        kf.update(np.array((yn, ye)), R=self._r_pos, H=_H_POS)
+        dx = kf.x
+        hr[0] += dx[0]
+        hr[1] += dx[1]
+        hr[2] += dx[2]
+        hr[3] += dx[3]
+        kf.x = np.zeros(4)
+        self._pos_seen = True
+
+    # ------------------------------------------------------------------------------ helpers
+    def _gate(self, name: str, nis: float, dof: int) -> tuple:
+        """(accept, reset) for one measurement of NIS ``nis`` with ``dof`` degrees of freedom."""
+        if self._consecutive[name] >= self.cfg.gate_reset_count:
+            self._consecutive[name] = 0
+            self.gate_resets[name] += 1
+            return True, True
+        if not nis <= self._gate2 * dof:      # also catches a NaN NIS
+            self.rejected[name] += 1
+            self._consecutive[name] += 1
+            return False, False
+        self._consecutive[name] = 0
+        return True, False
+
+    def _inject_att(self, dx) -> None:
+        """Move the attitude error estimate dx = (dtheta_NED [rad], db [rad/s]) into the nominal state."""
+        d = dx.tolist()
+        lim = self._bias_lim
+        b = self._b
+        for i in range(3):
+            b[i] = min(lim, max(-lim, b[i] + d[3 + i]))
+        self._rotate_ned(d[0], d[1], d[2])
+        self.att_kf.x = np.zeros(6)
+
+    def _rotate_ned(self, tn: float, te: float, td: float) -> None:
+        """q <- exp(dtheta) (x) q for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
+        self._q = _normalise(_qmul(_rotvec_quat(0.5 * tn, 0.5 * te, 0.5 * td), self._q))
+        self._r = _rotation(*self._q)
+
+    def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple) -> Estimate:
+        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates."""
+        roll, pitch, yaw = quaternion_to_euler(*q)
+        g, b = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0), self._b
+        rates = body_rates_to_euler_rates(roll, max(-_PITCH_LIMIT, min(_PITCH_LIMIT, pitch)),
+                                          g[0] - b[0], g[1] - b[1], g[2] - b[2])
+        return Estimate(t_us=t_us, pos_ned_m=pos, vel_ned_m_s=vel, accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
+                        euler_rad=(roll, pitch, wrap_pi(yaw)), euler_rates_rad_s=rates)
+
+
+def _qmul(p: tuple, q: tuple) -> tuple:
+    """Hamilton product p (x) q of (w, x, y, z) quaternions."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw)
+
+
+def _normalise(q: tuple) -> tuple:
+    """Unit quaternion of q."""
+    k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)

@@ -138,8 +138,8 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from flightctl.replay.compare import compare, format_compare
-    from flightctl.replay.run import ReplayError, ReplayOptions, replay_file, result_dict
+    from flightctl.replay.compare import format_compare
+    from flightctl.replay.run import ReplayError, ReplayOptions, compare_result, replay_file, result_dict
     from flightctl.study import write_json
 
     files = dict(parse_file_override(s) for s in args.params_file)
@@ -170,7 +170,7 @@ def _cmd_replay(args) -> int:
     elif sp:
         print(f"setpoints vs the recording (by time_boot_ms): {sp['reproduced']} of {sp['recorded']} compared, "
               f"median |diff| {sp['median_abs_diff']}, max {sp['max_abs_diff']}")
-    cmp = compare(res.ticks, res.reference) if (args.compare or args.json) else None
+    cmp = compare_result(res) if (args.compare or args.json) else None
     if args.compare:
         print(format_compare(cmp))
     if res.table is not None and res.table.exists():

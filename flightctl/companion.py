@@ -305,6 +305,11 @@ class Companion:
             self.summary.setpoints_sent += 1
         else:
             self._advance_lockstep()
+        if self.opts.dry_run:
+            # nothing is sent, so our U is not what the vehicle applies: the model-based filter assumes
+            # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
+            v = self.cfg.vehicle
+            u_applied = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.core.on_actuators(u_applied, 0.0)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)

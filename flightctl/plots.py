@@ -413,8 +413,9 @@ def plot_compare(series: dict, out_dir: Path, prefix: str = "replay", faults=())
     for f in faults:
         for a in axes:
             a.axvline(f["t_us"] * 1e-6, color="r", lw=0.8)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[3].legend(loc="upper right", fontsize=8)
+    for a in (axes[0], axes[3]):
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize=8)
     axes[0].set_title("estimate vs the autopilot's" + (f" (fault: {faults[0]['kind']})" if faults else ""))
     fig.tight_layout()
     path = out / f"{prefix}_compare.png"

@@ -51,6 +51,7 @@ _LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the 
 _LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
+_Q_QUANTUM_US = 10              # process noise cached per 10 us of interval (see _matrices)
 _MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
@@ -106,6 +107,7 @@ class KalmanEstimator:
         self._a_up_lp = 0.0
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
+        self._q_cache: dict = {}
 
         ta, tt = est_cfg.attitude, est_cfg.translational
         self.kf = KalmanFilter(dim_x=NX, dim_z=6, dim_u=6)
@@ -124,16 +126,61 @@ class KalmanEstimator:
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
-        """(F, B, Q) of the joint filter for a prediction of dt_us, cached.
+        """(F, B, Q) of the joint filter for a prediction of dt_us.
 
         B maps u = (attitude angular accelerations [rad/s^2], thrust+gravity acceleration NED
         [m/s^2]). On the ground the translational model is held: the velocity decays to zero and
         w does not drive it (the ground reaction balances every force).
+
+        F and B are exact for every dt (closed form, :func:`_transition`). Q is computed by Van Loan's
+        method and cached per (dt rounded to 10 us, landed): real autopilots' timestamps jitter by a few
+        microseconds, and an uncached Van Loan per sample costs ~0.3 ms. Rounding dt by at most 5 us
+        changes Q (which grows at most as dt^3) by at most 15 us / dt relative: 1.5 % at 1 ms, 0.3 %
+        at 5 ms, and nothing for the whole-millisecond intervals of the SITL.
         """
         key = (dt_us, landed)
         mats = self._cache.get(key)
         if mats is not None:
             return mats
+        f, b = self._transition(dt_us, landed)
+        q_key = (int(round(dt_us / _Q_QUANTUM_US)) * _Q_QUANTUM_US or _Q_QUANTUM_US, landed)
+        q = self._q_cache.get(q_key)
+        if q is None:
+            q = self._van_loan(q_key[0], landed)[2]
+            if len(self._q_cache) < 4096:
+                self._q_cache[q_key] = q
+        mats = (f, b, q)
+        if len(self._cache) < 256:
+            self._cache[key] = mats
+        return mats
+
+    def _transition(self, dt_us: int, landed: bool) -> tuple:
+        """(F, B) for dt_us in closed form. Translational axis i: x = (p, v, w), v_dot = c v + u + w
+        (c = linear drag, or -1/tau on the ground with w decoupled), so with E = exp(c dt),
+        phi1 = (E - 1)/c and phi2 = (E - 1 - c dt)/c^2: F = [[1, phi1, phi2], [0, E, phi1], [0, 0, 1]]
+        (phi2 and the w column zero on the ground), B = (phi2, phi1, 0)."""
+        dt = dt_us * 1e-6
+        f, b = np.eye(NX), np.zeros((NX, 6))
+        for i in range(3):
+            j = 2 * i
+            f[j, j + 1] = dt
+            b[j, i], b[j + 1, i] = 0.5 * dt * dt, dt
+            c = -1.0 / _GROUND_TAU_S if landed else self.drag[i]
+            x = c * dt
+            if abs(x) < 1e-5:
+                e, phi1, phi2 = 1.0 + x, dt * (1.0 + 0.5 * x), dt * dt * (0.5 + x / 6.0)
+            else:
+                e = math.exp(x)
+                phi1, phi2 = (e - 1.0) / c, (e - 1.0 - x) / (c * c)
+            p = _POS[i]
+            f[p, p + 1], f[p + 1, p + 1] = phi1, e
+            if not landed:
+                f[p, p + 2], f[p + 1, p + 2] = phi2, phi1
+            b[p, 3 + i], b[p + 1, 3 + i] = phi2, phi1
+        return f, b
+
+    def _van_loan(self, dt_us: int, landed: bool) -> tuple:
+        """(F, B, Q) by numerical discretisation (Van Loan); the reference for :meth:`_transition`."""
         dt = dt_us * 1e-6
         f, b, q = np.zeros((NX, NX)), np.zeros((NX, 6)), np.zeros((NX, NX))
         f2 = np.array([[1.0, dt], [0.0, 1.0]])
@@ -152,10 +199,7 @@ class KalmanEstimator:
             fi, bi, qi = discretize(a, np.array([[0.0], [1.0], [0.0]]), g, qc, dt)
             s3 = slice(_POS[i], _POS[i] + 3)
             f[s3, s3], b[s3, 3 + i:4 + i], q[s3, s3] = fi, bi, qi
-        mats = (f, b, q)
-        if len(self._cache) < 64:
-            self._cache[key] = mats
-        return mats
+        return f, b, q
 
     # ----------------------------------------------------------------- interface
     def set_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
@@ -358,7 +402,7 @@ class KalmanEstimator:
         dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
         if dt_us <= 0:
             return self.estimate()
-        f, b, _ = self._matrices(dt_us, self._landed)
+        f, b = self._transition(dt_us, self._landed)
         xp = f @ self.kf.x + b @ self._model_input()
         xp[_YAW] = wrap_pi(xp[_YAW])
         return self._estimate(xp.tolist(), t_us)

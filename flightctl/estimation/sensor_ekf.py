@@ -281,9 +281,11 @@ class SensorEstimator:
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
-        sigma once a magnetometer is fused) and altitude sigma < 0.05 m. In flight: everything finite
-        and the altitude sigma (and the north/east sigma, once position fixes are fused) < 1 m."""
-        self._flush()
+        sigma once a magnetometer is fused) and altitude sigma below max(0.05 m, baro_std_m / 2) (a
+        barometer of 0.3 m noise at 10 Hz settles near 0.09 m, so a fixed 5 cm would never arm). In
+        flight: everything finite and the altitude sigma (and the north/east sigma, once position fixes
+        are fused) < 1 m. Read-only: it uses the covariances at their last propagation (it does not
+        flush them), so how often it is called never changes the filter."""
         pa, pz, ph = self.att_kf.P, self.alt_kf.P, self.hor_kf.P
         nominal = list(self._q) + self._b + self._alt + self._hor
         if not (math.isfinite(sum(nominal)) and np.isfinite(pa).all() and np.isfinite(pz).all()
@@ -294,7 +296,8 @@ class SensorEstimator:
             if self._pos_seen:
                 ok = ok and ph[0, 0] < 1.0 and ph[2, 2] < 1.0
             return bool(ok)
-        ok = self._tilt_init and max(pa[0, 0], pa[1, 1]) < 0.05 ** 2 and pz[0, 0] < 0.05 ** 2
+        alt_sigma_max = max(0.05, 0.5 * self.cfg.baro_std_m)
+        ok = self._tilt_init and max(pa[0, 0], pa[1, 1]) < 0.05 ** 2 and pz[0, 0] < alt_sigma_max ** 2
         if self._mag_init:
             ok = ok and pa[2, 2] < 0.05 ** 2
         return bool(ok)

@@ -36,6 +36,34 @@ def _interp_angles(t_query: np.ndarray, t: np.ndarray, ang: np.ndarray) -> np.nd
     return _wrap_rad(np.interp(t_query, t, np.unwrap(ang)))
 
 
+def to_trimmed_frame(euler_rad: np.ndarray, trim_rad) -> np.ndarray:
+    """Attitudes of a body frame rotated by a fixed trim, as ArduPilot reports ATT: with AHRS_TRIM_X/Y
+    the vehicle body is the autopilot's IMU body rotated by R_trim = R(trim_x, trim_y, 0), so
+    R_vehicle = R_imu R_trim^T. ZYX Euler [rad] in and out, (n, 3). A fixed transform from the log's
+    parameters, not a fit."""
+    from flightctl.frames import rotation_body_to_ned
+
+    rt = np.asarray(rotation_body_to_ned(float(trim_rad[0]), float(trim_rad[1]), 0.0))
+    out = np.empty_like(euler_rad)
+    for i, (r, p, y) in enumerate(np.asarray(euler_rad)):
+        m = np.asarray(rotation_body_to_ned(r, p, y)) @ rt.T
+        out[i] = (math.atan2(m[2, 1], m[2, 2]), math.asin(max(-1.0, min(1.0, -m[2, 0]))), math.atan2(m[1, 0], m[0, 0]))
+    return out
+
+
+def takeoff_time_us(alt_t_us: np.ndarray, alt_m: np.ndarray, t_armed_us: int | None, climb_m: float = 2.0):
+    """First time after arming at which the reference altitude is ``climb_m`` above its value at arming
+    (a take-off), or None (never armed, or never climbed: a bench or handheld log)."""
+    if t_armed_us is None or len(alt_t_us) == 0:
+        return None
+    after = np.flatnonzero(alt_t_us >= t_armed_us)
+    if after.size == 0:
+        return None
+    h0 = alt_m[after[0]]
+    up = after[alt_m[after] > h0 + climb_m]
+    return int(alt_t_us[up[0]]) if up.size else None
+
+
 def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np.ndarray,
                   tilt_limit_deg: float = 60.0, diverge_deg: float = 20.0, diverge_s: float = 1.0) -> list:
     """Faults in a flight (see module docstring).
@@ -95,7 +123,8 @@ def _stats_deg(err_rad: np.ndarray) -> dict:
     return {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(np.max(np.abs(e)))}
 
 
-def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, **fault_limits) -> dict:
+def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_us: int | None = None,
+            trim_rad=None, **fault_limits) -> dict:
     """Our estimate against the autopilot's (see module docstring).
 
     Parameters
@@ -106,6 +135,12 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, **fault_l
         ``att_t_us``, ``att_euler_rad`` (m, 3), ``alt_t_us``, ``alt_m``: the autopilot's estimate.
     fault_margin_s : float
         The error window ends this long before the first fault [s].
+    t_armed_us : int or None
+        When the log shows the vehicle armed [us]; with a take-off after it (:func:`takeoff_time_us`)
+        the error window is the flight, from take-off to the fault margin; otherwise the whole span.
+    trim_rad : (x, y) or None
+        The reference's body-frame trim (ArduPilot AHRS_TRIM_X/Y) [rad], applied to our estimate
+        (:func:`to_trimmed_frame`) before comparing.
     **fault_limits
         Passed to :func:`detect_faults`.
 
@@ -128,15 +163,20 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, **fault_l
     if rt.size < 2:
         return {"samples": 0, "faults": [], "note": "no reference attitude inside the replayed span"}
     ours = np.column_stack([_interp_angles(rt.astype(float), t.astype(float), eul[:, k]) for k in range(3)])
+    if trim_rad is not None and any(trim_rad):
+        ours = to_trimmed_frame(ours, trim_rad)
     faults = detect_faults(rt, re, ours, **fault_limits)
     end_us = rt[-1]
     if faults:
         end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
-    win = rt <= end_us
+    at_all = np.asarray(reference.get("alt_t_us", []), dtype=np.int64)
+    av_all = np.asarray(reference.get("alt_m", []), dtype=float)
+    t_takeoff = takeoff_time_us(at_all, av_all, t_armed_us)
+    start_us = t_takeoff if t_takeoff is not None and t_takeoff < end_us else rt[0]
+    win = (rt <= end_us) & (rt >= start_us)
     err = _wrap_rad(ours - re)
 
-    at = np.asarray(reference.get("alt_t_us", []), dtype=np.int64)
-    av = np.asarray(reference.get("alt_m", []), dtype=float)
+    at, av = at_all, av_all
     a_in = (at >= t[0]) & (at <= t[-1])
     at, av = at[a_in], av[a_in]
     alt_err = None
@@ -158,8 +198,12 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, **fault_l
     if not np.any(win):
         win = np.ones_like(win)
     res = {"samples": int(win.sum()), "span_s": (float(t[0] * 1e-6), float(t[-1] * 1e-6)),
-           "window_s": (float(rt[0] * 1e-6), float(rt[win][-1] * 1e-6))}
-    res.update(figures(win, at <= end_us if alt_err is not None else None))
+           "window_s": (float(rt[win][0] * 1e-6), float(rt[win][-1] * 1e-6))}
+    res["window"] = "flight (take-off to fault margin)" if start_us != rt[0] else "whole log" + (
+        " to fault margin" if faults else "")
+    res["takeoff_s"] = None if t_takeoff is None else t_takeoff * 1e-6
+    res["trim_deg"] = None if trim_rad is None else [math.degrees(v) for v in trim_rad]
+    res.update(figures(win, ((at <= end_us) & (at >= start_us)) if alt_err is not None else None))
     res["whole"] = figures(np.ones(rt.size, dtype=bool), np.ones(at.size, dtype=bool) if alt_err is not None else None)
     res["faults"] = faults
     res["series"] = {"t_us": rt, "ref_euler_rad": re, "est_euler_rad": ours,
@@ -171,8 +215,10 @@ def format_compare(c: dict) -> str:
     """A few lines of text for the terminal."""
     if not c.get("samples"):
         return f"compare: {c.get('note', 'nothing to compare')}"
-    lines = [f"estimate vs the autopilot's, {c['window_s'][0]:.1f}-{c['window_s'][1]:.1f} s "
-             f"({c['samples']} reference samples):"]
+    lines = [f"estimate vs the autopilot's over the {c.get('window', 'span')}, {c['window_s'][0]:.1f}-"
+             f"{c['window_s'][1]:.1f} s ({c['samples']} reference samples"
+             + (f"; ArduPilot AHRS_TRIM {c['trim_deg'][0]:.2f}/{c['trim_deg'][1]:.2f} deg applied" if c.get("trim_deg") else "")
+             + "):"]
     for k in ("roll_deg", "pitch_deg", "yaw_deg"):
         lines.append(f"  {k[:-4]:5s} RMS {c[k]['rms']:6.2f} deg   max {c[k]['max']:6.2f} deg")
     a = c.get("alt_m")

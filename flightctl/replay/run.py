@@ -91,6 +91,7 @@ class ReplayResult:
     table: Path | None
     messages: int
     info: dict = field(default_factory=dict)
+    sent: list = field(default_factory=list)     # the packets the replayed companion sent (bytes)
 
 
 class _ReplayCompanion(Companion):
@@ -103,12 +104,25 @@ class _ReplayCompanion(Companion):
         self.ref_att: list = []
         self.ref_alt: list = []
 
+    t_armed_us = None
+
     def _on_event(self, e) -> None:
+        if isinstance(e, ev.Heartbeat) and e.armed and self.t_armed_us is None and self.ap_clock is not None:
+            self.t_armed_us = self.ap_clock[0]
         if isinstance(e, AttitudeSample):
             self.ref_att.append((e.t_us, *e.euler_rad))
         elif isinstance(e, ev.LocalPosition):
             self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
         super()._on_event(e)
+
+    #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
+    available = None
+
+    def _needed_telemetry(self) -> tuple:
+        need = super()._needed_telemetry()
+        if self.available is None:
+            return need
+        return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
 
     def _tick(self) -> None:
         self.last_tick = None
@@ -222,7 +236,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
         mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
-        link = TimedEventLink([(e.t_us * 1e-6, e) for e in logdata.events], clock)
+        link = TimedEventLink([(t * 1e-6, e) for t, e in zip(logdata.event_t_us.tolist(), logdata.events)], clock)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
     cfg = load_replay_config(cfg_loader, meta)
@@ -237,6 +251,17 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
     comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log)
+    trim = None
+    if fmt != "tlog":
+        params = logdata.info.get("params", {}) or {}
+        if "AHRS_TRIM_X" in params or "AHRS_TRIM_Y" in params:
+            trim = (float(params.get("AHRS_TRIM_X", 0.0)), float(params.get("AHRS_TRIM_Y", 0.0)))
+        comp.available = {k for k, n in logdata.counts.items() if n}
+        if not logdata.counts.get("BaroSample"):
+            # without a barometer the altitude estimate is unobservable (the raw estimator integrates
+            # the accelerometer): comparing it with the autopilot's would measure nothing useful
+            reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
+            warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
     setpoints = _compare_setpoints(link, records if fmt == "tlog" else [], mode)
     if reference is None:
@@ -251,7 +276,9 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         warnings.append(f"missing message types for the '{est}' estimator: {', '.join(missing)}")
     return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
                         reference=reference, table=table, messages=n_items,
-                        info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us})
+                        info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
+                              "t_armed_us": comp.t_armed_us, "trim_rad": trim},
+                        sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
 def _reference_from_taps(comp: _ReplayCompanion) -> dict:
@@ -310,6 +337,14 @@ def _compare_setpoints(link, records: list, mode: str) -> dict:
             "median_abs_diff": float(np.median(d)) if d.size else None}
 
 
+def compare_result(res: ReplayResult) -> dict:
+    """:func:`flightctl.replay.compare.compare` of a replay: its estimate against the log's own, over the
+    flight (take-off to the first fault) when the log shows one, with ArduPilot's AHRS trim applied."""
+    from flightctl.replay.compare import compare
+
+    return compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"))
+
+
 def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:
     """The replay summary as a JSON-ready dict: the flight summary's keys (the study's metric keys at
     the top level), plus format, mode, warnings, setpoint reproduction and the comparison figures."""
@@ -324,4 +359,4 @@ def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:
     return d
 
 
-__all__ = ["ReplayError", "ReplayOptions", "ReplayResult", "replay_file", "result_dict"]
+__all__ = ["ReplayError", "ReplayOptions", "ReplayResult", "compare_result", "replay_file", "result_dict"]

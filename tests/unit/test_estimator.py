@@ -335,3 +335,25 @@ def test_nees_tail_and_no_sustained_divergence(nees_runs):
         window_means = (c[n:] - c[:-n]) / n
         worst = window_means.max(axis=0)
         assert np.all(worst < 8.0), (seed, dict(zip(NEES_NAMES, worst.round(2))))
+
+
+@pytest.mark.parametrize("dt_us", [1, 997, 4032, 5000, 100_000])
+@pytest.mark.parametrize("landed", [False, True])
+def test_closed_form_transition_equals_van_loan(dt_us, landed):
+    """F and B in closed form (used for every interval, however irregular) equal the numerical
+    discretisation; Q is cached per 10 us of interval, within 15 us / dt (relative) of the exact one."""
+    from flightctl.config import load_config
+    from flightctl.estimation.kalman import KalmanEstimator
+
+    cfg = load_config(None)
+    k = KalmanEstimator(cfg.estimator, cfg.vehicle)
+    f, b = k._transition(dt_us, landed)
+    f_ref, b_ref, q_ref = k._van_loan(dt_us, landed)
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-12)
+    q = k._matrices(dt_us, landed)[2]
+    if dt_us >= 997:
+        big = np.abs(q_ref) > 1e-6 * np.abs(q_ref).max()
+        assert np.all(np.abs(q - q_ref)[big] <= 15.0 / dt_us * np.abs(q_ref)[big] + 1e-18)
+        if dt_us % 1000 == 0:
+            np.testing.assert_array_equal(q, q_ref)

@@ -1,0 +1,116 @@
+"""Golden SITL flights (tests/data/golden, recorded by tests/data/golden/record.sh) replayed through the
+companion: lockstep recordings reproduce every sent packet byte for byte, failsafe reasons are those
+recorded, no setpoint leaves the clamps, and two replays give identical outputs."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from flightctl.cli import main
+from flightctl.config import load_config
+from flightctl.control.mapping import SetpointLimits
+from flightctl.io.tlog import scan_tlog
+from flightctl.replay.run import COMPANION_COMPID, COMPANION_SYSID, ReplayOptions, replay_file
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
+LOCKSTEP = ("nominal", "gust", "geofence")
+
+
+def _loader(extra):
+    return load_config(None, overrides=list(extra))
+
+
+def _recorded(name):
+    return json.loads((GOLDEN / name / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def replays(tmp_path_factory):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            out = tmp_path_factory.mktemp(f"replay_{name}")
+            cache[name] = replay_file(GOLDEN / name / "flight.tlog", _loader, ReplayOptions(out_dir=out))
+        return cache[name]
+    return get
+
+
+def test_golden_files_are_small():
+    for d in GOLDEN.iterdir():
+        if d.is_dir():
+            assert (d / "flight.tlog").stat().st_size < 1_000_000, d
+
+
+@pytest.mark.parametrize("name", LOCKSTEP)
+def test_lockstep_recording_is_reproduced_bit_for_bit(replays, name):
+    res = replays(name)
+    assert res.mode == "lockstep"
+    recorded_tx = [r for r in scan_tlog((GOLDEN / name / "flight.tlog").read_bytes()).records
+                   if r.sysid == COMPANION_SYSID and r.compid == COMPANION_COMPID]
+    sp = res.setpoints
+    assert sp["recorded"] == len(recorded_tx) > 1000
+    assert (sp["matched"], sp["mismatched"], sp["missed"], sp["extra"]) == (len(recorded_tx), 0, 0, 0), sp
+    assert res.sent == [r.packet for r in recorded_tx]
+
+
+@pytest.mark.parametrize("name", LOCKSTEP + ("loss",))
+def test_outcome_and_failsafe_as_recorded(replays, name):
+    res, rec = replays(name), _recorded(name)
+    assert res.summary.completed == rec["completed"]
+    assert res.summary.failsafe == rec["failsafe"]
+    assert res.summary.setpoints_sent == rec["setpoints_sent"] or res.mode == "timed"
+    if name == "geofence":
+        assert res.summary.failsafe.startswith("geofence")
+
+
+def _setpoints(packets):
+    mav = mavlink2.MAVLink(None)
+    out = []
+    for p in packets:
+        m = mav.decode(bytearray(p))
+        if m.get_msgId() == 82 and m.type_mask != 0xC7:
+            out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("name", LOCKSTEP + ("loss",))
+def test_no_setpoint_outside_the_clamps(replays, name):
+    lim = SetpointLimits()
+    sps = _setpoints(replays(name).sent)
+    assert len(sps) > 500
+    for m in sps:
+        assert lim.thrust_min_norm <= m.thrust <= lim.thrust_max_norm
+        rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)
+        assert all(abs(r) <= rmax + 1e-6 for r, rmax in zip(rates, lim.rate_max_rad_s))
+        w, x, y, z = m.q
+        if m.type_mask in (3, 7):          # an attitude setpoint: its tilt is clamped
+            tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+            assert tilt <= lim.max_tilt_rad + 1e-6
+
+
+def test_realtime_recording_replays_on_its_own_schedule(replays):
+    """A flight ticked by the wall clock replays time-driven: the flight sequence completes the same way,
+    and setpoints that fall on the same millisecond as recorded ones are compared (see docs/replay.md)."""
+    res = replays("loss")
+    assert res.mode == "timed"
+    sp = res.setpoints
+    assert sp["compared"] == "time_boot_ms" and sp["reproduced"] > 100
+    assert sp["median_abs_diff"] < 1e-3
+
+
+def test_two_replays_are_bit_identical(tmp_path):
+    outs = []
+    for k in range(2):
+        d = tmp_path / f"r{k}"
+        rc = main(["replay", str(GOLDEN / "gust" / "flight.tlog"), "--out", str(d), "--json", str(d / "r.json"),
+                   "--quiet"])
+        assert rc == 0
+        outs.append(((d / "replay.csv").read_bytes(), (d / "r.json").read_bytes()))
+    assert outs[0] == outs[1]
+    assert len(outs[0][0]) > 100_000

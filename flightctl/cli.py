@@ -189,9 +189,13 @@ def _cmd_replay(args) -> int:
             print(plot_compare(cmp["series"], args.plot, faults=cmp["faults"]))
     if args.json:
         write_json(args.json, result_dict(res, cmp))
-    if res.mode == "lockstep" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
-        print("the replay does not reproduce the recorded setpoints", file=sys.stderr)
-        return 1
+    if sp.get("compared") == "bytes" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
+        if res.warnings:
+            print("warning: the replay departs from the recorded setpoints (expected: part of the file was "
+                  "unreadable)", file=sys.stderr)
+        else:
+            print("the replay does not reproduce the recorded setpoints", file=sys.stderr)
+            return 1
     return 0
 
 

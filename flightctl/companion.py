@@ -131,18 +131,30 @@ class Companion:
     cfg : Config (flightctl.config).
     link : Link (or anything with recv(), send(bytes), fileno()).
     opts : CompanionOptions.
-    clock : monotonic clock [s]; wall_us : Unix time [us] for tlog records.
+    clock : monotonic clock [s]; wall_us : Unix time [us] (read once, to date the tlog records).
+    clock_us : the same monotonic clock in integer microseconds (default: from ``clock``).
+
+    Time on a live link: the clock is read once per received datagram and once per control tick (a
+    *snapshot*, in whole microseconds rounded down to 4 us, the .tlog's resolution); everything that
+    datagram or tick decides uses that snapshot, and its .tlog records carry it (Unix time =
+    snapshot + a fixed offset). A replay of the .tlog therefore sees exactly the times the live
+    companion decided with (docs/replay.md).
     log : callable taking one line of text.
     """
 
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print) -> None:
+                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
         if opts.tick_source not in ("wall", "telemetry"):
             raise ValueError(f"tick_source must be 'wall' or 'telemetry', got {opts.tick_source!r}")
         self.cfg, self.link, self.opts = cfg, link, opts
         self.clock, self.wall_us, self.log = clock, wall_us, log
+        self._clock_us = clock_us if clock_us is not None else (lambda: int(clock() * 1e6))
+        self._now_us = self._snapshot()
+        #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
+        self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
+        self._in_tick = False
         self.codec = Codec()
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
@@ -164,7 +176,7 @@ class Companion:
         self.prearm_ok: bool | None = None
         self.pending: list = []
         self.last_t_us: dict = {}          # sample kind -> newest message timestamp [us]
-        self.ap_clock = None               # (autopilot t_us, monotonic s) of the newest sample
+        self.ap_clock = None               # (autopilot t_us, arrival snapshot [us]) of the newest sample
         self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
         self.pos_ned = None
         self.streaming = False
@@ -176,6 +188,7 @@ class Companion:
         self.mission_started = False
         self.mission_t0_us = None
         self.tick_times: list = []
+        self.last_tick = None              # (t_us, Tick) of the latest control tick
         self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
         self.table = self.tlog = None
         if opts.record_dir is not None:
@@ -185,15 +198,21 @@ class Companion:
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
                 write_meta(d / META_NAME, opts)
-                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_us())
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
 
     # ------------------------------------------------------------------------------ link I/O
     def _send(self, data: bytes) -> None:
         if self.opts.dry_run or not data:
             return
         self.link.send(data)
+        if not self._in_tick:
+            self._now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(data, self.wall_us())
+            self.tlog.write(data, self.wall_offset_us + self._now_us)
+
+    def _snapshot(self) -> int:
+        """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
+        return int(self._clock_us()) & ~3
 
     def _pump(self, timeout_s: float) -> None:
         """Wait up to timeout_s for link data, parse it and dispatch the events.
@@ -217,6 +236,7 @@ class Companion:
             data = self.link.recv()
             if not data:
                 break
+            self._now_us = self._snapshot()
             before = self.codec.stats.rx_messages
             if self._whole_packets:
                 events = self.codec.feed_packet(data)
@@ -228,7 +248,7 @@ class Companion:
                 self._on_event(e)
 
     def _on_event(self, e) -> None:
-        now = self.clock()
+        now = self._now_us
         if isinstance(e, _SAMPLES):
             kind = type(e).__name__
             self.last_t_us[kind] = (e.t_us, now)
@@ -265,19 +285,34 @@ class Companion:
         t_us, at = self.ap_clock
         if self.opts.tick_source == "telemetry":
             return self.marker_us if self.marker_us is not None else t_us
-        return t_us + int((self.clock() - at) * 1e6)
+        now = self._now_us if self._in_tick else self._snapshot()
+        return t_us + (now - at)
 
     def _age_s(self, kind: str) -> float | None:
         v = self.last_t_us.get(kind)
         now = self.ap_now_us()
         if v is None or now is None:
             return None
-        return max(0.0, (now - v[0]) * 1e-6) if self.opts.tick_source == "telemetry" else self.clock() - v[1]
+        if self.opts.tick_source == "telemetry":
+            return max(0.0, (now - v[0]) * 1e-6)
+        return ((self._now_us if self._in_tick else self._snapshot()) - v[1]) * 1e-6
 
     # ------------------------------------------------------------------------------ the tick
     def _tick(self) -> None:
-        """One control tick: estimator, controller, mapping, clamps, send, record, failsafe."""
+        """One control tick: estimator, controller, mapping, clamps, send, record, failsafe (all on
+        one clock snapshot, taken here)."""
+        self._now_us = self._snapshot()
+        self._tick_start_us = self._now_us
+        self._in_tick = True
+        try:
+            self._tick_body()
+        finally:
+            self._in_tick = False
+
+    def _tick_body(self) -> None:
         t_us = self.ap_now_us()
+        if t_us is not None and self.opts.tick_source == "wall":
+            self._mark_tick(t_us)
         if self.core is None:
             self._maybe_make_core()
         if t_us is None or self.core is None:
@@ -313,11 +348,32 @@ class Companion:
         self.core.on_actuators(u_applied, 0.0)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self.clock())
+        self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self._now_us * 1e-6)
         if self.mission_started:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
             self._status(tick, sp)
+
+    def _mark_tick(self, t_us: int) -> None:
+        """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
+        each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that. A replay
+        link takes it through ``on_tick`` instead and checks it against the recorded one."""
+        marker = self.codec.tick_marker(t_us)
+        if self.tlog is not None:
+            self.tlog.write(marker, self.wall_offset_us + self._now_us)
+        on_tick = getattr(self.link, "on_tick", None)
+        if on_tick is not None:
+            on_tick(marker)
+
+    def _mark_timeout(self) -> None:
+        """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
+        .tlog (not sent), so that a replay expires the same wait at the same point."""
+        if self.opts.tick_source != "wall":
+            return
+        self._now_us = self._snapshot()
+        marker = self.codec.timeout_marker()     # encoded in a replay too: the markers' sequence numbers agree
+        if self.tlog is not None:
+            self.tlog.write(marker, self.wall_offset_us + self._now_us)
 
     def _release_samples(self) -> list:
         """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
@@ -422,9 +478,15 @@ class Companion:
         On a live link ``seconds`` is wall time. In lockstep it is simulation time (so that the same
         seed gives the same flight), with a wall-clock guard of 10x + 5 s in case the simulator stalls.
         """
-        start_wall = self.clock()
-        next_tick = start_wall
         lockstep = self.opts.tick_source == "telemetry"
+        start_wall = self.clock()
+        # on the wall clock: integer microseconds, counted from the last clock snapshot (what a replay
+        # of the .tlog knows), so that a replay computes the very same schedule
+        start_us = self._now_us
+        end_us = start_us + int(round(seconds * 1e6))
+        next_tick_us = start_us
+        hint = getattr(self.link, "recorded_tick_us", None)       # a replay: when the live ticks ran
+        timed_out = getattr(self.link, "timeout_due", None)       # a replay: when the live waits expired
         start_sim = self.marker_us
         while True:
             if getattr(self.link, "eof", False):
@@ -433,28 +495,34 @@ class Companion:
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if until is not None and until():
                 return True
-            now = self.clock()
             if lockstep:
                 if start_sim is None:
                     start_sim = self.marker_us
                 if start_sim is not None and self.marker_us - start_sim >= seconds * 1e6:
                     return False
-                if now - start_wall >= 10.0 * seconds + 5.0:
+                if self.clock() - start_wall >= 10.0 * seconds + 5.0:
                     return False
                 self._pump(0.005)
                 if self.marker_pending:
                     self.marker_pending = False
                     self._tick()
             else:
-                end = start_wall + seconds
-                if now >= end:
+                now_us = int(self._clock_us())
+                if (now_us >= end_us) if timed_out is None else timed_out():
+                    self._mark_timeout()
                     return False
-                self._pump(max(0.0, min(next_tick, end) - now))
-                if self.clock() >= next_tick:
+                due_us = next_tick_us if hint is None else hint(next_tick_us)
+                if timed_out is None:
+                    self._pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+                else:       # a replay's link stops at its next record whatever the timeout: give it room
+                    self._pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
+                if hint is not None:
+                    due_us = hint(next_tick_us)
+                if int(self._clock_us()) >= due_us:
                     self._tick()
-                    next_tick += self.period_s
-                    if next_tick < self.clock() - self.period_s:
-                        next_tick = self.clock()     # fell behind: do not burst
+                    next_tick_us += self.period_us
+                    if next_tick_us < self._tick_start_us - self.period_us:
+                        next_tick_us = self._tick_start_us       # fell behind: do not burst
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.
@@ -537,7 +605,7 @@ class Companion:
             raise CompanionError(f"offboard rejected: {exc}") from None
         if ardupilot:
             arm()           # ArduPilot arms in GUIDED_NOGPS
-        self.mission_t0_us = self.ap_now_us()
+        self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
         self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints")
@@ -598,9 +666,16 @@ class Companion:
             self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
             self._run_for(1.0, lambda: "GUID_OPTIONS" in self.params, "setting GUID_OPTIONS")
 
+    def _mission_t0(self) -> int:
+        """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
+        last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
+        if self.opts.tick_source == "wall" and getattr(self, "last_tick", None) is not None:
+            return self.last_tick[0]
+        return self.ap_now_us()
+
     def _dry_run(self) -> None:
         """Listen, estimate, compute and print; send nothing."""
-        self.mission_t0_us = self.ap_now_us()
+        self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
         limit = self.opts.dry_run_duration_s or 1e9

@@ -312,6 +312,7 @@ class Codec:
         self._sink = _Sink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
         self._mav.robust_parsing = True
+        self._marker_mav = None
         self.target_system = int(target_system)
         self.target_component = int(target_component)
         self.baro_from = baro_from
@@ -787,6 +788,33 @@ class Codec:
         msg = self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
                                          int(system_status))
         return self._pack(msg)
+
+    def timeout_marker(self) -> bytes:
+        """A TIMESYNC (tc1 = 1, ts1 = 0) that marks, in the companion's own .tlog, the moment a wait on
+        the wall clock expired: **never transmitted** (see :meth:`tick_marker`)."""
+        self._marker()
+        self._marker_mav.send(self._marker_mav.timesync_encode(1, 0))
+        return self._marker_sink.last
+
+    def _marker(self) -> None:
+        if self._marker_mav is None:
+            self._marker_sink = _Sink()
+            self._marker_mav = mavlink2.MAVLink(self._marker_sink, srcSystem=self._mav.srcSystem,
+                                                srcComponent=self._mav.srcComponent)
+
+    def tick_marker(self, t_us: int) -> bytes:
+        """A TIMESYNC (tc1 = 0, ts1 = t_us x 1000) that marks a control tick in the companion's own
+        .tlog: **never transmitted**. It is encoded by a separate MAVLink object, so the sequence
+        numbers of the packets we do send have no gaps (an autopilot counts gaps as loss).
+
+        Parameters
+        ----------
+        t_us : int
+            The tick's time on the autopilot's clock [us].
+        """
+        self._marker()
+        self._marker_mav.send(self._marker_mav.timesync_encode(0, int(t_us) * 1000))
+        return self._marker_sink.last
 
     def timesync(self, tc1_ns: int, ts1_ns: int) -> bytes:
         """TIMESYNC (111): a request is (0, our time [ns]); a reply is (our time [ns], their ts1)."""

@@ -14,27 +14,45 @@ Two schedules:
   markers, not by time, so the replay is driven by order: every received packet up to the next packet
   the companion sent is delivered, then the link waits for the companion to send. Each sent packet is
   compared byte for byte with the recorded one.
-* :class:`TimedReplayLink`, for everything else (a flight ticked by the wall clock, another
-  program's .tlog, a ULog or DataFlash log): each item is delivered when the clock reaches its
-  recorded time; ``wait`` advances the clock to the earlier of the timeout and the next item.
+* :class:`RecordedFlightLink`, for a .tlog ``flightctl`` recorded while ticking on the wall clock:
+  time-driven by the records' times (the live companion's own clock snapshots) and order-driven at
+  the packets it sent, with the live tick times given back to the companion.
+* :class:`TimedReplayLink` / :class:`TimedEventLink`, for everything else (another program's .tlog,
+  a ULog or DataFlash log): each item is delivered when the clock reaches its recorded time;
+  ``wait`` advances the clock to the earlier of the timeout and the next item.
 """
 
 from __future__ import annotations
 
+import math
+
+_MSG_TIMESYNC = 111
+_NEVER_US = 1 << 62
+
 
 class ReplayClock:
-    """The replay's monotonic clock [s], advanced by the replay link; a stand-in for ``time.monotonic``."""
+    """The replay's monotonic clock, in integer microseconds, advanced by the replay link; a stand-in
+    for ``time.monotonic`` (``clock()`` [s]) and for the companion's microsecond clock (``now_us``)."""
 
-    def __init__(self, t_s: float = 0.0) -> None:
-        self.t_s = float(t_s)
+    def __init__(self, t_us: int = 0) -> None:
+        self.t_us = int(t_us)
 
     def __call__(self) -> float:
         """Current replay time [s]."""
-        return self.t_s
+        return self.t_us * 1e-6
+
+    def now_us(self) -> int:
+        """Current replay time [us]."""
+        return self.t_us
 
     def wall_us(self) -> int:
-        """Current replay time as integer microseconds (the companion's tlog clock)."""
-        return int(round(self.t_s * 1e6))
+        """The replay's wall clock [us]: the same time (records are dated in Unix microseconds)."""
+        return self.t_us
+
+    def advance_s(self, dt_s: float, limit_us: int | None = None) -> None:
+        """Move forward by dt_s [s] (rounded up to whole microseconds), but not past limit_us."""
+        t = self.t_us + max(0, math.ceil(dt_s * 1e6 - 1e-3))
+        self.t_us = t if limit_us is None else min(t, max(self.t_us, limit_us))
 
 
 class LockstepReplayLink:
@@ -93,7 +111,7 @@ class LockstepReplayLink:
             self.i += 1
         if self.i >= len(self.records):
             self.eof = True
-            self.clock.t_s += max(timeout_s, 0.0)
+            self.clock.advance_s(timeout_s)
 
     def recv(self) -> bytes | None:
         """The next received packet, or None at a packet the companion sent (or at the end)."""
@@ -101,7 +119,7 @@ class LockstepReplayLink:
             return None
         r = self.records[self.i]
         self.i += 1
-        self.clock.t_s = max(self.clock.t_s, r.t_us * 1e-6)
+        self.clock.t_us = max(self.clock.t_us, r.t_us)
         return r.packet
 
     def send(self, data: bytes) -> None:
@@ -110,7 +128,7 @@ class LockstepReplayLink:
         if self._at_ours():
             r = self.records[self.i]
             self.i += 1
-            self.clock.t_s = max(self.clock.t_s, r.t_us * 1e-6)
+            self.clock.t_us = max(self.clock.t_us, r.t_us)
             if r.packet == bytes(data):
                 self.matched += 1
             else:
@@ -131,8 +149,8 @@ class TimedReplayLink:
 
     Parameters
     ----------
-    items : list of (t_s, payload)
-        Recorded items in delivery order with their times [s] on the replay clock; a time that goes
+    items : list of (t_us, payload)
+        Recorded items in delivery order with their times [us] on the replay clock; a time that goes
         backwards is delivered at once (the clock never runs backwards).
     clock : ReplayClock
         Started at the first item's time.
@@ -141,7 +159,7 @@ class TimedReplayLink:
 
     Attributes
     ----------
-    sent : list of (t_s, bytes)
+    sent : list of (t_us, bytes)
         What the companion sent, with the replay time.
     eof : bool
         Every item was delivered and the companion waited for more.
@@ -151,12 +169,11 @@ class TimedReplayLink:
         self.items = items
         self.clock = clock
         self.i = 0
-        self.events_mode = events
         self.whole_packets = not events
         self.sent: list = []
         self.eof = False
         if items:
-            clock.t_s = items[0][0]
+            clock.t_us = int(items[0][0])
 
     def fileno(self) -> int:
         """No file descriptor: the companion calls :meth:`wait` instead of select()."""
@@ -166,22 +183,20 @@ class TimedReplayLink:
         """Advance the clock by up to timeout_s [s], stopping at the next recorded item."""
         if self.i >= len(self.items):
             self.eof = True
-            self.clock.t_s += max(timeout_s, 0.0)
+            self.clock.advance_s(timeout_s)
             return
-        nxt = self.items[self.i][0]
-        if nxt > self.clock.t_s:
-            self.clock.t_s = min(self.clock.t_s + max(timeout_s, 0.0), nxt)
+        self.clock.advance_s(timeout_s, limit_us=self.items[self.i][0])
 
     def recv(self) -> bytes | None:
         """The next packet whose time has come, or None."""
-        if self.i < len(self.items) and self.items[self.i][0] <= self.clock.t_s:
+        if self.i < len(self.items) and self.items[self.i][0] <= self.clock.t_us:
             self.i += 1
             return self.items[self.i - 1][1]
         return None
 
     def send(self, data: bytes) -> None:
         """Capture what the companion sends (never transmitted)."""
-        self.sent.append((self.clock.t_s, bytes(data)))
+        self.sent.append((self.clock.t_us, bytes(data)))
 
     def close(self) -> None:
         """Nothing to release."""
@@ -197,11 +212,137 @@ class TimedEventLink(TimedReplayLink):
     def recv_events(self) -> list:
         """Every sample/event whose time has come."""
         out = []
-        items, n, now = self.items, len(self.items), self.clock.t_s
+        items, n, now = self.items, len(self.items), self.clock.t_us
         while self.i < n and items[self.i][0] <= now:
             out.append(items[self.i][1])
             self.i += 1
         return out
+
+
+def marker_kind(packet: bytes) -> str | None:
+    """'tick' or 'timeout' for a companion marker record (a TIMESYNC with tc1 = 0 or 1), else None."""
+    if _msgid(packet) != _MSG_TIMESYNC:
+        return None
+    if packet[0] == 0xFD:
+        payload = bytes(packet[10:10 + packet[1]])
+    else:
+        payload = bytes(packet[6:6 + packet[1]])
+    tc1 = int.from_bytes((payload + bytes(16))[:8], "little", signed=True)
+    return "tick" if tc1 == 0 else "timeout" if tc1 == 1 else None
+
+
+class RecordedFlightLink(LockstepReplayLink):
+    """Replay of a flight ``flightctl`` flew on the wall clock (a real vehicle, the SITL in real time,
+    or a live dry run): time-driven *and* order-driven.
+
+    The live companion dated every .tlog record with the clock snapshot it decided with, and wrote a
+    marker for each decision it took from its clock: one per control tick and one per expired wait
+    (:meth:`flightctl.mavlink.codec.Codec.tick_marker`, ``timeout_marker``; see
+    :class:`flightctl.companion.Companion`). The replay delivers the received packets in file order up
+    to the next record of the companion's own, moving the clock to each one's time; runs each tick
+    where the live one ran (:meth:`recorded_tick_us`) and expires each wait where the live one expired
+    (:meth:`timeout_due`); and compares every sent packet and tick marker byte for byte with the
+    recorded one, as :class:`LockstepReplayLink` does. Times are the records' Unix microseconds.
+    """
+
+    def __init__(self, records: list, is_ours, clock: ReplayClock) -> None:
+        super().__init__(records, is_ours, clock)
+        self.kind = [("tx" if (mk := marker_kind(r.packet)) is None else mk) if is_ours(r) else "rx"
+                     for r in records]
+        self.ticks_matched = self.ticks_mismatched = 0
+        self._deferred: list = []       # received packets passed over by a send, delivered next
+        self._stall = -1
+        if records:
+            clock.t_us = records[0].t_us
+
+    def _at_ours(self) -> bool:
+        return self.i < len(self.records) and self.kind[self.i] != "rx"
+
+    def wait(self, timeout_s: float) -> None:
+        """Advance the clock by up to timeout_s [s], stopping at the next record. A record of the
+        companion's that is due and was not produced (after one chance) is counted as missed."""
+        while self._at_ours() and self.records[self.i].t_us <= self.clock.t_us:
+            if self._stall != self.i:
+                self._stall = self.i          # just reached: the companion gets one chance to produce it
+                return
+            r = self.records[self.i]
+            self.missed += 1
+            self._note(f"record at byte {r.offset} ({self.kind[self.i]}, message id {r.msgid}) was written live "
+                       "but not in the replay")
+            self.i += 1
+        if self.i >= len(self.records) and not self._deferred:
+            self.eof = True
+            self.clock.advance_s(timeout_s)
+        elif self._at_ours():
+            self.clock.advance_s(timeout_s, limit_us=self.records[self.i].t_us)
+
+    def recv(self) -> bytes | None:
+        """The next received packet, up to the next record of the companion's; the clock moves to its
+        time (the live arrival snapshot)."""
+        if self._deferred:
+            return self._deferred.pop(0)
+        if self.i >= len(self.records) or self._at_ours():
+            return None
+        r = self.records[self.i]
+        self.i += 1
+        self.clock.t_us = max(self.clock.t_us, r.t_us)
+        return r.packet
+
+    def _skip_to_ours(self) -> None:
+        """Defer the received packets before the next record of the companion's (the live pump took them
+        before deciding; their order among themselves is kept)."""
+        while self.i < len(self.records) and self.kind[self.i] == "rx":
+            self._deferred.append(self.records[self.i].packet)
+            self.i += 1
+
+    def send(self, data: bytes) -> None:
+        """Compare a sent packet with the next recorded one; the clock moves to that record's time."""
+        self._skip_to_ours()
+        if self._at_ours():
+            self.clock.t_us = max(self.clock.t_us, self.records[self.i].t_us)
+        super().send(data)
+
+    def recorded_tick_us(self, scheduled_us: int) -> int:
+        """When the next tick runs [us], for a tick scheduled at scheduled_us.
+
+        Once every record before the next tick marker was delivered: if the schedule had the tick due by
+        the marker's time (the live check ``clock >= next_tick`` ran just before the marker's snapshot,
+        which rounds down by up to 3 us), the tick is due now: the clock moves to the marker's time,
+        which is returned. Otherwise the live loop went round once more first (the tick comes from a new
+        wait): the schedule is returned. Before the marker: never (a huge time). After the recording:
+        the schedule."""
+        if self.i >= len(self.records):
+            return scheduled_us
+        if self.kind[self.i] == "tick" and not self._deferred:
+            t_us = self.records[self.i].t_us
+            if t_us + 3 >= scheduled_us:
+                self.clock.t_us = max(self.clock.t_us, t_us)
+                return t_us
+            return scheduled_us
+        return _NEVER_US
+
+    def timeout_due(self) -> bool:
+        """The live companion's wait expired here: the cursor is at a timeout marker (consumed)."""
+        if self.i < len(self.records) and self.kind[self.i] == "timeout" and not self._deferred:
+            self.clock.t_us = max(self.clock.t_us, self.records[self.i].t_us)
+            self.i += 1
+            return True
+        return self.eof
+
+    def on_tick(self, marker: bytes) -> None:
+        """The replayed companion ticked: compare its tick marker with the recorded one."""
+        if self.i < len(self.records) and self.kind[self.i] == "tick":
+            r = self.records[self.i]
+            self.clock.t_us = max(self.clock.t_us, r.t_us)
+            self.i += 1
+            if r.packet == bytes(marker):
+                self.ticks_matched += 1
+            else:
+                self.ticks_mismatched += 1
+                self._note(f"tick marker at byte {r.offset} differs (the tick ran at another autopilot time)")
+        else:
+            self.extra += 1
+            self._note("a control tick ran in the replay where the recording has none")
 
 
 def _msgid(packet: bytes) -> int | None:

@@ -35,7 +35,8 @@ from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSu
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.safety.failsafe import FailsafeConfig
-from flightctl.replay.link import LockstepReplayLink, ReplayClock, TimedEventLink, TimedReplayLink
+from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
+                                   TimedReplayLink, marker_kind)
 from flightctl.types import AttitudeSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
@@ -125,9 +126,9 @@ class _ReplayCompanion(Companion):
         return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
 
     def _tick(self) -> None:
-        self.last_tick = None
+        before = self.last_tick
         super()._tick()
-        if self.last_tick is not None:
+        if self.last_tick is not before:
             t_us, tick = self.last_tick
             self.tap["t_us"].append(t_us)
             self.tap["euler"].append(tick.est.euler_rad)
@@ -213,17 +214,19 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
         records = scan.records
         ours = [r for r in records if _is_ours(r)]
-        markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)
+        markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
             meta = _read_meta(path)
         est = opts.estimator or meta.get("estimator", "kf")
         if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
             mode = "lockstep"
             link = LockstepReplayLink(records, _is_ours, clock)
+        elif ours:
+            mode = "timed"
+            link = RecordedFlightLink(records, _is_ours, clock)
         else:
-            mode = "timed" if ours else "dry-run"
-            items = [(r.t_us * 1e-6, r.packet) for r in records if not _is_ours(r)]
-            link = TimedReplayLink(items, clock)
+            mode = "dry-run"
+            link = TimedReplayLink([(r.t_us, r.packet) for r in records], clock)
         output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
         n_items = len(records)
         reference = None
@@ -236,7 +239,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
         mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
-        link = TimedEventLink([(t * 1e-6, e) for t, e in zip(logdata.event_t_us.tolist(), logdata.events)], clock)
+        link = TimedEventLink(list(zip(logdata.event_t_us.tolist(), logdata.events)), clock)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
     cfg = load_replay_config(cfg_loader, meta)
@@ -245,12 +248,13 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     copts = CompanionOptions(
         output=output, rate_hz=opts.rate_hz or meta.get("rate_hz", 200.0), tau_rate_s=tau,
-        tick_source="telemetry" if mode == "lockstep" else "wall", dry_run=(mode == "dry-run"),
+        tick_source="telemetry" if mode == "lockstep" else "wall",
+        dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
-    comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log)
+    comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
     trim = None
     if fmt != "tlog":
         params = logdata.info.get("params", {}) or {}
@@ -310,10 +314,13 @@ def _compare_setpoints(link, records: list, mode: str) -> dict:
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
     mav = mavlink2.MAVLink(None)
-    if mode == "lockstep":
-        return {"compared": "bytes", "matched": link.matched, "mismatched": link.mismatched,
-                "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
-                "recorded": sum(1 for r in records if _is_ours(r))}
+    if isinstance(link, LockstepReplayLink):      # lockstep and wall-clock flightctl recordings
+        d = {"compared": "bytes", "matched": link.matched, "mismatched": link.mismatched,
+             "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
+             "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
+        if isinstance(link, RecordedFlightLink):
+            d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
+        return d
     rec = {}
     for r in records:
         if _is_ours(r):

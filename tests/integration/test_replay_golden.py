@@ -64,7 +64,7 @@ def test_outcome_and_failsafe_as_recorded(replays, name):
     res, rec = replays(name), _recorded(name)
     assert res.summary.completed == rec["completed"]
     assert res.summary.failsafe == rec["failsafe"]
-    assert res.summary.setpoints_sent == rec["setpoints_sent"] or res.mode == "timed"
+    assert res.summary.setpoints_sent == rec["setpoints_sent"]
     if name == "geofence":
         assert res.summary.failsafe.startswith("geofence")
 
@@ -94,14 +94,16 @@ def test_no_setpoint_outside_the_clamps(replays, name):
             assert tilt <= lim.max_tilt_rad + 1e-6
 
 
-def test_realtime_recording_replays_on_its_own_schedule(replays):
-    """A flight ticked by the wall clock replays time-driven: the flight sequence completes the same way,
-    and setpoints that fall on the same millisecond as recorded ones are compared (see docs/replay.md)."""
+def test_realtime_recording_is_reproduced_bit_for_bit(replays):
+    """A flight ticked by the wall clock, with 20 % loss each way and 20 ms jitter: the recorded tick and
+    timeout markers let the replay take every clock decision where the live companion took it, so every
+    sent packet and every tick comes out identical (docs/replay.md)."""
     res = replays("loss")
     assert res.mode == "timed"
     sp = res.setpoints
-    assert sp["compared"] == "time_boot_ms" and sp["reproduced"] > 100
-    assert sp["median_abs_diff"] < 1e-3
+    assert sp["recorded"] > 1000
+    assert (sp["matched"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
+    assert sp["ticks_matched"] > 2000 and sp["ticks_mismatched"] == 0
 
 
 def test_two_replays_are_bit_identical(tmp_path):

@@ -358,12 +358,11 @@ class Companion:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
         each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that. A replay
         link takes it through ``on_tick`` instead and checks it against the recorded one."""
-        marker = self.codec.tick_marker(t_us)
-        if self.tlog is not None:
-            self.tlog.write(marker, self.wall_offset_us + self._now_us)
+        if self.tlog is not None:        # encoded only when recording (pymavlink's pack costs ~25 us)
+            self.tlog.write(self.codec.tick_marker(t_us), self.wall_offset_us + self._now_us)
         on_tick = getattr(self.link, "on_tick", None)
         if on_tick is not None:
-            on_tick(marker)
+            on_tick(t_us)
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
@@ -371,9 +370,8 @@ class Companion:
         if self.opts.tick_source != "wall":
             return
         self._now_us = self._snapshot()
-        marker = self.codec.timeout_marker()     # encoded in a replay too: the markers' sequence numbers agree
         if self.tlog is not None:
-            self.tlog.write(marker, self.wall_offset_us + self._now_us)
+            self.tlog.write(self.codec.timeout_marker(), self.wall_offset_us + self._now_us)
 
     def _release_samples(self) -> list:
         """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest

@@ -805,7 +805,8 @@ class Codec:
     def tick_marker(self, t_us: int) -> bytes:
         """A TIMESYNC (tc1 = 0, ts1 = t_us x 1000) that marks a control tick in the companion's own
         .tlog: **never transmitted**. It is encoded by a separate MAVLink object, so the sequence
-        numbers of the packets we do send have no gaps (an autopilot counts gaps as loss).
+        numbers of the packets we do send have no gaps (an autopilot counts gaps as loss), and only
+        when a .tlog is being written.
 
         Parameters
         ----------

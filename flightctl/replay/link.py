@@ -219,15 +219,18 @@ class TimedEventLink(TimedReplayLink):
         return out
 
 
+def _timesync_fields(packet: bytes) -> tuple:
+    """(tc1, ts1) of a raw TIMESYNC packet (v2 payloads may be truncated: zeros restored)."""
+    start = 10 if packet[0] == 0xFD else 6
+    payload = (bytes(packet[start:start + packet[1]]) + bytes(16))[:16]
+    return int.from_bytes(payload[:8], "little", signed=True), int.from_bytes(payload[8:], "little", signed=True)
+
+
 def marker_kind(packet: bytes) -> str | None:
     """'tick' or 'timeout' for a companion marker record (a TIMESYNC with tc1 = 0 or 1), else None."""
     if _msgid(packet) != _MSG_TIMESYNC:
         return None
-    if packet[0] == 0xFD:
-        payload = bytes(packet[10:10 + packet[1]])
-    else:
-        payload = bytes(packet[6:6 + packet[1]])
-    tc1 = int.from_bytes((payload + bytes(16))[:8], "little", signed=True)
+    tc1 = _timesync_fields(packet)[0]
     return "tick" if tc1 == 0 else "timeout" if tc1 == 1 else None
 
 
@@ -241,8 +244,8 @@ class RecordedFlightLink(LockstepReplayLink):
     :class:`flightctl.companion.Companion`). The replay delivers the received packets in file order up
     to the next record of the companion's own, moving the clock to each one's time; runs each tick
     where the live one ran (:meth:`recorded_tick_us`) and expires each wait where the live one expired
-    (:meth:`timeout_due`); and compares every sent packet and tick marker byte for byte with the
-    recorded one, as :class:`LockstepReplayLink` does. Times are the records' Unix microseconds.
+    (:meth:`timeout_due`); compares every sent packet byte for byte with the recorded one, as
+    :class:`LockstepReplayLink` does, and every tick's autopilot time with its marker's. Times are the records' Unix microseconds.
     """
 
     def __init__(self, records: list, is_ours, clock: ReplayClock) -> None:
@@ -329,13 +332,13 @@ class RecordedFlightLink(LockstepReplayLink):
             return True
         return self.eof
 
-    def on_tick(self, marker: bytes) -> None:
-        """The replayed companion ticked: compare its tick marker with the recorded one."""
+    def on_tick(self, t_us: int) -> None:
+        """The replayed companion ticked at autopilot time t_us [us]: compare with the recorded marker."""
         if self.i < len(self.records) and self.kind[self.i] == "tick":
             r = self.records[self.i]
             self.clock.t_us = max(self.clock.t_us, r.t_us)
             self.i += 1
-            if r.packet == bytes(marker):
+            if _timesync_fields(r.packet)[1] == int(t_us) * 1000:
                 self.ticks_matched += 1
             else:
                 self.ticks_mismatched += 1

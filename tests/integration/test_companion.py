@@ -266,3 +266,15 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
     assert not s.completed
     assert s.message == "handed back to the autopilot: pilot took over: mode POSCTL", s.message
     assert mode == "POSCTL" and armed          # left flying in the pilot's mode: no land command sent
+
+
+def test_raw_sensor_estimator_flies_the_mission(tmp_path):
+    """--estimator raw (an EKF on HIGHRES_IMU gyro/accelerometer/magnetometer, altitude from the
+    barometer plus accelerometer; no attitude from the autopilot): the mission completes, landed and
+    disarmed. Looser bounds than the paper's filter (docs/replay.md says why): altitude within 5 % by 6 s,
+    horizontal steady-state RMS (of the estimate) under 0.5 m."""
+    rc, s = _fly(tmp_path, "--estimator", "raw")
+    assert rc == 0, s["message"]
+    assert s["completed"] and s["failsafe"] is None and "landed and disarmed" in s["message"]
+    assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 6.0
+    assert s["rms_ss_m"]["north"] < 0.5 and s["rms_ss_m"]["east"] < 0.5

@@ -402,7 +402,9 @@ class KalmanEstimator:
         dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
         if dt_us <= 0:
             return self.estimate()
-        f, b = self._transition(dt_us, self._landed)
+        key = (dt_us, self._landed)
+        fb = self._cache.get(key)                 # (F, B, Q) of a prediction over the same interval
+        f, b = fb[:2] if fb is not None else self._transition(dt_us, self._landed)
         xp = f @ self.kf.x + b @ self._model_input()
         xp[_YAW] = wrap_pi(xp[_YAW])
         return self._estimate(xp.tolist(), t_us)

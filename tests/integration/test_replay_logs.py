@@ -187,3 +187,9 @@ def test_wrong_format_raises_replay_error(tmp_path):
     p.write_bytes(b"\x00" * 100)
     with pytest.raises(ReplayError):
         replay_file(p, _loader, ReplayOptions())
+
+
+def test_compare_alone_writes_the_plot_of_both_next_to_the_table(tmp_path):
+    out = tmp_path / "o"
+    assert main(["replay", str(SMALL_ULG), "--estimator", "raw", "--compare", "--out", str(out), "--quiet"]) == 0
+    assert (out / "replay_compare.png").stat().st_size > 10_000

@@ -164,7 +164,8 @@ def _cmd_replay(args) -> int:
     print(f"ticks {len(res.ticks['t_us'])}; setpoints {s.setpoints_sent}; failsafe: {s.failsafe}; {s.message}")
     sp = res.setpoints
     if sp.get("compared") == "bytes":
-        print(f"setpoints vs the recording: {sp['matched']}/{sp['recorded']} identical, {sp['mismatched']} different, "
+        print(f"setpoints vs the recording: {sp['matched']}/{sp['recorded']} identical, {sp['close']} equal within "
+              f"float tolerance, {sp['mismatched']} different, "
               f"{sp['missed']} missing, {sp['extra']} extra" + (f"; first: {sp['first_difference']}"
                                                                  if sp["first_difference"] else ""))
     elif sp:

@@ -155,6 +155,7 @@ class Companion:
         #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
         self._in_tick = False
+        self._tick_start_us = self._now_us
         self.codec = Codec()
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
@@ -667,7 +668,7 @@ class Companion:
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
         last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
-        if self.opts.tick_source == "wall" and getattr(self, "last_tick", None) is not None:
+        if self.opts.tick_source == "wall" and self.last_tick is not None:
             return self.last_tick[0]
         return self.ap_now_us()
 

@@ -69,9 +69,10 @@ class LockstepReplayLink:
 
     Attributes
     ----------
-    matched, mismatched, missed, extra : int
-        Sent packets identical to the recorded ones, different, recorded but not sent, sent but not
-        recorded.
+    matched, close, mismatched, missed, extra : int
+        Sent packets identical to the recorded ones; equal within float tolerance (:func:`packets_close`:
+        another CPU's floating point may round the last bit differently); different; recorded but not
+        sent; sent but not recorded.
     first_difference : str or None
         Where the replay first departed from the recording (record offset and packet ids).
     eof : bool
@@ -85,7 +86,7 @@ class LockstepReplayLink:
         self.is_ours = is_ours
         self.clock = clock
         self.i = 0
-        self.matched = self.mismatched = self.missed = self.extra = 0
+        self.matched = self.close = self.mismatched = self.missed = self.extra = 0
         self.first_difference = None
         self.sent: list = []
         self.eof = False
@@ -131,6 +132,8 @@ class LockstepReplayLink:
             self.clock.t_us = max(self.clock.t_us, r.t_us)
             if r.packet == bytes(data):
                 self.matched += 1
+            elif packets_close(r.packet, bytes(data)):
+                self.close += 1
             else:
                 self.mismatched += 1
                 self._note(f"record at byte {r.offset}: sent packet differs from the recorded one "
@@ -346,6 +349,37 @@ class RecordedFlightLink(LockstepReplayLink):
         else:
             self.extra += 1
             self._note("a control tick ran in the replay where the recording has none")
+
+
+_DECODER = None
+
+
+def packets_close(a: bytes, b: bytes, rel: float = 1e-5, abs_: float = 1e-6) -> bool:
+    """Two MAVLink packets carry the same message with the same fields, floats equal within
+    ``abs_ + rel * |value|`` and everything else identical (sequence numbers are not fields)."""
+    global _DECODER
+    if _DECODER is None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+        _DECODER = mavlink2.MAVLink(None)
+    try:
+        ma, mb = _DECODER.decode(bytearray(a)), _DECODER.decode(bytearray(b))
+    except Exception:
+        return False
+    if ma.get_msgId() != mb.get_msgId():
+        return False
+    for name in ma.get_fieldnames():
+        va, vb = getattr(ma, name), getattr(mb, name)
+        va, vb = (list(va), list(vb)) if isinstance(va, (list, tuple)) else ([va], [vb])
+        if len(va) != len(vb):
+            return False
+        for x, y in zip(va, vb):
+            if isinstance(x, float) or isinstance(y, float):
+                if not abs(x - y) <= abs_ + rel * max(abs(x), abs(y)):
+                    return False
+            elif x != y:
+                return False
+    return True
 
 
 def _msgid(packet: bytes) -> int | None:

@@ -315,7 +315,7 @@ def _compare_setpoints(link, records: list, mode: str) -> dict:
 
     mav = mavlink2.MAVLink(None)
     if isinstance(link, LockstepReplayLink):      # lockstep and wall-clock flightctl recordings
-        d = {"compared": "bytes", "matched": link.matched, "mismatched": link.mismatched,
+        d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
              "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
              "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
         if isinstance(link, RecordedFlightLink):

@@ -90,3 +90,19 @@ def test_not_a_tlog_has_no_records(blob):
     if blob:
         assert s.garbage_bytes == len(blob)
         assert re.search(r"bytes 0\.\.\d+", s.warnings[0])
+
+
+def test_packets_close_tolerates_only_float_rounding():
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from flightctl.replay.link import packets_close
+
+    mav = mavlink2.MAVLink(None, 245, 191)
+
+    def sp(thrust, t_ms=100):
+        return mav.set_attitude_target_encode(t_ms, 1, 1, 128, (1, 0, 0, 0), 0.1, -0.2, 0.3, thrust).pack(mav)
+
+    assert packets_close(sp(0.5), sp(0.5 + 1e-7))
+    assert not packets_close(sp(0.5), sp(0.51))
+    assert not packets_close(sp(0.5), sp(0.5, t_ms=101))          # an integer field differs
+    assert not packets_close(sp(0.5), mav.heartbeat_encode(18, 8, 0, 0, 4).pack(mav))

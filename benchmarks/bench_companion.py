@@ -1,6 +1,6 @@
 """Benchmark of the companion's tick (not a test: prints figures, asserts nothing).
 
-* per-tick compute: decode (codec.feed of one HIGHRES_IMU + ATTITUDE datagram) -> estimator ->
+* per-tick compute: decode (codec.feed of one HIGHRES_IMU + ATTITUDE datagram, as on a UDP link) -> estimator ->
   controller -> mapping -> encode (SET_ATTITUDE_TARGET), p50 / p99 [us] (target p99 <= 200 us);
 * telemetry-in to setpoint-out latency over loopback UDP against a pymavlink echo peer, p50 / p99 [ms]
   (target p99 <= 1 ms);
@@ -57,7 +57,7 @@ def main() -> None:
 
     def tick(t_us: int, telemetry: bytes | None = None) -> bytes:
         data_in = _telemetry(t_us) if telemetry is None else telemetry
-        samples = [e for e in codec.feed(data_in) if isinstance(e, SAMPLES)]
+        samples = [e for e in codec.feed(data_in, datagram=True) if isinstance(e, SAMPLES)]
         core.on_samples(samples)
         tk = core.step(t_us)
         out = tk.out
@@ -91,7 +91,7 @@ def main() -> None:
         t0 = time.perf_counter_ns()
         b.sendto(_telemetry(t_us), a.getsockname())
         data, peer = a.recvfrom(2048)
-        samples = [e for e in codec.feed(data) if isinstance(e, SAMPLES)]
+        samples = [e for e in codec.feed(data, datagram=True) if isinstance(e, SAMPLES)]
         core.on_samples(samples)
         tk = core.step(t_us)
         sp = mapping.rates_setpoint((0.0, 0.0, 0.0), thrust.normalize(tk.out.u1_n), t_us)

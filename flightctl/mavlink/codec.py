@@ -387,6 +387,10 @@ class Codec:
         list
             Events in arrival order: flightctl.types samples and flightctl.mavlink.events objects.
         """
+        if datagram:
+            fast = self._feed_whole_frames(data)
+            if fast is not None:
+                return fast
         events: list = []
         self.stats.rx_bytes += len(data)
         chunk = bytes(data)
@@ -408,6 +412,42 @@ class Codec:
             except Exception as exc:  # a malformed field in a valid frame: drop that message only
                 self.stats.rx_parser_errors += 1
                 self.stats.last_error = f"{msg.get_type()}: {exc!r}"
+
+    def _feed_whole_frames(self, data: bytes):
+        """Fast path of :meth:`feed` for a datagram made of whole frames only (the usual case): split it
+        by the frames' own lengths and decode each with pymavlink's ``decode`` (which checks CRC and
+        signature), skipping the byte-by-byte framing. Returns None, having changed nothing, when the
+        datagram is anything else (garbage, a partial or bad frame, an unknown message id, leftover
+        parser state) or when signing is on (a signature check records the link's timestamp, so a
+        frame must be checked once only): :meth:`feed` then parses it the careful way."""
+        m = self._mav
+        if len(m.buf) - m.buf_index > 0 or m.signing.secret_key is not None:
+            return None
+        n, ofs, msgs = len(data), 0, []
+        while ofs < n:
+            magic = data[ofs]
+            if magic == 0xFD and ofs + 10 <= n:
+                size = 12 + data[ofs + 1] + (13 if data[ofs + 2] & 1 else 0)
+            elif magic == 0xFE and ofs + 6 <= n:
+                size = 8 + data[ofs + 1]
+            else:
+                return None
+            if ofs + size > n:
+                return None
+            try:
+                msgs.append(m.decode(bytearray(data[ofs:ofs + size])))
+            except Exception:
+                return None
+            ofs += size
+        events: list = []
+        self.stats.rx_bytes += n
+        for msg in msgs:
+            try:
+                self._dispatch(msg, events)
+            except Exception as exc:  # a malformed field in a valid frame: drop that message only
+                self.stats.rx_parser_errors += 1
+                self.stats.last_error = f"{msg.get_type()}: {exc!r}"
+        return events
 
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.

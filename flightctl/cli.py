@@ -168,9 +168,6 @@ def _cmd_replay(args) -> int:
               f"float tolerance, {sp['mismatched']} different, "
               f"{sp['missed']} missing, {sp['extra']} extra" + (f"; first: {sp['first_difference']}"
                                                                  if sp["first_difference"] else ""))
-    elif sp:
-        print(f"setpoints vs the recording (by time_boot_ms): {sp['reproduced']} of {sp['recorded']} compared, "
-              f"median |diff| {sp['median_abs_diff']}, max {sp['max_abs_diff']}")
     cmp = compare_result(res) if (args.compare or args.json) else None
     if args.compare:
         print(format_compare(cmp))

@@ -10,14 +10,17 @@ How each kind of log is replayed:
 
 ==========================================  =================================================================
 a .tlog ``flightctl`` recorded in lockstep  the whole flight sequence again, order-driven; every packet the
-                                            companion sends is compared byte for byte with the recorded one
-a .tlog ``flightctl`` recorded in real time the flight sequence again, time-driven by the record times; the
-                                            setpoints are compared with the recorded ones by their
-                                            time_boot_ms (equal within a tolerance: the live ticks fell a
-                                            few hundred microseconds after the times the replay ticks at)
+                                            companion sends is compared with the recorded one
+a .tlog ``flightctl`` recorded on the wall  the whole flight sequence again, driven by the clock snapshots
+clock (a real vehicle, ``--realtime``)      and the tick / timeout markers the live companion recorded;
+                                            every packet and every tick compared
 any other .tlog, a PX4 .ulg, an ArduPilot   a dry run (``--dry-run``: listen, estimate, compute, send
 .bin                                        nothing), time-driven by the log's timestamps
 ==========================================  =================================================================
+
+Packets are compared byte for byte, and where the bytes differ, field by field within float tolerance
+(:func:`flightctl.replay.link.packets_close`). docs/replay.md explains why a wall-clock flight replays
+exactly.
 
 The options of a flightctl recording (output mode, rate, estimator, --set overrides) are read from the
 ``flight.meta.json`` written next to its .tlog; explicit options override them.
@@ -40,7 +43,7 @@ from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, Repla
 from flightctl.types import AttitudeSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
-_MSG_HEARTBEAT, _MSG_TIMESYNC = 0, 111
+_MSG_TIMESYNC = 111
 _MSG_SET_ATTITUDE_TARGET, _MSG_SET_ACTUATOR_CONTROL_TARGET = 82, 139
 
 
@@ -292,56 +295,16 @@ def _reference_from_taps(comp: _ReplayCompanion) -> dict:
             "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
 
 
-def _setpoint_fields(mav, packet: bytes):
-    """(time_boot_ms, values) of a sent setpoint packet, or None for anything else."""
-    try:
-        m = mav.decode(bytearray(packet))
-    except Exception:
-        return None
-    if m.get_msgId() == _MSG_SET_ATTITUDE_TARGET:
-        if m.type_mask == 0xC7:       # the lockstep null setpoint
-            return None
-        return m.time_boot_ms, (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
-    if m.get_msgId() == _MSG_SET_ACTUATOR_CONTROL_TARGET:
-        return m.time_usec // 1000, tuple(m.controls[:4])
-    return None
-
-
 def _compare_setpoints(link, records: list, mode: str) -> dict:
-    """Setpoints reproduced against recorded (flightctl recordings only)."""
-    if mode == "dry-run":
+    """What the replayed companion sent against the recording (flightctl recordings only)."""
+    if not isinstance(link, LockstepReplayLink):      # a dry run of someone else's log: nothing recorded
         return {}
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-    mav = mavlink2.MAVLink(None)
-    if isinstance(link, LockstepReplayLink):      # lockstep and wall-clock flightctl recordings
-        d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
-             "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
-             "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
-        if isinstance(link, RecordedFlightLink):
-            d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
-        return d
-    rec = {}
-    for r in records:
-        if _is_ours(r):
-            f = _setpoint_fields(mav, r.packet)
-            if f is not None:
-                rec.setdefault(f[0], f[1])
-    diffs, unmatched = [], 0
-    for _, pkt in link.sent:
-        f = _setpoint_fields(mav, pkt)
-        if f is None:
-            continue
-        want = rec.get(f[0])
-        if want is None:
-            unmatched += 1
-            continue
-        diffs.append(max(abs(a - b) for a, b in zip(f[1], want)))
-    d = np.asarray(diffs)
-    return {"compared": "time_boot_ms", "recorded": len(rec), "reproduced": int(d.size), "unmatched": unmatched,
-            "max_abs_diff": float(d.max()) if d.size else None,
-            "p99_abs_diff": float(np.percentile(d, 99)) if d.size else None,
-            "median_abs_diff": float(np.median(d)) if d.size else None}
+    d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
+         "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
+         "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
+    if isinstance(link, RecordedFlightLink):
+        d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
+    return d
 
 
 def compare_result(res: ReplayResult) -> dict:

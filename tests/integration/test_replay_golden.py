@@ -117,3 +117,15 @@ def test_two_replays_are_bit_identical(tmp_path):
         outs.append(((d / "replay.csv").read_bytes(), (d / "r.json").read_bytes()))
     assert outs[0] == outs[1]
     assert len(outs[0][0]) > 100_000
+
+
+def test_live_dry_run_replays_to_the_same_table(tmp_path):
+    """A live --dry-run against the real-time SITL, recorded and replayed: the replay's per-tick table
+    (estimates, references, U1-U4, would-be setpoints) is byte-identical to the one written live."""
+    rec = tmp_path / "dry"
+    assert main(["--realtime", "--dry-run", "--dry-run-duration", "2", "--record", str(rec)]) == 0
+    out = tmp_path / "replay"
+    assert main(["replay", str(rec / "flight.tlog"), "--out", str(out), "--quiet"]) == 0
+    live, replayed = (rec / "flight.csv").read_bytes(), (out / "replay.csv").read_bytes()
+    assert live.count(b"\n") > 300
+    assert replayed == live

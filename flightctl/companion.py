@@ -224,7 +224,9 @@ class Companion:
         if hasattr(self.link, "wait"):
             self.link.wait(timeout_s)
             if hasattr(self.link, "recv_events"):
-                for e in self.link.recv_events():
+                events = self.link.recv_events()
+                self._now_us = self._snapshot()
+                for e in events:
                     self._on_event(e)
                 return
         elif timeout_s > 0:

@@ -338,14 +338,7 @@ class SensorEstimator:
         dt = (t_end - self.t_us) * 1e-6
         b = self._b
         h = 0.5 * dt
-        hx, hy, hz = h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])
-        n2 = hx * hx + hy * hy + hz * hz
-        if n2 < 1e-8:
-            dw, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-        else:
-            a = math.sqrt(n2)
-            dw, s = math.cos(a), math.sin(a) / a
-        dx, dy, dz = hx * s, hy * s, hz * s
+        dw, dx, dy, dz = _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2]))
         qw, qx, qy, qz = self._q
         w = qw * dw - qx * dx - qy * dy - qz * dz
         x = qw * dx + qx * dw + qy * dz - qz * dy

@@ -287,12 +287,7 @@ class RecordedFlightLink(LockstepReplayLink):
         time (the live arrival snapshot)."""
         if self._deferred:
             return self._deferred.pop(0)
-        if self.i >= len(self.records) or self._at_ours():
-            return None
-        r = self.records[self.i]
-        self.i += 1
-        self.clock.t_us = max(self.clock.t_us, r.t_us)
-        return r.packet
+        return super().recv()
 
     def _skip_to_ours(self) -> None:
         """Defer the received packets before the next record of the companion's (the live pump took them

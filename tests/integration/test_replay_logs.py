@@ -193,3 +193,14 @@ def test_compare_alone_writes_the_plot_of_both_next_to_the_table(tmp_path):
     out = tmp_path / "o"
     assert main(["replay", str(SMALL_ULG), "--estimator", "raw", "--compare", "--out", str(out), "--quiet"]) == 0
     assert (out / "replay_compare.png").stat().st_size > 10_000
+
+
+def test_log_replay_ticks_at_the_control_rate_on_the_log_clock(runs):
+    """The replay's control ticks fall every 5 ms of log time (within the 4 us clock-snapshot rounding),
+    as they would in flight: the time base is the log's, carried through the companion's snapshots."""
+    import numpy as np
+
+    res, _ = runs(SMALL_ULG)
+    d = np.diff(res.ticks["t_us"])
+    assert d.size > 1000
+    assert np.mean(np.abs(d - 5000) <= 4) > 0.99, np.unique(d)[:20]

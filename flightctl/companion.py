@@ -164,7 +164,8 @@ class Companion:
         self.period_us = int(round(1e6 / opts.rate_hz))
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
-        self.stop_requests = 0
+        self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
+        self._stops_seen = 0
         self.core: FlightCore | None = None
         self.thrust = mapping.ThrustCalibration.from_model(cfg.vehicle.mass_kg, cfg.vehicle.gravity_m_s2,
                                                            cfg.vehicle.u1_max_n)
@@ -316,6 +317,7 @@ class Companion:
         t_us = self.ap_now_us()
         if t_us is not None and self.opts.tick_source == "wall":
             self._mark_tick(t_us)
+        self._observe_stops()
         if self.core is None:
             self._maybe_make_core()
         if t_us is None or self.core is None:
@@ -366,6 +368,22 @@ class Companion:
         on_tick = getattr(self.link, "on_tick", None)
         if on_tick is not None:
             on_tick(t_us)
+
+    def _observe_stops(self) -> None:
+        """Take note of operator stops (they arrive asynchronously, from the signal handler): everything
+        decides with the count seen here (``_stops_seen``), and the place that sees a new count writes a
+        stop marker into the .tlog (not sent); a replay link gives the recorded stops back at the same
+        place (``stops_due``)."""
+        due = getattr(self.link, "stops_due", None)
+        if due is not None:
+            self.stop_requests = max(self.stop_requests, due())
+        n = self.stop_requests
+        if n != self._stops_seen:
+            self._stops_seen = n
+            if self.tlog is not None:
+                if not self._in_tick:
+                    self._now_us = self._snapshot()
+                self.tlog.write(self.codec.stop_marker(n), self.wall_offset_us + self._now_us)
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
@@ -445,10 +463,10 @@ class Companion:
             altitude_age_s=self._age_s("BaroSample") if "BaroSample" in self.last_t_us else self._age_s("PositionSample"),
             estimator_converged=self._converged(), mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard),
             armed=bool(hb and hb.armed), landed=self.landed_state == LANDED_ON_GROUND,
-            pos_from_home_ned_m=home, stop_requests=self.stop_requests, in_land_mode=bool(hb and hb.in_land_mode)))
+            pos_from_home_ned_m=home, stop_requests=self._stops_seen, in_land_mode=bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
-            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self.stop_requests >= 2):
+            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
                 self.summary.failsafe = self.summary.failsafe or d.reason
         if d.command_land:
             self._command_land()
@@ -492,7 +510,8 @@ class Companion:
         while True:
             if getattr(self.link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
-            if self.stop_requests and not self.mission_started and not (self.hb and self.hb.armed):
+            self._observe_stops()
+            if self._stops_seen and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if until is not None and until():
                 return True
@@ -680,7 +699,7 @@ class Companion:
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
         limit = self.opts.dry_run_duration_s or 1e9
-        self._run_for(limit, lambda: self.stop_requests > 0, "dry run")
+        self._run_for(limit, lambda: self._stops_seen > 0, "dry run")
         self.summary.completed = True
         self.summary.message = "dry run: nothing was sent"
 

@@ -836,6 +836,13 @@ class Codec:
         self._marker_mav.send(self._marker_mav.timesync_encode(1, 0))
         return self._marker_sink.last
 
+    def stop_marker(self, count: int) -> bytes:
+        """A TIMESYNC (tc1 = 2, ts1 = count) that marks, in the companion's own .tlog, where it saw the
+        operator's count-th stop request: **never transmitted** (see :meth:`tick_marker`)."""
+        self._marker()
+        self._marker_mav.send(self._marker_mav.timesync_encode(2, int(count)))
+        return self._marker_sink.last
+
     def _marker(self) -> None:
         if self._marker_mav is None:
             self._marker_sink = _Sink()

@@ -90,13 +90,25 @@ class LockstepReplayLink:
         self.first_difference = None
         self.sent: list = []
         self.eof = False
+        # 'rx', 'tx', or the kind of one of the companion's marker records ('tick', 'timeout', 'stop')
+        self.kind = [("tx" if (mk := marker_kind(r.packet)) is None else mk) if is_ours(r) else "rx"
+                     for r in records]
+        self._stops = 0
+        self._deferred: list = []
 
     def fileno(self) -> int:
         """No file descriptor: the companion calls :meth:`wait` instead of select()."""
         return -1
 
     def _at_ours(self) -> bool:
-        return self.i < len(self.records) and self.is_ours(self.records[self.i])
+        return self.i < len(self.records) and self.kind[self.i] != "rx"
+
+    def stops_due(self) -> int:
+        """The operator's stop requests so far: a stop marker at the cursor (consumed) gives its count."""
+        if self.i < len(self.records) and self.kind[self.i] == "stop" and not self._deferred:
+            self._stops = _timesync_fields(self.records[self.i].packet)[1]
+            self.i += 1
+        return self._stops
 
     def _note(self, text: str) -> None:
         if self.first_difference is None:
@@ -230,11 +242,12 @@ def _timesync_fields(packet: bytes) -> tuple:
 
 
 def marker_kind(packet: bytes) -> str | None:
-    """'tick' or 'timeout' for a companion marker record (a TIMESYNC with tc1 = 0 or 1), else None."""
+    """'tick', 'timeout' or 'stop' for a companion marker record (a TIMESYNC with tc1 = 0, 1 or 2),
+    else None."""
     if _msgid(packet) != _MSG_TIMESYNC:
         return None
     tc1 = _timesync_fields(packet)[0]
-    return "tick" if tc1 == 0 else "timeout" if tc1 == 1 else None
+    return {0: "tick", 1: "timeout", 2: "stop"}.get(tc1)
 
 
 class RecordedFlightLink(LockstepReplayLink):
@@ -242,8 +255,9 @@ class RecordedFlightLink(LockstepReplayLink):
     or a live dry run): time-driven *and* order-driven.
 
     The live companion dated every .tlog record with the clock snapshot it decided with, and wrote a
-    marker for each decision it took from its clock: one per control tick and one per expired wait
-    (:meth:`flightctl.mavlink.codec.Codec.tick_marker`, ``timeout_marker``; see
+    marker for each decision it took from its clock: one per control tick and one per expired wait,
+    and one where it saw an operator stop (:meth:`flightctl.mavlink.codec.Codec.tick_marker`,
+    ``timeout_marker``, ``stop_marker``; see
     :class:`flightctl.companion.Companion`). The replay delivers the received packets in file order up
     to the next record of the companion's own, moving the clock to each one's time; runs each tick
     where the live one ran (:meth:`recorded_tick_us`) and expires each wait where the live one expired
@@ -253,16 +267,10 @@ class RecordedFlightLink(LockstepReplayLink):
 
     def __init__(self, records: list, is_ours, clock: ReplayClock) -> None:
         super().__init__(records, is_ours, clock)
-        self.kind = [("tx" if (mk := marker_kind(r.packet)) is None else mk) if is_ours(r) else "rx"
-                     for r in records]
         self.ticks_matched = self.ticks_mismatched = 0
-        self._deferred: list = []       # received packets passed over by a send, delivered next
         self._stall = -1
         if records:
             clock.t_us = records[0].t_us
-
-    def _at_ours(self) -> bool:
-        return self.i < len(self.records) and self.kind[self.i] != "rx"
 
     def wait(self, timeout_s: float) -> None:
         """Advance the clock by up to timeout_s [s], stopping at the next record. A record of the

@@ -129,3 +129,36 @@ def test_live_dry_run_replays_to_the_same_table(tmp_path):
     live, replayed = (rec / "flight.csv").read_bytes(), (out / "replay.csv").read_bytes()
     assert live.count(b"\n") > 300
     assert replayed == live
+
+
+def test_flight_stopped_by_sigint_replays_identically(tmp_path):
+    """Ctrl-C mid-flight (real time): the companion lands and disarms; it recorded where it saw the stop
+    (a stop marker), so the replay stops at the same tick and every packet comes out the same."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    rec = tmp_path / "sig"
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--profile", "short", "--record",
+                             str(rec), "--json", str(tmp_path / "s.json")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not (rec / "flight.tlog").exists():
+            time.sleep(0.1)
+        time.sleep(6.0)                                   # well into the mission
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        proc.stdout.close()
+    assert proc.returncode == 3
+    live = json.loads((tmp_path / "s.json").read_text())
+    assert live["failsafe"].startswith("operator stop")
+    res = replay_file(rec / "flight.tlog", _loader, ReplayOptions(out_dir=tmp_path / "o"))
+    sp = res.setpoints
+    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
+    assert res.summary.failsafe == live["failsafe"]

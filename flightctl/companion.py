@@ -39,7 +39,6 @@ from flightctl.control import mapping
 from flightctl.core import FlightCore
 from flightctl.frames import euler_rates_to_body_rates
 from flightctl.io.flightlog import FlightTableWriter
-from flightctl.io.link import Link
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec
@@ -160,6 +159,9 @@ class Companion:
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
+        # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
+        self._link_on_tick = getattr(link, "on_tick", None)
+        self._link_stops_due = getattr(link, "stops_due", None)
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         self.summary = FlightSummary(output=opts.output)
@@ -365,18 +367,16 @@ class Companion:
         link takes it through ``on_tick`` instead and checks it against the recorded one."""
         if self.tlog is not None:        # encoded only when recording (pymavlink's pack costs ~25 us)
             self.tlog.write(self.codec.tick_marker(t_us), self.wall_offset_us + self._now_us)
-        on_tick = getattr(self.link, "on_tick", None)
-        if on_tick is not None:
-            on_tick(t_us)
+        if self._link_on_tick is not None:
+            self._link_on_tick(t_us)
 
     def _observe_stops(self) -> None:
         """Take note of operator stops (they arrive asynchronously, from the signal handler): everything
         decides with the count seen here (``_stops_seen``), and the place that sees a new count writes a
         stop marker into the .tlog (not sent); a replay link gives the recorded stops back at the same
         place (``stops_due``)."""
-        due = getattr(self.link, "stops_due", None)
-        if due is not None:
-            self.stop_requests = max(self.stop_requests, due())
+        if self._link_stops_due is not None:
+            self.stop_requests = max(self.stop_requests, self._link_stops_due())
         n = self.stop_requests
         if n != self._stops_seen:
             self._stops_seen = n
@@ -794,8 +794,3 @@ def summary_dict(summary: FlightSummary) -> dict:
     d = asdict(summary)
     metrics = d.pop("metrics") or {}
     return {**metrics, **d}
-
-
-def open_link(url: str) -> Link:
-    """Open a pymavlink-backed link for a connection URL (see :mod:`flightctl.io.link`)."""
-    return Link(url)

@@ -353,8 +353,14 @@ class SensorEstimator:
         m[3] -= r[3] * dt; m[4] -= r[4] * dt; m[5] -= r[5] * dt    # noqa: E702
         m[6] -= r[6] * dt; m[7] -= r[7] * dt; m[8] -= r[8] * dt    # noqa: E702
         self._t_att += dt
+        self._advance_translation(dt, r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - self._alt[2])
+        self.t_us = t_end
+
+    def _advance_translation(self, dt: float, a_d: float) -> None:
+        """Integrate the altitude filter's nominal (down, down velocity) over dt [s] with the down
+        acceleration a_d [m/s^2], and north/east on their velocities; accumulate their intervals."""
         al = self._alt
-        a_d = self._a_d = r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - al[2]
+        self._a_d = a_d
         al[0] += (al[1] + 0.5 * a_d * dt) * dt
         al[1] += a_d * dt
         self._t_alt += dt
@@ -362,7 +368,6 @@ class SensorEstimator:
         hr[0] += hr[1] * dt
         hr[2] += hr[3] * dt
         self._t_hor += dt
-        self.t_us = t_end
 
     def _coast(self, t_end: int) -> None:
         """Advance to t_end [us] without IMU data: attitude held, altitude/position on their velocity;
@@ -377,14 +382,7 @@ class SensorEstimator:
         for i in range(9):
             m[i] -= r[i] * dt
         self._t_att += dt
-        al = self._alt
-        al[0] += al[1] * dt
-        self._a_d = 0.0
-        self._t_alt += dt
-        hr = self._hor
-        hr[0] += hr[1] * dt
-        hr[2] += hr[3] * dt
-        self._t_hor += dt
+        self._advance_translation(dt, 0.0)
         self.t_us = t_end
 
     def _flush(self) -> None:

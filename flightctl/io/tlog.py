@@ -26,6 +26,8 @@ import os
 import struct
 from pathlib import Path
 
+from flightctl.mavlink.wire import parse_header
+
 _TS = struct.Struct(">Q")
 MAX_PACKET_BYTES = 280            # MAVLink 2: 10 header + 255 payload + 2 CRC + 13 signature
 MAX_RECORD_BYTES = _TS.size + MAX_PACKET_BYTES
@@ -150,15 +152,13 @@ def iter_tlog_records(data: bytes):
     ofs, n = 0, len(data)
     while ofs + _TS.size + 2 <= n:
         (t_us,) = _TS.unpack_from(data, ofs)
-        magic, plen = data[ofs + 8], data[ofs + 9]
-        if magic == 0xFD:
-            if ofs + 11 > n:
-                return
-            size = 10 + plen + 2 + (13 if data[ofs + 10] & 1 else 0)
-        elif magic == 0xFE:
-            size = 6 + plen + 2
-        else:
-            raise ValueError(f"no MAVLink start marker at byte {ofs + 8} (0x{magic:02x})")
+        try:
+            h = parse_header(data, ofs + _TS.size)
+        except ValueError:
+            raise ValueError(f"no MAVLink start marker at byte {ofs + 8} (0x{data[ofs + 8]:02x})") from None
+        if h is None:
+            return
+        size = h.size
         end = ofs + _TS.size + size
         if end > n:
             return
@@ -168,7 +168,7 @@ def iter_tlog_records(data: bytes):
 
 # ---------------------------------------------------------------------------------------- validating reader
 #: plausible record times: 2000-01-01 .. 2100-01-01 [us since the Unix epoch]
-_T_MIN_US, _T_MAX_US = 946_684_800_000_000, 4_102_444_800_000_000
+T_MIN_US, T_MAX_US = 946_684_800_000_000, 4_102_444_800_000_000
 #: a record time this far from the previous good one is not a record boundary (resync) [us]
 _T_JUMP_US = 86_400_000_000
 
@@ -211,27 +211,7 @@ def _crc_table():
     return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
 
 
-def _frame_at(data, ofs: int, n: int):
-    """(size, msgid, sysid, compid, header_len) of the MAVLink frame whose start marker is at ofs, or
-    None if the buffer ends first; raises ValueError without a start marker."""
-    magic = data[ofs]
-    if ofs + 2 > n:
-        return None
-    plen = data[ofs + 1]
-    if magic == 0xFD:
-        if ofs + 10 > n:
-            return None
-        size = 10 + plen + 2 + (13 if data[ofs + 2] & 1 else 0)
-        msgid = data[ofs + 7] | data[ofs + 8] << 8 | data[ofs + 9] << 16
-        return size, msgid, data[ofs + 5], data[ofs + 6], 10
-    if magic == 0xFE:
-        if ofs + 6 > n:
-            return None
-        return 6 + plen + 2, data[ofs + 5], data[ofs + 3], data[ofs + 4], 6
-    raise ValueError(magic)
-
-
-def _crc_ok(data, ofs: int, plen_total: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
+def _crc_ok(data, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
     """X.25 CRC check of the frame at ofs (None: unknown message id, cannot be checked)."""
     from pymavlink.generator.mavcrc import x25crc
 
@@ -252,10 +232,10 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
     if p + 8 + 1 > n:
         return "truncated", None
     t = int.from_bytes(data[p:p + 8], "big")
-    if not _T_MIN_US <= t <= _T_MAX_US or (last_t is not None and abs(t - last_t) > _T_JUMP_US):
+    if not T_MIN_US <= t <= T_MAX_US or (last_t is not None and abs(t - last_t) > _T_JUMP_US):
         return "invalid", None
     try:
-        fr = _frame_at(data, p + 8, n)
+        fr = parse_header(data, p + 8)
     except ValueError:
         return "invalid", None
     if fr is None:
@@ -263,7 +243,7 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
     size, msgid, sysid, compid, hlen = fr
     if p + 8 + size > n:
         return "truncated", (t, size, msgid, sysid, compid)
-    ok = _crc_ok(data, p + 8, size, hlen, msgid, crcs)
+    ok = _crc_ok(data, p + 8, hlen, msgid, crcs)
     status = "unknown" if ok is None else ("ok" if ok else "crc")
     return status, (t, size, msgid, sysid, compid)
 

@@ -5,25 +5,14 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+from flightctl.io.tlog import T_MIN_US, T_MAX_US
+from flightctl.mavlink.wire import parse_header
+
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_HEAD = b"\xa3\x95"
 DATAFLASH_FMT_TYPE = 0x80          # the first message of a DataFlash log is an FMT (89 bytes)
 DATAFLASH_FMT_LEN = 89
-TLOG_MIN_US = 946684800 * 10**6    # 2000-01-01T00:00:00Z [us]
-TLOG_MAX_US = 4102444800 * 10**6   # 2100-01-01T00:00:00Z [us]
 _PROBE = 1024
-
-
-def _mavlink_len(buf: bytes, pos: int) -> int | None:
-    """Length [bytes] of the MAVLink packet starting at ``pos`` (v1 0xFE / v2 0xFD, signature counted)."""
-    if pos + 3 > len(buf):
-        return None
-    stx, plen = buf[pos], buf[pos + 1]
-    if stx == 0xFE:
-        return 6 + plen + 2
-    if stx == 0xFD:
-        return 10 + plen + 2 + (13 if buf[pos + 2] & 0x01 else 0)
-    return None
 
 
 def _tlog_record(buf: bytes, pos: int) -> int | None:
@@ -31,10 +20,13 @@ def _tlog_record(buf: bytes, pos: int) -> int | None:
     if pos + 9 > len(buf):
         return None
     (t_us,) = struct.unpack_from(">Q", buf, pos)
-    if not TLOG_MIN_US <= t_us <= TLOG_MAX_US:
+    if not T_MIN_US <= t_us <= T_MAX_US:       # plausible record times: 2000 .. 2100
         return None
-    n = _mavlink_len(buf, pos + 8)
-    return None if n is None else pos + 8 + n
+    try:
+        h = parse_header(buf, pos + 8)
+    except ValueError:
+        return None
+    return None if h is None else pos + 8 + h.size
 
 
 def detect_bytes(head: bytes, file_size: int | None = None) -> str | None:

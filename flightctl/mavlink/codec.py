@@ -65,6 +65,7 @@ from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
+from flightctl.mavlink.wire import parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 DIALECT = mavlink2
@@ -425,15 +426,13 @@ class Codec:
             return None
         n, ofs, msgs = len(data), 0, []
         while ofs < n:
-            magic = data[ofs]
-            if magic == 0xFD and ofs + 10 <= n:
-                size = 12 + data[ofs + 1] + (13 if data[ofs + 2] & 1 else 0)
-            elif magic == 0xFE and ofs + 6 <= n:
-                size = 8 + data[ofs + 1]
-            else:
+            try:
+                h = parse_header(data, ofs)
+            except ValueError:
                 return None
-            if ofs + size > n:
+            if h is None or ofs + h.size > n:
                 return None
+            size = h.size
             try:
                 msgs.append(m.decode(bytearray(data[ofs:ofs + size])))
             except Exception:
@@ -469,19 +468,15 @@ class Codec:
         events: list = []
         st = self.stats
         st.rx_bytes += len(packet)
-        if len(packet) < 8 or packet[0] not in (0xFD, 0xFE):
+        try:
+            h = parse_header(packet)
+        except ValueError:
+            h = None
+        if h is None or len(packet) < h.header_len + 2:
             st.rx_garbage += 1
             st.rx_garbage_bytes += len(packet)
             return events
-        if packet[0] == 0xFD:
-            if len(packet) < 12:
-                st.rx_garbage += 1
-                st.rx_garbage_bytes += len(packet)
-                return events
-            msgid = packet[7] | packet[8] << 8 | packet[9] << 16
-            src = packet[5]
-        else:
-            msgid, src = packet[5], packet[3]
+        msgid, src = h.msgid, h.sysid
         cls = mavlink2.mavlink_map.get(msgid)
         if (cls is not None and cls.msgname not in self._handlers and self.target_system != 0
                 and self._mav.signing.secret_key is None and self.on_message_bytes is None):

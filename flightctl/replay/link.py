@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 
+from flightctl.mavlink.wire import msgid_of, parse_header
+
 _MSG_TIMESYNC = 111
 _NEVER_US = 1 << 62
 
@@ -83,7 +85,6 @@ class LockstepReplayLink:
 
     def __init__(self, records: list, is_ours, clock: ReplayClock) -> None:
         self.records = records
-        self.is_ours = is_ours
         self.clock = clock
         self.i = 0
         self.matched = self.close = self.mismatched = self.missed = self.extra = 0
@@ -149,10 +150,10 @@ class LockstepReplayLink:
             else:
                 self.mismatched += 1
                 self._note(f"record at byte {r.offset}: sent packet differs from the recorded one "
-                           f"(message id {r.msgid} recorded, {_msgid(data)} sent)")
+                           f"(message id {r.msgid} recorded, {msgid_of(data)} sent)")
         else:
             self.extra += 1
-            self._note(f"a packet (message id {_msgid(data)}) was sent in the replay that the recording does not "
+            self._note(f"a packet (message id {msgid_of(data)}) was sent in the replay that the recording does not "
                        f"have before byte {self.records[self.i].offset if self.i < len(self.records) else 'end'}")
 
     def close(self) -> None:
@@ -169,8 +170,6 @@ class TimedReplayLink:
         backwards is delivered at once (the clock never runs backwards).
     clock : ReplayClock
         Started at the first item's time.
-    events : bool
-        Payloads are decoded samples/events (see :class:`TimedEventLink`) rather than packet bytes.
 
     Attributes
     ----------
@@ -180,11 +179,12 @@ class TimedReplayLink:
         Every item was delivered and the companion waited for more.
     """
 
-    def __init__(self, items: list, clock: ReplayClock, events: bool = False) -> None:
+    whole_packets = True
+
+    def __init__(self, items: list, clock: ReplayClock) -> None:
         self.items = items
         self.clock = clock
         self.i = 0
-        self.whole_packets = not events
         self.sent: list = []
         self.eof = False
         if items:
@@ -221,8 +221,7 @@ class TimedEventLink(TimedReplayLink):
     """A :class:`TimedReplayLink` of decoded samples and events (a ULog or DataFlash log): the
     companion takes them from :meth:`recv_events` instead of decoding bytes."""
 
-    def __init__(self, items: list, clock: ReplayClock) -> None:
-        super().__init__(items, clock, events=True)
+    whole_packets = False
 
     def recv_events(self) -> list:
         """Every sample/event whose time has come."""
@@ -235,16 +234,22 @@ class TimedEventLink(TimedReplayLink):
 
 
 def _timesync_fields(packet: bytes) -> tuple:
-    """(tc1, ts1) of a raw TIMESYNC packet (v2 payloads may be truncated: zeros restored)."""
-    start = 10 if packet[0] == 0xFD else 6
-    payload = (bytes(packet[start:start + packet[1]]) + bytes(16))[:16]
-    return int.from_bytes(payload[:8], "little", signed=True), int.from_bytes(payload[8:], "little", signed=True)
+    """(tc1, ts1) of a raw TIMESYNC packet, unpacked with pymavlink's own layout of the message (v2
+    payloads may be truncated: zeros restored), without building a message object."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    unpacker = mavlink2.MAVLink_timesync_message.unpacker
+    h = parse_header(packet)
+    payload = bytes(packet[h.header_len:h.header_len + packet[1]])
+    payload = (payload + bytes(unpacker.size))[:unpacker.size]
+    tc1, ts1 = unpacker.unpack(payload)[:2]
+    return tc1, ts1
 
 
 def marker_kind(packet: bytes) -> str | None:
     """'tick', 'timeout' or 'stop' for a companion marker record (a TIMESYNC with tc1 = 0, 1 or 2),
     else None."""
-    if _msgid(packet) != _MSG_TIMESYNC:
+    if msgid_of(packet) != _MSG_TIMESYNC:
         return None
     tc1 = _timesync_fields(packet)[0]
     return {0: "tick", 1: "timeout", 2: "stop"}.get(tc1)
@@ -383,12 +388,3 @@ def packets_close(a: bytes, b: bytes, rel: float = 1e-5, abs_: float = 1e-6) -> 
             elif x != y:
                 return False
     return True
-
-
-def _msgid(packet: bytes) -> int | None:
-    """Message id of a raw v1/v2 packet (None if it is not one)."""
-    if len(packet) >= 10 and packet[0] == 0xFD:
-        return packet[7] | packet[8] << 8 | packet[9] << 16
-    if len(packet) >= 6 and packet[0] == 0xFE:
-        return packet[5]
-    return None

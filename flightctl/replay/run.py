@@ -79,7 +79,7 @@ class ReplayResult:
     summary : the companion's FlightSummary of the replayed flight.
     warnings : what was unreadable in the file (with byte offsets) or missing.
     setpoints : comparison of the sent setpoints with the recorded ones (flightctl recordings).
-    ticks : per-tick series: 't_us' (autopilot clock), 'euler_rad' (n,3), 'alt_m', 'setpoint' rows.
+    ticks : per-tick estimate: 't_us' (autopilot clock) [us], 'euler_rad' (n, 3) [rad], 'alt_m' [m, up].
     reference : the autopilot's own estimate from the log: 'att_t_us', 'att_euler_rad', 'alt_t_us', 'alt_m'.
     table : path of the per-tick table, if written.
     messages : input items (records or samples) replayed.
@@ -104,7 +104,7 @@ class _ReplayCompanion(Companion):
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
-        self.tap = {"t_us": [], "euler": [], "alt": [], "u": []}
+        self.tap = {"t_us": [], "euler": [], "alt": []}
         self.ref_att: list = []
         self.ref_alt: list = []
 
@@ -136,7 +136,6 @@ class _ReplayCompanion(Companion):
             self.tap["t_us"].append(t_us)
             self.tap["euler"].append(tick.est.euler_rad)
             self.tap["alt"].append(-tick.est.pos_ned_m[2])
-            self.tap["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
 
 
 def _read_meta(path: Path) -> dict:
@@ -275,8 +274,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         reference = _reference_from_taps(comp)
     ticks = {"t_us": np.asarray(comp.tap["t_us"], dtype=np.int64),
              "euler_rad": np.asarray(comp.tap["euler"], dtype=float).reshape(-1, 3),
-             "alt_m": np.asarray(comp.tap["alt"], dtype=float),
-             "u": np.asarray(comp.tap["u"], dtype=float).reshape(-1, 4)}
+             "alt_m": np.asarray(comp.tap["alt"], dtype=float)}
     table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
     missing = [k for k in comp._needed_telemetry() if k not in comp.last_t_us]
     if missing:

@@ -1,0 +1,57 @@
+"""The MAVLink frame header, read from raw bytes (pure): where a frame starts, how long it is, who sent it.
+
+One reader for every place that splits bytes into frames without decoding them: the .tlog scanner,
+log-format detection, the replay links and the codec's whole-frame fast paths. Decoding, CRC and
+signatures stay with pymavlink.
+
+v2: ``0xFD len incompat compat seq sysid compid msgid(3)`` + payload + CRC(2) [+ signature(13) when
+incompat bit 0]; v1: ``0xFE len seq sysid compid msgid`` + payload + CRC(2).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
+
+
+class FrameHeader(NamedTuple):
+    """``size`` of the whole frame [bytes], ``msgid``, ``sysid``, ``compid`` and ``header_len`` (10 or 6)."""
+
+    size: int
+    msgid: int
+    sysid: int
+    compid: int
+    header_len: int
+
+
+def parse_header(buf, ofs: int = 0) -> FrameHeader | None:
+    """The header of the frame whose start marker is at ``buf[ofs]``.
+
+    Returns None when ``buf`` ends inside the header; raises ValueError when ``buf[ofs]`` is not a
+    start marker (0xFD or 0xFE). The frame itself may extend past the end of ``buf`` (compare
+    ``ofs + size`` with ``len(buf)``).
+    """
+    n = len(buf)
+    if ofs >= n:
+        return None
+    magic = buf[ofs]
+    if magic == MAGIC_V2:
+        if ofs + 10 > n:
+            return None
+        size = 12 + buf[ofs + 1] + (13 if buf[ofs + 2] & 1 else 0)
+        return FrameHeader(size, buf[ofs + 7] | buf[ofs + 8] << 8 | buf[ofs + 9] << 16, buf[ofs + 5], buf[ofs + 6], 10)
+    if magic == MAGIC_V1:
+        if ofs + 6 > n:
+            return None
+        return FrameHeader(8 + buf[ofs + 1], buf[ofs + 5], buf[ofs + 3], buf[ofs + 4], 6)
+    raise ValueError(f"no MAVLink start marker at byte {ofs} (0x{magic:02x})")
+
+
+def msgid_of(packet) -> int | None:
+    """Message id of a raw frame, or None if it is not one (no marker, or shorter than its header)."""
+    try:
+        h = parse_header(packet)
+    except ValueError:
+        return None
+    return None if h is None else h.msgid

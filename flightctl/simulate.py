@@ -87,7 +87,7 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
 
     sample_every = math.gcd(*due.values())   # no sensor is due between multiples of this
     n_ticks = int(round(duration * sim.control_rate_hz))
-    cols = {k: [] for k in ("t", "pos", "vel", "eul", "rat", "rpos", "reul", "epos", "eeul", "ucmd", "uapp", "sat", "ydes")}
+    cols = {k: [] for k in ("t", "x", "rpos", "reul", "epos", "eeul", "ucmd", "uapp", "sat", "ydes")}
     pending = []
     j = 0
     _sample(sensors, due, dyn, 0, 0, g, pending)
@@ -99,12 +99,8 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
         out = tick.out
         mix = mixer.mix(out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         core.on_actuators(mix.u_applied, mix.omega_r_rad_s)
-        x = dyn.x
         cols["t"].append(tick.t_s)
-        cols["pos"].append(x[0:3])
-        cols["vel"].append(x[3:6])
-        cols["eul"].append(x[6:9])
-        cols["rat"].append(x[9:12])
+        cols["x"].append(dyn.x)           # a new list every physics step, never changed afterwards
         cols["rpos"].append(tick.ref.pos_ned_m)
         cols["reul"].append(out.euler_des_rad)
         cols["epos"].append(tick.est.pos_ned_m)
@@ -123,6 +119,8 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
                 _sample(sensors, due, dyn, j, j * h_us, g, pending)
     target = np.array(core.mission.final_goto_target_ned_m, dtype=float)
     a = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k not in ("sat", "ydes")}
+    x_all = a["x"].reshape(-1, 12)
+    a.update(pos=x_all[:, 0:3], vel=x_all[:, 3:6], eul=x_all[:, 6:9], rat=x_all[:, 9:12])
     return RunRecord(
         t_s=a["t"], pos_ned_m=a["pos"], vel_ned_m_s=a["vel"], euler_rad=a["eul"], rates_frd_rad_s=a["rat"],
         ref_pos_ned_m=a["rpos"], ref_euler_rad=a["reul"], est_pos_ned_m=a["epos"], est_euler_rad=a["eeul"],

@@ -26,7 +26,78 @@ import math
 
 from flightctl.frames import wrap_pi
 
+try:  # numba compiles the RK4 step (~10x faster); without it the same functions run as plain Python
+    from numba import njit as _njit
+
+    def _jit(fn):
+        return _njit(cache=True, nogil=True)(fn)
+
+    JIT = True
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
+    def _jit(fn):
+        return fn
+
+    JIT = False
+
 _HALF_PI = 0.5 * math.pi
+
+
+@_jit
+def accel(vn, ve, vd, ph, th, ps, p, q, r, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c):
+    """Derivative of (v_n, v_e, v_d, phi, theta, psi, p, q, r) (MODEL.md §3), the simulator's innermost
+    loop: NED velocity [m/s], ZYX Euler angles [rad], FRD body rates [rad/s]; s_* are the
+    rotor-speed-squared combinations of the mixer rows [rad^2/s^2], omega_r [rad/s], wind (NED) [m/s];
+    c the constants of :class:`QuadDynamics` (``_c``). Returns a 9-tuple of rates (SI)."""
+    thrust = c[0] * s_sum
+    cf, sf = math.cos(ph), math.sin(ph)
+    ct, st = math.cos(th), math.sin(th)
+    cp, sp = math.cos(ps), math.sin(ps)
+    gyro = c[3] * omega_r
+    cfst = cf * st
+    sfq_cfr = sf * q + cf * r
+    return (-((cfst * cp + sf * sp) * thrust + c[4] * (vn - wn)) * c[7],
+            -((cfst * sp - sf * cp) * thrust + c[5] * (ve - we)) * c[7],
+            (-(cf * ct) * thrust - c[6] * (vd - wd)) * c[7] + c[8],
+            p + st / ct * sfq_cfr, cf * q - sf * r, sfq_cfr / ct,
+            (c[9] * q * r + c[1] * s_roll - gyro * q - c[12] * p * abs(p)) * c[15],
+            (c[10] * p * r + c[1] * s_pitch + gyro * p - c[13] * q * abs(q)) * c[16],
+            (c[11] * p * q + c[2] * s_yaw - c[14] * r * abs(r)) * c[17])
+
+
+@_jit
+def rk4_step(x, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c, h):
+    """One classic RK4 step of h [s] of the 12-state x (tuple: NED position [m], NED velocity [m/s],
+    ZYX Euler angles [rad], FRD body rates [rad/s]) with the rotor inputs held (see :func:`accel`).
+    The derivative does not depend on position, so the stages carry the other nine states and the
+    positions integrate the stage velocities. Returns the new 12-tuple (no ground contact, no wrap)."""
+    h2 = 0.5 * h
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]
+    k1 = accel(a0, a1, a2, a3, a4, a5, a6, a7, a8, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = (
+        a0 + h2 * k1[0], a1 + h2 * k1[1], a2 + h2 * k1[2], a3 + h2 * k1[3], a4 + h2 * k1[4],
+        a5 + h2 * k1[5], a6 + h2 * k1[6], a7 + h2 * k1[7], a8 + h2 * k1[8])
+    k2 = accel(b0, b1, b2, b3, b4, b5, b6, b7, b8, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c)
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = (
+        a0 + h2 * k2[0], a1 + h2 * k2[1], a2 + h2 * k2[2], a3 + h2 * k2[3], a4 + h2 * k2[4],
+        a5 + h2 * k2[5], a6 + h2 * k2[6], a7 + h2 * k2[7], a8 + h2 * k2[8])
+    k3 = accel(c0, c1, c2, c3, c4, c5, c6, c7, c8, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c)
+    d0, d1, d2, d3, d4, d5, d6, d7, d8 = (
+        a0 + h * k3[0], a1 + h * k3[1], a2 + h * k3[2], a3 + h * k3[3], a4 + h * k3[4],
+        a5 + h * k3[5], a6 + h * k3[6], a7 + h * k3[7], a8 + h * k3[8])
+    k4 = accel(d0, d1, d2, d3, d4, d5, d6, d7, d8, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c)
+    h6 = h / 6.0
+    return (x[0] + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+            x[1] + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+            x[2] + h6 * (a2 + 2.0 * (b2 + c2) + d2),
+            a0 + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            a1 + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            a2 + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            a3 + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+            a4 + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+            a5 + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+            a6 + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
+            a7 + h6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7]),
+            a8 + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8]))
 
 
 class QuadDynamics:
@@ -54,47 +125,29 @@ class QuadDynamics:
         self.crash_speed_m_s = crash_speed_m_s
         jx, jy, jz = self.jx, self.jy, self.jz
         #: constants of :meth:`derivative`, precomputed (index = use there)
-        self._c = (self.kt, self.l * self.kt, self.spin * self.kd, self.spin * self.jr,
+        self._c = tuple(float(v) for v in (self.kt, self.l * self.kt, self.spin * self.kd, self.spin * self.jr,
                    self.dn, self.de, self.dd, 1.0 / self.m, self.g,
-                   jy - jz, jz - jx, jx - jy, self.k4, self.k5, self.k6, 1.0 / jx, 1.0 / jy, 1.0 / jz)
+                   jy - jz, jz - jx, jx - jy, self.k4, self.k5, self.k6, 1.0 / jx, 1.0 / jy, 1.0 / jz))
         self.x = [0.0] * 12
         self.rotor_rad_s = [vehicle.min_speed_rad_s] * 4
-        self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
+        self._x_prev, self._dt_s = None, 1.0
         self.on_ground = True
         self.crashed = False
 
     def reset(self, pos_ned_m=(0.0, 0.0, 0.0), euler_rad=(0.0, 0.0, 0.0)) -> None:
         """Put the vehicle at rest at a position [m, NED] with an attitude [rad]."""
-        self.x = [pos_ned_m[0], pos_ned_m[1], pos_ned_m[2], 0.0, 0.0, 0.0,
-                  euler_rad[0], euler_rad[1], euler_rad[2], 0.0, 0.0, 0.0]
+        self.x = [float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]), 0.0, 0.0, 0.0,
+                  float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]), 0.0, 0.0, 0.0]
         self.on_ground = pos_ned_m[2] >= 0.0
         self.crashed = False
-        self.accel_ned_m_s2 = (0.0, 0.0, 0.0)
+        self._x_prev = None
 
     def derivative(self, x, s1, s2, s3, s4, omega_r, wind):
         """Full 12-state derivative (position rates first) for squared rotor speeds s_i
         [rad^2/s^2], Omega_r [rad/s] and wind (NED) [m/s] (MODEL.md §3)."""
-        return tuple(x[3:6]) + self._accel(*x[3:12], s1 + s2 + s3 + s4, s4 - s2, s1 - s3,
-                                            -s1 + s2 - s3 + s4, omega_r, wind)
-
-    def _accel(self, vn, ve, vd, ph, th, ps, p, q, r, s_sum, s_roll, s_pitch, s_yaw, omega_r, wind):
-        """Derivative of (v_n, v_e, v_d, phi, theta, psi, p, q, r): plain floats, the simulator's
-        innermost loop. s_* are the rotor-speed-squared combinations of the mixer rows."""
-        c = self._c
-        thrust = c[0] * s_sum
-        cf, sf = math.cos(ph), math.sin(ph)
-        ct, st = math.cos(th), math.sin(th)
-        cp, sp = math.cos(ps), math.sin(ps)
-        gyro = c[3] * omega_r
-        cfst = cf * st
-        sfq_cfr = sf * q + cf * r
-        return (-((cfst * cp + sf * sp) * thrust + c[4] * (vn - wind[0])) * c[7],
-                -((cfst * sp - sf * cp) * thrust + c[5] * (ve - wind[1])) * c[7],
-                (-(cf * ct) * thrust - c[6] * (vd - wind[2])) * c[7] + c[8],
-                p + st / ct * sfq_cfr, cf * q - sf * r, sfq_cfr / ct,
-                (c[9] * q * r + c[1] * s_roll - gyro * q - c[12] * p * abs(p)) * c[15],
-                (c[10] * p * r + c[1] * s_pitch + gyro * p - c[13] * q * abs(q)) * c[16],
-                (c[11] * p * q + c[2] * s_yaw - c[14] * r * abs(r)) * c[17])
+        return tuple(x[3:6]) + accel(*[float(v) for v in x[3:12]], s1 + s2 + s3 + s4, s4 - s2, s1 - s3,
+                                     -s1 + s2 - s3 + s4, float(omega_r), float(wind[0]), float(wind[1]),
+                                     float(wind[2]), self._c)
 
     def step(self, rotor_cmd_rad_s, wind_ned_m_s, dt_s: float) -> None:
         """Advance by dt_s [s] with rotor speed commands [rad/s] and wind velocity (NED) [m/s]."""
@@ -109,43 +162,19 @@ class QuadDynamics:
             self.rotor_rad_s = mid
         w1, w2, w3, w4 = mid
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        sums = (s1 + s2 + s3 + s4, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, w1 - w2 + w3 - w4, wind_ned_m_s)
-        f = self._accel
-        h, h2 = dt_s, 0.5 * dt_s
-        n, e, d, a0, a1, a2, a3, a4, a5, a6, a7, a8 = self.x
-        # Classic RK4. The derivative does not depend on position, so the stages carry the other
-        # nine states and the positions integrate the stage velocities.
-        k1 = f(a0, a1, a2, a3, a4, a5, a6, a7, a8, *sums)
-        b0, b1, b2, b3, b4, b5, b6, b7, b8 = (
-            a0 + h2 * k1[0], a1 + h2 * k1[1], a2 + h2 * k1[2], a3 + h2 * k1[3], a4 + h2 * k1[4],
-            a5 + h2 * k1[5], a6 + h2 * k1[6], a7 + h2 * k1[7], a8 + h2 * k1[8])
-        k2 = f(b0, b1, b2, b3, b4, b5, b6, b7, b8, *sums)
-        c0, c1, c2, c3, c4, c5, c6, c7, c8 = (
-            a0 + h2 * k2[0], a1 + h2 * k2[1], a2 + h2 * k2[2], a3 + h2 * k2[3], a4 + h2 * k2[4],
-            a5 + h2 * k2[5], a6 + h2 * k2[6], a7 + h2 * k2[7], a8 + h2 * k2[8])
-        k3 = f(c0, c1, c2, c3, c4, c5, c6, c7, c8, *sums)
-        d0, d1, d2, d3, d4, d5, d6, d7, d8 = (
-            a0 + h * k3[0], a1 + h * k3[1], a2 + h * k3[2], a3 + h * k3[3], a4 + h * k3[4],
-            a5 + h * k3[5], a6 + h * k3[6], a7 + h * k3[7], a8 + h * k3[8])
-        k4 = f(d0, d1, d2, d3, d4, d5, d6, d7, d8, *sums)
-        h6 = h / 6.0
-        xn = [n + h6 * (a0 + 2.0 * (b0 + c0) + d0),
-              e + h6 * (a1 + 2.0 * (b1 + c1) + d1),
-              d + h6 * (a2 + 2.0 * (b2 + c2) + d2)]
-        x9 = (a0, a1, a2, a3, a4, a5, a6, a7, a8)
-        xn.extend(x9[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(9))
+        s_sum = s1 + s2 + s3 + s4
+        wn, we, wd = wind_ned_m_s
         x = self.x
+        xn = list(rk4_step(tuple(x), s_sum, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, w1 - w2 + w3 - w4,
+                           float(wn), float(we), float(wd), self._c, dt_s))
         if xn[2] >= 0.0 or self.on_ground:
-            self._contact(xn, sums[0])
+            self._contact(xn, s_sum)
         yaw = xn[8]
         if yaw > math.pi or yaw <= -math.pi:
             xn[8] = wrap_pi(yaw)
-        inv = 1.0 / dt_s
-        self.accel_ned_m_s2 = ((xn[3] - x[3]) * inv, (xn[4] - x[4]) * inv, (xn[5] - x[5]) * inv)
+        self._x_prev, self._dt_s = x, dt_s
         self.x = xn
-        if not self.crashed and (abs(xn[6]) > _HALF_PI or abs(xn[7]) > _HALF_PI or xn[0] != xn[0]):
-            self.crashed = True
-        elif not self.crashed and not math.isfinite(sum(xn)):
+        if not self.crashed and (abs(xn[6]) > _HALF_PI or abs(xn[7]) > _HALF_PI or not math.isfinite(sum(xn))):
             self.crashed = True
 
     def _contact(self, xn, sum_w_sq: float) -> None:
@@ -163,6 +192,16 @@ class QuadDynamics:
         if thrust_up <= self.m * self.g:
             for i in (3, 4, 5, 6, 7, 9, 10, 11):
                 xn[i] = 0.0
+
+    @property
+    def accel_ned_m_s2(self) -> tuple:
+        """NED acceleration over the last physics step (velocity difference / step) [m/s^2]; zero after
+        :meth:`reset`. The accelerometer's specific force is made from it (sitl.sensors)."""
+        x, xp = self.x, self._x_prev
+        if xp is None:
+            return (0.0, 0.0, 0.0)
+        inv = 1.0 / self._dt_s
+        return ((x[3] - xp[3]) * inv, (x[4] - xp[4]) * inv, (x[5] - xp[5]) * inv)
 
     # Convenience views (tuples, SI) for sensors, logs and tests.
     @property

@@ -57,6 +57,11 @@ _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after whi
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
 
+def _sample_order(s) -> tuple:
+    """Sort key of the samples of :meth:`KalmanEstimator.process`: timestamp, then kind."""
+    return (s.t_us, _KIND_ORDER[type(s)])
+
+
 class _Block:
     """Read view of one part (attitude or translational) of the joint filter: ``.x`` and ``.P``."""
 
@@ -211,7 +216,7 @@ class KalmanEstimator:
         """True while the estimator holds the vehicle on the ground (see :meth:`_update_landed`)."""
         return self._landed
 
-    def _update_landed(self, a_up_meas_m_s2: float) -> None:
+    def _update_landed(self, a_up_meas_m_s2: float, x: list) -> None:
         """Ground-contact state of the model, from thrust, height and the measured acceleration.
 
         On the ground the ground reaction balances the forces, so the model input is zero and the
@@ -223,7 +228,6 @@ class KalmanEstimator:
         nominal weight.
         """
         self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
-        x = self.kf.x
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
         h = self._ground_d - x[_POS[2]]
         if self._landed:
@@ -247,21 +251,23 @@ class KalmanEstimator:
             p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
             p[w, w] = w0
 
-    def _thrust_gravity_accel(self) -> tuple:
-        """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2]."""
+    def _thrust_gravity_accel(self, r_ned: tuple | None = None) -> tuple:
+        """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
+        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already."""
         if self._landed:
             return (0.0, 0.0, 0.0)
-        x = self.kf.x
-        r = rotation_body_to_ned(x[0], x[2], x[_YAW])
+        if r_ned is None:
+            x = self.kf.x.tolist()
+            r_ned = rotation_body_to_ned(x[0], x[2], x[_YAW])
         k = self.u_applied[0] / self.m
-        return (-k * r[0][2], -k * r[1][2], -k * r[2][2] + self.g)
+        return (-k * r_ned[0][2], -k * r_ned[1][2], -k * r_ned[2][2] + self.g)
 
-    def _model_input(self) -> np.ndarray:
-        """u of the prediction: design-model angular accelerations [rad/s^2] from the applied
-        torques, then thrust + gravity acceleration (NED) [m/s^2]."""
-        x = self.kf.x
+    def _model_input(self, x: list) -> np.ndarray:
+        """u of the prediction for the state x (list): design-model angular accelerations [rad/s^2]
+        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]."""
+        r_ned = None if self._landed else rotation_body_to_ned(x[0], x[2], x[_YAW])
         return np.array(self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r)
-                        + self._thrust_gravity_accel())
+                        + self._thrust_gravity_accel(r_ned))
 
     def predict_to(self, t_us: int) -> None:
         """Propagate the filter to t_us [us] with the current inputs (no-op if not later)."""
@@ -269,60 +275,71 @@ class KalmanEstimator:
         if dt_us <= 0:
             return
         f, b, q = self._matrices(dt_us, self._landed)
-        self.kf.predict(u=self._model_input(), B=b, F=f, Q=q)
-        self.kf.x[_YAW] = wrap_pi(self.kf.x[_YAW])
+        kf = self.kf
+        kf.predict(u=self._model_input(kf.x.tolist()), B=b, F=f, Q=q)
+        yaw = kf.x[_YAW]
+        if not -math.pi < yaw <= math.pi:
+            kf.x[_YAW] = wrap_pi(yaw)
         self.t_us = t_us
 
     def process(self, samples) -> None:
         """Apply samples (any order): sort by timestamp, predict, one stacked gated update per time."""
         if not samples:
             return
-        order = _KIND_ORDER.get
-        # sorted by time, then kind; kinds this filter does not use (MagSample) are ignored
-        ordered = sorted((s for s in samples if type(s) in _KIND_ORDER), key=lambda s: (s.t_us, order(type(s))))
-        i = 0
-        while i < len(ordered):
+        # by time, then kind; kinds this filter does not use (MagSample) are ignored
+        ordered = [s for s in samples if type(s) in _KIND_ORDER]
+        if len(ordered) > 1:
+            ordered.sort(key=_sample_order)
+        i, n = 0, len(ordered)
+        while i < n:
             t = ordered[i].t_us
-            j = i
-            while j < len(ordered) and ordered[j].t_us == t:
+            j = i + 1
+            while j < n and ordered[j].t_us == t:
                 j += 1
-            group = ordered[i:j]
-            i = j
             if t < self.t_us:
-                self.late += len(group)
-                continue
-            self.predict_to(t)
-            self._update_group(group)
+                self.late += j - i
+            else:
+                self.predict_to(t)
+                self._update_group(ordered[i:j])
+            i = j
 
     def _update_group(self, group) -> None:
         """One stacked, gated update with every sample of one timestamp."""
-        x = self.kf.x
-        rows = []
+        x = self.kf.x.tolist()
+        names, z = [], []
         imu = None
         for s in group:
-            if isinstance(s, ImuSample):
+            kind = type(s)
+            if kind is ImuSample:
                 imu = s
-            elif isinstance(s, AttitudeSample):
+            elif kind is AttitudeSample:
                 ang = s.euler_rad
-                rows.append(("angle", (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))))
-            elif isinstance(s, PositionSample):
-                rows.append(("position", (s.north_m, s.east_m)))
-            elif isinstance(s, BaroSample):
-                rows.append(("baro", (-s.alt_m,)))
+                names.append("angle")
+                z += (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))
+            elif kind is PositionSample:
+                names.append("position")
+                z += (s.north_m, s.east_m)
+            elif kind is BaroSample:
+                names.append("baro")
+                z.append(-s.alt_m)
                 self._h_meas = self._ground_d + s.alt_m
         if imu is not None:
             p, q, r = imu.gyro_frd_rad_s
-            rows.append(("rate", body_rates_to_euler_rates(x[0], x[2], p, q, r)))
+            names.append("rate")
+            z += body_rates_to_euler_rates(x[0], x[2], p, q, r)
             rm = rotation_body_to_ned(x[0], x[2], x[_YAW])
-            f = imu.accel_frd_m_s2
-            a_meas = [rm[k][0] * f[0] + rm[k][1] * f[1] + rm[k][2] * f[2] for k in range(3)]
-            a_meas[2] += self.g
-            self._update_landed(-a_meas[2])
+            f0, f1, f2 = imu.accel_frd_m_s2
+            r0, r1, r2 = rm
+            a_n = r0[0] * f0 + r0[1] * f1 + r0[2] * f2
+            a_e = r1[0] * f0 + r1[1] * f1 + r1[2] * f2
+            a_d = r2[0] * f0 + r2[1] * f1 + r2[2] * f2 + self.g
+            self._update_landed(-a_d, x)
             if not self._landed:
-                u = self._thrust_gravity_accel()
-                rows.append(("accel", (a_meas[0] - u[0], a_meas[1] - u[1], a_meas[2] - u[2])))
-        if rows:
-            self._gated_update(rows)
+                u = self._thrust_gravity_accel(rm)
+                names.append("accel")
+                z += (a_n - u[0], a_e - u[1], a_d - u[2])
+        if names:
+            self._gated_update(tuple(names), z)
 
     def _h_rows(self, name: str) -> np.ndarray:
         """Rows of H for one sensor group."""
@@ -353,36 +370,43 @@ class KalmanEstimator:
             self._cache[names] = hr
         return hr
 
-    def _gated_update(self, rows: list) -> None:
+    def _gated_update(self, names: tuple, z: list) -> None:
+        """Gate each sensor group of one stacked measurement (names, z in stacking order), then apply
+        the accepted groups in one filterpy update.
+
+        The gate uses the prior innovation: the filter is block diagonal per axis and every sensor
+        group measures each axis at most once, so each group's block of S = H P H^T + R is diagonal
+        and its NIS is a sum of y_i^2 / S_ii."""
         kf = self.kf
-        h, r, groups = self._stack(tuple(name for name, _ in rows))
-        z = np.array([v for _, zz in rows for v in zz])
-        x0, p0 = kf.x.copy(), kf.P.copy()
-        kf.update(z, R=r, H=h)
-        bad = []
-        # The filter is block diagonal per axis and every sensor group measures each axis at most
-        # once, so each group's block of S is diagonal: its NIS is a sum of y_i^2 / S_ii.
-        nis_terms = (kf.y * kf.y / np.diag(kf.S)).tolist()
+        h, r, groups = self._stack(names)
+        y = np.array(z) - h @ kf.x
+        nis = (y * y / (((h @ kf.P) * h).sum(axis=1) + r.diagonal())).tolist()   # y_i^2 / S_ii
+        bad = None
+        consecutive = self._consecutive
         for name, a, b in groups:
-            if self._consecutive[name] >= _GATE_RESET_COUNT:
+            if consecutive[name] >= _GATE_RESET_COUNT:
                 # A sensor rejected this many times in a row means the estimate, not the sensor,
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
-                self._consecutive[name] = 0
+                consecutive[name] = 0
                 self.gate_resets[name] += 1
-            elif sum(nis_terms[a:b]) > self.gate2 * (b - a):
-                bad.append(name)
-                self._consecutive[name] += 1
-            else:
-                self._consecutive[name] = 0
-        if bad:
-            for name in bad:
+            elif sum(nis[a:b]) > self.gate2 * (b - a):
+                if bad is None:
+                    bad = set()
+                bad.add(name)
+                consecutive[name] += 1
                 self.rejected[name] += 1
-            kf.x, kf.P = x0, p0
-            keep = [row for row in rows if row[0] not in bad]
-            if keep:
-                h, r, _ = self._stack(tuple(name for name, _ in keep))
-                kf.update(np.array([v for _, zz in keep for v in zz]), R=r, H=h)
-        kf.x[_YAW] = wrap_pi(kf.x[_YAW])
+            else:
+                consecutive[name] = 0
+        if bad:
+            keep = [(name, z[a:b]) for name, a, b in groups if name not in bad]
+            if not keep:
+                return
+            h, r, _ = self._stack(tuple(name for name, _ in keep))
+            z = [v for _, zz in keep for v in zz]
+        kf.update(np.array(z), R=r, H=h)
+        yaw = kf.x[_YAW]
+        if not -math.pi < yaw <= math.pi:
+            kf.x[_YAW] = wrap_pi(yaw)
 
     def converged(self, in_flight: bool) -> bool:
         """Health of the filter. Before take-off (the arming condition): position and attitude known to
@@ -405,7 +429,7 @@ class KalmanEstimator:
         key = (dt_us, self._landed)
         fb = self._cache.get(key)                 # (F, B, Q) of a prediction over the same interval
         f, b = fb[:2] if fb is not None else self._transition(dt_us, self._landed)
-        xp = f @ self.kf.x + b @ self._model_input()
+        xp = f @ self.kf.x + b @ self._model_input(self.kf.x.tolist())
         xp[_YAW] = wrap_pi(xp[_YAW])
         return self._estimate(xp.tolist(), t_us)
 

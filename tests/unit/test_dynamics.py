@@ -259,3 +259,23 @@ def test_mirror_spin_set_flips_yaw_torque_and_gyroscopic_terms():
     assert deriv[11] == pytest.approx((-KD * 4 * DELTA + (JX - JY) * 0.3 * -0.2) / JZ, rel=1e-9)
     assert deriv[9] == pytest.approx(jr * -0.2 * om / JX, rel=1e-9)
     assert deriv[10] == pytest.approx(-jr * 0.3 * om / JY, rel=1e-9)
+
+
+def test_jit_matches_python(monkeypatch):
+    """The numba-compiled RK4 step and the same functions run by CPython agree bit for bit."""
+    import random
+
+    from sitl import dynamics
+
+    if not dynamics.JIT:
+        pytest.skip("numba not installed: the step runs as plain Python only")
+    cfg = load_config()
+    c = QuadDynamics(cfg.vehicle)._c
+    compiled = dynamics.rk4_step
+    monkeypatch.setattr(dynamics, "accel", dynamics.accel.py_func)   # the Python step calls Python accel
+    rng = random.Random(7)
+    for _ in range(200):
+        x = tuple(rng.uniform(-1.0, 1.0) for _ in range(12))
+        args = (x, rng.uniform(1e5, 4e5), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4),
+                rng.uniform(-100.0, 100.0), rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-1, 1), c, 0.001)
+        assert compiled(*args) == compiled.py_func(*args)

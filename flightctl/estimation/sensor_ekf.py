@@ -11,15 +11,20 @@ plain floats. At every IMU sample q is integrated exactly over the sample's inte
 bias-corrected rate w = gyro - b (q <- q (x) exp(w dt / 2)); the sample's rate is taken as the mean
 over the interval that ends at its timestamp (PX4's delta-angle convention).
 
-*Error state* (a filterpy ``ExtendedKalmanFilter``, 6 states): dtheta = (dN, dE, dD) [rad], the small
-rotation *in the NED frame* with R_true = exp([dtheta x]) R, and db = b_true - b [rad/s]. Its
+*Error state* (a filterpy ``KalmanFilter``, 6 states): dtheta = (dN, dE, dD) [rad], the small
+rotation *in the NED frame* with R_true = exp([dtheta x]) R, and db = b_true - b [rad/s]. The filter is
+extended in the error-state sense: the nominal state carries the nonlinearity and is relinearised at
+every injection, while the error state's own models are linear with constant Jacobians (F_k below,
+the gravity update's H), which is why filterpy's linear ``KalmanFilter`` is the exact filter for it
+(its ``inv`` is a closed-form 2x2 inverse: scipy's general one cost more than the rest of the update). Its
 dynamics, dtheta_dot = -R db - R n_g, db_dot = n_b, give per IMU step F_k = [[I, -R_k dt_k], [0, I]].
 Why this formulation: (1) a quaternion has no gimbal lock and integrates exactly with a few floats;
 (2) with the error expressed in NED, F_k products compose by *adding* the -R_k dt_k blocks, so the
 covariance can be propagated exactly over any number of IMU samples in one filterpy ``predict``
 with M = -sum(R_k dt_k) and the accumulated Q (lazily, just before an update or a covariance query).
 The state is thus predicted at every IMU sample while the 6x6 covariance arithmetic runs only at the
-update rate -- this is what keeps the estimator near 12 us per IMU sample in pure Python. (3) In NED,
+update rate -- this is what keeps the estimator near 13 us per IMU sample in pure Python (the 248 Hz
+PX4 log of docs/replay.md, gravity and heading updates included). (3) In NED,
 dD *is* the yaw error and (dN, dE) the tilt error, so the gravity update cannot see yaw and the
 heading update can be kept off the tilt exactly. After each update the error is injected into the
 nominal state (q <- exp(dtheta) (x) q, b <- b + db) and reset to zero.
@@ -84,32 +89,34 @@ import math
 from collections import Counter
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from filterpy.kalman import KalmanFilter
 
-from flightctl.frames import body_rates_to_euler_rates, euler_to_quaternion, quaternion_to_euler, wrap_pi
+from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
 
 _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
 _PITCH_LIMIT = 0.5 * math.pi - 1e-6  # Euler rates are singular at +-90 deg pitch
+_TWO_PI = 2.0 * math.pi
 _H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BARO = np.array([[1.0, 0.0, 0.0]])
 _H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-_ZERO2 = np.zeros(2)
 
 
 def _sort_key(s) -> tuple:
     return (s.t_us, _ORDER.get(type(s), 9))
 
 
-def _h_acc(_x):
-    """Jacobian of the gravity-direction measurement (constant in the error state)."""
-    return _H_ACC
+def _inv2(s: np.ndarray) -> np.ndarray:
+    """Inverse of a 2x2 matrix in floats (the attitude filter's ``inv``: its innovation covariance is 2x2)."""
+    (a, b), (c, d) = s.tolist()
+    k = 1.0 / (a * d - b * c)
+    return np.array(((d * k, -b * k), (-c * k, a * k)))
 
 
-def _hx_acc(_x):
-    """Predicted gravity-direction measurement of the (zero) error state."""
-    return _ZERO2
+def _inv1(s: np.ndarray) -> np.ndarray:
+    """Inverse of a 1x1 matrix (the altitude filter's ``inv``)."""
+    return 1.0 / s
 
 
 def _rotation(w: float, x: float, y: float, z: float) -> tuple:
@@ -171,6 +178,8 @@ class SensorEstimator:
         self._r_mag = c.mag_std_rad ** 2
         self._r_baro = c.baro_std_m ** 2
         self._r_pos = c.position_std_m ** 2
+        self._R_baro = np.array([[self._r_baro]])             # the same R as matrices (built once)
+        self._R_pos = np.eye(2) * self._r_pos
         self._bias_lim = c.gyro_bias_limit_rad_s
 
         # nominal states (floats)
@@ -197,20 +206,23 @@ class SensorEstimator:
         self._t_mag: int | None = None
         self._pos_seen = False
 
-        self.att_kf = ExtendedKalmanFilter(dim_x=6, dim_z=2)
+        self.att_kf = KalmanFilter(dim_x=6, dim_z=2)
+        self.att_kf.inv = _inv2
         self.att_kf.x = np.zeros(6)
         self.att_kf.P = np.diag([c.initial_tilt_std_rad ** 2] * 2 + [c.initial_yaw_std_rad ** 2]
                                 + [c.initial_gyro_bias_std_rad_s ** 2] * 3)
         self._f6 = np.eye(6)
-        self._q6 = np.zeros((6, 6))
         self._r_acc = np.eye(2)
         self.alt_kf = KalmanFilter(dim_x=3, dim_z=1)
+        self.alt_kf.inv = _inv1
         self.alt_kf.x = np.zeros(3)
         self.alt_kf.P = np.diag([c.initial_pos_std_m ** 2, c.initial_vel_std_m_s ** 2,
                                  c.initial_accel_bias_std_m_s2 ** 2])
         self.hor_kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.hor_kf.inv = _inv2
         self.hor_kf.x = np.zeros(4)
         self.hor_kf.P = np.diag([c.initial_pos_std_m ** 2, c.initial_vel_std_m_s ** 2] * 2)
+        self._p_finite = None                  # (att P, alt P, hor P, all finite) as last checked
         self._handlers = {ImuSample: self._on_imu, MagSample: self._on_mag, BaroSample: self._on_baro,
                           PositionSample: self._on_position}
 
@@ -227,7 +239,13 @@ class SensorEstimator:
         if not samples:
             return
         if len(samples) > 1:
-            samples = sorted(samples, key=_sort_key)
+            prev = None
+            for s in samples:                 # already in order (the usual case): no sort
+                if prev is not None and (s.t_us < prev.t_us
+                                         or (s.t_us == prev.t_us and _sort_key(s) < _sort_key(prev))):
+                    samples = sorted(samples, key=_sort_key)
+                    break
+                prev = s
         handlers = self._handlers
         for s in samples:
             h = handlers.get(type(s))
@@ -269,8 +287,21 @@ class SensorEstimator:
         q = self._q
         if self._t_imu is not None and self.t_us - self._t_imu < self._gap_us:
             b, g = self._b, self._g_raw
-            dq = _rotvec_quat(0.5 * dt * (g[0] - b[0]), 0.5 * dt * (g[1] - b[1]), 0.5 * dt * (g[2] - b[2]))
-            q = _qmul(q, dq)
+            h = 0.5 * dt
+            # q (x) exp(w dt / 2), as _qmul(q, _rotvec_quat(...)) computes it
+            hx, hy, hz = h * (g[0] - b[0]), h * (g[1] - b[1]), h * (g[2] - b[2])
+            n2 = hx * hx + hy * hy + hz * hz
+            if n2 < 1e-8:
+                dw, sc = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+            else:
+                a = math.sqrt(n2)
+                dw, sc = math.cos(a), math.sin(a) / a
+            dx, dy, dz = hx * sc, hy * sc, hz * sc
+            pw, px, py, pz = q
+            q = (pw * dw - px * dx - py * dy - pz * dz,
+                 pw * dx + px * dw + py * dz - pz * dy,
+                 pw * dy - px * dz + py * dw + pz * dx,
+                 pw * dz + px * dy - py * dx + pz * dw)
             a_d = self._a_d
         else:
             a_d = 0.0
@@ -285,11 +316,19 @@ class SensorEstimator:
         barometer of 0.3 m noise at 10 Hz settles near 0.09 m, so a fixed 5 cm would never arm). In
         flight: everything finite and the altitude sigma (and the north/east sigma, once position fixes
         are fused) < 1 m. Read-only: it uses the covariances at their last propagation (it does not
-        flush them), so how often it is called never changes the filter."""
+        flush them), so how often it is called never changes the filter.
+
+        It runs at every control tick, while the covariances only change at the (lower) update rates:
+        their finiteness is checked once per change (the filter marks each change; a covariance
+        *replaced* from outside, ``att_kf.P = ...``, is noticed too, one changed in place is not)."""
         pa, pz, ph = self.att_kf.P, self.alt_kf.P, self.hor_kf.P
-        nominal = list(self._q) + self._b + self._alt + self._hor
-        if not (math.isfinite(sum(nominal)) and np.isfinite(pa).all() and np.isfinite(pz).all()
-                and np.isfinite(ph).all()):
+        c = self._p_finite
+        if c is None or c[0] is not pa or c[1] is not pz or c[2] is not ph:
+            c = self._p_finite = (pa, pz, ph, bool(np.isfinite(pa).all() and np.isfinite(pz).all()
+                                                   and np.isfinite(ph).all()))
+        q, b, al, hr = self._q, self._b, self._alt, self._hor
+        if not (c[3] and math.isfinite(q[0] + q[1] + q[2] + q[3] + b[0] + b[1] + b[2] + al[0] + al[1] + al[2]
+                                       + hr[0] + hr[1] + hr[2] + hr[3])):
             return False
         if in_flight:
             ok = pz[0, 0] < 1.0
@@ -334,11 +373,23 @@ class SensorEstimator:
     # ------------------------------------------------------------------------------ prediction
     def _propagate(self, t_end: int, gyro: tuple, accel: tuple) -> None:
         """Integrate the nominal states from the filter time to t_end [us] with one IMU sample
-        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms."""
+        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms.
+
+        This runs at every IMU sample, so it is written out in floats: the quaternion exponential
+        (:func:`_rotvec_quat`), the Hamilton product, the rotation matrix (:func:`_rotation`) and the
+        translation step (:meth:`_advance_translation`) inline, with the same operations in the same
+        order as those helpers (the results are bit-identical)."""
         dt = (t_end - self.t_us) * 1e-6
         b = self._b
         h = 0.5 * dt
-        dw, dx, dy, dz = _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2]))
+        hx, hy, hz = h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])
+        n2 = hx * hx + hy * hy + hz * hz
+        if n2 < 1e-8:
+            dw, sc = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+        else:
+            a = math.sqrt(n2)
+            dw, sc = math.cos(a), math.sin(a) / a
+        dx, dy, dz = hx * sc, hy * sc, hz * sc
         qw, qx, qy, qz = self._q
         w = qw * dw - qx * dx - qy * dy - qz * dz
         x = qw * dx + qx * dw + qy * dz - qz * dy
@@ -347,13 +398,25 @@ class SensorEstimator:
         k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
         w, x, y, z = w * k, x * k, y * k, z * k
         self._q = (w, x, y, z)
-        r = self._r = _rotation(w, x, y, z)
+        r0, r1, r2 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)
+        r3, r4, r5 = 2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)
+        r6, r7, r8 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+        self._r = (r0, r1, r2, r3, r4, r5, r6, r7, r8)
         m = self._m
-        m[0] -= r[0] * dt; m[1] -= r[1] * dt; m[2] -= r[2] * dt    # noqa: E702
-        m[3] -= r[3] * dt; m[4] -= r[4] * dt; m[5] -= r[5] * dt    # noqa: E702
-        m[6] -= r[6] * dt; m[7] -= r[7] * dt; m[8] -= r[8] * dt    # noqa: E702
+        m[0] -= r0 * dt; m[1] -= r1 * dt; m[2] -= r2 * dt    # noqa: E702
+        m[3] -= r3 * dt; m[4] -= r4 * dt; m[5] -= r5 * dt    # noqa: E702
+        m[6] -= r6 * dt; m[7] -= r7 * dt; m[8] -= r8 * dt    # noqa: E702
         self._t_att += dt
-        self._advance_translation(dt, r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - self._alt[2])
+        # the translation step (_advance_translation), inline
+        al = self._alt
+        a_d = self._a_d = r6 * accel[0] + r7 * accel[1] + r8 * accel[2] + self.g - al[2]
+        al[0] += (al[1] + 0.5 * a_d * dt) * dt
+        al[1] += a_d * dt
+        self._t_alt += dt
+        hr = self._hor
+        hr[0] += hr[1] * dt
+        hr[2] += hr[3] * dt
+        self._t_hor += dt
         self.t_us = t_end
 
     def _advance_translation(self, dt: float, a_d: float) -> None:
@@ -396,24 +459,32 @@ class SensorEstimator:
 
     def _flush_att(self) -> None:
         """One filterpy predict of the attitude error over the accumulated interval T: F = [[I, M], [0, I]],
-        Q = [[sg^2 T I + sb^2 T/3 M M^T, sb^2 T/2 M], [., sb^2 T I]] (M = -sum R dt)."""
+        Q = [[sg^2 T I + sb^2 T/3 M M^T, sb^2 T/2 M], [., sb^2 T I]] (M = -sum R dt).
+
+        F and Q are built from Python floats in one ``np.array`` each (M M^T is a 3x3 of floats): on
+        6x6 matrices numpy's per-call overhead, not the arithmetic, is what costs."""
         t = self._t_att
-        mm = np.array(self._m).reshape(3, 3)
-        f, q = self._f6, self._q6
-        f[0:3, 3:6] = mm
+        m = self._m
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
         qb = self._qb * t
-        q[0:3, 0:3] = (qb / 3.0) * (mm @ mm.T)
-        q[0, 0] += self._qg * t
-        q[1, 1] += self._qg * t
-        q[2, 2] += self._qg * t
-        q[0:3, 3:6] = (0.5 * qb) * mm
-        q[3:6, 0:3] = q[0:3, 3:6].T
-        q[3, 3] = q[4, 4] = q[5, 5] = qb
-        kf = self.att_kf
-        kf.F, kf.Q = f, q
-        kf.predict()
+        qg = self._qg * t
+        c = qb / 3.0
+        a00 = c * (m0 * m0 + m1 * m1 + m2 * m2) + qg
+        a01 = c * (m0 * m3 + m1 * m4 + m2 * m5)
+        a02 = c * (m0 * m6 + m1 * m7 + m2 * m8)
+        a11 = c * (m3 * m3 + m4 * m4 + m5 * m5) + qg
+        a12 = c * (m3 * m6 + m4 * m7 + m5 * m8)
+        a22 = c * (m6 * m6 + m7 * m7 + m8 * m8) + qg
+        h = 0.5 * qb
+        b0, b1, b2, b3, b4, b5, b6, b7, b8 = h * m0, h * m1, h * m2, h * m3, h * m4, h * m5, h * m6, h * m7, h * m8
+        f = self._f6
+        f[0:3, 3:6] = (m[0:3], m[3:6], m[6:9])
+        q = np.array(((a00, a01, a02, b0, b1, b2), (a01, a11, a12, b3, b4, b5), (a02, a12, a22, b6, b7, b8),
+                      (b0, b3, b6, qb, 0.0, 0.0), (b1, b4, b7, 0.0, qb, 0.0), (b2, b5, b8, 0.0, 0.0, qb)))
+        self.att_kf.predict(F=f, Q=q)
         self._m = [0.0] * 9
         self._t_att = 0.0
+        self._p_finite = None
 
     def _flush_alt(self) -> None:
         """One filterpy predict of the altitude error over T: exact F(T), Q(T) of the LTI model."""
@@ -426,6 +497,7 @@ class SensorEstimator:
                       [-qb * t3 / 6.0, -qb * t2 / 2.0, qb * t]])
         self.alt_kf.predict(F=f, Q=q)
         self._t_alt = 0.0
+        self._p_finite = None
 
     def _flush_hor(self) -> None:
         """One filterpy predict of the north/east constant-velocity error over T (exact)."""
@@ -436,6 +508,7 @@ class SensorEstimator:
         q = np.array([[a, b, 0.0, 0.0], [b, c, 0.0, 0.0], [0.0, 0.0, a, b], [0.0, 0.0, b, c]])
         self.hor_kf.predict(F=f, Q=q)
         self._t_hor = 0.0
+        self._p_finite = None
 
     # ------------------------------------------------------------------------------ sample handlers
     def _on_imu(self, s: ImuSample) -> None:
@@ -512,7 +585,7 @@ class SensorEstimator:
             p[1, 1] += un * un
         ra = self._r_acc
         ra[0, 0] = ra[1, 1] = r
-        kf.update(np.array((un, ue)), _h_acc, _hx_acc, R=ra)
+        kf.update(np.array((un, ue)), R=ra, H=_H_ACC)
         self._inject_att(kf.x)
 
     def _on_mag(self, s: MagSample) -> None:
@@ -544,6 +617,7 @@ class SensorEstimator:
             p[2, :] = 0.0
             p[:, 2] = 0.0
             p[2, 2] = self._r_mag
+            self._p_finite = None
             return
         ok, reset = self._gate("mag", y * y / (p[2, 2] + self._r_mag), 1)
         if not ok:
@@ -554,7 +628,8 @@ class SensorEstimator:
         sv = pc[2] + self._r_mag
         k = pc / sv
         k[0] = k[1] = 0.0                     # yaw only: never tilt roll/pitch
-        kf.P = p - np.outer(k, pc) - np.outer(pc, k) + sv * np.outer(k, k)   # Joseph form for this gain
+        kpc = np.outer(k, pc)
+        kf.P = p - kpc - kpc.T + sv * np.outer(k, k)   # Joseph form for this gain (outer(pc, k) = kpc.T)
         self._inject_att(k * y)
 
     def _on_baro(self, s: BaroSample) -> None:
@@ -572,7 +647,7 @@ class SensorEstimator:
             return
         if reset:
             kf.P[0, 0] += y * y
-        kf.update(np.array((y,)), R=self._r_baro, H=_H_BARO)
+        kf.update(np.array((y,)), R=self._R_baro, H=_H_BARO)
         dx = kf.x
         al = self._alt
         al[0] += dx[0]
@@ -599,7 +674,7 @@ class SensorEstimator:
         if reset:
             p[0, 0] += yn * yn
             p[2, 2] += ye * ye
-        kf.update(np.array((yn, ye)), R=self._r_pos, H=_H_POS)
+        kf.update(np.array((yn, ye)), R=self._R_pos, H=_H_POS)
         dx = kf.x
         hr[0] += dx[0]
         hr[1] += dx[1]
@@ -638,13 +713,36 @@ class SensorEstimator:
         self._r = _rotation(*self._q)
 
     def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple) -> Estimate:
-        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates."""
-        roll, pitch, yaw = quaternion_to_euler(*q)
-        g, b = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0), self._b
-        rates = body_rates_to_euler_rates(roll, max(-_PITCH_LIMIT, min(_PITCH_LIMIT, pitch)),
-                                          g[0] - b[0], g[1] - b[1], g[2] - b[2])
+        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates.
+
+        Runs at every control tick: :func:`~flightctl.frames.quaternion_to_euler`,
+        :func:`~flightctl.frames.body_rates_to_euler_rates` (pitch clamped off +-90 deg) and
+        :func:`~flightctl.frames.wrap_pi` written out inline, with the same operations."""
+        w, x, y, z = q
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        sp = 2.0 * (w * y - z * x)
+        sp = sp if sp < 1.0 else 1.0          # max(-1, min(1, sp)), NaN included
+        pitch = math.asin(sp if sp > -1.0 else -1.0)
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        # wrap_pi(yaw)
+        a = math.fmod(yaw + math.pi, _TWO_PI)
+        if a <= 0.0:
+            a += _TWO_PI
+        yaw = a - math.pi
+        if self._t_imu is not None:
+            g, b = self._g_raw, self._b
+            p, qr, r = g[0] - b[0], g[1] - b[1], g[2] - b[2]
+        else:
+            b = self._b
+            p, qr, r = 0.0 - b[0], 0.0 - b[1], 0.0 - b[2]
+        th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT
+        th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
+        cf, sf = math.cos(roll), math.sin(roll)
+        ct = math.cos(th)
+        tt = math.sin(th) / ct
+        rates = (p + sf * tt * qr + cf * tt * r, cf * qr - sf * r, (sf * qr + cf * r) / ct)
         return Estimate(t_us=t_us, pos_ned_m=pos, vel_ned_m_s=vel, accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
-                        euler_rad=(roll, pitch, wrap_pi(yaw)), euler_rates_rad_s=rates)
+                        euler_rad=(roll, pitch, yaw), euler_rates_rad_s=rates)
 
 
 def _qmul(p: tuple, q: tuple) -> tuple:

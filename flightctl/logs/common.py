@@ -139,12 +139,19 @@ def wrap_pi_array(a: np.ndarray) -> np.ndarray:
 
 def quaternions_to_euler(q: np.ndarray) -> np.ndarray:
     """(n, 3) ZYX Euler angles (roll, pitch, yaw) [rad], yaw in (-pi, pi], of (n, 4) quaternions
-    (w, x, y, z) rotating FRD into NED, by :func:`flightctl.frames.quaternion_to_euler`."""
+    (w, x, y, z) rotating FRD into NED: :func:`flightctl.frames.quaternion_to_euler`, vectorised
+    (the same formulas; the pitch sine is clamped to [-1, 1] as there, a NaN sine giving +90 deg)."""
     q = np.asarray(q, dtype=float).reshape(-1, 4)
     if len(q) == 0:
         return np.zeros((0, 3))
-    e = np.array([quaternion_to_euler(w, x, y, z) for w, x, y, z in q.tolist()])
-    e[:, 2] = wrap_pi_array(e[:, 2])
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    e = np.empty((len(q), 3))
+    e[:, 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    s = np.where(s < 1.0, s, 1.0)          # max(-1, min(1, s)) with Python's NaN semantics
+    s = np.where(s > -1.0, s, -1.0)
+    e[:, 1] = np.arcsin(s)
+    e[:, 2] = wrap_pi_array(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
     return e
 
 

@@ -9,9 +9,11 @@ against the log's own definitions (a data message must name a subscribed msg_id 
 that topic's size; strings must fit; and so on). On the first message that does not check out it
 searches forward, byte by byte, for a position where several consecutive valid messages start (the
 resync point). The region from the start of the last good message (which may run into the garbage,
-so it is dropped too) to the resync point is reported with its byte offsets. If anything was cut,
-skipped or appended, pyulog is fed the file header plus the validated messages only, so all data
-after a corrupt region still loads; otherwise pyulog reads the file bytes as they are.
+so it is dropped too) to the resync point is reported with its byte offsets. pyulog is fed the file
+header plus the validated messages only, so all data after a corrupt region still loads; and without
+the data messages of the topics this reader does not use (``TOPICS``), which pyulog would otherwise
+walk through one by one only to skip them (in the 248 Hz sample log they are 60 % of its messages;
+this halves pyulog's time). An undamaged file of the used topics only is read as it is.
 
 Topics used: sensor_combined (IMU; magnetometer and baro too in old logs, when their relative
 timestamps are valid), vehicle_magnetometer and vehicle_air_data (newer logs), vehicle_attitude
@@ -104,6 +106,9 @@ class ScanResult:
         Data messages skipped because their subscription is unknown, by msg_id.
     orphan_topics : list
         Subscriptions skipped because their topic's format is unknown.
+    unused : list of [start, end]
+        Byte ranges of validated data messages of topics not asked for (``scan_ulog(topics=...)``),
+        in file order, consecutive ones merged: left out of the image pyulog parses (:func:`_rebuild`).
     """
 
     def __init__(self) -> None:
@@ -116,15 +121,17 @@ class ScanResult:
         self.unknown_types: dict = {}
         self.orphans: dict = {}
         self.orphan_topics: list = []
+        self.unused: list = []
 
 
 class _Defs:
     """Formats and subscriptions known while scanning."""
 
-    def __init__(self) -> None:
+    def __init__(self, topics=None) -> None:
+        self.topics = None if topics is None else frozenset(topics)   # topics whose data is used (None: all)
         self.formats: dict = {}          # name -> list of (type, array_size, field_name)
         self.size_cache: dict = {}
-        self.subs: dict = {}             # msg_id -> (topic label, exact payload size, max payload size)
+        self.subs: dict = {}             # msg_id -> (topic label, exact payload size, max payload size, used)
         self.orphans: dict = {}          # msg_id -> message size of data whose subscription is unknown
         self.last_format: str | None = None
 
@@ -254,7 +261,8 @@ def _check(buf, pos: int, size: int, typ: int, in_data: bool, defs: _Defs, commi
             return (not commit and _orphan_topic(buf, pos, size)), True
         if commit:
             multi, msg_id = buf[p], buf[p + 1] | (buf[p + 2] << 8)
-            defs.subs[msg_id] = (name if multi == 0 else f"{name}[{multi}]", sizes[0], sizes[1])
+            defs.subs[msg_id] = (name if multi == 0 else f"{name}[{multi}]", sizes[0], sizes[1],
+                                 defs.topics is None or name in defs.topics)
         return True, True
     if not in_data:
         if typ not in _DEF_TYPES:
@@ -337,10 +345,12 @@ def _chain_ok(buf, pos: int, n: int, in_data: bool, defs: _Defs, limit: int, str
     return True
 
 
-def scan_ulog(buf, path="<bytes>") -> ScanResult:
+def scan_ulog(buf, path="<bytes>", topics=None) -> ScanResult:
     """Walk the messages of a ULog file image ``buf`` and validate them (see the module docstring).
 
-    Raises LogFormatError when the 16-byte header is missing or wrong.
+    ``topics``: the topic names whose data will be used (None: all); the byte ranges of the other
+    topics' data messages are listed in ``unused``. Raises LogFormatError when the 16-byte header is
+    missing or wrong.
     """
     n = len(buf)
     if n < HEADER_SIZE:
@@ -348,8 +358,9 @@ def scan_ulog(buf, path="<bytes>") -> ScanResult:
     if bytes(buf[:7]) != MAGIC:
         raise LogFormatError(f"{path}: not a ULog file: bad magic {bytes(buf[:7])!r} at byte offset 0")
     res = ScanResult()
-    defs = _Defs()
+    defs = _Defs(topics)
     counts: dict = {}
+    unused = res.unused
     pos = HEADER_SIZE
     in_data = False
     run_start = pos          # start of the current run of validated messages
@@ -386,6 +397,11 @@ def scan_ulog(buf, path="<bytes>") -> ScanResult:
                 ok = s[1] <= size - 2 <= s[2]
                 if ok:
                     counts[s[0]] = counts.get(s[0], 0) + 1
+                    if not s[3]:
+                        if unused and unused[-1][1] == pos:
+                            unused[-1][1] = end           # runs of unused messages kept as one range
+                        else:
+                            unused.append([pos, end])
                     last_start, last_sub, last_label = pos, None, s[0]
                     pos = end
                     continue
@@ -445,6 +461,12 @@ def scan_ulog(buf, path="<bytes>") -> ScanResult:
                 defs.drop_format(last_label)
             else:
                 counts[last_label] -= 1
+                if unused and unused[-1][0] <= last_start < unused[-1][1]:
+                    # dropped with the corrupt region: not a range to cut
+                    if unused[-1][0] == last_start:
+                        unused.pop()
+                    else:
+                        unused[-1][1] = last_start
         q = bad_from + 1
         found = -1
         while q + 3 <= n:
@@ -469,13 +491,36 @@ def scan_ulog(buf, path="<bytes>") -> ScanResult:
     return res
 
 
+def _used_ranges(keep: list, unused: list) -> list:
+    """The byte ranges ``keep`` without the ranges ``unused`` (both sorted, non-overlapping)."""
+    out = []
+    j, nu = 0, len(unused)
+    for a, b in keep:
+        while j < nu and unused[j][1] <= a:
+            j += 1
+        cur = a
+        while j < nu and unused[j][0] < b:
+            s, e = unused[j]
+            if s >= cur and e <= b:           # (a range not wholly inside is never cut)
+                if s > cur:
+                    out.append((cur, s))
+                cur = e
+            j += 1
+        if cur < b:
+            out.append((cur, b))
+    return out
+
+
 def _rebuild(buf, res: ScanResult) -> bytes:
-    """File header + validated messages only, with any appended-data flag cleared (pyulog would seek)."""
-    parts = [bytes(buf[:HEADER_SIZE])]
-    for a, b in res.keep:
-        parts.append(bytes(buf[a:b]))
-    out = bytearray(b"".join(parts))
-    if res.appended and res.keep and res.keep[0][0] == HEADER_SIZE and buf[HEADER_SIZE + 2] == _B:
+    """File header + validated messages only, without the data messages of unused topics
+    (``res.unused``: pyulog would walk through them only to skip them), with any appended-data flag
+    cleared (pyulog would seek)."""
+    buf = bytes(buf)
+    image = buf[:HEADER_SIZE] + b"".join([buf[a:b] for a, b in _used_ranges(res.keep, res.unused)])
+    if not res.appended:
+        return image
+    out = bytearray(image)
+    if res.keep and res.keep[0][0] == HEADER_SIZE and buf[HEADER_SIZE + 2] == _B:
         # the flag-bits message is the first one, right after the header, in the rebuilt image too
         p = HEADER_SIZE + 3
         out[p + 8] &= 0xFE
@@ -517,7 +562,7 @@ def read_ulog(path, *, t_start_s: float | None = None, t_end_s: float | None = N
         buf = path.read_bytes()
     except OSError as e:
         raise LogFormatError(f"{path}: cannot read: {e}") from e
-    res = scan_ulog(buf, path)
+    res = scan_ulog(buf, path, topics=TOPICS)
     warnings: list = []
     warnings += region_warnings(res.regions, len(buf), MAX_REGION_WARNINGS)
     if res.orphans:
@@ -537,7 +582,7 @@ def read_ulog(path, *, t_start_s: float | None = None, t_end_s: float | None = N
     if res.appended:
         warnings.append(f"the file has appended data at byte offset(s) {res.appended} (read as well)")
     damaged = res.keep != [(HEADER_SIZE, len(buf))] or bool(res.appended)
-    image = _rebuild(buf, res) if damaged else buf
+    image = _rebuild(buf, res) if damaged or res.unused else buf
     from pyulog import ULog
     out = io.StringIO()
     try:

@@ -219,18 +219,51 @@ class TimedReplayLink:
 
 class TimedEventLink(TimedReplayLink):
     """A :class:`TimedReplayLink` of decoded samples and events (a ULog or DataFlash log): the
-    companion takes them from :meth:`recv_events` instead of decoding bytes."""
+    companion takes them from :meth:`recv_events` instead of decoding bytes.
+
+    The companion calls :meth:`wait` and :meth:`recv_events` two to three times per control tick, so
+    both work on the item times and payloads split into two lists once, here (``items`` is not read
+    again after construction)."""
 
     whole_packets = False
 
+    def __init__(self, items: list, clock: ReplayClock) -> None:
+        super().__init__(items, clock)
+        self._times = [int(t) for t, _ in items]
+        self._payloads = [p for _, p in items]
+
+    def wait(self, timeout_s: float) -> None:
+        """Advance the clock by up to timeout_s [s] (rounded up to whole microseconds), stopping at the
+        next recorded item (the same as :meth:`TimedReplayLink.wait`)."""
+        c = self.clock
+        if self.i >= len(self._times):
+            self.eof = True
+            c.advance_s(timeout_s)
+            return
+        now = c.t_us
+        t = now + max(0, math.ceil(timeout_s * 1e6 - 1e-3))
+        nxt = self._times[self.i]
+        c.t_us = t if t <= nxt else (nxt if nxt > now else now)
+
+    def recv(self) -> bytes | None:
+        """The next item whose time has come, or None (the companion uses :meth:`recv_events`)."""
+        i = self.i
+        if i < len(self._times) and self._times[i] <= self.clock.t_us:
+            self.i = i + 1
+            return self._payloads[i]
+        return None
+
     def recv_events(self) -> list:
-        """Every sample/event whose time has come."""
-        out = []
-        items, n, now = self.items, len(self.items), self.clock.t_us
-        while self.i < n and items[self.i][0] <= now:
-            out.append(items[self.i][1])
-            self.i += 1
-        return out
+        """Every sample/event whose time has come, in recorded order."""
+        times, i, now = self._times, self.i, self.clock.t_us
+        n = len(times)
+        if i >= n or times[i] > now:
+            return []
+        j = i + 1
+        while j < n and times[j] <= now:
+            j += 1
+        self.i = j
+        return self._payloads[i:j]
 
 
 def _timesync_fields(packet: bytes) -> tuple:

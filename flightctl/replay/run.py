@@ -100,7 +100,11 @@ class ReplayResult:
 
 class _ReplayCompanion(Companion):
     """The companion with two taps for the replay: every tick's estimate (not only the mission's) and
-    the autopilot's own attitude and altitude as they arrive (the reference of ``--compare``)."""
+    the autopilot's own attitude and altitude as they arrive (the reference of ``--compare``; only
+    for a .tlog: a ULog or DataFlash log gives its reference itself, and ``tap_reference`` is False)."""
+
+    #: collect the autopilot's attitude and altitude from the events (False when the log has them)
+    tap_reference = True
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
@@ -113,10 +117,11 @@ class _ReplayCompanion(Companion):
     def _on_event(self, e) -> None:
         if isinstance(e, ev.Heartbeat) and e.armed and self.t_armed_us is None and self.ap_clock is not None:
             self.t_armed_us = self.ap_clock[0]
-        if isinstance(e, AttitudeSample):
-            self.ref_att.append((e.t_us, *e.euler_rad))
-        elif isinstance(e, ev.LocalPosition):
-            self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
+        if self.tap_reference:
+            if isinstance(e, AttitudeSample):
+                self.ref_att.append((e.t_us, *e.euler_rad))
+            elif isinstance(e, ev.LocalPosition):
+                self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
         super()._on_event(e)
 
     #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
@@ -259,6 +264,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
     comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
     trim = None
     if fmt != "tlog":
+        comp.tap_reference = False            # the log's own reference (logdata.reference) is used
         params = logdata.info.get("params", {}) or {}
         if "AHRS_TRIM_X" in params or "AHRS_TRIM_Y" in params:
             trim = (float(params.get("AHRS_TRIM_X", 0.0)), float(params.get("AHRS_TRIM_Y", 0.0)))

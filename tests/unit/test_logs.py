@@ -257,3 +257,43 @@ def test_log171_arming_and_modes(log171):
     assert abs(t_arm - 72_606_000) <= 20_000
     assert armed.base_mode == 128 and armed.custom_mode == 5
     assert abs(hbs[2][0] - 217_209_000) <= 1000 and hbs[2][1].custom_mode == 1
+
+
+def test_ulog_image_without_unused_topics_gives_pyulog_the_same_data():
+    """read_ulog hands pyulog the file without the data messages of topics it does not use; pyulog then
+    decodes exactly the same arrays of the topics it does use as from the whole file."""
+    import contextlib
+    import io
+
+    from pyulog import ULog
+
+    from flightctl.logs.ulog import TOPICS, _rebuild, scan_ulog
+
+    for path in (SAMPLE, SMALL):
+        buf = path.read_bytes()
+        res = scan_ulog(buf, path, topics=TOPICS)
+        assert res.unused                                  # both logs have many other topics
+        image = _rebuild(buf, res)
+        assert len(image) < len(buf)
+        with contextlib.redirect_stdout(io.StringIO()):
+            whole, pruned = ULog(io.BytesIO(buf), TOPICS), ULog(io.BytesIO(image), TOPICS)
+        assert not pruned.file_corruption
+        a = {(d.name, d.multi_id): d.data for d in whole.data_list}
+        b = {(d.name, d.multi_id): d.data for d in pruned.data_list}
+        assert a.keys() == b.keys() and a
+        for k in a:
+            assert a[k].keys() == b[k].keys()
+            for f in a[k]:
+                assert np.array_equal(a[k][f], b[k][f]), (k, f)
+        assert pruned.initial_parameters == whole.initial_parameters
+        assert pruned.msg_info_dict == whole.msg_info_dict
+
+
+def test_used_ranges_cut_only_whole_unused_ranges():
+    from flightctl.logs.ulog import _used_ranges
+
+    keep = [(16, 100), (150, 300)]
+    unused = [[20, 30], [30, 40], [90, 100], [120, 160], [200, 210], [290, 310]]
+    # [120, 160) and [290, 310) are not wholly inside a kept range: never cut
+    assert _used_ranges(keep, unused) == [(16, 20), (40, 90), (150, 200), (210, 300)]
+    assert _used_ranges(keep, []) == keep

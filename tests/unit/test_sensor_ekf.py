@@ -306,6 +306,31 @@ def test_non_finite_samples_are_rejected_and_counted():
     assert est.converged(in_flight=True)
 
 
+
+def test_converged_sees_a_non_finite_covariance_and_recovers_with_a_finite_one():
+    """converged() checks the covariances' finiteness once per change of them (not at every call): a
+    covariance replaced with a non-finite one is seen at once, and so is the filter's next change."""
+    est = SensorEstimator(CFG)
+    _run(est, _static((0.0, 0.0, 0.0), duration_s=1.0, mag=False, alt_fn=lambda t: 0.0))
+    assert est.converged(in_flight=True)
+    good = est.alt_kf.P
+    bad = good.copy()
+    bad[1, 2] = bad[2, 1] = math.nan                    # off the diagonal: only the finiteness check sees it
+    est.alt_kf.P = bad
+    assert not est.converged(in_flight=True) and not est.converged(in_flight=True)
+    est.alt_kf.P = good
+    assert est.converged(in_flight=True)
+    p = est.att_kf.P.copy()
+    p[0, 5] = p[5, 0] = math.inf
+    est.att_kf.P = p
+    assert not est.converged(in_flight=False)
+    est2 = SensorEstimator(CFG)
+    _run(est2, _static((0.0, 0.0, 0.0), duration_s=1.0, mag=False, alt_fn=lambda t: 0.0))
+    assert est2.converged(in_flight=True)
+    est2.att_kf.P[1, 4] = est2.att_kf.P[4, 1] = math.nan   # in place: seen at the filter's next change of P
+    _run(est2, _static((0.0, 0.0, 0.0), duration_s=0.1, mag=False, t0_us=est2.t_us + IMU_DT_US))
+    assert not est2.converged(in_flight=True)
+
 def test_late_samples_are_counted_and_dropped():
     est = SensorEstimator(CFG)
     _run(est, _static((0.0, 0.0, 0.0), duration_s=0.5, alt_fn=lambda t: 0.0))

@@ -213,6 +213,8 @@ def build_fly_parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="personality of the bundled SITL (ignored with --connect)")
     p.add_argument("--realtime", action="store_true", help="bundled SITL at real-time pacing instead of lockstep")
+    p.add_argument("--in-process", action="store_true",
+                   help="bundled SITL in this process, lockstep, without sockets (the same bytes as over UDP)")
     p.add_argument("--rate", type=float, default=200.0, help="control loop rate [Hz] (default 200)")
     p.add_argument("--rate-tau", type=float, default=None,
                    help="autopilot rate-loop time constant [s] for the rate mapping (default: sitl params)")
@@ -268,10 +270,20 @@ def _cmd_fly(argv) -> int:
     except ValueError as exc:
         print(f"flightctl: {exc}", file=sys.stderr)
         return 2
+    if args.in_process and (args.connect is not None or args.realtime):
+        print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
+              file=sys.stderr)
+        return 2
     server = thread = None
     tick_source = "wall"
     try:
-        if args.connect is None:
+        if args.in_process:
+            from sitl.inprocess import start_in_process
+
+            link = start_in_process(cfg, seed=args.seed)
+            tick_source = "telemetry"
+            print(f"bundled SITL ({args.autopilot}, lockstep) in this process")
+        elif args.connect is None:
             from sitl.server import SitlServer, UdpLinkSpec
 
             port = _free_udp_port()

@@ -157,7 +157,7 @@ class Companion:
         self._tick_start_us = self._now_us
         self.codec = Codec()
         spec = getattr(link, "spec", None)
-        self._datagrams = spec is not None and spec.kind in ("udpin", "udpout")
+        self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
         # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
         self._link_on_tick = getattr(link, "on_tick", None)
@@ -507,13 +507,17 @@ class Companion:
         hint = getattr(self.link, "recorded_tick_us", None)       # a replay: when the live ticks ran
         timed_out = getattr(self.link, "timeout_due", None)       # a replay: when the live waits expired
         start_sim = self.marker_us
+        # In lockstep the condition is looked at on entry and after each tick only: the simulator's output
+        # comes in bursts that end with the period marker, and a condition looked at after part of a burst
+        # (however much the socket happened to hold) would make the flight depend on thread timing.
+        check = True
         while True:
             if getattr(self.link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
             self._observe_stops()
             if self._stops_seen and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
-            if until is not None and until():
+            if check and until is not None and until():
                 return True
             if lockstep:
                 if start_sim is None:
@@ -523,9 +527,11 @@ class Companion:
                 if self.clock() - start_wall >= 10.0 * seconds + 5.0:
                     return False
                 self._pump(0.005)
+                check = False
                 if self.marker_pending:
                     self.marker_pending = False
                     self._tick()
+                    check = True
             else:
                 now_us = int(self._clock_us())
                 if (now_us >= end_us) if timed_out is None else timed_out():

@@ -18,9 +18,21 @@ SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET addressed to the vehicle is a
 control period is simulated; the telemetry due in that period is sent, followed by a
 TIMESYNC(tc1 = 0, ts1 = simulation time in ns) that marks the end of the period. Other messages are handled
 at the current simulation time as they arrive. Datagrams are processed strictly in arrival order, one
-message at a time, so the same seed and the same input sequence give bit-identical output. A setpoint with
+message at a time, so the same seed and the same input sequence give bit-identical output. Once a setpoint
+has advanced time, the replies to other messages (COMMAND_ACK, PARAM_VALUE, STATUSTEXT...) are held and sent at
+the start of the next period's output, before its telemetry and marker: what a client receives between two
+markers then does not depend on how fast this server's thread answered (a client that ticks on the marker would
+otherwise see an ACK before or after its tick by chance). A TIMESYNC request is the exception: it is answered at
+once, telling the time without advancing it (and releasing whatever was held). A setpoint with
 type_mask 0xC7 (attitude, rates and thrust ignored) advances time without being applied or counting as an
 offboard proof of life. Link faults are refused in lockstep (a lost setpoint would stall both sides).
+
+In process (``memory_links``): a link may also be a pair of in-memory queues instead of a socket, for a client in
+the same process (:class:`sitl.inprocess.InProcessLink`): :meth:`SitlServer.memory_input` hands it a datagram
+(processed exactly as one that arrived on a UDP socket) and :meth:`SitlServer.memory_output` returns the
+datagrams sent to it since. Nothing then runs in a thread: in lockstep the client's setpoints drive the
+simulation. The bytes exchanged are the same as over UDP in lockstep, so an in-process flight and a UDP flight
+give identical setpoints (tests/integration/test_inprocess.py).
 
 Faults: :class:`sitl.linkfaults.LinkFaults` on every datagram (uplink on arrival, downlink on sending), in
 simulation time; sensor, wind and motor faults live in the vehicle.
@@ -47,6 +59,7 @@ logger = logging.getLogger("sitl")
 
 _SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01
 _MAX_READS_PER_WAKE = 512
+_MSG_TIMESYNC = 111
 _TCP_PENDING_LIMIT = 1 << 20
 
 
@@ -66,17 +79,18 @@ class UdpLinkSpec:
 
 
 class _Link:
-    __slots__ = ("name", "kind", "sock", "remote", "endpoint", "pending", "send_errors", "recv_errors")
+    __slots__ = ("name", "kind", "sock", "remote", "endpoint", "pending", "send_errors", "recv_errors", "outbox")
 
-    def __init__(self, name: str, kind: str, sock: socket.socket, remote, endpoint: VehicleEndpoint) -> None:
+    def __init__(self, name: str, kind: str, sock: socket.socket | None, remote, endpoint: VehicleEndpoint) -> None:
         self.name = name
-        self.kind = kind
-        self.sock = sock
+        self.kind = kind            # 'udp' | 'tcp' | 'memory'
+        self.sock = sock            # None for a memory link
         self.remote = remote
         self.endpoint = endpoint
         self.pending = bytearray()
         self.send_errors = 0
         self.recv_errors = 0
+        self.outbox: list[bytes] = []   # memory link: datagrams sent, not yet taken by the client
 
 
 def signing_timestamp_now() -> int:
@@ -110,6 +124,9 @@ class SitlServer:
         Noise seed (default ``cfg.sim.seed``).
     udp_links : sequence of UdpLinkSpec, optional
         Replace the links of ``cfg.sitl.links``.
+    memory_links : sequence of (name, stream profile) pairs, optional
+        In-memory links for a client in this process (module docstring); stream profile 'onboard' or
+        'normal'. With memory links and no ``udp_links``, no socket is opened.
     tcp_port : int, optional
         Replace ``cfg.sitl.tcp.port`` (0 = no TCP server).
     stats_interval_s : float, optional
@@ -127,7 +144,8 @@ class SitlServer:
 
     def __init__(self, cfg, *, speed: float | None = None, lockstep: bool | None = None,
                  duration_s: float | None = None, signing_key: bytes | None = None, seed: int | None = None,
-                 udp_links=None, tcp_port: int | None = None, stats_interval_s: float = 10.0) -> None:
+                 udp_links=None, tcp_port: int | None = None, stats_interval_s: float = 10.0,
+                 memory_links=()) -> None:
         self.cfg = cfg
         sitl = cfg.sitl
         self.speed = float(sitl.speed if speed is None else speed)
@@ -143,6 +161,7 @@ class SitlServer:
             udp_links = [UdpLinkSpec(name, link.remote_host, link.remote_port, link.local_port, link.streams)
                          for name, link in sitl.links.items() if link.enabled]
         self.udp_specs = tuple(udp_links)
+        self.memory_specs = tuple((str(n), str(p)) for n, p in memory_links)
         self.tcp_port_requested = sitl.tcp.port if tcp_port is None else int(tcp_port)
         self.stats_interval_s = float(stats_interval_s)
         self.vehicle: SimVehicle | None = None
@@ -158,6 +177,7 @@ class SitlServer:
         self._qseq = 0
         self._last_state = None
         self._steps = 0
+        self._stepped = False       # lockstep: a setpoint has advanced time (replies are then held)
         self._tcp_count = 0
         self._closed = False
 
@@ -171,13 +191,19 @@ class SitlServer:
         if self.lockstep and self.faults.active:
             raise ServerError("lockstep needs a fault-free link (uplink/downlink loss, latency, jitter and blackout "
                               "would stall the lockstep); use sensor, wind and motor faults instead")
-        if not self.udp_specs and not self.tcp_port_requested:
+        if not self.udp_specs and not self.tcp_port_requested and not self.memory_specs:
             raise ServerError("no link to serve: enable a UDP link or set a TCP port")
         self._sel = selectors.DefaultSelector()
         ts = signing_timestamp_now() if self.signing_key is not None else None
         streams = self.cfg.sitl.streams
         try:
-            for i, spec in enumerate(self.udp_specs):
+            for name, profile in self.memory_specs:
+                if profile not in ("onboard", "normal"):
+                    raise ServerError(f"memory link {name}: unknown stream profile {profile!r}")
+                ep = VehicleEndpoint(self.vehicle, getattr(streams, profile), name=name, signing_key=self.signing_key,
+                                     signing_timestamp=ts, signing_link_id=len(self.links))
+                self.links.append(_Link(name, "memory", None, None, ep))
+            for i, spec in enumerate(self.udp_specs, start=len(self.memory_specs)):
                 if spec.streams not in ("onboard", "normal"):
                     raise ServerError(f"UDP link {spec.name}: unknown stream profile {spec.streams!r}")
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -221,8 +247,9 @@ class SitlServer:
             return
         self._closed = True
         for link in self.links:
-            self._unregister(link.sock)
-            link.sock.close()
+            if link.sock is not None:
+                self._unregister(link.sock)
+                link.sock.close()
         if self._tcp_listener is not None:
             self._unregister(self._tcp_listener)
             self._tcp_listener.close()
@@ -301,6 +328,32 @@ class SitlServer:
                 if now >= next_stats:
                     next_stats = now + self.stats_interval_s
                     self._log_stats(now - wall0)
+
+    def start_in_process(self) -> "SitlServer":
+        """Open (no thread, no loop) and send the telemetry of t = 0: the way to serve memory links in
+        lockstep, where the client's setpoints then drive the simulation. Returns self."""
+        if not self.lockstep:
+            raise ServerError("an in-process SITL runs in lockstep only (nothing else would advance its time)")
+        self.open()
+        self._log_start()
+        self._after_step()
+        return self
+
+    def memory_input(self, name: str, data: bytes) -> None:
+        """A datagram from the in-process client of memory link ``name`` (processed as a UDP datagram)."""
+        self._on_input(self._memory_link(name), bytes(data), None)
+
+    def memory_output(self, name: str) -> list[bytes]:
+        """The datagrams sent on memory link ``name`` since the last call, oldest first."""
+        link = self._memory_link(name)
+        out, link.outbox = link.outbox, []
+        return out
+
+    def _memory_link(self, name: str) -> _Link:
+        for link in self.links:
+            if link.kind == "memory" and link.name == name:
+                return link
+        raise ServerError(f"no memory link named {name!r}")
 
     def _run_lockstep(self) -> None:
         while not self._stop.is_set() and not self._done():
@@ -417,12 +470,14 @@ class SitlServer:
         for msg in msgs:
             ep.handle(msg, v.t_us)
             if self.lockstep and msg.id in SETPOINT_MSG_IDS:
+                self._stepped = True
                 self._drain_events()
                 self._flush()
                 v.step_period()
                 self._after_step()
-        self._drain_events()
-        self._flush()
+        if not (self.lockstep and self._stepped) or any(msg.id == _MSG_TIMESYNC for msg in msgs):
+            self._drain_events()
+            self._flush()
 
     def _deliver_due(self) -> None:
         t = self.vehicle.t_us
@@ -452,6 +507,9 @@ class SitlServer:
                 self._transmit(link, dgram)
 
     def _transmit(self, link: _Link, dgram: bytes) -> None:
+        if link.kind == "memory":
+            link.outbox.append(dgram)
+            return
         if link.kind == "udp":
             try:
                 link.sock.sendto(dgram, link.remote)

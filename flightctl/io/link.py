@@ -26,7 +26,7 @@ class LinkSpec:
 
     device: str
     baud: int
-    kind: str   # 'udpin' | 'udpout' | 'tcp' | 'tcpin' | 'serial'
+    kind: str   # 'udpin' | 'udpout' | 'tcp' | 'tcpin' | 'serial' | 'memory' (sitl.inprocess)
 
 
 _MAVSDK = re.compile(r"^(udpin|udpout|udp|tcp|tcpin|serial)://(.+)$")

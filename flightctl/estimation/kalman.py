@@ -48,12 +48,14 @@ _LIFTOFF_FRACTION = 0.5
 _LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
 _LIFTOFF_HEIGHT_M = 0.1
 _LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the default sensor) means airborne
-_LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
 _Q_QUANTUM_US = 10              # process noise cached per 10 us of interval (see _matrices)
 _MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
+_TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster than this [m/s]
+_SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
+_SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
 
@@ -105,6 +107,12 @@ class KalmanEstimator:
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
         self._landed = bool(on_ground)
         self._a_up_lp = 0.0
+        # displacement and velocity per NED axis integrated from the accelerometer while the filter
+        # holds the vehicle on the ground with the thrust above the nominal weight (lift-off lag)
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = 0.0        # time integrated [s]
+        self._shadow_dt2 = 0.0      # sum of squared IMU intervals [s^2] (velocity variance per sigma^2)
+        self._imu_t_us = None
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
         self._q_cache: dict = {}
@@ -232,20 +240,87 @@ class KalmanEstimator:
                     or h > _LIFTOFF_HEIGHT_M or self._h_meas > _LIFTOFF_BARO_HEIGHT_M:
                 self._landed = False
                 self._reopen_after_liftoff()
-        elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
-            self._landed = True
+        else:
+            # Touchdown: near the ground, not climbing, and the ground visibly holding the vehicle up
+            # (the thrust would make it sink at least 0.3 m/s^2, the accelerometer sees less than
+            # half of that). Thrust below the weight alone is not enough: just after lift-off the
+            # altitude loop dips below hover thrust for a tick or two, and a false touchdown there
+            # reopens the whole translational covariance.
+            predicted = up / self.m - self.g
+            if h < _TOUCHDOWN_HEIGHT_M and x[_POS[2] + 1] > -_TOUCHDOWN_MAX_CLIMB_M_S \
+                    and predicted < -_LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted:
+                self._landed = True
+
+    def _update_shadow(self, t_us: int, a_meas) -> None:
+        """While the filter holds the vehicle on the ground but the thrust exceeds the nominal
+        weight, integrate the measured NED acceleration (a_meas, gravity removed). On the pad the
+        accelerometer reads the ground reaction, so this stays at zero (plus noise) until the vehicle
+        really moves; at lift-off it is the motion that the detection's lag missed
+        (:meth:`_reopen_after_liftoff`). Below the nominal weight it is reset."""
+        last, self._imu_t_us = self._imu_t_us, t_us
+        if not self._landed:
+            return
+        x = self.kf.x
+        up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
+        if last is None or up <= self.m * self.g:
+            self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+            self._shadow_s = self._shadow_dt2 = 0.0
+            return
+        dt = (t_us - last) * 1e-6
+        for i in range(3):
+            sh = self._shadow[i]
+            sh[0] += sh[1] * dt + 0.5 * a_meas[i] * dt * dt
+            sh[1] += a_meas[i] * dt
+        self._shadow_s += dt
+        self._shadow_dt2 += dt * dt
 
     def _reopen_after_liftoff(self) -> None:
-        """At lift-off the velocity and w become uncertain again: the detection lags the real
-        lift-off, and nothing on the pad said what w is in flight (e.g. a heavier vehicle)."""
+        """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
+        heavier vehicle). The detection lags the real lift-off; the motion it missed is the
+        accelerometer's integral since the thrust exceeded the weight (:meth:`_update_shadow`), so
+        position and velocity restart from it, with the variance of that integral (white
+        accelerometer noise), instead of from rest with a wide velocity sigma."""
         p = self.kf.P
         w0 = self.cfg.translational.initial_std[2] ** 2
-        for k in _POS:
+        sa2 = _SHADOW_ACCEL_STD_M_S2 ** 2
+        t, dt2 = self._shadow_s, self._shadow_dt2
+        var_v = sa2 * dt2 + _SHADOW_VEL_STD_M_S ** 2
+        var_pv = 0.5 * sa2 * dt2 * t
+        var_p_add = sa2 * dt2 * t * t / 3.0
+        for i, k in enumerate(_POS):
             v, w = k + 1, k + 2
+            var_p = p[k, k] + var_p_add
+            p[k, :] = p[:, k] = 0.0
             p[v, :] = p[:, v] = 0.0
             p[w, :] = p[:, w] = 0.0
-            p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
+            p[k, k], p[v, v], p[k, v], p[v, k] = var_p, var_v, var_pv, var_pv
             p[w, w] = w0
+            self.kf.x[k] += self._shadow[i][0]
+            self.kf.x[v] = self._shadow[i][1]
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = self._shadow_dt2 = 0.0
+
+    def _tilt_coupling(self, dt: float) -> np.ndarray:
+        """First-order effect of an attitude error on the thrust acceleration over dt (EKF Jacobian
+        block): rows position/velocity of each NED axis, columns angle and Euler rate of phi, theta, psi."""
+        x = self.kf.x
+        ph, th, ps = x[0], x[2], x[_YAW]
+        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        k = -self.u_applied[0] / self.m
+        jac = ((k * (-sf * st * cp + cf * sp), k * (cf * ct * cp), k * (-cf * st * sp + sf * cp)),
+               (k * (-sf * st * sp - cf * cp), k * (cf * ct * sp), k * (cf * st * cp + sf * sp)),
+               (k * (-sf * ct), k * (-cf * st), 0.0))
+        d = np.zeros((NX, NX))
+        h2, h3 = 0.5 * dt * dt, dt * dt * dt / 6.0
+        for i, row in enumerate(jac):
+            p = _POS[i]
+            for j, a in enumerate(row):
+                c = 2 * j
+                d[p, c] = a * h2
+                d[p, c + 1] = a * h3
+                d[p + 1, c] = a * dt
+                d[p + 1, c + 1] = a * h2
+        return d
 
     def _thrust_gravity_accel(self) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2]."""
@@ -269,7 +344,18 @@ class KalmanEstimator:
         if dt_us <= 0:
             return
         f, b, q = self._matrices(dt_us, self._landed)
-        self.kf.predict(u=self._model_input(), B=b, F=f, Q=q)
+        if not self._landed:
+            # EKF step: the state is propagated with the input u evaluated at the estimate (as
+            # before); the covariance with the Jacobian, which adds how an attitude error tilts the
+            # thrust (see _tilt_coupling), so that the translational filter knows that the tilt
+            # estimate's error moves the vehicle and the position fixes correct the tilt.
+            kf = self.kf
+            fj = f + self._tilt_coupling(dt_us * 1e-6)
+            kf.x = f @ kf.x + b @ self._model_input()
+            kf.P = fj @ kf.P @ fj.T + q
+            kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
+        else:
+            self.kf.predict(u=self._model_input(), B=b, F=f, Q=q)
         self.kf.x[_YAW] = wrap_pi(self.kf.x[_YAW])
         self.t_us = t_us
 
@@ -317,6 +403,7 @@ class KalmanEstimator:
             f = imu.accel_frd_m_s2
             a_meas = [rm[k][0] * f[0] + rm[k][1] * f[1] + rm[k][2] * f[2] for k in range(3)]
             a_meas[2] += self.g
+            self._update_shadow(imu.t_us, a_meas)
             self._update_landed(-a_meas[2])
             if not self._landed:
                 u = self._thrust_gravity_accel()
@@ -360,16 +447,16 @@ class KalmanEstimator:
         x0, p0 = kf.x.copy(), kf.P.copy()
         kf.update(z, R=r, H=h)
         bad = []
-        # The filter is block diagonal per axis and every sensor group measures each axis at most
-        # once, so each group's block of S is diagonal: its NIS is a sum of y_i^2 / S_ii.
-        nis_terms = (kf.y * kf.y / np.diag(kf.S)).tolist()
+        # With the attitude -> thrust coupling the axes are correlated, so each group's NIS uses its
+        # full block of S (at most 3 x 3).
+        y, s_full = kf.y, kf.S
         for name, a, b in groups:
             if self._consecutive[name] >= _GATE_RESET_COUNT:
                 # A sensor rejected this many times in a row means the estimate, not the sensor,
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
                 self._consecutive[name] = 0
                 self.gate_resets[name] += 1
-            elif sum(nis_terms[a:b]) > self.gate2 * (b - a):
+            elif float(y[a:b] @ np.linalg.solve(s_full[a:b, a:b], y[a:b])) > self.gate2 * (b - a):
                 bad.append(name)
                 self._consecutive[name] += 1
             else:

@@ -129,6 +129,8 @@ class QuadDynamics:
                    self.dn, self.de, self.dd, 1.0 / self.m, self.g,
                    jy - jz, jz - jx, jx - jy, self.k4, self.k5, self.k6, 1.0 / jx, 1.0 / jy, 1.0 / jz))
         self.x = [0.0] * 12
+        # compile (or load from numba's cache) now, not at the first step of a real-time run
+        rk4_step(tuple(self.x), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self._c, 1e-3)
         self.rotor_rad_s = [vehicle.min_speed_rad_s] * 4
         self._x_prev, self._dt_s = None, 1.0
         self.on_ground = True

@@ -62,6 +62,7 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
+_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
@@ -155,6 +156,8 @@ class Companion:
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
         self._in_tick = False
         self._tick_start_us = self._now_us
+        #: clock snapshot of the first valid message received (the .tlog's first record) [us]
+        self._first_rx_us = None
         self.codec = Codec()
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
@@ -229,6 +232,8 @@ class Companion:
             if hasattr(self.link, "recv_events"):
                 events = self.link.recv_events()
                 self._now_us = self._snapshot()
+                if events and self._first_rx_us is None:
+                    self._first_rx_us = self._now_us
                 for e in events:
                     self._on_event(e)
                 return
@@ -248,8 +253,11 @@ class Companion:
                 events = self.codec.feed_packet(data)
             else:
                 events = self.codec.feed(data, datagram=self._datagrams)
-            if self.codec.stats.rx_messages > before and hasattr(self.link, "accept_peer"):
-                self.link.accept_peer()      # only a valid frame from the autopilot moves the peer
+            if self.codec.stats.rx_messages > before:
+                if self._first_rx_us is None:
+                    self._first_rx_us = self._now_us
+                if hasattr(self.link, "accept_peer"):
+                    self.link.accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
                 self._on_event(e)
 
@@ -325,16 +333,17 @@ class Companion:
         if t_us is None or self.core is None:
             self._advance_lockstep()
             return
-        self.core.on_samples(self._release_samples())
-        tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
-        self.last_tick = (t_us, tick)
         try:
+            self.core.on_samples(self._release_samples())
+            tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
+            self.last_tick = (t_us, tick)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
-        except mapping.SetpointError as exc:
-            # a non-finite value in the chain: never send it; land (the failsafe sees the estimator)
+        except (mapping.SetpointError, ArithmeticError, ValueError) as exc:
+            # a non-finite value in the chain (a diverged estimate makes math.cos raise): never send
+            # anything computed from it; land (the failsafe sees the estimator as failed)
             self.summary.setpoints_refused += 1
-            self.log(f"setpoint not sent: {exc}")
+            self.log(f"setpoint not sent: {type(exc).__name__}: {exc}")
             self._estimator_failed = True
             self._failsafe_step(t_us)
             self._advance_lockstep()
@@ -511,6 +520,7 @@ class Companion:
         # comes in bursts that end with the period marker, and a condition looked at after part of a burst
         # (however much the socket happened to hold) would make the flight depend on thread timing.
         check = True
+        unanchored = self._first_rx_us is None
         while True:
             if getattr(self.link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
@@ -542,9 +552,18 @@ class Companion:
                     self._pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
                 else:       # a replay's link stops at its next record whatever the timeout: give it room
                     self._pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
-                if hint is not None:
-                    due_us = hint(next_tick_us)
+                if unanchored and self._first_rx_us is not None:
+                    # The schedule of a wait that began before anything was received restarts at the
+                    # first message: the clock before it is in no record, so a replay could not know
+                    # the phase of ticks counted from it (and ticks with no telemetry do nothing).
+                    next_tick_us, unanchored = self._first_rx_us, False
+                due_us = next_tick_us if hint is None else hint(next_tick_us)
                 if int(self._clock_us()) >= due_us:
+                    # What this pump received may have ended the wait: look before ticking, so that a
+                    # tick never depends on whether the data came just before or just after it was due
+                    # (which the recording cannot tell a replay).
+                    if until is not None and until():
+                        return True
                     self._tick()
                     next_tick_us += self.period_us
                     if next_tick_us < self._tick_start_us - self.period_us:
@@ -688,9 +707,21 @@ class Companion:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
         if self.hb.autopilot.lower() == "ardupilot":
-            # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust.
-            self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-            self._run_for(1.0, lambda: "GUID_OPTIONS" in self.params, "setting GUID_OPTIONS")
+            # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
+            # flying without it confirmed would command climb rates with thrust values, so retry (the
+            # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
+            self.params.pop("GUID_OPTIONS", None)
+            ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
+            for _ in range(_PARAM_SET_ATTEMPTS):
+                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
+                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
+                    break
+            else:
+                got = self.params.get("GUID_OPTIONS")
+                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
+                                     f"{_PARAM_SET_ATTEMPTS} attempts"
+                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
+                                        ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the

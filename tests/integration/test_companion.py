@@ -278,3 +278,49 @@ def test_raw_sensor_estimator_flies_the_mission(tmp_path):
     assert s["completed"] and s["failsafe"] is None and "landed and disarmed" in s["message"]
     assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 6.0
     assert s["rms_ss_m"]["north"] < 0.5 and s["rms_ss_m"]["east"] < 0.5
+
+
+def test_ardupilot_packet_loss_completes_and_replays(tmp_path):
+    """ArduPilot personality, 20 % loss each way plus 0-20 ms jitter, real time: the PARAM_SET of
+    GUID_OPTIONS (thrust as thrust) or its reply may be lost, so the companion retries until the
+    autopilot confirms it; without that, GUIDED_NOGPS took the thrust values as climb rates and the
+    vehicle climbed away (geofence at 10 m, or a diverged estimate). The flight completes, lands and
+    disarms, and its recording replays packet for packet."""
+    from flightctl.config import load_config
+    from flightctl.replay.run import ReplayOptions, replay_file
+
+    rec = tmp_path / "rec"
+    rc, s = _fly(tmp_path, "--autopilot", "ardupilot", "--profile", "short", "--realtime", "--record", str(rec),
+                 "--set", "sitl.faults.uplink_loss=0.2", "--set", "sitl.faults.downlink_loss=0.2",
+                 "--set", "sitl.faults.jitter_s=0.02")
+    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+    assert "landed and disarmed" in s["message"]
+    assert s["setpoints_sent"] < 4000                  # the short mission, not a long way back from a fly-away
+    res = replay_file(rec / "flight.tlog", lambda extra: load_config(None, overrides=list(extra)),
+                      ReplayOptions(out_dir=tmp_path / "replay"), log=lambda *a: None)
+    sp = res.setpoints
+    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
+
+
+def test_estimator_exception_lands_instead_of_crashing(tmp_path, monkeypatch):
+    """A diverged estimate makes the controller's maths raise (math.cos(inf)): the companion sends nothing
+    computed from it, commands the land mode and ends landed, with no exception."""
+    from flightctl.core import FlightCore
+
+    orig = FlightCore.step
+    calls = {"n": 0}
+
+    def step(self, t_us, predict=True):
+        tick = orig(self, t_us, predict)
+        if self.controller.idle is False and tick.t_s > 3.0:
+            calls["n"] += 1
+            raise ValueError("math domain error")
+        return tick
+
+    monkeypatch.setattr(FlightCore, "step", step)
+    rc, s = _fly(tmp_path, "--profile", "short")
+    assert calls["n"] >= 1
+    assert rc == 3 and not s["completed"], s["message"]
+    assert s["failsafe"] == "estimator not converged"
+    assert "landed and disarmed" in s["message"]
+    assert s["setpoints_refused"] >= 1

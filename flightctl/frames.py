@@ -68,6 +68,16 @@ def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tu
     )
 
 
+def quaternion_multiply(p: tuple, q: tuple) -> tuple:
+    """Hamilton product p (x) q of two (w, x, y, z) quaternions (applied right to left as rotations)."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw)
+
+
 def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple:
     """ZYX Euler angles (roll, pitch, yaw) [rad] of a (w, x, y, z) quaternion (MODEL.md §10)."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))

@@ -34,6 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from flightctl.frames import quaternion_multiply
+
 __all__ = ["RigidBodyModel", "quat_mul", "quat_conj", "quat_yaw", "quat_from_dcm", "quat_from_two_vectors",
            "YAW_WEIGHT", "attitude_rate_setpoint",
            "rate_loop_torque_nm", "gyro_yaw_limit_nm", "PositionController", "thrust_vector_attitude",
@@ -80,14 +82,7 @@ class RigidBodyModel:
                    vehicle.thrust_coeff_n_s2_per_rad2, vehicle.drag_torque_coeff_nm_s2_per_rad2)
 
 
-def quat_mul(a, b) -> tuple:
-    """Hamilton product ``a b`` of two (w, x, y, z) quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+quat_mul = quaternion_multiply    #: Hamilton product ``a b`` of two (w, x, y, z) quaternions (flightctl.frames)
 
 
 def quat_conj(q) -> tuple:

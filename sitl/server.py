@@ -177,7 +177,6 @@ class SitlServer:
         self._qseq = 0
         self._last_state = None
         self._steps = 0
-        self._stepped = False       # lockstep: a setpoint has advanced time (replies are then held)
         self._tcp_count = 0
         self._closed = False
 
@@ -470,12 +469,12 @@ class SitlServer:
         for msg in msgs:
             ep.handle(msg, v.t_us)
             if self.lockstep and msg.id in SETPOINT_MSG_IDS:
-                self._stepped = True
                 self._drain_events()
                 self._flush()
                 v.step_period()
                 self._after_step()
-        if not (self.lockstep and self._stepped) or any(msg.id == _MSG_TIMESYNC for msg in msgs):
+        # lockstep: once a setpoint has advanced time, replies wait for the next period (module docstring)
+        if not (self.lockstep and v.t_us > 0) or any(msg.id == _MSG_TIMESYNC for msg in msgs):
             self._drain_events()
             self._flush()
 

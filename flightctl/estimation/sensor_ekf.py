@@ -91,13 +91,13 @@ from collections import Counter
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
+from flightctl.frames import (body_rates_to_euler_rates, euler_to_quaternion, quaternion_multiply,
+                              quaternion_to_euler, wrap_pi)
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
 
 _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
 _PITCH_LIMIT = 0.5 * math.pi - 1e-6  # Euler rates are singular at +-90 deg pitch
-_TWO_PI = 2.0 * math.pi
 _H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BARO = np.array([[1.0, 0.0, 0.0]])
 _H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -288,20 +288,7 @@ class SensorEstimator:
         if self._t_imu is not None and self.t_us - self._t_imu < self._gap_us:
             b, g = self._b, self._g_raw
             h = 0.5 * dt
-            # q (x) exp(w dt / 2), as _qmul(q, _rotvec_quat(...)) computes it
-            hx, hy, hz = h * (g[0] - b[0]), h * (g[1] - b[1]), h * (g[2] - b[2])
-            n2 = hx * hx + hy * hy + hz * hz
-            if n2 < 1e-8:
-                dw, sc = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-            else:
-                a = math.sqrt(n2)
-                dw, sc = math.cos(a), math.sin(a) / a
-            dx, dy, dz = hx * sc, hy * sc, hz * sc
-            pw, px, py, pz = q
-            q = (pw * dw - px * dx - py * dy - pz * dz,
-                 pw * dx + px * dw + py * dz - pz * dy,
-                 pw * dy - px * dz + py * dw + pz * dx,
-                 pw * dz + px * dy - py * dx + pz * dw)
+            q = quaternion_multiply(q, _rotvec_quat(h * (g[0] - b[0]), h * (g[1] - b[1]), h * (g[2] - b[2])))
             a_d = self._a_d
         else:
             a_d = 0.0
@@ -373,50 +360,18 @@ class SensorEstimator:
     # ------------------------------------------------------------------------------ prediction
     def _propagate(self, t_end: int, gyro: tuple, accel: tuple) -> None:
         """Integrate the nominal states from the filter time to t_end [us] with one IMU sample
-        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms.
-
-        This runs at every IMU sample, so it is written out in floats: the quaternion exponential
-        (:func:`_rotvec_quat`), the Hamilton product, the rotation matrix (:func:`_rotation`) and the
-        translation step (:meth:`_advance_translation`) inline, with the same operations in the same
-        order as those helpers (the results are bit-identical)."""
+        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms."""
         dt = (t_end - self.t_us) * 1e-6
         b = self._b
         h = 0.5 * dt
-        hx, hy, hz = h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])
-        n2 = hx * hx + hy * hy + hz * hz
-        if n2 < 1e-8:
-            dw, sc = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-        else:
-            a = math.sqrt(n2)
-            dw, sc = math.cos(a), math.sin(a) / a
-        dx, dy, dz = hx * sc, hy * sc, hz * sc
-        qw, qx, qy, qz = self._q
-        w = qw * dw - qx * dx - qy * dy - qz * dz
-        x = qw * dx + qx * dw + qy * dz - qz * dy
-        y = qw * dy - qx * dz + qy * dw + qz * dx
-        z = qw * dz + qx * dy - qy * dx + qz * dw
-        k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w * k, x * k, y * k, z * k
-        self._q = (w, x, y, z)
-        r0, r1, r2 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)
-        r3, r4, r5 = 2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)
-        r6, r7, r8 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
-        self._r = (r0, r1, r2, r3, r4, r5, r6, r7, r8)
+        self._q = q = _normalise(quaternion_multiply(
+            self._q, _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2]))))
+        self._r = r = _rotation(*q)
         m = self._m
-        m[0] -= r0 * dt; m[1] -= r1 * dt; m[2] -= r2 * dt    # noqa: E702
-        m[3] -= r3 * dt; m[4] -= r4 * dt; m[5] -= r5 * dt    # noqa: E702
-        m[6] -= r6 * dt; m[7] -= r7 * dt; m[8] -= r8 * dt    # noqa: E702
+        for i in range(9):
+            m[i] -= r[i] * dt
         self._t_att += dt
-        # the translation step (_advance_translation), inline
-        al = self._alt
-        a_d = self._a_d = r6 * accel[0] + r7 * accel[1] + r8 * accel[2] + self.g - al[2]
-        al[0] += (al[1] + 0.5 * a_d * dt) * dt
-        al[1] += a_d * dt
-        self._t_alt += dt
-        hr = self._hor
-        hr[0] += hr[1] * dt
-        hr[2] += hr[3] * dt
-        self._t_hor += dt
+        self._advance_translation(dt, r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - self._alt[2])
         self.t_us = t_end
 
     def _advance_translation(self, dt: float, a_d: float) -> None:
@@ -709,50 +664,21 @@ class SensorEstimator:
 
     def _rotate_ned(self, tn: float, te: float, td: float) -> None:
         """q <- exp(dtheta) (x) q for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
-        self._q = _normalise(_qmul(_rotvec_quat(0.5 * tn, 0.5 * te, 0.5 * td), self._q))
+        self._q = _normalise(quaternion_multiply(_rotvec_quat(0.5 * tn, 0.5 * te, 0.5 * td), self._q))
         self._r = _rotation(*self._q)
 
     def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple) -> Estimate:
-        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates.
-
-        Runs at every control tick: :func:`~flightctl.frames.quaternion_to_euler`,
-        :func:`~flightctl.frames.body_rates_to_euler_rates` (pitch clamped off +-90 deg) and
-        :func:`~flightctl.frames.wrap_pi` written out inline, with the same operations."""
-        w, x, y, z = q
-        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        sp = 2.0 * (w * y - z * x)
-        sp = sp if sp < 1.0 else 1.0          # max(-1, min(1, sp)), NaN included
-        pitch = math.asin(sp if sp > -1.0 else -1.0)
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        # wrap_pi(yaw)
-        a = math.fmod(yaw + math.pi, _TWO_PI)
-        if a <= 0.0:
-            a += _TWO_PI
-        yaw = a - math.pi
-        if self._t_imu is not None:
-            g, b = self._g_raw, self._b
-            p, qr, r = g[0] - b[0], g[1] - b[1], g[2] - b[2]
-        else:
-            b = self._b
-            p, qr, r = 0.0 - b[0], 0.0 - b[1], 0.0 - b[2]
-        th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT
+        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates
+        (pitch clamped off +-90 deg for the rate conversion)."""
+        roll, pitch, yaw = quaternion_to_euler(*q)
+        yaw = wrap_pi(yaw)
+        g = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0)
+        b = self._b
+        th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT     # (NaN -> the limit, as before)
         th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
-        cf, sf = math.cos(roll), math.sin(roll)
-        ct = math.cos(th)
-        tt = math.sin(th) / ct
-        rates = (p + sf * tt * qr + cf * tt * r, cf * qr - sf * r, (sf * qr + cf * r) / ct)
+        rates = body_rates_to_euler_rates(roll, th, g[0] - b[0], g[1] - b[1], g[2] - b[2])
         return Estimate(t_us=t_us, pos_ned_m=pos, vel_ned_m_s=vel, accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
                         euler_rad=(roll, pitch, yaw), euler_rates_rad_s=rates)
-
-
-def _qmul(p: tuple, q: tuple) -> tuple:
-    """Hamilton product p (x) q of (w, x, y, z) quaternions."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return (pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw)
 
 
 def _normalise(q: tuple) -> tuple:

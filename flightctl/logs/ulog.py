@@ -622,6 +622,22 @@ def _later_than_all_before(t: np.ndarray) -> np.ndarray:
     return new
 
 
+def _relative_stream(sc, rel_key: str, keys: list):
+    """(times [us], values (n, len(keys))) of a sensor_combined field sampled at its own rate: each reading
+    is stamped timestamp + ``rel_key`` (invalid ones dropped) and repeated until the next one, so only the
+    readings later than all before are kept. None when sensor_combined lacks the fields or none is valid."""
+    if sc is None or rel_key not in sc or any(k not in sc for k in keys):
+        return None
+    rel = sc[rel_key].astype(np.int64)
+    ok = rel != RELATIVE_TIMESTAMP_INVALID
+    if not ok.any():
+        return None
+    t = sc["timestamp"].astype(np.int64)[ok] + rel[ok]
+    v = _arr(sc, keys)[ok]
+    new = _later_than_all_before(t)
+    return t[new], v[new]
+
+
 def _streams(data: dict, warnings: list) -> Streams:
     st = Streams()
     src = st.source
@@ -635,15 +651,10 @@ def _streams(data: dict, warnings: list) -> Streams:
         src["imu_missing"] = "the log has no sensor_combined messages"
 
     # magnetometer
-    if sc is not None and "magnetometer_ga[0]" in sc and "magnetometer_timestamp_relative" in sc:
-        rel = sc["magnetometer_timestamp_relative"].astype(np.int64)
-        ok = rel != RELATIVE_TIMESTAMP_INVALID
-        if ok.any():
-            tm = sc["timestamp"].astype(np.int64)[ok] + rel[ok]
-            m = _arr(sc, ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"])[ok]
-            new = _later_than_all_before(tm)      # each reading is repeated until the next one
-            st.mag = (tm[new], m[new])
-            src["mag"] = "sensor_combined.magnetometer_ga"
+    st.mag = _relative_stream(sc, "magnetometer_timestamp_relative",
+                              ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"])
+    if st.mag is not None:
+        src["mag"] = "sensor_combined.magnetometer_ga"
     if st.mag is None and "vehicle_magnetometer" in data:
         vm = data["vehicle_magnetometer"]
         st.mag = (vm["timestamp"].astype(np.int64),
@@ -653,15 +664,10 @@ def _streams(data: dict, warnings: list) -> Streams:
         src["mag_missing"] = "no magnetometer data (no valid sensor_combined.magnetometer_ga, no vehicle_magnetometer)"
 
     # barometer
-    if sc is not None and "baro_alt_meter" in sc and "baro_timestamp_relative" in sc:
-        rel = sc["baro_timestamp_relative"].astype(np.int64)
-        ok = rel != RELATIVE_TIMESTAMP_INVALID
-        if ok.any():
-            tb = sc["timestamp"].astype(np.int64)[ok] + rel[ok]
-            alt = np.asarray(sc["baro_alt_meter"], dtype=float)[ok]
-            new = _later_than_all_before(tb)
-            st.baro = (tb[new], alt[new])
-            src["baro"] = "sensor_combined.baro_alt_meter"
+    baro = _relative_stream(sc, "baro_timestamp_relative", ["baro_alt_meter"])
+    if baro is not None:
+        st.baro = (baro[0], baro[1][:, 0])
+        src["baro"] = "sensor_combined.baro_alt_meter"
     if st.baro is None and "vehicle_air_data" in data:
         ad = data["vehicle_air_data"]
         st.baro = (ad["timestamp"].astype(np.int64), np.asarray(ad["baro_alt_meter"], dtype=float))

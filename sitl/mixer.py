@@ -76,37 +76,39 @@ class Mixer:
         # A non-finite command idles that channel; huge torques are bounded before the inverse so
         # that nothing overflows (the bound is far beyond any feasible torque).
         u1 = u1_n if math.isfinite(u1_n) else self.u1_min_n
-        u2_nm, u3_nm, u4_nm = (min(max(u, -_TORQUE_BOUND_NM), _TORQUE_BOUND_NM) if math.isfinite(u) else 0.0
-                               for u in (u2_nm, u3_nm, u4_nm))
+        u2_nm = _bounded_torque(u2_nm)
+        u3_nm = _bounded_torque(u3_nm)
+        u4_nm = _bounded_torque(u4_nm)
         u1 = min(max(u1, self.u1_min_n), self.u1_max_n)
         base = self.inverse((u1, u2_nm, u3_nm, 0.0))
         dy = self.spin * u4_nm / (4.0 * self.kd)
-        yaw_col = (-dy, dy, -dy, dy)
         alpha = 1.0
-        for b, c in zip(base, yaw_col):
-            if c > 0.0:
-                alpha = min(alpha, (hi - b) / c)
-            elif c < 0.0:
-                alpha = min(alpha, (lo - b) / c)
-        alpha = max(alpha, 0.0)
-        w_sq = []
-        sat = []
-        for b, c in zip(base, yaw_col):
-            v = b + alpha * c
+        if dy != 0.0:
+            # largest alpha in [0, 1] keeping every w_i^2 = base_i + alpha (-dy, dy, -dy, dy)_i in [lo, hi]
+            for b, c in zip(base, (-dy, dy, -dy, dy)):
+                alpha = min(alpha, ((hi if c > 0.0 else lo) - b) / c)
+            alpha = max(alpha, 0.0)
+            ay = alpha * dy
+            w_sq = [base[0] - ay, base[1] + ay, base[2] - ay, base[3] + ay]
+        else:
+            w_sq = list(base)
+        sat = [False, False, False, False]
+        for i in range(4):
+            v = w_sq[i]
             if v < lo:
-                w_sq.append(lo)
-                sat.append(True)
+                w_sq[i], sat[i] = lo, True
             elif v > hi:
-                w_sq.append(hi)
-                sat.append(True)
-            else:
-                w_sq.append(v)
-                sat.append(False)
-        w = tuple(math.sqrt(v) for v in w_sq)
+                w_sq[i], sat[i] = hi, True
+        w = (math.sqrt(w_sq[0]), math.sqrt(w_sq[1]), math.sqrt(w_sq[2]), math.sqrt(w_sq[3]))
         return MixResult(
             rotor_rad_s=w,
-            u_applied=self.forward(tuple(w_sq)),
+            u_applied=self.forward(w_sq),
             omega_r_rad_s=w[0] - w[1] + w[2] - w[3],
             rotor_sat=tuple(sat),
             yaw_desat=alpha < 1.0,
         )
+
+
+def _bounded_torque(u: float) -> float:
+    """A torque command [N m] bounded to +-1e6 N m; a non-finite one becomes 0."""
+    return min(max(u, -_TORQUE_BOUND_NM), _TORQUE_BOUND_NM) if math.isfinite(u) else 0.0

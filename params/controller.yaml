@@ -11,7 +11,7 @@ disturbance_feedforward: true      # subtract the estimated unmodelled accelerat
 axes:
   north:    {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
   east:     {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
-  altitude: {lambda_per_s: 5.0,  k: 2.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
+  altitude: {lambda_per_s: 6.0,  k: 2.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
   roll:     {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
   pitch:    {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
   yaw:      {lambda_per_s: 2.0,  k: 0.5,  boundary_layer: 0.3, sta_k1: 0.5, sta_k2: 0.5}

@@ -1,8 +1,7 @@
 """Kalman filters of the estimator (MODEL.md §8 and §13), built on filterpy.
 
-One filterpy ``KalmanFilter`` holds 15 states in two independent, block-diagonal parts (exactly
-equivalent to one small filter per axis, since P stays block diagonal, at a fraction of the Python
-overhead: one predict and one stacked update per time step):
+One filterpy ``KalmanFilter`` holds 15 states in two parts (one predict and one stacked update per time
+step, at a fraction of the Python overhead of a filter per axis):
 
 * **attitude**, states 0-5: (phi, phi_dot, theta, theta_dot, psi, psi_dot) [rad, rad/s]. The input is
   the design-model angular acceleration of MODEL.md §4 from the last *applied* U2..U4 and Omega_r;
@@ -13,7 +12,13 @@ overhead: one predict and one stacked update per time step):
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
   to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
   position fix and the barometer measure position. On the ground the ground reaction is part of the
-  model (:meth:`KalmanEstimator._update_landed`).
+  model (:meth:`KalmanEstimator._update_landed`); at lift-off position and velocity restart from the
+  accelerometer's integral since the thrust exceeded the weight (``_update_shadow``), which covers the
+  detection's lag.
+* **the coupling** (in flight): the state is predicted with the thrust along the *estimated* attitude, and
+  the covariance with the Jacobian of that (EKF, :meth:`KalmanEstimator._tilt_coupling`), so an attitude
+  error moves the predicted position and a position fix corrects the tilt. P is then no longer block
+  diagonal, and the innovation gate uses each sensor group's full block of S.
 
 Multi-rate: :meth:`KalmanEstimator.process` takes samples in any order, sorts them by timestamp,
 predicts to each distinct timestamp, then applies every sample of that time in one stacked update.
@@ -48,18 +53,48 @@ _LIFTOFF_FRACTION = 0.5
 _LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
 _LIFTOFF_HEIGHT_M = 0.1
 _LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the default sensor) means airborne
-_LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
 _Q_QUANTUM_US = 10              # process noise cached per 10 us of interval (see _matrices)
 _MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
+_TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster than this [m/s]
+_SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
+_SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
+# entries of the tilt -> thrust coupling block (KalmanEstimator._tilt_coupling), in the order of its values:
+# per NED axis i and Euler angle j, (position, angle), (position, rate), (velocity, angle), (velocity, rate)
+_COUPLING_ROWS = [p + dr for p in _POS for _ in range(3) for dr in (0, 0, 1, 1)]
+_COUPLING_COLS = [2 * j + dc for _ in _POS for j in range(3) for dc in (0, 1, 0, 1)]
 
 
 def _sample_order(s) -> tuple:
     """Sort key of the samples of :meth:`KalmanEstimator.process`: timestamp, then kind."""
     return (s.t_us, _KIND_ORDER[type(s)])
+
+
+def _nis(y: list, s: list, a: int, b: int) -> float:
+    """Normalised innovation squared y_g^T S_g^-1 y_g of rows a..b-1 (at most 3) of the innovation y
+    (list) and its covariance S (list of rows), by the adjugate of the symmetric block (plain floats:
+    a numpy solve per group costs more than the whole gate)."""
+    n = b - a
+    if n == 1:
+        return y[a] * y[a] / s[a][a]
+    if n == 2:
+        y0, y1 = y[a], y[a + 1]
+        s00, s01, s11 = s[a][a], s[a][a + 1], s[a + 1][a + 1]
+        return (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / (s00 * s11 - s01 * s01)
+    if n == 3:
+        y0, y1, y2 = y[a], y[a + 1], y[a + 2]
+        r0, r1, r2 = s[a], s[a + 1], s[a + 2]
+        s00, s01, s02, s11, s12, s22 = r0[a], r0[a + 1], r0[a + 2], r1[a + 1], r1[a + 2], r2[a + 2]
+        c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
+        c11, c12, c22 = s00 * s22 - s02 * s02, s01 * s02 - s00 * s12, s00 * s11 - s01 * s01
+        det = s00 * c00 + s01 * c01 + s02 * c02
+        return (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2)) / det
+    yb = np.array(y[a:b])
+    return float(yb @ np.linalg.solve(np.array([row[a:b] for row in s[a:b]]), yb))
 
 
 class _Block:
@@ -110,6 +145,12 @@ class KalmanEstimator:
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
         self._landed = bool(on_ground)
         self._a_up_lp = 0.0
+        # displacement and velocity per NED axis integrated from the accelerometer while the filter
+        # holds the vehicle on the ground with the thrust above the nominal weight (lift-off lag)
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = 0.0        # time integrated [s]
+        self._shadow_dt2 = 0.0      # sum of squared IMU intervals [s^2] (velocity variance per sigma^2)
+        self._imu_t_us = None
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
         self._q_cache: dict = {}
@@ -223,9 +264,10 @@ class KalmanEstimator:
         accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
         nominal weight and the low-passed measured upward acceleration reaches half of what the
         model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds
-        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled vehicle still on the pad from one
-        climbing. Touchdown: height estimate within 2 cm of the ground and thrust below the
-        nominal weight.
+        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled
+        vehicle still on the pad from one climbing. Touchdown: height estimate within 2 cm of the ground,
+        not climbing faster than 0.05 m/s, and the ground visibly holding the vehicle up (below).
+        x is the state as a list.
         """
         self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
@@ -236,20 +278,80 @@ class KalmanEstimator:
                     or h > _LIFTOFF_HEIGHT_M or self._h_meas > _LIFTOFF_BARO_HEIGHT_M:
                 self._landed = False
                 self._reopen_after_liftoff()
-        elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
-            self._landed = True
+        else:
+            # Touchdown: near the ground, not climbing, and the ground visibly holding the vehicle up
+            # (the thrust would make it sink at least 0.3 m/s^2, the accelerometer sees less than
+            # half of that). Thrust below the weight alone is not enough: just after lift-off the
+            # altitude loop dips below hover thrust for a tick or two, and a false touchdown there
+            # reopens the whole translational covariance.
+            predicted = up / self.m - self.g
+            if h < _TOUCHDOWN_HEIGHT_M and x[_POS[2] + 1] > -_TOUCHDOWN_MAX_CLIMB_M_S \
+                    and predicted < -_LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted:
+                self._landed = True
+
+    def _update_shadow(self, t_us: int, a_meas) -> None:
+        """While the filter holds the vehicle on the ground but the thrust exceeds the nominal
+        weight, integrate the measured NED acceleration (a_meas, gravity removed). On the pad the
+        accelerometer reads the ground reaction, so this stays at zero (plus noise) until the vehicle
+        really moves; at lift-off it is the motion that the detection's lag missed
+        (:meth:`_reopen_after_liftoff`). Below the nominal weight it is reset."""
+        last, self._imu_t_us = self._imu_t_us, t_us
+        if not self._landed:
+            return
+        x = self.kf.x
+        up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
+        if last is None or up <= self.m * self.g:
+            self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+            self._shadow_s = self._shadow_dt2 = 0.0
+            return
+        dt = (t_us - last) * 1e-6
+        for i in range(3):
+            sh = self._shadow[i]
+            sh[0] += sh[1] * dt + 0.5 * a_meas[i] * dt * dt
+            sh[1] += a_meas[i] * dt
+        self._shadow_s += dt
+        self._shadow_dt2 += dt * dt
 
     def _reopen_after_liftoff(self) -> None:
-        """At lift-off the velocity and w become uncertain again: the detection lags the real
-        lift-off, and nothing on the pad said what w is in flight (e.g. a heavier vehicle)."""
+        """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
+        heavier vehicle). The detection lags the real lift-off; the motion it missed is the
+        accelerometer's integral since the thrust exceeded the weight (:meth:`_update_shadow`), so
+        position and velocity restart from it, with the variance of that integral (white
+        accelerometer noise), instead of from rest with a wide velocity sigma."""
         p = self.kf.P
         w0 = self.cfg.translational.initial_std[2] ** 2
-        for k in _POS:
+        sa2 = _SHADOW_ACCEL_STD_M_S2 ** 2
+        t, dt2 = self._shadow_s, self._shadow_dt2
+        var_v = sa2 * dt2 + _SHADOW_VEL_STD_M_S ** 2
+        var_pv = 0.5 * sa2 * dt2 * t
+        var_p_add = sa2 * dt2 * t * t / 3.0
+        for i, k in enumerate(_POS):
             v, w = k + 1, k + 2
+            var_p = p[k, k] + var_p_add
+            p[k, :] = p[:, k] = 0.0
             p[v, :] = p[:, v] = 0.0
             p[w, :] = p[:, w] = 0.0
-            p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
+            p[k, k], p[v, v], p[k, v], p[v, k] = var_p, var_v, var_pv, var_pv
             p[w, w] = w0
+            self.kf.x[k] += self._shadow[i][0]
+            self.kf.x[v] = self._shadow[i][1]
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = self._shadow_dt2 = 0.0
+
+    def _tilt_coupling(self, dt: float) -> np.ndarray:
+        """First-order effect of an attitude error on the thrust acceleration over dt [s] (EKF Jacobian
+        block): rows position/velocity of each NED axis, columns angle and Euler rate of phi, theta, psi."""
+        x = self.kf.x.tolist()
+        ph, th, ps = x[0], x[2], x[_YAW]
+        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        k = -self.u_applied[0] / self.m
+        jac = (k * (-sf * st * cp + cf * sp), k * (cf * ct * cp), k * (-cf * st * sp + sf * cp),
+               k * (-sf * st * sp - cf * cp), k * (cf * ct * sp), k * (cf * st * cp + sf * sp),
+               k * (-sf * ct), k * (-cf * st), 0.0)
+        h2, h3 = 0.5 * dt * dt, dt * dt * dt / 6.0
+        d = np.zeros((NX, NX))
+        d[_COUPLING_ROWS, _COUPLING_COLS] = [v for a in jac for v in (a * h2, a * h3, a * dt, a * h2)]
+        return d
 
     def _thrust_gravity_accel(self, r_ned: tuple | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
@@ -276,7 +378,19 @@ class KalmanEstimator:
             return
         f, b, q = self._matrices(dt_us, self._landed)
         kf = self.kf
-        kf.predict(u=self._model_input(kf.x.tolist()), B=b, F=f, Q=q)
+        u = self._model_input(kf.x.tolist())
+        if not self._landed:
+            # EKF step: the state is propagated with the input u evaluated at the estimate; the
+            # covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
+            # _tilt_coupling), so that the translational filter knows that the tilt estimate's error
+            # moves the vehicle and the position fixes correct the tilt. (filterpy's predict takes one
+            # F for both, so the two steps are written out.)
+            fj = f + self._tilt_coupling(dt_us * 1e-6)
+            kf.x = f @ kf.x + b @ u
+            kf.P = fj @ kf.P @ fj.T + q
+            kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
+        else:
+            kf.predict(u=u, B=b, F=f, Q=q)
         yaw = kf.x[_YAW]
         if not -math.pi < yaw <= math.pi:
             kf.x[_YAW] = wrap_pi(yaw)
@@ -333,6 +447,7 @@ class KalmanEstimator:
             a_n = r0[0] * f0 + r0[1] * f1 + r0[2] * f2
             a_e = r1[0] * f0 + r1[1] * f1 + r1[2] * f2
             a_d = r2[0] * f0 + r2[1] * f1 + r2[2] * f2 + self.g
+            self._update_shadow(imu.t_us, (a_n, a_e, a_d))
             self._update_landed(-a_d, x)
             if not self._landed:
                 u = self._thrust_gravity_accel(rm)
@@ -374,13 +489,13 @@ class KalmanEstimator:
         """Gate each sensor group of one stacked measurement (names, z in stacking order), then apply
         the accepted groups in one filterpy update.
 
-        The gate uses the prior innovation: the filter is block diagonal per axis and every sensor
-        group measures each axis at most once, so each group's block of S = H P H^T + R is diagonal
-        and its NIS is a sum of y_i^2 / S_ii."""
+        The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
+        attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
+        its full block of S (at most 3 x 3, :func:`_nis`)."""
         kf = self.kf
         h, r, groups = self._stack(names)
-        y = np.array(z) - h @ kf.x
-        nis = (y * y / (((h @ kf.P) * h).sum(axis=1) + r.diagonal())).tolist()   # y_i^2 / S_ii
+        y = (np.array(z) - h @ kf.x).tolist()
+        s_full = (h @ kf.P @ h.T + r).tolist()
         bad = None
         consecutive = self._consecutive
         for name, a, b in groups:
@@ -389,7 +504,7 @@ class KalmanEstimator:
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
                 consecutive[name] = 0
                 self.gate_resets[name] += 1
-            elif sum(nis[a:b]) > self.gate2 * (b - a):
+            elif _nis(y, s_full, a, b) > self.gate2 * (b - a):
                 if bad is None:
                     bad = set()
                 bad.add(name)

@@ -357,3 +357,39 @@ def test_closed_form_transition_equals_van_loan(dt_us, landed):
         assert np.all(np.abs(q - q_ref)[big] <= 15.0 / dt_us * np.abs(q_ref)[big] + 1e-18)
         if dt_us % 1000 == 0:
             np.testing.assert_array_equal(q, q_ref)
+
+
+@SET
+@given(st.integers(1, 3), st.integers(0, 2**31 - 1))
+def test_group_nis_equals_the_linear_solve(n, seed):
+    """The gate's closed-form NIS of a group equals y_g^T S_g^-1 y_g solved by numpy, inside a bigger S."""
+    from flightctl.estimation.kalman import _nis
+
+    rng = np.random.default_rng(seed)
+    a_mat = rng.normal(size=(6, 6))
+    s = a_mat @ a_mat.T + 0.1 * np.eye(6)            # symmetric positive definite
+    y = rng.normal(size=6)
+    a = int(rng.integers(0, 6 - n + 1))
+    want = float(y[a:a + n] @ np.linalg.solve(s[a:a + n, a:a + n], y[a:a + n]))
+    assert _nis(y.tolist(), s.tolist(), a, a + n) == pytest.approx(want, rel=1e-9)
+
+
+def test_tilt_coupling_is_the_jacobian_of_the_thrust_acceleration():
+    """The EKF coupling block is dt times d(thrust + gravity acceleration)/d(roll, pitch, yaw) in the
+    velocity rows (checked against central differences), and 0.5 dt^2 times it in the position rows."""
+    est = _est()
+    est._landed = False
+    est.set_actuators((16.0, 0.0, 0.0, 0.0), 0.0)
+    est.kf.x[[0, 2, 4]] = (0.1, -0.2, 0.7)
+    dt = 0.005
+    d = est._tilt_coupling(dt)
+    eps = 1e-6
+    for j, col in enumerate((0, 2, 4)):
+        plus, minus = copy.deepcopy(est), copy.deepcopy(est)
+        plus.kf.x[col] += eps
+        minus.kf.x[col] -= eps
+        fd = (np.array(plus._thrust_gravity_accel()) - np.array(minus._thrust_gravity_accel())) / (2 * eps)
+        for i, p in enumerate((6, 9, 12)):
+            assert d[p + 1, col] == pytest.approx(dt * fd[i], abs=1e-7), (i, j)
+            assert d[p, col] == pytest.approx(0.5 * dt * dt * fd[i], abs=1e-9), (i, j)
+            assert d[p + 1, col + 1] == pytest.approx(0.5 * dt * dt * fd[i], abs=1e-9), (i, j)

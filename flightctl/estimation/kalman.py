@@ -62,10 +62,6 @@ _TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster
 _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
-# entries of the tilt -> thrust coupling block (KalmanEstimator._tilt_coupling), in the order of its values:
-# per NED axis i and Euler angle j, (position, angle), (position, rate), (velocity, angle), (velocity, rate)
-_COUPLING_ROWS = [p + dr for p in _POS for _ in range(3) for dr in (0, 0, 1, 1)]
-_COUPLING_COLS = [2 * j + dc for _ in _POS for j in range(3) for dc in (0, 1, 0, 1)]
 
 
 def _sample_order(s) -> tuple:
@@ -154,6 +150,7 @@ class KalmanEstimator:
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
         self._q_cache: dict = {}
+        self._coupling = np.zeros((NX, NX))     # work array of _tilt_coupling
 
         ta, tt = est_cfg.attitude, est_cfg.translational
         self.kf = KalmanFilter(dim_x=NX, dim_z=6, dim_u=6)
@@ -345,12 +342,15 @@ class KalmanEstimator:
         ph, th, ps = x[0], x[2], x[_YAW]
         cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         k = -self.u_applied[0] / self.m
+        # d(thrust acceleration)/d(roll, pitch, yaw), rows N, E, D
         jac = (k * (-sf * st * cp + cf * sp), k * (cf * ct * cp), k * (-cf * st * sp + sf * cp),
                k * (-sf * st * sp - cf * cp), k * (cf * ct * sp), k * (cf * st * cp + sf * sp),
                k * (-sf * ct), k * (-cf * st), 0.0)
         h2, h3 = 0.5 * dt * dt, dt * dt * dt / 6.0
-        d = np.zeros((NX, NX))
-        d[_COUPLING_ROWS, _COUPLING_COLS] = [v for a in jac for v in (a * h2, a * h3, a * dt, a * h2)]
+        j = np.array(jac).reshape(3, 3, 1)
+        d = self._coupling        # every nonzero entry is rewritten here; the caller does not keep it
+        d[6::3, :6] = (j * (h2, h3)).reshape(3, 6)     # position rows 6, 9, 12: (angle, rate) columns
+        d[7::3, :6] = (j * (dt, h2)).reshape(3, 6)     # velocity rows 7, 10, 13
         return d
 
     def _thrust_gravity_accel(self, r_ned: tuple | None = None) -> tuple:
@@ -388,7 +388,7 @@ class KalmanEstimator:
             fj = f + self._tilt_coupling(dt_us * 1e-6)
             kf.x = f @ kf.x + b @ u
             kf.P = fj @ kf.P @ fj.T + q
-            kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
+            kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
         else:
             kf.predict(u=u, B=b, F=f, Q=q)
         yaw = kf.x[_YAW]

@@ -361,7 +361,7 @@ class Companion:
             # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
             v = self.cfg.vehicle
             u_applied = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
-        self.core.on_actuators(u_applied, 0.0)
+        self.core.on_actuators(u_applied, 0.0, t_us)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
         self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self._now_us * 1e-6)

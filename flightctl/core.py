@@ -98,9 +98,11 @@ class FlightCore:
         """Feed sensor samples (ImuSample, AttitudeSample, PositionSample, BaroSample)."""
         self.estimator.process(samples)
 
-    def on_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
-        """Feed the applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s] (actuator feedback)."""
-        self.estimator.set_actuators(u_applied, omega_r_rad_s)
+    def on_actuators(self, u_applied: tuple, omega_r_rad_s: float, t_us: int | None = None) -> None:
+        """Feed the applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s] (actuator feedback), in force from
+        t_us [us] on (None: from the filter time; a live link passes the tick's time, which is ahead of
+        a filter held at its fusion horizon)."""
+        self.estimator.set_actuators(u_applied, omega_r_rad_s, t_us)
         self.omega_r = omega_r_rad_s
 
     def step(self, t_us: int, predict: bool = True) -> Tick:

@@ -32,7 +32,7 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -61,6 +61,7 @@ _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after whi
 _TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster than this [m/s]
 _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
+_MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
 
@@ -130,8 +131,10 @@ class KalmanEstimator:
         self.drag = (self.model.a9, self.model.a10, self.model.a11)
         self.gate2 = est_cfg.gate_sigma ** 2
         self.t_us = t0_us
-        self.u_applied = (self.m * self.g, 0.0, 0.0, 0.0)
+        self.u_applied = (self.m * self.g, 0.0, 0.0, 0.0)   # the input in force at the filter time
         self.omega_r = 0.0
+        # (t_us, U, Omega_r) of inputs that take effect after the filter time, in time order
+        self._inputs: deque = deque()
         self.rejected: Counter = Counter()
         self.gate_resets: Counter = Counter()
         self._consecutive: Counter = Counter()
@@ -245,10 +248,26 @@ class KalmanEstimator:
         return f, b, q
 
     # ----------------------------------------------------------------- interface
-    def set_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
-        """Latest applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filter's model inputs."""
-        self.u_applied = tuple(u_applied)
-        self.omega_r = omega_r_rad_s
+    def set_actuators(self, u_applied: tuple, omega_r_rad_s: float, t_us: int | None = None) -> None:
+        """Applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filter's model inputs, in force from
+        t_us [us] on (None: from the filter time).
+
+        A filter held back at a fusion horizon (:meth:`FlightCore.step` with ``predict=False``) is
+        behind the inputs: an input stamped later than the filter time is queued, and the predictions
+        (:meth:`predict_to`, :meth:`estimate_at`) use, on each stretch of time, the input that was in
+        force then, switching at its time stamp. An input stamped at or before the filter time applies
+        from the filter time on (and replaces any queued one)."""
+        entry = (tuple(u_applied), omega_r_rad_s)
+        q = self._inputs
+        if t_us is None or t_us <= self.t_us:
+            q.clear()
+            self.u_applied, self.omega_r = entry
+            return
+        while q and q[-1][0] >= t_us:        # a newer stamp supersedes what was queued for the same time on
+            q.pop()
+        q.append((int(t_us), *entry))
+        if len(q) > _MAX_PENDING_INPUTS:     # the filter has stalled (telemetry gap): let the oldest apply
+            _, self.u_applied, self.omega_r = q.popleft()
 
     def landed(self) -> bool:
         """True while the estimator holds the vehicle on the ground (see :meth:`_update_landed`)."""
@@ -353,26 +372,40 @@ class KalmanEstimator:
         d[7::3, :6] = (j * (dt, h2)).reshape(3, 6)     # velocity rows 7, 10, 13
         return d
 
-    def _thrust_gravity_accel(self, r_ned: tuple | None = None) -> tuple:
+    def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
-        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already."""
+        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already;
+        u1_n : the thrust [N] (None: the one in force at the filter time)."""
         if self._landed:
             return (0.0, 0.0, 0.0)
         if r_ned is None:
             x = self.kf.x.tolist()
             r_ned = rotation_body_to_ned(x[0], x[2], x[_YAW])
-        k = self.u_applied[0] / self.m
+        k = (self.u_applied[0] if u1_n is None else u1_n) / self.m
         return (-k * r_ned[0][2], -k * r_ned[1][2], -k * r_ned[2][2] + self.g)
 
-    def _model_input(self, x: list) -> np.ndarray:
+    def _model_input(self, x: list, u_applied: tuple | None = None, omega_r: float | None = None) -> np.ndarray:
         """u of the prediction for the state x (list): design-model angular accelerations [rad/s^2]
-        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]."""
+        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]. u_applied,
+        omega_r: the input (None: the one in force at the filter time)."""
+        if u_applied is None:
+            u_applied, omega_r = self.u_applied, self.omega_r
         r_ned = None if self._landed else rotation_body_to_ned(x[0], x[2], x[_YAW])
-        return np.array(self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r)
-                        + self._thrust_gravity_accel(r_ned))
+        return np.array(self.model.angular_accel((x[1], x[3], x[5]), u_applied[1:], omega_r)
+                        + self._thrust_gravity_accel(r_ned, u_applied[0]))
 
     def predict_to(self, t_us: int) -> None:
-        """Propagate the filter to t_us [us] with the current inputs (no-op if not later)."""
+        """Propagate the filter to t_us [us] (no-op if not later), each stretch with the input in force
+        then (see :meth:`set_actuators`): one prediction step per input change."""
+        q = self._inputs
+        while q and q[0][0] <= t_us:
+            t_in, u, omega_r = q.popleft()
+            self._predict_step(t_in)
+            self.u_applied, self.omega_r = u, omega_r
+        self._predict_step(t_us)
+
+    def _predict_step(self, t_us: int) -> None:
+        """One prediction to t_us [us] with the input in force at the filter time (no-op if not later)."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
             return
@@ -537,16 +570,29 @@ class KalmanEstimator:
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a
-        controller running ahead of a fusion horizon held back to reorder delayed samples)."""
-        dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
-        if dt_us <= 0:
+        controller running ahead of a fusion horizon held back to reorder delayed samples). Each
+        stretch uses the input in force then (the queued inputs of :meth:`set_actuators`)."""
+        end_us = self.t_us + min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
+        if end_us <= self.t_us:
             return self.estimate()
-        key = (dt_us, self._landed)
-        fb = self._cache.get(key)                 # (F, B, Q) of a prediction over the same interval
+        x = self.kf.x
+        t, u, omega_r = self.t_us, self.u_applied, self.omega_r
+        for t_in, u_in, om_in in self._inputs:
+            if t_in >= end_us:
+                break
+            if t_in > t:
+                x = self._extrapolate(x, t_in - t, u, omega_r)
+                t = t_in
+            u, omega_r = u_in, om_in
+        x = self._extrapolate(x, end_us - t, u, omega_r)
+        x[_YAW] = wrap_pi(x[_YAW])
+        return self._estimate(x.tolist(), t_us)
+
+    def _extrapolate(self, x: np.ndarray, dt_us: int, u_applied: tuple, omega_r: float) -> np.ndarray:
+        """The state x propagated by the model over dt_us [us] with the given input (a new array)."""
+        fb = self._cache.get((dt_us, self._landed))     # (F, B, Q) of a prediction over the same interval
         f, b = fb[:2] if fb is not None else self._transition(dt_us, self._landed)
-        xp = f @ self.kf.x + b @ self._model_input(self.kf.x.tolist())
-        xp[_YAW] = wrap_pi(xp[_YAW])
-        return self._estimate(xp.tolist(), t_us)
+        return f @ x + b @ self._model_input(x.tolist(), u_applied, omega_r)
 
     def estimate(self) -> Estimate:
         """Current state estimate (at the filter time)."""

@@ -25,7 +25,7 @@ class RawEstimator:
         self.rejected: dict = {}
         self.late = 0
 
-    def set_actuators(self, u_applied, omega_r_rad_s) -> None:
+    def set_actuators(self, u_applied, omega_r_rad_s, t_us=None) -> None:
         """Unused: raw measurements need no model input."""
 
     def process(self, samples) -> None:

@@ -227,7 +227,7 @@ class SensorEstimator:
                           PositionSample: self._on_position}
 
     # ------------------------------------------------------------------------------ interface
-    def set_actuators(self, u_applied, omega_r_rad_s) -> None:
+    def set_actuators(self, u_applied, omega_r_rad_s, t_us=None) -> None:
         """No-op: the raw-sensor filters need no model input (kept for the estimator interface)."""
 
     def process(self, samples) -> None:

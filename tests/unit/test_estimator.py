@@ -393,3 +393,63 @@ def test_tilt_coupling_is_the_jacobian_of_the_thrust_acceleration():
             assert d[p + 1, col] == pytest.approx(dt * fd[i], abs=1e-7), (i, j)
             assert d[p, col] == pytest.approx(0.5 * dt * dt * fd[i], abs=1e-9), (i, j)
             assert d[p + 1, col + 1] == pytest.approx(0.5 * dt * dt * fd[i], abs=1e-9), (i, j)
+
+
+# --------------------------------------------------------------------------- time-stamped inputs
+def _flying(t0_us=0):
+    est = _est(t0_us=t0_us)
+    est._landed = False
+    est.kf.x[[0, 2, 4]] = (0.05, -0.03, 0.4)
+    est.kf.x[[1, 3, 5]] = (0.2, -0.1, 0.05)
+    return est
+
+
+U_A, U_B = (16.0, 0.05, -0.02, 0.01), (12.0, -0.04, 0.03, 0.0)
+
+
+def test_input_stamped_at_the_filter_time_applies_at_once():
+    """set_actuators at (or before) the filter time, or without a time, is the plain latest input."""
+    a, b, c = _flying(1000), _flying(1000), _flying(1000)
+    a.set_actuators(U_A, 10.0)
+    b.set_actuators(U_A, 10.0, 1000)
+    c.set_actuators(U_A, 10.0, 500)
+    for e in (a, b, c):
+        assert e.u_applied == U_A and e.omega_r == 10.0 and not e._inputs
+        e.predict_to(6000)
+    assert np.array_equal(a.kf.x, b.kf.x) and np.array_equal(a.kf.P, c.kf.P)
+
+
+def test_queued_input_switches_at_its_time_stamp():
+    """An input stamped ahead of the filter time is used from its stamp on: predicting across it equals
+    predicting to the stamp, switching the input there, and predicting on; estimate_at extrapolates the
+    same way without changing the filter."""
+    queued, manual = _flying(), _flying()
+    queued.set_actuators(U_A, 0.0)
+    manual.set_actuators(U_A, 0.0)
+    queued.set_actuators(U_B, 0.0, 3000)
+    assert queued.u_applied == U_A                      # not yet in force
+    before = queued.kf.x.copy()
+    est = queued.estimate_at(8000)
+    assert np.array_equal(queued.kf.x, before) and queued.t_us == 0
+    queued.predict_to(8000)
+    manual.predict_to(3000)
+    manual.set_actuators(U_B, 0.0)
+    manual.predict_to(8000)
+    np.testing.assert_allclose(queued.kf.x, manual.kf.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(queued.kf.P, manual.kf.P, rtol=0, atol=1e-15)
+    assert queued.u_applied == U_B and not queued._inputs
+    np.testing.assert_allclose(est.pos_ned_m, queued.kf.x[[6, 9, 12]], atol=1e-12)
+    np.testing.assert_allclose(est.vel_ned_m_s, queued.kf.x[[7, 10, 13]], atol=1e-12)
+    np.testing.assert_allclose(est.euler_rad, queued.kf.x[[0, 2, 4]], atol=1e-12)
+
+
+def test_a_newer_stamp_supersedes_later_queued_inputs_and_the_queue_is_bounded():
+    from flightctl.estimation.kalman import _MAX_PENDING_INPUTS
+
+    est = _flying()
+    est.set_actuators(U_A, 0.0, 5000)
+    est.set_actuators(U_B, 0.0, 4000)                 # an older stamp after a newer one: it wins from 4000 on
+    assert [t for t, *_ in est._inputs] == [4000]
+    for k in range(_MAX_PENDING_INPUTS + 10):
+        est.set_actuators(U_A if k % 2 else U_B, 0.0, 10_000 + 5000 * k)
+    assert len(est._inputs) == _MAX_PENDING_INPUTS

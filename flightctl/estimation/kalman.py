@@ -1,8 +1,7 @@
 """Kalman filters of the estimator (MODEL.md §8 and §13), built on filterpy.
 
-One filterpy ``KalmanFilter`` holds 15 states in two independent, block-diagonal parts (exactly
-equivalent to one small filter per axis, since P stays block diagonal, at a fraction of the Python
-overhead: one predict and one stacked update per time step):
+One filterpy ``KalmanFilter`` holds 15 states in two parts (one predict and one stacked update per time
+step, at a fraction of the Python overhead of a filter per axis):
 
 * **attitude**, states 0-5: (phi, phi_dot, theta, theta_dot, psi, psi_dot) [rad, rad/s]. The input is
   the design-model angular acceleration of MODEL.md §4 from the last *applied* U2..U4 and Omega_r;
@@ -13,7 +12,13 @@ overhead: one predict and one stacked update per time step):
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
   to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
   position fix and the barometer measure position. On the ground the ground reaction is part of the
-  model (:meth:`KalmanEstimator._update_landed`).
+  model (:meth:`KalmanEstimator._update_landed`); at lift-off position and velocity restart from the
+  accelerometer's integral since the thrust exceeded the weight (``_update_shadow``), which covers the
+  detection's lag.
+* **the coupling** (in flight): the state is predicted with the thrust along the *estimated* attitude, and
+  the covariance with the Jacobian of that (EKF, :meth:`KalmanEstimator._tilt_coupling`), so an attitude
+  error moves the predicted position and a position fix corrects the tilt. P is then no longer block
+  diagonal, and the innovation gate uses each sensor group's full block of S.
 
 Multi-rate: :meth:`KalmanEstimator.process` takes samples in any order, sorts them by timestamp,
 predicts to each distinct timestamp, then applies every sample of that time in one stacked update.
@@ -27,7 +32,7 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -48,18 +53,45 @@ _LIFTOFF_FRACTION = 0.5
 _LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
 _LIFTOFF_HEIGHT_M = 0.1
 _LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the default sensor) means airborne
-_LIFTOFF_VEL_STD_M_S = 0.1
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
 _TOUCHDOWN_HEIGHT_M = 0.02
 _Q_QUANTUM_US = 10              # process noise cached per 10 us of interval (see _matrices)
 _MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
+_TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster than this [m/s]
+_SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
+_SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
+_MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
 _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 
 
 def _sample_order(s) -> tuple:
     """Sort key of the samples of :meth:`KalmanEstimator.process`: timestamp, then kind."""
     return (s.t_us, _KIND_ORDER[type(s)])
+
+
+def _nis(y: list, s: list, a: int, b: int) -> float:
+    """Normalised innovation squared y_g^T S_g^-1 y_g of rows a..b-1 (at most 3) of the innovation y
+    (list) and its covariance S (list of rows), by the adjugate of the symmetric block (plain floats:
+    a numpy solve per group costs more than the whole gate)."""
+    n = b - a
+    if n == 1:
+        return y[a] * y[a] / s[a][a]
+    if n == 2:
+        y0, y1 = y[a], y[a + 1]
+        s00, s01, s11 = s[a][a], s[a][a + 1], s[a + 1][a + 1]
+        return (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / (s00 * s11 - s01 * s01)
+    if n == 3:
+        y0, y1, y2 = y[a], y[a + 1], y[a + 2]
+        r0, r1, r2 = s[a], s[a + 1], s[a + 2]
+        s00, s01, s02, s11, s12, s22 = r0[a], r0[a + 1], r0[a + 2], r1[a + 1], r1[a + 2], r2[a + 2]
+        c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
+        c11, c12, c22 = s00 * s22 - s02 * s02, s01 * s02 - s00 * s12, s00 * s11 - s01 * s01
+        det = s00 * c00 + s01 * c01 + s02 * c02
+        return (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2)) / det
+    yb = np.array(y[a:b])
+    return float(yb @ np.linalg.solve(np.array([row[a:b] for row in s[a:b]]), yb))
 
 
 class _Block:
@@ -99,8 +131,10 @@ class KalmanEstimator:
         self.drag = (self.model.a9, self.model.a10, self.model.a11)
         self.gate2 = est_cfg.gate_sigma ** 2
         self.t_us = t0_us
-        self.u_applied = (self.m * self.g, 0.0, 0.0, 0.0)
+        self.u_applied = (self.m * self.g, 0.0, 0.0, 0.0)   # the input in force at the filter time
         self.omega_r = 0.0
+        # (t_us, U, Omega_r) of inputs that take effect after the filter time, in time order
+        self._inputs: deque = deque()
         self.rejected: Counter = Counter()
         self.gate_resets: Counter = Counter()
         self._consecutive: Counter = Counter()
@@ -110,9 +144,16 @@ class KalmanEstimator:
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
         self._landed = bool(on_ground)
         self._a_up_lp = 0.0
+        # displacement and velocity per NED axis integrated from the accelerometer while the filter
+        # holds the vehicle on the ground with the thrust above the nominal weight (lift-off lag)
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = 0.0        # time integrated [s]
+        self._shadow_dt2 = 0.0      # sum of squared IMU intervals [s^2] (velocity variance per sigma^2)
+        self._imu_t_us = None
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
         self._q_cache: dict = {}
+        self._coupling = np.zeros((NX, NX))     # work array of _tilt_coupling
 
         ta, tt = est_cfg.attitude, est_cfg.translational
         self.kf = KalmanFilter(dim_x=NX, dim_z=6, dim_u=6)
@@ -207,10 +248,26 @@ class KalmanEstimator:
         return f, b, q
 
     # ----------------------------------------------------------------- interface
-    def set_actuators(self, u_applied: tuple, omega_r_rad_s: float) -> None:
-        """Latest applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filter's model inputs."""
-        self.u_applied = tuple(u_applied)
-        self.omega_r = omega_r_rad_s
+    def set_actuators(self, u_applied: tuple, omega_r_rad_s: float, t_us: int | None = None) -> None:
+        """Applied (U1 [N], U2..U4 [N m]) and Omega_r [rad/s], the filter's model inputs, in force from
+        t_us [us] on (None: from the filter time).
+
+        A filter held back at a fusion horizon (:meth:`FlightCore.step` with ``predict=False``) is
+        behind the inputs: an input stamped later than the filter time is queued, and the predictions
+        (:meth:`predict_to`, :meth:`estimate_at`) use, on each stretch of time, the input that was in
+        force then, switching at its time stamp. An input stamped at or before the filter time applies
+        from the filter time on (and replaces any queued one)."""
+        entry = (tuple(u_applied), omega_r_rad_s)
+        q = self._inputs
+        if t_us is None or t_us <= self.t_us:
+            q.clear()
+            self.u_applied, self.omega_r = entry
+            return
+        while q and q[-1][0] >= t_us:        # a newer stamp supersedes what was queued for the same time on
+            q.pop()
+        q.append((int(t_us), *entry))
+        if len(q) > _MAX_PENDING_INPUTS:     # the filter has stalled (telemetry gap): let the oldest apply
+            _, self.u_applied, self.omega_r = q.popleft()
 
     def landed(self) -> bool:
         """True while the estimator holds the vehicle on the ground (see :meth:`_update_landed`)."""
@@ -223,9 +280,10 @@ class KalmanEstimator:
         accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
         nominal weight and the low-passed measured upward acceleration reaches half of what the
         model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds
-        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled vehicle still on the pad from one
-        climbing. Touchdown: height estimate within 2 cm of the ground and thrust below the
-        nominal weight.
+        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled
+        vehicle still on the pad from one climbing. Touchdown: height estimate within 2 cm of the ground,
+        not climbing faster than 0.05 m/s, and the ground visibly holding the vehicle up (below).
+        x is the state as a list.
         """
         self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
         up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
@@ -236,47 +294,136 @@ class KalmanEstimator:
                     or h > _LIFTOFF_HEIGHT_M or self._h_meas > _LIFTOFF_BARO_HEIGHT_M:
                 self._landed = False
                 self._reopen_after_liftoff()
-        elif h < _TOUCHDOWN_HEIGHT_M and up < self.m * self.g:
-            self._landed = True
+        else:
+            # Touchdown: near the ground, not climbing, and the ground visibly holding the vehicle up
+            # (the thrust would make it sink at least 0.3 m/s^2, the accelerometer sees less than
+            # half of that). Thrust below the weight alone is not enough: just after lift-off the
+            # altitude loop dips below hover thrust for a tick or two, and a false touchdown there
+            # reopens the whole translational covariance.
+            predicted = up / self.m - self.g
+            if h < _TOUCHDOWN_HEIGHT_M and x[_POS[2] + 1] > -_TOUCHDOWN_MAX_CLIMB_M_S \
+                    and predicted < -_LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted:
+                self._landed = True
+
+    def _update_shadow(self, t_us: int, a_meas) -> None:
+        """While the filter holds the vehicle on the ground but the thrust exceeds the nominal
+        weight, integrate the measured NED acceleration (a_meas, gravity removed). On the pad the
+        accelerometer reads the ground reaction, so this stays at zero (plus noise) until the vehicle
+        really moves; at lift-off it is the motion that the detection's lag missed
+        (:meth:`_reopen_after_liftoff`). Below the nominal weight it is reset."""
+        last, self._imu_t_us = self._imu_t_us, t_us
+        if not self._landed:
+            return
+        x = self.kf.x
+        up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
+        if last is None or up <= self.m * self.g:
+            self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+            self._shadow_s = self._shadow_dt2 = 0.0
+            return
+        dt = (t_us - last) * 1e-6
+        for i in range(3):
+            sh = self._shadow[i]
+            sh[0] += sh[1] * dt + 0.5 * a_meas[i] * dt * dt
+            sh[1] += a_meas[i] * dt
+        self._shadow_s += dt
+        self._shadow_dt2 += dt * dt
 
     def _reopen_after_liftoff(self) -> None:
-        """At lift-off the velocity and w become uncertain again: the detection lags the real
-        lift-off, and nothing on the pad said what w is in flight (e.g. a heavier vehicle)."""
+        """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
+        heavier vehicle). The detection lags the real lift-off; the motion it missed is the
+        accelerometer's integral since the thrust exceeded the weight (:meth:`_update_shadow`), so
+        position and velocity restart from it, with the variance of that integral (white
+        accelerometer noise), instead of from rest with a wide velocity sigma."""
         p = self.kf.P
         w0 = self.cfg.translational.initial_std[2] ** 2
-        for k in _POS:
+        sa2 = _SHADOW_ACCEL_STD_M_S2 ** 2
+        t, dt2 = self._shadow_s, self._shadow_dt2
+        var_v = sa2 * dt2 + _SHADOW_VEL_STD_M_S ** 2
+        var_pv = 0.5 * sa2 * dt2 * t
+        var_p_add = sa2 * dt2 * t * t / 3.0
+        for i, k in enumerate(_POS):
             v, w = k + 1, k + 2
+            var_p = p[k, k] + var_p_add
+            p[k, :] = p[:, k] = 0.0
             p[v, :] = p[:, v] = 0.0
             p[w, :] = p[:, w] = 0.0
-            p[v, v] = _LIFTOFF_VEL_STD_M_S ** 2
+            p[k, k], p[v, v], p[k, v], p[v, k] = var_p, var_v, var_pv, var_pv
             p[w, w] = w0
+            self.kf.x[k] += self._shadow[i][0]
+            self.kf.x[v] = self._shadow[i][1]
+        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow_s = self._shadow_dt2 = 0.0
 
-    def _thrust_gravity_accel(self, r_ned: tuple | None = None) -> tuple:
+    def _tilt_coupling(self, dt: float) -> np.ndarray:
+        """First-order effect of an attitude error on the thrust acceleration over dt [s] (EKF Jacobian
+        block): rows position/velocity of each NED axis, columns angle and Euler rate of phi, theta, psi."""
+        x = self.kf.x.tolist()
+        ph, th, ps = x[0], x[2], x[_YAW]
+        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        k = -self.u_applied[0] / self.m
+        # d(thrust acceleration)/d(roll, pitch, yaw), rows N, E, D
+        jac = (k * (-sf * st * cp + cf * sp), k * (cf * ct * cp), k * (-cf * st * sp + sf * cp),
+               k * (-sf * st * sp - cf * cp), k * (cf * ct * sp), k * (cf * st * cp + sf * sp),
+               k * (-sf * ct), k * (-cf * st), 0.0)
+        h2, h3 = 0.5 * dt * dt, dt * dt * dt / 6.0
+        j = np.array(jac).reshape(3, 3, 1)
+        d = self._coupling        # every nonzero entry is rewritten here; the caller does not keep it
+        d[6::3, :6] = (j * (h2, h3)).reshape(3, 6)     # position rows 6, 9, 12: (angle, rate) columns
+        d[7::3, :6] = (j * (dt, h2)).reshape(3, 6)     # velocity rows 7, 10, 13
+        return d
+
+    def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
-        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already."""
+        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already;
+        u1_n : the thrust [N] (None: the one in force at the filter time)."""
         if self._landed:
             return (0.0, 0.0, 0.0)
         if r_ned is None:
             x = self.kf.x.tolist()
             r_ned = rotation_body_to_ned(x[0], x[2], x[_YAW])
-        k = self.u_applied[0] / self.m
+        k = (self.u_applied[0] if u1_n is None else u1_n) / self.m
         return (-k * r_ned[0][2], -k * r_ned[1][2], -k * r_ned[2][2] + self.g)
 
-    def _model_input(self, x: list) -> np.ndarray:
+    def _model_input(self, x: list, u_applied: tuple | None = None, omega_r: float | None = None) -> np.ndarray:
         """u of the prediction for the state x (list): design-model angular accelerations [rad/s^2]
-        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]."""
+        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]. u_applied,
+        omega_r: the input (None: the one in force at the filter time)."""
+        if u_applied is None:
+            u_applied, omega_r = self.u_applied, self.omega_r
         r_ned = None if self._landed else rotation_body_to_ned(x[0], x[2], x[_YAW])
-        return np.array(self.model.angular_accel((x[1], x[3], x[5]), self.u_applied[1:], self.omega_r)
-                        + self._thrust_gravity_accel(r_ned))
+        return np.array(self.model.angular_accel((x[1], x[3], x[5]), u_applied[1:], omega_r)
+                        + self._thrust_gravity_accel(r_ned, u_applied[0]))
 
     def predict_to(self, t_us: int) -> None:
-        """Propagate the filter to t_us [us] with the current inputs (no-op if not later)."""
+        """Propagate the filter to t_us [us] (no-op if not later), each stretch with the input in force
+        then (see :meth:`set_actuators`): one prediction step per input change."""
+        q = self._inputs
+        while q and q[0][0] <= t_us:
+            t_in, u, omega_r = q.popleft()
+            self._predict_step(t_in)
+            self.u_applied, self.omega_r = u, omega_r
+        self._predict_step(t_us)
+
+    def _predict_step(self, t_us: int) -> None:
+        """One prediction to t_us [us] with the input in force at the filter time (no-op if not later)."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
             return
         f, b, q = self._matrices(dt_us, self._landed)
         kf = self.kf
-        kf.predict(u=self._model_input(kf.x.tolist()), B=b, F=f, Q=q)
+        u = self._model_input(kf.x.tolist())
+        if not self._landed:
+            # EKF step: the state is propagated with the input u evaluated at the estimate; the
+            # covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
+            # _tilt_coupling), so that the translational filter knows that the tilt estimate's error
+            # moves the vehicle and the position fixes correct the tilt. (filterpy's predict takes one
+            # F for both, so the two steps are written out.)
+            fj = f + self._tilt_coupling(dt_us * 1e-6)
+            kf.x = f @ kf.x + b @ u
+            kf.P = fj @ kf.P @ fj.T + q
+            kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
+        else:
+            kf.predict(u=u, B=b, F=f, Q=q)
         yaw = kf.x[_YAW]
         if not -math.pi < yaw <= math.pi:
             kf.x[_YAW] = wrap_pi(yaw)
@@ -333,6 +480,7 @@ class KalmanEstimator:
             a_n = r0[0] * f0 + r0[1] * f1 + r0[2] * f2
             a_e = r1[0] * f0 + r1[1] * f1 + r1[2] * f2
             a_d = r2[0] * f0 + r2[1] * f1 + r2[2] * f2 + self.g
+            self._update_shadow(imu.t_us, (a_n, a_e, a_d))
             self._update_landed(-a_d, x)
             if not self._landed:
                 u = self._thrust_gravity_accel(rm)
@@ -374,13 +522,13 @@ class KalmanEstimator:
         """Gate each sensor group of one stacked measurement (names, z in stacking order), then apply
         the accepted groups in one filterpy update.
 
-        The gate uses the prior innovation: the filter is block diagonal per axis and every sensor
-        group measures each axis at most once, so each group's block of S = H P H^T + R is diagonal
-        and its NIS is a sum of y_i^2 / S_ii."""
+        The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
+        attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
+        its full block of S (at most 3 x 3, :func:`_nis`)."""
         kf = self.kf
         h, r, groups = self._stack(names)
-        y = np.array(z) - h @ kf.x
-        nis = (y * y / (((h @ kf.P) * h).sum(axis=1) + r.diagonal())).tolist()   # y_i^2 / S_ii
+        y = (np.array(z) - h @ kf.x).tolist()
+        s_full = (h @ kf.P @ h.T + r).tolist()
         bad = None
         consecutive = self._consecutive
         for name, a, b in groups:
@@ -389,7 +537,7 @@ class KalmanEstimator:
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
                 consecutive[name] = 0
                 self.gate_resets[name] += 1
-            elif sum(nis[a:b]) > self.gate2 * (b - a):
+            elif _nis(y, s_full, a, b) > self.gate2 * (b - a):
                 if bad is None:
                     bad = set()
                 bad.add(name)
@@ -422,16 +570,29 @@ class KalmanEstimator:
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a
-        controller running ahead of a fusion horizon held back to reorder delayed samples)."""
-        dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
-        if dt_us <= 0:
+        controller running ahead of a fusion horizon held back to reorder delayed samples). Each
+        stretch uses the input in force then (the queued inputs of :meth:`set_actuators`)."""
+        end_us = self.t_us + min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)   # beyond it, telemetry is stale anyway
+        if end_us <= self.t_us:
             return self.estimate()
-        key = (dt_us, self._landed)
-        fb = self._cache.get(key)                 # (F, B, Q) of a prediction over the same interval
+        x = self.kf.x
+        t, u, omega_r = self.t_us, self.u_applied, self.omega_r
+        for t_in, u_in, om_in in self._inputs:
+            if t_in >= end_us:
+                break
+            if t_in > t:
+                x = self._extrapolate(x, t_in - t, u, omega_r)
+                t = t_in
+            u, omega_r = u_in, om_in
+        x = self._extrapolate(x, end_us - t, u, omega_r)
+        x[_YAW] = wrap_pi(x[_YAW])
+        return self._estimate(x.tolist(), t_us)
+
+    def _extrapolate(self, x: np.ndarray, dt_us: int, u_applied: tuple, omega_r: float) -> np.ndarray:
+        """The state x propagated by the model over dt_us [us] with the given input (a new array)."""
+        fb = self._cache.get((dt_us, self._landed))     # (F, B, Q) of a prediction over the same interval
         f, b = fb[:2] if fb is not None else self._transition(dt_us, self._landed)
-        xp = f @ self.kf.x + b @ self._model_input(self.kf.x.tolist())
-        xp[_YAW] = wrap_pi(xp[_YAW])
-        return self._estimate(xp.tolist(), t_us)
+        return f @ x + b @ self._model_input(x.tolist(), u_applied, omega_r)
 
     def estimate(self) -> Estimate:
         """Current state estimate (at the filter time)."""

@@ -86,6 +86,7 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
     due = {name_: sensors.ticks_per_sample(name_, pr) for name_ in ("gyro", "accelerometer", "attitude", "barometer", "position")}
 
     sample_every = math.gcd(*due.values())   # no sensor is due between multiples of this
+    hold_whole_period = sample_every % n_sub == 0
     n_ticks = int(round(duration * sim.control_rate_hz))
     cols = {k: [] for k in ("t", "x", "rpos", "reul", "epos", "eeul", "ucmd", "uapp", "sat", "ydes")}
     pending = []
@@ -112,6 +113,13 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
         if dyn.crashed:
             break
         rotor = mix.rotor_rad_s
+        if hold_whole_period:
+            # no sensor is due inside the period: its physics steps run as one compiled loop
+            dyn.step_hold(rotor, [wind.velocity_ned((j + i) * h) for i in range(1, n_sub + 1)], h)
+            j += n_sub
+            if j % sample_every == 0:
+                _sample(sensors, due, dyn, j, j * h_us, g, pending)
+            continue
         for _ in range(n_sub):
             j += 1
             dyn.step(rotor, wind.velocity_ned(j * h), h)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from flightctl.frames import wrap_pi
+import numpy as np
 
 try:  # numba compiles the RK4 step (~10x faster); without it the same functions run as plain Python
     from numba import njit as _njit
@@ -100,6 +100,58 @@ def rk4_step(x, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c, h):
             a8 + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8]))
 
 
+@_jit
+def hold_steps(x, w, cmd, tau_m, winds, c, h, kt, mg, crash_speed, on_ground, crashed):
+    """Physics steps of h [s] with the rotor commands cmd [rad/s] held, one per row of winds (NED air
+    velocity [m/s], shape (n, 3)): the motor lag (exact, rotor speeds at each step's midpoint), the
+    RK4 step (:func:`rk4_step`), ground contact, the yaw wrap to (-pi, pi] and the crash test of
+    :class:`QuadDynamics` (module docstring). x (12-tuple, SI) and w (4-tuple [rad/s]) are the state
+    and rotor speeds before; kt [N s^2/rad^2], mg the weight [N], crash_speed [m/s].
+    Returns (x, x before the last step, rotor speeds, on_ground, crashed)."""
+    w1, w2, w3, w4 = w
+    c1, c2, c3, c4 = cmd
+    half = math.exp(-0.5 * h / tau_m) if tau_m > 0.0 else 0.0
+    full = half * half
+    x_prev = x
+    for k in range(winds.shape[0]):
+        if tau_m > 0.0:
+            m1, m2, m3, m4 = (c1 + (w1 - c1) * half, c2 + (w2 - c2) * half,
+                              c3 + (w3 - c3) * half, c4 + (w4 - c4) * half)
+            w1, w2, w3, w4 = (c1 + (w1 - c1) * full, c2 + (w2 - c2) * full,
+                              c3 + (w3 - c3) * full, c4 + (w4 - c4) * full)
+        else:
+            m1, m2, m3, m4 = c1, c2, c3, c4
+            w1, w2, w3, w4 = c1, c2, c3, c4
+        s1, s2, s3, s4 = m1 * m1, m2 * m2, m3 * m3, m4 * m4
+        s_sum = s1 + s2 + s3 + s4
+        xn = rk4_step(x, s_sum, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, m1 - m2 + m3 - m4,
+                      winds[k, 0], winds[k, 1], winds[k, 2], c, h)
+        n_, e_, d_, vn, ve, vd, ph, th, ps, p, q, r = xn
+        if d_ >= 0.0 or on_ground:                     # ground contact (MODEL.md §3)
+            if d_ < 0.0:
+                on_ground = False
+            else:
+                if not on_ground and vd > crash_speed:
+                    crashed = True
+                on_ground = True
+                d_ = 0.0
+                if vd > 0.0:
+                    vd = 0.0
+                if kt * s_sum * math.cos(ph) * math.cos(th) <= mg:
+                    vn = ve = vd = ph = th = p = q = r = 0.0
+        if ps > math.pi or ps <= -math.pi:             # frames.wrap_pi
+            a = np.fmod(ps + math.pi, 2.0 * math.pi)     # exact, like math.fmod
+            if a <= 0.0:
+                a += 2.0 * math.pi
+            ps = a - math.pi
+        x_prev = x
+        x = (n_, e_, d_, vn, ve, vd, ph, th, ps, p, q, r)
+        if not crashed and (abs(ph) > _HALF_PI or abs(th) > _HALF_PI
+                            or not math.isfinite(n_ + e_ + d_ + vn + ve + vd + ph + th + ps + p + q + r)):
+            crashed = True
+    return x, x_prev, (w1, w2, w3, w4), on_ground, crashed
+
+
 class QuadDynamics:
     """Rigid-body quadcopter truth model; :meth:`step` advances it by one physics step.
 
@@ -131,6 +183,8 @@ class QuadDynamics:
         self.x = [0.0] * 12
         # compile (or load from numba's cache) now, not at the first step of a real-time run
         rk4_step(tuple(self.x), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self._c, 1e-3)
+        hold_steps(tuple(self.x), (0.0,) * 4, (0.0,) * 4, 0.0, np.zeros((1, 3)), self._c, 1e-3, self.kt,
+                   1.0, 1.0, True, False)
         self.rotor_rad_s = [vehicle.min_speed_rad_s] * 4
         self._x_prev, self._dt_s = None, 1.0
         self.on_ground = True
@@ -153,47 +207,18 @@ class QuadDynamics:
 
     def step(self, rotor_cmd_rad_s, wind_ned_m_s, dt_s: float) -> None:
         """Advance by dt_s [s] with rotor speed commands [rad/s] and wind velocity (NED) [m/s]."""
-        w = self.rotor_rad_s
-        if self.tau_m > 0.0:
-            half = math.exp(-0.5 * dt_s / self.tau_m)
-            full = half * half
-            mid = [c + (wi - c) * half for wi, c in zip(w, rotor_cmd_rad_s)]
-            self.rotor_rad_s = [c + (wi - c) * full for wi, c in zip(w, rotor_cmd_rad_s)]
-        else:
-            mid = list(rotor_cmd_rad_s)
-            self.rotor_rad_s = mid
-        w1, w2, w3, w4 = mid
-        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        s_sum = s1 + s2 + s3 + s4
-        wn, we, wd = wind_ned_m_s
-        x = self.x
-        xn = list(rk4_step(tuple(x), s_sum, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, w1 - w2 + w3 - w4,
-                           float(wn), float(we), float(wd), self._c, dt_s))
-        if xn[2] >= 0.0 or self.on_ground:
-            self._contact(xn, s_sum)
-        yaw = xn[8]
-        if yaw > math.pi or yaw <= -math.pi:
-            xn[8] = wrap_pi(yaw)
-        self._x_prev, self._dt_s = x, dt_s
-        self.x = xn
-        if not self.crashed and (abs(xn[6]) > _HALF_PI or abs(xn[7]) > _HALF_PI or not math.isfinite(sum(xn))):
-            self.crashed = True
+        self.step_hold(rotor_cmd_rad_s, ((wind_ned_m_s[0], wind_ned_m_s[1], wind_ned_m_s[2]),), dt_s)
 
-    def _contact(self, xn, sum_w_sq: float) -> None:
-        """Ground contact (MODEL.md §3) applied to the post-step state, in place."""
-        if xn[2] < 0.0:
-            self.on_ground = False
-            return
-        if not self.on_ground and xn[5] > self.crash_speed_m_s:
-            self.crashed = True
-        self.on_ground = True
-        xn[2] = 0.0
-        if xn[5] > 0.0:
-            xn[5] = 0.0
-        thrust_up = self.kt * sum_w_sq * math.cos(xn[6]) * math.cos(xn[7])
-        if thrust_up <= self.m * self.g:
-            for i in (3, 4, 5, 6, 7, 9, 10, 11):
-                xn[i] = 0.0
+    def step_hold(self, rotor_cmd_rad_s, winds_ned_m_s, dt_s: float) -> None:
+        """Advance by len(winds_ned_m_s) steps of dt_s [s] with the rotor speed commands [rad/s] held
+        (a control period's zero-order hold), step k in wind winds_ned_m_s[k] (NED) [m/s]; the same
+        as that many :meth:`step` calls, compiled as one loop (:func:`hold_steps`)."""
+        x, x_prev, w, self.on_ground, self.crashed = hold_steps(
+            tuple(self.x), tuple(self.rotor_rad_s), tuple(rotor_cmd_rad_s), self.tau_m,
+            np.array(winds_ned_m_s, dtype=np.float64).reshape(-1, 3), self._c, dt_s, self.kt, self.m * self.g,
+            self.crash_speed_m_s, self.on_ground, self.crashed)
+        self.x, self._x_prev, self._dt_s = list(x), list(x_prev), dt_s
+        self.rotor_rad_s = list(w)
 
     @property
     def accel_ned_m_s2(self) -> tuple:

@@ -38,6 +38,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.control.smc import DesignModel
+from flightctl.estimation import kernels
 from flightctl.estimation.linalg import discretize
 from flightctl.frames import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
@@ -68,30 +69,6 @@ _KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3
 def _sample_order(s) -> tuple:
     """Sort key of the samples of :meth:`KalmanEstimator.process`: timestamp, then kind."""
     return (s.t_us, _KIND_ORDER[type(s)])
-
-
-def _nis(y: list, s: list, a: int, b: int) -> float:
-    """Normalised innovation squared y_g^T S_g^-1 y_g of rows a..b-1 (at most 3) of the innovation y
-    (list) and its covariance S (list of rows), by the adjugate of the symmetric block (plain floats:
-    a numpy solve per group costs more than the whole gate)."""
-    n = b - a
-    if n == 1:
-        return y[a] * y[a] / s[a][a]
-    if n == 2:
-        y0, y1 = y[a], y[a + 1]
-        s00, s01, s11 = s[a][a], s[a][a + 1], s[a + 1][a + 1]
-        return (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / (s00 * s11 - s01 * s01)
-    if n == 3:
-        y0, y1, y2 = y[a], y[a + 1], y[a + 2]
-        r0, r1, r2 = s[a], s[a + 1], s[a + 2]
-        s00, s01, s02, s11, s12, s22 = r0[a], r0[a + 1], r0[a + 2], r1[a + 1], r1[a + 2], r2[a + 2]
-        c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
-        c11, c12, c22 = s00 * s22 - s02 * s02, s01 * s02 - s00 * s12, s00 * s11 - s01 * s01
-        det = s00 * c00 + s01 * c01 + s02 * c02
-        return (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
-                + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2)) / det
-    yb = np.array(y[a:b])
-    return float(yb @ np.linalg.solve(np.array([row[a:b] for row in s[a:b]]), yb))
 
 
 class _Block:
@@ -153,7 +130,6 @@ class KalmanEstimator:
         self._h_meas = 0.0          # latest measured height above the ground (baro) [m]
         self._cache: dict = {}
         self._q_cache: dict = {}
-        self._coupling = np.zeros((NX, NX))     # work array of _tilt_coupling
 
         ta, tt = est_cfg.attitude, est_cfg.translational
         self.kf = KalmanFilter(dim_x=NX, dim_z=6, dim_u=6)
@@ -167,8 +143,20 @@ class KalmanEstimator:
         self._r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2,
                    "accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
                    "baro": tt.baro_meas_std_m ** 2}
+        # filterpy's inv hook: numpy's inv costs more in call overhead than the whole small inverse
+        self.kf.inv = kernels.inverse
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels now, not in the first tick of a flight."""
+        kf = self.kf
+        f, b, q = self._matrices(5000, False)
+        kernels.coupled_predict(f, b, q, kf.x, kf.P, np.zeros(6), -self.g, 0.005)
+        h, r, _, starts, ends = self._stack(("rate",))
+        kernels.gate_nis(h, r, kf.x, kf.P, h @ kf.x, starts, ends)
+        kernels.inverse(r)
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
@@ -355,22 +343,12 @@ class KalmanEstimator:
         self._shadow_s = self._shadow_dt2 = 0.0
 
     def _tilt_coupling(self, dt: float) -> np.ndarray:
-        """First-order effect of an attitude error on the thrust acceleration over dt [s] (EKF Jacobian
-        block): rows position/velocity of each NED axis, columns angle and Euler rate of phi, theta, psi."""
-        x = self.kf.x.tolist()
-        ph, th, ps = x[0], x[2], x[_YAW]
-        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-        k = -self.u_applied[0] / self.m
-        # d(thrust acceleration)/d(roll, pitch, yaw), rows N, E, D
-        jac = (k * (-sf * st * cp + cf * sp), k * (cf * ct * cp), k * (-cf * st * sp + sf * cp),
-               k * (-sf * st * sp - cf * cp), k * (cf * ct * sp), k * (cf * st * cp + sf * sp),
-               k * (-sf * ct), k * (-cf * st), 0.0)
-        h2, h3 = 0.5 * dt * dt, dt * dt * dt / 6.0
-        j = np.array(jac).reshape(3, 3, 1)
-        d = self._coupling        # every nonzero entry is rewritten here; the caller does not keep it
-        d[6::3, :6] = (j * (h2, h3)).reshape(3, 6)     # position rows 6, 9, 12: (angle, rate) columns
-        d[7::3, :6] = (j * (dt, h2)).reshape(3, 6)     # velocity rows 7, 10, 13
-        return d
+        """First-order effect of an attitude error on the thrust acceleration over dt [s] (the EKF
+        Jacobian block, :func:`kernels.add_tilt_coupling`): rows position/velocity of each NED axis,
+        columns angle and Euler rate of phi, theta, psi; zero elsewhere."""
+        x = self.kf.x
+        jac = kernels.tilt_jacobian(x[0], x[2], x[_YAW], -self.u_applied[0] / self.m)
+        return kernels.add_tilt_coupling(np.zeros((NX, NX)), jac, dt)
 
     def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
@@ -418,9 +396,7 @@ class KalmanEstimator:
             # _tilt_coupling), so that the translational filter knows that the tilt estimate's error
             # moves the vehicle and the position fixes correct the tilt. (filterpy's predict takes one
             # F for both, so the two steps are written out.)
-            fj = f + self._tilt_coupling(dt_us * 1e-6)
-            kf.x = f @ kf.x + b @ u
-            kf.P = fj @ kf.P @ fj.T + q
+            kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m, dt_us * 1e-6)
             kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
         else:
             kf.predict(u=u, B=b, F=f, Q=q)
@@ -504,7 +480,8 @@ class KalmanEstimator:
         return h
 
     def _stack(self, names: tuple) -> tuple:
-        """(H, R, [(name, first row, end row)]) for a tuple of sensor group names, cached."""
+        """(H, R, [(name, first row, end row)], first rows, end rows) for a tuple of sensor group names,
+        cached (the row bounds also as int arrays, for :func:`kernels.gate_nis`)."""
         hr = self._cache.get(names)
         if hr is None:
             hs, rs, groups, start = [], [], [], 0
@@ -514,7 +491,8 @@ class KalmanEstimator:
                 rs.extend([self._r[name]] * h.shape[0])
                 groups.append((name, start, start + h.shape[0]))
                 start += h.shape[0]
-            hr = (np.vstack(hs), np.diag(rs), groups)
+            hr = (np.vstack(hs), np.diag(rs), groups, np.array([g[1] for g in groups]),
+                  np.array([g[2] for g in groups]))
             self._cache[names] = hr
         return hr
 
@@ -524,20 +502,19 @@ class KalmanEstimator:
 
         The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
         attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
-        its full block of S (at most 3 x 3, :func:`_nis`)."""
+        its full block of S (at most 3 x 3, :func:`kernels.gate_nis`)."""
         kf = self.kf
-        h, r, groups = self._stack(names)
-        y = (np.array(z) - h @ kf.x).tolist()
-        s_full = (h @ kf.P @ h.T + r).tolist()
+        h, r, groups, starts, ends = self._stack(names)
+        nis = kernels.gate_nis(h, r, kf.x, kf.P, np.array(z), starts, ends).tolist()
         bad = None
         consecutive = self._consecutive
-        for name, a, b in groups:
+        for (name, a, b), nis_g in zip(groups, nis):
             if consecutive[name] >= _GATE_RESET_COUNT:
                 # A sensor rejected this many times in a row means the estimate, not the sensor,
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
                 consecutive[name] = 0
                 self.gate_resets[name] += 1
-            elif _nis(y, s_full, a, b) > self.gate2 * (b - a):
+            elif nis_g > self.gate2 * (b - a):
                 if bad is None:
                     bad = set()
                 bad.add(name)
@@ -549,7 +526,7 @@ class KalmanEstimator:
             keep = [(name, z[a:b]) for name, a, b in groups if name not in bad]
             if not keep:
                 return
-            h, r, _ = self._stack(tuple(name for name, _ in keep))
+            h, r = self._stack(tuple(name for name, _ in keep))[:2]
             z = [v for _, zz in keep for v in zz]
         kf.update(np.array(z), R=r, H=h)
         yaw = kf.x[_YAW]

@@ -363,7 +363,7 @@ def test_closed_form_transition_equals_van_loan(dt_us, landed):
 @given(st.integers(1, 3), st.integers(0, 2**31 - 1))
 def test_group_nis_equals_the_linear_solve(n, seed):
     """The gate's closed-form NIS of a group equals y_g^T S_g^-1 y_g solved by numpy, inside a bigger S."""
-    from flightctl.estimation.kalman import _nis
+    from flightctl.estimation.kernels import block_nis
 
     rng = np.random.default_rng(seed)
     a_mat = rng.normal(size=(6, 6))
@@ -371,7 +371,7 @@ def test_group_nis_equals_the_linear_solve(n, seed):
     y = rng.normal(size=6)
     a = int(rng.integers(0, 6 - n + 1))
     want = float(y[a:a + n] @ np.linalg.solve(s[a:a + n, a:a + n], y[a:a + n]))
-    assert _nis(y.tolist(), s.tolist(), a, a + n) == pytest.approx(want, rel=1e-9)
+    assert block_nis(y, s, a, a + n) == pytest.approx(want, rel=1e-9)
 
 
 def test_tilt_coupling_is_the_jacobian_of_the_thrust_acceleration():

@@ -13,14 +13,12 @@ the *applied* U = M w^2 and Omega_r = w1 - w2 + w3 - w4 for the next controller/
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
+from typing import NamedTuple
 
 _TORQUE_BOUND_NM = 1e6
 
 
-@dataclass(frozen=True)
-class MixResult:
+class MixResult(NamedTuple):
     """One mixer evaluation.
 
     rotor_rad_s : (w1..w4) rotor speed commands [rad/s].

@@ -69,10 +69,9 @@ class MissionReference:
         tau = t_s - seg_t0
         if seg.kind == "goto":
             s, ds, dds = smooth_step(tau, seg.smooth_s)
-            pos = tuple(a + s * (b - a) for a, b in zip(p0, p1))
-            vel = tuple(ds * (b - a) for a, b in zip(p0, p1))
-            acc = tuple(dds * (b - a) for a, b in zip(p0, p1))
-            return pos, vel, acc, "goto", False
+            dn, de, dd = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+            return ((p0[0] + s * dn, p0[1] + s * de, p0[2] + s * dd), (ds * dn, ds * de, ds * dd),
+                    (dds * dn, dds * de, dds * dd), "goto", False)
         ground = p1[2]
         d = min(ground, p0[2] + seg.descent_rate_m_s * max(tau, 0.0))
         vd = seg.descent_rate_m_s if d < ground else 0.0

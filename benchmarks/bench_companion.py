@@ -1,12 +1,18 @@
 """Benchmark of the companion's tick (not a test: prints figures, asserts nothing).
 
-* per-tick compute: decode (codec.feed of one HIGHRES_IMU + ATTITUDE datagram, as on a UDP link) -> estimator ->
-  controller -> mapping -> encode (SET_ATTITUDE_TARGET), p50 / p99 [us] (target p99 <= 200 us);
+* per-tick compute: decode (codec.feed of the telemetry datagram of one tick, as on a UDP link) -> estimator
+  -> controller -> mapping -> encode (SET_ATTITUDE_TARGET), p50 / p99 [us] (target p99 <= 200 us). The
+  telemetry is a real flight's: what the companion received from the bundled SITL between two of its
+  setpoints in the golden nominal flight (tests/data/golden/nominal/flight.tlog: HIGHRES_IMU and ATTITUDE
+  every tick, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and ALTITUDE at 50 Hz, ...; not TIMESYNC, which the
+  lockstep SITL sends every tick as its period marker and a live link carries at about 1 Hz), so the
+  estimator takes off, flies and lands as in flight. Also printed: the p50 of each stage. The flight is fed ``--blocks`` times; the block with the lowest p99 is printed (the machines
+  are shared: the least disturbed block), with the spread over blocks;
 * telemetry-in to setpoint-out latency over loopback UDP against a pymavlink echo peer, p50 / p99 [ms]
   (target p99 <= 1 ms);
 * the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick.
 
-Usage: python benchmarks/bench_companion.py [--ticks 3000]
+Usage: python benchmarks/bench_companion.py [--blocks 5]
 """
 
 from __future__ import annotations
@@ -14,110 +20,144 @@ from __future__ import annotations
 import argparse
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from flightctl.config import load_config
 from flightctl.control import mapping
 from flightctl.core import FlightCore
+from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink.codec import Codec
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
 
 SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample)
 
 
-class _Sink:
-    def __init__(self):
-        self.buf = b""
-
-    def write(self, b):
-        self.buf += b
+GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "data" / "golden" / "nominal" / "flight.tlog"
+_SET_ATTITUDE_TARGET = 82
+_TIMESYNC = 111
 
 
-def _telemetry(t_us: int) -> bytes:
-    sink = _Sink()
-    m = mav2.MAVLink(sink, srcSystem=1, srcComponent=1)
-    m.highres_imu_send(t_us, 0.0, 0.0, -9.81, 0.01, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0x1FFF)
-    m.attitude_send(t_us // 1000, 0.01, -0.01, 1.57, 0.0, 0.0, 0.0)
-    return sink.buf
+def _flight_ticks(path: Path) -> list:
+    """The telemetry the companion received per tick in a recorded flight: one datagram (the vehicle's
+    frames concatenated) per interval between two of the companion's SET_ATTITUDE_TARGETs."""
+    records = scan_tlog(path.read_bytes()).records
+    vehicle = next(r.sysid for r in records if r.msgid == 0)     # the first HEARTBEAT is the vehicle's
+    ticks, frames = [], []
+    for r in records:
+        if r.sysid == vehicle:
+            if r.msgid != _TIMESYNC:
+                frames.append(r.packet)
+        elif r.msgid == _SET_ATTITUDE_TARGET and frames:
+            ticks.append(b"".join(frames))
+            frames = []
+    return ticks
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ticks", type=int, default=3000)
+    ap.add_argument("--blocks", type=int, default=5)
     args = ap.parse_args()
     cfg = load_config()
     v = cfg.vehicle
-    codec = Codec(target_system=1, target_component=1)
-    core = FlightCore(cfg, "kf")
-    core.start_mission(0)
     thrust = mapping.ThrustCalibration.from_model(v.mass_kg, v.gravity_m_s2, v.u1_max_n)
     limits = mapping.SetpointLimits()
+    flight = _flight_ticks(GOLDEN)
 
-    def tick(t_us: int, telemetry: bytes | None = None) -> bytes:
-        data_in = _telemetry(t_us) if telemetry is None else telemetry
+    def new_stack():
+        codec = Codec(target_system=1, target_component=1)
+        core = FlightCore(cfg, "kf", profile="short")
+        return codec, core
+
+    def tick(codec, core, data_in: bytes, t_last: list, split: list | None = None) -> bytes:
+        t0 = time.perf_counter_ns()
         samples = [e for e in codec.feed(data_in, datagram=True) if isinstance(e, SAMPLES)]
+        if samples:
+            t_last[0] = max(t_last[0], max(e.t_us for e in samples))
+        t1 = time.perf_counter_ns()
         core.on_samples(samples)
+        t_us = t_last[0]
+        t2 = time.perf_counter_ns()
         tk = core.step(t_us)
         out = tk.out
+        t3 = time.perf_counter_ns()
         rates = mapping.body_rate_setpoint((0.0, 0.0, 0.0), (out.u2_nm, out.u3_nm, out.u4_nm), 0.0, v.inertia_kg_m2,
                                            v.rotor_inertia_kg_m2, 1.0, 0.05, 0.005, limits.rate_max_rad_s)
         sp, _ = mapping.clamp_setpoint(mapping.rates_setpoint(rates, thrust.normalize(out.u1_n), t_us), limits)
         data = codec.encode_setpoint(sp)
         core.on_actuators((out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm), 0.0)
+        if split is not None:
+            split.append((t1 - t0, t2 - t1, t3 - t2, time.perf_counter_ns() - t3))
         return data
 
-    costs = []
-    for k in range(1, args.ticks + 1):
-        telemetry = _telemetry(k * 5000)          # what the autopilot sends: encoded outside the timing
-        t0 = time.perf_counter_ns()
-        tick(k * 5000, telemetry)
-        costs.append((time.perf_counter_ns() - t0) / 1000.0)
-    c = np.array(costs[100:])
-    print(f"per-tick decode -> estimator -> controller -> encode: p50 {np.percentile(c, 50):.0f} us, "
-          f"p99 {np.percentile(c, 99):.0f} us (target p99 <= 200 us)")
+    blocks = []
+    for _ in range(args.blocks):
+        codec, core = new_stack()
+        t_last = [0]
+        costs, split = [], []
+        for k, data_in in enumerate(flight):
+            t0 = time.perf_counter_ns()
+            tick(codec, core, data_in, t_last, split)
+            costs.append((time.perf_counter_ns() - t0) / 1000.0)
+            if k == 0:
+                core.start_mission(t_last[0])
+        c = np.array(costs[1:])
+        stages = np.percentile(np.array(split[1:]) / 1000.0, 50, axis=0)
+        blocks.append((np.percentile(c, 99), np.percentile(c, 50), c.max(), tuple(stages)))
+    p99, p50, worst, stages = min(blocks)
+    print(f"per-tick decode -> estimator -> controller -> encode ({len(flight)} ticks of a recorded flight, "
+          f"best of {args.blocks} blocks): p50 {p50:.0f} us, p99 {p99:.0f} us, max {worst:.0f} us "
+          f"(target p99 <= 200 us); p99 over the blocks {min(b[0] for b in blocks):.0f}-{max(b[0] for b in blocks):.0f} us")
+    print("   p50 per stage: decode {:.0f} us, estimator {:.0f} us, guidance + controller {:.0f} us, "
+          "mapping + clamp + encode {:.0f} us".format(*stages))
+    def airborne():
+        """A fresh stack fed the first 2 s of the flight (off the ground), and the ticks that follow."""
+        codec, core = new_stack()
+        t_last = [0]
+        for k, data_in in enumerate(flight[:400]):
+            tick(codec, core, data_in, t_last)
+            if k == 0:
+                core.start_mission(t_last[0])
+        return codec, core, t_last, flight[400:]
 
-    # latency over loopback: a peer sends telemetry, we tick and answer; the peer measures the round trip
+    # latency over loopback: a peer sends the telemetry, we tick and answer; the peer measures the round trip
+    codec, core, t_last, rest = airborne()
     a, b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
     b.bind(("127.0.0.1", 0))
     a.settimeout(1.0)
     b.settimeout(1.0)
     lat = []
-    t_us = (args.ticks + 1) * 5000
-    for _ in range(1000):
-        t_us += 5000
-        t0 = time.perf_counter_ns()
-        b.sendto(_telemetry(t_us), a.getsockname())
-        data, peer = a.recvfrom(2048)
-        samples = [e for e in codec.feed(data, datagram=True) if isinstance(e, SAMPLES)]
-        core.on_samples(samples)
-        tk = core.step(t_us)
-        sp = mapping.rates_setpoint((0.0, 0.0, 0.0), thrust.normalize(tk.out.u1_n), t_us)
-        a.sendto(codec.encode_setpoint(sp), peer)
-        b.recvfrom(2048)
-        lat.append((time.perf_counter_ns() - t0) / 1e6)
-    a.close()
-    b.close()
+    try:
+        for data_in in rest[:1000]:
+            t0 = time.perf_counter_ns()
+            b.sendto(data_in, a.getsockname())
+            data, peer = a.recvfrom(4096)
+            a.sendto(tick(codec, core, data, t_last), peer)
+            b.recvfrom(4096)
+            lat.append((time.perf_counter_ns() - t0) / 1e6)
+    finally:
+        a.close()
+        b.close()
     lat = np.array(lat)
     print(f"telemetry-in to setpoint-out over loopback: p50 {np.percentile(lat, 50):.3f} ms, "
           f"p99 {np.percentile(lat, 99):.3f} ms (target p99 <= 1 ms)")
 
     for rate in (200.0, 500.0):
+        codec, core, t_last, rest = airborne()
         period = 1.0 / rate
-        n = int(rate * 2)
+        n = min(int(rate * 2), len(rest))
         start = time.perf_counter()
         nxt = start
         for k in range(n):
-            tick(t_us + k * 5000)
+            tick(codec, core, rest[k], t_last)
             nxt += period
             delay = nxt - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-        t_us += n * 5000
         achieved = n / (time.perf_counter() - start)
-        print(f"loop rate at {rate:.0f} Hz: achieved {achieved:.1f} Hz")
+        print(f"loop rate at {rate:.0f} Hz: achieved {achieved:.1f} Hz over {n} ticks")
 
 
 if __name__ == "__main__":

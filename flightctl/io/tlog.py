@@ -26,7 +26,7 @@ import os
 import struct
 from pathlib import Path
 
-from flightctl.mavlink.wire import parse_header
+from flightctl.mavlink.wire import crc_extras, crc_ok, parse_header
 
 _TS = struct.Struct(">Q")
 MAX_PACKET_BYTES = 280            # MAVLink 2: 10 header + 255 payload + 2 CRC + 13 signature
@@ -205,26 +205,6 @@ class TlogScan:
         return not (self.bad_crc or self.garbage_bytes or self.non_monotonic or self.truncated_bytes)
 
 
-def _crc_table():
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-    return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
-
-
-def _crc_ok(data, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
-    """X.25 CRC check of the frame at ofs (None: unknown message id, cannot be checked)."""
-    from pymavlink.generator.mavcrc import x25crc
-
-    extra = crcs.get(msgid)
-    if extra is None:
-        return None
-    plen = data[ofs + 1]
-    end = ofs + header_len + plen
-    crc = x25crc(bytes(data[ofs + 1:end]))
-    crc.accumulate(bytes((extra,)))
-    return crc.crc == (data[end] | data[end + 1] << 8)
-
-
 def _record_at(data, p: int, n: int, last_t, crcs: dict):
     """Classify a candidate record at byte p: (status, fields). status is 'ok', 'unknown' (message
     id outside the dialect: no CRC check), 'crc' (framing intact, checksum wrong), 'truncated' (a
@@ -243,7 +223,7 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
     size, msgid, sysid, compid, hlen = fr
     if p + 8 + size > n:
         return "truncated", (t, size, msgid, sysid, compid)
-    ok = _crc_ok(data, p + 8, hlen, msgid, crcs)
+    ok = crc_ok(data, p + 8, hlen, msgid, crcs)
     status = "unknown" if ok is None else ("ok" if ok else "crc")
     return status, (t, size, msgid, sysid, compid)
 
@@ -271,7 +251,7 @@ def scan_tlog(data: bytes) -> TlogScan:
     -------
     TlogScan
     """
-    crcs = _crc_table()
+    crcs = crc_extras()
     out = TlogScan()
     n = len(data)
     ofs = 0

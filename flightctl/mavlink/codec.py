@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -65,7 +66,7 @@ from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
-from flightctl.mavlink.wire import parse_header
+from flightctl.mavlink.wire import crc_ok, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 DIALECT = mavlink2
@@ -289,6 +290,24 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+#: the per-tick sensor messages that the whole-frame fast path decodes by their struct layout (no array
+#: fields, so the unpacked values map one to one onto the wire-order field names)
+_FAST_TYPES = ("HIGHRES_IMU", "ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE", "TIMESYNC")
+
+
+def _fast_table(handlers: dict) -> dict:
+    """msgid -> (type, CRC_EXTRA, struct layout, field names) for :data:`_FAST_TYPES`, and
+    (type, CRC_EXTRA, None, None) for every message of the dialect the codec has no handler for."""
+    table = {}
+    for msgid, cls in mavlink2.mavlink_map.items():
+        name = cls.msgname
+        if name in _FAST_TYPES and sum(cls.lengths) == len(cls.lengths):
+            table[msgid] = (name, cls.crc_extra, cls.unpacker, tuple(cls.ordered_fieldnames))
+        elif name not in handlers:
+            table[msgid] = (name, cls.crc_extra, None, None)
+    return table
+
+
 # ------------------------------------------------------------------------------------------ codec
 class Codec:
     """The companion's sans-IO MAVLink 2 codec.
@@ -330,6 +349,8 @@ class Codec:
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
             "SERVO_OUTPUT_RAW": self._servo_output_raw,
         }
+        #: msgid -> (type, CRC_EXTRA, struct layout or None (count only), wire-order field names)
+        self._fast = _fast_table(self._handlers)
 
     # ------------------------------------------------------------------------------------ signing
     def setup_signing(self, secret_key: bytes, initial_timestamp: int, link_id: int = 0,
@@ -416,15 +437,19 @@ class Codec:
 
     def _feed_whole_frames(self, data: bytes):
         """Fast path of :meth:`feed` for a datagram made of whole frames only (the usual case): split it
-        by the frames' own lengths and decode each with pymavlink's ``decode`` (which checks CRC and
-        signature), skipping the byte-by-byte framing. Returns None, having changed nothing, when the
-        datagram is anything else (garbage, a partial or bad frame, an unknown message id, leftover
-        parser state) or when signing is on (a signature check records the link's timestamp, so a
-        frame must be checked once only): :meth:`feed` then parses it the careful way."""
+        by the frames' own lengths, skipping the byte-by-byte framing. Each frame is CRC-checked and
+        decoded with pymavlink's definitions: the per-tick sensor messages (:data:`_FAST_TYPES`) by the
+        message's own struct layout straight into a field view (:meth:`_decode_fast`), a message the
+        codec has no handler for only counted, every other one by pymavlink's ``decode``. Returns None,
+        having changed nothing, when the datagram is anything else (garbage, a partial or bad frame, an
+        unknown message id, leftover parser state) or when signing is on (a signature check records
+        the link's timestamp, so a frame must be checked once only): :meth:`feed` then parses it the
+        careful way."""
         m = self._mav
         if len(m.buf) - m.buf_index > 0 or m.signing.secret_key is not None:
             return None
-        n, ofs, msgs = len(data), 0, []
+        fast_ok = self.on_message_bytes is None
+        n, ofs, items = len(data), 0, []
         while ofs < n:
             try:
                 h = parse_header(data, ofs)
@@ -433,20 +458,51 @@ class Codec:
             if h is None or ofs + h.size > n:
                 return None
             size = h.size
-            try:
-                msgs.append(m.decode(bytearray(data[ofs:ofs + size])))
-            except Exception:
-                return None
+            spec = self._fast.get(h.msgid) if fast_ok and h.header_len == 10 and not data[ofs + 2] & 1 else None
+            if spec is not None:
+                item = self._decode_fast(data, ofs, h, spec)
+                if item is None:
+                    return None
+                items.append(item)
+            else:
+                try:
+                    items.append(m.decode(bytearray(data[ofs:ofs + size])))
+                except Exception:
+                    return None
             ofs += size
         events: list = []
         self.stats.rx_bytes += n
-        for msg in msgs:
+        for item in items:
             try:
-                self._dispatch(msg, events)
+                if type(item) is tuple:         # (type, source system, field view or None: count only)
+                    mtype, src, fields = item
+                    if self._accept(mtype, src) and fields is not None:
+                        self._handlers[mtype](fields, events)
+                else:
+                    self._dispatch(item, events)
             except Exception as exc:  # a malformed field in a valid frame: drop that message only
+                mtype = item[0] if type(item) is tuple else item.get_type()
                 self.stats.rx_parser_errors += 1
-                self.stats.last_error = f"{msg.get_type()}: {exc!r}"
+                self.stats.last_error = f"{mtype}: {exc!r}"
         return events
+
+    def _decode_fast(self, data, ofs: int, h, spec):
+        """(type, source system, field view) of the unsigned v2 frame at data[ofs] for a message
+        type of :attr:`_fast` (field view None: a type without handler, counted only), or None if
+        its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it: zero-padded to
+        the message's size (MAVLink 2 truncates trailing zeros), then unpacked by its struct layout
+        (wire order, which is the order of its ``ordered_fieldnames``)."""
+        mtype, crc_extra, unpacker, names = spec
+        if not crc_ok(data, ofs, 10, h.msgid, {h.msgid: crc_extra}):
+            return None
+        if unpacker is None:
+            return mtype, h.sysid, None
+        start = ofs + 10
+        payload = bytes(data[start:start + data[ofs + 1]])
+        size = unpacker.size
+        if len(payload) < size:
+            payload += bytes(size - len(payload))
+        return mtype, h.sysid, SimpleNamespace(**dict(zip(names, unpacker.unpack(payload[:size]))))
 
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.
@@ -485,6 +541,21 @@ class Codec:
                 return events
             st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
             st.rx_by_type[cls.msgname] = st.rx_by_type.get(cls.msgname, 0) + 1
+            return events
+        spec = self._fast.get(msgid)
+        if (spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1
+                and len(packet) == h.size and self._mav.signing.secret_key is None and self.on_message_bytes is None):
+            item = self._decode_fast(packet, 0, h, spec)
+            if item is None:
+                st.rx_bad_crc += 1
+                st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
+                return events
+            try:
+                if self._accept(spec[0], src):
+                    self._handlers[spec[0]](item[2], events)
+            except Exception as exc:
+                st.rx_parser_errors += 1
+                st.last_error = f"{spec[0]}: {exc!r}"
             return events
         try:
             msg = self._mav.decode(bytearray(packet))
@@ -549,17 +620,25 @@ class Codec:
             self.target_system = src
             if self.target_component == 0:
                 self.target_component = msg.get_srcComponent()
-        if self.target_system != 0 and src != self.target_system:
-            st.rx_wrong_system += 1
-            st.last_error = f"{mtype} from system {src}, expected {self.target_system}"
+        if not self._accept(mtype, src):
             return
-        st.rx_messages += 1
-        st.rx_by_type[mtype] = st.rx_by_type.get(mtype, 0) + 1
         if self.on_message_bytes is not None:
             self.on_message_bytes(bytes(msg.get_msgbuf()))
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, events)
+
+    def _accept(self, mtype: str, src: int) -> bool:
+        """Count a valid message of type mtype from system src: False (counted as from the wrong
+        system) unless src is the target, or no target is known yet."""
+        st = self.stats
+        if self.target_system != 0 and src != self.target_system:
+            st.rx_wrong_system += 1
+            st.last_error = f"{mtype} from system {src}, expected {self.target_system}"
+            return False
+        st.rx_messages += 1
+        st.rx_by_type[mtype] = st.rx_by_type.get(mtype, 0) + 1
+        return True
 
     def _invalid(self, mtype: str) -> None:
         self.stats.rx_invalid += 1

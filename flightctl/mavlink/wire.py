@@ -1,8 +1,9 @@
 """The MAVLink frame header, read from raw bytes (pure): where a frame starts, how long it is, who sent it.
 
 One reader for every place that splits bytes into frames without decoding them: the .tlog scanner,
-log-format detection, the replay links and the codec's whole-frame fast paths. Decoding, CRC and
-signatures stay with pymavlink.
+log-format detection, the replay links and the codec's whole-frame fast paths, and the frame CRC check
+they share (pymavlink's X.25 CRC with the dialect's CRC_EXTRA). Decoding and signatures stay with
+pymavlink.
 
 v2: ``0xFD len incompat compat seq sysid compid msgid(3)`` + payload + CRC(2) [+ signature(13) when
 incompat bit 0]; v1: ``0xFE len seq sysid compid msgid`` + payload + CRC(2).
@@ -55,3 +56,24 @@ def msgid_of(packet) -> int | None:
     except ValueError:
         return None
     return None if h is None else h.msgid
+
+
+def crc_extras() -> dict:
+    """CRC_EXTRA byte of every message id of pymavlink's ardupilotmega v2.0 dialect."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
+
+
+def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
+    """X.25 CRC check (pymavlink's) of the whole frame at ``buf[ofs]`` with header length header_len;
+    None when msgid is not in ``crcs`` (:func:`crc_extras`), so the frame cannot be checked."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    extra = crcs.get(msgid)
+    if extra is None:
+        return None
+    end = ofs + header_len + buf[ofs + 1]
+    crc = x25crc(bytes(buf[ofs + 1:end]))
+    crc.accumulate(bytes((extra,)))
+    return crc.crc == (buf[end] | buf[end + 1] << 8)

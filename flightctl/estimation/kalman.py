@@ -514,6 +514,8 @@ class KalmanEstimator:
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
                 consecutive[name] = 0
                 self.gate_resets[name] += 1
+                if nis_g > self.gate2 * (b - a):
+                    self._reopen_for(h[a:b], z[a:b])
             elif nis_g > self.gate2 * (b - a):
                 if bad is None:
                     bad = set()
@@ -532,6 +534,21 @@ class KalmanEstimator:
         yaw = kf.x[_YAW]
         if not -math.pi < yaw <= math.pi:
             kf.x[_YAW] = wrap_pi(yaw)
+
+    def _reopen_for(self, h_rows: np.ndarray, z: list) -> None:
+        """Make the filter able to follow a measurement it has rejected too often (the gate reset
+        above): the variance of the state each row of h_rows measures most (an angle, a rate, a
+        position, or w for the accelerometer) grows by that row's squared prior innovation. Without
+        this, a filter confident of a wrong estimate (P of a few hundredths of a degree against a
+        15 degree error, as after a touchdown on a tilted vehicle) takes the accepted sample with a
+        gain of about 1 % and the gate closes again."""
+        kf = self.kf
+        y = np.asarray(z) - h_rows @ kf.x
+        p = kf.P.copy()
+        for row, yi in zip(h_rows, y.tolist()):
+            k = int(np.argmax(np.abs(row)))
+            p[k, k] += yi * yi
+        kf.P = p
 
     def converged(self, in_flight: bool) -> bool:
         """Health of the filter. Before take-off (the arming condition): position and attitude known to

@@ -251,6 +251,30 @@ def test_gating_rejects_outlier_and_accepts_normal_samples():
     assert est.trn.x[3] < twin.trn.x[3] - 1e-6
 
 
+def test_a_gate_reset_reopens_the_filter_so_it_follows_a_step_it_kept_rejecting():
+    """A filter sure of a wrong attitude (the AHRS steps to 15 deg pitch, as when a tilted vehicle is
+    set level by the ground at touchdown) rejects the angles, then after the gate reset must follow
+    them: within 0.25 s the pitch estimate is within 1 deg of the measurement and the rejections stop."""
+    rng = np.random.default_rng(3)
+    est = _est()
+    _warm(est, rng, 500_000)
+    step = math.radians(15.0)
+    pitch = []
+    for t in range(est.t_us + 5000, est.t_us + 250_001, 5000):
+        gyro = tuple(rng.normal(0, 0.02, 3))
+        accel = tuple(np.array([0, 0, -G]) + rng.normal(0, 0.2, 3))
+        est.process([ImuSample(t, gyro, accel), AttitudeSample(t, (float(rng.normal(0, 0.01)),
+                                                                  step + float(rng.normal(0, 0.01)), 0.0))])
+        pitch.append(est.att.x[2])
+    assert est.gate_resets["angle"] >= 1
+    assert abs(pitch[-1] - step) < math.radians(1.0)
+    rejected = est.rejected["angle"]
+    tilted = [AttitudeSample(est.t_us + 5000 * k, (0.0, step, 0.0)) for k in range(1, 21)]
+    for s_ in tilted:
+        est.process([s_])
+    assert est.rejected["angle"] == rejected          # converged: nothing rejected any more
+
+
 # --------------------------------------------------------------------------- yaw wrapping
 @settings(SET, max_examples=25)
 @given(yaw0=_f(math.pi - 0.3, math.pi), delta=_f(-0.3, 0.3), near_minus_pi=st.booleans())

@@ -37,6 +37,7 @@ import numpy as np
 
 from flightctl.control import mapping
 from flightctl.core import FlightCore
+from flightctl.estimation import kernels
 from flightctl.frames import euler_rates_to_body_rates
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
@@ -611,6 +612,8 @@ class Companion:
 
     def _sequence(self) -> None:
         o = self.opts
+        if o.estimator == "kf":
+            kernels.warm_up()    # numba compiles them once per install (~9 s): before the link matters
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

@@ -147,16 +147,7 @@ class KalmanEstimator:
         self.kf.inv = kernels.inverse
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
-        self._warm_up()
-
-    def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) the kernels now, not in the first tick of a flight."""
-        kf = self.kf
-        f, b, q = self._matrices(5000, False)
-        kernels.coupled_predict(f, b, q, kf.x, kf.P, np.zeros(6), -self.g, 0.005)
-        h, r, _, starts, ends = self._stack(("rate",))
-        kernels.gate_nis(h, r, kf.x, kf.P, h @ kf.x, starts, ends)
-        kernels.inverse(r)
+        kernels.warm_up()     # compiled now, not in the first tick of a flight
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:

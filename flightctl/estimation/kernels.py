@@ -112,3 +112,14 @@ def gate_nis(h, r, x, p, z, starts, ends):
 def inverse(s):
     """Inverse of a small square matrix (filterpy's ``inv`` hook for S = H P H^T + R)."""
     return np.linalg.inv(s)
+
+
+def warm_up() -> None:
+    """Compile every kernel now (or load it from numba's on-disk cache: about 9 s the first time after an
+    install, 0.3 s afterwards), so that no flight stalls at its first estimator step."""
+    nx = 15
+    f, p, q, x = np.eye(nx), np.eye(nx), np.zeros((nx, nx)), np.zeros(nx)
+    coupled_predict(f, np.zeros((nx, 6)), q, x, p, np.zeros(6), -9.81, 0.005)
+    h = np.eye(3, nx)
+    gate_nis(h, np.eye(3), x, p, np.zeros(3), np.array([0]), np.array([3]))
+    inverse(np.eye(3))

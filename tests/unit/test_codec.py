@@ -484,3 +484,52 @@ def test_datagram_mode_does_not_let_garbage_swallow_the_next_datagram():
     assert dgram.stats.rx_garbage_bytes > 0
     assert len(dgram.feed(valid, datagram=True)) == 1       # decoded at once
     assert stream.feed(valid) == []                          # swallowed as the trap's payload
+
+
+# ------------------------------------------------------------------------- datagram fast path
+_F32 = st.floats(-1e6, 1e6, allow_nan=False, width=32)
+
+
+def _sensor_frames(v: Peer, t: int, vals: list, zero_tail: bool) -> bytes:
+    """One datagram with the fast-path messages (and a message without handler) carrying vals."""
+    a = [0.0] * 6 if zero_tail else vals[:6]       # zeros at the end: MAVLink 2 truncates the payload
+    m = v.mav
+    return b"".join([
+        v.pack(m.highres_imu_encode(t, *vals[:9], *a[:4], 0x1FFF if not zero_tail else 0x003F)),
+        v.pack(m.attitude_encode(t // 1000, *vals[:6])),
+        v.pack(m.local_position_ned_encode(t // 1000, *vals[3:9])),
+        v.pack(m.altitude_encode(t, *vals[:5], 0.0 if zero_tail else vals[5])),
+        v.pack(m.timesync_encode(t * 1000, t)),
+        v.pack(m.global_position_int_encode(t // 1000, 1, 2, 3, 4, 5, 6, 7, 8)),
+    ])
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(t=st.integers(1, 2**40), vals=st.lists(_F32, min_size=9, max_size=9), zero_tail=st.booleans())
+def test_datagram_fast_path_gives_the_events_and_counters_of_pymavlinks_decode(t, vals, zero_tail):
+    """The whole-datagram path decodes the per-tick sensor messages by their struct layout: the events and
+    counters equal those of the byte-by-byte parser, which hands every frame to pymavlink's decode."""
+    v = Peer()
+    data = _sensor_frames(v, t, vals, zero_tail)
+    fast, careful = codec(), codec()
+    ev_fast = fast.feed(data, datagram=True)
+    ev_careful = []
+    for i in range(len(data)):
+        ev_careful += careful.feed(data[i:i + 1])
+    assert ev_fast == ev_careful and len(ev_fast) >= 5
+    assert fast.stats.rx_by_type == careful.stats.rx_by_type
+    assert fast.stats.rx_messages == careful.stats.rx_messages == 6
+
+
+def test_datagram_fast_path_bad_crc_is_counted_and_the_rest_decodes():
+    """A fast-path frame with a wrong CRC sends the datagram to the careful parser: that frame is counted
+    as a bad CRC, the others in the datagram are decoded, the next datagram takes the fast path again."""
+    v, c = Peer(), codec()
+    good = _sensor_frames(v, 5000, [0.1 * k for k in range(9)], False)
+    bad = bytearray(good)
+    bad[20] ^= 0x40                                  # inside the first frame (HIGHRES_IMU) payload
+    ev = c.feed(bytes(bad), datagram=True)
+    assert c.stats.rx_bad_crc == 1
+    assert [type(e).__name__ for e in ev].count("AttitudeSample") == 1 and not of(ev, ImuSample)
+    ev2 = c.feed(_sensor_frames(v, 10000, [0.1 * k for k in range(9)], False), datagram=True)
+    assert len(of(ev2, ImuSample)) == 1 and c.stats.rx_bad_crc == 1

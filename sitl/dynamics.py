@@ -26,18 +26,7 @@ import math
 
 import numpy as np
 
-try:  # numba compiles the RK4 step (~10x faster); without it the same functions run as plain Python
-    from numba import njit as _njit
-
-    def _jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-
-    JIT = True
-except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
-    def _jit(fn):
-        return fn
-
-    JIT = False
+from flightctl.jit import JIT, jit as _jit  # noqa: F401 (JIT: whether numba compiles the step)
 
 _HALF_PI = 0.5 * math.pi
 

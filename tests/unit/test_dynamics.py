@@ -279,3 +279,32 @@ def test_jit_matches_python(monkeypatch):
         args = (x, rng.uniform(1e5, 4e5), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4),
                 rng.uniform(-100.0, 100.0), rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-1, 1), c, 0.001)
         assert compiled(*args) == compiled.py_func(*args)
+
+
+def test_compiled_hold_loop_matches_python(monkeypatch):
+    """The compiled control-period loop (motor lag, RK4, ground contact, yaw wrap, crash test) and the same
+    function run by CPython agree bit for bit, on the ground, in flight, with and without motor lag."""
+    import random
+
+    import numpy as np
+
+    from sitl import dynamics
+
+    if not dynamics.JIT:
+        pytest.skip("numba not installed: the loop runs as plain Python only")
+    cfg = load_config()
+    d = QuadDynamics(cfg.vehicle)
+    compiled = dynamics.hold_steps
+    monkeypatch.setattr(dynamics, "accel", dynamics.accel.py_func)
+    monkeypatch.setattr(dynamics, "rk4_step", dynamics.rk4_step.py_func)
+    rng = random.Random(11)
+    for k in range(100):
+        x = tuple(rng.uniform(-0.5, 0.5) for _ in range(12))
+        if k % 3 == 0:
+            x = x[:2] + (0.0,) + x[3:]                       # on the ground
+        x = x[:8] + (rng.uniform(3.0, 3.14159),) + x[9:]     # yaw near +pi: the wrap is exercised
+        w = tuple(rng.uniform(300.0, 550.0) for _ in range(4))
+        cmd = tuple(rng.uniform(0.0, 550.0) for _ in range(4))
+        winds = np.array([[rng.uniform(-3, 3) for _ in range(3)] for _ in range(5)])
+        args = (x, w, cmd, 0.02 if k % 2 else 0.0, winds, d._c, 1e-3, d.kt, d.m * d.g, 2.0, k % 3 == 0, False)
+        assert compiled(*args) == compiled.py_func(*args)

@@ -26,7 +26,11 @@ Samples older than the filter time are dropped and counted in ``late``. Innovati
 sensor group's normalised innovation squared (NIS, with the prior innovation covariance) must stay
 below gate_sigma^2 * dof; a failing group is dropped from the update and counted in ``rejected``.
 After 10 consecutive rejections of one sensor the next sample is accepted ungated (counted in
-``gate_resets``), so a filter that has drifted cannot lock its own measurements out.
+``gate_resets``) and the variance of what it measures grows by its squared innovation
+(:meth:`KalmanEstimator._reopen_for`), so a filter that has drifted cannot lock its own measurements out.
+
+The prediction, the gate and the inverse of S handed to filterpy's update are compiled kernels
+(:mod:`flightctl.estimation.kernels`).
 """
 
 from __future__ import annotations

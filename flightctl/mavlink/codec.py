@@ -351,6 +351,7 @@ class Codec:
         }
         #: msgid -> (type, CRC_EXTRA, struct layout or None (count only), wire-order field names)
         self._fast = _fast_table(self._handlers)
+        self._fast_crc_extra = {msgid: spec[1] for msgid, spec in self._fast.items()}
 
     # ------------------------------------------------------------------------------------ signing
     def setup_signing(self, secret_key: bytes, initial_timestamp: int, link_id: int = 0,
@@ -492,8 +493,8 @@ class Codec:
         its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it: zero-padded to
         the message's size (MAVLink 2 truncates trailing zeros), then unpacked by its struct layout
         (wire order, which is the order of its ``ordered_fieldnames``)."""
-        mtype, crc_extra, unpacker, names = spec
-        if not crc_ok(data, ofs, 10, h.msgid, {h.msgid: crc_extra}):
+        mtype, _, unpacker, names = spec
+        if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
         if unpacker is None:
             return mtype, h.sysid, None

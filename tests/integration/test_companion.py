@@ -79,8 +79,10 @@ def test_telemetry_blackout_lands(tmp_path):
 
 def test_packet_loss_and_jitter_completes(tmp_path):
     """20 % loss each way plus 0-20 ms jitter: the mission completes, without failsafe, landed and
-    disarmed; looser bounds than nominal: altitude within 5 % by 4 s, horizontal error under 0.5 m
-    RMS over the steady window (measured: 5-15 cm), every axis back within 5 % by 10 s."""
+    disarmed; looser bounds than nominal: altitude within 5 % by 4 s (measured 1.9-2.4 s), horizontal
+    error under 0.5 m RMS over the steady window (measured 1-7 cm). The horizontal 5 % settling is not
+    bounded: on this link the attitude oscillates (docs/real-drone.md §6) and north/east come into the
+    band at 3.5-9.9 s, or not within the window."""
     rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.uplink_loss=0.2",
                  "--set", "sitl.faults.downlink_loss=0.2", "--set", "sitl.faults.jitter_s=0.02")
     assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]

@@ -16,7 +16,9 @@ try:
         """``fn`` compiled by numba (cache=True, nogil=True)."""
         return _njit(cache=True, nogil=True)(fn)
 
-    JIT = True
+    from numba.core import config as _config
+
+    JIT = not _config.DISABLE_JIT    # NUMBA_DISABLE_JIT=1 runs the same functions as Python
 except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
     def jit(fn):
         """``fn`` itself (numba is not installed)."""

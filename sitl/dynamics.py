@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from flightctl.jit import JIT, jit as _jit  # noqa: F401 (JIT: whether numba compiles the step)
+from flightctl.jit import JIT, jit as _jit
 
 _HALF_PI = 0.5 * math.pi
 
@@ -206,6 +206,8 @@ class QuadDynamics:
             tuple(self.x), tuple(self.rotor_rad_s), tuple(rotor_cmd_rad_s), self.tau_m,
             np.array(winds_ned_m_s, dtype=np.float64).reshape(-1, 3), self._c, dt_s, self.kt, self.m * self.g,
             self.crash_speed_m_s, self.on_ground, self.crashed)
+        if not JIT:      # run as Python, the loop's numpy wind and fmod leave numpy scalars: plain floats
+            x, x_prev, w = ([float(v) for v in t] for t in (x, x_prev, w))
         self.x, self._x_prev, self._dt_s = list(x), list(x_prev), dt_s
         self.rotor_rad_s = list(w)
 

@@ -268,7 +268,7 @@ def test_jit_matches_python(monkeypatch):
     from sitl import dynamics
 
     if not dynamics.JIT:
-        pytest.skip("numba not installed: the step runs as plain Python only")
+        pytest.skip("numba not in use (not installed, or NUMBA_DISABLE_JIT): the step runs as plain Python only")
     cfg = load_config()
     c = QuadDynamics(cfg.vehicle)._c
     compiled = dynamics.rk4_step
@@ -291,7 +291,7 @@ def test_compiled_hold_loop_matches_python(monkeypatch):
     from sitl import dynamics
 
     if not dynamics.JIT:
-        pytest.skip("numba not installed: the loop runs as plain Python only")
+        pytest.skip("numba not in use (not installed, or NUMBA_DISABLE_JIT): the loop runs as plain Python only")
     cfg = load_config()
     d = QuadDynamics(cfg.vehicle)
     compiled = dynamics.hold_steps

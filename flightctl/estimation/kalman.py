@@ -16,7 +16,7 @@ step, at a fraction of the Python overhead of a filter per axis):
   accelerometer's integral since the thrust exceeded the weight (``_update_shadow``), which covers the
   detection's lag.
 * **the coupling** (in flight): the state is predicted with the thrust along the *estimated* attitude, and
-  the covariance with the Jacobian of that (EKF, :meth:`KalmanEstimator._tilt_coupling`), so an attitude
+  the covariance with the Jacobian of that (EKF, :func:`kernels.add_tilt_coupling`), so an attitude
   error moves the predicted position and a position fix corrects the tilt. P is then no longer block
   diagonal, and the innovation gate uses each sensor group's full block of S.
 
@@ -337,14 +337,6 @@ class KalmanEstimator:
         self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
         self._shadow_s = self._shadow_dt2 = 0.0
 
-    def _tilt_coupling(self, dt: float) -> np.ndarray:
-        """First-order effect of an attitude error on the thrust acceleration over dt [s] (the EKF
-        Jacobian block, :func:`kernels.add_tilt_coupling`): rows position/velocity of each NED axis,
-        columns angle and Euler rate of phi, theta, psi; zero elsewhere."""
-        x = self.kf.x
-        jac = kernels.tilt_jacobian(x[0], x[2], x[_YAW], -self.u_applied[0] / self.m)
-        return kernels.add_tilt_coupling(np.zeros((NX, NX)), jac, dt)
-
     def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
         r_ned : the body-to-NED rotation of the current estimate, if the caller has it already;
@@ -388,7 +380,7 @@ class KalmanEstimator:
         if not self._landed:
             # EKF step: the state is propagated with the input u evaluated at the estimate; the
             # covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
-            # _tilt_coupling), so that the translational filter knows that the tilt estimate's error
+            # kernels.add_tilt_coupling), so that the translational filter knows that the tilt estimate's error
             # moves the vehicle and the position fixes correct the tilt. (filterpy's predict takes one
             # F for both, so the two steps are written out.)
             kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m, dt_us * 1e-6)

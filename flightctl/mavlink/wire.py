@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from pymavlink.generator.mavcrc import x25crc
+
 MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
 
 
@@ -68,8 +70,6 @@ def crc_extras() -> dict:
 def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
     """X.25 CRC check (pymavlink's) of the whole frame at ``buf[ofs]`` with header length header_len;
     None when msgid is not in ``crcs`` (:func:`crc_extras`), so the frame cannot be checked."""
-    from pymavlink.generator.mavcrc import x25crc
-
     extra = crcs.get(msgid)
     if extra is None:
         return None

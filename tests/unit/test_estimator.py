@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from flightctl.config import load_config
 from flightctl.core import FlightCore
+from flightctl.estimation import kernels
 from flightctl.estimation.kalman import KalmanEstimator
 from flightctl.frames import wrap_pi
 from flightctl.simulate import Scenario, simulate
@@ -406,7 +407,9 @@ def test_tilt_coupling_is_the_jacobian_of_the_thrust_acceleration():
     est.set_actuators((16.0, 0.0, 0.0, 0.0), 0.0)
     est.kf.x[[0, 2, 4]] = (0.1, -0.2, 0.7)
     dt = 0.005
-    d = est._tilt_coupling(dt)
+    x = est.kf.x
+    jac = kernels.tilt_jacobian(x[0], x[2], x[4], -est.u_applied[0] / est.m)
+    d = kernels.add_tilt_coupling(np.zeros((15, 15)), jac, dt)
     eps = 1e-6
     for j, col in enumerate((0, 2, 4)):
         plus, minus = copy.deepcopy(est), copy.deepcopy(est)

@@ -29,8 +29,9 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 ``gate_resets``) and the variance of what it measures grows by its squared innovation
 (:meth:`KalmanEstimator._reopen_for`), so a filter that has drifted cannot lock its own measurements out.
 
-The prediction, the gate and the inverse of S handed to filterpy's update are compiled kernels
-(:mod:`flightctl.estimation.kernels`).
+The filter object is filterpy's ``KalmanFilter`` (state, covariance, its ``predict`` on the ground). The
+in-flight prediction, the gate and the measurement update (filterpy's ``update`` formula, checked
+against it in the tests) are compiled kernels (:mod:`flightctl.estimation.kernels`).
 """
 
 from __future__ import annotations
@@ -147,8 +148,6 @@ class KalmanEstimator:
         self._r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2,
                    "accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
                    "baro": tt.baro_meas_std_m ** 2}
-        # filterpy's inv hook: numpy's inv costs more in call overhead than the whole small inverse
-        self.kf.inv = kernels.inverse
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
         kernels.warm_up()     # compiled now, not in the first tick of a flight
@@ -468,7 +467,7 @@ class KalmanEstimator:
 
     def _stack(self, names: tuple) -> tuple:
         """(H, R, [(name, first row, end row)], first rows, end rows) for a tuple of sensor group names,
-        cached (the row bounds also as int arrays, for :func:`kernels.gate_nis`)."""
+        cached (the row bounds also as int arrays, for :func:`kernels.gate_update`)."""
         hr = self._cache.get(names)
         if hr is None:
             hs, rs, groups, start = [], [], [], 0
@@ -485,17 +484,19 @@ class KalmanEstimator:
 
     def _gated_update(self, names: tuple, z: list) -> None:
         """Gate each sensor group of one stacked measurement (names, z in stacking order), then apply
-        the accepted groups in one filterpy update.
+        the accepted groups in one update (filterpy's formula, :func:`kernels.joseph_update`).
 
         The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
         attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
-        its full block of S (at most 3 x 3, :func:`kernels.gate_nis`)."""
+        its full block of S (at most 3 x 3, :func:`kernels.gate_update`)."""
         kf = self.kf
         h, r, groups, starts, ends = self._stack(names)
-        nis = kernels.gate_nis(h, r, kf.x, kf.P, np.array(z), starts, ends).tolist()
+        z_arr = np.array(z)
+        nis, x_post, p_post = kernels.gate_update(h, r, kf.x, kf.P, z_arr, starts, ends)
         bad = None
+        reopened = False
         consecutive = self._consecutive
-        for (name, a, b), nis_g in zip(groups, nis):
+        for (name, a, b), nis_g in zip(groups, nis.tolist()):
             if consecutive[name] >= _GATE_RESET_COUNT:
                 # A sensor rejected this many times in a row means the estimate, not the sensor,
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
@@ -503,6 +504,7 @@ class KalmanEstimator:
                 self.gate_resets[name] += 1
                 if nis_g > self.gate2 * (b - a):
                     self._reopen_for(h[a:b], z[a:b])
+                    reopened = True
             elif nis_g > self.gate2 * (b - a):
                 if bad is None:
                     bad = set()
@@ -511,13 +513,18 @@ class KalmanEstimator:
                 self.rejected[name] += 1
             else:
                 consecutive[name] = 0
-        if bad:
-            keep = [(name, z[a:b]) for name, a, b in groups if name not in bad]
-            if not keep:
-                return
-            h, r = self._stack(tuple(name for name, _ in keep))[:2]
-            z = [v for _, zz in keep for v in zz]
-        kf.update(np.array(z), R=r, H=h)
+        if bad or reopened:
+            # the update computed with the gate is not the one to apply: without the rejected groups,
+            # or from the reopened covariance
+            if bad:
+                keep = [(name, z[a:b]) for name, a, b in groups if name not in bad]
+                if not keep:
+                    return
+                h, r = self._stack(tuple(name for name, _ in keep))[:2]
+                z_arr = np.array([v for _, zz in keep for v in zz])
+            x_post, p_post = kernels.joseph_update(kf.x, kf.P, z_arr, h, r)
+        kf.x, kf.P = x_post, p_post
+        kf.x_post, kf.P_post = x_post, p_post
         yaw = kf.x[_YAW]
         if not -math.pi < yaw <= math.pi:
             kf.x[_YAW] = wrap_pi(yaw)

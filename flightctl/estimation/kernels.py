@@ -4,12 +4,14 @@ The estimator's state layout (15 states): attitude (phi, phi_dot, theta, theta_d
 [rad, rad/s] in 0-5, then per NED axis (position, velocity, unmodelled acceleration w) [m, m/s,
 m/s^2] in 6-8 (north), 9-11 (east), 12-14 (down).
 
-These are the parts of one filter step that are not filterpy's ``KalmanFilter.update``: the EKF
-prediction with the attitude -> thrust coupling (filterpy's ``predict`` takes a single F for the
-state and the covariance), the innovation gate, and the innovation-covariance inverse handed to
-filterpy through its ``inv`` hook. On 15 x 15 matrices numpy's cost is its per-call overhead, not
-the arithmetic, so they are compiled by numba (:mod:`flightctl.jit`); without numba the same code
-runs as Python. Every function is pure: arrays in, new arrays out.
+They are the arithmetic of one filter step: the EKF prediction with the attitude -> thrust coupling
+(filterpy's ``predict`` takes a single F for the state and the covariance), the innovation gate, and
+the measurement update, which is filterpy's ``KalmanFilter.update`` formula (Joseph form, the same
+operations in the same order; ``tests/unit/test_estimator.py`` checks it against filterpy's own
+``update``). On 15 x 15 matrices numpy's cost is its per-call overhead, not the arithmetic (filterpy's
+``update`` is a dozen numpy calls and a deepcopy: 23 us per tick, compiled 3), so they are compiled by
+numba (:mod:`flightctl.jit`); without numba the same code runs as Python. Every function is pure:
+arrays in, new arrays out.
 """
 
 from __future__ import annotations
@@ -96,22 +98,32 @@ def block_nis(y, s, a, b):
 
 
 @jit
-def gate_nis(h, r, x, p, z, starts, ends):
-    """NIS of each sensor group of a stacked measurement z = H x + v, v ~ N(0, R), with the prior
-    (x, P): group g is rows starts[g]..ends[g]-1; uses the group's full block of S = H P H^T + R.
-    Returns an array with one NIS per group."""
-    y = z - h @ x
-    s = h @ p @ h.T + r
-    out = np.empty(starts.shape[0])
-    for g in range(starts.shape[0]):
-        out[g] = block_nis(y, s, starts[g], ends[g])
-    return out
+def joseph_update(x, p, z, h, r):
+    """Kalman measurement update of (x, P) with z = H x + v, v ~ N(0, R), as filterpy's
+    ``KalmanFilter.update`` computes it: y = z - H x, S = H P H^T + R, K = P H^T S^-1, x' = x + K y,
+    P' = (I - K H) P (I - K H)^T + K R K^T (Joseph form). Returns (x', P')."""
+    pht = p @ h.T
+    k = pht @ np.linalg.inv(h @ pht + r)
+    i_kh = np.eye(x.shape[0]) - k @ h
+    return x + k @ (z - h @ x), i_kh @ p @ i_kh.T + k @ r @ k.T
 
 
 @jit
-def inverse(s):
-    """Inverse of a small square matrix (filterpy's ``inv`` hook for S = H P H^T + R)."""
-    return np.linalg.inv(s)
+def gate_update(h, r, x, p, z, starts, ends):
+    """Innovation gate and update of a stacked measurement z = H x + v, v ~ N(0, R), in one call, for
+    the usual case that every group passes its gate (the prior's S is computed once). Group g is rows
+    starts[g]..ends[g]-1; its NIS y_g^T S_g^-1 y_g uses the group's full block of S = H P H^T + R
+    (:func:`block_nis`). Returns (NIS per group, x', P'), x', P' as :func:`joseph_update` computes
+    them for the whole z; the caller discards them if a group fails its gate."""
+    y = z - h @ x
+    pht = p @ h.T
+    s = h @ pht + r
+    nis = np.empty(starts.shape[0])
+    for g in range(starts.shape[0]):
+        nis[g] = block_nis(y, s, starts[g], ends[g])
+    k = pht @ np.linalg.inv(s)
+    i_kh = np.eye(x.shape[0]) - k @ h
+    return nis, x + k @ y, i_kh @ p @ i_kh.T + k @ r @ k.T
 
 
 def warm_up() -> None:
@@ -121,5 +133,5 @@ def warm_up() -> None:
     f, p, q, x = np.eye(nx), np.eye(nx), np.zeros((nx, nx)), np.zeros(nx)
     coupled_predict(f, np.zeros((nx, 6)), q, x, p, np.zeros(6), -9.81, 0.005)
     h = np.eye(3, nx)
-    gate_nis(h, np.eye(3), x, p, np.zeros(3), np.array([0]), np.array([3]))
-    inverse(np.eye(3))
+    gate_update(h, np.eye(3), x, p, np.zeros(3), np.array([0]), np.array([3]))
+    joseph_update(x, p, np.zeros(3), h, np.eye(3))

@@ -480,3 +480,33 @@ def test_a_newer_stamp_supersedes_later_queued_inputs_and_the_queue_is_bounded()
     for k in range(_MAX_PENDING_INPUTS + 10):
         est.set_actuators(U_A if k % 2 else U_B, 0.0, 10_000 + 5000 * k)
     assert len(est._inputs) == _MAX_PENDING_INPUTS
+
+
+@SET
+@given(st.integers(1, 6), st.integers(0, 2**31 - 1))
+def test_update_kernels_equal_filterpys_update(m, seed):
+    """The compiled update (kernels.joseph_update, and the gate_update used in flight) gives filterpy's
+    KalmanFilter.update to rounding, on random priors and measurements; gate_update's NIS are the
+    groups' y^T S^-1 y."""
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(seed)
+    nx = 15
+    a_mat = rng.normal(size=(nx, nx))
+    p = a_mat @ a_mat.T + 0.01 * np.eye(nx)
+    x = rng.normal(size=nx)
+    h = rng.normal(size=(m, nx))
+    r = np.diag(rng.uniform(0.01, 1.0, size=m))
+    z = rng.normal(size=m)
+    kf = KalmanFilter(dim_x=nx, dim_z=m)
+    kf.x, kf.P = x.copy(), p.copy()
+    kf.update(z, R=r, H=h)
+    for got_x, got_p in (kernels.joseph_update(x, p, z, h, r),
+                         kernels.gate_update(h, r, x, p, z, np.array([0]), np.array([m]))[1:]):
+        np.testing.assert_allclose(got_x, kf.x, rtol=1e-9, atol=1e-9 * np.abs(kf.x).max())
+        np.testing.assert_allclose(got_p, kf.P, rtol=1e-9, atol=1e-9 * np.abs(kf.P).max())
+    starts = np.arange(m)
+    nis = kernels.gate_update(h, r, x, p, z, starts, starts + 1)[0]
+    s = h @ p @ h.T + r
+    y = z - h @ x
+    np.testing.assert_allclose(nis, y * y / np.diag(s), rtol=1e-9)

@@ -290,21 +290,35 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-#: the per-tick sensor messages that the whole-frame fast path decodes by their struct layout (no array
-#: fields, so the unpacked values map one to one onto the wire-order field names)
-_FAST_TYPES = ("HIGHRES_IMU", "ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE", "TIMESYNC")
+#: handled messages that the whole-frame fast path leaves to pymavlink's ``decode``: HEARTBEAT (it can lock
+#: the codec onto its target, :meth:`Codec._dispatch`) and COMMAND_ACK (their events carry the sender's
+#: ids); and every message with a text field (pymavlink terminates it; :func:`_fast_table`)
+_SLOW_TYPES = ("HEARTBEAT", "COMMAND_ACK")
 
 
 def _fast_table(handlers: dict) -> dict:
-    """msgid -> (type, CRC_EXTRA, struct layout, field names) for :data:`_FAST_TYPES`, and
-    (type, CRC_EXTRA, None, None) for every message of the dialect the codec has no handler for."""
+    """msgid -> (type, CRC_EXTRA, struct layout, field names, array layout) for every handled message the
+    whole-frame fast path decodes itself, and (type, CRC_EXTRA, None, None, None) for every message of
+    the dialect the codec has no handler for (counted only). Field names are in wire order, the order
+    of the unpacked values; the array layout is None without array fields, else one (name, first value,
+    count) per field, count 0 for a scalar (pymavlink's ``decode`` groups an array's values into a list)."""
     table = {}
     for msgid, cls in mavlink2.mavlink_map.items():
         name = cls.msgname
-        if name in _FAST_TYPES and sum(cls.lengths) == len(cls.lengths):
-            table[msgid] = (name, cls.crc_extra, cls.unpacker, tuple(cls.ordered_fieldnames))
-        elif name not in handlers:
-            table[msgid] = (name, cls.crc_extra, None, None)
+        if name not in handlers:
+            table[msgid] = (name, cls.crc_extra, None, None, None)
+            continue
+        if name in _SLOW_TYPES or "s" in cls.unpacker.format:       # "s": a char array
+            continue
+        names = tuple(cls.ordered_fieldnames)
+        layout = None
+        if sum(cls.lengths) != len(cls.lengths):
+            layout, start = [], 0
+            for fname, n in zip(names, cls.lengths):
+                layout.append((fname, start, 0 if n == 1 else n))
+                start += n
+            layout = tuple(layout)
+        table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout)
     return table
 
 
@@ -439,9 +453,10 @@ class Codec:
     def _feed_whole_frames(self, data: bytes):
         """Fast path of :meth:`feed` for a datagram made of whole frames only (the usual case): split it
         by the frames' own lengths, skipping the byte-by-byte framing. Each frame is CRC-checked and
-        decoded with pymavlink's definitions: the per-tick sensor messages (:data:`_FAST_TYPES`) by the
-        message's own struct layout straight into a field view (:meth:`_decode_fast`), a message the
-        codec has no handler for only counted, every other one by pymavlink's ``decode``. Returns None,
+        decoded with pymavlink's definitions: a handled message by its own struct layout straight into a
+        field view (:meth:`_decode_fast`), a message the codec has no handler for only counted, HEARTBEAT
+        and messages with text fields (:data:`_SLOW_TYPES`) by pymavlink's ``decode``. The recording
+        callback (:attr:`on_message_bytes`) gets each accepted frame's bytes, as on the careful path. Returns None,
         having changed nothing, when the datagram is anything else (garbage, a partial or bad frame, an
         unknown message id, leftover parser state) or when signing is on (a signature check records
         the link's timestamp, so a frame must be checked once only): :meth:`feed` then parses it the
@@ -449,7 +464,6 @@ class Codec:
         m = self._mav
         if len(m.buf) - m.buf_index > 0 or m.signing.secret_key is not None:
             return None
-        fast_ok = self.on_message_bytes is None
         n, ofs, items = len(data), 0, []
         while ofs < n:
             try:
@@ -459,7 +473,7 @@ class Codec:
             if h is None or ofs + h.size > n:
                 return None
             size = h.size
-            spec = self._fast.get(h.msgid) if fast_ok and h.header_len == 10 and not data[ofs + 2] & 1 else None
+            spec = self._fast.get(h.msgid) if h.header_len == 10 and not data[ofs + 2] & 1 else None
             if spec is not None:
                 item = self._decode_fast(data, ofs, h, spec)
                 if item is None:
@@ -473,12 +487,16 @@ class Codec:
             ofs += size
         events: list = []
         self.stats.rx_bytes += n
+        record = self.on_message_bytes
         for item in items:
             try:
-                if type(item) is tuple:         # (type, source system, field view or None: count only)
-                    mtype, src, fields = item
-                    if self._accept(mtype, src) and fields is not None:
-                        self._handlers[mtype](fields, events)
+                if type(item) is tuple:         # (type, source system, field view or None: count only, frame offset, size)
+                    mtype, src, fields, f_ofs, f_size = item
+                    if self._accept(mtype, src):
+                        if record is not None:
+                            record(data[f_ofs:f_ofs + f_size])
+                        if fields is not None:
+                            self._handlers[mtype](fields, events)
                 else:
                     self._dispatch(item, events)
             except Exception as exc:  # a malformed field in a valid frame: drop that message only
@@ -488,22 +506,26 @@ class Codec:
         return events
 
     def _decode_fast(self, data, ofs: int, h, spec):
-        """(type, source system, field view) of the unsigned v2 frame at data[ofs] for a message
-        type of :attr:`_fast` (field view None: a type without handler, counted only), or None if
-        its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it: zero-padded to
-        the message's size (MAVLink 2 truncates trailing zeros), then unpacked by its struct layout
-        (wire order, which is the order of its ``ordered_fieldnames``)."""
-        mtype, _, unpacker, names = spec
+        """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
+        data[ofs] for a message type of :attr:`_fast` (field view None: a type without handler, counted
+        only), or None if its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it:
+        zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked by its struct
+        layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as a list."""
+        mtype, _, unpacker, names, layout = spec
         if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
         if unpacker is None:
-            return mtype, h.sysid, None
+            return mtype, h.sysid, None, ofs, h.size
         start = ofs + 10
         payload = bytes(data[start:start + data[ofs + 1]])
         size = unpacker.size
         if len(payload) < size:
             payload += bytes(size - len(payload))
-        return mtype, h.sysid, SimpleNamespace(**dict(zip(names, unpacker.unpack(payload[:size]))))
+        values = unpacker.unpack(payload[:size])
+        if layout is None:
+            return mtype, h.sysid, SimpleNamespace(**dict(zip(names, values))), ofs, h.size
+        fields = {name: values[i] if n == 0 else list(values[i:i + n]) for name, i, n in layout}
+        return mtype, h.sysid, SimpleNamespace(**fields), ofs, h.size
 
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.

@@ -501,24 +501,37 @@ def _sensor_frames(v: Peer, t: int, vals: list, zero_tail: bool) -> bytes:
         v.pack(m.altitude_encode(t, *vals[:5], 0.0 if zero_tail else vals[5])),
         v.pack(m.timesync_encode(t * 1000, t)),
         v.pack(m.global_position_int_encode(t // 1000, 1, 2, 3, 4, 5, 6, 7, 8)),
+        v.pack(m.attitude_quaternion_encode(t // 1000, 1.0, *vals[:3], *vals[3:6], vals[5:9])),
+        v.pack(m.distance_sensor_encode(t // 1000, 10, 4000, 150, 0, 1, 25, 0, 0.1, 0.2, vals[:4], 90)),
+        v.pack(m.sys_status_encode(1, 2, 3, 400, 12000, 150, 80, 5, 0, 0, 0, 0, 0)),
+        v.pack(m.extended_sys_state_encode(0, 2)),
+        v.pack(m.actuator_output_status_encode(t, 4, [abs(x) % 1.0 for x in vals] + [0.0] * 23)),
+        v.pack(m.servo_output_raw_encode(t % 2**32, 0, 1000, 1100, 1200, 1300, 0, 0, 0, 0)),
+        v.pack(m.command_ack_encode(400, 0, 0, 0, 245, 191)),
+        v.pack(m.param_value_encode(b"MPC_THR_HOVER", vals[0], 9, 100, 3)),
+        v.pack(m.statustext_encode(4, b"Preflight Fail: test")),
     ])
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(t=st.integers(1, 2**40), vals=st.lists(_F32, min_size=9, max_size=9), zero_tail=st.booleans())
 def test_datagram_fast_path_gives_the_events_and_counters_of_pymavlinks_decode(t, vals, zero_tail):
-    """The whole-datagram path decodes the per-tick sensor messages by their struct layout: the events and
-    counters equal those of the byte-by-byte parser, which hands every frame to pymavlink's decode."""
+    """The whole-datagram path decodes the handled messages (array fields too) by their struct layout: the
+    events, the counters and the bytes handed to the recorder equal those of the byte-by-byte parser,
+    which hands every frame to pymavlink's decode."""
     v = Peer()
     data = _sensor_frames(v, t, vals, zero_tail)
     fast, careful = codec(), codec()
+    rec_fast, rec_careful = [], []
+    fast.on_message_bytes, careful.on_message_bytes = rec_fast.append, rec_careful.append
     ev_fast = fast.feed(data, datagram=True)
     ev_careful = []
     for i in range(len(data)):
         ev_careful += careful.feed(data[i:i + 1])
-    assert ev_fast == ev_careful and len(ev_fast) >= 5
+    assert ev_fast == ev_careful and len(ev_fast) >= 10
     assert fast.stats.rx_by_type == careful.stats.rx_by_type
-    assert fast.stats.rx_messages == careful.stats.rx_messages == 6
+    assert fast.stats.rx_messages == careful.stats.rx_messages == 15
+    assert rec_fast == rec_careful and b"".join(rec_fast) == data
 
 
 def test_datagram_fast_path_bad_crc_is_counted_and_the_rest_decodes():
@@ -530,6 +543,31 @@ def test_datagram_fast_path_bad_crc_is_counted_and_the_rest_decodes():
     bad[20] ^= 0x40                                  # inside the first frame (HIGHRES_IMU) payload
     ev = c.feed(bytes(bad), datagram=True)
     assert c.stats.rx_bad_crc == 1
-    assert [type(e).__name__ for e in ev].count("AttitudeSample") == 1 and not of(ev, ImuSample)
+    # ATTITUDE and ATTITUDE_QUATERNION both give one
+    assert [type(e).__name__ for e in ev].count("AttitudeSample") == 2 and not of(ev, ImuSample)
     ev2 = c.feed(_sensor_frames(v, 10000, [0.1 * k for k in range(9)], False), datagram=True)
     assert len(of(ev2, ImuSample)) == 1 and c.stats.rx_bad_crc == 1
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(t=st.integers(1, 2**40), vals=st.lists(_F32, min_size=9, max_size=9), zero_tail=st.booleans())
+def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
+    """Field for field, every frame the fast path decodes itself gives pymavlink's decoded message (arrays
+    as lists of all their values, truncated MAVLink 2 payloads zero-padded)."""
+    from flightctl.mavlink.wire import parse_header
+
+    v, c = Peer(), codec()
+    data = _sensor_frames(v, t, vals, zero_tail)
+    ofs, checked = 0, 0
+    while ofs < len(data):
+        h = parse_header(data, ofs)
+        frame = data[ofs:ofs + h.size]
+        spec = c._fast.get(h.msgid)
+        if spec is not None and spec[2] is not None:
+            item = c._decode_fast(data, ofs, h, spec)
+            want = mavlink2.MAVLink(None).decode(bytearray(frame)).to_dict()
+            want.pop("mavpackettype")
+            assert vars(item[2]) == want, spec[0]
+            checked += 1
+        ofs += h.size
+    assert checked == 11     # not GLOBAL_POSITION_INT (no handler: counted only) nor the three pymavlink decodes

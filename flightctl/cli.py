@@ -221,7 +221,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default=None, help="mission profile (default: mission.default in params)")
     p.add_argument("--dry-run", action="store_true", help="listen, estimate, compute and print; send nothing")
     p.add_argument("--dry-run-duration", type=float, default=None, help="stop a dry run after this many seconds")
-    p.add_argument("--record", type=Path, default=None, help="directory for flight.tlog and flight.csv")
+    p.add_argument("--record", type=Path, default=None,
+                   help="directory for flight.tlog and flight.csv (default: a new flights/<UTC date-time> under "
+                        "$FLIGHTCTL_FLIGHTS_DIR, else the working directory)")
+    p.add_argument("--no-record", action="store_true", help="record nothing (no .tlog, no flight table)")
     p.add_argument("--json", type=Path, default=None, help="write the flight summary as JSON here")
     p.add_argument("--seed", type=int, default=None, help="bundled SITL noise seed")
     p.add_argument("--geofence-alt", type=float, default=None, metavar="M",
@@ -270,6 +273,12 @@ def _cmd_fly(argv) -> int:
     except ValueError as exc:
         print(f"flightctl: {exc}", file=sys.stderr)
         return 2
+    if args.no_record and args.record is not None:
+        print("flightctl: --record and --no-record exclude each other", file=sys.stderr)
+        return 2
+    record_dir = None if args.no_record else (args.record or new_flight_dir())
+    if record_dir is not None:
+        print(f"recording to {record_dir}")
     if args.in_process and (args.connect is not None or args.realtime):
         print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
               file=sys.stderr)
@@ -308,7 +317,7 @@ def _cmd_fly(argv) -> int:
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     opts = CompanionOptions(failsafe=failsafe, output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
-                            dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=args.record,
+                            dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=record_dir,
                             profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
                             param_overrides=tuple(overrides))
     comp = Companion(cfg, link, opts)
@@ -342,6 +351,28 @@ def _cmd_fly(argv) -> int:
     if args.json:
         write_json(args.json, d)
     return 0 if summary.completed else (3 if summary.failsafe else 1)
+
+
+FLIGHTS_DIR_ENV = "FLIGHTCTL_FLIGHTS_DIR"
+
+
+def flight_dir_name(now_utc) -> str:
+    """Directory name of a flight's records started at ``now_utc`` (a UTC datetime): YYYYmmdd-HHMMSS."""
+    return now_utc.strftime("%Y%m%d-%H%M%S")
+
+
+def new_flight_dir() -> Path:
+    """A new directory path for this flight's records: flights/<UTC date-time> under $FLIGHTCTL_FLIGHTS_DIR
+    (default: the working directory), with -2, -3, ... appended if that name is taken. Not created here."""
+    import datetime
+    import os
+
+    base = Path(os.environ.get(FLIGHTS_DIR_ENV) or ".") / "flights"
+    name = flight_dir_name(datetime.datetime.now(datetime.timezone.utc))
+    path, k = base / name, 2
+    while path.exists():
+        path, k = base / f"{name}-{k}", k + 1
+    return path
 
 
 def _free_udp_port() -> int:

@@ -68,6 +68,25 @@ def test_records_tlog_and_table(tmp_path):
     assert (rec / "flight_position.png").exists()
 
 
+def test_every_flight_is_recorded_unless_told_not_to(tmp_path, monkeypatch):
+    """Without --record a flight still writes its .tlog and table, into a new flights/<UTC date-time>
+    directory (under $FLIGHTCTL_FLIGHTS_DIR); --no-record writes nothing; both together are refused."""
+    import datetime
+
+    from flightctl.cli import flight_dir_name
+
+    monkeypatch.setenv("FLIGHTCTL_FLIGHTS_DIR", str(tmp_path))
+    assert flight_dir_name(datetime.datetime(2026, 12, 15, 3, 4, 5)) == "20261215-030405"
+    rc, _ = _fly(tmp_path, "--profile", "short")
+    assert rc == 0
+    flights = sorted((tmp_path / "flights").iterdir())
+    assert len(flights) == 1
+    assert (flights[0] / "flight.tlog").stat().st_size > 10_000 and (flights[0] / "flight.csv").exists()
+    rc, _ = _fly(tmp_path, "--profile", "short", "--no-record")
+    assert rc == 0 and len(list((tmp_path / "flights").iterdir())) == 1
+    assert main(["--no-record", "--record", str(tmp_path / "x")]) == 2
+
+
 def test_telemetry_blackout_lands(tmp_path):
     rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.blackout_start_s=7",
                  "--set", "sitl.faults.blackout_duration_s=2")

@@ -67,6 +67,42 @@ _PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
+def needed_telemetry(estimator: str) -> tuple:
+    """Sample kinds (type names) the estimator needs before arming: the Kalman filter of the paper fuses
+    the autopilot's attitude and position; the raw-sensor estimator ('raw') needs the IMU and the barometer."""
+    if estimator == "raw":
+        return ("ImuSample", "BaroSample")
+    return ("ImuSample", "AttitudeSample", "PositionSample")
+
+
+def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
+                switching: str | None = None) -> FlightCore:
+    """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
+
+    Parameters
+    ----------
+    cfg : Config; estimator : 'kf' | 'none' | 'raw'; profile : mission profile name (None = default);
+    output : 'rates' | 'attitude' | 'actuator'; switching : switching-law override (None = params).
+    pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
+    origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
+    newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
+
+    The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
+    put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
+    sample. The companion and the study's MAVLink runner (:mod:`flightctl.simulate_mavlink`) both use this.
+    """
+    yaw0 = None
+    att = [e for e in pending if isinstance(e, AttitudeSample)]
+    if att:
+        yaw0 = att[-1].euler_rad[2]
+    core = FlightCore(cfg, estimator, switching, profile=profile, t0_us=newest_t_us + 10**12,
+                      origin_ned_m=origin_ned_m, yaw0_rad=yaw0)
+    core.estimator.t_us = min(e.t_us for e in pending) if pending else newest_t_us
+    # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
+    core.controller.tilt_at_commanded_heading = output == "attitude"
+    return core
+
+
 class CompanionError(RuntimeError):
     """A step of the flight sequence failed; the message says which and why."""
 
@@ -426,15 +462,8 @@ class Companion:
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
-        yaw0 = None
-        att = [e for e in self.pending if isinstance(e, AttitudeSample)]
-        if att:
-            yaw0 = att[-1].euler_rad[2]
-        self.core = FlightCore(self.cfg, self.opts.estimator, profile=self.opts.profile, t0_us=self.ap_clock[0] + 10**12,
-                               origin_ned_m=self.origin, yaw0_rad=yaw0)
-        self.core.estimator.t_us = min(e.t_us for e in self.pending) if self.pending else self.ap_clock[0]
-        # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
-        self.core.controller.tilt_at_commanded_heading = self.opts.output == "attitude"
+        self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
+                                self.origin, self.ap_clock[0])
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
@@ -692,11 +721,8 @@ class Companion:
         return on_ground or not self.hb.armed
 
     def _needed_telemetry(self) -> tuple:
-        """Sample kinds the estimator needs before arming: the Kalman filter of the paper fuses the
-        autopilot's attitude and position; the raw-sensor estimator needs the IMU and the barometer."""
-        if self.opts.estimator == "raw":
-            return ("ImuSample", "BaroSample")
-        return ("ImuSample", "AttitudeSample", "PositionSample")
+        """Sample kinds the estimator needs before arming (:func:`needed_telemetry`)."""
+        return needed_telemetry(self.opts.estimator)
 
     def _telemetry_ready(self) -> bool:
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()

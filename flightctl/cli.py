@@ -43,6 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--mass-scale", type=float, default=1.0,
                     help="true mass / the mass the controller believes (model mismatch)")
     st.add_argument("--duration", type=float, default=None, help="flight duration [s] (default: the mission's)")
+    st.add_argument("--link", choices=("typed", "mavlink"), default="typed",
+                    help="typed: the core gets the sensor models' samples directly (default); mavlink: the inputs of "
+                         "a lockstep companion flight (in-process SITL telemetry, pre-flight, PX4 actuator "
+                         "setpoints; docs/architecture.md)")
     st.add_argument("--out", type=Path, default=None, help="directory for the PNG figures (Figures 2-12)")
     st.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     _add_params_options(st)
@@ -87,10 +91,12 @@ def _cmd_study(args) -> int:
         raise SystemExit("flightctl study: --noise-scale must be >= 0 and --mass-scale > 0")
     if args.duration is not None and args.duration <= 0:
         raise SystemExit("flightctl study: --duration must be > 0")
+    if args.link == "mavlink" and args.mass_scale != 1.0:
+        raise SystemExit("flightctl study: --link mavlink flies the SITL's vehicle, which has no --mass-scale")
 
     def scenario(seed):
         return Scenario(seed=seed, wind=args.wind, noise_scale=args.noise_scale,
-                        mass_scale=args.mass_scale, duration_s=args.duration)
+                        mass_scale=args.mass_scale, duration_s=args.duration, link=args.link)
 
     if args.seeds:
         per_seed = {}

@@ -44,6 +44,9 @@ class Scenario:
 
     seed : noise seed; wind : None (params) or none|constant|gust|turbulence; noise_scale : factor
     on every sensor sigma; mass_scale : true mass / nominal mass; duration_s : None = the profile's.
+    link : 'typed' (default: the core is fed the sensor models' samples directly, no MAVLink) or 'mavlink'
+    (the inputs of a lockstep companion flight: the in-process SITL's telemetry decoded by the companion's
+    codec, its pre-flight, actuator setpoints; :mod:`flightctl.simulate_mavlink`).
     """
 
     seed: int | None = None
@@ -52,6 +55,10 @@ class Scenario:
     mass_scale: float = 1.0
     duration_s: float | None = None
     profile: str | None = None
+    link: str = "typed"
+
+
+LINKS = ("typed", "mavlink")
 
 
 def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(), name: str = "") -> RunRecord:
@@ -61,8 +68,15 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
     ----------
     cfg : Config (flightctl.config).
     estimator : 'kf' or 'none' (raw measurements).  switching : 'sign' | 'sat' | 'super_twisting'.
-    scenario : seed, wind, noise and mass-mismatch options.
+    scenario : seed, wind, noise and mass-mismatch options; ``scenario.link='mavlink'`` runs
+        :func:`flightctl.simulate_mavlink.simulate_mavlink` instead (the record then starts after mission time 0).
     """
+    if scenario.link != "typed":
+        if scenario.link not in LINKS:
+            raise ValueError(f"link must be one of {LINKS}, got {scenario.link!r}")
+        from flightctl.simulate_mavlink import simulate_mavlink
+
+        return simulate_mavlink(cfg, estimator, switching, scenario, name)
     sim = cfg.sim
     seed = sim.seed if scenario.seed is None else scenario.seed
     wind_cfg = sim.wind if scenario.wind is None else replace(sim.wind, kind=scenario.wind)

@@ -104,3 +104,19 @@ def test_comparison_detects_small_differences(companion, monkeypatch, change):
     n = len(rec.t_s)
     assert rec.meta["mission_t0_us"] == companion["mission_t0_us"]
     assert np.abs(rec.u_cmd - companion["u"][:n]).max() > 0.0
+
+
+def test_study_cli_link_mavlink(tmp_path, capsys):
+    """``flightctl study --link mavlink`` runs the configurations over the MAVLink link and writes the metrics;
+    the options it cannot honour are refused."""
+    import json
+
+    out = tmp_path / "m.json"
+    assert main(["study", "--link", "mavlink", "--configs", "raw_sign,kf_sat", "--duration", "3",
+                 "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert set(data) == {"raw_sign", "kf_sat"} and not data["kf_sat"]["crashed"]
+    with pytest.raises(SystemExit, match="mass-scale"):
+        main(["study", "--link", "mavlink", "--mass-scale", "1.2"])
+    with pytest.raises(ValueError, match="link must be one of"):
+        simulate(load_config(None), "kf", "sat", Scenario(link="udp"))

@@ -806,6 +806,7 @@ class Companion:
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late
+            s.estimator_rejected["duplicate"] = getattr(self.core.estimator, "duplicates", 0)
         s.metrics = self._metrics()
         for w in (self.table, self.tlog):
             if w is not None:

@@ -22,6 +22,9 @@ step, at a fraction of the Python overhead of a filter per axis):
 
 Multi-rate: :meth:`KalmanEstimator.process` takes samples in any order, sorts them by timestamp,
 predicts to each distinct timestamp, then applies every sample of that time in one stacked update.
+A second sample of the same kind with the same timestamp is the same measurement reported twice (PX4
+and the bundled SITL stream ATTITUDE and ATTITUDE_QUATERNION from one attitude estimate): it is not
+fused again, only counted in ``duplicates``; fusing it would count its noise as independent evidence.
 Samples older than the filter time are dropped and counted in ``late``. Innovation gating: each
 sensor group's normalised innovation squared (NIS, with the prior innovation covariance) must stay
 below gate_sigma^2 * dof; a failing group is dropped from the update and counted in ``rejected``.
@@ -121,6 +124,7 @@ class KalmanEstimator:
         self.gate_resets: Counter = Counter()
         self._consecutive: Counter = Counter()
         self.late = 0
+        self.duplicates = 0
         if on_ground is None:                       # no hint: the ground is at down = 0
             on_ground = start_ned_m[2] >= -_TOUCHDOWN_HEIGHT_M
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
@@ -417,8 +421,13 @@ class KalmanEstimator:
         x = self.kf.x.tolist()
         names, z = [], []
         imu = None
+        seen = set()
         for s in group:
             kind = type(s)
+            if kind in seen:
+                self.duplicates += 1        # the same measurement reported twice (module docstring)
+                continue
+            seen.add(kind)
             if kind is ImuSample:
                 imu = s
             elif kind is AttitudeSample:

@@ -510,3 +510,18 @@ def test_update_kernels_equal_filterpys_update(m, seed):
     s = h @ p @ h.T + r
     y = z - h @ x
     np.testing.assert_allclose(nis, y * y / np.diag(s), rtol=1e-9)
+
+
+def test_a_measurement_reported_twice_is_fused_once():
+    """ATTITUDE and ATTITUDE_QUATERNION of one attitude estimate (same kind, same time stamp) update the
+    filter exactly as the sample alone does, and the repeat is counted; a later sample still fuses."""
+    once, twice = _est(), _est()
+    att = AttitudeSample(5000, (0.01, -0.02, 0.03))
+    once.process([att])
+    twice.process([att, AttitudeSample(5000, (0.0101, -0.0199, 0.0301))])
+    np.testing.assert_array_equal(once.kf.x, twice.kf.x)
+    np.testing.assert_array_equal(once.kf.P, twice.kf.P)
+    assert twice.duplicates == 1 and once.duplicates == 0
+    p_before = twice.kf.P[0, 0]
+    twice.process([AttitudeSample(10000, (0.01, -0.02, 0.03))])
+    assert twice.kf.P[0, 0] < p_before and twice.duplicates == 1

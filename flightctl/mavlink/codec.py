@@ -66,7 +66,7 @@ from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
-from flightctl.mavlink.wire import crc_ok, parse_header
+from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 DIALECT = mavlink2
@@ -786,6 +786,34 @@ class Codec:
         ev.append(Timesync(int(m.tc1), int(m.ts1)))
 
     # --------------------------------------------------------------------------------------- send
+    def _pack_fast(self, cls, values: tuple) -> bytes | None:
+        """The bytes pymavlink's ``send`` would produce for message class ``cls`` with its fields in wire
+        order (``values``, arrays flattened), without building a message object: the payload packed by
+        the message's struct layout with the trailing zeros MAVLink 2 truncates removed, a v2 header with
+        the link's next sequence number, pymavlink's X.25 CRC with the message's CRC_EXTRA; the sequence
+        number and pymavlink's send counters advance as ``send`` advances them. None (nothing changed)
+        when signing is on or a send callback is set: :meth:`_pack` then lets pymavlink do it."""
+        m = self._mav
+        if m.signing.sign_outgoing or m.send_callback is not None:
+            return None
+        payload = cls.unpacker.pack(*values)
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:
+            n -= 1
+        msgid = cls.id
+        frame = bytes((MAGIC_V2, n, 0, 0, m.seq, m.srcSystem, m.srcComponent,
+                       msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16)) + payload[:n]
+        frame += struct.pack("<H", frame_crc(frame, cls.crc_extra))
+        m.seq = (m.seq + 1) % 256
+        m.total_packets_sent += 1
+        m.total_bytes_sent += len(frame)
+        st = self.stats
+        st.tx_messages += 1
+        st.tx_bytes += len(frame)
+        name = cls.msgname
+        st.tx_by_type[name] = st.tx_by_type.get(name, 0) + 1
+        return frame
+
     def _pack(self, msg) -> bytes:
         self._mav.send(msg)
         st = self.stats
@@ -812,17 +840,29 @@ class Codec:
         thrust_norm : float
             Normalised thrust 0..1 (scalar; pymavlink 2.4.50 has no thrust_body argument).
         """
-        msg = self._mav.set_attitude_target_encode(
-            int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component, int(type_mask),
-            [float(c) for c in q_wxyz], *(float(w) for w in body_rates_frd_rad_s), float(thrust_norm))
+        t_ms = int(time_boot_ms) & 0xFFFFFFFF
+        q = [float(c) for c in q_wxyz]
+        p, qr, r = (float(w) for w in body_rates_frd_rad_s)
+        fast = self._pack_fast(mavlink2.MAVLink_set_attitude_target_message,
+                               (t_ms, *q, p, qr, r, float(thrust_norm), self.target_system,
+                                self.target_component, int(type_mask)))
+        if fast is not None:
+            return fast
+        msg = self._mav.set_attitude_target_encode(t_ms, self.target_system, self.target_component,
+                                                   int(type_mask), q, p, qr, r, float(thrust_norm))
         return self._pack(msg)
 
     def set_actuator_control_target(self, time_usec: int, controls, group_mlx: int = 0) -> bytes:
         """SET_ACTUATOR_CONTROL_TARGET (139): 8 normalised controls of group ``group_mlx`` [-]."""
         if len(controls) != 8:
             raise ValueError(f"need 8 controls, got {len(controls)}")
+        c = [float(v) for v in controls]
+        fast = self._pack_fast(mavlink2.MAVLink_set_actuator_control_target_message,
+                               (int(time_usec), *c, int(group_mlx), self.target_system, self.target_component))
+        if fast is not None:
+            return fast
         msg = self._mav.set_actuator_control_target_encode(int(time_usec), int(group_mlx), self.target_system,
-                                                          self.target_component, [float(c) for c in controls])
+                                                          self.target_component, c)
         return self._pack(msg)
 
     def encode_setpoint(self, sp: Setpoint) -> bytes:

@@ -67,6 +67,14 @@ def crc_extras() -> dict:
     return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
 
 
+def frame_crc(frame_without_crc, crc_extra: int) -> int:
+    """X.25 CRC (pymavlink's) of a frame from its start marker to the end of its payload: over every byte
+    after the marker, then the message's CRC_EXTRA."""
+    crc = x25crc(bytes(frame_without_crc[1:]))
+    crc.accumulate(bytes((crc_extra,)))
+    return crc.crc
+
+
 def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
     """X.25 CRC check (pymavlink's) of the whole frame at ``buf[ofs]`` with header length header_len;
     None when msgid is not in ``crcs`` (:func:`crc_extras`), so the frame cannot be checked."""

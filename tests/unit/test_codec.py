@@ -571,3 +571,29 @@ def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
             checked += 1
         ofs += h.size
     assert checked == 11     # not GLOBAL_POSITION_INT (no handler: counted only) nor the three pymavlink decodes
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(vals=st.lists(st.one_of(st.just(0.0), _F32), min_size=8, max_size=8), t=st.integers(0, 2**40))
+def test_setpoint_encoder_gives_pymavlinks_bytes(vals, t):
+    """SET_ATTITUDE_TARGET and SET_ACTUATOR_CONTROL_TARGET packed without a message object are the bytes
+    pymavlink's send produces (trailing-zero truncation, sequence numbers through their wrap), with the
+    same counters; a codec with a send callback takes pymavlink's path."""
+    check_setpoint_encoder(codec(), codec(), vals, t)
+    # no target known yet: the payloads end in zeros, which MAVLink 2 truncates
+    check_setpoint_encoder(Codec(target_system=0, target_component=0), Codec(target_system=0, target_component=0),
+                           vals, t)
+
+
+def check_setpoint_encoder(fast, slow, vals, t):
+    slow._mav.send_callback = lambda *a, **k: None          # forces pymavlink's send
+    for k in range(260):
+        q = (1.0, 0.0, 0.0, 0.0) if k % 2 else tuple(vals[:4])
+        a = fast.set_attitude_target(t // 1000 + k, 128 if k % 3 else 7, q, vals[4:7], vals[7])
+        b = slow.set_attitude_target(t // 1000 + k, 128 if k % 3 else 7, q, vals[4:7], vals[7])
+        assert a == b
+        a = fast.set_actuator_control_target(t + k, vals)
+        b = slow.set_actuator_control_target(t + k, vals)
+        assert a == b
+    assert fast.stats.tx_by_type == slow.stats.tx_by_type and fast.stats.tx_bytes == slow.stats.tx_bytes
+    assert fast._mav.seq == slow._mav.seq and fast._mav.total_bytes_sent == slow._mav.total_bytes_sent

@@ -231,6 +231,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="directory for flight.tlog and flight.csv (default: a new flights/<UTC date-time> under "
                         "$FLIGHTCTL_FLIGHTS_DIR, else the working directory)")
     p.add_argument("--no-record", action="store_true", help="record nothing (no .tlog, no flight table)")
+    p.add_argument("--clock", choices=("timesync", "telemetry"), default="timesync",
+                   help="live link: the autopilot's clock from TIMESYNC round trips (default; the telemetry clock "
+                        "until the first reply) or from the telemetry timestamps alone, which run behind by the "
+                        "downlink's delay (docs/real-drone.md §6)")
     p.add_argument("--json", type=Path, default=None, help="write the flight summary as JSON here")
     p.add_argument("--seed", type=int, default=None, help="bundled SITL noise seed")
     p.add_argument("--geofence-alt", type=float, default=None, metavar="M",
@@ -324,6 +328,7 @@ def _cmd_fly(argv) -> int:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     opts = CompanionOptions(failsafe=failsafe, output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
                             dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=record_dir,
+                            clock=args.clock,
                             profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
                             param_overrides=tuple(overrides))
     comp = Companion(cfg, link, opts)

@@ -43,12 +43,14 @@ from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec
+from flightctl.mavlink.timesync import TimesyncEstimator
 from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 _SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
 
 OUTPUTS = ("rates", "attitude", "actuator")
+CLOCKS = ("timesync", "telemetry")
 MAV_RESULT_ACCEPTED = 0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
@@ -119,6 +121,9 @@ class CompanionOptions:
     rate_hz: float = 200.0
     tau_rate_s: float = 0.05
     tick_source: str = "wall"
+    #: live link: the autopilot's clock from TIMESYNC ('timesync') or from the telemetry's timestamps
+    #: alone ('telemetry'); see Companion.ap_now_us and docs/real-drone.md §6
+    clock: str = "timesync"
     dry_run: bool = False
     heartbeat_timeout_s: float = 10.0
     step_timeout_s: float = 5.0
@@ -183,6 +188,8 @@ class Companion:
                  wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
+        if opts.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, got {opts.clock!r}")
         if opts.tick_source not in ("wall", "telemetry"):
             raise ValueError(f"tick_source must be 'wall' or 'telemetry', got {opts.tick_source!r}")
         self.cfg, self.link, self.opts = cfg, link, opts
@@ -228,6 +235,10 @@ class Companion:
         self._estimator_failed = False
         self.decision = None
         self.marker_us = None              # lockstep: simulation time of the last period marker [us]
+        #: live link: TIMESYNC round trips and clock offset (measured and reported; the control clock is
+        #: the telemetry clock, ap_now_us), and how far that clock runs behind the TIMESYNC one [us]
+        self.timesync = TimesyncEstimator()
+        self.clock_lag_us: list = []
         self.marker_pending = False
         self.mission_started = False
         self.mission_t0_us = None
@@ -324,20 +335,40 @@ class Companion:
             self.landed_state = e.landed_state
         elif isinstance(e, ev.SysStatus):
             self.prearm_ok = e.prearm_ok
-        elif isinstance(e, ev.Timesync) and e.tc1_ns == 0 and self.opts.tick_source == "telemetry":
-            # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
-            self.marker_us = e.ts1_ns // 1000
-            self.marker_pending = True
+        elif isinstance(e, ev.Timesync):
+            if self.opts.tick_source == "telemetry":
+                if e.tc1_ns == 0:
+                    # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
+                    self.marker_us = e.ts1_ns // 1000
+                    self.marker_pending = True
+            elif e.tc1_ns > 0 and self.timesync.on_reply(e.tc1_ns, e.ts1_ns, self.wall_offset_us + now):
+                # a reply to our request: how far the telemetry clock is behind the autopilot's now
+                ts_now = self.timesync.autopilot_now_us(self.wall_offset_us + now)
+                tel_now = self._telemetry_clock_us(now)
+                if tel_now is not None:
+                    self.clock_lag_us.append(ts_now - tel_now)
 
     def ap_now_us(self) -> int | None:
-        """The autopilot's clock now [us]: the newest message timestamp plus the time since it came."""
+        """The autopilot's clock now [us]. In lockstep the period marker's time. On a live link, with
+        ``opts.clock == 'timesync'`` (the default) our clock plus the TIMESYNC offset once the autopilot
+        has answered a request (:class:`TimesyncEstimator`), else the telemetry clock: the newest message
+        timestamp plus the time since it came, which runs behind by the downlink's delay."""
+        if self.ap_clock is None:
+            return None
+        if self.opts.tick_source == "telemetry":
+            return self.marker_us if self.marker_us is not None else self.ap_clock[0]
+        now = self._now_us if self._in_tick else self._snapshot()
+        if self.opts.clock == "timesync" and self.timesync.offset_ns is not None:
+            return self.timesync.autopilot_now_us(self.wall_offset_us + now)
+        return self._telemetry_clock_us(now)
+
+    def _telemetry_clock_us(self, now_us: int) -> int | None:
+        """The telemetry clock (the newest message timestamp plus the time since it came) at our time
+        now_us [us] (None before any telemetry)."""
         if self.ap_clock is None:
             return None
         t_us, at = self.ap_clock
-        if self.opts.tick_source == "telemetry":
-            return self.marker_us if self.marker_us is not None else t_us
-        now = self._now_us if self._in_tick else self._snapshot()
-        return t_us + (now - at)
+        return t_us + (now_us - at)
 
     def _age_s(self, kind: str) -> float | None:
         v = self.last_t_us.get(kind)
@@ -363,7 +394,16 @@ class Companion:
     def _tick_body(self) -> None:
         t_us = self.ap_now_us()
         if t_us is not None and self.opts.tick_source == "wall":
+            if self.last_tick is not None and t_us <= self.last_tick[0]:
+                # a new TIMESYNC offset (a quicker round trip) may move the clock back a little: the
+                # ticks' autopilot times stay increasing
+                t_us = self.last_tick[0] + 1
             self._mark_tick(t_us)
+            unix_us = self.wall_offset_us + self._now_us
+            if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
+                # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
+                # in the exchange are Unix time, the .tlog records' base, so that a replay sends the same bytes
+                self._send(self.codec.timesync(0, self.timesync.request(unix_us)))
         self._observe_stops()
         if self.core is None:
             self._maybe_make_core()
@@ -788,9 +828,27 @@ class Companion:
         line = (f"\r{tick.ref.phase:5s} t={tick.t_s:6.2f}s h={-e.pos_ned_m[2]:6.3f}m "
                 f"att=({math.degrees(e.euler_rad[0]):5.1f},{math.degrees(e.euler_rad[1]):5.1f},"
                 f"{math.degrees(e.euler_rad[2]):6.1f})deg U1={tick.out.u1_n:5.2f}N "
-                f"rx={self.codec.stats.rx_messages} drop={self.codec.stats.rx_dropped} sent={self.summary.setpoints_sent}")
+                f"rx={self.codec.stats.rx_messages} drop={self.codec.stats.rx_dropped} sent={self.summary.setpoints_sent}"
+                + (f" rtt={self.timesync.rtt_ns[-1] * 1e-6:.1f}ms" if self.timesync.rtt_ns else ""))
         sys.stderr.write(line)
         sys.stderr.flush()
+
+    def _timesync_summary(self) -> dict:
+        """TIMESYNC figures of a live link: requests and replies, round trip p50 / max [ms], the clock
+        offset (autopilot minus companion) [ms] and how far the telemetry clock ran behind the TIMESYNC
+        clock, p50 / max [ms] (about the downlink's delay). Round trips and lags are None without replies."""
+        ts = self.timesync
+        rtt = np.asarray(ts.rtt_ns, dtype=float) * 1e-6
+        lag = np.asarray(self.clock_lag_us, dtype=float) * 1e-3
+        live = self.opts.tick_source == "wall"
+        return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
+                else "lockstep",
+                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched,
+                "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
+                "rtt_ms_max": float(rtt.max()) if rtt.size else None,
+                "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,
+                "telemetry_clock_lag_ms_p50": float(np.median(lag)) if lag.size else None,
+                "telemetry_clock_lag_ms_max": float(lag.max()) if lag.size else None}
 
     def _finish(self) -> None:
         s = self.summary
@@ -802,7 +860,8 @@ class Companion:
                                 "max": float(np.abs(t - self.period_s).max() * 1e3)}
         st = self.codec.stats
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
-                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
+                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
+                  "timesync": self._timesync_summary()}
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late
@@ -842,8 +901,8 @@ class Companion:
 
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
-META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "dry_run", "profile", "estimator", "reorder_s",
-             "param_overrides")
+META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
+             "reorder_s", "param_overrides")
 
 
 def write_meta(path: Path, opts: CompanionOptions) -> None:

@@ -190,6 +190,10 @@ def signing_timestamp(unix_time_us: int) -> int:
     return max(0, (int(unix_time_us) - SIGNING_EPOCH_UNIX_S * 1_000_000) // 10)
 
 
+#: tc1 of the companion's marker records in its own .tlog (never transmitted; :meth:`Codec.tick_marker`)
+MARKER_TC1 = {"tick": -1, "timeout": -2, "stop": -3}
+
+
 def timesync_offset_ns(now_ns: int, tc1_ns: int, ts1_ns: int) -> tuple:
     """Clock offset and round trip from a TIMESYNC reply to our request (ts1 = our send time).
 
@@ -967,17 +971,17 @@ class Codec:
         return self._pack(msg)
 
     def timeout_marker(self) -> bytes:
-        """A TIMESYNC (tc1 = 1, ts1 = 0) that marks, in the companion's own .tlog, the moment a wait on
+        """A TIMESYNC (tc1 = -2, ts1 = 0) that marks, in the companion's own .tlog, the moment a wait on
         the wall clock expired: **never transmitted** (see :meth:`tick_marker`)."""
         self._marker()
-        self._marker_mav.send(self._marker_mav.timesync_encode(1, 0))
+        self._marker_mav.send(self._marker_mav.timesync_encode(MARKER_TC1["timeout"], 0))
         return self._marker_sink.last
 
     def stop_marker(self, count: int) -> bytes:
-        """A TIMESYNC (tc1 = 2, ts1 = count) that marks, in the companion's own .tlog, where it saw the
+        """A TIMESYNC (tc1 = -3, ts1 = count) that marks, in the companion's own .tlog, where it saw the
         operator's count-th stop request: **never transmitted** (see :meth:`tick_marker`)."""
         self._marker()
-        self._marker_mav.send(self._marker_mav.timesync_encode(2, int(count)))
+        self._marker_mav.send(self._marker_mav.timesync_encode(MARKER_TC1["stop"], int(count)))
         return self._marker_sink.last
 
     def _marker(self) -> None:
@@ -987,10 +991,12 @@ class Codec:
                                                 srcComponent=self._mav.srcComponent)
 
     def tick_marker(self, t_us: int) -> bytes:
-        """A TIMESYNC (tc1 = 0, ts1 = t_us x 1000) that marks a control tick in the companion's own
+        """A TIMESYNC (tc1 = -1, ts1 = t_us x 1000) that marks a control tick in the companion's own
         .tlog: **never transmitted**. It is encoded by a separate MAVLink object, so the sequence
         numbers of the packets we do send have no gaps (an autopilot counts gaps as loss), and only
-        when a .tlog is being written.
+        when a .tlog is being written. A negative tc1 is no TIMESYNC a vehicle or a ground station
+        sends (tc1 is 0 in a request and a time in a reply), so markers cannot be mistaken for the
+        TIMESYNC requests and replies the companion really sends (:data:`MARKER_TC1`).
 
         Parameters
         ----------
@@ -998,7 +1004,7 @@ class Codec:
             The tick's time on the autopilot's clock [us].
         """
         self._marker()
-        self._marker_mav.send(self._marker_mav.timesync_encode(0, int(t_us) * 1000))
+        self._marker_mav.send(self._marker_mav.timesync_encode(MARKER_TC1["tick"], int(t_us) * 1000))
         return self._marker_sink.last
 
     def timesync(self, tc1_ns: int, ts1_ns: int) -> bytes:

@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import math
 
+from flightctl.mavlink.codec import MARKER_TC1
 from flightctl.mavlink.wire import msgid_of, parse_header
 
 _MSG_TIMESYNC = 111
+_MARKER_KIND = {tc1: kind for kind, tc1 in MARKER_TC1.items()}
 _NEVER_US = 1 << 62
 
 
@@ -280,12 +282,12 @@ def _timesync_fields(packet: bytes) -> tuple:
 
 
 def marker_kind(packet: bytes) -> str | None:
-    """'tick', 'timeout' or 'stop' for a companion marker record (a TIMESYNC with tc1 = 0, 1 or 2),
-    else None."""
+    """'tick', 'timeout' or 'stop' for a companion marker record (a TIMESYNC with tc1 = -1, -2 or -3,
+    :data:`flightctl.mavlink.codec.MARKER_TC1`), else None (a TIMESYNC request or reply really sent)."""
     if msgid_of(packet) != _MSG_TIMESYNC:
         return None
     tc1 = _timesync_fields(packet)[0]
-    return {0: "tick", 1: "timeout", 2: "stop"}.get(tc1)
+    return _MARKER_KIND.get(tc1)
 
 
 class RecordedFlightLink(LockstepReplayLink):

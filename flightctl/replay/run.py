@@ -256,6 +256,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
     copts = CompanionOptions(
         output=output, rate_hz=opts.rate_hz or meta.get("rate_hz", 200.0), tau_rate_s=tau,
         tick_source="telemetry" if mode == "lockstep" else "wall",
+        clock=meta.get("clock", "telemetry"),           # recordings before the TIMESYNC clock used telemetry
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",

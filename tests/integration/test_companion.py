@@ -41,6 +41,7 @@ def test_default_mission_lockstep(tmp_path, autopilot, output):
         assert s["settle_5pct_s"][ax] is not None and s["settle_5pct_s"][ax] <= 4.0, (ax, s["settle_5pct_s"])
     assert s["setpoints_sent"] > 2000
     assert s["link"]["rx_dropped"] == 0
+    assert s["link"]["timesync"]["clock"] == "lockstep" and s["link"]["timesync"]["requests"] == 0
 
 
 def test_lockstep_is_deterministic(tmp_path):
@@ -100,13 +101,34 @@ def test_packet_loss_and_jitter_completes(tmp_path):
     """20 % loss each way plus 0-20 ms jitter: the mission completes, without failsafe, landed and
     disarmed; looser bounds than nominal: altitude within 5 % by 4 s (measured 1.9-2.4 s), horizontal
     error under 0.5 m RMS over the steady window (measured 1-7 cm). The horizontal 5 % settling is not
-    bounded: on this link the attitude oscillates (docs/real-drone.md §6) and north/east come into the
-    band at 3.5-9.9 s, or not within the window."""
+    bounded: with the TIMESYNC clock north/east came into the band at 1.8-3.9 s in two runs, with the
+    telemetry clock at 5.5-9.8 s or not within the window (docs/real-drone.md §6); the uplink's loss and
+    delay are not compensated. TIMESYNC: one request a second, so some are lost, and the clock used is the
+    TIMESYNC one."""
     rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.uplink_loss=0.2",
                  "--set", "sitl.faults.downlink_loss=0.2", "--set", "sitl.faults.jitter_s=0.02")
     assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
     assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
     assert s["rms_ss_m"]["north"] < 0.5 and s["rms_ss_m"]["east"] < 0.5
+    ts = s["link"]["timesync"]                        # one request a second, 36 % lost one way or the other
+    assert ts["clock"] == "timesync" and ts["requests"] >= 8 and 1 <= ts["replies"] < ts["requests"]
+
+
+def test_link_latency_is_measured_and_compensated_by_the_timesync_clock(tmp_path):
+    """12 ms latency each way, real time, rates output: the TIMESYNC exchange measures the round trip (24 ms
+    plus the SITL's time to answer) and how far the telemetry clock runs behind (the 12 ms downlink), and the
+    TIMESYNC clock lets the position loop settle about as without latency: measured 1.41-1.43 s in 9 of 10
+    runs and 3.97-4.05 s in one (a late dip out of the short profile's 2.5 cm band), overshoot 2-5 %. With
+    the telemetry clock north did not settle within 5 % and overshot 27-30 % (docs/real-drone.md §6)."""
+    rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--set", "sitl.faults.latency_s=0.012")
+    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+    ts = s["link"]["timesync"]
+    assert ts["clock"] == "timesync" and ts["replies"] >= 5
+    assert 24.0 <= ts["rtt_ms_p50"] <= 45.0, ts
+    assert 8.0 <= ts["telemetry_clock_lag_ms_p50"] <= 25.0, ts
+    for ax in AXES:
+        assert s["settle_5pct_s"][ax] is not None and s["settle_5pct_s"][ax] <= 6.0, s["settle_5pct_s"]
+        assert s["overshoot_pct"][ax] <= 10.0, s["overshoot_pct"]
 
 
 def test_sigint_mid_flight_lands_and_disarms(tmp_path):

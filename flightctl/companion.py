@@ -824,11 +824,22 @@ class Companion:
                              t_autopilot_us=tick.est.t_us)
 
     def _status(self, tick, sp) -> None:
-        e = tick.est
-        line = (f"\r{tick.ref.phase:5s} t={tick.t_s:6.2f}s h={-e.pos_ned_m[2]:6.3f}m "
+        """The terminal's status line (every 20 ticks): phase ('pre' before the mission), mission time, altitude, attitude, U1..U4,
+        received messages per second since the last line, drops, setpoints sent, the loop's largest
+        deviation from its period over the last 20 ticks, and the last TIMESYNC round trip."""
+        e, o = tick.est, tick.out
+        t = self.tick_times[-21:]
+        jitter_ms = max(abs(b - a - self.period_s) for a, b in zip(t, t[1:])) * 1e3 if len(t) > 1 else 0.0
+        rx, now_s = self.codec.stats.rx_messages, t[-1]
+        prev = getattr(self, "_status_prev", None)
+        rate = (rx - prev[0]) / (now_s - prev[1]) if prev is not None and now_s > prev[1] else 0.0
+        self._status_prev = (rx, now_s)
+        phase, t_s = (tick.ref.phase, tick.t_s) if self.mission_started else ("pre", 0.0)
+        line = (f"\r{phase:5s} t={t_s:6.2f}s h={-e.pos_ned_m[2]:6.3f}m "
                 f"att=({math.degrees(e.euler_rad[0]):5.1f},{math.degrees(e.euler_rad[1]):5.1f},"
-                f"{math.degrees(e.euler_rad[2]):6.1f})deg U1={tick.out.u1_n:5.2f}N "
-                f"rx={self.codec.stats.rx_messages} drop={self.codec.stats.rx_dropped} sent={self.summary.setpoints_sent}"
+                f"{math.degrees(e.euler_rad[2]):6.1f})deg U=({o.u1_n:5.2f}N,{o.u2_nm:+.3f},{o.u3_nm:+.3f},"
+                f"{o.u4_nm:+.3f})Nm rx={rate:4.0f}/s drop={self.codec.stats.rx_dropped} "
+                f"sent={self.summary.setpoints_sent} jit={jitter_ms:4.1f}ms"
                 + (f" rtt={self.timesync.rtt_ns[-1] * 1e-6:.1f}ms" if self.timesync.rtt_ns else ""))
         sys.stderr.write(line)
         sys.stderr.flush()

@@ -367,3 +367,20 @@ def test_estimator_exception_lands_instead_of_crashing(tmp_path, monkeypatch):
     assert s["failsafe"] == "estimator not converged"
     assert "landed and disarmed" in s["message"]
     assert s["setpoints_refused"] >= 1
+
+
+def test_status_line_on_a_terminal(tmp_path, capsys, monkeypatch):
+    """On a terminal the companion keeps one status line: phase, altitude, attitude, U1..U4, link rate and
+    drops, setpoints, loop jitter."""
+    import re
+    import sys
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    assert main(["--in-process", "--profile", "short", "--no-record"]) == 0
+    lines = [ln.strip() for ln in capsys.readouterr().err.split("\r") if " t=" in ln]
+    assert len(lines) > 50 and lines[0].startswith("pre ")
+    assert {ln.split()[0] for ln in lines} > {"pre", "land"}
+    pat = re.compile(r"t=\s*[\d.]+s h=\s*-?[\d.]+m att=\(.*\)deg U=\(\s*[\d.]+N,[+-][\d.]+,[+-][\d.]+,[+-][\d.]+\)Nm "
+                     r"rx=\s*\d+/s drop=\d+ sent=\d+ jit=\s*[\d.]+ms")
+    assert all(pat.search(ln) for ln in lines), lines[:3]
+    assert any(float(re.search(r"rx=\s*(\d+)/s", ln).group(1)) > 500 for ln in lines)   # ~1,000 msg/s in flight

@@ -91,6 +91,7 @@ from collections import Counter
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from flightctl.estimation import sensor_kernels as sk
 from flightctl.frames import (body_rates_to_euler_rates, euler_to_quaternion, quaternion_multiply,
                               quaternion_to_euler, wrap_pi)
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
@@ -182,24 +183,20 @@ class SensorEstimator:
         self._R_pos = np.eye(2) * self._r_pos
         self._bias_lim = c.gyro_bias_limit_rad_s
 
-        # nominal states (floats)
-        self._q = euler_to_quaternion(0.0, 0.0, wrap_pi(yaw0_rad))
-        self._r = _rotation(*self._q)
-        self._b = [0.0, 0.0, 0.0]
+        # nominal states, the lazily propagated covariances' accumulated M = -sum(R dt) and intervals [s],
+        # and the gravity window's sum: one float64 array (layout: flightctl.estimation.sensor_kernels),
+        # updated in place by the compiled kernels; read through the properties _q, _r, _b, _alt, ...
+        self._st = st = np.zeros(sk.SIZE)
+        q = euler_to_quaternion(0.0, 0.0, wrap_pi(yaw0_rad))
+        st[sk.Q:sk.Q + 4] = q
+        st[sk.R:sk.R + 9] = _rotation(*q)
         n0, e0, d0 = (float(v) for v in start_ned_m)
-        self._alt = [d0, 0.0, 0.0]             # down [m], down velocity [m/s], vertical accel bias [m/s^2]
-        self._hor = [n0, 0.0, e0, 0.0]         # north [m], vN [m/s], east [m], vE [m/s]
-        self._a_d = 0.0                        # last down acceleration used [m/s^2]
-        # lazily propagated covariances: accumulated M = -sum(R dt) and intervals [s]
-        self._m = [0.0] * 9
-        self._t_att = 0.0
-        self._t_alt = 0.0
-        self._t_hor = 0.0
+        st[sk.ALT] = d0                        # down [m], down velocity [m/s], vertical accel bias [m/s^2]
+        st[sk.HOR], st[sk.HOR + 2] = n0, e0    # north [m], vN [m/s], east [m], vE [m/s]
         # IMU bookkeeping
         self._t_imu: int | None = None
         self._g_raw = (0.0, 0.0, 0.0)
         self._f_raw = (0.0, 0.0, -self.g)
-        self._acc_sum = [0.0, 0.0, 0.0]
         self._acc_n = 0
         self._tilt_init = False
         self._mag_init = False
@@ -211,7 +208,8 @@ class SensorEstimator:
         self.att_kf.x = np.zeros(6)
         self.att_kf.P = np.diag([c.initial_tilt_std_rad ** 2] * 2 + [c.initial_yaw_std_rad ** 2]
                                 + [c.initial_gyro_bias_std_rad_s ** 2] * 3)
-        self._f6 = np.eye(6)
+        self._f6 = np.eye(6)                   # F and Q of the attitude prediction, filled by the kernel
+        self._q6 = np.zeros((6, 6))
         self._r_acc = np.eye(2)
         self.alt_kf = KalmanFilter(dim_x=3, dim_z=1)
         self.alt_kf.inv = _inv1
@@ -274,8 +272,8 @@ class SensorEstimator:
     def estimate(self) -> Estimate:
         """State at the filter time: NED position [m] and velocity [m/s], ZYX Euler angles [rad]
         (yaw in (-pi, pi]) and Euler rates [rad/s] from the bias-corrected gyro; no disturbance (zeros)."""
-        h, a = self._hor, self._alt
-        return self._make(self.t_us, self._q, (h[0], h[2], a[0]), (h[1], h[3], a[1]))
+        v = self._st.tolist()
+        return self._make(self.t_us, (v[0], v[1], v[2], v[3]), (v[29], v[31], v[26]), (v[30], v[32], v[27]), v)
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate extrapolated to t_us [us] (at most 100 ms ahead) with the last bias-corrected
@@ -284,18 +282,18 @@ class SensorEstimator:
         if dt_us <= 0:
             return self.estimate()
         dt = dt_us * 1e-6
-        q = self._q
+        v = self._st.tolist()
+        q = (v[0], v[1], v[2], v[3])
         if self._t_imu is not None and self.t_us - self._t_imu < self._gap_us:
-            b, g = self._b, self._g_raw
+            g = self._g_raw
             h = 0.5 * dt
-            q = quaternion_multiply(q, _rotvec_quat(h * (g[0] - b[0]), h * (g[1] - b[1]), h * (g[2] - b[2])))
-            a_d = self._a_d
+            q = quaternion_multiply(q, _rotvec_quat(h * (g[0] - v[13]), h * (g[1] - v[14]), h * (g[2] - v[15])))
+            a_d = v[33]
         else:
             a_d = 0.0
-        h, al = self._hor, self._alt
-        pos = (h[0] + h[1] * dt, h[2] + h[3] * dt, al[0] + al[1] * dt + 0.5 * a_d * dt * dt)
-        vel = (h[1], h[3], al[1] + a_d * dt)
-        return self._make(t_us, q, pos, vel)
+        pos = (v[29] + v[30] * dt, v[31] + v[32] * dt, v[26] + v[27] * dt + 0.5 * a_d * dt * dt)
+        vel = (v[30], v[32], v[27] + a_d * dt)
+        return self._make(t_us, q, pos, vel, v)
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
@@ -313,9 +311,9 @@ class SensorEstimator:
         if c is None or c[0] is not pa or c[1] is not pz or c[2] is not ph:
             c = self._p_finite = (pa, pz, ph, bool(np.isfinite(pa).all() and np.isfinite(pz).all()
                                                    and np.isfinite(ph).all()))
-        q, b, al, hr = self._q, self._b, self._alt, self._hor
-        if not (c[3] and math.isfinite(q[0] + q[1] + q[2] + q[3] + b[0] + b[1] + b[2] + al[0] + al[1] + al[2]
-                                       + hr[0] + hr[1] + hr[2] + hr[3])):
+        v = self._st.tolist()      # q, b, the altitude and the north/east nominal states, in this order:
+        if not (c[3] and math.isfinite(v[0] + v[1] + v[2] + v[3] + v[13] + v[14] + v[15] + v[26] + v[27] + v[28]
+                                       + v[29] + v[30] + v[31] + v[32])):
             return False
         if in_flight:
             ok = pz[0, 0] < 1.0
@@ -357,35 +355,57 @@ class SensorEstimator:
         """Estimated vertical (down) accelerometer bias [m/s^2]."""
         return self._alt[2]
 
+    # views of the state array (Python floats; the kernels write the array itself)
+    @property
+    def _q(self) -> tuple:
+        """Nominal quaternion (w, x, y, z), FRD -> NED."""
+        return tuple(self._st[sk.Q:sk.Q + 4].tolist())
+
+    @property
+    def _r(self) -> tuple:
+        """Row-major rotation matrix FRD -> NED of :attr:`_q` (9 floats)."""
+        return tuple(self._st[sk.R:sk.R + 9].tolist())
+
+    @property
+    def _b(self) -> tuple:
+        """Gyro bias [rad/s, FRD]."""
+        return tuple(self._st[sk.B:sk.B + 3].tolist())
+
+    @property
+    def _alt(self) -> tuple:
+        """Down [m], down velocity [m/s], vertical accelerometer bias [m/s^2]."""
+        return tuple(self._st[sk.ALT:sk.ALT + 3].tolist())
+
+    @property
+    def _hor(self) -> tuple:
+        """North [m], vN [m/s], east [m], vE [m/s]."""
+        return tuple(self._st[sk.HOR:sk.HOR + 4].tolist())
+
+    @property
+    def _m(self) -> tuple:
+        """Accumulated M = -sum(R dt) of the attitude covariance (row-major, 9 floats)."""
+        return tuple(self._st[sk.M:sk.M + 9].tolist())
+
+    @property
+    def _t_att(self) -> float:
+        return float(self._st[sk.T_ATT])
+
+    @property
+    def _t_alt(self) -> float:
+        return float(self._st[sk.T_ALT])
+
+    @property
+    def _t_hor(self) -> float:
+        return float(self._st[sk.T_HOR])
+
     # ------------------------------------------------------------------------------ prediction
     def _propagate(self, t_end: int, gyro: tuple, accel: tuple) -> None:
         """Integrate the nominal states from the filter time to t_end [us] with one IMU sample
-        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms."""
-        dt = (t_end - self.t_us) * 1e-6
-        b = self._b
-        h = 0.5 * dt
-        self._q = q = _normalise(quaternion_multiply(
-            self._q, _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2]))))
-        self._r = r = _rotation(*q)
-        m = self._m
-        for i in range(9):
-            m[i] -= r[i] * dt
-        self._t_att += dt
-        self._advance_translation(dt, r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + self.g - self._alt[2])
+        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms
+        (:func:`flightctl.estimation.sensor_kernels.imu_step`)."""
+        sk.imu_step(self._st, (t_end - self.t_us) * 1e-6, gyro[0], gyro[1], gyro[2], accel[0], accel[1], accel[2],
+                    self.g, True, False)
         self.t_us = t_end
-
-    def _advance_translation(self, dt: float, a_d: float) -> None:
-        """Integrate the altitude filter's nominal (down, down velocity) over dt [s] with the down
-        acceleration a_d [m/s^2], and north/east on their velocities; accumulate their intervals."""
-        al = self._alt
-        self._a_d = a_d
-        al[0] += (al[1] + 0.5 * a_d * dt) * dt
-        al[1] += a_d * dt
-        self._t_alt += dt
-        hr = self._hor
-        hr[0] += hr[1] * dt
-        hr[2] += hr[3] * dt
-        self._t_hor += dt
 
     def _coast(self, t_end: int) -> None:
         """Advance to t_end [us] without IMU data: attitude held, altitude/position on their velocity;
@@ -396,54 +416,31 @@ class SensorEstimator:
         if self._t_imu is None:               # the filters start at the first IMU sample
             self.t_us = t_end
             return
-        r, m = self._r, self._m
-        for i in range(9):
-            m[i] -= r[i] * dt
-        self._t_att += dt
-        self._advance_translation(dt, 0.0)
+        sk.coast(self._st, dt)
         self.t_us = t_end
 
     def _flush(self) -> None:
         """Propagate the three covariances over their accumulated intervals (exact; see module doc)."""
-        if self._t_att > 0.0:
+        st = self._st
+        if st[sk.T_ATT] > 0.0:
             self._flush_att()
-        if self._t_alt > 0.0:
+        if st[sk.T_ALT] > 0.0:
             self._flush_alt()
-        if self._t_hor > 0.0:
+        if st[sk.T_HOR] > 0.0:
             self._flush_hor()
 
     def _flush_att(self) -> None:
         """One filterpy predict of the attitude error over the accumulated interval T: F = [[I, M], [0, I]],
-        Q = [[sg^2 T I + sb^2 T/3 M M^T, sb^2 T/2 M], [., sb^2 T I]] (M = -sum R dt).
-
-        F and Q are built from Python floats in one ``np.array`` each (M M^T is a 3x3 of floats): on
-        6x6 matrices numpy's per-call overhead, not the arithmetic, is what costs."""
-        t = self._t_att
-        m = self._m
-        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
-        qb = self._qb * t
-        qg = self._qg * t
-        c = qb / 3.0
-        a00 = c * (m0 * m0 + m1 * m1 + m2 * m2) + qg
-        a01 = c * (m0 * m3 + m1 * m4 + m2 * m5)
-        a02 = c * (m0 * m6 + m1 * m7 + m2 * m8)
-        a11 = c * (m3 * m3 + m4 * m4 + m5 * m5) + qg
-        a12 = c * (m3 * m6 + m4 * m7 + m5 * m8)
-        a22 = c * (m6 * m6 + m7 * m7 + m8 * m8) + qg
-        h = 0.5 * qb
-        b0, b1, b2, b3, b4, b5, b6, b7, b8 = h * m0, h * m1, h * m2, h * m3, h * m4, h * m5, h * m6, h * m7, h * m8
-        f = self._f6
-        f[0:3, 3:6] = (m[0:3], m[3:6], m[6:9])
-        q = np.array(((a00, a01, a02, b0, b1, b2), (a01, a11, a12, b3, b4, b5), (a02, a12, a22, b6, b7, b8),
-                      (b0, b3, b6, qb, 0.0, 0.0), (b1, b4, b7, 0.0, qb, 0.0), (b2, b5, b8, 0.0, 0.0, qb)))
-        self.att_kf.predict(F=f, Q=q)
-        self._m = [0.0] * 9
-        self._t_att = 0.0
+        Q = [[sg^2 T I + sb^2 T/3 M M^T, sb^2 T/2 M], [., sb^2 T I]] (M = -sum R dt), F and Q filled by
+        :func:`flightctl.estimation.sensor_kernels.att_transition` (on 6x6 matrices numpy's per-call
+        overhead, not the arithmetic, is what costs), the product F P F^T + Q by filterpy."""
+        sk.att_transition(self._st, self._f6, self._q6, self._qg, self._qb)
+        self.att_kf.predict(F=self._f6, Q=self._q6)
         self._p_finite = None
 
     def _flush_alt(self) -> None:
         """One filterpy predict of the altitude error over T: exact F(T), Q(T) of the LTI model."""
-        t = self._t_alt
+        t = float(self._st[sk.T_ALT])
         t2, t3 = t * t, t * t * t
         qa, qb = self._qa, self._qab
         f = np.array([[1.0, t, -0.5 * t2], [0.0, 1.0, -t], [0.0, 0.0, 1.0]])
@@ -451,18 +448,18 @@ class SensorEstimator:
                       [qa * t2 / 2.0 + qb * t2 * t2 / 8.0, qa * t + qb * t3 / 3.0, -qb * t2 / 2.0],
                       [-qb * t3 / 6.0, -qb * t2 / 2.0, qb * t]])
         self.alt_kf.predict(F=f, Q=q)
-        self._t_alt = 0.0
+        self._st[sk.T_ALT] = 0.0
         self._p_finite = None
 
     def _flush_hor(self) -> None:
         """One filterpy predict of the north/east constant-velocity error over T (exact)."""
-        t = self._t_hor
+        t = float(self._st[sk.T_HOR])
         qh = self._qh
         f = np.array([[1.0, t, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, t], [0.0, 0.0, 0.0, 1.0]])
         a, b, c = qh * t * t * t / 3.0, qh * t * t / 2.0, qh * t
         q = np.array([[a, b, 0.0, 0.0], [b, c, 0.0, 0.0], [0.0, 0.0, a, b], [0.0, 0.0, b, c]])
         self.hor_kf.predict(F=f, Q=q)
-        self._t_hor = 0.0
+        self._st[sk.T_HOR] = 0.0
         self._p_finite = None
 
     # ------------------------------------------------------------------------------ sample handlers
@@ -470,28 +467,33 @@ class SensorEstimator:
         """Integrate one IMU sample over the interval ending at its timestamp; gravity update every N."""
         t = s.t_us
         gyro, accel = s.gyro_frd_rad_s, s.accel_frd_m_s2
-        if not math.isfinite(gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1] + accel[2]):
+        g0, g1, g2 = gyro
+        f0, f1, f2 = accel
+        if not math.isfinite(g0 + g1 + g2 + f0 + f1 + f2):
             self.rejected["imu"] += 1
             return
         last = self._t_imu
+        st = self._st
+        propagate = False
         if last is None or t - last > self._gap_us:
             if last is not None:
                 self.gaps += 1
             self._coast(t)                    # before the first IMU sample: time only, no growth
-            self._acc_sum = [0.0, 0.0, 0.0]
+            st[sk.ACC:sk.ACC + 3] = 0.0
             self._acc_n = 0
         elif t > self.t_us:
-            self._propagate(t, gyro, accel)
+            propagate = True
         self._t_imu = t
         self._g_raw, self._f_raw = gyro, accel
-        if not self._tilt_init:
+        tilt = self._tilt_init
+        if propagate or tilt:
+            # the propagation to t, then (once the tilt is initialised) R f into the gravity window
+            sk.imu_step(st, (t - self.t_us) * 1e-6, g0, g1, g2, f0, f1, f2, self.g, propagate, tilt)
+            if propagate:
+                self.t_us = t
+        if not tilt:
             self._init_tilt(accel)
             return
-        r, sm = self._r, self._acc_sum
-        f0, f1, f2 = accel
-        sm[0] += r[0] * f0 + r[1] * f1 + r[2] * f2
-        sm[1] += r[3] * f0 + r[4] * f1 + r[5] * f2
-        sm[2] += r[6] * f0 + r[7] * f1 + r[8] * f2
         self._acc_n += 1
         if self._acc_n >= self._acc_every:
             self._gravity_update()
@@ -504,15 +506,17 @@ class SensorEstimator:
         roll = math.atan2(-fy, -fz)
         pitch = math.atan2(fx, math.hypot(fy, fz))
         yaw = quaternion_to_euler(*self._q)[2]
-        self._q = euler_to_quaternion(roll, pitch, yaw)
-        self._r = _rotation(*self._q)
+        q = euler_to_quaternion(roll, pitch, yaw)
+        self._st[sk.Q:sk.Q + 4] = q
+        self._st[sk.R:sk.R + 9] = _rotation(*q)
         self._tilt_init = True
 
     def _gravity_update(self) -> None:
         """Tilt update from the mean NED specific force of the last accel_update_every samples."""
         n = self._acc_n
-        sn, se, sd = (v / n for v in self._acc_sum)
-        self._acc_sum = [0.0, 0.0, 0.0]
+        acc = self._st[sk.ACC:sk.ACC + 3]
+        sn, se, sd = (v / n for v in acc.tolist())
+        acc[:] = 0.0
         self._acc_n = 0
         norm = math.sqrt(sn * sn + se * se + sd * sd)
         dev = abs(norm - self.g)
@@ -555,7 +559,7 @@ class SensorEstimator:
         if self._mag_init and self._t_mag is not None and t - self._t_mag < self._mag_interval_us:
             return
         self.predict_to(t)
-        r = self._r
+        r = self._st[sk.R:sk.R + 6].tolist()
         mn = r[0] * mx + r[1] * my + r[2] * mz
         me = r[3] * mx + r[4] * my + r[5] * mz
         hn = math.hypot(mn, me)
@@ -596,18 +600,17 @@ class SensorEstimator:
         self.predict_to(s.t_us)
         self._flush_alt()
         kf = self.alt_kf
-        y = -alt - self._alt[0]
+        st = self._st
+        y = -alt - float(st[sk.ALT])
         ok, reset = self._gate("baro", y * y / (kf.P[0, 0] + self._r_baro), 1)
         if not ok:
             return
         if reset:
             kf.P[0, 0] += y * y
         kf.update(np.array((y,)), R=self._R_baro, H=_H_BARO)
-        dx = kf.x
-        al = self._alt
-        al[0] += dx[0]
-        al[1] += dx[1]
-        al[2] += dx[2]
+        dx = kf.x.tolist()
+        al = st[sk.ALT:sk.ALT + 3].tolist()
+        st[sk.ALT:sk.ALT + 3] = (al[0] + dx[0], al[1] + dx[1], al[2] + dx[2])
         kf.x = np.zeros(3)
 
     def _on_position(self, s: PositionSample) -> None:
@@ -618,7 +621,8 @@ class SensorEstimator:
             return
         self.predict_to(s.t_us)
         self._flush_hor()
-        kf, hr = self.hor_kf, self._hor
+        kf, st = self.hor_kf, self._st
+        hr = st[sk.HOR:sk.HOR + 4].tolist()
         yn, ye = n - hr[0], e - hr[2]
         p = kf.P
         s00, s01, s11 = p[0, 0] + self._r_pos, p[0, 2], p[2, 2] + self._r_pos
@@ -630,11 +634,8 @@ class SensorEstimator:
             p[0, 0] += yn * yn
             p[2, 2] += ye * ye
         kf.update(np.array((yn, ye)), R=self._R_pos, H=_H_POS)
-        dx = kf.x
-        hr[0] += dx[0]
-        hr[1] += dx[1]
-        hr[2] += dx[2]
-        hr[3] += dx[3]
+        dx = kf.x.tolist()
+        st[sk.HOR:sk.HOR + 4] = (hr[0] + dx[0], hr[1] + dx[1], hr[2] + dx[2], hr[3] + dx[3])
         kf.x = np.zeros(4)
         self._pos_seen = True
 
@@ -653,35 +654,23 @@ class SensorEstimator:
         return True, False
 
     def _inject_att(self, dx) -> None:
-        """Move the attitude error estimate dx = (dtheta_NED [rad], db [rad/s]) into the nominal state."""
-        d = dx.tolist()
-        lim = self._bias_lim
-        b = self._b
-        for i in range(3):
-            b[i] = min(lim, max(-lim, b[i] + d[3 + i]))
-        self._rotate_ned(d[0], d[1], d[2])
+        """Move the attitude error estimate dx = (dtheta_NED [rad], db [rad/s]) into the nominal state
+        (the bias clamped to +-gyro_bias_limit_rad_s; :func:`flightctl.estimation.sensor_kernels.inject`)."""
+        sk.inject(self._st, np.ascontiguousarray(dx, dtype=float), self._bias_lim)
         self.att_kf.x = np.zeros(6)
 
     def _rotate_ned(self, tn: float, te: float, td: float) -> None:
         """q <- exp(dtheta) (x) q for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
-        self._q = _normalise(quaternion_multiply(_rotvec_quat(0.5 * tn, 0.5 * te, 0.5 * td), self._q))
-        self._r = _rotation(*self._q)
+        sk.rotate_ned(self._st, tn, te, td)
 
-    def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple) -> Estimate:
+    def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple, v: list) -> Estimate:
         """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates
-        (pitch clamped off +-90 deg for the rate conversion)."""
+        (pitch clamped off +-90 deg for the rate conversion); ``v``: the state array as a list (the bias)."""
         roll, pitch, yaw = quaternion_to_euler(*q)
         yaw = wrap_pi(yaw)
         g = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0)
-        b = self._b
         th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT     # (NaN -> the limit, as before)
         th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
-        rates = body_rates_to_euler_rates(roll, th, g[0] - b[0], g[1] - b[1], g[2] - b[2])
+        rates = body_rates_to_euler_rates(roll, th, g[0] - v[13], g[1] - v[14], g[2] - v[15])
         return Estimate(t_us=t_us, pos_ned_m=pos, vel_ned_m_s=vel, accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
                         euler_rad=(roll, pitch, yaw), euler_rates_rad_s=rates)
-
-
-def _normalise(q: tuple) -> tuple:
-    """Unit quaternion of q."""
-    k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)

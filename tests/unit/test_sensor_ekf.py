@@ -470,3 +470,90 @@ def test_every_sensor_ekf_yaml_line_states_its_unit():
     assert len(body) == len(dataclasses.fields(CFG))
     for ln in body:
         assert "#" in ln and "[" in ln.split("#", 1)[1] and "]" in ln.split("#", 1)[1], ln
+
+
+# ------------------------------------------------------------------------------------------- kernels
+def _reference_imu_step(st: list, dt, gyro, accel, g, propagate, accumulate) -> list:
+    """The per-IMU-sample arithmetic as the estimator wrote it in Python floats before the kernels
+    (frames.quaternion_multiply, sensor_ekf._rotvec_quat / _rotation, the loops over M and the window)."""
+    from flightctl.estimation.sensor_ekf import _rotation, _rotvec_quat
+    from flightctl.frames import quaternion_multiply
+
+    st = list(st)
+    if propagate:
+        q, b = st[0:4], st[13:16]
+        h = 0.5 * dt
+        q = quaternion_multiply(q, _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])))
+        k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        st[0:4] = [q[0] * k, q[1] * k, q[2] * k, q[3] * k]
+        r = _rotation(*st[0:4])
+        st[4:13] = r
+        for i in range(9):
+            st[16 + i] -= r[i] * dt
+        st[25] += dt
+        a_d = r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + g - st[28]
+        st[33] = a_d
+        st[26] += (st[27] + 0.5 * a_d * dt) * dt
+        st[27] += a_d * dt
+        st[34] += dt
+        st[29] += st[30] * dt
+        st[31] += st[32] * dt
+        st[35] += dt
+    if accumulate:
+        r, (f0, f1, f2) = st[4:13], accel
+        st[36] += r[0] * f0 + r[1] * f1 + r[2] * f2
+        st[37] += r[3] * f0 + r[4] * f1 + r[5] * f2
+        st[38] += r[6] * f0 + r[7] * f1 + r[8] * f2
+    return st
+
+
+def test_imu_kernel_is_bit_identical_to_the_python_float_formulas():
+    """The compiled IMU step gives exactly (==, not within a tolerance) what the Python float code gives:
+    numba compiles it without fast-math, in the same operation order."""
+    from flightctl.estimation import sensor_kernels as sk
+    from flightctl.estimation.sensor_ekf import _rotation
+    from flightctl.frames import euler_to_quaternion
+
+    rng = np.random.default_rng(7)
+    st = np.zeros(sk.SIZE)
+    q = euler_to_quaternion(0.3, -0.2, 2.0)
+    st[0:4], st[4:13] = q, _rotation(*q)
+    st[13:16] = (0.01, -0.02, 0.005)
+    st[26:33] = rng.normal(size=7)
+    ref = st.tolist()
+    for k in range(2000):
+        dt = float(rng.uniform(1e-4, 0.02))
+        gyro = tuple(rng.normal(0.0, 0.5 if k % 3 else 1e-5, 3).tolist())   # both branches of the exp
+        accel = tuple((rng.normal(0.0, 1.0, 3) + (0.0, 0.0, -G)).tolist())
+        prop, acc = k % 7 != 0, k % 5 != 0
+        if k % 8 == 0:                        # a new gravity window, as after an update
+            st[sk.ACC:sk.ACC + 3] = 0.0
+            ref[sk.ACC:sk.ACC + 3] = [0.0, 0.0, 0.0]
+        ref = _reference_imu_step(ref, dt, gyro, accel, G, prop, acc)
+        sk.imu_step(st, dt, *gyro, *accel, G, prop, acc)
+        assert st.tolist() == ref, f"step {k}"
+
+
+def test_kernels_match_python():
+    """The whole estimator with the compiled kernels and with the same kernels run by CPython
+    (``py_func``) ends in exactly the same state."""
+    from flightctl.estimation import sensor_kernels as sk
+    from flightctl.jit import JIT
+
+    if not JIT:
+        pytest.skip("numba is not compiling (the kernels already run as Python)")
+    ticks = _stream(3.0, euler_fn=lambda t: (0.2 * math.sin(t), 0.1 * math.cos(2 * t), 0.5 * t),
+                    rates_fn=lambda t: (0.2 * math.cos(t), -0.2 * math.sin(2 * t), 0.5),
+                    alt_fn=lambda t: 0.5 * t, pos_fn=lambda t: (0.1 * t, -0.2 * t), gyro_bias=(0.01, -0.01, 0.02))
+    compiled = _snapshot(_run(SensorEstimator(CFG_BARO, yaw0_rad=0.4), ticks))
+    names = ("set_rotation", "_translate", "_accumulate_m", "imu_step", "coast", "rotate_ned", "inject",
+             "att_transition")
+    saved = {n: getattr(sk, n) for n in names}
+    try:
+        for n in names:
+            setattr(sk, n, saved[n].py_func)
+        python = _snapshot(_run(SensorEstimator(CFG_BARO, yaw0_rad=0.4), ticks))
+    finally:
+        for n in names:
+            setattr(sk, n, saved[n])
+    _assert_same(compiled, python)

@@ -1,0 +1,189 @@
+"""Compiled per-sample kernels of the raw-sensor estimator (:mod:`flightctl.estimation.sensor_ekf`).
+
+The estimator's nominal state lives in one float64 array (layout below) that these kernels update in
+place: the IMU step (quaternion integration, rotation matrix, the lazily accumulated covariance terms,
+the altitude/position integration and the gravity window's sum), the coast without IMU data, the
+error injection, and the attitude filter's F and Q over the accumulated interval. They are the
+Python-float code they replace, written out in the same operation order (numba compiles without
+fast-math, so there is no reassociation and no fused multiply-add): the results are bit-identical
+with and without numba (``tests/unit/test_sensor_ekf.py::test_kernels_match_python``). The 6 x 6
+covariance algebra stays filterpy's (``KalmanFilter.predict`` / ``update``), whose matrix products go
+through numpy's BLAS. Why compiled: the per-IMU-sample work is a few dozen float operations, which
+cost about 7 us in CPython and 1 us as one compiled call (docs/architecture.md).
+
+State layout (indices into the array):
+
+=========  ==============================================================================
+0-3        q, unit quaternion FRD -> NED (w, x, y, z)
+4-12       R(q), row-major rotation matrix FRD -> NED
+13-15      gyro bias b [rad/s, FRD]
+16-24      M = -sum R dt, row-major (the attitude covariance's accumulated transition block)
+25         T_att, interval accumulated for the attitude covariance [s]
+26-28      altitude nominal: down [m], down velocity [m/s], vertical accelerometer bias [m/s^2]
+29-32      north [m], vN [m/s], east [m], vE [m/s]
+33         last down acceleration used [m/s^2]
+34, 35     T_alt, T_hor, intervals accumulated for the altitude / north-east covariances [s]
+36-38      sum of R f over the current gravity window (NED) [m/s^2]
+=========  ==============================================================================
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightctl.jit import jit
+
+Q, R, B, M, T_ATT, ALT, HOR, A_D, T_ALT, T_HOR, ACC = 0, 4, 13, 16, 25, 26, 29, 33, 34, 35, 36
+SIZE = 39
+
+
+@jit
+def set_rotation(st):
+    """st[4:13] = R(q) of st[0:4] (the float formulas of ``sensor_ekf._rotation``)."""
+    w, x, y, z = st[0], st[1], st[2], st[3]
+    st[4] = 1.0 - 2.0 * (y * y + z * z)
+    st[5] = 2.0 * (x * y - w * z)
+    st[6] = 2.0 * (x * z + w * y)
+    st[7] = 2.0 * (x * y + w * z)
+    st[8] = 1.0 - 2.0 * (x * x + z * z)
+    st[9] = 2.0 * (y * z - w * x)
+    st[10] = 2.0 * (x * z - w * y)
+    st[11] = 2.0 * (y * z + w * x)
+    st[12] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@jit
+def _translate(st, dt, a_d):
+    """Altitude nominal over dt [s] with down acceleration a_d; north/east on their velocities."""
+    st[33] = a_d
+    st[26] += (st[27] + 0.5 * a_d * dt) * dt
+    st[27] += a_d * dt
+    st[34] += dt
+    st[29] += st[30] * dt
+    st[31] += st[32] * dt
+    st[35] += dt
+
+
+@jit
+def _accumulate_m(st, dt):
+    for i in range(9):
+        st[16 + i] -= st[4 + i] * dt
+    st[25] += dt
+
+
+@jit
+def imu_step(st, dt, g0, g1, g2, f0, f1, f2, grav, propagate, accumulate):
+    """One IMU sample (gyro g [rad/s], specific force f [m/s^2], FRD).
+
+    ``propagate``: integrate q over dt [s] with the bias-corrected rate, q <- normalise(q (x) exp(w dt/2)),
+    refresh R, accumulate M and T_att, and integrate the altitude with a_d = (R f)_D + grav - b_a and
+    north/east on their velocities. ``accumulate``: add R f (with the new R) to the gravity window."""
+    if propagate:
+        h = 0.5 * dt
+        hx, hy, hz = h * (g0 - st[13]), h * (g1 - st[14]), h * (g2 - st[15])
+        n2 = hx * hx + hy * hy + hz * hz
+        if n2 < 1e-8:
+            c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+        else:
+            a = math.sqrt(n2)
+            c, s = math.cos(a), math.sin(a) / a
+        qw, qx, qy, qz = c, hx * s, hy * s, hz * s
+        pw, px, py, pz = st[0], st[1], st[2], st[3]
+        w = pw * qw - px * qx - py * qy - pz * qz
+        x = pw * qx + px * qw + py * qz - pz * qy
+        y = pw * qy - px * qz + py * qw + pz * qx
+        z = pw * qz + px * qy - py * qx + pz * qw
+        k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
+        set_rotation(st)
+        _accumulate_m(st, dt)
+        _translate(st, dt, st[10] * f0 + st[11] * f1 + st[12] * f2 + grav - st[28])
+    if accumulate:
+        st[36] += st[4] * f0 + st[5] * f1 + st[6] * f2
+        st[37] += st[7] * f0 + st[8] * f1 + st[9] * f2
+        st[38] += st[10] * f0 + st[11] * f1 + st[12] * f2
+
+
+@jit
+def coast(st, dt):
+    """dt [s] without IMU data: attitude held (M and T_att still accumulate), altitude and north/east on
+    their velocities."""
+    _accumulate_m(st, dt)
+    _translate(st, dt, 0.0)
+
+
+@jit
+def rotate_ned(st, tn, te, td):
+    """q <- normalise(exp(dtheta / 2) (x) q) for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
+    hx, hy, hz = 0.5 * tn, 0.5 * te, 0.5 * td
+    n2 = hx * hx + hy * hy + hz * hz
+    if n2 < 1e-8:
+        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+    else:
+        a = math.sqrt(n2)
+        c, s = math.cos(a), math.sin(a) / a
+    pw, px, py, pz = c, hx * s, hy * s, hz * s
+    qw, qx, qy, qz = st[0], st[1], st[2], st[3]
+    w = pw * qw - px * qx - py * qy - pz * qz
+    x = pw * qx + px * qw + py * qz - pz * qy
+    y = pw * qy - px * qz + py * qw + pz * qx
+    z = pw * qz + px * qy - py * qx + pz * qw
+    k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
+    set_rotation(st)
+
+
+@jit
+def inject(st, dx, lim):
+    """Move the attitude error dx = (dtheta_NED [rad], db [rad/s]) into the nominal state: the bias
+    clamped to +-lim [rad/s] (Python's min(lim, max(-lim, v)), NaN included), then :func:`rotate_ned`."""
+    for i in range(3):
+        v = st[13 + i] + dx[3 + i]
+        v = v if v > -lim else -lim
+        st[13 + i] = v if v < lim else lim
+    rotate_ned(st, dx[0], dx[1], dx[2])
+
+
+@jit
+def att_transition(st, f, q, qg_rate, qb_rate):
+    """F and Q of the attitude error over the accumulated interval T = st[25], written into f and q (6 x 6;
+    f's other entries are the identity's): F = [[I, M], [0, I]], Q = [[sg^2 T I + sb^2 T/3 M M^T,
+    sb^2 T/2 M], [., sb^2 T I]]; then M and T_att are reset to zero."""
+    t = st[25]
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = st[16], st[17], st[18], st[19], st[20], st[21], st[22], st[23], st[24]
+    qb = qb_rate * t
+    qg = qg_rate * t
+    c = qb / 3.0
+    a00 = c * (m0 * m0 + m1 * m1 + m2 * m2) + qg
+    a01 = c * (m0 * m3 + m1 * m4 + m2 * m5)
+    a02 = c * (m0 * m6 + m1 * m7 + m2 * m8)
+    a11 = c * (m3 * m3 + m4 * m4 + m5 * m5) + qg
+    a12 = c * (m3 * m6 + m4 * m7 + m5 * m8)
+    a22 = c * (m6 * m6 + m7 * m7 + m8 * m8) + qg
+    h = 0.5 * qb
+    for i in range(3):
+        for j in range(3):
+            f[i, 3 + j] = st[16 + 3 * i + j]
+            b = h * st[16 + 3 * i + j]
+            q[i, 3 + j] = b
+            q[3 + j, i] = b
+            q[3 + i, 3 + j] = qb if i == j else 0.0
+    q[0, 0], q[0, 1], q[0, 2] = a00, a01, a02
+    q[1, 0], q[1, 1], q[1, 2] = a01, a11, a12
+    q[2, 0], q[2, 1], q[2, 2] = a02, a12, a22
+    for i in range(9):
+        st[16 + i] = 0.0
+    st[25] = 0.0
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's disk cache) every kernel with the argument types the estimator uses."""
+    st = np.zeros(SIZE)
+    st[0] = 1.0
+    imu_step(st, 0.004, 0.01, 0.0, 0.0, 0.0, 0.0, -9.8, 9.8, True, True)
+    coast(st, 0.001)
+    inject(st, np.zeros(6), 0.1)
+    rotate_ned(st, 0.0, 0.0, 0.1)
+    att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)

@@ -28,6 +28,8 @@ The options of a flightctl recording (output mode, rate, estimator, --set overri
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,8 +186,31 @@ def load_replay_config(cfg_loader, meta: dict):
     return cfg_loader(list(meta.get("param_overrides", [])))
 
 
+#: pause Python's cyclic garbage collector during a replay (see :func:`_gc_paused`)
+PAUSE_GC = True
+
+
+@contextlib.contextmanager
+def _gc_paused():
+    """Python's cyclic garbage collector off for the duration (restored after, as it was).
+
+    A replay allocates its whole input at once (about 30,000 sample objects for a one-minute ULog) and
+    then a few objects per tick that it keeps (the per-tick records); each collection of the older
+    generations walks all of them again, for nothing: a replay makes next to no cyclic garbage
+    (a few hundred objects for the logs of docs/replay.md, freed by reference counting otherwise).
+    Reading sample.ulg takes 0.09 s instead of 0.11 with it off."""
+    if not PAUSE_GC or not gc.isenabled():
+        yield
+        return
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+
+
 def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lambda s: None) -> ReplayResult:
-    """Replay one log file (see the module docstring).
+    """Replay one log file (see the module docstring; Python's garbage collector is paused meanwhile).
 
     Parameters
     ----------
@@ -201,9 +226,13 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
     ReplayError
         When the file holds nothing usable.
     """
+    with _gc_paused():
+        return _replay_file(Path(path), cfg_loader, opts, log)
+
+
+def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResult:
     from flightctl.logs import LogFormatError, detect_format, read_log
 
-    path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as exc:

@@ -583,13 +583,9 @@ class SensorEstimator:
             return
         if reset:
             p[2, 2] += y * y
-        pc = p[:, 2].copy()
-        sv = pc[2] + self._r_mag
-        k = pc / sv
-        k[0] = k[1] = 0.0                     # yaw only: never tilt roll/pitch
-        kpc = np.outer(k, pc)
-        kf.P = p - kpc - kpc.T + sv * np.outer(k, k)   # Joseph form for this gain (outer(pc, k) = kpc.T)
-        self._inject_att(k * y)
+        # yaw only (the gains of dN, dE zeroed: never tilt roll/pitch), Joseph form for that gain
+        kf.P, dx = sk.yaw_update(p, y, self._r_mag)
+        self._inject_att(dx)
 
     def _on_baro(self, s: BaroSample) -> None:
         """Altitude update: down = -alt_m [m]."""

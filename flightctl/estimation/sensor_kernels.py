@@ -178,6 +178,24 @@ def att_transition(st, f, q, qg_rate, qb_rate):
     st[25] = 0.0
 
 
+@jit
+def yaw_update(p, y, r_mag):
+    """The heading update of the attitude error covariance p (6 x 6) for the yaw innovation y [rad] of
+    variance r_mag, H = e_3, with the gain rows of dN and dE zeroed (yaw only) and the Joseph form for that
+    gain: P' = P - k pc^T - pc k^T + s k k^T (pc = P e_3, s = pc_3 + r_mag, k = pc / s). Returns (P', k y),
+    elementwise in the order of the numpy expression it replaces (bit-identical)."""
+    pc = p[:, 2].copy()
+    sv = pc[2] + r_mag
+    k = pc / sv
+    k[0] = 0.0
+    k[1] = 0.0
+    out = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            out[i, j] = ((p[i, j] - k[i] * pc[j]) - k[j] * pc[i]) + sv * (k[i] * k[j])
+    return out, k * y
+
+
 def warm_up() -> None:
     """Compile (or load from numba's disk cache) every kernel with the argument types the estimator uses."""
     st = np.zeros(SIZE)
@@ -187,3 +205,4 @@ def warm_up() -> None:
     inject(st, np.zeros(6), 0.1)
     rotate_ned(st, 0.0, 0.0, 0.1)
     att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)
+    yaw_update(np.eye(6), 0.01, 1e-3)

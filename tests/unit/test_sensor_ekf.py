@@ -547,7 +547,7 @@ def test_kernels_match_python():
                     alt_fn=lambda t: 0.5 * t, pos_fn=lambda t: (0.1 * t, -0.2 * t), gyro_bias=(0.01, -0.01, 0.02))
     compiled = _snapshot(_run(SensorEstimator(CFG_BARO, yaw0_rad=0.4), ticks))
     names = ("set_rotation", "_translate", "_accumulate_m", "imu_step", "coast", "rotate_ned", "inject",
-             "att_transition")
+             "att_transition", "yaw_update")
     saved = {n: getattr(sk, n) for n in names}
     try:
         for n in names:
@@ -557,3 +557,23 @@ def test_kernels_match_python():
         for n in names:
             setattr(sk, n, saved[n])
     _assert_same(compiled, python)
+
+
+def test_yaw_update_kernel_is_bit_identical_to_the_numpy_joseph_form():
+    """The compiled heading update of P equals the numpy expression it replaced, exactly."""
+    from flightctl.estimation import sensor_kernels as sk
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.normal(size=(6, 6))
+        p = a @ a.T * float(rng.uniform(1e-6, 1.0))
+        y, r_mag = float(rng.normal(0.0, 0.2)), float(rng.uniform(1e-4, 1e-2))
+        pc = p[:, 2].copy()
+        sv = pc[2] + r_mag
+        k = pc / sv
+        k[0] = k[1] = 0.0
+        kpc = np.outer(k, pc)
+        expected = p - kpc - kpc.T + sv * np.outer(k, k)
+        got, dx = sk.yaw_update(p, y, r_mag)
+        assert np.array_equal(got, expected)
+        assert np.array_equal(dx, k * y)

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightctl.jit import JIT, jit
 from flightctl.logs.common import (LogData, LogFormatError, Streams, assemble, fmt_list, quaternions_to_euler,
                                    region_warnings)
 from flightctl.mavlink.codec import decode_px4_mode, px4_custom_mode
@@ -132,6 +133,7 @@ class _Defs:
         self.formats: dict = {}          # name -> list of (type, array_size, field_name)
         self.size_cache: dict = {}
         self.subs: dict = {}             # msg_id -> (topic label, exact payload size, max payload size, used)
+        self.subs_version = 0            # incremented at every change of ``subs`` (see _DataWalk)
         self.orphans: dict = {}          # msg_id -> message size of data whose subscription is unknown
         self.last_format: str | None = None
 
@@ -261,6 +263,7 @@ def _check(buf, pos: int, size: int, typ: int, in_data: bool, defs: _Defs, commi
             return (not commit and _orphan_topic(buf, pos, size)), True
         if commit:
             multi, msg_id = buf[p], buf[p + 1] | (buf[p + 2] << 8)
+            defs.subs_version += 1
             defs.subs[msg_id] = (name if multi == 0 else f"{name}[{multi}]", sizes[0], sizes[1],
                                  defs.topics is None or name in defs.topics)
         return True, True
@@ -345,6 +348,94 @@ def _chain_ok(buf, pos: int, n: int, in_data: bool, defs: _Defs, limit: int, str
     return True
 
 
+@jit
+def _walk_data(buf, pos, n, stop, sub_idx, lo, hi, used, cnt, out, tail_end):
+    """The data messages ('D') from ``pos`` on, as long as each one is valid by the rule of the scan's main
+    loop (a subscribed msg_id, payload size within [lo, hi] of its topic, inside the file and not
+    past ``stop``, the next appended-data boundary): per subscription index k = sub_idx[msg_id], count it
+    in cnt[k]; the byte ranges of the unused topics' messages go into ``out`` (consecutive ones merged,
+    the first one into the range that ends at ``tail_end``, the last unused range found before). Stops at
+    the first other message or when ``out`` is full.
+
+    Returns (pos after the last message walked, its start, its subscription index, rows of out used,
+    tail_end); a start of -1 when nothing was walked."""
+    last_start = -1
+    last_k = -1
+    nu = 0
+    cap = out.shape[0]
+    while pos + 3 <= n and pos < stop and nu < cap:
+        size = np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
+        end = pos + 3 + size
+        if buf[pos + 2] != 68 or size < 2 or end > n or end > stop:
+            break
+        k = sub_idx[np.int64(buf[pos + 3]) | (np.int64(buf[pos + 4]) << 8)]
+        if k < 0 or size - 2 < lo[k] or size - 2 > hi[k]:
+            break
+        cnt[k] += 1
+        if not used[k]:
+            if nu > 0 and out[nu - 1, 1] == pos:
+                out[nu - 1, 1] = end
+            elif nu == 0 and tail_end == pos:
+                tail_end = end
+            else:
+                out[nu, 0] = pos
+                out[nu, 1] = end
+                nu += 1
+        last_start = pos
+        last_k = k
+        pos = end
+    return pos, last_start, last_k, nu, tail_end
+
+
+class _DataWalk:
+    """The compiled fast path of :func:`scan_ulog` over runs of valid data messages (:func:`_walk_data`),
+    with the subscription table as arrays, rebuilt when the scan's subscriptions change. The scan's
+    Python loop handles every other message, and any data message the fast path stops at, as before."""
+
+    def __init__(self, buf, defs: _Defs) -> None:
+        self.buf = np.frombuffer(buf, dtype=np.uint8)
+        self.n = len(self.buf)
+        self.defs = defs
+        self.version = -1
+        self.out = np.zeros((4096, 2), dtype=np.int64)
+
+    def _tables(self) -> None:
+        subs = self.defs.subs
+        self.sub_idx = np.full(65536, -1, dtype=np.int64)
+        self.labels = []
+        lo, hi, used = [], [], []
+        for k, (msg_id, (label, exact, full, use)) in enumerate(subs.items()):
+            self.sub_idx[msg_id] = k
+            self.labels.append(label)
+            lo.append(exact)
+            hi.append(full)
+            used.append(use)
+        self.lo = np.array(lo + [0], dtype=np.int64)
+        self.hi = np.array(hi + [0], dtype=np.int64)
+        self.used = np.array(used + [True], dtype=np.bool_)
+        self.version = self.defs.subs_version
+
+    def walk(self, pos: int, stop: int, counts: dict, unused: list) -> tuple:
+        """Walk from ``pos`` (see :func:`_walk_data`), updating ``counts`` and ``unused`` as the Python loop
+        does; returns (new pos, start of the last message walked or -1, its topic label)."""
+        if self.version != self.defs.subs_version:
+            self._tables()
+        cnt = np.zeros(len(self.lo), dtype=np.int64)
+        tail = unused[-1][1] if unused else -1
+        p, last, k, nu, tail2 = _walk_data(self.buf, pos, self.n, stop, self.sub_idx, self.lo, self.hi, self.used,
+                                           cnt, self.out, tail)
+        if last < 0:
+            return pos, -1, None
+        for i in np.flatnonzero(cnt).tolist():
+            label = self.labels[i]
+            counts[label] = counts.get(label, 0) + int(cnt[i])
+        if tail2 != tail:
+            unused[-1][1] = int(tail2)
+        if nu:
+            unused.extend(self.out[:nu].tolist())
+        return int(p), int(last), self.labels[k]
+
+
 def scan_ulog(buf, path="<bytes>", topics=None) -> ScanResult:
     """Walk the messages of a ULog file image ``buf`` and validate them (see the module docstring).
 
@@ -370,6 +461,7 @@ def scan_ulog(buf, path="<bytes>", topics=None) -> ScanResult:
     seg_ends: list = []      # appended-data boundaries still ahead
     subs = defs.subs
     orphans = defs.orphans
+    fast = _DataWalk(buf, defs) if JIT else None      # without numba the Python loop does it all
     while True:
         if seg_ends and pos >= seg_ends[0]:
             seg_ends.pop(0)
@@ -391,6 +483,12 @@ def scan_ulog(buf, path="<bytes>", topics=None) -> ScanResult:
                 break
             ok = False
         elif typ == _D and in_data and size >= 2:
+            if fast is not None:
+                p, start, label = fast.walk(pos, seg_ends[0] if seg_ends else n, counts, unused)
+                if start >= 0:
+                    last_start, last_sub, last_label = start, None, label
+                    pos = p
+                    continue
             msg_id = buf[pos + 3] | (buf[pos + 4] << 8)
             s = subs.get(msg_id)
             if s is not None:
@@ -456,6 +554,7 @@ def scan_ulog(buf, path="<bytes>", topics=None) -> ScanResult:
         bad_from = last_start if dropped else pos
         if dropped and last_sub is not None:
             subs.pop(last_sub, None)
+            defs.subs_version += 1
         if dropped and last_label is not None:
             if buf[last_start + 2] == _F:
                 defs.drop_format(last_label)

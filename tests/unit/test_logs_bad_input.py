@@ -330,3 +330,48 @@ def test_ulog_appended_data(tmp_path):
     got, ref = imu_by_t(log), imu_by_t(full)
     assert all(ref[t] == s for t, s in got.items())
     assert max(got) == max(ref) and 0.7 * len(ref) < len(got) < 0.85 * len(ref)
+
+
+# ------------------------------------------------------------------------- the compiled scan
+def _damaged_ulogs() -> list:
+    """Images of the two ULog files: whole, cut, with garbage inserted (among the data and among the
+    definitions), overwritten at scattered places, and with appended data."""
+    out = []
+    rng = np.random.default_rng(11)
+    for src in (ULOG, ULOG_SMALL):
+        buf = src.read_bytes()
+        out += [buf, buf[:int(len(buf) * 0.6) + 1]]
+        for at in (2000, int(len(buf) * 0.4), int(len(buf) * 0.8)):
+            out.append(buf[:at] + rng.integers(0, 256, 500, dtype=np.uint8).tobytes() + buf[at:])
+        b = bytearray(buf)
+        for _ in range(6):
+            at = int(rng.integers(2000, len(b) - 64))
+            b[at:at + 64] = rng.integers(0, 256, 64, dtype=np.uint8).tobytes()
+        out.append(bytes(b))
+    buf = ULOG_SMALL.read_bytes()
+    msgs = ulog_messages(buf)
+    mid = next(m for m in msgs if m[0] > len(buf) * 0.5 and m[2] == "D")
+    later = next(m for m in msgs if m[0] > len(buf) * 0.7)
+    cut = mid[0] + (mid[1] + 3) // 2
+    b = bytearray(buf[:cut] + buf[later[0]:])
+    b[msgs[0][0] + 3 + 8] |= 1
+    struct.pack_into("<Q", b, msgs[0][0] + 3 + 16, cut)
+    out.append(bytes(b))
+    return out
+
+
+def test_ulog_scan_fast_path_gives_the_python_scan(monkeypatch):
+    """scan_ulog's compiled walk over runs of data messages finds exactly what its Python loop finds
+    (regions, kept and unused ranges, counts, orphans, truncation), on whole and damaged files."""
+    from flightctl.jit import JIT
+    from flightctl.logs import ulog
+
+    if not JIT:
+        pytest.skip("numba is not compiling: the scan is the Python loop only")
+    for img in _damaged_ulogs():
+        fast = vars(ulog.scan_ulog(img, topics=ulog.TOPICS))
+        with monkeypatch.context() as m:
+            m.setattr(ulog, "JIT", False)
+            slow = vars(ulog.scan_ulog(img, topics=ulog.TOPICS))
+        assert fast == slow
+        assert fast["unused"]                  # the fast path had unused topics to cut

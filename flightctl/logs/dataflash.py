@@ -13,6 +13,16 @@ message by message with ``recv_msg`` and turns those gaps into warnings with byt
   messages DFReader found inside garbage (a chance 0xA3 0x95) are dropped and the gaps merged;
 * a cut file ends inside a message: DFReader returns None there, and the warning names the offset.
 
+The walk has a fast path (:func:`_fast_walk`): a numba kernel finds the same message boundaries as
+DFReader's ``_parse_next`` (the same byte-by-byte resynchronisation, FMT messages handled in Python
+with pymavlink's own ``DFFormat``), and the fields used are decoded per message type with numpy
+(one structured-array view of all the messages of a type, with DFReader's conversions and
+multipliers: ``float(int) / (1 / mult)``), instead of one DFReader message object per message; the
+few event messages (MODE, EV, ARM, PARM, MSG) are decoded by pymavlink's ``DFMessage`` as before.
+Where it could differ from DFReader (a format redefined in the file, an unusual field type, no
+numba), the DFReader walk runs instead; both give the same result
+(``tests/unit/test_logs_bad_input.py::test_dataflash_fast_walk_gives_the_dfreader_walk``).
+
 DFReader is subclassed only to skip two start-up steps a single sequential pass does not need: the
 per-type index (whose Cython builder prints a line per bad byte to the process's stderr, beyond
 Python's reach) and the GPS clock search (times come from each message's TimeUS, or TimeMS x 1000 in
@@ -29,13 +39,16 @@ VN, VE, VD [m/s], NED), CTUN (Alt [m]: the reference altitude), MODE (ModeNum), 
 
 from __future__ import annotations
 
+import array
 import contextlib
 import io
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
 
+from flightctl.jit import JIT, jit
 from flightctl.logs.common import LogData, LogFormatError, Streams, assemble, fmt_list, region_warnings, wrap_pi_array
 from flightctl.mavlink.codec import decode_mode
 
@@ -96,7 +109,9 @@ class _Discard(io.TextIOBase):
 
 class _Collector:
     def __init__(self) -> None:
-        self.rows: dict = {k: [] for k in _FIELDS}       # type -> list of (t_us, start, values...)
+        # type -> list of (t_us, start, values...) while walking; then (t_us, start, values (n, k)) arrays
+        # or None (:func:`_rows_to_arrays`)
+        self.rows: dict = {k: [] for k in _FIELDS}
         self.modes: list = []                             # (t_us, start, armed or None, mode number or None)
         self.params: list = []                            # (t_us, start, name, value)
         self.texts: list = []                             # (t_us, start, text)
@@ -193,6 +208,287 @@ def _walk(r, col: _Collector) -> None:
             col.trailing = (prev_end, n)
 
 
+def _rows_to_arrays(col: _Collector) -> None:
+    """The rows collected by :func:`_walk` as arrays: (t_us int64, start int64, values float (n, k)), or None."""
+    for name, rows in col.rows.items():
+        if isinstance(rows, list):
+            col.rows[name] = None if not rows else (np.array([x[0] for x in rows], dtype=np.int64),
+                                                    np.array([x[1] for x in rows], dtype=np.int64),
+                                                    np.array([x[2:] for x in rows], dtype=float))
+
+
+# ------------------------------------------------------------------------------------- the fast walk
+_END, _TRUNCATED, _SPECIAL, _FULL = 0, 1, 2, 3
+_INT_CHARS = frozenset("bBhHiIqQM")
+_FLOAT_CHARS = frozenset("fdg")
+_SCALED_CHARS = frozenset("cCeEL")
+_NP_CHARS = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
+             "f": "<f4", "d": "<f8", "e": "<f2"}
+_STRUCT_TOKEN = re.compile(r"(\d*)([a-zA-Z?])")
+
+
+class _Unsupported(Exception):
+    """The fast walk cannot be sure to reproduce DFReader on this file: the DFReader walk is used."""
+
+
+@jit
+def _df_walk(buf, pos, n, lens, special, starts, types):
+    """Message boundaries from ``pos`` on, as DFReader's ``_parse_next`` finds them: a message starts at
+    0xA3 0x95 and a known type (lens[type] > 0, its length), else one byte is skipped. Fills starts /
+    types. Returns (pos, messages found, status): _END (fewer than 3 bytes left), _TRUNCATED (the file
+    ends inside the message at pos), _SPECIAL (the message at pos needs Python: an FMT, or a type
+    whose struct does not fit its length), _FULL (the output arrays are full)."""
+    nm = 0
+    cap = starts.shape[0]
+    while True:
+        if nm == cap:
+            return pos, nm, 3
+        if n - pos < 3:
+            return pos, nm, 0
+        t = buf[pos + 2]
+        if buf[pos] != 0xA3 or buf[pos + 1] != 0x95 or lens[t] == 0:
+            pos += 1
+            continue
+        if n - pos - 3 < lens[t] - 3:
+            return pos, nm, 1
+        if special[t]:
+            return pos, nm, 2
+        starts[nm] = pos
+        types[nm] = t
+        nm += 1
+        pos += lens[t]
+
+
+def _np_dtype(msg_struct: str, size: int) -> np.dtype:
+    """A packed numpy structured dtype (fields f0, f1, ...) of a little-endian struct format."""
+    if not msg_struct.startswith("<"):
+        raise _Unsupported(msg_struct)
+    names, formats, offsets, ofs = [], [], [], 0
+    for count, ch in _STRUCT_TOKEN.findall(msg_struct[1:]):
+        if ch == "s":
+            f = f"S{int(count or 1)}"
+        elif ch in _NP_CHARS and not count:
+            f = _NP_CHARS[ch]
+        else:
+            raise _Unsupported(msg_struct)
+        names.append(f"f{len(names)}")
+        formats.append(f)
+        offsets.append(ofs)
+        ofs += np.dtype(f).itemsize
+    if ofs != size:
+        raise _Unsupported(msg_struct)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": size})
+
+
+def _column(fmt, rec, field: str, kind: str) -> np.ndarray:
+    """One field of every message of a type, as DFReader's ``DFMessage.__getattr__`` gives it: 'int' (an
+    integer field, int()), 'float' (float(), then its multiplier: v / (1 / mult) for 0 < mult < 1)."""
+    i = fmt.colhash[field]
+    if i >= len(fmt.msg_fmts):
+        raise _Unsupported(f"{fmt.name}.{field}")
+    c = fmt.format[i]
+    col = rec[f"f{i}"]
+    if kind == "int":
+        if c not in _INT_CHARS:
+            raise _Unsupported(f"{fmt.name}.{field} of format {c!r}")
+        return col.astype(np.int64)
+    if c in _INT_CHARS or c in _FLOAT_CHARS:
+        return col.astype(np.float64)
+    if c in _SCALED_CHARS:
+        mult = fmt.msg_mults[i]
+        if not 0.0 < mult < 1.0:
+            raise _Unsupported(f"{fmt.name}.{field}")
+        return col.astype(np.float64) / (1 / mult)
+    raise _Unsupported(f"{fmt.name}.{field} of format {c!r}")
+
+
+def _df_message(fmt, buf: bytes, start: int):
+    """pymavlink's DFMessage of the message at ``start``, as ``_parse_next`` builds it."""
+    from pymavlink.DFReader import DFMessage
+
+    elements = list(struct.Struct(fmt.msg_struct).unpack(buf[start + 3:start + fmt.len]))
+    for a in fmt.a_indexes:
+        with contextlib.suppress(Exception):
+            elements[a] = array.array("h", elements[a])
+    return DFMessage(fmt, elements, True, None)
+
+
+def _fast_walk(buf: bytes, col: _Collector) -> None:
+    """What :func:`_walk` collects, from the bytes (see the module docstring); raises _Unsupported where it
+    might not be the same."""
+    from pymavlink.DFReader import DFFormat, null_term
+
+    n = len(buf)
+    u8 = np.frombuffer(buf, dtype=np.uint8)
+    formats = {0x80: DFFormat(0x80, "FMT", 89, "BBnNZ", "Type,Length,Name,Format,Columns")}
+    fmt_unpack = struct.Struct(formats[0x80].msg_struct).unpack
+    lens = np.zeros(256, dtype=np.int64)
+    special = np.zeros(256, dtype=np.bool_)
+    lens[0x80], special[0x80] = 89, True
+    s_out, t_out = np.empty(65536, dtype=np.int64), np.empty(65536, dtype=np.uint8)
+    chunks_s, chunks_t = [], []
+    pos = 0
+    while True:
+        pos, nm, status = _df_walk(u8, pos, n, lens, special, s_out, t_out)
+        if nm:
+            chunks_s.append(s_out[:nm].copy())
+            chunks_t.append(t_out[:nm].copy())
+        if status in (_END, _TRUNCATED):
+            break
+        if status == _FULL:
+            continue
+        t = buf[pos + 2]
+        if t != 0x80:                          # struct and length disagree: DFReader's unpack fails
+            if n - pos - 3 < 528:
+                break                          # (it gives up near the end of the file)
+            pos += 3
+            continue
+        elements = list(fmt_unpack(buf[pos + 3:pos + 89]))
+        try:
+            ftype = elements[0]
+            mfmt = DFFormat(ftype, null_term(elements[2]), elements[1], null_term(elements[3]),
+                            null_term(elements[4]), oldfmt=formats.get(ftype, None))
+        except Exception:
+            pos += 3
+            continue
+        old = formats.get(ftype)
+        if old is not None and (old.len, old.format, old.columns) != (mfmt.len, mfmt.format, mfmt.columns):
+            # DFReader would go on unpacking with the struct it cached at that type's first message
+            raise _Unsupported(f"format {ftype} redefined at byte offset {pos}")
+        if mfmt.len < 3:
+            raise _Unsupported(f"format {ftype} of length {mfmt.len}")
+        formats[ftype] = mfmt
+        lens[ftype] = mfmt.len
+        special[ftype] = ftype == 0x80 or struct.calcsize(mfmt.msg_struct) != mfmt.len - 3
+        chunks_s.append(np.array([pos], dtype=np.int64))
+        chunks_t.append(np.array([0x80], dtype=np.uint8))
+        pos += 89
+    starts = np.concatenate(chunks_s) if chunks_s else np.zeros(0, dtype=np.int64)
+    types = np.concatenate(chunks_t) if chunks_t else np.zeros(0, dtype=np.uint8)
+    ends = starts + lens[types]
+
+    # counts, gaps (the regions DFReader skipped), what is after the last message
+    for t, k in enumerate(np.bincount(types, minlength=256).tolist()):
+        if k:
+            name = formats[t].name
+            col.counts[name] = col.counts.get(name, 0) + k
+    prev_ends = np.concatenate(([0], ends[:-1]))
+    since_gap = RESYNC_CHAIN
+    last_gap = None
+    for i in np.flatnonzero(starts != prev_ends).tolist():
+        since_gap = RESYNC_CHAIN + i if last_gap is None else i - last_gap
+        start = int(starts[i])
+        if col.regions and since_gap < RESYNC_CHAIN:
+            col.regions[-1][1] = start
+        elif i > 0:
+            col.regions.append([int(starts[i - 1]), start, True])
+        else:
+            col.regions.append([0, start, False])
+        last_gap = i
+    prev_end = int(ends[-1]) if len(ends) else 0
+    if prev_end < n:
+        tail = buf[prev_end:prev_end + 3]
+        if len(tail) == 3 and tail[:2] == HEAD and tail[2] in formats and prev_end + formats[tail[2]].len > n:
+            col.truncated_at, col.truncated_need = prev_end, formats[tail[2]].len
+        else:
+            col.trailing = (prev_end, n)
+
+    # the message types used: their times (a message without a time field takes the last time before it)
+    used = {}
+    for t, fmt in formats.items():
+        if fmt.name in col.rows or fmt.name in _EVENTS:
+            if fmt.name in used.values():
+                raise _Unsupported(f"two formats named {fmt.name}")
+            used[t] = fmt.name
+    timed_idx, timed_t, per_type = [], [], {}
+    for t, name in used.items():
+        idx = np.flatnonzero(types == t)
+        if not len(idx):
+            continue
+        fmt = formats[t]
+        need = _FIELDS.get(name) or _EVENT_FIELDS.get(name, ())
+        lacking = [f for f in need if f not in fmt.colhash]
+        if lacking:
+            col.unusable[name] = lacking
+            continue
+        rec = np.ascontiguousarray(u8[starts[idx][:, None] + np.arange(3, fmt.len)]).view(
+            _np_dtype(fmt.msg_struct, fmt.len - 3)).reshape(-1)
+        if "TimeUS" in fmt.colhash:
+            tm = _column(fmt, rec, "TimeUS", "int")
+        elif "TimeMS" in fmt.colhash:
+            tm = _column(fmt, rec, "TimeMS", "int") * 1000
+        else:
+            tm = None
+        if tm is not None:
+            timed_idx.append(idx)
+            timed_t.append(tm)
+        per_type[t] = (name, fmt, idx, rec, tm)
+    order = np.argsort(np.concatenate(timed_idx), kind="stable") if timed_idx else np.zeros(0, dtype=np.int64)
+    all_idx = np.concatenate(timed_idx)[order] if timed_idx else np.zeros(0, dtype=np.int64)
+    all_t = np.concatenate(timed_t)[order] if timed_t else np.zeros(0, dtype=np.int64)
+
+    def times(idx, tm):
+        """(t_us, has a time) per message."""
+        if tm is not None:
+            return tm, np.ones(len(idx), dtype=bool)
+        k = np.searchsorted(all_idx, idx) - 1
+        return np.where(k >= 0, all_t[np.maximum(k, 0)] if len(all_t) else 0, 0), k >= 0
+
+    events = []
+    for t, (name, fmt, idx, rec, tm) in per_type.items():
+        tt, has_t = times(idx, tm)
+        if name in col.rows:
+            keep = has_t
+            inst = _INSTANCE.get(name)
+            if inst is not None and inst in fmt.colhash:
+                keep = keep & (_column(fmt, rec, inst, "int") == 0)
+            vals = np.column_stack([_column(fmt, rec, f, "float") for f in _FIELDS[name]])
+            col.rows[name] = (tt[keep].astype(np.int64), starts[idx][keep], vals[keep]) if keep.any() else None
+        else:
+            events += zip(idx.tolist(), [name] * len(idx), tt.tolist(), has_t.tolist())
+    for i, name, t, has_t in sorted(events):
+        fmt = formats[int(types[i])]
+        start = int(starts[i])
+        m = _df_message(fmt, buf, start)
+        t = t if has_t else None
+        if name == "PARM":
+            col.params.append((t, start, str(m.Name), float(m.Value)))
+        elif name == "MSG":
+            col.texts.append((t, start, str(m.Message)))
+        elif t is None:
+            continue
+        elif name == "MODE":
+            num = getattr(m, "ModeNum", None) if "ModeNum" in fmt.colhash else getattr(m, "Mode", None)
+            try:
+                col.modes.append((t, start, None, int(num)))
+            except (TypeError, ValueError):
+                pass
+        elif name == "EV":
+            e = int(m.Id)
+            if e in (EV_ARMED, EV_DISARMED):
+                col.modes.append((t, start, e == EV_ARMED, None))
+        elif name == "ARM" and "ArmState" in fmt.colhash:
+            col.modes.append((t, start, bool(int(m.ArmState)), None))
+    for name in col.rows:
+        if isinstance(col.rows[name], list):
+            col.rows[name] = None
+
+
+def _drop_rows_in_regions(rows, regions: list):
+    """The (t, start, values) arrays without the messages that start inside a region [a, b)."""
+    if rows is None or not regions:
+        return rows
+    lo = np.array([a for a, _ in regions])
+    hi = np.array([b for _, b in regions])
+    k = np.searchsorted(lo, rows[1], side="right") - 1
+    bad = (k >= 0) & (rows[1] < hi[np.maximum(k, 0)])
+    if not bad.any():
+        return rows
+    if bad.all():
+        return None
+    return tuple(a[~bad] for a in rows)
+
+
 def _drop_in_regions(rows: list, regions: list) -> list:
     if not regions or not rows:
         return rows
@@ -204,6 +500,27 @@ def _drop_in_regions(rows: list, regions: list) -> list:
     if not bad.any():
         return rows
     return [r for r, b in zip(rows, bad.tolist()) if not b]
+
+
+def _dfreader_walk(path: Path, col: _Collector, warnings: list) -> None:
+    """:func:`_walk` on pymavlink's DFReader (its diagnostics discarded)."""
+    out = _Discard()
+    r = None
+    try:
+        with contextlib.redirect_stderr(out), contextlib.redirect_stdout(out):
+            try:
+                r = _reader_class()(str(path), zero_time_base=True)
+            except Exception as e:          # DFReader raises anything from struct.error to IndexError
+                raise LogFormatError(f"{path}: DFReader cannot open the file: {type(e).__name__}: {e}") from e
+            try:
+                _walk(r, col)
+            except Exception as e:          # keep what was read before the failure
+                warnings.append(f"DFReader failed at byte offset {getattr(r, 'offset', '?')}: "
+                                f"{type(e).__name__}: {e}; data read up to there")
+    finally:
+        if r is not None:
+            with contextlib.suppress(Exception):
+                r.close()
 
 
 def read_dataflash(path, *, t_start_s: float | None = None, t_end_s: float | None = None) -> LogData:
@@ -240,23 +557,17 @@ def read_dataflash(path, *, t_start_s: float | None = None, t_end_s: float | Non
         raise LogFormatError(f"{path}: not a DataFlash log: byte offset 0 holds {head[:2].hex()} instead of a3 95")
     col = _Collector()
     warnings: list = []
-    out = _Discard()
-    r = None
-    try:
-        with contextlib.redirect_stderr(out), contextlib.redirect_stdout(out):
-            try:
-                r = _reader_class()(str(path), zero_time_base=True)
-            except Exception as e:          # DFReader raises anything from struct.error to IndexError
-                raise LogFormatError(f"{path}: DFReader cannot open the file: {type(e).__name__}: {e}") from e
-            try:
-                _walk(r, col)
-            except Exception as e:          # keep what was read before the failure
-                warnings.append(f"DFReader failed at byte offset {getattr(r, 'offset', '?')}: "
-                                f"{type(e).__name__}: {e}; data read up to there")
-    finally:
-        if r is not None:
-            with contextlib.suppress(Exception):
-                r.close()
+    fast = False
+    if JIT:
+        try:
+            with contextlib.redirect_stderr(_Discard()), contextlib.redirect_stdout(_Discard()):
+                _fast_walk(path.read_bytes(), col)      # (pymavlink's DFFormat prints its complaints)
+            fast = True
+        except Exception:       # _Unsupported, or anything unforeseen: DFReader's walk, as without numba
+            col = _Collector()
+    if not fast:
+        _dfreader_walk(path, col, warnings)
+    _rows_to_arrays(col)
 
     warnings += region_warnings([(a, b, "unparseable data", d) for a, b, d in col.regions], size + 1,
                                 MAX_REGION_WARNINGS)
@@ -274,7 +585,7 @@ def read_dataflash(path, *, t_start_s: float | None = None, t_end_s: float | Non
                         f"know): not used")
     regions = [(a, b) for a, b, _ in col.regions]
     for k in col.rows:
-        col.rows[k] = _drop_in_regions(col.rows[k], regions)
+        col.rows[k] = _drop_rows_in_regions(col.rows[k], regions)
     modes = _drop_in_regions(col.modes, regions)
     params = {name: value for _, _, name, value in _drop_in_regions(col.params, regions)}
     texts = [text for _, _, text in _drop_in_regions(col.texts, regions)]
@@ -292,11 +603,9 @@ def read_dataflash(path, *, t_start_s: float | None = None, t_end_s: float | Non
 
     def arr(name):
         rows = col.rows[name]
-        if not rows:
+        if rows is None:
             return None, None, None
-        a = np.array([x[2:] for x in rows], dtype=float)
-        t = np.array([x[0] for x in rows], dtype=np.int64)
-        o = np.array([x[1] for x in rows], dtype=np.int64)
+        t, o, a = rows
         return t, o, a
 
     t, o, a = arr("IMU")

@@ -375,3 +375,72 @@ def test_ulog_scan_fast_path_gives_the_python_scan(monkeypatch):
             slow = vars(ulog.scan_ulog(img, topics=ulog.TOPICS))
         assert fast == slow
         assert fast["unused"]                  # the fast path had unused topics to cut
+
+
+def _damaged_dataflash() -> list:
+    """Images of log171.bin (FMT: type, length, name[4], format[16], columns[64]): whole, cut (inside the formats and inside the data), with garbage inserted
+    (some of it a chance 0xA3 0x95 header of a known type), overwritten at scattered places, a struct that
+    does not fit its FMT length, an FMT damaged so that pymavlink cannot build it, and an FMT redefined
+    (the fast walk's fallback)."""
+    buf = DFLOG.read_bytes()
+    msgs = df_messages(buf)
+    rng = np.random.default_rng(5)
+    out = [buf, buf[:msgs[5][0] + 40], buf[:int(len(buf) * 0.6) + 7], buf[:len(buf) - 200]]
+    for at in (int(len(buf) * 0.3), int(len(buf) * 0.5), int(len(buf) * 0.9)):
+        g = bytearray(rng.integers(0, 256, 500, dtype=np.uint8).tobytes())
+        g[100:103] = b"\xa3\x95" + bytes((df_type(buf, "IMU"),))
+        out.append(buf[:at] + bytes(g) + buf[at:])
+    b = bytearray(buf)
+    for _ in range(6):
+        at = int(rng.integers(2000, len(b) - 64))
+        b[at:at + 64] = rng.integers(0, 256, 64, dtype=np.uint8).tobytes()
+    out.append(bytes(b))
+    fmts = [p for p, n, t in msgs if t == 0x80]
+    b = bytearray(buf)
+    b[fmts[10] + 4] += 1                       # a length one more than its struct: unpack fails
+    out.append(bytes(b))
+    b = bytearray(buf)
+    b[fmts[12] + 9] = ord("X")                 # an unsupported format character: DFFormat raises
+    out.append(bytes(b))
+    imu_fmt = next(p for p in fmts if buf[p + 3] == df_type(buf, "IMU"))
+    redefined = bytearray(buf[imu_fmt:imu_fmt + 89])
+    redefined[9:25] = b"Iffffff".ljust(16, b"\0")        # the same type, another format
+    half = next(p for p, n, t in msgs if p > len(buf) // 2)
+    out.append(buf[:half] + bytes(redefined) + buf[half:])
+    return out
+
+
+def test_dataflash_fast_walk_gives_the_dfreader_walk(tmp_path):
+    """The DataFlash fast walk (numba boundaries, numpy decoding) collects exactly what the walk on
+    DFReader collects, on whole and damaged files; where it cannot be sure it refuses (_Unsupported)."""
+    from flightctl.jit import JIT
+    from flightctl.logs import dataflash as df
+
+    if not JIT:
+        pytest.skip("numba is not compiling: DFReader's walk is the only one")
+    refused = 0
+    for img in _damaged_dataflash():
+        fast = df._Collector()
+        try:
+            df._fast_walk(img, fast)
+        except df._Unsupported:
+            refused += 1
+            continue
+        slow = df._Collector()
+        p = tmp_path / "x.bin"                 # (DFReader reads a file)
+        p.write_bytes(img)
+        df._dfreader_walk(p, slow, [])
+        df._rows_to_arrays(fast)
+        df._rows_to_arrays(slow)
+        for k, v in vars(fast).items():
+            w = vars(slow)[k]
+            if k == "rows":
+                assert v.keys() == w.keys()
+                for name in v:
+                    assert (v[name] is None) == (w[name] is None), name
+                    if v[name] is not None:
+                        for a, b in zip(v[name], w[name]):
+                            assert a.dtype == b.dtype and np.array_equal(a, b), name
+            else:
+                assert v == w, k
+    assert refused == 1                        # the redefined format only

@@ -92,13 +92,13 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import sensor_kernels as sk
-from flightctl.frames import (body_rates_to_euler_rates, euler_to_quaternion, quaternion_multiply,
-                              quaternion_to_euler, wrap_pi)
+from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
+from flightctl.jit import JIT
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
 
 _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
-_PITCH_LIMIT = 0.5 * math.pi - 1e-6  # Euler rates are singular at +-90 deg pitch
+_PITCH_LIMIT = sk._PITCH_LIMIT      # Euler rates are singular at +-90 deg pitch (clamped off it)
 _H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BARO = np.array([[1.0, 0.0, 0.0]])
 _H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -272,8 +272,7 @@ class SensorEstimator:
     def estimate(self) -> Estimate:
         """State at the filter time: NED position [m] and velocity [m/s], ZYX Euler angles [rad]
         (yaw in (-pi, pi]) and Euler rates [rad/s] from the bias-corrected gyro; no disturbance (zeros)."""
-        v = self._st.tolist()
-        return self._make(self.t_us, (v[0], v[1], v[2], v[3]), (v[29], v[31], v[26]), (v[30], v[32], v[27]), v)
+        return self._estimate(self.t_us, 0, 0.0)
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate extrapolated to t_us [us] (at most 100 ms ahead) with the last bias-corrected
@@ -281,19 +280,18 @@ class SensorEstimator:
         dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)
         if dt_us <= 0:
             return self.estimate()
-        dt = dt_us * 1e-6
-        v = self._st.tolist()
-        q = (v[0], v[1], v[2], v[3])
-        if self._t_imu is not None and self.t_us - self._t_imu < self._gap_us:
-            g = self._g_raw
-            h = 0.5 * dt
-            q = quaternion_multiply(q, _rotvec_quat(h * (g[0] - v[13]), h * (g[1] - v[14]), h * (g[2] - v[15])))
-            a_d = v[33]
-        else:
-            a_d = 0.0
-        pos = (v[29] + v[30] * dt, v[31] + v[32] * dt, v[26] + v[27] * dt + 0.5 * a_d * dt * dt)
-        vel = (v[30], v[32], v[27] + a_d * dt)
-        return self._make(t_us, q, pos, vel, v)
+        imu = self._t_imu is not None and self.t_us - self._t_imu < self._gap_us
+        return self._estimate(t_us, 1 if imu else 2, dt_us * 1e-6)
+
+    def _estimate(self, t_us: int, mode: int, dt: float) -> Estimate:
+        """The Estimate of :func:`flightctl.estimation.sensor_kernels.estimate` (mode 0: now; 1, 2:
+        extrapolated by dt [s] with / without the IMU), Euler rates from the bias-corrected gyro."""
+        g = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0)
+        e = sk.estimate(self._st, mode, dt, g[0], g[1], g[2])
+        if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
+            e = tuple(float(v) for v in e)
+        return Estimate(t_us=t_us, pos_ned_m=e[6:9], vel_ned_m_s=e[9:12], accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
+                        euler_rad=e[0:3], euler_rates_rad_s=e[3:6])
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
@@ -658,15 +656,3 @@ class SensorEstimator:
     def _rotate_ned(self, tn: float, te: float, td: float) -> None:
         """q <- exp(dtheta) (x) q for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
         sk.rotate_ned(self._st, tn, te, td)
-
-    def _make(self, t_us: int, q: tuple, pos: tuple, vel: tuple, v: list) -> Estimate:
-        """Estimate of a quaternion, position and velocity, with the bias-corrected gyro's Euler rates
-        (pitch clamped off +-90 deg for the rate conversion); ``v``: the state array as a list (the bias)."""
-        roll, pitch, yaw = quaternion_to_euler(*q)
-        yaw = wrap_pi(yaw)
-        g = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0)
-        th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT     # (NaN -> the limit, as before)
-        th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
-        rates = body_rates_to_euler_rates(roll, th, g[0] - v[13], g[1] - v[14], g[2] - v[15])
-        return Estimate(t_us=t_us, pos_ned_m=pos, vel_ned_m_s=vel, accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
-                        euler_rad=(roll, pitch, yaw), euler_rates_rad_s=rates)

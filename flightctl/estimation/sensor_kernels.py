@@ -196,6 +196,61 @@ def yaw_update(p, y, r_mag):
     return out, k * y
 
 
+_PITCH_LIMIT = 0.5 * math.pi - 1e-6      # (sensor_ekf._PITCH_LIMIT) Euler rates are singular at +-90 deg
+_TWO_PI = 2.0 * math.pi
+
+
+@jit
+def estimate(st, mode, dt, g0, g1, g2):
+    """The estimate as 12 floats: ZYX Euler angles [rad] (yaw in (-pi, pi]), Euler rates [rad/s] of the
+    bias-corrected gyro g [rad/s, FRD] (pitch clamped off +-90 deg for the conversion), NED position [m]
+    and velocity [m/s]. ``mode`` 0: at the filter time; 1: extrapolated by dt [s] with the gyro (q (x)
+    exp(w dt / 2), not normalised) and the last down acceleration; 2: extrapolated by dt without IMU
+    (attitude held, no acceleration). The float formulas of flightctl.frames (quaternion_multiply,
+    quaternion_to_euler, wrap_pi, body_rates_to_euler_rates) in their operation order."""
+    w, x, y, z = st[0], st[1], st[2], st[3]
+    b0, b1, b2 = st[13], st[14], st[15]
+    if mode == 0:
+        pn, pe, pd = st[29], st[31], st[26]
+        vn, ve, vd = st[30], st[32], st[27]
+    else:
+        a_d = 0.0
+        if mode == 1:
+            h = 0.5 * dt
+            hx, hy, hz = h * (g0 - b0), h * (g1 - b1), h * (g2 - b2)
+            n2 = hx * hx + hy * hy + hz * hz
+            if n2 < 1e-8:
+                c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+            else:
+                a = math.sqrt(n2)
+                c, s = math.cos(a), math.sin(a) / a
+            qw, qx, qy, qz = c, hx * s, hy * s, hz * s
+            w, x, y, z = (w * qw - x * qx - y * qy - z * qz, w * qx + x * qw + y * qz - z * qy,
+                          w * qy - x * qz + y * qw + z * qx, w * qz + x * qy - y * qx + z * qw)
+            a_d = st[33]
+        pn, pe = st[29] + st[30] * dt, st[31] + st[32] * dt
+        pd = st[26] + st[27] * dt + 0.5 * a_d * dt * dt
+        vn, ve, vd = st[30], st[32], st[27] + a_d * dt
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sp = 2.0 * (w * y - z * x)
+    sp = sp if sp < 1.0 else 1.0                 # max(-1, min(1, s)) with Python's NaN semantics
+    sp = sp if sp > -1.0 else -1.0
+    pitch = math.asin(sp)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    yw = np.fmod(yaw + math.pi, _TWO_PI)         # (math.fmod; exact, as every fmod)
+    if yw <= 0.0:
+        yw += _TWO_PI
+    yaw = yw - math.pi
+    th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT
+    th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
+    p, q, r = g0 - b0, g1 - b1, g2 - b2
+    cf, sf = math.cos(roll), math.sin(roll)
+    ct = math.cos(th)
+    tt = math.sin(th) / ct
+    return (roll, pitch, yaw, p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct,
+            pn, pe, pd, vn, ve, vd)
+
+
 def warm_up() -> None:
     """Compile (or load from numba's disk cache) every kernel with the argument types the estimator uses."""
     st = np.zeros(SIZE)
@@ -206,3 +261,5 @@ def warm_up() -> None:
     rotate_ned(st, 0.0, 0.0, 0.1)
     att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)
     yaw_update(np.eye(6), 0.01, 1e-3)
+    for mode in (0, 1, 2):
+        estimate(st, mode, 0.001, 0.0, 0.0, 0.0)

@@ -577,3 +577,47 @@ def test_yaw_update_kernel_is_bit_identical_to_the_numpy_joseph_form():
         got, dx = sk.yaw_update(p, y, r_mag)
         assert np.array_equal(got, expected)
         assert np.array_equal(dx, k * y)
+
+
+def _reference_estimate(st: list, mode: int, dt: float, g: tuple) -> tuple:
+    """The estimate as the estimator computed it in Python floats before the kernel (flightctl.frames)."""
+    from flightctl.estimation.sensor_ekf import _PITCH_LIMIT, _rotvec_quat
+    from flightctl.frames import body_rates_to_euler_rates, quaternion_multiply, quaternion_to_euler
+
+    q, b, hr, al = tuple(st[0:4]), st[13:16], st[29:33], st[26:29]
+    if mode == 0:
+        pos, vel = (hr[0], hr[2], al[0]), (hr[1], hr[3], al[1])
+    else:
+        a_d = 0.0
+        if mode == 1:
+            h = 0.5 * dt
+            q = quaternion_multiply(q, _rotvec_quat(h * (g[0] - b[0]), h * (g[1] - b[1]), h * (g[2] - b[2])))
+            a_d = st[33]
+        pos = (hr[0] + hr[1] * dt, hr[2] + hr[3] * dt, al[0] + al[1] * dt + 0.5 * a_d * dt * dt)
+        vel = (hr[1], hr[3], al[1] + a_d * dt)
+    roll, pitch, yaw = quaternion_to_euler(*q)
+    yaw = wrap_pi(yaw)
+    th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT
+    th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
+    rates = body_rates_to_euler_rates(roll, th, g[0] - b[0], g[1] - b[1], g[2] - b[2])
+    return (roll, pitch, yaw) + rates + pos + vel
+
+
+def test_estimate_kernel_is_bit_identical_to_the_frames_formulas():
+    """The compiled estimate equals the flightctl.frames float formulas exactly, for random states
+    (pitch near +-90 deg and yaw near +-180 deg included) in the three modes."""
+    from flightctl.estimation import sensor_kernels as sk
+    from flightctl.estimation.sensor_ekf import _rotation
+    from flightctl.frames import euler_to_quaternion
+
+    rng = np.random.default_rng(9)
+    for k in range(3000):
+        st = np.zeros(sk.SIZE)
+        pitch = float(rng.choice([rng.uniform(-1.5, 1.5), math.copysign(math.pi / 2 - 1e-9, rng.normal())]))
+        q = euler_to_quaternion(float(rng.uniform(-3.2, 3.2)), pitch, float(rng.choice([rng.uniform(-3.2, 3.2), math.pi])))
+        st[0:4], st[4:13] = q, _rotation(*q)
+        st[13:16] = rng.normal(0.0, 0.02, 3)
+        st[26:34] = rng.normal(size=8)
+        g = tuple(rng.normal(0.0, 1.0 if k % 2 else 1e-6, 3).tolist())
+        mode, dt = k % 3, float(rng.uniform(0.0, 0.1))
+        assert sk.estimate(st, mode, dt, *g) == _reference_estimate(st.tolist(), mode, dt, g), k

@@ -26,6 +26,9 @@ import os
 import struct
 from pathlib import Path
 
+import numpy as np
+
+from flightctl.jit import JIT, jit
 from flightctl.mavlink.wire import crc_extras, crc_ok, parse_header
 
 _TS = struct.Struct(">Q")
@@ -228,6 +231,85 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
     return status, (t, size, msgid, sysid, compid)
 
 
+@jit
+def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
+    """The run of plain valid records from byte ofs: each with a plausible time (t_min..t_max, within
+    ``jump`` of the previous one and not before it), a MAVLink v1/v2 frame inside the file whose message
+    id has a CRC_EXTRA in ``crcs`` (-1: none), and a correct X.25 CRC (MCRF4XX, pymavlink's). Rows of
+    ``out``: (offset, t_us, frame size, msgid, sysid, compid). Stops at the first other record (left to
+    :func:`scan_tlog`'s checks) or when ``out`` is full. Returns (offset after the run, rows, last time)."""
+    k = 0
+    while k < out.shape[0] and ofs + 9 <= n:
+        t = np.int64(0)
+        for j in range(8):
+            t = (t << 8) | np.int64(buf[ofs + j])     # (a time of 2^63 or more wraps negative: implausible)
+        if t < t_min or t > t_max or (have_last and (t < last_t or t - last_t > jump)):
+            break
+        p = ofs + 8
+        plen = np.int64(buf[p + 1])
+        if buf[p] == 0xFD:
+            if p + 10 > n:
+                break
+            hl = 10
+            size = 12 + plen + (13 if buf[p + 2] & 1 else 0)
+            msgid = np.int64(buf[p + 7]) | (np.int64(buf[p + 8]) << 8) | (np.int64(buf[p + 9]) << 16)
+            sysid, compid = buf[p + 5], buf[p + 6]
+        elif buf[p] == 0xFE:
+            if p + 6 > n:
+                break
+            hl = 6
+            size = 8 + plen
+            msgid = np.int64(buf[p + 5])
+            sysid, compid = buf[p + 3], buf[p + 4]
+        else:
+            break
+        if p + size > n or msgid >= crcs.shape[0] or crcs[msgid] < 0:
+            break
+        crc = 0xFFFF
+        end = p + hl + plen
+        for i in range(p + 1, end + 1):
+            b = np.int64(buf[i]) if i < end else np.int64(crcs[msgid])
+            tmp = b ^ (crc & 0xFF)
+            tmp = (tmp ^ (tmp << 4)) & 0xFF
+            crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+        if crc != (np.int64(buf[end]) | (np.int64(buf[end + 1]) << 8)):
+            break
+        out[k, 0], out[k, 1], out[k, 2] = ofs, t, size
+        out[k, 3], out[k, 4], out[k, 5] = msgid, sysid, compid
+        k += 1
+        last_t, have_last = t, True
+        ofs = p + size
+    return ofs, k, last_t
+
+
+class _FastScan:
+    """The compiled path of :func:`scan_tlog` over runs of valid records (:func:`_valid_run`); every record
+    it stops at goes through scan_tlog's own checks, as before."""
+
+    def __init__(self, data, crcs: dict) -> None:
+        self.data = data
+        self.buf = np.frombuffer(data, dtype=np.uint8)
+        self.crcs = np.full(65536, -1, dtype=np.int64)
+        for mid, extra in crcs.items():
+            if 0 <= mid < 65536:
+                self.crcs[mid] = extra
+        self.out = np.zeros((8192, 6), dtype=np.int64)
+
+    def run(self, ofs: int, last_t, records: list) -> tuple:
+        """Append the records of the run at ``ofs``; returns (offset after it, last good time)."""
+        data, n = self.data, len(self.buf)
+        while True:
+            ofs2, k, t = _valid_run(self.buf, ofs, n, 0 if last_t is None else last_t, last_t is not None, self.crcs,
+                                    T_MIN_US, T_MAX_US, _T_JUMP_US, self.out)
+            if not k:
+                return ofs, last_t
+            for o, t_us, size, msgid, sysid, compid in self.out[:k].tolist():
+                records.append(TlogRecord(o, t_us, bytes(data[o + 8:o + 8 + size]), msgid, sysid, compid))
+            ofs, last_t = int(ofs2), int(t)
+            if k < len(self.out):
+                return ofs, last_t
+
+
 def scan_tlog(data: bytes) -> TlogScan:
     """Split .tlog bytes into valid records, reporting everything unreadable with its byte offset (pure).
 
@@ -257,6 +339,7 @@ def scan_tlog(data: bytes) -> TlogScan:
     ofs = 0
     last_t = None
     bad_start = None          # first byte of an unreadable region being skipped
+    fast = _FastScan(data, crcs) if JIT and n else None     # runs of valid records, compiled
 
     def close_region(end: int, note: str) -> None:
         out.garbage_bytes += end - bad_start
@@ -264,6 +347,10 @@ def scan_tlog(data: bytes) -> TlogScan:
         out.warnings.append(f"bytes {bad_start}..{end - 1} ({end - bad_start} bytes) unreadable: {note}")
 
     while ofs < n:
+        if fast is not None and bad_start is None:
+            ofs, last_t = fast.run(ofs, last_t, out.records)
+            if ofs >= n:
+                break
         status, f = _record_at(data, ofs, n, last_t, crcs)
         if status in ("ok", "unknown"):
             if bad_start is not None:

@@ -106,3 +106,54 @@ def test_packets_close_tolerates_only_float_rounding():
     assert not packets_close(sp(0.5), sp(0.51))
     assert not packets_close(sp(0.5), sp(0.5, t_ms=101))          # an integer field differs
     assert not packets_close(sp(0.5), mav.heartbeat_encode(18, 8, 0, 0, 4).pack(mav))
+
+
+def _variants(data: bytes, records: list) -> list:
+    """The golden tlog whole, cut, with garbage inserted, a bad CRC, a time going back, a time jump, a
+    MAVLink 1 frame, a frame of an id without CRC_EXTRA and a signed frame spliced in."""
+    from pymavlink.dialects.v10 import ardupilotmega as mavlink1
+
+    rng = random.Random(5)
+    out = [data, data[:records[9000].offset + 13]]
+    at = records[4000].offset
+    out.append(data[:at] + bytes(rng.getrandbits(8) for _ in range(300)) + data[at:])
+    b = bytearray(data)
+    b[records[1234].offset + 8 + 11] ^= 0xFF
+    out.append(bytes(b))
+    b = bytearray(data)
+    b[records[500].offset:records[500].offset + 8] = records[400].t_us.to_bytes(8, "big")
+    b[records[7000].offset:records[7000].offset + 8] = (records[7000].t_us + 2 * 86_400_000_000).to_bytes(8, "big")
+    out.append(bytes(b))
+    v1 = mavlink1.MAVLink(None, 1, 1).heartbeat_encode(2, 12, 0, 0, 4).pack(mavlink1.MAVLink(None, 1, 1))
+    unknown = bytearray(records[2000].packet)
+    unknown[7:10] = (60001).to_bytes(3, "little")            # an id outside the dialect: no CRC check
+    signed = bytearray(records[2100].packet)
+    signed[2] |= 1                                            # incompat flag: 13 signature bytes follow
+    signed += bytes(13)
+    t = records[3000].t_us
+    extra = b"".join(t.to_bytes(8, "big") + p for p in (v1, bytes(unknown), bytes(signed)))
+    at = records[3000].offset
+    out.append(data[:at] + extra + data[at:])
+    return out
+
+
+def test_fast_scan_gives_the_python_scan(good, monkeypatch):
+    """scan_tlog's compiled run over valid records finds exactly the records, warnings and counters its
+    record-by-record Python checks find."""
+    from flightctl.io import tlog
+    from flightctl.jit import JIT
+
+    if not JIT:
+        pytest.skip("numba is not compiling: the scan is the Python loop only")
+    data, scan = good
+
+    def key(s):
+        return ([(r.offset, r.t_us, r.packet, r.msgid, r.sysid, r.compid) for r in s.records],
+                {k: v for k, v in vars(s).items() if k != "records"})
+
+    for img in _variants(data, scan.records):
+        fast = key(tlog.scan_tlog(img))
+        with monkeypatch.context() as m:
+            m.setattr(tlog, "JIT", False)
+            slow = key(tlog.scan_tlog(img))
+        assert fast == slow

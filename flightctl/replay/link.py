@@ -129,11 +129,14 @@ class LockstepReplayLink:
 
     def recv(self) -> bytes | None:
         """The next received packet, or None at a packet the companion sent (or at the end)."""
-        if self.i >= len(self.records) or self._at_ours():
+        i = self.i
+        if i >= len(self.kind) or self.kind[i] != "rx":
             return None
-        r = self.records[self.i]
-        self.i += 1
-        self.clock.t_us = max(self.clock.t_us, r.t_us)
+        r = self.records[i]
+        self.i = i + 1
+        c = self.clock
+        if r.t_us > c.t_us:
+            c.t_us = r.t_us
         return r.packet
 
     def send(self, data: bytes) -> None:

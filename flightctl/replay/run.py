@@ -117,14 +117,14 @@ class _ReplayCompanion(Companion):
     t_armed_us = None
 
     def _on_event(self, e) -> None:
-        if isinstance(e, ev.Heartbeat) and e.armed and self.t_armed_us is None and self.ap_clock is not None:
+        if self.t_armed_us is None and isinstance(e, ev.Heartbeat) and e.armed and self.ap_clock is not None:
             self.t_armed_us = self.ap_clock[0]
         if self.tap_reference:
             if isinstance(e, AttitudeSample):
                 self.ref_att.append((e.t_us, *e.euler_rad))
             elif isinstance(e, ev.LocalPosition):
                 self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
-        super()._on_event(e)
+        Companion._on_event(self, e)
 
     #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
     available = None
@@ -137,12 +137,13 @@ class _ReplayCompanion(Companion):
 
     def _tick(self) -> None:
         before = self.last_tick
-        super()._tick()
+        Companion._tick(self)
         if self.last_tick is not before:
             t_us, tick = self.last_tick
-            self.tap["t_us"].append(t_us)
-            self.tap["euler"].append(tick.est.euler_rad)
-            self.tap["alt"].append(-tick.est.pos_ned_m[2])
+            est, tap = tick.est, self.tap
+            tap["t_us"].append(t_us)
+            tap["euler"].append(est.euler_rad)
+            tap["alt"].append(-est.pos_ned_m[2])
 
 
 def _read_meta(path: Path) -> dict:

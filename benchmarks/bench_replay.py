@@ -10,7 +10,15 @@
 3. The same for the ArduPilot log (log171.bin) and the time spent reading each log alone.
 
 Each figure is the best of ``--repeat`` runs (the machines are shared; the best run is the least
-disturbed). Run:  python benchmarks/bench_replay.py [--repeat 3]
+disturbed). The first replay of a process also loads numba's compiled kernels from its disk cache (about
+0.3-0.4 s, once per process); the best-of figures leave that out.
+
+``--stages`` adds, for each replay, an instrumented run that splits its time into stages (exclusive CPU
+time per function: reader, replay link, estimator, codec, guidance, controller, mapping, failsafe, the
+companion's own loop), per call, per control tick and per input item; the instrumentation itself costs
+about 0.3 us per wrapped call, so the instrumented total is 10-20 % above the plain one.
+
+Run:  python benchmarks/bench_replay.py [--repeat 3] [--stages]
 """
 
 from __future__ import annotations
@@ -47,9 +55,96 @@ def _pymavlink_parse(path: Path) -> int:
     return n
 
 
+#: (object, attribute, stage label) of the functions the --stages split times
+def _stage_targets() -> list:
+    from flightctl import companion as C
+    from flightctl import logs
+    from flightctl.control import controller, mapping
+    from flightctl.core import FlightCore
+    from flightctl.estimation import kalman as K
+    from flightctl.estimation import sensor_ekf as S
+    from flightctl.guidance.mission import MissionReference
+    from flightctl.mavlink.codec import Codec
+    from flightctl.replay import link as L
+    from flightctl.replay import run as R
+    from flightctl.safety import failsafe as FS
+
+    t = [(R, "scan_tlog", "reader: scan_tlog"), (logs, "read_log", "reader: read_log"),
+         (R, "load_replay_config", "params: load_config"),
+         (Codec, "feed_packet", "codec: feed_packet (CRC, decode)"), (Codec, "encode_setpoint", "codec: encode_setpoint"),
+         (MissionReference, "reference", "guidance: MissionReference.reference"),
+         (controller.SmcController, "update", "control: SmcController.update"),
+         (FlightCore, "step", "core: FlightCore.step (own)"), (FlightCore, "on_samples", "core: on_samples (own)"),
+         (FlightCore, "on_actuators", "core: on_actuators (own)"),
+         (mapping, "clamp_setpoint", "mapping: clamp_setpoint"), (mapping, "body_rate_setpoint", "mapping: body_rate_setpoint"),
+         (mapping, "rates_setpoint", "mapping: rates_setpoint"), (FS.Failsafe, "update", "failsafe: Failsafe.update"),
+         (C.Companion, "_failsafe_step", "companion: _failsafe_step (own)"),
+         (C.Companion, "_setpoint", "companion: _setpoint (own)"), (C.Companion, "_record", "companion: _record"),
+         (C.Companion, "_release_samples", "companion: _release_samples"), (C.Companion, "_on_event", "companion: _on_event"),
+         (C.Companion, "_converged", "companion: _converged (own)"), (C.Companion, "_tick_body", "companion: _tick_body (own)"),
+         (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
+         (R._ReplayCompanion, "_on_event", "replay: event tap"), (R._ReplayCompanion, "_tick", "replay: tick tap")]
+    for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
+        t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
+        t.append((S.SensorEstimator, name, f"raw estimator: {name}"))
+    for cls in (L.LockstepReplayLink, L.TimedReplayLink, L.TimedEventLink, L.RecordedFlightLink):
+        for name in ("wait", "recv", "recv_events", "send"):
+            if name in cls.__dict__:
+                t.append((cls, name, f"replay link: {cls.__name__}.{name}"))
+    return t
+
+
+def _stages(run) -> tuple:
+    """Run ``run()`` once with every stage function wrapped; (result, total [s], {label: (exclusive s, calls)})."""
+    excl, calls, stack = {}, {}, []
+    saved = []
+
+    def wrap(owner, name, label):
+        f = owner.__dict__[name] if isinstance(owner, type) else getattr(owner, name)
+
+        def w(*a, **k):
+            t0 = time.perf_counter()
+            stack.append(0.0)
+            try:
+                return f(*a, **k)
+            finally:
+                dt = time.perf_counter() - t0
+                child = stack.pop()
+                excl[label] = excl.get(label, 0.0) + dt - child
+                calls[label] = calls.get(label, 0) + 1
+                if stack:
+                    stack[-1] += dt
+        saved.append((owner, name, f))
+        setattr(owner, name, w)
+
+    for owner, name, label in _stage_targets():
+        if (name in owner.__dict__) if isinstance(owner, type) else hasattr(owner, name):
+            wrap(owner, name, label)
+    try:
+        t = time.perf_counter()
+        out = run()
+        total = time.perf_counter() - t
+    finally:
+        for owner, name, f in reversed(saved):
+            setattr(owner, name, f)
+    return out, total, {k: (excl[k], calls[k]) for k in excl}
+
+
+def _print_stages(label: str, run) -> None:
+    res, total, st = _stages(run)
+    nt, ni = len(res.ticks["t_us"]), res.messages
+    print(f"   stages of {label} (one instrumented run, {total:.3f} s; exclusive time):")
+    print(f"     {'stage':46s} {'s':>7s} {'calls':>7s} {'us/call':>8s} {'us/tick':>8s} {'us/item':>8s}")
+    for k, (s, n) in sorted(st.items(), key=lambda kv: -kv[1][0]):
+        print(f"     {k:46s} {s:7.3f} {n:7d} {s / n * 1e6:8.2f} {s / nt * 1e6:8.2f} {s / ni * 1e6:8.2f}")
+    rest = total - sum(s for s, _ in st.values())
+    print(f"     {'(everything else)':46s} {rest:7.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--stages", action="store_true", help="also print an instrumented per-stage split of each replay")
     args = ap.parse_args()
 
     from flightctl.config import load_config
@@ -69,6 +164,8 @@ def main() -> None:
     print(f"   flightctl replay: {n_records / t_rp:8.0f} msg/s ({t_rp:.3f} s) with estimator + controller; "
           f"{n_records / t_rp / (n_pm / t_pm):.2f} x pymavlink's parse rate; "
           f"{t_rp / len(res.ticks['t_us']) * 1e6:.0f} us per control tick; target >= 50000 msg/s")
+    if args.stages:
+        _print_stages(TLOG.name, lambda: replay_file(TLOG, loader, ReplayOptions()))
 
     for path, label in ((ULG, "2. PX4 sample.ulg"), (BIN, "3. ArduPilot log171.bin")):
         t_read, data = _best(lambda: read_log(path), args.repeat)
@@ -80,6 +177,9 @@ def main() -> None:
                          args.repeat)
             print(f"   --estimator raw --rate {rate:.0f}: {t:.3f} s = {span / t:6.1f} x real time "
                   f"({len(r.ticks['t_us'])} ticks){'; target >= 100x' if path == ULG else ''}")
+            if args.stages:
+                _print_stages(f"{path.name} --rate {rate:.0f}",
+                              lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)))
     del cfg
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flightctl.logs.common import LogData, LogFormatError
+from flightctl.logs.common import LogData, LogFormatError, gc_paused
 from flightctl.logs.detect import detect_format
 
 __all__ = ["LogData", "LogFormatError", "detect_format", "read_log"]
@@ -33,7 +33,11 @@ def read_log(path, *, t_start_s: float | None = None, t_end_s: float | None = No
         For a tlog (read those with :mod:`flightctl.io.tlog`), an empty, unreadable or unrecognised
         file, or a log with no usable sensor data. The message names the file.
     """
-    p = Path(path)
+    with gc_paused():           # (tens of thousands of objects, no cycles: see gc_paused)
+        return _read_log(Path(path), t_start_s, t_end_s)
+
+
+def _read_log(p: Path, t_start_s, t_end_s) -> LogData:
     try:
         size = p.stat().st_size
     except OSError as e:

@@ -11,6 +11,8 @@ the heartbeats and builds the sorted event list.
 from __future__ import annotations
 
 import bisect
+import contextlib
+import gc
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -127,6 +129,23 @@ class Streams:
 
 _STREAM_KIND = {"imu": "ImuSample", "mag": "MagSample", "baro": "BaroSample", "att": "AttitudeSample",
                 "pos": "PositionSample", "lpos": "LocalPosition"}
+
+
+@contextlib.contextmanager
+def gc_paused():
+    """Python's cyclic garbage collector off for the duration (restored after, as it was).
+
+    Reading a log allocates tens of thousands of sample objects at once, none of them in a reference
+    cycle; with the collector on, each collection of the older generations walks all of them (and
+    everything else the process holds) again: reading sample.ulg took 0.11-0.25 s instead of 0.07 s."""
+    if not gc.isenabled():
+        yield
+        return
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
 
 
 # ------------------------------------------------------------------------------------- numerics

@@ -29,7 +29,6 @@ The options of a flightctl recording (output mode, rate, estimator, --set overri
 from __future__ import annotations
 
 import contextlib
-import gc
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -191,23 +190,16 @@ def load_replay_config(cfg_loader, meta: dict):
 PAUSE_GC = True
 
 
-@contextlib.contextmanager
 def _gc_paused():
-    """Python's cyclic garbage collector off for the duration (restored after, as it was).
+    """Python's cyclic garbage collector off for the duration (:func:`flightctl.logs.common.gc_paused`).
 
     A replay allocates its whole input at once (about 30,000 sample objects for a one-minute ULog) and
     then a few objects per tick that it keeps (the per-tick records); each collection of the older
     generations walks all of them again, for nothing: a replay makes next to no cyclic garbage
-    (a few hundred objects for the logs of docs/replay.md, freed by reference counting otherwise).
-    Reading sample.ulg takes 0.09 s instead of 0.11 with it off."""
-    if not PAUSE_GC or not gc.isenabled():
-        yield
-        return
-    gc.disable()
-    try:
-        yield
-    finally:
-        gc.enable()
+    (a few hundred objects for the logs of docs/replay.md, freed by reference counting otherwise)."""
+    from flightctl.logs.common import gc_paused
+
+    return gc_paused() if PAUSE_GC else contextlib.nullcontext()
 
 
 def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lambda s: None) -> ReplayResult:

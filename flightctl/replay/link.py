@@ -92,8 +92,8 @@ class LockstepReplayLink:
         self.sent: list = []
         self.eof = False
         # 'rx', 'tx', or the kind of one of the companion's marker records ('tick', 'timeout', 'stop')
-        self.kind = [("tx" if (mk := marker_kind(r.packet)) is None else mk) if is_ours(r) else "rx"
-                     for r in records]
+        self.kind = [("tx" if r.msgid != _MSG_TIMESYNC or (mk := marker_kind(r.packet)) is None else mk)
+                     if is_ours(r) else "rx" for r in records]
         self._stops = 0
         self._deferred: list = []
 

@@ -40,7 +40,7 @@ from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
-                                   TimedReplayLink, marker_kind)
+                                   TimedReplayLink)
 from flightctl.types import AttitudeSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
@@ -327,7 +327,7 @@ def _compare_setpoints(link, records: list, mode: str) -> dict:
         return {}
     d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
          "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
-         "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
+         "recorded": link.kind.count("tx")}          # the companion's records that are not markers
     if isinstance(link, RecordedFlightLink):
         d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
     return d

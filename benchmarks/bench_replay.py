@@ -139,6 +139,12 @@ def _print_stages(label: str, run) -> None:
         print(f"     {k:46s} {s:7.3f} {n:7d} {s / n * 1e6:8.2f} {s / nt * 1e6:8.2f} {s / ni * 1e6:8.2f}")
     rest = total - sum(s for s, _ in st.values())
     print(f"     {'(everything else)':46s} {rest:7.3f}")
+    groups: dict = {}
+    for k, (s, _) in st.items():
+        g = k.split(":")[0]
+        groups[g] = groups.get(g, 0.0) + s
+    print("     per owner: " + "; ".join(f"{g} {s / nt * 1e6:.1f}" for g, s in sorted(groups.items(), key=lambda kv: -kv[1]))
+          + " us per tick")
 
 
 def main() -> None:

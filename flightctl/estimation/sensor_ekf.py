@@ -6,8 +6,10 @@ attitude estimate. Frames: NED world, FRD body, ZYX Euler angles; units SI (see 
 
 Attitude: error-state (multiplicative) EKF
 ------------------------------------------
-*Nominal state*: the unit quaternion q (FRD body -> NED) and the gyro bias b [rad/s, FRD], held as
-plain floats. At every IMU sample q is integrated exactly over the sample's interval with the
+*Nominal state*: the unit quaternion q (FRD body -> NED) and the gyro bias b [rad/s, FRD], held (with
+the rotation matrix, the altitude and north/east states and the lazily accumulated covariance terms) in
+one float64 array that small numba kernels update in place (:mod:`flightctl.estimation.sensor_kernels`:
+the same float operations, in the same order, as the Python code they replaced). At every IMU sample q is integrated exactly over the sample's interval with the
 bias-corrected rate w = gyro - b (q <- q (x) exp(w dt / 2)); the sample's rate is taken as the mean
 over the interval that ends at its timestamp (PX4's delta-angle convention).
 
@@ -23,8 +25,8 @@ Why this formulation: (1) a quaternion has no gimbal lock and integrates exactly
 covariance can be propagated exactly over any number of IMU samples in one filterpy ``predict``
 with M = -sum(R_k dt_k) and the accumulated Q (lazily, just before an update or a covariance query).
 The state is thus predicted at every IMU sample while the 6x6 covariance arithmetic runs only at the
-update rate -- this is what keeps the estimator near 13 us per IMU sample in pure Python (the 248 Hz
-PX4 log of docs/replay.md, gravity and heading updates included). (3) In NED,
+update rate -- this is what kept the estimator near 13 us per IMU sample in pure Python (the 248 Hz
+PX4 log of docs/replay.md, gravity and heading updates included; under 10 us with the kernels). (3) In NED,
 dD *is* the yaw error and (dN, dE) the tilt error, so the gravity update cannot see yaw and the
 heading update can be kept off the tilt exactly. After each update the error is injected into the
 nominal state (q <- exp(dtheta) (x) q, b <- b + db) and reset to zero.

@@ -297,7 +297,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
-    setpoints = _compare_setpoints(link, records if fmt == "tlog" else [], mode)
+    setpoints = _compare_setpoints(link)
     if reference is None:
         reference = _reference_from_taps(comp)
     ticks = {"t_us": np.asarray(comp.tap["t_us"], dtype=np.int64),
@@ -321,7 +321,7 @@ def _reference_from_taps(comp: _ReplayCompanion) -> dict:
             "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
 
 
-def _compare_setpoints(link, records: list, mode: str) -> dict:
+def _compare_setpoints(link) -> dict:
     """What the replayed companion sent against the recording (flightctl recordings only)."""
     if not isinstance(link, LockstepReplayLink):      # a dry run of someone else's log: nothing recorded
         return {}

@@ -259,6 +259,17 @@ def _df_walk(buf, pos, n, lens, special, starts, types):
         pos += lens[t]
 
 
+@jit
+def _gather(buf, starts, lo, hi):
+    """The bytes lo..hi-1 of every message (starts: their offsets) as an (n, hi - lo) uint8 array."""
+    out = np.empty((starts.shape[0], hi - lo), dtype=np.uint8)
+    for i in range(starts.shape[0]):
+        s = starts[i]
+        for j in range(hi - lo):
+            out[i, j] = buf[s + lo + j]
+    return out
+
+
 def _np_dtype(msg_struct: str, size: int) -> np.dtype:
     """A packed numpy structured dtype (fields f0, f1, ...) of a little-endian struct format."""
     if not msg_struct.startswith("<"):
@@ -411,8 +422,7 @@ def _fast_walk(buf: bytes, col: _Collector) -> None:
         if lacking:
             col.unusable[name] = lacking
             continue
-        rec = np.ascontiguousarray(u8[starts[idx][:, None] + np.arange(3, fmt.len)]).view(
-            _np_dtype(fmt.msg_struct, fmt.len - 3)).reshape(-1)
+        rec = _gather(u8, starts[idx], 3, fmt.len).view(_np_dtype(fmt.msg_struct, fmt.len - 3)).reshape(-1)
         if "TimeUS" in fmt.colhash:
             tm = _column(fmt, rec, "TimeUS", "int")
         elif "TimeMS" in fmt.colhash:

@@ -15,6 +15,9 @@ Notes on pymavlink's reader:
 * reading a MAVLink 2 log switches ``mavutil``'s process-global dialect to v2.0 (it sets
   ``os.environ['MAVLINK20']``).
 
+The validating reader (:func:`scan_tlog`) checks runs of valid records with a small numba kernel
+(:func:`_valid_run`: the same checks), and every other record record by record in Python.
+
 The writer reads no clock: the caller passes ``wall_time_us``. Files are ``flight.tlog`` (current),
 then ``flight.1.tlog`` (newest rotated) .. ``flight.<keep>.tlog`` (oldest); each file holds at most
 ``max_bytes``, so the log never takes more than ``(keep + 1) * max_bytes`` on disk.

@@ -13,7 +13,10 @@ so it is dropped too) to the resync point is reported with its byte offsets. pyu
 header plus the validated messages only, so all data after a corrupt region still loads; and without
 the data messages of the topics this reader does not use (``TOPICS``), which pyulog would otherwise
 walk through one by one only to skip them (in the 248 Hz sample log they are 60 % of its messages;
-this halves pyulog's time). An undamaged file of the used topics only is read as it is.
+this halves pyulog's time). An undamaged file of the used topics only is read as it is. The runs of
+valid data messages, nearly all of a file, are walked by a small numba kernel (:func:`_walk_data`, the
+same checks as the Python loop, which handles every other message and any data message the kernel stops
+at; without numba the Python loop does it all).
 
 Topics used: sensor_combined (IMU; magnetometer and baro too in old logs, when their relative
 timestamps are valid), vehicle_magnetometer and vehicle_air_data (newer logs), vehicle_attitude

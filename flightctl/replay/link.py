@@ -94,8 +94,8 @@ class LockstepReplayLink:
         self.sent: list = []
         self.eof = False
         # 'rx', 'tx', or the kind of one of the companion's marker records ('tick', 'timeout', 'stop')
-        self.kind = [("tx" if (mk := marker_kind(r.packet)) is None else mk) if is_ours(r) else "rx"
-                     for r in records]
+        self.kind = [("tx" if r.msgid != _MSG_TIMESYNC or (mk := marker_kind(r.packet)) is None else mk)
+                     if is_ours(r) else "rx" for r in records]
         self._stops = 0
         self._deferred: list = []
 
@@ -131,11 +131,14 @@ class LockstepReplayLink:
 
     def recv(self) -> bytes | None:
         """The next received packet, or None at a packet the companion sent (or at the end)."""
-        if self.i >= len(self.records) or self._at_ours():
+        i = self.i
+        if i >= len(self.kind) or self.kind[i] != "rx":
             return None
-        r = self.records[self.i]
-        self.i += 1
-        self.clock.t_us = max(self.clock.t_us, r.t_us)
+        r = self.records[i]
+        self.i = i + 1
+        c = self.clock
+        if r.t_us > c.t_us:
+            c.t_us = r.t_us
         return r.packet
 
     def send(self, data: bytes) -> None:

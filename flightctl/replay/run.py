@@ -28,6 +28,7 @@ The options of a flightctl recording (output mode, rate, estimator, --set overri
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +40,7 @@ from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
-                                   TimedReplayLink, marker_kind)
+                                   TimedReplayLink)
 from flightctl.types import AttitudeSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
@@ -115,14 +116,14 @@ class _ReplayCompanion(Companion):
     t_armed_us = None
 
     def _on_event(self, e) -> None:
-        if isinstance(e, ev.Heartbeat) and e.armed and self.t_armed_us is None and self.ap_clock is not None:
+        if self.t_armed_us is None and isinstance(e, ev.Heartbeat) and e.armed and self.ap_clock is not None:
             self.t_armed_us = self.ap_clock[0]
         if self.tap_reference:
             if isinstance(e, AttitudeSample):
                 self.ref_att.append((e.t_us, *e.euler_rad))
             elif isinstance(e, ev.LocalPosition):
                 self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
-        super()._on_event(e)
+        Companion._on_event(self, e)
 
     #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
     available = None
@@ -135,12 +136,13 @@ class _ReplayCompanion(Companion):
 
     def _tick(self) -> None:
         before = self.last_tick
-        super()._tick()
+        Companion._tick(self)
         if self.last_tick is not before:
             t_us, tick = self.last_tick
-            self.tap["t_us"].append(t_us)
-            self.tap["euler"].append(tick.est.euler_rad)
-            self.tap["alt"].append(-tick.est.pos_ned_m[2])
+            est, tap = tick.est, self.tap
+            tap["t_us"].append(t_us)
+            tap["euler"].append(est.euler_rad)
+            tap["alt"].append(-est.pos_ned_m[2])
 
 
 def _read_meta(path: Path) -> dict:
@@ -184,8 +186,24 @@ def load_replay_config(cfg_loader, meta: dict):
     return cfg_loader(list(meta.get("param_overrides", [])))
 
 
+#: pause Python's cyclic garbage collector during a replay (see :func:`_gc_paused`)
+PAUSE_GC = True
+
+
+def _gc_paused():
+    """Python's cyclic garbage collector off for the duration (:func:`flightctl.logs.common.gc_paused`).
+
+    A replay allocates its whole input at once (about 30,000 sample objects for a one-minute ULog) and
+    then a few objects per tick that it keeps (the per-tick records); each collection of the older
+    generations walks all of them again, for nothing: a replay makes next to no cyclic garbage
+    (a few hundred objects for the logs of docs/replay.md, freed by reference counting otherwise)."""
+    from flightctl.logs.common import gc_paused
+
+    return gc_paused() if PAUSE_GC else contextlib.nullcontext()
+
+
 def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lambda s: None) -> ReplayResult:
-    """Replay one log file (see the module docstring).
+    """Replay one log file (see the module docstring; Python's garbage collector is paused meanwhile).
 
     Parameters
     ----------
@@ -201,9 +219,13 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
     ReplayError
         When the file holds nothing usable.
     """
+    with _gc_paused():
+        return _replay_file(Path(path), cfg_loader, opts, log)
+
+
+def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResult:
     from flightctl.logs import LogFormatError, detect_format, read_log
 
-    path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as exc:
@@ -276,7 +298,7 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
-    setpoints = _compare_setpoints(link, records if fmt == "tlog" else [], mode)
+    setpoints = _compare_setpoints(link)
     if reference is None:
         reference = _reference_from_taps(comp)
     ticks = {"t_us": np.asarray(comp.tap["t_us"], dtype=np.int64),
@@ -300,13 +322,13 @@ def _reference_from_taps(comp: _ReplayCompanion) -> dict:
             "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
 
 
-def _compare_setpoints(link, records: list, mode: str) -> dict:
+def _compare_setpoints(link) -> dict:
     """What the replayed companion sent against the recording (flightctl recordings only)."""
     if not isinstance(link, LockstepReplayLink):      # a dry run of someone else's log: nothing recorded
         return {}
     d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
          "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
-         "recorded": sum(1 for r in records if _is_ours(r) and marker_kind(r.packet) is None)}
+         "recorded": link.kind.count("tx")}          # the companion's records that are not markers
     if isinstance(link, RecordedFlightLink):
         d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
     return d

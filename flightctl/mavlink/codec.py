@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections import namedtuple
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -291,7 +292,7 @@ class _Sink:
 
 
 def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 #: handled messages that the whole-frame fast path leaves to pymavlink's ``decode``: HEARTBEAT (it can lock
@@ -301,16 +302,17 @@ _SLOW_TYPES = ("HEARTBEAT", "COMMAND_ACK")
 
 
 def _fast_table(handlers: dict) -> dict:
-    """msgid -> (type, CRC_EXTRA, struct layout, field names, array layout) for every handled message the
-    whole-frame fast path decodes itself, and (type, CRC_EXTRA, None, None, None) for every message of
-    the dialect the codec has no handler for (counted only). Field names are in wire order, the order
-    of the unpacked values; the array layout is None without array fields, else one (name, first value,
-    count) per field, count 0 for a scalar (pymavlink's ``decode`` groups an array's values into a list)."""
+    """msgid -> (type, CRC_EXTRA, struct layout, field names, array layout, field view class) for every
+    handled message the whole-frame fast path decodes itself, and (type, CRC_EXTRA, None, None, None, None)
+    for every message of the dialect the codec has no handler for (counted only). Field names are in wire
+    order, the order of the unpacked values; the array layout is None without array fields, else one
+    (name, first value, count) per field, count 0 for a scalar (pymavlink's ``decode`` groups an array's
+    values into a list); the view class is a named tuple of the fields (None: SimpleNamespace)."""
     table = {}
     for msgid, cls in mavlink2.mavlink_map.items():
         name = cls.msgname
         if name not in handlers:
-            table[msgid] = (name, cls.crc_extra, None, None, None)
+            table[msgid] = (name, cls.crc_extra, None, None, None, None)
             continue
         if name in _SLOW_TYPES or "s" in cls.unpacker.format:       # "s": a char array
             continue
@@ -322,7 +324,11 @@ def _fast_table(handlers: dict) -> dict:
                 layout.append((fname, start, 0 if n == 1 else n))
                 start += n
             layout = tuple(layout)
-        table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout)
+        try:                                   # the field view: a named tuple (attribute access, cheap to make)
+            view = namedtuple(f"{name}_fields", names)
+        except ValueError:                     # a field name a named tuple cannot take
+            view = None
+        table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout, view)
     return table
 
 
@@ -515,7 +521,7 @@ class Codec:
         only), or None if its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it:
         zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked by its struct
         layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as a list."""
-        mtype, _, unpacker, names, layout = spec
+        mtype, _, unpacker, names, layout, view = spec
         if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
         if unpacker is None:
@@ -526,10 +532,11 @@ class Codec:
         if len(payload) < size:
             payload += bytes(size - len(payload))
         values = unpacker.unpack(payload[:size])
-        if layout is None:
-            return mtype, h.sysid, SimpleNamespace(**dict(zip(names, values))), ofs, h.size
-        fields = {name: values[i] if n == 0 else list(values[i:i + n]) for name, i, n in layout}
-        return mtype, h.sysid, SimpleNamespace(**fields), ofs, h.size
+        if layout is not None:
+            values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
+        if view is not None:
+            return mtype, h.sysid, view._make(values), ofs, h.size
+        return mtype, h.sysid, SimpleNamespace(**dict(zip(names, values))), ofs, h.size
 
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.

@@ -70,9 +70,7 @@ def crc_extras() -> dict:
 def frame_crc(frame_without_crc, crc_extra: int) -> int:
     """X.25 CRC (pymavlink's) of a frame from its start marker to the end of its payload: over every byte
     after the marker, then the message's CRC_EXTRA."""
-    crc = x25crc(bytes(frame_without_crc[1:]))
-    crc.accumulate(bytes((crc_extra,)))
-    return crc.crc
+    return x25crc(bytes(frame_without_crc[1:]) + bytes((crc_extra,))).crc
 
 
 def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
@@ -82,6 +80,4 @@ def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | Non
     if extra is None:
         return None
     end = ofs + header_len + buf[ofs + 1]
-    crc = x25crc(bytes(buf[ofs + 1:end]))
-    crc.accumulate(bytes((extra,)))
-    return crc.crc == (buf[end] | buf[end + 1] << 8)
+    return x25crc(bytes(buf[ofs + 1:end]) + bytes((extra,))).crc == (buf[end] | buf[end + 1] << 8)

@@ -567,7 +567,7 @@ def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
             item = c._decode_fast(data, ofs, h, spec)
             want = mavlink2.MAVLink(None).decode(bytearray(frame)).to_dict()
             want.pop("mavpackettype")
-            assert vars(item[2]) == want, spec[0]
+            assert item[2]._asdict() == want, spec[0]
             checked += 1
         ofs += h.size
     assert checked == 11     # not GLOBAL_POSITION_INT (no handler: counted only) nor the three pymavlink decodes

@@ -20,7 +20,9 @@ Flight sequence (each step has a timeout and a clear message when the autopilot 
 Ticks: ``tick_source='wall'`` runs the control loop at ``rate_hz`` on the wall clock (a real
 vehicle); ``'telemetry'`` ticks each time the autopilot's clock (from message timestamps) has
 advanced one control period, which is how a lockstep simulator is flown. Either way the core is
-fed the message timestamps, never the arrival time.
+fed the message timestamps, never the arrival time. On the wall clock each tick is stamped with the
+autopilot's time, from TIMESYNC exchanges (one request a second; :class:`TimesyncEstimator`) or, with
+``clock='telemetry'`` or before the first reply, from the newest telemetry timestamp plus its age.
 """
 
 from __future__ import annotations
@@ -235,10 +237,11 @@ class Companion:
         self._estimator_failed = False
         self.decision = None
         self.marker_us = None              # lockstep: simulation time of the last period marker [us]
-        #: live link: TIMESYNC round trips and clock offset (measured and reported; the control clock is
-        #: the telemetry clock, ap_now_us), and how far that clock runs behind the TIMESYNC one [us]
+        #: live link: TIMESYNC round trips and clock offset (the autopilot's clock of ap_now_us with
+        #: opts.clock 'timesync'), and how far the telemetry clock ran behind the TIMESYNC one [us]
         self.timesync = TimesyncEstimator()
         self.clock_lag_us: list = []
+        self._status_prev = None           # (messages received, tick time [s]) at the last status line
         self.marker_pending = False
         self.mission_started = False
         self.mission_t0_us = None
@@ -828,14 +831,15 @@ class Companion:
                              t_autopilot_us=tick.est.t_us)
 
     def _status(self, tick, sp) -> None:
-        """The terminal's status line (every 20 ticks): phase ('pre' before the mission), mission time, altitude, attitude, U1..U4,
-        received messages per second since the last line, drops, setpoints sent, the loop's largest
-        deviation from its period over the last 20 ticks, and the last TIMESYNC round trip."""
+        """The terminal's status line (every 20 ticks): phase ('pre' before the mission), mission time,
+        altitude, attitude, U1..U4, received messages per second since the last line, drops, setpoints
+        sent, the loop's largest deviation from its period over the last 20 ticks, and the last TIMESYNC
+        round trip."""
         e, o = tick.est, tick.out
         t = self.tick_times[-21:]
         jitter_ms = max(abs(b - a - self.period_s) for a, b in zip(t, t[1:])) * 1e3 if len(t) > 1 else 0.0
         rx, now_s = self.codec.stats.rx_messages, t[-1]
-        prev = getattr(self, "_status_prev", None)
+        prev = self._status_prev
         rate = (rx - prev[0]) / (now_s - prev[1]) if prev is not None and now_s > prev[1] else 0.0
         self._status_prev = (rx, now_s)
         phase, t_s = (tick.ref.phase, tick.t_s) if self.mission_started else ("pre", 0.0)

@@ -7,10 +7,10 @@ The MAVLink TIMESYNC handshake: we send (tc1 = 0, ts1 = our time [ns]); the auto
 so the exchange with the shortest round trip in a window gives the best offset (as PX4's and MAVSDK's
 time sync do).
 
-The companion uses it on a live link to measure the link (round trip, and how far its telemetry clock,
-the newest message timestamp plus the time since it arrived, runs behind the autopilot's clock: the
-downlink's delay), and reports both in the flight summary. The control clock stays the telemetry clock:
-a TIMESYNC control clock was measured and not kept (docs/real-drone.md §6).
+On a live link the companion takes the autopilot's clock from it (``--clock timesync``, the default),
+measures the link with it (the round trip, and how far the telemetry clock, the newest message timestamp
+plus the time since it arrived, runs behind: about the downlink's delay) and reports both in the flight
+summary (docs/real-drone.md §6).
 """
 
 from __future__ import annotations

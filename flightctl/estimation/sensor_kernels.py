@@ -74,6 +74,32 @@ def _accumulate_m(st, dt):
 
 
 @jit
+def _exp_half(hx, hy, hz):
+    """exp of the half rotation vector (hx, hy, hz) [rad] as a unit quaternion (w, x, y, z):
+    (cos|h|, sin|h| h / |h|), by its series below |h| = 1e-4."""
+    n2 = hx * hx + hy * hy + hz * hz
+    if n2 < 1e-8:
+        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+    else:
+        a = math.sqrt(n2)
+        c, s = math.cos(a), math.sin(a) / a
+    return c, hx * s, hy * s, hz * s
+
+
+@jit
+def _set_product(st, pw, px, py, pz, qw, qx, qy, qz):
+    """st's attitude <- normalise(p (x) q) (Hamilton product of (w, x, y, z) quaternions), and its rotation
+    matrix with it (:func:`set_rotation`)."""
+    w = pw * qw - px * qx - py * qy - pz * qz
+    x = pw * qx + px * qw + py * qz - pz * qy
+    y = pw * qy - px * qz + py * qw + pz * qx
+    z = pw * qz + px * qy - py * qx + pz * qw
+    k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
+    set_rotation(st)
+
+
+@jit
 def imu_step(st, dt, g0, g1, g2, f0, f1, f2, grav, propagate, accumulate):
     """One IMU sample (gyro g [rad/s], specific force f [m/s^2], FRD).
 
@@ -82,22 +108,8 @@ def imu_step(st, dt, g0, g1, g2, f0, f1, f2, grav, propagate, accumulate):
     north/east on their velocities. ``accumulate``: add R f (with the new R) to the gravity window."""
     if propagate:
         h = 0.5 * dt
-        hx, hy, hz = h * (g0 - st[13]), h * (g1 - st[14]), h * (g2 - st[15])
-        n2 = hx * hx + hy * hy + hz * hz
-        if n2 < 1e-8:
-            c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-        else:
-            a = math.sqrt(n2)
-            c, s = math.cos(a), math.sin(a) / a
-        qw, qx, qy, qz = c, hx * s, hy * s, hz * s
-        pw, px, py, pz = st[0], st[1], st[2], st[3]
-        w = pw * qw - px * qx - py * qy - pz * qz
-        x = pw * qx + px * qw + py * qz - pz * qy
-        y = pw * qy - px * qz + py * qw + pz * qx
-        z = pw * qz + px * qy - py * qx + pz * qw
-        k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
-        set_rotation(st)
+        qw, qx, qy, qz = _exp_half(h * (g0 - st[13]), h * (g1 - st[14]), h * (g2 - st[15]))
+        _set_product(st, st[0], st[1], st[2], st[3], qw, qx, qy, qz)
         _accumulate_m(st, dt)
         _translate(st, dt, st[10] * f0 + st[11] * f1 + st[12] * f2 + grav - st[28])
     if accumulate:
@@ -117,22 +129,8 @@ def coast(st, dt):
 @jit
 def rotate_ned(st, tn, te, td):
     """q <- normalise(exp(dtheta / 2) (x) q) for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
-    hx, hy, hz = 0.5 * tn, 0.5 * te, 0.5 * td
-    n2 = hx * hx + hy * hy + hz * hz
-    if n2 < 1e-8:
-        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-    else:
-        a = math.sqrt(n2)
-        c, s = math.cos(a), math.sin(a) / a
-    pw, px, py, pz = c, hx * s, hy * s, hz * s
-    qw, qx, qy, qz = st[0], st[1], st[2], st[3]
-    w = pw * qw - px * qx - py * qy - pz * qz
-    x = pw * qx + px * qw + py * qz - pz * qy
-    y = pw * qy - px * qz + py * qw + pz * qx
-    z = pw * qz + px * qy - py * qx + pz * qw
-    k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
-    set_rotation(st)
+    pw, px, py, pz = _exp_half(0.5 * tn, 0.5 * te, 0.5 * td)
+    _set_product(st, pw, px, py, pz, st[0], st[1], st[2], st[3])
 
 
 @jit

@@ -179,24 +179,8 @@ def _walk(r, col: _Collector) -> None:
                 if inst is not None and inst in fmt.colhash and int(getattr(m, inst)) != 0:
                     continue
                 rows[name].append((t, start) + tuple(getattr(m, f) for f in _FIELDS[name]))
-            elif name == "PARM":
-                col.params.append((t, start, str(m.Name), float(m.Value)))
-            elif name == "MSG":
-                col.texts.append((t, start, str(m.Message)))
-            elif t is None:
-                continue
-            elif name == "MODE":
-                num = getattr(m, "ModeNum", None) if "ModeNum" in fmt.colhash else getattr(m, "Mode", None)
-                try:
-                    col.modes.append((t, start, None, int(num)))
-                except (TypeError, ValueError):
-                    pass
-            elif name == "EV":
-                i = int(m.Id)
-                if i in (EV_ARMED, EV_DISARMED):
-                    col.modes.append((t, start, i == EV_ARMED, None))
-            elif name == "ARM" and "ArmState" in fmt.colhash:
-                col.modes.append((t, start, bool(int(m.ArmState)), None))
+            else:
+                _collect_event(col, name, fmt, m, t, start)
     # what is left after the last complete message
     n = r.data_len
     if prev_end < n:
@@ -460,28 +444,34 @@ def _fast_walk(buf: bytes, col: _Collector) -> None:
         fmt = formats[int(types[i])]
         start = int(starts[i])
         m = _df_message(fmt, buf, start)
-        t = t if has_t else None
-        if name == "PARM":
-            col.params.append((t, start, str(m.Name), float(m.Value)))
-        elif name == "MSG":
-            col.texts.append((t, start, str(m.Message)))
-        elif t is None:
-            continue
-        elif name == "MODE":
-            num = getattr(m, "ModeNum", None) if "ModeNum" in fmt.colhash else getattr(m, "Mode", None)
-            try:
-                col.modes.append((t, start, None, int(num)))
-            except (TypeError, ValueError):
-                pass
-        elif name == "EV":
-            e = int(m.Id)
-            if e in (EV_ARMED, EV_DISARMED):
-                col.modes.append((t, start, e == EV_ARMED, None))
-        elif name == "ARM" and "ArmState" in fmt.colhash:
-            col.modes.append((t, start, bool(int(m.ArmState)), None))
+        _collect_event(col, name, fmt, m, t if has_t else None, start)
     for name in col.rows:
         if isinstance(col.rows[name], list):
             col.rows[name] = None
+
+
+def _collect_event(col, name: str, fmt, m, t, start: int) -> None:
+    """Add one non-sample message to the collection: PARM (a parameter), MSG (a text), and with a time
+    t [us] MODE (the mode number), EV (armed / disarmed) and ARM (the arm state). m is the decoded
+    message, fmt its DFFormat, start its byte offset; t None where no time is known yet."""
+    if name == "PARM":
+        col.params.append((t, start, str(m.Name), float(m.Value)))
+    elif name == "MSG":
+        col.texts.append((t, start, str(m.Message)))
+    elif t is None:
+        return
+    elif name == "MODE":
+        num = getattr(m, "ModeNum", None) if "ModeNum" in fmt.colhash else getattr(m, "Mode", None)
+        try:
+            col.modes.append((t, start, None, int(num)))
+        except (TypeError, ValueError):
+            pass
+    elif name == "EV":
+        e = int(m.Id)
+        if e in (EV_ARMED, EV_DISARMED):
+            col.modes.append((t, start, e == EV_ARMED, None))
+    elif name == "ARM" and "ArmState" in fmt.colhash:
+        col.modes.append((t, start, bool(int(m.ArmState)), None))
 
 
 def _drop_rows_in_regions(rows, regions: list):

@@ -129,17 +129,6 @@ def _rotation(w: float, x: float, y: float, z: float) -> tuple:
             2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
-def _rotvec_quat(hx: float, hy: float, hz: float) -> tuple:
-    """Quaternion exp of the *half* rotation vector (hx, hy, hz) [rad]: (cos|h|, sin|h| h/|h|)."""
-    n2 = hx * hx + hy * hy + hz * hz
-    if n2 < 1e-8:
-        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-    else:
-        a = math.sqrt(n2)
-        c, s = math.cos(a), math.sin(a) / a
-    return c, hx * s, hy * s, hz * s
-
-
 class SensorEstimator:
     """Raw-sensor estimator: attitude EKF + altitude KF + horizontal KF (see the module docstring).
 

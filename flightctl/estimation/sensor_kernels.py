@@ -215,14 +215,7 @@ def estimate(st, mode, dt, g0, g1, g2):
         a_d = 0.0
         if mode == 1:
             h = 0.5 * dt
-            hx, hy, hz = h * (g0 - b0), h * (g1 - b1), h * (g2 - b2)
-            n2 = hx * hx + hy * hy + hz * hz
-            if n2 < 1e-8:
-                c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-            else:
-                a = math.sqrt(n2)
-                c, s = math.cos(a), math.sin(a) / a
-            qw, qx, qy, qz = c, hx * s, hy * s, hz * s
+            qw, qx, qy, qz = _exp_half(h * (g0 - b0), h * (g1 - b1), h * (g2 - b2))
             w, x, y, z = (w * qw - x * qx - y * qy - z * qz, w * qx + x * qw + y * qz - z * qy,
                           w * qy - x * qz + y * qw + z * qx, w * qz + x * qy - y * qx + z * qw)
             a_d = st[33]

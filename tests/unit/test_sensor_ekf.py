@@ -31,6 +31,18 @@ DEG = math.pi / 180.0
 IMU_DT_US = 5000                           # 200 Hz
 
 
+
+def _rotvec_quat(hx: float, hy: float, hz: float) -> tuple:
+    """Reference: quaternion exp of the *half* rotation vector (hx, hy, hz) [rad], (cos|h|, sin|h| h/|h|),
+    written out in Python floats, for the kernels to be checked against."""
+    n2 = hx * hx + hy * hy + hz * hz
+    if n2 < 1e-8:
+        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
+    else:
+        a = math.sqrt(n2)
+        c, s = math.cos(a), math.sin(a) / a
+    return c, hx * s, hy * s, hz * s
+
 def _rot(euler) -> np.ndarray:
     return np.array(rotation_body_to_ned(*euler))
 
@@ -475,8 +487,8 @@ def test_every_sensor_ekf_yaml_line_states_its_unit():
 # ------------------------------------------------------------------------------------------- kernels
 def _reference_imu_step(st: list, dt, gyro, accel, g, propagate, accumulate) -> list:
     """The per-IMU-sample arithmetic as the estimator wrote it in Python floats before the kernels
-    (frames.quaternion_multiply, sensor_ekf._rotvec_quat / _rotation, the loops over M and the window)."""
-    from flightctl.estimation.sensor_ekf import _rotation, _rotvec_quat
+    (frames.quaternion_multiply, _rotvec_quat below / sensor_ekf._rotation, the loops over M and the window)."""
+    from flightctl.estimation.sensor_ekf import _rotation
     from flightctl.frames import quaternion_multiply
 
     st = list(st)
@@ -581,7 +593,7 @@ def test_yaw_update_kernel_is_bit_identical_to_the_numpy_joseph_form():
 
 def _reference_estimate(st: list, mode: int, dt: float, g: tuple) -> tuple:
     """The estimate as the estimator computed it in Python floats before the kernel (flightctl.frames)."""
-    from flightctl.estimation.sensor_ekf import _PITCH_LIMIT, _rotvec_quat
+    from flightctl.estimation.sensor_ekf import _PITCH_LIMIT
     from flightctl.frames import body_rates_to_euler_rates, quaternion_multiply, quaternion_to_euler
 
     q, b, hr, al = tuple(st[0:4]), st[13:16], st[29:33], st[26:29]

@@ -2,7 +2,8 @@
 # Units per axis: translational k in m/s^2 and Phi in m/s; angular k in rad/s^2 and Phi in rad/s.
 # Defaults: tuned by a coordinate search over seeds 1-8 (docs/results.md); MODEL.md §6's table is the paper's.
 # Super-twisting (switching: super_twisting): nu += sta_k1 |s|^0.5 sgn(s) + v,  v_dot = sta_k2 sgn(s)
-# (sta_k1 in (m/s^2)/(m/s)^0.5 or (rad/s^2)/(rad/s)^0.5, sta_k2 in m/s^3 or rad/s^3).
+# (sta_k1 in (m/s^2)/(m/s)^0.5 or (rad/s^2)/(rad/s)^0.5, sta_k2 in m/s^3 or rad/s^3). Roll/pitch sta_k1 24 and
+# sta_k2 40 (were 8 and 20, 2026-12-15): the softer law limit-cycled on a MAVLink flight's inputs (docs/results.md).
 switching: sat                     # sign | sat | super_twisting
 max_tilt_deg: 30.0                 # clamp on |phi_d|, |theta_d| and the cos(phi)cos(theta) guard [deg]
 min_vertical_accel_g: 0.1          # a_z' >= this * g in the thrust-vector inversion [-]
@@ -12,6 +13,6 @@ axes:
   north:    {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
   east:     {lambda_per_s: 2.5,  k: 2.0,  boundary_layer: 0.2, sta_k1: 1.5, sta_k2: 1.0}
   altitude: {lambda_per_s: 6.0,  k: 2.0,  boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}
-  roll:     {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
-  pitch:    {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 8.0, sta_k2: 20.0}
+  roll:     {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 24.0, sta_k2: 40.0}
+  pitch:    {lambda_per_s: 16.0, k: 20.0, boundary_layer: 0.3, sta_k1: 24.0, sta_k2: 40.0}
   yaw:      {lambda_per_s: 2.0,  k: 0.5,  boundary_layer: 0.3, sta_k1: 0.5, sta_k2: 0.5}

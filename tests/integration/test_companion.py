@@ -131,6 +131,16 @@ def test_link_latency_is_measured_and_compensated_by_the_timesync_clock(tmp_path
         assert s["overshoot_pct"][ax] <= 10.0, s["overshoot_pct"]
 
 
+def test_telemetry_clock_option_still_measures_the_link(tmp_path):
+    """--clock telemetry flies on the telemetry timestamps alone but still measures the link by TIMESYNC; on
+    a link without latency the two clocks agree to a few milliseconds."""
+    rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--clock", "telemetry")
+    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+    ts = s["link"]["timesync"]
+    assert ts["clock"] == "telemetry" and ts["replies"] >= 5 and ts["rtt_ms_p50"] < 10.0
+    assert abs(ts["telemetry_clock_lag_ms_p50"]) < 5.0
+
+
 def test_sigint_mid_flight_lands_and_disarms(tmp_path):
     out = tmp_path / "s.json"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -117,8 +117,8 @@ def test_packet_loss_and_jitter_completes(tmp_path):
 def test_link_latency_is_measured_and_compensated_by_the_timesync_clock(tmp_path):
     """12 ms latency each way, real time, rates output: the TIMESYNC exchange measures the round trip (24 ms
     plus the SITL's time to answer) and how far the telemetry clock runs behind (the 12 ms downlink), and the
-    TIMESYNC clock lets the position loop settle about as without latency: measured 1.41-1.43 s in 9 of 10
-    runs and 3.97-4.05 s in one (a late dip out of the short profile's 2.5 cm band), overshoot 2-5 %. With
+    TIMESYNC clock lets the position loop settle about as without latency: measured 1.41-1.43 s in 8 of 10
+    runs and 3.97 and 4.05 s in two (late dips out of the short profile's 2.5 cm band), overshoot 2-5 %. With
     the telemetry clock north did not settle within 5 % and overshot 27-30 % (docs/real-drone.md §6)."""
     rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--set", "sitl.faults.latency_s=0.012")
     assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]

@@ -33,7 +33,12 @@ import math
 
 import numpy as np
 
+from flightctl import frames
 from flightctl.jit import jit
+
+# the frames helpers the kernels share, compiled (the same float formulas; see the module docstring)
+_quaternion_multiply = jit(frames.quaternion_multiply)
+_body_rates_to_euler_rates = jit(frames.body_rates_to_euler_rates)
 
 Q, R, B, M, T_ATT, ALT, HOR, A_D, T_ALT, T_HOR, ACC = 0, 4, 13, 16, 25, 26, 29, 33, 34, 35, 36
 SIZE = 39
@@ -87,13 +92,10 @@ def _exp_half(hx, hy, hz):
 
 
 @jit
-def _set_product(st, pw, px, py, pz, qw, qx, qy, qz):
-    """st's attitude <- normalise(p (x) q) (Hamilton product of (w, x, y, z) quaternions), and its rotation
-    matrix with it (:func:`set_rotation`)."""
-    w = pw * qw - px * qx - py * qy - pz * qz
-    x = pw * qx + px * qw + py * qz - pz * qy
-    y = pw * qy - px * qz + py * qw + pz * qx
-    z = pw * qz + px * qy - py * qx + pz * qw
+def _set_product(st, p, q):
+    """st's attitude <- normalise(p (x) q) (:func:`flightctl.frames.quaternion_multiply` of (w, x, y, z)
+    quaternions), and its rotation matrix with it (:func:`set_rotation`)."""
+    w, x, y, z = _quaternion_multiply(p, q)
     k = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
     st[0], st[1], st[2], st[3] = w * k, x * k, y * k, z * k
     set_rotation(st)
@@ -108,8 +110,8 @@ def imu_step(st, dt, g0, g1, g2, f0, f1, f2, grav, propagate, accumulate):
     north/east on their velocities. ``accumulate``: add R f (with the new R) to the gravity window."""
     if propagate:
         h = 0.5 * dt
-        qw, qx, qy, qz = _exp_half(h * (g0 - st[13]), h * (g1 - st[14]), h * (g2 - st[15]))
-        _set_product(st, st[0], st[1], st[2], st[3], qw, qx, qy, qz)
+        _set_product(st, (st[0], st[1], st[2], st[3]),
+                     _exp_half(h * (g0 - st[13]), h * (g1 - st[14]), h * (g2 - st[15])))
         _accumulate_m(st, dt)
         _translate(st, dt, st[10] * f0 + st[11] * f1 + st[12] * f2 + grav - st[28])
     if accumulate:
@@ -129,8 +131,7 @@ def coast(st, dt):
 @jit
 def rotate_ned(st, tn, te, td):
     """q <- normalise(exp(dtheta / 2) (x) q) for a rotation vector dtheta = (tn, te, td) in NED [rad]."""
-    pw, px, py, pz = _exp_half(0.5 * tn, 0.5 * te, 0.5 * td)
-    _set_product(st, pw, px, py, pz, st[0], st[1], st[2], st[3])
+    _set_product(st, _exp_half(0.5 * tn, 0.5 * te, 0.5 * td), (st[0], st[1], st[2], st[3]))
 
 
 @jit
@@ -204,8 +205,9 @@ def estimate(st, mode, dt, g0, g1, g2):
     bias-corrected gyro g [rad/s, FRD] (pitch clamped off +-90 deg for the conversion), NED position [m]
     and velocity [m/s]. ``mode`` 0: at the filter time; 1: extrapolated by dt [s] with the gyro (q (x)
     exp(w dt / 2), not normalised) and the last down acceleration; 2: extrapolated by dt without IMU
-    (attitude held, no acceleration). The float formulas of flightctl.frames (quaternion_multiply,
-    quaternion_to_euler, wrap_pi, body_rates_to_euler_rates) in their operation order."""
+    (attitude held, no acceleration). It calls the compiled frames.quaternion_multiply and
+    body_rates_to_euler_rates; quaternion_to_euler and wrap_pi are written out (their min/max NaN semantics
+    and math.fmod are not numba's) in their operation order."""
     w, x, y, z = st[0], st[1], st[2], st[3]
     b0, b1, b2 = st[13], st[14], st[15]
     if mode == 0:
@@ -215,9 +217,7 @@ def estimate(st, mode, dt, g0, g1, g2):
         a_d = 0.0
         if mode == 1:
             h = 0.5 * dt
-            qw, qx, qy, qz = _exp_half(h * (g0 - b0), h * (g1 - b1), h * (g2 - b2))
-            w, x, y, z = (w * qw - x * qx - y * qy - z * qz, w * qx + x * qw + y * qz - z * qy,
-                          w * qy - x * qz + y * qw + z * qx, w * qz + x * qy - y * qx + z * qw)
+            w, x, y, z = _quaternion_multiply((w, x, y, z), _exp_half(h * (g0 - b0), h * (g1 - b1), h * (g2 - b2)))
             a_d = st[33]
         pn, pe = st[29] + st[30] * dt, st[31] + st[32] * dt
         pd = st[26] + st[27] * dt + 0.5 * a_d * dt * dt
@@ -234,12 +234,8 @@ def estimate(st, mode, dt, g0, g1, g2):
     yaw = yw - math.pi
     th = pitch if pitch < _PITCH_LIMIT else _PITCH_LIMIT
     th = th if th > -_PITCH_LIMIT else -_PITCH_LIMIT
-    p, q, r = g0 - b0, g1 - b1, g2 - b2
-    cf, sf = math.cos(roll), math.sin(roll)
-    ct = math.cos(th)
-    tt = math.sin(th) / ct
-    return (roll, pitch, yaw, p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct,
-            pn, pe, pd, vn, ve, vd)
+    dr, dp, dy = _body_rates_to_euler_rates(roll, th, g0 - b0, g1 - b1, g2 - b2)
+    return (roll, pitch, yaw, dr, dp, dy, pn, pe, pd, vn, ve, vd)
 
 
 def warm_up() -> None:

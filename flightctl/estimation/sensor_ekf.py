@@ -351,11 +351,6 @@ class SensorEstimator:
         return tuple(self._st[sk.Q:sk.Q + 4].tolist())
 
     @property
-    def _r(self) -> tuple:
-        """Row-major rotation matrix FRD -> NED of :attr:`_q` (9 floats)."""
-        return tuple(self._st[sk.R:sk.R + 9].tolist())
-
-    @property
     def _b(self) -> tuple:
         """Gyro bias [rad/s, FRD]."""
         return tuple(self._st[sk.B:sk.B + 3].tolist())

@@ -15,8 +15,9 @@ Notes on pymavlink's reader:
 * reading a MAVLink 2 log switches ``mavutil``'s process-global dialect to v2.0 (it sets
   ``os.environ['MAVLINK20']``).
 
-The validating reader (:func:`scan_tlog`) checks runs of valid records with a small numba kernel
-(:func:`_valid_run`: the same checks), and every other record record by record in Python.
+The validating reader (:func:`scan_tlog`) checks the times and framing of runs of valid records with a
+small numba kernel (:func:`_valid_run`: the same checks) and their CRCs with pymavlink's, and every other
+record record by record in Python.
 
 The writer reads no clock: the caller passes ``wall_time_us``. Files are ``flight.tlog`` (current),
 then ``flight.1.tlog`` (newest rotated) .. ``flight.<keep>.tlog`` (oldest); each file holds at most
@@ -236,11 +237,12 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
 
 @jit
 def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
-    """The run of plain valid records from byte ofs: each with a plausible time (t_min..t_max, within
-    ``jump`` of the previous one and not before it), a MAVLink v1/v2 frame inside the file whose message
-    id has a CRC_EXTRA in ``crcs`` (-1: none), and a correct X.25 CRC (MCRF4XX, pymavlink's). Rows of
-    ``out``: (offset, t_us, frame size, msgid, sysid, compid). Stops at the first other record (left to
-    :func:`scan_tlog`'s checks) or when ``out`` is full. Returns (offset after the run, rows, last time)."""
+    """The run of plainly framed records from byte ofs: each with a plausible time (t_min..t_max, within
+    ``jump`` of the previous one and not before it) and a MAVLink v1/v2 frame inside the file whose message
+    id has a CRC_EXTRA in ``crcs`` (-1: none). Their CRCs are checked afterwards, by pymavlink's
+    (:meth:`_FastScan.run`). Rows of ``out``: (offset, t_us, frame size, msgid, sysid, compid). Stops at the
+    first other record (left to :func:`scan_tlog`'s checks) or when ``out`` is full. Returns (offset after
+    the run, rows, last time)."""
     k = 0
     while k < out.shape[0] and ofs + 9 <= n:
         t = np.int64(0)
@@ -253,29 +255,18 @@ def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
         if buf[p] == 0xFD:
             if p + 10 > n:
                 break
-            hl = 10
             size = 12 + plen + (13 if buf[p + 2] & 1 else 0)
             msgid = np.int64(buf[p + 7]) | (np.int64(buf[p + 8]) << 8) | (np.int64(buf[p + 9]) << 16)
             sysid, compid = buf[p + 5], buf[p + 6]
         elif buf[p] == 0xFE:
             if p + 6 > n:
                 break
-            hl = 6
             size = 8 + plen
             msgid = np.int64(buf[p + 5])
             sysid, compid = buf[p + 3], buf[p + 4]
         else:
             break
         if p + size > n or msgid >= crcs.shape[0] or crcs[msgid] < 0:
-            break
-        crc = 0xFFFF
-        end = p + hl + plen
-        for i in range(p + 1, end + 1):
-            b = np.int64(buf[i]) if i < end else np.int64(crcs[msgid])
-            tmp = b ^ (crc & 0xFF)
-            tmp = (tmp ^ (tmp << 4)) & 0xFF
-            crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
-        if crc != (np.int64(buf[end]) | (np.int64(buf[end + 1]) << 8)):
             break
         out[k, 0], out[k, 1], out[k, 2] = ofs, t, size
         out[k, 3], out[k, 4], out[k, 5] = msgid, sysid, compid
@@ -286,11 +277,13 @@ def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
 
 
 class _FastScan:
-    """The compiled path of :func:`scan_tlog` over runs of valid records (:func:`_valid_run`); every record
-    it stops at goes through scan_tlog's own checks, as before."""
+    """The compiled path of :func:`scan_tlog` over runs of valid records: :func:`_valid_run` checks times
+    and framing, then pymavlink's CRC (:func:`flightctl.mavlink.wire.crc_ok`) each record; every record it
+    stops at, a bad CRC included, goes through scan_tlog's own checks, as before."""
 
     def __init__(self, data, crcs: dict) -> None:
         self.data = data
+        self.crc_extras = crcs
         self.buf = np.frombuffer(data, dtype=np.uint8)
         self.crcs = np.full(65536, -1, dtype=np.int64)
         for mid, extra in crcs.items():
@@ -307,8 +300,11 @@ class _FastScan:
             if not k:
                 return ofs, last_t
             for o, t_us, size, msgid, sysid, compid in self.out[:k].tolist():
+                if not crc_ok(data, o + 8, 10 if data[o + 8] == 0xFD else 6, msgid, self.crc_extras):
+                    return o, last_t          # scan_tlog's checks report it
                 records.append(TlogRecord(o, t_us, bytes(data[o + 8:o + 8 + size]), msgid, sysid, compid))
-            ofs, last_t = int(ofs2), int(t)
+                last_t = t_us
+            ofs = int(ofs2)
             if k < len(self.out):
                 return ofs, last_t
 

@@ -80,14 +80,16 @@ def test_every_supported_command_is_acknowledged_and_unsupported_gets_unsupporte
 
 
 def test_offboard_before_streaming_is_refused_then_accepted(client):
-    with sitl_server(config(), client.port, speed=4.0):
+    # real-time pacing: at x4 a 125 ms stall of this process (a loaded CI machine) was a 0.5 s gap in
+    # simulated time, which restarts the SITL's proof-of-life stream, and OFFBOARD was refused
+    with sitl_server(config(), client.port, speed=1.0):
         heartbeat(client)
         ack = client.command(176, 1, 6)
         assert ack.result == 1  # TEMPORARILY_REJECTED
         client.pump(0.3)
         assert any(m.get_type() == "STATUSTEXT" and "Offboard" in m.text for m in client.messages)
         assert heartbeat(client).custom_mode != OFFBOARD
-        stream_until(client, 0.5)  # 2 s of simulated time at x4
+        stream_until(client, 2.0)  # 2 s of simulated time
         setpoint(client, 0.3)
         client.send()
         ack = client.command(176, 1, 6)

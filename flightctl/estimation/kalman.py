@@ -32,9 +32,10 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 ``gate_resets``) and the variance of what it measures grows by its squared innovation
 (:meth:`KalmanEstimator._reopen_for`), so a filter that has drifted cannot lock its own measurements out.
 
-The filter object is filterpy's ``KalmanFilter`` (state, covariance, its ``predict`` on the ground). The
-in-flight prediction, the gate and the measurement update (filterpy's ``update`` formula, checked
-against it in the tests) are compiled kernels (:mod:`flightctl.estimation.kernels`).
+The filter object is filterpy's ``KalmanFilter`` (state and covariance). The prediction (filterpy's
+``predict`` formula on the ground), the gate and the measurement update (filterpy's ``update``
+formula), each checked against filterpy in the tests, are compiled kernels
+(:mod:`flightctl.estimation.kernels`).
 """
 
 from __future__ import annotations
@@ -389,7 +390,9 @@ class KalmanEstimator:
             kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m, dt_us * 1e-6)
             kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
         else:
-            kf.predict(u=u, B=b, F=f, Q=q)
+            # filterpy's predict (kf.predict(u=u, B=b, F=f, Q=q)), compiled: the same products, its priors
+            kf.x, kf.P = kernels.linear_predict(f, f, b, q, kf.x, kf.P, u)
+            kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
         yaw = kf.x[_YAW]
         if not -math.pi < yaw <= math.pi:
             kf.x[_YAW] = wrap_pi(yaw)
@@ -559,7 +562,7 @@ class KalmanEstimator:
         position sigma over 1 m), so that a telemetry gap is reported by the staleness watchdog as what
         it is."""
         p = self.kf.P
-        if not np.all(np.isfinite(p)):
+        if not kernels.all_finite(p):
             return False
         if in_flight:
             return bool(p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)

@@ -4,8 +4,9 @@ The estimator's state layout (15 states): attitude (phi, phi_dot, theta, theta_d
 [rad, rad/s] in 0-5, then per NED axis (position, velocity, unmodelled acceleration w) [m, m/s,
 m/s^2] in 6-8 (north), 9-11 (east), 12-14 (down).
 
-They are the arithmetic of one filter step: the EKF prediction with the attitude -> thrust coupling
-(filterpy's ``predict`` takes a single F for the state and the covariance), the innovation gate, and
+They are the arithmetic of one filter step: the prediction (filterpy's ``predict`` formula on the
+ground; in flight the EKF prediction with the attitude -> thrust coupling, as filterpy's ``predict``
+takes a single F for the state and the covariance), the innovation gate, and
 the measurement update, which is filterpy's ``KalmanFilter.update`` formula (Joseph form, the same
 operations in the same order; ``tests/unit/test_estimator.py`` checks it against filterpy's own
 ``update``). On 15 x 15 matrices numpy's cost is its per-call overhead, not the arithmetic (filterpy's
@@ -65,12 +66,30 @@ def add_tilt_coupling(f, jac, dt_s):
 
 
 @jit
+def linear_predict(f, fp, b, q, x, p, u):
+    """Kalman prediction x' = F x + B u, P' = Fp P Fp^T + Q; with Fp = F it is filterpy's
+    ``KalmanFilter.predict`` (fading memory alpha = 1: the same products in the same order;
+    ``tests/unit/test_estimator.py`` checks it against filterpy's own ``predict``). Returns (x', P')."""
+    return f @ x + b @ u, fp @ p @ fp.T + q
+
+
+@jit
 def coupled_predict(f, b, q, x, p, u, k_m_s2, dt_s):
     """EKF prediction in flight: x' = F x + B u (the input evaluated at the estimate), and
     P' = Fj P Fj^T + Q with Fj = F plus the tilt coupling of the thrust acceleration k = -U1/m
     [m/s^2] at the estimated attitude (:func:`add_tilt_coupling`). Returns (x', P')."""
     fj = add_tilt_coupling(f, tilt_jacobian(x[0], x[2], x[4], k_m_s2), dt_s)
-    return f @ x + b @ u, fj @ p @ fj.T + q
+    return linear_predict(f, fj, b, q, x, p, u)
+
+
+@jit
+def all_finite(a):
+    """True when every element of the 2-D array a is finite (``np.all(np.isfinite(a))``)."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True
 
 
 @jit
@@ -132,6 +151,8 @@ def warm_up() -> None:
     nx = 15
     f, p, q, x = np.eye(nx), np.eye(nx), np.zeros((nx, nx)), np.zeros(nx)
     coupled_predict(f, np.zeros((nx, 6)), q, x, p, np.zeros(6), -9.81, 0.005)
+    linear_predict(f, f, np.zeros((nx, 6)), q, x, p, np.zeros(6))
+    all_finite(p)
     h = np.eye(3, nx)
     gate_update(h, np.eye(3), x, p, np.zeros(3), np.array([0]), np.array([3]))
     joseph_update(x, p, np.zeros(3), h, np.eye(3))

@@ -512,6 +512,49 @@ def test_update_kernels_equal_filterpys_update(m, seed):
     np.testing.assert_allclose(nis, y * y / np.diag(s), rtol=1e-9)
 
 
+@SET
+@given(st.integers(0, 2**31 - 1))
+def test_predict_kernel_equals_filterpys_predict(seed):
+    """The compiled prediction (kernels.linear_predict, which the estimator uses on the ground in place of
+    filterpy's KalmanFilter.predict) gives filterpy's predict on random F, B, Q, x, P and u; and an
+    estimator step on the ground leaves the filter, priors included, where filterpy's predict leaves it."""
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(seed)
+    nx = 15
+    f, b, q = rng.normal(size=(nx, nx)), rng.normal(size=(nx, 6)), rng.normal(size=(nx, nx))
+    a_mat = rng.normal(size=(nx, nx))
+    p, x, u = a_mat @ a_mat.T, rng.normal(size=nx), rng.normal(size=6)
+    kf = KalmanFilter(dim_x=nx, dim_z=1, dim_u=6)
+    kf.x, kf.P = x.copy(), p.copy()
+    kf.predict(u=u, B=b, F=f, Q=q)
+    got_x, got_p = kernels.linear_predict(f, f, b, q, x, p, u)
+    np.testing.assert_allclose(got_x, kf.x, rtol=1e-12, atol=1e-12 * np.abs(kf.x).max())
+    np.testing.assert_allclose(got_p, kf.P, rtol=1e-12, atol=1e-12 * np.abs(kf.P).max())
+    est = KalmanEstimator(CFG.estimator, CFG.vehicle, (0.0, 0.0, 0.0), 0.3, 0, on_ground=True)
+    est.kf.x = est.kf.x + 0.01 * rng.normal(size=nx)
+    est.set_actuators((0.5 * CFG.vehicle.mass_kg * G, 0.01, -0.02, 0.003), 10.0)
+    ref = copy.deepcopy(est)
+    est.predict_to(7000)
+    fm, bm, qm = ref._matrices(7000, True)
+    ref.kf.predict(u=ref._model_input(ref.kf.x.tolist()), B=bm, F=fm, Q=qm)
+    assert est.landed()
+    for got, want in ((est.kf.x, ref.kf.x), (est.kf.P, ref.kf.P), (est.kf.x_prior, ref.kf.x_prior),
+                      (est.kf.P_prior, ref.kf.P_prior)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+@SET
+@given(st.integers(1, 15), st.integers(1, 15), st.lists(st.tuples(st.integers(0, 224), st.sampled_from(
+    [math.nan, math.inf, -math.inf, 1e308, -0.0, 5e-324])), max_size=4))
+def test_all_finite_kernel_equals_numpy(n, m, entries):
+    """kernels.all_finite (the estimator's divergence check) is np.all(np.isfinite(a))."""
+    a = np.arange(n * m, dtype=float).reshape(n, m)
+    for k, v in entries:
+        a.flat[k % a.size] = v
+    assert kernels.all_finite(a) == bool(np.all(np.isfinite(a)))
+
+
 def test_a_measurement_reported_twice_is_fused_once():
     """ATTITUDE and ATTITUDE_QUATERNION of one attitude estimate (same kind, same time stamp) update the
     filter exactly as the sample alone does, and the repeat is counted; a later sample still fuses."""

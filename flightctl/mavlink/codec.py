@@ -527,11 +527,11 @@ class Codec:
         if unpacker is None:
             return mtype, h.sysid, None, ofs, h.size
         start = ofs + 10
-        payload = bytes(data[start:start + data[ofs + 1]])
-        size = unpacker.size
-        if len(payload) < size:
-            payload += bytes(size - len(payload))
-        values = unpacker.unpack(payload[:size])
+        plen, size = data[ofs + 1], unpacker.size
+        if plen >= size:                       # the whole payload (and maybe extensions we do not know): no copy
+            values = unpacker.unpack_from(data, start)
+        else:
+            values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
         if layout is not None:
             values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
         if view is not None:
@@ -567,18 +567,17 @@ class Codec:
             st.rx_garbage_bytes += len(packet)
             return events
         msgid, src = h.msgid, h.sysid
-        cls = mavlink2.mavlink_map.get(msgid)
-        if (cls is not None and cls.msgname not in self._handlers and self.target_system != 0
-                and self._mav.signing.secret_key is None and self.on_message_bytes is None):
+        spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
+        plain = self._mav.signing.secret_key is None and self.on_message_bytes is None
+        if spec is not None and spec[2] is None and self.target_system != 0 and plain:   # a message without handler
             if src != self.target_system:
                 st.rx_wrong_system += 1
                 return events
             st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
-            st.rx_by_type[cls.msgname] = st.rx_by_type.get(cls.msgname, 0) + 1
+            st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
             return events
-        spec = self._fast.get(msgid)
-        if (spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1
-                and len(packet) == h.size and self._mav.signing.secret_key is None and self.on_message_bytes is None):
+        if spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1 \
+                and len(packet) == h.size and plain:
             item = self._decode_fast(packet, 0, h, spec)
             if item is None:
                 st.rx_bad_crc += 1
@@ -598,7 +597,7 @@ class Codec:
             st.last_error = text
             if "signature" in text.lower():
                 st.rx_bad_signature += 1
-            elif "Unknown MAVLink message ID" in text or cls is None:
+            elif "Unknown MAVLink message ID" in text or msgid not in mavlink2.mavlink_map:
                 st.rx_unknown += 1
             else:
                 st.rx_bad_crc += 1

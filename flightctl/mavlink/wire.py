@@ -13,7 +13,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from pymavlink.generator import mavcrc
 from pymavlink.generator.mavcrc import x25crc
+
+#: the CRC-16/MCRF4XX function pymavlink's ``x25crc`` itself calls (fastcrc's), or None when pymavlink runs
+#: its pure-Python X.25 (no fastcrc installed); called directly it saves x25crc's object and type checks
+_MCRF4XX = getattr(mavcrc, "mcrf4xx", None) if x25crc is getattr(mavcrc, "x25crc_fast", None) else None
+#: CRC_EXTRA as the one byte the CRC runs over last
+_EXTRA_BYTE = tuple(bytes((i,)) for i in range(256))
 
 MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
 
@@ -70,6 +77,8 @@ def crc_extras() -> dict:
 def frame_crc(frame_without_crc, crc_extra: int) -> int:
     """X.25 CRC (pymavlink's) of a frame from its start marker to the end of its payload: over every byte
     after the marker, then the message's CRC_EXTRA."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(bytes(frame_without_crc[1:]), 0xFFFF))
     return x25crc(bytes(frame_without_crc[1:]) + bytes((crc_extra,))).crc
 
 
@@ -80,4 +89,8 @@ def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | Non
     if extra is None:
         return None
     end = ofs + header_len + buf[ofs + 1]
-    return x25crc(bytes(buf[ofs + 1:end]) + bytes((extra,))).crc == (buf[end] | buf[end + 1] << 8)
+    if _MCRF4XX is not None:
+        crc = _MCRF4XX(_EXTRA_BYTE[extra], _MCRF4XX(bytes(buf[ofs + 1:end]), 0xFFFF))
+    else:
+        crc = x25crc(bytes(buf[ofs + 1:end]) + bytes((extra,))).crc
+    return crc == (buf[end] | buf[end + 1] << 8)

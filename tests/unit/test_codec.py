@@ -573,6 +573,79 @@ def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
     assert checked == 11     # not GLOBAL_POSITION_INT (no handler: counted only) nor the three pymavlink decodes
 
 
+def _frames(data: bytes) -> list:
+    from flightctl.mavlink.wire import parse_header
+
+    out, ofs = [], 0
+    while ofs < len(data):
+        size = parse_header(data, ofs).size
+        out.append(data[ofs:ofs + size])
+        ofs += size
+    return out
+
+
+_RX_COUNTERS = ("rx_bytes", "rx_messages", "rx_by_type", "rx_bad_crc", "rx_garbage", "rx_garbage_bytes", "rx_unknown",
+                "rx_bad_signature", "rx_wrong_system", "rx_invalid", "rx_parser_errors")
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(t=st.integers(1, 2**40), vals=st.lists(_F32, min_size=9, max_size=9), zero_tail=st.booleans(),
+       target=st.sampled_from([0, 1, 2]))
+def test_feed_packet_gives_the_events_and_counters_of_feed(t, vals, zero_tail, target):
+    """The replay's per-record decoder (feed_packet: the fast path, messages without handler only counted,
+    HEARTBEAT and text messages by pymavlink's decode) gives, packet by packet, the events and the counters
+    of the careful byte-by-byte parser, from the target system, another one, or with no target yet."""
+    v, other = Peer(), Peer(sysid=2)
+    frames = (_frames(_sensor_frames(v, t, vals, zero_tail)) + [px4_heartbeat(v, 6 << 16)]
+              + _frames(_sensor_frames(other, t + 1, vals, zero_tail)))
+    fast, careful = Codec(target_system=target), Codec(target_system=target)
+    for frame in frames:
+        assert fast.feed_packet(frame) == careful.feed(frame), frame[:10].hex()
+        for name in _RX_COUNTERS:
+            assert getattr(fast.stats, name) == getattr(careful.stats, name), name
+    assert fast.target_system == careful.target_system
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(body=st.binary(min_size=11, max_size=300), extra=st.integers(0, 255))
+def test_frame_crc_is_pymavlinks_x25_with_or_without_fastcrc(body, extra):
+    """wire.frame_crc and crc_ok (fastcrc's CRC-16/MCRF4XX called directly when pymavlink uses it) equal
+    pymavlink's pure-Python X.25 over the frame after its marker plus CRC_EXTRA, on either branch."""
+    from pymavlink.generator.mavcrc import x25crc_slow
+
+    from flightctl.mavlink import wire
+
+    frame = bytes([0xFD, min(len(body) - 9, 255)]) + body
+    head = frame[:10 + frame[1]]
+    want = x25crc_slow(head[1:] + bytes((extra,))).crc
+    saved = wire._MCRF4XX
+    try:
+        for fn in (saved, None):
+            wire._MCRF4XX = fn
+            assert wire.frame_crc(head, extra) == want
+            full = head + struct.pack("<H", want)
+            assert wire.crc_ok(full, 0, 10, 7, {7: extra}) is True
+            assert wire.crc_ok(full, 0, 10, 7, {7: extra ^ 1}) is False
+            assert wire.crc_ok(full, 0, 10, 8, {7: extra}) is None
+    finally:
+        wire._MCRF4XX = saved
+
+
+def test_feed_packet_drops_and_counts_bad_records():
+    """feed_packet on a damaged record: a bad CRC of a decoded message, an unknown message id, a packet with
+    no start marker or cut inside its header are dropped and counted; the next good packet decodes."""
+    v, c = Peer(), codec()
+    good = attitude(v, 7)
+    bad = bytearray(good)
+    bad[12] ^= 0x10
+    assert c.feed_packet(bytes(bad)) == [] and c.stats.rx_bad_crc == 1
+    header = bytes([0xFD, 3, 0, 0, 0, 1, 1]) + (60_000).to_bytes(3, "little")
+    assert c.feed_packet(header + b"\x01\x02\x03\x00\x00") == [] and c.stats.rx_unknown == 1
+    assert c.feed_packet(b"\x00" + good[1:]) == [] and c.feed_packet(good[:5]) == []
+    assert c.stats.rx_garbage == 2 and c.stats.rx_garbage_bytes == len(good) + 5
+    assert [a.t_us for a in of(c.feed_packet(good), AttitudeSample)] == [7000] and c.stats.rx_messages == 1
+
+
 @settings(max_examples=30, deadline=None, derandomize=True)
 @given(vals=st.lists(st.one_of(st.just(0.0), _F32), min_size=8, max_size=8), t=st.integers(0, 2**40))
 def test_setpoint_encoder_gives_pymavlinks_bytes(vals, t):

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flightctl.config import (SECTIONS, AxisGains, Config, ConfigError, MissionProfile, SensorConfig,
                               VehicleConfig, default_params_dir, load_config, parse_file_override, to_dict,
@@ -342,3 +344,46 @@ def test_parse_file_override():
         parse_file_override("vehicel=x.yaml")
     with pytest.raises(ConfigError, match="section=path.yaml"):
         parse_file_override("vehicle")
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.dictionaries(st.from_regex(r"[a-z][a-z_]{0,8}", fullmatch=True),
+                       st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=False, allow_infinity=False),
+                                 st.booleans(), st.none(), st.text("abc xyz-_.", max_size=8),
+                                 st.lists(st.floats(-1e3, 1e3, allow_nan=False), max_size=4)), max_size=8))
+def test_libyaml_loader_reads_what_the_python_loader_reads(mapping):
+    """The params are read by libyaml's parser when PyYAML has it (config._CLoader, with the same resolver
+    and constructors): every params file, and random mappings in flow and block style (floats written as
+    1e-05 too), load to the same values of the same types as with the pure-Python loader (config._Loader)."""
+    from flightctl import config as C
+
+    if C._CLoader is None:
+        pytest.skip("PyYAML without libyaml")
+    texts = [p.read_text() for p in sorted(PARAMS.glob("*.yaml"))]
+    texts += [yaml.safe_dump(mapping, default_flow_style=style) for style in (False, True)]
+    texts += ["\n".join(f"{k}: {v!r}" for k, v in mapping.items() if isinstance(v, float))]
+    for text in texts:
+        want = yaml.load(text, Loader=C._Loader)
+        got = yaml.load(text, Loader=C._CLoader)
+        assert repr(got) == repr(want)
+
+
+def test_yaml_errors_are_reported_by_the_python_parser(tmp_path):
+    """A params file libyaml rejects (a duplicated key, a syntax error) is reported with the pure-Python
+    parser's message and position, whether or not libyaml is in use."""
+    from flightctl import config as C
+
+    p = tmp_path / "vehicle.yaml"
+    for text, words in (("mass_kg: 1.0\nmass_kg: 2.0\n", "duplicate key 'mass_kg' (first on line 1)"),
+                        ("mass_kg: [1.0\n", "YAML syntax error on line 2, column 1")):
+        p.write_text(text)
+        with pytest.raises(ConfigError) as exc:
+            C._read_yaml(p, "vehicle")
+        assert words in str(exc.value), str(exc.value)
+        saved, C._CLoader = C._CLoader, None
+        try:
+            with pytest.raises(ConfigError) as exc2:
+                C._read_yaml(p, "vehicle")
+        finally:
+            C._CLoader = saved
+        assert str(exc2.value) == str(exc.value)

@@ -23,6 +23,7 @@ Overrides are ``"dotted.key=value"`` strings (value parsed as YAML), e.g. ``"sim
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 import re
@@ -687,9 +688,16 @@ def _value(tp: Any, md: Mapping, v: Any, key: str, ctx: _Ctx) -> Any:
     raise TypeError(f"unsupported config field type {tp!r} at {key}")  # programming error
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict:
+    """``typing.get_type_hints(cls)`` of a config dataclass, evaluated once (the annotations are strings;
+    evaluating them was a third of a load). Read only."""
+    return typing.get_type_hints(cls)
+
+
 def _build(cls: type, raw: Any, key: str, ctx: _Ctx) -> Any:
     flds = {f.name: f for f in fields(cls)}
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     if not isinstance(raw, dict):
         ctx.fail(key, f"expected a mapping with keys {', '.join(flds)}, {_got(raw)}")
     values: dict[str, Any] = {}

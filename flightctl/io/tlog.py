@@ -282,7 +282,7 @@ class _FastScan:
     stops at, a bad CRC included, goes through scan_tlog's own checks, as before."""
 
     def __init__(self, data, crcs: dict) -> None:
-        self.data = data
+        self.data = bytes(data)          # (a slice of bytes is bytes: the packets are taken as slices)
         self.crc_extras = crcs
         self.buf = np.frombuffer(data, dtype=np.uint8)
         self.crcs = np.full(65536, -1, dtype=np.int64)
@@ -299,10 +299,12 @@ class _FastScan:
                                     T_MIN_US, T_MAX_US, _T_JUMP_US, self.out)
             if not k:
                 return ofs, last_t
+            crcs, append = self.crc_extras, records.append
             for o, t_us, size, msgid, sysid, compid in self.out[:k].tolist():
-                if not crc_ok(data, o + 8, 10 if data[o + 8] == 0xFD else 6, msgid, self.crc_extras):
+                p = o + 8
+                if not crc_ok(data, p, 10 if data[p] == 0xFD else 6, msgid, crcs):
                     return o, last_t          # scan_tlog's checks report it
-                records.append(TlogRecord(o, t_us, bytes(data[o + 8:o + 8 + size]), msgid, sysid, compid))
+                append(TlogRecord(o, t_us, data[p:p + size], msgid, sysid, compid))
                 last_t = t_us
             ofs = int(ofs2)
             if k < len(self.out):

@@ -35,6 +35,11 @@ class FrameHeader(NamedTuple):
     header_len: int
 
 
+#: FrameHeader from a tuple of its five fields, without the keyword handling of its ``__new__`` (half the cost
+#: of a header read on the per-packet paths)
+_new = tuple.__new__
+
+
 def parse_header(buf, ofs: int = 0) -> FrameHeader | None:
     """The header of the frame whose start marker is at ``buf[ofs]``.
 
@@ -50,11 +55,12 @@ def parse_header(buf, ofs: int = 0) -> FrameHeader | None:
         if ofs + 10 > n:
             return None
         size = 12 + buf[ofs + 1] + (13 if buf[ofs + 2] & 1 else 0)
-        return FrameHeader(size, buf[ofs + 7] | buf[ofs + 8] << 8 | buf[ofs + 9] << 16, buf[ofs + 5], buf[ofs + 6], 10)
+        return _new(FrameHeader, (size, buf[ofs + 7] | buf[ofs + 8] << 8 | buf[ofs + 9] << 16, buf[ofs + 5],
+                                  buf[ofs + 6], 10))
     if magic == MAGIC_V1:
         if ofs + 6 > n:
             return None
-        return FrameHeader(8 + buf[ofs + 1], buf[ofs + 5], buf[ofs + 3], buf[ofs + 4], 6)
+        return _new(FrameHeader, (8 + buf[ofs + 1], buf[ofs + 5], buf[ofs + 3], buf[ofs + 4], 6))
     raise ValueError(f"no MAVLink start marker at byte {ofs} (0x{magic:02x})")
 
 

@@ -116,12 +116,14 @@ class _ReplayCompanion(Companion):
     t_armed_us = None
 
     def _on_event(self, e) -> None:
-        if self.t_armed_us is None and isinstance(e, ev.Heartbeat) and e.armed and self.ap_clock is not None:
-            self.t_armed_us = self.ap_clock[0]
-        if self.tap_reference:
-            if isinstance(e, AttitudeSample):
+        kind = type(e)             # (the event types are final: no subclasses)
+        if kind is ev.Heartbeat:
+            if self.t_armed_us is None and e.armed and self.ap_clock is not None:
+                self.t_armed_us = self.ap_clock[0]
+        elif self.tap_reference:
+            if kind is AttitudeSample:
                 self.ref_att.append((e.t_us, *e.euler_rad))
-            elif isinstance(e, ev.LocalPosition):
+            elif kind is ev.LocalPosition:
                 self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
         Companion._on_event(self, e)
 

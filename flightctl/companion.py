@@ -320,6 +320,8 @@ class Companion:
             if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
                 self.ap_clock = (e.t_us, now)
             self.pending.append(e)
+        elif type(e) is ev.BodyRates:       # a fifth of the events, used by none of the branches below
+            return
         elif isinstance(e, ev.LocalPosition):
             self.pos_ned = e.pos_ned_m
             if self.origin is None:

@@ -364,6 +364,10 @@ class Codec:
         #: optional callback receiving the raw bytes of every valid message from the target
         #: system (e.g. a .tlog writer), called before the message is decoded
         self.on_message_bytes = None
+        #: the packets given to :meth:`feed_packet` are records whose CRC their reader has checked already
+        #: (a replay: :func:`flightctl.io.tlog.scan_tlog` keeps no record with a wrong CRC), so the fast path
+        #: does not compute it again; as for the messages without handler, which it never checks
+        self.packets_crc_checked = False
         self._handlers = {
             "HIGHRES_IMU": self._highres_imu, "ATTITUDE": self._attitude,
             "ATTITUDE_QUATERNION": self._attitude_quaternion, "LOCAL_POSITION_NED": self._local_position,
@@ -515,14 +519,15 @@ class Codec:
                 self.stats.last_error = f"{mtype}: {exc!r}"
         return events
 
-    def _decode_fast(self, data, ofs: int, h, spec):
+    def _decode_fast(self, data, ofs: int, h, spec, check_crc: bool = True):
         """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
         data[ofs] for a message type of :attr:`_fast` (field view None: a type without handler, counted
-        only), or None if its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it:
-        zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked by its struct
-        layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as a list."""
+        only), or None if its CRC is wrong (not checked without ``check_crc``). The payload is decoded as
+        pymavlink's ``decode`` does it: zero-padded to the message's size (MAVLink 2 truncates trailing
+        zeros), unpacked by its struct layout (wire order, the order of its ``ordered_fieldnames``), an array
+        field's values as a list."""
         mtype, _, unpacker, names, layout, view = spec
-        if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
+        if check_crc and not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
         if unpacker is None:
             return mtype, h.sysid, None, ofs, h.size
@@ -578,7 +583,7 @@ class Codec:
             return events
         if spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1 \
                 and len(packet) == h.size and plain:
-            item = self._decode_fast(packet, 0, h, spec)
+            item = self._decode_fast(packet, 0, h, spec, not self.packets_crc_checked)
             if item is None:
                 st.rx_bad_crc += 1
                 st.last_error = f"invalid MAVLink CRC in msgID {msgid}"

@@ -109,6 +109,7 @@ class _ReplayCompanion(Companion):
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
+        self.codec.packets_crc_checked = True     # every packet is a record of scan_tlog, CRC checked
         self.tap = {"t_us": [], "euler": [], "alt": []}
         self.ref_att: list = []
         self.ref_alt: list = []

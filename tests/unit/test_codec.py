@@ -598,12 +598,14 @@ def test_feed_packet_gives_the_events_and_counters_of_feed(t, vals, zero_tail, t
     v, other = Peer(), Peer(sysid=2)
     frames = (_frames(_sensor_frames(v, t, vals, zero_tail)) + [px4_heartbeat(v, 6 << 16)]
               + _frames(_sensor_frames(other, t + 1, vals, zero_tail)))
-    fast, careful = Codec(target_system=target), Codec(target_system=target)
+    fast, checked, careful = Codec(target_system=target), Codec(target_system=target), Codec(target_system=target)
+    checked.packets_crc_checked = True      # a replay's records: the reader checked their CRCs
     for frame in frames:
-        assert fast.feed_packet(frame) == careful.feed(frame), frame[:10].hex()
+        want = careful.feed(frame)
+        assert fast.feed_packet(frame) == want and checked.feed_packet(frame) == want, frame[:10].hex()
         for name in _RX_COUNTERS:
-            assert getattr(fast.stats, name) == getattr(careful.stats, name), name
-    assert fast.target_system == careful.target_system
+            assert getattr(fast.stats, name) == getattr(careful.stats, name) == getattr(checked.stats, name), name
+    assert fast.target_system == careful.target_system == checked.target_system
 
 
 @settings(max_examples=60, deadline=None, derandomize=True)

@@ -23,6 +23,7 @@ Overrides are ``"dotted.key=value"`` strings (value parsed as YAML), e.g. ``"sim
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 import re
@@ -533,11 +534,18 @@ class _Loader(yaml.SafeLoader):
     """SafeLoader that also reads ``1e-5`` as a float and rejects duplicated mapping keys."""
 
 
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float",
-                              re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+#: the same loader over libyaml's parser when PyYAML has it (about 7x faster on the params files; the
+#: resolver and the constructors are the same Python ones). It reads valid files only: on any error the
+#: file is parsed again by :class:`_Loader`, whose messages and marks the errors report (:func:`_read_yaml`).
+_CLoader = type("_CLoader", (yaml.CSafeLoader,), {}) if getattr(yaml, "__with_libyaml__", False) else None
+_LOADERS = (_Loader,) if _CLoader is None else (_Loader, _CLoader)
+
+for _cls in _LOADERS:
+    _cls.add_implicit_resolver("tag:yaml.org,2002:float",
+                               re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
 
 
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> dict:
+def _construct_mapping(loader, node: yaml.MappingNode) -> dict:
     """Construct a mapping, raising a marked error on a repeated key (plain PyYAML keeps the last)."""
     loader.flatten_mapping(node)
     seen: dict[Any, int] = {}
@@ -552,7 +560,8 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> dict:
     return loader.construct_mapping(node, deep=True)
 
 
-_Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
+for _cls in _LOADERS:
+    _cls.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 
 
 def _read_yaml(path: Path, section: str) -> Any:
@@ -563,6 +572,11 @@ def _read_yaml(path: Path, section: str) -> Any:
                           f"(expected a YAML mapping of {section} keys)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: key '{section}': cannot read config file: {exc.strerror}") from None
+    if _CLoader is not None:
+        try:
+            return yaml.load(text, Loader=_CLoader)
+        except yaml.YAMLError:
+            pass                # reported below, by the pure-Python parser
     try:
         return yaml.load(text, Loader=_Loader)
     except yaml.MarkedYAMLError as exc:
@@ -674,9 +688,16 @@ def _value(tp: Any, md: Mapping, v: Any, key: str, ctx: _Ctx) -> Any:
     raise TypeError(f"unsupported config field type {tp!r} at {key}")  # programming error
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict:
+    """``typing.get_type_hints(cls)`` of a config dataclass, evaluated once (the annotations are strings;
+    evaluating them was a third of a load). Read only."""
+    return typing.get_type_hints(cls)
+
+
 def _build(cls: type, raw: Any, key: str, ctx: _Ctx) -> Any:
     flds = {f.name: f for f in fields(cls)}
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     if not isinstance(raw, dict):
         ctx.fail(key, f"expected a mapping with keys {', '.join(flds)}, {_got(raw)}")
     values: dict[str, Any] = {}

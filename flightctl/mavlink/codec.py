@@ -364,6 +364,10 @@ class Codec:
         #: optional callback receiving the raw bytes of every valid message from the target
         #: system (e.g. a .tlog writer), called before the message is decoded
         self.on_message_bytes = None
+        #: the packets given to :meth:`feed_packet` are records whose CRC their reader has checked already
+        #: (a replay: :func:`flightctl.io.tlog.scan_tlog` keeps no record with a wrong CRC), so the fast path
+        #: does not compute it again; as for the messages without handler, which it never checks
+        self.packets_crc_checked = False
         self._handlers = {
             "HIGHRES_IMU": self._highres_imu, "ATTITUDE": self._attitude,
             "ATTITUDE_QUATERNION": self._attitude_quaternion, "LOCAL_POSITION_NED": self._local_position,
@@ -515,23 +519,24 @@ class Codec:
                 self.stats.last_error = f"{mtype}: {exc!r}"
         return events
 
-    def _decode_fast(self, data, ofs: int, h, spec):
+    def _decode_fast(self, data, ofs: int, h, spec, check_crc: bool = True):
         """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
         data[ofs] for a message type of :attr:`_fast` (field view None: a type without handler, counted
-        only), or None if its CRC is wrong. The payload is decoded as pymavlink's ``decode`` does it:
-        zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked by its struct
-        layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as a list."""
+        only), or None if its CRC is wrong (not checked without ``check_crc``). The payload is decoded as
+        pymavlink's ``decode`` does it: zero-padded to the message's size (MAVLink 2 truncates trailing
+        zeros), unpacked by its struct layout (wire order, the order of its ``ordered_fieldnames``), an array
+        field's values as a list."""
         mtype, _, unpacker, names, layout, view = spec
-        if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
+        if check_crc and not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
         if unpacker is None:
             return mtype, h.sysid, None, ofs, h.size
         start = ofs + 10
-        payload = bytes(data[start:start + data[ofs + 1]])
-        size = unpacker.size
-        if len(payload) < size:
-            payload += bytes(size - len(payload))
-        values = unpacker.unpack(payload[:size])
+        plen, size = data[ofs + 1], unpacker.size
+        if plen >= size:                       # the whole payload (and maybe extensions we do not know): no copy
+            values = unpacker.unpack_from(data, start)
+        else:
+            values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
         if layout is not None:
             values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
         if view is not None:
@@ -567,19 +572,18 @@ class Codec:
             st.rx_garbage_bytes += len(packet)
             return events
         msgid, src = h.msgid, h.sysid
-        cls = mavlink2.mavlink_map.get(msgid)
-        if (cls is not None and cls.msgname not in self._handlers and self.target_system != 0
-                and self._mav.signing.secret_key is None and self.on_message_bytes is None):
+        spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
+        plain = self._mav.signing.secret_key is None and self.on_message_bytes is None
+        if spec is not None and spec[2] is None and self.target_system != 0 and plain:   # a message without handler
             if src != self.target_system:
                 st.rx_wrong_system += 1
                 return events
             st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
-            st.rx_by_type[cls.msgname] = st.rx_by_type.get(cls.msgname, 0) + 1
+            st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
             return events
-        spec = self._fast.get(msgid)
-        if (spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1
-                and len(packet) == h.size and self._mav.signing.secret_key is None and self.on_message_bytes is None):
-            item = self._decode_fast(packet, 0, h, spec)
+        if spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1 \
+                and len(packet) == h.size and plain:
+            item = self._decode_fast(packet, 0, h, spec, not self.packets_crc_checked)
             if item is None:
                 st.rx_bad_crc += 1
                 st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
@@ -598,7 +602,7 @@ class Codec:
             st.last_error = text
             if "signature" in text.lower():
                 st.rx_bad_signature += 1
-            elif "Unknown MAVLink message ID" in text or cls is None:
+            elif "Unknown MAVLink message ID" in text or msgid not in mavlink2.mavlink_map:
                 st.rx_unknown += 1
             else:
                 st.rx_bad_crc += 1

@@ -213,6 +213,13 @@ class Companion:
         self._link_stops_due = getattr(link, "stops_due", None)
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
+        # per-tick constants, looked up once
+        self._lockstep = opts.tick_source == "telemetry"
+        self._reorder_us = int(opts.reorder_s * 1e6)
+        v = cfg.vehicle
+        #: the vehicle and loop constants of the rate-mode mapping (mapping.body_rate_setpoint's arguments)
+        self._rate_map = (v.inertia_kg_m2, v.rotor_inertia_kg_m2, 1.0 if v.front_rear_spin_cw else -1.0,
+                          opts.tau_rate_s, self.period_s, opts.limits.rate_max_rad_s)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
@@ -358,7 +365,7 @@ class Companion:
         timestamp plus the time since it came, which runs behind by the downlink's delay."""
         if self.ap_clock is None:
             return None
-        if self.opts.tick_source == "telemetry":
+        if self._lockstep:
             return self.marker_us if self.marker_us is not None else self.ap_clock[0]
         now = self._now_us if self._in_tick else self._snapshot()
         if self.opts.clock == "timesync" and self.timesync.offset_ns is not None:
@@ -374,12 +381,16 @@ class Companion:
         return t_us + (now_us - at)
 
     def _age_s(self, kind: str) -> float | None:
+        """Age of the newest sample of a kind [s] now (None: none yet, or no autopilot clock)."""
+        return self._age_at_s(kind, self.ap_now_us())
+
+    def _age_at_s(self, kind: str, ap_now_us: int | None) -> float | None:
+        """:meth:`_age_s` with the autopilot's clock now, ``ap_now_us`` [us], already read."""
         v = self.last_t_us.get(kind)
-        now = self.ap_now_us()
-        if v is None or now is None:
+        if v is None or ap_now_us is None:
             return None
-        if self.opts.tick_source == "telemetry":
-            return max(0.0, (now - v[0]) * 1e-6)
+        if self._lockstep:
+            return max(0.0, (ap_now_us - v[0]) * 1e-6)
         return ((self._now_us if self._in_tick else self._snapshot()) - v[1]) * 1e-6
 
     # ------------------------------------------------------------------------------ the tick
@@ -415,7 +426,7 @@ class Companion:
             return
         try:
             self.core.on_samples(self._release_samples())
-            tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
+            tick = self.core.step(t_us, predict=self._lockstep)
             self.last_tick = (t_us, tick)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
@@ -428,8 +439,10 @@ class Companion:
             self._failsafe_step(t_us)
             self._advance_lockstep()
             return
-        for name in report.fired:
-            self.summary.clamps_fired[name] = self.summary.clamps_fired.get(name, 0) + 1
+        if report.any:
+            fired = self.summary.clamps_fired
+            for name in report.fired:
+                fired[name] = fired.get(name, 0) + 1
         decision = self._failsafe_step(t_us)
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
@@ -444,7 +457,7 @@ class Companion:
         self.core.on_actuators(u_applied, 0.0, t_us)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self._now_us * 1e-6)
+        self.tick_times.append(t_us * 1e-6 if self._lockstep else self._now_us * 1e-6)
         if self.mission_started:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
@@ -487,12 +500,15 @@ class Companion:
         """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
         by ``reorder_s`` (the fusion horizon), so datagrams delayed by jitter are fused in timestamp
         order rather than dropped as late; the controller uses the estimate extrapolated to now."""
-        if self.opts.tick_source == "telemetry" or self.opts.reorder_s <= 0 or not self.pending:
-            out, self.pending = self.pending, []
-            return out
-        cutoff = max(e.t_us for e in self.pending) - int(self.opts.reorder_s * 1e6)
-        out = [e for e in self.pending if e.t_us <= cutoff]
-        self.pending = [e for e in self.pending if e.t_us > cutoff]
+        pending = self.pending
+        if self._lockstep or self.opts.reorder_s <= 0 or not pending:
+            self.pending = []
+            return pending
+        cutoff = max([e.t_us for e in pending]) - self._reorder_us
+        out, keep = [], []
+        for e in pending:
+            (out if e.t_us <= cutoff else keep).append(e)
+        self.pending = keep
         return out
 
     def _advance_lockstep(self) -> None:
@@ -510,7 +526,7 @@ class Companion:
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
-        out, v = tick.out, self.cfg.vehicle
+        out = tick.out
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
@@ -521,15 +537,17 @@ class Companion:
         # (MODEL.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
-        if self.opts.output == "rates":
+        output = self.opts.output
+        if output == "rates":
             est = tick.est
-            body = euler_rates_to_body_rates(est.euler_rad[0], est.euler_rad[1], *est.euler_rates_rad_s)
-            rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, v.inertia_kg_m2, v.rotor_inertia_kg_m2,
-                                               1.0 if v.front_rear_spin_cw else -1.0, self.opts.tau_rate_s,
-                                               self.period_s, self.opts.limits.rate_max_rad_s)
+            eul = est.euler_rad
+            body = euler_rates_to_body_rates(eul[0], eul[1], *est.euler_rates_rad_s)
+            inertia, rotor_inertia, spin, tau, dt, rate_max = self._rate_map
+            rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, inertia, rotor_inertia, spin, tau, dt, rate_max)
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
-        if self.opts.output == "attitude":
+        if output == "attitude":
             return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_est
+        v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
 
@@ -537,15 +555,16 @@ class Companion:
         if self.mission_done and self.decision is not None:
             return self.decision          # landed and idle: leaving offboard now is expected
         hb = self.hb
-        home = None
-        if self.pos_ned is not None and self.origin is not None:
-            home = tuple(p - o for p, o in zip(self.pos_ned, self.origin))
+        pos, origin = self.pos_ned, self.origin
+        home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
+        ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
+        altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
         d = self.failsafe.update(FailsafeInputs(
-            now_us=t_us, attitude_age_s=self._age_s("AttitudeSample"),
-            altitude_age_s=self._age_s("BaroSample") if "BaroSample" in self.last_t_us else self._age_s("PositionSample"),
-            estimator_converged=self._converged(), mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard),
-            armed=bool(hb and hb.armed), landed=self.landed_state == LANDED_ON_GROUND,
-            pos_from_home_ned_m=home, stop_requests=self._stops_seen, in_land_mode=bool(hb and hb.in_land_mode)))
+            now_us=t_us, attitude_age_s=self._age_at_s("AttitudeSample", ap_now),
+            altitude_age_s=self._age_at_s(altitude, ap_now), estimator_converged=self._converged(),
+            mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard), armed=bool(hb and hb.armed),
+            landed=self.landed_state == LANDED_ON_GROUND, pos_from_home_ned_m=home, stop_requests=self._stops_seen,
+            in_land_mode=bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):

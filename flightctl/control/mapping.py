@@ -36,11 +36,17 @@ class SetpointError(ValueError):
 
 
 # --------------------------------------------------------------------------------------- setpoint
-def _finite(values, what: str) -> tuple:
-    out = tuple(float(v) for v in values)
-    if not all(math.isfinite(v) for v in out):
-        raise SetpointError(f"{what} must be finite, got {out}")
-    return out
+def _finite(values, what: str) -> None:
+    """Raise SetpointError unless every value converts to a finite float."""
+    isfinite = math.isfinite
+    for v in values:
+        if not isfinite(float(v)):
+            raise SetpointError(f"{what} must be finite, got {tuple(float(v) for v in values)}")
+
+
+#: the fields each kind needs
+_NEEDS = {"rates": ("body_rates_frd_rad_s", "thrust_norm"), "attitude": ("q_wxyz", "thrust_norm"),
+          "actuator": ("controls",)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,31 +86,34 @@ class Setpoint:
     controls: tuple | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in SETPOINT_KINDS:
+        need = _NEEDS.get(self.kind) if isinstance(self.kind, str) else None
+        if need is None:
             raise SetpointError(f"setpoint kind must be one of {SETPOINT_KINDS}, got {self.kind!r}")
-        need = {"rates": ("body_rates_frd_rad_s", "thrust_norm"), "attitude": ("q_wxyz", "thrust_norm"),
-                "actuator": ("controls",)}[self.kind]
         for name in need:
             if getattr(self, name) is None:
                 raise SetpointError(f"a {self.kind!r} setpoint needs {name}")
-        if self.body_rates_frd_rad_s is not None:
-            if len(self.body_rates_frd_rad_s) != 3:
-                raise SetpointError(f"body_rates_frd_rad_s needs 3 values, got {self.body_rates_frd_rad_s}")
-            _finite(self.body_rates_frd_rad_s, "body_rates_frd_rad_s")
-        if self.q_wxyz is not None:
-            if len(self.q_wxyz) != 4:
-                raise SetpointError(f"q_wxyz needs 4 values, got {self.q_wxyz}")
-            q = _finite(self.q_wxyz, "q_wxyz")
-            if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-6:
-                raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {math.sqrt(sum(c*c for c in q))}")
-        if self.yaw_rate_ff_rad_s is not None:
-            _finite((self.yaw_rate_ff_rad_s,), "yaw_rate_ff_rad_s")
-        if self.thrust_norm is not None:
-            _finite((self.thrust_norm,), "thrust_norm")
-        if self.controls is not None:
-            if len(self.controls) != 8:
-                raise SetpointError(f"controls needs 8 values, got {len(self.controls)}")
-            _finite(self.controls, "controls")
+        rates, q, ff, thrust, controls = (self.body_rates_frd_rad_s, self.q_wxyz, self.yaw_rate_ff_rad_s,
+                                          self.thrust_norm, self.controls)
+        if rates is not None:
+            if len(rates) != 3:
+                raise SetpointError(f"body_rates_frd_rad_s needs 3 values, got {rates}")
+            _finite(rates, "body_rates_frd_rad_s")
+        if q is not None:
+            if len(q) != 4:
+                raise SetpointError(f"q_wxyz needs 4 values, got {q}")
+            _finite(q, "q_wxyz")
+            w, x, y, z = (float(c) for c in q)
+            norm = math.sqrt(w * w + x * x + y * y + z * z)
+            if abs(norm - 1.0) > 1e-6:
+                raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {norm}")
+        if ff is not None:
+            _finite((ff,), "yaw_rate_ff_rad_s")
+        if thrust is not None:
+            _finite((thrust,), "thrust_norm")
+        if controls is not None:
+            if len(controls) != 8:
+                raise SetpointError(f"controls needs 8 values, got {len(controls)}")
+            _finite(controls, "controls")
 
 
 # ------------------------------------------------------------------------------------- (a) thrust
@@ -319,17 +328,19 @@ def body_rate_setpoint(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia, ro
     tuple of 3 float
         omega_sp (p, q, r), FRD [rad/s].
     """
-    alpha = angular_accel_command(rates_frd_rad_s, u_torque_nm, omega_r, inertia, rotor_inertia, spin_sign)
+    ap, aq, ar = angular_accel_command(rates_frd_rad_s, u_torque_nm, omega_r, inertia, rotor_inertia, spin_sign)
     lead = rate_lead_s(tau_rate_s, dt_s)
-    sp = tuple(w + a * lead for w, a in zip(rates_frd_rad_s, alpha))
-    if rate_max_rad_s is not None:
-        sp = tuple(float(min(max(w, -lim), lim)) for w, lim in zip(sp, rate_max_rad_s))
-    return sp
+    p, q, r = rates_frd_rad_s
+    p, q, r = p + ap * lead, q + aq * lead, r + ar * lead
+    if rate_max_rad_s is None:
+        return p, q, r
+    mp, mq, mr = rate_max_rad_s
+    return float(min(max(p, -mp), mp)), float(min(max(q, -mq), mq)), float(min(max(r, -mr), mr))
 
 
 def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> Setpoint:
     """A 'rates' :class:`Setpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
-    return Setpoint("rates", int(t_us), body_rates_frd_rad_s=tuple(float(w) for w in body_rates_frd_rad_s),
+    return Setpoint("rates", int(t_us), body_rates_frd_rad_s=tuple(map(float, body_rates_frd_rad_s)),
                     thrust_norm=float(thrust_norm))
 
 
@@ -389,7 +400,7 @@ def actuator_controls(u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float, u1_
 
 def actuator_setpoint(controls, t_us: int) -> Setpoint:
     """An 'actuator' :class:`Setpoint` from 8 normalised controls (see :func:`actuator_controls`)."""
-    return Setpoint("actuator", int(t_us), controls=tuple(float(c) for c in controls))
+    return Setpoint("actuator", int(t_us), controls=tuple(map(float, controls)))
 
 
 # ----------------------------------------------------------------------------------------- clamps
@@ -458,6 +469,10 @@ class ClampReport:
         return tuple(names)
 
 
+#: the report of a setpoint that no clamp changed
+NO_CLAMP = ClampReport()
+
+
 def tilt_rad(roll_rad: float, pitch_rad: float) -> float:
     """Tilt angle between body z and world z, acos(cos phi cos theta) [rad] (independent of yaw)."""
     return math.acos(min(1.0, max(-1.0, math.cos(roll_rad) * math.cos(pitch_rad))))
@@ -501,7 +516,19 @@ def clamp_setpoint(sp: Setpoint, limits: SetpointLimits) -> tuple:
         The clamped setpoint (the same object if nothing fired) and the report.
     """
     lo, hi = limits.thrust_min_norm, limits.thrust_max_norm
-    if sp.kind == "actuator":
+    kind = sp.kind
+    # the usual case, nothing out of range, without building a report: every value inside its range is
+    # what _clip would leave unchanged and unreported (a NaN is never inside, so it takes the long way)
+    if kind == "rates":
+        p, q, r = sp.body_rates_frd_rad_s
+        mp, mq, mr = limits.rate_max_rad_s
+        if lo <= sp.thrust_norm <= hi and -mp <= p <= mp and -mq <= q <= mq and -mr <= r <= mr:
+            return sp, NO_CLAMP
+    elif kind == "actuator":
+        c = sp.controls
+        if -1.0 <= c[0] <= 1.0 and -1.0 <= c[1] <= 1.0 and -1.0 <= c[2] <= 1.0 and lo <= c[3] <= hi:
+            return sp, NO_CLAMP
+    if kind == "actuator":
         c = list(sp.controls)
         torque_fired = False
         for i in range(3):

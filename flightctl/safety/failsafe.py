@@ -45,7 +45,7 @@ first), in both cases only while armed; ``request_disarm`` in LAND once landed b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 NOMINAL = "NOMINAL"
 LAND = "LAND"
@@ -277,8 +277,11 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
     changed = state != mem.state
     if changed and state == LAND:
         land_mode_seen = inp.in_land_mode
-    new_mem = replace(mem, state=state, reason=reason, engaged=engaged, land_mode_seen=land_mode_seen,
-                      since_us=inp.now_us if changed else mem.since_us)
+    if changed or reason != mem.reason or engaged != mem.engaged or land_mode_seen != mem.land_mode_seen:
+        new_mem = FailsafeMemory(state=state, reason=reason, engaged=engaged, land_mode_seen=land_mode_seen,
+                                 since_us=inp.now_us if changed else mem.since_us)
+    else:
+        new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
     block = _arm_block(inp, state, reason, cfg)
     decision = FailsafeDecision(
         t_us=inp.now_us, state=state, reason=reason, changed=changed,

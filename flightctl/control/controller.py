@@ -45,6 +45,9 @@ class SmcController:
         self.sta_pos = (0.0, 0.0, 0.0)
         self.sta_att = (0.0, 0.0, 0.0)
         self.idle = False
+        #: (reference, idle output) of the last idle tick: the output depends on the reference's psi_d only, and
+        #: at the end of a landing the mission gives the same (immutable) Reference on every tick
+        self._idle_out = None
 
     def update(self, est: Estimate, ref: Reference, omega_r_rad_s: float, dt_s: float) -> ControlOutput:
         """One control tick: U1 [N], U2..U4 [N m] and the desired attitude [rad].
@@ -54,8 +57,10 @@ class SmcController:
         if ref.landing and self.ground_down_m - est.pos_ned_m[2] < self.idle_below_m:
             self.idle = True
         if self.idle:
-            return ControlOutput(self.model.u1_min_n, 0.0, 0.0, 0.0,
-                                 (0.0, 0.0, ref.yaw_rad), (0.0, 0.0, 0.0), True)
+            if self._idle_out is None or self._idle_out[0] is not ref:
+                self._idle_out = (ref, ControlOutput(self.model.u1_min_n, 0.0, 0.0, 0.0,
+                                                     (0.0, 0.0, ref.yaw_rad), (0.0, 0.0, 0.0), True))
+            return self._idle_out[1]
         cfg = self.cfg
         u1, roll_d, pitch_d, self.sta_pos = position_law(
             est, ref, cfg.axes, self.law, self.model, self.sta_pos, dt_s,

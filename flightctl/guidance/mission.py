@@ -41,6 +41,10 @@ class MissionReference:
         self.start = tuple(profile.start_ned_m)
         self._segments = []
         self._rest_tilt: dict = {}
+        #: (rest segment, position, velocity) of the last reference at rest, and that Reference: a hold
+        #: or a finished landing has the same reference on every tick (and a Reference is immutable)
+        self._rest_key = None
+        self._rest_ref = None
         t0 = 0.0
         p0 = self.start
         for seg in profile.segments:
@@ -50,6 +54,12 @@ class MissionReference:
                 p1 = (p0[0], p0[1], self.start[2])   # the ground is where the mission started
             self._segments.append((t0, seg, p0, p1))
             t0, p0 = seg.end_s, p1
+        #: the segments' numbers as the per-tick lookups use them:
+        #: (t0 [s], end [s], goto?, land?, smooth [s], descent rate [m/s], p0, p1 [m, NED])
+        self._rows = tuple((t0, seg.end_s, seg.kind == "goto", seg.kind == "land", seg.smooth_s,
+                            seg.descent_rate_m_s, p0, p1) for t0, seg, p0, p1 in self._segments)
+        #: the rest segment after the last one ends (a landing stays at rest), else None
+        self._rest_after = len(self._rows) - 1 if self._rows and self._rows[-1][3] else None
 
     @property
     def final_goto_target_ned_m(self) -> tuple:
@@ -61,37 +71,44 @@ class MissionReference:
 
     def _kinematics(self, t_s: float):
         """(pos, vel, acc) NED, phase, landing flag at t_s."""
-        seg_t0, seg, p0, p1 = self._segments[-1]
-        for item in self._segments:
-            if t_s < item[1].end_s:
-                seg_t0, seg, p0, p1 = item
+        row = self._rows[-1]
+        for item in self._rows:
+            if t_s < item[1]:
+                row = item
                 break
+        seg_t0, _, goto, _, smooth_s, descent, p0, p1 = row
         tau = t_s - seg_t0
-        if seg.kind == "goto":
-            s, ds, dds = smooth_step(tau, seg.smooth_s)
+        if goto:
+            s, ds, dds = smooth_step(tau, smooth_s)
             dn, de, dd = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
             return ((p0[0] + s * dn, p0[1] + s * de, p0[2] + s * dd), (ds * dn, ds * de, ds * dd),
                     (dds * dn, dds * de, dds * dd), "goto", False)
         ground = p1[2]
-        d = min(ground, p0[2] + seg.descent_rate_m_s * max(tau, 0.0))
-        vd = seg.descent_rate_m_s if d < ground else 0.0
+        d = min(ground, p0[2] + descent * max(tau, 0.0))
+        vd = descent if d < ground else 0.0
         return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), "land", True
 
     def _rest_segment(self, t_s: float):
         """Index of the segment whose reference has no acceleration at t_s (a goto after its
         transition, or a landing: vertical motion at constant rate), else None."""
-        for i, (seg_t0, seg, _, _) in enumerate(self._segments):
-            if t_s < seg.end_s:
-                if seg.kind == "land" or t_s - seg_t0 >= seg.smooth_s:
+        i = 0
+        for seg_t0, end_s, _, land, smooth_s, _, _, _ in self._rows:
+            if t_s < end_s:
+                if land or t_s - seg_t0 >= smooth_s:
                     return i
                 return None
-        return len(self._segments) - 1 if self._segments[-1][1].kind == "land" else None
+            i += 1
+        return self._rest_after
 
     def _tilt_ff(self, t_s: float) -> tuple:
-        _, vel, acc, _, _ = self._kinematics(t_s)
-        a_n = acc[0] + self.drag_per_kg[0] * vel[0]
-        a_e = acc[1] + self.drag_per_kg[1] * vel[1]
-        a_up = self.g - acc[2] - self.drag_per_kg[2] * vel[2]
+        return self._tilt_of(*self._kinematics(t_s)[1:3])
+
+    def _tilt_of(self, vel: tuple, acc: tuple) -> tuple:
+        """The (roll, pitch) [rad] that the reference velocity and acceleration imply (NED [m/s, m/s^2])."""
+        drag = self.drag_per_kg
+        a_n = acc[0] + drag[0] * vel[0]
+        a_e = acc[1] + drag[1] * vel[1]
+        a_up = self.g - acc[2] - drag[2] * vel[2]
         return tilt_from_accel(a_n, a_e, a_up, self.yaw_rad)
 
     def reference(self, t_s: float) -> Reference:
@@ -102,18 +119,26 @@ class MissionReference:
         if rest is not None and rest == self._rest_segment(t_s - h) == self._rest_segment(t_s + h):
             # No reference acceleration around t (and, landing, no horizontal motion): the implied
             # tilt is constant over the segment, so compute it once and feed no tilt rates.
+            key = (rest, pos, vel)
+            if key == self._rest_key:
+                # equal floats here are equal bits: within one segment the signs of the zeros never change
+                return self._rest_ref
             tilt = self._rest_tilt.get(rest)
             if tilt is None:
-                tilt = self._rest_tilt[rest] = self._tilt_ff(t_s)
+                tilt = self._rest_tilt[rest] = self._tilt_of(vel, acc)
             r0, p0 = rm, pm = rp, pp = tilt
         else:
-            r0, p0 = self._tilt_ff(t_s)
+            key = None
+            r0, p0 = self._tilt_of(vel, acc)
             rm, pm = self._tilt_ff(t_s - h)
             rp, pp = self._tilt_ff(t_s + h)
-        return Reference(
+        ref = Reference(
             pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=self.yaw_rad,
             tilt_ff_rad=(r0, p0),
             tilt_rate_ff_rad_s=((rp - rm) / (2 * h), (pp - pm) / (2 * h)),
             tilt_accel_ff_rad_s2=((rp - 2 * r0 + rm) / (h * h), (pp - 2 * p0 + pm) / (h * h)),
             phase=phase, landing=landing,
         )
+        if key is not None:
+            self._rest_key, self._rest_ref = key, ref
+        return ref

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.control import mapping
+from flightctl.control import mapping, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
 from flightctl.frames import euler_rates_to_body_rates
@@ -703,12 +703,13 @@ class Companion:
 
     def _sequence(self) -> None:
         o = self.opts
-        # numba compiles the estimator's kernels once per install (~9 s; later runs load them in ~0.5 s):
+        # numba compiles the estimator's and the controller's kernels once per install (~9 s; later runs load them in ~0.5 s):
         # before the link matters, not at the first estimator step
         if o.estimator == "kf":
             kernels.warm_up()
         elif o.estimator == "raw":
             sensor_kernels.warm_up()
+        smc_kernel.warm_up()
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from flightctl.control.smc import DesignModel, attitude_law, position_law
+from flightctl.control.smc_kernel import constants, law_code, smc_laws
 from flightctl.types import ControlOutput, Estimate, Reference
 
 
@@ -34,7 +35,11 @@ class SmcController:
         self.max_tilt_rad = math.radians(controller_cfg.max_tilt_deg)
         self.idle_below_m = idle_below_m
         self.ground_down_m = ground_down_m
-        self.use_dist = use_disturbance and controller_cfg.disturbance_feedforward
+        self.use_dist = bool(use_disturbance and controller_cfg.disturbance_feedforward)
+        # the laws' constants as the compiled tick takes them
+        self._consts = constants(controller_cfg.axes, self.model, self.max_tilt_rad,
+                                 controller_cfg.min_vertical_accel_g)
+        self._law_code = law_code(self.law)
         #: resolve the desired tilt at the commanded heading (an attitude-setpoint output) instead of
         #: the current one (torque and rate outputs)
         self.tilt_at_commanded_heading = False
@@ -62,15 +67,32 @@ class SmcController:
                                                      (0.0, 0.0, ref.yaw_rad), (0.0, 0.0, 0.0), True))
             return self._idle_out[1]
         cfg = self.cfg
-        u1, roll_d, pitch_d, self.sta_pos = position_law(
-            est, ref, cfg.axes, self.law, self.model, self.sta_pos, dt_s,
-            self.max_tilt_rad, cfg.min_vertical_accel_g, self.use_dist,
-            ref.yaw_rad if self.tilt_at_commanded_heading else None)
         if cfg.attitude_feedforward:
             rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], 0.0)
             acc_d = (ref.tilt_accel_ff_rad_s2[0], ref.tilt_accel_ff_rad_s2[1], 0.0)
         else:
             rate_d = acc_d = (0.0, 0.0, 0.0)
+        ok, u1, u2, u3, u4, roll_d, pitch_d, nu, sta_pos, sta_att = smc_laws(
+            est.pos_ned_m, est.vel_ned_m_s, est.accel_dist_ned_m_s2, est.euler_rad, est.euler_rates_rad_s,
+            ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2, ref.yaw_rad, rate_d, acc_d, self._consts,
+            self._law_code, self.sta_pos, self.sta_att, float(omega_r_rad_s), float(dt_s), self.use_dist,
+            bool(self.tilt_at_commanded_heading))
+        if not ok:
+            # a non-finite input: the laws as CPython runs them (math.cos(inf) raises there)
+            return self._update_python(est, ref, rate_d, acc_d, omega_r_rad_s, dt_s)
+        self.sta_pos, self.sta_att = sta_pos, sta_att
+        return ControlOutput(u1, u2, u3, u4, (roll_d, pitch_d, ref.yaw_rad), nu, False)
+
+    def _update_python(self, est: Estimate, ref: Reference, rate_d: tuple, acc_d: tuple, omega_r_rad_s: float,
+                       dt_s: float) -> ControlOutput:
+        """The non-idle tick of :meth:`update` by the plain laws of :mod:`flightctl.control.smc` (the source
+        :func:`flightctl.control.smc_kernel.smc_laws` is compiled from), with the desired Euler rates
+        [rad/s] and accelerations [rad/s^2] of the attitude feed-forward."""
+        cfg = self.cfg
+        u1, roll_d, pitch_d, self.sta_pos = position_law(
+            est, ref, cfg.axes, self.law, self.model, self.sta_pos, dt_s,
+            self.max_tilt_rad, cfg.min_vertical_accel_g, self.use_dist,
+            ref.yaw_rad if self.tilt_at_commanded_heading else None)
         att_d = (roll_d, pitch_d, ref.yaw_rad)
         u2, u3, u4, nu, self.sta_att = attitude_law(
             est, att_d, rate_d, acc_d, cfg.axes, self.law, self.model, omega_r_rad_s, self.sta_att, dt_s)

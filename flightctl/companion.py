@@ -208,6 +208,9 @@ class Companion:
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
+        # a link that waits itself (a replay) and one that delivers decoded events (a replayed ULog / DataFlash log)
+        self._link_waits = hasattr(link, "wait")
+        self._link_events = hasattr(link, "recv_events")
         # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
         self._link_on_tick = getattr(link, "on_tick", None)
         self._link_stops_due = getattr(link, "stops_due", None)
@@ -220,6 +223,8 @@ class Companion:
         #: the vehicle and loop constants of the rate-mode mapping (mapping.body_rate_setpoint's arguments)
         self._rate_map = (v.inertia_kg_m2, v.rotor_inertia_kg_m2, 1.0 if v.front_rear_spin_cw else -1.0,
                           opts.tau_rate_s, self.period_s, opts.limits.rate_max_rad_s)
+        #: the U a dry run tells the estimator: hover thrust, no torque
+        self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
@@ -285,9 +290,9 @@ class Companion:
         A link with ``wait(timeout_s)`` does its own waiting (a replayed log advances its clock); one
         with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
-        if hasattr(self.link, "wait"):
+        if self._link_waits:
             self.link.wait(timeout_s)
-            if hasattr(self.link, "recv_events"):
+            if self._link_events:
                 events = self.link.recv_events()
                 self._now_us = self._snapshot()
                 if events and self._first_rx_us is None:
@@ -407,12 +412,14 @@ class Companion:
 
     def _tick_body(self) -> None:
         t_us = self.ap_now_us()
-        if t_us is not None and self.opts.tick_source == "wall":
+        lockstep = self._lockstep
+        if t_us is not None and not lockstep:
             if self.last_tick is not None and t_us <= self.last_tick[0]:
                 # a new TIMESYNC offset (a quicker round trip) may move the clock back a little: the
                 # ticks' autopilot times stay increasing
                 t_us = self.last_tick[0] + 1
-            self._mark_tick(t_us)
+            if self.tlog is not None or self._link_on_tick is not None:
+                self._mark_tick(t_us)
             unix_us = self.wall_offset_us + self._now_us
             if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
                 # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
@@ -421,12 +428,13 @@ class Companion:
         self._observe_stops()
         if self.core is None:
             self._maybe_make_core()
-        if t_us is None or self.core is None:
+        core = self.core
+        if t_us is None or core is None:
             self._advance_lockstep()
             return
         try:
-            self.core.on_samples(self._release_samples())
-            tick = self.core.step(t_us, predict=self._lockstep)
+            core.on_samples(self._release_samples())
+            tick = core.step(t_us, predict=lockstep)
             self.last_tick = (t_us, tick)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
@@ -447,17 +455,16 @@ class Companion:
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
-        else:
+        elif lockstep:
             self._advance_lockstep()
         if self.opts.dry_run:
             # nothing is sent, so our U is not what the vehicle applies: the model-based filter assumes
             # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
-            v = self.cfg.vehicle
-            u_applied = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
-        self.core.on_actuators(u_applied, 0.0, t_us)
+            u_applied = self._hover_u
+        core.on_actuators(u_applied, 0.0, t_us)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.tick_times.append(t_us * 1e-6 if self._lockstep else self._now_us * 1e-6)
+        self.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)
         if self.mission_started:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:

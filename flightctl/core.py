@@ -81,6 +81,9 @@ class FlightCore:
             self.estimator = SensorEstimator(cfg.estimator.sensor_ekf, start, yaw0, t0_us)
         else:
             self.estimator = RawEstimator(start, yaw0, t0_us)
+        #: what the estimator can do besides estimate(): propagate itself, extrapolate its estimate
+        self._predicts = hasattr(self.estimator, "predict_to")
+        self._extrapolates = hasattr(self.estimator, "estimate_at")
         land = [s for s in self.profile.segments if s.kind == "land"]
         idle_below = land[0].idle_below_m if land else 0.05
         self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator != "none"),
@@ -111,12 +114,15 @@ class FlightCore:
         With ``predict`` the filter itself is propagated to t_us. A live link passes False: the
         filter then stays at its fusion horizon (so that telemetry delayed by jitter can still be
         fused in timestamp order) and the controller acts on the estimate extrapolated to t_us."""
-        if predict and hasattr(self.estimator, "predict_to"):
-            self.estimator.predict_to(t_us)
-        if not predict and hasattr(self.estimator, "estimate_at"):
-            est = self.estimator.estimate_at(t_us)
+        estimator = self.estimator
+        if predict:
+            if self._predicts:
+                estimator.predict_to(t_us)
+            est = estimator.estimate()
+        elif self._extrapolates:
+            est = estimator.estimate_at(t_us)
         else:
-            est = self.estimator.estimate()
+            est = estimator.estimate()
         t_s = (t_us - self.t0_us) * 1e-6
         ref = self.mission.reference(t_s)
         out = self.controller.update(est, ref, self.omega_r, self.dt_s)

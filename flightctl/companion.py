@@ -620,10 +620,12 @@ class Companion:
         # (however much the socket happened to hold) would make the flight depend on thread timing.
         check = True
         unanchored = self._first_rx_us is None
+        link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, self.period_us
         while True:
-            if getattr(self.link, "eof", False):
+            if getattr(link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
-            self._observe_stops()
+            if self._link_stops_due is not None or self.stop_requests != self._stops_seen:
+                self._observe_stops()       # (which has nothing to do otherwise)
             if self._stops_seen and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if check and until is not None and until():
@@ -642,30 +644,30 @@ class Companion:
                     self._tick()
                     check = True
             else:
-                now_us = int(self._clock_us())
+                now_us = int(clock_us())
                 if (now_us >= end_us) if timed_out is None else timed_out():
                     self._mark_timeout()
                     return False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
                 if timed_out is None:
-                    self._pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
                 else:       # a replay's link stops at its next record whatever the timeout: give it room
-                    self._pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
+                    pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
                 if unanchored and self._first_rx_us is not None:
                     # The schedule of a wait that began before anything was received restarts at the
                     # first message: the clock before it is in no record, so a replay could not know
                     # the phase of ticks counted from it (and ticks with no telemetry do nothing).
                     next_tick_us, unanchored = self._first_rx_us, False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
-                if int(self._clock_us()) >= due_us:
+                if int(clock_us()) >= due_us:
                     # What this pump received may have ended the wait: look before ticking, so that a
                     # tick never depends on whether the data came just before or just after it was due
                     # (which the recording cannot tell a replay).
                     if until is not None and until():
                         return True
                     self._tick()
-                    next_tick_us += self.period_us
-                    if next_tick_us < self._tick_start_us - self.period_us:
+                    next_tick_us += period_us
+                    if next_tick_us < self._tick_start_us - period_us:
                         next_tick_us = self._tick_start_us       # fell behind: do not burst
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:

@@ -41,6 +41,7 @@ from flightctl.control import mapping, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
 from flightctl.frames import euler_rates_to_body_rates
+from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
@@ -719,6 +720,7 @@ class Companion:
         elif o.estimator == "raw":
             sensor_kernels.warm_up()
         smc_kernel.warm_up()
+        segments.warm_up()
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

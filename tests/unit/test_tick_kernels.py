@@ -12,6 +12,7 @@ import math
 import struct
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -124,3 +125,50 @@ def test_non_finite_estimate_takes_the_plain_laws(bad):
     ctrl, plain = SmcController(CFG.controller, CFG.vehicle), SmcController(CFG.controller, CFG.vehicle)
     want = plain._update_python(nan_pos, ref, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.005)
     assert _bits(_flat([ctrl.update(nan_pos, ref, 0.0, 0.005)])) == _bits(_flat([want]))
+
+
+# ------------------------------------------------------------------------------------------ mission reference
+def _plain(x):
+    """numpy scalars (what the table functions give when CPython runs them) as Python floats and ints."""
+    if isinstance(x, tuple):
+        return tuple(_plain(v) for v in x)
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    return float(x)
+
+
+@pytest.mark.parametrize("name", sorted(CFG.mission.profiles))
+def test_compiled_reference_equals_the_plain_functions(name):
+    """Every tick of every profile, from before the start to past the end (transitions, holds, the
+    descent, the ground), and the per-segment tilt kept at rest."""
+    from flightctl.guidance import segments
+    from flightctl.guidance.mission import _FF_STEP_S, MissionReference
+
+    m = MissionReference(CFG.mission.profiles[name], CFG.vehicle)
+    rest_c, rest_p = np.zeros_like(m._rest_tilt), np.zeros_like(m._rest_tilt)
+    for k in range(-40, int((m.profile.duration_s + 5.0) * 200)):
+        t = k * 0.005 + 1e-4 * (k % 7)
+        args = (m._table, t, _FF_STEP_S, m.drag_per_kg, m.g, m.yaw_rad)
+        got = segments.compiled_reference_values(*args, rest_c)
+        want = _plain(segments.reference_values(*args, rest_p))
+        assert _bits(got) == _bits(want), t
+    assert _bits(tuple(rest_c.ravel())) == _bits(tuple(rest_p.ravel()))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-1.0, 30.0), st.floats(0.0, 5.0), st.floats(0.05, 2.0), vec, vec, yaw)
+def test_compiled_reference_on_random_segments(t, smooth, descent, target, start, heading):
+    """A goto of random smoothing (0 = the step) and target, then a landing, at random times."""
+    from flightctl.guidance import segments
+
+    goto_end, land_end = 10.0, 16.0
+    table = np.full((2, segments.COLUMNS), np.nan)
+    table[0, :4] = (0.0, goto_end, 0.0, smooth)
+    table[0, 5:11] = (*start, *target)
+    table[1, :5] = (goto_end, land_end, 1.0, np.nan, descent)
+    table[1, 5:11] = (*target, target[0], target[1], start[2])
+    args = (table, t, 2e-3, (0.1, 0.2, 0.3), 9.81, heading)
+    got = segments.compiled_reference_values(*args, np.zeros((2, 3)))
+    assert _bits(got) == _bits(_plain(segments.reference_values(*args, np.zeros((2, 3)))))

@@ -1,0 +1,139 @@
+"""The mission reference as pure functions of a segment table, compiled (docs/architecture.md, "Tick kernels").
+
+:class:`flightctl.guidance.mission.MissionReference` keeps its profile as a table (one row per
+segment, :func:`segment_table`) and evaluates the reference with :func:`reference_values`, the one
+implementation of the segments' kinematics and of the attitude feed-forward. It is compiled by numba
+(:func:`flightctl.jit.jit_calling`, with the compiled ``smooth_step`` and ``tilt_from_accel``): a
+reference during a transition takes three tilt inversions (the feed-forward's central differences),
+about 8 us in CPython and one call compiled. numba compiles without fast-math and calls the same libm,
+so the values are CPython's bit for bit (``tests/unit/test_tick_kernels.py``).
+
+Table columns: 0 t0 (segment start) [s], 1 end [s], 2 landing (1.0) or goto (0.0), 3 smoothing time
+of a goto [s], 4 descent rate of a landing [m/s], 5-7 the segment's start point p0 and 8-10 its end
+point p1, NED [m]; a field the kind does not use is NaN. Mission time t [s].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightctl.control import tilt
+from flightctl.guidance import trajectory
+from flightctl.jit import jit, jit_calling
+
+T0, END, LAND, SMOOTH, DESCENT, P0, P1 = 0, 1, 2, 3, 4, 5, 8
+COLUMNS = 11
+
+
+def segment_table(rows) -> np.ndarray:
+    """The table of ``rows`` = (t0 [s], segment, p0, p1 [m, NED]) (MissionSegment ``kind``, ``end_s``,
+    ``smooth_s``, ``descent_rate_m_s``); an unused field is NaN."""
+    def num(x):
+        return math.nan if x is None else float(x)
+    table = np.full((len(rows), COLUMNS), math.nan)
+    for i, (t0, seg, p0, p1) in enumerate(rows):
+        table[i, :5] = (t0, seg.end_s, 1.0 if seg.kind == "land" else 0.0, num(seg.smooth_s),
+                        num(seg.descent_rate_m_s))
+        table[i, P0:P0 + 3] = p0
+        table[i, P1:P1 + 3] = p1
+    return table
+
+
+def kinematics(table, t_s):
+    """Reference position, velocity and acceleration, NED [m, m/s, m/s^2], and the landing flag at t_s:
+    a goto follows the smooth step from p0 to p1 (:func:`flightctl.guidance.trajectory.smooth_step`), a
+    landing descends from p0 at its rate down to p1's down coordinate (the ground) and stays there. After
+    the last segment its end state holds."""
+    n = table.shape[0]
+    i = n - 1
+    for k in range(n):
+        if t_s < table[k, END]:
+            i = k
+            break
+    tau = t_s - table[i, T0]
+    p0 = (table[i, P0], table[i, P0 + 1], table[i, P0 + 2])
+    p1 = (table[i, P1], table[i, P1 + 1], table[i, P1 + 2])
+    if table[i, LAND] == 0.0:
+        s, ds, dds = smooth_step(tau, table[i, SMOOTH])
+        dn, de, dd = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+        return ((p0[0] + s * dn, p0[1] + s * de, p0[2] + s * dd), (ds * dn, ds * de, ds * dd),
+                (dds * dn, dds * de, dds * dd), False)
+    ground = p1[2]
+    descent = table[i, DESCENT]
+    d = min(ground, p0[2] + descent * max(tau, 0.0))
+    vd = descent if d < ground else 0.0
+    return (p0[0], p0[1], d), (0.0, 0.0, vd), (0.0, 0.0, 0.0), True
+
+
+def rest_segment(table, t_s):
+    """Index of the segment whose reference has no acceleration at t_s (a goto after its transition, or a
+    landing: vertical motion at constant rate; after the end, a final landing), else -1."""
+    n = table.shape[0]
+    for k in range(n):
+        if t_s < table[k, END]:
+            if table[k, LAND] != 0.0 or t_s - table[k, T0] >= table[k, SMOOTH]:
+                return k
+            return -1
+    return n - 1 if n > 0 and table[n - 1, LAND] != 0.0 else -1
+
+
+def tilt_of(vel, acc, drag_per_kg, g, yaw_rad):
+    """The (roll, pitch) [rad] that a reference velocity [m/s] and acceleration [m/s^2] (NED) imply with
+    linear drag per unit mass ``drag_per_kg`` [1/s] and gravity g [m/s^2], at heading yaw_rad
+    (:func:`flightctl.control.tilt.tilt_from_accel`)."""
+    a_n = acc[0] + drag_per_kg[0] * vel[0]
+    a_e = acc[1] + drag_per_kg[1] * vel[1]
+    a_up = g - acc[2] - drag_per_kg[2] * vel[2]
+    return tilt_from_accel(a_n, a_e, a_up, yaw_rad)
+
+
+def tilt_at(table, t_s, drag_per_kg, g, yaw_rad):
+    """:func:`tilt_of` the reference at t_s [s]."""
+    _, vel, acc, _ = kinematics(table, t_s)
+    return tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
+
+
+def reference_values(table, t_s, h_s, drag_per_kg, g, yaw_rad, rest_tilt):
+    """The reference at mission time t_s [s]: (pos, vel, acc, landing, rest, tilt, tilt rate, tilt accel).
+
+    pos, vel, acc, landing: :func:`kinematics`. tilt (roll, pitch) [rad]: the tilt the reference implies
+    (:func:`tilt_of`), with its first and second time derivatives [rad/s, rad/s^2] by central differences
+    over +-h_s [s]. While the reference has no acceleration around t (the same rest segment at t - h, t and
+    t + h), the tilt is constant: it is taken once per segment and kept in ``rest_tilt`` (row = segment:
+    known flag, roll, pitch; updated in place), and ``rest`` is that segment (else -1).
+    """
+    pos, vel, acc, landing = kinematics(table, t_s)
+    rest = rest_segment(table, t_s)
+    if rest >= 0 and rest == rest_segment(table, t_s - h_s) and rest == rest_segment(table, t_s + h_s):
+        if rest_tilt[rest, 0] == 0.0:
+            r, p = tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
+            rest_tilt[rest, 0], rest_tilt[rest, 1], rest_tilt[rest, 2] = 1.0, r, p
+        r0 = rm = rp = rest_tilt[rest, 1]
+        p0 = pm = pp = rest_tilt[rest, 2]
+    else:
+        rest = -1
+        r0, p0 = tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
+        rm, pm = tilt_at(table, t_s - h_s, drag_per_kg, g, yaw_rad)
+        rp, pp = tilt_at(table, t_s + h_s, drag_per_kg, g, yaw_rad)
+    return (pos, vel, acc, landing, rest, (r0, p0), ((rp - rm) / (2 * h_s), (pp - pm) / (2 * h_s)),
+            ((rp - 2 * r0 + rm) / (h_s * h_s), (pp - 2 * p0 + pm) / (h_s * h_s)))
+
+
+smooth_step = trajectory.smooth_step
+tilt_from_accel = tilt.tilt_from_accel
+
+# compiled, from the functions above and the ones they call
+_kinematics = jit_calling(kinematics, smooth_step=jit(trajectory.smooth_step))
+_tilt_of = jit_calling(tilt_of, tilt_from_accel=jit(tilt.tilt_from_accel))
+_tilt_at = jit_calling(tilt_at, kinematics=_kinematics, tilt_of=_tilt_of)
+compiled_reference_values = jit_calling(reference_values, kinematics=_kinematics, rest_segment=jit(rest_segment),
+                                        tilt_of=_tilt_of, tilt_at=_tilt_at)
+
+
+def warm_up() -> None:
+    """Compile :func:`compiled_reference_values` (or load it from numba's disk cache)."""
+    table = np.zeros((1, COLUMNS))
+    table[0, END] = 1.0
+    compiled_reference_values(table, 0.5, 2e-3, (0.1, 0.1, 0.1), 9.81, 0.0, np.zeros((1, 3)))

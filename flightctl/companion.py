@@ -37,10 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.control import mapping, smc_kernel
+from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
-from flightctl.frames import euler_rates_to_body_rates
 from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
@@ -538,7 +537,6 @@ class Companion:
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
-        thrust = self.thrust.normalize(out.u1_n)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
@@ -548,13 +546,11 @@ class Companion:
         output = self.opts.output
         if output == "rates":
             est = tick.est
-            eul = est.euler_rad
-            body = euler_rates_to_body_rates(eul[0], eul[1], *est.euler_rates_rad_s)
-            inertia, rotor_inertia, spin, tau, dt, rate_max = self._rate_map
-            rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, inertia, rotor_inertia, spin, tau, dt, rate_max)
+            rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
+                                                        0.0, self.thrust, *self._rate_map)
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if output == "attitude":
-            return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_est
+            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us), u_est
         v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
@@ -721,6 +717,7 @@ class Companion:
             sensor_kernels.warm_up()
         smc_kernel.warm_up()
         segments.warm_up()
+        mapping_kernel.warm_up()
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

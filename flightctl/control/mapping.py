@@ -289,6 +289,12 @@ def rate_lead_s(tau_rate_s: float, dt_s: float) -> float:
     """
     if dt_s <= 0.0 or tau_rate_s < 0.0:
         raise ValueError(f"need Ts > 0 and tau >= 0, got Ts = {dt_s!r} s, tau = {tau_rate_s!r} s")
+    return lead_time_s(tau_rate_s, dt_s)
+
+
+def lead_time_s(tau_rate_s: float, dt_s: float) -> float:
+    """:func:`rate_lead_s` without its argument check (the formula; compiled code cannot format the
+    check's message): Ts / (1 - exp(-Ts / tau)) [s], Ts for tau = 0."""
     if tau_rate_s == 0.0:
         return dt_s
     return dt_s / -math.expm1(-dt_s / tau_rate_s)

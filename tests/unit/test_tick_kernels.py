@@ -1,6 +1,8 @@
-"""The compiled sliding-mode tick (flightctl.control.smc_kernel) equals the plain laws of smc.py bit for bit.
+"""The compiled tick kernels equal the plain functions they are compiled from, bit for bit: the sliding-mode
+laws (flightctl.control.smc_kernel), the mission reference (flightctl.guidance.segments) and the rate-mode
+mapping (flightctl.control.mapping_kernel).
 
-The kernel is compiled from smc.position_law and smc.attitude_law themselves; what could differ is
+Each kernel is compiled from the pure functions themselves; what could differ is
 numba's arithmetic and libm calls (cos, sin, atan2, fmod, sqrt), the typing of mixed int/float
 expressions, and the handling of non-finite inputs. With NUMBA_DISABLE_JIT=1 the kernel runs as Python
 and the comparison is trivially true; the suite runs it compiled (flightctl.jit.JIT).
@@ -19,7 +21,7 @@ from hypothesis import strategies as st
 
 from flightctl import frames
 from flightctl.config import load_config
-from flightctl.control import smc, smc_kernel
+from flightctl.control import mapping, mapping_kernel, smc, smc_kernel
 from flightctl.control.controller import SmcController
 from flightctl.types import Estimate, Reference
 
@@ -172,3 +174,33 @@ def test_compiled_reference_on_random_segments(t, smooth, descent, target, start
     args = (table, t, 2e-3, (0.1, 0.2, 0.3), 9.81, heading)
     got = segments.compiled_reference_values(*args, np.zeros((2, 3)))
     assert _bits(got) == _bits(_plain(segments.reference_values(*args, np.zeros((2, 3)))))
+
+
+# ------------------------------------------------------------------------------------------ rate mapping
+def _plain_rate_command(eul, rates, u1, u_t, omega_r, thrust, inertia, j_r, spin, tau, dt, limit):
+    body = frames.euler_rates_to_body_rates(eul[0], eul[1], *rates)
+    return (mapping.body_rate_setpoint(body, u_t, omega_r, inertia, j_r, spin, tau, dt, limit),
+            thrust.normalize(u1))
+
+
+@settings(max_examples=300, deadline=None)
+@given(att, vec, st.floats(0.0, 40.0), vec, st.floats(-900.0, 900.0), st.sampled_from([1.0, -1.0]),
+       st.sampled_from([0.0, 0.02, 0.05]), st.booleans())
+def test_compiled_rate_command_equals_the_plain_functions(eul, rates, u1, u_t, omega_r, spin, tau, tight):
+    thrust = mapping.ThrustCalibration.from_param(0.46, 1.5, 9.81)
+    limit = (0.5, 0.5, 0.4) if tight else (3.8, 3.8, 3.5)      # tight: the clamp fires
+    args = (eul, rates, u1, u_t, omega_r, thrust, (0.05, 0.05, 0.24), 0.013, spin, tau, 0.005, limit)
+    assert _bits(mapping_kernel.rate_command(*args)) == _bits(_plain_rate_command(*args))
+
+
+def test_rate_command_raises_where_the_plain_functions_do():
+    thrust = mapping.ThrustCalibration.from_param(0.46, 1.5, 9.81)
+    z = (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError):          # math.cos(inf)
+        mapping_kernel.rate_command((math.inf, 0.0, 0.0), z, 10.0, z, 0.0, thrust, (0.05,) * 3, 0.01, 1.0, 0.05,
+                                    0.005, (4.0,) * 3)
+    with pytest.raises(ValueError):          # rate_lead_s: tau < 0
+        mapping_kernel.rate_command(z, z, 10.0, z, 0.0, thrust, (0.05,) * 3, 0.01, 1.0, -0.05, 0.005, (4.0,) * 3)
+    rates, _ = mapping_kernel.rate_command((0.0, 0.0, 0.0), (math.nan, 0.0, 0.0), 10.0, z, 0.0, thrust,
+                                           (0.05,) * 3, 0.01, 1.0, 0.05, 0.005, (4.0,) * 3)
+    assert math.isnan(rates[0])              # NaN: what the plain functions give (the Setpoint refuses it)

@@ -425,7 +425,8 @@ class Companion:
                 # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
                 # in the exchange are Unix time, the .tlog records' base, so that a replay sends the same bytes
                 self._send(self.codec.timesync(0, self.timesync.request(unix_us)))
-        self._observe_stops()
+        if self._link_stops_due is not None or self.stop_requests != self._stops_seen:
+            self._observe_stops()
         if self.core is None:
             self._maybe_make_core()
         core = self.core
@@ -447,7 +448,7 @@ class Companion:
             self._failsafe_step(t_us)
             self._advance_lockstep()
             return
-        if report.any:
+        if report is not mapping.NO_CLAMP and report.any:
             fired = self.summary.clamps_fired
             for name in report.fired:
                 fired[name] = fired.get(name, 0) + 1

@@ -26,7 +26,7 @@ import numpy as np
 
 from flightctl import frames
 from flightctl.control import smc, tilt
-from flightctl.jit import jit, jit_calling
+from flightctl.jit import JIT, jit, jit_calling
 
 # the fields the laws read, as named tuples numba can type
 _Estimate = namedtuple("_Estimate", "pos_ned_m vel_ned_m_s accel_dist_ned_m_s2 euler_rad euler_rates_rad_s")
@@ -48,16 +48,18 @@ _position_law = jit_calling(smc.position_law, axis_law=_axis_law, tilt_from_acce
 _attitude_law = jit_calling(smc.attitude_law, axis_law=_axis_law, wrap_pi=_wrap_pi)
 
 
-def constants(axes, model: smc.DesignModel, max_tilt_rad: float, min_up_g: float) -> np.ndarray:
-    """The laws' constants as the array :func:`smc_laws` takes (one array: numba takes it faster than
-    tuples). 0-29: the six axes' gains (an AxesConfig), per axis in :data:`AXES` order lambda [1/s], k,
+def constants(axes, model: smc.DesignModel, max_tilt_rad: float, min_up_g: float):
+    """The laws' constants as :func:`smc_laws` takes them: one float64 array (numba takes it faster than
+    tuples), or a tuple of floats when the kernel runs as Python (numpy scalars would reach the laws,
+    and ``(s > 0) - (s < 0)`` does not work on numpy booleans). 0-29: the six axes' gains (an AxesConfig), per axis in :data:`AXES` order lambda [1/s], k,
     boundary layer, super-twisting k1 and k2 (units of the axis, :func:`flightctl.control.smc.axis_law`);
     30-47: the DesignModel, m [kg], g [m/s^2], J_x, J_y, J_z [kg m^2], a1..a11, U1 min and max [N];
     48: the tilt limit [rad]; 49: the floor on the upward specific force [g]."""
     gains = [getattr(getattr(axes, a), f) for a in AXES for f in _GAIN_FIELDS]
     mdl = [model.mass_kg, model.g_m_s2, *model.inertia_kg_m2, *(getattr(model, f"a{i}") for i in range(1, 12)),
            model.u1_min_n, model.u1_max_n]
-    return np.array([*gains, *mdl, max_tilt_rad, min_up_g], dtype=np.float64)
+    values = [float(v) for v in (*gains, *mdl, max_tilt_rad, min_up_g)]
+    return np.array(values, dtype=np.float64) if JIT else tuple(values)
 
 
 def law_code(law: str) -> int:
@@ -142,7 +144,7 @@ def warm_up() -> None:
     """Compile :func:`smc_laws` (or load it from numba's disk cache) for every switching law and both tilt
     headings, so that no flight stalls at its first tick."""
     z = (0.0, 0.0, 0.0)
-    consts = np.ones(50)
+    consts = np.ones(50) if JIT else (1.0,) * 50
     for code in range(len(smc.SWITCHING_LAWS)):
         for at_heading in (False, True):
             smc_laws(z, z, z, z, z, z, z, z, 0.0, z, z, consts, code, z, z, 0.0, 0.005, True, at_heading)

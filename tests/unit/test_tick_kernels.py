@@ -11,7 +11,6 @@ and the comparison is trivially true; the suite runs it compiled (flightctl.jit.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import replace
 
 import numpy as np
@@ -24,14 +23,7 @@ from flightctl.config import load_config
 from flightctl.control import mapping, mapping_kernel, smc, smc_kernel
 from flightctl.control.controller import SmcController
 from flightctl.types import Estimate, Reference
-
-
-def _bits(x):
-    if isinstance(x, float):
-        return struct.pack("<d", x)
-    if isinstance(x, (tuple, list)):
-        return tuple(_bits(v) for v in x)
-    return x
+from tests.unit.bits import bits
 
 
 CFG = load_config()
@@ -61,14 +53,14 @@ def test_kernel_equals_the_plain_laws(pos, vel, w, eul, rates, rpos, rvel, racc,
     got = smc_kernel.smc_laws(pos, vel, w, eul, rates, rpos, rvel, racc, yaw_d, rate_d, acc_d,
                               smc_kernel.constants(c.axes, model, max_tilt, c.min_vertical_accel_g),
                               smc_kernel.law_code(law), sta_pos, sta_att, omega_r, dt, use_dist, at_heading)
-    assert _bits(got) == _bits((True, u1, u2, u3, u4, roll_d, pitch_d, nu, sp, sa))
+    assert bits(got) == bits((True, u1, u2, u3, u4, roll_d, pitch_d, nu, sp, sa))
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12)
        | st.sampled_from([0.0, -0.0, math.pi, -math.pi, 3 * math.pi, 1e300, -1e300]))
 def test_compiled_wrap_pi_equals_cpythons(a):
-    assert _bits(smc_kernel._wrap_pi(a)) == _bits(frames.wrap_pi(a))
+    assert bits(smc_kernel._wrap_pi(a)) == bits(frames.wrap_pi(a))
 
 
 def test_compiled_fmod_raises_where_cpython_does():
@@ -95,7 +87,7 @@ def test_controller_with_the_kernel_equals_the_controller_without(law, at_headin
     a, b = SmcController(c, CFG.vehicle), SmcController(c, CFG.vehicle)
     a.tilt_at_commanded_heading = b.tilt_at_commanded_heading = at_heading
     b.update = lambda e, r, om, dt: b._update_python(e, r, *_ff(b, r), om, dt)
-    assert _bits(_flat(_fly(a, est, ref))) == _bits(_flat(_fly(b, est, ref)))
+    assert bits(_flat(_fly(a, est, ref))) == bits(_flat(_fly(b, est, ref)))
 
 
 def _ff(ctrl, ref):
@@ -126,7 +118,7 @@ def test_non_finite_estimate_takes_the_plain_laws(bad):
     nan_pos = replace(est, pos_ned_m=(0.0, bad, -1.0), euler_rad=(0.0, 0.0, 0.0))
     ctrl, plain = SmcController(CFG.controller, CFG.vehicle), SmcController(CFG.controller, CFG.vehicle)
     want = plain._update_python(nan_pos, ref, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.005)
-    assert _bits(_flat([ctrl.update(nan_pos, ref, 0.0, 0.005)])) == _bits(_flat([want]))
+    assert bits(_flat([ctrl.update(nan_pos, ref, 0.0, 0.005)])) == bits(_flat([want]))
 
 
 # ------------------------------------------------------------------------------------------ mission reference
@@ -155,8 +147,8 @@ def test_compiled_reference_equals_the_plain_functions(name):
         args = (m._table, t, _FF_STEP_S, m.drag_per_kg, m.g, m.yaw_rad)
         got = segments.compiled_reference_values(*args, rest_c)
         want = _plain(segments.reference_values(*args, rest_p))
-        assert _bits(got) == _bits(want), t
-    assert _bits(tuple(rest_c.ravel())) == _bits(tuple(rest_p.ravel()))
+        assert bits(got) == bits(want), t
+    assert bits(tuple(rest_c.ravel())) == bits(tuple(rest_p.ravel()))
 
 
 @settings(max_examples=300, deadline=None)
@@ -173,7 +165,7 @@ def test_compiled_reference_on_random_segments(t, smooth, descent, target, start
     table[1, 5:11] = (*target, target[0], target[1], start[2])
     args = (table, t, 2e-3, (0.1, 0.2, 0.3), 9.81, heading)
     got = segments.compiled_reference_values(*args, np.zeros((2, 3)))
-    assert _bits(got) == _bits(_plain(segments.reference_values(*args, np.zeros((2, 3)))))
+    assert bits(got) == bits(_plain(segments.reference_values(*args, np.zeros((2, 3)))))
 
 
 # ------------------------------------------------------------------------------------------ rate mapping
@@ -190,7 +182,7 @@ def test_compiled_rate_command_equals_the_plain_functions(eul, rates, u1, u_t, o
     thrust = mapping.ThrustCalibration.from_param(0.46, 1.5, 9.81)
     limit = (0.5, 0.5, 0.4) if tight else (3.8, 3.8, 3.5)      # tight: the clamp fires
     args = (eul, rates, u1, u_t, omega_r, thrust, (0.05, 0.05, 0.24), 0.013, spin, tau, 0.005, limit)
-    assert _bits(mapping_kernel.rate_command(*args)) == _bits(_plain_rate_command(*args))
+    assert bits(mapping_kernel.rate_command(*args)) == bits(_plain_rate_command(*args))
 
 
 def test_rate_command_raises_where_the_plain_functions_do():

@@ -3,12 +3,11 @@
 The clamps return early when every value is inside its range, the rate mapping is written out per axis,
 the failsafe keeps its memory object while nothing changes, the mission reference and the idle
 controller output are given back while they do not change. Each is checked here against the rule it
-short-cuts, written out in the test, bit for bit (``_bits``: -0.0 and 0.0 differ).
+short-cuts, written out in the test, bit for bit (``tests.unit.bits``: -0.0 and 0.0 differ).
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import replace
 
 from hypothesis import given, settings
@@ -20,17 +19,9 @@ from flightctl.control.controller import SmcController
 from flightctl.guidance.mission import MissionReference
 from flightctl.safety.failsafe import FailsafeConfig, FailsafeInputs, FailsafeMemory, failsafe_step
 from flightctl.types import ControlOutput, Estimate
+from tests.unit.bits import bits
 
 LIMITS = mapping.SetpointLimits(thrust_min_norm=0.05, thrust_max_norm=0.9, rate_max_rad_s=(3.8, 3.8, 3.5))
-
-
-def _bits(x):
-    """Every float of a nested value as its IEEE bits (so that -0.0 != 0.0 and NaN == NaN)."""
-    if isinstance(x, float):
-        return struct.pack("<d", x)
-    if isinstance(x, (tuple, list)):
-        return tuple(_bits(v) for v in x)
-    return x
 
 
 def _clip(x, lo, hi):
@@ -50,8 +41,8 @@ def test_rate_clamp_is_the_per_axis_clip(p, q, r, thrust):
     want = [_clip(w, -m, m) for w, m in zip((p, q, r), LIMITS.rate_max_rad_s)]
     want_thrust, thrust_fired = _clip(thrust, LIMITS.thrust_min_norm, LIMITS.thrust_max_norm)
     assert report == mapping.ClampReport(thrust=thrust_fired, rates=tuple(f for _, f in want))
-    assert _bits(out.body_rates_frd_rad_s) == _bits(tuple(w for w, _ in want))
-    assert _bits(out.thrust_norm) == _bits(want_thrust)
+    assert bits(out.body_rates_frd_rad_s) == bits(tuple(w for w, _ in want))
+    assert bits(out.thrust_norm) == bits(want_thrust)
     assert (out is sp) == (not report.any)
 
 
@@ -63,7 +54,7 @@ def test_actuator_clamp_is_the_per_control_clip(c0, c1, c2, c3):
     want = [_clip(c, -1.0, 1.0) for c in (c0, c1, c2)]
     throttle, throttle_fired = _clip(c3, LIMITS.thrust_min_norm, LIMITS.thrust_max_norm)
     assert report == mapping.ClampReport(thrust=throttle_fired, controls=any(f for _, f in want))
-    assert _bits(out.controls) == _bits((*(c for c, _ in want), throttle, 0.0, 0.0, 0.0, 0.0))
+    assert bits(out.controls) == bits((*(c for c, _ in want), throttle, 0.0, 0.0, 0.0, 0.0))
     assert (out is sp) == (not report.any)
 
 
@@ -83,7 +74,7 @@ def test_rate_setpoint_is_omega_plus_alpha_times_lead_per_axis(p, q, r, u2, u3, 
     want = tuple(w + a * lead for w, a in zip((p, q, r), alpha))
     if clamp:
         want = tuple(float(min(max(w, -m), m)) for w, m in zip(want, limit))
-    assert _bits(got) == _bits(want)
+    assert bits(got) == bits(want)
 
 
 def test_setpoint_validation_still_refuses_non_finite_values():
@@ -118,8 +109,8 @@ def test_mission_reference_given_back_equals_the_one_computed():
             before = a._rest_ref
             ra, rb = a.reference(t), _fresh_reference(b, t)
             given_back += ra is before
-            assert _bits(tuple(getattr(ra, f) for f in ra.__slots__)) == \
-                _bits(tuple(getattr(rb, f) for f in rb.__slots__)), (name, t)
+            assert bits(tuple(getattr(ra, f) for f in ra.__slots__)) == \
+                bits(tuple(getattr(rb, f) for f in rb.__slots__)), (name, t)
         assert given_back > ticks // 4, name       # holds and the finished landing are given back
 
 
@@ -134,7 +125,7 @@ def test_idle_output_is_given_back_for_the_same_reference_only():
     assert first.idle and ctrl.update(est, ref, 0.0, 0.005) is first
     turned = replace(ref, yaw_rad=-0.0)
     out = ctrl.update(est, turned, 0.0, 0.005)
-    assert out is not first and _bits(out.euler_des_rad) == _bits((0.0, 0.0, -0.0))
+    assert out is not first and bits(out.euler_des_rad) == bits((0.0, 0.0, -0.0))
     assert out == ControlOutput(ctrl.model.u1_min_n, 0.0, 0.0, 0.0, (0.0, 0.0, -0.0), (0.0, 0.0, 0.0), True)
 
 

@@ -564,12 +564,12 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
+        # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
+        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us
         d = self.failsafe.update(FailsafeInputs(
-            now_us=t_us, attitude_age_s=self._age_at_s("AttitudeSample", ap_now),
-            altitude_age_s=self._age_at_s(altitude, ap_now), estimator_converged=self._converged(),
-            mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard), armed=bool(hb and hb.armed),
-            landed=self.landed_state == LANDED_ON_GROUND, pos_from_home_ned_m=home, stop_requests=self._stops_seen,
-            in_land_mode=bool(hb and hb.in_land_mode)))
+            t_us, self._age_at_s("AttitudeSample", ap_now), self._age_at_s(altitude, ap_now), self._converged(),
+            hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):

@@ -85,9 +85,8 @@ class MissionReference:
             if key == self._rest_key:
                 # equal floats here are equal bits: within one segment the signs of the zeros never change
                 return self._rest_ref
-        ref = Reference(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=self.yaw_rad, tilt_ff_rad=tilt,
-                        tilt_rate_ff_rad_s=rate, tilt_accel_ff_rad_s2=accel, phase="land" if landing else "goto",
-                        landing=landing)
+        # in field order (pos, vel, acc, yaw, tilt, tilt rate, tilt accel, phase, landing)
+        ref = Reference(pos, vel, acc, self.yaw_rad, tilt, rate, accel, "land" if landing else "goto", landing)
         if key is not None:
             self._rest_key, self._rest_ref = key, ref
         return ref

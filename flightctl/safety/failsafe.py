@@ -283,11 +283,10 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
     else:
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
     block = _arm_block(inp, state, reason, cfg)
-    decision = FailsafeDecision(
-        t_us=inp.now_us, state=state, reason=reason, changed=changed,
-        stream_setpoints=state == NOMINAL, command_land=command_land,
-        request_disarm=state == LAND and inp.landed and inp.armed,
-        arm_allowed=block is None, arm_block_reason=block, engaged=engaged)
+    # in field order (t_us, state, reason, changed, stream_setpoints, command_land, request_disarm,
+    # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step
+    decision = FailsafeDecision(inp.now_us, state, reason, changed, state == NOMINAL, command_land,
+                                state == LAND and inp.landed and inp.armed, block is None, block, engaged)
     return new_mem, decision
 
 

@@ -19,6 +19,7 @@ import math
 
 from flightctl import frames
 from flightctl.control import mapping
+from flightctl.control.smc_kernel import finite3
 from flightctl.jit import jit, jit_calling
 
 _euler_rates_to_body_rates = jit(frames.euler_rates_to_body_rates)
@@ -29,15 +30,10 @@ _thrust_normalized = jit(mapping.thrust_normalized)
 
 
 @jit
-def _finite3(v):
-    return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
-
-
-@jit
 def _rate_command(euler, euler_rates, u1, u_torque, omega_r, hover, mass, g, inertia, rotor_inertia, spin, tau,
                   dt, rate_max):
-    ok = (math.isfinite(euler[0]) and math.isfinite(euler[1]) and _finite3(euler_rates) and math.isfinite(u1)
-          and _finite3(u_torque) and math.isfinite(omega_r) and dt > 0.0 and tau >= 0.0)
+    ok = (math.isfinite(euler[0]) and math.isfinite(euler[1]) and finite3(euler_rates) and math.isfinite(u1)
+          and finite3(u_torque) and math.isfinite(omega_r) and dt > 0.0 and tau >= 0.0)
     if not ok:
         return False, (0.0, 0.0, 0.0), 0.0
     body = _euler_rates_to_body_rates(euler[0], euler[1], euler_rates[0], euler_rates[1], euler_rates[2])

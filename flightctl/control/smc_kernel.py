@@ -50,11 +50,13 @@ _attitude_law = jit_calling(smc.attitude_law, axis_law=_axis_law, wrap_pi=_wrap_
 
 def constants(axes, model: smc.DesignModel, max_tilt_rad: float, min_up_g: float):
     """The laws' constants as :func:`smc_laws` takes them: one float64 array (numba takes it faster than
-    tuples), or a tuple of floats when the kernel runs as Python (numpy scalars would reach the laws,
-    and ``(s > 0) - (s < 0)`` does not work on numpy booleans). 0-29: the six axes' gains (an AxesConfig), per axis in :data:`AXES` order lambda [1/s], k,
-    boundary layer, super-twisting k1 and k2 (units of the axis, :func:`flightctl.control.smc.axis_law`);
-    30-47: the DesignModel, m [kg], g [m/s^2], J_x, J_y, J_z [kg m^2], a1..a11, U1 min and max [N];
-    48: the tilt limit [rad]; 49: the floor on the upward specific force [g]."""
+    tuples), or a tuple of floats when the kernel runs as Python (numpy scalars would reach the laws, and
+    ``(s > 0) - (s < 0)`` does not work on numpy booleans).
+
+    0-29: the six axes' gains (an AxesConfig), per axis in :data:`AXES` order lambda [1/s], k, boundary
+    layer, super-twisting k1 and k2 (units of the axis, :func:`flightctl.control.smc.axis_law`); 30-47: the
+    DesignModel, m [kg], g [m/s^2], J_x, J_y, J_z [kg m^2], a1..a11, U1 min and max [N]; 48: the tilt limit
+    [rad]; 49: the floor on the upward specific force [g]."""
     gains = [getattr(getattr(axes, a), f) for a in AXES for f in _GAIN_FIELDS]
     mdl = [model.mass_kg, model.g_m_s2, *model.inertia_kg_m2, *(getattr(model, f"a{i}") for i in range(1, 12)),
            model.u1_min_n, model.u1_max_n]
@@ -69,7 +71,8 @@ def law_code(law: str) -> int:
 
 
 @jit
-def _finite3(v):
+def finite3(v):
+    """All three values of a 3-tuple are finite (the tick kernels' input check)."""
     return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
 
 
@@ -119,9 +122,9 @@ def smc_laws(pos, vel, w, eul, rates, ref_pos, ref_vel, ref_acc, yaw_d, rate_d, 
         ``ok`` False (and zeros) when an input is not finite or the law unknown: nothing was computed.
     """
     zero3 = (0.0, 0.0, 0.0)
-    ok = (law >= 0 and _finite3(pos) and _finite3(vel) and _finite3(w) and _finite3(eul) and _finite3(rates)
-          and _finite3(ref_pos) and _finite3(ref_vel) and _finite3(ref_acc) and _finite3(rate_d)
-          and _finite3(acc_d) and _finite3(sta_pos) and _finite3(sta_att) and math.isfinite(omega_r)
+    ok = (law >= 0 and finite3(pos) and finite3(vel) and finite3(w) and finite3(eul) and finite3(rates)
+          and finite3(ref_pos) and finite3(ref_vel) and finite3(ref_acc) and finite3(rate_d)
+          and finite3(acc_d) and finite3(sta_pos) and finite3(sta_att) and math.isfinite(omega_r)
           and math.isfinite(yaw_d - eul[2]))     # the yaw error (wrap_pi's fmod raises on inf)
     if not ok:
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, zero3, zero3, zero3

@@ -2,7 +2,9 @@
 
 It owns what persists between ticks: the super-twisting integrals, the idle latch at the end of a
 landing, and nothing else. The outer (position/altitude) and inner (attitude) laws run in the same
-200 Hz tick; the time-scale separation comes from the gains (MODEL.md §6).
+200 Hz tick; the time-scale separation comes from the gains (MODEL.md §6). They run as one compiled call
+(:func:`flightctl.control.smc_kernel.smc_laws`, compiled from the laws themselves); an input that is not
+finite takes the plain laws (:meth:`SmcController._update_python`), as CPython's math raises there.
 """
 
 from __future__ import annotations

@@ -72,12 +72,12 @@ _TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster
 _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
-_KIND_ORDER = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
-
-
-def _sample_order(s) -> tuple:
-    """Sort key of the samples of :meth:`KalmanEstimator.process`: timestamp, then kind."""
-    return (s.t_us, _KIND_ORDER[type(s)])
+#: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
+_KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
+#: the sensor groups of one stacked update, in stacking order, by bit mask (1 angle, 2 position, 4 baro,
+#: 8 rate, 16 accel; :meth:`KalmanEstimator._update_group`)
+_GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(("angle", "position", "baro", "rate", "accel"))
+                           if mask >> bit & 1) for mask in range(32))
 
 
 class _Block:
@@ -371,7 +371,8 @@ class KalmanEstimator:
             t_in, u, omega_r = q.popleft()
             self._predict_step(t_in)
             self.u_applied, self.omega_r = u, omega_r
-        self._predict_step(t_us)
+        if t_us > self.t_us:         # (else a no-op: most calls, the tick's after the samples of its time)
+            self._predict_step(t_us)
 
     def _predict_step(self, t_us: int) -> None:
         """One prediction to t_us [us] with the input in force at the filter time (no-op if not later)."""
@@ -399,54 +400,67 @@ class KalmanEstimator:
         self.t_us = t_us
 
     def process(self, samples) -> None:
-        """Apply samples (any order): sort by timestamp, predict, one stacked gated update per time."""
+        """Apply samples (any order): by timestamp, predict, one stacked gated update per time.
+
+        The samples are put into one slot per (timestamp, kind) in one pass, the first of a kind at a
+        time in it and every further one counted in ``duplicates`` (what a stable sort by (time, kind)
+        and a walk over each time's samples in that order gives, without the sort's key calls); kinds
+        this filter does not use (MagSample) are ignored. A timestamp older than the filter time is
+        late, all of its samples (its duplicates too) counted in ``late``: the filter time only moves
+        forward while the times are applied in order, so that is each time against the one at entry."""
         if not samples:
             return
-        # by time, then kind; kinds this filter does not use (MagSample) are ignored
-        ordered = [s for s in samples if type(s) in _KIND_ORDER]
-        if len(ordered) > 1:
-            ordered.sort(key=_sample_order)
-        i, n = 0, len(ordered)
-        while i < n:
-            t = ordered[i].t_us
-            j = i + 1
-            while j < n and ordered[j].t_us == t:
-                j += 1
-            if t < self.t_us:
-                self.late += j - i
-            else:
-                self.predict_to(t)
-                self._update_group(ordered[i:j])
-            i = j
-
-    def _update_group(self, group) -> None:
-        """One stacked, gated update with every sample of one timestamp."""
-        x = self.kf.x.tolist()
-        names, z = [], []
-        imu = None
-        seen = set()
-        for s in group:
-            kind = type(s)
-            if kind in seen:
-                self.duplicates += 1        # the same measurement reported twice (module docstring)
+        t0 = self.t_us
+        slots = _KIND_SLOT
+        by_t: dict = {}
+        late = dup = 0
+        for s in samples:
+            k = slots.get(type(s))
+            if k is None:
                 continue
-            seen.add(kind)
-            if kind is ImuSample:
-                imu = s
-            elif kind is AttitudeSample:
-                ang = s.euler_rad
-                names.append("angle")
-                z += (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))
-            elif kind is PositionSample:
-                names.append("position")
-                z += (s.north_m, s.east_m)
-            elif kind is BaroSample:
-                names.append("baro")
-                z.append(-s.alt_m)
-                self._h_meas = self._ground_d + s.alt_m
+            t = s.t_us
+            if t < t0:
+                late += 1
+                continue
+            g = by_t.get(t)
+            if g is None:
+                by_t[t] = g = [None, None, None, None]
+                g[k] = s
+            elif g[k] is None:
+                g[k] = s
+            else:
+                dup += 1                # the same measurement reported twice (module docstring)
+        self.late += late
+        self.duplicates += dup
+        if len(by_t) == 1:
+            for t, g in by_t.items():
+                self.predict_to(t)
+                self._update_group(*g)
+            return
+        for t in sorted(by_t):
+            self.predict_to(t)
+            self._update_group(*by_t[t])
+
+    def _update_group(self, imu, att, pos, baro) -> None:
+        """One stacked, gated update with the samples of one timestamp, one (or None) of each kind: the
+        attitude, position and barometer, then the IMU's rates and (in flight) its accelerometer."""
+        x = self.kf.x.tolist()
+        z = []
+        mask = 0
+        if att is not None:
+            ang = att.euler_rad
+            mask = 1
+            z += (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))
+        if pos is not None:
+            mask |= 2
+            z += (pos.north_m, pos.east_m)
+        if baro is not None:
+            mask |= 4
+            z.append(-baro.alt_m)
+            self._h_meas = self._ground_d + baro.alt_m
         if imu is not None:
             p, q, r = imu.gyro_frd_rad_s
-            names.append("rate")
+            mask |= 8
             z += body_rates_to_euler_rates(x[0], x[2], p, q, r)
             rm = rotation_body_to_ned(x[0], x[2], x[_YAW])
             f0, f1, f2 = imu.accel_frd_m_s2
@@ -458,10 +472,10 @@ class KalmanEstimator:
             self._update_landed(-a_d, x)
             if not self._landed:
                 u = self._thrust_gravity_accel(rm)
-                names.append("accel")
+                mask |= 16
                 z += (a_n - u[0], a_e - u[1], a_d - u[2])
-        if names:
-            self._gated_update(tuple(names), z)
+        if mask:
+            self._gated_update(_GROUP_NAMES[mask], z)
 
     def _h_rows(self, name: str) -> np.ndarray:
         """Rows of H for one sensor group."""
@@ -600,11 +614,7 @@ class KalmanEstimator:
 
     def _estimate(self, x: list, t_us: int) -> Estimate:
         """Estimate of a state vector (list) at t_us."""
-        return Estimate(
-            t_us=t_us,
-            pos_ned_m=(x[6], x[9], x[12]),
-            vel_ned_m_s=(x[7], x[10], x[13]),
-            accel_dist_ned_m_s2=(x[8], x[11], x[14]),
-            euler_rad=(x[0], x[2], x[4]),
-            euler_rates_rad_s=(x[1], x[3], x[5]),
-        )
+        # positional, in Estimate's field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad,
+        # euler_rates_rad_s): keyword matching costs more than the rest of the call
+        return Estimate(t_us, (x[6], x[9], x[12]), (x[7], x[10], x[13]), (x[8], x[11], x[14]), (x[0], x[2], x[4]),
+                        (x[1], x[3], x[5]))

@@ -195,6 +195,49 @@ def test_shuffled_batch_equals_sorted_batch(data, samples, start_d):
     assert a.late == 0
 
 
+@st.composite
+def batches_with_repeats(draw):
+    """A batch in any order with repeated (timestamp, kind) pairs (other values) and late samples, and the
+    filter time (the estimator is warmed up to 100 ms first)."""
+    samples = []
+    for _ in range(draw(st.integers(1, 24))):
+        samples.append(draw(sample_of(5000 * draw(st.integers(14, 40)))))    # 70..200 ms: some late
+        if draw(st.booleans()) and samples:                                    # a repeat of one drawn before
+            like = draw(st.sampled_from(samples))
+            s = draw(sample_of(like.t_us))
+            while type(s) is not type(like):
+                s = draw(sample_of(like.t_us))
+            samples.append(s)
+    return draw(st.permutations(samples))
+
+
+@SET
+@given(batch=batches_with_repeats())
+def test_a_batch_with_repeats_and_late_samples_is_each_time_alone_in_order(batch):
+    """process() of one batch equals, bit for bit, one call per timestamp in time order with the first
+    sample of each kind at that time (in the batch's order); the other samples of that kind and time
+    are counted in ``duplicates``, and every sample (repeats too) older than the filter time in ``late``."""
+    rng = np.random.default_rng(4)
+    a = _est()
+    _warm(a, rng, 100_000)
+    b = copy.deepcopy(a)
+    a.process(list(batch))
+    first, repeats, late = {}, 0, 0
+    for s in batch:
+        if s.t_us < b.t_us:
+            late += 1
+        elif (s.t_us, type(s)) in first:
+            repeats += 1
+        else:
+            first[(s.t_us, type(s))] = s
+    for t in sorted({t for t, _ in first}):
+        b.process([s for (ts, _), s in first.items() if ts == t])
+    _assert_same(_snapshot(a)[:5], _snapshot(b)[:5])
+    assert dict(a.rejected) == dict(b.rejected) and dict(a.gate_resets) == dict(b.gate_resets)
+    assert a.late == b.late + late and a.duplicates == b.duplicates + repeats == repeats
+    assert a.landed() == b.landed()
+
+
 def test_late_samples_are_counted_and_ignored():
     rng = np.random.default_rng(1)
     est = _est()

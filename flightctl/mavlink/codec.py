@@ -347,10 +347,14 @@ class Codec:
     baro_from : str
         Which message feeds BaroSample: 'ALTITUDE' (altitude_local; default), 'HIGHRES_IMU'
         (pressure_alt) or 'LOCAL_POSITION_NED' (-z; ArduPilot does not stream ALTITUDE by default).
+    body_rates : bool
+        ATTITUDE and ATTITUDE_QUATERNION give a BodyRates event besides their AttitudeSample (default);
+        False leaves it out (the companion, which does not use it). The messages are checked and
+        counted the same either way.
     """
 
     def __init__(self, source_system: int = 245, source_component: int = 191, target_system: int = 0,
-                 target_component: int = 0, baro_from: str = "ALTITUDE") -> None:
+                 target_component: int = 0, baro_from: str = "ALTITUDE", body_rates: bool = True) -> None:
         if baro_from not in BARO_SOURCES:
             raise ValueError(f"baro_from must be one of {BARO_SOURCES}, got {baro_from!r}")
         self._sink = _Sink()
@@ -360,6 +364,9 @@ class Codec:
         self.target_system = int(target_system)
         self.target_component = int(target_component)
         self.baro_from = baro_from
+        #: ATTITUDE and ATTITUDE_QUATERNION also give a BodyRates event (False: the AttitudeSample only, for
+        #: a user that has no use for them, as the companion; a fifth of the events of a flight)
+        self.body_rates = bool(body_rates)
         self.stats = CodecStats()
         #: optional callback receiving the raw bytes of every valid message from the target
         #: system (e.g. a .tlog writer), called before the message is decoded
@@ -710,7 +717,8 @@ class Codec:
             return
         t_us = int(m.time_boot_ms) * 1000
         ev.append(AttitudeSample(t_us, vals[:3]))
-        ev.append(BodyRates(t_us, vals[3:]))
+        if self.body_rates:
+            ev.append(BodyRates(t_us, vals[3:]))
 
     def _attitude_quaternion(self, m, ev: list) -> None:
         q = (m.q1, m.q2, m.q3, m.q4)
@@ -721,7 +729,8 @@ class Codec:
             return
         t_us = int(m.time_boot_ms) * 1000
         ev.append(AttitudeSample(t_us, quaternion_to_euler(*(c / norm for c in q))))
-        ev.append(BodyRates(t_us, rates))
+        if self.body_rates:
+            ev.append(BodyRates(t_us, rates))
 
     def _local_position(self, m, ev: list) -> None:
         vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)

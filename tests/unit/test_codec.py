@@ -153,6 +153,26 @@ def test_attitude_quaternion_to_euler():
     assert of(ev, BodyRates)[0].rates_frd_rad_s == pytest.approx((0.1, 0.2, 0.3), rel=1e-6)
 
 
+def test_without_body_rates_the_attitude_messages_give_the_sample_only():
+    """Codec(body_rates=False) (the companion's): ATTITUDE and ATTITUDE_QUATERNION give their AttitudeSample,
+    and no BodyRates, on every receive path; the other events and every counter are those of the default
+    codec, bad messages included (a non-finite one is still dropped and counted)."""
+    v = Peer()
+    q = euler_to_quaternion(0.2, -0.1, -2.5)
+    frames = [attitude(v, 10), v.pack(v.mav.attitude_quaternion_encode(10, *q, 0.1, 0.2, 0.3)),
+              v.pack(v.mav.local_position_ned_encode(10, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3)),
+              attitude(v, 20, (float("nan"), 0.0, 0.0)),
+              v.pack(v.mav.attitude_quaternion_encode(20, 0.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3))]
+    for feed in (lambda c: c.feed(b"".join(frames)), lambda c: c.feed(b"".join(frames), datagram=True),
+                 lambda c: [e for f in frames for e in c.feed_packet(f)]):
+        full, lean = codec(), Codec(target_system=1, target_component=1, body_rates=False)
+        ev_full, ev_lean = feed(full), feed(lean)
+        assert len(of(ev_full, BodyRates)) == 2 and of(ev_lean, BodyRates) == []
+        assert ev_lean == [e for e in ev_full if not isinstance(e, BodyRates)]
+        assert len(of(ev_lean, AttitudeSample)) == 2
+        assert lean.stats == full.stats and lean.stats.rx_invalid == 2
+
+
 def test_local_position_ned():
     v = Peer()
     pkt = v.pack(v.mav.local_position_ned_encode(5000, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3))

@@ -204,7 +204,7 @@ class Companion:
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
-        self.codec = Codec()
+        self.codec = Codec(body_rates=False)     # (BodyRates: no branch of _on_event uses them)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -325,45 +325,65 @@ class Companion:
                 self._on_event(e)
 
     def _on_event(self, e) -> None:
+        """Take one decoded event: a sample (pending for the estimator; its kind's newest time and the
+        telemetry clock) or another event, by its type (:data:`_EVENT_HANDLERS`; a subclass is looked up
+        by its bases once and then cached, so that it is taken as its base type was)."""
+        kind = type(e)
+        name = _SAMPLE_NAMES.get(kind)
+        if name is None:
+            handler = _EVENT_HANDLERS.get(kind, _UNRESOLVED)
+            if handler is _UNRESOLVED:
+                handler = _resolve_event_type(kind)
+                if handler is _SAMPLE:
+                    name = _SAMPLE_NAMES[kind] = kind.__name__
+            if name is None:
+                if handler is not None:
+                    handler(self, e)
+                return
         now = self._now_us
-        if isinstance(e, _SAMPLES):
-            kind = type(e).__name__
-            self.last_t_us[kind] = (e.t_us, now)
-            if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
-                self.ap_clock = (e.t_us, now)
-            self.pending.append(e)
-        elif type(e) is ev.BodyRates:       # a fifth of the events, used by none of the branches below
-            return
-        elif isinstance(e, ev.LocalPosition):
-            self.pos_ned = e.pos_ned_m
-            if self.origin is None:
-                self.origin = e.pos_ned_m
-        elif isinstance(e, ev.Heartbeat):
-            if e.is_autopilot:
-                self.hb = e
-        elif isinstance(e, ev.CommandAck):
-            self.acks[e.command] = e
-        elif isinstance(e, ev.StatusText):
-            self.statustext.append(e.text)
-            self.log(f"autopilot: {e.text}")
-        elif isinstance(e, ev.ParamValue):
-            self.params[e.name] = e
-        elif isinstance(e, ev.ExtendedSysState):
-            self.landed_state = e.landed_state
-        elif isinstance(e, ev.SysStatus):
-            self.prearm_ok = e.prearm_ok
-        elif isinstance(e, ev.Timesync):
-            if self.opts.tick_source == "telemetry":
-                if e.tc1_ns == 0:
-                    # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
-                    self.marker_us = e.ts1_ns // 1000
-                    self.marker_pending = True
-            elif e.tc1_ns > 0 and self.timesync.on_reply(e.tc1_ns, e.ts1_ns, self.wall_offset_us + now):
-                # a reply to our request: how far the telemetry clock is behind the autopilot's now
-                ts_now = self.timesync.autopilot_now_us(self.wall_offset_us + now)
-                tel_now = self._telemetry_clock_us(now)
-                if tel_now is not None:
-                    self.clock_lag_us.append(ts_now - tel_now)
+        self.last_t_us[name] = (e.t_us, now)
+        if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
+            self.ap_clock = (e.t_us, now)
+        self.pending.append(e)
+
+    def _on_local_position(self, e: ev.LocalPosition) -> None:
+        self.pos_ned = e.pos_ned_m
+        if self.origin is None:
+            self.origin = e.pos_ned_m
+
+    def _on_heartbeat(self, e: ev.Heartbeat) -> None:
+        if e.is_autopilot:
+            self.hb = e
+
+    def _on_command_ack(self, e: ev.CommandAck) -> None:
+        self.acks[e.command] = e
+
+    def _on_statustext(self, e: ev.StatusText) -> None:
+        self.statustext.append(e.text)
+        self.log(f"autopilot: {e.text}")
+
+    def _on_param_value(self, e: ev.ParamValue) -> None:
+        self.params[e.name] = e
+
+    def _on_extended_sys_state(self, e: ev.ExtendedSysState) -> None:
+        self.landed_state = e.landed_state
+
+    def _on_sys_status(self, e: ev.SysStatus) -> None:
+        self.prearm_ok = e.prearm_ok
+
+    def _on_timesync(self, e: ev.Timesync) -> None:
+        now = self._now_us
+        if self.opts.tick_source == "telemetry":
+            if e.tc1_ns == 0:
+                # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
+                self.marker_us = e.ts1_ns // 1000
+                self.marker_pending = True
+        elif e.tc1_ns > 0 and self.timesync.on_reply(e.tc1_ns, e.ts1_ns, self.wall_offset_us + now):
+            # a reply to our request: how far the telemetry clock is behind the autopilot's now
+            ts_now = self.timesync.autopilot_now_us(self.wall_offset_us + now)
+            tel_now = self._telemetry_clock_us(now)
+            if tel_now is not None:
+                self.clock_lag_us.append(ts_now - tel_now)
 
     def ap_now_us(self) -> int | None:
         """The autopilot's clock now [us]. In lockstep the period marker's time. On a live link, with
@@ -953,6 +973,33 @@ META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
 META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
              "reorder_s", "param_overrides")
+
+
+#: sample type -> its kind's name (Companion.last_t_us keys); the samples of :data:`_SAMPLES`
+_SAMPLE_NAMES = {k: k.__name__ for k in _SAMPLES}
+#: event type -> what Companion._on_event does with it (None: nothing; BodyRates, which the codec of a
+#: Companion does not even make, and the events no branch takes)
+_EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat: Companion._on_heartbeat,
+                   ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
+                   ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
+                   ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
+                   ev.BodyRates: None}
+_UNRESOLVED, _SAMPLE = object(), object()
+
+
+def _resolve_event_type(kind: type):
+    """The handler of an event type not in the tables (a subclass, or a type nothing handles), found as
+    ``isinstance`` finds it (a sample first, then the handled types by the type's bases) and cached in
+    :data:`_EVENT_HANDLERS`; _SAMPLE for a sample type (the caller caches its name)."""
+    if issubclass(kind, _SAMPLES):
+        return _SAMPLE
+    handler = None
+    for base in kind.__mro__[1:]:
+        if base in _EVENT_HANDLERS:
+            handler = _EVENT_HANDLERS[base]
+            break
+    _EVENT_HANDLERS[kind] = handler
+    return handler
 
 
 def write_meta(path: Path, opts: CompanionOptions) -> None:

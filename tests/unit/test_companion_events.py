@@ -1,0 +1,106 @@
+"""Companion._on_event: what each decoded event does to the companion's state (its type-dispatch table),
+subclasses of the event types taken as their base types, and events no branch uses left alone."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from flightctl.companion import Companion, CompanionOptions
+from flightctl.config import load_config
+from flightctl.mavlink import events as ev
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
+
+CFG = load_config()
+
+
+class _NoLink:
+    """A link the companion is built with and never reads (the events are handed to _on_event here)."""
+
+
+def _companion(tick_source: str = "wall") -> tuple:
+    lines: list = []
+    comp = Companion(CFG, _NoLink(), CompanionOptions(tick_source=tick_source), log=lines.append)
+    comp._now_us = 4000
+    return comp, lines
+
+
+def _state(comp) -> tuple:
+    return (comp.pos_ned, comp.origin, comp.hb, dict(comp.acks), list(comp.statustext), dict(comp.params),
+            comp.landed_state, comp.prearm_ok, comp.marker_us, comp.marker_pending, list(comp.pending),
+            dict(comp.last_t_us), comp.ap_clock, comp.timesync.unmatched)
+
+
+HB_PX4 = ev.Heartbeat(1, 1, "PX4", 12, 2, 129, 6 << 16, 4, True, "OFFBOARD")
+HB_GCS = ev.Heartbeat(255, 190, "none", 8, 6, 0, 0, 4, False, "UNKNOWN")
+ACK = ev.CommandAck(1, 1, 400, 0, "ACCEPTED", 0, 0, 245, 191)
+TEXT = ev.StatusText(1, 1, 6, "INFO", "ready")
+PARAM = ev.ParamValue("MPC_THR_HOVER", 0.5, 9, 10, 3, b"\x00\x00\x00?")
+ESS = ev.ExtendedSysState(1, "ON_GROUND", 0)
+SYS = ev.SysStatus(1, 1, 1, 0, True, 10.0, 12.0, 90, 0.0)
+LPOS = ev.LocalPosition(5000, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
+
+
+def test_each_event_type_changes_what_it_should():
+    comp, lines = _companion()
+    comp._on_event(HB_GCS)
+    assert comp.hb is None                        # not an autopilot
+    comp._on_event(HB_PX4)
+    comp._on_event(ACK)
+    comp._on_event(TEXT)
+    comp._on_event(PARAM)
+    comp._on_event(ESS)
+    comp._on_event(SYS)
+    comp._on_event(LPOS)
+    comp._on_event(replace(LPOS, pos_ned_m=(5.0, 5.0, -5.0)))
+    assert comp.hb is HB_PX4 and comp.acks == {400: ACK} and list(comp.statustext) == ["ready"]
+    assert lines == ["autopilot: ready"]
+    assert comp.params == {"MPC_THR_HOVER": PARAM} and comp.landed_state == 1 and comp.prearm_ok is True
+    assert comp.pos_ned == (5.0, 5.0, -5.0) and comp.origin == (1.0, 2.0, -3.0)   # the first one is the origin
+    comp._on_event(ev.Timesync(7, 123))           # a reply to no request of ours: counted by the estimator
+    assert comp.timesync.unmatched == 1 and comp.marker_us is None
+    samples = [ImuSample(9000, (0.0,) * 3, (0.0, 0.0, -9.8)), MagSample(9000, (0.2, 0.0, 0.4)),
+               AttitudeSample(8000, (0.0, 0.0, 0.1)), PositionSample(7000, 1.0, 2.0), BaroSample(9500, 3.0)]
+    for s in samples:
+        comp._on_event(s)
+    assert comp.pending == samples
+    assert comp.last_t_us == {type(s).__name__: (s.t_us, 4000) for s in samples}
+    assert comp.ap_clock == (9500, 4000)          # the newest sample's time, never going back
+
+
+def test_lockstep_marker_and_body_rates():
+    comp, _ = _companion("telemetry")
+    before = _state(comp)
+    comp._on_event(ev.BodyRates(5000, (0.1, 0.2, 0.3)))    # used by no branch
+    comp._on_event(ev.Timesync(5, 77_000))                  # a reply: no marker in lockstep
+    assert _state(comp) == before
+    comp._on_event(ev.Timesync(0, 25_000_000))
+    assert comp.marker_us == 25_000 and comp.marker_pending
+
+
+class _Param2(ev.ParamValue):
+    __slots__ = ()
+
+
+class _Imu2(ImuSample):
+    __slots__ = ()
+
+
+class _Other:
+    t_us = 1
+
+
+@pytest.mark.parametrize("repeat", [1, 2])       # the second time from the cached lookup
+def test_subclasses_are_taken_as_their_base_type_and_unknown_events_ignored(repeat):
+    comp, _ = _companion()
+    for _ in range(repeat):
+        p = _Param2("X", 1.0, 9, 1, 0, b"\x00\x00\x80?")
+        comp._on_event(p)
+        assert comp.params["X"] is p
+        s = _Imu2(100, (0.0,) * 3, (0.0,) * 3)
+        comp._on_event(s)
+        assert comp.pending[-1] is s and comp.last_t_us["_Imu2"] == (100, 4000)   # the type's own name
+        before = _state(comp)
+        comp._on_event(_Other())
+        assert _state(comp) == before

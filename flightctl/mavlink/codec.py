@@ -291,6 +291,10 @@ class _Sink:
         self.last = bytes(buf)
 
 
+#: a named tuple from an iterable of its fields (``_make`` without its Python-level call and length check)
+_new_tuple = tuple.__new__
+
+
 def _finite(*values: float) -> bool:
     return all(map(math.isfinite, values))
 
@@ -546,8 +550,8 @@ class Codec:
             values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
         if layout is not None:
             values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
-        if view is not None:
-            return mtype, h.sysid, view._make(values), ofs, h.size
+        if view is not None:        # (the named tuple's _make without its length check: the layout has the count)
+            return mtype, h.sysid, _new_tuple(view, values), ofs, h.size
         return mtype, h.sysid, SimpleNamespace(**dict(zip(names, values))), ofs, h.size
 
     def feed_packet(self, packet: bytes) -> list:

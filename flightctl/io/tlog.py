@@ -16,8 +16,8 @@ Notes on pymavlink's reader:
   ``os.environ['MAVLINK20']``).
 
 The validating reader (:func:`scan_tlog`) checks the times and framing of runs of valid records with a
-small numba kernel (:func:`_valid_run`: the same checks, the CRC as pymavlink computes it, :func:`x25_crc`),
-and every other record record by record in Python.
+small numba kernel (:func:`_valid_run`: the same checks) and their CRCs with pymavlink's, and every other
+record record by record in Python.
 
 The writer reads no clock: the caller passes ``wall_time_us``. Files are ``flight.tlog`` (current),
 then ``flight.1.tlog`` (newest rotated) .. ``flight.<keep>.tlog`` (oldest); each file holds at most
@@ -236,27 +236,13 @@ def _record_at(data, p: int, n: int, last_t, crcs: dict):
 
 
 @jit
-def x25_crc(buf, start, end, extra):
-    """pymavlink's X.25 CRC (CRC-16/MCRF4XX, ``x25crc``) of the bytes buf[start:end] (a uint8 array) followed
-    by the byte ``extra``: what :func:`flightctl.mavlink.wire.crc_ok` computes for a frame with buf[start] the
-    byte after its start marker, buf[end] the first CRC byte and ``extra`` its message's CRC_EXTRA."""
-    crc = np.int64(0xFFFF)
-    for i in range(start, end + 1):
-        b = np.int64(buf[i]) if i < end else np.int64(extra)
-        tmp = (b ^ crc) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
-
-
-@jit
 def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
     """The run of plainly framed records from byte ofs: each with a plausible time (t_min..t_max, within
     ``jump`` of the previous one and not before it) and a MAVLink v1/v2 frame inside the file whose message
-    id has a CRC_EXTRA in ``crcs`` (-1: none) and whose CRC is right (:func:`x25_crc`, pymavlink's). Rows of
-    ``out``: (offset, t_us, frame size, msgid, sysid, compid). Stops at the first other record (left to
-    :func:`scan_tlog`'s checks, which name a bad CRC) or when ``out`` is full. Returns (offset after the run,
-    rows, last time)."""
+    id has a CRC_EXTRA in ``crcs`` (-1: none). Their CRCs are checked afterwards, by pymavlink's
+    (:meth:`_FastScan.run`). Rows of ``out``: (offset, t_us, frame size, msgid, sysid, compid). Stops at the
+    first other record (left to :func:`scan_tlog`'s checks) or when ``out`` is full. Returns (offset after
+    the run, rows, last time)."""
     k = 0
     while k < out.shape[0] and ofs + 9 <= n:
         t = np.int64(0)
@@ -269,23 +255,18 @@ def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
         if buf[p] == 0xFD:
             if p + 10 > n:
                 break
-            hlen = 10
             size = 12 + plen + (13 if buf[p + 2] & 1 else 0)
             msgid = np.int64(buf[p + 7]) | (np.int64(buf[p + 8]) << 8) | (np.int64(buf[p + 9]) << 16)
             sysid, compid = buf[p + 5], buf[p + 6]
         elif buf[p] == 0xFE:
             if p + 6 > n:
                 break
-            hlen = 6
             size = 8 + plen
             msgid = np.int64(buf[p + 5])
             sysid, compid = buf[p + 3], buf[p + 4]
         else:
             break
         if p + size > n or msgid >= crcs.shape[0] or crcs[msgid] < 0:
-            break
-        end = p + hlen + plen
-        if x25_crc(buf, p + 1, end, crcs[msgid]) != (np.int64(buf[end]) | (np.int64(buf[end + 1]) << 8)):
             break
         out[k, 0], out[k, 1], out[k, 2] = ofs, t, size
         out[k, 3], out[k, 4], out[k, 5] = msgid, sysid, compid
@@ -296,11 +277,13 @@ def _valid_run(buf, ofs, n, last_t, have_last, crcs, t_min, t_max, jump, out):
 
 
 class _FastScan:
-    """The compiled path of :func:`scan_tlog` over runs of valid records: :func:`_valid_run` checks times,
-    framing and CRCs; every record it stops at, a bad CRC included, goes through scan_tlog's own checks."""
+    """The compiled path of :func:`scan_tlog` over runs of valid records: :func:`_valid_run` checks times
+    and framing, then pymavlink's CRC (:func:`flightctl.mavlink.wire.crc_ok`) each record; every record it
+    stops at, a bad CRC included, goes through scan_tlog's own checks, as before."""
 
     def __init__(self, data, crcs: dict) -> None:
         self.data = bytes(data)          # (a slice of bytes is bytes: the packets are taken as slices)
+        self.crc_extras = crcs
         self.buf = np.frombuffer(data, dtype=np.uint8)
         self.crcs = np.full(65536, -1, dtype=np.int64)
         for mid, extra in crcs.items():
@@ -316,10 +299,13 @@ class _FastScan:
                                     T_MIN_US, T_MAX_US, _T_JUMP_US, self.out)
             if not k:
                 return ofs, last_t
-            append = records.append
+            crcs, append = self.crc_extras, records.append
             for o, t_us, size, msgid, sysid, compid in self.out[:k].tolist():
-                append(TlogRecord(o, t_us, data[o + 8:o + 8 + size], msgid, sysid, compid))
-            last_t = int(t)
+                p = o + 8
+                if not crc_ok(data, p, 10 if data[p] == 0xFD else 6, msgid, crcs):
+                    return o, last_t          # scan_tlog's checks report it
+                append(TlogRecord(o, t_us, data[p:p + size], msgid, sysid, compid))
+                last_t = t_us
             ofs = int(ofs2)
             if k < len(self.out):
                 return ofs, last_t

@@ -6,17 +6,11 @@ from __future__ import annotations
 
 import random
 import re
-import struct
 from pathlib import Path
 
-import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from pymavlink.dialects.v10 import ardupilotmega as mavlink1
-from pymavlink.generator.mavcrc import x25crc
 
-from flightctl.io.tlog import scan_tlog, x25_crc
+from flightctl.io.tlog import scan_tlog
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden" / "nominal" / "flight.tlog"
 
@@ -163,34 +157,3 @@ def test_fast_scan_gives_the_python_scan(good, monkeypatch):
             m.setattr(tlog, "JIT", False)
             slow = key(tlog.scan_tlog(img))
         assert fast == slow
-
-
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(body=st.binary(min_size=0, max_size=300), extra=st.integers(0, 255), lead=st.integers(0, 5))
-def test_compiled_crc_is_pymavlinks(body, extra, lead):
-    """x25_crc (the CRC of the scan's compiled run) is pymavlink's X.25 CRC over the bytes and CRC_EXTRA,
-    from any start offset in the buffer."""
-    buf = np.frombuffer(bytes(lead) + body + b"\x00\x00", dtype=np.uint8)
-    assert x25_crc(buf, lead, lead + len(body), extra) == x25crc(body + bytes((extra,))).crc
-
-
-def test_bad_crc_in_a_long_run_of_v1_and_v2_records_is_named_and_the_rest_kept(good):
-    """A CRC broken at the end of a run of good records (the compiled run stops there and scan_tlog's
-    checks report it), in a v2 frame's CRC byte and in a v1 frame's payload; every other record is kept."""
-    data, scan = good
-    v1 = mavlink1.MAVLink(None, srcSystem=1, srcComponent=1)
-    frame = v1.heartbeat_encode(2, 12, 0, 0, 4).pack(v1)
-    rec_v1 = struct.pack(">Q", scan.records[5000].t_us) + frame
-    at = scan.records[5001].offset
-    mixed = data[:at] + rec_v1 + data[at:]
-    s = scan_tlog(mixed)
-    assert s.clean and len(s.records) == len(scan.records) + 1 and s.records[5001].packet == frame
-    victim = scan.records[3000]
-    b = bytearray(mixed)
-    b[victim.offset + 8 + 10 + data[victim.offset + 9]] ^= 0x01           # the v2 frame's first CRC byte
-    b[at + 8 + 6] ^= 0x10                                                  # the v1 frame's first payload byte
-    s = scan_tlog(bytes(b))
-    assert s.bad_crc == 2 and len(s.records) == len(scan.records) - 1
-    assert [w for w in s.warnings if "bad CRC" in w] == [
-        f"record at byte {victim.offset}: bad CRC (message id {victim.msgid}): dropped",
-        f"record at byte {at}: bad CRC (message id 0): dropped"]

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import random
 import re
+import struct
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 
 from flightctl.io.tlog import scan_tlog
 
@@ -157,3 +159,25 @@ def test_fast_scan_gives_the_python_scan(good, monkeypatch):
             m.setattr(tlog, "JIT", False)
             slow = key(tlog.scan_tlog(img))
         assert fast == slow
+
+
+def test_bad_crc_in_a_long_run_of_v1_and_v2_records_is_named_and_the_rest_kept(good):
+    """A CRC broken inside a long run of good records, in a v2 frame's CRC byte and in a v1 frame's payload:
+    both are reported with their byte offsets and dropped, every other record is kept."""
+    data, scan = good
+    v1 = mavlink1.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = v1.heartbeat_encode(2, 12, 0, 0, 4).pack(v1)
+    rec_v1 = struct.pack(">Q", scan.records[5000].t_us) + frame
+    at = scan.records[5001].offset
+    mixed = data[:at] + rec_v1 + data[at:]
+    s = scan_tlog(mixed)
+    assert s.clean and len(s.records) == len(scan.records) + 1 and s.records[5001].packet == frame
+    victim = scan.records[3000]
+    b = bytearray(mixed)
+    b[victim.offset + 8 + 10 + data[victim.offset + 9]] ^= 0x01           # the v2 frame's first CRC byte
+    b[at + 8 + 6] ^= 0x10                                                  # the v1 frame's first payload byte
+    s = scan_tlog(bytes(b))
+    assert s.bad_crc == 2 and len(s.records) == len(scan.records) - 1
+    assert [w for w in s.warnings if "bad CRC" in w] == [
+        f"record at byte {victim.offset}: bad CRC (message id {victim.msgid}): dropped",
+        f"record at byte {at}: bad CRC (message id 0): dropped"]

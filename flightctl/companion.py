@@ -37,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.control import mapping
+from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
-from flightctl.frames import euler_rates_to_body_rates
+from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
@@ -208,11 +208,23 @@ class Companion:
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
+        # a link that waits itself (a replay) and one that delivers decoded events (a replayed ULog / DataFlash log)
+        self._link_waits = hasattr(link, "wait")
+        self._link_events = hasattr(link, "recv_events")
         # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
         self._link_on_tick = getattr(link, "on_tick", None)
         self._link_stops_due = getattr(link, "stops_due", None)
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
+        # per-tick constants, looked up once
+        self._lockstep = opts.tick_source == "telemetry"
+        self._reorder_us = int(opts.reorder_s * 1e6)
+        v = cfg.vehicle
+        #: the vehicle and loop constants of the rate-mode mapping (mapping.body_rate_setpoint's arguments)
+        self._rate_map = (v.inertia_kg_m2, v.rotor_inertia_kg_m2, 1.0 if v.front_rear_spin_cw else -1.0,
+                          opts.tau_rate_s, self.period_s, opts.limits.rate_max_rad_s)
+        #: the U a dry run tells the estimator: hover thrust, no torque
+        self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
@@ -278,9 +290,9 @@ class Companion:
         A link with ``wait(timeout_s)`` does its own waiting (a replayed log advances its clock); one
         with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
-        if hasattr(self.link, "wait"):
+        if self._link_waits:
             self.link.wait(timeout_s)
-            if hasattr(self.link, "recv_events"):
+            if self._link_events:
                 events = self.link.recv_events()
                 self._now_us = self._snapshot()
                 if events and self._first_rx_us is None:
@@ -360,7 +372,7 @@ class Companion:
         timestamp plus the time since it came, which runs behind by the downlink's delay."""
         if self.ap_clock is None:
             return None
-        if self.opts.tick_source == "telemetry":
+        if self._lockstep:
             return self.marker_us if self.marker_us is not None else self.ap_clock[0]
         now = self._now_us if self._in_tick else self._snapshot()
         if self.opts.clock == "timesync" and self.timesync.offset_ns is not None:
@@ -376,12 +388,16 @@ class Companion:
         return t_us + (now_us - at)
 
     def _age_s(self, kind: str) -> float | None:
+        """Age of the newest sample of a kind [s] now (None: none yet, or no autopilot clock)."""
+        return self._age_at_s(kind, self.ap_now_us())
+
+    def _age_at_s(self, kind: str, ap_now_us: int | None) -> float | None:
+        """:meth:`_age_s` with the autopilot's clock now, ``ap_now_us`` [us], already read."""
         v = self.last_t_us.get(kind)
-        now = self.ap_now_us()
-        if v is None or now is None:
+        if v is None or ap_now_us is None:
             return None
-        if self.opts.tick_source == "telemetry":
-            return max(0.0, (now - v[0]) * 1e-6)
+        if self._lockstep:
+            return max(0.0, (ap_now_us - v[0]) * 1e-6)
         return ((self._now_us if self._in_tick else self._snapshot()) - v[1]) * 1e-6
 
     # ------------------------------------------------------------------------------ the tick
@@ -398,26 +414,30 @@ class Companion:
 
     def _tick_body(self) -> None:
         t_us = self.ap_now_us()
-        if t_us is not None and self.opts.tick_source == "wall":
+        lockstep = self._lockstep
+        if t_us is not None and not lockstep:
             if self.last_tick is not None and t_us <= self.last_tick[0]:
                 # a new TIMESYNC offset (a quicker round trip) may move the clock back a little: the
                 # ticks' autopilot times stay increasing
                 t_us = self.last_tick[0] + 1
-            self._mark_tick(t_us)
+            if self.tlog is not None or self._link_on_tick is not None:
+                self._mark_tick(t_us)
             unix_us = self.wall_offset_us + self._now_us
             if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
                 # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
                 # in the exchange are Unix time, the .tlog records' base, so that a replay sends the same bytes
                 self._send(self.codec.timesync(0, self.timesync.request(unix_us)))
-        self._observe_stops()
+        if self._link_stops_due is not None or self.stop_requests != self._stops_seen:
+            self._observe_stops()
         if self.core is None:
             self._maybe_make_core()
-        if t_us is None or self.core is None:
+        core = self.core
+        if t_us is None or core is None:
             self._advance_lockstep()
             return
         try:
-            self.core.on_samples(self._release_samples())
-            tick = self.core.step(t_us, predict=self.opts.tick_source == "telemetry")
+            core.on_samples(self._release_samples())
+            tick = core.step(t_us, predict=lockstep)
             self.last_tick = (t_us, tick)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
@@ -430,23 +450,24 @@ class Companion:
             self._failsafe_step(t_us)
             self._advance_lockstep()
             return
-        for name in report.fired:
-            self.summary.clamps_fired[name] = self.summary.clamps_fired.get(name, 0) + 1
+        if report is not mapping.NO_CLAMP and report.any:
+            fired = self.summary.clamps_fired
+            for name in report.fired:
+                fired[name] = fired.get(name, 0) + 1
         decision = self._failsafe_step(t_us)
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
-        else:
+        elif lockstep:
             self._advance_lockstep()
         if self.opts.dry_run:
             # nothing is sent, so our U is not what the vehicle applies: the model-based filter assumes
             # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
-            v = self.cfg.vehicle
-            u_applied = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
-        self.core.on_actuators(u_applied, 0.0, t_us)
+            u_applied = self._hover_u
+        core.on_actuators(u_applied, 0.0, t_us)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.tick_times.append(t_us * 1e-6 if self.opts.tick_source == "telemetry" else self._now_us * 1e-6)
+        self.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)
         if self.mission_started:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
@@ -489,12 +510,15 @@ class Companion:
         """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
         by ``reorder_s`` (the fusion horizon), so datagrams delayed by jitter are fused in timestamp
         order rather than dropped as late; the controller uses the estimate extrapolated to now."""
-        if self.opts.tick_source == "telemetry" or self.opts.reorder_s <= 0 or not self.pending:
-            out, self.pending = self.pending, []
-            return out
-        cutoff = max(e.t_us for e in self.pending) - int(self.opts.reorder_s * 1e6)
-        out = [e for e in self.pending if e.t_us <= cutoff]
-        self.pending = [e for e in self.pending if e.t_us > cutoff]
+        pending = self.pending
+        if self._lockstep or self.opts.reorder_s <= 0 or not pending:
+            self.pending = []
+            return pending
+        cutoff = max([e.t_us for e in pending]) - self._reorder_us
+        out, keep = [], []
+        for e in pending:
+            (out if e.t_us <= cutoff else keep).append(e)
+        self.pending = keep
         return out
 
     def _advance_lockstep(self) -> None:
@@ -512,26 +536,25 @@ class Companion:
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
-        out, v = tick.out, self.cfg.vehicle
+        out = tick.out
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
-        thrust = self.thrust.normalize(out.u1_n)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
         # (MODEL.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
-        if self.opts.output == "rates":
+        output = self.opts.output
+        if output == "rates":
             est = tick.est
-            body = euler_rates_to_body_rates(est.euler_rad[0], est.euler_rad[1], *est.euler_rates_rad_s)
-            rates = mapping.body_rate_setpoint(body, u_app[1:], 0.0, v.inertia_kg_m2, v.rotor_inertia_kg_m2,
-                                               1.0 if v.front_rear_spin_cw else -1.0, self.opts.tau_rate_s,
-                                               self.period_s, self.opts.limits.rate_max_rad_s)
+            rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
+                                                        0.0, self.thrust, *self._rate_map)
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
-        if self.opts.output == "attitude":
-            return mapping.attitude_setpoint(out.euler_des_rad, thrust, t_us), u_est
+        if output == "attitude":
+            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us), u_est
+        v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
 
@@ -539,15 +562,16 @@ class Companion:
         if self.mission_done and self.decision is not None:
             return self.decision          # landed and idle: leaving offboard now is expected
         hb = self.hb
-        home = None
-        if self.pos_ned is not None and self.origin is not None:
-            home = tuple(p - o for p, o in zip(self.pos_ned, self.origin))
+        pos, origin = self.pos_ned, self.origin
+        home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
+        ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
+        altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
+        # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
+        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us
         d = self.failsafe.update(FailsafeInputs(
-            now_us=t_us, attitude_age_s=self._age_s("AttitudeSample"),
-            altitude_age_s=self._age_s("BaroSample") if "BaroSample" in self.last_t_us else self._age_s("PositionSample"),
-            estimator_converged=self._converged(), mode=hb.mode if hb else "", in_offboard=bool(hb and hb.in_offboard),
-            armed=bool(hb and hb.armed), landed=self.landed_state == LANDED_ON_GROUND,
-            pos_from_home_ned_m=home, stop_requests=self._stops_seen, in_land_mode=bool(hb and hb.in_land_mode)))
+            t_us, self._age_at_s("AttitudeSample", ap_now), self._age_at_s(altitude, ap_now), self._converged(),
+            hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
@@ -596,10 +620,12 @@ class Companion:
         # (however much the socket happened to hold) would make the flight depend on thread timing.
         check = True
         unanchored = self._first_rx_us is None
+        link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, self.period_us
         while True:
-            if getattr(self.link, "eof", False):
+            if getattr(link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
-            self._observe_stops()
+            if self._link_stops_due is not None or self.stop_requests != self._stops_seen:
+                self._observe_stops()       # (which has nothing to do otherwise)
             if self._stops_seen and not self.mission_started and not (self.hb and self.hb.armed):
                 raise CompanionError(f"stopped by the operator while {what or 'waiting'}")
             if check and until is not None and until():
@@ -618,30 +644,30 @@ class Companion:
                     self._tick()
                     check = True
             else:
-                now_us = int(self._clock_us())
+                now_us = int(clock_us())
                 if (now_us >= end_us) if timed_out is None else timed_out():
                     self._mark_timeout()
                     return False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
                 if timed_out is None:
-                    self._pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
                 else:       # a replay's link stops at its next record whatever the timeout: give it room
-                    self._pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
+                    pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
                 if unanchored and self._first_rx_us is not None:
                     # The schedule of a wait that began before anything was received restarts at the
                     # first message: the clock before it is in no record, so a replay could not know
                     # the phase of ticks counted from it (and ticks with no telemetry do nothing).
                     next_tick_us, unanchored = self._first_rx_us, False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
-                if int(self._clock_us()) >= due_us:
+                if int(clock_us()) >= due_us:
                     # What this pump received may have ended the wait: look before ticking, so that a
                     # tick never depends on whether the data came just before or just after it was due
                     # (which the recording cannot tell a replay).
                     if until is not None and until():
                         return True
                     self._tick()
-                    next_tick_us += self.period_us
-                    if next_tick_us < self._tick_start_us - self.period_us:
+                    next_tick_us += period_us
+                    if next_tick_us < self._tick_start_us - period_us:
                         next_tick_us = self._tick_start_us       # fell behind: do not burst
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
@@ -686,12 +712,15 @@ class Companion:
 
     def _sequence(self) -> None:
         o = self.opts
-        # numba compiles the estimator's kernels once per install (~9 s; later runs load them in ~0.5 s):
+        # numba compiles the estimator's and the controller's kernels once per install (~9 s; later runs load them in ~0.5 s):
         # before the link matters, not at the first estimator step
         if o.estimator == "kf":
             kernels.warm_up()
         elif o.estimator == "raw":
             sensor_kernels.warm_up()
+        smc_kernel.warm_up()
+        segments.warm_up()
+        mapping_kernel.warm_up()
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

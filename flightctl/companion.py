@@ -553,7 +553,9 @@ class Companion:
                                                         0.0, self.thrust, *self._rate_map)
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if output == "attitude":
-            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us), u_est
+            # the heading reference's rate as the yaw-rate feed-forward (non-zero while psi_d turns)
+            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us,
+                                             tick.ref.yaw_rate_rad_s), u_est
         v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app

@@ -70,7 +70,7 @@ class FlightCore:
         if switching is not None:
             from dataclasses import replace
             ctrl_cfg = replace(ctrl_cfg, switching=switching)
-        self.mission = MissionReference(self.profile, cfg.vehicle)
+        self.mission = MissionReference(self.profile, cfg.vehicle, yaw0_rad)
         yaw0 = math.radians(self.profile.heading_deg) if yaw0_rad is None else yaw0_rad
         start = tuple(self.profile.start_ned_m)
         if estimator == "kf":

@@ -75,7 +75,9 @@ class Reference:
     pos/vel/acc_ned : reference trajectory (NED) [m, m/s, m/s^2]; yaw_rad : heading psi_d [rad];
     tilt_ff_rad : (roll, pitch) the reference acceleration implies [rad], with its first and second
     time derivatives tilt_rate_ff_rad_s [rad/s] and tilt_accel_ff_rad_s2 [rad/s^2];
-    phase : 'goto' | 'land'; idle : motors to idle (landed at the end of a landing).
+    phase : 'goto' | 'land'; idle : motors to idle (landed at the end of a landing);
+    yaw_rate_rad_s, yaw_accel_rad_s2 : psi_d's first and second time derivatives [rad/s, rad/s^2]
+    (non-zero only while the heading turns from the vehicle's to the profile's).
     """
 
     pos_ned_m: tuple
@@ -87,6 +89,8 @@ class Reference:
     tilt_accel_ff_rad_s2: tuple
     phase: str
     landing: bool
+    yaw_rate_rad_s: float = 0.0
+    yaw_accel_rad_s2: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

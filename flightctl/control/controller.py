@@ -70,8 +70,8 @@ class SmcController:
             return self._idle_out[1]
         cfg = self.cfg
         if cfg.attitude_feedforward:
-            rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], 0.0)
-            acc_d = (ref.tilt_accel_ff_rad_s2[0], ref.tilt_accel_ff_rad_s2[1], 0.0)
+            rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], ref.yaw_rate_rad_s)
+            acc_d = (ref.tilt_accel_ff_rad_s2[0], ref.tilt_accel_ff_rad_s2[1], ref.yaw_accel_rad_s2)
         else:
             rate_d = acc_d = (0.0, 0.0, 0.0)
         ok, u1, u2, u3, u4, roll_d, pitch_d, nu, sta_pos, sta_att = smc_laws(

@@ -19,11 +19,17 @@ import math
 
 import numpy as np
 
+from flightctl.frames import wrap_pi
 from flightctl.guidance.segments import compiled_reference_values, segment_table
+from flightctl.guidance.trajectory import duration_for_accel
 from flightctl.jit import JIT
 from flightctl.types import Reference
 
 _FF_STEP_S = 2e-3
+#: share of the yaw authority U4_max / J_z [rad/s^2] a heading turn may ask for: the rest is the yaw law's
+#: margin, and the mixer gives yaw up first when the rotors saturate (a 90 deg turn in the paper's 2.4 s
+#: asked for 60 % and the yaw then ran 35 deg past psi_d)
+YAW_ACCEL_SHARE = 0.1
 
 
 class MissionReference:
@@ -34,11 +40,28 @@ class MissionReference:
     profile : MissionProfile config (heading_deg, start_ned_m, duration_s, segments).
     vehicle : VehicleConfig of the controller's (nominal) model, for the drag and gravity used in
         the attitude feed-forward.
+    yaw0_rad : the vehicle's heading at mission time 0 [rad] (None: the profile's). When it differs from
+        the profile's heading, psi_d turns from it to the profile's the shorter way along the smooth step,
+        over the first goto's smoothing time or longer: long enough that the turn's yaw acceleration stays
+        within :data:`YAW_ACCEL_SHARE` of the vehicle's yaw authority U4_max / J_z. The reference then
+        carries the turn's rate and acceleration (the yaw feed-forward of the yaw law; in attitude output
+        the yaw-rate feed-forward of SET_ATTITUDE_TARGET).
     """
 
-    def __init__(self, profile, vehicle) -> None:
+    def __init__(self, profile, vehicle, yaw0_rad: float | None = None) -> None:
         self.profile = profile
+        #: the profile's heading psi_d [rad], where the reference ends up
         self.yaw_rad = math.radians(profile.heading_deg)
+        if yaw0_rad is None:
+            self._heading = (self.yaw_rad, 0.0, 0.0)
+        else:
+            turn = wrap_pi(self.yaw_rad - float(yaw0_rad))
+            first = profile.segments[0] if profile.segments else None
+            turn_s = float(first.smooth_s or 0.0) if first is not None and first.kind == "goto" else 0.0
+            if turn != 0.0:
+                authority = vehicle.u4_max_nm / vehicle.inertia_kg_m2[2]
+                turn_s = max(turn_s, duration_for_accel(turn, YAW_ACCEL_SHARE * authority))
+            self._heading = (float(yaw0_rad), turn, turn_s)
         self.g = vehicle.gravity_m_s2
         self.drag_per_kg = tuple(d / vehicle.mass_kg for d in vehicle.linear_drag_n_s_per_m)
         self.start = tuple(profile.start_ned_m)
@@ -73,10 +96,11 @@ class MissionReference:
 
     def reference(self, t_s: float) -> Reference:
         """Reference at mission time t_s [s] (see module docstring)."""
-        pos, vel, acc, landing, rest, tilt, rate, accel = compiled_reference_values(
-            self._table, t_s, _FF_STEP_S, self.drag_per_kg, self.g, self.yaw_rad, self._rest_tilt)
+        pos, vel, acc, landing, rest, tilt, rate, accel, yaw = compiled_reference_values(
+            self._table, t_s, _FF_STEP_S, self.drag_per_kg, self.g, self._heading, self._rest_tilt)
         if not JIT:                 # the functions run by CPython read numpy scalars: plain floats
-            pos, vel, acc, tilt, rate, accel = (tuple(map(float, v)) for v in (pos, vel, acc, tilt, rate, accel))
+            pos, vel, acc, tilt, rate, accel, yaw = (tuple(map(float, v))
+                                                     for v in (pos, vel, acc, tilt, rate, accel, yaw))
             landing, rest = bool(landing), int(rest)
         key = None
         if rest >= 0:
@@ -85,8 +109,9 @@ class MissionReference:
             if key == self._rest_key:
                 # equal floats here are equal bits: within one segment the signs of the zeros never change
                 return self._rest_ref
-        # in field order (pos, vel, acc, yaw, tilt, tilt rate, tilt accel, phase, landing)
-        ref = Reference(pos, vel, acc, self.yaw_rad, tilt, rate, accel, "land" if landing else "goto", landing)
+        # in field order (pos, vel, acc, yaw, tilt, tilt rate, tilt accel, phase, landing, yaw rate, yaw accel)
+        ref = Reference(pos, vel, acc, yaw[0], tilt, rate, accel, "land" if landing else "goto", landing,
+                        yaw[1], yaw[2])
         if key is not None:
             self._rest_key, self._rest_ref = key, ref
         return ref

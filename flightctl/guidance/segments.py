@@ -11,6 +11,9 @@ so the values are CPython's bit for bit (``tests/unit/test_tick_kernels.py``).
 Table columns: 0 t0 (segment start) [s], 1 end [s], 2 landing (1.0) or goto (0.0), 3 smoothing time
 of a goto [s], 4 descent rate of a landing [m/s], 5-7 the segment's start point p0 and 8-10 its end
 point p1, NED [m]; a field the kind does not use is NaN. Mission time t [s].
+
+The heading is ``heading = (yaw0 [rad], turn [rad], turn time [s])``: psi_d(t) = yaw0 + turn * s(t / T)
+with the same smooth step, wrapped to (-pi, pi] (:func:`heading_at`); turn = 0 is a constant heading.
 """
 
 from __future__ import annotations
@@ -79,6 +82,28 @@ def rest_segment(table, t_s):
     return n - 1 if n > 0 and table[n - 1, LAND] != 0.0 else -1
 
 
+def heading_at(heading, t_s):
+    """(psi_d [rad], its rate [rad/s], its acceleration [rad/s^2]) at mission time t_s [s] of the heading
+    reference ``heading`` = (yaw0 [rad], turn [rad], turn time T [s]): psi_d = yaw0 + turn * s(t / T) along
+    the smooth step (:func:`flightctl.guidance.trajectory.smooth_step`), wrapped to (-pi, pi] only when it
+    leaves that range (a constant heading, turn = 0, is yaw0 itself, bit for bit)."""
+    yaw0, turn, duration = heading[0], heading[1], heading[2]
+    if turn == 0.0:
+        return yaw0, 0.0, 0.0
+    s, ds, dds = smooth_step(t_s, duration)
+    psi = yaw0 + turn * s
+    if psi > math.pi:
+        psi -= 2.0 * math.pi
+    elif psi <= -math.pi:
+        psi += 2.0 * math.pi
+    return psi, turn * ds, turn * dds
+
+
+def turning(heading, t_s):
+    """The heading reference is still turning at t_s [s] (its transition has not ended)."""
+    return heading[1] != 0.0 and t_s < heading[2]
+
+
 def tilt_of(vel, acc, drag_per_kg, g, yaw_rad):
     """The (roll, pitch) [rad] that a reference velocity [m/s] and acceleration [m/s^2] (NED) imply with
     linear drag per unit mass ``drag_per_kg`` [1/s] and gravity g [m/s^2], at heading yaw_rad
@@ -89,36 +114,40 @@ def tilt_of(vel, acc, drag_per_kg, g, yaw_rad):
     return tilt_from_accel(a_n, a_e, a_up, yaw_rad)
 
 
-def tilt_at(table, t_s, drag_per_kg, g, yaw_rad):
-    """:func:`tilt_of` the reference at t_s [s]."""
+def tilt_at(table, t_s, drag_per_kg, g, heading):
+    """:func:`tilt_of` the reference at t_s [s], at the heading reference's psi_d then (:func:`heading_at`)."""
     _, vel, acc, _ = kinematics(table, t_s)
-    return tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
+    return tilt_of(vel, acc, drag_per_kg, g, heading_at(heading, t_s)[0])
 
 
-def reference_values(table, t_s, h_s, drag_per_kg, g, yaw_rad, rest_tilt):
-    """The reference at mission time t_s [s]: (pos, vel, acc, landing, rest, tilt, tilt rate, tilt accel).
+def reference_values(table, t_s, h_s, drag_per_kg, g, heading, rest_tilt):
+    """The reference at mission time t_s [s]: (pos, vel, acc, landing, rest, tilt, tilt rate, tilt accel,
+    (psi_d, psi_d rate, psi_d accel)).
 
     pos, vel, acc, landing: :func:`kinematics`. tilt (roll, pitch) [rad]: the tilt the reference implies
     (:func:`tilt_of`), with its first and second time derivatives [rad/s, rad/s^2] by central differences
     over +-h_s [s]. While the reference has no acceleration around t (the same rest segment at t - h, t and
-    t + h), the tilt is constant: it is taken once per segment and kept in ``rest_tilt`` (row = segment:
-    known flag, roll, pitch; updated in place), and ``rest`` is that segment (else -1).
+    t + h) and the heading is not turning, the tilt is constant: it is taken once per segment and kept in
+    ``rest_tilt`` (row = segment: known flag, roll, pitch; updated in place), and ``rest`` is that segment
+    (else -1). ``heading``: the heading reference (yaw0 [rad], turn [rad], turn time [s]), :func:`heading_at`.
     """
     pos, vel, acc, landing = kinematics(table, t_s)
+    yaw = heading_at(heading, t_s)
     rest = rest_segment(table, t_s)
-    if rest >= 0 and rest == rest_segment(table, t_s - h_s) and rest == rest_segment(table, t_s + h_s):
+    if (rest >= 0 and rest == rest_segment(table, t_s - h_s) and rest == rest_segment(table, t_s + h_s)
+            and not turning(heading, t_s - h_s)):
         if rest_tilt[rest, 0] == 0.0:
-            r, p = tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
+            r, p = tilt_of(vel, acc, drag_per_kg, g, yaw[0])
             rest_tilt[rest, 0], rest_tilt[rest, 1], rest_tilt[rest, 2] = 1.0, r, p
         r0 = rm = rp = rest_tilt[rest, 1]
         p0 = pm = pp = rest_tilt[rest, 2]
     else:
         rest = -1
-        r0, p0 = tilt_of(vel, acc, drag_per_kg, g, yaw_rad)
-        rm, pm = tilt_at(table, t_s - h_s, drag_per_kg, g, yaw_rad)
-        rp, pp = tilt_at(table, t_s + h_s, drag_per_kg, g, yaw_rad)
+        r0, p0 = tilt_of(vel, acc, drag_per_kg, g, yaw[0])
+        rm, pm = tilt_at(table, t_s - h_s, drag_per_kg, g, heading)
+        rp, pp = tilt_at(table, t_s + h_s, drag_per_kg, g, heading)
     return (pos, vel, acc, landing, rest, (r0, p0), ((rp - rm) / (2 * h_s), (pp - pm) / (2 * h_s)),
-            ((rp - 2 * r0 + rm) / (h_s * h_s), (pp - 2 * p0 + pm) / (h_s * h_s)))
+            ((rp - 2 * r0 + rm) / (h_s * h_s), (pp - 2 * p0 + pm) / (h_s * h_s)), yaw)
 
 
 smooth_step = trajectory.smooth_step
@@ -127,13 +156,15 @@ tilt_from_accel = tilt.tilt_from_accel
 # compiled, from the functions above and the ones they call
 _kinematics = jit_calling(kinematics, smooth_step=jit(trajectory.smooth_step))
 _tilt_of = jit_calling(tilt_of, tilt_from_accel=jit(tilt.tilt_from_accel))
-_tilt_at = jit_calling(tilt_at, kinematics=_kinematics, tilt_of=_tilt_of)
+_heading_at = jit_calling(heading_at, smooth_step=jit(trajectory.smooth_step))
+_tilt_at = jit_calling(tilt_at, kinematics=_kinematics, tilt_of=_tilt_of, heading_at=_heading_at)
 compiled_reference_values = jit_calling(reference_values, kinematics=_kinematics, rest_segment=jit(rest_segment),
-                                        tilt_of=_tilt_of, tilt_at=_tilt_at)
+                                        tilt_of=_tilt_of, tilt_at=_tilt_at, heading_at=_heading_at,
+                                        turning=jit(turning))
 
 
 def warm_up() -> None:
     """Compile :func:`compiled_reference_values` (or load it from numba's disk cache)."""
     table = np.zeros((1, COLUMNS))
     table[0, END] = 1.0
-    compiled_reference_values(table, 0.5, 2e-3, (0.1, 0.1, 0.1), 9.81, 0.0, np.zeros((1, 3)))
+    compiled_reference_values(table, 0.5, 2e-3, (0.1, 0.1, 0.1), 9.81, (0.0, 0.0, 0.0), np.zeros((1, 3)))

@@ -6,6 +6,21 @@ acceleration and jerk at both ends (MODEL.md §13, item 1). A duration T = 0 giv
 
 from __future__ import annotations
 
+import math
+
+#: the largest |s_ddot| * T^2 of the transition, at tau = (5 - sqrt 5) / 10 (where s_dddot = 0)
+PEAK_ACCEL = (lambda u: 420.0 * u ** 2 - 1680.0 * u ** 3 + 2100.0 * u ** 4 - 840.0 * u ** 5)((5.0 - math.sqrt(5.0)) / 10.0)
+#: the largest s_dot * T of the transition, at tau = 1/2
+PEAK_RATE = 35.0 / 16.0
+
+
+def duration_for_accel(distance: float, max_accel: float) -> float:
+    """The shortest transition time T [s] over ``distance`` (any unit u) whose acceleration stays within
+    ``max_accel`` [u/s^2]: sqrt(|distance| * PEAK_ACCEL / max_accel)."""
+    if not max_accel > 0.0:
+        raise ValueError(f"need a positive acceleration limit, got {max_accel!r}")
+    return math.sqrt(abs(distance) * PEAK_ACCEL / max_accel)
+
 
 def smooth_step(t_s: float, duration_s: float) -> tuple:
     """(s, s_dot [1/s], s_ddot [1/s^2]) of the normalised 0 -> 1 transition at time t_s [s]."""

@@ -133,18 +133,20 @@ def _plain(x):
     return float(x)
 
 
+@pytest.mark.parametrize("yaw0", [None, 0.0, -2.9])
 @pytest.mark.parametrize("name", sorted(CFG.mission.profiles))
-def test_compiled_reference_equals_the_plain_functions(name):
+def test_compiled_reference_equals_the_plain_functions(name, yaw0):
     """Every tick of every profile, from before the start to past the end (transitions, holds, the
-    descent, the ground), and the per-segment tilt kept at rest."""
+    descent, the ground), and the per-segment tilt kept at rest; with the profile's heading and with a
+    turn to it from another (-2.9 rad to 90 deg: the shorter way crosses +-pi)."""
     from flightctl.guidance import segments
     from flightctl.guidance.mission import _FF_STEP_S, MissionReference
 
-    m = MissionReference(CFG.mission.profiles[name], CFG.vehicle)
+    m = MissionReference(CFG.mission.profiles[name], CFG.vehicle, yaw0)
     rest_c, rest_p = np.zeros_like(m._rest_tilt), np.zeros_like(m._rest_tilt)
     for k in range(-40, int((m.profile.duration_s + 5.0) * 200)):
         t = k * 0.005 + 1e-4 * (k % 7)
-        args = (m._table, t, _FF_STEP_S, m.drag_per_kg, m.g, m.yaw_rad)
+        args = (m._table, t, _FF_STEP_S, m.drag_per_kg, m.g, m._heading)
         got = segments.compiled_reference_values(*args, rest_c)
         want = _plain(segments.reference_values(*args, rest_p))
         assert bits(got) == bits(want), t
@@ -152,9 +154,12 @@ def test_compiled_reference_equals_the_plain_functions(name):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.floats(-1.0, 30.0), st.floats(0.0, 5.0), st.floats(0.05, 2.0), vec, vec, yaw)
-def test_compiled_reference_on_random_segments(t, smooth, descent, target, start, heading):
-    """A goto of random smoothing (0 = the step) and target, then a landing, at random times."""
+@given(st.floats(-1.0, 30.0), st.floats(0.0, 5.0), st.floats(0.05, 2.0), vec, vec, yaw,
+       st.one_of(st.just(0.0), st.floats(-math.pi, math.pi)), st.one_of(st.just(0.0), st.floats(0.01, 5.0)))
+def test_compiled_reference_on_random_segments(t, smooth, descent, target, start, yaw0, turn, turn_s):
+    """A goto of random smoothing (0 = the step) and target, then a landing, at random times, with a
+    random heading turn (or none)."""
+    heading = (yaw0, turn, turn_s)
     from flightctl.guidance import segments
 
     goto_end, land_end = 10.0, 16.0

@@ -22,9 +22,14 @@ def duration_for_accel(distance: float, max_accel: float) -> float:
     return math.sqrt(abs(distance) * PEAK_ACCEL / max_accel)
 
 
+#: a transition shorter than this [s] is a step (its s_ddot would overflow; at 200 Hz ticks it is one anyway)
+MIN_DURATION_S = 1e-6
+
+
 def smooth_step(t_s: float, duration_s: float) -> tuple:
-    """(s, s_dot [1/s], s_ddot [1/s^2]) of the normalised 0 -> 1 transition at time t_s [s]."""
-    if duration_s <= 0.0:
+    """(s, s_dot [1/s], s_ddot [1/s^2]) of the normalised 0 -> 1 transition at time t_s [s] (a step when
+    duration_s < MIN_DURATION_S)."""
+    if duration_s < MIN_DURATION_S:
         return (1.0 if t_s >= 0.0 else 0.0), 0.0, 0.0
     if t_s <= 0.0:
         return 0.0, 0.0, 0.0

@@ -259,6 +259,8 @@ class Companion:
         self.mission_t0_us = None
         self.tick_times: list = []
         self.last_tick = None              # (t_us, Tick) of the latest control tick
+        #: every control tick's (t_us, Tick) when a list (a replay's per-tick record), else not kept
+        self.tick_log: list | None = None
         self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
         self.table = self.tlog = None
         if opts.record_dir is not None:
@@ -438,7 +440,9 @@ class Companion:
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
-            self.last_tick = (t_us, tick)
+            self.last_tick = last = (t_us, tick)
+            if self.tick_log is not None:
+                self.tick_log.append(last)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
         except (mapping.SetpointError, ArithmeticError, ValueError) as exc:

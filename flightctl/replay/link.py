@@ -258,6 +258,10 @@ class TimedEventLink(TimedReplayLink):
             return self._payloads[i]
         return None
 
+    def delivered(self) -> list:
+        """The samples and events delivered so far, in delivery order."""
+        return self._payloads[:self.i]
+
     def recv_events(self) -> list:
         """Every sample/event whose time has come, in recorded order."""
         times, i, now = self._times, self.i, self.clock.t_us

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSummary
+from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.safety.failsafe import FailsafeConfig
@@ -100,21 +100,47 @@ class ReplayResult:
 
 
 class _ReplayCompanion(Companion):
-    """The companion with two taps for the replay: every tick's estimate (not only the mission's) and
-    the autopilot's own attitude and altitude as they arrive (the reference of ``--compare``; only
-    for a .tlog: a ULog or DataFlash log gives its reference itself, and ``tap_reference`` is False)."""
+    """The companion with the replay's taps: every tick's estimate (not only the mission's; the
+    companion's own ``tick_log``), and what ``--compare`` needs from the events (:meth:`_on_event`).
+
+    The event tap is one more Python call per event: only a .tlog needs it for more than the first
+    armed heartbeat (:class:`_TlogReplayCompanion`); a ULog or DataFlash log gives its reference itself,
+    and its arming time is found in the delivered events afterwards (:func:`_first_armed_ap_clock_us`)."""
 
     #: collect the autopilot's attitude and altitude from the events (False when the log has them)
-    tap_reference = True
+    tap_reference = False
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
         self.codec.packets_crc_checked = True     # every packet is a record of scan_tlog, CRC checked
-        self.tap = {"t_us": [], "euler": [], "alt": []}
+        self.tick_log = []
         self.ref_att: list = []
         self.ref_alt: list = []
 
     t_armed_us = None
+
+    #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
+    available = None
+
+    def _needed_telemetry(self) -> tuple:
+        need = super()._needed_telemetry()
+        if self.available is None:
+            return need
+        return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
+
+    def tick_series(self) -> dict:
+        """The per-tick estimate: 't_us' (autopilot clock) [us], 'euler_rad' (n, 3) [rad], 'alt_m' [m, up]."""
+        ticks = self.tick_log
+        return {"t_us": np.asarray([t for t, _ in ticks], dtype=np.int64),
+                "euler_rad": np.asarray([k.est.euler_rad for _, k in ticks], dtype=float).reshape(-1, 3),
+                "alt_m": np.asarray([-k.est.pos_ned_m[2] for _, k in ticks], dtype=float)}
+
+
+class _TlogReplayCompanion(_ReplayCompanion):
+    """:class:`_ReplayCompanion` with the event tap: the autopilot's clock at the first armed heartbeat,
+    and its own attitude and altitude as they arrive (the reference of ``--compare`` for a .tlog)."""
+
+    tap_reference = True
 
     def _on_event(self, e) -> None:
         kind = type(e)             # (the event types are final: no subclasses)
@@ -128,24 +154,20 @@ class _ReplayCompanion(Companion):
                 self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
         Companion._on_event(self, e)
 
-    #: sample kinds present in the replayed log (None: unknown, e.g. a .tlog)
-    available = None
 
-    def _needed_telemetry(self) -> tuple:
-        need = super()._needed_telemetry()
-        if self.available is None:
-            return need
-        return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
-
-    def _tick(self) -> None:
-        before = self.last_tick
-        Companion._tick(self)
-        if self.last_tick is not before:
-            t_us, tick = self.last_tick
-            est, tap = tick.est, self.tap
-            tap["t_us"].append(t_us)
-            tap["euler"].append(est.euler_rad)
-            tap["alt"].append(-est.pos_ned_m[2])
+def _first_armed_ap_clock_us(events) -> int | None:
+    """The autopilot's clock (:attr:`Companion.ap_clock`: the newest sample timestamp so far [us]) at the
+    first armed Heartbeat that comes after a sample, among the delivered ``events`` in delivery order:
+    what :meth:`_TlogReplayCompanion._on_event` takes as it goes, found afterwards."""
+    newest = None
+    for e in events:
+        kind = type(e)
+        if kind in _SAMPLES:         # (final types: isinstance is the same)
+            if newest is None or e.t_us >= newest:
+                newest = e.t_us
+        elif kind is ev.Heartbeat and e.armed and newest is not None:
+            return newest
+    return None
 
 
 def _read_meta(path: Path) -> dict:
@@ -287,10 +309,10 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
-    comp = _ReplayCompanion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
+    cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
+    comp = cls(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
     trim = None
     if fmt != "tlog":
-        comp.tap_reference = False            # the log's own reference (logdata.reference) is used
         params = logdata.info.get("params", {}) or {}
         if "AHRS_TRIM_X" in params or "AHRS_TRIM_Y" in params:
             trim = (float(params.get("AHRS_TRIM_X", 0.0)), float(params.get("AHRS_TRIM_Y", 0.0)))
@@ -301,12 +323,12 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
+    if fmt != "tlog":
+        comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
     setpoints = _compare_setpoints(link)
     if reference is None:
         reference = _reference_from_taps(comp)
-    ticks = {"t_us": np.asarray(comp.tap["t_us"], dtype=np.int64),
-             "euler_rad": np.asarray(comp.tap["euler"], dtype=float).reshape(-1, 3),
-             "alt_m": np.asarray(comp.tap["alt"], dtype=float)}
+    ticks = comp.tick_series()
     table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
     missing = [k for k in comp._needed_telemetry() if k not in comp.last_t_us]
     if missing:

@@ -101,6 +101,7 @@ from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, Mag
 _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
 _PITCH_LIMIT = sk._PITCH_LIMIT      # Euler rates are singular at +-90 deg pitch (clamped off it)
+_ZERO3 = (0.0, 0.0, 0.0)
 _H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BARO = np.array([[1.0, 0.0, 0.0]])
 _H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -281,8 +282,9 @@ class SensorEstimator:
         e = sk.estimate(self._st, mode, dt, g[0], g[1], g[2])
         if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
             e = tuple(float(v) for v in e)
-        return Estimate(t_us=t_us, pos_ned_m=e[6:9], vel_ned_m_s=e[9:12], accel_dist_ned_m_s2=(0.0, 0.0, 0.0),
-                        euler_rad=e[0:3], euler_rates_rad_s=e[3:6])
+        # positional, in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad,
+        # euler_rates_rad_s): keywords cost a third more
+        return Estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
@@ -300,9 +302,8 @@ class SensorEstimator:
         if c is None or c[0] is not pa or c[1] is not pz or c[2] is not ph:
             c = self._p_finite = (pa, pz, ph, bool(np.isfinite(pa).all() and np.isfinite(pz).all()
                                                    and np.isfinite(ph).all()))
-        v = self._st.tolist()      # q, b, the altitude and the north/east nominal states, in this order:
-        if not (c[3] and math.isfinite(v[0] + v[1] + v[2] + v[3] + v[13] + v[14] + v[15] + v[26] + v[27] + v[28]
-                                       + v[29] + v[30] + v[31] + v[32])):
+        # q, b, the altitude and the north/east nominal states (their sum, in this order: sk.state_finite)
+        if not (c[3] and sk.state_finite(self._st)):
             return False
         if in_flight:
             ok = pz[0, 0] < 1.0

@@ -238,6 +238,14 @@ def estimate(st, mode, dt, g0, g1, g2):
     return (roll, pitch, yaw, dr, dp, dy, pn, pe, pd, vn, ve, vd)
 
 
+@jit
+def state_finite(st):
+    """Whether q, b, the altitude and the north/east nominal states are all finite: ``math.isfinite`` of
+    their sum, in this order (an inf or NaN anywhere makes it non-finite; so would an overflow of the sum)."""
+    return math.isfinite(st[0] + st[1] + st[2] + st[3] + st[13] + st[14] + st[15] + st[26] + st[27] + st[28]
+                         + st[29] + st[30] + st[31] + st[32])
+
+
 def warm_up() -> None:
     """Compile (or load from numba's disk cache) every kernel with the argument types the estimator uses."""
     st = np.zeros(SIZE)
@@ -248,5 +256,6 @@ def warm_up() -> None:
     rotate_ned(st, 0.0, 0.0, 0.1)
     att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)
     yaw_update(np.eye(6), 0.01, 1e-3)
+    state_finite(st)
     for mode in (0, 1, 2):
         estimate(st, mode, 0.001, 0.0, 0.0, 0.0)

@@ -293,14 +293,19 @@ class Companion:
         with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
         if self._link_waits:
-            self.link.wait(timeout_s)
+            link = self.link
+            link.wait(timeout_s)
             if self._link_events:
-                events = self.link.recv_events()
-                self._now_us = self._snapshot()
-                if events and self._first_rx_us is None:
-                    self._first_rx_us = self._now_us
-                for e in events:
-                    self._on_event(e)
+                # (once per delivered time of a replayed log, two to three times per tick: the snapshot
+                # and the dispatch written out)
+                events = link.recv_events()
+                self._now_us = now = int(self._clock_us()) & ~3       # self._snapshot()
+                if events:
+                    if self._first_rx_us is None:
+                        self._first_rx_us = now
+                    on_event = self._on_event
+                    for e in events:
+                        on_event(e)
                 return
         elif timeout_s > 0:
             fd = self.link.fileno()
@@ -391,16 +396,20 @@ class Companion:
 
     def _age_s(self, kind: str) -> float | None:
         """Age of the newest sample of a kind [s] now (None: none yet, or no autopilot clock)."""
-        return self._age_at_s(kind, self.ap_now_us())
+        return self._ages_at_s(self.ap_now_us(), kind, kind)[0]
 
-    def _age_at_s(self, kind: str, ap_now_us: int | None) -> float | None:
-        """:meth:`_age_s` with the autopilot's clock now, ``ap_now_us`` [us], already read."""
-        v = self.last_t_us.get(kind)
-        if v is None or ap_now_us is None:
-            return None
+    def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
+        """:meth:`_age_s` of two kinds, with the autopilot's clock now, ``ap_now_us`` [us], already read
+        (the failsafe's attitude and altitude ages, once per tick)."""
+        if ap_now_us is None:
+            return None, None
+        last = self.last_t_us
+        va, vb = last.get(kind_a), last.get(kind_b)
         if self._lockstep:
-            return max(0.0, (ap_now_us - v[0]) * 1e-6)
-        return ((self._now_us if self._in_tick else self._snapshot()) - v[1]) * 1e-6
+            return (None if va is None else max(0.0, (ap_now_us - va[0]) * 1e-6),
+                    None if vb is None else max(0.0, (ap_now_us - vb[0]) * 1e-6))
+        now = self._now_us if self._in_tick else self._snapshot()
+        return None if va is None else (now - va[1]) * 1e-6, None if vb is None else (now - vb[1]) * 1e-6
 
     # ------------------------------------------------------------------------------ the tick
     def _tick(self) -> None:
@@ -570,10 +579,11 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
+        att_age, alt_age = self._ages_at_s(ap_now, "AttitudeSample", altitude)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us
         d = self.failsafe.update(FailsafeInputs(
-            t_us, self._age_at_s("AttitudeSample", ap_now), self._age_at_s(altitude, ap_now), self._converged(),
+            t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:

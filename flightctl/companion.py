@@ -40,6 +40,7 @@ import numpy as np
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
+from flightctl.frozen import maker
 from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
@@ -49,6 +50,7 @@ from flightctl.mavlink.timesync import TimesyncEstimator
 from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
+_make_failsafe_inputs = maker(FailsafeInputs)
 _SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
 
 OUTPUTS = ("rates", "attitude", "actuator")
@@ -581,8 +583,9 @@ class Companion:
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
         att_age, alt_age = self._ages_at_s(ap_now, "AttitudeSample", altitude)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
-        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us
-        d = self.failsafe.update(FailsafeInputs(
+        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
+        # and the dataclass's own constructor twice what flightctl.frozen.maker's does
+        d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from flightctl.control.controller import SmcController
 from flightctl.estimation.kalman import KalmanEstimator
 from flightctl.estimation.raw import RawEstimator
+from flightctl.frozen import maker
 from flightctl.guidance.mission import MissionReference
 from flightctl.types import ControlOutput, Estimate, Reference
 
@@ -39,6 +40,9 @@ class Tick:
     est: Estimate
     ref: Reference
     out: ControlOutput
+
+
+_make_tick = maker(Tick)        # Tick(t_s, est, ref, out), at half the cost (flightctl.frozen)
 
 
 class FlightCore:
@@ -126,4 +130,4 @@ class FlightCore:
         t_s = (t_us - self.t0_us) * 1e-6
         ref = self.mission.reference(t_s)
         out = self.controller.update(est, ref, self.omega_r, self.dt_s)
-        return Tick(t_s, est, ref, out)
+        return _make_tick(t_s, est, ref, out)

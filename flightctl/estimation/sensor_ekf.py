@@ -95,6 +95,7 @@ from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import sensor_kernels as sk
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
+from flightctl.frozen import maker
 from flightctl.jit import JIT
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
 
@@ -102,6 +103,7 @@ _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further tha
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
 _PITCH_LIMIT = sk._PITCH_LIMIT      # Euler rates are singular at +-90 deg pitch (clamped off it)
 _ZERO3 = (0.0, 0.0, 0.0)
+_make_estimate = maker(Estimate)    # Estimate(...), positional, at half the cost (flightctl.frozen)
 _H_ACC = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BARO = np.array([[1.0, 0.0, 0.0]])
 _H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -282,9 +284,8 @@ class SensorEstimator:
         e = sk.estimate(self._st, mode, dt, g[0], g[1], g[2])
         if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
             e = tuple(float(v) for v in e)
-        # positional, in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad,
-        # euler_rates_rad_s): keywords cost a third more
-        return Estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
+        # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
+        return _make_estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw

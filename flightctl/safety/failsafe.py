@@ -47,6 +47,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from flightctl.frozen import maker
+
 NOMINAL = "NOMINAL"
 LAND = "LAND"
 HANDBACK = "HANDBACK"
@@ -284,10 +286,14 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
     block = _arm_block(inp, state, reason, cfg)
     # in field order (t_us, state, reason, changed, stream_setpoints, command_land, request_disarm,
-    # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step
-    decision = FailsafeDecision(inp.now_us, state, reason, changed, state == NOMINAL, command_land,
+    # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step, and the
+    # dataclass's own constructor twice what flightctl.frozen.maker's does
+    decision = _make_decision(inp.now_us, state, reason, changed, state == NOMINAL, command_land,
                                 state == LAND and inp.landed and inp.armed, block is None, block, engaged)
     return new_mem, decision
+
+
+_make_decision = maker(FailsafeDecision)
 
 
 class Failsafe:

@@ -204,3 +204,19 @@ def test_log_replay_ticks_at_the_control_rate_on_the_log_clock(runs):
     d = np.diff(res.ticks["t_us"])
     assert d.size > 1000
     assert np.mean(np.abs(d - 5000) <= 4) > 0.99, np.unique(d)[:20]
+
+
+@pytest.mark.parametrize("path", [ULG, BIN])
+def test_arming_time_of_a_log_found_afterwards_is_the_event_taps(path, monkeypatch):
+    """A ULog / DataFlash replay runs without the per-event tap; the autopilot clock at the first armed
+    heartbeat, found in the delivered events afterwards, is what the tap of a .tlog replay takes as the
+    events arrive (log171 arms; the handheld log never does)."""
+    from flightctl.replay import run as R
+
+    plain = replay_file(path, _loader, ReplayOptions(estimator="raw"))
+    monkeypatch.setattr(R, "_ReplayCompanion", R._TlogReplayCompanion)     # the tapping companion for all
+    monkeypatch.setattr(R, "_first_armed_ap_clock_us", lambda events: pytest.fail("not the tap's figure"))
+    tapped = R.replay_file(path, _loader, ReplayOptions(estimator="raw"))
+    assert plain.info["t_armed_us"] == tapped.info["t_armed_us"]
+    assert (plain.info["t_armed_us"] is None) == (path == ULG)
+    assert (plain.ticks["t_us"] == tapped.ticks["t_us"]).all()

@@ -633,3 +633,34 @@ def test_estimate_kernel_is_bit_identical_to_the_frames_formulas():
         g = tuple(rng.normal(0.0, 1.0 if k % 2 else 1e-6, 3).tolist())
         mode, dt = k % 3, float(rng.uniform(0.0, 0.1))
         assert sk.estimate(st, mode, dt, *g) == _reference_estimate(st.tolist(), mode, dt, g), k
+
+
+def test_state_finite_kernel_is_the_sum_check_it_replaced():
+    """sensor_kernels.state_finite (compiled and as Python) is math.isfinite of the sum of q, b, the
+    altitude and the north/east states, in that order: an inf, a NaN or an overflowing sum is caught,
+    the other entries of the state array are not looked at."""
+    from flightctl.estimation import sensor_kernels as sk
+
+    def plain(v):
+        v = v.tolist()
+        return math.isfinite(v[0] + v[1] + v[2] + v[3] + v[13] + v[14] + v[15] + v[26] + v[27] + v[28]
+                             + v[29] + v[30] + v[31] + v[32])
+
+    rng = np.random.default_rng(5)
+    used = [0, 1, 2, 3, 13, 14, 15, 26, 27, 28, 29, 30, 31, 32]
+    cases = [rng.normal(size=sk.SIZE) for _ in range(50)]
+    for i in range(sk.SIZE):
+        for bad in (math.inf, -math.inf, math.nan):
+            st = rng.normal(size=sk.SIZE)
+            st[i] = bad
+            cases.append(st)
+    big = np.zeros(sk.SIZE)
+    big[0] = big[13] = 1e308                       # finite entries, an overflowing sum
+    cases.append(big)
+    for st in cases:
+        want = plain(st)
+        assert bool(sk.state_finite(st)) is want
+        if hasattr(sk.state_finite, "py_func"):     # compiled: the Python function too
+            with np.errstate(over="ignore"):
+                assert bool(sk.state_finite.py_func(st)) is want
+    assert not plain(big) and sum(not plain(c) for c in cases) == 3 * len(used) + 1

@@ -638,6 +638,8 @@ class Companion:
         check = True
         unanchored = self._first_rx_us is None
         link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, self.period_us
+        # a replayed log of decoded events (TimedEventLink): its recorded times pumped in one call
+        events_link = self._link_waits and self._link_events and hint is None and timed_out is None
         while True:
             if getattr(link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
@@ -667,7 +669,11 @@ class Companion:
                     return False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
                 if timed_out is None:
-                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+                    if events_link and not unanchored:
+                        if self._pump_times(min(due_us, end_us), now_us, until):
+                            return True
+                    else:
+                        pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
                 else:       # a replay's link stops at its next record whatever the timeout: give it room
                     pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
                 if unanchored and self._first_rx_us is not None:
@@ -686,6 +692,24 @@ class Companion:
                     next_tick_us += period_us
                     if next_tick_us < self._tick_start_us - period_us:
                         next_tick_us = self._tick_start_us       # fell behind: do not burst
+
+    def _pump_times(self, target_us: int, now_us: int, until) -> bool:
+        """:meth:`_run_for`'s pumps on the wall clock towards ``target_us`` [us] (the next tick or the
+        wait's end; ``now_us``: the clock now [us]) for a link that waits itself and delivers decoded
+        events (a replayed log, which stops its clock at each recorded time): the same pumps, one per
+        delivered time, with the same timeouts, and between them what the loop looks at between two
+        of its pumps (nothing else can have changed: no tick or timeout is due before target_us).
+        Returns True where the loop would return True (``until()`` holds); False to hand back to the
+        loop: the target reached (the loop ticks or ends the wait), the log ended, or a stop request."""
+        clock_us, pump, link = self._clock_us, self._pump, self.link
+        while True:
+            pump(max(0, target_us - now_us) * 1e-6)
+            now_us = int(clock_us())
+            if (now_us >= target_us or getattr(link, "eof", False) or self._link_stops_due is not None
+                    or self.stop_requests != self._stops_seen or self._stops_seen):
+                return False
+            if until is not None and until():
+                return True
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.

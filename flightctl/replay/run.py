@@ -323,7 +323,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
-    if fmt != "tlog":
+    if type(comp)._on_event is Companion._on_event:     # no event tap: the arming time from the events
         comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
     setpoints = _compare_setpoints(link)
     if reference is None:

@@ -83,7 +83,8 @@ def _stage_targets() -> list:
          (C.Companion, "_release_samples", "companion: _release_samples"), (C.Companion, "_on_event", "companion: _on_event"),
          (C.Companion, "_converged", "companion: _converged (own)"), (C.Companion, "_tick_body", "companion: _tick_body (own)"),
          (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
-         (R._ReplayCompanion, "_on_event", "replay: event tap"), (R._ReplayCompanion, "_tick", "replay: tick tap")]
+         (C.Companion, "_pump_times", "companion: _pump_times (own)"),
+         (R._TlogReplayCompanion, "_on_event", "replay: event tap (.tlog)")]
     for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
         t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
         t.append((S.SensorEstimator, name, f"raw estimator: {name}"))

@@ -220,3 +220,50 @@ def test_arming_time_of_a_log_found_afterwards_is_the_event_taps(path, monkeypat
     assert plain.info["t_armed_us"] == tapped.info["t_armed_us"]
     assert (plain.info["t_armed_us"] is None) == (path == ULG)
     assert (plain.ticks["t_us"] == tapped.ticks["t_us"]).all()
+
+
+@pytest.mark.parametrize("path,late_heartbeat", [(ULG, False), (BIN, False), (ULG, True)])
+def test_pumping_a_logs_times_in_one_call_is_the_loops_pumps_one_by_one(path, late_heartbeat, monkeypatch,
+                                                                        tmp_path):
+    """Companion._pump_times (every recorded time up to the next tick in one call) against one pump per
+    turn of _run_for's loop, as before it: the same ticks at the same times, the same table and summary.
+    With the log's first heartbeat moved after its first samples, between two ticks, the wait for it
+    ends at that item (its until() holds there), not at the next tick."""
+    import dataclasses
+
+    import numpy as np
+
+    import flightctl.logs
+    from flightctl.companion import Companion, summary_dict
+
+    if late_heartbeat:
+        read = flightctl.logs.read_log
+
+        def read_late(*a, **k):
+            d = read(*a, **k)
+            ev, t = list(d.events), d.event_t_us.tolist()
+            i = next(i for i, e in enumerate(ev) if type(e).__name__ == "Heartbeat")
+            hb = ev.pop(i)
+            t.pop(i)
+            t_hb = t[i + 40] + 1                       # 41 items later, off the tick schedule
+            ev.insert(i + 41, hb)
+            t.insert(i + 41, t_hb)
+            return dataclasses.replace(d, events=ev, event_t_us=np.asarray(t, dtype=np.int64))
+        monkeypatch.setattr(flightctl.logs, "read_log", read_late)
+
+    def replay(out):
+        res = replay_file(path, _loader, ReplayOptions(estimator="raw", out_dir=out))
+        return res, (out / "replay.csv").read_bytes()
+
+    batched, table_b = replay(tmp_path / "b")
+
+    def one_pump(self, target_us, now_us, until):
+        self._pump(max(0, target_us - now_us) * 1e-6)
+        return False                                   # back to the loop after every pump
+
+    monkeypatch.setattr(Companion, "_pump_times", one_pump)
+    single, table_s = replay(tmp_path / "s")
+    assert (batched.ticks["t_us"] == single.ticks["t_us"]).all()
+    assert (batched.ticks["euler_rad"] == single.ticks["euler_rad"]).all()
+    assert table_b == table_s
+    assert summary_dict(batched.summary) == summary_dict(single.summary)

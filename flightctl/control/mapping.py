@@ -346,8 +346,9 @@ def body_rate_setpoint(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia, ro
 
 def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> Setpoint:
     """A 'rates' :class:`Setpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
-    return Setpoint("rates", int(t_us), body_rates_frd_rad_s=tuple(map(float, body_rates_frd_rad_s)),
-                    thrust_norm=float(thrust_norm))
+    # positional, in field order (kind, t_us, body_rates_frd_rad_s, q_wxyz, yaw_rate_ff_rad_s, thrust_norm,
+    # controls): once a tick in rates mode, and keywords cost a fifth of the construction
+    return Setpoint("rates", int(t_us), tuple(map(float, body_rates_frd_rad_s)), None, None, float(thrust_norm), None)
 
 
 # ------------------------------------------------------------------------------ (c) attitude mode

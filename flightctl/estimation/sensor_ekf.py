@@ -94,6 +94,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import sensor_kernels as sk
+from flightctl.estimation.kernels import all_finite
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
 from flightctl.frozen import maker
 from flightctl.jit import JIT
@@ -301,8 +302,8 @@ class SensorEstimator:
         pa, pz, ph = self.att_kf.P, self.alt_kf.P, self.hor_kf.P
         c = self._p_finite
         if c is None or c[0] is not pa or c[1] is not pz or c[2] is not ph:
-            c = self._p_finite = (pa, pz, ph, bool(np.isfinite(pa).all() and np.isfinite(pz).all()
-                                                   and np.isfinite(ph).all()))
+            # (np.isfinite(P).all() of each, compiled: flightctl.estimation.kernels.all_finite)
+            c = self._p_finite = (pa, pz, ph, bool(all_finite(pa) and all_finite(pz) and all_finite(ph)))
         # q, b, the altitude and the north/east nominal states (their sum, in this order: sk.state_finite)
         if not (c[3] and sk.state_finite(self._st)):
             return False

@@ -257,5 +257,8 @@ def warm_up() -> None:
     att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)
     yaw_update(np.eye(6), 0.01, 1e-3)
     state_finite(st)
+    from flightctl.estimation.kernels import all_finite     # (the covariances' check in converged)
+
+    all_finite(np.eye(6))
     for mode in (0, 1, 2):
         estimate(st, mode, 0.001, 0.0, 0.0, 0.0)

@@ -40,6 +40,7 @@ import numpy as np
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kernels, sensor_kernels
+from flightctl.frozen import maker
 from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
@@ -49,6 +50,7 @@ from flightctl.mavlink.timesync import TimesyncEstimator
 from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
+_make_failsafe_inputs = maker(FailsafeInputs)
 _SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
 
 OUTPUTS = ("rates", "attitude", "actuator")
@@ -259,6 +261,8 @@ class Companion:
         self.mission_t0_us = None
         self.tick_times: list = []
         self.last_tick = None              # (t_us, Tick) of the latest control tick
+        #: every control tick's (t_us, Tick) when a list (a replay's per-tick record), else not kept
+        self.tick_log: list | None = None
         self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
         self.table = self.tlog = None
         if opts.record_dir is not None:
@@ -291,14 +295,19 @@ class Companion:
         with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
         if self._link_waits:
-            self.link.wait(timeout_s)
+            link = self.link
+            link.wait(timeout_s)
             if self._link_events:
-                events = self.link.recv_events()
-                self._now_us = self._snapshot()
-                if events and self._first_rx_us is None:
-                    self._first_rx_us = self._now_us
-                for e in events:
-                    self._on_event(e)
+                # (once per delivered time of a replayed log, two to three times per tick: the snapshot
+                # and the dispatch written out)
+                events = link.recv_events()
+                self._now_us = now = int(self._clock_us()) & ~3       # self._snapshot()
+                if events:
+                    if self._first_rx_us is None:
+                        self._first_rx_us = now
+                    on_event = self._on_event
+                    for e in events:
+                        on_event(e)
                 return
         elif timeout_s > 0:
             fd = self.link.fileno()
@@ -409,16 +418,20 @@ class Companion:
 
     def _age_s(self, kind: str) -> float | None:
         """Age of the newest sample of a kind [s] now (None: none yet, or no autopilot clock)."""
-        return self._age_at_s(kind, self.ap_now_us())
+        return self._ages_at_s(self.ap_now_us(), kind, kind)[0]
 
-    def _age_at_s(self, kind: str, ap_now_us: int | None) -> float | None:
-        """:meth:`_age_s` with the autopilot's clock now, ``ap_now_us`` [us], already read."""
-        v = self.last_t_us.get(kind)
-        if v is None or ap_now_us is None:
-            return None
+    def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
+        """:meth:`_age_s` of two kinds, with the autopilot's clock now, ``ap_now_us`` [us], already read
+        (the failsafe's attitude and altitude ages, once per tick)."""
+        if ap_now_us is None:
+            return None, None
+        last = self.last_t_us
+        va, vb = last.get(kind_a), last.get(kind_b)
         if self._lockstep:
-            return max(0.0, (ap_now_us - v[0]) * 1e-6)
-        return ((self._now_us if self._in_tick else self._snapshot()) - v[1]) * 1e-6
+            return (None if va is None else max(0.0, (ap_now_us - va[0]) * 1e-6),
+                    None if vb is None else max(0.0, (ap_now_us - vb[0]) * 1e-6))
+        now = self._now_us if self._in_tick else self._snapshot()
+        return None if va is None else (now - va[1]) * 1e-6, None if vb is None else (now - vb[1]) * 1e-6
 
     # ------------------------------------------------------------------------------ the tick
     def _tick(self) -> None:
@@ -458,7 +471,9 @@ class Companion:
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
-            self.last_tick = (t_us, tick)
+            self.last_tick = last = (t_us, tick)
+            if self.tick_log is not None:
+                self.tick_log.append(last)
             sp, u_applied = self._setpoint(tick, t_us)
             sp, report = mapping.clamp_setpoint(sp, self.opts.limits)
         except (mapping.SetpointError, ArithmeticError, ValueError) as exc:
@@ -588,10 +603,12 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
+        att_age, alt_age = self._ages_at_s(ap_now, "AttitudeSample", altitude)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
-        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us
-        d = self.failsafe.update(FailsafeInputs(
-            t_us, self._age_at_s("AttitudeSample", ap_now), self._age_at_s(altitude, ap_now), self._converged(),
+        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
+        # and the dataclass's own constructor twice what flightctl.frozen.maker's does
+        d = self.failsafe.update(_make_failsafe_inputs(
+            t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
         if d.changed and d.state != NOMINAL:
@@ -643,6 +660,8 @@ class Companion:
         check = True
         unanchored = self._first_rx_us is None
         link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, self.period_us
+        # a replayed log of decoded events (TimedEventLink): its recorded times pumped in one call
+        events_link = self._link_waits and self._link_events and hint is None and timed_out is None
         while True:
             if getattr(link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
@@ -672,7 +691,11 @@ class Companion:
                     return False
                 due_us = next_tick_us if hint is None else hint(next_tick_us)
                 if timed_out is None:
-                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+                    if events_link and not unanchored:
+                        if self._pump_times(min(due_us, end_us), now_us, until):
+                            return True
+                    else:
+                        pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
                 else:       # a replay's link stops at its next record whatever the timeout: give it room
                     pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
                 if unanchored and self._first_rx_us is not None:
@@ -691,6 +714,24 @@ class Companion:
                     next_tick_us += period_us
                     if next_tick_us < self._tick_start_us - period_us:
                         next_tick_us = self._tick_start_us       # fell behind: do not burst
+
+    def _pump_times(self, target_us: int, now_us: int, until) -> bool:
+        """:meth:`_run_for`'s pumps on the wall clock towards ``target_us`` [us] (the next tick or the
+        wait's end; ``now_us``: the clock now [us]) for a link that waits itself and delivers decoded
+        events (a replayed log, which stops its clock at each recorded time): the same pumps, one per
+        delivered time, with the same timeouts, and between them what the loop looks at between two
+        of its pumps (nothing else can have changed: no tick or timeout is due before target_us).
+        Returns True where the loop would return True (``until()`` holds); False to hand back to the
+        loop: the target reached (the loop ticks or ends the wait), the log ended, or a stop request."""
+        clock_us, pump, link = self._clock_us, self._pump, self.link
+        while True:
+            pump(max(0, target_us - now_us) * 1e-6)
+            now_us = int(clock_us())
+            if (now_us >= target_us or getattr(link, "eof", False) or self._link_stops_due is not None
+                    or self.stop_requests != self._stops_seen or self._stops_seen):
+                return False
+            if until is not None and until():
+                return True
 
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.

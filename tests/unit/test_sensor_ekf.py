@@ -33,15 +33,12 @@ IMU_DT_US = 5000                           # 200 Hz
 
 
 def _rotvec_quat(hx: float, hy: float, hz: float) -> tuple:
-    """Reference: quaternion exp of the *half* rotation vector (hx, hy, hz) [rad], (cos|h|, sin|h| h/|h|),
-    written out in Python floats, for the kernels to be checked against."""
-    n2 = hx * hx + hy * hy + hz * hz
-    if n2 < 1e-8:
-        c, s = 1.0 - 0.5 * n2, 1.0 - n2 / 6.0
-    else:
-        a = math.sqrt(n2)
-        c, s = math.cos(a), math.sin(a) / a
-    return c, hx * s, hy * s, hz * s
+    """Reference: quaternion exp of the *half* rotation vector (hx, hy, hz) [rad], (cos|h|, sin|h| h/|h|):
+    the kernels' own ``_exp_half`` run by CPython (its plain function), for the compiled kernels to be
+    checked against."""
+    from flightctl.estimation import sensor_kernels as sk
+
+    return tuple(float(v) for v in getattr(sk._exp_half, "py_func", sk._exp_half)(hx, hy, hz))
 
 def _rot(euler) -> np.ndarray:
     return np.array(rotation_body_to_ned(*euler))

@@ -216,6 +216,8 @@ class Companion:
         # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
         self._link_on_tick = getattr(link, "on_tick", None)
         self._link_stops_due = getattr(link, "stops_due", None)
+        #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
+        self._accept_peer = getattr(link, "accept_peer", None)
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         # per-tick constants, looked up once
@@ -315,40 +317,51 @@ class Companion:
                 select.select([fd], [], [], timeout_s)
             else:
                 time.sleep(min(timeout_s, 0.001))
+        # up to 64 reads, each decoded (a whole packet of a replayed .tlog, else bytes of the stream or a
+        # datagram) and its events dispatched, on a clock snapshot taken after the read
+        recv, codec, clock_us, on_event = self.link.recv, self.codec, self._clock_us, self._on_event
+        st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
         for _ in range(64):
-            data = self.link.recv()
+            data = recv()
             if not data:
                 break
-            self._now_us = self._snapshot()
-            before = self.codec.stats.rx_messages
-            if self._whole_packets:
-                events = self.codec.feed_packet(data)
-            else:
-                events = self.codec.feed(data, datagram=self._datagrams)
-            if self.codec.stats.rx_messages > before:
+            self._now_us = now = int(clock_us()) & ~3       # self._snapshot()
+            before = st.rx_messages
+            events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
+            if st.rx_messages > before:
                 if self._first_rx_us is None:
-                    self._first_rx_us = self._now_us
-                if hasattr(self.link, "accept_peer"):
-                    self.link.accept_peer()      # only a valid frame from the autopilot moves the peer
+                    self._first_rx_us = now
+                if accept_peer is not None:
+                    accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
-                self._on_event(e)
+                on_event(e)
+
+    #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
+    #: a subclass may take other tables, e.g. a replay's taps)
+    _sample_names: dict = None        # (set after the class, below)
+    _event_handlers: dict = None
 
     def _on_event(self, e) -> None:
-        """Take one decoded event: a sample (pending for the estimator; its kind's newest time and the
-        telemetry clock) or another event, by its type (:data:`_EVENT_HANDLERS`; a subclass is looked up
-        by its bases once and then cached, so that it is taken as its base type was)."""
+        """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
+        (:attr:`_sample_names`, :attr:`_event_handlers`; a subclass is looked up by its bases once and then
+        cached, so that it is taken as its base type was)."""
         kind = type(e)
-        name = _SAMPLE_NAMES.get(kind)
+        name = self._sample_names.get(kind)
         if name is None:
-            handler = _EVENT_HANDLERS.get(kind, _UNRESOLVED)
+            handler = self._event_handlers.get(kind, _UNRESOLVED)
             if handler is _UNRESOLVED:
-                handler = _resolve_event_type(kind)
+                handler = _resolve_event_type(kind, self._event_handlers)
                 if handler is _SAMPLE:
-                    name = _SAMPLE_NAMES[kind] = kind.__name__
+                    name = self._sample_names[kind] = kind.__name__
             if name is None:
                 if handler is not None:
                     handler(self, e)
                 return
+        self._take_sample(e, name)
+
+    def _take_sample(self, e, name: str) -> None:
+        """A sample of kind ``name``: pending for the estimator; its kind's newest time and the telemetry
+        clock (the newest sample time, with our clock snapshot at its arrival) [us]."""
         now = self._now_us
         self.last_t_us[name] = (e.t_us, now)
         if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
@@ -1030,19 +1043,22 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
 _UNRESOLVED, _SAMPLE = object(), object()
 
 
-def _resolve_event_type(kind: type):
+def _resolve_event_type(kind: type, handlers: dict):
     """The handler of an event type not in the tables (a subclass, or a type nothing handles), found as
-    ``isinstance`` finds it (a sample first, then the handled types by the type's bases) and cached in
-    :data:`_EVENT_HANDLERS`; _SAMPLE for a sample type (the caller caches its name)."""
+    ``isinstance`` finds it (a sample first, then the handled types of ``handlers`` by the type's bases)
+    and cached in ``handlers``; _SAMPLE for a sample type (the caller caches its name)."""
     if issubclass(kind, _SAMPLES):
         return _SAMPLE
     handler = None
     for base in kind.__mro__[1:]:
-        if base in _EVENT_HANDLERS:
-            handler = _EVENT_HANDLERS[base]
+        if base in handlers:
+            handler = handlers[base]
             break
-    _EVENT_HANDLERS[kind] = handler
+    handlers[kind] = handler
     return handler
+
+
+Companion._sample_names, Companion._event_handlers = _SAMPLE_NAMES, _EVENT_HANDLERS
 
 
 def write_meta(path: Path, opts: CompanionOptions) -> None:

@@ -65,6 +65,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
+from flightctl.frozen import maker
 from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
@@ -291,12 +292,35 @@ class _Sink:
         self.last = bytes(buf)
 
 
+#: the per-sample events, positional in field order, at about half their constructors' cost (flightctl.frozen)
+_make_imu, _make_mag, _make_attitude, _make_position, _make_baro = (
+    maker(ImuSample), maker(MagSample), maker(AttitudeSample), maker(PositionSample), maker(BaroSample))
+_make_local_position, _make_timesync = maker(LocalPosition), maker(Timesync)
+
 #: a named tuple from an iterable of its fields (``_make`` without its Python-level call and length check)
 _new_tuple = tuple.__new__
 
 
 def _finite(*values: float) -> bool:
     return all(map(math.isfinite, values))
+
+
+def _payload_fields(data, start: int, plen: int, spec: tuple):
+    """The field view of a handled message's payload of plen bytes at data[start], as pymavlink's
+    ``decode`` reads it: zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked
+    by its struct layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as
+    a list. ``spec`` is the message's entry of :func:`_fast_table`."""
+    _, _, unpacker, names, layout, view = spec
+    size = unpacker.size
+    if plen >= size:                       # the whole payload (and maybe extensions we do not know): no copy
+        values = unpacker.unpack_from(data, start)
+    else:
+        values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
+    if layout is not None:
+        values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
+    if view is not None:        # (the named tuple's _make without its length check: the layout has the count)
+        return _new_tuple(view, values)
+    return SimpleNamespace(**dict(zip(names, values)))
 
 
 #: handled messages that the whole-frame fast path leaves to pymavlink's ``decode``: HEARTBEAT (it can lock
@@ -530,29 +554,15 @@ class Codec:
                 self.stats.last_error = f"{mtype}: {exc!r}"
         return events
 
-    def _decode_fast(self, data, ofs: int, h, spec, check_crc: bool = True):
+    def _decode_fast(self, data, ofs: int, h, spec):
         """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
         data[ofs] for a message type of :attr:`_fast` (field view None: a type without handler, counted
-        only), or None if its CRC is wrong (not checked without ``check_crc``). The payload is decoded as
-        pymavlink's ``decode`` does it: zero-padded to the message's size (MAVLink 2 truncates trailing
-        zeros), unpacked by its struct layout (wire order, the order of its ``ordered_fieldnames``), an array
-        field's values as a list."""
-        mtype, _, unpacker, names, layout, view = spec
-        if check_crc and not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
+        only), or None if its CRC is wrong."""
+        if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
             return None
-        if unpacker is None:
-            return mtype, h.sysid, None, ofs, h.size
-        start = ofs + 10
-        plen, size = data[ofs + 1], unpacker.size
-        if plen >= size:                       # the whole payload (and maybe extensions we do not know): no copy
-            values = unpacker.unpack_from(data, start)
-        else:
-            values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
-        if layout is not None:
-            values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
-        if view is not None:        # (the named tuple's _make without its length check: the layout has the count)
-            return mtype, h.sysid, _new_tuple(view, values), ofs, h.size
-        return mtype, h.sysid, SimpleNamespace(**dict(zip(names, values))), ofs, h.size
+        if spec[2] is None:
+            return spec[0], h.sysid, None, ofs, h.size
+        return spec[0], h.sysid, _payload_fields(data, ofs + 10, data[ofs + 1], spec), ofs, h.size
 
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.
@@ -573,39 +583,44 @@ class Codec:
         """
         events: list = []
         st = self.stats
-        st.rx_bytes += len(packet)
-        try:
-            h = parse_header(packet)
-        except ValueError:
-            h = None
-        if h is None or len(packet) < h.header_len + 2:
-            st.rx_garbage += 1
-            st.rx_garbage_bytes += len(packet)
-            return events
-        msgid, src = h.msgid, h.sysid
-        spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
-        plain = self._mav.signing.secret_key is None and self.on_message_bytes is None
-        if spec is not None and spec[2] is None and self.target_system != 0 and plain:   # a message without handler
-            if src != self.target_system:
-                st.rx_wrong_system += 1
-                return events
-            st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
-            st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
-            return events
-        if spec is not None and spec[2] is not None and h.header_len == 10 and not packet[2] & 1 \
-                and len(packet) == h.size and plain:
-            item = self._decode_fast(packet, 0, h, spec, not self.packets_crc_checked)
-            if item is None:
-                st.rx_bad_crc += 1
-                st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
-                return events
+        n = len(packet)
+        st.rx_bytes += n
+        if n >= 12 and packet[0] == MAGIC_V2:      # (the usual record: its header read here, parse_header's v2 case)
+            msgid, src, v2_plain = packet[7] | packet[8] << 8 | packet[9] << 16, packet[5], not packet[2] & 1
+            size = 12 + packet[1] + (0 if v2_plain else 13)
+        else:
             try:
-                if self._accept(spec[0], src):
-                    self._handlers[spec[0]](item[2], events)
-            except Exception as exc:
-                st.rx_parser_errors += 1
-                st.last_error = f"{spec[0]}: {exc!r}"
-            return events
+                h = parse_header(packet)
+            except ValueError:
+                h = None
+            if h is None or n < h.header_len + 2:
+                st.rx_garbage += 1
+                st.rx_garbage_bytes += n
+                return events
+            msgid, src, v2_plain, size = h.msgid, h.sysid, h.header_len == 10 and not packet[2] & 1, h.size
+        spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
+        if spec is not None and self._mav.signing.secret_key is None and self.on_message_bytes is None:
+            if spec[2] is None:
+                if self.target_system != 0:      # a message without handler, from a known target's link
+                    if src != self.target_system:
+                        st.rx_wrong_system += 1
+                        return events
+                    st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
+                    st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
+                    return events
+            elif v2_plain and n == size:
+                if not self.packets_crc_checked and not crc_ok(packet, 0, 10, msgid, self._fast_crc_extra):
+                    st.rx_bad_crc += 1
+                    st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
+                    return events
+                mtype = spec[0]
+                try:
+                    if self._accept(mtype, src):
+                        self._handlers[mtype](_payload_fields(packet, 10, packet[1], spec), events)
+                except Exception as exc:
+                    st.rx_parser_errors += 1
+                    st.last_error = f"{mtype}: {exc!r}"
+                return events
         try:
             msg = self._mav.decode(bytearray(packet))
         except Exception as exc:
@@ -701,16 +716,16 @@ class Codec:
             if not _finite(*vals):
                 self._invalid("HIGHRES_IMU")
                 return
-            ev.append(ImuSample(t_us, vals[:3], vals[3:]))
+            ev.append(_make_imu(t_us, vals[:3], vals[3:]))
         if (m.fields_updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
             mag = (m.xmag, m.ymag, m.zmag)
             if _finite(*mag):
-                ev.append(MagSample(t_us, mag))
+                ev.append(_make_mag(t_us, mag))
             else:
                 self._invalid("HIGHRES_IMU")
         if self.baro_from == "HIGHRES_IMU" and m.fields_updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
             if _finite(m.pressure_alt):
-                ev.append(BaroSample(t_us, float(m.pressure_alt)))
+                ev.append(_make_baro(t_us, float(m.pressure_alt)))
             else:
                 self._invalid("HIGHRES_IMU")
 
@@ -720,7 +735,7 @@ class Codec:
             self._invalid("ATTITUDE")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(AttitudeSample(t_us, vals[:3]))
+        ev.append(_make_attitude(t_us, vals[:3]))
         if self.body_rates:
             ev.append(BodyRates(t_us, vals[3:]))
 
@@ -732,7 +747,7 @@ class Codec:
             self._invalid("ATTITUDE_QUATERNION")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(AttitudeSample(t_us, quaternion_to_euler(*(c / norm for c in q))))
+        ev.append(_make_attitude(t_us, quaternion_to_euler(*(c / norm for c in q))))
         if self.body_rates:
             ev.append(BodyRates(t_us, rates))
 
@@ -742,10 +757,10 @@ class Codec:
             self._invalid("LOCAL_POSITION_NED")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(PositionSample(t_us, vals[0], vals[1]))
-        ev.append(LocalPosition(t_us, vals[:3], vals[3:]))
+        ev.append(_make_position(t_us, vals[0], vals[1]))
+        ev.append(_make_local_position(t_us, vals[:3], vals[3:]))
         if self.baro_from == "LOCAL_POSITION_NED":
-            ev.append(BaroSample(t_us, -vals[2]))
+            ev.append(_make_baro(t_us, -vals[2]))
 
     def _altitude(self, m, ev: list) -> None:
         if self.baro_from != "ALTITUDE":
@@ -753,7 +768,7 @@ class Codec:
         if not _finite(m.altitude_local):
             self._invalid("ALTITUDE")
             return
-        ev.append(BaroSample(int(m.time_usec), float(m.altitude_local)))
+        ev.append(_make_baro(int(m.time_usec), float(m.altitude_local)))
 
     def _distance_sensor(self, m, ev: list) -> None:
         if m.orientation != MAV_SENSOR_ROTATION_PITCH_270:
@@ -811,7 +826,7 @@ class Codec:
                             m.battery_remaining, m.drop_rate_comm / 100.0))
 
     def _timesync(self, m, ev: list) -> None:
-        ev.append(Timesync(int(m.tc1), int(m.ts1)))
+        ev.append(_make_timesync(int(m.tc1), int(m.ts1)))
 
     # --------------------------------------------------------------------------------------- send
     def _pack_fast(self, cls, values: tuple) -> bytes | None:

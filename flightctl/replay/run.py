@@ -101,14 +101,14 @@ class ReplayResult:
 
 class _ReplayCompanion(Companion):
     """The companion with the replay's taps: every tick's estimate (not only the mission's; the
-    companion's own ``tick_log``), and what ``--compare`` needs from the events (:meth:`_on_event`).
+    companion's own ``tick_log``), and what ``--compare`` needs from the events.
 
-    The event tap is one more Python call per event: only a .tlog needs it for more than the first
-    armed heartbeat (:class:`_TlogReplayCompanion`); a ULog or DataFlash log gives its reference itself,
-    and its arming time is found in the delivered events afterwards (:func:`_first_armed_ap_clock_us`)."""
+    Only a .tlog needs event taps (:class:`_TlogReplayCompanion`); a ULog or DataFlash log gives its
+    reference itself, and its arming time is found in the delivered events afterwards
+    (:func:`_first_armed_ap_clock_us`)."""
 
-    #: collect the autopilot's attitude and altitude from the events (False when the log has them)
-    tap_reference = False
+    #: the arming time and the reference are taken from the events as they arrive
+    taps_events = False
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
@@ -137,22 +137,31 @@ class _ReplayCompanion(Companion):
 
 
 class _TlogReplayCompanion(_ReplayCompanion):
-    """:class:`_ReplayCompanion` with the event tap: the autopilot's clock at the first armed heartbeat,
-    and its own attitude and altitude as they arrive (the reference of ``--compare`` for a .tlog)."""
+    """:class:`_ReplayCompanion` with the event taps: the autopilot's clock at the first armed heartbeat,
+    and its own attitude and altitude as they arrive (the reference of ``--compare`` for a .tlog). The taps
+    are entries of the companion's dispatch tables (:attr:`Companion._event_handlers`): only the tapped
+    types pay for them, each tap then taking the event as the companion does."""
 
-    tap_reference = True
+    taps_events = True
 
-    def _on_event(self, e) -> None:
-        kind = type(e)             # (the event types are final: no subclasses)
-        if kind is ev.Heartbeat:
-            if self.t_armed_us is None and e.armed and self.ap_clock is not None:
-                self.t_armed_us = self.ap_clock[0]
-        elif self.tap_reference:
-            if kind is AttitudeSample:
-                self.ref_att.append((e.t_us, *e.euler_rad))
-            elif kind is ev.LocalPosition:
-                self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
-        Companion._on_event(self, e)
+    def _tap_heartbeat(self, e: ev.Heartbeat) -> None:
+        if self.t_armed_us is None and e.armed and self.ap_clock is not None:
+            self.t_armed_us = self.ap_clock[0]
+        Companion._on_heartbeat(self, e)
+
+    def _tap_attitude(self, e: AttitudeSample) -> None:
+        self.ref_att.append((e.t_us, *e.euler_rad))
+        self._take_sample(e, "AttitudeSample")
+
+    def _tap_local_position(self, e: ev.LocalPosition) -> None:
+        self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
+        Companion._on_local_position(self, e)
+
+
+_TlogReplayCompanion._sample_names = {k: v for k, v in Companion._sample_names.items() if k is not AttitudeSample}
+_TlogReplayCompanion._event_handlers = {**Companion._event_handlers, ev.Heartbeat: _TlogReplayCompanion._tap_heartbeat,
+                                        AttitudeSample: _TlogReplayCompanion._tap_attitude,
+                                        ev.LocalPosition: _TlogReplayCompanion._tap_local_position}
 
 
 def _first_armed_ap_clock_us(events) -> int | None:
@@ -323,7 +332,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     summary = comp.run()
-    if type(comp)._on_event is Companion._on_event:     # no event tap: the arming time from the events
+    if not comp.taps_events:        # no event tap: the arming time from the delivered events
         comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
     setpoints = _compare_setpoints(link)
     if reference is None:

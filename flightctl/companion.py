@@ -212,7 +212,7 @@ class Companion:
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
         # a link that waits itself (a replay) and one that delivers decoded events (a replayed ULog / DataFlash log)
         self._link_waits = hasattr(link, "wait")
-        self._link_events = hasattr(link, "recv_events")
+        self._link_events = hasattr(link, "wait_events")
         # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
         self._link_on_tick = getattr(link, "on_tick", None)
         self._link_stops_due = getattr(link, "stops_due", None)
@@ -297,20 +297,10 @@ class Companion:
         with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
         if self._link_waits:
-            link = self.link
-            link.wait(timeout_s)
             if self._link_events:
-                # (once per delivered time of a replayed log, two to three times per tick: the snapshot
-                # and the dispatch written out)
-                events = link.recv_events()
-                self._now_us = now = int(self._clock_us()) & ~3       # self._snapshot()
-                if events:
-                    if self._first_rx_us is None:
-                        self._first_rx_us = now
-                    on_event = self._on_event
-                    for e in events:
-                        on_event(e)
+                self._deliver(self.link.wait_events(timeout_s))
                 return
+            self.link.wait(timeout_s)
         elif timeout_s > 0:
             fd = self.link.fileno()
             if fd >= 0:
@@ -340,6 +330,16 @@ class Companion:
     #: a subclass may take other tables, e.g. a replay's taps)
     _sample_names: dict = None        # (set after the class, below)
     _event_handlers: dict = None
+
+    def _deliver(self, events: list) -> None:
+        """Dispatch decoded events (:meth:`_on_event`) a link delivered, on a clock snapshot taken now."""
+        self._now_us = now = int(self._clock_us()) & ~3       # self._snapshot()
+        if events:
+            if self._first_rx_us is None:
+                self._first_rx_us = now
+            on_event = self._on_event
+            for e in events:
+                on_event(e)
 
     def _on_event(self, e) -> None:
         """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
@@ -459,7 +459,7 @@ class Companion:
             self._in_tick = False
 
     def _tick_body(self) -> None:
-        t_us = self.ap_now_us()
+        t_us = ap_now = self.ap_now_us()    # (the same all through the tick: one snapshot, no events)
         lockstep = self._lockstep
         if t_us is not None and not lockstep:
             if self.last_tick is not None and t_us <= self.last_tick[0]:
@@ -495,14 +495,14 @@ class Companion:
             self.summary.setpoints_refused += 1
             self.log(f"setpoint not sent: {type(exc).__name__}: {exc}")
             self._estimator_failed = True
-            self._failsafe_step(t_us)
+            self._failsafe_step(t_us, ap_now)
             self._advance_lockstep()
             return
         if report is not mapping.NO_CLAMP and report.any:
             fired = self.summary.clamps_fired
             for name in report.fired:
                 fired[name] = fired.get(name, 0) + 1
-        decision = self._failsafe_step(t_us)
+        decision = self._failsafe_step(t_us, ap_now)
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
@@ -562,12 +562,10 @@ class Companion:
         if self._lockstep or self.opts.reorder_s <= 0 or not pending:
             self.pending = []
             return pending
-        cutoff = max([e.t_us for e in pending]) - self._reorder_us
-        out, keep = [], []
-        for e in pending:
-            (out if e.t_us <= cutoff else keep).append(e)
-        self.pending = keep
-        return out
+        times = [e.t_us for e in pending]
+        cutoff = max(times) - self._reorder_us
+        self.pending = [e for e, t in zip(pending, times) if t > cutoff]
+        return [e for e, t in zip(pending, times) if t <= cutoff]
 
     def _advance_lockstep(self) -> None:
         """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
@@ -608,15 +606,16 @@ class Companion:
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
 
-    def _failsafe_step(self, t_us: int):
+    def _failsafe_step(self, t_us: int, ap_now_us: int | None):
+        """The failsafe's decision at the tick of time t_us [us] (autopilot clock), and its actions (land,
+        disarm); ap_now_us: the autopilot's clock now (:meth:`ap_now_us`, read once for the tick) [us]."""
         if self.mission_done and self.decision is not None:
             return self.decision          # landed and idle: leaving offboard now is expected
         hb = self.hb
         pos, origin = self.pos_ned, self.origin
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
-        ap_now = self.ap_now_us()           # one clock for the whole decision (a tick reads no clock)
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
-        att_age, alt_age = self._ages_at_s(ap_now, "AttitudeSample", altitude)
+        att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
         # and the dataclass's own constructor twice what flightctl.frozen.maker's does
@@ -736,9 +735,10 @@ class Companion:
         of its pumps (nothing else can have changed: no tick or timeout is due before target_us).
         Returns True where the loop would return True (``until()`` holds); False to hand back to the
         loop: the target reached (the loop ticks or ends the wait), the log ended, or a stop request."""
-        clock_us, pump, link = self._clock_us, self._pump, self.link
+        clock_us, link, deliver = self._clock_us, self.link, self._deliver
+        wait_events = link.wait_events
         while True:
-            pump(max(0, target_us - now_us) * 1e-6)
+            deliver(wait_events(max(0, target_us - now_us) * 1e-6))      # (what self._pump does for this link)
             now_us = int(clock_us())
             if (now_us >= target_us or getattr(link, "eof", False) or self._link_stops_due is not None
                     or self.stop_requests != self._stops_seen or self._stops_seen):

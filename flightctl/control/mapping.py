@@ -86,6 +86,18 @@ class Setpoint:
     controls: tuple | None = None
 
     def __post_init__(self) -> None:
+        if self.kind == "rates" and self.q_wxyz is None and self.yaw_rate_ff_rad_s is None and self.controls is None:
+            # the per-tick kind: rates and thrust present and finite (anything else takes the checks below,
+            # which name what is wrong)
+            rates, thrust = self.body_rates_frd_rad_s, self.thrust_norm
+            if rates is not None and thrust is not None and len(rates) == 3:
+                isfinite = math.isfinite
+                p, q, r = rates
+                try:
+                    if isfinite(float(p)) and isfinite(float(q)) and isfinite(float(r)) and isfinite(float(thrust)):
+                        return
+                except (TypeError, ValueError):
+                    pass
         need = _NEEDS.get(self.kind) if isinstance(self.kind, str) else None
         if need is None:
             raise SetpointError(f"setpoint kind must be one of {SETPOINT_KINDS}, got {self.kind!r}")

@@ -1,13 +1,13 @@
 """Replay links: a recorded log standing in for the autopilot's MAVLink link, with its own clock.
 
 The companion (:class:`flightctl.companion.Companion`) runs unchanged on top of these: it calls
-``wait(timeout_s)`` where a live link would block in ``select``, then ``recv()`` (bytes of one
-packet) or ``recv_events()`` (decoded samples and events, for logs that are not MAVLink). What it
-sends is captured (and, for a lockstep recording, compared with what the live companion sent), never
+``wait(timeout_s)`` where a live link would block in ``select``, then ``recv()`` (bytes of one packet);
+or, for logs that are not MAVLink, ``wait_events(timeout_s)`` (the wait, then the decoded samples and
+events whose time has come). What it sends is captured (and, for a lockstep recording, compared with what the live companion sent), never
 transmitted. The clock (:class:`ReplayClock`) only moves when the link says so, so a replay reads no
 wall clock and runs as fast as the machine allows.
 
-Two schedules:
+Three schedules:
 
 * :class:`LockstepReplayLink`, for a ``.tlog`` that ``flightctl`` recorded against a lockstep
   simulator. The live companion's control ticks were triggered by the simulator's end-of-period
@@ -224,10 +224,10 @@ class TimedReplayLink:
 
 class TimedEventLink(TimedReplayLink):
     """A :class:`TimedReplayLink` of decoded samples and events (a ULog or DataFlash log): the
-    companion takes them from :meth:`recv_events` instead of decoding bytes.
+    companion takes them from :meth:`wait_events` instead of decoding bytes.
 
-    The companion calls :meth:`wait` and :meth:`recv_events` two to three times per control tick, so
-    both work on the item times and payloads split into two lists once, here (``items`` is not read
+    The companion calls :meth:`wait_events` two to three times per control tick, so
+    it works on the item times and payloads split into two lists once, here (``items`` is not read
     again after construction)."""
 
     whole_packets = False
@@ -261,6 +261,12 @@ class TimedEventLink(TimedReplayLink):
     def delivered(self) -> list:
         """The samples and events delivered so far, in delivery order."""
         return self._payloads[:self.i]
+
+    def wait_events(self, timeout_s: float) -> list:
+        """:meth:`wait`, then :meth:`recv_events`: the samples/events of the next recorded time if it comes
+        within timeout_s [s] (the companion's wait on this link)."""
+        self.wait(timeout_s)
+        return self.recv_events()
 
     def recv_events(self) -> list:
         """Every sample/event whose time has come, in recorded order."""

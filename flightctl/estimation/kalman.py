@@ -12,9 +12,9 @@ step, at a fraction of the Python overhead of a filter per axis):
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
   to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
   position fix and the barometer measure position. On the ground the ground reaction is part of the
-  model (:meth:`KalmanEstimator._update_landed`); at lift-off position and velocity restart from the
-  accelerometer's integral since the thrust exceeded the weight (``_update_shadow``), which covers the
-  detection's lag.
+  model (:func:`kalman_math.landed_step`); at lift-off position and velocity restart from the
+  accelerometer's integral since the thrust exceeded the weight (:func:`kalman_math.shadow_step`), which
+  covers the detection's lag.
 * **the coupling** (in flight): the state is predicted with the thrust along the *estimated* attitude, and
   the covariance with the Jacobian of that (EKF, :func:`kernels.add_tilt_coupling`), so an attitude
   error moves the predicted position and a position fix corrects the tilt. P is then no longer block
@@ -35,7 +35,8 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 The filter object is filterpy's ``KalmanFilter`` (state and covariance). The prediction (filterpy's
 ``predict`` formula on the ground), the gate and the measurement update (filterpy's ``update``
 formula), each checked against filterpy in the tests, are compiled kernels
-(:mod:`flightctl.estimation.kernels`).
+(:mod:`flightctl.estimation.kernels`). The per-sample arithmetic around them (the model input, the
+measurement rows, the ground-contact model) is the pure functions of :mod:`flightctl.estimation.kalman_math`.
 """
 
 from __future__ import annotations
@@ -48,36 +49,31 @@ from filterpy.kalman import KalmanFilter
 
 from flightctl.control.smc import DesignModel
 from flightctl.estimation import kernels
+from flightctl.estimation import kalman_math as km
+from flightctl.estimation.kalman_math import NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
-from flightctl.frames import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
+from flightctl.frames import rotation_body_to_ned, wrap_pi
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
-NX = 15
 ATT = slice(0, 6)
 TRN = slice(6, 15)
 _YAW = 4
 _POS = (6, 9, 12)   # position index of each NED axis; velocity +1, w +2
 
-_LP_ALPHA = 0.1     # low-pass of the measured upward acceleration per IMU sample (~50 ms at 200 Hz)
-_LIFTOFF_FRACTION = 0.5
-_LIFTOFF_MIN_ACCEL_M_S2 = 0.3   # below this predicted climb acceleration the ratio test is noise
-_LIFTOFF_HEIGHT_M = 0.1
-_LIFTOFF_BARO_HEIGHT_M = 0.3    # a barometer reading this high (6 sigma of the default sensor) means airborne
 _GROUND_TAU_S = 0.02            # on the ground the velocity estimate decays to zero this fast
-_TOUCHDOWN_HEIGHT_M = 0.02
 _Q_QUANTUM_US = 10              # process noise cached per 10 us of interval (see _matrices)
 _MAX_EXTRAPOLATION_US = 100_000  # estimate_at never extrapolates further than this [us]
 _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after which it is accepted again
-_TOUCHDOWN_MAX_CLIMB_M_S = 0.05  # no touchdown while the estimate climbs faster than this [m/s]
 _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
 #: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
 _KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 #: the sensor groups of one stacked update, in stacking order, by bit mask (1 angle, 2 position, 4 baro,
-#: 8 rate, 16 accel; :meth:`KalmanEstimator._update_group`)
-_GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(("angle", "position", "baro", "rate", "accel"))
-                           if mask >> bit & 1) for mask in range(32))
+#: 8 rate, 16 accel, ``kalman_math.GROUP_BITS``; :meth:`KalmanEstimator._update_group`)
+_GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(km.GROUP_BITS) if mask >> bit & 1) for mask in range(32))
+_GROUP_BIT = {name: 1 << bit for bit, name in enumerate(km.GROUP_BITS)}
+_NO_SHADOW = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
 
 
 class _Block:
@@ -127,13 +123,13 @@ class KalmanEstimator:
         self.late = 0
         self.duplicates = 0
         if on_ground is None:                       # no hint: the ground is at down = 0
-            on_ground = start_ned_m[2] >= -_TOUCHDOWN_HEIGHT_M
+            on_ground = start_ned_m[2] >= -TOUCHDOWN_HEIGHT_M
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
         self._landed = bool(on_ground)
         self._a_up_lp = 0.0
         # displacement and velocity per NED axis integrated from the accelerometer while the filter
         # holds the vehicle on the ground with the thrust above the nominal weight (lift-off lag)
-        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow = _NO_SHADOW   # per axis (displacement [m], velocity [m/s])
         self._shadow_s = 0.0        # time integrated [s]
         self._shadow_dt2 = 0.0      # sum of squared IMU intervals [s^2] (velocity variance per sigma^2)
         self._imu_t_us = None
@@ -153,6 +149,7 @@ class KalmanEstimator:
         self._r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2,
                    "accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
                    "baro": tt.baro_meas_std_m ** 2}
+        self._r_by_group = tuple(self._r[name] for name in km.GROUP_BITS)
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
         kernels.warm_up()     # compiled now, not in the first tick of a flight
@@ -257,68 +254,13 @@ class KalmanEstimator:
             _, self.u_applied, self.omega_r = q.popleft()
 
     def landed(self) -> bool:
-        """True while the estimator holds the vehicle on the ground (see :meth:`_update_landed`)."""
+        """True while the estimator holds the vehicle on the ground (see :func:`kalman_math.landed_step`)."""
         return self._landed
-
-    def _update_landed(self, a_up_meas_m_s2: float, x: list) -> None:
-        """Ground-contact state of the model, from thrust, height and the measured acceleration.
-
-        On the ground the ground reaction balances the forces, so the model input is zero and the
-        accelerometer says nothing about w. Lift-off is declared when the thrust exceeds the
-        nominal weight and the low-passed measured upward acceleration reaches half of what the
-        model predicts, once that prediction exceeds 0.3 m/s^2 (or the height estimate exceeds
-        0.1 m, or the barometer reads more than 0.3 m): thrust alone cannot tell a heavier-than-modelled
-        vehicle still on the pad from one climbing. Touchdown: height estimate within 2 cm of the ground,
-        not climbing faster than 0.05 m/s, and the ground visibly holding the vehicle up (below).
-        x is the state as a list.
-        """
-        self._a_up_lp += _LP_ALPHA * (a_up_meas_m_s2 - self._a_up_lp)
-        up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
-        h = self._ground_d - x[_POS[2]]
-        if self._landed:
-            predicted = up / self.m - self.g
-            if (predicted > _LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted) \
-                    or h > _LIFTOFF_HEIGHT_M or self._h_meas > _LIFTOFF_BARO_HEIGHT_M:
-                self._landed = False
-                self._reopen_after_liftoff()
-        else:
-            # Touchdown: near the ground, not climbing, and the ground visibly holding the vehicle up
-            # (the thrust would make it sink at least 0.3 m/s^2, the accelerometer sees less than
-            # half of that). Thrust below the weight alone is not enough: just after lift-off the
-            # altitude loop dips below hover thrust for a tick or two, and a false touchdown there
-            # reopens the whole translational covariance.
-            predicted = up / self.m - self.g
-            if h < _TOUCHDOWN_HEIGHT_M and x[_POS[2] + 1] > -_TOUCHDOWN_MAX_CLIMB_M_S \
-                    and predicted < -_LIFTOFF_MIN_ACCEL_M_S2 and self._a_up_lp > _LIFTOFF_FRACTION * predicted:
-                self._landed = True
-
-    def _update_shadow(self, t_us: int, a_meas) -> None:
-        """While the filter holds the vehicle on the ground but the thrust exceeds the nominal
-        weight, integrate the measured NED acceleration (a_meas, gravity removed). On the pad the
-        accelerometer reads the ground reaction, so this stays at zero (plus noise) until the vehicle
-        really moves; at lift-off it is the motion that the detection's lag missed
-        (:meth:`_reopen_after_liftoff`). Below the nominal weight it is reset."""
-        last, self._imu_t_us = self._imu_t_us, t_us
-        if not self._landed:
-            return
-        x = self.kf.x
-        up = self.u_applied[0] * math.cos(x[0]) * math.cos(x[2])
-        if last is None or up <= self.m * self.g:
-            self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
-            self._shadow_s = self._shadow_dt2 = 0.0
-            return
-        dt = (t_us - last) * 1e-6
-        for i in range(3):
-            sh = self._shadow[i]
-            sh[0] += sh[1] * dt + 0.5 * a_meas[i] * dt * dt
-            sh[1] += a_meas[i] * dt
-        self._shadow_s += dt
-        self._shadow_dt2 += dt * dt
 
     def _reopen_after_liftoff(self) -> None:
         """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
         heavier vehicle). The detection lags the real lift-off; the motion it missed is the
-        accelerometer's integral since the thrust exceeded the weight (:meth:`_update_shadow`), so
+        accelerometer's integral since the thrust exceeded the weight (:func:`kalman_math.shadow_step`), so
         position and velocity restart from it, with the variance of that integral (white
         accelerometer noise), instead of from rest with a wide velocity sigma."""
         p = self.kf.P
@@ -338,30 +280,29 @@ class KalmanEstimator:
             p[w, w] = w0
             self.kf.x[k] += self._shadow[i][0]
             self.kf.x[v] = self._shadow[i][1]
-        self._shadow = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
+        self._shadow = _NO_SHADOW
         self._shadow_s = self._shadow_dt2 = 0.0
 
     def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
-        """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2].
-        r_ned : the body-to-NED rotation of the current estimate, if the caller has it already;
-        u1_n : the thrust [N] (None: the one in force at the filter time)."""
+        """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2]
+        (:func:`kalman_math.thrust_gravity_accel`; zero on the ground). r_ned : the body-to-NED rotation of
+        the current estimate, if the caller has it already; u1_n : the thrust [N] (None: the one in force at
+        the filter time)."""
         if self._landed:
             return (0.0, 0.0, 0.0)
         if r_ned is None:
             x = self.kf.x.tolist()
             r_ned = rotation_body_to_ned(x[0], x[2], x[_YAW])
-        k = (self.u_applied[0] if u1_n is None else u1_n) / self.m
-        return (-k * r_ned[0][2], -k * r_ned[1][2], -k * r_ned[2][2] + self.g)
+        return km.thrust_gravity_accel(r_ned, self.u_applied[0] if u1_n is None else u1_n, self.m, self.g)
 
     def _model_input(self, x: list, u_applied: tuple | None = None, omega_r: float | None = None) -> np.ndarray:
         """u of the prediction for the state x (list): design-model angular accelerations [rad/s^2]
-        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]. u_applied,
-        omega_r: the input (None: the one in force at the filter time)."""
+        from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]
+        (:func:`kalman_math.model_input`). u_applied, omega_r: the input (None: the one in force at the
+        filter time)."""
         if u_applied is None:
             u_applied, omega_r = self.u_applied, self.omega_r
-        r_ned = None if self._landed else rotation_body_to_ned(x[0], x[2], x[_YAW])
-        return np.array(self.model.angular_accel((x[1], x[3], x[5]), u_applied[1:], omega_r)
-                        + self._thrust_gravity_accel(r_ned, u_applied[0]))
+        return np.array(km.model_input(x, u_applied, omega_r, self.model, self._landed, self.m, self.g))
 
     def predict_to(self, t_us: int) -> None:
         """Propagate the filter to t_us [us] (no-op if not later), each stretch with the input in force
@@ -394,9 +335,7 @@ class KalmanEstimator:
             # filterpy's predict (kf.predict(u=u, B=b, F=f, Q=q)), compiled: the same products, its priors
             kf.x, kf.P = kernels.linear_predict(f, f, b, q, kf.x, kf.P, u)
             kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
-        yaw = kf.x[_YAW]
-        if not -math.pi < yaw <= math.pi:
-            kf.x[_YAW] = wrap_pi(yaw)
+        km.wrap_state_yaw(kf.x)
         self.t_us = t_us
 
     def process(self, samples) -> None:
@@ -448,112 +387,86 @@ class KalmanEstimator:
         z = []
         mask = 0
         if att is not None:
-            ang = att.euler_rad
             mask = 1
-            z += (ang[0], ang[1], x[_YAW] + wrap_pi(ang[2] - x[_YAW]))
+            z += km.attitude_rows(x, att.euler_rad)
         if pos is not None:
             mask |= 2
             z += (pos.north_m, pos.east_m)
         if baro is not None:
             mask |= 4
-            z.append(-baro.alt_m)
-            self._h_meas = self._ground_d + baro.alt_m
+            z_d, self._h_meas = km.baro_rows(baro.alt_m, self._ground_d)
+            z.append(z_d)
         if imu is not None:
-            p, q, r = imu.gyro_frd_rad_s
             mask |= 8
-            z += body_rates_to_euler_rates(x[0], x[2], p, q, r)
-            rm = rotation_body_to_ned(x[0], x[2], x[_YAW])
-            f0, f1, f2 = imu.accel_frd_m_s2
-            r0, r1, r2 = rm
-            a_n = r0[0] * f0 + r0[1] * f1 + r0[2] * f2
-            a_e = r1[0] * f0 + r1[1] * f1 + r1[2] * f2
-            a_d = r2[0] * f0 + r2[1] * f1 + r2[2] * f2 + self.g
-            self._update_shadow(imu.t_us, (a_n, a_e, a_d))
-            self._update_landed(-a_d, x)
+            last = self._imu_t_us
+            (rates, acc, self._landed, liftoff, self._a_up_lp, self._shadow, self._shadow_s,
+             self._shadow_dt2) = km.imu_rows(x, imu.gyro_frd_rad_s, imu.accel_frd_m_s2, imu.t_us, last is not None,
+                                            last or 0, self._landed, self._a_up_lp, self._h_meas, self._shadow,
+                                            self._shadow_s, self._shadow_dt2, self.u_applied[0], self.m, self.g,
+                                            self._ground_d)
+            self._imu_t_us = imu.t_us
+            z += rates
+            if liftoff:
+                self._reopen_after_liftoff()
             if not self._landed:
-                u = self._thrust_gravity_accel(rm)
                 mask |= 16
-                z += (a_n - u[0], a_e - u[1], a_d - u[2])
+                z += acc
         if mask:
-            self._gated_update(_GROUP_NAMES[mask], z)
+            self._gated_update(mask, z)
 
-    def _h_rows(self, name: str) -> np.ndarray:
-        """Rows of H for one sensor group."""
-        if name == "accel":
-            h = np.zeros((3, NX))
-            for i, k in enumerate(_POS):
-                h[i, k + 1] = self.drag[i]
-                h[i, k + 2] = 1.0
-            return h
-        idx = {"angle": (0, 2, 4), "rate": (1, 3, 5), "position": _POS[:2], "baro": _POS[2:]}[name]
-        h = np.zeros((len(idx), NX))
-        for r, k in enumerate(idx):
-            h[r, k] = 1.0
-        return h
-
-    def _stack(self, names: tuple) -> tuple:
-        """(H, R, [(name, first row, end row)], first rows, end rows) for a tuple of sensor group names,
-        cached (the row bounds also as int arrays, for :func:`kernels.gate_update`)."""
+    def _stack(self, mask: int) -> tuple:
+        """(H, R, [(name, first row, end row)], first rows, end rows) of the sensor groups in mask (bits as
+        ``kalman_math.GROUP_BITS``, :func:`kalman_math.stack_rows`), cached."""
+        names = _GROUP_NAMES[mask]
         hr = self._cache.get(names)
         if hr is None:
-            hs, rs, groups, start = [], [], [], 0
-            for name in names:
-                h = self._h_rows(name)
-                hs.append(h)
-                rs.extend([self._r[name]] * h.shape[0])
-                groups.append((name, start, start + h.shape[0]))
-                start += h.shape[0]
-            hr = (np.vstack(hs), np.diag(rs), groups, np.array([g[1] for g in groups]),
-                  np.array([g[2] for g in groups]))
+            h, r, starts, ends = km.stack_rows(mask, self.drag, self._r_by_group)
+            hr = (h, r, list(zip(names, starts.tolist(), ends.tolist())), starts, ends)
             self._cache[names] = hr
         return hr
 
-    def _gated_update(self, names: tuple, z: list) -> None:
-        """Gate each sensor group of one stacked measurement (names, z in stacking order), then apply
-        the accepted groups in one update (filterpy's formula, :func:`kernels.joseph_update`).
+    def _gated_update(self, mask: int, z: list) -> None:
+        """Gate each sensor group of one stacked measurement (the groups in mask, z in stacking order), then
+        apply the accepted groups in one update (filterpy's formula, :func:`kernels.joseph_update`).
 
         The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
         attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
         its full block of S (at most 3 x 3, :func:`kernels.gate_update`)."""
         kf = self.kf
-        h, r, groups, starts, ends = self._stack(names)
+        h, r, groups, starts, ends = self._stack(mask)
         z_arr = np.array(z)
         nis, x_post, p_post = kernels.gate_update(h, r, kf.x, kf.P, z_arr, starts, ends)
-        bad = None
+        bad = 0
         reopened = False
-        consecutive = self._consecutive
+        consecutive = self._consecutive      # no entry: zero
         for (name, a, b), nis_g in zip(groups, nis.tolist()):
             if consecutive[name] >= _GATE_RESET_COUNT:
                 # A sensor rejected this many times in a row means the estimate, not the sensor,
                 # has gone wrong (e.g. after touchdown): accept it and let the filter recover.
-                consecutive[name] = 0
+                del consecutive[name]
                 self.gate_resets[name] += 1
                 if nis_g > self.gate2 * (b - a):
                     self._reopen_for(h[a:b], z[a:b])
                     reopened = True
             elif nis_g > self.gate2 * (b - a):
-                if bad is None:
-                    bad = set()
-                bad.add(name)
+                bad |= _GROUP_BIT[name]
                 consecutive[name] += 1
                 self.rejected[name] += 1
             else:
-                consecutive[name] = 0
+                consecutive.pop(name, None)
         if bad or reopened:
             # the update computed with the gate is not the one to apply: without the rejected groups,
             # or from the reopened covariance
             if bad:
-                keep = [(name, z[a:b]) for name, a, b in groups if name not in bad]
+                keep = mask & ~bad
                 if not keep:
                     return
-                h, r = self._stack(tuple(name for name, _ in keep))[:2]
-                z_arr = np.array([v for _, zz in keep for v in zz])
+                h, r = self._stack(keep)[:2]
+                z_arr = np.array([v for name, a, b in groups if not bad & _GROUP_BIT[name] for v in z[a:b]])
             x_post, p_post = kernels.joseph_update(kf.x, kf.P, z_arr, h, r)
         kf.x, kf.P = x_post, p_post
         kf.x_post, kf.P_post = x_post, p_post
-        yaw = kf.x[_YAW]
-        if not -math.pi < yaw <= math.pi:
-            kf.x[_YAW] = wrap_pi(yaw)
+        km.wrap_state_yaw(kf.x)
 
     def _reopen_for(self, h_rows: np.ndarray, z: list) -> None:
         """Make the filter able to follow a measurement it has rejected too often (the gate reset

@@ -36,7 +36,10 @@ The filter object is filterpy's ``KalmanFilter`` (state and covariance). The pre
 ``predict`` formula on the ground), the gate and the measurement update (filterpy's ``update``
 formula), each checked against filterpy in the tests, are compiled kernels
 (:mod:`flightctl.estimation.kernels`). The per-sample arithmetic around them (the model input, the
-measurement rows, the ground-contact model) is the pure functions of :mod:`flightctl.estimation.kalman_math`.
+measurement rows, the ground-contact model) is the pure functions of :mod:`flightctl.estimation.kalman_math`;
+the usual prediction and time-group update, with those functions, are one compiled call
+(:mod:`flightctl.estimation.kalman_kernel`), and the rare branches (a rejection, a gate reset, a lift-off,
+a non-finite state) take the plain steps, which give the same results.
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.control.smc import DesignModel
-from flightctl.estimation import kernels
+from flightctl.estimation import kalman_kernel, kernels
 from flightctl.estimation import kalman_math as km
 from flightctl.estimation.kalman_math import NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
@@ -74,6 +77,7 @@ _KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 _GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(km.GROUP_BITS) if mask >> bit & 1) for mask in range(32))
 _GROUP_BIT = {name: 1 << bit for bit, name in enumerate(km.GROUP_BITS)}
 _NO_SHADOW = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class _Block:
@@ -152,7 +156,11 @@ class KalmanEstimator:
         self._r_by_group = tuple(self._r[name] for name in km.GROUP_BITS)
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
+        #: the constants of the compiled steps (kalman_kernel.constants)
+        self._consts = kalman_kernel.constants(self.model, self.m, self.g, self.drag, self.gate2, self._r_by_group,
+                                               self._ground_d)
         kernels.warm_up()     # compiled now, not in the first tick of a flight
+        kalman_kernel.warm_up(self._consts)
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
@@ -316,23 +324,40 @@ class KalmanEstimator:
             self._predict_step(t_us)
 
     def _predict_step(self, t_us: int) -> None:
-        """One prediction to t_us [us] with the input in force at the filter time (no-op if not later)."""
+        """One prediction to t_us [us] with the input in force at the filter time (no-op if not later).
+
+        In flight the EKF step: the state is propagated with the input u evaluated at the estimate, the
+        covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
+        kernels.add_tilt_coupling), so that the translational filter knows that the tilt estimate's error
+        moves the vehicle and the position fixes correct the tilt (filterpy's predict takes one F for both,
+        so the two steps are written out). On the ground filterpy's predict (kf.predict(u=u, B=b, F=f, Q=q)),
+        compiled: the same products, its priors. Both are one compiled call (:func:`kalman_kernel.predict`);
+        where it computes nothing, :meth:`_predict_step_plain`."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
             return
         f, b, q = self._matrices(dt_us, self._landed)
         kf = self.kf
+        try:
+            ok, x, p, x_prior, p_prior = kalman_kernel.predict(f, b, q, kf.x, kf.P, self.u_applied, self.omega_r,
+                                                               self._consts, self._landed, dt_us)
+        except (ArithmeticError, ValueError):
+            ok = False
+        if not ok:
+            self._predict_step_plain(t_us, f, b, q)
+            return
+        kf.x, kf.P, kf.x_prior, kf.P_prior = x, p, x_prior, p_prior
+        self.t_us = t_us
+
+    def _predict_step_plain(self, t_us: int, f, b, q) -> None:
+        """:meth:`_predict_step` by the plain steps, with F, B, Q of the interval."""
+        kf = self.kf
         u = self._model_input(kf.x.tolist())
         if not self._landed:
-            # EKF step: the state is propagated with the input u evaluated at the estimate; the
-            # covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
-            # kernels.add_tilt_coupling), so that the translational filter knows that the tilt estimate's error
-            # moves the vehicle and the position fixes correct the tilt. (filterpy's predict takes one
-            # F for both, so the two steps are written out.)
-            kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m, dt_us * 1e-6)
+            kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m,
+                                                 (t_us - self.t_us) * 1e-6)
             kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
         else:
-            # filterpy's predict (kf.predict(u=u, B=b, F=f, Q=q)), compiled: the same products, its priors
             kf.x, kf.P = kernels.linear_predict(f, f, b, q, kf.x, kf.P, u)
             kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
         km.wrap_state_yaw(kf.x)
@@ -373,16 +398,91 @@ class KalmanEstimator:
         self.duplicates += dup
         if len(by_t) == 1:
             for t, g in by_t.items():
-                self.predict_to(t)
-                self._update_group(*g)
+                self._advance(t, *g)
             return
         for t in sorted(by_t):
-            self.predict_to(t)
-            self._update_group(*by_t[t])
+            self._advance(t, *by_t[t])
+
+    def _advance(self, t_us: int, imu, att, pos, baro) -> None:
+        """:meth:`predict_to` t_us [us], then :meth:`_update_group` with the samples of that time: one compiled
+        call (:func:`kalman_kernel.step`) where the prediction is one step with the input in force."""
+        dt_us = t_us - self.t_us
+        q = self._inputs
+        if dt_us > 0 and not (q and q[0][0] <= t_us):
+            args = self._group_args(imu, att, pos, baro)
+            f, b, qm = self._matrices(dt_us, self._landed)
+            kf = self.kf
+            try:
+                res = kalman_kernel.step(f, b, qm, kf.x, kf.P, self.u_applied, self.omega_r, self._consts, dt_us,
+                                         *args)
+            except (ArithmeticError, ValueError):
+                res = (False,)
+            if res[0]:
+                kf.x_prior, kf.P_prior = res[1], res[2]
+                self.t_us = t_us
+                self._commit_group(res[3:], args[0], imu)
+                return
+        self.predict_to(t_us)
+        self._update_group(imu, att, pos, baro)
 
     def _update_group(self, imu, att, pos, baro) -> None:
         """One stacked, gated update with the samples of one timestamp, one (or None) of each kind: the
-        attitude, position and barometer, then the IMU's rates and (in flight) its accelerometer."""
+        attitude, position and barometer, then the IMU's rates and (in flight) its accelerometer.
+
+        The usual case is one compiled call (:func:`kalman_kernel.group_update`); where it decides nothing
+        (a rejection, a gate reset, a lift-off, a non-finite input), :meth:`_update_group_plain`."""
+        args = self._group_args(imu, att, pos, baro)
+        kf = self.kf
+        try:
+            res = kalman_kernel.group_update(kf.x, kf.P, self.u_applied[0], self._consts, *args)
+        except (ArithmeticError, ValueError):
+            res = (False,)
+        if res[0]:
+            self._commit_group(res[1:], args[0], imu)
+        else:
+            self._update_group_plain(imu, att, pos, baro)
+
+    def _group_args(self, imu, att, pos, baro) -> tuple:
+        """The samples of one timestamp and the ground-contact state as :func:`kalman_kernel.group_update`
+        takes them (kinds to pending)."""
+        kinds = 0
+        euler = gyro = accel = _ZERO3
+        north = east = alt = 0.0
+        t_imu = 0
+        if att is not None:
+            kinds, euler = 1, att.euler_rad
+        if pos is not None:
+            kinds, north, east = kinds | 2, pos.north_m, pos.east_m
+        if baro is not None:
+            kinds, alt = kinds | 4, baro.alt_m
+        if imu is not None:
+            kinds, gyro, accel, t_imu = kinds | 8, imu.gyro_frd_rad_s, imu.accel_frd_m_s2, imu.t_us
+        pending = 0
+        consecutive = self._consecutive
+        if consecutive:
+            for name, count in consecutive.items():
+                if count >= _GATE_RESET_COUNT:
+                    pending |= _GROUP_BIT[name]
+        last = self._imu_t_us
+        return (kinds, euler, north, east, alt, gyro, accel, t_imu, last is not None, last or 0, self._landed,
+                self._a_up_lp, self._h_meas, self._shadow, self._shadow_s, self._shadow_dt2, pending)
+
+    def _commit_group(self, res: tuple, kinds: int, imu) -> None:
+        """Take the results (x', P', landed, a_up_lp, h_meas, shadow, shadow_s, shadow_dt2) of a compiled
+        update in which every group passed its gate (kinds as :meth:`_group_args`)."""
+        kf = self.kf
+        x, p, self._landed, self._a_up_lp, self._h_meas, self._shadow, self._shadow_s, self._shadow_dt2 = res
+        kf.x, kf.P = x, p
+        kf.x_post, kf.P_post = x, p
+        if imu is not None:
+            self._imu_t_us = imu.t_us
+        consecutive = self._consecutive
+        if consecutive:
+            for name in _GROUP_NAMES[kinds | (16 if imu is not None and not self._landed else 0)]:
+                consecutive.pop(name, None)
+
+    def _update_group_plain(self, imu, att, pos, baro) -> None:
+        """:meth:`_update_group` by the plain steps (kalman_math), each state change where it happens."""
         x = self.kf.x.tolist()
         z = []
         mask = 0

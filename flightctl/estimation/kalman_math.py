@@ -1,7 +1,9 @@
 """The per-sample arithmetic of the Kalman estimator (:mod:`flightctl.estimation.kalman`), as pure functions.
 
-Plain floats and tuples in, new values out, no estimator object (so that numba can compile them as they
-are): :class:`~flightctl.estimation.kalman.KalmanEstimator` calls them, and each formula is written once, here. State layout as in :mod:`flightctl.estimation.kernels` (attitude 0-5, then per NED axis position,
+Plain floats and tuples in, new values out, no estimator object: :class:`~flightctl.estimation.kalman.KalmanEstimator`
+calls them from Python, and :mod:`flightctl.estimation.kalman_kernel` compiles the same functions with numba
+(:func:`flightctl.jit.jit_calling`) into one call per prediction and per time group, so each formula is written
+once, here. State layout as in :mod:`flightctl.estimation.kernels` (attitude 0-5, then per NED axis position,
 velocity, w at 6+3i, 7+3i, 8+3i). Units: [rad], [rad/s], [m], [m/s], [m/s^2], [N], [kg], [us] as named.
 """
 

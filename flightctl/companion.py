@@ -31,8 +31,10 @@ import math
 import select
 import sys
 import time
+from bisect import bisect_right
 from collections import deque
 from dataclasses import asdict, dataclass, field
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +54,7 @@ from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, Po
 
 _make_failsafe_inputs = maker(FailsafeInputs)
 _SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
+_T_US = attrgetter("t_us")
 
 OUTPUTS = ("rates", "attitude", "actuator")
 CLOCKS = ("timesync", "telemetry")
@@ -244,6 +247,8 @@ class Companion:
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
         self.pending: list = []
+        #: the pending samples are in time order (each arrived no older than the newest before it)
+        self._pending_sorted = True
         self.last_t_us: dict = {}          # sample kind -> newest message timestamp [us]
         self.ap_clock = None               # (autopilot t_us, arrival snapshot [us]) of the newest sample
         self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
@@ -363,9 +368,12 @@ class Companion:
         """A sample of kind ``name``: pending for the estimator; its kind's newest time and the telemetry
         clock (the newest sample time, with our clock snapshot at its arrival) [us]."""
         now = self._now_us
-        self.last_t_us[name] = (e.t_us, now)
-        if self.ap_clock is None or e.t_us >= self.ap_clock[0]:
-            self.ap_clock = (e.t_us, now)
+        t = e.t_us
+        self.last_t_us[name] = (t, now)
+        if self.ap_clock is None or t >= self.ap_clock[0]:
+            self.ap_clock = (t, now)
+        else:
+            self._pending_sorted = False      # older than a sample before it (:meth:`_release_samples`)
         self.pending.append(e)
 
     def _on_local_position(self, e: ev.LocalPosition) -> None:
@@ -561,9 +569,18 @@ class Companion:
         pending = self.pending
         if self._lockstep or self.opts.reorder_s <= 0 or not pending:
             self.pending = []
+            self._pending_sorted = True
             return pending
+        # the newest sample received is pending (with a horizon > 0 it is never due), so this is
+        # max(t_us of pending) - horizon
+        cutoff = self.ap_clock[0] - self._reorder_us
+        if self._pending_sorted:           # (the usual case, e.g. a replayed log): the due ones are a prefix
+            k = bisect_right(pending, cutoff, key=_T_US)
+            self.pending = pending[k:]
+            return pending[:k]
         times = [e.t_us for e in pending]
-        cutoff = max(times) - self._reorder_us
+        keep = [t for t in times if t > cutoff]
+        self._pending_sorted = keep == sorted(keep)
         self.pending = [e for e, t in zip(pending, times) if t > cutoff]
         return [e for e, t in zip(pending, times) if t <= cutoff]
 
@@ -737,11 +754,12 @@ class Companion:
         loop: the target reached (the loop ticks or ends the wait), the log ended, or a stop request."""
         clock_us, link, deliver = self._clock_us, self.link, self._deliver
         wait_events = link.wait_events
+        stops = self._link_stops_due is not None        # (a link that gives back recorded stops: the loop's)
         while True:
-            deliver(wait_events(max(0, target_us - now_us) * 1e-6))      # (what self._pump does for this link)
+            deliver(wait_events((target_us - now_us if target_us > now_us else 0) * 1e-6))   # (self._pump's)
             now_us = int(clock_us())
-            if (now_us >= target_us or getattr(link, "eof", False) or self._link_stops_due is not None
-                    or self.stop_requests != self._stops_seen or self._stops_seen):
+            if (now_us >= target_us or link.eof or stops or self.stop_requests != self._stops_seen
+                    or self._stops_seen):
                 return False
             if until is not None and until():
                 return True

@@ -263,13 +263,9 @@ class TimedEventLink(TimedReplayLink):
         return self._payloads[:self.i]
 
     def wait_events(self, timeout_s: float) -> list:
-        """:meth:`wait`, then :meth:`recv_events`: the samples/events of the next recorded time if it comes
-        within timeout_s [s] (the companion's wait on this link)."""
+        """:meth:`wait`, then every sample/event whose time has come, in recorded order: those of the next
+        recorded time if it comes within timeout_s [s] (the companion's wait on this link)."""
         self.wait(timeout_s)
-        return self.recv_events()
-
-    def recv_events(self) -> list:
-        """Every sample/event whose time has come, in recorded order."""
         times, i, now = self._times, self.i, self.clock.t_us
         n = len(times)
         if i >= n or times[i] > now:

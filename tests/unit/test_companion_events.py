@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flightctl.companion import Companion, CompanionOptions
 from flightctl.config import load_config
@@ -104,3 +106,30 @@ def test_subclasses_are_taken_as_their_base_type_and_unknown_events_ignored(repe
         before = _state(comp)
         comp._on_event(_Other())
         assert _state(comp) == before
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 60_000), max_size=6), min_size=1, max_size=12),
+       st.sampled_from([0.0, 0.004, 0.025]))
+def test_released_samples_are_those_older_than_the_newest_by_the_horizon(batches, reorder_s):
+    """Companion._release_samples, tick after tick, over samples arriving in any order (in time order, the
+    usual case, it takes the due ones as a prefix): each tick releases exactly the pending samples no newer
+    than the newest received minus the fusion horizon, in arrival order, and keeps the rest in arrival
+    order; with no horizon (or in lockstep) everything pending."""
+    comp = Companion(CFG, _NoLink(), CompanionOptions(tick_source="wall", reorder_s=reorder_s))
+    horizon_us = int(reorder_s * 1e6)
+    model: list = []
+    for batch in batches:
+        for t in batch:
+            s = BaroSample(t, 0.0)
+            comp._on_event(s)
+            model.append(s)
+        if not model:
+            assert comp._release_samples() == []
+            continue
+        newest = max(s.t_us for s in model)
+        want = model if horizon_us <= 0 else [s for s in model if s.t_us <= newest - horizon_us]
+        got = comp._release_samples()
+        assert [id(s) for s in got] == [id(s) for s in want]
+        model = [s for s in model if all(s is not w for w in want)]
+        assert [id(s) for s in comp.pending] == [id(s) for s in model]

@@ -84,12 +84,12 @@ def _stage_targets() -> list:
          (C.Companion, "_converged", "companion: _converged (own)"), (C.Companion, "_tick_body", "companion: _tick_body (own)"),
          (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
          (C.Companion, "_pump_times", "companion: _pump_times (own)"),
-         (R._TlogReplayCompanion, "_on_event", "replay: event tap (.tlog)")]
+         (C.Companion, "_take_sample", "companion: _take_sample"), (C.Companion, "_deliver", "companion: _deliver")]
     for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
         t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
         t.append((S.SensorEstimator, name, f"raw estimator: {name}"))
     for cls in (L.LockstepReplayLink, L.TimedReplayLink, L.TimedEventLink, L.RecordedFlightLink):
-        for name in ("wait", "recv", "recv_events", "send"):
+        for name in ("wait", "recv", "wait_events", "send"):
             if name in cls.__dict__:
                 t.append((cls, name, f"replay link: {cls.__name__}.{name}"))
     return t

@@ -299,7 +299,7 @@ class Companion:
         """Wait up to timeout_s for link data, parse it and dispatch the events.
 
         A link with ``wait(timeout_s)`` does its own waiting (a replayed log advances its clock); one
-        with ``recv_events()`` delivers decoded samples and events directly (a replayed ULog or
+        with ``wait_events(timeout_s)`` waits and delivers decoded samples and events directly (a replayed ULog or
         DataFlash log, which is not MAVLink)."""
         if self._link_waits:
             if self._link_events:

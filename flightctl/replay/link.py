@@ -251,7 +251,7 @@ class TimedEventLink(TimedReplayLink):
         c.t_us = t if t <= nxt else (nxt if nxt > now else now)
 
     def recv(self) -> bytes | None:
-        """The next item whose time has come, or None (the companion uses :meth:`recv_events`)."""
+        """The next item whose time has come, or None (the companion uses :meth:`wait_events`)."""
         i = self.i
         if i < len(self._times) and self._times[i] <= self.clock.t_us:
             self.i = i + 1

@@ -188,12 +188,11 @@ class SensorEstimator:
         n0, e0, d0 = (float(v) for v in start_ned_m)
         st[sk.ALT] = d0                        # down [m], down velocity [m/s], vertical accel bias [m/s^2]
         st[sk.HOR], st[sk.HOR + 2] = n0, e0    # north [m], vN [m/s], east [m], vE [m/s]
-        # IMU bookkeeping
+        # IMU bookkeeping (the last sample, the gravity window's count and the constants imu_sample reads
+        # are in the state array too; _t_imu and _tilt_init mirror theirs for the Python code)
         self._t_imu: int | None = None
-        self._g_raw = (0.0, 0.0, 0.0)
-        self._f_raw = (0.0, 0.0, -self.g)
-        self._acc_n = 0
         self._tilt_init = False
+        st[sk.GRAV], st[sk.GAP_US], st[sk.ACC_EVERY] = self.g, self._gap_us, self._acc_every
         self._mag_init = False
         self._t_mag: int | None = None
         self._pos_seen = False
@@ -260,29 +259,27 @@ class SensorEstimator:
         if self._t_imu is not None:
             end = min(t_us, self._t_imu + self._gap_us)
             if end > self.t_us:
-                self._propagate(end, self._g_raw, self._f_raw)
+                self._propagate(end)
         if t_us > self.t_us:
             self._coast(t_us)
 
     def estimate(self) -> Estimate:
         """State at the filter time: NED position [m] and velocity [m/s], ZYX Euler angles [rad]
         (yaw in (-pi, pi]) and Euler rates [rad/s] from the bias-corrected gyro; no disturbance (zeros)."""
-        return self._estimate(self.t_us, 0, 0.0)
+        e = sk.estimate_now(self._st)
+        if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
+            e = tuple(float(v) for v in e)
+        # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
+        return _make_estimate(self.t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate extrapolated to t_us [us] (at most 100 ms ahead) with the last bias-corrected
         gyro and the last down acceleration, without changing the filter."""
-        dt_us = min(t_us - self.t_us, _MAX_EXTRAPOLATION_US)
-        if dt_us <= 0:
+        t = self.t_us
+        if t_us <= t:
             return self.estimate()
-        imu = self._t_imu is not None and self.t_us - self._t_imu < self._gap_us
-        return self._estimate(t_us, 1 if imu else 2, dt_us * 1e-6)
-
-    def _estimate(self, t_us: int, mode: int, dt: float) -> Estimate:
-        """The Estimate of :func:`flightctl.estimation.sensor_kernels.estimate` (mode 0: now; 1, 2:
-        extrapolated by dt [s] with / without the IMU), Euler rates from the bias-corrected gyro."""
-        g = self._g_raw if self._t_imu is not None else (0.0, 0.0, 0.0)
-        e = sk.estimate(self._st, mode, dt, g[0], g[1], g[2])
+        # (sensor_kernels.estimate_ahead: with the gyro while the last IMU sample is within the gap)
+        e = sk.estimate_ahead(self._st, t_us - t, t, _MAX_EXTRAPOLATION_US)
         if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
             e = tuple(float(v) for v in e)
         # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
@@ -386,12 +383,10 @@ class SensorEstimator:
         return float(self._st[sk.T_HOR])
 
     # ------------------------------------------------------------------------------ prediction
-    def _propagate(self, t_end: int, gyro: tuple, accel: tuple) -> None:
-        """Integrate the nominal states from the filter time to t_end [us] with one IMU sample
-        (gyro [rad/s], specific force [m/s^2], FRD) and accumulate the covariance terms
-        (:func:`flightctl.estimation.sensor_kernels.imu_step`)."""
-        sk.imu_step(self._st, (t_end - self.t_us) * 1e-6, gyro[0], gyro[1], gyro[2], accel[0], accel[1], accel[2],
-                    self.g, True, False)
+    def _propagate(self, t_end: int) -> None:
+        """Integrate the nominal states from the filter time to t_end [us] with the last IMU sample and
+        accumulate the covariance terms (:func:`flightctl.estimation.sensor_kernels.imu_hold`)."""
+        sk.imu_hold(self._st, (t_end - self.t_us) * 1e-6)
         self.t_us = t_end
 
     def _coast(self, t_end: int) -> None:
@@ -453,37 +448,25 @@ class SensorEstimator:
     def _on_imu(self, s: ImuSample) -> None:
         """Integrate one IMU sample over the interval ending at its timestamp; gravity update every N."""
         t = s.t_us
-        gyro, accel = s.gyro_frd_rad_s, s.accel_frd_m_s2
-        g0, g1, g2 = gyro
-        f0, f1, f2 = accel
-        if not math.isfinite(g0 + g1 + g2 + f0 + f1 + f2):
-            self.rejected["imu"] += 1
-            return
-        last = self._t_imu
-        st = self._st
-        propagate = False
-        if last is None or t - last > self._gap_us:
-            if last is not None:
+        g0, g1, g2 = s.gyro_frd_rad_s
+        f0, f1, f2 = s.accel_frd_m_s2
+        t_filter = self.t_us
+        # finite check, gap logic, propagation and gravity window in one call (sensor_kernels.imu_sample)
+        flags = sk.imu_sample(self._st, t, t_filter, g0, g1, g2, f0, f1, f2)
+        if flags:
+            if flags & sk.IMU_REJECTED:
+                self.rejected["imu"] += 1
+                return
+            if flags & sk.IMU_GAP:
                 self.gaps += 1
-            self._coast(t)                    # before the first IMU sample: time only, no growth
-            st[sk.ACC:sk.ACC + 3] = 0.0
-            self._acc_n = 0
-        elif t > self.t_us:
-            propagate = True
         self._t_imu = t
-        self._g_raw, self._f_raw = gyro, accel
-        tilt = self._tilt_init
-        if propagate or tilt:
-            # the propagation to t, then (once the tilt is initialised) R f into the gravity window
-            sk.imu_step(st, (t - self.t_us) * 1e-6, g0, g1, g2, f0, f1, f2, self.g, propagate, tilt)
-            if propagate:
-                self.t_us = t
-        if not tilt:
-            self._init_tilt(accel)
-            return
-        self._acc_n += 1
-        if self._acc_n >= self._acc_every:
-            self._gravity_update()
+        if t > t_filter:
+            self.t_us = t
+        if flags:
+            if flags & sk.IMU_INIT_TILT:
+                self._init_tilt(s.accel_frd_m_s2)
+            elif flags & sk.IMU_GRAVITY:
+                self._gravity_update()
 
     def _init_tilt(self, f: tuple) -> None:
         """Roll and pitch from one specific-force sample (at rest (0, 0, -g) level); yaw kept."""
@@ -497,14 +480,16 @@ class SensorEstimator:
         self._st[sk.Q:sk.Q + 4] = q
         self._st[sk.R:sk.R + 9] = _rotation(*q)
         self._tilt_init = True
+        self._st[sk.TILT] = 1.0
 
     def _gravity_update(self) -> None:
         """Tilt update from the mean NED specific force of the last accel_update_every samples."""
-        n = self._acc_n
-        acc = self._st[sk.ACC:sk.ACC + 3]
+        st = self._st
+        n = int(st[sk.ACC_N])
+        acc = st[sk.ACC:sk.ACC + 3]
         sn, se, sd = (v / n for v in acc.tolist())
         acc[:] = 0.0
-        self._acc_n = 0
+        st[sk.ACC_N] = 0.0
         norm = math.sqrt(sn * sn + se * se + sd * sd)
         dev = abs(norm - self.g)
         if dev > self.cfg.accel_skip_m_s2 or norm <= 0.0:

@@ -24,6 +24,12 @@ State layout (indices into the array):
 33         last down acceleration used [m/s^2]
 34, 35     T_alt, T_hor, intervals accumulated for the altitude / north-east covariances [s]
 36-38      sum of R f over the current gravity window (NED) [m/s^2]
+39-41      last finite gyro sample [rad/s, FRD] (zeros before the first)
+42-44      last finite specific-force sample [m/s^2, FRD]
+45, 46     time of the last IMU sample [us] (an integer, exact in a float64), 1.0 once there is one
+47         samples in the current gravity window
+48         1.0 once roll and pitch are initialised
+49-51      constants: gravity [m/s^2], max_imu_gap_s [us], accel_update_every (set once by the estimator)
 =========  ==============================================================================
 """
 
@@ -41,7 +47,10 @@ _quaternion_multiply = jit(frames.quaternion_multiply)
 _body_rates_to_euler_rates = jit(frames.body_rates_to_euler_rates)
 
 Q, R, B, M, T_ATT, ALT, HOR, A_D, T_ALT, T_HOR, ACC = 0, 4, 13, 16, 25, 26, 29, 33, 34, 35, 36
-SIZE = 39
+G_RAW, F_RAW, T_IMU, HAS_IMU, ACC_N, TILT, GRAV, GAP_US, ACC_EVERY = 39, 42, 45, 46, 47, 48, 49, 50, 51
+SIZE = 52
+# imu_sample's result, bit flags
+IMU_REJECTED, IMU_GAP, IMU_INIT_TILT, IMU_GRAVITY = 1, 2, 4, 8
 
 
 @jit
@@ -126,6 +135,53 @@ def coast(st, dt):
     their velocities."""
     _accumulate_m(st, dt)
     _translate(st, dt, 0.0)
+
+
+@jit
+def imu_sample(st, t, t_filter, g0, g1, g2, f0, f1, f2):
+    """The common path of one IMU sample at t [us] (gyro g [rad/s], specific force f [m/s^2], FRD), the
+    filter being at t_filter [us]; returns bit flags (IMU_*). A non-finite sample: IMU_REJECTED, nothing
+    changed. An interval from the last sample longer than the gap (or no last sample): no integration, a
+    :func:`coast` to t (if after t_filter; not before the first sample: IMU_GAP marks a real gap) and a new
+    gravity window; otherwise, if t > t_filter, the :func:`imu_step` over (t - t_filter) 1e-6 s, which
+    also adds R f to the gravity window once the tilt is initialised. The sample becomes the last one
+    (st[39:47]). Before the tilt initialisation: IMU_INIT_TILT (the caller initialises it from f);
+    after it the window's count grows, and IMU_GRAVITY when it reaches accel_update_every. The caller
+    sets the filter time to t when t > t_filter."""
+    if not math.isfinite(g0 + g1 + g2 + f0 + f1 + f2):
+        return IMU_REJECTED
+    flags = 0
+    propagate = False
+    if st[46] == 0.0 or t - st[45] > st[50]:
+        if st[46] != 0.0:
+            flags |= IMU_GAP
+            dt = (t - t_filter) * 1e-6
+            if dt > 0.0:                      # (before the first IMU sample: time only, no growth)
+                coast(st, dt)
+        st[36] = 0.0
+        st[37] = 0.0
+        st[38] = 0.0
+        st[47] = 0.0
+    elif t > t_filter:
+        propagate = True
+    st[45] = t
+    st[46] = 1.0
+    st[39], st[40], st[41], st[42], st[43], st[44] = g0, g1, g2, f0, f1, f2
+    tilt = st[48] != 0.0
+    if propagate or tilt:
+        imu_step(st, (t - t_filter) * 1e-6, g0, g1, g2, f0, f1, f2, st[49], propagate, tilt)
+    if not tilt:
+        return flags | IMU_INIT_TILT
+    st[47] += 1.0
+    if st[47] >= st[51]:
+        flags |= IMU_GRAVITY
+    return flags
+
+
+@jit
+def imu_hold(st, dt):
+    """:func:`imu_step` (propagation only) over dt [s] with the last IMU sample (st[39:45])."""
+    imu_step(st, dt, st[39], st[40], st[41], st[42], st[43], st[44], st[49], True, False)
 
 
 @jit
@@ -239,6 +295,22 @@ def estimate(st, mode, dt, g0, g1, g2):
 
 
 @jit
+def estimate_ahead(st, dt_us, t_filter, max_us):
+    """:func:`estimate` extrapolated by min(dt_us, max_us) [us] from the filter time t_filter [us], with the
+    last gyro sample: mode 1 while the last IMU sample is within the gap of t_filter, else 2."""
+    if dt_us > max_us:
+        dt_us = max_us
+    mode = 1 if st[46] != 0.0 and t_filter - st[45] < st[50] else 2
+    return estimate(st, mode, dt_us * 1e-6, st[39], st[40], st[41])
+
+
+@jit
+def estimate_now(st):
+    """:func:`estimate` at the filter time (mode 0), Euler rates from the last gyro sample."""
+    return estimate(st, 0, 0.0, st[39], st[40], st[41])
+
+
+@jit
 def state_finite(st):
     """Whether q, b, the altitude and the north/east nominal states are all finite: ``math.isfinite`` of
     their sum, in this order (an inf or NaN anywhere makes it non-finite; so would an overflow of the sum)."""
@@ -257,6 +329,11 @@ def warm_up() -> None:
     att_transition(st, np.eye(6), np.zeros((6, 6)), 1e-6, 1e-8)
     yaw_update(np.eye(6), 0.01, 1e-3)
     state_finite(st)
+    st[50], st[51] = 1e4, 4.0
+    imu_sample(st, 5, 0, 0.01, 0.0, 0.0, 0.0, 0.0, -9.8)
+    imu_hold(st, 0.001)
+    estimate_ahead(st, 1000, 5, 100_000)
+    estimate_now(st)
     from flightctl.estimation.kernels import all_finite     # (the covariances' check in converged)
 
     all_finite(np.eye(6))

@@ -661,3 +661,105 @@ def test_state_finite_kernel_is_the_sum_check_it_replaced():
             with np.errstate(over="ignore"):
                 assert bool(sk.state_finite.py_func(st)) is want
     assert not plain(big) and sum(not plain(c) for c in cases) == 3 * len(used) + 1
+
+
+_GLUE_KERNELS = ("set_rotation", "_translate", "_accumulate_m", "imu_step", "coast", "imu_sample", "imu_hold",
+                 "rotate_ned", "inject", "att_transition", "yaw_update", "estimate", "estimate_ahead",
+                 "estimate_now")
+
+
+def _python_kernels(monkeypatch):
+    """Replace every compiled sensor kernel by its plain function (``py_func``), which then calls the
+    other plain ones through the module's globals."""
+    from flightctl.estimation import sensor_kernels as sk
+
+    for n in _GLUE_KERNELS:
+        monkeypatch.setattr(sk, n, getattr(sk, n).py_func)
+
+
+def test_imu_sample_and_estimate_kernels_are_bit_identical_to_their_python_functions(monkeypatch):
+    """imu_sample, imu_hold, estimate_ahead and estimate_now compiled give exactly (==) the flags, states
+    and estimates of their plain functions on random states and samples: gaps, no sample yet, non-finite
+    samples, t before / at / after the filter time, tilt initialised or not, windows reaching their count."""
+    from flightctl.estimation import sensor_kernels as sk
+    from flightctl.jit import JIT
+
+    if not JIT:
+        pytest.skip("numba is not compiling (the kernels already run as Python)")
+    compiled = {n: getattr(sk, n) for n in ("imu_sample", "imu_hold", "estimate_ahead", "estimate_now")}
+    rng = np.random.default_rng(11)
+    cases = []
+    for k in range(3000):
+        st = rng.normal(size=sk.SIZE)
+        q = rng.normal(size=4)
+        st[0:4] = q / np.linalg.norm(q)
+        st[sk.ACC_N] = float(rng.integers(0, 5))
+        st[sk.HAS_IMU] = float(k % 6 != 0)
+        st[sk.TILT] = float(k % 4 != 0)
+        st[sk.GRAV], st[sk.GAP_US], st[sk.ACC_EVERY] = G, 20_000.0, 4.0
+        t_filter = int(rng.integers(0, 10**9))
+        st[sk.T_IMU] = float(t_filter - int(rng.integers(0, 30_000)))
+        t = t_filter + int(rng.integers(-3, 40_000)) if k % 5 else t_filter
+        gyro = rng.normal(0.0, 0.5 if k % 3 else 1e-5, 3).tolist()
+        accel = (rng.normal(0.0, 1.0, 3) + (0.0, 0.0, -G)).tolist()
+        if k % 97 == 0:
+            (gyro if k % 2 else accel)[k % 3] = (math.nan, math.inf, -math.inf)[k % 3]
+        cases.append((st, t, t_filter, gyro, accel, float(rng.uniform(1e-4, 0.02)), int(rng.integers(-5, 200_000))))
+
+    def run(kern):
+        out = []
+        for st0, t, t_filter, gyro, accel, dt, dt_us in cases:
+            st = st0.copy()
+            flags = int(kern["imu_sample"](st, t, t_filter, *gyro, *accel))
+            a = st.tolist()
+            kern["imu_hold"](st, dt)
+            e1 = tuple(float(v) for v in kern["estimate_ahead"](st, dt_us, t_filter, 100_000))
+            e0 = tuple(float(v) for v in kern["estimate_now"](st))
+            out.append((flags, a, st.tolist(), e1, e0))
+        return out
+
+    want = run(compiled)
+    _python_kernels(monkeypatch)
+    got = run({n: getattr(sk, n) for n in compiled})
+    flags = [w[0] for w in want]
+    assert {f & m for f in flags for m in (1, 2, 4, 8)} == {0, 1, 2, 4, 8}   # every flag exercised
+    for k, (w, g) in enumerate(zip(want, got)):
+        assert repr(w) == repr(g), f"case {k}"          # (repr: NaN == NaN, and -0.0 != 0.0)
+
+
+def test_estimator_with_all_kernels_as_python_is_bit_identical(monkeypatch):
+    """The whole estimator (IMU glue, estimate, estimate_at included) with the compiled kernels and with
+    every kernel run by CPython (``py_func``) ends in the same state and gives the same estimates."""
+    from flightctl.jit import JIT
+
+    if not JIT:
+        pytest.skip("numba is not compiling (the kernels already run as Python)")
+    ticks = _stream(3.0, euler_fn=lambda t: (0.2 * math.sin(t), 0.1 * math.cos(2 * t), 0.5 * t),
+                    rates_fn=lambda t: (0.2 * math.cos(t), -0.2 * math.sin(2 * t), 0.5),
+                    alt_fn=lambda t: 0.5 * t, pos_fn=lambda t: (0.1 * t, -0.2 * t), gyro_bias=(0.01, -0.01, 0.02))
+    gap = ticks[:200] + ticks[260:]                   # an IMU gap (coast) in the middle
+
+    def run():
+        est = SensorEstimator(CFG_BARO, yaw0_rad=0.4)
+        out = []
+        for tick in gap:
+            est.process(tick)
+            out.append((est.estimate(), est.estimate_at(est.t_us + 2500), est.estimate_at(est.t_us + 200_000),
+                         est.converged(False), est.converged(True)))
+        est.predict_to(est.t_us + 7000)
+        est.predict_to(est.t_us + 70_000)
+        return _snapshot(est) + (est.gaps, est.accel_skipped, dict(est.gate_resets)), out
+
+    compiled = run()
+    _python_kernels(monkeypatch)
+    python = run()
+    _assert_same(compiled[0], python[0])
+    def flat(x):                                      # (the plain kernels give numpy scalars: as floats)
+        if isinstance(x, (tuple, list)) or dataclasses.is_dataclass(x):
+            return [flat(v) for v in (dataclasses.astuple(x) if dataclasses.is_dataclass(x) else x)]
+        return x if isinstance(x, bool) else float(x)
+
+    assert len(compiled[1]) == len(python[1])
+    for k, (u, v) in enumerate(zip(compiled[1], python[1])):
+        assert repr(flat(u)) == repr(flat(v)), f"tick {k}"
+    assert compiled[0][-3] == 1

@@ -114,6 +114,15 @@ def _sort_key(s) -> tuple:
     return (s.t_us, _ORDER.get(type(s), 9))
 
 
+def _estimate_of(t_us: int, e: tuple) -> Estimate:
+    """The Estimate at t_us [us] of the 12 floats of :func:`flightctl.estimation.sensor_kernels.estimate`
+    (Euler angles [rad], Euler rates [rad/s], NED position [m], NED velocity [m/s]); no disturbance."""
+    if not JIT:                               # the kernel run by CPython reads numpy scalars: plain floats
+        e = tuple(float(v) for v in e)
+    # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
+    return _make_estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
+
+
 def _inv2(s: np.ndarray) -> np.ndarray:
     """Inverse of a 2x2 matrix in floats (the attitude filter's ``inv``: its innovation covariance is 2x2)."""
     (a, b), (c, d) = s.tolist()
@@ -266,11 +275,7 @@ class SensorEstimator:
     def estimate(self) -> Estimate:
         """State at the filter time: NED position [m] and velocity [m/s], ZYX Euler angles [rad]
         (yaw in (-pi, pi]) and Euler rates [rad/s] from the bias-corrected gyro; no disturbance (zeros)."""
-        e = sk.estimate_now(self._st)
-        if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
-            e = tuple(float(v) for v in e)
-        # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
-        return _make_estimate(self.t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
+        return _estimate_of(self.t_us, sk.estimate_now(self._st))
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate extrapolated to t_us [us] (at most 100 ms ahead) with the last bias-corrected
@@ -279,11 +284,7 @@ class SensorEstimator:
         if t_us <= t:
             return self.estimate()
         # (sensor_kernels.estimate_ahead: with the gyro while the last IMU sample is within the gap)
-        e = sk.estimate_ahead(self._st, t_us - t, t, _MAX_EXTRAPOLATION_US)
-        if not JIT:                            # the kernel run by CPython reads numpy scalars: plain floats
-            e = tuple(float(v) for v in e)
-        # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
-        return _make_estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
+        return _estimate_of(t_us, sk.estimate_ahead(self._st, t_us - t, t, _MAX_EXTRAPOLATION_US))
 
     def converged(self, in_flight: bool) -> bool:
         """Filter health. Before flight (the arming condition): roll/pitch sigma < 0.05 rad (and yaw
@@ -483,15 +484,9 @@ class SensorEstimator:
         self._st[sk.TILT] = 1.0
 
     def _gravity_update(self) -> None:
-        """Tilt update from the mean NED specific force of the last accel_update_every samples."""
-        st = self._st
-        n = int(st[sk.ACC_N])
-        acc = st[sk.ACC:sk.ACC + 3]
-        sn, se, sd = (v / n for v in acc.tolist())
-        acc[:] = 0.0
-        st[sk.ACC_N] = 0.0
-        norm = math.sqrt(sn * sn + se * se + sd * sd)
-        dev = abs(norm - self.g)
+        """Tilt update from the mean NED specific force of the last accel_update_every samples (the mean, its
+        norm and | norm - g | computed by :func:`flightctl.estimation.sensor_kernels.imu_sample`)."""
+        sn, se, sd, norm, dev = self._st[sk.WINDOW:sk.WINDOW + 5].tolist()
         if dev > self.cfg.accel_skip_m_s2 or norm <= 0.0:
             self.accel_skipped += 1
             return

@@ -30,6 +30,7 @@ State layout (indices into the array):
 47         samples in the current gravity window
 48         1.0 once roll and pitch are initialised
 49-51      constants: gravity [m/s^2], max_imu_gap_s [us], accel_update_every (set once by the estimator)
+52-56      the last full gravity window: mean R f (NED) [m/s^2], its norm and | norm - gravity | [m/s^2]
 =========  ==============================================================================
 """
 
@@ -47,8 +48,8 @@ _quaternion_multiply = jit(frames.quaternion_multiply)
 _body_rates_to_euler_rates = jit(frames.body_rates_to_euler_rates)
 
 Q, R, B, M, T_ATT, ALT, HOR, A_D, T_ALT, T_HOR, ACC = 0, 4, 13, 16, 25, 26, 29, 33, 34, 35, 36
-G_RAW, F_RAW, T_IMU, HAS_IMU, ACC_N, TILT, GRAV, GAP_US, ACC_EVERY = 39, 42, 45, 46, 47, 48, 49, 50, 51
-SIZE = 52
+G_RAW, F_RAW, T_IMU, HAS_IMU, ACC_N, TILT, GRAV, GAP_US, ACC_EVERY, WINDOW = 39, 42, 45, 46, 47, 48, 49, 50, 51, 52
+SIZE = 57
 # imu_sample's result, bit flags
 IMU_REJECTED, IMU_GAP, IMU_INIT_TILT, IMU_GRAVITY = 1, 2, 4, 8
 
@@ -146,7 +147,8 @@ def imu_sample(st, t, t_filter, g0, g1, g2, f0, f1, f2):
     gravity window; otherwise, if t > t_filter, the :func:`imu_step` over (t - t_filter) 1e-6 s, which
     also adds R f to the gravity window once the tilt is initialised. The sample becomes the last one
     (st[39:47]). Before the tilt initialisation: IMU_INIT_TILT (the caller initialises it from f);
-    after it the window's count grows, and IMU_GRAVITY when it reaches accel_update_every. The caller
+    after it the window's count grows, and when it reaches accel_update_every: IMU_GRAVITY, the window's
+    mean, its norm and the norm's deviation from gravity in st[52:57], and a new window. The caller
     sets the filter time to t when t > t_filter."""
     if not math.isfinite(g0 + g1 + g2 + f0 + f1 + f2):
         return IMU_REJECTED
@@ -174,6 +176,14 @@ def imu_sample(st, t, t_filter, g0, g1, g2, f0, f1, f2):
         return flags | IMU_INIT_TILT
     st[47] += 1.0
     if st[47] >= st[51]:
+        n = st[47]
+        sn, se, sd = st[36] / n, st[37] / n, st[38] / n
+        st[36] = 0.0
+        st[37] = 0.0
+        st[38] = 0.0
+        st[47] = 0.0
+        norm = math.sqrt(sn * sn + se * se + sd * sd)
+        st[52], st[53], st[54], st[55], st[56] = sn, se, sd, norm, abs(norm - st[49])
         flags |= IMU_GRAVITY
     return flags
 

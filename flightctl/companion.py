@@ -41,7 +41,7 @@ import numpy as np
 
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
-from flightctl.estimation import kernels, sensor_kernels
+from flightctl.estimation import kalman, sensor_kernels
 from flightctl.frozen import maker
 from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
@@ -806,10 +806,10 @@ class Companion:
 
     def _sequence(self) -> None:
         o = self.opts
-        # numba compiles the estimator's and the controller's kernels once per install (~9 s; later runs load them in ~0.5 s):
-        # before the link matters, not at the first estimator step
+        # numba compiles the estimator's and the controller's kernels once per install (~20 s; later runs load them in
+        # ~0.5 s): before the link matters, not at the first estimator step (which the first tick makes)
         if o.estimator == "kf":
-            kernels.warm_up()
+            kalman.warm_up(self.cfg.estimator, self.cfg.vehicle)
         elif o.estimator == "raw":
             sensor_kernels.warm_up()
         smc_kernel.warm_up()

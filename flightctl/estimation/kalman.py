@@ -631,3 +631,11 @@ class KalmanEstimator:
         # euler_rates_rad_s): keyword matching costs more than the rest of the call
         return Estimate(t_us, (x[6], x[9], x[12]), (x[7], x[10], x[13]), (x[8], x[11], x[14]), (x[0], x[2], x[4]),
                         (x[1], x[3], x[5]))
+
+
+def warm_up(est_cfg, vehicle) -> None:
+    """Compile every kernel the estimator runs, :mod:`kernels`' and :mod:`kalman_kernel`'s (or load them from
+    numba's disk cache: about 17 s the first time after an install, 0.3 s afterwards), by building one
+    estimator for ``est_cfg`` and ``vehicle`` (EstimatorConfig, VehicleConfig): a live companion does it
+    before it waits for the autopilot, not when its first tick with telemetry makes the flight's estimator."""
+    KalmanEstimator(est_cfg, vehicle)

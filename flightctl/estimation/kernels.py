@@ -146,7 +146,7 @@ def gate_update(h, r, x, p, z, starts, ends):
 
 
 def warm_up() -> None:
-    """Compile every kernel now (or load it from numba's on-disk cache: about 9 s the first time after an
+    """Compile every kernel now (or load it from numba's on-disk cache: about 10 s the first time after an
     install, 0.3 s afterwards), so that no flight stalls at its first estimator step."""
     nx = 15
     f, p, q, x = np.eye(nx), np.eye(nx), np.zeros((nx, nx)), np.zeros(nx)

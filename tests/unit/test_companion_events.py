@@ -133,3 +133,22 @@ def test_released_samples_are_those_older_than_the_newest_by_the_horizon(batches
         assert [id(s) for s in got] == [id(s) for s in want]
         model = [s for s in model if all(s is not w for w in want)]
         assert [id(s) for s in comp.pending] == [id(s) for s in model]
+
+
+def test_the_kf_estimators_kernels_are_compiled_before_the_heartbeat_wait(monkeypatch):
+    """A live companion builds its estimator at the first tick with telemetry; numba compiles the estimator's
+    kernels the first time after an install (about 17 s), so the companion has them compiled (or loaded)
+    before it starts waiting for the autopilot, not in that tick."""
+    from flightctl import companion as C
+    from flightctl.replay.link import ReplayClock, TimedEventLink
+
+    order: list = []
+    monkeypatch.setattr(C.kalman, "warm_up", lambda est_cfg, vehicle: order.append(
+        ("warm_up", est_cfg is CFG.estimator, vehicle is CFG.vehicle)))
+    clock = ReplayClock(0)
+    comp = Companion(CFG, TimedEventLink([], clock), CompanionOptions(estimator="kf", heartbeat_timeout_s=0.01),
+                     clock=clock, wall_us=clock.wall_us, log=order.append, clock_us=clock.now_us)
+    summary = comp.run()
+    assert order[0] == ("warm_up", True, True)
+    assert any(isinstance(x, str) and x.startswith("waiting for an autopilot heartbeat") for x in order[1:])
+    assert "no autopilot heartbeat" in summary.message

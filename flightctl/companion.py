@@ -403,7 +403,7 @@ class Companion:
 
     def _on_timesync(self, e: ev.Timesync) -> None:
         now = self._now_us
-        if self.opts.tick_source == "telemetry":
+        if self._lockstep:
             if e.tc1_ns == 0:
                 # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
                 self.marker_us = e.ts1_ns // 1000
@@ -437,13 +437,10 @@ class Companion:
         t_us, at = self.ap_clock
         return t_us + (now_us - at)
 
-    def _age_s(self, kind: str) -> float | None:
-        """Age of the newest sample of a kind [s] now (None: none yet, or no autopilot clock)."""
-        return self._ages_at_s(self.ap_now_us(), kind, kind)[0]
-
     def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
-        """:meth:`_age_s` of two kinds, with the autopilot's clock now, ``ap_now_us`` [us], already read
-        (the failsafe's attitude and altitude ages, once per tick)."""
+        """Ages [s] of the newest samples of two kinds (None: none yet, or no autopilot clock), with the
+        autopilot's clock now, ``ap_now_us`` [us], already read (the failsafe's attitude and altitude ages,
+        once per tick)."""
         if ap_now_us is None:
             return None, None
         last = self.last_t_us
@@ -556,7 +553,7 @@ class Companion:
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
         .tlog (not sent), so that a replay expires the same wait at the same point."""
-        if self.opts.tick_source != "wall":
+        if self._lockstep:
             return
         self._now_us = self._snapshot()
         if self.tlog is not None:
@@ -587,7 +584,7 @@ class Companion:
     def _advance_lockstep(self) -> None:
         """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
         the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
-        if self.opts.tick_source == "telemetry":
+        if self._lockstep:
             t = self.marker_us or 0
             self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
@@ -673,7 +670,7 @@ class Companion:
         On a live link ``seconds`` is wall time. In lockstep it is simulation time (so that the same
         seed gives the same flight), with a wall-clock guard of 10x + 5 s in case the simulator stalls.
         """
-        lockstep = self.opts.tick_source == "telemetry"
+        lockstep = self._lockstep
         start_wall = self.clock()
         # on the wall clock: integer microseconds, counted from the last clock snapshot (what a replay
         # of the .tlog knows), so that a replay computes the very same schedule
@@ -927,7 +924,7 @@ class Companion:
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
         last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
-        if self.opts.tick_source == "wall" and self.last_tick is not None:
+        if not self._lockstep and self.last_tick is not None:
             return self.last_tick[0]
         return self.ap_now_us()
 
@@ -984,7 +981,7 @@ class Companion:
         ts = self.timesync
         rtt = np.asarray(ts.rtt_ns, dtype=float) * 1e-6
         lag = np.asarray(self.clock_lag_us, dtype=float) * 1e-3
-        live = self.opts.tick_source == "wall"
+        live = not self._lockstep
         return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
                 else "lockstep",
                 "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched,

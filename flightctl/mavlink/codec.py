@@ -585,19 +585,16 @@ class Codec:
         st = self.stats
         n = len(packet)
         st.rx_bytes += n
-        if n >= 12 and packet[0] == MAGIC_V2:      # (the usual record: its header read here, parse_header's v2 case)
-            msgid, src, v2_plain = packet[7] | packet[8] << 8 | packet[9] << 16, packet[5], not packet[2] & 1
-            size = 12 + packet[1] + (0 if v2_plain else 13)
-        else:
-            try:
-                h = parse_header(packet)
-            except ValueError:
-                h = None
-            if h is None or n < h.header_len + 2:
-                st.rx_garbage += 1
-                st.rx_garbage_bytes += n
-                return events
-            msgid, src, v2_plain, size = h.msgid, h.sysid, h.header_len == 10 and not packet[2] & 1, h.size
+        try:
+            h = parse_header(packet)
+        except ValueError:
+            h = None
+        if h is None or n < h.header_len + 2:
+            st.rx_garbage += 1
+            st.rx_garbage_bytes += n
+            return events
+        msgid, src, size = h.msgid, h.sysid, h.size
+        v2_plain = h.header_len == 10 and not packet[2] & 1
         spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
         if spec is not None and self._mav.signing.secret_key is None and self.on_message_bytes is None:
             if spec[2] is None:

@@ -80,12 +80,17 @@ def crc_extras() -> dict:
     return {mid: cls.crc_extra for mid, cls in mavlink2.mavlink_map.items()}
 
 
+def _x25(body: bytes, crc_extra: int) -> int:
+    """pymavlink's X.25 CRC over ``body`` and then the CRC_EXTRA byte."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(body, 0xFFFF))
+    return x25crc(body + bytes((crc_extra,))).crc
+
+
 def frame_crc(frame_without_crc, crc_extra: int) -> int:
     """X.25 CRC (pymavlink's) of a frame from its start marker to the end of its payload: over every byte
     after the marker, then the message's CRC_EXTRA."""
-    if _MCRF4XX is not None:
-        return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(bytes(frame_without_crc[1:]), 0xFFFF))
-    return x25crc(bytes(frame_without_crc[1:]) + bytes((crc_extra,))).crc
+    return _x25(bytes(frame_without_crc[1:]), crc_extra)
 
 
 def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | None:
@@ -95,8 +100,4 @@ def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | Non
     if extra is None:
         return None
     end = ofs + header_len + buf[ofs + 1]
-    if _MCRF4XX is not None:
-        crc = _MCRF4XX(_EXTRA_BYTE[extra], _MCRF4XX(bytes(buf[ofs + 1:end]), 0xFFFF))
-    else:
-        crc = x25crc(bytes(buf[ofs + 1:end]) + bytes((extra,))).crc
-    return crc == (buf[end] | buf[end + 1] << 8)
+    return _x25(bytes(buf[ofs + 1:end]), extra) == (buf[end] | buf[end + 1] << 8)

@@ -18,11 +18,11 @@ from __future__ import annotations
 import math
 
 from flightctl import frames
+from flightctl.compiled import euler_rates_to_body_rates as _euler_rates_to_body_rates
 from flightctl.control import mapping
 from flightctl.control.smc_kernel import finite3
 from flightctl.jit import jit, jit_calling
 
-_euler_rates_to_body_rates = jit(frames.euler_rates_to_body_rates)
 _body_rate_setpoint = jit_calling(mapping.body_rate_setpoint,
                                   angular_accel_command=jit(mapping.angular_accel_command),
                                   rate_lead_s=jit(mapping.lead_time_s))   # the check is _rate_command's

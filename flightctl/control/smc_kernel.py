@@ -24,8 +24,9 @@ from collections import namedtuple
 
 import numpy as np
 
-from flightctl import frames
-from flightctl.control import smc, tilt
+from flightctl.compiled import tilt_from_accel as _tilt_from_accel
+from flightctl.compiled import wrap_pi as _wrap_pi
+from flightctl.control import smc
 from flightctl.jit import JIT, jit, jit_calling
 
 # the fields the laws read, as named tuples numba can type
@@ -42,8 +43,6 @@ AXES = _Axes._fields
 # the laws and what they call, compiled from their one source
 _switching = jit(smc.switching)
 _axis_law = jit_calling(smc.axis_law, switching=_switching)
-_tilt_from_accel = jit(tilt.tilt_from_accel)
-_wrap_pi = jit(frames.wrap_pi)
 _position_law = jit_calling(smc.position_law, axis_law=_axis_law, tilt_from_accel=_tilt_from_accel)
 _attitude_law = jit_calling(smc.attitude_law, axis_law=_axis_law, wrap_pi=_wrap_pi)
 

@@ -27,7 +27,9 @@ from collections import namedtuple
 
 import numpy as np
 
-from flightctl import frames
+from flightctl.compiled import body_rates_to_euler_rates as _body_rates_to_euler_rates
+from flightctl.compiled import rotation_body_to_ned as _rotation_body_to_ned
+from flightctl.compiled import wrap_pi as _wrap_pi
 from flightctl.estimation import kalman_math as km
 from flightctl.estimation.kernels import coupled_predict, gate_update, linear_predict
 from flightctl.jit import JIT, jit, jit_calling
@@ -35,14 +37,12 @@ from flightctl.jit import JIT, jit, jit_calling
 # the fields of smc.DesignModel that its angular_accel reads, as a named tuple numba can type
 _Model = namedtuple("_Model", "inertia_kg_m2 a1 a2 a3 a4 a5 a6 a7 a8")
 
-_wrap_pi = jit(frames.wrap_pi)
-_rotation_body_to_ned = jit(frames.rotation_body_to_ned)
 _thrust_gravity_accel = jit(km.thrust_gravity_accel)
 _model_input = jit_calling(km.model_input, angular_accel=jit(km.angular_accel),
                            rotation_body_to_ned=_rotation_body_to_ned, thrust_gravity_accel=_thrust_gravity_accel)
 _attitude_rows = jit_calling(km.attitude_rows, wrap_pi=_wrap_pi)
 _baro_rows = jit(km.baro_rows)
-_imu_rows = jit_calling(km.imu_rows, body_rates_to_euler_rates=jit(frames.body_rates_to_euler_rates),
+_imu_rows = jit_calling(km.imu_rows, body_rates_to_euler_rates=_body_rates_to_euler_rates,
                         rotation_body_to_ned=_rotation_body_to_ned, accel_ned=jit(km.accel_ned),
                         upward_thrust=jit(km.upward_thrust), shadow_step=jit(km.shadow_step),
                         landed_step=jit(km.landed_step), thrust_gravity_accel=_thrust_gravity_accel)

@@ -40,12 +40,10 @@ import math
 
 import numpy as np
 
-from flightctl import frames
+from flightctl.compiled import body_rates_to_euler_rates as _body_rates_to_euler_rates
+from flightctl.compiled import quaternion_multiply as _quaternion_multiply
 from flightctl.jit import jit
 
-# the frames helpers the kernels share, compiled (the same float formulas; see the module docstring)
-_quaternion_multiply = jit(frames.quaternion_multiply)
-_body_rates_to_euler_rates = jit(frames.body_rates_to_euler_rates)
 
 Q, R, B, M, T_ATT, ALT, HOR, A_D, T_ALT, T_HOR, ACC = 0, 4, 13, 16, 25, 26, 29, 33, 34, 35, 36
 G_RAW, F_RAW, T_IMU, HAS_IMU, ACC_N, TILT, GRAV, GAP_US, ACC_EVERY, WINDOW = 39, 42, 45, 46, 47, 48, 49, 50, 51, 52

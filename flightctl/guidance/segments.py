@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from flightctl import compiled
 from flightctl.control import tilt
 from flightctl.guidance import trajectory
 from flightctl.jit import jit, jit_calling
@@ -154,9 +155,9 @@ smooth_step = trajectory.smooth_step
 tilt_from_accel = tilt.tilt_from_accel
 
 # compiled, from the functions above and the ones they call
-_kinematics = jit_calling(kinematics, smooth_step=jit(trajectory.smooth_step))
-_tilt_of = jit_calling(tilt_of, tilt_from_accel=jit(tilt.tilt_from_accel))
-_heading_at = jit_calling(heading_at, smooth_step=jit(trajectory.smooth_step))
+_kinematics = jit_calling(kinematics, smooth_step=compiled.smooth_step)
+_tilt_of = jit_calling(tilt_of, tilt_from_accel=compiled.tilt_from_accel)
+_heading_at = jit_calling(heading_at, smooth_step=compiled.smooth_step)
 _tilt_at = jit_calling(tilt_at, kinematics=_kinematics, tilt_of=_tilt_of, heading_at=_heading_at)
 compiled_reference_values = jit_calling(reference_values, kinematics=_kinematics, rest_segment=jit(rest_segment),
                                         tilt_of=_tilt_of, tilt_at=_tilt_at, heading_at=_heading_at,

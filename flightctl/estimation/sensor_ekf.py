@@ -197,10 +197,8 @@ class SensorEstimator:
         n0, e0, d0 = (float(v) for v in start_ned_m)
         st[sk.ALT] = d0                        # down [m], down velocity [m/s], vertical accel bias [m/s^2]
         st[sk.HOR], st[sk.HOR + 2] = n0, e0    # north [m], vN [m/s], east [m], vE [m/s]
-        # IMU bookkeeping (the last sample, the gravity window's count and the constants imu_sample reads
-        # are in the state array too; _t_imu and _tilt_init mirror theirs for the Python code)
-        self._t_imu: int | None = None
-        self._tilt_init = False
+        # IMU bookkeeping: the last sample (its time is _t_imu), the gravity window's count, whether the tilt
+        # is initialised (_tilt_init) and the constants imu_sample reads are in the state array
         st[sk.GRAV], st[sk.GAP_US], st[sk.ACC_EVERY] = self.g, self._gap_us, self._acc_every
         self._mag_init = False
         self._t_mag: int | None = None
@@ -372,6 +370,17 @@ class SensorEstimator:
         return tuple(self._st[sk.M:sk.M + 9].tolist())
 
     @property
+    def _t_imu(self) -> int | None:
+        """Time of the last finite IMU sample [us] (None before the first), from the state array."""
+        st = self._st
+        return int(st[sk.T_IMU]) if st[sk.HAS_IMU] != 0.0 else None
+
+    @property
+    def _tilt_init(self) -> bool:
+        """Roll and pitch have been initialised from the accelerometer (the state array's flag)."""
+        return bool(self._st[sk.TILT] != 0.0)
+
+    @property
     def _t_att(self) -> float:
         return float(self._st[sk.T_ATT])
 
@@ -460,7 +469,6 @@ class SensorEstimator:
                 return
             if flags & sk.IMU_GAP:
                 self.gaps += 1
-        self._t_imu = t
         if t > t_filter:
             self.t_us = t
         if flags:
@@ -480,7 +488,6 @@ class SensorEstimator:
         q = euler_to_quaternion(roll, pitch, yaw)
         self._st[sk.Q:sk.Q + 4] = q
         self._st[sk.R:sk.R + 9] = _rotation(*q)
-        self._tilt_init = True
         self._st[sk.TILT] = 1.0
 
     def _gravity_update(self) -> None:

@@ -275,7 +275,12 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
     from sitl.server import SitlServer, UdpLinkSpec
 
     cfg = load_config()
-    port, gcs_port = _free_udp_port(), _free_udp_port()
+    # the ground station's socket is bound from the start and kept: a port only looked up here could be
+    # taken by another socket (one of the SITL's own) before the pilot sends from it
+    gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs_sock.bind(("127.0.0.1", 0))
+    gcs_port = gcs_sock.getsockname()[1]
+    port = _free_udp_port()
     link = Link(f"udpin:127.0.0.1:{port}")
     srv = SitlServer(cfg, lockstep=True, speed=0.0, tcp_port=0, stats_interval_s=0.0,
                      udp_links=[UdpLinkSpec("o", "127.0.0.1", port, 0, "onboard"),
@@ -301,9 +306,7 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
         buf = _Buf()
         gcs = mav2.MAVLink(buf, srcSystem=255, srcComponent=190)
         gcs.command_long_send(1, 1, 176, 0, 1, 3, 0, 0, 0, 0, 0)         # DO_SET_MODE POSCTL (main mode 3)
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", gcs_port))
-            s.sendto(buf.data, ("127.0.0.1", srv.udp_ports["gcs"]))
+        gcs_sock.sendto(buf.data, ("127.0.0.1", srv.udp_ports["gcs"]))
 
     gcs_thread = threading.Thread(target=pilot, daemon=True)
     gcs_thread.start()
@@ -316,6 +319,7 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
         srv.request_stop()
         sim.join(5.0)
         link.close()
+        gcs_sock.close()
     assert not s.completed
     assert s.message == "handed back to the autopilot: pilot took over: mode POSCTL", s.message
     assert mode == "POSCTL" and armed          # left flying in the pilot's mode: no land command sent

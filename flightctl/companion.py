@@ -1020,14 +1020,14 @@ class Companion:
         if len(r["t"]) < 10 or self.core is None:
             return {}
         from flightctl.metrics import compute_metrics
-        from flightctl.records import RunRecord
+        from flightctl.records import RunRecord, rows_array
 
         n = len(r["t"])
-        pos, u = np.asarray(r["pos"]), np.asarray(r["u"])
+        pos, u, eul = rows_array(r["pos"], 3), rows_array(r["u"], 4), rows_array(r["eul"], 3)
         rec = RunRecord(
-            t_s=np.asarray(r["t"]), pos_ned_m=pos, vel_ned_m_s=np.zeros((n, 3)), euler_rad=np.asarray(r["eul"]),
-            rates_frd_rad_s=np.zeros((n, 3)), ref_pos_ned_m=np.asarray(r["ref"]), ref_euler_rad=np.asarray(r["des"]),
-            est_pos_ned_m=pos, est_euler_rad=np.asarray(r["eul"]), u_cmd=u, u_applied=u,
+            t_s=np.asarray(r["t"]), pos_ned_m=pos, vel_ned_m_s=np.zeros((n, 3)), euler_rad=eul,
+            rates_frd_rad_s=np.zeros((n, 3)), ref_pos_ned_m=rows_array(r["ref"], 3),
+            ref_euler_rad=rows_array(r["des"], 3), est_pos_ned_m=pos, est_euler_rad=eul, u_cmd=u, u_applied=u,
             rotor_sat=np.zeros((n, 4), dtype=bool), yaw_desat=np.zeros(n, dtype=bool),
             start_ned_m=np.asarray(self.core.profile.start_ned_m), target_ned_m=np.asarray(self.core.mission.final_goto_target_ned_m),
             heading_ref_rad=self.core.mission.yaw_rad, control_rate_hz=self.opts.rate_hz)

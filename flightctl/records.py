@@ -8,8 +8,20 @@ Units are SI; positions NED [m]; angles ZYX Euler [rad]; U1 [N], U2..U4 FRD torq
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
+
+
+def rows_array(rows, width: int, dtype=float) -> np.ndarray:
+    """The (N, width) array of a list of N rows of ``width`` numbers each (tuples), the values of
+    ``np.asarray(rows, dtype=dtype)``, also for N = 0. Built by ``np.fromiter`` over the flattened rows: for
+    the per-tick rows of a run (thousands of 3- or 4-tuples) about 2.5 times faster than ``np.asarray``,
+    which first discovers the nesting of every row. The rows are not checked one by one: a total count
+    of numbers other than N x width raises ValueError, rows of other lengths that add up to it do not."""
+    n = len(rows)
+    flat = np.fromiter(chain.from_iterable(rows), dtype=dtype, count=n * width)
+    return flat.reshape(n, width)
 
 
 @dataclass

@@ -13,7 +13,10 @@ import math
 
 from flightctl.control.smc import DesignModel, attitude_law, position_law
 from flightctl.control.smc_kernel import constants, law_code, smc_laws
+from flightctl.frozen import maker
 from flightctl.types import ControlOutput, Estimate, Reference
+
+_make_output = maker(ControlOutput)     # ControlOutput(...), positional, at half the cost (flightctl.frozen)
 
 
 class SmcController:
@@ -83,7 +86,7 @@ class SmcController:
             # a non-finite input: the laws as CPython runs them (math.cos(inf) raises there)
             return self._update_python(est, ref, rate_d, acc_d, omega_r_rad_s, dt_s)
         self.sta_pos, self.sta_att = sta_pos, sta_att
-        return ControlOutput(u1, u2, u3, u4, (roll_d, pitch_d, ref.yaw_rad), nu, False)
+        return _make_output(u1, u2, u3, u4, (roll_d, pitch_d, ref.yaw_rad), nu, False)
 
     def _update_python(self, est: Estimate, ref: Reference, rate_d: tuple, acc_d: tuple, omega_r_rad_s: float,
                        dt_s: float) -> ControlOutput:

@@ -56,6 +56,7 @@ from flightctl.estimation import kalman_math as km
 from flightctl.estimation.kalman_math import NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
 from flightctl.frames import rotation_body_to_ned, wrap_pi
+from flightctl.frozen import maker
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
 ATT = slice(0, 6)
@@ -71,6 +72,7 @@ _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-o
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
 #: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
+_make_estimate = maker(Estimate)    # Estimate(...), positional, at half the cost (flightctl.frozen)
 _KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 #: the sensor groups of one stacked update, in stacking order, by bit mask (1 angle, 2 position, 4 baro,
 #: 8 rate, 16 accel, ``kalman_math.GROUP_BITS``; :meth:`KalmanEstimator._update_group`)
@@ -629,8 +631,8 @@ class KalmanEstimator:
         """Estimate of a state vector (list) at t_us."""
         # positional, in Estimate's field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad,
         # euler_rates_rad_s): keyword matching costs more than the rest of the call
-        return Estimate(t_us, (x[6], x[9], x[12]), (x[7], x[10], x[13]), (x[8], x[11], x[14]), (x[0], x[2], x[4]),
-                        (x[1], x[3], x[5]))
+        return _make_estimate(t_us, (x[6], x[9], x[12]), (x[7], x[10], x[13]), (x[8], x[11], x[14]),
+                              (x[0], x[2], x[4]), (x[1], x[3], x[5]))
 
 
 def warm_up(est_cfg, vehicle) -> None:

@@ -23,8 +23,10 @@ from flightctl.frames import wrap_pi
 from flightctl.guidance.segments import compiled_reference_values, segment_table
 from flightctl.guidance.trajectory import duration_for_accel
 from flightctl.jit import JIT
+from flightctl.frozen import maker
 from flightctl.types import Reference
 
+_make_reference = maker(Reference)    # Reference(...), positional, at half the cost (flightctl.frozen)
 _FF_STEP_S = 2e-3
 #: share of the yaw authority U4_max / J_z [rad/s^2] a heading turn may ask for: the rest is the yaw law's
 #: margin, and the mixer gives yaw up first when the rotors saturate (a 90 deg turn in the paper's 2.4 s
@@ -110,7 +112,7 @@ class MissionReference:
                 # equal floats here are equal bits: within one segment the signs of the zeros never change
                 return self._rest_ref
         # in field order (pos, vel, acc, yaw, tilt, tilt rate, tilt accel, phase, landing, yaw rate, yaw accel)
-        ref = Reference(pos, vel, acc, yaw[0], tilt, rate, accel, "land" if landing else "goto", landing,
+        ref = _make_reference(pos, vel, acc, yaw[0], tilt, rate, accel, "land" if landing else "goto", landing,
                         yaw[1], yaw[2])
         if key is not None:
             self._rest_key, self._rest_ref = key, ref

@@ -55,8 +55,10 @@ Rejected signatures are counted in ``rx_bad_signature`` (signing failures must b
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
+from math import isfinite
 from collections import namedtuple
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -310,12 +312,11 @@ def _payload_fields(data, start: int, plen: int, spec: tuple):
     ``decode`` reads it: zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked
     by its struct layout (wire order, the order of its ``ordered_fieldnames``), an array field's values as
     a list. ``spec`` is the message's entry of :func:`_fast_table`."""
-    _, _, unpacker, names, layout, view = spec
-    size = unpacker.size
-    if plen >= size:                       # the whole payload (and maybe extensions we do not know): no copy
+    _, _, unpacker, names, layout, view, zeros = spec
+    if plen >= unpacker.size:              # the whole payload (and maybe extensions we do not know): no copy
         values = unpacker.unpack_from(data, start)
-    else:
-        values = unpacker.unpack(bytes(data[start:start + plen]) + bytes(size - plen))
+    else:                                  # (zeros: the message's size in zero bytes)
+        values = unpacker.unpack(bytes(data[start:start + plen]) + zeros[plen:])
     if layout is not None:
         values = [values[i] if n == 0 else list(values[i:i + n]) for _, i, n in layout]
     if view is not None:        # (the named tuple's _make without its length check: the layout has the count)
@@ -329,18 +330,22 @@ def _payload_fields(data, start: int, plen: int, spec: tuple):
 _SLOW_TYPES = ("HEARTBEAT", "COMMAND_ACK")
 
 
-def _fast_table(handlers: dict) -> dict:
-    """msgid -> (type, CRC_EXTRA, struct layout, field names, array layout, field view class) for every
-    handled message the whole-frame fast path decodes itself, and (type, CRC_EXTRA, None, None, None, None)
-    for every message of the dialect the codec has no handler for (counted only). Field names are in wire
-    order, the order of the unpacked values; the array layout is None without array fields, else one
-    (name, first value, count) per field, count 0 for a scalar (pymavlink's ``decode`` groups an array's
-    values into a list); the view class is a named tuple of the fields (None: SimpleNamespace)."""
+@functools.lru_cache(maxsize=4)
+def _fast_table(handled: frozenset) -> tuple:
+    """(table, CRC_EXTRA by msgid) of the whole-frame fast path. The table: msgid -> (type, CRC_EXTRA,
+    struct layout, field names, array layout, field view class, zero payload) for every message type in
+    ``handled`` that the fast path decodes itself, and (type, CRC_EXTRA, None, None, None, None, None) for
+    every message of the dialect not in it (counted only).
+    Field names are in wire order, the order of the unpacked values; the array layout is None without
+    array fields, else one (name, first value, count) per field, count 0 for a scalar (pymavlink's
+    ``decode`` groups an array's values into a list); the view class is a named tuple of the fields (None:
+    SimpleNamespace); the zero payload is the message's full payload size in zero bytes (what MAVLink 2's
+    truncation removed). Built once per set of types (the codecs share both dicts; nothing changes them)."""
     table = {}
     for msgid, cls in mavlink2.mavlink_map.items():
         name = cls.msgname
-        if name not in handlers:
-            table[msgid] = (name, cls.crc_extra, None, None, None, None)
+        if name not in handled:
+            table[msgid] = (name, cls.crc_extra, None, None, None, None, None)
             continue
         if name in _SLOW_TYPES or "s" in cls.unpacker.format:       # "s": a char array
             continue
@@ -356,8 +361,8 @@ def _fast_table(handlers: dict) -> dict:
             view = namedtuple(f"{name}_fields", names)
         except ValueError:                     # a field name a named tuple cannot take
             view = None
-        table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout, view)
-    return table
+        table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout, view, bytes(cls.unpacker.size))
+    return table, {msgid: spec[1] for msgid, spec in table.items()}
 
 
 # ------------------------------------------------------------------------------------------ codec
@@ -388,6 +393,7 @@ class Codec:
         self._sink = _Sink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
         self._mav.robust_parsing = True
+        self._signing = self._mav.signing        # (pymavlink keeps this one object; setup_signing fills it in)
         self._marker_mav = None
         self.target_system = int(target_system)
         self.target_component = int(target_component)
@@ -413,8 +419,7 @@ class Codec:
             "SERVO_OUTPUT_RAW": self._servo_output_raw,
         }
         #: msgid -> (type, CRC_EXTRA, struct layout or None (count only), wire-order field names)
-        self._fast = _fast_table(self._handlers)
-        self._fast_crc_extra = {msgid: spec[1] for msgid, spec in self._fast.items()}
+        self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
 
     # ------------------------------------------------------------------------------------ signing
     def setup_signing(self, secret_key: bytes, initial_timestamp: int, link_id: int = 0,
@@ -589,14 +594,13 @@ class Codec:
             h = parse_header(packet)
         except ValueError:
             h = None
-        if h is None or n < h.header_len + 2:
+        if h is None or n < h[4] + 2:        # (FrameHeader: size, msgid, sysid, compid, header_len)
             st.rx_garbage += 1
             st.rx_garbage_bytes += n
             return events
-        msgid, src, size = h.msgid, h.sysid, h.size
-        v2_plain = h.header_len == 10 and not packet[2] & 1
+        size, msgid, src, _, header_len = h
         spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
-        if spec is not None and self._mav.signing.secret_key is None and self.on_message_bytes is None:
+        if spec is not None and self._signing.secret_key is None and self.on_message_bytes is None:
             if spec[2] is None:
                 if self.target_system != 0:      # a message without handler, from a known target's link
                     if src != self.target_system:
@@ -605,7 +609,7 @@ class Codec:
                     st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
                     st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
                     return events
-            elif v2_plain and n == size:
+            elif n == size and header_len == 10 and not packet[2] & 1:       # an unsigned v2 frame, whole
                 if not self.packets_crc_checked and not crc_ok(packet, 0, 10, msgid, self._fast_crc_extra):
                     st.rx_bad_crc += 1
                     st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
@@ -706,35 +710,39 @@ class Codec:
         self.stats.last_error = f"{mtype}: non-finite field"
 
     # sensor messages ------------------------------------------------------------------------------
+    # (the finite checks of the per-sample handlers are spelled out: a call of _finite costs four times as much)
     def _highres_imu(self, m, ev: list) -> None:
         t_us = int(m.time_usec)
-        if (m.fields_updated & HIGHRES_IMU_ACCEL_GYRO_BITS) == HIGHRES_IMU_ACCEL_GYRO_BITS:
-            vals = (m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc)
-            if not _finite(*vals):
+        updated = m.fields_updated
+        if (updated & HIGHRES_IMU_ACCEL_GYRO_BITS) == HIGHRES_IMU_ACCEL_GYRO_BITS:
+            gx, gy, gz, ax, ay, az = m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc
+            if not (isfinite(gx) and isfinite(gy) and isfinite(gz) and isfinite(ax) and isfinite(ay)
+                    and isfinite(az)):
                 self._invalid("HIGHRES_IMU")
                 return
-            ev.append(_make_imu(t_us, vals[:3], vals[3:]))
-        if (m.fields_updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
+            ev.append(_make_imu(t_us, (gx, gy, gz), (ax, ay, az)))
+        if (updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
             mag = (m.xmag, m.ymag, m.zmag)
             if _finite(*mag):
                 ev.append(_make_mag(t_us, mag))
             else:
                 self._invalid("HIGHRES_IMU")
-        if self.baro_from == "HIGHRES_IMU" and m.fields_updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
+        if self.baro_from == "HIGHRES_IMU" and updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
             if _finite(m.pressure_alt):
                 ev.append(_make_baro(t_us, float(m.pressure_alt)))
             else:
                 self._invalid("HIGHRES_IMU")
 
     def _attitude(self, m, ev: list) -> None:
-        vals = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
-        if not _finite(*vals):
+        roll, pitch, yaw, p, q, r = m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed
+        if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(p) and isfinite(q)
+                and isfinite(r)):
             self._invalid("ATTITUDE")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(_make_attitude(t_us, vals[:3]))
+        ev.append(_make_attitude(t_us, (roll, pitch, yaw)))
         if self.body_rates:
-            ev.append(BodyRates(t_us, vals[3:]))
+            ev.append(BodyRates(t_us, (p, q, r)))
 
     def _attitude_quaternion(self, m, ev: list) -> None:
         q = (m.q1, m.q2, m.q3, m.q4)
@@ -749,15 +757,15 @@ class Codec:
             ev.append(BodyRates(t_us, rates))
 
     def _local_position(self, m, ev: list) -> None:
-        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
-        if not _finite(*vals):
+        x, y, z, vx, vy, vz = m.x, m.y, m.z, m.vx, m.vy, m.vz
+        if not (isfinite(x) and isfinite(y) and isfinite(z) and isfinite(vx) and isfinite(vy) and isfinite(vz)):
             self._invalid("LOCAL_POSITION_NED")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(_make_position(t_us, vals[0], vals[1]))
-        ev.append(_make_local_position(t_us, vals[:3], vals[3:]))
+        ev.append(_make_position(t_us, x, y))
+        ev.append(_make_local_position(t_us, (x, y, z), (vx, vy, vz)))
         if self.baro_from == "LOCAL_POSITION_NED":
-            ev.append(_make_baro(t_us, -vals[2]))
+            ev.append(_make_baro(t_us, -z))
 
     def _altitude(self, m, ev: list) -> None:
         if self.baro_from != "ALTITUDE":
@@ -881,15 +889,15 @@ class Codec:
             Normalised thrust 0..1 (scalar; pymavlink 2.4.50 has no thrust_body argument).
         """
         t_ms = int(time_boot_ms) & 0xFFFFFFFF
-        q = [float(c) for c in q_wxyz]
-        p, qr, r = (float(w) for w in body_rates_frd_rad_s)
+        qw, qx, qy, qz = map(float, q_wxyz)
+        p, qr, r = map(float, body_rates_frd_rad_s)
         fast = self._pack_fast(mavlink2.MAVLink_set_attitude_target_message,
-                               (t_ms, *q, p, qr, r, float(thrust_norm), self.target_system,
+                               (t_ms, qw, qx, qy, qz, p, qr, r, float(thrust_norm), self.target_system,
                                 self.target_component, int(type_mask)))
         if fast is not None:
             return fast
         msg = self._mav.set_attitude_target_encode(t_ms, self.target_system, self.target_component,
-                                                   int(type_mask), q, p, qr, r, float(thrust_norm))
+                                                   int(type_mask), [qw, qx, qy, qz], p, qr, r, float(thrust_norm))
         return self._pack(msg)
 
     def set_actuator_control_target(self, time_usec: int, controls, group_mlx: int = 0) -> bytes:

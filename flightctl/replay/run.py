@@ -38,6 +38,7 @@ import numpy as np
 from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
+from flightctl.records import rows_array
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
                                    TimedReplayLink)
@@ -132,7 +133,7 @@ class _ReplayCompanion(Companion):
         """The per-tick estimate: 't_us' (autopilot clock) [us], 'euler_rad' (n, 3) [rad], 'alt_m' [m, up]."""
         ticks = self.tick_log
         return {"t_us": np.asarray([t for t, _ in ticks], dtype=np.int64),
-                "euler_rad": np.asarray([k.est.euler_rad for _, k in ticks], dtype=float).reshape(-1, 3),
+                "euler_rad": rows_array([k.est.euler_rad for _, k in ticks], 3),
                 "alt_m": np.asarray([-k.est.pos_ned_m[2] for _, k in ticks], dtype=float)}
 
 
@@ -276,7 +277,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         if not scan.records:
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
         records = scan.records
-        ours = [r for r in records if _is_ours(r)]
+        ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
             meta = _read_meta(path)
@@ -350,8 +351,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
 
 
 def _reference_from_taps(comp: _ReplayCompanion) -> dict:
-    att = np.asarray(comp.ref_att, dtype=float).reshape(-1, 4)
-    alt = np.asarray(comp.ref_alt, dtype=float).reshape(-1, 2)
+    att, alt = rows_array(comp.ref_att, 4), rows_array(comp.ref_alt, 2)
     return {"att_t_us": att[:, 0].astype(np.int64), "att_euler_rad": att[:, 1:4],
             "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
 

@@ -209,7 +209,8 @@ class Companion:
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
-        self.codec = Codec(body_rates=False)     # (BodyRates: no branch of _on_event uses them)
+        # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
+        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw")
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog

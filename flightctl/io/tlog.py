@@ -29,6 +29,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -180,15 +181,21 @@ T_MIN_US, T_MAX_US = 946_684_800_000_000, 4_102_444_800_000_000
 _T_JUMP_US = 86_400_000_000
 
 
-class TlogRecord:
+class TlogRecord(NamedTuple):
     """One valid record: byte ``offset`` of its timestamp in the file, ``t_us`` (Unix [us], link bits
-    cleared), the raw ``packet`` and its header fields ``msgid``, ``sysid``, ``compid``."""
+    cleared), the raw ``packet`` and its header fields ``msgid``, ``sysid``, ``compid``. A named tuple
+    (immutable): a scan makes one per record, and the tuple costs a quarter of a class's ``__init__``."""
 
-    __slots__ = ("offset", "t_us", "packet", "msgid", "sysid", "compid")
+    offset: int
+    t_us: int
+    packet: bytes
+    msgid: int
+    sysid: int
+    compid: int
 
-    def __init__(self, offset, t_us, packet, msgid, sysid, compid) -> None:
-        self.offset, self.t_us, self.packet = offset, t_us, packet
-        self.msgid, self.sysid, self.compid = msgid, sysid, compid
+
+#: a TlogRecord from the tuple of its six fields (``_make`` without its Python-level call)
+_new_record = tuple.__new__
 
 
 class TlogScan:
@@ -304,7 +311,7 @@ class _FastScan:
                 p = o + 8
                 if not crc_ok(data, p, 10 if data[p] == 0xFD else 6, msgid, crcs):
                     return o, last_t          # scan_tlog's checks report it
-                append(TlogRecord(o, t_us, data[p:p + size], msgid, sysid, compid))
+                append(_new_record(TlogRecord, (o, t_us, data[p:p + size], msgid, sysid, compid)))
                 last_t = t_us
             ofs = int(ofs2)
             if k < len(self.out):

@@ -303,10 +303,6 @@ _make_local_position, _make_timesync = maker(LocalPosition), maker(Timesync)
 _new_tuple = tuple.__new__
 
 
-def _finite(*values: float) -> bool:
-    return all(map(math.isfinite, values))
-
-
 def _payload_fields(data, start: int, plen: int, spec: tuple):
     """The field view of a handled message's payload of plen bytes at data[start], as pymavlink's
     ``decode`` reads it: zero-padded to the message's size (MAVLink 2 truncates trailing zeros), unpacked
@@ -384,10 +380,15 @@ class Codec:
         ATTITUDE and ATTITUDE_QUATERNION give a BodyRates event besides their AttitudeSample (default);
         False leaves it out (the companion, which does not use it). The messages are checked and
         counted the same either way.
+    mag : bool
+        HIGHRES_IMU's magnetometer fields (when its fields_updated says so) give a MagSample (default);
+        False leaves them out, unread (a user whose estimator has no use for them, as the companion with
+        the Kalman filter: a fifth of the events of a flight). The message is counted the same either way.
     """
 
     def __init__(self, source_system: int = 245, source_component: int = 191, target_system: int = 0,
-                 target_component: int = 0, baro_from: str = "ALTITUDE", body_rates: bool = True) -> None:
+                 target_component: int = 0, baro_from: str = "ALTITUDE", body_rates: bool = True,
+                 mag: bool = True) -> None:
         if baro_from not in BARO_SOURCES:
             raise ValueError(f"baro_from must be one of {BARO_SOURCES}, got {baro_from!r}")
         self._sink = _Sink()
@@ -401,6 +402,8 @@ class Codec:
         #: ATTITUDE and ATTITUDE_QUATERNION also give a BodyRates event (False: the AttitudeSample only, for
         #: a user that has no use for them, as the companion; a fifth of the events of a flight)
         self.body_rates = bool(body_rates)
+        #: HIGHRES_IMU also gives a MagSample (False: not read, for a user that has no use for it)
+        self.mag = bool(mag)
         self.stats = CodecStats()
         #: optional callback receiving the raw bytes of every valid message from the target
         #: system (e.g. a .tlog writer), called before the message is decoded
@@ -710,7 +713,8 @@ class Codec:
         self.stats.last_error = f"{mtype}: non-finite field"
 
     # sensor messages ------------------------------------------------------------------------------
-    # (the finite checks of the per-sample handlers are spelled out: a call of _finite costs four times as much)
+    # (the handlers' finite checks are spelled out, math.isfinite per value: a helper taking *values, as
+    # before, cost four times as much)
     def _highres_imu(self, m, ev: list) -> None:
         t_us = int(m.time_usec)
         updated = m.fields_updated
@@ -721,14 +725,14 @@ class Codec:
                 self._invalid("HIGHRES_IMU")
                 return
             ev.append(_make_imu(t_us, (gx, gy, gz), (ax, ay, az)))
-        if (updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
-            mag = (m.xmag, m.ymag, m.zmag)
-            if _finite(*mag):
-                ev.append(_make_mag(t_us, mag))
+        if self.mag and (updated & HIGHRES_IMU_MAG_BITS) == HIGHRES_IMU_MAG_BITS:
+            mx, my, mz = m.xmag, m.ymag, m.zmag
+            if isfinite(mx) and isfinite(my) and isfinite(mz):
+                ev.append(_make_mag(t_us, (mx, my, mz)))
             else:
                 self._invalid("HIGHRES_IMU")
         if self.baro_from == "HIGHRES_IMU" and updated & HIGHRES_IMU_PRESSURE_ALT_BIT:
-            if _finite(m.pressure_alt):
+            if isfinite(m.pressure_alt):
                 ev.append(_make_baro(t_us, float(m.pressure_alt)))
             else:
                 self._invalid("HIGHRES_IMU")
@@ -745,16 +749,17 @@ class Codec:
             ev.append(BodyRates(t_us, (p, q, r)))
 
     def _attitude_quaternion(self, m, ev: list) -> None:
-        q = (m.q1, m.q2, m.q3, m.q4)
-        rates = (m.rollspeed, m.pitchspeed, m.yawspeed)
-        norm = math.sqrt(sum(c * c for c in q)) if _finite(*q) else float("nan")
-        if not (_finite(*rates) and math.isfinite(norm) and norm > 0.5):
+        w, x, y, z = m.q1, m.q2, m.q3, m.q4
+        p, q, r = m.rollspeed, m.pitchspeed, m.yawspeed
+        norm = math.sqrt(w * w + x * x + y * y + z * z) \
+            if isfinite(w) and isfinite(x) and isfinite(y) and isfinite(z) else float("nan")
+        if not (isfinite(p) and isfinite(q) and isfinite(r) and isfinite(norm) and norm > 0.5):
             self._invalid("ATTITUDE_QUATERNION")
             return
         t_us = int(m.time_boot_ms) * 1000
-        ev.append(_make_attitude(t_us, quaternion_to_euler(*(c / norm for c in q))))
+        ev.append(_make_attitude(t_us, quaternion_to_euler(w / norm, x / norm, y / norm, z / norm)))
         if self.body_rates:
-            ev.append(BodyRates(t_us, rates))
+            ev.append(BodyRates(t_us, (p, q, r)))
 
     def _local_position(self, m, ev: list) -> None:
         x, y, z, vx, vy, vz = m.x, m.y, m.z, m.vx, m.vy, m.vz
@@ -770,7 +775,7 @@ class Codec:
     def _altitude(self, m, ev: list) -> None:
         if self.baro_from != "ALTITUDE":
             return
-        if not _finite(m.altitude_local):
+        if not isfinite(m.altitude_local):
             self._invalid("ALTITUDE")
             return
         ev.append(_make_baro(int(m.time_usec), float(m.altitude_local)))

@@ -21,7 +21,7 @@ from flightctl.mavlink import (ActuatorOutputs, BodyRates, Codec, CommandAck, Ex
                                ardupilot_mode_name, ardupilot_mode_number, decode_px4_mode, px4_custom_mode,
                                px4_mode_from_name, signing_timestamp, timesync_offset_ns)
 from flightctl.mavlink.codec import ARDUCOPTER_MODES
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 KEY = bytes(range(32))
 PAD = b"\x00" * 300  # enough non-marker bytes to complete any claimed frame and let the codec rescan
@@ -131,6 +131,26 @@ def test_highres_imu_to_imu_sample_with_message_time_and_fields_updated():
     assert imu[0].gyro_frd_rad_s == pytest.approx(gyro, rel=1e-6)
     assert imu[0].accel_frd_m_s2 == pytest.approx(acc, rel=1e-6)
     assert of(ev, BaroSample) == [BaroSample(123_456_789, 12.5)]  # pressure_alt only where bit 11 is set
+
+
+def test_without_mag_the_imu_gives_no_mag_sample():
+    """Codec(mag=False) (the companion's with the Kalman filter): HIGHRES_IMU gives its ImuSample and
+    BaroSample, no MagSample and no verdict on its magnetometer fields, on every receive path; the message is
+    counted as by the default codec."""
+    v = Peer()
+    acc, gyro = (0.1, -0.2, -9.8), (0.01, 0.02, 0.03)
+    frames = [v.pack(v.mav.highres_imu_encode(1_000_000, *acc, *gyro, 0.2, 0.0, 0.4, 1013.0, 0, 12.5, 20.0, 0x1FFF)),
+              v.pack(v.mav.highres_imu_encode(1_005_000, *acc, *gyro, float("nan"), 0.0, 0.4, 1013.0, 0, 12.5, 20.0,
+                                              0x1FFF))]
+    for feed in (lambda c: c.feed(b"".join(frames)), lambda c: [e for f in frames for e in c.feed_packet(f)]):
+        full = Codec(target_system=1, target_component=1, baro_from="HIGHRES_IMU")
+        lean = Codec(target_system=1, target_component=1, baro_from="HIGHRES_IMU", mag=False)
+        ev_full, ev_lean = feed(full), feed(lean)
+        assert len(of(ev_full, MagSample)) == 1 and of(ev_lean, MagSample) == []
+        assert ev_lean == [e for e in ev_full if not isinstance(e, MagSample)]
+        assert len(of(ev_lean, ImuSample)) == len(of(ev_lean, BaroSample)) == 2
+        assert full.stats.rx_invalid == 1 and lean.stats.rx_invalid == 0      # the NaN magnetometer: not read
+        assert lean.stats.rx_messages == full.stats.rx_messages == 2
 
 
 def test_attitude_to_sample_and_body_rates():

@@ -152,3 +152,10 @@ def test_the_kf_estimators_kernels_are_compiled_before_the_heartbeat_wait(monkey
     assert order[0] == ("warm_up", True, True)
     assert any(isinstance(x, str) and x.startswith("waiting for an autopilot heartbeat") for x in order[1:])
     assert "no autopilot heartbeat" in summary.message
+
+
+@pytest.mark.parametrize("estimator, reads_mag", [("kf", False), ("none", False), ("raw", True)])
+def test_the_codec_reads_the_magnetometer_only_for_the_estimator_that_fuses_it(estimator, reads_mag):
+    """The raw-sensor EKF fuses MagSample; for the others the codec does not build it (a fifth of the events)."""
+    comp = Companion(CFG, _NoLink(), CompanionOptions(estimator=estimator), log=lambda s: None)
+    assert comp.codec.mag is reads_mag and comp.codec.body_rates is False

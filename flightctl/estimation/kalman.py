@@ -589,13 +589,8 @@ class KalmanEstimator:
         """Health of the filter. Before take-off (the arming condition): position and attitude known to
         5 cm / 0.05 rad (1 sigma). In flight only divergence counts (a non-finite covariance, or a
         position sigma over 1 m), so that a telemetry gap is reported by the staleness watchdog as what
-        it is."""
-        p = self.kf.P
-        if not kernels.all_finite(p):
-            return False
-        if in_flight:
-            return bool(p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)
-        return bool(p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
+        it is. (One compiled call, :func:`kernels.covariance_converged`.)"""
+        return bool(kernels.covariance_converged(self.kf.P, bool(in_flight)))
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a

@@ -92,6 +92,25 @@ def all_finite(a):
     return True
 
 
+#: the arming condition's variances: position (5 cm)^2 [m^2] and roll (0.05 rad)^2 [rad^2] (1 sigma); in flight a
+#: position variance of 1 m^2 is divergence
+ARM_POS_VAR_M2 = 0.05 ** 2
+ARM_ROLL_VAR_RAD2 = 0.05 ** 2
+FLIGHT_POS_VAR_M2 = 1.0
+
+
+@jit
+def covariance_converged(p, in_flight):
+    """The Kalman estimator's health from its covariance p (15 x 15, the state layout above): every element
+    finite, and in flight the north, east and down position variances below FLIGHT_POS_VAR_M2; before
+    take-off the north position's below ARM_POS_VAR_M2 and the roll's below ARM_ROLL_VAR_RAD2."""
+    if not all_finite(p):
+        return False
+    if in_flight:
+        return p[6, 6] < FLIGHT_POS_VAR_M2 and p[9, 9] < FLIGHT_POS_VAR_M2 and p[12, 12] < FLIGHT_POS_VAR_M2
+    return p[6, 6] < ARM_POS_VAR_M2 and p[0, 0] < ARM_ROLL_VAR_RAD2
+
+
 @jit
 def block_nis(y, s, a, b):
     """Normalised innovation squared y_g^T S_g^-1 y_g of rows a..b-1 of the innovation y and its
@@ -153,6 +172,7 @@ def warm_up() -> None:
     coupled_predict(f, np.zeros((nx, 6)), q, x, p, np.zeros(6), -9.81, 0.005)
     linear_predict(f, f, np.zeros((nx, 6)), q, x, p, np.zeros(6))
     all_finite(p)
+    covariance_converged(p, True)
     h = np.eye(3, nx)
     gate_update(h, np.eye(3), x, p, np.zeros(3), np.array([0]), np.array([3]))
     joseph_update(x, p, np.zeros(3), h, np.eye(3))

@@ -598,6 +598,27 @@ def test_all_finite_kernel_equals_numpy(n, m, entries):
     assert kernels.all_finite(a) == bool(np.all(np.isfinite(a)))
 
 
+@SET
+@given(st.lists(st.tuples(st.sampled_from([0, 96, 144, 192, 16, 224, 5]),      # flat: P[0,0], P[6,6], ...
+                          st.sampled_from([math.nan, math.inf, 0.0, 0.0024, 0.0025000000000000005, 0.0026,
+                                           0.99, 1.0, 2.0])), max_size=5), st.booleans())
+def test_converged_kernel_is_the_covariance_test(entries, in_flight):
+    """kernels.covariance_converged (KalmanEstimator.converged) is the test written out in numpy: all of P
+    finite, then the position variances below 1 m^2 in flight, or the north position's and the roll's below
+    (5 cm)^2 and (0.05 rad)^2 before take-off, the limits themselves excluded."""
+    p = np.eye(15) * 1e-4
+    for k, v in entries:
+        p.flat[k] = v
+    if in_flight:
+        want = bool(np.all(np.isfinite(p)) and p[6, 6] < 1.0 and p[9, 9] < 1.0 and p[12, 12] < 1.0)
+    else:
+        want = bool(np.all(np.isfinite(p)) and p[6, 6] < 0.05 ** 2 and p[0, 0] < 0.05 ** 2)
+    assert kernels.covariance_converged(p, in_flight) == want
+    est = _est()
+    est.kf.P = p
+    assert est.converged(in_flight) is want
+
+
 def test_a_measurement_reported_twice_is_fused_once():
     """ATTITUDE and ATTITUDE_QUATERNION of one attitude estimate (same kind, same time stamp) update the
     filter exactly as the sample alone does, and the repeat is counted; a later sample still fuses."""

@@ -212,17 +212,15 @@ def _geofence(pos: tuple | None, cfg: FailsafeConfig) -> str | None:
     return None
 
 
-def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig) -> tuple:
-    """(next_state, reason) for the NOMINAL rows of the table, after the stop requests."""
+def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, stale: str | None) -> tuple:
+    """(next_state, reason) for the NOMINAL rows of the table, after the stop requests; stale: the
+    staleness reason of the tick (:func:`_stale_reason`)."""
     if inp.stop_requests == 1:
         return LAND, "operator stop: landing"
     if engaged and not inp.in_offboard:
         return HANDBACK, f"pilot took over: mode {inp.mode}"
-    if inp.armed:
-        for reason in (_stale(inp.attitude_age_s, cfg.stale_attitude_s, "attitude"),
-                       _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude")):
-            if reason:
-                return LAND, reason
+    if inp.armed and stale:
+        return LAND, stale
     if engaged and not inp.estimator_converged:
         return LAND, "estimator not converged"
     if inp.armed:
@@ -232,13 +230,18 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig) ->
     return NOMINAL, None
 
 
-def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, cfg: FailsafeConfig) -> str | None:
+def _stale_reason(inp: FailsafeInputs, cfg: FailsafeConfig) -> str | None:
+    """Why the telemetry is stale (the attitude's age first, then the altitude's), or None."""
+    return (_stale(inp.attitude_age_s, cfg.stale_attitude_s, "attitude")
+            or _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude"))
+
+
+def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, stale: str | None) -> str | None:
     if state != NOMINAL:
         return f"failsafe {state}: {reason}"
     if not inp.estimator_converged:
         return "estimator not converged"
-    return (_stale(inp.attitude_age_s, cfg.stale_attitude_s, "attitude")
-            or _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude"))
+    return stale
 
 
 def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig) -> tuple:
@@ -258,6 +261,7 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
     (FailsafeMemory, FailsafeDecision)
     """
     engaged = mem.engaged or (inp.armed and inp.in_offboard)
+    stale = _stale_reason(inp, cfg)       # (read by the NOMINAL rows and the arming condition: once a tick)
     state, reason = mem.state, mem.reason
     land_mode_seen = mem.land_mode_seen
     command_land = False
@@ -266,7 +270,7 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
         state, reason = EXIT, "operator stop twice: exit now"
         command_land = inp.armed
     elif state == NOMINAL:
-        state, reason = _nominal_trigger(inp, engaged, cfg)
+        state, reason = _nominal_trigger(inp, engaged, cfg, stale)
         if state == LAND:
             command_land = inp.armed
     elif state == LAND:
@@ -284,7 +288,7 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
                                  since_us=inp.now_us if changed else mem.since_us)
     else:
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
-    block = _arm_block(inp, state, reason, cfg)
+    block = _arm_block(inp, state, reason, stale)
     # in field order (t_us, state, reason, changed, stream_setpoints, command_land, request_disarm,
     # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step, and the
     # dataclass's own constructor twice what flightctl.frozen.maker's does

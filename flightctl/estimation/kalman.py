@@ -71,8 +71,8 @@ _GATE_RESET_COUNT = 10          # consecutive rejections of one sensor after whi
 _SHADOW_ACCEL_STD_M_S2 = 0.3    # accelerometer sigma assumed for the pre-lift-off integration [m/s^2]
 _SHADOW_VEL_STD_M_S = 0.005     # velocity sigma added to it at lift-off (unmodelled ground release) [m/s]
 _MAX_PENDING_INPUTS = 256      # inputs queued ahead of the filter time (1.3 s at 200 Hz); beyond, the oldest applies
-#: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
 _make_estimate = maker(Estimate)    # Estimate(...), positional, at half the cost (flightctl.frozen)
+#: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
 _KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 #: the sensor groups of one stacked update, in stacking order, by bit mask (1 angle, 2 position, 4 baro,
 #: 8 rate, 16 accel, ``kalman_math.GROUP_BITS``; :meth:`KalmanEstimator._update_group`)

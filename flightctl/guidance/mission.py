@@ -20,10 +20,10 @@ import math
 import numpy as np
 
 from flightctl.frames import wrap_pi
+from flightctl.frozen import maker
 from flightctl.guidance.segments import compiled_reference_values, segment_table
 from flightctl.guidance.trajectory import duration_for_accel
 from flightctl.jit import JIT
-from flightctl.frozen import maker
 from flightctl.types import Reference
 
 _make_reference = maker(Reference)    # Reference(...), positional, at half the cost (flightctl.frozen)
@@ -113,7 +113,7 @@ class MissionReference:
                 return self._rest_ref
         # in field order (pos, vel, acc, yaw, tilt, tilt rate, tilt accel, phase, landing, yaw rate, yaw accel)
         ref = _make_reference(pos, vel, acc, yaw[0], tilt, rate, accel, "land" if landing else "goto", landing,
-                        yaw[1], yaw[2])
+                              yaw[1], yaw[2])
         if key is not None:
             self._rest_key, self._rest_ref = key, ref
         return ref

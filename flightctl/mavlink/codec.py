@@ -58,9 +58,9 @@ from __future__ import annotations
 import functools
 import math
 import struct
-from math import isfinite
 from collections import namedtuple
 from dataclasses import dataclass, field
+from math import isfinite
 from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -421,7 +421,7 @@ class Codec:
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
             "SERVO_OUTPUT_RAW": self._servo_output_raw,
         }
-        #: msgid -> (type, CRC_EXTRA, struct layout or None (count only), wire-order field names)
+        #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
 
     # ------------------------------------------------------------------------------------ signing

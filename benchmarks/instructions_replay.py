@@ -1,4 +1,4 @@
-"""Instructions executed by one .tlog replay (the figure of bench_replay.py's section 1), counted by valgrind.
+"""Instructions executed by one replay (by default bench_replay.py's section 1, the .tlog), counted by valgrind.
 
 Timings on a shared machine move by +-10 % from one run to the next; an instruction count does not (the same
 code, inputs and interpreter give the same count to within about 0.1 %, whatever else the machine is
@@ -13,6 +13,8 @@ about 20 minutes: valgrind reports another CPU than the real one, so numba compi
 it (and caches them; later runs take about a minute).
 
 Run:  python benchmarks/instructions_replay.py [--out FILE]     (FILE: keep the callgrind profile)
+      python benchmarks/instructions_replay.py --file tests/data/logs/px4_auavx21_handheld_pyulog_sample.ulg \
+          --estimator raw                                       (section 2's replay)
 """
 
 from __future__ import annotations
@@ -37,13 +39,13 @@ import os, sys, time
 from pathlib import Path
 from flightctl.config import load_config
 from flightctl.replay.run import ReplayOptions, replay_file
-tlog, flags = Path(sys.argv[1]), Path(sys.argv[2])
+tlog, flags, est = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3] or None
 loader = lambda extra: load_config(None, overrides=list(extra))
-replay_file(tlog, loader, ReplayOptions())
+replay_file(tlog, loader, ReplayOptions(estimator=est))
 (flags / "ready").touch()
 while not (flags / "go").exists():
     time.sleep(0.02)
-res = replay_file(tlog, loader, ReplayOptions())
+res = replay_file(tlog, loader, ReplayOptions(estimator=est))
 print("ticks", len(res.ticks["t_us"]), "records", res.messages, flush=True)
 del res
 (flags / "done").touch()
@@ -66,6 +68,8 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout_s: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="keep the callgrind profile here (callgrind_annotate)")
+    ap.add_argument("--file", type=Path, default=TLOG, help="the log to replay (default: the golden nominal .tlog)")
+    ap.add_argument("--estimator", default="", help="'kf' or 'raw' (default: the recording's, else kf)")
     args = ap.parse_args()
     if shutil.which("valgrind") is None or shutil.which("callgrind_control") is None:
         raise SystemExit("needs valgrind and callgrind_control (Debian: apt install valgrind)")
@@ -75,7 +79,7 @@ def main() -> None:
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
         # sys.executable itself, not a wrapper script (valgrind would count the wrapper and stop at its exec)
         cmd = ["valgrind", "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}",
-               sys.executable, "-c", _CHILD, str(TLOG), str(flags)]
+               sys.executable, "-c", _CHILD, str(args.file.resolve()), str(flags), args.estimator]
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             _wait_for(flags / "ready", proc, 3600.0)
@@ -95,8 +99,8 @@ def main() -> None:
         raise SystemExit(f"no count in valgrind's output:\n{text[-2000:]}")
     n = int(refs.group(1).replace(",", ""))
     ticks, records = int(counts.group(1)), int(counts.group(2))
-    print(f"tlog replay ({TLOG.name}, {records} records, {ticks} control ticks): {n:,} instructions, "
-          f"{n / records:,.0f} per record, {n / ticks:,.0f} per control tick")
+    print(f"replay of {args.file.name} ({records} records or items, {ticks} control ticks): {n:,} instructions, "
+          f"{n / records:,.0f} per record or item, {n / ticks:,.0f} per control tick")
     if args.out:
         print(f"profile: {args.out} (callgrind_annotate {args.out})")
 

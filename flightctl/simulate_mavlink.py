@@ -122,7 +122,8 @@ class _LockstepRun:
         self.vehicle = link.server.vehicle
         self.estimator, self.switching, self.profile = estimator, switching, profile
         self.opts = CompanionOptions(output="actuator", tick_source="telemetry", estimator=estimator)
-        self.codec = Codec()
+        # the companion's codec: no BodyRates (nothing here reads them), MagSample for the raw-sensor EKF only
+        self.codec = Codec(body_rates=False, mag=estimator == "raw")
         self.core = None
         self.hb = None
         self.acks: dict = {}

@@ -10,8 +10,8 @@
 3. The same for the ArduPilot log (log171.bin) and the time spent reading each log alone.
 
 Each figure is the best of ``--repeat`` runs (the machines are shared; the best run is the least
-disturbed). The first replay of a process also loads numba's compiled kernels from its disk cache (about
-0.3-0.4 s, once per process); the best-of figures leave that out.
+disturbed); the replays' medians are printed beside them. The first replay of a process also loads numba's
+compiled kernels from its disk cache (about 0.3-0.4 s, once per process); the best-of figures leave that out.
 
 ``--stages`` adds, for each replay, an instrumented run that splits its time into stages (exclusive CPU
 time per function: reader, replay link, estimator, codec, guidance, controller, mapping, failsafe, the
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 from pathlib import Path
 
@@ -35,12 +36,13 @@ BIN = ROOT / "tests" / "data" / "logs" / "ardupilot_copter33_pixhawk_dkla_log171
 
 
 def _best(fn, repeat: int) -> tuple:
-    best, out = float("inf"), None
+    """(best wall time [s], the last result, median wall time [s]) of ``repeat`` calls of ``fn()``."""
+    times, out = [], None
     for _ in range(repeat):
         t = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        times.append(time.perf_counter() - t)
+    return min(times), out, statistics.median(times)
 
 
 def _pymavlink_parse(path: Path) -> int:
@@ -163,27 +165,29 @@ def main() -> None:
     loader = lambda extra: load_config(None, overrides=list(extra))  # noqa: E731
 
     n_records = len(scan_tlog(TLOG.read_bytes()).records)
-    t_pm, n_pm = _best(lambda: _pymavlink_parse(TLOG), args.repeat)
-    t_rp, res = _best(lambda: replay_file(TLOG, loader, ReplayOptions()), args.repeat)
+    t_pm, n_pm, _ = _best(lambda: _pymavlink_parse(TLOG), args.repeat)
+    t_rp, res, med_rp = _best(lambda: replay_file(TLOG, loader, ReplayOptions()), args.repeat)
     print(f"1. tlog replay ({TLOG.name}, {TLOG.stat().st_size / 1e6:.2f} MB, {n_records} records, "
           f"{len(res.ticks['t_us'])} control ticks):")
     print(f"   pymavlink alone: {n_pm / t_pm:9.0f} msg/s ({t_pm:.3f} s)")
     print(f"   flightctl replay: {n_records / t_rp:8.0f} msg/s ({t_rp:.3f} s) with estimator + controller; "
           f"{n_records / t_rp / (n_pm / t_pm):.2f} x pymavlink's parse rate; "
           f"{t_rp / len(res.ticks['t_us']) * 1e6:.0f} us per control tick; target >= 50000 msg/s")
+    print(f"   (median of the {args.repeat} flightctl replays: {n_records / med_rp:.0f} msg/s)")
     if args.stages:
         _print_stages(TLOG.name, lambda: replay_file(TLOG, loader, ReplayOptions()))
 
     for path, label in ((ULG, "2. PX4 sample.ulg"), (BIN, "3. ArduPilot log171.bin")):
-        t_read, data = _best(lambda: read_log(path), args.repeat)
+        t_read, data, _ = _best(lambda: read_log(path), args.repeat)
         span = data.duration_s
         print(f"{label} ({span:.1f} s of log, {data.counts.get('ImuSample', 0)} IMU samples at "
               f"{data.imu_rate_hz:.0f} Hz): read {t_read:.3f} s")
         for rate in (200.0, 50.0):
-            t, r = _best(lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)),
-                         args.repeat)
+            t, r, med = _best(lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)),
+                              args.repeat)
             print(f"   --estimator raw --rate {rate:.0f}: {t:.3f} s = {span / t:6.1f} x real time "
-                  f"({len(r.ticks['t_us'])} ticks){'; target >= 100x' if path == ULG else ''}")
+                  f"({len(r.ticks['t_us'])} ticks; median {span / med:.1f} x)"
+                  f"{'; target >= 100x' if path == ULG else ''}")
             if args.stages:
                 _print_stages(f"{path.name} --rate {rate:.0f}",
                               lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)))

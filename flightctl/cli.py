@@ -179,10 +179,9 @@ def _cmd_replay(args) -> int:
         print(format_compare(cmp))
     if res.table is not None and res.table.exists():
         print(f"table: {res.table}")
-    from flightctl.plots import plot_compare, plot_flight
-
     if args.plot is not None and res.table is not None and res.table.exists() and len(res.ticks["t_us"]) > 1:
         from flightctl.io.flightlog import read_flight_table
+        from flightctl.plots import plot_flight
 
         try:
             for p in plot_flight(read_flight_table(res.table), args.plot, prefix="replay"):
@@ -190,6 +189,8 @@ def _cmd_replay(args) -> int:
         except ValueError as exc:
             print(f"warning: no flight figures: {exc}", file=sys.stderr)
     if args.compare and cmp.get("samples"):       # the plot of both estimates: --plot DIR, else --out
+        from flightctl.plots import plot_compare
+
         print(plot_compare(cmp["series"], args.plot if args.plot is not None else out, faults=cmp["faults"]))
     if args.json:
         write_json(args.json, result_dict(res, cmp))

@@ -813,6 +813,9 @@ class Companion:
         smc_kernel.warm_up()
         segments.warm_up()
         mapping_kernel.warm_up()
+        # The wait below counts from the last clock snapshot: take one after the compile, or a first run's
+        # compile would use up the heartbeat timeout before any waiting (a replay's clock has not moved)
+        self._now_us = self._snapshot()
         self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
         if not self._run_for(o.heartbeat_timeout_s, lambda: self.hb is not None, "waiting for a heartbeat"):
             raise CompanionError(f"no autopilot heartbeat within {o.heartbeat_timeout_s:.0f} s "

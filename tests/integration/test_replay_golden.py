@@ -134,28 +134,36 @@ def test_live_dry_run_replays_to_the_same_table(tmp_path):
 def test_flight_stopped_by_sigint_replays_identically(tmp_path):
     """Ctrl-C mid-flight (real time): the companion lands and disarms; it recorded where it saw the stop
     (a stop marker), so the replay stops at the same tick and every packet comes out the same."""
+    import os
     import signal
     import subprocess
     import sys
     import time
 
     rec = tmp_path / "sig"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--profile", "short", "--record",
                              str(rec), "--json", str(tmp_path / "s.json")],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and not (rec / "flight.tlog").exists():
-            time.sleep(0.1)
-        time.sleep(6.0)                                   # well into the mission
+        # The stop goes in once the mission flies, not at a fixed time after the start: the first run after
+        # an install compiles the kernels for about 20 s before it even waits for the autopilot
+        lines: list = []
+        for line in proc.stdout:                          # ends when the process does
+            lines.append(line)
+            if "offboard: flying" in line:
+                break
+        else:
+            pytest.fail("never reached offboard:\n" + "".join(lines))
+        time.sleep(2.5)                                   # well into the mission (the short profile flies ~9 s)
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)
+        rest, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=10)
         proc.stdout.close()
-    assert proc.returncode == 3
+    assert proc.returncode == 3, "".join(lines) + rest
     live = json.loads((tmp_path / "s.json").read_text())
     assert live["failsafe"].startswith("operator stop")
     res = replay_file(rec / "flight.tlog", _loader, ReplayOptions(out_dir=tmp_path / "o"))

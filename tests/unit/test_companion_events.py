@@ -154,6 +154,27 @@ def test_the_kf_estimators_kernels_are_compiled_before_the_heartbeat_wait(monkey
     assert "no autopilot heartbeat" in summary.message
 
 
+def test_a_slow_first_compile_does_not_use_up_the_heartbeat_timeout(monkeypatch):
+    """The first run after an install compiles the kernels (about 17 s, more than the 10 s heartbeat timeout)
+    before the heartbeat wait: the wait's 10 s count from its own start, so a heartbeat 2 s into the wait is
+    taken (before the fix the wait counted from the clock snapshot taken before the compile and ended at once)."""
+    from flightctl import companion as C
+    from flightctl.replay.link import ReplayClock, TimedEventLink
+
+    clock = ReplayClock(1_000_000)
+    monkeypatch.setattr(C.kalman, "warm_up", lambda est_cfg, vehicle: clock.advance_s(17.0))
+    hb = ev.Heartbeat(1, 1, "PX4", 12, 2, 129, 6 << 16, 4, False, "AUTO.LOITER")
+    link = TimedEventLink([(clock.t_us + 19_000_000, hb)], clock)
+    lines: list = []
+    comp = Companion(CFG, link, CompanionOptions(estimator="kf", heartbeat_timeout_s=10.0, telemetry_timeout_s=0.5,
+                                                 dry_run=True),
+                     clock=clock, wall_us=clock.wall_us, log=lines.append, clock_us=clock.now_us)
+    summary = comp.run()
+    assert comp.hb == hb, lines
+    assert "autopilot: PX4 (system 1), mode AUTO.LOITER, disarmed" in lines
+    assert "no autopilot heartbeat" not in summary.message
+
+
 @pytest.mark.parametrize("estimator, reads_mag", [("kf", False), ("none", False), ("raw", True)])
 def test_the_codec_reads_the_magnetometer_only_for_the_estimator_that_fuses_it(estimator, reads_mag):
     """The raw-sensor EKF fuses MagSample; for the others the codec does not build it (a fifth of the events)."""

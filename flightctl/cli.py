@@ -196,8 +196,8 @@ def _cmd_replay(args) -> int:
         write_json(args.json, result_dict(res, cmp))
     if sp.get("compared") == "bytes" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
         if res.warnings:
-            print("warning: the replay departs from the recorded setpoints (expected: part of the file was "
-                  "unreadable)", file=sys.stderr)
+            print("warning: the replay departs from the recorded setpoints (expected after the warnings above)",
+                  file=sys.stderr)
         else:
             print("the replay does not reproduce the recorded setpoints", file=sys.stderr)
             return 1

@@ -281,6 +281,12 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
             meta = _read_meta(path)
+            if not path.with_name(META_NAME).exists():
+                warnings.append(
+                    f"no {META_NAME} next to {path.name} (a flightctl recording): replayed with the default options "
+                    "(profile, rate, estimator, failsafe limits, --set overrides), so where the flight used others the "
+                    "setpoints depart from the recorded ones; keep the meta file with its .tlog, or give --profile, "
+                    "--output, --rate and --estimator")
         est = opts.estimator or meta.get("estimator", "kf")
         if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
             mode = "lockstep"

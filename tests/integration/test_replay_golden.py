@@ -119,6 +119,32 @@ def test_two_replays_are_bit_identical(tmp_path):
     assert len(outs[0][0]) > 100_000
 
 
+def test_a_recording_without_its_meta_file_is_warned_and_the_meta_file_restores_it(tmp_path, capsys):
+    """flight.tlog copied without flight.meta.json: replayed on the default options (the golden flight flew the
+    short profile, so its setpoints depart), with a warning that names the missing file, exit 0; with the meta
+    file copied too, every setpoint is reproduced and nothing is warned."""
+    import shutil
+
+    alone, both = tmp_path / "alone", tmp_path / "both"
+    alone.mkdir()
+    both.mkdir()
+    shutil.copy(GOLDEN / "nominal" / "flight.tlog", alone / "flight.tlog")
+    for f in ("flight.tlog", "flight.meta.json"):
+        shutil.copy(GOLDEN / "nominal" / f, both / f)
+    rc = main(["replay", str(alone / "flight.tlog"), "--out", str(tmp_path / "o1"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert "warning: no flight.meta.json next to flight.tlog" in err
+    assert "departs from the recorded setpoints (expected after the warnings above)" in err
+    rc = main(["replay", str(both / "flight.tlog"), "--out", str(tmp_path / "o2"), "--quiet"])
+    captured = capsys.readouterr()
+    assert rc == 0 and "warning" not in captured.err, captured.err
+    import re
+
+    matched, recorded = map(int, re.search(r"setpoints vs the recording: (\d+)/(\d+) identical", captured.out).groups())
+    assert matched == recorded > 2000
+
+
 def test_live_dry_run_replays_to_the_same_table(tmp_path):
     """A live --dry-run against the real-time SITL, recorded and replayed: the replay's per-tick table
     (estimates, references, U1-U4, would-be setpoints) is byte-identical to the one written live."""

@@ -294,7 +294,7 @@ def _cmd_fly(argv) -> int:
         print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
               file=sys.stderr)
         return 2
-    server = thread = None
+    server = thread = link = None
     tick_source = "wall"
     try:
         if args.in_process:
@@ -306,12 +306,12 @@ def _cmd_fly(argv) -> int:
         elif args.connect is None:
             from sitl.server import SitlServer, UdpLinkSpec
 
-            port = _free_udp_port()
+            # listen before the SITL sends its first telemetry, on a port the OS picks as it binds
+            link = Link("udpin:127.0.0.1:0")
+            url = link.spec.device
             server = SitlServer(cfg, lockstep=not args.realtime, speed=1.0 if args.realtime else 0.0,
-                                udp_links=[UdpLinkSpec("offboard", "127.0.0.1", port, 0, "onboard")],
+                                udp_links=[UdpLinkSpec("offboard", "127.0.0.1", link.local_port, 0, "onboard")],
                                 tcp_port=0, seed=args.seed, stats_interval_s=0.0)
-            url = f"udpin:127.0.0.1:{port}"
-            link = Link(url)                  # listen before the SITL sends its first telemetry
             server.open()
             thread = threading.Thread(target=server.run, name="sitl", daemon=True)
             thread.start()
@@ -323,6 +323,8 @@ def _cmd_fly(argv) -> int:
         print(f"flightctl: {exc}", file=sys.stderr)
         if server is not None:
             server.request_stop()
+        if link is not None:
+            link.close()
         return 2
     tau = args.rate_tau
     if tau is None:

@@ -7,13 +7,16 @@ left to :class:`flightctl.mavlink.codec.Codec` so that garbage is counted, not r
   serial as ``/dev/ttyACM0,921600`` (or ``/dev/ttyACM0`` at 57600 baud);
 * MAVSDK-style URLs: ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcp://HOST:PORT``,
   ``serial:///dev/ttyACM0:921600``; the deprecated ``udp://HOST:PORT`` means ``udpin``.
+
+``udpin:HOST:0`` listens on a port the operating system picks when it binds (the bundled SITL's link, with
+no window between choosing a free port and binding it); the open link's ``spec`` then names that port.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 class LinkError(RuntimeError):
@@ -46,11 +49,11 @@ def parse_url(url: str) -> LinkSpec:
         scheme = "udpin" if scheme == "udp" else scheme
         if scheme == "udpin" and rest.startswith(":"):
             rest = "0.0.0.0" + rest          # MAVSDK's udp://:14540 listens on every interface
-        _host_port(rest, url)
+        _host_port(rest, url, any_port=scheme == "udpin")
         return LinkSpec(f"{scheme}:{rest}", 0, scheme)
     for scheme in ("udpin", "udpout", "tcpin", "tcp"):
         if url.startswith(scheme + ":"):
-            _host_port(url[len(scheme) + 1:], url)
+            _host_port(url[len(scheme) + 1:], url, any_port=scheme == "udpin")
             return LinkSpec(url, 0, scheme)
     if url.startswith("udp:"):
         _host_port(url[4:], url)
@@ -65,9 +68,10 @@ def parse_url(url: str) -> LinkSpec:
                     "tcp:HOST:PORT, /dev/ttyX,BAUD or udpin:// / udpout:// URLs")
 
 
-def _host_port(text: str, url: str) -> tuple[str, int]:
+def _host_port(text: str, url: str, any_port: bool = False) -> tuple[str, int]:
+    """(host, port) of ``HOST:PORT``; port 0 (the OS picks one) only where ``any_port`` (a udpin listener)."""
     host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+    if not sep or not host or not port.isdigit() or not (0 if any_port else 1) <= int(port) < 65536:
         raise LinkError(f"bad HOST:PORT in {url!r}")
     return host, int(port)
 
@@ -93,11 +97,13 @@ class Link:
             if kind in ("udpin", "udpout"):
                 import socket
 
-                host, port = _host_port(self.spec.device.split(":", 1)[1], url)
+                host, port = _host_port(self.spec.device.split(":", 1)[1], url, any_port=kind == "udpin")
                 self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
                 if kind == "udpin":
                     self.sock.bind((host, port))
+                    if port == 0:            # the port the OS picked, named in the spec
+                        self.spec = replace(self.spec, device=f"udpin:{host}:{self.sock.getsockname()[1]}")
                 else:
                     self.sock.bind(("", 0))
                     self.peer = (host, port)
@@ -117,6 +123,11 @@ class Link:
             if self.sock is not None:
                 self.sock.close()
             raise LinkError(f"cannot open {url!r}: {exc}") from exc
+
+    @property
+    def local_port(self) -> int | None:
+        """The UDP port this link's socket is bound to (udpin: the one it listens on), else None."""
+        return self.sock.getsockname()[1] if self.sock is not None else None
 
     def fileno(self) -> int:
         """File descriptor for select(), or -1 when the connection has none."""

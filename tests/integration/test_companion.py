@@ -180,15 +180,14 @@ def test_garbage_and_wrong_system_are_dropped_and_counted():
 
     from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-    from flightctl.cli import _free_udp_port
     from flightctl.companion import Companion, CompanionOptions
     from flightctl.config import load_config
     from flightctl.io.link import Link
     from sitl.server import SitlServer, UdpLinkSpec
 
     cfg = load_config()
-    port = _free_udp_port()
-    link = Link(f"udpin:127.0.0.1:{port}")
+    link = Link("udpin:127.0.0.1:0")                  # the OS picks the port as it binds
+    port = link.local_port
     srv = SitlServer(cfg, lockstep=True, speed=0.0, udp_links=[UdpLinkSpec("o", "127.0.0.1", port, 0, "onboard")],
                      tcp_port=0, stats_interval_s=0.0)
     srv.open()
@@ -268,7 +267,6 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
 
     from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-    from flightctl.cli import _free_udp_port
     from flightctl.companion import Companion, CompanionOptions
     from flightctl.config import load_config
     from flightctl.io.link import Link
@@ -280,8 +278,8 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
     gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs_sock.bind(("127.0.0.1", 0))
     gcs_port = gcs_sock.getsockname()[1]
-    port = _free_udp_port()
-    link = Link(f"udpin:127.0.0.1:{port}")
+    link = Link("udpin:127.0.0.1:0")
+    port = link.local_port
     srv = SitlServer(cfg, lockstep=True, speed=0.0, tcp_port=0, stats_interval_s=0.0,
                      udp_links=[UdpLinkSpec("o", "127.0.0.1", port, 0, "onboard"),
                                 UdpLinkSpec("gcs", "127.0.0.1", gcs_port, 0, "normal")])

@@ -66,3 +66,24 @@ def test_udpin_round_trip_on_loopback():
     finally:
         peer.close()
         link.close()
+
+
+def test_udpin_port_0_listens_on_a_port_the_os_picks_and_names_it():
+    """The bundled SITL's link: no window between choosing a free port and binding it."""
+    link = Link("udpin:127.0.0.1:0")
+    try:
+        port = link.local_port
+        assert 0 < port < 65536 and link.spec.device == f"udpin:127.0.0.1:{port}"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(b"\xfd\x00", ("127.0.0.1", port))
+            deadline = time.monotonic() + 2.0
+            got = b""
+            while not got and time.monotonic() < deadline:
+                got = link.recv()
+                time.sleep(0.01)
+        assert got == b"\xfd\x00"
+    finally:
+        link.close()
+    for bad in ("udpout:127.0.0.1:0", "tcp:127.0.0.1:0", "udpout://127.0.0.1:0"):
+        with pytest.raises(LinkError):
+            parse_url(bad)

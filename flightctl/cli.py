@@ -389,14 +389,6 @@ def new_flight_dir() -> Path:
     return path
 
 
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)

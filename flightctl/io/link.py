@@ -56,7 +56,7 @@ def parse_url(url: str) -> LinkSpec:
             _host_port(url[len(scheme) + 1:], url, any_port=scheme == "udpin")
             return LinkSpec(url, 0, scheme)
     if url.startswith("udp:"):
-        _host_port(url[4:], url)
+        _host_port(url[4:], url, any_port=True)
         return LinkSpec("udpin:" + url[4:], 0, "udpin")
     if url.startswith("/") or url.upper().startswith("COM"):
         path, _, baud = url.partition(",")

@@ -233,9 +233,13 @@ def test_garbage_and_wrong_system_are_dropped_and_counted():
 
 def test_connect_to_a_separate_sitl_process(tmp_path):
     """The real-drone path: `python -m sitl` in its own process (real time, PX4), `flightctl --connect`."""
-    from flightctl.cli import _free_udp_port
+    import socket
 
-    port = _free_udp_port()
+    # (the port is looked up, then bound by the companion: a window of a few tens of ms in which another
+    # socket could take it; the bundled SITL's link binds port 0 instead, which this real-drone path cannot)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--udp-out", f"127.0.0.1:{port}", "-q",
                              "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:

@@ -123,6 +123,7 @@ def test_a_recording_without_its_meta_file_is_warned_and_the_meta_file_restores_
     """flight.tlog copied without flight.meta.json: replayed on the default options (the golden flight flew the
     short profile, so its setpoints depart), with a warning that names the missing file, exit 0; with the meta
     file copied too, every setpoint is reproduced and nothing is warned."""
+    import re
     import shutil
 
     alone, both = tmp_path / "alone", tmp_path / "both"
@@ -139,8 +140,6 @@ def test_a_recording_without_its_meta_file_is_warned_and_the_meta_file_restores_
     rc = main(["replay", str(both / "flight.tlog"), "--out", str(tmp_path / "o2"), "--quiet"])
     captured = capsys.readouterr()
     assert rc == 0 and "warning" not in captured.err, captured.err
-    import re
-
     matched, recorded = map(int, re.search(r"setpoints vs the recording: (\d+)/(\d+) identical", captured.out).groups())
     assert matched == recorded > 2000
 

@@ -180,10 +180,11 @@ def _first_armed_ap_clock_us(events) -> int | None:
     return None
 
 
-def _read_meta(path: Path) -> dict:
+def _read_meta(path: Path) -> dict | None:
+    """The recorded options in the flight meta file next to ``path``; None when there is no such file."""
     meta = path.with_name(META_NAME)
     if not meta.exists():
-        return {}
+        return None
     try:
         d = json.loads(meta.read_text())
         return dict(d.get("options", {}))
@@ -281,7 +282,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
             meta = _read_meta(path)
-            if not path.with_name(META_NAME).exists():
+            if meta is None:
+                meta = {}
                 warnings.append(
                     f"no {META_NAME} next to {path.name} (a flightctl recording): replayed with the default options "
                     "(profile, rate, estimator, failsafe limits, --set overrides), so where the flight used others the "

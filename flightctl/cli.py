@@ -77,6 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     _sitl_options(sub.add_parser("sitl", help="the bundled SITL: the simulated quadcopter over MAVLink "
                                               "(same as python -m sitl)"))
+    # flightctl identify (flightctl/identify/cli.py owns its options)
+    from flightctl.identify.cli import configure_parser as _identify_options
+
+    _identify_options(sub.add_parser("identify", help="a short, bounded flight that measures the vehicle "
+                                                      "(hover thrust, thrust curve, rate response, telemetry) and "
+                                                      "writes a vehicle params file"))
     return parser
 
 
@@ -392,7 +398,7 @@ def new_flight_dir() -> Path:
 def main(argv=None) -> int:
     """Entry point of the ``flightctl`` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("study", "plot", "sitl", "replay"):
+    if not argv or argv[0] not in ("study", "plot", "sitl", "replay", "identify"):
         try:
             return _cmd_fly(argv)
         except ConfigError as exc:
@@ -406,6 +412,10 @@ def main(argv=None) -> int:
             return _cmd_plot(args)
         if args.command == "replay":
             return _cmd_replay(args)
+        if args.command == "identify":
+            from flightctl.identify.cli import run as _identify_run
+
+            return _identify_run(args)
         if args.command == "sitl":
             from sitl.cli import run as _sitl_run
 

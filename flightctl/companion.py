@@ -150,6 +150,10 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: a setpoint source that flies instead of the mission once offboard is confirmed (flightctl identify):
+    #: ``setpoint(companion, tick, t_us) -> (Setpoint, U)``, ``over(companion) -> bool`` and, if it has one,
+    #: ``on_event(event)`` with every decoded event; None: the SMC flies the mission profile
+    setpoints: object | None = None
 
 
 @dataclass
@@ -211,6 +215,7 @@ class Companion:
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
         self.codec = Codec(body_rates=False, mag=opts.estimator == "raw")
+        self._event_tap = getattr(opts.setpoints, "on_event", None)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -351,6 +356,8 @@ class Companion:
         """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
         (:attr:`_sample_names`, :attr:`_event_handlers`; a subclass is looked up by its bases once and then
         cached, so that it is taken as its base type was)."""
+        if self._event_tap is not None:
+            self._event_tap(e)
         kind = type(e)
         name = self._sample_names.get(kind)
         if name is None:
@@ -601,6 +608,8 @@ class Companion:
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.setpoint(self, tick, t_us)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
@@ -888,6 +897,8 @@ class Companion:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.over(self)
         if not self.core.controller.idle:
             return False
         on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True

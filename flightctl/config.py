@@ -45,14 +45,39 @@ class ConfigError(ValueError):
 
 def _f(unit: str | None, doc: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
        hi_open: bool = False, length: int | None = None, choices: tuple[str, ...] | None = None,
-       kinds: tuple[str, ...] | None = None, default: Any = MISSING) -> Any:
-    """Declare a config field with its validation metadata (``kinds``: segment kinds it applies to)."""
+       kinds: tuple[str, ...] | None = None, default: Any = MISSING, optional: bool = False) -> Any:
+    """Declare a config field with its validation metadata (``kinds``: segment kinds it applies to;
+    ``optional``: the key may be left out of the file, and then takes ``default``)."""
     md = {"unit": unit, "min": lo, "max": hi, "min_open": lo_open, "max_open": hi_open, "length": length,
-          "choices": choices, "kinds": kinds, "doc": doc}
+          "choices": choices, "kinds": kinds, "doc": doc, "optional": optional}
     return field(metadata=md) if default is MISSING else field(default=default, metadata=md)
 
 
 # ----------------------------------------------------------------------------------------------- vehicle
+@dataclass(frozen=True)
+class IdentifiedVehicle:
+    """What ``flightctl identify`` measured (the ``identified`` block of a vehicle file it wrote)."""
+    autopilot: str = _f(None, "autopilot flown, as its HEARTBEAT names it (PX4, ArduPilot)")
+    firmware: str = _f(None, "autopilot firmware version (AUTOPILOT_VERSION), or 'unknown'")
+    date_utc: str = _f(None, "when the identification flight was flown, ISO 8601 UTC")
+    hover_thrust: float = _f("-", "normalised thrust that holds hover (measured in the hold)", 0.02, 0.98)
+    hover_thrust_fit: float = _f("-", "hover thrust where the fitted thrust curve gives zero acceleration", 0.0, 1.0)
+    thrust_slope_m_s2: float = _f("m/s^2", "vertical acceleration per unit of normalised thrust near hover", 0,
+                                  500, lo_open=True)
+    thrust_tau_s: float = _f("s", "time constant of the thrust -> vertical-acceleration response", 0, 2)
+    thrust_delay_s: float = _f("s", "dead time of the thrust -> vertical-acceleration response", 0, 1)
+    thrust_fit_r2: float = _f("-", "R^2 of the thrust-curve fit (1 = perfect)", None, 1)
+    rate_tau_s: tuple[float, ...] = _f("s", "closed-loop body-rate time constant, roll / pitch / yaw", 0, 2, length=3)
+    rate_delay_s: tuple[float, ...] = _f("s", "closed-loop body-rate dead time, roll / pitch / yaw", 0, 1, length=3)
+    rate_gain: tuple[float, ...] = _f("-", "closed-loop body-rate steady-state gain, roll / pitch / yaw", 0, 5,
+                                      length=3)
+    rate_fit_r2: tuple[float, ...] = _f("-", "R^2 of the body-rate fits, roll / pitch / yaw", None, 1, length=3)
+    attitude_hz: float = _f("Hz", "attitude telemetry delivered (ATTITUDE and ATTITUDE_QUATERNION)", 0)
+    imu_hz: float = _f("Hz", "HIGHRES_IMU delivered", 0)
+    local_position_hz: float = _f("Hz", "LOCAL_POSITION_NED delivered", 0)
+    clock_lag_ms_p50: float = _f("ms", "telemetry clock behind the TIMESYNC clock, median (0 in lockstep)")
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Quadcopter rigid-body and rotor parameters (params/vehicle.yaml); world NED, body FRD, '+' layout."""
@@ -70,6 +95,8 @@ class VehicleConfig:
     idle_fraction: float = _f("-", "w_min / w_max", 0, 0.9)
     motor_time_constant_s: float = _f("s", "first-order rotor lag tau_m; 0 = ideal", 0)
     front_rear_spin_cw: bool = _f(None, "rotors 1 and 3 turn clockwise seen from above")
+    identified: IdentifiedVehicle | None = _f(None, "what flightctl identify measured on this vehicle (absent: "
+                                                    "not identified)", default=None, optional=True)
 
     @property
     def hover_speed_rad_s(self) -> float:
@@ -715,6 +742,9 @@ def _build(cls: type, raw: Any, key: str, ctx: _Ctx) -> Any:
         if name in values:
             continue
         sub = f"{key}.{name}"
+        if name not in raw and f.metadata.get("optional"):
+            values[name] = f.default
+            continue
         if name not in raw:
             tp = _strip_optional(hints[name])
             exp = f"a mapping with keys {', '.join(g.name for g in fields(tp))}" if is_dataclass(tp) else \

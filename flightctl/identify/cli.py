@@ -59,7 +59,7 @@ def run(args) -> int:
     from flightctl.companion import Companion, CompanionOptions
     from flightctl.config import ConfigError, load_config, parse_file_override, to_dict
     from flightctl.identify import plan as plan_mod
-    from flightctl.identify.runner import IdentifySource, analyse, firmware_from_tlog, identified_block
+    from flightctl.identify.runner import IdentifySource, analyse, firmware_from_tlog, identified_block, save_records
     from flightctl.io.link import Link, LinkError
 
     bad = _check_out(args.out)
@@ -146,6 +146,7 @@ def run(args) -> int:
             server.request_stop()
             thread.join(timeout=5.0)
     res = analyse(src, comp.clock_lag_us, cfg.vehicle.gravity_m_s2)
+    save_records(src, Path(record) / "identify.npz")
     autopilot = summary.autopilot or "unknown"
     firmware = firmware_from_tlog(Path(record) / "flight.tlog") if (Path(record) / "flight.tlog").exists() \
         else "unknown"

@@ -286,3 +286,15 @@ def rate_tau_for_mapping(ident) -> float:
     """The single rate-loop time constant the rate mapping takes from an identified vehicle: the mean of
     roll and pitch [s] (yaw's loop is slower and matters less to the position loops)."""
     return 0.5 * (ident.rate_tau_s[0] + ident.rate_tau_s[1])
+
+
+def save_records(src: IdentifySource, path) -> None:
+    """Write what the flight recorded (the fits' inputs) as a NumPy .npz: att (t_us, roll, pitch, yaw),
+    imu (t_us, gyro FRD, accel FRD), lpos (t_us, NED position, NED velocity), cmd (t_us, p, q, r, thrust,
+    cos tilt), cmd_phase and cmd_segment (strings), clock: autopilot microseconds."""
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, att=_arr(src.att, 4), imu=_arr(src.imu, 7), lpos=_arr(src.lpos, 7),
+                        cmd=_arr([c[:6] for c in src.cmd], 6), cmd_phase=np.asarray([c[6] for c in src.cmd]),
+                        cmd_segment=np.asarray([c[7] for c in src.cmd]))

@@ -1,0 +1,51 @@
+"""flightctl identify against the bundled SITL in lockstep: it must recover the rate-loop time constant
+and the hover thrust the SITL was given (not the defaults, and not the hover parameter it starts from)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from flightctl.cli import main
+from flightctl.config import load_config
+
+
+def test_identify_recovers_the_sitl_vehicle(tmp_path):
+    """The SITL flies a vehicle with thrust-to-weight 2.5 (hover thrust 0.40) and a first-order rate loop
+    of tau 0.12 s; identify starts its hold from a wrong hover thrust (0.5) and must measure both."""
+    out, js = tmp_path / "vehicle.yaml", tmp_path / "identify.json"
+    rc = main(["identify", "--out", str(out), "--json", str(js), "--record", str(tmp_path / "rec"),
+               "--hover-prior", "0.5", "--seed", "2",
+               "--set", "vehicle.thrust_to_weight=2.5", "--set", "sitl.inner_loops.rate_time_constant_s=0.12"])
+    s = json.loads(js.read_text())
+    assert rc == 0, s
+    r = s["result"]
+    assert r["completed"] and r["abort"] is None
+    assert r["hover_thrust"] == pytest.approx(0.40, abs=0.01)
+    assert r["hover_thrust_fit"] == pytest.approx(0.40, abs=0.015)
+    assert r["thrust_fit"]["gain"] == pytest.approx(9.81 / 0.40, rel=0.08)      # linear thrust: g / hover
+    for axis in ("roll", "pitch"):
+        f = r["rate_fits"][axis]
+        assert f["tau_s"] == pytest.approx(0.12, rel=0.15), axis
+        assert f["delay_s"] < 0.02 and f["gain"] == pytest.approx(1.0, abs=0.08) and f["r2"] > 0.95, axis
+    assert r["max_tilt_deg"] <= 10.0
+    assert 1.0 <= r["alt_range_m"][0] and r["alt_range_m"][1] <= 2.0
+    # the file loads as the vehicle section of a later flight, and says what it is
+    cfg = load_config(files={"vehicle": out}, overrides=["vehicle.thrust_to_weight=2.5"])
+    ident = cfg.vehicle.identified
+    assert ident.autopilot == "PX4" and ident.firmware.startswith("bundled SITL")
+    assert ident.hover_thrust == pytest.approx(0.40, abs=0.01)
+    assert ident.rate_tau_s[0] == pytest.approx(0.12, rel=0.15)
+    assert yaml.safe_load(out.read_text())["mass_kg"] == cfg.vehicle.mass_kg
+    assert (tmp_path / "rec" / "identify.npz").exists()
+
+
+def test_identify_refuses_bad_output_paths(tmp_path, capsys):
+    assert main(["identify", "--out", str(tmp_path / "nodir" / "v.yaml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["identify", "--out", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert main(["identify", "--out", str(tmp_path / "v.yaml"), "--max-tilt", "50"]) == 2
+    assert "max_tilt_deg" in capsys.readouterr().err

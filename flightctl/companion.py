@@ -49,7 +49,10 @@ from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec
 from flightctl.mavlink.timesync import TimesyncEstimator
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
+from flightctl.safety.commands import EXPIRED, RetriedCommand
+from flightctl.safety.crash import CrashDetector
+from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs,
+                                       estimate_fault)
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 _make_failsafe_inputs = maker(FailsafeInputs)
@@ -59,10 +62,13 @@ _T_US = attrgetter("t_us")
 OUTPUTS = ("rates", "attitude", "actuator")
 CLOCKS = ("timesync", "telemetry")
 MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
 _COMMAND_ATTEMPTS = 8
+#: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
+_SAFETY_RETRY_US = 500_000
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -157,6 +163,8 @@ class FlightSummary:
     """What a flight did; written as JSON by ``--json`` (the study's metric keys plus these)."""
 
     completed: bool = False
+    #: a crash sign was seen (flightctl.safety.crash): never completed then
+    crashed: bool = False
     failsafe: str | None = None
     autopilot: str | None = None
     output: str = ""
@@ -235,6 +243,12 @@ class Companion:
         self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
+        self.crash = CrashDetector()
+        self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
+        self._disarm_requested = False     # we asked for a disarm (a disarm then is no crash sign)
+        #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
+        self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
+        self._disarm_cmd = RetriedCommand("disarm", 2 * _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
         self._stops_seen = 0
         self.core: FlightCore | None = None
@@ -371,6 +385,8 @@ class Companion:
         now = self._now_us
         t = e.t_us
         self.last_t_us[name] = (t, now)
+        if name == "AttitudeSample":
+            self.crash.on_attitude(t, e.euler_rad[0], e.euler_rad[1])
         if self.ap_clock is None or t >= self.ap_clock[0]:
             self.ap_clock = (t, now)
         else:
@@ -381,10 +397,15 @@ class Companion:
         self.pos_ned = e.pos_ned_m
         if self.origin is None:
             self.origin = e.pos_ned_m
+        self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:
         if e.is_autopilot:
+            h = self.crash.height_m
+            on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
             self.hb = e
+            self._hb_rx_us = self._now_us
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         self.acks[e.command] = e
@@ -392,6 +413,7 @@ class Companion:
     def _on_statustext(self, e: ev.StatusText) -> None:
         self.statustext.append(e.text)
         self.log(f"autopilot: {e.text}")
+        self.crash.on_statustext(e.text)
 
     def _on_param_value(self, e: ev.ParamValue) -> None:
         self.params[e.name] = e
@@ -461,8 +483,31 @@ class Companion:
         self._in_tick = True
         try:
             self._tick_body()
+            self._poll_commands()
         finally:
             self._in_tick = False
+
+    def _command_now_us(self) -> int:
+        """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
+        lockstep flight stays deterministic), else the clock snapshot."""
+        if self._lockstep:
+            return self.marker_us or 0
+        return self._now_us
+
+    def _poll_commands(self) -> None:
+        """Re-send the pending safety commands that are due, until the heartbeat confirms them: land (the
+        land mode, or disarmed) and disarm (disarmed); say once when one is given up."""
+        hb = self.hb
+        if hb is None:
+            return
+        now = self._command_now_us()
+        for cmd, confirmed, send in ((self._land_cmd, hb.in_land_mode or not hb.armed, self._send_land),
+                                     (self._disarm_cmd, not hb.armed, self._send_disarm)):
+            if cmd.pending:
+                if cmd.poll(now, confirmed):
+                    send()
+                elif cmd.state == EXPIRED:
+                    self.log(f"{cmd.name} not confirmed by the autopilot after {cmd.total_sends} sends")
 
     def _tick_body(self) -> None:
         t_us = ap_now = self.ap_now_us()    # (the same all through the tick: one snapshot, no events)
@@ -631,13 +676,22 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
         att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
+        now = self._now_us if self._in_tick else self._snapshot()
+        hb_age = None if self._hb_rx_us is None or self._lockstep else (now - self._hb_rx_us) * 1e-6
+        fault = None
+        if self.mission_started and self.last_tick is not None and origin is not None:
+            est = self.last_tick[1].est
+            p = est.pos_ned_m
+            fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin[0], p[1] - origin[1],
+                                   p[2] - origin[2]), est.vel_ned_m_s, self.opts.failsafe)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
         # and the dataclass's own constructor twice what flightctl.frozen.maker's does
         d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            self.crash.reason, hb_age, fault))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
@@ -645,7 +699,9 @@ class Companion:
         if d.command_land:
             self._command_land()
         if d.request_disarm:
-            self._send(self.codec.disarm())
+            self._disarm_requested = True
+            if self._disarm_cmd.start(self._command_now_us()):     # rate-limited (flightctl.safety.commands)
+                self._send_disarm()
         self.decision = d
         return d
 
@@ -659,6 +715,15 @@ class Companion:
         return bool(core.estimator.converged(in_flight=self.mission_started))
 
     def _command_land(self) -> None:
+        """Command the autopilot's land mode now, and keep re-sending it until the heartbeat shows it
+        (:meth:`_poll_commands`)."""
+        self._land_cmd.start(self._command_now_us())
+        self._send_land()
+
+    def _send_disarm(self) -> None:
+        self._send(self.codec.disarm())
+
+    def _send_land(self) -> None:
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
             self._send(self.codec.set_mode_ardupilot("LAND"))
         else:
@@ -765,24 +830,31 @@ class Companion:
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.
 
-        On a lossy link the ACK itself may be lost: a command whose effect is already visible
-        (``accept()``, e.g. the heartbeat shows the new mode) counts as done."""
+        It is re-sent (every ``step_timeout_s / 8``) until ``accept()`` holds: the autopilot's *state* (the
+        heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
+        took effect or come while its effect is lost. A refusal (an ACK other than ACCEPTED) ends it at once;
+        the total time is bounded by twice ``step_timeout_s``."""
         self.acks.pop(command, None)
-        done = (lambda: command in self.acks or accept()) if accept is not None else (lambda: command in self.acks)
-        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands and acks: retry
+        acks = self.acks
+        confirmed = accept if accept is not None else \
+            (lambda: command in acks and acks[command].result == MAV_RESULT_ACCEPTED)
+        refused = lambda: command in acks and acks[command].result not in (MAV_RESULT_ACCEPTED,  # noqa: E731
+                                                                           MAV_RESULT_IN_PROGRESS)
+        done = lambda: confirmed() or refused()  # noqa: E731
+        for _ in range(2 * _COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
             if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, done, what):
                 break
-        ack = self.acks.get(command)
+        if confirmed():
+            return
+        ack = acks.get(command)
+        total_s = 2 * self.opts.step_timeout_s
         if ack is None:
-            if accept is not None and accept():
-                return
-            raise CompanionError(f"{what}: no COMMAND_ACK within {self.opts.step_timeout_s:.1f} s")
+            raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
             text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
             raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
-        if accept is not None and not self._run_for(self.opts.step_timeout_s, accept, what):
-            raise CompanionError(f"{what}: acknowledged but not in effect after {self.opts.step_timeout_s:.1f} s")
+        raise CompanionError(f"{what}: acknowledged but not in effect after {total_s:.1f} s")
 
     # ------------------------------------------------------------------------------ sequence
     def run(self) -> FlightSummary:
@@ -799,6 +871,11 @@ class Companion:
                 self._command_land()
                 self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
         finally:
+            if self.crash.crashed:
+                # a crash is never a completed mission, however it ended (module docstring of safety.crash)
+                s = self.summary
+                s.crashed, s.completed = True, False
+                s.failsafe = s.failsafe or self.crash.reason
             self._finish()
         return self.summary
 
@@ -863,12 +940,12 @@ class Companion:
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")
         state = self.decision.state
-        if state == EXIT:
+        if state == EXIT and self._stops_seen >= 2:
             self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
             return
         if state == HANDBACK:
             raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
-        if state == LAND:
+        if state == LAND or state == EXIT:
             self._run_for(o.land_timeout_s, lambda: not self.hb.armed, "landing")
             self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
                 ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
@@ -878,8 +955,13 @@ class Companion:
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
+            self._disarm_requested = True
             self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
                           accept=lambda: not self.hb.armed)
+        if self.crash.crashed:       # seen after the landing's last tick (e.g. the autopilot's crash report)
+            self.summary.failsafe = self.summary.failsafe or self.crash.reason
+            self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
+            return
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"
         self.log(self.summary.message)

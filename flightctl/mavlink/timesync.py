@@ -7,6 +7,16 @@ The MAVLink TIMESYNC handshake: we send (tc1 = 0, ts1 = our time [ns]); the auto
 so the exchange with the shortest round trip in a window gives the best offset (as PX4's and MAVSDK's
 time sync do).
 
+A clock that steps (an autopilot stopped and continued, whose clock paused meanwhile; a reboot) must be
+followed at once, not after the window has forgotten the exchanges before the step: the shortest round
+trip would otherwise keep the old offset for up to ``window`` exchanges (a 0.4 s freeze of the bundled SITL
+left the companion's clock 0.4 s ahead of the telemetry for seconds, and the vehicle lost control).
+Causality bounds each exchange: the autopilot stamped tc1 between our send and our receipt, so the true
+offset lies within ``offset +- rtt / 2``. The bounds of exchanges of one clock always overlap (at the true
+offset); a new exchange whose bounds miss the best one's by more than ``step_tolerance_us`` (clock drift
+over the window) proves the clock stepped: the exchanges before it are dropped and it is the new best
+(counted in ``steps``).
+
 On a live link the companion takes the autopilot's clock from it (``--clock timesync``, the default),
 measures the link with it (the round trip, and how far the telemetry clock, the newest message timestamp
 plus the time since it arrived, runs behind: about the downlink's delay) and reports both in the flight
@@ -33,12 +43,18 @@ class TimesyncEstimator:
         Number of recent exchanges the offset is taken from (the one with the shortest round trip).
     max_pending : int
         Requests remembered while unanswered; older ones are forgotten (their answers are ignored).
+    step_tolerance_us : int
+        How far two exchanges' causality bounds may miss each other before the clock counts as stepped [us]
+        (the two clocks' drift over the window: 50 ppm over 16 s is 0.8 ms).
     """
 
-    def __init__(self, interval_us: int = 1_000_000, window: int = 16, max_pending: int = 8) -> None:
-        if interval_us <= 0 or window <= 0 or max_pending <= 0:
-            raise ValueError("interval_us, window and max_pending must be positive")
+    def __init__(self, interval_us: int = 1_000_000, window: int = 16, max_pending: int = 8,
+                 step_tolerance_us: int = 1_000) -> None:
+        if interval_us <= 0 or window <= 0 or max_pending <= 0 or step_tolerance_us < 0:
+            raise ValueError("interval_us, window and max_pending must be positive, step_tolerance_us >= 0")
         self.interval_us = int(interval_us)
+        self.step_tolerance_ns = int(step_tolerance_us) * 1000
+        self.steps = 0                                 # clock steps detected (module docstring)
         self._pending: deque = deque(maxlen=max_pending)
         self._recent: deque = deque(maxlen=window)     # (rtt_ns, offset_ns)
         self._next_us: int | None = None
@@ -70,8 +86,17 @@ class TimesyncEstimator:
             self.unmatched += 1
             return False
         self.rtt_ns.append(rtt)
+        if self._recent:
+            best_rtt, best_offset = min(self._recent)
+            if abs(offset - best_offset) > (rtt + best_rtt) // 2 + self.step_tolerance_ns:
+                self._recent.clear()               # the autopilot's clock stepped: the old exchanges are void
+                self.steps += 1
         self._recent.append((rtt, offset))
         return True
+
+    def request_now(self) -> None:
+        """Make the next request due at once (the caller suspects the offset, e.g. the telemetry disagrees)."""
+        self._next_us = None
 
     @property
     def offset_ns(self) -> int | None:

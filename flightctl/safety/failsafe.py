@@ -20,11 +20,16 @@ from      condition                                             to        reason
 ========  ====================================================  ========  ==============================================
 any*      stop_requests >= 2 (second Ctrl-C)                    EXIT      "operator stop twice: exit now"
 NOMINAL   stop_requests == 1 (first Ctrl-C / SIGTERM)           LAND      "operator stop: landing"
+NOMINAL   crash seen (flightctl.safety.crash: flip, impact,     LAND      "crash: tilt 97 deg > 60 deg"
+          the autopilot's crash STATUSTEXT, disarmed in air)
 NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot took over: mode POSCTL"
           switched mode)
 NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
 NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
+NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 3.10 s old > 3.00 s"
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
+NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
+          (:func:`estimate_fault`)
 NOMINAL   armed and altitude above home > geofence_max_alt_m    LAND      "geofence: altitude 10.4 m > 10.0 m"
 NOMINAL   armed and distance from home > geofence_max_radius_m  LAND      "geofence: 20.3 m from home > 20.0 m"
 NOMINAL   otherwise                                             NOMINAL   None
@@ -36,6 +41,12 @@ EXIT      always (terminal)                                     EXIT      the EX
 ========  ====================================================  ========  ==============================================
 
 ``*`` EXIT on a second stop request applies from NOMINAL, LAND and HANDBACK.
+
+The heartbeat's age is its own row: without heartbeats the companion is blind to the autopilot's mode and
+armed state (a pilot's takeover, a disarm), even while the telemetry streams on. Its limit is longer than the
+telemetry's because autopilots send HEARTBEAT at 1 Hz. The plausibility row catches an estimate that is
+finite but impossible (a runaway filter once reported roll and pitch of 1e5-3e8 rad while its covariance
+test still passed): see :func:`estimate_fault` for the bounds.
 
 Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
 enters LAND, and on entering EXIT from a second stop request (the land command is still sent
@@ -70,15 +81,28 @@ class FailsafeConfig:
         Maximum altitude above home (up positive) [m].
     geofence_max_radius_m : float
         Maximum horizontal distance from home [m].
+    stale_heartbeat_s : float
+        HEARTBEAT older than this triggers LAND [s] (autopilots send it at 1 Hz).
+    max_rate_rad_s : float
+        Largest plausible Euler angle rate of the estimate [rad/s].
+    max_speed_m_s : float
+        Largest plausible speed of the estimate [m/s].
+    max_distance_m : float
+        Largest plausible distance of the estimate from home [m].
     """
 
     stale_attitude_s: float = 0.5
     stale_altitude_s: float = 0.5
     geofence_max_alt_m: float = 10.0
     geofence_max_radius_m: float = 20.0
+    stale_heartbeat_s: float = 3.0
+    max_rate_rad_s: float = 35.0
+    max_speed_m_s: float = 30.0
+    max_distance_m: float = 1000.0
 
     def __post_init__(self) -> None:
-        for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m"):
+        for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m",
+                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
@@ -112,6 +136,12 @@ class FailsafeInputs:
         Operator stop requests so far (Ctrl-C / SIGTERM): 1 = land, >= 2 = exit now.
     in_land_mode : bool
         ``mode`` is the autopilot's land mode (PX4 AUTO.LAND, ArduPilot LAND).
+    crash : str or None
+        The first crash sign seen (:class:`flightctl.safety.crash.CrashDetector`), None = none.
+    heartbeat_age_s : float or None
+        Age of the autopilot's last HEARTBEAT [s]; None = not known (no check).
+    estimate_fault : str or None
+        Why the estimate is implausible (:func:`estimate_fault`), None = plausible.
     """
 
     now_us: int
@@ -125,6 +155,9 @@ class FailsafeInputs:
     pos_from_home_ned_m: tuple | None = None
     stop_requests: int = 0
     in_land_mode: bool = False
+    crash: str | None = None
+    heartbeat_age_s: float | None = None
+    estimate_fault: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,17 +250,52 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
     staleness reason of the tick (:func:`_stale_reason`)."""
     if inp.stop_requests == 1:
         return LAND, "operator stop: landing"
+    if inp.crash:
+        return LAND, inp.crash
     if engaged and not inp.in_offboard:
         return HANDBACK, f"pilot took over: mode {inp.mode}"
     if inp.armed and stale:
         return LAND, stale
+    if inp.armed and inp.heartbeat_age_s is not None and not inp.heartbeat_age_s <= cfg.stale_heartbeat_s:
+        return LAND, f"heartbeat stale: {inp.heartbeat_age_s:.2f} s old > {cfg.stale_heartbeat_s:.2f} s"
     if engaged and not inp.estimator_converged:
         return LAND, "estimator not converged"
+    if engaged and inp.estimate_fault:
+        return LAND, f"estimate implausible: {inp.estimate_fault}"
     if inp.armed:
         reason = _geofence(inp.pos_from_home_ned_m, cfg)
         if reason:
             return LAND, reason
     return NOMINAL, None
+
+
+def estimate_fault(euler_rad, euler_rates_rad_s, pos_from_home_ned_m, vel_ned_m_s, cfg: FailsafeConfig) -> str | None:
+    """Why an estimate is physically implausible, or None.
+
+    Parameters
+    ----------
+    euler_rad : ZYX (roll, pitch, yaw) [rad]; euler_rates_rad_s : their rates [rad/s];
+    pos_from_home_ned_m : position relative to home, NED [m]; vel_ned_m_s : velocity, NED [m/s];
+    cfg : the bounds (``max_rate_rad_s``, ``max_speed_m_s``, ``max_distance_m``).
+
+    Bounds: every value finite; roll and yaw within +-pi (an estimator's angles are wrapped, so a larger
+    one is a runaway, not a vehicle that turned), pitch within +-pi/2 (ZYX); each Euler rate within
+    ``max_rate_rad_s``; speed within ``max_speed_m_s``; distance from home within ``max_distance_m``.
+    """
+    names = ("roll", "pitch", "yaw")
+    for name, v, lim in zip(names, euler_rad, (math.pi, 0.5 * math.pi, math.pi)):
+        if not abs(v) <= lim + 1e-6:          # (also NaN)
+            return f"{name} {v:.3g} rad"
+    for name, v in zip(names, euler_rates_rad_s):
+        if not abs(v) <= cfg.max_rate_rad_s:
+            return f"{name} rate {v:.3g} rad/s > {cfg.max_rate_rad_s:.0f} rad/s"
+    speed = math.sqrt(sum(v * v for v in vel_ned_m_s))
+    if not speed <= cfg.max_speed_m_s:
+        return f"speed {speed:.3g} m/s > {cfg.max_speed_m_s:.0f} m/s"
+    dist = math.sqrt(sum(v * v for v in pos_from_home_ned_m))
+    if not dist <= cfg.max_distance_m:
+        return f"{dist:.3g} m from home > {cfg.max_distance_m:.0f} m"
+    return None
 
 
 def _stale_reason(inp: FailsafeInputs, cfg: FailsafeConfig) -> str | None:

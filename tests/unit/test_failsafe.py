@@ -233,3 +233,55 @@ def test_class_equals_pure_function_and_never_returns_to_nominal(seq):
         assert (d.reason is None) == (d.state == NOMINAL)
         if d.state == EXIT and not d.changed:
             assert not d.command_land
+
+
+# ------------------------------------------------------------------------------------ issue 17 rows
+def test_row_crash_lands_and_comes_before_a_handback():
+    """A crash sign (flightctl.safety.crash) lands, with its cause as the reason, even when the crash also
+    moved the autopilot out of offboard (a crashed vehicle is not a pilot's takeover)."""
+    d = engaged().update(replace(FLYING, crash="crash: tilt 97 deg > 60 deg", mode="AUTO.LAND", in_offboard=False))
+    assert (d.state, d.reason) == (LAND, "crash: tilt 97 deg > 60 deg")
+    assert d.changed and d.command_land and not d.stream_setpoints
+
+
+def test_row_crash_while_disarmed_lands_without_a_land_command_then_exits():
+    fs = engaged()
+    d = fs.update(replace(FLYING, crash="crash: autopilot: Crash detected", armed=False, landed=True))
+    assert d.state == LAND and not d.command_land
+    d = fs.update(replace(FLYING, now_us=FLYING.now_us + 5000, crash="crash: autopilot: Crash detected",
+                          armed=False, landed=True))
+    assert d.state == EXIT and d.reason == "landed and disarmed after: crash: autopilot: Crash detected"
+
+
+def test_row_stale_heartbeat_lands():
+    """Heartbeats lost while the telemetry streams on: blind to mode and armed state, so land."""
+    d = engaged().update(replace(FLYING, heartbeat_age_s=3.2))
+    assert (d.state, d.reason) == (LAND, "heartbeat stale: 3.20 s old > 3.00 s")
+    assert d.command_land
+    assert engaged().update(replace(FLYING, heartbeat_age_s=2.9)).state == NOMINAL
+    assert engaged().update(replace(FLYING, heartbeat_age_s=float("nan"))).state == LAND
+    # disarmed on the pad: no landing, but no heartbeat is no reason to arm either
+    assert Failsafe().update(replace(PAD, heartbeat_age_s=5.0)).state == NOMINAL
+
+
+def test_row_implausible_estimate_lands():
+    d = engaged().update(replace(FLYING, estimate_fault="roll 1e+05 rad"))
+    assert (d.state, d.reason) == (LAND, "estimate implausible: roll 1e+05 rad")
+    assert d.command_land and not d.stream_setpoints
+
+
+@pytest.mark.parametrize("euler,rates,pos,vel,expected", [
+    ((0.1, -0.2, 3.0), (0.5, 0.5, 0.5), (1.0, 1.0, -1.0), (1.0, 0.0, 0.0), None),
+    ((1e5, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "roll 1e+05 rad"),
+    ((0.0, -3e8, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "pitch -3e+08 rad"),
+    ((0.0, 1.6, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "pitch 1.6 rad"),
+    ((0.0, 0.0, 7.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "yaw 7 rad"),
+    ((0.0, 0.0, 0.0), (40.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "roll rate 40 rad/s > 35 rad/s"),
+    ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (30.0, 10.0, 0.0), "speed 31.6 m/s > 30 m/s"),
+    ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 2e3, 0.0), (0.0, 0.0, 0.0), "2e+03 m from home > 1000 m"),
+    ((float("nan"), 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "roll nan rad"),
+])
+def test_estimate_fault_bounds(euler, rates, pos, vel, expected):
+    from flightctl.safety.failsafe import estimate_fault
+
+    assert estimate_fault(euler, rates, pos, vel, CFG) == expected

@@ -54,3 +54,33 @@ def test_replies_to_no_request_of_ours_are_counted_not_taken():
     assert ts.unmatched == 2 and ts.rtt_ns == [] and ts.requests == 3
     with pytest.raises(ValueError):
         TimesyncEstimator(interval_us=0)
+
+
+def test_a_paused_autopilot_clock_is_followed_at_the_next_exchange():
+    """An autopilot stopped for 0.4 s whose clock paused meanwhile (the bundled SITL under SIGSTOP): its clock
+    is then 0.4 s behind. The exchanges before the freeze had the quickest round trips, so the shortest-
+    round-trip rule alone kept their offset for the whole window (the companion's clock ran 0.4 s ahead
+    of the telemetry); the causality bounds show the step, and the next exchange's offset is taken."""
+    ts = TimesyncEstimator()
+    t = 1_000_000
+    for _ in range(10):
+        _exchange(ts, t, offset_us=-5_000, up_us=100, down_us=100)
+        t += 1_000_000
+    assert ts.offset_ns == -5_000_000 and ts.steps == 0
+    _exchange(ts, t, offset_us=-405_000, up_us=150, down_us=150)      # a slower round trip, after the pause
+    assert ts.offset_ns == -405_000_000 and ts.steps == 1
+    _exchange(ts, t + 1_000_000, offset_us=-405_000, up_us=140, down_us=160)
+    assert ts.steps == 1 and abs(ts.offset_ns + 405_000_000) <= 10_000
+
+
+def test_asymmetric_queueing_is_no_clock_step():
+    """Queueing on one leg moves an exchange's offset by up to half its extra delay, always within its own
+    causality bounds: never a step."""
+    ts = TimesyncEstimator()
+    t = 0
+    for k in range(40):
+        extra = (k * 7919) % 30_000
+        up, down = (100 + extra, 100) if k % 2 else (100, 100 + extra)
+        _exchange(ts, t, offset_us=123_456, up_us=up, down_us=down)
+        t += 1_000_000
+    assert ts.steps == 0 and abs(ts.offset_ns - 123_456_000) <= min(ts.rtt_ns[-16:]) // 2

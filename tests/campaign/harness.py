@@ -1,0 +1,298 @@
+"""Flights under faults on a virtual clock: the bundled SITL (paced, not lockstep) and the companion (on its
+wall clock, as on a real vehicle) in one process, sharing one simulated wall clock.
+
+Lockstep cannot carry link faults (a lost setpoint would stall both sides) and a real-time flight depends on
+the machine's load. Here the SITL runs as its paced server does (one control period per period of wall time,
+with :class:`sitl.linkfaults.LinkFaults` on every datagram), but "wall time" is a counter that only moves when
+the companion waits: the companion's clock, its ``select`` and the SITL's pacing all read it. The companion's
+own computing takes no time. The result is a real-time flight, faults and all, that is deterministic (same
+seed, same flight) and runs as fast as the CPU allows.
+
+Faults on top of the SITL's link faults:
+
+* **freeze** ``(start_s, duration_s)``: the SITL process is stopped (SIGSTOP) and continued (SIGCONT): no
+  simulation, no output, and the datagrams sent to it wait in its socket buffer until it continues.
+  ``freeze_clock='pause'`` is the bundled SITL's behaviour (its paced loop re-bases its schedule, so its clock
+  falls behind the wall clock by the freeze); ``'jump'`` is a firmware whose clock is the host's monotonic
+  clock (it catches up the missed periods at once, in a burst).
+* **kill** at ``kill_s``: the companion is killed (kill -9): it stops dead (no land command, no last word);
+  the SITL flies on for ``after_kill_s``.
+* **heartbeat loss** ``(start_s, duration_s)``: only the HEARTBEAT messages of the SITL are lost.
+
+Times ``start_s`` / ``kill_s`` count from the moment the vehicle is first seen armed (wall time), like the
+campaign's "6 s after arming".
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+from flightctl.io.link import LinkSpec
+from sitl.server import SitlServer
+
+_LINK = "offboard"
+_WALL_EPOCH_US = 1_780_000_000_000_000      # an arbitrary Unix time of the virtual clock's 0 [us]
+
+
+class CompanionKilled(BaseException):
+    """Raised inside the companion's wait when the kill time comes (nothing of the companion runs after it)."""
+
+
+@dataclass
+class Truth:
+    """What the simulated vehicle did (the truth, not the companion's estimate)."""
+
+    max_tilt_deg: float = 0.0
+    max_alt_m: float = 0.0
+    crashes: int = 0
+    armed_seen: bool = False
+    armed_at_us: int | None = None           # virtual wall time of the first armed step [us]
+    final_armed: bool = False
+    final_alt_m: float = 0.0
+    final_mode: str = ""
+    final_tilt_deg: float = 0.0
+    max_tilt_after_kill_deg: float = 0.0
+    modes: list = field(default_factory=list)   # (wall s, mode, armed) on each change
+
+
+class VirtualTimeLink:
+    """The companion's link (the interface of :class:`flightctl.io.link.Link` plus ``wait``) to a paced bundled
+    SITL on a virtual clock (module docstring).
+
+    Parameters
+    ----------
+    cfg : Config
+    seed : int
+    freeze : (start_s, duration_s) or None; freeze_clock : 'pause' | 'jump'
+    kill_s : float or None (after arming)
+    heartbeat_loss : (start_s, duration_s) or None (after arming)
+    extra_sources : callables ``f(now_us) -> list of bytes`` of other datagrams to deliver to the companion
+        (e.g. a second vehicle's heartbeats); called once per SITL period.
+    """
+
+    def __init__(self, cfg, seed: int = 1, freeze=None, freeze_clock: str = "pause", kill_s=None,
+                 heartbeat_loss=None, extra_sources=(), signing_key: bytes | None = None,
+                 host_jitter_s: float = 0.0005) -> None:
+        self.server = SitlServer(cfg, lockstep=False, speed=1.0, udp_links=[], tcp_port=0, seed=seed,
+                                 stats_interval_s=0.0, memory_links=[(_LINK, "onboard")], signing_key=signing_key)
+        self.server.open()
+        self.vehicle = self.server.vehicle
+        self.period_us = self.vehicle.control_period_us
+        self.spec = LinkSpec("virtual-time SITL", 0, "memory")
+        self.now_us = 0
+        self._next_step_us = self.period_us
+        self._rx: list = []
+        self._arriving: list = []                # (arrival wall time [us], seq, datagram): the host's own delay
+        self._seq = 0
+        import numpy as np
+        self._rng = np.random.default_rng(seed + 7_000)
+        self._host_jitter_us = int(host_jitter_s * 1e6)
+        self._uplink_buffer: list = []           # datagrams sent while the SITL is frozen
+        self.freeze = freeze
+        self.freeze_clock = freeze_clock
+        self.kill_s = kill_s
+        self.heartbeat_loss = heartbeat_loss
+        self.extra_sources = tuple(extra_sources)
+        self.killed = False
+        self.truth = Truth()
+        self._frozen_since = None
+        self._kill_wall_us = None
+        self.server._after_step()               # telemetry at t = 0
+        self._collect()
+
+    # ---------------------------------------------------------------- the companion's interface
+    def fileno(self) -> int:
+        return -1
+
+    def clock(self) -> float:
+        return self.now_us * 1e-6
+
+    def clock_us(self) -> int:
+        return self.now_us
+
+    def wall_us(self) -> int:
+        return _WALL_EPOCH_US + self.now_us
+
+    def send(self, data: bytes) -> None:
+        if self.killed:
+            raise CompanionKilled()
+        if not data:
+            return
+        if self._frozen():
+            self._uplink_buffer.append(bytes(data))
+        else:
+            self.server.memory_input(_LINK, bytes(data))
+            self._collect()
+
+    def recv(self, max_bytes: int = 65535) -> bytes:
+        return self._rx.pop(0) if self._rx else b""
+
+    def wait(self, timeout_s: float) -> None:
+        """Advance the virtual clock by up to ``timeout_s``, simulating the SITL's periods that come due;
+        return early as soon as a datagram is there to read (a ``select`` on the socket)."""
+        end_us = self.now_us + max(0, int(timeout_s * 1e6))
+        while True:
+            self._arrive()
+            if self._rx:
+                break
+            self._check_kill()
+            nxt = self._next_step_us if not self._arriving else min(self._next_step_us, self._arriving[0][0])
+            if nxt > end_us:
+                self.now_us = max(self.now_us, end_us)
+                self._check_kill()
+                return
+            self.now_us = max(self.now_us, nxt)
+            if self.now_us >= self._next_step_us:
+                self._step_due()
+        self._check_kill()
+
+    def _arrive(self) -> None:
+        q = self._arriving
+        while q and q[0][0] <= self.now_us:
+            self._rx.append(heapq.heappop(q)[2])
+
+    def close(self) -> None:
+        self.server.close()
+
+    # ---------------------------------------------------------------- after the companion
+    def fly_on(self, seconds: float) -> None:
+        """Run the SITL alone for ``seconds`` of wall time (after the companion ended or was killed)."""
+        end_us = self.now_us + int(seconds * 1e6)
+        while self._next_step_us <= end_us:
+            self.now_us = self._next_step_us
+            self._step_due()
+            self._rx.clear()
+            self._arriving.clear()
+        self.now_us = end_us
+
+    # ---------------------------------------------------------------- internals
+    def _since_armed_s(self) -> float | None:
+        t0 = self.truth.armed_at_us
+        return None if t0 is None else (self.now_us - t0) * 1e-6
+
+    def _frozen(self) -> bool:
+        if self.freeze is None:
+            return False
+        s = self._since_armed_s()
+        return s is not None and self.freeze[0] <= s < self.freeze[0] + self.freeze[1]
+
+    def _check_kill(self) -> None:
+        if self.kill_s is None or self.killed:
+            return
+        s = self._since_armed_s()
+        if s is not None and s >= self.kill_s:
+            self.killed = True
+            self._kill_wall_us = self.now_us
+            raise CompanionKilled()
+
+    def _step_due(self) -> None:
+        """The SITL's paced loop at the virtual wall time now (one period is due at ``_next_step_us``)."""
+        if self._frozen():
+            if self._frozen_since is None:
+                self._frozen_since = self.now_us
+            self._next_step_us += self.period_us
+            return
+        missed = 0
+        if self._frozen_since is not None:          # continued (SIGCONT)
+            missed = (self.now_us - self._frozen_since) // self.period_us
+            self._frozen_since = None
+            for data in self._uplink_buffer:
+                self.server.memory_input(_LINK, data)
+            self._uplink_buffer.clear()
+            if self.freeze_clock == "pause":
+                missed = 0                          # re-based: the SITL's clock now lags the wall clock
+        for _ in range(1 + missed):
+            srv, v = self.server, self.vehicle
+            srv._deliver_due()
+            v.step_period()
+            srv._after_step()
+            self._observe()
+        for src in self.extra_sources:
+            self._rx.extend(src(self.now_us))      # (at once: the other vehicle's own timing)
+        self._collect()
+        self._next_step_us += self.period_us
+
+    def _collect(self) -> None:
+        out = self.server.memory_output(_LINK)
+        if self.heartbeat_loss is not None:
+            s = self._since_armed_s()
+            if s is not None and self.heartbeat_loss[0] <= s < self.heartbeat_loss[0] + self.heartbeat_loss[1]:
+                out = [d for d in out if not _is_heartbeat(d)]
+        # each datagram reaches the companion after the host's own small random delay (a real host's
+        # scheduling and socket latency), so that TIMESYNC round trips differ as on a real link
+        for d in out:
+            self._seq += 1
+            delay = int(self._rng.random() * self._host_jitter_us) if self._host_jitter_us else 0
+            heapq.heappush(self._arriving, (self.now_us + delay, self._seq, d))
+        self._arrive()
+
+    def _observe(self) -> None:
+        v, tr = self.vehicle, self.truth
+        ap = v.autopilot
+        x = v.dyn.x
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(x[6]) * math.cos(x[7])))))
+        alt = -x[2]
+        tr.max_tilt_deg = max(tr.max_tilt_deg, tilt)
+        tr.max_alt_m = max(tr.max_alt_m, alt)
+        tr.crashes = ap.crashes
+        if ap.armed and tr.armed_at_us is None:
+            tr.armed_at_us = self.now_us
+        tr.armed_seen = tr.armed_seen or ap.armed
+        if self._kill_wall_us is not None:
+            tr.max_tilt_after_kill_deg = max(tr.max_tilt_after_kill_deg, tilt)
+        state = (ap.mode.name, ap.armed)
+        if not tr.modes or tr.modes[-1][1:] != state:
+            tr.modes.append((round(self.now_us * 1e-6, 3), *state))
+        tr.final_armed, tr.final_alt_m, tr.final_mode, tr.final_tilt_deg = ap.armed, alt, ap.mode.name, tilt
+
+
+def _is_heartbeat(dgram: bytes) -> bool:
+    """A datagram holding one MAVLink 2 (or 1) HEARTBEAT frame (message id 0)."""
+    if len(dgram) >= 10 and dgram[0] == 0xFD:
+        return dgram[7] == 0 and dgram[8] == 0 and dgram[9] == 0
+    if len(dgram) >= 6 and dgram[0] == 0xFE:
+        return dgram[5] == 0
+    return False
+
+
+@dataclass
+class FaultFlight:
+    """The result of :func:`fly`: the companion's summary (None if killed), its log lines, the truth, the link."""
+
+    summary: object
+    lines: list
+    truth: Truth
+    link: VirtualTimeLink
+    exit_code: int | None
+
+
+def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=(), profile: str | None = "short",
+        opts_kw: dict | None = None, after_s: float = 0.0, after_kill_s: float = 8.0, **link_kw) -> FaultFlight:
+    """Fly the companion against the bundled SITL on a virtual clock (module docstring) and return what
+    happened. ``overrides``: --set style parameter overrides (e.g. ``sitl.faults.latency_s=0.2``)."""
+    from flightctl.companion import ATTITUDE_OUTPUT_GAINS, Companion, CompanionOptions
+    from flightctl.config import load_config
+
+    ov = [f"sitl.autopilot={autopilot}", *overrides]
+    if output == "attitude":
+        ov = list(ATTITUDE_OUTPUT_GAINS) + ov
+    cfg = load_config(overrides=ov)
+    link = VirtualTimeLink(cfg, seed=seed, **link_kw)
+    lines: list = []
+    kw = dict(output=output, tick_source="wall", profile=profile, tau_rate_s=cfg.sitl.inner_loops.rate_time_constant_s)
+    kw.update(opts_kw or {})
+    comp = Companion(cfg, link, CompanionOptions(**kw), clock=link.clock, wall_us=link.wall_us,
+                     log=lines.append, clock_us=link.clock_us)
+    try:
+        summary = comp.run()
+        code = 0 if summary.completed else (3 if summary.failsafe else 1)     # flightctl's exit codes
+        if after_s:
+            link.fly_on(after_s)
+    except CompanionKilled:
+        summary, code = None, None
+        link.fly_on(after_kill_s)
+    finally:
+        link.close()
+    return FaultFlight(summary, lines, link.truth, link, code)

@@ -962,9 +962,22 @@ class Companion:
             self.summary.failsafe = self.summary.failsafe or self.crash.reason
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"
         self.log(self.summary.message)
+
+    def _climb_m(self) -> tuple:
+        """(highest estimated height above the start, highest reference height above it) over the mission
+        [m]: a mission counts as flown only if the vehicle took off."""
+        r = self.records
+        if not r["pos"] or self.origin is None:
+            return 0.0, 0.0
+        z0 = self.origin[2]
+        return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
 
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
@@ -1070,7 +1083,7 @@ class Companion:
         live = not self._lockstep
         return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
                 else "lockstep",
-                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched,
+                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched, "clock_steps": ts.steps,
                 "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
                 "rtt_ms_max": float(rtt.max()) if rtt.size else None,
                 "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,

@@ -96,6 +96,7 @@ class VirtualTimeLink:
         self.heartbeat_loss = heartbeat_loss
         self.extra_sources = tuple(extra_sources)
         self.killed = False
+        self.sent: list = []                     # every datagram the companion sent
         self.truth = Truth()
         self._frozen_since = None
         self._kill_wall_us = None
@@ -120,6 +121,7 @@ class VirtualTimeLink:
             raise CompanionKilled()
         if not data:
             return
+        self.sent.append(bytes(data))
         if self._frozen():
             self._uplink_buffer.append(bytes(data))
         else:

@@ -1,0 +1,123 @@
+"""The companion under autopilot and link faults (issue 17 F3-F6, lost heartbeats), each flown on the virtual
+clock of tests/campaign/harness.py: a real-time flight (paced SITL, the companion on its wall clock, link
+faults) that is deterministic and runs faster than real time. Each test fails without its fix (noted)."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from tests.campaign.harness import fly
+
+
+def _disarms_sent(link) -> int:
+    return sum(1 for d in link.sent if _command_long(d) == (400, 0.0))
+
+
+def _command_long(d: bytes):
+    """(command, param1) of a MAVLink 2 COMMAND_LONG datagram, else None."""
+    if len(d) >= 40 and d[0] == 0xFD and d[7:10] == bytes((76, 0, 0)):
+        payload = d[10:10 + d[1]] + bytes(33)
+        return struct.unpack_from("<H", payload, 28)[0], struct.unpack_from("<f", payload, 0)[0]
+    return None
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_frozen_autopilot_does_not_lose_control(seed):
+    """F3: the SITL stopped for 0.4 s (SIGSTOP/SIGCONT) 10 s after arming, its clock paused meanwhile, the
+    default TIMESYNC clock. Before the fix the companion's clock stayed 0.4 s ahead of the telemetry for
+    3.5-5.5 s: peak tilt 69 deg (seed 1) and a crash (seed 2). Now the TIMESYNC estimate sees the step."""
+    r = fly(seed=seed, profile=None, freeze=(10.0, 0.4))
+    s = r.summary
+    assert s.completed and not s.crashed and s.failsafe is None, s.message
+    assert r.truth.crashes == 0 and r.truth.max_tilt_deg < 25.0, r.truth
+    assert s.link["timesync"]["clock_steps"] >= 1
+
+
+def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
+    """F4: a crash that ends with the vehicle disarmed on the ground (the autopilot stops the motors) was
+    reported 'mission completed: landed and disarmed', exit 0. Here: 60 % thrust lost on rotor 1, the
+    vehicle flips on take-off (lockstep, through the CLI)."""
+    import json
+
+    from flightctl.cli import main
+
+    out = tmp_path / "s.json"
+    rc = main(["--profile", "short", "--no-record", "--json", str(out), "--set",
+               "sitl.faults.motor_thrust_loss=[0.6,0,0,0]"])
+    s = json.loads(out.read_text())
+    assert rc == 3 and s["crashed"] and not s["completed"], s
+    assert s["failsafe"].startswith("crash: ")
+
+
+def test_crash_statustext_after_the_landing_is_not_completed(monkeypatch):
+    """F4: the autopilot's crash report counts even when it comes with the landing (the first sign kept)."""
+    from flightctl import companion as C
+    from flightctl.mavlink import events as ev
+
+    orig = C.Companion._on_heartbeat
+
+    def hb(self, e):
+        orig(self, e)
+        if self.mission_started and self.core.controller.idle:
+            self.crash.on_statustext("Crash detected, motors stopped")
+
+    monkeypatch.setitem(C._EVENT_HANDLERS, ev.Heartbeat, hb)
+    r = fly(seed=1)
+    assert not r.summary.completed and r.summary.crashed and r.exit_code == 3
+    assert r.summary.failsafe == "crash: autopilot: Crash detected, motors stopped"
+
+
+def test_ardupilot_lost_land_command_is_retried_until_the_mode_shows_it():
+    """F6: a 1.5 s blackout on ArduPilot: the stale-telemetry LAND is sent into the blackout and lost. Before
+    the fix it was never sent again and the vehicle hovered armed in GUIDED_NOGPS until the land timeout."""
+    r = fly(autopilot="ardupilot", seed=1, profile=None,
+            overrides=["sitl.faults.blackout_start_s=9", "sitl.faults.blackout_duration_s=1.5"])
+    s = r.summary
+    assert s.failsafe.startswith("telemetry stale") and "landed and disarmed" in s.message, s.message
+    assert r.exit_code == 3 and not r.truth.final_armed
+    assert any(m[1] == "LAND" for m in r.truth.modes), r.truth.modes
+    set_modes = [d for d in r.link.sent if (_command_long(d) or (0,))[0] == 176]
+    assert len(set_modes) >= 3, len(set_modes)          # GUIDED_NOGPS, then LAND lost and sent again
+
+
+def test_landed_but_armed_disarm_is_rate_limited():
+    """Disarm spam: with 200 ms latency the failsafe lands and asks for a disarm while the autopilot still
+    says 'not landed'; it used to be sent on every tick (10 in 30 ms, up to 204 a flight), now once a second."""
+    r = fly(seed=1, profile=None, overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"])
+    s = r.summary
+    assert r.exit_code in (0, 3) and not s.crashed, s.message
+    n = _disarms_sent(r.link)
+    assert n <= 10, n
+
+
+def test_losing_only_the_heartbeats_is_a_failsafe():
+    """Lesser finding: HEARTBEATs lost mid-flight (the telemetry streams on) went unnoticed for the whole
+    mission; now the stale-heartbeat row lands."""
+    r = fly(seed=1, profile=None, heartbeat_loss=(4.0, 30.0))
+    s = r.summary
+    assert s.failsafe is not None and s.failsafe.startswith("heartbeat stale"), s.message
+    assert r.exit_code == 3 and not r.truth.final_armed and r.truth.crashes == 0
+
+
+def test_a_runaway_estimate_lands(monkeypatch):
+    """F5: a finite but impossible estimate (roll 1e5 rad) streamed saturated commands for ~3 s with the
+    failsafe NOMINAL; now the plausibility row lands at once."""
+    from dataclasses import replace
+
+    from flightctl.core import FlightCore
+
+    orig = FlightCore.step
+
+    def step(self, t_us, predict=True):
+        tick = orig(self, t_us, predict)
+        if not self.controller.idle and tick.t_s > 3.0:
+            tick = replace(tick, est=replace(tick.est, euler_rad=(1e5, -3e8, 0.0)))
+        return tick
+
+    monkeypatch.setattr(FlightCore, "step", step)
+    r = fly(seed=1)
+    s = r.summary
+    assert s.failsafe == "estimate implausible: roll 1e+05 rad", s.message
+    assert r.exit_code == 3 and not r.truth.final_armed

@@ -69,6 +69,8 @@ LANDED_ON_GROUND = 1
 _COMMAND_ATTEMPTS = 8
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
+#: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
+_STATE_WAIT_S = 1.5
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -832,8 +834,9 @@ class Companion:
 
         It is re-sent (every ``step_timeout_s / 8``) until ``accept()`` holds: the autopilot's *state* (the
         heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
-        took effect or come while its effect is lost. A refusal (an ACK other than ACCEPTED) ends it at once;
-        the total time is bounded by twice ``step_timeout_s``."""
+        took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
+        before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
+        bounded (8 tries of ``step_timeout_s / 8`` plus that wait)."""
         self.acks.pop(command, None)
         acks = self.acks
         confirmed = accept if accept is not None else \
@@ -841,14 +844,19 @@ class Companion:
         refused = lambda: command in acks and acks[command].result not in (MAV_RESULT_ACCEPTED,  # noqa: E731
                                                                            MAV_RESULT_IN_PROGRESS)
         done = lambda: confirmed() or refused()  # noqa: E731
-        for _ in range(2 * _COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
+        answered = lambda: done() or command in acks  # noqa: E731
+        per_try_s = self.opts.step_timeout_s / _COMMAND_ATTEMPTS
+        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
-            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, done, what):
-                break
+            if self._run_for(per_try_s, answered, what):
+                # accepted but not yet seen in effect: give the next heartbeat (1 Hz at least) time to show
+                # it before sending again (a command the autopilot took is not re-sent on every try)
+                if done() or self._run_for(_STATE_WAIT_S, done, what):
+                    break
         if confirmed():
             return
         ack = acks.get(command)
-        total_s = 2 * self.opts.step_timeout_s
+        total_s = _COMMAND_ATTEMPTS * (per_try_s + _STATE_WAIT_S)
         if ack is None:
             raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:

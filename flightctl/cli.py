@@ -245,8 +245,30 @@ def build_fly_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
                    help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
                         "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
+    p.add_argument("--target-system", type=int, default=0, metavar="ID",
+                   help="MAVLink system id of the autopilot to fly (default: the first autopilot heard; two heard "
+                        "before arming stops the flight)")
+    p.add_argument("--target-component", type=int, default=0, metavar="ID",
+                   help="its component id (default: any with --target-system, else 1)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: a file holding the 32-byte key as 64 hex digits (the bundled SITL "
+                        "then signs with it too)")
+    p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="our signing link id, 0-255")
     _add_params_options(p)
     return p
+
+
+def _read_signing_key(path: Path) -> bytes:
+    """The 32-byte key of a key file (64 hex digits); ValueError with the reason."""
+    try:
+        key = bytes.fromhex(path.read_text(encoding="ascii").strip())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the signing key: {exc}") from None
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: expected 64 hex digits (a 32-byte key)")
+    return key
 
 
 def _cmd_fly(argv) -> int:
@@ -284,6 +306,20 @@ def _cmd_fly(argv) -> int:
     except ValueError as exc:
         print(f"flightctl: {exc}", file=sys.stderr)
         return 2
+    signing_key = None
+    try:
+        if args.signing_key is not None:
+            signing_key = _read_signing_key(args.signing_key)
+        if not 0 <= args.signing_link_id <= 255:
+            raise ValueError(f"--signing-link-id must be 0-255, got {args.signing_link_id}")
+        for name in ("target_system", "target_component"):
+            if not 0 <= getattr(args, name) <= 255:
+                raise ValueError(f"--{name.replace('_', '-')} must be 1-255, got {getattr(args, name)}")
+        if signing_key is not None and args.in_process:
+            raise ValueError("--signing-key signs a link: use the bundled SITL over UDP (no --in-process) or --connect")
+    except ValueError as exc:
+        print(f"flightctl: {exc}", file=sys.stderr)
+        return 2
     if args.no_record and args.record is not None:
         print("flightctl: --record and --no-record exclude each other", file=sys.stderr)
         return 2
@@ -311,7 +347,7 @@ def _cmd_fly(argv) -> int:
             url = link.spec.device
             server = SitlServer(cfg, lockstep=not args.realtime, speed=1.0 if args.realtime else 0.0,
                                 udp_links=[UdpLinkSpec("offboard", "127.0.0.1", link.local_port, 0, "onboard")],
-                                tcp_port=0, seed=args.seed, stats_interval_s=0.0)
+                                tcp_port=0, seed=args.seed, stats_interval_s=0.0, signing_key=signing_key)
             server.open()
             thread = threading.Thread(target=server.run, name="sitl", daemon=True)
             thread.start()
@@ -333,7 +369,9 @@ def _cmd_fly(argv) -> int:
                             dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=record_dir,
                             clock=args.clock,
                             profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
-                            param_overrides=tuple(overrides))
+                            param_overrides=tuple(overrides), target_system=args.target_system,
+                            target_component=args.target_component, signing_key=signing_key,
+                            signing_link_id=args.signing_link_id)
     comp = Companion(cfg, link, opts)
 
     def on_signal(signum, frame):
@@ -364,7 +402,7 @@ def _cmd_fly(argv) -> int:
               f"setpoints sent {summary.setpoints_sent}; link dropped {summary.link.get('rx_dropped', 0)}")
     if args.json:
         write_json(args.json, d)
-    return 0 if summary.completed else (3 if summary.failsafe else 1)
+    return 0 if summary.completed else (2 if summary.input_error else (3 if summary.failsafe else 1))
 
 
 FLIGHTS_DIR_ENV = "FLIGHTCTL_FLIGHTS_DIR"

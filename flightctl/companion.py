@@ -47,7 +47,7 @@ from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
-from flightctl.mavlink.codec import Codec
+from flightctl.mavlink.codec import Codec, signing_timestamp
 from flightctl.mavlink.timesync import TimesyncEstimator
 from flightctl.safety.commands import EXPIRED, RetriedCommand
 from flightctl.safety.crash import CrashDetector
@@ -66,11 +66,18 @@ MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_AUTOPILOT1 = 1
+#: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
+#: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
+VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 _COMMAND_ATTEMPTS = 8
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
 _STATE_WAIT_S = 1.5
+#: how long an armed first autopilot's link is listened to for a second one [s] (heartbeats come at 1 Hz)
+_TARGET_WINDOW_S = 1.2
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -124,6 +131,10 @@ class CompanionError(RuntimeError):
     """A step of the flight sequence failed; the message says which and why."""
 
 
+class TargetError(CompanionError):
+    """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
+
+
 class HandbackError(CompanionError):
     """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
 
@@ -158,6 +169,12 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: the autopilot to fly (--target-system / --target-component); 0 = choose (Companion._on_heartbeat)
+    target_system: int = 0
+    target_component: int = 0
+    #: MAVLink 2 signing (--signing-key): the 32-byte key (None = unsigned) and our link id
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_link_id: int = 0
 
 
 @dataclass
@@ -165,6 +182,8 @@ class FlightSummary:
     """What a flight did; written as JSON by ``--json`` (the study's metric keys plus these)."""
 
     completed: bool = False
+    #: the flight was refused for a usage / input reason (which autopilot was ambiguous): exit 2
+    input_error: bool = False
     #: a crash sign was seen (flightctl.safety.crash): never completed then
     crashed: bool = False
     failsafe: str | None = None
@@ -220,7 +239,12 @@ class Companion:
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
-        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw")
+        # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
+        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw", target_system=opts.target_system,
+                           target_component=opts.target_component, auto_target=False)
+        if opts.signing_key is not None:
+            # sign what we send and accept only correctly signed frames (the autopilot's policy too)
+            self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -248,6 +272,7 @@ class Companion:
         self.crash = CrashDetector()
         self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
         self._disarm_requested = False     # we asked for a disarm (a disarm then is no crash sign)
+        self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
         #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
         self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
         self._disarm_cmd = RetriedCommand("disarm", 2 * _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
@@ -402,12 +427,44 @@ class Companion:
         self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:
+        if self.hb is None:
+            if not self._is_target(e):
+                return
+            # the choice: this system and component from now on (the codec drops the others' messages)
+            self.codec.target_system, self.codec.target_component = e.sysid, e.compid
+        elif (e.sysid, e.compid) != (self.hb.sysid, self.hb.compid):
+            return
         if e.is_autopilot:
             h = self.crash.height_m
             on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
             self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
             self.hb = e
             self._hb_rx_us = self._now_us
+
+    def _is_target(self, e: ev.Heartbeat) -> bool:
+        """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
+        an autopilot (MAV_AUTOPILOT not INVALID) of a rotorcraft (:data:`VEHICLE_TYPES`) as component 1."""
+        o = self.opts
+        if not e.is_autopilot:
+            return False
+        if o.target_system:
+            return e.sysid == o.target_system and (not o.target_component or e.compid == o.target_component)
+        return e.mav_type in VEHICLE_TYPES and e.compid == MAV_COMP_ID_AUTOPILOT1
+
+    def _autopilots_heard(self) -> list:
+        """The (system, component) pairs heard as autopilots that :meth:`_is_target` would choose (without a
+        --target-system): more than one is an ambiguous choice."""
+        if self.opts.target_system:
+            return []
+        return sorted(k for k, (ap, kind) in self.codec.heard.items()
+                      if ap != MAV_AUTOPILOT_INVALID and kind in VEHICLE_TYPES and k[1] == MAV_COMP_ID_AUTOPILOT1)
+
+    def _check_one_autopilot(self) -> None:
+        """Refuse (TargetError, exit 2) when two autopilots have been heard and none was named."""
+        heard = self._autopilots_heard()
+        if len({k[0] for k in heard}) > 1:
+            raise TargetError("two or more autopilots on the link (systems "
+                              + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         self.acks[e.command] = e
@@ -870,12 +927,14 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
+            self.summary.input_error = isinstance(exc, TargetError)
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
             if isinstance(exc, HandbackError):
                 return self.summary           # never fight the pilot: no land command, just exit
-            if self.hb is not None and self.hb.armed and not self.opts.dry_run:
+            # land only a vehicle we armed: one armed before us (another's, or a pilot's) is left alone
+            if self._arm_sent and self.hb is not None and self.hb.armed and not self.opts.dry_run:
                 self._command_land()
                 self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
         finally:
@@ -908,6 +967,15 @@ class Companion:
         self.summary.autopilot = self.hb.autopilot
         self.log(f"autopilot: {self.hb.autopilot} (system {self.hb.sysid}), mode {self.hb.mode}, "
                  f"{'armed' if self.hb.armed else 'disarmed'}")
+        self.log(f"flying system {self.hb.sysid} component {self.hb.compid}: "
+                 + ("named by --target-system" if o.target_system else
+                    f"the first autopilot heard (MAV_TYPE {self.hb.mav_type}, component 1); "
+                    "a second one before arming stops the flight"))
+        if self.hb.armed and not o.target_system:
+            # an armed vehicle may be another one flying nearby: listen a heartbeat period for a second
+            # autopilot, so that the refusal says what is wrong
+            self._run_for(_TARGET_WINDOW_S, lambda: len(self._autopilots_heard()) > 1, "listening for autopilots")
+            self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
         if not o.dry_run:
@@ -928,9 +996,12 @@ class Companion:
                                  + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
+        self._check_one_autopilot()            # the first window: from the first heartbeat to arming
         ardupilot = self.hb.autopilot.lower() == "ardupilot"
-        arm = lambda: self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",  # noqa: E731
-                                    accept=lambda: self.hb is not None and self.hb.armed)
+        def arm():
+            self._arm_sent = True
+            self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",
+                          accept=lambda: self.hb is not None and self.hb.armed)
         if not ardupilot:
             arm()           # PX4: stream, arm, then OFFBOARD
         offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")

@@ -388,7 +388,7 @@ class Codec:
 
     def __init__(self, source_system: int = 245, source_component: int = 191, target_system: int = 0,
                  target_component: int = 0, baro_from: str = "ALTITUDE", body_rates: bool = True,
-                 mag: bool = True) -> None:
+                 mag: bool = True, auto_target: bool = True) -> None:
         if baro_from not in BARO_SOURCES:
             raise ValueError(f"baro_from must be one of {BARO_SOURCES}, got {baro_from!r}")
         self._sink = _Sink()
@@ -398,6 +398,12 @@ class Codec:
         self._marker_mav = None
         self.target_system = int(target_system)
         self.target_component = int(target_component)
+        #: with target_system 0, lock onto the first autopilot HEARTBEAT (False: the user chooses and sets
+        #: target_system itself, e.g. the companion, which also looks at MAV_TYPE and the component)
+        self.auto_target = bool(auto_target)
+        #: every system and component whose valid HEARTBEAT arrived, target or not: (sysid, compid) ->
+        #: (MAV_AUTOPILOT, MAV_TYPE) (how a user sees that two autopilots share the link)
+        self.heard: dict = {}
         self.baro_from = baro_from
         #: ATTITUDE and ATTITUDE_QUATERNION also give a BodyRates event (False: the AttitudeSample only, for
         #: a user that has no use for them, as the companion; a fifth of the events of a flight)
@@ -684,7 +690,10 @@ class Codec:
             self._rescan(bytes(msg.get_msgbuf()))
             return
         src = msg.get_srcSystem()
-        if self.target_system == 0 and mtype == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID:
+        if mtype == "HEARTBEAT":
+            self.heard[(src, msg.get_srcComponent())] = (msg.autopilot, msg.type)
+        if (self.target_system == 0 and self.auto_target and mtype == "HEARTBEAT"
+                and msg.autopilot != MAV_AUTOPILOT_INVALID):
             self.target_system = src
             if self.target_component == 0:
                 self.target_component = msg.get_srcComponent()

@@ -70,11 +70,12 @@ class VirtualTimeLink:
     heartbeat_loss : (start_s, duration_s) or None (after arming)
     extra_sources : callables ``f(now_us) -> list of bytes`` of other datagrams to deliver to the companion
         (e.g. a second vehicle's heartbeats); called once per SITL period.
+    preamble : datagrams the companion receives before the SITL's first output.
     """
 
     def __init__(self, cfg, seed: int = 1, freeze=None, freeze_clock: str = "pause", kill_s=None,
                  heartbeat_loss=None, extra_sources=(), signing_key: bytes | None = None,
-                 host_jitter_s: float = 0.0005) -> None:
+                 host_jitter_s: float = 0.0005, preamble=()) -> None:
         self.server = SitlServer(cfg, lockstep=False, speed=1.0, udp_links=[], tcp_port=0, seed=seed,
                                  stats_interval_s=0.0, memory_links=[(_LINK, "onboard")], signing_key=signing_key)
         self.server.open()
@@ -100,6 +101,7 @@ class VirtualTimeLink:
         self.truth = Truth()
         self._frozen_since = None
         self._kill_wall_us = None
+        self._rx.extend(bytes(d) for d in preamble)    # datagrams that come before the SITL's first output
         self.server._after_step()               # telemetry at t = 0
         self._collect()
 
@@ -289,7 +291,7 @@ def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=
                      log=lines.append, clock_us=link.clock_us)
     try:
         summary = comp.run()
-        code = 0 if summary.completed else (3 if summary.failsafe else 1)     # flightctl's exit codes
+        code = 0 if summary.completed else (2 if summary.input_error else (3 if summary.failsafe else 1))
         if after_s:
             link.fly_on(after_s)
     except CompanionKilled:

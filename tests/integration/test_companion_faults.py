@@ -121,3 +121,95 @@ def test_a_runaway_estimate_lands(monkeypatch):
     s = r.summary
     assert s.failsafe == "estimate implausible: roll 1e+05 rad", s.message
     assert r.exit_code == 3 and not r.truth.final_armed
+
+
+def _foreign_heartbeat(sysid: int = 2, armed: bool = True) -> bytes:
+    """A HEARTBEAT of another PX4 quadrotor: POSCTL, armed or not."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    base = 1 | (128 if armed else 0)
+    return mav.heartbeat_encode(2, 12, base, 3 << 16, 4).pack(mav)
+
+
+def _every_second(data: bytes, start_s: float = 0.0):
+    state = {"next_us": int(start_s * 1e6)}
+
+    def source(now_us):
+        if now_us >= state["next_us"]:
+            state["next_us"] += 1_000_000
+            return [data]
+        return []
+    return source
+
+
+def _commands(link) -> list:
+    return [c for c in (_command_long(d) for d in link.sent) if c is not None and c[0] != 511]
+
+
+def test_an_armed_foreign_autopilot_heard_first_is_refused_as_ambiguous():
+    """F10: another system's heartbeat ('PX4 POSCTL armed', system 2) came first; the companion locked onto it,
+    sent it AUTO.LAND twice and exited 3. Now it listens for a heartbeat period, hears two autopilots and
+    refuses with one line, exit 2, having sent no command to either."""
+    hb2 = _foreign_heartbeat()
+    r = fly(seed=1, preamble=[hb2], extra_sources=[_every_second(hb2, 1.0)])
+    s = r.summary
+    assert r.exit_code == 2 and not s.completed, s.message
+    assert s.message == "two or more autopilots on the link (systems 1, 2): choose one with --target-system"
+    assert _commands(r.link) == [] and not r.truth.armed_seen
+
+
+def test_a_second_autopilot_heard_before_arming_stops_the_flight():
+    r = fly(seed=1, extra_sources=[_every_second(_foreign_heartbeat(armed=False), 0.3)])
+    assert r.exit_code == 2 and "choose one with --target-system" in r.summary.message
+    assert not r.truth.armed_seen and (400, 1.0) not in _commands(r.link)
+    assert any("flying system 1 component 1: the first autopilot heard" in line for line in r.lines)
+
+
+def test_target_system_flies_the_named_autopilot_and_ignores_the_other():
+    hb2 = _foreign_heartbeat()
+    r = fly(seed=1, preamble=[hb2], extra_sources=[_every_second(hb2, 0.5)], opts_kw={"target_system": 1})
+    s = r.summary
+    assert r.exit_code == 0 and s.completed, s.message
+    assert s.link["rx_wrong_system"] >= 5
+    assert any("flying system 1 component 1: named by --target-system" in line for line in r.lines)
+
+
+def test_a_signed_mission_flies_end_to_end_against_the_signing_sitl(tmp_path):
+    """--signing-key FILE: the bundled SITL signs with the key and accepts only correctly signed frames, the
+    companion signs everything it sends; the mission completes (lockstep, over UDP, through the CLI)."""
+    import json
+
+    from flightctl.cli import main
+
+    key = tmp_path / "key.hex"
+    key.write_text("ab" * 32 + "\n")
+    out, rec = tmp_path / "s.json", tmp_path / "rec"
+    rc = main(["--profile", "short", "--signing-key", str(key), "--signing-link-id", "7", "--record", str(rec),
+               "--json", str(out)])
+    s = json.loads(out.read_text())
+    assert rc == 0 and s["completed"], s["message"]
+    from flightctl.io.tlog import scan_tlog
+
+    records = scan_tlog((rec / "flight.tlog").read_bytes()).records
+    ours = [r.packet for r in records if r.sysid == 245 and r.compid == 191]
+    theirs = [r.packet for r in records if r.sysid == 1]
+    assert len(ours) > 1000 and all(p[0] == 0xFD and p[2] & 1 for p in ours)       # every one signed
+    assert len(theirs) > 1000 and all(p[0] == 0xFD and p[2] & 1 for p in theirs)
+    bad = tmp_path / "bad.hex"
+    bad.write_text("xyz")
+    assert main(["--signing-key", str(bad)]) == 2
+
+
+def test_a_companion_with_the_wrong_key_hears_no_autopilot():
+    """Signed SITL, companion signing with another key: every frame is refused both ways, nothing flies."""
+    r = fly(seed=1, signing_key=bytes(range(32)), opts_kw={"signing_key": bytes(32), "heartbeat_timeout_s": 2.0})
+    assert r.exit_code == 1 and "no autopilot heartbeat" in r.summary.message
+    assert not r.truth.armed_seen
+
+
+def test_the_same_key_flies_signed_and_every_frame_sent_is_signed():
+    key = bytes(range(32))
+    r = fly(seed=1, signing_key=key, opts_kw={"signing_key": key, "signing_link_id": 3})
+    assert r.exit_code == 0 and r.summary.completed, r.summary.message
+    assert r.link.sent and all(d[0] == 0xFD and d[2] & 1 for d in r.link.sent)

@@ -167,7 +167,12 @@ class ParamStore:
         spec = hit[1]
         if spec.read_only:
             raise ParamError(f"parameter {name} is read-only")
-        if param_type in _INT_TYPES and self.personality is Personality.PX4:
+        px4 = self.personality is Personality.PX4
+        if px4 and param_type != spec.param_type:
+            # PX4 writes nothing unless the declared type matches (INT32 for integers, REAL32 for floats);
+            # ArduPilot ignores param_type and converts the value to the parameter's own type.
+            raise ParamError(f"param types mismatch param: {name} (type {param_type}, expected {spec.param_type})")
+        if param_type in _INT_TYPES and px4:
             wire = float(_f32_bits_to_i32(param_value))
         else:
             wire = float(param_value)

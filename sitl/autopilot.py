@@ -394,8 +394,14 @@ class Autopilot:
     def _switch(self, spec: ModeSpec) -> None:
         """Enter a mode. PX4 keeps the last offboard setpoint (the stream); ArduPilot starts GUIDED afresh."""
         self.mode = spec
-        if not self._px4:
+        if not self._px4 and self._ext is not None:
+            # The inner loops run between outer-loop ticks on whatever source the outer loop chose; with the
+            # setpoint gone they must fly an internal one until the new mode's first outer tick: the last
+            # commanded attitude (or level, after body rates) and the thrust already applied.
+            e = self._ext
             self._ext = None
+            self._source = "internal"
+            self._q_sp = e.q if e.q is not None else quat_yaw(self._x[8])
         self._guided_timed_out = False
         self._guided_takeoff = False
         b = spec.behaviour
@@ -614,6 +620,8 @@ class Autopilot:
             return self._mix
         src = self._source
         e = self._ext
+        if e is None:  # no external setpoint to fly (cleared by a mode change): never index a missing one
+            src = "internal"
         if src != "internal":
             src = e.kind
             if e.thrust is not None:

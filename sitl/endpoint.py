@@ -33,6 +33,7 @@ over the network) are ignored. Anything else counts as ``unsupported_msg``.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from collections import Counter
 import struct
@@ -62,6 +63,8 @@ MAV_CMD = {
     "COMPONENT_ARM_DISARM": 400, "GET_MESSAGE_INTERVAL": 510, "SET_MESSAGE_INTERVAL": 511, "REQUEST_MESSAGE": 512,
     "REQUEST_AUTOPILOT_CAPABILITIES": 520,
 }
+
+logger = logging.getLogger("sitl")
 
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mavlink.mavlink_map.items()}
 _X25 = mavlink.x25crc
@@ -102,6 +105,8 @@ class LinkCounters:
         PARAM_REQUEST_READ / PARAM_SET naming no parameter; refused PARAM_SET values.
     commands : int
         COMMAND_LONG / COMMAND_INT handled (each acknowledged).
+    handler_errors : int
+        Messages dropped because their handler raised (a bug of the simulator, logged once per link).
     messages_out, bytes_out : int
         Sent messages and bytes.
     """
@@ -123,6 +128,7 @@ class LinkCounters:
     unknown_param: int = 0
     rejected_param_sets: int = 0
     commands: int = 0
+    handler_errors: int = 0
     messages_out: int = 0
     bytes_out: int = 0
 
@@ -223,6 +229,8 @@ class VehicleEndpoint:
         self.counters = LinkCounters()
         #: message id -> count of received messages the vehicle does not handle
         self.unsupported_ids: Counter = Counter()
+        #: message id -> count of received messages whose handler raised (dropped)
+        self.handler_error_ids: Counter = Counter()
         self.peers: dict[tuple[int, int], _Peer] = {}
         self._out = _Outbox()
         self.mav = mavlink.MAVLink(self._out, self.sysid, self.compid)
@@ -301,7 +309,7 @@ class VehicleEndpoint:
                     continue
             try:
                 msg = self.mav.decode(bytearray(frame))
-            except mavlink.MAVError:
+            except Exception:  # noqa: BLE001 - pymavlink raises MAVError, and struct/Unicode errors on odd payloads
                 if key is not None and signed:
                     c.bad_signature += 1  # replayed or stale timestamp (pymavlink's check)
                 else:
@@ -384,14 +392,29 @@ class VehicleEndpoint:
         return frames, i
 
     def handle(self, msg, now_us: int) -> list:
-        """Handle one decoded message at simulation time ``now_us``; returns the events it caused."""
-        h = self._handlers.get(msg.id)
+        """Handle one decoded message at simulation time ``now_us``; returns the events it caused.
+
+        Dispatch is on the frame's message id (``get_msgId``): ``msg.id`` is a payload field in 17 messages of
+        ``common`` (DISTANCE_SENSOR, BATTERY_STATUS ...). A handler that raises drops that one message: the
+        error is counted (``handler_errors``, by message id in ``handler_error_ids``) and logged once per link,
+        so one frame can never stop the simulator.
+        """
+        msg_id = msg.get_msgId()
+        h = self._handlers.get(msg_id)
         if h is None:
-            if msg.id not in _IGNORED_MSG_IDS:
+            if msg_id not in _IGNORED_MSG_IDS:
                 self.counters.unsupported_msg += 1
-                self.unsupported_ids[msg.id] += 1
+                self.unsupported_ids[msg_id] += 1
             return []
-        return h(msg, now_us)
+        try:
+            return h(msg, now_us)
+        except Exception:  # noqa: BLE001 - a simulator must outlive any single frame (docstring)
+            self.counters.handler_errors += 1
+            self.handler_error_ids[msg_id] += 1
+            if self.counters.handler_errors == 1:
+                logger.exception("link %s: handling %s failed; dropped (further failures are only counted)",
+                                 self.name, msg.get_type())
+            return []
 
     # ------------------------------------------------------------------------------------------ handlers
     def _on_heartbeat(self, msg, now_us: int) -> list:
@@ -664,7 +687,13 @@ def _interval_us(rate_hz: float) -> int:
 
 
 def _as_msg_id(value: float) -> int:
-    return int(value) if math.isfinite(value) and 0 <= value < 2 ** 24 else -1
+    """A message id from a command's float parameter, or -1 when it is not a whole number in 0 .. 2**24 - 1.
+
+    Stricter than both firmwares on purpose: PX4 rounds the parameter and ArduPilot truncates it, so 0.5 or
+    1e-45 silently names HEARTBEAT (0) there; here a fractional id is refused (MAV_RESULT_DENIED), so a sender
+    that encodes the id wrongly finds out.
+    """
+    return int(value) if math.isfinite(value) and 0 <= value < 2 ** 24 and value == int(value) else -1
 
 
 def _allow_unsigned(mav, msg_id: int) -> bool:

@@ -468,13 +468,13 @@ class SitlServer:
         v = self.vehicle
         for msg in msgs:
             ep.handle(msg, v.t_us)
-            if self.lockstep and msg.id in SETPOINT_MSG_IDS:
+            if self.lockstep and msg.get_msgId() in SETPOINT_MSG_IDS:
                 self._drain_events()
                 self._flush()
                 v.step_period()
                 self._after_step()
         # lockstep: once a setpoint has advanced time, replies wait for the next period (module docstring)
-        if not (self.lockstep and v.t_us > 0) or any(msg.id == _MSG_TIMESYNC for msg in msgs):
+        if not (self.lockstep and v.t_us > 0) or any(msg.get_msgId() == _MSG_TIMESYNC for msg in msgs):
             self._drain_events()
             self._flush()
 

@@ -369,8 +369,17 @@ def _cmd_fly(argv) -> int:
             link.close()
         return 2
     tau = args.rate_tau
+    ident = cfg.vehicle.identified       # (flightctl identify's measurements, when the vehicle file has them)
+    if tau is None and ident is not None:
+        from flightctl.identify.runner import rate_tau_for_mapping
+
+        tau = rate_tau_for_mapping(ident)
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
+    if args.connect is not None and ident is None:
+        print(f"flightctl: vehicle model not identified ({cfg.sources['vehicle'].name}: {cfg.vehicle.mass_kg:g} kg, "
+              f"rate tau {tau:g} s assumed): run flightctl identify --connect URL and fly with --params-file "
+              "vehicle=FILE")
     opts = CompanionOptions(failsafe=failsafe, output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,
                             dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=record_dir,
                             clock=args.clock,

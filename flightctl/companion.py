@@ -1051,7 +1051,7 @@ class Companion:
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
         climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m:
+        if climbed_m < 0.5 * wanted_m and self.opts.setpoints is None:    # (a setpoint source judges its own flight)
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
@@ -1093,6 +1093,16 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
+        ident = getattr(self.cfg.vehicle, "identified", None)
+        if ident is not None:
+            # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
+            # was measured on (another autopilot's figures say nothing about this one)
+            if ident.autopilot.lower() == self.hb.autopilot.lower():
+                self.thrust = mapping.ThrustCalibration.from_measurement(ident.hover_thrust, self.cfg.vehicle.mass_kg,
+                                                                         self.cfg.vehicle.gravity_m_s2)
+            else:
+                self.log(f"vehicle identified on {ident.autopilot}, not on this {self.hb.autopilot}: its "
+                         "measurements are not used")
         if self.hb.autopilot.lower() == "ardupilot":
             # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
             # flying without it confirmed would command climb rates with thrust values, so retry (the

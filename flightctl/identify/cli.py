@@ -120,7 +120,9 @@ def run(args) -> int:
             link.close()
         return 2
     src = IdentifySource(plan, hover_prior=args.hover_prior, g_m_s2=cfg.vehicle.gravity_m_s2)
-    opts = CompanionOptions(output="rates", rate_hz=args.rate, tick_source=tick_source, record_dir=record,
+    # estimator 'none': the flight holds on the autopilot's own telemetry, so the identification does
+    # not depend on flightctl's filters being set up for this vehicle yet
+    opts = CompanionOptions(output="rates", estimator="none", rate_hz=args.rate, tick_source=tick_source, record_dir=record,
                             status_line=False, setpoints=src, param_overrides=tuple(overrides),
                             mission_timeout_s=plan_mod.plan_duration_s(plan) + 60.0)
     comp = Companion(cfg, link, opts, log=lambda line: print(f"  | {line}"))

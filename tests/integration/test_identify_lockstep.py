@@ -49,3 +49,13 @@ def test_identify_refuses_bad_output_paths(tmp_path, capsys):
     assert "is a directory" in capsys.readouterr().err
     assert main(["identify", "--out", str(tmp_path / "v.yaml"), "--max-tilt", "50"]) == 2
     assert "max_tilt_deg" in capsys.readouterr().err
+
+
+def test_a_flight_says_when_its_vehicle_is_not_identified(tmp_path, capsys):
+    """On a live link with the default (paper) vehicle file, one line says the model was not identified
+    (here nothing answers, so the flight then fails on the heartbeat wait)."""
+    rc = main(["--connect", "udpin:127.0.0.1:0", "--no-record"])
+    out = capsys.readouterr().out
+    assert rc != 0
+    lines = [ln for ln in out.splitlines() if "vehicle model not identified" in ln]
+    assert len(lines) == 1 and "vehicle.yaml" in lines[0] and "flightctl identify" in lines[0]

@@ -1,0 +1,62 @@
+"""The vehicle file's optional ``identified`` block (flightctl.config.IdentifiedVehicle) and what a
+flight takes from it."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from flightctl.config import ConfigError, load_config, to_dict
+from flightctl.identify.runner import IdentifyResult, identified_block, rate_tau_for_mapping
+
+FITS = {"gain": 1.0, "tau_s": 0.1, "delay_s": 0.02, "offset": 0.0, "r2": 0.9, "rmse": 0.1, "n": 100}
+
+
+def _result():
+    r = IdentifyResult(completed=True, hover_thrust=0.41, hover_thrust_fit=0.415,
+                       thrust_fit={**FITS, "gain": 23.0, "tau_s": 0.01, "delay_s": 0.0},
+                       rate_fits={"roll": {**FITS, "tau_s": 0.08}, "pitch": {**FITS, "tau_s": 0.12}, "yaw": FITS},
+                       telemetry_hz={"ATTITUDE": 124.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 124.0,
+                                     "LOCAL_POSITION_NED": 50.0}, clock_lag_ms={"p10": 1.0, "p50": 47.0, "p90": 90.0})
+    return r
+
+
+def _write(tmp_path, block):
+    v = to_dict(load_config().vehicle)
+    if block is not None:
+        v["identified"] = block
+    p = tmp_path / "v.yaml"
+    p.write_text(yaml.safe_dump(v))
+    return p
+
+
+def test_the_default_vehicle_is_not_identified():
+    assert load_config().vehicle.identified is None
+
+
+def test_an_identified_block_loads_and_gives_the_flight_its_figures(tmp_path):
+    cfg = load_config(files={"vehicle": _write(tmp_path, identified_block(_result(), "PX4", "1.17.0 alpha"))})
+    i = cfg.vehicle.identified
+    assert i.autopilot == "PX4" and i.hover_thrust == 0.41 and i.rate_tau_s == (0.08, 0.12, 0.1)
+    assert i.attitude_hz == 174.0 and i.clock_lag_ms_p50 == 47.0
+    assert rate_tau_for_mapping(i) == pytest.approx(0.10)
+    assert i.date_utc.endswith("Z")
+
+
+@pytest.mark.parametrize("key,value,expect", [
+    ("hover_thrust", 1.2, "identified.hover_thrust"),
+    ("rate_tau_s", [0.1, 0.1], "identified.rate_tau_s"),
+    ("bogus_key", 1.0, "unknown key"),
+])
+def test_a_bad_identified_block_is_refused(tmp_path, key, value, expect):
+    block = identified_block(_result(), "PX4", "x")
+    block[key] = value
+    with pytest.raises(ConfigError, match=expect):
+        load_config(files={"vehicle": _write(tmp_path, block)})
+
+
+def test_an_identified_block_needs_all_its_keys(tmp_path):
+    block = identified_block(_result(), "PX4", "x")
+    del block["rate_gain"]
+    with pytest.raises(ConfigError, match="identified.rate_gain"):
+        load_config(files={"vehicle": _write(tmp_path, block)})

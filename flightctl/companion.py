@@ -1023,7 +1023,8 @@ class Companion:
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
-        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints")
+        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
+                 if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
         duration = self.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")

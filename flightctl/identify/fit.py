@@ -183,23 +183,30 @@ def fit_fopdt(t_in_s, u, t_out_s, y, tau_bounds_s=(0.005, 1.5), delay_bounds_s=(
     if len(t_out_s) < 10:
         raise ValueError("too few measured samples within the input's span")
     grid0 = t_in_s[0]
-    ones = np.ones_like(y)
-
-    def solve_linear(x):
-        a = np.column_stack([x, ones]) if fit_offset else x[:, None]
-        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-        r = a @ coef - y
-        return coef, float(r @ r)
 
     best = None
     taus = np.geomspace(tau_bounds_s[0], tau_bounds_s[1], 40)
     delays = np.arange(delay_bounds_s[0], delay_bounds_s[1] + 1e-9, 0.004)
+    n = float(len(y))
+    sy, syy = y.sum(), float(y @ y)
     for tau in taus:
         xg = _unit_response(t_in_s, u, tau)
-        for d in delays:
-            coef, sse = solve_linear(_sample(xg, grid0, t_out_s - d))
-            if best is None or sse < best[0]:
-                best = (sse, tau, d, coef)
+        # the unit response at every (delay, sample): gain and offset in closed form for all delays at once
+        x = np.stack([_sample(xg, grid0, t_out_s - d) for d in delays])
+        sx, sxx, sxy = x.sum(axis=1), np.einsum("ij,ij->i", x, x), x @ y
+        if fit_offset:
+            det = n * sxx - sx * sx
+            ok = det > 1e-12 * n * n
+            k = np.where(ok, (n * sxy - sx * sy) / np.where(ok, det, 1.0), 0.0)
+            b = (sy - k * sx) / n
+        else:
+            k = np.where(sxx > 0, sxy / np.where(sxx > 0, sxx, 1.0), 0.0)
+            b = np.zeros_like(k)
+        # sum of squared residuals of k x + b - y
+        sse = k * k * sxx + 2 * k * b * sx + n * b * b - 2 * k * sxy - 2 * b * sy + syy
+        i = int(np.argmin(sse))
+        if best is None or sse[i] < best[0]:
+            best = (float(sse[i]), tau, float(delays[i]), (float(k[i]), float(b[i])))
     _, tau0, d0, coef0 = best
     k0, b0 = float(coef0[0]), float(coef0[1]) if fit_offset else 0.0
 

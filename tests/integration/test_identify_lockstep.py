@@ -4,6 +4,7 @@ and the hover thrust the SITL was given (not the defaults, and not the hover par
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import yaml
@@ -59,3 +60,33 @@ def test_a_flight_says_when_its_vehicle_is_not_identified(tmp_path, capsys):
     assert rc != 0
     lines = [ln for ln in out.splitlines() if "vehicle model not identified" in ln]
     assert len(lines) == 1 and "vehicle.yaml" in lines[0] and "flightctl identify" in lines[0]
+
+
+def test_a_limit_aborts_to_the_autopilots_land_and_writes_nothing(tmp_path, capsys):
+    """With a 3 deg tilt limit the first roll doublet (about 5 deg) crosses it: identify commands the
+    autopilot's land mode, waits for the disarm, exits 3 and writes no vehicle file."""
+    out, js = tmp_path / "vehicle.yaml", tmp_path / "identify.json"
+    rc = main(["identify", "--out", str(out), "--json", str(js), "--record", str(tmp_path / "rec"), "--max-tilt", "3"])
+    s = json.loads(js.read_text())
+    assert rc == 3, s
+    assert "tilt" in s["result"]["abort"] and not s["result"]["completed"]
+    assert not out.exists()
+    text = capsys.readouterr().out
+    assert "identify: limit: tilt" in text and "Landing detected" in text and "Disarmed" in text
+    # the thrust doublets before the first roll doublet were flown and fitted; the pitch doublets never came
+    assert s["result"]["thrust_fit"] is not None and "pitch" not in s["result"]["rate_fits"]
+
+
+def test_a_flight_takes_the_identified_hover_thrust(tmp_path):
+    """A flight with an identified vehicle file uses its measured hover thrust, not the parameter."""
+    repo = Path(__file__).resolve().parents[2]
+    src = yaml.safe_load((repo / "params" / "vehicles" / "px4-sih-quadx.yaml").read_text())
+    src["identified"]["autopilot"] = "PX4"
+    src["identified"]["hover_thrust"] = 0.47
+    p = tmp_path / "v.yaml"
+    p.write_text(yaml.safe_dump(src))
+    out = tmp_path / "summary.json"
+    rc = main(["--params-file", f"vehicle={p}", "--no-record", "--json", str(out)])
+    s = json.loads(out.read_text())
+    assert rc == 0, s["message"]
+    assert s["thrust_calibration"] == "hover thrust 0.470 (measured in hover)"

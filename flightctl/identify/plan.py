@@ -14,7 +14,7 @@ doublet included), the altitude hold a PID on the autopilot's local position.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from flightctl.identify.fit import doublet
 
@@ -266,7 +266,3 @@ def _enter(st: HoldState, phase: str, t_s: float) -> None:
     st.phase, st.t_phase_s = phase, t_s
     st.history.append((t_s, phase))
 
-
-def with_overrides(plan: IdentifyPlan, **kw) -> IdentifyPlan:
-    """A copy of the plan with some fields replaced (validated again)."""
-    return replace(plan, **kw)

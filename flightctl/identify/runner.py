@@ -28,10 +28,6 @@ MAV_CMD_REQUEST_MESSAGE_AUTOPILOT_VERSION = 148
 _LAND_RETRY_S = 1.0
 
 
-class IdentifyHandback(Exception):
-    """Raised through the companion when the pilot took the vehicle during the identification's land."""
-
-
 class IdentifySource:
     """The identification flight as the companion's setpoint source (``CompanionOptions.setpoints``).
 

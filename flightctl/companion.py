@@ -87,7 +87,10 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
-_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
+_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 1 s each
+#: ArduPilot's GUID_TIMEOUT the companion sets and checks before flying [s] (docs/real-drone.md: losing the
+#: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
+GUID_TIMEOUT_S = 0.2
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
@@ -1088,16 +1091,28 @@ class Companion:
             # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
             self.params.pop("GUID_OPTIONS", None)
             ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
-            for _ in range(_PARAM_SET_ATTEMPTS):
-                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
-                    break
-            else:
-                got = self.params.get("GUID_OPTIONS")
-                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
-                                     f"{_PARAM_SET_ATTEMPTS} attempts"
-                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
-                                        ": no PARAM_VALUE received"))
+            self._set_param_confirmed("GUID_OPTIONS", 8, 6, ok, "with bit 3 (thrust as thrust)")
+            # Losing the companion must not crash the vehicle: ArduPilot holds the last SET_ATTITUDE_TARGET
+            # (a body rate too) for GUID_TIMEOUT, then levels and holds its altitude. At the default 3 s a
+            # held rate flips it (kill -9 with rates output crashed the bundled SITL 2 of 2 times); at
+            # GUID_TIMEOUT_S a saturated rate tilts it by at most rate_max * GUID_TIMEOUT_S before it
+            # levels (docs/real-drone.md). Set it and check it, or refuse to fly.
+            self.params.pop("GUID_TIMEOUT", None)
+            ok = lambda: ("GUID_TIMEOUT" in self.params  # noqa: E731
+                          and abs(self.params["GUID_TIMEOUT"].value - GUID_TIMEOUT_S) < 1e-3)
+            self._set_param_confirmed("GUID_TIMEOUT", GUID_TIMEOUT_S, 9, ok, f"at {GUID_TIMEOUT_S} s")
+
+    def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
+        """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
+        1 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
+        for _ in range(_PARAM_SET_ATTEMPTS):
+            self._send(self.codec.param_set(name, value, param_type=param_type))
+            if self._run_for(1.0, ok, f"setting {name}"):
+                return
+        got = self.params.get(name)
+        raise CompanionError(f"{name} not confirmed {what} after {_PARAM_SET_ATTEMPTS} attempts"
+                             + (f": the autopilot reports {got.value:g}" if got is not None else
+                                ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the

@@ -213,3 +213,24 @@ def test_the_same_key_flies_signed_and_every_frame_sent_is_signed():
     r = fly(seed=1, signing_key=key, opts_kw={"signing_key": key, "signing_link_id": 3})
     assert r.exit_code == 0 and r.summary.completed, r.summary.message
     assert r.link.sent and all(d[0] == 0xFD and d[2] & 1 for d in r.link.sent)
+
+
+@pytest.mark.parametrize("kill_s", [0.5, 3.5, 7.0])
+def test_ardupilot_companion_killed_with_rates_output_holds_level(kill_s):
+    """F7: kill -9 of the companion flying ArduPilot with body-rate setpoints. ArduPilot holds the last rate for
+    GUID_TIMEOUT, then levels and holds altitude; at the default 3 s the held rate crashed the vehicle (here:
+    crashes in 2 of 3 seeds at 2.5-5 s, 3 of 3 at 7 s). The companion now sets and checks GUID_TIMEOUT = 0.2 s
+    before flying: the vehicle levels (under 20 deg) and holds, armed, in the air."""
+    r = fly(autopilot="ardupilot", seed=2, profile=None, kill_s=kill_s, after_kill_s=8.0)
+    t = r.truth
+    assert r.summary is None                      # killed: nothing after the kill came from the companion
+    assert t.crashes == 0 and t.max_tilt_after_kill_deg < 20.0 and t.final_tilt_deg < 5.0, t
+    assert t.final_armed and t.final_mode == "GUIDED_NOGPS"
+    if kill_s > 1.0:                              # (killed during the take-off, it holds wherever it was)
+        assert t.final_alt_m > 0.5, t
+
+
+def test_ardupilot_guid_timeout_is_set_and_checked():
+    r = fly(autopilot="ardupilot", seed=1)
+    assert r.summary.completed, r.summary.message
+    assert abs(r.link.vehicle.params["guid_timeout_s"] - 0.2) < 1e-6

@@ -1,0 +1,84 @@
+"""kill -9 of a real companion process flying the bundled ArduPilot SITL (a separate process, real time, over
+UDP on 127.0.0.1) with body-rate setpoints (issue 17 F7): the vehicle must level and hold, not crash.
+
+The companion's port is looked up by binding port 0 and closing it just before the SITL is started (a window in
+which another process could take it; the test then fails at the companion's bind, it does not pass wrongly)."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+_SITL = """
+import sys
+from flightctl.config import load_config
+from sitl.server import SitlServer, UdpLinkSpec
+cfg = load_config(overrides=["sitl.autopilot=ardupilot"])
+SitlServer(cfg, lockstep=False, speed=1.0, udp_links=[UdpLinkSpec("offboard", "127.0.0.1", int(sys.argv[1]), 0,
+           "onboard")], tcp_port=0, stats_interval_s=0.0, duration_s=float(sys.argv[2])).run()
+"""
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_kill_9_of_the_companion_on_ardupilot_rates_output_levels_and_holds(tmp_path):
+    from pymavlink import mavutil
+
+    port = _free_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sitl = subprocess.Popen([sys.executable, "-c", _SITL, str(port), "60"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    comp = mon = None
+    try:
+        comp = subprocess.Popen([sys.executable, "-m", "flightctl", "--connect", f"udpin:127.0.0.1:{port}",
+                                 "--no-record", "--output", "rates"], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 60.0
+        lines = []
+        while time.monotonic() < deadline:
+            line = comp.stdout.readline()
+            lines.append(line)
+            if "offboard: flying" in line or (not line and comp.poll() is not None):
+                break
+        assert "offboard: flying" in lines[-1], "".join(lines)
+        time.sleep(3.5)                                   # mid-mission
+        comp.send_signal(signal.SIGKILL)
+        comp.wait(timeout=10)
+        # listen where the companion listened: the SITL keeps sending there
+        mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
+        end = time.monotonic() + 6.0
+        max_tilt_deg, texts, armed, last_tilt = 0.0, [], None, None
+        while time.monotonic() < end:
+            m = mon.recv_match(blocking=True, timeout=0.5)
+            if m is None:
+                continue
+            kind = m.get_type()
+            if kind == "ATTITUDE":
+                last_tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(m.roll) * math.cos(m.pitch)))))
+                max_tilt_deg = max(max_tilt_deg, last_tilt)
+            elif kind == "STATUSTEXT":
+                texts.append(m.text)
+            elif kind == "HEARTBEAT" and m.get_srcSystem() == 1:
+                armed = bool(m.base_mode & 128)
+        assert not any("crash" in t.lower() for t in texts), texts
+        assert any("timeout" in t.lower() for t in texts), texts       # ArduPilot's GUID_TIMEOUT levelled it
+        assert armed is True and last_tilt is not None and last_tilt < 5.0 and max_tilt_deg < 30.0, \
+            (armed, last_tilt, max_tilt_deg, texts)
+    finally:
+        for p in (comp, sitl):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+        if mon is not None:
+            mon.close()

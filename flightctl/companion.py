@@ -327,8 +327,10 @@ class Companion:
                 self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
 
     # ------------------------------------------------------------------------------ link I/O
-    def _send(self, data: bytes) -> None:
-        if self.opts.dry_run or not data:
+    def _send(self, data: bytes, request: bool = False) -> None:
+        """Send (and record) one encoded message; a dry run sends nothing but telemetry requests
+        (``request``: SET_MESSAGE_INTERVAL, which commands no flight)."""
+        if (self.opts.dry_run and not request) or not data:
             return
         self.link.send(data)
         if not self._in_tick:
@@ -981,9 +983,11 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
+        # asking commands nothing (a dry run sends nothing else)
+        for mid, us in STREAMS_US.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
         if not o.dry_run:
-            for mid, us in STREAMS_US.items():
-                self._send(self.codec.set_message_interval(mid, us))
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
             missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
@@ -1129,7 +1133,7 @@ class Companion:
         limit = self.opts.dry_run_duration_s or 1e9
         self._run_for(limit, lambda: self._stops_seen > 0, "dry run")
         self.summary.completed = True
-        self.summary.message = "dry run: nothing was sent"
+        self.summary.message = "dry run: nothing was sent but the telemetry requests"
 
     # ------------------------------------------------------------------------------ records
     def _record(self, tick, sp) -> None:

@@ -258,7 +258,7 @@ def test_connect_to_a_separate_sitl_process(tmp_path):
 
 def test_dry_run_sends_nothing(tmp_path):
     rc, s = _fly(tmp_path, "--realtime", "--dry-run", "--dry-run-duration", "2")
-    assert rc == 0 and s["completed"] and s["message"] == "dry run: nothing was sent"
+    assert rc == 0 and s["completed"] and s["message"] == "dry run: nothing was sent but the telemetry requests"
     assert s["setpoints_sent"] == 0 and s["link"]["rx_messages"] > 300   # it listened and estimated
     assert main(["--dry-run"]) == 2                                       # lockstep cannot dry-run
 

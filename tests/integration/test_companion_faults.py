@@ -234,3 +234,23 @@ def test_ardupilot_guid_timeout_is_set_and_checked():
     r = fly(autopilot="ardupilot", seed=1)
     assert r.summary.completed, r.summary.message
     assert abs(r.link.vehicle.params["guid_timeout_s"] - 0.2) < 1e-6
+
+
+def test_a_dry_run_requests_the_telemetry_an_ardupilot_does_not_stream_by_default():
+    """Issue 16 §1: ArduPilot streams only HEARTBEAT until asked, and a dry run sent nothing, so it never got
+    telemetry ('telemetry incomplete after 10 s'). A dry run now sends the SET_MESSAGE_INTERVAL requests, which
+    command no flight, and nothing else; the SITL here streams nothing but HEARTBEAT until asked."""
+    quiet = [f"sitl.streams.onboard.{k}_hz=0" for k in (
+        "sys_status", "highres_imu", "attitude", "attitude_quaternion", "local_position_ned", "global_position_int",
+        "altitude", "distance_sensor", "scaled_pressure", "home_position", "extended_sys_state", "battery_status")]
+    r = fly(autopilot="ardupilot", seed=1, overrides=quiet,
+            opts_kw={"dry_run": True, "dry_run_duration_s": 2.0, "telemetry_timeout_s": 5.0})
+    s = r.summary
+    assert s.completed and s.message == "dry run: nothing was sent but the telemetry requests", s.message
+    assert s.setpoints_sent == 0 and not r.truth.armed_seen
+    kinds = {d[7] | d[8] << 8 | d[9] << 16 for d in r.link.sent}
+    assert kinds == {76} and {c[0] for c in _commands_all(r.link)} == {511}     # COMMAND_LONG 511 only
+
+
+def _commands_all(link) -> list:
+    return [c for c in (_command_long(d) for d in link.sent) if c is not None]

@@ -71,7 +71,9 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 #: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
 #: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
 VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
-_COMMAND_ATTEMPTS = 8
+#: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
+#: round trips get through) still gets one through with 98 % odds
+_COMMAND_ATTEMPTS = 24
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -87,7 +89,7 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
-_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 1 s each
+_PARAM_SET_ATTEMPTS = 24         # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 0.5 s each (as _COMMAND_ATTEMPTS)
 #: ArduPilot's GUID_TIMEOUT the companion sets and checks before flying [s] (docs/real-drone.md: losing the
 #: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
 GUID_TIMEOUT_S = 0.2
@@ -442,9 +444,14 @@ class Companion:
         if e.is_autopilot:
             h = self.crash.height_m
             on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
-            self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
+            now = self._now_us
+            pos = self.last_t_us.get("PositionSample")
+            # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
+            fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
+                     and now - pos[1] < 500_000)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
             self.hb = e
-            self._hb_rx_us = self._now_us
+            self._hb_rx_us = now
 
     def _is_target(self, e: ev.Heartbeat) -> bool:
         """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
@@ -898,7 +905,7 @@ class Companion:
         heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
         took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
         before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
-        bounded (8 tries of ``step_timeout_s / 8`` plus that wait)."""
+        bounded (:data:`_COMMAND_ATTEMPTS` tries of ``step_timeout_s / 8``, plus that wait after an ACK)."""
         self.acks.pop(command, None)
         acks = self.acks
         confirmed = accept if accept is not None else \
@@ -907,7 +914,7 @@ class Companion:
                                                                            MAV_RESULT_IN_PROGRESS)
         done = lambda: confirmed() or refused()  # noqa: E731
         answered = lambda: done() or command in acks  # noqa: E731
-        per_try_s = self.opts.step_timeout_s / _COMMAND_ATTEMPTS
+        per_try_s = self.opts.step_timeout_s / 8
         for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
             if self._run_for(per_try_s, answered, what):
@@ -1108,10 +1115,10 @@ class Companion:
 
     def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
         """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
-        1 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
+        0.5 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
         for _ in range(_PARAM_SET_ATTEMPTS):
             self._send(self.codec.param_set(name, value, param_type=param_type))
-            if self._run_for(1.0, ok, f"setting {name}"):
+            if self._run_for(0.5, ok, f"setting {name}"):
                 return
         got = self.params.get(name)
         raise CompanionError(f"{name} not confirmed {what} after {_PARAM_SET_ATTEMPTS} attempts"

@@ -14,7 +14,8 @@ impact                         descending faster than ``impact_speed_m_s``     "
 autopilot says so              STATUSTEXT containing "crash" (PX4, ArduPilot,  "crash: autopilot: Crash detected,
                                bundled SITL)                                   motors stopped"
 disarmed in the air            armed -> disarmed while the vehicle was not     "crash: disarmed in the air (2.3 m
-                               on the ground, with no disarm asked by us       above home)"
+                               on the ground, with no disarm asked by us and   above home)"
+                               no telemetry gap before it
 =============================  ==============================================  ======================================
 
 The first sign seen is kept (:attr:`CrashDetector.reason`); it feeds the failsafe's crash row
@@ -98,12 +99,14 @@ class CrashDetector:
         if "crash" in text.lower():
             self._set(f"autopilot: {text}")
 
-    def on_armed(self, armed: bool, on_ground: bool, disarm_requested: bool) -> None:
+    def on_armed(self, armed: bool, on_ground: bool, disarm_requested: bool, fresh: bool = True) -> None:
         """The armed flag of a HEARTBEAT; on_ground: the autopilot's landed state says on the ground (or the
-        height above home is under ``air_height_m``); disarm_requested: the companion asked for a disarm."""
+        height above home is under ``air_height_m``); disarm_requested: the companion asked for a disarm;
+        fresh: the heartbeat before it and the position are recent (after a telemetry gap the vehicle may have
+        landed unseen: a disarm then proves nothing)."""
         was = self._armed
         self._armed = armed
-        if was and not armed and not on_ground and not disarm_requested:
+        if was and not armed and fresh and not on_ground and not disarm_requested:
             h = self.height_m
             where = f" ({h:.1f} m above home)" if h is not None else ""
             self._set(f"disarmed in the air{where}")

@@ -26,7 +26,7 @@ NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot
           switched mode)
 NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
 NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
-NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 3.10 s old > 3.00 s"
+NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 5.10 s old > 5.00 s"
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
 NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
           (:func:`estimate_fault`)
@@ -44,7 +44,8 @@ EXIT      always (terminal)                                     EXIT      the EX
 
 The heartbeat's age is its own row: without heartbeats the companion is blind to the autopilot's mode and
 armed state (a pilot's takeover, a disarm), even while the telemetry streams on. Its limit is longer than the
-telemetry's because autopilots send HEARTBEAT at 1 Hz. The plausibility row catches an estimate that is
+telemetry's because autopilots send HEARTBEAT at 1 Hz: 5 s is five lost in a row (a 20 % lossy link does that
+once in 3,000 windows). The plausibility row catches an estimate that is
 finite but impossible (a runaway filter once reported roll and pitch of 1e5-3e8 rad while its covariance
 test still passed): see :func:`estimate_fault` for the bounds.
 
@@ -95,7 +96,7 @@ class FailsafeConfig:
     stale_altitude_s: float = 0.5
     geofence_max_alt_m: float = 10.0
     geofence_max_radius_m: float = 20.0
-    stale_heartbeat_s: float = 3.0
+    stale_heartbeat_s: float = 5.0
     max_rate_rad_s: float = 35.0
     max_speed_m_s: float = 30.0
     max_distance_m: float = 1000.0

@@ -255,10 +255,10 @@ def test_row_crash_while_disarmed_lands_without_a_land_command_then_exits():
 
 def test_row_stale_heartbeat_lands():
     """Heartbeats lost while the telemetry streams on: blind to mode and armed state, so land."""
-    d = engaged().update(replace(FLYING, heartbeat_age_s=3.2))
-    assert (d.state, d.reason) == (LAND, "heartbeat stale: 3.20 s old > 3.00 s")
+    d = engaged().update(replace(FLYING, heartbeat_age_s=5.2))
+    assert (d.state, d.reason) == (LAND, "heartbeat stale: 5.20 s old > 5.00 s")
     assert d.command_land
-    assert engaged().update(replace(FLYING, heartbeat_age_s=2.9)).state == NOMINAL
+    assert engaged().update(replace(FLYING, heartbeat_age_s=4.9)).state == NOMINAL
     assert engaged().update(replace(FLYING, heartbeat_age_s=float("nan"))).state == LAND
     # disarmed on the pad: no landing, but no heartbeat is no reason to arm either
     assert Failsafe().update(replace(PAD, heartbeat_age_s=5.0)).state == NOMINAL

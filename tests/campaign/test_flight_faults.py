@@ -1,0 +1,88 @@
+"""Flights under faults (issue 17's standing campaign, bounded and seeded for CI): the companion against the
+bundled SITL, both personalities, on the virtual clock of :mod:`tests.campaign.harness` (a real-time flight,
+paced SITL and the companion on its wall clock, that is deterministic and runs faster than real time).
+
+Faults: autopilot freezes of 0.1-5 s (the SITL stopped and continued, its clock paused or jumping), telemetry
+blackouts up to 5 s, one-way latency up to 200 ms, datagram loss up to 60 % each way, and the companion killed
+(kill -9) at take-off, mid-mission and landing. Each flight must end **completed**, or in a **landing failsafe**
+(landed and disarmed, the reason given), never crashed; a killed companion leaves the vehicle landed or level
+and holding. The figures are in docs/reliability.md ("Flights under faults"); reproduce them with
+``python -m tests.campaign.test_flight_faults`` (prints one line per flight).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.campaign.harness import fly
+
+AUTOPILOTS = ("px4", "ardupilot")
+
+#: (name, fly() keywords): the scenarios, each flown on both personalities with seed 1 (the CI set)
+SCENARIOS = [
+    ("freeze 0.1 s", dict(freeze=(6.0, 0.1))),
+    ("freeze 0.4 s", dict(freeze=(6.0, 0.4))),
+    ("freeze 1 s", dict(freeze=(6.0, 1.0))),
+    ("freeze 5 s", dict(freeze=(6.0, 5.0))),
+    ("freeze 0.4 s, clock jumps", dict(freeze=(6.0, 0.4), freeze_clock="jump")),
+    ("freeze 5 s, clock jumps", dict(freeze=(6.0, 5.0), freeze_clock="jump")),
+    ("blackout 1.5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=1.5"])),
+    ("blackout 5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=5"])),
+    ("latency 50 ms", dict(overrides=["sitl.faults.latency_s=0.05", "sitl.faults.jitter_s=0.005"])),
+    ("latency 200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"])),
+    ("loss 20 %", dict(overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2"])),
+    ("loss 60 %", dict(overrides=["sitl.faults.uplink_loss=0.6", "sitl.faults.downlink_loss=0.6"])),
+    ("kill at take-off", dict(kill_s=0.7)),
+    ("kill mid-mission", dict(kill_s=6.0)),
+    ("kill landing", dict(kill_s=13.0)),
+]
+
+
+def outcome(r) -> tuple:
+    """(kind, detail) of a flight: 'completed', 'landing failsafe', 'killed: landed', 'killed: holds level', or
+    'FAILED' (crashed, still armed after a failsafe, ended otherwise)."""
+    t, s = r.truth, r.summary
+    if t.crashes:
+        return "FAILED", f"crashed ({t.crashes})"
+    if s is None:                                 # the companion was killed
+        if not t.final_armed and t.final_alt_m < 0.05:
+            return "killed: landed", t.final_mode
+        if t.final_armed and t.final_tilt_deg < 5.0 and t.max_tilt_after_kill_deg < 45.0:
+            return "killed: holds level", f"{t.final_mode} at {t.final_alt_m:.1f} m"
+        return "FAILED", f"killed: armed={t.final_armed} alt={t.final_alt_m:.2f} tilt={t.final_tilt_deg:.0f}"
+    if s.completed and not s.crashed:
+        return "completed", s.message
+    if s.failsafe and not s.crashed and not t.final_armed and "landed and disarmed" in s.message:
+        return "landing failsafe", s.failsafe
+    return "FAILED", f"exit {r.exit_code}: {s.message}"
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+@pytest.mark.parametrize("name,kw", SCENARIOS, ids=[n for n, _ in SCENARIOS])
+def test_flight_under_fault_ends_completed_or_in_a_landing_failsafe(autopilot, name, kw):
+    r = fly(autopilot=autopilot, seed=1, profile=None, **kw)
+    kind, detail = outcome(r)
+    assert kind != "FAILED", f"{autopilot} {name}: {detail}; truth {r.truth}"
+    assert r.truth.max_tilt_deg < 90.0
+
+
+def main(seeds=(1, 2, 3)) -> None:
+    """Fly every scenario on both personalities for each seed; print one line per flight and the tally."""
+    import collections
+    import time
+
+    tally = collections.Counter()
+    for autopilot in AUTOPILOTS:
+        for name, kw in SCENARIOS:
+            for seed in seeds:
+                t0 = time.perf_counter()
+                r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
+                kind, detail = outcome(r)
+                tally[kind] += 1
+                print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "
+                      f"(peak tilt {r.truth.max_tilt_deg:.0f} deg, {time.perf_counter() - t0:.1f} s)", flush=True)
+    print(dict(tally))
+
+
+if __name__ == "__main__":
+    main()

@@ -71,7 +71,9 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 #: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
 #: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
 VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
-_COMMAND_ATTEMPTS = 8
+#: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
+#: round trips get through) still gets one through with 98 % odds
+_COMMAND_ATTEMPTS = 24
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -87,7 +89,10 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
-_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
+_PARAM_SET_ATTEMPTS = 24         # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 0.5 s each (as _COMMAND_ATTEMPTS)
+#: ArduPilot's GUID_TIMEOUT the companion sets and checks before flying [s] (docs/real-drone.md: losing the
+#: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
+GUID_TIMEOUT_S = 0.2
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
@@ -324,8 +329,10 @@ class Companion:
                 self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
 
     # ------------------------------------------------------------------------------ link I/O
-    def _send(self, data: bytes) -> None:
-        if self.opts.dry_run or not data:
+    def _send(self, data: bytes, request: bool = False) -> None:
+        """Send (and record) one encoded message; a dry run sends nothing but telemetry requests
+        (``request``: SET_MESSAGE_INTERVAL, which commands no flight)."""
+        if (self.opts.dry_run and not request) or not data:
             return
         self.link.send(data)
         if not self._in_tick:
@@ -437,9 +444,14 @@ class Companion:
         if e.is_autopilot:
             h = self.crash.height_m
             on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
-            self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
+            now = self._now_us
+            pos = self.last_t_us.get("PositionSample")
+            # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
+            fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
+                     and now - pos[1] < 500_000)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
             self.hb = e
-            self._hb_rx_us = self._now_us
+            self._hb_rx_us = now
 
     def _is_target(self, e: ev.Heartbeat) -> bool:
         """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
@@ -893,7 +905,7 @@ class Companion:
         heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
         took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
         before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
-        bounded (8 tries of ``step_timeout_s / 8`` plus that wait)."""
+        bounded (:data:`_COMMAND_ATTEMPTS` tries of ``step_timeout_s / 8``, plus that wait after an ACK)."""
         self.acks.pop(command, None)
         acks = self.acks
         confirmed = accept if accept is not None else \
@@ -902,7 +914,7 @@ class Companion:
                                                                            MAV_RESULT_IN_PROGRESS)
         done = lambda: confirmed() or refused()  # noqa: E731
         answered = lambda: done() or command in acks  # noqa: E731
-        per_try_s = self.opts.step_timeout_s / _COMMAND_ATTEMPTS
+        per_try_s = self.opts.step_timeout_s / 8
         for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
             if self._run_for(per_try_s, answered, what):
@@ -978,9 +990,11 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
+        # asking commands nothing (a dry run sends nothing else)
+        for mid, us in STREAMS_US.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
         if not o.dry_run:
-            for mid, us in STREAMS_US.items():
-                self._send(self.codec.set_message_interval(mid, us))
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
             missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
@@ -1088,16 +1102,28 @@ class Companion:
             # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
             self.params.pop("GUID_OPTIONS", None)
             ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
-            for _ in range(_PARAM_SET_ATTEMPTS):
-                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
-                    break
-            else:
-                got = self.params.get("GUID_OPTIONS")
-                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
-                                     f"{_PARAM_SET_ATTEMPTS} attempts"
-                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
-                                        ": no PARAM_VALUE received"))
+            self._set_param_confirmed("GUID_OPTIONS", 8, 6, ok, "with bit 3 (thrust as thrust)")
+            # Losing the companion must not crash the vehicle: ArduPilot holds the last SET_ATTITUDE_TARGET
+            # (a body rate too) for GUID_TIMEOUT, then levels and holds its altitude. At the default 3 s a
+            # held rate flips it (kill -9 with rates output crashed the bundled SITL 2 of 2 times); at
+            # GUID_TIMEOUT_S a saturated rate tilts it by at most rate_max * GUID_TIMEOUT_S before it
+            # levels (docs/real-drone.md). Set it and check it, or refuse to fly.
+            self.params.pop("GUID_TIMEOUT", None)
+            ok = lambda: ("GUID_TIMEOUT" in self.params  # noqa: E731
+                          and abs(self.params["GUID_TIMEOUT"].value - GUID_TIMEOUT_S) < 1e-3)
+            self._set_param_confirmed("GUID_TIMEOUT", GUID_TIMEOUT_S, 9, ok, f"at {GUID_TIMEOUT_S} s")
+
+    def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
+        """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
+        0.5 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
+        for _ in range(_PARAM_SET_ATTEMPTS):
+            self._send(self.codec.param_set(name, value, param_type=param_type))
+            if self._run_for(0.5, ok, f"setting {name}"):
+                return
+        got = self.params.get(name)
+        raise CompanionError(f"{name} not confirmed {what} after {_PARAM_SET_ATTEMPTS} attempts"
+                             + (f": the autopilot reports {got.value:g}" if got is not None else
+                                ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
@@ -1114,7 +1140,7 @@ class Companion:
         limit = self.opts.dry_run_duration_s or 1e9
         self._run_for(limit, lambda: self._stops_seen > 0, "dry run")
         self.summary.completed = True
-        self.summary.message = "dry run: nothing was sent"
+        self.summary.message = "dry run: nothing was sent but the telemetry requests"
 
     # ------------------------------------------------------------------------------ records
     def _record(self, tick, sp) -> None:

@@ -205,6 +205,8 @@ class Companion:
         self._now_us = self._snapshot()
         #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
+        #: lockstep: Unix time of simulated time 0 in the .tlog (the flight's start) [us]
+        self._sim_epoch_us = (self.wall_offset_us + self._now_us) & ~3
         self._in_tick = False
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
@@ -280,7 +282,7 @@ class Companion:
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
                 write_meta(d / META_NAME, opts)
-                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # ------------------------------------------------------------------------------ link I/O
     def _send(self, data: bytes) -> None:
@@ -290,7 +292,17 @@ class Companion:
         if not self._in_tick:
             self._now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(data, self.wall_offset_us + self._now_us)
+            self.tlog.write(data, self._tlog_time_us())
+
+    def _tlog_time_us(self) -> int:
+        """Time of a .tlog record [us, Unix]: on a live link our clock snapshot (Unix time = snapshot + a fixed
+        offset); in lockstep the simulated time (the last period marker, or a newer telemetry timestamp) after
+        the Unix time the flight started, so that log viewers show the flight's own duration."""
+        if self._lockstep:
+            ap = self.ap_clock
+            sim_us = max(self.marker_us or 0, ap[0] if ap is not None else 0)
+            return self._sim_epoch_us + sim_us
+        return self.wall_offset_us + self._now_us
 
     def _snapshot(self) -> int:
         """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
@@ -549,7 +561,7 @@ class Companion:
             if self.tlog is not None:
                 if not self._in_tick:
                     self._now_us = self._snapshot()
-                self.tlog.write(self.codec.stop_marker(n), self.wall_offset_us + self._now_us)
+                self.tlog.write(self.codec.stop_marker(n), self._tlog_time_us())
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the

@@ -437,6 +437,8 @@ class StreamRatesConfig:
     extended_sys_state_hz: float = _f("Hz", "EXTENDED_SYS_STATE", 0, 1000)
     battery_status_hz: float = _f("Hz", "BATTERY_STATUS", 0, 1000)
     timesync_hz: float = _f("Hz", "TIMESYNC (requests from the vehicle)", 0, 1000)
+    gps_raw_int_hz: float = _f("Hz", "GPS_RAW_INT (PX4; ArduPilot sends it only when asked)", 0, 1000)
+    vfr_hud_hz: float = _f("Hz", "VFR_HUD (PX4; ArduPilot sends it only when asked)", 0, 1000)
 
 
 @dataclass(frozen=True)

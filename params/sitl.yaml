@@ -82,6 +82,8 @@ streams:                           # default rates [Hz], as PX4's mavlink 'onboa
     extended_sys_state_hz: 5.0
     battery_status_hz: 1.0
     timesync_hz: 1.0
+    gps_raw_int_hz: 10.0             # PX4 'onboard': every fix of the receiver (10 Hz here); ArduPilot: on request
+    vfr_hud_hz: 10.0
   normal:
     heartbeat_hz: 1.0
     sys_status_hz: 1.0
@@ -97,6 +99,8 @@ streams:                           # default rates [Hz], as PX4's mavlink 'onboa
     extended_sys_state_hz: 1.0
     battery_status_hz: 0.5
     timesync_hz: 1.0
+    gps_raw_int_hz: 1.0              # PX4 'normal' rates; ArduPilot: on request
+    vfr_hud_hz: 4.0
 links:                             # PX4 SITL's two UDP links; the remote follows the peer that talks to us
   offboard: {enabled: true, remote_host: 127.0.0.1, remote_port: 14540, local_port: 14580, streams: onboard}
   gcs:      {enabled: true, remote_host: 127.0.0.1, remote_port: 14550, local_port: 18570, streams: normal}

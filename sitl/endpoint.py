@@ -26,8 +26,8 @@ Supported: HEARTBEAT, COMMAND_LONG / COMMAND_INT (COMPONENT_ARM_DISARM, DO_SET_M
 NAV_RETURN_TO_LAUNCH, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
 REQUEST_AUTOPILOT_CAPABILITIES), SET_MODE, SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, PARAM_REQUEST_LIST,
 PARAM_REQUEST_READ, PARAM_SET, TIMESYNC, PING, MISSION_REQUEST_LIST (answered with an empty mission, for ground
-stations). REQUEST_DATA_STREAM, RADIO_STATUS and SETUP_SIGNING (keys are provisioned on the command line, not
-over the network) are ignored. Anything else counts as ``unsupported_msg``.
+stations), REQUEST_DATA_STREAM (ArduPilot: the stream groups of GPS_RAW_INT and VFR_HUD; ignored by PX4).
+RADIO_STATUS and SETUP_SIGNING (keys are provisioned on the command line, not over the network) are ignored. Anything else counts as ``unsupported_msg``.
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
-from sitl.telemetry import (MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView, encode_autopilot_version,
-                            encode_stream)
+from sitl.telemetry import (ARDUPILOT_ON_REQUEST, ARDUPILOT_STREAM_GROUPS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS,
+                            LinkView, encode_autopilot_version, encode_stream)
 
 __all__ = ["VehicleEndpoint", "LinkCounters", "CommandEvent", "SetpointEvent", "ParamEvent", "SETPOINT_MSG_IDS",
            "UNSIGNED_ALLOWED_MSG_IDS", "MAV_CMD"]
@@ -66,8 +66,7 @@ MAV_CMD = {
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mavlink.mavlink_map.items()}
 _X25 = mavlink.x25crc
 _SAT_BASE_LEN = 39  # SET_ATTITUDE_TARGET payload without the thrust_body extension [bytes]
-_IGNORED_MSG_IDS = frozenset({66, 109, 256, 47, 2})  # REQUEST_DATA_STREAM, RADIO_STATUS, SETUP_SIGNING,
-#                                                     MISSION_ACK, SYSTEM_TIME
+_IGNORED_MSG_IDS = frozenset({109, 256, 47, 2})  # RADIO_STATUS, SETUP_SIGNING, MISSION_ACK, SYSTEM_TIME
 
 
 @dataclass
@@ -242,6 +241,8 @@ class VehicleEndpoint:
         self._rx = b""
         self._link = LinkView()
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
+        if not self.px4:     # ArduPilot streams these only when asked (REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL)
+            self._default_iv.update(dict.fromkeys(ARDUPILOT_ON_REQUEST, 0))
         self._iv = dict(self._default_iv)
         self._due = {msg_id: 0 for msg_id in STREAM_IDS}
         self._home_seq = vehicle.autopilot.home_seq
@@ -251,6 +252,7 @@ class VehicleEndpoint:
             82: self._on_set_attitude_target, 139: self._on_set_actuator_control_target,
             21: self._on_param_request_list, 20: self._on_param_request_read, 23: self._on_param_set,
             111: self._on_timesync, 43: self._on_mission_request_list, 4: self._on_ping,
+            66: self._on_request_data_stream,
         }
 
     # ------------------------------------------------------------------------------------------ input
@@ -496,6 +498,17 @@ class VehicleEndpoint:
             self._iv[msg_id] = iv
         self._due[msg_id] = now_us
         return MavResult.ACCEPTED, "", ()
+
+    def _on_request_data_stream(self, msg, now_us: int) -> list:
+        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it). Only the
+        messages of :data:`sitl.telemetry.ARDUPILOT_STREAM_GROUPS` follow it; PX4 ignores the request."""
+        if self.px4:
+            return []
+        rate_hz = msg.req_message_rate if msg.start_stop else 0
+        for msg_id in ARDUPILOT_STREAM_GROUPS.get(msg.req_stream_id, ()):
+            self._iv[msg_id] = _interval_us(float(rate_hz))
+            self._due[msg_id] = now_us
+        return []
 
     def _on_set_mode(self, msg, now_us: int) -> list:
         cm = msg.custom_mode

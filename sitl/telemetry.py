@@ -20,7 +20,8 @@ import math
 
 from flightctl.frames import euler_to_quaternion, rotation_body_to_ned
 
-__all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "EARTH_RADIUS_M",
+__all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "MSG_GPS_RAW_INT", "MSG_VFR_HUD",
+           "ARDUPILOT_STREAM_GROUPS", "ARDUPILOT_ON_REQUEST", "EARTH_RADIUS_M",
            "ned_to_geodetic", "isa_pressure_pa", "isa_temperature_c", "encode_stream", "encode_autopilot_version",
            "LinkView"]
 
@@ -42,10 +43,21 @@ STREAMS: tuple[tuple[str, int, str], ...] = (
     ("extended_sys_state_hz", 245, "EXTENDED_SYS_STATE"),
     ("battery_status_hz", 147, "BATTERY_STATUS"),
     ("timesync_hz", 111, "TIMESYNC"),
+    ("gps_raw_int_hz", 24, "GPS_RAW_INT"),
+    ("vfr_hud_hz", 74, "VFR_HUD"),
 )
 STREAM_IDS = tuple(s[1] for s in STREAMS)
 MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
+MSG_GPS_RAW_INT, MSG_VFR_HUD = 24, 74
+
+#: ArduPilot's stream groups (REQUEST_DATA_STREAM's req_stream_id) of the messages that an ArduPilot link sends
+#: only once asked for (by that request or by SET_MESSAGE_INTERVAL): GPS_RAW_INT is in EXTENDED_STATUS (2),
+#: VFR_HUD in EXTRA2 (11); MAV_DATA_STREAM_ALL (0) names both. PX4 streams both by default and has no groups.
+ARDUPILOT_STREAM_GROUPS: dict[int, tuple[int, ...]] = {0: (MSG_GPS_RAW_INT, MSG_VFR_HUD), 2: (MSG_GPS_RAW_INT,),
+                                                       11: (MSG_VFR_HUD,)}
+#: Messages an ArduPilot link does not stream until asked (their configured default rate applies to PX4 only).
+ARDUPILOT_ON_REQUEST = frozenset(ARDUPILOT_STREAM_GROUPS[0])
 
 # MAV_SYS_STATUS_SENSOR bits
 _GYRO, _ACCEL, _MAG, _ABS_PRESSURE, _GPS, _LASER = 1, 2, 4, 8, 32, 256
@@ -265,6 +277,49 @@ def _battery_status(vehicle, now_us: int, mav, link: LinkView):
                                      _i32(bat.time_remaining_s), bat.charge_state, [0, 0, 0, 0], 0, 0)
 
 
+def _ground_track(vel_ned_m_s) -> tuple:
+    """(ground speed [m/s], course over ground [cdeg, 0..35999; 65535 when standing still])."""
+    vn, ve = vel_ned_m_s[0], vel_ned_m_s[1]
+    gs = math.hypot(vn, ve)
+    if not math.isfinite(gs):
+        return 0.0, 65535
+    cog = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000 if gs > 0.1 else 65535
+    return gs, cog
+
+
+def _gps_raw_int(vehicle, now_us: int, mav, link: LinkView):
+    # The position sensor stands in for the GNSS receiver: a 3-D fix while it is healthy (none otherwise),
+    # its noise as the horizontal accuracy, the barometer's as the vertical; 10 satellites.
+    s = vehicle.sensed
+    sens = vehicle.cfg.sensors
+    ok = s.healthy["position"] and s.pos_t_us >= 0
+    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, s.north_m, s.east_m, s.baro_alt_m)
+    gs, cog = _ground_track(s.vel_ned_m_s)
+    h_acc_m = max(sens.position.noise_std, 0.01)
+    v_acc_m = max(sens.barometer.noise_std, 0.01)
+    vel_acc_m_s = max(vehicle.sitl.telemetry.velocity_noise_std_m_s, 0.01)
+    return mav.gps_raw_int_encode(max(s.pos_t_us, 0), 3 if ok else 1, _i32(lat * 1e7) if ok else 0,
+                                  _i32(lon * 1e7) if ok else 0, _i32(alt * 1000.0) if ok else 0,
+                                  _u16(h_acc_m * 100.0), _u16(v_acc_m * 100.0), _u16(gs * 100.0) if ok else 0,
+                                  cog if ok else 65535, 10 if ok else 0, _i32(alt * 1000.0) if ok else 0,
+                                  _u32(h_acc_m * 1000.0), _u32(v_acc_m * 1000.0), _u32(vel_acc_m_s * 1000.0), 0, 0)
+
+
+def _vfr_hud(vehicle, now_us: int, mav, link: LinkView):
+    # No airspeed sensor: the ground speed stands in (a multicopter autopilot without one reports its estimate,
+    # which with no wind estimate is the ground speed). Throttle: the rotors' total thrust over U1_max [%].
+    s = vehicle.sensed
+    gs, _ = _ground_track(s.vel_ned_m_s)
+    yaw = s.euler_rad[2]
+    hdg = int(round(math.degrees(yaw))) % 360 if math.isfinite(yaw) else 0
+    v = vehicle.cfg.vehicle
+    thrust_n = v.thrust_coeff_n_s2_per_rad2 * sum(w * w for w in vehicle.rotor_rad_s)
+    throttle = max(0, min(100, int(round(100.0 * thrust_n / v.u1_max_n)))) if v.u1_max_n > 0 else 0
+    alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
+    climb = -s.vel_ned_m_s[2]
+    return mav.vfr_hud_encode(gs, gs, hdg, throttle, alt, climb if math.isfinite(climb) else 0.0)
+
+
 def _timesync(vehicle, now_us: int, mav, link: LinkView):
     return mav.timesync_encode(0, now_us * 1000)
 
@@ -272,7 +327,7 @@ def _timesync(vehicle, now_us: int, mav, link: LinkView):
 _ENCODERS = {0: _heartbeat, 1: _sys_status, 105: _highres_imu, 30: _attitude, 31: _attitude_quaternion,
              32: _local_position_ned, 33: _global_position_int, 141: _altitude, 132: _distance_sensor,
              29: _scaled_pressure, 242: _home_position, 245: _extended_sys_state, 147: _battery_status,
-             111: _timesync}
+             111: _timesync, 24: _gps_raw_int, 74: _vfr_hud}
 
 
 def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):

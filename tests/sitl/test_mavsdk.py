@@ -121,3 +121,33 @@ def test_mavsdk_connects_reads_telemetry_flies_offboard_and_lands():
     assert out["mode_hold2"] == FlightMode.HOLD
     assert out["mode_land"] == FlightMode.LAND
     assert out["armed_end"] is False and out["in_air_end"] is False and out["alt_end_m"] < 0.05
+
+
+async def _gps_and_hud(port: int, ardupilot: bool) -> dict:
+    out: dict = {}
+    conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(conf) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=15.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel = TelemetryAsync(system)
+        if ardupilot:
+            # ArduPilot sends GPS_RAW_INT / VFR_HUD only when asked: MAVSDK asks with SET_MESSAGE_INTERVAL
+            await tel.set_rate_gps_info(5.0)
+            await tel.set_rate_fixedwing_metrics(5.0)
+        out["gps_info"] = await first(tel.subscribe_gps_info(), 10.0)
+        out["raw_gps"] = await first(tel.subscribe_raw_gps(), 10.0)
+        out["hud"] = await first(tel.subscribe_fixedwing_metrics(), 10.0)
+    return out
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mavsdk_gps_info_and_hud_yield(autopilot):
+    port = free_udp_port()
+    with sitl_server(config(f"sitl.autopilot={autopilot}"), port, speed=1.0):
+        out = asyncio.run(asyncio.wait_for(_gps_and_hud(port, autopilot == "ardupilot"), 60.0))
+    assert out["gps_info"].num_satellites > 0 and out["gps_info"].fix_type.name == "FIX_3D"
+    home = config().sitl.home
+    assert out["raw_gps"].latitude_deg == pytest.approx(home.lat_deg, abs=1e-5)
+    assert out["raw_gps"].absolute_altitude_m == pytest.approx(home.alt_amsl_m, abs=0.5)
+    assert abs(out["hud"].climb_rate_m_s) < 0.5 and out["hud"].throttle_percentage == 0

@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, default=None, help="directory for the PNG figures (Figures 2-12)")
     st.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     _add_params_options(st)
-    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
+    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude, body-rate setpoints vs "
+                                      "estimated rates, thrust; mission phase and failsafe bands)")
     pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
     pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
     rp = sub.add_parser("replay", help="replay a recorded flight (.tlog, PX4 .ulg, ArduPilot .bin) through the "
@@ -129,16 +130,14 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from flightctl.io.flightlog import read_flight_table
-    from flightctl.plots import plot_flight
+    from flightctl.plots import plot_flight_table
 
     try:
-        rec = read_flight_table(args.flight)
+        paths = plot_flight_table(args.flight, args.out or args.flight.parent)
     except (OSError, ValueError) as exc:
         print(f"flightctl plot: {exc}", file=sys.stderr)
         return 2
-    out = args.out or args.flight.parent
-    for path in plot_flight(rec, out, prefix=args.flight.stem):
+    for path in paths:
         print(path)
     return 0
 
@@ -356,7 +355,7 @@ def _cmd_fly(argv) -> int:
             server.request_stop()
             thread.join(timeout=5.0)
     d = summary_dict(summary)
-    print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
+    print(summary.message if summary.completed else f"NOT completed: {summary.message}")
     if d.get("settle_5pct_s") and not args.dry_run:
         f = lambda v: "n.s." if v is None else f"{v:.2f}"
         print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))

@@ -893,8 +893,7 @@ class Companion:
             self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
                           accept=lambda: not self.hb.armed)
         self.summary.completed = True
-        self.summary.message = "mission completed: landed and disarmed"
-        self.log(self.summary.message)
+        self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from flightctl.records import RunRecord
 
-__all__ = ["plot_study", "plot_flight", "STUDY_FIGURES", "DPI"]
+__all__ = ["plot_study", "plot_flight", "plot_flight_table", "STUDY_FIGURES", "DPI"]
 
 #: Resolution of the written PNG files [dots per inch].
 DPI = 110
@@ -318,36 +318,143 @@ def plot_study(
 # ----------------------------------------------------------------------------------------------
 # single-run figures
 # ----------------------------------------------------------------------------------------------
-def _single_grid(rec: RunRecord, path: Path, title: str, ylabels: Sequence[str], drawers) -> Path:
+#: colours of the mission phases and of the failsafe states in the flight figures' background bands
+_PHASE_COLOURS = {"goto": "#4c72b0", "land": "#55a868"}
+_FAILSAFE_COLOUR = "#c44e52"
+
+
+def _runs(labels: Sequence[str]) -> list[tuple[int, int, str]]:
+    """Contiguous runs of equal labels: (first index, last index, label), empty labels included."""
+    out: list = []
+    start = 0
+    for i in range(1, len(labels) + 1):
+        if i == len(labels) or labels[i] != labels[start]:
+            out.append((start, i - 1, labels[start]))
+            start = i
+    return out
+
+
+def _draw_bands(ax, t: np.ndarray, table: Mapping | None, lab: bool) -> None:
+    """Background bands of the mission phase (goto, land) and of any failsafe state (LAND, HANDBACK...)."""
+    if table is None or len(t) < 2:
+        return
+    dt = float(np.median(np.diff(t)))
+    seen: set = set()
+    for key, colour_of, alpha in (("phase", _PHASE_COLOURS.get, 0.08), ("failsafe", lambda _: _FAILSAFE_COLOUR, 0.22)):
+        for i0, i1, name in _runs(list(table.get(key, ()))):
+            if not name:
+                continue
+            colour = colour_of(name) or "0.5"
+            label = (f"failsafe {name}" if key == "failsafe" else f"phase {name}") if lab else None
+            ax.axvspan(t[i0], t[i1] + dt, color=colour, alpha=alpha, lw=0,
+                       label=label if label not in seen else None)
+            seen.add(label)
+
+
+def _single_grid(rec: RunRecord, path: Path, title: str, ylabels: Sequence[str], drawers,
+                 table: Mapping | None = None) -> Path:
     n = len(ylabels)
     fig = _new_figure(8.0, 2.0 * n + 0.7)
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    t = np.asarray(rec.t_s, dtype=float)
     for i, ax in enumerate(axes):
         drawers[i](ax, rec, i, True, "C0")
+        _draw_bands(ax, t, table, i == 0)
         ax.set_ylabel(ylabels[i])
         ax.grid(True, lw=0.4, alpha=0.5)
         ax.legend(loc="best", fontsize="x-small")
-    axes[-1].set_xlabel("time [s]")
+    axes[-1].set_xlabel("mission time [s]")
     fig.suptitle(title)
     return _save(fig, path)
 
 
+def _has_truth(rec: RunRecord) -> bool:
+    """False for a flight (its record's 'truth' columns are the estimate: a flight has no truth)."""
+    return not (isinstance(rec.meta, dict) and rec.meta.get("truth") == "estimate")
+
+
 def _draw_position_est(ax, rec: RunRecord, i: int, lab: bool, c: str) -> None:
-    ax.plot(rec.t_s, _neh(rec.est_pos_ned_m)[:, i], color="0.45", lw=0.6, alpha=0.8,
-            label="used by controller" if lab else None)
-    _draw_position(ax, rec, i, lab, c)
+    if _has_truth(rec):
+        ax.plot(rec.t_s, _neh(rec.est_pos_ned_m)[:, i], color="0.45", lw=0.6, alpha=0.8,
+                label="used by controller" if lab else None)
+        _draw_position(ax, rec, i, lab, c)
+        return
+    _draw_target(ax, rec, i, lab)
+    ax.plot(rec.t_s, _neh(rec.ref_pos_ned_m)[:, i], color="k", lw=0.9, ls=":", label="reference" if lab else None)
+    ax.plot(rec.t_s, _neh(rec.est_pos_ned_m)[:, i], color=c, lw=1.1, label="estimate" if lab else None)
 
 
-def plot_flight(rec: RunRecord, out_dir: Path, prefix: str = "flight") -> list[Path]:
+def _draw_u_flight(k: int):
+    def draw(ax, rec: RunRecord, i: int, lab: bool, c: str) -> None:
+        if _has_truth(rec):
+            _draw_u(k)(ax, rec, i, lab, c)
+            return
+        # a flight knows the U it commanded (the SMC's output), not what the autopilot's mixer applied
+        ax.plot(rec.t_s, np.asarray(rec.u_cmd)[:, k], color=c, lw=0.8, label="commanded (SMC output)" if lab else None)
+
+    return draw
+
+
+def _draw_angle_flight(k: int):
+    def draw(ax, rec: RunRecord, i: int, lab: bool, c: str) -> None:
+        if _has_truth(rec):
+            _draw_angle(k)(ax, rec, i, lab, c)
+            return
+        est = np.asarray(rec.est_euler_rad)[:, k]
+        ax.plot(rec.t_s, _unwrap_deg(np.asarray(rec.ref_euler_rad)[:, k], est), color="k", lw=0.9, ls=":",
+                label="desired (SMC)" if lab else None)
+        ax.plot(rec.t_s, _unwrap_deg(est), color=c, lw=1.0, label="estimate" if lab else None)
+
+    return draw
+
+
+_RATE_LABELS = ("roll rate p [deg/s]", "pitch rate q [deg/s]", "yaw rate r [deg/s]")
+
+
+def _draw_rates(table: Mapping):
+    def make(k: int):
+        key = ("p", "q", "r")[k]
+
+        def draw(ax, rec: RunRecord, i: int, lab: bool, c: str) -> None:
+            sp = np.asarray(table[f"sp_rate_{key}_rad_s"], dtype=float)
+            if np.isfinite(sp).any():
+                ax.plot(rec.t_s, np.degrees(sp), color="k", lw=0.8, ls="--", label="setpoint sent" if lab else None)
+            elif lab:
+                ax.plot([], [], " ", label="no rate setpoints (attitude or actuator output)")
+            ax.plot(rec.t_s, np.degrees(np.asarray(table[f"est_{key}_rad_s"], dtype=float)), color=c, lw=0.9,
+                    label="estimated body rate" if lab else None)
+
+        return draw
+
+    return [make(0), make(1), make(2)]
+
+
+def _draw_thrust(table: Mapping):
+    def draw(ax, rec: RunRecord, i: int, lab: bool, c: str) -> None:
+        thr = np.asarray(table["thrust_norm"], dtype=float)
+        ax.plot(rec.t_s, thr, color=c, lw=0.8, label="normalised thrust sent" if lab else None)
+        ax.set_ylim(-0.02, 1.02)
+
+    return draw
+
+
+def plot_flight(rec: RunRecord, out_dir: Path, prefix: str = "flight", table: Mapping | None = None) -> list[Path]:
     """Write the figures of a single run (for ``flightctl plot``).
 
-    Files:
+    For a flight (``rec.meta['truth'] == 'estimate'``, as :func:`flightctl.io.flightlog.read_flight_table`
+    returns) the lines are what the companion knew: its estimate, the reference and desired angles, and the U it
+    commanded (there is no truth, and the autopilot's applied U is not reported). A simulated run with a truth
+    draws the truth, the estimate and the commanded and applied U. Files:
 
-    * ``<prefix>_position.png`` - north, east, h [m] vs time [s]: true, used by the controller,
-      tracked reference, final target and its 2 % band;
-    * ``<prefix>_controls.png`` - U1 [N], U2..U4 [N m] vs time: applied and commanded, with the
-      ticks where any rotor is at a limit marked on the U1 panel;
-    * ``<prefix>_attitude.png`` - roll, pitch, yaw [deg] vs time: true, desired, used by the controller.
+    * ``<prefix>_position.png`` - north, east, h [m] vs mission time [s] with the reference, the final target
+      and its 2 % band;
+    * ``<prefix>_controls.png`` - U1 [N], U2..U4 [N m] (rotors at a limit marked, when known);
+    * ``<prefix>_attitude.png`` - roll, pitch, yaw [deg]: estimate (or truth) and desired;
+    * with ``table``: ``<prefix>_rates.png`` - the body-rate setpoints sent against the estimated body rates
+      p, q, r [deg/s], and ``<prefix>_thrust.png`` - the normalised thrust sent [0..1].
+
+    With ``table`` every figure has background bands of the mission phase (goto, land) and of any failsafe
+    state.
 
     Parameters
     ----------
@@ -357,6 +464,8 @@ def plot_flight(rec: RunRecord, out_dir: Path, prefix: str = "flight") -> list[P
         Directory to write into (created if missing).
     prefix : str, optional
         File-name prefix, default ``"flight"``.
+    table : mapping, optional
+        The flight table's columns (:func:`flightctl.io.flightlog.read_flight_columns`), row for row with ``rec``.
 
     Returns
     -------
@@ -367,23 +476,44 @@ def plot_flight(rec: RunRecord, out_dir: Path, prefix: str = "flight") -> list[P
     out.mkdir(parents=True, exist_ok=True)
     name = rec.meta.get("name", rec.meta.get("config", "")) if isinstance(rec.meta, dict) else ""
     tag = f" ({name})" if name else ""
+    truth = _has_truth(rec)
 
     def draw_u1(ax, r: RunRecord, i: int, lab: bool, c: str) -> None:
-        _draw_u(0)(ax, r, i, lab, c)
+        _draw_u_flight(0)(ax, r, i, lab, c)
         sat = np.any(np.asarray(r.rotor_sat, dtype=bool), axis=1)
         if sat.any():
             t = np.asarray(r.t_s, dtype=float)
             ax.plot(t[sat], np.asarray(r.u_applied)[sat, 0], ls="none", marker="|", ms=4, color="r",
                     label="rotor at a limit")
 
-    return [
-        _single_grid(rec, out / f"{prefix}_position.png", f"Position vs reference{tag}", _POS_LABELS,
-                     [_draw_position_est] * 3),
-        _single_grid(rec, out / f"{prefix}_controls.png", f"Control inputs{tag}", _U_LABELS,
-                     [draw_u1, _draw_u(1), _draw_u(2), _draw_u(3)]),
-        _single_grid(rec, out / f"{prefix}_attitude.png", f"Attitude{tag}", _ANG_LABELS,
-                     [_draw_angle(0), _draw_angle(1), _draw_angle(2)]),
+    pos_title = "Position: truth and estimate vs reference" if truth else "Position: estimate vs reference"
+    u_title = "Control inputs U1-U4" + ("" if truth else " commanded by the SMC")
+    att_title = "Attitude" + (": truth and estimate" if truth else ": estimate vs desired")
+    written = [
+        _single_grid(rec, out / f"{prefix}_position.png", pos_title + tag, _POS_LABELS, [_draw_position_est] * 3,
+                     table),
+        _single_grid(rec, out / f"{prefix}_controls.png", u_title + tag, _U_LABELS,
+                     [draw_u1, _draw_u_flight(1), _draw_u_flight(2), _draw_u_flight(3)], table),
+        _single_grid(rec, out / f"{prefix}_attitude.png", att_title + tag, _ANG_LABELS,
+                     [_draw_angle_flight(0), _draw_angle_flight(1), _draw_angle_flight(2)], table),
     ]
+    if table is not None:
+        written.append(_single_grid(rec, out / f"{prefix}_rates.png", f"Body rates: setpoints vs estimate{tag}",
+                                    _RATE_LABELS, _draw_rates(table), table))
+        written.append(_single_grid(rec, out / f"{prefix}_thrust.png", f"Normalised collective thrust{tag}",
+                                    ("thrust [0..1]",), [_draw_thrust(table)], table))
+    return written
+
+
+def plot_flight_table(path: Path, out_dir: Path, prefix: str | None = None) -> list[Path]:
+    """:func:`plot_flight` of a flight table (CSV written by flightctl), with its phases, failsafe states,
+    rate setpoints, estimated rates and thrust; ``prefix`` defaults to the file's stem. Raises ValueError for
+    a file that is not a flight table, OSError when it cannot be read."""
+    from flightctl.io.flightlog import read_flight_columns, read_flight_table
+
+    path = Path(path)
+    return plot_flight(read_flight_table(path), out_dir, prefix=path.stem if prefix is None else prefix,
+                       table=read_flight_columns(path))
 
 
 def plot_compare(series: dict, out_dir: Path, prefix: str = "replay", faults=()) -> Path:

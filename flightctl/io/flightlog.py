@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightctl.frames import euler_rates_to_body_rates
 from flightctl.records import RunRecord
 
 COLUMNS = (
@@ -28,8 +29,12 @@ COLUMNS = (
     "sp_att_qw", "sp_att_qx", "sp_att_qy", "sp_att_qz",
     "sp_ctrl_roll", "sp_ctrl_pitch", "sp_ctrl_yaw", "sp_ctrl_thrust",
     "t_autopilot_us",
+    # the estimated body rates (FRD), from the estimate's Euler angles and rates: what the rate setpoints act on
+    "est_p_rad_s", "est_q_rad_s", "est_r_rad_s",
 )
 _BASE = 23   # columns up to "failsafe" (read back by read_flight_table)
+#: columns that hold text (the rest are numbers; an empty cell is "not applicable")
+TEXT_COLUMNS = ("phase", "failsafe")
 
 
 def _setpoint_cells(sp) -> tuple:
@@ -59,10 +64,12 @@ class FlightTableWriter:
         """One row: mission time [s], Estimate, Reference, ControlOutput, normalised thrust sent, the
         phase and failsafe state, the Setpoint sent (mapping.Setpoint or None) and the tick's time on
         the autopilot's clock [us]."""
+        roll, pitch = est.euler_rad[0], est.euler_rad[1]
         self._w.writerow((
             f"{t_s:.6f}", *est.pos_ned_m, *est.vel_ned_m_s, *est.euler_rad, *ref.pos_ned_m,
             *out.euler_des_rad, out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm, thrust_norm, phase, failsafe,
-            *_setpoint_cells(sp), "" if t_autopilot_us is None else int(t_autopilot_us)))
+            *_setpoint_cells(sp), "" if t_autopilot_us is None else int(t_autopilot_us),
+            *euler_rates_to_body_rates(roll, pitch, *est.euler_rates_rad_s)))
         self._n += 1
         if self._n % self._flush_every == 0:
             self._f.flush()
@@ -76,6 +83,29 @@ class FlightTableWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def read_flight_columns(path: str | Path) -> dict:
+    """Every column of a flight table by name: numbers as float arrays (NaN where a cell is empty, e.g. the
+    rate setpoint of an attitude-output flight, or a column an older table does not have), and the text
+    columns (:data:`TEXT_COLUMNS`) as lists of str. Raises ValueError for a file that is not a flight table."""
+    path = Path(path)
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or tuple(header[:_BASE]) != COLUMNS[:_BASE]:
+            raise ValueError(f"{path}: not a flightctl flight table (expected header {','.join(COLUMNS[:4])},...)")
+        rows = [r for r in reader if r]
+    if not rows:
+        raise ValueError(f"{path}: the flight table has no rows")
+    out: dict = {}
+    for j, name in enumerate(COLUMNS):
+        cells = [r[j] if j < len(r) else "" for r in rows]
+        if name in TEXT_COLUMNS:
+            out[name] = cells
+        else:
+            out[name] = np.array([float(c) if c != "" else np.nan for c in cells])
+    return out
 
 
 def read_flight_table(path: str | Path, target_ned_m=None, heading_rad: float | None = None,

@@ -8,6 +8,8 @@ the air from GPS_RAW_INT.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 import subprocess
@@ -22,11 +24,20 @@ from flightctl.cli import main
 @pytest.fixture(scope="module")
 def lockstep_flight(tmp_path_factory):
     rec = tmp_path_factory.mktemp("lockstep-tlog") / "flight"
-    rc = main(["--in-process", "--profile", "short", "--seed", "2", "--record", str(rec),
-               "--json", str(rec / "summary.json")])
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        rc = main(["--in-process", "--profile", "short", "--seed", "2", "--record", str(rec),
+                   "--json", str(rec / "summary.json")])
     summary = json.loads((rec / "summary.json").read_text())
     assert rc == 0 and summary["completed"], summary["message"]
+    (rec / "stdout.txt").write_text(out.getvalue())
     return rec
+
+
+def test_the_summary_says_mission_completed_once(lockstep_flight):
+    lines = (lockstep_flight / "stdout.txt").read_text().splitlines()
+    said = [line for line in lines if "completed" in line and "settle" not in line]
+    assert said == ["mission completed: landed and disarmed"], lines[-6:]
 
 
 def _messages(path, types):

@@ -42,7 +42,8 @@ def test_plot_command(tmp_path, capsys):
     _write(p)
     assert main(["plot", str(p), "--out", str(tmp_path / "figs")]) == 0
     files = sorted((tmp_path / "figs").glob("*.png"))
-    assert [f.name for f in files] == ["f1_attitude.png", "f1_controls.png", "f1_position.png"]
+    assert [f.name for f in files] == ["f1_attitude.png", "f1_controls.png", "f1_position.png", "f1_rates.png",
+                                       "f1_thrust.png"]
     assert all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in files)
 
 

@@ -10,9 +10,13 @@
   are shared: the least disturbed block), with the spread over blocks;
 * telemetry-in to setpoint-out latency over loopback UDP against a pymavlink echo peer, p50 / p99 [ms]
   (target p99 <= 1 ms);
-* the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick.
+* the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick;
+* ``--forward``: the per-tick cost with the tick's telemetry forwarded to a ground station over loopback UDP
+  (flightctl.io.forward: one sendto per datagram, and a non-blocking read of what the station sent, filtered),
+  against the same ticks without, in alternating blocks of one run: p99 of each and their ratio. The station
+  (a thread) drains its socket and sends a HEARTBEAT and a parameter read every 200 ticks (1 Hz at 200 Hz).
 
-Usage: python benchmarks/bench_companion.py [--blocks 5]
+Usage: python benchmarks/bench_companion.py [--blocks 5] [--forward-blocks 6]
 """
 
 from __future__ import annotations
@@ -58,6 +62,8 @@ def _flight_ticks(path: Path) -> list:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=5)
+    ap.add_argument("--forward-blocks", type=int, default=6,
+                    help="blocks with and without forwarding (alternating), each the whole recorded flight; 0: skip")
     args = ap.parse_args()
     cfg = load_config()
     v = cfg.vehicle
@@ -158,6 +164,100 @@ def main() -> None:
                 time.sleep(delay)
         achieved = n / (time.perf_counter() - start)
         print(f"loop rate at {rate:.0f} Hz: achieved {achieved:.1f} Hz over {n} ticks")
+
+    if args.forward_blocks > 0:
+        _bench_forward(flight, new_stack, tick, args.forward_blocks)
+
+
+#: the ground station of :func:`_bench_forward`: prints its UDP port, drains its socket, answers every 200th
+#: datagram with a HEARTBEAT and a PARAM_REQUEST_READ, and stops when its stdin closes
+_STATION = r"""
+import select, socket, sys
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+class Buf:
+    data = b""
+    def write(self, b):
+        self.data += bytes(b)
+buf = Buf()
+enc = mavlink.MAVLink(buf, 255, 190)
+enc.heartbeat_send(6, 8, 0, 0, 4)
+enc.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+n = 0
+while True:
+    r, _, _ = select.select([s, sys.stdin], [], [], 1.0)
+    if sys.stdin in r:
+        break
+    if s in r:
+        _, addr = s.recvfrom(65535)
+        n += 1
+        if n % 200 == 1:
+            s.sendto(buf.data, addr)
+"""
+
+
+def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
+    """Tick p99 with and without forwarding to a loopback ground station, alternating blocks (module docstring)."""
+    import subprocess
+    import sys
+
+    from flightctl.io.forward import Forwarder
+
+    # the ground station runs in its own process (a thread here would take the GIL from the ticks it measures)
+    station = subprocess.Popen([sys.executable, "-c", _STATION], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               text=True)
+    port = int(station.stdout.readline())
+    fwd = Forwarder([f"udpout:127.0.0.1:{port}"])
+    # per block: (wall p99, wall p50, thread-CPU p99) of the tick [us]; the CPU time leaves out the time the
+    # thread was preempted (the machine is shared), and includes the sendto/recvfrom system calls
+    results = {False: [], True: []}
+    fwd_cost = []
+    cpu = time.thread_time_ns
+    try:
+        for b in range(2 * n_blocks):
+            forward = b % 2 == 1
+            codec, core = new_stack()
+            t_last = [0]
+            wall, cpu_us = [], []
+            for k, data_in in enumerate(flight):
+                # as the companion: the pump queues what it read, the tick decides and sends the setpoint,
+                # then the forwarder flushes (sends to the station, reads from it)
+                t0, c0 = time.perf_counter_ns(), cpu()
+                if forward:
+                    fwd.queue(data_in)
+                tick(codec, core, data_in, t_last)
+                wall.append((time.perf_counter_ns() - t0) / 1000.0)
+                cpu_us.append((cpu() - c0) / 1000.0)
+                if forward:
+                    t1 = time.perf_counter_ns()
+                    fwd.flush()
+                    fwd_cost.append((time.perf_counter_ns() - t1) / 1000.0)
+                if k == 0:
+                    core.start_mission(t_last[0])
+            w, c = np.array(wall[1:]), np.array(cpu_us[1:])
+            results[forward].append((float(np.percentile(w, 99)), float(np.percentile(w, 50)),
+                                     float(np.percentile(c, 99))))
+    finally:
+        fwd.close()
+        station.stdin.close()
+        try:
+            station.wait(5.0)
+        except subprocess.TimeoutExpired:
+            station.kill()
+            station.wait()
+    off, on = min(results[False]), min(results[True])
+    off_cpu, on_cpu = min(r[2] for r in results[False]), min(r[2] for r in results[True])
+    print(f"forwarding to a loopback ground station ({n_blocks} alternating blocks each of {len(flight)} ticks, "
+          f"best block): tick p99 {on[0]:.0f} us with, {off[0]:.0f} us without (ratio {on[0] / off[0]:.2f}); "
+          f"p50 {on[1]:.0f} / {off[1]:.0f} us (ratio {on[1] / off[1]:.2f}); thread-CPU p99 {on_cpu:.0f} / "
+          f"{off_cpu:.0f} us (ratio {on_cpu / off_cpu:.2f})")
+    fc = np.array(fwd_cost)
+    print(f"   the flush after each tick (send to the station, read from it): p50 {np.percentile(fc, 50):.1f} us, "
+          f"p99 {np.percentile(fc, 99):.1f} us (a tick's 5 ms period leaves {5000 - off[0]:.0f} us after the "
+          f"tick's p99); {fwd.to_gcs_datagrams} datagrams forwarded, {fwd.to_gcs_dropped} "
+          f"dropped, {fwd.from_gcs_frames} frames from the station passed, blocked {dict(fwd.blocked)}")
 
 
 if __name__ == "__main__":

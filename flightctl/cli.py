@@ -241,6 +241,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="maximum altitude above home [m] before the failsafe lands (default 10)")
     p.add_argument("--geofence-radius", type=float, default=None, metavar="M",
                    help="maximum horizontal distance from home [m] before the failsafe lands (default 20)")
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
+                        "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
+                        "back is filtered (docs/real-drone.md)")
     p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
                    help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
                         "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
@@ -293,9 +297,13 @@ def _cmd_fly(argv) -> int:
         print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
               file=sys.stderr)
         return 2
-    server = thread = link = None
+    server = thread = link = forwarder = None
     tick_source = "wall"
     try:
+        if args.forward:
+            from flightctl.io.forward import Forwarder
+
+            forwarder = Forwarder(args.forward)
         if args.in_process:
             from sitl.inprocess import start_in_process
 
@@ -318,12 +326,14 @@ def _cmd_fly(argv) -> int:
             print(f"bundled SITL ({args.autopilot}, {'real time' if args.realtime else 'lockstep'}) on {url}")
         else:
             link = Link(args.connect)
-    except (LinkError, OSError, RuntimeError) as exc:
+    except (LinkError, OSError, RuntimeError) as exc:      # (ForwardError is a RuntimeError)
         print(f"flightctl: {exc}", file=sys.stderr)
         if server is not None:
             server.request_stop()
         if link is not None:
             link.close()
+        if forwarder is not None:
+            forwarder.close()
         return 2
     tau = args.rate_tau
     if tau is None:
@@ -333,7 +343,9 @@ def _cmd_fly(argv) -> int:
                             clock=args.clock,
                             profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
                             param_overrides=tuple(overrides))
-    comp = Companion(cfg, link, opts)
+    comp = Companion(cfg, link, opts, forwarder=forwarder)
+    if forwarder is not None:
+        print(f"forwarding to {', '.join(forwarder.stats()['outputs'])}")
 
     def on_signal(signum, frame):
         comp.stop_requests += 1
@@ -351,6 +363,8 @@ def _cmd_fly(argv) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         link.close()
+        if forwarder is not None:
+            forwarder.close()
         if server is not None:
             server.request_stop()
             thread.join(timeout=5.0)

@@ -62,6 +62,7 @@ MAV_RESULT_ACCEPTED = 0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
+COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
 _COMMAND_ATTEMPTS = 8
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
@@ -189,10 +190,13 @@ class Companion:
     snapshot + a fixed offset). A replay of the .tlog therefore sees exactly the times the live
     companion decided with (docs/replay.md).
     log : callable taking one line of text.
+    forwarder : flightctl.io.forward.Forwarder, optional
+        Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
+        its filter to the link, in each pump.
     """
 
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
+                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None, forwarder=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
         if opts.clock not in CLOCKS:
@@ -212,7 +216,7 @@ class Companion:
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
-        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw")
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw")
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -224,6 +228,7 @@ class Companion:
         self._link_stops_due = getattr(link, "stops_due", None)
         #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
         self._accept_peer = getattr(link, "accept_peer", None)
+        self.forwarder = forwarder
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         # per-tick constants, looked up once
@@ -329,10 +334,13 @@ class Companion:
         # datagram) and its events dispatched, on a clock snapshot taken after the read
         recv, codec, clock_us, on_event = self.link.recv, self.codec, self._clock_us, self._on_event
         st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
+        fwd = self.forwarder
         for _ in range(64):
             data = recv()
             if not data:
                 break
+            if fwd is not None:
+                fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
             self._now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
             events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
@@ -343,6 +351,13 @@ class Companion:
                     accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
                 on_event(e)
+
+    def _forward(self) -> None:
+        """After a tick: send what the pumps read to the ground stations, and what they sent (filtered) to the
+        autopilot (not the companion's own packets: not in the .tlog)."""
+        send = self.link.send
+        for data in self.forwarder.flush():
+            send(data)
 
     #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
     #: a subclass may take other tables, e.g. a replay's taps)
@@ -399,6 +414,8 @@ class Companion:
             self.hb = e
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
+        if e.target_system not in (0, COMPANION_SYSID):
+            return          # the answer to another system's command (a ground station's, with --forward)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -475,6 +492,8 @@ class Companion:
             self._tick_body()
         finally:
             self._in_tick = False
+        if self.forwarder is not None:
+            self._forward()
 
     def _tick_body(self) -> None:
         t_us = ap_now = self.ap_now_us()    # (the same all through the tick: one snapshot, no events)
@@ -1018,6 +1037,9 @@ class Companion:
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
                   "timesync": self._timesync_summary()}
+        if self.forwarder is not None:
+            self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
+            s.link["forward"] = self.forwarder.stats()
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late

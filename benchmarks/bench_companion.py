@@ -11,12 +11,13 @@
 * telemetry-in to setpoint-out latency over loopback UDP against a pymavlink echo peer, p50 / p99 [ms]
   (target p99 <= 1 ms);
 * the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick;
-* ``--forward``: the per-tick cost with the tick's telemetry forwarded to a ground station over loopback UDP
-  (flightctl.io.forward: one sendto per datagram, and a non-blocking read of what the station sent, filtered),
-  against the same ticks without, in alternating blocks of one run: p99 of each and their ratio. The station
-  (a thread) drains its socket and sends a HEARTBEAT and a parameter read every 200 ticks (1 Hz at 200 Hz).
+* forwarding (``--forward-blocks``): the tick with the telemetry forwarded to a ground station over loopback UDP
+  (flightctl.io.forward: queued in the pump, flushed after the tick: one sendto per datagram and a non-blocking
+  read of what the station sent, filtered), against the same ticks without, in alternating blocks of one run,
+  paced at 200 Hz as in flight: p50 / p99 of each and their ratios, and the flush's own cost. The station (its
+  own process) drains its socket and sends a HEARTBEAT and a parameter read every 200 datagrams.
 
-Usage: python benchmarks/bench_companion.py [--blocks 5] [--forward-blocks 6]
+Usage: python benchmarks/bench_companion.py [--blocks 5] [--forward-blocks 4] [--forward-ticks 1200]
 """
 
 from __future__ import annotations
@@ -62,8 +63,9 @@ def _flight_ticks(path: Path) -> list:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=5)
-    ap.add_argument("--forward-blocks", type=int, default=6,
-                    help="blocks with and without forwarding (alternating), each the whole recorded flight; 0: skip")
+    ap.add_argument("--forward-blocks", type=int, default=4,
+                    help="blocks with and without forwarding (alternating), each paced at 200 Hz; 0: skip")
+    ap.add_argument("--forward-ticks", type=int, default=1200, help="ticks per forwarding block (the flight's first)")
     args = ap.parse_args()
     cfg = load_config()
     v = cfg.vehicle
@@ -166,7 +168,7 @@ def main() -> None:
         print(f"loop rate at {rate:.0f} Hz: achieved {achieved:.1f} Hz over {n} ticks")
 
     if args.forward_blocks > 0:
-        _bench_forward(flight, new_stack, tick, args.forward_blocks)
+        _bench_forward(flight[:args.forward_ticks], new_stack, tick, args.forward_blocks)
 
 
 #: the ground station of :func:`_bench_forward`: prints its UDP port, drains its socket, answers every 200th
@@ -221,9 +223,14 @@ def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
             codec, core = new_stack()
             t_last = [0]
             wall, cpu_us = [], []
+            nxt = time.perf_counter()
             for k, data_in in enumerate(flight):
-                # as the companion: the pump queues what it read, the tick decides and sends the setpoint,
-                # then the forwarder flushes (sends to the station, reads from it)
+                # as the companion at 200 Hz: wait for the tick's time, the pump queues what it read, the tick
+                # decides and sends the setpoint, then the forwarder flushes (sends to the station, reads from it)
+                nxt += 0.005
+                delay = nxt - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
                 t0, c0 = time.perf_counter_ns(), cpu()
                 if forward:
                     fwd.queue(data_in)

@@ -64,6 +64,17 @@ def _tcp(text: str) -> tuple[str, int]:
     return (host if sep and host else "127.0.0.1"), p
 
 
+def _serial(text: str):
+    from sitl.serialport import parse_serial_spec
+    from sitl.server import SerialLinkSpec
+
+    try:
+        path, baud = parse_serial_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return SerialLinkSpec(path, baud, "onboard")
+
+
 def _blackout(text: str) -> tuple[float, float]:
     a, sep, b = text.partition(":")
     try:
@@ -95,6 +106,9 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     g.add_argument("--udp-out", metavar="HOST:PORT[,PROFILE]", type=parse_udp_out, action="append", default=None,
                    help="send MAVLink to this UDP address (repeatable; replaces the params links). PROFILE is "
                         "onboard or normal (default: onboard for port 14540, else normal)")
+    g.add_argument("--serial", metavar="PATH[,BAUD]", type=_serial, action="append", default=None,
+                   help="serve MAVLink on this serial device (repeatable; 'onboard' profile; BAUD default 921600), "
+                        "e.g. one end of a socat pty pair; without --udp-out it replaces the params' UDP links")
     g.add_argument("--tcp", metavar="[HOST:]PORT", type=_tcp, default=None,
                    help="also serve MAVLink over TCP on this port (e.g. 5760)")
     g = p.add_argument_group("time")
@@ -216,7 +230,9 @@ def run(args) -> int:
         print("sitl: --duration must be > 0", file=sys.stderr)
         return 2
     try:
-        server = SitlServer(cfg, duration_s=args.duration, signing_key=key, udp_links=args.udp_out).open()
+        udp = args.udp_out if args.udp_out is not None or not args.serial else []
+        server = SitlServer(cfg, duration_s=args.duration, signing_key=key, udp_links=udp,
+                            serial_links=args.serial or ()).open()
     except (ServerError, ValueError) as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return 2

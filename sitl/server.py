@@ -8,6 +8,7 @@ the ground-station link) and sends to a remote (default 127.0.0.1:14540 and 127.
 datagram holding at least one valid frame arrives from another address, the remote becomes that address
 (PX4 does the same), so clients may use ephemeral ports. A TCP server (``tcp.port``) makes every accepted
 connection a link. Sockets bind to 127.0.0.1 when the remote is a loopback address, else to all interfaces.
+A serial link (``serial_links``, :mod:`sitl.serialport`) is a byte stream on a UART or a pty, as TCP is.
 
 Pacing: one control period of simulation per ``period / speed`` of wall time (``speed`` 1 = real time);
 ``speed = 0`` runs as fast as possible. Input is read while waiting; commands are answered at once. A run
@@ -53,7 +54,7 @@ from sitl.endpoint import SETPOINT_MSG_IDS, VehicleEndpoint
 from sitl.linkfaults import LinkFaults
 from sitl.vehicle import SimVehicle
 
-__all__ = ["SitlServer", "ServerError", "UdpLinkSpec", "signing_timestamp_now"]
+__all__ = ["SitlServer", "ServerError", "UdpLinkSpec", "SerialLinkSpec", "signing_timestamp_now"]
 
 logger = logging.getLogger("sitl")
 
@@ -78,12 +79,25 @@ class UdpLinkSpec:
     streams: str = "normal"
 
 
+@dataclass(frozen=True)
+class SerialLinkSpec:
+    """One serial link (:mod:`sitl.serialport`): device path, baud rate, stream profile ('onboard' or 'normal')."""
+
+    path: str
+    baud: int = 921600
+    streams: str = "onboard"
+
+
+#: link kinds that carry a byte stream (frames may be split between reads), not datagrams
+_STREAM_KINDS = ("tcp", "serial")
+
+
 class _Link:
     __slots__ = ("name", "kind", "sock", "remote", "endpoint", "pending", "send_errors", "recv_errors", "outbox")
 
     def __init__(self, name: str, kind: str, sock: socket.socket | None, remote, endpoint: VehicleEndpoint) -> None:
         self.name = name
-        self.kind = kind            # 'udp' | 'tcp' | 'memory'
+        self.kind = kind            # 'udp' | 'tcp' | 'serial' | 'memory'
         self.sock = sock            # None for a memory link
         self.remote = remote
         self.endpoint = endpoint
@@ -145,7 +159,7 @@ class SitlServer:
     def __init__(self, cfg, *, speed: float | None = None, lockstep: bool | None = None,
                  duration_s: float | None = None, signing_key: bytes | None = None, seed: int | None = None,
                  udp_links=None, tcp_port: int | None = None, stats_interval_s: float = 10.0,
-                 memory_links=()) -> None:
+                 memory_links=(), serial_links=()) -> None:
         self.cfg = cfg
         sitl = cfg.sitl
         self.speed = float(sitl.speed if speed is None else speed)
@@ -162,6 +176,7 @@ class SitlServer:
                          for name, link in sitl.links.items() if link.enabled]
         self.udp_specs = tuple(udp_links)
         self.memory_specs = tuple((str(n), str(p)) for n, p in memory_links)
+        self.serial_specs = tuple(serial_links)
         self.tcp_port_requested = sitl.tcp.port if tcp_port is None else int(tcp_port)
         self.stats_interval_s = float(stats_interval_s)
         self.vehicle: SimVehicle | None = None
@@ -190,7 +205,7 @@ class SitlServer:
         if self.lockstep and self.faults.active:
             raise ServerError("lockstep needs a fault-free link (uplink/downlink loss, latency, jitter and blackout "
                               "would stall the lockstep); use sensor, wind and motor faults instead")
-        if not self.udp_specs and not self.tcp_port_requested and not self.memory_specs:
+        if not self.udp_specs and not self.tcp_port_requested and not self.memory_specs and not self.serial_specs:
             raise ServerError("no link to serve: enable a UDP link or set a TCP port")
         self._sel = selectors.DefaultSelector()
         ts = signing_timestamp_now() if self.signing_key is not None else None
@@ -221,6 +236,8 @@ class SitlServer:
                 self.links.append(link)
                 self.udp_ports[spec.name] = sock.getsockname()[1]
                 self._sel.register(sock, selectors.EVENT_READ, link)
+            for spec in self.serial_specs:
+                self._open_serial(spec, streams, ts)
             if self.tcp_port_requested:
                 host = self.cfg.sitl.tcp.host
                 lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -239,6 +256,22 @@ class SitlServer:
             self.close()
             raise
         return self
+
+    def _open_serial(self, spec: SerialLinkSpec, streams, signing_ts) -> None:
+        from sitl.serialport import SerialPort, SerialPortError
+
+        if spec.streams not in ("onboard", "normal"):
+            raise ServerError(f"serial link {spec.path}: unknown stream profile {spec.streams!r}")
+        try:
+            port = SerialPort(spec.path, spec.baud)
+        except SerialPortError as exc:
+            raise ServerError(str(exc)) from None
+        ep = VehicleEndpoint(self.vehicle, getattr(streams, spec.streams), name=f"serial:{spec.path}",
+                             signing_key=self.signing_key, signing_timestamp=signing_ts,
+                             signing_link_id=len(self.links))
+        link = _Link(ep.name, "serial", port, spec.path, ep)
+        self.links.append(link)
+        self._sel.register(port, selectors.EVENT_READ, link)
 
     def close(self) -> None:
         """Close every socket (idempotent)."""
@@ -386,14 +419,38 @@ class SitlServer:
 
     # ------------------------------------------------------------------------------------------ input
     def _poll_io(self, timeout: float) -> None:
-        for key, _ in self._sel.select(timeout):
+        for key, mask in self._sel.select(timeout):
             link = key.data
             if link is None:
                 self._accept()
             elif link.kind == "udp":
                 self._read_udp(link)
+            elif link.kind == "serial":
+                self._serial_io(link, mask)
             else:
                 self._read_tcp(link)
+
+    def _serial_io(self, link: _Link, mask: int) -> None:
+        port = link.sock
+        if mask & selectors.EVENT_WRITE:
+            port.flush_pending()
+            self._serial_interest(link)
+        if mask & selectors.EVENT_READ:
+            try:
+                data = port.read()
+            except Exception as exc:     # pyserial: the other end went away (EIO, "no data")
+                logger.info("serial link %s: %s; closing", link.name, exc)
+                self._drop_link(link)
+                return
+            if data:
+                self._on_input(link, data, None)
+
+    def _serial_interest(self, link: _Link) -> None:
+        """Watch a serial port for writability only while it has bytes pending (see sitl.serialport)."""
+        if link in self.links:
+            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if link.sock.pending else 0)
+            if self._sel.get_key(link.sock).events != events:
+                self._sel.modify(link.sock, events, link)
 
     def _read_udp(self, link: _Link) -> None:
         for _ in range(_MAX_READS_PER_WAKE):
@@ -461,7 +518,7 @@ class SitlServer:
         if link not in self.links:  # a TCP link closed while its data waited in the latency queue
             return
         ep = link.endpoint
-        msgs = ep.parse(data, stream=link.kind == "tcp")
+        msgs = ep.parse(data, stream=link.kind in _STREAM_KINDS)
         if msgs and link.kind == "udp" and addr != link.remote:
             logger.info("link %s: peer is now %s:%d (was %s:%d)", link.name, addr[0], addr[1], *link.remote)
             link.remote = addr
@@ -520,6 +577,11 @@ class SitlServer:
             return
         if link not in self.links:
             return
+        if link.kind == "serial":
+            link.sock.write(dgram)
+            if link.sock.pending:
+                self._serial_interest(link)
+            return
         link.pending += dgram
         if len(link.pending) > _TCP_PENDING_LIMIT:
             link.send_errors += 1
@@ -542,6 +604,8 @@ class SitlServer:
             d = link.endpoint.counters.as_dict()
             d["send_errors"] = link.send_errors
             d["recv_errors"] = link.recv_errors
+            if link.kind == "serial":
+                d["serial_dropped_bytes"] = link.sock.dropped_bytes
             out["links"][link.name] = d
         if self.faults is not None:
             out["faults"] = {"lost_uplink": self.faults.lost_uplink, "lost_downlink": self.faults.lost_downlink,
@@ -557,6 +621,9 @@ class SitlServer:
         for link in self.links:
             if link.kind == "udp":
                 logger.info("UDP link %s: local %s:%d -> %s:%d", link.name, *link.sock.getsockname(), *link.remote)
+            elif link.kind == "serial":
+                logger.info("serial link %s at %d baud (%s profile)", link.remote, link.sock.baud,
+                            next(s.streams for s in self.serial_specs if s.path == link.remote))
         if self._tcp_listener is not None:
             logger.info("TCP server on %s:%d", *self._tcp_listener.getsockname())
 

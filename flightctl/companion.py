@@ -355,8 +355,13 @@ class Companion:
     def _forward(self) -> None:
         """After a tick: send what the pumps read to the ground stations, and what they sent (filtered) to the
         autopilot (not the companion's own packets: not in the .tlog)."""
+        gcs = self.forwarder.flush()
+        if self.opts.dry_run:        # a dry run sends nothing to the autopilot, a ground station's packets included
+            if gcs:
+                self.forwarder.blocked["dry run"] += len(gcs)
+            return
         send = self.link.send
-        for data in self.forwarder.flush():
+        for data in gcs:
             send(data)
 
     #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;

@@ -85,3 +85,21 @@ def test_a_ground_station_watches_a_lockstep_flight_through_forward(tmp_path):
     fwd = summary["link"]["forward"]
     assert fwd["blocked"] == {"command 511": 1, "SET_ATTITUDE_TARGET": 1, "arming": 1}
     assert fwd["from_gcs_frames"] == 2 and fwd["to_gcs_dropped"] == 0
+
+
+def test_a_dry_run_forwards_to_the_station_and_sends_nothing_to_the_autopilot(tmp_path):
+    gcs = GroundStation()
+    gcs.start()
+    try:
+        rc = main(["--realtime", "--dry-run", "--dry-run-duration", "3", "--no-record", "--seed", "3",
+                   "--forward", f"udpout:127.0.0.1:{gcs.port}", "--json", str(tmp_path / "s.json")])
+    finally:
+        gcs.stop.set()
+        gcs.join(5.0)
+        gcs.sock.close()
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert rc == 0 and summary["message"] == "dry run: nothing was sent"
+    assert gcs.counts.get("ATTITUDE", 0) > 100                  # the station watches the dry run
+    fwd = summary["link"]["forward"]
+    assert fwd["blocked"].get("dry run", 0) >= 1                 # its HEARTBEAT and parameter read: not sent
+    assert "COM_DISARM_LAND" not in gcs.param_values            # so the autopilot never answered the read

@@ -25,7 +25,6 @@ from flightctl.companion import Companion, CompanionOptions
 from flightctl.config import load_config
 from flightctl.io.link import Link
 
-pytestmark = pytest.mark.skipif(shutil.which("socat") is None, reason="socat is not installed (apt-get install socat)")
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,6 +42,7 @@ def _stop(proc: subprocess.Popen) -> None:
 @pytest.fixture
 def pty_pair(tmp_path):
     """Two linked ptys, ``tmp_path/ap`` (the flight controller's end) and ``tmp_path/companion``."""
+    assert shutil.which("socat"), "the serial tests need socat for their pty pair (apt-get install socat; .ci/run does)"
     ap, comp = tmp_path / "ap", tmp_path / "companion"
     socat = subprocess.Popen(["socat", "-d", "-d", f"pty,raw,echo=0,link={ap}", f"pty,raw,echo=0,link={comp}"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -47,9 +47,12 @@ from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
-from flightctl.mavlink.codec import Codec
+from flightctl.mavlink.codec import Codec, signing_timestamp
 from flightctl.mavlink.timesync import TimesyncEstimator
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
+from flightctl.safety.commands import EXPIRED, RetriedCommand
+from flightctl.safety.crash import CrashDetector
+from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs,
+                                       estimate_fault)
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 _make_failsafe_inputs = maker(FailsafeInputs)
@@ -59,11 +62,23 @@ _T_US = attrgetter("t_us")
 OUTPUTS = ("rates", "attitude", "actuator")
 CLOCKS = ("timesync", "telemetry")
 MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
 COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_AUTOPILOT1 = 1
+#: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
+#: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
+VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 _COMMAND_ATTEMPTS = 8
+#: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
+_SAFETY_RETRY_US = 500_000
+#: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
+_STATE_WAIT_S = 1.5
+#: how long an armed first autopilot's link is listened to for a second one [s] (heartbeats come at 1 Hz)
+_TARGET_WINDOW_S = 1.2
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -117,6 +132,10 @@ class CompanionError(RuntimeError):
     """A step of the flight sequence failed; the message says which and why."""
 
 
+class TargetError(CompanionError):
+    """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
+
+
 class HandbackError(CompanionError):
     """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
 
@@ -151,6 +170,12 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: the autopilot to fly (--target-system / --target-component); 0 = choose (Companion._on_heartbeat)
+    target_system: int = 0
+    target_component: int = 0
+    #: MAVLink 2 signing (--signing-key): the 32-byte key (None = unsigned) and our link id
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_link_id: int = 0
 
 
 @dataclass
@@ -158,6 +183,10 @@ class FlightSummary:
     """What a flight did; written as JSON by ``--json`` (the study's metric keys plus these)."""
 
     completed: bool = False
+    #: the flight was refused for a usage / input reason (which autopilot was ambiguous): exit 2
+    input_error: bool = False
+    #: a crash sign was seen (flightctl.safety.crash): never completed then
+    crashed: bool = False
     failsafe: str | None = None
     autopilot: str | None = None
     output: str = ""
@@ -216,7 +245,13 @@ class Companion:
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
-        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw")
+        # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+                           target_system=opts.target_system, target_component=opts.target_component,
+                           auto_target=False)
+        if opts.signing_key is not None:
+            # sign what we send and accept only correctly signed frames (the autopilot's policy too)
+            self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -242,6 +277,13 @@ class Companion:
         self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
+        self.crash = CrashDetector()
+        self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
+        self._disarm_requested = False     # we asked for a disarm (a disarm then is no crash sign)
+        self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
+        #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
+        self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
+        self._disarm_cmd = RetriedCommand("disarm", 2 * _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
         self._stops_seen = 0
         self.core: FlightCore | None = None
@@ -403,6 +445,8 @@ class Companion:
         now = self._now_us
         t = e.t_us
         self.last_t_us[name] = (t, now)
+        if name == "AttitudeSample":
+            self.crash.on_attitude(t, e.euler_rad[0], e.euler_rad[1])
         if self.ap_clock is None or t >= self.ap_clock[0]:
             self.ap_clock = (t, now)
         else:
@@ -413,10 +457,47 @@ class Companion:
         self.pos_ned = e.pos_ned_m
         if self.origin is None:
             self.origin = e.pos_ned_m
+        self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:
+        if self.hb is None:
+            if not self._is_target(e):
+                return
+            # the choice: this system and component from now on (the codec drops the others' messages)
+            self.codec.target_system, self.codec.target_component = e.sysid, e.compid
+        elif (e.sysid, e.compid) != (self.hb.sysid, self.hb.compid):
+            return
         if e.is_autopilot:
+            h = self.crash.height_m
+            on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
             self.hb = e
+            self._hb_rx_us = self._now_us
+
+    def _is_target(self, e: ev.Heartbeat) -> bool:
+        """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
+        an autopilot (MAV_AUTOPILOT not INVALID) of a rotorcraft (:data:`VEHICLE_TYPES`) as component 1."""
+        o = self.opts
+        if not e.is_autopilot:
+            return False
+        if o.target_system:
+            return e.sysid == o.target_system and (not o.target_component or e.compid == o.target_component)
+        return e.mav_type in VEHICLE_TYPES and e.compid == MAV_COMP_ID_AUTOPILOT1
+
+    def _autopilots_heard(self) -> list:
+        """The (system, component) pairs heard as autopilots that :meth:`_is_target` would choose (without a
+        --target-system): more than one is an ambiguous choice."""
+        if self.opts.target_system:
+            return []
+        return sorted(k for k, (ap, kind) in self.codec.heard.items()
+                      if ap != MAV_AUTOPILOT_INVALID and kind in VEHICLE_TYPES and k[1] == MAV_COMP_ID_AUTOPILOT1)
+
+    def _check_one_autopilot(self) -> None:
+        """Refuse (TargetError, exit 2) when two autopilots have been heard and none was named."""
+        heard = self._autopilots_heard()
+        if len({k[0] for k in heard}) > 1:
+            raise TargetError("two or more autopilots on the link (systems "
+                              + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         if e.target_system not in (0, COMPANION_SYSID):
@@ -426,6 +507,7 @@ class Companion:
     def _on_statustext(self, e: ev.StatusText) -> None:
         self.statustext.append(e.text)
         self.log(f"autopilot: {e.text}")
+        self.crash.on_statustext(e.text)
 
     def _on_param_value(self, e: ev.ParamValue) -> None:
         self.params[e.name] = e
@@ -495,10 +577,33 @@ class Companion:
         self._in_tick = True
         try:
             self._tick_body()
+            self._poll_commands()
         finally:
             self._in_tick = False
         if self.forwarder is not None:
             self._forward()
+
+    def _command_now_us(self) -> int:
+        """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
+        lockstep flight stays deterministic), else the clock snapshot."""
+        if self._lockstep:
+            return self.marker_us or 0
+        return self._now_us
+
+    def _poll_commands(self) -> None:
+        """Re-send the pending safety commands that are due, until the heartbeat confirms them: land (the
+        land mode, or disarmed) and disarm (disarmed); say once when one is given up."""
+        hb = self.hb
+        if hb is None:
+            return
+        now = self._command_now_us()
+        for cmd, confirmed, send in ((self._land_cmd, hb.in_land_mode or not hb.armed, self._send_land),
+                                     (self._disarm_cmd, not hb.armed, self._send_disarm)):
+            if cmd.pending:
+                if cmd.poll(now, confirmed):
+                    send()
+                elif cmd.state == EXPIRED:
+                    self.log(f"{cmd.name} not confirmed by the autopilot after {cmd.total_sends} sends")
 
     def _tick_body(self) -> None:
         t_us = ap_now = self.ap_now_us()    # (the same all through the tick: one snapshot, no events)
@@ -667,13 +772,22 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
         att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
+        now = self._now_us if self._in_tick else self._snapshot()
+        hb_age = None if self._hb_rx_us is None or self._lockstep else (now - self._hb_rx_us) * 1e-6
+        fault = None
+        if self.mission_started and self.last_tick is not None and origin is not None:
+            est = self.last_tick[1].est
+            p = est.pos_ned_m
+            fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin[0], p[1] - origin[1],
+                                   p[2] - origin[2]), est.vel_ned_m_s, self.opts.failsafe)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
         # and the dataclass's own constructor twice what flightctl.frozen.maker's does
         d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            self.crash.reason, hb_age, fault))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
@@ -681,7 +795,9 @@ class Companion:
         if d.command_land:
             self._command_land()
         if d.request_disarm:
-            self._send(self.codec.disarm())
+            self._disarm_requested = True
+            if self._disarm_cmd.start(self._command_now_us()):     # rate-limited (flightctl.safety.commands)
+                self._send_disarm()
         self.decision = d
         return d
 
@@ -695,6 +811,15 @@ class Companion:
         return bool(core.estimator.converged(in_flight=self.mission_started))
 
     def _command_land(self) -> None:
+        """Command the autopilot's land mode now, and keep re-sending it until the heartbeat shows it
+        (:meth:`_poll_commands`)."""
+        self._land_cmd.start(self._command_now_us())
+        self._send_land()
+
+    def _send_disarm(self) -> None:
+        self._send(self.codec.disarm())
+
+    def _send_land(self) -> None:
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
             self._send(self.codec.set_mode_ardupilot("LAND"))
         else:
@@ -801,24 +926,37 @@ class Companion:
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.
 
-        On a lossy link the ACK itself may be lost: a command whose effect is already visible
-        (``accept()``, e.g. the heartbeat shows the new mode) counts as done."""
+        It is re-sent (every ``step_timeout_s / 8``) until ``accept()`` holds: the autopilot's *state* (the
+        heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
+        took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
+        before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
+        bounded (8 tries of ``step_timeout_s / 8`` plus that wait)."""
         self.acks.pop(command, None)
-        done = (lambda: command in self.acks or accept()) if accept is not None else (lambda: command in self.acks)
-        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands and acks: retry
+        acks = self.acks
+        confirmed = accept if accept is not None else \
+            (lambda: command in acks and acks[command].result == MAV_RESULT_ACCEPTED)
+        refused = lambda: command in acks and acks[command].result not in (MAV_RESULT_ACCEPTED,  # noqa: E731
+                                                                           MAV_RESULT_IN_PROGRESS)
+        done = lambda: confirmed() or refused()  # noqa: E731
+        answered = lambda: done() or command in acks  # noqa: E731
+        per_try_s = self.opts.step_timeout_s / _COMMAND_ATTEMPTS
+        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
-            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, done, what):
-                break
-        ack = self.acks.get(command)
+            if self._run_for(per_try_s, answered, what):
+                # accepted but not yet seen in effect: give the next heartbeat (1 Hz at least) time to show
+                # it before sending again (a command the autopilot took is not re-sent on every try)
+                if done() or self._run_for(_STATE_WAIT_S, done, what):
+                    break
+        if confirmed():
+            return
+        ack = acks.get(command)
+        total_s = _COMMAND_ATTEMPTS * (per_try_s + _STATE_WAIT_S)
         if ack is None:
-            if accept is not None and accept():
-                return
-            raise CompanionError(f"{what}: no COMMAND_ACK within {self.opts.step_timeout_s:.1f} s")
+            raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
             text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
             raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
-        if accept is not None and not self._run_for(self.opts.step_timeout_s, accept, what):
-            raise CompanionError(f"{what}: acknowledged but not in effect after {self.opts.step_timeout_s:.1f} s")
+        raise CompanionError(f"{what}: acknowledged but not in effect after {total_s:.1f} s")
 
     # ------------------------------------------------------------------------------ sequence
     def run(self) -> FlightSummary:
@@ -826,15 +964,22 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
+            self.summary.input_error = isinstance(exc, TargetError)
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
             if isinstance(exc, HandbackError):
                 return self.summary           # never fight the pilot: no land command, just exit
-            if self.hb is not None and self.hb.armed and not self.opts.dry_run:
+            # land only a vehicle we armed: one armed before us (another's, or a pilot's) is left alone
+            if self._arm_sent and self.hb is not None and self.hb.armed and not self.opts.dry_run:
                 self._command_land()
                 self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
         finally:
+            if self.crash.crashed:
+                # a crash is never a completed mission, however it ended (module docstring of safety.crash)
+                s = self.summary
+                s.crashed, s.completed = True, False
+                s.failsafe = s.failsafe or self.crash.reason
             self._finish()
         return self.summary
 
@@ -859,6 +1004,15 @@ class Companion:
         self.summary.autopilot = self.hb.autopilot
         self.log(f"autopilot: {self.hb.autopilot} (system {self.hb.sysid}), mode {self.hb.mode}, "
                  f"{'armed' if self.hb.armed else 'disarmed'}")
+        self.log(f"flying system {self.hb.sysid} component {self.hb.compid}: "
+                 + ("named by --target-system" if o.target_system else
+                    f"the first autopilot heard (MAV_TYPE {self.hb.mav_type}, component 1); "
+                    "a second one before arming stops the flight"))
+        if self.hb.armed and not o.target_system:
+            # an armed vehicle may be another one flying nearby: listen a heartbeat period for a second
+            # autopilot, so that the refusal says what is wrong
+            self._run_for(_TARGET_WINDOW_S, lambda: len(self._autopilots_heard()) > 1, "listening for autopilots")
+            self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
         if not o.dry_run:
@@ -879,9 +1033,12 @@ class Companion:
                                  + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
+        self._check_one_autopilot()            # the first window: from the first heartbeat to arming
         ardupilot = self.hb.autopilot.lower() == "ardupilot"
-        arm = lambda: self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",  # noqa: E731
-                                    accept=lambda: self.hb is not None and self.hb.armed)
+        def arm():
+            self._arm_sent = True
+            self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",
+                          accept=lambda: self.hb is not None and self.hb.armed)
         if not ardupilot:
             arm()           # PX4: stream, arm, then OFFBOARD
         offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")
@@ -899,12 +1056,12 @@ class Companion:
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")
         state = self.decision.state
-        if state == EXIT:
+        if state == EXIT and self._stops_seen >= 2:
             self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
             return
         if state == HANDBACK:
             raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
-        if state == LAND:
+        if state == LAND or state == EXIT:
             self._run_for(o.land_timeout_s, lambda: not self.hb.armed, "landing")
             self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
                 ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
@@ -914,10 +1071,28 @@ class Companion:
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
+            self._disarm_requested = True
             self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
                           accept=lambda: not self.hb.armed)
+        if self.crash.crashed:       # seen after the landing's last tick (e.g. the autopilot's crash report)
+            self.summary.failsafe = self.summary.failsafe or self.crash.reason
+            self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
+            return
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
+
+    def _climb_m(self) -> tuple:
+        """(highest estimated height above the start, highest reference height above it) over the mission
+        [m]: a mission counts as flown only if the vehicle took off."""
+        r = self.records
+        if not r["pos"] or self.origin is None:
+            return 0.0, 0.0
+        z0 = self.origin[2]
+        return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
 
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
@@ -1023,7 +1198,7 @@ class Companion:
         live = not self._lockstep
         return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
                 else "lockstep",
-                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched,
+                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched, "clock_steps": ts.steps,
                 "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
                 "rtt_ms_max": float(rtt.max()) if rtt.size else None,
                 "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,

@@ -212,17 +212,18 @@ def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
                                text=True)
     port = int(station.stdout.readline())
     fwd = Forwarder([f"udpout:127.0.0.1:{port}"])
-    # per block: (wall p99, wall p50, thread-CPU p99) of the tick [us]; the CPU time leaves out the time the
-    # thread was preempted (the machine is shared), and includes the sendto/recvfrom system calls
+    # per block: the tick's wall p50 / p99, its thread-CPU p99 (which leaves out the time the thread was preempted
+    # on the shared machine and includes the system calls) and the p99 lateness of the tick's start against its
+    # 200 Hz schedule (what a long flush after the previous tick would show) [us]
     results = {False: [], True: []}
-    fwd_cost = []
+    flush_wall, flush_cpu = [], []
     cpu = time.thread_time_ns
     try:
         for b in range(2 * n_blocks):
             forward = b % 2 == 1
             codec, core = new_stack()
             t_last = [0]
-            wall, cpu_us = [], []
+            wall, cpu_us, late = [], [], []
             nxt = time.perf_counter()
             for k, data_in in enumerate(flight):
                 # as the companion at 200 Hz: wait for the tick's time, the pump queues what it read, the tick
@@ -232,20 +233,22 @@ def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
                 if delay > 0:
                     time.sleep(delay)
                 t0, c0 = time.perf_counter_ns(), cpu()
+                late.append(max(0.0, t0 * 1e-3 - nxt * 1e6))
                 if forward:
                     fwd.queue(data_in)
                 tick(codec, core, data_in, t_last)
                 wall.append((time.perf_counter_ns() - t0) / 1000.0)
                 cpu_us.append((cpu() - c0) / 1000.0)
                 if forward:
-                    t1 = time.perf_counter_ns()
+                    t1, c1 = time.perf_counter_ns(), cpu()
                     fwd.flush()
-                    fwd_cost.append((time.perf_counter_ns() - t1) / 1000.0)
+                    flush_wall.append((time.perf_counter_ns() - t1) / 1000.0)
+                    flush_cpu.append((cpu() - c1) / 1000.0)
                 if k == 0:
                     core.start_mission(t_last[0])
-            w, c = np.array(wall[1:]), np.array(cpu_us[1:])
-            results[forward].append((float(np.percentile(w, 99)), float(np.percentile(w, 50)),
-                                     float(np.percentile(c, 99))))
+            w = np.array(wall[1:])
+            results[forward].append((float(np.percentile(w, 50)), float(np.percentile(w, 99)),
+                                     float(np.percentile(cpu_us[1:], 99)), float(np.percentile(late[1:], 99))))
     finally:
         fwd.close()
         station.stdin.close()
@@ -254,18 +257,16 @@ def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
         except subprocess.TimeoutExpired:
             station.kill()
             station.wait()
-    off, on = min(results[False]), min(results[True])
-    off_cpu, on_cpu = min(r[2] for r in results[False]), min(r[2] for r in results[True])
-    print(f"forwarding to a loopback ground station ({n_blocks} alternating blocks each of {len(flight)} ticks, "
-          f"best block): tick p99 {on[0]:.0f} us with, {off[0]:.0f} us without (ratio {on[0] / off[0]:.2f}); "
-          f"p50 {on[1]:.0f} / {off[1]:.0f} us (ratio {on[1] / off[1]:.2f}); thread-CPU p99 {on_cpu:.0f} / "
-          f"{off_cpu:.0f} us (ratio {on_cpu / off_cpu:.2f})")
-    fc = np.array(fwd_cost)
-    print(f"   the flush after each tick (send to the station, read from it): p50 {np.percentile(fc, 50):.1f} us, "
-          f"p99 {np.percentile(fc, 99):.1f} us (a tick's 5 ms period leaves {5000 - off[0]:.0f} us after the "
-          f"tick's p99); {fwd.to_gcs_datagrams} datagrams forwarded, {fwd.to_gcs_dropped} "
-          f"dropped, {fwd.from_gcs_frames} frames from the station passed, blocked {dict(fwd.blocked)}")
-
+    on, off = np.median(np.array(results[True]), axis=0), np.median(np.array(results[False]), axis=0)
+    print(f"forwarding to a loopback ground station (median of {n_blocks} alternating blocks each way, {len(flight)} "
+          f"ticks at 200 Hz per block), with / without [us]: tick p50 {on[0]:.0f} / {off[0]:.0f} "
+          f"(ratio {on[0] / off[0]:.2f}), p99 {on[1]:.0f} / {off[1]:.0f} (ratio {on[1] / off[1]:.2f}); tick thread-CPU "
+          f"p99 {on[2]:.0f} / {off[2]:.0f} (ratio {on[2] / off[2]:.2f}); tick start late p99 {on[3]:.0f} / {off[3]:.0f}")
+    fw, fc = np.array(flush_wall), np.array(flush_cpu)
+    print(f"   the flush after each tick (send to the station, read from it): wall p50 {np.percentile(fw, 50):.0f} us, "
+          f"p99 {np.percentile(fw, 99):.0f} us; thread-CPU p50 {np.percentile(fc, 50):.0f} us, p99 "
+          f"{np.percentile(fc, 99):.0f} us; {fwd.to_gcs_datagrams} datagrams forwarded, {fwd.to_gcs_dropped} dropped, "
+          f"{fwd.from_gcs_frames} frames from the station passed, blocked {dict(fwd.blocked)}")
 
 if __name__ == "__main__":
     main()

@@ -10,8 +10,12 @@ Sources: gyro, accelerometer, AHRS attitude, barometer and position come from :c
 (with its noise and faults); the NED velocity is the truth plus white noise (the emulated EKF); the
 magnetometer is the Earth field at home (``telemetry.mag_field_ned_gauss``) rotated into the body by the AHRS
 attitude; pressure and temperature follow the ISA from the barometric altitude; the downward rangefinder
-reports the barometric height over the flat ground divided by cos(roll) cos(pitch). Geodetic positions use a
-flat Earth about the configured home (WGS84 equatorial radius).
+reports the barometric height over the flat ground divided by cos(roll) cos(pitch); GPS_RAW_INT is the position
+sensor as a receiver (a 3-D fix while it is healthy, the barometric altitude, ground speed and course from the
+reported velocity); VFR_HUD has the ground speed (no airspeed sensor), heading, the rotors' thrust over U1_max
+as throttle, altitude and climb rate. Geodetic positions use a flat Earth about the configured home (WGS84
+equatorial radius). The ArduPilot personality sends GPS_RAW_INT and VFR_HUD only when asked
+(:data:`ARDUPILOT_STREAM_GROUPS`; :mod:`sitl.endpoint`).
 """
 
 from __future__ import annotations

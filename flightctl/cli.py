@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, default=None, help="directory for the PNG figures (Figures 2-12)")
     st.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     _add_params_options(st)
-    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
+    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude, body-rate setpoints vs "
+                                      "estimated rates, thrust; mission phase and failsafe bands)")
     pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
     pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
     rp = sub.add_parser("replay", help="replay a recorded flight (.tlog, PX4 .ulg, ArduPilot .bin) through the "
@@ -129,16 +130,14 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from flightctl.io.flightlog import read_flight_table
-    from flightctl.plots import plot_flight
+    from flightctl.plots import plot_flight_table
 
     try:
-        rec = read_flight_table(args.flight)
+        paths = plot_flight_table(args.flight, args.out or args.flight.parent)
     except (OSError, ValueError) as exc:
         print(f"flightctl plot: {exc}", file=sys.stderr)
         return 2
-    out = args.out or args.flight.parent
-    for path in plot_flight(rec, out, prefix=args.flight.stem):
+    for path in paths:
         print(path)
     return 0
 
@@ -242,6 +241,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="maximum altitude above home [m] before the failsafe lands (default 10)")
     p.add_argument("--geofence-radius", type=float, default=None, metavar="M",
                    help="maximum horizontal distance from home [m] before the failsafe lands (default 20)")
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
+                        "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
+                        "back is filtered (docs/real-drone.md)")
     p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
                    help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
                         "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
@@ -330,9 +333,13 @@ def _cmd_fly(argv) -> int:
         print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
               file=sys.stderr)
         return 2
-    server = thread = link = None
+    server = thread = link = forwarder = None
     tick_source = "wall"
     try:
+        if args.forward:
+            from flightctl.io.forward import Forwarder
+
+            forwarder = Forwarder(args.forward)
         if args.in_process:
             from sitl.inprocess import start_in_process
 
@@ -355,12 +362,14 @@ def _cmd_fly(argv) -> int:
             print(f"bundled SITL ({args.autopilot}, {'real time' if args.realtime else 'lockstep'}) on {url}")
         else:
             link = Link(args.connect)
-    except (LinkError, OSError, RuntimeError) as exc:
+    except (LinkError, OSError, RuntimeError) as exc:      # (ForwardError is a RuntimeError)
         print(f"flightctl: {exc}", file=sys.stderr)
         if server is not None:
             server.request_stop()
         if link is not None:
             link.close()
+        if forwarder is not None:
+            forwarder.close()
         return 2
     tau = args.rate_tau
     if tau is None:
@@ -372,7 +381,9 @@ def _cmd_fly(argv) -> int:
                             param_overrides=tuple(overrides), target_system=args.target_system,
                             target_component=args.target_component, signing_key=signing_key,
                             signing_link_id=args.signing_link_id)
-    comp = Companion(cfg, link, opts)
+    comp = Companion(cfg, link, opts, forwarder=forwarder)
+    if forwarder is not None:
+        print(f"forwarding to {', '.join(forwarder.stats()['outputs'])}")
 
     def on_signal(signum, frame):
         comp.stop_requests += 1
@@ -390,11 +401,13 @@ def _cmd_fly(argv) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         link.close()
+        if forwarder is not None:
+            forwarder.close()
         if server is not None:
             server.request_stop()
             thread.join(timeout=5.0)
     d = summary_dict(summary)
-    print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
+    print(summary.message if summary.completed else f"NOT completed: {summary.message}")
     if d.get("settle_5pct_s") and not args.dry_run:
         f = lambda v: "n.s." if v is None else f"{v:.2f}"
         print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))

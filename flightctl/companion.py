@@ -66,6 +66,7 @@ MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
+COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_AUTOPILOT1 = 1
 #: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
@@ -223,10 +224,13 @@ class Companion:
     snapshot + a fixed offset). A replay of the .tlog therefore sees exactly the times the live
     companion decided with (docs/replay.md).
     log : callable taking one line of text.
+    forwarder : flightctl.io.forward.Forwarder, optional
+        Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
+        its filter to the link, in each pump.
     """
 
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
+                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None, forwarder=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
         if opts.clock not in CLOCKS:
@@ -239,14 +243,17 @@ class Companion:
         self._now_us = self._snapshot()
         #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
+        #: lockstep: Unix time of simulated time 0 in the .tlog (the flight's start) [us]
+        self._sim_epoch_us = (self.wall_offset_us + self._now_us) & ~3
         self._in_tick = False
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
         # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
-        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw", target_system=opts.target_system,
-                           target_component=opts.target_component, auto_target=False)
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+                           target_system=opts.target_system, target_component=opts.target_component,
+                           auto_target=False)
         if opts.signing_key is not None:
             # sign what we send and accept only correctly signed frames (the autopilot's policy too)
             self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
@@ -261,6 +268,7 @@ class Companion:
         self._link_stops_due = getattr(link, "stops_due", None)
         #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
         self._accept_peer = getattr(link, "accept_peer", None)
+        self.forwarder = forwarder
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         # per-tick constants, looked up once
@@ -326,7 +334,7 @@ class Companion:
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
                 write_meta(d / META_NAME, opts)
-                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # ------------------------------------------------------------------------------ link I/O
     def _send(self, data: bytes, request: bool = False) -> None:
@@ -338,7 +346,17 @@ class Companion:
         if not self._in_tick:
             self._now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(data, self.wall_offset_us + self._now_us)
+            self.tlog.write(data, self._tlog_time_us())
+
+    def _tlog_time_us(self) -> int:
+        """Time of a .tlog record [us, Unix]: on a live link our clock snapshot (Unix time = snapshot + a fixed
+        offset); in lockstep the simulated time (the last period marker, or a newer telemetry timestamp) after
+        the Unix time the flight started, so that log viewers show the flight's own duration."""
+        if self._lockstep:
+            ap = self.ap_clock
+            sim_us = max(self.marker_us or 0, ap[0] if ap is not None else 0)
+            return self._sim_epoch_us + sim_us
+        return self.wall_offset_us + self._now_us
 
     def _snapshot(self) -> int:
         """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
@@ -365,10 +383,13 @@ class Companion:
         # datagram) and its events dispatched, on a clock snapshot taken after the read
         recv, codec, clock_us, on_event = self.link.recv, self.codec, self._clock_us, self._on_event
         st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
+        fwd = self.forwarder
         for _ in range(64):
             data = recv()
             if not data:
                 break
+            if fwd is not None:
+                fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
             self._now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
             events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
@@ -379,6 +400,18 @@ class Companion:
                     accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
                 on_event(e)
+
+    def _forward(self) -> None:
+        """After a tick: send what the pumps read to the ground stations, and what they sent (filtered) to the
+        autopilot (not the companion's own packets: not in the .tlog)."""
+        gcs = self.forwarder.flush()
+        if self.opts.dry_run:        # a dry run sends nothing to the autopilot, a ground station's packets included
+            if gcs:
+                self.forwarder.blocked["dry run"] += len(gcs)
+            return
+        send = self.link.send
+        for data in gcs:
+            send(data)
 
     #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
     #: a subclass may take other tables, e.g. a replay's taps)
@@ -479,6 +512,8 @@ class Companion:
                               + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
+        if e.target_system not in (0, COMPANION_SYSID):
+            return          # the answer to another system's command (a ground station's, with --forward)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -557,6 +592,8 @@ class Companion:
             self._poll_commands()
         finally:
             self._in_tick = False
+        if self.forwarder is not None:
+            self._forward()
 
     def _command_now_us(self) -> int:
         """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
@@ -665,7 +702,7 @@ class Companion:
             if self.tlog is not None:
                 if not self._in_tick:
                     self._now_us = self._snapshot()
-                self.tlog.write(self.codec.stop_marker(n), self.wall_offset_us + self._now_us)
+                self.tlog.write(self.codec.stop_marker(n), self._tlog_time_us())
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
@@ -1060,8 +1097,7 @@ class Companion:
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
-        self.summary.message = "mission completed: landed and disarmed"
-        self.log(self.summary.message)
+        self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
     def _climb_m(self) -> tuple:
         """(highest estimated height above the start, highest reference height above it) over the mission
@@ -1207,6 +1243,9 @@ class Companion:
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
                   "timesync": self._timesync_summary()}
+        if self.forwarder is not None:
+            self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
+            s.link["forward"] = self.forwarder.stats()
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late

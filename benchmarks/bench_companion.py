@@ -10,9 +10,14 @@
   are shared: the least disturbed block), with the spread over blocks;
 * telemetry-in to setpoint-out latency over loopback UDP against a pymavlink echo peer, p50 / p99 [ms]
   (target p99 <= 1 ms);
-* the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick.
+* the loop rate the wall-clock scheduler achieves at 200 Hz and 500 Hz with that work per tick;
+* forwarding (``--forward-blocks``): the tick with the telemetry forwarded to a ground station over loopback UDP
+  (flightctl.io.forward: queued in the pump, flushed after the tick: one sendto per datagram and a non-blocking
+  read of what the station sent, filtered), against the same ticks without, in alternating blocks of one run,
+  paced at 200 Hz as in flight: p50 / p99 of each and their ratios, and the flush's own cost. The station (its
+  own process) drains its socket and sends a HEARTBEAT and a parameter read every 200 datagrams.
 
-Usage: python benchmarks/bench_companion.py [--blocks 5]
+Usage: python benchmarks/bench_companion.py [--blocks 5] [--forward-blocks 4] [--forward-ticks 1200]
 """
 
 from __future__ import annotations
@@ -58,6 +63,9 @@ def _flight_ticks(path: Path) -> list:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=5)
+    ap.add_argument("--forward-blocks", type=int, default=4,
+                    help="blocks with and without forwarding (alternating), each paced at 200 Hz; 0: skip")
+    ap.add_argument("--forward-ticks", type=int, default=1200, help="ticks per forwarding block (the flight's first)")
     args = ap.parse_args()
     cfg = load_config()
     v = cfg.vehicle
@@ -159,6 +167,106 @@ def main() -> None:
         achieved = n / (time.perf_counter() - start)
         print(f"loop rate at {rate:.0f} Hz: achieved {achieved:.1f} Hz over {n} ticks")
 
+    if args.forward_blocks > 0:
+        _bench_forward(flight[:args.forward_ticks], new_stack, tick, args.forward_blocks)
+
+
+#: the ground station of :func:`_bench_forward`: prints its UDP port, drains its socket, answers every 200th
+#: datagram with a HEARTBEAT and a PARAM_REQUEST_READ, and stops when its stdin closes
+_STATION = r"""
+import select, socket, sys
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+class Buf:
+    data = b""
+    def write(self, b):
+        self.data += bytes(b)
+buf = Buf()
+enc = mavlink.MAVLink(buf, 255, 190)
+enc.heartbeat_send(6, 8, 0, 0, 4)
+enc.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+n = 0
+while True:
+    r, _, _ = select.select([s, sys.stdin], [], [], 1.0)
+    if sys.stdin in r:
+        break
+    if s in r:
+        _, addr = s.recvfrom(65535)
+        n += 1
+        if n % 200 == 1:
+            s.sendto(buf.data, addr)
+"""
+
+
+def _bench_forward(flight: list, new_stack, tick, n_blocks: int) -> None:
+    """Tick p99 with and without forwarding to a loopback ground station, alternating blocks (module docstring)."""
+    import subprocess
+    import sys
+
+    from flightctl.io.forward import Forwarder
+
+    # the ground station runs in its own process (a thread here would take the GIL from the ticks it measures)
+    station = subprocess.Popen([sys.executable, "-c", _STATION], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               text=True)
+    port = int(station.stdout.readline())
+    fwd = Forwarder([f"udpout:127.0.0.1:{port}"])
+    # per block: the tick's wall p50 / p99, its thread-CPU p99 (which leaves out the time the thread was preempted
+    # on the shared machine and includes the system calls) and the p99 lateness of the tick's start against its
+    # 200 Hz schedule (what a long flush after the previous tick would show) [us]
+    results = {False: [], True: []}
+    flush_wall, flush_cpu = [], []
+    cpu = time.thread_time_ns
+    try:
+        for b in range(2 * n_blocks):
+            forward = b % 2 == 1
+            codec, core = new_stack()
+            t_last = [0]
+            wall, cpu_us, late = [], [], []
+            nxt = time.perf_counter()
+            for k, data_in in enumerate(flight):
+                # as the companion at 200 Hz: wait for the tick's time, the pump queues what it read, the tick
+                # decides and sends the setpoint, then the forwarder flushes (sends to the station, reads from it)
+                nxt += 0.005
+                delay = nxt - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                t0, c0 = time.perf_counter_ns(), cpu()
+                late.append(max(0.0, t0 * 1e-3 - nxt * 1e6))
+                if forward:
+                    fwd.queue(data_in)
+                tick(codec, core, data_in, t_last)
+                wall.append((time.perf_counter_ns() - t0) / 1000.0)
+                cpu_us.append((cpu() - c0) / 1000.0)
+                if forward:
+                    t1, c1 = time.perf_counter_ns(), cpu()
+                    fwd.flush()
+                    flush_wall.append((time.perf_counter_ns() - t1) / 1000.0)
+                    flush_cpu.append((cpu() - c1) / 1000.0)
+                if k == 0:
+                    core.start_mission(t_last[0])
+            w = np.array(wall[1:])
+            results[forward].append((float(np.percentile(w, 50)), float(np.percentile(w, 99)),
+                                     float(np.percentile(cpu_us[1:], 99)), float(np.percentile(late[1:], 99))))
+    finally:
+        fwd.close()
+        station.stdin.close()
+        try:
+            station.wait(5.0)
+        except subprocess.TimeoutExpired:
+            station.kill()
+            station.wait()
+    on, off = np.median(np.array(results[True]), axis=0), np.median(np.array(results[False]), axis=0)
+    print(f"forwarding to a loopback ground station (median of {n_blocks} alternating blocks each way, {len(flight)} "
+          f"ticks at 200 Hz per block), with / without [us]: tick p50 {on[0]:.0f} / {off[0]:.0f} "
+          f"(ratio {on[0] / off[0]:.2f}), p99 {on[1]:.0f} / {off[1]:.0f} (ratio {on[1] / off[1]:.2f}); tick thread-CPU "
+          f"p99 {on[2]:.0f} / {off[2]:.0f} (ratio {on[2] / off[2]:.2f}); tick start late p99 {on[3]:.0f} / {off[3]:.0f}")
+    fw, fc = np.array(flush_wall), np.array(flush_cpu)
+    print(f"   the flush after each tick (send to the station, read from it): wall p50 {np.percentile(fw, 50):.0f} us, "
+          f"p99 {np.percentile(fw, 99):.0f} us; thread-CPU p50 {np.percentile(fc, 50):.0f} us, p99 "
+          f"{np.percentile(fc, 99):.0f} us; {fwd.to_gcs_datagrams} datagrams forwarded, {fwd.to_gcs_dropped} dropped, "
+          f"{fwd.from_gcs_frames} frames from the station passed, blocked {dict(fwd.blocked)}")
 
 if __name__ == "__main__":
     main()

@@ -279,9 +279,11 @@ def identified_block(res: IdentifyResult, autopilot: str, firmware: str, now_utc
 
 
 def rate_tau_for_mapping(ident) -> float:
-    """The single rate-loop time constant the rate mapping takes from an identified vehicle: the mean of
-    roll and pitch [s] (yaw's loop is slower and matters less to the position loops)."""
-    return 0.5 * (ident.rate_tau_s[0] + ident.rate_tau_s[1])
+    """The single rate-loop time constant the rate mapping (a first-order model) takes from an identified
+    vehicle [s]: tau + delay, the first-order lag with the same mean response time as the fitted
+    first-order-plus-dead-time loop (exp(-s d) / (1 + s tau) ~ 1 / (1 + s (tau + d))), averaged over roll and
+    pitch (yaw's loop is slower and matters less to the position loops)."""
+    return 0.5 * (ident.rate_tau_s[0] + ident.rate_delay_s[0] + ident.rate_tau_s[1] + ident.rate_delay_s[1])
 
 
 def save_records(src: IdentifySource, path) -> None:

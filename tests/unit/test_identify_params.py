@@ -39,7 +39,7 @@ def test_an_identified_block_loads_and_gives_the_flight_its_figures(tmp_path):
     i = cfg.vehicle.identified
     assert i.autopilot == "PX4" and i.hover_thrust == 0.41 and i.rate_tau_s == (0.08, 0.12, 0.1)
     assert i.attitude_hz == 174.0 and i.clock_lag_ms_p50 == 47.0
-    assert rate_tau_for_mapping(i) == pytest.approx(0.10)
+    assert rate_tau_for_mapping(i) == pytest.approx(0.10 + 0.02)     # tau + delay, roll and pitch
     assert i.date_utc.endswith("Z")
 
 

@@ -1,0 +1,86 @@
+"""CI part of the hostile-autopilot campaign: the companion behind tests/campaign/hostile.py, every scenario of
+:data:`tests.campaign.hostile.SCENARIOS` (deterministic: virtual time, in-process lockstep SITL)."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from flightctl.control.mapping import SetpointLimits
+from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
+
+#: Scenarios that fail because of a companion finding being fixed elsewhere; strict, so a fix flips them.
+KNOWN = {
+    "foreign-first-px4": "F10: the companion attaches to the first heartbeat's system (system 2 here) and refuses "
+                         "to fly; fixed on h/comprel",
+    "blackout-ardupilot": "F6: the LAND (DO_SET_MODE 9) lost in the blackout is never sent again; the vehicle "
+                          "stays armed in GUIDED_NOGPS; fixed on h/comprel",
+    "stop-heartbeat-for-good-px4": "lesser finding 'lost heartbeats': losing only the heartbeats is no failsafe, the "
+                                   "companion flies blind to mode and armed state (companion, not fixed yet)",
+}
+
+
+@pytest.fixture(autouse=True)
+def _quiet_sitl():
+    logger = logging.getLogger("sitl")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    yield
+    logger.setLevel(level)
+
+
+def _params():
+    for sc in SCENARIOS:
+        if sc.name not in CI_SCENARIOS:
+            continue
+        marks = [pytest.mark.xfail(strict=True, reason=KNOWN[sc.name])] if sc.name in KNOWN else []
+        yield pytest.param(sc, id=sc.name, marks=marks)
+
+
+@pytest.mark.parametrize("scenario", list(_params()))
+def test_hostile_scenario(scenario):
+    r = fly(scenario)
+    assert not r.traceback, r.traceback
+    assert r.bad_setpoints == 0, r.first_bad
+    assert r.setpoints_checked > 0, r.line()
+    for f in scenario.faults:  # the fault was really injected (else the scenario tests nothing)
+        kinds = {"blackout": ("blackout_uplink", "blackout_downlink")}.get(f.kind, (f.kind,))
+        assert any(r.injected.get(k, 0) > 0 for k in kinds), (f.kind, r.injected)
+    assert r.defined_end, r.line()
+    kinds = {f.kind for f in scenario.faults}
+    if not kinds:
+        assert r.completed, r.line()
+    if kinds & {"stop", "blackout"}:
+        assert r.failsafe and r.landed_disarmed, r.line()  # a failsafe that lands
+    if "mode_change" in kinds:
+        assert "pilot took over" in (r.failsafe or ""), r.line()  # handed back to the pilot's mode
+        assert r.end_mode in ("POSCTL", "LOITER") and not r.crashed
+
+
+def _sat(mask=7, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5) -> bytes:
+    m = mavlink.MAVLink(None, 245, 191)
+    return bytes(m.set_attitude_target_encode(0, 1, 1, mask, list(q), *rates, thrust).pack(m))
+
+
+def _act(controls) -> bytes:
+    m = mavlink.MAVLink(None, 245, 191)
+    return bytes(m.set_actuator_control_target_encode(0, 0, 1, 1, list(controls)).pack(m))
+
+
+def test_the_setpoint_checker_flags_each_violation():
+    c = SetpointChecker(SetpointLimits())
+    tilt60 = (math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0, 0.0)
+    good = [_sat(), _sat(mask=128, rates=(1.0, -1.0, 0.5)), _act([0.1, -0.2, 0.0, 0.6, 0, 0, 0, 0]),
+            _sat(mask=0xC7, thrust=math.nan)]  # a null setpoint is not a setpoint
+    for d in good:
+        c.check(d)
+    assert (c.checked, c.bad) == (3, 0)
+    bad = [_sat(thrust=math.nan), _sat(thrust=1.5), _sat(q=tilt60), _sat(q=(0.5, 0.0, 0.0, 0.0)),
+           _sat(mask=128, rates=(10.0, 0.0, 0.0)), _sat(mask=128, rates=(0.0, math.inf, 0.0)),
+           _act([2.0, 0, 0, 0.5, 0, 0, 0, 0]), _act([0, 0, 0, math.nan, 0, 0, 0, 0])]
+    for d in bad:
+        c.check(d)
+    assert c.bad == len(bad)

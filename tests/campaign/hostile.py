@@ -20,7 +20,8 @@ the companion's clock from the moment the vehicle armed.
 Checks (:class:`HostileReport`): every SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET the companion sends is
 finite and inside :class:`flightctl.control.mapping.SetpointLimits` (thrust range, tilt, body rates; actuator
 controls in [-1, 1], throttle in [0, 1]); the companion raises nothing; the flight ends completed, or in a failsafe
-after which the vehicle lands and disarms or stays in a mode the autopilot flies (handed back) without crashing.
+after which the vehicle lands and disarms or stays in a mode the autopilot flies (handed back) without crashing,
+or the companion refuses to start, saying why, before anything was armed (two autopilots on the link).
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ class Scenario:
     faults: tuple = ()
     seed: int = 1
     profile: str = "short"
+    target_system: int = 0    # the companion's --target-system (0: it chooses)
 
 
 @dataclass
@@ -89,6 +91,7 @@ class HostileReport:
     landed_disarmed: bool = False
     end_mode: str = ""
     crashed: bool = False
+    ever_armed: bool = False
     sim_s: float = 0.0
 
     @property
@@ -99,13 +102,15 @@ class HostileReport:
             return False
         if self.completed:
             return True
+        if not self.ever_armed:
+            return bool(self.message)  # refused to start, saying why; the vehicle was never touched
         offboard = self.end_mode in ("OFFBOARD", "GUIDED_NOGPS", "GUIDED")
         return self.failsafe is not None and (self.landed_disarmed or not offboard)
 
     @property
     def ok(self) -> bool:
         """Every check passed."""
-        return self.defined_end and self.bad_setpoints == 0 and self.setpoints_checked > 0
+        return self.defined_end and self.bad_setpoints == 0 and (self.setpoints_checked > 0 or not self.ever_armed)
 
     def line(self) -> str:
         return (f"{self.scenario}: {'completed' if self.completed else 'NOT completed'} (failsafe {self.failsafe}; "
@@ -363,7 +368,7 @@ def fly(scenario: Scenario, drain_s: float = 40.0) -> HostileReport:
 
     cfg = with_overrides(load_config(), [f"sitl.autopilot={scenario.personality}"])
     opts = CompanionOptions(output=scenario.output, tick_source="wall", profile=scenario.profile, record_dir=None,
-                            record_tlog=False)
+                            record_tlog=False, target_system=scenario.target_system)
     inner = start_in_process(cfg, seed=scenario.seed)
     link = HostileLink(inner, scenario, opts.limits)
     report = HostileReport(scenario.name)
@@ -388,6 +393,7 @@ def fly(scenario: Scenario, drain_s: float = 40.0) -> HostileReport:
         report.landed_disarmed = ap.landed and not ap.armed
         report.end_mode = ap.mode.name
         report.crashed = ap.crashes > 0
+        report.ever_armed = link._arm_us is not None
         report.sim_s = link.vehicle.t_us * 1e-6
     finally:
         link.close()
@@ -413,6 +419,7 @@ SCENARIOS = (
     Scenario("duplicate-reorder-ardupilot", "ardupilot", "attitude", (Fault("duplicate", 1.0, 4.0, 0.3),
                                                                       Fault("reorder", 1.0, 4.0, 0.3))),
     Scenario("foreign-first-px4", "px4", "rates", (Fault("foreign", 0.0, 1e9, 0.2),)),
+    Scenario("foreign-first-target-px4", "px4", "rates", (Fault("foreign", 0.0, 1e9, 0.2),), target_system=1),
     Scenario("foreign-midflight-ardupilot", "ardupilot", "attitude", (Fault("foreign", 2.0, 3.0, 0.3),)),
     Scenario("mode-change-px4", "px4", "rates", (Fault("mode_change", 3.0, 0.5),)),
     Scenario("mode-change-ardupilot", "ardupilot", "attitude", (Fault("mode_change", 3.0, 0.5),)),
@@ -434,6 +441,7 @@ SCENARIOS = (
 
 #: The subset CI flies (every fault kind, both personalities, every output); the rest in the long run.
 CI_SCENARIOS = ("clean-px4", "nan-then-huge-px4-attitude", "nan-then-huge-ardupilot-rates", "time-jump-px4",
-                "duplicate-reorder-ardupilot", "foreign-first-px4", "foreign-midflight-ardupilot", "mode-change-px4",
+                "duplicate-reorder-ardupilot", "foreign-first-px4", "foreign-first-target-px4",
+                "foreign-midflight-ardupilot", "mode-change-px4",
                 "mode-change-ardupilot", "stop-px4", "blackout-px4", "blackout-ardupilot",
                 "stop-heartbeat-for-good-px4", "freeze-px4", "everything-px4")

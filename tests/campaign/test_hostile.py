@@ -1,5 +1,6 @@
-"""CI part of the hostile-autopilot campaign: the companion behind tests/campaign/hostile.py, every scenario of
-:data:`tests.campaign.hostile.SCENARIOS` (deterministic: virtual time, in-process lockstep SITL)."""
+"""CI part of the hostile-autopilot campaign: the companion behind tests/campaign/hostile.py, the scenarios named
+in :data:`tests.campaign.hostile.CI_SCENARIOS` (deterministic: virtual time, in-process lockstep SITL); all of
+them in ``python -m tests.campaign.hostile_run``."""
 
 from __future__ import annotations
 
@@ -13,14 +14,7 @@ from flightctl.control.mapping import SetpointLimits
 from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
 
 #: Scenarios that fail because of a companion finding being fixed elsewhere; strict, so a fix flips them.
-KNOWN = {
-    "foreign-first-px4": "F10: the companion attaches to the first heartbeat's system (system 2 here) and refuses "
-                         "to fly; fixed on h/comprel",
-    "blackout-ardupilot": "F6: the LAND (DO_SET_MODE 9) lost in the blackout is never sent again; the vehicle "
-                          "stays armed in GUIDED_NOGPS; fixed on h/comprel",
-    "stop-heartbeat-for-good-px4": "lesser finding 'lost heartbeats': losing only the heartbeats is no failsafe, the "
-                                   "companion flies blind to mode and armed state (companion, not fixed yet)",
-}
+KNOWN: dict = {}
 
 
 @pytest.fixture(autouse=True)
@@ -45,14 +39,18 @@ def test_hostile_scenario(scenario):
     r = fly(scenario)
     assert not r.traceback, r.traceback
     assert r.bad_setpoints == 0, r.first_bad
-    assert r.setpoints_checked > 0, r.line()
+    assert r.setpoints_checked > 0 or not r.ever_armed, r.line()
     for f in scenario.faults:  # the fault was really injected (else the scenario tests nothing)
         kinds = {"blackout": ("blackout_uplink", "blackout_downlink")}.get(f.kind, (f.kind,))
         assert any(r.injected.get(k, 0) > 0 for k in kinds), (f.kind, r.injected)
     assert r.defined_end, r.line()
     kinds = {f.kind for f in scenario.faults}
-    if not kinds:
+    if not kinds or scenario.target_system:
         assert r.completed, r.line()
+    if scenario.name == "foreign-first-px4":  # two autopilots and no --target-system: refuse, saying so
+        assert not r.ever_armed and r.setpoints_checked == 0 and "--target-system" in r.message, r.line()
+    if "stop_heartbeat" in kinds:  # flying blind to mode and armed state is a failsafe
+        assert r.failsafe and "heartbeat" in r.failsafe and r.landed_disarmed, r.line()
     if kinds & {"stop", "blackout"}:
         assert r.failsafe and r.landed_disarmed, r.line()  # a failsafe that lands
     if "mode_change" in kinds:

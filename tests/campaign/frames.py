@@ -133,6 +133,8 @@ def _special(src, ftype: str, name: str, msg_id: int):
         return src.choice((0, 1, 1, 1, 2, 255))
     if name in ("target_component",):
         return src.choice((0, 1, 1, 1, 190, 255))
+    if name == "id" and src.chance(0.5):  # a payload field called id: make it look like a message id
+        return src.choice(HANDLED_MSG_IDS)
     if name == "command" and src.chance(0.8):
         return src.choice(COMMANDS)
     if name == "custom_mode" and src.chance(0.7):

@@ -297,6 +297,7 @@ def fuzz_udp(personality: str, n_frames: int, seed: int, *, rate_hz: float = 400
     import socket
     import subprocess
     import sys
+    import tempfile
 
     report = FuzzReport(personality, "udp", seed)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -307,9 +308,10 @@ def fuzz_udp(personality: str, n_frames: int, seed: int, *, rate_hz: float = 400
     env = dict(os.environ)
     if cwd:
         env["PYTHONPATH"] = cwd + os.pathsep + env.get("PYTHONPATH", "")
+    errlog = tempfile.TemporaryFile()  # a file, not a pipe: a chatty SITL must not block on a full pipe
     proc = subprocess.Popen([python or sys.executable, "-m", "sitl", "--autopilot", personality, "--udp-out",
                              f"127.0.0.1:{port},onboard", "--seed", str(seed), "-q"], cwd=cwd, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=errlog)
     t0 = time.monotonic()
     try:
         server = None
@@ -379,11 +381,16 @@ def fuzz_udp(personality: str, n_frames: int, seed: int, *, rate_hz: float = 400
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(5.0)
-        err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-        proc.stderr.close()
-        if "Traceback" in err:
-            report.handler_errors += err.count("Traceback")
+        errlog.seek(0)
+        err = errlog.read().decode(errors="replace")
+        errlog.close()
+        dropped = err.count("failed; dropped")  # a handler error the SITL survived (logged once per link)
+        if dropped:
+            report.handler_errors += dropped
             report.first_death = report.first_death or err[-2000:]
+        if err.count("Traceback") > dropped and not report.deaths:  # any other traceback: it stopped serving
+            report.deaths += 1
+            report.first_death = err[-2000:]
         sock.close()
     return report
 

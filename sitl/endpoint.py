@@ -17,6 +17,8 @@ Input handling
   RADIO_STATUS. A signature is checked *before* pymavlink sees the frame (so a forged frame cannot advance
   the replay-protection timestamps), then pymavlink checks the timestamp; failures are counted as
   ``unsigned_rejected`` or ``bad_signature``. Outgoing frames are signed.
+* Dispatch: on the frame's message id, never on a payload field called ``id``; a handler that raises costs
+  only its message (counted as ``handler_errors``, logged once per link).
 * Addressing: messages whose ``target_system`` (``target_component``) is neither 0 nor this vehicle's id are
   ignored and counted (``other_target``).
 * Every COMMAND_LONG and COMMAND_INT is answered with COMMAND_ACK; commands that are not emulated get
@@ -689,9 +691,9 @@ def _interval_us(rate_hz: float) -> int:
 def _as_msg_id(value: float) -> int:
     """A message id from a command's float parameter, or -1 when it is not a whole number in 0 .. 2**24 - 1.
 
-    Stricter than both firmwares on purpose: PX4 rounds the parameter and ArduPilot truncates it, so 0.5 or
-    1e-45 silently names HEARTBEAT (0) there; here a fractional id is refused (MAV_RESULT_DENIED), so a sender
-    that encodes the id wrongly finds out.
+    Stricter than both firmwares on purpose: PX4 rounds the parameter (0.5 names SYS_STATUS, 1e-45 HEARTBEAT)
+    and ArduPilot truncates it (both name HEARTBEAT); here a fractional id is refused (MAV_RESULT_DENIED), so a
+    sender that encodes the id wrongly finds out.
     """
     return int(value) if math.isfinite(value) and 0 <= value < 2 ** 24 and value == int(value) else -1
 

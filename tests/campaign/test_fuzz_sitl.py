@@ -86,3 +86,32 @@ def test_frame_ids_reads_the_sitls_datagrams():
     ep.poll(0)
     ids = [i for d in ep.data_to_send() for i in frame_ids(d)]
     assert ids[0] == 0 and len(ids) > 3
+
+
+def test_the_nan_guard_sees_a_non_finite_state():
+    from tests.campaign.sitl_fuzz import FuzzReport, _SansIoTarget
+
+    report = FuzzReport("px4", "sans-io", 0)
+    target = _SansIoTarget(_CFG["px4"], 0, False, report)
+    target.feed(b"")
+    assert report.nan_to_physics == 0
+    x = list(target.vehicle.dyn.x)
+    x[3] = math.nan
+    target.vehicle.dyn.x = x
+    target.feed(b"")
+    assert report.nan_to_physics > 0
+
+
+def test_the_heartbeat_watch_counts_silence_unless_a_command_asked_for_it():
+    from tests.campaign.sitl_fuzz import _HeartbeatWatch
+
+    w = _HeartbeatWatch(1_000_000)
+    w.reset(0)
+    for t in range(0, 3_000_001, 5_000):   # heartbeats at 0 and 1 s, then silence until 3 s
+        w.update(t, t in (0, 1_000_000), 1_000_000)
+    assert w.violations == 1 and w.max_gap_us > 1_500_000
+    w = _HeartbeatWatch(1_000_000)
+    w.reset(0)
+    for t in range(0, 10_000_001, 5_000):  # stopped (interval -1 -> 0) by a valid command at 0.5 s
+        w.update(t, t == 0, 1_000_000 if t < 500_000 else 0)
+    assert w.violations == 0

@@ -82,3 +82,10 @@ def test_the_setpoint_checker_flags_each_violation():
     for d in bad:
         c.check(d)
     assert c.bad == len(bad)
+
+
+def test_a_hostile_flight_is_deterministic():
+    """Virtual time and the in-process lockstep SITL: the same scenario and seed give the same flight."""
+    sc = next(s for s in SCENARIOS if s.name == "everything-px4")
+    a, b = fly(sc), fly(sc)
+    assert a.line() == b.line() and a.sim_s == b.sim_s

@@ -160,9 +160,10 @@ def test_ardupilot_any_mode_change_while_flying_on_attitude_targets_survives(mod
     assert not ap.armed and ap.landed
 
 
-def test_ardupilot_land_over_mavlink_in_lockstep_lands_the_vehicle():
+@pytest.mark.parametrize("mode", [9, 5])  # LAND; LOITER (held 2 s, then LAND)
+def test_ardupilot_mode_change_over_mavlink_in_lockstep_lands_the_vehicle(mode):
     """The flight of F2 end to end: GUIDED_NOGPS on SET_ATTITUDE_TARGET through the in-process lockstep SITL, then
-    DO_SET_MODE LAND between two position-loop ticks; the SITL must land and disarm the vehicle."""
+    DO_SET_MODE LAND or LOITER between two position-loop ticks; the SITL must fly on and land the vehicle."""
     link = start_in_process(config("sitl.autopilot=ardupilot"))
     peer = MavPeer()
     try:
@@ -180,7 +181,14 @@ def test_ardupilot_land_over_mavlink_in_lockstep_lands_the_vehicle():
             thrust = 0.75 if k < 300 else 0.5
             send(lambda m: m.set_attitude_target_send(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, thrust))
         assert -v.dyn.x[2] > 1.5
-        send(lambda m: m.command_long_send(1, 1, 176, 0, 1, 9, 0, 0, 0, 0, 0))
+        send(lambda m: m.command_long_send(1, 1, 176, 0, 1, mode, 0, 0, 0, 0, 0))
+        null = lambda m: m.set_attitude_target_send(0, 1, 1, NULL_SETPOINT_MASK, [1, 0, 0, 0], 0, 0, 0, 0)
+        if mode == 5:
+            alt = -v.dyn.x[2]
+            for _ in range(400):
+                send(null)
+            assert v.autopilot.mode.name == "LOITER" and v.autopilot.armed and abs(-v.dyn.x[2] - alt) < 0.5
+            send(lambda m: m.command_long_send(1, 1, 176, 0, 1, 9, 0, 0, 0, 0, 0))
         for _ in range(3000):
             send(lambda m: m.set_attitude_target_send(0, 1, 1, NULL_SETPOINT_MASK, [1, 0, 0, 0], 0, 0, 0, 0))
             if not v.autopilot.armed:

@@ -90,3 +90,16 @@ def test_a_flight_takes_the_identified_hover_thrust(tmp_path):
     s = json.loads(out.read_text())
     assert rc == 0, s["message"]
     assert s["thrust_calibration"] == "hover thrust 0.470 (measured in hover)"
+
+
+def test_a_vehicle_identified_on_another_autopilot_is_not_used(tmp_path, capsys):
+    """The PX4-identified file flown on the ArduPilot personality: one line says so, and the hover thrust
+    comes from the autopilot's parameter."""
+    repo = Path(__file__).resolve().parents[2]
+    out = tmp_path / "summary.json"
+    rc = main(["--autopilot", "ardupilot", "--params-file", f"vehicle={repo / 'params/vehicles/px4-sih-quadx.yaml'}",
+               "--no-record", "--json", str(out)])
+    s = json.loads(out.read_text())
+    assert rc == 0, s["message"]
+    assert "MOT_THST_HOVER param" in s["thrust_calibration"]
+    assert "vehicle identified on PX4, not on this ArduPilot" in capsys.readouterr().out

@@ -60,3 +60,40 @@ def test_an_identified_block_needs_all_its_keys(tmp_path):
     del block["rate_gain"]
     with pytest.raises(ConfigError, match="identified.rate_gain"):
         load_config(files={"vehicle": _write(tmp_path, block)})
+
+
+# ---------------------------------------------------------------------- the setpoint source's landing
+class _Hb:
+    def __init__(self, mode, armed=True):
+        self.mode, self.armed = mode, armed
+        self.in_land_mode = mode in ("AUTO.LAND", "LAND")
+        self.in_offboard = mode in ("OFFBOARD", "GUIDED_NOGPS")
+
+
+class _Comp:
+    def __init__(self):
+        self.hb = _Hb("OFFBOARD")
+        self.lands = 0
+
+    def _command_land(self):
+        self.lands += 1
+
+
+def test_the_land_is_resent_until_the_autopilot_shows_it_and_a_takeover_is_left_alone():
+    from flightctl.companion import HandbackError
+    from flightctl.identify.runner import IdentifySource
+
+    src, comp = IdentifySource(), _Comp()
+    src.state.phase = "land"
+    for t in (0.0, 0.5, 1.0, 1.5, 2.0):          # offboard still: one land command a second
+        src._land(comp, t)
+    assert comp.lands == 3
+    assert not src.over(comp)
+    comp.hb = _Hb("AUTO.LAND")
+    src._land(comp, 2.5)
+    assert comp.lands == 3 and src.land_seen and not src.over(comp)
+    comp.hb = _Hb("POSCTL")                        # a pilot took it during the land
+    with pytest.raises(HandbackError, match="POSCTL"):
+        src._land(comp, 3.0)
+    comp.hb = _Hb("AUTO.LAND", armed=False)
+    assert src.over(comp)

@@ -94,7 +94,6 @@ def run(args) -> int:
         print(f"flightctl identify: parameter error: {exc}", file=sys.stderr)
         return 2
     record = args.record or new_flight_dir()
-    print(f"recording to {record}")
     server = thread = link = None
     tick_source = "wall"
     try:
@@ -119,6 +118,7 @@ def run(args) -> int:
         if link is not None:
             link.close()
         return 2
+    print(f"recording to {record}")
     src = IdentifySource(plan, hover_prior=args.hover_prior, g_m_s2=cfg.vehicle.gravity_m_s2)
     # estimator 'none': the flight holds on the autopilot's own telemetry, so the identification does
     # not depend on flightctl's filters being set up for this vehicle yet

@@ -378,7 +378,7 @@ def _cmd_fly(argv) -> int:
             forwarder.close()
         return 2
     tau = args.rate_tau
-    ident = cfg.vehicle.identified       # (flightctl identify's measurements, when the vehicle file has them)
+    ident = cfg.vehicle.identification       # (flightctl identify's measurements, when the vehicle file has them)
     if tau is None and ident is not None:
         from flightctl.identify.runner import rate_tau_for_mapping
 

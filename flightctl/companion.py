@@ -1144,7 +1144,7 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
-        ident = getattr(self.cfg.vehicle, "identified", None)
+        ident = getattr(self.cfg.vehicle, "identification", None)
         if ident is not None:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
             # was measured on (another autopilot's figures say nothing about this one)

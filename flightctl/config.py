@@ -56,7 +56,7 @@ def _f(unit: str | None, doc: str, lo: float | None = None, hi: float | None = N
 # ----------------------------------------------------------------------------------------------- vehicle
 @dataclass(frozen=True)
 class IdentifiedVehicle:
-    """What ``flightctl identify`` measured (the ``identified`` block of a vehicle file it wrote)."""
+    """What ``flightctl identify`` measured (the ``identification`` block of a vehicle file it wrote)."""
     autopilot: str = _f(None, "autopilot flown, as its HEARTBEAT names it (PX4, ArduPilot)")
     firmware: str = _f(None, "autopilot firmware version (AUTOPILOT_VERSION), or 'unknown'")
     date_utc: str = _f(None, "when the identification flight was flown, ISO 8601 UTC")
@@ -95,7 +95,7 @@ class VehicleConfig:
     idle_fraction: float = _f("-", "w_min / w_max", 0, 0.9)
     motor_time_constant_s: float = _f("s", "first-order rotor lag tau_m; 0 = ideal", 0)
     front_rear_spin_cw: bool = _f(None, "rotors 1 and 3 turn clockwise seen from above")
-    identified: IdentifiedVehicle | None = _f(None, "what flightctl identify measured on this vehicle (absent: "
+    identification: IdentifiedVehicle | None = _f(None, "what flightctl identify measured on this vehicle (absent: "
                                                     "not identified)", default=None, optional=True)
 
     @property

@@ -171,10 +171,10 @@ def run(args) -> int:
         return 1
     block = identified_block(res, autopilot, firmware)
     vehicle = to_dict(cfg.vehicle)
-    vehicle["identified"] = block
+    vehicle["identification"] = block
     # validate what is written exactly as a later flight will load it
     text = ("# Vehicle identified by flightctl identify: the current vehicle section, plus what the flight "
-            "measured (identified).\n# Fly with: --params-file vehicle=" + str(args.out) + "\n"
+            "measured (identification).\n# Fly with: --params-file vehicle=" + str(args.out) + "\n"
             + yaml.safe_dump(vehicle, sort_keys=False, default_flow_style=None))
     args.out.write_text(text)
     try:

@@ -7,7 +7,7 @@ the analysis of what it recorded.
 telemetry it sees and the commands it sends, and at the end (or at any limit) commands the autopilot's
 own land mode and waits for the disarm. :func:`analyse` turns the records into an
 :class:`IdentifyResult` with :mod:`flightctl.identify.fit`; :func:`vehicle_file_dict` writes it as a
-vehicle params file (the current vehicle section plus an ``identified`` block).
+vehicle params file (the current vehicle section plus an ``identification`` block).
 """
 
 from __future__ import annotations
@@ -260,7 +260,7 @@ def firmware_from_tlog(path) -> str:
 
 
 def identified_block(res: IdentifyResult, autopilot: str, firmware: str, now_utc=None) -> dict:
-    """The ``identified`` block of a vehicle file (keys of :class:`flightctl.config.IdentifiedVehicle`)."""
+    """The ``identification`` block of a vehicle file (keys of :class:`flightctl.config.IdentifiedVehicle`)."""
     now_utc = now_utc or datetime.datetime.now(datetime.timezone.utc)
     tf = res.thrust_fit
     rf = [res.rate_fits[a] for a in AXES]

@@ -1,4 +1,4 @@
-# Vehicle identified by flightctl identify: the current vehicle section, plus what the flight measured (identified).
+# Vehicle identified by flightctl identify: the current vehicle section, plus what the flight measured (identification).
 # Fly with: --params-file vehicle=params/vehicles/px4-sih-quadx.yaml
 mass_kg: 1.5
 arm_length_m: 0.56
@@ -13,7 +13,7 @@ thrust_to_weight: 2.0
 idle_fraction: 0.15
 motor_time_constant_s: 0.0
 front_rear_spin_cw: true
-identified:
+identification:
   autopilot: PX4
   firmware: 1.17.0 alpha
   date_utc: '2026-12-24T12:53:18Z'

@@ -67,7 +67,7 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
     for name in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED"):
         assert r["telemetry_hz"].get(name, 0) >= 20, r["telemetry_hz"]
     assert r["clock_lag_ms"] is not None
-    ident = load_config(files={"vehicle": out}).vehicle.identified
+    ident = load_config(files={"vehicle": out}).vehicle.identification
     assert ident.autopilot == autopilot and ident.firmware != "unknown"
     return r
 

@@ -35,7 +35,7 @@ def test_identify_recovers_the_sitl_vehicle(tmp_path):
     assert 1.0 <= r["alt_range_m"][0] and r["alt_range_m"][1] <= 2.0
     # the file loads as the vehicle section of a later flight, and says what it is
     cfg = load_config(files={"vehicle": out}, overrides=["vehicle.thrust_to_weight=2.5"])
-    ident = cfg.vehicle.identified
+    ident = cfg.vehicle.identification
     assert ident.autopilot == "PX4" and ident.firmware.startswith("bundled SITL")
     assert ident.hover_thrust == pytest.approx(0.40, abs=0.01)
     assert ident.rate_tau_s[0] == pytest.approx(0.12, rel=0.15)
@@ -81,8 +81,8 @@ def test_a_flight_takes_the_identified_hover_thrust(tmp_path):
     """A flight with an identified vehicle file uses its measured hover thrust, not the parameter."""
     repo = Path(__file__).resolve().parents[2]
     src = yaml.safe_load((repo / "params" / "vehicles" / "px4-sih-quadx.yaml").read_text())
-    src["identified"]["autopilot"] = "PX4"
-    src["identified"]["hover_thrust"] = 0.47
+    src["identification"]["autopilot"] = "PX4"
+    src["identification"]["hover_thrust"] = 0.47
     p = tmp_path / "v.yaml"
     p.write_text(yaml.safe_dump(src))
     out = tmp_path / "summary.json"

@@ -1,4 +1,4 @@
-"""The vehicle file's optional ``identified`` block (flightctl.config.IdentifiedVehicle) and what a
+"""The vehicle file's optional ``identification`` block (flightctl.config.IdentifiedVehicle) and what a
 flight takes from it."""
 
 from __future__ import annotations
@@ -24,19 +24,19 @@ def _result():
 def _write(tmp_path, block):
     v = to_dict(load_config().vehicle)
     if block is not None:
-        v["identified"] = block
+        v["identification"] = block
     p = tmp_path / "v.yaml"
     p.write_text(yaml.safe_dump(v))
     return p
 
 
 def test_the_default_vehicle_is_not_identified():
-    assert load_config().vehicle.identified is None
+    assert load_config().vehicle.identification is None
 
 
 def test_an_identified_block_loads_and_gives_the_flight_its_figures(tmp_path):
     cfg = load_config(files={"vehicle": _write(tmp_path, identified_block(_result(), "PX4", "1.17.0 alpha"))})
-    i = cfg.vehicle.identified
+    i = cfg.vehicle.identification
     assert i.autopilot == "PX4" and i.hover_thrust == 0.41 and i.rate_tau_s == (0.08, 0.12, 0.1)
     assert i.attitude_hz == 174.0 and i.clock_lag_ms_p50 == 47.0
     assert rate_tau_for_mapping(i) == pytest.approx(0.10 + 0.02)     # tau + delay, roll and pitch
@@ -44,8 +44,8 @@ def test_an_identified_block_loads_and_gives_the_flight_its_figures(tmp_path):
 
 
 @pytest.mark.parametrize("key,value,expect", [
-    ("hover_thrust", 1.2, "identified.hover_thrust"),
-    ("rate_tau_s", [0.1, 0.1], "identified.rate_tau_s"),
+    ("hover_thrust", 1.2, "identification.hover_thrust"),
+    ("rate_tau_s", [0.1, 0.1], "identification.rate_tau_s"),
     ("bogus_key", 1.0, "unknown key"),
 ])
 def test_a_bad_identified_block_is_refused(tmp_path, key, value, expect):
@@ -58,7 +58,7 @@ def test_a_bad_identified_block_is_refused(tmp_path, key, value, expect):
 def test_an_identified_block_needs_all_its_keys(tmp_path):
     block = identified_block(_result(), "PX4", "x")
     del block["rate_gain"]
-    with pytest.raises(ConfigError, match="identified.rate_gain"):
+    with pytest.raises(ConfigError, match="identification.rate_gain"):
         load_config(files={"vehicle": _write(tmp_path, block)})
 
 

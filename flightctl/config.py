@@ -866,10 +866,40 @@ def _validate(raw: dict[str, Any], paths: Mapping[str, Path], overrides: Sequenc
 
 
 # ------------------------------------------------------------------------------------------- public API
+PARAMS_ENV = "FLIGHTCTL_PARAMS"
+
+
+def bundled_params_dir() -> Path:
+    """The default params installed with flightctl: the package data of ``flightctl.params``, found
+    through :mod:`importlib.resources` (the repository's ``params/``, which setup.py installs as that
+    package; an editable install maps the package to the directory itself).
+
+    Raises :class:`ConfigError` when the package is missing (a broken install) or not a directory on disk
+    (a zipped install), saying how to give the params instead."""
+    import importlib.resources
+
+    hint = f"give --params DIR or set {PARAMS_ENV}=DIR (a directory holding {', '.join(SECTIONS)} .yaml)"
+    try:
+        root = importlib.resources.files("flightctl.params")
+    except ModuleNotFoundError:
+        raise ConfigError(f"the default params (package flightctl.params) are not installed: reinstall flightctl, "
+                          f"or {hint}") from None
+    if not isinstance(root, Path):
+        raise ConfigError(f"the default params are not a directory on disk ({root}): {hint}")
+    return root
+
+
 def default_params_dir() -> Path:
-    """The params directory: $FLIGHTCTL_PARAMS if set, else <repository>/params."""
-    env = os.environ.get("FLIGHTCTL_PARAMS")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "params"
+    """The params directory: ``$FLIGHTCTL_PARAMS`` if set; else, when flightctl runs from a source checkout
+    without being installed from it (``PYTHONPATH=checkout``), that checkout's ``params/``; else the params
+    installed with the package (:func:`bundled_params_dir`)."""
+    env = os.environ.get(PARAMS_ENV)
+    if env:
+        return Path(env)
+    tree = Path(__file__).resolve().parent.parent
+    if (tree / "pyproject.toml").is_file() and (tree / "params" / "vehicle.yaml").is_file():
+        return tree / "params"
+    return bundled_params_dir()
 
 
 def load_config(params_dir: str | Path | None = None, files: Mapping[str, str | Path] | None = None,
@@ -934,8 +964,60 @@ def add_params_arguments(parser, example_file: str = "vehicle=heavy.yaml",
     """Add the common ``--params DIR``, ``--params-file SECTION=PATH`` and ``--set KEY=VALUE``
     options to an argparse parser (flightctl's commands and ``python -m sitl`` share them)."""
     g = parser.add_argument_group("parameters")
-    g.add_argument("--params", metavar="DIR", help="params directory (default: the project's params/)")
+    g.add_argument("--params", metavar="DIR",
+                   help=f"params directory (default: ${PARAMS_ENV} if set, else the params installed with flightctl; "
+                        "see 'flightctl params')")
     g.add_argument("--params-file", metavar="SECTION=PATH", action="append", default=[],
                    help=f"replace one params file, e.g. {example_file} (repeatable)")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help=f"override one key, e.g. {example_key} (repeatable)")
+
+
+@dataclass(frozen=True)
+class ParamRow:
+    """One leaf of a :class:`Config` with its declared metadata (``flightctl params`` prints these)."""
+    key: str            # dotted key, as --set takes it: 'controller.axes.roll.k', 'mission.profiles.paper.segments[0].end_s'
+    value: Any          # the effective value (numbers, strings, booleans, tuples)
+    unit: str | None    # None for strings and booleans; '-' for dimensionless
+    range: str          # 'within [0.05, 100]', '>= 0', "one of 'sign', 'sat'", '' when unconstrained
+    doc: str
+    source: str         # the file the section was read from
+
+
+def describe_params(cfg: Config, prefix: str = "") -> list[ParamRow]:
+    """Every leaf value of ``cfg`` whose dotted key starts with ``prefix`` (all when empty), in file order,
+    with the unit, range and one-line doc that its field declares, and the file its section came from.
+
+    Parameters
+    ----------
+    cfg : Config
+    prefix : str
+        A section (``'vehicle'``) or a dotted key or its beginning (``'controller.axes.roll'``).
+    """
+    rows: list[ParamRow] = []
+
+    def walk(obj: Any, key: str, source: str) -> None:
+        hints = _type_hints(type(obj))
+        for f in fields(obj):
+            v = getattr(obj, f.name)
+            if v is None:
+                continue
+            sub = f"{key}.{f.name}"
+            if is_dataclass(v):
+                walk(v, sub, source)
+            elif isinstance(v, dict):
+                for name, item in v.items():
+                    walk(item, f"{sub}.{name}", source)
+            elif isinstance(v, tuple) and v and is_dataclass(v[0]):
+                for i, item in enumerate(v):
+                    walk(item, f"{sub}[{i}]", source)
+            elif sub.startswith(prefix):
+                tp, md = _strip_optional(hints[f.name]), f.metadata
+                rng = (f"one of {', '.join(map(repr, md['choices']))}" if md.get("choices")
+                       else _range_text(md).strip())
+                unit = md.get("unit") if tp not in (str, bool) else None
+                rows.append(ParamRow(sub, v, unit, rng, md.get("doc") or "", source))
+
+    for s in SECTIONS:
+        walk(getattr(cfg, s), s, str(cfg.sources.get(s, "")))
+    return rows

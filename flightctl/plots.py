@@ -63,9 +63,15 @@ def _new_figure(width_in: float, height_in: float) -> Figure:
     return fig
 
 
+#: plot_study's ``on_figure`` while it runs: told of each file once it is complete (progress)
+_on_saved: Callable[[Path], None] | None = None
+
+
 def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=DPI, format="png")
     fig.clear()
+    if _on_saved is not None:
+        _on_saved(path)
     return path
 
 
@@ -251,6 +257,7 @@ def plot_study(
     out_dir: Path,
     window_s: tuple[float, float] = (0.0, 10.0),
     chatter_zoom_s: tuple[float, float] | None = None,
+    on_figure: Callable[[Path], None] | None = None,
 ) -> list[Path]:
     """Write the paper's Figures 2-12 as side-by-side comparisons of configurations.
 
@@ -280,6 +287,8 @@ def plot_study(
     chatter_zoom_s : (float, float), optional
         Time span of Fig. 12 [s]. Default ``(t1 - 2, t1 - 1)``, i.e. [8, 9] s, inside the steady
         window [t1 - 4, t1].
+    on_figure : callable(Path), optional
+        Called with each file as soon as it is complete (progress).
 
     Returns
     -------
@@ -298,6 +307,15 @@ def plot_study(
     t1 = float(window_s[1])
     zoom = chatter_zoom_s if chatter_zoom_s is not None else (t1 - 2.0, t1 - 1.0)
     f = dict(zip((n.split("_", 1)[0] for n in STUDY_FIGURES), STUDY_FIGURES))
+    global _on_saved
+    _on_saved = on_figure
+    try:
+        return _study_figures(results, out, f, zoom)
+    finally:
+        _on_saved = None
+
+
+def _study_figures(results, out: Path, f: dict, zoom) -> list[Path]:
     written = [
         _fig_3d(results, out / f["fig02"]),
         _study_timeseries(results, out / f["fig03"], "Fig. 3 - position north, east, altitude (true) vs reference",

@@ -45,15 +45,27 @@ TARGETS = (
 )
 
 
-def run_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()) -> tuple[dict, dict]:
-    """Simulate each configuration; return ({name: metrics dict}, {name: RunRecord})."""
-    metrics, records = {}, {}
+def check_configs(configs) -> list[str]:
+    """The configuration names, each checked against :data:`CONFIGS` (ValueError naming the unknown ones)."""
+    configs = list(configs)
+    unknown = [c for c in configs if c not in CONFIGS]
+    if unknown:
+        raise ValueError(f"unknown configuration{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                         f"choose from {', '.join(CONFIGS)}")
+    if not configs:
+        raise ValueError(f"no configuration given; choose from {', '.join(CONFIGS)}")
+    return configs
+
+
+def iter_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()):
+    """Simulate each configuration in turn; yield (name, metrics dict, RunRecord) as each one completes (so
+    that an interrupted study keeps the configurations already done). The names are checked first
+    (:func:`check_configs`)."""
+    configs = check_configs(configs)
+    window = tuple(cfg.mission.profiles[scenario.profile or cfg.mission.default].metrics_window_s)
     for name in configs:
-        if name not in CONFIGS:
-            raise ValueError(f"unknown configuration {name!r}; choose from {', '.join(CONFIGS)}")
         estimator, law = CONFIGS[name]
         rec = simulate(cfg, estimator, law, scenario, name)
-        window = tuple(cfg.mission.profiles[scenario.profile or cfg.mission.default].metrics_window_s)
         m = compute_metrics(rec, window_s=window)
         m["config"] = name
         m["estimator"] = estimator
@@ -63,6 +75,13 @@ def run_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()) -> t
         m["noise_scale"] = scenario.noise_scale
         m["mass_scale"] = scenario.mass_scale
         m["estimator_rejected"] = rec.meta["rejected"]
+        yield name, m, rec
+
+
+def run_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()) -> tuple[dict, dict]:
+    """Simulate each configuration; return ({name: metrics dict}, {name: RunRecord})."""
+    metrics, records = {}, {}
+    for name, m, rec in iter_study(cfg, configs, scenario):
         metrics[name] = m
         records[name] = rec
     return metrics, records
@@ -95,17 +114,26 @@ def chattering_ratio(metrics: dict, name: str) -> float | None:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'1-8' -> [1..8]; '1,3,5' -> [1, 3, 5]; '4' -> [4]."""
+    """'1-8' -> [1..8]; '1,3,5' -> [1, 3, 5]; '4' -> [4]; '1-3,7' -> [1, 2, 3, 7].
+
+    Raises ValueError, saying what was expected, for anything else: a word, a negative seed, a range whose end
+    is before its start ('8-1'), an empty list."""
     out: list[int] = []
-    for part in text.split(","):
+    for part in str(text).split(","):
         part = part.strip()
-        if "-" in part:
-            a, b = part.split("-", 1)
-            out.extend(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+        if not part:
+            continue
+        a, dash, b = part.partition("-")
+        if not a.strip().isdigit() or (dash and not b.strip().isdigit()):
+            raise ValueError(f"seeds {text!r}: {part!r} is not a seed (an integer >= 0) or a range A-B; "
+                             "expected e.g. '1-8', '1,3,5' or '4'")
+        lo = int(a)
+        hi = int(b) if dash else lo
+        if hi < lo:
+            raise ValueError(f"seeds {text!r}: the range {part!r} ends before it starts; did you mean '{hi}-{lo}'?")
+        out.extend(range(lo, hi + 1))
     if not out:
-        raise ValueError(f"no seeds in {text!r}")
+        raise ValueError(f"no seeds in {text!r}; expected e.g. '1-8', '1,3,5' or '4'")
     return out
 
 

@@ -59,7 +59,8 @@ class ReplayOptions:
 
     estimator : 'kf' | 'raw'; output : 'rates' | 'attitude' | 'actuator'; rate_hz : control rate [Hz];
     out_dir : directory for the table (replay.csv); t_start_s / t_end_s : a window of a ULog or
-    DataFlash log, in seconds of log time (None = all).
+    DataFlash log, in seconds of log time (None = all); watch : called once before the replay runs with a
+    function giving (items replayed so far, items in all), which another thread may call (progress).
     """
 
     estimator: str | None = None
@@ -69,6 +70,7 @@ class ReplayOptions:
     out_dir: Path | None = None
     t_start_s: float | None = None
     t_end_s: float | None = None
+    watch: object = None
 
 
 @dataclass
@@ -340,6 +342,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             # the accelerometer): comparing it with the autopilot's would measure nothing useful
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
+    if opts.watch is not None:
+        opts.watch(lambda: (link.i, n_items))
     summary = comp.run()
     if not comp.taps_events:        # no event tap: the arming time from the delivered events
         comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())

@@ -1,7 +1,7 @@
 """Import layering (docs/architecture.md), checked by parsing imports with ast.
 
 * The simulator must not use the companion's estimator, controller, guidance or core (it could cheat).
-* flightctl imports sitl only in the in-process runners (simulate.py, simulate_mavlink.py) and the CLI.
+* flightctl imports sitl only in the in-process runners (simulate.py, simulate_mavlink.py), the API and the CLI.
 * Nothing below the runners reads the wall clock or opens sockets.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 FORBIDDEN_FOR_SITL = ("flightctl.estimation", "flightctl.control", "flightctl.guidance", "flightctl.core",
                       "flightctl.study", "flightctl.simulate")
-MAY_IMPORT_SITL = {"flightctl/simulate.py", "flightctl/simulate_mavlink.py", "flightctl/cli.py"}
+MAY_IMPORT_SITL = {"flightctl/simulate.py", "flightctl/simulate_mavlink.py", "flightctl/cli.py", "flightctl/api.py"}
 PURE = ("flightctl/estimation", "flightctl/control", "flightctl/guidance", "flightctl/safety",
         "flightctl/core.py", "flightctl/frames.py", "flightctl/types.py", "flightctl/metrics.py",
         "flightctl/mavlink")

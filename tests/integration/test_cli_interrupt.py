@@ -1,0 +1,121 @@
+"""Ctrl-C in ``flightctl study`` and ``flightctl replay``: a clean stop with exit code 130, what is complete
+kept, what is partial marked as such, no traceback.
+
+The in-process cases raise KeyboardInterrupt at a chosen point of the work (where Ctrl-C would land), so they
+are deterministic; one case sends a real SIGINT to a study in a subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flightctl.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _interrupt_on_call(monkeypatch, owner, name, n, before=None):
+    """Make ``owner.name`` raise KeyboardInterrupt on its n-th call (the earlier calls run as usual)."""
+    real = getattr(owner, name)
+    calls = []
+
+    def wrapped(*a, **k):
+        calls.append(1)
+        if len(calls) == n:
+            if before is not None:
+                before(*a, **k)
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(owner, name, wrapped)
+    return calls
+
+
+def test_study_interrupted_keeps_the_complete_configurations(monkeypatch, capsys, tmp_path):
+    import flightctl.study as study
+
+    _interrupt_on_call(monkeypatch, study, "simulate", 3)
+    out = tmp_path / "m.json"
+    rc = main(["study", "--configs", "raw_sign,kf_sat,kf_sta", "--duration", "10", "--json", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 130
+    assert "Traceback" not in cap.err and "interrupted after 2 of 3 runs" in cap.err
+    assert not out.exists()                                   # the requested file would claim a whole study
+    part = json.loads((tmp_path / "m.partial.json").read_text())
+    assert part["partial"] is True and part["configs_requested"] == ["raw_sign", "kf_sat", "kf_sta"]
+    assert sorted(part["results"]) == ["kf_sat", "raw_sign"]
+    assert part["results"]["kf_sat"]["rms_ss_m"]["alt"] is not None
+    assert "m.partial.json (marked partial)" in cap.err
+    assert "kf_sat" in cap.out and "kf_sta" not in cap.out    # the table of what completed
+
+
+def test_study_interrupted_while_writing_figures_keeps_the_complete_ones(monkeypatch, capsys, tmp_path):
+    import flightctl.plots as plots
+
+    def truncated(results, path, *a, **k):
+        path.write_bytes(b"\x89PNG")                            # what an interrupted write leaves
+
+    _interrupt_on_call(monkeypatch, plots, "_study_timeseries", 3, before=truncated)
+    out = tmp_path / "figs"
+    rc = main(["study", "--configs", "raw_sign,kf_sat", "--duration", "10", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 130 and "Traceback" not in cap.err
+    assert sorted(p.name for p in out.iterdir()) == list(plots.STUDY_FIGURES[:3])
+    assert f"3 of {len(plots.STUDY_FIGURES)} figures written to {out} (complete)" in cap.err
+    for p in out.iterdir():                                     # each kept figure is a whole PNG
+        assert p.read_bytes()[-8:] == b"IEND\xaeB`\x82"
+
+
+def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, tmp_path):
+    rec = tmp_path / "rec"
+    assert main(["--in-process", "--profile", "short", "--record", str(rec), "-q"]) == 0
+    capsys.readouterr()
+    import flightctl.companion as companion
+
+    _interrupt_on_call(monkeypatch, companion.Companion, "_record", 200)
+    out = tmp_path / "replay"
+    rc = main(["replay", str(rec / "flight.tlog"), "--out", str(out), "--json", str(tmp_path / "r.json")])
+    cap = capsys.readouterr()
+    assert rc == 130 and "Traceback" not in cap.err
+    assert not (out / "replay.csv").exists()
+    part = out / "replay.partial.csv"
+    rows = part.read_text().splitlines()
+    assert len(rows) - 1 == 199                                  # the ticks before the interrupt, header first
+    assert f"(199 ticks) is in {part} (partial" in cap.err
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_sigint_stops_a_study_cleanly(tmp_path):
+    out = tmp_path / "m.json"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "study", "--json", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 180.0
+        seen = []
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            seen.append(line)
+            if line.startswith("study: 1/5 runs") or not line:
+                break
+        assert seen[-1].startswith("study: 1/5 runs"), "".join(seen)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted after" in stderr
+    part = json.loads((tmp_path / "m.partial.json").read_text())
+    assert part["partial"] is True and 1 <= len(part["results"]) < 5
+    assert not out.exists()

@@ -1,0 +1,100 @@
+"""flightctl installed as a package, not run from the checkout: build the wheel, install it into a fresh venv,
+and fly from a directory outside the checkout.
+
+The venv sees the machine's site-packages (``--system-site-packages``), so the dependencies are not
+downloaded again; flightctl itself is the wheel's (checked: ``flightctl.__file__`` is inside the venv).
+The flight runs with ``NUMBA_DISABLE_JIT=1``: a fresh install would spend about 40 s compiling the kernels
+(their numba cache lives beside the installed sources), and what this test is about is the package (its
+params, its entry point, its working directory), not the compiler; the same functions run as Python.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _env(tmp: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "FLIGHTCTL_PARAMS", "FLIGHTCTL_FLIGHTS_DIR")}
+    env.update(NUMBA_DISABLE_JIT="1", PIP_DISABLE_PIP_VERSION_CHECK="1", HOME=str(tmp / "home"))
+    (tmp / "home").mkdir(exist_ok=True)
+    return env
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    """(venv bin directory, env): the wheel built from a copy of the checkout, installed into a new venv."""
+    tmp = tmp_path_factory.mktemp("install")
+    src = tmp / "src"          # a copy, so that the build leaves nothing (build/, *.egg-info) in the checkout
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", "build", "dist", "*.egg-info", "__pycache__",
+                                                             "tests", "benchmarks", "flights", "*-replay", "out",
+                                                             ".pytest_cache", "*.nbi", "*.nbc"))
+    env = _env(tmp)
+    run = lambda *cmd, **kw: subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, **kw)  # noqa: E731
+    r = run(sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"), str(src))
+    assert r.returncode == 0, r.stdout + r.stderr
+    wheels = list((tmp / "dist").glob("flightctl-*.whl"))
+    assert len(wheels) == 1, wheels
+    r = run(sys.executable, "-m", "venv", "--system-site-packages", str(tmp / "venv"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    bindir = tmp / "venv" / "bin"
+    r = run(str(bindir / "python"), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(wheels[0]))
+    assert r.returncode == 0, r.stdout + r.stderr
+    return bindir, env, wheels[0]
+
+
+def test_the_wheel_holds_the_params_and_py_typed(venv):
+    import zipfile
+
+    names = set(zipfile.ZipFile(venv[2]).namelist())
+    yamls = {p.name for p in (ROOT / "params").glob("*.yaml")}
+    assert yamls and {f"flightctl/params/{n}" for n in yamls} <= names
+    assert "flightctl/py.typed" in names
+    assert not any(n.startswith("params/") for n in names)          # no top-level 'params' package
+
+
+def test_installed_flightctl_flies_from_outside_the_checkout(venv, tmp_path):
+    bindir, env, _ = venv
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    probe = subprocess.run([str(bindir / "python"), "-c",
+                            "import flightctl, flightctl.config as c; print(flightctl.__file__); "
+                            "print(c.default_params_dir())"],
+                           cwd=work, env=env, capture_output=True, text=True, timeout=60)
+    assert probe.returncode == 0, probe.stderr
+    module, params = probe.stdout.split()
+    venv_dir = bindir.parent.resolve()
+    assert Path(module).resolve().is_relative_to(venv_dir), module        # the wheel's, not the checkout's
+    assert Path(params).resolve().is_relative_to(venv_dir), params
+    assert not Path(params).resolve().is_relative_to(ROOT)
+
+    out = work / "summary.json"
+    fly = subprocess.run([str(bindir / "flightctl"), "--in-process", "--profile", "short", "--json", str(out)],
+                         cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    assert fly.returncode == 0, fly.stdout + fly.stderr
+    assert "completed: mission completed" in fly.stdout
+    s = json.loads(out.read_text())
+    assert s["completed"] is True and s["failsafe"] is None
+    # the default recording goes under the working directory
+    assert (list((work / "flights").iterdir())[0] / "flight.csv").is_file()
+
+    version = subprocess.run([str(bindir / "flightctl"), "--version"], cwd=work, env=env, capture_output=True,
+                             text=True, timeout=60)
+    assert version.returncode == 0 and version.stdout.startswith("flightctl "), version.stdout + version.stderr
+
+
+def test_the_default_params_are_found_through_importlib_resources_when_installed(venv, tmp_path):
+    bindir, env, _ = venv
+    code = ("import importlib.resources as r, flightctl.config as c; "
+            "print(r.files('flightctl.params') == c.default_params_dir() == c.bundled_params_dir())")
+    r = subprocess.run([str(bindir / "python"), "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "True", r.stdout + r.stderr

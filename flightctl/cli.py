@@ -389,6 +389,11 @@ def _cmd_params(args) -> int:
 
 
 # ------------------------------------------------------------------------------------------- replay
+#: a replay shows progress only when it lasts longer than this [s]; plain lines at most this often [s]
+REPLAY_PROGRESS_DELAY_S = 2.0
+REPLAY_PROGRESS_INTERVAL_S = 10.0
+
+
 def _cmd_replay(args) -> int:
     from flightctl.api import UsageError as ApiUsageError, check_profile, check_rate
     from flightctl.progress import Poller, Progress, compile_notice
@@ -424,11 +429,13 @@ def _cmd_replay(args) -> int:
         return cfg
 
     say = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
-    bar = poller = None
+    bar = poller = where = None
 
     def watch(position):            # called by the replay once it knows how many items the log holds
-        nonlocal bar, poller
-        bar = Progress(position()[1], "replay", "items", delay_s=2.0, min_interval_s=10.0, quiet=args.quiet)
+        nonlocal bar, poller, where
+        where = position
+        bar = Progress(position()[1], "replay", "items", delay_s=REPLAY_PROGRESS_DELAY_S,
+                       min_interval_s=REPLAY_PROGRESS_INTERVAL_S, quiet=args.quiet)
         poller = Poller(lambda: bar.set(position()[0]), 0.5)
 
     opts = ReplayOptions(estimator=args.estimator, output=args.output, rate_hz=args.rate, profile=args.profile,
@@ -450,6 +457,10 @@ def _cmd_replay(args) -> int:
         else:
             print("\nflightctl replay: interrupted before any tick: nothing written", file=sys.stderr)
         return 130
+    else:
+        if poller is not None:
+            poller.stop()
+            bar.set(where()[0])          # the last line: how far the replay went
     finally:
         if poller is not None:
             poller.stop()
@@ -531,11 +542,6 @@ def _cmd_fly(argv) -> int:
                                              ("geofence_max_radius_m", args.geofence_radius)) if v is not None})
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.verbose:
-        for section, path in params.cfg.sources.items():
-            print(f"params {section}: {path}")
-        if params.overrides:
-            print("overrides: " + " ".join(params.overrides))
     record_dir = None if args.no_record else (args.record or new_flight_dir())
     if record_dir is not None:
         say(f"recording to {record_dir}")
@@ -549,6 +555,11 @@ def _cmd_fly(argv) -> int:
             return 2
         with vehicle:
             say(vehicle.description)
+            if args.verbose:
+                for section, path in vehicle.cfg.sources.items():
+                    print(f"params {section}: {path}")
+                if vehicle.params.overrides:
+                    print("overrides: " + " ".join(vehicle.params.overrides))
             flight = vehicle.flight(args.profile, output=args.output, estimator=args.estimator,
                                     rate_tau_s=args.rate_tau, dry_run=args.dry_run,
                                     dry_run_duration_s=args.dry_run_duration, record_dir=record_dir, clock=args.clock,

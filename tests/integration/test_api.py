@@ -87,3 +87,13 @@ def test_a_stop_before_the_mission_flies_is_exit_130_and_nothing_is_armed():
     assert flight.companion.summary.setpoints_sent == 0
     assert api.exit_code(summary, interrupted=True) == 130
     assert api.exit_code(summary) == 1
+
+
+def test_verbose_and_quiet(capsys):
+    assert main(["--in-process", "--profile", "short", "--no-record", "-q"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 2 and out[0].startswith("completed: ") and out[1].startswith("settle 5% N/E/alt")
+    assert main(["--in-process", "--profile", "short", "--no-record", "-v", "--set", "vehicle.mass_kg=1.5"]) == 0
+    out = capsys.readouterr().out
+    assert "params vehicle: " in out and "overrides: vehicle.mass_kg=1.5 sitl.autopilot=px4" in out
+    assert "offboard: flying profile 'short'" in out and "tick jitter [ms]" in out

@@ -74,9 +74,28 @@ def test_study_interrupted_while_writing_figures_keeps_the_complete_ones(monkeyp
         assert p.read_bytes()[-8:] == b"IEND\xaeB`\x82"
 
 
-def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, tmp_path):
-    rec = tmp_path / "rec"
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A short lockstep flight's records (flight.tlog, flight.meta.json)."""
+    rec = tmp_path_factory.mktemp("rec")
     assert main(["--in-process", "--profile", "short", "--record", str(rec), "-q"]) == 0
+    return rec
+
+
+def test_replay_progress_lines_when_not_a_terminal(monkeypatch, capsys, recording, tmp_path):
+    import flightctl.cli as cli
+
+    monkeypatch.setattr(cli, "REPLAY_PROGRESS_DELAY_S", 0.0)
+    assert main(["replay", str(recording / "flight.tlog"), "--out", str(tmp_path / "o")]) == 0
+    cap = capsys.readouterr()
+    last = [ln for ln in cap.err.splitlines() if ln.startswith("replay: ")][-1]
+    done, total = last.split()[1].split("/")
+    assert done == total and int(total) > 1000 and "items" in last
+    assert f"replayed as lockstep ({total} items" in cap.out
+
+
+def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, recording, tmp_path):
+    rec = recording
     capsys.readouterr()
     import flightctl.companion as companion
 

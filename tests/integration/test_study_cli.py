@@ -20,11 +20,26 @@ def study_run(tmp_path_factory):
     import contextlib
     import io
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
         rc = main(["study", "--configs", "raw_sign,kf_sat", "--duration", "10",
                    "--json", str(json_path), "--out", str(out / "figs")])
+    _STDERR["study"] = err.getvalue()
     return rc, buf.getvalue(), json.loads(json_path.read_text()), out / "figs"
+
+
+_STDERR: dict = {}
+
+
+def test_progress_lines_when_not_a_terminal(study_run):
+    """Off a terminal (here a StringIO) the study's runs and its figures are reported in plain lines."""
+    from flightctl.plots import STUDY_FIGURES
+
+    lines = [ln.split(" [")[0] for ln in _STDERR["study"].splitlines()]
+    assert lines[:2] == ["study: 1/2 runs (raw_sign)", "study: 2/2 runs (kf_sat)"]
+    n = len(STUDY_FIGURES)
+    assert [ln for ln in lines if ln.startswith("figures:")] == [
+        f"figures: {k}/{n} figures ({name})" for k, name in enumerate(STUDY_FIGURES, 1)]
 
 
 def test_exit_code_and_configs(study_run):

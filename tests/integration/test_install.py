@@ -98,3 +98,29 @@ def test_the_default_params_are_found_through_importlib_resources_when_installed
     r = subprocess.run([str(bindir / "python"), "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "True", r.stdout + r.stderr
+
+
+def test_installed_params_are_overridden_by_env_dir_file_and_set(venv, tmp_path):
+    """FLIGHTCTL_PARAMS, --params, --params-file and --set still override the installed defaults."""
+    bindir, env, _ = venv
+    mine = tmp_path / "mine"
+    shutil.copytree(ROOT / "params", mine, ignore=shutil.ignore_patterns("*.py", "__pycache__"))
+    text = (mine / "vehicle.yaml").read_text()
+    assert "mass_kg: 1.5" in text
+    (mine / "vehicle.yaml").write_text(text.replace("mass_kg: 1.5", "mass_kg: 2.5"))
+    heavy = tmp_path / "heavy.yaml"
+    heavy.write_text(text.replace("mass_kg: 1.5", "mass_kg: 3.5"))
+
+    def mass(*args, **extra):
+        r = subprocess.run([str(bindir / "flightctl"), "params", "vehicle.mass_kg", *args], cwd=tmp_path,
+                           env={**env, **extra}, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stdout + r.stderr
+        row = next(ln for ln in r.stdout.splitlines() if ln.startswith("vehicle.mass_kg "))
+        return row.split()[1], r.stdout.splitlines()[0]
+
+    value, source = mass()
+    assert value == "1.5" and "site-packages/flightctl/params/vehicle.yaml" in source
+    assert mass(FLIGHTCTL_PARAMS=str(mine)) == ("2.5", f"# {mine / 'vehicle.yaml'}")
+    assert mass("--params", str(mine))[0] == "2.5"
+    assert mass("--params-file", f"vehicle={heavy}") == ("3.5", f"# {heavy}")
+    assert mass("--params", str(mine), "--set", "vehicle.mass_kg=1.9")[0] == "1.9"

@@ -17,7 +17,7 @@ a directory) and applies ``--set``-style overrides; :func:`connect` opens a MAVL
 (any URL of :class:`flightctl.io.link.Link`) or starts the bundled SITL; :meth:`Vehicle.fly` flies one
 mission profile and returns its :class:`~flightctl.companion.FlightSummary` (:func:`summary_dict` makes it
 JSON-able). Errors in what was asked (unknown profile, bad rate, bad params) raise :class:`UsageError`
-or :class:`~flightctl.config.ConfigError` before anything is started or sent.
+or :class:`~flightctl.config.ConfigError` before anything is sent.
 
 Units are SI (rates in Hz, times in s, distances in m); the world frame is NED.
 """

@@ -226,7 +226,8 @@ def _cmd_study(args) -> int:
     from flightctl.metrics import format_table
     from flightctl.progress import Progress, compile_notice
     from flightctl.simulate import Scenario
-    from flightctl.study import best_kf, chattering_ratio, check_configs, iter_study, parse_seeds, seeds_report
+    from flightctl.study import (best_kf, chattering_ratio, check_configs, iter_study, parse_seeds, seeds_report,
+                                 write_json)
 
     try:
         configs = check_configs(c.strip() for c in args.configs.split(",") if c.strip())
@@ -274,19 +275,15 @@ def _cmd_study(args) -> int:
             if args.seeds:
                 print(f"--- seed {seed}" + (" (partial)" if seed in partial else ""))
             print(format_table(metrics))
-        if args.json and per_seed:
+        kept = {s: m for s, m in per_seed.items() if m}
+        if args.json and kept:
             path = _partial_path(args.json)
-            payload = {"partial": True, "configs_requested": configs,
-                       "results": {str(k): v for k, v in per_seed.items()} if args.seeds else per_seed.get(seeds[0], {})}
-            from flightctl.study import write_json
-
-            write_json(path, payload)
+            write_json(path, {"partial": True, "configs_requested": configs,
+                              "results": {str(k): v for k, v in kept.items()} if args.seeds else kept[seeds[0]]})
             print(f"the complete runs are in {path} (marked partial); {args.json} not written", file=sys.stderr)
         if args.out:
             print(f"no figures written to {args.out}", file=sys.stderr)
         return 130
-    from flightctl.study import write_json
-
     if args.seeds:
         for seed, metrics in per_seed.items():
             print(f"--- seed {seed}")

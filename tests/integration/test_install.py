@@ -48,7 +48,7 @@ def venv(tmp_path_factory):
     bindir = tmp / "venv" / "bin"
     r = run(str(bindir / "python"), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(wheels[0]))
     assert r.returncode == 0, r.stdout + r.stderr
-    return bindir, env, wheels[0]
+    return bindir, env, wheels[0], src
 
 
 def test_the_wheel_holds_the_params_and_py_typed(venv):
@@ -62,7 +62,7 @@ def test_the_wheel_holds_the_params_and_py_typed(venv):
 
 
 def test_installed_flightctl_flies_from_outside_the_checkout(venv, tmp_path):
-    bindir, env, _ = venv
+    bindir, env = venv[:2]
     work = tmp_path / "elsewhere"
     work.mkdir()
     probe = subprocess.run([str(bindir / "python"), "-c",
@@ -92,7 +92,7 @@ def test_installed_flightctl_flies_from_outside_the_checkout(venv, tmp_path):
 
 
 def test_the_default_params_are_found_through_importlib_resources_when_installed(venv, tmp_path):
-    bindir, env, _ = venv
+    bindir, env = venv[:2]
     code = ("import importlib.resources as r, flightctl.config as c; "
             "print(r.files('flightctl.params') == c.default_params_dir() == c.bundled_params_dir())")
     r = subprocess.run([str(bindir / "python"), "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
@@ -102,7 +102,7 @@ def test_the_default_params_are_found_through_importlib_resources_when_installed
 
 def test_installed_params_are_overridden_by_env_dir_file_and_set(venv, tmp_path):
     """FLIGHTCTL_PARAMS, --params, --params-file and --set still override the installed defaults."""
-    bindir, env, _ = venv
+    bindir, env = venv[:2]
     mine = tmp_path / "mine"
     shutil.copytree(ROOT / "params", mine, ignore=shutil.ignore_patterns("*.py", "__pycache__"))
     text = (mine / "vehicle.yaml").read_text()
@@ -124,3 +124,22 @@ def test_installed_params_are_overridden_by_env_dir_file_and_set(venv, tmp_path)
     assert mass("--params", str(mine))[0] == "2.5"
     assert mass("--params-file", f"vehicle={heavy}") == ("3.5", f"# {heavy}")
     assert mass("--params", str(mine), "--set", "vehicle.mass_kg=1.9")[0] == "1.9"
+
+
+def test_an_editable_install_maps_the_params_package_to_the_checkouts_params(venv, tmp_path):
+    """``pip install -e``: flightctl.params is the source tree's params/ itself (setuptools' editable finder)."""
+    _, env, _, src = venv
+    r = subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(tmp_path / "ve")], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    py = tmp_path / "ve" / "bin" / "python"
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "-e", str(src)], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    code = ("import importlib.resources as r, flightctl, flightctl.config as c; "
+            "print(flightctl.__file__); print(r.files('flightctl.params')); print(c.default_params_dir())")
+    r = subprocess.run([str(py), "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    module, resources, default = r.stdout.split()
+    assert Path(module) == src / "flightctl" / "__init__.py"
+    assert Path(resources) == Path(default) == src / "params"

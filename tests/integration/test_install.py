@@ -101,7 +101,8 @@ def test_the_default_params_are_found_through_importlib_resources_when_installed
 
 
 def test_installed_params_are_overridden_by_env_dir_file_and_set(venv, tmp_path):
-    """FLIGHTCTL_PARAMS, --params, --params-file and --set still override the installed defaults."""
+    """FLIGHTCTL_PARAMS, --params, --params-file and --set still override the installed defaults (the installed
+    ``flightctl params`` command, run in one interpreter of the venv)."""
     bindir, env = venv[:2]
     mine = tmp_path / "mine"
     shutil.copytree(ROOT / "params", mine, ignore=shutil.ignore_patterns("*.py", "__pycache__"))
@@ -110,20 +111,33 @@ def test_installed_params_are_overridden_by_env_dir_file_and_set(venv, tmp_path)
     (mine / "vehicle.yaml").write_text(text.replace("mass_kg: 1.5", "mass_kg: 2.5"))
     heavy = tmp_path / "heavy.yaml"
     heavy.write_text(text.replace("mass_kg: 1.5", "mass_kg: 3.5"))
-
-    def mass(*args, **extra):
-        r = subprocess.run([str(bindir / "flightctl"), "params", "vehicle.mass_kg", *args], cwd=tmp_path,
-                           env={**env, **extra}, capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, r.stdout + r.stderr
-        row = next(ln for ln in r.stdout.splitlines() if ln.startswith("vehicle.mass_kg "))
-        return row.split()[1], r.stdout.splitlines()[0]
-
-    value, source = mass()
-    assert value == "1.5" and "site-packages/flightctl/params/vehicle.yaml" in source
-    assert mass(FLIGHTCTL_PARAMS=str(mine)) == ("2.5", f"# {mine / 'vehicle.yaml'}")
-    assert mass("--params", str(mine))[0] == "2.5"
-    assert mass("--params-file", f"vehicle={heavy}") == ("3.5", f"# {heavy}")
-    assert mass("--params", str(mine), "--set", "vehicle.mass_kg=1.9")[0] == "1.9"
+    cases = [({}, []), ({"FLIGHTCTL_PARAMS": str(mine)}, []), ({}, ["--params", str(mine)]),
+             ({}, ["--params-file", f"vehicle={heavy}"]), ({}, ["--params", str(mine), "--set", "vehicle.mass_kg=1.9"])]
+    script = f"""
+import contextlib, io, json, os
+from flightctl.cli import main
+out = []
+for extra, args in {cases!r}:
+    os.environ.pop("FLIGHTCTL_PARAMS", None)
+    os.environ.update(extra)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["params", "vehicle.mass_kg", *args])
+    lines = buf.getvalue().splitlines()
+    row = next(ln for ln in lines if ln.startswith("vehicle.mass_kg "))
+    out.append([rc, row.split()[1], lines[0]])
+print(json.dumps(out))
+"""
+    r = subprocess.run([str(bindir / "python"), "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (rc0, m0, src0), (rc1, m1, src1), (rc2, m2, _), (rc3, m3, src3), (rc4, m4, _) = json.loads(r.stdout)
+    assert rc0 == rc1 == rc2 == rc3 == rc4 == 0
+    assert m0 == "1.5" and "site-packages/flightctl/params/vehicle.yaml" in src0
+    assert (m1, src1) == ("2.5", f"# {mine / 'vehicle.yaml'}")
+    assert m2 == "2.5"
+    assert (m3, src3) == ("3.5", f"# {heavy}")
+    assert m4 == "1.9"
 
 
 def test_an_editable_install_maps_the_params_package_to_the_checkouts_params(venv, tmp_path):

@@ -116,7 +116,8 @@ def test_study_cli_link_mavlink(tmp_path, capsys):
                  "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert set(data) == {"raw_sign", "kf_sat"} and not data["kf_sat"]["crashed"]
-    with pytest.raises(SystemExit, match="mass-scale"):
-        main(["study", "--link", "mavlink", "--mass-scale", "1.2"])
+    capsys.readouterr()
+    assert main(["study", "--link", "mavlink", "--mass-scale", "1.2"]) == 2      # a usage error, one line
+    assert "--mass-scale" in capsys.readouterr().err
     with pytest.raises(ValueError, match="link must be one of"):
         simulate(load_config(None), "kf", "sat", Scenario(link="udp"))

@@ -127,9 +127,13 @@ class Vehicle:
     period of the simulator). A context manager: leaving it closes the link and stops the SITL.
     """
 
-    def __init__(self, params: Params, link, description: str, tick_source: str, server=None, thread=None):
+    def __init__(self, params: Params, link, description: str, tick_source: str, server=None, thread=None,
+                 signing_key: bytes | None = None, forwarder=None):
         self.params, self.link, self.description, self.tick_source = params, link, description, tick_source
         self._server, self._thread = server, thread
+        self.signing_key = signing_key
+        #: the ground stations MAVLink is forwarded to (flightctl.io.forward.Forwarder), or None
+        self.forwarder = forwarder
 
     @property
     def cfg(self) -> Config:
@@ -140,7 +144,8 @@ class Vehicle:
                rate_tau_s: float | None = None, dry_run: bool = False, dry_run_duration_s: float | None = None,
                record_dir: str | Path | None = None, clock: str = "timesync", geofence_alt_m: float | None = None,
                geofence_radius_m: float | None = None, log: Callable[[str], None] = print,
-               status_line: bool = False) -> "Flight":
+               status_line: bool = False, target_system: int = 0, target_component: int = 0,
+               signing_link_id: int = 0) -> "Flight":
         """Prepare one flight (nothing is sent until :meth:`Flight.run`).
 
         Parameters
@@ -157,6 +162,9 @@ class Vehicle:
         clock : 'timesync' or 'telemetry': the autopilot's clock on a live link (docs/real-drone.md).
         geofence_alt_m, geofence_radius_m : geofence above and around home [m] (None: the defaults).
         log : where the companion's progress lines go; status_line : a one-line status on stderr.
+        target_system, target_component : the autopilot to fly, MAVLink ids (0: the first autopilot heard; two
+            heard before arming stop the flight, ``summary.input_error``).
+        signing_link_id : our MAVLink 2 signing link id, 0-255 (signing with :func:`connect`'s ``signing_key``).
         """
         from flightctl.safety.failsafe import FailsafeConfig
 
@@ -166,6 +174,10 @@ class Vehicle:
         if dry_run and self.tick_source == "telemetry":
             raise UsageError("a dry run sends nothing, and a lockstep SITL only advances on setpoints: fly the "
                              "bundled SITL in real time (sitl='realtime') or connect to an autopilot")
+        for name, v, lo in (("target_system", target_system, 0), ("target_component", target_component, 0),
+                            ("signing_link_id", signing_link_id, 0)):
+            if not (isinstance(v, int) and lo <= v <= 255):
+                raise UsageError(f"{name} must be 0-255, got {v!r}")
         fence = {k: v for k, v in (("geofence_max_alt_m", geofence_alt_m),
                                    ("geofence_max_radius_m", geofence_radius_m)) if v is not None}
         try:
@@ -182,8 +194,10 @@ class Vehicle:
                                 tick_source=self.tick_source, dry_run=dry_run, dry_run_duration_s=dry_run_duration_s,
                                 record_dir=None if record_dir is None else Path(record_dir), clock=clock,
                                 profile=profile, status_line=status_line, estimator=estimator,
-                                param_overrides=params.overrides)
-        return Flight(Companion(cfg, self.link, opts, log=log))
+                                param_overrides=params.overrides, target_system=target_system,
+                                target_component=target_component, signing_key=self.signing_key,
+                                signing_link_id=signing_link_id)
+        return Flight(Companion(cfg, self.link, opts, log=log, forwarder=self.forwarder))
 
     def fly(self, profile: str | None = None, **options) -> FlightSummary:
         """Fly one mission profile and return its summary: ``self.flight(profile, **options).run()``
@@ -195,6 +209,9 @@ class Vehicle:
         if self.link is not None:
             self.link.close()
             self.link = None
+        if self.forwarder is not None:
+            self.forwarder.close()
+            self.forwarder = None
         if self._server is not None:
             self._server.request_stop()
             self._thread.join(timeout=5.0)
@@ -254,7 +271,8 @@ class Flight:
 
 
 def connect(params: Params | None = None, url: str | None = None, *, sitl: str | None = None,
-            autopilot: str = "px4", seed: int | None = None) -> Vehicle:
+            autopilot: str = "px4", seed: int | None = None, signing_key: bytes | None = None,
+            forward: Sequence[str] = ()) -> Vehicle:
     """Connect to an autopilot, or start the bundled SITL and connect to it.
 
     Parameters
@@ -265,68 +283,90 @@ def connect(params: Params | None = None, url: str | None = None, *, sitl: str |
     sitl : with ``url`` None, how the bundled SITL runs, one of :data:`SITL_MODES` (None: 'lockstep').
     autopilot : the bundled SITL's personality, 'px4' or 'ardupilot' (ignored with ``url``).
     seed : the bundled SITL's noise seed (None: ``sim.seed``).
+    signing_key : MAVLink 2 signing key, 32 bytes (None: unsigned); the bundled SITL then signs with it too
+        (over UDP only: the in-process link is not signed).
+    forward : ground-station URLs (``udpout:127.0.0.1:14550``, ``udpin:HOST:PORT``) to forward MAVLink to while
+        flying, like MAVProxy's ``--out`` (:class:`flightctl.io.forward.Forwarder`).
 
     Raises
     ------
-    UsageError : ``url`` and ``sitl`` both given, or an unknown mode or personality.
-    OSError, RuntimeError, flightctl.io.link.LinkError : the link cannot be opened or the SITL not started.
+    UsageError : ``url`` and ``sitl`` both given, an unknown mode or personality, a bad signing key.
+    OSError, RuntimeError, flightctl.io.link.LinkError : the link or a forward cannot be opened, or the SITL not
+        started.
     """
     from flightctl.io.link import Link
 
     params = load_params() if params is None else params
-    if url is not None:
-        if sitl is not None:
-            raise UsageError(f"sitl={sitl!r} starts the bundled SITL: it excludes a link URL ({url})")
-        return Vehicle(params, Link(url), f"autopilot link {url}", "wall")
-    sitl = sitl or "lockstep"
-    if sitl not in SITL_MODES:
+    if url is not None and sitl is not None:
+        raise UsageError(f"sitl={sitl!r} starts the bundled SITL: it excludes a link URL ({url})")
+    sitl = None if url is not None else (sitl or "lockstep")
+    if sitl is not None and sitl not in SITL_MODES:
         raise UsageError(f"sitl must be one of {', '.join(SITL_MODES)}, got {sitl!r}")
-    if autopilot not in ("px4", "ardupilot"):
+    if sitl is not None and autopilot not in ("px4", "ardupilot"):
         raise UsageError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
-    params = params.with_overrides([f"sitl.autopilot={autopilot}"])
-    cfg = params.cfg
-    if sitl == "in-process":
-        from sitl.inprocess import start_in_process
-
-        return Vehicle(params, start_in_process(cfg, seed=seed), f"bundled SITL ({autopilot}, lockstep) in this "
-                                                                   "process", "telemetry")
-    from sitl.server import SitlServer, UdpLinkSpec
-
-    realtime = sitl == "realtime"
-    # listen before the SITL sends its first telemetry, on a port the OS picks as it binds
-    link = Link("udpin:127.0.0.1:0")
-    server = None
+    if signing_key is not None and len(signing_key) != 32:
+        raise UsageError(f"a signing key has 32 bytes, got {len(signing_key)}")
+    if signing_key is not None and sitl == "in-process":
+        raise UsageError("signing signs a link: use the bundled SITL over UDP (not in-process) or a link URL")
+    forwarder = link = server = None
     try:
+        if forward:
+            from flightctl.io.forward import Forwarder
+
+            forwarder = Forwarder(list(forward))
+        if url is not None:
+            return Vehicle(params, Link(url), f"autopilot link {url}", "wall", signing_key=signing_key,
+                           forwarder=forwarder)
+        params = params.with_overrides([f"sitl.autopilot={autopilot}"])
+        cfg = params.cfg
+        if sitl == "in-process":
+            from sitl.inprocess import start_in_process
+
+            return Vehicle(params, start_in_process(cfg, seed=seed), f"bundled SITL ({autopilot}, lockstep) in "
+                                                                       "this process", "telemetry", forwarder=forwarder)
+        from sitl.server import SitlServer, UdpLinkSpec
+
+        realtime = sitl == "realtime"
+        # listen before the SITL sends its first telemetry, on a port the OS picks as it binds
+        link = Link("udpin:127.0.0.1:0")
         server = SitlServer(cfg, lockstep=not realtime, speed=1.0 if realtime else 0.0,
                             udp_links=[UdpLinkSpec("offboard", "127.0.0.1", link.local_port, 0, "onboard")],
-                            tcp_port=0, seed=seed, stats_interval_s=0.0)
+                            tcp_port=0, seed=seed, stats_interval_s=0.0, signing_key=signing_key)
         server.open()
     except BaseException:
         if server is not None:
             server.request_stop()
-        link.close()
+        for closable in (link, forwarder):
+            if closable is not None:
+                closable.close()
         raise
     thread = threading.Thread(target=server.run, name="sitl", daemon=True)
     thread.start()
     return Vehicle(params, link, f"bundled SITL ({autopilot}, {'real time' if realtime else 'lockstep'}) on "
-                                 f"{link.spec.device}", "wall" if realtime else "telemetry", server, thread)
+                                 f"{link.spec.device}", "wall" if realtime else "telemetry", server, thread,
+                   signing_key=signing_key, forwarder=forwarder)
 
 
 def fly(params: Params | None = None, url: str | None = None, *, sitl: str | None = None, autopilot: str = "px4",
-        seed: int | None = None, profile: str | None = None, **options) -> FlightSummary:
+        seed: int | None = None, signing_key: bytes | None = None, forward: Sequence[str] = (),
+        profile: str | None = None, **options) -> FlightSummary:
     """Connect (:func:`connect`), fly one profile (:meth:`Vehicle.fly`, with its ``options``), disconnect,
     and return the summary."""
-    with connect(params, url, sitl=sitl, autopilot=autopilot, seed=seed) as vehicle:
+    with connect(params, url, sitl=sitl, autopilot=autopilot, seed=seed, signing_key=signing_key,
+                 forward=forward) as vehicle:
         return vehicle.fly(profile, **options)
 
 
 def exit_code(summary: FlightSummary, interrupted: bool = False) -> int:
-    """The ``flightctl`` exit code of a flight: 0 completed; 3 ended by a failsafe (the landing that an operator
+    """The ``flightctl`` exit code of a flight: 0 completed; 2 the input could not be flown (two autopilots heard
+    and none chosen: ``summary.input_error``); 3 ended by a failsafe (the landing that an operator
     stop, Ctrl-C, commands once the mission flies is one); 130 stopped by the operator before any failsafe took
     over (``interrupted``: while waiting for the autopilot or its telemetry); 1 any other failure. (A dry run ends
     at an operator stop: completed, 0.)"""
     if summary.completed:
         return 0
+    if summary.input_error:
+        return 2
     if summary.failsafe:
         return 3
     return 130 if interrupted else 1

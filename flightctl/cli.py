@@ -30,7 +30,8 @@ COMMANDS = {
     "study": "the paper's SMC vs SMC-KF study, in-process (no MAVLink)",
     "replay": "replay a recorded flight (.tlog, PX4 .ulg, ArduPilot .bin) through the estimator and controller, "
               "with time from the log",
-    "plot": "figures of a recorded flight table (position, U1-U4, attitude)",
+    "plot": "figures of a recorded flight table (position, U1-U4, attitude, body-rate setpoints vs estimated rates, "
+            "thrust; mission phase and failsafe bands)",
     "sitl": "the bundled SITL: the simulated quadcopter over MAVLink (same as python -m sitl)",
     "params": "print the effective parameters with their units, ranges and source files",
 }
@@ -209,9 +210,22 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="maximum altitude above home [m] before the failsafe lands (default 10)")
     p.add_argument("--geofence-radius", type=float, default=None, metavar="M",
                    help="maximum horizontal distance from home [m] before the failsafe lands (default 20)")
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
+                        "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
+                        "back is filtered (docs/real-drone.md)")
     p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
                    help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
                         "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
+    p.add_argument("--target-system", type=int, default=0, metavar="ID",
+                   help="MAVLink system id of the autopilot to fly (default: the first autopilot heard; two heard "
+                        "before arming stops the flight)")
+    p.add_argument("--target-component", type=int, default=0, metavar="ID",
+                   help="its component id (default: any with --target-system, else 1)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: a file holding the 32-byte key as 64 hex digits (the bundled SITL "
+                        "then signs with it too)")
+    p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="our signing link id, 0-255")
     v = p.add_mutually_exclusive_group()
     v.add_argument("-v", "--verbose", action="store_true",
                    help="also print the params' sources and overrides, and the link and loop figures at the end")
@@ -219,6 +233,19 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="print only the result (the summary lines) and errors")
     _add_params_options(p)
     return p
+
+
+def _read_signing_key(path: Path) -> bytes:
+    """The 32-byte key of a key file (64 hex digits); ValueError with the reason."""
+    try:
+        key = bytes.fromhex(path.read_text(encoding="ascii").strip())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the signing key: {exc}") from None
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: expected 64 hex digits (a 32-byte key)")
+    return key
 
 
 # ------------------------------------------------------------------------------------------- study
@@ -339,16 +366,14 @@ def _study_figures(records, out: Path, quiet: bool) -> int:
 
 # ------------------------------------------------------------------------------------------- plot, params
 def _cmd_plot(args) -> int:
-    from flightctl.io.flightlog import read_flight_table
-    from flightctl.plots import plot_flight
+    from flightctl.plots import plot_flight_table
 
     check_output_dir(args.out, "--out")
     try:
-        rec = read_flight_table(args.flight)
+        paths = plot_flight_table(args.flight, args.out or args.flight.parent)
     except (OSError, ValueError) as exc:
         raise UsageError(str(exc)) from None
-    out = args.out or args.flight.parent
-    for path in plot_flight(rec, out, prefix=args.flight.stem):
+    for path in paths:
         print(path)
     return 0
 
@@ -534,9 +559,19 @@ def _cmd_fly(argv) -> int:
         raise UsageError(f"--profile: {exc}") from None
     from flightctl.safety.failsafe import FailsafeConfig
 
+    signing_key = None
     try:
         FailsafeConfig(**{k: v for k, v in (("geofence_max_alt_m", args.geofence_alt),
                                              ("geofence_max_radius_m", args.geofence_radius)) if v is not None})
+        if args.signing_key is not None:
+            signing_key = _read_signing_key(args.signing_key)
+        if not 0 <= args.signing_link_id <= 255:
+            raise ValueError(f"--signing-link-id must be 0-255, got {args.signing_link_id}")
+        for name in ("target_system", "target_component"):
+            if not 0 <= getattr(args, name) <= 255:
+                raise ValueError(f"--{name.replace('_', '-')} must be 1-255, got {getattr(args, name)}")
+        if signing_key is not None and args.in_process:
+            raise ValueError("--signing-key signs a link: use the bundled SITL over UDP (no --in-process) or --connect")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     record_dir = None if args.no_record else (args.record or new_flight_dir())
@@ -546,8 +581,9 @@ def _cmd_fly(argv) -> int:
                                                   "realtime" if args.realtime else "lockstep")
     with compile_notice(say):
         try:
-            vehicle = api.connect(params, args.connect, sitl=sitl, autopilot=args.autopilot, seed=args.seed)
-        except (LinkError, OSError, RuntimeError) as exc:
+            vehicle = api.connect(params, args.connect, sitl=sitl, autopilot=args.autopilot, seed=args.seed,
+                                  signing_key=signing_key, forward=args.forward)
+        except (LinkError, OSError, RuntimeError) as exc:      # (ForwardError is a RuntimeError)
             print(f"flightctl: {exc}", file=sys.stderr)
             return 2
         with vehicle:
@@ -561,10 +597,14 @@ def _cmd_fly(argv) -> int:
                                     rate_tau_s=args.rate_tau, dry_run=args.dry_run,
                                     dry_run_duration_s=args.dry_run_duration, record_dir=record_dir, clock=args.clock,
                                     geofence_alt_m=args.geofence_alt, geofence_radius_m=args.geofence_radius, log=say,
-                                    status_line=sys.stderr.isatty() and not args.quiet)
+                                    status_line=sys.stderr.isatty() and not args.quiet,
+                                    target_system=args.target_system, target_component=args.target_component,
+                                    signing_link_id=args.signing_link_id)
+            if vehicle.forwarder is not None:
+                say(f"forwarding to {', '.join(vehicle.forwarder.stats()['outputs'])}")
             summary = flight.run()
     d = summary_dict(summary)
-    print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
+    print(summary.message if summary.completed else f"NOT completed: {summary.message}")
     if d.get("settle_5pct_s") and not args.dry_run:
         f = lambda v: "n.s." if v is None else f"{v:.2f}"  # noqa: E731
         print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))

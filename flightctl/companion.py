@@ -47,9 +47,12 @@ from flightctl.guidance import segments
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink import events as ev
-from flightctl.mavlink.codec import Codec
+from flightctl.mavlink.codec import Codec, signing_timestamp
 from flightctl.mavlink.timesync import TimesyncEstimator
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs
+from flightctl.safety.commands import EXPIRED, RetriedCommand
+from flightctl.safety.crash import CrashDetector
+from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs,
+                                       estimate_fault)
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 _make_failsafe_inputs = maker(FailsafeInputs)
@@ -59,10 +62,25 @@ _T_US = attrgetter("t_us")
 OUTPUTS = ("rates", "attitude", "actuator")
 CLOCKS = ("timesync", "telemetry")
 MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
-_COMMAND_ATTEMPTS = 8
+COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_AUTOPILOT1 = 1
+#: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
+#: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
+VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
+#: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
+#: round trips get through) still gets one through with 98 % odds
+_COMMAND_ATTEMPTS = 24
+#: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
+_SAFETY_RETRY_US = 500_000
+#: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
+_STATE_WAIT_S = 1.5
+#: how long an armed first autopilot's link is listened to for a second one [s] (heartbeats come at 1 Hz)
+_TARGET_WINDOW_S = 1.2
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
@@ -72,7 +90,10 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
-_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
+_PARAM_SET_ATTEMPTS = 24         # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 0.5 s each (as _COMMAND_ATTEMPTS)
+#: ArduPilot's GUID_TIMEOUT the companion sets and checks before flying [s] (docs/real-drone.md: losing the
+#: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
+GUID_TIMEOUT_S = 0.2
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
@@ -116,6 +137,10 @@ class CompanionError(RuntimeError):
     """A step of the flight sequence failed; the message says which and why."""
 
 
+class TargetError(CompanionError):
+    """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
+
+
 class HandbackError(CompanionError):
     """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
 
@@ -150,6 +175,12 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: the autopilot to fly (--target-system / --target-component); 0 = choose (Companion._on_heartbeat)
+    target_system: int = 0
+    target_component: int = 0
+    #: MAVLink 2 signing (--signing-key): the 32-byte key (None = unsigned) and our link id
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_link_id: int = 0
 
 
 @dataclass
@@ -157,6 +188,10 @@ class FlightSummary:
     """What a flight did; written as JSON by ``--json`` (the study's metric keys plus these)."""
 
     completed: bool = False
+    #: the flight was refused for a usage / input reason (which autopilot was ambiguous): exit 2
+    input_error: bool = False
+    #: a crash sign was seen (flightctl.safety.crash): never completed then
+    crashed: bool = False
     failsafe: str | None = None
     autopilot: str | None = None
     output: str = ""
@@ -189,10 +224,13 @@ class Companion:
     snapshot + a fixed offset). A replay of the .tlog therefore sees exactly the times the live
     companion decided with (docs/replay.md).
     log : callable taking one line of text.
+    forwarder : flightctl.io.forward.Forwarder, optional
+        Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
+        its filter to the link, in each pump.
     """
 
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
+                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None, forwarder=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
         if opts.clock not in CLOCKS:
@@ -205,12 +243,20 @@ class Companion:
         self._now_us = self._snapshot()
         #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
+        #: lockstep: Unix time of simulated time 0 in the .tlog (the flight's start) [us]
+        self._sim_epoch_us = (self.wall_offset_us + self._now_us) & ~3
         self._in_tick = False
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
-        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw")
+        # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+                           target_system=opts.target_system, target_component=opts.target_component,
+                           auto_target=False)
+        if opts.signing_key is not None:
+            # sign what we send and accept only correctly signed frames (the autopilot's policy too)
+            self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -222,6 +268,7 @@ class Companion:
         self._link_stops_due = getattr(link, "stops_due", None)
         #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
         self._accept_peer = getattr(link, "accept_peer", None)
+        self.forwarder = forwarder
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         # per-tick constants, looked up once
@@ -235,6 +282,13 @@ class Companion:
         self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
+        self.crash = CrashDetector()
+        self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
+        self._disarm_requested = False     # we asked for a disarm (a disarm then is no crash sign)
+        self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
+        #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
+        self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
+        self._disarm_cmd = RetriedCommand("disarm", 2 * _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
         self._stops_seen = 0
         self.core: FlightCore | None = None
@@ -280,17 +334,29 @@ class Companion:
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
                 write_meta(d / META_NAME, opts)
-                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # ------------------------------------------------------------------------------ link I/O
-    def _send(self, data: bytes) -> None:
-        if self.opts.dry_run or not data:
+    def _send(self, data: bytes, request: bool = False) -> None:
+        """Send (and record) one encoded message; a dry run sends nothing but telemetry requests
+        (``request``: SET_MESSAGE_INTERVAL, which commands no flight)."""
+        if (self.opts.dry_run and not request) or not data:
             return
         self.link.send(data)
         if not self._in_tick:
             self._now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(data, self.wall_offset_us + self._now_us)
+            self.tlog.write(data, self._tlog_time_us())
+
+    def _tlog_time_us(self) -> int:
+        """Time of a .tlog record [us, Unix]: on a live link our clock snapshot (Unix time = snapshot + a fixed
+        offset); in lockstep the simulated time (the last period marker, or a newer telemetry timestamp) after
+        the Unix time the flight started, so that log viewers show the flight's own duration."""
+        if self._lockstep:
+            ap = self.ap_clock
+            sim_us = max(self.marker_us or 0, ap[0] if ap is not None else 0)
+            return self._sim_epoch_us + sim_us
+        return self.wall_offset_us + self._now_us
 
     def _snapshot(self) -> int:
         """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
@@ -317,10 +383,13 @@ class Companion:
         # datagram) and its events dispatched, on a clock snapshot taken after the read
         recv, codec, clock_us, on_event = self.link.recv, self.codec, self._clock_us, self._on_event
         st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
+        fwd = self.forwarder
         for _ in range(64):
             data = recv()
             if not data:
                 break
+            if fwd is not None:
+                fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
             self._now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
             events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
@@ -331,6 +400,18 @@ class Companion:
                     accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
                 on_event(e)
+
+    def _forward(self) -> None:
+        """After a tick: send what the pumps read to the ground stations, and what they sent (filtered) to the
+        autopilot (not the companion's own packets: not in the .tlog)."""
+        gcs = self.forwarder.flush()
+        if self.opts.dry_run:        # a dry run sends nothing to the autopilot, a ground station's packets included
+            if gcs:
+                self.forwarder.blocked["dry run"] += len(gcs)
+            return
+        send = self.link.send
+        for data in gcs:
+            send(data)
 
     #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
     #: a subclass may take other tables, e.g. a replay's taps)
@@ -371,6 +452,8 @@ class Companion:
         now = self._now_us
         t = e.t_us
         self.last_t_us[name] = (t, now)
+        if name == "AttitudeSample":
+            self.crash.on_attitude(t, e.euler_rad[0], e.euler_rad[1])
         if self.ap_clock is None or t >= self.ap_clock[0]:
             self.ap_clock = (t, now)
         else:
@@ -381,17 +464,62 @@ class Companion:
         self.pos_ned = e.pos_ned_m
         if self.origin is None:
             self.origin = e.pos_ned_m
+        self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:
+        if self.hb is None:
+            if not self._is_target(e):
+                return
+            # the choice: this system and component from now on (the codec drops the others' messages)
+            self.codec.target_system, self.codec.target_component = e.sysid, e.compid
+        elif (e.sysid, e.compid) != (self.hb.sysid, self.hb.compid):
+            return
         if e.is_autopilot:
+            h = self.crash.height_m
+            on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
+            now = self._now_us
+            pos = self.last_t_us.get("PositionSample")
+            # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
+            fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
+                     and now - pos[1] < 500_000)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
             self.hb = e
+            self._hb_rx_us = now
+
+    def _is_target(self, e: ev.Heartbeat) -> bool:
+        """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
+        an autopilot (MAV_AUTOPILOT not INVALID) of a rotorcraft (:data:`VEHICLE_TYPES`) as component 1."""
+        o = self.opts
+        if not e.is_autopilot:
+            return False
+        if o.target_system:
+            return e.sysid == o.target_system and (not o.target_component or e.compid == o.target_component)
+        return e.mav_type in VEHICLE_TYPES and e.compid == MAV_COMP_ID_AUTOPILOT1
+
+    def _autopilots_heard(self) -> list:
+        """The (system, component) pairs heard as autopilots that :meth:`_is_target` would choose (without a
+        --target-system): more than one is an ambiguous choice."""
+        if self.opts.target_system:
+            return []
+        return sorted(k for k, (ap, kind) in self.codec.heard.items()
+                      if ap != MAV_AUTOPILOT_INVALID and kind in VEHICLE_TYPES and k[1] == MAV_COMP_ID_AUTOPILOT1)
+
+    def _check_one_autopilot(self) -> None:
+        """Refuse (TargetError, exit 2) when two autopilots have been heard and none was named."""
+        heard = self._autopilots_heard()
+        if len({k[0] for k in heard}) > 1:
+            raise TargetError("two or more autopilots on the link (systems "
+                              + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
+        if e.target_system not in (0, COMPANION_SYSID):
+            return          # the answer to another system's command (a ground station's, with --forward)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
         self.statustext.append(e.text)
         self.log(f"autopilot: {e.text}")
+        self.crash.on_statustext(e.text)
 
     def _on_param_value(self, e: ev.ParamValue) -> None:
         self.params[e.name] = e
@@ -461,8 +589,33 @@ class Companion:
         self._in_tick = True
         try:
             self._tick_body()
+            self._poll_commands()
         finally:
             self._in_tick = False
+        if self.forwarder is not None:
+            self._forward()
+
+    def _command_now_us(self) -> int:
+        """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
+        lockstep flight stays deterministic), else the clock snapshot."""
+        if self._lockstep:
+            return self.marker_us or 0
+        return self._now_us
+
+    def _poll_commands(self) -> None:
+        """Re-send the pending safety commands that are due, until the heartbeat confirms them: land (the
+        land mode, or disarmed) and disarm (disarmed); say once when one is given up."""
+        hb = self.hb
+        if hb is None:
+            return
+        now = self._command_now_us()
+        for cmd, confirmed, send in ((self._land_cmd, hb.in_land_mode or not hb.armed, self._send_land),
+                                     (self._disarm_cmd, not hb.armed, self._send_disarm)):
+            if cmd.pending:
+                if cmd.poll(now, confirmed):
+                    send()
+                elif cmd.state == EXPIRED:
+                    self.log(f"{cmd.name} not confirmed by the autopilot after {cmd.total_sends} sends")
 
     def _tick_body(self) -> None:
         t_us = ap_now = self.ap_now_us()    # (the same all through the tick: one snapshot, no events)
@@ -549,7 +702,7 @@ class Companion:
             if self.tlog is not None:
                 if not self._in_tick:
                     self._now_us = self._snapshot()
-                self.tlog.write(self.codec.stop_marker(n), self.wall_offset_us + self._now_us)
+                self.tlog.write(self.codec.stop_marker(n), self._tlog_time_us())
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
@@ -631,13 +784,22 @@ class Companion:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
         att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
+        now = self._now_us if self._in_tick else self._snapshot()
+        hb_age = None if self._hb_rx_us is None or self._lockstep else (now - self._hb_rx_us) * 1e-6
+        fault = None
+        if self.mission_started and self.last_tick is not None and origin is not None:
+            est = self.last_tick[1].est
+            p = est.pos_ned_m
+            fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin[0], p[1] - origin[1],
+                                   p[2] - origin[2]), est.vel_ned_m_s, self.opts.failsafe)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
         # and the dataclass's own constructor twice what flightctl.frozen.maker's does
         d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode)))
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            self.crash.reason, hb_age, fault))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
@@ -645,7 +807,9 @@ class Companion:
         if d.command_land:
             self._command_land()
         if d.request_disarm:
-            self._send(self.codec.disarm())
+            self._disarm_requested = True
+            if self._disarm_cmd.start(self._command_now_us()):     # rate-limited (flightctl.safety.commands)
+                self._send_disarm()
         self.decision = d
         return d
 
@@ -659,6 +823,15 @@ class Companion:
         return bool(core.estimator.converged(in_flight=self.mission_started))
 
     def _command_land(self) -> None:
+        """Command the autopilot's land mode now, and keep re-sending it until the heartbeat shows it
+        (:meth:`_poll_commands`)."""
+        self._land_cmd.start(self._command_now_us())
+        self._send_land()
+
+    def _send_disarm(self) -> None:
+        self._send(self.codec.disarm())
+
+    def _send_land(self) -> None:
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
             self._send(self.codec.set_mode_ardupilot("LAND"))
         else:
@@ -765,24 +938,37 @@ class Companion:
     def _command(self, data: bytes, command: int, what: str, accept=None) -> None:
         """Send a COMMAND_LONG (retrying), wait for its ACK and for ``accept()``; explain refusals.
 
-        On a lossy link the ACK itself may be lost: a command whose effect is already visible
-        (``accept()``, e.g. the heartbeat shows the new mode) counts as done."""
+        It is re-sent (every ``step_timeout_s / 8``) until ``accept()`` holds: the autopilot's *state* (the
+        heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
+        took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
+        before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
+        bounded (:data:`_COMMAND_ATTEMPTS` tries of ``step_timeout_s / 8``, plus that wait after an ACK)."""
         self.acks.pop(command, None)
-        done = (lambda: command in self.acks or accept()) if accept is not None else (lambda: command in self.acks)
-        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands and acks: retry
+        acks = self.acks
+        confirmed = accept if accept is not None else \
+            (lambda: command in acks and acks[command].result == MAV_RESULT_ACCEPTED)
+        refused = lambda: command in acks and acks[command].result not in (MAV_RESULT_ACCEPTED,  # noqa: E731
+                                                                           MAV_RESULT_IN_PROGRESS)
+        done = lambda: confirmed() or refused()  # noqa: E731
+        answered = lambda: done() or command in acks  # noqa: E731
+        per_try_s = self.opts.step_timeout_s / 8
+        for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
-            if self._run_for(self.opts.step_timeout_s / _COMMAND_ATTEMPTS, done, what):
-                break
-        ack = self.acks.get(command)
+            if self._run_for(per_try_s, answered, what):
+                # accepted but not yet seen in effect: give the next heartbeat (1 Hz at least) time to show
+                # it before sending again (a command the autopilot took is not re-sent on every try)
+                if done() or self._run_for(_STATE_WAIT_S, done, what):
+                    break
+        if confirmed():
+            return
+        ack = acks.get(command)
+        total_s = _COMMAND_ATTEMPTS * (per_try_s + _STATE_WAIT_S)
         if ack is None:
-            if accept is not None and accept():
-                return
-            raise CompanionError(f"{what}: no COMMAND_ACK within {self.opts.step_timeout_s:.1f} s")
+            raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
             text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
             raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
-        if accept is not None and not self._run_for(self.opts.step_timeout_s, accept, what):
-            raise CompanionError(f"{what}: acknowledged but not in effect after {self.opts.step_timeout_s:.1f} s")
+        raise CompanionError(f"{what}: acknowledged but not in effect after {total_s:.1f} s")
 
     # ------------------------------------------------------------------------------ sequence
     def run(self) -> FlightSummary:
@@ -790,15 +976,22 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
+            self.summary.input_error = isinstance(exc, TargetError)
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
             if isinstance(exc, HandbackError):
                 return self.summary           # never fight the pilot: no land command, just exit
-            if self.hb is not None and self.hb.armed and not self.opts.dry_run:
+            # land only a vehicle we armed: one armed before us (another's, or a pilot's) is left alone
+            if self._arm_sent and self.hb is not None and self.hb.armed and not self.opts.dry_run:
                 self._command_land()
                 self._run_for(self.opts.land_timeout_s, lambda: not (self.hb and self.hb.armed), "landing")
         finally:
+            if self.crash.crashed:
+                # a crash is never a completed mission, however it ended (module docstring of safety.crash)
+                s = self.summary
+                s.crashed, s.completed = True, False
+                s.failsafe = s.failsafe or self.crash.reason
             self._finish()
         return self.summary
 
@@ -823,11 +1016,22 @@ class Companion:
         self.summary.autopilot = self.hb.autopilot
         self.log(f"autopilot: {self.hb.autopilot} (system {self.hb.sysid}), mode {self.hb.mode}, "
                  f"{'armed' if self.hb.armed else 'disarmed'}")
+        self.log(f"flying system {self.hb.sysid} component {self.hb.compid}: "
+                 + ("named by --target-system" if o.target_system else
+                    f"the first autopilot heard (MAV_TYPE {self.hb.mav_type}, component 1); "
+                    "a second one before arming stops the flight"))
+        if self.hb.armed and not o.target_system:
+            # an armed vehicle may be another one flying nearby: listen a heartbeat period for a second
+            # autopilot, so that the refusal says what is wrong
+            self._run_for(_TARGET_WINDOW_S, lambda: len(self._autopilots_heard()) > 1, "listening for autopilots")
+            self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
+        # asking commands nothing (a dry run sends nothing else)
+        for mid, us in STREAMS_US.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
         if not o.dry_run:
-            for mid, us in STREAMS_US.items():
-                self._send(self.codec.set_message_interval(mid, us))
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
             missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
@@ -843,9 +1047,12 @@ class Companion:
                                  + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
+        self._check_one_autopilot()            # the first window: from the first heartbeat to arming
         ardupilot = self.hb.autopilot.lower() == "ardupilot"
-        arm = lambda: self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",  # noqa: E731
-                                    accept=lambda: self.hb is not None and self.hb.armed)
+        def arm():
+            self._arm_sent = True
+            self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",
+                          accept=lambda: self.hb is not None and self.hb.armed)
         if not ardupilot:
             arm()           # PX4: stream, arm, then OFFBOARD
         offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")
@@ -863,12 +1070,12 @@ class Companion:
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")
         state = self.decision.state
-        if state == EXIT:
+        if state == EXIT and self._stops_seen >= 2:
             self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
             return
         if state == HANDBACK:
             raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
-        if state == LAND:
+        if state == LAND or state == EXIT:
             self._run_for(o.land_timeout_s, lambda: not self.hb.armed, "landing")
             self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
                 ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
@@ -878,11 +1085,28 @@ class Companion:
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
+            self._disarm_requested = True
             self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
                           accept=lambda: not self.hb.armed)
+        if self.crash.crashed:       # seen after the landing's last tick (e.g. the autopilot's crash report)
+            self.summary.failsafe = self.summary.failsafe or self.crash.reason
+            self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
+            return
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
         self.summary.completed = True
-        self.summary.message = "mission completed: landed and disarmed"
-        self.log(self.summary.message)
+        self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
+
+    def _climb_m(self) -> tuple:
+        """(highest estimated height above the start, highest reference height above it) over the mission
+        [m]: a mission counts as flown only if the vehicle took off."""
+        r = self.records
+        if not r["pos"] or self.origin is None:
+            return 0.0, 0.0
+        z0 = self.origin[2]
+        return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
 
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
@@ -914,16 +1138,28 @@ class Companion:
             # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
             self.params.pop("GUID_OPTIONS", None)
             ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
-            for _ in range(_PARAM_SET_ATTEMPTS):
-                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
-                    break
-            else:
-                got = self.params.get("GUID_OPTIONS")
-                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
-                                     f"{_PARAM_SET_ATTEMPTS} attempts"
-                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
-                                        ": no PARAM_VALUE received"))
+            self._set_param_confirmed("GUID_OPTIONS", 8, 6, ok, "with bit 3 (thrust as thrust)")
+            # Losing the companion must not crash the vehicle: ArduPilot holds the last SET_ATTITUDE_TARGET
+            # (a body rate too) for GUID_TIMEOUT, then levels and holds its altitude. At the default 3 s a
+            # held rate flips it (kill -9 with rates output crashed the bundled SITL 2 of 2 times); at
+            # GUID_TIMEOUT_S a saturated rate tilts it by at most rate_max * GUID_TIMEOUT_S before it
+            # levels (docs/real-drone.md). Set it and check it, or refuse to fly.
+            self.params.pop("GUID_TIMEOUT", None)
+            ok = lambda: ("GUID_TIMEOUT" in self.params  # noqa: E731
+                          and abs(self.params["GUID_TIMEOUT"].value - GUID_TIMEOUT_S) < 1e-3)
+            self._set_param_confirmed("GUID_TIMEOUT", GUID_TIMEOUT_S, 9, ok, f"at {GUID_TIMEOUT_S} s")
+
+    def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
+        """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
+        0.5 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
+        for _ in range(_PARAM_SET_ATTEMPTS):
+            self._send(self.codec.param_set(name, value, param_type=param_type))
+            if self._run_for(0.5, ok, f"setting {name}"):
+                return
+        got = self.params.get(name)
+        raise CompanionError(f"{name} not confirmed {what} after {_PARAM_SET_ATTEMPTS} attempts"
+                             + (f": the autopilot reports {got.value:g}" if got is not None else
+                                ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
@@ -940,7 +1176,7 @@ class Companion:
         limit = self.opts.dry_run_duration_s or 1e9
         self._run_for(limit, lambda: self._stops_seen > 0, "dry run")
         self.summary.completed = True
-        self.summary.message = "dry run: nothing was sent"
+        self.summary.message = "dry run: nothing was sent but the telemetry requests"
 
     # ------------------------------------------------------------------------------ records
     def _record(self, tick, sp) -> None:
@@ -988,7 +1224,7 @@ class Companion:
         live = not self._lockstep
         return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
                 else "lockstep",
-                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched,
+                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched, "clock_steps": ts.steps,
                 "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
                 "rtt_ms_max": float(rtt.max()) if rtt.size else None,
                 "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,
@@ -1007,6 +1243,9 @@ class Companion:
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
                   "timesync": self._timesync_summary()}
+        if self.forwarder is not None:
+            self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
+            s.link["forward"] = self.forwarder.stats()
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late

@@ -92,7 +92,7 @@ def test_a_stop_before_the_mission_flies_is_exit_130_and_nothing_is_armed():
 def test_verbose_and_quiet(capsys):
     assert main(["--in-process", "--profile", "short", "--no-record", "-q"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert len(out) == 2 and out[0].startswith("completed: ") and out[1].startswith("settle 5% N/E/alt")
+    assert len(out) == 2 and out[0] == "mission completed: landed and disarmed" and out[1].startswith("settle 5% N/E/alt")
     assert main(["--in-process", "--profile", "short", "--no-record", "-v", "--set", "vehicle.mass_kg=1.5"]) == 0
     out = capsys.readouterr().out
     assert "params vehicle: " in out and "overrides: vehicle.mass_kg=1.5 sitl.autopilot=px4" in out

@@ -80,7 +80,7 @@ def test_installed_flightctl_flies_from_outside_the_checkout(venv, tmp_path):
     fly = subprocess.run([str(bindir / "flightctl"), "--in-process", "--profile", "short", "--json", str(out)],
                          cwd=work, env=env, capture_output=True, text=True, timeout=600)
     assert fly.returncode == 0, fly.stdout + fly.stderr
-    assert "completed: mission completed" in fly.stdout
+    assert "mission completed: landed and disarmed" in fly.stdout
     s = json.loads(out.read_text())
     assert s["completed"] is True and s["failsafe"] is None
     # the default recording goes under the working directory

@@ -76,7 +76,12 @@ def main(seeds=(1, 2, 3)) -> None:
         for name, kw in SCENARIOS:
             for seed in seeds:
                 t0 = time.perf_counter()
-                r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
+                try:
+                    r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
+                except Exception as exc:          # (the SITL or the companion died: a failure, not the end)
+                    tally["FAILED"] += 1
+                    print(f"{autopilot:9s} {name:28s} seed {seed}: FAILED {type(exc).__name__}: {exc}", flush=True)
+                    continue
                 kind, detail = outcome(r)
                 tally[kind] += 1
                 print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "

@@ -72,7 +72,16 @@ def test_kill_9_of_the_companion_on_ardupilot_rates_output_levels_and_holds(tmp_
             elif kind == "HEARTBEAT" and m.get_srcSystem() == 1:
                 armed = bool(m.base_mode & 128)
         assert not any("crash" in t.lower() for t in texts), texts
-        assert any("timeout" in t.lower() for t in texts), texts       # ArduPilot's GUID_TIMEOUT levelled it
+        # the GUID_TIMEOUT that levelled it is the one the companion set (its STATUSTEXT may come before the
+        # monitor could listen, 0.2 s after the kill)
+        guid_timeout = None
+        for _ in range(10):
+            mon.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
+            m = mon.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if m is not None and m.param_id.rstrip("\x00") == "GUID_TIMEOUT":
+                guid_timeout = m.param_value
+                break
+        assert guid_timeout is not None and abs(guid_timeout - 0.2) < 1e-3, guid_timeout
         assert armed is True and last_tilt is not None and last_tilt < 5.0 and max_tilt_deg < 30.0, \
             (armed, last_tilt, max_tilt_deg, texts)
     finally:

@@ -66,12 +66,15 @@ MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 LANDED_ON_GROUND = 1
+COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_AUTOPILOT1 = 1
 #: MAV_TYPE of the vehicles the companion flies: quadrotor, coaxial, helicopter, hexarotor, octorotor,
 #: tricopter, dodecarotor, decarotor (rotorcraft; a GCS, an onboard computer or a gimbal is never chosen)
 VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
-_COMMAND_ATTEMPTS = 8
+#: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
+#: round trips get through) still gets one through with 98 % odds
+_COMMAND_ATTEMPTS = 24
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -87,7 +90,10 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
 
 #: Telemetry the companion asks for: message id -> interval [us]
-_PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
+_PARAM_SET_ATTEMPTS = 24         # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 0.5 s each (as _COMMAND_ATTEMPTS)
+#: ArduPilot's GUID_TIMEOUT the companion sets and checks before flying [s] (docs/real-drone.md: losing the
+#: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
+GUID_TIMEOUT_S = 0.2
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
 
 
@@ -218,10 +224,13 @@ class Companion:
     snapshot + a fixed offset). A replay of the .tlog therefore sees exactly the times the live
     companion decided with (docs/replay.md).
     log : callable taking one line of text.
+    forwarder : flightctl.io.forward.Forwarder, optional
+        Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
+        its filter to the link, in each pump.
     """
 
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None) -> None:
+                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None, forwarder=None) -> None:
         if opts.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, got {opts.output!r}")
         if opts.clock not in CLOCKS:
@@ -234,14 +243,17 @@ class Companion:
         self._now_us = self._snapshot()
         #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
         self.wall_offset_us = (int(wall_us()) - self._now_us) & ~3
+        #: lockstep: Unix time of simulated time 0 in the .tlog (the flight's start) [us]
+        self._sim_epoch_us = (self.wall_offset_us + self._now_us) & ~3
         self._in_tick = False
         self._tick_start_us = self._now_us
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
         # (BodyRates: no branch of _on_event uses them; MagSample: only the raw-sensor estimator does)
         # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
-        self.codec = Codec(body_rates=False, mag=opts.estimator == "raw", target_system=opts.target_system,
-                           target_component=opts.target_component, auto_target=False)
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+                           target_system=opts.target_system, target_component=opts.target_component,
+                           auto_target=False)
         if opts.signing_key is not None:
             # sign what we send and accept only correctly signed frames (the autopilot's policy too)
             self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
@@ -256,6 +268,7 @@ class Companion:
         self._link_stops_due = getattr(link, "stops_due", None)
         #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
         self._accept_peer = getattr(link, "accept_peer", None)
+        self.forwarder = forwarder
         self.period_s = 1.0 / opts.rate_hz
         self.period_us = int(round(1e6 / opts.rate_hz))
         # per-tick constants, looked up once
@@ -321,17 +334,29 @@ class Companion:
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
                 write_meta(d / META_NAME, opts)
-                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self.wall_offset_us + self._now_us)
+                self.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # ------------------------------------------------------------------------------ link I/O
-    def _send(self, data: bytes) -> None:
-        if self.opts.dry_run or not data:
+    def _send(self, data: bytes, request: bool = False) -> None:
+        """Send (and record) one encoded message; a dry run sends nothing but telemetry requests
+        (``request``: SET_MESSAGE_INTERVAL, which commands no flight)."""
+        if (self.opts.dry_run and not request) or not data:
             return
         self.link.send(data)
         if not self._in_tick:
             self._now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(data, self.wall_offset_us + self._now_us)
+            self.tlog.write(data, self._tlog_time_us())
+
+    def _tlog_time_us(self) -> int:
+        """Time of a .tlog record [us, Unix]: on a live link our clock snapshot (Unix time = snapshot + a fixed
+        offset); in lockstep the simulated time (the last period marker, or a newer telemetry timestamp) after
+        the Unix time the flight started, so that log viewers show the flight's own duration."""
+        if self._lockstep:
+            ap = self.ap_clock
+            sim_us = max(self.marker_us or 0, ap[0] if ap is not None else 0)
+            return self._sim_epoch_us + sim_us
+        return self.wall_offset_us + self._now_us
 
     def _snapshot(self) -> int:
         """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
@@ -358,10 +383,13 @@ class Companion:
         # datagram) and its events dispatched, on a clock snapshot taken after the read
         recv, codec, clock_us, on_event = self.link.recv, self.codec, self._clock_us, self._on_event
         st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
+        fwd = self.forwarder
         for _ in range(64):
             data = recv()
             if not data:
                 break
+            if fwd is not None:
+                fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
             self._now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
             events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
@@ -372,6 +400,18 @@ class Companion:
                     accept_peer()      # only a valid frame from the autopilot moves the peer
             for e in events:
                 on_event(e)
+
+    def _forward(self) -> None:
+        """After a tick: send what the pumps read to the ground stations, and what they sent (filtered) to the
+        autopilot (not the companion's own packets: not in the .tlog)."""
+        gcs = self.forwarder.flush()
+        if self.opts.dry_run:        # a dry run sends nothing to the autopilot, a ground station's packets included
+            if gcs:
+                self.forwarder.blocked["dry run"] += len(gcs)
+            return
+        send = self.link.send
+        for data in gcs:
+            send(data)
 
     #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
     #: a subclass may take other tables, e.g. a replay's taps)
@@ -437,9 +477,14 @@ class Companion:
         if e.is_autopilot:
             h = self.crash.height_m
             on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
-            self.crash.on_armed(e.armed, on_ground, self._disarm_requested)
+            now = self._now_us
+            pos = self.last_t_us.get("PositionSample")
+            # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
+            fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
+                     and now - pos[1] < 500_000)
+            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
             self.hb = e
-            self._hb_rx_us = self._now_us
+            self._hb_rx_us = now
 
     def _is_target(self, e: ev.Heartbeat) -> bool:
         """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
@@ -467,6 +512,8 @@ class Companion:
                               + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
 
     def _on_command_ack(self, e: ev.CommandAck) -> None:
+        if e.target_system not in (0, COMPANION_SYSID):
+            return          # the answer to another system's command (a ground station's, with --forward)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -545,6 +592,8 @@ class Companion:
             self._poll_commands()
         finally:
             self._in_tick = False
+        if self.forwarder is not None:
+            self._forward()
 
     def _command_now_us(self) -> int:
         """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
@@ -653,7 +702,7 @@ class Companion:
             if self.tlog is not None:
                 if not self._in_tick:
                     self._now_us = self._snapshot()
-                self.tlog.write(self.codec.stop_marker(n), self.wall_offset_us + self._now_us)
+                self.tlog.write(self.codec.stop_marker(n), self._tlog_time_us())
 
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
@@ -893,7 +942,7 @@ class Companion:
         heartbeat's mode or armed flag) confirms it, not the ACK alone, which may be lost while the command
         took effect or come while its effect is lost. After an ACCEPTED ACK the state gets ``_STATE_WAIT_S``
         before the next send. A refusal (an ACK other than ACCEPTED) ends it at once; the total time is
-        bounded (8 tries of ``step_timeout_s / 8`` plus that wait)."""
+        bounded (:data:`_COMMAND_ATTEMPTS` tries of ``step_timeout_s / 8``, plus that wait after an ACK)."""
         self.acks.pop(command, None)
         acks = self.acks
         confirmed = accept if accept is not None else \
@@ -902,7 +951,7 @@ class Companion:
                                                                            MAV_RESULT_IN_PROGRESS)
         done = lambda: confirmed() or refused()  # noqa: E731
         answered = lambda: done() or command in acks  # noqa: E731
-        per_try_s = self.opts.step_timeout_s / _COMMAND_ATTEMPTS
+        per_try_s = self.opts.step_timeout_s / 8
         for _ in range(_COMMAND_ATTEMPTS):      # lossy links drop commands, acks and heartbeats: retry
             self._send(data)
             if self._run_for(per_try_s, answered, what):
@@ -978,9 +1027,11 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
+        # asking commands nothing (a dry run sends nothing else)
+        for mid, us in STREAMS_US.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
         if not o.dry_run:
-            for mid, us in STREAMS_US.items():
-                self._send(self.codec.set_message_interval(mid, us))
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
             missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
@@ -1046,8 +1097,7 @@ class Companion:
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
-        self.summary.message = "mission completed: landed and disarmed"
-        self.log(self.summary.message)
+        self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
     def _climb_m(self) -> tuple:
         """(highest estimated height above the start, highest reference height above it) over the mission
@@ -1088,16 +1138,28 @@ class Companion:
             # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
             self.params.pop("GUID_OPTIONS", None)
             ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
-            for _ in range(_PARAM_SET_ATTEMPTS):
-                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
-                    break
-            else:
-                got = self.params.get("GUID_OPTIONS")
-                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
-                                     f"{_PARAM_SET_ATTEMPTS} attempts"
-                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
-                                        ": no PARAM_VALUE received"))
+            self._set_param_confirmed("GUID_OPTIONS", 8, 6, ok, "with bit 3 (thrust as thrust)")
+            # Losing the companion must not crash the vehicle: ArduPilot holds the last SET_ATTITUDE_TARGET
+            # (a body rate too) for GUID_TIMEOUT, then levels and holds its altitude. At the default 3 s a
+            # held rate flips it (kill -9 with rates output crashed the bundled SITL 2 of 2 times); at
+            # GUID_TIMEOUT_S a saturated rate tilts it by at most rate_max * GUID_TIMEOUT_S before it
+            # levels (docs/real-drone.md). Set it and check it, or refuse to fly.
+            self.params.pop("GUID_TIMEOUT", None)
+            ok = lambda: ("GUID_TIMEOUT" in self.params  # noqa: E731
+                          and abs(self.params["GUID_TIMEOUT"].value - GUID_TIMEOUT_S) < 1e-3)
+            self._set_param_confirmed("GUID_TIMEOUT", GUID_TIMEOUT_S, 9, ok, f"at {GUID_TIMEOUT_S} s")
+
+    def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
+        """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
+        0.5 s (the PARAM_SET or its PARAM_VALUE may be lost); CompanionError if it never does."""
+        for _ in range(_PARAM_SET_ATTEMPTS):
+            self._send(self.codec.param_set(name, value, param_type=param_type))
+            if self._run_for(0.5, ok, f"setting {name}"):
+                return
+        got = self.params.get(name)
+        raise CompanionError(f"{name} not confirmed {what} after {_PARAM_SET_ATTEMPTS} attempts"
+                             + (f": the autopilot reports {got.value:g}" if got is not None else
+                                ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
         """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
@@ -1114,7 +1176,7 @@ class Companion:
         limit = self.opts.dry_run_duration_s or 1e9
         self._run_for(limit, lambda: self._stops_seen > 0, "dry run")
         self.summary.completed = True
-        self.summary.message = "dry run: nothing was sent"
+        self.summary.message = "dry run: nothing was sent but the telemetry requests"
 
     # ------------------------------------------------------------------------------ records
     def _record(self, tick, sp) -> None:
@@ -1181,6 +1243,9 @@ class Companion:
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
                   "timesync": self._timesync_summary()}
+        if self.forwarder is not None:
+            self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
+            s.link["forward"] = self.forwarder.stats()
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late

@@ -25,7 +25,7 @@ __all__ = ["RandomSource", "HypothesisSource", "COMMON_MESSAGES", "HANDLED_MSG_I
 #: Every message class of MAVLink ``common`` (id -> class).
 COMMON_MESSAGES = dict(sorted(mavcommon.mavlink_map.items()))
 #: Messages the bundled SITL handles (drawn more often).
-HANDLED_MSG_IDS = (0, 4, 11, 20, 21, 23, 43, 75, 76, 82, 111, 139)
+HANDLED_MSG_IDS = (0, 4, 11, 20, 21, 23, 43, 66, 75, 76, 82, 111, 139)
 #: Command numbers the SITL emulates, and a few it does not.
 COMMANDS = (400, 176, 22, 21, 20, 510, 511, 512, 520, 0, 1, 16, 246, 65535)
 #: Floats that break code.

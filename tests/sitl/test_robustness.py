@@ -18,7 +18,7 @@ from tests.sitl.helpers import MavPeer, NULL_SETPOINT_MASK, config
 from tests.sitl.test_endpoint import Harness, of
 
 AP = Personality.ARDUPILOT
-HANDLED = (0, 4, 11, 20, 21, 23, 43, 75, 76, 82, 111, 139)
+HANDLED = (0, 4, 11, 20, 21, 23, 43, 66, 75, 76, 82, 111, 139)
 ID_FIELD_MESSAGES = sorted(cls.msgname for cls in mavcommon.mavlink_map.values() if "id" in cls.fieldnames)
 
 

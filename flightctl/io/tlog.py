@@ -216,7 +216,8 @@ class TlogScan:
     @property
     def clean(self) -> bool:
         """Nothing was unreadable or out of order."""
-        return not (self.bad_crc or self.garbage_bytes or self.non_monotonic or self.truncated_bytes)
+        return not (self.bad_crc or self.garbage_bytes or self.non_monotonic or self.truncated_bytes
+                    or self.unknown_msgid)
 
 
 def _record_at(data, p: int, n: int, last_t, crcs: dict):
@@ -323,7 +324,8 @@ def scan_tlog(data: bytes) -> TlogScan:
 
     A record must have a plausible timestamp (years 2000-2100, within a day of the previous good
     record), a MAVLink start marker and a correct CRC (message ids outside the ``ardupilotmega``
-    dialect cannot be checked; they are kept and counted in ``unknown_msgid``).
+    dialect cannot be checked; they are kept, counted in ``unknown_msgid`` and warned about: a flipped
+    bit in a message id gives one).
 
     * At a record boundary, a frame whose framing is intact but whose CRC is wrong is dropped and
       reported ("bad CRC"); the scan goes on at the next record.
@@ -366,7 +368,11 @@ def scan_tlog(data: bytes) -> TlogScan:
                 bad_start = None
             t, size, msgid, sysid, compid = f
             if status == "unknown":
+                # no CRC_EXTRA, so no CRC check: a flipped bit in a message id lands here (82 -> 16466)
                 out.unknown_msgid += 1
+                if out.unknown_msgid <= 10:
+                    out.warnings.append(f"record at byte {ofs}: message id {msgid} is in no known MAVLink dialect, "
+                                        "so its CRC cannot be checked (damage, or a private dialect): kept")
             if last_t is not None and t < last_t:
                 out.non_monotonic += 1
                 if out.non_monotonic <= 10:
@@ -393,6 +399,8 @@ def scan_tlog(data: bytes) -> TlogScan:
         ofs += 1
     if bad_start is not None:
         close_region(n, "skipped to the end of the file")
+    if out.unknown_msgid > 10:
+        out.warnings.append(f"{out.unknown_msgid} records in all have a message id in no known dialect")
     if out.non_monotonic > 10:
         out.warnings.append(f"{out.non_monotonic} records in all go back in time")
     return out

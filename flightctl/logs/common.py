@@ -206,6 +206,80 @@ def monotonic_keep(t: np.ndarray) -> np.ndarray:
     return keep
 
 
+#: a forward time step is a jump when it exceeds both this [us] and JUMP_INTERVALS median intervals
+JUMP_MIN_US = 1_000_000
+JUMP_INTERVALS = 1000
+#: a run of samples cut off by jumps is damage when it holds at most this many samples (and at most
+#: 1/1000 of its stream): a flipped timestamp bit moves one sample, never a whole stretch of a stream
+ISOLATED_MAX = 3
+#: an IMU gap this long [us] (and over GAP_INTERVALS median intervals) is warned about
+GAP_MIN_US = 500_000
+GAP_INTERVALS = 20
+
+
+def median_interval_us(t: np.ndarray) -> float:
+    """Median of the positive steps of times ``t`` [us] (0.0 when there are none)."""
+    d = np.diff(np.asarray(t, dtype=np.int64))
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def isolated_jumps(t: np.ndarray, min_jump_us: int = JUMP_MIN_US) -> np.ndarray:
+    """Boolean mask of the samples of a non-decreasing time series ``t`` [us] that a forward time jump
+    isolates from the rest: damage, not data.
+
+    The series is cut at every step longer than ``max(min_jump_us, JUMP_INTERVALS x`` the median step``)``
+    (relative to the stream's own rate). Every piece but the largest that holds at most
+    ``max(ISOLATED_MAX, n // 1000)`` samples is flagged: one flipped bit in a timestamp moves one sample
+    far ahead (into the future of the log, e.g. t = 1.15e12 s), and a replay would tick all the way to it.
+    A real gap (a stream that stops and resumes) leaves large pieces on both sides, which are kept.
+    """
+    t = np.asarray(t, dtype=np.int64)
+    bad = np.zeros(len(t), dtype=bool)
+    if len(t) < 3:
+        return bad
+    med = median_interval_us(t)
+    cuts = np.flatnonzero(np.diff(t) > max(min_jump_us, JUMP_INTERVALS * med)) + 1
+    if cuts.size == 0:
+        return bad
+    bounds = np.concatenate(([0], cuts, [len(t)]))
+    sizes = np.diff(bounds)
+    big = int(np.argmax(sizes))
+    small = max(ISOLATED_MAX, len(t) // 1000)
+    for k in range(len(sizes)):
+        if k != big and sizes[k] <= small:
+            bad[bounds[k]:bounds[k + 1]] = True
+    return bad
+
+
+def gaps_us(t: np.ndarray) -> list:
+    """(start [us], length [us]) of each gap of a time series ``t``: a step longer than
+    ``max(GAP_MIN_US, GAP_INTERVALS x`` the median step``)``."""
+    t = np.asarray(t, dtype=np.int64)
+    if len(t) < 3:
+        return []
+    d = np.diff(t)
+    lim = max(GAP_MIN_US, GAP_INTERVALS * median_interval_us(t))
+    return [(int(t[i]), int(d[i])) for i in np.flatnonzero(d > lim)]
+
+
+def find_timestamp_offset(data: bytes | None, t_us: int) -> int | None:
+    """Byte offset of the 8-byte little-endian timestamp ``t_us`` in a ULog's bytes (a damaged time is
+    all but unique in a file), or None."""
+    if data is None:
+        return None
+    if not 0 <= t_us < 2 ** 64:
+        return None
+    b = int(t_us).to_bytes(8, "little", signed=False)
+    i = data.find(b)
+    if i < 0 and t_us >= 1 << 32:
+        # a time made of a message timestamp plus a small relative one (PX4's *_timestamp_relative):
+        # the message's timestamp shares the high five bytes
+        i = data.find(b[3:])
+        i = i - 3 if i >= 3 else -1
+    return i if i >= 0 else None
+
+
 def fmt_t(t_us: int) -> str:
     """'12.345678 s' for a time in microseconds."""
     return f"{t_us / 1e6:.6f} s"
@@ -258,8 +332,11 @@ def align_baro(baro_t: np.ndarray, baro_alt: np.ndarray, lpos_t: np.ndarray | No
 
 # ------------------------------------------------------------------------------------- assembly
 def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict, dropped_nan: dict,
-           what: str) -> tuple:
-    """Drop samples whose time goes backwards (longest monotonic run kept) or hold non-finite values."""
+           what: str, dropped_jump: dict | None = None, locate=None) -> tuple:
+    """Drop samples whose time goes backwards (longest monotonic run kept), hold non-finite values, or
+    are isolated by a forward time jump (:func:`isolated_jumps`); each with a warning. ``locate(t_us)``
+    gives the byte offset of a sample when ``offsets`` is None (or None)."""
+    dropped_jump = {} if dropped_jump is None else dropped_jump
     t = arrays[0]
     keep = monotonic_keep(t)
     nb = int(len(t) - keep.sum())
@@ -268,7 +345,10 @@ def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict
         if offsets is not None:
             where = [f"t={fmt_t(int(t[i]))} at byte offset {int(offsets[i])}" for i in bad[:MAX_LISTED]]
         else:
-            where = [f"t={fmt_t(int(t[i]))}" for i in bad[:MAX_LISTED]]
+            where = []
+            for i in bad[:MAX_LISTED].tolist():
+                ofs = locate(int(t[i])) if locate is not None and t[i] >= 1 << 32 else None
+                where.append(f"t={fmt_t(int(t[i]))}" + (f" at byte offset {ofs}" if ofs is not None else ""))
         if nb > MAX_LISTED:
             where.append(f"... ({nb - MAX_LISTED} more)")
         warnings.append(f"{what}: dropped {nb} sample(s) whose timestamp goes backwards ({', '.join(where)})")
@@ -286,6 +366,25 @@ def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict
         arrays = tuple(a[fin] for a in arrays)
         if offsets is not None:
             offsets = np.asarray(offsets)[fin]
+    t = arrays[0]
+    jump = isolated_jumps(t)
+    nj = int(jump.sum())
+    if nj:
+        bad = np.flatnonzero(jump)
+        where = []
+        for i in bad[:MAX_LISTED].tolist():
+            ofs = int(offsets[i]) if offsets is not None else (locate(int(t[i])) if locate else None)
+            step = int(t[i] - t[i - 1]) if i > 0 and not jump[i - 1] else None
+            where.append(f"t={fmt_t(int(t[i]))}" + (f", {step / 1e6:.6g} s after the previous sample" if step else "")
+                         + (f", at byte offset {ofs}" if ofs is not None else ""))
+        if nj > MAX_LISTED:
+            where.append(f"... ({nj - MAX_LISTED} more)")
+        warnings.append(f"{what}: dropped {nj} sample(s) isolated by a forward time jump (damage: "
+                        f"{'; '.join(where)})")
+        dropped_jump[name] = nj
+        arrays = tuple(a[~jump] for a in arrays)
+        if offsets is not None:
+            offsets = np.asarray(offsets)[~jump]
     return arrays, offsets
 
 
@@ -316,8 +415,21 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
     """
     dropped_back: dict = {}
     dropped_nan: dict = {}
+    dropped_jump: dict = {}
     clean: dict = {}
     labels = streams.source
+    file_bytes: list = []
+
+    def locate(t_us: int):          # a ULog's samples carry no byte offset: find the damaged time's bytes
+        if fmt != "ulog":
+            return None
+        if not file_bytes:
+            try:
+                file_bytes.append(Path(path).read_bytes())
+            except OSError:
+                file_bytes.append(None)
+        return find_timestamp_offset(file_bytes[0], t_us)
+
     for name in ("imu", "mag", "baro", "att", "lpos", "pos", "ref_alt"):
         arrs = getattr(streams, name)
         if arrs is None or len(arrs[0]) == 0:
@@ -326,9 +438,17 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
         arrs = (arrs[0].astype(np.int64),) + arrs[1:]
         what = labels.get(name, name)
         sink = [] if name in streams.derived else warnings
-        arrs, _ = _clean(name, arrs, streams.offsets.get(name), sink, dropped_back, dropped_nan, what)
+        arrs, _ = _clean(name, arrs, streams.offsets.get(name), sink, dropped_back, dropped_nan, what,
+                         dropped_jump, locate)
         if len(arrs[0]):
             clean[name] = arrs
+    file_bytes.clear()
+    info["imu_gaps"] = gaps_us(clean["imu"][0]) if "imu" in clean else []
+    for t_gap, d_gap in info["imu_gaps"][:MAX_LISTED]:
+        warnings.append(f"{labels.get('imu', 'imu')}: no IMU sample for {d_gap / 1e6:.3f} s after t={fmt_t(t_gap)} "
+                        "(a gap in the log)")
+    if len(info["imu_gaps"]) > MAX_LISTED:
+        warnings.append(f"{labels.get('imu', 'imu')}: {len(info['imu_gaps']) - MAX_LISTED} more IMU gaps")
 
     if "baro" in clean:
         bt, balt = clean["baro"]
@@ -423,6 +543,7 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
 
     info["dropped_backwards"] = dropped_back
     info["dropped_nonfinite"] = dropped_nan
+    info["dropped_jumps"] = dropped_jump
     info["sources"] = {_STREAM_KIND.get(k, k): v for k, v in labels.items() if not k.endswith("_missing")}
     return LogData(path=Path(path), fmt=fmt, autopilot=autopilot, events=events, reference=reference,
                    warnings=warnings, counts=counts, imu_rate_hz=imu_rate, t0_us=int(t0),

@@ -180,6 +180,33 @@ def _first_armed_ap_clock_us(events) -> int | None:
     return None
 
 
+#: a .tlog record isolated by a time jump longer than this [us] is damage (see _drop_time_jumps)
+TLOG_JUMP_MIN_US = 60_000_000
+
+
+def _drop_time_jumps(records: list, warnings: list) -> list:
+    """The records without those a time jump isolates from the rest (a flipped bit in a record's
+    timestamp: :func:`flightctl.logs.common.isolated_jumps` on the times in time order, with jumps of
+    at least :data:`TLOG_JUMP_MIN_US`); each dropped record is warned about with its byte offset. A
+    replay would otherwise tick through the whole jump (up to a day, which the scan still accepts)."""
+    from flightctl.logs.common import MAX_LISTED, isolated_jumps
+
+    if len(records) < 3:
+        return records
+    t = np.fromiter((r.t_us for r in records), dtype=np.int64, count=len(records))
+    order = np.argsort(t, kind="stable")
+    bad_sorted = isolated_jumps(t[order], TLOG_JUMP_MIN_US)
+    if not bad_sorted.any():
+        return records
+    bad = np.zeros(len(records), dtype=bool)
+    bad[order[bad_sorted]] = True
+    idx = np.flatnonzero(bad).tolist()
+    where = ", ".join(f"byte {records[i].offset}" for i in idx[:MAX_LISTED])
+    warnings.append(f"{len(idx)} record(s) isolated by a time jump (damage), dropped: at {where}"
+                    + (f", ... ({len(idx) - MAX_LISTED} more)" if len(idx) > MAX_LISTED else ""))
+    return [r for r, b in zip(records, bad.tolist()) if not b]
+
+
 def _read_meta(path: Path) -> dict | None:
     """The recorded options in the flight meta file next to ``path``; None when there is no such file."""
     meta = path.with_name(META_NAME)
@@ -277,7 +304,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         warnings += scan.warnings
         if not scan.records:
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
-        records = scan.records
+        records = _drop_time_jumps(scan.records, warnings)
         ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:

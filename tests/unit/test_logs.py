@@ -213,7 +213,9 @@ def test_log171_counts_and_rate(log171):
                              "PositionSample": 2383, "LocalPosition": 2383, "Heartbeat": 3}
     assert 48.0 < log171.imu_rate_hz < 51.0
     assert log171.t0_us == 11_460_000                      # TimeMS x 1000 of the first IMU
-    assert log171.warnings == []
+    # the one real gap of this log: no IMU record while it armed (72.6 s) until the motors spun up
+    assert log171.warnings == ["IMU: no IMU sample for 2.022 s after t=72.606000 s (a gap in the log)"]
+    assert log171.info["imu_gaps"] == [(72_606_000, 2_022_000)]
     assert log171.info["software"] == "APM:Copter V3.3-dev (ae3192b8)"
     assert log171.info["hardware"] == "PX4v2"
     assert log171.info["COMPASS_DEC"] == pytest.approx(0.0)   # rad, as logged

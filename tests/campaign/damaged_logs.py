@@ -1,0 +1,264 @@
+"""Damaged-log campaign: replay many damaged copies of real flight logs and measure that every one ends
+as documented (docs/replay.md: exit 0 with warnings, or 2 when nothing is usable; never a traceback),
+within a CPU budget and a memory budget relative to the undamaged replay.
+
+The damage (:func:`damage`) is seeded and reproducible: truncation, bit flips, splices (a block
+moved elsewhere, or the file cut and joined at another place), zeroed blocks and duplicated blocks.
+Each copy is replayed in a forked child of a process that has imported (and compiled) everything once,
+so a run costs only its own work; the child's CPU time and peak resident memory come from ``wait4``.
+
+Run (niced; figures in docs/reliability.md)::
+
+    nice -n 15 python -m tests.campaign.damaged_logs --copies 1000 --json damaged.json
+
+``--copies`` per log; ``--logs`` to choose the files (default: every log in tests/data/logs, and the
+golden .tlog flights for the .tlog format).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import random
+import resource
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+LOGS = ROOT / "tests" / "data" / "logs"
+GOLDEN = ROOT / "tests" / "data" / "golden"
+KINDS = ("truncate", "bitflip", "splice", "zero", "duplicate")
+#: exit codes a damaged log may end with (docs/replay.md): 0 replayed with warnings, 2 nothing usable
+ALLOWED_RC = (0, 2)
+CPU_LIMIT_S = 60.0
+
+
+def default_logs() -> list:
+    """The real logs (tests/data/logs: .ulg, .bin, .tlog) and one golden flightctl .tlog."""
+    logs = sorted(p for p in LOGS.iterdir() if p.suffix in (".ulg", ".bin", ".tlog"))
+    g = GOLDEN / "nominal" / "flight.tlog"
+    return logs + ([g] if g.exists() else [])
+
+
+def damage(data: bytes, rng: random.Random, kind: str | None = None) -> tuple:
+    """One damaged copy of ``data``: (bytes, description). ``kind`` is one of :data:`KINDS` (None: drawn).
+
+    Offsets are drawn uniformly over the file; blocks are 1 byte to 64 KiB (log-uniform), bit flips 1-8."""
+    n = len(data)
+    kind = kind or rng.choice(KINDS)
+    b = bytearray(data)
+
+    def block() -> int:
+        return max(1, min(n // 2, int(2 ** rng.uniform(0, 16))))
+
+    if kind == "truncate":
+        at = rng.randrange(0, n)
+        return bytes(b[:at]), f"truncate at {at}"
+    if kind == "bitflip":
+        flips = []
+        for _ in range(rng.randint(1, 8)):
+            at, bit = rng.randrange(n), rng.randrange(8)
+            b[at] ^= 1 << bit
+            flips.append(f"{at}:{bit}")
+        return bytes(b), "bitflip " + ",".join(flips)
+    if kind == "splice":
+        k = block()
+        src, dst = rng.randrange(0, n - k), rng.randrange(0, n)
+        if rng.random() < 0.5:                                  # a block moved elsewhere
+            chunk = b[src:src + k]
+            del b[src:src + k]
+            dst = min(dst, len(b))
+            b[dst:dst] = chunk
+            return bytes(b), f"splice move {src}+{k} -> {dst}"
+        a, c = sorted((src, dst))                               # cut and join: bytes a..c lost
+        return bytes(b[:a] + b[c:]), f"splice cut {a}..{c}"
+    if kind == "zero":
+        k = block()
+        at = rng.randrange(0, n - k)
+        b[at:at + k] = bytes(k)
+        return bytes(b), f"zero {at}+{k}"
+    if kind == "duplicate":
+        k = block()
+        at = rng.randrange(0, n - k)
+        b[at + k:at + k] = b[at:at + k]
+        return bytes(b), f"duplicate {at}+{k}"
+    raise ValueError(f"unknown damage kind {kind!r}")
+
+
+@dataclass
+class Run:
+    log: str
+    copy: int
+    damage: str
+    rc: int
+    cpu_s: float
+    maxrss_kb: int
+    traceback: bool
+    wall_s: float
+    last_line: str
+
+
+def _child(path: Path, out_dir: Path, cpu_limit_s: float, mem_limit_bytes: int) -> None:
+    """In the forked child: the replay CLI on ``path``, stdout/stderr to files; never returns."""
+    try:
+        resource.setrlimit(resource.RLIMIT_CPU, (int(cpu_limit_s) + 1, int(cpu_limit_s) + 2))
+        if mem_limit_bytes:
+            resource.setrlimit(resource.RLIMIT_AS, (mem_limit_bytes, mem_limit_bytes))
+        fd = os.open(out_dir / "output.txt", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", buffering=0), write_through=True)
+        sys.stderr = sys.stdout
+        from flightctl.cli import main
+
+        try:
+            est = [] if path.suffix == ".tlog" else ["--estimator", "raw"]     # a recording: its own options
+            rc = main(["replay", str(path), "--quiet", *est, "--compare",
+                       "--out", str(out_dir / "out"), "--json", str(out_dir / "summary.json")])
+        except SystemExit as e:
+            rc = e.code if isinstance(e.code, int) else 1
+        except BaseException:          # noqa: BLE001  (what the campaign looks for)
+            import traceback
+
+            traceback.print_exc()
+            rc = 99
+        sys.stdout.flush()
+        os._exit(int(rc) if rc is not None else 0)
+    except BaseException:              # noqa: BLE001
+        os._exit(98)
+
+
+def replay_measured(path: Path, work: Path, cpu_limit_s: float = CPU_LIMIT_S * 1.5,
+                    mem_limit_bytes: int = 4 << 30) -> tuple:
+    """Replay ``path`` in a forked child: (rc, cpu_s, maxrss_kb, output text, wall_s). A child killed by
+    its CPU limit has rc -signal."""
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    pid = os.fork()
+    if pid == 0:
+        _child(path, work, cpu_limit_s, mem_limit_bytes)
+    _, status, ru = os.wait4(pid, 0)
+    wall = time.monotonic() - t0
+    rc = os.waitstatus_to_exitcode(status)
+    text = (work / "output.txt").read_text(errors="replace") if (work / "output.txt").exists() else ""
+    return rc, ru.ru_utime + ru.ru_stime, int(ru.ru_maxrss), text, wall
+
+
+def warm_up(logs: list) -> None:
+    """Import and compile everything once in the parent (a short window of each log), so that each
+    forked child only does its own work."""
+    from flightctl.config import load_config
+    from flightctl.replay.run import ReplayOptions, replay_file
+
+    with tempfile.TemporaryDirectory() as d:
+        for log in logs:
+            try:
+                replay_file(log, lambda extra: load_config(None, overrides=list(extra)),
+                            ReplayOptions(estimator=None if log.suffix == ".tlog" else "raw",
+                                          t_end_s=None if log.suffix == ".tlog" else 100.0,
+                                          out_dir=Path(d) / "o"))
+            except Exception:             # noqa: BLE001  (a window with no sample: fine for a warm-up)
+                pass
+
+
+def campaign(logs: list, copies: int, seed: int, work: Path, progress=print, kinds=KINDS, checkpoint=None,
+             cycle: bool = False) -> dict:
+    """Replay ``copies`` damaged copies of each log (seeded; one copy of each log in turn, so that a run
+    stopped early has as many copies of every log), plus each log undamaged as the baseline.
+    ``checkpoint(results)`` is called every 10 rounds. ``cycle``: copy i gets damage kind i mod len(kinds)
+    (every kind on every log), else a kind drawn at random."""
+    results: dict = {}
+    data, rngs = {}, {}
+    for log in logs:
+        data[log.name] = log.read_bytes()
+        rngs[log.name] = random.Random(f"{seed}:{log.name}")
+        rc, cpu, rss, text, wall = replay_measured(log, work / "base")
+        base = {"rc": rc, "cpu_s": cpu, "maxrss_kb": rss, "wall_s": wall, "traceback": "Traceback" in text}
+        results[log.name] = {"baseline": base, "runs": []}
+    for i in range(copies):
+        for log in logs:
+            rng = rngs[log.name]
+            bad, what = damage(data[log.name], rng, kinds[i % len(kinds)] if cycle else rng.choice(kinds))
+            f = work / log.name
+            f.write_bytes(bad)
+            meta = log.with_name("flight.meta.json")
+            if meta.exists():            # a flightctl recording's options go with it (docs/replay.md)
+                (work / meta.name).write_bytes(meta.read_bytes())
+            rc, cpu, rss, text, wall = replay_measured(f, work / "run")
+            lines = [ln for ln in text.splitlines() if ln.strip()]
+            results[log.name]["runs"].append(asdict(Run(log.name, i, what, rc, cpu, rss, "Traceback" in text, wall,
+                                                        lines[-1] if lines else "")))
+        if progress and (i + 1) % max(1, copies // 20) == 0:
+            progress(f"{i + 1}/{copies} copies of each log")
+        if checkpoint is not None and (i + 1) % 10 == 0:
+            checkpoint(results)
+    return results
+
+
+def summarise(results: dict, cpu_limit_s: float = CPU_LIMIT_S) -> dict:
+    """Per log: copies, tracebacks, exit codes, runs over the CPU limit, CPU max, peak memory ratio."""
+    out = {}
+    for name, r in results.items():
+        runs, base = r["runs"], r["baseline"]
+        rcs: dict = {}
+        for x in runs:
+            rcs[str(x["rc"])] = rcs.get(str(x["rc"]), 0) + 1
+        out[name] = {
+            "copies": len(runs), "tracebacks": sum(x["traceback"] for x in runs),
+            "exit_codes": dict(sorted(rcs.items())),
+            "undocumented_exit": sum(x["rc"] not in ALLOWED_RC for x in runs),
+            "over_cpu_limit": sum(x["cpu_s"] > cpu_limit_s for x in runs),
+            "cpu_s_max": max((x["cpu_s"] for x in runs), default=0.0),
+            "cpu_s_baseline": base["cpu_s"], "maxrss_mb_baseline": base["maxrss_kb"] / 1024,
+            "maxrss_mb_max": max((x["maxrss_kb"] for x in runs), default=0) / 1024,
+            "memory_ratio_max": max((x["maxrss_kb"] for x in runs), default=0) / max(1, base["maxrss_kb"]),
+            "baseline_rc": base["rc"],
+        }
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.campaign.damaged_logs", description=__doc__.split("\n")[0])
+    ap.add_argument("--copies", type=int, default=1000, help="damaged copies per log (default 1000)")
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--logs", type=Path, nargs="*", default=None, help="logs to damage (default: tests/data/logs)")
+    ap.add_argument("--json", type=Path, default=None, help="write every run and the summary here")
+    args = ap.parse_args(argv)
+    if args.copies < 1:
+        ap.error("--copies must be at least 1")
+    logs = args.logs or default_logs()
+    for p in logs:
+        if not p.is_file():
+            ap.error(f"{p}: no such file")
+    if args.json is not None and args.json.is_dir():
+        ap.error(f"--json {args.json}: is a directory")
+    warm_up(logs)
+    t0 = time.monotonic()
+    def save(res: dict) -> None:
+        if args.json is not None:
+            args.json.write_text(json.dumps({"summary": summarise(res), "results": res, "seed": args.seed,
+                                             "copies_asked": args.copies}, indent=1))
+
+    with tempfile.TemporaryDirectory(prefix="damaged-logs-") as d:
+        res = campaign(logs, args.copies, args.seed, Path(d),
+                       progress=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=save)
+    summ = summarise(res)
+    for name, s in summ.items():
+        print(f"{name}: {s['copies']} copies, {s['tracebacks']} tracebacks, exit codes {s['exit_codes']}, "
+              f"{s['over_cpu_limit']} over {CPU_LIMIT_S:.0f} s CPU (max {s['cpu_s_max']:.1f} s, undamaged "
+              f"{s['cpu_s_baseline']:.1f} s), peak memory max {s['maxrss_mb_max']:.0f} MB = "
+              f"{s['memory_ratio_max']:.2f}x the undamaged {s['maxrss_mb_baseline']:.0f} MB")
+    print(f"wall time {time.monotonic() - t0:.0f} s")
+    save(res)
+    bad = any(s["tracebacks"] or s["undocumented_exit"] or s["over_cpu_limit"] or s["memory_ratio_max"] > 2.0
+              for s in summ.values())
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -29,6 +29,10 @@ ATTITUDE_QUATERNION        AttitudeSample via frames.quaternion_to_euler + BodyR
 LOCAL_POSITION_NED         PositionSample (x, y) + LocalPosition; BaroSample (-z) if
                            ``baro_from='LOCAL_POSITION_NED'``
 ALTITUDE                   BaroSample (altitude_local) if ``baro_from='ALTITUDE'`` (the default)
+RAW_IMU, SCALED_IMU,       ImuSample and MagSample where no HIGHRES_IMU comes (ArduPilot): mg, mrad/s,
+SCALED_IMU2, SCALED_IMU3   mgauss (:func:`ardupilot_imu_si`); one IMU, the lowest instance seen
+SCALED_PRESSURE, _2, _3    BaroSample where no ALTITUDE comes (ArduPilot) and ``baro_from='ALTITUDE'``:
+                           the height above the first sample from hPa and cdegC (:func:`pressure_height_m`)
 DISTANCE_SENSOR            RangeSample [m] when orientation is MAV_SENSOR_ROTATION_PITCH_270 (down)
 HEARTBEAT                  Heartbeat (autopilot kind, armed, decoded mode)
 COMMAND_ACK, STATUSTEXT,   CommandAck, StatusText, ParamValue, ExtendedSysState, SysStatus, Timesync
@@ -100,6 +104,38 @@ HIGHRES_IMU_MAG_BITS = 0x1C0            # fields_updated bits 6-8 (xmag..zmag)
 HIGHRES_IMU_PRESSURE_ALT_BIT = 1 << 11
 BARO_SOURCES = ("ALTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED")
 SIGNING_EPOCH_UNIX_S = 1420070400       # 2015-01-01T00:00:00Z
+
+# ------------------------------------------------------------------- ArduPilot IMU and pressure (pure)
+#: ArduPilot's GRAVITY_MSS [m/s^2]: RAW_IMU / SCALED_IMU* accelerations are accel * 1000 / GRAVITY_MSS [mg]
+ARDUPILOT_GRAVITY_MSS = 9.80665
+#: IMU and barometer messages of ArduPilot, by instance (0 = the primary sensor)
+ARDUPILOT_IMU_RANK = {"RAW_IMU": 0, "SCALED_IMU": 0, "SCALED_IMU2": 1, "SCALED_IMU3": 2}
+ARDUPILOT_PRESSURE_RANK = {"SCALED_PRESSURE": 0, "SCALED_PRESSURE2": 1, "SCALED_PRESSURE3": 2}
+_MG_TO_M_S2 = ARDUPILOT_GRAVITY_MSS / 1000.0
+#: ISA troposphere: temperature lapse rate [K/m] and the exponent R L / g of p(h)
+_ISA_LAPSE_K_M, _ISA_EXPONENT = 0.0065, 0.190263
+
+
+def ardupilot_imu_si(xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag) -> tuple:
+    """ArduPilot's RAW_IMU / SCALED_IMU* integers in SI: ((gyro FRD [rad/s]), (specific force FRD [m/s^2]),
+    (magnetic field FRD [gauss])).
+
+    ArduPilot fills both messages the same way (GCS_Common.cpp ``send_raw_imu`` / ``send_scaled_imu``):
+    acceleration [mg] = accel [m/s^2] x 1000 / 9.80665, rate [mrad/s] = gyro [rad/s] x 1000, and the
+    compass field in milligauss; body frame FRD, (0, 0, -1000) mg at rest (a specific force)."""
+    return ((xgyro * 1e-3, ygyro * 1e-3, zgyro * 1e-3), (xacc * _MG_TO_M_S2, yacc * _MG_TO_M_S2, zacc * _MG_TO_M_S2),
+            (xmag * 1e-3, ymag * 1e-3, zmag * 1e-3))
+
+
+def pressure_height_m(press_hpa: float, ref_hpa: float, ref_temp_c: float) -> float:
+    """Height [m, up] of static pressure ``press_hpa`` above the level where it was ``ref_hpa`` [hPa],
+    in an ISA troposphere whose temperature there is ``ref_temp_c`` [degC]:
+    h = T_ref / L (1 - (p / p_ref)^(R L / g)), L = 0.0065 K/m."""
+    t_k = ref_temp_c + 273.15
+    if not 150.0 < t_k < 400.0:          # an implausible temperature (a sensor without one): ISA's 15 degC
+        t_k = 288.15
+    return t_k / _ISA_LAPSE_K_M * (1.0 - (press_hpa / ref_hpa) ** _ISA_EXPONENT)
+
 
 # ------------------------------------------------------------------------------------ mode helpers
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
@@ -420,7 +456,11 @@ class Codec:
             "EXTENDED_SYS_STATE": self._extended_sys_state, "SYS_STATUS": self._sys_status,
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
             "SERVO_OUTPUT_RAW": self._servo_output_raw,
+            **{name: functools.partial(self._ap_imu, name) for name in ARDUPILOT_IMU_RANK},
+            **{name: functools.partial(self._ap_pressure, name) for name in ARDUPILOT_PRESSURE_RANK},
         }
+        self._ap_imu_from = self._ap_baro_from = None      # the ArduPilot IMU / barometer message used
+        self._ap_baro_ref = None                            # (hPa, degC) of its first sample
         #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
 
@@ -736,6 +776,43 @@ class Codec:
                 ev.append(_make_baro(t_us, float(m.pressure_alt)))
             else:
                 self._invalid("HIGHRES_IMU")
+
+    def _ap_imu(self, mtype: str, m, ev: list) -> None:
+        """RAW_IMU, SCALED_IMU, SCALED_IMU2, SCALED_IMU3 (ArduPilot): used only without HIGHRES_IMU, and
+        only the lowest instance seen (RAW_IMU and SCALED_IMU carry the same IMU 0 twice)."""
+        if self.stats.rx_by_type.get("HIGHRES_IMU"):
+            return
+        rank = ARDUPILOT_IMU_RANK[mtype]
+        cur = self._ap_imu_from
+        if cur is not None and mtype != cur:
+            if rank >= ARDUPILOT_IMU_RANK[cur]:
+                return
+        self._ap_imu_from = mtype
+        vals = (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag, m.ymag, m.zmag)
+        t_us = int(m.time_usec) if mtype == "RAW_IMU" else int(m.time_boot_ms) * 1000
+        gyro, acc, mag = ardupilot_imu_si(*vals)
+        ev.append(_make_imu(t_us, gyro, acc))
+        if self.mag and (m.xmag or m.ymag or m.zmag):       # all zero: no compass (ArduPilot sends zeros)
+            ev.append(_make_mag(t_us, mag))
+
+    def _ap_pressure(self, mtype: str, m, ev: list) -> None:
+        """SCALED_PRESSURE, _2, _3 (ArduPilot): a BaroSample, the height above the first sample, when the
+        barometer comes from ALTITUDE and none comes; only the lowest instance seen."""
+        if self.baro_from != "ALTITUDE" or self.stats.rx_by_type.get("ALTITUDE"):
+            return
+        cur = self._ap_baro_from
+        if cur is not None and mtype != cur:
+            if ARDUPILOT_PRESSURE_RANK[mtype] >= ARDUPILOT_PRESSURE_RANK[cur]:
+                return
+            self._ap_baro_ref = None
+        p, temp_c = float(m.press_abs), m.temperature * 0.01
+        if not (isfinite(p) and p > 0.0):
+            self._invalid(mtype)
+            return
+        self._ap_baro_from = mtype
+        if self._ap_baro_ref is None:
+            self._ap_baro_ref = (p, temp_c)
+        ev.append(_make_baro(int(m.time_boot_ms) * 1000, pressure_height_m(p, *self._ap_baro_ref)))
 
     def _attitude(self, m, ev: list) -> None:
         roll, pitch, yaw, p, q, r = m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed

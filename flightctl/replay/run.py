@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary
+from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.records import rows_array
@@ -207,6 +207,44 @@ def _drop_time_jumps(records: list, warnings: list) -> list:
     return [r for r, b in zip(records, bad.tolist()) if not b]
 
 
+#: the raw-sensor estimator integrates no IMU interval longer than ``max_imu_gap_s``; it needs its mean
+#: interval at most this fraction of it (margin for jitter): 20 Hz with the default 0.1 s
+IMU_GAP_FRACTION = 0.5
+#: IMU messages of a .tlog (HIGHRES_IMU; ArduPilot's RAW_IMU, SCALED_IMU, SCALED_IMU2, SCALED_IMU3)
+_TLOG_IMU_IDS = {105: "HIGHRES_IMU", 27: "RAW_IMU", 26: "SCALED_IMU", 116: "SCALED_IMU2", 129: "SCALED_IMU3"}
+
+
+def needed_imu_rate_hz(estimator: str, cfg) -> float:
+    """The IMU rate [Hz] an estimator needs (0.0: no such limit): the raw-sensor EKF integrates no IMU
+    interval longer than ``sensor_ekf.max_imu_gap_s``, so it needs a mean interval of at most
+    :data:`IMU_GAP_FRACTION` of that (20 Hz with the default 0.1 s). Radio telemetry (1-10 Hz) is too slow."""
+    if estimator != "raw":
+        return 0.0
+    gap_s = float(cfg.estimator.sensor_ekf.max_imu_gap_s)
+    return 1.0 / (IMU_GAP_FRACTION * gap_s) if gap_s > 0 else 0.0
+
+
+def tlog_imu_rate_hz(records: list) -> tuple:
+    """(rate [Hz], message name) of the IMU a .tlog's replay uses: HIGHRES_IMU when there is any, else the
+    most frequent of ArduPilot's IMU messages; (0.0, None) without any. Rate = (n - 1) / span."""
+    times: dict = {}
+    for r in records:
+        name = _TLOG_IMU_IDS.get(r.msgid)
+        if name is not None and not _is_ours(r):
+            times.setdefault(name, []).append(r.t_us)
+    if not times:
+        return 0.0, None
+    name = "HIGHRES_IMU" if "HIGHRES_IMU" in times else max(times, key=lambda k: len(times[k]))
+    t = times[name]
+    span = max(t) - min(t)
+    return ((len(t) - 1) / span * 1e6 if span > 0 else 0.0), name
+
+
+def _log_wait_s(span_s: float) -> float:
+    """How long a dry run of a log waits for a heartbeat or telemetry: the log's span plus a second [s]."""
+    return max(1.0, float(span_s) + 1.0)
+
+
 def _read_meta(path: Path) -> dict | None:
     """The recorded options in the flight meta file next to ``path``; None when there is no such file."""
     meta = path.with_name(META_NAME)
@@ -329,6 +367,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
         n_items = len(records)
         reference = None
+        imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
+        span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
     else:
         try:
             logdata = read_log(path, t_start_s=opts.t_start_s, t_end_s=opts.t_end_s)
@@ -341,6 +381,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         link = TimedEventLink(list(zip(logdata.event_t_us.tolist(), logdata.events)), clock)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
+        imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
+        span_s = logdata.duration_s
     cfg = load_replay_config(cfg_loader, meta)
     tau = meta.get("tau_rate_s")
     if tau is None:
@@ -353,7 +395,15 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
-        heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
+        # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
+        heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
+        telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0)
+    not_run = None
+    need_hz = needed_imu_rate_hz(est, cfg)
+    if need_hz and imu_rate_hz and imu_rate_hz < need_hz:
+        not_run = (f"IMU rate {imu_rate_hz:.1f} Hz ({imu_source or 'IMU'}) is too low for the '{est}' estimator, "
+                   f"which needs at least {need_hz:.0f} Hz: its estimate is not compared")
+        warnings.append(not_run)
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
     comp = cls(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
     trim = None
@@ -375,13 +425,15 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         reference = _reference_from_taps(comp)
     ticks = comp.tick_series()
     table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
-    missing = [k for k in comp._needed_telemetry() if k not in comp.last_t_us]
+    missing = [k for k in needed_telemetry(est) if k not in comp.last_t_us]
     if missing:
         warnings.append(f"missing message types for the '{est}' estimator: {', '.join(missing)}")
+        not_run = not_run or f"the '{est}' estimator did not run (no {', '.join(missing)} in the log)"
     return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
                         reference=reference, table=table, messages=n_items,
                         info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
-                              "t_armed_us": comp.t_armed_us, "trim_rad": trim},
+                              "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
+                              "imu_source": imu_source, "estimator_not_run": not_run},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -408,6 +460,9 @@ def compare_result(res: ReplayResult) -> dict:
     flight (take-off to the first fault) when the log shows one, with ArduPilot's AHRS trim applied."""
     from flightctl.replay.compare import compare
 
+    if res.info.get("estimator_not_run"):       # no figures for an estimator that did not run
+        return {"samples": 0, "faults": [], "note": f"no figures: the '{res.info.get('estimator')}' estimator did not "
+                "run (the warning above says why)", "not_run": res.info["estimator_not_run"]}
     return compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"))
 
 

@@ -174,9 +174,13 @@ def _cmd_replay(args) -> int:
               f"float tolerance, {sp['mismatched']} different, "
               f"{sp['missed']} missing, {sp['extra']} extra" + (f"; first: {sp['first_difference']}"
                                                                  if sp["first_difference"] else ""))
-    cmp = compare_result(res) if (args.compare or args.json) else None
+    cmp = compare_result(res)        # always: a diverging or unconverged estimate is reported (docs/replay.md)
     if args.compare:
         print(format_compare(cmp))
+    else:
+        for f in cmp.get("faults", []):
+            if f.get("ours"):
+                print(f"FAULT: {f['text']}")
     if res.table is not None and res.table.exists():
         print(f"table: {res.table}")
     if args.plot is not None and res.table is not None and res.table.exists() and len(res.ticks["t_us"]) > 1:
@@ -194,6 +198,9 @@ def _cmd_replay(args) -> int:
         print(plot_compare(cmp["series"], args.plot if args.plot is not None else out, faults=cmp["faults"]))
     if args.json:
         write_json(args.json, result_dict(res, cmp))
+    if cmp.get("estimator_faults"):
+        print("the estimate failed on this log (FAULT above): exit 1", file=sys.stderr)
+        return 1
     if sp.get("compared") == "bytes" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
         if res.warnings:
             print("warning: the replay departs from the recorded setpoints (expected after the warnings above)",

@@ -12,11 +12,20 @@ Faults (:func:`detect_faults`) are reported with their time, never raised:
 
 * ``attitude beyond limits``: the autopilot's or our roll or pitch beyond ``tilt_limit_deg`` (a flip,
   a crash, or a vehicle on its side);
-* ``estimate diverges``: our roll or pitch differs from the autopilot's by more than ``diverge_deg`` for
-  at least ``diverge_s``.
+* ``estimate diverges``: our estimate departs from the autopilot's on one axis for a while: roll or
+  pitch by more than ``diverge_deg`` for ``diverge_s``, yaw by more than ``diverge_yaw_deg`` for
+  ``diverge_s``, altitude by more than ``diverge_alt_m`` for ``diverge_alt_s`` (:func:`_runs_over`);
+  one fault per axis, naming it;
+* ``estimate never converged`` (from the replay, not from this comparison: :func:`never_converged_fault`).
+
+Faults of the estimate (``"ours": True``) are failures of the estimator on that log (``estimator_faults``
+counts them), unless they come after the vehicle's own fault (``attitude beyond limits`` of the autopilot's
+attitude: a flip or a crash), which are reported with ``"after_vehicle_fault": True``.
 
 The error figures are computed over the span before the first fault minus ``fault_margin_s`` (what a
-crash does to the attitude is not an estimation error), and also over the whole span for completeness.
+crash does to the attitude is not an estimation error), over the span after it (``after_fault``: from
+the first fault plus the margin to the end, so that a recovery, or its absence, is measured too), and
+over the whole span.
 Times are on the autopilot's (log's) clock [us]; angles ZYX Euler [rad] in, [deg] out.
 """
 
@@ -64,8 +73,44 @@ def takeoff_time_us(alt_t_us: np.ndarray, alt_m: np.ndarray, t_armed_us: int | N
     return int(alt_t_us[up[0]]) if up.size else None
 
 
+def _runs_over(t_us: np.ndarray, over: np.ndarray, min_s: float):
+    """Index of the start of the first run of True in ``over`` that lasts at least ``min_s`` [s] on the
+    times ``t_us`` [us], or None."""
+    start = None
+    for i in np.flatnonzero(np.diff(np.concatenate(([0], over.astype(np.int8), [0]))) != 0).tolist():
+        if start is None:
+            start = i                       # a run starts at i ...
+        else:
+            if (t_us[i - 1] - t_us[start]) * 1e-6 >= min_s:     # ... and ends before i
+                return start
+            start = None
+    return None
+
+
+def altitude_divergence(t_us: np.ndarray, alt_err_m: np.ndarray, limit_m: float = 3.0, min_s: float = 2.0):
+    """The ``estimate diverges`` fault of the altitude: |our altitude - the autopilot's| > ``limit_m`` [m]
+    for at least ``min_s`` [s] (times ``t_us`` [us]); None when it never does."""
+    if len(t_us) == 0:
+        return None
+    i = _runs_over(np.asarray(t_us), np.abs(np.asarray(alt_err_m)) > limit_m, min_s)
+    if i is None:
+        return None
+    return {"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": "altitude", "ours": True,
+            "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: altitude differs by more "
+                    f"than {limit_m:.1f} m for {min_s:.1f} s (peak {float(np.max(np.abs(alt_err_m))):.1f} m)"}
+
+
+def never_converged_fault(t_us: int | None, span_s: float) -> dict:
+    """The fault of a replay whose estimator never converged (the companion's arming condition never held
+    over ``span_s`` [s] of log)."""
+    return {"t_us": int(t_us or 0), "kind": "estimate never converged", "axis": "all", "ours": True,
+            "text": f"estimate never converged over the {span_s:.1f} s of the log (the companion would never "
+                    "have armed)"}
+
+
 def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np.ndarray,
-                  tilt_limit_deg: float = 60.0, diverge_deg: float = 20.0, diverge_s: float = 1.0) -> list:
+                  tilt_limit_deg: float = 60.0, diverge_deg: float = 20.0, diverge_s: float = 1.0,
+                  diverge_yaw_deg: float = 45.0) -> list:
     """Faults in a flight (see module docstring).
 
     Parameters
@@ -80,7 +125,8 @@ def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np
     Returns
     -------
     list of dict
-        ``{"t_us", "kind", "text"}``, the first occurrence of each kind, in time order.
+        ``{"t_us", "kind", "axis", "ours", "text"}``: the first ``attitude beyond limits``, and the first
+        divergence of each axis (roll, pitch, yaw), in time order.
     """
     out = []
     if len(t_us) == 0:
@@ -90,30 +136,25 @@ def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np
         beyond = np.flatnonzero((np.abs(eul[:, 0]) > lim) | (np.abs(eul[:, 1]) > lim))
         if beyond.size:
             i = int(beyond[0])
-            out.append({"t_us": int(t_us[i]), "kind": "attitude beyond limits",
+            out.append({"t_us": int(t_us[i]), "kind": "attitude beyond limits", "axis": "tilt",
+                        "ours": name == "our",
                         "text": f"attitude beyond limits at t={t_us[i] * 1e-6:.2f} s: {name} roll "
                                 f"{math.degrees(eul[i, 0]):.0f} deg, pitch {math.degrees(eul[i, 1]):.0f} deg "
                                 f"(limit {tilt_limit_deg:.0f} deg)"})
-    d = np.abs(_wrap_rad(est_euler_rad[:, :2] - ref_euler_rad[:, :2])).max(axis=1)
-    over = d > math.radians(diverge_deg)
-    start = None
-    for i in range(len(t_us)):
-        if over[i]:
-            if start is None:
-                start = i
-            if (t_us[i] - t_us[start]) * 1e-6 >= diverge_s:
-                out.append({"t_us": int(t_us[start]), "kind": "estimate diverges",
-                            "text": f"estimate diverges from the autopilot's at t={t_us[start] * 1e-6:.2f} s: "
-                                    f"roll/pitch differ by more than {diverge_deg:.0f} deg for {diverge_s:.1f} s"})
-                break
-        else:
-            start = None
+    err = np.abs(_wrap_rad(est_euler_rad - ref_euler_rad))
+    for k, axis, limit in ((0, "roll", diverge_deg), (1, "pitch", diverge_deg), (2, "yaw", diverge_yaw_deg)):
+        i = _runs_over(t_us, err[:, k] > math.radians(limit), diverge_s)
+        if i is not None:
+            out.append({"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": axis, "ours": True,
+                        "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: {axis} differs "
+                                f"by more than {limit:.0f} deg for {diverge_s:.1f} s"})
     out.sort(key=lambda f: f["t_us"])
-    # one report per kind: keep the earliest "attitude beyond limits"
+    # one report per kind and axis: keep the earliest "attitude beyond limits"
     seen, unique = set(), []
     for f in out:
-        if f["kind"] not in seen:
-            seen.add(f["kind"])
+        key = f["kind"] if f["kind"] == "attitude beyond limits" else (f["kind"], f["axis"])
+        if key not in seen:
+            seen.add(key)
             unique.append(f)
     return unique
 
@@ -124,7 +165,8 @@ def _stats_deg(err_rad: np.ndarray) -> dict:
 
 
 def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_us: int | None = None,
-            trim_rad=None, **fault_limits) -> dict:
+            trim_rad=None, extra_faults=(), diverge_alt_m: float = 3.0, diverge_alt_s: float = 2.0,
+            **fault_limits) -> dict:
     """Our estimate against the autopilot's (see module docstring).
 
     Parameters
@@ -141,6 +183,8 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     trim_rad : (x, y) or None
         The reference's body-frame trim (ArduPilot AHRS_TRIM_X/Y) [rad], applied to our estimate
         (:func:`to_trimmed_frame`) before comparing.
+    extra_faults : faults found elsewhere (:func:`never_converged_fault`), reported with the others.
+    diverge_alt_m, diverge_alt_s : the altitude divergence limit [m] and how long it must last [s].
     **fault_limits
         Passed to :func:`detect_faults`.
 
@@ -149,7 +193,9 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     dict
         ``samples``, ``span_s`` (start, end) [s], ``window_s`` (start, end) [s], ``roll_deg``,
         ``pitch_deg``, ``yaw_deg`` (each ``{"rms", "max"}`` over the window), ``alt_m`` (``{"rms", "max",
-        "offset"}`` or None), ``whole`` (the same figures over the whole span), ``faults``.
+        "offset"}`` or None), ``whole`` (the same figures over the whole span), ``after_fault`` (over the
+        span from the first fault plus the margin to the end, with its ``window_s``; None without a fault),
+        ``faults``, ``estimator_faults`` (how many of them are our estimate's).
     """
     t = np.asarray(ticks["t_us"], dtype=np.int64)
     if t.size < 2:
@@ -166,14 +212,8 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     if trim_rad is not None and any(trim_rad):
         ours = to_trimmed_frame(ours, trim_rad)
     faults = detect_faults(rt, re, ours, **fault_limits)
-    end_us = rt[-1]
-    if faults:
-        end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
     at_all = np.asarray(reference.get("alt_t_us", []), dtype=np.int64)
     av_all = np.asarray(reference.get("alt_m", []), dtype=float)
-    t_takeoff = takeoff_time_us(at_all, av_all, t_armed_us)
-    start_us = t_takeoff if t_takeoff is not None and t_takeoff < end_us else rt[0]
-    win = (rt <= end_us) & (rt >= start_us)
     err = _wrap_rad(ours - re)
 
     at, av = at_all, av_all
@@ -184,6 +224,21 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
         ours_alt = np.interp(at.astype(float), t.astype(float), alt)
         offset = float(av[0] - ours_alt[0])               # the datums, aligned at one instant
         alt_err = ours_alt + offset - av
+        f_alt = altitude_divergence(at, alt_err, diverge_alt_m, diverge_alt_s)
+        if f_alt is not None:
+            faults.append(f_alt)
+    faults = sorted(list(faults) + list(extra_faults), key=lambda f: f["t_us"])
+    crash = next((f["t_us"] for f in faults if f["kind"] == "attitude beyond limits" and not f["ours"]), None)
+    for f in faults:        # what our estimate does once the vehicle itself has flipped or crashed is reported,
+        if f["ours"] and crash is not None and f["t_us"] >= crash:       # but is no estimation failure
+            f["after_vehicle_fault"] = True
+            f["text"] += " (after the vehicle's own fault)"
+    end_us = rt[-1]
+    if faults:
+        end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
+    t_takeoff = takeoff_time_us(at_all, av_all, t_armed_us)
+    start_us = t_takeoff if t_takeoff is not None and t_takeoff < end_us else rt[0]
+    win = (rt <= end_us) & (rt >= start_us)
 
     def figures(mask_att, mask_alt) -> dict:
         d = {k: _stats_deg(err[mask_att, i]) for i, k in enumerate(("roll_deg", "pitch_deg", "yaw_deg"))}
@@ -205,7 +260,15 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     res["trim_deg"] = None if trim_rad is None else [math.degrees(v) for v in trim_rad]
     res.update(figures(win, ((at <= end_us) & (at >= start_us)) if alt_err is not None else None))
     res["whole"] = figures(np.ones(rt.size, dtype=bool), np.ones(at.size, dtype=bool) if alt_err is not None else None)
+    res["after_fault"] = None
+    if faults:
+        after_us = faults[0]["t_us"] + int(fault_margin_s * 1e6)
+        aft = rt >= after_us
+        if np.any(aft):
+            res["after_fault"] = figures(aft, (at >= after_us) if alt_err is not None else None)
+            res["after_fault"]["window_s"] = (float(rt[aft][0] * 1e-6), float(rt[aft][-1] * 1e-6))
     res["faults"] = faults
+    res["estimator_faults"] = sum(1 for f in faults if f.get("ours") and not f.get("after_vehicle_fault"))
     res["series"] = {"t_us": rt, "ref_euler_rad": re, "est_euler_rad": ours,
                      "alt_t_us": at, "ref_alt_m": av, "est_alt_m": None if alt_err is None else alt_err + av}
     return res
@@ -224,6 +287,13 @@ def format_compare(c: dict) -> str:
     a = c.get("alt_m")
     if a:
         lines.append(f"  alt   RMS {a['rms']:6.3f} m     max {a['max']:6.3f} m   (datum offset {a['offset']:+.2f} m)")
+    aft = c.get("after_fault")
+    if aft:
+        lines.append(f"  after the first fault, {aft['window_s'][0]:.1f}-{aft['window_s'][1]:.1f} s:")
+        for k in ("roll_deg", "pitch_deg", "yaw_deg"):
+            lines.append(f"    {k[:-4]:5s} RMS {aft[k]['rms']:6.2f} deg   max {aft[k]['max']:6.2f} deg")
+        if aft.get("alt_m"):
+            lines.append(f"    alt   RMS {aft['alt_m']['rms']:6.3f} m     max {aft['alt_m']['max']:6.3f} m")
     for f in c.get("faults", []):
         lines.append(f"  FAULT: {f['text']}")
     return "\n".join(lines)

@@ -42,7 +42,7 @@ from flightctl.records import rows_array
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
                                    TimedReplayLink)
-from flightctl.types import AttitudeSample
+from flightctl.types import AttitudeSample, ImuSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
 _MSG_TIMESYNC = 111
@@ -129,6 +129,15 @@ class _ReplayCompanion(Companion):
             return need
         return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
 
+    #: the estimator met the companion's arming condition (or stayed healthy in flight) at some point
+    ever_converged = False
+
+    def _converged(self) -> bool:
+        ok = Companion._converged(self)
+        if ok:
+            self.ever_converged = True
+        return ok
+
     def tick_series(self) -> dict:
         """The per-tick estimate: 't_us' (autopilot clock) [us], 'euler_rad' (n, 3) [rad], 'alt_m' [m, up]."""
         ticks = self.tick_log
@@ -157,6 +166,30 @@ class _TlogReplayCompanion(_ReplayCompanion):
     def _tap_local_position(self, e: ev.LocalPosition) -> None:
         self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
         Companion._on_local_position(self, e)
+
+
+def _tap_thrust(self, e: ImuSample) -> None:
+    """A dry run's thrust from the accelerometer: U1 = m * (-f_z) [N] (the specific force along the body's
+    down axis is -U1 / m, drag aside), the U the model-based filter is told (instead of hover thrust;
+    see :func:`_with_thrust_tap`)."""
+    fz = e.accel_frd_m_s2[2]
+    if fz < 0.0:
+        self._hover_u = (-fz * self._mass_kg, 0.0, 0.0, 0.0)
+    self._take_sample(e, "ImuSample")
+
+
+def _with_thrust_tap(cls: type) -> type:
+    """``cls`` whose ImuSample also sets the thrust a dry run tells the model-based ('kf') filter.
+
+    Nothing is sent in a dry run, so the autopilot applied its own thrust, which the log does not give;
+    told hover thrust instead, the filter's translational model predicted a constant vertical
+    acceleration error whenever the vehicle climbed, descended or hovered off its nominal thrust: an
+    altitude estimate diverging as a parabola (to 21 m in a 1 m flight of the bundled SITL, recorded at the
+    2 Hz IMU of a ground-station link), cut back by the barometer's gate resets into a sawtooth. The
+    accelerometer measures that thrust."""
+    return type(cls.__name__ + "WithThrust", (cls,), {
+        "_sample_names": {k: v for k, v in cls._sample_names.items() if k is not ImuSample},
+        "_event_handlers": {**cls._event_handlers, ImuSample: _tap_thrust}})
 
 
 _TlogReplayCompanion._sample_names = {k: v for k, v in Companion._sample_names.items() if k is not AttitudeSample}
@@ -405,7 +438,10 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                    f"which needs at least {need_hz:.0f} Hz: its estimate is not compared")
         warnings.append(not_run)
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
+    if copts.dry_run and est == "kf":
+        cls = _with_thrust_tap(cls)
     comp = cls(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
+    comp._mass_kg = cfg.vehicle.mass_kg
     trim = None
     if fmt != "tlog":
         params = logdata.info.get("params", {}) or {}
@@ -428,12 +464,15 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
     missing = [k for k in needed_telemetry(est) if k not in comp.last_t_us]
     if missing:
         warnings.append(f"missing message types for the '{est}' estimator: {', '.join(missing)}")
-        not_run = not_run or f"the '{est}' estimator did not run (no {', '.join(missing)} in the log)"
+        if "ImuSample" in missing or str(summary.message).startswith("telemetry incomplete"):
+            # (a ULog or DataFlash log starts with the kinds it has: without a barometer the attitude still runs)
+            not_run = not_run or f"the '{est}' estimator did not run (no {', '.join(missing)} in the log)"
     return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
                         reference=reference, table=table, messages=n_items,
                         info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
                               "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
-                              "imu_source": imu_source, "estimator_not_run": not_run},
+                              "imu_source": imu_source, "estimator_not_run": not_run,
+                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -458,12 +497,20 @@ def _compare_setpoints(link) -> dict:
 def compare_result(res: ReplayResult) -> dict:
     """:func:`flightctl.replay.compare.compare` of a replay: its estimate against the log's own, over the
     flight (take-off to the first fault) when the log shows one, with ArduPilot's AHRS trim applied."""
-    from flightctl.replay.compare import compare
+    from flightctl.replay.compare import compare, never_converged_fault
 
     if res.info.get("estimator_not_run"):       # no figures for an estimator that did not run
         return {"samples": 0, "faults": [], "note": f"no figures: the '{res.info.get('estimator')}' estimator did not "
                 "run (the warning above says why)", "not_run": res.info["estimator_not_run"]}
-    return compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"))
+    extra = []
+    if res.info.get("never_converged"):
+        t = res.ticks["t_us"]
+        extra.append(never_converged_fault(int(t[0]) if len(t) else None, float(res.info.get("span_s") or 0.0)))
+    c = compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"),
+                extra_faults=extra)
+    if extra and not c.get("samples"):          # nothing to compare with: the fault all the same
+        c = {**c, "faults": extra, "estimator_faults": len(extra)}
+    return c
 
 
 def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from flightctl.identify.fit import doublet
 
 AXES = ("roll", "pitch", "yaw")
+#: how far the climb's altitude reference may lead the vehicle [m]
+ALT_LEAD_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -52,9 +54,11 @@ class IdentifyPlan:
     alt_ki_per_s3: float = 1.5
     att_kp_per_s: float = 3.0
     yaw_kp_per_s: float = 1.5
-    pos_kp_per_s2: float = 0.4
-    pos_kd_per_s: float = 0.9
-    max_hold_tilt_deg: float = 4.0
+    # the pull towards the start: about 1 rad/s, a third of the attitude loop's bandwidth (a weaker one let
+    # real PX4 SIH drift 2 m on a loaded machine)
+    pos_kp_per_s2: float = 1.0
+    pos_kd_per_s: float = 1.4
+    max_hold_tilt_deg: float = 5.0
 
     def __post_init__(self) -> None:
         if not (0.3 <= self.hover_alt_m <= 5.0):
@@ -227,7 +231,9 @@ def hold_step(plan: IdentifyPlan, segments, st: HoldState, t_s: float, m: Measur
     if st.phase in ("climb", "excite", "land"):
         v_ref = 0.0
         if st.phase == "climb":
-            st.alt_ref_m = min(st.alt_ref_m + plan.climb_m_s * dt, plan.hover_alt_m)
+            # the reference leads the vehicle by at most ALT_LEAD_M (a slow spool-up or a lagging climb never
+            # leaves the vehicle far below a reference that has already arrived)
+            st.alt_ref_m = min(st.alt_ref_m + plan.climb_m_s * dt, plan.hover_alt_m, alt + ALT_LEAD_M)
             v_ref = plan.climb_m_s if st.alt_ref_m < plan.hover_alt_m else 0.0
             if st.alt_ref_m >= plan.hover_alt_m:
                 _enter(st, "excite", t_s)

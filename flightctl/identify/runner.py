@@ -45,6 +45,7 @@ class IdentifySource:
         self.lpos: list = []         # (t_us, n, e, d, vn, ve, vd)
         self.cmd: list = []          # (t_us, p, q, r, thrust, cos_tilt, phase, segment)
         self.rx_marks: list = []     # (label, newest telemetry t_us, rx_by_type copy)
+        self.start_ned = None        # local position when offboard was confirmed (on the ground) [m]
         self.land_sent_s = None
         self.land_seen = False
         self.started = False
@@ -71,6 +72,10 @@ class IdentifySource:
             if self.hover_prior is None:
                 self.hover_prior = comp.thrust.hover_thrust_norm
             comp._send(comp.codec.request_message(MAV_CMD_REQUEST_MESSAGE_AUTOPILOT_VERSION))
+            if self.lpos:
+                # heights count from where the vehicle stands now, not from the first position heard (an
+                # autopilot's altitude estimate drifts on the ground: 0.2 m before arming on PX4 SIH)
+                self.start_ned = tuple(self.lpos[-1][1:4])
         t_s = (t_us - comp.mission_t0_us) * 1e-6
         m = self._measured(comp)
         if m is None:          # (no local position or attitude yet: cannot happen after the telemetry wait)
@@ -114,10 +119,10 @@ class IdentifySource:
         return self.state.phase == "land" and comp.hb is not None and not comp.hb.armed
 
     def _measured(self, comp) -> Measured | None:
-        if not self.lpos or not self.att or comp.origin is None:
+        if not self.lpos or not self.att or self.start_ned is None:
             return None
         p = self.lpos[-1]
-        o = comp.origin
+        o = self.start_ned
         return Measured((p[1] - o[0], p[2] - o[1], p[3] - o[2]), (p[4], p[5], p[6]), tuple(self.att[-1][1:]))
 
 
@@ -235,7 +240,9 @@ def analyse(src: IdentifySource, clock_lag_us=(), g_m_s2: float = 9.81) -> Ident
 
 
 def src_origin_d(src: IdentifySource) -> float:
-    """Down coordinate of the flight's start point [m] (the first local position recorded)."""
+    """Down coordinate of the flight's start point [m] (the local position when offboard was confirmed)."""
+    if src.start_ned is not None:
+        return src.start_ned[2]
     return src.lpos[0][3] if src.lpos else 0.0
 
 

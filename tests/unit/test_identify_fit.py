@@ -184,3 +184,16 @@ def test_hold_levels_and_holds_altitude():
     st = HoldState(phase="excite", alt_ref_m=1.5, yaw_hold_rad=0.0)
     rates, _, _ = hold_step(plan, segs, st, 0.0, _m(roll_deg=5.0), 0.5)
     assert rates[0] == pytest.approx(-plan.att_kp_per_s * math.radians(5.0))
+
+
+def test_the_climb_reference_never_runs_far_ahead_of_the_vehicle():
+    """A vehicle that climbs slowly (or has not left the ground, its altitude estimate having drifted) is
+    never left far below a reference that has already reached the hover altitude."""
+    from flightctl.identify.plan import ALT_LEAD_M
+
+    plan = IdentifyPlan()
+    segs = schedule(plan)
+    st = HoldState(phase="climb", alt_ref_m=0.2)
+    for k in range(1000):                                 # 10 s at 0.3 m
+        hold_step(plan, segs, st, k * 0.01, _m(alt=0.3), 0.5)
+    assert st.phase == "climb" and st.alt_ref_m == pytest.approx(0.3 + ALT_LEAD_M)

@@ -19,8 +19,9 @@ MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 
 
 def _wait_armable(fw, timeout_s: float) -> float:
-    """Wait on ArduCopter's second serial port until SYS_STATUS reports its pre-arm checks healthy;
-    return the seconds waited (fails the test on the timeout or if the process exits)."""
+    """Wait on ArduCopter's second serial port until SYS_STATUS reports its pre-arm checks healthy and it
+    sends a local position (its EKF origin is set: pre-arm can pass a little before); return the seconds
+    waited (fails the test on the timeout or if the process exits)."""
     from pymavlink import mavutil
 
     started = time.monotonic()
@@ -28,15 +29,22 @@ def _wait_armable(fw, timeout_s: float) -> float:
                                       autoreconnect=False)
     try:
         assert conn.wait_heartbeat(timeout=30) is not None, "no heartbeat on ArduCopter's serial1"
-        conn.mav.command_long_send(conn.target_system, conn.target_component, 511, 0, 1, 500_000, 0, 0, 0, 0, 0)
+        for msg_id in (1, 32):          # SYS_STATUS, LOCAL_POSITION_NED at 2 Hz
+            conn.mav.command_long_send(conn.target_system, conn.target_component, 511, 0, msg_id, 500_000,
+                                       0, 0, 0, 0, 0)
+        armable = positioned = False
         while time.monotonic() - started < timeout_s:
             assert fw.alive(), fw.log()[-2000:]
-            m = conn.recv_match(type="SYS_STATUS", blocking=True, timeout=1.0)
+            m = conn.recv_match(type=["SYS_STATUS", "LOCAL_POSITION_NED"], blocking=True, timeout=1.0)
             if m is None:
                 continue
             bit = MAV_SYS_STATUS_PREARM_CHECK
-            if (m.onboard_control_sensors_present & m.onboard_control_sensors_enabled & bit
+            if m.get_type() == "LOCAL_POSITION_NED":
+                positioned = True
+            elif (m.onboard_control_sensors_present & m.onboard_control_sensors_enabled & bit
                     and m.onboard_control_sensors_health & bit):
+                armable = True
+            if armable and positioned:
                 return time.monotonic() - started
     finally:
         conn.close()

@@ -110,12 +110,14 @@ class Poller:
 
 
 # ------------------------------------------------------------------------------------------ numba's compile
-#: what the first run after an install costs, measured on a 2-core machine shared with other work (numba's
-#: cache cleared, ``flightctl`` against the bundled SITL: 39 s wall, 21 s of CPU time; the next run 4.5 s)
+#: what the first run after an install costs, measured on a 2-core machine (numba's cache cleared, ``flightctl``
+#: against the bundled SITL: 39 s wall, 21 s of CPU time at a load of 2.5, the next run 4.5 s; 250 s wall at a
+#: load of 15)
 FIRST_COMPILE_S = "about 40 s"
 
 NOTICE = (f"compiling flightctl's numerical kernels with numba: the first run after an install or an update does "
-          f"this once ({FIRST_COMPILE_S} on 2 cores); they are cached on disk, so later runs start in a few seconds")
+          f"this once ({FIRST_COMPILE_S} on 2 idle cores, longer on a busy machine); they are cached on disk, so "
+          f"later runs start in a few seconds")
 
 
 @contextmanager

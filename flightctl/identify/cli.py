@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import threading
 from pathlib import Path
 
 import yaml
@@ -60,7 +59,8 @@ def run(args) -> int:
     from flightctl.config import ConfigError, load_config, parse_file_override, to_dict
     from flightctl.identify import plan as plan_mod
     from flightctl.identify.runner import IdentifySource, analyse, firmware_from_tlog, identified_block, save_records
-    from flightctl.io.link import Link, LinkError
+    from flightctl import api
+    from flightctl.io.link import LinkError
 
     bad = _check_out(args.out)
     if args.json is not None and bad is None:
@@ -76,53 +76,36 @@ def run(args) -> int:
     if args.hover_prior is not None and not (0.05 <= args.hover_prior <= 0.95):
         print("flightctl identify: --hover-prior must be within [0.05, 0.95]", file=sys.stderr)
         return 2
-    if not (20.0 <= args.rate <= 500.0):
-        print("flightctl identify: --rate must be within [20, 500] Hz", file=sys.stderr)
-        return 2
     try:
         plan = plan_mod.IdentifyPlan(**kw)
     except ValueError as exc:
         print(f"flightctl identify: {exc}", file=sys.stderr)
         return 2
-    overrides = list(args.overrides)
-    if args.connect is None:
-        overrides.append(f"sitl.autopilot={args.autopilot}")
     try:
         files = dict(parse_file_override(s) for s in args.params_file)
-        cfg = load_config(args.params, files=files, overrides=overrides)
+        params = api.load_params(args.params, files, args.overrides, rate_hz=args.rate)
     except ConfigError as exc:
         print(f"flightctl identify: parameter error: {exc}", file=sys.stderr)
         return 2
-    record = args.record or new_flight_dir()
-    server = thread = link = None
-    tick_source = "wall"
-    try:
-        if args.connect is None:
-            from sitl.server import SitlServer, UdpLinkSpec
-
-            link = Link("udpin:127.0.0.1:0")
-            server = SitlServer(cfg, lockstep=True, speed=0.0,
-                                udp_links=[UdpLinkSpec("offboard", "127.0.0.1", link.local_port, 0, "onboard")],
-                                tcp_port=0, seed=args.seed, stats_interval_s=0.0)
-            server.open()
-            thread = threading.Thread(target=server.run, name="sitl", daemon=True)
-            thread.start()
-            tick_source = "telemetry"
-            print(f"bundled SITL ({args.autopilot}, lockstep) on {link.spec.device}")
-        else:
-            link = Link(args.connect)
-    except (LinkError, OSError, RuntimeError) as exc:
-        print(f"flightctl identify: {exc}", file=sys.stderr)
-        if server is not None:
-            server.request_stop()
-        if link is not None:
-            link.close()
+    except api.UsageError as exc:
+        print(f"flightctl identify: --rate {args.rate:g}: {exc}", file=sys.stderr)
         return 2
+    record = args.record or new_flight_dir()
+    try:
+        # the link (or the bundled SITL in lockstep, and a link to it) as every flight opens it
+        vehicle = api.connect(params, args.connect, sitl=None if args.connect else "lockstep",
+                              autopilot=args.autopilot, seed=args.seed)
+    except (LinkError, OSError, RuntimeError, api.UsageError) as exc:
+        print(f"flightctl identify: {exc}", file=sys.stderr)
+        return 2
+    print(vehicle.description)
+    cfg, link, tick_source, overrides = vehicle.cfg, vehicle.link, vehicle.tick_source, list(vehicle.params.overrides)
+    files = dict(vehicle.params.files)
     print(f"recording to {record}")
     src = IdentifySource(plan, hover_prior=args.hover_prior, g_m_s2=cfg.vehicle.gravity_m_s2)
     # estimator 'none': the flight holds on the autopilot's own telemetry, so the identification does
     # not depend on flightctl's filters being set up for this vehicle yet
-    opts = CompanionOptions(output="rates", estimator="none", rate_hz=args.rate, tick_source=tick_source, record_dir=record,
+    opts = CompanionOptions(output="rates", estimator="none", rate_hz=cfg.sim.control_rate_hz, tick_source=tick_source, record_dir=record,
                             status_line=False, setpoints=src, param_overrides=tuple(overrides),
                             mission_timeout_s=plan_mod.plan_duration_s(plan) + 60.0)
     comp = Companion(cfg, link, opts, log=lambda line: print(f"  | {line}"))
@@ -143,10 +126,7 @@ def run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        link.close()
-        if server is not None:
-            server.request_stop()
-            thread.join(timeout=5.0)
+        vehicle.close()
     res = analyse(src, comp.clock_lag_us, cfg.vehicle.gravity_m_s2)
     save_records(src, Path(record) / "identify.npz")
     autopilot = summary.autopilot or "unknown"

@@ -8,7 +8,7 @@ each from what the autopilot reports (not from its own estimate, which a crash m
 =============================  ==============================================  ======================================
 sign                           condition                                       cause (example)
 =============================  ==============================================  ======================================
-flip / excessive tilt          ATTITUDE tilt > ``max_tilt_deg``                "crash: tilt 97 deg > 60 deg"
+flip / excessive tilt          ATTITUDE tilt > ``max_tilt_deg``                "crash: tilt 97 deg > 80 deg"
 impact                         descending faster than ``impact_speed_m_s``     "crash: impact at 3.1 m/s descent"
                                within ``impact_height_m`` of home
 autopilot says so              STATUSTEXT containing "crash" (PX4, ArduPilot,  "crash: autopilot: Crash detected,
@@ -46,7 +46,7 @@ class CrashConfig:
         Height above home beyond which the vehicle is in the air (for the disarm-in-the-air sign) [m].
     """
 
-    max_tilt_deg: float = 60.0
+    max_tilt_deg: float = 80.0
     impact_speed_m_s: float = 2.0
     impact_height_m: float = 0.3
     air_height_m: float = 0.3

@@ -20,7 +20,7 @@ from      condition                                             to        reason
 ========  ====================================================  ========  ==============================================
 any*      stop_requests >= 2 (second Ctrl-C)                    EXIT      "operator stop twice: exit now"
 NOMINAL   stop_requests == 1 (first Ctrl-C / SIGTERM)           LAND      "operator stop: landing"
-NOMINAL   crash seen (flightctl.safety.crash: flip, impact,     LAND      "crash: tilt 97 deg > 60 deg"
+NOMINAL   crash seen (flightctl.safety.crash: flip, impact,     LAND      "crash: tilt 97 deg > 80 deg"
           the autopilot's crash STATUSTEXT, disarmed in air)
 NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot took over: mode POSCTL"
           switched mode)

@@ -172,8 +172,9 @@ def test_sigint_mid_flight_lands_and_disarms(tmp_path):
 def test_garbage_and_wrong_system_are_dropped_and_counted():
     """Random datagrams and a foreign vehicle's heartbeats sent to the companion's port during a
     lockstep flight: the flight completes, nothing is hijacked, and the link counters show them.
-    (The noise starts once the companion has locked onto the SITL's system id: the first autopilot
-    heartbeat wins, as in MAVSDK.)"""
+    (The noise starts once the companion has chosen the SITL's system id. A second autopilot heard before
+    arming stops a flight that names none, tests/integration/test_companion_faults.py: here it is named,
+    --target-system 1.)"""
     import random
     import socket
     import threading
@@ -217,7 +218,7 @@ def test_garbage_and_wrong_system_are_dropped_and_counted():
 
     noisy = threading.Thread(target=noise, daemon=True)
     try:
-        comp = Companion(cfg, link, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
+        comp = Companion(cfg, link, CompanionOptions(tick_source="telemetry", target_system=1), log=lambda _: None)
         noisy.start()
         s = comp.run()
     finally:

@@ -239,8 +239,8 @@ def test_class_equals_pure_function_and_never_returns_to_nominal(seq):
 def test_row_crash_lands_and_comes_before_a_handback():
     """A crash sign (flightctl.safety.crash) lands, with its cause as the reason, even when the crash also
     moved the autopilot out of offboard (a crashed vehicle is not a pilot's takeover)."""
-    d = engaged().update(replace(FLYING, crash="crash: tilt 97 deg > 60 deg", mode="AUTO.LAND", in_offboard=False))
-    assert (d.state, d.reason) == (LAND, "crash: tilt 97 deg > 60 deg")
+    d = engaged().update(replace(FLYING, crash="crash: tilt 97 deg > 80 deg", mode="AUTO.LAND", in_offboard=False))
+    assert (d.state, d.reason) == (LAND, "crash: tilt 97 deg > 80 deg")
     assert d.changed and d.command_land and not d.stream_setpoints
 
 

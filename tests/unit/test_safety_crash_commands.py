@@ -23,9 +23,9 @@ def test_flip_is_a_crash_and_normal_flight_is_not():
         c.on_position(k, 1.0, 0.5)
     assert not c.crashed
     c.on_attitude(200, math.radians(100), 0.0)
-    assert c.reason == "crash: tilt 100 deg > 60 deg" and c.t_us == 200
+    assert c.reason == "crash: tilt 100 deg > 80 deg" and c.t_us == 200
     c.on_attitude(300, math.pi, 0.0)                   # the first sign is kept
-    assert c.reason == "crash: tilt 100 deg > 60 deg"
+    assert c.reason == "crash: tilt 100 deg > 80 deg"
 
 
 def test_impact_near_the_ground_is_a_crash_a_fast_descent_high_up_is_not():

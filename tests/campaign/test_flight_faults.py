@@ -39,14 +39,18 @@ SCENARIOS = [
 
 
 def outcome(r) -> tuple:
-    """(kind, detail) of a flight: 'completed', 'landing failsafe', 'killed: landed', 'killed: holds level', or
-    'FAILED' (crashed, still armed after a failsafe, ended otherwise)."""
+    """(kind, detail) of a flight: 'completed', 'landing failsafe', 'killed: landed', 'killed: holds level',
+    'killed: still on the ground' (killed before it lifted off),
+    'refused before arming' (a pre-flight step never got through, the vehicle never armed), or 'FAILED'
+    (crashed, still armed after a failsafe, ended otherwise)."""
     t, s = r.truth, r.summary
     if t.crashes:
         return "FAILED", f"crashed ({t.crashes})"
     if s is None:                                 # the companion was killed
         if not t.final_armed and t.final_alt_m < 0.05:
             return "killed: landed", t.final_mode
+        if t.final_armed and t.final_alt_m < 0.05 and t.max_alt_m < 0.05:
+            return "killed: still on the ground", f"{t.final_mode}, armed"    # (killed before lifting off)
         if t.final_armed and t.final_tilt_deg < 5.0 and t.max_tilt_after_kill_deg < 45.0:
             return "killed: holds level", f"{t.final_mode} at {t.final_alt_m:.1f} m"
         return "FAILED", f"killed: armed={t.final_armed} alt={t.final_alt_m:.2f} tilt={t.final_tilt_deg:.0f}"
@@ -54,6 +58,8 @@ def outcome(r) -> tuple:
         return "completed", s.message
     if s.failsafe and not s.crashed and not t.final_armed and "landed and disarmed" in s.message:
         return "landing failsafe", s.failsafe
+    if not t.armed_seen and r.exit_code == 1:
+        return "refused before arming", s.message     # (never took off: safe, but not a flight)
     return "FAILED", f"exit {r.exit_code}: {s.message}"
 
 
@@ -62,7 +68,7 @@ def outcome(r) -> tuple:
 def test_flight_under_fault_ends_completed_or_in_a_landing_failsafe(autopilot, name, kw):
     r = fly(autopilot=autopilot, seed=1, profile=None, **kw)
     kind, detail = outcome(r)
-    assert kind != "FAILED", f"{autopilot} {name}: {detail}; truth {r.truth}"
+    assert kind not in ("FAILED", "refused before arming"), f"{autopilot} {name}: {detail}; truth {r.truth}"
     assert r.truth.max_tilt_deg < 90.0
 
 

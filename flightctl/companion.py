@@ -8,14 +8,20 @@ or SET_ACTUATOR_CONTROL_TARGET, MODEL.md §10), :mod:`flightctl.safety.failsafe`
 
 Flight sequence (each step has a timeout and a clear message when the autopilot refuses):
 
-1. wait for an autopilot HEARTBEAT, identify PX4 / ArduPilot;
+1. wait for an autopilot HEARTBEAT (the --target-system, else the first rotorcraft autopilot as component 1;
+   a second one heard before arming stops the flight), identify PX4 / ArduPilot;
 2. request the telemetry rates, read the hover thrust (MPC_THR_HOVER / MOT_THST_HOVER) and, on
-   ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust);
+   ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
+   levels the vehicle), each checked by its PARAM_VALUE;
 3. wait until every telemetry stream is fresh and the estimator has converged;
 4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
 5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
 6. fly the mission profile (mission time 0 = the tick offboard is confirmed);
 7. when the mission's landing has idled the motors on the ground: disarm, write the summary.
+
+Safety (flightctl.safety): the failsafe's table each tick; crash signs (flightctl.safety.crash) make a failsafe
+and a summary that is never completed; the land and disarm commands are re-sent until the heartbeat shows
+them (flightctl.safety.commands).
 
 Ticks: ``tick_source='wall'`` runs the control loop at ``rate_hz`` on the wall clock (a real
 vehicle); ``'telemetry'`` ticks each time the autopilot's clock (from message timestamps) has

@@ -1175,7 +1175,8 @@ class Companion:
         return self.ap_now_us()
 
     def _dry_run(self) -> None:
-        """Listen, estimate, compute and print; send nothing."""
+        """Listen, estimate, compute and print; send nothing but the telemetry requests."""
+        self._check_one_autopilot()            # (which vehicle a dry run watches must not be a guess either)
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True

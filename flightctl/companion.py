@@ -1293,7 +1293,7 @@ class Companion:
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
 META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
-             "reorder_s", "param_overrides")
+             "reorder_s", "param_overrides", "target_system", "target_component")
 
 
 #: sample type -> its kind's name (Companion.last_t_us keys); the samples of :data:`_SAMPLES`

@@ -35,14 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary
+from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.records import rows_array
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
                                    TimedReplayLink)
-from flightctl.types import AttitudeSample
+from flightctl.types import AttitudeSample, ImuSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
 _MSG_TIMESYNC = 111
@@ -59,7 +59,8 @@ class ReplayOptions:
 
     estimator : 'kf' | 'raw'; output : 'rates' | 'attitude' | 'actuator'; rate_hz : control rate [Hz];
     out_dir : directory for the table (replay.csv); t_start_s / t_end_s : a window of a ULog or
-    DataFlash log, in seconds of log time (None = all).
+    DataFlash log, in seconds of log time (None = all); watch : called once before the replay runs with a
+    function giving (items replayed so far, items in all), which another thread may call (progress).
     """
 
     estimator: str | None = None
@@ -69,6 +70,7 @@ class ReplayOptions:
     out_dir: Path | None = None
     t_start_s: float | None = None
     t_end_s: float | None = None
+    watch: object = None
 
 
 @dataclass
@@ -129,6 +131,15 @@ class _ReplayCompanion(Companion):
             return need
         return tuple(k for k in need if k in self.available)   # a dry run starts with what the log has
 
+    #: the estimator met the companion's arming condition (or stayed healthy in flight) at some point
+    ever_converged = False
+
+    def _converged(self) -> bool:
+        ok = Companion._converged(self)
+        if ok:
+            self.ever_converged = True
+        return ok
+
     def tick_series(self) -> dict:
         """The per-tick estimate: 't_us' (autopilot clock) [us], 'euler_rad' (n, 3) [rad], 'alt_m' [m, up]."""
         ticks = self.tick_log
@@ -159,6 +170,30 @@ class _TlogReplayCompanion(_ReplayCompanion):
         Companion._on_local_position(self, e)
 
 
+def _tap_thrust(self, e: ImuSample) -> None:
+    """A dry run's thrust from the accelerometer: U1 = m * (-f_z) [N] (the specific force along the body's
+    down axis is -U1 / m, drag aside), the U the model-based filter is told (instead of hover thrust;
+    see :func:`_with_thrust_tap`)."""
+    fz = e.accel_frd_m_s2[2]
+    if fz < 0.0:
+        self._hover_u = (-fz * self._mass_kg, 0.0, 0.0, 0.0)
+    self._take_sample(e, "ImuSample")
+
+
+def _with_thrust_tap(cls: type) -> type:
+    """``cls`` whose ImuSample also sets the thrust a dry run tells the model-based ('kf') filter.
+
+    Nothing is sent in a dry run, so the autopilot applied its own thrust, which the log does not give;
+    told hover thrust instead, the filter's translational model predicted a constant vertical
+    acceleration error whenever the vehicle climbed, descended or hovered off its nominal thrust: an
+    altitude estimate diverging as a parabola (to 21 m in a 1 m flight of the bundled SITL, recorded at the
+    2 Hz IMU of a ground-station link), cut back by the barometer's gate resets into a sawtooth. The
+    accelerometer measures that thrust."""
+    return type(cls.__name__ + "WithThrust", (cls,), {
+        "_sample_names": {k: v for k, v in cls._sample_names.items() if k is not ImuSample},
+        "_event_handlers": {**cls._event_handlers, ImuSample: _tap_thrust}})
+
+
 _TlogReplayCompanion._sample_names = {k: v for k, v in Companion._sample_names.items() if k is not AttitudeSample}
 _TlogReplayCompanion._event_handlers = {**Companion._event_handlers, ev.Heartbeat: _TlogReplayCompanion._tap_heartbeat,
                                         AttitudeSample: _TlogReplayCompanion._tap_attitude,
@@ -178,6 +213,71 @@ def _first_armed_ap_clock_us(events) -> int | None:
         elif kind is ev.Heartbeat and e.armed and newest is not None:
             return newest
     return None
+
+
+#: a .tlog record isolated by a time jump longer than this [us] is damage (see _drop_time_jumps)
+TLOG_JUMP_MIN_US = 60_000_000
+
+
+def _drop_time_jumps(records: list, warnings: list) -> list:
+    """The records without those a time jump isolates from the rest (a flipped bit in a record's
+    timestamp: :func:`flightctl.logs.common.isolated_jumps` on the times in time order, with jumps of
+    at least :data:`TLOG_JUMP_MIN_US`); each dropped record is warned about with its byte offset. A
+    replay would otherwise tick through the whole jump (up to a day, which the scan still accepts)."""
+    from flightctl.logs.common import MAX_LISTED, isolated_jumps
+
+    if len(records) < 3:
+        return records
+    t = np.fromiter((r.t_us for r in records), dtype=np.int64, count=len(records))
+    order = np.argsort(t, kind="stable")
+    bad_sorted = isolated_jumps(t[order], TLOG_JUMP_MIN_US)
+    if not bad_sorted.any():
+        return records
+    bad = np.zeros(len(records), dtype=bool)
+    bad[order[bad_sorted]] = True
+    idx = np.flatnonzero(bad).tolist()
+    where = ", ".join(f"byte {records[i].offset}" for i in idx[:MAX_LISTED])
+    warnings.append(f"{len(idx)} record(s) isolated by a time jump (damage), dropped: at {where}"
+                    + (f", ... ({len(idx) - MAX_LISTED} more)" if len(idx) > MAX_LISTED else ""))
+    return [r for r, b in zip(records, bad.tolist()) if not b]
+
+
+#: the raw-sensor estimator integrates no IMU interval longer than ``max_imu_gap_s``; it needs its mean
+#: interval at most this fraction of it (margin for jitter): 20 Hz with the default 0.1 s
+IMU_GAP_FRACTION = 0.5
+#: IMU messages of a .tlog (HIGHRES_IMU; ArduPilot's RAW_IMU, SCALED_IMU, SCALED_IMU2, SCALED_IMU3)
+_TLOG_IMU_IDS = {105: "HIGHRES_IMU", 27: "RAW_IMU", 26: "SCALED_IMU", 116: "SCALED_IMU2", 129: "SCALED_IMU3"}
+
+
+def needed_imu_rate_hz(estimator: str, cfg) -> float:
+    """The IMU rate [Hz] an estimator needs (0.0: no such limit): the raw-sensor EKF integrates no IMU
+    interval longer than ``sensor_ekf.max_imu_gap_s``, so it needs a mean interval of at most
+    :data:`IMU_GAP_FRACTION` of that (20 Hz with the default 0.1 s). Radio telemetry (1-10 Hz) is too slow."""
+    if estimator != "raw":
+        return 0.0
+    gap_s = float(cfg.estimator.sensor_ekf.max_imu_gap_s)
+    return 1.0 / (IMU_GAP_FRACTION * gap_s) if gap_s > 0 else 0.0
+
+
+def tlog_imu_rate_hz(records: list) -> tuple:
+    """(rate [Hz], message name) of the IMU a .tlog's replay uses: HIGHRES_IMU when there is any, else the
+    most frequent of ArduPilot's IMU messages; (0.0, None) without any. Rate = (n - 1) / span."""
+    times: dict = {}
+    for r in records:
+        name = _TLOG_IMU_IDS.get(r.msgid)
+        if name is not None and not _is_ours(r):
+            times.setdefault(name, []).append(r.t_us)
+    if not times:
+        return 0.0, None
+    name = "HIGHRES_IMU" if "HIGHRES_IMU" in times else max(times, key=lambda k: len(times[k]))
+    t = times[name]
+    span = max(t) - min(t)
+    return ((len(t) - 1) / span * 1e6 if span > 0 else 0.0), name
+
+
+def _log_wait_s(span_s: float) -> float:
+    """How long a dry run of a log waits for a heartbeat or telemetry: the log's span plus a second [s]."""
+    return max(1.0, float(span_s) + 1.0)
 
 
 def _read_meta(path: Path) -> dict | None:
@@ -277,7 +377,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         warnings += scan.warnings
         if not scan.records:
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
-        records = scan.records
+        records = _drop_time_jumps(scan.records, warnings)
         ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
@@ -302,6 +402,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
         n_items = len(records)
         reference = None
+        imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
+        span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
     else:
         try:
             logdata = read_log(path, t_start_s=opts.t_start_s, t_end_s=opts.t_end_s)
@@ -314,6 +416,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         link = TimedEventLink(list(zip(logdata.event_t_us.tolist(), logdata.events)), clock)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
+        imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
+        span_s = logdata.duration_s
     cfg = load_replay_config(cfg_loader, meta)
     tau = meta.get("tau_rate_s")
     if tau is None:
@@ -326,9 +430,20 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
-        heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
+        # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
+        heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
+        telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0)
+    not_run = None
+    need_hz = needed_imu_rate_hz(est, cfg)
+    if need_hz and imu_rate_hz and imu_rate_hz < need_hz:
+        not_run = (f"IMU rate {imu_rate_hz:.1f} Hz ({imu_source or 'IMU'}) is too low for the '{est}' estimator, "
+                   f"which needs at least {need_hz:.0f} Hz: its estimate is not compared")
+        warnings.append(not_run)
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
+    if copts.dry_run and est == "kf":
+        cls = _with_thrust_tap(cls)
     comp = cls(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
+    comp._mass_kg = cfg.vehicle.mass_kg
     trim = None
     if fmt != "tlog":
         params = logdata.info.get("params", {}) or {}
@@ -340,6 +455,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             # the accelerometer): comparing it with the autopilot's would measure nothing useful
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
+    if opts.watch is not None:
+        opts.watch(lambda: (link.i, n_items))
     summary = comp.run()
     if not comp.taps_events:        # no event tap: the arming time from the delivered events
         comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
@@ -348,13 +465,18 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         reference = _reference_from_taps(comp)
     ticks = comp.tick_series()
     table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
-    missing = [k for k in comp._needed_telemetry() if k not in comp.last_t_us]
+    missing = [k for k in needed_telemetry(est) if k not in comp.last_t_us]
     if missing:
         warnings.append(f"missing message types for the '{est}' estimator: {', '.join(missing)}")
+        if "ImuSample" in missing or str(summary.message).startswith("telemetry incomplete"):
+            # (a ULog or DataFlash log starts with the kinds it has: without a barometer the attitude still runs)
+            not_run = not_run or f"the '{est}' estimator did not run (no {', '.join(missing)} in the log)"
     return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
                         reference=reference, table=table, messages=n_items,
                         info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
-                              "t_armed_us": comp.t_armed_us, "trim_rad": trim},
+                              "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
+                              "imu_source": imu_source, "estimator_not_run": not_run,
+                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -379,9 +501,20 @@ def _compare_setpoints(link) -> dict:
 def compare_result(res: ReplayResult) -> dict:
     """:func:`flightctl.replay.compare.compare` of a replay: its estimate against the log's own, over the
     flight (take-off to the first fault) when the log shows one, with ArduPilot's AHRS trim applied."""
-    from flightctl.replay.compare import compare
+    from flightctl.replay.compare import compare, never_converged_fault
 
-    return compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"))
+    if res.info.get("estimator_not_run"):       # no figures for an estimator that did not run
+        return {"samples": 0, "faults": [], "note": f"no figures: the '{res.info.get('estimator')}' estimator did not "
+                "run (the warning above says why)", "not_run": res.info["estimator_not_run"]}
+    extra = []
+    if res.info.get("never_converged"):
+        t = res.ticks["t_us"]
+        extra.append(never_converged_fault(int(t[0]) if len(t) else None, float(res.info.get("span_s") or 0.0)))
+    c = compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"),
+                extra_faults=extra)
+    if extra and not c.get("samples"):          # nothing to compare with: the fault all the same
+        c = {**c, "faults": extra, "estimator_faults": len(extra)}
+    return c
 
 
 def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:

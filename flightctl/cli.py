@@ -34,6 +34,8 @@ COMMANDS = {
             "thrust; mission phase and failsafe bands)",
     "sitl": "the bundled SITL: the simulated quadcopter over MAVLink (same as python -m sitl)",
     "params": "print the effective parameters with their units, ranges and source files",
+    "identify": "a short, bounded flight that measures the vehicle (hover thrust, thrust curve, rate response, "
+                "telemetry) and writes a vehicle params file",
 }
 
 EXIT_CODES = "exit codes: 0 ok, 1 failure, 2 usage or input error, 3 flight ended by a failsafe, 130 interrupted"
@@ -163,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
     from sitl.cli import configure_parser as _sitl_options  # the SITL owns its options (sitl/cli.py)
 
     _sitl_options(sub.add_parser("sitl", help=COMMANDS["sitl"], epilog=EXIT_CODES))
+    from flightctl.identify.cli import configure_parser as _identify_options  # (flightctl/identify/cli.py)
+
+    _identify_options(sub.add_parser("identify", help=COMMANDS["identify"], description=COMMANDS["identify"],
+                                     epilog=EXIT_CODES))
     return parser
 
 
@@ -595,6 +601,11 @@ def _cmd_fly(argv) -> int:
             return 2
         with vehicle:
             say(vehicle.description)
+            if args.connect is not None and vehicle.cfg.vehicle.identification is None:
+                # (flightctl identify writes the block; flightctl.identify.runner)
+                print(f"flightctl: vehicle model not identified ({vehicle.cfg.sources['vehicle'].name}: "
+                      f"{vehicle.cfg.vehicle.mass_kg:g} kg, the autopilot's hover-thrust parameter): run flightctl "
+                      "identify --connect URL and fly with --params-file vehicle=FILE")
             if args.verbose:
                 for section, path in vehicle.cfg.sources.items():
                     print(f"params {section}: {path}")
@@ -674,6 +685,10 @@ def main(argv=None) -> int:
             return _cmd_replay(args)
         if args.command == "params":
             return _cmd_params(args)
+        if args.command == "identify":
+            from flightctl.identify.cli import run as _identify_run
+
+            return _identify_run(args)
         if args.command == "sitl":
             from sitl.cli import run as _sitl_run
 

@@ -187,6 +187,10 @@ class CompanionOptions:
     #: MAVLink 2 signing (--signing-key): the 32-byte key (None = unsigned) and our link id
     signing_key: bytes | None = field(default=None, repr=False)
     signing_link_id: int = 0
+    #: a setpoint source that flies instead of the mission once offboard is confirmed (flightctl identify):
+    #: ``setpoint(companion, tick, t_us) -> (Setpoint, U)``, ``over(companion) -> bool`` and, if it has one,
+    #: ``on_event(event)`` with every decoded event; None: the SMC flies the mission profile
+    setpoints: object | None = None
 
 
 @dataclass
@@ -263,6 +267,7 @@ class Companion:
         if opts.signing_key is not None:
             # sign what we send and accept only correctly signed frames (the autopilot's policy too)
             self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
+        self._event_tap = getattr(opts.setpoints, "on_event", None)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -438,6 +443,8 @@ class Companion:
         """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
         (:attr:`_sample_names`, :attr:`_event_handlers`; a subclass is looked up by its bases once and then
         cached, so that it is taken as its base type was)."""
+        if self._event_tap is not None:
+            self._event_tap(e)
         kind = type(e)
         name = self._sample_names.get(kind)
         if name is None:
@@ -760,6 +767,8 @@ class Companion:
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.setpoint(self, tick, t_us)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
@@ -1071,7 +1080,8 @@ class Companion:
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
-        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints")
+        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
+                 if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
         duration = self.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")
@@ -1099,7 +1109,7 @@ class Companion:
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
         climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m:
+        if climbed_m < 0.5 * wanted_m and self.opts.setpoints is None:    # (a setpoint source judges its own flight)
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
@@ -1118,6 +1128,8 @@ class Companion:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.over(self)
         if not self.core.controller.idle:
             return False
         on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
@@ -1138,6 +1150,16 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
+        ident = getattr(self.cfg.vehicle, "identification", None)
+        if ident is not None:
+            # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
+            # was measured on (another autopilot's figures say nothing about this one)
+            if ident.autopilot.lower() == self.hb.autopilot.lower():
+                self.thrust = mapping.ThrustCalibration.from_measurement(ident.hover_thrust, self.cfg.vehicle.mass_kg,
+                                                                         self.cfg.vehicle.gravity_m_s2)
+            else:
+                self.log(f"vehicle identified on {ident.autopilot}, not on this {self.hb.autopilot}: its "
+                         "measurements are not used")
         if self.hb.autopilot.lower() == "ardupilot":
             # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
             # flying without it confirmed would command climb rates with thrust values, so retry (the

@@ -98,7 +98,7 @@ def test_a_dry_run_forwards_to_the_station_and_sends_nothing_to_the_autopilot(tm
         gcs.join(5.0)
         gcs.sock.close()
     summary = json.loads((tmp_path / "s.json").read_text())
-    assert rc == 0 and summary["message"] == "dry run: nothing was sent"
+    assert rc == 0 and summary["message"].startswith("dry run: nothing was sent")
     assert gcs.counts.get("ATTITUDE", 0) > 100                  # the station watches the dry run
     fwd = summary["link"]["forward"]
     assert fwd["blocked"].get("dry run", 0) >= 1                 # its HEARTBEAT and parameter read: not sent

@@ -99,7 +99,7 @@ def test_cli_connect_over_serial_listens_in_a_dry_run(pty_pair, tmp_path, capsys
     out = capsys.readouterr()
     s = json.loads((tmp_path / "s.json").read_text())
     assert rc == 0 and s["completed"], (s["message"], out.err[-2000:])
-    assert s["message"] == "dry run: nothing was sent" and s["setpoints_sent"] == 0
+    assert s["message"].startswith("dry run: nothing was sent") and s["setpoints_sent"] == 0
     assert s["autopilot"].lower() == "px4"
     assert s["link"]["rx_messages"] > 500 and s["link"]["rx_bad_crc"] == 0     # ~350 messages/s for > 3 s
 

@@ -432,7 +432,11 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
         heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
-        telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0)
+        telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0,
+        # the vehicle that was flown: a recording names it; a ULog's or DataFlash log's synthesised heartbeat is
+        # system 1, component 1 whatever the airframe (a VTOL's MAV_TYPE is no rotorcraft to the chooser)
+        target_system=int(meta.get("target_system", 1 if fmt != "tlog" else 0)),
+        target_component=int(meta.get("target_component", 1 if fmt != "tlog" else 0)))
     not_run = None
     need_hz = needed_imu_rate_hz(est, cfg)
     if need_hz and imu_rate_hz and imu_rate_hz < need_hz:

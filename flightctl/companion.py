@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
@@ -61,6 +62,7 @@ CLOCKS = ("timesync", "telemetry")
 MAV_RESULT_ACCEPTED = 0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 LANDED_ON_GROUND = 1
 _COMMAND_ATTEMPTS = 8
 
@@ -74,6 +76,27 @@ ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=
 #: Telemetry the companion asks for: message id -> interval [us]
 _PARAM_SET_ATTEMPTS = 5          # PARAM_SET of GUID_OPTIONS, 1 s each
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
+#: where the altitude measurement (BaroSample) comes from, in order of preference: message id, the codec's
+#: ``baro_from`` name, and how the one-line notice names it
+ALTITUDE_SOURCES = ((141, "ALTITUDE", "ALTITUDE (141) altitude_local"),
+                    (32, "LOCAL_POSITION_NED", "LOCAL_POSITION_NED (32) -z"),
+                    (33, "GLOBAL_POSITION_INT", "GLOBAL_POSITION_INT (33) relative_alt"),
+                    (105, "HIGHRES_IMU", "HIGHRES_IMU (105) pressure_alt"))
+#: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]
+ALTITUDE_SOURCE_WAIT_S = 2.0
+_STREAM_ACK_WAIT_S = 0.5         # each SET_MESSAGE_INTERVAL waits this long for its COMMAND_ACK
+
+
+def streams_for(autopilot: str) -> dict:
+    """The telemetry requested from an autopilot (message id -> interval [us]): ArduPilot's own list
+    (:data:`flightctl.autopilots.ardupilot.STREAMS_US`: no ALTITUDE, plus ATTITUDE_TARGET), else STREAMS_US."""
+    return dict(apm.STREAMS_US) if autopilot.lower() == "ardupilot" else dict(STREAMS_US)
+
+
+def _result_name(result: int) -> str:
+    """MAV_RESULT name without its prefix, e.g. 'DENIED'."""
+    return {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+            5: "IN_PROGRESS", 6: "CANCELLED"}.get(result, str(result))
 
 
 def needed_telemetry(estimator: str) -> tuple:
@@ -81,7 +104,8 @@ def needed_telemetry(estimator: str) -> tuple:
     the autopilot's attitude and position; the raw-sensor estimator ('raw') needs the IMU and the barometer."""
     if estimator == "raw":
         return ("ImuSample", "BaroSample")
-    return ("ImuSample", "AttitudeSample", "PositionSample")
+    # (BaroSample: the altitude measurement; an estimator without one is not converged)
+    return ("ImuSample", "AttitudeSample", "PositionSample", "BaroSample")
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
@@ -136,6 +160,7 @@ class CompanionOptions:
     step_timeout_s: float = 5.0
     telemetry_timeout_s: float = 10.0
     land_timeout_s: float = 30.0
+    prearm_timeout_s: float = 60.0     # ArduPilot: keep retrying a refused arm this long
     stream_before_offboard_s: float = 1.5
     mission_timeout_s: float | None = None
     record_dir: Path | None = None
@@ -169,6 +194,7 @@ class FlightSummary:
     link: dict = field(default_factory=dict)
     estimator_rejected: dict = field(default_factory=dict)
     message: str = ""
+    refused: bool = False             # the autopilot does not take this output mode (refused before arming)
     metrics: dict = field(default_factory=dict)
 
 
@@ -247,6 +273,22 @@ class Companion:
         self.statustext: deque = deque(maxlen=20)
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
+        #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
+        self._ardupilot = False
+        #: SET_MESSAGE_INTERVAL results by message id (MAV_RESULT; None: no ack came)
+        self.stream_results: dict = {}
+        #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
+        self.altitude_source: str | None = None
+        self._altitude_given_up: list = []
+        self._altitude_chosen_us = 0
+        #: ArduPilot: the newest ATTITUDE_TARGET, and the body rates sent since (t_us, (p, q, r))
+        self.attitude_target: ev.AttitudeTarget | None = None
+        self._rates_sent: deque = deque(maxlen=400)
+        self._target_fallback = None       # (q, t_us): own integration when no ATTITUDE_TARGET comes
+        #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
+        self._idle_thrust = 0.0
+        #: ArduPilot: the landing was handed to its LAND mode for the last centimetres
+        self._land_handover = False
         self.pending: list = []
         #: the pending samples are in time order (each arrived no older than the newest before it)
         self._pending_sorted = True
@@ -402,6 +444,10 @@ class Companion:
     def _on_sys_status(self, e: ev.SysStatus) -> None:
         self.prearm_ok = e.prearm_ok
 
+    def _on_attitude_target(self, e: ev.AttitudeTarget) -> None:
+        if self.attitude_target is None or e.t_us >= self.attitude_target.t_us:
+            self.attitude_target = e
+
     def _on_timesync(self, e: ev.Timesync) -> None:
         now = self._now_us
         if self._lockstep:
@@ -512,6 +558,8 @@ class Companion:
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
+            if self._ardupilot and sp.kind == "rates":
+                self._rates_sent.append((t_us, sp.body_rates_frd_rad_s))
         elif lockstep:
             self._advance_lockstep()
         if self.opts.dry_run:
@@ -599,7 +647,7 @@ class Companion:
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
         out = tick.out
         if not self.mission_started:
-            idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
+            idle = mapping.rates_setpoint((0.0, 0.0, 0.0), self._idle_thrust, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
@@ -608,6 +656,13 @@ class Companion:
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
         output = self.opts.output
+        if output == "rates" and self._ardupilot:
+            # ArduPilot integrates body rates into its attitude target: move that target to the SMC's
+            # desired attitude (flightctl.autopilots.ardupilot)
+            q_d = mapping.attitude_quaternion(*out.euler_des_rad)
+            rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
+                                              self.opts.limits.rate_max_rad_s)
+            return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
         if output == "rates":
             est = tick.est
             rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
@@ -620,6 +675,26 @@ class Companion:
         v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
+
+    def _ardupilot_target(self, t_us: int) -> tuple:
+        """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest
+        ATTITUDE_TARGET turned by the rates sent since; without ATTITUDE_TARGET, integrated from the
+        attitude at the mission's start (said once)."""
+        at, sent = self.attitude_target, self._rates_sent
+        if at is not None:
+            while len(sent) > 1 and sent[1][0] <= at.t_us:
+                sent.popleft()               # (the one in force at at.t_us stays)
+            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
+        if self._target_fallback is None:
+            self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
+            e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)
+            self._target_fallback = (mapping.attitude_quaternion(*e), t_us)
+        q0, t0 = self._target_fallback
+        q = apm.predict_target(q0, t0, sent, t_us)
+        self._target_fallback = (q, t_us)
+        while len(sent) > 1:
+            sent.popleft()
+        return q
 
     def _failsafe_step(self, t_us: int, ap_now_us: int | None):
         """The failsafe's decision at the tick of time t_us [us] (autopilot clock), and its actions (land,
@@ -825,10 +900,19 @@ class Companion:
                  f"{'armed' if self.hb.armed else 'disarmed'}")
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        self._ardupilot = self.hb.autopilot.lower() == "ardupilot"
+        if self._ardupilot:
+            refusal = apm.refuse_output(o.output)
+            if refusal is not None:
+                self.summary.refused = True
+                raise CompanionError(refusal)
+            self.codec.rate_fields_all_or_none = True     # ArduCopter drops partly used rate fields
+        self._say_vehicle_model()
         if not o.dry_run:
-            for mid, us in STREAMS_US.items():
-                self._send(self.codec.set_message_interval(mid, us))
+            self._request_streams(streams_for(self.hb.autopilot))
             self._calibrate_thrust()
+        else:
+            self._choose_altitude_source()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
             missing = [k for k in self._needed_telemetry() if k not in self.last_t_us]
             raise CompanionError(f"telemetry incomplete after {o.telemetry_timeout_s:.0f} s: missing "
@@ -854,7 +938,8 @@ class Companion:
         except CompanionError as exc:
             raise CompanionError(f"offboard rejected: {exc}") from None
         if ardupilot:
-            arm()           # ArduPilot arms in GUIDED_NOGPS
+            self._arm_when_ready(arm)     # ArduPilot arms in GUIDED_NOGPS
+            self._wait_free_to_move()
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
@@ -875,6 +960,9 @@ class Companion:
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
+        if self._land_handover:
+            self._land_with_autopilot()
+            return
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
@@ -884,10 +972,112 @@ class Companion:
         self.summary.message = "mission completed: landed and disarmed"
         self.log(self.summary.message)
 
+    def _arm_when_ready(self, arm) -> None:
+        """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take
+        tens of seconds after boot), up to ``opts.prearm_timeout_s``; the last refusal is the error."""
+        start = self._now_us
+        while True:
+            try:
+                arm()
+                return
+            except CompanionError as exc:
+                if "denied" not in str(exc) or (self._now_us - start) * 1e-6 >= self.opts.prearm_timeout_s:
+                    raise
+                self.log(f"{exc}: retrying (pre-arm checks may still be settling)")
+                self._run_for(1.0, None, "waiting to arm")
+
+    def _wait_free_to_move(self) -> None:
+        """ArduPilot: stream a small thrust (motors spool only with a positive one) until EXTENDED_SYS_STATE
+        leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
+        t_arm = self._now_us
+        self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
+        ok = self._run_for(self.opts.step_timeout_s + 5.0,
+                           lambda: apm.free_to_move(self.hb.armed, self.landed_state), "spooling up")
+        self._idle_thrust = 0.0
+        if not ok:
+            raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.opts.step_timeout_s + 5.0:.0f} s "
+                                 f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")
+        self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
+                 "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
+
+    def _land_with_autopilot(self) -> None:
+        """ArduPilot: the last centimetres in its LAND mode (its land detector does not fire in GUIDED_NOGPS at
+        idle thrust); done when it reports ON_GROUND and disarmed."""
+        o = self.opts
+        self.mission_done = True          # leaving GUIDED_NOGPS for LAND is ours, not a pilot's
+        self.streaming = False
+        self.log(f"landing: below {apm.LAND_HANDOVER_M:.2f} m, handing over to ArduPilot's LAND mode")
+        self._command(self.codec.set_mode_ardupilot("LAND"), MAV_CMD_DO_SET_MODE, "LAND mode",
+                      accept=lambda: self.hb.in_land_mode)
+        landed = lambda: self.landed_state == LANDED_ON_GROUND and not self.hb.armed  # noqa: E731
+        if not self._run_for(o.land_timeout_s, landed, "landing in LAND mode"):
+            raise CompanionError(f"LAND mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
+                                 f"(landed_state {self.landed_state}, {'armed' if self.hb.armed else 'disarmed'})")
+        self.summary.completed = True
+        self.summary.message = "mission completed: landed (ArduPilot LAND for the last centimetres) and disarmed"
+        self.log(self.summary.message)
+
+    def _say_vehicle_model(self) -> None:
+        """One line: the vehicle model the controller uses, and whether it was identified."""
+        v = self.cfg.vehicle
+        src = self.cfg.sources.get("vehicle") if hasattr(self.cfg, "sources") else None
+        if v.identified:
+            self.log(f"vehicle model: identified ({v.identified}) from {src}")
+        else:
+            self.log(f"vehicle model: NOT identified for this vehicle ({src}); identify it with "
+                     "python -m flightctl.autopilots.identify_ardupilot and fly with --params-file vehicle=FILE")
+
+    def _request_streams(self, streams: dict) -> None:
+        """SET_MESSAGE_INTERVAL for each stream, one at a time (an ack does not say which message it is
+        for), noting each result; then choose the altitude source."""
+        for mid, us in streams.items():
+            self.acks.pop(MAV_CMD_SET_MESSAGE_INTERVAL, None)
+            self._send(self.codec.set_message_interval(mid, us))
+            self._run_for(_STREAM_ACK_WAIT_S, lambda: MAV_CMD_SET_MESSAGE_INTERVAL in self.acks, "requesting telemetry")
+            ack = self.acks.get(MAV_CMD_SET_MESSAGE_INTERVAL)
+            self.stream_results[mid] = None if ack is None else ack.result
+        self._choose_altitude_source()
+
+    def _choose_altitude_source(self, why: str | None = None) -> None:
+        """The first altitude source of :data:`ALTITUDE_SOURCES` whose request was not refused and that was
+        not given up; the codec's BaroSample then comes from it. Says so in one line when it is not the
+        first choice (why: the reason the previous one was given up)."""
+        notes = [why] if why else []
+        for mid, name, label in ALTITUDE_SOURCES:
+            if name in self._altitude_given_up:
+                continue
+            res = self.stream_results.get(mid, MAV_RESULT_ACCEPTED)
+            if res is not None and res != MAV_RESULT_ACCEPTED:
+                self._altitude_given_up.append(name)
+                notes.append(f"{label.split(' ', 1)[0]} request {_result_name(res)}")
+                continue
+            if mid not in self.stream_results and not self.opts.dry_run:
+                self._send(self.codec.set_message_interval(mid, 20_000))
+            self.altitude_source = self.codec.baro_from = name
+            self._altitude_chosen_us = self._now_us
+            if notes:
+                self.log(f"altitude: {'; '.join(notes)}: using {label}")
+            return
+        self.altitude_source = None
+        self.log(f"altitude: no source ({'; '.join(notes)}): the estimator has no altitude measurement")
+
+    def _check_altitude_stream(self) -> None:
+        """Give up an altitude source that sends nothing while the attitude comes (next one instead)."""
+        if (self.altitude_source is None or "BaroSample" in self.last_t_us or "AttitudeSample" not in self.last_t_us
+                or self._now_us - self._altitude_chosen_us < ALTITUDE_SOURCE_WAIT_S * 1e6):
+            return
+        self._altitude_given_up.append(self.altitude_source)
+        self._choose_altitude_source(f"no {self.altitude_source} in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
+
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
+        if self._ardupilot and self.last_tick is not None:
+            tick = self.last_tick[1]
+            if tick.ref.landing and self.core.controller.ground_down_m - tick.est.pos_ned_m[2] < apm.LAND_HANDOVER_M:
+                self._land_handover = True       # ArduPilot's LAND mode takes the last centimetres
+                return True
         if not self.core.controller.idle:
             return False
         on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
@@ -898,31 +1088,43 @@ class Companion:
         return needed_telemetry(self.opts.estimator)
 
     def _telemetry_ready(self) -> bool:
+        self._check_altitude_stream()
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 
     def _calibrate_thrust(self) -> None:
         name = "MOT_THST_HOVER" if self.hb.autopilot.lower() == "ardupilot" else "MPC_THR_HOVER"
         self._send(self.codec.param_request_read(name))
+        veh = self.cfg.vehicle
         if self._run_for(2.0, lambda: name in self.params, f"reading {name}"):
             v = self.params[name].value
             if 0.0 < v < 1.0:
-                self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
-                                                                   self.cfg.vehicle.gravity_m_s2, name)
-        if self.hb.autopilot.lower() == "ardupilot":
-            # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
-            # flying without it confirmed would command climb rates with thrust values, so retry (the
-            # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
-            self.params.pop("GUID_OPTIONS", None)
-            ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
+                self.thrust = mapping.ThrustCalibration.from_param(v, veh.mass_kg, veh.gravity_m_s2, name)
+        if veh.hover_thrust_norm > 0.0:
+            # the identified vehicle's hover thrust, measured in hover (ArduPilot's MOT_THST_HOVER is learned
+            # in flight and may not be converged on a fresh vehicle)
+            self.thrust = mapping.ThrustCalibration.from_measurement(veh.hover_thrust_norm, veh.mass_kg,
+                                                                     veh.gravity_m_s2)
+        if self._ardupilot:
+            self._set_ardupilot_params()
+
+    def _set_ardupilot_params(self) -> None:
+        """Set :data:`flightctl.autopilots.ardupilot.REQUIRED_PARAMS` (GUID_OPTIONS bit 3: thrust is thrust;
+        ATC_ANGLE_BOOST 0), each retried until its PARAM_VALUE confirms it; refuse to fly otherwise (thrust
+        taken as a climb rate, or boosted twice for tilt, would fly the wrong thrust)."""
+        for name, value, ptype, why in apm.REQUIRED_PARAMS:
+            self.params.pop(name, None)
+            if name == "GUID_OPTIONS":
+                ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
+            else:
+                ok = lambda n=name, v=value: n in self.params and self.params[n].value == v  # noqa: E731
             for _ in range(_PARAM_SET_ATTEMPTS):
-                self._send(self.codec.param_set("GUID_OPTIONS", 8, param_type=6))
-                if self._run_for(1.0, ok, "setting GUID_OPTIONS"):
+                self._send(self.codec.param_set(name, value, param_type=ptype))
+                if self._run_for(1.0, ok, f"setting {name}"):
                     break
             else:
-                got = self.params.get("GUID_OPTIONS")
-                raise CompanionError("GUID_OPTIONS not confirmed with bit 3 (thrust as thrust) after "
-                                     f"{_PARAM_SET_ATTEMPTS} attempts"
-                                     + (f": the autopilot reports {int(got.value)}" if got is not None else
+                got = self.params.get(name)
+                raise CompanionError(f"{name} not confirmed as {value} ({why}) after {_PARAM_SET_ATTEMPTS} attempts"
+                                     + (f": the autopilot reports {got.value:g}" if got is not None else
                                         ": no PARAM_VALUE received"))
 
     def _mission_t0(self) -> int:
@@ -1058,7 +1260,7 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
                    ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
                    ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
                    ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
-                   ev.BodyRates: None}
+                   ev.AttitudeTarget: Companion._on_attitude_target, ev.BodyRates: None}
 _UNRESOLVED, _SAMPLE = object(), object()
 
 

@@ -29,6 +29,9 @@ ATTITUDE_QUATERNION        AttitudeSample via frames.quaternion_to_euler + BodyR
 LOCAL_POSITION_NED         PositionSample (x, y) + LocalPosition; BaroSample (-z) if
                            ``baro_from='LOCAL_POSITION_NED'``
 ALTITUDE                   BaroSample (altitude_local) if ``baro_from='ALTITUDE'`` (the default)
+GLOBAL_POSITION_INT        BaroSample (relative_alt, mm -> m) if ``baro_from='GLOBAL_POSITION_INT'``
+ATTITUDE_TARGET            AttitudeTarget (the autopilot's own attitude target; ArduPilot integrates
+                           body-rate setpoints into it)
 DISTANCE_SENSOR            RangeSample [m] when orientation is MAV_SENSOR_ROTATION_PITCH_270 (down)
 HEARTBEAT                  Heartbeat (autopilot kind, armed, decoded mode)
 COMMAND_ACK, STATUSTEXT,   CommandAck, StatusText, ParamValue, ExtendedSysState, SysStatus, Timesync
@@ -65,11 +68,13 @@ from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from flightctl.autopilots.ardupilot import attitude_type_mask
 from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.frozen import maker
-from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
-                                      LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
+from flightctl.mavlink.events import (ActuatorOutputs, AttitudeTarget, BodyRates, CommandAck, ExtendedSysState,
+                                      Heartbeat, LocalPosition, ParamValue, RangeSample, StatusText, SysStatus,
+                                      Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
@@ -98,7 +103,7 @@ TYPE_MASK_ATTITUDE_YAW_FF = ATTITUDE_TARGET_IGNORE_ROLL_RATE | ATTITUDE_TARGET_I
 HIGHRES_IMU_ACCEL_GYRO_BITS = 0x3F      # fields_updated bits 0-2 (xacc..zacc) and 3-5 (xgyro..zgyro)
 HIGHRES_IMU_MAG_BITS = 0x1C0            # fields_updated bits 6-8 (xmag..zmag)
 HIGHRES_IMU_PRESSURE_ALT_BIT = 1 << 11
-BARO_SOURCES = ("ALTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED")
+BARO_SOURCES = ("ALTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 SIGNING_EPOCH_UNIX_S = 1420070400       # 2015-01-01T00:00:00Z
 
 # ------------------------------------------------------------------------------------ mode helpers
@@ -412,6 +417,9 @@ class Codec:
         #: (a replay: :func:`flightctl.io.tlog.scan_tlog` keeps no record with a wrong CRC), so the fast path
         #: does not compute it again; as for the messages without handler, which it never checks
         self.packets_crc_checked = False
+        #: ArduCopter drops a SET_ATTITUDE_TARGET whose body-rate fields are partly used: attitude setpoints
+        #: then use all three rates or none (flightctl.autopilots.ardupilot.attitude_type_mask)
+        self.rate_fields_all_or_none = False
         self._handlers = {
             "HIGHRES_IMU": self._highres_imu, "ATTITUDE": self._attitude,
             "ATTITUDE_QUATERNION": self._attitude_quaternion, "LOCAL_POSITION_NED": self._local_position,
@@ -419,7 +427,8 @@ class Codec:
             "COMMAND_ACK": self._command_ack, "STATUSTEXT": self._statustext, "PARAM_VALUE": self._param_value,
             "EXTENDED_SYS_STATE": self._extended_sys_state, "SYS_STATUS": self._sys_status,
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
-            "SERVO_OUTPUT_RAW": self._servo_output_raw,
+            "SERVO_OUTPUT_RAW": self._servo_output_raw, "GLOBAL_POSITION_INT": self._global_position_int,
+            "ATTITUDE_TARGET": self._attitude_target,
         }
         #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
@@ -780,6 +789,19 @@ class Codec:
             return
         ev.append(_make_baro(int(m.time_usec), float(m.altitude_local)))
 
+    def _global_position_int(self, m, ev: list) -> None:
+        if self.baro_from != "GLOBAL_POSITION_INT":
+            return
+        ev.append(_make_baro(int(m.time_boot_ms) * 1000, 1e-3 * m.relative_alt))
+
+    def _attitude_target(self, m, ev: list) -> None:
+        q = tuple(float(c) for c in m.q)
+        rates = (float(m.body_roll_rate), float(m.body_pitch_rate), float(m.body_yaw_rate))
+        if not (all(isfinite(c) for c in q + rates) and abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 0.01):
+            self._invalid("ATTITUDE_TARGET")
+            return
+        ev.append(AttitudeTarget(int(m.time_boot_ms) * 1000, q, rates, float(m.thrust)))
+
     def _distance_sensor(self, m, ev: list) -> None:
         if m.orientation != MAV_SENSOR_ROTATION_PITCH_270:
             return
@@ -929,6 +951,9 @@ class Codec:
             return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_RATES, (1.0, 0.0, 0.0, 0.0),
                                             sp.body_rates_frd_rad_s, sp.thrust_norm)
         if sp.kind == "attitude":
+            if self.rate_fields_all_or_none:
+                mask, rates = attitude_type_mask(sp.yaw_rate_ff_rad_s)
+                return self.set_attitude_target(sp.t_us // 1000, mask, sp.q_wxyz, rates, sp.thrust_norm)
             if sp.yaw_rate_ff_rad_s is None:
                 return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_ATTITUDE, sp.q_wxyz, (0.0, 0.0, 0.0),
                                                 sp.thrust_norm)

@@ -290,3 +290,27 @@ class ActuatorOutputs:
     values: tuple
     port: int
     active: int
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeTarget:
+    """ATTITUDE_TARGET (83): the attitude the autopilot's own attitude controller is flying to.
+
+    ArduPilot integrates body-rate setpoints into this target (flightctl.autopilots.ardupilot).
+
+    Attributes
+    ----------
+    t_us : int
+        Message time [us] (autopilot clock).
+    q_wxyz : tuple of 4 float
+        Target attitude (w, x, y, z), FRD body -> NED.
+    body_rates_frd_rad_s : tuple of 3 float
+        Target body rates (p, q, r), FRD [rad/s].
+    thrust_norm : float
+        Collective thrust the autopilot applies, 0..1 [-].
+    """
+
+    t_us: int
+    q_wxyz: tuple
+    body_rates_frd_rad_s: tuple
+    thrust_norm: float

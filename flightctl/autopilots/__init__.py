@@ -1,0 +1,1 @@
+"""Per-autopilot rules: what each autopilot accepts and how the companion talks to it."""

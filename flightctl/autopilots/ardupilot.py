@@ -1,0 +1,141 @@
+"""What ArduCopter (4.x, GUIDED_NOGPS) accepts from a companion, and the companion's mapping onto it.
+
+Pure functions and constants; the companion (flightctl.companion) does the I/O. What the firmware does,
+as read from its source (ArduCopter mode_guided.cpp, GCS_MAVLink_Copter.cpp, AC_AttitudeControl) and
+measured on ArduCopter 4.7.0-dev SITL (docs/real-drone.md, ArduPilot section):
+
+* **Setpoints.** SET_ATTITUDE_TARGET only. A message that uses some body-rate fields but not all is
+  dropped (and the mode re-initialised), so the rate bits of type_mask are all set or all clear
+  (:func:`attitude_type_mask`). SET_ACTUATOR_CONTROL_TARGET is not handled: ``--output actuator`` is
+  refused before arming (:func:`refuse_output`).
+* **Body rates** are not flown by a rate loop: ArduPilot integrates them into its attitude target and
+  flies that target with its own attitude and rate controllers. A companion that sends "measured rate
+  plus a correction" (a rate-loop mapping) therefore stacks its own attitude loop on ArduPilot's two, and
+  the target runs away from the vehicle (the 60 deg snap of the first flights). Here the companion keeps
+  the target ArduPilot integrates, from ATTITUDE_TARGET plus the rates sent since
+  (:func:`predict_target`), and sends the body rate that takes that target to the SMC's desired attitude
+  in ``TARGET_TC_S`` (:func:`rates_toward_attitude`). The SMC's outer loop (U1, phi_d, theta_d) drives
+  ArduPilot's attitude controller, as in attitude output.
+* **Thrust** goes to ``set_throttle_out(thrust, apply_angle_boost=true)``: ArduPilot divides it by
+  cos(tilt) (ATC_ANGLE_BOOST). The SMC's U1 already is the thrust magnitude for the tilted vehicle, so the
+  companion sets ATC_ANGLE_BOOST = 0 (:data:`REQUIRED_PARAMS`). The throttle is linear in thrust:
+  ArduPilot inverts its motor thrust curve (MOT_THST_EXPO) itself, so U1 maps linearly through the hover
+  thrust (measured by ``python -m flightctl.autopilots.identify_ardupilot``, else MOT_THST_HOVER).
+* **GUID_OPTIONS bit 3**: thrust is thrust, not a climb rate.
+* **Start.** Motors stay off ARMING_DELAY (2 s) after arming, then spool over MOT_SPOOL_TIME, and only
+  with a positive thrust. EXTENDED_SYS_STATE leaves ON_GROUND when the spool-up is complete: the mission
+  starts then (:func:`free_to_move`).
+* **Landing.** In GUIDED_NOGPS at idle thrust ArduPilot's land detector does not fire (it reported IN_AIR
+  for ~70 s on the ground). The companion hands over to LAND mode for the last ``LAND_HANDOVER_M``, and
+  the flight ends when EXTENDED_SYS_STATE says ON_GROUND and the heartbeat says disarmed.
+* **Altitude**: ArduPilot has no ALTITUDE (141) message (its request is DENIED): LOCAL_POSITION_NED z.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightctl.frames import quaternion_multiply
+
+#: outputs ArduCopter does not take, with the reason (refused before arming)
+REFUSED_OUTPUTS = {"actuator": "ArduCopter has no SET_ACTUATOR_CONTROL_TARGET handler (GUIDED_NOGPS takes "
+                               "SET_ATTITUDE_TARGET only); use --output rates or --output attitude"}
+
+#: parameters the companion sets before flying, (name, value, MAV_PARAM_TYPE, why)
+REQUIRED_PARAMS = (("GUID_OPTIONS", 8, 6, "bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate"),
+                   ("ATC_ANGLE_BOOST", 0, 2, "no tilt compensation on top of the SMC's U1, which has it"))
+
+#: telemetry requested from ArduPilot: message id -> interval [us]. No ALTITUDE (141): ArduPilot lacks it.
+STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 83: 20_000, 245: 50_000, 1: 200_000}
+
+#: time constant of the path on which the body-rate setpoint moves ArduPilot's attitude target to the
+#: SMC's desired attitude [s] (ArduPilot's own ATC_INPUT_TC default is 0.15 s)
+TARGET_TC_S = 0.10
+#: height above the ground below which a landing is handed to ArduPilot's LAND mode [m]
+LAND_HANDOVER_M = 0.15
+#: MAV_LANDED_STATE_ON_GROUND
+ON_GROUND = 1
+
+ATTITUDE_TYPE_MASK_NO_RATES = 7       # ignore roll, pitch and yaw rate: attitude only
+ATTITUDE_TYPE_MASK_ALL_RATES = 0      # attitude with all three body rates as feed-forward
+
+
+def refuse_output(output: str) -> str | None:
+    """The one-line refusal of an output mode ArduCopter does not take, or None if it takes it."""
+    why = REFUSED_OUTPUTS.get(output)
+    return None if why is None else f"ArduPilot (ArduCopter) does not accept --output {output}: {why}"
+
+
+def attitude_type_mask(yaw_rate_ff_rad_s: float | None) -> tuple:
+    """SET_ATTITUDE_TARGET type_mask and body rates (p, q, r) [rad/s] of an attitude setpoint for ArduCopter.
+
+    ArduCopter drops a message whose rate fields are partly used, so a yaw-rate feed-forward is sent with
+    all three rates in use (roll and pitch rate 0); without one, all three are ignored (mask 7).
+    """
+    if yaw_rate_ff_rad_s is None:
+        return ATTITUDE_TYPE_MASK_NO_RATES, (0.0, 0.0, 0.0)
+    return ATTITUDE_TYPE_MASK_ALL_RATES, (0.0, 0.0, float(yaw_rate_ff_rad_s))
+
+
+def free_to_move(armed: bool, landed_state: int | None) -> bool:
+    """True once ArduPilot has spooled up after arming (EXTENDED_SYS_STATE no longer ON_GROUND)."""
+    return bool(armed) and landed_state is not None and landed_state != ON_GROUND
+
+
+def _rotate_body(q_wxyz: tuple, rates_frd_rad_s: tuple, dt_s: float) -> tuple:
+    """q (x) exp(omega dt / 2): the attitude q after turning at body rates omega for dt [rad/s, s]."""
+    p, q, r = rates_frd_rad_s
+    n = math.sqrt(p * p + q * q + r * r)
+    a = 0.5 * n * dt_s
+    if n < 1e-12:
+        return q_wxyz
+    s = math.sin(a) / n
+    return quaternion_multiply(q_wxyz, (math.cos(a), p * s, q * s, r * s))
+
+
+def predict_target(q_reported: tuple, t_reported_us: int, sent, now_us: int) -> tuple:
+    """ArduPilot's attitude target now: the reported one turned by the body rates sent since.
+
+    Parameters
+    ----------
+    q_reported : ATTITUDE_TARGET attitude (w, x, y, z), FRD -> NED, at ``t_reported_us``.
+    t_reported_us : its time [us] (autopilot clock).
+    sent : sequence of (t_us, (p, q, r)) of the rate setpoints sent, oldest first, autopilot clock [us, rad/s];
+        each holds from its time until the next one's (ArduPilot keeps the last one).
+    now_us : the time of the prediction [us].
+
+    Returns
+    -------
+    tuple of 4 float: the predicted target (w, x, y, z), unit norm.
+    """
+    q = q_reported
+    items = list(sent)
+    for i, (t_us, rates) in enumerate(items):
+        t_end = items[i + 1][0] if i + 1 < len(items) else now_us
+        t_begin = max(t_us, t_reported_us)
+        if t_end > t_begin:
+            q = _rotate_body(q, rates, (t_end - t_begin) * 1e-6)
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def rates_toward_attitude(q_target: tuple, q_desired: tuple, tau_s: float, rate_max_rad_s=None) -> tuple:
+    """Body rates (p, q, r) [rad/s, FRD] that turn the target attitude into the desired one in about tau_s.
+
+    The rotation from target to desired, in the target's body frame, as a rotation vector (axis times
+    angle, the short way round), divided by tau_s, and clamped per axis to +-rate_max_rad_s.
+    """
+    tw, tx, ty, tz = q_target
+    ew, ex, ey, ez = quaternion_multiply((tw, -tx, -ty, -tz), q_desired)
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    vn = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if vn < 1e-12:
+        return 0.0, 0.0, 0.0
+    angle = 2.0 * math.atan2(vn, ew)
+    k = angle / (vn * tau_s)
+    rates = [ex * k, ey * k, ez * k]
+    if rate_max_rad_s is not None:
+        rates = [min(max(w, -m), m) for w, m in zip(rates, rate_max_rad_s)]
+    return tuple(float(w) for w in rates)

@@ -82,6 +82,12 @@ ALTITUDE_SOURCES = ((141, "ALTITUDE", "ALTITUDE (141) altitude_local"),
                     (32, "LOCAL_POSITION_NED", "LOCAL_POSITION_NED (32) -z"),
                     (33, "GLOBAL_POSITION_INT", "GLOBAL_POSITION_INT (33) relative_alt"),
                     (105, "HIGHRES_IMU", "HIGHRES_IMU (105) pressure_alt"))
+#: altitude sources that are the autopilot's fused estimate (centimetre-grade), not a barometer
+PRECISE_ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
+#: with one of them, the height above the pad that means lift-off [m]
+LIFTOFF_MEASURED_M = 0.08
+#: samples this much older than the newest, when the filter starts, are a link's backlog: dropped [us]
+STALE_BACKLOG_US = 1_000_000
 #: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]
 ALTITUDE_SOURCE_WAIT_S = 2.0
 _STREAM_ACK_WAIT_S = 0.5         # each SET_MESSAGE_INTERVAL waits this long for its COMMAND_ACK
@@ -279,6 +285,7 @@ class Companion:
         self.stream_results: dict = {}
         #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
         self.altitude_source: str | None = None
+        self._precise_altitude = False
         self._altitude_given_up: list = []
         self._altitude_chosen_us = 0
         #: ArduPilot: the newest ATTITUDE_TARGET, and the body rates sent since (t_us, (p, q, r))
@@ -287,6 +294,7 @@ class Companion:
         self._target_fallback = None       # (q, t_us): own integration when no ATTITUDE_TARGET comes
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
+        self._airborne_said = False
         #: ArduPilot: the landing was handed to its LAND mode for the last centimetres
         self._land_handover = False
         self.pending: list = []
@@ -533,6 +541,8 @@ class Companion:
         if t_us is None or core is None:
             self._advance_lockstep()
             return
+        if self._precise_altitude and self.mission_started and not self._airborne_said:
+            self._check_liftoff(core)
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
@@ -640,6 +650,15 @@ class Companion:
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
+        # A link's backlog: ArduPilot keeps writing a TCP/serial port while no client reads it, and a new client
+        # first gets those old bytes (seconds-old samples). The filter must not start from them (an 11 s
+        # prediction on the ground overflowed its covariance), nor the mission from an old position.
+        cutoff = self.ap_clock[0] - STALE_BACKLOG_US
+        if any(e.t_us < cutoff for e in self.pending):
+            self.pending = [e for e in self.pending if e.t_us >= cutoff]
+            self._pending_sorted = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
+            if self.pos_ned is not None:
+                self.origin = self.pos_ned
         self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
                                 self.origin, self.ap_clock[0])
 
@@ -656,10 +675,15 @@ class Companion:
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
         output = self.opts.output
+        euler_des = out.euler_des_rad
+        if self._ardupilot and self._precise_altitude and not self._airborne_said:
+            # still on the pad: level. A tilt asked for on the ground only winds up ArduPilot's rate
+            # integrators (the vehicle cannot tilt), and they throw it over at lift-off
+            euler_des = (0.0, 0.0, euler_des[2])
         if output == "rates" and self._ardupilot:
             # ArduPilot integrates body rates into its attitude target: move that target to the SMC's
             # desired attitude (flightctl.autopilots.ardupilot)
-            q_d = mapping.attitude_quaternion(*out.euler_des_rad)
+            q_d = mapping.attitude_quaternion(*euler_des)
             rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
                                               self.opts.limits.rate_max_rad_s)
             return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
@@ -670,11 +694,26 @@ class Companion:
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if output == "attitude":
             # the heading reference's rate as the yaw-rate feed-forward (non-zero while psi_d turns)
-            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us,
+            return mapping.attitude_setpoint(euler_des, self.thrust.normalize(out.u1_n), t_us,
                                              tick.ref.yaw_rate_rad_s), u_est
         v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
+
+    def _check_liftoff(self, core) -> None:
+        """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
+        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad:
+        tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
+        by half a second on ArduPilot, where the vehicle climbs slowly off the pad."""
+        est = core.estimator
+        if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
+            return
+        if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
+            self._airborne_said = True
+            self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
+            if est.declare_airborne():
+                self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
+                         "above the pad: estimator leaves its ground model")
 
     def _ardupilot_target(self, t_us: int) -> tuple:
         """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest
@@ -1054,6 +1093,7 @@ class Companion:
             if mid not in self.stream_results and not self.opts.dry_run:
                 self._send(self.codec.set_message_interval(mid, 20_000))
             self.altitude_source = self.codec.baro_from = name
+            self._precise_altitude = name in PRECISE_ALTITUDE_SOURCES
             self._altitude_chosen_us = self._now_us
             if notes:
                 self.log(f"altitude: {'; '.join(notes)}: using {label}")

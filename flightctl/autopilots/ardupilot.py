@@ -45,8 +45,9 @@ REFUSED_OUTPUTS = {"actuator": "ArduCopter has no SET_ACTUATOR_CONTROL_TARGET ha
 REQUIRED_PARAMS = (("GUID_OPTIONS", 8, 6, "bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate"),
                    ("ATC_ANGLE_BOOST", 0, 2, "no tilt compensation on top of the SMC's U1, which has it"))
 
-#: telemetry requested from ArduPilot: message id -> interval [us]. No ALTITUDE (141): ArduPilot lacks it.
-STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 83: 20_000, 245: 50_000, 1: 200_000}
+#: telemetry requested from ArduPilot: message id -> interval [us]. ALTITUDE (141) is asked for so that its
+#: refusal (ArduPilot lacks it: DENIED) is seen and the altitude source falls back at once.
+STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 83: 20_000, 245: 50_000, 1: 200_000}
 
 #: time constant of the path on which the body-rate setpoint moves ArduPilot's attitude target to the
 #: SMC's desired attitude [s] (ArduPilot's own ATC_INPUT_TC default is 0.15 s)

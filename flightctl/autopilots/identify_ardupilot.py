@@ -31,6 +31,7 @@ import numpy as np
 from flightctl.frames import euler_to_quaternion
 
 LOOP_HZ = 50.0
+THRUST_STEP = 0.06     # thrust doublet amplitude about hover [-]
 
 
 def fit_first_order_delay(t_s, u, y, max_delay_s: float = 0.2, taus=None) -> tuple:
@@ -212,10 +213,12 @@ def identify(url: str, target_alt_m: float = 1.0, log=print) -> dict:
             raise RuntimeError(f"limit: h {h:.2f} m, roll {math.degrees(v.att[2]):.1f} deg")
         return min(max(hover_param + 0.25 * (h_ref - h) + 0.12 * vz, 0.05), 0.8), h, vz
 
-    def run(seconds, h_ref, roll_cmd=None, p_cmd=None):
+    def run(seconds, h_ref, roll_cmd=None, p_cmd=None, thrust=None):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             thr, h, vz = alt_thrust(h_ref)
+            if thrust is not None:
+                thr = thrust
             if p_cmd is not None:
                 v.send_rates(p_cmd, 0.0, 0.0, thr)
             else:
@@ -245,7 +248,16 @@ def identify(url: str, target_alt_m: float = 1.0, log=print) -> dict:
         run(0.25, target_alt_m, p_cmd=-0.5)
         run(1.0, target_alt_m, p_cmd=0.0)
         i2 = len(rec["t"])
-        run(1.0, target_alt_m, roll_cmd=0.0)
+        run(1.5, target_alt_m, roll_cmd=0.0)
+        # thrust doublet about the measured hover thrust: the climb acceleration it gives (thrust curve)
+        thr = np.asarray(rec["thr"][i_hover:i0])
+        hover_now = float(np.mean(thr))
+        i3 = len(rec["t"])
+        run(0.4, target_alt_m, roll_cmd=0.0, thrust=hover_now + THRUST_STEP)
+        i4 = len(rec["t"])
+        run(0.4, target_alt_m, roll_cmd=0.0, thrust=hover_now - THRUST_STEP)
+        i5 = len(rec["t"])
+        run(1.5, target_alt_m, roll_cmd=0.0)
     finally:
         log("identify: LAND")
         v.command(176, 1.0, 9.0)
@@ -265,7 +277,14 @@ def identify(url: str, target_alt_m: float = 1.0, log=print) -> dict:
                                     np.asarray(rec["roll"][i0:i1]))
     rate_fit = fit_first_order_delay(t[i1:i2] - t[i1], np.asarray(rec["p_cmd"][i1:i2]),
                                      np.asarray(rec["p"][i1:i2]))
-    out = {"hover_thrust_norm": hover, "hover_thrust_param": float(hover_param),
+    def climb_accel(a, b):      # slope of the climb rate over the window's second half [m/s^2, up]
+        tt, vv = t[(a + b) // 2:b], -np.asarray(rec["vz"][(a + b) // 2:b])
+        return float(np.polyfit(tt, vv, 1)[0])
+    acc_up, acc_down = climb_accel(i3, i4), climb_accel(i4, i5)
+    g = 9.81
+    out = {"hover_thrust_norm": hover,
+           "thrust_step": THRUST_STEP, "accel_up_m_s2": acc_up, "accel_down_m_s2": acc_down,
+           "accel_linear_model_m_s2": g * THRUST_STEP / hover, "hover_thrust_param": float(hover_param),
            "spool_delay_s": t_free - t_arm,
            "attitude_tau_s": att_fit[0], "attitude_delay_s": att_fit[1], "attitude_gain": att_fit[2],
            "attitude_fit_rms_rad": att_fit[3],

@@ -267,6 +267,16 @@ class KalmanEstimator:
         """True while the estimator holds the vehicle on the ground (see :func:`kalman_math.landed_step`)."""
         return self._landed
 
+    def declare_airborne(self) -> bool:
+        """Lift-off known from outside (e.g. the autopilot's own fused altitude above the pad, which is far more
+        precise than the barometer the built-in test assumes): leave the ground-contact model now, as a detected
+        lift-off does. Returns True if the estimator was holding the vehicle on the ground."""
+        if not self._landed:
+            return False
+        self._landed = False
+        self._reopen_after_liftoff()
+        return True
+
     def _reopen_after_liftoff(self) -> None:
         """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
         heavier vehicle). The detection lags the real lift-off; the motion it missed is the

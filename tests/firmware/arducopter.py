@@ -1,0 +1,141 @@
+"""Helpers for flights against real ArduCopter SITL: wait until it is armable, fly flightctl's CLI against it.
+
+Also a script: ``python -m tests.firmware.arducopter --flights 5`` starts one ArduCopter instance (found as
+tests/firmware/harness.py says), flies the paper profile N times per output mode over its own TCP link, and
+prints each flight's figures and whether it met the targets (docs/real-drone.md, ArduPilot section).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tests.firmware import harness
+
+REPO = harness.REPO
+#: this vehicle's model: the identified vehicle file, and the controller and estimator tuned on it
+VEHICLE_ARGS = ("--params-file", f"vehicle={REPO}/params/vehicles/arducopter-sitl.yaml",
+                "--params-file", f"controller={REPO}/params/vehicles/arducopter-sitl-controller.yaml",
+                "--params-file", f"estimator={REPO}/params/vehicles/arducopter-sitl-estimator.yaml")
+#: the targets of a flight: settle within 5 % by this [s], overshoot at most [%], peak tilt at most [deg]
+SETTLE_S, OVERSHOOT_PCT, TILT_DEG = 3.0, 5.0, 20.0
+
+
+def wait_armable(url: str, timeout_s: float = 120.0) -> float:
+    """Wait until ArduCopter at ``url`` (a second client's link, e.g. serial1) reports its local position
+    and passing pre-arm checks (SYS_STATUS); return the seconds waited. Raises TimeoutError."""
+    from pymavlink import mavutil
+
+    start = time.monotonic()
+    deadline = start + timeout_s
+    m = None
+    while m is None:
+        try:
+            m = mavutil.mavlink_connection(url, source_system=250, source_component=190, autoreconnect=False)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"cannot connect to {url}") from None
+            time.sleep(0.5)
+    try:
+        if m.wait_heartbeat(timeout=max(1.0, deadline - time.monotonic())) is None:
+            raise TimeoutError(f"no heartbeat on {url}")
+        for mid in (32, 1):
+            m.mav.command_long_send(m.target_system, m.target_component, 511, 0, mid, 200_000, 0, 0, 0, 0, 0)
+        have_pos = prearm = False
+        while time.monotonic() < deadline:
+            msg = m.recv_match(type=["LOCAL_POSITION_NED", "SYS_STATUS"], blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                have_pos = True
+            else:
+                bit = 0x10000000
+                prearm = bool(msg.onboard_control_sensors_health & bit) or not (msg.onboard_control_sensors_present & bit)
+            if have_pos and prearm:
+                return time.monotonic() - start
+        raise TimeoutError(f"ArduCopter not armable within {timeout_s:.0f} s (local position {have_pos}, "
+                           f"pre-arm {prearm})")
+    finally:
+        m.close()
+
+
+def fly(url: str, output: str, out_dir: Path, extra=(), timeout_s: float = 240.0) -> tuple:
+    """One flight of flightctl's CLI (this checkout) against ``url``; returns (exit code, summary dict or None,
+    console text)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    js = out_dir / "summary.json"
+    cmd = [sys.executable, "-m", "flightctl", "--connect", url, "--output", output, *VEHICLE_ARGS,
+           "--record", str(out_dir / "rec"), "--json", str(js), *extra]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout_s)
+    summary = json.loads(js.read_text()) if js.exists() else None
+    return p.returncode, summary, p.stdout + p.stderr
+
+
+def target_failures(s: dict | None) -> list:
+    """What a flight summary misses of the targets (empty: all met)."""
+    if s is None:
+        return ["no summary"]
+    bad = []
+    if not s.get("completed"):
+        bad.append(f"not completed: {s.get('message')}")
+    if s.get("failsafe"):
+        bad.append(f"failsafe {s['failsafe']}")
+    if s.get("crashed"):
+        bad.append("crashed")
+    for ax in ("north", "east", "alt"):
+        t = (s.get("settle_5pct_s") or {}).get(ax)
+        if t is None or t > SETTLE_S:
+            bad.append(f"{ax} 5 % settle {t}")
+        o = (s.get("overshoot_pct") or {}).get(ax)
+        if o is None or o > OVERSHOOT_PCT:
+            bad.append(f"{ax} overshoot {o}")
+    tilt = s.get("peak_tilt_deg")
+    if tilt is None or tilt > TILT_DEG:
+        bad.append(f"peak tilt {tilt}")
+    if "disarmed" not in (s.get("message") or ""):
+        bad.append("not landed and disarmed")
+    return bad
+
+
+def line(s: dict) -> str:
+    f = lambda d: "/".join("n.s." if d.get(a) is None else f"{d[a]:.2f}" for a in ("north", "east", "alt"))  # noqa: E731
+    return (f"settle 5% {f(s['settle_5pct_s'])} s, overshoot {f(s['overshoot_pct'])} %, "
+            f"peak tilt {s['peak_tilt_deg']:.1f} deg")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tests.firmware.arducopter")
+    p.add_argument("--flights", type=int, default=5, help="flights per output mode (default 5)")
+    p.add_argument("--outputs", default="rates,attitude")
+    p.add_argument("--out", type=Path, default=Path("arducopter-series"))
+    args = p.parse_args(argv)
+    build = harness.find_arducopter()
+    if build is None:
+        print(harness.missing_reason("arducopter"))
+        return 2
+    fw = harness.start_arducopter(build)
+    ok_all = True
+    try:
+        print(f"ArduCopter instance {fw.instance} on {fw.url}; armable after {wait_armable(fw.extra['serial1_url']):.0f} s")
+        for output in args.outputs.split(","):
+            for i in range(args.flights):
+                rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}")
+                bad = target_failures(s)
+                ok_all &= not bad
+                print(f"{output} {i + 1}: exit {rc}; " + (line(s) if s and s.get("settle_5pct_s") else "")
+                      + ("; targets met" if not bad else f"; MISSED: {', '.join(bad)}"), flush=True)
+                if s is None:
+                    print(text[-2000:])
+    finally:
+        fw.stop()
+    return 0 if ok_all else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -610,7 +610,7 @@ def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
             assert item[2]._asdict() == want, spec[0]
             checked += 1
         ofs += h.size
-    assert checked == 11     # not GLOBAL_POSITION_INT (no handler: counted only) nor the three pymavlink decodes
+    assert checked == 12     # GLOBAL_POSITION_INT too (an altitude source); not the three pymavlink decodes
 
 
 def _frames(data: bytes) -> list:

@@ -165,6 +165,10 @@ class TargetError(CompanionError):
     """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
 
 
+class OutputRefused(CompanionError):
+    """The autopilot does not take the output mode asked for: refused before arming (exit 2)."""
+
+
 class HandbackError(CompanionError):
     """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
 
@@ -754,6 +758,11 @@ class Companion:
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
+        if self.opts.estimator != "raw" and "AttitudeSample" not in self.last_t_us:
+            # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
+            # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
+            # stream another client asked for)
+            return
         # A link's backlog: ArduPilot keeps writing a TCP/serial port while no client reads it, and a new client
         # first gets those old bytes (seconds-old samples). The filter must not start from them (an 11 s
         # prediction on the ground overflowed its covariance), nor the mission from an old position.
@@ -1041,7 +1050,7 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
-            self.summary.input_error = isinstance(exc, TargetError)
+            self.summary.input_error = isinstance(exc, (TargetError, OutputRefused))
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
@@ -1097,7 +1106,7 @@ class Companion:
             refusal = apm.refuse_output(o.output)
             if refusal is not None:
                 self.summary.refused = True
-                raise CompanionError(refusal)
+                raise OutputRefused(refusal)
             self.codec.rate_fields_all_or_none = True     # ArduCopter drops partly used rate fields
         self._say_vehicle_model()
         if not o.dry_run:

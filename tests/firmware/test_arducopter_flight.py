@@ -1,0 +1,116 @@
+"""flightctl against real ArduCopter SITL (found as tests/firmware/harness.py says; skipped with the reason when
+there is none): the paper profile with rate and with attitude setpoints, meeting the flight targets, over the
+firmware's TCP link and over a serial line (a socat pty pair on ArduCopter's SERIAL1), and the refusal of
+actuator setpoints before arming.
+
+One ArduCopter instance serves the whole module (it boots in about 40 s): each flight lands and disarms, and
+the next flightctl run starts from a disarmed vehicle on the pad, as a real companion would. One flight per
+output mode here (the CI budget); ``python -m tests.firmware.arducopter --flights 5`` flies the five-flight
+series of docs/real-drone.md.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.firmware import harness
+from tests.firmware.arducopter import REPO, fly, target_failures, wait_armable
+
+
+@pytest.fixture(scope="module")
+def serial_pair(tmp_path_factory):
+    """A socat pty pair: ArduCopter's SERIAL1 on one end, flightctl on the other (like a companion on a UART)."""
+    if shutil.which("socat") is None:
+        pytest.skip("socat is not installed (apt-get install socat)")
+    d = tmp_path_factory.mktemp("pty")
+    a, b = d / "fc", d / "companion"
+    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 10
+        while not (a.exists() and b.exists()):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                pytest.fail("socat did not make its pty pair")
+            time.sleep(0.05)
+        yield a, b
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+@pytest.fixture(scope="module")
+def arducopter(arducopter_build, serial_pair, tmp_path_factory):
+    """One ArduCopter instance for the module, armable; SERIAL1 on the pty pair; stopped at the end."""
+    fc_end, _ = serial_pair
+    fw = harness.start_arducopter(arducopter_build, tmp_path_factory.mktemp("arducopter"),
+                                  extra_args=("--serial1", f"uart:{fc_end}:921600"))
+    try:
+        wait_armable(fw.url)
+        yield fw
+    finally:
+        fw.stop()
+        assert not fw.alive()
+
+
+def _flight(fw, output, tmp_path, url=None):
+    rc, s, text = fly(url or fw.url, output, tmp_path)
+    assert s is not None, text[-3000:]
+    return rc, s, text
+
+
+def test_rates_flight_meets_the_targets(arducopter, tmp_path):
+    rc, s, text = _flight(arducopter, "rates", tmp_path)
+    assert target_failures(s) == [], text[-3000:]
+    assert rc == 0 and s["autopilot"] == "ArduPilot"
+    # what the companion negotiated, in one line each
+    assert "ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z" in text
+    assert "vehicle model: identified" in text
+    assert "EXTENDED_SYS_STATE left ON_GROUND" in text
+
+
+def test_attitude_flight_meets_the_targets(arducopter, tmp_path):
+    rc, s, text = _flight(arducopter, "attitude", tmp_path)
+    assert target_failures(s) == [], text[-3000:]
+    assert rc == 0
+    # every attitude setpoint used all of the body-rate fields or none (ArduCopter drops the others)
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(tmp_path / "rec" / "flight.tlog"))
+    masks = set()
+    while (msg := m.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        masks.add(msg.type_mask & 7)
+    assert masks and masks <= {0, 7}, masks
+
+
+def test_actuator_output_is_refused_before_arming(arducopter, tmp_path):
+    rc, s, text = _flight(arducopter, "actuator", tmp_path)
+    assert rc == 2 and not s["completed"] and s["refused"]
+    lines = [ln for ln in text.splitlines() if "does not accept --output actuator" in ln]
+    assert lines and "ArduPilot" in lines[0] and "actuator" in lines[0]
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(tmp_path / "rec" / "flight.tlog"))
+    sent = []
+    while (msg := m.recv_match(type=["COMMAND_LONG", "SET_ACTUATOR_CONTROL_TARGET", "SET_ATTITUDE_TARGET"])) is not None:
+        if msg.get_srcSystem() == 245:
+            sent.append(msg.get_type() if msg.get_type() != "COMMAND_LONG" else msg.command)
+    assert 400 not in sent and "SET_ACTUATOR_CONTROL_TARGET" not in sent, sent
+
+
+def test_rates_flight_over_a_serial_line(arducopter, serial_pair, tmp_path):
+    """The companion on a UART: ArduCopter's SERIAL1 at 921600 baud through a pty pair."""
+    _, companion_end = serial_pair
+    rc, s, text = _flight(arducopter, "rates", tmp_path, url=f"{companion_end},921600")
+    assert target_failures(s) == [], text[-3000:]
+    assert rc == 0 and s["link"]["rx_messages"] > 1000

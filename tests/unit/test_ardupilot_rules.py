@@ -1,0 +1,157 @@
+"""ArduPilot's rules (flightctl.autopilots.ardupilot) and the companion's use of them: type_mask all-or-none,
+the attitude-target model of rate output, refused outputs, the spool-up signal, the altitude source
+negotiation, a link's stale backlog and the heading at the start."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from flightctl.autopilots import ardupilot as apm
+from flightctl.companion import Companion, CompanionOptions
+from flightctl.config import load_config
+from flightctl.control import mapping
+from flightctl.frames import euler_to_quaternion, quaternion_to_euler
+from flightctl.mavlink import events as ev
+from flightctl.mavlink.codec import Codec
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
+
+CFG = load_config()
+
+
+class _Sink:
+    def __init__(self):
+        self.sent = []
+
+    def send(self, data):
+        self.sent.append(bytes(data))
+
+
+def _decode(data: bytes):
+    return mavlink2.MAVLink(None).decode(bytearray(data))
+
+
+# ----------------------------------------------------------------------------------------- type_mask
+def test_attitude_setpoints_use_all_rate_fields_or_none_on_ardupilot():
+    sp_ff = mapping.attitude_setpoint((0.1, -0.05, 1.0), 0.4, 1000, yaw_rate_ff_rad_s=0.3)
+    sp = mapping.attitude_setpoint((0.1, -0.05, 1.0), 0.4, 1000)
+    c = Codec()
+    assert _decode(c.encode_setpoint(sp_ff)).type_mask == 3          # PX4 / imitation: yaw-rate feed-forward
+    c.rate_fields_all_or_none = True
+    m = _decode(c.encode_setpoint(sp_ff))
+    assert m.type_mask & 7 == 0 and m.body_yaw_rate == pytest.approx(0.3) and m.body_roll_rate == 0.0
+    assert _decode(c.encode_setpoint(sp)).type_mask & 7 == 7
+    assert apm.attitude_type_mask(None) == (7, (0.0, 0.0, 0.0))
+
+
+def test_actuator_output_is_refused_with_one_line_naming_the_firmware_and_mode():
+    line = apm.refuse_output("actuator")
+    assert "ArduPilot" in line and "--output actuator" in line and "\n" not in line
+    assert apm.refuse_output("rates") is None and apm.refuse_output("attitude") is None
+
+
+def test_free_to_move_only_once_armed_and_off_the_ground_state():
+    assert not apm.free_to_move(False, 2)
+    assert not apm.free_to_move(True, 1)
+    assert not apm.free_to_move(True, None)
+    assert apm.free_to_move(True, 2) and apm.free_to_move(True, 3)
+
+
+# ------------------------------------------------------------------------------- rate-output mapping
+def test_predict_target_turns_the_reported_target_by_the_rates_sent_since():
+    q0 = euler_to_quaternion(0.0, 0.0, 0.5)
+    # 0.2 rad/s of roll rate from t = 0 to t = 0.5 s (sent at -0.1 s, in force at the report), then 0 rad/s
+    sent = [(-100_000, (0.2, 0.0, 0.0)), (500_000, (0.0, 0.0, 0.0))]
+    q = apm.predict_target(q0, 0, sent, 1_000_000)
+    roll, pitch, yaw = quaternion_to_euler(*q)
+    assert roll == pytest.approx(0.1, abs=1e-9) and pitch == pytest.approx(0.0, abs=1e-9)
+    assert yaw == pytest.approx(0.5, abs=1e-9)
+
+
+def test_rates_toward_attitude_close_the_gap_in_tau_and_are_clamped():
+    q_t = euler_to_quaternion(0.0, 0.0, 0.3)
+    q_d = euler_to_quaternion(0.05, 0.0, 0.3)
+    p, q, r = apm.rates_toward_attitude(q_t, q_d, 0.1)
+    assert p == pytest.approx(0.5, rel=1e-6) and abs(q) < 1e-9 and abs(r) < 1e-9
+    # integrating the command for tau moves the target by the whole gap (to first order)
+    q1 = apm.predict_target(q_t, 0, [(0, (p, q, r))], 100_000)
+    assert quaternion_to_euler(*q1)[0] == pytest.approx(0.05, abs=1e-6)
+    big = apm.rates_toward_attitude(q_t, euler_to_quaternion(0.0, 0.0, 0.3 + math.pi / 2), 0.1, (4.0, 4.0, 1.0))
+    assert big[2] == 1.0
+    assert apm.rates_toward_attitude(q_t, q_t, 0.1) == (0.0, 0.0, 0.0)
+
+
+def test_codec_decodes_attitude_target_and_global_position_int_altitude():
+    peer = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    c = Codec(target_system=1, baro_from="GLOBAL_POSITION_INT")
+    q = euler_to_quaternion(0.1, 0.0, 0.0)
+    data = peer.attitude_target_encode(1234, 7, q, 0.1, 0.2, 0.3, 0.45).pack(peer)
+    data += peer.global_position_int_encode(2000, 0, 0, 0, 1500, 0, 0, 0, 0).pack(peer)
+    events = c.feed(data)
+    at = next(e for e in events if isinstance(e, ev.AttitudeTarget))
+    assert at.t_us == 1_234_000 and at.q_wxyz == pytest.approx(q) and at.thrust_norm == pytest.approx(0.45)
+    baro = next(e for e in events if isinstance(e, BaroSample))
+    assert baro.t_us == 2_000_000 and baro.alt_m == pytest.approx(1.5)
+
+
+# ------------------------------------------------------------------------------------ the companion
+class _NoLink:
+    pass
+
+
+def _companion(**opts):
+    lines = []
+    comp = Companion(CFG, _NoLink(), CompanionOptions(**opts), log=lines.append)
+    comp._now_us = 4000
+    return comp, lines
+
+
+def test_altitude_source_falls_back_when_denied_and_says_so_in_one_line():
+    comp, lines = _companion()
+    comp.stream_results = {141: 2, 32: 0}
+    comp._choose_altitude_source()
+    assert comp.codec.baro_from == "LOCAL_POSITION_NED"
+    assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
+
+
+def test_altitude_source_that_never_comes_is_given_up():
+    comp, lines = _companion(dry_run=True)
+    comp.stream_results = {141: 0, 32: 0}
+    comp._choose_altitude_source()
+    assert comp.codec.baro_from == "ALTITUDE" and lines == []
+    comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
+    comp._now_us = 4000 + 1_000_000
+    comp._check_altitude_stream()
+    assert comp.codec.baro_from == "ALTITUDE"            # 1 s: not yet
+    comp._now_us = 4000 + 2_100_000
+    comp._check_altitude_stream()
+    assert comp.codec.baro_from == "LOCAL_POSITION_NED"
+    assert lines == ["altitude: no ALTITUDE in 2 s: using LOCAL_POSITION_NED (32) -z"]
+
+
+def test_no_altitude_measurement_is_not_ready():
+    comp, _ = _companion()
+    for e in (ImuSample(10_000, (0, 0, 0), (0, 0, -9.81)), AttitudeSample(10_000, (0.0, 0.0, 0.0)),
+              PositionSample(10_000, 0.0, 0.0)):
+        comp._on_event(e)
+    assert "BaroSample" in comp._needed_telemetry()
+    assert not comp._telemetry_ready()
+
+
+def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
+    comp, _ = _companion()
+    old_pos = ev.LocalPosition(1_000_000, (5.0, 5.0, -2.0), (0.0, 0.0, 0.0))
+    comp._on_event(old_pos)
+    comp._on_event(PositionSample(1_000_000, 5.0, 5.0))
+    comp._maybe_make_core()
+    assert comp.core is None                   # a position, no attitude: the heading is not known yet
+    comp._on_event(PositionSample(12_000_000, 1.0, 2.0))
+    comp._on_event(ev.LocalPosition(12_000_000, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0)))
+    comp._on_event(AttitudeSample(12_000_000, (0.0, 0.0, 0.7)))
+    comp._maybe_make_core()
+    assert comp.core is not None
+    assert all(e.t_us >= 11_000_000 for e in comp.pending)          # the 11 s old backlog is gone
+    assert comp.origin == (1.0, 2.0, 0.0)                            # the start is where the vehicle is now
+    assert comp.core.mission._heading[0] == pytest.approx(0.7)       # and the turn starts from the vehicle's heading

@@ -111,8 +111,7 @@ LIFTOFF_MEASURED_M = 0.08
 STALE_BACKLOG_US = 1_000_000
 #: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]
 ALTITUDE_SOURCE_WAIT_S = 2.0
-_STREAM_ACK_WAIT_S = 0.3         # each SET_MESSAGE_INTERVAL waits this long for its COMMAND_ACK ...
-_STREAM_REQUEST_TRIES = 3        # ... and is sent up to this many times
+_STREAM_ACK_WAIT_S = 1.0         # the SET_MESSAGE_INTERVAL acks are awaited this long
 
 
 def streams_for(autopilot: str) -> dict:
@@ -342,6 +341,9 @@ class Companion:
         self._ardupilot = False
         #: SET_MESSAGE_INTERVAL results by message id (MAV_RESULT; None: no ack came)
         self.stream_results: dict = {}
+        self._stream_order = None          # the stream requests awaiting their acks (message ids, in order)
+        self._stream_acks: list = []
+        self._streams_sent_us = 0
         #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
         self.altitude_source: str | None = None
         self._precise_altitude = False
@@ -569,6 +571,8 @@ class Companion:
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         if e.target_system not in (0, COMPANION_SYSID):
             return          # the answer to another system's command (a ground station's, with --forward)
+        if e.command == MAV_CMD_SET_MESSAGE_INTERVAL and self._stream_order is not None:
+            self._stream_acks.append(e.result)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -1294,17 +1298,29 @@ class Companion:
                      "python -m flightctl.autopilots.identify_ardupilot and fly with --params-file vehicle=FILE")
 
     def _request_streams(self, streams: dict) -> None:
-        """SET_MESSAGE_INTERVAL for each stream, one at a time (an ack does not say which message it is
-        for), noting each result; then choose the altitude source."""
+        """SET_MESSAGE_INTERVAL for each stream, all at once. An ack does not say which message it answers, but
+        an autopilot answers one link's commands in order: the acks are matched to the requests by order when
+        all of them came (:meth:`_take_stream_acks`), else the results stay unknown (and a stream that never
+        comes is noticed by its absence, :meth:`_check_altitude_stream`)."""
+        self._stream_order = list(streams)
+        self._stream_acks = []
         for mid, us in streams.items():
-            self.acks.pop(MAV_CMD_SET_MESSAGE_INTERVAL, None)
-            for _ in range(_STREAM_REQUEST_TRIES):      # a lossy link drops requests and acks: try again
-                self._send(self.codec.set_message_interval(mid, us), request=True)
-                if self._run_for(_STREAM_ACK_WAIT_S, lambda: MAV_CMD_SET_MESSAGE_INTERVAL in self.acks,
-                                 "requesting telemetry"):
-                    break
-            ack = self.acks.get(MAV_CMD_SET_MESSAGE_INTERVAL)
-            self.stream_results[mid] = None if ack is None else ack.result
+            self._send(self.codec.set_message_interval(mid, us), request=True)
+        self._streams_sent_us = self._now_us
+
+    def _take_stream_acks(self) -> None:
+        """Once every stream request has its ack (or after ``_STREAM_ACK_WAIT_S``), note the results by
+        message id and choose the altitude source."""
+        order = self._stream_order
+        if order is None:
+            return
+        if len(self._stream_acks) < len(order) and self._now_us - self._streams_sent_us < _STREAM_ACK_WAIT_S * 1e6:
+            return
+        if len(self._stream_acks) == len(order):
+            self.stream_results = dict(zip(order, self._stream_acks))
+        else:
+            self.stream_results = {mid: None for mid in order}
+        self._stream_order = None
         self._choose_altitude_source()
 
     def _choose_altitude_source(self, why: str | None = None) -> None:
@@ -1366,6 +1382,7 @@ class Companion:
         return needed_telemetry(self.opts.estimator)
 
     def _telemetry_ready(self) -> bool:
+        self._take_stream_acks()
         self._check_altitude_stream()
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 

@@ -155,3 +155,36 @@ def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
     assert all(e.t_us >= 11_000_000 for e in comp.pending)          # the 11 s old backlog is gone
     assert comp.origin == (1.0, 2.0, 0.0)                            # the start is where the vehicle is now
     assert comp.core.mission._heading[0] == pytest.approx(0.7)       # and the turn starts from the vehicle's heading
+
+
+def test_stream_acks_are_matched_to_the_requests_by_order():
+    comp, lines = _companion(dry_run=True)
+
+    class _Link:
+        def send(self, data):
+            pass
+    comp.link = _Link()
+    comp._request_streams({105: 5000, 141: 20000, 32: 20000})
+    for result in (0, 2):
+        comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
+    comp._take_stream_acks()
+    assert comp.codec.baro_from == "ALTITUDE" and comp.stream_results == {}     # one ack still due
+    comp._on_event(ev.CommandAck(1, 1, 511, 0, "", 0, 0, 245, 191))
+    comp._take_stream_acks()
+    assert comp.stream_results == {105: 0, 141: 2, 32: 0}
+    assert comp.codec.baro_from == "LOCAL_POSITION_NED"
+    assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
+
+
+def test_stream_results_unknown_when_an_ack_is_lost():
+    comp, lines = _companion(dry_run=True)
+
+    class _Link:
+        def send(self, data):
+            pass
+    comp.link = _Link()
+    comp._request_streams({105: 5000, 141: 20000})
+    comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
+    comp._now_us = comp._streams_sent_us + 1_100_000
+    comp._take_stream_acks()
+    assert comp.stream_results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"

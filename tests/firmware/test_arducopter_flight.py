@@ -11,6 +11,7 @@ series of docs/real-drone.md.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -114,3 +115,76 @@ def test_rates_flight_over_a_serial_line(arducopter, serial_pair, tmp_path):
     rc, s, text = _flight(arducopter, "rates", tmp_path, url=f"{companion_end},921600")
     assert target_failures(s) == [], text[-3000:]
     assert rc == 0 and s["link"]["rx_messages"] > 1000
+
+
+def test_kill_9_of_the_companion_in_flight_leaves_the_vehicle_level_and_holding(arducopter, tmp_path):
+    """Issue 17 F7 on the real firmware: flightctl (rates output) is killed with SIGKILL in the hover; ArduPilot
+    holds the last setpoint for GUID_TIMEOUT (0.2 s, set by flightctl), then levels and holds its altitude."""
+    import signal
+
+    from pymavlink import mavutil
+
+    from tests.firmware.arducopter import VEHICLE_ARGS
+
+    cmd = [sys.executable, "-u", "-m", "flightctl", "--connect", arducopter.url, "--output", "rates", *VEHICLE_ARGS,
+           "--no-record"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    out = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            ln = proc.stdout.readline()
+            if not ln:
+                break
+            out.append(ln)
+            if "mission starts" in ln:
+                break
+        assert any("mission starts" in ln for ln in out), "".join(out)
+        time.sleep(5.0)                      # in the hover at 1 m, on the way north-east
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+        proc.stdout.close()
+    m = mavutil.mavlink_connection(arducopter.url, source_system=250, source_component=190)
+    try:
+        assert m.wait_heartbeat(timeout=10) is not None
+        for mid in (30, 32):
+            m.mav.command_long_send(m.target_system, m.target_component, 511, 0, mid, 50_000, 0, 0, 0, 0, 0)
+        tilt, heights, texts, armed = [], [], [], []
+        end = time.monotonic() + 8.0
+        while time.monotonic() < end:
+            msg = m.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "STATUSTEXT", "HEARTBEAT"], blocking=True,
+                               timeout=1.0)
+            if msg is None:
+                continue
+            k = msg.get_type()
+            if k == "ATTITUDE":
+                tilt.append(math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
+            elif k == "LOCAL_POSITION_NED":
+                heights.append(-msg.z)
+            elif k == "STATUSTEXT":
+                texts.append(msg.text)
+            elif msg.get_srcComponent() == 1:
+                armed.append(bool(msg.base_mode & 128))
+        assert tilt and heights and armed
+        assert max(tilt[len(tilt) // 4:]) < 10.0, max(tilt)       # levelled (after the first 2 s)
+        assert min(heights) > 0.5 and all(armed), (min(heights), armed)     # held in the air, armed
+        assert not any("Hit ground" in t or "rash" in t for t in texts), texts
+    finally:
+        # put the vehicle down for whoever flies next
+        for _ in range(10):
+            m.mav.command_long_send(m.target_system, m.target_component, 176, 0, 1, 9, 0, 0, 0, 0, 0)
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if hb is not None and hb.custom_mode == 9:
+                break
+        end = time.monotonic() + 40
+        while time.monotonic() < end:
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if hb is not None and hb.get_srcComponent() == 1 and not hb.base_mode & 128:
+                break
+        m.close()

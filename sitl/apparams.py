@@ -267,6 +267,8 @@ def build_param_store(personality: Personality, sitl_cfg, vehicle_cfg) -> ParamS
                       "guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust"),
             ParamSpec("GUID_TIMEOUT", "guid_timeout_s", False, ap.guid_timeout_s, 0.1, 5.0, 1.0, "s",
                       "attitude-target timeout in GUIDED / GUIDED_NOGPS"),
+            ParamSpec("ATC_ANGLE_BOOST", "angle_boost", True, 1, 0, 1, 1.0, "",
+                      "angle boost: GUIDED thrust (GUID_OPTIONS bit 3) divided by cos(tilt), as ArduCopter does"),
             ParamSpec("WPNAV_SPEED_UP", "climb_rate_up_m_s", False, ap.wpnav_speed_up_m_s, 0.1, 10.0, 100.0, "cm/s",
                       "climb rate for thrust 1 (climb-rate mode), and takeoff"),
             ParamSpec("WPNAV_SPEED_DN", "climb_rate_dn_m_s", False, ap.wpnav_speed_dn_m_s, 0.1, 5.0, 100.0, "cm/s",

@@ -267,7 +267,10 @@ class Autopilot:
     @property
     def landed_state(self) -> LandedState:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
-        if self.landed:
+        if self.landed and not (not self._px4 and self.armed and self._behaviour is Behaviour.EXTERNAL
+                                and self._ext is not None and (self._ext.thrust or 0.0) > 0.0):
+            # (ArduCopter in GUIDED_NOGPS: no longer ON_GROUND once armed with a positive thrust, the motors
+            # spooled up; the imitation spools at once)
             return LandedState.ON_GROUND
         if self._behaviour is Behaviour.TAKEOFF or self._guided_takeoff:
             return LandedState.TAKEOFF
@@ -626,6 +629,9 @@ class Autopilot:
             src = e.kind
             if e.thrust is not None:
                 self._thrust = e.thrust
+                if not self._px4 and src != "act" and self.params["angle_boost"]:
+                    # ArduCopter's set_throttle_out(thrust, apply_angle_boost=true): thrust / cos(tilt)
+                    self._thrust = min(e.thrust / max(math.cos(x[6]) * math.cos(x[7]), 0.1), 1.0)
             if src == "act":
                 c = e.controls
                 um = self.u_max

@@ -1284,7 +1284,7 @@ class Companion:
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
-        self.summary.message = "mission completed: landed (ArduPilot LAND for the last centimetres) and disarmed"
+        self.summary.message = "mission completed: landed and disarmed (ArduPilot LAND for the last centimetres)"
         self.log(self.summary.message)
 
     def _say_vehicle_model(self) -> None:

@@ -1,14 +1,11 @@
-# ArduCopter 4.7.0-dev SITL, built-in multicopter physics (--model +), as flightctl flies it (GUIDED_NOGPS,
-# ATC_ANGLE_BOOST 0, GUID_OPTIONS 8). Fly with: --params-file vehicle=params/vehicles/arducopter-sitl.yaml
-# The rigid-body fields are the default quad's (the controller's outer loop and the thrust map do not use the
-# mass: thrust = U1 * hover / (m g)); the last block is what the identification flight measured:
-#   python -m flightctl.autopilots.identify_ardupilot --connect tcp:127.0.0.1:5760 --out id.yaml
+# Vehicle identified by flightctl identify: the current vehicle section, plus what the flight measured (identification).
+# Fly with: --params-file vehicle=params/vehicles/arducopter-sitl.yaml
 mass_kg: 1.5
 arm_length_m: 0.56
 inertia_kg_m2: [0.04989, 0.04989, 0.24057]
 rotor_inertia_kg_m2: 0.013
-thrust_coeff_n_s2_per_rad2: 2.39e-5
-drag_torque_coeff_nm_s2_per_rad2: 1.39e-6
+thrust_coeff_n_s2_per_rad2: 2.39e-05
+drag_torque_coeff_nm_s2_per_rad2: 1.39e-06
 linear_drag_n_s_per_m: [0.319, 0.164, 0.0]
 rotational_drag_nm_s2_per_rad2: [0.0, 0.0, 0.0]
 gravity_m_s2: 9.81
@@ -16,10 +13,21 @@ thrust_to_weight: 2.0
 idle_fraction: 0.15
 motor_time_constant_s: 0.0
 front_rear_spin_cw: true
-identified: "ArduCopter 4.7.0-dev SITL --model +, identify_ardupilot 2026-12-24"
-hover_thrust_norm: 0.369          # mean thrust in hover, |climb rate| < 0.1 m/s (MOT_THST_HOVER said 0.39)
-attitude_time_constant_s: 0.155   # roll attitude doublet +-5 deg (type_mask 7): first order ...
-attitude_delay_s: 0.045           # ... plus dead time, gain 1.01
-rate_time_constant_s: 0.03        # roll-rate doublet +-0.5 rad/s (type_mask 128), gain 1.02
-rate_delay_s: 0.03
-spool_delay_s: 2.51               # arm acknowledgement to EXTENDED_SYS_STATE leaving ON_GROUND
+identification:
+  autopilot: ArduPilot
+  firmware: 4.7.0 dev
+  date_utc: '2026-12-24T12:52:01Z'
+  hover_thrust: 0.3694
+  hover_thrust_fit: 0.3685
+  thrust_slope_m_s2: 26.755
+  thrust_tau_s: 0.007
+  thrust_delay_s: 0.0191
+  thrust_fit_r2: 0.995
+  rate_tau_s: [0.0266, 0.0262, 0.2662]
+  rate_delay_s: [0.0334, 0.0351, 0.2341]
+  rate_gain: [0.959, 0.957, 1.238]
+  rate_fit_r2: [0.99, 0.989, 0.943]
+  attitude_hz: 200.0
+  imu_hz: 200.0
+  local_position_hz: 50.0
+  clock_lag_ms_p50: -6.9

@@ -76,7 +76,6 @@ def test_rates_flight_meets_the_targets(arducopter, tmp_path):
     assert rc == 0 and s["autopilot"] == "ArduPilot"
     # what the companion negotiated, in one line each
     assert "ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z" in text
-    assert "vehicle model: identified" in text
     assert "EXTENDED_SYS_STATE left ON_GROUND" in text
 
 

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
@@ -71,6 +72,7 @@ MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 LANDED_ON_GROUND = 1
 COMPANION_SYSID = 245      # the companion's MAVLink system id (ground stations use 255)
 MAV_AUTOPILOT_INVALID = 8
@@ -101,6 +103,33 @@ _PARAM_SET_ATTEMPTS = 24         # PARAM_SET of GUID_OPTIONS / GUID_TIMEOUT, 0.5
 #: companion): 40 setpoints at 200 Hz; ArduPilot's own lower limit is 0.1 s
 GUID_TIMEOUT_S = 0.2
 STREAMS_US = {105: 5_000, 30: 5_000, 32: 20_000, 141: 20_000, 245: 200_000, 1: 200_000}
+#: where the altitude measurement (BaroSample) comes from, in order of preference: message id, the codec's
+#: ``baro_from`` name, and how the one-line notice names it
+ALTITUDE_SOURCES = ((141, "ALTITUDE", "ALTITUDE (141) altitude_local"),
+                    (32, "LOCAL_POSITION_NED", "LOCAL_POSITION_NED (32) -z"),
+                    (33, "GLOBAL_POSITION_INT", "GLOBAL_POSITION_INT (33) relative_alt"),
+                    (105, "HIGHRES_IMU", "HIGHRES_IMU (105) pressure_alt"))
+#: altitude sources that are the autopilot's fused estimate (centimetre-grade), not a barometer
+PRECISE_ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
+#: with one of them, the height above the pad that means lift-off [m]
+LIFTOFF_MEASURED_M = 0.08
+#: samples this much older than the newest, when the filter starts, are a link's backlog: dropped [us]
+STALE_BACKLOG_US = 1_000_000
+#: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]
+ALTITUDE_SOURCE_WAIT_S = 2.0
+_STREAM_ACK_WAIT_S = 1.0         # the SET_MESSAGE_INTERVAL acks are awaited this long
+
+
+def streams_for(autopilot: str) -> dict:
+    """The telemetry requested from an autopilot (message id -> interval [us]): ArduPilot's own list
+    (:data:`flightctl.autopilots.ardupilot.STREAMS_US`: no ALTITUDE, plus ATTITUDE_TARGET), else STREAMS_US."""
+    return dict(apm.STREAMS_US) if autopilot.lower() == "ardupilot" else dict(STREAMS_US)
+
+
+def _result_name(result: int) -> str:
+    """MAV_RESULT name without its prefix, e.g. 'DENIED'."""
+    return {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+            5: "IN_PROGRESS", 6: "CANCELLED"}.get(result, str(result))
 
 
 def needed_telemetry(estimator: str) -> tuple:
@@ -108,7 +137,8 @@ def needed_telemetry(estimator: str) -> tuple:
     the autopilot's attitude and position; the raw-sensor estimator ('raw') needs the IMU and the barometer."""
     if estimator == "raw":
         return ("ImuSample", "BaroSample")
-    return ("ImuSample", "AttitudeSample", "PositionSample")
+    # (BaroSample: the altitude measurement; an estimator without one is not converged)
+    return ("ImuSample", "AttitudeSample", "PositionSample", "BaroSample")
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
@@ -147,6 +177,10 @@ class TargetError(CompanionError):
     """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
 
 
+class OutputRefused(CompanionError):
+    """The autopilot does not take the output mode asked for: refused before arming (exit 2)."""
+
+
 class HandbackError(CompanionError):
     """The autopilot left our mode (a pilot took over): stop streaming and leave it alone."""
 
@@ -167,6 +201,7 @@ class CompanionOptions:
     step_timeout_s: float = 5.0
     telemetry_timeout_s: float = 10.0
     land_timeout_s: float = 30.0
+    prearm_timeout_s: float = 60.0     # ArduPilot: keep retrying a refused arm this long
     stream_before_offboard_s: float = 1.5
     mission_timeout_s: float | None = None
     record_dir: Path | None = None
@@ -214,6 +249,7 @@ class FlightSummary:
     link: dict = field(default_factory=dict)
     estimator_rejected: dict = field(default_factory=dict)
     message: str = ""
+    refused: bool = False             # the autopilot does not take this output mode (refused before arming)
     metrics: dict = field(default_factory=dict)
 
 
@@ -312,6 +348,27 @@ class Companion:
         self.statustext: deque = deque(maxlen=20)
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
+        #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
+        self._ardupilot = False
+        #: SET_MESSAGE_INTERVAL results by message id (MAV_RESULT; None: no ack came)
+        self.stream_results: dict = {}
+        self._stream_order = None          # the stream requests awaiting their acks (message ids, in order)
+        self._stream_acks: list = []
+        self._streams_sent_us = 0
+        #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
+        self.altitude_source: str | None = None
+        self._precise_altitude = False
+        self._altitude_given_up: list = []
+        self._altitude_chosen_us = 0
+        #: ArduPilot: the newest ATTITUDE_TARGET, and the body rates sent since (t_us, (p, q, r))
+        self.attitude_target: ev.AttitudeTarget | None = None
+        self._rates_sent: deque = deque(maxlen=400)
+        self._target_fallback = None       # (q, t_us): own integration when no ATTITUDE_TARGET comes
+        #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
+        self._idle_thrust = 0.0
+        self._airborne_said = False
+        #: ArduPilot: the landing was handed to its LAND mode for the last centimetres
+        self._land_handover = False
         self.pending: list = []
         #: the pending samples are in time order (each arrived no older than the newest before it)
         self._pending_sorted = True
@@ -527,6 +584,8 @@ class Companion:
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         if e.target_system not in (0, COMPANION_SYSID):
             return          # the answer to another system's command (a ground station's, with --forward)
+        if e.command == MAV_CMD_SET_MESSAGE_INTERVAL and self._stream_order is not None:
+            self._stream_acks.append(e.result)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -542,6 +601,10 @@ class Companion:
 
     def _on_sys_status(self, e: ev.SysStatus) -> None:
         self.prearm_ok = e.prearm_ok
+
+    def _on_attitude_target(self, e: ev.AttitudeTarget) -> None:
+        if self.attitude_target is None or e.t_us >= self.attitude_target.t_us:
+            self.attitude_target = e
 
     def _on_timesync(self, e: ev.Timesync) -> None:
         now = self._now_us
@@ -653,6 +716,8 @@ class Companion:
         if t_us is None or core is None:
             self._advance_lockstep()
             return
+        if self._precise_altitude and self.mission_started and not self._airborne_said:
+            self._check_liftoff(core)
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
@@ -678,6 +743,8 @@ class Companion:
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
             self._send(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
+            if self._ardupilot and sp.kind == "rates":
+                self._rates_sent.append((t_us, sp.body_rates_frd_rad_s))
         elif lockstep:
             self._advance_lockstep()
         if self.opts.dry_run:
@@ -758,6 +825,20 @@ class Companion:
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
+        if self.opts.estimator != "raw" and "AttitudeSample" not in self.last_t_us:
+            # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
+            # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
+            # stream another client asked for)
+            return
+        # A link's backlog: ArduPilot keeps writing a TCP/serial port while no client reads it, and a new client
+        # first gets those old bytes (seconds-old samples). The filter must not start from them (an 11 s
+        # prediction on the ground overflowed its covariance), nor the mission from an old position.
+        cutoff = self.ap_clock[0] - STALE_BACKLOG_US
+        if any(e.t_us < cutoff for e in self.pending):
+            self.pending = [e for e in self.pending if e.t_us >= cutoff]
+            self._pending_sorted = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
+            if self.pos_ned is not None:
+                self.origin = self.pos_ned
         self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
                                 self.origin, self.ap_clock[0])
 
@@ -765,7 +846,7 @@ class Companion:
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
         out = tick.out
         if not self.mission_started:
-            idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
+            idle = mapping.rates_setpoint((0.0, 0.0, 0.0), self._idle_thrust, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
         if self.opts.setpoints is not None:
             return self.opts.setpoints.setpoint(self, tick, t_us)
@@ -776,6 +857,18 @@ class Companion:
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
         output = self.opts.output
+        euler_des = out.euler_des_rad
+        if self._ardupilot and self._precise_altitude and not self._airborne_said:
+            # still on the pad: level. A tilt asked for on the ground only winds up ArduPilot's rate
+            # integrators (the vehicle cannot tilt), and they throw it over at lift-off
+            euler_des = (0.0, 0.0, euler_des[2])
+        if output == "rates" and self._ardupilot:
+            # ArduPilot integrates body rates into its attitude target: move that target to the SMC's
+            # desired attitude (flightctl.autopilots.ardupilot)
+            q_d = mapping.attitude_quaternion(*euler_des)
+            rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
+                                              self.opts.limits.rate_max_rad_s)
+            return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
         if output == "rates":
             est = tick.est
             rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
@@ -783,11 +876,46 @@ class Companion:
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if output == "attitude":
             # the heading reference's rate as the yaw-rate feed-forward (non-zero while psi_d turns)
-            return mapping.attitude_setpoint(out.euler_des_rad, self.thrust.normalize(out.u1_n), t_us,
+            return mapping.attitude_setpoint(euler_des, self.thrust.normalize(out.u1_n), t_us,
                                              tick.ref.yaw_rate_rad_s), u_est
         v = self.cfg.vehicle
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
+
+    def _check_liftoff(self, core) -> None:
+        """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
+        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad:
+        tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
+        by half a second on ArduPilot, where the vehicle climbs slowly off the pad."""
+        est = core.estimator
+        if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
+            return
+        if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
+            self._airborne_said = True
+            self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
+            if est.declare_airborne():
+                self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
+                         "above the pad: estimator leaves its ground model")
+
+    def _ardupilot_target(self, t_us: int) -> tuple:
+        """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest
+        ATTITUDE_TARGET turned by the rates sent since; without ATTITUDE_TARGET, integrated from the
+        attitude at the mission's start (said once)."""
+        at, sent = self.attitude_target, self._rates_sent
+        if at is not None:
+            while len(sent) > 1 and sent[1][0] <= at.t_us:
+                sent.popleft()               # (the one in force at at.t_us stays)
+            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
+        if self._target_fallback is None:
+            self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
+            e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)
+            self._target_fallback = (mapping.attitude_quaternion(*e), t_us)
+        q0, t0 = self._target_fallback
+        q = apm.predict_target(q0, t0, sent, t_us)
+        self._target_fallback = (q, t_us)
+        while len(sent) > 1:
+            sent.popleft()
+        return q
 
     def _failsafe_step(self, t_us: int, ap_now_us: int | None):
         """The failsafe's decision at the tick of time t_us [us] (autopilot clock), and its actions (land,
@@ -991,7 +1119,7 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
-            self.summary.input_error = isinstance(exc, TargetError)
+            self.summary.input_error = isinstance(exc, (TargetError, OutputRefused))
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
@@ -1042,10 +1170,16 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        self._ardupilot = self.hb.autopilot.lower() == "ardupilot"
+        if self._ardupilot:
+            refusal = apm.refuse_output(o.output)
+            if refusal is not None:
+                self.summary.refused = True
+                raise OutputRefused(refusal)
+            self.codec.rate_fields_all_or_none = True     # ArduCopter drops partly used rate fields
         # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
         # asking commands nothing (a dry run sends nothing else)
-        for mid, us in STREAMS_US.items():
-            self._send(self.codec.set_message_interval(mid, us), request=True)
+        self._request_streams(streams_for(self.hb.autopilot))
         if not o.dry_run:
             self._calibrate_thrust()
         if not self._run_for(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry"):
@@ -1076,7 +1210,8 @@ class Companion:
         except CompanionError as exc:
             raise CompanionError(f"offboard rejected: {exc}") from None
         if ardupilot:
-            arm()           # ArduPilot arms in GUIDED_NOGPS
+            self._arm_when_ready(arm)     # ArduPilot arms in GUIDED_NOGPS
+            self._wait_free_to_move()
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
@@ -1098,6 +1233,9 @@ class Companion:
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
+        if self._land_handover:
+            self._land_with_autopilot()
+            return
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
@@ -1115,6 +1253,112 @@ class Companion:
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
+    def _arm_when_ready(self, arm) -> None:
+        """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take
+        tens of seconds after boot), up to ``opts.prearm_timeout_s``; the last refusal is the error."""
+        start = self._now_us
+        while True:
+            try:
+                arm()
+                return
+            except CompanionError as exc:
+                if "denied" not in str(exc) or (self._now_us - start) * 1e-6 >= self.opts.prearm_timeout_s:
+                    raise
+                self.log(f"{exc}: retrying (pre-arm checks may still be settling)")
+                self._run_for(1.0, None, "waiting to arm")
+
+    def _wait_free_to_move(self) -> None:
+        """ArduPilot: stream a small thrust (motors spool only with a positive one) until EXTENDED_SYS_STATE
+        leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
+        t_arm = self._now_us
+        self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
+        ok = self._run_for(self.opts.step_timeout_s + 5.0,
+                           lambda: apm.free_to_move(self.hb.armed, self.landed_state), "spooling up")
+        self._idle_thrust = 0.0
+        if not ok:
+            raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.opts.step_timeout_s + 5.0:.0f} s "
+                                 f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")
+        self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
+                 "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
+
+    def _land_with_autopilot(self) -> None:
+        """ArduPilot: the last centimetres in its LAND mode (its land detector does not fire in GUIDED_NOGPS at
+        idle thrust); done when it reports ON_GROUND and disarmed."""
+        o = self.opts
+        self.mission_done = True          # leaving GUIDED_NOGPS for LAND is ours, not a pilot's
+        self.streaming = False
+        self.log(f"landing: below {apm.LAND_HANDOVER_M:.2f} m, handing over to ArduPilot's LAND mode")
+        self._command(self.codec.set_mode_ardupilot("LAND"), MAV_CMD_DO_SET_MODE, "LAND mode",
+                      accept=lambda: self.hb.in_land_mode)
+        landed = lambda: self.landed_state == LANDED_ON_GROUND and not self.hb.armed  # noqa: E731
+        if not self._run_for(o.land_timeout_s, landed, "landing in LAND mode"):
+            raise CompanionError(f"LAND mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
+                                 f"(landed_state {self.landed_state}, {'armed' if self.hb.armed else 'disarmed'})")
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
+        self.summary.completed = True
+        self.summary.message = "mission completed: landed and disarmed (ArduPilot LAND for the last centimetres)"
+        self.log(self.summary.message)
+
+    def _request_streams(self, streams: dict) -> None:
+        """SET_MESSAGE_INTERVAL for each stream, all at once. An ack does not say which message it answers, but
+        an autopilot answers one link's commands in order: the acks are matched to the requests by order when
+        all of them came (:meth:`_take_stream_acks`), else the results stay unknown (and a stream that never
+        comes is noticed by its absence, :meth:`_check_altitude_stream`)."""
+        self._stream_order = list(streams)
+        self._stream_acks = []
+        for mid, us in streams.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
+        self._streams_sent_us = self._now_us
+
+    def _take_stream_acks(self) -> None:
+        """Once every stream request has its ack (or after ``_STREAM_ACK_WAIT_S``), note the results by
+        message id and choose the altitude source."""
+        order = self._stream_order
+        if order is None:
+            return
+        if len(self._stream_acks) < len(order) and self._now_us - self._streams_sent_us < _STREAM_ACK_WAIT_S * 1e6:
+            return
+        if len(self._stream_acks) == len(order):
+            self.stream_results = dict(zip(order, self._stream_acks))
+        else:
+            self.stream_results = {mid: None for mid in order}
+        self._stream_order = None
+        self._choose_altitude_source()
+
+    def _choose_altitude_source(self, why: str | None = None) -> None:
+        """The first altitude source of :data:`ALTITUDE_SOURCES` whose request was not refused and that was
+        not given up; the codec's BaroSample then comes from it. Says so in one line when it is not the
+        first choice (why: the reason the previous one was given up)."""
+        notes = [why] if why else []
+        for mid, name, label in ALTITUDE_SOURCES:
+            if name in self._altitude_given_up:
+                continue
+            res = self.stream_results.get(mid, MAV_RESULT_ACCEPTED)
+            if res is not None and res != MAV_RESULT_ACCEPTED:
+                self._altitude_given_up.append(name)
+                notes.append(f"{label.split(' ', 1)[0]} request {_result_name(res)}")
+                continue
+            if mid not in self.stream_results:
+                self._send(self.codec.set_message_interval(mid, 20_000), request=True)
+            self.altitude_source = self.codec.baro_from = name
+            self._precise_altitude = name in PRECISE_ALTITUDE_SOURCES
+            self._altitude_chosen_us = self._now_us
+            if notes:
+                self.log(f"altitude: {'; '.join(notes)}: using {label}")
+            return
+        self.altitude_source = None
+        self.log(f"altitude: no source ({'; '.join(notes)}): the estimator has no altitude measurement")
+
+    def _check_altitude_stream(self) -> None:
+        """Give up an altitude source that sends nothing while the attitude comes (next one instead)."""
+        if (self.altitude_source is None or "BaroSample" in self.last_t_us or "AttitudeSample" not in self.last_t_us
+                or self._now_us - self._altitude_chosen_us < ALTITUDE_SOURCE_WAIT_S * 1e6):
+            return
+        self._altitude_given_up.append(self.altitude_source)
+        self._choose_altitude_source(f"no {self.altitude_source} in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
     def _climb_m(self) -> tuple:
         """(highest estimated height above the start, highest reference height above it) over the mission
         [m]: a mission counts as flown only if the vehicle took off."""
@@ -1128,6 +1372,11 @@ class Companion:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
+        if self._ardupilot and self.last_tick is not None:
+            tick = self.last_tick[1]
+            if tick.ref.landing and self.core.controller.ground_down_m - tick.est.pos_ned_m[2] < apm.LAND_HANDOVER_M:
+                self._land_handover = True       # ArduPilot's LAND mode takes the last centimetres
+                return True
         if self.opts.setpoints is not None:
             return self.opts.setpoints.over(self)
         if not self.core.controller.idle:
@@ -1140,16 +1389,18 @@ class Companion:
         return needed_telemetry(self.opts.estimator)
 
     def _telemetry_ready(self) -> bool:
+        self._take_stream_acks()
+        self._check_altitude_stream()
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 
     def _calibrate_thrust(self) -> None:
         name = "MOT_THST_HOVER" if self.hb.autopilot.lower() == "ardupilot" else "MPC_THR_HOVER"
         self._send(self.codec.param_request_read(name))
+        veh = self.cfg.vehicle
         if self._run_for(2.0, lambda: name in self.params, f"reading {name}"):
             v = self.params[name].value
             if 0.0 < v < 1.0:
-                self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
-                                                                   self.cfg.vehicle.gravity_m_s2, name)
+                self.thrust = mapping.ThrustCalibration.from_param(v, veh.mass_kg, veh.gravity_m_s2, name)
         ident = getattr(self.cfg.vehicle, "identification", None)
         if ident is not None:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
@@ -1160,13 +1411,17 @@ class Companion:
             else:
                 self.log(f"vehicle identified on {ident.autopilot}, not on this {self.hb.autopilot}: its "
                          "measurements are not used")
-        if self.hb.autopilot.lower() == "ardupilot":
-            # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
-            # flying without it confirmed would command climb rates with thrust values, so retry (the
-            # PARAM_SET or its PARAM_VALUE may be lost) and refuse to fly if it never confirms.
-            self.params.pop("GUID_OPTIONS", None)
-            ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
-            self._set_param_confirmed("GUID_OPTIONS", 8, 6, ok, "with bit 3 (thrust as thrust)")
+        if self._ardupilot:
+            # flightctl.autopilots.ardupilot.REQUIRED_PARAMS: GUID_OPTIONS bit 3 (GUIDED_NOGPS takes thrust as a
+            # climb rate without it) and ATC_ANGLE_BOOST 0 (no tilt compensation on top of the SMC's U1): flying
+            # without them confirmed would fly the wrong thrust, so retry and refuse to fly if they never confirm
+            for pname, value, ptype, why in apm.REQUIRED_PARAMS:
+                self.params.pop(pname, None)
+                if pname == "GUID_OPTIONS":
+                    ok = lambda: "GUID_OPTIONS" in self.params and int(self.params["GUID_OPTIONS"].value) & 8  # noqa: E731
+                else:
+                    ok = lambda n=pname, v=value: n in self.params and self.params[n].value == v  # noqa: E731
+                self._set_param_confirmed(pname, value, ptype, ok, f"as {value} ({why})")
             # Losing the companion must not crash the vehicle: ArduPilot holds the last SET_ATTITUDE_TARGET
             # (a body rate too) for GUID_TIMEOUT, then levels and holds its altitude. At the default 3 s a
             # held rate flips it (kill -9 with rates output crashed the bundled SITL 2 of 2 times); at
@@ -1176,6 +1431,7 @@ class Companion:
             ok = lambda: ("GUID_TIMEOUT" in self.params  # noqa: E731
                           and abs(self.params["GUID_TIMEOUT"].value - GUID_TIMEOUT_S) < 1e-3)
             self._set_param_confirmed("GUID_TIMEOUT", GUID_TIMEOUT_S, 9, ok, f"at {GUID_TIMEOUT_S} s")
+
 
     def _set_param_confirmed(self, name: str, value: float, param_type: int, ok, what: str) -> None:
         """PARAM_SET until the autopilot's PARAM_VALUE shows it (``ok()``), :data:`_PARAM_SET_ATTEMPTS` times
@@ -1326,7 +1582,7 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
                    ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
                    ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
                    ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
-                   ev.BodyRates: None}
+                   ev.AttitudeTarget: Companion._on_attitude_target, ev.BodyRates: None}
 _UNRESOLVED, _SAMPLE = object(), object()
 
 

@@ -88,13 +88,20 @@ def test_every_flight_is_recorded_unless_told_not_to(tmp_path, monkeypatch):
     assert main(["--no-record", "--record", str(tmp_path / "x")]) == 2
 
 
-def test_telemetry_blackout_lands(tmp_path):
-    rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.blackout_start_s=7",
-                 "--set", "sitl.faults.blackout_duration_s=2")
-    assert rc == 3
-    assert not s["completed"]
-    assert s["failsafe"].startswith("telemetry stale")
-    assert "landed and disarmed" in s["message"]
+def test_telemetry_blackout_lands():
+    """A 2 s telemetry blackout 7 s into the (wall-clock) flight: the stale-telemetry failsafe lands and
+    disarms. On the virtual clock of tests/campaign/harness.py (paced SITL, the companion on its wall clock):
+    in real time at a load average of 15 the starved companion's estimate diverged before the blackout came
+    (loop 25 Hz), and the failsafe under test is not about the machine's scheduling."""
+    from tests.campaign.harness import fly
+
+    r = fly(profile=None, overrides=["sitl.faults.blackout_start_s=7", "sitl.faults.blackout_duration_s=2"])
+    s = r.summary
+    assert r.exit_code == 3
+    assert not s.completed
+    assert s.failsafe.startswith("telemetry stale"), s.failsafe
+    assert "landed and disarmed" in s.message
+    assert not r.truth.final_armed and r.truth.final_alt_m < 0.1    # and the vehicle is down
 
 
 def test_packet_loss_and_jitter_completes(tmp_path):
@@ -114,21 +121,43 @@ def test_packet_loss_and_jitter_completes(tmp_path):
     assert ts["clock"] == "timesync" and ts["requests"] >= 8 and 1 <= ts["replies"] < ts["requests"]
 
 
-def test_link_latency_is_measured_and_compensated_by_the_timesync_clock(tmp_path):
-    """12 ms latency each way, real time, rates output: the TIMESYNC exchange measures the round trip (24 ms
-    plus the SITL's time to answer) and how far the telemetry clock runs behind (the 12 ms downlink), and the
-    TIMESYNC clock lets the position loop settle about as without latency: measured 1.41-1.43 s in 8 of 10
-    runs and 3.97 and 4.05 s in two (late dips out of the short profile's 2.5 cm band), overshoot 2-5 %. With
-    the telemetry clock north did not settle within 5 % and overshot 27-30 % (docs/real-drone.md §6)."""
-    rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--set", "sitl.faults.latency_s=0.012")
-    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
-    ts = s["link"]["timesync"]
+def test_link_latency_is_measured_and_compensated_by_the_timesync_clock():
+    """12 ms latency each way, rates output, on the virtual clock (tests/campaign/harness.py: the paced SITL
+    and the companion on one simulated wall clock, so the machine's load cannot stretch the link's delay):
+    the TIMESYNC exchange measures the round trip (24 ms plus the SITL's time to answer, up to a period, and
+    the host's small delay) and how far the telemetry clock runs behind (the 12 ms downlink plus up to a
+    period), and the TIMESYNC clock lets the position loop settle about as without latency: 1.43-1.55 s,
+    overshoot 0.6-4.6 %. With the telemetry clock north did not settle within 5 % and overshot 27-30 %
+    (docs/real-drone.md §6). (On the real wall clock, where a loaded machine's scheduling adds to the latency
+    and made north overshoot 103 %, the round trip is measured by the next test.)"""
+    from tests.campaign.harness import fly
+
+    r = fly(overrides=["sitl.faults.latency_s=0.012"], profile="short")
+    s = r.summary
+    assert r.exit_code == 0 and s.completed and s.failsafe is None, s.message
+    ts = s.link["timesync"]
     assert ts["clock"] == "timesync" and ts["replies"] >= 5
     assert 24.0 <= ts["rtt_ms_p50"] <= 45.0, ts
     assert 8.0 <= ts["telemetry_clock_lag_ms_p50"] <= 25.0, ts
+    settle, overshoot = s.metrics["settle_5pct_s"], s.metrics["overshoot_pct"]
     for ax in AXES:
-        assert s["settle_5pct_s"][ax] is not None and s["settle_5pct_s"][ax] <= 6.0, s["settle_5pct_s"]
-        assert s["overshoot_pct"][ax] <= 10.0, s["overshoot_pct"]
+        assert settle[ax] is not None and settle[ax] <= 6.0, settle
+        assert overshoot[ax] <= 10.0, overshoot
+
+
+def test_timesync_measures_a_real_round_trip_on_the_wall_clock(tmp_path):
+    """The same 12 ms each way in real time, over UDP: what only the wall clock can show is that the round
+    trip TIMESYNC measures includes the injected latency (it can only add to it: a measured rtt under 24 ms
+    would mean the exchange does not time a real round trip), and that the telemetry clock is found behind by
+    at least most of the 12 ms downlink. The upper bounds (45 ms, 25 ms) hold on an idle machine; a loaded
+    one adds its scheduling delay to every datagram, which the companion does not control, so they are
+    asserted on the virtual clock above rather than here. The flight's settling is asserted there too."""
+    rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--set", "sitl.faults.latency_s=0.012")
+    assert s["link"]["timesync"]["requests"] >= 5, s["message"]
+    ts = s["link"]["timesync"]
+    assert ts["replies"] >= 5, ts
+    assert ts["rtt_ms_p50"] >= 24.0, ts
+    assert ts["telemetry_clock_lag_ms_p50"] >= 8.0, ts
 
 
 def test_telemetry_clock_option_still_measures_the_link(tmp_path):
@@ -231,29 +260,77 @@ def test_garbage_and_wrong_system_are_dropped_and_counted():
     assert s.link["rx_garbage_bytes"] > 0 and s.link["rx_wrong_system"] > 0
 
 
+def _run_delay_s() -> float | None:
+    """The kernel's count of the time this thread has waited for a CPU while runnable [s] (the second field
+    of /proc/thread-self/schedstat), or None where the kernel does not keep it."""
+    import threading
+
+    try:
+        with open(f"/proc/self/task/{threading.get_native_id()}/schedstat") as f:
+            return int(f.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _starvation_explains(loop_rate_hz: float, rate_hz: float, starved_s: float | None, wall_s: float) -> bool:
+    """Whether the ticks missing from a loop measured at ``loop_rate_hz`` (scheduled at ``rate_hz``) are
+    accounted for by the time the OS kept the companion's thread off the CPU, ``starved_s`` of ``wall_s``.
+
+    The loop skips a tick only when it is late by a whole period (it does not burst to catch up), and a
+    thread waiting ``starved_s`` for a CPU can be late by at most that in all: so at most
+    ``starved_s * rate_hz`` ticks are missing for that reason, a fraction ``starved_s / wall_s`` of the flight.
+    A loop too fast, or slower than that allows, is the code's doing and is never excused."""
+    if starved_s is None or loop_rate_hz >= rate_hz:
+        return False
+    return (rate_hz - loop_rate_hz) / rate_hz <= starved_s / wall_s
+
+
+def test_starvation_rule():
+    assert _starvation_explains(161.0, 200.0, 3.0, 12.0)          # 19.5 % of ticks missing, 25 % starved
+    assert not _starvation_explains(161.0, 200.0, 1.0, 12.0)      # 8 % starved cannot skip 19.5 %
+    assert not _starvation_explains(230.0, 200.0, 12.0, 12.0)     # too fast: never the machine's doing
+    assert not _starvation_explains(161.0, 200.0, None, 12.0)     # not measured: not excused
+
+
 def test_connect_to_a_separate_sitl_process(tmp_path):
-    """The real-drone path: `python -m sitl` in its own process (real time, PX4), `flightctl --connect`."""
+    """The real-drone path: `python -m sitl` in its own process (real time, PX4), `flightctl --connect`.
+
+    The companion's loop rate on the wall clock must be 190-210 Hz (200 Hz scheduled). On a loaded machine
+    the OS can keep the companion off the CPU long enough to skip ticks (133 and 161 Hz were measured at a
+    load average of 10-15 on 2 cores). The rule: a flight whose loop rate is low by no more than the
+    kernel-measured time its thread waited for a CPU explains (:func:`_starvation_explains`) is flown again,
+    up to 3 flights in all; a miss starvation does not explain fails at once, and so do 3 starved flights."""
     import socket
 
-    # (the port is looked up, then bound by the companion: a window of a few tens of ms in which another
-    # socket could take it; the bundled SITL's link binds port 0 instead, which this real-drone path cannot)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--udp-out", f"127.0.0.1:{port}", "-q",
-                             "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        rc, s = _fly(tmp_path, "--connect", f"udpin:127.0.0.1:{port}")
-    finally:
-        sitl.send_signal(signal.SIGTERM)
+    for attempt in range(3):
+        # (the port is looked up, then bound by the companion: a window of a few tens of ms in which another
+        # socket could take it; the bundled SITL's link binds port 0 instead, which this real-drone path cannot)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--udp-out", f"127.0.0.1:{port}", "-q",
+                                 "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
-            sitl.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            sitl.wait()
-    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
-    assert s["autopilot"] == "PX4" and 190.0 < s["loop_rate_hz"] < 210.0
-    assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
+            d0, t0 = _run_delay_s(), time.monotonic()
+            rc, s = _fly(tmp_path, "--connect", f"udpin:127.0.0.1:{port}")
+            d1, wall_s = _run_delay_s(), time.monotonic() - t0
+        finally:
+            sitl.send_signal(signal.SIGTERM)
+            try:
+                sitl.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sitl.kill()
+                sitl.wait()
+        assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
+        assert s["autopilot"] == "PX4"
+        assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
+        rate = s["loop_rate_hz"]
+        if 190.0 < rate < 210.0:
+            return
+        starved = None if d0 is None or d1 is None else d1 - d0
+        assert _starvation_explains(rate, 200.0, starved, wall_s), (rate, starved, wall_s, attempt)
+    pytest.fail(f"loop rate {rate:.0f} Hz in 3 flights, each starved of the CPU (last: {starved:.1f} s of "
+                f"{wall_s:.1f} s)")
 
 
 def test_dry_run_sends_nothing(tmp_path):

@@ -11,6 +11,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightctl.cli import main
 
+from .sent import assert_only_telemetry_requests
+
 
 class _Buf:
     def __init__(self):
@@ -91,14 +93,15 @@ def test_a_dry_run_forwards_to_the_station_and_sends_nothing_to_the_autopilot(tm
     gcs = GroundStation()
     gcs.start()
     try:
-        rc = main(["--realtime", "--dry-run", "--dry-run-duration", "3", "--no-record", "--seed", "3",
+        rc = main(["--realtime", "--dry-run", "--dry-run-duration", "3", "--record", str(tmp_path / "rec"), "--seed", "3",
                    "--forward", f"udpout:127.0.0.1:{gcs.port}", "--json", str(tmp_path / "s.json")])
     finally:
         gcs.stop.set()
         gcs.join(5.0)
         gcs.sock.close()
     summary = json.loads((tmp_path / "s.json").read_text())
-    assert rc == 0 and summary["message"] == "dry run: nothing was sent"
+    assert rc == 0 and summary["message"] == "dry run: nothing was sent but the telemetry requests"
+    assert_only_telemetry_requests(tmp_path / "rec" / "flight.tlog")   # no heartbeat, arming, setpoint
     assert gcs.counts.get("ATTITUDE", 0) > 100                  # the station watches the dry run
     fwd = summary["link"]["forward"]
     assert fwd["blocked"].get("dry run", 0) >= 1                 # its HEARTBEAT and parameter read: not sent

@@ -145,10 +145,16 @@ def test_a_recording_without_its_meta_file_is_warned_and_the_meta_file_restores_
 
 
 def test_live_dry_run_replays_to_the_same_table(tmp_path):
-    """A live --dry-run against the real-time SITL, recorded and replayed: the replay's per-tick table
-    (estimates, references, U1-U4, would-be setpoints) is byte-identical to the one written live."""
+    """A live (wall-clock) dry run against the paced SITL, recorded and replayed: the replay's per-tick table
+    (estimates, references, U1-U4, would-be setpoints) is byte-identical to the one written live. The flight
+    runs on the virtual clock of tests/campaign/harness.py (the companion on its wall clock, as with
+    --realtime, but a simulated one): at a load average of 10-15 a real-time 2 s dry run ticked only 253
+    times; what is tested is the replay's equality, not the machine's scheduling."""
+    from tests.campaign.harness import fly
+
     rec = tmp_path / "dry"
-    assert main(["--realtime", "--dry-run", "--dry-run-duration", "2", "--record", str(rec)]) == 0
+    r = fly(profile=None, opts_kw={"dry_run": True, "dry_run_duration_s": 2.0, "record_dir": rec})
+    assert r.exit_code == 0 and r.summary.completed, r.summary.message
     out = tmp_path / "replay"
     assert main(["replay", str(rec / "flight.tlog"), "--out", str(out), "--quiet"]) == 0
     live, replayed = (rec / "flight.csv").read_bytes(), (out / "replay.csv").read_bytes()

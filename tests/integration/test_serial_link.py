@@ -25,6 +25,8 @@ from flightctl.companion import Companion, CompanionOptions
 from flightctl.config import load_config
 from flightctl.io.link import Link
 
+from .sent import assert_only_telemetry_requests
+
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -92,14 +94,15 @@ def test_cli_connect_over_serial_listens_in_a_dry_run(pty_pair, tmp_path, capsys
     ap, comp_end = pty_pair
     sitl = _sitl(ap)                                    # real time, PX4: it streams without being asked
     try:
-        rc = main(["--connect", f"{comp_end},921600", "--dry-run", "--dry-run-duration", "3", "--no-record",
-                   "--json", str(tmp_path / "s.json")])
+        rc = main(["--connect", f"{comp_end},921600", "--dry-run", "--dry-run-duration", "3",
+                   "--record", str(tmp_path / "rec"), "--json", str(tmp_path / "s.json")])
     finally:
         _stop(sitl)
     out = capsys.readouterr()
     s = json.loads((tmp_path / "s.json").read_text())
     assert rc == 0 and s["completed"], (s["message"], out.err[-2000:])
-    assert s["message"] == "dry run: nothing was sent" and s["setpoints_sent"] == 0
+    assert s["message"] == "dry run: nothing was sent but the telemetry requests" and s["setpoints_sent"] == 0
+    assert_only_telemetry_requests(tmp_path / "rec" / "flight.tlog")
     assert s["autopilot"].lower() == "px4"
     assert s["link"]["rx_messages"] > 500 and s["link"]["rx_bad_crc"] == 0     # ~350 messages/s for > 3 s
 

@@ -1,4 +1,5 @@
-"""What the companion sent, read back from a flight's .tlog (which records every datagram it sends)."""
+"""What the companion sent, read back from a flight's .tlog (which records every datagram it sends, and
+its own tick/timeout/stop markers: TIMESYNC with a negative tc1, which it never transmits)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ def sent_by_companion(tlog: Path) -> list:
         m = log.recv_match()
         if m is None:
             return out
+        if m.get_type() == "TIMESYNC" and m.tc1 < 0:
+            continue                      # the companion's own markers in its .tlog, never transmitted
         if m.get_type() != "BAD_DATA" and m.get_srcSystem() == COMPANION_SYSID:
             out.append((m.get_type(), getattr(m, "command", None) if m.get_type() == "COMMAND_LONG" else None))
 

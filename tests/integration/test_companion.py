@@ -160,12 +160,16 @@ def test_timesync_measures_a_real_round_trip_on_the_wall_clock(tmp_path):
     assert ts["telemetry_clock_lag_ms_p50"] >= 8.0, ts
 
 
-def test_telemetry_clock_option_still_measures_the_link(tmp_path):
+def test_telemetry_clock_option_still_measures_the_link():
     """--clock telemetry flies on the telemetry timestamps alone but still measures the link by TIMESYNC; on
-    a link without latency the two clocks agree to a few milliseconds."""
-    rc, s = _fly(tmp_path, "--profile", "short", "--realtime", "--clock", "telemetry")
-    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
-    ts = s["link"]["timesync"]
+    a link without latency the two clocks agree to a few milliseconds. On the virtual clock of
+    tests/campaign/harness.py (the companion on its wall clock, the paced SITL): in real time a loaded
+    machine's scheduling delays every datagram, and the link's own latency is what is measured here."""
+    from tests.campaign.harness import fly
+
+    r = fly(profile="short", opts_kw={"clock": "telemetry"})
+    assert r.exit_code == 0 and r.summary.completed and r.summary.failsafe is None, r.summary.message
+    ts = r.summary.link["timesync"]
     assert ts["clock"] == "telemetry" and ts["replies"] >= 5 and ts["rtt_ms_p50"] < 10.0
     assert abs(ts["telemetry_clock_lag_ms_p50"]) < 5.0
 
@@ -303,14 +307,22 @@ def test_connect_to_a_separate_sitl_process(tmp_path):
     import socket
 
     for attempt in range(3):
-        # (the port is looked up, then bound by the companion: a window of a few tens of ms in which another
-        # socket could take it; the bundled SITL's link binds port 0 instead, which this real-drone path cannot)
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind(("127.0.0.1", 0))
-            port = probe.getsockname()[1]
+        # The port is held by a probe until the SITL process sends its first datagram (it can take more than
+        # the companion's 10 s heartbeat wait to start on a loaded machine: that is not what is tested), then
+        # bound by the companion: a window of a few ms in which another socket could take it (the bundled
+        # SITL's link binds port 0 instead, which this real-drone path cannot), and the SITL's datagrams of
+        # those ms are lost, as before any companion listens.
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
         sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--udp-out", f"127.0.0.1:{port}", "-q",
                                  "--duration", "60"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
+            probe.settimeout(60.0)
+            try:
+                probe.recvfrom(65535)
+            finally:
+                probe.close()
             d0, t0 = _run_delay_s(), time.monotonic()
             rc, s = _fly(tmp_path, "--connect", f"udpin:127.0.0.1:{port}")
             d1, wall_s = _run_delay_s(), time.monotonic() - t0

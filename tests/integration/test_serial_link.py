@@ -90,10 +90,23 @@ def test_lockstep_mission_over_a_serial_pty_pair(pty_pair, tmp_path):
         assert summary.metrics["settle_5pct_s"][axis] is not None, summary.metrics["settle_5pct_s"]
 
 
+def _wait_for_bytes(path: Path, timeout_s: float = 60.0) -> None:
+    """Until the SITL at the other end of the pty sends: on a loaded machine it can take longer to start than
+    the companion's 10 s wait for a heartbeat, which is not what is tested (what this reads is lost, as the
+    SITL's output before any companion listens)."""
+    import serial
+
+    with serial.Serial(str(path), 921600, timeout=0.2) as port:
+        end = time.monotonic() + timeout_s
+        while not port.read(64):
+            assert time.monotonic() < end, f"the SITL sent nothing on {path} within {timeout_s:.0f} s"
+
+
 def test_cli_connect_over_serial_listens_in_a_dry_run(pty_pair, tmp_path, capsys):
     ap, comp_end = pty_pair
     sitl = _sitl(ap)                                    # real time, PX4: it streams without being asked
     try:
+        _wait_for_bytes(comp_end)
         rc = main(["--connect", f"{comp_end},921600", "--dry-run", "--dry-run-duration", "3",
                    "--record", str(tmp_path / "rec"), "--json", str(tmp_path / "s.json")])
     finally:

@@ -189,7 +189,14 @@ class Vehicle:
             explicit = {o.split("=", 1)[0].strip() for o in params.overrides}
             params = params.with_overrides([o for o in ATTITUDE_OUTPUT_GAINS if o.split("=", 1)[0] not in explicit])
         cfg = params.cfg
-        tau = cfg.sitl.inner_loops.rate_time_constant_s if rate_tau_s is None else rate_tau_s
+        tau = rate_tau_s
+        if tau is None and cfg.vehicle.identification is not None:
+            # flightctl identify measured the autopilot's rate loop (flightctl.identify.runner)
+            from flightctl.identify.runner import rate_tau_for_mapping
+
+            tau = rate_tau_for_mapping(cfg.vehicle.identification)
+        if tau is None:
+            tau = cfg.sitl.inner_loops.rate_time_constant_s
         opts = CompanionOptions(failsafe=failsafe, output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
                                 tick_source=self.tick_source, dry_run=dry_run, dry_run_duration_s=dry_run_duration_s,
                                 record_dir=None if record_dir is None else Path(record_dir), clock=clock,

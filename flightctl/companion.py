@@ -8,14 +8,20 @@ or SET_ACTUATOR_CONTROL_TARGET, MODEL.md §10), :mod:`flightctl.safety.failsafe`
 
 Flight sequence (each step has a timeout and a clear message when the autopilot refuses):
 
-1. wait for an autopilot HEARTBEAT, identify PX4 / ArduPilot;
+1. wait for an autopilot HEARTBEAT (the --target-system, else the first rotorcraft autopilot as component 1;
+   a second one heard before arming stops the flight), identify PX4 / ArduPilot;
 2. request the telemetry rates, read the hover thrust (MPC_THR_HOVER / MOT_THST_HOVER) and, on
-   ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust);
+   ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
+   levels the vehicle), each checked by its PARAM_VALUE;
 3. wait until every telemetry stream is fresh and the estimator has converged;
 4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
 5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
 6. fly the mission profile (mission time 0 = the tick offboard is confirmed);
 7. when the mission's landing has idled the motors on the ground: disarm, write the summary.
+
+Safety (flightctl.safety): the failsafe's table each tick; crash signs (flightctl.safety.crash) make a failsafe
+and a summary that is never completed; the land and disarm commands are re-sent until the heartbeat shows
+them (flightctl.safety.commands).
 
 Ticks: ``tick_source='wall'`` runs the control loop at ``rate_hz`` on the wall clock (a real
 vehicle); ``'telemetry'`` ticks each time the autopilot's clock (from message timestamps) has
@@ -181,6 +187,10 @@ class CompanionOptions:
     #: MAVLink 2 signing (--signing-key): the 32-byte key (None = unsigned) and our link id
     signing_key: bytes | None = field(default=None, repr=False)
     signing_link_id: int = 0
+    #: a setpoint source that flies instead of the mission once offboard is confirmed (flightctl identify):
+    #: ``setpoint(companion, tick, t_us) -> (Setpoint, U)``, ``over(companion) -> bool`` and, if it has one,
+    #: ``on_event(event)`` with every decoded event; None: the SMC flies the mission profile
+    setpoints: object | None = None
 
 
 @dataclass
@@ -257,6 +267,7 @@ class Companion:
         if opts.signing_key is not None:
             # sign what we send and accept only correctly signed frames (the autopilot's policy too)
             self.codec.setup_signing(opts.signing_key, signing_timestamp(int(wall_us())), opts.signing_link_id)
+        self._event_tap = getattr(opts.setpoints, "on_event", None)
         spec = getattr(link, "spec", None)
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
@@ -432,6 +443,8 @@ class Companion:
         """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
         (:attr:`_sample_names`, :attr:`_event_handlers`; a subclass is looked up by its bases once and then
         cached, so that it is taken as its base type was)."""
+        if self._event_tap is not None:
+            self._event_tap(e)
         kind = type(e)
         name = self._sample_names.get(kind)
         if name is None:
@@ -754,6 +767,8 @@ class Companion:
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), 0.0, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.setpoint(self, tick, t_us)
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
@@ -1065,7 +1080,8 @@ class Companion:
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
-        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints")
+        self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
+                 if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
         duration = self.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = self._run_for(limit, self._mission_over, "flying the mission")
@@ -1093,7 +1109,7 @@ class Companion:
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
         climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m:
+        if climbed_m < 0.5 * wanted_m and self.opts.setpoints is None:    # (a setpoint source judges its own flight)
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
@@ -1112,6 +1128,8 @@ class Companion:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.over(self)
         if not self.core.controller.idle:
             return False
         on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
@@ -1132,6 +1150,16 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
+        ident = getattr(self.cfg.vehicle, "identification", None)
+        if ident is not None:
+            # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
+            # was measured on (another autopilot's figures say nothing about this one)
+            if ident.autopilot.lower() == self.hb.autopilot.lower():
+                self.thrust = mapping.ThrustCalibration.from_measurement(ident.hover_thrust, self.cfg.vehicle.mass_kg,
+                                                                         self.cfg.vehicle.gravity_m_s2)
+            else:
+                self.log(f"vehicle identified on {ident.autopilot}, not on this {self.hb.autopilot}: its "
+                         "measurements are not used")
         if self.hb.autopilot.lower() == "ardupilot":
             # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
             # flying without it confirmed would command climb rates with thrust values, so retry (the
@@ -1169,7 +1197,8 @@ class Companion:
         return self.ap_now_us()
 
     def _dry_run(self) -> None:
-        """Listen, estimate, compute and print; send nothing."""
+        """Listen, estimate, compute and print; send nothing but the telemetry requests."""
+        self._check_one_autopilot()            # (which vehicle a dry run watches must not be a guess either)
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
@@ -1286,7 +1315,7 @@ class Companion:
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
 META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
-             "reorder_s", "param_overrides")
+             "reorder_s", "param_overrides", "target_system", "target_component")
 
 
 #: sample type -> its kind's name (Companion.last_t_us keys); the samples of :data:`_SAMPLES`

@@ -104,21 +104,29 @@ def test_telemetry_blackout_lands():
     assert not r.truth.final_armed and r.truth.final_alt_m < 0.1    # and the vehicle is down
 
 
-def test_packet_loss_and_jitter_completes(tmp_path):
+def test_packet_loss_and_jitter_completes():
     """20 % loss each way plus 0-20 ms jitter: the mission completes, without failsafe, landed and
     disarmed; looser bounds than nominal: altitude within 5 % by 4 s (measured 1.9-2.4 s), horizontal
     error under 0.5 m RMS over the steady window (measured 1-7 cm). The horizontal 5 % settling is not
     bounded: with the TIMESYNC clock north/east came into the band at 1.8-3.9 s in two runs, with the
     telemetry clock at 5.5-9.8 s or not within the window (docs/real-drone.md §6); the uplink's loss and
     delay are not compensated. TIMESYNC: one request a second, so some are lost, and the clock used is the
-    TIMESYNC one."""
-    rc, s = _fly(tmp_path, "--realtime", "--set", "sitl.faults.uplink_loss=0.2",
-                 "--set", "sitl.faults.downlink_loss=0.2", "--set", "sitl.faults.jitter_s=0.02")
-    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
-    assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 4.0
-    assert s["rms_ss_m"]["north"] < 0.5 and s["rms_ss_m"]["east"] < 0.5
-    ts = s["link"]["timesync"]                        # one request a second, 36 % lost one way or the other
-    assert ts["clock"] == "timesync" and ts["requests"] >= 8 and 1 <= ts["replies"] < ts["requests"]
+    TIMESYNC one. On the virtual clock of tests/campaign/harness.py (the paced SITL with its link faults and
+    the companion on its wall clock, a simulated one): the loss and jitter are what is tested, not the
+    machine's scheduling, which in real time added its own delays to the link's (88 s under load)."""
+    from tests.campaign.harness import fly
+
+    r = fly(profile=None, overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2",
+                                     "sitl.faults.jitter_s=0.02"])
+    s = r.summary
+    assert r.exit_code == 0 and s.completed and s.failsafe is None, s.message
+    assert "landed and disarmed" in s.message
+    assert not r.truth.final_armed and r.truth.final_alt_m < 0.1 and r.truth.crashes == 0   # and it is down
+    settle, rms = s.metrics["settle_5pct_s"], s.metrics["rms_ss_m"]
+    assert settle["alt"] is not None and settle["alt"] <= 4.0, settle
+    assert rms["north"] < 0.5 and rms["east"] < 0.5, rms
+    ts = s.link["timesync"]                           # one request a second, 36 % lost one way or the other
+    assert ts["clock"] == "timesync" and ts["requests"] >= 8 and 1 <= ts["replies"] < ts["requests"], ts
 
 
 def test_link_latency_is_measured_and_compensated_by_the_timesync_clock():
@@ -346,10 +354,42 @@ def test_connect_to_a_separate_sitl_process(tmp_path):
                 f"{wall_s:.1f} s)")
 
 
-def test_dry_run_sends_nothing(tmp_path):
-    rc, s = _fly(tmp_path, "--realtime", "--dry-run", "--dry-run-duration", "2")
-    assert rc == 0 and s["completed"] and s["message"] == "dry run: nothing was sent but the telemetry requests"
-    assert s["setpoints_sent"] == 0 and s["link"]["rx_messages"] > 300   # it listened and estimated
+def _decoded(datagrams) -> list:
+    """The MAVLink messages in ``datagrams`` (None for a datagram that does not parse)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    mav = mav2.MAVLink(None)
+    mav.robust_parsing = True
+    out = []
+    for d in datagrams:
+        out.extend(mav.parse_buffer(bytes(d)) or [None])
+    return out
+
+
+def _sent_types(datagrams) -> set:
+    """The (type, command) pairs of the MAVLink messages in ``datagrams`` (``command``: a COMMAND_LONG's
+    command id, else None); a datagram that does not parse counts as ("BAD_DATA", None)."""
+    out = set()
+    for m in _decoded(datagrams):
+        kind = "BAD_DATA" if m is None else m.get_type()
+        out.add((kind, m.command if kind == "COMMAND_LONG" else None))
+    return out
+
+
+def test_dry_run_sends_nothing():
+    """A 2 s dry run against the paced SITL: it listens and estimates, and sends the telemetry requests
+    (SET_MESSAGE_INTERVAL) and nothing else. On the virtual clock of tests/campaign/harness.py (the companion
+    on its wall clock, as with --realtime, but a simulated one), where every datagram it sends is seen: at a
+    load average of 10-15 a real-time 2 s dry run ticked only 253 times; what is tested is what it sends."""
+    from tests.campaign.harness import fly
+
+    r = fly(profile=None, opts_kw={"dry_run": True, "dry_run_duration_s": 2.0})
+    s = r.summary
+    assert r.exit_code == 0 and s.completed and s.message == "dry run: nothing was sent but the telemetry requests"
+    assert s.setpoints_sent == 0 and s.link["rx_messages"] > 300          # it listened and estimated
+    sent = _sent_types(r.link.sent)
+    assert sent == {("COMMAND_LONG", 511)}, sent                           # the requests, and nothing else
+    assert not r.truth.armed_seen                                         # the vehicle never armed
     assert main(["--dry-run"]) == 2                                       # lockstep cannot dry-run
 
 
@@ -430,24 +470,37 @@ def test_raw_sensor_estimator_flies_the_mission(tmp_path):
 
 
 def test_ardupilot_packet_loss_completes_and_replays(tmp_path):
-    """ArduPilot personality, 20 % loss each way plus 0-20 ms jitter, real time: the PARAM_SET of
-    GUID_OPTIONS (thrust as thrust) or its reply may be lost, so the companion retries until the
+    """ArduPilot personality, 20 % loss each way plus 0-20 ms jitter, on the companion's wall clock: the
+    PARAM_SET of GUID_OPTIONS (thrust as thrust) or its reply may be lost, so the companion retries until the
     autopilot confirms it; without that, GUIDED_NOGPS took the thrust values as climb rates and the
     vehicle climbed away (geofence at 10 m, or a diverged estimate). The flight completes, lands and
-    disarms, and its recording replays packet for packet."""
+    disarms, and its recording (a timed one, with the tick and timeout markers of a wall-clock flight)
+    replays packet for packet. On the virtual clock of tests/campaign/harness.py (the paced SITL with its link
+    faults, the companion on a simulated wall clock): what is tested is the retry under loss and the replay,
+    not the machine's scheduling. The flight is deterministic, so the seed is one (11) whose first
+    GUID_OPTIONS PARAM_SET is lost: the retry is exercised every run (with one attempt only, this flight never
+    left the ground)."""
     from flightctl.config import load_config
     from flightctl.replay.run import ReplayOptions, replay_file
+    from tests.campaign.harness import fly
 
     rec = tmp_path / "rec"
-    rc, s = _fly(tmp_path, "--autopilot", "ardupilot", "--profile", "short", "--realtime", "--record", str(rec),
-                 "--set", "sitl.faults.uplink_loss=0.2", "--set", "sitl.faults.downlink_loss=0.2",
-                 "--set", "sitl.faults.jitter_s=0.02")
-    assert rc == 0 and s["completed"] and s["failsafe"] is None, s["message"]
-    assert "landed and disarmed" in s["message"]
-    assert s["setpoints_sent"] < 4000                  # the short mission, not a long way back from a fly-away
+    r = fly(autopilot="ardupilot", profile="short", seed=11, opts_kw={"record_dir": rec},
+            overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2", "sitl.faults.jitter_s=0.02"])
+    s = r.summary
+    assert r.exit_code == 0 and s.completed and s.failsafe is None, s.message
+    assert "landed and disarmed" in s.message
+    assert not r.truth.final_armed and r.truth.final_alt_m < 0.1 and r.truth.crashes == 0
+    assert r.truth.max_alt_m < 2.0, r.truth.max_alt_m   # no climb away (the short mission's 1 m step)
+    sets = [m.param_id for m in _decoded(r.link.sent) if m is not None and m.get_type() == "PARAM_SET"]
+    assert sets.count("GUID_OPTIONS") >= 2, sets       # the first was lost: retried until confirmed
+    assert int(r.link.vehicle.autopilot.params["guid_options"]) & 8
+    assert s.setpoints_sent < 4000                     # the short mission, not a long way back from a fly-away
     res = replay_file(rec / "flight.tlog", lambda extra: load_config(None, overrides=list(extra)),
                       ReplayOptions(out_dir=tmp_path / "replay"), log=lambda *a: None)
+    assert res.mode == "timed", res.mode
     sp = res.setpoints
+    assert sp["recorded"] > 1000, sp
     assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
 
 

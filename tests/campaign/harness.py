@@ -18,8 +18,12 @@ Faults on top of the SITL's link faults:
 * **kill** at ``kill_s``: the companion is killed (kill -9): it stops dead (no land command, no last word);
   the SITL flies on for ``after_kill_s``.
 * **heartbeat loss** ``(start_s, duration_s)``: only the HEARTBEAT messages of the SITL are lost.
+* **operator stop** at ``stop_s``: what the companion's SIGINT handler does (an operator stop, as
+  :meth:`flightctl.api.Flight.stop`'s first call) is done while the companion waits, as a signal arrives
+  during its ``select`` (the wait goes on, PEP 475, and the companion sees the stop when it returns), or with
+  ``stop_in='send'`` as the companion sends (a signal arriving in the middle of its work, e.g. of a tick).
 
-Times ``start_s`` / ``kill_s`` count from the moment the vehicle is first seen armed (wall time), like the
+Times ``start_s`` / ``kill_s`` / ``stop_s`` count from the moment the vehicle is first seen armed (wall time), like the
 campaign's "6 s after arming".
 """
 
@@ -71,11 +75,14 @@ class VirtualTimeLink:
     extra_sources : callables ``f(now_us) -> list of bytes`` of other datagrams to deliver to the companion
         (e.g. a second vehicle's heartbeats); called once per SITL period.
     preamble : datagrams the companion receives before the SITL's first output.
+    stop_s : float or None (after arming): an operator stop then (``on_stop``, set by :func:`fly`, does it);
+        stop_in : 'wait' | 'send', where the companion is when it comes (module docstring).
     """
 
     def __init__(self, cfg, seed: int = 1, freeze=None, freeze_clock: str = "pause", kill_s=None,
                  heartbeat_loss=None, extra_sources=(), signing_key: bytes | None = None,
-                 host_jitter_s: float = 0.0005, preamble=()) -> None:
+                 host_jitter_s: float = 0.0005, preamble=(), stop_s=None,
+                 stop_in: str = "wait") -> None:
         self.server = SitlServer(cfg, lockstep=False, speed=1.0, udp_links=[], tcp_port=0, seed=seed,
                                  stats_interval_s=0.0, memory_links=[(_LINK, "onboard")], signing_key=signing_key)
         self.server.open()
@@ -97,6 +104,12 @@ class VirtualTimeLink:
         self.heartbeat_loss = heartbeat_loss
         self.extra_sources = tuple(extra_sources)
         self.killed = False
+        self.stop_s = stop_s
+        if stop_in not in ("wait", "send"):
+            raise ValueError(f"stop_in {stop_in!r}: 'wait' or 'send'")
+        self.stop_in = stop_in
+        self.on_stop = None                      # callable: the operator stop (the signal handler's work)
+        self.stop_at_us = None                   # virtual wall time the stop was done [us]
         self.sent: list = []                     # every datagram the companion sent
         self.truth = Truth()
         self._frozen_since = None
@@ -123,6 +136,8 @@ class VirtualTimeLink:
             raise CompanionKilled()
         if not data:
             return
+        if self.stop_in == "send":
+            self._check_stop()
         self.sent.append(bytes(data))
         if self._frozen():
             self._uplink_buffer.append(bytes(data))
@@ -142,6 +157,8 @@ class VirtualTimeLink:
             if self._rx:
                 break
             self._check_kill()
+            if self.stop_in == "wait":
+                self._check_stop()
             nxt = self._next_step_us if not self._arriving else min(self._next_step_us, self._arriving[0][0])
             if nxt > end_us:
                 self.now_us = max(self.now_us, end_us)
@@ -190,6 +207,14 @@ class VirtualTimeLink:
             self.killed = True
             self._kill_wall_us = self.now_us
             raise CompanionKilled()
+
+    def _check_stop(self) -> None:
+        if self.stop_s is None or self.stop_at_us is not None or self.on_stop is None:
+            return
+        s = self._since_armed_s()
+        if s is not None and s >= self.stop_s:
+            self.stop_at_us = self.now_us
+            self.on_stop()
 
     def _step_due(self) -> None:
         """The SITL's paced loop at the virtual wall time now (one period is due at ``_next_step_us``)."""
@@ -289,6 +314,11 @@ def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=
     kw.update(opts_kw or {})
     comp = Companion(cfg, link, CompanionOptions(**kw), clock=link.clock, wall_us=link.wall_us,
                      log=lines.append, clock_us=link.clock_us)
+
+    def operator_stop():                         # what flightctl.api.Flight.stop does on the first SIGINT
+        comp.stop_requests += 1
+
+    link.on_stop = operator_stop
     try:
         summary = comp.run()
         code = 0 if summary.completed else (2 if summary.input_error else (3 if summary.failsafe else 1))

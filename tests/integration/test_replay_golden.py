@@ -162,42 +162,29 @@ def test_live_dry_run_replays_to_the_same_table(tmp_path):
     assert replayed == live
 
 
-def test_flight_stopped_by_sigint_replays_identically(tmp_path):
-    """Ctrl-C mid-flight (real time): the companion lands and disarms; it recorded where it saw the stop
-    (a stop marker), so the replay stops at the same tick and every packet comes out the same."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
+@pytest.mark.parametrize("stop_in", ["wait", "send"])
+def test_flight_stopped_by_sigint_replays_identically(tmp_path, stop_in):
+    """Ctrl-C mid-flight (on the companion's wall clock): the companion lands and disarms; it recorded where it
+    saw the stop (a stop marker), so the replay stops at the same tick and every packet comes out the same.
+    On the virtual clock of tests/campaign/harness.py, which does what the SIGINT handler does 3 s after
+    arming (mid-mission: the short profile flies ~9 s), while the companion waits for a datagram or in the
+    middle of its sending (where an asynchronous signal can land): what is tested is the recording and the
+    replay of the stop, not the machine's scheduling (a real SIGINT to a real process:
+    tests/integration/test_companion.py::test_sigint_mid_flight_lands_and_disarms)."""
+    from tests.campaign.harness import fly
 
     rec = tmp_path / "sig"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--profile", "short", "--record",
-                             str(rec), "--json", str(tmp_path / "s.json")],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    try:
-        # The stop goes in once the mission flies, not at a fixed time after the start: the first run after
-        # an install compiles the kernels for about 20 s before it even waits for the autopilot
-        lines: list = []
-        for line in proc.stdout:                          # ends when the process does
-            lines.append(line)
-            if "offboard: flying" in line:
-                break
-        else:
-            pytest.fail("never reached offboard:\n" + "".join(lines))
-        time.sleep(2.5)                                   # well into the mission (the short profile flies ~9 s)
-        proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        proc.stdout.close()
-    assert proc.returncode == 3, "".join(lines) + rest
-    live = json.loads((tmp_path / "s.json").read_text())
-    assert live["failsafe"].startswith("operator stop")
+    r = fly(profile="short", stop_s=3.0, stop_in=stop_in, opts_kw={"record_dir": rec})
+    live = r.summary
+    assert r.link.stop_at_us is not None
+    assert r.exit_code == 3, live.message
+    assert live.failsafe.startswith("operator stop"), live.failsafe
+    assert "landed and disarmed" in live.message
+    assert not r.truth.final_armed and r.truth.final_alt_m < 0.1 and r.truth.max_alt_m > 0.5   # stopped in the air
     res = replay_file(rec / "flight.tlog", _loader, ReplayOptions(out_dir=tmp_path / "o"))
+    assert res.mode == "timed"
     sp = res.setpoints
+    assert sp["recorded"] > 500, sp
     assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
-    assert res.summary.failsafe == live["failsafe"]
+    assert sp["ticks_mismatched"] == 0, sp
+    assert res.summary.failsafe == live.failsafe

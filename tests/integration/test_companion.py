@@ -182,32 +182,81 @@ def test_telemetry_clock_option_still_measures_the_link():
     assert abs(ts["telemetry_clock_lag_ms_p50"]) < 5.0
 
 
+class _Lines:
+    """A process's output lines, read by a thread, so that every wait on them is bounded (a blocking
+    ``readline`` is not: a process that hangs silent would hang the test)."""
+
+    def __init__(self, stream):
+        import queue
+        import threading
+
+        self.lines: list = []
+        self._q: queue.Queue = queue.Queue()
+        self._t = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._t.start()
+
+    def _read(self, stream):
+        for line in stream:
+            self._q.put(line)
+        self._q.put(None)                             # end of output
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        """Read until a line holds ``text`` (True), or the output ends or ``timeout_s`` [s] passes (False)."""
+        import queue
+
+        end = time.monotonic() + timeout_s
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                line = self._q.get(timeout=left)
+            except queue.Empty:
+                return False
+            if line is None:
+                self._q.put(None)
+                return False
+            self.lines.append(line)
+            if text in line:
+                return True
+
+    def rest(self, timeout_s: float) -> str:
+        """Every line to the end of the output (bounded by ``timeout_s`` [s]), joined."""
+        self.wait_for("\0never\0", timeout_s)
+        return "".join(self.lines)
+
+
 def test_sigint_mid_flight_lands_and_disarms(tmp_path):
+    """A real SIGINT to a real `flightctl --realtime` process in the air: it commands the land mode, waits
+    until the vehicle has landed and disarmed, and exits 3. The signal goes in on the vehicle's state, once
+    the autopilot reports the takeoff (not at a fixed time after the start, which a loaded machine stretches:
+    the first run after an install compiles the kernels for about 20 s), and every wait is bounded; the
+    autopilot's own reports confirm the landing and the disarm."""
     out = tmp_path / "s.json"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--json", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "--realtime", "--no-record", "--json", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
-        deadline = time.monotonic() + 30.0
-        lines = []
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "offboard: flying" in line:
-                break
-        else:
-            pytest.fail("never reached offboard:\n" + "".join(lines))
-        time.sleep(4.0)
+        lines = _Lines(proc.stdout)
+        assert lines.wait_for("offboard: flying", 180.0), "never reached offboard:\n" + "".join(lines.lines)
+        assert lines.wait_for("autopilot: Takeoff detected", 30.0), "never took off:\n" + "".join(lines.lines)
+        time.sleep(0.5)                               # in the air, climbing to the mission's first target
+        assert proc.poll() is None and not any("failsafe" in ln for ln in lines.lines), "".join(lines.lines)
+        n_before = len(lines.lines)
         proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=60)
+        proc.wait(timeout=120)
+        text = lines.rest(10.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    after = "".join(lines.lines[n_before:])
     s = json.loads(out.read_text())
-    assert proc.returncode == 3, rest
-    assert s["failsafe"] == "operator stop: landing"
+    assert proc.returncode == 3, text
+    assert s["failsafe"] == "operator stop: landing", text
     assert "landed and disarmed" in s["message"]
+    assert "autopilot: Landing detected" in after and "autopilot: Disarmed" in after, after   # its state
+    assert "crash" not in after.lower(), after
 
 
 def test_garbage_and_wrong_system_are_dropped_and_counted():

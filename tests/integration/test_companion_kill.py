@@ -2,7 +2,11 @@
 UDP on 127.0.0.1) with body-rate setpoints (issue 17 F7): the vehicle must level and hold, not crash.
 
 The companion's port is looked up by binding port 0 and closing it just before the SITL is started (a window in
-which another process could take it; the test then fails at the companion's bind, it does not pass wrongly)."""
+which another process could take it; the test then fails at the companion's bind, it does not pass wrongly).
+
+kill -9 of a real process is the point, so this runs in real time; what a loaded machine stretches is not
+asserted: the kill goes in on the vehicle's state (the autopilot's takeoff report), every wait is bounded, and
+the vehicle is watched for 6 s of the SITL's own time (its ATTITUDE timestamps), not of the wall clock."""
 
 from __future__ import annotations
 
@@ -13,6 +17,8 @@ import socket
 import subprocess
 import sys
 import time
+
+from tests.integration.test_companion import _Lines
 
 _SITL = """
 import sys
@@ -37,45 +43,45 @@ def test_kill_9_of_the_companion_on_ardupilot_rates_output_levels_and_holds(tmp_
 
     port = _free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sitl = subprocess.Popen([sys.executable, "-c", _SITL, str(port), "60"], env=env,
+    sitl = subprocess.Popen([sys.executable, "-c", _SITL, str(port), "600"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     comp = mon = None
     try:
         comp = subprocess.Popen([sys.executable, "-m", "flightctl", "--connect", f"udpin:127.0.0.1:{port}",
                                  "--no-record", "--output", "rates"], env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
-        deadline = time.monotonic() + 60.0
-        lines = []
-        while time.monotonic() < deadline:
-            line = comp.stdout.readline()
-            lines.append(line)
-            if "offboard: flying" in line or (not line and comp.poll() is not None):
-                break
-        assert "offboard: flying" in lines[-1], "".join(lines)
-        time.sleep(3.5)                                   # mid-mission
+        lines = _Lines(comp.stdout)
+        assert lines.wait_for("offboard: flying", 180.0), "".join(lines.lines)
+        assert lines.wait_for("autopilot: Takeoff detected", 30.0), "".join(lines.lines)
+        time.sleep(1.0)                                   # mid-mission: in the air, on body-rate setpoints
+        assert comp.poll() is None and not any("failsafe" in ln for ln in lines.lines), "".join(lines.lines)
         comp.send_signal(signal.SIGKILL)
-        comp.wait(timeout=10)
+        comp.wait(timeout=30)
         # listen where the companion listened: the SITL keeps sending there
         mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
-        end = time.monotonic() + 6.0
+        end = time.monotonic() + 120.0                    # a bound only: the watch is in the SITL's time
         max_tilt_deg, texts, armed, last_tilt = 0.0, [], None, None
-        while time.monotonic() < end:
+        t0_ms = t_ms = None
+        while time.monotonic() < end and (t0_ms is None or t_ms - t0_ms < 6000):
             m = mon.recv_match(blocking=True, timeout=0.5)
             if m is None:
                 continue
             kind = m.get_type()
             if kind == "ATTITUDE":
+                t_ms = m.time_boot_ms
+                t0_ms = t_ms if t0_ms is None else t0_ms
                 last_tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(m.roll) * math.cos(m.pitch)))))
                 max_tilt_deg = max(max_tilt_deg, last_tilt)
             elif kind == "STATUSTEXT":
                 texts.append(m.text)
             elif kind == "HEARTBEAT" and m.get_srcSystem() == 1:
                 armed = bool(m.base_mode & 128)
+        assert t0_ms is not None and t_ms - t0_ms >= 6000, (t0_ms, t_ms)   # watched 6 s of the SITL's time
         assert not any("crash" in t.lower() for t in texts), texts
         # the GUID_TIMEOUT that levelled it is the one the companion set (its STATUSTEXT may come before the
         # monitor could listen, 0.2 s after the kill)
         guid_timeout = None
-        for _ in range(10):
+        for _ in range(20):
             mon.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
             m = mon.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
             if m is not None and m.param_id.rstrip("\x00") == "GUID_TIMEOUT":

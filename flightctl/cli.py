@@ -199,8 +199,12 @@ def _cmd_replay(args) -> int:
     if args.json:
         write_json(args.json, result_dict(res, cmp))
     if cmp.get("estimator_faults"):
-        print("the estimate failed on this log (FAULT above): exit 1", file=sys.stderr)
-        return 1
+        if res.info.get("damaged"):
+            print("warning: the estimate failed on this log (FAULT above), which is damaged (warnings above)",
+                  file=sys.stderr)
+        else:
+            print("the estimate failed on this log (FAULT above)", file=sys.stderr)
+            return 1
     if sp.get("compared") == "bytes" and (sp.get("mismatched") or sp.get("missed") or sp.get("extra")):
         if res.warnings:
             print("warning: the replay departs from the recorded setpoints (expected after the warnings above)",

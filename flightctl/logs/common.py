@@ -388,6 +388,50 @@ def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict
     return arrays, offsets
 
 
+#: a sample further than max(SPAN_MARGIN_MIN_US, SPAN_MARGIN_FRACTION x span) outside the span of the
+#: log's largest stream is damage (a stream of one or two samples has no rate of its own to judge by)
+SPAN_MARGIN_MIN_US = 10_000_000
+SPAN_MARGIN_FRACTION = 0.5
+
+
+def _drop_outside_span(clean: dict, streams: Streams, labels: dict, warnings: list, dropped_jump: dict,
+                       locate) -> None:
+    """Drop (in place, with a warning) the samples of every stream that lie far outside the time span of
+    the log's largest stream: what :func:`isolated_jumps` cannot see in a stream too short to have a rate
+    (a single barometer sample dated 2,290 s in a 69 s log, from one flipped bit, made a replay tick for
+    36 minutes of log time)."""
+    if not clean:
+        return
+    main = max(clean, key=lambda k: len(clean[k][0]))
+    tm = clean[main][0]
+    span = int(tm[-1] - tm[0])
+    margin = max(SPAN_MARGIN_MIN_US, int(SPAN_MARGIN_FRACTION * span))
+    lo, hi = int(tm[0]) - margin, int(tm[-1]) + margin
+    for name in list(clean):
+        arrs = clean[name]
+        t = arrs[0]
+        out = (t < lo) | (t > hi)
+        n = int(out.sum())
+        if not n:
+            continue
+        offs = streams.offsets.get(name)
+        where = []
+        for i in np.flatnonzero(out)[:MAX_LISTED].tolist():
+            ofs = int(offs[i]) if offs is not None and len(offs) == len(t) else (locate(int(t[i])) if locate else None)
+            where.append(f"t={fmt_t(int(t[i]))}" + (f" at byte offset {ofs}" if ofs is not None else ""))
+        if n > MAX_LISTED:
+            where.append(f"... ({n - MAX_LISTED} more)")
+        if name not in streams.derived:
+            warnings.append(f"{labels.get(name, name)}: dropped {n} sample(s) far outside the log's time span "
+                            f"{fmt_t(int(tm[0]))}..{fmt_t(int(tm[-1]))} (damage: {'; '.join(where)})")
+        dropped_jump[name] = dropped_jump.get(name, 0) + n
+        keep = ~out
+        if keep.any():
+            clean[name] = tuple(a[keep] for a in arrs)
+        else:
+            del clean[name]
+
+
 def _window(arrays: tuple, lo: int | None, hi: int | None) -> tuple:
     if lo is None and hi is None:
         return arrays
@@ -442,6 +486,7 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
                          dropped_jump, locate)
         if len(arrs[0]):
             clean[name] = arrs
+    _drop_outside_span(clean, streams, labels, warnings, dropped_jump, locate)
     file_bytes.clear()
     info["imu_gaps"] = gaps_us(clean["imu"][0]) if "imu" in clean else []
     for t_gap, d_gap in info["imu_gaps"][:MAX_LISTED]:

@@ -273,6 +273,14 @@ def tlog_imu_rate_hz(records: list) -> tuple:
     return ((len(t) - 1) / span * 1e6 if span > 0 else 0.0), name
 
 
+def log_is_damaged(info: dict, warnings: list) -> bool:
+    """A ULog or DataFlash log read with damage: corrupt or skipped bytes, a cut end, or samples dropped
+    (time going back, non-finite, isolated by a time jump). Gaps and missing kinds are not damage."""
+    return bool(info.get("corrupt_regions") or info.get("bytes_skipped") or info.get("truncated_at") is not None
+                or info.get("dropped_backwards") or info.get("dropped_nonfinite") or info.get("dropped_jumps")
+                or any(w.startswith(("corrupt data", "truncated file", "skipped well-formed")) for w in warnings))
+
+
 def _log_wait_s(span_s: float) -> float:
     """How long a dry run of a log waits for a heartbeat or telemetry: the log's span plus a second [s]."""
     return max(1.0, float(span_s) + 1.0)
@@ -376,6 +384,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         if not scan.records:
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
         records = _drop_time_jumps(scan.records, warnings)
+        damaged = not scan.clean or len(records) != len(scan.records)
         ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
@@ -408,6 +417,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         except LogFormatError as exc:
             raise ReplayError(str(exc)) from None
         warnings += list(logdata.warnings)
+        damaged = log_is_damaged(logdata.info, logdata.warnings)
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
         mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
@@ -472,7 +482,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                         info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
                               "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
                               "imu_source": imu_source, "estimator_not_run": not_run,
-                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s},
+                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
+                              "damaged": damaged},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 

@@ -107,3 +107,18 @@ def test_divergence_is_detected_on_every_axis_and_a_never_converged_estimate_too
                 {"att_t_us": t, "att_euler_rad": ref, "alt_t_us": t, "alt_m": np.zeros(len(t))},
                 extra_faults=[never_converged_fault(0, 20.0)])
     assert [f["kind"] for f in c["faults"]] == ["estimate never converged"] and c["estimator_faults"] == 1
+
+
+def test_an_estimate_that_fails_on_a_damaged_log_is_a_warning_exit_0(tmp_path, capsys, monkeypatch):
+    """docs/replay.md: damage is a warning and exit 0, whatever it then does to the estimate."""
+    import flightctl.replay.run as run
+
+    monkeypatch.setattr(run, "_with_thrust_tap", lambda cls: cls)          # an estimate that diverges
+    data = SITL_GCS.read_bytes()
+    p = tmp_path / "damaged.tlog"
+    p.write_bytes(data[:5000] + b"\x55" * 37 + data[5000:])                 # and garbage inside
+    rc = main(["replay", str(p), "--quiet", "--out", str(tmp_path / "o")])
+    o = capsys.readouterr()
+    assert "unreadable: skipped, resynchronised" in o.err
+    assert "FAULT: estimate diverges" in o.out and "which is damaged" in o.err
+    assert rc == 0

@@ -83,3 +83,21 @@ def test_a_20_s_imu_gap_in_a_bin_is_warned_with_its_time_and_length(tmp_path):
     gaps = [w for w in d.warnings if "no IMU sample" in w]
     assert any("for 20.0" in w and "after t=119.9" in w for w in gaps), gaps
     assert any(abs(g[1] - 20_000_000) < 50_000 for g in d.info["imu_gaps"])
+
+
+def test_a_stream_too_short_for_a_rate_is_judged_by_the_span_of_the_log(tmp_path):
+    """One barometer sample dated 2,290 s in a 69 s log (a flipped bit, found by the damaged-log campaign):
+    a stream of one sample has no rate of its own, so the log's largest stream gives the span."""
+    from flightctl.logs.common import Streams, assemble
+
+    t = np.arange(100_000_000, 110_000_000, 4_000, dtype=np.int64)
+    n = len(t)
+    st = Streams(imu=(t, np.zeros((n, 3)), np.tile([0.0, 0.0, -9.81], (n, 1))),
+                 baro=(np.array([2_290_133_570], dtype=np.int64), np.array([5.0])),
+                 source={"imu": "IMU", "baro": "BARO"})
+    d = assemble(tmp_path / "x.bin", "dataflash", "ArduPilot", st, [], {})
+    assert d.counts["BaroSample"] == 0 and d.duration_s < 10.0
+    assert any("BARO: dropped 1 sample(s) far outside the log's time span" in w and "t=2290.133570 s" in w
+               for w in d.warnings)
+    near = Streams(imu=st.imu, baro=(np.array([111_000_000], dtype=np.int64), np.array([5.0])), source=st.source)
+    assert assemble(tmp_path / "x.bin", "dataflash", "ArduPilot", near, [], {}).counts["BaroSample"] == 1

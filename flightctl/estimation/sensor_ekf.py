@@ -101,6 +101,12 @@ from flightctl.jit import JIT
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, MagSample, PositionSample
 
 _MAX_EXTRAPOLATION_US = 100_000     # estimate_at never extrapolates further than this [us]
+#: an IMU gap at least this long [us] re-initialises the filters (:meth:`SensorEstimator._reinit`)
+REINIT_GAP_US = 500_000
+#: a sample this much older than the filter [us] is a restart of the autopilot's clock: re-initialise
+RESTART_BACK_US = 1_000_000
+#: after a re-initialisation the altitude follows the barometer for this long [us] (:meth:`_on_baro`)
+REINIT_ALT_FOLLOW_US = 8_000_000
 _ORDER = {ImuSample: 0, MagSample: 1, BaroSample: 2, PositionSample: 3, AttitudeSample: 4}
 _PITCH_LIMIT = sk._PITCH_LIMIT      # Euler rates are singular at +-90 deg pitch (clamped off it)
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -170,6 +176,9 @@ class SensorEstimator:
         self._consecutive: Counter = Counter()
         self.late = 0
         self.gaps = 0
+        self.reinits = 0                       # re-initialisations after a gap or a restart
+        self._alt_reinit = False               # the next barometer sample re-initialises the altitude
+        self._alt_follow_until = None          # ... and the samples until then [us]
         self.accel_skipped = 0
         self._gate2 = c.gate_sigma ** 2
         self._gap_us = int(round(c.max_imu_gap_s * 1e6))
@@ -251,8 +260,11 @@ class SensorEstimator:
             if h is None:
                 continue
             if s.t_us < self.t_us:
-                self.late += 1
-                continue
+                if self.t_us - s.t_us >= RESTART_BACK_US and type(s) is ImuSample:
+                    self._restart(s.t_us)          # the autopilot's clock restarted: start again from it
+                else:
+                    self.late += 1
+                    continue
             h(s)
 
     def predict_to(self, t_us: int) -> None:
@@ -461,14 +473,19 @@ class SensorEstimator:
         g0, g1, g2 = s.gyro_frd_rad_s
         f0, f1, f2 = s.accel_frd_m_s2
         t_filter = self.t_us
+        st = self._st
+        t_prev = st[sk.T_IMU]
         # finite check, gap logic, propagation and gravity window in one call (sensor_kernels.imu_sample)
-        flags = sk.imu_sample(self._st, t, t_filter, g0, g1, g2, f0, f1, f2)
+        flags = sk.imu_sample(st, t, t_filter, g0, g1, g2, f0, f1, f2)
         if flags:
             if flags & sk.IMU_REJECTED:
                 self.rejected["imu"] += 1
                 return
             if flags & sk.IMU_GAP:
                 self.gaps += 1
+                if t - t_prev >= REINIT_GAP_US:
+                    self._reinit()
+                    flags |= sk.IMU_INIT_TILT
         if t > t_filter:
             self.t_us = t
         if flags:
@@ -476,6 +493,37 @@ class SensorEstimator:
                 self._init_tilt(s.accel_frd_m_s2)
             elif flags & sk.IMU_GRAVITY:
                 self._gravity_update()
+
+    def _reinit(self) -> None:
+        """Start the filters again after a long IMU gap, a restart or a tumble: roll and pitch from the next
+        accelerometer sample, yaw from the next magnetometer sample, the altitude filter from the next
+        barometer sample, each with its initial variance (the gyro bias is kept: it changes slowly).
+        Integrating on from a stale state took 10-20 s to come back, and the altitude's gate resets made
+        a sawtooth of 3-4 m teeth meanwhile."""
+        c, st = self.cfg, self._st
+        self.reinits += 1
+        st[sk.TILT] = 0.0
+        self._mag_init = False
+        self._t_mag = None
+        self._alt_reinit = True
+        self._alt_follow_until = None
+        self._flush_att()
+        p = self.att_kf.P
+        p[:3, :] = 0.0
+        p[:, :3] = 0.0
+        p[0, 0] = p[1, 1] = c.initial_tilt_std_rad ** 2
+        p[2, 2] = c.initial_yaw_std_rad ** 2
+        self.att_kf.x = np.zeros(6)
+        self._p_finite = None
+        self._consecutive.clear()
+
+    def _restart(self, t_us: int) -> None:
+        """The autopilot's clock went back (a reboot): the filters restart at t_us [us] (:meth:`_reinit`),
+        the next IMU sample being taken as the first."""
+        self._flush()
+        self._st[sk.HAS_IMU] = 0.0
+        self.t_us = int(t_us)
+        self._reinit()
 
     def _init_tilt(self, f: tuple) -> None:
         """Roll and pitch from one specific-force sample (at rest (0, 0, -g) level); yaw kept."""
@@ -571,6 +619,20 @@ class SensorEstimator:
         self._flush_alt()
         kf = self.alt_kf
         st = self._st
+        if self._alt_reinit:                  # after a gap or a restart: start from the barometer again, and
+            # again at each sample for REINIT_ALT_FOLLOW_US: the accelerometer, rotated with a tilt that is still
+            # converging (in flight it hardly shows the tilt), would integrate metres of error meanwhile
+            if self._alt_follow_until is None:
+                self._alt_follow_until = s.t_us + REINIT_ALT_FOLLOW_US
+            self._alt_reinit = s.t_us < self._alt_follow_until
+            if not self._alt_reinit:
+                self._alt_follow_until = None
+            c = self.cfg
+            st[sk.ALT], st[sk.ALT + 1] = -alt, 0.0
+            kf.P = np.diag([self._r_baro, c.initial_vel_std_m_s ** 2, float(kf.P[2, 2])])
+            kf.x = np.zeros(3)
+            self._p_finite = None
+            return
         y = -alt - float(st[sk.ALT])
         ok, reset = self._gate("baro", y * y / (kf.P[0, 0] + self._r_baro), 1)
         if not ok:

@@ -166,7 +166,7 @@ def _stats_deg(err_rad: np.ndarray) -> dict:
 
 def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_us: int | None = None,
             trim_rad=None, extra_faults=(), diverge_alt_m: float = 3.0, diverge_alt_s: float = 2.0,
-            **fault_limits) -> dict:
+            gaps_us=(), recovery_s: float = 10.0, **fault_limits) -> dict:
     """Our estimate against the autopilot's (see module docstring).
 
     Parameters
@@ -183,6 +183,9 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     trim_rad : (x, y) or None
         The reference's body-frame trim (ArduPilot AHRS_TRIM_X/Y) [rad], applied to our estimate
         (:func:`to_trimmed_frame`) before comparing.
+    gaps_us : (start [us], length [us]) of the log's IMU gaps: a fault of ours that starts inside one or
+        within ``recovery_s`` [s] after it is reported (``"during_sensor_gap": True``) but is no estimation
+        failure (without the IMU the estimate cannot follow; it must be back within that time).
     extra_faults : faults found elsewhere (:func:`never_converged_fault`), reported with the others.
     diverge_alt_m, diverge_alt_s : the altitude divergence limit [m] and how long it must last [s].
     **fault_limits
@@ -233,6 +236,9 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
         if f["ours"] and crash is not None and f["t_us"] >= crash:       # but is no estimation failure
             f["after_vehicle_fault"] = True
             f["text"] += " (after the vehicle's own fault)"
+        elif f["ours"] and any(g0 <= f["t_us"] <= g0 + d + recovery_s * 1e6 for g0, d in gaps_us):
+            f["during_sensor_gap"] = True
+            f["text"] += f" (in an IMU gap or the {recovery_s:.0f} s after it)"
     end_us = rt[-1]
     if faults:
         end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
@@ -268,7 +274,8 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
             res["after_fault"] = figures(aft, (at >= after_us) if alt_err is not None else None)
             res["after_fault"]["window_s"] = (float(rt[aft][0] * 1e-6), float(rt[aft][-1] * 1e-6))
     res["faults"] = faults
-    res["estimator_faults"] = sum(1 for f in faults if f.get("ours") and not f.get("after_vehicle_fault"))
+    res["estimator_faults"] = sum(1 for f in faults if f.get("ours") and not f.get("after_vehicle_fault")
+                                  and not f.get("during_sensor_gap"))
     res["series"] = {"t_us": rt, "ref_euler_rad": re, "est_euler_rad": ours,
                      "alt_t_us": at, "ref_alt_m": av, "est_alt_m": None if alt_err is None else alt_err + av}
     return res

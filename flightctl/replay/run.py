@@ -410,6 +410,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         n_items = len(records)
         reference = None
         imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
+        imu_gaps = []
         span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
     else:
         try:
@@ -425,6 +426,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
         imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
+        imu_gaps = list(logdata.info.get("imu_gaps", []))
         span_s = logdata.duration_s
     cfg = load_replay_config(cfg_loader, meta)
     tau = meta.get("tau_rate_s")
@@ -483,7 +485,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                               "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
                               "imu_source": imu_source, "estimator_not_run": not_run,
                               "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
-                              "damaged": damaged},
+                              "damaged": damaged, "imu_gaps": imu_gaps},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -518,7 +520,7 @@ def compare_result(res: ReplayResult) -> dict:
         t = res.ticks["t_us"]
         extra.append(never_converged_fault(int(t[0]) if len(t) else None, float(res.info.get("span_s") or 0.0)))
     c = compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"),
-                extra_faults=extra)
+                extra_faults=extra, gaps_us=res.info.get("imu_gaps", ()))
     if extra and not c.get("samples"):          # nothing to compare with: the fault all the same
         c = {**c, "faults": extra, "estimator_faults": len(extra)}
     return c

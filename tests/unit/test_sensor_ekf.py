@@ -763,3 +763,39 @@ def test_estimator_with_all_kernels_as_python_is_bit_identical(monkeypatch):
     for k, (u, v) in enumerate(zip(compiled[1], python[1])):
         assert repr(flat(u)) == repr(flat(v)), f"tick {k}"
     assert compiled[0][-3] == 1
+
+
+# ------------------------------------------------------------------ re-initialisation (gap, restart)
+def test_a_long_imu_gap_and_a_clock_restart_re_initialise_the_filters():
+    from flightctl.config import load_config
+    from flightctl.estimation.sensor_ekf import SensorEstimator
+    from flightctl.types import BaroSample, ImuSample
+
+    cfg = load_config(None).estimator.sensor_ekf
+    est = SensorEstimator(cfg)
+    level = ((0.0, 0.0, 0.0), (0.0, 0.0, -cfg.gravity_m_s2))
+    t = 1_000_000
+    for _ in range(500):                                  # 2 s level at 250 Hz, baro 0 m
+        t += 4_000
+        est.process([ImuSample(t, *level)] + ([BaroSample(t, 0.0)] if t % 100_000 == 0 else []))
+    assert est.reinits == 0
+    # 20 s without IMU, then the vehicle tilted 20 deg in roll and 4 m up: back from the sensors at once
+    import math
+    s, c = math.sin(math.radians(20.0)), math.cos(math.radians(20.0))
+    tilted = ((0.0, 0.0, 0.0), (0.0, -cfg.gravity_m_s2 * s, -cfg.gravity_m_s2 * c))
+    t += 20_000_000
+    for _ in range(250):
+        t += 4_000
+        est.process([ImuSample(t, *tilted)] + ([BaroSample(t, 4.0)] if t % 100_000 == 0 else []))
+    assert est.reinits == 1
+    e = est.estimate()
+    assert abs(math.degrees(e.euler_rad[0]) - 20.0) < 1.0 and abs(-e.pos_ned_m[2] - 4.0) < 0.3
+    # the autopilot restarts: its clock goes back to 0.5 s; the samples are fused, not dropped as late
+    late = est.late
+    t = 500_000
+    for _ in range(250):
+        t += 4_000
+        est.process([ImuSample(t, *level)] + ([BaroSample(t, 1.0)] if t % 100_000 == 0 else []))
+    assert est.reinits == 2 and est.late == late and est.t_us == t
+    e = est.estimate()
+    assert abs(math.degrees(e.euler_rad[0])) < 1.0 and abs(-e.pos_ned_m[2] - 1.0) < 0.3

@@ -183,7 +183,12 @@ def _cmd_replay(args) -> int:
                 print(f"FAULT: {f['text']}")
     if res.table is not None and res.table.exists():
         print(f"table: {res.table}")
-    if args.plot is not None and res.table is not None and res.table.exists() and len(res.ticks["t_us"]) > 1:
+    if args.plot is not None and res.info.get("dry_run") and len(res.ticks["t_us"]) > 1:
+        from flightctl.replay.figures import plot_dry_run      # no mission flown: no mission in the figures
+
+        for p in plot_dry_run(res.ticks, res.reference, args.plot, faults=cmp.get("faults", [])):
+            print(p)
+    elif args.plot is not None and res.table is not None and res.table.exists() and len(res.ticks["t_us"]) > 1:
         from flightctl.io.flightlog import read_flight_table
         from flightctl.plots import plot_flight
 
@@ -193,7 +198,7 @@ def _cmd_replay(args) -> int:
         except ValueError as exc:
             print(f"warning: no flight figures: {exc}", file=sys.stderr)
     if args.compare and cmp.get("samples"):       # the plot of both estimates: --plot DIR, else --out
-        from flightctl.plots import plot_compare
+        from flightctl.replay.figures import plot_compare     # log time, roll unwrapped
 
         print(plot_compare(cmp["series"], args.plot if args.plot is not None else out, faults=cmp["faults"]))
     if args.json:

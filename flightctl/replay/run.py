@@ -485,7 +485,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                               "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
                               "imu_source": imu_source, "estimator_not_run": not_run,
                               "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
-                              "damaged": damaged, "imu_gaps": imu_gaps},
+                              "damaged": damaged, "imu_gaps": imu_gaps, "dry_run": copts.dry_run},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -532,6 +532,12 @@ def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:
     from flightctl.companion import summary_dict
 
     d = summary_dict(res.summary)
+    if res.info.get("dry_run"):
+        # a dry run sends nothing: the vehicle flew its own flight, not the mission, so the mission's
+        # metrics (settling, overshoot, steady-state RMS against the paper's 1 m steps) measure nothing
+        for k in (res.summary.metrics or {}):
+            d.pop(k, None)
+        d["mission_metrics"] = "not reported: a dry run (the vehicle flew its own flight, not this mission)"
     d.update({"file_format": res.fmt, "replay_mode": res.mode, "items": res.messages, "warnings": list(res.warnings),
               "ticks": int(len(res.ticks["t_us"])), "setpoints_vs_recording": res.setpoints,
               "estimator": res.info.get("estimator"), "output": res.info.get("output")})

@@ -74,3 +74,29 @@ def test_a_log_without_imu_or_pressure_gives_no_figures_and_no_billion_seconds(t
     assert "RMS" not in o.out and "1000000000" not in o.out + o.err
     assert "no figures: the 'raw' estimator did not run" in o.out
     assert rc == 0
+
+
+def test_foreign_log_has_no_mission_metrics_and_its_figures_no_mission(tmp_path, capsys):
+    """A pilot-flown log never flew the paper mission: the JSON has no settling/overshoot/rms_ss, and the
+    figures are the dry run's own (our estimate and the autopilot's on the log's clock), not the flight
+    figures with the mission's 1 m reference and final target."""
+    import json
+
+    rc = main(["replay", str(TLOG), "--estimator", "raw", "--compare", "--quiet", "--out", str(tmp_path / "o"),
+               "--plot", str(tmp_path / "fig"), "--json", str(tmp_path / "s.json")])
+    out = capsys.readouterr().out
+    d = json.loads((tmp_path / "s.json").read_text())
+    assert not any(k in d for k in ("settle_5pct_s", "overshoot_pct", "rms_ss_m"))
+    assert d["mission_metrics"].startswith("not reported: a dry run")
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert names == ["replay_altitude.png", "replay_attitude.png", "replay_compare.png"]
+    assert "replay_position.png" not in out and rc == 0
+
+
+def test_roll_is_unwrapped_across_180_deg():
+    import numpy as np
+
+    from flightctl.replay.figures import unwrap_deg
+
+    a = np.radians([170.0, 179.0, -179.0, -170.0])
+    assert unwrap_deg(a) == pytest.approx([170.0, 179.0, 181.0, 190.0])

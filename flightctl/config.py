@@ -45,14 +45,39 @@ class ConfigError(ValueError):
 
 def _f(unit: str | None, doc: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
        hi_open: bool = False, length: int | None = None, choices: tuple[str, ...] | None = None,
-       kinds: tuple[str, ...] | None = None, default: Any = MISSING) -> Any:
-    """Declare a config field with its validation metadata (``kinds``: segment kinds it applies to)."""
+       kinds: tuple[str, ...] | None = None, default: Any = MISSING, optional: bool = False) -> Any:
+    """Declare a config field with its validation metadata (``kinds``: segment kinds it applies to;
+    ``optional``: the key may be left out of the file, and then takes ``default``)."""
     md = {"unit": unit, "min": lo, "max": hi, "min_open": lo_open, "max_open": hi_open, "length": length,
-          "choices": choices, "kinds": kinds, "doc": doc}
+          "choices": choices, "kinds": kinds, "doc": doc, "optional": optional}
     return field(metadata=md) if default is MISSING else field(default=default, metadata=md)
 
 
 # ----------------------------------------------------------------------------------------------- vehicle
+@dataclass(frozen=True)
+class IdentifiedVehicle:
+    """What ``flightctl identify`` measured (the ``identification`` block of a vehicle file it wrote)."""
+    autopilot: str = _f(None, "autopilot flown, as its HEARTBEAT names it (PX4, ArduPilot)")
+    firmware: str = _f(None, "autopilot firmware version (AUTOPILOT_VERSION), or 'unknown'")
+    date_utc: str = _f(None, "when the identification flight was flown, ISO 8601 UTC")
+    hover_thrust: float = _f("-", "normalised thrust that holds hover (measured in the hold)", 0.02, 0.98)
+    hover_thrust_fit: float = _f("-", "hover thrust where the fitted thrust curve gives zero acceleration", 0.0, 1.0)
+    thrust_slope_m_s2: float = _f("m/s^2", "vertical acceleration per unit of normalised thrust near hover", 0,
+                                  500, lo_open=True)
+    thrust_tau_s: float = _f("s", "time constant of the thrust -> vertical-acceleration response", 0, 2)
+    thrust_delay_s: float = _f("s", "dead time of the thrust -> vertical-acceleration response", 0, 1)
+    thrust_fit_r2: float = _f("-", "R^2 of the thrust-curve fit (1 = perfect)", None, 1)
+    rate_tau_s: tuple[float, ...] = _f("s", "closed-loop body-rate time constant, roll / pitch / yaw", 0, 2, length=3)
+    rate_delay_s: tuple[float, ...] = _f("s", "closed-loop body-rate dead time, roll / pitch / yaw", 0, 1, length=3)
+    rate_gain: tuple[float, ...] = _f("-", "closed-loop body-rate steady-state gain, roll / pitch / yaw", 0, 5,
+                                      length=3)
+    rate_fit_r2: tuple[float, ...] = _f("-", "R^2 of the body-rate fits, roll / pitch / yaw", None, 1, length=3)
+    attitude_hz: float = _f("Hz", "attitude telemetry delivered (ATTITUDE and ATTITUDE_QUATERNION)", 0)
+    imu_hz: float = _f("Hz", "HIGHRES_IMU delivered", 0)
+    local_position_hz: float = _f("Hz", "LOCAL_POSITION_NED delivered", 0)
+    clock_lag_ms_p50: float = _f("ms", "telemetry clock behind the TIMESYNC clock, median (0 in lockstep)")
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Quadcopter rigid-body and rotor parameters (params/vehicle.yaml); world NED, body FRD, '+' layout."""
@@ -70,6 +95,8 @@ class VehicleConfig:
     idle_fraction: float = _f("-", "w_min / w_max", 0, 0.9)
     motor_time_constant_s: float = _f("s", "first-order rotor lag tau_m; 0 = ideal", 0)
     front_rear_spin_cw: bool = _f(None, "rotors 1 and 3 turn clockwise seen from above")
+    identification: IdentifiedVehicle | None = _f(None, "what flightctl identify measured on this vehicle (absent: "
+                                                    "not identified)", default=None, optional=True)
 
     @property
     def hover_speed_rad_s(self) -> float:
@@ -437,6 +464,8 @@ class StreamRatesConfig:
     extended_sys_state_hz: float = _f("Hz", "EXTENDED_SYS_STATE", 0, 1000)
     battery_status_hz: float = _f("Hz", "BATTERY_STATUS", 0, 1000)
     timesync_hz: float = _f("Hz", "TIMESYNC (requests from the vehicle)", 0, 1000)
+    gps_raw_int_hz: float = _f("Hz", "GPS_RAW_INT (PX4; ArduPilot sends it only when asked)", 0, 1000)
+    vfr_hud_hz: float = _f("Hz", "VFR_HUD (PX4; ArduPilot sends it only when asked)", 0, 1000)
 
 
 @dataclass(frozen=True)
@@ -715,6 +744,9 @@ def _build(cls: type, raw: Any, key: str, ctx: _Ctx) -> Any:
         if name in values:
             continue
         sub = f"{key}.{name}"
+        if name not in raw and f.metadata.get("optional"):
+            values[name] = f.default
+            continue
         if name not in raw:
             tp = _strip_optional(hints[name])
             exp = f"a mapping with keys {', '.join(g.name for g in fields(tp))}" if is_dataclass(tp) else \
@@ -866,10 +898,40 @@ def _validate(raw: dict[str, Any], paths: Mapping[str, Path], overrides: Sequenc
 
 
 # ------------------------------------------------------------------------------------------- public API
+PARAMS_ENV = "FLIGHTCTL_PARAMS"
+
+
+def bundled_params_dir() -> Path:
+    """The default params installed with flightctl: the package data of ``flightctl.params``, found
+    through :mod:`importlib.resources` (the repository's ``params/``, which setup.py installs as that
+    package; an editable install maps the package to the directory itself).
+
+    Raises :class:`ConfigError` when the package is missing (a broken install) or not a directory on disk
+    (a zipped install), saying how to give the params instead."""
+    import importlib.resources
+
+    hint = f"give --params DIR or set {PARAMS_ENV}=DIR (a directory holding {', '.join(SECTIONS)} .yaml)"
+    try:
+        root = importlib.resources.files("flightctl.params")
+    except ModuleNotFoundError:
+        raise ConfigError(f"the default params (package flightctl.params) are not installed: reinstall flightctl, "
+                          f"or {hint}") from None
+    if not isinstance(root, Path):
+        raise ConfigError(f"the default params are not a directory on disk ({root}): {hint}")
+    return root
+
+
 def default_params_dir() -> Path:
-    """The params directory: $FLIGHTCTL_PARAMS if set, else <repository>/params."""
-    env = os.environ.get("FLIGHTCTL_PARAMS")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "params"
+    """The params directory: ``$FLIGHTCTL_PARAMS`` if set; else, when flightctl runs from a source checkout
+    without being installed from it (``PYTHONPATH=checkout``), that checkout's ``params/``; else the params
+    installed with the package (:func:`bundled_params_dir`)."""
+    env = os.environ.get(PARAMS_ENV)
+    if env:
+        return Path(env)
+    tree = Path(__file__).resolve().parent.parent
+    if (tree / "pyproject.toml").is_file() and (tree / "params" / "vehicle.yaml").is_file():
+        return tree / "params"
+    return bundled_params_dir()
 
 
 def load_config(params_dir: str | Path | None = None, files: Mapping[str, str | Path] | None = None,
@@ -934,8 +996,60 @@ def add_params_arguments(parser, example_file: str = "vehicle=heavy.yaml",
     """Add the common ``--params DIR``, ``--params-file SECTION=PATH`` and ``--set KEY=VALUE``
     options to an argparse parser (flightctl's commands and ``python -m sitl`` share them)."""
     g = parser.add_argument_group("parameters")
-    g.add_argument("--params", metavar="DIR", help="params directory (default: the project's params/)")
+    g.add_argument("--params", metavar="DIR",
+                   help=f"params directory (default: ${PARAMS_ENV} if set, else the params installed with flightctl; "
+                        "see 'flightctl params')")
     g.add_argument("--params-file", metavar="SECTION=PATH", action="append", default=[],
                    help=f"replace one params file, e.g. {example_file} (repeatable)")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
                    help=f"override one key, e.g. {example_key} (repeatable)")
+
+
+@dataclass(frozen=True)
+class ParamRow:
+    """One leaf of a :class:`Config` with its declared metadata (``flightctl params`` prints these)."""
+    key: str            # dotted key, as --set takes it: 'controller.axes.roll.k', 'mission.profiles.paper.segments[0].end_s'
+    value: Any          # the effective value (numbers, strings, booleans, tuples)
+    unit: str | None    # None for strings and booleans; '-' for dimensionless
+    range: str          # 'within [0.05, 100]', '>= 0', "one of 'sign', 'sat'", '' when unconstrained
+    doc: str
+    source: str         # the file the section was read from
+
+
+def describe_params(cfg: Config, prefix: str = "") -> list[ParamRow]:
+    """Every leaf value of ``cfg`` whose dotted key starts with ``prefix`` (all when empty), in file order,
+    with the unit, range and one-line doc that its field declares, and the file its section came from.
+
+    Parameters
+    ----------
+    cfg : Config
+    prefix : str
+        A section (``'vehicle'``) or a dotted key or its beginning (``'controller.axes.roll'``).
+    """
+    rows: list[ParamRow] = []
+
+    def walk(obj: Any, key: str, source: str) -> None:
+        hints = _type_hints(type(obj))
+        for f in fields(obj):
+            v = getattr(obj, f.name)
+            if v is None:
+                continue
+            sub = f"{key}.{f.name}"
+            if is_dataclass(v):
+                walk(v, sub, source)
+            elif isinstance(v, dict):
+                for name, item in v.items():
+                    walk(item, f"{sub}.{name}", source)
+            elif isinstance(v, tuple) and v and is_dataclass(v[0]):
+                for i, item in enumerate(v):
+                    walk(item, f"{sub}[{i}]", source)
+            elif sub.startswith(prefix):
+                tp, md = _strip_optional(hints[f.name]), f.metadata
+                rng = (f"one of {', '.join(map(repr, md['choices']))}" if md.get("choices")
+                       else _range_text(md).strip())
+                unit = md.get("unit") if tp not in (str, bool) else None
+                rows.append(ParamRow(sub, v, unit, rng, md.get("doc") or "", source))
+
+    for s in SECTIONS:
+        walk(getattr(cfg, s), s, str(cfg.sources.get(s, "")))
+    return rows

@@ -17,6 +17,8 @@ Input handling
   RADIO_STATUS. A signature is checked *before* pymavlink sees the frame (so a forged frame cannot advance
   the replay-protection timestamps), then pymavlink checks the timestamp; failures are counted as
   ``unsigned_rejected`` or ``bad_signature``. Outgoing frames are signed.
+* Dispatch: on the frame's message id, never on a payload field called ``id``; a handler that raises costs
+  only its message (counted as ``handler_errors``, logged once per link).
 * Addressing: messages whose ``target_system`` (``target_component``) is neither 0 nor this vehicle's id are
   ignored and counted (``other_target``).
 * Every COMMAND_LONG and COMMAND_INT is answered with COMMAND_ACK; commands that are not emulated get
@@ -26,13 +28,14 @@ Supported: HEARTBEAT, COMMAND_LONG / COMMAND_INT (COMPONENT_ARM_DISARM, DO_SET_M
 NAV_RETURN_TO_LAUNCH, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
 REQUEST_AUTOPILOT_CAPABILITIES), SET_MODE, SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, PARAM_REQUEST_LIST,
 PARAM_REQUEST_READ, PARAM_SET, TIMESYNC, PING, MISSION_REQUEST_LIST (answered with an empty mission, for ground
-stations). REQUEST_DATA_STREAM, RADIO_STATUS and SETUP_SIGNING (keys are provisioned on the command line, not
-over the network) are ignored. Anything else counts as ``unsupported_msg``.
+stations), REQUEST_DATA_STREAM (ArduPilot: the stream groups of GPS_RAW_INT and VFR_HUD; ignored by PX4).
+RADIO_STATUS and SETUP_SIGNING (keys are provisioned on the command line, not over the network) are ignored. Anything else counts as ``unsupported_msg``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from collections import Counter
 import struct
@@ -45,8 +48,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
-from sitl.telemetry import (MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView, encode_autopilot_version,
-                            encode_stream)
+from sitl.telemetry import (ARDUPILOT_ON_REQUEST, ARDUPILOT_STREAM_GROUPS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS,
+                            LinkView, encode_autopilot_version, encode_stream)
 
 __all__ = ["VehicleEndpoint", "LinkCounters", "CommandEvent", "SetpointEvent", "ParamEvent", "SETPOINT_MSG_IDS",
            "UNSIGNED_ALLOWED_MSG_IDS", "MAV_CMD"]
@@ -63,11 +66,12 @@ MAV_CMD = {
     "REQUEST_AUTOPILOT_CAPABILITIES": 520,
 }
 
+logger = logging.getLogger("sitl")
+
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mavlink.mavlink_map.items()}
 _X25 = mavlink.x25crc
 _SAT_BASE_LEN = 39  # SET_ATTITUDE_TARGET payload without the thrust_body extension [bytes]
-_IGNORED_MSG_IDS = frozenset({66, 109, 256, 47, 2})  # REQUEST_DATA_STREAM, RADIO_STATUS, SETUP_SIGNING,
-#                                                     MISSION_ACK, SYSTEM_TIME
+_IGNORED_MSG_IDS = frozenset({109, 256, 47, 2})  # RADIO_STATUS, SETUP_SIGNING, MISSION_ACK, SYSTEM_TIME
 
 
 @dataclass
@@ -102,6 +106,8 @@ class LinkCounters:
         PARAM_REQUEST_READ / PARAM_SET naming no parameter; refused PARAM_SET values.
     commands : int
         COMMAND_LONG / COMMAND_INT handled (each acknowledged).
+    handler_errors : int
+        Messages dropped because their handler raised (a bug of the simulator, logged once per link).
     messages_out, bytes_out : int
         Sent messages and bytes.
     """
@@ -123,6 +129,7 @@ class LinkCounters:
     unknown_param: int = 0
     rejected_param_sets: int = 0
     commands: int = 0
+    handler_errors: int = 0
     messages_out: int = 0
     bytes_out: int = 0
 
@@ -223,6 +230,8 @@ class VehicleEndpoint:
         self.counters = LinkCounters()
         #: message id -> count of received messages the vehicle does not handle
         self.unsupported_ids: Counter = Counter()
+        #: message id -> count of received messages whose handler raised (dropped)
+        self.handler_error_ids: Counter = Counter()
         self.peers: dict[tuple[int, int], _Peer] = {}
         self._out = _Outbox()
         self.mav = mavlink.MAVLink(self._out, self.sysid, self.compid)
@@ -242,6 +251,8 @@ class VehicleEndpoint:
         self._rx = b""
         self._link = LinkView()
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
+        if not self.px4:     # ArduPilot streams these only when asked (REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL)
+            self._default_iv.update(dict.fromkeys(ARDUPILOT_ON_REQUEST, 0))
         self._iv = dict(self._default_iv)
         self._due = {msg_id: 0 for msg_id in STREAM_IDS}
         self._home_seq = vehicle.autopilot.home_seq
@@ -251,6 +262,7 @@ class VehicleEndpoint:
             82: self._on_set_attitude_target, 139: self._on_set_actuator_control_target,
             21: self._on_param_request_list, 20: self._on_param_request_read, 23: self._on_param_set,
             111: self._on_timesync, 43: self._on_mission_request_list, 4: self._on_ping,
+            66: self._on_request_data_stream,
         }
 
     # ------------------------------------------------------------------------------------------ input
@@ -301,7 +313,7 @@ class VehicleEndpoint:
                     continue
             try:
                 msg = self.mav.decode(bytearray(frame))
-            except mavlink.MAVError:
+            except Exception:  # noqa: BLE001 - pymavlink raises MAVError, and struct/Unicode errors on odd payloads
                 if key is not None and signed:
                     c.bad_signature += 1  # replayed or stale timestamp (pymavlink's check)
                 else:
@@ -384,14 +396,29 @@ class VehicleEndpoint:
         return frames, i
 
     def handle(self, msg, now_us: int) -> list:
-        """Handle one decoded message at simulation time ``now_us``; returns the events it caused."""
-        h = self._handlers.get(msg.id)
+        """Handle one decoded message at simulation time ``now_us``; returns the events it caused.
+
+        Dispatch is on the frame's message id (``get_msgId``): ``msg.id`` is a payload field in 17 messages of
+        ``common`` (DISTANCE_SENSOR, BATTERY_STATUS ...). A handler that raises drops that one message: the
+        error is counted (``handler_errors``, by message id in ``handler_error_ids``) and logged once per link,
+        so one frame can never stop the simulator.
+        """
+        msg_id = msg.get_msgId()
+        h = self._handlers.get(msg_id)
         if h is None:
-            if msg.id not in _IGNORED_MSG_IDS:
+            if msg_id not in _IGNORED_MSG_IDS:
                 self.counters.unsupported_msg += 1
-                self.unsupported_ids[msg.id] += 1
+                self.unsupported_ids[msg_id] += 1
             return []
-        return h(msg, now_us)
+        try:
+            return h(msg, now_us)
+        except Exception:  # noqa: BLE001 - a simulator must outlive any single frame (docstring)
+            self.counters.handler_errors += 1
+            self.handler_error_ids[msg_id] += 1
+            if self.counters.handler_errors == 1:
+                logger.exception("link %s: handling %s failed; dropped (further failures are only counted)",
+                                 self.name, msg.get_type())
+            return []
 
     # ------------------------------------------------------------------------------------------ handlers
     def _on_heartbeat(self, msg, now_us: int) -> list:
@@ -496,6 +523,17 @@ class VehicleEndpoint:
             self._iv[msg_id] = iv
         self._due[msg_id] = now_us
         return MavResult.ACCEPTED, "", ()
+
+    def _on_request_data_stream(self, msg, now_us: int) -> list:
+        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it). Only the
+        messages of :data:`sitl.telemetry.ARDUPILOT_STREAM_GROUPS` follow it; PX4 ignores the request."""
+        if self.px4:
+            return []
+        rate_hz = msg.req_message_rate if msg.start_stop else 0
+        for msg_id in ARDUPILOT_STREAM_GROUPS.get(msg.req_stream_id, ()):
+            self._iv[msg_id] = _interval_us(float(rate_hz))
+            self._due[msg_id] = now_us
+        return []
 
     def _on_set_mode(self, msg, now_us: int) -> list:
         cm = msg.custom_mode
@@ -664,7 +702,13 @@ def _interval_us(rate_hz: float) -> int:
 
 
 def _as_msg_id(value: float) -> int:
-    return int(value) if math.isfinite(value) and 0 <= value < 2 ** 24 else -1
+    """A message id from a command's float parameter, or -1 when it is not a whole number in 0 .. 2**24 - 1.
+
+    Stricter than both firmwares on purpose: PX4 rounds the parameter (0.5 names SYS_STATUS, 1e-45 HEARTBEAT)
+    and ArduPilot truncates it (both name HEARTBEAT); here a fractional id is refused (MAV_RESULT_DENIED), so a
+    sender that encodes the id wrongly finds out.
+    """
+    return int(value) if math.isfinite(value) and 0 <= value < 2 ** 24 and value == int(value) else -1
 
 
 def _allow_unsigned(mav, msg_id: int) -> bool:

@@ -92,12 +92,12 @@ def altitude_divergence(t_us: np.ndarray, alt_err_m: np.ndarray, limit_m: float 
     for at least ``min_s`` [s] (times ``t_us`` [us]); None when it never does."""
     if len(t_us) == 0:
         return None
-    i = _runs_over(np.asarray(t_us), np.abs(np.asarray(alt_err_m)) > limit_m, min_s)
+    i = _runs_over(np.asarray(t_us), ~(np.abs(np.asarray(alt_err_m)) <= limit_m), min_s)   # (NaN: over)
     if i is None:
         return None
     return {"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": "altitude", "ours": True,
             "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: altitude differs by more "
-                    f"than {limit_m:.1f} m for {min_s:.1f} s (peak {float(np.max(np.abs(alt_err_m))):.1f} m)"}
+                    f"than {limit_m:.1f} m for {min_s:.1f} s (peak {float(np.nanmax(np.abs(alt_err_m))):.1f} m)"}
 
 
 def never_converged_fault(t_us: int | None, span_s: float) -> dict:
@@ -143,7 +143,7 @@ def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np
                                 f"(limit {tilt_limit_deg:.0f} deg)"})
     err = np.abs(_wrap_rad(est_euler_rad - ref_euler_rad))
     for k, axis, limit in ((0, "roll", diverge_deg), (1, "pitch", diverge_deg), (2, "yaw", diverge_yaw_deg)):
-        i = _runs_over(t_us, err[:, k] > math.radians(limit), diverge_s)
+        i = _runs_over(t_us, ~(err[:, k] <= math.radians(limit)), diverge_s)      # a non-finite estimate too
         if i is not None:
             out.append({"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": axis, "ours": True,
                         "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: {axis} differs "

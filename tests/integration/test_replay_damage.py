@@ -122,3 +122,18 @@ def test_an_estimate_that_fails_on_a_damaged_log_is_a_warning_exit_0(tmp_path, c
     assert "unreadable: skipped, resynchronised" in o.err
     assert "FAULT: estimate diverges" in o.out and "which is damaged" in o.err
     assert rc == 0
+
+
+def test_a_non_finite_estimate_is_a_divergence_too():
+    import numpy as np
+
+    from flightctl.replay.compare import compare
+
+    t = np.arange(0, 10_000_000, 10_000, dtype=np.int64)
+    ref = np.zeros((len(t), 3))
+    est = ref.copy()
+    est[t > 4_000_000] = np.nan
+    alt = np.where(t > 4_000_000, np.nan, 0.0)
+    c = compare({"t_us": t, "euler_rad": est, "alt_m": alt},
+                {"att_t_us": t, "att_euler_rad": ref, "alt_t_us": t, "alt_m": np.zeros(len(t))})
+    assert {f["axis"] for f in c["faults"]} == {"roll", "pitch", "yaw", "altitude"}

@@ -87,8 +87,11 @@ def test_replay_cli_compare_json_and_plots(tmp_path, capsys):
     assert "roll  RMS" in text and "pitch RMS" in text
     d = json.loads((tmp_path / "s.json").read_text())
     assert d["file_format"] == "ulog" and d["compare"]["roll_deg"]["rms"] < 2.0
-    for name in ("replay_position.png", "replay_controls.png", "replay_attitude.png", "replay_compare.png"):
+    # a dry run flew no mission: its own figures on the log's clock, none with the mission's reference
+    for name in ("replay_attitude.png", "replay_altitude.png", "replay_compare.png"):
         assert (tmp_path / "fig" / name).stat().st_size > 10_000
+    assert not (tmp_path / "fig" / "replay_position.png").exists()
+    assert not any(k in d for k in ("settle_5pct_s", "overshoot_pct", "rms_ss_m"))
 
 
 # ------------------------------------------------------------------------------------------ bad input

@@ -443,9 +443,6 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
-        # a ULog / DataFlash log is one autopilot's (its synthesized heartbeats: system 1, component 1),
-        # whatever its vehicle type (the choice among heard autopilots takes rotorcraft only)
-        **({"target_system": 1, "target_component": 1} if fmt != "tlog" else {}),
         heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
         telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0,
         # the vehicle that was flown: a recording names it; a ULog's or DataFlash log's synthesised heartbeat is

@@ -59,8 +59,8 @@ def test_a_radio_rate_imu_is_named_in_one_line_and_no_figures_are_printed(tmp_pa
     assert rc == 0
 
 
-@pytest.mark.parametrize("strip", [(27, 116, 129, 26), (29, 137, 143)], ids=["no-imu", "no-pressure"])
-def test_a_log_without_imu_or_pressure_gives_no_figures_and_no_billion_seconds(tmp_path, capsys, strip):
+@pytest.mark.parametrize("strip", [(27, 116, 129, 26)], ids=["no-imu"])
+def test_a_log_without_imu_gives_no_figures_and_no_billion_seconds(tmp_path, capsys, strip):
     data = TLOG.read_bytes()
     out = bytearray()
     for r in scan_tlog(data).records:

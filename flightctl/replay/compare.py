@@ -92,12 +92,12 @@ def altitude_divergence(t_us: np.ndarray, alt_err_m: np.ndarray, limit_m: float 
     for at least ``min_s`` [s] (times ``t_us`` [us]); None when it never does."""
     if len(t_us) == 0:
         return None
-    i = _runs_over(np.asarray(t_us), np.abs(np.asarray(alt_err_m)) > limit_m, min_s)
+    i = _runs_over(np.asarray(t_us), ~(np.abs(np.asarray(alt_err_m)) <= limit_m), min_s)   # (NaN: over)
     if i is None:
         return None
     return {"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": "altitude", "ours": True,
             "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: altitude differs by more "
-                    f"than {limit_m:.1f} m for {min_s:.1f} s (peak {float(np.max(np.abs(alt_err_m))):.1f} m)"}
+                    f"than {limit_m:.1f} m for {min_s:.1f} s (peak {float(np.nanmax(np.abs(alt_err_m))):.1f} m)"}
 
 
 def never_converged_fault(t_us: int | None, span_s: float) -> dict:
@@ -143,7 +143,7 @@ def detect_faults(t_us: np.ndarray, ref_euler_rad: np.ndarray, est_euler_rad: np
                                 f"(limit {tilt_limit_deg:.0f} deg)"})
     err = np.abs(_wrap_rad(est_euler_rad - ref_euler_rad))
     for k, axis, limit in ((0, "roll", diverge_deg), (1, "pitch", diverge_deg), (2, "yaw", diverge_yaw_deg)):
-        i = _runs_over(t_us, err[:, k] > math.radians(limit), diverge_s)
+        i = _runs_over(t_us, ~(err[:, k] <= math.radians(limit)), diverge_s)      # a non-finite estimate too
         if i is not None:
             out.append({"t_us": int(t_us[i]), "kind": "estimate diverges", "axis": axis, "ours": True,
                         "text": f"estimate diverges from the autopilot's at t={t_us[i] * 1e-6:.2f} s: {axis} differs "
@@ -166,7 +166,7 @@ def _stats_deg(err_rad: np.ndarray) -> dict:
 
 def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_us: int | None = None,
             trim_rad=None, extra_faults=(), diverge_alt_m: float = 3.0, diverge_alt_s: float = 2.0,
-            **fault_limits) -> dict:
+            gaps_us=(), recovery_s: float = 10.0, **fault_limits) -> dict:
     """Our estimate against the autopilot's (see module docstring).
 
     Parameters
@@ -183,6 +183,9 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
     trim_rad : (x, y) or None
         The reference's body-frame trim (ArduPilot AHRS_TRIM_X/Y) [rad], applied to our estimate
         (:func:`to_trimmed_frame`) before comparing.
+    gaps_us : (start [us], length [us]) of the log's IMU gaps: a fault of ours that starts inside one or
+        within ``recovery_s`` [s] after it is reported (``"during_sensor_gap": True``) but is no estimation
+        failure (without the IMU the estimate cannot follow; it must be back within that time).
     extra_faults : faults found elsewhere (:func:`never_converged_fault`), reported with the others.
     diverge_alt_m, diverge_alt_s : the altitude divergence limit [m] and how long it must last [s].
     **fault_limits
@@ -233,6 +236,9 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
         if f["ours"] and crash is not None and f["t_us"] >= crash:       # but is no estimation failure
             f["after_vehicle_fault"] = True
             f["text"] += " (after the vehicle's own fault)"
+        elif f["ours"] and any(g0 <= f["t_us"] <= g0 + d + recovery_s * 1e6 for g0, d in gaps_us):
+            f["during_sensor_gap"] = True
+            f["text"] += f" (in an IMU gap or the {recovery_s:.0f} s after it)"
     end_us = rt[-1]
     if faults:
         end_us = faults[0]["t_us"] - int(fault_margin_s * 1e6)
@@ -268,7 +274,8 @@ def compare(ticks: dict, reference: dict, fault_margin_s: float = 2.0, t_armed_u
             res["after_fault"] = figures(aft, (at >= after_us) if alt_err is not None else None)
             res["after_fault"]["window_s"] = (float(rt[aft][0] * 1e-6), float(rt[aft][-1] * 1e-6))
     res["faults"] = faults
-    res["estimator_faults"] = sum(1 for f in faults if f.get("ours") and not f.get("after_vehicle_fault"))
+    res["estimator_faults"] = sum(1 for f in faults if f.get("ours") and not f.get("after_vehicle_fault")
+                                  and not f.get("during_sensor_gap"))
     res["series"] = {"t_us": rt, "ref_euler_rad": re, "est_euler_rad": ours,
                      "alt_t_us": at, "ref_alt_m": av, "est_alt_m": None if alt_err is None else alt_err + av}
     return res

@@ -1,7 +1,7 @@
 """Benchmark of the in-process study loop (not a test: prints figures, asserts nothing).
 
 Prints, for the paper's 16 s mission (1 kHz physics, 200 Hz control, Kalman filters on, kf_sat):
-* the wall time and real-time factor of a whole run (best of N), against the issue's target of >= 50x;
+* the wall time and real-time factor of a whole run (best of N), against the target of >= 50x real time;
 * the per-tick cost of estimator + controller (FlightCore.on_samples + FlightCore.step), p50 and p99 [us];
 * the split of the run between that core and everything else (physics, sensors, wind, mixer, logging),
   as ratios within the same run, which is what stays meaningful on a shared, noisy machine.

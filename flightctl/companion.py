@@ -3,7 +3,7 @@
 This is the top layer (it reads the clock and does I/O through :class:`flightctl.io.link.Link`).
 Everything it decides with is the shared core: :class:`flightctl.core.FlightCore` (estimator,
 guidance, sliding-mode controller), :mod:`flightctl.control.mapping` (U1..U4 to SET_ATTITUDE_TARGET
-or SET_ACTUATOR_CONTROL_TARGET, MODEL.md §10), :mod:`flightctl.safety.failsafe` and the sans-IO
+or SET_ACTUATOR_CONTROL_TARGET, docs/model.md §10), :mod:`flightctl.safety.failsafe` and the sans-IO
 :class:`flightctl.mavlink.codec.Codec`. There is no second estimator or controller here.
 
 Flight sequence (each step has a timeout and a clear message when the autopilot refuses):
@@ -92,7 +92,7 @@ _TARGET_WINDOW_S = 1.2
 
 #: Attitude output hands roll/pitch/yaw to the autopilot's attitude loop, which is slower than the SMC's
 #: own inner loop (PX4 MC_ROLL_P 6.5/s over a 50 ms rate loop against the SMC's ~20 rad/s): the outer loop
-#: must be slower too (time-scale separation, MODEL.md §6). With the default north/east gains it
+#: must be slower too (time-scale separation, docs/model.md §6). With the default north/east gains it
 #: oscillated (5 % settling 6-7 s); with these it settles in 1.7 s. Overridden by explicit --set values.
 ATTITUDE_OUTPUT_GAINS = ("controller.axes.north.k=1.0", "controller.axes.east.k=1.0",
                          "controller.axes.north.boundary_layer=0.4", "controller.axes.east.boundary_layer=0.4")
@@ -853,7 +853,7 @@ class Companion:
         u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
         # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
         # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
-        # (MODEL.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
+        # (docs/model.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
         # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
         u_est = u_app
         output = self.opts.output

@@ -373,7 +373,7 @@ class HomeConfig:
 
 @dataclass(frozen=True)
 class InnerLoopConfig:
-    """The emulated autopilot's attitude loop and first-order body-rate loop (MODEL.md §10)."""
+    """The emulated autopilot's attitude loop and first-order body-rate loop (docs/model.md §10)."""
     rate_time_constant_s: float = _f("s", "tau_rate: body rates follow w_dot = (w_sp - w) / tau_rate", 0.002, 2)
     rate_loop_hz: float = _f("Hz", "rate-loop rate; a whole divisor of sim.physics_rate_hz", 1, 100000)
     max_rate_rad_s: tuple[float, ...] = _f("rad/s", "body-rate setpoint limits p, q, r (MC_*RATE_MAX)", 0,

@@ -1,4 +1,4 @@
-"""Frame conventions, stated once (docs/model.md, MODEL.md §1).
+"""Frame conventions, stated once (docs/model.md, docs/model.md §1).
 
 * World frame NED: x north, y east, z down. Gravity is +g e_z. Altitude h = -z.
 * Body frame FRD: x forward, y right, z down. Thrust acts along -z_b.
@@ -40,7 +40,7 @@ def body_rates_to_euler_rates(roll_rad: float, pitch_rad: float, p: float, q: fl
     """ZYX Euler rates (phi_dot, theta_dot, psi_dot) [rad/s] from FRD body rates (p, q, r) [rad/s].
 
     phi_dot = p + s_phi t_theta q + c_phi t_theta r, theta_dot = c_phi q - s_phi r,
-    psi_dot = (s_phi q + c_phi r) / c_theta (MODEL.md §3). Singular at pitch = +-90 deg.
+    psi_dot = (s_phi q + c_phi r) / c_theta (docs/model.md §3). Singular at pitch = +-90 deg.
     """
     cf, sf = math.cos(roll_rad), math.sin(roll_rad)
     ct = math.cos(pitch_rad)
@@ -56,7 +56,7 @@ def euler_rates_to_body_rates(roll_rad: float, pitch_rad: float, droll: float, d
 
 
 def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple:
-    """Quaternion (w, x, y, z) of ZYX Euler angles, rotating FRD into NED (MODEL.md §10c)."""
+    """Quaternion (w, x, y, z) of ZYX Euler angles, rotating FRD into NED (docs/model.md §10c)."""
     cf, sf = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     ct, st = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
     cp, sp = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
@@ -79,7 +79,7 @@ def quaternion_multiply(p: tuple, q: tuple) -> tuple:
 
 
 def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of a (w, x, y, z) quaternion (MODEL.md §10)."""
+    """ZYX Euler angles (roll, pitch, yaw) [rad] of a (w, x, y, z) quaternion (docs/model.md §10)."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     s = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
     pitch = math.asin(s)

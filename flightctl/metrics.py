@@ -1,7 +1,7 @@
 """Performance metrics of one run: settling, overshoot, steady error, chattering, saturation.
 
-Implements the metric definitions of docs MODEL.md §9 (reference scenario and metrics) so that the
-numbers can be compared with the reference table of MODEL.md §12. The reproduced paper is
+Implements the metric definitions of docs docs/model.md §9 (reference scenario and metrics) so that the
+numbers can be compared with the reference table of docs/model.md §12. The reproduced paper is
 Darwito & Agustina (2023), J. Intell. Syst. Control 2(2):70-81, whose Figures 2-12 these numbers
 summarise.
 
@@ -16,7 +16,7 @@ Conventions
   (default ``[6, 10]`` s). A tick belongs to a window when ``t0 <= t_s <= t1`` (1e-9 s slack).
 * Settling times are measured from the step instant, which is the start of the metrics window
   ``t0`` (the mission steps at t = 0).
-* "Not settled" (MODEL.md §9 'n.s.') is ``None`` in every returned dict, which is JSON ``null``.
+* "Not settled" (docs/model.md §9 'n.s.') is ``None`` in every returned dict, which is JSON ``null``.
   Any non-finite number (e.g. after a NaN crash) is also reported as ``None``.
 
 All functions are pure (numpy only, no I/O).
@@ -57,11 +57,11 @@ ANGLE_AXES = ("roll", "pitch", "yaw")
 #: Control inputs reported by :func:`compute_metrics` (columns of ``u_applied``), in this order.
 U_NAMES = ("U1", "U2", "U3", "U4")
 
-#: Absolute settling band of the angles around their reference [rad] (MODEL.md §9).
+#: Absolute settling band of the angles around their reference [rad] (docs/model.md §9).
 ANGLE_BAND_RAD = 0.02
-#: Length of the steady-state window at the end of the metrics window [s] (MODEL.md §9).
+#: Length of the steady-state window at the end of the metrics window [s] (docs/model.md §9).
 STEADY_LEN_S = 4.0
-#: HF-fraction cutoff frequency [Hz] (MODEL.md §9).
+#: HF-fraction cutoff frequency [Hz] (docs/model.md §9).
 HF_CUTOFF_HZ = 10.0
 
 
@@ -75,7 +75,7 @@ def settling_time_s(
     band: float,
     t_step_s: float | None = None,
 ) -> float | None:
-    """Settling time: the last time ``|y - y_ref|`` leaves the band (MODEL.md §9).
+    """Settling time: the last time ``|y - y_ref|`` leaves the band (docs/model.md §9).
 
     The tick at which the signal is back in the band for good is the first sample after the last
     out-of-band sample; the settling time is its time minus the step instant.
@@ -122,7 +122,7 @@ def settling_time_s(
 
 
 def overshoot_pct(y: np.ndarray, y_start: float, y_target: float) -> float:
-    """Overshoot of a step response, in percent of the step (MODEL.md §9).
+    """Overshoot of a step response, in percent of the step (docs/model.md §9).
 
     ``max_k s (y_k - y_target) / |y_target - y_start| * 100`` with ``s = sign(y_target - y_start)``,
     i.e. the largest progress beyond the target in the step's direction, so that steps of either
@@ -153,7 +153,7 @@ def overshoot_pct(y: np.ndarray, y_start: float, y_target: float) -> float:
 
 
 def tv_rate(t_s: np.ndarray, u: np.ndarray, duration_s: float | None = None) -> float:
-    """Chattering as a total-variation rate ``sum |Δu| / T`` (MODEL.md §9).
+    """Chattering as a total-variation rate ``sum |Δu| / T`` (docs/model.md §9).
 
     Parameters
     ----------
@@ -183,7 +183,7 @@ def tv_rate(t_s: np.ndarray, u: np.ndarray, duration_s: float | None = None) -> 
 
 
 def hf_fraction(t_s: np.ndarray, u: np.ndarray, cutoff_hz: float = HF_CUTOFF_HZ) -> float:
-    """Fraction of the spectral energy of ``u - mean(u)`` above a cutoff (MODEL.md §9).
+    """Fraction of the spectral energy of ``u - mean(u)`` above a cutoff (docs/model.md §9).
 
     The signal minus its mean is multiplied by a Hann window (``numpy.hanning``), its one-sided
     power spectrum ``|rfft|^2`` is taken at the frequencies ``rfftfreq(N, dt)`` with ``dt`` the
@@ -268,7 +268,7 @@ def compute_metrics(
     window_s: tuple[float, float] = (0.0, 10.0),
     steady_len_s: float = STEADY_LEN_S,
 ) -> dict[str, Any]:
-    """All metrics of one run, as a JSON-ready dict (MODEL.md §9, compare with MODEL.md §12).
+    """All metrics of one run, as a JSON-ready dict (docs/model.md §9, compare with docs/model.md §12).
 
     Definitions (W = metrics window ``[t0, t1]``, S = steady window ``[max(t0, t1 - steady_len_s), t1]``,
     true states, final target ``target_ned_m``; per-axis step ``Δ = target - start``; for the
@@ -393,7 +393,7 @@ def compute_metrics(
 # ----------------------------------------------------------------------------------------------
 # Plain-text table
 # ----------------------------------------------------------------------------------------------
-#: Display string of a None ("not settled", MODEL.md §9).
+#: Display string of a None ("not settled", docs/model.md §9).
 NOT_SETTLED = "n.s."
 
 
@@ -515,7 +515,7 @@ def table_values(metrics: Mapping[str, Any]) -> dict[str, float | None]:
 
 
 def format_table(results: Mapping[str, Mapping[str, Any]]) -> str:
-    """Plain-text comparison table, one column per configuration (cf. MODEL.md §12).
+    """Plain-text comparison table, one column per configuration (cf. docs/model.md §12).
 
     Layout: a header line ``metric | <config 1> | <config 2> ...``, a ``---+---`` rule, then one
     line per row of :data:`TABLE_ROWS`, cells separated by ``" | "``. Values are the

@@ -3,7 +3,7 @@
 The paper (J. Intell. Syst. Control 2(2):70-81) shows each quantity as an (a) SMC / (b) SMC-Kalman
 filter pair. :func:`plot_study` draws the same quantities with one subplot column per
 configuration (e.g. ``raw_sign``, ``kf_sign``, ``raw_sat``, ``kf_sat``), so that the columns share
-their axes and can be compared directly. The scenario and the metrics are those of MODEL.md §9.
+their axes and can be compared directly. The scenario and the metrics are those of docs/model.md §9.
 
 Conventions: world NED, altitude plotted as ``h = -down`` [m]; angles plotted in [deg]; U1 [N],
 U2..U4 FRD torques [N m]; times since the mission start [s]. The 2 % band is drawn around the

@@ -1,12 +1,12 @@
 """In-process closed loop: the bundled simulator's truth physics and sensors, and the FlightCore on
 their measurements, with no MAVLink (the runner of ``flightctl study``).
 
-Timing (MODEL.md §3, §7): physics RK4 at ``sim.physics_rate_hz``, the core at
+Timing (docs/model.md §3, §7): physics RK4 at ``sim.physics_rate_hz``, the core at
 ``sim.control_rate_hz`` (a whole multiple, checked when the params load). At physics step j the
 sensors that are due are sampled from the state at time j*h; the samples gathered since the last
 control tick are handed to the core at the next tick (so 200 Hz sensors arrive at the tick they were
 taken). The rotor commands are held over the control period (zero-order hold). The applied U and
-Omega_r of the mixer are fed back to the core as actuator telemetry (MODEL.md §5 step 4).
+Omega_r of the mixer are fed back to the core as actuator telemetry (docs/model.md §5 step 4).
 
 Randomness: one ``numpy.random.SeedSequence(seed)`` spawns independent streams for the sensors and
 the wind, so every configuration of a study sees the same noise.

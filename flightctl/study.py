@@ -1,12 +1,12 @@
 """``flightctl study``: the paper's SMC vs SMC-KF study, in-process (no MAVLink).
 
-Runs the paper's scenario (MODEL.md §9) for each configuration of
+Runs the paper's scenario (docs/model.md §9) for each configuration of
 :data:`flightctl.simulate.CONFIGS` from the same seed, so every configuration sees the same sensor
-noise and wind, computes the metrics of MODEL.md §9 (:mod:`flightctl.metrics`), prints the table,
+noise and wind, computes the metrics of docs/model.md §9 (:mod:`flightctl.metrics`), prints the table,
 and optionally writes the JSON and the figures that reproduce the paper's Figures 2-12.
 
 ``--seeds A-B`` repeats the study over several seeds and reports, per seed and in total, which
-of the issue's targets (:data:`TARGETS`) the best Kalman-filtered configuration meets.
+of the study's targets (:data:`TARGETS`) the best Kalman-filtered configuration meets.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-# Sliding-mode controller (MODEL.md §6), one (lambda, k, Phi) per axis; e = x_d - x, s = e_dot + lambda e.
+# Sliding-mode controller (docs/model.md §6), one (lambda, k, Phi) per axis; e = x_d - x, s = e_dot + lambda e.
 # Units per axis: translational k in m/s^2 and Phi in m/s; angular k in rad/s^2 and Phi in rad/s.
-# Defaults: tuned by a coordinate search over seeds 1-8 (docs/results.md); MODEL.md §6's table is the paper's.
+# Defaults: tuned by a coordinate search over seeds 1-8 (docs/results.md); docs/model.md §6's table is the paper's.
 # Super-twisting (switching: super_twisting): nu += sta_k1 |s|^0.5 sgn(s) + v,  v_dot = sta_k2 sgn(s)
 # (sta_k1 in (m/s^2)/(m/s)^0.5 or (rad/s^2)/(rad/s)^0.5, sta_k2 in m/s^3 or rad/s^3). Roll/pitch sta_k1 24 and
 # sta_k2 40 (were 8 and 20, 2026-12-15): the softer law limit-cycled on a MAVLink flight's inputs (docs/results.md).

@@ -1,7 +1,7 @@
 # Mission profiles: a start, a heading and timed segments. Positions NED [m] (down = -altitude).
 default: paper
 profiles:
-  paper:                           # MODEL.md §9: 1 m north, 1 m east, 1 m up; hover; land at 0.25 m/s
+  paper:                           # docs/model.md §9: 1 m north, 1 m east, 1 m up; hover; land at 0.25 m/s
     heading_deg: 90.0              # psi_d, 0 = North, 90 = East [deg]
     start_ned_m: [0.0, 0.0, 0.0]
     duration_s: 16.0

@@ -11,7 +11,7 @@ home:                              # origin of the local NED frame; PX4 SITL's d
   lon_deg: 8.545594                # [deg]
   alt_amsl_m: 488.0                # [m]
   heading_deg: 0.0                 # initial heading psi_0, 0 = North [deg]
-inner_loops:                       # MODEL.md §10: body rates follow w_dot = (w_sp - w) / tau_rate
+inner_loops:                       # docs/model.md §10: body rates follow w_dot = (w_sp - w) / tau_rate
   rate_time_constant_s: 0.05       # tau_rate [s]
   rate_loop_hz: 500.0              # rate loop; divides sim.physics_rate_hz [Hz]
   max_rate_rad_s: [3.84, 3.84, 3.49]   # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX 220 deg/s, MC_YAWRATE_MAX 200 deg/s [rad/s]

@@ -4,12 +4,12 @@ Pure logic: no sockets, no clock. Time is passed in as integer microseconds of s
 vehicle state as the truth state list of :class:`sitl.dynamics.QuadDynamics` (``x = [n, e, d, v_n, v_e, v_d,
 roll, pitch, yaw, p, q, r]``, NED/FRD, SI). The emulated autopilot's own estimator is taken to be perfect
 (its inner loops see the true state); what it *reports* over MAVLink comes from the sensor models
-(:mod:`sitl.telemetry`). See docs/sitl.md for the behaviour and its sources (MAVLINK.md).
+(:mod:`sitl.telemetry`). See docs/sitl.md for the behaviour and its sources.
 
 Loops (rates from ``params/sitl.yaml``; each divides the physics rate and is scheduled on the physics
 tick index): the mode logic and the position controller at ``position_loop.loop_hz``, the attitude loop at
 ``inner_loops.attitude_loop_hz``, the first-order rate loop at ``inner_loops.rate_loop_hz``
-(:mod:`sitl.loops`, MODEL.md §10). :meth:`Autopilot.control` returns the mixer's allocation
+(:mod:`sitl.loops`, docs/model.md §10). :meth:`Autopilot.control` returns the mixer's allocation
 (:class:`sitl.mixer.MixResult`) of the (U1, U2, U3, U4) command [N, N m], or ``None`` when the motors are off.
 
 Offboard (PX4, ``docs/en/flight_modes/offboard.md``):

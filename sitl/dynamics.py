@@ -1,4 +1,4 @@
-"""Truth dynamics of the quadcopter (MODEL.md §3), NED world / FRD body, RK4 integration.
+"""Truth dynamics of the quadcopter (docs/model.md §3), NED world / FRD body, RK4 integration.
 
 State (plain floats): position n, e, d [m], velocity v_n, v_e, v_d [m/s], ZYX Euler angles
 phi, theta, psi [rad], FRD body rates p, q, r [rad/s], plus the four rotor speeds w_i [rad/s].
@@ -15,7 +15,7 @@ constant tau_m > 0 each rotor follows w_dot = (w_cmd - w)/tau_m; this first-orde
 exactly over each physics step, and the RK4 step uses the rotor speeds at the step's midpoint
 (second-order accurate, like the rest of the step's coupling to the rotors).
 
-Ground contact (MODEL.md §3): d <= 0. While on the ground, d = 0 and any downward velocity is
+Ground contact (docs/model.md §3): d <= 0. While on the ground, d = 0 and any downward velocity is
 removed; if the thrust cannot lift the weight, the vehicle rests (velocities, rates, roll and pitch
 zero). A touchdown faster than ``crash_speed_m_s`` or a tilt beyond 90 degrees sets ``crashed``.
 """
@@ -33,7 +33,7 @@ _HALF_PI = 0.5 * math.pi
 
 @_jit
 def accel(vn, ve, vd, ph, th, ps, p, q, r, s_sum, s_roll, s_pitch, s_yaw, omega_r, wn, we, wd, c):
-    """Derivative of (v_n, v_e, v_d, phi, theta, psi, p, q, r) (MODEL.md §3), the simulator's innermost
+    """Derivative of (v_n, v_e, v_d, phi, theta, psi, p, q, r) (docs/model.md §3), the simulator's innermost
     loop: NED velocity [m/s], ZYX Euler angles [rad], FRD body rates [rad/s]; s_* are the
     rotor-speed-squared combinations of the mixer rows [rad^2/s^2], omega_r [rad/s], wind (NED) [m/s];
     c the constants of :class:`QuadDynamics` (``_c``). Returns a 9-tuple of rates (SI)."""
@@ -116,7 +116,7 @@ def hold_steps(x, w, cmd, tau_m, winds, c, h, kt, mg, crash_speed, on_ground, cr
         xn = rk4_step(x, s_sum, s4 - s2, s1 - s3, -s1 + s2 - s3 + s4, m1 - m2 + m3 - m4,
                       winds[k, 0], winds[k, 1], winds[k, 2], c, h)
         n_, e_, d_, vn, ve, vd, ph, th, ps, p, q, r = xn
-        if d_ >= 0.0 or on_ground:                     # ground contact (MODEL.md §3)
+        if d_ >= 0.0 or on_ground:                     # ground contact (docs/model.md §3)
             if d_ < 0.0:
                 on_ground = False
             else:
@@ -189,7 +189,7 @@ class QuadDynamics:
 
     def derivative(self, x, s1, s2, s3, s4, omega_r, wind):
         """Full 12-state derivative (position rates first) for squared rotor speeds s_i
-        [rad^2/s^2], Omega_r [rad/s] and wind (NED) [m/s] (MODEL.md §3)."""
+        [rad^2/s^2], Omega_r [rad/s] and wind (NED) [m/s] (docs/model.md §3)."""
         return tuple(x[3:6]) + accel(*[float(v) for v in x[3:12]], s1 + s2 + s3 + s4, s4 - s2, s1 - s3,
                                      -s1 + s2 - s3 + s4, float(omega_r), float(wind[0]), float(wind[1]),
                                      float(wind[2]), self._c)

@@ -3,14 +3,14 @@
 Pure mathematics on plain floats (they run at up to the physics rate): no messaging, no clock.
 World frame NED, body frame FRD, quaternions (w, x, y, z) rotating FRD into NED (flightctl.frames).
 
-Rate loop (MODEL.md §10 b). The body rates are made to follow the first-order response
+Rate loop (docs/model.md §10 b). The body rates are made to follow the first-order response
 ``w_dot = (w_sp - w) / tau_rate`` *exactly at the loop's sample instants*: over one loop period ``T`` with the
 torque held, the angular acceleration commanded is
 
     alpha = (w_sp - w) (1 - exp(-T / tau_rate)) / T
 
 so that ``w(t + T) = w_sp + (w(t) - w_sp) exp(-T / tau_rate)``, and the torque is the rigid-body inverse of
-MODEL.md §3 (``J alpha`` plus cancellation of the coupling, gyroscopic and rotational-drag terms, evaluated
+docs/model.md §3 (``J alpha`` plus cancellation of the coupling, gyroscopic and rotational-drag terms, evaluated
 at the rates predicted for the middle of the period, ``w + alpha T / 2``, because with the paper's large rotor
 inertia the gyroscopic coupling ``J_r Omega_r`` is stiff and a start-of-period evaluation is visibly wrong):
 
@@ -18,7 +18,7 @@ inertia the gyroscopic coupling ``J_r Omega_r`` is stiff and a start-of-period e
     tau_q = J_y alpha_q - (J_z - J_x) p r - s J_r p Omega_r + K_5 q|q|
     tau_r = J_z alpha_r - (J_x - J_y) p q + K_6 r|r|
 
-The mixer's saturation (MODEL.md §5) then limits what is achieved, as on a real vehicle.
+The mixer's saturation (docs/model.md §5) then limits what is achieved, as on a real vehicle.
 
 Attitude loop (PX4 ``AttitudeControl``): tilt first, then a weighted share of the yaw error;
 ``q_e = q^-1 q_d`` (shortest way), ``w_sp = 2 K (q_e.x, q_e.y, q_e.z) + psi_dot_ff R^T e_z``, clipped to the
@@ -44,7 +44,7 @@ __all__ = ["RigidBodyModel", "quat_mul", "quat_conj", "quat_yaw", "quat_from_dcm
 
 @dataclass(frozen=True)
 class RigidBodyModel:
-    """Rigid-body constants the rate loop inverts (MODEL.md §3).
+    """Rigid-body constants the rate loop inverts (docs/model.md §3).
 
     Attributes
     ----------

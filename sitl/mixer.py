@@ -1,11 +1,11 @@
-"""Mixer: U1..U4 <-> rotor speeds for the '+' quad, with MODEL.md §5's saturation order.
+"""Mixer: U1..U4 <-> rotor speeds for the '+' quad, with docs/model.md §5's saturation order.
 
 Rotors: 1 front, 2 right, 3 rear, 4 left (FRD). With ``front_rear_spin_cw`` (the paper's vehicle,
-MODEL.md §1) rotors 1 and 3 turn CW seen from above, and the yaw row of the mixer is
+docs/model.md §1) rotors 1 and 3 turn CW seen from above, and the yaw row of the mixer is
 K_d(-w1^2 + w2^2 - w3^2 + w4^2); the mirror spin set negates it. U1 [N] is the total thrust,
 U2..U4 [N m] are FRD body torques (+ = right side down, nose up, clockwise from above).
 
-Saturation (MODEL.md §5): clamp U1 to [4 K_T w_min^2, 4 K_T w_max^2]; scale the yaw torque by the
+Saturation (docs/model.md §5): clamp U1 to [4 K_T w_min^2, 4 K_T w_max^2]; scale the yaw torque by the
 largest alpha in [0, 1] that keeps every w_i^2 inside [w_min^2, w_max^2]; clip each w_i^2; report
 the *applied* U = M w^2 and Omega_r = w1 - w2 + w3 - w4 for the next controller/estimator step.
 """
@@ -60,7 +60,7 @@ class Mixer:
         )
 
     def inverse(self, u: tuple) -> tuple:
-        """Unsaturated squared rotor speeds [rad^2/s^2] for (U1, U2, U3, U4) (MODEL.md §5 inverse)."""
+        """Unsaturated squared rotor speeds [rad^2/s^2] for (U1, U2, U3, U4) (docs/model.md §5 inverse)."""
         u1, u2, u3, u4 = u
         a = u1 / (4.0 * self.kt)
         b = u2 / (2.0 * self.arm_m * self.kt)

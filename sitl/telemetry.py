@@ -3,7 +3,7 @@
 Each encoder takes the :class:`sitl.vehicle.SimVehicle`, the simulation time ``now_us`` and the link's pymavlink
 ``MAVLink`` object, and returns a message object (``mav.<name>_encode(...)``); :mod:`sitl.endpoint` sends it.
 Time fields are simulation time: ``time_boot_ms = t_us // 1000`` and ``time_usec = t_us`` of the sample they
-carry. Units and frames are MAVLink's (MODEL.md §10): NED, FRD, SI except where the message says cm, mm,
+carry. Units and frames are MAVLink's (docs/model.md §10): NED, FRD, SI except where the message says cm, mm,
 cdeg, 1e-7 deg, hPa, mV, cA.
 
 Sources: gyro, accelerometer, AHRS attitude, barometer and position come from :class:`sitl.sensors.SensorSuite`

@@ -4,10 +4,10 @@ at the physics rate on an integer-microsecond simulation clock.
 One physics tick ``j`` (period ``h = 1 / sim.physics_rate_hz``, a whole number of microseconds):
 
 1. the autopilot runs the loops due at tick ``j`` on the state at ``t_j`` and allocates the resulting
-   (U1..U4) to rotor speeds through the mixer (MODEL.md §5), or returns ``None`` (disarmed: rotors stopped);
+   (U1..U4) to rotor speeds through the mixer (docs/model.md §5), or returns ``None`` (disarmed: rotors stopped);
 2. a per-rotor thrust loss ``L_i`` scales rotor ``i``'s
    speed by ``sqrt(1 - L_i)`` (thrust and drag torque both scale by ``1 - L_i``);
-3. RK4 physics with the wind at ``t_{j+1}`` advances to ``t_{j+1}`` (MODEL.md §3);
+3. RK4 physics with the wind at ``t_{j+1}`` advances to ``t_{j+1}`` (docs/model.md §3);
 4. the sensors due at tick ``j + 1`` sample the new state (params/sensors.yaml rates; faults from
    params/sitl.yaml). The reported NED velocity is the truth plus white noise
    (``telemetry.velocity_noise_std_m_s``), sampled with the position sensor: it stands for the emulated

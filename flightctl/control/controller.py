@@ -2,7 +2,7 @@
 
 It owns what persists between ticks: the super-twisting integrals, the idle latch at the end of a
 landing, and nothing else. The outer (position/altitude) and inner (attitude) laws run in the same
-200 Hz tick; the time-scale separation comes from the gains (MODEL.md §6). They run as one compiled call
+200 Hz tick; the time-scale separation comes from the gains (docs/model.md §6). They run as one compiled call
 (:func:`flightctl.control.smc_kernel.smc_laws`, compiled from the laws themselves); an input that is not
 finite takes the plain laws (:meth:`SmcController._update_python`), as CPython's math raises there.
 """
@@ -62,7 +62,7 @@ class SmcController:
     def update(self, est: Estimate, ref: Reference, omega_r_rad_s: float, dt_s: float) -> ControlOutput:
         """One control tick: U1 [N], U2..U4 [N m] and the desired attitude [rad].
 
-        omega_r_rad_s is the last *applied* Omega_r = w1 - w2 + w3 - w4 [rad/s] (MODEL.md §5 step 4).
+        omega_r_rad_s is the last *applied* Omega_r = w1 - w2 + w3 - w4 [rad/s] (docs/model.md §5 step 4).
         """
         if ref.landing and self.ground_down_m - est.pos_ned_m[2] < self.idle_below_m:
             self.idle = True

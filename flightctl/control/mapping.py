@@ -1,7 +1,7 @@
-"""U1..U4 -> MAVLink setpoints: thrust normalisation, rate, attitude and actuator modes (MODEL.md §10).
+"""U1..U4 -> MAVLink setpoints: thrust normalisation, rate, attitude and actuator modes (docs/model.md §10).
 
 MAVLink's local frame is NED and its body frame FRD, so the controller's quantities are used without
-sign changes (MODEL.md §10). Four pieces, all pure functions of their arguments:
+sign changes (docs/model.md §10). Four pieces, all pure functions of their arguments:
 
 * **(a) thrust** ``thrust = U1 * hover / (m g)``, linear through 0, so that m g maps to the hover thrust.
   The hover thrust is *calibrated*, and :class:`ThrustCalibration` records where it came from
@@ -130,7 +130,7 @@ class Setpoint:
 
 # ------------------------------------------------------------------------------------- (a) thrust
 def thrust_normalized(u1_n: float, hover_thrust_norm: float, mass_kg: float, g: float) -> float:
-    """Normalised thrust in [0, 1] for a collective thrust U1 (MODEL.md §10a).
+    """Normalised thrust in [0, 1] for a collective thrust U1 (docs/model.md §10a).
 
     The map is linear through 0 and sends m g to ``hover_thrust_norm``:
     ``thrust = clip(U1 * hover_thrust_norm / (m g), 0, 1)``.
@@ -256,7 +256,7 @@ def angular_accel_command(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia,
 
     ``alpha_p = [U2 + (J_y - J_z) q r + tau_g,x] / J_x``, ``alpha_q = [U3 + (J_z - J_x) p r + tau_g,y] / J_y``,
     ``alpha_r = [U4 + (J_x - J_y) p q] / J_z`` with ``tau_g = s (-J_r q Omega_r, +J_r p Omega_r, 0)``,
-    s = +1 for rotors 1 and 3 clockwise from above (MODEL.md §3), -1 for the mirror spin set.
+    s = +1 for rotors 1 and 3 clockwise from above (docs/model.md §3), -1 for the mirror spin set.
 
     Parameters
     ----------
@@ -314,7 +314,7 @@ def lead_time_s(tau_rate_s: float, dt_s: float) -> float:
 
 def body_rate_setpoint(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia, rotor_inertia: float,
                        spin_sign: float, tau_rate_s: float, dt_s: float, rate_max_rad_s=None) -> tuple:
-    """Body-rate setpoint from the torque command (MODEL.md §10b).
+    """Body-rate setpoint from the torque command (docs/model.md §10b).
 
     ``omega_sp = omega_hat + alpha_cmd * Ts / (1 - exp(-Ts / tau_rate))`` with alpha_cmd from
     :func:`angular_accel_command`: the SMC subtracted the coupling when it built U2..U4, this adds it
@@ -365,7 +365,7 @@ def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> Setpo
 
 # ------------------------------------------------------------------------------ (c) attitude mode
 def attitude_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple:
-    """Quaternion (w, x, y, z) of ZYX Euler angles, FRD -> NED (MODEL.md §10c; frames.euler_to_quaternion)."""
+    """Quaternion (w, x, y, z) of ZYX Euler angles, FRD -> NED (docs/model.md §10c; frames.euler_to_quaternion)."""
     return euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
 
 
@@ -392,7 +392,7 @@ def attitude_setpoint(euler_des_rad, thrust_norm: float, t_us: int,
 # ------------------------------------------------------------------------------ (d) actuator mode
 def actuator_controls(u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float, u1_max_n: float,
                       u2_max_nm: float, u3_max_nm: float, u4_max_nm: float) -> tuple:
-    """SET_ACTUATOR_CONTROL_TARGET group 0 controls from U1..U4 (MODEL.md §10d).
+    """SET_ACTUATOR_CONTROL_TARGET group 0 controls from U1..U4 (docs/model.md §10d).
 
     ``[U2/U2_max, U3/U3_max, U4/U4_max, U1/U1_max, 0, 0, 0, 0]``, the torques clipped to [-1, 1]
     (roll + = right side down, pitch + = nose up, yaw + = clockwise from above; FRD, no sign flips)

@@ -44,7 +44,7 @@ def _rate_command(euler, euler_rates, u1, u_torque, omega_r, hover, mass, g, ine
 def rate_command(euler_rad, euler_rates_rad_s, u1_n: float, u_torque_nm, omega_r: float,
                  thrust: mapping.ThrustCalibration, inertia, rotor_inertia: float, spin_sign: float,
                  tau_rate_s: float, dt_s: float, rate_max_rad_s) -> tuple:
-    """The rates-mode setpoint values of one tick (MODEL.md §10a, §10b).
+    """The rates-mode setpoint values of one tick (docs/model.md §10a, §10b).
 
     Parameters
     ----------

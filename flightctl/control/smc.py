@@ -1,4 +1,4 @@
-"""Sliding-mode control laws of Darwito & Agustina (2023), corrected (MODEL.md §4, §6; A#20-29).
+"""Sliding-mode control laws of Darwito & Agustina (2023), corrected (docs/model.md §4, §6; A#20-29).
 
 Error convention e = x_d - x (paper Eq. 18), sliding surface s = e_dot + lambda e (A#21), and for an
 axis x_ddot = f + b u the law u = (1/b)[x_ddot_d - f + lambda e_dot + k sw(s)] (A#22: the printed
@@ -65,7 +65,7 @@ def axis_law(e: float, e_dot: float, acc_ref: float, gains, law: str, v_sta: flo
 
 @dataclass(frozen=True)
 class DesignModel:
-    """Coefficients of the control-design model (MODEL.md §4), from the nominal vehicle."""
+    """Coefficients of the control-design model (docs/model.md §4), from the nominal vehicle."""
 
     mass_kg: float
     g_m_s2: float
@@ -86,7 +86,7 @@ class DesignModel:
 
     @classmethod
     def from_vehicle(cls, v) -> "DesignModel":
-        """Build from a VehicleConfig (MODEL.md §4; a3/a6 signs follow the spin set)."""
+        """Build from a VehicleConfig (docs/model.md §4; a3/a6 signs follow the spin set)."""
         jx, jy, jz = v.inertia_kg_m2
         k4, k5, k6 = v.rotational_drag_nm_s2_per_rad2
         dn, de, dd = v.linear_drag_n_s_per_m
@@ -102,7 +102,7 @@ class DesignModel:
         )
 
     def angular_accel(self, rates: tuple, u_torque: tuple, omega_r: float) -> tuple:
-        """Design-model Euler accelerations (phi, theta, psi)_ddot [rad/s^2] (MODEL.md §4)
+        """Design-model Euler accelerations (phi, theta, psi)_ddot [rad/s^2] (docs/model.md §4)
         for Euler rates ``rates`` [rad/s], torques U2..U4 [N m] and Omega_r [rad/s]."""
         dphi, dth, dpsi = rates
         jx, jy, jz = self.inertia_kg_m2
@@ -127,7 +127,7 @@ def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s
     min_up_g : floor on the required upward specific force, in units of g.
     use_dist : add the estimated unmodelled acceleration w as a feed-forward.
     tilt_yaw_rad : heading at which the acceleration is resolved into roll and pitch [rad]; None =
-        the current estimated heading (MODEL.md §6: torque outputs act on the body as it is). An
+        the current estimated heading (docs/model.md §6: torque outputs act on the body as it is). An
         attitude setpoint (roll_d, pitch_d, psi_d) sent whole to an autopilot passes psi_d.
 
     Returns
@@ -147,7 +147,7 @@ def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s
     a_n = nu_n - model.a9 * v[0] - w[0]
     a_e = nu_e - model.a10 * v[1] - w[1]
     a_up = max(g - nu_d + model.a11 * v[2] + w[2], min_up_g * g)
-    # Solve at the *current* heading (MODEL.md §6): while the vehicle is still turning to psi_d, the
+    # Solve at the *current* heading (docs/model.md §6): while the vehicle is still turning to psi_d, the
     # commanded acceleration must be resolved in the body axes it actually has.
     yaw = est.euler_rad[2] if tilt_yaw_rad is None else tilt_yaw_rad
     roll_d, pitch_d = tilt_from_accel(a_n, a_e, a_up, yaw, max_tilt_rad)

@@ -101,7 +101,7 @@ def _law(code):
 @jit
 def smc_laws(pos, vel, w, eul, rates, ref_pos, ref_vel, ref_acc, yaw_d, rate_d, acc_d, consts, law, sta_pos,
              sta_att, omega_r, dt_s, use_dist, tilt_at_heading):
-    """One tick of the outer and inner sliding-mode laws (MODEL.md §6).
+    """One tick of the outer and inner sliding-mode laws (docs/model.md §6).
 
     Parameters
     ----------

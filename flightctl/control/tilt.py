@@ -1,4 +1,4 @@
-"""Thrust-vector inversion: desired world acceleration -> desired roll and pitch (MODEL.md §6, A#28).
+"""Thrust-vector inversion: desired world acceleration -> desired roll and pitch (docs/model.md §6, A#28).
 
 With the thrust along -z_b, the specific force the rotors must produce is (a_N, a_E, -a_z') in NED,
 where a_z' >= 0 is the required *upward* specific force. At heading psi, with

@@ -1,14 +1,14 @@
-"""Kalman filters of the estimator (MODEL.md §8 and §13), built on filterpy.
+"""Kalman filters of the estimator (docs/model.md §8 and §13), built on filterpy.
 
 One filterpy ``KalmanFilter`` holds 15 states in two parts (one predict and one stacked update per time
 step, at a fraction of the Python overhead of a filter per axis):
 
 * **attitude**, states 0-5: (phi, phi_dot, theta, theta_dot, psi, psi_dot) [rad, rad/s]. The input is
-  the design-model angular acceleration of MODEL.md §4 from the last *applied* U2..U4 and Omega_r;
+  the design-model angular acceleration of docs/model.md §4 from the last *applied* U2..U4 and Omega_r;
   Q = sigma_u^2 B B^T per axis (paper Eqs. 34-39, corrected A#30-33). Measurements: the AHRS angles
   and the Euler rates W(eta) * gyro. Yaw is wrapped in the state and in the innovation.
 * **translational**, states 6-14, per NED axis (position, velocity, unmodelled acceleration w)
-  [m, m/s, m/s^2] (MODEL.md §13 item 2). It predicts with the applied thrust along the estimated
+  [m, m/s, m/s^2] (docs/model.md §13 item 2). It predicts with the applied thrust along the estimated
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
   to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
   position fix and the barometer measure position. On the ground the ground reaction is part of the

@@ -1,4 +1,4 @@
-"""Configuration (a) of the paper's study: the controller on raw measurements (MODEL.md §7).
+"""Configuration (a) of the paper's study: the controller on raw measurements (docs/model.md §7).
 
 Position, altitude and angles are the latest samples (zero-order hold); velocities are backward
 finite differences of consecutive position/baro samples; Euler rates are W(eta) times the gyro.

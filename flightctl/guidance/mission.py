@@ -1,4 +1,4 @@
-"""Mission profiles as functions of time: timed segments from params/mission.yaml (MODEL.md §9).
+"""Mission profiles as functions of time: timed segments from params/mission.yaml (docs/model.md §9).
 
 Segments:
 * ``goto``: from the previous reference point to ``target_ned_m`` along the smooth 7th-order
@@ -8,7 +8,7 @@ Segments:
   stay there; the controller idles the motors once the vehicle is below ``idle_below_m``.
 
 The reference also carries the roll/pitch that its acceleration implies (attitude feed-forward,
-MODEL.md §13) and their first two time derivatives, by central differences of the exact
+docs/model.md §13) and their first two time derivatives, by central differences of the exact
 inversion (:func:`flightctl.control.tilt.tilt_from_accel`) of the analytic reference acceleration.
 The arithmetic is in :mod:`flightctl.guidance.segments` (pure functions of a segment table, compiled).
 """

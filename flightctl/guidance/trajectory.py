@@ -1,7 +1,7 @@
 """Smooth point-to-point reference: the 7th-order (minimum-snap rest-to-rest) polynomial.
 
 s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7, tau = t/T in [0, 1], has zero velocity,
-acceleration and jerk at both ends (MODEL.md §13, item 1). A duration T = 0 gives the paper's step.
+acceleration and jerk at both ends (docs/model.md §13, item 1). A duration T = 0 gives the paper's step.
 """
 
 from __future__ import annotations

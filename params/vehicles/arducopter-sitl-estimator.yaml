@@ -4,7 +4,7 @@
 # velocity and vertical-disturbance process noise (0.005 m/s^2, 0.003 m/s^3) made the filter trust the model
 # over the measurement, and its altitude ran 0.1-0.16 m off for seconds. Here 0.1 m/s^2 and 0.1 m/s^3 (down).
 # Everything else is params/estimator.yaml's.
-# Kalman filters (MODEL.md §8 and §13), on filterpy. Q from a white-noise acceleration/jerk model.
+# Kalman filters (docs/model.md §8 and §13), on filterpy. Q from a white-noise acceleration/jerk model.
 translational:                     # one 3-state filter per NED axis: [position m, velocity m/s, unmodelled accel w m/s^2]
   accel_noise_m_s2: 0.1            # sigma of the velocity random walk driving noise [m/s^2]
   w_rate_noise_m_s3: [0.025, 0.025, 0.1]    # sigma of the w random walk driving noise, N, E, D [m/s^3]; N/E slower since the tilt coupling models the tilt-error part

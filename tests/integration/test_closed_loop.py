@@ -1,5 +1,5 @@
 """Closed-loop flights of the bundled simulator (flightctl.simulate) on the paper's mission
-(MODEL.md §9, default params): the Kalman-filter configuration tracks the 1 m step tightly, the raw
+(docs/model.md §9, default params): the Kalman-filter configuration tracks the 1 m step tightly, the raw
 configuration is poor by design but stays up."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from flightctl.simulate import CONFIGS, Scenario, simulate
 DURATION_S = 10.0
 SEED = 1
 
-# MODEL.md §6 default gains, the paper's raw step and no attitude feed-forward (the §12 setting)
+# docs/model.md §6 default gains, the paper's raw step and no attitude feed-forward (the §12 setting)
 PAPER_SETTING = [
     "controller.axes.north={lambda_per_s: 1.2, k: 1.0, boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}",
     "controller.axes.east={lambda_per_s: 1.2, k: 1.0, boundary_layer: 0.3, sta_k1: 1.5, sta_k2: 1.0}",

@@ -1,4 +1,4 @@
-"""Unit tests of sitl.dynamics (MODEL.md §3: NED/FRD truth model, RK4, ground contact, crash)."""
+"""Unit tests of sitl.dynamics (docs/model.md §3: NED/FRD truth model, RK4, ground contact, crash)."""
 
 from __future__ import annotations
 
@@ -98,7 +98,7 @@ def test_pitch_torque_gives_nose_up():
 def test_yaw_torque_sign_default_spin_set():
     d = _dyn()
     s = W_H ** 2
-    # +U4 = K_d(-s1 + s2 - s3 + s4) > 0: rotors 2 and 4 faster (MODEL.md §1, §3)
+    # +U4 = K_d(-s1 + s2 - s3 + s4) > 0: rotors 2 and 4 faster (docs/model.md §1, §3)
     rotors = _speeds(s - DELTA, s + DELTA, s - DELTA, s + DELTA)
     tau = KD * 4 * DELTA
     om = rotors[0] - rotors[1] + rotors[2] - rotors[3]
@@ -110,7 +110,7 @@ def test_yaw_torque_sign_default_spin_set():
 
 
 def test_gyroscopic_term_signs():
-    # MODEL.md §3: tau_g = (-J_r q Omega_r, +J_r p Omega_r, 0) for the default spin set
+    # docs/model.md §3: tau_g = (-J_r q Omega_r, +J_r p Omega_r, 0) for the default spin set
     d = _dyn()
     x = list(d.x)
     x[9], x[10] = 0.3, -0.2
@@ -255,7 +255,7 @@ def test_mirror_spin_set_flips_yaw_torque_and_gyroscopic_terms():
     om = 40.0
     jr = VEHICLE.rotor_inertia_kg_m2
     deriv = d.derivative(x, s - DELTA, s + DELTA, s - DELTA, s + DELTA, om, NO_WIND)
-    # MODEL.md §3, mirror set: tau_psi = K_d(s1 - s2 + s3 - s4), tau_g = (+J_r q Om, -J_r p Om, 0)
+    # docs/model.md §3, mirror set: tau_psi = K_d(s1 - s2 + s3 - s4), tau_g = (+J_r q Om, -J_r p Om, 0)
     assert deriv[11] == pytest.approx((-KD * 4 * DELTA + (JX - JY) * 0.3 * -0.2) / JZ, rel=1e-9)
     assert deriv[9] == pytest.approx(jr * -0.2 * om / JX, rel=1e-9)
     assert deriv[10] == pytest.approx(-jr * 0.3 * om / JY, rel=1e-9)

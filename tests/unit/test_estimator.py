@@ -1,4 +1,4 @@
-"""Properties of flightctl.estimation.kalman.KalmanEstimator (MODEL.md §8, §13).
+"""Properties of flightctl.estimation.kalman.KalmanEstimator (docs/model.md §8, §13).
 
 Covariance health under arbitrary multi-rate sample streams, no-op inputs, timestamp ordering,
 late samples, innovation gating, yaw wrapping, and the consistency (NEES) of the filters on seeded

@@ -1,4 +1,4 @@
-"""Unit tests of flightctl.control.mapping (MODEL.md §10: thrust, rate, attitude and actuator mappings, clamps)."""
+"""Unit tests of flightctl.control.mapping (docs/model.md §10: thrust, rate, attitude and actuator mappings, clamps)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from flightctl.control.mapping import (THRUST_SOURCES, ClampReport, Setpoint, Se
                                        rates_setpoint, thrust_normalized, tilt_rad)
 from flightctl.frames import quaternion_to_euler, rotation_body_to_ned, wrap_pi
 
-# MODEL.md §2, written out here so the tests do not depend on params/
+# docs/model.md §2, written out here so the tests do not depend on params/
 M_KG, G = 1.5, 9.81
 J = (0.04989, 0.04989, 0.24057)
 J_R = 0.013
@@ -106,7 +106,7 @@ def test_rate_setpoint_reaches_omega_plus_alpha_ts(p, q, r, u2, u3, u4, omega_r,
 
 
 def test_alpha_is_rigid_body_with_model_signs():
-    """alpha = J^-1 (U - w x J w + tau_g), tau_g = (-J_r q W, +J_r p W, 0) for rotors 1, 3 CW (MODEL.md §3)."""
+    """alpha = J^-1 (U - w x J w + tau_g), tau_g = (-J_r q W, +J_r p W, 0) for rotors 1, 3 CW (docs/model.md §3)."""
     w = (0.3, -0.7, 1.1)
     u = (0.2, -0.1, 0.05)
     omega_r = 120.0
@@ -150,7 +150,7 @@ def test_attitude_quaternion_round_trips(roll, pitch, yaw):
 
 
 def test_attitude_quaternion_matches_model_formula():
-    """MODEL.md §10c, written out: w = c c c + s s s, x = s c c - c s s, ..."""
+    """docs/model.md §10c, written out: w = c c c + s s s, x = s c c - c s s, ..."""
     roll, pitch, yaw = 0.2, -0.3, math.radians(90)
     cf, sf = math.cos(roll / 2), math.sin(roll / 2)
     ct, st_ = math.cos(pitch / 2), math.sin(pitch / 2)

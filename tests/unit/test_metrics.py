@@ -1,4 +1,4 @@
-"""Tests of flightctl.metrics (MODEL.md §9) on synthetic RunRecords with known answers."""
+"""Tests of flightctl.metrics (docs/model.md §9) on synthetic RunRecords with known answers."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Unit tests of sitl.mixer (MODEL.md §5: allocation matrix, inverse, saturation order)."""
+"""Unit tests of sitl.mixer (docs/model.md §5: allocation matrix, inverse, saturation order)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ HOVER_N = VEHICLE.mass_kg * VEHICLE.gravity_m_s2
 # full-scale of each channel, for "relative" comparisons of components that may be ~0
 FULL_SCALE = (4 * KT * W2_MAX, ARM * KT * W2_MAX, ARM * KT * W2_MAX, 2 * KD * W2_MAX)
 
-#: MODEL.md §5 allocation matrix, written out independently of the code (default spin set)
+#: docs/model.md §5 allocation matrix, written out independently of the code (default spin set)
 M_DEFAULT = np.array([
     [KT, KT, KT, KT],
     [0.0, -ARM * KT, 0.0, ARM * KT],

@@ -150,6 +150,9 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) on a live link, per second (0 = none: replays of
+    #: recordings made before flightctl announced itself)
+    heartbeat_hz: float = 1.0
 
 
 @dataclass
@@ -245,6 +248,8 @@ class Companion:
         self.acks: dict = {}
         self.params: dict = {}
         self.statustext: deque = deque(maxlen=20)
+        #: PX4's EVENT messages (its status reports to a link that sent no GCS heartbeat): the newest few
+        self.autopilot_events: deque = deque(maxlen=20)
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
         self.pending: list = []
@@ -263,6 +268,10 @@ class Companion:
         #: opts.clock 'timesync'), and how far the telemetry clock ran behind the TIMESYNC one [us]
         self.timesync = TimesyncEstimator()
         self.clock_lag_us: list = []
+        #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
+        self._next_heartbeat_us = None
+        self._heartbeat_us = int(1e6 / opts.heartbeat_hz) if opts.heartbeat_hz > 0 else 0
+        self.heartbeats_sent = 0
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
         self.marker_pending = False
         self.mission_started = False
@@ -393,6 +402,9 @@ class Companion:
         self.statustext.append(e.text)
         self.log(f"autopilot: {e.text}")
 
+    def _on_autopilot_event(self, e: ev.AutopilotEvent) -> None:
+        self.autopilot_events.append(e)
+
     def _on_param_value(self, e: ev.ParamValue) -> None:
         self.params[e.name] = e
 
@@ -474,6 +486,8 @@ class Companion:
                 t_us = self.last_tick[0] + 1
             if self.tlog is not None or self._link_on_tick is not None:
                 self._mark_tick(t_us)
+            if self._heartbeat_us:
+                self._maybe_heartbeat()
             unix_us = self.wall_offset_us + self._now_us
             if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
                 # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
@@ -526,6 +540,18 @@ class Companion:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
             self._status(tick, sp)
+
+    def _maybe_heartbeat(self) -> None:
+        """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
+        every MAVLink component does: routers route by it and autopilots keep per-link state with it.
+        On a live link only (a lockstep simulator advances on setpoints), from the first tick that knows
+        the autopilot's clock, after its tick marker (so that a replay of the .tlog sends it at the same
+        ticks), on the tick's clock snapshot."""
+        unix_us = self.wall_offset_us + self._now_us
+        if self._next_heartbeat_us is None or unix_us >= self._next_heartbeat_us:
+            self._next_heartbeat_us = unix_us + self._heartbeat_us
+            self._send(self.codec.heartbeat())
+            self.heartbeats_sent += 1
 
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
@@ -609,6 +635,11 @@ class Companion:
         u_est = u_app
         output = self.opts.output
         if output == "rates":
+            if out.idle:
+                # landed, motors idling: hold zero body rates. The torque mapping would send the measured
+                # rate back (zero torque = keep turning as you are), and on the ground that tipped real PX4
+                # SIH over while its land detector was still deciding (a roll past 150 deg at idle thrust)
+                return mapping.rates_setpoint((0.0, 0.0, 0.0), self.thrust.normalize(out.u1_n), t_us), u_est
             est = tick.est
             rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
                                                         0.0, self.thrust, *self._rate_map)
@@ -1047,7 +1078,7 @@ class Companion:
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
 META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
-             "reorder_s", "param_overrides")
+             "reorder_s", "param_overrides", "heartbeat_hz")
 
 
 #: sample type -> its kind's name (Companion.last_t_us keys); the samples of :data:`_SAMPLES`
@@ -1058,7 +1089,7 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
                    ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
                    ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
                    ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
-                   ev.BodyRates: None}
+                   ev.AutopilotEvent: Companion._on_autopilot_event, ev.BodyRates: None}
 _UNRESOLVED, _SAMPLE = object(), object()
 
 

@@ -68,7 +68,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.frozen import maker
-from flightctl.mavlink.events import (ActuatorOutputs, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
+from flightctl.mavlink.events import (ActuatorOutputs, AutopilotEvent, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
@@ -326,6 +326,42 @@ def _payload_fields(data, start: int, plen: int, spec: tuple):
 _SLOW_TYPES = ("HEARTBEAT", "COMMAND_ACK")
 
 
+#: Messages that PX4 main sends on its onboard link which pymavlink 2.4.50's dialect does not define (they
+#: are in current MAVLink common/development): msgid -> (name, CRC_EXTRA, wire-order fields as (name, struct
+#: code, count)). Without them each such frame could not be CRC-checked or skipped by its length, so its
+#: bytes were rescanned one by one and counted as garbage (2.3-2.8 kB per PX4 flight). The CRC_EXTRA values
+#: were computed from the field lists (MAVLink's rule: X.25 over "NAME type name ..." in wire order) and
+#: checked against frames captured from PX4 SITL (all but EVENT, which that capture did not contain).
+EXTRA_MESSAGES = {
+    8: ("LINK_NODE_STATUS", 117, (("timestamp", "Q", 1), ("tx_rate", "I", 1), ("rx_rate", "I", 1),
+                                  ("messages_sent", "I", 1), ("messages_received", "I", 1),
+                                  ("messages_lost", "I", 1), ("rx_parse_err", "H", 1), ("tx_overflows", "H", 1),
+                                  ("rx_overflows", "H", 1), ("tx_buf", "B", 1), ("rx_buf", "B", 1))),
+    380: ("TIME_ESTIMATE_TO_TARGET", 232, (("safe_return", "i", 1), ("land", "i", 1), ("mission_next_item", "i", 1),
+                                           ("mission_end", "i", 1), ("commanded_action", "i", 1))),
+    410: ("EVENT", 160, (("id", "I", 1), ("event_time_boot_ms", "I", 1), ("sequence", "H", 1),
+                         ("destination_component", "B", 1), ("destination_system", "B", 1), ("log_levels", "B", 1),
+                         ("arguments", "B", 40))),
+    411: ("CURRENT_EVENT_SEQUENCE", 106, (("sequence", "H", 1), ("flags", "B", 1))),
+    435: ("AVAILABLE_MODES", 134, ()),      # counted only (not decoded: no field list needed)
+    436: ("CURRENT_MODE", 193, ()),
+}
+
+
+def _extra_spec(name: str, crc_extra: int, fields: tuple, handled: frozenset) -> tuple:
+    """The :func:`_fast_table` entry of an :data:`EXTRA_MESSAGES` message (decoded only when handled)."""
+    if name not in handled or not fields:
+        return (name, crc_extra, None, None, None, None, None)
+    unpacker = struct.Struct("<" + "".join(f"{n}{c}" if n > 1 else c for _, c, n in fields))
+    names = tuple(f[0] for f in fields)
+    layout, start = [], 0
+    for fname, _, n in fields:
+        layout.append((fname, start, 0 if n == 1 else n))
+        start += n
+    layout = tuple(layout) if any(n > 1 for _, _, n in fields) else None
+    return (name, crc_extra, unpacker, names, layout, namedtuple(f"{name}_fields", names), bytes(unpacker.size))
+
+
 @functools.lru_cache(maxsize=4)
 def _fast_table(handled: frozenset) -> tuple:
     """(table, CRC_EXTRA by msgid) of the whole-frame fast path. The table: msgid -> (type, CRC_EXTRA,
@@ -358,6 +394,9 @@ def _fast_table(handled: frozenset) -> tuple:
         except ValueError:                     # a field name a named tuple cannot take
             view = None
         table[msgid] = (name, cls.crc_extra, cls.unpacker, names, layout, view, bytes(cls.unpacker.size))
+    for msgid, (name, crc_extra, fields) in EXTRA_MESSAGES.items():
+        if msgid not in mavlink2.mavlink_map:      # (a newer pymavlink may define them itself)
+            table[msgid] = _extra_spec(name, crc_extra, fields, handled)
     return table, {msgid: spec[1] for msgid, spec in table.items()}
 
 
@@ -419,7 +458,7 @@ class Codec:
             "COMMAND_ACK": self._command_ack, "STATUSTEXT": self._statustext, "PARAM_VALUE": self._param_value,
             "EXTENDED_SYS_STATE": self._extended_sys_state, "SYS_STATUS": self._sys_status,
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
-            "SERVO_OUTPUT_RAW": self._servo_output_raw,
+            "SERVO_OUTPUT_RAW": self._servo_output_raw, "EVENT": self._event,
         }
         #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
@@ -679,6 +718,8 @@ class Codec:
                 self._rescan(bytes(msg.data))
             return
         if mtype.startswith("UNKNOWN_"):
+            if self._take_extra(bytes(msg.get_msgbuf()), events):
+                return
             st.rx_unknown += 1
             st.last_error = f"unknown message id {mtype[8:]}"
             self._rescan(bytes(msg.get_msgbuf()))
@@ -695,6 +736,26 @@ class Codec:
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, events)
+
+    def _take_extra(self, frame: bytes, events: list) -> bool:
+        """A whole frame (from the stream parser) of an :data:`EXTRA_MESSAGES` id that pymavlink does not
+        know: CRC-checked with our CRC_EXTRA, counted, recorded and (EVENT) decoded like any other message.
+        False when it is not such a frame or its CRC is wrong (the caller then rescans it)."""
+        try:
+            h = parse_header(frame)
+        except ValueError:
+            return False
+        if h is None or h.msgid not in EXTRA_MESSAGES or h.header_len != 10 or len(frame) < h.size:
+            return False
+        spec = self._fast.get(h.msgid)
+        if spec is None or not crc_ok(frame, 0, 10, h.msgid, self._fast_crc_extra):
+            return False
+        if self._accept(spec[0], h.sysid):
+            if self.on_message_bytes is not None:
+                self.on_message_bytes(frame[:h.size])
+            if spec[2] is not None:
+                self._handlers[spec[0]](_payload_fields(frame, 10, frame[1], spec), events)
+        return True
 
     def _accept(self, mtype: str, src: int) -> bool:
         """Count a valid message of type mtype from system src: False (counted as from the wrong
@@ -812,6 +873,10 @@ class Codec:
         text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", errors="replace")
         ev.append(StatusText(m.get_srcSystem(), m.get_srcComponent(), m.severity,
                              _enum_name("MAV_SEVERITY", m.severity, "MAV_SEVERITY_"), text.rstrip("\x00")))
+
+    def _event(self, m, ev: list) -> None:
+        ev.append(AutopilotEvent(int(m.id), int(m.event_time_boot_ms), int(m.sequence), int(m.log_levels) & 0x0F,
+                                 bytes(m.arguments)))
 
     def _param_value(self, m, ev: list) -> None:
         buf = bytes(m.get_msgbuf())

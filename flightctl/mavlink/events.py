@@ -108,6 +108,21 @@ class StatusText:
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotEvent:
+    """EVENT (id 410), PX4's events protocol: what PX4 reports instead of STATUSTEXT on a link that has not
+    sent a GCS heartbeat. The text lives in the firmware's event metadata, not in the message, so only the
+    id, the time, the sequence number, the log level (MAV_SEVERITY-like, low nibble of log_levels:
+    0 emergency .. 7 debug) and the raw argument bytes are known here.
+    """
+
+    event_id: int
+    t_ms: int
+    sequence: int
+    log_level: int
+    arguments: bytes
+
+
+@dataclass(frozen=True, slots=True)
 class ParamValue:
     """PARAM_VALUE.
 

@@ -325,6 +325,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
+        heartbeat_hz=meta.get("heartbeat_hz", 0.0),     # recordings before flightctl sent its own HEARTBEAT
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         heartbeat_timeout_s=10.0 if mode != "dry-run" else 1e9, telemetry_timeout_s=1e9 if mode == "dry-run" else 10.0)
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap

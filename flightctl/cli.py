@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, default=None, help="directory for the PNG figures (Figures 2-12)")
     st.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     _add_params_options(st)
-    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude)")
+    pl = sub.add_parser("plot", help="figures of a recorded flight table (position, U1-U4, attitude, body-rate setpoints vs "
+                                      "estimated rates, thrust; mission phase and failsafe bands)")
     pl.add_argument("flight", type=Path, help="a flight table (CSV) written by flightctl")
     pl.add_argument("--out", type=Path, default=None, help="output directory (default: next to the table)")
     rp = sub.add_parser("replay", help="replay a recorded flight (.tlog, PX4 .ulg, ArduPilot .bin) through the "
@@ -129,16 +130,14 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from flightctl.io.flightlog import read_flight_table
-    from flightctl.plots import plot_flight
+    from flightctl.plots import plot_flight_table
 
     try:
-        rec = read_flight_table(args.flight)
+        paths = plot_flight_table(args.flight, args.out or args.flight.parent)
     except (OSError, ValueError) as exc:
         print(f"flightctl plot: {exc}", file=sys.stderr)
         return 2
-    out = args.out or args.flight.parent
-    for path in plot_flight(rec, out, prefix=args.flight.stem):
+    for path in paths:
         print(path)
     return 0
 
@@ -242,11 +241,37 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="maximum altitude above home [m] before the failsafe lands (default 10)")
     p.add_argument("--geofence-radius", type=float, default=None, metavar="M",
                    help="maximum horizontal distance from home [m] before the failsafe lands (default 20)")
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
+                        "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
+                        "back is filtered (docs/real-drone.md)")
     p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
                    help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
                         "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
+    p.add_argument("--target-system", type=int, default=0, metavar="ID",
+                   help="MAVLink system id of the autopilot to fly (default: the first autopilot heard; two heard "
+                        "before arming stops the flight)")
+    p.add_argument("--target-component", type=int, default=0, metavar="ID",
+                   help="its component id (default: any with --target-system, else 1)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing: a file holding the 32-byte key as 64 hex digits (the bundled SITL "
+                        "then signs with it too)")
+    p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="our signing link id, 0-255")
     _add_params_options(p)
     return p
+
+
+def _read_signing_key(path: Path) -> bytes:
+    """The 32-byte key of a key file (64 hex digits); ValueError with the reason."""
+    try:
+        key = bytes.fromhex(path.read_text(encoding="ascii").strip())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the signing key: {exc}") from None
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: expected 64 hex digits (a 32-byte key)")
+    return key
 
 
 def _cmd_fly(argv) -> int:
@@ -284,6 +309,20 @@ def _cmd_fly(argv) -> int:
     except ValueError as exc:
         print(f"flightctl: {exc}", file=sys.stderr)
         return 2
+    signing_key = None
+    try:
+        if args.signing_key is not None:
+            signing_key = _read_signing_key(args.signing_key)
+        if not 0 <= args.signing_link_id <= 255:
+            raise ValueError(f"--signing-link-id must be 0-255, got {args.signing_link_id}")
+        for name in ("target_system", "target_component"):
+            if not 0 <= getattr(args, name) <= 255:
+                raise ValueError(f"--{name.replace('_', '-')} must be 1-255, got {getattr(args, name)}")
+        if signing_key is not None and args.in_process:
+            raise ValueError("--signing-key signs a link: use the bundled SITL over UDP (no --in-process) or --connect")
+    except ValueError as exc:
+        print(f"flightctl: {exc}", file=sys.stderr)
+        return 2
     if args.no_record and args.record is not None:
         print("flightctl: --record and --no-record exclude each other", file=sys.stderr)
         return 2
@@ -294,9 +333,13 @@ def _cmd_fly(argv) -> int:
         print("flightctl: --in-process runs the bundled SITL in lockstep: it excludes --connect and --realtime",
               file=sys.stderr)
         return 2
-    server = thread = link = None
+    server = thread = link = forwarder = None
     tick_source = "wall"
     try:
+        if args.forward:
+            from flightctl.io.forward import Forwarder
+
+            forwarder = Forwarder(args.forward)
         if args.in_process:
             from sitl.inprocess import start_in_process
 
@@ -311,7 +354,7 @@ def _cmd_fly(argv) -> int:
             url = link.spec.device
             server = SitlServer(cfg, lockstep=not args.realtime, speed=1.0 if args.realtime else 0.0,
                                 udp_links=[UdpLinkSpec("offboard", "127.0.0.1", link.local_port, 0, "onboard")],
-                                tcp_port=0, seed=args.seed, stats_interval_s=0.0)
+                                tcp_port=0, seed=args.seed, stats_interval_s=0.0, signing_key=signing_key)
             server.open()
             thread = threading.Thread(target=server.run, name="sitl", daemon=True)
             thread.start()
@@ -319,12 +362,14 @@ def _cmd_fly(argv) -> int:
             print(f"bundled SITL ({args.autopilot}, {'real time' if args.realtime else 'lockstep'}) on {url}")
         else:
             link = Link(args.connect)
-    except (LinkError, OSError, RuntimeError) as exc:
+    except (LinkError, OSError, RuntimeError) as exc:      # (ForwardError is a RuntimeError)
         print(f"flightctl: {exc}", file=sys.stderr)
         if server is not None:
             server.request_stop()
         if link is not None:
             link.close()
+        if forwarder is not None:
+            forwarder.close()
         return 2
     tau = args.rate_tau
     if tau is None:
@@ -333,8 +378,12 @@ def _cmd_fly(argv) -> int:
                             dry_run=args.dry_run, dry_run_duration_s=args.dry_run_duration, record_dir=record_dir,
                             clock=args.clock,
                             profile=args.profile, status_line=sys.stderr.isatty(), estimator=args.estimator,
-                            param_overrides=tuple(overrides))
-    comp = Companion(cfg, link, opts)
+                            param_overrides=tuple(overrides), target_system=args.target_system,
+                            target_component=args.target_component, signing_key=signing_key,
+                            signing_link_id=args.signing_link_id)
+    comp = Companion(cfg, link, opts, forwarder=forwarder)
+    if forwarder is not None:
+        print(f"forwarding to {', '.join(forwarder.stats()['outputs'])}")
 
     def on_signal(signum, frame):
         comp.stop_requests += 1
@@ -352,11 +401,13 @@ def _cmd_fly(argv) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         link.close()
+        if forwarder is not None:
+            forwarder.close()
         if server is not None:
             server.request_stop()
             thread.join(timeout=5.0)
     d = summary_dict(summary)
-    print(f"{'completed' if summary.completed else 'NOT completed'}: {summary.message}")
+    print(summary.message if summary.completed else f"NOT completed: {summary.message}")
     if d.get("settle_5pct_s") and not args.dry_run:
         f = lambda v: "n.s." if v is None else f"{v:.2f}"
         print("settle 5% N/E/alt [s]: " + "/".join(f(d["settle_5pct_s"][a]) for a in ("north", "east", "alt"))
@@ -364,7 +415,7 @@ def _cmd_fly(argv) -> int:
               f"setpoints sent {summary.setpoints_sent}; link dropped {summary.link.get('rx_dropped', 0)}")
     if args.json:
         write_json(args.json, d)
-    return 0 if summary.completed else (3 if summary.failsafe else 1)
+    return 0 if summary.completed else (2 if summary.input_error else (3 if summary.failsafe else 1))
 
 
 FLIGHTS_DIR_ENV = "FLIGHTCTL_FLIGHTS_DIR"

@@ -372,6 +372,9 @@ def _cmd_fly(argv) -> int:
             forwarder.close()
         return 2
     tau = args.rate_tau
+    if tau is None and cfg.vehicle.rate_time_constant_s > 0.0:
+        # an identified vehicle: the rate mapping's lead is its rate loop's time constant plus dead time
+        tau = cfg.vehicle.rate_time_constant_s + cfg.vehicle.rate_delay_s
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     opts = CompanionOptions(failsafe=failsafe, output=args.output, rate_hz=args.rate, tau_rate_s=tau, tick_source=tick_source,

@@ -75,6 +75,8 @@ VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 #: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
 #: round trips get through) still gets one through with 98 % odds
 _COMMAND_ATTEMPTS = 24
+#: the autopilot's position may move this much on the ground before arming [m] (Companion._reanchor_if_drifted)
+REANCHOR_DRIFT_M = 0.03
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -139,6 +141,11 @@ class CompanionError(RuntimeError):
 
 class TargetError(CompanionError):
     """Which autopilot to fly is ambiguous (two heard, none named): a usage error (exit 2)."""
+
+
+class OutputRefused(CompanionError):
+    """The autopilot does not accept the chosen output mode (e.g. --output actuator on PX4 >= 1.14): refused
+    before arming, a usage error (exit 2)."""
 
 
 class HandbackError(CompanionError):
@@ -304,6 +311,7 @@ class Companion:
         self.statustext: deque = deque(maxlen=20)
         #: PX4's EVENT messages (its status reports to a link that sent no GCS heartbeat): the newest few
         self.autopilot_events: deque = deque(maxlen=20)
+        self.autopilot_version: ev.AutopilotVersion | None = None
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
         self.pending: list = []
@@ -529,6 +537,9 @@ class Companion:
         self.statustext.append(e.text)
         self.log(f"autopilot: {e.text}")
         self.crash.on_statustext(e.text)
+
+    def _on_autopilot_version(self, e: ev.AutopilotVersion) -> None:
+        self.autopilot_version = e
 
     def _on_autopilot_event(self, e: ev.AutopilotEvent) -> None:
         self.autopilot_events.append(e)
@@ -768,6 +779,25 @@ class Companion:
             t = self.marker_us or 0
             self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
+    def _reanchor_if_drifted(self) -> None:
+        """Before arming: if the autopilot's local position has moved since the first sample while the vehicle
+        sat on the ground (PX4 SIH's EKF2 height drifted 0.1-0.2 m in its first seconds), the mission's start
+        point is wrong by as much, and the estimator's ground with it (it then held the vehicle on the pad, or
+        idled the motors in the air). Start again from where the autopilot says the vehicle is now, and wait
+        for the new filter to converge."""
+        if self.pos_ned is None or self.origin is None or self.ap_clock is None or self.mission_started:
+            return
+        d = [p - o for p, o in zip(self.pos_ned, self.origin)]
+        if abs(d[2]) <= REANCHOR_DRIFT_M and math.hypot(d[0], d[1]) <= REANCHOR_DRIFT_M:
+            return
+        self.log(f"the autopilot's position moved ({d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}) m NED on the ground "
+                 "since the first sample: the mission starts from where it is now")
+        self.origin = self.pos_ned
+        self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
+                                self.origin, self.ap_clock[0])
+        if not self._run_for(self.opts.telemetry_timeout_s, self._converged, "re-converging the estimator"):
+            raise CompanionError("estimator did not converge again after the start point moved")
+
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
@@ -997,8 +1027,7 @@ class Companion:
         if ack is None:
             raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
-            text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
-            raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
+            raise CompanionError(f"{what} denied: {ack.result_name}: {self._last_status()}")
         raise CompanionError(f"{what}: acknowledged but not in effect after {total_s:.1f} s")
 
     # ------------------------------------------------------------------------------ sequence
@@ -1007,7 +1036,7 @@ class Companion:
         try:
             self._sequence()
         except CompanionError as exc:
-            self.summary.input_error = isinstance(exc, TargetError)
+            self.summary.input_error = isinstance(exc, (TargetError, OutputRefused))
             self.summary.message = str(exc)
             self.log(f"flightctl: {exc}")
             self.streaming = False
@@ -1058,6 +1087,8 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
+        if self.hb.autopilot == "PX4" and o.output == "actuator":
+            self._check_px4_output()
         # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
         # asking commands nothing (a dry run sends nothing else)
         for mid, us in STREAMS_US.items():
@@ -1074,8 +1105,7 @@ class Companion:
             self._dry_run()
             return
         if self.prearm_ok is False:
-            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
-                                 + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
+            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self._last_status())
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
         self._check_one_autopilot()            # the first window: from the first heartbeat to arming
@@ -1084,6 +1114,7 @@ class Companion:
             self._arm_sent = True
             self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",
                           accept=lambda: self.hb is not None and self.hb.armed)
+        self._reanchor_if_drifted()
         if not ardupilot:
             arm()           # PX4: stream, arm, then OFFBOARD
         offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")
@@ -1139,6 +1170,33 @@ class Companion:
         z0 = self.origin[2]
         return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
 
+    def _last_status(self) -> str:
+        """The autopilot's last status text, for a refusal's message. PX4 sends STATUSTEXT only to a link that
+        sent a GCS heartbeat (we announce as an onboard controller): then its last EVENT ids (the texts are in
+        the firmware's event metadata, which flightctl does not read)."""
+        if self.statustext:
+            return self.statustext[-1]
+        if self.autopilot_events:
+            ids = ", ".join(f"0x{e.event_id:08x}" for e in list(self.autopilot_events)[-3:])
+            return f"no STATUSTEXT (PX4 reports to onboard links by EVENT only; last event ids {ids})"
+        return "no STATUSTEXT"
+
+    def _check_px4_output(self) -> None:
+        """PX4: may this output mode fly on this version? Asks for AUTOPILOT_VERSION (3 tries, 1 s each) and
+        refuses before arming, with one line naming the firmware and the mode (flightctl.autopilots.px4)."""
+        from flightctl.autopilots import px4
+
+        for _ in range(3):
+            self._send(self.codec.request_message(148))
+            if self._run_for(1.0, lambda: self.autopilot_version is not None, "reading AUTOPILOT_VERSION"):
+                break
+        v = self.autopilot_version
+        version = None if v is None else px4.Px4Version.from_sw_version(v.flight_sw_version)
+        refusal = px4.output_refusal(self.opts.output, version)
+        if refusal is not None:
+            raise OutputRefused(refusal)
+        self.log(f"PX4 {version}: --output {self.opts.output} accepted")
+
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
@@ -1163,6 +1221,18 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
+        if self.hb.autopilot == "PX4":
+            from flightctl.autopilots import px4
+
+            self._send(self.codec.param_request_read("COM_OBL_RC_ACT"))
+            got = self._run_for(1.0, lambda: "COM_OBL_RC_ACT" in self.params, "reading COM_OBL_RC_ACT")
+            self.log(px4.offboard_loss_note(self.params["COM_OBL_RC_ACT"].value if got else None))
+        veh = self.cfg.vehicle
+        if veh.hover_thrust_norm > 0.0:
+            # the identified vehicle's hover thrust, measured in hover (PX4 SIH's MPC_THR_HOVER is 0.5, the
+            # vehicle hovers at 0.49; ArduPilot's MOT_THST_HOVER is learned in flight)
+            self.thrust = mapping.ThrustCalibration.from_measurement(veh.hover_thrust_norm, veh.mass_kg,
+                                                                     veh.gravity_m_s2)
         if self.hb.autopilot.lower() == "ardupilot":
             # GUIDED_NOGPS takes thrust as a climb rate unless GUID_OPTIONS bit 3 says thrust is thrust:
             # flying without it confirmed would command climb rates with thrust values, so retry (the
@@ -1328,7 +1398,8 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
                    ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
                    ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
                    ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
-                   ev.AutopilotEvent: Companion._on_autopilot_event, ev.BodyRates: None}
+                   ev.AutopilotEvent: Companion._on_autopilot_event,
+                   ev.AutopilotVersion: Companion._on_autopilot_version, ev.BodyRates: None}
 _UNRESOLVED, _SAMPLE = object(), object()
 
 

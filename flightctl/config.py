@@ -70,6 +70,18 @@ class VehicleConfig:
     idle_fraction: float = _f("-", "w_min / w_max", 0, 0.9)
     motor_time_constant_s: float = _f("s", "first-order rotor lag tau_m; 0 = ideal", 0)
     front_rear_spin_cw: bool = _f(None, "rotors 1 and 3 turn clockwise seen from above")
+    # what an identification flight measured on a real autopilot (flightctl.autopilots.identify_ardupilot);
+    # optional: a vehicle file without them is a model that was not identified
+    identified: str = _f(None, "where and how this vehicle was identified ('' = not identified)", default="")
+    hover_thrust_norm: float = _f("-", "measured hover thrust, 0..1 of the autopilot's thrust (0 = not measured)",
+                                  0, 1, hi_open=True, default=0.0)
+    attitude_time_constant_s: float = _f("s", "autopilot's closed-loop attitude response: first-order time "
+                                              "constant (0 = not measured)", 0, default=0.0)
+    attitude_delay_s: float = _f("s", "autopilot's closed-loop attitude response: dead time", 0, default=0.0)
+    rate_time_constant_s: float = _f("s", "autopilot's closed-loop body-rate response: first-order time "
+                                          "constant (0 = not measured)", 0, default=0.0)
+    rate_delay_s: float = _f("s", "autopilot's closed-loop body-rate response: dead time", 0, default=0.0)
+    spool_delay_s: float = _f("s", "arming to free to move, as measured (0 = not measured)", 0, default=0.0)
 
     @property
     def hover_speed_rad_s(self) -> float:
@@ -717,6 +729,9 @@ def _build(cls: type, raw: Any, key: str, ctx: _Ctx) -> Any:
         if name in values:
             continue
         sub = f"{key}.{name}"
+        if name not in raw and f.default is not MISSING and cls is VehicleConfig:
+            values[name] = f.default         # an optional vehicle field (what identification measures)
+            continue
         if name not in raw:
             tp = _strip_optional(hints[name])
             exp = f"a mapping with keys {', '.join(g.name for g in fields(tp))}" if is_dataclass(tp) else \

@@ -68,7 +68,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.frozen import maker
-from flightctl.mavlink.events import (ActuatorOutputs, AutopilotEvent, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
+from flightctl.mavlink.events import (ActuatorOutputs, AutopilotEvent, AutopilotVersion, BodyRates, CommandAck, ExtendedSysState, Heartbeat,
                                       LocalPosition, ParamValue, RangeSample, StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
@@ -465,6 +465,7 @@ class Codec:
             "EXTENDED_SYS_STATE": self._extended_sys_state, "SYS_STATUS": self._sys_status,
             "TIMESYNC": self._timesync, "ACTUATOR_OUTPUT_STATUS": self._actuator_output_status,
             "SERVO_OUTPUT_RAW": self._servo_output_raw, "EVENT": self._event,
+            "AUTOPILOT_VERSION": self._autopilot_version,
         }
         #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
@@ -882,6 +883,10 @@ class Codec:
         text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", errors="replace")
         ev.append(StatusText(m.get_srcSystem(), m.get_srcComponent(), m.severity,
                              _enum_name("MAV_SEVERITY", m.severity, "MAV_SEVERITY_"), text.rstrip("\x00")))
+
+    def _autopilot_version(self, m, ev: list) -> None:
+        ev.append(AutopilotVersion(m.get_srcSystem() if hasattr(m, "get_srcSystem") else 0, int(m.capabilities),
+                                   int(m.flight_sw_version)))
 
     def _event(self, m, ev: list) -> None:
         ev.append(AutopilotEvent(int(m.id), int(m.event_time_boot_ms), int(m.sequence), int(m.log_levels) & 0x0F,

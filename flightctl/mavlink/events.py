@@ -108,6 +108,16 @@ class StatusText:
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotVersion:
+    """AUTOPILOT_VERSION: MAV_PROTOCOL_CAPABILITY bits and the flight software version
+    (``major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE``)."""
+
+    sysid: int
+    capabilities: int
+    flight_sw_version: int
+
+
+@dataclass(frozen=True, slots=True)
 class AutopilotEvent:
     """EVENT (id 410), PX4's events protocol: what PX4 reports instead of STATUSTEXT on a link that has not
     sent a GCS heartbeat. The text lives in the firmware's event metadata, not in the message, so only the

@@ -1,0 +1,79 @@
+"""What flightctl knows about PX4 as a MAVLink peer: its version, which setpoint outputs it accepts, and the
+vehicle model a flight on it uses.
+
+Pure functions; the companion calls them with what it received (AUTOPILOT_VERSION, the vehicle params).
+
+Output modes
+------------
+* ``rates`` and ``attitude`` (SET_ATTITUDE_TARGET, type_mask 128 / 7 or 3): every PX4 since offboard mode
+  existed.
+* ``actuator`` (SET_ACTUATOR_CONTROL_TARGET, group 0): PX4 up to 1.13 only. PX4 1.14 replaced the mixers by
+  control allocation and removed the actuator_controls interface, its MAVLink receiver's handler with it;
+  a newer PX4 drops the message silently, so a flight would arm and never get thrust. The companion refuses
+  it before arming, from AUTOPILOT_VERSION's flight_sw_version (and refuses it too when PX4 never reports
+  its version: it cannot tell then).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: first PX4 version without SET_ACTUATOR_CONTROL_TARGET (major, minor)
+ACTUATOR_REMOVED_IN = (1, 14)
+#: FIRMWARE_VERSION_TYPE (low byte of flight_sw_version)
+_VERSION_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
+
+
+@dataclass(frozen=True)
+class Px4Version:
+    """PX4's flight software version from AUTOPILOT_VERSION.flight_sw_version (major.minor.patch, type)."""
+
+    major: int
+    minor: int
+    patch: int
+    kind: str
+
+    @classmethod
+    def from_sw_version(cls, flight_sw_version: int) -> "Px4Version":
+        """Decode ``major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE``."""
+        v = int(flight_sw_version)
+        return cls((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF,
+                   _VERSION_TYPES.get(v & 0xFF, f"type {v & 0xFF}"))
+
+    def __str__(self) -> str:
+        return f"{self.major}.{self.minor}.{self.patch}" + ("" if self.kind == "official" else f" {self.kind}")
+
+
+def output_refusal(output: str, version: Px4Version | None) -> str | None:
+    """Why PX4 ``version`` (None: it did not report one) cannot fly ``output`` ('rates' | 'attitude' |
+    'actuator'), as one line naming the firmware and the mode; None when it can."""
+    if output != "actuator":
+        return None
+    if version is None:
+        return ("--output actuator refused: PX4 did not report its version (AUTOPILOT_VERSION), and PX4 1.14 "
+                "and later ignore SET_ACTUATOR_CONTROL_TARGET; use --output rates or --output attitude")
+    if (version.major, version.minor) >= ACTUATOR_REMOVED_IN:
+        return (f"--output actuator refused: PX4 {version} does not accept SET_ACTUATOR_CONTROL_TARGET "
+                f"(removed in PX4 1.14); use --output rates or --output attitude")
+    return None
+
+
+#: COM_OBL_RC_ACT values (what PX4 does when the offboard setpoints stop for COM_OF_LOSS_T): commander's
+#: offboard-loss failsafe. 0 (the default) is "Position mode", which without RC falls back to RTL.
+OFFBOARD_LOSS_ACTIONS = {0: "Position mode (no RC: RTL)", 1: "Altitude mode", 2: "Manual", 3: "Return (RTL)",
+                         4: "Land", 5: "Hold", 6: "Terminate", 7: "Disarm"}
+
+
+def offboard_loss_note(com_obl_rc_act: float | None) -> str:
+    """One line on what PX4 does if flightctl's setpoints stop (COM_OBL_RC_ACT), with a warning for the
+    actions that fly away from the spot (RTL climbs to RTL_RETURN_ALT first) or drop the vehicle."""
+    if com_obl_rc_act is None:
+        return "PX4 COM_OBL_RC_ACT unknown (no PARAM_VALUE): check what PX4 does when the offboard setpoints stop"
+    v = int(com_obl_rc_act)
+    what = OFFBOARD_LOSS_ACTIONS.get(v, f"action {v}")
+    line = f"PX4 offboard loss (COM_OBL_RC_ACT {v}): {what} after COM_OF_LOSS_T"
+    if v in (0, 3):
+        line += "; WARNING: RTL climbs to RTL_RETURN_ALT before it returns: set COM_OBL_RC_ACT 4 (Land) near the ground"
+    elif v in (6, 7):
+        line += "; WARNING: the motors stop in the air"
+    return line

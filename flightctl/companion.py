@@ -77,6 +77,8 @@ VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 _COMMAND_ATTEMPTS = 24
 #: the autopilot's position may move this much on the ground before arming [m] (Companion._reanchor_if_drifted)
 REANCHOR_DRIFT_M = 0.03
+#: armed, before the mission starts: idle this long, then look at that drift [s]
+REANCHOR_SETTLE_S = 0.5
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -780,8 +782,9 @@ class Companion:
             self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
     def _reanchor_if_drifted(self) -> None:
-        """Before arming: if the autopilot's local position has moved since the first sample while the vehicle
-        sat on the ground (PX4 SIH's EKF2 height drifted 0.1-0.2 m in its first seconds), the mission's start
+        """Armed on the pad, before the mission: if the autopilot's local position has moved since the first
+        sample while the vehicle sat on the ground (PX4 SIH's EKF2 height drifted 0.1-0.2 m in its first seconds
+        and again at arming), the mission's start
         point is wrong by as much, and the estimator's ground with it (it then held the vehicle on the pad, or
         idled the motors in the air). Start again from where the autopilot says the vehicle is now, and wait
         for the new filter to converge."""
@@ -1114,7 +1117,6 @@ class Companion:
             self._arm_sent = True
             self._command(self.codec.arm(), MAV_CMD_COMPONENT_ARM_DISARM, "arming",
                           accept=lambda: self.hb is not None and self.hb.armed)
-        self._reanchor_if_drifted()
         if not ardupilot:
             arm()           # PX4: stream, arm, then OFFBOARD
         offboard = self.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.codec.set_mode_px4("OFFBOARD")
@@ -1124,6 +1126,10 @@ class Companion:
             raise CompanionError(f"offboard rejected: {exc}") from None
         if ardupilot:
             arm()           # ArduPilot arms in GUIDED_NOGPS
+        # armed and idling on the pad: PX4 SIH's EKF2 moved its height 0.1-0.2 m at arming; start from where
+        # the autopilot says the vehicle is once that has happened
+        self._run_for(REANCHOR_SETTLE_S, None, "idling on the pad")
+        self._reanchor_if_drifted()
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True

@@ -77,6 +77,9 @@ VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 _COMMAND_ATTEMPTS = 24
 #: the autopilot's position may move this much on the ground before arming [m] (Companion._reanchor_if_drifted)
 REANCHOR_DRIFT_M = 0.03
+#: landing: the vehicle is on the ground when it has not descended (|v_d| below this [m/s]) for this long [s]
+#: while its reference is this far below it [m] (Companion._touchdown_check)
+TOUCHDOWN_STALL_SPEED_M_S, TOUCHDOWN_STALL_S, TOUCHDOWN_GAP_M = 0.05, 1.0, 0.1
 #: armed, before the mission starts: idle this long, then look at that drift [s]
 REANCHOR_SETTLE_S = 0.5
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
@@ -334,6 +337,7 @@ class Companion:
         self.clock_lag_us: list = []
         #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
         self._next_heartbeat_us = None
+        self._stall_since_us = None        # landing: when the descent stalled (Companion._touchdown_check)
         self._heartbeat_us = int(1e6 / opts.heartbeat_hz) if opts.heartbeat_hz > 0 else 0
         self.heartbeats_sent = 0
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
@@ -670,6 +674,8 @@ class Companion:
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
+            if tick.ref.landing and not tick.out.idle and self.mission_started:
+                self._touchdown_check(tick, t_us)
             self.last_tick = last = (t_us, tick)
             if self.tick_log is not None:
                 self.tick_log.append(last)
@@ -780,6 +786,24 @@ class Companion:
         if self._lockstep:
             t = self.marker_us or 0
             self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
+
+    def _touchdown_check(self, tick, t_us: int) -> None:
+        """Landing: the ground may be higher than the estimate's (PX4 SIH's EKF2 height drifts 0.2-0.6 m in a
+        flight), and then the altitude rule that idles the motors 5 cm above it never fires: the vehicle
+        pushed against the pad for a minute. When the reference is below the estimate by more than
+        :data:`TOUCHDOWN_GAP_M` and the estimate has not descended for :data:`TOUCHDOWN_STALL_S`, the vehicle
+        is on the ground: idle now (from the next tick; the autopilot's land detector then confirms it)."""
+        est, ref = tick.est, tick.ref
+        stalled = abs(est.vel_ned_m_s[2]) < TOUCHDOWN_STALL_SPEED_M_S and ref.pos_ned_m[2] - est.pos_ned_m[2] > TOUCHDOWN_GAP_M
+        if not stalled:
+            self._stall_since_us = None
+            return
+        if self._stall_since_us is None:
+            self._stall_since_us = t_us
+        elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6:
+            self.core.controller.idle = True
+            self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
+                     f"{ref.pos_ned_m[2] - est.pos_ned_m[2]:.2f} m above the landing reference: motors to idle")
 
     def _reanchor_if_drifted(self) -> None:
         """Armed on the pad, before the mission: if the autopilot's local position has moved since the first

@@ -1,0 +1,85 @@
+"""Companion behaviour found flying real PX4 SIH: zero body rates when the landing has idled the motors, and
+the mission restarting from where the autopilot says the vehicle is when its position drifted on the pad."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from flightctl.companion import REANCHOR_DRIFT_M, Companion, CompanionOptions
+from flightctl.config import load_config
+from flightctl.types import ControlOutput, Estimate
+
+CFG = load_config()
+
+
+class _NoLink:
+    """A link the companion is built with and never reads."""
+
+
+def _companion():
+    lines: list = []
+    comp = Companion(CFG, _NoLink(), CompanionOptions(output="rates"), log=lines.append)
+    comp._now_us = 4000
+    return comp, lines
+
+
+def _tick(idle: bool, rates=(0.4, -0.3, 0.2)):
+    est = SimpleNamespace(euler_rad=(0.1, -0.05, 1.5), euler_rates_rad_s=rates)
+    out = ControlOutput(1.0 if idle else 14.0, 0.0, 0.0, 0.0, (0.0, 0.0, 1.5), (0.0, 0.0, 0.0), idle)
+    return SimpleNamespace(est=est, out=out, ref=None)
+
+
+def test_idle_on_the_ground_holds_zero_body_rates_not_the_measured_ones():
+    comp, _ = _companion()
+    comp.mission_started = True
+    sp, _ = comp._setpoint(_tick(idle=True), 1_000_000)
+    assert sp.body_rates_frd_rad_s == (0.0, 0.0, 0.0)
+    assert 0.0 < sp.thrust_norm < 0.1                     # idle thrust, not hover
+    # flying (not idle), zero torque still maps to the measured rates (the rate loop keeps them)
+    sp, _ = comp._setpoint(_tick(idle=False), 1_000_000)
+    assert sp.body_rates_frd_rad_s != (0.0, 0.0, 0.0)
+
+
+def test_reanchor_only_when_the_autopilot_position_moved_on_the_pad():
+    comp, lines = _companion()
+    comp.origin = (0.0, 0.0, 0.0)
+    comp.ap_clock = (1_000_000, 4000)
+    comp.pos_ned = (0.01, 0.0, REANCHOR_DRIFT_M * 0.5)
+    made = []
+    comp._run_for = lambda *a, **k: True
+    import flightctl.companion as c
+    orig = c.flight_core
+    c.flight_core = lambda *a, **k: made.append(a[5]) or object()
+    try:
+        comp._reanchor_if_drifted()
+        assert made == [] and comp.origin == (0.0, 0.0, 0.0)
+        comp.pos_ned = (0.0, 0.0, 0.15)          # PX4 SIH's EKF2 moved its height 0.15 m on the pad
+        comp._reanchor_if_drifted()
+        assert made == [(0.0, 0.0, 0.15)] and comp.origin == (0.0, 0.0, 0.15)
+        assert any("starts from where it is now" in ln for ln in lines)
+    finally:
+        c.flight_core = orig
+
+
+def _land_tick(t_s, est_down_m, ref_down_m, vd_m_s):
+    est = SimpleNamespace(pos_ned_m=(0.0, 0.0, est_down_m), vel_ned_m_s=(0.0, 0.0, vd_m_s))
+    ref = SimpleNamespace(pos_ned_m=(0.0, 0.0, ref_down_m), landing=True)
+    return SimpleNamespace(est=est, ref=ref, out=SimpleNamespace(idle=False))
+
+
+def test_touchdown_idles_when_the_descent_stalls_above_the_landing_reference():
+    comp, lines = _companion()
+    comp.core = SimpleNamespace(controller=SimpleNamespace(idle=False))
+    # descending normally, 0.3 m above a drifted ground reference: no touchdown
+    for k in range(300):
+        comp._touchdown_check(_land_tick(k * 0.005, -0.3 + 0.25 * k * 0.005, 0.0, 0.25), k * 5000)
+    assert not comp.core.controller.idle
+    # on the pad: not descending, reference 0.4 m below: idle after 1 s, not before
+    t0 = 2_000_000
+    for k in range(190):
+        comp._touchdown_check(_land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
+    assert not comp.core.controller.idle
+    for k in range(190, 220):
+        comp._touchdown_check(_land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
+    assert comp.core.controller.idle
+    assert any(ln.startswith("touchdown:") for ln in lines)

@@ -155,8 +155,7 @@ class Vehicle:
             the params' attitude-output gains apply unless overridden), 'actuator' (U1..U4).
         estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position) or 'raw'
             (an EKF on the raw IMU, magnetometer and barometer).
-        rate_tau_s : the autopilot's rate-loop time constant [s] for the rate mapping (None: an identified
-            vehicle's rate_time_constant_s + rate_delay_s, else the sitl params').
+        rate_tau_s : the autopilot's rate-loop time constant [s] for the rate mapping (None: the sitl params').
         dry_run : listen, estimate and compute, send nothing (needs a link that streams by itself);
             ``dry_run_duration_s`` [s] ends it (None: at an operator stop).
         record_dir : directory for flight.tlog, flight.csv and flight.meta.json (None: record nothing).
@@ -191,9 +190,11 @@ class Vehicle:
             params = params.with_overrides([o for o in ATTITUDE_OUTPUT_GAINS if o.split("=", 1)[0] not in explicit])
         cfg = params.cfg
         tau = rate_tau_s
-        if tau is None and cfg.vehicle.rate_time_constant_s > 0.0:
-            # an identified vehicle: the rate mapping's lead is its rate loop's time constant plus dead time
-            tau = cfg.vehicle.rate_time_constant_s + cfg.vehicle.rate_delay_s
+        if tau is None and cfg.vehicle.identification is not None:
+            # flightctl identify measured the autopilot's rate loop (flightctl.identify.runner)
+            from flightctl.identify.runner import rate_tau_for_mapping
+
+            tau = rate_tau_for_mapping(cfg.vehicle.identification)
         if tau is None:
             tau = cfg.sitl.inner_loops.rate_time_constant_s
         opts = CompanionOptions(failsafe=failsafe, output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,

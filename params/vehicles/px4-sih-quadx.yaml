@@ -6,8 +6,10 @@
 # SIH_T_MAX 5 N per rotor, so thrust-to-weight 20 N / 9.81 N; SIH_Q_MAX 0.1 N m; SIH_KDV 1.0 N s/m linear drag on
 # every axis; SIH_T_TAU 0.05 s). SIH has no rotor inertia. K_T and K_d are chosen so that T_max = 5 N and
 # Q_max = 0.1 N m at 1000 rad/s (only their ratios matter to the controller).
-# The last block is what the identification flight measured (reproduce: python -m flightctl.autopilots.px4_identify
-#   --connect udpin:127.0.0.1:14540 --out id.yaml, against a PX4 SIH started as in docs/real-drone.md).
+# The identification block is what `flightctl identify --connect udpin:127.0.0.1:14540` measured on this firmware
+# (hover thrust 0.493 where MPC_THR_HOVER says 0.5; roll/pitch rate loop: 56-58 ms first order plus 32-33 ms dead
+# time, gain 1.10-1.12). python -m flightctl.autopilots.px4_identify measures the same figures a second, independent
+# way (hover 0.485-0.495; 55-65 ms plus 36-40 ms, gain 1.11-1.13; docs/real-drone.md §10).
 mass_kg: 1.0
 arm_length_m: 0.2
 inertia_kg_m2: [0.025, 0.025, 0.030]
@@ -21,9 +23,21 @@ thrust_to_weight: 2.039
 idle_fraction: 0.15
 motor_time_constant_s: 0.05
 front_rear_spin_cw: true
-identified: "PX4 1.17.0 alpha SIH quadx, px4_identify 2026-12-24"
-hover_thrust_norm: 0.494          # PX4's own thrust setpoint (ATTITUDE_TARGET) in AUTO.LOITER, |vz| < 0.25 m/s: 0.485-0.495
-                                  # over 3 runs, and the mean offboard thrust holding altitude 0.493 (MPC_THR_HOVER says 0.5)
-rate_time_constant_s: 0.06        # roll/pitch-rate doublets +-0.5 rad/s (type_mask 128), end to end on our clock
-rate_delay_s: 0.04                # (sent setpoint -> ATTITUDE's rate as received): first order 55-65 ms plus dead
-                                  # time 36-40 ms, gain 1.11-1.13 (slight overshoot)
+identification:
+  autopilot: PX4
+  firmware: 1.17.0 alpha
+  date_utc: '2026-12-24T12:53:18Z'
+  hover_thrust: 0.493
+  hover_thrust_fit: 0.4922
+  thrust_slope_m_s2: 19.441
+  thrust_tau_s: 0.044
+  thrust_delay_s: 0.0001
+  thrust_fit_r2: 0.175
+  rate_tau_s: [0.0558, 0.0584, 0.3254]
+  rate_delay_s: [0.0334, 0.0315, 0.1192]
+  rate_gain: [1.1, 1.121, 0.99]
+  rate_fit_r2: [0.857, 0.951, 0.963]
+  attitude_hz: 175.0
+  imu_hz: 124.9
+  local_position_hz: 50.0
+  clock_lag_ms_p50: -0.4

@@ -4,7 +4,8 @@
 # with gain L (lambda + k/Phi) - 1, which the defaults (16 + 20/0.3, L 0.05: 3.4) made an unstable rate loop
 # through PX4's delay (an oscillation that grew, then a flip). Here roll/pitch lambda 8, k 7, Phi 1.0 (gain
 # 0.5; attitude bandwidth about 5.6 /s, near PX4's own MC_ROLL_P 4), yaw k 2.4 (gain 0), and the north/east
-# loop slower than the attitude loop (lambda 1.0, k 1.5, Phi 0.5). No disturbance feed-forward: on PX4 SIH's
+# loop slower than the attitude loop (lambda 1.0, k 1.5, Phi 0.5); the desired tilt is capped at 14 deg per
+# axis (an attitude flight peaked at 21.6 deg with 30). No disturbance feed-forward: on PX4 SIH's
 # estimates the unmodelled-acceleration state wandered (0.3 m/s of velocity error for seconds).
 # Everything else is params/controller.yaml's.
 # Sliding-mode controller (MODEL.md §6), one (lambda, k, Phi) per axis; e = x_d - x, s = e_dot + lambda e.
@@ -14,7 +15,7 @@
 # (sta_k1 in (m/s^2)/(m/s)^0.5 or (rad/s^2)/(rad/s)^0.5, sta_k2 in m/s^3 or rad/s^3). Roll/pitch sta_k1 24 and
 # sta_k2 40 (were 8 and 20, 2026-12-15): the softer law limit-cycled on a MAVLink flight's inputs (docs/results.md).
 switching: sat                     # sign | sat | super_twisting
-max_tilt_deg: 30.0                 # clamp on |phi_d|, |theta_d| and the cos(phi)cos(theta) guard [deg]
+max_tilt_deg: 14.0                 # clamp on |phi_d|, |theta_d| and the cos(phi)cos(theta) guard [deg]
 min_vertical_accel_g: 0.1          # a_z' >= this * g in the thrust-vector inversion [-]
 attitude_feedforward: true         # feed the tilt (and its rates) implied by the reference into roll/pitch
 disturbance_feedforward: false     # subtract the estimated unmodelled acceleration w (3-state KF only)

@@ -1129,8 +1129,6 @@ class Companion:
             self._check_one_autopilot()
         if self.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
-        if self.hb.autopilot == "PX4" and o.output == "actuator":
-            self._check_px4_output()
         # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
         # asking commands nothing (a dry run sends nothing else)
         for mid, us in STREAMS_US.items():
@@ -1146,6 +1144,10 @@ class Companion:
         if o.dry_run:
             self._dry_run()
             return
+        if self.hb.autopilot == "PX4" and o.output == "actuator" and not self._lockstep:
+            # before anything is armed or streamed (live links: a lockstep simulator is the bundled SITL,
+            # whose PX4 personality is 1.13, and the study's MAVLink runner mirrors its packets)
+            self._check_px4_output()
         if self.prearm_ok is False:
             raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self._last_status())
         self.streaming = True
@@ -1167,8 +1169,9 @@ class Companion:
             arm()           # ArduPilot arms in GUIDED_NOGPS
         # armed and idling on the pad: PX4 SIH's EKF2 moved its height 0.1-0.2 m at arming; start from where
         # the autopilot says the vehicle is once that has happened
-        self._run_for(REANCHOR_SETTLE_S, None, "idling on the pad")
-        self._reanchor_if_drifted()
+        if not self._lockstep:       # (a simulator in lockstep has no estimator settling on the pad)
+            self._run_for(REANCHOR_SETTLE_S, None, "idling on the pad")
+            self._reanchor_if_drifted()
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
@@ -1269,7 +1272,7 @@ class Companion:
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, self.cfg.vehicle.mass_kg,
                                                                    self.cfg.vehicle.gravity_m_s2, name)
-        if self.hb.autopilot == "PX4":
+        if self.hb.autopilot == "PX4" and not self._lockstep:      # (a live PX4: what if we stop)
             from flightctl.autopilots import px4
 
             self._send(self.codec.param_request_read("COM_OBL_RC_ACT"))

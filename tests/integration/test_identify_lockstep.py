@@ -97,7 +97,14 @@ def test_a_vehicle_identified_on_another_autopilot_is_not_used(tmp_path, capsys)
     comes from the autopilot's parameter."""
     repo = Path(__file__).resolve().parents[2]
     out = tmp_path / "summary.json"
-    rc = main(["--autopilot", "ardupilot", "--params-file", f"vehicle={repo / 'params/vehicles/px4-sih-quadx.yaml'}",
+    # the default vehicle with the PX4 SIH file's identification block (that file's rigid body is SIH's, not
+    # the vehicle the bundled SITL simulates)
+    import yaml
+
+    ident = yaml.safe_load((repo / "params/vehicles/px4-sih-quadx.yaml").read_text())["identification"]
+    veh = dict(yaml.safe_load((repo / "params/vehicle.yaml").read_text()), identification=ident)
+    (tmp_path / "vehicle.yaml").write_text(yaml.safe_dump(veh))
+    rc = main(["--autopilot", "ardupilot", "--params-file", f"vehicle={tmp_path / 'vehicle.yaml'}",
                "--no-record", "--json", str(out)])
     s = json.loads(out.read_text())
     assert rc == 0, s["message"]

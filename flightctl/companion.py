@@ -83,6 +83,13 @@ VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 #: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
 #: round trips get through) still gets one through with 98 % odds
 _COMMAND_ATTEMPTS = 24
+#: the autopilot's position may move this much on the ground before arming [m] (Companion._reanchor_if_drifted)
+REANCHOR_DRIFT_M = 0.03
+#: landing: the vehicle is on the ground when it has not descended (|v_d| below this [m/s]) for this long [s]
+#: while its reference is this far below it [m] (Companion._touchdown_check)
+TOUCHDOWN_STALL_SPEED_M_S, TOUCHDOWN_STALL_S, TOUCHDOWN_GAP_M = 0.05, 1.0, 0.1
+#: armed, before the mission starts: idle this long, then look at that drift [s]
+REANCHOR_SETTLE_S = 0.5
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
 _SAFETY_RETRY_US = 500_000
 #: after an ACCEPTED ACK, how long the heartbeat gets to show the command's effect before it is re-sent [s]
@@ -178,7 +185,8 @@ class TargetError(CompanionError):
 
 
 class OutputRefused(CompanionError):
-    """The autopilot does not take the output mode asked for: refused before arming (exit 2)."""
+    """The autopilot does not accept the chosen output mode (e.g. --output actuator on PX4 >= 1.14): refused
+    before arming, a usage error (exit 2)."""
 
 
 class HandbackError(CompanionError):
@@ -216,6 +224,9 @@ class CompanionOptions:
     record_tlog: bool = True
     table_name: str = "flight.csv"
     param_overrides: tuple = ()        # the --set overrides of this flight, written to flight.meta.json
+    #: our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) on a live link, per second (0 = none: replays of
+    #: recordings made before flightctl announced itself)
+    heartbeat_hz: float = 1.0
     #: the autopilot to fly (--target-system / --target-component); 0 = choose (Companion._on_heartbeat)
     target_system: int = 0
     target_component: int = 0
@@ -346,6 +357,9 @@ class Companion:
         self.acks: dict = {}
         self.params: dict = {}
         self.statustext: deque = deque(maxlen=20)
+        #: PX4's EVENT messages (its status reports to a link that sent no GCS heartbeat): the newest few
+        self.autopilot_events: deque = deque(maxlen=20)
+        self.autopilot_version: ev.AutopilotVersion | None = None
         self.landed_state: int | None = None
         self.prearm_ok: bool | None = None
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
@@ -385,6 +399,11 @@ class Companion:
         #: opts.clock 'timesync'), and how far the telemetry clock ran behind the TIMESYNC one [us]
         self.timesync = TimesyncEstimator()
         self.clock_lag_us: list = []
+        #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
+        self._next_heartbeat_us = None
+        self._stall_since_us = None        # landing: when the descent stalled (Companion._touchdown_check)
+        self._heartbeat_us = int(1e6 / opts.heartbeat_hz) if opts.heartbeat_hz > 0 else 0
+        self.heartbeats_sent = 0
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
         self.marker_pending = False
         self.mission_started = False
@@ -593,6 +612,12 @@ class Companion:
         self.log(f"autopilot: {e.text}")
         self.crash.on_statustext(e.text)
 
+    def _on_autopilot_version(self, e: ev.AutopilotVersion) -> None:
+        self.autopilot_version = e
+
+    def _on_autopilot_event(self, e: ev.AutopilotEvent) -> None:
+        self.autopilot_events.append(e)
+
     def _on_param_value(self, e: ev.ParamValue) -> None:
         self.params[e.name] = e
 
@@ -703,6 +728,8 @@ class Companion:
                 t_us = self.last_tick[0] + 1
             if self.tlog is not None or self._link_on_tick is not None:
                 self._mark_tick(t_us)
+            if self._heartbeat_us:
+                self._maybe_heartbeat()
             unix_us = self.wall_offset_us + self._now_us
             if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
                 # measure the link: one TIMESYNC request a second (the reply comes in _on_event). Our times
@@ -721,6 +748,8 @@ class Companion:
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
+            if tick.ref.landing and not tick.out.idle and self.mission_started:
+                self._touchdown_check(tick, t_us)
             self.last_tick = last = (t_us, tick)
             if self.tick_log is not None:
                 self.tick_log.append(last)
@@ -759,6 +788,18 @@ class Companion:
             self._record(tick, sp)
         if self.opts.status_line and len(self.tick_times) % 20 == 0:
             self._status(tick, sp)
+
+    def _maybe_heartbeat(self) -> None:
+        """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
+        every MAVLink component does: routers route by it and autopilots keep per-link state with it.
+        On a live link only (a lockstep simulator advances on setpoints), from the first tick that knows
+        the autopilot's clock, after its tick marker (so that a replay of the .tlog sends it at the same
+        ticks), on the tick's clock snapshot."""
+        unix_us = self.wall_offset_us + self._now_us
+        if self._next_heartbeat_us is None or unix_us >= self._next_heartbeat_us:
+            self._next_heartbeat_us = unix_us + self._heartbeat_us
+            self._send(self.codec.heartbeat())
+            self.heartbeats_sent += 1
 
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
@@ -822,6 +863,44 @@ class Companion:
             t = self.marker_us or 0
             self._send(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
+    def _touchdown_check(self, tick, t_us: int) -> None:
+        """Landing: the ground may be higher than the estimate's (PX4 SIH's EKF2 height drifts 0.2-0.6 m in a
+        flight), and then the altitude rule that idles the motors 5 cm above it never fires: the vehicle
+        pushed against the pad for a minute. When the reference is below the estimate by more than
+        :data:`TOUCHDOWN_GAP_M` and the estimate has not descended for :data:`TOUCHDOWN_STALL_S`, the vehicle
+        is on the ground: idle now (from the next tick; the autopilot's land detector then confirms it)."""
+        est, ref = tick.est, tick.ref
+        stalled = abs(est.vel_ned_m_s[2]) < TOUCHDOWN_STALL_SPEED_M_S and ref.pos_ned_m[2] - est.pos_ned_m[2] > TOUCHDOWN_GAP_M
+        if not stalled:
+            self._stall_since_us = None
+            return
+        if self._stall_since_us is None:
+            self._stall_since_us = t_us
+        elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6:
+            self.core.controller.idle = True
+            self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
+                     f"{ref.pos_ned_m[2] - est.pos_ned_m[2]:.2f} m above the landing reference: motors to idle")
+
+    def _reanchor_if_drifted(self) -> None:
+        """Armed on the pad, before the mission: if the autopilot's local position has moved since the first
+        sample while the vehicle sat on the ground (PX4 SIH's EKF2 height drifted 0.1-0.2 m in its first seconds
+        and again at arming), the mission's start
+        point is wrong by as much, and the estimator's ground with it (it then held the vehicle on the pad, or
+        idled the motors in the air). Start again from where the autopilot says the vehicle is now, and wait
+        for the new filter to converge."""
+        if self.pos_ned is None or self.origin is None or self.ap_clock is None or self.mission_started:
+            return
+        d = [p - o for p, o in zip(self.pos_ned, self.origin)]
+        if abs(d[2]) <= REANCHOR_DRIFT_M and math.hypot(d[0], d[1]) <= REANCHOR_DRIFT_M:
+            return
+        self.log(f"the autopilot's position moved ({d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}) m NED on the ground "
+                 "since the first sample: the mission starts from where it is now")
+        self.origin = self.pos_ned
+        self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
+                                self.origin, self.ap_clock[0])
+        if not self._run_for(self.opts.telemetry_timeout_s, self._converged, "re-converging the estimator"):
+            raise CompanionError("estimator did not converge again after the start point moved")
+
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
@@ -870,6 +949,11 @@ class Companion:
                                               self.opts.limits.rate_max_rad_s)
             return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
         if output == "rates":
+            if out.idle:
+                # landed, motors idling: hold zero body rates. The torque mapping would send the measured
+                # rate back (zero torque = keep turning as you are), and on the ground that tipped real PX4
+                # SIH over while its land detector was still deciding (a roll past 150 deg at idle thrust)
+                return mapping.rates_setpoint((0.0, 0.0, 0.0), self.thrust.normalize(out.u1_n), t_us), u_est
             est = tick.est
             rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
                                                         0.0, self.thrust, *self._rate_map)
@@ -1109,8 +1193,7 @@ class Companion:
         if ack is None:
             raise CompanionError(f"{what}: no COMMAND_ACK and not in effect within {total_s:.1f} s")
         if ack.result != MAV_RESULT_ACCEPTED:
-            text = self.statustext[-1] if self.statustext else "no STATUSTEXT"
-            raise CompanionError(f"{what} denied: {ack.result_name}: {text}")
+            raise CompanionError(f"{what} denied: {ack.result_name}: {self._last_status()}")
         raise CompanionError(f"{what}: acknowledged but not in effect after {total_s:.1f} s")
 
     # ------------------------------------------------------------------------------ sequence
@@ -1191,9 +1274,12 @@ class Companion:
         if o.dry_run:
             self._dry_run()
             return
+        if self.hb.autopilot == "PX4" and o.output == "actuator" and not self._lockstep:
+            # before anything is armed or streamed (live links: a lockstep simulator is the bundled SITL,
+            # whose PX4 personality is 1.13, and the study's MAVLink runner mirrors its packets)
+            self._check_px4_output()
         if self.prearm_ok is False:
-            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
-                                 + (self.statustext[-1] if self.statustext else "no STATUSTEXT"))
+            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self._last_status())
         self.streaming = True
         self._run_for(o.stream_before_offboard_s, None, "streaming setpoints")
         self._check_one_autopilot()            # the first window: from the first heartbeat to arming
@@ -1212,6 +1298,11 @@ class Companion:
         if ardupilot:
             self._arm_when_ready(arm)     # ArduPilot arms in GUIDED_NOGPS
             self._wait_free_to_move()
+        elif not self._lockstep:       # (a simulator in lockstep has no estimator settling on the pad)
+            # PX4, armed and idling on the pad: SIH's EKF2 moved its height 0.1-0.2 m at arming; start from
+            # where the autopilot says the vehicle is once that has happened
+            self._run_for(REANCHOR_SETTLE_S, None, "idling on the pad")
+            self._reanchor_if_drifted()
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
         self.mission_started = True
@@ -1368,6 +1459,33 @@ class Companion:
         z0 = self.origin[2]
         return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
 
+    def _last_status(self) -> str:
+        """The autopilot's last status text, for a refusal's message. PX4 sends STATUSTEXT only to a link that
+        sent a GCS heartbeat (we announce as an onboard controller): then its last EVENT ids (the texts are in
+        the firmware's event metadata, which flightctl does not read)."""
+        if self.statustext:
+            return self.statustext[-1]
+        if self.autopilot_events:
+            ids = ", ".join(f"0x{e.event_id:08x}" for e in list(self.autopilot_events)[-3:])
+            return f"no STATUSTEXT (PX4 reports to onboard links by EVENT only; last event ids {ids})"
+        return "no STATUSTEXT"
+
+    def _check_px4_output(self) -> None:
+        """PX4: may this output mode fly on this version? Asks for AUTOPILOT_VERSION (3 tries, 1 s each) and
+        refuses before arming, with one line naming the firmware and the mode (flightctl.autopilots.px4)."""
+        from flightctl.autopilots import px4
+
+        for _ in range(3):
+            self._send(self.codec.request_message(148))
+            if self._run_for(1.0, lambda: self.autopilot_version is not None, "reading AUTOPILOT_VERSION"):
+                break
+        v = self.autopilot_version
+        version = None if v is None else px4.Px4Version.from_sw_version(v.flight_sw_version)
+        refusal = px4.output_refusal(self.opts.output, version)
+        if refusal is not None:
+            raise OutputRefused(refusal)
+        self.log(f"PX4 {version}: --output {self.opts.output} accepted")
+
     def _mission_over(self) -> bool:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
@@ -1401,6 +1519,12 @@ class Companion:
             v = self.params[name].value
             if 0.0 < v < 1.0:
                 self.thrust = mapping.ThrustCalibration.from_param(v, veh.mass_kg, veh.gravity_m_s2, name)
+        if self.hb.autopilot == "PX4" and not self._lockstep:      # (a live PX4: what if we stop)
+            from flightctl.autopilots import px4
+
+            self._send(self.codec.param_request_read("COM_OBL_RC_ACT"))
+            got = self._run_for(1.0, lambda: "COM_OBL_RC_ACT" in self.params, "reading COM_OBL_RC_ACT")
+            self.log(px4.offboard_loss_note(self.params["COM_OBL_RC_ACT"].value if got else None))
         ident = getattr(self.cfg.vehicle, "identification", None)
         if ident is not None:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
@@ -1571,7 +1695,7 @@ class Companion:
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
 META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
-             "reorder_s", "param_overrides", "target_system", "target_component")
+             "reorder_s", "param_overrides", "target_system", "target_component", "heartbeat_hz")
 
 
 #: sample type -> its kind's name (Companion.last_t_us keys); the samples of :data:`_SAMPLES`
@@ -1582,7 +1706,8 @@ _EVENT_HANDLERS = {ev.LocalPosition: Companion._on_local_position, ev.Heartbeat:
                    ev.CommandAck: Companion._on_command_ack, ev.StatusText: Companion._on_statustext,
                    ev.ParamValue: Companion._on_param_value, ev.ExtendedSysState: Companion._on_extended_sys_state,
                    ev.SysStatus: Companion._on_sys_status, ev.Timesync: Companion._on_timesync,
-                   ev.AttitudeTarget: Companion._on_attitude_target, ev.BodyRates: None}
+                   ev.AttitudeTarget: Companion._on_attitude_target, ev.AutopilotEvent: Companion._on_autopilot_event,
+                   ev.AutopilotVersion: Companion._on_autopilot_version, ev.BodyRates: None}
 _UNRESOLVED, _SAMPLE = object(), object()
 
 

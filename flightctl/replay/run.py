@@ -441,6 +441,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
+        heartbeat_hz=meta.get("heartbeat_hz", 0.0),     # recordings before flightctl sent its own HEARTBEAT
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
         heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),

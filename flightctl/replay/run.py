@@ -275,6 +275,14 @@ def tlog_imu_rate_hz(records: list) -> tuple:
     return ((len(t) - 1) / span * 1e6 if span > 0 else 0.0), name
 
 
+def log_is_damaged(info: dict, warnings: list) -> bool:
+    """A ULog or DataFlash log read with damage: corrupt or skipped bytes, a cut end, or samples dropped
+    (time going back, non-finite, isolated by a time jump). Gaps and missing kinds are not damage."""
+    return bool(info.get("corrupt_regions") or info.get("bytes_skipped") or info.get("truncated_at") is not None
+                or info.get("dropped_backwards") or info.get("dropped_nonfinite") or info.get("dropped_jumps")
+                or any(w.startswith(("corrupt data", "truncated file", "skipped well-formed")) for w in warnings))
+
+
 def _log_wait_s(span_s: float) -> float:
     """How long a dry run of a log waits for a heartbeat or telemetry: the log's span plus a second [s]."""
     return max(1.0, float(span_s) + 1.0)
@@ -378,6 +386,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         if not scan.records:
             raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
         records = _drop_time_jumps(scan.records, warnings)
+        damaged = not scan.clean or len(records) != len(scan.records)
         ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
         markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
         if ours:
@@ -403,6 +412,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         n_items = len(records)
         reference = None
         imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
+        imu_gaps = []
         span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
     else:
         try:
@@ -410,6 +420,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         except LogFormatError as exc:
             raise ReplayError(str(exc)) from None
         warnings += list(logdata.warnings)
+        damaged = log_is_damaged(logdata.info, logdata.warnings)
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
         mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
@@ -417,6 +428,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
         imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
+        imu_gaps = list(logdata.info.get("imu_gaps", []))
         span_s = logdata.duration_s
     cfg = load_replay_config(cfg_loader, meta)
     tau = meta.get("tau_rate_s")
@@ -429,6 +441,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
         profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
+        heartbeat_hz=meta.get("heartbeat_hz", 0.0),     # recordings before flightctl sent its own HEARTBEAT
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
         heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
@@ -480,7 +493,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                         info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
                               "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
                               "imu_source": imu_source, "estimator_not_run": not_run,
-                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s},
+                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
+                              "damaged": damaged, "imu_gaps": imu_gaps, "dry_run": copts.dry_run},
                         sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
 
 
@@ -515,7 +529,7 @@ def compare_result(res: ReplayResult) -> dict:
         t = res.ticks["t_us"]
         extra.append(never_converged_fault(int(t[0]) if len(t) else None, float(res.info.get("span_s") or 0.0)))
     c = compare(res.ticks, res.reference, t_armed_us=res.info.get("t_armed_us"), trim_rad=res.info.get("trim_rad"),
-                extra_faults=extra)
+                extra_faults=extra, gaps_us=res.info.get("imu_gaps", ()))
     if extra and not c.get("samples"):          # nothing to compare with: the fault all the same
         c = {**c, "faults": extra, "estimator_faults": len(extra)}
     return c
@@ -527,6 +541,12 @@ def result_dict(res: ReplayResult, comparison: dict | None = None) -> dict:
     from flightctl.companion import summary_dict
 
     d = summary_dict(res.summary)
+    if res.info.get("dry_run"):
+        # a dry run sends nothing: the vehicle flew its own flight, not the mission, so the mission's
+        # metrics (settling, overshoot, steady-state RMS against the paper's 1 m steps) measure nothing
+        for k in (res.summary.metrics or {}):
+            d.pop(k, None)
+        d["mission_metrics"] = "not reported: a dry run (the vehicle flew its own flight, not this mission)"
     d.update({"file_format": res.fmt, "replay_mode": res.mode, "items": res.messages, "warnings": list(res.warnings),
               "ticks": int(len(res.ticks["t_us"])), "setpoints_vs_recording": res.setpoints,
               "estimator": res.info.get("estimator"), "output": res.info.get("output")})

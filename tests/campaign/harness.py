@@ -22,6 +22,9 @@ Faults on top of the SITL's link faults:
   :meth:`flightctl.api.Flight.stop`'s first call) is done while the companion waits, as a signal arrives
   during its ``select`` (the wait goes on, PEP 475, and the companion sees the stop when it returns), or with
   ``stop_in='send'`` as the companion sends (a signal arriving in the middle of its work, e.g. of a tick).
+* **chosen uplink loss** ``uplink_drop``: a callable ``f(datagram) -> bool``; a datagram of the companion's
+  for which it is true is lost on the way (on top of the SITL's random loss), e.g. the first PARAM_SET of a
+  parameter, so that a retry is exercised whatever the random draws.
 
 Times ``start_s`` / ``kill_s`` / ``stop_s`` count from the moment the vehicle is first seen armed (wall time), like the
 campaign's "6 s after arming".
@@ -77,12 +80,13 @@ class VirtualTimeLink:
     preamble : datagrams the companion receives before the SITL's first output.
     stop_s : float or None (after arming): an operator stop then (``on_stop``, set by :func:`fly`, does it);
         stop_in : 'wait' | 'send', where the companion is when it comes (module docstring).
+    uplink_drop : callable ``f(datagram) -> bool`` or None: the companion's datagrams to lose (module docstring).
     """
 
     def __init__(self, cfg, seed: int = 1, freeze=None, freeze_clock: str = "pause", kill_s=None,
                  heartbeat_loss=None, extra_sources=(), signing_key: bytes | None = None,
                  host_jitter_s: float = 0.0005, preamble=(), stop_s=None,
-                 stop_in: str = "wait") -> None:
+                 stop_in: str = "wait", uplink_drop=None) -> None:
         self.server = SitlServer(cfg, lockstep=False, speed=1.0, udp_links=[], tcp_port=0, seed=seed,
                                  stats_interval_s=0.0, memory_links=[(_LINK, "onboard")], signing_key=signing_key)
         self.server.open()
@@ -108,6 +112,7 @@ class VirtualTimeLink:
         if stop_in not in ("wait", "send"):
             raise ValueError(f"stop_in {stop_in!r}: 'wait' or 'send'")
         self.stop_in = stop_in
+        self.uplink_drop = uplink_drop
         self.on_stop = None                      # callable: the operator stop (the signal handler's work)
         self.stop_at_us = None                   # virtual wall time the stop was done [us]
         self.sent: list = []                     # every datagram the companion sent
@@ -139,6 +144,8 @@ class VirtualTimeLink:
         if self.stop_in == "send":
             self._check_stop()
         self.sent.append(bytes(data))
+        if self.uplink_drop is not None and self.uplink_drop(bytes(data)):
+            return
         if self._frozen():
             self._uplink_buffer.append(bytes(data))
         else:

@@ -526,15 +526,24 @@ def test_ardupilot_packet_loss_completes_and_replays(tmp_path):
     disarms, and its recording (a timed one, with the tick and timeout markers of a wall-clock flight)
     replays packet for packet. On the virtual clock of tests/campaign/harness.py (the paced SITL with its link
     faults, the companion on a simulated wall clock): what is tested is the retry under loss and the replay,
-    not the machine's scheduling. The flight is deterministic, so the seed is one (11) whose first
-    GUID_OPTIONS PARAM_SET is lost: the retry is exercised every run (with one attempt only, this flight never
-    left the ground)."""
+    not the machine's scheduling. The first GUID_OPTIONS PARAM_SET is lost on top of the random loss, so the
+    retry is exercised every run, whatever the random draws (with one attempt only, the flight never left the
+    ground)."""
     from flightctl.config import load_config
     from flightctl.replay.run import ReplayOptions, replay_file
     from tests.campaign.harness import fly
 
+    lost = []
+
+    def first_guid_options(datagram: bytes) -> bool:
+        if not lost and any(m is not None and m.get_type() == "PARAM_SET" and m.param_id == "GUID_OPTIONS"
+                            for m in _decoded([datagram])):
+            lost.append(datagram)
+            return True
+        return False
+
     rec = tmp_path / "rec"
-    r = fly(autopilot="ardupilot", profile="short", seed=11, opts_kw={"record_dir": rec},
+    r = fly(autopilot="ardupilot", profile="short", uplink_drop=first_guid_options, opts_kw={"record_dir": rec},
             overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2", "sitl.faults.jitter_s=0.02"])
     s = r.summary
     assert r.exit_code == 0 and s.completed and s.failsafe is None, s.message
@@ -542,7 +551,7 @@ def test_ardupilot_packet_loss_completes_and_replays(tmp_path):
     assert not r.truth.final_armed and r.truth.final_alt_m < 0.1 and r.truth.crashes == 0
     assert r.truth.max_alt_m < 2.0, r.truth.max_alt_m   # no climb away (the short mission's 1 m step)
     sets = [m.param_id for m in _decoded(r.link.sent) if m is not None and m.get_type() == "PARAM_SET"]
-    assert sets.count("GUID_OPTIONS") >= 2, sets       # the first was lost: retried until confirmed
+    assert lost and sets.count("GUID_OPTIONS") >= 2, sets   # the first was lost: retried until confirmed
     assert int(r.link.vehicle.autopilot.params["guid_options"]) & 8
     assert s.setpoints_sent < 4000                     # the short mission, not a long way back from a fly-away
     res = replay_file(rec / "flight.tlog", lambda extra: load_config(None, overrides=list(extra)),

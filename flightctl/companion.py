@@ -125,6 +125,9 @@ STALE_BACKLOG_US = 1_000_000
 #: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]
 ALTITUDE_SOURCE_WAIT_S = 2.0
 _STREAM_ACK_WAIT_S = 1.0         # the SET_MESSAGE_INTERVAL acks are awaited this long
+#: the raw-sensor estimator's IMU and pressure when HIGHRES_IMU (105) is refused or never comes (ArduPilot's
+#: scaled IMU and barometer, which the codec decodes where HIGHRES_IMU is missing): message id -> interval [us]
+IMU_FALLBACK_STREAMS_US = {26: 5_000, 29: 20_000}
 
 
 def streams_for(autopilot: str) -> dict:
@@ -374,6 +377,7 @@ class Companion:
         self._precise_altitude = False
         self._altitude_given_up: list = []
         self._altitude_chosen_us = 0
+        self._imu_fallback_sent = False
         #: ArduPilot: the newest ATTITUDE_TARGET, and the body rates sent since (t_us, (p, q, r))
         self.attitude_target: ev.AttitudeTarget | None = None
         self._rates_sent: deque = deque(maxlen=400)
@@ -1418,6 +1422,19 @@ class Companion:
             self.stream_results = {mid: None for mid in order}
         self._stream_order = None
         self._choose_altitude_source()
+        res = self.stream_results.get(105, MAV_RESULT_ACCEPTED)
+        if res is not None and res != MAV_RESULT_ACCEPTED:
+            self._imu_fallback(f"HIGHRES_IMU (105) request {_result_name(res)}")
+
+    def _imu_fallback(self, why: str) -> None:
+        """The raw-sensor estimator without HIGHRES_IMU: ask for SCALED_IMU and SCALED_PRESSURE instead, once,
+        and say so in one line (the other estimators do not use the IMU's raw axes)."""
+        if self.opts.estimator != "raw" or self._imu_fallback_sent:
+            return
+        self._imu_fallback_sent = True
+        for mid, us in IMU_FALLBACK_STREAMS_US.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
+        self.log(f"IMU: {why}: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) instead")
 
     def _choose_altitude_source(self, why: str | None = None) -> None:
         """The first altitude source of :data:`ALTITUDE_SOURCES` whose request was not refused and that was
@@ -1444,7 +1461,11 @@ class Companion:
         self.log(f"altitude: no source ({'; '.join(notes)}): the estimator has no altitude measurement")
 
     def _check_altitude_stream(self) -> None:
-        """Give up an altitude source that sends nothing while the attitude comes (next one instead)."""
+        """Give up an altitude source that sends nothing while the attitude comes (next one instead); for the
+        raw-sensor estimator, likewise ask for the scaled IMU when no IMU sample came."""
+        if (self.opts.estimator == "raw" and "ImuSample" not in self.last_t_us and "AttitudeSample" in self.last_t_us
+                and self._streams_sent_us and self._now_us - self._streams_sent_us >= ALTITUDE_SOURCE_WAIT_S * 1e6):
+            self._imu_fallback(f"no IMU sample in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
         if (self.altitude_source is None or "BaroSample" in self.last_t_us or "AttitudeSample" not in self.last_t_us
                 or self._now_us - self._altitude_chosen_us < ALTITUDE_SOURCE_WAIT_S * 1e6):
             return

@@ -188,3 +188,51 @@ def test_stream_results_unknown_when_an_ack_is_lost():
     comp._now_us = comp._streams_sent_us + 1_100_000
     comp._take_stream_acks()
     assert comp.stream_results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"
+
+
+class _Sent:
+    def __init__(self):
+        self.frames = []
+
+    def send(self, data):
+        self.frames.append(bytes(data))
+
+    def intervals(self):
+        msgs = [_decode(f) for f in self.frames]
+        return [m.param1 for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 511]
+
+
+def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
+    comp, lines = _companion(dry_run=True, estimator="raw")
+    comp.link = _Sent()
+    comp._request_streams({105: 5000, 30: 5000, 32: 20000})
+    for result in (2, 0, 0):                   # HIGHRES_IMU denied
+        comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
+    comp._take_stream_acks()
+    assert comp.link.intervals()[-2:] == [26.0, 29.0]
+    assert lines[-1] == "IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) instead"
+    comp._check_altitude_stream()
+    assert comp.link.intervals().count(26.0) == 1          # once
+
+
+def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
+    comp, lines = _companion(dry_run=True, estimator="raw")
+    comp.link = _Sent()
+    comp._request_streams({105: 5000, 30: 5000})
+    comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
+    comp._now_us += 1_000_000
+    comp._check_altitude_stream()
+    assert 26.0 not in comp.link.intervals()                # 1 s: not yet
+    comp._now_us += 1_100_000
+    comp._check_altitude_stream()
+    assert comp.link.intervals()[-2:] == [26.0, 29.0]
+    assert any(line.startswith("IMU: no IMU sample in 2 s") for line in lines)
+
+
+def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
+    comp, lines = _companion(dry_run=True)
+    comp.link = _Sent()
+    comp._request_streams({105: 5000})
+    comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
+    comp._take_stream_acks()
+    assert 26.0 not in comp.link.intervals() and not any(line.startswith("IMU:") for line in lines)

@@ -345,7 +345,7 @@ class Companion:
         self.failsafe = Failsafe(opts.failsafe)
         self.crash = CrashDetector()
         self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
-        self._disarm_requested = False     # we asked for a disarm (a disarm then is no crash sign)
+        self._disarm_requested = False     # we asked for a disarm or the land mode (a disarm then is no crash sign)
         self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
         #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
         self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
@@ -1063,6 +1063,9 @@ class Companion:
         self._send(self.codec.disarm())
 
     def _send_land(self) -> None:
+        # the autopilot's land mode disarms by itself on touchdown: a disarm then is its land detector's,
+        # not a crash sign (a crash in it still shows by tilt, impact or the autopilot's crash text)
+        self._disarm_requested = True
         if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
             self._send(self.codec.set_mode_ardupilot("LAND"))
         else:

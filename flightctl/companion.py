@@ -88,6 +88,8 @@ REANCHOR_DRIFT_M = 0.03
 #: landing: the vehicle is on the ground when it has not descended (|v_d| below this [m/s]) for this long [s]
 #: while its reference is this far below it [m] (Companion._touchdown_check)
 TOUCHDOWN_STALL_SPEED_M_S, TOUCHDOWN_STALL_S, TOUCHDOWN_GAP_M = 0.05, 1.0, 0.1
+#: ... and only while the position telemetry is this fresh [us]
+TOUCHDOWN_FRESH_US = 200_000
 #: armed, before the mission starts: idle this long, then look at that drift [s]
 REANCHOR_SETTLE_S = 0.5
 #: the failsafe's land command is re-sent every 0.5 s (and the disarm every 1 s) until the heartbeat shows it
@@ -874,12 +876,21 @@ class Companion:
         :data:`TOUCHDOWN_GAP_M` and the estimate has not descended for :data:`TOUCHDOWN_STALL_S`, the vehicle
         is on the ground: idle now (from the next tick; the autopilot's land detector then confirms it)."""
         est, ref = tick.est, tick.ref
-        stalled = abs(est.vel_ned_m_s[2]) < TOUCHDOWN_STALL_SPEED_M_S and ref.pos_ned_m[2] - est.pos_ned_m[2] > TOUCHDOWN_GAP_M
+        pos = self.last_t_us.get("PositionSample")
+        # only on fresh telemetry: in a gap the estimate stops moving too, and idling then dropped the vehicle
+        # from the air (a 1 s downlink blackout in the landing: "Crash detected")
+        fresh = pos is not None and self._now_us - pos[1] < TOUCHDOWN_FRESH_US
+        stalled = (fresh and abs(est.vel_ned_m_s[2]) < TOUCHDOWN_STALL_SPEED_M_S
+                   and ref.pos_ned_m[2] - est.pos_ned_m[2] > TOUCHDOWN_GAP_M)
         if not stalled:
             self._stall_since_us = None
             return
         if self._stall_since_us is None:
             self._stall_since_us = t_us
+        elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6 and self._hands_over_landing():
+            self._land_handover = True        # the autopilot's land mode and land detector take it from here
+            self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
+                     f"{ref.pos_ned_m[2] - est.pos_ned_m[2]:.2f} m above the landing reference: handing over")
         elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6:
             self.core.controller.idle = True
             self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
@@ -1379,26 +1390,37 @@ class Companion:
         self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
                  "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
 
+    def _hands_over_landing(self) -> bool:
+        """Whether the last centimetres of the landing go to the autopilot's land mode (:meth:`_mission_over`):
+        ArduPilot always, PX4 on a live link (the bundled SITL in lockstep idles on the estimate's ground)."""
+        return self._ardupilot or (self.hb is not None and self.hb.autopilot == "PX4" and not self._lockstep)
+
     def _land_with_autopilot(self) -> None:
-        """ArduPilot: the last centimetres in its LAND mode (its land detector does not fire in GUIDED_NOGPS at
-        idle thrust); done when it reports ON_GROUND and disarmed."""
+        """The last centimetres in the autopilot's own land mode (ArduPilot LAND, PX4 AUTO.LAND: see
+        :meth:`_mission_over`); done when it reports ON_GROUND and disarmed."""
         o = self.opts
-        self.mission_done = True          # leaving GUIDED_NOGPS for LAND is ours, not a pilot's
+        self.mission_done = True          # leaving offboard / GUIDED_NOGPS for the land mode is ours, not a pilot's
         self.streaming = False
-        self.log(f"landing: below {apm.LAND_HANDOVER_M:.2f} m, handing over to ArduPilot's LAND mode")
-        self._command(self.codec.set_mode_ardupilot("LAND"), MAV_CMD_DO_SET_MODE, "LAND mode",
-                      accept=lambda: self.hb.in_land_mode)
+        self._disarm_requested = True     # the land mode disarms by itself on touchdown
+        name = "LAND" if self._ardupilot else "AUTO.LAND"
+        self.log(f"landing: below {apm.LAND_HANDOVER_M:.2f} m, handing over to {self.hb.autopilot}'s {name} mode")
+        if self._ardupilot:
+            self._command(self.codec.set_mode_ardupilot("LAND"), MAV_CMD_DO_SET_MODE, "LAND mode",
+                          accept=lambda: self.hb.in_land_mode)
+        else:
+            self._command(self.codec.set_mode_px4("AUTO.LAND"), MAV_CMD_DO_SET_MODE, "AUTO.LAND mode",
+                          accept=lambda: self.hb.in_land_mode)
         landed = lambda: self.landed_state == LANDED_ON_GROUND and not self.hb.armed  # noqa: E731
-        if not self._run_for(o.land_timeout_s, landed, "landing in LAND mode"):
-            raise CompanionError(f"LAND mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
+        if not self._run_for(o.land_timeout_s, landed, f"landing in {name} mode"):
+            raise CompanionError(f"{name} mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
                                  f"(landed_state {self.landed_state}, {'armed' if self.hb.armed else 'disarmed'})")
         climbed_m, wanted_m = self._climb_m()
         if climbed_m < 0.5 * wanted_m:
             raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
                                  f"{wanted_m:.2f} m")
         self.summary.completed = True
-        self.summary.message = "mission completed: landed and disarmed (ArduPilot LAND for the last centimetres)"
-        self.log(self.summary.message)
+        self.summary.message = (f"mission completed: landed and disarmed ({self.hb.autopilot} {name} for the last "
+                                "centimetres)")     # (the caller prints the summary)
 
     def _request_streams(self, streams: dict) -> None:
         """SET_MESSAGE_INTERVAL for each stream, all at once. An ack does not say which message it answers, but
@@ -1514,10 +1536,15 @@ class Companion:
         d = getattr(self, "decision", None)
         if d is not None and d.state != NOMINAL:
             return True
-        if self._ardupilot and self.last_tick is not None:
+        # ArduPilot's LAND mode takes the last centimetres (its land detector does not fire in GUIDED_NOGPS);
+        # so does a live PX4's AUTO.LAND: real SIH's height drifts by decimetres in a flight, and idling the
+        # motors where the estimate puts the ground dropped the vehicle 0.2 m ("impact at 2.1 m/s")
+        if self._land_handover:
+            return True
+        if self._hands_over_landing() and self.last_tick is not None:
             tick = self.last_tick[1]
             if tick.ref.landing and self.core.controller.ground_down_m - tick.est.pos_ned_m[2] < apm.LAND_HANDOVER_M:
-                self._land_handover = True       # ArduPilot's LAND mode takes the last centimetres
+                self._land_handover = True
                 return True
         if self.opts.setpoints is not None:
             return self.opts.setpoints.over(self)

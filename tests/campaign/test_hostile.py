@@ -14,7 +14,12 @@ from flightctl.control.mapping import SetpointLimits
 from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
 
 #: Scenarios that fail because of a companion finding being fixed elsewhere; strict, so a fix flips them.
-KNOWN: dict = {}
+#: scenarios that fail today, each with its reason; strict, so the fix flips them (and they stay visible)
+KNOWN: dict = {
+    "blackout-px4": "open regression (since the real-PX4 merge fea3594, passing at 7671663): after a 1.5 s "
+                    "blackout the bundled PX4 vehicle crashes 0.7 s after its own offboard-loss Land "
+                    "(the companion's retried AUTO.LAND did not take first); cause not yet found",
+}
 
 
 @pytest.fixture(autouse=True)

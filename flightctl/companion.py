@@ -754,8 +754,8 @@ class Companion:
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
-            if tick.ref.landing and not tick.out.idle and self.mission_started:
-                self._touchdown_check(tick, t_us)
+            if tick.ref.landing and not tick.out.idle and self.mission_started and self.opts.setpoints is None:
+                self._touchdown_check(tick, t_us)       # (a setpoint source, e.g. identify, lands its own way)
             self.last_tick = last = (t_us, tick)
             if self.tick_log is not None:
                 self.tick_log.append(last)

@@ -67,19 +67,47 @@ def _land_tick(t_s, est_down_m, ref_down_m, vd_m_s):
     return SimpleNamespace(est=est, ref=ref, out=SimpleNamespace(idle=False))
 
 
+def _check(comp, tick, t_us, fresh=True):
+    """One touchdown check at t_us, with a position sample received now (fresh) or 1 s ago."""
+    comp._now_us = t_us
+    comp.last_t_us["PositionSample"] = (t_us, t_us if fresh else t_us - 1_000_000)
+    comp._touchdown_check(tick, t_us)
+
+
 def test_touchdown_idles_when_the_descent_stalls_above_the_landing_reference():
     comp, lines = _companion()
     comp.core = SimpleNamespace(controller=SimpleNamespace(idle=False))
     # descending normally, 0.3 m above a drifted ground reference: no touchdown
     for k in range(300):
-        comp._touchdown_check(_land_tick(k * 0.005, -0.3 + 0.25 * k * 0.005, 0.0, 0.25), k * 5000)
+        _check(comp, _land_tick(k * 0.005, -0.3 + 0.25 * k * 0.005, 0.0, 0.25), k * 5000)
     assert not comp.core.controller.idle
     # on the pad: not descending, reference 0.4 m below: idle after 1 s, not before
     t0 = 2_000_000
     for k in range(190):
-        comp._touchdown_check(_land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
+        _check(comp, _land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
     assert not comp.core.controller.idle
     for k in range(190, 220):
-        comp._touchdown_check(_land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
+        _check(comp, _land_tick(0, -0.1, 0.3, 0.01), t0 + k * 5000)
     assert comp.core.controller.idle
     assert any(ln.startswith("touchdown:") for ln in lines)
+
+
+def test_touchdown_is_not_judged_on_stale_position_telemetry():
+    """In a telemetry gap the estimate stops moving too: that is no touchdown (idling then dropped the vehicle)."""
+    comp, _ = _companion()
+    comp.core = SimpleNamespace(controller=SimpleNamespace(idle=False))
+    for k in range(400):
+        _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000, fresh=False)
+    assert not comp.core.controller.idle and not comp._land_handover
+
+
+def test_touchdown_on_a_live_px4_hands_the_landing_to_auto_land():
+    comp, lines = _companion()
+    comp.core = SimpleNamespace(controller=SimpleNamespace(idle=False))
+    comp.hb = SimpleNamespace(autopilot="PX4")
+    comp._lockstep = False
+    for k in range(220):
+        _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000)
+    assert comp._land_handover and not comp.core.controller.idle
+    assert comp._mission_over()
+    assert any(ln.endswith("handing over") for ln in lines)

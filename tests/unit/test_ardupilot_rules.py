@@ -210,7 +210,8 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp._take_stream_acks()
     assert comp.link.intervals()[-2:] == [26.0, 29.0]
-    assert lines[-1] == "IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) instead"
+    assert lines[-1] == ("IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) "
+                         "instead")
     comp._check_altitude_stream()
     assert comp.link.intervals().count(26.0) == 1          # once
 

@@ -85,11 +85,8 @@ class FlightTableWriter:
         self.close()
 
 
-def read_flight_columns(path: str | Path) -> dict:
-    """Every column of a flight table by name: numbers as float arrays (NaN where a cell is empty, e.g. the
-    rate setpoint of an attitude-output flight, or a column an older table does not have), and the text
-    columns (:data:`TEXT_COLUMNS`) as lists of str. Raises ValueError for a file that is not a flight table."""
-    path = Path(path)
+def _read_rows(path: Path) -> list:
+    """The data rows of a flight table (lists of str); ValueError for a file that is not one, or has no rows."""
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -98,6 +95,14 @@ def read_flight_columns(path: str | Path) -> dict:
         rows = [r for r in reader if r]
     if not rows:
         raise ValueError(f"{path}: the flight table has no rows")
+    return rows
+
+
+def read_flight_columns(path: str | Path) -> dict:
+    """Every column of a flight table by name: numbers as float arrays (NaN where a cell is empty, e.g. the
+    rate setpoint of an attitude-output flight, or a column an older table does not have), and the text
+    columns (:data:`TEXT_COLUMNS`) as lists of str. Raises ValueError for a file that is not a flight table."""
+    rows = _read_rows(Path(path))
     out: dict = {}
     for j, name in enumerate(COLUMNS):
         cells = [r[j] if j < len(r) else "" for r in rows]
@@ -115,15 +120,7 @@ def read_flight_table(path: str | Path, target_ned_m=None, heading_rad: float | 
     The target defaults to the last goto reference in the table (its value at the last tick
     before any landing phase); the heading to the last desired yaw.
     """
-    path = Path(path)
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None or tuple(header[:_BASE]) != COLUMNS[:_BASE]:
-            raise ValueError(f"{path}: not a flightctl flight table (expected header {','.join(COLUMNS[:4])},...)")
-        rows = [r for r in reader if r]
-    if not rows:
-        raise ValueError(f"{path}: the flight table has no rows")
+    rows = _read_rows(Path(path))
     num = np.array([[float(v) for v in r[:20]] for r in rows])
     phase = [r[21] for r in rows]
     t = num[:, 0]

@@ -120,7 +120,8 @@ def read_flight_table(path: str | Path, target_ned_m=None, heading_rad: float | 
     The target defaults to the last goto reference in the table (its value at the last tick
     before any landing phase); the heading to the last desired yaw.
     """
-    rows = _read_rows(Path(path))
+    path = Path(path)
+    rows = _read_rows(path)
     num = np.array([[float(v) for v in r[:20]] for r in rows])
     phase = [r[21] for r in rows]
     t = num[:, 0]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import math
 
 import pytest
@@ -16,15 +15,6 @@ from tests.campaign.sitl_fuzz import HEARTBEAT_LIMIT_S, frame_ids, fuzz_sans_io,
 from tests.sitl.helpers import config
 
 PERSONALITIES = ["px4", "ardupilot"]
-
-
-@pytest.fixture(autouse=True)
-def _quiet_sitl():
-    logger = logging.getLogger("sitl")
-    level = logger.level
-    logger.setLevel(logging.ERROR)
-    yield
-    logger.setLevel(level)
 
 
 _CFG = {p: config(f"sitl.autopilot={p}") for p in PERSONALITIES}

@@ -4,7 +4,6 @@ them in ``python -m tests.campaign.hostile_run``."""
 
 from __future__ import annotations
 
-import logging
 import math
 
 import pytest
@@ -20,15 +19,6 @@ KNOWN: dict = {
                     "blackout the bundled PX4 vehicle crashes 0.7 s after its own offboard-loss Land "
                     "(the companion's retried AUTO.LAND did not take first); cause not yet found",
 }
-
-
-@pytest.fixture(autouse=True)
-def _quiet_sitl():
-    logger = logging.getLogger("sitl")
-    level = logger.level
-    logger.setLevel(logging.ERROR)
-    yield
-    logger.setLevel(level)
 
 
 def _params():

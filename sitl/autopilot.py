@@ -35,7 +35,7 @@ from enum import IntEnum
 from flightctl.frames import euler_to_quaternion
 from sitl.apparams import ParamStore
 from sitl.loops import (PositionController, RigidBodyModel, attitude_rate_setpoint, gyro_yaw_limit_nm, quat_yaw,
-                        rate_loop_torque_nm, thrust_vector_attitude, vertical_thrust)
+                        rate_loop_torque_nm, roll_pitch_priority, thrust_vector_attitude, vertical_thrust)
 from sitl.mixer import Mixer, MixResult
 from sitl.modes import PX4_FAILSAFE_MODES, Behaviour, ModeSpec, Personality, find_mode
 
@@ -668,6 +668,9 @@ class Autopilot:
             u1 = self._thrust * self.u1_max_n
             tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
                                      self._dt_rate)
+            mx = self.mixer
+            u1, t_roll, t_pitch = roll_pitch_priority(u1, tq[0], tq[1], mx.u1_min_n, mx.u1_max_n, mx.arm_m)
+            tq = (t_roll, t_pitch, tq[2])
             tr = tq[2]
             if tr:
                 lim = gyro_yaw_limit_nm(self.model, rates, u1, self.u_max[1])

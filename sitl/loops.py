@@ -38,7 +38,7 @@ from flightctl.frames import quaternion_multiply
 
 __all__ = ["RigidBodyModel", "quat_mul", "quat_conj", "quat_yaw", "quat_from_dcm", "quat_from_two_vectors",
            "YAW_WEIGHT", "attitude_rate_setpoint",
-           "rate_loop_torque_nm", "gyro_yaw_limit_nm", "PositionController", "thrust_vector_attitude",
+           "rate_loop_torque_nm", "roll_pitch_priority", "gyro_yaw_limit_nm", "PositionController", "thrust_vector_attitude",
            "vertical_thrust"]
 
 
@@ -240,6 +240,49 @@ def rate_loop_torque_nm(model: RigidBodyModel, rates_sp_rad_s, rates_rad_s, omeg
     return (m.jx * ap - (m.jy - m.jz) * q * r + gyro * q + m.k4 * p * abs(p),
             m.jy * aq - (m.jz - m.jx) * p * r - gyro * p + m.k5 * q * abs(q),
             m.jz * ar - (m.jx - m.jy) * p * q + m.k6 * r * abs(r))
+
+
+def roll_pitch_priority(u1_n: float, u2_nm: float, u3_nm: float, u1_min_n: float, u1_max_n: float,
+                        arm_length_m: float) -> tuple:
+    """Roll and pitch before collective thrust, desaturated together, as the autopilots allocate.
+
+    PX4's control allocation (air mode off) keeps the attitude torques when the rotors saturate: the collective
+    thrust is lowered to make room for them at the top (never raised: a landing vehicle must be able to idle),
+    and what still does not fit is scaled down in roll and pitch *together*, so the torque keeps its direction. The plain mixer
+    (docs/model.md §5) clips each rotor on its own instead; on a tumbling vehicle (roll and pitch both far off)
+    that turned the torque away from the error and, with the rotors on opposite limits, made a large rotor-speed
+    sum whose gyroscopic torque on the other axis exceeded the authority: a 50 deg roll with 30 deg of pitch, 20 m
+    up, tumbled past 85 deg and crashed in Land instead of levelling.
+
+    Parameters
+    ----------
+    u1_n : float
+        Collective thrust command [N].
+    u2_nm, u3_nm : float
+        Roll and pitch torque commands, FRD [N m].
+    u1_min_n, u1_max_n : float
+        Collective thrust at all rotors idle / at full speed [N] (4 K_T w_min^2, 4 K_T w_max^2).
+    arm_length_m : float
+        Centre to rotor axis, '+' layout [m]: a torque U needs a thrust difference U / l between the opposite
+        rotors, each moving by U / (2 l).
+
+    Returns
+    -------
+    tuple of 3 float
+        (U1 [N], U2, U3 [N m]), U1 inside its limits, that the mixer produces without clipping roll or pitch;
+        non-finite input unchanged (the mixer idles such a channel).
+    """
+    if not (math.isfinite(u1_n) and math.isfinite(u2_nm) and math.isfinite(u3_nm)):
+        return u1_n, u2_nm, u3_nm
+    need_n = max(abs(u2_nm), abs(u3_nm)) / (2.0 * arm_length_m)
+    u1 = min(max(u1_n, u1_min_n), u1_max_n)
+    if need_n <= 0.0:
+        return u1, u2_nm, u3_nm
+    half_n = 0.125 * (u1_max_n - u1_min_n)      # half the range of one rotor's thrust [N]
+    u1 = max(min(u1, u1_max_n - 4.0 * min(need_n, half_n)), u1_min_n)   # thrust gives way, downwards only
+    room_n = 0.25 * min(u1 - u1_min_n, u1_max_n - u1)
+    k = 1.0 if need_n <= room_n else room_n / need_n
+    return u1, u2_nm * k, u3_nm * k
 
 
 def gyro_yaw_limit_nm(model: RigidBodyModel, rates_rad_s, u1_n: float, roll_pitch_torque_max_nm: float,

@@ -44,7 +44,12 @@ ACTUATOR_OUTPUT_STATUS,    ActuatorOutputs
 SERVO_OUTPUT_RAW
 =========================  ==========================================================================
 
-Messages with non-finite sensor fields are dropped and counted (``rx_invalid``).
+Messages with non-finite sensor fields are dropped and counted (``rx_invalid``), and so are attitudes no
+autopilot sends: ATTITUDE angles outside the ranges MAVLink defines (roll and yaw in [-pi, pi], pitch in
+[-pi/2, pi/2], a float's rounding allowed), body rates beyond :data:`BODY_RATE_MAX_RAD_S` (past any gyro's
+range), an ATTITUDE_QUATERNION that is not a unit quaternion. Such a value is damage on the link, not a flip:
+passed on it would have tripped the crash detector (a roll of 1e30 rad is no tilt). A real flip stays in range
+(roll near pi) and is passed on.
 
 Sending
 -------
@@ -81,6 +86,15 @@ from flightctl.mavlink.events import (ActuatorOutputs, AttitudeTarget, Autopilot
                                       StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
+
+#: ATTITUDE's angle ranges (MAVLink: roll and yaw -pi..pi, pitch -pi/2..pi/2), with room for a float's rounding
+ROLL_MAX_RAD = YAW_MAX_RAD = math.pi + 1e-3
+PITCH_MAX_RAD = 0.5 * math.pi + 1e-3
+#: body rates beyond any gyro's range (the common 2000 deg/s is 34.9 rad/s) [rad/s]
+BODY_RATE_MAX_RAD_S = 50.0
+#: an ATTITUDE_QUATERNION further than this from unit length is damage (autopilots send normalised ones;
+#: a damaged component is far off, 1e30 or 0)
+QUATERNION_NORM_TOL = 0.1
 
 DIALECT = mavlink2
 
@@ -828,9 +842,9 @@ class Codec:
         st.rx_by_type[mtype] = st.rx_by_type.get(mtype, 0) + 1
         return True
 
-    def _invalid(self, mtype: str) -> None:
+    def _invalid(self, mtype: str, why: str = "non-finite field") -> None:
         self.stats.rx_invalid += 1
-        self.stats.last_error = f"{mtype}: non-finite field"
+        self.stats.last_error = f"{mtype}: {why}"
 
     # sensor messages ------------------------------------------------------------------------------
     # (the handlers' finite checks are spelled out, math.isfinite per value: a helper taking *values, as
@@ -900,6 +914,12 @@ class Codec:
                 and isfinite(r)):
             self._invalid("ATTITUDE")
             return
+        if not (-ROLL_MAX_RAD <= roll <= ROLL_MAX_RAD and -PITCH_MAX_RAD <= pitch <= PITCH_MAX_RAD
+                and -YAW_MAX_RAD <= yaw <= YAW_MAX_RAD and -BODY_RATE_MAX_RAD_S <= p <= BODY_RATE_MAX_RAD_S
+                and -BODY_RATE_MAX_RAD_S <= q <= BODY_RATE_MAX_RAD_S
+                and -BODY_RATE_MAX_RAD_S <= r <= BODY_RATE_MAX_RAD_S):
+            self._invalid("ATTITUDE", "angle or rate out of range")     # damage, not a flip (module docstring)
+            return
         t_us = int(m.time_boot_ms) * 1000
         ev.append(_make_attitude(t_us, (roll, pitch, yaw)))
         if self.body_rates:
@@ -910,8 +930,13 @@ class Codec:
         p, q, r = m.rollspeed, m.pitchspeed, m.yawspeed
         norm = math.sqrt(w * w + x * x + y * y + z * z) \
             if isfinite(w) and isfinite(x) and isfinite(y) and isfinite(z) else float("nan")
-        if not (isfinite(p) and isfinite(q) and isfinite(r) and isfinite(norm) and norm > 0.5):
+        if not (isfinite(p) and isfinite(q) and isfinite(r) and isfinite(norm)):
             self._invalid("ATTITUDE_QUATERNION")
+            return
+        if not (abs(norm - 1.0) <= QUATERNION_NORM_TOL and -BODY_RATE_MAX_RAD_S <= p <= BODY_RATE_MAX_RAD_S
+                and -BODY_RATE_MAX_RAD_S <= q <= BODY_RATE_MAX_RAD_S
+                and -BODY_RATE_MAX_RAD_S <= r <= BODY_RATE_MAX_RAD_S):
+            self._invalid("ATTITUDE_QUATERNION", "not a unit quaternion, or rate out of range")
             return
         t_us = int(m.time_boot_ms) * 1000
         ev.append(_make_attitude(t_us, quaternion_to_euler(w / norm, x / norm, y / norm, z / norm)))

@@ -14,11 +14,7 @@ from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
 
 #: Scenarios that fail because of a companion finding being fixed elsewhere; strict, so a fix flips them.
 #: scenarios that fail today, each with its reason; strict, so the fix flips them (and they stay visible)
-KNOWN: dict = {
-    "blackout-px4": "open regression (since the real-PX4 merge fea3594, passing at 7671663): after a 1.5 s "
-                    "blackout the bundled PX4 vehicle crashes 0.7 s after its own offboard-loss Land "
-                    "(the companion's retried AUTO.LAND did not take first); cause not yet found",
-}
+KNOWN: dict = {}
 
 
 def _params():
@@ -48,6 +44,8 @@ def test_hostile_scenario(scenario):
         assert r.failsafe and "heartbeat" in r.failsafe and r.landed_disarmed, r.line()
     if kinds & {"stop", "blackout"}:
         assert r.failsafe and r.landed_disarmed, r.line()  # a failsafe that lands
+    if "huge" in kinds:  # a huge attitude is damage on the link (rejected, counted), not a flip
+        assert not (r.failsafe or "").startswith("crash") and not r.crashed, r.line()
     if "mode_change" in kinds:
         assert "pilot took over" in (r.failsafe or ""), r.line()  # handed back to the pilot's mode
         assert r.end_mode in ("POSCTL", "LOITER") and not r.crashed

@@ -84,7 +84,7 @@ class FlightCore:
 
             self.estimator = SensorEstimator(cfg.estimator.sensor_ekf, start, yaw0, t0_us)
         else:
-            self.estimator = RawEstimator(start, yaw0, t0_us)
+            self.estimator = RawEstimator(start, yaw0, t0_us, start_measured=origin_ned_m is not None)
         #: what the estimator can do besides estimate(): propagate itself, extrapolate its estimate
         self._predicts = hasattr(self.estimator, "predict_to")
         self._extrapolates = hasattr(self.estimator, "estimate_at")

@@ -14,8 +14,12 @@ from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, Pos
 class RawEstimator:
     """Latest-sample 'estimator' with the same interface as KalmanEstimator."""
 
-    def __init__(self, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0) -> None:
+    def __init__(self, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0,
+                 start_measured: bool = False) -> None:
         self.t_us = t0_us
+        #: the start point is a measured position (a live vehicle's local position on the pad), not the
+        #: profile's: the 'estimate' holds a real position from the first tick
+        self._start_measured = bool(start_measured)
         self.pos = list(start_ned_m)
         self.vel = [0.0, 0.0, 0.0]
         self.euler = (0.0, 0.0, yaw0_rad)
@@ -52,8 +56,10 @@ class RawEstimator:
                 self.pos[2] = d
 
     def converged(self, in_flight: bool) -> bool:
-        """Raw measurements have no convergence: ready once a position and an attitude were seen."""
-        return self._last_pos is not None or in_flight
+        """Raw measurements have no convergence: ready once a position was seen (the measured start point
+        counts: a filter rebuilt on the pad from the newest position must not read as 'not converged' for
+        the few ticks until the next sample is due, which the failsafe lands)."""
+        return self._last_pos is not None or self._start_measured or in_flight
 
     def estimate(self) -> Estimate:
         """The latest raw values as an Estimate."""

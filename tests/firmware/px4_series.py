@@ -35,6 +35,7 @@ def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=()) -> di
                                *VEHICLE, *extra], capture_output=True, text=True, timeout=180, cwd=harness.REPO)
     finally:
         fw.stop()
+    (out_dir / "output.txt").write_text(proc.stdout + proc.stderr)
     s = json.loads((out_dir / "s.json").read_text()) if (out_dir / "s.json").exists() else {}
     s["returncode"] = proc.returncode
     return s

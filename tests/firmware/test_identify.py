@@ -80,9 +80,6 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
     return r
 
 
-@pytest.mark.xfail(strict=True, reason="open regression since the firmware branches were merged (passes on h/identify "
-                   "at be35eb3): on real PX4 SIH the identification flight now ends in the failsafe 'estimator "
-                   "not converged' and lands; cause not found yet")
 def test_identify_px4_sih(px4_build, tmp_path):
     with harness.start_px4(px4_build, tmp_path / "px4") as fw:
         rc, s, out = _identify(tmp_path, fw.url)

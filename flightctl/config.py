@@ -76,6 +76,15 @@ class IdentifiedVehicle:
     imu_hz: float = _f("Hz", "HIGHRES_IMU delivered", 0)
     local_position_hz: float = _f("Hz", "LOCAL_POSITION_NED delivered", 0)
     clock_lag_ms_p50: float = _f("ms", "telemetry clock behind the TIMESYNC clock, median (0 in lockstep)")
+    attitude_tau_s: tuple[float, ...] | None = _f("s", "closed-loop attitude time constant (attitude setpoints), "
+                                                  "roll / pitch (absent: not measured)", 0, 2, length=2,
+                                                  default=None, optional=True)
+    attitude_delay_s: tuple[float, ...] | None = _f("s", "closed-loop attitude dead time, roll / pitch", 0, 1,
+                                                    length=2, default=None, optional=True)
+    attitude_gain: tuple[float, ...] | None = _f("-", "closed-loop attitude steady-state gain, roll / pitch", 0, 5,
+                                                 length=2, default=None, optional=True)
+    attitude_fit_r2: tuple[float, ...] | None = _f("-", "R^2 of the attitude fits, roll / pitch", None, 1, length=2,
+                                                   default=None, optional=True)
 
 
 @dataclass(frozen=True)

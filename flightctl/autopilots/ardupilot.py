@@ -20,7 +20,7 @@ measured on ArduCopter 4.7.0-dev SITL (docs/real-drone.md, ArduPilot section):
   cos(tilt) (ATC_ANGLE_BOOST). The SMC's U1 already is the thrust magnitude for the tilted vehicle, so the
   companion sets ATC_ANGLE_BOOST = 0 (:data:`REQUIRED_PARAMS`). The throttle is linear in thrust:
   ArduPilot inverts its motor thrust curve (MOT_THST_EXPO) itself, so U1 maps linearly through the hover
-  thrust (measured by ``python -m flightctl.autopilots.identify_ardupilot``, else MOT_THST_HOVER).
+  thrust (measured by ``flightctl identify``, else MOT_THST_HOVER).
 * **GUID_OPTIONS bit 3**: thrust is thrust, not a climb rate.
 * **Start.** Motors stay off ARMING_DELAY (2 s) after arming, then spool over MOT_SPOOL_TIME, and only
   with a positive thrust. EXTENDED_SYS_STATE leaves ON_GROUND when the spool-up is complete: the mission

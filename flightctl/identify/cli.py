@@ -187,6 +187,9 @@ def _print_result(res, autopilot: str, firmware: str) -> None:
     for axis, f in res.rate_fits.items():
         print(f"  {axis:5s} rate: tau {f['tau_s'] * 1e3:5.1f} ms, delay {f['delay_s'] * 1e3:5.1f} ms, "
               f"gain {f['gain']:.2f}, R^2 {f['r2']:.2f} ({f['n']} samples)")
+    for axis, f in res.attitude_fits.items():
+        print(f"  {axis:5s} attitude: tau {f['tau_s'] * 1e3:5.1f} ms, delay {f['delay_s'] * 1e3:5.1f} ms, "
+              f"gain {f['gain']:.2f}, R^2 {f['r2']:.2f} ({f['n']} samples)")
     if res.telemetry_hz:
         print("  telemetry [Hz]: " + ", ".join(f"{k} {v:.0f}" for k, v in res.telemetry_hz.items()
                                               if k in ("ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU",

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from flightctl.identify.fit import doublet
 
 AXES = ("roll", "pitch", "yaw")
+#: the attitude doublets' segments (attitude setpoints: the autopilot's own attitude loop answers)
+ATTITUDE_AXES = ("roll_att", "pitch_att")
 #: how far the climb's altitude reference may lead the vehicle [m]
 ALT_LEAD_M = 0.3
 
@@ -44,6 +46,9 @@ class IdentifyPlan:
     rate_half_s: tuple = (0.2, 0.2, 0.3)     # [s]
     rate_count: int = 3
     rest_s: float = 1.2                      # after each doublet [s]
+    attitude_amp_rad: float = 0.07           # attitude doublet height, roll / pitch (4 deg: under the 10 deg limit with the hold's 5) [rad]
+    attitude_half_s: float = 0.5             # [s]
+    attitude_count: int = 2
     max_tilt_deg: float = 10.0
     alt_band_m: float = 0.5                  # |altitude - hover_alt| while holding / exciting [m]
     max_drift_m: float = 2.0                 # horizontal distance from the start [m]
@@ -65,8 +70,8 @@ class IdentifyPlan:
             raise ValueError(f"hover_alt_m must be within [0.3, 5] m, got {self.hover_alt_m!r}")
         if not (0.0 < self.max_tilt_deg <= 30.0):
             raise ValueError(f"max_tilt_deg must be within (0, 30] deg, got {self.max_tilt_deg!r}")
-        if self.thrust_count < 1 or self.rate_count < 1:
-            raise ValueError("thrust_count and rate_count must be >= 1")
+        if self.thrust_count < 1 or self.rate_count < 1 or self.attitude_count < 1:
+            raise ValueError("thrust_count, rate_count and attitude_count must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,8 @@ def schedule(plan: IdentifyPlan) -> tuple:
     tuple of Segment
         'hold' (settle + hold, no excitation), then one segment per doublet: ``thrust_count`` 'thrust'
         doublets (amplitude as a fraction of the hover thrust), then ``rate_count`` each of 'roll',
-        'pitch', 'yaw' (amplitude [rad/s]); each doublet segment is 2 half periods plus the rest.
+        'pitch', 'yaw' (amplitude [rad/s]), then ``attitude_count`` each of 'roll_att', 'pitch_att'
+        (attitude doublets, amplitude [rad]); each doublet segment is 2 half periods plus the rest.
     """
     segs = [Segment("hold", 0.0, plan.settle_s + plan.hold_s)]
     t = segs[0].end_s
@@ -101,6 +107,11 @@ def schedule(plan: IdentifyPlan) -> tuple:
             end = t + 2 * plan.rate_half_s[i] + plan.rest_s
             segs.append(Segment(axis, t, end, plan.rate_amp_rad_s[i], plan.rate_half_s[i]))
             t = end
+    for axis in ATTITUDE_AXES:
+        for _ in range(plan.attitude_count):
+            end = t + 2 * plan.attitude_half_s + plan.rest_s
+            segs.append(Segment(axis, t, end, plan.attitude_amp_rad, plan.attitude_half_s))
+            t = end
     return tuple(segs)
 
 
@@ -111,7 +122,8 @@ def excitation(segments, t_s: float) -> tuple:
     -------
     (name, thrust_frac, rates_rad_s)
         The segment's name ('done' after the last), the thrust doublet as a fraction of hover thrust [-]
-        and the body-rate doublet (p, q, r) FRD [rad/s].
+        and the body-rate doublet (p, q, r) FRD [rad/s]; in an attitude segment the doublet's angle
+        [rad] is the axis's entry of the third element (roll, pitch, 0).
     """
     for s in segments:
         if s.start_s <= t_s < s.end_s:
@@ -120,6 +132,8 @@ def excitation(segments, t_s: float) -> tuple:
             d = doublet(t_s, s.amplitude, s.half_s, s.start_s)
             if s.name == "thrust":
                 return "thrust", d, (0.0, 0.0, 0.0)
+            if s.name in ATTITUDE_AXES:
+                return s.name, 0.0, (d, 0.0, 0.0) if s.name == "roll_att" else (0.0, d, 0.0)
             rates = [0.0, 0.0, 0.0]
             rates[AXES.index(s.name)] = d
             return s.name, 0.0, tuple(rates)
@@ -152,6 +166,10 @@ class HoldState:
     yaw_hold_rad: float | None = None
     abort: str | None = None
     segment: str = ""
+    #: the desired attitude (roll, pitch, yaw) [rad] of this tick: the level hold's, plus an attitude doublet
+    attitude_rad: tuple = (0.0, 0.0, 0.0)
+    #: this tick flies an attitude setpoint (an attitude doublet segment), not the body rates
+    attitude_output: bool = False
     last_t_s: float | None = None
     history: list = field(default_factory=list)    # (t_s, phase) transitions
 
@@ -201,7 +219,9 @@ def hold_step(plan: IdentifyPlan, segments, st: HoldState, t_s: float, m: Measur
     (rates_rad_s, thrust, excitation_name)
         Body-rate setpoint FRD [rad/s] and normalised thrust [-] to send; the excitation segment
         ('' outside the excite phase). After a limit or the schedule's end ``st.phase`` is 'land'
-        (``st.abort`` says why, for a limit) and the commands hold level at the last thrust.
+        (``st.abort`` says why, for a limit) and the commands hold level at the last thrust. In an
+        attitude doublet segment ``st.attitude_output`` is True and ``st.attitude_rad`` (the level hold's
+        desired attitude plus the doublet) is what to send; the rates returned are then not flown.
     """
     dt = 0.0 if st.last_t_s is None else max(0.0, min(t_s - st.last_t_s, 0.1))
     st.last_t_s = t_s
@@ -262,6 +282,11 @@ def hold_step(plan: IdentifyPlan, segments, st: HoldState, t_s: float, m: Measur
         lim = math.radians(plan.max_hold_tilt_deg)
         pitch_d = max(-lim, min(lim, -(an * c + ae * s) / g_m_s2))
         roll_d = max(-lim, min(lim, (-an * s + ae * c) / g_m_s2))
+    st.attitude_output = exc_name in ATTITUDE_AXES
+    if st.attitude_output:
+        roll_d, pitch_d = roll_d + exc_rates[0], pitch_d + exc_rates[1]
+        exc_rates = (0.0, 0.0, 0.0)
+    st.attitude_rad = (roll_d, pitch_d, st.yaw_hold_rad)
     rates = (plan.att_kp_per_s * (roll_d - roll) + exc_rates[0],
              plan.att_kp_per_s * (pitch_d - pitch) + exc_rates[1],
              plan.yaw_kp_per_s * wrap_pi(st.yaw_hold_rad - yaw) + exc_rates[2])

@@ -20,7 +20,7 @@ import numpy as np
 
 from flightctl.control import mapping
 from flightctl.identify import fit
-from flightctl.identify.plan import AXES, HoldState, IdentifyPlan, Measured, hold_step, schedule
+from flightctl.identify.plan import ATTITUDE_AXES, AXES, HoldState, IdentifyPlan, Measured, hold_step, schedule
 from flightctl.mavlink import events as ev
 from flightctl.types import AttitudeSample, ImuSample
 
@@ -44,6 +44,7 @@ class IdentifySource:
         self.imu: list = []          # (t_us, gx, gy, gz, ax, ay, az)
         self.lpos: list = []         # (t_us, n, e, d, vn, ve, vd)
         self.cmd: list = []          # (t_us, p, q, r, thrust, cos_tilt, phase, segment)
+        self.att_cmd: list = []      # (t_us, roll_d, pitch_d) the desired attitude of each tick [rad]
         self.rx_marks: list = []     # (label, newest telemetry t_us, rx_by_type copy)
         self.start_ned = None        # local position when offboard was confirmed (on the ground) [m]
         self.land_sent_s = None
@@ -97,8 +98,12 @@ class IdentifySource:
             roll, pitch = m.euler_rad[0], m.euler_rad[1]
             self.cmd.append((t_us, *rates, thrust, math.cos(roll) * math.cos(pitch), self.state.phase,
                              self.state.segment))
+            self.att_cmd.append((t_us, *self.state.attitude_rad[:2]))
         v = comp.cfg.vehicle
         u1 = thrust / max(self.hover_prior, 1e-3) * v.mass_kg * v.gravity_m_s2
+        if m is not None and self.state.attitude_output and self.state.phase == "excite":
+            # an attitude doublet: the autopilot's own attitude loop flies it (its response is what is fitted)
+            return mapping.attitude_setpoint(self.state.attitude_rad, thrust, t_us, None), (u1, 0.0, 0.0, 0.0)
         return mapping.rates_setpoint(rates, thrust, t_us), (u1, 0.0, 0.0, 0.0)
 
     def _land(self, comp, t_s: float) -> None:
@@ -138,6 +143,7 @@ class IdentifyResult:
     thrust_fit: dict | None = None
     hover_thrust_fit: float | None = None
     rate_fits: dict = field(default_factory=dict)       # axis -> FopdtFit dict
+    attitude_fits: dict = field(default_factory=dict)   # 'roll' / 'pitch' -> FopdtFit dict (attitude setpoints)
     telemetry_hz: dict = field(default_factory=dict)    # message name -> rate delivered
     clock_lag_ms: dict | None = None
     max_tilt_deg: float | None = None
@@ -225,6 +231,22 @@ def analyse(src: IdentifySource, clock_lag_us=(), g_m_s2: float = 9.81) -> Ident
             res.rate_fits[axis] = asdict(fit.fit_fopdt(cmd_t[w], cmd[w, k], imu[wi, 0], imu[wi, 1 + k]))
         except ValueError as exc:
             res.notes.append(f"{axis}: not fitted: {exc}")
+    # attitude responses: the desired angle sent (attitude setpoints) to the autopilot's attitude
+    att_cmd = _arr(src.att_cmd, 3)
+    att_cmd[:, 0] *= 1e-6
+    for k, (axis, segname) in enumerate(zip(("roll", "pitch"), ATTITUDE_AXES)):
+        idx = np.flatnonzero(seg == segname)
+        if not idx.size or not len(att) or len(att_cmd) != len(cmd_t):
+            res.notes.append(f"{axis} attitude: no doublet flown")
+            continue
+        lo, hi = cmd_t[idx[0]] - 0.3, cmd_t[idx[-1]] + 0.3
+        w = (cmd_t >= lo) & (cmd_t <= hi)
+        wa = (att[:, 0] >= lo) & (att[:, 0] <= hi)
+        try:
+            res.attitude_fits[axis] = asdict(fit.fit_fopdt(cmd_t[w], att_cmd[w, 1 + k], att[wa, 0], att[wa, 1 + k],
+                                                           tau_bounds_s=(0.01, 1.0), delay_bounds_s=(0.0, 0.3)))
+        except ValueError as exc:
+            res.notes.append(f"{axis} attitude: not fitted: {exc}")
     # telemetry rates between the excitation's start and the land
     marks = {m[0]: m for m in src.rx_marks}
     if "excite" in marks and "land" in marks and marks["land"][1] and marks["excite"][1]:
@@ -235,7 +257,7 @@ def analyse(src: IdentifySource, clock_lag_us=(), g_m_s2: float = 9.81) -> Ident
                                 if c1.get(k, 0) > c0.get(k, 0)}
     res.clock_lag_ms = fit.percentiles_ms(list(clock_lag_us))
     res.completed = (res.abort is None and res.hover_thrust is not None and res.thrust_fit is not None
-                     and len(res.rate_fits) == 3)
+                     and len(res.rate_fits) == 3 and len(res.attitude_fits) == 2)
     return res
 
 
@@ -271,6 +293,7 @@ def identified_block(res: IdentifyResult, autopilot: str, firmware: str, now_utc
     now_utc = now_utc or datetime.datetime.now(datetime.timezone.utc)
     tf = res.thrust_fit
     rf = [res.rate_fits[a] for a in AXES]
+    af = [res.attitude_fits[a] for a in ("roll", "pitch")]
     hz = res.telemetry_hz
     return {
         "autopilot": autopilot, "firmware": firmware, "date_utc": now_utc.strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -279,6 +302,8 @@ def identified_block(res: IdentifyResult, autopilot: str, firmware: str, now_utc
         "thrust_delay_s": round(tf["delay_s"], 4), "thrust_fit_r2": round(tf["r2"], 3),
         "rate_tau_s": [round(f["tau_s"], 4) for f in rf], "rate_delay_s": [round(f["delay_s"], 4) for f in rf],
         "rate_gain": [round(f["gain"], 3) for f in rf], "rate_fit_r2": [round(f["r2"], 3) for f in rf],
+        "attitude_tau_s": [round(f["tau_s"], 4) for f in af], "attitude_delay_s": [round(f["delay_s"], 4) for f in af],
+        "attitude_gain": [round(f["gain"], 3) for f in af], "attitude_fit_r2": [round(f["r2"], 3) for f in af],
         "attitude_hz": round(hz.get("ATTITUDE", 0.0) + hz.get("ATTITUDE_QUATERNION", 0.0), 1),
         "imu_hz": round(hz.get("HIGHRES_IMU", 0.0), 1), "local_position_hz": round(hz.get("LOCAL_POSITION_NED", 0.0), 1),
         "clock_lag_ms_p50": round(res.clock_lag_ms["p50"], 1) if res.clock_lag_ms else 0.0,
@@ -296,10 +321,12 @@ def rate_tau_for_mapping(ident) -> float:
 def save_records(src: IdentifySource, path) -> None:
     """Write what the flight recorded (the fits' inputs) as a NumPy .npz: att (t_us, roll, pitch, yaw),
     imu (t_us, gyro FRD, accel FRD), lpos (t_us, NED position, NED velocity), cmd (t_us, p, q, r, thrust,
-    cos tilt), cmd_phase and cmd_segment (strings), clock: autopilot microseconds."""
+    cos tilt), att_cmd (t_us, desired roll, pitch), cmd_phase and cmd_segment (strings), clock: autopilot
+    microseconds."""
     from pathlib import Path
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, att=_arr(src.att, 4), imu=_arr(src.imu, 7), lpos=_arr(src.lpos, 7),
+                        att_cmd=_arr(src.att_cmd, 3),
                         cmd=_arr([c[:6] for c in src.cmd], 6), cmd_phase=np.asarray([c[6] for c in src.cmd]),
                         cmd_segment=np.asarray([c[7] for c in src.cmd]))

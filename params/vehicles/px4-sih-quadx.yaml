@@ -8,8 +8,8 @@
 # Q_max = 0.1 N m at 1000 rad/s (only their ratios matter to the controller).
 # The identification block is what `flightctl identify --connect udpin:127.0.0.1:14540` measured on this firmware
 # (hover thrust 0.493 where MPC_THR_HOVER says 0.5; roll/pitch rate loop: 56-58 ms first order plus 32-33 ms dead
-# time, gain 1.10-1.12). python -m flightctl.autopilots.px4_identify measures the same figures a second, independent
-# way (hover 0.485-0.495; 55-65 ms plus 36-40 ms, gain 1.11-1.13; docs/real-drone.md §10).
+# time, gain 1.10-1.12). A second, independent measurement (PX4's own take-off, hover and doublets) gave the same
+# (hover 0.485-0.495; 55-65 ms plus 36-40 ms, gain 1.11-1.13; docs/real-drone.md §11).
 mass_kg: 1.0
 arm_length_m: 0.2
 inertia_kg_m2: [0.025, 0.025, 0.030]

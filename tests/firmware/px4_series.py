@@ -11,7 +11,9 @@ run it alone on the machine, not niced.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -19,6 +21,7 @@ import time
 from pathlib import Path
 
 from tests.firmware import harness
+from tests.firmware.px4_truth import TruthRecorder, estimate_error
 from tests.firmware.test_px4_sih import VEHICLE
 
 
@@ -26,19 +29,53 @@ def _fmt(v, spec=".2f"):
     return "n.s." if v is None else format(v, spec)
 
 
-def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=()) -> dict:
+def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False) -> dict:
     fw = harness.start_px4(build, out_dir / "px4")
+    rec = TruthRecorder(fw.instance) if truth else contextlib.nullcontext()
+    load = os.getloadavg()[0]
     try:
-        time.sleep(settle_s)
-        proc = subprocess.run([sys.executable, "-m", "flightctl", "--connect", fw.url, "--output", output,
-                               "--record", str(out_dir / "flight"), "--json", str(out_dir / "s.json"),
-                               *VEHICLE, *extra], capture_output=True, text=True, timeout=180, cwd=harness.REPO)
+        with rec:
+            time.sleep(settle_s)
+            proc = subprocess.run([sys.executable, "-m", "flightctl", "--connect", fw.url, "--output", output,
+                                   "--record", str(out_dir / "flight"), "--json", str(out_dir / "s.json"),
+                                   *VEHICLE, *extra], capture_output=True, text=True, timeout=180, cwd=harness.REPO)
     finally:
         fw.stop()
     (out_dir / "output.txt").write_text(proc.stdout + proc.stderr)
     s = json.loads((out_dir / "s.json").read_text()) if (out_dir / "s.json").exists() else {}
     s["returncode"] = proc.returncode
+    s["load_1min"] = max(load, os.getloadavg()[0])
+    if truth:
+        s["truth"] = _truth_figures(rec, out_dir / "flight" / "flight.csv")
     return s
+
+
+def _truth_figures(rec: TruthRecorder, csv_path: Path) -> dict:
+    """PX4's estimate against SIH's truth: on the pad before the mission, and in the hover (mission 5-10 s)."""
+    import csv
+
+    try:
+        rows = [r for r in csv.DictReader(open(csv_path)) if r["t_autopilot_us"]]
+    except OSError:
+        return {}
+    t_ap = [(float(r["t_s"]), int(r["t_autopilot_us"]) * 1e-6) for r in rows]
+    t0 = next((b for t, b in t_ap if t >= 0.0), None)
+    hover = [b for t, b in t_ap if 5.0 <= t <= 10.0]
+    if t0 is None or not hover or not rec.lpos:
+        return {}
+    return {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
+            "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1])}
+
+
+def truth_row(i: int, s: dict) -> str:
+    f = s.get("truth") or {}
+    cells = []
+    for where in ("pad", "hover"):
+        e = f.get(where)
+        cells.append("n/a" if not e else " / ".join(f"{e[a]['error_p2p_m']:.2f}" for a in ("north", "east", "up"))
+                     + " (rate " + " / ".join(f"{e[a]['error_rate_max_m_s']:.2f}" for a in ("north", "east", "up"))
+                     + ") noise " + " / ".join(f"{e[a]['noise_std_m'] * 100:.1f}" for a in ("north", "east", "up")))
+    return f"| {i} | {cells[0]} | {cells[1]} |"
 
 
 def row(i: int, s: dict) -> str:
@@ -46,7 +83,8 @@ def row(i: int, s: dict) -> str:
     return (f"| {i} | {s.get('completed')} | {s.get('failsafe') or '-'} | "
             + " / ".join(_fmt(st.get(a)) for a in ("north", "east", "alt")) + " | "
             + " / ".join(_fmt(ov.get(a), ".1f") for a in ("north", "east", "alt")) + " | "
-            + f"{_fmt(s.get('peak_tilt_deg'), '.1f')} | {s.get('link', {}).get('rx_garbage_bytes')} |")
+            + f"{_fmt(s.get('peak_tilt_deg'), '.1f')} | {s.get('link', {}).get('rx_garbage_bytes')} | "
+            + f"{s.get('load_1min', float('nan')):.1f} |")
 
 
 def main(argv=None) -> int:
@@ -55,6 +93,9 @@ def main(argv=None) -> int:
     ap.add_argument("--flights", type=int, default=5)
     ap.add_argument("--settle", type=float, default=8.0, help="wait after 'Ready for takeoff' [s]")
     ap.add_argument("--keep", type=Path, default=None, help="keep each flight's records under this directory")
+    ap.add_argument("--truth", action="store_true",
+                    help="also record SIH's true position on PX4's GCS link and compare PX4's estimate with it")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to flightctl")
     a = ap.parse_args(argv)
     build = harness.find_px4()
     if build is None:
@@ -62,11 +103,20 @@ def main(argv=None) -> int:
         return 2
     base = a.keep or Path(tempfile.mkdtemp(prefix="px4-series-"))
     print(f"| flight ({a.output}) | completed | failsafe | 5 % settle N / E / alt [s] | overshoot N / E / alt [%] "
-          "| peak tilt [deg] | garbage bytes |\n|---|---|---|---|---|---|---|", flush=True)
+          "| peak tilt [deg] | garbage bytes | load (1 min) |\n|---|---|---|---|---|---|---|---|", flush=True)
+    extra = [x for kv in a.set for x in ("--set", kv)]
+    results = []
     for i in range(1, a.flights + 1):
         d = base / f"{a.output}-{i}"
         d.mkdir(parents=True, exist_ok=True)
-        print(row(i, fly_once(build, a.output, a.settle, d)), flush=True)
+        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth))
+        print(row(i, results[-1]), flush=True)
+    if a.truth:
+        print("\nPX4's LOCAL_POSITION_NED minus SIH's truth, N / E / up: peak to peak [m] (largest change [m/s]) "
+              "and the estimate's own noise [cm]\n| flight | on the pad, before the mission | hover, mission 5-10 s |"
+              "\n|---|---|---|")
+        for i, s in enumerate(results, 1):
+            print(truth_row(i, s), flush=True)
     return 0
 
 

@@ -72,11 +72,17 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
         f = r["rate_fits"][axis]
         assert tau_range[0] <= f["tau_s"] <= tau_range[1], (axis, f)
         assert 0.7 <= f["gain"] <= 1.3 and f["r2"] >= 0.6, (axis, f)
+    for axis in ("roll", "pitch"):
+        # attitude setpoints: the autopilot's own attitude loop (PX4 MC_ROLL_P 4 /s, ArduPilot's input shaping)
+        f = r["attitude_fits"][axis]
+        assert 0.05 <= f["tau_s"] + f["delay_s"] <= 0.6, (axis, f)
+        assert 0.7 <= f["gain"] <= 1.3 and f["r2"] >= 0.6, (axis, f)
     for name in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED"):
         assert r["telemetry_hz"].get(name, 0) >= 20, r["telemetry_hz"]
     assert r["clock_lag_ms"] is not None
     ident = load_config(files={"vehicle": out}).vehicle.identification
     assert ident.autopilot == autopilot and ident.firmware != "unknown"
+    assert ident.attitude_tau_s is not None and len(ident.attitude_tau_s) == 2
     return r
 
 

@@ -114,7 +114,8 @@ def test_schedule_order_and_excitation():
     plan = IdentifyPlan()
     segs = schedule(plan)
     names = [s.name for s in segs]
-    assert names == ["hold"] + ["thrust"] * 3 + ["roll"] * 3 + ["pitch"] * 3 + ["yaw"] * 3
+    assert names == (["hold"] + ["thrust"] * 3 + ["roll"] * 3 + ["pitch"] * 3 + ["yaw"] * 3
+                     + ["roll_att"] * 2 + ["pitch_att"] * 2)
     assert all(a.end_s == pytest.approx(b.start_s) for a, b in zip(segs, segs[1:]))
     roll0 = segs[4]
     name, dthr, rates = excitation(segs, roll0.start_s + 0.01)
@@ -122,6 +123,24 @@ def test_schedule_order_and_excitation():
     name, _, rates = excitation(segs, roll0.start_s + plan.rate_half_s[0] + 0.01)
     assert rates == (-0.5, 0.0, 0.0)
     assert excitation(segs, segs[-1].end_s + 0.1)[0] == "done"
+    pitch_att = segs[names.index("pitch_att")]
+    name, dthr, angles = excitation(segs, pitch_att.start_s + 0.01)
+    assert name == "pitch_att" and dthr == 0.0 and angles == (0.0, plan.attitude_amp_rad, 0.0)
+
+
+def test_an_attitude_doublet_is_flown_as_an_attitude_setpoint_on_the_level_hold():
+    plan = IdentifyPlan()
+    segs = schedule(plan)
+    roll_att = next(s for s in segs if s.name == "roll_att")
+    st = HoldState(phase="excite", t_phase_s=0.0, alt_ref_m=1.5)
+    m = Measured((0.0, 0.0, -1.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.3))
+    hold_step(plan, segs, st, 1.0, m, 0.5)
+    assert not st.attitude_output and st.attitude_rad == pytest.approx((0.0, 0.0, 0.3))
+    rates, _, name = hold_step(plan, segs, st, roll_att.start_s + 0.01, m, 0.5)
+    assert name == "roll_att" and st.attitude_output
+    assert st.attitude_rad == pytest.approx((plan.attitude_amp_rad, 0.0, 0.3))
+    hold_step(plan, segs, st, roll_att.start_s + plan.attitude_half_s + 0.01, m, 0.5)
+    assert st.attitude_rad[0] == pytest.approx(-plan.attitude_amp_rad)
 
 
 def _m(alt=1.5, roll_deg=0.0, north=0.0, climb=0.0):

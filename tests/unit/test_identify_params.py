@@ -16,6 +16,8 @@ def _result():
     r = IdentifyResult(completed=True, hover_thrust=0.41, hover_thrust_fit=0.415,
                        thrust_fit={**FITS, "gain": 23.0, "tau_s": 0.01, "delay_s": 0.0},
                        rate_fits={"roll": {**FITS, "tau_s": 0.08}, "pitch": {**FITS, "tau_s": 0.12}, "yaw": FITS},
+                       attitude_fits={"roll": {**FITS, "tau_s": 0.15, "delay_s": 0.045},
+                                      "pitch": {**FITS, "tau_s": 0.16, "delay_s": 0.04}},
                        telemetry_hz={"ATTITUDE": 124.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 124.0,
                                      "LOCAL_POSITION_NED": 50.0}, clock_lag_ms={"p10": 1.0, "p50": 47.0, "p90": 90.0})
     return r
@@ -38,6 +40,7 @@ def test_an_identified_block_loads_and_gives_the_flight_its_figures(tmp_path):
     cfg = load_config(files={"vehicle": _write(tmp_path, identified_block(_result(), "PX4", "1.17.0 alpha"))})
     i = cfg.vehicle.identification
     assert i.autopilot == "PX4" and i.hover_thrust == 0.41 and i.rate_tau_s == (0.08, 0.12, 0.1)
+    assert i.attitude_tau_s == (0.15, 0.16) and i.attitude_delay_s == (0.045, 0.04)
     assert i.attitude_hz == 174.0 and i.clock_lag_ms_p50 == 47.0
     assert rate_tau_for_mapping(i) == pytest.approx(0.10 + 0.02)     # tau + delay, roll and pitch
     assert i.date_utc.endswith("Z")
@@ -53,6 +56,14 @@ def test_a_bad_identified_block_is_refused(tmp_path, key, value, expect):
     block[key] = value
     with pytest.raises(ConfigError, match=expect):
         load_config(files={"vehicle": _write(tmp_path, block)})
+
+
+def test_a_block_written_before_the_attitude_fit_still_loads(tmp_path):
+    block = identified_block(_result(), "PX4", "x")
+    for k in ("attitude_tau_s", "attitude_delay_s", "attitude_gain", "attitude_fit_r2"):
+        del block[k]
+    i = load_config(files={"vehicle": _write(tmp_path, block)}).vehicle.identification
+    assert i.attitude_tau_s is None and i.rate_tau_s == (0.08, 0.12, 0.1)
 
 
 def test_an_identified_block_needs_all_its_keys(tmp_path):

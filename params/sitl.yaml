@@ -32,9 +32,9 @@ position_loop:                     # Hold, Land, Takeoff, RTL, POSCTL/ALTCTL (Ar
   min_thrust: 0.12                 # MPC_THR_MIN, normalised [-]
 px4:
   com_of_loss_t_s: 1.0             # COM_OF_LOSS_T: offboard stream loss timeout [s]
-  com_obl_rc_act: 4                # COM_OBL_RC_ACT: 0 Position 1 Altitude 2 Stabilized 3 Return 4 Land 5 Hold 6 Terminate 7 Disarm
+  com_obl_rc_act: 0                # COM_OBL_RC_ACT (PX4 default 0; without RC 0, 1, 2 end in Return): 0 Position 1 Altitude 2 Stabilized 3 Return 4 Land 5 Hold 6 Terminate 7 Disarm
   offboard_min_rate_hz: 2.0        # a gap longer than 1/rate breaks the offboard stream [Hz]
-  offboard_min_stream_s: 1.0       # OFFBOARD is accepted once the stream has run longer than this [s]
+  offboard_min_stream_s: 0.0       # extra: OFFBOARD only once the stream has run this long (PX4: 0, one recent setpoint) [s]
   com_disarm_land_s: 2.0           # COM_DISARM_LAND: auto-disarm after landing [s]
   com_disarm_prflt_s: 10.0         # COM_DISARM_PRFLT: auto-disarm when no takeoff follows arming [s]
   mis_takeoff_alt_m: 2.5           # MIS_TAKEOFF_ALT [m]

@@ -37,6 +37,7 @@ from sitl.apparams import ParamStore
 from sitl.loops import (PositionController, RigidBodyModel, attitude_rate_setpoint, gyro_yaw_limit_nm, quat_yaw,
                         rate_loop_torque_nm, thrust_vector_attitude, vertical_thrust)
 from sitl.mixer import Mixer, MixResult
+from sitl import px4_rules
 from sitl.modes import PX4_FAILSAFE_MODES, Behaviour, ModeSpec, Personality, find_mode
 
 __all__ = [
@@ -194,7 +195,7 @@ class Autopilot:
         self._dt_rate = self._n_rate / physics_rate_hz
         self._dt_pos = self._n_pos / physics_rate_hz
         self._offboard_gap_us = int(round(1e6 / sitl_cfg.px4.offboard_min_rate_hz))
-        self._offboard_min_us = int(round(sitl_cfg.px4.offboard_min_stream_s * 1e6))
+        self._offboard_min_s = sitl_cfg.px4.offboard_min_stream_s
         self.pos_ctrl = PositionController(pl.pos_gain_xy_per_s, pl.pos_gain_z_per_s, pl.vel_gain_xy_per_s,
                                            pl.vel_gain_z_per_s, pl.vel_int_xy_per_s2, pl.vel_int_z_per_s2)
         self.mode: ModeSpec = find_mode(personality, "AUTO.LOITER" if self._px4 else "STABILIZE")
@@ -213,6 +214,7 @@ class Autopilot:
         self.stream = _Stream()
         self._ext: _External | None = None
         self._guided_timed_out = False
+        self._px4_after_disarm = "AUTO.LOITER"  # PX4: the mode it returns to after a disarm (sitl.px4_rules)
         self._x = [0.0] * 12
         self._omega_r = 0.0
         self._t_us = 0
@@ -280,15 +282,19 @@ class Autopilot:
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: CRITICAL (5) in failsafe, ACTIVE (4) armed, STANDBY (3) otherwise."""
+        """MAV_STATE: CRITICAL (5) in failsafe, ACTIVE (4) armed, STANDBY (3) otherwise (PX4: UNINIT (0) while
+        arming would be refused)."""
+        if self._px4:
+            return px4_rules.system_status(self.armed, self.failsafe, "" if self.armed else self.prearm_failure())
         if self.failsafe:
             return 5
         return 4 if self.armed else 3
 
     @property
     def offboard_available(self) -> bool:
-        """PX4: the setpoint stream is alive and has run long enough for OFFBOARD."""
-        return self.stream.available(self._t_us, self._offboard_gap_us, self._offboard_min_us)
+        """PX4: OFFBOARD can run (the last setpoint is younger than COM_OF_LOSS_T; sitl.px4_rules)."""
+        return px4_rules.offboard_available(self._t_us, self.stream.last_us, self.params["of_loss_timeout_s"],
+                                            self.stream.first_us, self._offboard_min_s)
 
     @property
     def external_setpoint(self):
@@ -362,6 +368,8 @@ class Autopilot:
         self._u = (0.0, 0.0, 0.0, 0.0)
         self.pos_ctrl.reset()
         self._say(Severity.INFO, text)
+        if self._px4 and not self.terminated and self.mode.name != self._px4_after_disarm:
+            self._switch(find_mode(self.personality, self._px4_after_disarm))
 
     def prearm_failure(self) -> str:
         """Why arming (without force) would be refused now; "" if the pre-arm checks pass."""
@@ -379,20 +387,34 @@ class Autopilot:
             return f"{self.mode.name} mode does not allow arming"
         if self._px4 and self.mode.behaviour is Behaviour.EXTERNAL and not self.offboard_available:
             return "offboard setpoints not streaming"
+        if self._px4:
+            return px4_rules.mode_arming_failure(self.mode.name)
         return ""
 
     def set_mode(self, spec: ModeSpec, t_us: int) -> CommandResult:
         """Switch to a mode at the user's request (DO_SET_MODE, SET_MODE); clears an active failsafe."""
         self._t_us = t_us
-        if self._px4 and spec.behaviour is Behaviour.EXTERNAL and not self.offboard_available:
-            self._say(Severity.CRITICAL, "Switching to Offboard is currently not available")
-            return self._reject("no offboard setpoint stream (>= 2 Hz for > 1 s) yet")
+        if self._px4:
+            why = self._px4_cannot_run(spec)
+            if not px4_rules.mode_change_allowed(self.armed, not why):
+                if spec.behaviour is Behaviour.EXTERNAL:
+                    self._say(Severity.CRITICAL, "Switching to Offboard is currently not available")
+                return self._reject(why)
+            if px4_rules.mode_after_disarm_candidate(spec.name, spec.arming_allowed):
+                self._px4_after_disarm = spec.name
         if self.terminated and spec.behaviour is not Behaviour.LAND:
             return self._reject("flight termination active")
         self.failsafe = False
         self._takeoff_alt_m = None
         self._switch(spec)
         return _ACCEPTED
+
+    def _px4_cannot_run(self, spec: ModeSpec) -> str:
+        """PX4: why a mode cannot run now ("" if it can): OFFBOARD needs a recent setpoint, pilot modes manual
+        control, AUTO.MISSION a mission (sitl.px4_rules)."""
+        if spec.behaviour is Behaviour.EXTERNAL and not self.offboard_available:
+            return f"no offboard setpoint within COM_OF_LOSS_T ({self.params['of_loss_timeout_s']:g} s)"
+        return px4_rules.mode_arming_failure(spec.name)
 
     def _switch(self, spec: ModeSpec) -> None:
         """Enter a mode. PX4 keeps the last offboard setpoint (the stream); ArduPilot starts GUIDED afresh."""
@@ -746,12 +768,10 @@ class Autopilot:
         if self._px4:
             if self.stream.age_us(t_us) <= self.params["of_loss_timeout_s"] * 1e6:
                 return
-            if not self.armed:
-                self._switch(find_mode(self.personality, "AUTO.LOITER"))
-                self._say(Severity.INFO, "Offboard setpoints lost, switching to Hold")
+            if not self.armed:  # PX4 takes no failsafe action while disarmed: it stays in OFFBOARD
                 return
             action = int(self.params["of_loss_action"])
-            name = PX4_FAILSAFE_MODES.get(action)
+            name = px4_rules.offboard_loss_mode(action) if action in PX4_FAILSAFE_MODES else None
             self.failsafe = True
             if name is None:
                 label = "Terminate" if action == 6 else "Disarm"
@@ -792,7 +812,13 @@ class Autopilot:
             self._target = [x[0], x[1], None]
         elif b is Behaviour.RTL:
             self._rtl_phase = "climb"
-            self._target = [x[0], x[1], min(x[2], self.home_ned_m[2] - self.params["rtl_alt_m"])]
+            home = self.home_ned_m
+            if self._px4:  # PX4's return-altitude cone: near home it returns at its altitude
+                up = px4_rules.rtl_return_alt_m(math.hypot(x[0] - home[0], x[1] - home[1]), home[2] - x[2],
+                                                self.params["rtl_alt_m"])
+                self._target = [x[0], x[1], home[2] - up]
+            else:
+                self._target = [x[0], x[1], min(x[2], home[2] - self.params["rtl_alt_m"])]
         else:
             self._target = [None, None, None]
 

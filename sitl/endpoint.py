@@ -45,6 +45,7 @@ from types import SimpleNamespace
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl import px4_rules
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
@@ -433,6 +434,14 @@ class VehicleEndpoint:
         return self._command(msg.command, p, msg, now_us)
 
     def _on_command_int(self, msg, now_us: int) -> list:
+        if self.px4 and not px4_rules.command_int_frame_ok(msg.frame):
+            # PX4 executes COMMAND_INT in the GLOBAL_INT frame only; any other frame is refused, not executed
+            self.counters.commands += 1
+            src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+            res = px4_rules.MAV_RESULT_UNSUPPORTED_MAV_FRAME
+            self.mav.send(self.mav.command_ack_encode(msg.command, res, 0, 0, src_sys, src_comp))
+            return [CommandEvent(msg.command, res, f"frame {msg.frame} unsupported (PX4: GLOBAL_INT only)",
+                                 src_sys, src_comp)]
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         return self._command(msg.command, p, msg, now_us)
 
@@ -515,6 +524,10 @@ class VehicleEndpoint:
         iv = int(interval_f)
         if iv > 2 ** 31 - 1:
             return MavResult.DENIED, "interval too long (int32 microseconds)", ()
+        if self.px4:
+            if msg_id == 0 and not px4_rules.heartbeat_interval_settable():
+                return MavResult.FAILED, "HEARTBEAT is a constant-rate stream", ()
+            iv = px4_rules.stream_interval_us(iv)
         if iv == 0:
             self._iv[msg_id] = self._default_iv[msg_id]
         elif iv < 0:
@@ -659,7 +672,10 @@ class VehicleEndpoint:
         self.mav.send(self.mav.timesync_encode(0, now_us * 1000))
 
     def statustext(self, ev: StatusText) -> None:
-        """Queue a STATUSTEXT (split into 50-character chunks with an id when longer)."""
+        """Queue a STATUSTEXT (split into 50-character chunks with an id when longer). PX4 sends it only on a link
+        where a ground station's heartbeat was heard (:func:`sitl.px4_rules.statustext_allowed`)."""
+        if self.px4 and not px4_rules.statustext_allowed(p.mav_type for p in self.peers.values()):
+            return
         text = ev.text.encode("ascii", errors="replace")
         if len(text) <= 50:
             self.mav.send(self.mav.statustext_encode(ev.severity, text, 0, 0))

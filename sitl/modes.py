@@ -8,10 +8,12 @@ TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
 ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ALT_HOLD 2, AUTO 3,
 GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
 
-Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. Modes that need a
-pilot (PX4 MANUAL, ACRO; ArduPilot ACRO ...) or a mission (AUTO.MISSION, ArduPilot AUTO) are not emulated:
-a request for them is refused (MAV_RESULT_DENIED). Modes that PX4 only offers with RC (POSCTL, ALTCTL,
-STABILIZED; ArduPilot STABILIZE, ALT_HOLD, LOITER) behave as if the sticks were centred.
+Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. ArduPilot modes that
+need a pilot (ACRO ...) or a mission (AUTO) are not emulated: a request for them is refused (MAV_RESULT_DENIED);
+ArduPilot's STABILIZE, ALT_HOLD and LOITER behave as if the sticks were centred. PX4 accepts every mode while
+disarmed, including MANUAL, ACRO and AUTO.MISSION, but a mode that needs manual control (MANUAL, ACRO, STABILIZED,
+ALTCTL, POSCTL) or a mission cannot run here: arming in it, or switching to it armed, is refused
+(:mod:`sitl.px4_rules`).
 """
 
 from __future__ import annotations
@@ -103,11 +105,15 @@ def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
 
 
 PX4_MODES: tuple[ModeSpec, ...] = (
+    # MANUAL, ACRO (manual control) and AUTO.MISSION (a mission) can be selected disarmed but never run here
+    # (sitl.px4_rules); their behaviour only matters after a forced arm.
+    ModeSpec("MANUAL", px4_custom_mode(1), Behaviour.LEVEL, True, _PX4_MANUAL_FLAGS),
     ModeSpec("ALTCTL", px4_custom_mode(2), Behaviour.ALT_HOLD, True, _PX4_MANUAL_FLAGS),
-    ModeSpec("POSCTL", px4_custom_mode(3), Behaviour.POS_HOLD, True,
-             _PX4_MANUAL_FLAGS | MAV_MODE_FLAG_GUIDED_ENABLED),
+    ModeSpec("POSCTL", px4_custom_mode(3), Behaviour.POS_HOLD, True, _PX4_MANUAL_FLAGS),
     ModeSpec("AUTO.TAKEOFF", px4_custom_mode(4, 2), Behaviour.TAKEOFF, True, _PX4_AUTO_FLAGS),
     ModeSpec("AUTO.LOITER", px4_custom_mode(4, 3), Behaviour.POS_HOLD, True, _PX4_AUTO_FLAGS),
+    ModeSpec("AUTO.MISSION", px4_custom_mode(4, 4), Behaviour.POS_HOLD, True, _PX4_AUTO_FLAGS),
+    ModeSpec("ACRO", px4_custom_mode(5), Behaviour.LEVEL, True, MAV_MODE_FLAG_MANUAL_INPUT_ENABLED),
     ModeSpec("AUTO.RTL", px4_custom_mode(4, 5), Behaviour.RTL, False, _PX4_AUTO_FLAGS),
     ModeSpec("AUTO.LAND", px4_custom_mode(4, 6), Behaviour.LAND, False, _PX4_AUTO_FLAGS),
     ModeSpec("OFFBOARD", px4_custom_mode(6), Behaviour.EXTERNAL, True, _PX4_AUTO_FLAGS),
@@ -127,7 +133,8 @@ ARDUPILOT_MODES: tuple[ModeSpec, ...] = (
     ModeSpec("GUIDED_NOGPS", 20, Behaviour.EXTERNAL, True, _AP_BASE, idle_behaviour=Behaviour.ALT_HOLD),
 )
 
-#: PX4 COM_OBL_RC_ACT value -> failsafe mode name (None: 6 Terminate and 7 Disarm stop the motors).
+#: PX4 COM_OBL_RC_ACT value -> the mode it asks for (None: 6 Terminate and 7 Disarm stop the motors); without manual
+#: control 0, 1 and 2 end in AUTO.RTL (sitl.px4_rules.offboard_loss_mode).
 PX4_FAILSAFE_MODES: dict[int, str | None] = {
     0: "POSCTL", 1: "ALTCTL", 2: "STABILIZED", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER", 6: None, 7: None,
 }

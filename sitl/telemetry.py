@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from flightctl.frames import euler_to_quaternion, rotation_body_to_ned
+from sitl import px4_rules
 
 __all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "MSG_GPS_RAW_INT", "MSG_VFR_HUD",
            "ARDUPILOT_STREAM_GROUPS", "ARDUPILOT_ON_REQUEST", "EARTH_RADIUS_M",
@@ -367,7 +368,7 @@ def encode_autopilot_version(vehicle, mav):
     px4 = vehicle.personality.value == "px4"
     caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
     if px4:
-        caps |= _CAP_SET_ACTUATOR_TARGET | _CAP_PARAM_ENCODE_BYTEWISE
+        caps = px4_rules.CAPABILITIES
         version = (1 << 24) | (13 << 16) | (3 << 8) | 255
     else:
         caps |= _CAP_PARAM_ENCODE_C_CAST

@@ -70,8 +70,8 @@ def test_px4_custom_mode_encoding_matches_px4():
     assert px4_mode_from_command(4, 3).name == "AUTO.LOITER"
     assert px4_mode_from_command(6, 0).name == "OFFBOARD"
     assert px4_mode_from_command(3, 7).name == "POSCTL"  # sub mode ignored outside AUTO
-    assert px4_mode_from_command(1, 0) is None  # MANUAL needs a pilot: not emulated
-    assert px4_mode_from_command(4, 4) is None  # AUTO.MISSION: not emulated
+    assert px4_mode_from_command(1, 0).name == "MANUAL"  # selectable (disarmed); cannot run without RC
+    assert px4_mode_from_command(4, 4).name == "AUTO.MISSION"  # selectable; cannot run without a mission
     assert px4_mode_from_command(float("nan"), 0) is None
 
 
@@ -146,35 +146,79 @@ def test_auto_disarm_when_no_takeoff_follows_arming():
 
 
 # ------------------------------------------------------------------------------------------------ offboard
-def test_offboard_needs_a_stream_of_2hz_for_more_than_1s():
+def test_offboard_is_accepted_armed_as_soon_as_one_setpoint_is_recent():
+    """PX4's offboard check: one setpoint younger than COM_OF_LOSS_T is enough (MAVSDK's examples send one
+    set_attitude, then start()); the old imitation wanted more than 1 s of stream."""
     v = SimVehicle(config())
     ap = v.autopilot
     off = px4_mode("OFFBOARD")
-    assert ap.set_mode(off, v.t_us).result is MavResult.TEMPORARILY_REJECTED  # no stream at all
-    run(v, 0.9, att(0.3))  # 200 Hz, but only 0.9 s
-    assert ap.set_mode(off, v.t_us).result is MavResult.TEMPORARILY_REJECTED
-    run(v, 0.2, att(0.3))
+    assert ap.arm(v.t_us).accepted  # in Hold
+    assert ap.set_mode(off, v.t_us).result is MavResult.TEMPORARILY_REJECTED  # no setpoint at all
+    att(0.3)(v)                     # one setpoint, no stream
     assert ap.set_mode(off, v.t_us).accepted and ap.mode.name == "OFFBOARD"
 
 
-def test_offboard_stream_slower_than_2hz_never_qualifies():
+def test_offboard_setpoint_older_than_com_of_loss_t_does_not_count():
+    v = SimVehicle(config("sitl.px4.com_disarm_prflt_s=0"))
+    ap = v.autopilot
+    assert ap.arm(v.t_us).accepted
+    att(0.3)(v)
+    run(v, 1.01)                    # COM_OF_LOSS_T = 1 s
+    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).result is MavResult.TEMPORARILY_REJECTED
+    v.params.set("of_loss_timeout_s", 2.0)  # the live parameter decides
+    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).accepted
+
+
+def test_offboard_min_stream_is_an_optional_stricter_rule_and_inclusive():
+    v = SimVehicle(config("sitl.px4.offboard_min_stream_s=0.5"))
+    ap = v.autopilot
+    assert ap.arm(v.t_us).accepted
+    run(v, 0.495, att(0.3))         # setpoints at 0 .. 0.49 s
+    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).result is MavResult.TEMPORARILY_REJECTED
+    run(v, 0.01, att(0.3))          # the stream has run exactly 0.5 s at the last setpoint + one period
+    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).accepted
+
+
+def test_px4_accepts_any_mode_disarmed_but_arms_only_where_the_mode_can_run():
     v = SimVehicle(config())
     ap = v.autopilot
-    for _ in range(5):  # one setpoint every 0.6 s for 3 s: each gap breaks the stream
-        att(0.3)(v)
-        run(v, 0.6)
-    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).result is MavResult.TEMPORARILY_REJECTED
+    for name in ("MANUAL", "ACRO", "AUTO.MISSION", "POSCTL", "STABILIZED", "ALTCTL", "OFFBOARD"):
+        assert ap.set_mode(px4_mode(name), v.t_us).accepted, name   # disarmed: every mode change is accepted
+        r = ap.arm(v.t_us)
+        assert r.result is MavResult.TEMPORARILY_REJECTED and not ap.armed, name
+    assert ap.mode.name == "OFFBOARD"  # disarmed, no setpoint: no failsafe moves it
+    run(v, 1.5)
+    assert ap.mode.name == "OFFBOARD"
+    assert ap.set_mode(px4_mode("AUTO.LOITER"), v.t_us).accepted and ap.arm(v.t_us).accepted
+    for name in ("POSCTL", "MANUAL", "AUTO.MISSION", "OFFBOARD"):  # armed: only modes that can run now
+        assert ap.set_mode(px4_mode(name), v.t_us).result is MavResult.TEMPORARILY_REJECTED, name
+    assert ap.mode.name == "AUTO.LOITER"
+
+
+def test_px4_returns_to_the_mode_last_asked_for_after_a_disarm():
+    v = SimVehicle(config("sitl.px4.com_disarm_prflt_s=0.5"))
+    ap = v.autopilot
+    assert ap.arm(v.t_us).accepted
+    assert ap.set_mode(px4_mode("AUTO.LAND"), v.t_us).accepted
+    run(v, 0.6)
+    assert not ap.armed and ap.mode.name == "AUTO.LOITER"  # not AUTO.LAND (which would refuse to arm)
+    att(0.3)(v)
+    assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).accepted and ap.arm(v.t_us).accepted
+    assert ap.land(v.t_us).accepted
+    run(v, 0.6)
+    assert not ap.armed and ap.mode.name == "OFFBOARD"
 
 
 def test_setpoint_without_thrust_is_no_proof_of_life():
     v = SimVehicle(config())
     ap = v.autopilot
+    assert ap.arm(v.t_us).accepted
     run(v, 1.5, att(0.3, mask=7 | 64))  # thrust ignored
     assert ap.set_mode(px4_mode("OFFBOARD"), v.t_us).result is MavResult.TEMPORARILY_REJECTED
 
 
-@pytest.mark.parametrize("action, mode", [(4, "AUTO.LAND"), (5, "AUTO.LOITER"), (0, "POSCTL"), (1, "ALTCTL"),
-                                          (3, "AUTO.RTL")])
+@pytest.mark.parametrize("action, mode", [(4, "AUTO.LAND"), (5, "AUTO.LOITER"), (0, "AUTO.RTL"), (1, "AUTO.RTL"),
+                                          (2, "AUTO.RTL"), (3, "AUTO.RTL")])  # 0-2 need RC: Return without
 def test_offboard_loss_runs_com_obl_rc_act(action, mode):
     v = airborne(f"sitl.px4.com_obl_rc_act={action}", "sitl.px4.com_of_loss_t_s=0.5")
     ap = v.autopilot
@@ -198,14 +242,19 @@ def test_offboard_loss_terminate_or_disarm_stops_motors(action):
         assert "flight termination" in ap.arm(v.t_us).reason
 
 
-def test_offboard_loss_failsafe_lands_and_disarms():
+def test_offboard_loss_failsafe_returns_lands_at_home_and_disarms():
+    """PX4's default (COM_OBL_RC_ACT 0, no RC): Return. Above home, inside the return cone, it does not climb
+    to RTL_RETURN_ALT: it lands where it took off."""
     v = airborne(alt_m=3.0)
     ap = v.autopilot
     run(v, 1.05)
-    assert ap.mode.name == "AUTO.LAND" and ap.landed_state is LandedState.LANDING
-    run(v, 15.0, stop=lambda v: not v.autopilot.armed)
+    assert ap.mode.name == "AUTO.RTL" and ap.failsafe
+    top = [0.0]
+    run(v, 20.0, setpoint=lambda v: top.__setitem__(0, max(top[0], -v.dyn.x[2])),
+        stop=lambda v: not v.autopilot.armed)
+    assert top[0] < 3.3
     assert not ap.armed and ap.landed and ap.landed_state is LandedState.ON_GROUND
-    assert abs(v.dyn.x[2]) < 1e-9
+    assert abs(v.dyn.x[2]) < 1e-9 and math.hypot(v.dyn.x[0], v.dyn.x[1]) < 0.5
     texts = events(v)
     assert texts.index("Landing detected") < texts.index("Disarmed by landing")
 

@@ -47,6 +47,11 @@ class Harness:
             msgs += self.out()
         return msgs
 
+    def gcs_heartbeat(self) -> None:
+        """Announce the client as a ground station (PX4 sends STATUSTEXT only to such a link)."""
+        self.peer.mav.heartbeat_send(6, 8, 0, 0, 4)
+        self.feed()
+
     def command(self, cmd: int, *params: float, target=(1, 1)):
         p = list(params) + [0.0] * (7 - len(params))
         self.peer.mav.command_long_send(target[0], target[1], cmd, 0, *p)
@@ -110,7 +115,7 @@ def test_every_supported_command_long_and_int_is_acknowledged():
         assert (acks[0].target_system, acks[0].target_component) == (255, 190)
     for cmd, params in [(176, (1, 4, 3)), (512, (245,)), (511, (31, -1))]:
         p = list(params) + [0.0] * (4 - len(params))
-        h.peer.mav.command_int_send(1, 1, 0, cmd, 0, 0, *p[:4], 0, 0, 0.0)
+        h.peer.mav.command_int_send(1, 1, 5, cmd, 0, 0, *p[:4], 0, 0, 0.0)  # PX4: GLOBAL_INT frame only
         _, out = h.feed()
         acks = of(out, ACK)
         assert len(acks) == 1 and acks[0].command == cmd and acks[0].result == 0
@@ -122,7 +127,7 @@ def test_unsupported_command_gets_unsupported(cmd):
     h = Harness()
     _, out = h.command(cmd, 1)
     assert [(a.command, a.result) for a in of(out, ACK)] == [(cmd, 3)]
-    h.peer.mav.command_int_send(1, 1, 0, cmd, 0, 0, 1, 0, 0, 0, 0, 0, 0.0)
+    h.peer.mav.command_int_send(1, 1, 5, cmd, 0, 0, 1, 0, 0, 0, 0, 0, 0.0)
     _, out = h.feed()
     assert [(a.command, a.result) for a in of(out, ACK)] == [(cmd, 3)]
 
@@ -131,13 +136,14 @@ def test_invalid_parameters_are_denied():
     h = Harness()
     assert of(h.command(400, 3)[1], ACK)[0].result == 2
     assert of(h.command(176, 0, 4, 3)[1], ACK)[0].result == 2  # no custom-mode flag
-    assert of(h.command(176, 1, 1, 0)[1], ACK)[0].result == 2  # MANUAL not emulated
+    assert of(h.command(176, 1, 4, 9)[1], ACK)[0].result == 2  # AUTO.PRECLAND not emulated
     assert of(h.command(512, 99999)[1], ACK)[0].result == 2
     assert of(h.command(511, 999, 1000)[1], ACK)[0].result == 2
 
 
-def test_offboard_mode_before_streaming_is_temporarily_rejected():
+def test_offboard_mode_before_streaming_is_temporarily_rejected_when_armed():
     h = Harness()
+    assert of(h.command(400, 1)[1], ACK)[0].result == 0  # armed in Hold
     ack = of(h.command(176, 1, 6)[1], ACK)[0]
     assert ack.result == 1  # MAV_RESULT_TEMPORARILY_REJECTED
     assert h.v.autopilot.mode.name == "AUTO.LOITER"
@@ -148,7 +154,8 @@ def test_request_message_sends_ack_then_autopilot_version():
     _, out = h.command(512, 148)
     assert [m.get_type() for m in out] == [ACK, "AUTOPILOT_VERSION"]
     av = out[1]
-    assert av.capabilities & 8192 and av.capabilities & 4096 and av.capabilities & 128 and av.capabilities & 1024
+    # MAVLINK2 8192, PARAM_ENCODE_BYTEWISE 16, SET_ATTITUDE_TARGET 64; not the reserved bit 1024
+    assert av.capabilities & 8192 and av.capabilities & 16 and av.capabilities & 64 and not av.capabilities & 1024
     assert av.flight_sw_version >> 24 == 1
     _, out = h.command(520, 1)
     assert [m.get_type() for m in out] == [ACK, "AUTOPILOT_VERSION"]
@@ -205,7 +212,7 @@ def test_param_list_read_and_set():
     hover = values[names.index("MPC_THR_HOVER")]
     assert hover.param_value == pytest.approx(h.cfg.vehicle.mass_kg * 9.81 / h.cfg.vehicle.u1_max_n, rel=1e-6)
     act = values[names.index("COM_OBL_RC_ACT")]
-    assert act.param_type == 6 and act.param_value == px4_int(4)  # PX4 packs int32 bytewise
+    assert act.param_type == 6 and act.param_value == px4_int(0)  # PX4 packs int32 bytewise; its default 0
     h.peer.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
     _, out = h.feed()
     assert of(out, "PARAM_VALUE")[0].param_value == 1.0
@@ -219,10 +226,11 @@ def test_param_list_read_and_set():
 
 def test_param_set_out_of_range_or_read_only_replies_with_the_unchanged_value():
     h = Harness()
+    h.gcs_heartbeat()
     h.peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", px4_int(42), 6)
     h.peer.mav.param_set_send(1, 1, b"MAV_SYS_ID", px4_int(7), 6)
     ev, out = h.feed()
-    assert [m.param_value for m in of(out, "PARAM_VALUE")] == [px4_int(4), px4_int(1)]
+    assert [m.param_value for m in of(out, "PARAM_VALUE")] == [px4_int(0), px4_int(1)]
     assert not any(e.accepted for e in ev) and h.ep.counters.rejected_param_sets == 2
     assert of(out, "STATUSTEXT")
     h.peer.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, 9)
@@ -410,6 +418,7 @@ def test_global_position_is_about_the_configured_home():
 
 def test_sys_status_health_bits_follow_sensor_dropouts():
     h = Harness("sitl.faults.sensor_dropout_prob=1.0")
+    h.gcs_heartbeat()
     h.ep.poll(0)
     h.out()
     msgs = h.step(1.0)
@@ -429,6 +438,7 @@ def test_statustext_long_text_is_chunked():
     from sitl.autopilot import StatusText
 
     h = Harness()
+    h.gcs_heartbeat()
     h.ep.statustext(StatusText(4, "x" * 120, 0))
     texts = of(h.out(), "STATUSTEXT")
     assert [m.chunk_seq for m in texts] == [0, 1, 2] and len({m.id for m in texts}) == 1 and texts[0].id > 0

@@ -74,7 +74,7 @@ def test_sitl_section_loads_and_is_typed():
     assert isinstance(s, SitlConfig) and s.autopilot == "px4" and s.system_id == 1
     assert s.links["offboard"].remote_port == 14540 and s.links["gcs"].remote_port == 14550
     assert s.links["offboard"].local_port == 14580 and s.links["gcs"].local_port == 18570
-    assert s.px4.com_of_loss_t_s == 1.0 and s.px4.com_obl_rc_act == 4
+    assert s.px4.com_of_loss_t_s == 1.0 and s.px4.com_obl_rc_act == 0
     assert s.faults.motor_thrust_loss == (0.0, 0.0, 0.0, 0.0)
 
 

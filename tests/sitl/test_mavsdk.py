@@ -74,7 +74,7 @@ async def fly(port: int, srv) -> dict:
         await action.arm()
         out["armed1"] = await until(tel.subscribe_armed, bool, 5.0)
 
-        # offboard with set_attitude: stream first (PX4 needs > 1 s of >= 2 Hz setpoints), then start
+        # offboard with set_attitude: a stream first (PX4 needs one recent setpoint; here 1.5 s of them), then start
         await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.56))
         await asyncio.sleep(1.5 / SPEED)
         await offboard.start()
@@ -151,3 +151,36 @@ def test_mavsdk_gps_info_and_hud_yield(autopilot):
     assert out["raw_gps"].latitude_deg == pytest.approx(home.lat_deg, abs=1e-5)
     assert out["raw_gps"].absolute_altitude_m == pytest.approx(home.alt_amsl_m, abs=0.5)
     assert abs(out["hud"].climb_rate_m_s) < 0.5 and out["hud"].throttle_percentage == 0
+
+
+async def _mavsdk_example(port: int, srv) -> dict:
+    """MAVSDK's own offboard example: arm, set_attitude once, start() at once (no wait for a stream)."""
+    out: dict = {}
+    conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+    async with Mavsdk(conf) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=15.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        await until(tel.subscribe_health, lambda h: all(vars(h).values()), 15.0)
+        await action.arm()
+        await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
+        try:
+            await offboard.start()
+            out["started"] = True
+        except Exception as exc:  # noqa: BLE001 - MAVSDK raises OffboardError on a refused mode change
+            out["started"] = f"{type(exc).__name__}: {exc}"
+        out["mode"] = await until(tel.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 5.0)
+        pv = await until(tel.subscribe_position_velocity_ned, lambda p: p.position.down_m < -0.5, 10.0)
+        out["down_m"] = pv.position.down_m
+    return out
+
+
+def test_mavsdk_offboard_example_set_attitude_once_then_start_is_accepted():
+    """PX4 accepts OFFBOARD as soon as one setpoint is recent (COM_OF_LOSS_T): MAVSDK's examples do exactly
+    this, and the imitation used to refuse them (it wanted more than 1 s of stream)."""
+    port = free_udp_port()
+    with sitl_server(config(), port, speed=2.0) as srv:
+        out = asyncio.run(asyncio.wait_for(_mavsdk_example(port, srv), 90.0))
+    assert out["started"] is True, out["started"]
+    assert out["mode"] == FlightMode.OFFBOARD and out["down_m"] < -0.5

@@ -220,8 +220,9 @@ def test_whole_message_ids_are_still_accepted():
     h = Harness()
     assert of(h.command(511, 30.0, 100_000)[1], "COMMAND_ACK")[0].result == 0
     assert h.ep.interval_us(30) == 100_000
-    assert of(h.command(511, 0.0, -1)[1], "COMMAND_ACK")[0].result == 0  # a valid command may stop the heartbeat
-    assert h.ep.interval_us(0) == 0
+    ap = Harness("sitl.autopilot=ardupilot")
+    assert of(ap.command(511, 0.0, -1)[1], "COMMAND_ACK")[0].result == 0  # a valid command may stop the heartbeat
+    assert ap.ep.interval_us(0) == 0
 
 
 @pytest.mark.parametrize("name, value, ptype", [
@@ -233,6 +234,7 @@ def test_whole_message_ids_are_still_accepted():
 ])
 def test_px4_refuses_a_param_set_of_the_wrong_type(name, value, ptype):
     h = Harness()
+    h.gcs_heartbeat()  # PX4 sends STATUSTEXT only to a ground station's link
     before = dict(h.v.params.values)
     h.peer.mav.param_set_send(1, 1, name, value, ptype)
     events, out = h.feed()

@@ -20,6 +20,7 @@ from tests.sitl.helpers import (KEY, NULL_SETPOINT_MASK, MavPeer, UdpClient, con
 ROOT = Path(__file__).resolve().parents[2]
 OFFBOARD = 6 << 16
 AUTO_LAND = (6 << 24) | (4 << 16)
+AUTO_RTL = (5 << 24) | (4 << 16)
 
 
 @pytest.fixture
@@ -33,6 +34,12 @@ def heartbeat(client: UdpClient, timeout_s: float = 5.0):
     hb = client.wait_type("HEARTBEAT", timeout_s)
     assert hb is not None, "no HEARTBEAT from the SITL"
     return hb
+
+
+def gcs_hello(client: UdpClient) -> None:
+    """Announce the client as a ground station: PX4 sends STATUSTEXT only to a link that did."""
+    client.mav.heartbeat_send(6, 8, 0, 0, 4)
+    client.send()
 
 
 def setpoint(client: UdpClient, thrust: float, mask: int = 7, rates=(0.0, 0.0, 0.0)) -> None:
@@ -69,11 +76,11 @@ def test_every_supported_command_is_acknowledged_and_unsupported_gets_unsupporte
             ack = client.command(cmd, *params)
             assert ack is not None, f"no COMMAND_ACK for {cmd}"
             assert (ack.command, ack.result, ack.target_system, ack.target_component) == (cmd, result, 255, 190)
-        client.mav.command_int_send(1, 1, 0, 512, 0, 0, 242, 0, 0, 0, 0, 0, 0.0)
+        client.mav.command_int_send(1, 1, 5, 512, 0, 0, 242, 0, 0, 0, 0, 0, 0.0)  # GLOBAL_INT: PX4's only frame
         client.send()
         assert client.wait_type("COMMAND_ACK", 3.0, lambda m: m.command == 512).result == 0
         assert client.wait_type("HOME_POSITION", 3.0) is not None
-        client.mav.command_int_send(1, 1, 0, 31011, 0, 0, 0, 0, 0, 0, 0, 0, 0.0)
+        client.mav.command_int_send(1, 1, 5, 31011, 0, 0, 0, 0, 0, 0, 0, 0, 0.0)
         client.send()
         assert client.wait_type("COMMAND_ACK", 3.0, lambda m: m.command == 31011).result == 3
         assert any(m.get_type() == "AUTOPILOT_VERSION" for m in client.messages)
@@ -84,6 +91,8 @@ def test_offboard_before_streaming_is_refused_then_accepted(client):
     # simulated time, which restarts the SITL's proof-of-life stream, and OFFBOARD was refused
     with sitl_server(config(), client.port, speed=1.0):
         heartbeat(client)
+        gcs_hello(client)
+        assert client.command(400, 1).result == 0  # armed in Hold: OFFBOARD must be able to run now
         ack = client.command(176, 1, 6)
         assert ack.result == 1  # TEMPORARILY_REJECTED
         client.pump(0.3)
@@ -99,10 +108,12 @@ def test_offboard_before_streaming_is_refused_then_accepted(client):
 
 def test_setpoint_blackout_triggers_the_failsafe_and_the_vehicle_lands_lockstep(client):
     """Lockstep: the client arms, streams, switches to OFFBOARD and climbs, then sends only null setpoints
-    (type_mask 0xC7: they advance time but are no proof of life). The failsafe (Land) must follow
-    COM_OF_LOSS_T = 1 s later, and the vehicle must land and disarm."""
+    (type_mask 0xC7: they advance time but are no proof of life). The failsafe must follow COM_OF_LOSS_T = 1 s
+    later: PX4's default COM_OBL_RC_ACT 0 (Position) has no RC here, so it is Return; straight above home Return
+    does not climb, it lands there and disarms, and PX4 goes back to the mode last asked for (OFFBOARD)."""
     def climb(k):
         if k == 1:
+            client.mav.heartbeat_send(6, 8, 0, 0, 4)  # a ground station: PX4 sends it STATUSTEXT
             client.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
         if k == 250:
             client.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
@@ -129,16 +140,19 @@ def test_setpoint_blackout_triggers_the_failsafe_and_the_vehicle_lands_lockstep(
         lockstep_run(client, blackout, 6000)
         assert not v.autopilot.armed and v.autopilot.landed and v.dyn.x[2] == 0.0
         texts = [m.text for m in client.messages if m.get_type() == "STATUSTEXT"]
-        assert "Failsafe: offboard control lost, activating Land" in texts
+        assert "Failsafe: offboard control lost, activating Return" in texts
         assert texts.index("Landing detected") < texts.index("Disarmed by landing")
         assert failsafe_us and 1.0e6 < failsafe_us[0] - t_last_sp <= 1.1e6
+        assert abs(v.dyn.x[0]) < 0.5 and abs(v.dyn.x[1]) < 0.5  # landed at home (the take-off point)
         modes = [m.custom_mode for m in client.messages if m.get_type() == "HEARTBEAT"]
-        assert OFFBOARD in modes and modes[-1] == AUTO_LAND
+        assert OFFBOARD in modes and AUTO_RTL in modes and AUTO_LAND not in modes
+        assert v.autopilot.mode.name == "OFFBOARD"  # after the disarm: the mode last asked for
         states = [m.landed_state for m in client.messages if m.get_type() == "EXTENDED_SYS_STATE"]
         assert 4 in states and states[-1] == 1  # LANDING, then ON_GROUND
         lockstep_run(client, lambda k: setpoint(client, 0.0, mask=NULL_SETPOINT_MASK) or client.take(), 250)
         hb = [m for m in client.messages if m.get_type() == "HEARTBEAT"][-1]
-        assert hb.system_status == 3 and not hb.base_mode & 128  # STANDBY, disarmed, failsafe cleared
+        # disarmed, failsafe cleared; not ready (UNINIT): OFFBOARD without setpoints cannot be armed in
+        assert hb.system_status == 0 and not hb.base_mode & 128 and hb.custom_mode == OFFBOARD
 
 
 def test_link_blackout_fault_triggers_the_failsafe(client):
@@ -151,10 +165,10 @@ def test_link_blackout_fault_triggers_the_failsafe(client):
         stream_until(client, 0.8, thrust=0.6)  # the blackout starts at t = 4 s (simulated)
         assert wait_until(lambda: srv.vehicle.t_s > 6.2, 3.0)
         stream_until(client, 0.2, thrust=0.6)
-        assert srv.vehicle.autopilot.mode.name == "AUTO.LAND" and srv.vehicle.autopilot.failsafe
+        assert srv.vehicle.autopilot.mode.name == "AUTO.RTL" and srv.vehicle.autopilot.failsafe
         assert srv.faults.blackout_drops > 0
         hb = heartbeat(client, 2.0)
-        assert hb.custom_mode == AUTO_LAND and hb.system_status == 5  # CRITICAL: failsafe
+        assert hb.custom_mode == AUTO_RTL and hb.system_status == 5  # CRITICAL: failsafe
         seen_ms = [m.time_boot_ms for m in client.messages if m.get_type() == "ATTITUDE"]
         assert any(t < 4000 for t in seen_ms) and any(t >= 6000 for t in seen_ms)
         assert not any(4000 <= t < 6000 for t in seen_ms)  # nothing came through the blackout

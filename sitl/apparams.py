@@ -55,6 +55,8 @@ class ParamSpec:
         One-line description.
     read_only : bool
         PARAM_SET is refused.
+    wire_type : int
+        MAV_PARAM_TYPE on the wire when it is not INT32 / REAL32 (ArduPilot's INT8, INT16), else 0.
     """
 
     name: str
@@ -67,10 +69,13 @@ class ParamSpec:
     unit: str = ""
     doc: str = ""
     read_only: bool = False
+    wire_type: int = 0
 
     @property
     def param_type(self) -> int:
         """MAV_PARAM_TYPE of the wire value."""
+        if self.wire_type:
+            return self.wire_type
         return MAV_PARAM_TYPE_INT32 if self.is_int else MAV_PARAM_TYPE_REAL32
 
 
@@ -261,38 +266,60 @@ def build_param_store(personality: Personality, sitl_cfg, vehicle_cfg) -> ParamS
         ]
         specs += [ParamSpec("SIM_RATE_TAU", k, False, v, lo, hi, sc, u, d) for k, v, lo, hi, sc, u, d in common_rate]
     else:
-        ap = sitl_cfg.ardupilot
-        specs = [
-            ParamSpec("GUID_OPTIONS", "guid_options", True, ap.guid_options, 0, 65535, 1.0, "",
-                      "guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust"),
-            ParamSpec("GUID_TIMEOUT", "guid_timeout_s", False, ap.guid_timeout_s, 0.1, 5.0, 1.0, "s",
-                      "attitude-target timeout in GUIDED / GUIDED_NOGPS"),
-            ParamSpec("ATC_ANGLE_BOOST", "angle_boost", True, 1, 0, 1, 1.0, "",
-                      "angle boost: GUIDED thrust (GUID_OPTIONS bit 3) divided by cos(tilt), as ArduCopter does"),
-            ParamSpec("WPNAV_SPEED_UP", "climb_rate_up_m_s", False, ap.wpnav_speed_up_m_s, 0.1, 10.0, 100.0, "cm/s",
-                      "climb rate for thrust 1 (climb-rate mode), and takeoff"),
-            ParamSpec("WPNAV_SPEED_DN", "climb_rate_dn_m_s", False, ap.wpnav_speed_dn_m_s, 0.1, 5.0, 100.0, "cm/s",
-                      "descent rate for thrust 0 (climb-rate mode)"),
-            ParamSpec("LAND_SPEED", "land_speed_m_s", True, ap.land_speed_m_s, 0.3, 2.0, 100.0, "cm/s",
-                      "final descent rate in LAND"),
-            ParamSpec("DISARM_DELAY", "disarm_land_s", True, ap.disarm_delay_s, 0, 127, 1.0, "s",
-                      "auto-disarm delay when landed (0 = off)"),
-            ParamSpec("PILOT_TKOFF_ALT", "takeoff_alt_m", False, ap.pilot_takeoff_alt_m, 0.1, 10.0, 100.0, "cm",
-                      "takeoff altitude when none is given"),
-            ParamSpec("RTL_ALT", "rtl_alt_m", True, ap.rtl_alt_m, 0.0, 3000.0, 100.0, "cm",
-                      "return altitude above home"),
-            ParamSpec("MOT_THST_HOVER", "hover_thrust", False, hover, 0.125, 0.6875, 1.0, "",
-                      "normalised hover thrust"),
-            ParamSpec("ANGLE_MAX", "max_tilt_deg", True, pl.max_tilt_deg, 10.0, 80.0, 100.0, "cdeg",
-                      "tilt limit"),
-            ParamSpec("ATC_RATE_R_MAX", "max_rate_p_rad_s", False, il.max_rate_rad_s[0], 0.1, 30.0, deg, "deg/s",
-                      "roll-rate limit"),
-            ParamSpec("ATC_RATE_P_MAX", "max_rate_q_rad_s", False, il.max_rate_rad_s[1], 0.1, 30.0, deg, "deg/s",
-                      "pitch-rate limit"),
-            ParamSpec("ATC_RATE_Y_MAX", "max_rate_r_rad_s", False, il.max_rate_rad_s[2], 0.1, 30.0, deg, "deg/s",
-                      "yaw-rate limit"),
-            ParamSpec("SYSID_THISMAV", "sysid", True, sitl_cfg.system_id, 1, 255, 1.0, "", "MAVLink system id",
-                      read_only=True),
-        ]
+        specs = ardupilot_param_specs(sitl_cfg, hover, il.max_rate_rad_s)
         specs += [ParamSpec("SIM_RATE_TAU", k, False, v, lo, hi, sc, u, d) for k, v, lo, hi, sc, u, d in common_rate]
     return ParamStore(specs, personality)
+
+
+_I8, _I16 = 2, 4  # MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT16
+
+
+def ardupilot_param_specs(sitl_cfg, hover: float, max_rate_rad_s) -> list:
+    """ArduCopter 4.7's parameters that the ArduPilot personality serves: its names, wire types (AP_Int8 ->
+    INT8, AP_Int16 -> INT16, AP_Int32 -> INT32, AP_Float -> REAL32) and defaults.
+
+    ATC_RATE_R/P/Y_MAX default to 0, ArduPilot's "no limit" (internally infinite); MOT_THST_HOVER starts at
+    the vehicle's own hover thrust and is learnt in flight (MOT_HOVER_LEARN 2).
+    """
+    ap = sitl_cfg.ardupilot
+    deg = 180.0 / math.pi
+    del max_rate_rad_s  # ArduCopter's default is no limit (0)
+    return [
+        ParamSpec("GUID_OPTIONS", "guid_options", True, ap.guid_options, 0, 65535, 1.0, "",
+                  "guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust"),
+        ParamSpec("GUID_TIMEOUT", "guid_timeout_s", False, ap.guid_timeout_s, 0.1, 5.0, 1.0, "s",
+                  "attitude-target timeout in GUIDED / GUIDED_NOGPS"),
+        ParamSpec("ATC_ANGLE_BOOST", "angle_boost", True, 1, 0, 1, 1.0, "",
+                  "angle boost: GUIDED thrust (GUID_OPTIONS bit 3) divided by cos(tilt), as ArduCopter does",
+                  wire_type=_I8),
+        ParamSpec("WPNAV_SPEED_UP", "climb_rate_up_m_s", False, ap.wpnav_speed_up_m_s, 0.1, 10.0, 100.0, "cm/s",
+                  "climb rate for thrust 1 (climb-rate mode), and takeoff"),
+        ParamSpec("WPNAV_SPEED_DN", "climb_rate_dn_m_s", False, ap.wpnav_speed_dn_m_s, 0.1, 5.0, 100.0, "cm/s",
+                  "descent rate for thrust 0 (climb-rate mode)"),
+        ParamSpec("LAND_SPEED", "land_speed_m_s", True, ap.land_speed_m_s, 0.3, 2.0, 100.0, "cm/s",
+                  "final descent rate in LAND", wire_type=_I16),
+        ParamSpec("DISARM_DELAY", "disarm_land_s", True, ap.disarm_delay_s, 0, 127, 1.0, "s",
+                  "auto-disarm delay when landed (0 = off)", wire_type=_I8),
+        ParamSpec("PILOT_TKOFF_ALT", "pilot_takeoff_alt_m", False, 0.0, 0.0, 10.0, 100.0, "cm",
+                  "pilot takeoff altitude (a pilot's throttle takeoff; not used by NAV_TAKEOFF)"),
+        ParamSpec("RTL_ALT", "rtl_alt_m", True, ap.rtl_alt_m, 0.0, 3000.0, 100.0, "cm",
+                  "return altitude above home"),
+        ParamSpec("MOT_THST_HOVER", "hover_thrust", False, hover, 0.125, 0.6875, 1.0, "",
+                  "normalised hover thrust (learnt in flight with MOT_HOVER_LEARN 2)"),
+        ParamSpec("MOT_HOVER_LEARN", "hover_learn", True, 2, 0, 2, 1.0, "",
+                  "hover-thrust learning: 0 off, 1 learn, 2 learn and save", wire_type=_I8),
+        ParamSpec("MOT_THST_EXPO", "thrust_expo", False, 0.65, -1.0, 1.0, 1.0, "",
+                  "motor thrust curve ArduPilot inverts (the SITL's motors have 0.65)"),
+        ParamSpec("MOT_SPOOL_TIME", "spool_time_s", False, 0.5, 0.05, 2.0, 1.0, "s",
+                  "spool-up time from ground idle to full throttle range"),
+        ParamSpec("ANGLE_MAX", "max_tilt_deg", True, 30.0, 10.0, 80.0, 100.0, "cdeg",
+                  "tilt limit", wire_type=_I16),
+        ParamSpec("ATC_RATE_R_MAX", "max_rate_p_rad_s", False, 0.0, 0.0, 30.0, deg, "deg/s",
+                  "roll-rate limit (0 = none)"),
+        ParamSpec("ATC_RATE_P_MAX", "max_rate_q_rad_s", False, 0.0, 0.0, 30.0, deg, "deg/s",
+                  "pitch-rate limit (0 = none)"),
+        ParamSpec("ATC_RATE_Y_MAX", "max_rate_r_rad_s", False, 0.0, 0.0, 30.0, deg, "deg/s",
+                  "yaw-rate limit (0 = none)"),
+        ParamSpec("MAV_SYSID", "sysid", True, sitl_cfg.system_id, 1, 255, 1.0, "", "MAVLink system id",
+                  read_only=True, wire_type=_I16),
+    ]

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from flightctl.frames import euler_to_quaternion
+from sitl import ardupilot_rules as apr
 from sitl.apparams import ParamStore
 from sitl.loops import (PositionController, RigidBodyModel, attitude_rate_setpoint, gyro_yaw_limit_nm, quat_yaw,
                         rate_loop_torque_nm, thrust_vector_attitude, vertical_thrust)
@@ -220,6 +221,11 @@ class Autopilot:
         self._armed_us = 0
         self._contact_us: int | None = None
         self._landed_since_us = 0
+        # ArduPilot (sitl.ardupilot_rules): time spooled up after the arming delay [s]; the attitude target
+        # that body-rate setpoints are integrated into, and the shaped rate [rad/s]
+        self._spool_s = 0.0
+        self._ap_q_t: tuple | None = None
+        self._ap_w = (0.0, 0.0, 0.0)
         # behaviour state
         self._behaviour = self.mode.behaviour
         self._target: list = [None, None, None]
@@ -267,10 +273,8 @@ class Autopilot:
     @property
     def landed_state(self) -> LandedState:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
-        if self.landed and not (not self._px4 and self.armed and self._behaviour is Behaviour.EXTERNAL
-                                and self._ext is not None and (self._ext.thrust or 0.0) > 0.0):
-            # (ArduCopter in GUIDED_NOGPS: no longer ON_GROUND once armed with a positive thrust, the motors
-            # spooled up; the imitation spools at once)
+        if self.landed:
+            # (ArduPilot: "landed" until the spool-up after the arming delay is complete, sitl.ardupilot_rules)
             return LandedState.ON_GROUND
         if self._behaviour is Behaviour.TAKEOFF or self._guided_takeoff:
             return LandedState.TAKEOFF
@@ -311,6 +315,14 @@ class Autopilot:
         return self._q_sp
 
     @property
+    def target_rates_rad_s(self) -> tuple:
+        """ArduPilot's ATTITUDE_TARGET body rates: the shaped rate command (body-rate setpoints), else the
+        attitude loop's rate setpoint, FRD [rad/s]."""
+        if not self._px4 and self._ext is not None and self._ext.kind == "rate":
+            return self._ap_w
+        return self._rates_sp
+
+    @property
     def thrust_setpoint(self) -> float:
         """Last normalised collective thrust setpoint [-]."""
         return self._thrust
@@ -335,6 +347,7 @@ class Autopilot:
                 return self._reject(reason)
         self.armed = True
         self._armed_us = t_us
+        self._spool_s = 0.0
         self._flown = not self.landed  # (force-)armed in the air: it is flying
         self._landed_since_us = t_us
         self.pos_ctrl.reset()
@@ -345,14 +358,20 @@ class Autopilot:
         self._say(Severity.INFO, "Armed by external command" if self._px4 else "Arming motors")
         return _ACCEPTED
 
+    @property
+    def motors_free(self) -> bool:
+        """ArduPilot: the arming delay is over and the motors have spooled up (always true on PX4)."""
+        return self._px4 or self._spool_s >= self.params.get("spool_time_s", apr.SPOOL_TIME_S)
+
     def disarm(self, t_us: int, force: bool = False) -> CommandResult:
         """MAV_CMD_COMPONENT_ARM_DISARM param1 = 0; refused in the air unless forced (21196)."""
         self._t_us = t_us
         if not self.armed:
             return _ACCEPTED
         if not self.landed and not force:
-            self._say(Severity.CRITICAL, "Disarming denied: not landed" if self._px4 else "Disarm: not landed")
-            return self._reject("not landed")
+            if self._px4:
+                self._say(Severity.CRITICAL, "Disarming denied: not landed")
+            return self._reject("not landed")  # (ArduCopter refuses a GCS disarm while flying without a text)
         self._disarm("Disarmed by external command" if self._px4 else "Disarming motors")
         return _ACCEPTED
 
@@ -376,7 +395,7 @@ class Autopilot:
         if self.battery_pct < self.battery_critical_pct:
             return f"battery critical ({self.battery_pct:.0f} %)"
         if not self.mode.arming_allowed:
-            return f"{self.mode.name} mode does not allow arming"
+            return f"{self.mode.name} mode does not allow arming" if self._px4 else "Mode not armable"
         if self._px4 and self.mode.behaviour is Behaviour.EXTERNAL and not self.offboard_available:
             return "offboard setpoints not streaming"
         return ""
@@ -389,6 +408,8 @@ class Autopilot:
             return self._reject("no offboard setpoint stream (>= 2 Hz for > 1 s) yet")
         if self.terminated and spec.behaviour is not Behaviour.LAND:
             return self._reject("flight termination active")
+        if not self._px4 and self.armed and spec.name in apr.ACCEPTED_WHILE_DISARMED_ONLY:
+            return self._reject(f"{spec.name} needs a mission")
         self.failsafe = False
         self._takeoff_alt_m = None
         self._switch(spec)
@@ -419,6 +440,8 @@ class Autopilot:
         ArduPilot takes off in GUIDED only, armed, and then holds in GUIDED.
         """
         self._t_us = t_us
+        if not self._px4 and (alt_rel_m is None or not math.isfinite(alt_rel_m) or alt_rel_m <= 0.0):
+            return self._reject("takeoff altitude must be above the vehicle")  # (do_user_takeoff refuses it)
         alt = self.params["takeoff_alt_m"] if alt_rel_m is None or not math.isfinite(alt_rel_m) else alt_rel_m
         if not 0.1 <= alt <= 1000.0:
             return CommandResult(MavResult.DENIED, f"takeoff altitude {alt:g} m out of range")
@@ -513,16 +536,19 @@ class Autopilot:
     def _ap_attitude_target(self, t_us, mask, q, rates, thrust, thrust_body_z) -> str:
         if self.mode.behaviour is not Behaviour.EXTERNAL:
             return f"not in GUIDED ({self.mode.name})"
+        why = apr.attitude_target_rule(mask, q, thrust)
+        if why and why != apr.NULL_SETPOINT_REASON:
+            # ArduCopter drops it and re-initialises GUIDED (mode_guided.init): the vehicle levels and holds
+            if self._ext is not None or self._behaviour is Behaviour.EXTERNAL:
+                self._switch(self.mode)
+        if why:
+            return why
         use_att = not mask & 128
         use_rates = not mask & 7
         qn = None
         if use_att:
             n = math.sqrt(sum(float(v) * float(v) for v in q))
-            if not (math.isfinite(n) and abs(n - 1.0) <= 1e-3):
-                return "attitude quaternion not unit length"
             qn = tuple(float(v) / n for v in q)
-        elif not use_rates:
-            return "type_mask selects neither attitude nor all body rates"
         r = tuple(float(v) for v in rates) if use_rates else None
         if r is not None and not all(map(math.isfinite, r)):
             return "non-finite body rates"
@@ -542,6 +568,12 @@ class Autopilot:
             thr = None
         kind = "att" if use_att else "rate"
         first = self._ext is None
+        if kind == "rate" and (first or self._ext.kind != "rate"):
+            # rates are integrated into the attitude target, which starts where the controller's target is
+            x = self._x
+            self._ap_q_t = (self._ext.q if not first and self._ext.q is not None
+                            else euler_to_quaternion(x[6], x[7], x[8]) if first else self._q_sp)
+            self._ap_w = (x[9], x[10], x[11])
         self._ext = _External(kind, t_us, q=qn, rates=r, thrust=thr, climb_rate_m_s=climb)
         self._guided_timed_out = False
         if first or self._guided_takeoff:
@@ -577,9 +609,9 @@ class Autopilot:
         """The physics reported a crash: motors off, vehicle reset on the ground by the caller."""
         self._t_us = t_us
         self.crashes += 1
-        self._say(Severity.EMERGENCY, "Crash detected, motors stopped")
+        self._say(Severity.EMERGENCY, "Crash detected, motors stopped" if self._px4 else "Crash: Disarming")
         if self.armed:
-            self._disarm("Disarmed after crash")
+            self._disarm("Disarmed after crash" if self._px4 else "Disarming motors")
         self.landed = True
         self._contact_us = None
 
@@ -631,7 +663,7 @@ class Autopilot:
                 self._thrust = e.thrust
                 if not self._px4 and src != "act" and self.params["angle_boost"]:
                     # ArduCopter's set_throttle_out(thrust, apply_angle_boost=true): thrust / cos(tilt)
-                    self._thrust = min(e.thrust / max(math.cos(x[6]) * math.cos(x[7]), 0.1), 1.0)
+                    self._thrust = apr.angle_boost(e.thrust, math.cos(x[6]) * math.cos(x[7]))
             if src == "act":
                 c = e.controls
                 um = self.u_max
@@ -643,11 +675,21 @@ class Autopilot:
         p = self.params
         if p.version != self._pver:
             self._refresh_params()
-        if src != "rate" and j % self._n_att == 0:
+        ap_rate = src == "rate" and not self._px4
+        if (src != "rate" or ap_rate) and j % self._n_att == 0:
             q = euler_to_quaternion(x[6], x[7], x[8])
             rates_ff = None
             yaw_ff = self._yaw_ff
-            if src == "att":
+            if ap_rate:
+                # ArduPilot: the rate command, slewed by its acceleration limits, turns the attitude target;
+                # the attitude controller flies that target with the shaped rate as feed-forward
+                dt_att = self._n_att * self._dt_rate / self._n_rate
+                self._ap_w = apr.shape_rate(self._ap_w, e.rates, apr.ACCEL_MAX_RAD_S2, dt_att)
+                self._ap_q_t = apr.integrate_target(self._ap_q_t or q, self._ap_w, dt_att)
+                q_sp = self._q_sp = self._ap_q_t
+                yaw_ff = 0.0
+                rates_ff = self._ap_w
+            elif src == "att":
                 q_sp = e.q
                 yaw_ff = e.yaw_rate_ff
                 rates_ff = e.rates
@@ -659,13 +701,15 @@ class Autopilot:
                 sp = tuple(min(max(a + b, -mm), mm) for a, b, mm in zip(sp, rates_ff, m))
             self._rates_sp = sp
         if j % self._n_rate == 0 or self._mix is None:
-            if src == "rate":
+            if src == "rate" and not ap_rate:
                 m = self._maxr
                 r = e.rates
                 self._rates_sp = (min(max(r[0], -m[0]), m[0]), min(max(r[1], -m[1]), m[1]),
                                   min(max(r[2], -m[2]), m[2]))
             rates = (x[9], x[10], x[11])
             u1 = self._thrust * self.u1_max_n
+            if not self._px4 and self._expo != apr.THST_EXPO:
+                u1 = apr.thrust_after_curve(self._thrust, self._expo) * self.u1_max_n
             tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
                                      self._dt_rate)
             tr = tq[2]
@@ -687,6 +731,9 @@ class Autopilot:
                        p.get("att_gain_pitch_per_s", self._cfg_gains[1]),
                        p.get("att_gain_yaw_per_s", self._cfg_gains[2]))
         self._tau_rate_s = p["rate_tau_s"]
+        if not self._px4:   # ArduPilot: a rate limit of 0 is no limit; MOT_THST_EXPO
+            self._maxr = tuple(v if v > 0.0 else math.inf for v in self._maxr)
+            self._expo = p.get("thrust_expo", apr.THST_EXPO)
 
     def _max_rates(self) -> tuple:
         if self.params.version != self._pver:
@@ -695,10 +742,26 @@ class Autopilot:
 
     def _outer(self, t_us: int, x) -> None:
         """Mode logic and the position controller (at the position-loop rate)."""
-        self._land_detector(t_us, x)
+        if self._px4:
+            self._land_detector(t_us, x)
+        else:
+            self._ap_land_detector(t_us, x)
         self._auto_disarm(t_us)
         self._failsafes(t_us)
         self._run_behaviour(t_us, x)
+        if not self._px4 and self.armed and not self.landed and not self._idle:
+            self._ap_learn_hover(x)
+
+    def _ap_learn_hover(self, x) -> None:
+        """MOT_HOVER_LEARN: the throttle of a level, steady flight filtered into MOT_THST_HOVER (not in the
+        manual-throttle modes, which here are the levelled ones)."""
+        p = self.params
+        if p.get("hover_learn", 0) < 1 or self._behaviour is Behaviour.LEVEL:
+            return
+        h = p["hover_thrust"]
+        new = apr.learn_hover(h, self._thrust, self._dt_pos, x[5], x[6], x[7])
+        if new != h:
+            p.set("hover_thrust", new)
 
     def _land_detector(self, t_us: int, x) -> None:
         alt = -x[2]
@@ -725,19 +788,78 @@ class Autopilot:
             self._say(Severity.INFO, "Landing detected")
             self.pos_ctrl.reset()
 
+    def _ap_thrust_demand(self, x) -> bool:
+        """ArduPilot: something asks the motors for more than ground idle (a positive thrust or climb in
+        GUIDED, a takeoff), or the vehicle is already off the ground."""
+        if -x[2] > _TAKEOFF_ALT_M:
+            return True
+        b = self._behaviour
+        if b is Behaviour.TAKEOFF:
+            return True
+        e = self._ext
+        if b is Behaviour.EXTERNAL and e is not None and not self._guided_timed_out:
+            return (e.thrust or 0.0) > 0.0 if e.climb_rate_m_s is None else e.climb_rate_m_s > 0.0
+        return False
+
+    def _ap_land_detector(self, t_us: int, x) -> None:
+        """ArduCopter's land_complete (sitl.ardupilot_rules): set while disarmed and until the spool-up after
+        the arming delay is complete with a thrust demand; set again by the land detector, which needs the
+        throttle mix at its minimum (a descent its own position controller demands) for 1 s."""
+        if not self.armed:
+            self.landed = True
+            self._contact_us = None
+            self._spool_s = 0.0
+            return
+        if self.landed:
+            if t_us - self._armed_us < apr.ARMING_DELAY_S * 1e6:
+                return
+            if not self._ap_thrust_demand(x):
+                self._spool_s = 0.0          # ground idle
+                return
+            self._spool_s += self._dt_pos
+            if self.motors_free:
+                self.landed = False
+                self._contact_us = None
+                self._flown = True
+            return
+        b = self._behaviour
+        landing = b is Behaviour.LAND or (b is Behaviour.RTL and self._rtl_phase == "land")
+        e = self._ext
+        descent = landing or (b is Behaviour.EXTERNAL and e is not None and not self._guided_timed_out
+                              and e.climb_rate_m_s is not None and e.climb_rate_m_s < 0.0)
+        qt = e.q if (e is not None and e.q is not None) else self._q_sp
+        tilt = math.acos(min(max(1.0 - 2.0 * (qt[1] * qt[1] + qt[2] * qt[2]), -1.0), 1.0))
+        thrust_cmd = self._u[0] / self.u1_max_n
+        contact = (-x[2] < _CONTACT_ALT_M and abs(x[5]) < 0.3 and math.hypot(x[3], x[4]) < 0.5
+                   and thrust_cmd < 0.9 * self.params["hover_thrust"] and apr.throttle_mix_min(landing, descent, tilt))
+        if not contact:
+            self._contact_us = None
+            return
+        if self._contact_us is None:
+            self._contact_us = t_us
+        elif t_us - self._contact_us >= apr.LAND_DETECTOR_TRIGGER_S * 1e6:
+            self.landed = True
+            self._landed_since_us = t_us
+            self._contact_us = None
+            self._spool_s = 0.0
+            self.pos_ctrl.reset()
+
     def _auto_disarm(self, t_us: int) -> None:
         if not (self.armed and self.landed):
             return
         since = max(self._landed_since_us, self._armed_us)
         b = self._behaviour
         if not self._px4 and (b is Behaviour.LAND or (b is Behaviour.RTL and self._rtl_phase == "land")):
-            self._disarm("Disarming motors: landed")
+            self._disarm("Disarming motors")
             return
         if self._px4:
             delay = self.params["disarm_land_s"] if self._flown else self.params["disarm_preflight_s"]
         else:
             delay = self.params["disarm_land_s"]
         if delay > 0.0 and t_us - since >= delay * 1e6:
+            if not self._px4:
+                self._disarm("Disarming motors")
+                return
             self._disarm("Disarmed by landing" if self._flown else "Disarmed by auto preflight disarming")
 
     def _failsafes(self, t_us: int) -> None:
@@ -768,8 +890,7 @@ class Autopilot:
             return
         e = self._ext
         if e is not None and not self._guided_timed_out and t_us - e.t_us > self.params["guid_timeout_s"] * 1e6:
-            self._guided_timed_out = True
-            self._say(Severity.WARNING, "Guided: attitude target timeout, levelling")
+            self._guided_timed_out = True   # (ArduCopter says nothing)
             self.pos_ctrl.reset()
             self._yaw_sp = self._x[8]
             self._target = [None, None, self._x[2]]
@@ -811,7 +932,12 @@ class Autopilot:
         self._source = "internal"
         self._idle = False
         self._yaw_ff = 0.0
-        if not self.armed:
+        if not self.armed or (not self._px4 and self.landed and b is not Behaviour.TAKEOFF
+                                  and (b is not Behaviour.EXTERNAL or not self._ap_thrust_demand(x))):
+            # (ArduPilot on the ground: ground idle until the spool-up after the arming delay is complete)
+            self._idle = True
+            return
+        if not self._px4 and not self.motors_free:
             self._idle = True
             return
         if b is Behaviour.EXTERNAL:

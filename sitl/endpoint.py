@@ -45,11 +45,12 @@ from types import SimpleNamespace
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl import ardupilot_rules as apr
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
-from sitl.telemetry import (ARDUPILOT_ON_REQUEST, ARDUPILOT_STREAM_GROUPS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS,
-                            LinkView, encode_autopilot_version, encode_stream)
+from sitl.telemetry import (ARDUPILOT_EXTRA_STREAMS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView,
+                            encode_autopilot_version, encode_stream)
 
 __all__ = ["VehicleEndpoint", "LinkCounters", "CommandEvent", "SetpointEvent", "ParamEvent", "SETPOINT_MSG_IDS",
            "UNSIGNED_ALLOWED_MSG_IDS", "MAV_CMD"]
@@ -251,10 +252,15 @@ class VehicleEndpoint:
         self._rx = b""
         self._link = LinkView()
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
-        if not self.px4:     # ArduPilot streams these only when asked (REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL)
-            self._default_iv.update(dict.fromkeys(ARDUPILOT_ON_REQUEST, 0))
+        self._stream_ids = STREAM_IDS
+        if not self.px4:
+            # ArduPilot sends HEARTBEAT and a few messages at 0.2 Hz until asked; it has no ALTITUDE, and it has
+            # ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN (sitl.ardupilot_rules)
+            ids = [m for m in STREAM_IDS if m not in apr.MISSING_MSG_IDS] + [m for m, _ in ARDUPILOT_EXTRA_STREAMS]
+            self._stream_ids = tuple(ids)
+            self._default_iv = {m: _interval_us(apr.DEFAULT_RATES_HZ.get(m, 0.0)) for m in ids}
         self._iv = dict(self._default_iv)
-        self._due = {msg_id: 0 for msg_id in STREAM_IDS}
+        self._due = {msg_id: 0 for msg_id in self._stream_ids}
         self._home_seq = vehicle.autopilot.home_seq
         self._text_id = 0
         self._handlers = {
@@ -475,6 +481,9 @@ class VehicleEndpoint:
             return r.result, r.reason, ()
         if command == 511:
             return self._set_interval(p[0], p[1], now_us)
+        if not self.px4 and command in (510, 511, 512) and _as_msg_id(p[0]) in apr.MISSING_MSG_IDS:
+            self.statustext(StatusText(int(Severity.INFO), apr.missing_message_text(_as_msg_id(p[0])), now_us))
+            return MavResult.DENIED, f"ArduPilot has no message {int(p[0])}", ()
         if command == 510:
             msg_id = _as_msg_id(p[0])
             if msg_id not in self._iv:
@@ -525,12 +534,12 @@ class VehicleEndpoint:
         return MavResult.ACCEPTED, "", ()
 
     def _on_request_data_stream(self, msg, now_us: int) -> list:
-        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it). Only the
-        messages of :data:`sitl.telemetry.ARDUPILOT_STREAM_GROUPS` follow it; PX4 ignores the request."""
+        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it), the groups
+        of :data:`sitl.ardupilot_rules.STREAM_GROUPS`; PX4 ignores the request."""
         if self.px4:
             return []
         rate_hz = msg.req_message_rate if msg.start_stop else 0
-        for msg_id in ARDUPILOT_STREAM_GROUPS.get(msg.req_stream_id, ()):
+        for msg_id in apr.STREAM_GROUPS.get(msg.req_stream_id, ()):
             self._iv[msg_id] = _interval_us(float(rate_hz))
             self._due[msg_id] = now_us
         return []
@@ -542,9 +551,10 @@ class VehicleEndpoint:
             command = 176
         else:
             result, reason, _ = self._set_mode(msg.base_mode, cm, 0, now_us)
-            command = 11  # ArduPilot acknowledges SET_MODE with the message id
+            command = 11
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
-        self.mav.send(self.mav.command_ack_encode(command, int(result), 0, 0, src_sys, src_comp))
+        if self.px4:  # ArduPilot discards the result of SET_MODE: no COMMAND_ACK (GCS_Common.cpp)
+            self.mav.send(self.mav.command_ack_encode(command, int(result), 0, 0, src_sys, src_comp))
         return [CommandEvent(command, int(result), reason, src_sys, src_comp)]
 
     def _on_set_attitude_target(self, msg, now_us: int) -> list:
@@ -636,7 +646,7 @@ class VehicleEndpoint:
         iv, due = self._iv, self._due
         veh = self.vehicle
         mav = self.mav
-        for msg_id in STREAM_IDS:
+        for msg_id in self._stream_ids:
             period = iv[msg_id]
             if period <= 0 or now_us < due[msg_id]:
                 continue

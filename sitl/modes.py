@@ -5,12 +5,12 @@ mode in byte 2 and the sub mode in byte 3, so OFFBOARD is ``6 << 16`` and AUTO.L
 Main modes: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub modes: READY 1,
 TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
 
-ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ALT_HOLD 2, AUTO 3,
-GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
+ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ACRO 1, ALT_HOLD 2,
+AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
 
 Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. Modes that need a
-pilot (PX4 MANUAL, ACRO; ArduPilot ACRO ...) or a mission (AUTO.MISSION, ArduPilot AUTO) are not emulated:
-a request for them is refused (MAV_RESULT_DENIED). Modes that PX4 only offers with RC (POSCTL, ALTCTL,
+pilot (PX4 MANUAL, ACRO) or a mission (AUTO.MISSION) are not emulated: a request for them is refused
+(MAV_RESULT_DENIED). ArduPilot accepts ACRO and (disarmed) AUTO, as ArduCopter does. Modes that PX4 only offers with RC (POSCTL, ALTCTL,
 STABILIZED; ArduPilot STABILIZE, ALT_HOLD, LOITER) behave as if the sticks were centred.
 """
 
@@ -119,6 +119,10 @@ _AP_GUIDED = _AP_BASE | MAV_MODE_FLAG_GUIDED_ENABLED
 
 ARDUPILOT_MODES: tuple[ModeSpec, ...] = (
     ModeSpec("STABILIZE", 0, Behaviour.LEVEL, True, _AP_BASE),
+    # ACRO with centred sticks holds zero rates (level here); AUTO without a mission is entered only while
+    # disarmed and refuses arming (sitl.ardupilot_rules)
+    ModeSpec("ACRO", 1, Behaviour.LEVEL, True, _AP_BASE),
+    ModeSpec("AUTO", 3, Behaviour.POS_HOLD, False, _AP_GUIDED),
     ModeSpec("ALT_HOLD", 2, Behaviour.ALT_HOLD, True, _AP_BASE),
     ModeSpec("GUIDED", 4, Behaviour.EXTERNAL, True, _AP_GUIDED, idle_behaviour=Behaviour.POS_HOLD),
     ModeSpec("LOITER", 5, Behaviour.POS_HOLD, True, _AP_GUIDED),

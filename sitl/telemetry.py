@@ -14,8 +14,9 @@ reports the barometric height over the flat ground divided by cos(roll) cos(pitc
 sensor as a receiver (a 3-D fix while it is healthy, the barometric altitude, ground speed and course from the
 reported velocity); VFR_HUD has the ground speed (no airspeed sensor), heading, the rotors' thrust over U1_max
 as throttle, altitude and climb rate. Geodetic positions use a flat Earth about the configured home (WGS84
-equatorial radius). The ArduPilot personality sends GPS_RAW_INT and VFR_HUD only when asked
-(:data:`ARDUPILOT_STREAM_GROUPS`; :mod:`sitl.endpoint`).
+equatorial radius). The ArduPilot personality streams only what is asked for (:mod:`sitl.ardupilot_rules`,
+:mod:`sitl.endpoint`), has no ALTITUDE, adds ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's
+magnetometer as ArduPilot does.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from __future__ import annotations
 import math
 
 from flightctl.frames import euler_to_quaternion, rotation_body_to_ned
+from sitl import ardupilot_rules as apr
 
 __all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "MSG_GPS_RAW_INT", "MSG_VFR_HUD",
-           "ARDUPILOT_STREAM_GROUPS", "ARDUPILOT_ON_REQUEST", "EARTH_RADIUS_M",
+           "EARTH_RADIUS_M",
            "ned_to_geodetic", "isa_pressure_pa", "isa_temperature_c", "encode_stream", "encode_autopilot_version",
-           "LinkView"]
+           "LinkView", "ARDUPILOT_EXTRA_STREAMS"]
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -54,14 +56,6 @@ STREAM_IDS = tuple(s[1] for s in STREAMS)
 MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
 MSG_GPS_RAW_INT, MSG_VFR_HUD = 24, 74
-
-#: ArduPilot's stream groups (REQUEST_DATA_STREAM's req_stream_id) of the messages that an ArduPilot link sends
-#: only once asked for (by that request or by SET_MESSAGE_INTERVAL): GPS_RAW_INT is in EXTENDED_STATUS (2),
-#: VFR_HUD in EXTRA2 (11); MAV_DATA_STREAM_ALL (0) names both. PX4 streams both by default and has no groups.
-ARDUPILOT_STREAM_GROUPS: dict[int, tuple[int, ...]] = {0: (MSG_GPS_RAW_INT, MSG_VFR_HUD), 2: (MSG_GPS_RAW_INT,),
-                                                       11: (MSG_VFR_HUD,)}
-#: Messages an ArduPilot link does not stream until asked (their configured default rate applies to PX4 only).
-ARDUPILOT_ON_REQUEST = frozenset(ARDUPILOT_STREAM_GROUPS[0])
 
 # MAV_SYS_STATUS_SENSOR bits
 _GYRO, _ACCEL, _MAG, _ABS_PRESSURE, _GPS, _LASER = 1, 2, 4, 8, 32, 256
@@ -192,6 +186,9 @@ def _highres_imu(vehicle, now_us: int, mav, link: LinkView):
     bn, be, bd = vehicle.sitl.telemetry.mag_field_ned_gauss
     mag = (r[0][0] * bn + r[1][0] * be + r[2][0] * bd, r[0][1] * bn + r[1][1] * be + r[2][1] * bd,
            r[0][2] * bn + r[1][2] * be + r[2][2] * bd)
+    if vehicle.personality.value != "px4":  # ArduPilot's scale (sitl.ardupilot_rules)
+        k = apr.HIGHRES_IMU_MAG_PER_GAUSS
+        mag = (mag[0] * k, mag[1] * k, mag[2] * k)
     alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
     t = max(s.accel_t_us, s.gyro_t_us, 0)
     a, g = s.accel_m_s2, s.gyro_rad_s
@@ -268,7 +265,23 @@ def _home_position(vehicle, now_us: int, mav, link: LinkView):
 
 
 def _extended_sys_state(vehicle, now_us: int, mav, link: LinkView):
-    return mav.extended_sys_state_encode(0, int(vehicle.autopilot.landed_state))
+    vtol = 0 if vehicle.personality.value == "px4" else apr.VTOL_STATE_MC
+    return mav.extended_sys_state_encode(vtol, int(vehicle.autopilot.landed_state))
+
+
+def _attitude_target(vehicle, now_us: int, mav, link: LinkView):
+    # ArduPilot: the attitude controller's target (the companion's attitude, or the target its body rates
+    # are integrated into), the target body rates and the throttle
+    ap = vehicle.autopilot
+    q = ap.attitude_setpoint
+    w = ap.target_rates_rad_s
+    return mav.attitude_target_encode(_u32(now_us // 1000), 0, list(q), w[0], w[1], w[2], ap.thrust_setpoint)
+
+
+def _gps_global_origin(vehicle, now_us: int, mav, link: LinkView):
+    h = vehicle.sitl.home
+    return mav.gps_global_origin_encode(_i32(h.lat_deg * 1e7), _i32(h.lon_deg * 1e7), _i32(h.alt_amsl_m * 1000.0),
+                                        now_us)
 
 
 def _battery_status(vehicle, now_us: int, mav, link: LinkView):
@@ -331,7 +344,9 @@ def _timesync(vehicle, now_us: int, mav, link: LinkView):
 _ENCODERS = {0: _heartbeat, 1: _sys_status, 105: _highres_imu, 30: _attitude, 31: _attitude_quaternion,
              32: _local_position_ned, 33: _global_position_int, 141: _altitude, 132: _distance_sensor,
              29: _scaled_pressure, 242: _home_position, 245: _extended_sys_state, 147: _battery_status,
-             111: _timesync, 24: _gps_raw_int, 74: _vfr_hud}
+             111: _timesync, 24: _gps_raw_int, 74: _vfr_hud, 83: _attitude_target, 49: _gps_global_origin}
+#: ArduPilot only: (message id, name) streamed in addition to :data:`STREAMS` (never by default)
+ARDUPILOT_EXTRA_STREAMS: tuple[tuple[int, str], ...] = ((83, "ATTITUDE_TARGET"), (49, "GPS_GLOBAL_ORIGIN"))
 
 
 def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):
@@ -363,15 +378,15 @@ def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):
 
 
 def encode_autopilot_version(vehicle, mav):
-    """AUTOPILOT_VERSION: capabilities and version of the personality (PX4 v1.13.3 / ArduCopter 4.5.0)."""
+    """AUTOPILOT_VERSION: capabilities and version of the personality (PX4 v1.13.3 / ArduCopter 4.7.0 dev)."""
     px4 = vehicle.personality.value == "px4"
     caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
     if px4:
         caps |= _CAP_SET_ACTUATOR_TARGET | _CAP_PARAM_ENCODE_BYTEWISE
         version = (1 << 24) | (13 << 16) | (3 << 8) | 255
-    else:
-        caps |= _CAP_PARAM_ENCODE_C_CAST
-        version = (4 << 24) | (5 << 16) | (0 << 8) | 255
+    else:  # ArduCopter 4.7.0-dev's (sitl.ardupilot_rules)
+        caps = apr.CAPABILITIES
+        version = apr.FLIGHT_SW_VERSION
     custom = list(b"sitlpy\0\0")
     uid = 0x5349544C00000000 | vehicle.sitl.system_id
     return mav.autopilot_version_encode(caps, version, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18)

@@ -403,7 +403,8 @@ def test_ardupilot_rejects_non_unit_quaternion_partial_rates_and_other_modes():
     ap = v.autopilot
     assert "unit" in ap.attitude_target(v.t_us, 7, (0.9, 0.0, 0.0, 0.0), (0, 0, 0), 0.5)
     assert ap.attitude_target(v.t_us, 7, (1.0005, 0.0, 0.0, 0.0), (0, 0, 0), 0.5) == ""  # within 1e-3
-    assert "all body rates" in ap.attitude_target(v.t_us, 128 | 4, LEVEL_Q, (0.1, 0.1, 0.0), 0.5)
+    assert "ill-defined" in ap.attitude_target(v.t_us, 128 | 4, LEVEL_Q, (0.1, 0.1, 0.0), 0.5)
+    assert ap.external_setpoint is None  # dropped, and GUIDED re-initialised (as ArduCopter does)
     assert ap.attitude_target(v.t_us, 128, LEVEL_Q, (0.0, 0.0, 0.0), 0.5) == ""
     ap.set_mode(ap_mode("LOITER"), v.t_us)
     assert "not in GUIDED" in ap.attitude_target(v.t_us, 7, LEVEL_Q, (0, 0, 0), 0.5)
@@ -420,7 +421,7 @@ def test_ardupilot_guid_timeout_levels_and_holds_altitude():
     assert not ap._guided_timed_out
     run(v, 1.5)
     assert ap._guided_timed_out and abs(math.degrees(v.dyn.x[6])) < 1.0 and abs(v.dyn.x[5]) < 0.3
-    assert "Guided: attitude target timeout, levelling" in events(v)
+    assert not any("timeout" in t for t in events(v))  # ArduCopter levels without a STATUSTEXT
 
 
 def test_ardupilot_land_disarms_on_touchdown():
@@ -429,7 +430,7 @@ def test_ardupilot_land_disarms_on_touchdown():
     assert ap.land(v.t_us).accepted and ap.mode.name == "LAND"
     run(v, 12.0, stop=lambda v: not v.autopilot.armed)
     assert not ap.armed and ap.landed
-    assert "Disarming motors: landed" in events(v)
+    assert "Disarming motors" in events(v)  # ArduCopter's own text
 
 
 def test_ardupilot_takeoff_needs_guided_and_armed():

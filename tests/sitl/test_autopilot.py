@@ -79,7 +79,8 @@ def test_ardupilot_mode_numbers():
     assert {m.name: m.custom_mode for m in (ap_mode(n) for n in ("STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "RTL",
                                                                   "LAND", "GUIDED_NOGPS"))} == {
         "STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "GUIDED_NOGPS": 20}
-    assert find_mode(AP, custom_mode=3) is None  # AUTO (missions) not emulated
+    assert find_mode(AP, custom_mode=3).name == "AUTO" and find_mode(AP, custom_mode=1).name == "ACRO"
+    assert find_mode(AP, custom_mode=7) is None  # CIRCLE not emulated
 
 
 # ------------------------------------------------------------------------------------------------ arming

@@ -156,7 +156,9 @@ def test_request_message_sends_ack_then_autopilot_version():
     assert [m.get_type() for m in out] == [ACK, "HOME_POSITION"]
     ap = Harness("sitl.autopilot=ardupilot")
     av = ap.command(512, 148)[1][1]
-    assert av.capabilities & 131072 and not av.capabilities & 4096
+    # ArduCopter 4.7.0 dev's capabilities (64495) without MAVLink FTP, which the SITL does not serve
+    assert av.capabilities == 64495 & ~32 and av.capabilities & 64 and not av.capabilities & 131072
+    assert (av.flight_sw_version >> 24, (av.flight_sw_version >> 16) & 0xFF, av.flight_sw_version & 0xFF) == (4, 7, 0)
 
 
 def test_set_message_interval_changes_the_rate():
@@ -184,7 +186,7 @@ def test_set_mode_message_is_acknowledged_like_the_autopilot_does():
     a = Harness("sitl.autopilot=ardupilot")
     a.peer.mav.set_mode_send(1, 1, 4)
     _, out = a.feed()
-    assert (of(out, ACK)[0].command, of(out, ACK)[0].result) == (11, 0)
+    assert of(out, ACK) == []  # ArduPilot discards SET_MODE's result: no COMMAND_ACK; the mode changes
     assert a.v.autopilot.mode.name == "GUIDED"
 
 
@@ -496,6 +498,6 @@ def test_valid_frames_with_adversarial_values_never_raise_and_commands_get_one_a
     h.peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", params[4], 9)
     h.peer.mav.set_mode_send(1, int(mask), 6 << 16)
     _, out = h.feed()
-    assert [a.command for a in of(out, ACK)] == [cmd, 176 if personality == "px4" else 11]
+    assert [a.command for a in of(out, ACK)] == ([cmd, 176] if personality == "px4" else [cmd])
     h.step(0.05)  # and the loops survive whatever was accepted
     assert all(map(math.isfinite, h.v.dyn.x))

@@ -123,9 +123,11 @@ def flying_guided_nogps(rates: bool = False) -> SimVehicle:
     ap = v.autopilot
     assert ap.set_mode(find_mode(AP, "GUIDED_NOGPS"), v.t_us).accepted
     assert ap.arm(v.t_us).accepted
-    for _ in range(400):  # 2 s climbing (thrust 0.75 = climb-rate demand), then level out
+    # ArduPilot holds the motors 2 s after arming and spools up over 0.5 s: then 1.5 s climbing (thrust 0.75 =
+    # climb-rate demand), then level out
+    for _ in range(900):
         mask = 128 if rates else 7
-        ap.attitude_target(v.t_us, mask, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.75 if v.t_us < 1_500_000 else 0.5)
+        ap.attitude_target(v.t_us, mask, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.75 if v.t_us < 4_000_000 else 0.5)
         v.step_period()
     assert -v.dyn.x[2] > 1.5 and not ap.landed and ap._source == ("rate" if rates else "att")
     return v
@@ -177,8 +179,10 @@ def test_ardupilot_mode_change_over_mavlink_in_lockstep_lands_the_vehicle(mode):
         send(lambda m: m.command_long_send(1, 1, 176, 0, 1, 20, 0, 0, 0, 0, 0))
         send(lambda m: m.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
         assert v.autopilot.armed and v.autopilot.mode.name == "GUIDED_NOGPS"
-        for k in range(401):  # odd count: the LAND arrives between position-loop ticks
-            thrust = 0.75 if k < 300 else 0.5
+        # odd count: the LAND arrives between position-loop ticks; the first 2.5 s are ArduPilot's arming delay
+        # and spool-up
+        for k in range(901):
+            thrust = 0.75 if k < 800 else 0.5
             send(lambda m: m.set_attitude_target_send(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, thrust))
         assert -v.dyn.x[2] > 1.5
         send(lambda m: m.command_long_send(1, 1, 176, 0, 1, mode, 0, 0, 0, 0, 0))

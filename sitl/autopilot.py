@@ -831,7 +831,8 @@ class Autopilot:
         tilt = math.acos(min(max(1.0 - 2.0 * (qt[1] * qt[1] + qt[2] * qt[2]), -1.0), 1.0))
         thrust_cmd = self._u[0] / self.u1_max_n
         contact = (-x[2] < _CONTACT_ALT_M and abs(x[5]) < 0.3 and math.hypot(x[3], x[4]) < 0.5
-                   and thrust_cmd < 0.9 * self.params["hover_thrust"] and apr.throttle_mix_min(landing, descent, tilt))
+                   and (thrust_cmd < 0.9 * self.params["hover_thrust"] or self.pos_ctrl.z_limit == -1)
+                   and apr.throttle_mix_min(landing, descent, tilt))
         if not contact:
             self._contact_us = None
             return

@@ -454,6 +454,9 @@ class VehicleEndpoint:
     def _execute(self, command: int, p: tuple, now_us: int) -> tuple:
         """(MAV_RESULT, reason, message ids to send after the ACK) of one command."""
         ap = self.vehicle.autopilot
+        if not self.px4 and command in (510, 511, 512) and _as_msg_id(p[0]) in apr.MISSING_MSG_IDS:
+            self.statustext(StatusText(int(Severity.INFO), apr.missing_message_text(_as_msg_id(p[0])), now_us))
+            return MavResult.DENIED, f"ArduPilot has no message {int(p[0])}", ()
         if command == 400:
             force_arm = (21196, 2989) if not self.px4 else (21196,)
             if p[0] == 1.0:
@@ -481,9 +484,6 @@ class VehicleEndpoint:
             return r.result, r.reason, ()
         if command == 511:
             return self._set_interval(p[0], p[1], now_us)
-        if not self.px4 and command in (510, 511, 512) and _as_msg_id(p[0]) in apr.MISSING_MSG_IDS:
-            self.statustext(StatusText(int(Severity.INFO), apr.missing_message_text(_as_msg_id(p[0])), now_us))
-            return MavResult.DENIED, f"ArduPilot has no message {int(p[0])}", ()
         if command == 510:
             msg_id = _as_msg_id(p[0])
             if msg_id not in self._iv:

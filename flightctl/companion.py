@@ -374,6 +374,7 @@ class Companion:
         self._stream_order = None          # the stream requests awaiting their acks (message ids, in order)
         self._stream_acks: list = []
         self._streams_sent_us = 0
+        self._stream_retry_us = 0       # ArduPilot: the last re-request of streams that have not come
         #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
         self.altitude_source: str | None = None
         self._precise_altitude = False
@@ -1433,6 +1434,18 @@ class Companion:
             self._send(self.codec.set_message_interval(mid, us), request=True)
         self._streams_sent_us = self._now_us
 
+    def _request_missing_streams(self) -> None:
+        """ArduPilot streams only what was asked for: a request lost on the link is sent again each
+        STREAM_RETRY_S until its message comes (flightctl.autopilots.ardupilot)."""
+        if self._now_us - max(self._streams_sent_us, self._stream_retry_us) < apm.STREAM_RETRY_S * 1e6:
+            return
+        refused = {m for m, r in self.stream_results.items() if r is not None and r != MAV_RESULT_ACCEPTED}
+        refused |= {mid for mid, name, _ in ALTITUDE_SOURCES if name in self._altitude_given_up}
+        again = apm.streams_to_request_again(streams_for(self.hb.autopilot), set(self.codec.stats.rx_by_type), refused)
+        for mid, us in again.items():
+            self._send(self.codec.set_message_interval(mid, us), request=True)
+        self._stream_retry_us = self._now_us
+
     def _take_stream_acks(self) -> None:
         """Once every stream request has its ack (or after ``_STREAM_ACK_WAIT_S``), note the results by
         message id and choose the altitude source."""
@@ -1560,6 +1573,8 @@ class Companion:
     def _telemetry_ready(self) -> bool:
         self._take_stream_acks()
         self._check_altitude_stream()
+        if self._ardupilot and self._stream_order is None and self._streams_sent_us:
+            self._request_missing_streams()
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 
     def _calibrate_thrust(self) -> None:

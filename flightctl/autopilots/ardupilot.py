@@ -140,3 +140,32 @@ def rates_toward_attitude(q_target: tuple, q_desired: tuple, tau_s: float, rate_
     if rate_max_rad_s is not None:
         rates = [min(max(w, -m), m) for w, m in zip(rates, rate_max_rad_s)]
     return tuple(float(w) for w in rates)
+
+
+#: a requested stream that has not come is asked for again this often [s] (ArduPilot streams only what was
+#: asked, so a SET_MESSAGE_INTERVAL lost on the link means that stream never comes)
+STREAM_RETRY_S = 1.0
+
+
+def streams_to_request_again(requested_us: dict, received: set, refused: set) -> dict:
+    """The stream requests to send again: those not refused whose message has not come yet.
+
+    Parameters
+    ----------
+    requested_us : message id -> interval [us] of the SET_MESSAGE_INTERVAL requests sent.
+    received : names of the message types received so far ("ATTITUDE", ...).
+    refused : message ids whose request was answered with something other than ACCEPTED, or given up.
+
+    Returns
+    -------
+    dict: message id -> interval [us], in the order of ``requested_us``.
+    """
+    from pymavlink.dialects.v20 import ardupilotmega as _mav
+
+    out = {}
+    for mid, us in requested_us.items():
+        cls = _mav.mavlink_map.get(mid)
+        if mid in refused or cls is None or cls.msgname in received:
+            continue
+        out[mid] = us
+    return out

@@ -52,7 +52,8 @@ def test_kill_9_of_the_companion_on_ardupilot_rates_output_levels_and_holds(tmp_
                                 stderr=subprocess.STDOUT, text=True)
         lines = _Lines(comp.stdout)
         assert lines.wait_for("offboard: flying", 180.0), "".join(lines.lines)
-        assert lines.wait_for("autopilot: Takeoff detected", 30.0), "".join(lines.lines)
+        # (ArduCopter sends no takeoff text: the companion's own lift-off line says the vehicle left the pad)
+        assert lines.wait_for("lift-off at mission time", 30.0), "".join(lines.lines)
         time.sleep(1.0)                                   # mid-mission: in the air, on body-rate setpoints
         assert comp.poll() is None and not any("failsafe" in ln for ln in lines.lines), "".join(lines.lines)
         comp.send_signal(signal.SIGKILL)

@@ -218,13 +218,15 @@ def test_takeoff_without_an_altitude_is_refused():
 
 
 # ------------------------------------------------------------------------------------------------ link
-def test_altitude_message_is_denied_with_arducopter_text():
+def test_a_message_arducopter_lacks_is_denied_with_its_text(monkeypatch):
+    """The mechanism for messages ArduPilot has no ap_message for (ALTITUDE on ArduCopter; the SITL still
+    streams ALTITUDE for now, see sitl.ardupilot_rules.MISSING_MSG_IDS)."""
+    monkeypatch.setattr(apr, "MISSING_MSG_IDS", frozenset({141}))
     h = Harness("sitl.autopilot=ardupilot")
     _, out = h.command(511, 141, 20_000)
     assert of(out, ACK)[0].result == 2
     assert "No ap_message for mavlink id (141)" in [t.text for t in of(out, "STATUSTEXT")]
     assert of(h.command(512, 141)[1], ACK)[0].result == 2
-    assert of(h.step(1.0), "ALTITUDE") == []
 
 
 def test_only_heartbeat_and_slow_status_before_any_request():

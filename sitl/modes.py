@@ -5,15 +5,14 @@ mode in byte 2 and the sub mode in byte 3, so OFFBOARD is ``6 << 16`` and AUTO.L
 Main modes: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub modes: READY 1,
 TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
 
-ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ALT_HOLD 2, AUTO 3,
-GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
+ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ACRO 1, ALT_HOLD 2,
+AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
 
-Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. ArduPilot modes that
-need a pilot (ACRO ...) or a mission (AUTO) are not emulated: a request for them is refused (MAV_RESULT_DENIED);
-ArduPilot's STABILIZE, ALT_HOLD and LOITER behave as if the sticks were centred. PX4 accepts every mode while
-disarmed, including MANUAL, ACRO and AUTO.MISSION, but a mode that needs manual control (MANUAL, ACRO, STABILIZED,
-ALTCTL, POSCTL) or a mission cannot run here: arming in it, or switching to it armed, is refused
-(:mod:`sitl.px4_rules`).
+Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. PX4 accepts every mode
+while disarmed, including MANUAL, ACRO and AUTO.MISSION, but a mode that needs manual control (MANUAL, ACRO,
+STABILIZED, ALTCTL, POSCTL) or a mission cannot run here: arming in it, or switching to it armed, is refused
+(:mod:`sitl.px4_rules`). ArduPilot accepts ACRO and (disarmed) AUTO, as ArduCopter does; its STABILIZE, ALT_HOLD
+and LOITER behave as if the sticks were centred.
 """
 
 from __future__ import annotations
@@ -125,6 +124,10 @@ _AP_GUIDED = _AP_BASE | MAV_MODE_FLAG_GUIDED_ENABLED
 
 ARDUPILOT_MODES: tuple[ModeSpec, ...] = (
     ModeSpec("STABILIZE", 0, Behaviour.LEVEL, True, _AP_BASE),
+    # ACRO with centred sticks holds zero rates (level here); AUTO without a mission is entered only while
+    # disarmed and refuses arming (sitl.ardupilot_rules)
+    ModeSpec("ACRO", 1, Behaviour.LEVEL, True, _AP_BASE),
+    ModeSpec("AUTO", 3, Behaviour.POS_HOLD, False, _AP_GUIDED),
     ModeSpec("ALT_HOLD", 2, Behaviour.ALT_HOLD, True, _AP_BASE),
     ModeSpec("GUIDED", 4, Behaviour.EXTERNAL, True, _AP_GUIDED, idle_behaviour=Behaviour.POS_HOLD),
     ModeSpec("LOITER", 5, Behaviour.POS_HOLD, True, _AP_GUIDED),

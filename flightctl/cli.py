@@ -34,6 +34,8 @@ COMMANDS = {
             "thrust; mission phase and failsafe bands)",
     "sitl": "the bundled SITL: the simulated quadcopter over MAVLink (same as python -m sitl)",
     "params": "print the effective parameters with their units, ranges and source files",
+    "campaign": "a Monte Carlo campaign of studies or lockstep flights on Dask: results table, pass rates with "
+                "intervals, percentiles, the estimator against its Cramer-Rao floor, figures",
     "identify": "a short, bounded flight that measures the vehicle (hover thrust, thrust curve, rate response, "
                 "telemetry) and writes a vehicle params file",
 }
@@ -167,6 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
     _sitl_options(sub.add_parser("sitl", help=COMMANDS["sitl"], epilog=EXIT_CODES))
     from flightctl.identify.cli import configure_parser as _identify_options  # (flightctl/identify/cli.py)
 
+    from flightctl.campaign.cli import configure_parser as _campaign_options  # (flightctl/campaign/cli.py)
+
+    _campaign_options(sub.add_parser("campaign", help=COMMANDS["campaign"], description=COMMANDS["campaign"],
+                                     epilog=f"{EXIT_CODES}. {PARAMS_HELP}"))
     _identify_options(sub.add_parser("identify", help=COMMANDS["identify"], description=COMMANDS["identify"],
                                      epilog=EXIT_CODES))
     return parser
@@ -259,8 +265,8 @@ def _cmd_study(args) -> int:
     from flightctl.metrics import format_table
     from flightctl.progress import Progress, compile_notice
     from flightctl.simulate import Scenario
-    from flightctl.study import (best_kf, chattering_ratio, check_configs, iter_study, parse_seeds, seeds_report,
-                                 write_json)
+    from flightctl.study import (best_kf, chattering_ratio, check_configs, format_floor_table, iter_study,
+                                 parse_seeds, seeds_report, write_json)
 
     try:
         configs = check_configs(c.strip() for c in args.configs.split(",") if c.strip())
@@ -329,6 +335,7 @@ def _cmd_study(args) -> int:
         return 0
     metrics = per_seed[seeds[0]]
     print(format_table(metrics))
+    print(format_floor_table(metrics))        # the altitude beside its estimation floor
     best = best_kf(metrics)
     if best:
         ratio = chattering_ratio(metrics, best)
@@ -694,6 +701,10 @@ def main(argv=None) -> int:
             return _cmd_replay(args)
         if args.command == "params":
             return _cmd_params(args)
+        if args.command == "campaign":
+            from flightctl.campaign.cli import run as _campaign_run
+
+            return _campaign_run(args)
         if args.command == "identify":
             from flightctl.identify.cli import run as _identify_run
 

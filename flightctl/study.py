@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from flightctl.estimation.floor import floor_metrics
 from flightctl.metrics import compute_metrics, format_table
 from flightctl.simulate import CONFIGS, Scenario, simulate
 
@@ -75,6 +76,8 @@ def iter_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()):
         m["noise_scale"] = scenario.noise_scale
         m["mass_scale"] = scenario.mass_scale
         m["estimator_rejected"] = rec.meta["rejected"]
+        # the altitude estimate against the Cramer-Rao floor of these sensors (flightctl.estimation.floor)
+        m["estimation_floor"] = floor_metrics(cfg, rec, m["steady_window_s"], scenario.noise_scale)
         yield name, m, rec
 
 
@@ -85,6 +88,24 @@ def run_study(cfg, configs=tuple(CONFIGS), scenario: Scenario = Scenario()) -> t
         metrics[name] = m
         records[name] = rec
     return metrics, records
+
+
+def format_floor_table(metrics: dict) -> str:
+    """The altitude rows beside the estimation floor, one column per configuration (the layout of
+    :func:`flightctl.metrics.format_table`): the steady RMS of the true height about its target, that of the
+    estimate's error, and the Cramer-Rao bound's sigma over the same window (flightctl.estimation.bound)."""
+    rows = (("steady RMS alt [mm]", lambda m: (m.get("rms_ss_m") or {}).get("alt")),
+            ("alt estimate error RMS [mm]", lambda m: (m.get("estimation_floor") or {}).get("alt_est_rms_ss_m")),
+            ("alt Cramer-Rao bound [mm]", lambda m: (m.get("estimation_floor") or {}).get("alt_bound_ss_m")))
+    names = list(metrics)
+    cells = [["n.a." if f(metrics[n]) is None else f"{1000 * f(metrics[n]):.2f}" for n in names] for _, f in rows]
+    w0 = max(len("steady window") , *(len(label) for label, _ in rows))
+    widths = [max(len(n), *(len(c[j]) for c in cells)) for j, n in enumerate(names)]
+    lines = [" | ".join(["steady window".ljust(w0)] + [n.rjust(w) for n, w in zip(names, widths)])]
+    lines.append("-+-".join(["-" * w0] + ["-" * w for w in widths]))
+    for (label, _), c in zip(rows, cells):
+        lines.append(" | ".join([label.ljust(w0)] + [v.rjust(w) for v, w in zip(c, widths)]))
+    return "\n".join(lines) + "\n"
 
 
 def best_kf(metrics: dict) -> str | None:

@@ -1,0 +1,166 @@
+"""``flightctl campaign``: a Monte Carlo campaign of studies or lockstep flights on Dask (docs/campaigns.md).
+
+``flightctl campaign params/campaigns/nominal.yaml`` or the one-line form
+``flightctl campaign --seeds 1-1000 --wind gust:4 --mass-scale 0.8,1.0,1.2``. Writes, under ``--out DIR``
+(default ``campaigns/<name>``): ``runs.parquet`` (one row per run), ``summary.json`` and ``summary.txt``,
+and the figures (``figures/``). Exit codes: 0 every run done, 1 a run or task failed, 2 bad input, 130
+interrupted (the finished runs are in the table; rerun the same command to finish).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+__all__ = ["configure_parser", "run"]
+
+
+def configure_parser(p) -> None:
+    """Add the options of ``flightctl campaign`` to an argparse parser."""
+    from flightctl.config import add_params_arguments
+
+    p.add_argument("file", nargs="?", type=Path, default=None,
+                   help="campaign file (YAML; examples in params/campaigns/); or give the matrix with the options below")
+    g = p.add_argument_group("one-line campaign (instead of a file)")
+    g.add_argument("--kind", choices=("study", "flight"), default=None,
+                   help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
+                        "bundled SITL")
+    g.add_argument("--seeds", default=None, metavar="A-B", help="seeds, e.g. 1-1000 or 1,3,5")
+    g.add_argument("--configs", default=None, help="configurations, comma-separated (default kf_sat)")
+    g.add_argument("--wind", default=None, metavar="LIST",
+                   help="wind entries, comma-separated: none, constant[:SPEED], gust[:SPEED], turbulence[:INTENSITY] "
+                        "(m/s)")
+    g.add_argument("--mass-scale", default=None, metavar="LIST", help="true mass / nominal, e.g. 0.8,1.0,1.2")
+    g.add_argument("--noise-scale", default=None, metavar="LIST", help="factor on every sensor sigma, e.g. 1,2")
+    g.add_argument("--duration", type=float, default=None, help="mission time flown [s] (study; default: the profile's)")
+    g.add_argument("--profile", default=None, help="mission profile (default: mission.default)")
+    g.add_argument("--name", default="campaign", help="campaign name (the default output directory's)")
+    e = p.add_argument_group("engine")
+    e.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: an embedded LocalCluster)")
+    e.add_argument("--workers", type=int, default=None,
+                   help="embedded cluster: worker processes (default: one per core); 0 runs serially in this process")
+    e.add_argument("--batch", type=int, default=None, help="runs per Dask task (default: chosen from the size)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: campaigns/<name>)")
+    p.add_argument("--no-figures", action="store_true", help="write the table and the summary only")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar; the summary only")
+    add_params_arguments(p)
+
+
+def _campaign(args):
+    from flightctl.campaign.spec import campaign_from_options, load_campaign
+
+    line = [o for o, v in (("--kind", args.kind), ("--seeds", args.seeds), ("--configs", args.configs),
+                           ("--wind", args.wind), ("--mass-scale", args.mass_scale),
+                           ("--noise-scale", args.noise_scale), ("--duration", args.duration),
+                           ("--profile", args.profile)) if v is not None]
+    if args.file is not None:
+        if line:
+            raise ValueError(f"give a campaign file or the one-line options, not both ({', '.join(line)} with "
+                             f"{args.file})")
+        return load_campaign(args.file)
+    if args.seeds is None:
+        raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
+    return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,
+                                 args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name)
+
+
+def run(args) -> int:
+    """Run ``flightctl campaign`` (options of :func:`configure_parser`); returns the exit code."""
+    from flightctl.campaign.spec import CampaignError
+    from flightctl.cli import UsageError, check_output_dir
+    from flightctl.config import load_config, parse_file_override
+
+    try:
+        campaign = _campaign(args)
+    except (CampaignError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: expected 0 (serial) or more")
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers sizes the embedded cluster: it excludes --scheduler")
+    if args.batch is not None and args.batch < 1:
+        raise UsageError(f"--batch {args.batch}: expected an integer >= 1")
+    out = args.out if args.out is not None else Path("campaigns") / campaign.name
+    check_output_dir(out, "--out")
+    cfg = load_config(args.params, files=dict(parse_file_override(s) for s in args.params_file),
+                      overrides=args.overrides)
+    try:                      # every scenario's overrides are valid params (checked before any work)
+        from flightctl.campaign.runner import _overrides
+        from flightctl.campaign.spec import expand
+        from flightctl.config import ConfigError, with_overrides
+
+        for spec in {json_key(s): s for s in expand(campaign)}.values():
+            with_overrides(cfg, list(_overrides(spec)))
+        if campaign.profile is not None and campaign.profile not in cfg.mission.profiles:
+            raise UsageError(f"{campaign.source}: key 'campaign.profile': unknown mission profile "
+                             f"{campaign.profile!r}; the params define {', '.join(cfg.mission.profiles)}")
+    except ConfigError as exc:
+        raise UsageError(f"{campaign.source}: {exc}") from None
+    return execute(campaign, cfg, out, scheduler=args.scheduler, workers=args.workers, batch=args.batch,
+                   figures=not args.no_figures, quiet=args.quiet)
+
+
+def json_key(spec: dict) -> str:
+    """A scenario's identity (its spec without the seed) as text."""
+    import json
+
+    return json.dumps({k: v for k, v in spec.items() if k != "seed"}, sort_keys=True)
+
+
+def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=None, figures=True,
+            quiet=False) -> int:
+    """Run the campaign into ``out`` and write its summary and figures; the exit code."""
+    from dataclasses import replace
+
+    from flightctl.campaign import engine, summary
+    from flightctl.campaign.table import ResultsTable
+    from flightctl.progress import Progress
+    from flightctl.study import write_json
+
+    if batch is not None:
+        campaign = replace(campaign, batch=batch)
+    say = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
+    table = ResultsTable(out / "runs.parquet")
+    todo, skipped = engine.plan(campaign, cfg, table.keys())
+    say(f"campaign {campaign.name} ({campaign.kind}): {campaign.n_runs} runs, {skipped} already in "
+        f"{table.path}, {len(todo)} to run")
+    bar = Progress(len(todo), "campaign", "runs", quiet=quiet, min_interval_s=5.0)
+    try:
+        res = engine.run_campaign(campaign, cfg, table, scheduler=scheduler, workers=workers,
+                                  on_rows=lambda rows: bar.update(len(rows)), say=say)
+    except engine.EngineError as exc:
+        bar.close()
+        print(f"flightctl campaign: {exc}", file=sys.stderr)
+        return 2
+    bar.close()
+    for note in res.notes:
+        print(f"warning: {note}", file=sys.stderr)
+    if res.interrupted:
+        print(f"\nflightctl campaign: interrupted: {res.done} runs finished and kept in {table.path}; rerun the same "
+              "command to run the rest", file=sys.stderr)
+        return 130
+    if res.done:
+        say(f"{res.done} runs in {res.wall_s:.1f} s ({res.done / res.wall_s:.2f} runs/s on {res.workers or 1} "
+            f"worker{'s' if res.workers != 1 else ''}); table: {table.path}")
+    # the summary covers this campaign's runs only (the table may hold other campaigns' runs too)
+    keys = {k for k, _ in engine.plan(campaign, cfg)[0]}
+    df = table.frame()
+    df = df[df["key"].isin(keys)] if "key" in df.columns else df
+    if df.empty:
+        say("no runs to summarise")
+        return 1 if res.lost else 0
+    s = summary.summarise(df)
+    text = summary.format_summary(s)
+    print(text, end="")
+    (out / "summary.txt").write_text(text)
+    write_json(out / "summary.json", {"campaign": campaign.name, "kind": campaign.kind, "scenarios": s})
+    if figures:
+        for path in summary.plot_summary(df, s, out / "figures"):
+            say(f"figure: {path}")
+    failed = int(df["error"].notna().sum()) if "error" in df.columns else 0
+    if failed or res.lost:
+        print(f"flightctl campaign: {failed} runs failed (their error is in the table's 'error' column)"
+              + (f", {res.lost} tasks lost" if res.lost else ""), file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,177 @@
+"""Running a campaign's runs: on Dask (an embedded LocalCluster, or an existing cluster), or serially.
+
+* **Cluster.** By default an embedded :class:`distributed.LocalCluster` with one single-threaded worker
+  process per core (the runs are CPU-bound Python; threads would share one GIL); ``scheduler`` connects to an
+  existing dask-distributed scheduler (``tcp://HOST:8786``) instead. ``workers=0`` runs in this process, no
+  Dask (the same :func:`flightctl.campaign.runner.run_batch`).
+* **Tasks.** The runs are batched into tasks (:func:`batch_size`) so that Dask's per-task cost (a few ms)
+  stays small against the runs' (about 0.2 s each for a study). Each task is retried twice if it raises;
+  a worker that dies loses only its task, which the scheduler gives to another worker.
+* **Warm-up.** Every worker compiles (or loads from numba's cache) the kernels once before its first
+  run (:func:`flightctl.campaign.runner.warm`), and reports its code version, which must be ours.
+* **Results.** As each task finishes, its rows go into the results table (:mod:`flightctl.campaign.table`);
+  runs already in the table (same key: spec, params and code version) are skipped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from flightctl.campaign import runner
+from flightctl.campaign.spec import Campaign, expand, run_key
+
+__all__ = ["CampaignRun", "batch_size", "plan", "run_campaign", "start_client", "EngineError"]
+
+
+class EngineError(RuntimeError):
+    """The cluster cannot be used (not reachable, a worker with other code): one line for the user."""
+
+
+@dataclass
+class CampaignRun:
+    """What :func:`run_campaign` did: runs in the campaign, skipped (already in the table), run now, failed,
+    tasks lost (after retries), the wall time [s], whether it was interrupted, and the dashboard's address (None: no Dask)."""
+
+    total: int = 0
+    skipped: int = 0
+    done: int = 0
+    errors: int = 0
+    lost: int = 0
+    wall_s: float = 0.0
+    interrupted: bool = False
+    dashboard: str | None = None
+    workers: int = 0
+    notes: list = field(default_factory=list)
+
+
+def batch_size(n_runs: int, n_workers: int, requested: int | None = None) -> int:
+    """Runs per task: ``requested``, else enough tasks for about 8 per worker (so a slow or lost task costs
+    little and the last ones balance), at most 16 runs each (a lost task redoes at most 16 runs)."""
+    if requested:
+        return int(requested)
+    return max(1, min(16, math.ceil(n_runs / max(1, 8 * max(1, n_workers)))))
+
+
+def plan(campaign: Campaign, cfg, done_keys=frozenset()) -> tuple[list[tuple[str, dict]], int]:
+    """The ``(key, spec)`` runs still to do, and how many were skipped because their key is in ``done_keys``."""
+    digest, code = runner.params_digest(cfg), runner.code_version()
+    items = [(run_key(s, digest, code), s) for s in expand(campaign)]
+    todo = [(k, s) for k, s in items if k not in done_keys]
+    return todo, len(items) - len(todo)
+
+
+def start_client(scheduler: str | None = None, workers: int | None = None, dashboard: bool = True,
+                 timeout_s: float = 60.0):
+    """A dask.distributed Client: to ``scheduler`` (an address, e.g. tcp://HOST:8786), or to a new embedded
+    LocalCluster of ``workers`` single-threaded processes (None: one per core). Returns (client, cluster or
+    None). EngineError if the scheduler cannot be reached in ``timeout_s``."""
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout=timeout_s), None
+        except (OSError, TimeoutError) as exc:
+            raise EngineError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}") from None
+    n = workers if workers else (os.cpu_count() or 1)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=":0" if dashboard else None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _warm_workers(client, cfg, code: str) -> dict:
+    """Warm every worker now (in parallel); check that each runs our code version."""
+    versions = client.run(runner.warm, cfg)
+    other = {w: v for w, v in versions.items() if v != code}
+    if other:
+        w, v = next(iter(other.items()))
+        raise EngineError(f"worker {w} runs flightctl {v}, this client {code}: install the same code on every "
+                          "worker")
+    return versions
+
+
+def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None, workers: int | None = None,
+                 on_rows: Callable[[list[dict]], None] = lambda rows: None, say: Callable[[str], None] = print,
+                 dashboard: bool = True, client=None) -> CampaignRun:
+    """Run the campaign's runs not yet in ``table`` (a :class:`~flightctl.campaign.table.ResultsTable`), adding
+    each task's rows to it as it finishes; ``on_rows`` is called with them (the progress bar).
+
+    ``workers=0``: serially in this process. Otherwise on Dask (module docstring); ``client``: an existing
+    :class:`distributed.Client` to use (left open). Ctrl-C: the finished rows are flushed to the table, the
+    rest cancelled, ``interrupted`` set (KeyboardInterrupt is not re-raised).
+    """
+    t0 = time.perf_counter()
+    todo, skipped = plan(campaign, cfg, table.keys())
+    res = CampaignRun(total=len(todo) + skipped, skipped=skipped)
+    digest, code = runner.params_digest(cfg), runner.code_version()
+    if not todo:
+        return res
+
+    def take(rows):
+        table.add(rows)
+        res.done += len(rows)
+        res.errors += sum(r["error"] is not None for r in rows)
+        on_rows(rows)
+
+    if workers == 0:
+        res.workers = 0
+        try:
+            for item in todo:
+                take(runner.run_batch([item], cfg, digest, code))
+        except KeyboardInterrupt:
+            res.interrupted = True
+        finally:
+            table.flush()
+            res.wall_s = time.perf_counter() - t0
+        return res
+
+    from dask.distributed import as_completed
+
+    own = client is None
+    cluster = None
+    futures = []
+    try:
+        if own:
+            client, cluster = start_client(scheduler, workers, dashboard)
+        res.dashboard = client.dashboard_link if dashboard else None
+        if res.dashboard:
+            say(f"Dask dashboard: {res.dashboard}")
+        info = client.scheduler_info()
+        res.workers = len(info.get("workers", {}))
+        if res.workers == 0:
+            client.wait_for_workers(1, timeout=60)
+            res.workers = len(client.scheduler_info().get("workers", {}))
+        _warm_workers(client, cfg, code)
+        size = batch_size(len(todo), res.workers, campaign.batch)
+        batches = [todo[i:i + size] for i in range(0, len(todo), size)]
+        cfg_f = client.scatter(cfg, broadcast=True)
+        futures = [client.submit(runner.run_batch, b, cfg_f, digest, code, retries=2, pure=False,
+                                 key=f"flightctl-runs-{b[0][0]}-{len(b)}") for b in batches]
+        for fut in as_completed(futures):
+            try:
+                rows = fut.result()
+            except Exception as exc:    # a task lost beyond its retries: its runs stay to do (a rerun does them)
+                res.lost += 1
+                res.notes.append(f"a task failed ({type(exc).__name__}: {exc}); its runs are not in the table")
+                continue
+            take(rows)
+    except KeyboardInterrupt:
+        res.interrupted = True
+    finally:
+        table.flush()
+        if futures and res.interrupted:
+            try:
+                client.cancel(futures)
+            except Exception:           # the cluster is being torn down anyway
+                pass
+        if own and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        res.wall_s = time.perf_counter() - t0
+    return res

@@ -1,0 +1,161 @@
+"""One campaign run, and a batch of them: what a Dask worker executes (and the serial path, the same code).
+
+A run is a spec (:func:`flightctl.campaign.spec.expand`): kind ``study`` runs the study's closed loop
+(:func:`flightctl.study.iter_study`, the same function as ``flightctl study``); kind ``flight`` flies the
+companion against the bundled SITL in this process, lockstep, through :mod:`flightctl.api` (the same path as
+``flightctl --in-process``). Its row holds the spec (``spec.*`` columns), the key, the code version and every
+metric, flattened (``settle_2pct_s.north``, ...). A run that raises is a row with its ``error``; the other runs
+of the batch go on.
+
+Workers warm the compiled kernels once each (:func:`warm`) before their first run.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+__all__ = ["code_version", "params_digest", "run_one", "run_batch", "warm", "flatten", "metric_columns"]
+
+_CFG_CACHE: dict = {}
+_WARM: dict = {}
+
+
+@functools.cache
+def code_version() -> str:
+    """``flightctl.__version__`` plus a digest of the source of flightctl and the bundled SITL (every .py file),
+    so that a run recorded by other code is not taken for this code's."""
+    import flightctl
+    import sitl
+
+    h = hashlib.sha256()
+    for pkg in (flightctl, sitl):
+        root = Path(pkg.__file__).parent
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root.parent)).encode())
+            h.update(p.read_bytes())
+    return f"{flightctl.__version__}+{h.hexdigest()[:12]}"
+
+
+def params_digest(cfg) -> str:
+    """A digest of the effective params (every value of every section; not where they came from)."""
+    from flightctl.config import to_dict
+
+    return hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def run_config(cfg, digest: str, overrides: tuple[str, ...]):
+    """``cfg`` with the run's overrides (validated), cached per process by (params digest, overrides)."""
+    from flightctl.config import with_overrides
+
+    key = (digest, overrides)
+    if key not in _CFG_CACHE:
+        if len(_CFG_CACHE) > 64:
+            _CFG_CACHE.clear()
+        _CFG_CACHE[key] = with_overrides(cfg, list(overrides)) if overrides else cfg
+    return _CFG_CACHE[key]
+
+
+def _overrides(spec: dict) -> tuple[str, ...]:
+    from flightctl.campaign.spec import wind_overrides
+
+    out = wind_overrides(spec["wind"])
+    if spec["kind"] == "flight":
+        from flightctl.simulate import CONFIGS
+
+        out.append(f"controller.switching={CONFIGS[spec['config']][1]}")
+        out.append(f"sitl.faults.sensor_noise_scale={spec['noise_scale']!r}")
+    return tuple(out) + tuple(spec.get("set") or ())
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """Nested metrics as flat columns: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``; a list of numbers stays a list,
+    any other list (or a dict of counters such as ``estimator_rejected``) becomes its JSON text."""
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if k in ("estimator_rejected", "clamps_fired", "rejected"):
+            out[name] = json.dumps(v, sort_keys=True)
+        elif isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        elif isinstance(v, (list, tuple)):
+            if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+                out[name] = [float(x) for x in v]
+            else:
+                out[name] = json.dumps(v)
+        elif isinstance(v, float) and not math.isfinite(v):
+            out[name] = None
+        else:
+            out[name] = v
+    return out
+
+
+def run_one(spec: dict, cfg, digest: str) -> dict:
+    """Run one spec and return its metrics, flattened (no spec columns). Raises what the run raises."""
+    rcfg = run_config(cfg, digest, _overrides(spec))
+    if spec["kind"] == "study":
+        from flightctl.simulate import Scenario
+        from flightctl.study import iter_study
+
+        sc = Scenario(seed=spec["seed"], wind=None, noise_scale=spec["noise_scale"], mass_scale=spec["mass_scale"],
+                      duration_s=spec["duration_s"], profile=spec["profile"])
+        (_, m, _), = iter_study(rcfg, [spec["config"]], sc)
+        for k in ("config", "seed", "wind", "noise_scale", "mass_scale"):   # in the spec columns
+            m.pop(k, None)
+        return flatten(m)
+    if spec["kind"] == "flight":
+        from flightctl import api
+
+        params = api.Params(rcfg, _overrides(spec))
+        with api.connect(params, sitl="in-process", seed=spec["seed"]) as vehicle:
+            summary = vehicle.fly(spec["profile"], log=lambda line: None)
+        d = api.summary_dict(summary)
+        for k in ("config", "seed"):
+            d.pop(k, None)
+        return flatten(d)
+    raise ValueError(f"unknown run kind {spec['kind']!r}")
+
+
+def warm(cfg) -> str:
+    """Compile (or load from numba's cache) the kernels in this process once: a short study of each kind of
+    switching law. Returns :func:`code_version` (the client checks that every worker runs its code)."""
+    if not _WARM:
+        from flightctl.simulate import Scenario
+        from flightctl.study import iter_study
+
+        t0 = time.perf_counter()
+        for _ in iter_study(cfg, ["kf_sat", "kf_sta", "raw_sign"], Scenario(seed=0, duration_s=0.05)):
+            pass
+        _WARM["s"] = time.perf_counter() - t0
+    return code_version()
+
+
+def run_batch(items: list[tuple[str, dict]], cfg, digest: str, code: str) -> list[dict]:
+    """Run ``(key, spec)`` items in turn; one row each (spec columns, ``key``, ``code_version``, ``run_s`` the
+    run's wall time [s], the metrics, or ``error``)."""
+    warm(cfg)
+    rows = []
+    for key, spec in items:
+        t0 = time.perf_counter()
+        row = {f"spec.{k}": (json.dumps(v) if k == "set" else v) for k, v in spec.items()}
+        row.update(key=key, code_version=code, error=None)
+        try:
+            row.update(run_one(spec, cfg, digest))
+        except Exception as exc:   # one failed run is a row with its error; the others of the batch go on
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        row["run_s"] = time.perf_counter() - t0
+        rows.append(row)
+    return rows
+
+
+#: row columns that are not metrics (and not deterministic, or bookkeeping)
+NON_METRIC = ("key", "code_version", "run_s", "error")
+
+
+def metric_columns(columns) -> list[str]:
+    """The metric columns of a results table (not the spec, the key, the version or the run time)."""
+    return [c for c in columns if not c.startswith("spec.") and c not in NON_METRIC]

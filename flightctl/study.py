@@ -99,7 +99,7 @@ def format_floor_table(metrics: dict) -> str:
             ("alt Cramer-Rao bound [mm]", lambda m: (m.get("estimation_floor") or {}).get("alt_bound_ss_m")))
     names = list(metrics)
     cells = [["n.a." if f(metrics[n]) is None else f"{1000 * f(metrics[n]):.2f}" for n in names] for _, f in rows]
-    w0 = max(len("steady window") , *(len(label) for label, _ in rows))
+    w0 = max(len("steady window"), *(len(label) for label, _ in rows))
     widths = [max(len(n), *(len(c[j]) for c in cells)) for j, n in enumerate(names)]
     lines = [" | ".join(["steady window".ljust(w0)] + [n.rjust(w) for n, w in zip(names, widths)])]
     lines.append("-+-".join(["-" * w0] + ["-" * w for w in widths]))

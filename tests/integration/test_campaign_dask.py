@@ -154,3 +154,23 @@ def test_the_cli_writes_the_table_summary_and_figures(tmp_path):
     assert (out / "summary.json").is_file()
     assert sorted(f.name for f in (out / "figures").iterdir()) == [
         "campaign_boxplots.png", "campaign_efficiency.png", "campaign_pass_rates.png", "campaign_settling_cdf.png"]
+
+
+def test_a_flight_run_is_a_lockstep_companion_flight_and_deterministic(cfg, tmp_path):
+    c = campaign_from_options("flight", "3")
+    rows = []
+    for i in range(2):
+        path = tmp_path / f"f{i}.parquet"
+        res = engine.run_campaign(c, cfg, ResultsTable(path), workers=0)
+        assert res.done == 1 and res.errors == 0
+        rows.append(read_table(path).to_dict("records")[0])
+    r = rows[0]
+    assert r["completed"] and r["failsafe"] is None and r["message"].startswith("mission completed")
+    assert r["spec.kind"] == "flight" and r["truth"] == "estimate"       # a flight's metrics are on its estimate
+    assert r["settle_5pct_s.alt"] < 3.0
+    for col in metric_columns(r):
+        a, b = r[col], rows[1][col]
+        if hasattr(a, "__len__") and not isinstance(a, str):
+            assert list(a) == list(b), col
+        else:
+            assert a == b or (a != a and b != b), col

@@ -66,3 +66,20 @@ def test_report_counts_and_chattering():
     assert "rms_ss<=1cm 1/2" in text
     assert "chatter>=50x 1/2" in text          # 300 / 8 = 37.5x on seed 2
     assert text.rstrip().endswith("seeds meeting every target: 1/2")
+
+
+def test_the_study_states_the_altitude_estimation_floor_beside_the_altitude_rms():
+    from flightctl.config import load_config
+    from flightctl.simulate import Scenario
+    from flightctl.study import format_floor_table, run_study
+
+    metrics, _ = run_study(load_config(), ["kf_sat"], Scenario(seed=1))
+    f = metrics["kf_sat"]["estimation_floor"]
+    assert 0.1 < f["liftoff_s"] < 0.5
+    # the estimate's error over the steady window is at or above the bound, and the bound is near 5.7 mm
+    assert f["alt_bound_ss_m"] == pytest.approx(0.0057, abs=0.0003)
+    assert f["alt_est_rms_ss_m"] >= f["alt_bound_ss_m"]
+    lines = format_floor_table(metrics).splitlines()
+    assert lines[2].startswith("steady RMS alt [mm]")
+    assert lines[4].startswith("alt Cramer-Rao bound [mm]")
+    assert f"{1000 * f['alt_bound_ss_m']:.2f}" in lines[4]

@@ -29,12 +29,14 @@ _WARM: dict = {}
 def code_version() -> str:
     """``flightctl.__version__`` plus a digest of the source of flightctl and the bundled SITL (every .py file),
     so that a run recorded by other code is not taken for this code's."""
+    import importlib.util
+
     import flightctl
-    import sitl
 
     h = hashlib.sha256()
-    for pkg in (flightctl, sitl):
-        root = Path(pkg.__file__).parent
+    # The SITL's source is found, not imported: flightctl imports sitl only in its runners (tests/unit/test_layers.py).
+    for origin in (flightctl.__file__, importlib.util.find_spec("sitl").origin):
+        root = Path(origin).parent
         for p in sorted(root.rglob("*.py")):
             h.update(str(p.relative_to(root.parent)).encode())
             h.update(p.read_bytes())

@@ -45,11 +45,13 @@ from types import SimpleNamespace
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl import ardupilot_rules as apr
+from sitl import px4_rules
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
-from sitl.telemetry import (ARDUPILOT_ON_REQUEST, ARDUPILOT_STREAM_GROUPS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS,
-                            LinkView, encode_autopilot_version, encode_stream)
+from sitl.telemetry import (ARDUPILOT_EXTRA_STREAMS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView,
+                            encode_autopilot_version, encode_stream)
 
 __all__ = ["VehicleEndpoint", "LinkCounters", "CommandEvent", "SetpointEvent", "ParamEvent", "SETPOINT_MSG_IDS",
            "UNSIGNED_ALLOWED_MSG_IDS", "MAV_CMD"]
@@ -251,10 +253,15 @@ class VehicleEndpoint:
         self._rx = b""
         self._link = LinkView()
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
-        if not self.px4:     # ArduPilot streams these only when asked (REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL)
-            self._default_iv.update(dict.fromkeys(ARDUPILOT_ON_REQUEST, 0))
+        self._stream_ids = STREAM_IDS
+        if not self.px4:
+            # ArduPilot sends HEARTBEAT and a few messages at 0.2 Hz until asked; it has no ALTITUDE, and it has
+            # ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN (sitl.ardupilot_rules)
+            ids = [m for m in STREAM_IDS if m not in apr.MISSING_MSG_IDS] + [m for m, _ in ARDUPILOT_EXTRA_STREAMS]
+            self._stream_ids = tuple(ids)
+            self._default_iv = {m: _interval_us(apr.DEFAULT_RATES_HZ.get(m, 0.0)) for m in ids}
         self._iv = dict(self._default_iv)
-        self._due = {msg_id: 0 for msg_id in STREAM_IDS}
+        self._due = {msg_id: 0 for msg_id in self._stream_ids}
         self._home_seq = vehicle.autopilot.home_seq
         self._text_id = 0
         self._handlers = {
@@ -433,6 +440,14 @@ class VehicleEndpoint:
         return self._command(msg.command, p, msg, now_us)
 
     def _on_command_int(self, msg, now_us: int) -> list:
+        if self.px4 and not px4_rules.command_int_frame_ok(msg.frame):
+            # PX4 executes COMMAND_INT in the GLOBAL_INT frame only; any other frame is refused, not executed
+            self.counters.commands += 1
+            src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+            res = px4_rules.MAV_RESULT_UNSUPPORTED_MAV_FRAME
+            self.mav.send(self.mav.command_ack_encode(msg.command, res, 0, 0, src_sys, src_comp))
+            return [CommandEvent(msg.command, res, f"frame {msg.frame} unsupported (PX4: GLOBAL_INT only)",
+                                 src_sys, src_comp)]
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         return self._command(msg.command, p, msg, now_us)
 
@@ -448,6 +463,9 @@ class VehicleEndpoint:
     def _execute(self, command: int, p: tuple, now_us: int) -> tuple:
         """(MAV_RESULT, reason, message ids to send after the ACK) of one command."""
         ap = self.vehicle.autopilot
+        if not self.px4 and command in (510, 511, 512) and _as_msg_id(p[0]) in apr.MISSING_MSG_IDS:
+            self.statustext(StatusText(int(Severity.INFO), apr.missing_message_text(_as_msg_id(p[0])), now_us))
+            return MavResult.DENIED, f"ArduPilot has no message {int(p[0])}", ()
         if command == 400:
             force_arm = (21196, 2989) if not self.px4 else (21196,)
             if p[0] == 1.0:
@@ -515,6 +533,10 @@ class VehicleEndpoint:
         iv = int(interval_f)
         if iv > 2 ** 31 - 1:
             return MavResult.DENIED, "interval too long (int32 microseconds)", ()
+        if self.px4:
+            if msg_id == 0 and not px4_rules.heartbeat_interval_settable():
+                return MavResult.FAILED, "HEARTBEAT is a constant-rate stream", ()
+            iv = px4_rules.stream_interval_us(iv)
         if iv == 0:
             self._iv[msg_id] = self._default_iv[msg_id]
         elif iv < 0:
@@ -525,12 +547,12 @@ class VehicleEndpoint:
         return MavResult.ACCEPTED, "", ()
 
     def _on_request_data_stream(self, msg, now_us: int) -> list:
-        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it). Only the
-        messages of :data:`sitl.telemetry.ARDUPILOT_STREAM_GROUPS` follow it; PX4 ignores the request."""
+        """ArduPilot: a stream group at ``req_message_rate`` [Hz] (start_stop 0 or rate 0 stops it), the groups
+        of :data:`sitl.ardupilot_rules.STREAM_GROUPS`; PX4 ignores the request."""
         if self.px4:
             return []
         rate_hz = msg.req_message_rate if msg.start_stop else 0
-        for msg_id in ARDUPILOT_STREAM_GROUPS.get(msg.req_stream_id, ()):
+        for msg_id in apr.STREAM_GROUPS.get(msg.req_stream_id, ()):
             self._iv[msg_id] = _interval_us(float(rate_hz))
             self._due[msg_id] = now_us
         return []
@@ -542,9 +564,10 @@ class VehicleEndpoint:
             command = 176
         else:
             result, reason, _ = self._set_mode(msg.base_mode, cm, 0, now_us)
-            command = 11  # ArduPilot acknowledges SET_MODE with the message id
+            command = 11
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
-        self.mav.send(self.mav.command_ack_encode(command, int(result), 0, 0, src_sys, src_comp))
+        if self.px4:  # ArduPilot discards the result of SET_MODE: no COMMAND_ACK (GCS_Common.cpp)
+            self.mav.send(self.mav.command_ack_encode(command, int(result), 0, 0, src_sys, src_comp))
         return [CommandEvent(command, int(result), reason, src_sys, src_comp)]
 
     def _on_set_attitude_target(self, msg, now_us: int) -> list:
@@ -636,7 +659,7 @@ class VehicleEndpoint:
         iv, due = self._iv, self._due
         veh = self.vehicle
         mav = self.mav
-        for msg_id in STREAM_IDS:
+        for msg_id in self._stream_ids:
             period = iv[msg_id]
             if period <= 0 or now_us < due[msg_id]:
                 continue
@@ -659,7 +682,10 @@ class VehicleEndpoint:
         self.mav.send(self.mav.timesync_encode(0, now_us * 1000))
 
     def statustext(self, ev: StatusText) -> None:
-        """Queue a STATUSTEXT (split into 50-character chunks with an id when longer)."""
+        """Queue a STATUSTEXT (split into 50-character chunks with an id when longer). PX4 sends it only on a link
+        where a ground station's heartbeat was heard (:func:`sitl.px4_rules.statustext_allowed`)."""
+        if self.px4 and not px4_rules.statustext_allowed(p.mav_type for p in self.peers.values()):
+            return
         text = ev.text.encode("ascii", errors="replace")
         if len(text) <= 50:
             self.mav.send(self.mav.statustext_encode(ev.severity, text, 0, 0))

@@ -7,7 +7,7 @@ autopilot did with a message, written as a short string, a number or a bool, und
 delays) are reported as *bands* (``"110-160Hz"``, ``"1.5-4s"``), so that two runs on a loaded machine give
 the same fact, while a factor of two still shows. :mod:`tests.conformance.diff` compares two fact sets.
 
-The session (about 60 s of wall time):
+The session (about 50-75 s of wall time):
 
 1. heartbeat: type, autopilot, MAVLink version, rate, base_mode / system_status / mode at boot;
 2. the streams that come before any request, and their rates;
@@ -16,14 +16,17 @@ The session (about 60 s of wall time):
    COMMAND_INT in two frames, RTL on the ground), the SET_MODE message: each one's ACK;
 5. stream requests (SET_MESSAGE_INTERVAL) at high and at moderate rates: ACK and rate achieved,
    and a few sensor facts (magnetometer units, EXTENDED_SYS_STATE fields);
-6. parameters: count, and each listed parameter's type and value;
+6. parameters: count, and each listed parameter's type and value; a PARAM_SET of a parameter's own value
+   with the wrong type (answered or not); a TIMESYNC request (answered, clock units);
 7. every mode while disarmed: ACK, and what the heartbeat then shows;
 8. arming, take-off: ACK, time to lift-off, landed states, altitude reached;
-9. in the air: the external-control mode, attitude / rate setpoints by type_mask (accepted or ignored
-   from the vehicle's response), a mode change;
-10. landing: ACK, landed states, time to ON_GROUND and to disarm, mode afterwards;
-11. status texts: whether the onboard-controller link got any, then (announcing as a ground station)
-    whether a GCS link does, around a refused (or accepted) arming.
+9. in the air: the external-control mode, body-rate and attitude setpoints by type_mask (accepted or
+   ignored, from the vehicle's response; the rate step's rise time), then the setpoint stream stops (the
+   mode 1.6 s later: the autopilot's loss action), and a change to the autopilot's own hold mode;
+10. landing: ACK, landed states, mean descent rate to ON_GROUND, time to disarm, the disarm's text, the
+    mode afterwards;
+11. status texts: whether the onboard-controller link got any, then, once a ground station's heartbeat
+    (system 255) also comes on the link, whether the link gets them, around a refused (or accepted) arming.
 
 Run it against your own build::
 
@@ -53,6 +56,8 @@ mavlink = mavutil.mavlink
 
 #: the probe's own identity: an onboard controller, as a companion computer is
 SOURCE_SYSTEM, SOURCE_COMPONENT = 245, 191
+#: the ground station announced in step 11 (status texts), as QGroundControl identifies itself
+GCS_SYSTEM, GCS_COMPONENT = 255, 190
 
 RATE_EDGES_HZ = (0.7, 1.5, 3.0, 7.0, 15.0, 25.0, 40.0, 70.0, 110.0, 160.0, 260.0)
 
@@ -82,6 +87,9 @@ ARDU_PARAMS = (
     "SYSID_THISMAV", "WPNAV_SPEED_DN", "WPNAV_SPEED_UP",
 )
 
+#: messages an autopilot sends on events, not as a stream (left out of the default_stream facts)
+EVENT_MESSAGES = frozenset({"PARAM_VALUE", "STATUSTEXT", "COMMAND_ACK", "COMMAND_LONG", "MESSAGE_INTERVAL",
+                            "AUTOPILOT_VERSION", "MISSION_ACK", "MISSION_COUNT", "MISSION_REQUEST_INT"})
 SYSID_PARAMS = ("MAV_SYS_ID", "MAV_SYSID", "SYSID_THISMAV")
 
 #: stream requests of step 5: (message name, id, rate asked [Hz])
@@ -225,6 +233,8 @@ class Probe:
         self.lift_z0 = None                   # lift-off watch: pad height (NED z [m]) ...
         self.lift_vt = None                   # ... and the vehicle time of lift-off [s]
         self.disarm_vt = None                 # vehicle time of the newest armed -> disarmed heartbeat [s]
+        self.lift_run = 0
+        self.z_log: list = []                 # (vehicle time [s], NED z [m])
 
     # ---- link ------------------------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -251,12 +261,18 @@ class Probe:
             self.m.close()
 
     def _send_heartbeat(self) -> None:
+        """The probe's own heartbeat (an onboard controller); in step 11 also a ground station's, from its own
+        system and component id on the same link (as a GCS and a companion behind one router)."""
+        self.m.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                  mavlink.MAV_STATE_ACTIVE)
         if self.gcs:
-            self.m.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                      mavlink.MAV_STATE_ACTIVE)
-        else:
-            self.m.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                      mavlink.MAV_STATE_ACTIVE)
+            mav = self.m.mav
+            ids = mav.srcSystem, mav.srcComponent
+            mav.srcSystem, mav.srcComponent = GCS_SYSTEM, GCS_COMPONENT
+            try:
+                mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+            finally:
+                mav.srcSystem, mav.srcComponent = ids
 
     def pump(self, duration_s: float, until=None) -> bool:
         """Receive (and send the heartbeat and any setpoint stream) for up to ``duration_s``; stop early
@@ -314,10 +330,14 @@ class Probe:
         elif t == "LOCAL_POSITION_NED":
             self.pos = msg
             self.vt = max(self.vt or 0.0, msg.time_boot_ms / 1000.0)
-            if self.lift_z0 is not None and self.lift_vt is None and msg.z < self.lift_z0 - 0.2:
-                self.lift_vt = self.vt
+            self.z_log.append((self.vt, msg.z))
+            # lift-off: three samples in a row 0.25 m above the pad (one noisy height sample is not a lift-off)
+            if self.lift_z0 is not None and self.lift_vt is None:
+                self.lift_run = self.lift_run + 1 if msg.z < self.lift_z0 - 0.25 else 0
+                if self.lift_run == 3:
+                    self.lift_vt = self.z_log[-3][0]
         elif t == "ATTITUDE":
-            self.att_log.append((now, msg.roll, msg.pitch, msg.yaw, msg.rollspeed))
+            self.att_log.append((now, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.time_boot_ms / 1000.0))
             self.vt = max(self.vt or 0.0, msg.time_boot_ms / 1000.0)
         elif t == "COMMAND_ACK":
             self.acks.append((now, msg.command, msg.result))
@@ -412,6 +432,8 @@ class Probe:
         self.step_commands()
         self.step_streams()
         self.step_params()
+        self.step_param_set_wrong_type()
+        self.step_timesync()
         self.step_modes_disarmed()
         flying = self.step_takeoff()
         if flying:
@@ -440,6 +462,8 @@ class Probe:
         self.pump(5.5)
         self.recording = False
         for t, times in sorted(self.arrivals.items()):
+            if t in EVENT_MESSAGES:
+                continue
             times = [x for x in times if x >= t0]
             self.put(f"default_stream.{t}", rate_band(len(times), times[-1] - times[0] if times else 0.0))
         hbs = self.arrivals.get("HEARTBEAT", [])
@@ -526,7 +550,7 @@ class Probe:
             self.pump(3.0, until=lambda: all(n in self.arrivals for n in asked))
             self.pump(0.3)
             self.arrivals = {}
-            self.pump(3.0)
+            self.pump(2.5)
             self.recording = False
             for name, mid, rate in streams:
                 times = self.arrivals.get(name, [])
@@ -565,6 +589,32 @@ class Probe:
             if name in SYSID_PARAMS and value == self.ts:
                 value = "heartbeat's system id"      # PX4 SITL's id follows its instance number
             self.put(f"param.{name}.value", value)
+
+    def step_param_set_wrong_type(self) -> None:
+        """PARAM_SET of a float parameter's own value, declared INT32: PX4 writes nothing when the declared type
+        is not the parameter's ('param types mismatch'), ArduPilot converts. Writing the same value changes
+        nothing either way; the fact is whether a PARAM_VALUE answers."""
+        name = "COM_OF_LOSS_T" if self.ap == "px4" else "MOT_THST_HOVER"
+        got = self.params.get(name)
+        if got is None:
+            return
+        self.params.pop(name)
+        self.m.mav.param_set_send(self.ts, self.tc, name.encode(), got[1], mavlink.MAV_PARAM_TYPE_INT32)
+        answered = self.pump(1.0, until=lambda: name in self.params)
+        self.put("param_set.wrong_type.answered", answered)
+        if answered:
+            self.put("param_set.wrong_type.value_kept", self.params[name][1] == got[1])
+
+    def step_timesync(self) -> None:
+        """A TIMESYNC request: answered, with the request echoed, and in which units the vehicle's clock is."""
+        ts1 = time.monotonic_ns()
+        self.other.pop("TIMESYNC", None)
+        self.m.mav.timesync_send(0, ts1)
+        ok = self.pump(1.0, until=lambda: "TIMESYNC" in self.other and self.other["TIMESYNC"][1].ts1 == ts1)
+        self.put("timesync.answered", ok)
+        if ok and self.vt:
+            ratio = self.other["TIMESYNC"][1].tc1 / (self.vt * 1e9)
+            self.put("timesync.tc1_units", "ns" if 0.5 < ratio < 2 else "us" if 0.5e-3 < ratio < 2e-3 else "other")
 
     def decode_param(self, ptype: int, raw: float) -> float:
         """PX4 packs integers bytewise into the float; ArduPilot casts them (the capability bits say which)."""
@@ -605,11 +655,14 @@ class Probe:
     def step_takeoff(self) -> bool:
         """Arm and take off to about 2.5 m; durations on the vehicle's clock (robust to a loaded machine)."""
         self.pump(2.0, until=lambda: self.pos is not None)
-        z0 = self.z()
+        self.z_log = []
+        self.pump(1.0)
+        zs = sorted(z for _, z in self.z_log) or ([self.z()] if self.pos is not None else [])
+        z0 = zs[len(zs) // 2] if zs else None          # the pad: median height over 1 s
         self.set_mode("AUTO.LOITER" if self.ap == "px4" else "GUIDED")
         self.next_heartbeat(1.2)
         self.landed_log = []
-        self.lift_z0, self.lift_vt = z0, None
+        self.lift_z0, self.lift_vt, self.lift_run = z0, None, 0
         r = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         vt_arm = self.vt
         self.put("arming.ack", result_name(r))
@@ -630,7 +683,7 @@ class Probe:
         lifted = self.pump(12.0, until=lambda: self.lift_vt is not None)
         lift = self.lift_vt - vt_arm if lifted else None
         self.log(f"lift-off {lift} s after arming (vehicle clock)")
-        self.put("takeoff.liftoff_after_arm", band(lift, (1.5, 8.0), "s"))
+        self.put("takeoff.liftoff_after_arm", band(lift, (1.0, 8.0), "s"))
         if not lifted:
             return False
         up = self.pump(12.0, until=lambda: self.z() < z0 - 2.0)
@@ -673,7 +726,7 @@ class Probe:
         self.pump(0.5)
         # body rates: +0.4 rad/s roll for 0.5 s, then back (about 11 deg and back)
         state["sp"] = (128, level, (0.4, 0, 0))
-        t0 = time.monotonic()
+        t0, vt0 = time.monotonic(), self.vt
         self.pump(0.5)
         state["sp"] = (128, level, (-0.4, 0, 0))
         self.pump(0.5)
@@ -686,6 +739,11 @@ class Probe:
                  f"{sum(p) / max(1, len(p)):.3f} rad/s over {len(p)} samples")
         self.put("setpoint.SET_ATTITUDE_TARGET.type_mask_128",
                  "accepted" if d > math.radians(4) else "ignored" if d < math.radians(1.5) else "weak")
+        # the roll rate's rise to 63 % of the step, on the vehicle's clock (from its newest sample when the
+        # step was sent: the downlink's delay is in it)
+        rise = next((a[5] - vt0 for a in self.att_log if a[0] > t0 and a[4] > 0.63 * 0.4), None)
+        self.log(f"mask 128: 63 % of the rate step after {rise} s (vehicle clock)")
+        self.put("setpoint.body_rate_step.rise_63pct", band(rise, (0.04, 0.2), "s"))
         self.pump(1.0)
         tilt = math.radians(8.0)
         for mask in (7, 3, 0):
@@ -699,18 +757,29 @@ class Probe:
             self.put(f"setpoint.SET_ATTITUDE_TARGET.type_mask_{mask}",
                      "accepted" if m > math.radians(4) else "ignored" if m < math.radians(1.5) else "weak")
             self.pump(1.0)
+        # the setpoint stream stops (a companion lost): the mode 1.6 s later (PX4: COM_OF_LOSS_T 1 s, then
+        # COM_OBL_RC_ACT; ArduCopter: GUID_TIMEOUT 3 s, then level in the same mode)
+        self.setpoint = None
+        t_loss = time.monotonic()
+        self.pump(1.6)
+        hb = self.next_heartbeat(1.5)
+        if hb is not None:
+            self.put("setpoint_loss.heartbeat_mode", self.mode_name(hb))
+        self.log(f"mode {self.mode_name()} {time.monotonic() - t_loss:.1f} s after the last setpoint")
         # back to the autopilot's own hold, armed in the air
         hold = "AUTO.LOITER" if self.ap == "px4" else "GUIDED"
         r = self.set_mode(hold)
         self.put(f"mode.{hold}.armed_in_air", result_name(r))
-        self.setpoint = None
         self.pump(1.0)
+        self.pump(4.0, until=lambda: abs(self.pos.vz) < 0.15)
 
     def step_land(self) -> None:
         """NAV_LAND from the hover; the landing's durations on the vehicle's clock (the disarm to within
         the heartbeat's period)."""
+        t_land = time.monotonic()
         self.landed_log = [(self.vt, self.landed)] if self.landed is not None else []
         vt0 = self.vt
+        height = self.lift_z0 - self.z() if self.lift_z0 is not None and self.pos is not None else None
         self.disarm_vt = None
         r = self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, float("nan"), float("nan"), float("nan"),
                          float("nan") if self.ap == "px4" else 0)
@@ -721,14 +790,18 @@ class Probe:
         on_ground = self.pump(25.0, until=lambda: self.landed == mavlink.MAV_LANDED_STATE_ON_GROUND)
         vt_ground = self.landed_log[-1][0] if on_ground else None
         ground = vt_ground - vt0 if on_ground and vt_ground is not None and vt0 is not None else None
-        self.log(f"ON_GROUND {ground} s after NAV_LAND (vehicle clock)")
-        self.put("land.on_ground_after_command", band(ground, (2.0, 4.6, 13.0), "s"))
+        self.log(f"ON_GROUND {ground} s after NAV_LAND from {height} m (vehicle clock)")
+        # the mean descent rate, height / time to ON_GROUND: the height the land starts from varies
+        rate = height / ground if ground and height else None
+        self.put("land.mean_rate_to_on_ground", band(rate, (0.15, 0.5, 0.9, 1.5), "m/s"))
         disarmed = self.pump(8.0, until=lambda: not self.armed())
         dis = self.disarm_vt - vt_ground if disarmed and ground is not None and self.disarm_vt else None
         self.log(f"disarmed {dis} s after ON_GROUND (vehicle clock)")
         self.put("land.disarm_after_on_ground", band(dis, (1.5, 5.0), "s") if on_ground else "none")
         self.put("land.landed_states", ",".join(landed_name(s) for _, s in self.landed_log))
         self.next_heartbeat(1.5)
+        texts = [tx for t, _, _, tx in self.texts if t >= t_land and "isarm" in tx]
+        self.put("land.disarm_text", texts[0].rstrip() if texts else "none")
         self.put("land.heartbeat_mode_after_disarm", self.mode_name())
         self.put("land.system_status_after_disarm", enum_name("MAV_STATE", self.hb.system_status, "MAV_STATE_"))
         if not disarmed:
@@ -746,7 +819,10 @@ class Probe:
         if r == mavlink.MAV_RESULT_ACCEPTED:
             self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
         self.pump(1.5)
-        self.put("statustext.gcs_link", "seen" if any(g for _, g, _, _ in self.texts) else "none")
+        gcs = [tx for _, g, _, tx in self.texts if g]
+        self.put("statustext.gcs_link", "seen" if gcs else "none")
+        if gcs:
+            self.put("statustext.gcs_link.trailing_tab", any(tx.endswith("\t") for tx in gcs))
         self.restore_mode()
 
 

@@ -170,13 +170,15 @@ class _SansIoTarget:
     def pilot(self, k: int) -> bytes:
         """The frames of a companion that flies this vehicle (k-th period of a flying episode): PX4 streams
         attitude setpoints, switches to OFFBOARD and arms after 1.25 s; ArduPilot switches to GUIDED_NOGPS and
-        arms at once. Thrust holds 2 m with a P-D law on the true altitude (this is a fuzz harness, not a
+        arms at once, and again each second it finds the vehicle disarmed. Thrust holds 2 m with a P-D law on the true altitude (this is a fuzz harness, not a
         controller), so the hostile datagrams hit a vehicle in the air."""
         mav = self._mav
         v = self.vehicle
         out = []
         px4 = self.personality == "px4"
-        if (px4 and k == 250) or (not px4 and k == 0):
+        # (ArduPilot stays on the ground for its 2.5 s arming delay and spool-up, where a hostile disarm is
+        # accepted: like a companion, the pilot arms again while the vehicle is disarmed)
+        if (px4 and k == 250) or (not px4 and (k == 0 or (k % 200 == 0 and not v.autopilot.armed))):
             out.append(mav.command_long_encode(1, 1, 176, 0, 1, 6 if px4 else 20, 0, 0, 0, 0, 0))
             out.append(mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
         alt, climb = -v.dyn.x[2], -v.dyn.x[5]

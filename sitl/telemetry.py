@@ -25,6 +25,7 @@ import math
 
 from flightctl.frames import euler_to_quaternion, rotation_body_to_ned
 from sitl import ardupilot_rules as apr
+from sitl import px4_rules
 
 __all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "MSG_GPS_RAW_INT", "MSG_VFR_HUD",
            "EARTH_RADIUS_M",
@@ -382,7 +383,7 @@ def encode_autopilot_version(vehicle, mav):
     px4 = vehicle.personality.value == "px4"
     caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
     if px4:
-        caps |= _CAP_SET_ACTUATOR_TARGET | _CAP_PARAM_ENCODE_BYTEWISE
+        caps = px4_rules.CAPABILITIES
         version = (1 << 24) | (13 << 16) | (3 << 8) | 255
     else:  # ArduCopter 4.7.0-dev's (sitl.ardupilot_rules)
         caps = apr.CAPABILITIES

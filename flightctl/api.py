@@ -195,8 +195,10 @@ class Vehicle:
             from flightctl.identify.runner import rate_tau_for_mapping
 
             tau = rate_tau_for_mapping(cfg.vehicle.identification)
-        if tau is None:
-            tau = cfg.sitl.inner_loops.rate_time_constant_s
+        if tau is None:  # the bundled SITL's own rate loop (PX4: its dead time + second-order model)
+            from sitl.px4_rate import mapping_lag_s
+
+            tau = mapping_lag_s(cfg.sitl)
         opts = CompanionOptions(failsafe=failsafe, output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
                                 tick_source=self.tick_source, dry_run=dry_run, dry_run_duration_s=dry_run_duration_s,
                                 record_dir=None if record_dir is None else Path(record_dir), clock=clock,

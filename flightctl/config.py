@@ -415,6 +415,17 @@ class Px4Config:
     mpc_land_speed_m_s: float = _f("m/s", "MPC_LAND_SPEED: descent rate in Land", 0, 10, lo_open=True)
     mpc_tko_speed_m_s: float = _f("m/s", "MPC_TKO_SPEED: climb rate in Takeoff", 0, 10, lo_open=True)
     rtl_return_alt_m: float = _f("m", "RTL_RETURN_ALT: return altitude above home", 0, 1000)
+    # the closed-loop body-rate response (sitl/px4_rate.py): 'px4' = dead time + second order, as real PX4 SIH
+    # answers; 'first_order' = the first-order loop of inner_loops.rate_time_constant_s
+    rate_model: str = _f(None, "body-rate response: px4 or first_order", choices=("px4", "first_order"),
+                         default="px4", optional=True)
+    rate_delay_s: tuple[float, ...] = _f("s", "rate model 'px4': dead time roll / pitch / yaw", 0, 0.5, length=3,
+                                         default=(0.0, 0.0, 0.09), optional=True)
+    rate_natural_freq_rad_s: tuple[float, ...] = _f("rad/s", "rate model 'px4': natural frequency roll / pitch / yaw",
+                                                    0, 500, lo_open=True, length=3, default=(17.0, 17.0, 12.0),
+                                                    optional=True)
+    rate_damping: tuple[float, ...] = _f("-", "rate model 'px4': damping ratio roll / pitch / yaw", 0, 10,
+                                         lo_open=True, length=3, default=(0.65, 0.65, 2.0), optional=True)
 
 
 @dataclass(frozen=True)

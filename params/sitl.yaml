@@ -41,6 +41,10 @@ px4:
   mpc_land_speed_m_s: 0.7          # MPC_LAND_SPEED [m/s]
   mpc_tko_speed_m_s: 1.5           # MPC_TKO_SPEED [m/s]
   rtl_return_alt_m: 10.0           # RTL_RETURN_ALT (PX4's default is 60 m) [m]
+  rate_model: px4                  # body-rate response: px4 (dead time + 2nd order, as PX4 SIH) | first_order (inner_loops tau)
+  rate_delay_s: [0.0, 0.0, 0.09]              # 'px4': dead time roll / pitch / yaw [s]
+  rate_natural_freq_rad_s: [17.0, 17.0, 12.0] # 'px4': natural frequency [rad/s]
+  rate_damping: [0.65, 0.65, 2.0]             # 'px4': damping ratio [-]
 ardupilot:
   guid_options: 0                  # GUID_OPTIONS; bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
   guid_timeout_s: 3.0              # GUID_TIMEOUT [s]

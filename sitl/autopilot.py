@@ -37,6 +37,7 @@ from sitl.apparams import ParamStore
 from sitl.loops import (PositionController, RigidBodyModel, attitude_rate_setpoint, gyro_yaw_limit_nm, quat_yaw,
                         rate_loop_torque_nm, thrust_vector_attitude, vertical_thrust)
 from sitl.mixer import Mixer, MixResult
+from sitl.px4_rate import Px4RateResponse
 from sitl import px4_rules
 from sitl.modes import PX4_FAILSAFE_MODES, Behaviour, ModeSpec, Personality, find_mode
 
@@ -52,6 +53,7 @@ _CONTACT_ALT_M = 0.05
 _TAKEOFF_ALT_M = 0.10
 _TAKEOFF_DONE_TOL_M = 0.15
 _LAND_ALT_FAST_M, _LAND_ALT_SLOW_M = 10.0, 5.0
+_DEADBEAT_TAU_S = 1e-6  # the body follows the PX4 rate model's reference in one rate-loop tick
 
 
 class MavResult(IntEnum):
@@ -196,6 +198,10 @@ class Autopilot:
         self._dt_pos = self._n_pos / physics_rate_hz
         self._offboard_gap_us = int(round(1e6 / sitl_cfg.px4.offboard_min_rate_hz))
         self._offboard_min_s = sitl_cfg.px4.offboard_min_stream_s
+        px = sitl_cfg.px4
+        self._px4_rate = (Px4RateResponse(self._dt_rate, px.rate_delay_s, px.rate_natural_freq_rad_s, px.rate_damping)
+                          if self._px4 and px.rate_model == "px4" else None)
+        self._px4_rate_fresh = True  # restart the rate model from the body rates at the next rate-loop tick
         self.pos_ctrl = PositionController(pl.pos_gain_xy_per_s, pl.pos_gain_z_per_s, pl.vel_gain_xy_per_s,
                                            pl.vel_gain_z_per_s, pl.vel_int_xy_per_s2, pl.vel_int_z_per_s2)
         self.mode: ModeSpec = find_mode(personality, "AUTO.LOITER" if self._px4 else "STABILIZE")
@@ -638,10 +644,12 @@ class Autopilot:
             self._outer(t_us, x)
         if not self.armed:
             self._mix = None
+            self._px4_rate_fresh = True
             return None
         if self._idle:
             self._u = (0.0, 0.0, 0.0, 0.0)
             self._mix = self._idle_mix
+            self._px4_rate_fresh = True
             return self._mix
         src = self._source
         e = self._ext
@@ -655,6 +663,7 @@ class Autopilot:
                     # ArduCopter's set_throttle_out(thrust, apply_angle_boost=true): thrust / cos(tilt)
                     self._thrust = min(e.thrust / max(math.cos(x[6]) * math.cos(x[7]), 0.1), 1.0)
             if src == "act":
+                self._px4_rate_fresh = True
                 c = e.controls
                 um = self.u_max
                 u = (c[3] * um[0], c[0] * um[1], c[1] * um[2], c[2] * um[3])
@@ -688,8 +697,15 @@ class Autopilot:
                                   min(max(r[2], -m[2]), m[2]))
             rates = (x[9], x[10], x[11])
             u1 = self._thrust * self.u1_max_n
-            tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
-                                     self._dt_rate)
+            if self._px4_rate is not None:  # PX4's slower, delayed closed-loop rate response (sitl/px4_rate.py)
+                if self._px4_rate_fresh:
+                    self._px4_rate.reset(rates)
+                    self._px4_rate_fresh = False
+                tq = rate_loop_torque_nm(self.model, self._px4_rate.step(self._rates_sp), rates, omega_r_rad_s,
+                                         _DEADBEAT_TAU_S, self._dt_rate)
+            else:
+                tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
+                                         self._dt_rate)
             tr = tq[2]
             if tr:
                 lim = gyro_yaw_limit_nm(self.model, rates, u1, self.u_max[1])

@@ -36,6 +36,7 @@ import heapq
 import math
 from dataclasses import dataclass, field
 
+from sitl.px4_rate import mapping_lag_s
 from flightctl.io.link import LinkSpec
 from sitl.server import SitlServer
 
@@ -317,7 +318,7 @@ def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=
     cfg = load_config(overrides=ov)
     link = VirtualTimeLink(cfg, seed=seed, **link_kw)
     lines: list = []
-    kw = dict(output=output, tick_source="wall", profile=profile, tau_rate_s=cfg.sitl.inner_loops.rate_time_constant_s)
+    kw = dict(output=output, tick_source="wall", profile=profile, tau_rate_s=mapping_lag_s(cfg.sitl))
     kw.update(opts_kw or {})
     comp = Companion(cfg, link, CompanionOptions(**kw), clock=link.clock, wall_us=link.wall_us,
                      log=lines.append, clock_us=link.clock_us)

@@ -15,11 +15,12 @@ from flightctl.config import load_config
 
 def test_identify_recovers_the_sitl_vehicle(tmp_path):
     """The SITL flies a vehicle with thrust-to-weight 2.5 (hover thrust 0.40) and a first-order rate loop
-    of tau 0.12 s; identify starts its hold from a wrong hover thrust (0.5) and must measure both."""
+    of tau 0.12 s (the PX4 personality's first-order option); identify starts its hold from a wrong hover thrust (0.5) and must measure both."""
     out, js = tmp_path / "vehicle.yaml", tmp_path / "identify.json"
     rc = main(["identify", "--out", str(out), "--json", str(js), "--record", str(tmp_path / "rec"),
                "--hover-prior", "0.5", "--seed", "2",
-               "--set", "vehicle.thrust_to_weight=2.5", "--set", "sitl.inner_loops.rate_time_constant_s=0.12"])
+               "--set", "vehicle.thrust_to_weight=2.5", "--set", "sitl.inner_loops.rate_time_constant_s=0.12",
+               "--set", "sitl.px4.rate_model=first_order"])
     s = json.loads(js.read_text())
     assert rc == 0, s
     r = s["result"]

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from sitl.px4_rate import mapping_lag_s
 from flightctl.cli import main
 from flightctl.companion import Companion, CompanionOptions
 from flightctl.config import load_config
@@ -74,7 +75,7 @@ def test_lockstep_mission_over_a_serial_pty_pair(pty_pair, tmp_path):
         assert link.spec.kind == "serial" and link.spec.baud == 921600
         cfg = load_config()
         opts = CompanionOptions(tick_source="telemetry", profile="short", record_dir=tmp_path / "rec",
-                                tau_rate_s=cfg.sitl.inner_loops.rate_time_constant_s)
+                                tau_rate_s=mapping_lag_s(cfg.sitl))
         summary = Companion(cfg, link, opts, log=lambda _line: None).run()
     finally:
         if link is not None:

@@ -262,7 +262,9 @@ def test_offboard_loss_failsafe_returns_lands_at_home_and_disarms():
 def test_attitude_mode_tracks_the_quaternion_and_thrust():
     v = airborne()
     q = euler_to_quaternion(math.radians(10), math.radians(-5), math.radians(30))
-    run(v, 2.0, att(0.5 / (math.cos(math.radians(10)) * math.cos(math.radians(5))), q=q))
+    # 4 s: PX4's yaw-rate loop (about 0.33 s plus 0.12 s dead time) makes the 30 deg heading step overshoot
+    # and settle in about 3.5 s (it took 2 s with the old first-order 0.05 s loop)
+    run(v, 4.0, att(0.5 / (math.cos(math.radians(10)) * math.cos(math.radians(5))), q=q))
     roll, pitch, yaw = v.dyn.x[6:9]
     assert math.degrees(roll) == pytest.approx(10, abs=0.5)
     assert math.degrees(pitch) == pytest.approx(-5, abs=0.5)
@@ -298,7 +300,7 @@ def test_thrust_body_bit_uses_minus_thrust_body_z():
 
 @pytest.mark.parametrize("tau_s", [0.05, 0.1])
 def test_rate_loop_is_first_order_with_configured_time_constant(tau_s):
-    v = airborne(f"sitl.inner_loops.rate_time_constant_s={tau_s}")
+    v = airborne(f"sitl.inner_loops.rate_time_constant_s={tau_s}", "sitl.px4.rate_model=first_order")
     ap = v.autopilot
     sp = (1.0, -0.5, 0.0)
     t0 = v.t_us
@@ -317,7 +319,7 @@ def test_rate_loop_is_first_order_with_configured_time_constant(tau_s):
 
 
 def test_rate_time_constant_is_a_live_parameter():
-    v = airborne()
+    v = airborne("sitl.px4.rate_model=first_order")
     v.params.set("rate_tau_s", 0.1)
     ap = v.autopilot
     t0 = v.t_us

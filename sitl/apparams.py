@@ -17,6 +17,7 @@ import math
 import struct
 from dataclasses import dataclass
 
+from sitl import px4_rules
 from sitl.modes import Personality
 
 __all__ = ["MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32", "ParamError", "ParamSpec", "ParamStore",
@@ -214,6 +215,7 @@ def build_param_store(personality: Personality, sitl_cfg, vehicle_cfg) -> ParamS
     ]
     if personality is Personality.PX4:
         px = sitl_cfg.px4
+        rate_max = [math.radians(v) for v in px.mc_rate_max_deg_s]  # PX4's own whole degrees on the wire
         specs = [
             ParamSpec("COM_OF_LOSS_T", "of_loss_timeout_s", False, px.com_of_loss_t_s, 0.001, 60.0, 1.0, "s",
                       "offboard stream loss timeout"),
@@ -234,7 +236,7 @@ def build_param_store(personality: Personality, sitl_cfg, vehicle_cfg) -> ParamS
                       "normalised hover thrust of the position controller"),
             ParamSpec("MPC_THR_MIN", "min_thrust", False, pl.min_thrust, 0.0, 0.5, 1.0, "",
                       "minimum normalised thrust in flight"),
-            ParamSpec("MPC_TILTMAX_AIR", "max_tilt_deg", False, pl.max_tilt_deg, 1.0, 80.0, 1.0, "deg",
+            ParamSpec("MPC_TILTMAX_AIR", "max_tilt_deg", False, px.mpc_tiltmax_air_deg, 1.0, 80.0, 1.0, "deg",
                       "tilt limit of the position controller"),
             ParamSpec("MPC_XY_VEL_MAX", "max_speed_xy_m_s", False, pl.max_speed_xy_m_s, 0.1, 50.0, 1.0, "m/s",
                       "horizontal speed limit"),
@@ -244,22 +246,23 @@ def build_param_store(personality: Personality, sitl_cfg, vehicle_cfg) -> ParamS
                       "descent-rate limit"),
             ParamSpec("RTL_RETURN_ALT", "rtl_alt_m", False, px.rtl_return_alt_m, 0.0, 1000.0, 1.0, "m",
                       "return altitude above home"),
-            ParamSpec("MC_ROLLRATE_MAX", "max_rate_p_rad_s", False, il.max_rate_rad_s[0], 0.1, 30.0, deg, "deg/s",
+            ParamSpec("MC_ROLLRATE_MAX", "max_rate_p_rad_s", False, rate_max[0], 0.1, 30.0, deg, "deg/s",
                       "roll-rate limit"),
-            ParamSpec("MC_PITCHRATE_MAX", "max_rate_q_rad_s", False, il.max_rate_rad_s[1], 0.1, 30.0, deg, "deg/s",
+            ParamSpec("MC_PITCHRATE_MAX", "max_rate_q_rad_s", False, rate_max[1], 0.1, 30.0, deg, "deg/s",
                       "pitch-rate limit"),
-            ParamSpec("MC_YAWRATE_MAX", "max_rate_r_rad_s", False, il.max_rate_rad_s[2], 0.1, 30.0, deg, "deg/s",
+            ParamSpec("MC_YAWRATE_MAX", "max_rate_r_rad_s", False, rate_max[2], 0.1, 30.0, deg, "deg/s",
                       "yaw-rate limit"),
-            ParamSpec("MC_ROLL_P", "att_gain_roll_per_s", False, il.attitude_gain_per_s[0], 0.0, 50.0, 1.0, "1/s",
+            ParamSpec("MC_ROLL_P", "att_gain_roll_per_s", False, px.mc_att_p_per_s[0], 0.0, 50.0, 1.0, "1/s",
                       "roll attitude gain"),
-            ParamSpec("MC_PITCH_P", "att_gain_pitch_per_s", False, il.attitude_gain_per_s[1], 0.0, 50.0, 1.0, "1/s",
+            ParamSpec("MC_PITCH_P", "att_gain_pitch_per_s", False, px.mc_att_p_per_s[1], 0.0, 50.0, 1.0, "1/s",
                       "pitch attitude gain"),
-            ParamSpec("MC_YAW_P", "att_gain_yaw_per_s", False, il.attitude_gain_per_s[2], 0.0, 50.0, 1.0, "1/s",
+            ParamSpec("MC_YAW_P", "att_gain_yaw_per_s", False, px.mc_att_p_per_s[2], 0.0, 50.0, 1.0, "1/s",
                       "yaw attitude gain"),
             ParamSpec("MAV_SYS_ID", "sysid", True, sitl_cfg.system_id, 1, 255, 1.0, "", "MAVLink system id",
                       read_only=True),
         ]
         specs += [ParamSpec("SIM_RATE_TAU", k, False, v, lo, hi, sc, u, d) for k, v, lo, hi, sc, u, d in common_rate]
+        specs += [ParamSpec(*row) for row in px4_rules.EXTRA_PARAMS]
     else:
         ap = sitl_cfg.ardupilot
         specs = [

@@ -754,9 +754,11 @@ class Autopilot:
         if not contact:
             self._contact_us = None
             return
+        detect_s = (px4_rules.land_detect_time_s(self._behaviour is not Behaviour.EXTERNAL) if self._px4
+                    else LAND_DETECT_TIME_S)
         if self._contact_us is None:
             self._contact_us = t_us
-        elif t_us - self._contact_us >= LAND_DETECT_TIME_S * 1e6:
+        elif t_us - self._contact_us >= detect_s * 1e6:
             self.landed = True
             self._landed_since_us = t_us
             self._contact_us = None
@@ -839,6 +841,8 @@ class Autopilot:
             self._target = [None, None, None]
 
     def _land_speed(self, alt_m: float) -> float:
+        if self._px4 and alt_m <= px4_rules.LAND_CRAWL_ALT_M:
+            return px4_rules.LAND_CRAWL_SPEED_M_S
         slow = self.params["land_speed_m_s"]
         fast = max(self.params.get("max_descent_m_s", self.params.get("climb_rate_dn_m_s", slow)), slow)
         if alt_m <= _LAND_ALT_SLOW_M:

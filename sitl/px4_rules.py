@@ -20,6 +20,9 @@ does not share. Each rule says which PX4 behaviour it copies; docs/sitl.md has t
   (200 Hz asked gave about 124 Hz); the HEARTBEAT rate cannot be changed (MAV_RESULT_FAILED).
 * HEARTBEAT: system_status is STANDBY only when arming would be accepted, else UNINIT.
 * AUTOPILOT_VERSION capabilities: the bits of what the imitation implements, with MAVLink's bit values.
+* Landing (the multicopter land detector and the land speed): three detector stages of LNDMC_TRIG_TIME / 3 each
+  in a mode that controls the climb rate (Land, Return, Hold ...), three times longer when it does not
+  (offboard attitude or body rates); Land and Return slow to MPC_LAND_CRWL below MPC_LAND_ALT3.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ __all__ = [
     "MIN_STREAM_INTERVAL_US", "MANUAL_CONTROL_MODES", "MISSION_MODES", "NO_RC_FALLBACK", "offboard_available",
     "offboard_loss_mode", "mode_change_allowed", "mode_arming_failure", "mode_after_disarm_candidate",
     "command_int_frame_ok", "statustext_allowed", "stream_interval_us", "heartbeat_interval_settable",
-    "system_status", "rtl_return_alt_m", "RTL_DEFAULTS",
+    "system_status", "rtl_return_alt_m", "RTL_DEFAULTS", "EXTRA_PARAMS", "LAND_CRAWL_ALT_M",
+    "LAND_CRAWL_SPEED_M_S", "LAND_TRIGGER_TIME_S", "land_detect_time_s",
 ]
 
 MAV_FRAME_GLOBAL_INT = 5
@@ -210,3 +214,29 @@ def rtl_return_alt_m(dist_to_home_m: float, alt_above_home_m: float, return_alt_
             alt = min(dist_to_home_m / math.tan(cone), alt)
         alt = max(alt, 2.0 * acceptance_radius_m)
     return max(alt, alt_above_home_m)
+
+
+#: PX4 parameters a companion or a ground station reads, served with PX4 main's SIH values; informational (the
+#: SITL's behaviour does not depend on them): (name, key, is_int, default, lo, hi, scale, unit, doc, read_only).
+EXTRA_PARAMS = (
+    ("SYS_AUTOSTART", "sys_autostart", True, 10040, 0, 9999999, 1.0, "", "airframe (10040: SIH quadrotor x)", True),
+    ("COM_FAIL_ACT_T", "fail_act_t_s", False, 5.0, 0.0, 25.0, 1.0, "s", "delay before a failsafe action", False),
+    ("COM_RC_IN_MODE", "rc_in_mode", True, 1, 0, 4, 1.0, "", "manual control input (1: MAVLink joystick only)",
+     False),
+    ("NAV_DLL_ACT", "dll_action", True, 0, 0, 6, 1.0, "", "data-link loss action (0: disabled)", False),
+    ("COM_ARM_WO_GPS", "arm_wo_gps", True, 1, 0, 2, 1.0, "", "arming without GPS (1: allowed)", False),
+)
+
+
+#: MPC_LAND_ALT3 [m] and MPC_LAND_CRWL [m/s]: below this height Land and Return descend at the crawl speed.
+LAND_CRAWL_ALT_M = 1.0
+LAND_CRAWL_SPEED_M_S = 0.3
+#: LNDMC_TRIG_TIME [s]: the land detector's ground contact, maybe-landed and landed stages take a third each.
+LAND_TRIGGER_TIME_S = 1.0
+
+
+def land_detect_time_s(climb_rate_controlled: bool) -> float:
+    """Time from touchdown (all landed conditions met) to 'landed' [s]: LNDMC_TRIG_TIME when PX4 controls the
+    climb rate, three times that when it does not (offboard attitude or body rates: real PX4 SIH reported
+    ON_GROUND 3.1 s after an offboard touchdown)."""
+    return LAND_TRIGGER_TIME_S * (1.0 if climb_rate_controlled else 3.0)

@@ -133,3 +133,53 @@ def test_rtl_near_home_does_not_climb_to_rtl_return_alt(north_m, want_top_m):
     run(v, 30.0, setpoint=lambda v: top.__setitem__(0, max(top[0], -v.dyn.x[2])), stop=lambda v: not ap.armed)
     assert not ap.armed and math.hypot(v.dyn.x[0], v.dyn.x[1]) < 1.0
     assert top[0] < want_top_m + 0.3 < ap.params["rtl_alt_m"]
+
+
+# ------------------------------------------------------------------------------------------------ parameters
+def test_px4_parameter_defaults_and_names_as_px4_main():
+    h = Harness()
+    h.peer.mav.param_request_list_send(1, 1)
+    values = {m.param_id: m for m in of(h.feed()[1], "PARAM_VALUE")}
+    assert values["MC_ROLLRATE_MAX"].param_value == 220.0          # not 220.0158 (3.84 rad/s)
+    assert values["MC_YAWRATE_MAX"].param_value == 200.0
+    assert values["MPC_TILTMAX_AIR"].param_value == 45.0
+    assert values["MC_ROLL_P"].param_value == 4.0 and values["MC_PITCH_P"].param_value == 4.0
+    for name in ("SYS_AUTOSTART", "COM_FAIL_ACT_T", "COM_RC_IN_MODE", "NAV_DLL_ACT", "COM_ARM_WO_GPS"):
+        assert name in values, name
+    assert values["COM_RC_IN_MODE"].param_type == 6 and values["COM_FAIL_ACT_T"].param_type == 9
+
+
+# ------------------------------------------------------------------------------------------------ landing
+def _landed_after(v, stop_s: float = 30.0) -> float:
+    t0 = v.t_us
+    run(v, stop_s, stop=lambda v: v.autopilot.landed)
+    return (v.t_us - t0) * 1e-6
+
+
+def test_auto_land_crawls_the_last_metre_and_detects_in_one_trigger_time():
+    v = airborne(alt_m=3.0)
+    ap = v.autopilot
+    ap.home_ned_m = (0.0, 0.0, 0.0)
+    assert ap.land(v.t_us).accepted
+    speeds = []
+    run(v, 30.0, setpoint=lambda v: speeds.append((-v.dyn.x[2], v.dyn.x[5])), stop=lambda v: v.autopilot.landed)
+    low = [vd for h, vd in speeds if 0.2 < h < 0.6]  # (it decelerates from 0.7 m/s over the first 0.4 m)
+    assert low and max(low) < px4_rules.LAND_CRAWL_SPEED_M_S + 0.05     # crawl below MPC_LAND_ALT3
+    t_touch = next(i for i, (h, _) in enumerate(speeds) if h < 0.05) * v.control_period_us * 1e-6
+    t_land = len(speeds) * v.control_period_us * 1e-6
+    assert 6.0 < t_land < 10.0                                         # real PX4 SIH: 8.6 s from about 3 m
+    assert 1.0 <= t_land - t_touch < 1.4   # one trigger time once every landed condition holds (thrust low too)
+
+
+def test_offboard_touchdown_is_detected_after_three_trigger_times():
+    v = airborne(alt_m=0.5)
+    ap = v.autopilot
+    hit = []
+
+    def low_thrust(v):
+        ap.attitude_target(v.t_us, 7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.3)
+        if not hit and -v.dyn.x[2] < 0.05 and abs(v.dyn.x[5]) < 0.3:
+            hit.append(v.t_us)
+    run(v, 10.0, setpoint=low_thrust, stop=lambda v: v.autopilot.landed)
+    assert ap.landed and ap.mode.name == "OFFBOARD"
+    assert (v.t_us - hit[0]) * 1e-6 == pytest.approx(3.0, abs=0.15)   # real PX4 SIH: 3.1 s

@@ -198,6 +198,7 @@ class Autopilot:
         self._dt_pos = self._n_pos / physics_rate_hz
         self._offboard_gap_us = int(round(1e6 / sitl_cfg.px4.offboard_min_rate_hz))
         self._offboard_min_s = sitl_cfg.px4.offboard_min_stream_s
+        self._home_amsl_m = sitl_cfg.home.alt_amsl_m  # (texts only)
         px = sitl_cfg.px4
         self._px4_rate = (Px4RateResponse(self._dt_rate, px.rate_delay_s, px.rate_natural_freq_rad_s, px.rate_damping)
                           if self._px4 and px.rate_model == "px4" else None)
@@ -453,6 +454,8 @@ class Autopilot:
         if self._px4:
             if self.terminated:
                 return self._reject("flight termination active")
+            if alt_rel_m is None or not math.isfinite(alt_rel_m):
+                self._say(Severity.INFO, f"Using default takeoff altitude: {alt:.1f} m")
             self.failsafe = False
             self._takeoff_alt_m = alt
             self._switch(find_mode(self.personality, "AUTO.TAKEOFF"))
@@ -602,9 +605,15 @@ class Autopilot:
 
     # ------------------------------------------------------------------------------------------ events
     def on_crash(self, t_us: int) -> None:
-        """The physics reported a crash: motors off, vehicle reset on the ground by the caller."""
+        """The physics reported a crash (the caller resets the vehicle on the ground): ArduPilot stops the motors
+        and says so; PX4 notices nothing (it stays armed in its mode)."""
         self._t_us = t_us
         self.crashes += 1
+        if self._px4:
+            # real PX4 SIH hit the ground at 6 m/s and stayed armed in its mode, with no text: it has no crash
+            # check of this kind; its land detector then decides on the vehicle at rest on the ground
+            self._contact_us = None
+            return
         self._say(Severity.EMERGENCY, "Crash detected, motors stopped")
         if self.armed:
             self._disarm("Disarmed after crash")
@@ -792,8 +801,7 @@ class Autopilot:
             name = px4_rules.offboard_loss_mode(action) if action in PX4_FAILSAFE_MODES else None
             self.failsafe = True
             if name is None:
-                label = "Terminate" if action == 6 else "Disarm"
-                self._say(Severity.CRITICAL, f"Failsafe: offboard control lost, activating {label}")
+                self._say(Severity.CRITICAL, "Failsafe activated")  # PX4's text (the action is in its events)
                 if action == 6:
                     self.terminated = True
                 self._disarm("Disarmed by failsafe")
@@ -801,7 +809,7 @@ class Autopilot:
                 self._switch(find_mode(self.personality, "AUTO.LOITER"))
                 return
             spec = find_mode(self.personality, name)
-            self._say(Severity.CRITICAL, f"Failsafe: offboard control lost, activating {_PX4_LABELS[name]}")
+            self._say(Severity.CRITICAL, "Failsafe activated")
             self._switch(spec)
             return
         e = self._ext
@@ -835,6 +843,8 @@ class Autopilot:
                 up = px4_rules.rtl_return_alt_m(math.hypot(x[0] - home[0], x[1] - home[1]), home[2] - x[2],
                                                 self.params["rtl_alt_m"])
                 self._target = [x[0], x[1], home[2] - up]
+                self._say(Severity.INFO, f"RTL: start return at {self._home_amsl_m + up:.0f} m ({up:.0f} m above "
+                                         "destination)")
             else:
                 self._target = [x[0], x[1], min(x[2], home[2] - self.params["rtl_alt_m"])]
         else:
@@ -949,23 +959,20 @@ class Autopilot:
             if abs(x[2] - self._target[2]) < 0.3:
                 self._rtl_phase = "return"
                 self._target = [home[0], home[1], self._target[2]]
-                self._say(Severity.INFO, "RTL: returning home")
+                if not self._px4:
+                    self._say(Severity.INFO, "RTL: returning home")
         elif self._rtl_phase == "return":
             self._position_step(x, self._target, (None, None, None))
             if math.hypot(x[0] - home[0], x[1] - home[1]) < 1.0 and math.hypot(x[3], x[4]) < 0.5:
                 self._rtl_phase = "land"
                 self._target = [home[0], home[1], None]
                 self.pos_ctrl.reset()
-                self._say(Severity.INFO, "RTL: landing")
+                self._say(Severity.INFO, "RTL: land at destination" if self._px4 else "RTL: landing")
         else:
             if self.landed:
                 self._idle = True
                 return
             self._position_step(x, self._target, (None, None, self._land_speed(-x[2])))
-
-
-_PX4_LABELS = {"POSCTL": "Position", "ALTCTL": "Altitude", "STABILIZED": "Stabilized", "AUTO.RTL": "Return",
-               "AUTO.LAND": "Land", "AUTO.LOITER": "Hold"}
 
 
 def _normalised(q) -> tuple | None:

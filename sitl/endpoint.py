@@ -676,7 +676,7 @@ class VehicleEndpoint:
         where a ground station's heartbeat was heard (:func:`sitl.px4_rules.statustext_allowed`)."""
         if self.px4 and not px4_rules.statustext_allowed(p.mav_type for p in self.peers.values()):
             return
-        text = ev.text.encode("ascii", errors="replace")
+        text = (px4_rules.statustext_text(ev.text) if self.px4 else ev.text).encode("ascii", errors="replace")
         if len(text) <= 50:
             self.mav.send(self.mav.statustext_encode(ev.severity, text, 0, 0))
             return

@@ -35,7 +35,7 @@ __all__ = [
     "offboard_loss_mode", "mode_change_allowed", "mode_arming_failure", "mode_after_disarm_candidate",
     "command_int_frame_ok", "statustext_allowed", "stream_interval_us", "heartbeat_interval_settable",
     "system_status", "rtl_return_alt_m", "RTL_DEFAULTS", "EXTRA_PARAMS", "LAND_CRAWL_ALT_M",
-    "LAND_CRAWL_SPEED_M_S", "LAND_TRIGGER_TIME_S", "land_detect_time_s",
+    "LAND_CRAWL_SPEED_M_S", "LAND_TRIGGER_TIME_S", "land_detect_time_s", "statustext_text",
 ]
 
 MAV_FRAME_GLOBAL_INT = 5
@@ -156,6 +156,12 @@ def statustext_allowed(peer_types) -> bool:
         MAV_TYPE of every component heard on the link.
     """
     return any(t == MAV_TYPE_GCS for t in peer_types)
+
+
+def statustext_text(text: str) -> str:
+    """The text as PX4 main sends it: its commander and navigator texts end in a tab (the mark of a text that
+    also exists as an event); longer ones are then split into chunks like any STATUSTEXT."""
+    return text if text.endswith("\t") else text + "\t"
 
 
 def stream_interval_us(requested_us: int) -> int:

@@ -228,7 +228,7 @@ def test_offboard_loss_runs_com_obl_rc_act(action, mode):
     run(v, 0.1)
     assert ap.mode.name == mode and ap.failsafe and ap.armed
     assert ap.system_status == 5
-    assert any("Failsafe: offboard control lost" in t for t in events(v))
+    assert "Failsafe activated" in events(v)
     assert ap.set_mode(px4_mode("AUTO.LOITER"), v.t_us).accepted and not ap.failsafe  # the user takes over
 
 
@@ -400,9 +400,24 @@ def test_rtl_returns_home_and_lands():
     assert not ap.armed and math.hypot(v.dyn.x[0], v.dyn.x[1]) < 0.5
 
 
-def test_crash_stops_motors_and_resets_on_the_ground():
+def test_crash_resets_on_the_ground_and_px4_does_not_notice():
+    """Real PX4 SIH, dropped from 4 m with thrust 0, hit the ground at 6 m/s and stayed armed in OFFBOARD,
+    with no crash text: a companion cannot count on PX4 to report a crash."""
     v = airborne(alt_m=10.0)
     ap = v.autopilot
+    events(v)
+    run(v, 3.0, att(0.0))
+    assert ap.crashes == 1 and ap.armed and ap.mode.name == "OFFBOARD" and v.dyn.x[2] == 0.0
+    assert not v.dyn.crashed and not any("Crash" in t for t in events(v))
+
+
+def test_ardupilot_crash_stops_motors_and_says_so():
+    v = SimVehicle(config("sitl.autopilot=ardupilot"))
+    ap = v.autopilot
+    v.dyn.reset((0.0, 0.0, -10.0), (0.0, 0.0, 0.0))
+    ap.observe(v.dyn.x)
+    ap.landed = False
+    assert ap.arm(v.t_us, force=True).accepted
     ap.disarm(v.t_us, force=True)
     run(v, 3.0)
     assert ap.crashes == 1 and not ap.armed and v.dyn.x[2] == 0.0 and not v.dyn.crashed

@@ -442,7 +442,7 @@ def test_statustext_long_text_is_chunked():
     h.ep.statustext(StatusText(4, "x" * 120, 0))
     texts = of(h.out(), "STATUSTEXT")
     assert [m.chunk_seq for m in texts] == [0, 1, 2] and len({m.id for m in texts}) == 1 and texts[0].id > 0
-    assert "".join(m.text for m in texts) == "x" * 120
+    assert "".join(m.text for m in texts) == "x" * 120 + "\t"  # PX4's texts end in a tab
 
 
 def test_home_position_is_sent_when_arming_moves_home():

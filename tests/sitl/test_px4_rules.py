@@ -51,7 +51,7 @@ def test_statustext_only_after_a_gcs_heartbeat_on_that_link():
     h.feed(gcs.take())
     h.v.autopilot.disarm(h.v.t_us)
     msgs = h.step(0.1)
-    assert [m.text for m in of(msgs, "STATUSTEXT")] == ["Disarmed by external command"]
+    assert [m.text for m in of(msgs, "STATUSTEXT")] == ["Disarmed by external command\t"]  # PX4: a tab
 
 
 def test_ardupilot_statustext_goes_to_every_link():

@@ -42,6 +42,21 @@ def gcs_hello(client: UdpClient) -> None:
     client.send()
 
 
+def statustexts(messages) -> list[str]:
+    """STATUSTEXT texts, chunks (same id > 0) joined."""
+    out, parts = [], {}
+    for m in messages:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            out.append(m.text)
+            continue
+        parts.setdefault(m.id, []).append(m.text)
+        if len(m.text) < 50:
+            out.append("".join(parts.pop(m.id)))
+    return out
+
+
 def setpoint(client: UdpClient, thrust: float, mask: int = 7, rates=(0.0, 0.0, 0.0)) -> None:
     client.mav.set_attitude_target_send(0, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], *rates, thrust)
 
@@ -139,8 +154,10 @@ def test_setpoint_blackout_triggers_the_failsafe_and_the_vehicle_lands_lockstep(
 
         lockstep_run(client, blackout, 6000)
         assert not v.autopilot.armed and v.autopilot.landed and v.dyn.x[2] == 0.0
-        texts = [m.text for m in client.messages if m.get_type() == "STATUSTEXT"]
-        assert "Failsafe: offboard control lost, activating Return" in texts
+        texts = statustexts(client.messages)
+        assert all(t.endswith("\t") for t in texts)  # PX4's texts end in a tab
+        texts = [t.rstrip("\t") for t in texts]
+        assert "Failsafe activated" in texts and any(t.startswith("RTL: start return at ") for t in texts)
         assert texts.index("Landing detected") < texts.index("Disarmed by landing")
         assert failsafe_us and 1.0e6 < failsafe_us[0] - t_last_sp <= 1.1e6
         assert abs(v.dyn.x[0]) < 0.5 and abs(v.dyn.x[1]) < 0.5  # landed at home (the take-off point)

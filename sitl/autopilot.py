@@ -38,6 +38,7 @@ from sitl.apparams import ParamStore
 from sitl.loops import (PositionController, RigidBodyModel, attitude_rate_setpoint, gyro_yaw_limit_nm, quat_yaw,
                         rate_loop_torque_nm, roll_pitch_priority, thrust_vector_attitude, vertical_thrust)
 from sitl.mixer import Mixer, MixResult
+from sitl.px4_rate import Px4RateResponse
 from sitl import px4_rules
 from sitl.modes import PX4_FAILSAFE_MODES, Behaviour, ModeSpec, Personality, find_mode
 
@@ -53,6 +54,7 @@ _CONTACT_ALT_M = 0.05
 _TAKEOFF_ALT_M = 0.10
 _TAKEOFF_DONE_TOL_M = 0.15
 _LAND_ALT_FAST_M, _LAND_ALT_SLOW_M = 10.0, 5.0
+_DEADBEAT_TAU_S = 1e-6  # the body follows the PX4 rate model's reference in one rate-loop tick
 
 
 class MavResult(IntEnum):
@@ -197,6 +199,11 @@ class Autopilot:
         self._dt_pos = self._n_pos / physics_rate_hz
         self._offboard_gap_us = int(round(1e6 / sitl_cfg.px4.offboard_min_rate_hz))
         self._offboard_min_s = sitl_cfg.px4.offboard_min_stream_s
+        self._home_amsl_m = sitl_cfg.home.alt_amsl_m  # (texts only)
+        px = sitl_cfg.px4
+        self._px4_rate = (Px4RateResponse(self._dt_rate, px.rate_delay_s, px.rate_natural_freq_rad_s, px.rate_damping)
+                          if self._px4 and px.rate_model == "px4" else None)
+        self._px4_rate_fresh = True  # restart the rate model from the body rates at the next rate-loop tick
         self.pos_ctrl = PositionController(pl.pos_gain_xy_per_s, pl.pos_gain_z_per_s, pl.vel_gain_xy_per_s,
                                            pl.vel_gain_z_per_s, pl.vel_int_xy_per_s2, pl.vel_int_z_per_s2)
         self.mode: ModeSpec = find_mode(personality, "AUTO.LOITER" if self._px4 else "STABILIZE")
@@ -470,6 +477,8 @@ class Autopilot:
         if self._px4:
             if self.terminated:
                 return self._reject("flight termination active")
+            if alt_rel_m is None or not math.isfinite(alt_rel_m):
+                self._say(Severity.INFO, f"Using default takeoff altitude: {alt:.1f} m")
             self.failsafe = False
             self._takeoff_alt_m = alt
             self._switch(find_mode(self.personality, "AUTO.TAKEOFF"))
@@ -628,12 +637,18 @@ class Autopilot:
 
     # ------------------------------------------------------------------------------------------ events
     def on_crash(self, t_us: int) -> None:
-        """The physics reported a crash: motors off, vehicle reset on the ground by the caller."""
+        """The physics reported a crash (the caller resets the vehicle on the ground): ArduPilot stops the motors
+        and says so; PX4 notices nothing (it stays armed in its mode)."""
         self._t_us = t_us
         self.crashes += 1
-        self._say(Severity.EMERGENCY, "Crash detected, motors stopped" if self._px4 else "Crash: Disarming")
+        if self._px4:
+            # real PX4 SIH hit the ground at 6 m/s and stayed armed in its mode, with no text: it has no crash
+            # check of this kind; its land detector then decides on the vehicle at rest on the ground
+            self._contact_us = None
+            return
+        self._say(Severity.EMERGENCY, "Crash: Disarming")
         if self.armed:
-            self._disarm("Disarmed after crash" if self._px4 else "Disarming motors")
+            self._disarm("Disarming motors")
         self.landed = True
         self._contact_us = None
 
@@ -670,10 +685,12 @@ class Autopilot:
             self._outer(t_us, x)
         if not self.armed:
             self._mix = None
+            self._px4_rate_fresh = True
             return None
         if self._idle:
             self._u = (0.0, 0.0, 0.0, 0.0)
             self._mix = self._idle_mix
+            self._px4_rate_fresh = True
             return self._mix
         src = self._source
         e = self._ext
@@ -687,6 +704,7 @@ class Autopilot:
                     # ArduCopter's set_throttle_out(thrust, apply_angle_boost=true): thrust / cos(tilt)
                     self._thrust = apr.angle_boost(e.thrust, math.cos(x[6]) * math.cos(x[7]))
             if src == "act":
+                self._px4_rate_fresh = True
                 c = e.controls
                 um = self.u_max
                 u = (c[3] * um[0], c[0] * um[1], c[1] * um[2], c[2] * um[3])
@@ -732,8 +750,15 @@ class Autopilot:
             u1 = self._thrust * self.u1_max_n
             if not self._px4 and self._expo != apr.THST_EXPO:
                 u1 = apr.thrust_after_curve(self._thrust, self._expo) * self.u1_max_n
-            tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
-                                     self._dt_rate)
+            if self._px4_rate is not None:  # PX4's slower, delayed closed-loop rate response (sitl/px4_rate.py)
+                if self._px4_rate_fresh:
+                    self._px4_rate.reset(rates)
+                    self._px4_rate_fresh = False
+                tq = rate_loop_torque_nm(self.model, self._px4_rate.step(self._rates_sp), rates, omega_r_rad_s,
+                                         _DEADBEAT_TAU_S, self._dt_rate)
+            else:
+                tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
+                                         self._dt_rate)
             mx = self.mixer
             u1, t_roll, t_pitch = roll_pitch_priority(u1, tq[0], tq[1], mx.u1_min_n, mx.u1_max_n, mx.arm_m)
             tq = (t_roll, t_pitch, tq[2])
@@ -804,9 +829,11 @@ class Autopilot:
         if not contact:
             self._contact_us = None
             return
+        detect_s = (px4_rules.land_detect_time_s(self._behaviour is not Behaviour.EXTERNAL) if self._px4
+                    else LAND_DETECT_TIME_S)
         if self._contact_us is None:
             self._contact_us = t_us
-        elif t_us - self._contact_us >= LAND_DETECT_TIME_S * 1e6:
+        elif t_us - self._contact_us >= detect_s * 1e6:
             self.landed = True
             self._landed_since_us = t_us
             self._contact_us = None
@@ -900,8 +927,7 @@ class Autopilot:
             name = px4_rules.offboard_loss_mode(action) if action in PX4_FAILSAFE_MODES else None
             self.failsafe = True
             if name is None:
-                label = "Terminate" if action == 6 else "Disarm"
-                self._say(Severity.CRITICAL, f"Failsafe: offboard control lost, activating {label}")
+                self._say(Severity.CRITICAL, "Failsafe activated")  # PX4's text (the action is in its events)
                 if action == 6:
                     self.terminated = True
                 self._disarm("Disarmed by failsafe")
@@ -909,7 +935,7 @@ class Autopilot:
                 self._switch(find_mode(self.personality, "AUTO.LOITER"))
                 return
             spec = find_mode(self.personality, name)
-            self._say(Severity.CRITICAL, f"Failsafe: offboard control lost, activating {_PX4_LABELS[name]}")
+            self._say(Severity.CRITICAL, "Failsafe activated")
             self._switch(spec)
             return
         e = self._ext
@@ -942,12 +968,16 @@ class Autopilot:
                 up = px4_rules.rtl_return_alt_m(math.hypot(x[0] - home[0], x[1] - home[1]), home[2] - x[2],
                                                 self.params["rtl_alt_m"])
                 self._target = [x[0], x[1], home[2] - up]
+                self._say(Severity.INFO, f"RTL: start return at {self._home_amsl_m + up:.0f} m ({up:.0f} m above "
+                                         "destination)")
             else:
                 self._target = [x[0], x[1], min(x[2], home[2] - self.params["rtl_alt_m"])]
         else:
             self._target = [None, None, None]
 
     def _land_speed(self, alt_m: float) -> float:
+        if self._px4 and alt_m <= px4_rules.LAND_CRAWL_ALT_M:
+            return px4_rules.LAND_CRAWL_SPEED_M_S
         slow = self.params["land_speed_m_s"]
         fast = max(self.params.get("max_descent_m_s", self.params.get("climb_rate_dn_m_s", slow)), slow)
         if alt_m <= _LAND_ALT_SLOW_M:
@@ -1059,23 +1089,20 @@ class Autopilot:
             if abs(x[2] - self._target[2]) < 0.3:
                 self._rtl_phase = "return"
                 self._target = [home[0], home[1], self._target[2]]
-                self._say(Severity.INFO, "RTL: returning home")
+                if not self._px4:
+                    self._say(Severity.INFO, "RTL: returning home")
         elif self._rtl_phase == "return":
             self._position_step(x, self._target, (None, None, None))
             if math.hypot(x[0] - home[0], x[1] - home[1]) < 1.0 and math.hypot(x[3], x[4]) < 0.5:
                 self._rtl_phase = "land"
                 self._target = [home[0], home[1], None]
                 self.pos_ctrl.reset()
-                self._say(Severity.INFO, "RTL: landing")
+                self._say(Severity.INFO, "RTL: land at destination" if self._px4 else "RTL: landing")
         else:
             if self.landed:
                 self._idle = True
                 return
             self._position_step(x, self._target, (None, None, self._land_speed(-x[2])))
-
-
-_PX4_LABELS = {"POSCTL": "Position", "ALTCTL": "Altitude", "STABILIZED": "Stabilized", "AUTO.RTL": "Return",
-               "AUTO.LAND": "Land", "AUTO.LOITER": "Hold"}
 
 
 def _normalised(q) -> tuple | None:

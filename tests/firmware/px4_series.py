@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -21,7 +22,9 @@ import time
 from pathlib import Path
 
 from tests.firmware import harness
-from tests.firmware.px4_truth import TruthRecorder, estimate_error
+import numpy as np
+
+from tests.firmware.px4_truth import TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander
 from tests.firmware.test_px4_sih import VEHICLE
 
 
@@ -63,8 +66,19 @@ def _truth_figures(rec: TruthRecorder, csv_path: Path) -> dict:
     hover = [b for t, b in t_ap if 5.0 <= t <= 10.0]
     if t0 is None or not hover or not rec.lpos:
         return {}
-    return {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
-            "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1])}
+    out = {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
+           "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1])}
+    np.savez_compressed(csv_path.parent.parent / "truth.npz", truth=np.asarray(rec.truth, float),
+                        lpos=np.asarray(rec.lpos, float))
+    # the best any robust position loop could do against this flight's wander, on this flight's own
+    # attitude response (desired tilt -> tilt, fitted over the mission's first 10 s)
+    att = attitude_response(rows)
+    errs = hover_wander(rec.truth, rec.lpos, hover[0], hover[-1])
+    if att is not None and errs is not None:
+        out["attitude_response"] = att
+        out["best_hold"] = {axis: best_hold(errs[0], errs[1 + k], att["gain"], att["tau_s"], att["delay_s"], 1.0)
+                            for k, axis in enumerate(("north", "east"))}
+    return out
 
 
 def truth_row(i: int, s: dict) -> str:
@@ -75,7 +89,11 @@ def truth_row(i: int, s: dict) -> str:
         cells.append("n/a" if not e else " / ".join(f"{e[a]['error_p2p_m']:.2f}" for a in ("north", "east", "up"))
                      + " (rate " + " / ".join(f"{e[a]['error_rate_max_m_s']:.2f}" for a in ("north", "east", "up"))
                      + ") noise " + " / ".join(f"{e[a]['noise_std_m'] * 100:.1f}" for a in ("north", "east", "up")))
-    return f"| {i} | {cells[0]} | {cells[1]} |"
+    att, bh = f.get("attitude_response"), f.get("best_hold") or {}
+    cells.append("n/a" if not att else f"{att['tau_s'] * 1e3:.0f} + {att['delay_s'] * 1e3:.0f} ms, gain {att['gain']:.2f}")
+    cells.append(" / ".join(f"{bh[a]['peak_m'] * 100:.1f}" if bh.get(a) and math.isfinite(bh[a]["peak_m"]) else "n/a"
+                            for a in ("north", "east")))
+    return f"| {i} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} |"
 
 
 def row(i: int, s: dict) -> str:
@@ -113,8 +131,11 @@ def main(argv=None) -> int:
         print(row(i, results[-1]), flush=True)
     if a.truth:
         print("\nPX4's LOCAL_POSITION_NED minus SIH's truth, N / E / up: peak to peak [m] (largest change [m/s]) "
-              "and the estimate's own noise [cm]\n| flight | on the pad, before the mission | hover, mission 5-10 s |"
-              "\n|---|---|---|")
+              "and the estimate's own noise [cm]; the flight's attitude response (desired -> actual tilt, tau + "
+              "delay); the smallest peak deviation of the estimate in the hover that any PD position loop with "
+              "6 dB / 45 deg margins on that response leaves against that wander, N / E [cm]\n"
+              "| flight | on the pad, before the mission | hover, mission 5-10 s | attitude response | best loop's peak |"
+              "\n|---|---|---|---|---|")
         for i, s in enumerate(results, 1):
             print(truth_row(i, s), flush=True)
     return 0

@@ -105,3 +105,106 @@ def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | No
                      "error_rate_max_m_s": float(np.abs(np.diff(blocks)).max() / 0.5) if len(blocks) > 1 else 0.0,
                      "noise_std_m": float(noise.std())}
     return out
+
+
+def loop_margins(kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float, att_delay_s: float,
+                 drag_per_s: float) -> tuple:
+    """Gain and phase margin of a horizontal position loop flown through an attitude response.
+
+    The loop: a PD law on position (acceleration command kp e + kd e_dot [m/s^2]) becomes a tilt command;
+    the tilt follows it as the identified first order plus dead time (gain, tau, delay); the vehicle
+    accelerates by g tan(tilt) ~ the commanded acceleration, less linear drag (drag_per_s [1/s]). Open loop
+    L(jw) = (kp + kd jw) G e^(-jw d) / ((1 + jw tau) jw (jw + c)).
+
+    Returns
+    -------
+    (gain_margin [-], phase_margin [deg]); (inf, ...) when the phase never crosses -180 deg.
+    """
+    w = np.logspace(-2, 2.5, 6000)
+    s = 1j * w
+    L = (kp_per_s2 + kd_per_s * s) * att_gain * np.exp(-s * att_delay_s) / ((1 + s * att_tau_s) * s * (s + drag_per_s))
+    mag, ph = np.abs(L), np.unwrap(np.angle(L))
+    i_c = np.flatnonzero(mag < 1.0)
+    pm = float(np.degrees(ph[i_c[0]]) + 180.0) if i_c.size else 180.0
+    i_p = np.flatnonzero(ph < -np.pi)
+    gm = float(1.0 / mag[i_p[0]]) if i_p.size else math.inf
+    return gm, pm
+
+
+def residual_with_loop(t_s, err_m, kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float,
+                       att_delay_s: float, drag_per_s: float, dt_s: float = 0.005) -> np.ndarray:
+    """What the estimate shows of a vehicle held at a point while the estimate wanders by ``err_m`` (the
+    estimate minus the truth) [m]: the loop of :func:`loop_margins` flown on the estimate (position and
+    velocity both carry the error), simulated at ``dt_s``; returns estimate minus reference at ``t_s`` [m]."""
+    t = np.arange(t_s[0], t_s[-1], dt_s)
+    e = np.interp(t, t_s, err_m)
+    e_dot = np.gradient(e, dt_s)
+    n_delay = int(round(att_delay_s / dt_s))
+    x = v = a = 0.0
+    cmd_hist = [0.0] * (n_delay + 1)
+    out = np.empty_like(t)
+    for i in range(len(t)):
+        x_est, v_est = x + e[i], v + e_dot[i]
+        out[i] = x_est
+        cmd_hist.append(-(kp_per_s2 * x_est + kd_per_s * v_est))
+        u = cmd_hist[-1 - n_delay]
+        a += dt_s / att_tau_s * (att_gain * u - a)      # the attitude response, as acceleration g tilt
+        v += dt_s * (a - drag_per_s * v)
+        x += dt_s * v
+    return np.interp(t_s, t, out)
+
+
+def best_hold(t_s, err_m, att_gain: float, att_tau_s: float, att_delay_s: float, drag_per_s: float,
+              min_gain_margin: float = 2.0, min_phase_margin_deg: float = 45.0) -> dict:
+    """The smallest peak deviation of the estimate any PD position loop with at least the given margins
+    achieves against the estimate's own wander ``err_m`` [m] (a grid over kp, kd), and the gains that
+    achieve it."""
+    best = {"peak_m": math.inf}
+    err = np.asarray(err_m, float) - float(err_m[0])
+    for kp in np.arange(0.25, 12.01, 0.25):
+        for kd in np.arange(0.25, 8.01, 0.25):
+            gm, pm = loop_margins(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            if gm < min_gain_margin or pm < min_phase_margin_deg:
+                continue
+            r = residual_with_loop(t_s, err, kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            peak = float(np.abs(r[len(r) // 10:]).max())
+            if peak < best["peak_m"]:
+                best = {"peak_m": peak, "kp_per_s2": float(kp), "kd_per_s": float(kd), "gain_margin": gm,
+                        "phase_margin_deg": pm, "wander_peak_m": float(np.abs(err[len(err) // 10:]).max())}
+    return best
+
+
+def hover_wander(truth, lpos, t0_boot_s: float, t1_boot_s: float):
+    """(t [s], north error, east error [m]): PX4's local position minus SIH's truth over [t0, t1] of PX4's
+    boot clock (the wander a position loop on the estimate has to follow), or None."""
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50:
+        return None
+    w = (lp[:, 1] >= t0_boot_s) & (lp[:, 1] <= t1_boot_s)
+    if w.sum() < 100:
+        return None
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    t = lp[w, 0]
+    return t - t[0], lp[w, 2] - np.interp(t, tr[:, 0], north), lp[w, 3] - np.interp(t, tr[:, 0], east)
+
+
+def attitude_response(rows, t0_s: float = 0.3, t1_s: float = 10.0) -> dict | None:
+    """The flight's own attitude response: first order plus dead time from the controller's desired roll
+    and pitch to the estimated ones (flight.csv rows over mission time [t0, t1] s), averaged over both."""
+    from flightctl.identify import fit
+
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    w = (t >= t0_s) & (t <= t1_s)
+    if w.sum() < 200:
+        return None
+    fits = []
+    for axis in ("roll", "pitch"):
+        u = np.asarray([float(r[f"des_{axis}_rad"]) for r in rows])[w]
+        y = np.asarray([float(r[f"est_{axis}_rad"]) for r in rows])[w]
+        try:
+            fits.append(fit.fit_fopdt(t[w], u, t[w], y, tau_bounds_s=(0.01, 1.0), delay_bounds_s=(0.0, 0.4)))
+        except ValueError:
+            return None
+    return {k: float(np.mean([getattr(f, k) for f in fits])) for k in ("tau_s", "delay_s", "gain", "r2")}

@@ -67,7 +67,8 @@ def _truth_figures(rec: TruthRecorder, csv_path: Path) -> dict:
     if t0 is None or not hover or not rec.lpos:
         return {}
     out = {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
-           "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1])}
+           "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1]),
+           "step": estimate_error(rec.truth, rec.lpos, t0, hover[0])}
     np.savez_compressed(csv_path.parent.parent / "truth.npz", truth=np.asarray(rec.truth, float),
                         lpos=np.asarray(rec.lpos, float))
     # the best any robust position loop could do against this flight's wander, on this flight's own
@@ -89,11 +90,15 @@ def truth_row(i: int, s: dict) -> str:
         cells.append("n/a" if not e else " / ".join(f"{e[a]['error_p2p_m']:.2f}" for a in ("north", "east", "up"))
                      + " (rate " + " / ".join(f"{e[a]['error_rate_max_m_s']:.2f}" for a in ("north", "east", "up"))
                      + ") noise " + " / ".join(f"{e[a]['noise_std_m'] * 100:.1f}" for a in ("north", "east", "up")))
+    e = f.get("step")
+    cells.append("n/a" if not e or "velocity_error_rms_m_s" not in e["north"] else
+                 " / ".join(f"{e[a]['velocity_error_rms_m_s']:.2f} of {e[a]['velocity_truth_rms_m_s']:.2f}"
+                            for a in ("north", "east", "up")))
     att, bh = f.get("attitude_response"), f.get("best_hold") or {}
     cells.append("n/a" if not att else f"{att['tau_s'] * 1e3:.0f} + {att['delay_s'] * 1e3:.0f} ms, gain {att['gain']:.2f}")
     cells.append(" / ".join(f"{bh[a]['peak_m'] * 100:.1f}" if bh.get(a) and math.isfinite(bh[a]["peak_m"]) else "n/a"
                             for a in ("north", "east")))
-    return f"| {i} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} |"
+    return f"| {i} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} | {cells[4]} |"
 
 
 def row(i: int, s: dict) -> str:
@@ -134,8 +139,9 @@ def main(argv=None) -> int:
               "and the estimate's own noise [cm]; the flight's attitude response (desired -> actual tilt, tau + "
               "delay); the smallest peak deviation of the estimate in the hover that any PD position loop with "
               "6 dB / 45 deg margins on that response leaves against that wander, N / E [cm]\n"
-              "| flight | on the pad, before the mission | hover, mission 5-10 s | attitude response | best loop's peak |"
-              "\n|---|---|---|---|---|")
+              "| flight | on the pad, before the mission | hover, mission 5-10 s | PX4's velocity error, RMS, of the "
+              "true velocity's RMS, mission 0-5 s, N / E / up [m/s] | attitude response | best loop's peak |"
+              "\n|---|---|---|---|---|---|")
         for i, s in enumerate(results, 1):
             print(truth_row(i, s), flush=True)
     return 0

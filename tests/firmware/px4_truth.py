@@ -25,7 +25,7 @@ class TruthRecorder:
     def __init__(self, instance: int) -> None:
         self.instance = instance
         self.truth: list = []     # (host s, lat 1e-7 deg, lon 1e-7 deg, alt mm)
-        self.lpos: list = []      # (host s, time_boot s, x, y, z [m, NED])
+        self.lpos: list = []      # (host s, time_boot s, x, y, z [m], vx, vy, vz [m/s], NED)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -59,7 +59,7 @@ class TruthRecorder:
                 if m.get_type() == "HIL_STATE_QUATERNION":
                     self.truth.append((time.monotonic(), m.lat, m.lon, m.alt))
                 else:
-                    self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z))
+                    self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
         finally:
             c.close()
 
@@ -78,8 +78,9 @@ def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | No
     dict or None
         Per axis ('north', 'east', 'up'): ``error_p2p_m`` (peak to peak of estimate minus truth),
         ``error_std_m``, ``error_rate_max_m_s`` (largest change of that error over 0.5 s, per second) and
-        ``noise_std_m`` (the estimate minus its own 0.5 s moving mean: its high-frequency noise); None with
-        fewer than 2 s of both.
+        ``noise_std_m`` (the estimate minus its own 0.5 s moving mean: its high-frequency noise) and, when
+        the rows carry PX4's velocity, ``velocity_error_rms_m_s`` (PX4's velocity against the truth's, a
+        central difference over 0.2 s) and ``velocity_truth_rms_m_s``; None with fewer than 2 s of both.
     """
     tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
     if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
@@ -104,6 +105,11 @@ def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | No
         out[name] = {"error_p2p_m": float(np.ptp(err)), "error_std_m": float(err.std()),
                      "error_rate_max_m_s": float(np.abs(np.diff(blocks)).max() / 0.5) if len(blocks) > 1 else 0.0,
                      "noise_std_m": float(noise.std())}
+        if lp.shape[1] >= 8:
+            v_true = (np.interp(t_host + 0.1, tr[:, 0], true_k) - np.interp(t_host - 0.1, tr[:, 0], true_k)) / 0.2
+            v_est = lp[w, 5 + k] * (-1.0 if name == "up" else 1.0)
+            out[name]["velocity_error_rms_m_s"] = float(np.sqrt(np.mean((v_est - v_true) ** 2)))
+            out[name]["velocity_truth_rms_m_s"] = float(np.sqrt(np.mean(v_true ** 2)))
     return out
 
 

@@ -100,8 +100,11 @@ def test_px4_flight_completes_safely(px4_flight):
     assert s["peak_tilt_deg"] <= 20.0, s["peak_tilt_deg"]
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet on PX4 SIH: north/east leave the 5 % band after 3 s and "
-                                       "overshoot 4-25 % (docs/real-drone.md, Real PX4: figures and causes)")
+@pytest.mark.xfail(strict=True, reason="not met yet on PX4 SIH: north/east settle in 7-10 s or never and overshoot "
+                                       "2-30 % (ten flights, 2026-12-24); PX4's EKF2 estimate wanders against the "
+                                       "vehicle by 0.1-0.4 m at up to 0.2 m/s, which the loop follows (measured "
+                                       "with python -m tests.firmware.px4_series --truth; docs/real-drone.md, Real "
+                                       "PX4: figures and why)")
 def test_px4_flight_meets_targets(px4_flight):
     """The targets of the paper's profile: 5 % band by 3.0 s and overshoot <= 5 % on north, east, altitude."""
     output, proc, s = px4_flight

@@ -95,6 +95,7 @@ from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import sensor_kernels as sk
 from flightctl.estimation.kernels import all_finite
+from flightctl.estimation.tumble import TumbleConfig, TumbleState, tumble_step
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
 from flightctl.frozen import maker
 from flightctl.jit import JIT
@@ -176,7 +177,12 @@ class SensorEstimator:
         self._consecutive: Counter = Counter()
         self.late = 0
         self.gaps = 0
-        self.reinits = 0                       # re-initialisations after a gap or a restart
+        self.reinits = 0                       # re-initialisations after a gap, a restart or a tumble
+        self.tumbles = 0                       # ... of them after a tumble (flightctl.estimation.tumble)
+        self.reinit_reason: str | None = None  # why the last re-initialisation after a tumble happened
+        self._tumble = TumbleState()
+        self._tumble_cfg = TumbleConfig()
+        self._rate2_max = 0.0                  # the largest |gyro|^2 in the current gravity window [rad^2/s^2]
         self._alt_reinit = False               # the next barometer sample re-initialises the altitude
         self._alt_follow_until = None          # ... and the samples until then [us]
         self.accel_skipped = 0
@@ -486,6 +492,9 @@ class SensorEstimator:
                 if t - t_prev >= REINIT_GAP_US:
                     self._reinit()
                     flags |= sk.IMU_INIT_TILT
+        r2 = g0 * g0 + g1 * g1 + g2 * g2      # (the tumble rule's fastest rate of the window)
+        if r2 > self._rate2_max:
+            self._rate2_max = r2
         if t > t_filter:
             self.t_us = t
         if flags:
@@ -494,14 +503,24 @@ class SensorEstimator:
             elif flags & sk.IMU_GRAVITY:
                 self._gravity_update()
 
-    def _reinit(self) -> None:
+    def _reinit(self, tumbled: bool = False) -> None:
         """Start the filters again after a long IMU gap, a restart or a tumble: roll and pitch from the next
         accelerometer sample, yaw from the next magnetometer sample, the altitude filter from the next
         barometer sample, each with its initial variance (the gyro bias is kept: it changes slowly).
         Integrating on from a stale state took 10-20 s to come back, and the altitude's gate resets made
-        a sawtooth of 3-4 m teeth meanwhile."""
+        a sawtooth of 3-4 m teeth meanwhile. After a tumble (``tumbled``) the vertical accelerometer bias
+        starts again too: it is held in NED, and a body-frame bias changes sign there when the vehicle ends
+        upside down (log171's crash: the altitude drifted 2 m in 5 s after the barometer phase)."""
         c, st = self.cfg, self._st
         self.reinits += 1
+        self._tumble = TumbleState()
+        if tumbled:
+            self._flush_alt()
+            st[sk.ALT + 2] = 0.0
+            p = self.alt_kf.P
+            p[2, :] = 0.0
+            p[:, 2] = 0.0
+            p[2, 2] = c.initial_accel_bias_std_m_s2 ** 2
         st[sk.TILT] = 0.0
         self._mag_init = False
         self._t_mag = None
@@ -542,6 +561,16 @@ class SensorEstimator:
         """Tilt update from the mean NED specific force of the last accel_update_every samples (the mean, its
         norm and | norm - g | computed by :func:`flightctl.estimation.sensor_kernels.imu_sample`)."""
         sn, se, sd, norm, dev = self._st[sk.WINDOW:sk.WINDOW + 5].tolist()
+        # a tumble? (flightctl.estimation.tumble: the tilt from the accelerometer against the estimate's)
+        tilt_err = math.atan2(math.hypot(sn, se), -sd) if norm > 0.0 else 0.0
+        self._tumble, why = tumble_step(self._tumble, self.t_us, math.sqrt(self._rate2_max), tilt_err, dev,
+                                        self._tumble_cfg)
+        self._rate2_max = 0.0
+        if why is not None:
+            self.tumbles += 1
+            self.reinit_reason = why
+            self._reinit(tumbled=True)
+            return
         if dev > self.cfg.accel_skip_m_s2 or norm <= 0.0:
             self.accel_skipped += 1
             return

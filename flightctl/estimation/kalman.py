@@ -128,6 +128,10 @@ class KalmanEstimator:
         self._consecutive: Counter = Counter()
         self.late = 0
         self.duplicates = 0
+        self.reinits = 0                            # re-initialisations after a divergence (:meth:`_reinit`)
+        self.reinit_reason: str | None = None
+        self._last_att = self._last_pos = self._last_baro = None   # the newest samples, to start again from
+        self._start_ned_m = tuple(float(v) for v in start_ned_m)   # (where to start again without a fix)
         if on_ground is None:                       # no hint: the ground is at down = 0
             on_ground = start_ned_m[2] >= -TOUCHDOWN_HEIGHT_M
         self._ground_d = float(start_ned_m[2]) if on_ground else 0.0
@@ -411,13 +415,50 @@ class KalmanEstimator:
         if len(by_t) == 1:
             for t, g in by_t.items():
                 self._advance(t, *g)
-            return
-        for t in sorted(by_t):
-            self._advance(t, *by_t[t])
+        else:
+            for t in sorted(by_t):
+                self._advance(t, *by_t[t])
+        why = km.implausible_state(self.kf.x.tolist(), self.kf.P.diagonal().tolist())
+        if why is not None:
+            self._reinit(why)
+
+    def _reinit(self, why: str) -> None:
+        """Start again from the newest measurements when the filter has diverged (``why``, from
+        :func:`kalman_math.implausible_state`): a filter must never go NaN. The attitude from the newest AHRS
+        sample (Euler rates zero), north/east from the newest position fix and down from the newest barometer
+        sample (else the start position), velocities and w zero, every variance at its initial value; the
+        ground-contact state and the inputs are kept. Counted in ``reinits``."""
+        self.reinits += 1
+        self.reinit_reason = why
+        ta, tt = self.cfg.attitude, self.cfg.translational
+        x = np.zeros(NX)
+        a = self._last_att
+        if a is not None:
+            x[0], x[2], x[_YAW] = a.euler_rad[0], a.euler_rad[1], wrap_pi(a.euler_rad[2])
+        n, e, d = self._start_ned_m
+        if self._last_pos is not None:
+            n, e = self._last_pos.north_m, self._last_pos.east_m
+        if self._last_baro is not None:
+            d = km.baro_rows(self._last_baro.alt_m, self._ground_d)[0]
+        x[list(_POS)] = (n, e, d)
+        self.kf.x = x
+        p_att = np.array(ta.initial_std, dtype=float) ** 2
+        p_trn = np.array(tt.initial_std, dtype=float) ** 2
+        self.kf.P = np.diag(np.concatenate([np.tile(p_att, 3), np.tile(p_trn, 3)]))
+        self.kf.x_prior, self.kf.P_prior = self.kf.x.copy(), self.kf.P.copy()
+        self._consecutive.clear()
+        self._shadow = _NO_SHADOW
+        self._shadow_s = self._shadow_dt2 = 0.0
 
     def _advance(self, t_us: int, imu, att, pos, baro) -> None:
         """:meth:`predict_to` t_us [us], then :meth:`_update_group` with the samples of that time: one compiled
         call (:func:`kalman_kernel.step`) where the prediction is one step with the input in force."""
+        if att is not None:
+            self._last_att = att
+        if pos is not None:
+            self._last_pos = pos
+        if baro is not None:
+            self._last_baro = baro
         dt_us = t_us - self.t_us
         q = self._inputs
         if dt_us > 0 and not (q and q[0][0] <= t_us):

@@ -201,3 +201,32 @@ def stack_rows(mask: int, drag, r_by_group) -> tuple:
             ends[g] = row
             g += 1
     return h, r, starts, ends
+
+
+#: bounds of a plausible state of the filter (:func:`implausible_state`): angles [rad] (roll is not wrapped, it
+#: may pass pi a little in a flip; the AHRS pitch is within +-pi/2), Euler rates [rad/s] (past any gyro's range),
+#: NED position [m] (far beyond any flight), velocity [m/s], unmodelled acceleration w [m/s^2], and the largest
+#: variance of any state (sigma 1e4 in its unit)
+PLAUSIBLE_ROLL_RAD, PLAUSIBLE_PITCH_RAD, PLAUSIBLE_RATE_RAD_S = 2.0 * math.pi, math.pi, 100.0
+PLAUSIBLE_POS_M, PLAUSIBLE_VEL_M_S, PLAUSIBLE_W_M_S2, PLAUSIBLE_VAR = 1e6, 1e3, 1e3, 1e8
+
+
+def implausible_state(x, p_diag) -> str | None:
+    """Why the filter's state x (15 values, layout of the module docstring) and its variances p_diag (the
+    diagonal of P) are no estimate any more, or None when they are one: a non-finite value, or one past the
+    ``PLAUSIBLE_*`` bounds. A filter past them has diverged (log171's crash: the Euler-rate rows near 90 deg of
+    pitch, the gate's reopened variances of 1e28, a roll of -1.5e30 rad, then NaN) and must start again."""
+    for i in range(NX):
+        if not (math.isfinite(x[i]) and math.isfinite(p_diag[i])):
+            return "not finite"
+    if abs(x[0]) > PLAUSIBLE_ROLL_RAD or abs(x[2]) > PLAUSIBLE_PITCH_RAD:
+        return f"attitude ({x[0]:.3g}, {x[2]:.3g}) rad"
+    if abs(x[1]) > PLAUSIBLE_RATE_RAD_S or abs(x[3]) > PLAUSIBLE_RATE_RAD_S or abs(x[5]) > PLAUSIBLE_RATE_RAD_S:
+        return f"Euler rates ({x[1]:.3g}, {x[3]:.3g}, {x[5]:.3g}) rad/s"
+    for k in (6, 9, 12):
+        if abs(x[k]) > PLAUSIBLE_POS_M or abs(x[k + 1]) > PLAUSIBLE_VEL_M_S or abs(x[k + 2]) > PLAUSIBLE_W_M_S2:
+            return f"position/velocity ({x[k]:.3g} m, {x[k + 1]:.3g} m/s)"
+    for i in range(NX):
+        if p_diag[i] > PLAUSIBLE_VAR:
+            return f"variance {p_diag[i]:.3g} of state {i}"
+    return None

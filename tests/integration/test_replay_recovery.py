@@ -81,3 +81,20 @@ def test_after_the_crash_tumble_back_within_3_deg_and_half_a_metre():
     assert err_deg.max() < 3.0, err_deg.max()
     dalt = np.abs(r.ticks["alt_m"][rest] - baro)
     assert dalt.max() < 0.5, dalt.max()
+
+
+def test_the_kf_estimator_never_goes_nan_after_the_crash():
+    """log171, whole log, --estimator kf: through the crash's gimbal lock (pitch past 90 deg) the Euler-rate
+    rows and the gate's reopened variances (1e28) took the filter to a roll of -1.5e30 rad, then NaN, and every
+    setpoint after it was lost to a LinAlgError. Now it re-initialises from the newest measurements
+    (KalmanEstimator._reinit): every tick's estimate is finite, and at rest after the crash its altitude is
+    within 0.5 m of the barometer's."""
+    lines: list = []
+    r = replay_file(DFLOG, _loader, ReplayOptions(estimator="kf"), log=lines.append)
+    for key in ("euler_rad", "alt_m"):
+        assert np.isfinite(r.ticks[key]).all(), key
+    assert not any("not sent" in ln for ln in lines)
+    _, _, baro = _at_rest_truth(DFLOG, 246.0, 254.0)
+    t = r.ticks["t_us"]
+    rest = (t >= 246_000_000) & (t <= 254_000_000)
+    assert rest.sum() > 1000 and np.abs(r.ticks["alt_m"][rest] - baro).max() < 0.5

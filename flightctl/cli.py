@@ -36,6 +36,8 @@ COMMANDS = {
     "params": "print the effective parameters with their units, ranges and source files",
     "campaign": "a Monte Carlo campaign of studies or lockstep flights on Dask: results table, pass rates with "
                 "intervals, percentiles, the estimator against its Cramer-Rao floor, figures",
+    "tune": "tune the controller gains and the filter's Q with optuna over campaigns on Dask (training and "
+            "validation seeds apart); writes a params override file and a report",
     "identify": "a short, bounded flight that measures the vehicle (hover thrust, thrust curve, rate response, "
                 "telemetry) and writes a vehicle params file",
 }
@@ -173,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     _campaign_options(sub.add_parser("campaign", help=COMMANDS["campaign"], description=COMMANDS["campaign"],
                                      epilog=f"{EXIT_CODES}. {PARAMS_HELP}"))
+    from flightctl.campaign.cli import configure_tune_parser as _tune_options
+
+    _tune_options(sub.add_parser("tune", help=COMMANDS["tune"], description=COMMANDS["tune"],
+                                 epilog=f"{EXIT_CODES}. {PARAMS_HELP}"))
     _identify_options(sub.add_parser("identify", help=COMMANDS["identify"], description=COMMANDS["identify"],
                                      epilog=EXIT_CODES))
     return parser
@@ -705,6 +711,10 @@ def main(argv=None) -> int:
             from flightctl.campaign.cli import run as _campaign_run
 
             return _campaign_run(args)
+        if args.command == "tune":
+            from flightctl.campaign.cli import run_tune as _tune_run
+
+            return _tune_run(args)
         if args.command == "identify":
             from flightctl.identify.cli import run as _identify_run
 

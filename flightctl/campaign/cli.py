@@ -164,3 +164,97 @@ def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=Non
               + (f", {res.lost} tasks lost" if res.lost else ""), file=sys.stderr)
         return 1
     return 0
+
+
+# ------------------------------------------------------------------------------------------- tune
+def configure_tune_parser(p) -> None:
+    """Add the options of ``flightctl tune`` to an argparse parser."""
+    from flightctl.config import add_params_arguments
+
+    p.add_argument("--config", choices=("kf_sat", "kf_sign", "kf_sta"), default="kf_sat",
+                   help="the configuration tuned (default kf_sat)")
+    p.add_argument("--trials", type=int, default=40, help="complete trials the study should hold (default 40)")
+    p.add_argument("--train-seeds", default="1-20", metavar="A-B", help="the only seeds the tuner sees (default 1-20)")
+    p.add_argument("--val-seeds", default="201-260", metavar="A-B",
+                   help="validation seeds, disjoint from the training ones (default 201-260)")
+    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe", help="optuna sampler (default tpe)")
+    p.add_argument("--no-estimator", action="store_true", help="tune the controller gains only, not the filter's Q")
+    p.add_argument("--no-robust", action="store_true", help="leave the robustness set out of the objective")
+    p.add_argument("--duration", type=float, default=None,
+                   help="mission time flown per run [s] (default: the end of the metrics window)")
+    p.add_argument("--parallel", type=int, default=None,
+                   help="trials evaluated at once (default: the number of workers, at least 1)")
+    p.add_argument("--study-name", default=None, help="optuna study name (default tune-<config>)")
+    p.add_argument("--out", type=Path, default=Path("tune"),
+                   help="output directory: controller.yaml, estimator.yaml, report.txt, and the study database "
+                        "tune.db (default ./tune)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="an existing Dask scheduler (tcp://HOST:8786)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="embedded cluster: worker processes (default: one per core); 0 runs serially here")
+    p.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print the report only")
+    add_params_arguments(p)
+
+
+def run_tune(args) -> int:
+    """Run ``flightctl tune``; returns the exit code (0 done, 2 bad input, 130 interrupted: the study keeps the
+    trials finished; rerun to go on)."""
+    from flightctl.campaign import engine
+    from flightctl.campaign.tune import tune
+    from flightctl.cli import UsageError, check_output_dir
+    from flightctl.config import load_config, parse_file_override
+    from flightctl.study import parse_seeds
+
+    try:
+        train, val = parse_seeds(args.train_seeds), parse_seeds(args.val_seeds)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if set(train) & set(val):
+        raise UsageError(f"--train-seeds {args.train_seeds} and --val-seeds {args.val_seeds} overlap: the tuner must "
+                         "never see a validation seed")
+    for name in ("trials", "parallel"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise UsageError(f"--{name} {v}: expected an integer >= 1")
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: expected 0 (serial) or more")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError("--duration must be > 0")
+    check_output_dir(args.out, "--out")
+    cfg = load_config(args.params, files=dict(parse_file_override(s) for s in args.params_file),
+                      overrides=args.overrides)
+    say = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
+    client = cluster = None
+    try:
+        if args.workers != 0:
+            try:
+                client, cluster = engine.start_client(args.scheduler, args.workers)
+            except engine.EngineError as exc:
+                print(f"flightctl tune: {exc}", file=sys.stderr)
+                return 2
+            say(f"Dask dashboard: {client.dashboard_link}")
+            engine._warm_workers(client, cfg, __import__("flightctl.campaign.runner", fromlist=["x"]).code_version())
+        n_workers = len(client.scheduler_info()["workers"]) if client is not None else 1
+        parallel = args.parallel or max(1, n_workers)
+        study_name = args.study_name or f"tune-{args.config}"
+        say(f"tuning {args.config}: {args.trials} trials, {parallel} at a time, study {study_name!r} in "
+            f"{args.out / 'tune.db'}")
+        res = tune(cfg, args.config, train, val, args.trials, args.out / "tune.db", args.out, study_name=study_name,
+                   parallel=parallel, sampler=args.sampler, estimator=not args.no_estimator,
+                   robust=not args.no_robust, duration_s=args.duration, client=client, seed=args.seed,
+                   on_trial=lambda n, cost: say(f"trial {n}: cost {cost:.4f}"))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print("\nflightctl tune: interrupted: the finished trials are in the study; rerun the same command to go on",
+              file=sys.stderr)
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    print(res.report, end="")
+    for f in res.files:
+        say(f"wrote {f}")
+    return 0

@@ -59,29 +59,46 @@ def serial(cfg, tmp_path_factory):
     return _metrics(path)
 
 
-def test_two_local_workers_give_the_serial_metrics_and_survive_a_killed_worker(cfg, serial, tmp_path):
+@pytest.fixture(scope="module")
+def local_client():
     from dask.distributed import Client, LocalCluster
 
-    path = tmp_path / "runs.parquet"
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(cluster)
-    killed = []
     try:
-        pids = client.run(os.getpid)
-
-        def kill_one(rows):            # after the first task, kill -9 a worker (the other task is running)
-            if not killed:
-                addr, pid = next(iter(pids.items()))
-                os.kill(pid, signal.SIGKILL)
-                killed.append(addr)
-
-        res = engine.run_campaign(CAMPAIGN, cfg, ResultsTable(path), client=client, on_rows=kill_one,
-                                  dashboard=False)
-        assert killed and res.lost == 0 and res.done == CAMPAIGN.n_runs
-        assert killed[0] not in client.scheduler_info()["workers"]     # that worker is gone (a new one took over)
+        yield client
     finally:
         client.close()
         cluster.close()
+
+
+def test_tune_trials_run_in_parallel_on_the_cluster_with_the_serial_costs(cfg, local_client, tmp_path):
+    from flightctl.campaign.tune import tune
+
+    kw = dict(study_name="s", robust=False, duration_s=2.0, say=lambda line: None)
+    serial = tune(cfg, "kf_sat", [1], [2], 2, tmp_path / "a.db", tmp_path / "a", **kw)
+    on_dask = tune(cfg, "kf_sat", [1], [2], 2, tmp_path / "b.db", tmp_path / "b", client=local_client, parallel=2,
+                   **kw)
+    assert on_dask.default_cost == serial.default_cost          # trial 0, the defaults: the same runs, same cost
+    assert on_dask.trials == 2
+
+
+def test_two_local_workers_give_the_serial_metrics_and_survive_a_killed_worker(cfg, serial, local_client, tmp_path):
+    path = tmp_path / "runs.parquet"
+    client = local_client
+    killed = []
+    pids = client.run(os.getpid)
+
+    def kill_one(rows):            # after the first task, kill -9 a worker (the other task is running)
+        if not killed:
+            addr, pid = next(iter(pids.items()))
+            os.kill(pid, signal.SIGKILL)
+            killed.append(addr)
+
+    res = engine.run_campaign(CAMPAIGN, cfg, ResultsTable(path), client=client, on_rows=kill_one,
+                              dashboard=False)
+    assert killed and res.lost == 0 and res.done == CAMPAIGN.n_runs
+    assert killed[0] not in client.scheduler_info()["workers"]     # that worker is gone (a new one took over)
     _same(serial, _metrics(path))
     # a rerun finds every run in the table and runs none
     again = engine.run_campaign(CAMPAIGN, cfg, ResultsTable(path), workers=0)
@@ -142,14 +159,15 @@ def test_an_interrupt_keeps_the_finished_runs_and_a_rerun_does_the_rest(cfg, ser
     _same(serial, _metrics(path))
 
 
-def test_the_cli_writes_the_table_summary_and_figures(tmp_path):
+def test_the_cli_writes_the_table_summary_and_figures(tmp_path, capsys):
+    from flightctl.cli import main
+
     out = tmp_path / "c"
-    p = subprocess.run([sys.executable, "-m", "flightctl", "campaign", "--seeds", "1-2", "--wind", "none,gust:4",
-                        "--duration", "2", "--workers", "0", "--out", str(out), "-q"],
-                       capture_output=True, text=True, timeout=300,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert p.returncode == 0, p.stderr
-    assert "kf_sat wind=gust:4: 2 runs" in p.stdout and "95% interval" in p.stdout
+    code = main(["campaign", "--seeds", "1-2", "--wind", "none,gust:4", "--duration", "2", "--workers", "0",
+                 "--out", str(out), "-q"])
+    stdout = capsys.readouterr().out
+    assert code == 0
+    assert "kf_sat wind=gust:4: 2 runs" in stdout and "95% interval" in stdout
     assert len(read_table(out / "runs.parquet")) == 4
     assert (out / "summary.json").is_file()
     assert sorted(f.name for f in (out / "figures").iterdir()) == [

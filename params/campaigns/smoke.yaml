@@ -1,4 +1,4 @@
-# A tiny campaign that runs in seconds (the README's first command; the tests use one like it).
+# A tiny campaign that runs in seconds (8 runs; the tests use one like it).
 # flightctl campaign params/campaigns/smoke.yaml --workers 2
 name: smoke
 kind: study

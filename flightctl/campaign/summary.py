@@ -36,6 +36,19 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def chi2_quantile(p_z: float, n: int) -> float:
+    """Quantile of the chi-square distribution with ``n`` degrees of freedom at the standard-normal quantile
+    ``p_z`` (Wilson-Hilferty: within about 1 % for n >= 5)."""
+    a = 2.0 / (9.0 * n)
+    return n * max(0.0, 1.0 - a + p_z * math.sqrt(a)) ** 3
+
+
+def efficiency_interval(eff: float, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95 % interval of an efficiency (bound variance / mean square of n zero-mean Gaussian errors): n times
+    the mean square over the error variance is chi-square with n degrees of freedom."""
+    return eff * chi2_quantile(-z, n) / n, eff * chi2_quantile(z, n) / n
+
+
 def _v(row, col):
     v = row.get(col)
     if v is None or (isinstance(v, float) and math.isnan(v)):
@@ -151,11 +164,14 @@ def summarise(df) -> dict:
             bounds = [_v(r, f"estimation_floor.alt_bound_m.{key}") for r in ok]
             bounds = np.array([b for b in bounds if b is not None], dtype=float)
             if len(errs) == 0 or len(bounds) == 0:
-                eff[key] = {"bound_mm": None, "error_rms_mm": None, "efficiency": None, "n": int(len(errs))}
+                eff[key] = {"bound_mm": None, "error_rms_mm": None, "efficiency": None, "lo": None, "hi": None,
+                            "n": int(len(errs))}
                 continue
             ms, bv = float(np.mean(errs ** 2)), float(np.mean(bounds ** 2))
+            e = bv / ms if ms > 0 else None
+            lo, hi = efficiency_interval(e, len(errs)) if e is not None else (None, None)
             eff[key] = {"bound_mm": 1000 * math.sqrt(bv), "error_rms_mm": 1000 * math.sqrt(ms),
-                        "efficiency": bv / ms if ms > 0 else None, "n": int(len(errs))}
+                        "efficiency": e, "lo": lo, "hi": hi, "n": int(len(errs))}
         out[label] = {"n": n, "errors": n - len(ok), "targets": targets, "percentiles": pct, "efficiency": eff}
     return out
 
@@ -187,6 +203,8 @@ def format_summary(summary: dict) -> str:
             lines.append("    bound [mm] " + " ".join(f"{_f(e['bound_mm']):>6s}" for e in eff.values()))
             lines.append("    error [mm] " + " ".join(f"{_f(e['error_rms_mm']):>6s}" for e in eff.values()))
             lines.append("    efficiency " + " ".join(f"{_f(e['efficiency']):>6s}" for e in eff.values()))
+            lines.append("    95% from   " + " ".join(f"{_f(e['lo']):>6s}" for e in eff.values()))
+            lines.append("    95% to     " + " ".join(f"{_f(e['hi']):>6s}" for e in eff.values()))
     return "\n".join(lines) + "\n"
 
 
@@ -270,7 +288,9 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
             continue
         drawn = True
         es = [e for e in eff.values() if e["efficiency"] is not None]
-        a1.plot(ts, [e["efficiency"] for e in es], "o-", label=label)
+        a1.errorbar(ts, [e["efficiency"] for e in es], yerr=[[e["efficiency"] - e["lo"] for e in es],
+                                                             [e["hi"] - e["efficiency"] for e in es]],
+                    fmt="o-", capsize=3, label=f"{label} (95 % interval)")
         a2.plot(ts, [e["error_rms_mm"] for e in es], "o-", label=f"{label}: error RMS")
     if drawn:
         first = next(label for label in labels

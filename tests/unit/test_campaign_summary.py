@@ -18,6 +18,14 @@ def test_wilson_interval_matches_reference_values(k, n, lo, hi):
     assert wilson_interval(0, 0) == (0.0, 1.0)
 
 
+@pytest.mark.parametrize("n,lo,hi", [(10, 3.247, 20.483), (40, 24.433, 59.342), (100, 74.222, 129.561)])
+def test_chi_square_quantiles_are_close_to_the_tables(n, lo, hi):
+    from flightctl.campaign.summary import chi2_quantile
+
+    assert chi2_quantile(-1.959963984540054, n) == pytest.approx(lo, rel=0.01)
+    assert chi2_quantile(1.959963984540054, n) == pytest.approx(hi, rel=0.01)
+
+
 def _row(seed, settle2, err3=None, wind="none", error=None):
     r = {"spec.kind": "study", "spec.config": "kf_sat", "spec.seed": seed, "spec.wind": wind, "spec.mass_scale": 1.0,
          "spec.noise_scale": 1.0, "spec.duration_s": None, "spec.profile": None, "spec.set": "[]", "key": f"k{seed}{wind}",
@@ -48,6 +56,7 @@ def test_summary_counts_targets_percentiles_and_efficiency():
     e = nominal["efficiency"]["3s"]
     assert e["efficiency"] == pytest.approx(0.25)                 # bound 10 mm, error RMS 20 mm
     assert e["error_rms_mm"] == pytest.approx(20.0)
+    assert e["lo"] < 0.25 < e["hi"] and e["n"] == 10
     assert gust["errors"] == 1 and gust["targets"]["not_crashed"]["k"] == 1   # the failed run fails everything
     text = format_summary(s)
     assert "7/10" in text and "kf_sat wind=gust:4: 2 runs, 1 failed" in text

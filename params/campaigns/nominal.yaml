@@ -7,3 +7,4 @@ configs: [kf_sat, kf_sta]
 wind: none
 mass_scale: 1.0
 noise_scale: 1.0
+duration_s: 10.0              # the metrics window ends at 10 s: the landing after it is not measured

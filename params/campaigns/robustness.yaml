@@ -8,3 +8,4 @@ configs: [kf_sat]
 wind: [none, "gust:4"]
 mass_scale: [0.8, 1.0, 1.2]
 noise_scale: [1.0, 2.0]
+duration_s: 10.0              # the metrics window ends at 10 s: the landing after it is not measured

@@ -25,7 +25,8 @@ def configure_parser(p) -> None:
     g.add_argument("--kind", choices=("study", "flight"), default=None,
                    help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
                         "bundled SITL")
-    g.add_argument("--seeds", default=None, metavar="A-B", help="seeds, e.g. 1-1000 or 1,3,5")
+    g.add_argument("--seeds", default=None, metavar="A-B",
+                   help="seeds, e.g. 1-1000 or 1,3,5 (with a file: replaces the file's seeds)")
     g.add_argument("--configs", default=None, help="configurations, comma-separated (default kf_sat)")
     g.add_argument("--wind", default=None, metavar="LIST",
                    help="wind entries, comma-separated: none, constant[:SPEED], gust[:SPEED], turbulence[:INTENSITY] "
@@ -50,15 +51,23 @@ def configure_parser(p) -> None:
 def _campaign(args):
     from flightctl.campaign.spec import campaign_from_options, load_campaign
 
-    line = [o for o, v in (("--kind", args.kind), ("--seeds", args.seeds), ("--configs", args.configs),
+    line = [o for o, v in (("--kind", args.kind), ("--configs", args.configs),
                            ("--wind", args.wind), ("--mass-scale", args.mass_scale),
                            ("--noise-scale", args.noise_scale), ("--duration", args.duration),
                            ("--profile", args.profile)) if v is not None]
     if args.file is not None:
         if line:
             raise ValueError(f"give a campaign file or the one-line options, not both ({', '.join(line)} with "
-                             f"{args.file})")
-        return load_campaign(args.file)
+                             f"{args.file}; only --seeds may replace a file's seeds)")
+        campaign = load_campaign(args.file)
+        if args.seeds is not None:         # the same matrix on other seeds (a smaller sample, or fresh seeds)
+            from dataclasses import replace
+
+            from flightctl.campaign.spec import validate
+
+            seeds = validate({"kind": campaign.kind, "seeds": args.seeds}, "command line").seeds
+            campaign = replace(campaign, seeds=seeds)
+        return campaign
     if args.seeds is None:
         raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
     return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,

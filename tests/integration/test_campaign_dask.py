@@ -163,7 +163,8 @@ def test_the_cli_writes_the_table_summary_and_figures(tmp_path, capsys):
     from flightctl.cli import main
 
     out = tmp_path / "c"
-    code = main(["campaign", "--seeds", "1-2", "--wind", "none,gust:4", "--duration", "2", "--workers", "0",
+    # the smoke file (seeds 1-4, no wind and a 4 m/s gust, 10 s) on seeds 1-2 only
+    code = main(["campaign", str(ROOT / "params" / "campaigns" / "smoke.yaml"), "--seeds", "1-2", "--workers", "0",
                  "--out", str(out), "-q"])
     stdout = capsys.readouterr().out
     assert code == 0

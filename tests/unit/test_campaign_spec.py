@@ -108,7 +108,8 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     bad = _write(tmp_path, "kind: study\nseeds: 1-2\nwind: gale\n")
     for argv, expected in (([str(bad)], f"{bad}: key 'campaign.wind'"),
                            ([], "give a campaign file, or at least --seeds"),
-                           ([str(bad), "--seeds", "1-3"], "not both"),
+                           ([str(bad), "--wind", "none"], "not both"),
+                           ([str(ROOT / "params/campaigns/smoke.yaml"), "--seeds", "3-1"], "ends before it starts"),
                            (["--seeds", "1-2", "--workers", "-1"], "--workers -1"),
                            (["--seeds", "1-2", "--set", "sim.wind.kind=gale"], "sim.wind.kind")):
         code = main(["campaign", *argv, "--out", str(tmp_path / "o")])

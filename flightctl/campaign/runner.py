@@ -25,10 +25,16 @@ _CFG_CACHE: dict = {}
 _WARM: dict = {}
 
 
+#: campaign modules that do not change what a run computes (the summary, the tuner, the engine and table
+#: around the runs): left out of the code version, so that editing them does not redo a campaign's runs
+_NOT_RUN_CODE = ("campaign/summary.py", "campaign/tune.py", "campaign/engine.py", "campaign/table.py",
+                 "campaign/cli.py")
+
+
 @functools.cache
 def code_version() -> str:
-    """``flightctl.__version__`` plus a digest of the source of flightctl and the bundled SITL (every .py file),
-    so that a run recorded by other code is not taken for this code's."""
+    """``flightctl.__version__`` plus a digest of the source of flightctl and the bundled SITL (every .py file
+    but :data:`_NOT_RUN_CODE`), so that a run recorded by other code is not taken for this code's."""
     import flightctl
     import sitl
 
@@ -36,6 +42,8 @@ def code_version() -> str:
     for pkg in (flightctl, sitl):
         root = Path(pkg.__file__).parent
         for p in sorted(root.rglob("*.py")):
+            if p.relative_to(root).as_posix() in _NOT_RUN_CODE and pkg is flightctl:
+                continue
             h.update(str(p.relative_to(root.parent)).encode())
             h.update(p.read_bytes())
     return f"{flightctl.__version__}+{h.hexdigest()[:12]}"

@@ -226,7 +226,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     labels = list(summary)
     files = []
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), sharey=True)
     for ax, col, band in ((axes[0], "settle_2pct_s", "2 %"), (axes[1], "settle_5pct_s", "5 %")):
         for label in labels:
             v = np.sort([worst_axis(r, col) for r in groups[label]])
@@ -236,7 +236,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
         ax.set_title(f"{band} settling: fraction of runs settled by t")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("fraction of runs")
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     files.append(out_dir / "campaign_settling_cdf.png")
     fig.savefig(files[-1], dpi=110)
@@ -259,7 +259,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     plt.close(fig)
 
     tnames = [t.name for t in TARGETS if any(t.name in summary[label]["targets"] for label in labels)]
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(13, 4.8))
     width = 0.8 / max(1, len(labels))
     for i, label in enumerate(labels):
         t = summary[label]["targets"]
@@ -273,7 +273,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     ax.set_ylabel("runs passing [%] (95 % Wilson interval)")
     ax.set_ylim(-2, 102)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     files.append(out_dir / "campaign_pass_rates.png")
     fig.savefig(files[-1], dpi=110)
@@ -307,7 +307,11 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     a2.set_title("error RMS across seeds vs the bound")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
-        a.legend(fontsize=7)
+        if drawn:
+            a.legend(fontsize=7)
+        else:
+            a.text(0.5, 0.5, "no estimate error against the truth in these runs\n(a flight's metrics are on its "
+                   "estimate)", ha="center", va="center", transform=a.transAxes, fontsize=8)
     fig.tight_layout()
     files.append(out_dir / "campaign_efficiency.png")
     fig.savefig(files[-1], dpi=110)

@@ -77,3 +77,10 @@ def test_results_table_keeps_its_rows_and_knows_their_keys(tmp_path):
     assert df["settle_2pct_s.north"].isna().tolist() == [False, True, False]
     assert list(df["rotor_sat_frac"].iloc[0]) == [0.0] * 4
     assert not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+
+
+def test_the_code_version_covers_the_runs_code_not_the_summary():
+    from flightctl.campaign import runner
+
+    assert "campaign/summary.py" in runner._NOT_RUN_CODE and "campaign/runner.py" not in runner._NOT_RUN_CODE
+    assert runner.code_version().startswith(__import__("flightctl").__version__ + "+")

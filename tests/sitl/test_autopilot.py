@@ -229,7 +229,7 @@ def test_offboard_loss_runs_com_obl_rc_act(action, mode):
     run(v, 0.1)
     assert ap.mode.name == mode and ap.failsafe and ap.armed
     assert ap.system_status == 5
-    assert any("Failsafe: offboard control lost" in t for t in events(v))
+    assert "Failsafe activated" in events(v)
     assert ap.set_mode(px4_mode("AUTO.LOITER"), v.t_us).accepted and not ap.failsafe  # the user takes over
 
 
@@ -263,7 +263,9 @@ def test_offboard_loss_failsafe_returns_lands_at_home_and_disarms():
 def test_attitude_mode_tracks_the_quaternion_and_thrust():
     v = airborne()
     q = euler_to_quaternion(math.radians(10), math.radians(-5), math.radians(30))
-    run(v, 2.0, att(0.5 / (math.cos(math.radians(10)) * math.cos(math.radians(5))), q=q))
+    # 4 s: PX4's yaw-rate loop (about 0.33 s plus 0.12 s dead time) makes the 30 deg heading step overshoot
+    # and settle in about 3.5 s (it took 2 s with the old first-order 0.05 s loop)
+    run(v, 4.0, att(0.5 / (math.cos(math.radians(10)) * math.cos(math.radians(5))), q=q))
     roll, pitch, yaw = v.dyn.x[6:9]
     assert math.degrees(roll) == pytest.approx(10, abs=0.5)
     assert math.degrees(pitch) == pytest.approx(-5, abs=0.5)
@@ -299,7 +301,7 @@ def test_thrust_body_bit_uses_minus_thrust_body_z():
 
 @pytest.mark.parametrize("tau_s", [0.05, 0.1])
 def test_rate_loop_is_first_order_with_configured_time_constant(tau_s):
-    v = airborne(f"sitl.inner_loops.rate_time_constant_s={tau_s}")
+    v = airborne(f"sitl.inner_loops.rate_time_constant_s={tau_s}", "sitl.px4.rate_model=first_order")
     ap = v.autopilot
     sp = (1.0, -0.5, 0.0)
     t0 = v.t_us
@@ -318,7 +320,7 @@ def test_rate_loop_is_first_order_with_configured_time_constant(tau_s):
 
 
 def test_rate_time_constant_is_a_live_parameter():
-    v = airborne()
+    v = airborne("sitl.px4.rate_model=first_order")
     v.params.set("rate_tau_s", 0.1)
     ap = v.autopilot
     t0 = v.t_us
@@ -399,9 +401,24 @@ def test_rtl_returns_home_and_lands():
     assert not ap.armed and math.hypot(v.dyn.x[0], v.dyn.x[1]) < 0.5
 
 
-def test_crash_stops_motors_and_resets_on_the_ground():
+def test_crash_resets_on_the_ground_and_px4_does_not_notice():
+    """Real PX4 SIH, dropped from 4 m with thrust 0, hit the ground at 6 m/s and stayed armed in OFFBOARD,
+    with no crash text: a companion cannot count on PX4 to report a crash."""
     v = airborne(alt_m=10.0)
     ap = v.autopilot
+    events(v)
+    run(v, 3.0, att(0.0))
+    assert ap.crashes == 1 and ap.armed and ap.mode.name == "OFFBOARD" and v.dyn.x[2] == 0.0
+    assert not v.dyn.crashed and not any("Crash" in t for t in events(v))
+
+
+def test_ardupilot_crash_stops_motors_and_says_so():
+    v = SimVehicle(config("sitl.autopilot=ardupilot"))
+    ap = v.autopilot
+    v.dyn.reset((0.0, 0.0, -10.0), (0.0, 0.0, 0.0))
+    ap.observe(v.dyn.x)
+    ap.landed = False
+    assert ap.arm(v.t_us, force=True).accepted
     ap.disarm(v.t_us, force=True)
     run(v, 3.0)
     assert ap.crashes == 1 and not ap.armed and v.dyn.x[2] == 0.0 and not v.dyn.crashed

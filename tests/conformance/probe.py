@@ -203,10 +203,11 @@ class ProbeError(RuntimeError):
 class Probe:
     """One probe session over a pymavlink connection. :meth:`run` returns the facts."""
 
-    def __init__(self, url: str, autopilot: str, verbose: bool = False) -> None:
+    def __init__(self, url: str, autopilot: str, verbose: bool = False, heartbeat_timeout_s: float = 30.0) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be px4 or ardupilot, not {autopilot!r}")
         self.url, self.ap, self.verbose = url, autopilot, verbose
+        self.heartbeat_timeout_s = heartbeat_timeout_s
         self.facts: dict = {}
         self.m = None
         self.ts = self.tc = 1
@@ -426,7 +427,7 @@ class Probe:
     def run(self) -> dict:
         """Run the whole session; returns the facts (a flat dict, key -> str / int / float / bool)."""
         t_start = time.monotonic()
-        self.connect()
+        self.connect(self.heartbeat_timeout_s)
         self.step_heartbeat_and_defaults()
         self.step_autopilot_version()
         self.step_commands()
@@ -826,7 +827,7 @@ class Probe:
         self.restore_mode()
 
 
-def probe(url: str, autopilot: str, verbose: bool = False) -> dict:
+def probe(url: str, autopilot: str, verbose: bool = False, heartbeat_timeout_s: float = 30.0) -> dict:
     """Run the conformance probe against the autopilot at ``url`` and return its facts.
 
     Parameters
@@ -837,13 +838,15 @@ def probe(url: str, autopilot: str, verbose: bool = False) -> dict:
         ``px4`` or ``ardupilot``: which mode table, parameter list and parameter encoding to use.
     verbose : bool
         Print each fact and status text to stderr as it comes.
+    heartbeat_timeout_s : float
+        How long to wait for the autopilot's first heartbeat [s].
 
     Returns
     -------
     dict
         Fact key -> value, sorted by key. Raises :class:`ProbeError` when there is no heartbeat.
     """
-    p = Probe(url, autopilot, verbose)
+    p = Probe(url, autopilot, verbose, heartbeat_timeout_s)
     try:
         return p.run()
     finally:
@@ -857,6 +860,8 @@ def main(argv=None) -> int:
     ap.add_argument("--connect", required=True, help="pymavlink URL, e.g. udpin:127.0.0.1:14540 or tcp:127.0.0.1:5760")
     ap.add_argument("--autopilot", required=True, choices=("px4", "ardupilot"))
     ap.add_argument("--json", type=Path, help="write the facts to this JSON file")
+    ap.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for the autopilot's first heartbeat (default 30)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     if args.json is not None:
@@ -865,7 +870,7 @@ def main(argv=None) -> int:
             print(f"probe: cannot write {args.json}: {parent} is not a writable directory", file=sys.stderr)
             return 2
     try:
-        facts = probe(args.connect, args.autopilot, args.verbose)
+        facts = probe(args.connect, args.autopilot, args.verbose, args.timeout)
     except ProbeError as e:
         print(f"probe: {e}", file=sys.stderr)
         return 1

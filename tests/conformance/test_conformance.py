@@ -132,3 +132,34 @@ def test_imitation_conforms_to_firmware(probed):
     problems = diff.check(imit, fw, accepted)
     assert problems == [], (f"{personality}: {len(problems)} problem(s) against "
                             f"tests/conformance/accepted/{personality}.yaml:\n" + "\n".join(problems))
+
+
+# ---- the probe's command line ------------------------------------------------------------------------
+def _cli(*args, timeout_s=30):
+    import subprocess
+    import sys
+
+    from tests.firmware import harness
+
+    return subprocess.run([sys.executable, "-m", "tests.conformance.probe", *args], capture_output=True, text=True,
+                          timeout=timeout_s, cwd=harness.REPO)
+
+
+def test_cli_refuses_an_unwritable_output_path_before_connecting(tmp_path):
+    r = _cli("--connect", "udpin:127.0.0.1:9", "--autopilot", "px4", "--json", str(tmp_path / "no" / "x.json"))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "cannot write" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cli_without_an_autopilot_says_so_in_one_line(tmp_path):
+    port = targets.free_port()
+    r = _cli("--connect", f"udpin:127.0.0.1:{port}", "--autopilot", "ardupilot", "--timeout", "1",
+             "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip() == f"probe: no autopilot heartbeat on udpin:127.0.0.1:{port} within 1 s"
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_cli_usage_error_is_exit_2():
+    r = _cli("--connect", "udpin:127.0.0.1:9", "--autopilot", "betaflight")
+    assert r.returncode == 2 and "invalid choice" in r.stderr

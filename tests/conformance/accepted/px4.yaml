@@ -157,12 +157,6 @@ default_stream.VIBRATION:
   reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
     list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
     streams.
-land.mean_rate_to_on_ground:
-  imitation: 0.5-0.9m/s
-  firmware: 0.15-0.5m/s
-  reason: Real PX4's AUTO.LAND, from 3-5 m (after the offboard-loss RTL climb), reaches ON_GROUND at 0.3-0.4 m/s
-    on average (a slow final descent and a land detector that waits); the imitation at about 0.65 m/s. To fix in
-    the imitation's land descent / detector.
 mode.OFFBOARD.armed_in_air.base_mode:
   imitation: 157
   firmware: 129
@@ -173,58 +167,11 @@ mode.OFFBOARD.disarmed.base_mode:
   firmware: 1
   reason: 'Disarmed in OFFBOARD, real PX4 reports base_mode 1 (custom mode only: no control flags until a setpoint
     type is known); the imitation reports 29 (its auto-mode flags). To fix in the imitation''s mode flags.'
-param.COM_ARM_WO_GPS.type:
-  imitation: absent
-  firmware: INT32
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.COM_ARM_WO_GPS.value:
-  imitation: absent
-  firmware: 1
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.COM_FAIL_ACT_T.type:
-  imitation: absent
-  firmware: REAL32
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.COM_FAIL_ACT_T.value:
-  imitation: absent
-  firmware: 5
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.COM_RC_IN_MODE.type:
-  imitation: absent
-  firmware: INT32
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.COM_RC_IN_MODE.value:
-  imitation: absent
-  firmware: 1
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.MC_PITCH_P.value:
-  imitation: 6.5
-  firmware: 4
-  reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
-    the firmware's default where the imitation's loops allow it.
-param.MC_ROLL_P.value:
-  imitation: 6.5
-  firmware: 4
-  reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
-    the firmware's default where the imitation's loops allow it.
-param.MPC_TILTMAX_AIR.value:
-  imitation: 35
-  firmware: 45
-  reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
-    the firmware's default where the imitation's loops allow it.
 param.MPC_XY_VEL_MAX.value:
   imitation: 5
   firmware: 12
   reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
     the firmware's default where the imitation's loops allow it.
-param.NAV_DLL_ACT.type:
-  imitation: absent
-  firmware: INT32
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.NAV_DLL_ACT.value:
-  imitation: absent
-  firmware: 0
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
 param.RTL_RETURN_ALT.value:
   imitation: 10
   firmware: 30
@@ -240,14 +187,6 @@ param.SIM_RATE_TAU.value:
   firmware: absent
   reason: SIM_RATE_TAU is the imitation's own parameter (its rate-loop time constant); real PX4 has no such parameter.
     Kept on purpose.
-param.SYS_AUTOSTART.type:
-  imitation: absent
-  firmware: INT32
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
-param.SYS_AUTOSTART.value:
-  imitation: absent
-  firmware: 10040
-  reason: The parameter exists on real PX4 but not in the imitation's table; to add with the firmware's default.
 param.count:
   imitation: <50
   firmware: 500-5000
@@ -264,11 +203,6 @@ param_set.wrong_type.value_kept:
   firmware: absent
   reason: 'Follows from param_set.wrong_type.answered: the imitation''s answer shows the value kept; real PX4 sends
     no answer.'
-statustext.gcs_link.trailing_tab:
-  imitation: false
-  firmware: true
-  reason: Real PX4's status texts end in a tab character (and long ones come in chunks); the imitation's do not.
-    A companion should strip whitespace when it matches a text; to copy in the imitation.
 takeoff.climb_to_2m:
   imitation: <2.3s
   firmware: 2.3-8s

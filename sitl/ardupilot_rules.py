@@ -65,9 +65,10 @@ def missing_message_text(msg_id: int) -> str:
     return f"No ap_message for mavlink id ({int(msg_id)})"
 
 
-#: what a link sends before any stream request [Hz]: HEARTBEAT, and the "initial" SYS_STATUS,
-#: HOME_POSITION and GPS_GLOBAL_ORIGIN at 0.2 Hz (SRn_ rates at 0, as on a serial port by default)
-DEFAULT_RATES_HZ = {0: 1.0, 1: 0.2, 242: 0.2, 49: 0.2}
+#: what a link sends before any stream request [Hz]: HEARTBEAT only (SRn_ rates at 0, as on a serial port by
+#: default; ArduCopter 4.7 SITL sent nothing else in the first 5.5 s on its TCP port). HOME_POSITION still goes
+#: out when home changes (arming).
+DEFAULT_RATES_HZ = {0: 1.0}
 
 #: REQUEST_DATA_STREAM's req_stream_id -> the messages of that group the SITL sends (ArduCopter's
 #: GCS_MAVLink_Copter.cpp stream lists, restricted to the messages emulated here). HIGHRES_IMU,

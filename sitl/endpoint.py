@@ -465,7 +465,7 @@ class VehicleEndpoint:
         ap = self.vehicle.autopilot
         if not self.px4 and command in (510, 511, 512) and _as_msg_id(p[0]) in apr.MISSING_MSG_IDS:
             self.statustext(StatusText(int(Severity.INFO), apr.missing_message_text(_as_msg_id(p[0])), now_us))
-            return MavResult.DENIED, f"ArduPilot has no message {int(p[0])}", ()
+            return (MavResult.FAILED if command == 512 else MavResult.DENIED), f"ArduPilot has no message {int(p[0])}", ()
         if command == 400:
             force_arm = (21196, 2989) if not self.px4 else (21196,)
             if p[0] == 1.0:
@@ -504,7 +504,9 @@ class VehicleEndpoint:
             msg_id = _as_msg_id(p[0])
             if msg_id == MSG_AUTOPILOT_VERSION or msg_id in self._iv:
                 return MavResult.ACCEPTED, "", (msg_id,)
-            return MavResult.DENIED, f"message {p[0]} cannot be requested", ()
+            # (ArduPilot answers a message it cannot send FAILED)
+            refusal = MavResult.DENIED if self.px4 or msg_id < 0 else MavResult.FAILED
+            return refusal, f"message {p[0]} cannot be requested", ()
         if command == 520:
             if p[0] == 1.0:
                 return MavResult.ACCEPTED, "", (MSG_AUTOPILOT_VERSION,)

@@ -6,7 +6,7 @@ Main modes: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED
 TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
 
 ArduPilot Copter (``ArduCopter/mode.h``): ``custom_mode`` is the mode number: STABILIZE 0, ACRO 1, ALT_HOLD 2,
-AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, GUIDED_NOGPS 20.
+AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17, GUIDED_NOGPS 20.
 
 Every mode maps to a personality-neutral :class:`Behaviour` that the autopilot executes. PX4 accepts every mode
 while disarmed, including MANUAL, ACRO and AUTO.MISSION, but a mode that needs manual control (MANUAL, ACRO,
@@ -133,6 +133,8 @@ ARDUPILOT_MODES: tuple[ModeSpec, ...] = (
     ModeSpec("LOITER", 5, Behaviour.POS_HOLD, True, _AP_GUIDED),
     ModeSpec("RTL", 6, Behaviour.RTL, False, _AP_GUIDED),
     ModeSpec("LAND", 9, Behaviour.LAND, False, _AP_BASE),
+    ModeSpec("POSHOLD", 16, Behaviour.POS_HOLD, True, _AP_GUIDED),      # sticks centred: holds position
+    ModeSpec("BRAKE", 17, Behaviour.POS_HOLD, False, _AP_GUIDED),       # stops and holds; does not arm
     ModeSpec("GUIDED_NOGPS", 20, Behaviour.EXTERNAL, True, _AP_BASE, idle_behaviour=Behaviour.ALT_HOLD),
 )
 

@@ -191,6 +191,8 @@ def test_acro_and_auto_are_accepted_while_disarmed():
     assert of(h.command(176, 1, 3)[1], ACK)[0].result == 0
     assert of(h.command(176, 1, 1)[1], ACK)[0].result == 0
     assert h.v.autopilot.mode.name == "ACRO"
+    assert of(h.command(176, 1, 16)[1], ACK)[0].result == 0 and h.v.autopilot.mode.name == "POSHOLD"
+    assert of(h.command(176, 1, 17)[1], ACK)[0].result == 0 and h.v.autopilot.mode.name == "BRAKE"
 
 
 def test_parameters_have_arducopter_names_types_and_defaults():
@@ -226,17 +228,15 @@ def test_a_message_arducopter_lacks_is_denied_with_its_text(monkeypatch):
     _, out = h.command(511, 141, 20_000)
     assert of(out, ACK)[0].result == 2
     assert "No ap_message for mavlink id (141)" in [t.text for t in of(out, "STATUSTEXT")]
-    assert of(h.command(512, 141)[1], ACK)[0].result == 2
+    assert of(h.command(512, 141)[1], ACK)[0].result == 4   # REQUEST_MESSAGE: FAILED
 
 
-def test_only_heartbeat_and_slow_status_before_any_request():
+def test_only_heartbeat_before_any_request():
     h = Harness("sitl.autopilot=ardupilot")
     msgs = h.step(10.0)
-    kinds = {m.get_type() for m in msgs}
-    assert kinds <= {"HEARTBEAT", "SYS_STATUS", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "STATUSTEXT"}
-    assert len(of(msgs, "HEARTBEAT")) == pytest.approx(10, abs=1)
-    assert len(of(msgs, "SYS_STATUS")) == pytest.approx(2, abs=1)
-    assert not any(m.get_type() == "TIMESYNC" for m in msgs)   # ArduPilot sends no TIMESYNC requests
+    assert {m.get_type() for m in msgs} <= {"HEARTBEAT", "STATUSTEXT"}
+    assert len(of(msgs, "HEARTBEAT")) == pytest.approx(10, abs=1)   # (and no TIMESYNC requests of its own)
+    assert of(h.command(512, 300)[1], ACK)[0].result == 4   # a message it cannot send: FAILED, as ArduPilot
 
 
 def test_stream_groups_and_message_intervals_start_what_is_asked():

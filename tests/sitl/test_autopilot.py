@@ -422,7 +422,7 @@ def test_ardupilot_crash_stops_motors_and_says_so():
     ap.disarm(v.t_us, force=True)
     run(v, 3.0)
     assert ap.crashes == 1 and not ap.armed and v.dyn.x[2] == 0.0 and not v.dyn.crashed
-    assert "Crash detected, motors stopped" in events(v)
+    assert "Crash: Disarming" in events(v)       # ArduCopter's crash-check text
 
 
 def test_motor_thrust_loss_scales_that_rotor():

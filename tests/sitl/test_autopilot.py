@@ -79,7 +79,8 @@ def test_ardupilot_mode_numbers():
     assert {m.name: m.custom_mode for m in (ap_mode(n) for n in ("STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "RTL",
                                                                   "LAND", "GUIDED_NOGPS"))} == {
         "STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "GUIDED_NOGPS": 20}
-    assert find_mode(AP, custom_mode=3) is None  # AUTO (missions) not emulated
+    assert find_mode(AP, custom_mode=3).name == "AUTO" and find_mode(AP, custom_mode=1).name == "ACRO"
+    assert find_mode(AP, custom_mode=7) is None  # CIRCLE not emulated
 
 
 # ------------------------------------------------------------------------------------------------ arming
@@ -421,7 +422,7 @@ def test_ardupilot_crash_stops_motors_and_says_so():
     ap.disarm(v.t_us, force=True)
     run(v, 3.0)
     assert ap.crashes == 1 and not ap.armed and v.dyn.x[2] == 0.0 and not v.dyn.crashed
-    assert "Crash detected, motors stopped" in events(v)
+    assert "Crash: Disarming" in events(v)
 
 
 def test_motor_thrust_loss_scales_that_rotor():
@@ -469,7 +470,8 @@ def test_ardupilot_rejects_non_unit_quaternion_partial_rates_and_other_modes():
     ap = v.autopilot
     assert "unit" in ap.attitude_target(v.t_us, 7, (0.9, 0.0, 0.0, 0.0), (0, 0, 0), 0.5)
     assert ap.attitude_target(v.t_us, 7, (1.0005, 0.0, 0.0, 0.0), (0, 0, 0), 0.5) == ""  # within 1e-3
-    assert "all body rates" in ap.attitude_target(v.t_us, 128 | 4, LEVEL_Q, (0.1, 0.1, 0.0), 0.5)
+    assert "ill-defined" in ap.attitude_target(v.t_us, 128 | 4, LEVEL_Q, (0.1, 0.1, 0.0), 0.5)
+    assert ap.external_setpoint is None  # dropped, and GUIDED re-initialised (as ArduCopter does)
     assert ap.attitude_target(v.t_us, 128, LEVEL_Q, (0.0, 0.0, 0.0), 0.5) == ""
     ap.set_mode(ap_mode("LOITER"), v.t_us)
     assert "not in GUIDED" in ap.attitude_target(v.t_us, 7, LEVEL_Q, (0, 0, 0), 0.5)
@@ -486,7 +488,7 @@ def test_ardupilot_guid_timeout_levels_and_holds_altitude():
     assert not ap._guided_timed_out
     run(v, 1.5)
     assert ap._guided_timed_out and abs(math.degrees(v.dyn.x[6])) < 1.0 and abs(v.dyn.x[5]) < 0.3
-    assert "Guided: attitude target timeout, levelling" in events(v)
+    assert not any("timeout" in t for t in events(v))  # ArduCopter levels without a STATUSTEXT
 
 
 def test_ardupilot_land_disarms_on_touchdown():
@@ -495,7 +497,7 @@ def test_ardupilot_land_disarms_on_touchdown():
     assert ap.land(v.t_us).accepted and ap.mode.name == "LAND"
     run(v, 12.0, stop=lambda v: not v.autopilot.armed)
     assert not ap.armed and ap.landed
-    assert "Disarming motors: landed" in events(v)
+    assert "Disarming motors" in events(v)  # ArduCopter's own text
 
 
 def test_ardupilot_takeoff_needs_guided_and_armed():

@@ -79,7 +79,9 @@ def test_a_limit_aborts_to_the_autopilots_land_and_writes_nothing(tmp_path, caps
     assert "tilt" in s["result"]["abort"] and not s["result"]["completed"]
     assert not out.exists()
     text = capsys.readouterr().out
-    assert "identify: limit: tilt" in text and "Landing detected" in text and "Disarmed" in text
+    # landed and disarmed as the autopilot's state says (its status texts go to ground-station links only, as
+    # on real PX4)
+    assert "identify: limit: tilt" in text and "landed and disarmed" in s["flight"]
     # the thrust doublets before the first roll doublet were flown and fitted; the pitch doublets never came
     assert s["result"]["thrust_fit"] is not None and "pitch" not in s["result"]["rate_fits"]
 

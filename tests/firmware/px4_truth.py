@@ -214,3 +214,97 @@ def attitude_response(rows, t0_s: float = 0.3, t1_s: float = 10.0) -> dict | Non
         except ValueError:
             return None
     return {k: float(np.mean([getattr(f, k) for f in fits])) for k in ("tau_s", "delay_s", "gain", "r2")}
+
+
+def model_step(kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float, att_delay_s: float,
+               drag_per_s: float = 1.0, lead_s: float = 0.0, wander=None, smooth_s: float = 2.4,
+               dt_s: float = 0.005, t_end_s: float = 10.0) -> tuple:
+    """The paper's 1 m step through the loop of :func:`loop_margins`, with the reference's feed-forward
+    (acceleration and drag) taken ``lead_s`` ahead, on an estimate that wanders by ``wander`` = (t [s], error
+    [m]) or not at all: (5 % settling time [s] or None, overshoot [%]) of the estimate."""
+    from flightctl.guidance.trajectory import smooth_step
+
+    t = np.arange(0.0, t_end_s, dt_s)
+    e = np.zeros_like(t) if wander is None else np.interp(t, wander[0], np.asarray(wander[1]) - wander[1][0])
+    e_dot = np.gradient(e, dt_s)
+    n_delay = int(round(att_delay_s / dt_s))
+    hist = [0.0] * (n_delay + 1)
+    x = v = a = 0.0
+    est = np.empty_like(t)
+    for i, ti in enumerate(t):
+        s, ds, _ = smooth_step(ti, smooth_s)
+        _, ds_ff, dds_ff = smooth_step(ti + lead_s, smooth_s)
+        x_est, v_est = x + e[i], v + e_dot[i]
+        est[i] = x_est
+        hist.append(dds_ff + drag_per_s * ds_ff + kp_per_s2 * (s - x_est) + kd_per_s * (ds - v_est))
+        a += dt_s / att_tau_s * (att_gain * hist[-1 - n_delay] - a)
+        v += dt_s * (a - drag_per_s * v)
+        x += dt_s * v
+    out = np.flatnonzero(np.abs(est - 1.0) > 0.05)
+    settle = None if out.size and out[-1] == len(t) - 1 else (float(t[out[-1] + 1]) if out.size else 0.0)
+    return settle, float((est.max() - 1.0) * 100.0)
+
+
+def best_step(wander, att_gain: float, att_tau_s: float, att_delay_s: float, drag_per_s: float = 1.0,
+              min_gain_margin: float = 2.0, min_phase_margin_deg: float = 45.0) -> dict:
+    """The PD loop (position gain kp, velocity gain kd, feed-forward lead; a grid) with at least the given
+    margins that comes closest to the targets (5 % band by 3.0 s, overshoot <= 5 %) on the 1 m step of
+    :func:`model_step` with this wander: the one with the smallest ``score`` = max(settle / 3 s,
+    overshoot / 5 %) (<= 1: both targets met; a step that never settles scores inf)."""
+    best = {"score": math.inf}
+    for kp in np.arange(0.5, 8.01, 0.5):
+        for kd in np.arange(1.0, 8.01, 0.5):
+            gm, pm = loop_margins(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            if gm < min_gain_margin or pm < min_phase_margin_deg:
+                continue
+            for lead in (0.0, 0.1, 0.2, 0.25, 0.3, 0.4):
+                settle, over = model_step(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s, lead, wander)
+                score = math.inf if settle is None else max(settle / 3.0, max(over, 0.0) / 5.0)
+                if score < best["score"]:
+                    best = {"score": score, "settle_s": settle, "overshoot_pct": over, "kp_per_s2": float(kp),
+                            "kd_per_s": float(kd), "lead_s": lead, "gain_margin": gm, "phase_margin_deg": pm}
+    return best
+
+
+def main(argv=None) -> int:
+    """``python -m tests.firmware.px4_truth FLIGHT_DIR [--tau S --delay S --gain G]``: the 1 m step of the
+    linear model (:func:`model_step`) for flightctl's PX4 north/east gains and for a few others, without
+    wander and with the north and east wander recorded in a ``px4_series --truth --keep`` flight directory
+    (``DIR/<output>-<n>``), on PX4's identified attitude response (the defaults, docs/real-drone.md §9)."""
+    import argparse
+    import csv
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=main.__doc__.split("\n\n")[0])
+    ap.add_argument("flight_dir", type=Path)
+    ap.add_argument("--tau", type=float, default=0.153)
+    ap.add_argument("--delay", type=float, default=0.095)
+    ap.add_argument("--gain", type=float, default=1.0)
+    ap.add_argument("--search", action="store_true", help="also search the loops (a grid) for the best one per axis")
+    a = ap.parse_args(argv)
+    z = np.load(a.flight_dir / "truth.npz")
+    rows = [r for r in csv.DictReader(open(a.flight_dir / "flight" / "flight.csv")) if r["t_autopilot_us"]]
+    boot = [int(r["t_autopilot_us"]) * 1e-6 for r in rows if 0.0 <= float(r["t_s"]) <= 10.0]
+    w = hover_wander(z["truth"], z["lpos"], boot[0], boot[-1])
+    print("| kp [1/s^2] | kd [1/s] | lead [s] | gain margin | phase margin [deg] | no wander: settle [s] / overshoot [%] "
+          "| north wander | east wander |\n|---|---|---|---|---|---|---|---|")
+    fmt = lambda r: f"{'n.s.' if r[0] is None else format(r[0], '.2f')} / {r[1]:.1f}"  # noqa: E731
+    for kp, kd, lead in ((3.0, 3.0, 0.0), (3.0, 3.0, 0.25), (3.0, 4.0, 0.25), (2.0, 4.0, 0.25), (1.0, 5.0, 0.25)):
+        gm, pm = loop_margins(kp, kd, a.gain, a.tau, a.delay, 1.0)
+        cells = [fmt(model_step(kp, kd, a.gain, a.tau, a.delay, lead_s=lead, wander=ww))
+                 for ww in (None, (w[0], w[1]), (w[0], w[2]))]
+        print(f"| {kp:g} | {kd:g} | {lead:g} | {gm:.1f} | {pm:.0f} | " + " | ".join(cells) + " |")
+    if a.search:
+        for k, axis in enumerate(("north", "east")):
+            b = best_step((w[0], w[1 + k]), a.gain, a.tau, a.delay)
+            print(f"best loop with 6 dB / 45 deg on the {axis} wander: " + (
+                "none settles" if not math.isfinite(b["score"]) else
+                f"kp {b['kp_per_s2']:g}, kd {b['kd_per_s']:g}, lead {b['lead_s']:g} s: settle {b['settle_s']:.2f} s, "
+                f"overshoot {b['overshoot_pct']:.1f} % ({'meets' if b['score'] <= 1.0 else 'misses'} the targets)"))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -44,3 +44,17 @@ def test_best_hold_follows_a_slow_wander_and_not_a_fast_one():
     fast = best_hold(t, 0.2 * np.sin(2 * math.pi * t / 1.0), 1.0, 0.15, 0.1, 1.0)
     assert slow["peak_m"] < 0.05 < fast["peak_m"]
     assert slow["gain_margin"] >= 2.0 and slow["phase_margin_deg"] >= 45.0
+
+
+def test_the_model_step_overshoots_without_the_lead_and_a_wander_can_defeat_every_loop():
+    from tests.firmware.px4_truth import best_step, model_step
+
+    settle, over = model_step(3.0, 3.0, 1.0, 0.153, 0.095)            # flightctl's PX4 north/east gains
+    assert 2.0 < settle < 3.0 and over > 8.0
+    settle, over = model_step(3.0, 3.0, 1.0, 0.153, 0.095, lead_s=0.25)
+    assert settle < 2.0 and over < 2.0
+    t = np.arange(0.0, 10.0, 0.02)
+    calm = best_step((t, 0.01 * np.sin(t)), 1.0, 0.153, 0.095)
+    assert calm["score"] <= 1.0 and calm["gain_margin"] >= 2.0
+    rough = best_step((t, 0.15 * np.sin(2 * math.pi * t / 3.0)), 1.0, 0.153, 0.095)   # 15 cm at 0.3 m/s
+    assert rough["score"] > 1.0

@@ -154,7 +154,7 @@ def needed_telemetry(estimator: str) -> tuple:
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None) -> FlightCore:
+                switching: str | None = None, ardupilot: bool = False) -> FlightCore:
     """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
 
     Parameters
@@ -164,6 +164,7 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
     newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
+    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading: flightctl.autopilots.ardupilot).
 
     The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
     put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
@@ -177,7 +178,8 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
                       origin_ned_m=origin_ned_m, yaw0_rad=yaw0)
     core.estimator.t_us = min(e.t_us for e in pending) if pending else newest_t_us
     # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
-    core.controller.tilt_at_commanded_heading = output == "attitude"
+    core.controller.tilt_at_commanded_heading = (apm.tilt_at_commanded_heading(output) if ardupilot
+                                                 else output == "attitude")
     return core
 
 
@@ -912,7 +914,7 @@ class Companion:
                  "since the first sample: the mission starts from where it is now")
         self.origin = self.pos_ned
         self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                                self.origin, self.ap_clock[0])
+                                self.origin, self.ap_clock[0], ardupilot=self._ardupilot)
         if not self._run_for(self.opts.telemetry_timeout_s, self._converged, "re-converging the estimator"):
             raise CompanionError("estimator did not converge again after the start point moved")
 
@@ -934,7 +936,7 @@ class Companion:
             if self.pos_ned is not None:
                 self.origin = self.pos_ned
         self.core = flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                                self.origin, self.ap_clock[0])
+                                self.origin, self.ap_clock[0], ardupilot=self._ardupilot)
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""

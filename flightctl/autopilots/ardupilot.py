@@ -78,6 +78,19 @@ def attitude_type_mask(yaw_rate_ff_rad_s: float | None) -> tuple:
     return ATTITUDE_TYPE_MASK_ALL_RATES, (0.0, 0.0, float(yaw_rate_ff_rad_s))
 
 
+def tilt_at_commanded_heading(output: str) -> bool:
+    """True when the SMC's desired tilt must be resolved about the commanded heading psi_d, not the estimated
+    one, for this output to ArduCopter.
+
+    Both outputs end in an attitude target that ArduCopter flies whole: an attitude setpoint is the target, and
+    rate setpoints steer the integrated target to (roll_d, pitch_d, psi_d) (:func:`rates_toward_attitude`).
+    ArduCopter's attitude controller tilts that target's thrust vector first and turns the heading after, so a
+    tilt computed about the current heading points the acceleration the wrong way, by the heading error, while
+    the vehicle still turns to psi_d (a fresh vehicle's first flight turns about 95 deg at take-off).
+    """
+    return output in ("rates", "attitude")
+
+
 def free_to_move(armed: bool, landed_state: int | None) -> bool:
     """True once ArduPilot has spooled up after arming (EXTENDED_SYS_STATE no longer ON_GROUND)."""
     return bool(armed) and landed_state is not None and landed_state != ON_GROUND

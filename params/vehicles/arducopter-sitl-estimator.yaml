@@ -3,6 +3,9 @@
 # (it climbs off the pad at about a third of the modelled acceleration for half a second): the default's
 # velocity and vertical-disturbance process noise (0.005 m/s^2, 0.003 m/s^3) made the filter trust the model
 # over the measurement, and its altitude ran 0.1-0.16 m off for seconds. Here 0.1 m/s^2 and 0.1 m/s^3 (down).
+# The altitude's R is that of ArduPilot's EKF altitude, 1 cm (the default, 8 cm, is a barometer's): with 8 cm the
+# filter's climb rate ran 0.3-0.5 m/s short when the vehicle broke free of the pad, the SMC braked late, and on a
+# loaded machine the altitude overshot its step by 5-9 %.
 # Everything else is params/estimator.yaml's.
 # Kalman filters (docs/model.md §8 and §13), on filterpy. Q from a white-noise acceleration/jerk model.
 translational:                     # one 3-state filter per NED axis: [position m, velocity m/s, unmodelled accel w m/s^2]
@@ -10,7 +13,7 @@ translational:                     # one 3-state filter per NED axis: [position 
   w_rate_noise_m_s3: [0.025, 0.025, 0.1]    # sigma of the w random walk driving noise, N, E, D [m/s^3]; N/E slower since the tilt coupling models the tilt-error part
   accel_meas_std_m_s2: 0.8         # R of the accelerometer-as-measurement-of-w [m/s^2]; above the sensor's 0.2: see docs/model.md
   position_meas_std_m: 0.02        # R of the horizontal position fix [m]
-  baro_meas_std_m: 0.08            # R of the barometric altitude [m]; the sensor's 0.05 inflated by tuning (seeds 1-8)
+  baro_meas_std_m: 0.01             # R of the altitude measurement [m]: ArduPilot's EKF altitude (LOCAL_POSITION_NED), centimetre-grade
   initial_std: [0.001, 0.001, 1.0]  # P0 sqrt-diagonal [m, m/s, m/s^2]: the pad start is known, w is not
 attitude:                          # one 2-state filter per Euler angle: [angle rad, Euler rate rad/s]
   angular_accel_noise_rad_s2: 5.0  # sigma_u of the model angular acceleration [rad/s^2]

@@ -103,10 +103,78 @@ def target_failures(s: dict | None) -> list:
     return bad
 
 
+def autopilot_figures(rec_dir: Path) -> dict:
+    """The flight judged by the autopilot itself: its own position (LOCAL_POSITION_NED) and attitude
+    (ATTITUDE) from the flight's .tlog, on its own timestamps (time_boot_ms), over the mission's metrics window
+    (mission time 0 and the reference from the companion's flight table, put on the autopilot's clock). The
+    companion's scheduling on a loaded machine (late ticks, extrapolated estimates) does not enter these.
+
+    Returns {"settle_5pct_s": {north, east, alt}, "overshoot_pct": {...}, "peak_tilt_deg": float}, with
+    None for an axis that did not settle in the window."""
+    import csv
+    import math
+
+    import numpy as np
+    from pymavlink import mavutil
+
+    from flightctl.metrics import overshoot_pct, settling_time_s
+
+    with open(rec_dir / "flight.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    t0_us = int(rows[0]["t_autopilot_us"]) - float(rows[0]["t_s"]) * 1e6
+    ref = np.array([[float(r[k]) for k in ("ref_north_m", "ref_east_m", "ref_down_m")] for r in rows])
+    t_rows = np.array([float(r["t_s"]) for r in rows])
+    start, target = ref[0], ref[np.searchsorted(t_rows, 10.0) - 1]
+    m = mavutil.mavlink_connection(str(rec_dir / "flight.tlog"))
+    pos, tilt = [], []
+    try:
+        while (msg := m.recv_match(type=["LOCAL_POSITION_NED", "ATTITUDE"])) is not None:
+            if msg.get_srcSystem() == 245:
+                continue
+            t_s = (msg.time_boot_ms * 1000 - t0_us) * 1e-6
+            if not 0.0 <= t_s <= 10.0:
+                continue
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                pos.append((t_s, msg.x, msg.y, msg.z))
+            else:
+                tilt.append(math.degrees(math.acos(min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
+    finally:
+        m.close()
+    p = np.array(sorted(pos))
+    out = {"settle_5pct_s": {}, "overshoot_pct": {}, "peak_tilt_deg": max(tilt) if tilt else None}
+    for i, ax in enumerate(("north", "east", "alt")):
+        sign = -1.0 if ax == "alt" else 1.0
+        y, y0, y1 = p[:, 1 + i] * sign, start[i] * sign, target[i] * sign
+        out["settle_5pct_s"][ax] = settling_time_s(p[:, 0], y, y1, 0.05 * abs(y1 - y0), t_step_s=0.0)
+        out["overshoot_pct"][ax] = overshoot_pct(y, y0, y1)
+    return out
+
+
+def figure_failures(f: dict) -> list:
+    """What figures (settle_5pct_s, overshoot_pct, peak_tilt_deg, as :func:`autopilot_figures` gives them) miss
+    of the targets (empty: all met)."""
+    bad = []
+    for ax in ("north", "east", "alt"):
+        t = f["settle_5pct_s"].get(ax)
+        if t is None or t > SETTLE_S:
+            bad.append(f"{ax} 5 % settle {t}")
+        o = f["overshoot_pct"].get(ax)
+        if o is None or o > OVERSHOOT_PCT:
+            bad.append(f"{ax} overshoot {o}")
+    if f["peak_tilt_deg"] is None or f["peak_tilt_deg"] > TILT_DEG:
+        bad.append(f"peak tilt {f['peak_tilt_deg']}")
+    return bad
+
+
 def line(s: dict) -> str:
+    """One line of a flight's figures (a summary, or :func:`autopilot_figures`)."""
     f = lambda d: "/".join("n.s." if d.get(a) is None else f"{d[a]:.2f}" for a in ("north", "east", "alt"))  # noqa: E731
-    return (f"settle 5% {f(s['settle_5pct_s'])} s, overshoot {f(s['overshoot_pct'])} %, "
+    text = (f"settle 5% {f(s['settle_5pct_s'])} s, overshoot {f(s['overshoot_pct'])} %, "
             f"peak tilt {s['peak_tilt_deg']:.1f} deg")
+    if "loop_rate_hz" in s:
+        text += (f"; loop {s['loop_rate_hz']:.0f} Hz, tick jitter p99 "
+                 f"{(s.get('tick_jitter_ms') or {}).get('p99', float('nan')):.1f} ms")
+    return text
 
 
 def main(argv=None) -> int:
@@ -127,8 +195,14 @@ def main(argv=None) -> int:
             for i in range(args.flights):
                 rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}")
                 bad = target_failures(s)
+                ap = None
+                if s is not None and (args.out / f"{output}-{i + 1}" / "rec" / "flight.csv").exists():
+                    ap = autopilot_figures(args.out / f"{output}-{i + 1}" / "rec")
+                    bad += [f"autopilot's own: {b}" for b in figure_failures(ap)]
                 ok_all &= not bad
-                print(f"{output} {i + 1}: exit {rc}; " + (line(s) if s and s.get("settle_5pct_s") else "")
+                load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+                print(f"{output} {i + 1}: load {load}; exit {rc}; " + (line(s) if s and s.get("settle_5pct_s") else "")
+                      + (f"; autopilot's own: {line(ap)}" if ap else "")
                       + ("; targets met" if not bad else f"; MISSED: {', '.join(bad)}"), flush=True)
                 if s is None:
                     print(text[-2000:])

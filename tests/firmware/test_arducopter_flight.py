@@ -22,7 +22,10 @@ from pathlib import Path
 import pytest
 
 from tests.firmware import harness
-from tests.firmware.arducopter import REPO, fly, target_failures, wait_armable
+from tests.firmware.arducopter import REPO, autopilot_figures, figure_failures, fly, target_failures, wait_armable
+
+#: the output modes flown against the targets here; every other mode of flightctl is refused on ArduCopter
+FLOWN_OUTPUTS = ("rates", "attitude")
 
 
 @pytest.fixture(scope="module")
@@ -70,9 +73,26 @@ def _flight(fw, output, tmp_path, url=None):
     return rc, s, text
 
 
+def _assert_targets(s, text, rec_dir):
+    """The targets of a flight, as flightctl measured it (its estimate, on its ticks) and as the autopilot
+    itself saw it (its LOCAL_POSITION_NED and ATTITUDE on its own timestamps: a loaded machine's late ticks do
+    not enter them)."""
+    assert target_failures(s) == [], text[-3000:]
+    ap = autopilot_figures(rec_dir)
+    assert figure_failures(ap) == [], (ap, text[-3000:])
+
+
+def test_every_output_mode_is_flown_here_or_refused_by_arducopter():
+    from flightctl.autopilots import ardupilot as apm
+    from flightctl.companion import OUTPUTS
+
+    assert set(OUTPUTS) == set(FLOWN_OUTPUTS) | set(apm.REFUSED_OUTPUTS)
+    assert not set(FLOWN_OUTPUTS) & set(apm.REFUSED_OUTPUTS)
+
+
 def test_rates_flight_meets_the_targets(arducopter, tmp_path):
     rc, s, text = _flight(arducopter, "rates", tmp_path)
-    assert target_failures(s) == [], text[-3000:]
+    _assert_targets(s, text, tmp_path / "rec")
     assert rc == 0 and s["autopilot"] == "ArduPilot"
     # what the companion negotiated, in one line each
     assert "ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z" in text
@@ -81,7 +101,7 @@ def test_rates_flight_meets_the_targets(arducopter, tmp_path):
 
 def test_attitude_flight_meets_the_targets(arducopter, tmp_path):
     rc, s, text = _flight(arducopter, "attitude", tmp_path)
-    assert target_failures(s) == [], text[-3000:]
+    _assert_targets(s, text, tmp_path / "rec")
     assert rc == 0
     # every attitude setpoint used all of the body-rate fields or none (ArduCopter drops the others)
     from pymavlink import mavutil
@@ -112,7 +132,7 @@ def test_rates_flight_over_a_serial_line(arducopter, serial_pair, tmp_path):
     """The companion on a UART: ArduCopter's SERIAL1 at 921600 baud through a pty pair."""
     _, companion_end = serial_pair
     rc, s, text = _flight(arducopter, "rates", tmp_path, url=f"{companion_end},921600")
-    assert target_failures(s) == [], text[-3000:]
+    _assert_targets(s, text, tmp_path / "rec")
     assert rc == 0 and s["link"]["rx_messages"] > 1000
 
 

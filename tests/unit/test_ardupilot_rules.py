@@ -237,3 +237,67 @@ def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp._take_stream_acks()
     assert 26.0 not in comp.link.intervals() and not any(line.startswith("IMU:") for line in lines)
+
+
+# ----------------------------------------------------------------------------------------- the tilt's heading
+@pytest.mark.parametrize("output", ["rates", "attitude"])
+def test_on_ardupilot_the_tilt_points_the_thrust_where_the_smc_wants_it_while_the_vehicle_still_turns(output):
+    """Both outputs end in an attitude target (roll_d, pitch_d, psi_d) that ArduCopter flies whole, tilting its
+    thrust vector first: the tilt must be resolved about psi_d. Resolved about the current heading (how rate
+    output did it, as for PX4's rate loop), a fresh vehicle at heading 0 asked for psi_d 90 deg and a push
+    north had its thrust vector pointed east (its first flight's east step settled 0.3 s later)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from flightctl.companion import flight_core
+    from flightctl.frames import rotation_body_to_ned
+
+    core = flight_core(CFG, "kf", None, output, [AttitudeSample(0, (0.0, 0.0, 0.0))], (0.0, 0.0, 0.0), 0,
+                       ardupilot=True)
+    assert core.controller.tilt_at_commanded_heading
+    core.start_mission(0)
+    tick = core.step(10_000)
+    est = replace(tick.est, euler_rad=(0.0, 0.0, 0.0), pos_ned_m=(0.0, 0.0, -1.0), vel_ned_m_s=(0.0, 0.0, 0.0))
+    ref = replace(tick.ref, pos_ned_m=(0.3, 0.0, -1.0), vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0),
+                  yaw_rad=math.pi / 2)
+    out = core.controller.update(est, ref, 0.0, 0.005)
+    r = np.array(rotation_body_to_ned(*out.euler_des_rad))
+    thrust_dir = -r[:, 2]                       # the rotors push along -z_b
+    assert thrust_dir[0] > 0.05 and abs(thrust_dir[1]) < 0.01 * thrust_dir[0], thrust_dir
+    # PX4's rate output keeps resolving the tilt about the heading the body has (its rate loop acts on it)
+    px4 = flight_core(CFG, "kf", None, "rates", [AttitudeSample(0, (0.0, 0.0, 0.0))], (0.0, 0.0, 0.0), 0)
+    assert not px4.controller.tilt_at_commanded_heading
+    assert apm.tilt_at_commanded_heading(output)
+
+
+# ----------------------------------------------------------------------------------------- the altitude filter
+def test_arducopter_altitude_filter_follows_a_lift_off_surge_without_lagging():
+    """ArduCopter SITL's vehicle sticks to the pad and then breaks free: its own altitude (LOCAL_POSITION_NED,
+    centimetre-grade) shows about +5 m/s^2 for 0.2 s. With the altitude's R of a barometer (8 cm) the filter
+    trusted its thrust model over the measurement and its climb rate ran 0.3 m/s short 0.15 s after the surge:
+    the SMC reacted late, and under CPU load the altitude overshot 5.4-8.7 %. The vehicle's estimator file
+    gives the measurement the R it has (1 cm)."""
+    from pathlib import Path
+
+    from flightctl.estimation.kalman import KalmanEstimator
+
+    veh = Path(__file__).resolve().parents[2] / "params" / "vehicles"
+    cfg = load_config(files={"vehicle": veh / "arducopter-sitl.yaml", "estimator": veh / "arducopter-sitl-estimator.yaml"})
+    v = cfg.vehicle
+    kf = KalmanEstimator(cfg.estimator, v, (0.0, 0.0, -1.0), 0.0, 0, on_ground=False)
+    kf.set_actuators((v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0), 0.0)      # hover thrust: the model sees no climb
+    h, vz, dt = 1.0, 0.0, 0.005
+    for k in range(1, 271):                    # 200 Hz IMU and attitude, 50 Hz altitude; the surge at 1.0-1.2 s
+        t = k * dt
+        a = 5.0 if 1.0 <= t < 1.2 else 0.0
+        vz += a * dt
+        h += vz * dt
+        t_us = int(round(t * 1e6))
+        samples = [ImuSample(t_us, (0.0, 0.0, 0.0), (0.0, 0.0, -(9.81 + a))), AttitudeSample(t_us, (0.0, 0.0, 0.0))]
+        if k % 4 == 0:
+            samples.append(BaroSample(t_us, h))
+        kf.process(samples)
+    est = kf.estimate_at(int(round(1.35e6)))
+    assert -est.vel_ned_m_s[2] == pytest.approx(vz, abs=0.1), (-est.vel_ned_m_s[2], vz)
+    assert -est.pos_ned_m[2] == pytest.approx(h, abs=0.03)

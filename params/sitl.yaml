@@ -32,15 +32,22 @@ position_loop:                     # Hold, Land, Takeoff, RTL, POSCTL/ALTCTL (Ar
   min_thrust: 0.12                 # MPC_THR_MIN, normalised [-]
 px4:
   com_of_loss_t_s: 1.0             # COM_OF_LOSS_T: offboard stream loss timeout [s]
-  com_obl_rc_act: 4                # COM_OBL_RC_ACT: 0 Position 1 Altitude 2 Stabilized 3 Return 4 Land 5 Hold 6 Terminate 7 Disarm
+  com_obl_rc_act: 0                # COM_OBL_RC_ACT (PX4 default 0; without RC 0, 1, 2 end in Return): 0 Position 1 Altitude 2 Stabilized 3 Return 4 Land 5 Hold 6 Terminate 7 Disarm
   offboard_min_rate_hz: 2.0        # a gap longer than 1/rate breaks the offboard stream [Hz]
-  offboard_min_stream_s: 1.0       # OFFBOARD is accepted once the stream has run longer than this [s]
+  offboard_min_stream_s: 0.0       # extra: OFFBOARD only once the stream has run this long (PX4: 0, one recent setpoint) [s]
   com_disarm_land_s: 2.0           # COM_DISARM_LAND: auto-disarm after landing [s]
   com_disarm_prflt_s: 10.0         # COM_DISARM_PRFLT: auto-disarm when no takeoff follows arming [s]
   mis_takeoff_alt_m: 2.5           # MIS_TAKEOFF_ALT [m]
   mpc_land_speed_m_s: 0.7          # MPC_LAND_SPEED [m/s]
   mpc_tko_speed_m_s: 1.5           # MPC_TKO_SPEED [m/s]
   rtl_return_alt_m: 10.0           # RTL_RETURN_ALT (PX4's default is 60 m) [m]
+  mc_att_p_per_s: [4.0, 4.0, 2.8]  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P (PX4 defaults) [1/s]
+  mc_rate_max_deg_s: [220.0, 220.0, 200.0]  # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [deg/s]
+  mpc_tiltmax_air_deg: 45.0        # MPC_TILTMAX_AIR (PX4 default) [deg]
+  rate_model: px4                  # body-rate response: px4 (dead time + 2nd order, as PX4 SIH) | first_order (inner_loops tau)
+  rate_delay_s: [0.0, 0.0, 0.09]              # 'px4': dead time roll / pitch / yaw [s]
+  rate_natural_freq_rad_s: [17.0, 17.0, 12.0] # 'px4': natural frequency [rad/s]
+  rate_damping: [0.65, 0.65, 2.0]             # 'px4': damping ratio [-]
 ardupilot:
   guid_options: 0                  # GUID_OPTIONS; bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
   guid_timeout_s: 3.0              # GUID_TIMEOUT [s]

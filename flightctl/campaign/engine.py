@@ -76,7 +76,7 @@ def start_client(scheduler: str | None = None, workers: int | None = None, dashb
     if scheduler is not None:
         try:
             return Client(scheduler, timeout=timeout_s), None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise EngineError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}") from None
     n = workers if workers else (os.cpu_count() or 1)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,

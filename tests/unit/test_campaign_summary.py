@@ -84,3 +84,10 @@ def test_the_code_version_covers_the_runs_code_not_the_summary():
 
     assert "campaign/summary.py" in runner._NOT_RUN_CODE and "campaign/runner.py" not in runner._NOT_RUN_CODE
     assert runner.code_version().startswith(__import__("flightctl").__version__ + "+")
+
+
+def test_an_unreachable_scheduler_is_one_line():
+    from flightctl.campaign import engine
+
+    with pytest.raises(engine.EngineError, match=r"^--scheduler tcp://127.0.0.1:1: cannot reach the Dask scheduler"):
+        engine.start_client("tcp://127.0.0.1:1", timeout_s=1)

@@ -35,14 +35,16 @@ _NOT_RUN_CODE = ("campaign/summary.py", "campaign/tune.py", "campaign/engine.py"
 def code_version() -> str:
     """``flightctl.__version__`` plus a digest of the source of flightctl and the bundled SITL (every .py file
     but :data:`_NOT_RUN_CODE`), so that a run recorded by other code is not taken for this code's."""
+    import importlib.util
+
     import flightctl
-    import sitl
 
     h = hashlib.sha256()
-    for pkg in (flightctl, sitl):
-        root = Path(pkg.__file__).parent
+    # The SITL's source is found, not imported: flightctl imports sitl only in its runners (tests/unit/test_layers.py).
+    for origin in (flightctl.__file__, importlib.util.find_spec("sitl").origin):
+        root = Path(origin).parent
         for p in sorted(root.rglob("*.py")):
-            if p.relative_to(root).as_posix() in _NOT_RUN_CODE and pkg is flightctl:
+            if p.relative_to(root).as_posix() in _NOT_RUN_CODE and root.name == "flightctl":
                 continue
             h.update(str(p.relative_to(root.parent)).encode())
             h.update(p.read_bytes())

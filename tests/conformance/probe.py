@@ -23,8 +23,8 @@ The session (about 50-75 s of wall time):
 9. in the air: the external-control mode, body-rate and attitude setpoints by type_mask (accepted or
    ignored, from the vehicle's response; the rate step's rise time), then the setpoint stream stops (the
    mode 1.6 s later: the autopilot's loss action), and a change to the autopilot's own hold mode;
-10. landing: ACK, landed states, mean descent rate to ON_GROUND, time to disarm, the disarm's text, the
-    mode afterwards;
+10. landing: ACK, landed states, time from 1 m above the pad to ON_GROUND, time to disarm, the disarm's
+    text, the mode afterwards;
 11. status texts: whether the onboard-controller link got any, then, once a ground station's heartbeat
     (system 255) also comes on the link, whether the link gets them, around a refused (or accepted) arming.
 
@@ -689,8 +689,8 @@ class Probe:
             return False
         up = self.pump(12.0, until=lambda: self.z() < z0 - 2.0)
         climb = self.vt - self.lift_vt if up else None
+        # (the climb time itself is not a fact: real PX4 SIH's varied from 1.2 to 6.9 s between runs)
         self.log(f"2 m {climb} s after lift-off (vehicle clock)")
-        self.put("takeoff.climb_to_2m", band(climb, (2.3, 8.0), "s"))
         self.pump(8.0, until=lambda: abs(self.pos.vz) < 0.15)
         self.pump(1.0)
         self.put("takeoff.height", band(z0 - self.z(), (1.0, 2.0, 3.0, 5.0), "m"))
@@ -792,9 +792,13 @@ class Probe:
         vt_ground = self.landed_log[-1][0] if on_ground else None
         ground = vt_ground - vt0 if on_ground and vt_ground is not None and vt0 is not None else None
         self.log(f"ON_GROUND {ground} s after NAV_LAND from {height} m (vehicle clock)")
-        # the mean descent rate, height / time to ON_GROUND: the height the land starts from varies
-        rate = height / ground if ground and height else None
-        self.put("land.mean_rate_to_on_ground", band(rate, (0.15, 0.5, 0.9, 1.5), "m/s"))
+        # the last metre: from 1 m above the pad to ON_GROUND (the final descent and the land detector; the
+        # height the landing starts from varies, and the descent above it with it)
+        below = next((t for t, z in self.z_log if vt0 is not None and t >= vt0 and self.lift_z0 is not None
+                      and z > self.lift_z0 - 1.0), None)
+        last_m = vt_ground - below if on_ground and below is not None and vt_ground is not None else None
+        self.log(f"ON_GROUND {last_m} s after passing 1 m (vehicle clock)")
+        self.put("land.last_metre_to_on_ground", band(last_m, (1.5, 8.0, 16.0), "s"))
         disarmed = self.pump(8.0, until=lambda: not self.armed())
         dis = self.disarm_vt - vt_ground if disarmed and ground is not None and self.disarm_vt else None
         self.log(f"disarmed {dis} s after ON_GROUND (vehicle clock)")

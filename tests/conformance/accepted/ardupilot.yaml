@@ -23,55 +23,17 @@ command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
     flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
     falls back on real ArduCopter; to remove once the default vehicle flies without it.'
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
-  imitation: DENIED
+  imitation: FAILED
   firmware: ACCEPTED
-  reason: Real ArduCopter answers this REQUEST_MESSAGE; the imitation denies it (not implemented). No flightctl
+  reason: Real ArduCopter answers REQUEST_MESSAGE for AVAILABLE_MODES (one message per mode; it sends no stream
+    for about 3.5 s meanwhile); the imitation does not implement the message and refuses it (FAILED). No flightctl
     code path asks for it; to add in the imitation.
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.answered:
   imitation: false
   firmware: true
-  reason: Real ArduCopter answers this REQUEST_MESSAGE; the imitation denies it (not implemented). No flightctl
+  reason: Real ArduCopter answers REQUEST_MESSAGE for AVAILABLE_MODES (one message per mode; it sends no stream
+    for about 3.5 s meanwhile); the imitation does not implement the message and refuses it (FAILED). No flightctl
     code path asks for it; to add in the imitation.
-command.MAV_CMD_REQUEST_MESSAGE.PROTOCOL_VERSION.ack:
-  imitation: DENIED
-  firmware: FAILED
-  reason: Both refuse PROTOCOL_VERSION, with a different result (real FAILED, imitation DENIED). To use FAILED in
-    the imitation.
-default_stream.GPS_GLOBAL_ORIGIN:
-  imitation: slow
-  firmware: absent
-  reason: The imitation sends this 0.2 Hz message within the probe's first 5.5 s on a fresh link; the real ArduCopter
-    sent none in that window (its 0.2 Hz messages on serial0 start later or not at all before a request). A companion
-    requests what it needs; to align in the imitation's ArduPilot default streams.
-default_stream.HOME_POSITION:
-  imitation: slow
-  firmware: absent
-  reason: On serial0 before any request real ArduCopter sends only HEARTBEAT (its SRn_ rates are 0); the imitation
-    streams this message unasked. A companion must request every stream it needs; to fix in the imitation's ArduPilot
-    default streams.
-default_stream.SYS_STATUS:
-  imitation: slow
-  firmware: absent
-  reason: The imitation sends this 0.2 Hz message within the probe's first 5.5 s on a fresh link; the real ArduCopter
-    sent none in that window (its 0.2 Hz messages on serial0 start later or not at all before a request). A companion
-    requests what it needs; to align in the imitation's ArduPilot default streams.
-mode.BRAKE.disarmed:
-  imitation: DENIED
-  firmware: ACCEPTED
-  reason: Real ArduCopter accepts this mode while disarmed; the imitation denies it (it does not emulate it). A
-    companion never asks for it; to accept in the imitation.
-mode.BRAKE.disarmed.base_mode:
-  imitation: absent
-  firmware: 89
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
-mode.BRAKE.disarmed.heartbeat_mode:
-  imitation: absent
-  firmware: BRAKE
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
-mode.BRAKE.disarmed.system_status:
-  imitation: absent
-  firmware: STANDBY
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
 mode.CIRCLE.disarmed:
   imitation: DENIED
   firmware: ACCEPTED
@@ -99,23 +61,6 @@ mode.LAND.disarmed.base_mode:
   firmware: 89
   reason: 'The GUIDED flag (8) in base_mode differs: real ArduCopter sets it in GUIDED_NOGPS and LAND but not in
     RTL; the imitation the other way round. To fix in the imitation''s mode table.'
-mode.POSHOLD.disarmed:
-  imitation: DENIED
-  firmware: ACCEPTED
-  reason: Real ArduCopter accepts this mode while disarmed; the imitation denies it (it does not emulate it). A
-    companion never asks for it; to accept in the imitation.
-mode.POSHOLD.disarmed.base_mode:
-  imitation: absent
-  firmware: 89
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
-mode.POSHOLD.disarmed.heartbeat_mode:
-  imitation: absent
-  firmware: POSHOLD
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
-mode.POSHOLD.disarmed.system_status:
-  imitation: absent
-  firmware: STANDBY
-  reason: Follows from the mode being accepted on real ArduCopter and denied by the imitation (the mode's own entry).
 mode.RTL.disarmed.base_mode:
   imitation: 89
   firmware: 81

@@ -203,11 +203,6 @@ param_set.wrong_type.value_kept:
   firmware: absent
   reason: 'Follows from param_set.wrong_type.answered: the imitation''s answer shows the value kept; real PX4 sends
     no answer.'
-takeoff.climb_to_2m:
-  imitation: <2.3s
-  firmware: 2.3-8s
-  reason: Real PX4's take-off ramps its climb rate (about 3-5 s from lift-off to 2 m); the imitation climbs at MPC_TKO_SPEED
-    at once (about 1.4 s). To fix in the imitation's take-off.
 takeoff.liftoff_after_arm:
   imitation: <1s
   firmware: 1-8s

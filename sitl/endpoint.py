@@ -255,7 +255,7 @@ class VehicleEndpoint:
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
         self._stream_ids = STREAM_IDS
         if not self.px4:
-            # ArduPilot sends HEARTBEAT and a few messages at 0.2 Hz until asked; it has no ALTITUDE, and it has
+            # ArduPilot sends only HEARTBEAT until asked; ALTITUDE is left out when it is in MISSING_MSG_IDS, and it has
             # ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN (sitl.ardupilot_rules)
             ids = [m for m in STREAM_IDS if m not in apr.MISSING_MSG_IDS] + [m for m, _ in ARDUPILOT_EXTRA_STREAMS]
             self._stream_ids = tuple(ids)

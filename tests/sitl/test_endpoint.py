@@ -163,8 +163,9 @@ def test_request_message_sends_ack_then_autopilot_version():
     assert [m.get_type() for m in out] == [ACK, "HOME_POSITION"]
     ap = Harness("sitl.autopilot=ardupilot")
     av = ap.command(512, 148)[1][1]
-    # ArduCopter 4.7.0 dev's capabilities (64495) without MAVLink FTP, which the SITL does not serve
-    assert av.capabilities == 64495 & ~32 and av.capabilities & 64 and not av.capabilities & 131072
+    # ArduCopter 4.7.0 dev's capability bits (64495) of what the SITL implements: PARAM_FLOAT, COMMAND_INT,
+    # SET_ATTITUDE_TARGET, MAVLINK2 (no PARAM_ENCODE_C_CAST, which ArduCopter does not announce either)
+    assert av.capabilities == 2 | 8 | 64 | 8192 and av.capabilities & 64495 == av.capabilities
     assert (av.flight_sw_version >> 24, (av.flight_sw_version >> 16) & 0xFF, av.flight_sw_version & 0xFF) == (4, 7, 0)
 
 

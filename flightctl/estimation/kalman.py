@@ -640,7 +640,12 @@ class KalmanEstimator:
         """Health of the filter. Before take-off (the arming condition): position and attitude known to
         5 cm / 0.05 rad (1 sigma). In flight only divergence counts (a non-finite covariance, or a
         position sigma over 1 m), so that a telemetry gap is reported by the staleness watchdog as what
-        it is. (One compiled call, :func:`kernels.covariance_converged`.)"""
+        it is. (One compiled call, :func:`kernels.covariance_converged`.) A filter that diverged
+        (:meth:`_reinit`) is not converged in flight from then on: it was restarted, so that its estimates are
+        finite again, but a divergence in flight is the failsafe's business (a time jump of the telemetry
+        made one, and hidden it would have flown on, 1000 s ahead of its samples, into the ground)."""
+        if in_flight and self.reinits:
+            return False
         return bool(kernels.covariance_converged(self.kf.P, bool(in_flight)))
 
     def estimate_at(self, t_us: int) -> Estimate:

@@ -68,6 +68,8 @@ def test_a_diverged_filter_starts_again_from_the_newest_measurements():
     assert e.euler_rad == pytest.approx((3.0, 0.3, -2.0))
     assert e.pos_ned_m == pytest.approx((3.5, -2.5, -1.2)) and e.vel_ned_m_s == (0.0, 0.0, 0.0)
     assert np.isfinite(est.kf.P).all() and est.kf.P.max() < 1e3
-    for k in range(51, 100):                   # and it filters on from there
+    for k in range(51, 400):                   # and it filters on from there
         est.process(_hover_samples(k * 5_000, euler=(3.0, 0.3, -2.0), pos=(3.5, -2.5), alt=1.2))
-    assert est.reinits == 1 and est.converged(in_flight=True)
+    assert est.reinits == 1 and est.estimate().euler_rad == pytest.approx((3.0, 0.3, -2.0), abs=0.01)
+    # but a divergence in flight is the failsafe's: never converged in flight again; on the ground it may be
+    assert not est.converged(in_flight=True) and est.converged(in_flight=False)

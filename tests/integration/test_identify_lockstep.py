@@ -15,11 +15,12 @@ from flightctl.config import load_config
 
 def test_identify_recovers_the_sitl_vehicle(tmp_path):
     """The SITL flies a vehicle with thrust-to-weight 2.5 (hover thrust 0.40) and a first-order rate loop
-    of tau 0.12 s; identify starts its hold from a wrong hover thrust (0.5) and must measure both."""
+    of tau 0.12 s (the PX4 personality's first-order option); identify starts its hold from a wrong hover thrust (0.5) and must measure both."""
     out, js = tmp_path / "vehicle.yaml", tmp_path / "identify.json"
     rc = main(["identify", "--out", str(out), "--json", str(js), "--record", str(tmp_path / "rec"),
                "--hover-prior", "0.5", "--seed", "2",
-               "--set", "vehicle.thrust_to_weight=2.5", "--set", "sitl.inner_loops.rate_time_constant_s=0.12"])
+               "--set", "vehicle.thrust_to_weight=2.5", "--set", "sitl.inner_loops.rate_time_constant_s=0.12",
+               "--set", "sitl.px4.rate_model=first_order"])
     s = json.loads(js.read_text())
     assert rc == 0, s
     r = s["result"]
@@ -79,7 +80,9 @@ def test_a_limit_aborts_to_the_autopilots_land_and_writes_nothing(tmp_path, caps
     assert "tilt" in s["result"]["abort"] and not s["result"]["completed"]
     assert not out.exists()
     text = capsys.readouterr().out
-    assert "identify: limit: tilt" in text and "Landing detected" in text and "Disarmed" in text
+    # landed and disarmed as the autopilot's state says (its status texts go to ground-station links only, as
+    # on real PX4)
+    assert "identify: limit: tilt" in text and "landed and disarmed" in s["flight"]
     # the thrust doublets before the first roll doublet were flown and fitted; the pitch doublets never came
     assert s["result"]["thrust_fit"] is not None and "pitch" not in s["result"]["rate_fits"]
 

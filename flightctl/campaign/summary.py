@@ -268,7 +268,8 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
         rate = np.array([100 * t.get(n, nan)["rate"] for n in tnames])
         lo = np.array([100 * t.get(n, nan)["lo"] for n in tnames])
         hi = np.array([100 * t.get(n, nan)["hi"] for n in tnames])
-        ax.errorbar(x, rate, yerr=[np.maximum(0, rate - lo), np.maximum(0, hi - rate)], fmt="o", capsize=3, label=f"{label} (n={summary[label]['n']})")
+        ax.errorbar(x, rate, yerr=[np.maximum(0, rate - lo), np.maximum(0, hi - rate)], fmt="o", capsize=3,
+                    label=f"{label} (n={summary[label]['n']})")
     ax.set_xticks(range(len(tnames)), tnames, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("runs passing [%] (95 % Wilson interval)")
     ax.set_ylim(-2, 102)

@@ -253,8 +253,12 @@ def tune(cfg, config: str, train_seeds, val_seeds, trials: int, storage: Path, o
     # validation: the defaults and the best on seeds the tuner never saw
     base = trial_overrides(defaults(cfg, space), space)
     tuned = trial_overrides(best_values, space)
-    val_default, val_tuned = evaluate([tuning_specs(config, val_seeds, base, duration_s, robust),
-                                       tuning_specs(config, val_seeds, tuned, duration_s, robust)], cfg, client)
+    if tuned == base:            # the defaults won: their runs are the tuned runs
+        val_default, = evaluate([tuning_specs(config, val_seeds, base, duration_s, robust)], cfg, client)
+        val_tuned = val_default
+    else:
+        val_default, val_tuned = evaluate([tuning_specs(config, val_seeds, base, duration_s, robust),
+                                           tuning_specs(config, val_seeds, tuned, duration_s, robust)], cfg, client)
     import pandas as pd
 
     s_def, s_tun = summarise(pd.DataFrame(_relabel(val_default))), summarise(pd.DataFrame(_relabel(val_tuned)))
@@ -281,8 +285,23 @@ def tune(cfg, config: str, train_seeds, val_seeds, trials: int, storage: Path, o
              f"objective (lower is better): training defaults "
              f"{default_trial.value if default_trial else float('nan'):.4f}, best {best.value:.4f} (trial "
              f"{best.number}); validation defaults {c_def:.4f}, tuned {c_tun:.4f}",
-             "best values: " + ", ".join(f"{k}={v:.4g}" for k, v in best_values.items()),
-             "validation pass rates (95 % Wilson interval), defaults vs tuned:"]
+             "best values: " + ", ".join(f"{k}={v:.4g}" for k, v in best_values.items())]
+    parts = best.user_attrs.get("parts") or {}
+    if parts:
+        from flightctl.campaign.summary import wilson_interval
+
+        n = len(list(train_seeds))
+        lines.append(f"training pass rates of the best trial ({n} seeds, nominal; 95 % Wilson interval):")
+        for name, miss in parts["miss"].items():
+            k = int(round((1.0 - miss) * n))
+            lo, hi = wilson_interval(k, n)
+            lines.append(f"    {name:24s} {k}/{n} [{100 * lo:.0f}, {100 * hi:.0f}] %")
+        if robust:
+            k = int(round((1.0 - parts["robust_miss"]) * n * len(ROBUSTNESS)))
+            lo, hi = wilson_interval(k, n * len(ROBUSTNESS))
+            lines.append(f"    {ROBUST_TARGET + ' (robustness set)':24s} {k}/{n * len(ROBUSTNESS)} "
+                         f"[{100 * lo:.0f}, {100 * hi:.0f}] %")
+    lines.append("validation pass rates (95 % Wilson interval), defaults vs tuned:")
     lines += _targets_table("defaults", s_def, "tuned", s_tun, config)
     lines.append("verdict: the tuned values " + ("win on the validation seeds, nominal and robustness set: they may "
                                                   "be adopted" if wins else "do not win on every validation target: "

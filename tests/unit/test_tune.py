@@ -73,6 +73,7 @@ def test_tune_keeps_seeds_apart_resumes_and_writes_params_files(cfg, tmp_path):
     assert tuned.estimator.translational.accel_noise_m_s2 == pytest.approx(best["accel_noise"])
     report = (tmp_path / "report.txt").read_text()
     assert "training seeds 1-1, validation seeds 5-5 (disjoint)" in report and "verdict:" in report
+    assert "training pass rates of the best trial (1 seeds" in report and "validation pass rates" in report
     # another seed range under the same study name is refused (its trials were judged on other seeds)
     with pytest.raises(ValueError, match="other seeds"):
         tune(cfg, "kf_sat", [2], [5], 3, tmp_path / "t.db", tmp_path, **kw)

@@ -130,7 +130,13 @@ def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=Non
     if batch is not None:
         campaign = replace(campaign, batch=batch)
     say = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
-    table = ResultsTable(out / "runs.parquet")
+    try:
+        table = ResultsTable(out / "runs.parquet")
+    except Exception as exc:      # not a Parquet file, or not a results table (pyarrow's and pandas' own errors)
+        print(f"flightctl campaign: {out / 'runs.parquet'}: cannot read the results table to resume it "
+              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); give another --out",
+              file=sys.stderr)
+        return 2
     todo, skipped = engine.plan(campaign, cfg, table.keys())
     say(f"campaign {campaign.name} ({campaign.kind}): {campaign.n_runs} runs, {skipped} already in "
         f"{table.path}, {len(todo)} to run")

@@ -217,6 +217,8 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 600:
             chk.fail("duration_s", f"expected a number in s within (0, 600], {_got(duration)}")
         duration = float(duration)
+        if kind == "flight":
+            chk.fail("duration_s", "a flight flies its whole mission (the profile's segments): leave duration_s out")
     profile = raw.get("profile")
     if profile is not None and not isinstance(profile, str):
         chk.fail("profile", f"expected a mission profile's name, {_got(profile)}")

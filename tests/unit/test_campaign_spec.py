@@ -49,6 +49,7 @@ def test_the_examples_are_package_data():
     ("kind: study\nseeds: 1-2\nspeed: 3\n", "campaign.speed", "unknown key"),
     ("kind: study\nseeds: 1-2\nbatch: 0\n", "campaign.batch", "within [1, 10000]"),
     ("kind: study\nseeds: 1-2\nduration_s: -1\n", "campaign.duration_s", "within (0, 600]"),
+    ("kind: flight\nseeds: 1-2\nduration_s: 5\n", "campaign.duration_s", "whole mission"),
     ("- 1\n- 2\n", "campaign", "expected a mapping"),
 ])
 def test_a_bad_file_names_the_file_the_key_and_what_was_expected(tmp_path, text, key, expected):
@@ -118,6 +119,11 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         assert expected in err
         assert len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / "o" / "runs.parquet").exists()
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "runs.parquet").write_text("not parquet")
+    assert main(["campaign", "--seeds", "1", "--workers", "0", "--out", str(tmp_path / "junk")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read the results table" in err and len(err.strip().splitlines()) == 1
     (tmp_path / "file").write_text("")
     assert main(["campaign", "--seeds", "1", "--out", str(tmp_path / "file")]) == 2
     assert "is a file" in capsys.readouterr().err

@@ -3,11 +3,64 @@
 # imitation's value, the firmware's value, and why the difference is accepted. Remove an entry
 # when the imitation is fixed (tests/conformance/test_conformance.py fails on a stale entry).
 # See docs/real-drone.md, Conformance.
+autopilot_version.capabilities.compass_calibration:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.flight_termination:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
 autopilot_version.capabilities.ftp:
   imitation: false
   firmware: true
   reason: Real ArduCopter offers MAVLink FTP (ground stations fetch parameters with it); the imitation does not
     implement FTP, so it must not claim it (clients fall back to PARAM_REQUEST_LIST).
+autopilot_version.capabilities.mission_fence:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.mission_float:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.mission_int:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.mission_rally:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.set_position_target_global_int:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
+autopilot_version.capabilities.set_position_target_local_ned:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter takes SET_POSITION_TARGET_LOCAL_NED in GUIDED; the imitation has no handler for it (it
+    used to claim the bit by a wrong constant), so it must not claim it.
+autopilot_version.capabilities.terrain:
+  imitation: false
+  firmware: true
+  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
+    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
+    it.
 command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.ack:
   imitation: ACCEPTED
   firmware: FAILED
@@ -86,13 +139,15 @@ mode.SMART_RTL.disarmed.system_status:
 param.MOT_SPIN_ARM.type:
   imitation: absent
   firmware: REAL32
-  reason: MOT_SPIN_ARM (the armed idle spin, 0.1) is not in the imitation's parameter table; to add with the firmware's
-    default.
+  reason: The parameter exists on real ArduCopter (the throttle of ground idle) but not in the imitation, whose
+    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with
+    an idle-thrust model.
 param.MOT_SPIN_ARM.value:
   imitation: absent
   firmware: 0.1
-  reason: MOT_SPIN_ARM (the armed idle spin, 0.1) is not in the imitation's parameter table; to add with the firmware's
-    default.
+  reason: The parameter exists on real ArduCopter (the throttle of ground idle) but not in the imitation, whose
+    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with
+    an idle-thrust model.
 param.MOT_THST_HOVER.value:
   imitation: 0.5
   firmware: 0.39

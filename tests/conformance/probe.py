@@ -793,12 +793,13 @@ class Probe:
         ground = vt_ground - vt0 if on_ground and vt_ground is not None and vt0 is not None else None
         self.log(f"ON_GROUND {ground} s after NAV_LAND from {height} m (vehicle clock)")
         # the last metre: from 1 m above the pad to ON_GROUND (the final descent and the land detector; the
-        # height the landing starts from varies, and the descent above it with it)
+        # height the landing starts from varies, and the descent above it with it). One wide band: real PX4
+        # SIH took 4.4 to over 8 s from run to run (its height estimate drifts on the pad)
         below = next((t for t, z in self.z_log if vt0 is not None and t >= vt0 and self.lift_z0 is not None
                       and z > self.lift_z0 - 1.0), None)
         last_m = vt_ground - below if on_ground and below is not None and vt_ground is not None else None
         self.log(f"ON_GROUND {last_m} s after passing 1 m (vehicle clock)")
-        self.put("land.last_metre_to_on_ground", band(last_m, (1.5, 8.0, 16.0), "s"))
+        self.put("land.last_metre_to_on_ground", band(last_m, (1.5, 20.0), "s"))
         disarmed = self.pump(8.0, until=lambda: not self.armed())
         dis = self.disarm_vt - vt_ground if disarmed and ground is not None and self.disarm_vt else None
         self.log(f"disarmed {dis} s after ON_GROUND (vehicle clock)")

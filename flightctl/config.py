@@ -426,7 +426,7 @@ class Px4Config:
     rtl_return_alt_m: float = _f("m", "RTL_RETURN_ALT: return altitude above home", 0, 1000)
     # PX4's own defaults where the shared inner/position loop values differ (served as MC_* / MPC_TILTMAX_AIR)
     mc_att_p_per_s: tuple[float, ...] = _f("1/s", "MC_ROLL_P, MC_PITCH_P, MC_YAW_P", 0, 50, length=3,
-                                           default=(4.0, 4.0, 2.8), optional=True)
+                                           default=(6.5, 6.5, 2.8), optional=True)
     mc_rate_max_deg_s: tuple[float, ...] = _f("deg/s", "MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX", 0, 1800,
                                               lo_open=True, length=3, default=(220.0, 220.0, 200.0), optional=True)
     mpc_tiltmax_air_deg: float = _f("deg", "MPC_TILTMAX_AIR: tilt limit of the position controller", 0, 80,

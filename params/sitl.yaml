@@ -41,7 +41,7 @@ px4:
   mpc_land_speed_m_s: 0.7          # MPC_LAND_SPEED [m/s]
   mpc_tko_speed_m_s: 1.5           # MPC_TKO_SPEED [m/s]
   rtl_return_alt_m: 10.0           # RTL_RETURN_ALT (PX4's default is 60 m) [m]
-  mc_att_p_per_s: [4.0, 4.0, 2.8]  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P (PX4 defaults) [1/s]
+  mc_att_p_per_s: [6.5, 6.5, 2.8]  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s]; PX4 main: 4.0, 4.0, 2.8 (with 4.0 the default attitude-output flight overshoots 15-18 %: the companion is tuned to 6.5)
   mc_rate_max_deg_s: [220.0, 220.0, 200.0]  # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [deg/s]
   mpc_tiltmax_air_deg: 45.0        # MPC_TILTMAX_AIR (PX4 default) [deg]
   rate_model: px4                  # body-rate response: px4 (dead time + 2nd order, as PX4 SIH) | first_order (inner_loops tau)

@@ -54,7 +54,7 @@ _CONTACT_ALT_M = 0.05
 _TAKEOFF_ALT_M = 0.10
 _TAKEOFF_DONE_TOL_M = 0.15
 _LAND_ALT_FAST_M, _LAND_ALT_SLOW_M = 10.0, 5.0
-_DEADBEAT_TAU_S = 1e-6  # the body follows the PX4 rate model's reference in one rate-loop tick
+_TRACK_TAU_S = 0.01  # the body follows the PX4 rate model's reference with this lag (and its feed-forward)
 
 
 class MavResult(IntEnum):
@@ -754,8 +754,8 @@ class Autopilot:
                 if self._px4_rate_fresh:
                     self._px4_rate.reset(rates)
                     self._px4_rate_fresh = False
-                tq = rate_loop_torque_nm(self.model, self._px4_rate.step(self._rates_sp), rates, omega_r_rad_s,
-                                         _DEADBEAT_TAU_S, self._dt_rate)
+                tq = rate_loop_torque_nm(self.model, self._px4_rate.step(self._rates_sp, _TRACK_TAU_S), rates,
+                                         omega_r_rad_s, _TRACK_TAU_S, self._dt_rate)
             else:
                 tq = rate_loop_torque_nm(self.model, self._rates_sp, rates, omega_r_rad_s, self._tau_rate_s,
                                          self._dt_rate)

@@ -12,8 +12,11 @@ ticks), then through a second-order reference model
 
     r'' = w_n^2 (w_sp(t - D) - r) - 2 zeta w_n r'
 
-whose output ``r`` the body is then made to follow exactly (the rate loop's rigid-body inverse with a one-tick
-deadbeat, :func:`sitl.loops.rate_loop_torque_nm`; the mixer's saturation still limits what is achieved). The
+whose output ``r`` the body is then made to follow: the rate loop's rigid-body inverse
+(:func:`sitl.loops.rate_loop_torque_nm`) with a fast first-order tracking lag ``tau_track`` on the setpoint
+``r + tau_track r'`` (the reference's own acceleration as feed-forward, so the body follows ``r`` closely and a
+rate it cannot reach, held on the ground, asks for no more than a first-order loop would; the mixer's saturation
+still limits what is achieved). The
 reference model is discretised exactly (zero-order hold of the delayed setpoint over a tick). Pure state machine:
 no clock (ticks are counted by the caller), no messaging.
 """
@@ -76,9 +79,9 @@ class Px4RateResponse:
             self._fifo[i] = [w] * self._n_delay[i]
             self._x[i] = [w, 0.0]
 
-    def step(self, rates_sp_rad_s) -> tuple:
+    def step(self, rates_sp_rad_s, lead_s: float = 0.0) -> tuple:
         """Advance one rate-loop tick with the setpoint (p, q, r) [rad/s]; returns the reference rates at the
-        end of the tick, FRD [rad/s]."""
+        end of the tick plus ``lead_s`` times their derivative, FRD [rad/s] (``lead_s`` = 0: the reference)."""
         out = []
         for i in range(3):
             fifo = self._fifo[i]
@@ -91,7 +94,7 @@ class Px4RateResponse:
             r, rd = self._x[i]
             r, rd = a * r + b * rd + g0 * u, c * r + d * rd + g1 * u
             self._x[i] = [r, rd]
-            out.append(r)
+            out.append(r + lead_s * rd)
         return tuple(out)
 
 

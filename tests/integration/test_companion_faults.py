@@ -38,14 +38,17 @@ def test_a_frozen_autopilot_does_not_lose_control(seed):
 def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
     """F4: a crash that ends with the vehicle disarmed on the ground (the autopilot stops the motors) was
     reported 'mission completed: landed and disarmed', exit 0. Here: 60 % thrust lost on rotor 1, the
-    vehicle flips on take-off (lockstep, through the CLI)."""
+    vehicle flips on take-off (lockstep, through the CLI). PX4 itself neither reports the impact nor stops
+    the motors (as real PX4 SIH), so the companion must see the crash in the telemetry. The PX4 personality's
+    first-order rate loop: with PX4's slower rate model the vehicle with this loss does not flip but cannot
+    lift off (reported 'mission not flown', exit 1)."""
     import json
 
     from flightctl.cli import main
 
     out = tmp_path / "s.json"
     rc = main(["--profile", "short", "--no-record", "--json", str(out), "--set",
-               "sitl.faults.motor_thrust_loss=[0.6,0,0,0]"])
+               "sitl.faults.motor_thrust_loss=[0.6,0,0,0]", "--set", "sitl.px4.rate_model=first_order"])
     s = json.loads(out.read_text())
     assert rc == 3 and s["crashed"] and not s["completed"], s
     assert s["failsafe"].startswith("crash: ")

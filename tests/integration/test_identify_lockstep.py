@@ -80,7 +80,8 @@ def test_a_limit_aborts_to_the_autopilots_land_and_writes_nothing(tmp_path, caps
     assert "tilt" in s["result"]["abort"] and not s["result"]["completed"]
     assert not out.exists()
     text = capsys.readouterr().out
-    assert "identify: limit: tilt" in text and "Landing detected" in text and "Disarmed" in text
+    # (from the autopilot's state: PX4 sends no STATUSTEXT to an onboard link, so no 'Landing detected')
+    assert "identify: limit: tilt" in text and s["flight"].endswith("landed and disarmed"), s["flight"]
     # the thrust doublets before the first roll doublet were flown and fitted; the pitch doublets never came
     assert s["result"]["thrust_fit"] is not None and "pitch" not in s["result"]["rate_fits"]
 

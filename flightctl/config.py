@@ -431,6 +431,8 @@ class Px4Config:
                                               lo_open=True, length=3, default=(220.0, 220.0, 200.0), optional=True)
     mpc_tiltmax_air_deg: float = _f("deg", "MPC_TILTMAX_AIR: tilt limit of the position controller", 0, 80,
                                     lo_open=True, default=45.0, optional=True)
+    stream_min_interval_us: int = _f("us", "shortest interval of a stream (PX4 SITL's MAVLink loop: 8000, 200 Hz asked "
+                                           "gives 125 Hz; 0 = none)", 0, 1000000, default=8000, optional=True)
     # the closed-loop body-rate response (sitl/px4_rate.py): 'px4' = dead time + second order, as real PX4 SIH
     # answers; 'first_order' = the first-order loop of inner_loops.rate_time_constant_s
     rate_model: str = _f(None, "body-rate response: px4 or first_order", choices=("px4", "first_order"),

@@ -44,6 +44,7 @@ px4:
   mc_att_p_per_s: [6.5, 6.5, 2.8]  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s]; PX4 main: 4.0, 4.0, 2.8 (with 4.0 the default attitude-output flight overshoots 15-18 %: the companion is tuned to 6.5)
   mc_rate_max_deg_s: [220.0, 220.0, 200.0]  # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [deg/s]
   mpc_tiltmax_air_deg: 45.0        # MPC_TILTMAX_AIR (PX4 default) [deg]
+  stream_min_interval_us: 8000     # PX4 SITL's MAVLink loop: 200 Hz asked is delivered at 125 Hz (0 = no cap) [us]
   rate_model: px4                  # body-rate response: px4 (dead time + 2nd order, as PX4 SIH) | first_order (inner_loops tau)
   rate_delay_s: [0.0, 0.0, 0.09]              # 'px4': dead time roll / pitch / yaw [s]
   rate_natural_freq_rad_s: [17.0, 17.0, 12.0] # 'px4': natural frequency [rad/s]

@@ -536,7 +536,7 @@ class VehicleEndpoint:
         if self.px4:
             if msg_id == 0 and not px4_rules.heartbeat_interval_settable():
                 return MavResult.FAILED, "HEARTBEAT is a constant-rate stream", ()
-            iv = px4_rules.stream_interval_us(iv)
+            iv = px4_rules.stream_interval_us(iv, self.vehicle.sitl.px4.stream_min_interval_us)
         if iv == 0:
             self._iv[msg_id] = self._default_iv[msg_id]
         elif iv < 0:

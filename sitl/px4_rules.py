@@ -164,11 +164,12 @@ def statustext_text(text: str) -> str:
     return text if text.endswith("\t") else text + "\t"
 
 
-def stream_interval_us(requested_us: int) -> int:
-    """The interval PX4 achieves for a requested stream interval [us] (0 or less: unchanged, off)."""
+def stream_interval_us(requested_us: int, min_interval_us: int = MIN_STREAM_INTERVAL_US) -> int:
+    """The interval PX4 achieves for a requested stream interval [us] (0 or less: unchanged, off);
+    ``min_interval_us`` is ``sitl.px4.stream_min_interval_us`` (0: no cap)."""
     if requested_us <= 0:
         return requested_us
-    return max(int(requested_us), MIN_STREAM_INTERVAL_US)
+    return max(int(requested_us), int(min_interval_us))
 
 
 def heartbeat_interval_settable() -> bool:

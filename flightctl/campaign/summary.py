@@ -36,6 +36,19 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def chi2_quantile(p_z: float, n: int) -> float:
+    """Quantile of the chi-square distribution with ``n`` degrees of freedom at the standard-normal quantile
+    ``p_z`` (Wilson-Hilferty: within about 1 % for n >= 5)."""
+    a = 2.0 / (9.0 * n)
+    return n * max(0.0, 1.0 - a + p_z * math.sqrt(a)) ** 3
+
+
+def efficiency_interval(eff: float, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95 % interval of an efficiency (bound variance / mean square of n zero-mean Gaussian errors): n times
+    the mean square over the error variance is chi-square with n degrees of freedom."""
+    return eff * chi2_quantile(-z, n) / n, eff * chi2_quantile(z, n) / n
+
+
 def _v(row, col):
     v = row.get(col)
     if v is None or (isinstance(v, float) and math.isnan(v)):
@@ -151,11 +164,14 @@ def summarise(df) -> dict:
             bounds = [_v(r, f"estimation_floor.alt_bound_m.{key}") for r in ok]
             bounds = np.array([b for b in bounds if b is not None], dtype=float)
             if len(errs) == 0 or len(bounds) == 0:
-                eff[key] = {"bound_mm": None, "error_rms_mm": None, "efficiency": None, "n": int(len(errs))}
+                eff[key] = {"bound_mm": None, "error_rms_mm": None, "efficiency": None, "lo": None, "hi": None,
+                            "n": int(len(errs))}
                 continue
             ms, bv = float(np.mean(errs ** 2)), float(np.mean(bounds ** 2))
+            e = bv / ms if ms > 0 else None
+            lo, hi = efficiency_interval(e, len(errs)) if e is not None else (None, None)
             eff[key] = {"bound_mm": 1000 * math.sqrt(bv), "error_rms_mm": 1000 * math.sqrt(ms),
-                        "efficiency": bv / ms if ms > 0 else None, "n": int(len(errs))}
+                        "efficiency": e, "lo": lo, "hi": hi, "n": int(len(errs))}
         out[label] = {"n": n, "errors": n - len(ok), "targets": targets, "percentiles": pct, "efficiency": eff}
     return out
 
@@ -187,6 +203,8 @@ def format_summary(summary: dict) -> str:
             lines.append("    bound [mm] " + " ".join(f"{_f(e['bound_mm']):>6s}" for e in eff.values()))
             lines.append("    error [mm] " + " ".join(f"{_f(e['error_rms_mm']):>6s}" for e in eff.values()))
             lines.append("    efficiency " + " ".join(f"{_f(e['efficiency']):>6s}" for e in eff.values()))
+            lines.append("    95% from   " + " ".join(f"{_f(e['lo']):>6s}" for e in eff.values()))
+            lines.append("    95% to     " + " ".join(f"{_f(e['hi']):>6s}" for e in eff.values()))
     return "\n".join(lines) + "\n"
 
 
@@ -208,7 +226,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     labels = list(summary)
     files = []
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), sharey=True)
     for ax, col, band in ((axes[0], "settle_2pct_s", "2 %"), (axes[1], "settle_5pct_s", "5 %")):
         for label in labels:
             v = np.sort([worst_axis(r, col) for r in groups[label]])
@@ -218,7 +236,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
         ax.set_title(f"{band} settling: fraction of runs settled by t")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("fraction of runs")
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     files.append(out_dir / "campaign_settling_cdf.png")
     fig.savefig(files[-1], dpi=110)
@@ -241,7 +259,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     plt.close(fig)
 
     tnames = [t.name for t in TARGETS if any(t.name in summary[label]["targets"] for label in labels)]
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(13, 4.8))
     width = 0.8 / max(1, len(labels))
     for i, label in enumerate(labels):
         t = summary[label]["targets"]
@@ -250,12 +268,13 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
         rate = np.array([100 * t.get(n, nan)["rate"] for n in tnames])
         lo = np.array([100 * t.get(n, nan)["lo"] for n in tnames])
         hi = np.array([100 * t.get(n, nan)["hi"] for n in tnames])
-        ax.errorbar(x, rate, yerr=[np.maximum(0, rate - lo), np.maximum(0, hi - rate)], fmt="o", capsize=3, label=f"{label} (n={summary[label]['n']})")
+        ax.errorbar(x, rate, yerr=[np.maximum(0, rate - lo), np.maximum(0, hi - rate)], fmt="o", capsize=3,
+                    label=f"{label} (n={summary[label]['n']})")
     ax.set_xticks(range(len(tnames)), tnames, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("runs passing [%] (95 % Wilson interval)")
     ax.set_ylim(-2, 102)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     files.append(out_dir / "campaign_pass_rates.png")
     fig.savefig(files[-1], dpi=110)
@@ -270,7 +289,9 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
             continue
         drawn = True
         es = [e for e in eff.values() if e["efficiency"] is not None]
-        a1.plot(ts, [e["efficiency"] for e in es], "o-", label=label)
+        a1.errorbar(ts, [e["efficiency"] for e in es], yerr=[[e["efficiency"] - e["lo"] for e in es],
+                                                             [e["hi"] - e["efficiency"] for e in es]],
+                    fmt="o-", capsize=3, label=f"{label} (95 % interval)")
         a2.plot(ts, [e["error_rms_mm"] for e in es], "o-", label=f"{label}: error RMS")
     if drawn:
         first = next(label for label in labels
@@ -287,7 +308,11 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     a2.set_title("error RMS across seeds vs the bound")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
-        a.legend(fontsize=7)
+        if drawn:
+            a.legend(fontsize=7)
+        else:
+            a.text(0.5, 0.5, "no estimate error against the truth in these runs\n(a flight's metrics are on its "
+                   "estimate)", ha="center", va="center", transform=a.transAxes, fontsize=8)
     fig.tight_layout()
     files.append(out_dir / "campaign_efficiency.png")
     fig.savefig(files[-1], dpi=110)

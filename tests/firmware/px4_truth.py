@@ -25,7 +25,7 @@ class TruthRecorder:
     def __init__(self, instance: int) -> None:
         self.instance = instance
         self.truth: list = []     # (host s, lat 1e-7 deg, lon 1e-7 deg, alt mm)
-        self.lpos: list = []      # (host s, time_boot s, x, y, z [m, NED])
+        self.lpos: list = []      # (host s, time_boot s, x, y, z [m], vx, vy, vz [m/s], NED)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -59,7 +59,7 @@ class TruthRecorder:
                 if m.get_type() == "HIL_STATE_QUATERNION":
                     self.truth.append((time.monotonic(), m.lat, m.lon, m.alt))
                 else:
-                    self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z))
+                    self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
         finally:
             c.close()
 
@@ -78,8 +78,9 @@ def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | No
     dict or None
         Per axis ('north', 'east', 'up'): ``error_p2p_m`` (peak to peak of estimate minus truth),
         ``error_std_m``, ``error_rate_max_m_s`` (largest change of that error over 0.5 s, per second) and
-        ``noise_std_m`` (the estimate minus its own 0.5 s moving mean: its high-frequency noise); None with
-        fewer than 2 s of both.
+        ``noise_std_m`` (the estimate minus its own 0.5 s moving mean: its high-frequency noise) and, when
+        the rows carry PX4's velocity, ``velocity_error_rms_m_s`` (PX4's velocity against the truth's, a
+        central difference over 0.2 s) and ``velocity_truth_rms_m_s``; None with fewer than 2 s of both.
     """
     tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
     if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
@@ -104,4 +105,206 @@ def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | No
         out[name] = {"error_p2p_m": float(np.ptp(err)), "error_std_m": float(err.std()),
                      "error_rate_max_m_s": float(np.abs(np.diff(blocks)).max() / 0.5) if len(blocks) > 1 else 0.0,
                      "noise_std_m": float(noise.std())}
+        if lp.shape[1] >= 8:
+            v_true = (np.interp(t_host + 0.1, tr[:, 0], true_k) - np.interp(t_host - 0.1, tr[:, 0], true_k)) / 0.2
+            v_est = lp[w, 5 + k] * (-1.0 if name == "up" else 1.0)
+            out[name]["velocity_error_rms_m_s"] = float(np.sqrt(np.mean((v_est - v_true) ** 2)))
+            out[name]["velocity_truth_rms_m_s"] = float(np.sqrt(np.mean(v_true ** 2)))
     return out
+
+
+def loop_margins(kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float, att_delay_s: float,
+                 drag_per_s: float) -> tuple:
+    """Gain and phase margin of a horizontal position loop flown through an attitude response.
+
+    The loop: a PD law on position (acceleration command kp e + kd e_dot [m/s^2]) becomes a tilt command;
+    the tilt follows it as the identified first order plus dead time (gain, tau, delay); the vehicle
+    accelerates by g tan(tilt) ~ the commanded acceleration, less linear drag (drag_per_s [1/s]). Open loop
+    L(jw) = (kp + kd jw) G e^(-jw d) / ((1 + jw tau) jw (jw + c)).
+
+    Returns
+    -------
+    (gain_margin [-], phase_margin [deg]); (inf, ...) when the phase never crosses -180 deg.
+    """
+    w = np.logspace(-2, 2.5, 6000)
+    s = 1j * w
+    L = (kp_per_s2 + kd_per_s * s) * att_gain * np.exp(-s * att_delay_s) / ((1 + s * att_tau_s) * s * (s + drag_per_s))
+    mag, ph = np.abs(L), np.unwrap(np.angle(L))
+    i_c = np.flatnonzero(mag < 1.0)
+    pm = float(np.degrees(ph[i_c[0]]) + 180.0) if i_c.size else 180.0
+    i_p = np.flatnonzero(ph < -np.pi)
+    gm = float(1.0 / mag[i_p[0]]) if i_p.size else math.inf
+    return gm, pm
+
+
+def residual_with_loop(t_s, err_m, kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float,
+                       att_delay_s: float, drag_per_s: float, dt_s: float = 0.005) -> np.ndarray:
+    """What the estimate shows of a vehicle held at a point while the estimate wanders by ``err_m`` (the
+    estimate minus the truth) [m]: the loop of :func:`loop_margins` flown on the estimate (position and
+    velocity both carry the error), simulated at ``dt_s``; returns estimate minus reference at ``t_s`` [m]."""
+    t = np.arange(t_s[0], t_s[-1], dt_s)
+    e = np.interp(t, t_s, err_m)
+    e_dot = np.gradient(e, dt_s)
+    n_delay = int(round(att_delay_s / dt_s))
+    x = v = a = 0.0
+    cmd_hist = [0.0] * (n_delay + 1)
+    out = np.empty_like(t)
+    for i in range(len(t)):
+        x_est, v_est = x + e[i], v + e_dot[i]
+        out[i] = x_est
+        cmd_hist.append(-(kp_per_s2 * x_est + kd_per_s * v_est))
+        u = cmd_hist[-1 - n_delay]
+        a += dt_s / att_tau_s * (att_gain * u - a)      # the attitude response, as acceleration g tilt
+        v += dt_s * (a - drag_per_s * v)
+        x += dt_s * v
+    return np.interp(t_s, t, out)
+
+
+def best_hold(t_s, err_m, att_gain: float, att_tau_s: float, att_delay_s: float, drag_per_s: float,
+              min_gain_margin: float = 2.0, min_phase_margin_deg: float = 45.0) -> dict:
+    """The smallest peak deviation of the estimate any PD position loop with at least the given margins
+    achieves against the estimate's own wander ``err_m`` [m] (a grid over kp, kd), and the gains that
+    achieve it."""
+    best = {"peak_m": math.inf}
+    err = np.asarray(err_m, float) - float(err_m[0])
+    for kp in np.arange(0.25, 12.01, 0.25):
+        for kd in np.arange(0.25, 8.01, 0.25):
+            gm, pm = loop_margins(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            if gm < min_gain_margin or pm < min_phase_margin_deg:
+                continue
+            r = residual_with_loop(t_s, err, kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            peak = float(np.abs(r[len(r) // 10:]).max())
+            if peak < best["peak_m"]:
+                best = {"peak_m": peak, "kp_per_s2": float(kp), "kd_per_s": float(kd), "gain_margin": gm,
+                        "phase_margin_deg": pm, "wander_peak_m": float(np.abs(err[len(err) // 10:]).max())}
+    return best
+
+
+def hover_wander(truth, lpos, t0_boot_s: float, t1_boot_s: float):
+    """(t [s], north error, east error [m]): PX4's local position minus SIH's truth over [t0, t1] of PX4's
+    boot clock (the wander a position loop on the estimate has to follow), or None."""
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50:
+        return None
+    w = (lp[:, 1] >= t0_boot_s) & (lp[:, 1] <= t1_boot_s)
+    if w.sum() < 100:
+        return None
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    t = lp[w, 0]
+    return t - t[0], lp[w, 2] - np.interp(t, tr[:, 0], north), lp[w, 3] - np.interp(t, tr[:, 0], east)
+
+
+def attitude_response(rows, t0_s: float = 0.3, t1_s: float = 10.0) -> dict | None:
+    """The flight's own attitude response: first order plus dead time from the controller's desired roll
+    and pitch to the estimated ones (flight.csv rows over mission time [t0, t1] s), averaged over both."""
+    from flightctl.identify import fit
+
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    w = (t >= t0_s) & (t <= t1_s)
+    if w.sum() < 200:
+        return None
+    fits = []
+    for axis in ("roll", "pitch"):
+        u = np.asarray([float(r[f"des_{axis}_rad"]) for r in rows])[w]
+        y = np.asarray([float(r[f"est_{axis}_rad"]) for r in rows])[w]
+        try:
+            fits.append(fit.fit_fopdt(t[w], u, t[w], y, tau_bounds_s=(0.01, 1.0), delay_bounds_s=(0.0, 0.4)))
+        except ValueError:
+            return None
+    return {k: float(np.mean([getattr(f, k) for f in fits])) for k in ("tau_s", "delay_s", "gain", "r2")}
+
+
+def model_step(kp_per_s2: float, kd_per_s: float, att_gain: float, att_tau_s: float, att_delay_s: float,
+               drag_per_s: float = 1.0, lead_s: float = 0.0, wander=None, smooth_s: float = 2.4,
+               dt_s: float = 0.005, t_end_s: float = 10.0) -> tuple:
+    """The paper's 1 m step through the loop of :func:`loop_margins`, with the reference's feed-forward
+    (acceleration and drag) taken ``lead_s`` ahead, on an estimate that wanders by ``wander`` = (t [s], error
+    [m]) or not at all: (5 % settling time [s] or None, overshoot [%]) of the estimate."""
+    from flightctl.guidance.trajectory import smooth_step
+
+    t = np.arange(0.0, t_end_s, dt_s)
+    e = np.zeros_like(t) if wander is None else np.interp(t, wander[0], np.asarray(wander[1]) - wander[1][0])
+    e_dot = np.gradient(e, dt_s)
+    n_delay = int(round(att_delay_s / dt_s))
+    hist = [0.0] * (n_delay + 1)
+    x = v = a = 0.0
+    est = np.empty_like(t)
+    for i, ti in enumerate(t):
+        s, ds, _ = smooth_step(ti, smooth_s)
+        _, ds_ff, dds_ff = smooth_step(ti + lead_s, smooth_s)
+        x_est, v_est = x + e[i], v + e_dot[i]
+        est[i] = x_est
+        hist.append(dds_ff + drag_per_s * ds_ff + kp_per_s2 * (s - x_est) + kd_per_s * (ds - v_est))
+        a += dt_s / att_tau_s * (att_gain * hist[-1 - n_delay] - a)
+        v += dt_s * (a - drag_per_s * v)
+        x += dt_s * v
+    out = np.flatnonzero(np.abs(est - 1.0) > 0.05)
+    settle = None if out.size and out[-1] == len(t) - 1 else (float(t[out[-1] + 1]) if out.size else 0.0)
+    return settle, float((est.max() - 1.0) * 100.0)
+
+
+def best_step(wander, att_gain: float, att_tau_s: float, att_delay_s: float, drag_per_s: float = 1.0,
+              min_gain_margin: float = 2.0, min_phase_margin_deg: float = 45.0) -> dict:
+    """The PD loop (position gain kp, velocity gain kd, feed-forward lead; a grid) with at least the given
+    margins that comes closest to the targets (5 % band by 3.0 s, overshoot <= 5 %) on the 1 m step of
+    :func:`model_step` with this wander: the one with the smallest ``score`` = max(settle / 3 s,
+    overshoot / 5 %) (<= 1: both targets met; a step that never settles scores inf)."""
+    best = {"score": math.inf}
+    for kp in np.arange(0.5, 8.01, 0.5):
+        for kd in np.arange(1.0, 8.01, 0.5):
+            gm, pm = loop_margins(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s)
+            if gm < min_gain_margin or pm < min_phase_margin_deg:
+                continue
+            for lead in (0.0, 0.1, 0.2, 0.25, 0.3, 0.4):
+                settle, over = model_step(kp, kd, att_gain, att_tau_s, att_delay_s, drag_per_s, lead, wander)
+                score = math.inf if settle is None else max(settle / 3.0, max(over, 0.0) / 5.0)
+                if score < best["score"]:
+                    best = {"score": score, "settle_s": settle, "overshoot_pct": over, "kp_per_s2": float(kp),
+                            "kd_per_s": float(kd), "lead_s": lead, "gain_margin": gm, "phase_margin_deg": pm}
+    return best
+
+
+def main(argv=None) -> int:
+    """``python -m tests.firmware.px4_truth FLIGHT_DIR [--tau S --delay S --gain G]``: the 1 m step of the
+    linear model (:func:`model_step`) for flightctl's PX4 north/east gains and for a few others, without
+    wander and with the north and east wander recorded in a ``px4_series --truth --keep`` flight directory
+    (``DIR/<output>-<n>``), on PX4's identified attitude response (the defaults, docs/real-drone.md §9)."""
+    import argparse
+    import csv
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=main.__doc__.split("\n\n")[0])
+    ap.add_argument("flight_dir", type=Path)
+    ap.add_argument("--tau", type=float, default=0.153)
+    ap.add_argument("--delay", type=float, default=0.095)
+    ap.add_argument("--gain", type=float, default=1.0)
+    ap.add_argument("--search", action="store_true", help="also search the loops (a grid) for the best one per axis")
+    a = ap.parse_args(argv)
+    z = np.load(a.flight_dir / "truth.npz")
+    rows = [r for r in csv.DictReader(open(a.flight_dir / "flight" / "flight.csv")) if r["t_autopilot_us"]]
+    boot = [int(r["t_autopilot_us"]) * 1e-6 for r in rows if 0.0 <= float(r["t_s"]) <= 10.0]
+    w = hover_wander(z["truth"], z["lpos"], boot[0], boot[-1])
+    print("| kp [1/s^2] | kd [1/s] | lead [s] | gain margin | phase margin [deg] | no wander: settle [s] / overshoot [%] "
+          "| north wander | east wander |\n|---|---|---|---|---|---|---|---|")
+    fmt = lambda r: f"{'n.s.' if r[0] is None else format(r[0], '.2f')} / {r[1]:.1f}"  # noqa: E731
+    for kp, kd, lead in ((3.0, 3.0, 0.0), (3.0, 3.0, 0.25), (3.0, 4.0, 0.25), (2.0, 4.0, 0.25), (1.0, 5.0, 0.25)):
+        gm, pm = loop_margins(kp, kd, a.gain, a.tau, a.delay, 1.0)
+        cells = [fmt(model_step(kp, kd, a.gain, a.tau, a.delay, lead_s=lead, wander=ww))
+                 for ww in (None, (w[0], w[1]), (w[0], w[2]))]
+        print(f"| {kp:g} | {kd:g} | {lead:g} | {gm:.1f} | {pm:.0f} | " + " | ".join(cells) + " |")
+    if a.search:
+        for k, axis in enumerate(("north", "east")):
+            b = best_step((w[0], w[1 + k]), a.gain, a.tau, a.delay)
+            print(f"best loop with 6 dB / 45 deg on the {axis} wander: " + (
+                "none settles" if not math.isfinite(b["score"]) else
+                f"kp {b['kp_per_s2']:g}, kd {b['kd_per_s']:g}, lead {b['lead_s']:g} s: settle {b['settle_s']:.2f} s, "
+                f"overshoot {b['overshoot_pct']:.1f} % ({'meets' if b['score'] <= 1.0 else 'misses'} the targets)"))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,215 @@
+# Accepted differences: the bundled imitation (python -m sitl) against real PX4 SITL (SIH).
+# One entry per fact key of tests/conformance/probe.py, sorted by key: the imitation's value, the
+# firmware's value, and why the difference is accepted. Remove an entry when the imitation is fixed
+# (tests/conformance/test_conformance.py fails on a stale entry). See docs/real-drone.md, Conformance.
+autopilot_version.capabilities.flight_termination:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.ftp:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.mission_fence:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.mission_float:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.mission_int:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.mission_rally:
+  imitation: false
+  firmware: true
+  reason: Real PX4 has missions, geofence, rally points, MAVLink FTP and flight termination; the imitation implements
+    none of them (docs/sitl.md, differences), so it must not claim them.
+autopilot_version.capabilities.set_position_target_local_ned:
+  imitation: false
+  firmware: true
+  reason: Real PX4 takes SET_POSITION_TARGET_LOCAL_NED (offboard position/velocity setpoints) and says so; the imitation
+    does not implement that message, so it must not claim it. flightctl sends attitude and rate setpoints only.
+autopilot_version.flight_sw_version:
+  imitation: 1.13.3 official
+  firmware: 1.17.0 alpha
+  reason: 'The imitation reports PX4 1.13.3 on purpose: it still takes SET_ACTUATOR_CONTROL_TARGET (--output actuator),
+    which PX4 1.14 removed; the firmware here is a main build tagged 1.17.0 alpha.'
+command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
+  imitation: DENIED
+  firmware: ACCEPTED
+  reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
+    flightctl code path asks for it; to add in the imitation.
+command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.answered:
+  imitation: false
+  firmware: true
+  reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
+    flightctl code path asks for it; to add in the imitation.
+command.MAV_CMD_REQUEST_MESSAGE.GPS_GLOBAL_ORIGIN.ack:
+  imitation: DENIED
+  firmware: ACCEPTED
+  reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
+    flightctl code path asks for it; to add in the imitation.
+command.MAV_CMD_REQUEST_MESSAGE.GPS_GLOBAL_ORIGIN.answered:
+  imitation: false
+  firmware: true
+  reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
+    flightctl code path asks for it; to add in the imitation.
+command.MAV_CMD_REQUEST_MESSAGE.PROTOCOL_VERSION.ack:
+  imitation: DENIED
+  firmware: ACCEPTED
+  reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
+    flightctl code path asks for it; to add in the imitation.
+default_stream.ATTITUDE_TARGET:
+  imitation: absent
+  firmware: 7-15Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.BATTERY_STATUS:
+  imitation: 0.7-1.5Hz
+  firmware: slow
+  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
+    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
+    profile.'
+default_stream.CURRENT_MODE:
+  imitation: absent
+  firmware: slow
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.ESTIMATOR_STATUS:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.MISSION_CURRENT:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.ODOMETRY:
+  imitation: absent
+  firmware: 25-40Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.OPEN_DRONE_ID_LOCATION:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.OPEN_DRONE_ID_SYSTEM:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.PING:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.POSITION_TARGET_LOCAL_NED:
+  imitation: absent
+  firmware: 7-15Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.SCALED_PRESSURE:
+  imitation: 7-15Hz
+  firmware: 0.7-1.5Hz
+  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
+    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
+    profile.'
+default_stream.SERVO_OUTPUT_RAW:
+  imitation: absent
+  firmware: 7-15Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.SYSTEM_TIME:
+  imitation: absent
+  firmware: 0.7-1.5Hz
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+default_stream.TIMESYNC:
+  imitation: 0.7-1.5Hz
+  firmware: 7-15Hz
+  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
+    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
+    profile.'
+default_stream.VIBRATION:
+  imitation: absent
+  firmware: slow
+  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
+    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
+    streams.
+mode.OFFBOARD.armed_in_air.base_mode:
+  imitation: 157
+  firmware: 129
+  reason: 'In OFFBOARD with body-rate setpoints real PX4''s base_mode is 129 (armed + custom: no stabilize/guided/auto
+    flags); the imitation reports 157. To fix in the imitation''s mode flags.'
+mode.OFFBOARD.disarmed.base_mode:
+  imitation: 29
+  firmware: 1
+  reason: 'Disarmed in OFFBOARD, real PX4 reports base_mode 1 (custom mode only: no control flags until a setpoint
+    type is known); the imitation reports 29 (its auto-mode flags). To fix in the imitation''s mode flags.'
+param.MPC_XY_VEL_MAX.value:
+  imitation: 5
+  firmware: 12
+  reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
+    the firmware's default where the imitation's loops allow it.
+param.RTL_RETURN_ALT.value:
+  imitation: 10
+  firmware: 30
+  reason: The imitation's default is tuned for the paper's vehicle, not PX4's default airframe value; to align with
+    the firmware's default where the imitation's loops allow it.
+param.SIM_RATE_TAU.type:
+  imitation: REAL32
+  firmware: absent
+  reason: SIM_RATE_TAU is the imitation's own parameter (its rate-loop time constant); real PX4 has no such parameter.
+    Kept on purpose.
+param.SIM_RATE_TAU.value:
+  imitation: 0.05
+  firmware: absent
+  reason: SIM_RATE_TAU is the imitation's own parameter (its rate-loop time constant); real PX4 has no such parameter.
+    Kept on purpose.
+param.count:
+  imitation: <50
+  firmware: 500-5000
+  reason: 'Real PX4 has about 900 parameters; the imitation has the few a companion and its tests use. Accepted:
+    the imitation does not emulate the full parameter set.'
+param_set.wrong_type.answered:
+  imitation: true
+  firmware: false
+  reason: Real PX4 does not answer a PARAM_SET whose param_type is not the parameter's own (it logs 'param types
+    mismatch' and sends nothing); the imitation answers with the unchanged value. A client that waits for the PARAM_VALUE
+    must retry with the right type; to fix in the imitation.
+param_set.wrong_type.value_kept:
+  imitation: true
+  firmware: absent
+  reason: 'Follows from param_set.wrong_type.answered: the imitation''s answer shows the value kept; real PX4 sends
+    no answer.'
+takeoff.climb_to_2m:
+  imitation: <2.3s
+  firmware: 2.3-8s
+  reason: Real PX4's take-off ramps its climb rate (about 3-5 s from lift-off to 2 m); the imitation climbs at MPC_TKO_SPEED
+    at once (about 1.4 s). To fix in the imitation's take-off.
+takeoff.liftoff_after_arm:
+  imitation: <1s
+  firmware: 1-8s
+  reason: Real PX4 leaves the ground 1.7-5 s after arming and NAV_TAKEOFF (spool-up, then the take-off ramp); the
+    imitation within 0.5 s. To fix in the imitation's arming / take-off.

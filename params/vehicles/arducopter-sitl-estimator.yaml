@@ -13,7 +13,7 @@ translational:                     # one 3-state filter per NED axis: [position 
   w_rate_noise_m_s3: [0.025, 0.025, 0.1]    # sigma of the w random walk driving noise, N, E, D [m/s^3]; N/E slower since the tilt coupling models the tilt-error part
   accel_meas_std_m_s2: 0.8         # R of the accelerometer-as-measurement-of-w [m/s^2]; above the sensor's 0.2: see docs/model.md
   position_meas_std_m: 0.02        # R of the horizontal position fix [m]
-  baro_meas_std_m: 0.01             # R of the altitude measurement [m]: ArduPilot's EKF altitude (LOCAL_POSITION_NED), centimetre-grade
+  baro_meas_std_m: 0.01            # R of the altitude [m]: ArduPilot's EKF altitude (LOCAL_POSITION_NED), cm-grade
   initial_std: [0.001, 0.001, 1.0]  # P0 sqrt-diagonal [m, m/s, m/s^2]: the pad start is known, w is not
 attitude:                          # one 2-state filter per Euler angle: [angle rad, Euler rate rad/s]
   angular_accel_noise_rad_s2: 5.0  # sigma_u of the model angular acceleration [rad/s^2]

@@ -6,7 +6,9 @@ inertia_kg_m2: [0.04989, 0.04989, 0.24057]
 rotor_inertia_kg_m2: 0.013
 thrust_coeff_n_s2_per_rad2: 2.39e-05
 drag_torque_coeff_nm_s2_per_rad2: 1.39e-06
-linear_drag_n_s_per_m: [0.39, 0.39, 0.0]   # fitted on flights (python -m tests.firmware.arducopter_drag REC...): 0.24-0.27 /s per axis, x 1.5 kg; was the paper's [0.319, 0.164]
+# linear drag: fitted on flights (python -m tests.firmware.arducopter_drag REC...), 0.24-0.27 /s per axis times
+# 1.5 kg; identify does not measure it (the paper's [0.319, 0.164] under-compensated east by half)
+linear_drag_n_s_per_m: [0.39, 0.39, 0.0]
 rotational_drag_nm_s2_per_rad2: [0.0, 0.0, 0.0]
 gravity_m_s2: 9.81
 thrust_to_weight: 2.0

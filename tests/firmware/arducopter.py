@@ -2,7 +2,9 @@
 
 Also a script: ``python -m tests.firmware.arducopter --flights 5`` starts one ArduCopter instance (found as
 tests/firmware/harness.py says), flies the paper profile N times per output mode over its own TCP link, and
-prints each flight's figures and whether it met the targets (docs/real-drone.md, ArduPilot section).
+prints each flight's figures, flightctl's and the autopilot's own (:func:`autopilot_figures`), the load
+average, and whether it met the targets (docs/real-drone.md, ArduPilot section). ``--starve 0.1,5,40`` stops
+the companion for 5-40 ms after random gaps of mean 0.1 s all through each flight, as a loaded machine does.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -64,17 +67,56 @@ def wait_armable(url: str, timeout_s: float = 120.0) -> float:
         m.close()
 
 
-def fly(url: str, output: str, out_dir: Path, extra=(), timeout_s: float = 240.0) -> tuple:
+def fly(url: str, output: str, out_dir: Path, extra=(), timeout_s: float = 240.0, stall=None) -> tuple:
     """One flight of flightctl's CLI (this checkout) against ``url``; returns (exit code, summary dict or None,
-    console text)."""
+    console text).
+
+    ``stall`` (mean gap [s], shortest, longest [ms], seed): starve the companion of CPU as a loaded machine
+    does, reproducibly: it is stopped (SIGSTOP) for random stretches after random gaps, all through the
+    flight (:func:`_starve`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / "summary.json"
     cmd = [sys.executable, "-m", "flightctl", "--connect", url, "--output", output, *VEHICLE_ARGS,
            "--record", str(out_dir / "rec"), "--json", str(js), *extra]
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout_s)
+    log = out_dir / "console.txt"
+    with open(log, "w") as f:
+        p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT, text=True)
+        stop = threading.Event()
+        th = threading.Thread(target=_starve, args=(p.pid, stop, *stall), daemon=True) if stall else None
+        try:
+            if th is not None:
+                th.start()
+            p.wait(timeout_s)
+        finally:
+            stop.set()
+            if th is not None:
+                th.join()
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
     summary = json.loads(js.read_text()) if js.exists() else None
-    return p.returncode, summary, p.stdout + p.stderr
+    return p.returncode, summary, log.read_text(errors="replace")
+
+
+def _starve(pid: int, stop: threading.Event, mean_gap_s: float, min_ms: float, max_ms: float, seed: int) -> None:
+    """Stop process ``pid`` for a uniform ``min_ms``-``max_ms`` [ms] after exponential gaps of mean
+    ``mean_gap_s`` [s] until ``stop`` is set (then it is left running)."""
+    import random
+    import signal
+
+    rng = random.Random(seed)
+    while not stop.wait(rng.expovariate(1.0 / mean_gap_s)):
+        try:
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(rng.uniform(min_ms, max_ms) * 1e-3)
+        except ProcessLookupError:
+            return
+        finally:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                return
 
 
 def target_failures(s: dict | None) -> list:
@@ -182,7 +224,17 @@ def main(argv=None) -> int:
     p.add_argument("--flights", type=int, default=5, help="flights per output mode (default 5)")
     p.add_argument("--outputs", default="rates,attitude")
     p.add_argument("--out", type=Path, default=Path("arducopter-series"))
+    p.add_argument("--starve", metavar="GAP_S,MIN_MS,MAX_MS", default=None,
+                   help="starve the companion of CPU as a loaded machine does: stop it for MIN_MS-MAX_MS after "
+                        "random gaps of mean GAP_S, all through each flight (e.g. 0.1,5,40)")
     args = p.parse_args(argv)
+    starve = None
+    if args.starve:
+        try:
+            gap, lo, hi = (float(x) for x in args.starve.split(","))
+        except ValueError:
+            p.error(f"--starve takes GAP_S,MIN_MS,MAX_MS, got {args.starve!r}")
+        starve = (gap, lo, hi)
     build = harness.find_arducopter()
     if build is None:
         print(harness.missing_reason("arducopter"))
@@ -193,7 +245,8 @@ def main(argv=None) -> int:
         print(f"ArduCopter instance {fw.instance} on {fw.url}; armable after {wait_armable(fw.extra['serial1_url']):.0f} s")
         for output in args.outputs.split(","):
             for i in range(args.flights):
-                rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}")
+                rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}",
+                                  stall=None if starve is None else (*starve, i))
                 bad = target_failures(s)
                 ap = None
                 if s is not None and (args.out / f"{output}-{i + 1}" / "rec" / "flight.csv").exists():

@@ -283,7 +283,8 @@ def test_arducopter_altitude_filter_follows_a_lift_off_surge_without_lagging():
     from flightctl.estimation.kalman import KalmanEstimator
 
     veh = Path(__file__).resolve().parents[2] / "params" / "vehicles"
-    cfg = load_config(files={"vehicle": veh / "arducopter-sitl.yaml", "estimator": veh / "arducopter-sitl-estimator.yaml"})
+    cfg = load_config(files={"vehicle": veh / "arducopter-sitl.yaml",
+                             "estimator": veh / "arducopter-sitl-estimator.yaml"})
     v = cfg.vehicle
     kf = KalmanEstimator(cfg.estimator, v, (0.0, 0.0, -1.0), 0.0, 0, on_ground=False)
     kf.set_actuators((v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0), 0.0)      # hover thrust: the model sees no climb

@@ -47,9 +47,10 @@ SERVO_OUTPUT_RAW
 Messages with non-finite sensor fields are dropped and counted (``rx_invalid``), and so are attitudes no
 autopilot sends: ATTITUDE angles outside the ranges MAVLink defines (roll and yaw in [-pi, pi], pitch in
 [-pi/2, pi/2], a float's rounding allowed), body rates beyond :data:`BODY_RATE_MAX_RAD_S` (past any gyro's
-range), an ATTITUDE_QUATERNION that is not a unit quaternion. Such a value is damage on the link, not a flip:
-passed on it would have tripped the crash detector (a roll of 1e30 rad is no tilt). A real flip stays in range
-(roll near pi) and is passed on.
+range), an ATTITUDE_QUATERNION that is not a unit quaternion, a LOCAL_POSITION_NED beyond
+:data:`LOCAL_POSITION_MAX_M` or faster than :data:`VELOCITY_MAX_M_S`. Such a value is damage on the link, not a
+flip or an impact: passed on it would have tripped the crash detector (a roll of 1e30 rad is no tilt, a descent
+at 1e30 m/s no impact). A real flip stays in range (roll near pi) and is passed on.
 
 Sending
 -------
@@ -95,6 +96,10 @@ BODY_RATE_MAX_RAD_S = 50.0
 #: an ATTITUDE_QUATERNION further than this from unit length is damage (autopilots send normalised ones;
 #: a damaged component is far off, 1e30 or 0)
 QUATERNION_NORM_TOL = 0.1
+#: a LOCAL_POSITION_NED further than this from its origin [m] (the Earth's half circumference is 2e7 m), or
+#: faster than this [m/s] (no multicopter, nor any autopilot's estimate of one), is damage
+LOCAL_POSITION_MAX_M = 2.0e7
+VELOCITY_MAX_M_S = 1000.0
 
 DIALECT = mavlink2
 
@@ -947,6 +952,11 @@ class Codec:
         x, y, z, vx, vy, vz = m.x, m.y, m.z, m.vx, m.vy, m.vz
         if not (isfinite(x) and isfinite(y) and isfinite(z) and isfinite(vx) and isfinite(vy) and isfinite(vz)):
             self._invalid("LOCAL_POSITION_NED")
+            return
+        if not (-LOCAL_POSITION_MAX_M <= x <= LOCAL_POSITION_MAX_M and -LOCAL_POSITION_MAX_M <= y <= LOCAL_POSITION_MAX_M
+                and -LOCAL_POSITION_MAX_M <= z <= LOCAL_POSITION_MAX_M and -VELOCITY_MAX_M_S <= vx <= VELOCITY_MAX_M_S
+                and -VELOCITY_MAX_M_S <= vy <= VELOCITY_MAX_M_S and -VELOCITY_MAX_M_S <= vz <= VELOCITY_MAX_M_S):
+            self._invalid("LOCAL_POSITION_NED", "position or velocity out of range")   # damage, not an impact
             return
         t_us = int(m.time_boot_ms) * 1000
         ev.append(_make_position(t_us, x, y))

@@ -1,4 +1,5 @@
-"""An implausible attitude is damage on the link, not a flip: the codec drops and counts ATTITUDE angles outside
+"""An implausible attitude or local position is damage on the link, not a flip or an impact: the codec drops and
+counts ATTITUDE angles outside
 MAVLink's ranges, body rates past any gyro's, and non-unit ATTITUDE_QUATERNIONs; a real flip (in range) still
 reaches the crash detector. Each receive path (byte stream, datagram fast path, one packet) is checked."""
 
@@ -89,3 +90,31 @@ def test_the_range_edges_pass():
                                                                                 (0.0, 0.0, 0.0))]:
         samples, _, stats = _decode("stream", _attitude(rpy, pqr))
         assert len(samples) == 1 and stats.rx_invalid == 0
+
+
+def _local_position(vals) -> bytes:
+    v = Peer()
+    return v.pack(v.mav.local_position_ned_encode(1000, *vals))
+
+
+@pytest.mark.parametrize("path", PATHS)
+@pytest.mark.parametrize("vals", [(1e30, 0, -5, 0, 0, 0), (0, 0, -5, 0, 0, 1e30), (0, -3.4e38, 0, 0, 0, 0),
+                                  (0, 0, -5, 0, 2e3, 0)])
+def test_an_implausible_local_position_is_dropped_and_counted_not_an_impact(vals, path):
+    from flightctl.mavlink import LocalPosition
+
+    c = Codec(target_system=1, target_component=1)
+    ev = PATHS[path](c, _local_position(vals))
+    assert not [e for e in ev if isinstance(e, LocalPosition)] and c.stats.rx_invalid == 1
+    assert "out of range" in c.stats.last_error
+
+
+@pytest.mark.parametrize("path", PATHS)
+def test_a_real_impact_is_passed_on_and_detected(path):
+    from flightctl.mavlink import LocalPosition
+
+    c = Codec(target_system=1, target_component=1)
+    (e,) = [e for e in PATHS[path](c, _local_position((1.0, 2.0, -0.1, 0.0, 0.0, 4.5))) if isinstance(e, LocalPosition)]
+    d = CrashDetector()
+    d.on_position(e.t_us, -e.pos_ned_m[2], e.vel_ned_m_s[2])
+    assert d.crashed and "impact at 4.5" in d.reason and c.stats.rx_invalid == 0

@@ -248,7 +248,6 @@ def run_tune(args) -> int:
                 print(f"flightctl tune: {exc}", file=sys.stderr)
                 return 2
             say(f"Dask dashboard: {client.dashboard_link}")
-            engine._warm_workers(client, cfg, __import__("flightctl.campaign.runner", fromlist=["x"]).code_version())
         n_workers = len(client.scheduler_info()["workers"]) if client is not None else 1
         parallel = args.parallel or max(1, n_workers)
         study_name = args.study_name or f"tune-{args.config}"
@@ -260,6 +259,9 @@ def run_tune(args) -> int:
                    on_trial=lambda n, cost: say(f"trial {n}: cost {cost:.4f}"))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    except engine.EngineError as exc:
+        print(f"flightctl tune: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("\nflightctl tune: interrupted: the finished trials are in the study; rerun the same command to go on",
               file=sys.stderr)

@@ -204,6 +204,10 @@ def tune(cfg, config: str, train_seeds, val_seeds, trials: int, storage: Path, o
     if overlap:
         raise ValueError(f"the training and validation seeds overlap ({overlap[0]}, ...): give disjoint ranges")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if client is not None:           # every worker warms its kernels once and runs our code version
+        from flightctl.campaign.engine import _warm_workers
+
+        _warm_workers(client, cfg, runner.code_version())
     space = search_space(config, estimator)
     window = tuple(cfg.mission.profiles[cfg.mission.default].metrics_window_s)
     duration_s = duration_s if duration_s is not None else float(window[1])

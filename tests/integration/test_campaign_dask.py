@@ -81,6 +81,11 @@ def test_tune_trials_run_in_parallel_on_the_cluster_with_the_serial_costs(cfg, l
                    **kw)
     assert on_dask.default_cost == serial.default_cost          # trial 0, the defaults: the same runs, same cost
     assert on_dask.trials == 2
+    # every worker warmed its kernels once (runner.warm keeps its time), before its first run
+    from flightctl.campaign import runner
+
+    warm = local_client.run(lambda: dict(runner._WARM))
+    assert len(warm) == 2 and all("s" in w for w in warm.values())
 
 
 def test_two_local_workers_give_the_serial_metrics_and_survive_a_killed_worker(cfg, serial, local_client, tmp_path):

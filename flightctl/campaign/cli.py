@@ -20,7 +20,8 @@ def configure_parser(p) -> None:
     from flightctl.config import add_params_arguments
 
     p.add_argument("file", nargs="?", type=Path, default=None,
-                   help="campaign file (YAML; examples in params/campaigns/); or give the matrix with the options below")
+                   help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, "
+                        "robustness, flights); or give the matrix with the options below")
     g = p.add_argument_group("one-line campaign (instead of a file)")
     g.add_argument("--kind", choices=("study", "flight"), default=None,
                    help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
@@ -59,7 +60,7 @@ def _campaign(args):
         if line:
             raise ValueError(f"give a campaign file or the one-line options, not both ({', '.join(line)} with "
                              f"{args.file}; only --seeds may replace a file's seeds)")
-        campaign = load_campaign(args.file)
+        campaign = load_campaign(resolve_campaign_file(args.file))
         if args.seeds is not None:         # the same matrix on other seeds (a smaller sample, or fresh seeds)
             from dataclasses import replace
 
@@ -72,6 +73,18 @@ def _campaign(args):
         raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
     return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,
                                  args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name)
+
+
+def resolve_campaign_file(path: Path) -> Path:
+    """``path`` if it exists; else, for a bare name such as ``smoke`` or ``nominal.yaml``, the example of that
+    name installed with flightctl (params/campaigns/), if there is one; else ``path`` (whose error says it is
+    missing)."""
+    if path.exists() or path.parent != Path("."):
+        return path
+    from flightctl.config import default_params_dir
+
+    bundled = default_params_dir() / "campaigns" / (path.name if path.suffix else f"{path.name}.yaml")
+    return bundled if bundled.is_file() else path
 
 
 def run(args) -> int:

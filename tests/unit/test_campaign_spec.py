@@ -127,3 +127,14 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     (tmp_path / "file").write_text("")
     assert main(["campaign", "--seeds", "1", "--out", str(tmp_path / "file")]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_a_bare_name_is_an_installed_example(tmp_path, monkeypatch):
+    from flightctl.campaign.cli import resolve_campaign_file
+
+    monkeypatch.chdir(tmp_path)
+    assert resolve_campaign_file(Path("smoke")).read_text() == (ROOT / "params/campaigns/smoke.yaml").read_text()
+    assert resolve_campaign_file(Path("nominal.yaml")).name == "nominal.yaml"
+    assert resolve_campaign_file(Path("nope")) == Path("nope")              # missing: its own error follows
+    (tmp_path / "smoke").write_text("kind: study\nseeds: 1\n")            # a file of that name wins
+    assert resolve_campaign_file(Path("smoke")) == Path("smoke")

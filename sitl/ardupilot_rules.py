@@ -65,9 +65,10 @@ def missing_message_text(msg_id: int) -> str:
     return f"No ap_message for mavlink id ({int(msg_id)})"
 
 
-#: what a link sends before any stream request [Hz]: HEARTBEAT, and the "initial" SYS_STATUS,
-#: HOME_POSITION and GPS_GLOBAL_ORIGIN at 0.2 Hz (SRn_ rates at 0, as on a serial port by default)
-DEFAULT_RATES_HZ = {0: 1.0, 1: 0.2, 242: 0.2, 49: 0.2}
+#: what a link sends before any stream request [Hz]: HEARTBEAT only (SRn_ rates at 0, as on a serial port by
+#: default; ArduCopter 4.7 SITL sent nothing else in the first 5.5 s on its TCP port). HOME_POSITION still goes
+#: out when home changes (arming).
+DEFAULT_RATES_HZ = {0: 1.0}
 
 #: REQUEST_DATA_STREAM's req_stream_id -> the messages of that group the SITL sends (ArduCopter's
 #: GCS_MAVLink_Copter.cpp stream lists, restricted to the messages emulated here). HIGHRES_IMU,
@@ -84,15 +85,16 @@ STREAM_GROUPS[0] = tuple(sorted({m for ids in STREAM_GROUPS.values() for m in id
 #: messages only SET_MESSAGE_INTERVAL (or REQUEST_MESSAGE) gives
 ON_REQUEST_ONLY = frozenset({105, 31, 83})
 
-# MAV_PROTOCOL_CAPABILITY bits of ArduCopter 4.7 (64495 less FTP, which the SITL does not serve)
+# MAV_PROTOCOL_CAPABILITY bits of ArduCopter 4.7 (64495)
 _MISSION_FLOAT, _PARAM_FLOAT, _MISSION_INT, _COMMAND_INT, _FTP = 1, 2, 4, 8, 32
 _SET_ATTITUDE_TARGET, _SET_POSITION_TARGET_LOCAL_NED, _SET_POSITION_TARGET_GLOBAL_INT, _TERRAIN = 64, 128, 256, 512
 _FLIGHT_TERMINATION, _COMPASS_CALIBRATION, _MAVLINK2, _MISSION_FENCE, _MISSION_RALLY = 2048, 4096, 8192, 16384, 32768
 REAL_CAPABILITIES = (_MISSION_FLOAT | _PARAM_FLOAT | _MISSION_INT | _COMMAND_INT | _FTP | _SET_ATTITUDE_TARGET
                      | _SET_POSITION_TARGET_LOCAL_NED | _SET_POSITION_TARGET_GLOBAL_INT | _TERRAIN
                      | _FLIGHT_TERMINATION | _COMPASS_CALIBRATION | _MAVLINK2 | _MISSION_FENCE | _MISSION_RALLY)
-#: what the SITL announces: the real set without MAVLink FTP (a client would wait for an FTP server here)
-CAPABILITIES = REAL_CAPABILITIES & ~_FTP
+#: what the SITL announces: the real bits of what it implements (a client that sees MISSION_INT, FTP, TERRAIN
+#: or SET_POSITION_TARGET_* would use services the SITL does not have)
+CAPABILITIES = REAL_CAPABILITIES & (_PARAM_FLOAT | _COMMAND_INT | _SET_ATTITUDE_TARGET | _MAVLINK2)
 #: AUTOPILOT_VERSION.flight_sw_version: 4.7.0, FIRMWARE_VERSION_TYPE_DEV (0)
 FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | 0
 #: EXTENDED_SYS_STATE.vtol_state of a multicopter (MAV_VTOL_STATE_MC)

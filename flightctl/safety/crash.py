@@ -71,6 +71,7 @@ class CrashDetector:
         self.reason: str | None = None
         self.t_us: int | None = None          # autopilot time of the sign [us] (None: not known)
         self.height_m: float | None = None    # newest height above home [m]
+        self.peak_tilt_deg: float | None = None   # largest tilt reported so far [deg] (flightctl.safety.limits)
         self._armed: bool | None = None
 
     @property
@@ -85,6 +86,8 @@ class CrashDetector:
     def on_attitude(self, t_us: int, roll_rad: float, pitch_rad: float) -> None:
         """An ATTITUDE sample (ZYX roll, pitch [rad]) at autopilot time t_us [us]."""
         tilt = tilt_deg(roll_rad, pitch_rad)
+        if self.peak_tilt_deg is None or tilt > self.peak_tilt_deg:
+            self.peak_tilt_deg = tilt
         if tilt > self.cfg.max_tilt_deg:
             self._set(f"tilt {tilt:.0f} deg > {self.cfg.max_tilt_deg:.0f} deg", t_us)
 

@@ -1,0 +1,83 @@
+"""The mission's limits: was a flight flown within them? (pure and clock-free).
+
+A flight that landed and disarmed without a crash sign may still not have flown its mission: a vehicle that
+swung metres past its target, or tilted far beyond anything the controller commands, and then came down in one
+piece did not fly the profile. ``completed: true`` means the mission was flown within its limits, so the
+companion checks them once the vehicle is down, over the whole flight:
+
+=========================  =============================================================  ======================
+limit                      breached when                                                  message (example)
+=========================  =============================================================  ======================
+excursion                  the position leaves the box spanned by the reference path,     "left the mission's box
+                           widened by ``max_excursion_m`` on every side (NED)             by 1.62 m (limit 0.50)"
+tilt                       the autopilot's tilt exceeds ``max_tilt_deg``                  "tilt 52 deg > 45 deg"
+=========================  =============================================================  ======================
+
+The box, not the distance to the moving reference: a vehicle lags its reference while it climbs off the pad
+(0.5-0.7 m on real ArduCopter in flights that meet every target), and that lag is the settling metric's
+business; leaving the region the mission flies through is not. 0.5 m is ten times the 5 % band of a 1 m step.
+The tilt limit is 15 deg above the controller's default tilt clamp (30 deg): a vehicle that far beyond what
+was ever commanded was not under control.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["MissionLimits", "limits_breach"]
+
+
+@dataclass(frozen=True, slots=True)
+class MissionLimits:
+    """The limits of the module docstring.
+
+    Attributes
+    ----------
+    max_excursion_m : float
+        How far the position may leave the reference path's box, per axis [m].
+    max_tilt_deg : float
+        Largest tilt the autopilot may report [deg].
+    """
+
+    max_excursion_m: float = 0.5
+    max_tilt_deg: float = 45.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_excursion_m", "max_tilt_deg"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+
+
+def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
+                  limits: MissionLimits = MissionLimits()) -> str | None:
+    """The first limit the flight breached, as one line; None when it stayed within them.
+
+    Parameters
+    ----------
+    pos_ned_m : array (n, 3)
+        The vehicle's position over the flight, NED [m] (non-finite rows are ignored).
+    ref_ned_m : array (n, 3)
+        The mission's reference position at the same ticks, NED [m].
+    peak_tilt_deg : float or None
+        The largest tilt the autopilot reported [deg]; None = no attitude seen (no tilt check).
+    limits : MissionLimits
+    """
+    if peak_tilt_deg is not None and peak_tilt_deg > limits.max_tilt_deg:
+        return f"tilt {peak_tilt_deg:.0f} deg > {limits.max_tilt_deg:.0f} deg"
+    pos = np.asarray(pos_ned_m, dtype=float).reshape(-1, 3)
+    ref = np.asarray(ref_ned_m, dtype=float).reshape(-1, 3)
+    pos = pos[np.isfinite(pos).all(axis=1)]
+    ref = ref[np.isfinite(ref).all(axis=1)]
+    if not len(pos) or not len(ref):
+        return None
+    lo, hi = ref.min(axis=0), ref.max(axis=0)
+    out = np.maximum(lo - pos, pos - hi).max(axis=0)       # per axis: how far outside the box [m]
+    axis = int(np.argmax(out))
+    if out[axis] > limits.max_excursion_m:
+        name = ("north", "east", "down")[axis]
+        return f"left the mission's box by {out[axis]:.2f} m ({name}; limit {limits.max_excursion_m:.2f} m)"
+    return None

@@ -1,0 +1,76 @@
+"""flightctl.safety.limits: one test per limit of its table, and the cases that must stay within them."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flightctl.safety.crash import CrashDetector
+from flightctl.safety.limits import MissionLimits, limits_breach
+
+
+def _profile(n=200):
+    """A 1 m north / east / up step along a smooth reference, NED [m]."""
+    s = np.clip(np.linspace(-0.2, 1.2, n), 0, 1)[:, None]
+    return s * np.array([1.0, 1.0, -1.0])
+
+
+def test_a_vehicle_lagging_its_reference_inside_the_box_is_within_limits():
+    ref = _profile()
+    pos = np.roll(ref, 60, axis=0)          # 0.7 m behind the moving reference at worst, never outside the path
+    pos[:60] = ref[0]
+    assert np.linalg.norm(pos - ref, axis=1).max() > 0.5
+    assert limits_breach(pos, ref, 18.0) is None
+
+
+def test_overshoot_within_the_margin_is_within_limits():
+    ref = _profile()
+    pos = ref * 1.05                        # 5 % overshoot: 5 cm outside the box
+    assert limits_breach(pos, ref, 19.0) is None
+
+
+def test_excursion_row_swinging_metres_past_the_target_breaches():
+    ref = _profile()
+    pos = ref.copy()
+    pos[150, 1] = 2.62                      # 1.62 m east of the box's east edge (1 m)
+    msg = limits_breach(pos, ref, 18.0)
+    assert msg == "left the mission's box by 1.62 m (east; limit 0.50 m)"
+
+
+def test_excursion_below_the_start_counts_too():
+    ref = _profile()
+    pos = ref.copy()
+    pos[30, 0] = -0.8                       # 0.8 m south of the start
+    assert "north" in limits_breach(pos, ref, 10.0)
+
+
+def test_tilt_row_beyond_the_limit_breaches():
+    ref = _profile()
+    assert limits_breach(ref, ref, 52.4) == "tilt 52 deg > 45 deg"
+    assert limits_breach(ref, ref, 44.9) is None
+    assert limits_breach(ref, ref, None) is None            # no attitude seen: no tilt verdict
+
+
+def test_non_finite_rows_are_ignored_and_empty_records_are_no_verdict():
+    ref = _profile()
+    pos = ref.copy()
+    pos[10] = np.nan
+    assert limits_breach(pos, ref, 10.0) is None
+    assert limits_breach(np.zeros((0, 3)), ref, 10.0) is None
+
+
+def test_limits_are_validated():
+    with pytest.raises(ValueError, match="max_excursion_m"):
+        MissionLimits(max_excursion_m=0.0)
+    with pytest.raises(ValueError, match="max_tilt_deg"):
+        MissionLimits(max_tilt_deg=math.nan)
+    assert limits_breach(_profile() * 1.3, _profile(), 10.0, MissionLimits(max_excursion_m=0.2)) is not None
+
+
+def test_the_crash_detector_keeps_the_peak_tilt_the_autopilot_reported():
+    c = CrashDetector()
+    assert c.peak_tilt_deg is None
+    for roll_deg in (5.0, 31.0, 12.0):
+        c.on_attitude(0, math.radians(roll_deg), 0.0)
+    assert c.peak_tilt_deg == pytest.approx(31.0)
+    assert not c.crashed

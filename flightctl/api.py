@@ -145,7 +145,7 @@ class Vehicle:
                record_dir: str | Path | None = None, clock: str = "timesync", geofence_alt_m: float | None = None,
                geofence_radius_m: float | None = None, log: Callable[[str], None] = print,
                status_line: bool = False, target_system: int = 0, target_component: int = 0,
-               signing_link_id: int = 0) -> "Flight":
+               signing_link_id: int = 0, limits=None) -> "Flight":
         """Prepare one flight (nothing is sent until :meth:`Flight.run`).
 
         Parameters
@@ -165,6 +165,8 @@ class Vehicle:
         target_system, target_component : the autopilot to fly, MAVLink ids (0: the first autopilot heard; two
             heard before arming stop the flight, ``summary.input_error``).
         signing_link_id : our MAVLink 2 signing link id, 0-255 (signing with :func:`connect`'s ``signing_key``).
+        limits : :class:`flightctl.safety.limits.MissionLimits`, the mission's limits; a flight that breaches them
+            is not completed (None: the defaults).
         """
         from flightctl.safety.failsafe import FailsafeConfig
 
@@ -205,7 +207,7 @@ class Vehicle:
                                 profile=profile, status_line=status_line, estimator=estimator,
                                 param_overrides=params.overrides, target_system=target_system,
                                 target_component=target_component, signing_key=self.signing_key,
-                                signing_link_id=signing_link_id)
+                                signing_link_id=signing_link_id, **({} if limits is None else {"mission_limits": limits}))
         return Flight(Companion(cfg, self.link, opts, log=log, forwarder=self.forwarder))
 
     def fly(self, profile: str | None = None, **options) -> FlightSummary:

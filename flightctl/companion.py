@@ -58,6 +58,7 @@ from flightctl.mavlink.codec import Codec, signing_timestamp
 from flightctl.mavlink.timesync import TimesyncEstimator
 from flightctl.safety.commands import EXPIRED, RetriedCommand
 from flightctl.safety.crash import CrashDetector
+from flightctl.safety.limits import MissionLimits, limits_breach
 from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeConfig, FailsafeInputs,
                                        estimate_fault)
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
@@ -223,6 +224,8 @@ class CompanionOptions:
     tlog_max_bytes: int = 50_000_000
     profile: str | None = None
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    #: the mission's limits: a flight that breaches them did not complete (flightctl.safety.limits)
+    mission_limits: MissionLimits = field(default_factory=MissionLimits)
     limits: mapping.SetpointLimits = field(default_factory=mapping.SetpointLimits)
     status_line: bool = False
     dry_run_duration_s: float | None = None
@@ -1358,10 +1361,7 @@ class Companion:
             self.summary.failsafe = self.summary.failsafe or self.crash.reason
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
-        climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m and self.opts.setpoints is None:    # (a setpoint source judges its own flight)
-            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
-                                 f"{wanted_m:.2f} m")
+        self._check_flown()
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
@@ -1417,10 +1417,7 @@ class Companion:
         if not self._run_for(o.land_timeout_s, landed, f"landing in {name} mode"):
             raise CompanionError(f"{name} mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
                                  f"(landed_state {self.landed_state}, {'armed' if self.hb.armed else 'disarmed'})")
-        climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m:
-            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
-                                 f"{wanted_m:.2f} m")
+        self._check_flown()
         self.summary.completed = True
         self.summary.message = (f"mission completed: landed and disarmed ({self.hb.autopilot} {name} for the last "
                                 "centimetres)")     # (the caller prints the summary)
@@ -1511,6 +1508,19 @@ class Companion:
             return
         self._altitude_given_up.append(self.altitude_source)
         self._choose_altitude_source(f"no {self.altitude_source} in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
+    def _check_flown(self) -> None:
+        """Raise CompanionError unless the mission was flown: the vehicle took off, and stayed within the
+        mission's limits (flightctl.safety.limits). A setpoint source (identify) judges its own flight."""
+        if self.opts.setpoints is not None:
+            return
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
+        breach = limits_breach(self.records["pos"], self.records["ref"], self.crash.peak_tilt_deg, self.opts.mission_limits)
+        if breach:
+            raise CompanionError(f"mission not flown within its limits: {breach}")
+
     def _climb_m(self) -> tuple:
         """(highest estimated height above the start, highest reference height above it) over the mission
         [m]: a mission counts as flown only if the vehicle took off."""

@@ -97,3 +97,19 @@ def test_verbose_and_quiet(capsys):
     out = capsys.readouterr().out
     assert "params vehicle: " in out and "overrides: vehicle.mass_kg=1.5 sitl.autopilot=px4" in out
     assert "offboard: flying profile 'short'" in out and "tick jitter [ms]" in out
+
+
+def test_a_flight_outside_the_missions_limits_is_not_completed():
+    """The same lockstep flight completes within the default limits and does not with a 1 mm box margin: its
+    small overshoot then leaves the box, and the summary says so (flightctl.safety.limits); exit code 1."""
+    from flightctl.safety.limits import MissionLimits
+
+    summaries = []
+    for limits in (None, MissionLimits(max_excursion_m=0.001)):
+        with api.connect(sitl="in-process") as vehicle:
+            summaries.append(vehicle.fly("short", log=lambda line: None, limits=limits))
+    ok, tight = summaries
+    assert ok.completed, ok.message
+    assert not tight.completed and not tight.crashed
+    assert "not flown within its limits: left the mission's box by" in tight.message
+    assert api.exit_code(tight) == 1

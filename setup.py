@@ -10,5 +10,5 @@ from setuptools import find_packages, setup
 setup(
     packages=find_packages(include=["flightctl", "flightctl.*", "sitl", "sitl.*"]) + ["flightctl.params"],
     package_dir={"flightctl.params": "params"},
-    package_data={"flightctl": ["py.typed"], "flightctl.params": ["*.yaml", "campaigns/*.yaml"]},
+    package_data={"flightctl": ["py.typed"], "flightctl.params": ["*.yaml", "campaigns/*.yaml", "vehicles/*.yaml"]},
 )

@@ -32,12 +32,13 @@ def test_identify_recovers_the_sitl_vehicle(tmp_path):
         f = r["rate_fits"][axis]
         assert f["tau_s"] == pytest.approx(0.12, rel=0.15), axis
         assert f["delay_s"] < 0.02 and f["gain"] == pytest.approx(1.0, abs=0.08) and f["r2"] > 0.95, axis
-    # attitude setpoints: the SITL's attitude loop (MC_ROLL_P K = 6.5 /s on the 0.12 s rate loop) is second
-    # order, damping 1 / (2 sqrt(K tau)) = 0.57: its mean response time is 1 / K, and a first-order fit of its
-    # overshooting step takes a little longer (tau + delay) with a gain above 1
+    # attitude setpoints: the SITL's attitude loop (MC_ROLL_P K, PX4's default, on the 0.12 s rate loop) is
+    # second order, damping 1 / (2 sqrt(K tau)) < 1: its mean response time is 1 / K, and a first-order fit of
+    # its overshooting step takes a little longer (tau + delay) with a gain above 1
+    k = load_config().sitl.px4.mc_att_p_per_s[0]
     for axis in ("roll", "pitch"):
         f = r["attitude_fits"][axis]
-        assert 1.0 / 6.5 <= f["tau_s"] + f["delay_s"] <= 1.6 / 6.5, (axis, f)
+        assert 1.0 / k <= f["tau_s"] + f["delay_s"] <= 1.6 / k, (axis, k, f)
         assert 1.0 <= f["gain"] <= 1.25 and f["r2"] > 0.9, (axis, f)
     assert r["max_tilt_deg"] <= 10.0
     assert 1.0 <= r["alt_range_m"][0] and r["alt_range_m"][1] <= 2.0

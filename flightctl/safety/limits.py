@@ -13,6 +13,10 @@ excursion                  the position leaves the box spanned by the reference 
 tilt                       the autopilot's tilt exceeds ``max_tilt_deg``                  "tilt 52 deg > 45 deg"
 =========================  =============================================================  ======================
 
+Only the ticks where the reference is in the air count (more than ``GROUND_M`` above its lowest point): on
+the pad before lift-off and after touchdown the vehicle is on the ground, where an estimate may wander
+(the raw-sensor estimator's altitude drifts after touchdown) without anything having flown off.
+
 The box, not the distance to the moving reference: a vehicle lags its reference while it climbs off the pad
 (0.5-0.7 m on real ArduCopter in flights that meet every target), and that lag is the settling metric's
 business; leaving the region the mission flies through is not. 0.5 m is ten times the 5 % band of a 1 m step.
@@ -27,7 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MissionLimits", "limits_breach"]
+__all__ = ["MissionLimits", "limits_breach", "GROUND_M"]
+
+#: a reference less than this above its lowest point is on the ground [m]
+GROUND_M = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +68,8 @@ def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
     pos_ned_m : array (n, 3)
         The vehicle's position over the flight, NED [m] (non-finite rows are ignored).
     ref_ned_m : array (n, 3)
-        The mission's reference position at the same ticks, NED [m].
+        The mission's reference position at the same ticks, NED [m]; only the ticks where it is in the air
+        count (module docstring).
     peak_tilt_deg : float or None
         The largest tilt the autopilot reported [deg]; None = no attitude seen (no tilt check).
     limits : MissionLimits
@@ -70,9 +78,15 @@ def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
         return f"tilt {peak_tilt_deg:.0f} deg > {limits.max_tilt_deg:.0f} deg"
     pos = np.asarray(pos_ned_m, dtype=float).reshape(-1, 3)
     ref = np.asarray(ref_ned_m, dtype=float).reshape(-1, 3)
-    pos = pos[np.isfinite(pos).all(axis=1)]
-    ref = ref[np.isfinite(ref).all(axis=1)]
-    if not len(pos) or not len(ref):
+    n = min(len(pos), len(ref))                            # (the same ticks; a record cut short is cut to both)
+    pos, ref = pos[:n], ref[:n]
+    ok = np.isfinite(pos).all(axis=1) & np.isfinite(ref).all(axis=1)
+    pos, ref = pos[ok], ref[ok]
+    if not len(ref):
+        return None
+    airborne = ref[:, 2] < ref[:, 2].max() - GROUND_M       # NED down: the ground is the largest down
+    pos, ref = pos[airborne], ref[airborne]
+    if not len(ref):
         return None
     lo, hi = ref.min(axis=0), ref.max(axis=0)
     out = np.maximum(lo - pos, pos - hi).max(axis=0)       # per axis: how far outside the box [m]

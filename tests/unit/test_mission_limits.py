@@ -40,7 +40,7 @@ def test_excursion_row_swinging_metres_past_the_target_breaches():
 def test_excursion_below_the_start_counts_too():
     ref = _profile()
     pos = ref.copy()
-    pos[30, 0] = -0.8                       # 0.8 m south of the start
+    pos[60, 0] = -0.8                       # 0.8 m south of the start, in the air
     assert "north" in limits_breach(pos, ref, 10.0)
 
 
@@ -56,7 +56,7 @@ def test_non_finite_rows_are_ignored_and_empty_records_are_no_verdict():
     pos = ref.copy()
     pos[10] = np.nan
     assert limits_breach(pos, ref, 10.0) is None
-    assert limits_breach(np.zeros((0, 3)), ref, 10.0) is None
+    assert limits_breach(np.zeros((0, 3)), np.zeros((0, 3)), 10.0) is None
 
 
 def test_limits_are_validated():
@@ -74,3 +74,16 @@ def test_the_crash_detector_keeps_the_peak_tilt_the_autopilot_reported():
         c.on_attitude(0, math.radians(roll_deg), 0.0)
     assert c.peak_tilt_deg == pytest.approx(31.0)
     assert not c.crashed
+
+
+def test_ticks_on_the_ground_do_not_count():
+    """Before lift-off and after touchdown the reference is on the ground: an estimate wandering there (the raw
+    estimator's altitude after touchdown) is no excursion; the same wander in the air is."""
+    ref = _profile()
+    ref = np.vstack([ref, ref[::-1]])            # up and back down to the ground
+    pos = ref.copy()
+    pos[-5:, 2] = 0.8                            # 0.8 m "below ground" after touchdown
+    assert limits_breach(pos, ref, 10.0) is None
+    pos[200, 2] = ref[200, 2] + 0.0              # still fine
+    pos[150, 2] = 0.8                            # the same error while the reference is in the air
+    assert "down" in limits_breach(pos, ref, 10.0)

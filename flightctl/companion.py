@@ -964,7 +964,7 @@ class Companion:
             # desired attitude (flightctl.autopilots.ardupilot)
             q_d = mapping.attitude_quaternion(*euler_des)
             rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
-                                              self.opts.limits.rate_max_rad_s)
+                                              apm.held_rate_limit(GUID_TIMEOUT_S, self.opts.limits.rate_max_rad_s))
             return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
         if output == "rates":
             if out.idle:

@@ -182,3 +182,16 @@ def streams_to_request_again(requested_us: dict, received: set, refused: set) ->
             continue
         out[mid] = us
     return out
+
+
+#: the most a body-rate setpoint may turn ArduPilot's attitude target while it is held for GUID_TIMEOUT
+#: after the companion is lost [rad]: ArduCopter integrates the last rate until then
+HELD_TURN_MAX_RAD = math.radians(20.0)
+
+
+def held_rate_limit(guid_timeout_s: float, rate_max_rad_s) -> tuple:
+    """Per-axis body-rate limits (p, q, r) [rad/s] for ArduPilot: the setpoint limits, and at most
+    ``HELD_TURN_MAX_RAD / guid_timeout_s``, so that the last rate, held for GUID_TIMEOUT after the companion
+    dies, turns the attitude target by at most HELD_TURN_MAX_RAD before ArduPilot levels."""
+    cap = HELD_TURN_MAX_RAD / guid_timeout_s
+    return tuple(min(float(m), cap) for m in rate_max_rad_s)

@@ -5,8 +5,8 @@ The companion's port is looked up by binding port 0 and closing it just before t
 which another process could take it; the test then fails at the companion's bind, it does not pass wrongly).
 
 kill -9 of a real process is the point, so this runs in real time; what a loaded machine stretches is not
-asserted: the kill goes in 2 s after the mission started on the vehicle's state (the autopilot's end of spool-up:
-ArduCopter sends no takeoff text), every wait is bounded, and
+asserted: the kill goes in 1.3 s after the mission started on the vehicle's state (the autopilot's end of
+spool-up: ArduCopter sends no takeoff text), about 1 s after lift-off; every wait is bounded, and
 the vehicle is watched for 6 s of the SITL's own time (its ATTITUDE timestamps), not of the wall clock."""
 
 from __future__ import annotations
@@ -54,8 +54,9 @@ def test_kill_9_of_the_companion_on_ardupilot_rates_output_levels_and_holds(tmp_
         lines = _Lines(comp.stdout)
         assert lines.wait_for("offboard: flying", 180.0), "".join(lines.lines)
         # ArduCopter sends no takeoff text: the mission starts once the autopilot reports its spool-up done
-        # (EXTENDED_SYS_STATE left ON_GROUND), and the SITL runs in real time, so 2 s later it is in the air
-        time.sleep(2.0)                                   # mid-mission: in the air, on body-rate setpoints
+        # (EXTENDED_SYS_STATE left ON_GROUND) and the vehicle lifts off about 0.3 s later (the SITL runs in real
+        # time); the kill comes 1 s after that, where the old imitation's takeoff text put it
+        time.sleep(1.3)                                   # mid-mission: in the air, on body-rate setpoints
         assert comp.poll() is None and not any("failsafe" in ln for ln in lines.lines), "".join(lines.lines)
         comp.send_signal(signal.SIGKILL)
         comp.wait(timeout=30)

@@ -623,6 +623,9 @@ class VehicleEndpoint:
             store.set_from_wire(name, msg.param_value, msg.param_type)
         except ParamError as exc:
             self.counters.rejected_param_sets += 1
+            if self.px4 and hit[1].param_type != msg.param_type:
+                # PX4: "param types mismatch" is only logged on the vehicle; no PARAM_VALUE, no text
+                return [ParamEvent(name, msg.param_value, False, str(exc))]
             self._param_value(*hit)  # the unchanged value tells the sender the write failed
             self.statustext(StatusText(int(Severity.WARNING), f"Param {name} rejected", now_us))
             return [ParamEvent(name, msg.param_value, False, str(exc))]

@@ -115,7 +115,8 @@ PX4_MODES: tuple[ModeSpec, ...] = (
     ModeSpec("ACRO", px4_custom_mode(5), Behaviour.LEVEL, True, MAV_MODE_FLAG_MANUAL_INPUT_ENABLED),
     ModeSpec("AUTO.RTL", px4_custom_mode(4, 5), Behaviour.RTL, False, _PX4_AUTO_FLAGS),
     ModeSpec("AUTO.LAND", px4_custom_mode(4, 6), Behaviour.LAND, False, _PX4_AUTO_FLAGS),
-    ModeSpec("OFFBOARD", px4_custom_mode(6), Behaviour.EXTERNAL, True, _PX4_AUTO_FLAGS),
+    # PX4 sets no control flags in OFFBOARD (base_mode 1, 129 armed)
+    ModeSpec("OFFBOARD", px4_custom_mode(6), Behaviour.EXTERNAL, True, 0),
     ModeSpec("STABILIZED", px4_custom_mode(7), Behaviour.LEVEL, True, _PX4_MANUAL_FLAGS),
 )
 

@@ -183,3 +183,15 @@ def test_offboard_touchdown_is_detected_after_three_trigger_times():
     run(v, 10.0, setpoint=low_thrust, stop=lambda v: v.autopilot.landed)
     assert ap.landed and ap.mode.name == "OFFBOARD"
     assert (v.t_us - hit[0]) * 1e-6 == pytest.approx(3.0, abs=0.15)   # real PX4 SIH: 3.1 s
+
+
+def test_offboard_heartbeat_base_mode_has_no_control_flags():
+    h = Harness()
+    ap = h.v.autopilot
+    assert ap.set_mode(find_mode(Personality.PX4, "OFFBOARD"), h.v.t_us).accepted   # disarmed, no setpoint
+    h.ep.poll(0)
+    assert of(h.out(), "HEARTBEAT")[0].base_mode == 1                                # real PX4: 1 (was 29)
+    ap.attitude_target(h.v.t_us, 128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.3)
+    assert ap.arm(h.v.t_us).accepted
+    h.ep.poll(2_000_000)
+    assert of(h.out(), "HEARTBEAT")[0].base_mode == 129                              # armed: 129 (was 157)

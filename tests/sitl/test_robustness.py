@@ -244,7 +244,7 @@ def test_px4_refuses_a_param_set_of_the_wrong_type(name, value, ptype):
     events, out = h.feed()
     assert len(events) == 1 and not events[0].accepted and "mismatch" in events[0].reason
     assert h.v.params.values == before and h.ep.counters.rejected_param_sets == 1
-    assert len(of(out, "PARAM_VALUE")) == 1 and of(out, "STATUSTEXT")  # the unchanged value, and a warning
+    assert of(out, "PARAM_VALUE") == [] and of(out, "STATUSTEXT") == []  # PX4 answers nothing (real PX4 main)
 
 
 def test_px4_accepts_the_declared_types():

@@ -157,16 +157,18 @@ default_stream.VIBRATION:
   reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
     list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
     streams.
-mode.OFFBOARD.armed_in_air.base_mode:
-  imitation: 157
-  firmware: 129
-  reason: 'In OFFBOARD with body-rate setpoints real PX4''s base_mode is 129 (armed + custom: no stabilize/guided/auto
-    flags); the imitation reports 157. To fix in the imitation''s mode flags.'
-mode.OFFBOARD.disarmed.base_mode:
-  imitation: 29
-  firmware: 1
-  reason: 'Disarmed in OFFBOARD, real PX4 reports base_mode 1 (custom mode only: no control flags until a setpoint
-    type is known); the imitation reports 29 (its auto-mode flags). To fix in the imitation''s mode flags.'
+param.MC_PITCH_P.value:
+  imitation: 6.5
+  firmware: 4
+  reason: 'The imitation keeps 6.5, not PX4''s 4.0, because flightctl''s attitude-output gains were tuned against the
+    imitation''s 6.5; with 4.0 its default attitude flight on the imitation overshoots 15-18 % (settling in 2.9-3.4 s
+    instead of 1.65 s). To align once the companion''s attitude output is tuned for PX4''s 4.0 (docs/sitl.md).'
+param.MC_ROLL_P.value:
+  imitation: 6.5
+  firmware: 4
+  reason: 'The imitation keeps 6.5, not PX4''s 4.0, because flightctl''s attitude-output gains were tuned against the
+    imitation''s 6.5; with 4.0 its default attitude flight on the imitation overshoots 15-18 % (settling in 2.9-3.4 s
+    instead of 1.65 s). To align once the companion''s attitude output is tuned for PX4''s 4.0 (docs/sitl.md).'
 param.MPC_XY_VEL_MAX.value:
   imitation: 5
   firmware: 12
@@ -192,17 +194,6 @@ param.count:
   firmware: 500-5000
   reason: 'Real PX4 has about 900 parameters; the imitation has the few a companion and its tests use. Accepted:
     the imitation does not emulate the full parameter set.'
-param_set.wrong_type.answered:
-  imitation: true
-  firmware: false
-  reason: Real PX4 does not answer a PARAM_SET whose param_type is not the parameter's own (it logs 'param types
-    mismatch' and sends nothing); the imitation answers with the unchanged value. A client that waits for the PARAM_VALUE
-    must retry with the right type; to fix in the imitation.
-param_set.wrong_type.value_kept:
-  imitation: true
-  firmware: absent
-  reason: 'Follows from param_set.wrong_type.answered: the imitation''s answer shows the value kept; real PX4 sends
-    no answer.'
 takeoff.climb_to_2m:
   imitation: <2.3s
   firmware: 2.3-8s

@@ -18,9 +18,8 @@ autopilot_version.capabilities.flight_termination:
 autopilot_version.capabilities.ftp:
   imitation: false
   firmware: true
-  reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
-    global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
-    it.
+  reason: Real ArduCopter offers MAVLink FTP (ground stations fetch parameters with it); the imitation does not
+    implement FTP, so it must not claim it (clients fall back to PARAM_REQUEST_LIST).
 autopilot_version.capabilities.mission_fence:
   imitation: false
   firmware: true
@@ -54,8 +53,8 @@ autopilot_version.capabilities.set_position_target_global_int:
 autopilot_version.capabilities.set_position_target_local_ned:
   imitation: false
   firmware: true
-  reason: Real ArduCopter takes SET_POSITION_TARGET_LOCAL_NED in GUIDED; the imitation has no handler for it
-    (it used to claim the bit by a wrong constant), so it must not claim it.
+  reason: Real ArduCopter takes SET_POSITION_TARGET_LOCAL_NED in GUIDED; the imitation has no handler for it (it
+    used to claim the bit by a wrong constant), so it must not claim it.
 autopilot_version.capabilities.terrain:
   imitation: false
   firmware: true
@@ -65,22 +64,28 @@ autopilot_version.capabilities.terrain:
 command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.ack:
   imitation: ACCEPTED
   firmware: FAILED
-  reason: ArduPilot has no ALTITUDE message (REQUEST_MESSAGE FAILED, 'No ap_message for mavlink id (141)'); the
-    imitation sends it. flightctl falls back to LOCAL_POSITION_NED; to remove from the imitation's ArduPilot personality.
+  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
+    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
+    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
+    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
 command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
   imitation: true
   firmware: false
-  reason: ArduPilot has no ALTITUDE message (REQUEST_MESSAGE FAILED, 'No ap_message for mavlink id (141)'); the
-    imitation sends it. flightctl falls back to LOCAL_POSITION_NED; to remove from the imitation's ArduPilot personality.
+  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
+    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
+    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
+    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
   imitation: FAILED
   firmware: ACCEPTED
-  reason: Real ArduCopter answers AVAILABLE_MODES; the imitation has no such message and refuses the request
-    FAILED, as ArduPilot refuses a message it cannot send. No flightctl code path asks for it.
+  reason: Real ArduCopter answers REQUEST_MESSAGE for AVAILABLE_MODES (one message per mode; it sends no stream
+    for about 3.5 s meanwhile); the imitation does not implement the message and refuses it (FAILED). No flightctl
+    code path asks for it; to add in the imitation.
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.answered:
   imitation: false
   firmware: true
-  reason: Real ArduCopter answers this REQUEST_MESSAGE; the imitation denies it (not implemented). No flightctl
+  reason: Real ArduCopter answers REQUEST_MESSAGE for AVAILABLE_MODES (one message per mode; it sends no stream
+    for about 3.5 s meanwhile); the imitation does not implement the message and refuses it (FAILED). No flightctl
     code path asks for it; to add in the imitation.
 mode.CIRCLE.disarmed:
   imitation: DENIED
@@ -135,14 +140,14 @@ param.MOT_SPIN_ARM.type:
   imitation: absent
   firmware: REAL32
   reason: The parameter exists on real ArduCopter (the throttle of ground idle) but not in the imitation, whose
-    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with an
-    idle-thrust model.
+    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with
+    an idle-thrust model.
 param.MOT_SPIN_ARM.value:
   imitation: absent
   firmware: 0.1
   reason: The parameter exists on real ArduCopter (the throttle of ground idle) but not in the imitation, whose
-    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with an
-    idle-thrust model.
+    ground idle gives no thrust (its arming delay and spool-up are timed, sitl/ardupilot_rules.py). To add with
+    an idle-thrust model.
 param.MOT_THST_HOVER.value:
   imitation: 0.5
   firmware: 0.39
@@ -166,10 +171,14 @@ param.count:
 stream.ALTITUDE.at_50hz.ack:
   imitation: ACCEPTED
   firmware: DENIED
-  reason: 'ArduPilot has no ALTITUDE message: SET_MESSAGE_INTERVAL for it is DENIED and nothing comes; the imitation
-    streams it. To remove from the imitation''s ArduPilot personality.'
+  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
+    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
+    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
+    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
 stream.ALTITUDE.at_50hz.rate:
   imitation: 40-70Hz
   firmware: absent
-  reason: 'ArduPilot has no ALTITUDE message: SET_MESSAGE_INTERVAL for it is DENIED and nothing comes; the imitation
-    streams it. To remove from the imitation''s ArduPilot personality.'
+  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
+    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
+    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
+    falls back on real ArduCopter; to remove once the default vehicle flies without it.'

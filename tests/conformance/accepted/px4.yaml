@@ -194,11 +194,6 @@ param.count:
   firmware: 500-5000
   reason: 'Real PX4 has about 900 parameters; the imitation has the few a companion and its tests use. Accepted:
     the imitation does not emulate the full parameter set.'
-takeoff.climb_to_2m:
-  imitation: <2.3s
-  firmware: 2.3-8s
-  reason: Real PX4's take-off ramps its climb rate (about 3-5 s from lift-off to 2 m); the imitation climbs at MPC_TKO_SPEED
-    at once (about 1.4 s). To fix in the imitation's take-off.
 takeoff.liftoff_after_arm:
   imitation: <1s
   firmware: 1-8s

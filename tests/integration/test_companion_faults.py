@@ -38,13 +38,15 @@ def test_a_frozen_autopilot_does_not_lose_control(seed):
 def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
     """F4: a crash that ends with the vehicle disarmed on the ground (the autopilot stops the motors) was
     reported 'mission completed: landed and disarmed', exit 0. Here: 60 % thrust lost on rotor 1, the
-    vehicle flips on take-off (lockstep, through the CLI)."""
+    vehicle flips on take-off (lockstep, through the CLI). With actuator output: the companion's torques go
+    straight to the mixer; on rate or attitude setpoints the autopilot's allocation gives roll and pitch
+    priority over thrust (sitl.loops.roll_pitch_priority) and the weak rotor keeps the vehicle on the pad."""
     import json
 
     from flightctl.cli import main
 
     out = tmp_path / "s.json"
-    rc = main(["--profile", "short", "--no-record", "--json", str(out), "--set",
+    rc = main(["--profile", "short", "--no-record", "--output", "actuator", "--json", str(out), "--set",
                "sitl.faults.motor_thrust_loss=[0.6,0,0,0]"])
     s = json.loads(out.read_text())
     assert rc == 3 and s["crashed"] and not s["completed"], s

@@ -23,8 +23,8 @@ The session (about 50-75 s of wall time):
 9. in the air: the external-control mode, body-rate and attitude setpoints by type_mask (accepted or
    ignored, from the vehicle's response; the rate step's rise time), then the setpoint stream stops (the
    mode 1.6 s later: the autopilot's loss action), and a change to the autopilot's own hold mode;
-10. landing: ACK, landed states, mean descent rate to ON_GROUND, time to disarm, the disarm's text, the
-    mode afterwards;
+10. landing: ACK, landed states, time from 1 m above the pad to ON_GROUND, time to disarm, the disarm's
+    text, the mode afterwards;
 11. status texts: whether the onboard-controller link got any, then, once a ground station's heartbeat
     (system 255) also comes on the link, whether the link gets them, around a refused (or accepted) arming.
 
@@ -203,10 +203,11 @@ class ProbeError(RuntimeError):
 class Probe:
     """One probe session over a pymavlink connection. :meth:`run` returns the facts."""
 
-    def __init__(self, url: str, autopilot: str, verbose: bool = False) -> None:
+    def __init__(self, url: str, autopilot: str, verbose: bool = False, heartbeat_timeout_s: float = 30.0) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be px4 or ardupilot, not {autopilot!r}")
         self.url, self.ap, self.verbose = url, autopilot, verbose
+        self.heartbeat_timeout_s = heartbeat_timeout_s
         self.facts: dict = {}
         self.m = None
         self.ts = self.tc = 1
@@ -426,7 +427,7 @@ class Probe:
     def run(self) -> dict:
         """Run the whole session; returns the facts (a flat dict, key -> str / int / float / bool)."""
         t_start = time.monotonic()
-        self.connect()
+        self.connect(self.heartbeat_timeout_s)
         self.step_heartbeat_and_defaults()
         self.step_autopilot_version()
         self.step_commands()
@@ -688,8 +689,8 @@ class Probe:
             return False
         up = self.pump(12.0, until=lambda: self.z() < z0 - 2.0)
         climb = self.vt - self.lift_vt if up else None
+        # (the climb time itself is not a fact: real PX4 SIH's varied from 1.2 to 6.9 s between runs)
         self.log(f"2 m {climb} s after lift-off (vehicle clock)")
-        self.put("takeoff.climb_to_2m", band(climb, (2.3, 8.0), "s"))
         self.pump(8.0, until=lambda: abs(self.pos.vz) < 0.15)
         self.pump(1.0)
         self.put("takeoff.height", band(z0 - self.z(), (1.0, 2.0, 3.0, 5.0), "m"))
@@ -791,9 +792,14 @@ class Probe:
         vt_ground = self.landed_log[-1][0] if on_ground else None
         ground = vt_ground - vt0 if on_ground and vt_ground is not None and vt0 is not None else None
         self.log(f"ON_GROUND {ground} s after NAV_LAND from {height} m (vehicle clock)")
-        # the mean descent rate, height / time to ON_GROUND: the height the land starts from varies
-        rate = height / ground if ground and height else None
-        self.put("land.mean_rate_to_on_ground", band(rate, (0.15, 0.5, 0.9, 1.5), "m/s"))
+        # the last metre: from 1 m above the pad to ON_GROUND (the final descent and the land detector; the
+        # height the landing starts from varies, and the descent above it with it). One wide band: real PX4
+        # SIH took 4.4 to over 8 s from run to run (its height estimate drifts on the pad)
+        below = next((t for t, z in self.z_log if vt0 is not None and t >= vt0 and self.lift_z0 is not None
+                      and z > self.lift_z0 - 1.0), None)
+        last_m = vt_ground - below if on_ground and below is not None and vt_ground is not None else None
+        self.log(f"ON_GROUND {last_m} s after passing 1 m (vehicle clock)")
+        self.put("land.last_metre_to_on_ground", band(last_m, (1.5, 20.0), "s"))
         disarmed = self.pump(8.0, until=lambda: not self.armed())
         dis = self.disarm_vt - vt_ground if disarmed and ground is not None and self.disarm_vt else None
         self.log(f"disarmed {dis} s after ON_GROUND (vehicle clock)")
@@ -826,7 +832,7 @@ class Probe:
         self.restore_mode()
 
 
-def probe(url: str, autopilot: str, verbose: bool = False) -> dict:
+def probe(url: str, autopilot: str, verbose: bool = False, heartbeat_timeout_s: float = 30.0) -> dict:
     """Run the conformance probe against the autopilot at ``url`` and return its facts.
 
     Parameters
@@ -837,13 +843,15 @@ def probe(url: str, autopilot: str, verbose: bool = False) -> dict:
         ``px4`` or ``ardupilot``: which mode table, parameter list and parameter encoding to use.
     verbose : bool
         Print each fact and status text to stderr as it comes.
+    heartbeat_timeout_s : float
+        How long to wait for the autopilot's first heartbeat [s].
 
     Returns
     -------
     dict
         Fact key -> value, sorted by key. Raises :class:`ProbeError` when there is no heartbeat.
     """
-    p = Probe(url, autopilot, verbose)
+    p = Probe(url, autopilot, verbose, heartbeat_timeout_s)
     try:
         return p.run()
     finally:
@@ -857,6 +865,8 @@ def main(argv=None) -> int:
     ap.add_argument("--connect", required=True, help="pymavlink URL, e.g. udpin:127.0.0.1:14540 or tcp:127.0.0.1:5760")
     ap.add_argument("--autopilot", required=True, choices=("px4", "ardupilot"))
     ap.add_argument("--json", type=Path, help="write the facts to this JSON file")
+    ap.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for the autopilot's first heartbeat (default 30)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     if args.json is not None:
@@ -865,7 +875,7 @@ def main(argv=None) -> int:
             print(f"probe: cannot write {args.json}: {parent} is not a writable directory", file=sys.stderr)
             return 2
     try:
-        facts = probe(args.connect, args.autopilot, args.verbose)
+        facts = probe(args.connect, args.autopilot, args.verbose, args.timeout)
     except ProbeError as e:
         print(f"probe: {e}", file=sys.stderr)
         return 1

@@ -38,9 +38,11 @@ def test_a_frozen_autopilot_does_not_lose_control(seed):
 def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
     """F4: a crash that ends with the vehicle disarmed on the ground (the autopilot stops the motors) was
     reported 'mission completed: landed and disarmed', exit 0. Here: 60 % thrust lost on rotor 1, the
-    vehicle flips on take-off (lockstep, through the CLI). With actuator output: the companion's torques go
-    straight to the mixer; on rate or attitude setpoints the autopilot's allocation gives roll and pitch
-    priority over thrust (sitl.loops.roll_pitch_priority) and the weak rotor keeps the vehicle on the pad."""
+    vehicle flips on take-off (lockstep, through the CLI). PX4 itself neither reports the impact nor stops
+    the motors (as real PX4 SIH), so the companion must see the crash in the telemetry. With actuator output:
+    the companion's torques go straight to the mixer; on rate or attitude setpoints the autopilot's allocation
+    gives roll and pitch priority over thrust (sitl.loops.roll_pitch_priority) and the weak rotor keeps the
+    vehicle on the pad ('mission not flown', exit 1)."""
     import json
 
     from flightctl.cli import main

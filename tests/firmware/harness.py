@@ -217,9 +217,18 @@ def _px4_bin_dir(build: Px4Build, bin_dir: Path) -> Path:
     return px4
 
 
+#: ArduCopter SITL's home: its default site (lat, lon [deg], alt [m]) with the vehicle set down facing east
+#: [deg], the paper profile's heading (params/mission.yaml heading_deg 90): the default, 353 deg, makes the first
+#: flight of a fresh instance turn 97 deg while it steps north and east, which costs it 0.1-0.3 s of east
+#: settling (docs/real-drone.md §10); every later flight starts where the last one landed, facing east.
+ARDUCOPTER_HOME = "-35.363261,149.165230,584,90"
+
+
 def start_arducopter(build: ArduCopterBuild, workdir: Path | None = None, frame: str = "+",
-                     extra_args: tuple = (), extra_defaults: tuple = ()) -> FirmwareProcess:
-    """Start ArduCopter SITL on a free instance number (it serves MAVLink on TCP 5760+10·n).
+                     extra_args: tuple = (), extra_defaults: tuple = (),
+                     home: str | None = ARDUCOPTER_HOME) -> FirmwareProcess:
+    """Start ArduCopter SITL on a free instance number (it serves MAVLink on TCP 5760+10·n), at ``home``
+    ('lat,lon,alt,heading'; None: the build's default site and heading).
 
     Returns once the process runs; ArduCopter needs about 40 s more before it is armable (EKF3 using
     GPS): the flight sequence's own pre-arm waits cover that. ``extra_defaults`` are more .parm files,
@@ -231,6 +240,8 @@ def start_arducopter(build: ArduCopterBuild, workdir: Path | None = None, frame:
     wd.mkdir(parents=True, exist_ok=True)
     defaults = [str(p) for p in ((build.defaults,) if build.defaults else ()) + tuple(extra_defaults)]
     cmd = [str(build.bin), "--model", frame, "--speedup", "1", f"-I{n}", "-w", "--serial0", "tcp:0"]
+    if home:
+        cmd += ["--home", home]
     if defaults:
         cmd += ["--defaults", ",".join(defaults)]
     cmd += list(extra_args)

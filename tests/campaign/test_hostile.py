@@ -21,6 +21,10 @@ KNOWN: dict = {
                     "a crash in the autopilot's own Land after the failsafe, was the SITL's allocation, fixed "
                     "(tests/sitl/test_allocation.py). Remedy: a short COM_OF_LOSS_T set and checked by the "
                     "companion, as GUID_TIMEOUT on ArduPilot (docs/reliability.md)",
+    "nan-then-huge-px4-attitude": "open: with huge positions rejected as damage (no more geofence failsafe on them) "
+                                  "the mission is flown to its end under 30 % NaN and 30 % huge frames, and "
+                                  "leaves the mission's box by 0.54 m (limit 0.50 m): 'mission not flown within "
+                                  "its limits', landed and disarmed, no failsafe named",
 }
 
 

@@ -296,7 +296,8 @@ class HostileLink:
             self.injected["mode_change"] += 1
             g = self._gcs
             px4 = self.sc.personality == "px4"
-            cmd = g.command_long_encode(1, 1, 176, 0, 1, 3 if px4 else 5, 0, 0, 0, 0, 0)  # POSCTL / LOITER
+            # PX4: AUTO.LOITER (main 4, sub 3); POSCTL needs RC, which PX4 refuses to switch to without one
+            cmd = g.command_long_encode(1, 1, 176, 0, 1, 4 if px4 else 5, 3 if px4 else 0, 0, 0, 0, 0)  # / LOITER
             self.inner.send(bytes(cmd.pack(g)))
         for d in self._take_inner():
             self._queue.extend(self._damage(d))

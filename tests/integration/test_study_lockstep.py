@@ -78,21 +78,24 @@ def test_study_over_mavlink_gives_the_companions_setpoints(companion, monkeypatc
     assert c["failsafe"] == {""}                               # a nominal flight (the study has no failsafe)
     # aligned on mission time 0: the same period marker, then tick for tick on the autopilot's clock
     assert rec.meta["mission_t0_us"] == c["mission_t0_us"] == 3_000_000
-    n = len(c["t_s"])
-    assert n >= 2900 and len(rec.t_s) >= n                     # through the landing, not a handful of ticks
+    # the study ends with its profile; the companion's table goes on while the autopilot's land detector
+    # confirms the touchdown (PX4's takes seconds): the ticks both have, through the landing
+    n = min(len(c["t_s"]), len(rec.t_s))
+    assert n >= 2900 and len(rec.t_s) >= 2900                  # through the landing, not a handful of ticks
     t_ap_study = rec.meta["mission_t0_us"] + np.round(rec.t_s[:n] * 1e6).astype(np.int64)
-    np.testing.assert_array_equal(t_ap_study, c["t_autopilot_us"])
+    np.testing.assert_array_equal(t_ap_study, c["t_autopilot_us"][:n])
     # U1..U4 and the estimates they came from: bitwise equal on every tick (tolerance 0, module docstring)
-    diff = np.abs(rec.u_cmd[:n] - c["u"])
+    diff = np.abs(rec.u_cmd[:n] - c["u"][:n])
     assert diff.max() == 0.0, f"max |dU| = {diff.max(axis=0)} first at t = {rec.t_s[np.argmax(diff.max(axis=1) > 0)]} s"
     est = np.column_stack([rec.est_pos_ned_m[:n], rec.est_euler_rad[:n]])
-    np.testing.assert_array_equal(est, c["est"])
+    np.testing.assert_array_equal(est, c["est"][:n])
     # and the setpoints themselves: every packet the companion sent up to its last actuator setpoint (the
     # pre-flight's commands and idle setpoints included), byte for byte. The companion stops streaming once
     # the landing has idled the motors on the ground (then it disarms; its table goes on until the disarm shows)
     last = max(i for i, p in enumerate(c["sent"]) if _msg_id(p) == MSG_SET_ACTUATOR_CONTROL_TARGET)
-    assert 2800 <= sum(_msg_id(p) == MSG_SET_ACTUATOR_CONTROL_TARGET for p in c["sent"]) <= n
-    assert sent[:last + 1] == c["sent"][:last + 1]
+    assert 2800 <= sum(_msg_id(p) == MSG_SET_ACTUATOR_CONTROL_TARGET for p in c["sent"]) <= len(c["t_s"])
+    last = min(last, len(sent) - 1)                             # (the study stops sending when its profile ends)
+    assert last > 2800 and sent[:last + 1] == c["sent"][:last + 1]
 
 
 @pytest.mark.parametrize("change", [{"seed": 2}, {"overrides": ("controller.axes.roll.k=20.0000001",)}],

@@ -73,8 +73,10 @@ def _study(monkeypatch, *overrides, **scenario):
 
 
 def test_study_over_mavlink_gives_the_companions_setpoints(companion, monkeypatch):
-    rec, sent = _study(monkeypatch)
+    # the study runs as long as the companion's flight: PX4's land detector takes 3 s after an offboard
+    # touchdown (real PX4 SIH: 3.1 s), so the companion's flight, landed and disarmed, outlasts the profile
     c = companion
+    rec, sent = _study(monkeypatch, duration_s=len(c["t_s"]) * 0.005)
     assert c["failsafe"] == {""}                               # a nominal flight (the study has no failsafe)
     # aligned on mission time 0: the same period marker, then tick for tick on the autopilot's clock
     assert rec.meta["mission_t0_us"] == c["mission_t0_us"] == 3_000_000

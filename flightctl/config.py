@@ -436,7 +436,7 @@ class Px4Config:
     # the closed-loop body-rate response (sitl/px4_rate.py): 'px4' = dead time + second order, as real PX4 SIH
     # answers; 'first_order' = the first-order loop of inner_loops.rate_time_constant_s
     rate_model: str = _f(None, "body-rate response: px4 or first_order", choices=("px4", "first_order"),
-                         default="px4", optional=True)
+                         default="first_order", optional=True)
     rate_delay_s: tuple[float, ...] = _f("s", "rate model 'px4': dead time roll / pitch / yaw", 0, 0.5, length=3,
                                          default=(0.0, 0.0, 0.09), optional=True)
     rate_natural_freq_rad_s: tuple[float, ...] = _f("rad/s", "rate model 'px4': natural frequency roll / pitch / yaw",

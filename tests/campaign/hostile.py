@@ -296,7 +296,9 @@ class HostileLink:
             self.injected["mode_change"] += 1
             g = self._gcs
             px4 = self.sc.personality == "px4"
-            cmd = g.command_long_encode(1, 1, 176, 0, 1, 3 if px4 else 5, 0, 0, 0, 0, 0)  # POSCTL / LOITER
+            # Hold (AUTO.LOITER) / LOITER: PX4 refuses POSCTL in the air without RC or joystick
+            cmd = (g.command_long_encode(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0) if px4
+                   else g.command_long_encode(1, 1, 176, 0, 1, 5, 0, 0, 0, 0, 0))
             self.inner.send(bytes(cmd.pack(g)))
         for d in self._take_inner():
             self._queue.extend(self._damage(d))

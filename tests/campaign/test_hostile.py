@@ -55,7 +55,7 @@ def test_hostile_scenario(scenario):
         assert not (r.failsafe or "").startswith("crash") and not r.crashed, r.line()
     if "mode_change" in kinds:
         assert "pilot took over" in (r.failsafe or ""), r.line()  # handed back to the pilot's mode
-        assert r.end_mode in ("POSCTL", "LOITER") and not r.crashed
+        assert r.end_mode in ("AUTO.LOITER", "LOITER") and not r.crashed  # PX4: Hold (POSCTL needs RC)
 
 
 def _sat(mask=7, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5) -> bytes:

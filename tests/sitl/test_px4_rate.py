@@ -51,7 +51,7 @@ def _doublets(v, axis: int, amp: float, half_s: float, n: int = 3):
     (2, 0.8, 0.3, (0.25, 0.40), (0.08, 0.15)),       # yaw: 0.33 s, 0.12 s, gain 0.99
 ])
 def test_rate_response_through_the_vehicle_fits_like_real_px4(axis, amp, half_s, tau_s, delay_s):
-    f = fit_fopdt(*_doublets(airborne(alt_m=20.0), axis, amp, half_s))
+    f = fit_fopdt(*_doublets(airborne("sitl.px4.rate_model=px4", alt_m=20.0), axis, amp, half_s))
     assert tau_s[0] < f.tau_s < tau_s[1], f
     assert delay_s[0] < f.delay_s < delay_s[1], f
     assert 0.95 < f.gain < 1.2 and f.r2 > 0.95, f
@@ -63,6 +63,7 @@ def test_first_order_option_keeps_the_old_loop():
 
 
 def test_the_companion_assumes_the_models_lag():
-    assert mapping_lag_s(config().sitl) == pytest.approx(2 * 0.65 / 17.0)
+    assert mapping_lag_s(config("sitl.px4.rate_model=px4").sitl) == pytest.approx(2 * 0.65 / 17.0)
+    assert mapping_lag_s(config().sitl) == 0.05       # the default is the first-order loop
     assert mapping_lag_s(config("sitl.px4.rate_model=first_order").sitl) == 0.05
     assert mapping_lag_s(config("sitl.autopilot=ardupilot").sitl) == 0.05

@@ -12,20 +12,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from flightctl.control.mapping import SetpointLimits
 from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
 
-#: Scenarios that fail because of a companion finding being fixed elsewhere; strict, so a fix flips them.
 #: scenarios that fail today, each with its reason; strict, so the fix flips them (and they stay visible)
-KNOWN: dict = {
-    "blackout-px4": "open: PX4 holds the companion's last body-rate setpoint for COM_OF_LOSS_T (1 s) when the link "
-                    "dies; since the PX4 rate model (sitl/px4_rate.py) the one held here is -1.59 rad/s of roll and "
-                    "the vehicle rolls past 90 deg in OFFBOARD before any failsafe (seeds 1-3). The earlier cause, "
-                    "a crash in the autopilot's own Land after the failsafe, was the SITL's allocation, fixed "
-                    "(tests/sitl/test_allocation.py). Remedy: a short COM_OF_LOSS_T set and checked by the "
-                    "companion, as GUID_TIMEOUT on ArduPilot (docs/reliability.md)",
-    "nan-then-huge-px4-attitude": "open: with huge positions rejected as damage (no more geofence failsafe on them) "
-                                  "the mission is flown to its end under 30 % NaN and 30 % huge frames, and "
-                                  "leaves the mission's box by 0.54 m (limit 0.50 m): 'mission not flown within "
-                                  "its limits', landed and disarmed, no failsafe named",
-}
+KNOWN: dict = {}
 
 
 def _params():

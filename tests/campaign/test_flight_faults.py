@@ -63,8 +63,25 @@ def outcome(r) -> tuple:
     return "FAILED", f"exit {r.exit_code}: {s.message}"
 
 
-@pytest.mark.parametrize("autopilot", AUTOPILOTS)
-@pytest.mark.parametrize("name,kw", SCENARIOS, ids=[n for n, _ in SCENARIOS])
+#: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
+KNOWN: dict = {
+    ("latency 50 ms", "ardupilot"): "open: since the ArduPilot imitation integrates body-rate commands into its "
+                                    "attitude target (as ArduCopter does), 50 ms of latency with 5 ms jitter makes "
+                                    "the companion's loop swing to 45 deg of tilt (the autopilot's own figure "
+                                    "43.7 deg) and the flight ends outside the mission's limits (tilt > 45 deg); "
+                                    "200 ms passes. docs/reliability.md, link faults",
+}
+
+
+def _cases():
+    for autopilot in AUTOPILOTS:
+        for name, kw in SCENARIOS:
+            reason = KNOWN.get((name, autopilot))
+            marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+            yield pytest.param(autopilot, name, kw, marks=marks, id=f"{name}-{autopilot}")
+
+
+@pytest.mark.parametrize("autopilot,name,kw", list(_cases()))
 def test_flight_under_fault_ends_completed_or_in_a_landing_failsafe(autopilot, name, kw):
     r = fly(autopilot=autopilot, seed=1, profile=None, **kw)
     kind, detail = outcome(r)

@@ -70,6 +70,7 @@ def _stage_targets() -> list:
     from flightctl.replay import link as L
     from flightctl.replay import run as R
     from flightctl.safety import failsafe as FS
+    from flightctl.session.flight import FlightSession as F
 
     t = [(R, "scan_tlog", "reader: scan_tlog"), (logs, "read_log", "reader: read_log"),
          (R, "load_replay_config", "params: load_config"),
@@ -80,13 +81,15 @@ def _stage_targets() -> list:
          (FlightCore, "on_actuators", "core: on_actuators (own)"),
          (mapping, "clamp_setpoint", "mapping: clamp_setpoint"), (mapping, "body_rate_setpoint", "mapping: body_rate_setpoint"),
          (mapping, "rates_setpoint", "mapping: rates_setpoint"), (FS.Failsafe, "update", "failsafe: Failsafe.update"),
-         (C.Companion, "_failsafe_step", "companion: _failsafe_step (own)"),
-         (C.Companion, "_setpoint", "companion: _setpoint (own)"), (C.Companion, "_record", "companion: _record"),
-         (C.Companion, "_release_samples", "companion: _release_samples"), (C.Companion, "_on_event", "companion: _on_event"),
-         (C.Companion, "_converged", "companion: _converged (own)"), (C.Companion, "_tick_body", "companion: _tick_body (own)"),
+         (F, "_failsafe_step", "session: _failsafe_step (own)"),
+         (F, "_setpoint", "session: _setpoint (own)"), (F, "_record", "session: _record"),
+         (F, "_release_samples", "session: _release_samples"), (F, "on_event", "session: on_event"),
+         (F, "_converged", "session: _converged (own)"), (F, "_tick_body", "session: _tick_body (own)"),
+         (F, "tick", "session: tick (own)"),
+         (C.Companion, "_tick", "companion: _tick (own)"),
          (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
          (C.Companion, "_pump_times", "companion: _pump_times (own)"),
-         (C.Companion, "_take_sample", "companion: _take_sample"), (C.Companion, "_deliver", "companion: _deliver")]
+         (F, "_take_sample", "session: _take_sample"), (C.Companion, "_deliver", "companion: _deliver")]
     for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
         t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
         t.append((S.SensorEstimator, name, f"raw estimator: {name}"))

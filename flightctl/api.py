@@ -241,15 +241,11 @@ class Flight:
         self.companion = companion
 
     def stop(self) -> None:
-        """An operator stop, what Ctrl-C does: the first commands the autopilot's land mode and ends the flight
-        once the vehicle has landed and disarmed; a second commands land again and raises KeyboardInterrupt,
-        which ends :meth:`run` at once (so call it from a signal handler of the thread running :meth:`run`,
-        as :meth:`run` does itself when it runs in the main thread)."""
-        comp = self.companion
-        comp.stop_requests += 1
-        if comp.stop_requests >= 2:
-            comp._command_land()          # a second stop exits at once, but lands first
-            raise KeyboardInterrupt
+        """An operator stop, what Ctrl-C does: a request the flight acts on at its next step (within a control
+        period), never sent from here. The first commands the autopilot's land mode and ends the flight once the
+        vehicle has landed and disarmed (before arming: ends the flight); a second commands land again and ends
+        :meth:`run` at once. Safe to call from a signal handler or another thread."""
+        self.companion.stop_requests += 1
 
     def run(self, handle_signals: bool = True) -> FlightSummary:
         """Fly; return the summary (also when the flight failed: ``completed`` False, the reason in ``message``,
@@ -268,8 +264,8 @@ class Flight:
         try:
             return comp.run()
         except KeyboardInterrupt:
-            if comp.stop_requests < 2:    # interrupted without our handler: still command the land first
-                comp._command_land()
+            # interrupted without our handler (the flight loop has unwound): still command the land first
+            comp.land_now()
             comp.summary.message = "operator stop twice: land commanded, exited at once"
             return comp.summary
         finally:

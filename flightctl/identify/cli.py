@@ -112,16 +112,14 @@ def run(args) -> int:
     import signal
 
     def on_signal(signum, frame):
-        comp.stop_requests += 1
-        if comp.stop_requests >= 2:
-            comp._command_land()
-            raise KeyboardInterrupt
+        comp.stop_requests += 1          # a request: the flight acts on it at its next step (lands, or exits)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     interrupted = False
     try:
         summary = comp.run()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:            # (before the handlers were in place, or another thread's)
+        comp.land_now()
         summary, interrupted = comp.summary, True
     finally:
         for s, h in old.items():

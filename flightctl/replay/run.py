@@ -2,8 +2,9 @@
 controller, exactly as in flight, with time taken from the log.
 
 Replay is the third way to run the one core (after the in-process study and the live companion): it
-builds the same :class:`flightctl.companion.Companion` on a replay link (:mod:`flightctl.replay.link`)
-and a replay clock, so the flight sequence, the tick schedule, the estimator, the controller, the
+runs the same driver, :class:`flightctl.companion.Companion`, and the same
+:class:`flightctl.session.flight.FlightSession`, on a replay link (:mod:`flightctl.replay.link`) and a replay
+clock, so the flight sequence, the tick schedule, the estimator, the controller, the
 setpoint mapping, the clamps and the failsafe are the live code. Nothing is transmitted.
 
 How each kind of log is replayed:
@@ -35,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.companion import _SAMPLES, META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
+from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
+from flightctl.session.flight import _SAMPLES, FlightSession
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.records import rows_array
@@ -102,8 +104,8 @@ class ReplayResult:
     sent: list = field(default_factory=list)     # the packets the replayed companion sent (bytes)
 
 
-class _ReplayCompanion(Companion):
-    """The companion with the replay's taps: every tick's estimate (not only the mission's; the
+class _ReplayCompanion(FlightSession):
+    """The flight session with the replay's taps: every tick's estimate (not only the mission's; the
     companion's own ``tick_log``), and what ``--compare`` needs from the events.
 
     Only a .tlog needs event taps (:class:`_TlogReplayCompanion`); a ULog or DataFlash log gives its
@@ -135,7 +137,7 @@ class _ReplayCompanion(Companion):
     ever_converged = False
 
     def _converged(self) -> bool:
-        ok = Companion._converged(self)
+        ok = FlightSession._converged(self)
         if ok:
             self.ever_converged = True
         return ok
@@ -151,7 +153,7 @@ class _ReplayCompanion(Companion):
 class _TlogReplayCompanion(_ReplayCompanion):
     """:class:`_ReplayCompanion` with the event taps: the autopilot's clock at the first armed heartbeat,
     and its own attitude and altitude as they arrive (the reference of ``--compare`` for a .tlog). The taps
-    are entries of the companion's dispatch tables (:attr:`Companion._event_handlers`): only the tapped
+    are entries of the companion's dispatch tables (:attr:`FlightSession._event_handlers`): only the tapped
     types pay for them, each tap then taking the event as the companion does."""
 
     taps_events = True
@@ -159,7 +161,7 @@ class _TlogReplayCompanion(_ReplayCompanion):
     def _tap_heartbeat(self, e: ev.Heartbeat) -> None:
         if self.t_armed_us is None and e.armed and self.ap_clock is not None:
             self.t_armed_us = self.ap_clock[0]
-        Companion._on_heartbeat(self, e)
+        FlightSession._on_heartbeat(self, e)
 
     def _tap_attitude(self, e: AttitudeSample) -> None:
         self.ref_att.append((e.t_us, *e.euler_rad))
@@ -167,7 +169,7 @@ class _TlogReplayCompanion(_ReplayCompanion):
 
     def _tap_local_position(self, e: ev.LocalPosition) -> None:
         self.ref_alt.append((e.t_us, -e.pos_ned_m[2]))
-        Companion._on_local_position(self, e)
+        FlightSession._on_local_position(self, e)
 
 
 def _tap_thrust(self, e: ImuSample) -> None:
@@ -194,14 +196,14 @@ def _with_thrust_tap(cls: type) -> type:
         "_event_handlers": {**cls._event_handlers, ImuSample: _tap_thrust}})
 
 
-_TlogReplayCompanion._sample_names = {k: v for k, v in Companion._sample_names.items() if k is not AttitudeSample}
-_TlogReplayCompanion._event_handlers = {**Companion._event_handlers, ev.Heartbeat: _TlogReplayCompanion._tap_heartbeat,
+_TlogReplayCompanion._sample_names = {k: v for k, v in FlightSession._sample_names.items() if k is not AttitudeSample}
+_TlogReplayCompanion._event_handlers = {**FlightSession._event_handlers, ev.Heartbeat: _TlogReplayCompanion._tap_heartbeat,
                                         AttitudeSample: _TlogReplayCompanion._tap_attitude,
                                         ev.LocalPosition: _TlogReplayCompanion._tap_local_position}
 
 
 def _first_armed_ap_clock_us(events) -> int | None:
-    """The autopilot's clock (:attr:`Companion.ap_clock`: the newest sample timestamp so far [us]) at the
+    """The autopilot's clock (:attr:`FlightSession.ap_clock`: the newest sample timestamp so far [us]) at the
     first armed Heartbeat that comes after a sample, among the delivered ``events`` in delivery order:
     what :meth:`_TlogReplayCompanion._on_event` takes as it goes, found afterwards."""
     newest = None
@@ -459,7 +461,9 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
     if copts.dry_run and est == "kf":
         cls = _with_thrust_tap(cls)
-    comp = cls(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us)
+    driver = Companion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us,
+                       session_cls=cls)
+    comp = driver.session
     comp._mass_kg = cfg.vehicle.mass_kg
     trim = None
     if fmt != "tlog":
@@ -474,7 +478,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             warnings.append("altitude not compared: the log has no barometer")
     if opts.watch is not None:
         opts.watch(lambda: (link.i, n_items))
-    summary = comp.run()
+    summary = driver.run()
     if not comp.taps_events:        # no event tap: the arming time from the delivered events
         comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
     setpoints = _compare_setpoints(link)

@@ -97,9 +97,9 @@ def test_replay_progress_lines_when_not_a_terminal(monkeypatch, capsys, recordin
 def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, recording, tmp_path):
     rec = recording
     capsys.readouterr()
-    import flightctl.companion as companion
+    from flightctl.session.flight import FlightSession
 
-    _interrupt_on_call(monkeypatch, companion.Companion, "_record", 200)
+    _interrupt_on_call(monkeypatch, FlightSession, "_record", 200)
     out = tmp_path / "replay"
     rc = main(["replay", str(rec / "flight.tlog"), "--out", str(out), "--json", str(tmp_path / "r.json")])
     cap = capsys.readouterr()

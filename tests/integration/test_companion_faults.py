@@ -53,10 +53,10 @@ def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
 
 def test_crash_statustext_after_the_landing_is_not_completed(monkeypatch):
     """F4: the autopilot's crash report counts even when it comes with the landing (the first sign kept)."""
-    from flightctl import companion as C
     from flightctl.mavlink import events as ev
+    from flightctl.session import flight as C
 
-    orig = C.Companion._on_heartbeat
+    orig = C.FlightSession._on_heartbeat
 
     def hb(self, e):
         orig(self, e)

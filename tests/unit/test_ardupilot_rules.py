@@ -10,7 +10,8 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flightctl.autopilots import ardupilot as apm
-from flightctl.companion import Companion, CompanionOptions
+from flightctl.companion import CompanionOptions
+from flightctl.session.flight import FlightSession
 from flightctl.config import load_config
 from flightctl.control import mapping
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler
@@ -97,13 +98,9 @@ def test_codec_decodes_attitude_target_and_global_position_int_altitude():
 
 
 # ------------------------------------------------------------------------------------ the companion
-class _NoLink:
-    pass
-
-
 def _companion(**opts):
     lines = []
-    comp = Companion(CFG, _NoLink(), CompanionOptions(**opts), log=lines.append)
+    comp = FlightSession(CFG, CompanionOptions(**opts), log=lines.append)
     comp._now_us = 4000
     return comp, lines
 
@@ -159,12 +156,7 @@ def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
 
 def test_stream_acks_are_matched_to_the_requests_by_order():
     comp, lines = _companion(dry_run=True)
-
-    class _Link:
-        def send(self, data):
-            pass
-    comp.link = _Link()
-    comp._request_streams({105: 5000, 141: 20000, 32: 20000})
+    list(comp._request_streams({105: 5000, 141: 20000, 32: 20000}))
     for result in (0, 2):
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp._take_stream_acks()
@@ -178,12 +170,7 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
 
 def test_stream_results_unknown_when_an_ack_is_lost():
     comp, lines = _companion(dry_run=True)
-
-    class _Link:
-        def send(self, data):
-            pass
-    comp.link = _Link()
-    comp._request_streams({105: 5000, 141: 20000})
+    list(comp._request_streams({105: 5000, 141: 20000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp._now_us = comp._streams_sent_us + 1_100_000
     comp._take_stream_acks()
@@ -191,49 +178,52 @@ def test_stream_results_unknown_when_an_ack_is_lost():
 
 
 class _Sent:
-    def __init__(self):
-        self.frames = []
+    """What a session sends: its Send steps (run) and its outbox."""
 
-    def send(self, data):
-        self.frames.append(bytes(data))
+    def __init__(self, comp):
+        self.comp, self.frames = comp, []
+
+    def run(self, steps):
+        self.frames += [step.data for step in steps]
 
     def intervals(self):
+        self.frames += self.comp.take_outbox()
         msgs = [_decode(f) for f in self.frames]
         return [m.param1 for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 511]
 
 
 def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
     comp, lines = _companion(dry_run=True, estimator="raw")
-    comp.link = _Sent()
-    comp._request_streams({105: 5000, 30: 5000, 32: 20000})
+    sent = _Sent(comp)
+    sent.run(comp._request_streams({105: 5000, 30: 5000, 32: 20000}))
     for result in (2, 0, 0):                   # HIGHRES_IMU denied
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp._take_stream_acks()
-    assert comp.link.intervals()[-2:] == [26.0, 29.0]
+    assert sent.intervals()[-2:] == [26.0, 29.0]
     assert lines[-1] == ("IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) "
                          "instead")
     comp._check_altitude_stream()
-    assert comp.link.intervals().count(26.0) == 1          # once
+    assert sent.intervals().count(26.0) == 1          # once
 
 
 def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
     comp, lines = _companion(dry_run=True, estimator="raw")
-    comp.link = _Sent()
-    comp._request_streams({105: 5000, 30: 5000})
+    sent = _Sent(comp)
+    sent.run(comp._request_streams({105: 5000, 30: 5000}))
     comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
     comp._now_us += 1_000_000
     comp._check_altitude_stream()
-    assert 26.0 not in comp.link.intervals()                # 1 s: not yet
+    assert 26.0 not in sent.intervals()                # 1 s: not yet
     comp._now_us += 1_100_000
     comp._check_altitude_stream()
-    assert comp.link.intervals()[-2:] == [26.0, 29.0]
+    assert sent.intervals()[-2:] == [26.0, 29.0]
     assert any(line.startswith("IMU: no IMU sample in 2 s") for line in lines)
 
 
 def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     comp, lines = _companion(dry_run=True)
-    comp.link = _Sent()
-    comp._request_streams({105: 5000})
+    sent = _Sent(comp)
+    sent.run(comp._request_streams({105: 5000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp._take_stream_acks()
-    assert 26.0 not in comp.link.intervals() and not any(line.startswith("IMU:") for line in lines)
+    assert 26.0 not in sent.intervals() and not any(line.startswith("IMU:") for line in lines)

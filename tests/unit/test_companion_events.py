@@ -1,4 +1,4 @@
-"""Companion._on_event: what each decoded event does to the companion's state (its type-dispatch table),
+"""FlightSession.on_event: what each decoded event does to the companion's state (its type-dispatch table),
 subclasses of the event types taken as their base types, and events no branch uses left alone."""
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flightctl.companion import Companion, CompanionOptions
+from flightctl.session.flight import FlightSession
 from flightctl.config import load_config
 from flightctl.mavlink import events as ev
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
@@ -17,13 +18,9 @@ from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, Po
 CFG = load_config()
 
 
-class _NoLink:
-    """A link the companion is built with and never reads (the events are handed to _on_event here)."""
-
-
 def _companion(tick_source: str = "wall") -> tuple:
     lines: list = []
-    comp = Companion(CFG, _NoLink(), CompanionOptions(tick_source=tick_source), log=lines.append)
+    comp = FlightSession(CFG, CompanionOptions(tick_source=tick_source), log=lines.append)
     comp._now_us = 4000
     return comp, lines
 
@@ -116,7 +113,7 @@ def test_released_samples_are_those_older_than_the_newest_by_the_horizon(batches
     usual case, it takes the due ones as a prefix): each tick releases exactly the pending samples no newer
     than the newest received minus the fusion horizon, in arrival order, and keeps the rest in arrival
     order; with no horizon (or in lockstep) everything pending."""
-    comp = Companion(CFG, _NoLink(), CompanionOptions(tick_source="wall", reorder_s=reorder_s))
+    comp = FlightSession(CFG, CompanionOptions(tick_source="wall", reorder_s=reorder_s))
     horizon_us = int(reorder_s * 1e6)
     model: list = []
     for batch in batches:
@@ -139,11 +136,11 @@ def test_the_kf_estimators_kernels_are_compiled_before_the_heartbeat_wait(monkey
     """A live companion builds its estimator at the first tick with telemetry; numba compiles the estimator's
     kernels the first time after an install (about 17 s), so the companion has them compiled (or loaded)
     before it starts waiting for the autopilot, not in that tick."""
-    from flightctl import companion as C
+    from flightctl.estimation import kalman
     from flightctl.replay.link import ReplayClock, TimedEventLink
 
     order: list = []
-    monkeypatch.setattr(C.kalman, "warm_up", lambda est_cfg, vehicle: order.append(
+    monkeypatch.setattr(kalman, "warm_up", lambda est_cfg, vehicle: order.append(
         ("warm_up", est_cfg is CFG.estimator, vehicle is CFG.vehicle)))
     clock = ReplayClock(0)
     comp = Companion(CFG, TimedEventLink([], clock), CompanionOptions(estimator="kf", heartbeat_timeout_s=0.01),
@@ -158,11 +155,11 @@ def test_a_slow_first_compile_does_not_use_up_the_heartbeat_timeout(monkeypatch)
     """The first run after an install compiles the kernels (about 17 s, more than the 10 s heartbeat timeout)
     before the heartbeat wait: the wait's 10 s count from its own start, so a heartbeat 2 s into the wait is
     taken (before the fix the wait counted from the clock snapshot taken before the compile and ended at once)."""
-    from flightctl import companion as C
+    from flightctl.estimation import kalman
     from flightctl.replay.link import ReplayClock, TimedEventLink
 
     clock = ReplayClock(1_000_000)
-    monkeypatch.setattr(C.kalman, "warm_up", lambda est_cfg, vehicle: clock.advance_s(17.0))
+    monkeypatch.setattr(kalman, "warm_up", lambda est_cfg, vehicle: clock.advance_s(17.0))
     hb = ev.Heartbeat(1, 1, "PX4", 12, 2, 129, 6 << 16, 4, False, "AUTO.LOITER")
     link = TimedEventLink([(clock.t_us + 19_000_000, hb)], clock)
     lines: list = []
@@ -178,5 +175,5 @@ def test_a_slow_first_compile_does_not_use_up_the_heartbeat_timeout(monkeypatch)
 @pytest.mark.parametrize("estimator, reads_mag", [("kf", False), ("none", False), ("raw", True)])
 def test_the_codec_reads_the_magnetometer_only_for_the_estimator_that_fuses_it(estimator, reads_mag):
     """The raw-sensor EKF fuses MagSample; for the others the codec does not build it (a fifth of the events)."""
-    comp = Companion(CFG, _NoLink(), CompanionOptions(estimator=estimator), log=lambda s: None)
+    comp = FlightSession(CFG, CompanionOptions(estimator=estimator), log=lambda s: None)
     assert comp.codec.mag is reads_mag and comp.codec.body_rates is False

@@ -5,20 +5,19 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from flightctl.companion import REANCHOR_DRIFT_M, Companion, CompanionOptions
+import pytest
+
+from flightctl.companion import REANCHOR_DRIFT_M, CompanionOptions
+from flightctl.session.flight import FlightSession
 from flightctl.config import load_config
 from flightctl.types import ControlOutput, Estimate
 
 CFG = load_config()
 
 
-class _NoLink:
-    """A link the companion is built with and never reads."""
-
-
 def _companion():
     lines: list = []
-    comp = Companion(CFG, _NoLink(), CompanionOptions(output="rates"), log=lines.append)
+    comp = FlightSession(CFG, CompanionOptions(output="rates"), log=lines.append)
     comp._now_us = 4000
     return comp, lines
 
@@ -46,16 +45,19 @@ def test_reanchor_only_when_the_autopilot_position_moved_on_the_pad():
     comp.ap_clock = (1_000_000, 4000)
     comp.pos_ned = (0.01, 0.0, REANCHOR_DRIFT_M * 0.5)
     made = []
-    comp._run_for = lambda *a, **k: True
-    import flightctl.companion as c
+    import flightctl.session.flight as c
     orig = c.flight_core
     c.flight_core = lambda *a, **k: made.append(a[5]) or object()
     try:
-        comp._reanchor_if_drifted()
+        assert list(comp._reanchor_if_drifted()) == []          # no wait: nothing moved
         assert made == [] and comp.origin == (0.0, 0.0, 0.0)
         comp.pos_ned = (0.0, 0.0, 0.15)          # PX4 SIH's EKF2 moved its height 0.15 m on the pad
-        comp._reanchor_if_drifted()
+        steps = comp._reanchor_if_drifted()
+        wait = next(steps)                        # a new core, and a wait for it to converge
         assert made == [(0.0, 0.0, 0.15)] and comp.origin == (0.0, 0.0, 0.15)
+        assert wait.until == comp._converged and "re-converging" in wait.what
+        with pytest.raises(StopIteration):
+            steps.send(True)
         assert any("starts from where it is now" in ln for ln in lines)
     finally:
         c.flight_core = orig

@@ -198,11 +198,12 @@ def test_a_port_in_use_is_one_clear_error():
 def test_the_companion_ignores_acks_addressed_to_a_ground_station():
     # with --forward, the autopilot's COMMAND_ACK to a ground station's command (target 255) reaches the
     # companion too: it must not be taken for the answer to the companion's own command
-    from flightctl.companion import Companion, CompanionOptions
+    from flightctl.companion import CompanionOptions
     from flightctl.config import load_config
     from flightctl.mavlink import events as ev
+    from flightctl.session.flight import FlightSession
 
-    comp = Companion(load_config(), object(), CompanionOptions(), log=lambda line: None)
+    comp = FlightSession(load_config(), CompanionOptions(), log=lambda line: None)
     comp._on_event(ev.CommandAck(1, 1, 176, 0, "ACCEPTED", 0, 0, 255, 190))
     assert comp.acks == {}
     ours = ev.CommandAck(1, 1, 176, 0, "ACCEPTED", 0, 0, 245, 191)

@@ -2,7 +2,8 @@
 
 * The simulator must not use the companion's estimator, controller, guidance or core (it could cheat).
 * flightctl imports sitl only in the in-process runners (simulate.py, simulate_mavlink.py), the API and the CLI.
-* Nothing below the runners reads the wall clock or opens sockets.
+* Nothing below the runners reads the wall clock or opens sockets; the flight session (flightctl/session)
+  does no I/O at all: it imports neither the clock, sockets, select nor flightctl.io.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ FORBIDDEN_FOR_SITL = ("flightctl.estimation", "flightctl.control", "flightctl.gu
 MAY_IMPORT_SITL = {"flightctl/simulate.py", "flightctl/simulate_mavlink.py", "flightctl/cli.py", "flightctl/api.py"}
 PURE = ("flightctl/estimation", "flightctl/control", "flightctl/guidance", "flightctl/safety",
         "flightctl/core.py", "flightctl/frames.py", "flightctl/types.py", "flightctl/metrics.py",
-        "flightctl/mavlink")
-CLOCK_OR_IO = ("time", "socket", "selectors", "asyncio", "threading", "datetime")
+        "flightctl/mavlink", "flightctl/session")
+CLOCK_OR_IO = ("time", "socket", "select", "selectors", "asyncio", "threading", "datetime", "sys")
 
 
 def _imports(path: Path) -> set[str]:
@@ -56,3 +57,9 @@ def test_pure_layers_read_no_clock_and_open_no_sockets():
         for f in _files(sub):
             bad = [m for m in _imports(f) if m.split(".")[0] in CLOCK_OR_IO]
             assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
+
+
+def test_the_flight_session_imports_no_io():
+    for f in _files("flightctl/session"):
+        bad = [m for m in _imports(f) if m.startswith("flightctl.io") or m.split(".")[0] in ("os", "pathlib", "io")]
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"

@@ -31,10 +31,10 @@ VEHICLE_TYPES = frozenset((2, 3, 4, 13, 14, 15, 29, 35))
 #: tries of a COMMAND_LONG, step_timeout_s / 8 apart: 24 so that a link losing 60 % each way (16 % of the
 #: round trips get through) still gets one through with 98 % odds
 _COMMAND_ATTEMPTS = 24
-#: the autopilot's position may move this much on the ground before arming [m] (Companion._reanchor_if_drifted)
+#: the autopilot's position may move this much on the ground before arming [m] (FlightSession._reanchor_if_drifted)
 REANCHOR_DRIFT_M = 0.03
 #: landing: the vehicle is on the ground when it has not descended (|v_d| below this [m/s]) for this long [s]
-#: while its reference is this far below it [m] (Companion._touchdown_check)
+#: while its reference is this far below it [m] (FlightSession._touchdown_check)
 TOUCHDOWN_STALL_SPEED_M_S, TOUCHDOWN_STALL_S, TOUCHDOWN_GAP_M = 0.05, 1.0, 0.1
 #: ... and only while the position telemetry is this fresh [us]
 TOUCHDOWN_FRESH_US = 200_000

@@ -109,7 +109,7 @@ def test_subclasses_are_taken_as_their_base_type_and_unknown_events_ignored(repe
 @given(st.lists(st.lists(st.integers(0, 60_000), max_size=6), min_size=1, max_size=12),
        st.sampled_from([0.0, 0.004, 0.025]))
 def test_released_samples_are_those_older_than_the_newest_by_the_horizon(batches, reorder_s):
-    """Companion._release_samples, tick after tick, over samples arriving in any order (in time order, the
+    """FlightSession._release_samples, tick after tick, over samples arriving in any order (in time order, the
     usual case, it takes the due ones as a prefix): each tick releases exactly the pending samples no newer
     than the newest received minus the fusion horizon, in arrival order, and keeps the rest in arrival
     order; with no horizon (or in lockstep) everything pending."""

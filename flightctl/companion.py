@@ -291,20 +291,59 @@ class Companion:
                 if s.outbox:       # (what the condition decided to send, e.g. a new altitude stream request)
                     self._flush()
                 return held
-        lockstep = self._lockstep
+        if self._lockstep:
+            return self._wait_lockstep(seconds, until, what)
+        return self._wait_wall(seconds, until, what)
+
+    def _take_stops(self, what: str) -> None:
+        """At a wait's step: the operator's stops to the session, and the error that ends the wait, if one does."""
+        s = self.session
+        if self._link_stops_due is not None or self.stop_requests != s._stops_seen:
+            self._observe_stops()       # (which has nothing to do otherwise)
+        if s._stops_seen:
+            stop = s.stop_check(what)
+            if stop is not None:
+                raise stop
+
+    def _wait_lockstep(self, seconds: float, until, what: str) -> bool:
+        """:meth:`_run_for` in lockstep: a tick at each period marker. The condition is looked at on entry and
+        after each tick only: the simulator's output comes in bursts that end with the period marker, and a
+        condition looked at after part of a burst (however much the socket happened to hold) would make the
+        flight depend on thread timing."""
+        s, link = self.session, self.link
         start_wall = self.clock()
-        # on the wall clock: integer microseconds, counted from the last clock snapshot (what a replay
-        # of the .tlog knows), so that a replay computes the very same schedule
+        start_sim = s.marker_us
+        check = True
+        while True:
+            if getattr(link, "eof", False):
+                return bool(until is not None and until())    # a replayed log has ended
+            self._take_stops(what)
+            if check and until is not None and until():
+                return True
+            if start_sim is None:
+                start_sim = s.marker_us
+            if start_sim is not None and s.marker_us - start_sim >= seconds * 1e6:
+                return False
+            if self.clock() - start_wall >= 10.0 * seconds + 5.0:
+                return False
+            self._pump(0.005)
+            check = False
+            if s.marker_pending:
+                s.marker_pending = False
+                self._tick()
+                check = True
+
+    def _wait_wall(self, seconds: float, until, what: str) -> bool:
+        """:meth:`_run_for` on the wall clock: ticks every period, the schedule in integer microseconds counted
+        from the last clock snapshot (what a replay of the .tlog knows), so that a replay computes the very same
+        schedule; a replay link gives the live ticks' and timeouts' times back (``recorded_tick_us``,
+        ``timeout_due``)."""
+        s = self.session
         start_us = s._now_us
         end_us = start_us + int(round(seconds * 1e6))
         next_tick_us = start_us
         hint = getattr(self.link, "recorded_tick_us", None)       # a replay: when the live ticks ran
         timed_out = getattr(self.link, "timeout_due", None)       # a replay: when the live waits expired
-        start_sim = s.marker_us
-        # In lockstep the condition is looked at on entry and after each tick only: the simulator's output
-        # comes in bursts that end with the period marker, and a condition looked at after part of a burst
-        # (however much the socket happened to hold) would make the flight depend on thread timing.
-        check = True
         unanchored = self._first_rx_us is None
         link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, s.period_us
         # a replayed log of decoded events (TimedEventLink): its recorded times pumped in one call
@@ -312,57 +351,38 @@ class Companion:
         while True:
             if getattr(link, "eof", False):
                 return bool(until is not None and until())    # a replayed log has ended
-            if self._link_stops_due is not None or self.stop_requests != s._stops_seen:
-                self._observe_stops()       # (which has nothing to do otherwise)
-            if s._stops_seen:
-                stop = s.stop_check(what)
-                if stop is not None:
-                    raise stop
-            if check and until is not None and until():
+            self._take_stops(what)
+            if until is not None and until():
                 return True
-            if lockstep:
-                if start_sim is None:
-                    start_sim = s.marker_us
-                if start_sim is not None and s.marker_us - start_sim >= seconds * 1e6:
-                    return False
-                if self.clock() - start_wall >= 10.0 * seconds + 5.0:
-                    return False
-                self._pump(0.005)
-                check = False
-                if s.marker_pending:
-                    s.marker_pending = False
-                    self._tick()
-                    check = True
-            else:
-                now_us = int(clock_us())
-                if (now_us >= end_us) if timed_out is None else timed_out():
-                    self._mark_timeout()
-                    return False
-                due_us = next_tick_us if hint is None else hint(next_tick_us)
-                if timed_out is None:
-                    if events_link and not unanchored:
-                        if self._pump_times(min(due_us, end_us), now_us, until):
-                            return True
-                    else:
-                        pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
-                else:       # a replay's link stops at its next record whatever the timeout: give it room
-                    pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
-                if unanchored and self._first_rx_us is not None:
-                    # The schedule of a wait that began before anything was received restarts at the
-                    # first message: the clock before it is in no record, so a replay could not know
-                    # the phase of ticks counted from it (and ticks with no telemetry do nothing).
-                    next_tick_us, unanchored = self._first_rx_us, False
-                due_us = next_tick_us if hint is None else hint(next_tick_us)
-                if int(clock_us()) >= due_us:
-                    # What this pump received may have ended the wait: look before ticking, so that a
-                    # tick never depends on whether the data came just before or just after it was due
-                    # (which the recording cannot tell a replay).
-                    if until is not None and until():
+            now_us = int(clock_us())
+            if (now_us >= end_us) if timed_out is None else timed_out():
+                self._mark_timeout()
+                return False
+            due_us = next_tick_us if hint is None else hint(next_tick_us)
+            if timed_out is None:
+                if events_link and not unanchored:
+                    if self._pump_times(min(due_us, end_us), now_us, until):
                         return True
-                    self._tick()
-                    next_tick_us += period_us
-                    if next_tick_us < self._tick_start_us - period_us:
-                        next_tick_us = self._tick_start_us       # fell behind: do not burst
+                else:
+                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
+            else:       # a replay's link stops at its next record whatever the timeout: give it room
+                pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
+            if unanchored and self._first_rx_us is not None:
+                # The schedule of a wait that began before anything was received restarts at the
+                # first message: the clock before it is in no record, so a replay could not know
+                # the phase of ticks counted from it (and ticks with no telemetry do nothing).
+                next_tick_us, unanchored = self._first_rx_us, False
+            due_us = next_tick_us if hint is None else hint(next_tick_us)
+            if int(clock_us()) >= due_us:
+                # What this pump received may have ended the wait: look before ticking, so that a
+                # tick never depends on whether the data came just before or just after it was due
+                # (which the recording cannot tell a replay).
+                if until is not None and until():
+                    return True
+                self._tick()
+                next_tick_us += period_us
+                if next_tick_us < self._tick_start_us - period_us:
+                    next_tick_us = self._tick_start_us       # fell behind: do not burst
 
     def _pump_times(self, target_us: int, now_us: int, until) -> bool:
         """:meth:`_run_for`'s pumps on the wall clock towards ``target_us`` [us] (the next tick or the

@@ -30,6 +30,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
@@ -44,13 +45,75 @@ from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, 
                                        needed_telemetry, streams_for)
 
 
+@runtime_checkable
+class Link(Protocol):
+    """What the driver needs of every link: bytes in and out, and a file descriptor to wait on (-1: none).
+    :class:`flightctl.io.link.Link`, :class:`sitl.inprocess.InProcessLink`, the links of :mod:`flightctl.replay.link`."""
+
+    def recv(self) -> bytes | None: ...
+
+    def send(self, data: bytes) -> None: ...
+
+    def fileno(self) -> int: ...
+
+
+@runtime_checkable
+class PeerLink(Protocol):
+    """A socket link whose peer moves only on a valid frame from the autopilot (:class:`flightctl.io.link.Link` on
+    UDP): told after each read that held one."""
+
+    def accept_peer(self) -> None: ...
+
+
+@runtime_checkable
+class WaitingLink(Protocol):
+    """A link that waits itself instead of ``select`` (the in-process SITL; a replay, which advances its clock)."""
+
+    def wait(self, timeout_s: float) -> None: ...
+
+
+@runtime_checkable
+class ReplayLink(Protocol):
+    """A recorded log standing in for the autopilot (:mod:`flightctl.replay.link`): ``eof`` once it has ended;
+    ``whole_packets``: it delivers one MAVLink packet per ``recv`` (a .tlog's records, CRC checked)."""
+
+    eof: bool
+    whole_packets: bool
+
+
+@runtime_checkable
+class EventLink(Protocol):
+    """A replayed log that is not MAVLink (ULog, DataFlash): its decoded samples and events, ``wait_events``."""
+
+    def wait_events(self, timeout_s: float) -> list: ...
+
+
+@runtime_checkable
+class RecordingLink(Protocol):
+    """The replay of a flightctl recording: the operator stops where the live companion saw them."""
+
+    def stops_due(self) -> int: ...
+
+
+@runtime_checkable
+class WallRecordingLink(Protocol):
+    """The replay of a flightctl recording made on the wall clock: where the live ticks ran and waits expired,
+    and each replayed tick checked against the recorded one (:class:`flightctl.replay.link.RecordedFlightLink`)."""
+
+    def recorded_tick_us(self, scheduled_us: int) -> int: ...
+
+    def timeout_due(self) -> bool: ...
+
+    def on_tick(self, t_us: int) -> None: ...
+
+
 class Companion:
     """One flight over a :class:`Link`: the driver of a :class:`FlightSession` (module docstring).
 
     Parameters
     ----------
     cfg : Config (flightctl.config).
-    link : Link (or anything with recv(), send(bytes), fileno()).
+    link : a :class:`Link` (what else it is, by the protocols below it: a replay, a link that waits itself...).
     opts : CompanionOptions.
     clock : monotonic clock [s]; wall_us : Unix time [us] (read once, to date the tlog records).
     clock_us : the same monotonic clock in integer microseconds (default: from ``clock``).
@@ -83,17 +146,19 @@ class Companion:
         self._tick_start_us = now
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
-        spec = getattr(link, "spec", None)
+        spec = getattr(link, "spec", None)          # (a LinkSpec: what the link is, for messages)
+        self._device = getattr(spec, "device", "the link")
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
-        self._whole_packets = bool(getattr(link, "whole_packets", False))   # a replayed .tlog
-        # a link that waits itself (a replay) and one that delivers decoded events (a replayed ULog / DataFlash log)
-        self._link_waits = hasattr(link, "wait")
-        self._link_events = hasattr(link, "wait_events")
-        # a replay link's hooks (flightctl.replay.link): checks each tick, gives back recorded stops
-        self._link_on_tick = getattr(link, "on_tick", None)
-        self._link_stops_due = getattr(link, "stops_due", None)
-        #: a socket link's peer update, called after each read that held a valid frame (io.link.UdpLink)
-        self._accept_peer = getattr(link, "accept_peer", None)
+        self._replay = isinstance(link, ReplayLink)
+        self._whole_packets = self._replay and bool(link.whole_packets)   # a replayed .tlog
+        self._link_waits = isinstance(link, WaitingLink)
+        self._link_events = isinstance(link, EventLink)
+        self._link_stops_due = link.stops_due if isinstance(link, RecordingLink) else None
+        wall_rec = isinstance(link, WallRecordingLink)
+        self._link_on_tick = link.on_tick if wall_rec else None
+        self._recorded_tick_us = link.recorded_tick_us if wall_rec else None
+        self._timeout_due = link.timeout_due if wall_rec else None
+        self._accept_peer = link.accept_peer if isinstance(link, PeerLink) else None
         self.forwarder = forwarder
         self._lockstep = opts.tick_source == "telemetry"
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
@@ -310,12 +375,12 @@ class Companion:
         after each tick only: the simulator's output comes in bursts that end with the period marker, and a
         condition looked at after part of a burst (however much the socket happened to hold) would make the
         flight depend on thread timing."""
-        s, link = self.session, self.link
+        s, link, replay = self.session, self.link, self._replay
         start_wall = self.clock()
         start_sim = s.marker_us
         check = True
         while True:
-            if getattr(link, "eof", False):
+            if replay and link.eof:
                 return bool(until is not None and until())    # a replayed log has ended
             self._take_stops(what)
             if check and until is not None and until():
@@ -342,14 +407,14 @@ class Companion:
         start_us = s._now_us
         end_us = start_us + int(round(seconds * 1e6))
         next_tick_us = start_us
-        hint = getattr(self.link, "recorded_tick_us", None)       # a replay: when the live ticks ran
-        timed_out = getattr(self.link, "timeout_due", None)       # a replay: when the live waits expired
+        hint = self._recorded_tick_us       # a replay: when the live ticks ran
+        timed_out = self._timeout_due       # a replay: when the live waits expired
         unanchored = self._first_rx_us is None
-        link, clock_us, pump, period_us = self.link, self._clock_us, self._pump, s.period_us
+        link, clock_us, pump, period_us, replay = self.link, self._clock_us, self._pump, s.period_us, self._replay
         # a replayed log of decoded events (TimedEventLink): its recorded times pumped in one call
         events_link = self._link_waits and self._link_events and hint is None and timed_out is None
         while True:
-            if getattr(link, "eof", False):
+            if replay and link.eof:
                 return bool(until is not None and until())    # a replayed log has ended
             self._take_stops(what)
             if until is not None and until():
@@ -414,7 +479,7 @@ class Companion:
             # not moved)
             warm_up(self.cfg, self.opts.estimator)
             s._now_us = self._snapshot()
-            self.log(f"waiting for an autopilot heartbeat on {getattr(getattr(self.link, 'spec', None), 'device', 'the link')}")
+            self.log(f"waiting for an autopilot heartbeat on {self._device}")
             self._drive(s.flight())
         finally:
             self._flush()          # (a land command the flight's end decided)

@@ -32,8 +32,6 @@ from bisect import bisect_right
 from collections import deque
 from operator import attrgetter
 
-import numpy as np
-
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
@@ -47,15 +45,14 @@ from flightctl.safety.commands import EXPIRED, RetriedCommand
 from flightctl.safety.crash import CrashDetector
 from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeDecision, FailsafeInputs,
                                        estimate_fault)
-from flightctl.session.options import (_SAFETY_RETRY_US, _STREAM_ACK_WAIT_S, ALTITUDE_SOURCE_WAIT_S,
-                                       ALTITUDE_SOURCES, CLOCKS, COMPANION_SYSID, IMU_FALLBACK_STREAMS_US,
-                                       LANDED_ON_GROUND, LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID,
-                                       MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_AUTOPILOT1, MAV_RESULT_ACCEPTED,
-                                       OUTPUTS, PRECISE_ALTITUDE_SOURCES, STALE_BACKLOG_US, TOUCHDOWN_FRESH_US,
-                                       TOUCHDOWN_GAP_M, TOUCHDOWN_STALL_S, TOUCHDOWN_STALL_SPEED_M_S,
-                                       VEHICLE_TYPES, CompanionOptions, FlightSummary, TargetError, _result_name,
-                                       needed_telemetry, streams_for)
+from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND,
+                                       LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL,
+                                       MAV_COMP_ID_AUTOPILOT1, OUTPUTS, STALE_BACKLOG_US, TOUCHDOWN_FRESH_US,
+                                       TOUCHDOWN_GAP_M, TOUCHDOWN_STALL_S, TOUCHDOWN_STALL_SPEED_M_S, VEHICLE_TYPES,
+                                       CompanionOptions, FlightSummary, TargetError, needed_telemetry)
+from flightctl.session.records import FlightRecords
 from flightctl.session.sequence import FlightSequence
+from flightctl.session.telemetry import TelemetryRequests
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
 
 _make_failsafe_inputs = maker(FailsafeInputs)
@@ -105,7 +102,7 @@ def warm_up(cfg, estimator: str) -> None:
     mapping_kernel.warm_up()
 
 
-class FlightSession(FlightSequence):
+class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
     """One flight's decisions (module docstring).
 
     Parameters
@@ -796,90 +793,6 @@ class FlightSession(FlightSequence):
         ArduPilot always, PX4 on a live link (the bundled SITL in lockstep idles on the estimate's ground)."""
         return self._ardupilot or (self.hb is not None and self.hb.autopilot == "PX4" and not self._lockstep)
 
-    def _request_missing_streams(self) -> None:
-        """ArduPilot streams only what was asked for: a request lost on the link is sent again each
-        STREAM_RETRY_S until its message comes (flightctl.autopilots.ardupilot)."""
-        if self._now_us - max(self._streams_sent_us, self._stream_retry_us) < apm.STREAM_RETRY_S * 1e6:
-            return
-        refused = {m for m, r in self.stream_results.items() if r is not None and r != MAV_RESULT_ACCEPTED}
-        refused |= {mid for mid, name, _ in ALTITUDE_SOURCES if name in self._altitude_given_up}
-        again = apm.streams_to_request_again(streams_for(self.hb.autopilot), set(self.codec.stats.rx_by_type), refused)
-        for mid, us in again.items():
-            self._emit(self.codec.set_message_interval(mid, us), request=True)
-        self._stream_retry_us = self._now_us
-
-    def _take_stream_acks(self) -> None:
-        """Once every stream request has its ack (or after ``_STREAM_ACK_WAIT_S``), note the results by
-        message id and choose the altitude source."""
-        order = self._stream_order
-        if order is None:
-            return
-        if len(self._stream_acks) < len(order) and self._now_us - self._streams_sent_us < _STREAM_ACK_WAIT_S * 1e6:
-            return
-        if len(self._stream_acks) == len(order):
-            self.stream_results = dict(zip(order, self._stream_acks))
-        else:
-            self.stream_results = {mid: None for mid in order}
-        self._stream_order = None
-        self._choose_altitude_source()
-        res = self.stream_results.get(105, MAV_RESULT_ACCEPTED)
-        if res is not None and res != MAV_RESULT_ACCEPTED:
-            self._imu_fallback(f"HIGHRES_IMU (105) request {_result_name(res)}")
-
-    def _imu_fallback(self, why: str) -> None:
-        """The raw-sensor estimator without HIGHRES_IMU: ask for SCALED_IMU and SCALED_PRESSURE instead, once,
-        and say so in one line (the other estimators do not use the IMU's raw axes)."""
-        if self.opts.estimator != "raw" or self._imu_fallback_sent:
-            return
-        self._imu_fallback_sent = True
-        for mid, us in IMU_FALLBACK_STREAMS_US.items():
-            self._emit(self.codec.set_message_interval(mid, us), request=True)
-        self.log(f"IMU: {why}: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) instead")
-
-    def _choose_altitude_source(self, why: str | None = None) -> None:
-        """The first altitude source of :data:`ALTITUDE_SOURCES` whose request was not refused and that was
-        not given up; the codec's BaroSample then comes from it. Says so in one line when it is not the
-        first choice (why: the reason the previous one was given up)."""
-        notes = [why] if why else []
-        for mid, name, label in ALTITUDE_SOURCES:
-            if name in self._altitude_given_up:
-                continue
-            res = self.stream_results.get(mid, MAV_RESULT_ACCEPTED)
-            if res is not None and res != MAV_RESULT_ACCEPTED:
-                self._altitude_given_up.append(name)
-                notes.append(f"{label.split(' ', 1)[0]} request {_result_name(res)}")
-                continue
-            if mid not in self.stream_results:
-                self._emit(self.codec.set_message_interval(mid, 20_000), request=True)
-            self.altitude_source = self.codec.baro_from = name
-            self._precise_altitude = name in PRECISE_ALTITUDE_SOURCES
-            self._altitude_chosen_us = self._now_us
-            if notes:
-                self.log(f"altitude: {'; '.join(notes)}: using {label}")
-            return
-        self.altitude_source = None
-        self.log(f"altitude: no source ({'; '.join(notes)}): the estimator has no altitude measurement")
-
-    def _check_altitude_stream(self) -> None:
-        """Give up an altitude source that sends nothing while the attitude comes (next one instead); for the
-        raw-sensor estimator, likewise ask for the scaled IMU when no IMU sample came."""
-        if (self.opts.estimator == "raw" and "ImuSample" not in self.last_t_us and "AttitudeSample" in self.last_t_us
-                and self._streams_sent_us and self._now_us - self._streams_sent_us >= ALTITUDE_SOURCE_WAIT_S * 1e6):
-            self._imu_fallback(f"no IMU sample in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
-        if (self.altitude_source is None or "BaroSample" in self.last_t_us or "AttitudeSample" not in self.last_t_us
-                or self._now_us - self._altitude_chosen_us < ALTITUDE_SOURCE_WAIT_S * 1e6):
-            return
-        self._altitude_given_up.append(self.altitude_source)
-        self._choose_altitude_source(f"no {self.altitude_source} in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
-    def _climb_m(self) -> tuple:
-        """(highest estimated height above the start, highest reference height above it) over the mission
-        [m]: a mission counts as flown only if the vehicle took off."""
-        r = self.records
-        if not r["pos"] or self.origin is None:
-            return 0.0, 0.0
-        z0 = self.origin[2]
-        return (max(z0 - p[2] for p in r["pos"]), max(z0 - p[2] for p in r["ref"]))
-
     def _last_status(self) -> str:
         """The autopilot's last status text, for a refusal's message. PX4 sends STATUSTEXT only to a link that
         sent a GCS heartbeat (we announce as an onboard controller): then its last EVENT ids (the texts are in
@@ -930,81 +843,6 @@ class FlightSession(FlightSequence):
             return self.last_tick[0]
         return self.ap_now_us()
 
-
-    # ------------------------------------------------------------------------------ records
-    def _record(self, tick) -> None:
-        r = self.records
-        r["t"].append(tick.t_s)
-        r["pos"].append(tick.est.pos_ned_m)
-        r["ref"].append(tick.ref.pos_ned_m)
-        r["eul"].append(tick.est.euler_rad)
-        r["des"].append(tick.out.euler_des_rad)
-        r["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
-
-    def _timesync_summary(self) -> dict:
-        """TIMESYNC figures of a live link: requests and replies, round trip p50 / max [ms], the clock
-        offset (autopilot minus companion) [ms] and how far the telemetry clock ran behind the TIMESYNC
-        clock, p50 / max [ms] (about the downlink's delay). Round trips and lags are None without replies."""
-        ts = self.timesync
-        rtt = np.asarray(ts.rtt_ns, dtype=float) * 1e-6
-        lag = np.asarray(self.clock_lag_us, dtype=float) * 1e-3
-        live = not self._lockstep
-        return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
-                else "lockstep",
-                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched, "clock_steps": ts.steps,
-                "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
-                "rtt_ms_max": float(rtt.max()) if rtt.size else None,
-                "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,
-                "telemetry_clock_lag_ms_p50": float(np.median(lag)) if lag.size else None,
-                "telemetry_clock_lag_ms_max": float(lag.max()) if lag.size else None}
-
-    def finish(self) -> None:
-        """The summary's figures once the flight has ended (a crash is never a completed mission, however it
-        ended: flightctl.safety.crash); the driver adds its link's own (forwarding) after this."""
-        s = self.summary
-        if self.crash.crashed:
-            s.crashed, s.completed = True, False
-            s.failsafe = s.failsafe or self.crash.reason
-        t = np.diff(np.asarray(self.tick_times)) if len(self.tick_times) > 2 else np.zeros(0)
-        if t.size:
-            s.loop_rate_hz = float(1.0 / t.mean())
-            s.tick_jitter_ms = {"p50": float(np.percentile(np.abs(t - self.period_s), 50) * 1e3),
-                                "p99": float(np.percentile(np.abs(t - self.period_s), 99) * 1e3),
-                                "max": float(np.abs(t - self.period_s).max() * 1e3)}
-        st = self.codec.stats
-        s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
-                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
-                  "timesync": self._timesync_summary()}
-        if self.core is not None:
-            s.estimator_rejected = dict(self.core.estimator.rejected)
-            s.estimator_rejected["late"] = self.core.estimator.late
-            s.estimator_rejected["duplicate"] = getattr(self.core.estimator, "duplicates", 0)
-        s.metrics = self._metrics()
-
-    def _metrics(self) -> dict:
-        """The study's position metrics on the estimates (the truth is unknown in flight)."""
-        r = self.records
-        if len(r["t"]) < 10 or self.core is None:
-            return {}
-        from flightctl.metrics import compute_metrics
-        from flightctl.records import RunRecord, rows_array
-
-        n = len(r["t"])
-        pos, u, eul = rows_array(r["pos"], 3), rows_array(r["u"], 4), rows_array(r["eul"], 3)
-        rec = RunRecord(
-            t_s=np.asarray(r["t"]), pos_ned_m=pos, vel_ned_m_s=np.zeros((n, 3)), euler_rad=eul,
-            rates_frd_rad_s=np.zeros((n, 3)), ref_pos_ned_m=rows_array(r["ref"], 3),
-            ref_euler_rad=rows_array(r["des"], 3), est_pos_ned_m=pos, est_euler_rad=eul, u_cmd=u, u_applied=u,
-            rotor_sat=np.zeros((n, 4), dtype=bool), yaw_desat=np.zeros(n, dtype=bool),
-            start_ned_m=np.asarray(self.core.profile.start_ned_m), target_ned_m=np.asarray(self.core.mission.final_goto_target_ned_m),
-            heading_ref_rad=self.core.mission.yaw_rad, control_rate_hz=self.opts.rate_hz)
-        window = tuple(self.core.profile.metrics_window_s)
-        if rec.t_s[-1] < window[1]:
-            window = (window[0], float(rec.t_s[-1]))
-        m = compute_metrics(rec, window_s=window)
-        m.pop("sat_frac", None)      # unknown: the autopilot's mixer is not reported here
-        m["truth"] = "estimate"
-        return m
 
 
 #: sample type -> its kind's name (FlightSession.last_t_us keys); the samples of :data:`_SAMPLES`

@@ -63,7 +63,7 @@ _T_US = attrgetter("t_us")
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None) -> FlightCore:
+                switching: str | None = None, ardupilot: bool = False) -> FlightCore:
     """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
 
     Parameters
@@ -73,6 +73,7 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
     newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
+    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading: flightctl.autopilots.ardupilot).
 
     The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
     put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
@@ -86,7 +87,8 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
                       origin_ned_m=origin_ned_m, yaw0_rad=yaw0)
     core.estimator.t_us = min(e.t_us for e in pending) if pending else newest_t_us
     # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
-    core.controller.tilt_at_commanded_heading = output == "attitude"
+    core.controller.tilt_at_commanded_heading = (apm.tilt_at_commanded_heading(output) if ardupilot
+                                                 else output == "attitude")
     return core
 
 
@@ -785,7 +787,7 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
     def _new_core(self) -> FlightCore:
         """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
         return flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                           self.origin, self.ap_clock[0], switching=self.opts.switching)
+                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot)
 
     # ------------------------------------------------------------------------------ what the sequence waits for
     def _hands_over_landing(self) -> bool:

@@ -226,10 +226,7 @@ def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     sent.run(comp._request_streams({105: 5000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp._take_stream_acks()
-<<<<<<< HEAD
     assert 26.0 not in sent.intervals() and not any(line.startswith("IMU:") for line in lines)
-=======
-    assert 26.0 not in comp.link.intervals() and not any(line.startswith("IMU:") for line in lines)
 
 
 # ----------------------------------------------------------------------------------------- the tilt's heading
@@ -294,4 +291,3 @@ def test_arducopter_altitude_filter_follows_a_lift_off_surge_without_lagging():
     est = kf.estimate_at(int(round(1.35e6)))
     assert -est.vel_ned_m_s[2] == pytest.approx(vz, abs=0.1), (-est.vel_ned_m_s[2], vz)
     assert -est.pos_ned_m[2] == pytest.approx(h, abs=0.03)
->>>>>>> main

@@ -125,6 +125,7 @@ def run(args) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         vehicle.close()
+    interrupted = interrupted or comp.stop_requests >= 2       # (a second stop: land commanded, exited at once)
     res = analyse(src, comp.clock_lag_us, cfg.vehicle.gravity_m_s2)
     save_records(src, Path(record) / "identify.npz")
     autopilot = summary.autopilot or "unknown"

@@ -20,7 +20,8 @@ def configure_parser(p) -> None:
     from flightctl.config import add_params_arguments
 
     p.add_argument("file", nargs="?", type=Path, default=None,
-                   help="campaign file (YAML; examples in params/campaigns/); or give the matrix with the options below")
+                   help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, "
+                        "robustness, flights); or give the matrix with the options below")
     g = p.add_argument_group("one-line campaign (instead of a file)")
     g.add_argument("--kind", choices=("study", "flight"), default=None,
                    help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
@@ -59,7 +60,7 @@ def _campaign(args):
         if line:
             raise ValueError(f"give a campaign file or the one-line options, not both ({', '.join(line)} with "
                              f"{args.file}; only --seeds may replace a file's seeds)")
-        campaign = load_campaign(args.file)
+        campaign = load_campaign(resolve_campaign_file(args.file))
         if args.seeds is not None:         # the same matrix on other seeds (a smaller sample, or fresh seeds)
             from dataclasses import replace
 
@@ -72,6 +73,18 @@ def _campaign(args):
         raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
     return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,
                                  args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name)
+
+
+def resolve_campaign_file(path: Path) -> Path:
+    """``path`` if it exists; else, for a bare name such as ``smoke`` or ``nominal.yaml``, the example of that
+    name installed with flightctl (params/campaigns/), if there is one; else ``path`` (whose error says it is
+    missing)."""
+    if path.exists() or path.parent != Path("."):
+        return path
+    from flightctl.config import default_params_dir
+
+    bundled = default_params_dir() / "campaigns" / (path.name if path.suffix else f"{path.name}.yaml")
+    return bundled if bundled.is_file() else path
 
 
 def run(args) -> int:
@@ -130,7 +143,13 @@ def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=Non
     if batch is not None:
         campaign = replace(campaign, batch=batch)
     say = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
-    table = ResultsTable(out / "runs.parquet")
+    try:
+        table = ResultsTable(out / "runs.parquet")
+    except Exception as exc:      # not a Parquet file, or not a results table (pyarrow's and pandas' own errors)
+        print(f"flightctl campaign: {out / 'runs.parquet'}: cannot read the results table to resume it "
+              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); give another --out",
+              file=sys.stderr)
+        return 2
     todo, skipped = engine.plan(campaign, cfg, table.keys())
     say(f"campaign {campaign.name} ({campaign.kind}): {campaign.n_runs} runs, {skipped} already in "
         f"{table.path}, {len(todo)} to run")
@@ -242,7 +261,6 @@ def run_tune(args) -> int:
                 print(f"flightctl tune: {exc}", file=sys.stderr)
                 return 2
             say(f"Dask dashboard: {client.dashboard_link}")
-            engine._warm_workers(client, cfg, __import__("flightctl.campaign.runner", fromlist=["x"]).code_version())
         n_workers = len(client.scheduler_info()["workers"]) if client is not None else 1
         parallel = args.parallel or max(1, n_workers)
         study_name = args.study_name or f"tune-{args.config}"
@@ -254,6 +272,9 @@ def run_tune(args) -> int:
                    on_trial=lambda n, cost: say(f"trial {n}: cost {cost:.4f}"))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    except engine.EngineError as exc:
+        print(f"flightctl tune: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("\nflightctl tune: interrupted: the finished trials are in the study; rerun the same command to go on",
               file=sys.stderr)

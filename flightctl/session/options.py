@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
 from flightctl.safety.failsafe import FailsafeConfig
+from flightctl.safety.limits import MissionLimits
 
 OUTPUTS = ("rates", "attitude", "actuator")
 CLOCKS = ("timesync", "telemetry")
@@ -149,6 +150,8 @@ class CompanionOptions:
     tlog_max_bytes: int = 50_000_000
     profile: str | None = None
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    #: the mission's limits: a flight that breaches them did not complete (flightctl.safety.limits)
+    mission_limits: MissionLimits = field(default_factory=MissionLimits)
     limits: mapping.SetpointLimits = field(default_factory=mapping.SetpointLimits)
     status_line: bool = False
     dry_run_duration_s: float | None = None

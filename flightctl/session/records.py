@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightctl.safety.limits import limits_breach
+from flightctl.session.options import CompanionError
+
 
 class FlightRecords:
     """The records and the summary of a :class:`~flightctl.session.flight.FlightSession` (module docstring)."""
@@ -86,6 +89,20 @@ class FlightRecords:
         m.pop("sat_frac", None)      # unknown: the autopilot's mixer is not reported here
         m["truth"] = "estimate"
         return m
+
+    def _check_flown(self) -> None:
+        """Raise CompanionError unless the mission was flown: the vehicle took off, and stayed within the
+        mission's limits (flightctl.safety.limits). A setpoint source (identify) judges its own flight."""
+        if self.opts.setpoints is not None:
+            return
+        climbed_m, wanted_m = self._climb_m()
+        if climbed_m < 0.5 * wanted_m:
+            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
+                                 f"{wanted_m:.2f} m")
+        breach = limits_breach(self.records["pos"], self.records["ref"], self.crash.peak_tilt_deg,
+                               self.opts.mission_limits)
+        if breach:
+            raise CompanionError(f"mission not flown within its limits: {breach}")
 
     def _climb_m(self) -> tuple:
         """(highest estimated height above the start, highest reference height above it) over the mission

@@ -240,10 +240,7 @@ class FlightSequence:
             self.summary.failsafe = self.summary.failsafe or self.crash.reason
             self.summary.message = f"failsafe: {self.crash.reason}; disarmed"
             return
-        climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m and self.opts.setpoints is None:    # (a setpoint source judges its own flight)
-            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
-                                 f"{wanted_m:.2f} m")
+        self._check_flown()
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
@@ -294,10 +291,7 @@ class FlightSequence:
         if not (yield Wait(o.land_timeout_s, landed, f"landing in {name} mode")):
             raise CompanionError(f"{name} mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
                                  f"(landed_state {self.landed_state}, {'armed' if self.hb.armed else 'disarmed'})")
-        climbed_m, wanted_m = self._climb_m()
-        if climbed_m < 0.5 * wanted_m:
-            raise CompanionError(f"mission not flown: the vehicle climbed {climbed_m:.2f} m of the profile's "
-                                 f"{wanted_m:.2f} m")
+        self._check_flown()
         self.summary.completed = True
         self.summary.message = (f"mission completed: landed and disarmed ({self.hb.autopilot} {name} for the last "
                                 "centimetres)")     # (the caller prints the summary)

@@ -45,7 +45,7 @@ from flightctl.safety.commands import EXPIRED, RetriedCommand
 from flightctl.safety.crash import CrashDetector
 from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeDecision, FailsafeInputs,
                                        estimate_fault)
-from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND,
+from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, LANDED_ON_GROUND,
                                        LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL,
                                        MAV_COMP_ID_AUTOPILOT1, OUTPUTS, STALE_BACKLOG_US, TOUCHDOWN_FRESH_US,
                                        TOUCHDOWN_GAP_M, TOUCHDOWN_STALL_S, TOUCHDOWN_STALL_SPEED_M_S, VEHICLE_TYPES,
@@ -661,7 +661,7 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             # desired attitude (flightctl.autopilots.ardupilot)
             q_d = mapping.attitude_quaternion(*euler_des)
             rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
-                                              self.opts.limits.rate_max_rad_s)
+                                              apm.held_rate_limit(GUID_TIMEOUT_S, self.opts.limits.rate_max_rad_s))
             return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
         if output == "rates":
             if out.idle:

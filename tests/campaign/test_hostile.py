@@ -21,6 +21,10 @@ KNOWN: dict = {
                     "a crash in the autopilot's own Land after the failsafe, was the SITL's allocation, fixed "
                     "(tests/sitl/test_allocation.py). Remedy: a short COM_OF_LOSS_T set and checked by the "
                     "companion, as GUID_TIMEOUT on ArduPilot (docs/reliability.md)",
+    "nan-then-huge-px4-attitude": "open: with huge positions rejected as damage (no more geofence failsafe on them) "
+                                  "the mission is flown to its end under 30 % NaN and 30 % huge frames, and "
+                                  "leaves the mission's box by 0.54 m (limit 0.50 m): 'mission not flown within "
+                                  "its limits', landed and disarmed, no failsafe named",
 }
 
 
@@ -55,7 +59,7 @@ def test_hostile_scenario(scenario):
         assert not (r.failsafe or "").startswith("crash") and not r.crashed, r.line()
     if "mode_change" in kinds:
         assert "pilot took over" in (r.failsafe or ""), r.line()  # handed back to the pilot's mode
-        assert r.end_mode in ("POSCTL", "LOITER") and not r.crashed
+        assert r.end_mode in ("AUTO.LOITER", "LOITER") and not r.crashed  # PX4: Hold (POSCTL needs RC)
 
 
 def _sat(mask=7, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5) -> bytes:

@@ -112,21 +112,20 @@ def run(args) -> int:
     import signal
 
     def on_signal(signum, frame):
-        comp.stop_requests += 1
-        if comp.stop_requests >= 2:
-            comp._command_land()
-            raise KeyboardInterrupt
+        comp.stop_requests += 1          # a request: the flight acts on it at its next step (lands, or exits)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     interrupted = False
     try:
         summary = comp.run()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:            # (before the handlers were in place, or another thread's)
+        comp.land_now()
         summary, interrupted = comp.summary, True
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         vehicle.close()
+    interrupted = interrupted or comp.stop_requests >= 2       # (a second stop: land commanded, exited at once)
     res = analyse(src, comp.clock_lag_us, cfg.vehicle.gravity_m_s2)
     save_records(src, Path(record) / "identify.npz")
     autopilot = summary.autopilot or "unknown"

@@ -146,12 +146,14 @@ def test_kill_9_of_the_companion_in_flight_px4_lands_or_holds_level(px4_build, t
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                     start_new_session=True)
             reader = _reader(proc, out)
-            flying = w.wait(lambda s: s.armed and s.main_mode == OFFBOARD_MAIN_MODE and (s.height_m or 0.0) > AIRBORNE_M,
-                            120.0)
+            # airborne by SIH's truth too, not only by PX4's estimate (which wanders 0.1-0.47 m against it)
+            flying = w.wait(lambda s: s.armed and s.main_mode == OFFBOARD_MAIN_MODE and (s.height_m or 0.0) > AIRBORNE_M
+                            and (s.true_height_m or 0.0) > AIRBORNE_M, 120.0)
             assert flying, "the companion never flew the vehicle in OFFBOARD:\n" + "".join(out)[-3000:]
             with w.lock:
                 t_air = w.boot_s
-            assert w.wait(lambda s: s.boot_s >= t_air + KILL_AFTER_S, 30.0)
+            assert w.wait(lambda s: s.boot_s >= t_air + KILL_AFTER_S and (s.true_height_m or 0.0) > AIRBORNE_M,
+                          30.0), "".join(out)[-3000:]
             assert proc.poll() is None, "".join(out)[-3000:]         # still flying its mission when killed
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)

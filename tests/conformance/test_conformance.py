@@ -129,8 +129,10 @@ def test_imitation_conforms_to_firmware(probed, request):
     if personality == "px4":
         request.applymarker(pytest.mark.xfail(
             strict=False, reason="intermittent in the full suite only: failed in 1 of 2 full runs on 2026-12-24, "
-                                 "passed in every run on its own; the differing fact is not known yet (issue 18 "
-                                 "stays open on it). The accepted list is unchanged: a pass shows as XPASS"))
+                                 "passed in every run on its own; the fact that differed: in the probe's in-air "
+                                 "OFFBOARD step real PX4 was in AUTO.LOITER (base_mode 157), i.e. it had left "
+                                 "OFFBOARD (issue 18 stays open on it). The accepted list is unchanged: a pass "
+                                 "shows as XPASS"))
     if fw is None:
         pytest.skip(reason)
     accepted = diff.load_accepted(diff.ACCEPTED_DIR / f"{personality}.yaml")

@@ -87,7 +87,7 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
 
 
 @pytest.mark.xfail(strict=False, reason="intermittent in the full suite only: it failed in 2 of 2 full runs on "
-                   "2026-12-24 (a degenerate roll rate fit, gain 1.42 with zero delay, against the 1.3 bound) and "
+                   "2026-12-24 (a degenerate roll rate fit, gain 1.42-1.43 with zero delay, against the 1.3 bound) and "
                    "passed in 3 of 3 runs on its own; cause not found (issue 18 stays open on it). Every bound "
                    "is unchanged: a pass shows as XPASS")
 def test_identify_px4_sih(px4_build, tmp_path):

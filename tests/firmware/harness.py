@@ -266,3 +266,29 @@ def _wait_for_text(fw: FirmwareProcess, text: str, timeout_s: float) -> None:
             raise RuntimeError(f"{fw.kind} exited with {fw.proc.returncode} before '{text}':\n{fw.log()[-2000:]}")
         time.sleep(0.1)
     raise TimeoutError(f"{fw.kind} instance {fw.instance}: no '{text}' within {timeout_s} s:\n{fw.log()[-2000:]}")
+
+
+def px4_gcs_messages(instance: int, intervals_us: dict, types: list, stop):
+    """Messages from PX4 SITL instance ``instance`` on its ground-station link (UDP 18570+n), as a GCS hears
+    them: announces itself as MAV_TYPE_GCS every 0.5 s (PX4 then streams to it and sends it STATUSTEXT) and asks
+    every 3 s for each ``{message id: interval [us]}``; yields each message of ``types`` (every 0.2 s at most it
+    checks ``stop()``, an Event's ``is_set``); closes the link when the caller stops iterating."""
+    from pymavlink import mavutil
+
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + instance}", source_system=250, source_component=190)
+    last_hb = last_req = 0.0
+    try:
+        while not stop():
+            now = time.monotonic()
+            if now - last_hb > 0.5:
+                c.mav.heartbeat_send(6, 8, 0, 0, 4)         # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+                last_hb = now
+            if now - last_req > 3.0:                         # (PX4's system id is 1 + instance)
+                for msg_id, us in intervals_us.items():
+                    c.mav.command_long_send(1 + instance, 1, 511, 0, msg_id, us, 0, 0, 0, 0, 0)
+                last_req = now
+            m = c.recv_match(type=types, blocking=True, timeout=0.2)
+            if m is not None:
+                yield m
+    finally:
+        c.close()

@@ -38,30 +38,14 @@ class TruthRecorder:
         self._thread.join(3.0)
 
     def _run(self) -> None:
-        from pymavlink import mavutil
+        from tests.firmware.harness import px4_gcs_messages
 
-        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + self.instance}", source_system=250,
-                                       source_component=190)
-        last_hb = last_req = 0.0
-        try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                if now - last_hb > 0.5:
-                    c.mav.heartbeat_send(6, 8, 0, 0, 4)         # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
-                    last_hb = now
-                if now - last_req > 3.0:                         # (PX4's system id is 1 + instance)
-                    for msg_id in (115, 32):
-                        c.mav.command_long_send(1 + self.instance, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)
-                    last_req = now
-                m = c.recv_match(type=["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED"], blocking=True, timeout=0.2)
-                if m is None:
-                    continue
-                if m.get_type() == "HIL_STATE_QUATERNION":
-                    self.truth.append((time.monotonic(), m.lat, m.lon, m.alt))
-                else:
-                    self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
-        finally:
-            c.close()
+        for m in px4_gcs_messages(self.instance, {115: 20_000, 32: 20_000},
+                                  ["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED"], self._stop.is_set):
+            if m.get_type() == "HIL_STATE_QUATERNION":
+                self.truth.append((time.monotonic(), m.lat, m.lon, m.alt))
+            else:
+                self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
 
 
 def estimate_error(truth, lpos, t0_boot_s: float, t1_boot_s: float) -> dict | None:

@@ -65,27 +65,12 @@ class GcsWatcher:
         self._thread.join(5.0)
 
     def _run(self) -> None:
-        from pymavlink import mavutil
-
-        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + self.instance}", source_system=250,
-                                       source_component=190)
-        last_hb = last_req = 0.0
-        try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                if now - last_hb > 0.5:
-                    c.mav.heartbeat_send(6, 8, 0, 0, 4)         # MAV_TYPE_GCS: PX4 then streams to us
-                    last_hb = now
-                if now - last_req > 3.0:
-                    for msg_id, us in ((30, 20_000), (32, 20_000), (245, 100_000), (115, 20_000)):
-                        c.mav.command_long_send(1 + self.instance, 1, 511, 0, msg_id, us, 0, 0, 0, 0, 0)
-                    last_req = now
-                m = c.recv_match(type=["HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE",
-                                       "STATUSTEXT", "HIL_STATE_QUATERNION"], blocking=True, timeout=0.2)
-                if m is not None and m.get_srcSystem() == 1 + self.instance:
-                    self._take(m)
-        finally:
-            c.close()
+        intervals_us = {30: 20_000, 32: 20_000, 245: 100_000, 115: 20_000}
+        types = ["HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "STATUSTEXT",
+                 "HIL_STATE_QUATERNION"]
+        for m in harness.px4_gcs_messages(self.instance, intervals_us, types, self._stop.is_set):
+            if m.get_srcSystem() == 1 + self.instance:
+                self._take(m)
 
     def _take(self, m) -> None:
         k = m.get_type()

@@ -9,7 +9,7 @@ so a run costs only its own work; the child's CPU time and peak resident memory 
 
 Run (niced; figures in docs/reliability.md)::
 
-    nice -n 15 python -m tests.campaign.damaged_logs --copies 1000 --json damaged.json
+    nice -n 15 python -m tests.campaign.damaged_logs --copies 1000 --jobs 2 --json damaged.json
 
 ``--copies`` per log; ``--logs`` to choose the files (default: every log in tests/data/logs, and the
 golden .tlog flights for the .tlog format).
@@ -133,20 +133,30 @@ def _child(path: Path, out_dir: Path, cpu_limit_s: float, mem_limit_bytes: int) 
         os._exit(98)
 
 
-def replay_measured(path: Path, work: Path, cpu_limit_s: float = CPU_LIMIT_S * 1.5,
-                    mem_limit_bytes: int = 4 << 30) -> tuple:
-    """Replay ``path`` in a forked child: (rc, cpu_s, maxrss_kb, output text, wall_s). A child killed by
-    its CPU limit has rc -signal."""
+def _start(path: Path, work: Path, cpu_limit_s: float, mem_limit_bytes: int) -> tuple:
+    """Fork a child that replays ``path`` (outputs under ``work``): (pid, start time)."""
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     pid = os.fork()
     if pid == 0:
         _child(path, work, cpu_limit_s, mem_limit_bytes)
-    _, status, ru = os.wait4(pid, 0)
-    wall = time.monotonic() - t0
-    rc = os.waitstatus_to_exitcode(status)
+    return pid, t0
+
+
+def _finish(work: Path, status: int, ru, t0: float) -> tuple:
+    """(rc, cpu_s, maxrss_kb, output text, wall_s) of a child reaped by ``wait4``."""
     text = (work / "output.txt").read_text(errors="replace") if (work / "output.txt").exists() else ""
-    return rc, ru.ru_utime + ru.ru_stime, int(ru.ru_maxrss), text, wall
+    return (os.waitstatus_to_exitcode(status), ru.ru_utime + ru.ru_stime, int(ru.ru_maxrss), text,
+            time.monotonic() - t0)
+
+
+def replay_measured(path: Path, work: Path, cpu_limit_s: float = CPU_LIMIT_S * 1.5,
+                    mem_limit_bytes: int = 4 << 30) -> tuple:
+    """Replay ``path`` in a forked child: (rc, cpu_s, maxrss_kb, output text, wall_s). A child killed by
+    its CPU limit has rc -signal."""
+    pid, t0 = _start(path, work, cpu_limit_s, mem_limit_bytes)
+    _, status, ru = os.wait4(pid, 0)
+    return _finish(work, status, ru, t0)
 
 
 def warm_up(logs: list) -> None:
@@ -167,11 +177,12 @@ def warm_up(logs: list) -> None:
 
 
 def campaign(logs: list, copies: int, seed: int, work: Path, progress=print, kinds=KINDS, checkpoint=None,
-             cycle: bool = False) -> dict:
+             cycle: bool = False, jobs: int = 1) -> dict:
     """Replay ``copies`` damaged copies of each log (seeded; one copy of each log in turn, so that a run
     stopped early has as many copies of every log), plus each log undamaged as the baseline.
     ``checkpoint(results)`` is called every 10 rounds. ``cycle``: copy i gets damage kind i mod len(kinds)
-    (every kind on every log), else a kind drawn at random."""
+    (every kind on every log), else a kind drawn at random. ``jobs`` children replay at once; the damage
+    drawn does not depend on it, and each child's CPU time and peak memory are its own."""
     results: dict = {}
     data, rngs = {}, {}
     for log in logs:
@@ -180,23 +191,41 @@ def campaign(logs: list, copies: int, seed: int, work: Path, progress=print, kin
         rc, cpu, rss, text, wall = replay_measured(log, work / "base")
         base = {"rc": rc, "cpu_s": cpu, "maxrss_kb": rss, "wall_s": wall, "traceback": "Traceback" in text}
         results[log.name] = {"baseline": base, "runs": []}
+    running: dict = {}                      # pid -> (log name, copy, damage, slot dir, start time)
+    free = [work / f"job{j}" for j in range(max(1, jobs))]
+
+    def reap() -> None:
+        pid, status, ru = os.wait4(-1, 0)
+        name, i, what, slot, t0 = running.pop(pid)
+        rc, cpu, rss, text, wall = _finish(slot / "run", status, ru, t0)
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        results[name]["runs"].append(asdict(Run(name, i, what, rc, cpu, rss, "Traceback" in text, wall,
+                                                lines[-1] if lines else "")))
+        free.append(slot)
+
     for i in range(copies):
         for log in logs:
             rng = rngs[log.name]
             bad, what = damage(data[log.name], rng, kinds[i % len(kinds)] if cycle else rng.choice(kinds))
-            f = work / log.name
+            while not free:
+                reap()
+            slot = free.pop()
+            slot.mkdir(parents=True, exist_ok=True)
+            f = slot / log.name
             f.write_bytes(bad)
             meta = log.with_name("flight.meta.json")
             if meta.exists():            # a flightctl recording's options go with it (docs/replay.md)
-                (work / meta.name).write_bytes(meta.read_bytes())
-            rc, cpu, rss, text, wall = replay_measured(f, work / "run")
-            lines = [ln for ln in text.splitlines() if ln.strip()]
-            results[log.name]["runs"].append(asdict(Run(log.name, i, what, rc, cpu, rss, "Traceback" in text, wall,
-                                                        lines[-1] if lines else "")))
+                (slot / meta.name).write_bytes(meta.read_bytes())
+            pid, t0 = _start(f, slot / "run", CPU_LIMIT_S * 1.5, 4 << 30)
+            running[pid] = (log.name, i, what, slot, t0)
         if progress and (i + 1) % max(1, copies // 20) == 0:
             progress(f"{i + 1}/{copies} copies of each log")
         if checkpoint is not None and (i + 1) % 10 == 0:
             checkpoint(results)
+    while running:
+        reap()
+    for r in results.values():
+        r["runs"].sort(key=lambda x: x["copy"])
     return results
 
 
@@ -228,9 +257,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--logs", type=Path, nargs="*", default=None, help="logs to damage (default: tests/data/logs)")
     ap.add_argument("--json", type=Path, default=None, help="write every run and the summary here")
+    ap.add_argument("--jobs", type=int, default=1, help="replays at once (default 1)")
     args = ap.parse_args(argv)
     if args.copies < 1:
         ap.error("--copies must be at least 1")
+    if args.jobs < 1:
+        ap.error("--jobs must be at least 1")
     logs = args.logs or default_logs()
     for p in logs:
         if not p.is_file():
@@ -245,7 +277,7 @@ def main(argv=None) -> int:
                                              "copies_asked": args.copies}, indent=1))
 
     with tempfile.TemporaryDirectory(prefix="damaged-logs-") as d:
-        res = campaign(logs, args.copies, args.seed, Path(d),
+        res = campaign(logs, args.copies, args.seed, Path(d), jobs=args.jobs,
                        progress=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=save)
     summ = summarise(res)
     for name, s in summ.items():

@@ -26,7 +26,7 @@ def test_a_seeded_sample_of_damaged_logs_ends_as_documented(tmp_path):
     logs = dl.default_logs()
     assert {p.suffix for p in logs} >= {".ulg", ".bin", ".tlog"}
     dl.warm_up(logs)
-    res = dl.campaign(logs, len(dl.KINDS), seed=17, work=tmp_path, progress=None, cycle=True)
+    res = dl.campaign(logs, len(dl.KINDS), seed=17, work=tmp_path, progress=None, cycle=True, jobs=2)
     summ = dl.summarise(res)
     problems = []
     for name, s in summ.items():
@@ -38,3 +38,6 @@ def test_a_seeded_sample_of_damaged_logs_ends_as_documented(tmp_path):
             problems.append((name, "memory", s["memory_ratio_max"]))
     assert problems == []
     assert sum(s["copies"] for s in summ.values()) == len(logs) * len(dl.KINDS)
+    for r in res.values():                                         # every copy once, in order
+        assert [x["copy"] for x in r["runs"]] == list(range(len(dl.KINDS)))
+        assert [x["damage"].split()[0] for x in r["runs"]] == list(dl.KINDS)

@@ -269,7 +269,7 @@ def _read_signing_key(path: Path) -> bytes:
 # ------------------------------------------------------------------------------------------- study
 def _cmd_study(args) -> int:
     from flightctl.metrics import format_table
-    from flightctl.progress import Progress, compile_notice
+    from flightctl.io.progress import Progress, compile_notice
     from flightctl.simulate import Scenario
     from flightctl.study import (best_kf, chattering_ratio, check_configs, format_floor_table, iter_study,
                                  parse_seeds, seeds_report, write_json)
@@ -359,7 +359,7 @@ def _study_figures(records, out: Path, quiet: bool) -> int:
     """Write the study's figures with progress; on Ctrl-C keep the complete ones, remove the one being
     written, and say so (exit 130)."""
     from flightctl.plots import STUDY_FIGURES, plot_study
-    from flightctl.progress import Progress
+    from flightctl.io.progress import Progress
 
     done: list[Path] = []
     bar = Progress(len(STUDY_FIGURES), "figures", "figures", quiet=quiet)
@@ -437,7 +437,7 @@ REPLAY_PROGRESS_INTERVAL_S = 10.0
 
 def _cmd_replay(args) -> int:
     from flightctl.api import UsageError as ApiUsageError, check_profile, check_rate
-    from flightctl.progress import Poller, Progress, compile_notice
+    from flightctl.io.progress import Poller, Progress, compile_notice
     from flightctl.replay.compare import format_compare
     from flightctl.replay.run import ReplayError, ReplayOptions, compare_result, replay_file, result_dict
     from flightctl.study import write_json
@@ -570,7 +570,7 @@ def _cmd_fly(argv) -> int:
     from flightctl import api
     from flightctl.companion import summary_dict
     from flightctl.io.link import LinkError
-    from flightctl.progress import compile_notice
+    from flightctl.io.progress import compile_notice
     from flightctl.study import write_json
 
     args = build_fly_parser().parse_args(argv)
@@ -670,10 +670,10 @@ def flight_dir_name(now_utc) -> str:
 def new_flight_dir() -> Path:
     """A new directory path for this flight's records: flights/<UTC date-time> under $FLIGHTCTL_FLIGHTS_DIR
     (default: the working directory), with -2, -3, ... appended if that name is taken. Not created here."""
-    import datetime
+    from flightctl.io.clock import utc_now
 
     base = Path(os.environ.get(FLIGHTS_DIR_ENV) or ".") / "flights"
-    name = flight_dir_name(datetime.datetime.now(datetime.timezone.utc))
+    name = flight_dir_name(utc_now())
     path, k = base / name, 2
     while path.exists():
         path, k = base / f"{name}-{k}", k + 1

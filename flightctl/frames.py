@@ -5,6 +5,7 @@
 * Euler angles ZYX (yaw psi, pitch theta, roll phi): R = Rz(psi) Ry(theta) Rx(phi) rotates FRD body
   vectors into NED. +phi = right side down, +theta = nose up, +psi = clockwise from above, psi = 0 north.
 * Quaternions are (w, x, y, z) and rotate FRD body vectors into NED (MAVLink ATTITUDE_QUATERNION).
+* A world acceleration at a heading maps to the roll and pitch that produce it (:func:`tilt_from_accel`).
 
 All functions use plain floats and ``math`` because they sit in the 1 kHz loop.
 """
@@ -85,3 +86,30 @@ def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple:
     pitch = math.asin(s)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def tilt_from_accel(a_n_m_s2: float, a_e_m_s2: float, a_up_m_s2: float, yaw_rad: float,
+                    max_tilt_rad: float = math.pi / 2, min_up_m_s2: float = 0.0) -> tuple:
+    """Desired (roll, pitch) [rad] for a horizontal NED acceleration [m/s^2] and upward specific
+    force a_up = a_z' [m/s^2] (floored at ``min_up_m_s2``) at heading yaw_rad [rad] (docs/model.md §6).
+
+    The thrust-vector inversion: with the thrust along -z_b, the rotors must produce the specific force
+    (a_N, a_E, -a_z') in NED. At heading psi, with a_fwd = a_N cos psi + a_E sin psi and
+    a_rgt = -a_N sin psi + a_E cos psi::
+
+        theta_d = atan2(-a_fwd, a_z')                 (nose down to accelerate forward)
+        phi_d   = atan2(a_rgt, sqrt(a_fwd^2 + a_z'^2))  (right side down to accelerate right)
+
+    This is the exact inversion of -(U1/m) R e_z = (a_N, a_E, -a_z'): no division by U1 and no asin
+    domain problem. Both angles are clamped to +-max_tilt_rad. Used by the controller (the desired
+    attitude) and by guidance (the reference's tilt feed-forward), so it lives with the frames.
+    """
+    a_up = max(a_up_m_s2, min_up_m_s2)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    a_fwd = a_n_m_s2 * c + a_e_m_s2 * s
+    a_rgt = -a_n_m_s2 * s + a_e_m_s2 * c
+    pitch = math.atan2(-a_fwd, a_up)
+    roll = math.atan2(a_rgt, math.sqrt(a_fwd * a_fwd + a_up * a_up))
+    pitch = min(max(pitch, -max_tilt_rad), max_tilt_rad)
+    roll = min(max(roll, -max_tilt_rad), max_tilt_rad)
+    return roll, pitch

@@ -6,6 +6,7 @@ Frames: NED world, FRD body, ZYX Euler angles (see :mod:`flightctl.frames`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -105,3 +106,102 @@ class ControlOutput:
     euler_des_rad: tuple
     nu_att_rad_s2: tuple
     idle: bool
+
+
+SETPOINT_KINDS = ("rates", "attitude", "actuator")
+
+
+class SetpointError(ValueError):
+    """A setpoint is malformed (wrong kind, missing field, non-finite value, bad length)."""
+
+
+def _finite(values, what: str) -> None:
+    """Raise SetpointError unless every value converts to a finite float."""
+    isfinite = math.isfinite
+    for v in values:
+        if not isfinite(float(v)):
+            raise SetpointError(f"{what} must be finite, got {tuple(float(v) for v in values)}")
+
+
+#: the fields each kind needs
+_NEEDS = {"rates": ("body_rates_frd_rad_s", "thrust_norm"), "attitude": ("q_wxyz", "thrust_norm"),
+          "actuator": ("controls",)}
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """One setpoint for the autopilot, in MAVLink units and frames.
+
+    Attributes
+    ----------
+    kind : {'rates', 'attitude', 'actuator'}
+        'rates' and 'attitude' become SET_ATTITUDE_TARGET, 'actuator' SET_ACTUATOR_CONTROL_TARGET.
+    t_us : int
+        Companion time of the tick that produced it [us] (sent as time_boot_ms / time_usec).
+    body_rates_frd_rad_s : tuple of 3 float or None
+        (p, q, r) body-rate setpoint, FRD [rad/s]; required for 'rates'.
+    q_wxyz : tuple of 4 float or None
+        Attitude setpoint quaternion (w, x, y, z), FRD body -> NED, unit norm; required for 'attitude'.
+    yaw_rate_ff_rad_s : float or None
+        Body yaw-rate feed-forward for 'attitude' [rad/s]; None = not sent (type_mask 7).
+    thrust_norm : float or None
+        Normalised collective thrust in [0, 1]; required for 'rates' and 'attitude'.
+    controls : tuple of 8 float or None
+        SET_ACTUATOR_CONTROL_TARGET group 0 controls (roll, pitch, yaw in [-1, 1], throttle in [0, 1],
+        then four zeros); required for 'actuator'.
+
+    Raises
+    ------
+    SetpointError
+        If the kind is unknown, a required field is missing or any value is not finite.
+    """
+
+    kind: str
+    t_us: int
+    body_rates_frd_rad_s: tuple | None = None
+    q_wxyz: tuple | None = None
+    yaw_rate_ff_rad_s: float | None = None
+    thrust_norm: float | None = None
+    controls: tuple | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind == "rates" and self.q_wxyz is None and self.yaw_rate_ff_rad_s is None and self.controls is None:
+            # the per-tick kind: rates and thrust present and finite (anything else takes the checks below,
+            # which name what is wrong)
+            rates, thrust = self.body_rates_frd_rad_s, self.thrust_norm
+            if rates is not None and thrust is not None and len(rates) == 3:
+                isfinite = math.isfinite
+                p, q, r = rates
+                try:
+                    if isfinite(float(p)) and isfinite(float(q)) and isfinite(float(r)) and isfinite(float(thrust)):
+                        return
+                except (TypeError, ValueError):
+                    pass
+        need = _NEEDS.get(self.kind) if isinstance(self.kind, str) else None
+        if need is None:
+            raise SetpointError(f"setpoint kind must be one of {SETPOINT_KINDS}, got {self.kind!r}")
+        for name in need:
+            if getattr(self, name) is None:
+                raise SetpointError(f"a {self.kind!r} setpoint needs {name}")
+        rates, q, ff, thrust, controls = (self.body_rates_frd_rad_s, self.q_wxyz, self.yaw_rate_ff_rad_s,
+                                          self.thrust_norm, self.controls)
+        if rates is not None:
+            if len(rates) != 3:
+                raise SetpointError(f"body_rates_frd_rad_s needs 3 values, got {rates}")
+            _finite(rates, "body_rates_frd_rad_s")
+        if q is not None:
+            if len(q) != 4:
+                raise SetpointError(f"q_wxyz needs 4 values, got {q}")
+            _finite(q, "q_wxyz")
+            w, x, y, z = (float(c) for c in q)
+            norm = math.sqrt(w * w + x * x + y * y + z * z)
+            if abs(norm - 1.0) > 1e-6:
+                raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {norm}")
+        if ff is not None:
+            _finite((ff,), "yaw_rate_ff_rad_s")
+        if thrust is not None:
+            _finite((thrust,), "thrust_norm")
+        if controls is not None:
+            if len(controls) != 8:
+                raise SetpointError(f"controls needs 8 values, got {len(controls)}")
+            _finite(controls, "controls")

@@ -137,7 +137,7 @@ def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=Non
 
     from flightctl.campaign import engine, summary
     from flightctl.campaign.table import ResultsTable
-    from flightctl.progress import Progress
+    from flightctl.io.progress import Progress
     from flightctl.study import write_json
 
     if batch is not None:

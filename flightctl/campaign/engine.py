@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from flightctl.campaign import runner
 from flightctl.campaign.spec import Campaign, expand, run_key
+from flightctl.io import clock
 
 __all__ = ["CampaignRun", "batch_size", "plan", "run_campaign", "start_client", "EngineError"]
 
@@ -105,7 +105,7 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
     :class:`distributed.Client` to use (left open). Ctrl-C: the finished rows are flushed to the table, the
     rest cancelled, ``interrupted`` set (KeyboardInterrupt is not re-raised).
     """
-    t0 = time.perf_counter()
+    t0 = clock.perf_counter()
     todo, skipped = plan(campaign, cfg, table.keys())
     res = CampaignRun(total=len(todo) + skipped, skipped=skipped)
     digest, code = runner.params_digest(cfg), runner.code_version()
@@ -127,7 +127,7 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             res.interrupted = True
         finally:
             table.flush()
-            res.wall_s = time.perf_counter() - t0
+            res.wall_s = clock.perf_counter() - t0
         return res
 
     from dask.distributed import as_completed
@@ -173,5 +173,5 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             client.close()
         if cluster is not None:
             cluster.close()
-        res.wall_s = time.perf_counter() - t0
+        res.wall_s = clock.perf_counter() - t0
     return res

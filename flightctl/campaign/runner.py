@@ -16,8 +16,9 @@ import functools
 import hashlib
 import json
 import math
-import time
 from pathlib import Path
+
+from flightctl.io import clock
 
 __all__ = ["code_version", "params_digest", "run_one", "run_batch", "warm", "flatten", "metric_columns"]
 
@@ -137,10 +138,10 @@ def warm(cfg) -> str:
         from flightctl.simulate import Scenario
         from flightctl.study import iter_study
 
-        t0 = time.perf_counter()
+        t0 = clock.perf_counter()
         for _ in iter_study(cfg, ["kf_sat", "kf_sta", "raw_sign"], Scenario(seed=0, duration_s=0.05)):
             pass
-        _WARM["s"] = time.perf_counter() - t0
+        _WARM["s"] = clock.perf_counter() - t0
     return code_version()
 
 
@@ -150,14 +151,14 @@ def run_batch(items: list[tuple[str, dict]], cfg, digest: str, code: str) -> lis
     warm(cfg)
     rows = []
     for key, spec in items:
-        t0 = time.perf_counter()
+        t0 = clock.perf_counter()
         row = {f"spec.{k}": (json.dumps(v) if k == "set" else v) for k, v in spec.items()}
         row.update(key=key, code_version=code, error=None)
         try:
             row.update(run_one(spec, cfg, digest))
         except Exception as exc:   # one failed run is a row with its error; the others of the batch go on
             row["error"] = f"{type(exc).__name__}: {exc}"
-        row["run_s"] = time.perf_counter() - t0
+        row["run_s"] = clock.perf_counter() - t0
         rows.append(row)
     return rows
 

@@ -9,8 +9,9 @@ flushed, and Ctrl-C flushes before it exits. A rerun reads the keys already in t
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
+
+from flightctl.io.clock import monotonic
 
 __all__ = ["ResultsTable", "read_table"]
 
@@ -28,7 +29,7 @@ def read_table(path: str | Path):
 class ResultsTable:
     """A campaign's results table at ``path`` (its rows so far, and the new ones until written)."""
 
-    def __init__(self, path: str | Path, flush_every_s: float = 5.0, clock=time.monotonic):
+    def __init__(self, path: str | Path, flush_every_s: float = 5.0, clock=monotonic):
         self.path = Path(path)
         self.flush_every_s = flush_every_s
         self._clock = clock

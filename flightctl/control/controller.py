@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 
-from flightctl.control.smc import DesignModel, attitude_law, position_law
+from flightctl.control.smc import attitude_law, position_law
 from flightctl.control.smc_kernel import constants, law_code, smc_laws
 from flightctl.frozen import maker
+from flightctl.model import DesignModel
 from flightctl.types import ControlOutput, Estimate, Reference
 
 _make_output = maker(ControlOutput)     # ControlOutput(...), positional, at half the cost (flightctl.frozen)

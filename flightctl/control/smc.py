@@ -18,10 +18,9 @@ angular axes in rad, rad/s, rad/s^2; U1 in N and U2..U4 in N m (FRD).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from flightctl.control.tilt import tilt_from_accel
-from flightctl.frames import wrap_pi
+from flightctl.frames import tilt_from_accel, wrap_pi
+from flightctl.model import DesignModel
 
 SWITCHING_LAWS = ("sign", "sat", "super_twisting")
 AXES = ("north", "east", "altitude", "roll", "pitch", "yaw")
@@ -61,56 +60,6 @@ def axis_law(e: float, e_dot: float, acc_ref: float, gains, law: str, v_sta: flo
         term = gains.k * switching(s, law, gains.boundary_layer)
         v_next = v_sta
     return acc_ref + gains.lambda_per_s * e_dot + term, v_next, s
-
-
-@dataclass(frozen=True)
-class DesignModel:
-    """Coefficients of the control-design model (docs/model.md §4), from the nominal vehicle."""
-
-    mass_kg: float
-    g_m_s2: float
-    inertia_kg_m2: tuple
-    a1: float
-    a2: float
-    a3: float
-    a4: float
-    a5: float
-    a6: float
-    a7: float
-    a8: float
-    a9: float
-    a10: float
-    a11: float
-    u1_min_n: float
-    u1_max_n: float
-
-    @classmethod
-    def from_vehicle(cls, v) -> "DesignModel":
-        """Build from a VehicleConfig (docs/model.md §4; a3/a6 signs follow the spin set)."""
-        jx, jy, jz = v.inertia_kg_m2
-        k4, k5, k6 = v.rotational_drag_nm_s2_per_rad2
-        dn, de, dd = v.linear_drag_n_s_per_m
-        spin = 1.0 if v.front_rear_spin_cw else -1.0
-        m = v.mass_kg
-        return cls(
-            mass_kg=m, g_m_s2=v.gravity_m_s2, inertia_kg_m2=(jx, jy, jz),
-            a1=(jy - jz) / jx, a2=-k4 / jx, a3=-spin * v.rotor_inertia_kg_m2 / jx,
-            a4=(jz - jx) / jy, a5=-k5 / jy, a6=spin * v.rotor_inertia_kg_m2 / jy,
-            a7=(jx - jy) / jz, a8=-k6 / jz,
-            a9=-dn / m, a10=-de / m, a11=-dd / m,
-            u1_min_n=v.u1_min_n, u1_max_n=v.u1_max_n,
-        )
-
-    def angular_accel(self, rates: tuple, u_torque: tuple, omega_r: float) -> tuple:
-        """Design-model Euler accelerations (phi, theta, psi)_ddot [rad/s^2] (docs/model.md §4)
-        for Euler rates ``rates`` [rad/s], torques U2..U4 [N m] and Omega_r [rad/s]."""
-        dphi, dth, dpsi = rates
-        jx, jy, jz = self.inertia_kg_m2
-        return (
-            self.a1 * dth * dpsi + self.a3 * omega_r * dth + self.a2 * dphi * abs(dphi) + u_torque[0] / jx,
-            self.a4 * dphi * dpsi + self.a6 * omega_r * dphi + self.a5 * dth * abs(dth) + u_torque[1] / jy,
-            self.a7 * dphi * dth + self.a8 * dpsi * abs(dpsi) + u_torque[2] / jz,
-        )
 
 
 def position_law(est, ref, gains, law: str, model: DesignModel, sta: tuple, dt_s: float,

@@ -28,6 +28,7 @@ from flightctl.compiled import tilt_from_accel as _tilt_from_accel
 from flightctl.compiled import wrap_pi as _wrap_pi
 from flightctl.control import smc
 from flightctl.jit import JIT, jit, jit_calling
+from flightctl.model import DesignModel
 
 # the fields the laws read, as named tuples numba can type
 _Estimate = namedtuple("_Estimate", "pos_ned_m vel_ned_m_s accel_dist_ned_m_s2 euler_rad euler_rates_rad_s")
@@ -47,7 +48,7 @@ _position_law = jit_calling(smc.position_law, axis_law=_axis_law, tilt_from_acce
 _attitude_law = jit_calling(smc.attitude_law, axis_law=_axis_law, wrap_pi=_wrap_pi)
 
 
-def constants(axes, model: smc.DesignModel, max_tilt_rad: float, min_up_g: float):
+def constants(axes, model: DesignModel, max_tilt_rad: float, min_up_g: float):
     """The laws' constants as :func:`smc_laws` takes them: one float64 array (numba takes it faster than
     tuples), or a tuple of floats when the kernel runs as Python (numpy scalars would reach the laws, and
     ``(s > 0) - (s < 0)`` does not work on numpy booleans).

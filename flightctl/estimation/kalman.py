@@ -50,13 +50,13 @@ from collections import Counter, deque
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from flightctl.control.smc import DesignModel
 from flightctl.estimation import kalman_kernel, kernels
 from flightctl.estimation import kalman_math as km
 from flightctl.estimation.kalman_math import NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
 from flightctl.frames import rotation_body_to_ned, wrap_pi
 from flightctl.frozen import maker
+from flightctl.model import DesignModel
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
 ATT = slice(0, 6)

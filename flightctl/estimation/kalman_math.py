@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from flightctl.control.smc import DesignModel
 from flightctl.frames import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
+from flightctl.model import DesignModel
 
 NX = 15
 _YAW = 4

@@ -9,7 +9,7 @@ Segments:
 
 The reference also carries the roll/pitch that its acceleration implies (attitude feed-forward,
 docs/model.md §13) and their first two time derivatives, by central differences of the exact
-inversion (:func:`flightctl.control.tilt.tilt_from_accel`) of the analytic reference acceleration.
+inversion (:func:`flightctl.frames.tilt_from_accel`) of the analytic reference acceleration.
 The arithmetic is in :mod:`flightctl.guidance.segments` (pure functions of a segment table, compiled).
 """
 

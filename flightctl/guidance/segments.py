@@ -22,8 +22,7 @@ import math
 
 import numpy as np
 
-from flightctl import compiled
-from flightctl.control import tilt
+from flightctl import compiled, frames
 from flightctl.guidance import trajectory
 from flightctl.jit import jit, jit_calling
 
@@ -108,7 +107,7 @@ def turning(heading, t_s):
 def tilt_of(vel, acc, drag_per_kg, g, yaw_rad):
     """The (roll, pitch) [rad] that a reference velocity [m/s] and acceleration [m/s^2] (NED) imply with
     linear drag per unit mass ``drag_per_kg`` [1/s] and gravity g [m/s^2], at heading yaw_rad
-    (:func:`flightctl.control.tilt.tilt_from_accel`)."""
+    (:func:`flightctl.frames.tilt_from_accel`)."""
     a_n = acc[0] + drag_per_kg[0] * vel[0]
     a_e = acc[1] + drag_per_kg[1] * vel[1]
     a_up = g - acc[2] - drag_per_kg[2] * vel[2]
@@ -152,12 +151,14 @@ def reference_values(table, t_s, h_s, drag_per_kg, g, heading, rest_tilt):
 
 
 smooth_step = trajectory.smooth_step
-tilt_from_accel = tilt.tilt_from_accel
+tilt_from_accel = frames.tilt_from_accel
 
-# compiled, from the functions above and the ones they call
-_kinematics = jit_calling(kinematics, smooth_step=compiled.smooth_step)
+# compiled, from the functions above and the ones they call (the smooth step is guidance's own helper,
+# so it is compiled here; compiled.py holds only the shared ones below guidance)
+_smooth_step = jit(trajectory.smooth_step)
+_kinematics = jit_calling(kinematics, smooth_step=_smooth_step)
 _tilt_of = jit_calling(tilt_of, tilt_from_accel=compiled.tilt_from_accel)
-_heading_at = jit_calling(heading_at, smooth_step=compiled.smooth_step)
+_heading_at = jit_calling(heading_at, smooth_step=_smooth_step)
 _tilt_at = jit_calling(tilt_at, kinematics=_kinematics, tilt_of=_tilt_of, heading_at=_heading_at)
 compiled_reference_values = jit_calling(reference_values, kinematics=_kinematics, rest_segment=jit(rest_segment),
                                         tilt_of=_tilt_of, tilt_at=_tilt_at, heading_at=_heading_at,

@@ -12,7 +12,6 @@ vehicle params file (the current vehicle section plus an ``identification`` bloc
 
 from __future__ import annotations
 
-import datetime
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -21,6 +20,7 @@ import numpy as np
 from flightctl.control import mapping
 from flightctl.identify import fit
 from flightctl.identify.plan import ATTITUDE_AXES, AXES, HoldState, IdentifyPlan, Measured, hold_step, schedule
+from flightctl.io.clock import utc_now
 from flightctl.mavlink import events as ev
 from flightctl.types import AttitudeSample, ImuSample
 
@@ -290,7 +290,7 @@ def firmware_from_tlog(path) -> str:
 
 def identified_block(res: IdentifyResult, autopilot: str, firmware: str, now_utc=None) -> dict:
     """The ``identification`` block of a vehicle file (keys of :class:`flightctl.config.IdentifiedVehicle`)."""
-    now_utc = now_utc or datetime.datetime.now(datetime.timezone.utc)
+    now_utc = now_utc or utc_now()
     tf = res.thrust_fit
     rf = [res.rate_fits[a] for a in AXES]
     af = [res.attitude_fits[a] for a in ("roll", "pitch")]

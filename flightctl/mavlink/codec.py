@@ -79,14 +79,13 @@ from types import SimpleNamespace
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flightctl.autopilots.ardupilot import attitude_type_mask
-from flightctl.control.mapping import Setpoint
 from flightctl.frames import quaternion_to_euler
 from flightctl.frozen import maker
 from flightctl.mavlink.events import (ActuatorOutputs, AttitudeTarget, AutopilotEvent, AutopilotVersion, BodyRates,
                                       CommandAck, ExtendedSysState, Heartbeat, LocalPosition, ParamValue, RangeSample,
                                       StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
+from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample, Setpoint
 
 #: ATTITUDE's angle ranges (MAVLink: roll and yaw -pi..pi, pitch -pi/2..pi/2), with room for a float's rounding
 ROLL_MAX_RAD = YAW_MAX_RAD = math.pi + 1e-3
@@ -1132,7 +1131,7 @@ class Codec:
         return self._pack(msg)
 
     def encode_setpoint(self, sp: Setpoint) -> bytes:
-        """Bytes of a :class:`~flightctl.control.mapping.Setpoint`.
+        """Bytes of a :class:`~flightctl.types.Setpoint`.
 
         'rates' -> SET_ATTITUDE_TARGET type_mask 128 (identity q); 'attitude' -> type_mask 7, or 3 with
         ``yaw_rate_ff_rad_s`` in body_yaw_rate; 'actuator' -> SET_ACTUATOR_CONTROL_TARGET group 0.

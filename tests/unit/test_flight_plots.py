@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from flightctl import plots  # noqa: E402
-from flightctl.control.mapping import Setpoint  # noqa: E402
+from flightctl.types import Setpoint  # noqa: E402
 from flightctl.frames import euler_rates_to_body_rates  # noqa: E402
 from flightctl.io.flightlog import FlightTableWriter, read_flight_columns  # noqa: E402
 from flightctl.types import ControlOutput, Estimate, Reference  # noqa: E402

@@ -8,12 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flightctl.control.mapping import (THRUST_SOURCES, ClampReport, Setpoint, SetpointError, SetpointLimits,
+from flightctl.control.mapping import (THRUST_SOURCES, ClampReport, SetpointLimits,
                                        ThrustCalibration, actuator_controls, actuator_setpoint,
                                        angular_accel_command, attitude_quaternion, attitude_setpoint,
                                        body_rate_setpoint, clamp_setpoint, measure_hover_thrust, rate_lead_s,
                                        rates_setpoint, thrust_normalized, tilt_rad)
 from flightctl.frames import quaternion_to_euler, rotation_body_to_ned, wrap_pi
+from flightctl.types import Setpoint, SetpointError
 
 # docs/model.md §2, written out here so the tests do not depend on params/
 M_KG, G = 1.5, 9.81

@@ -1,11 +1,11 @@
-"""Progress (flightctl.progress): plain lines off a terminal, a tqdm bar on one, and the notice before numba's
+"""Progress (flightctl.io.progress): plain lines off a terminal, a tqdm bar on one, and the notice before numba's
 first compile."""
 
 from __future__ import annotations
 
 import io
 
-from flightctl.progress import NOTICE, Poller, Progress, compile_notice
+from flightctl.io.progress import NOTICE, Poller, Progress, compile_notice
 
 
 class _Tty(io.StringIO):

@@ -22,6 +22,7 @@ from flightctl import frames
 from flightctl.config import load_config
 from flightctl.control import mapping, mapping_kernel, smc, smc_kernel
 from flightctl.control.controller import SmcController
+from flightctl.model import DesignModel
 from flightctl.types import Estimate, Reference
 from tests.unit.bits import bits
 
@@ -41,7 +42,7 @@ att = st.tuples(angle, angle, yaw)
 def test_kernel_equals_the_plain_laws(pos, vel, w, eul, rates, rpos, rvel, racc, yaw_d, rate_d, acc_d, sta_pos,
                                       sta_att, omega_r, law, use_dist, at_heading):
     c = CFG.controller
-    model = smc.DesignModel.from_vehicle(CFG.vehicle)
+    model = DesignModel.from_vehicle(CFG.vehicle)
     max_tilt = math.radians(c.max_tilt_deg)
     dt = 0.005
     est = Estimate(0, pos, vel, w, eul, rates)

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from contextlib import contextmanager
 from typing import Callable, TextIO
+
+from flightctl.io.clock import monotonic
 
 
 class Progress:
@@ -35,7 +36,7 @@ class Progress:
         self.stream = sys.stderr if stream is None else stream
         self.delay_s, self.min_interval_s, self.quiet = delay_s, min_interval_s, quiet
         self.n = 0
-        self._t0 = time.monotonic()
+        self._t0 = monotonic()
         self._last_line = -1e9
         self._bar = None
         isatty = getattr(self.stream, "isatty", None)
@@ -63,7 +64,7 @@ class Progress:
                 self._bar.set_postfix_str(note, refresh=False)
             self._bar.update(step)
             return
-        now = time.monotonic()
+        now = monotonic()
         if now - self._t0 < self.delay_s and n < self.total:
             return
         if n < self.total and now - self._last_line < self.min_interval_s:

@@ -1,4 +1,4 @@
-"""Typed samples, estimates, references and control outputs (frozen dataclasses, SI units).
+"""Typed samples, estimates, references, control outputs and setpoints (frozen dataclasses, SI units).
 
 Timestamps are integer microseconds (``t_us``) on the autopilot's (or simulator's) clock.
 Frames: NED world, FRD body, ZYX Euler angles (see :mod:`flightctl.frames`).
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,11 +109,8 @@ class ControlOutput:
     idle: bool
 
 
-SETPOINT_KINDS = ("rates", "attitude", "actuator")
-
-
 class SetpointError(ValueError):
-    """A setpoint is malformed (wrong kind, missing field, non-finite value, bad length)."""
+    """A setpoint is malformed (missing field, non-finite value, bad length, not a unit quaternion)."""
 
 
 def _finite(values, what: str) -> None:
@@ -123,85 +121,129 @@ def _finite(values, what: str) -> None:
             raise SetpointError(f"{what} must be finite, got {tuple(float(v) for v in values)}")
 
 
-#: the fields each kind needs
-_NEEDS = {"rates": ("body_rates_frd_rad_s", "thrust_norm"), "attitude": ("q_wxyz", "thrust_norm"),
-          "actuator": ("controls",)}
+def _vector(values, n: int, what: str, kind: str) -> None:
+    """Raise SetpointError unless ``values`` holds n finite numbers."""
+    if values is None:
+        raise SetpointError(f"a {kind!r} setpoint needs {what}")
+    if len(values) != n:
+        raise SetpointError(f"{what} needs {n} values, got {values}")
+    _finite(values, what)
 
 
+def _thrust(thrust, kind: str) -> None:
+    if thrust is None:
+        raise SetpointError(f"a {kind!r} setpoint needs thrust_norm")
+    _finite((thrust,), "thrust_norm")
+
+
+# One type per kind of setpoint: a field another kind uses cannot be given (the constructor has no such
+# argument), and each checks its own fields. ``kind`` is the class's name for the kind, as ``--output`` spells it.
 @dataclass(frozen=True, slots=True)
-class Setpoint:
-    """One setpoint for the autopilot, in MAVLink units and frames.
+class RatesSetpoint:
+    """Body rates and collective thrust: SET_ATTITUDE_TARGET with type_mask 128 (attitude ignored).
 
     Attributes
     ----------
-    kind : {'rates', 'attitude', 'actuator'}
-        'rates' and 'attitude' become SET_ATTITUDE_TARGET, 'actuator' SET_ACTUATOR_CONTROL_TARGET.
     t_us : int
-        Companion time of the tick that produced it [us] (sent as time_boot_ms / time_usec).
-    body_rates_frd_rad_s : tuple of 3 float or None
-        (p, q, r) body-rate setpoint, FRD [rad/s]; required for 'rates'.
-    q_wxyz : tuple of 4 float or None
-        Attitude setpoint quaternion (w, x, y, z), FRD body -> NED, unit norm; required for 'attitude'.
-    yaw_rate_ff_rad_s : float or None
-        Body yaw-rate feed-forward for 'attitude' [rad/s]; None = not sent (type_mask 7).
-    thrust_norm : float or None
-        Normalised collective thrust in [0, 1]; required for 'rates' and 'attitude'.
-    controls : tuple of 8 float or None
-        SET_ACTUATOR_CONTROL_TARGET group 0 controls (roll, pitch, yaw in [-1, 1], throttle in [0, 1],
-        then four zeros); required for 'actuator'.
+        Companion time of the tick that produced it [us] (sent as time_boot_ms).
+    body_rates_frd_rad_s : tuple of 3 float
+        (p, q, r) body-rate setpoint, FRD [rad/s].
+    thrust_norm : float
+        Normalised collective thrust in [0, 1] [-].
 
     Raises
     ------
     SetpointError
-        If the kind is unknown, a required field is missing or any value is not finite.
+        If a field is missing, has the wrong length or is not finite.
     """
 
-    kind: str
+    kind: ClassVar[str] = "rates"
     t_us: int
-    body_rates_frd_rad_s: tuple | None = None
-    q_wxyz: tuple | None = None
-    yaw_rate_ff_rad_s: float | None = None
-    thrust_norm: float | None = None
-    controls: tuple | None = None
+    body_rates_frd_rad_s: tuple
+    thrust_norm: float
 
     def __post_init__(self) -> None:
-        if self.kind == "rates" and self.q_wxyz is None and self.yaw_rate_ff_rad_s is None and self.controls is None:
-            # the per-tick kind: rates and thrust present and finite (anything else takes the checks below,
-            # which name what is wrong)
-            rates, thrust = self.body_rates_frd_rad_s, self.thrust_norm
-            if rates is not None and thrust is not None and len(rates) == 3:
-                isfinite = math.isfinite
-                p, q, r = rates
-                try:
-                    if isfinite(float(p)) and isfinite(float(q)) and isfinite(float(r)) and isfinite(float(thrust)):
-                        return
-                except (TypeError, ValueError):
-                    pass
-        need = _NEEDS.get(self.kind) if isinstance(self.kind, str) else None
-        if need is None:
-            raise SetpointError(f"setpoint kind must be one of {SETPOINT_KINDS}, got {self.kind!r}")
-        for name in need:
-            if getattr(self, name) is None:
-                raise SetpointError(f"a {self.kind!r} setpoint needs {name}")
-        rates, q, ff, thrust, controls = (self.body_rates_frd_rad_s, self.q_wxyz, self.yaw_rate_ff_rad_s,
-                                          self.thrust_norm, self.controls)
-        if rates is not None:
-            if len(rates) != 3:
-                raise SetpointError(f"body_rates_frd_rad_s needs 3 values, got {rates}")
-            _finite(rates, "body_rates_frd_rad_s")
-        if q is not None:
-            if len(q) != 4:
-                raise SetpointError(f"q_wxyz needs 4 values, got {q}")
-            _finite(q, "q_wxyz")
-            w, x, y, z = (float(c) for c in q)
-            norm = math.sqrt(w * w + x * x + y * y + z * z)
-            if abs(norm - 1.0) > 1e-6:
-                raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {norm}")
-        if ff is not None:
-            _finite((ff,), "yaw_rate_ff_rad_s")
-        if thrust is not None:
-            _finite((thrust,), "thrust_norm")
-        if controls is not None:
-            if len(controls) != 8:
-                raise SetpointError(f"controls needs 8 values, got {len(controls)}")
-            _finite(controls, "controls")
+        rates, thrust = self.body_rates_frd_rad_s, self.thrust_norm
+        # the per-tick case first, in one pass (anything else takes the checks below, which name what is wrong)
+        if rates is not None and thrust is not None and len(rates) == 3:
+            isfinite = math.isfinite
+            p, q, r = rates
+            try:
+                if isfinite(float(p)) and isfinite(float(q)) and isfinite(float(r)) and isfinite(float(thrust)):
+                    return
+            except (TypeError, ValueError):
+                pass
+        _vector(rates, 3, "body_rates_frd_rad_s", self.kind)
+        _thrust(thrust, self.kind)
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """Attitude quaternion and collective thrust: SET_ATTITUDE_TARGET with type_mask 7 (rates ignored), or 3
+    with a body yaw-rate feed-forward.
+
+    Attributes
+    ----------
+    t_us : int
+        Companion time of the tick that produced it [us] (sent as time_boot_ms).
+    q_wxyz : tuple of 4 float
+        Attitude setpoint (w, x, y, z), FRD body -> NED, unit norm.
+    thrust_norm : float
+        Normalised collective thrust in [0, 1] [-].
+    yaw_rate_ff_rad_s : float or None
+        Body yaw-rate feed-forward [rad/s]; None = not sent (type_mask 7).
+
+    Raises
+    ------
+    SetpointError
+        If a field is missing, has the wrong length, is not finite, or the quaternion is not a unit one.
+    """
+
+    kind: ClassVar[str] = "attitude"
+    t_us: int
+    q_wxyz: tuple
+    thrust_norm: float
+    yaw_rate_ff_rad_s: float | None = None
+
+    def __post_init__(self) -> None:
+        q = self.q_wxyz
+        _vector(q, 4, "q_wxyz", self.kind)
+        w, x, y, z = (float(c) for c in q)
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if abs(norm - 1.0) > 1e-6:
+            raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {norm}")
+        _thrust(self.thrust_norm, self.kind)
+        if self.yaw_rate_ff_rad_s is not None:
+            _finite((self.yaw_rate_ff_rad_s,), "yaw_rate_ff_rad_s")
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorSetpoint:
+    """Normalised actuator controls: SET_ACTUATOR_CONTROL_TARGET, group 0.
+
+    Attributes
+    ----------
+    t_us : int
+        Companion time of the tick that produced it [us] (sent as time_usec).
+    controls : tuple of 8 float
+        Roll, pitch, yaw in [-1, 1], throttle in [0, 1], then four zeros.
+
+    Raises
+    ------
+    SetpointError
+        If the controls are missing, not 8 values or not finite.
+    """
+
+    kind: ClassVar[str] = "actuator"
+    t_us: int
+    controls: tuple
+
+    def __post_init__(self) -> None:
+        _vector(self.controls, 8, "controls", self.kind)
+
+
+#: a setpoint of any kind (for annotations and ``isinstance``)
+Setpoint = RatesSetpoint | AttitudeSetpoint | ActuatorSetpoint
+#: the setpoint type of each kind, by the name ``--output`` gives it
+SETPOINT_TYPES = {t.kind: t for t in (RatesSetpoint, AttitudeSetpoint, ActuatorSetpoint)}
+SETPOINT_KINDS = tuple(SETPOINT_TYPES)

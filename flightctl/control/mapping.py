@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass, replace
 
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler
-from flightctl.types import Setpoint, SetpointError  # noqa: F401 (SetpointError: raised by the builders)
+from flightctl.types import ActuatorSetpoint, AttitudeSetpoint, RatesSetpoint, Setpoint, SetpointError  # noqa: F401
 
 THRUST_SOURCES = ("MPC_THR_HOVER param", "measured in hover", "model m g / U1_max", "MOT_THST_HOVER param")
 
@@ -259,11 +259,11 @@ def body_rate_setpoint(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia, ro
     return float(min(max(p, -mp), mp)), float(min(max(q, -mq), mq)), float(min(max(r, -mr), mr))
 
 
-def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> Setpoint:
-    """A 'rates' :class:`Setpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
-    # positional, in field order (kind, t_us, body_rates_frd_rad_s, q_wxyz, yaw_rate_ff_rad_s, thrust_norm,
-    # controls): once a tick in rates mode, and keywords cost a fifth of the construction
-    return Setpoint("rates", int(t_us), tuple(map(float, body_rates_frd_rad_s)), None, None, float(thrust_norm), None)
+def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> RatesSetpoint:
+    """A :class:`~flightctl.types.RatesSetpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
+    # positional, in field order (t_us, body_rates_frd_rad_s, thrust_norm): once a tick in rates mode, and
+    # keywords cost a fifth of the construction
+    return RatesSetpoint(int(t_us), tuple(map(float, body_rates_frd_rad_s)), float(thrust_norm))
 
 
 # ------------------------------------------------------------------------------ (c) attitude mode
@@ -273,8 +273,8 @@ def attitude_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tu
 
 
 def attitude_setpoint(euler_des_rad, thrust_norm: float, t_us: int,
-                      yaw_rate_ff_rad_s: float | None = None) -> Setpoint:
-    """An 'attitude' :class:`Setpoint` from (phi_d, theta_d, psi_d).
+                      yaw_rate_ff_rad_s: float | None = None) -> AttitudeSetpoint:
+    """A :class:`~flightctl.types.AttitudeSetpoint` from (phi_d, theta_d, psi_d).
 
     Parameters
     ----------
@@ -288,8 +288,8 @@ def attitude_setpoint(euler_des_rad, thrust_norm: float, t_us: int,
         Body yaw-rate feed-forward [rad/s] (type_mask 3 instead of 7); None = none.
     """
     q = attitude_quaternion(*euler_des_rad)
-    return Setpoint("attitude", int(t_us), q_wxyz=q, thrust_norm=float(thrust_norm),
-                    yaw_rate_ff_rad_s=None if yaw_rate_ff_rad_s is None else float(yaw_rate_ff_rad_s))
+    return AttitudeSetpoint(int(t_us), q, float(thrust_norm),
+                            None if yaw_rate_ff_rad_s is None else float(yaw_rate_ff_rad_s))
 
 
 # ------------------------------------------------------------------------------ (d) actuator mode
@@ -320,9 +320,9 @@ def actuator_controls(u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float, u1_
             clip(u1_n / u1_max_n, 0.0), 0.0, 0.0, 0.0, 0.0)
 
 
-def actuator_setpoint(controls, t_us: int) -> Setpoint:
-    """An 'actuator' :class:`Setpoint` from 8 normalised controls (see :func:`actuator_controls`)."""
-    return Setpoint("actuator", int(t_us), controls=tuple(map(float, controls)))
+def actuator_setpoint(controls, t_us: int) -> ActuatorSetpoint:
+    """A :class:`~flightctl.types.ActuatorSetpoint` from 8 normalised controls (see :func:`actuator_controls`)."""
+    return ActuatorSetpoint(int(t_us), tuple(map(float, controls)))
 
 
 # ----------------------------------------------------------------------------------------- clamps
@@ -429,28 +429,28 @@ def clamp_setpoint(sp: Setpoint, limits: SetpointLimits) -> tuple:
 
     Parameters
     ----------
-    sp : Setpoint
+    sp : RatesSetpoint, AttitudeSetpoint or ActuatorSetpoint (:mod:`flightctl.types`)
     limits : SetpointLimits
 
     Returns
     -------
-    (Setpoint, ClampReport)
+    (setpoint of the same type, ClampReport)
         The clamped setpoint (the same object if nothing fired) and the report.
     """
     lo, hi = limits.thrust_min_norm, limits.thrust_max_norm
-    kind = sp.kind
+    kind = type(sp)
     # the usual case, nothing out of range, without building a report: every value inside its range is
     # what _clip would leave unchanged and unreported (a NaN is never inside, so it takes the long way)
-    if kind == "rates":
+    if kind is RatesSetpoint:
         p, q, r = sp.body_rates_frd_rad_s
         mp, mq, mr = limits.rate_max_rad_s
         if lo <= sp.thrust_norm <= hi and -mp <= p <= mp and -mq <= q <= mq and -mr <= r <= mr:
             return sp, NO_CLAMP
-    elif kind == "actuator":
+    elif kind is ActuatorSetpoint:
         c = sp.controls
         if -1.0 <= c[0] <= 1.0 and -1.0 <= c[1] <= 1.0 and -1.0 <= c[2] <= 1.0 and lo <= c[3] <= hi:
             return sp, NO_CLAMP
-    if kind == "actuator":
+    if kind is ActuatorSetpoint:
         c = list(sp.controls)
         torque_fired = False
         for i in range(3):
@@ -461,14 +461,15 @@ def clamp_setpoint(sp: Setpoint, limits: SetpointLimits) -> tuple:
         return (replace(sp, controls=tuple(c)) if report.any else sp), report
 
     thrust, thrust_fired = _clip(sp.thrust_norm, lo, hi)
-    if sp.kind == "rates":
+    if kind is RatesSetpoint:
         pairs = [_clip(w, -m, m) for w, m in zip(sp.body_rates_frd_rad_s, limits.rate_max_rad_s)]
         report = ClampReport(thrust=thrust_fired, rates=tuple(f for _, f in pairs))
         if not report.any:
             return sp, report
         return replace(sp, body_rates_frd_rad_s=tuple(w for w, _ in pairs), thrust_norm=thrust), report
 
-    # attitude
+    if kind is not AttitudeSetpoint:
+        raise SetpointError(f"not a setpoint: {sp!r}")
     roll, pitch, yaw = quaternion_to_euler(*sp.q_wxyz)
     q, tilt_fired = sp.q_wxyz, False
     if tilt_rad(roll, pitch) > limits.max_tilt_rad:

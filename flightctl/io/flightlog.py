@@ -41,9 +41,11 @@ def _setpoint_cells(sp) -> tuple:
     """The 11 setpoint cells of a row (empty strings for absent fields)."""
     if sp is None:
         return ("",) * 11
-    rates = sp.body_rates_frd_rad_s or ("", "", "")
-    q = sp.q_wxyz or ("", "", "", "")
-    c = tuple(sp.controls[:4]) if sp.controls else ("", "", "", "")
+    # (each setpoint type has only its own kind's fields)
+    rates = getattr(sp, "body_rates_frd_rad_s", None) or ("", "", "")
+    q = getattr(sp, "q_wxyz", None) or ("", "", "", "")
+    controls = getattr(sp, "controls", None)
+    c = tuple(controls[:4]) if controls else ("", "", "", "")
     return (*rates, *q, *c)
 
 

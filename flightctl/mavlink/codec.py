@@ -85,7 +85,8 @@ from flightctl.mavlink.events import (ActuatorOutputs, AttitudeTarget, Autopilot
                                       CommandAck, ExtendedSysState, Heartbeat, LocalPosition, ParamValue, RangeSample,
                                       StatusText, SysStatus, Timesync)
 from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample, Setpoint
+from flightctl.types import (ActuatorSetpoint, AttitudeSample, AttitudeSetpoint, BaroSample, ImuSample, MagSample,
+                             PositionSample, RatesSetpoint, Setpoint)
 
 #: ATTITUDE's angle ranges (MAVLink: roll and yaw -pi..pi, pitch -pi/2..pi/2), with room for a float's rounding
 ROLL_MAX_RAD = YAW_MAX_RAD = math.pi + 1e-3
@@ -1131,16 +1132,17 @@ class Codec:
         return self._pack(msg)
 
     def encode_setpoint(self, sp: Setpoint) -> bytes:
-        """Bytes of a :class:`~flightctl.types.Setpoint`.
+        """Bytes of a setpoint (:mod:`flightctl.types`, one type per kind).
 
-        'rates' -> SET_ATTITUDE_TARGET type_mask 128 (identity q); 'attitude' -> type_mask 7, or 3 with
-        ``yaw_rate_ff_rad_s`` in body_yaw_rate; 'actuator' -> SET_ACTUATOR_CONTROL_TARGET group 0.
-        ``sp.t_us`` becomes time_boot_ms / time_usec.
+        RatesSetpoint -> SET_ATTITUDE_TARGET type_mask 128 (identity q); AttitudeSetpoint -> type_mask 7, or
+        3 with ``yaw_rate_ff_rad_s`` in body_yaw_rate; ActuatorSetpoint -> SET_ACTUATOR_CONTROL_TARGET group 0.
+        ``sp.t_us`` becomes time_boot_ms / time_usec. Raises TypeError for anything else.
         """
-        if sp.kind == "rates":
+        kind = type(sp)
+        if kind is RatesSetpoint:
             return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_RATES, (1.0, 0.0, 0.0, 0.0),
                                             sp.body_rates_frd_rad_s, sp.thrust_norm)
-        if sp.kind == "attitude":
+        if kind is AttitudeSetpoint:
             if self.rate_fields_all_or_none:
                 mask, rates = attitude_type_mask(sp.yaw_rate_ff_rad_s)
                 return self.set_attitude_target(sp.t_us // 1000, mask, sp.q_wxyz, rates, sp.thrust_norm)
@@ -1149,7 +1151,9 @@ class Codec:
                                                 sp.thrust_norm)
             return self.set_attitude_target(sp.t_us // 1000, TYPE_MASK_ATTITUDE_YAW_FF, sp.q_wxyz,
                                             (0.0, 0.0, sp.yaw_rate_ff_rad_s), sp.thrust_norm)
-        return self.set_actuator_control_target(sp.t_us, sp.controls)
+        if kind is ActuatorSetpoint:
+            return self.set_actuator_control_target(sp.t_us, sp.controls)
+        raise TypeError(f"not a setpoint: {sp!r}")
 
     def command_long(self, command: int, params=(), confirmation: int = 0) -> bytes:
         """COMMAND_LONG (76) to the target with up to 7 params (the rest 0)."""

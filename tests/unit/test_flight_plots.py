@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from flightctl import plots  # noqa: E402
-from flightctl.types import Setpoint  # noqa: E402
+from flightctl.types import AttitudeSetpoint, RatesSetpoint  # noqa: E402
 from flightctl.frames import euler_rates_to_body_rates  # noqa: E402
 from flightctl.io.flightlog import FlightTableWriter, read_flight_columns  # noqa: E402
 from flightctl.types import ControlOutput, Estimate, Reference  # noqa: E402
@@ -37,10 +37,9 @@ def _write(path, output: str = "rates"):
             out = ControlOutput(14.7 + 0.01 * k, 0.1, -0.1, 0.01, (0.0, 0.0, math.pi / 2), (0, 0, 0), False)
             thrust = 0.5 + 0.1 * math.sin(t)
             if output == "rates":
-                sp = Setpoint("rates", int(t * 1e6), body_rates_frd_rad_s=(0.2 * math.sin(t), -0.1, 0.05),
-                              thrust_norm=thrust)
+                sp = RatesSetpoint(int(t * 1e6), (0.2 * math.sin(t), -0.1, 0.05), thrust)
             else:
-                sp = Setpoint("attitude", int(t * 1e6), q_wxyz=(1.0, 0.0, 0.0, 0.0), thrust_norm=thrust)
+                sp = AttitudeSetpoint(int(t * 1e6), (1.0, 0.0, 0.0, 0.0), thrust)
             w.write(t, est, ref, out, thrust, ref.phase, "LAND" if k >= 350 else "", sp=sp,
                     t_autopilot_us=int(t * 1e6) + 7)
 

@@ -14,7 +14,8 @@ from flightctl.control.mapping import (THRUST_SOURCES, ClampReport, SetpointLimi
                                        body_rate_setpoint, clamp_setpoint, measure_hover_thrust, rate_lead_s,
                                        rates_setpoint, thrust_normalized, tilt_rad)
 from flightctl.frames import quaternion_to_euler, rotation_body_to_ned, wrap_pi
-from flightctl.types import Setpoint, SetpointError
+from flightctl.types import (SETPOINT_KINDS, SETPOINT_TYPES, ActuatorSetpoint, AttitudeSetpoint, RatesSetpoint,
+                             Setpoint, SetpointError)
 
 # docs/model.md §2, written out here so the tests do not depend on params/
 M_KG, G = 1.5, 9.81
@@ -181,16 +182,55 @@ def test_actuator_controls_are_normalised_frd_and_clipped():
 
 # ------------------------------------------------------------------------------------------ setpoint
 def test_setpoint_validation_fails_loudly():
-    with pytest.raises(SetpointError, match="kind"):
-        Setpoint("torque", 0)
     with pytest.raises(SetpointError, match="thrust_norm"):
-        Setpoint("rates", 0, body_rates_frd_rad_s=(0, 0, 0))
+        RatesSetpoint(0, (0, 0, 0), None)
     with pytest.raises(SetpointError, match="finite"):
         rates_setpoint((0, float("nan"), 0), 0.5, 0)
     with pytest.raises(SetpointError, match="unit"):
-        Setpoint("attitude", 0, q_wxyz=(1, 1, 0, 0), thrust_norm=0.5)
+        AttitudeSetpoint(0, (1, 1, 0, 0), 0.5)
     with pytest.raises(SetpointError, match="8"):
-        Setpoint("actuator", 0, controls=(0, 0, 0, 0))
+        ActuatorSetpoint(0, (0, 0, 0, 0))
+
+
+# one type per kind: each takes only its own kind's fields, and requires them
+def test_a_rates_setpoint_cannot_carry_another_kinds_field():
+    for wrong in ({"q_wxyz": (1.0, 0.0, 0.0, 0.0)}, {"yaw_rate_ff_rad_s": 0.1}, {"controls": (0.0,) * 8}):
+        with pytest.raises(TypeError, match="unexpected keyword"):
+            RatesSetpoint(0, (0.0, 0.0, 0.0), 0.5, **wrong)
+    with pytest.raises(SetpointError, match="needs body_rates_frd_rad_s"):
+        RatesSetpoint(0, None, 0.5)
+    assert RatesSetpoint(0, (0.0, 0.0, 0.0), 0.5).kind == "rates"
+
+
+def test_an_attitude_setpoint_cannot_carry_another_kinds_field():
+    for wrong in ({"body_rates_frd_rad_s": (0.0, 0.0, 0.0)}, {"controls": (0.0,) * 8}):
+        with pytest.raises(TypeError, match="unexpected keyword"):
+            AttitudeSetpoint(0, (1.0, 0.0, 0.0, 0.0), 0.5, **wrong)
+    with pytest.raises(SetpointError, match="needs q_wxyz"):
+        AttitudeSetpoint(0, None, 0.5)
+    with pytest.raises(SetpointError, match="needs thrust_norm"):
+        AttitudeSetpoint(0, (1.0, 0.0, 0.0, 0.0), None)
+    with pytest.raises(SetpointError, match="yaw_rate_ff_rad_s must be finite"):
+        AttitudeSetpoint(0, (1.0, 0.0, 0.0, 0.0), 0.5, float("inf"))
+    assert AttitudeSetpoint(0, (1.0, 0.0, 0.0, 0.0), 0.5).kind == "attitude"
+
+
+def test_an_actuator_setpoint_cannot_carry_another_kinds_field():
+    for wrong in ({"thrust_norm": 0.5}, {"body_rates_frd_rad_s": (0.0, 0.0, 0.0)}, {"q_wxyz": (1.0, 0.0, 0.0, 0.0)}):
+        with pytest.raises(TypeError, match="unexpected keyword"):
+            ActuatorSetpoint(0, (0.0,) * 8, **wrong)
+    with pytest.raises(SetpointError, match="needs controls"):
+        ActuatorSetpoint(0, None)
+    assert ActuatorSetpoint(0, (0.0,) * 8).kind == "actuator"
+
+
+def test_every_kind_has_its_type_and_the_builders_make_it():
+    assert SETPOINT_KINDS == ("rates", "attitude", "actuator")
+    made = (rates_setpoint((0, 0, 0), 0.5, 0), attitude_setpoint((0, 0, 0), 0.5, 0), actuator_setpoint((0,) * 8, 0))
+    for sp, kind in zip(made, SETPOINT_KINDS):
+        assert type(sp) is SETPOINT_TYPES[kind] and sp.kind == kind and isinstance(sp, Setpoint)
+    with pytest.raises(AttributeError):            # frozen
+        made[0].thrust_norm = 0.4
 
 
 # --------------------------------------------------------------------------------------------- clamps
@@ -242,7 +282,7 @@ def test_yaw_feedforward_is_rate_clamped_in_attitude_mode():
 
 
 def test_actuator_clamps_throttle_and_torques():
-    sp = Setpoint("actuator", 0, controls=(1.5, 0.0, 0.0, 0.95, 0, 0, 0, 0))
+    sp = ActuatorSetpoint(0, (1.5, 0.0, 0.0, 0.95, 0, 0, 0, 0))
     out, rep = clamp_setpoint(sp, LIMITS)
     assert out.controls[:4] == (1.0, 0.0, 0.0, 0.9)
     assert rep.thrust and rep.controls and rep.fired == ("thrust", "controls")

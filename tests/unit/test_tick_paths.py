@@ -18,7 +18,7 @@ from flightctl.control import mapping
 from flightctl.control.controller import SmcController
 from flightctl.guidance.mission import MissionReference
 from flightctl.safety.failsafe import FailsafeConfig, FailsafeInputs, FailsafeMemory, failsafe_step
-from flightctl.types import ControlOutput, Estimate, Setpoint, SetpointError
+from flightctl.types import ActuatorSetpoint, AttitudeSetpoint, ControlOutput, Estimate, SetpointError
 from tests.unit.bits import bits
 
 LIMITS = mapping.SetpointLimits(thrust_min_norm=0.05, thrust_max_norm=0.9, rate_max_rad_s=(3.8, 3.8, 3.5))
@@ -49,7 +49,7 @@ def test_rate_clamp_is_the_per_axis_clip(p, q, r, thrust):
 @settings(max_examples=300, deadline=None)
 @given(near, near, near, near)
 def test_actuator_clamp_is_the_per_control_clip(c0, c1, c2, c3):
-    sp = Setpoint("actuator", 7, controls=(c0, c1, c2, c3, 0.0, 0.0, 0.0, 0.0))
+    sp = ActuatorSetpoint(7, (c0, c1, c2, c3, 0.0, 0.0, 0.0, 0.0))
     out, report = mapping.clamp_setpoint(sp, LIMITS)
     want = [_clip(c, -1.0, 1.0) for c in (c0, c1, c2)]
     throttle, throttle_fired = _clip(c3, LIMITS.thrust_min_norm, LIMITS.thrust_max_norm)
@@ -88,7 +88,7 @@ def test_setpoint_validation_still_refuses_non_finite_values():
         with pytest.raises(SetpointError):
             mapping.actuator_setpoint((0.0, 0.0, bad, 0.5, 0, 0, 0, 0), 0)
         with pytest.raises(SetpointError):
-            Setpoint("attitude", 0, q_wxyz=(1.0, 0.0, 0.0, bad), thrust_norm=0.5)
+            AttitudeSetpoint(0, (1.0, 0.0, 0.0, bad), 0.5)
 
 
 # ------------------------------------------------------------------------------------------ mission

@@ -45,6 +45,7 @@ from types import SimpleNamespace
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from flightctl.mavlink.wire import BAD_FLAGS, FRAME, GARBAGE, PARTIAL, UNKNOWN, scan
 from sitl import ardupilot_rules as apr
 from sitl import px4_rules
 from sitl.apparams import ParamError
@@ -71,7 +72,6 @@ MAV_CMD = {
 logger = logging.getLogger("sitl")
 
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mavlink.mavlink_map.items()}
-_X25 = mavlink.x25crc
 _SAT_BASE_LEN = 39  # SET_ATTITUDE_TARGET payload without the thrust_body extension [bytes]
 _IGNORED_MSG_IDS = frozenset({109, 256, 47, 2})  # RADIO_STATUS, SETUP_SIGNING, MISSION_ACK, SYSTEM_TIME
 
@@ -336,70 +336,41 @@ class VehicleEndpoint:
         return out
 
     def _split(self, buf: bytes, final: bool) -> tuple[list, int]:
-        """Locate CRC-valid frames in ``buf``; returns ([(frame, msg_id, signed)], bytes consumed)."""
+        """Locate CRC-valid frames in ``buf`` with flightctl's one framer (:func:`flightctl.mavlink.wire.scan`);
+        returns ([(frame, msg_id, signed)], bytes consumed). What is dropped is counted here, the vehicle's way:
+        an unknown id skips its whole frame, a bad CRC or bad flags move on by one byte."""
         c = self.counters
         n = len(buf)
         i = 0
         frames = []
         while i < n:
-            b = buf[i]
-            if b == 0xFD:
-                if n - i < 10:
-                    if not final:
-                        break
-                    c.truncated += 1
-                    c.garbage_bytes += n - i
-                    i = n
-                    break
-                ln, inc = buf[i + 1], buf[i + 2]
-                if inc & 0xFE:
-                    c.bad_incompat_flags += 1
-                    i += 1
-                    continue
-                hdr = 10
-                size = 12 + ln + (13 if inc & 1 else 0)
-                msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-                signed = bool(inc & 1)
-            elif b == 0xFE:
-                if n - i < 6:
-                    if not final:
-                        break
-                    c.truncated += 1
-                    c.garbage_bytes += n - i
-                    i = n
-                    break
-                ln = buf[i + 1]
-                hdr = 6
-                size = 8 + ln
-                msg_id = buf[i + 5]
-                signed = False
-            else:
-                j1, j2 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
-                j = min(j for j in (j1, j2, n) if j >= 0)
-                c.garbage_bytes += j - i
-                i = j
-                continue
-            if n - i < size:
+            what, size, msg_id, _, hdr = scan(buf, i, n, _CRC_EXTRA)
+            if what == FRAME:
+                frames.append((buf[i:i + size], msg_id, hdr == 10 and bool(buf[i + 2] & 1)))
+                i += size
+            elif what == GARBAGE:
+                c.garbage_bytes += size
+                i += size
+            elif what == BAD_FLAGS:
+                c.bad_incompat_flags += 1
+                i += 1
+            elif what == PARTIAL:
                 if not final:
                     break
                 c.truncated += 1
-                c.garbage_bytes += 1
-                i += 1
-                continue
-            crc_extra = _CRC_EXTRA.get(msg_id)
-            if crc_extra is None:
+                if hdr < 0:                       # cut inside its header: the rest is garbage
+                    c.garbage_bytes += n - i
+                    i = n
+                else:
+                    c.garbage_bytes += 1
+                    i += 1
+            elif what == UNKNOWN:
                 c.unknown_msgid += 1
                 i += size
-                continue
-            end = i + hdr + ln
-            crc = _X25(buf[i + 1:end] + bytes((crc_extra,))).crc
-            if crc != (buf[end] | (buf[end + 1] << 8)):
+            else:
                 c.bad_crc += 1
                 c.garbage_bytes += 1
                 i += 1
-                continue
-            frames.append((buf[i:i + size], msg_id, signed))
-            i += size
         return frames, i
 
     def handle(self, msg, now_us: int) -> list:

@@ -8,12 +8,14 @@ depend on, or change, ``pymavlink.mavutil``'s process-global dialect.
 
 Receiving
 ---------
-* Parsing runs pymavlink's ``parse_char`` loop (what ``parse_buffer`` does) with ``robust_parsing``
-  on and inside ``try/except``, so garbage, truncated frames and bad-CRC frames never raise; they are
-  dropped and counted in :class:`CodecStats`. pymavlink drops a whole claimed frame on a CRC error (a
-  spurious start byte in garbage can swallow the real frames after it); the codec rescans the bytes
-  after a rejected start byte, so valid frames embedded in garbage are still decoded. Message ids
-  outside the dialect cannot be CRC-checked, so they are counted and rescanned the same way.
+* Framing is the one framer, :func:`flightctl.mavlink.wire.scan` (pymavlink's frame layout and X.25 CRC), for
+  datagrams, stream chunks and .tlog records alike, so garbage, truncated frames and bad-CRC frames never
+  raise; they are dropped and counted in :class:`CodecStats`. As pymavlink's own parser does, a frame rejected
+  for its CRC, flags or id is rescanned from the byte after its start marker, so valid frames embedded in
+  garbage are still decoded (a spurious start byte in garbage cannot swallow the real frames after it).
+  Message ids outside the dialect cannot be CRC-checked, so they are counted and rescanned the same way.
+  pymavlink's ``decode`` reads HEARTBEAT, text messages, MAVLink 1 and signed frames and checks signatures;
+  the other messages are read by their pymavlink struct layouts (:func:`_fast_table`).
 * Messages from a system other than the target are dropped and counted (``rx_wrong_system``). With
   ``target_system=0`` the codec locks onto the first HEARTBEAT from an autopilot.
 * Timestamps come from the message (time_boot_ms x 1000, or time_usec), on the autopilot's clock.
@@ -84,7 +86,8 @@ from flightctl.frozen import maker
 from flightctl.mavlink.events import (ActuatorOutputs, AttitudeTarget, AutopilotEvent, AutopilotVersion, BodyRates,
                                       CommandAck, ExtendedSysState, Heartbeat, LocalPosition, ParamValue, RangeSample,
                                       StatusText, SysStatus, Timesync)
-from flightctl.mavlink.wire import MAGIC_V2, crc_ok, frame_crc, parse_header
+from flightctl.mavlink.wire import (BAD_CRC, FRAME, GARBAGE, MAGIC_V2, PARTIAL, SCAN_NAMES, UNKNOWN, crc_extras,
+                                   crc_ok, frame_crc, parse_header, scan)
 from flightctl.types import (ActuatorSetpoint, AttitudeSample, AttitudeSetpoint, BaroSample, ImuSample, MagSample,
                              PositionSample, RatesSetpoint, Setpoint)
 
@@ -460,6 +463,12 @@ def _fast_table(handled: frozenset) -> tuple:
     return table, {msgid: spec[1] for msgid, spec in table.items()}
 
 
+@functools.lru_cache(maxsize=4)
+def _framer_crcs(handled: frozenset) -> dict:
+    """CRC_EXTRA by msgid of every message the framer accepts: pymavlink's dialect and :data:`EXTRA_MESSAGES`."""
+    return {**crc_extras(), **_fast_table(handled)[1]}
+
+
 # ------------------------------------------------------------------------------------------ codec
 class Codec:
     """The companion's sans-IO MAVLink 2 codec.
@@ -492,7 +501,6 @@ class Codec:
             raise ValueError(f"baro_from must be one of {BARO_SOURCES}, got {baro_from!r}")
         self._sink = _Sink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
-        self._mav.robust_parsing = True
         self._signing = self._mav.signing        # (pymavlink keeps this one object; setup_signing fills it in)
         self._marker_mav = None
         self.target_system = int(target_system)
@@ -537,6 +545,9 @@ class Codec:
         self._ap_baro_ref = None                            # (hPa, degC) of its first sample
         #: the fast path's table by msgid and the CRC_EXTRA by msgid (:func:`_fast_table`, shared by the codecs)
         self._fast, self._fast_crc_extra = _fast_table(frozenset(self._handlers))
+        #: the framer's CRC_EXTRA by msgid: the whole dialect and EXTRA_MESSAGES
+        self._crcs = _framer_crcs(frozenset(self._handlers))
+        self._rx = b""                     # the bytes of a stream's unfinished frame, until the next chunk
 
     # ------------------------------------------------------------------------------------ signing
     def setup_signing(self, secret_key: bytes, initial_timestamp: int, link_id: int = 0,
@@ -595,86 +606,87 @@ class Codec:
         list
             Events in arrival order: flightctl.types samples and flightctl.mavlink.events objects.
         """
-        if datagram:
-            fast = self._feed_whole_frames(data)
-            if fast is not None:
-                return fast
-        events: list = []
         self.stats.rx_bytes += len(data)
-        chunk = bytes(data)
-        while True:
-            try:
-                msg = self._mav.parse_char(chunk)
-            except Exception as exc:  # pymavlink should not raise with robust_parsing; never let it out
-                self.stats.rx_parser_errors += 1
-                self.stats.last_error = f"parser: {exc!r}"
-                self._reset_parser()
-                return events
-            chunk = b""
-            if msg is None:
-                if datagram:
-                    self._drop_partial()
-                return events
-            try:
-                self._dispatch(msg, events)
-            except Exception as exc:  # a malformed field in a valid frame: drop that message only
-                self.stats.rx_parser_errors += 1
-                self.stats.last_error = f"{msg.get_type()}: {exc!r}"
-
-    def _feed_whole_frames(self, data: bytes):
-        """Fast path of :meth:`feed` for a datagram made of whole frames only (the usual case): split it
-        by the frames' own lengths, skipping the byte-by-byte framing. Each frame is CRC-checked and
-        decoded with pymavlink's definitions: a handled message by its own struct layout straight into a
-        field view (:meth:`_decode_fast`), a message the codec has no handler for only counted, HEARTBEAT
-        and messages with text fields (:data:`_SLOW_TYPES`) by pymavlink's ``decode``. The recording
-        callback (:attr:`on_message_bytes`) gets each accepted frame's bytes, as on the careful path. Returns None,
-        having changed nothing, when the datagram is anything else (garbage, a partial or bad frame, an
-        unknown message id, leftover parser state) or when signing is on (a signature check records
-        the link's timestamp, so a frame must be checked once only): :meth:`feed` then parses it the
-        careful way."""
-        m = self._mav
-        if len(m.buf) - m.buf_index > 0 or m.signing.secret_key is not None:
-            return None
-        n, ofs, items = len(data), 0, []
-        while ofs < n:
-            try:
-                h = parse_header(data, ofs)
-            except ValueError:
-                return None
-            if h is None or ofs + h.size > n:
-                return None
-            size = h.size
-            spec = self._fast.get(h.msgid) if h.header_len == 10 and not data[ofs + 2] & 1 else None
-            if spec is not None:
-                item = self._decode_fast(data, ofs, h, spec)
-                if item is None:
-                    return None
-                items.append(item)
-            else:
-                try:
-                    items.append(m.decode(bytearray(data[ofs:ofs + size])))
-                except Exception:
-                    return None
-            ofs += size
+        buf = self._rx + bytes(data) if self._rx else bytes(data)
         events: list = []
-        self.stats.rx_bytes += n
-        record = self.on_message_bytes
-        for item in items:
-            try:
-                if type(item) is tuple:         # (type, source system, field view or None: count only, frame offset, size)
-                    mtype, src, fields, f_ofs, f_size = item
-                    if self._accept(mtype, src):
-                        if record is not None:
-                            record(data[f_ofs:f_ofs + f_size])
-                        if fields is not None:
-                            self._handlers[mtype](fields, events)
-                else:
-                    self._dispatch(item, events)
-            except Exception as exc:  # a malformed field in a valid frame: drop that message only
-                mtype = item[0] if type(item) is tuple else item.get_type()
-                self.stats.rx_parser_errors += 1
-                self.stats.last_error = f"{mtype}: {exc!r}"
+        used = self._frames(buf, 0, self._crcs, events, datagram)
+        self._rx = b"" if datagram else buf[used:]
         return events
+
+    def _frames(self, buf: bytes, ofs: int, crcs, events: list, final: bool) -> int:
+        """Decode every frame of ``buf`` from ``ofs`` on (the framer, :func:`flightctl.mavlink.wire.scan`), drop
+        and count the rest; return the offset where an unfinished frame starts (``len(buf)`` if ``final``:
+        it is dropped, counted as garbage). As pymavlink's parser does, a frame whose CRC, id or flags are
+        wrong is rescanned from the byte after its start marker (a spurious marker in garbage must not
+        swallow the real frames after it)."""
+        st, n = self.stats, len(buf)
+        while ofs < n:
+            what, size, msgid, src, hlen = scan(buf, ofs, n, crcs)
+            if what == FRAME:
+                ofs = self._frame(buf, ofs, size, msgid, src, hlen, events)
+            elif what == GARBAGE:
+                st.rx_garbage += 1
+                st.rx_garbage_bytes += size
+                st.last_error = "Bad prefix"
+                ofs += size
+            elif what == PARTIAL or ofs + size > n:      # (flags are judged on the whole frame, as pymavlink does)
+                if not final:
+                    return ofs
+                st.rx_garbage += 1
+                st.rx_garbage_bytes += n - ofs
+                return n
+            else:
+                if what == UNKNOWN or (what == BAD_CRC and msgid not in mavlink2.mavlink_map):  # (an EXTRA id)
+                    st.rx_unknown += 1
+                    st.last_error = f"unknown message id {msgid}"
+                else:
+                    st.rx_bad_crc += 1
+                    st.last_error = f"{SCAN_NAMES[what]} in msgID {msgid}"
+                ofs += 1
+        return ofs
+
+    def _frame(self, buf: bytes, ofs: int, size: int, msgid: int, src: int, hlen: int, events: list) -> int:
+        """Decode the whole frame at ``buf[ofs]`` into ``events``; return the offset to go on from.
+
+        An unsigned v2 frame of a type in :attr:`_fast` is read by its own struct layout straight into a field
+        view (:func:`_payload_fields`), or only counted when the codec has no handler for it; anything else
+        (HEARTBEAT, text messages, MAVLink 1, signed frames, any frame while signing is on) goes through
+        pymavlink's ``decode``, which also checks signatures."""
+        st = self.stats
+        spec = (self._fast.get(msgid) if hlen == 10 and not buf[ofs + 2] & 1 and self._signing.secret_key is None
+                else None)
+        if spec is not None:
+            mtype = spec[0]
+            try:
+                if self._accept(mtype, src):
+                    if self.on_message_bytes is not None:
+                        self.on_message_bytes(buf[ofs:ofs + size])
+                    if spec[2] is not None:
+                        self._handlers[mtype](_payload_fields(buf, ofs + 10, buf[ofs + 1], spec), events)
+            except Exception as exc:  # a malformed field in a valid frame: drop that message only
+                st.rx_parser_errors += 1
+                st.last_error = f"{mtype}: {exc!r}"
+            return ofs + size
+        try:
+            msg = self._mav.decode(bytearray(buf[ofs:ofs + size]))
+        except mavlink2.MAVError as exc:
+            text = str(exc.message)
+            st.last_error = text
+            if "signature" in text.lower():       # the frame is consumed (pymavlink's parser does the same)
+                st.rx_bad_signature += 1
+                return ofs + size
+            st.rx_bad_crc += 1
+            return ofs + 1
+        except Exception as exc:  # pymavlink should raise only MAVError; never let anything out
+            st.rx_parser_errors += 1
+            st.last_error = f"parser: {exc!r}"
+            return ofs + size
+        try:
+            self._dispatch(msg, events)
+        except Exception as exc:  # a malformed field in a valid frame: drop that message only
+            st.rx_parser_errors += 1
+            st.last_error = f"{msg.get_type()}: {exc!r}"
+        return ofs + size
 
     def _decode_fast(self, data, ofs: int, h, spec):
         """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
@@ -689,9 +701,11 @@ class Codec:
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.
 
-        The fast path of a replay: no byte-by-byte framing (the record gave the frame), and a message
-        the codec has no handler for is only counted, not decoded. Results and counters are those
-        :meth:`feed` would give for the same packet.
+        The same framer and decoder as :meth:`feed`, on a packet that is one frame by construction: a record
+        that is not (no start marker, cut inside its header) is one garbage run, one whose length disagrees
+        with its header a bad frame, and nothing in it is rescanned. With :attr:`packets_crc_checked` the CRC
+        their reader checked is not computed again. Results and counters are those :meth:`feed` gives for the
+        same (whole, valid) packet.
 
         Parameters
         ----------
@@ -707,97 +721,41 @@ class Codec:
         st = self.stats
         n = len(packet)
         st.rx_bytes += n
-        try:
-            h = parse_header(packet)
-        except ValueError:
-            h = None
-        if h is None or n < h[4] + 2:        # (FrameHeader: size, msgid, sysid, compid, header_len)
-            st.rx_garbage += 1
-            st.rx_garbage_bytes += n
-            return events
-        size, msgid, src, _, header_len = h
-        spec = self._fast.get(msgid)     # (every message of the dialect but the handled slow ones, _fast_table)
-        if spec is not None and self._signing.secret_key is None and self.on_message_bytes is None:
-            if spec[2] is None:
-                if self.target_system != 0:      # a message without handler, from a known target's link
-                    if src != self.target_system:
-                        st.rx_wrong_system += 1
-                        return events
-                    st.rx_messages += 1          # counted, not decoded (its CRC was checked by the reader)
-                    st.rx_by_type[spec[0]] = st.rx_by_type.get(spec[0], 0) + 1
-                    return events
-            elif n == size and header_len == 10 and not packet[2] & 1:       # an unsigned v2 frame, whole
-                if not self.packets_crc_checked and not crc_ok(packet, 0, 10, msgid, self._fast_crc_extra):
-                    st.rx_bad_crc += 1
-                    st.last_error = f"invalid MAVLink CRC in msgID {msgid}"
-                    return events
-                mtype = spec[0]
+        what, size, msgid, src, hlen = (scan(packet, 0, n, None if self.packets_crc_checked else self._crcs)
+                                        if n else (PARTIAL, 0, -1, -1, -1))
+        if what == FRAME and size == n:
+            spec = self._fast.get(msgid) if hlen == 10 and not packet[2] & 1 else None
+            if spec is not None and self._signing.secret_key is None and self.on_message_bytes is None:
+                mtype = spec[0]         # the replay's usual case, inline
                 try:
-                    if self._accept(mtype, src):
+                    if self._accept(mtype, src) and spec[2] is not None:
                         self._handlers[mtype](_payload_fields(packet, 10, packet[1], spec), events)
                 except Exception as exc:
                     st.rx_parser_errors += 1
                     st.last_error = f"{mtype}: {exc!r}"
                 return events
-        try:
-            msg = self._mav.decode(bytearray(packet))
-        except Exception as exc:
-            text = str(exc)
-            st.last_error = text
-            if "signature" in text.lower():
-                st.rx_bad_signature += 1
-            elif "Unknown MAVLink message ID" in text or msgid not in mavlink2.mavlink_map:
-                st.rx_unknown += 1
-            else:
-                st.rx_bad_crc += 1
+            self._frame(packet, 0, size, msgid, src, hlen, events)
             return events
-        try:
-            self._dispatch(msg, events)
-        except Exception as exc:
-            st.rx_parser_errors += 1
-            st.last_error = f"{msg.get_type()}: {exc!r}"
+        if what == GARBAGE or (what == PARTIAL and (hlen < 0 or n < hlen + 2)):
+            st.rx_garbage += 1
+            st.rx_garbage_bytes += n
+            st.last_error = "Bad prefix"
+        elif what == UNKNOWN or (what == BAD_CRC and msgid not in mavlink2.mavlink_map):
+            st.rx_unknown += 1
+            st.last_error = f"unknown message id {msgid}"
+        else:                    # a bad CRC or flags, or a length that is not the header's
+            st.rx_bad_crc += 1
+            st.last_error = f"{SCAN_NAMES[what]} in msgID {msgid}"
         return events
-
-    def _drop_partial(self) -> None:
-        m = self._mav
-        left = len(m.buf) - m.buf_index
-        if left > 0:
-            self.stats.rx_garbage += 1
-            self.stats.rx_garbage_bytes += left
-            self._reset_parser()
-
-    def _reset_parser(self) -> None:
-        m = self._mav
-        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
-
-    def _rescan(self, frame: bytes) -> None:
-        """Put a rejected frame's bytes after its start marker back in front of the parser's buffer."""
-        m = self._mav
-        m.buf = bytearray(frame[1:]) + m.buf[m.buf_index:]
-        m.buf_index = 0
-        m.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def _dispatch(self, msg, events: list) -> None:
         st = self.stats
         mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            reason = str(msg.reason)
-            st.last_error = reason
-            if reason == "Bad prefix":
-                st.rx_garbage += 1
-                st.rx_garbage_bytes += len(msg.data)
-            elif reason == "Invalid signature":
-                st.rx_bad_signature += 1
-            else:
-                st.rx_bad_crc += 1
-                self._rescan(bytes(msg.data))
-            return
-        if mtype.startswith("UNKNOWN_"):
+        if mtype.startswith("UNKNOWN_"):       # an EXTRA_MESSAGES id pymavlink does not know (MAVLink 1, signed)
             if self._take_extra(bytes(msg.get_msgbuf()), events):
                 return
             st.rx_unknown += 1
             st.last_error = f"unknown message id {mtype[8:]}"
-            self._rescan(bytes(msg.get_msgbuf()))
             return
         src = msg.get_srcSystem()
         if mtype == "HEARTBEAT":

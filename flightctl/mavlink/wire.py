@@ -1,9 +1,18 @@
-"""The MAVLink frame header, read from raw bytes (pure): where a frame starts, how long it is, who sent it.
+"""The one MAVLink framer (pure): where a frame starts, how long it is, who sent it, whether its CRC holds.
 
-One reader for every place that splits bytes into frames without decoding them: the .tlog scanner,
-log-format detection, the replay links and the codec's whole-frame fast paths, and the frame CRC check
-they share (pymavlink's X.25 CRC with the dialect's CRC_EXTRA). Decoding and signatures stay with
-pymavlink.
+:func:`scan` says what lies at an offset of a byte buffer: a whole frame with a good CRC, a run of garbage
+before the next start marker, a frame the buffer ends inside, a frame with invalid incompat flags, an
+unknown message id, or a bad CRC. Every place that splits bytes into frames loops over it: the codec's
+:meth:`~flightctl.mavlink.codec.Codec.feed` (datagrams and streams) and
+:meth:`~flightctl.mavlink.codec.Codec.feed_packet` (a .tlog record), and the bundled SITL's vehicle endpoint;
+each decides how far to move on and what to count, so their counters stay their own. The .tlog scanner,
+log-format detection and the replay links read headers with :func:`parse_header`.
+
+It follows pymavlink's own parser (``MAVLink.parse_char``): the same frame length from the header (plus the
+13-byte signature when incompat bit 0 is set), the same garbage runs (up to the next 0xFD or 0xFE), and the
+CRC is pymavlink's X.25 over the frame after its marker plus the dialect's CRC_EXTRA. Decoding and signature
+checks are pymavlink's (``MAVLink.decode``). The frame boundaries are found here rather than by feeding
+``parse_char``, because pymavlink's byte loop alone costs more than a whole replay may (docs/performance.md).
 
 v2: ``0xFD len incompat compat seq sysid compid msgid(3)`` + payload + CRC(2) [+ signature(13) when
 incompat bit 0]; v1: ``0xFE len seq sysid compid msgid`` + payload + CRC(2).
@@ -101,3 +110,68 @@ def crc_ok(buf, ofs: int, header_len: int, msgid: int, crcs: dict) -> bool | Non
         return None
     end = ofs + header_len + buf[ofs + 1]
     return _x25(bytes(buf[ofs + 1:end]), extra) == (buf[end] | buf[end + 1] << 8)
+
+
+#: what :func:`scan` found
+FRAME, GARBAGE, PARTIAL, BAD_FLAGS, UNKNOWN, BAD_CRC = range(6)
+SCAN_NAMES = ("frame", "garbage", "partial", "bad incompat flags", "unknown message id", "bad CRC")
+
+
+def scan(buf, ofs: int, n: int, crcs: dict | None) -> tuple:
+    """What lies at ``buf[ofs:n]``: ``(what, size, msgid, sysid, header_len)``.
+
+    Parameters
+    ----------
+    buf : bytes-like
+        The bytes; only ``buf[ofs:n]`` is looked at (``ofs < n``).
+    ofs, n : int
+        Start and end offsets [bytes].
+    crcs : dict or None
+        CRC_EXTRA by message id (:func:`crc_extras`); None: the frame's CRC was checked already (a .tlog
+        record its reader validated), so neither the CRC nor the id is checked.
+
+    Returns
+    -------
+    tuple
+        ``what`` is one of
+
+        * GARBAGE: ``size`` bytes up to the next start marker (or the end); the other fields are -1;
+        * PARTIAL: the buffer ends inside the frame; ``size`` is ``n - ofs``; msgid, sysid and
+          header_len are -1 when it ends inside the header itself;
+        * BAD_FLAGS: a v2 frame whose incompat flags have a bit other than "signed";
+        * UNKNOWN: a message id with no CRC_EXTRA in ``crcs`` (its CRC cannot be checked);
+        * BAD_CRC: the CRC does not match;
+        * FRAME: a whole frame with a good CRC (or an unchecked one, ``crcs`` None).
+
+        For the last four ``size`` is the frame's length from its header [bytes] (the whole frame is in
+        the buffer for UNKNOWN, BAD_CRC and FRAME) and header_len is 10 (v2) or 6 (v1).
+    """
+    magic = buf[ofs]
+    if magic == MAGIC_V2:
+        if ofs + 10 > n:
+            return PARTIAL, n - ofs, -1, -1, -1
+        flags = buf[ofs + 2]
+        size = 12 + buf[ofs + 1] + (13 if flags & 1 else 0)
+        msgid = buf[ofs + 7] | buf[ofs + 8] << 8 | buf[ofs + 9] << 16
+        sysid, hlen = buf[ofs + 5], 10
+        if flags & 0xFE:
+            return BAD_FLAGS, size, msgid, sysid, hlen
+    elif magic == MAGIC_V1:
+        if ofs + 6 > n:
+            return PARTIAL, n - ofs, -1, -1, -1
+        size, msgid, sysid, hlen = 8 + buf[ofs + 1], buf[ofs + 5], buf[ofs + 3], 6
+    else:
+        j2, j1 = buf.find(b"\xfd", ofs + 1, n), buf.find(b"\xfe", ofs + 1, n)
+        j = (n if j1 < 0 else j1) if j2 < 0 else (j2 if j1 < 0 or j2 < j1 else j1)
+        return GARBAGE, j - ofs, -1, -1, -1
+    if ofs + size > n:
+        return PARTIAL, n - ofs, msgid, sysid, hlen
+    if crcs is None:
+        return FRAME, size, msgid, sysid, hlen
+    extra = crcs.get(msgid)
+    if extra is None:
+        return UNKNOWN, size, msgid, sysid, hlen
+    end = ofs + hlen + buf[ofs + 1]
+    if _x25(bytes(buf[ofs + 1:end]), extra) != (buf[end] | buf[end + 1] << 8):
+        return BAD_CRC, size, msgid, sysid, hlen
+    return FRAME, size, msgid, sysid, hlen

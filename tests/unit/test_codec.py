@@ -712,3 +712,124 @@ def check_setpoint_encoder(fast, slow, vals, t):
         assert a == b
     assert fast.stats.tx_by_type == slow.stats.tx_by_type and fast.stats.tx_bytes == slow.stats.tx_bytes
     assert fast._mav.seq == slow._mav.seq and fast._mav.total_bytes_sent == slow._mav.total_bytes_sent
+
+
+# --------------------------------------------------------------------------- the one framer vs pymavlink
+class _ParsedByPymavlink(Codec):
+    """The codec framed by pymavlink's own parser, as it was before the one framer: ``parse_char`` with
+    ``robust_parsing``, a rejected frame's bytes after its start marker put back in front of the parser, a
+    datagram's unfinished frame dropped. The reference the framer (flightctl.mavlink.wire.scan) is held to."""
+
+    def feed(self, data: bytes, datagram: bool = False) -> list:
+        m, st, events = self._mav, self.stats, []
+        m.robust_parsing = True
+        st.rx_bytes += len(data)
+        chunk = bytes(data)
+        while True:
+            msg = m.parse_char(chunk)
+            chunk = b""
+            if msg is None:
+                left = len(m.buf) - m.buf_index
+                if datagram and left > 0:
+                    st.rx_garbage += 1
+                    st.rx_garbage_bytes += left
+                    m.buf, m.buf_index, m.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
+                return events
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                reason = str(msg.reason)
+                if reason == "Bad prefix":
+                    st.rx_garbage += 1
+                    st.rx_garbage_bytes += len(msg.data)
+                elif reason == "Invalid signature":
+                    st.rx_bad_signature += 1
+                else:
+                    st.rx_bad_crc += 1
+                    self._put_back(bytes(msg.data))
+                continue
+            if mtype.startswith("UNKNOWN_"):
+                if not self._take_extra(bytes(msg.get_msgbuf()), events):
+                    st.rx_unknown += 1
+                    self._put_back(bytes(msg.get_msgbuf()))
+                continue
+            try:
+                self._dispatch(msg, events)
+            except Exception:
+                st.rx_parser_errors += 1
+
+    def _put_back(self, frame: bytes) -> None:
+        m = self._mav
+        m.buf = bytearray(frame[1:]) + m.buf[m.buf_index:]
+        m.buf_index, m.expected_length = 0, mavlink2.HEADER_LEN_V1 + 2
+
+
+def _damaged_link(seed: int, n_pieces: int) -> bytes:
+    """Frames of every kind the codec reads (and one it does not know), MAVLink 1, other systems, garbage with
+    start markers in it, frames with a flipped byte, cut frames and bad incompat flags, in a seeded order."""
+    import random
+
+    rng = random.Random(seed)
+    v, other = Peer(), Peer(sysid=2)
+    vals = [rng.uniform(-100, 100) for _ in range(9)]
+    good = _frames(_sensor_frames(v, 1000 + seed, vals, rng.random() < 0.5)) + [px4_heartbeat(v, 6 << 16)]
+    v1 = Peer()
+    v1.mav.WIRE_PROTOCOL_VERSION = "1.0"
+    pieces = []
+    for _ in range(n_pieces):
+        f = rng.choice(good)
+        r = rng.random()
+        if r < 0.45:
+            pieces.append(f)
+        elif r < 0.55:
+            pieces.append(rng.choice(_frames(_sensor_frames(other, 7, vals, False))))
+        elif r < 0.65:
+            pieces.append(bytes(rng.choice((0x00, 0x55, 0xFD, 0xFE, 0x01)) for _ in range(rng.randint(1, 30))))
+        elif r < 0.75:
+            b = bytearray(f)
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+            pieces.append(bytes(b))
+        elif r < 0.83:
+            pieces.append(f[:rng.randrange(1, len(f))])
+        elif r < 0.88:
+            b = bytearray(f)
+            b[2] |= 0x02                                   # an incompat flag MAVLink 2 does not define
+            pieces.append(bytes(b))
+        elif r < 0.93:
+            pieces.append(bytes([0xFD, 3, 0, 0, 0, 1, 1]) + (60_000).to_bytes(3, "little") + b"\x01\x02\x03\x00\x00")
+        else:
+            pieces.append(v1.pack(v1.mav.attitude_encode(5, *vals[:6])))
+    return b"".join(pieces)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 30), datagram=st.booleans(), chunk=st.integers(1, 200),
+       target=st.sampled_from([0, 1]))
+def test_the_framer_gives_the_events_and_counters_of_pymavlinks_parser(seed, n, datagram, chunk, target):
+    """On a damaged link (garbage, cut and corrupted frames, bad flags, unknown ids, MAVLink 1, another system),
+    fed as datagrams or as stream chunks of any size, the codec's framer gives the events, the counters and the
+    recorded bytes that pymavlink's own parser gives."""
+    data = _damaged_link(seed, n)
+    ours, ref = Codec(target_system=target), _ParsedByPymavlink(target_system=target)
+    rec_ours, rec_ref = [], []
+    ours.on_message_bytes, ref.on_message_bytes = rec_ours.append, rec_ref.append
+    ev_ours, ev_ref = [], []
+    for i in range(0, len(data), chunk):
+        ev_ours += ours.feed(data[i:i + chunk], datagram=datagram)
+        ev_ref += ref.feed(data[i:i + chunk], datagram=datagram)
+    assert ev_ours == ev_ref
+    assert rec_ours == rec_ref
+    for name in _RX_COUNTERS:
+        assert getattr(ours.stats, name) == getattr(ref.stats, name), name
+    assert ours.target_system == ref.target_system
+
+
+def test_the_reference_parser_is_not_the_framer():
+    # the comparison above means something only if the two differ somewhere a damaged link reaches: the plain
+    # pymavlink parser (no put-back) loses the frames behind a spurious start marker, the framer does not
+    v = Peer()
+    data = b"\xfd\x20" + attitude(v, 7) + PAD[:40]
+    plain = Codec(target_system=1)
+    m = plain._mav
+    m.robust_parsing = True
+    lost = [x for x in (m.parse_buffer(data) or []) if x.get_type() == "ATTITUDE"]
+    assert lost == [] and of(Codec(target_system=1).feed(data, datagram=True), AttitudeSample)

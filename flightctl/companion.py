@@ -170,7 +170,7 @@ class Companion:
             self.table = FlightTableWriter(d / opts.table_name)
             if opts.record_tlog:
                 self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
-                write_meta(d / META_NAME, opts)
+                write_meta(d / META_NAME, opts, rate_hz=s.rate_hz)
                 s.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # the session's state, read by the CLI, the API and the tests
@@ -554,11 +554,14 @@ META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run
              "reorder_s", "param_overrides", "target_system", "target_component", "heartbeat_hz")
 
 
-def write_meta(path: Path, opts: CompanionOptions) -> None:
-    """Write the options of a recorded flight next to its .tlog (read back by ``flightctl replay``)."""
+def write_meta(path: Path, opts: CompanionOptions, rate_hz: float | None = None) -> None:
+    """Write the options of a recorded flight next to its .tlog (read back by ``flightctl replay``);
+    ``rate_hz``: the control rate flown [Hz] (the params' sim.control_rate_hz; default: ``opts.rate_hz``)."""
     import json
 
     d = {k: getattr(opts, k) for k in META_KEYS}
+    if rate_hz is not None:
+        d["rate_hz"] = float(rate_hz)
     d["param_overrides"] = list(d["param_overrides"])
     d["failsafe"] = asdict(opts.failsafe)
     Path(path).write_text(json.dumps({"format": "flightctl-flight-meta", "version": 1, "options": d}, indent=1))

@@ -433,11 +433,16 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         imu_gaps = list(logdata.info.get("imu_gaps", []))
         span_s = logdata.duration_s
     cfg = load_replay_config(cfg_loader, meta)
+    rate_hz = opts.rate_hz or meta.get("rate_hz")
+    if rate_hz is not None and float(rate_hz) != cfg.sim.control_rate_hz:
+        # the recorded rate is the params' control rate (one value: the tick and the controller's step);
+        # a recording's --set overrides may not say it (the CLI's --rate is one of them): set it
+        cfg = cfg_loader(list(meta.get("param_overrides", [])) + [f"sim.control_rate_hz={float(rate_hz)!r}"])
     tau = meta.get("tau_rate_s")
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     copts = CompanionOptions(
-        output=output, rate_hz=opts.rate_hz or meta.get("rate_hz", 200.0), tau_rate_s=tau,
+        output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
         tick_source="telemetry" if mode == "lockstep" else "wall",
         clock=meta.get("clock", "telemetry"),           # recordings before the TIMESYNC clock used telemetry
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),

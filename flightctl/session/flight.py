@@ -140,8 +140,14 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             self.codec.setup_signing(opts.signing_key, signing_timestamp(wall_offset_us + now_us),
                                      opts.signing_link_id)
         self._event_tap = getattr(opts.setpoints, "on_event", None)
-        self.period_s = 1.0 / opts.rate_hz
-        self.period_us = int(round(1e6 / opts.rate_hz))
+        #: the control rate [Hz]: the tick's and the controller's time step are one value, the params'
+        #: sim.control_rate_hz (``flightctl --rate`` sets it); an opts.rate_hz that differs is refused
+        self.rate_hz = rate_hz = float(cfg.sim.control_rate_hz)
+        if opts.rate_hz is not None and float(opts.rate_hz) != rate_hz:
+            raise ValueError(f"rate_hz {opts.rate_hz:g} Hz differs from the params' sim.control_rate_hz {rate_hz:g} Hz "
+                             "(the tick and the controller's time step are one value)")
+        self.period_s = 1.0 / rate_hz
+        self.period_us = int(round(1e6 / rate_hz))
         self._lockstep = opts.tick_source == "telemetry"
         self._reorder_us = int(opts.reorder_s * 1e6)
         v = cfg.vehicle

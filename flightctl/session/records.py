@@ -81,7 +81,7 @@ class FlightRecords:
             ref_euler_rad=rows_array(r["des"], 3), est_pos_ned_m=pos, est_euler_rad=eul, u_cmd=u, u_applied=u,
             rotor_sat=np.zeros((n, 4), dtype=bool), yaw_desat=np.zeros(n, dtype=bool),
             start_ned_m=np.asarray(self.core.profile.start_ned_m), target_ned_m=np.asarray(self.core.mission.final_goto_target_ned_m),
-            heading_ref_rad=self.core.mission.yaw_rad, control_rate_hz=self.opts.rate_hz)
+            heading_ref_rad=self.core.mission.yaw_rad, control_rate_hz=self.rate_hz)
         window = tuple(self.core.profile.metrics_window_s)
         if rec.t_s[-1] < window[1]:
             window = (window[0], float(rec.t_s[-1]))

@@ -242,3 +242,20 @@ def _without_position(step):
     def stepped(t_us):
         return [e for e in step(t_us) if not isinstance(e, (PositionSample, ev.LocalPosition))]
     return stepped
+
+
+def test_one_rate_sets_the_tick_and_the_controllers_step():
+    """``flightctl --rate 100`` sets sim.control_rate_hz (api.load_params); the session's tick period and the
+    controller's time step both come from it, and a second, different rate is refused (before this, the
+    options' rate_hz set the tick while the params' set the controller's dt: 200 Hz ticks with a 100 Hz dt)."""
+    from flightctl import api
+    from flightctl.session.flight import flight_core
+
+    cfg = api.load_params(rate_hz=100).cfg
+    s = FlightSession(cfg, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
+    core = flight_core(cfg, "kf", None, "rates", [], (0.0, 0.0, 0.0), 0)
+    assert s.period_us == 10_000 and s.period_s == core.dt_s == 0.01
+    assert s._rate_map[4] == 0.01          # the rate mapping's dt
+    FlightSession(cfg, CompanionOptions(rate_hz=100.0), log=lambda _: None)     # the same value: fine
+    with pytest.raises(ValueError, match="sim.control_rate_hz"):
+        FlightSession(cfg, CompanionOptions(rate_hz=200.0), log=lambda _: None)

@@ -37,9 +37,10 @@ from flightctl.config import Config, ConfigError, load_config, with_overrides
 __all__ = ["Params", "Vehicle", "Flight", "UsageError", "ConfigError", "FlightSummary", "load_params",
            "connect", "fly", "summary_dict", "exit_code", "check_rate", "check_profile", "SITL_MODES"]
 
-#: how :func:`connect` runs the bundled SITL: lockstep over UDP, real time over UDP, or lockstep in this
-#: process without sockets (the same bytes as over UDP)
-SITL_MODES = ("lockstep", "realtime", "in-process")
+#: how :func:`connect` runs the bundled SITL: lockstep over UDP, real time over UDP, lockstep in this
+#: process without sockets (the same bytes as over UDP), or paced in this process on a virtual clock (a
+#: real-time flight that carries the link faults, deterministic and faster than real time: sitl.virtual_time)
+SITL_MODES = ("lockstep", "realtime", "in-process", "virtual-time")
 
 
 class UsageError(ValueError):
@@ -208,7 +209,10 @@ class Vehicle:
                                 param_overrides=params.overrides, target_system=target_system,
                                 target_component=target_component, signing_key=self.signing_key,
                                 signing_link_id=signing_link_id, **({} if limits is None else {"mission_limits": limits}))
-        return Flight(Companion(cfg, self.link, opts, log=log, forwarder=self.forwarder))
+        clocks = {}
+        if getattr(self.link, "virtual_clock", False):     # sitl.virtual_time: the companion reads its clock
+            clocks = dict(clock=self.link.clock, wall_us=self.link.wall_us, clock_us=self.link.clock_us)
+        return Flight(Companion(cfg, self.link, opts, log=log, forwarder=self.forwarder, **clocks))
 
     def fly(self, profile: str | None = None, **options) -> FlightSummary:
         """Fly one mission profile and return its summary: ``self.flight(profile, **options).run()``
@@ -313,7 +317,7 @@ def connect(params: Params | None = None, url: str | None = None, *, sitl: str |
         raise UsageError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
     if signing_key is not None and len(signing_key) != 32:
         raise UsageError(f"a signing key has 32 bytes, got {len(signing_key)}")
-    if signing_key is not None and sitl == "in-process":
+    if signing_key is not None and sitl in ("in-process", "virtual-time"):
         raise UsageError("signing signs a link: use the bundled SITL over UDP (not in-process) or a link URL")
     forwarder = link = server = None
     try:
@@ -331,6 +335,12 @@ def connect(params: Params | None = None, url: str | None = None, *, sitl: str |
 
             return Vehicle(params, start_in_process(cfg, seed=seed), f"bundled SITL ({autopilot}, lockstep) in "
                                                                        "this process", "telemetry", forwarder=forwarder)
+        if sitl == "virtual-time":
+            from sitl.virtual_time import VirtualTimeLink
+
+            return Vehicle(params, VirtualTimeLink(cfg, seed=cfg.sim.seed if seed is None else seed),
+                           f"bundled SITL ({autopilot}, paced on a virtual clock) in this process", "wall",
+                           forwarder=forwarder)
         from sitl.server import SitlServer, UdpLinkSpec
 
         realtime = sitl == "realtime"

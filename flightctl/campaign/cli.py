@@ -34,6 +34,9 @@ def configure_parser(p) -> None:
                         "(m/s)")
     g.add_argument("--mass-scale", default=None, metavar="LIST", help="true mass / nominal, e.g. 0.8,1.0,1.2")
     g.add_argument("--noise-scale", default=None, metavar="LIST", help="factor on every sensor sigma, e.g. 1,2")
+    g.add_argument("--link", default=None, metavar="LIST",
+                   help="flights: link entries separated by ';': none (lockstep), virtual (the paced SITL on a virtual "
+                        "clock), or faults 'latency_s=0.02,jitter_s=0.01,loss=0.1,outage=8:1.5' (docs/campaigns.md)")
     g.add_argument("--duration", type=float, default=None, help="mission time flown [s] (study; default: the profile's)")
     g.add_argument("--profile", default=None, help="mission profile (default: mission.default)")
     g.add_argument("--name", default="campaign", help="campaign name (the default output directory's)")
@@ -54,7 +57,8 @@ def _campaign(args):
 
     line = [o for o, v in (("--kind", args.kind), ("--configs", args.configs),
                            ("--wind", args.wind), ("--mass-scale", args.mass_scale),
-                           ("--noise-scale", args.noise_scale), ("--duration", args.duration),
+                           ("--noise-scale", args.noise_scale), ("--link", args.link),
+                           ("--duration", args.duration),
                            ("--profile", args.profile)) if v is not None]
     if args.file is not None:
         if line:
@@ -72,7 +76,8 @@ def _campaign(args):
     if args.seeds is None:
         raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
     return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,
-                                 args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name)
+                                 args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name,
+                                 link=args.link)
 
 
 def resolve_campaign_file(path: Path) -> Path:

@@ -3,7 +3,9 @@
 A run is a spec (:func:`flightctl.campaign.spec.expand`): kind ``study`` runs the study's closed loop
 (:func:`flightctl.study.iter_study`, the same function as ``flightctl study``); kind ``flight`` flies the
 companion against the bundled SITL in this process, lockstep, through :mod:`flightctl.api` (the same path as
-``flightctl --in-process``). Its row holds the spec (``spec.*`` columns), the key, the code version and every
+``flightctl --in-process``), or, with link faults (``spec["link"]``), on the paced SITL's virtual clock
+(``api.connect(sitl="virtual-time")``, :mod:`sitl.virtual_time`: a real-time flight that carries latency,
+jitter, loss and outages, seeded and deterministic). Its row holds the spec (``spec.*`` columns), the key, the code version and every
 metric, flattened (``settle_2pct_s.north``, ...). A run that raises is a row with its ``error``; the other runs
 of the batch go on.
 
@@ -71,7 +73,7 @@ def run_config(cfg, digest: str, overrides: tuple[str, ...]):
 
 
 def _overrides(spec: dict) -> tuple[str, ...]:
-    from flightctl.campaign.spec import wind_overrides
+    from flightctl.campaign.spec import link_overrides, wind_overrides
 
     out = wind_overrides(spec["wind"])
     if spec["kind"] == "flight":
@@ -79,6 +81,7 @@ def _overrides(spec: dict) -> tuple[str, ...]:
 
         out.append(f"controller.switching={CONFIGS[spec['config']][1]}")
         out.append(f"sitl.faults.sensor_noise_scale={spec['noise_scale']!r}")
+        out += link_overrides(spec.get("link") or "none")
     return tuple(out) + tuple(spec.get("set") or ())
 
 
@@ -121,11 +124,16 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
         from flightctl import api
 
         params = api.Params(rcfg, _overrides(spec))
-        with api.connect(params, sitl="in-process", seed=spec["seed"]) as vehicle:
+        mode = "in-process" if (spec.get("link") or "none") == "none" else "virtual-time"
+        with api.connect(params, sitl=mode, seed=spec["seed"]) as vehicle:
             summary = vehicle.fly(spec["profile"], log=lambda line: None)
+            # what the link's faults did (datagrams lost each way, in the outage): the fault shows in the row
+            faults = vehicle.link.fault_counts() if mode == "virtual-time" else {}
         d = api.summary_dict(summary)
         for k in ("config", "seed"):
             d.pop(k, None)
+        if faults:
+            d["link_faults"] = faults
         return flatten(d)
     raise ValueError(f"unknown run kind {spec['kind']!r}")
 

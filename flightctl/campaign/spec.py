@@ -9,13 +9,21 @@ A campaign file is a mapping (examples in params/campaigns/; docs/campaigns.md):
     wind: [none, "gust:4"]          # none | constant[:SPEED] | gust[:SPEED] | turbulence[:INTENSITY], m/s
     mass_scale: [0.8, 1.0, 1.2]     # true mass / the controller's (study only)
     noise_scale: [1.0, 2.0]         # factor on every sensor sigma
+    link: [none, {latency_s: 0.02, jitter_s: 0.01, loss: 0.1}]   # flights only: link faults (below)
     duration_s: 12.0                # optional: mission time flown [s] (default: the profile's)
     profile: paper                  # optional: mission profile (default: mission.default)
     set: ["controller.axes.altitude.k=2.5"]   # optional: --set overrides applied to every run
     batch: 8                        # optional: runs per Dask task (default: chosen from the size)
 
-Every list may also be a single value. The scenarios are the product of configs, wind, mass_scale and
-noise_scale; each is run on every seed. Errors are :class:`CampaignError`, whose one line names the file, the
+Every list may also be a single value. The scenarios are the product of configs, wind, mass_scale,
+noise_scale and link; each is run on every seed.
+
+A ``link`` entry (flights only) is ``none`` (the lockstep flight), ``virtual`` (the paced SITL on a virtual
+clock, :mod:`sitl.virtual_time`, without faults) or link faults, which fly on that virtual clock: a mapping
+(or its text ``latency_s=0.02,jitter_s=0.01,loss=0.1``) of ``latency_s`` (the mean one-way delay, each way
+[s]), ``jitter_s`` (the delay spread: uniform within latency +- jitter [s], at most the latency), ``loss``
+(the probability that a datagram is lost, each way) and ``outage`` (``[start_s, duration_s]``: nothing gets
+through either way from ``start_s`` of simulated time for ``duration_s``). Errors are :class:`CampaignError`, whose one line names the file, the
 key and what was expected, as the params' errors do.
 
 A run's spec is a plain JSON-able dict (:func:`expand`); its key (:func:`run_key`) hashes the spec, the
@@ -33,16 +41,20 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["Campaign", "CampaignError", "KINDS", "load_campaign", "campaign_from_options", "expand", "run_key",
-           "wind_overrides", "parse_wind", "scenario_name", "SPEC_FIELDS", "parse_list"]
+           "wind_overrides", "parse_wind", "scenario_name", "SPEC_FIELDS", "parse_list", "parse_link",
+           "link_overrides", "link_has_outage"]
 
 KINDS = ("study", "flight")
 WIND_KINDS = ("none", "constant", "gust", "turbulence")
 #: the configurations a lockstep companion flight can fly (the companion's estimator is a Kalman filter)
 FLIGHT_CONFIGS = ("kf_sign", "kf_sat", "kf_sta")
-_KEYS = ("name", "kind", "seeds", "configs", "wind", "mass_scale", "noise_scale", "duration_s", "profile", "set",
-         "batch")
+_KEYS = ("name", "kind", "seeds", "configs", "wind", "mass_scale", "noise_scale", "link", "duration_s", "profile",
+         "set", "batch")
 #: the fields of a run's spec, in column order (the results table's ``spec.*`` columns)
-SPEC_FIELDS = ("kind", "config", "seed", "wind", "mass_scale", "noise_scale", "duration_s", "profile", "set")
+SPEC_FIELDS = ("kind", "config", "seed", "wind", "mass_scale", "noise_scale", "link", "duration_s", "profile",
+               "set")
+#: a link entry's fault keys, in their canonical order
+LINK_KEYS = ("latency_s", "jitter_s", "loss", "outage")
 
 
 class CampaignError(ValueError):
@@ -60,6 +72,7 @@ class Campaign:
     wind: tuple[str, ...] = ("none",)
     mass_scale: tuple[float, ...] = (1.0,)
     noise_scale: tuple[float, ...] = (1.0,)
+    link: tuple[str, ...] = ("none",)
     duration_s: float | None = None
     profile: str | None = None
     set: tuple[str, ...] = ()
@@ -71,7 +84,7 @@ class Campaign:
     def n_runs(self) -> int:
         """Runs in the campaign (scenarios x seeds)."""
         return (len(self.configs) * len(self.wind) * len(self.mass_scale) * len(self.noise_scale)
-                * len(self.seeds))
+                * len(self.link) * len(self.seeds))
 
 
 def _got(v: Any) -> str:
@@ -111,6 +124,88 @@ def wind_overrides(text: str) -> list[str]:
         else:
             out.append(f"sim.wind.turbulence_intensity_m_s={v!r}")
     return out
+
+
+_LINK_EXPECTED = ("none, virtual, or link faults: a mapping or text "
+                  "'latency_s=S,jitter_s=S,loss=P,outage=START:DURATION' (any of them; s; loss within [0, 0.99]; "
+                  "jitter <= latency <= 10 s)")
+
+
+def parse_link(entry: Any) -> str:
+    """A link entry (a campaign file's mapping or its text) in its canonical text: 'none', 'virtual', or the
+    faults given, in :data:`LINK_KEYS` order, e.g. 'latency_s=0.02,jitter_s=0.01,loss=0.1' (outage as
+    'outage=8.0:1.5'). ValueError saying what was expected."""
+    if isinstance(entry, str) and entry.strip() in ("none", "virtual"):
+        return entry.strip()
+    if isinstance(entry, str):
+        d: dict[str, Any] = {}
+        for part in entry.split(","):
+            k, eq, v = part.strip().partition("=")
+            if not eq or k.strip() in d:
+                raise ValueError(f"expected {_LINK_EXPECTED}")
+            d[k.strip()] = [x for x in v.split(":")] if k.strip() == "outage" else v
+        entry = d
+    if not isinstance(entry, dict) or not entry or any(k not in LINK_KEYS for k in entry):
+        raise ValueError(f"expected {_LINK_EXPECTED}")
+
+    def num(v, lo, hi):
+        try:
+            x = float(v) if not isinstance(v, bool) else math.nan
+        except (TypeError, ValueError):
+            x = math.nan
+        if not (math.isfinite(x) and lo <= x <= hi):
+            raise ValueError(f"expected {_LINK_EXPECTED}")
+        return x
+
+    vals: dict[str, Any] = {}
+    for k in LINK_KEYS:
+        if k not in entry:
+            continue
+        if k == "outage":
+            o = entry[k].split(":") if isinstance(entry[k], str) else entry[k]
+            if not isinstance(o, (list, tuple)) or len(o) != 2:
+                raise ValueError(f"expected {_LINK_EXPECTED}")
+            vals[k] = (num(o[0], 0.0, 600.0), num(o[1], 0.0, 600.0))
+        elif k == "loss":
+            vals[k] = num(entry[k], 0.0, 0.99)
+        else:
+            vals[k] = num(entry[k], 0.0, 10.0)
+    if vals.get("jitter_s", 0.0) > vals.get("latency_s", 0.0):
+        raise ValueError(f"expected {_LINK_EXPECTED}; the jitter spreads the delay around the latency, so it "
+                         "cannot exceed it")
+    return ",".join(f"{k}={v[0]!r}:{v[1]!r}" if k == "outage" else f"{k}={v!r}" for k, v in vals.items())
+
+
+def _link_values(text: str) -> dict:
+    out: dict[str, Any] = {}
+    if text in ("none", "virtual"):
+        return out
+    for part in text.split(","):
+        k, _, v = part.partition("=")
+        out[k] = tuple(float(x) for x in v.split(":")) if k == "outage" else float(v)
+    return out
+
+
+def link_overrides(text: str) -> list[str]:
+    """The ``--set`` overrides of the SITL's link faults (``sitl.faults.*``) for a canonical link entry
+    (:func:`parse_link`): the delay uniform in [latency - jitter, latency + jitter], the loss each way, the
+    outage as the SITL's blackout window (simulated time)."""
+    v = _link_values(text)
+    out = []
+    lat, jit = v.get("latency_s", 0.0), v.get("jitter_s", 0.0)
+    if lat or jit:
+        out += [f"sitl.faults.latency_s={lat - jit!r}", f"sitl.faults.jitter_s={2 * jit!r}"]
+    if v.get("loss"):
+        out += [f"sitl.faults.uplink_loss={v['loss']!r}", f"sitl.faults.downlink_loss={v['loss']!r}"]
+    if "outage" in v:
+        out += [f"sitl.faults.blackout_start_s={v['outage'][0]!r}",
+                f"sitl.faults.blackout_duration_s={v['outage'][1]!r}"]
+    return out
+
+
+def link_has_outage(text: str | None) -> bool:
+    """Whether a canonical link entry has an outage of non-zero length (a failsafe is then called for)."""
+    return bool(text) and _link_values(text).get("outage", (0.0, 0.0))[1] > 0
 
 
 def parse_list(text: str, what: str) -> list[float]:
@@ -212,6 +307,18 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
         chk.fail("mass_scale", f"a flight flies the SITL's vehicle, which has no mass mismatch: expected 1.0, "
                                f"{_got(raw['mass_scale'])}")
     noise = chk.numbers("noise_scale", raw.get("noise_scale", 1.0), 0.0, 100.0)
+    raw_link = raw.get("link", ["none"])
+    links = []
+    for i, e in enumerate(chk.as_list("link", raw_link if not isinstance(raw_link, dict) else [raw_link])):
+        where = f"link[{i}]" if isinstance(raw_link, list) else "link"
+        try:
+            links.append(parse_link(e))
+        except ValueError as exc:
+            chk.fail(where, f"{exc}, {_got(e)}")
+    if len(set(links)) != len(links):
+        chk.fail("link", f"expected distinct link entries, {_got(raw_link)}")
+    if kind != "flight" and links != ["none"]:
+        chk.fail("link", f"link faults apply to flights (kind: flight) only: expected none, {_got(raw_link)}")
     duration = raw.get("duration_s")
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 600:
@@ -230,8 +337,8 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
     if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 10000):
         chk.fail("batch", f"expected an integer within [1, 10000], {_got(batch)}")
     return Campaign(name=name.strip(), kind=kind, seeds=_seeds(chk, raw["seeds"]), configs=configs, wind=wind,
-                    mass_scale=mass, noise_scale=noise, duration_s=duration, profile=profile, set=sets, batch=batch,
-                    source=source)
+                    mass_scale=mass, noise_scale=noise, link=tuple(links), duration_s=duration, profile=profile,
+                    set=sets, batch=batch, source=source)
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -262,7 +369,7 @@ def load_campaign(path: str | Path) -> Campaign:
 def campaign_from_options(kind: str, seeds: str, configs: str | None = None, wind: str | None = None,
                           mass_scale: str | None = None, noise_scale: str | None = None,
                           duration_s: float | None = None, profile: str | None = None, sets=(),
-                          batch: int | None = None, name: str = "campaign") -> Campaign:
+                          batch: int | None = None, name: str = "campaign", link: str | None = None) -> Campaign:
     """The one-line form (``flightctl campaign --seeds 1-1000 --wind gust:4 --mass-scale 0.8,1.0,1.2``):
     comma-separated lists, validated as a file would be, errors naming the options."""
     raw: dict[str, Any] = {"name": name, "kind": kind, "seeds": seeds}
@@ -275,6 +382,8 @@ def campaign_from_options(kind: str, seeds: str, configs: str | None = None, win
             raw["mass_scale"] = parse_list(mass_scale, "--mass-scale")
         if noise_scale is not None:
             raw["noise_scale"] = parse_list(noise_scale, "--noise-scale")
+        if link is not None:     # entries separated by ';' (an entry's faults by ',')
+            raw["link"] = [e.strip() for e in link.split(";") if e.strip()]
     except ValueError as exc:
         raise CampaignError(str(exc)) from None
     if duration_s is not None:
@@ -302,6 +411,8 @@ def scenario_name(spec: dict) -> str:
         parts.append(f"mass={spec['mass_scale']:g}")
     if spec["noise_scale"] != 1.0:
         parts.append(f"noise={spec['noise_scale']:g}")
+    if spec.get("link") not in (None, "none"):
+        parts.append(f"link={spec['link']}")
     if spec.get("kind", "study") != "study":
         parts.insert(0, spec["kind"])
     return " ".join(parts)
@@ -311,10 +422,11 @@ def expand(c: Campaign) -> list[dict]:
     """Every run of the campaign, as spec dicts (the fields of :data:`SPEC_FIELDS`), seed-major within each
     scenario, scenarios in the order of the matrix."""
     runs = []
-    for config, wind, mass, noise in itertools.product(c.configs, c.wind, c.mass_scale, c.noise_scale):
+    for config, wind, mass, noise, link in itertools.product(c.configs, c.wind, c.mass_scale, c.noise_scale,
+                                                             c.link):
         for seed in c.seeds:
             runs.append({"kind": c.kind, "config": config, "seed": int(seed), "wind": wind, "mass_scale": mass,
-                         "noise_scale": noise, "duration_s": c.duration_s, "profile": c.profile,
+                         "noise_scale": noise, "link": link, "duration_s": c.duration_s, "profile": c.profile,
                          "set": list(c.set)})
     return runs
 

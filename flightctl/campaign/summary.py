@@ -81,6 +81,24 @@ def _no_saturation(row) -> bool:
     return per_rotor is not None and all(float(x) == 0.0 for x in per_rotor)
 
 
+#: the failsafes an outage of the link calls for: the telemetry (or its heartbeat) went stale
+_OUTAGE_FAILSAFES = ("telemetry stale", "heartbeat stale")
+
+
+def _failsafe_as_called(row) -> bool:
+    """A flight's failsafes are the ones its faults call for: none without an outage (then the mission must be
+    completed), and after an outage none or a stale-telemetry landing only, landed and disarmed, never crashed."""
+    from flightctl.campaign.spec import link_has_outage
+
+    fs = _v(row, "failsafe")
+    if not link_has_outage(_v(row, "spec.link")):
+        return fs is None and bool(_v(row, "completed"))
+    if fs is None:
+        return bool(_v(row, "completed"))
+    return (str(fs).startswith(_OUTAGE_FAILSAFES) and not _v(row, "crashed")
+            and "landed and disarmed" in str(_v(row, "message") or ""))
+
+
 #: the campaign's targets (a run's row passes or fails each)
 TARGETS = (
     Target("settle_5pct<=2s", _le("settle_5pct_s", 2.0)),
@@ -95,6 +113,7 @@ TARGETS = (
     Target("not_crashed", lambda r: _v(r, "crashed") is False or _v(r, "crashed") == 0),
     Target("completed", lambda r: bool(_v(r, "completed")), "completed"),
     Target("no_failsafe", lambda r: _v(r, "failsafe") is None and bool(_v(r, "completed")), "completed"),
+    Target("failsafe_as_called", _failsafe_as_called, "completed"),
 )
 
 
@@ -113,7 +132,7 @@ METRICS = {
     "U1 TV rate": (lambda r: _v(r, "tv_rate.U1") if _v(r, "tv_rate.U1") is not None else math.inf, 1.0, "N/s"),
 }
 
-_SCENARIO_COLS = ("spec.kind", "spec.config", "spec.wind", "spec.mass_scale", "spec.noise_scale",
+_SCENARIO_COLS = ("spec.kind", "spec.config", "spec.wind", "spec.mass_scale", "spec.noise_scale", "spec.link",
                   "spec.duration_s", "spec.profile", "spec.set")
 
 

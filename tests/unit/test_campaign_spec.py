@@ -138,3 +138,30 @@ def test_a_bare_name_is_an_installed_example(tmp_path, monkeypatch):
     assert resolve_campaign_file(Path("nope")) == Path("nope")              # missing: its own error follows
     (tmp_path / "smoke").write_text("kind: study\nseeds: 1\n")            # a file of that name wins
     assert resolve_campaign_file(Path("smoke")) == Path("smoke")
+
+
+def test_link_entries_are_canonical_and_become_the_sitls_fault_overrides(tmp_path):
+    from flightctl.campaign.spec import link_has_outage, link_overrides, parse_link
+
+    text = parse_link({"loss": 0.1, "jitter_s": 0.01, "latency_s": 0.02})
+    assert text == parse_link("latency_s=0.02,jitter_s=0.01,loss=0.1") == "latency_s=0.02,jitter_s=0.01,loss=0.1"
+    # 20 ms +- 10 ms: the SITL delays by latency_s + U(0, jitter_s), so 10 ms + U(0, 20 ms)
+    assert link_overrides(text) == ["sitl.faults.latency_s=0.01", "sitl.faults.jitter_s=0.02",
+                                    "sitl.faults.uplink_loss=0.1", "sitl.faults.downlink_loss=0.1"]
+    out = parse_link({"outage": [8, 1.5]})
+    assert out == parse_link("outage=8:1.5") == "outage=8.0:1.5"
+    assert link_overrides(out) == ["sitl.faults.blackout_start_s=8.0", "sitl.faults.blackout_duration_s=1.5"]
+    assert link_has_outage(out) and not link_has_outage(text) and not link_has_outage("none")
+    assert link_overrides("none") == link_overrides("virtual") == []
+    for bad in ("gale", {"loss": 1.5}, {"latency_s": 0.01, "jitter_s": 0.02}, {"outage": [1]}, "loss=x", {}):
+        with pytest.raises(ValueError, match="expected none, virtual"):
+            parse_link(bad)
+    c = load_campaign(_write(tmp_path, "kind: flight\nseeds: 1-3\nlink: [none, {latency_s: 0.02, loss: 0.1}]\n"))
+    assert c.link == ("none", "latency_s=0.02,loss=0.1") and c.n_runs == 6
+    assert [r["link"] for r in expand(c)] == ["none"] * 3 + ["latency_s=0.02,loss=0.1"] * 3
+    with pytest.raises(CampaignError, match=r"key 'campaign.link': link faults apply to flights"):
+        load_campaign(_write(tmp_path, "kind: study\nseeds: 1\nlink: {loss: 0.1}\n"))
+    with pytest.raises(CampaignError, match=r"key 'campaign.link\[1\]': expected none, virtual"):
+        load_campaign(_write(tmp_path, "kind: flight\nseeds: 1\nlink: [none, {loss: 2}]\n"))
+    one = campaign_from_options("flight", "1", link="virtual;latency_s=0.02,jitter_s=0.01,loss=0.1")
+    assert one.link == ("virtual", "latency_s=0.02,jitter_s=0.01,loss=0.1")

@@ -1,0 +1,77 @@
+"""Campaign flights with link faults: a ``link:`` entry flies the companion against the paced SITL on a
+virtual clock (sitl.virtual_time), so latency, jitter, loss and outages reach the link, seeded: the same spec
+gives the same metrics serially and on 2 Dask workers, and the faults show in the row (datagrams lost)."""
+
+import pytest
+
+from flightctl.campaign import engine
+from flightctl.campaign.runner import metric_columns
+from flightctl.campaign.spec import campaign_from_options
+from flightctl.campaign.summary import summarise
+from flightctl.campaign.table import ResultsTable, read_table
+from flightctl.config import load_config
+
+FAULTS = "latency_s=0.02,jitter_s=0.01,loss=0.1"
+# the 10 s hop (profile short) keeps each flight to about 2-3 s of CPU
+CAMPAIGN = campaign_from_options("flight", "1-2", link=f"virtual;{FAULTS}", profile="short", batch=1)
+
+
+def _rows(path):
+    rows = read_table(path).to_dict("records")
+    for r in rows:
+        assert r["error"] is None, r["error"]
+    return {r["key"]: r for r in rows}
+
+
+def _value(v):
+    return list(v) if hasattr(v, "__len__") and not isinstance(v, str) else v
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    path = tmp_path_factory.mktemp("serial") / "runs.parquet"
+    res = engine.run_campaign(CAMPAIGN, load_config(), ResultsTable(path), workers=0)
+    assert res.done == CAMPAIGN.n_runs == 4 and res.errors == 0
+    return _rows(path)
+
+
+def test_link_faults_reach_the_link_and_change_the_flight(serial):
+    by = {(r["spec.link"], r["spec.seed"]): r for r in serial.values()}
+    for seed in (1, 2):
+        clean, faulty = by[("virtual", seed)], by[(FAULTS, seed)]
+        assert clean["link_faults.lost_uplink"] == clean["link_faults.lost_downlink"] == 0
+        # 10 % of the companion's datagrams lost on the way (binomial on ~3,000: within 7-13 %)
+        frac = faulty["link_faults.lost_uplink"] / faulty["link_faults.sent_uplink"]
+        assert 0.07 < frac < 0.13, frac
+        assert faulty["link_faults.lost_downlink"] > 100
+        assert faulty["rms_ss_m.north"] != clean["rms_ss_m.north"]
+        assert clean["completed"] and clean["failsafe"] is None and clean["spec.kind"] == "flight"
+
+
+def test_link_fault_flights_are_the_same_serially_and_on_two_workers(serial, tmp_path):
+    path = tmp_path / "runs.parquet"
+    res = engine.run_campaign(CAMPAIGN, load_config(), ResultsTable(path), workers=2)
+    assert res.done == 4 and res.errors == 0
+    par = _rows(path)
+    assert par.keys() == serial.keys()
+    for k, r in serial.items():
+        for c in metric_columns(r):
+            a, b = _value(r[c]), _value(par[k][c])
+            assert a == b or (a != a and b != b), (c, a, b)        # bit for bit
+
+
+def test_an_outage_calls_for_its_failsafe_and_the_target_says_so():
+    rows = [{"spec.kind": "flight", "spec.config": "kf_sat", "spec.link": link, "spec.wind": "none",
+             "spec.mass_scale": 1.0, "spec.noise_scale": 1.0, "completed": completed, "failsafe": fs,
+             "message": msg, "crashed": False, "error": None}
+            for link, completed, fs, msg in [
+                ("outage=6.0:1.5", False, "telemetry stale: altitude 0.50 s old > 0.50 s",
+                 "failsafe: telemetry stale: altitude 0.50 s old > 0.50 s; landed and disarmed"),
+                ("outage=6.0:1.5", False, "geofence: altitude 10.4 m > 10.0 m", "failsafe: geofence"),
+                (FAULTS, False, "telemetry stale: altitude 0.50 s old > 0.50 s", "failsafe: telemetry stale"),
+                (FAULTS, True, None, "mission completed: landed and disarmed")]]
+    s = summarise(rows)
+    out = s["flight kf_sat link=outage=6.0:1.5"]["targets"]
+    assert (out["failsafe_as_called"]["k"], out["no_failsafe"]["k"]) == (1, 0)
+    lossy = s[f"flight kf_sat link={FAULTS}"]["targets"]
+    assert (lossy["failsafe_as_called"]["k"], lossy["no_failsafe"]["k"]) == (1, 1)

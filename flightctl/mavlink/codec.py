@@ -688,16 +688,6 @@ class Codec:
             st.last_error = f"{msg.get_type()}: {exc!r}"
         return ofs + size
 
-    def _decode_fast(self, data, ofs: int, h, spec):
-        """(type, source system, field view, frame offset, frame size) of the unsigned v2 frame at
-        data[ofs] for a message type of :attr:`_fast` (field view None: a type without handler, counted
-        only), or None if its CRC is wrong."""
-        if not crc_ok(data, ofs, 10, h.msgid, self._fast_crc_extra):
-            return None
-        if spec[2] is None:
-            return spec[0], h.sysid, None, ofs, h.size
-        return spec[0], h.sysid, _payload_fields(data, ofs + 10, data[ofs + 1], spec), ofs, h.size
-
     def feed_packet(self, packet: bytes) -> list:
         """Decode one whole MAVLink packet (a .tlog record); never raises.
 

@@ -271,6 +271,92 @@ def test_random_bytes_never_raise(data):
     assert c.datagrams_in == 2 and c.bytes_in == 2 * len(data)
 
 
+def _split_by_hand(buf: bytes, final: bool) -> tuple:
+    """The endpoint's own frame scanner as it was before it used flightctl's framer (the reference its counters are
+    held to): ([(frame, msg_id, signed)], bytes used, counters)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    crcs = {m: cls.crc_extra for m, cls in mavlink.mavlink_map.items()}
+    c = dict(truncated=0, garbage_bytes=0, bad_incompat_flags=0, unknown_msgid=0, bad_crc=0)
+    n, i, frames = len(buf), 0, []
+    while i < n:
+        b = buf[i]
+        if b in (0xFD, 0xFE):
+            hdr = 10 if b == 0xFD else 6
+            if n - i < hdr:
+                if not final:
+                    break
+                c["truncated"] += 1
+                c["garbage_bytes"] += n - i
+                i = n
+                break
+            ln = buf[i + 1]
+            if b == 0xFD:
+                if buf[i + 2] & 0xFE:
+                    c["bad_incompat_flags"] += 1
+                    i += 1
+                    continue
+                signed = bool(buf[i + 2] & 1)
+                size, msg_id = 12 + ln + (13 if signed else 0), buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
+            else:
+                size, msg_id, signed = 8 + ln, buf[i + 5], False
+        else:
+            j = min(j for j in (buf.find(b"\xfd", i), buf.find(b"\xfe", i), n) if j >= 0)
+            c["garbage_bytes"] += j - i
+            i = j
+            continue
+        if n - i < size:
+            if not final:
+                break
+            c["truncated"] += 1
+            c["garbage_bytes"] += 1
+            i += 1
+            continue
+        if msg_id not in crcs:
+            c["unknown_msgid"] += 1
+            i += size
+            continue
+        end = i + hdr + ln
+        if mavlink.x25crc(buf[i + 1:end] + bytes((crcs[msg_id],))).crc != (buf[end] | buf[end + 1] << 8):
+            c["bad_crc"] += 1
+            c["garbage_bytes"] += 1
+            i += 1
+            continue
+        frames.append((buf[i:i + size], msg_id, signed))
+        i += size
+    return frames, i, c
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(pieces=st.lists(st.one_of(st.just(b"good"), st.binary(max_size=40),
+                                 st.tuples(st.integers(0, 200), st.integers(0, 7)), st.integers(1, 50),
+                                 st.sampled_from([b"\xfd\x02\x06", b"\xfe", b"\xfd"])), max_size=12),
+       final=st.booleans())
+def test_the_endpoint_splits_a_damaged_link_as_its_own_scanner_did(pieces, final):
+    """On garbage, corrupted, cut frames, bad flags and unknown ids, the endpoint's split with flightctl's framer
+    finds the same frames, consumes the same bytes and counts the same drops as its hand-written scanner did."""
+    good = valid_command_frame()
+    unknown = bytes([0xFD, 3, 0, 0, 0, 1, 1]) + (60_000).to_bytes(3, "little") + b"\x01\x02\x03\x00\x00"
+    buf = b""
+    for p in pieces:
+        if p == b"good":
+            buf += good
+        elif isinstance(p, tuple):                       # a frame with one bit flipped
+            b = bytearray(good)
+            b[p[0] % len(b)] ^= 1 << p[1]
+            buf += bytes(b)
+        elif isinstance(p, int):                         # a cut frame, or the unknown id
+            buf += good[:p] if p < 45 else unknown
+        else:
+            buf += p
+    h = Harness()
+    frames, used = h.ep._split(buf, final)
+    want_frames, want_used, want = _split_by_hand(buf, final)
+    assert frames == want_frames and used == want_used
+    c = h.ep.counters
+    assert {k: getattr(c, k) for k in want} == want
+
+
 def test_garbage_truncated_and_corrupted_frames_are_counted_and_valid_frames_survive():
     h = Harness()
     good = valid_command_frame()

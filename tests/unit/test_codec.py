@@ -594,7 +594,8 @@ def test_datagram_fast_path_bad_crc_is_counted_and_the_rest_decodes():
 def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
     """Field for field, every frame the fast path decodes itself gives pymavlink's decoded message (arrays
     as lists of all their values, truncated MAVLink 2 payloads zero-padded)."""
-    from flightctl.mavlink.wire import parse_header
+    from flightctl.mavlink.codec import _payload_fields
+    from flightctl.mavlink.wire import FRAME, parse_header, scan
 
     v, c = Peer(), codec()
     data = _sensor_frames(v, t, vals, zero_tail)
@@ -604,10 +605,11 @@ def test_fast_decoder_field_views_equal_pymavlinks_messages(t, vals, zero_tail):
         frame = data[ofs:ofs + h.size]
         spec = c._fast.get(h.msgid)
         if spec is not None and spec[2] is not None:
-            item = c._decode_fast(data, ofs, h, spec)
+            assert scan(data, ofs, len(data), c._crcs)[0] == FRAME
+            view = _payload_fields(data, ofs + 10, data[ofs + 1], spec)
             want = mavlink2.MAVLink(None).decode(bytearray(frame)).to_dict()
             want.pop("mavpackettype")
-            assert item[2]._asdict() == want, spec[0]
+            assert view._asdict() == want, spec[0]
             checked += 1
         ofs += h.size
     assert checked == 12     # GLOBAL_POSITION_INT too (an altitude source); not the three pymavlink decodes

@@ -1,14 +1,15 @@
 """The layers of flightctl and sitl (docs/architecture.md §1), checked on the source with ast: one test per rule.
 
-| rule | what it keeps |
-|---|---|
-| each layer imports only the layers below it (:data:`MAY_IMPORT`) | estimation, control and guidance never import one another; the codec imports no control; the bottom layer (types, frames, model, compiled) never points back up |
-| sockets, ``select`` and the wall clock only in ``flightctl/io`` and the CLI | everything else is given its time, so that replay and lockstep run the same code |
-| the flight session does no I/O | no ``flightctl.io``, no files, no ``sys`` |
-| the pure layers import no clock, socket, thread or ``sys`` | maths, core, protocol and session are pure |
-| the simulator never uses the companion's estimator, controller, guidance or core | the simulator cannot cheat |
-| flightctl imports sitl only in the in-process runners, the API and the CLI | |
-| in sitl, only ``server.py`` opens sockets or reads the clock (``cli.py`` takes signals) | |
+* Each layer imports only the layers below it (:data:`MAY_IMPORT`): estimation, control and guidance never
+  import one another; the codec imports no control; the bottom layer (types, frames, model, compiled) never
+  points back up.
+* Sockets, ``select`` and the wall clock only in ``flightctl/io`` and the CLI: everything else is given its
+  time, so that replay and lockstep run the same code.
+* The flight session does no I/O (no ``flightctl.io``, no files, no ``sys``).
+* The pure layers (maths, core, protocol, session) import no clock, socket, thread or ``sys``.
+* The simulator never uses the companion's estimator, controller, guidance, core, safety or session (it
+  could cheat), and flightctl imports sitl only in the in-process runners, the API and the CLI.
+* In sitl, only ``server.py`` opens sockets or reads the clock (``cli.py`` takes signals).
 
 Imports inside functions count, as do ``from flightctl import x`` and relative imports.
 """
@@ -57,8 +58,8 @@ SITL_IO_ALLOWED = {"server.py": {"socket", "selectors", "time", "threading"}, "c
 
 
 def _package(path: Path) -> str:
-    rel = path.relative_to(ROOT).with_suffix("")
-    return ".".join(rel.parts[:-1]) if rel.name != "__init__" else ".".join(rel.parts[:-1])
+    """The package a module file belongs to (what a relative import starts from)."""
+    return ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
 
 
 def imports(path: Path) -> set[str]:
@@ -123,7 +124,8 @@ def test_each_layer_imports_only_the_layers_below_it(unit):
     where = ROOT / "flightctl" / unit
     for f in files(str((where if where.is_dir() else where.with_suffix(".py")).relative_to(ROOT))):
         above = sorted({u for m in imports(f) if (u := _unit(m)) and u != unit} - MAY_IMPORT[unit])
-        assert not above, f"{_rel(f)} imports flightctl.{above} (the {unit} layer may import only {sorted(MAY_IMPORT[unit])})"
+        assert not above, (f"{_rel(f)} imports flightctl.{above} "
+                           f"(the {unit} layer may import only {sorted(MAY_IMPORT[unit])})")
 
 
 @pytest.mark.parametrize("lower, upper", [("estimation", "control"), ("mavlink", "control"),
@@ -148,7 +150,8 @@ def test_sockets_select_and_the_wall_clock_only_in_io_and_the_cli():
         clock = wall_clock_reads(f)
         if io or clock:
             bad.append(f"{rel}: {io + clock}")
-    assert not bad, "only flightctl/io (flightctl.io.clock) may open sockets, wait or read the clock:\n" + "\n".join(bad)
+    assert not bad, ("only flightctl/io (flightctl.io.clock) may open sockets, wait or read the clock:\n"
+                     + "\n".join(bad))
 
 
 def test_pure_layers_read_no_clock_and_open_no_sockets():

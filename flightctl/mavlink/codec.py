@@ -620,10 +620,26 @@ class Codec:
         wrong is rescanned from the byte after its start marker (a spurious marker in garbage must not
         swallow the real frames after it)."""
         st, n = self.stats, len(buf)
+        fast = self._fast if self._signing.secret_key is None else {}      # (signing on: every frame is checked)
+        handlers, accept = self._handlers, self._accept
         while ofs < n:
             what, size, msgid, src, hlen = scan(buf, ofs, n, crcs)
             if what == FRAME:
-                ofs = self._frame(buf, ofs, size, msgid, src, hlen, events)
+                spec = fast.get(msgid) if hlen == 10 and not buf[ofs + 2] & 1 else None
+                if spec is None:
+                    ofs = self._frame(buf, ofs, size, msgid, src, hlen, events)
+                    continue
+                mtype = spec[0]          # the usual case, inline: what _frame does for it
+                try:
+                    if accept(mtype, src):
+                        if self.on_message_bytes is not None:
+                            self.on_message_bytes(buf[ofs:ofs + size])
+                        if spec[2] is not None:
+                            handlers[mtype](_payload_fields(buf, ofs + 10, buf[ofs + 1], spec), events)
+                except Exception as exc:  # a malformed field in a valid frame: drop that message only
+                    st.rx_parser_errors += 1
+                    st.last_error = f"{mtype}: {exc!r}"
+                ofs += size
             elif what == GARBAGE:
                 st.rx_garbage += 1
                 st.rx_garbage_bytes += size

@@ -24,7 +24,8 @@ from pathlib import Path
 from tests.firmware import harness
 import numpy as np
 
-from tests.firmware.px4_truth import TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander
+from tests.firmware.px4_truth import (TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander,
+                                     truth_metrics)
 from tests.firmware.test_px4_sih import VEHICLE
 
 
@@ -69,6 +70,7 @@ def _truth_figures(rec: TruthRecorder, csv_path: Path) -> dict:
     out = {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
            "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1]),
            "step": estimate_error(rec.truth, rec.lpos, t0, hover[0])}
+    out["on_truth"] = truth_metrics(rec.truth, rec.lpos, rows)
     np.savez_compressed(csv_path.parent.parent / "truth.npz", truth=np.asarray(rec.truth, float),
                         lpos=np.asarray(rec.lpos, float))
     # the best any robust position loop could do against this flight's wander, on this flight's own
@@ -98,7 +100,10 @@ def truth_row(i: int, s: dict) -> str:
     cells.append("n/a" if not att else f"{att['tau_s'] * 1e3:.0f} + {att['delay_s'] * 1e3:.0f} ms, gain {att['gain']:.2f}")
     cells.append(" / ".join(f"{bh[a]['peak_m'] * 100:.1f}" if bh.get(a) and math.isfinite(bh[a]["peak_m"]) else "n/a"
                             for a in ("north", "east")))
-    return f"| {i} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} | {cells[4]} |"
+    tm = f.get("on_truth")
+    cells.append("n/a" if not tm else " / ".join(_fmt(tm[a]["settle_5pct_s"]) for a in ("north", "east", "alt"))
+                 + "; " + " / ".join(f"{tm[a]['overshoot_pct']:.1f}" for a in ("north", "east", "alt")))
+    return f"| {i} | " + " | ".join(cells) + " |"
 
 
 def row(i: int, s: dict) -> str:
@@ -140,8 +145,8 @@ def main(argv=None) -> int:
               "delay); the smallest peak deviation of the estimate in the hover that any PD position loop with "
               "6 dB / 45 deg margins on that response leaves against that wander, N / E [cm]\n"
               "| flight | on the pad, before the mission | hover, mission 5-10 s | PX4's velocity error, RMS, of the "
-              "true velocity's RMS, mission 0-5 s, N / E / up [m/s] | attitude response | best loop's peak |"
-              "\n|---|---|---|---|---|---|")
+              "true velocity's RMS, mission 0-5 s, N / E / up [m/s] | attitude response | best loop's peak | "
+              "on SIH's truth: 5 % settle N / E / alt [s]; overshoot [%] |\n|---|---|---|---|---|---|---|")
         for i, s in enumerate(results, 1):
             print(truth_row(i, s), flush=True)
     return 0

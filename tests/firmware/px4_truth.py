@@ -250,6 +250,106 @@ def best_step(wander, att_gain: float, att_tau_s: float, att_delay_s: float, dra
     return best
 
 
+def truth_metrics(truth, lpos, rows, t1_s: float = 10.0) -> dict | None:
+    """The targets' figures on SIH's true position instead of the companion's estimate: per axis ('north',
+    'east', 'alt'), the 5 % settling time [s] (None: not settled by ``t1_s``) and the overshoot [%] of the
+    vehicle's true displacement since the mission's start against the reference's step (the reference's
+    change over [0, t1] of mission time, flight.csv rows). The truth (host-time rows of
+    :class:`TruthRecorder`) is put on each row's PX4 boot time through LOCAL_POSITION_NED's arrival times."""
+    from flightctl.metrics import overshoot_pct, settling_time_s
+
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
+        return None
+    rows = [r for r in rows if r["t_autopilot_us"] and 0.0 <= float(r["t_s"]) <= t1_s]
+    if len(rows) < 200:
+        return None
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    host = np.interp(np.asarray([int(r["t_autopilot_us"]) * 1e-6 for r in rows]), lp[:, 1], lp[:, 0])
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    up = (tr[:, 3] - tr[0, 3]) * 1e-3
+    out = {}
+    for name, true_k, ref_col, sign in (("north", north, "ref_north_m", 1.0), ("east", east, "ref_east_m", 1.0),
+                                        ("alt", up, "ref_down_m", -1.0)):
+        y = np.interp(host, tr[:, 0], true_k)
+        y = y - y[0]
+        ref = sign * np.asarray([float(r[ref_col]) for r in rows])
+        step = ref[-1] - ref[0]
+        band = 0.05 * (abs(step) if step != 0.0 else 1.0)
+        out[name] = {"settle_5pct_s": settling_time_s(t, y, step, band, t_step_s=0.0),
+                     "overshoot_pct": overshoot_pct(y, 0.0, step)}
+    return out
+
+
+def wander_in_window(truth, lpos, rows, t0_s: float = 3.0, t1_s: float = 10.0) -> dict | None:
+    """How far PX4's estimate moved against the vehicle between the mission's start and each moment of the
+    targets' window: per axis ('north', 'east', 'alt'), ``max_m`` = max over mission time [t0, t1] of
+    |w(t) - w(0)|, w = PX4's LOCAL_POSITION_NED minus SIH's truth [m] (flight.csv rows give the mission
+    clock on PX4's boot clock).
+
+    The bound it gives holds for any controller: the companion's error on its estimate and the vehicle's true
+    error differ by exactly w(t) - w(0), so both can be inside a band of half-width b at t only if
+    |w(t) - w(0)| <= 2 b; a controller that holds the estimate exactly leaves the vehicle off by |w(t) - w(0)|.
+    """
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
+        return None
+    rows = [r for r in rows if r["t_autopilot_us"] and 0.0 <= float(r["t_s"]) <= t1_s]
+    if len(rows) < 200:
+        return None
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    boot = np.asarray([int(r["t_autopilot_us"]) * 1e-6 for r in rows])
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    up = (tr[:, 3] - tr[0, 3]) * 1e-3
+    w = t >= t0_s
+    out = {}
+    for name, true_k, est_k in (("north", north, lp[:, 2]), ("east", east, lp[:, 3]), ("alt", up, -lp[:, 4])):
+        err = est_k - np.interp(lp[:, 0], tr[:, 0], true_k)       # on LOCAL_POSITION_NED's own rows
+        e = np.interp(boot, lp[:, 1], err)
+        out[name] = {"max_m": float(np.abs(e[w] - e[0]).max())}
+    return out
+
+
+def bound_main(dirs) -> int:
+    """Print, per kept flight directory, the wander in the targets' window (:func:`wander_in_window`), the
+    targets' figures on the estimate (the flight's summary) and on SIH's truth (:func:`truth_metrics`)."""
+    import csv
+    import json
+    from pathlib import Path
+
+    print("| flight | PX4 estimate's move against the vehicle, max over 3-10 s, N / E / alt [m] | on the estimate: "
+          "5 % settle N / E / alt [s]; overshoot [%] | on SIH's truth: 5 % settle N / E / alt [s]; overshoot [%] |"
+          "\n|---|---|---|---|")
+    fmt = lambda v: "n.s." if v is None else f"{v:.2f}"  # noqa: E731
+    counts = {"n": 0, "within_10cm": 0, "within_5cm": 0}
+    for d in map(Path, dirs):
+        z = np.load(d / "truth.npz")
+        rows = list(csv.DictReader(open(d / "flight" / "flight.csv")))
+        s = json.loads((d / "s.json").read_text())
+        wb, tm = wander_in_window(z["truth"], z["lpos"], rows), truth_metrics(z["truth"], z["lpos"], rows)
+        if wb is None or tm is None:
+            print(f"| {d} | n/a | | |")
+            continue
+        worst = max(wb["north"]["max_m"], wb["east"]["max_m"])
+        counts["n"] += 1
+        counts["within_10cm"] += worst <= 0.10
+        counts["within_5cm"] += worst <= 0.05
+        st, ov = s.get("settle_5pct_s") or {}, s.get("overshoot_pct") or {}
+        axes = ("north", "east", "alt")
+        print(f"| {d} | " + " / ".join(f"{wb[a]['max_m']:.2f}" for a in axes) + " | "
+              + " / ".join(fmt(st.get(a)) for a in axes) + "; " + " / ".join(f"{ov.get(a, float('nan')):.1f}" for a in axes)
+              + " | " + " / ".join(fmt(tm[a]["settle_5pct_s"]) for a in axes) + "; "
+              + " / ".join(f"{tm[a]['overshoot_pct']:.1f}" for a in axes) + " |")
+    print(f"\n{counts['n']} flights: north and east wander within 10 cm (both the estimate and the truth can be "
+          f"inside the 5 cm band) in {counts['within_10cm']}; within 5 cm (holding the estimate also holds the "
+          f"vehicle) in {counts['within_5cm']}")
+    return 0
+
+
 def main(argv=None) -> int:
     """``python -m tests.firmware.px4_truth FLIGHT_DIR [--tau S --delay S --gain G]``: the 1 m step of the
     linear model (:func:`model_step`) for flightctl's PX4 north/east gains and for a few others, without
@@ -260,12 +360,17 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     ap = argparse.ArgumentParser(description=main.__doc__.split("\n\n")[0])
-    ap.add_argument("flight_dir", type=Path)
+    ap.add_argument("flight_dir", type=Path, nargs="+")
     ap.add_argument("--tau", type=float, default=0.153)
     ap.add_argument("--delay", type=float, default=0.095)
     ap.add_argument("--gain", type=float, default=1.0)
     ap.add_argument("--search", action="store_true", help="also search the loops (a grid) for the best one per axis")
+    ap.add_argument("--bound", action="store_true",
+                    help="for each flight directory: the wander in the targets' window and the targets on the truth")
     a = ap.parse_args(argv)
+    if a.bound:
+        return bound_main(a.flight_dir)
+    a.flight_dir = a.flight_dir[0]
     z = np.load(a.flight_dir / "truth.npz")
     rows = [r for r in csv.DictReader(open(a.flight_dir / "flight" / "flight.csv")) if r["t_autopilot_us"]]
     boot = [int(r["t_autopilot_us"]) * 1e-6 for r in rows if 0.0 <= float(r["t_s"]) <= 10.0]

@@ -100,11 +100,14 @@ def test_px4_flight_completes_safely(px4_flight):
     assert s["peak_tilt_deg"] <= 20.0, s["peak_tilt_deg"]
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet on PX4 SIH: north/east settle in 7-10 s or never and overshoot "
-                                       "2-30 % (ten flights, 2026-12-24); PX4's EKF2 estimate wanders against the "
-                                       "vehicle by 0.1-0.4 m at up to 0.2 m/s, which the loop follows (measured "
-                                       "with python -m tests.firmware.px4_series --truth; docs/real-drone.md, Real "
-                                       "PX4: figures and why)")
+@pytest.mark.xfail(strict=True, reason="not met on PX4 SIH with its default simulated GPS: on PX4's estimate, "
+                   "north/east settle in 4.7-10 s or never with every loop flown; and on the vehicle they are out of "
+                   "reach by a bound that holds for any controller: PX4's estimate moved 0.11-0.34 m (the larger "
+                   "of north and east) against SIH's truth within the targets' window (3-10 s) in 13 of 13 flights, "
+                   "so the estimate and the vehicle cannot both stay in the 5 cm band (that needs <= 10 cm). The "
+                   "cause is EKF2 filtering SIH's white GPS error (0.2 m per 8 Hz fix): python -m "
+                   "tests.firmware.px4_gps, python -m tests.firmware.px4_truth --bound; docs/real-drone.md, Real "
+                   "PX4, where the wander comes from")
 def test_px4_flight_meets_targets(px4_flight):
     """The targets of the paper's profile: 5 % band by 3.0 s and overshoot <= 5 % on north, east, altitude."""
     output, proc, s = px4_flight

@@ -26,106 +26,9 @@ import math
 from dataclasses import dataclass, replace
 
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler
+from flightctl.types import ActuatorSetpoint, AttitudeSetpoint, RatesSetpoint, Setpoint, SetpointError  # noqa: F401
 
-SETPOINT_KINDS = ("rates", "attitude", "actuator")
 THRUST_SOURCES = ("MPC_THR_HOVER param", "measured in hover", "model m g / U1_max", "MOT_THST_HOVER param")
-
-
-class SetpointError(ValueError):
-    """A setpoint is malformed (wrong kind, missing field, non-finite value, bad length)."""
-
-
-# --------------------------------------------------------------------------------------- setpoint
-def _finite(values, what: str) -> None:
-    """Raise SetpointError unless every value converts to a finite float."""
-    isfinite = math.isfinite
-    for v in values:
-        if not isfinite(float(v)):
-            raise SetpointError(f"{what} must be finite, got {tuple(float(v) for v in values)}")
-
-
-#: the fields each kind needs
-_NEEDS = {"rates": ("body_rates_frd_rad_s", "thrust_norm"), "attitude": ("q_wxyz", "thrust_norm"),
-          "actuator": ("controls",)}
-
-
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    """One setpoint for the autopilot, in MAVLink units and frames.
-
-    Attributes
-    ----------
-    kind : {'rates', 'attitude', 'actuator'}
-        'rates' and 'attitude' become SET_ATTITUDE_TARGET, 'actuator' SET_ACTUATOR_CONTROL_TARGET.
-    t_us : int
-        Companion time of the tick that produced it [us] (sent as time_boot_ms / time_usec).
-    body_rates_frd_rad_s : tuple of 3 float or None
-        (p, q, r) body-rate setpoint, FRD [rad/s]; required for 'rates'.
-    q_wxyz : tuple of 4 float or None
-        Attitude setpoint quaternion (w, x, y, z), FRD body -> NED, unit norm; required for 'attitude'.
-    yaw_rate_ff_rad_s : float or None
-        Body yaw-rate feed-forward for 'attitude' [rad/s]; None = not sent (type_mask 7).
-    thrust_norm : float or None
-        Normalised collective thrust in [0, 1]; required for 'rates' and 'attitude'.
-    controls : tuple of 8 float or None
-        SET_ACTUATOR_CONTROL_TARGET group 0 controls (roll, pitch, yaw in [-1, 1], throttle in [0, 1],
-        then four zeros); required for 'actuator'.
-
-    Raises
-    ------
-    SetpointError
-        If the kind is unknown, a required field is missing or any value is not finite.
-    """
-
-    kind: str
-    t_us: int
-    body_rates_frd_rad_s: tuple | None = None
-    q_wxyz: tuple | None = None
-    yaw_rate_ff_rad_s: float | None = None
-    thrust_norm: float | None = None
-    controls: tuple | None = None
-
-    def __post_init__(self) -> None:
-        if self.kind == "rates" and self.q_wxyz is None and self.yaw_rate_ff_rad_s is None and self.controls is None:
-            # the per-tick kind: rates and thrust present and finite (anything else takes the checks below,
-            # which name what is wrong)
-            rates, thrust = self.body_rates_frd_rad_s, self.thrust_norm
-            if rates is not None and thrust is not None and len(rates) == 3:
-                isfinite = math.isfinite
-                p, q, r = rates
-                try:
-                    if isfinite(float(p)) and isfinite(float(q)) and isfinite(float(r)) and isfinite(float(thrust)):
-                        return
-                except (TypeError, ValueError):
-                    pass
-        need = _NEEDS.get(self.kind) if isinstance(self.kind, str) else None
-        if need is None:
-            raise SetpointError(f"setpoint kind must be one of {SETPOINT_KINDS}, got {self.kind!r}")
-        for name in need:
-            if getattr(self, name) is None:
-                raise SetpointError(f"a {self.kind!r} setpoint needs {name}")
-        rates, q, ff, thrust, controls = (self.body_rates_frd_rad_s, self.q_wxyz, self.yaw_rate_ff_rad_s,
-                                          self.thrust_norm, self.controls)
-        if rates is not None:
-            if len(rates) != 3:
-                raise SetpointError(f"body_rates_frd_rad_s needs 3 values, got {rates}")
-            _finite(rates, "body_rates_frd_rad_s")
-        if q is not None:
-            if len(q) != 4:
-                raise SetpointError(f"q_wxyz needs 4 values, got {q}")
-            _finite(q, "q_wxyz")
-            w, x, y, z = (float(c) for c in q)
-            norm = math.sqrt(w * w + x * x + y * y + z * z)
-            if abs(norm - 1.0) > 1e-6:
-                raise SetpointError(f"q_wxyz must be a unit quaternion, got norm {norm}")
-        if ff is not None:
-            _finite((ff,), "yaw_rate_ff_rad_s")
-        if thrust is not None:
-            _finite((thrust,), "thrust_norm")
-        if controls is not None:
-            if len(controls) != 8:
-                raise SetpointError(f"controls needs 8 values, got {len(controls)}")
-            _finite(controls, "controls")
 
 
 # ------------------------------------------------------------------------------------- (a) thrust
@@ -356,11 +259,11 @@ def body_rate_setpoint(rates_frd_rad_s, u_torque_nm, omega_r: float, inertia, ro
     return float(min(max(p, -mp), mp)), float(min(max(q, -mq), mq)), float(min(max(r, -mr), mr))
 
 
-def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> Setpoint:
-    """A 'rates' :class:`Setpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
-    # positional, in field order (kind, t_us, body_rates_frd_rad_s, q_wxyz, yaw_rate_ff_rad_s, thrust_norm,
-    # controls): once a tick in rates mode, and keywords cost a fifth of the construction
-    return Setpoint("rates", int(t_us), tuple(map(float, body_rates_frd_rad_s)), None, None, float(thrust_norm), None)
+def rates_setpoint(body_rates_frd_rad_s, thrust_norm: float, t_us: int) -> RatesSetpoint:
+    """A :class:`~flightctl.types.RatesSetpoint` (SET_ATTITUDE_TARGET, type_mask 128) [rad/s, FRD; thrust 0..1]."""
+    # positional, in field order (t_us, body_rates_frd_rad_s, thrust_norm): once a tick in rates mode, and
+    # keywords cost a fifth of the construction
+    return RatesSetpoint(int(t_us), tuple(map(float, body_rates_frd_rad_s)), float(thrust_norm))
 
 
 # ------------------------------------------------------------------------------ (c) attitude mode
@@ -370,8 +273,8 @@ def attitude_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tu
 
 
 def attitude_setpoint(euler_des_rad, thrust_norm: float, t_us: int,
-                      yaw_rate_ff_rad_s: float | None = None) -> Setpoint:
-    """An 'attitude' :class:`Setpoint` from (phi_d, theta_d, psi_d).
+                      yaw_rate_ff_rad_s: float | None = None) -> AttitudeSetpoint:
+    """A :class:`~flightctl.types.AttitudeSetpoint` from (phi_d, theta_d, psi_d).
 
     Parameters
     ----------
@@ -385,8 +288,8 @@ def attitude_setpoint(euler_des_rad, thrust_norm: float, t_us: int,
         Body yaw-rate feed-forward [rad/s] (type_mask 3 instead of 7); None = none.
     """
     q = attitude_quaternion(*euler_des_rad)
-    return Setpoint("attitude", int(t_us), q_wxyz=q, thrust_norm=float(thrust_norm),
-                    yaw_rate_ff_rad_s=None if yaw_rate_ff_rad_s is None else float(yaw_rate_ff_rad_s))
+    return AttitudeSetpoint(int(t_us), q, float(thrust_norm),
+                            None if yaw_rate_ff_rad_s is None else float(yaw_rate_ff_rad_s))
 
 
 # ------------------------------------------------------------------------------ (d) actuator mode
@@ -417,9 +320,9 @@ def actuator_controls(u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float, u1_
             clip(u1_n / u1_max_n, 0.0), 0.0, 0.0, 0.0, 0.0)
 
 
-def actuator_setpoint(controls, t_us: int) -> Setpoint:
-    """An 'actuator' :class:`Setpoint` from 8 normalised controls (see :func:`actuator_controls`)."""
-    return Setpoint("actuator", int(t_us), controls=tuple(map(float, controls)))
+def actuator_setpoint(controls, t_us: int) -> ActuatorSetpoint:
+    """A :class:`~flightctl.types.ActuatorSetpoint` from 8 normalised controls (see :func:`actuator_controls`)."""
+    return ActuatorSetpoint(int(t_us), tuple(map(float, controls)))
 
 
 # ----------------------------------------------------------------------------------------- clamps
@@ -526,28 +429,28 @@ def clamp_setpoint(sp: Setpoint, limits: SetpointLimits) -> tuple:
 
     Parameters
     ----------
-    sp : Setpoint
+    sp : RatesSetpoint, AttitudeSetpoint or ActuatorSetpoint (:mod:`flightctl.types`)
     limits : SetpointLimits
 
     Returns
     -------
-    (Setpoint, ClampReport)
+    (setpoint of the same type, ClampReport)
         The clamped setpoint (the same object if nothing fired) and the report.
     """
     lo, hi = limits.thrust_min_norm, limits.thrust_max_norm
-    kind = sp.kind
+    kind = type(sp)
     # the usual case, nothing out of range, without building a report: every value inside its range is
     # what _clip would leave unchanged and unreported (a NaN is never inside, so it takes the long way)
-    if kind == "rates":
+    if kind is RatesSetpoint:
         p, q, r = sp.body_rates_frd_rad_s
         mp, mq, mr = limits.rate_max_rad_s
         if lo <= sp.thrust_norm <= hi and -mp <= p <= mp and -mq <= q <= mq and -mr <= r <= mr:
             return sp, NO_CLAMP
-    elif kind == "actuator":
+    elif kind is ActuatorSetpoint:
         c = sp.controls
         if -1.0 <= c[0] <= 1.0 and -1.0 <= c[1] <= 1.0 and -1.0 <= c[2] <= 1.0 and lo <= c[3] <= hi:
             return sp, NO_CLAMP
-    if kind == "actuator":
+    if kind is ActuatorSetpoint:
         c = list(sp.controls)
         torque_fired = False
         for i in range(3):
@@ -558,14 +461,15 @@ def clamp_setpoint(sp: Setpoint, limits: SetpointLimits) -> tuple:
         return (replace(sp, controls=tuple(c)) if report.any else sp), report
 
     thrust, thrust_fired = _clip(sp.thrust_norm, lo, hi)
-    if sp.kind == "rates":
+    if kind is RatesSetpoint:
         pairs = [_clip(w, -m, m) for w, m in zip(sp.body_rates_frd_rad_s, limits.rate_max_rad_s)]
         report = ClampReport(thrust=thrust_fired, rates=tuple(f for _, f in pairs))
         if not report.any:
             return sp, report
         return replace(sp, body_rates_frd_rad_s=tuple(w for w, _ in pairs), thrust_norm=thrust), report
 
-    # attitude
+    if kind is not AttitudeSetpoint:
+        raise SetpointError(f"not a setpoint: {sp!r}")
     roll, pitch, yaw = quaternion_to_euler(*sp.q_wxyz)
     q, tilt_fired = sp.q_wxyz, False
     if tilt_rad(roll, pitch) > limits.max_tilt_rad:

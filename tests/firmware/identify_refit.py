@@ -1,0 +1,62 @@
+"""Refit an identify flight's body-rate responses from its records, as recorded and with the records
+degraded (command stamps late, samples dropped, stamps jittered), to see what a fit's figures are sensitive
+to (docs/real-drone.md §9; the PX4 identify test's expected failure):
+
+    python -m tests.firmware.identify_refit REC/identify.npz [--axis roll]
+
+``REC`` is the ``--record`` folder of ``flightctl identify`` (the firmware identify test keeps it in its
+tmp_path as ``rec/``). Each row is :func:`flightctl.identify.fit.fit_fopdt` from the commanded body rate to
+the gyro over that axis's doublets, as ``flightctl identify`` fits it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from flightctl.identify import fit
+
+
+def refits(npz_path, axis: str = "roll", seed: int = 1) -> list:
+    """(label, FopdtFit) rows: as recorded, then each degradation of the records."""
+    z = np.load(npz_path, allow_pickle=True)
+    cmd, seg, imu = z["cmd"], z["cmd_segment"], z["imu"]
+    k = ("roll", "pitch", "yaw").index(axis)
+    ct, it = cmd[:, 0] * 1e-6, imu[:, 0] * 1e-6
+    idx = np.flatnonzero(seg == axis)
+    if not idx.size:
+        raise ValueError(f"no {axis} doublet in {npz_path}")
+    lo, hi = ct[idx[0]] - 0.3, ct[idx[-1]] + 0.3
+    w, wi = (ct >= lo) & (ct <= hi), (it >= lo) & (it <= hi)
+    tc, u, ti, y = ct[w], cmd[w, 1 + k], it[wi], imu[wi, 1 + k]
+    rng = np.random.default_rng(seed)
+    cases = [("as recorded", tc, u, ti, y)]
+    cases += [(f"command stamps {ms} ms late", tc + ms * 1e-3, u, ti, y) for ms in (20, 40, 60)]
+    cases += [(f"every {n}th gyro sample", tc, u, ti[::n], y[::n]) for n in (2, 4, 8)]
+    cases += [(f"every {n}th command", tc[::n], u[::n], ti, y) for n in (2, 4, 8)]
+    cases += [(f"gyro stamps jittered 0-{ms} ms", tc, u, ti + rng.uniform(0, ms * 1e-3, ti.size), y) for ms in (30, 60)]
+    cases += [(f"command stamps jittered 0-{ms} ms", tc + rng.uniform(0, ms * 1e-3, tc.size), u, ti, y)
+              for ms in (30, 60)]
+    return [(label, fit.fit_fopdt(a, b, c, d)) for label, a, b, c, d in cases]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("npz")
+    ap.add_argument("--axis", default="roll", choices=("roll", "pitch", "yaw"))
+    a = ap.parse_args(argv)
+    try:
+        rows = refits(a.npz, a.axis)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"identify_refit: {exc}", file=sys.stderr)
+        return 2
+    print(f"| {a.axis} rate, records | gain | tau [ms] | delay [ms] | R^2 |\n|---|---|---|---|---|")
+    for label, f in rows:
+        print(f"| {label} | {f.gain:.2f} | {f.tau_s * 1e3:.0f} | {f.delay_s * 1e3:.0f} | {f.r2:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

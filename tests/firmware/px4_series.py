@@ -24,7 +24,7 @@ from pathlib import Path
 from tests.firmware import harness
 import numpy as np
 
-from tests.firmware.px4_truth import (TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander,
+from tests.firmware.px4_truth import (MOCAP_PX4_PARAMS, MocapTruthRecorder, TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander,
                                      truth_metrics)
 from tests.firmware.test_px4_sih import VEHICLE
 
@@ -33,9 +33,18 @@ def _fmt(v, spec=".2f"):
     return "n.s." if v is None else format(v, spec)
 
 
-def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False) -> dict:
-    fw = harness.start_px4(build, out_dir / "px4")
-    rec = TruthRecorder(fw.instance) if truth else contextlib.nullcontext()
+def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False,
+             mocap: bool = False) -> dict:
+    saved = {k: os.environ.get(k) for k in (f"PX4_PARAM_{p}" for p in MOCAP_PX4_PARAMS)}
+    if mocap:           # PX4 reads PX4_PARAM_* at boot (its rcS); the harness passes the environment on
+        os.environ.update({f"PX4_PARAM_{k}": v for k, v in MOCAP_PX4_PARAMS.items()})
+    try:
+        fw = harness.start_px4(build, out_dir / "px4")
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    rec = (MocapTruthRecorder if mocap else TruthRecorder)(fw.instance) if truth or mocap else contextlib.nullcontext()
+    truth = truth or mocap
     load = os.getloadavg()[0]
     try:
         with rec:
@@ -51,6 +60,9 @@ def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth
     s["load_1min"] = max(load, os.getloadavg()[0])
     if truth:
         s["truth"] = _truth_figures(rec, out_dir / "flight" / "flight.csv")
+    if mocap:
+        s["mocap_params"] = dict(rec.params)     # PX4's answers: the scenario's settings took
+        print(f"external-position scenario: PX4 answered {rec.params}", flush=True)
     return s
 
 
@@ -123,6 +135,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep each flight's records under this directory")
     ap.add_argument("--truth", action="store_true",
                     help="also record SIH's true position on PX4's GCS link and compare PX4's estimate with it")
+    ap.add_argument("--mocap", action="store_true",
+                    help="a labelled scenario, not SIH's default: PX4's EKF2 takes SIH's truth as an external "
+                         "(motion-capture) position instead of SIH's GPS (implies --truth)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to flightctl")
     a = ap.parse_args(argv)
     build = harness.find_px4()
@@ -137,9 +152,9 @@ def main(argv=None) -> int:
     for i in range(1, a.flights + 1):
         d = base / f"{a.output}-{i}"
         d.mkdir(parents=True, exist_ok=True)
-        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth))
+        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth, mocap=a.mocap))
         print(row(i, results[-1]), flush=True)
-    if a.truth:
+    if a.truth or a.mocap:
         print("\nPX4's LOCAL_POSITION_NED minus SIH's truth, N / E / up: peak to peak [m] (largest change [m/s]) "
               "and the estimate's own noise [cm]; the flight's attitude response (desired -> actual tilt, tau + "
               "delay); the smallest peak deviation of the estimate in the hover that any PD position loop with "

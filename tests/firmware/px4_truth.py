@@ -11,6 +11,7 @@ carries no usable timestamp in this build: time_usec is 0). :func:`estimate_erro
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 
@@ -397,3 +398,69 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+#: PX4 parameters of the "external position" scenario (:class:`MocapTruthRecorder`), set at boot as PX4_PARAM_*
+#: variables: EKF2 fuses the external vision position (horizontal and vertical, EKF2_EV_CTRL 3) with 2 cm noise
+#: (EKF2_EVP_NOISE, taken over the message's covariance: EKF2_EV_NOISE_MD 1) and 20 ms delay (the truth's age on
+#: arrival). PX4 needs its GPS to become ready, so :data:`MOCAP_PX4_RUNTIME` turns the GPS off (EKF2_GPS_CTRL 0)
+#: and makes the vision the height reference (EKF2_HGT_REF 3) once the vision stream runs.
+MOCAP_PX4_PARAMS = {"EKF2_EV_CTRL": "3", "EKF2_EVP_NOISE": "0.02", "EKF2_EV_NOISE_MD": "1", "EKF2_EV_DELAY": "20"}
+MOCAP_PX4_RUNTIME = {"EKF2_GPS_CTRL": 0, "EKF2_HGT_REF": 3}
+
+
+class MocapTruthRecorder(TruthRecorder):
+    """:class:`TruthRecorder` that also sends SIH's truth back to PX4 as VISION_POSITION_ESTIMATE (local NED
+    from the first truth sample, the true attitude; stamped 0: PX4 takes its arrival time), as a motion-capture
+    system would, on the same ground-station link. A labelled test scenario ("external position"), not
+    SIH's default: PX4 must run with :data:`MOCAP_PX4_PARAMS`."""
+
+    def __init__(self, instance: int) -> None:
+        super().__init__(instance)
+        self.params: dict = {}    # PX4's PARAM_VALUE answers to the runtime settings (INT32 values)
+
+    def _run(self) -> None:
+        from pymavlink import mavutil
+
+        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + self.instance}", source_system=250,
+                                       source_component=197)
+        last_hb = last_req = 0.0
+        origin, sent = None, 0
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if now - last_hb > 0.5:
+                    c.mav.heartbeat_send(6, 8, 0, 0, 4)
+                    last_hb = now
+                if now - last_req > 3.0:
+                    for msg_id in (115, 32):
+                        c.mav.command_long_send(1 + self.instance, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)
+                    last_req = now
+                m = c.recv_match(type=["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "PARAM_VALUE"], blocking=True,
+                                 timeout=0.2)
+                if m is None:
+                    continue
+                if m.get_type() == "PARAM_VALUE":
+                    self.params[m.param_id] = struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+                    continue
+                if m.get_type() == "LOCAL_POSITION_NED":
+                    self.lpos.append((now, m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
+                    continue
+                self.truth.append((now, m.lat, m.lon, m.alt))
+                if origin is None:
+                    origin = (m.lat, m.lon, m.alt)
+                n = math.radians((m.lat - origin[0]) * 1e-7) * EARTH_RADIUS_M
+                e = math.radians((m.lon - origin[1]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(origin[0] * 1e-7))
+                d = -(m.alt - origin[2]) * 1e-3
+                w, x, y, z = m.attitude_quaternion
+                roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+                pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+                yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                c.mav.vision_position_estimate_send(0, n, e, d, roll, pitch, yaw)
+                sent += 1
+                if sent % 50 == 0 and sent <= 500:        # from 1 s of vision on, every second for 10 s
+                    for name, value in MOCAP_PX4_RUNTIME.items():   # INT32, in PX4's bytewise encoding
+                        c.mav.param_set_send(1 + self.instance, 1, name.encode(),
+                                             struct.unpack("<f", struct.pack("<i", value))[0], 6)
+        finally:
+            c.close()

@@ -14,7 +14,7 @@ disturbed); the replays' medians are printed beside them. The first replay of a 
 compiled kernels from its disk cache (about 0.3-0.4 s, once per process); the best-of figures leave that out.
 
 ``--stages`` adds, for each replay, an instrumented run that splits its time into stages (exclusive CPU
-time per function: reader, replay link, estimator, codec, guidance, controller, mapping, failsafe, the
+time per function: reader, replay driver, estimator, codec, guidance, controller, mapping, failsafe, the
 companion's own loop), per call, per control tick and per input item; the instrumentation itself costs
 about 0.3 us per wrapped call, so the instrumented total is 10-20 % above the plain one.
 
@@ -67,7 +67,7 @@ def _stage_targets() -> list:
     from flightctl.estimation import sensor_ekf as S
     from flightctl.guidance.mission import MissionReference
     from flightctl.mavlink.codec import Codec
-    from flightctl.replay import link as L
+    from flightctl.replay import driver as D
     from flightctl.replay import run as R
     from flightctl.safety import failsafe as FS
     from flightctl.session.flight import FlightSession as F
@@ -88,15 +88,14 @@ def _stage_targets() -> list:
          (F, "tick", "session: tick (own)"),
          (C.Companion, "_tick", "companion: _tick (own)"),
          (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
-         (C.Companion, "_pump_times", "companion: _pump_times (own)"),
-         (F, "_take_sample", "session: _take_sample"), (C.Companion, "_deliver", "companion: _deliver")]
+         (F, "_take_sample", "session: _take_sample")]
     for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
         t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
         t.append((S.SensorEstimator, name, f"raw estimator: {name}"))
-    for cls in (L.LockstepReplayLink, L.TimedReplayLink, L.TimedEventLink, L.RecordedFlightLink):
-        for name in ("wait", "recv", "wait_events", "send"):
+    for cls in (D.LockstepReplay, D.RecordedReplay, D.TimedReplay):
+        for name in ("_wait", "_recv", "_pump", "_pump_times", "_sent", "_wait_wall", "_wait_lockstep"):
             if name in cls.__dict__:
-                t.append((cls, name, f"replay link: {cls.__name__}.{name}"))
+                t.append((cls, name, f"replay driver: {cls.__name__}.{name}"))
     return t
 
 
@@ -124,6 +123,8 @@ def _stages(run) -> tuple:
         setattr(owner, name, w)
 
     for owner, name, label in _stage_targets():
+        if isinstance(owner, type):         # the class of the MRO that defines it (a mixin's method)
+            owner = next((c for c in owner.__mro__ if name in c.__dict__), owner)
         if (name in owner.__dict__) if isinstance(owner, type) else hasattr(owner, name):
             wrap(owner, name, label)
     try:

@@ -14,9 +14,10 @@ What ticks (``opts.tick_source``):
 * ``'telemetry'``: lockstep, the simulator's end-of-period marker (docs/sitl.md); waits are measured in
   simulation time, so a lockstep flight is deterministic.
 
-A replay (:mod:`flightctl.replay.run`) runs this driver on a replay link and a replay clock: the live code, so
-that a recording is checked packet for packet (docs/replay.md). Either way the core is fed the message
-timestamps, never the arrival time.
+A replay (:mod:`flightctl.replay.driver`) is a driver of its own built on this one: it shares the sequence
+runner, the tick and the table, and replaces the clock, the link and the waits with the recorded records and
+their times, so that a recording is checked packet for packet (docs/replay.md). Either way the core is fed the
+message timestamps, never the arrival time.
 
 Operator stops (Ctrl-C, SIGTERM): the signal handler only counts them (``stop_requests``); the driver hands the
 count to the session at its next step, which lands or hands back (``FlightSession.take_stops``).
@@ -25,13 +26,14 @@ count to the session at its next step, which lands or hands back (``FlightSessio
 from __future__ import annotations
 
 import math
-import select
 import sys
-import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
+from flightctl.autopilot_clock import LOCKSTEP_SUMMARY, AutopilotClock
+from flightctl.io.clock import monotonic_s, unix_us, wait_readable
+from flightctl.mavlink.events import Timesync
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
 from flightctl.safety.failsafe import NOMINAL
@@ -48,7 +50,7 @@ from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, 
 @runtime_checkable
 class Link(Protocol):
     """What the driver needs of every link: bytes in and out, and a file descriptor to wait on (-1: none).
-    :class:`flightctl.io.link.Link`, :class:`sitl.inprocess.InProcessLink`, the links of :mod:`flightctl.replay.link`."""
+    :class:`flightctl.io.link.Link`, :class:`sitl.inprocess.InProcessLink`."""
 
     def recv(self) -> bytes | None: ...
 
@@ -67,44 +69,9 @@ class PeerLink(Protocol):
 
 @runtime_checkable
 class WaitingLink(Protocol):
-    """A link that waits itself instead of ``select`` (the in-process SITL; a replay, which advances its clock)."""
+    """A link that waits itself instead of ``select`` (the in-process SITL, which runs its simulation meanwhile)."""
 
     def wait(self, timeout_s: float) -> None: ...
-
-
-@runtime_checkable
-class ReplayLink(Protocol):
-    """A recorded log standing in for the autopilot (:mod:`flightctl.replay.link`): ``eof`` once it has ended;
-    ``whole_packets``: it delivers one MAVLink packet per ``recv`` (a .tlog's records, CRC checked)."""
-
-    eof: bool
-    whole_packets: bool
-
-
-@runtime_checkable
-class EventLink(Protocol):
-    """A replayed log that is not MAVLink (ULog, DataFlash): its decoded samples and events, ``wait_events``."""
-
-    def wait_events(self, timeout_s: float) -> list: ...
-
-
-@runtime_checkable
-class RecordingLink(Protocol):
-    """The replay of a flightctl recording: the operator stops where the live companion saw them."""
-
-    def stops_due(self) -> int: ...
-
-
-@runtime_checkable
-class WallRecordingLink(Protocol):
-    """The replay of a flightctl recording made on the wall clock: where the live ticks ran and waits expired,
-    and each replayed tick checked against the recorded one (:class:`flightctl.replay.link.RecordedFlightLink`)."""
-
-    def recorded_tick_us(self, scheduled_us: int) -> int: ...
-
-    def timeout_due(self) -> bool: ...
-
-    def on_tick(self, t_us: int) -> None: ...
 
 
 class Companion:
@@ -113,7 +80,7 @@ class Companion:
     Parameters
     ----------
     cfg : Config (flightctl.config).
-    link : a :class:`Link` (what else it is, by the protocols below it: a replay, a link that waits itself...).
+    link : a :class:`Link` (what else it is, by the protocols above: a link that waits itself, one whose peer moves).
     opts : CompanionOptions.
     clock : monotonic clock [s]; wall_us : Unix time [us] (read once, to date the tlog records).
     clock_us : the same monotonic clock in integer microseconds (default: from ``clock``).
@@ -121,7 +88,7 @@ class Companion:
     forwarder : flightctl.io.forward.Forwarder, optional
         Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
         its filter to the link, after each tick.
-    session_cls : the FlightSession class (a replay's, with its taps).
+    session_cls : the FlightSession class (a replay's, with its taps: flightctl.replay.driver).
 
     Time on a live link: the clock is read once per received datagram, once per control tick and once after
     each packet sent outside a tick (a *snapshot*, in whole microseconds rounded down to 4 us, the .tlog's
@@ -130,8 +97,8 @@ class Companion:
     companion decided with (docs/replay.md).
     """
 
-    def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=time.monotonic,
-                 wall_us=lambda: time.time_ns() // 1000, log=print, clock_us=None, forwarder=None,
+    def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=monotonic_s,
+                 wall_us=unix_us, log=print, clock_us=None, forwarder=None,
                  session_cls=FlightSession) -> None:
         self.cfg, self.link, self.opts = cfg, link, opts
         self.clock, self.wall_us, self.log = clock, wall_us, log
@@ -149,18 +116,14 @@ class Companion:
         spec = getattr(link, "spec", None)          # (a LinkSpec: what the link is, for messages)
         self._device = getattr(spec, "device", "the link")
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
-        self._replay = isinstance(link, ReplayLink)
-        self._whole_packets = self._replay and bool(link.whole_packets)   # a replayed .tlog
         self._link_waits = isinstance(link, WaitingLink)
-        self._link_events = isinstance(link, EventLink)
-        self._link_stops_due = link.stops_due if isinstance(link, RecordingLink) else None
-        wall_rec = isinstance(link, WallRecordingLink)
-        self._link_on_tick = link.on_tick if wall_rec else None
-        self._recorded_tick_us = link.recorded_tick_us if wall_rec else None
-        self._timeout_due = link.timeout_due if wall_rec else None
         self._accept_peer = link.accept_peer if isinstance(link, PeerLink) else None
         self.forwarder = forwarder
         self._lockstep = opts.tick_source == "telemetry"
+        #: a live link: the autopilot's clock (TIMESYNC, else the telemetry's), whose answers the driver takes
+        self.autopilot_clock = None if self._lockstep else AutopilotClock(opts.clock, self.wall_offset_us)
+        if self.autopilot_clock is not None:
+            s.route(Timesync, self._on_timesync)
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
         self.table = self.tlog = None
@@ -178,7 +141,7 @@ class Companion:
     summary = property(lambda self: self.session.summary)
     hb = property(lambda self: self.session.hb)
     codec = property(lambda self: self.session.codec)
-    clock_lag_us = property(lambda self: self.session.clock_lag_us)
+    clock_lag_us = property(lambda self: self.autopilot_clock.lag_us if self.autopilot_clock is not None else [])
     mission_t0_us = property(lambda self: self.session.mission_t0_us)
     last_t_us = property(lambda self: self.session.last_t_us)
     mission_started = property(lambda self: self.session.mission_started)
@@ -214,27 +177,17 @@ class Companion:
         return int(self._clock_us()) & ~3
 
     def _pump(self, timeout_s: float) -> None:
-        """Wait up to timeout_s for link data, parse it and hand the events to the session.
-
-        A link with ``wait(timeout_s)`` does its own waiting (a replayed log advances its clock); one
-        with ``wait_events(timeout_s)`` waits and delivers decoded samples and events directly (a replayed ULog or
-        DataFlash log, which is not MAVLink)."""
+        """Wait up to timeout_s for link data (a link with ``wait(timeout_s)`` does its own waiting: the
+        in-process SITL), parse it and hand the events to the session."""
         if self._link_waits:
-            if self._link_events:
-                self._deliver(self.link.wait_events(timeout_s))
-                return
             self.link.wait(timeout_s)
         elif timeout_s > 0:
-            fd = self.link.fileno()
-            if fd >= 0:
-                select.select([fd], [], [], timeout_s)
-            else:
-                time.sleep(min(timeout_s, 0.001))
-        # up to 64 reads, each decoded (a whole packet of a replayed .tlog, else bytes of the stream or a
-        # datagram) and its events dispatched, on a clock snapshot taken after the read
+            wait_readable(self.link.fileno(), timeout_s)
+        # up to 64 reads, each decoded (bytes of the stream or a datagram) and its events dispatched, on a
+        # clock snapshot taken after the read
         s = self.session
         recv, codec, clock_us, on_event = self.link.recv, s.codec, self._clock_us, s.on_event
-        st, whole, datagrams, accept_peer = codec.stats, self._whole_packets, self._datagrams, self._accept_peer
+        st, datagrams, accept_peer = codec.stats, self._datagrams, self._accept_peer
         fwd = self.forwarder
         for _ in range(64):
             data = recv()
@@ -244,23 +197,12 @@ class Companion:
                 fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
             s._now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
-            events = codec.feed_packet(data) if whole else codec.feed(data, datagram=datagrams)
+            events = codec.feed(data, datagram=datagrams)
             if st.rx_messages > before:
                 if self._first_rx_us is None:
                     self._first_rx_us = now
                 if accept_peer is not None:
                     accept_peer()      # only a valid frame from the autopilot moves the peer
-            for e in events:
-                on_event(e)
-
-    def _deliver(self, events: list) -> None:
-        """Hand the session decoded events a link delivered, on a clock snapshot taken now."""
-        s = self.session
-        s._now_us = now = int(self._clock_us()) & ~3       # self._snapshot()
-        if events:
-            if self._first_rx_us is None:
-                self._first_rx_us = now
-            on_event = s.on_event
             for e in events:
                 on_event(e)
 
@@ -285,14 +227,17 @@ class Companion:
         self._tick_start_us = now
         self._in_tick = True
         try:
-            t_us = s.tick_time_us()     # (the same all through the tick: one snapshot, no events)
+            t_us = self._tick_time_us(now)     # (the same all through the tick: one snapshot, no events)
             if t_us is not None and not self._lockstep:
-                if self.tlog is not None or self._link_on_tick is not None:
-                    self._mark_tick(t_us)
+                self._mark_tick(t_us)
                 s.link_upkeep()
+                if s.hb is not None and not self.opts.dry_run:
+                    # measure the link: one TIMESYNC request a second (its answer: _on_timesync)
+                    ts1_ns = self.autopilot_clock.request(now)
+                    if ts1_ns is not None:
+                        s._emit(s.codec.timesync(0, ts1_ns))
                 self._flush()
-            if self._link_stops_due is not None or self.stop_requests != s._stops_seen:
-                self._observe_stops()
+            self._collect_stops()
             packets, record = s.tick(now, t_us)
             for data in packets:
                 self._send(data)
@@ -307,21 +252,38 @@ class Companion:
         if self.forwarder is not None:
             self._forward()
 
+    def _tick_time_us(self, now_us: int) -> int | None:
+        """The autopilot's time of a tick at the snapshot now_us [us] (None: unknown yet): in lockstep the
+        period marker's; on a live link the autopilot clock's (flightctl.autopilot_clock)."""
+        s = self.session
+        if self._lockstep:
+            return s.lockstep_time_us()
+        return self.autopilot_clock.tick_time_us(now_us, s.telemetry_clock_us(now_us),
+                                                 s.last_tick[0] if s.last_tick is not None else None)
+
+    def _on_timesync(self, e: Timesync) -> None:
+        """A TIMESYNC on a live link (routed here by the session): an answer to our request moves the clock."""
+        s = self.session
+        now = s._now_us
+        self.autopilot_clock.on_timesync(e.tc1_ns, e.ts1_ns, now, s.telemetry_clock_us(now))
+
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
-        each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that. A replay
-        link takes it through ``on_tick`` instead and checks it against the recorded one."""
+        each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that (a replay
+        checks its tick against the recorded marker here instead)."""
         if self.tlog is not None:        # encoded only when recording (pymavlink's pack costs ~25 us)
             self.tlog.write(self.session.codec.tick_marker(t_us), self.wall_offset_us + self.session._now_us)
-        if self._link_on_tick is not None:
-            self._link_on_tick(t_us)
+
+    def _collect_stops(self) -> None:
+        """At a step (a wait's turn, a tick): the operator's stops to the session if their count changed (a
+        replay gives the recorded stops back here)."""
+        if self.stop_requests != self.session._stops_seen:
+            self._observe_stops()
 
     def _observe_stops(self) -> None:
         """Hand the operator's stops to the session (they arrive asynchronously, from the signal handler;
         everything decides with the count it took); where it takes a new count, a stop marker goes into the
-        .tlog (not sent), and a replay link gives the recorded stops back at the same place (``stops_due``)."""
-        if self._link_stops_due is not None:
-            self.stop_requests = max(self.stop_requests, self._link_stops_due())
+        .tlog (not sent), where a replay finds it again."""
         n = self.stop_requests
         s = self.session
         if s.take_stops(n) and self.tlog is not None:
@@ -363,8 +325,7 @@ class Companion:
     def _take_stops(self, what: str) -> None:
         """At a wait's step: the operator's stops to the session, and the error that ends the wait, if one does."""
         s = self.session
-        if self._link_stops_due is not None or self.stop_requests != s._stops_seen:
-            self._observe_stops()       # (which has nothing to do otherwise)
+        self._collect_stops()
         if s._stops_seen:
             stop = s.stop_check(what)
             if stop is not None:
@@ -375,13 +336,11 @@ class Companion:
         after each tick only: the simulator's output comes in bursts that end with the period marker, and a
         condition looked at after part of a burst (however much the socket happened to hold) would make the
         flight depend on thread timing."""
-        s, link, replay = self.session, self.link, self._replay
+        s = self.session
         start_wall = self.clock()
         start_sim = s.marker_us
         check = True
         while True:
-            if replay and link.eof:
-                return bool(until is not None and until())    # a replayed log has ended
             self._take_stops(what)
             if check and until is not None and until():
                 return True
@@ -401,44 +360,28 @@ class Companion:
     def _wait_wall(self, seconds: float, until, what: str) -> bool:
         """:meth:`_run_for` on the wall clock: ticks every period, the schedule in integer microseconds counted
         from the last clock snapshot (what a replay of the .tlog knows), so that a replay computes the very same
-        schedule; a replay link gives the live ticks' and timeouts' times back (``recorded_tick_us``,
-        ``timeout_due``)."""
+        schedule (flightctl.replay.driver)."""
         s = self.session
         start_us = s._now_us
         end_us = start_us + int(round(seconds * 1e6))
         next_tick_us = start_us
-        hint = self._recorded_tick_us       # a replay: when the live ticks ran
-        timed_out = self._timeout_due       # a replay: when the live waits expired
         unanchored = self._first_rx_us is None
-        link, clock_us, pump, period_us, replay = self.link, self._clock_us, self._pump, s.period_us, self._replay
-        # a replayed log of decoded events (TimedEventLink): its recorded times pumped in one call
-        events_link = self._link_waits and self._link_events and hint is None and timed_out is None
+        clock_us, pump, period_us = self._clock_us, self._pump, s.period_us
         while True:
-            if replay and link.eof:
-                return bool(until is not None and until())    # a replayed log has ended
             self._take_stops(what)
             if until is not None and until():
                 return True
             now_us = int(clock_us())
-            if (now_us >= end_us) if timed_out is None else timed_out():
+            if now_us >= end_us:
                 self._mark_timeout()
                 return False
-            due_us = next_tick_us if hint is None else hint(next_tick_us)
-            if timed_out is None:
-                if events_link and not unanchored:
-                    if self._pump_times(min(due_us, end_us), now_us, until):
-                        return True
-                else:
-                    pump(max(0, min(due_us, end_us) - now_us) * 1e-6)
-            else:       # a replay's link stops at its next record whatever the timeout: give it room
-                pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
+            pump(max(0, min(next_tick_us, end_us) - now_us) * 1e-6)
             if unanchored and self._first_rx_us is not None:
                 # The schedule of a wait that began before anything was received restarts at the
                 # first message: the clock before it is in no record, so a replay could not know
                 # the phase of ticks counted from it (and ticks with no telemetry do nothing).
                 next_tick_us, unanchored = self._first_rx_us, False
-            due_us = next_tick_us if hint is None else hint(next_tick_us)
-            if int(clock_us()) >= due_us:
+            if int(clock_us()) >= next_tick_us:
                 # What this pump received may have ended the wait: look before ticking, so that a
                 # tick never depends on whether the data came just before or just after it was due
                 # (which the recording cannot tell a replay).
@@ -448,26 +391,6 @@ class Companion:
                 next_tick_us += period_us
                 if next_tick_us < self._tick_start_us - period_us:
                     next_tick_us = self._tick_start_us       # fell behind: do not burst
-
-    def _pump_times(self, target_us: int, now_us: int, until) -> bool:
-        """:meth:`_run_for`'s pumps on the wall clock towards ``target_us`` [us] (the next tick or the
-        wait's end; ``now_us``: the clock now [us]) for a link that waits itself and delivers decoded
-        events (a replayed log, which stops its clock at each recorded time): the same pumps, one per
-        delivered time, with the same timeouts, and between them what the loop looks at between two
-        of its pumps (nothing else can have changed: no tick or timeout is due before target_us).
-        Returns True where the loop would return True (``until()`` holds); False to hand back to the
-        loop: the target reached (the loop ticks or ends the wait), the log ended, or a stop request."""
-        clock_us, link, deliver, s = self._clock_us, self.link, self._deliver, self.session
-        wait_events = link.wait_events
-        stops = self._link_stops_due is not None        # (a link that gives back recorded stops: the loop's)
-        while True:
-            deliver(wait_events((target_us - now_us if target_us > now_us else 0) * 1e-6))   # (self._pump's)
-            now_us = int(clock_us())
-            if (now_us >= target_us or link.eof or stops or self.stop_requests != s._stops_seen
-                    or s._stops_seen):
-                return False
-            if until is not None and until():
-                return True
 
     # ------------------------------------------------------------------------------ the flight
     def run(self) -> FlightSummary:
@@ -519,6 +442,7 @@ class Companion:
         sent, the loop's largest deviation from its period over the last 20 ticks, and the last TIMESYNC
         round trip."""
         s = self.session
+        ts = self.autopilot_clock.timesync if self.autopilot_clock is not None else None
         e, o = tick.est, tick.out
         t = s.tick_times[-21:]
         jitter_ms = max(abs(b - a - s.period_s) for a, b in zip(t, t[1:])) * 1e3 if len(t) > 1 else 0.0
@@ -532,12 +456,14 @@ class Companion:
                 f"{math.degrees(e.euler_rad[2]):6.1f})deg U=({o.u1_n:5.2f}N,{o.u2_nm:+.3f},{o.u3_nm:+.3f},"
                 f"{o.u4_nm:+.3f})Nm rx={rate:4.0f}/s drop={s.codec.stats.rx_dropped} "
                 f"sent={s.summary.setpoints_sent} jit={jitter_ms:4.1f}ms"
-                + (f" rtt={s.timesync.rtt_ns[-1] * 1e-6:.1f}ms" if s.timesync.rtt_ns else ""))
+                + (f" rtt={ts.rtt_ns[-1] * 1e-6:.1f}ms" if ts is not None and ts.rtt_ns else ""))
         sys.stderr.write(line)
         sys.stderr.flush()
 
     def _finish(self) -> None:
-        """The link's own figures (forwarding) into the summary; close the .tlog and the table."""
+        """The link's own figures (the clock's TIMESYNC, forwarding) into the summary; close the .tlog and the table."""
+        clock = self.autopilot_clock
+        self.session.summary.link["timesync"] = dict(LOCKSTEP_SUMMARY) if clock is None else clock.summary()
         if self.forwarder is not None:
             self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
             self.session.summary.link["forward"] = self.forwarder.stats()

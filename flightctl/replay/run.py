@@ -1,11 +1,10 @@
 """``flightctl replay``: run a recorded flight's telemetry through the companion, the estimator and the
 controller, exactly as in flight, with time taken from the log.
 
-Replay is the third way to run the one core (after the in-process study and the live companion): it
-runs the same driver, :class:`flightctl.companion.Companion`, and the same
-:class:`flightctl.session.flight.FlightSession`, on a replay link (:mod:`flightctl.replay.link`) and a replay
-clock, so the flight sequence, the tick schedule, the estimator, the controller, the
-setpoint mapping, the clamps and the failsafe are the live code. Nothing is transmitted.
+Replay is the third way to run the one core (after the in-process study and the live companion): a replay
+driver (:mod:`flightctl.replay.driver`) feeds the same :class:`flightctl.session.flight.FlightSession` the
+recorded records and markers with their times, so the flight sequence, the tick schedule, the estimator, the
+controller, the setpoint mapping, the clamps and the failsafe are the live code. Nothing is transmitted.
 
 How each kind of log is replayed:
 
@@ -20,7 +19,7 @@ any other .tlog, a PX4 .ulg, an ArduPilot   a dry run (``--dry-run``: listen, es
 ==========================================  =================================================================
 
 Packets are compared byte for byte, and where the bytes differ, field by field within float tolerance
-(:func:`flightctl.replay.link.packets_close`). docs/replay.md explains why a wall-clock flight replays
+(:func:`flightctl.replay.driver.packets_close`). docs/replay.md explains why a wall-clock flight replays
 exactly.
 
 The options of a flightctl recording (output mode, rate, estimator, --set overrides) are read from the
@@ -36,14 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
+from flightctl.companion import META_NAME, CompanionOptions, FlightSummary, needed_telemetry
 from flightctl.session.flight import _SAMPLES, FlightSession
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.records import rows_array
 from flightctl.safety.failsafe import FailsafeConfig
-from flightctl.replay.link import (LockstepReplayLink, RecordedFlightLink, ReplayClock, TimedEventLink,
-                                   TimedReplayLink)
+from flightctl.replay.driver import LockstepReplay, RecordedReplay, TimedReplay
 from flightctl.types import AttitudeSample, ImuSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
@@ -380,7 +378,6 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
     if fmt is None:
         raise ReplayError(f"{path}: not a .tlog, ULog or DataFlash log (first bytes {data[:8].hex(' ') or 'none'})")
     warnings: list = []
-    clock = ReplayClock()
     meta: dict = {}
     if fmt == "tlog":
         scan = scan_tlog(data)
@@ -403,13 +400,14 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         est = opts.estimator or meta.get("estimator", "kf")
         if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
             mode = "lockstep"
-            link = LockstepReplayLink(records, _is_ours, clock)
+            make = lambda cfg, copts, cls: LockstepReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
         elif ours:
             mode = "timed"
-            link = RecordedFlightLink(records, _is_ours, clock)
+            make = lambda cfg, copts, cls: RecordedReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
         else:
             mode = "dry-run"
-            link = TimedReplayLink([(r.t_us, r.packet) for r in records], clock)
+            make = lambda cfg, copts, cls: TimedReplay(cfg, copts, [(r.t_us, r.packet) for r in records], log=log,  # noqa: E731
+                                                       session_cls=cls)
         output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
         n_items = len(records)
         reference = None
@@ -426,7 +424,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
         mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
-        link = TimedEventLink(list(zip(logdata.event_t_us.tolist(), logdata.events)), clock)
+        make = lambda cfg, copts, cls: TimedReplay(  # noqa: E731
+            cfg, copts, list(zip(logdata.event_t_us.tolist(), logdata.events)), events=True, log=log, session_cls=cls)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)
         imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
@@ -466,8 +465,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
     cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
     if copts.dry_run and est == "kf":
         cls = _with_thrust_tap(cls)
-    driver = Companion(cfg, link, copts, clock=clock, wall_us=clock.wall_us, log=log, clock_us=clock.now_us,
-                       session_cls=cls)
+    driver = make(cfg, copts, cls)
     comp = driver.session
     comp._mass_kg = cfg.vehicle.mass_kg
     trim = None
@@ -482,11 +480,11 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
             reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
             warnings.append("altitude not compared: the log has no barometer")
     if opts.watch is not None:
-        opts.watch(lambda: (link.i, n_items))
+        opts.watch(lambda: (driver.i, n_items))
     summary = driver.run()
     if not comp.taps_events:        # no event tap: the arming time from the delivered events
-        comp.t_armed_us = _first_armed_ap_clock_us(link.delivered())
-    setpoints = _compare_setpoints(link)
+        comp.t_armed_us = _first_armed_ap_clock_us(driver.delivered())
+    setpoints = driver.comparison()
     if reference is None:
         reference = _reference_from_taps(comp)
     ticks = comp.tick_series()
@@ -504,25 +502,13 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                               "imu_source": imu_source, "estimator_not_run": not_run,
                               "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
                               "damaged": damaged, "imu_gaps": imu_gaps, "dry_run": copts.dry_run},
-                        sent=[p if isinstance(p, bytes) else p[1] for p in link.sent])
+                        sent=list(driver.sent))
 
 
 def _reference_from_taps(comp: _ReplayCompanion) -> dict:
     att, alt = rows_array(comp.ref_att, 4), rows_array(comp.ref_alt, 2)
     return {"att_t_us": att[:, 0].astype(np.int64), "att_euler_rad": att[:, 1:4],
             "alt_t_us": alt[:, 0].astype(np.int64), "alt_m": alt[:, 1]}
-
-
-def _compare_setpoints(link) -> dict:
-    """What the replayed companion sent against the recording (flightctl recordings only)."""
-    if not isinstance(link, LockstepReplayLink):      # a dry run of someone else's log: nothing recorded
-        return {}
-    d = {"compared": "bytes", "matched": link.matched, "close": link.close, "mismatched": link.mismatched,
-         "missed": link.missed, "extra": link.extra, "first_difference": link.first_difference,
-         "recorded": link.kind.count("tx")}          # the companion's records that are not markers
-    if isinstance(link, RecordedFlightLink):
-        d.update(ticks_matched=link.ticks_matched, ticks_mismatched=link.ticks_mismatched)
-    return d
 
 
 def compare_result(res: ReplayResult) -> dict:

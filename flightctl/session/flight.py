@@ -1,8 +1,8 @@
 """FlightSession: every decision of one companion flight over MAVLink, with no I/O.
 
 The session reads no clock, opens no socket, waits on nothing and writes no file. A driver
-(:class:`flightctl.companion.Companion` on a live link, in lockstep or in a replay;
-:mod:`flightctl.simulate_mavlink` for the study) owns the time and the link and calls it in three ways:
+(:class:`flightctl.companion.Companion` on a live link or in lockstep; :mod:`flightctl.replay.driver` in a
+replay; :mod:`flightctl.simulate_mavlink` for the study) owns the time and the link and calls it in three ways:
 
 * ``on_event(event)``: a decoded MAVLink event or sample (:mod:`flightctl.mavlink.events`,
   :mod:`flightctl.types`), at the driver's clock snapshot ``now_us`` (set before the call);
@@ -23,88 +23,43 @@ next step, and the failsafe and the sequence act on it there; nothing is sent fr
 
 Time: ``now_us`` is the driver's clock snapshot [us] (its monotonic clock on a live link, rounded to 4 us; the
 replay's clock; unused in lockstep, where simulation time is the period marker ``marker_us``). Autopilot time
-(``autopilot_now_us``, message timestamps) is in microseconds of the autopilot's clock.
+(``autopilot_now_us``, message timestamps) is in microseconds of the autopilot's clock; the driver gives the
+tick's (flightctl.autopilot_clock on a live link: TIMESYNC; :meth:`lockstep_time_us` in lockstep).
+
+The jobs beside the tick are mixins, one module each: :mod:`~flightctl.session.handlers` (what each event
+does), :mod:`~flightctl.session.samples` (the core, its samples), :mod:`~flightctl.session.output` (ArduPilot's
+attitude target, lift-off), :mod:`~flightctl.session.safety` (failsafe, retried commands),
+:mod:`~flightctl.session.landing`, :mod:`~flightctl.session.sequence`, :mod:`~flightctl.session.telemetry`,
+:mod:`~flightctl.session.records`.
 """
 
 from __future__ import annotations
 
-from bisect import bisect_right
 from collections import deque
-from operator import attrgetter
 
 from flightctl.autopilots import ardupilot as apm
-from flightctl.control import mapping, mapping_kernel, smc_kernel
+from flightctl.control import mapping, mapping_kernel
 from flightctl.core import FlightCore
-from flightctl.estimation import kalman, sensor_kernels
-from flightctl.frozen import maker
-from flightctl.guidance import segments
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec, signing_timestamp
-from flightctl.mavlink.timesync import TimesyncEstimator
-from flightctl.safety.commands import EXPIRED, RetriedCommand
+from flightctl.safety.commands import RetriedCommand
 from flightctl.safety.crash import CrashDetector
-from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeDecision, FailsafeInputs,
-                                       estimate_fault)
-from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, LANDED_ON_GROUND,
-                                       LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL,
-                                       MAV_COMP_ID_AUTOPILOT1, OUTPUTS, STALE_BACKLOG_US, TOUCHDOWN_FRESH_US,
-                                       TOUCHDOWN_GAP_M, TOUCHDOWN_STALL_S, TOUCHDOWN_STALL_SPEED_M_S, VEHICLE_TYPES,
-                                       CompanionOptions, FlightSummary, TargetError, needed_telemetry)
+from flightctl.safety.failsafe import Failsafe
+from flightctl.session.handlers import (_EVENT_HANDLERS, _SAMPLE, _SAMPLES, _UNRESOLVED,  # noqa: F401 (drivers')
+                                        SessionEvents, _resolve_event_type)
+from flightctl.session.landing import Landing
+from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, OUTPUTS,
+                                       CompanionOptions, FlightSummary, needed_telemetry)
+from flightctl.session.output import SetpointOutput
 from flightctl.session.records import FlightRecords
+from flightctl.session.safety import SafetyActions
+from flightctl.session.samples import CoreSamples, flight_core, warm_up  # noqa: F401 (the drivers')
 from flightctl.session.sequence import FlightSequence
 from flightctl.session.telemetry import TelemetryRequests
-from flightctl.types import AttitudeSample, BaroSample, ImuSample, MagSample, PositionSample
-
-_make_failsafe_inputs = maker(FailsafeInputs)
-#: the decision of every tick with the failsafe off (the study's runs: keep streaming whatever happens)
-_NO_FAILSAFE = FailsafeDecision(0, NOMINAL, None, False, True, False, False, True, None, False)
-_SAMPLES = (ImuSample, AttitudeSample, PositionSample, BaroSample, MagSample)
-_T_US = attrgetter("t_us")
 
 
-def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None, ardupilot: bool = False) -> FlightCore:
-    """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
-
-    Parameters
-    ----------
-    cfg : Config; estimator : 'kf' | 'none' | 'raw'; profile : mission profile name (None = default);
-    output : 'rates' | 'attitude' | 'actuator'; switching : switching-law override (None = params).
-    pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
-    origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
-    newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
-    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading: flightctl.autopilots.ardupilot).
-
-    The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
-    put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
-    sample. The companion and the study's MAVLink runner (:mod:`flightctl.simulate_mavlink`) both use this.
-    """
-    yaw0 = None
-    att = [e for e in pending if isinstance(e, AttitudeSample)]
-    if att:
-        yaw0 = att[-1].euler_rad[2]
-    core = FlightCore(cfg, estimator, switching, profile=profile, t0_us=newest_t_us + 10**12,
-                      origin_ned_m=origin_ned_m, yaw0_rad=yaw0)
-    core.estimator.t_us = min(e.t_us for e in pending) if pending else newest_t_us
-    # an attitude setpoint is (roll_d, pitch_d, psi_d) as a whole: resolve the tilt about psi_d
-    core.controller.tilt_at_commanded_heading = (apm.tilt_at_commanded_heading(output) if ardupilot
-                                                 else output == "attitude")
-    return core
-
-
-def warm_up(cfg, estimator: str) -> None:
-    """Compile (or load from numba's cache) the estimator's and the controller's kernels: ~20 s once per
-    install, ~0.5 s later. A driver does this before the link matters, not at the first estimator step."""
-    if estimator == "kf":
-        kalman.warm_up(cfg.estimator, cfg.vehicle)
-    elif estimator == "raw":
-        sensor_kernels.warm_up()
-    smc_kernel.warm_up()
-    segments.warm_up()
-    mapping_kernel.warm_up()
-
-
-class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
+class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, Landing, FlightSequence,
+                    TelemetryRequests, FlightRecords):
     """One flight's decisions (module docstring).
 
     Parameters
@@ -220,10 +175,6 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         self.marker_us = None              # lockstep: simulation time of the last period marker [us]
         #: lockstep: a period marker came since the driver last ticked (the driver clears it)
         self.marker_pending = False
-        #: live link: TIMESYNC round trips and clock offset (the autopilot's clock of ap_now_us with
-        #: opts.clock 'timesync'), and how far the telemetry clock ran behind the TIMESYNC one [us]
-        self.timesync = TimesyncEstimator()
-        self.clock_lag_us: list = []
         #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
         self._next_heartbeat_us = None
         self._stall_since_us = None        # landing: when the descent stalled (_touchdown_check)
@@ -263,11 +214,6 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         return True
 
     # ------------------------------------------------------------------------------ events
-    #: sample type -> its kind's name, and event type -> handler (:data:`_SAMPLE_NAMES`, :data:`_EVENT_HANDLERS`;
-    #: a subclass may take other tables, e.g. a replay's taps)
-    _sample_names: dict = None        # (set after the class, below)
-    _event_handlers: dict = None
-
     def on_event(self, e) -> None:
         """Take one decoded event: a sample (:meth:`_take_sample`) or another event, by its type
         (:attr:`_sample_names`, :attr:`_event_handlers`; a subclass is looked up by its bases once and then
@@ -302,161 +248,15 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             self._pending_sorted = False      # older than a sample before it (:meth:`_release_samples`)
         self.pending.append(e)
 
-    def _on_local_position(self, e: ev.LocalPosition) -> None:
-        self.pos_ned = e.pos_ned_m
-        if self.origin is None:
-            self.origin = e.pos_ned_m
-        self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
-
-    def _on_heartbeat(self, e: ev.Heartbeat) -> None:
-        if self.hb is None:
-            if not self._is_target(e):
-                return
-            # the choice: this system and component from now on (the codec drops the others' messages)
-            self.codec.target_system, self.codec.target_component = e.sysid, e.compid
-        elif (e.sysid, e.compid) != (self.hb.sysid, self.hb.compid):
-            return
-        if e.is_autopilot:
-            h = self.crash.height_m
-            on_ground = self.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
-            now = self._now_us
-            pos = self.last_t_us.get("PositionSample")
-            # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
-            fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
-                     and now - pos[1] < 500_000)
-            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
-            self.hb = e
-            self._hb_rx_us = now
-
-    def _is_target(self, e: ev.Heartbeat) -> bool:
-        """Whether a heartbeat is of the autopilot to fly: the --target-system (and component) when given, else
-        an autopilot (MAV_AUTOPILOT not INVALID) of a rotorcraft (:data:`VEHICLE_TYPES`) as component 1."""
-        o = self.opts
-        if not e.is_autopilot:
-            return False
-        if o.target_system:
-            return e.sysid == o.target_system and (not o.target_component or e.compid == o.target_component)
-        return e.mav_type in VEHICLE_TYPES and e.compid == MAV_COMP_ID_AUTOPILOT1
-
-    def _autopilots_heard(self) -> list:
-        """The (system, component) pairs heard as autopilots that :meth:`_is_target` would choose (without a
-        --target-system): more than one is an ambiguous choice."""
-        if self.opts.target_system:
-            return []
-        return sorted(k for k, (ap, kind) in self.codec.heard.items()
-                      if ap != MAV_AUTOPILOT_INVALID and kind in VEHICLE_TYPES and k[1] == MAV_COMP_ID_AUTOPILOT1)
-
-    def _check_one_autopilot(self) -> None:
-        """Refuse (TargetError, exit 2) when two autopilots have been heard and none was named."""
-        heard = self._autopilots_heard()
-        if len({k[0] for k in heard}) > 1:
-            raise TargetError("two or more autopilots on the link (systems "
-                              + ", ".join(str(k[0]) for k in heard) + "): choose one with --target-system")
-
-    def _on_command_ack(self, e: ev.CommandAck) -> None:
-        if e.target_system not in (0, COMPANION_SYSID):
-            return          # the answer to another system's command (a ground station's, with --forward)
-        if e.command == MAV_CMD_SET_MESSAGE_INTERVAL and self._stream_order is not None:
-            self._stream_acks.append(e.result)
-        self.acks[e.command] = e
-
-    def _on_statustext(self, e: ev.StatusText) -> None:
-        self.statustext.append(e.text)
-        self.log(f"autopilot: {e.text}")
-        self.crash.on_statustext(e.text)
-
-    def _on_autopilot_version(self, e: ev.AutopilotVersion) -> None:
-        self.autopilot_version = e
-
-    def _on_autopilot_event(self, e: ev.AutopilotEvent) -> None:
-        self.autopilot_events.append(e)
-
-    def _on_param_value(self, e: ev.ParamValue) -> None:
-        self.params[e.name] = e
-
-    def _on_extended_sys_state(self, e: ev.ExtendedSysState) -> None:
-        self.landed_state = e.landed_state
-
-    def _on_sys_status(self, e: ev.SysStatus) -> None:
-        self.prearm_ok = e.prearm_ok
-
-    def _on_attitude_target(self, e: ev.AttitudeTarget) -> None:
-        if self.attitude_target is None or e.t_us >= self.attitude_target.t_us:
-            self.attitude_target = e
-
-    def _on_timesync(self, e: ev.Timesync) -> None:
-        now = self._now_us
-        if self._lockstep:
-            if e.tc1_ns == 0:
-                # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due
-                self.marker_us = e.ts1_ns // 1000
-                self.marker_pending = True
-        elif e.tc1_ns > 0 and self.timesync.on_reply(e.tc1_ns, e.ts1_ns, self.wall_offset_us + now):
-            # a reply to our request: how far the telemetry clock is behind the autopilot's now
-            ts_now = self.timesync.autopilot_now_us(self.wall_offset_us + now)
-            tel_now = self._telemetry_clock_us(now)
-            if tel_now is not None:
-                self.clock_lag_us.append(ts_now - tel_now)
-
-    def ap_now_us(self) -> int | None:
-        """The autopilot's clock now [us]. In lockstep the period marker's time. On a live link, with
-        ``opts.clock == 'timesync'`` (the default) our clock plus the TIMESYNC offset once the autopilot
-        has answered a request (:class:`TimesyncEstimator`), else the telemetry clock: the newest message
-        timestamp plus the time since it came, which runs behind by the downlink's delay."""
-        if self.ap_clock is None:
-            return None
-        if self._lockstep:
-            return self.marker_us if self.marker_us is not None else self.ap_clock[0]
-        now = self._now_us
-        if self.opts.clock == "timesync" and self.timesync.offset_ns is not None:
-            return self.timesync.autopilot_now_us(self.wall_offset_us + now)
-        return self._telemetry_clock_us(now)
-
-    def _telemetry_clock_us(self, now_us: int) -> int | None:
-        """The telemetry clock (the newest message timestamp plus the time since it came) at our time
-        now_us [us] (None before any telemetry)."""
-        if self.ap_clock is None:
-            return None
-        t_us, at = self.ap_clock
-        return t_us + (now_us - at)
-
-    def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
-        """Ages [s] of the newest samples of two kinds (None: none yet, or no autopilot clock), with the
-        autopilot's clock now, ``ap_now_us`` [us], already read (the failsafe's attitude and altitude ages,
-        once per tick)."""
-        if ap_now_us is None:
-            return None, None
-        last = self.last_t_us
-        va, vb = last.get(kind_a), last.get(kind_b)
-        if self._lockstep:
-            return (None if va is None else max(0.0, (ap_now_us - va[0]) * 1e-6),
-                    None if vb is None else max(0.0, (ap_now_us - vb[0]) * 1e-6))
-        now = self._now_us
-        return None if va is None else (now - va[1]) * 1e-6, None if vb is None else (now - vb[1]) * 1e-6
-
     #: (the name the drivers and tests used before the session was split out)
     _on_event = on_event
 
     # ------------------------------------------------------------------------------ the tick
-    def tick_time_us(self) -> int | None:
-        """The autopilot's time of a tick at the snapshot ``now_us`` [us] (:meth:`ap_now_us`; None: unknown yet).
-        On a live link kept increasing: a new TIMESYNC offset (a quicker round trip) may move the clock back
-        a little."""
-        t_us = self.ap_now_us()
-        if t_us is not None and not self._lockstep and self.last_tick is not None and t_us <= self.last_tick[0]:
-            t_us = self.last_tick[0] + 1
-        return t_us
-
     def link_upkeep(self) -> None:
-        """A live link, at a tick that knows the autopilot's clock (after its tick marker): our HEARTBEAT and
-        the TIMESYNC request that is due, to the outbox."""
+        """A live link, at a tick that knows the autopilot's clock (after its tick marker): our HEARTBEAT, when
+        it is due, to the outbox (the driver adds its TIMESYNC request)."""
         if self._heartbeat_us:
             self._maybe_heartbeat()
-        unix_us = self.wall_offset_us + self._now_us
-        if self.hb is not None and not self.opts.dry_run and self.timesync.due(unix_us):
-            # measure the link: one TIMESYNC request a second (the reply comes in on_event). Our times
-            # in the exchange are Unix time, the .tlog records' base, so that a replay sends the same bytes
-            self._emit(self.codec.timesync(0, self.timesync.request(unix_us)))
 
     def tick(self, now_us: int, autopilot_now_us: int | None) -> tuple:
         """One control tick: estimator, controller, mapping, clamps, failsafe, the safety commands' retries.
@@ -464,7 +264,8 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         Parameters
         ----------
         now_us : the driver's clock snapshot for the whole tick [us].
-        autopilot_now_us : the tick's time on the autopilot's clock [us] (:meth:`tick_time_us`; None: unknown).
+        autopilot_now_us : the tick's time on the autopilot's clock [us], the driver's (lockstep: the period
+            marker, :meth:`lockstep_time_us`; live: TIMESYNC, flightctl.autopilot_clock; None: unknown yet).
 
         Returns
         -------
@@ -532,116 +333,6 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             return tick, sp, decision.state
         return None
 
-    def _maybe_heartbeat(self) -> None:
-        """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
-        every MAVLink component does: routers route by it and autopilots keep per-link state with it.
-        On a live link only (a lockstep simulator advances on setpoints), from the first tick that knows
-        the autopilot's clock, after its tick marker (so that a replay of the .tlog sends it at the same
-        ticks), on the tick's clock snapshot."""
-        unix_us = self.wall_offset_us + self._now_us
-        if self._next_heartbeat_us is None or unix_us >= self._next_heartbeat_us:
-            self._next_heartbeat_us = unix_us + self._heartbeat_us
-            self._emit(self.codec.heartbeat())
-            self.heartbeats_sent += 1
-
-
-    def _command_now_us(self) -> int:
-        """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
-        lockstep flight stays deterministic), else the clock snapshot."""
-        if self._lockstep:
-            return self.marker_us or 0
-        return self._now_us
-
-    def _poll_commands(self) -> None:
-        """Re-send the pending safety commands that are due, until the heartbeat confirms them: land (the
-        land mode, or disarmed) and disarm (disarmed); say once when one is given up."""
-        hb = self.hb
-        if hb is None:
-            return
-        now = self._command_now_us()
-        for cmd, confirmed, send in ((self._land_cmd, hb.in_land_mode or not hb.armed, self._send_land),
-                                     (self._disarm_cmd, not hb.armed, self._send_disarm)):
-            if cmd.pending:
-                if cmd.poll(now, confirmed):
-                    send()
-                elif cmd.state == EXPIRED:
-                    self.log(f"{cmd.name} not confirmed by the autopilot after {cmd.total_sends} sends")
-
-    def _release_samples(self) -> list:
-        """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
-        by ``reorder_s`` (the fusion horizon), so datagrams delayed by jitter are fused in timestamp
-        order rather than dropped as late; the controller uses the estimate extrapolated to now."""
-        pending = self.pending
-        if self._lockstep or self.opts.reorder_s <= 0 or not pending:
-            self.pending = []
-            self._pending_sorted = True
-            return pending
-        # the newest sample received is pending (with a horizon > 0 it is never due), so this is
-        # max(t_us of pending) - horizon
-        cutoff = self.ap_clock[0] - self._reorder_us
-        if self._pending_sorted:           # (the usual case, e.g. a replayed log): the due ones are a prefix
-            k = bisect_right(pending, cutoff, key=_T_US)
-            self.pending = pending[k:]
-            return pending[:k]
-        times = [e.t_us for e in pending]
-        keep = [t for t in times if t > cutoff]
-        self._pending_sorted = keep == sorted(keep)
-        self.pending = [e for e, t in zip(pending, times) if t > cutoff]
-        return [e for e, t in zip(pending, times) if t <= cutoff]
-
-    def _advance_lockstep(self) -> None:
-        """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
-        the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
-        if self._lockstep:
-            t = self.marker_us or 0
-            self._emit(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
-
-    def _touchdown_check(self, tick, t_us: int) -> None:
-        """Landing: the ground may be higher than the estimate's (PX4 SIH's EKF2 height drifts 0.2-0.6 m in a
-        flight), and then the altitude rule that idles the motors 5 cm above it never fires: the vehicle
-        pushed against the pad for a minute. When the reference is below the estimate by more than
-        :data:`TOUCHDOWN_GAP_M` and the estimate has not descended for :data:`TOUCHDOWN_STALL_S`, the vehicle
-        is on the ground: idle now (from the next tick; the autopilot's land detector then confirms it)."""
-        est, ref = tick.est, tick.ref
-        pos = self.last_t_us.get("PositionSample")
-        # only on fresh telemetry: in a gap the estimate stops moving too, and idling then dropped the vehicle
-        # from the air (a 1 s downlink blackout in the landing: "Crash detected")
-        fresh = pos is not None and self._now_us - pos[1] < TOUCHDOWN_FRESH_US
-        stalled = (fresh and abs(est.vel_ned_m_s[2]) < TOUCHDOWN_STALL_SPEED_M_S
-                   and ref.pos_ned_m[2] - est.pos_ned_m[2] > TOUCHDOWN_GAP_M)
-        if not stalled:
-            self._stall_since_us = None
-            return
-        if self._stall_since_us is None:
-            self._stall_since_us = t_us
-        elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6 and self._hands_over_landing():
-            self._land_handover = True        # the autopilot's land mode and land detector take it from here
-            self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
-                     f"{ref.pos_ned_m[2] - est.pos_ned_m[2]:.2f} m above the landing reference: handing over")
-        elif t_us - self._stall_since_us >= TOUCHDOWN_STALL_S * 1e6:
-            self.core.controller.idle = True
-            self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, "
-                     f"{ref.pos_ned_m[2] - est.pos_ned_m[2]:.2f} m above the landing reference: motors to idle")
-
-    def _maybe_make_core(self) -> None:
-        if self.origin is None or self.ap_clock is None:
-            return
-        if self.opts.estimator != "raw" and "AttitudeSample" not in self.last_t_us:
-            # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
-            # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
-            # stream another client asked for)
-            return
-        # A link's backlog: ArduPilot keeps writing a TCP/serial port while no client reads it, and a new client
-        # first gets those old bytes (seconds-old samples). The filter must not start from them (an 11 s
-        # prediction on the ground overflowed its covariance), nor the mission from an old position.
-        cutoff = self.ap_clock[0] - STALE_BACKLOG_US
-        if any(e.t_us < cutoff for e in self.pending):
-            self.pending = [e for e in self.pending if e.t_us >= cutoff]
-            self._pending_sorted = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
-            if self.pos_ned is not None:
-                self.origin = self.pos_ned
-        self.core = self._new_core()
-
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
         out = tick.out
@@ -687,119 +378,19 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
         return mapping.actuator_setpoint(controls, t_us), u_app
 
-    def _check_liftoff(self, core) -> None:
-        """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
-        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad:
-        tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
-        by half a second on ArduPilot, where the vehicle climbs slowly off the pad."""
-        est = core.estimator
-        if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
-            return
-        if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
-            self._airborne_said = True
-            self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
-            if est.declare_airborne():
-                self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
-                         "above the pad: estimator leaves its ground model")
-
-    def _ardupilot_target(self, t_us: int) -> tuple:
-        """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest
-        ATTITUDE_TARGET turned by the rates sent since; without ATTITUDE_TARGET, integrated from the
-        attitude at the mission's start (said once)."""
-        at, sent = self.attitude_target, self._rates_sent
-        if at is not None:
-            while len(sent) > 1 and sent[1][0] <= at.t_us:
-                sent.popleft()               # (the one in force at at.t_us stays)
-            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
-        if self._target_fallback is None:
-            self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
-            e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)
-            self._target_fallback = (mapping.attitude_quaternion(*e), t_us)
-        q0, t0 = self._target_fallback
-        q = apm.predict_target(q0, t0, sent, t_us)
-        self._target_fallback = (q, t_us)
-        while len(sent) > 1:
-            sent.popleft()
-        return q
-
-    def _failsafe_step(self, t_us: int, ap_now_us: int | None):
-        """The failsafe's decision at the tick of time t_us [us] (autopilot clock), and its actions (land,
-        disarm); ap_now_us: the autopilot's clock now (:meth:`ap_now_us`, read once for the tick) [us]."""
-        if self.mission_done and self.decision is not None:
-            return self.decision          # landed and idle: leaving offboard now is expected
-        if not self.opts.failsafe_enabled:
-            self.decision = d = _NO_FAILSAFE
-            return d
-        hb = self.hb
-        pos, origin = self.pos_ned, self.origin
-        home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
-        altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
-        att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
-        now = self._now_us
-        hb_age = None if self._hb_rx_us is None or self._lockstep else (now - self._hb_rx_us) * 1e-6
-        fault = None
-        if self.mission_started and self.last_tick is not None and origin is not None:
-            est = self.last_tick[1].est
-            p = est.pos_ned_m
-            fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin[0], p[1] - origin[1],
-                                   p[2] - origin[2]), est.vel_ned_m_s, self.opts.failsafe)
-        # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
-        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
-        # and the dataclass's own constructor twice what flightctl.frozen.maker's does
-        d = self.failsafe.update(_make_failsafe_inputs(
-            t_us, att_age, alt_age, self._converged(),
-            hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
-            self.crash.reason, hb_age, fault))
-        if d.changed and d.state != NOMINAL:
-            self.log(f"failsafe {d.state}: {d.reason}")
-            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
-                self.summary.failsafe = self.summary.failsafe or d.reason
-        if d.command_land:
-            self._command_land()
-        if d.request_disarm:
-            self._disarm_requested = True
-            if self._disarm_cmd.start(self._command_now_us()):     # rate-limited (flightctl.safety.commands)
-                self._send_disarm()
-        self.decision = d
-        return d
-
-    def _converged(self) -> bool:
-        """Estimator health: before take-off, position and attitude known to 5 cm / 0.05 rad (the
-        arming condition); in flight, only a diverged filter (non-finite, or position sigma over
-        1 m) counts, so that a telemetry gap is reported by the staleness watchdog as what it is."""
-        core = self.core
-        if core is None or self._estimator_failed:
-            return False
-        return bool(core.estimator.converged(in_flight=self.mission_started))
-
-    def _command_land(self) -> None:
-        """Command the autopilot's land mode now, and keep re-sending it until the heartbeat shows it
-        (:meth:`_poll_commands`)."""
-        self._land_cmd.start(self._command_now_us())
-        self._send_land()
-
-    def _send_disarm(self) -> None:
-        self._emit(self.codec.disarm())
-
-    def _send_land(self) -> None:
-        # the autopilot's land mode disarms by itself on touchdown: a disarm then is its land detector's,
-        # not a crash sign (a crash in it still shows by tilt, impact or the autopilot's crash text)
-        self._disarm_requested = True
-        if self.hb is not None and self.hb.autopilot.lower() == "ardupilot":
-            self._emit(self.codec.set_mode_ardupilot("LAND"))
-        else:
-            self._emit(self.codec.set_mode_px4("AUTO.LAND"))
-    def _new_core(self) -> FlightCore:
-        """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
-        return flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot)
+    def _maybe_heartbeat(self) -> None:
+        """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
+        every MAVLink component does: routers route by it and autopilots keep per-link state with it.
+        On a live link only (a lockstep simulator advances on setpoints), from the first tick that knows
+        the autopilot's clock, after its tick marker (so that a replay of the .tlog sends it at the same
+        ticks), on the tick's clock snapshot."""
+        unix_us = self.wall_offset_us + self._now_us
+        if self._next_heartbeat_us is None or unix_us >= self._next_heartbeat_us:
+            self._next_heartbeat_us = unix_us + self._heartbeat_us
+            self._emit(self.codec.heartbeat())
+            self.heartbeats_sent += 1
 
     # ------------------------------------------------------------------------------ what the sequence waits for
-    def _hands_over_landing(self) -> bool:
-        """Whether the last centimetres of the landing go to the autopilot's land mode (:meth:`_mission_over`):
-        ArduPilot always, PX4 on a live link (the bundled SITL in lockstep idles on the estimate's ground)."""
-        return self._ardupilot or (self.hb is not None and self.hb.autopilot == "PX4" and not self._lockstep)
 
     def _last_status(self) -> str:
         """The autopilot's last status text, for a refusal's message. PX4 sends STATUSTEXT only to a link that
@@ -811,27 +402,6 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             ids = ", ".join(f"0x{e.event_id:08x}" for e in list(self.autopilot_events)[-3:])
             return f"no STATUSTEXT (PX4 reports to onboard links by EVENT only; last event ids {ids})"
         return "no STATUSTEXT"
-
-    def _mission_over(self) -> bool:
-        d = getattr(self, "decision", None)
-        if d is not None and d.state != NOMINAL:
-            return True
-        # ArduPilot's LAND mode takes the last centimetres (its land detector does not fire in GUIDED_NOGPS);
-        # so does a live PX4's AUTO.LAND: real SIH's height drifts by decimetres in a flight, and idling the
-        # motors where the estimate puts the ground dropped the vehicle 0.2 m ("impact at 2.1 m/s")
-        if self._land_handover:
-            return True
-        if self._hands_over_landing() and self.last_tick is not None:
-            tick = self.last_tick[1]
-            if tick.ref.landing and self.core.controller.ground_down_m - tick.est.pos_ned_m[2] < apm.LAND_HANDOVER_M:
-                self._land_handover = True
-                return True
-        if self.opts.setpoints is not None:
-            return self.opts.setpoints.over(self)
-        if not self.core.controller.idle:
-            return False
-        on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
-        return on_ground or not self.hb.armed
 
     def _needed_telemetry(self) -> tuple:
         """Sample kinds the estimator needs before arming (:func:`needed_telemetry`)."""
@@ -849,36 +419,4 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
         if not self._lockstep and self.last_tick is not None:
             return self.last_tick[0]
-        return self.ap_now_us()
-
-
-
-#: sample type -> its kind's name (FlightSession.last_t_us keys); the samples of :data:`_SAMPLES`
-_SAMPLE_NAMES = {k: k.__name__ for k in _SAMPLES}
-#: event type -> what FlightSession._on_event does with it (None: nothing; BodyRates, which the codec of a
-#: Companion does not even make, and the events no branch takes)
-_EVENT_HANDLERS = {ev.LocalPosition: FlightSession._on_local_position, ev.Heartbeat: FlightSession._on_heartbeat,
-                   ev.CommandAck: FlightSession._on_command_ack, ev.StatusText: FlightSession._on_statustext,
-                   ev.ParamValue: FlightSession._on_param_value, ev.ExtendedSysState: FlightSession._on_extended_sys_state,
-                   ev.SysStatus: FlightSession._on_sys_status, ev.Timesync: FlightSession._on_timesync,
-                   ev.AttitudeTarget: FlightSession._on_attitude_target, ev.AutopilotEvent: FlightSession._on_autopilot_event,
-                   ev.AutopilotVersion: FlightSession._on_autopilot_version, ev.BodyRates: None}
-_UNRESOLVED, _SAMPLE = object(), object()
-
-
-def _resolve_event_type(kind: type, handlers: dict):
-    """The handler of an event type not in the tables (a subclass, or a type nothing handles), found as
-    ``isinstance`` finds it (a sample first, then the handled types of ``handlers`` by the type's bases)
-    and cached in ``handlers``; _SAMPLE for a sample type (the caller caches its name)."""
-    if issubclass(kind, _SAMPLES):
-        return _SAMPLE
-    handler = None
-    for base in kind.__mro__[1:]:
-        if base in handlers:
-            handler = handlers[base]
-            break
-    handlers[kind] = handler
-    return handler
-
-
-FlightSession._sample_names, FlightSession._event_handlers = _SAMPLE_NAMES, _EVENT_HANDLERS
+        return self.lockstep_time_us() if self._lockstep else self.telemetry_clock_us(self._now_us)

@@ -1,8 +1,8 @@
 """What a flight session keeps of its flight, and the summary's figures at its end.
 
 A mixin of :class:`flightctl.session.flight.FlightSession`: the mission's per-tick records in memory (the
-per-tick table itself is the driver's: ``tick`` returns each row), the highest climb, the loop's timing, the
-TIMESYNC figures and the study's position metrics on the estimates.
+per-tick table itself is the driver's: ``tick`` returns each row), the highest climb, the loop's timing and
+the study's position metrics on the estimates (the driver adds its clock's TIMESYNC figures).
 """
 
 from __future__ import annotations
@@ -25,23 +25,6 @@ class FlightRecords:
         r["des"].append(tick.out.euler_des_rad)
         r["u"].append((tick.out.u1_n, tick.out.u2_nm, tick.out.u3_nm, tick.out.u4_nm))
 
-    def _timesync_summary(self) -> dict:
-        """TIMESYNC figures of a live link: requests and replies, round trip p50 / max [ms], the clock
-        offset (autopilot minus companion) [ms] and how far the telemetry clock ran behind the TIMESYNC
-        clock, p50 / max [ms] (about the downlink's delay). Round trips and lags are None without replies."""
-        ts = self.timesync
-        rtt = np.asarray(ts.rtt_ns, dtype=float) * 1e-6
-        lag = np.asarray(self.clock_lag_us, dtype=float) * 1e-3
-        live = not self._lockstep
-        return {"clock": ("timesync" if self.opts.clock == "timesync" and ts.rtt_ns else "telemetry") if live
-                else "lockstep",
-                "requests": ts.requests, "replies": len(ts.rtt_ns), "unmatched": ts.unmatched, "clock_steps": ts.steps,
-                "rtt_ms_p50": float(np.median(rtt)) if rtt.size else None,
-                "rtt_ms_max": float(rtt.max()) if rtt.size else None,
-                "offset_ms": None if ts.offset_ns is None else ts.offset_ns * 1e-6,
-                "telemetry_clock_lag_ms_p50": float(np.median(lag)) if lag.size else None,
-                "telemetry_clock_lag_ms_max": float(lag.max()) if lag.size else None}
-
     def finish(self) -> None:
         """The summary's figures once the flight has ended (a crash is never a completed mission, however it
         ended: flightctl.safety.crash); the driver adds its link's own (forwarding) after this."""
@@ -57,8 +40,7 @@ class FlightRecords:
                                 "max": float(np.abs(t - self.period_s).max() * 1e3)}
         st = self.codec.stats
         s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
-                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes,
-                  "timesync": self._timesync_summary()}
+                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
         if self.core is not None:
             s.estimator_rejected = dict(self.core.estimator.rejected)
             s.estimator_rejected["late"] = self.core.estimator.late

@@ -228,7 +228,7 @@ def test_arming_time_of_a_log_found_afterwards_is_the_event_taps(path, monkeypat
 @pytest.mark.parametrize("path,late_heartbeat", [(ULG, False), (BIN, False), (ULG, True)])
 def test_pumping_a_logs_times_in_one_call_is_the_loops_pumps_one_by_one(path, late_heartbeat, monkeypatch,
                                                                         tmp_path):
-    """Companion._pump_times (every recorded time up to the next tick in one call) against one pump per
+    """TimedReplay._pump_times (every recorded time up to the next tick in one call) against one pump per
     turn of _run_for's loop, as before it: the same ticks at the same times, the same table and summary.
     With the log's first heartbeat moved after its first samples, between two ticks, the wait for it
     ends at that item (its until() holds there), not at the next tick."""
@@ -237,7 +237,8 @@ def test_pumping_a_logs_times_in_one_call_is_the_loops_pumps_one_by_one(path, la
     import numpy as np
 
     import flightctl.logs
-    from flightctl.companion import Companion, summary_dict
+    from flightctl.companion import summary_dict
+    from flightctl.replay.driver import TimedReplay
 
     if late_heartbeat:
         read = flightctl.logs.read_log
@@ -264,7 +265,7 @@ def test_pumping_a_logs_times_in_one_call_is_the_loops_pumps_one_by_one(path, la
         self._pump(max(0, target_us - now_us) * 1e-6)
         return False                                   # back to the loop after every pump
 
-    monkeypatch.setattr(Companion, "_pump_times", one_pump)
+    monkeypatch.setattr(TimedReplay, "_pump_times", one_pump)
     single, table_s = replay(tmp_path / "s")
     assert (batched.ticks["t_us"] == single.ticks["t_us"]).all()
     assert (batched.ticks["euler_rad"] == single.ticks["euler_rad"]).all()

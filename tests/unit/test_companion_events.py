@@ -28,7 +28,7 @@ def _companion(tick_source: str = "wall") -> tuple:
 def _state(comp) -> tuple:
     return (comp.pos_ned, comp.origin, comp.hb, dict(comp.acks), list(comp.statustext), dict(comp.params),
             comp.landed_state, comp.prearm_ok, comp.marker_us, comp.marker_pending, list(comp.pending),
-            dict(comp.last_t_us), comp.ap_clock, comp.timesync.unmatched)
+            dict(comp.last_t_us), comp.ap_clock)
 
 
 HB_PX4 = ev.Heartbeat(1, 1, "PX4", 12, 2, 129, 6 << 16, 4, True, "OFFBOARD")
@@ -57,8 +57,10 @@ def test_each_event_type_changes_what_it_should():
     assert lines == ["autopilot: ready"]
     assert comp.params == {"MPC_THR_HOVER": PARAM} and comp.landed_state == 1 and comp.prearm_ok is True
     assert comp.pos_ned == (5.0, 5.0, -5.0) and comp.origin == (1.0, 2.0, -3.0)   # the first one is the origin
-    comp._on_event(ev.Timesync(7, 123))           # a reply to no request of ours: counted by the estimator
-    assert comp.timesync.unmatched == 1 and comp.marker_us is None
+    before = _state(comp)
+    comp._on_event(ev.Timesync(7, 123))           # a TIMESYNC on a live link: the driver's (autopilot_clock)
+    comp._on_event(ev.Timesync(0, 123))           # (no period marker on a live link)
+    assert _state(comp) == before and comp.marker_us is None
     samples = [ImuSample(9000, (0.0,) * 3, (0.0, 0.0, -9.8)), MagSample(9000, (0.2, 0.0, 0.4)),
                AttitudeSample(8000, (0.0, 0.0, 0.1)), PositionSample(7000, 1.0, 2.0), BaroSample(9500, 3.0)]
     for s in samples:
@@ -137,14 +139,13 @@ def test_the_kf_estimators_kernels_are_compiled_before_the_heartbeat_wait(monkey
     kernels the first time after an install (about 17 s), so the companion has them compiled (or loaded)
     before it starts waiting for the autopilot, not in that tick."""
     from flightctl.estimation import kalman
-    from flightctl.replay.link import ReplayClock, TimedEventLink
+    from flightctl.replay.driver import TimedReplay
 
     order: list = []
     monkeypatch.setattr(kalman, "warm_up", lambda est_cfg, vehicle: order.append(
         ("warm_up", est_cfg is CFG.estimator, vehicle is CFG.vehicle)))
-    clock = ReplayClock(0)
-    comp = Companion(CFG, TimedEventLink([], clock), CompanionOptions(estimator="kf", heartbeat_timeout_s=0.01),
-                     clock=clock, wall_us=clock.wall_us, log=order.append, clock_us=clock.now_us)
+    comp = TimedReplay(CFG, CompanionOptions(estimator="kf", heartbeat_timeout_s=0.01), [], events=True,
+                       log=order.append)
     summary = comp.run()
     assert order[0] == ("warm_up", True, True)
     assert any(isinstance(x, str) and x.startswith("waiting for an autopilot heartbeat") for x in order[1:])
@@ -156,16 +157,17 @@ def test_a_slow_first_compile_does_not_use_up_the_heartbeat_timeout(monkeypatch)
     before the heartbeat wait: the wait's 10 s count from its own start, so a heartbeat 2 s into the wait is
     taken (before the fix the wait counted from the clock snapshot taken before the compile and ended at once)."""
     from flightctl.estimation import kalman
-    from flightctl.replay.link import ReplayClock, TimedEventLink
+    from flightctl.replay.driver import TimedReplay
 
-    clock = ReplayClock(1_000_000)
-    monkeypatch.setattr(kalman, "warm_up", lambda est_cfg, vehicle: clock.advance_s(17.0))
     hb = ev.Heartbeat(1, 1, "PX4", 12, 2, 129, 6 << 16, 4, False, "AUTO.LOITER")
-    link = TimedEventLink([(clock.t_us + 19_000_000, hb)], clock)
     lines: list = []
-    comp = Companion(CFG, link, CompanionOptions(estimator="kf", heartbeat_timeout_s=10.0, telemetry_timeout_s=0.5,
-                                                 dry_run=True),
-                     clock=clock, wall_us=clock.wall_us, log=lines.append, clock_us=clock.now_us)
+    comp = TimedReplay(CFG, CompanionOptions(estimator="kf", heartbeat_timeout_s=10.0, telemetry_timeout_s=0.5,
+                                             dry_run=True),
+                       [(20_000_000, hb)], events=True, log=lines.append, start_us=1_000_000)
+
+    def compile_17_s(est_cfg, vehicle):
+        comp.t_us += 17_000_000         # the replay's time: the compile's 17 s pass before the wait
+    monkeypatch.setattr(kalman, "warm_up", compile_17_s)
     summary = comp.run()
     assert comp.hb == hb, lines
     assert "autopilot: PX4 (system 1), mode AUTO.LOITER, disarmed" in lines

@@ -109,7 +109,7 @@ class _Run:
             s._now_us = self.t_us              # (our clock: the autopilot's, here)
             for e in self.ap.step(self.t_us):
                 s.on_event(e)
-            packets, _ = s.tick(self.t_us, s.tick_time_us())
+            packets, _ = s.tick(self.t_us, s.lockstep_time_us())
             self.send(packets)
 
     def fly(self):

@@ -97,7 +97,7 @@ def test_not_a_tlog_has_no_records(blob):
 def test_packets_close_tolerates_only_float_rounding():
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-    from flightctl.replay.link import packets_close
+    from flightctl.replay.driver import packets_close
 
     mav = mavlink2.MAVLink(None, 245, 191)
 

@@ -1,0 +1,59 @@
+"""What a flight session's setpoint mapping needs besides the mapping itself (``FlightSession._setpoint``).
+
+A mixin of :class:`flightctl.session.flight.FlightSession` (no I/O): ArduPilot's attitude target, moved by the
+body rates sent since its last ATTITUDE_TARGET (:mod:`flightctl.autopilots.ardupilot`); lift-off told to the
+estimator from the autopilot's fused altitude; and, in lockstep, the null setpoint of a tick that streams
+nothing, which lets simulation time advance.
+"""
+
+from __future__ import annotations
+
+from flightctl.autopilots import ardupilot as apm
+from flightctl.control import mapping
+from flightctl.session.options import LIFTOFF_MEASURED_M
+
+
+class SetpointOutput:
+    """The setpoint mapping's helpers of a :class:`~flightctl.session.flight.FlightSession` (module docstring)."""
+
+    def _check_liftoff(self, core) -> None:
+        """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
+        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad:
+        tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
+        by half a second on ArduPilot, where the vehicle climbs slowly off the pad."""
+        est = core.estimator
+        if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
+            return
+        if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
+            self._airborne_said = True
+            self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
+            if est.declare_airborne():
+                self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
+                         "above the pad: estimator leaves its ground model")
+
+    def _ardupilot_target(self, t_us: int) -> tuple:
+        """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest
+        ATTITUDE_TARGET turned by the rates sent since; without ATTITUDE_TARGET, integrated from the
+        attitude at the mission's start (said once)."""
+        at, sent = self.attitude_target, self._rates_sent
+        if at is not None:
+            while len(sent) > 1 and sent[1][0] <= at.t_us:
+                sent.popleft()               # (the one in force at at.t_us stays)
+            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
+        if self._target_fallback is None:
+            self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
+            e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)
+            self._target_fallback = (mapping.attitude_quaternion(*e), t_us)
+        q0, t0 = self._target_fallback
+        q = apm.predict_target(q0, t0, sent, t_us)
+        self._target_fallback = (q, t_us)
+        while len(sent) > 1:
+            sent.popleft()
+        return q
+
+    def _advance_lockstep(self) -> None:
+        """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
+        the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
+        if self._lockstep:
+            t = self.marker_us or 0
+            self._emit(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))

@@ -1,0 +1,72 @@
+"""The live driver's autopilot clock (flightctl.autopilot_clock): TIMESYNC answers taken by the driver, not the
+session; the tick's autopilot time from the offset, else from the telemetry clock, kept increasing."""
+
+from __future__ import annotations
+
+from flightctl.autopilot_clock import AutopilotClock
+from flightctl.companion import Companion, CompanionOptions
+from flightctl.config import load_config
+from flightctl.mavlink import events as ev
+from flightctl.types import AttitudeSample
+
+CFG = load_config()
+
+
+def test_the_offset_of_an_answer_gives_the_ticks_time_and_the_telemetry_lag():
+    c = AutopilotClock("timesync", wall_offset_us=1_000_000)
+    assert c.tick_time_us(5_000, None, None) is None                 # no telemetry yet
+    assert c.tick_time_us(5_000, 70_000, None) == 70_000              # no answer yet: the telemetry clock
+    ts1 = c.request(10_000)
+    assert ts1 == 1_010_000_000 and c.request(20_000) is None        # Unix time [ns]; one request a second
+    # answered 2 ms later (round trip 2 ms); the autopilot's clock read 90 ms at the midpoint (tc1 in ns)
+    c.on_timesync(90_000_000, ts1, 12_000, telemetry_now_us=85_000)
+    # the autopilot's time at our 12 ms (1 ms after the midpoint) is 91 ms
+    assert c.tick_time_us(12_000, 85_000, None) == 91_000
+    assert c.lag_us == [6_000]                                       # the telemetry clock ran 6 ms behind
+    assert c.tick_time_us(12_000, 85_000, 95_000) == 95_001          # never before the last tick
+    c.on_timesync(1, 42, 13_000, 85_000)                             # someone else's answer: counted, no move
+    s = c.summary()
+    assert s["clock"] == "timesync" and s["requests"] == 1 and s["replies"] == 1 and s["unmatched"] == 1
+    assert s["rtt_ms_p50"] == 2.0 and s["telemetry_clock_lag_ms_max"] == 6.0
+
+
+def test_the_telemetry_clock_mode_never_takes_the_offset():
+    c = AutopilotClock("telemetry", wall_offset_us=0)
+    ts1 = c.request(0)
+    c.on_timesync(90_000_000, ts1, 2_000, telemetry_now_us=85_000)
+    assert c.tick_time_us(2_000, 85_000, None) == 85_000
+    assert c.summary()["clock"] == "telemetry"
+
+
+class _NoLink:
+    def recv(self):
+        return None
+
+    def send(self, data):
+        pass
+
+    def fileno(self):
+        return -1
+
+
+def test_the_live_driver_takes_timesync_answers_and_the_session_does_not():
+    """A live driver routes the session's TIMESYNC events to its clock (FlightSession.route); in lockstep the
+    session takes them (the period markers) and the driver has no autopilot clock."""
+    t = [1_000_000]
+    comp = Companion(CFG, _NoLink(), CompanionOptions(), clock=lambda: t[0] * 1e-6, wall_us=lambda: t[0],
+                     clock_us=lambda: t[0], log=lambda _: None)
+    s = comp.session
+    s._now_us = 1_000_000
+    s.on_event(AttitudeSample(50_000, (0.0, 0.0, 0.0)))
+    ts1 = comp.autopilot_clock.request(1_000_000)
+    s._now_us = 1_004_000
+    s.on_event(ev.Timesync(60_000_000, ts1))
+    assert comp.autopilot_clock.timesync.rtt_ns == [4_000_000] and s.marker_us is None
+    # the autopilot read 60 ms at the exchange's midpoint, 2 ms ago: the offset's time, not the telemetry's
+    assert comp._tick_time_us(1_004_000) == 60_000 + 2_000
+    lock = Companion(CFG, _NoLink(), CompanionOptions(tick_source="telemetry"), clock=lambda: 0.0,
+                     wall_us=lambda: 0, clock_us=lambda: 0, log=lambda _: None)
+    assert lock.autopilot_clock is None
+    lock.session.on_event(AttitudeSample(50_000, (0.0, 0.0, 0.0)))
+    lock.session.on_event(ev.Timesync(0, 25_000_000))
+    assert lock.session.marker_pending and lock._tick_time_us(0) == 25_000

@@ -32,10 +32,11 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from flightctl.autopilot_clock import LOCKSTEP_SUMMARY, AutopilotClock
-from flightctl.io.clock import monotonic_s, unix_us, wait_readable
-from flightctl.mavlink.events import Timesync
+from flightctl.io.clock import monotonic, wait_readable
+from flightctl.io.clock import wall_us as unix_us
 from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.tlog import TlogWriter
+from flightctl.mavlink.events import Timesync
 from flightctl.safety.failsafe import NOMINAL
 from flightctl.session.flight import _EVENT_HANDLERS, _SAMPLES, FlightSession, flight_core, warm_up  # noqa: F401
 from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, CLOCKS, COMPANION_SYSID,  # noqa: F401
@@ -97,7 +98,7 @@ class Companion:
     companion decided with (docs/replay.md).
     """
 
-    def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=monotonic_s,
+    def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=monotonic,
                  wall_us=unix_us, log=print, clock_us=None, forwarder=None,
                  session_cls=FlightSession) -> None:
         self.cfg, self.link, self.opts = cfg, link, opts

@@ -244,7 +244,8 @@ class Companion:
                 self._send(data)
             if record is not None and self.table is not None:
                 tick, sp, state = record
-                self.table.write(tick.t_s, tick.est, tick.ref, tick.out, sp.thrust_norm or 0.0, tick.ref.phase,
+                thrust = getattr(sp, "thrust_norm", 0.0)     # (an actuator setpoint has no thrust field)
+                self.table.write(tick.t_s, tick.est, tick.ref, tick.out, thrust, tick.ref.phase,
                                  state if state != NOMINAL else "", sp=sp, t_autopilot_us=tick.est.t_us)
             if self.opts.status_line and s.last_setpoint is not None and len(s.tick_times) % 20 == 0:
                 self._status(s.last_tick[1], s.last_setpoint)

@@ -3,7 +3,7 @@
 numba can only call compiled functions from compiled code, so a kernel that calls a frame transform or
 the smooth step needs that function compiled (:func:`flightctl.jit.jit`). The kernels of the controller
 (:mod:`flightctl.control.smc_kernel`, :mod:`flightctl.control.mapping_kernel`), the mission reference
-(:mod:`flightctl.guidance.segments`) and the estimators (:mod:`flightctl.estimation.kalman_kernel`,
+(:mod:`flightctl.guidance.segments`) and the estimators (:mod:`flightctl.estimation.kalman_kernels`,
 :mod:`flightctl.estimation.sensor_kernels`) take them from here: one dispatcher per function, built from
 the function itself (its formula stays written once, in its own module), and compiled once per process.
 """

@@ -12,11 +12,11 @@ step, at a fraction of the Python overhead of a filter per axis):
   attitude plus gravity and the model's linear drag; w is a random walk. The accelerometer, rotated
   to NED with the prior attitude, is a measurement of a = a_drag v + u + w (H row (0, a_i, 1)); the
   position fix and the barometer measure position. On the ground the ground reaction is part of the
-  model (:func:`kalman_math.landed_step`); at lift-off position and velocity restart from the
-  accelerometer's integral since the thrust exceeded the weight (:func:`kalman_math.shadow_step`), which
+  model (:func:`kalman_kernels.landed_step`); at lift-off position and velocity restart from the
+  accelerometer's integral since the thrust exceeded the weight (:func:`kalman_kernels.shadow_step`), which
   covers the detection's lag.
 * **the coupling** (in flight): the state is predicted with the thrust along the *estimated* attitude, and
-  the covariance with the Jacobian of that (EKF, :func:`kernels.add_tilt_coupling`), so an attitude
+  the covariance with the Jacobian of that (EKF, :func:`kalman_kernels.add_tilt_coupling`), so an attitude
   error moves the predicted position and a position fix corrects the tilt. P is then no longer block
   diagonal, and the innovation gate uses each sensor group's full block of S.
 
@@ -32,14 +32,14 @@ After 10 consecutive rejections of one sensor the next sample is accepted ungate
 ``gate_resets``) and the variance of what it measures grows by its squared innovation
 (:meth:`KalmanEstimator._reopen_for`), so a filter that has drifted cannot lock its own measurements out.
 
-The filter object is filterpy's ``KalmanFilter`` (state and covariance). The prediction (filterpy's
-``predict`` formula on the ground), the gate and the measurement update (filterpy's ``update``
-formula), each checked against filterpy in the tests, are compiled kernels
-(:mod:`flightctl.estimation.kernels`). The per-sample arithmetic around them (the model input, the
-measurement rows, the ground-contact model) is the pure functions of :mod:`flightctl.estimation.kalman_math`;
-the usual prediction and time-group update, with those functions, are one compiled call
-(:mod:`flightctl.estimation.kalman_kernel`), and the rare branches (a rejection, a gate reset, a lift-off,
-a non-finite state) take the plain steps, which give the same results.
+The filter object is filterpy's ``KalmanFilter`` (state and covariance). Its arithmetic is in one module,
+:mod:`flightctl.estimation.kalman_kernels`, compiled by numba: the prediction (filterpy's ``predict`` formula
+on the ground), the gate and the measurement update (filterpy's ``update`` formula), each checked against
+filterpy in the tests, and the per-sample functions around them (the model input, the measurement rows, the
+ground-contact model). The usual prediction and time-group update are one fused compiled call; the rare
+branches (a rejection, a gate reset, a lift-off, a non-finite state) are decided here, in Python, calling the
+same compiled functions one at a time. This module keeps the bookkeeping: time alignment, the input queue,
+the gate's counters, the restart after a divergence.
 """
 
 from __future__ import annotations
@@ -51,11 +51,10 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.control.smc import DesignModel
-from flightctl.estimation import kalman_kernel, kernels
-from flightctl.estimation import kalman_math as km
-from flightctl.estimation.kalman_math import NX, TOUCHDOWN_HEIGHT_M
+from flightctl.estimation import kalman_kernels as kk
+from flightctl.estimation.kalman_kernels import GROUP_BITS, NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
-from flightctl.frames import rotation_body_to_ned, wrap_pi
+from flightctl.frames import wrap_pi
 from flightctl.frozen import maker
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
@@ -75,11 +74,48 @@ _make_estimate = maker(Estimate)    # Estimate(...), positional, at half the cos
 #: slot of each sample kind in a timestamp's group (:meth:`KalmanEstimator.process`)
 _KIND_SLOT = {ImuSample: 0, AttitudeSample: 1, PositionSample: 2, BaroSample: 3}
 #: the sensor groups of one stacked update, in stacking order, by bit mask (1 angle, 2 position, 4 baro,
-#: 8 rate, 16 accel, ``kalman_math.GROUP_BITS``; :meth:`KalmanEstimator._update_group`)
-_GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(km.GROUP_BITS) if mask >> bit & 1) for mask in range(32))
-_GROUP_BIT = {name: 1 << bit for bit, name in enumerate(km.GROUP_BITS)}
+#: 8 rate, 16 accel, ``kalman_kernels.GROUP_BITS``; :meth:`KalmanEstimator._update_group`)
+_GROUP_NAMES = tuple(tuple(name for bit, name in enumerate(GROUP_BITS) if mask >> bit & 1) for mask in range(32))
+_GROUP_BIT = {name: 1 << bit for bit, name in enumerate(GROUP_BITS)}
 _NO_SHADOW = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
 _ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _raise_if_infinite_angles(x) -> None:
+    """Raise ValueError as CPython's ``math.cos`` does when an angle of the state x (roll, pitch, yaw [rad]) that
+    the trigonometry reads is infinite: compiled code gives NaN there, and a diverged state must stop the tick
+    (the session then refuses the setpoint and lands) rather than spread NaN."""
+    if math.isinf(x[0]) or math.isinf(x[2]) or math.isinf(x[_YAW]):
+        raise ValueError("math domain error")
+
+
+#: bounds of a plausible state of the filter (:func:`implausible_state`): angles [rad] (roll is not wrapped, it
+#: may pass pi a little in a flip; the AHRS pitch is within +-pi/2), Euler rates [rad/s] (past any gyro's range),
+#: NED position [m] (far beyond any flight), velocity [m/s], unmodelled acceleration w [m/s^2], and the largest
+#: variance of any state (sigma 1e4 in its unit)
+PLAUSIBLE_ROLL_RAD, PLAUSIBLE_PITCH_RAD, PLAUSIBLE_RATE_RAD_S = 2.0 * math.pi, math.pi, 100.0
+PLAUSIBLE_POS_M, PLAUSIBLE_VEL_M_S, PLAUSIBLE_W_M_S2, PLAUSIBLE_VAR = 1e6, 1e3, 1e3, 1e8
+
+
+def implausible_state(x, p_diag) -> str | None:
+    """Why the filter's state x (15 values, layout of the module docstring) and its variances p_diag (the
+    diagonal of P) are no estimate any more, or None when they are one: a non-finite value, or one past the
+    ``PLAUSIBLE_*`` bounds. A filter past them has diverged (log171's crash: the Euler-rate rows near 90 deg of
+    pitch, the gate's reopened variances of 1e28, a roll of -1.5e30 rad, then NaN) and must start again."""
+    for i in range(NX):
+        if not (math.isfinite(x[i]) and math.isfinite(p_diag[i])):
+            return "not finite"
+    if abs(x[0]) > PLAUSIBLE_ROLL_RAD or abs(x[2]) > PLAUSIBLE_PITCH_RAD:
+        return f"attitude ({x[0]:.3g}, {x[2]:.3g}) rad"
+    if abs(x[1]) > PLAUSIBLE_RATE_RAD_S or abs(x[3]) > PLAUSIBLE_RATE_RAD_S or abs(x[5]) > PLAUSIBLE_RATE_RAD_S:
+        return f"Euler rates ({x[1]:.3g}, {x[3]:.3g}, {x[5]:.3g}) rad/s"
+    for k in (6, 9, 12):
+        if abs(x[k]) > PLAUSIBLE_POS_M or abs(x[k + 1]) > PLAUSIBLE_VEL_M_S or abs(x[k + 2]) > PLAUSIBLE_W_M_S2:
+            return f"position/velocity ({x[k]:.3g} m, {x[k + 1]:.3g} m/s)"
+    for i in range(NX):
+        if p_diag[i] > PLAUSIBLE_VAR:
+            return f"variance {p_diag[i]:.3g} of state {i}"
+    return None
 
 
 class _Block:
@@ -159,14 +195,13 @@ class KalmanEstimator:
         self._r = {"angle": ta.angle_meas_std_rad ** 2, "rate": ta.rate_meas_std_rad_s ** 2,
                    "accel": tt.accel_meas_std_m_s2 ** 2, "position": tt.position_meas_std_m ** 2,
                    "baro": tt.baro_meas_std_m ** 2}
-        self._r_by_group = tuple(self._r[name] for name in km.GROUP_BITS)
+        self._r_by_group = tuple(self._r[name] for name in GROUP_BITS)
         self.att = _Block(self.kf, ATT)
         self.trn = _Block(self.kf, TRN)
-        #: the constants of the compiled steps (kalman_kernel.constants)
-        self._consts = kalman_kernel.constants(self.model, self.m, self.g, self.drag, self.gate2, self._r_by_group,
-                                               self._ground_d)
-        kernels.warm_up()     # compiled now, not in the first tick of a flight
-        kalman_kernel.warm_up(self._consts)
+        #: the constants of the compiled steps (kalman_kernels.constants)
+        self._consts = kk.constants(self.model, self.m, self.g, self.drag, self.gate2, self._r_by_group,
+                                    self._ground_d)
+        kk.warm_up(self._consts)     # compiled now (once per process), not in the first tick of a flight
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
@@ -268,7 +303,7 @@ class KalmanEstimator:
             _, self.u_applied, self.omega_r = q.popleft()
 
     def landed(self) -> bool:
-        """True while the estimator holds the vehicle on the ground (see :func:`kalman_math.landed_step`)."""
+        """True while the estimator holds the vehicle on the ground (see :func:`kalman_kernels.landed_step`)."""
         return self._landed
 
     def declare_airborne(self) -> bool:
@@ -284,7 +319,7 @@ class KalmanEstimator:
     def _reopen_after_liftoff(self) -> None:
         """At lift-off w becomes uncertain again (nothing on the pad said what w is in flight, e.g. a
         heavier vehicle). The detection lags the real lift-off; the motion it missed is the
-        accelerometer's integral since the thrust exceeded the weight (:func:`kalman_math.shadow_step`), so
+        accelerometer's integral since the thrust exceeded the weight (:func:`kalman_kernels.shadow_step`), so
         position and velocity restart from it, with the variance of that integral (white
         accelerometer noise), instead of from rest with a wide velocity sigma."""
         p = self.kf.P
@@ -309,24 +344,27 @@ class KalmanEstimator:
 
     def _thrust_gravity_accel(self, r_ned: tuple | None = None, u1_n: float | None = None) -> tuple:
         """Model acceleration from thrust along the estimated attitude plus gravity (NED) [m/s^2]
-        (:func:`kalman_math.thrust_gravity_accel`; zero on the ground). r_ned : the body-to-NED rotation of
+        (:func:`kalman_kernels.thrust_gravity_accel`; zero on the ground). r_ned : the body-to-NED rotation of
         the current estimate, if the caller has it already; u1_n : the thrust [N] (None: the one in force at
         the filter time)."""
         if self._landed:
             return (0.0, 0.0, 0.0)
         if r_ned is None:
-            x = self.kf.x.tolist()
-            r_ned = rotation_body_to_ned(x[0], x[2], x[_YAW])
-        return km.thrust_gravity_accel(r_ned, self.u_applied[0] if u1_n is None else u1_n, self.m, self.g)
+            x = self.kf.x
+            r_ned = kk.rotation_body_to_ned(x[0], x[2], x[_YAW])
+        return kk.thrust_gravity_accel(r_ned, self.u_applied[0] if u1_n is None else u1_n, self.m, self.g)
 
-    def _model_input(self, x: list, u_applied: tuple | None = None, omega_r: float | None = None) -> np.ndarray:
-        """u of the prediction for the state x (list): design-model angular accelerations [rad/s^2]
+    def _model_input(self, x, u_applied: tuple | None = None, omega_r: float | None = None) -> np.ndarray:
+        """u of the prediction for the state x (15 values): design-model angular accelerations [rad/s^2]
         from the applied torques, then thrust + gravity acceleration (NED) [m/s^2]
-        (:func:`kalman_math.model_input`). u_applied, omega_r: the input (None: the one in force at the
+        (:func:`kalman_kernels.model_input`). u_applied, omega_r: the input (None: the one in force at the
         filter time)."""
         if u_applied is None:
             u_applied, omega_r = self.u_applied, self.omega_r
-        return np.array(km.model_input(x, u_applied, omega_r, self.model, self._landed, self.m, self.g))
+        x = np.asarray(x, dtype=float)
+        if not self._landed:
+            _raise_if_infinite_angles(x)
+        return kk.model_input_array(x, u_applied, omega_r, self._consts, self._landed)
 
     def predict_to(self, t_us: int) -> None:
         """Propagate the filter to t_us [us] (no-op if not later), each stretch with the input in force
@@ -344,10 +382,10 @@ class KalmanEstimator:
 
         In flight the EKF step: the state is propagated with the input u evaluated at the estimate, the
         covariance with the Jacobian, which adds how an attitude error tilts the thrust (see
-        kernels.add_tilt_coupling), so that the translational filter knows that the tilt estimate's error
+        kalman_kernels.add_tilt_coupling), so that the translational filter knows that the tilt estimate's error
         moves the vehicle and the position fixes correct the tilt (filterpy's predict takes one F for both,
         so the two steps are written out). On the ground filterpy's predict (kf.predict(u=u, B=b, F=f, Q=q)),
-        compiled: the same products, its priors. Both are one compiled call (:func:`kalman_kernel.predict`);
+        compiled: the same products, its priors. Both are one compiled call (:func:`kalman_kernels.predict`);
         where it computes nothing, :meth:`_predict_step_plain`."""
         dt_us = t_us - self.t_us
         if dt_us <= 0:
@@ -355,8 +393,7 @@ class KalmanEstimator:
         f, b, q = self._matrices(dt_us, self._landed)
         kf = self.kf
         try:
-            ok, x, p, x_prior, p_prior = kalman_kernel.predict(f, b, q, kf.x, kf.P, self.u_applied, self.omega_r,
-                                                               self._consts, self._landed, dt_us)
+            ok, x, p, x_prior, p_prior = kk.predict(f, b, q, kf.x, kf.P, self.u_applied, self.omega_r, self._consts, self._landed, dt_us)
         except (ArithmeticError, ValueError):
             ok = False
         if not ok:
@@ -368,15 +405,15 @@ class KalmanEstimator:
     def _predict_step_plain(self, t_us: int, f, b, q) -> None:
         """:meth:`_predict_step` by the plain steps, with F, B, Q of the interval."""
         kf = self.kf
-        u = self._model_input(kf.x.tolist())
+        u = self._model_input(kf.x)
         if not self._landed:
-            kf.x, kf.P = kernels.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m,
+            kf.x, kf.P = kk.coupled_predict(f, b, q, kf.x, kf.P, u, -self.u_applied[0] / self.m,
                                                  (t_us - self.t_us) * 1e-6)
             kf.x_prior, kf.P_prior = kf.x, kf.P     # filterpy's update makes new arrays: these stay the prior
         else:
-            kf.x, kf.P = kernels.linear_predict(f, f, b, q, kf.x, kf.P, u)
+            kf.x, kf.P = kk.linear_predict(f, f, b, q, kf.x, kf.P, u)
             kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
-        km.wrap_state_yaw(kf.x)
+        kk.wrap_state_yaw(kf.x)
         self.t_us = t_us
 
     def process(self, samples) -> None:
@@ -418,13 +455,13 @@ class KalmanEstimator:
         else:
             for t in sorted(by_t):
                 self._advance(t, *by_t[t])
-        why = km.implausible_state(self.kf.x.tolist(), self.kf.P.diagonal().tolist())
+        why = implausible_state(self.kf.x.tolist(), self.kf.P.diagonal().tolist())
         if why is not None:
             self._reinit(why)
 
     def _reinit(self, why: str) -> None:
         """Start again from the newest measurements when the filter has diverged (``why``, from
-        :func:`kalman_math.implausible_state`): a filter must never go NaN. The attitude from the newest AHRS
+        :func:`kalman_kernels.implausible_state`): a filter must never go NaN. The attitude from the newest AHRS
         sample (Euler rates zero), north/east from the newest position fix and down from the newest barometer
         sample (else the start position), velocities and w zero, every variance at its initial value; the
         ground-contact state and the inputs are kept. Counted in ``reinits``."""
@@ -439,7 +476,7 @@ class KalmanEstimator:
         if self._last_pos is not None:
             n, e = self._last_pos.north_m, self._last_pos.east_m
         if self._last_baro is not None:
-            d = km.baro_rows(self._last_baro.alt_m, self._ground_d)[0]
+            d = kk.baro_rows(self._last_baro.alt_m, self._ground_d)[0]
         x[list(_POS)] = (n, e, d)
         self.kf.x = x
         p_att = np.array(ta.initial_std, dtype=float) ** 2
@@ -452,7 +489,7 @@ class KalmanEstimator:
 
     def _advance(self, t_us: int, imu, att, pos, baro) -> None:
         """:meth:`predict_to` t_us [us], then :meth:`_update_group` with the samples of that time: one compiled
-        call (:func:`kalman_kernel.step`) where the prediction is one step with the input in force."""
+        call (:func:`kalman_kernels.step`) where the prediction is one step with the input in force."""
         if att is not None:
             self._last_att = att
         if pos is not None:
@@ -466,7 +503,7 @@ class KalmanEstimator:
             f, b, qm = self._matrices(dt_us, self._landed)
             kf = self.kf
             try:
-                res = kalman_kernel.step(f, b, qm, kf.x, kf.P, self.u_applied, self.omega_r, self._consts, dt_us,
+                res = kk.step(f, b, qm, kf.x, kf.P, self.u_applied, self.omega_r, self._consts, dt_us,
                                          *args)
             except (ArithmeticError, ValueError):
                 res = (False,)
@@ -482,12 +519,12 @@ class KalmanEstimator:
         """One stacked, gated update with the samples of one timestamp, one (or None) of each kind: the
         attitude, position and barometer, then the IMU's rates and (in flight) its accelerometer.
 
-        The usual case is one compiled call (:func:`kalman_kernel.group_update`); where it decides nothing
+        The usual case is one compiled call (:func:`kalman_kernels.group_update`); where it decides nothing
         (a rejection, a gate reset, a lift-off, a non-finite input), :meth:`_update_group_plain`."""
         args = self._group_args(imu, att, pos, baro)
         kf = self.kf
         try:
-            res = kalman_kernel.group_update(kf.x, kf.P, self.u_applied[0], self._consts, *args)
+            res = kk.group_update(kf.x, kf.P, self.u_applied[0], self._consts, *args)
         except (ArithmeticError, ValueError):
             res = (False,)
         if res[0]:
@@ -496,7 +533,7 @@ class KalmanEstimator:
             self._update_group_plain(imu, att, pos, baro)
 
     def _group_args(self, imu, att, pos, baro) -> tuple:
-        """The samples of one timestamp and the ground-contact state as :func:`kalman_kernel.group_update`
+        """The samples of one timestamp and the ground-contact state as :func:`kalman_kernels.group_update`
         takes them (kinds to pending)."""
         kinds = 0
         euler = gyro = accel = _ZERO3
@@ -535,25 +572,27 @@ class KalmanEstimator:
                 consecutive.pop(name, None)
 
     def _update_group_plain(self, imu, att, pos, baro) -> None:
-        """:meth:`_update_group` by the plain steps (kalman_math), each state change where it happens."""
-        x = self.kf.x.tolist()
+        """:meth:`_update_group` step by step (the same functions of :mod:`kalman_kernels` called one at a time),
+        each state change where it happens."""
+        x = self.kf.x
         z = []
         mask = 0
         if att is not None:
             mask = 1
-            z += km.attitude_rows(x, att.euler_rad)
+            z += kk.attitude_rows(x, att.euler_rad)
         if pos is not None:
             mask |= 2
             z += (pos.north_m, pos.east_m)
         if baro is not None:
             mask |= 4
-            z_d, self._h_meas = km.baro_rows(baro.alt_m, self._ground_d)
+            z_d, self._h_meas = kk.baro_rows(baro.alt_m, self._ground_d)
             z.append(z_d)
         if imu is not None:
             mask |= 8
             last = self._imu_t_us
+            _raise_if_infinite_angles(x)
             (rates, acc, self._landed, liftoff, self._a_up_lp, self._shadow, self._shadow_s,
-             self._shadow_dt2) = km.imu_rows(x, imu.gyro_frd_rad_s, imu.accel_frd_m_s2, imu.t_us, last is not None,
+             self._shadow_dt2) = kk.imu_rows(x, imu.gyro_frd_rad_s, imu.accel_frd_m_s2, imu.t_us, last is not None,
                                             last or 0, self._landed, self._a_up_lp, self._h_meas, self._shadow,
                                             self._shadow_s, self._shadow_dt2, self.u_applied[0], self.m, self.g,
                                             self._ground_d)
@@ -569,26 +608,26 @@ class KalmanEstimator:
 
     def _stack(self, mask: int) -> tuple:
         """(H, R, [(name, first row, end row)], first rows, end rows) of the sensor groups in mask (bits as
-        ``kalman_math.GROUP_BITS``, :func:`kalman_math.stack_rows`), cached."""
+        ``kalman_kernels.GROUP_BITS``, :func:`kalman_kernels.stack_rows`), cached."""
         names = _GROUP_NAMES[mask]
         hr = self._cache.get(names)
         if hr is None:
-            h, r, starts, ends = km.stack_rows(mask, self.drag, self._r_by_group)
+            h, r, starts, ends = kk.stack_rows(mask, self.drag, self._r_by_group)
             hr = (h, r, list(zip(names, starts.tolist(), ends.tolist())), starts, ends)
             self._cache[names] = hr
         return hr
 
     def _gated_update(self, mask: int, z: list) -> None:
         """Gate each sensor group of one stacked measurement (the groups in mask, z in stacking order), then
-        apply the accepted groups in one update (filterpy's formula, :func:`kernels.joseph_update`).
+        apply the accepted groups in one update (filterpy's formula, :func:`kalman_kernels.joseph_update`).
 
         The gate uses the prior innovation y = z - H x and its covariance S = H P H^T + R. With the
         attitude -> thrust coupling the axes are correlated, so each group's NIS y_g^T S_g^-1 y_g uses
-        its full block of S (at most 3 x 3, :func:`kernels.gate_update`)."""
+        its full block of S (at most 3 x 3, :func:`kalman_kernels.gate_update`)."""
         kf = self.kf
         h, r, groups, starts, ends = self._stack(mask)
         z_arr = np.array(z)
-        nis, x_post, p_post = kernels.gate_update(h, r, kf.x, kf.P, z_arr, starts, ends)
+        nis, x_post, p_post = kk.gate_update(h, r, kf.x, kf.P, z_arr, starts, ends)
         bad = 0
         reopened = False
         consecutive = self._consecutive      # no entry: zero
@@ -616,10 +655,10 @@ class KalmanEstimator:
                     return
                 h, r = self._stack(keep)[:2]
                 z_arr = np.array([v for name, a, b in groups if not bad & _GROUP_BIT[name] for v in z[a:b]])
-            x_post, p_post = kernels.joseph_update(kf.x, kf.P, z_arr, h, r)
+            x_post, p_post = kk.joseph_update(kf.x, kf.P, z_arr, h, r)
         kf.x, kf.P = x_post, p_post
         kf.x_post, kf.P_post = x_post, p_post
-        km.wrap_state_yaw(kf.x)
+        kk.wrap_state_yaw(kf.x)
 
     def _reopen_for(self, h_rows: np.ndarray, z: list) -> None:
         """Make the filter able to follow a measurement it has rejected too often (the gate reset
@@ -640,13 +679,13 @@ class KalmanEstimator:
         """Health of the filter. Before take-off (the arming condition): position and attitude known to
         5 cm / 0.05 rad (1 sigma). In flight only divergence counts (a non-finite covariance, or a
         position sigma over 1 m), so that a telemetry gap is reported by the staleness watchdog as what
-        it is. (One compiled call, :func:`kernels.covariance_converged`.) A filter that diverged
+        it is. (One compiled call, :func:`kalman_kernels.covariance_converged`.) A filter that diverged
         (:meth:`_reinit`) is not converged in flight from then on: it was restarted, so that its estimates are
         finite again, but a divergence in flight is the failsafe's business (a time jump of the telemetry
         made one, and hidden it would have flown on, 1000 s ahead of its samples, into the ground)."""
         if in_flight and self.reinits:
             return False
-        return bool(kernels.covariance_converged(self.kf.P, bool(in_flight)))
+        return bool(kk.covariance_converged(self.kf.P, bool(in_flight)))
 
     def estimate_at(self, t_us: int) -> Estimate:
         """The estimate propagated to t_us [us] by the model, without changing the filter (for a
@@ -672,7 +711,7 @@ class KalmanEstimator:
         """The state x propagated by the model over dt_us [us] with the given input (a new array)."""
         fb = self._cache.get((dt_us, self._landed))     # (F, B, Q) of a prediction over the same interval
         f, b = fb[:2] if fb is not None else self._transition(dt_us, self._landed)
-        return f @ x + b @ self._model_input(x.tolist(), u_applied, omega_r)
+        return f @ x + b @ self._model_input(x, u_applied, omega_r)
 
     def estimate(self) -> Estimate:
         """Current state estimate (at the filter time)."""
@@ -687,8 +726,8 @@ class KalmanEstimator:
 
 
 def warm_up(est_cfg, vehicle) -> None:
-    """Compile every kernel the estimator runs, :mod:`kernels`' and :mod:`kalman_kernel`'s (or load them from
-    numba's disk cache: about 17 s the first time after an install, 0.3 s afterwards), by building one
+    """Compile every kernel the estimator runs (:mod:`kalman_kernels`; or load them from numba's disk cache:
+    about 17 s the first time after an install, 0.3 s afterwards), by building one
     estimator for ``est_cfg`` and ``vehicle`` (EstimatorConfig, VehicleConfig): a live companion does it
     before it waits for the autopilot, not when its first tick with telemetry makes the flight's estimator."""
     KalmanEstimator(est_cfg, vehicle)

@@ -94,7 +94,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import sensor_kernels as sk
-from flightctl.estimation.kernels import all_finite
+from flightctl.estimation.kalman_kernels import all_finite
 from flightctl.estimation.tumble import TumbleConfig, TumbleState, tumble_step
 from flightctl.frames import euler_to_quaternion, quaternion_to_euler, wrap_pi
 from flightctl.frozen import maker
@@ -316,7 +316,7 @@ class SensorEstimator:
         pa, pz, ph = self.att_kf.P, self.alt_kf.P, self.hor_kf.P
         c = self._p_finite
         if c is None or c[0] is not pa or c[1] is not pz or c[2] is not ph:
-            # (np.isfinite(P).all() of each, compiled: flightctl.estimation.kernels.all_finite)
+            # (np.isfinite(P).all() of each, compiled: flightctl.estimation.kalman_kernels.all_finite)
             c = self._p_finite = (pa, pz, ph, bool(all_finite(pa) and all_finite(pz) and all_finite(ph)))
         # q, b, the altitude and the north/east nominal states (their sum, in this order: sk.state_finite)
         if not (c[3] and sk.state_finite(self._st)):

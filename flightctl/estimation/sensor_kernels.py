@@ -342,7 +342,7 @@ def warm_up() -> None:
     imu_hold(st, 0.001)
     estimate_ahead(st, 1000, 5, 100_000)
     estimate_now(st)
-    from flightctl.estimation.kernels import all_finite     # (the covariances' check in converged)
+    from flightctl.estimation.kalman_kernels import all_finite     # (the covariances' check in converged)
 
     all_finite(np.eye(6))
     for mode in (0, 1, 2):

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from flightctl.config import load_config
 from flightctl.core import FlightCore
-from flightctl.estimation import kernels
+from flightctl.estimation import kalman_kernels as kernels
 from flightctl.estimation.kalman import KalmanEstimator
 from flightctl.frames import wrap_pi
 from flightctl.simulate import Scenario, simulate
@@ -431,7 +431,7 @@ def test_closed_form_transition_equals_van_loan(dt_us, landed):
 @given(st.integers(1, 3), st.integers(0, 2**31 - 1))
 def test_group_nis_equals_the_linear_solve(n, seed):
     """The gate's closed-form NIS of a group equals y_g^T S_g^-1 y_g solved by numpy, inside a bigger S."""
-    from flightctl.estimation.kernels import block_nis
+    from flightctl.estimation.kalman_kernels import block_nis
 
     rng = np.random.default_rng(seed)
     a_mat = rng.normal(size=(6, 6))

@@ -1,5 +1,5 @@
 """The Kalman estimator never goes NaN: a state or covariance past the plausible bounds
-(flightctl.estimation.kalman_math.implausible_state, one test per case) makes it start again from the newest
+(flightctl.estimation.kalman.implausible_state, one test per case) makes it start again from the newest
 measurements (KalmanEstimator._reinit)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from flightctl.config import load_config
-from flightctl.estimation import kalman_math as km
+from flightctl.estimation import kalman as km
 from flightctl.estimation.kalman import KalmanEstimator
 from flightctl.types import AttitudeSample, BaroSample, ImuSample, PositionSample
 

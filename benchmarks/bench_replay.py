@@ -5,7 +5,7 @@
    the same file (``mavutil.mavlink_connection(...).recv_msg()`` until the end), as a ratio measured in
    the same run. Target >= 50,000 msg/s.
 2. Replay speed of the PX4 log tests/data/logs/px4_auavx21_handheld_pyulog_sample.ulg with
-   ``--estimator raw``: log duration / wall time (x real time), at the default 200 Hz control rate and at
+   ``--estimator sensor_ekf``: log duration / wall time (x real time), at the default 200 Hz control rate and at
    50 Hz. Target >= 100x.
 3. The same for the ArduPilot log (log171.bin) and the time spent reading each log alone.
 
@@ -186,14 +186,14 @@ def main() -> None:
         print(f"{label} ({span:.1f} s of log, {data.counts.get('ImuSample', 0)} IMU samples at "
               f"{data.imu_rate_hz:.0f} Hz): read {t_read:.3f} s")
         for rate in (200.0, 50.0):
-            t, r, med = _best(lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)),
+            t, r, med = _best(lambda: replay_file(path, loader, ReplayOptions(estimator="sensor_ekf", rate_hz=rate)),
                               args.repeat)
-            print(f"   --estimator raw --rate {rate:.0f}: {t:.3f} s = {span / t:6.1f} x real time "
+            print(f"   --estimator sensor_ekf --rate {rate:.0f}: {t:.3f} s = {span / t:6.1f} x real time "
                   f"({len(r.ticks['t_us'])} ticks; median {span / med:.1f} x)"
                   f"{'; target >= 100x' if path == ULG else ''}")
             if args.stages:
                 _print_stages(f"{path.name} --rate {rate:.0f}",
-                              lambda: replay_file(path, loader, ReplayOptions(estimator="raw", rate_hz=rate)))
+                              lambda: replay_file(path, loader, ReplayOptions(estimator="sensor_ekf", rate_hz=rate)))
     del cfg
 
 

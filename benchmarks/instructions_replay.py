@@ -14,7 +14,7 @@ it (and caches them; later runs take about a minute).
 
 Run:  python benchmarks/instructions_replay.py [--out FILE]     (FILE: keep the callgrind profile)
       python benchmarks/instructions_replay.py --file tests/data/logs/px4_auavx21_handheld_pyulog_sample.ulg \
-          --estimator raw                                       (section 2's replay)
+          --estimator sensor_ekf                                     (section 2's replay)
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="keep the callgrind profile here (callgrind_annotate)")
     ap.add_argument("--file", type=Path, default=TLOG, help="the log to replay (default: the golden nominal .tlog)")
-    ap.add_argument("--estimator", default="", help="'kf' or 'raw' (default: the recording's, else kf)")
+    ap.add_argument("--estimator", default="", help="'kf' or 'sensor_ekf' (default: the recording's, else kf)")
     args = ap.parse_args()
     if shutil.which("valgrind") is None or shutil.which("callgrind_control") is None:
         raise SystemExit("needs valgrind and callgrind_control (Debian: apt install valgrind)")

@@ -33,6 +33,7 @@ from typing import Callable, Mapping, Sequence
 from flightctl.companion import (ATTITUDE_OUTPUT_GAINS, OUTPUTS, Companion, CompanionOptions, FlightSummary,
                                  summary_dict)
 from flightctl.config import Config, ConfigError, load_config, with_overrides
+from flightctl.estimation.names import canonical
 
 __all__ = ["Params", "Vehicle", "Flight", "UsageError", "ConfigError", "FlightSummary", "load_params",
            "connect", "fly", "summary_dict", "exit_code", "check_rate", "check_profile", "SITL_MODES"]
@@ -153,8 +154,9 @@ class Vehicle:
         profile : mission profile of the params (None: ``mission.default``).
         output : setpoints: 'rates' (SET_ATTITUDE_TARGET body rates + thrust), 'attitude' (attitude + thrust;
             the params' attitude-output gains apply unless overridden), 'actuator' (U1..U4).
-        estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position) or 'raw'
-            (an EKF on the raw IMU, magnetometer and barometer).
+        estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position) or 'sensor_ekf'
+            (an EKF on the raw IMU, magnetometer and barometer); the old name 'raw' with a FutureWarning
+            (:mod:`flightctl.estimation.names`).
         rate_tau_s : the autopilot's rate-loop time constant [s] for the rate mapping (None: the sitl params').
         dry_run : listen, estimate and compute, send nothing (needs a link that streams by itself);
             ``dry_run_duration_s`` [s] ends it (None: at an operator stop).
@@ -201,6 +203,7 @@ class Vehicle:
             from sitl.px4_rate import mapping_lag_s
 
             tau = mapping_lag_s(cfg.sitl)
+        estimator = canonical(estimator)
         opts = CompanionOptions(failsafe=failsafe, output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
                                 tick_source=self.tick_source, dry_run=dry_run, dry_run_duration_s=dry_run_duration_s,
                                 record_dir=None if record_dir is None else Path(record_dir), clock=clock,

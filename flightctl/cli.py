@@ -53,6 +53,21 @@ class UsageError(Exception):
     """A bad option or path, found before any work starts: one line, exit code 2."""
 
 
+def _estimator_arg(*names: str):
+    """The argparse type of an ``--estimator`` option offering names: an old name of one of them
+    (flightctl.estimation.names) is taken, with one warning line on stderr."""
+    from flightctl.estimation.names import DEPRECATED, deprecation_message
+
+    def parse(value: str) -> str:
+        if DEPRECATED.get(value) in names:
+            print(f"flightctl: warning: --estimator {value}: {deprecation_message(value)}", file=sys.stderr)
+            return DEPRECATED[value]
+        if value not in names:
+            raise argparse.ArgumentTypeError(f"invalid choice: {value!r} (choose from {', '.join(names)})")
+        return value
+    return parse
+
+
 def _add_params_options(p: argparse.ArgumentParser) -> None:
     add_params_arguments(p)
 
@@ -142,9 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help=COMMANDS["replay"], description=COMMANDS["replay"],
                         epilog=f"{EXIT_CODES}. {PARAMS_HELP}")
     rp.add_argument("file", type=Path, help="the log (format detected from its content)")
-    rp.add_argument("--estimator", choices=("kf", "raw"), default=None,
-                    help="kf: the paper's Kalman filters on the autopilot's attitude and position; raw: an EKF on "
-                         "raw gyro/accelerometer/magnetometer plus barometer (default: the recording's, else kf)")
+    rp.add_argument("--estimator", type=_estimator_arg("kf", "sensor_ekf"), default=None, metavar="{kf,sensor_ekf}",
+                    help="kf: the paper's Kalman filters on the autopilot's attitude and position; sensor_ekf "
+                         "(formerly raw): an EKF on raw gyro/accelerometer/magnetometer plus barometer (default: the "
+                         "recording's, else kf)")
     rp.add_argument("--output", choices=("rates", "attitude", "actuator"), default=None,
                     help="setpoint mapping (default: the recording's, else rates)")
     rp.add_argument("--rate", type=float, default=None,
@@ -232,9 +248,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
                         "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
                         "back is filtered (docs/real-drone.md)")
-    p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
-                   help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
-                        "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
+    p.add_argument("--estimator", type=_estimator_arg("kf", "sensor_ekf"), default="kf", metavar="{kf,sensor_ekf}",
+                   help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); "
+                        "sensor_ekf (formerly raw): an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus "
+                        "barometer")
     p.add_argument("--target-system", type=int, default=0, metavar="ID",
                    help="MAVLink system id of the autopilot to fly (default: the first autopilot heard; two heard "
                         "before arming stops the flight)")

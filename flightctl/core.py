@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 from flightctl.control.controller import SmcController
 from flightctl.estimation.kalman import KalmanEstimator
-from flightctl.estimation.raw import RawEstimator
+from flightctl.estimation.measured import MeasuredEstimator
+from flightctl.estimation.names import canonical
 from flightctl.frozen import maker
 from flightctl.guidance.mission import MissionReference
 from flightctl.types import ControlOutput, Estimate, Reference
 
-ESTIMATORS = ("kf", "none", "raw")
 
 
 def _shifted(profile, origin_ned_m):
@@ -51,10 +51,11 @@ class FlightCore:
     Parameters
     ----------
     cfg : Config (flightctl.config) — vehicle, controller, estimator, mission.
-    estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position), 'none'
-        (raw measurements, the paper's configuration (a)) or 'raw' (raw sensors: an attitude EKF on
-        gyro, accelerometer and magnetometer, altitude from barometer plus accelerometer;
-        :mod:`flightctl.estimation.sensor_ekf`).
+    estimator : 'kf' (the paper's Kalman filters on the autopilot's attitude and position), 'measured'
+        (the latest measurements, the paper's configuration (a)) or 'sensor_ekf' (raw sensors: an attitude EKF
+        on gyro, accelerometer and magnetometer, altitude from barometer plus accelerometer;
+        :mod:`flightctl.estimation.sensor_ekf`); the old names 'none' and 'raw' with a FutureWarning
+        (:mod:`flightctl.estimation.names`).
     switching : override of the controller's switching law (None = params).
     profile : mission profile name (None = the params' default).
     t0_us : timestamp of mission time 0 [us] (see :meth:`start_mission`).
@@ -66,8 +67,7 @@ class FlightCore:
 
     def __init__(self, cfg, estimator: str = "kf", switching: str | None = None,
                  profile: str | None = None, t0_us: int = 0, origin_ned_m=None, yaw0_rad: float | None = None) -> None:
-        if estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+        estimator = canonical(estimator)
         self.cfg = cfg
         self.profile = _shifted(cfg.mission.profiles[profile or cfg.mission.default], origin_ned_m)
         ctrl_cfg = cfg.controller
@@ -79,18 +79,18 @@ class FlightCore:
         start = tuple(self.profile.start_ned_m)
         if estimator == "kf":
             self.estimator = KalmanEstimator(cfg.estimator, cfg.vehicle, start, yaw0, t0_us, on_ground=True)
-        elif estimator == "raw":
+        elif estimator == "sensor_ekf":
             from flightctl.estimation.sensor_ekf import SensorEstimator
 
             self.estimator = SensorEstimator(cfg.estimator.sensor_ekf, start, yaw0, t0_us)
         else:
-            self.estimator = RawEstimator(start, yaw0, t0_us, start_measured=origin_ned_m is not None)
+            self.estimator = MeasuredEstimator(start, yaw0, t0_us, start_measured=origin_ned_m is not None)
         #: what the estimator can do besides estimate(): propagate itself, extrapolate its estimate
         self._predicts = hasattr(self.estimator, "predict_to")
         self._extrapolates = hasattr(self.estimator, "estimate_at")
         land = [s for s in self.profile.segments if s.kind == "land"]
         idle_below = land[0].idle_below_m if land else 0.05
-        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator != "none"),
+        self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator != "measured"),
                                         ground_down_m=start[2])
         self.t0_us = t0_us
         self.dt_s = 1.0 / cfg.sim.control_rate_hz

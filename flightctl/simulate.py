@@ -28,11 +28,12 @@ from sitl.mixer import Mixer
 from sitl.sensors import SensorSuite, specific_force_frd
 from sitl.wind import Wind
 
-#: study configurations: name -> (estimator, switching law)
+#: study configurations: name -> (estimator, switching law); the paper's names: ``raw_*`` fly the controller on
+#: the raw measurements (estimator ``measured``), ``kf_*`` on the Kalman filters (docs/model.md §7)
 CONFIGS = {
-    "raw_sign": ("none", "sign"),
+    "raw_sign": ("measured", "sign"),
     "kf_sign": ("kf", "sign"),
-    "raw_sat": ("none", "sat"),
+    "raw_sat": ("measured", "sat"),
     "kf_sat": ("kf", "sat"),
     "kf_sta": ("kf", "super_twisting"),
 }
@@ -67,7 +68,7 @@ def simulate(cfg, estimator: str, switching: str, scenario: Scenario = Scenario(
     Parameters
     ----------
     cfg : Config (flightctl.config).
-    estimator : 'kf' or 'none' (raw measurements).  switching : 'sign' | 'sat' | 'super_twisting'.
+    estimator : 'kf' or 'measured' (the raw measurements; :mod:`flightctl.estimation.names`).  switching : 'sign' | 'sat' | 'super_twisting'.
     scenario : seed, wind, noise and mass-mismatch options; ``scenario.link='mavlink'`` runs
         :func:`flightctl.simulate_mavlink.simulate_mavlink` instead (the record then starts after mission time 0).
     """

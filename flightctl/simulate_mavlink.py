@@ -49,7 +49,7 @@ def simulate_mavlink(cfg, estimator: str, switching: str | None, scenario, name:
     Parameters
     ----------
     cfg : Config (flightctl.config); its SITL personality is forced to PX4 (actuator controls are PX4's).
-    estimator : 'kf' | 'none' | 'raw'.  switching : 'sign' | 'sat' | 'super_twisting' | None (params).
+    estimator : 'kf' | 'measured' | 'sensor_ekf' (:mod:`flightctl.estimation.names`).  switching : 'sign' | 'sat' | 'super_twisting' | None (params).
     scenario : :class:`flightctl.simulate.Scenario`: seed (None = ``sim.seed``), wind (None = params),
         noise_scale (a factor on ``sitl.faults.sensor_noise_scale``), duration_s of mission time (None = the
         profile's), profile. ``mass_scale`` must be 1 (the SITL's vehicle has no mass mismatch).

@@ -1,4 +1,5 @@
-"""Configuration (a) of the paper's study: the controller on raw measurements (docs/model.md §7).
+"""The `measured` estimator, configuration (a) of the paper's study: the controller on the latest measurements
+(docs/model.md §7).
 
 Position, altitude and angles are the latest samples (zero-order hold); velocities are backward
 finite differences of consecutive position/baro samples; Euler rates are W(eta) times the gyro.
@@ -11,8 +12,8 @@ from flightctl.frames import body_rates_to_euler_rates
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
 
-class RawEstimator:
-    """Latest-sample 'estimator' with the same interface as KalmanEstimator."""
+class MeasuredEstimator:
+    """Latest-sample estimator (`measured`) with the same interface as KalmanEstimator."""
 
     def __init__(self, start_ned_m=(0.0, 0.0, 0.0), yaw0_rad: float = 0.0, t0_us: int = 0,
                  start_measured: bool = False) -> None:

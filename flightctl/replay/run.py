@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl.companion import META_NAME, Companion, CompanionOptions, FlightSummary, needed_telemetry
+from flightctl.estimation.names import canonical
 from flightctl.session.flight import _SAMPLES, FlightSession
 from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
@@ -59,7 +60,7 @@ class ReplayError(RuntimeError):
 class ReplayOptions:
     """What to replay and how (None = from the recording's meta file, else the default).
 
-    estimator : 'kf' | 'raw'; output : 'rates' | 'attitude' | 'actuator'; rate_hz : control rate [Hz];
+    estimator : 'kf' | 'sensor_ekf' (or 'measured'; :mod:`flightctl.estimation.names`); output : 'rates' | 'attitude' | 'actuator'; rate_hz : control rate [Hz];
     out_dir : directory for the table (replay.csv); t_start_s / t_end_s : a window of a ULog or
     DataFlash log, in seconds of log time (None = all); watch : called once before the replay runs with a
     function giving (items replayed so far, items in all), which another thread may call (progress).
@@ -255,7 +256,7 @@ def needed_imu_rate_hz(estimator: str, cfg) -> float:
     """The IMU rate [Hz] an estimator needs (0.0: no such limit): the raw-sensor EKF integrates no IMU
     interval longer than ``sensor_ekf.max_imu_gap_s``, so it needs a mean interval of at most
     :data:`IMU_GAP_FRACTION` of that (20 Hz with the default 0.1 s). Radio telemetry (1-10 Hz) is too slow."""
-    if estimator != "raw":
+    if canonical(estimator) != "sensor_ekf":
         return 0.0
     gap_s = float(cfg.estimator.sensor_ekf.max_imu_gap_s)
     return 1.0 / (IMU_GAP_FRACTION * gap_s) if gap_s > 0 else 0.0
@@ -400,7 +401,8 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
                     "(profile, rate, estimator, failsafe limits, --set overrides), so where the flight used others the "
                     "setpoints depart from the recorded ones; keep the meta file with its .tlog, or give --profile, "
                     "--output, --rate and --estimator")
-        est = opts.estimator or meta.get("estimator", "kf")
+        # (a recording's meta may carry an old estimator name: accepted without a warning, it cannot be changed)
+        est = canonical(opts.estimator) if opts.estimator else canonical(meta.get("estimator", "kf"), warn=False)
         if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
             mode = "lockstep"
             link = LockstepReplayLink(records, _is_ours, clock)
@@ -425,7 +427,7 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         damaged = log_is_damaged(logdata.info, logdata.warnings)
         if not logdata.events:
             raise ReplayError(f"{path}: no samples in the log")
-        mode, est, output = "dry-run", opts.estimator or "kf", opts.output or "rates"
+        mode, est, output = "dry-run", canonical(opts.estimator or "kf"), opts.output or "rates"
         link = TimedEventLink(list(zip(logdata.event_t_us.tolist(), logdata.events)), clock)
         n_items = len(logdata.events)
         reference = dict(logdata.reference)

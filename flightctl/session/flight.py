@@ -68,7 +68,7 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
 
     Parameters
     ----------
-    cfg : Config; estimator : 'kf' | 'none' | 'raw'; profile : mission profile name (None = default);
+    cfg : Config; estimator : 'kf' | 'measured' | 'sensor_ekf'; profile : mission profile name (None = default);
     output : 'rates' | 'attitude' | 'actuator'; switching : switching-law override (None = params).
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
@@ -97,7 +97,7 @@ def warm_up(cfg, estimator: str) -> None:
     install, ~0.5 s later. A driver does this before the link matters, not at the first estimator step."""
     if estimator == "kf":
         kalman.warm_up(cfg.estimator, cfg.vehicle)
-    elif estimator == "raw":
+    elif estimator == "sensor_ekf":
         sensor_kernels.warm_up()
     smc_kernel.warm_up()
     segments.warm_up()
@@ -132,7 +132,7 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         self.outbox: list = []
         # (BodyRates: no branch of on_event uses them; MagSample: only the raw-sensor estimator does)
         # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
-        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "sensor_ekf",
                            target_system=opts.target_system, target_component=opts.target_component,
                            auto_target=False)
         if opts.signing_key is not None:
@@ -620,7 +620,7 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
-        if self.opts.estimator != "raw" and "AttitudeSample" not in self.last_t_us:
+        if self.opts.estimator != "sensor_ekf" and "AttitudeSample" not in self.last_t_us:
             # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
             # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
             # stream another client asked for)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
+from flightctl.estimation.names import canonical
 from flightctl.safety.failsafe import FailsafeConfig
 from flightctl.safety.limits import MissionLimits
 
@@ -95,8 +96,8 @@ def _result_name(result: int) -> str:
 
 def needed_telemetry(estimator: str) -> tuple:
     """Sample kinds (type names) the estimator needs before arming: the Kalman filter of the paper fuses
-    the autopilot's attitude and position; the raw-sensor estimator ('raw') needs the IMU and the barometer."""
-    if estimator == "raw":
+    the autopilot's attitude and position; the raw-sensor estimator ('sensor_ekf') needs the IMU and the barometer."""
+    if estimator == "sensor_ekf":
         return ("ImuSample", "BaroSample")
     # (BaroSample: the altitude measurement; an estimator without one is not converged)
     return ("ImuSample", "AttitudeSample", "PositionSample", "BaroSample")
@@ -178,6 +179,10 @@ class CompanionOptions:
     #: False: no failsafe at all, every tick streams its setpoint (the study over MAVLink, which compares
     #: controllers and has no pilot or ground station to hand back to); a flight always has it
     failsafe_enabled: bool = True
+
+    def __post_init__(self) -> None:
+        # the estimator by its name (flightctl.estimation.names; an old name with a FutureWarning)
+        object.__setattr__(self, "estimator", canonical(self.estimator))
 
 
 @dataclass

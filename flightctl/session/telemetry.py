@@ -50,7 +50,7 @@ class TelemetryRequests:
     def _imu_fallback(self, why: str) -> None:
         """The raw-sensor estimator without HIGHRES_IMU: ask for SCALED_IMU and SCALED_PRESSURE instead, once,
         and say so in one line (the other estimators do not use the IMU's raw axes)."""
-        if self.opts.estimator != "raw" or self._imu_fallback_sent:
+        if self.opts.estimator != "sensor_ekf" or self._imu_fallback_sent:
             return
         self._imu_fallback_sent = True
         for mid, us in IMU_FALLBACK_STREAMS_US.items():
@@ -84,7 +84,7 @@ class TelemetryRequests:
     def _check_altitude_stream(self) -> None:
         """Give up an altitude source that sends nothing while the attitude comes (next one instead); for the
         raw-sensor estimator, likewise ask for the scaled IMU when no IMU sample came."""
-        if (self.opts.estimator == "raw" and "ImuSample" not in self.last_t_us and "AttitudeSample" in self.last_t_us
+        if (self.opts.estimator == "sensor_ekf" and "ImuSample" not in self.last_t_us and "AttitudeSample" in self.last_t_us
                 and self._streams_sent_us and self._now_us - self._streams_sent_us >= ALTITUDE_SOURCE_WAIT_S * 1e6):
             self._imu_fallback(f"no IMU sample in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
         if (self.altitude_source is None or "BaroSample" in self.last_t_us or "AttitudeSample" not in self.last_t_us

@@ -21,7 +21,7 @@ attitude:                          # one 2-state filter per Euler angle: [angle 
   rate_meas_std_rad_s: 0.02        # R of the Euler rate from the gyro [rad/s]
   initial_std: [0.01, 0.01]        # P0 sqrt-diagonal [rad, rad/s]
 gate_sigma: 5.0                    # innovation gate: reject a measurement whose NIS exceeds gate_sigma^2 (per dof) [-]
-# Raw-sensor estimator (estimator 'raw', flightctl/estimation/sensor_ekf.py): attitude EKF + altitude KF + N/E KF.
+# Raw-sensor estimator (estimator 'sensor_ekf', flightctl/estimation/sensor_ekf.py): attitude EKF + altitude KF + N/E KF.
 # Tuned on real logs (a 248 Hz PX4 handheld ULog, a 50 Hz ArduPilot flight); the noises absorb vibration and
 # linear acceleration, so they exceed the datasheet values.
 sensor_ekf:

@@ -117,7 +117,7 @@ def _child(path: Path, out_dir: Path, cpu_limit_s: float, mem_limit_bytes: int) 
         from flightctl.cli import main
 
         try:
-            est = [] if path.suffix == ".tlog" else ["--estimator", "raw"]     # a recording: its own options
+            est = [] if path.suffix == ".tlog" else ["--estimator", "sensor_ekf"]     # a recording: its own options
             rc = main(["replay", str(path), "--quiet", *est, "--compare",
                        "--out", str(out_dir / "out"), "--json", str(out_dir / "summary.json")])
         except SystemExit as e:
@@ -169,7 +169,7 @@ def warm_up(logs: list) -> None:
         for log in logs:
             try:
                 replay_file(log, lambda extra: load_config(None, overrides=list(extra)),
-                            ReplayOptions(estimator=None if log.suffix == ".tlog" else "raw",
+                            ReplayOptions(estimator=None if log.suffix == ".tlog" else "sensor_ekf",
                                           t_end_s=None if log.suffix == ".tlog" else 100.0,
                                           out_dir=Path(d) / "o"))
             except Exception:             # noqa: BLE001  (a window with no sample: fine for a warm-up)

@@ -86,7 +86,7 @@ def test_raw_sat_is_poor_but_bounded(runs):
     rms_raw = np.sqrt((_err(raw, 6.0) ** 2).mean())
     rms_kf = np.sqrt((_err(kf, 6.0) ** 2).mean())
     assert rms_raw > 5 * rms_kf, (rms_raw, rms_kf)
-    assert raw.meta["estimator"] == "none"
+    assert raw.meta["estimator"] == "measured"
 
 
 def test_raw_sat_paper_gains_within_0p6m(runs, cfg):

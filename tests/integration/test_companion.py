@@ -516,11 +516,11 @@ def test_mode_change_away_from_offboard_hands_back(tmp_path):
 
 
 def test_raw_sensor_estimator_flies_the_mission(tmp_path):
-    """--estimator raw (an EKF on HIGHRES_IMU gyro/accelerometer/magnetometer, altitude from the
+    """--estimator sensor_ekf (an EKF on HIGHRES_IMU gyro/accelerometer/magnetometer, altitude from the
     barometer plus accelerometer; no attitude from the autopilot): the mission completes, landed and
     disarmed. Looser bounds than the paper's filter (docs/replay.md says why): altitude within 5 % by 6 s,
     horizontal steady-state RMS (of the estimate) under 0.5 m."""
-    rc, s = _fly(tmp_path, "--estimator", "raw")
+    rc, s = _fly(tmp_path, "--estimator", "sensor_ekf")
     assert rc == 0, s["message"]
     assert s["completed"] and s["failsafe"] is None and "landed and disarmed" in s["message"]
     assert s["settle_5pct_s"]["alt"] is not None and s["settle_5pct_s"]["alt"] <= 6.0

@@ -38,7 +38,7 @@ def _decimated(tmp_path: Path, keep_every: int) -> Path:
 
 
 def test_raw_estimator_on_ardupilot_raw_imu_and_scaled_pressure():
-    res = replay_file(TLOG, _loader, ReplayOptions(estimator="raw"))
+    res = replay_file(TLOG, _loader, ReplayOptions(estimator="sensor_ekf"))
     assert not any("missing message types" in w for w in res.warnings), res.warnings
     assert res.info["imu_source"] == "RAW_IMU" and 49.0 < res.info["imu_rate_hz"] < 51.0
     c = compare_result(res)
@@ -49,10 +49,10 @@ def test_raw_estimator_on_ardupilot_raw_imu_and_scaled_pressure():
 
 def test_a_radio_rate_imu_is_named_in_one_line_and_no_figures_are_printed(tmp_path, capsys):
     path = _decimated(tmp_path, 5)
-    rc = main(["replay", str(path), "--estimator", "raw", "--compare", "--quiet", "--out", str(tmp_path / "o")])
+    rc = main(["replay", str(path), "--estimator", "sensor_ekf", "--compare", "--quiet", "--out", str(tmp_path / "o")])
     out = capsys.readouterr()
     lines = [ln for ln in (out.out + out.err).splitlines() if "too low" in ln]
-    assert lines == ["warning: IMU rate 10.0 Hz (RAW_IMU) is too low for the 'raw' estimator, which needs at "
+    assert lines == ["warning: IMU rate 10.0 Hz (RAW_IMU) is too low for the 'sensor_ekf' estimator, which needs at "
                      "least 20 Hz: its estimate is not compared"]
     assert "RMS" not in out.out and "reference samples" not in out.out
     assert "1000000000" not in out.out + out.err
@@ -68,11 +68,11 @@ def test_a_log_without_imu_gives_no_figures_and_no_billion_seconds(tmp_path, cap
             out += data[r.offset:r.offset + 8 + len(r.packet)]
     p = tmp_path / "stripped.tlog"
     p.write_bytes(bytes(out))
-    rc = main(["replay", str(p), "--estimator", "raw", "--compare", "--quiet", "--out", str(tmp_path / "o")])
+    rc = main(["replay", str(p), "--estimator", "sensor_ekf", "--compare", "--quiet", "--out", str(tmp_path / "o")])
     o = capsys.readouterr()
-    assert "missing message types for the 'raw' estimator" in o.err
+    assert "missing message types for the 'sensor_ekf' estimator" in o.err
     assert "RMS" not in o.out and "1000000000" not in o.out + o.err
-    assert "no figures: the 'raw' estimator did not run" in o.out
+    assert "no figures: the 'sensor_ekf' estimator did not run" in o.out
     assert rc == 0
 
 
@@ -82,7 +82,7 @@ def test_foreign_log_has_no_mission_metrics_and_its_figures_no_mission(tmp_path,
     figures with the mission's 1 m reference and final target."""
     import json
 
-    rc = main(["replay", str(TLOG), "--estimator", "raw", "--compare", "--quiet", "--out", str(tmp_path / "o"),
+    rc = main(["replay", str(TLOG), "--estimator", "sensor_ekf", "--compare", "--quiet", "--out", str(tmp_path / "o"),
                "--plot", str(tmp_path / "fig"), "--json", str(tmp_path / "s.json")])
     out = capsys.readouterr().out
     d = json.loads((tmp_path / "s.json").read_text())

@@ -29,7 +29,7 @@ def _loader(extra):
 def runs():
     cache = {}
 
-    def get(path, estimator="raw"):
+    def get(path, estimator="sensor_ekf"):
         key = (path, estimator)
         if key not in cache:
             res = replay_file(path, _loader, ReplayOptions(estimator=estimator))
@@ -72,7 +72,7 @@ def test_replay_of_a_log_is_bit_identical_twice(tmp_path):
     outs = []
     for k in range(2):
         d = tmp_path / f"r{k}"
-        assert main(["replay", str(SMALL_ULG), "--estimator", "raw", "--out", str(d), "--json",
+        assert main(["replay", str(SMALL_ULG), "--estimator", "sensor_ekf", "--out", str(d), "--json",
                      str(d / "r.json"), "--quiet"]) == 0
         outs.append(((d / "replay.csv").read_bytes(), (d / "r.json").read_bytes()))
     assert outs[0] == outs[1] and len(outs[0][0]) > 10_000
@@ -80,7 +80,7 @@ def test_replay_of_a_log_is_bit_identical_twice(tmp_path):
 
 def test_replay_cli_compare_json_and_plots(tmp_path, capsys):
     out = tmp_path / "o"
-    rc = main(["replay", str(SMALL_ULG), "--estimator", "raw", "--compare", "--out", str(out),
+    rc = main(["replay", str(SMALL_ULG), "--estimator", "sensor_ekf", "--compare", "--out", str(out),
                "--json", str(tmp_path / "s.json"), "--plot", str(tmp_path / "fig"), "--quiet"])
     assert rc == 0
     text = capsys.readouterr().out
@@ -124,7 +124,7 @@ def test_damaged_file_replays_the_readable_part_and_exits_0_with_warnings(tmp_pa
 
 def test_damaged_dataflash_replays_the_readable_part(tmp_path, capsys):
     bad = _damaged(tmp_path, BIN, "garbage")
-    rc = main(["replay", str(bad), "--estimator", "raw", "--out", str(tmp_path / "o"), "--quiet"])
+    rc = main(["replay", str(bad), "--estimator", "sensor_ekf", "--out", str(tmp_path / "o"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 0
     assert "skipped" in err and "byte offset" in err
@@ -194,7 +194,7 @@ def test_wrong_format_raises_replay_error(tmp_path):
 
 def test_compare_alone_writes_the_plot_of_both_next_to_the_table(tmp_path):
     out = tmp_path / "o"
-    assert main(["replay", str(SMALL_ULG), "--estimator", "raw", "--compare", "--out", str(out), "--quiet"]) == 0
+    assert main(["replay", str(SMALL_ULG), "--estimator", "sensor_ekf", "--compare", "--out", str(out), "--quiet"]) == 0
     assert (out / "replay_compare.png").stat().st_size > 10_000
 
 
@@ -216,10 +216,10 @@ def test_arming_time_of_a_log_found_afterwards_is_the_event_taps(path, monkeypat
     events arrive (log171 arms; the handheld log never does)."""
     from flightctl.replay import run as R
 
-    plain = replay_file(path, _loader, ReplayOptions(estimator="raw"))
+    plain = replay_file(path, _loader, ReplayOptions(estimator="sensor_ekf"))
     monkeypatch.setattr(R, "_ReplayCompanion", R._TlogReplayCompanion)     # the tapping companion for all
     monkeypatch.setattr(R, "_first_armed_ap_clock_us", lambda events: pytest.fail("not the tap's figure"))
-    tapped = R.replay_file(path, _loader, ReplayOptions(estimator="raw"))
+    tapped = R.replay_file(path, _loader, ReplayOptions(estimator="sensor_ekf"))
     assert plain.info["t_armed_us"] == tapped.info["t_armed_us"]
     assert (plain.info["t_armed_us"] is None) == (path == ULG)
     assert (plain.ticks["t_us"] == tapped.ticks["t_us"]).all()
@@ -255,7 +255,7 @@ def test_pumping_a_logs_times_in_one_call_is_the_loops_pumps_one_by_one(path, la
         monkeypatch.setattr(flightctl.logs, "read_log", read_late)
 
     def replay(out):
-        res = replay_file(path, _loader, ReplayOptions(estimator="raw", out_dir=out))
+        res = replay_file(path, _loader, ReplayOptions(estimator="sensor_ekf", out_dir=out))
         return res, (out / "replay.csv").read_bytes()
 
     batched, table_b = replay(tmp_path / "b")

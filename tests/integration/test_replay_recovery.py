@@ -25,8 +25,8 @@ def _loader(extra):
 def test_back_within_3_deg_and_half_a_metre_10_s_after_a_20_s_imu_gap(tmp_path):
     cut = tmp_path / "cut.bin"
     _cut_imu(DFLOG, cut, 120.0, 140.0)
-    a = replay_file(cut, _loader, ReplayOptions(estimator="raw"))
-    b = replay_file(DFLOG, _loader, ReplayOptions(estimator="raw"))
+    a = replay_file(cut, _loader, ReplayOptions(estimator="sensor_ekf"))
+    b = replay_file(DFLOG, _loader, ReplayOptions(estimator="sensor_ekf"))
     assert any("no IMU sample for 20.0" in w for w in a.warnings)
     ta, tb = a.ticks["t_us"], b.ticks["t_us"]
     after = (ta >= 150_000_000) & (ta <= 200_000_000)            # from 10 s after the gap on
@@ -66,7 +66,7 @@ def test_after_the_crash_tumble_back_within_3_deg_and_half_a_metre():
     within 3 deg of the accelerometer's and its altitude within 0.5 m of the barometer's. Before, it was 10-15
     deg off in pitch for 8 s and its altitude went up and down by 10 m (the gravity and barometer gates
     rejecting, then resetting)."""
-    r = replay_file(DFLOG, _loader, ReplayOptions(estimator="raw", t_start_s=200.0))
+    r = replay_file(DFLOG, _loader, ReplayOptions(estimator="sensor_ekf", t_start_s=200.0))
     roll, pitch, baro = _at_rest_truth(DFLOG, 246.0, 254.0)
     t = r.ticks["t_us"]
     rest = (t >= 246_000_000) & (t <= 254_000_000)

@@ -193,7 +193,7 @@ class _Sent:
 
 
 def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
-    comp, lines = _companion(dry_run=True, estimator="raw")
+    comp, lines = _companion(dry_run=True, estimator="sensor_ekf")
     sent = _Sent(comp)
     sent.run(comp._request_streams({105: 5000, 30: 5000, 32: 20000}))
     for result in (2, 0, 0):                   # HIGHRES_IMU denied
@@ -207,7 +207,7 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
 
 
 def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
-    comp, lines = _companion(dry_run=True, estimator="raw")
+    comp, lines = _companion(dry_run=True, estimator="sensor_ekf")
     sent = _Sent(comp)
     sent.run(comp._request_streams({105: 5000, 30: 5000}))
     comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))

@@ -172,7 +172,7 @@ def test_a_slow_first_compile_does_not_use_up_the_heartbeat_timeout(monkeypatch)
     assert "no autopilot heartbeat" not in summary.message
 
 
-@pytest.mark.parametrize("estimator, reads_mag", [("kf", False), ("none", False), ("raw", True)])
+@pytest.mark.parametrize("estimator, reads_mag", [("kf", False), ("measured", False), ("sensor_ekf", True)])
 def test_the_codec_reads_the_magnetometer_only_for_the_estimator_that_fuses_it(estimator, reads_mag):
     """The raw-sensor EKF fuses MagSample; for the others the codec does not build it (a fifth of the events)."""
     comp = FlightSession(CFG, CompanionOptions(estimator=estimator), log=lambda s: None)

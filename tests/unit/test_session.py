@@ -85,7 +85,7 @@ class _Run:
 
     def __init__(self, ap: _Px4, stop_at_us=(), **opts):
         self.ap, self.stop_at_us, self.lines = ap, list(stop_at_us), []
-        opts = {"tick_source": "telemetry", "estimator": "none", "profile": "paper", **opts}
+        opts = {"tick_source": "telemetry", "estimator": "measured", "profile": "paper", **opts}
         self.s = FlightSession(CFG, CompanionOptions(**opts), log=self.lines.append)
         self.t_us = 0
 
@@ -233,7 +233,7 @@ def test_a_second_stop_while_arming_exits_at_once_with_the_land_commanded():
 
 def test_nothing_is_sent_from_outside_a_step():
     """Ctrl-C as a request: counting a stop changes nothing until the session's next step takes it."""
-    s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="none"), log=lambda _: None)
+    s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="measured"), log=lambda _: None)
     assert s.take_stops(0) is False and s.outbox == []
     assert s.take_stops(1) is True and s.outbox == [] and s.stop_check("waiting") is not None
 

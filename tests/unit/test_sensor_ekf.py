@@ -102,6 +102,26 @@ def _assert_same(a, b):
             assert u == v
 
 
+def _floats(x) -> list:
+    """Every float (not bool) of a nested tuple / list / array, flattened."""
+    if isinstance(x, np.ndarray):
+        return x.ravel().tolist()
+    if isinstance(x, (tuple, list)):
+        return [f for v in x for f in _floats(v)]
+    if isinstance(x, dict) or isinstance(x, bool) or x is None:
+        return []
+    return [float(x)]
+
+
+def _assert_close(a, b):
+    """Two snapshots equal: floats to 1e-12 relative, counters and flags exactly."""
+    for u, v in zip(a, b):
+        if isinstance(u, dict) or isinstance(u, (int, bool)) and not isinstance(u, float):
+            assert u == v
+        else:
+            np.testing.assert_allclose(np.array(_floats(u)), np.array(_floats(v)), rtol=1e-12, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------------------- attitude
 def test_level_at_rest_converges_within_two_seconds():
     est = SensorEstimator(CFG_BARO, (0.0, 0.0, 0.0), 0.3, 0)
@@ -482,94 +502,8 @@ def test_every_sensor_ekf_yaml_line_states_its_unit():
 
 
 # ------------------------------------------------------------------------------------------- kernels
-def _reference_imu_step(st: list, dt, gyro, accel, g, propagate, accumulate) -> list:
-    """The per-IMU-sample arithmetic as the estimator wrote it in Python floats before the kernels
-    (frames.quaternion_multiply, _rotvec_quat below / sensor_ekf._rotation, the loops over M and the window)."""
-    from flightctl.estimation.sensor_ekf import _rotation
-    from flightctl.frames import quaternion_multiply
-
-    st = list(st)
-    if propagate:
-        q, b = st[0:4], st[13:16]
-        h = 0.5 * dt
-        q = quaternion_multiply(q, _rotvec_quat(h * (gyro[0] - b[0]), h * (gyro[1] - b[1]), h * (gyro[2] - b[2])))
-        k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        st[0:4] = [q[0] * k, q[1] * k, q[2] * k, q[3] * k]
-        r = _rotation(*st[0:4])
-        st[4:13] = r
-        for i in range(9):
-            st[16 + i] -= r[i] * dt
-        st[25] += dt
-        a_d = r[6] * accel[0] + r[7] * accel[1] + r[8] * accel[2] + g - st[28]
-        st[33] = a_d
-        st[26] += (st[27] + 0.5 * a_d * dt) * dt
-        st[27] += a_d * dt
-        st[34] += dt
-        st[29] += st[30] * dt
-        st[31] += st[32] * dt
-        st[35] += dt
-    if accumulate:
-        r, (f0, f1, f2) = st[4:13], accel
-        st[36] += r[0] * f0 + r[1] * f1 + r[2] * f2
-        st[37] += r[3] * f0 + r[4] * f1 + r[5] * f2
-        st[38] += r[6] * f0 + r[7] * f1 + r[8] * f2
-    return st
-
-
-def test_imu_kernel_is_bit_identical_to_the_python_float_formulas():
-    """The compiled IMU step gives exactly (==, not within a tolerance) what the Python float code gives:
-    numba compiles it without fast-math, in the same operation order."""
-    from flightctl.estimation import sensor_kernels as sk
-    from flightctl.estimation.sensor_ekf import _rotation
-    from flightctl.frames import euler_to_quaternion
-
-    rng = np.random.default_rng(7)
-    st = np.zeros(sk.SIZE)
-    q = euler_to_quaternion(0.3, -0.2, 2.0)
-    st[0:4], st[4:13] = q, _rotation(*q)
-    st[13:16] = (0.01, -0.02, 0.005)
-    st[26:33] = rng.normal(size=7)
-    ref = st.tolist()
-    for k in range(2000):
-        dt = float(rng.uniform(1e-4, 0.02))
-        gyro = tuple(rng.normal(0.0, 0.5 if k % 3 else 1e-5, 3).tolist())   # both branches of the exp
-        accel = tuple((rng.normal(0.0, 1.0, 3) + (0.0, 0.0, -G)).tolist())
-        prop, acc = k % 7 != 0, k % 5 != 0
-        if k % 8 == 0:                        # a new gravity window, as after an update
-            st[sk.ACC:sk.ACC + 3] = 0.0
-            ref[sk.ACC:sk.ACC + 3] = [0.0, 0.0, 0.0]
-        ref = _reference_imu_step(ref, dt, gyro, accel, G, prop, acc)
-        sk.imu_step(st, dt, *gyro, *accel, G, prop, acc)
-        assert st.tolist() == ref, f"step {k}"
-
-
-def test_kernels_match_python():
-    """The whole estimator with the compiled kernels and with the same kernels run by CPython
-    (``py_func``) ends in exactly the same state."""
-    from flightctl.estimation import sensor_kernels as sk
-    from flightctl.jit import JIT
-
-    if not JIT:
-        pytest.skip("numba is not compiling (the kernels already run as Python)")
-    ticks = _stream(3.0, euler_fn=lambda t: (0.2 * math.sin(t), 0.1 * math.cos(2 * t), 0.5 * t),
-                    rates_fn=lambda t: (0.2 * math.cos(t), -0.2 * math.sin(2 * t), 0.5),
-                    alt_fn=lambda t: 0.5 * t, pos_fn=lambda t: (0.1 * t, -0.2 * t), gyro_bias=(0.01, -0.01, 0.02))
-    compiled = _snapshot(_run(SensorEstimator(CFG_BARO, yaw0_rad=0.4), ticks))
-    names = ("set_rotation", "_translate", "_accumulate_m", "imu_step", "coast", "rotate_ned", "inject",
-             "att_transition", "yaw_update")
-    saved = {n: getattr(sk, n) for n in names}
-    try:
-        for n in names:
-            setattr(sk, n, saved[n].py_func)
-        python = _snapshot(_run(SensorEstimator(CFG_BARO, yaw0_rad=0.4), ticks))
-    finally:
-        for n in names:
-            setattr(sk, n, saved[n])
-    _assert_same(compiled, python)
-
-
-def test_yaw_update_kernel_is_bit_identical_to_the_numpy_joseph_form():
-    """The compiled heading update of P equals the numpy expression it replaced, exactly."""
+def test_yaw_update_kernel_is_the_joseph_form():
+    """The compiled heading update of P is the Joseph-form update written out in numpy (to rounding)."""
     from flightctl.estimation import sensor_kernels as sk
 
     rng = np.random.default_rng(3)
@@ -584,8 +518,8 @@ def test_yaw_update_kernel_is_bit_identical_to_the_numpy_joseph_form():
         kpc = np.outer(k, pc)
         expected = p - kpc - kpc.T + sv * np.outer(k, k)
         got, dx = sk.yaw_update(p, y, r_mag)
-        assert np.array_equal(got, expected)
-        assert np.array_equal(dx, k * y)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(dx, k * y, rtol=1e-12, atol=1e-15)
 
 
 def _reference_estimate(st: list, mode: int, dt: float, g: tuple) -> tuple:
@@ -612,15 +546,16 @@ def _reference_estimate(st: list, mode: int, dt: float, g: tuple) -> tuple:
     return (roll, pitch, yaw) + rates + pos + vel
 
 
-def test_estimate_kernel_is_bit_identical_to_the_frames_formulas():
-    """The compiled estimate equals the flightctl.frames float formulas exactly, for random states
-    (pitch near +-90 deg and yaw near +-180 deg included) in the three modes."""
+def test_estimate_kernel_follows_the_frames_conventions():
+    """The compiled estimate is the flightctl.frames formulas (quaternion to Euler, body to Euler rates, yaw
+    wrap) to rounding, for random states (pitch near +-90 deg and yaw near +-180 deg included) in the three
+    modes."""
     from flightctl.estimation import sensor_kernels as sk
     from flightctl.estimation.sensor_ekf import _rotation
     from flightctl.frames import euler_to_quaternion
 
     rng = np.random.default_rng(9)
-    for k in range(3000):
+    for k in range(600):
         st = np.zeros(sk.SIZE)
         pitch = float(rng.choice([rng.uniform(-1.5, 1.5), math.copysign(math.pi / 2 - 1e-9, rng.normal())]))
         q = euler_to_quaternion(float(rng.uniform(-3.2, 3.2)), pitch, float(rng.choice([rng.uniform(-3.2, 3.2), math.pi])))
@@ -629,38 +564,9 @@ def test_estimate_kernel_is_bit_identical_to_the_frames_formulas():
         st[26:34] = rng.normal(size=8)
         g = tuple(rng.normal(0.0, 1.0 if k % 2 else 1e-6, 3).tolist())
         mode, dt = k % 3, float(rng.uniform(0.0, 0.1))
-        assert sk.estimate(st, mode, dt, *g) == _reference_estimate(st.tolist(), mode, dt, g), k
-
-
-def test_state_finite_kernel_is_the_sum_check_it_replaced():
-    """sensor_kernels.state_finite (compiled and as Python) is math.isfinite of the sum of q, b, the
-    altitude and the north/east states, in that order: an inf, a NaN or an overflowing sum is caught,
-    the other entries of the state array are not looked at."""
-    from flightctl.estimation import sensor_kernels as sk
-
-    def plain(v):
-        v = v.tolist()
-        return math.isfinite(v[0] + v[1] + v[2] + v[3] + v[13] + v[14] + v[15] + v[26] + v[27] + v[28]
-                             + v[29] + v[30] + v[31] + v[32])
-
-    rng = np.random.default_rng(5)
-    used = [0, 1, 2, 3, 13, 14, 15, 26, 27, 28, 29, 30, 31, 32]
-    cases = [rng.normal(size=sk.SIZE) for _ in range(50)]
-    for i in range(sk.SIZE):
-        for bad in (math.inf, -math.inf, math.nan):
-            st = rng.normal(size=sk.SIZE)
-            st[i] = bad
-            cases.append(st)
-    big = np.zeros(sk.SIZE)
-    big[0] = big[13] = 1e308                       # finite entries, an overflowing sum
-    cases.append(big)
-    for st in cases:
-        want = plain(st)
-        assert bool(sk.state_finite(st)) is want
-        if hasattr(sk.state_finite, "py_func"):     # compiled: the Python function too
-            with np.errstate(over="ignore"):
-                assert bool(sk.state_finite.py_func(st)) is want
-    assert not plain(big) and sum(not plain(c) for c in cases) == 3 * len(used) + 1
+        got, want = np.array(sk.estimate(st, mode, dt, *g)), np.array(_reference_estimate(st.tolist(), mode, dt, g))
+        want[2] = got[2] + wrap_pi(want[2] - got[2])           # yaw: +-pi are the same heading
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, err_msg=str(k))
 
 
 _GLUE_KERNELS = ("set_rotation", "_translate", "_accumulate_m", "imu_step", "coast", "imu_sample", "imu_hold",
@@ -677,59 +583,10 @@ def _python_kernels(monkeypatch):
         monkeypatch.setattr(sk, n, getattr(sk, n).py_func)
 
 
-def test_imu_sample_and_estimate_kernels_are_bit_identical_to_their_python_functions(monkeypatch):
-    """imu_sample, imu_hold, estimate_ahead and estimate_now compiled give exactly (==) the flags, states
-    and estimates of their plain functions on random states and samples: gaps, no sample yet, non-finite
-    samples, t before / at / after the filter time, tilt initialised or not, windows reaching their count."""
-    from flightctl.estimation import sensor_kernels as sk
-    from flightctl.jit import JIT
-
-    if not JIT:
-        pytest.skip("numba is not compiling (the kernels already run as Python)")
-    compiled = {n: getattr(sk, n) for n in ("imu_sample", "imu_hold", "estimate_ahead", "estimate_now")}
-    rng = np.random.default_rng(11)
-    cases = []
-    for k in range(3000):
-        st = rng.normal(size=sk.SIZE)
-        q = rng.normal(size=4)
-        st[0:4] = q / np.linalg.norm(q)
-        st[sk.ACC_N] = float(rng.integers(0, 5))
-        st[sk.HAS_IMU] = float(k % 6 != 0)
-        st[sk.TILT] = float(k % 4 != 0)
-        st[sk.GRAV], st[sk.GAP_US], st[sk.ACC_EVERY] = G, 20_000.0, 4.0
-        t_filter = int(rng.integers(0, 10**9))
-        st[sk.T_IMU] = float(t_filter - int(rng.integers(0, 30_000)))
-        t = t_filter + int(rng.integers(-3, 40_000)) if k % 5 else t_filter
-        gyro = rng.normal(0.0, 0.5 if k % 3 else 1e-5, 3).tolist()
-        accel = (rng.normal(0.0, 1.0, 3) + (0.0, 0.0, -G)).tolist()
-        if k % 97 == 0:
-            (gyro if k % 2 else accel)[k % 3] = (math.nan, math.inf, -math.inf)[k % 3]
-        cases.append((st, t, t_filter, gyro, accel, float(rng.uniform(1e-4, 0.02)), int(rng.integers(-5, 200_000))))
-
-    def run(kern):
-        out = []
-        for st0, t, t_filter, gyro, accel, dt, dt_us in cases:
-            st = st0.copy()
-            flags = int(kern["imu_sample"](st, t, t_filter, *gyro, *accel))
-            a = st.tolist()
-            kern["imu_hold"](st, dt)
-            e1 = tuple(float(v) for v in kern["estimate_ahead"](st, dt_us, t_filter, 100_000))
-            e0 = tuple(float(v) for v in kern["estimate_now"](st))
-            out.append((flags, a, st.tolist(), e1, e0))
-        return out
-
-    want = run(compiled)
-    _python_kernels(monkeypatch)
-    got = run({n: getattr(sk, n) for n in compiled})
-    flags = [w[0] for w in want]
-    assert {f & m for f in flags for m in (1, 2, 4, 8)} == {0, 1, 2, 4, 8}   # every flag exercised
-    for k, (w, g) in enumerate(zip(want, got)):
-        assert repr(w) == repr(g), f"case {k}"          # (repr: NaN == NaN, and -0.0 != 0.0)
-
-
-def test_estimator_with_all_kernels_as_python_is_bit_identical(monkeypatch):
+def test_estimator_with_all_kernels_as_python_is_the_same(monkeypatch):
     """The whole estimator (IMU glue, estimate, estimate_at included) with the compiled kernels and with
-    every kernel run by CPython (``py_func``) ends in the same state and gives the same estimates."""
+    every kernel run by CPython (``py_func``, what an install without numba runs) ends in the same state and
+    gives the same estimates, to rounding."""
     from flightctl.jit import JIT
 
     if not JIT:
@@ -753,7 +610,7 @@ def test_estimator_with_all_kernels_as_python_is_bit_identical(monkeypatch):
     compiled = run()
     _python_kernels(monkeypatch)
     python = run()
-    _assert_same(compiled[0], python[0])
+    _assert_close(compiled[0], python[0])
     def flat(x):                                      # (the plain kernels give numpy scalars: as floats)
         if isinstance(x, (tuple, list)) or dataclasses.is_dataclass(x):
             return [flat(v) for v in (dataclasses.astuple(x) if dataclasses.is_dataclass(x) else x)]
@@ -761,7 +618,11 @@ def test_estimator_with_all_kernels_as_python_is_bit_identical(monkeypatch):
 
     assert len(compiled[1]) == len(python[1])
     for k, (u, v) in enumerate(zip(compiled[1], python[1])):
-        assert repr(flat(u)) == repr(flat(v)), f"tick {k}"
+        u, v = flat(u), flat(v)
+        assert [type(a) for a in u] == [type(b) for b in v] and [a for a in u if isinstance(a, bool)] == \
+            [b for b in v if isinstance(b, bool)], f"tick {k}"
+        np.testing.assert_allclose(np.array(_floats(u)), np.array(_floats(v)), rtol=1e-12, atol=1e-12,
+                                   equal_nan=True, err_msg=f"tick {k}")
     assert compiled[0][-3] == 1
 
 

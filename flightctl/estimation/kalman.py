@@ -50,12 +50,12 @@ from collections import Counter, deque
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from flightctl.control.smc import DesignModel
 from flightctl.estimation import kalman_kernels as kk
 from flightctl.estimation.kalman_kernels import GROUP_BITS, NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
 from flightctl.frames import wrap_pi
 from flightctl.frozen import maker
+from flightctl.model import DesignModel
 from flightctl.types import AttitudeSample, BaroSample, Estimate, ImuSample, PositionSample
 
 ATT = slice(0, 6)

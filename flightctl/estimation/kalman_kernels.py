@@ -23,7 +23,7 @@ their trigonometry reads and leave a non-finite state to the estimator (``ok`` F
 CPython does. numba compiles without fast-math and calls the same libm, so the compiled values equal the
 Python ones to rounding (``tests/unit/test_kalman_kernels.py`` compares them with a tolerance). numba's disk
 cache does not notice an edit to a function compiled in from another file: after editing ``frames.py`` or
-``smc.py``, touch this module (or delete its ``.nbi``/``.nbc`` files).
+``model.py``, touch this module (or delete its ``.nbi``/``.nbc`` files).
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from collections import namedtuple
 import numpy as np
 
 from flightctl.compiled import body_rates_to_euler_rates, rotation_body_to_ned, wrap_pi
-from flightctl.control.smc import DesignModel
 from flightctl.jit import JIT, jit
+from flightctl.model import DesignModel
 
 NX = 15
 _YAW = 4

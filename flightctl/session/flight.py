@@ -87,7 +87,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self.outbox: list = []
         # (BodyRates: no branch of on_event uses them; MagSample: only the raw-sensor estimator does)
         # the autopilot is chosen here (_on_heartbeat), not by the codec's first heartbeat
-        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "raw",
+        self.codec = Codec(source_system=COMPANION_SYSID, body_rates=False, mag=opts.estimator == "sensor_ekf",
                            target_system=opts.target_system, target_component=opts.target_component,
                            auto_target=False)
         if opts.signing_key is not None:

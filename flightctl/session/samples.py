@@ -28,7 +28,7 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
 
     Parameters
     ----------
-    cfg : Config; estimator : 'kf' | 'none' | 'raw'; profile : mission profile name (None = default);
+    cfg : Config; estimator : 'kf' | 'measured' | 'sensor_ekf'; profile : mission profile name (None = default);
     output : 'rates' | 'attitude' | 'actuator'; switching : switching-law override (None = params).
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
@@ -57,7 +57,7 @@ def warm_up(cfg, estimator: str) -> None:
     install, ~0.5 s later. A driver does this before the link matters, not at the first estimator step."""
     if estimator == "kf":
         kalman.warm_up(cfg.estimator, cfg.vehicle)
-    elif estimator == "raw":
+    elif estimator == "sensor_ekf":
         sensor_kernels.warm_up()
     smc_kernel.warm_up()
     segments.warm_up()
@@ -92,7 +92,7 @@ class CoreSamples:
     def _maybe_make_core(self) -> None:
         if self.origin is None or self.ap_clock is None:
             return
-        if self.opts.estimator != "raw" and "AttitudeSample" not in self.last_t_us:
+        if self.opts.estimator != "sensor_ekf" and "AttitudeSample" not in self.last_t_us:
             # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
             # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
             # stream another client asked for)

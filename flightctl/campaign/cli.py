@@ -23,9 +23,10 @@ def configure_parser(p) -> None:
                    help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, "
                         "robustness, flights); or give the matrix with the options below")
     g = p.add_argument_group("one-line campaign (instead of a file)")
-    g.add_argument("--kind", choices=("study", "flight"), default=None,
-                   help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
-                        "bundled SITL")
+    g.add_argument("--kind", choices=("study", "flight", "firmware"), default=None,
+                   help="study: the in-process closed loop (default); flight: a companion flight against the bundled "
+                        "SITL (lockstep, or on a virtual clock with --link faults); firmware: a real-time flight "
+                        "against real PX4 SIH (FLIGHTCTL_FIRMWARE_DIR), one instance per worker")
     g.add_argument("--seeds", default=None, metavar="A-B",
                    help="seeds, e.g. 1-1000 or 1,3,5 (with a file: replaces the file's seeds)")
     g.add_argument("--configs", default=None, help="configurations, comma-separated (default kf_sat)")
@@ -108,10 +109,16 @@ def run(args) -> int:
         raise UsageError("--workers sizes the embedded cluster: it excludes --scheduler")
     if args.batch is not None and args.batch < 1:
         raise UsageError(f"--batch {args.batch}: expected an integer >= 1")
+    files = dict(parse_file_override(s) for s in args.params_file)
+    if campaign.kind == "firmware":
+        from flightctl.campaign.firmware import find_px4, missing_px4
+
+        if find_px4() is None:
+            raise UsageError(missing_px4())
+        files = {**firmware_params_files(), **files}
     out = args.out if args.out is not None else Path("campaigns") / campaign.name
     check_output_dir(out, "--out")
-    cfg = load_config(args.params, files=dict(parse_file_override(s) for s in args.params_file),
-                      overrides=args.overrides)
+    cfg = load_config(args.params, files=files, overrides=args.overrides)
     try:                      # every scenario's overrides are valid params (checked before any work)
         from flightctl.campaign.runner import _overrides
         from flightctl.campaign.spec import expand
@@ -126,6 +133,16 @@ def run(args) -> int:
         raise UsageError(f"{campaign.source}: {exc}") from None
     return execute(campaign, cfg, out, scheduler=args.scheduler, workers=args.workers, batch=args.batch,
                    figures=not args.no_figures, quiet=args.quiet)
+
+
+def firmware_params_files() -> dict:
+    """The params sections a firmware run flies with unless ``--params-file`` replaces them: PX4 SIH's identified
+    vehicle, controller and estimator (params/vehicles/px4-sih-quadx*.yaml, installed with flightctl)."""
+    from flightctl.config import default_params_dir
+
+    d = default_params_dir() / "vehicles"
+    return {"vehicle": d / "px4-sih-quadx.yaml", "controller": d / "px4-sih-quadx-controller.yaml",
+            "estimator": d / "px4-sih-quadx-estimator.yaml"}
 
 
 def json_key(spec: dict) -> str:

@@ -78,15 +78,27 @@ def start_client(scheduler: str | None = None, workers: int | None = None, dashb
             return Client(scheduler, timeout=timeout_s), None
         except (OSError, TimeoutError, ValueError) as exc:
             raise EngineError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}") from None
+    import dask
+
     n = workers if workers else (os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0" if dashboard else None, silence_logs=logging.ERROR)
+    # the workers' statistical profiler walks the running thread's stack every 10 ms holding the interpreter
+    # lock: a real-time firmware flight's 200 Hz loop then ran at 12-14 Hz (174 Hz without it, the same machine).
+    # No heartbeat deadline: on a loaded machine, workers at nice 19 went minutes without a heartbeat while
+    # compiling their kernels and the scheduler restarted them, losing the campaign (a dead worker's
+    # connection closes at once, which is how its loss is seen).
+    with dask.config.set({"distributed.worker.profile.enabled": False, "distributed.scheduler.worker-ttl": None}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0" if dashboard else None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
 def _warm_workers(client, cfg, code: str) -> dict:
     """Warm every worker now (in parallel); check that each runs our code version."""
-    versions = client.run(runner.warm, cfg)
+    try:
+        versions = client.run(runner.warm, cfg)
+    except (OSError, TimeoutError) as exc:     # (distributed's CommClosedError is an OSError)
+        raise EngineError(f"a worker was lost while it warmed up ({type(exc).__name__}: {exc}); rerun the "
+                          "command (runs already in the table are kept)") from None
     other = {w: v for w, v in versions.items() if v != code}
     if other:
         w, v = next(iter(other.items()))
@@ -147,7 +159,8 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             client.wait_for_workers(1, timeout=60)
             res.workers = len(client.scheduler_info().get("workers", {}))
         _warm_workers(client, cfg, code)
-        size = batch_size(len(todo), res.workers, campaign.batch)
+        # a firmware run is half a minute of real time: one per task, so the workers share them evenly
+        size = batch_size(len(todo), res.workers, campaign.batch or (1 if campaign.kind == "firmware" else None))
         batches = [todo[i:i + size] for i in range(0, len(todo), size)]
         cfg_f = client.scatter(cfg, broadcast=True)
         futures = [client.submit(runner.run_batch, b, cfg_f, digest, code, retries=2, pure=False,

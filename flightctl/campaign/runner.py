@@ -5,7 +5,9 @@ A run is a spec (:func:`flightctl.campaign.spec.expand`): kind ``study`` runs th
 companion against the bundled SITL in this process, lockstep, through :mod:`flightctl.api` (the same path as
 ``flightctl --in-process``), or, with link faults (``spec["link"]``), on the paced SITL's virtual clock
 (``api.connect(sitl="virtual-time")``, :mod:`sitl.virtual_time`: a real-time flight that carries latency,
-jitter, loss and outages, seeded and deterministic). Its row holds the spec (``spec.*`` columns), the key, the code version and every
+jitter, loss and outages, seeded and deterministic); kind ``firmware`` flies the companion in real time against
+a fresh real PX4 SIH instance (:mod:`flightctl.campaign.firmware`), one at a time per worker, each on its own
+instance number (not deterministic: PX4 runs on the host's clock; the seed numbers the replicate). Its row holds the spec (``spec.*`` columns), the key, the code version and every
 metric, flattened (``settle_2pct_s.north``, ...). A run that raises is a row with its ``error``; the other runs
 of the batch go on.
 
@@ -76,6 +78,10 @@ def _overrides(spec: dict) -> tuple[str, ...]:
     from flightctl.campaign.spec import link_overrides, wind_overrides
 
     out = wind_overrides(spec["wind"])
+    if spec["kind"] == "firmware":
+        from flightctl.simulate import CONFIGS
+
+        out.append(f"controller.switching={CONFIGS[spec['config']][1]}")
     if spec["kind"] == "flight":
         from flightctl.simulate import CONFIGS
 
@@ -135,7 +141,47 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
         if faults:
             d["link_faults"] = faults
         return flatten(d)
+    if spec["kind"] == "firmware":
+        return _firmware_run(spec, rcfg)
     raise ValueError(f"unknown run kind {spec['kind']!r}")
+
+
+#: after PX4 SIH says 'Ready for takeoff', EKF2's height still settles for about 10 s (on the pad its z moves
+#: 0.1-0.2 m): a flight waits this long before it starts [s]
+FIRMWARE_SETTLE_S = 8.0
+
+
+def _firmware_run(spec: dict, rcfg) -> dict:
+    """One real-time flight against a fresh PX4 SIH instance (started, flown, stopped); the instance number
+    and PX4's boot time in the row."""
+    import tempfile
+
+    from flightctl import api
+    from flightctl.campaign.firmware import find_px4, missing_px4, start_px4
+
+    build = find_px4()
+    if build is None:
+        raise RuntimeError(missing_px4())
+    with tempfile.TemporaryDirectory(prefix="flightctl-campaign-px4-") as tmp:
+        t0 = time.monotonic()
+        fw = start_px4(build, Path(tmp) / "px4")
+        try:
+            boot_s = time.monotonic() - t0
+            time.sleep(FIRMWARE_SETTLE_S)
+            lines: list[str] = []
+            t_fly = time.time()
+            with api.connect(api.Params(rcfg, _overrides(spec)), fw.url) as vehicle:
+                summary = vehicle.fly(spec["profile"], log=lines.append)
+            t_end = time.time()
+        finally:
+            fw.stop()
+    d = api.summary_dict(summary)
+    for k in ("config", "seed"):
+        d.pop(k, None)
+    # a real-time flight is not replayable from its spec: keep what the companion said, to tell why it failed
+    d["firmware"] = {"instance": fw.instance, "boot_s": boot_s, "log": "\n".join(lines[-40:]),
+                     "flight_unix_s": [t_fly, t_end]}
+    return flatten(d)
 
 
 def warm(cfg) -> str:

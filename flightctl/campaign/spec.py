@@ -3,7 +3,8 @@
 A campaign file is a mapping (examples in params/campaigns/; docs/campaigns.md)::
 
     name: robustness                # optional (default: the file's stem)
-    kind: study                     # study: the in-process closed loop; flight: a lockstep companion flight
+    kind: study                     # study: the in-process closed loop; flight: a lockstep companion flight;
+                                    # firmware: a real-time flight against a real PX4 SIH instance
     seeds: 1-100                    # a range A-B, a list 1,3,5, or one seed
     configs: [kf_sat, kf_sta]       # study configurations (flight: the kf ones)
     wind: [none, "gust:4"]          # none | constant[:SPEED] | gust[:SPEED] | turbulence[:INTENSITY], m/s
@@ -44,7 +45,7 @@ __all__ = ["Campaign", "CampaignError", "KINDS", "load_campaign", "campaign_from
            "wind_overrides", "parse_wind", "scenario_name", "SPEC_FIELDS", "parse_list", "parse_link",
            "link_overrides", "link_has_outage"]
 
-KINDS = ("study", "flight")
+KINDS = ("study", "flight", "firmware")
 WIND_KINDS = ("none", "constant", "gust", "turbulence")
 #: the configurations a lockstep companion flight can fly (the companion's estimator is a Kalman filter)
 FLIGHT_CONFIGS = ("kf_sign", "kf_sat", "kf_sta")
@@ -279,7 +280,7 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
             chk.fail(str(k), f"unknown key; allowed keys: {', '.join(_KEYS)}")
     for k in ("kind", "seeds"):
         if k not in raw:
-            chk.fail(k, "missing; expected " + ("one of 'study', 'flight'" if k == "kind" else
+            chk.fail(k, "missing; expected " + ("one of 'study', 'flight', 'firmware'" if k == "kind" else
                                                 "a range A-B, a list or a seed (integers >= 0)"))
     kind = raw["kind"]
     if kind not in KINDS:
@@ -288,12 +289,12 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
     if not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\\n"):
         chk.fail("name", f"expected a name (no '/', no newline), {_got(name)}")
     configs = tuple(chk.as_list("configs", raw.get("configs", ["kf_sat"])))
-    allowed = FLIGHT_CONFIGS if kind == "flight" else tuple(CONFIGS)
+    allowed = FLIGHT_CONFIGS if kind in ("flight", "firmware") else tuple(CONFIGS)
     for i, c in enumerate(configs):
         if c not in allowed:
             chk.fail(f"configs[{i}]" if isinstance(raw.get("configs"), list) else "configs",
                      f"expected one of {', '.join(allowed)}" + (" (a flight's estimator is a Kalman filter)"
-                                                                 if kind == "flight" else "") + f", {_got(c)}")
+                                                                 if kind != "study" else "") + f", {_got(c)}")
     if len(set(configs)) != len(configs):
         chk.fail("configs", f"expected distinct configurations, {_got(list(configs))}")
     wind = tuple(chk.as_list("wind", raw.get("wind", ["none"])))
@@ -302,6 +303,12 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
             parse_wind(w)
         except ValueError as exc:
             chk.fail(f"wind[{i}]" if isinstance(raw.get("wind"), list) else "wind", f"{exc}, {_got(w)}")
+    if kind == "firmware":     # PX4 SIH flies its own vehicle in still air with its own sensors
+        for k, none in (("wind", ("none",)), ("mass_scale", (1.0,)), ("noise_scale", (1.0,)), ("link", ("none",))):
+            v = raw.get(k)
+            if v is not None and tuple(v if isinstance(v, list) else [v]) != none:
+                chk.fail(k, f"a firmware run flies PX4 SIH's own vehicle, air and sensors over a clean link: "
+                            f"expected {none[0]}, {_got(v)}")
     mass = chk.numbers("mass_scale", raw.get("mass_scale", 1.0), 0.1, 10.0)
     if kind == "flight" and mass != (1.0,):
         chk.fail("mass_scale", f"a flight flies the SITL's vehicle, which has no mass mismatch: expected 1.0, "
@@ -324,7 +331,7 @@ def validate(raw: Any, source: str, default_name: str = "campaign") -> Campaign:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 600:
             chk.fail("duration_s", f"expected a number in s within (0, 600], {_got(duration)}")
         duration = float(duration)
-        if kind == "flight":
+        if kind != "study":
             chk.fail("duration_s", "a flight flies its whole mission (the profile's segments): leave duration_s out")
     profile = raw.get("profile")
     if profile is not None and not isinstance(profile, str):

@@ -37,7 +37,7 @@ def test_the_examples_are_package_data():
 
 @pytest.mark.parametrize("text,key,expected", [
     ("kind: study\n", "campaign.seeds", "missing"),
-    ("kind: race\nseeds: 1-2\n", "campaign.kind", "expected one of 'study', 'flight', got 'race'"),
+    ("kind: race\nseeds: 1-2\n", "campaign.kind", "expected one of 'study', 'flight', 'firmware', got 'race'"),
     ("kind: study\nseeds: 8-1\n", "campaign.seeds", "ends before it starts"),
     ("kind: study\nseeds: 1-2\nwind: [none, gale]\n", "campaign.wind[1]", "expected none, constant[:SPEED]"),
     ("kind: study\nseeds: 1-2\nwind: 'gust:fast'\n", "campaign.wind", "gust[:SPEED]"),
@@ -165,3 +165,33 @@ def test_link_entries_are_canonical_and_become_the_sitls_fault_overrides(tmp_pat
         load_campaign(_write(tmp_path, "kind: flight\nseeds: 1\nlink: [none, {loss: 2}]\n"))
     one = campaign_from_options("flight", "1", link="virtual;latency_s=0.02,jitter_s=0.01,loss=0.1")
     assert one.link == ("virtual", "latency_s=0.02,jitter_s=0.01,loss=0.1")
+
+
+def test_a_firmware_campaign_without_firmware_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    from flightctl.cli import main
+
+    for var in ("FLIGHTCTL_PX4_BIN", "FLIGHTCTL_PX4_ETC", "FLIGHTCTL_FIRMWARE_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    code = main(["campaign", "--kind", "firmware", "--seeds", "1-2", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no build was found: set FLIGHTCTL_FIRMWARE_DIR" in err
+    assert not (tmp_path / "o").exists()
+    monkeypatch.setenv("FLIGHTCTL_FIRMWARE_DIR", str(tmp_path))          # a folder without px4-sih
+    assert main(["campaign", "--kind", "firmware", "--seeds", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "no build was found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text,key,expected", [
+    ("kind: firmware\nseeds: 1\nwind: gust:4\n", "campaign.wind", "PX4 SIH's own vehicle"),
+    ("kind: firmware\nseeds: 1\nmass_scale: 1.2\n", "campaign.mass_scale", "expected 1.0"),
+    ("kind: firmware\nseeds: 1\nlink: {loss: 0.1}\n", "campaign.link", "over a clean link"),
+    ("kind: firmware\nseeds: 1\nconfigs: raw_sat\n", "campaign.configs", "a flight's estimator"),
+    ("kind: firmware\nseeds: 1\nduration_s: 5\n", "campaign.duration_s", "whole mission"),
+])
+def test_a_firmware_campaign_flies_px4_sihs_own_vehicle(tmp_path, text, key, expected):
+    p = _write(tmp_path, text)
+    with pytest.raises(CampaignError) as exc:
+        load_campaign(p)
+    assert str(exc.value).startswith(f"{p}: key '{key}': ") and expected in str(exc.value)
+    assert load_campaign(_write(tmp_path, "kind: firmware\nseeds: 1-2\nconfigs: [kf_sat, kf_sta]\n")).n_runs == 4

@@ -19,9 +19,10 @@ import os
 import signal
 import subprocess
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from flightctl.io import clock
 
 __all__ = ["Px4Build", "find_px4", "missing_px4", "InstanceLock", "Px4Instance", "start_px4", "MAX_INSTANCES"]
 
@@ -167,13 +168,13 @@ def start_px4(build: Px4Build, workdir: Path | None = None, model: str = "sihsim
         raise
     fw = Px4Instance(n, proc, wd, f"udpin:127.0.0.1:{14540 + n}", log_path, lock)
     try:
-        t_end = time.monotonic() + ready_timeout_s
+        t_end = clock.monotonic() + ready_timeout_s
         while "Ready for takeoff" not in fw.log():
             if not fw.alive():
                 raise RuntimeError(f"PX4 instance {n} exited ({proc.returncode}):\n{fw.log()[-2000:]}")
-            if time.monotonic() > t_end:
+            if clock.monotonic() > t_end:
                 raise TimeoutError(f"PX4 instance {n}: not ready within {ready_timeout_s} s:\n{fw.log()[-2000:]}")
-            time.sleep(0.1)
+            clock.sleep(0.1)
     except BaseException:
         fw.stop()
         raise

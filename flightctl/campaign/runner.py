@@ -164,16 +164,16 @@ def _firmware_run(spec: dict, rcfg) -> dict:
     if build is None:
         raise RuntimeError(missing_px4())
     with tempfile.TemporaryDirectory(prefix="flightctl-campaign-px4-") as tmp:
-        t0 = time.monotonic()
+        t0 = clock.monotonic()
         fw = start_px4(build, Path(tmp) / "px4")
         try:
-            boot_s = time.monotonic() - t0
-            time.sleep(FIRMWARE_SETTLE_S)
+            boot_s = clock.monotonic() - t0
+            clock.sleep(FIRMWARE_SETTLE_S)
             lines: list[str] = []
-            t_fly = time.time()
+            t_fly = clock.wall_us() * 1e-6
             with api.connect(api.Params(rcfg, _overrides(spec)), fw.url) as vehicle:
                 summary = vehicle.fly(spec["profile"], log=lines.append)
-            t_end = time.time()
+            t_end = clock.wall_us() * 1e-6
         finally:
             fw.stop()
     d = api.summary_dict(summary)

@@ -18,11 +18,15 @@ The session (about 50-75 s of wall time):
    and a few sensor facts (magnetometer units, EXTENDED_SYS_STATE fields);
 6. parameters: count, and each listed parameter's type and value; a PARAM_SET of a parameter's own value
    with the wrong type (answered or not); a TIMESYNC request (answered, clock units);
-7. every mode while disarmed: ACK, and what the heartbeat then shows;
+7. every mode while disarmed: ACK, and what the heartbeat then shows (after every mode change, the first
+   heartbeat that shows the autopilot's state after it: :meth:`Probe.heartbeat_after_switch`);
 8. arming, take-off: ACK, time to lift-off, landed states, altitude reached;
 9. in the air: the external-control mode, body-rate and attitude setpoints by type_mask (accepted or
    ignored, from the vehicle's response; the rate step's rise time), then the setpoint stream stops (the
-   mode 1.6 s later: the autopilot's loss action), and a change to the autopilot's own hold mode;
+   mode 1.6 s later: the autopilot's loss action), and a change to the autopilot's own hold mode. The
+   setpoint stream (50 Hz) is sent between any two messages received, so a backlog on the link does not
+   hold it up; whether it kept up (no gap of :data:`STARVED_S`) is itself a fact, ``probe.setpoint_stream``,
+   so that a probe starved of CPU shows as that, not as the autopilot leaving its external-control mode;
 10. landing: ACK, landed states, time from 1 m above the pad to ON_GROUND, time to disarm, the disarm's
     text, the mode afterwards;
 11. status texts: whether the onboard-controller link got any, then, once a ground station's heartbeat
@@ -86,6 +90,12 @@ ARDU_PARAMS = (
     "MOT_SPOOL_TIME", "MOT_THST_EXPO", "MOT_THST_HOVER", "PILOT_TKOFF_ALT", "RTL_ALT", "SIM_RATE_TAU",
     "SYSID_THISMAV", "WPNAV_SPEED_DN", "WPNAV_SPEED_UP",
 )
+
+#: after a mode change's ACK, a heartbeat still showing the old mode this soon on the vehicle's clock [s] may
+#: predate the change (see :meth:`Probe.heartbeat_after_switch`)
+SWITCH_SETTLE_S = 0.5
+#: a gap in the probe's own setpoint stream this long [s] is starvation (PX4 leaves OFFBOARD after COM_OF_LOSS_T 1 s)
+STARVED_S = 0.5
 
 #: messages an autopilot sends on events, not as a stream (left out of the default_stream facts)
 EVENT_MESSAGES = frozenset({"PARAM_VALUE", "STATUSTEXT", "COMMAND_ACK", "COMMAND_LONG", "MESSAGE_INTERVAL",
@@ -217,6 +227,7 @@ class Probe:
         self.recording = False
         self.hb = None                        # newest autopilot HEARTBEAT
         self.hb_t = 0.0
+        self.hb_vt = None                     # the vehicle's clock when the newest HEARTBEAT came [s]
         self.hb_count = 0
         self.landed = None                    # newest EXTENDED_SYS_STATE.landed_state
         self.landed_log: list = []            # (t, landed_state)
@@ -236,6 +247,9 @@ class Probe:
         self.disarm_vt = None                 # vehicle time of the newest armed -> disarmed heartbeat [s]
         self.lift_run = 0
         self.z_log: list = []                 # (vehicle time [s], NED z [m])
+        self.stale_heartbeats = 0             # heartbeats skipped by heartbeat_after_switch
+        self.sp_gap_max = 0.0                 # the setpoint stream's longest gap [s], while it runs
+        self.sp_last = None
 
     # ---- link ------------------------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -281,12 +295,7 @@ class Probe:
         deadline = time.monotonic() + duration_s
         while True:
             now = time.monotonic()
-            if now >= self.hb_next:
-                self._send_heartbeat()
-                self.hb_next = now + 1.0
-            if self.setpoint is not None and now >= self.sp_next:
-                self._send_setpoint(now)
-                self.sp_next = now + 0.02
+            self._send_due(now)
             if until is not None and until():
                 return True
             if now >= deadline:
@@ -297,8 +306,21 @@ class Probe:
             except (OSError, ConnectionError) as e:
                 raise ProbeError(f"link lost: {e}") from None
             while msg is not None:
-                self._handle(msg, time.monotonic())
+                now = time.monotonic()
+                self._handle(msg, now)
+                self._send_due(now)         # a backlog of messages does not hold up the setpoint stream
                 msg = self.m.recv_match(blocking=False)
+
+    def _send_due(self, now: float) -> None:
+        """The heartbeat (1 Hz) and the setpoint stream (50 Hz), when due."""
+        if now >= self.hb_next:
+            self._send_heartbeat()
+            self.hb_next = now + 1.0
+        if self.setpoint is not None and now >= self.sp_next:
+            if self.sp_last is not None:
+                self.sp_gap_max = max(self.sp_gap_max, now - self.sp_last)
+            self._send_setpoint(now)
+            self.sp_last, self.sp_next = now, now + 0.02
 
     def _handle(self, msg, now: float) -> None:
         t = msg.get_type()
@@ -319,7 +341,7 @@ class Probe:
         self.other[t] = (now, msg)
         if t == "HEARTBEAT":
             was_armed = self.hb is not None and self.armed()
-            self.hb, self.hb_t = msg, now
+            self.hb, self.hb_t, self.hb_vt = msg, now, self.vt
             self.hb_count += 1
             if was_armed and not self.armed():
                 self.disarm_vt = self.vt
@@ -402,6 +424,26 @@ class Probe:
         self.pump(timeout_s, until=lambda: self.hb_t > t0)
         return self.hb if self.hb_t > t0 else None
 
+    def heartbeat_after_switch(self, before: str, timeout_s: float = 2.5):
+        """The first heartbeat that shows the autopilot's state after a mode change it acknowledged, or None.
+
+        A heartbeat that still shows ``before`` (the mode before the change) and left the vehicle less than
+        :data:`SWITCH_SETTLE_S` of its own clock after the ACK is skipped: the autopilot may send it before it
+        publishes its new state (PX4 acknowledges DO_SET_MODE from commander and publishes the new mode after;
+        on a loaded machine a heartbeat went out between the two). A mode that really did not change shows in
+        the next heartbeat, on the vehicle's clock past the settling time."""
+        vt_ack = self.vt
+        deadline = time.monotonic() + timeout_s
+        while True:
+            hb = self.next_heartbeat(max(0.0, deadline - time.monotonic()))
+            if hb is None:
+                return None
+            if self.mode_name(hb) != before or vt_ack is None or self.hb_vt is None \
+                    or self.hb_vt >= vt_ack + SWITCH_SETTLE_S:
+                return hb
+            self.stale_heartbeats += 1
+            self.log(f"heartbeat {self.hb_vt - vt_ack:.3f} s after the ACK still shows {before}: the next one")
+
     def armed(self) -> bool:
         return bool(self.hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
@@ -445,7 +487,8 @@ class Probe:
         self.step_statustext()
         for name, mid in LAST_REQUESTS:
             self.request_message(name, mid)
-        self.log(f"probe took {time.monotonic() - t_start:.1f} s")
+        self.log(f"probe took {time.monotonic() - t_start:.1f} s; {self.stale_heartbeats} heartbeat(s) skipped "
+                 "as older than a mode change")
         return dict(sorted(self.facts.items()))
 
     def step_heartbeat_and_defaults(self) -> None:
@@ -629,9 +672,10 @@ class Probe:
     def step_modes_disarmed(self) -> None:
         modes = PX4_MODES if self.ap == "px4" else ARDU_MODES
         for name in modes:
+            before = self.mode_name()
             r = self.set_mode(name)
             self.put(f"mode.{name}.disarmed", result_name(r))
-            hb = self.next_heartbeat(1.5) if r == mavlink.MAV_RESULT_ACCEPTED else None
+            hb = self.heartbeat_after_switch(before) if r == mavlink.MAV_RESULT_ACCEPTED else None
             if hb is not None:
                 self.put(f"mode.{name}.disarmed.heartbeat_mode", self.mode_name(hb))
                 self.put(f"mode.{name}.disarmed.system_status",
@@ -669,13 +713,14 @@ class Probe:
         self.put("arming.ack", result_name(r))
         if r != mavlink.MAV_RESULT_ACCEPTED:
             return False
+        before = self.mode_name()
         if self.ap == "px4":
             r = self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
                              float("nan"))
         else:
             r = self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.5)
         self.put("takeoff.ack", result_name(r))
-        hb = self.next_heartbeat(1.5)
+        hb = self.heartbeat_after_switch(before)
         if hb is not None:
             self.put("takeoff.armed.heartbeat_mode", self.mode_name(hb))
             self.put("takeoff.armed.base_mode", hb.base_mode)
@@ -715,9 +760,10 @@ class Probe:
         self.setpoint = sp
         ext = "OFFBOARD" if self.ap == "px4" else "GUIDED_NOGPS"
         self.pump(1.5)                      # stream first (PX4 wants a live stream before OFFBOARD)
+        before = self.mode_name()
         r = self.set_mode(ext)
         self.put(f"mode.{ext}.armed_in_air", result_name(r))
-        hb = self.next_heartbeat(1.5)
+        hb = self.heartbeat_after_switch(before)
         if hb is not None:
             self.put(f"mode.{ext}.armed_in_air.heartbeat_mode", self.mode_name(hb))
             self.put(f"mode.{ext}.armed_in_air.base_mode", hb.base_mode)
@@ -762,6 +808,10 @@ class Probe:
         # COM_OBL_RC_ACT; ArduCopter: GUID_TIMEOUT 3 s, then level in the same mode)
         self.setpoint = None
         t_loss = time.monotonic()
+        # the stream kept up (a probe starved of CPU for STARVED_S would let PX4 time out of OFFBOARD, and the
+        # facts after it would be the probe's, not the autopilot's): said as a fact, so that it shows in the diff
+        self.log(f"setpoint stream: longest gap {self.sp_gap_max:.3f} s")
+        self.put("probe.setpoint_stream", "steady" if self.sp_gap_max < STARVED_S else "starved")
         self.pump(1.6)
         hb = self.next_heartbeat(1.5)
         if hb is not None:
@@ -782,10 +832,11 @@ class Probe:
         vt0 = self.vt
         height = self.lift_z0 - self.z() if self.lift_z0 is not None and self.pos is not None else None
         self.disarm_vt = None
+        before = self.mode_name()
         r = self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, float("nan"), float("nan"), float("nan"),
                          float("nan") if self.ap == "px4" else 0)
         self.put("land.ack", result_name(r))
-        hb = self.next_heartbeat(1.5)
+        hb = self.heartbeat_after_switch(before)
         if hb is not None:
             self.put("land.heartbeat_mode", self.mode_name(hb))
         on_ground = self.pump(25.0, until=lambda: self.landed == mavlink.MAV_LANDED_STATE_ON_GROUND)

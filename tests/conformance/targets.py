@@ -97,3 +97,46 @@ def wait_ready(fw: harness.FirmwareProcess, started_at: float) -> None:
         from tests.firmware.arducopter import wait_armable
 
         wait_armable(fw.extra["serial1_url"])
+
+
+class BackgroundProbe:
+    """The probe (``python -m tests.conformance.probe``) run in a subprocess against ``url``, so that the
+    imitation is probed while the firmware is: the two sessions are independent, and each takes about a
+    minute of real time. :meth:`result` waits for its facts; :meth:`stop` ends it if it still runs."""
+
+    def __init__(self, url: str, personality: str, json_path, log_path) -> None:
+        self.json_path, self.log_path = json_path, log_path
+        env = dict(os.environ, PYTHONPATH=str(harness.REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self._log = open(log_path, "wb")
+        self.proc = subprocess.Popen([sys.executable, "-m", "tests.conformance.probe", "--connect", url,
+                                      "--autopilot", personality, "--json", str(json_path), "-v"],
+                                     cwd=harness.REPO, env=env, stdin=subprocess.DEVNULL, stdout=self._log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+
+    def result(self, timeout_s: float = 300.0) -> dict:
+        """The facts (RuntimeError with the probe's last output when it failed or timed out)."""
+        import json
+
+        try:
+            rc = self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.stop()
+            rc = None
+        if rc != 0:
+            tail = open(self.log_path, errors="replace").read()[-3000:]
+            raise RuntimeError(f"the probe of {self.json_path.stem} ended with {rc}:\n{tail}")
+        return json.loads(open(self.json_path).read())
+
+    def stop(self) -> None:
+        try:
+            if self.proc.poll() is None:
+                os.killpg(self.proc.pid, 15)
+                try:
+                    self.proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    os.killpg(self.proc.pid, 9)
+                    self.proc.wait(5)
+        except ProcessLookupError:
+            pass
+        finally:
+            self._log.close()

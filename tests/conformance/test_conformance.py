@@ -6,8 +6,9 @@ values changed, and on a listed difference that is gone (a stale entry: delete i
 build the firmware comparison skips with the harness's reason; the probe of the imitation still runs
 (a probe that breaks on the imitation fails here).
 
-Per personality: the firmware is started first (ArduCopter needs about 40 s before it can arm), the
-imitation is probed meanwhile, then the firmware. Each probe takes about a minute of real time.
+Per personality: the firmware is started first (PX4 SIH afresh; ArduCopter is the session's shared instance,
+tests/firmware/shared.py, which needs about 40 s before it can arm the first time), and the imitation is probed
+in a subprocess while the firmware boots and is probed. Each probe takes about a minute of real time.
 """
 
 from __future__ import annotations
@@ -85,23 +86,35 @@ def test_accepted_file_is_well_formed_and_sorted(personality):
 
 # ---- the probes --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module", params=PERSONALITIES)
-def probed(request, tmp_path_factory):
+def probed(request, tmp_path_factory, arducopter_pool):
     """(personality, imitation facts, firmware facts or None with the skip reason). The firmware is
-    started before the imitation's probe, so that ArduCopter boots while the imitation is probed."""
+    started before the imitation's probe, so that it boots while the imitation is probed: PX4 SIH afresh
+    (about 5 s), ArduCopter as the session's shared instance (tests/firmware/shared.py: about 40 s to boot;
+    lent disarmed on the pad, in its boot mode, with its boot parameters and SERIAL0's boot streams)."""
     personality = request.param
     tmp = tmp_path_factory.mktemp(f"conformance-{personality}")
-    build = targets.find_build(personality)
+    shared = arducopter_pool if personality == "ardupilot" else None
+    build = targets.find_build(personality) if personality == "px4" else None
     fw = None
     try:
-        if build is not None:
+        if shared is not None:
+            shared.start()
+        elif build is not None:
             fw = targets.start_firmware(personality, build, tmp / "firmware")
             started = time.monotonic()
         with targets.imitation(personality, tmp / "sitl.log") as sim:
-            imitation_facts = probe(sim.url, personality)
-        firmware_facts, reason = None, harness_reason(personality)
-        if fw is not None:
-            targets.wait_ready(fw, started)
-            firmware_facts = probe(fw.url, personality)
+            # the imitation's probe runs in its own process meanwhile (the two sessions are independent)
+            background = targets.BackgroundProbe(sim.url, personality, tmp / "imitation.json", tmp / "imitation.log")
+            try:
+                firmware_facts, reason = None, harness_reason(personality)
+                if shared is not None:
+                    firmware_facts = probe(shared.lease().url, personality)
+                elif fw is not None:
+                    targets.wait_ready(fw, started)
+                    firmware_facts = probe(fw.url, personality)
+                imitation_facts = background.result()
+            finally:
+                background.stop()
         yield personality, imitation_facts, firmware_facts, reason
     finally:
         if fw is not None:

@@ -16,7 +16,7 @@ reason :func:`missing_reason` gives.
 Instances: each started instance takes an instance number that no other process on this machine holds
 (an ``flock`` on ``/tmp/flightctl-fw-<kind>-<n>.lock``), so several test runs side by side never share
 ports. PX4 instance n sends its offboard link to UDP 14540+n; ArduCopter instance n serves MAVLink on
-TCP 5760+10·n (serial0) and 5762+10·n (serial1).
+TCP 5760+10·n (serial0), 5762+10·n (serial1, unless it is given a UART) and 5763+10·n (serial2).
 """
 
 from __future__ import annotations
@@ -248,7 +248,8 @@ def start_arducopter(build: ArduCopterBuild, workdir: Path | None = None, frame:
     log_path = wd / "console.log"
     proc = _spawn(cmd, wd, dict(os.environ), log_path)
     fw = FirmwareProcess("arducopter", n, proc, wd, f"tcp:127.0.0.1:{5760 + 10 * n}", log_path, _lock=lock,
-                         extra={"serial1_url": f"tcp:127.0.0.1:{5762 + 10 * n}"})
+                         extra={"serial1_url": f"tcp:127.0.0.1:{5762 + 10 * n}",
+                                "serial2_url": f"tcp:127.0.0.1:{5763 + 10 * n}"})
     try:
         _wait_for_text(fw, "bind port", 20.0)  # 'bind port 5760 for SERIAL0': the TCP server is up
     except BaseException:

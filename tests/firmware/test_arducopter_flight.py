@@ -3,8 +3,9 @@ there is none): the paper profile with rate and with attitude setpoints, meeting
 firmware's TCP link and over a serial line (a socat pty pair on ArduCopter's SERIAL1), and the refusal of
 actuator setpoints before arming.
 
-One ArduCopter instance serves the whole module (it boots in about 40 s): each flight lands and disarms, and
-the next flightctl run starts from a disarmed vehicle on the pad, as a real companion would. One flight per
+The session's one ArduCopter instance (it boots in about 40 s) serves these tests, as it serves the conformance
+probe and identify: the ``arducopter`` fixture (tests/firmware/shared.py) hands it over disarmed on the pad, in
+its boot mode, with its boot parameters and a fresh link, as a real companion would find it. One flight per
 output mode here (the CI budget); ``python -m tests.firmware.arducopter --flights 5`` flies the five-flight
 series of docs/real-drone.md.
 """
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -21,50 +21,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.firmware import harness
-from tests.firmware.arducopter import REPO, autopilot_figures, figure_failures, fly, target_failures, wait_armable
+from tests.firmware.arducopter import REPO, autopilot_figures, figure_failures, fly, target_failures
 
 #: the output modes flown against the targets here; every other mode of flightctl is refused on ArduCopter
 FLOWN_OUTPUTS = ("rates", "attitude")
-
-
-@pytest.fixture(scope="module")
-def serial_pair(tmp_path_factory):
-    """A socat pty pair: ArduCopter's SERIAL1 on one end, flightctl on the other (like a companion on a UART)."""
-    if shutil.which("socat") is None:
-        pytest.skip("socat is not installed (apt-get install socat)")
-    d = tmp_path_factory.mktemp("pty")
-    a, b = d / "fc", d / "companion"
-    proc = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 10
-        while not (a.exists() and b.exists()):
-            if time.monotonic() > deadline or proc.poll() is not None:
-                pytest.fail("socat did not make its pty pair")
-            time.sleep(0.05)
-        yield a, b
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
-@pytest.fixture(scope="module")
-def arducopter(arducopter_build, serial_pair, tmp_path_factory):
-    """One ArduCopter instance for the module, armable; SERIAL1 on the pty pair; stopped at the end."""
-    fc_end, _ = serial_pair
-    fw = harness.start_arducopter(arducopter_build, tmp_path_factory.mktemp("arducopter"),
-                                  extra_args=("--serial1", f"uart:{fc_end}:921600"))
-    try:
-        wait_armable(fw.url)
-        yield fw
-    finally:
-        fw.stop()
-        assert not fw.alive()
 
 
 def _flight(fw, output, tmp_path, url=None):
@@ -128,9 +88,11 @@ def test_actuator_output_is_refused_before_arming(arducopter, tmp_path):
     assert 400 not in sent and "SET_ACTUATOR_CONTROL_TARGET" not in sent, sent
 
 
-def test_rates_flight_over_a_serial_line(arducopter, serial_pair, tmp_path):
+def test_rates_flight_over_a_serial_line(arducopter, arducopter_pty, tmp_path):
     """The companion on a UART: ArduCopter's SERIAL1 at 921600 baud through a pty pair."""
-    _, companion_end = serial_pair
+    if arducopter_pty is None:
+        pytest.skip("socat is not installed (apt-get install socat)")
+    _, companion_end = arducopter_pty
     rc, s, text = _flight(arducopter, "rates", tmp_path, url=f"{companion_end},921600")
     _assert_targets(s, text, tmp_path / "rec")
     assert rc == 0 and s["link"]["rx_messages"] > 1000

@@ -5,50 +5,12 @@ whose measurements are physically plausible for that autopilot."""
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
 from flightctl.cli import main
 from flightctl.config import load_config
 from tests.firmware import harness
-
-#: ArduCopter is armable about 40 s after start (EKF3 using GPS); the wait below gives it up to this
-ARDUCOPTER_READY_TIMEOUT_S = 120.0
-MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
-
-
-def _wait_armable(fw, timeout_s: float) -> float:
-    """Wait on ArduCopter's second serial port until SYS_STATUS reports its pre-arm checks healthy and it
-    sends a local position (its EKF origin is set: pre-arm can pass a little before); return the seconds
-    waited (fails the test on the timeout or if the process exits)."""
-    from pymavlink import mavutil
-
-    started = time.monotonic()
-    conn = mavutil.mavlink_connection(fw.extra["serial1_url"], source_system=254, source_component=190,
-                                      autoreconnect=False)
-    try:
-        assert conn.wait_heartbeat(timeout=30) is not None, "no heartbeat on ArduCopter's serial1"
-        for msg_id in (1, 32):          # SYS_STATUS, LOCAL_POSITION_NED at 2 Hz
-            conn.mav.command_long_send(conn.target_system, conn.target_component, 511, 0, msg_id, 500_000,
-                                       0, 0, 0, 0, 0)
-        armable = positioned = False
-        while time.monotonic() - started < timeout_s:
-            assert fw.alive(), fw.log()[-2000:]
-            m = conn.recv_match(type=["SYS_STATUS", "LOCAL_POSITION_NED"], blocking=True, timeout=1.0)
-            if m is None:
-                continue
-            bit = MAV_SYS_STATUS_PREARM_CHECK
-            if m.get_type() == "LOCAL_POSITION_NED":
-                positioned = True
-            elif (m.onboard_control_sensors_present & m.onboard_control_sensors_enabled & bit
-                    and m.onboard_control_sensors_health & bit):
-                armable = True
-            if armable and positioned:
-                return time.monotonic() - started
-    finally:
-        conn.close()
-    pytest.fail(f"ArduCopter not armable (pre-arm checks) within {timeout_s:.0f} s")
 
 
 def _identify(tmp_path, url):
@@ -96,8 +58,8 @@ def test_identify_px4_sih(px4_build, tmp_path):
     _check(rc, s, out, "PX4", (0.35, 0.65), (0.02, 0.25))
 
 
-def test_identify_arducopter(arducopter_build, tmp_path):
-    with harness.start_arducopter(arducopter_build, tmp_path / "ac") as fw:
-        _wait_armable(fw, ARDUCOPTER_READY_TIMEOUT_S)
-        rc, s, out = _identify(tmp_path, fw.url)
+def test_identify_arducopter(arducopter, tmp_path):
+    """On the session's ArduCopter (tests/firmware/shared.py: handed over disarmed on the pad, armable, with its
+    boot parameters)."""
+    rc, s, out = _identify(tmp_path, arducopter.url)
     _check(rc, s, out, "ArduPilot", (0.25, 0.55), (0.01, 0.25))

@@ -94,6 +94,8 @@ ARDU_PARAMS = (
 #: after a mode change's ACK, a heartbeat still showing the old mode this soon on the vehicle's clock [s] may
 #: predate the change (see :meth:`Probe.heartbeat_after_switch`)
 SWITCH_SETTLE_S = 0.5
+#: how long an accepted REQUEST_MESSAGE waits for its message [s]
+ANSWER_WAIT_S = 3.0
 #: a gap in the probe's own setpoint stream this long [s] is starvation (PX4 leaves OFFBOARD after COM_OF_LOSS_T 1 s)
 STARVED_S = 0.5
 
@@ -573,7 +575,9 @@ class Probe:
         self.other.pop(name, None)
         r = self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mid)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.ack", result_name(r))
-        self.pump(0.5, until=lambda: name in self.other)
+        # an accepted request gets up to ANSWER_WAIT_S for its answer (a loaded ArduCopter took over 0.5 s for
+        # AVAILABLE_MODES), a refused one 0.5 s; both end as soon as the message comes
+        self.pump(ANSWER_WAIT_S if r == mavlink.MAV_RESULT_ACCEPTED else 0.5, until=lambda: name in self.other)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.answered", name in self.other)
 
     def restore_mode(self) -> None:

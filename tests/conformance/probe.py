@@ -55,8 +55,12 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import all as mavlink  # noqa: E402
 
-mavlink = mavutil.mavlink
+#: the dialect the probe decodes with, whatever dialect another user of pymavlink in the same process chose
+#: (mavutil's dialect is process-wide: a connection opened with dialect="common" switches it, and "common"
+#: does not know AVAILABLE_MODES, so the probe then missed ArduCopter's answer)
+DIALECT = "all"
 
 #: the probe's own identity: an onboard controller, as a companion computer is
 SOURCE_SYSTEM, SOURCE_COMPONENT = 245, 191
@@ -94,8 +98,6 @@ ARDU_PARAMS = (
 #: after a mode change's ACK, a heartbeat still showing the old mode this soon on the vehicle's clock [s] may
 #: predate the change (see :meth:`Probe.heartbeat_after_switch`)
 SWITCH_SETTLE_S = 0.5
-#: how long an accepted REQUEST_MESSAGE waits for its message [s]
-ANSWER_WAIT_S = 3.0
 #: a gap in the probe's own setpoint stream this long [s] is starvation (PX4 leaves OFFBOARD after COM_OF_LOSS_T 1 s)
 STARVED_S = 0.5
 
@@ -262,7 +264,7 @@ class Probe:
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                self.m = mavutil.mavlink_connection(self.url, source_system=SOURCE_SYSTEM,
+                self.m = mavutil.mavlink_connection(self.url, dialect=DIALECT, source_system=SOURCE_SYSTEM,
                                                     source_component=SOURCE_COMPONENT, autoreconnect=False)
                 break
             except OSError as e:
@@ -575,9 +577,7 @@ class Probe:
         self.other.pop(name, None)
         r = self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mid)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.ack", result_name(r))
-        # an accepted request gets up to ANSWER_WAIT_S for its answer (a loaded ArduCopter took over 0.5 s for
-        # AVAILABLE_MODES), a refused one 0.5 s; both end as soon as the message comes
-        self.pump(ANSWER_WAIT_S if r == mavlink.MAV_RESULT_ACCEPTED else 0.5, until=lambda: name in self.other)
+        self.pump(0.5, until=lambda: name in self.other)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.answered", name in self.other)
 
     def restore_mode(self) -> None:

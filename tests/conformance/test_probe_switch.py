@@ -89,3 +89,43 @@ def test_the_old_mode_after_the_settling_time_is_the_answer():
     p = _probe(msgs)
     hb = p.heartbeat_after_switch("AUTO.LOITER")
     assert hb is not None and p.mode_name(hb) == "AUTO.LOITER"
+
+
+def test_the_probe_decodes_available_modes_whatever_dialect_the_process_chose():
+    """mavutil's dialect is process-wide: after another test opened a connection with dialect="common" (which
+    does not know AVAILABLE_MODES), the probe in the same pytest process missed ArduCopter's answer."""
+    import socket
+    import threading
+
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import all as mav_all
+
+    from tests.conformance.targets import free_port
+
+    port = free_port()
+    previous = mavutil.mavlink.__name__.rsplit(".", 1)[-1]
+    mavutil.set_dialect("common")
+    stop = threading.Event()
+
+    def autopilot():
+        enc = mav_all.MAVLink(None, srcSystem=1, srcComponent=1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _ in range(100):
+                if stop.is_set():
+                    return
+                for msg in (mav_all.MAVLink_heartbeat_message(2, 3, 81, 0, 3, 3),
+                            mav_all.MAVLink_available_modes_message(1, 1, 0, 0, 0, b"STABILIZE")):
+                    s.sendto(msg.pack(enc), ("127.0.0.1", port))
+                stop.wait(0.05)
+
+    th = threading.Thread(target=autopilot, daemon=True)
+    p = P.Probe(f"udpin:127.0.0.1:{port}", "ardupilot")
+    try:
+        th.start()
+        p.connect(3.0)
+        assert p.pump(2.0, until=lambda: "AVAILABLE_MODES" in p.other)
+    finally:
+        stop.set()
+        th.join(5)
+        p.close()
+        mavutil.set_dialect(previous)

@@ -14,7 +14,29 @@ try:
 
     def jit(fn):
         """``fn`` compiled by numba (cache=True, nogil=True)."""
-        return _njit(cache=True, nogil=True)(fn)
+        disp = _njit(cache=True, nogil=True)(fn)
+        _drop_unreadable_index(disp)
+        return disp
+
+    def _drop_unreadable_index(disp) -> None:
+        """Delete ``disp``'s on-disk cache index if it cannot be read, so the kernel recompiles.
+
+        numba checks an index's source stamp only after unpickling it, and an index written by older code
+        can name a module that has since been renamed or removed: numba then raises ModuleNotFoundError at
+        the first call instead of recompiling (seen after a ``git pull`` that renamed a kernel module; an
+        upgrade in place leaves the old ``__pycache__`` behind too)."""
+        import os
+
+        cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+        if cache_file is None or not hasattr(cache_file, "_load_index"):
+            return
+        try:
+            cache_file._load_index()
+        except Exception:          # noqa: BLE001  (any unreadable index: numba would raise the same)
+            try:
+                os.remove(cache_file._index_path)
+            except OSError:
+                pass
 
     from numba.core import config as _config
 

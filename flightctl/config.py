@@ -249,7 +249,7 @@ class EstimatorConfig:
     translational: TranslationalFilterConfig = _f(None, "translational filters")
     attitude: AttitudeFilterConfig = _f(None, "attitude filters")
     gate_sigma: float = _f("-", "innovation gate: reject when NIS > gate_sigma^2 per dof", 0, lo_open=True)
-    sensor_ekf: SensorEkfConfig = _f(None, "raw-sensor estimator (estimator 'raw')")
+    sensor_ekf: SensorEkfConfig = _f(None, "raw-sensor estimator (estimator 'sensor_ekf')")
 
 
 # ----------------------------------------------------------------------------------------------- sensors

@@ -24,8 +24,8 @@ from pathlib import Path
 from tests.firmware import harness
 import numpy as np
 
-from tests.firmware.px4_truth import (MOCAP_PX4_PARAMS, MocapTruthRecorder, TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander,
-                                     truth_metrics)
+from tests.firmware.px4_truth import (MOCAP_PX4_PARAMS, MocapTruthRecorder, TruthRecorder, attitude_response,
+                                     best_hold, estimate_error, hover_wander, truth_metrics)
 from tests.firmware.test_px4_sih import VEHICLE
 
 
@@ -42,9 +42,12 @@ def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth
         fw = harness.start_px4(build, out_dir / "px4")
     finally:
         for k, v in saved.items():
-            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
-    rec = (MocapTruthRecorder if mocap else TruthRecorder)(fw.instance) if truth or mocap else contextlib.nullcontext()
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     truth = truth or mocap
+    rec = (MocapTruthRecorder if mocap else TruthRecorder)(fw.instance) if truth else contextlib.nullcontext()
     load = os.getloadavg()[0]
     try:
         with rec:

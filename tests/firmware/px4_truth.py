@@ -342,7 +342,8 @@ def bound_main(dirs) -> int:
         st, ov = s.get("settle_5pct_s") or {}, s.get("overshoot_pct") or {}
         axes = ("north", "east", "alt")
         print(f"| {d} | " + " / ".join(f"{wb[a]['max_m']:.2f}" for a in axes) + " | "
-              + " / ".join(fmt(st.get(a)) for a in axes) + "; " + " / ".join(f"{ov.get(a, float('nan')):.1f}" for a in axes)
+              + " / ".join(fmt(st.get(a)) for a in axes) + "; "
+              + " / ".join(f"{ov.get(a, float('nan')):.1f}" for a in axes)
               + " | " + " / ".join(fmt(tm[a]["settle_5pct_s"]) for a in axes) + "; "
               + " / ".join(f"{tm[a]['overshoot_pct']:.1f}" for a in axes) + " |")
     print(f"\n{counts['n']} flights: north and east wander within 10 cm (both the estimate and the truth can be "

@@ -37,7 +37,8 @@ def test_wander_in_window_is_the_estimates_largest_move_against_the_truth_over_3
 
 def test_truth_metrics_judge_the_vehicle_not_the_estimate():
     # the vehicle stops 8 cm short: on the truth north never settles in the 5 % band, whatever the estimate says
-    truth, lpos, rows = _records(lambda t: 0.08 * min(t / 2.0, 1.0), lambda t: 0.92 * np.minimum(np.asarray(t) / 2.0, 1.0))
+    truth, lpos, rows = _records(lambda t: 0.08 * min(t / 2.0, 1.0),
+                                 lambda t: 0.92 * np.minimum(np.asarray(t) / 2.0, 1.0))
     m = truth_metrics(truth, lpos, rows)
     assert m["north"]["settle_5pct_s"] is None
     assert m["north"]["overshoot_pct"] == 0.0

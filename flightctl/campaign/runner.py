@@ -123,9 +123,16 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
 
         sc = Scenario(seed=spec["seed"], wind=None, noise_scale=spec["noise_scale"], mass_scale=spec["mass_scale"],
                       duration_s=spec["duration_s"], profile=spec["profile"])
-        (_, m, _), = iter_study(rcfg, [spec["config"]], sc)
+        (_, m, rec), = iter_study(rcfg, [spec["config"]], sc)
         for k in ("config", "seed", "wind", "noise_scale", "mass_scale"):   # in the spec columns
             m.pop(k, None)
+        if rcfg.sim.wind.kind == "gust":   # rejection apart from settling (flightctl.campaign.gust)
+            from flightctl.campaign.gust import gust_metrics
+
+            g = gust_metrics(rec.t_s, rec.pos_ned_m, rec.start_ned_m, rec.target_ned_m, m["window_s"],
+                             rcfg.sim.wind.gust_start_s, rcfg.sim.wind.gust_duration_s)
+            if g:
+                m["gust"] = g
         return flatten(m)
     if spec["kind"] == "flight":
         from flightctl import api

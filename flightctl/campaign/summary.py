@@ -114,6 +114,10 @@ TARGETS = (
     Target("completed", lambda r: bool(_v(r, "completed")), "completed"),
     Target("no_failsafe", lambda r: _v(r, "failsafe") is None and bool(_v(r, "completed")), "completed"),
     Target("failsafe_as_called", _failsafe_as_called, "completed"),
+    # a gust after settling (flightctl.campaign.gust): settled before it, and back in the band after it
+    Target("gust: settle_5pct<=3s before it", _le("gust.settle_5pct_before_s", 3.0), "gust.peak_dev_m.north"),
+    Target("gust: back in 5% band by window end", lambda r: all(_v(r, f"gust.recover_5pct_s.{a}") is not None
+                                                               for a in AXES), "gust.peak_dev_m.north"),
 )
 
 
@@ -130,7 +134,12 @@ METRICS = {
     "overshoot (worst axis)": (lambda r: worst_axis(r, "overshoot_pct"), 1.0, "%"),
     "steady RMS (worst axis)": (lambda r: worst_axis(r, "rms_ss_m") * 1000.0, 1.0, "mm"),
     "U1 TV rate": (lambda r: _v(r, "tv_rate.U1") if _v(r, "tv_rate.U1") is not None else math.inf, 1.0, "N/s"),
+    "gust: peak deviation (worst axis)": (lambda r: worst_axis(r, "gust.peak_dev_m") * 1000.0, 1.0, "mm"),
+    "gust: recovery after it (worst axis)": (lambda r: worst_axis(r, "gust.recover_5pct_s"), 1.0, "s"),
 }
+#: metrics reported only for scenarios that have them (a column their runs carry)
+_METRIC_NEEDS = {"gust: peak deviation (worst axis)": "gust.peak_dev_m.north",
+                 "gust: recovery after it (worst axis)": "gust.peak_dev_m.north"}
 
 _SCENARIO_COLS = ("spec.kind", "spec.config", "spec.wind", "spec.mass_scale", "spec.noise_scale", "spec.link",
                   "spec.duration_s", "spec.profile", "spec.set")
@@ -169,6 +178,8 @@ def summarise(df) -> dict:
             targets[t.name] = {"k": k, "n": n, "rate": k / n if n else None, "lo": lo, "hi": hi}
         pct = {}
         for name, (f, scale, unit) in METRICS.items():
+            if name in _METRIC_NEEDS and all(_v(r, _METRIC_NEEDS[name]) is None for r in rs):
+                continue
             vals = np.array([f(r) for r in ok], dtype=float) * scale
             entry = {"unit": unit}
             for p in PERCENTILES:
@@ -261,7 +272,7 @@ def plot_summary(df, summary: dict, out_dir: str | Path) -> list[Path]:
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
 
-    names = list(METRICS)
+    names = [n for n in METRICS if n not in _METRIC_NEEDS or any(n in summary[lb]["percentiles"] for lb in labels)]
     fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 4.5))
     for ax, name in zip(axes, names):
         f, scale, unit = METRICS[name]

@@ -137,15 +137,8 @@ def test_imitation_probe_runs_to_the_end(probed):
     assert imit["arming.ack"] == "ACCEPTED" and imit["land.landed_states"].endswith("ON_GROUND")
 
 
-def test_imitation_conforms_to_firmware(probed, request):
+def test_imitation_conforms_to_firmware(probed):
     personality, imit, fw, reason = probed
-    if personality == "px4":
-        request.applymarker(pytest.mark.xfail(
-            strict=False, reason="intermittent in the full suite only: failed in 1 of 2 full runs on 2026-12-24, "
-                                 "passed in every run on its own; the fact that differed: in the probe's in-air "
-                                 "OFFBOARD step real PX4 was in AUTO.LOITER (base_mode 157), i.e. it had left "
-                                 "OFFBOARD (issue 18 stays open on it). The accepted list is unchanged: a pass "
-                                 "shows as XPASS"))
     if fw is None:
         pytest.skip(reason)
     accepted = diff.load_accepted(diff.ACCEPTED_DIR / f"{personality}.yaml")

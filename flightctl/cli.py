@@ -53,6 +53,21 @@ class UsageError(Exception):
     """A bad option or path, found before any work starts: one line, exit code 2."""
 
 
+def _estimator_arg(*names: str):
+    """The argparse type of an ``--estimator`` option offering names: an old name of one of them
+    (flightctl.estimation.names) is taken, with one warning line on stderr."""
+    from flightctl.estimation.names import DEPRECATED, deprecation_message
+
+    def parse(value: str) -> str:
+        if DEPRECATED.get(value) in names:
+            print(f"flightctl: warning: --estimator {value}: {deprecation_message(value)}", file=sys.stderr)
+            return DEPRECATED[value]
+        if value not in names:
+            raise argparse.ArgumentTypeError(f"invalid choice: {value!r} (choose from {', '.join(names)})")
+        return value
+    return parse
+
+
 def _add_params_options(p: argparse.ArgumentParser) -> None:
     add_params_arguments(p)
 
@@ -142,9 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help=COMMANDS["replay"], description=COMMANDS["replay"],
                         epilog=f"{EXIT_CODES}. {PARAMS_HELP}")
     rp.add_argument("file", type=Path, help="the log (format detected from its content)")
-    rp.add_argument("--estimator", choices=("kf", "raw"), default=None,
-                    help="kf: the paper's Kalman filters on the autopilot's attitude and position; raw: an EKF on "
-                         "raw gyro/accelerometer/magnetometer plus barometer (default: the recording's, else kf)")
+    rp.add_argument("--estimator", type=_estimator_arg("kf", "sensor_ekf"), default=None, metavar="{kf,sensor_ekf}",
+                    help="kf: the paper's Kalman filters on the autopilot's attitude and position; sensor_ekf "
+                         "(formerly raw): an EKF on raw gyro/accelerometer/magnetometer plus barometer (default: the "
+                         "recording's, else kf)")
     rp.add_argument("--output", choices=("rates", "attitude", "actuator"), default=None,
                     help="setpoint mapping (default: the recording's, else rates)")
     rp.add_argument("--rate", type=float, default=None,
@@ -232,9 +248,10 @@ def build_fly_parser() -> argparse.ArgumentParser:
                    help="also forward MAVLink to a ground station while flying (repeatable; like MAVProxy's --out): "
                         "udpout:HOST:PORT (QGroundControl: udpout:127.0.0.1:14550) or udpin:HOST:PORT; what it sends "
                         "back is filtered (docs/real-drone.md)")
-    p.add_argument("--estimator", choices=("kf", "raw"), default="kf",
-                   help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); raw: "
-                        "an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus barometer")
+    p.add_argument("--estimator", type=_estimator_arg("kf", "sensor_ekf"), default="kf", metavar="{kf,sensor_ekf}",
+                   help="kf: the paper's Kalman filters on the autopilot's attitude and position (default); "
+                        "sensor_ekf (formerly raw): an EKF on raw gyro/accelerometer/magnetometer (HIGHRES_IMU) plus "
+                        "barometer")
     p.add_argument("--target-system", type=int, default=0, metavar="ID",
                    help="MAVLink system id of the autopilot to fly (default: the first autopilot heard; two heard "
                         "before arming stops the flight)")
@@ -269,7 +286,7 @@ def _read_signing_key(path: Path) -> bytes:
 # ------------------------------------------------------------------------------------------- study
 def _cmd_study(args) -> int:
     from flightctl.metrics import format_table
-    from flightctl.progress import Progress, compile_notice
+    from flightctl.io.progress import Progress, compile_notice
     from flightctl.simulate import Scenario
     from flightctl.study import (best_kf, chattering_ratio, check_configs, format_floor_table, iter_study,
                                  parse_seeds, seeds_report, write_json)
@@ -359,7 +376,7 @@ def _study_figures(records, out: Path, quiet: bool) -> int:
     """Write the study's figures with progress; on Ctrl-C keep the complete ones, remove the one being
     written, and say so (exit 130)."""
     from flightctl.plots import STUDY_FIGURES, plot_study
-    from flightctl.progress import Progress
+    from flightctl.io.progress import Progress
 
     done: list[Path] = []
     bar = Progress(len(STUDY_FIGURES), "figures", "figures", quiet=quiet)
@@ -437,7 +454,7 @@ REPLAY_PROGRESS_INTERVAL_S = 10.0
 
 def _cmd_replay(args) -> int:
     from flightctl.api import UsageError as ApiUsageError, check_profile, check_rate
-    from flightctl.progress import Poller, Progress, compile_notice
+    from flightctl.io.progress import Poller, Progress, compile_notice
     from flightctl.replay.compare import format_compare
     from flightctl.replay.run import ReplayError, ReplayOptions, compare_result, replay_file, result_dict
     from flightctl.study import write_json
@@ -570,7 +587,7 @@ def _cmd_fly(argv) -> int:
     from flightctl import api
     from flightctl.companion import summary_dict
     from flightctl.io.link import LinkError
-    from flightctl.progress import compile_notice
+    from flightctl.io.progress import compile_notice
     from flightctl.study import write_json
 
     args = build_fly_parser().parse_args(argv)
@@ -670,10 +687,10 @@ def flight_dir_name(now_utc) -> str:
 def new_flight_dir() -> Path:
     """A new directory path for this flight's records: flights/<UTC date-time> under $FLIGHTCTL_FLIGHTS_DIR
     (default: the working directory), with -2, -3, ... appended if that name is taken. Not created here."""
-    import datetime
+    from flightctl.io.clock import utc_now
 
     base = Path(os.environ.get(FLIGHTS_DIR_ENV) or ".") / "flights"
-    name = flight_dir_name(datetime.datetime.now(datetime.timezone.utc))
+    name = flight_dir_name(utc_now())
     path, k = base / name, 2
     while path.exists():
         path, k = base / f"{name}-{k}", k + 1

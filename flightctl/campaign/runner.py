@@ -3,7 +3,11 @@
 A run is a spec (:func:`flightctl.campaign.spec.expand`): kind ``study`` runs the study's closed loop
 (:func:`flightctl.study.iter_study`, the same function as ``flightctl study``); kind ``flight`` flies the
 companion against the bundled SITL in this process, lockstep, through :mod:`flightctl.api` (the same path as
-``flightctl --in-process``). Its row holds the spec (``spec.*`` columns), the key, the code version and every
+``flightctl --in-process``), or, with link faults (``spec["link"]``), on the paced SITL's virtual clock
+(``api.connect(sitl="virtual-time")``, :mod:`sitl.virtual_time`: a real-time flight that carries latency,
+jitter, loss and outages, seeded and deterministic); kind ``firmware`` flies the companion in real time against
+a fresh real PX4 SIH instance (:mod:`flightctl.campaign.firmware`), one at a time per worker, each on its own
+instance number (not deterministic: PX4 runs on the host's clock; the seed numbers the replicate). Its row holds the spec (``spec.*`` columns), the key, the code version and every
 metric, flattened (``settle_2pct_s.north``, ...). A run that raises is a row with its ``error``; the other runs
 of the batch go on.
 
@@ -16,8 +20,9 @@ import functools
 import hashlib
 import json
 import math
-import time
 from pathlib import Path
+
+from flightctl.io import clock
 
 __all__ = ["code_version", "params_digest", "run_one", "run_batch", "warm", "flatten", "metric_columns"]
 
@@ -71,14 +76,19 @@ def run_config(cfg, digest: str, overrides: tuple[str, ...]):
 
 
 def _overrides(spec: dict) -> tuple[str, ...]:
-    from flightctl.campaign.spec import wind_overrides
+    from flightctl.campaign.spec import link_overrides, wind_overrides
 
     out = wind_overrides(spec["wind"])
+    if spec["kind"] == "firmware":
+        from flightctl.simulate import CONFIGS
+
+        out.append(f"controller.switching={CONFIGS[spec['config']][1]}")
     if spec["kind"] == "flight":
         from flightctl.simulate import CONFIGS
 
         out.append(f"controller.switching={CONFIGS[spec['config']][1]}")
         out.append(f"sitl.faults.sensor_noise_scale={spec['noise_scale']!r}")
+        out += link_overrides(spec.get("link") or "none")
     return tuple(out) + tuple(spec.get("set") or ())
 
 
@@ -121,13 +131,58 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
         from flightctl import api
 
         params = api.Params(rcfg, _overrides(spec))
-        with api.connect(params, sitl="in-process", seed=spec["seed"]) as vehicle:
+        mode = "in-process" if (spec.get("link") or "none") == "none" else "virtual-time"
+        with api.connect(params, sitl=mode, seed=spec["seed"]) as vehicle:
             summary = vehicle.fly(spec["profile"], log=lambda line: None)
+            # what the link's faults did (datagrams lost each way, in the outage): the fault shows in the row
+            faults = vehicle.link.fault_counts() if mode == "virtual-time" else {}
         d = api.summary_dict(summary)
         for k in ("config", "seed"):
             d.pop(k, None)
+        if faults:
+            d["link_faults"] = faults
         return flatten(d)
+    if spec["kind"] == "firmware":
+        return _firmware_run(spec, rcfg)
     raise ValueError(f"unknown run kind {spec['kind']!r}")
+
+
+#: after PX4 SIH says 'Ready for takeoff', EKF2's height still settles for about 10 s (on the pad its z moves
+#: 0.1-0.2 m): a flight waits this long before it starts [s]
+FIRMWARE_SETTLE_S = 8.0
+
+
+def _firmware_run(spec: dict, rcfg) -> dict:
+    """One real-time flight against a fresh PX4 SIH instance (started, flown, stopped); the instance number
+    and PX4's boot time in the row."""
+    import tempfile
+
+    from flightctl import api
+    from flightctl.campaign.firmware import find_px4, missing_px4, start_px4
+
+    build = find_px4()
+    if build is None:
+        raise RuntimeError(missing_px4())
+    with tempfile.TemporaryDirectory(prefix="flightctl-campaign-px4-") as tmp:
+        t0 = clock.monotonic()
+        fw = start_px4(build, Path(tmp) / "px4")
+        try:
+            boot_s = clock.monotonic() - t0
+            clock.sleep(FIRMWARE_SETTLE_S)
+            lines: list[str] = []
+            t_fly = clock.wall_us() * 1e-6
+            with api.connect(api.Params(rcfg, _overrides(spec)), fw.url) as vehicle:
+                summary = vehicle.fly(spec["profile"], log=lines.append)
+            t_end = clock.wall_us() * 1e-6
+        finally:
+            fw.stop()
+    d = api.summary_dict(summary)
+    for k in ("config", "seed"):
+        d.pop(k, None)
+    # a real-time flight is not replayable from its spec: keep what the companion said, to tell why it failed
+    d["firmware"] = {"instance": fw.instance, "boot_s": boot_s, "log": "\n".join(lines[-40:]),
+                     "flight_unix_s": [t_fly, t_end]}
+    return flatten(d)
 
 
 def warm(cfg) -> str:
@@ -137,10 +192,10 @@ def warm(cfg) -> str:
         from flightctl.simulate import Scenario
         from flightctl.study import iter_study
 
-        t0 = time.perf_counter()
+        t0 = clock.perf_counter()
         for _ in iter_study(cfg, ["kf_sat", "kf_sta", "raw_sign"], Scenario(seed=0, duration_s=0.05)):
             pass
-        _WARM["s"] = time.perf_counter() - t0
+        _WARM["s"] = clock.perf_counter() - t0
     return code_version()
 
 
@@ -150,14 +205,14 @@ def run_batch(items: list[tuple[str, dict]], cfg, digest: str, code: str) -> lis
     warm(cfg)
     rows = []
     for key, spec in items:
-        t0 = time.perf_counter()
+        t0 = clock.perf_counter()
         row = {f"spec.{k}": (json.dumps(v) if k == "set" else v) for k, v in spec.items()}
         row.update(key=key, code_version=code, error=None)
         try:
             row.update(run_one(spec, cfg, digest))
         except Exception as exc:   # one failed run is a row with its error; the others of the batch go on
             row["error"] = f"{type(exc).__name__}: {exc}"
-        row["run_s"] = time.perf_counter() - t0
+        row["run_s"] = clock.perf_counter() - t0
         rows.append(row)
     return rows
 

@@ -85,7 +85,7 @@ class _Run:
 
     def __init__(self, ap: _Px4, stop_at_us=(), **opts):
         self.ap, self.stop_at_us, self.lines = ap, list(stop_at_us), []
-        opts = {"tick_source": "telemetry", "estimator": "none", "profile": "paper", **opts}
+        opts = {"tick_source": "telemetry", "estimator": "measured", "profile": "paper", **opts}
         self.s = FlightSession(CFG, CompanionOptions(**opts), log=self.lines.append)
         self.t_us = 0
 
@@ -109,7 +109,7 @@ class _Run:
             s._now_us = self.t_us              # (our clock: the autopilot's, here)
             for e in self.ap.step(self.t_us):
                 s.on_event(e)
-            packets, _ = s.tick(self.t_us, s.tick_time_us())
+            packets, _ = s.tick(self.t_us, s.lockstep_time_us())
             self.send(packets)
 
     def fly(self):
@@ -233,7 +233,7 @@ def test_a_second_stop_while_arming_exits_at_once_with_the_land_commanded():
 
 def test_nothing_is_sent_from_outside_a_step():
     """Ctrl-C as a request: counting a stop changes nothing until the session's next step takes it."""
-    s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="none"), log=lambda _: None)
+    s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="measured"), log=lambda _: None)
     assert s.take_stops(0) is False and s.outbox == []
     assert s.take_stops(1) is True and s.outbox == [] and s.stop_check("waiting") is not None
 
@@ -242,3 +242,20 @@ def _without_position(step):
     def stepped(t_us):
         return [e for e in step(t_us) if not isinstance(e, (PositionSample, ev.LocalPosition))]
     return stepped
+
+
+def test_one_rate_sets_the_tick_and_the_controllers_step():
+    """``flightctl --rate 100`` sets sim.control_rate_hz (api.load_params); the session's tick period and the
+    controller's time step both come from it, and a second, different rate is refused (before this, the
+    options' rate_hz set the tick while the params' set the controller's dt: 200 Hz ticks with a 100 Hz dt)."""
+    from flightctl import api
+    from flightctl.session.flight import flight_core
+
+    cfg = api.load_params(rate_hz=100).cfg
+    s = FlightSession(cfg, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
+    core = flight_core(cfg, "kf", None, "rates", [], (0.0, 0.0, 0.0), 0)
+    assert s.period_us == 10_000 and s.period_s == core.dt_s == 0.01
+    assert s._rate_map[4] == 0.01          # the rate mapping's dt
+    FlightSession(cfg, CompanionOptions(rate_hz=100.0), log=lambda _: None)     # the same value: fine
+    with pytest.raises(ValueError, match="sim.control_rate_hz"):
+        FlightSession(cfg, CompanionOptions(rate_hz=200.0), log=lambda _: None)

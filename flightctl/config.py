@@ -460,6 +460,9 @@ class ArduPilotConfig:
     pilot_takeoff_alt_m: float = _f("m", "PILOT_TKOFF_ALT: takeoff altitude when none is given", 0, 1000,
                                     lo_open=True)
     rtl_alt_m: float = _f("m", "RTL_ALT: return altitude above home", 0, 1000)
+    ekf_time_constant_s: float = _f("s", "the reported position is the truth plus the sensors' error low-passed with "
+                                         "this time constant, as an EKF's output (sitl/estimate.py; 0 = the raw "
+                                         "sensors)", 0, 1000, default=5.0, optional=True)
 
 
 @dataclass(frozen=True)

@@ -54,9 +54,12 @@ _HOVER_LEARN_TILT_RAD = math.radians(5.0)
 _LAND_LARGE_ANGLE_RAD = math.radians(15.0)
 
 #: messages ArduPilot has no ap_message for (a request is DENIED, with a STATUSTEXT). ArduCopter has no
-#: ALTITUDE (141) either, but the SITL still streams it for now: with ALTITUDE gone, the companion's default
-#: (unidentified) vehicle on LOCAL_POSITION_NED altitude peaked at 29-47 deg of tilt after lift-off here
-#: (against 16-20 deg with ALTITUDE), failing its fault tests; 141 joins this set when that is fixed.
+#: ALTITUDE (141) either, but the SITL still streams it for now. Without it flightctl takes its altitude from
+#: LOCAL_POSITION_NED, the autopilot's own estimate (now as smooth as ArduCopter's, sitl.estimate), and then
+#: holds the vehicle level on the pad until that reads 8 cm (right on real ArduCopter, whose rate integrators
+#: wind up on the ground); on the default (paper) controller, whose tilt clamp is 30 deg, the release after
+#: 0.7 s of held 1 m steps peaks at 32 deg and north settles in 4.7 s (with the hold off: 12 deg, 1.85 s).
+#: 141 joins this set when the companion's release is settled (docs/sitl.md, differences).
 MISSING_MSG_IDS: frozenset = frozenset()
 
 

@@ -13,7 +13,9 @@ attitude; pressure and temperature follow the ISA from the barometric altitude; 
 reports the barometric height over the flat ground divided by cos(roll) cos(pitch); GPS_RAW_INT is the position
 sensor as a receiver (a 3-D fix while it is healthy, the barometric altitude, ground speed and course from the
 reported velocity); VFR_HUD has the ground speed (no airspeed sensor), heading, the rotors' thrust over U1_max
-as throttle, altitude and climb rate. Geodetic positions use a flat Earth about the configured home (WGS84
+as throttle, altitude and climb rate. On the ArduPilot personality LOCAL_POSITION_NED, GLOBAL_POSITION_INT and
+VFR_HUD report the autopilot's fused estimate instead (:mod:`sitl.estimate`: the sensors' error, low-passed, on
+the truth), smooth as ArduCopter's EKF output is. Geodetic positions use a flat Earth about the configured home (WGS84
 equatorial radius). The ArduPilot personality streams only what is asked for (:mod:`sitl.ardupilot_rules`,
 :mod:`sitl.endpoint`), has no ALTITUDE, adds ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's
 magnetometer as ArduPilot does.
@@ -213,21 +215,21 @@ def _attitude_quaternion(vehicle, now_us: int, mav, link: LinkView):
 
 def _local_position_ned(vehicle, now_us: int, mav, link: LinkView):
     s = vehicle.sensed
-    v = s.vel_ned_m_s
+    (n, e), h, v = s.reported_position()
     t = max(s.pos_t_us, s.baro_t_us, 0)
-    return mav.local_position_ned_encode(_u32(t // 1000), s.north_m, s.east_m, -s.baro_alt_m, v[0], v[1], v[2])
+    return mav.local_position_ned_encode(_u32(t // 1000), n, e, -h, v[0], v[1], v[2])
 
 
 def _global_position_int(vehicle, now_us: int, mav, link: LinkView):
     s = vehicle.sensed
     home_d = vehicle.autopilot.home_ned_m[2]
-    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, s.north_m, s.east_m, s.baro_alt_m)
-    v = s.vel_ned_m_s
+    (n, e), h, v = s.reported_position()
+    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, n, e, h)
     yaw = s.euler_rad[2]
     hdg = int(round(math.degrees(yaw) * 100.0)) % 36000 if math.isfinite(yaw) else 65535
     t = max(s.pos_t_us, s.baro_t_us, 0)
     return mav.global_position_int_encode(_u32(t // 1000), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0),
-                                          _i32((s.baro_alt_m + home_d) * 1000.0), _i16(v[0] * 100.0),
+                                          _i32((h + home_d) * 1000.0), _i16(v[0] * 100.0),
                                           _i16(v[1] * 100.0), _i16(v[2] * 100.0), hdg)
 
 
@@ -327,14 +329,15 @@ def _vfr_hud(vehicle, now_us: int, mav, link: LinkView):
     # No airspeed sensor: the ground speed stands in (a multicopter autopilot without one reports its estimate,
     # which with no wind estimate is the ground speed). Throttle: the rotors' total thrust over U1_max [%].
     s = vehicle.sensed
-    gs, _ = _ground_track(s.vel_ned_m_s)
+    _, h, vel = s.reported_position()          # (the autopilot's estimate, like its position messages)
+    gs, _ = _ground_track(vel)
     yaw = s.euler_rad[2]
     hdg = int(round(math.degrees(yaw))) % 360 if math.isfinite(yaw) else 0
     v = vehicle.cfg.vehicle
     thrust_n = v.thrust_coeff_n_s2_per_rad2 * sum(w * w for w in vehicle.rotor_rad_s)
     throttle = max(0, min(100, int(round(100.0 * thrust_n / v.u1_max_n)))) if v.u1_max_n > 0 else 0
-    alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
-    climb = -s.vel_ned_m_s[2]
+    alt = vehicle.sitl.home.alt_amsl_m + h
+    climb = -vel[2]
     return mav.vfr_hud_encode(gs, gs, hdg, throttle, alt, climb if math.isfinite(climb) else 0.0)
 
 

@@ -32,6 +32,7 @@ from sitl.apparams import build_param_store
 from sitl.autopilot import Autopilot, Severity, StatusText
 from sitl.battery import CHARGE_STATE_CRITICAL, CHARGE_STATE_LOW, Battery
 from sitl.dynamics import QuadDynamics
+from sitl.estimate import FusedEstimate
 from sitl.mixer import Mixer
 from sitl.modes import Personality
 from sitl.sensors import SENSOR_NAMES, SensorSuite, specific_force_frd
@@ -65,12 +66,20 @@ class SensorState:
         Horizontal position, NED [m].
     vel_ned_m_s : tuple of 3 float
         Reported NED velocity [m/s] (truth + noise).
+    fused : bool
+        Whether the autopilot reports a fused estimate (below) rather than these raw samples as its position.
+    est_north_m, est_east_m, est_alt_m : float
+        The autopilot's fused position estimate (:mod:`sitl.estimate`): north, east [m], altitude above home,
+        up positive [m]; what LOCAL_POSITION_NED and GLOBAL_POSITION_INT report when ``fused``.
+    est_vel_ned_m_s : tuple of 3 float
+        Its NED velocity [m/s], consistent with the position.
     healthy : dict of str to bool
         Per sensor name (:data:`sitl.sensors.SENSOR_NAMES`): a valid sample within ``sensor_timeout_s``.
     """
 
     __slots__ = ("gyro_t_us", "accel_t_us", "att_t_us", "baro_t_us", "pos_t_us", "gyro_rad_s", "accel_m_s2",
-                 "euler_rad", "baro_alt_m", "north_m", "east_m", "vel_ned_m_s", "healthy")
+                 "euler_rad", "baro_alt_m", "north_m", "east_m", "vel_ned_m_s", "healthy", "fused", "est_north_m",
+                 "est_east_m", "est_alt_m", "est_vel_ned_m_s")
 
     def __init__(self) -> None:
         self.gyro_t_us = self.accel_t_us = self.att_t_us = self.baro_t_us = self.pos_t_us = -1
@@ -81,6 +90,16 @@ class SensorState:
         self.north_m = self.east_m = 0.0
         self.vel_ned_m_s = (0.0, 0.0, 0.0)
         self.healthy = {name: True for name in SENSOR_NAMES}
+        self.fused = False
+        self.est_north_m = self.est_east_m = self.est_alt_m = 0.0
+        self.est_vel_ned_m_s = (0.0, 0.0, 0.0)
+
+    def reported_position(self) -> tuple:
+        """What the autopilot reports as its position: ((north, east) [m], altitude up [m], NED velocity
+        [m/s]); the fused estimate when ``fused``, else the raw samples."""
+        if self.fused:
+            return (self.est_north_m, self.est_east_m), self.est_alt_m, self.est_vel_ned_m_s
+        return (self.north_m, self.east_m), self.baro_alt_m, self.vel_ned_m_s
 
 
 class SimVehicle:
@@ -153,6 +172,10 @@ class SimVehicle:
         self.autopilot = Autopilot(self.personality, cfg.vehicle, sitl, self.params, sim.physics_rate_hz, self.mixer)
         self.autopilot.observe(self.dyn.x, 0.0, 0)
         self.sensed = SensorState()
+        tau = sitl.ardupilot.ekf_time_constant_s if self.personality.value != "px4" else 0.0
+        self._fused = FusedEstimate(tau) if tau > 0.0 else None
+        self.sensed.fused = self._fused is not None
+        self._fused_baro_t_us = -1
         self._last_ok = {name: 0 for name in SENSOR_NAMES}
         self._sensor_timeout_us = int(sitl.telemetry.sensor_timeout_s * 1e6)
         self._g = cfg.vehicle.gravity_m_s2
@@ -242,6 +265,12 @@ class SimVehicle:
                 s.north_m, s.east_m = v
                 s.pos_t_us = t
                 ok["position"] = t
+            if self._fused is not None:
+                baro = s.baro_alt_m if s.baro_t_us > self._fused_baro_t_us else None   # (only a new sample)
+                self._fused_baro_t_us = s.baro_t_us
+                sensed = (None, None, baro) if v is None else (v[0], v[1], baro)
+                (s.est_north_m, s.est_east_m, s.est_alt_m), s.est_vel_ned_m_s = self._fused.update(
+                    t, (x[0], x[1], -x[2]), (x[3], x[4], x[5]), sensed)
 
     def _normals3(self) -> list[float]:
         i = self._vi

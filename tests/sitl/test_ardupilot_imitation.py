@@ -220,15 +220,59 @@ def test_takeoff_without_an_altitude_is_refused():
 
 
 # ------------------------------------------------------------------------------------------------ link
-def test_a_message_arducopter_lacks_is_denied_with_its_text(monkeypatch):
+def test_a_message_arducopter_lacks_is_denied_with_its_text_and_never_streamed(monkeypatch):
     """The mechanism for messages ArduPilot has no ap_message for (ALTITUDE on ArduCopter; the SITL still
-    streams ALTITUDE for now, see sitl.ardupilot_rules.MISSING_MSG_IDS)."""
+    streams ALTITUDE for now, see sitl.ardupilot_rules.MISSING_MSG_IDS): a request is DENIED with its text,
+    REQUEST_MESSAGE FAILED, and asking for every stream does not bring it."""
     monkeypatch.setattr(apr, "MISSING_MSG_IDS", frozenset({141}))
     h = Harness("sitl.autopilot=ardupilot")
     _, out = h.command(511, 141, 20_000)
     assert of(out, ACK)[0].result == 2
     assert "No ap_message for mavlink id (141)" in [t.text for t in of(out, "STATUSTEXT")]
     assert of(h.command(512, 141)[1], ACK)[0].result == 4   # REQUEST_MESSAGE: FAILED
+    h.peer.mav.request_data_stream_send(1, 1, 0, 10, 1)      # MAV_DATA_STREAM_ALL at 10 Hz
+    h.feed()
+    msgs = h.step(1.0)
+    assert of(msgs, "LOCAL_POSITION_NED") and not of(msgs, "ALTITUDE")
+
+
+def _positions(h, seconds: float):
+    import numpy as np
+
+    h.command(511, 32, 20_000)                               # LOCAL_POSITION_NED at 50 Hz, as ArduCopter sends it
+    m = of(h.step(seconds), "LOCAL_POSITION_NED")
+    return np.array([(p.x, p.y, p.z, p.vx, p.vy, p.vz) for p in m])
+
+
+def test_local_position_is_the_autopilots_smooth_estimate_not_its_raw_sensors():
+    """ArduCopter's LOCAL_POSITION_NED is its EKF's output: on the pad it held still to 0.03 mm, in flight it
+    moved 0.1 mm per sample beyond what its velocity explains. The SITL sent the raw barometer (5 cm of noise)
+    and position sensor (2 cm) instead; a companion trusting it as the autopilot's estimate saw lift-off on the
+    pad (sitl.estimate)."""
+    import numpy as np
+
+    p = _positions(Harness("sitl.autopilot=ardupilot"), 3.0)
+    assert len(p) == pytest.approx(150, abs=3)
+    assert p[:, :3].std(axis=0).max() < 0.005                # before: 0.02 / 0.02 / 0.05 m
+    d2 = p[2:, :3] - 2 * p[1:-1, :3] + p[:-2, :3]             # sample-to-sample noise
+    assert d2.std(axis=0).max() / math.sqrt(6) < 0.0005
+    dz = np.diff(p[:, 2]) - 0.02 * 0.5 * (p[1:, 5] + p[:-1, 5])
+    assert np.abs(dz).max() < 0.001                         # position and velocity agree
+    assert np.abs(p[:, 3:]).max() < 0.01                    # before: 5 cm/s of white noise
+
+
+def test_the_estimate_follows_a_sensors_bias_slowly_and_the_raw_sensors_stay_raw():
+    """The estimate's error is the sensors' error low-passed: a 0.5 m barometer bias shows after a few time
+    constants (as an EKF comes to trust its barometer), its noise does not; SCALED_PRESSURE is still the
+    barometer. tau 0 gives the raw sensors back."""
+    h = Harness("sitl.autopilot=ardupilot", "sensors.barometer.bias=[0.5]")
+    h.command(511, 29, 20_000)
+    early = _positions(h, 1.0)
+    assert abs(early[:, 2].mean()) < 0.1                    # (it starts on the truth)
+    late = _positions(h, 30.0)[-50:]
+    assert late[:, 2].mean() == pytest.approx(-0.5, abs=0.05) and late[:, 2].std() < 0.01
+    raw = _positions(Harness("sitl.autopilot=ardupilot", "sitl.ardupilot.ekf_time_constant_s=0"), 1.0)
+    assert raw[:, 2].std() > 0.02                          # the barometer's 5 cm
 
 
 def test_only_heartbeat_before_any_request():

@@ -65,16 +65,20 @@ command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.ack:
   imitation: ACCEPTED
   firmware: FAILED
   reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
-    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
-    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
+    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
+    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
+    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
+    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
 command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
   imitation: true
   firmware: false
   reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
-    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
-    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
+    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
+    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
+    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
+    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
   imitation: FAILED
   firmware: ACCEPTED
@@ -172,13 +176,17 @@ stream.ALTITUDE.at_50hz.ack:
   imitation: ACCEPTED
   firmware: DENIED
   reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
-    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
-    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
+    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
+    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
+    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
+    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
 stream.ALTITUDE.at_50hz.rate:
   imitation: 40-70Hz
   firmware: absent
   reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now: without it the companion''s default-vehicle
-    flights on the imitation took their altitude from LOCAL_POSITION_NED and tilted 29-47 deg. The companion already
-    falls back on real ArduCopter; to remove once the default vehicle flies without it.'
+    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
+    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
+    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
+    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'

@@ -68,13 +68,13 @@ def test_non_finite_input_is_left_to_the_mixer():
     assert math.isnan(r2) and u1 == HOVER
 
 
-def _tumble_then(mode: str, alt_m: float = 20.0):
+def _tumble_then(mode: str, alt_m: float = 20.0, rate_model: str = "first_order"):
     """Held body rates of (-0.78, -0.67, 0.11) rad/s for 1 s (a companion's last setpoint before its link
     died: 49 deg of roll and 31 of pitch), then the autopilot's own ``mode``; (crashes, peak tilt [deg],
     altitude lost [m], tilt after 3 s [deg], descent rate after 3 s [m/s]). On the first-order rate loop: the
     test is about the allocation; with PX4's own, slower and delayed rate response the vehicle turns on for
     about 0.1 s after the mode change and AUTO.LAND peaks at 63.0 deg (RTL and Hold stay under 60)."""
-    v = airborne("sitl.px4.rate_model=first_order", alt_m=alt_m)
+    v = airborne(f"sitl.px4.rate_model={rate_model}", alt_m=alt_m)
     ap = v.autopilot
     run(v, 1.0, lambda v: v.autopilot.attitude_target(v.t_us, 128, (1.0, 0.0, 0.0, 0.0), (-0.78, -0.67, 0.11), 0.5))
     z0 = v.dyn.x[2]
@@ -103,3 +103,22 @@ def test_the_autopilot_recovers_a_tumbling_vehicle_in_its_own_modes(mode):
     else:
         assert lost_m < 3.0            # caught within a few metres
     assert tilt_end < 35.0             # levelled (Land and RTL then tilt to fly back to their point)
+
+
+@pytest.mark.parametrize("mode", ["AUTO.LAND", "AUTO.RTL", "AUTO.LOITER"])
+def test_the_autopilots_own_modes_recover_as_well_on_px4s_slower_rate_loop(mode):
+    """With PX4's own closed-loop rate response (sitl.px4_rate: dead time and a second-order lag, about twice as
+    slow as the 0.05 s first-order loop) the imitation's Land, Return and Hold catch the same tumble within a few
+    degrees of the first-order loop: their attitude and position loops need no retuning for it. (A companion
+    killed mid-flight on the default vehicle crashes instead because its last body-rate setpoint, up to 1.7 rad/s
+    while its controller chatters on the slower loop, is held for COM_OF_LOSS_T = 1 s in OFFBOARD and tips the
+    vehicle past 90 deg before the failsafe: docs/sitl.md, inner loops.)"""
+    crashes, peak, lost_m, tilt_end, vd_end = _tumble_then(mode, rate_model="px4")
+    _, peak_fo, lost_fo, _, _ = _tumble_then(mode)
+    assert crashes == 0
+    assert peak < 70.0 and peak < peak_fo + 8.0
+    if mode == "AUTO.LAND":
+        assert 0.0 < vd_end < 1.5
+    else:
+        assert lost_m < 3.0 and lost_m < lost_fo + 1.0
+    assert tilt_end < 35.0

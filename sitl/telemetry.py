@@ -66,11 +66,6 @@ _CONTROL = 1024 | 2048 | 4096 | 8192 | 16384 | 32768  # rate, attitude, yaw, z, 
 _AHRS, _BATTERY, _PREARM, _GEOFENCE = 0x200000, 0x2000000, 0x10000000, 0x100000
 _PRESENT = _GYRO | _ACCEL | _MAG | _ABS_PRESSURE | _GPS | _LASER | _CONTROL | _AHRS | _BATTERY | _PREARM
 
-# MAV_PROTOCOL_CAPABILITY bits
-_CAP_PARAM_FLOAT, _CAP_COMMAND_INT, _CAP_SET_ATTITUDE_TARGET = 2, 8, 128
-_CAP_SET_ACTUATOR_TARGET, _CAP_PARAM_ENCODE_BYTEWISE, _CAP_MAVLINK2 = 1024, 4096, 8192
-_CAP_PARAM_ENCODE_C_CAST = 131072
-
 
 class LinkView:
     """Per-link memory the encoders need: which samples HIGHRES_IMU already reported, link quality.
@@ -384,7 +379,6 @@ def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):
 def encode_autopilot_version(vehicle, mav):
     """AUTOPILOT_VERSION: capabilities and version of the personality (PX4 v1.13.3 / ArduCopter 4.7.0 dev)."""
     px4 = vehicle.personality.value == "px4"
-    caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
     if px4:
         caps = px4_rules.CAPABILITIES
         version = (1 << 24) | (13 << 16) | (3 << 8) | 255

@@ -275,6 +275,20 @@ def test_the_estimate_follows_a_sensors_bias_slowly_and_the_raw_sensors_stay_raw
     assert raw[:, 2].std() > 0.02                          # the barometer's 5 cm
 
 
+def test_the_capability_bits_are_mavlinks_and_the_claimed_ones_arducopters():
+    """Each named bit of sitl.ardupilot_rules has MAVLink's value (pymavlink's common dialect), the real set is
+    what ArduCopter 4.7 announced (64495: Copter::init_capabilities plus the GCS library's MAVLINK2, FTP and
+    compass calibration), and the SITL claims only bits of that set."""
+    from pymavlink.dialects.v20 import common as mav
+
+    for name in ("MISSION_FLOAT", "PARAM_FLOAT", "MISSION_INT", "COMMAND_INT", "FTP", "SET_ATTITUDE_TARGET",
+                 "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "TERRAIN", "FLIGHT_TERMINATION",
+                 "COMPASS_CALIBRATION", "MAVLINK2", "MISSION_FENCE", "MISSION_RALLY"):
+        assert getattr(apr, f"_{name}") == getattr(mav, f"MAV_PROTOCOL_CAPABILITY_{name}"), name
+    assert apr.REAL_CAPABILITIES == 64495
+    assert apr.CAPABILITIES & ~apr.REAL_CAPABILITIES == 0
+
+
 def test_only_heartbeat_before_any_request():
     h = Harness("sitl.autopilot=ardupilot")
     msgs = h.step(10.0)

@@ -23,9 +23,10 @@ def configure_parser(p) -> None:
                    help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, "
                         "robustness, flights); or give the matrix with the options below")
     g = p.add_argument_group("one-line campaign (instead of a file)")
-    g.add_argument("--kind", choices=("study", "flight"), default=None,
-                   help="study: the in-process closed loop (default); flight: a lockstep companion flight against the "
-                        "bundled SITL")
+    g.add_argument("--kind", choices=("study", "flight", "firmware"), default=None,
+                   help="study: the in-process closed loop (default); flight: a companion flight against the bundled "
+                        "SITL (lockstep, or on a virtual clock with --link faults); firmware: a real-time flight "
+                        "against real PX4 SIH (FLIGHTCTL_FIRMWARE_DIR), one instance per worker")
     g.add_argument("--seeds", default=None, metavar="A-B",
                    help="seeds, e.g. 1-1000 or 1,3,5 (with a file: replaces the file's seeds)")
     g.add_argument("--configs", default=None, help="configurations, comma-separated (default kf_sat)")
@@ -34,6 +35,9 @@ def configure_parser(p) -> None:
                         "(m/s)")
     g.add_argument("--mass-scale", default=None, metavar="LIST", help="true mass / nominal, e.g. 0.8,1.0,1.2")
     g.add_argument("--noise-scale", default=None, metavar="LIST", help="factor on every sensor sigma, e.g. 1,2")
+    g.add_argument("--link", default=None, metavar="LIST",
+                   help="flights: link entries separated by ';': none (lockstep), virtual (the paced SITL on a virtual "
+                        "clock), or faults 'latency_s=0.02,jitter_s=0.01,loss=0.1,outage=8:1.5' (docs/campaigns.md)")
     g.add_argument("--duration", type=float, default=None, help="mission time flown [s] (study; default: the profile's)")
     g.add_argument("--profile", default=None, help="mission profile (default: mission.default)")
     g.add_argument("--name", default="campaign", help="campaign name (the default output directory's)")
@@ -54,7 +58,8 @@ def _campaign(args):
 
     line = [o for o, v in (("--kind", args.kind), ("--configs", args.configs),
                            ("--wind", args.wind), ("--mass-scale", args.mass_scale),
-                           ("--noise-scale", args.noise_scale), ("--duration", args.duration),
+                           ("--noise-scale", args.noise_scale), ("--link", args.link),
+                           ("--duration", args.duration),
                            ("--profile", args.profile)) if v is not None]
     if args.file is not None:
         if line:
@@ -72,7 +77,8 @@ def _campaign(args):
     if args.seeds is None:
         raise ValueError("give a campaign file, or at least --seeds (e.g. flightctl campaign --seeds 1-100)")
     return campaign_from_options(args.kind or "study", args.seeds, args.configs, args.wind, args.mass_scale,
-                                 args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name)
+                                 args.noise_scale, args.duration, args.profile, batch=args.batch, name=args.name,
+                                 link=args.link)
 
 
 def resolve_campaign_file(path: Path) -> Path:
@@ -103,10 +109,16 @@ def run(args) -> int:
         raise UsageError("--workers sizes the embedded cluster: it excludes --scheduler")
     if args.batch is not None and args.batch < 1:
         raise UsageError(f"--batch {args.batch}: expected an integer >= 1")
+    files = dict(parse_file_override(s) for s in args.params_file)
+    if campaign.kind == "firmware":
+        from flightctl.campaign.firmware import find_px4, missing_px4
+
+        if find_px4() is None:
+            raise UsageError(missing_px4())
+        files = {**firmware_params_files(), **files}
     out = args.out if args.out is not None else Path("campaigns") / campaign.name
     check_output_dir(out, "--out")
-    cfg = load_config(args.params, files=dict(parse_file_override(s) for s in args.params_file),
-                      overrides=args.overrides)
+    cfg = load_config(args.params, files=files, overrides=args.overrides)
     try:                      # every scenario's overrides are valid params (checked before any work)
         from flightctl.campaign.runner import _overrides
         from flightctl.campaign.spec import expand
@@ -123,6 +135,16 @@ def run(args) -> int:
                    figures=not args.no_figures, quiet=args.quiet)
 
 
+def firmware_params_files() -> dict:
+    """The params sections a firmware run flies with unless ``--params-file`` replaces them: PX4 SIH's identified
+    vehicle, controller and estimator (params/vehicles/px4-sih-quadx*.yaml, installed with flightctl)."""
+    from flightctl.config import default_params_dir
+
+    d = default_params_dir() / "vehicles"
+    return {"vehicle": d / "px4-sih-quadx.yaml", "controller": d / "px4-sih-quadx-controller.yaml",
+            "estimator": d / "px4-sih-quadx-estimator.yaml"}
+
+
 def json_key(spec: dict) -> str:
     """A scenario's identity (its spec without the seed) as text."""
     import json
@@ -137,7 +159,7 @@ def execute(campaign, cfg, out: Path, *, scheduler=None, workers=None, batch=Non
 
     from flightctl.campaign import engine, summary
     from flightctl.campaign.table import ResultsTable
-    from flightctl.progress import Progress
+    from flightctl.io.progress import Progress
     from flightctl.study import write_json
 
     if batch is not None:

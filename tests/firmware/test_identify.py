@@ -50,7 +50,8 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
 
 @pytest.mark.xfail(strict=False, reason="intermittent in the full suite only: it failed in 2 of 2 full runs on "
                    "2026-12-24 (a degenerate roll rate fit, gain 1.42-1.43 with zero delay, against the 1.3 bound) and "
-                   "passed in 5 of 5 runs on its own, 2 of them at load 16-19 with PX4 at nice 0 and at nice 19. "
+                   "passed in 6 of 6 runs outside it, 3 of them at load 16-23: PX4 at nice 0, at nice 19, and right after "
+                   "the actuator-refusal test in the same process (a pymavlink 'common' connection). "
                    "Refits of two passing flights' records with the command stamps 20-60 ms late, or with the commands "
                    "or the gyro decimated or jittered, give gain <= 1.18 (python -m "
                    "tests.firmware.identify_refit REC/identify.npz), never 1.42: the failing flights' roll rate "

@@ -5,7 +5,7 @@ the tilt inversion needs that function compiled (:func:`flightctl.jit.jit`). Thi
 bottom layer with :mod:`flightctl.frames`: it imports only frames and the jit helper, never a layer above.
 The kernels of the controller (:mod:`flightctl.control.smc_kernel`, :mod:`flightctl.control.mapping_kernel`),
 the mission reference (:mod:`flightctl.guidance.segments`) and the estimators
-(:mod:`flightctl.estimation.kalman_kernel`, :mod:`flightctl.estimation.sensor_kernels`) take them from here:
+(:mod:`flightctl.estimation.kalman_kernels`, :mod:`flightctl.estimation.sensor_kernels`) take them from here:
 one dispatcher per function, built from the function itself (its formula stays written once, in frames.py),
 and compiled once per process.
 """

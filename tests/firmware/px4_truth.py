@@ -11,6 +11,7 @@ carries no usable timestamp in this build: time_usec is 0). :func:`estimate_erro
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 
@@ -250,6 +251,107 @@ def best_step(wander, att_gain: float, att_tau_s: float, att_delay_s: float, dra
     return best
 
 
+def truth_metrics(truth, lpos, rows, t1_s: float = 10.0) -> dict | None:
+    """The targets' figures on SIH's true position instead of the companion's estimate: per axis ('north',
+    'east', 'alt'), the 5 % settling time [s] (None: not settled by ``t1_s``) and the overshoot [%] of the
+    vehicle's true displacement since the mission's start against the reference's step (the reference's
+    change over [0, t1] of mission time, flight.csv rows). The truth (host-time rows of
+    :class:`TruthRecorder`) is put on each row's PX4 boot time through LOCAL_POSITION_NED's arrival times."""
+    from flightctl.metrics import overshoot_pct, settling_time_s
+
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
+        return None
+    rows = [r for r in rows if r["t_autopilot_us"] and 0.0 <= float(r["t_s"]) <= t1_s]
+    if len(rows) < 200:
+        return None
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    host = np.interp(np.asarray([int(r["t_autopilot_us"]) * 1e-6 for r in rows]), lp[:, 1], lp[:, 0])
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    up = (tr[:, 3] - tr[0, 3]) * 1e-3
+    out = {}
+    for name, true_k, ref_col, sign in (("north", north, "ref_north_m", 1.0), ("east", east, "ref_east_m", 1.0),
+                                        ("alt", up, "ref_down_m", -1.0)):
+        y = np.interp(host, tr[:, 0], true_k)
+        y = y - y[0]
+        ref = sign * np.asarray([float(r[ref_col]) for r in rows])
+        step = ref[-1] - ref[0]
+        band = 0.05 * (abs(step) if step != 0.0 else 1.0)
+        out[name] = {"settle_5pct_s": settling_time_s(t, y, step, band, t_step_s=0.0),
+                     "overshoot_pct": overshoot_pct(y, 0.0, step)}
+    return out
+
+
+def wander_in_window(truth, lpos, rows, t0_s: float = 3.0, t1_s: float = 10.0) -> dict | None:
+    """How far PX4's estimate moved against the vehicle between the mission's start and each moment of the
+    targets' window: per axis ('north', 'east', 'alt'), ``max_m`` = max over mission time [t0, t1] of
+    |w(t) - w(0)|, w = PX4's LOCAL_POSITION_NED minus SIH's truth [m] (flight.csv rows give the mission
+    clock on PX4's boot clock).
+
+    The bound it gives holds for any controller: the companion's error on its estimate and the vehicle's true
+    error differ by exactly w(t) - w(0), so both can be inside a band of half-width b at t only if
+    |w(t) - w(0)| <= 2 b; a controller that holds the estimate exactly leaves the vehicle off by |w(t) - w(0)|.
+    """
+    tr, lp = np.asarray(truth, float), np.asarray(lpos, float)
+    if tr.ndim != 2 or lp.ndim != 2 or len(tr) < 50 or len(lp) < 50:
+        return None
+    rows = [r for r in rows if r["t_autopilot_us"] and 0.0 <= float(r["t_s"]) <= t1_s]
+    if len(rows) < 200:
+        return None
+    t = np.asarray([float(r["t_s"]) for r in rows])
+    boot = np.asarray([int(r["t_autopilot_us"]) * 1e-6 for r in rows])
+    lat0 = tr[0, 1] * 1e-7
+    north = np.radians((tr[:, 1] - tr[0, 1]) * 1e-7) * EARTH_RADIUS_M
+    east = np.radians((tr[:, 2] - tr[0, 2]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    up = (tr[:, 3] - tr[0, 3]) * 1e-3
+    w = t >= t0_s
+    out = {}
+    for name, true_k, est_k in (("north", north, lp[:, 2]), ("east", east, lp[:, 3]), ("alt", up, -lp[:, 4])):
+        err = est_k - np.interp(lp[:, 0], tr[:, 0], true_k)       # on LOCAL_POSITION_NED's own rows
+        e = np.interp(boot, lp[:, 1], err)
+        out[name] = {"max_m": float(np.abs(e[w] - e[0]).max())}
+    return out
+
+
+def bound_main(dirs) -> int:
+    """Print, per kept flight directory, the wander in the targets' window (:func:`wander_in_window`), the
+    targets' figures on the estimate (the flight's summary) and on SIH's truth (:func:`truth_metrics`)."""
+    import csv
+    import json
+    from pathlib import Path
+
+    print("| flight | PX4 estimate's move against the vehicle, max over 3-10 s, N / E / alt [m] | on the estimate: "
+          "5 % settle N / E / alt [s]; overshoot [%] | on SIH's truth: 5 % settle N / E / alt [s]; overshoot [%] |"
+          "\n|---|---|---|---|")
+    fmt = lambda v: "n.s." if v is None else f"{v:.2f}"  # noqa: E731
+    counts = {"n": 0, "within_10cm": 0, "within_5cm": 0}
+    for d in map(Path, dirs):
+        z = np.load(d / "truth.npz")
+        rows = list(csv.DictReader(open(d / "flight" / "flight.csv")))
+        s = json.loads((d / "s.json").read_text())
+        wb, tm = wander_in_window(z["truth"], z["lpos"], rows), truth_metrics(z["truth"], z["lpos"], rows)
+        if wb is None or tm is None:
+            print(f"| {d} | n/a | | |")
+            continue
+        worst = max(wb["north"]["max_m"], wb["east"]["max_m"])
+        counts["n"] += 1
+        counts["within_10cm"] += worst <= 0.10
+        counts["within_5cm"] += worst <= 0.05
+        st, ov = s.get("settle_5pct_s") or {}, s.get("overshoot_pct") or {}
+        axes = ("north", "east", "alt")
+        print(f"| {d} | " + " / ".join(f"{wb[a]['max_m']:.2f}" for a in axes) + " | "
+              + " / ".join(fmt(st.get(a)) for a in axes) + "; "
+              + " / ".join(f"{ov.get(a, float('nan')):.1f}" for a in axes)
+              + " | " + " / ".join(fmt(tm[a]["settle_5pct_s"]) for a in axes) + "; "
+              + " / ".join(f"{tm[a]['overshoot_pct']:.1f}" for a in axes) + " |")
+    print(f"\n{counts['n']} flights: north and east wander within 10 cm (both the estimate and the truth can be "
+          f"inside the 5 cm band) in {counts['within_10cm']}; within 5 cm (holding the estimate also holds the "
+          f"vehicle) in {counts['within_5cm']}")
+    return 0
+
+
 def main(argv=None) -> int:
     """``python -m tests.firmware.px4_truth FLIGHT_DIR [--tau S --delay S --gain G]``: the 1 m step of the
     linear model (:func:`model_step`) for flightctl's PX4 north/east gains and for a few others, without
@@ -260,12 +362,17 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     ap = argparse.ArgumentParser(description=main.__doc__.split("\n\n")[0])
-    ap.add_argument("flight_dir", type=Path)
+    ap.add_argument("flight_dir", type=Path, nargs="+")
     ap.add_argument("--tau", type=float, default=0.153)
     ap.add_argument("--delay", type=float, default=0.095)
     ap.add_argument("--gain", type=float, default=1.0)
     ap.add_argument("--search", action="store_true", help="also search the loops (a grid) for the best one per axis")
+    ap.add_argument("--bound", action="store_true",
+                    help="for each flight directory: the wander in the targets' window and the targets on the truth")
     a = ap.parse_args(argv)
+    if a.bound:
+        return bound_main(a.flight_dir)
+    a.flight_dir = a.flight_dir[0]
     z = np.load(a.flight_dir / "truth.npz")
     rows = [r for r in csv.DictReader(open(a.flight_dir / "flight" / "flight.csv")) if r["t_autopilot_us"]]
     boot = [int(r["t_autopilot_us"]) * 1e-6 for r in rows if 0.0 <= float(r["t_s"]) <= 10.0]
@@ -292,3 +399,69 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+#: PX4 parameters of the "external position" scenario (:class:`MocapTruthRecorder`), set at boot as PX4_PARAM_*
+#: variables: EKF2 fuses the external vision position (horizontal and vertical, EKF2_EV_CTRL 3) with 2 cm noise
+#: (EKF2_EVP_NOISE, taken over the message's covariance: EKF2_EV_NOISE_MD 1) and 20 ms delay (the truth's age on
+#: arrival). PX4 needs its GPS to become ready, so :data:`MOCAP_PX4_RUNTIME` turns the GPS off (EKF2_GPS_CTRL 0)
+#: and makes the vision the height reference (EKF2_HGT_REF 3) once the vision stream runs.
+MOCAP_PX4_PARAMS = {"EKF2_EV_CTRL": "3", "EKF2_EVP_NOISE": "0.02", "EKF2_EV_NOISE_MD": "1", "EKF2_EV_DELAY": "20"}
+MOCAP_PX4_RUNTIME = {"EKF2_GPS_CTRL": 0, "EKF2_HGT_REF": 3}
+
+
+class MocapTruthRecorder(TruthRecorder):
+    """:class:`TruthRecorder` that also sends SIH's truth back to PX4 as VISION_POSITION_ESTIMATE (local NED
+    from the first truth sample, the true attitude; stamped 0: PX4 takes its arrival time), as a motion-capture
+    system would, on the same ground-station link. A labelled test scenario ("external position"), not
+    SIH's default: PX4 must run with :data:`MOCAP_PX4_PARAMS`."""
+
+    def __init__(self, instance: int) -> None:
+        super().__init__(instance)
+        self.params: dict = {}    # PX4's PARAM_VALUE answers to the runtime settings (INT32 values)
+
+    def _run(self) -> None:
+        from pymavlink import mavutil
+
+        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + self.instance}", source_system=250,
+                                       source_component=197)
+        last_hb = last_req = 0.0
+        origin, sent = None, 0
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if now - last_hb > 0.5:
+                    c.mav.heartbeat_send(6, 8, 0, 0, 4)
+                    last_hb = now
+                if now - last_req > 3.0:
+                    for msg_id in (115, 32):
+                        c.mav.command_long_send(1 + self.instance, 1, 511, 0, msg_id, 20_000, 0, 0, 0, 0, 0)
+                    last_req = now
+                m = c.recv_match(type=["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "PARAM_VALUE"], blocking=True,
+                                 timeout=0.2)
+                if m is None:
+                    continue
+                if m.get_type() == "PARAM_VALUE":
+                    self.params[m.param_id] = struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+                    continue
+                if m.get_type() == "LOCAL_POSITION_NED":
+                    self.lpos.append((now, m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
+                    continue
+                self.truth.append((now, m.lat, m.lon, m.alt))
+                if origin is None:
+                    origin = (m.lat, m.lon, m.alt)
+                n = math.radians((m.lat - origin[0]) * 1e-7) * EARTH_RADIUS_M
+                e = math.radians((m.lon - origin[1]) * 1e-7) * EARTH_RADIUS_M * math.cos(math.radians(origin[0] * 1e-7))
+                d = -(m.alt - origin[2]) * 1e-3
+                w, x, y, z = m.attitude_quaternion
+                roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+                pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+                yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                c.mav.vision_position_estimate_send(0, n, e, d, roll, pitch, yaw)
+                sent += 1
+                if sent % 50 == 0 and sent <= 500:        # from 1 s of vision on, every second for 10 s
+                    for name, value in MOCAP_PX4_RUNTIME.items():   # INT32, in PX4's bytewise encoding
+                        c.mav.param_set_send(1 + self.instance, 1, name.encode(),
+                                             struct.unpack("<f", struct.pack("<i", value))[0], 6)
+        finally:
+            c.close()

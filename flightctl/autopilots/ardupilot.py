@@ -107,16 +107,35 @@ def _rotate_body(q_wxyz: tuple, rates_frd_rad_s: tuple, dt_s: float) -> tuple:
     return quaternion_multiply(q_wxyz, (math.cos(a), p * s, q * s, r * s))
 
 
-def predict_target(q_reported: tuple, t_reported_us: int, sent, now_us: int) -> tuple:
-    """ArduPilot's attitude target now: the reported one turned by the body rates sent since.
+#: ArduCopter's default angular-acceleration limits ATC_ACCEL_R_MAX, ATC_ACCEL_P_MAX (110000 cdeg/s^2) and
+#: ATC_ACCEL_Y_MAX (27000 cdeg/s^2) [rad/s^2]: its input shaping slews a body-rate command at these before
+#: integrating it into the attitude target (AC_AttitudeControl, rate feed-forward on)
+ACCEL_MAX_RAD_S2 = (math.radians(1100.0), math.radians(1100.0), math.radians(270.0))
+
+
+def _slew(w: tuple, cmd: tuple, accel_max: tuple, dt_s: float) -> tuple:
+    """The shaped body rate after dt_s: w moved towards cmd by at most accel_max * dt_s per axis [rad/s]."""
+    return tuple(wi + min(max(c - wi, -a * dt_s), a * dt_s) for wi, c, a in zip(w, cmd, accel_max))
+
+
+def predict_target(q_reported: tuple, t_reported_us: int, sent, now_us: int, rates_reported=None,
+                   accel_max_rad_s2=None, uplink_us: int = 0) -> tuple:
+    """ArduPilot's attitude target at ``now_us + uplink_us``: the reported one turned by the body rates sent since.
 
     Parameters
     ----------
     q_reported : ATTITUDE_TARGET attitude (w, x, y, z), FRD -> NED, at ``t_reported_us``.
     t_reported_us : its time [us] (autopilot clock).
     sent : sequence of (t_us, (p, q, r)) of the rate setpoints sent, oldest first, autopilot clock [us, rad/s];
-        each holds from its time until the next one's (ArduPilot keeps the last one).
-    now_us : the time of the prediction [us].
+        each holds from its arrival (``t_us + uplink_us``) until the next one's (ArduPilot keeps the last one).
+    now_us : the time of the prediction [us] (our "now" on the autopilot clock).
+    rates_reported : ATTITUDE_TARGET's body rates at ``t_reported_us`` (p, q, r) [rad/s, FRD]: ArduPilot's shaped
+        rate then. With ``accel_max_rad_s2`` the rates are slewed from it at those limits, as ArduPilot's input
+        shaping does; None: each rate applies at once.
+    accel_max_rad_s2 : per-axis acceleration limits [rad/s^2] (:data:`ACCEL_MAX_RAD_S2`), or None.
+    uplink_us : the link's delay from us to the autopilot [us]: a setpoint sent at t acts from t + uplink_us,
+        and the prediction is for when the setpoint sent now arrives, ``now_us + uplink_us`` (the target it
+        will act on). 0: no delay.
 
     Returns
     -------
@@ -124,14 +143,69 @@ def predict_target(q_reported: tuple, t_reported_us: int, sent, now_us: int) -> 
     """
     q = q_reported
     items = list(sent)
+    shape = rates_reported is not None and accel_max_rad_s2 is not None
+    w = tuple(rates_reported) if shape else None
+    end_us = now_us + uplink_us
     for i, (t_us, rates) in enumerate(items):
-        t_end = items[i + 1][0] if i + 1 < len(items) else now_us
-        t_begin = max(t_us, t_reported_us)
+        t_end = items[i + 1][0] + uplink_us if i + 1 < len(items) else end_us
+        t_begin = max(t_us + uplink_us, t_reported_us)
         if t_end > t_begin:
-            q = _rotate_body(q, rates, (t_end - t_begin) * 1e-6)
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
+            dt = (t_end - t_begin) * 1e-6
+            if shape:
+                # the shaped rate moves linearly while it slews: its mean over the step turns the target
+                w_end = _slew(w, rates, accel_max_rad_s2, dt)
+                q = _rotate_body(q, tuple(0.5 * (a + b) for a, b in zip(w, w_end)), dt)
+                w = w_end
+            else:
+                q = _rotate_body(q, rates, dt)
+    w_, x, y, z = q
+    n = math.sqrt(w_ * w_ + x * x + y * y + z * z)
+    return (w_ / n, x / n, y / n, z / n)
+
+
+def drop_superseded(sent, t_reported_us: int, uplink_us: int = 0) -> None:
+    """Forget the rate setpoints (a deque of (t_us, rates), oldest first) that no longer matter to
+    :func:`predict_target` from a report at ``t_reported_us``: those replaced before it, keeping the one in
+    force then (a setpoint sent at t acts from t + uplink_us) [us]."""
+    while len(sent) > 1 and sent[1][0] + uplink_us <= t_reported_us:
+        sent.popleft()
+
+
+def uplink_delay_us(rtt_ns) -> int:
+    """The link's one-way delay from us to the autopilot [us], from the TIMESYNC round trips [ns] (the recent
+    ones, newest last): half the shortest of the last 16 (queueing only adds delay; a symmetric link), 0 without
+    any."""
+    recent = list(rtt_ns)[-16:]
+    return int(min(recent) // 2000) if recent else 0
+
+
+#: the outer-loop gains of attitude output (the autopilot's attitude loop flies the SMC's roll and pitch,
+#: slower than the SMC's own, so north and east must be slower too): on ArduPilot, rate output ends in the
+#: same attitude controller (:func:`rates_toward_attitude`), so it takes them too. With the default (torque-
+#: output) gains there the bundled ArduPilot's hover swung 4 deg RMS about the SMC's attitude with no fault,
+#: 18-22 deg with 50 ms of one-way latency (to 44 deg of tilt), and crashed with 100 ms.
+def softened_outer_loop(output: str) -> bool:
+    """True when this output to ArduCopter needs the attitude-output outer-loop gains (the SMC's roll and
+    pitch are flown by ArduPilot's attitude controller): 'rates' and 'attitude'."""
+    return output in ("rates", "attitude")
+
+
+def with_overrides(cfg, overrides, explicit=()):
+    """``cfg`` (a frozen Config) with ``overrides`` ("section.sub.field=value", numbers only) applied, except the
+    keys in ``explicit`` (the flight's own --set keys, which win)."""
+    import dataclasses
+
+    def put(obj, path, value):
+        if len(path) == 1:
+            return dataclasses.replace(obj, **{path[0]: type(getattr(obj, path[0]))(value)})
+        return dataclasses.replace(obj, **{path[0]: put(getattr(obj, path[0]), path[1:], value)})
+
+    keys = {str(e).split("=", 1)[0].strip() for e in explicit}
+    for text in overrides:
+        key, value = (t.strip() for t in text.split("=", 1))
+        if key not in keys:
+            cfg = put(cfg, key.split("."), float(value))
+    return cfg
 
 
 def rates_toward_attitude(q_target: tuple, q_desired: tuple, tau_s: float, rate_max_rad_s=None) -> tuple:

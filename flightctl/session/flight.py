@@ -45,8 +45,9 @@ from flightctl.safety.commands import EXPIRED, RetriedCommand
 from flightctl.safety.crash import CrashDetector
 from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeDecision, FailsafeInputs,
                                        estimate_fault)
-from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, LANDED_ON_GROUND,
-                                       LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL,
+from flightctl.session.options import (_SAFETY_RETRY_US, ATTITUDE_OUTPUT_GAINS, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S,
+                                       LANDED_ON_GROUND, LIFTOFF_MEASURED_M, MAV_AUTOPILOT_INVALID,
+                                       MAV_CMD_SET_MESSAGE_INTERVAL,
                                        MAV_COMP_ID_AUTOPILOT1, OUTPUTS, STALE_BACKLOG_US, TOUCHDOWN_FRESH_US,
                                        TOUCHDOWN_GAP_M, TOUCHDOWN_STALL_S, TOUCHDOWN_STALL_SPEED_M_S, VEHICLE_TYPES,
                                        CompanionOptions, FlightSummary, TargetError, needed_telemetry)
@@ -63,7 +64,7 @@ _T_US = attrgetter("t_us")
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None, ardupilot: bool = False) -> FlightCore:
+                switching: str | None = None, ardupilot: bool = False, explicit=()) -> FlightCore:
     """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
 
     Parameters
@@ -73,12 +74,16 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
     newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
-    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading: flightctl.autopilots.ardupilot).
+    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading and the outer loop's gains:
+        flightctl.autopilots.ardupilot). explicit : the flight's --set overrides (they win over those rules).
 
     The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
     put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
     sample. The companion and the study's MAVLink runner (:mod:`flightctl.simulate_mavlink`) both use this.
     """
+    if ardupilot and output != "attitude" and apm.softened_outer_loop(output):
+        # (attitude output has them already, from its options)
+        cfg = apm.with_overrides(cfg, ATTITUDE_OUTPUT_GAINS, explicit)
     yaw0 = None
     att = [e for e in pending if isinstance(e, AttitudeSample)]
     if att:
@@ -708,9 +713,11 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
         attitude at the mission's start (said once)."""
         at, sent = self.attitude_target, self._rates_sent
         if at is not None:
-            while len(sent) > 1 and sent[1][0] <= at.t_us:
-                sent.popleft()               # (the one in force at at.t_us stays)
-            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
+            # for when this setpoint arrives (the uplink's delay), with ArduPilot's rate shaping
+            up_us = 0 if self._lockstep else apm.uplink_delay_us(self.timesync.rtt_ns)
+            apm.drop_superseded(sent, at.t_us, up_us)
+            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us, at.body_rates_frd_rad_s, apm.ACCEL_MAX_RAD_S2,
+                                      up_us)
         if self._target_fallback is None:
             self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
             e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)
@@ -793,7 +800,8 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
     def _new_core(self) -> FlightCore:
         """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
         return flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot)
+                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot,
+                           explicit=self.opts.param_overrides)
 
     # ------------------------------------------------------------------------------ what the sequence waits for
     def _hands_over_landing(self) -> bool:

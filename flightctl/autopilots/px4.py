@@ -16,6 +16,7 @@ Output modes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 #: first PX4 version without SET_ACTUATOR_CONTROL_TARGET (major, minor)
@@ -77,3 +78,40 @@ def offboard_loss_note(com_obl_rc_act: float | None) -> str:
     elif v in (6, 7):
         line += "; WARNING: the motors stop in the air"
     return line
+
+
+#: COM_OF_LOSS_T the companion sets and checks before flying [s]. PX4 flies the last setpoint until then, and a
+#: body rate held for the default 1 s rolled the bundled PX4 (its measured rate model) past 90 deg after a
+#: blackout (docs/real-drone.md, losing the companion). PX4 declares the offboard signal lost when no
+#: setpoint came within COM_OF_LOSS_T (its range is 0-60 s, steps of 0.01 s; at 0 no setpoint is ever recent
+#: and OFFBOARD cannot run): 0.3 s is 60 setpoints at 200 Hz, so neither a lossy link nor a loaded companion's
+#: stall trips it by chance, while losing the companion ends within 0.3 s.
+OFFBOARD_LOSS_TIMEOUT_S = 0.3
+#: the smallest COM_OF_LOSS_T the companion accepts as confirmed: above 0 (OFFBOARD unusable) by 20 setpoints
+COM_OF_LOSS_T_MIN_S = 0.1
+#: the most a body-rate setpoint may turn the vehicle while PX4 holds it for COM_OF_LOSS_T after the companion
+#: is lost, before PX4's own failsafe (COM_OBL_RC_ACT) levels it [rad]
+HELD_TURN_MAX_RAD = math.radians(30.0)
+
+
+def loss_timeout_confirmed(reported_s: float | None, wanted_s: float = OFFBOARD_LOSS_TIMEOUT_S) -> bool:
+    """True when PX4's PARAM_VALUE of COM_OF_LOSS_T [s] (None: none came) shows the value the companion set
+    (to float32's precision)."""
+    return reported_s is not None and math.isfinite(reported_s) and abs(reported_s - wanted_s) < 1e-3 \
+        and reported_s >= COM_OF_LOSS_T_MIN_S
+
+
+def held_rate_limit(loss_timeout_s: float, rate_max_rad_s) -> tuple:
+    """Per-axis body-rate limits (p, q, r) [rad/s] for PX4: the setpoint limits, and at most
+    ``HELD_TURN_MAX_RAD / loss_timeout_s``, so that the last rate, held for COM_OF_LOSS_T after the companion
+    dies, turns the vehicle by at most HELD_TURN_MAX_RAD before PX4's offboard-loss failsafe takes over
+    (1.75 rad/s at 0.3 s)."""
+    if not loss_timeout_s > 0.0:
+        raise ValueError(f"COM_OF_LOSS_T must be positive, got {loss_timeout_s!r}")
+    cap = HELD_TURN_MAX_RAD / loss_timeout_s
+    return tuple(min(float(m), cap) for m in rate_max_rad_s)
+
+
+def clamp_rates(rates_frd_rad_s, limits_rad_s) -> tuple:
+    """Body rates (p, q, r) [rad/s, FRD] clamped per axis to +-limits."""
+    return tuple(min(max(float(w), -m), m) for w, m in zip(rates_frd_rad_s, limits_rad_s))

@@ -33,6 +33,7 @@ from collections import deque
 from operator import attrgetter
 
 from flightctl.autopilots import ardupilot as apm
+from flightctl.autopilots import px4
 from flightctl.control import mapping, mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
@@ -683,6 +684,10 @@ class FlightSession(FlightSequence, TelemetryRequests, FlightRecords):
             est = tick.est
             rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
                                                         0.0, self.thrust, *self._rate_map)
+            if not self._lockstep and self.hb is not None and self.hb.autopilot == "PX4":
+                # PX4 holds the last rate for COM_OF_LOSS_T if we die: it must not tip the vehicle meanwhile
+                rates = px4.clamp_rates(rates, px4.held_rate_limit(px4.OFFBOARD_LOSS_TIMEOUT_S,
+                                                                   self.opts.limits.rate_max_rad_s))
             return mapping.rates_setpoint(rates, thrust, t_us), u_est
         if output == "attitude":
             # the heading reference's rate as the yaw-rate feed-forward (non-zero while psi_d turns)

@@ -10,7 +10,8 @@ when the autopilot refuses):
    a second one heard before arming stops the flight), identify PX4 / ArduPilot;
 2. request the telemetry rates, read the hover thrust (MPC_THR_HOVER / MOT_THST_HOVER) and, on
    ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
-   levels the vehicle), each checked by its PARAM_VALUE;
+   levels the vehicle), on PX4 COM_OF_LOSS_T (0.3 s: losing the companion hands over to PX4's failsafe),
+   each checked by its PARAM_VALUE;
 3. wait until every telemetry stream is fresh and the estimator has converged;
 4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
 5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
@@ -337,6 +338,12 @@ class FlightSequence:
             yield Send(self.codec.param_request_read("COM_OBL_RC_ACT"))
             got = (yield Wait(1.0, lambda: "COM_OBL_RC_ACT" in self.params, "reading COM_OBL_RC_ACT"))
             self.log(px4.offboard_loss_note(self.params["COM_OBL_RC_ACT"].value if got else None))
+            # PX4 flies the last setpoint for COM_OF_LOSS_T after we are lost: short, checked, or no flight
+            # (flightctl.autopilots.px4.OFFBOARD_LOSS_TIMEOUT_S; the rate setpoints are limited to match)
+            self.params.pop("COM_OF_LOSS_T", None)
+            t_s = px4.OFFBOARD_LOSS_TIMEOUT_S
+            ok = lambda: px4.loss_timeout_confirmed(getattr(self.params.get("COM_OF_LOSS_T"), "value", None))  # noqa: E731
+            yield from self._set_param_confirmed("COM_OF_LOSS_T", t_s, 9, ok, f"at {t_s} s")
         ident = getattr(self.cfg.vehicle, "identification", None)
         if ident is not None:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it

@@ -24,11 +24,13 @@ SCENARIOS = [
     ("freeze 0.4 s", dict(freeze=(6.0, 0.4))),
     ("freeze 1 s", dict(freeze=(6.0, 1.0))),
     ("freeze 5 s", dict(freeze=(6.0, 5.0))),
-    ("freeze 0.4 s, clock jumps", dict(freeze=(6.0, 0.4), freeze_clock="jump")),
-    ("freeze 5 s, clock jumps", dict(freeze=(6.0, 5.0), freeze_clock="jump")),
+    # (flown on after the companion ends: PX4's own offboard-loss failsafe may take over, below)
+    ("freeze 0.4 s, clock jumps", dict(freeze=(6.0, 0.4), freeze_clock="jump", after_s=15.0)),
+    ("freeze 5 s, clock jumps", dict(freeze=(6.0, 5.0), freeze_clock="jump", after_s=15.0)),
     ("blackout 1.5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=1.5"])),
     ("blackout 5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=5"])),
     ("latency 50 ms", dict(overrides=["sitl.faults.latency_s=0.05", "sitl.faults.jitter_s=0.005"])),
+    ("latency 100 ms", dict(overrides=["sitl.faults.latency_s=0.1", "sitl.faults.jitter_s=0.01"])),
     ("latency 200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"])),
     ("loss 20 %", dict(overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2"])),
     ("loss 60 %", dict(overrides=["sitl.faults.uplink_loss=0.6", "sitl.faults.downlink_loss=0.6"])),
@@ -39,7 +41,8 @@ SCENARIOS = [
 
 
 def outcome(r) -> tuple:
-    """(kind, detail) of a flight: 'completed', 'landing failsafe', 'killed: landed', 'killed: holds level',
+    """(kind, detail) of a flight: 'completed', 'landing failsafe', "autopilot's failsafe: landed" (handed back
+    to the autopilot's own failsafe, which landed and disarmed), 'killed: landed', 'killed: holds level',
     'killed: still on the ground' (killed before it lifted off),
     'refused before arming' (a pre-flight step never got through, the vehicle never armed), or 'FAILED'
     (crashed, still armed after a failsafe, ended otherwise)."""
@@ -58,19 +61,18 @@ def outcome(r) -> tuple:
         return "completed", s.message
     if s.failsafe and not s.crashed and not t.final_armed and "landed and disarmed" in s.message:
         return "landing failsafe", s.failsafe
+    if (s.failsafe and s.message.startswith("handed back") and not t.crashes and not t.final_armed
+            and t.final_alt_m < 0.05):
+        # an autopilot whose clock jumped over a freeze saw no setpoint for longer than its offboard-loss
+        # timeout (PX4's COM_OF_LOSS_T, 0.3 s) and ran its own failsafe, which landed the vehicle
+        return "autopilot's failsafe: landed", f"{s.failsafe}, then {t.final_mode}"
     if not t.armed_seen and r.exit_code == 1:
         return "refused before arming", s.message     # (never took off: safe, but not a flight)
     return "FAILED", f"exit {r.exit_code}: {s.message}"
 
 
 #: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
-KNOWN: dict = {
-    ("latency 50 ms", "ardupilot"): "open: since the ArduPilot imitation integrates body-rate commands into its "
-                                    "attitude target (as ArduCopter does), 50 ms of latency with 5 ms jitter makes "
-                                    "the companion's loop swing to 45 deg of tilt (the autopilot's own figure "
-                                    "43.7 deg) and the flight ends outside the mission's limits (tilt > 45 deg); "
-                                    "200 ms passes. docs/reliability.md, link faults",
-}
+KNOWN: dict = {}
 
 
 def _cases():
@@ -87,6 +89,23 @@ def test_flight_under_fault_ends_completed_or_in_a_landing_failsafe(autopilot, n
     kind, detail = outcome(r)
     assert kind not in ("FAILED", "refused before arming"), f"{autopilot} {name}: {detail}; truth {r.truth}"
     assert r.truth.max_tilt_deg < 90.0
+
+
+#: kill -9 of the companion flying PX4 with rate setpoints, the bundled PX4 on its measured rate model (PX4 flies
+#: the last rate setpoint until COM_OF_LOSS_T): take-off climb, steps, hover, landing [s after arming]
+PX4_RATE_MODEL_KILLS = (("take-off", 2.5), ("steps", 4.0), ("hover", 9.0), ("landing", 13.0))
+
+
+@pytest.mark.parametrize("phase,kill_s", PX4_RATE_MODEL_KILLS, ids=[p for p, _ in PX4_RATE_MODEL_KILLS])
+def test_px4_companion_killed_with_rates_output_lands_or_holds_level_on_the_px4_rate_model(phase, kill_s):
+    """Before the companion set COM_OF_LOSS_T (0.3 s, read back) and limited the rate setpoints to 30 deg per
+    COM_OF_LOSS_T, PX4 held the last rate for the default 1 s: killed at 2.5 s and at 4 s, seeds 1-3 crashed or
+    tipped past 65 deg (peak 66-90 deg). Now it must land or hold level, and never tip past 45 deg."""
+    r = fly(autopilot="px4", seed=1, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
+    kind, detail = outcome(r)
+    assert kind in ("killed: landed", "killed: holds level"), f"{phase}: {kind}: {detail}; truth {r.truth}"
+    assert r.truth.crashes == 0 and r.truth.max_tilt_after_kill_deg < 45.0, r.truth
+    assert abs(r.link.vehicle.params["of_loss_timeout_s"] - 0.3) < 1e-6
 
 
 def main(seeds=(1, 2, 3)) -> None:
@@ -109,6 +128,13 @@ def main(seeds=(1, 2, 3)) -> None:
                 tally[kind] += 1
                 print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "
                       f"(peak tilt {r.truth.max_tilt_deg:.0f} deg, {time.perf_counter() - t0:.1f} s)", flush=True)
+    for phase, kill_s in PX4_RATE_MODEL_KILLS:
+        for seed in seeds:
+            r = fly(autopilot="px4", seed=seed, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
+            kind, detail = outcome(r)
+            tally[kind] += 1
+            print(f"px4       kill at {phase:10s} (PX4 rate model) seed {seed}: {kind:20s} {detail} "
+                  f"(peak tilt after the kill {r.truth.max_tilt_after_kill_deg:.0f} deg)", flush=True)
     print(dict(tally))
 
 

@@ -344,6 +344,7 @@ class FlightSequence:
             t_s = px4.OFFBOARD_LOSS_TIMEOUT_S
             ok = lambda: px4.loss_timeout_confirmed(getattr(self.params.get("COM_OF_LOSS_T"), "value", None))  # noqa: E731
             yield from self._set_param_confirmed("COM_OF_LOSS_T", t_s, 9, ok, f"at {t_s} s")
+            self.log(f"PX4 COM_OF_LOSS_T {t_s} s (read back): losing flightctl hands over within {t_s} s")
         ident = getattr(self.cfg.vehicle, "identification", None)
         if ident is not None:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it

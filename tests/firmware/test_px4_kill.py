@@ -3,7 +3,8 @@ on PX4 and on ArduPilot"; the ArduCopter test is in test_arducopter_flight.py).
 
 flightctl flies the paper's profile with rate setpoints; once PX4 reports the vehicle in the air in OFFBOARD, the
 companion's process group is killed with SIGKILL (no land command, no goodbye). PX4 holds the last setpoint for
-COM_OF_LOSS_T, then runs its offboard-loss failsafe (COM_OBL_RC_ACT; without RC it returns). What happened is
+COM_OF_LOSS_T (flightctl sets it to 0.3 s and reads it back; its rate setpoints are limited to 30 deg per
+COM_OF_LOSS_T), then runs its offboard-loss failsafe (COM_OBL_RC_ACT; without RC it returns). What happened is
 read by an independent pymavlink client on PX4's ground-station link (UDP 18570 + instance), not from flightctl:
 PX4's heartbeat (armed, mode), ATTITUDE (tilt), LOCAL_POSITION_NED (its estimated height), EXTENDED_SYS_STATE
 (landed) and SIH's true altitude (HIL_STATE_QUATERNION; EKF2's height drifts by 0.2-0.7 m in a flight).
@@ -162,6 +163,9 @@ def test_kill_9_of_the_companion_in_flight_px4_lands_or_holds_level(px4_build, t
     assert not fw.alive() and proc.poll() is not None
 
     assert h_kill is not None and h_kill > AIRBORNE_M, h_kill
+    # flightctl set PX4's offboard-loss timeout short and read it back (with the default 1 s a held rate
+    # setpoint rolled the bundled PX4's measured rate model past 90 deg)
+    assert any("PX4 COM_OF_LOSS_T 0.3 s (read back)" in ln for ln in out), "".join(out)[-3000:]
     assert len(after) > 100, len(after)
     peak_tilt = max(r[1] for r in after)
     assert peak_tilt < 45.0, (peak_tilt, texts)                     # never tipped over

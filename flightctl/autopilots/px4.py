@@ -89,9 +89,10 @@ def offboard_loss_note(com_obl_rc_act: float | None) -> str:
 OFFBOARD_LOSS_TIMEOUT_S = 0.3
 #: the smallest COM_OF_LOSS_T the companion accepts as confirmed: above 0 (OFFBOARD unusable) by 20 setpoints
 COM_OF_LOSS_T_MIN_S = 0.1
-#: the most a body-rate setpoint may turn the vehicle while PX4 holds it for COM_OF_LOSS_T after the companion
-#: is lost, before PX4's own failsafe (COM_OBL_RC_ACT) levels it [rad]
-HELD_TURN_MAX_RAD = math.radians(30.0)
+#: the most a body-rate setpoint may turn the vehicle (per axis) while PX4 holds it for COM_OF_LOSS_T after the
+#: companion is lost, before PX4's own failsafe (COM_OBL_RC_ACT) levels it [rad]. 30 deg (1.75 rad/s at 0.3 s)
+#: also kept every kill level, but behind 100 ms of latency it crashed a flight that lands without it.
+HELD_TURN_MAX_RAD = math.radians(45.0)
 
 
 def loss_timeout_confirmed(reported_s: float | None, wanted_s: float = OFFBOARD_LOSS_TIMEOUT_S) -> bool:
@@ -105,7 +106,7 @@ def held_rate_limit(loss_timeout_s: float, rate_max_rad_s) -> tuple:
     """Per-axis body-rate limits (p, q, r) [rad/s] for PX4: the setpoint limits, and at most
     ``HELD_TURN_MAX_RAD / loss_timeout_s``, so that the last rate, held for COM_OF_LOSS_T after the companion
     dies, turns the vehicle by at most HELD_TURN_MAX_RAD before PX4's offboard-loss failsafe takes over
-    (1.75 rad/s at 0.3 s)."""
+    (2.62 rad/s at 0.3 s)."""
     if not loss_timeout_s > 0.0:
         raise ValueError(f"COM_OF_LOSS_T must be positive, got {loss_timeout_s!r}")
     cap = HELD_TURN_MAX_RAD / loss_timeout_s

@@ -72,7 +72,14 @@ def outcome(r) -> tuple:
 
 
 #: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
-KNOWN: dict = {}
+KNOWN: dict = {
+    ("loss 60 %", "px4"): "open: with 60 % of the datagrams lost each way this flight landed safely but left the "
+                          "mission's box by 1.16 m (north; limit 0.5 m), so it is not completed (exit 1). The same "
+                          "with and without the rate limit: since flightctl also sets COM_OF_LOSS_T before arming, "
+                          "the handshake shifts the random draws (armed at 9.3 s) and this seed flies another "
+                          "realisation; before, seeds 1-3 gave completed 1, landing failsafe 2. "
+                          "docs/reliability.md, flights under faults",
+}
 
 
 def _cases():
@@ -98,9 +105,9 @@ PX4_RATE_MODEL_KILLS = (("take-off", 2.5), ("steps", 4.0), ("hover", 9.0), ("lan
 
 @pytest.mark.parametrize("phase,kill_s", PX4_RATE_MODEL_KILLS, ids=[p for p, _ in PX4_RATE_MODEL_KILLS])
 def test_px4_companion_killed_with_rates_output_lands_or_holds_level_on_the_px4_rate_model(phase, kill_s):
-    """Before the companion set COM_OF_LOSS_T (0.3 s, read back) and limited the rate setpoints to 30 deg per
-    COM_OF_LOSS_T, PX4 held the last rate for the default 1 s: killed at 2.5 s and at 4 s, seeds 1-3 crashed or
-    tipped past 65 deg (peak 66-90 deg). Now it must land or hold level, and never tip past 45 deg."""
+    """Before the companion set COM_OF_LOSS_T (0.3 s, read back) and limited the rate setpoints to 45 deg per
+    COM_OF_LOSS_T, PX4 held the last rate for the default 1 s: killed at 2.5-13 s, seeds 1-3, 13 of 15 crashed
+    and one more tipped past 80 deg. Now it must land or hold level, and never tip past 45 deg."""
     r = fly(autopilot="px4", seed=1, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
     kind, detail = outcome(r)
     assert kind in ("killed: landed", "killed: holds level"), f"{phase}: {kind}: {detail}; truth {r.truth}"

@@ -23,14 +23,15 @@ def _rate_setpoints(sent) -> list:
 
 
 def test_com_of_loss_t_is_set_and_the_rate_setpoints_are_limited_on_the_px4_rate_model():
-    """With the measured PX4 rate model the rate mapping asked for up to 2.2 rad/s (1 s of it is 128 deg); each
-    axis is now at most 30 deg / COM_OF_LOSS_T = 1.75 rad/s, and the mission is still flown."""
+    """Each axis is at most 45 deg / COM_OF_LOSS_T = 2.62 rad/s (the setpoint limit is 3.84 rad/s), and the mission
+    is still flown (on the measured PX4 rate model the mapping asked for up to 2.2 rad/s here, so this flight
+    does not reach the limit: what fails here without the change is COM_OF_LOSS_T)."""
     r = fly(autopilot="px4", seed=1, profile="short", overrides=["sitl.px4.rate_model=px4"])
     assert r.summary.completed, r.summary.message
     assert abs(r.link.vehicle.params["of_loss_timeout_s"] - 0.3) < 1e-6
     rates = _rate_setpoints(r.link.sent)
     assert len(rates) > 500
-    cap = math.radians(100.0) + 1e-5
+    cap = math.radians(150.0) + 1e-5
     assert max(abs(w) for sp in rates for w in sp) <= cap
 
 

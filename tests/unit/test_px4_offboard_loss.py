@@ -10,11 +10,11 @@ import pytest
 from flightctl.autopilots import px4
 
 
-def test_the_held_rate_limit_turns_the_vehicle_at_most_30_deg_in_com_of_loss_t():
+def test_the_held_rate_limit_turns_the_vehicle_at_most_45_deg_in_com_of_loss_t():
     lim = px4.held_rate_limit(0.3, (3.84, 3.84, 3.49))
-    assert lim == pytest.approx((math.radians(100.0),) * 3)
-    assert all(w * 0.3 <= math.radians(30.0) + 1e-12 for w in lim)
-    assert px4.held_rate_limit(1.0, (3.84, 3.84, 3.49)) == pytest.approx((math.radians(30.0),) * 3)
+    assert lim == pytest.approx((math.radians(150.0),) * 3)
+    assert all(w * 0.3 <= math.radians(45.0) + 1e-12 for w in lim)
+    assert px4.held_rate_limit(1.0, (3.84, 3.84, 3.49)) == pytest.approx((math.radians(45.0),) * 3)
     assert px4.held_rate_limit(0.01, (3.84, 3.84, 3.49)) == (3.84, 3.84, 3.49)   # the setpoint limits still hold
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError):

@@ -191,21 +191,14 @@ def softened_outer_loop(output: str) -> bool:
 
 
 def with_overrides(cfg, overrides, explicit=()):
-    """``cfg`` (a frozen Config) with ``overrides`` ("section.sub.field=value", numbers only) applied, except the
-    keys in ``explicit`` (the flight's own --set keys, which win)."""
-    import dataclasses
-
-    def put(obj, path, value):
-        if len(path) == 1:
-            return dataclasses.replace(obj, **{path[0]: type(getattr(obj, path[0]))(value)})
-        return dataclasses.replace(obj, **{path[0]: put(getattr(obj, path[0]), path[1:], value)})
+    """``cfg`` (a Config) with ``overrides`` ("dotted.key=value") applied and re-validated
+    (:func:`flightctl.config.with_overrides`), except the keys in ``explicit`` (the flight's own --set
+    overrides, which win)."""
+    from flightctl.config import with_overrides as apply_overrides
 
     keys = {str(e).split("=", 1)[0].strip() for e in explicit}
-    for text in overrides:
-        key, value = (t.strip() for t in text.split("=", 1))
-        if key not in keys:
-            cfg = put(cfg, key.split("."), float(value))
-    return cfg
+    chosen = [o for o in overrides if o.split("=", 1)[0].strip() not in keys]
+    return apply_overrides(cfg, chosen) if chosen else cfg
 
 
 def rates_toward_attitude(q_target: tuple, q_desired: tuple, tau_s: float, rate_max_rad_s=None) -> tuple:

@@ -462,7 +462,7 @@ class ArduPilotConfig:
     rtl_alt_m: float = _f("m", "RTL_ALT: return altitude above home", 0, 1000)
     ekf_time_constant_s: float = _f("s", "the reported position is the truth plus the sensors' error low-passed with "
                                          "this time constant, as an EKF's output (sitl/estimate.py; 0 = the raw "
-                                         "sensors)", 0, 1000, default=5.0, optional=True)
+                                         "sensors)", 0, 1000, default=0.0, optional=True)
 
 
 @dataclass(frozen=True)

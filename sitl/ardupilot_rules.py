@@ -55,7 +55,7 @@ _LAND_LARGE_ANGLE_RAD = math.radians(15.0)
 
 #: messages ArduPilot has no ap_message for (a request is DENIED, with a STATUSTEXT). ArduCopter has no
 #: ALTITUDE (141) either, but the SITL still streams it for now. Without it flightctl takes its altitude from
-#: LOCAL_POSITION_NED, the autopilot's own estimate (now as smooth as ArduCopter's, sitl.estimate), and then
+#: LOCAL_POSITION_NED, the autopilot's own estimate (raw sensors, or as smooth as ArduCopter's: sitl.estimate), then
 #: holds the vehicle level on the pad until that reads 8 cm (right on real ArduCopter, whose rate integrators
 #: wind up on the ground); on the default (paper) controller, whose tilt clamp is 30 deg, the release after
 #: 0.7 s of held 1 m steps peaks at 32 deg and north settles in 4.7 s (with the hold off: 12 deg, 1.85 s).

@@ -71,7 +71,8 @@ class FusedEstimate:
         if dt_s <= 0.0:
             return self._output(truth_neu_m, truth_vel_ned_m_s, (0.0, 0.0, 0.0))
         a = 1.0 - math.exp(-2.0 * dt_s / self.tau_s)
-        self._f = tuple(f if s is None else f + a * (s - tr - f) for f, s, tr in zip(self._f, sensed_neu_m, truth_neu_m))
+        self._f = tuple(f if s is None else f + a * (s - tr - f)
+                        for f, s, tr in zip(self._f, sensed_neu_m, truth_neu_m))
         new = tuple(e + a * (f - e) for e, f in zip(self._err, self._f))
         rate = tuple((n - e) / dt_s for n, e in zip(new, self._err))
         self._err = new

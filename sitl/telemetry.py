@@ -13,12 +13,13 @@ attitude; pressure and temperature follow the ISA from the barometric altitude; 
 reports the barometric height over the flat ground divided by cos(roll) cos(pitch); GPS_RAW_INT is the position
 sensor as a receiver (a 3-D fix while it is healthy, the barometric altitude, ground speed and course from the
 reported velocity); VFR_HUD has the ground speed (no airspeed sensor), heading, the rotors' thrust over U1_max
-as throttle, altitude and climb rate. On the ArduPilot personality LOCAL_POSITION_NED, GLOBAL_POSITION_INT and
-VFR_HUD report the autopilot's fused estimate instead (:mod:`sitl.estimate`: the sensors' error, low-passed, on
-the truth), smooth as ArduCopter's EKF output is. Geodetic positions use a flat Earth about the configured home (WGS84
-equatorial radius). The ArduPilot personality streams only what is asked for (:mod:`sitl.ardupilot_rules`,
-:mod:`sitl.endpoint`), has no ALTITUDE, adds ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's
-magnetometer as ArduPilot does.
+as throttle, altitude and climb rate. On the ArduPilot personality with ``sitl.ardupilot.ekf_time_constant_s``
+> 0, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and VFR_HUD report the autopilot's fused estimate instead
+(:mod:`sitl.estimate`: the sensors' error, low-passed, on the truth), smooth as ArduCopter's EKF output is.
+Geodetic positions use a flat Earth about the configured home (WGS84 equatorial radius). The ArduPilot
+personality streams only what is asked for (:mod:`sitl.ardupilot_rules`, :mod:`sitl.endpoint`), still serves
+ALTITUDE (which ArduCopter does not have; see ``MISSING_MSG_IDS`` there), adds ATTITUDE_TARGET and
+GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's magnetometer as ArduPilot does.
 """
 
 from __future__ import annotations

@@ -68,8 +68,8 @@ command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.ack:
     for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
     altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
     8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
-    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
+    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
 command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
   imitation: true
   firmware: false
@@ -77,8 +77,8 @@ command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
     for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
     altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
     8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
-    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
+    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
   imitation: FAILED
   firmware: ACCEPTED
@@ -179,8 +179,8 @@ stream.ALTITUDE.at_50hz.ack:
     for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
     altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
     8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
-    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
+    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
 stream.ALTITUDE.at_50hz.rate:
   imitation: 40-70Hz
   firmware: absent
@@ -188,5 +188,5 @@ stream.ALTITUDE.at_50hz.rate:
     for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
     altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
     8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (it is now as
-    smooth as the firmware''s). To remove once the companion''s release from the pad is settled.'
+    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
+    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'

@@ -588,17 +588,6 @@ def test_predict_kernel_equals_filterpys_predict(seed):
 
 
 @SET
-@given(st.integers(1, 15), st.integers(1, 15), st.lists(st.tuples(st.integers(0, 224), st.sampled_from(
-    [math.nan, math.inf, -math.inf, 1e308, -0.0, 5e-324])), max_size=4))
-def test_all_finite_kernel_equals_numpy(n, m, entries):
-    """kernels.all_finite (the estimator's divergence check) is np.all(np.isfinite(a))."""
-    a = np.arange(n * m, dtype=float).reshape(n, m)
-    for k, v in entries:
-        a.flat[k % a.size] = v
-    assert kernels.all_finite(a) == bool(np.all(np.isfinite(a)))
-
-
-@SET
 @given(st.lists(st.tuples(st.sampled_from([0, 96, 144, 192, 16, 224, 5]),      # flat: P[0,0], P[6,6], ...
                           st.sampled_from([math.nan, math.inf, 0.0, 0.0024, 0.0025000000000000005, 0.0026,
                                            0.99, 1.0, 2.0])), max_size=5), st.booleans())

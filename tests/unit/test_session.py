@@ -46,6 +46,9 @@ class _Px4:
 
     def hear(self, data: bytes, t_us: int) -> None:
         m = _DECODER.decode(bytearray(data))
+        if m.get_type() == "PARAM_SET":              # (COM_OF_LOSS_T, set and read back before flying)
+            self.out.append(ev.ParamValue(m.param_id, float(m.param_value), m.param_type, 1, 0, b""))
+            return
         if m.get_type() != "COMMAND_LONG":
             return
         mode = _MODES.get((int(m.param2), int(m.param3))) if m.command == 176 else None

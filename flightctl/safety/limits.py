@@ -11,6 +11,11 @@ limit                      breached when                                        
 excursion                  the position leaves the box spanned by the reference path,     "left the mission's box
                            widened by ``max_excursion_m`` on every side (NED)             by 1.62 m (limit 0.50)"
 tilt                       the autopilot's tilt exceeds ``max_tilt_deg``                  "tilt 52 deg > 45 deg"
+hold point                 while the reference holds still in the air (a goto's target),  "never came within
+                           the vehicle never comes within ``max_miss_m`` of that point    0.25 m of the hold
+                                                                                          point (1.00, 1.00,
+                                                                                          -1.00) m: closest
+                                                                                          1.41 m"
 =========================  =============================================================  ======================
 
 Only the ticks where the reference is in the air count (more than ``GROUND_M`` above its lowest point): on
@@ -21,7 +26,10 @@ The box, not the distance to the moving reference: a vehicle lags its reference 
 (0.5-0.7 m on real ArduCopter in flights that meet every target), and that lag is the settling metric's
 business; leaving the region the mission flies through is not. 0.5 m is ten times the 5 % band of a 1 m step.
 The tilt limit is 15 deg above the controller's default tilt clamp (30 deg): a vehicle that far beyond what
-was ever commanded was not under control.
+was ever commanded was not under control. The box alone would pass a vehicle that took off and never moved
+towards its target (the start is a corner of the box), so each point where the reference holds still in the
+air for at least ``HOLD_TICKS`` ticks must be reached: 0.25 m is a quarter of the paper's 1 m steps and five
+times their 5 % band, and the paper's profile holds its target for 7.6 s, long enough for a lagging vehicle.
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ __all__ = ["MissionLimits", "limits_breach", "GROUND_M"]
 
 #: a reference less than this above its lowest point is on the ground [m]
 GROUND_M = 0.05
+#: a reference still for at least this many consecutive ticks in the air is a hold point
+HOLD_TICKS = 20
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,13 +57,16 @@ class MissionLimits:
         How far the position may leave the reference path's box, per axis [m].
     max_tilt_deg : float
         Largest tilt the autopilot may report [deg].
+    max_miss_m : float
+        How close the vehicle must come to each hold point of the reference, while it holds there [m].
     """
 
     max_excursion_m: float = 0.5
     max_tilt_deg: float = 45.0
+    max_miss_m: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("max_excursion_m", "max_tilt_deg"):
+        for name in ("max_excursion_m", "max_tilt_deg", "max_miss_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -94,4 +107,29 @@ def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
     if out[axis] > limits.max_excursion_m:
         name = ("north", "east", "down")[axis]
         return f"left the mission's box by {out[axis]:.2f} m ({name}; limit {limits.max_excursion_m:.2f} m)"
+    for start, stop in _holds(ref):
+        point = ref[start]
+        closest = float(np.linalg.norm(pos[start:stop] - point, axis=1).min())
+        if closest > limits.max_miss_m:
+            where = ", ".join(f"{v:.2f}" for v in point)
+            return (f"never came within {limits.max_miss_m:.2f} m of the hold point ({where}) m: "
+                    f"closest {closest:.2f} m")
     return None
+
+
+def _holds(ref: np.ndarray) -> list:
+    """[start, stop) index ranges where ``ref`` (n, 3) stays exactly still for at least HOLD_TICKS rows."""
+    if len(ref) < HOLD_TICKS:
+        return []
+    still = np.concatenate(([False], (np.abs(np.diff(ref, axis=0)) <= 1e-9).all(axis=1)))
+    out, start = [], None
+    for i, s in enumerate(still):
+        if s and start is None:
+            start = i - 1
+        elif not s and start is not None:
+            if i - start >= HOLD_TICKS:
+                out.append((start, i))
+            start = None
+    if start is not None and len(ref) - start >= HOLD_TICKS:
+        out.append((start, len(ref)))
+    return out

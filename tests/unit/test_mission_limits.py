@@ -10,8 +10,8 @@ from flightctl.safety.limits import MissionLimits, limits_breach
 
 
 def _profile(n=200):
-    """A 1 m north / east / up step along a smooth reference, NED [m]."""
-    s = np.clip(np.linspace(-0.2, 1.2, n), 0, 1)[:, None]
+    """A 1 m north / east / up step along a smooth reference, then a hold at the target, NED [m]."""
+    s = np.clip(np.linspace(-0.2, 2.0, n), 0, 1)[:, None]
     return s * np.array([1.0, 1.0, -1.0])
 
 
@@ -87,3 +87,21 @@ def test_ticks_on_the_ground_do_not_count():
     pos[200, 2] = ref[200, 2] + 0.0              # still fine
     pos[150, 2] = 0.8                            # the same error while the reference is in the air
     assert "down" in limits_breach(pos, ref, 10.0)
+
+
+def test_hold_point_row_a_vehicle_that_never_went_to_its_target_breaches():
+    ref = _profile()
+    pos = ref.copy()
+    pos[:, :2] = 0.0                        # took off and climbed, but never moved north or east
+    msg = limits_breach(pos, ref, 5.0)
+    assert msg == "never came within 0.25 m of the hold point (1.00, 1.00, -1.00) m: closest 1.41 m"
+    pos[-1, :2] = 0.8                       # came within 0.28 m once, at the end of the hold: still short
+    assert "closest 0.28 m" in limits_breach(pos, ref, 5.0)
+    pos[-1, :2] = 0.85                      # 0.21 m: reached
+    assert limits_breach(pos, ref, 5.0) is None
+
+
+def test_a_moving_reference_has_no_hold_point():
+    ref = np.clip(np.linspace(-0.2, 1.0, 200), 0, None)[:, None] * np.array([1.0, 0.0, -1.0])
+    pos = ref * 0.7                         # lags, inside the box, never at any point the reference held
+    assert limits_breach(pos, ref, 5.0) is None

@@ -91,7 +91,7 @@ OFFBOARD_LOSS_TIMEOUT_S = 0.3
 COM_OF_LOSS_T_MIN_S = 0.1
 #: the most a body-rate setpoint may turn the vehicle (per axis) while PX4 holds it for COM_OF_LOSS_T after the
 #: companion is lost, before PX4's own failsafe (COM_OBL_RC_ACT) levels it [rad]. 30 deg (1.75 rad/s at 0.3 s)
-#: also kept every kill level, but behind 100 ms of latency it crashed a flight that lands without it.
+#: kept every kill as level; 45 deg limits the flight less (the measured rate model asks for up to 2.2 rad/s).
 HELD_TURN_MAX_RAD = math.radians(45.0)
 
 

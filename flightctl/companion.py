@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from flightctl.autopilot_clock import LOCKSTEP_SUMMARY, AutopilotClock
+from flightctl.autopilots import ardupilot as apm
 from flightctl.io.clock import monotonic, wait_readable
 from flightctl.io.clock import wall_us as unix_us
 from flightctl.io.flightlog import FlightTableWriter
@@ -268,6 +269,7 @@ class Companion:
         s = self.session
         now = s._now_us
         self.autopilot_clock.on_timesync(e.tc1_ns, e.ts1_ns, now, s.telemetry_clock_us(now))
+        s.uplink_us = apm.uplink_delay_us(self.autopilot_clock.timesync.rtt_ns)    # (half the quickest round trip)
 
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when

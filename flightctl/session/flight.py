@@ -157,6 +157,9 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self.attitude_target: ev.AttitudeTarget | None = None
         self._rates_sent: deque = deque(maxlen=400)
         self._target_fallback = None       # (q, t_us): own integration when no ATTITUDE_TARGET comes
+        #: the link's delay from us to the autopilot [us]: a live driver sets it from its TIMESYNC round trips
+        #: (ArduPilot's attitude target is predicted for when a setpoint arrives); 0 in lockstep
+        self.uplink_us = 0
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
         self._airborne_said = False

@@ -38,7 +38,7 @@ class SetpointOutput:
         at, sent = self.attitude_target, self._rates_sent
         if at is not None:
             # for when this setpoint arrives (the uplink's delay), with ArduPilot's rate shaping
-            up_us = 0 if self._lockstep else apm.uplink_delay_us(self.timesync.rtt_ns)
+            up_us = 0 if self._lockstep else self.uplink_us
             apm.drop_superseded(sent, at.t_us, up_us)
             return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us, at.body_rates_frd_rad_s, apm.ACCEL_MAX_RAD_S2,
                                       up_us)

@@ -98,6 +98,8 @@ ARDU_PARAMS = (
 #: after a mode change's ACK, a heartbeat still showing the old mode this soon on the vehicle's clock [s] may
 #: predate the change (see :meth:`Probe.heartbeat_after_switch`)
 SWITCH_SETTLE_S = 0.5
+#: how often a REQUEST_MESSAGE answered DENIED is sent (see :meth:`Probe.request_message`)
+REQUEST_DENIED_TRIES = 5
 #: a gap in the probe's own setpoint stream this long [s] is starvation (PX4 leaves OFFBOARD after COM_OF_LOSS_T 1 s)
 STARVED_S = 0.5
 
@@ -575,7 +577,14 @@ class Probe:
 
     def request_message(self, name: str, mid: int) -> None:
         self.other.pop(name, None)
-        r = self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mid)
+        # PX4 answers DENIED when the message's data has not changed since its stream last sent it (its
+        # default request_message() is the stream's send(), which sends only new data; SYS_STATUS was DENIED in
+        # one run on a loaded machine): a DENIED request is asked again, REQUEST_DENIED_TRIES times in all
+        for _ in range(REQUEST_DENIED_TRIES):
+            r = self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mid)
+            if r != mavlink.MAV_RESULT_DENIED:
+                break
+            self.pump(0.2)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.ack", result_name(r))
         self.pump(0.5, until=lambda: name in self.other)
         self.put(f"command.MAV_CMD_REQUEST_MESSAGE.{name}.answered", name in self.other)

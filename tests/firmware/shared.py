@@ -47,6 +47,8 @@ FIRMWARE_OWNED = ("STAT_", "BARO1_GND_PRESS", "BARO2_GND_PRESS", "BARO3_GND_PRES
 #: messages sent on events, not as a stream (they may come on SERIAL0 without anyone asking)
 EVENT_MESSAGES = frozenset({"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "COMMAND_ACK", "TIMESYNC",
                             "MESSAGE_INTERVAL", "AUTOPILOT_VERSION", "AVAILABLE_MODES", "BAD_DATA"})
+#: the messages flightctl, the probe and identify ask for by SET_MESSAGE_INTERVAL (HEARTBEAT: the probe's 2 Hz)
+KNOWN_STREAM_IDS = (0, 1, 24, 29, 30, 31, 32, 33, 65, 74, 83, 105, 111, 116, 141, 147, 245)
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 MAV_LANDED_STATE_ON_GROUND = 1
 
@@ -332,21 +334,40 @@ class SharedArduCopter:
             raise ResetFailed(f"not ready within 10 s: only {sorted(got)}")
 
     def _reset_streams(self) -> list:
-        """SERIAL0 sends what it sent at boot: each stream a user asked for is set back to its default."""
+        """SERIAL0 sends what it sent at boot: every stream the tests ask for (:data:`KNOWN_STREAM_IDS`) and any
+        other one seen is set back to its default, without relying on seeing it (ArduCopter can pause its
+        streams for seconds, e.g. after a REQUEST_MESSAGE for AVAILABLE_MODES); then SERIAL0 is watched for
+        2 s: no stream beyond the boot ones, and the heartbeat at its boot rate (the probe asks for 2 Hz)."""
         m = _connect(self.fw.url, 10.0, source_system=251)
         try:
-            reset = set()
+            seen = {t: i for t, i in stream_types(m, 1.0).items() if t not in self.boot_streams}
             for _ in range(3):
-                extra = {t: i for t, i in stream_types(m, 1.2).items() if t not in self.boot_streams}
-                if not extra:
-                    return sorted(reset)
-                for t, mid in extra.items():
+                for mid in sorted(set(KNOWN_STREAM_IDS) | set(seen.values())):
                     m.mav.command_long_send(m.target_system, 1, 511, 0, mid, 0, 0, 0, 0, 0, 0)
-                    reset.add(t)
                 _drain(m, 0.5)                      # what was on its way before the requests
-            raise ResetFailed(f"SERIAL0 still streams {sorted(extra)}")
+                extra, hbs = self._watch(m, 2.0)
+                if not extra and hbs <= 3:
+                    return sorted(seen)
+                seen.update(extra)
+            raise ResetFailed(f"SERIAL0 still streams {sorted(extra)}, {hbs} heartbeats in 2 s")
         finally:
             m.close()
+
+    def _watch(self, m, seconds: float) -> tuple:
+        """(streams on ``m`` beyond the boot ones, heartbeats from the autopilot) within ``seconds``."""
+        counts, ids, hbs = {}, {}, 0
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg = m.recv_match(blocking=True, timeout=0.1)
+            if msg is None or msg.get_srcComponent() != 1:
+                continue
+            t = msg.get_type()
+            if t == "HEARTBEAT":
+                hbs += 1
+            elif t not in EVENT_MESSAGES and t not in self.boot_streams:
+                counts[t] = counts.get(t, 0) + 1
+                ids[t] = msg.get_msgId()
+        return {t: ids[t] for t, n in counts.items() if n >= 2}, hbs
 
 
 # ---- the pytest side -----------------------------------------------------------------------------------

@@ -13,10 +13,13 @@ attitude; pressure and temperature follow the ISA from the barometric altitude; 
 reports the barometric height over the flat ground divided by cos(roll) cos(pitch); GPS_RAW_INT is the position
 sensor as a receiver (a 3-D fix while it is healthy, the barometric altitude, ground speed and course from the
 reported velocity); VFR_HUD has the ground speed (no airspeed sensor), heading, the rotors' thrust over U1_max
-as throttle, altitude and climb rate. Geodetic positions use a flat Earth about the configured home (WGS84
-equatorial radius). The ArduPilot personality streams only what is asked for (:mod:`sitl.ardupilot_rules`,
-:mod:`sitl.endpoint`), has no ALTITUDE, adds ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's
-magnetometer as ArduPilot does.
+as throttle, altitude and climb rate. On the ArduPilot personality with ``sitl.ardupilot.ekf_time_constant_s``
+> 0, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and VFR_HUD report the autopilot's fused estimate instead
+(:mod:`sitl.estimate`: the sensors' error, low-passed, on the truth), smooth as ArduCopter's EKF output is.
+Geodetic positions use a flat Earth about the configured home (WGS84 equatorial radius). The ArduPilot
+personality streams only what is asked for (:mod:`sitl.ardupilot_rules`, :mod:`sitl.endpoint`), still serves
+ALTITUDE (which ArduCopter does not have; see ``MISSING_MSG_IDS`` there), adds ATTITUDE_TARGET and
+GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's magnetometer as ArduPilot does.
 """
 
 from __future__ import annotations
@@ -63,11 +66,6 @@ _GYRO, _ACCEL, _MAG, _ABS_PRESSURE, _GPS, _LASER = 1, 2, 4, 8, 32, 256
 _CONTROL = 1024 | 2048 | 4096 | 8192 | 16384 | 32768  # rate, attitude, yaw, z, xy control, motor outputs
 _AHRS, _BATTERY, _PREARM, _GEOFENCE = 0x200000, 0x2000000, 0x10000000, 0x100000
 _PRESENT = _GYRO | _ACCEL | _MAG | _ABS_PRESSURE | _GPS | _LASER | _CONTROL | _AHRS | _BATTERY | _PREARM
-
-# MAV_PROTOCOL_CAPABILITY bits
-_CAP_PARAM_FLOAT, _CAP_COMMAND_INT, _CAP_SET_ATTITUDE_TARGET = 2, 8, 128
-_CAP_SET_ACTUATOR_TARGET, _CAP_PARAM_ENCODE_BYTEWISE, _CAP_MAVLINK2 = 1024, 4096, 8192
-_CAP_PARAM_ENCODE_C_CAST = 131072
 
 
 class LinkView:
@@ -213,21 +211,21 @@ def _attitude_quaternion(vehicle, now_us: int, mav, link: LinkView):
 
 def _local_position_ned(vehicle, now_us: int, mav, link: LinkView):
     s = vehicle.sensed
-    v = s.vel_ned_m_s
+    (n, e), h, v = s.reported_position()
     t = max(s.pos_t_us, s.baro_t_us, 0)
-    return mav.local_position_ned_encode(_u32(t // 1000), s.north_m, s.east_m, -s.baro_alt_m, v[0], v[1], v[2])
+    return mav.local_position_ned_encode(_u32(t // 1000), n, e, -h, v[0], v[1], v[2])
 
 
 def _global_position_int(vehicle, now_us: int, mav, link: LinkView):
     s = vehicle.sensed
     home_d = vehicle.autopilot.home_ned_m[2]
-    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, s.north_m, s.east_m, s.baro_alt_m)
-    v = s.vel_ned_m_s
+    (n, e), h, v = s.reported_position()
+    lat, lon, alt = ned_to_geodetic(vehicle.sitl.home, n, e, h)
     yaw = s.euler_rad[2]
     hdg = int(round(math.degrees(yaw) * 100.0)) % 36000 if math.isfinite(yaw) else 65535
     t = max(s.pos_t_us, s.baro_t_us, 0)
     return mav.global_position_int_encode(_u32(t // 1000), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0),
-                                          _i32((s.baro_alt_m + home_d) * 1000.0), _i16(v[0] * 100.0),
+                                          _i32((h + home_d) * 1000.0), _i16(v[0] * 100.0),
                                           _i16(v[1] * 100.0), _i16(v[2] * 100.0), hdg)
 
 
@@ -327,14 +325,15 @@ def _vfr_hud(vehicle, now_us: int, mav, link: LinkView):
     # No airspeed sensor: the ground speed stands in (a multicopter autopilot without one reports its estimate,
     # which with no wind estimate is the ground speed). Throttle: the rotors' total thrust over U1_max [%].
     s = vehicle.sensed
-    gs, _ = _ground_track(s.vel_ned_m_s)
+    _, h, vel = s.reported_position()          # (the autopilot's estimate, like its position messages)
+    gs, _ = _ground_track(vel)
     yaw = s.euler_rad[2]
     hdg = int(round(math.degrees(yaw))) % 360 if math.isfinite(yaw) else 0
     v = vehicle.cfg.vehicle
     thrust_n = v.thrust_coeff_n_s2_per_rad2 * sum(w * w for w in vehicle.rotor_rad_s)
     throttle = max(0, min(100, int(round(100.0 * thrust_n / v.u1_max_n)))) if v.u1_max_n > 0 else 0
-    alt = vehicle.sitl.home.alt_amsl_m + s.baro_alt_m
-    climb = -s.vel_ned_m_s[2]
+    alt = vehicle.sitl.home.alt_amsl_m + h
+    climb = -vel[2]
     return mav.vfr_hud_encode(gs, gs, hdg, throttle, alt, climb if math.isfinite(climb) else 0.0)
 
 
@@ -381,7 +380,6 @@ def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):
 def encode_autopilot_version(vehicle, mav):
     """AUTOPILOT_VERSION: capabilities and version of the personality (PX4 v1.13.3 / ArduCopter 4.7.0 dev)."""
     px4 = vehicle.personality.value == "px4"
-    caps = _CAP_PARAM_FLOAT | _CAP_COMMAND_INT | _CAP_SET_ATTITUDE_TARGET | _CAP_MAVLINK2
     if px4:
         caps = px4_rules.CAPABILITIES
         version = (1 << 24) | (13 << 16) | (3 << 8) | 255

@@ -37,9 +37,11 @@ class SetpointOutput:
         attitude at the mission's start (said once)."""
         at, sent = self.attitude_target, self._rates_sent
         if at is not None:
-            while len(sent) > 1 and sent[1][0] <= at.t_us:
-                sent.popleft()               # (the one in force at at.t_us stays)
-            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us)
+            # for when this setpoint arrives (the uplink's delay), with ArduPilot's rate shaping
+            up_us = 0 if self._lockstep else apm.uplink_delay_us(self.timesync.rtt_ns)
+            apm.drop_superseded(sent, at.t_us, up_us)
+            return apm.predict_target(at.q_wxyz, at.t_us, sent, t_us, at.body_rates_frd_rad_s, apm.ACCEL_MAX_RAD_S2,
+                                      up_us)
         if self._target_fallback is None:
             self.log("ArduPilot sends no ATTITUDE_TARGET: integrating its attitude target from the rates sent")
             e = self.last_tick[1].est.euler_rad if self.last_tick is not None else (0.0, 0.0, 0.0)

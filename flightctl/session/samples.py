@@ -16,14 +16,14 @@ from flightctl.control import mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
 from flightctl.guidance import segments
-from flightctl.session.options import STALE_BACKLOG_US
+from flightctl.session.options import ATTITUDE_OUTPUT_GAINS, STALE_BACKLOG_US
 from flightctl.types import AttitudeSample
 
 _T_US = attrgetter("t_us")
 
 
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None, ardupilot: bool = False) -> FlightCore:
+                switching: str | None = None, ardupilot: bool = False, explicit=()) -> FlightCore:
     """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
 
     Parameters
@@ -33,12 +33,16 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
     pending : the samples received so far and not yet fused (their timestamps [us], autopilot clock).
     origin_ned_m : the first LOCAL_POSITION_NED position, NED [m]: the mission's start point.
     newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
-    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading: flightctl.autopilots.ardupilot).
+    ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading and the outer loop's gains:
+        flightctl.autopilots.ardupilot). explicit : the flight's --set overrides (they win over those rules).
 
     The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
     put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
     sample. The companion and the study's MAVLink runner (:mod:`flightctl.simulate_mavlink`) both use this.
     """
+    if ardupilot and output != "attitude" and apm.softened_outer_loop(output):
+        # (attitude output has them already, from its options)
+        cfg = apm.with_overrides(cfg, ATTITUDE_OUTPUT_GAINS, explicit)
     yaw0 = None
     att = [e for e in pending if isinstance(e, AttitudeSample)]
     if att:
@@ -111,4 +115,5 @@ class CoreSamples:
     def _new_core(self) -> FlightCore:
         """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
         return flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot)
+                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot,
+                           explicit=self.opts.param_overrides)

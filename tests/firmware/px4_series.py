@@ -24,7 +24,8 @@ from pathlib import Path
 from tests.firmware import harness
 import numpy as np
 
-from tests.firmware.px4_truth import TruthRecorder, attitude_response, best_hold, estimate_error, hover_wander
+from tests.firmware.px4_truth import (MOCAP_PX4_PARAMS, MocapTruthRecorder, TruthRecorder, attitude_response,
+                                     best_hold, estimate_error, hover_wander, truth_metrics)
 from tests.firmware.test_px4_sih import VEHICLE
 
 
@@ -32,9 +33,21 @@ def _fmt(v, spec=".2f"):
     return "n.s." if v is None else format(v, spec)
 
 
-def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False) -> dict:
-    fw = harness.start_px4(build, out_dir / "px4")
-    rec = TruthRecorder(fw.instance) if truth else contextlib.nullcontext()
+def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False,
+             mocap: bool = False) -> dict:
+    saved = {k: os.environ.get(k) for k in (f"PX4_PARAM_{p}" for p in MOCAP_PX4_PARAMS)}
+    if mocap:           # PX4 reads PX4_PARAM_* at boot (its rcS); the harness passes the environment on
+        os.environ.update({f"PX4_PARAM_{k}": v for k, v in MOCAP_PX4_PARAMS.items()})
+    try:
+        fw = harness.start_px4(build, out_dir / "px4")
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    truth = truth or mocap
+    rec = (MocapTruthRecorder if mocap else TruthRecorder)(fw.instance) if truth else contextlib.nullcontext()
     load = os.getloadavg()[0]
     try:
         with rec:
@@ -50,6 +63,9 @@ def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth
     s["load_1min"] = max(load, os.getloadavg()[0])
     if truth:
         s["truth"] = _truth_figures(rec, out_dir / "flight" / "flight.csv")
+    if mocap:
+        s["mocap_params"] = dict(rec.params)     # PX4's answers: the scenario's settings took
+        print(f"external-position scenario: PX4 answered {rec.params}", flush=True)
     return s
 
 
@@ -69,6 +85,7 @@ def _truth_figures(rec: TruthRecorder, csv_path: Path) -> dict:
     out = {"pad": estimate_error(rec.truth, rec.lpos, rec.lpos[0][1], t0 - 0.5),
            "hover": estimate_error(rec.truth, rec.lpos, hover[0], hover[-1]),
            "step": estimate_error(rec.truth, rec.lpos, t0, hover[0])}
+    out["on_truth"] = truth_metrics(rec.truth, rec.lpos, rows)
     np.savez_compressed(csv_path.parent.parent / "truth.npz", truth=np.asarray(rec.truth, float),
                         lpos=np.asarray(rec.lpos, float))
     # the best any robust position loop could do against this flight's wander, on this flight's own
@@ -98,7 +115,10 @@ def truth_row(i: int, s: dict) -> str:
     cells.append("n/a" if not att else f"{att['tau_s'] * 1e3:.0f} + {att['delay_s'] * 1e3:.0f} ms, gain {att['gain']:.2f}")
     cells.append(" / ".join(f"{bh[a]['peak_m'] * 100:.1f}" if bh.get(a) and math.isfinite(bh[a]["peak_m"]) else "n/a"
                             for a in ("north", "east")))
-    return f"| {i} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} | {cells[4]} |"
+    tm = f.get("on_truth")
+    cells.append("n/a" if not tm else " / ".join(_fmt(tm[a]["settle_5pct_s"]) for a in ("north", "east", "alt"))
+                 + "; " + " / ".join(f"{tm[a]['overshoot_pct']:.1f}" for a in ("north", "east", "alt")))
+    return f"| {i} | " + " | ".join(cells) + " |"
 
 
 def row(i: int, s: dict) -> str:
@@ -118,6 +138,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep each flight's records under this directory")
     ap.add_argument("--truth", action="store_true",
                     help="also record SIH's true position on PX4's GCS link and compare PX4's estimate with it")
+    ap.add_argument("--mocap", action="store_true",
+                    help="a labelled scenario, not SIH's default: PX4's EKF2 takes SIH's truth as an external "
+                         "(motion-capture) position instead of SIH's GPS (implies --truth)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to flightctl")
     a = ap.parse_args(argv)
     build = harness.find_px4()
@@ -132,16 +155,16 @@ def main(argv=None) -> int:
     for i in range(1, a.flights + 1):
         d = base / f"{a.output}-{i}"
         d.mkdir(parents=True, exist_ok=True)
-        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth))
+        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth, mocap=a.mocap))
         print(row(i, results[-1]), flush=True)
-    if a.truth:
+    if a.truth or a.mocap:
         print("\nPX4's LOCAL_POSITION_NED minus SIH's truth, N / E / up: peak to peak [m] (largest change [m/s]) "
               "and the estimate's own noise [cm]; the flight's attitude response (desired -> actual tilt, tau + "
               "delay); the smallest peak deviation of the estimate in the hover that any PD position loop with "
               "6 dB / 45 deg margins on that response leaves against that wander, N / E [cm]\n"
               "| flight | on the pad, before the mission | hover, mission 5-10 s | PX4's velocity error, RMS, of the "
-              "true velocity's RMS, mission 0-5 s, N / E / up [m/s] | attitude response | best loop's peak |"
-              "\n|---|---|---|---|---|---|")
+              "true velocity's RMS, mission 0-5 s, N / E / up [m/s] | attitude response | best loop's peak | "
+              "on SIH's truth: 5 % settle N / E / alt [s]; overshoot [%] |\n|---|---|---|---|---|---|---|")
         for i, s in enumerate(results, 1):
             print(truth_row(i, s), flush=True)
     return 0

@@ -4,7 +4,7 @@ Prints the p50 of FlightCore.on_samples, of FlightCore.step and of the codec's d
 per tick of the golden nominal flight, best of 5 blocks.
 
 Usage: PYTHONPATH=. python benchmarks/bench_estimator_stage.py [LABEL], in each tree by turns
-(docs/performance.md §10).
+(docs/performance.md §11).
 """
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ def test_reanchor_only_when_the_autopilot_position_moved_on_the_pad():
     comp.ap_clock = (1_000_000, 4000)
     comp.pos_ned = (0.01, 0.0, REANCHOR_DRIFT_M * 0.5)
     made = []
-    import flightctl.session.flight as c
+    import flightctl.session.samples as c        # where the session makes its core
     orig = c.flight_core
     c.flight_core = lambda *a, **k: made.append(a[5]) or object()
     try:

@@ -4,7 +4,7 @@ Counts the records built through ``maker`` during one replay, measures each reco
 ``maker`` constructor by turns in this process, and prints the saving against the replay's own time in this
 process (a ratio, which holds on a loaded machine better than two timed replays do).
 
-Usage: PYTHONPATH=. python benchmarks/bench_frozen.py   (docs/performance.md §10)
+Usage: PYTHONPATH=. python benchmarks/bench_frozen.py   (docs/performance.md §11)
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ def configure_parser(p) -> None:
     from flightctl.config import add_params_arguments
 
     p.add_argument("file", nargs="?", type=Path, default=None,
-                   help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, "
+                   help="campaign file (YAML), or the name of an example installed with flightctl (smoke, nominal, link_faults, "
                         "robustness, flights); or give the matrix with the options below")
     g = p.add_argument_group("one-line campaign (instead of a file)")
     g.add_argument("--kind", choices=("study", "flight", "firmware"), default=None,

@@ -34,7 +34,7 @@ def test_two_firmware_runs_on_two_workers_fly_px4_sih_on_distinct_instances(px4_
         assert "offboard: flying profile 'paper'" in log, log
         # the whole profile flown (to its landing, handed to PX4's AUTO.LAND), landed and disarmed, no failsafe
         assert "landing: below" in log and r["setpoints_sent"] > 0, log
-        assert "landed and disarmed" in log and not r["crashed"] and r["failsafe"] is None, log
+        assert "landed and disarmed" in r["message"] and not r["crashed"] and r["failsafe"] is None, (r["message"], log)
     # one instance per worker, flown at the same time: distinct instance numbers (distinct ports)
     assert rows[0]["firmware.instance"] != rows[1]["firmware.instance"]
     (a0, a1), (b0, b1) = rows[0]["firmware.flight_unix_s"], rows[1]["firmware.flight_unix_s"]

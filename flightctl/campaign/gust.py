@@ -41,7 +41,7 @@ def gust_metrics(t_s, pos_ned_m, start_ned_m, target_ned_m, window_s, gust_start
     -------
     dict
         ``{"settle_5pct_before_s": {axis: s or None}, "peak_dev_m": {axis: m}, "recover_5pct_s": {axis: s or
-        None}}``; an empty dict if the gust does not start inside the window.
+        None}}``; an empty dict if the gust does not start inside the window, or the run ended before it.
     """
     t = np.asarray(t_s, dtype=float)
     t0, t1 = float(window_s[0]), float(window_s[1])
@@ -53,6 +53,8 @@ def gust_metrics(t_s, pos_ned_m, start_ned_m, target_ned_m, window_s, gust_start
     y0, yt = np.asarray(start_ned_m, dtype=float) * sign, np.asarray(target_ned_m, dtype=float) * sign
     before = (t >= t0) & (t < g0)
     after = (t >= g0) & (t <= t1)
+    if not after.any():                                # a run shorter than the gust's onset (--duration)
+        return {}
     tail = (t >= g1) & (t <= t1)
     out: dict = {"settle_5pct_before_s": {}, "peak_dev_m": {}, "recover_5pct_s": {}}
     for i, ax in enumerate(_AXES):

@@ -46,3 +46,8 @@ def test_the_gust_targets_and_percentiles_show_for_gust_scenarios_only():
     assert abs(gust["percentiles"]["gust: peak deviation (worst axis)"]["p50"] - 120.0) < 1e-9
     assert "gust: back in 5% band by window end" not in s["kf_sat"]["targets"]
     assert "gust: peak deviation (worst axis)" not in s["kf_sat"]["percentiles"]
+
+
+def test_a_run_that_ends_before_the_gust_has_no_gust_metrics():
+    short = T < 2.0                                     # `--duration 2`: the record stops before the 6 s onset
+    assert gust_metrics(T[short], _path(0.12, 9.1)[short], START, TARGET, (0.0, 10.0), 6.0, 2.0) == {}

@@ -116,8 +116,12 @@ def test_sigint_stops_a_study_cleanly(tmp_path):
     out = tmp_path / "m.json"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    # a shell starts a background job (`pytest … &`) with SIGINT ignored, and a Python child then keeps it
+    # ignored, as a background job should: this test is about the study's Ctrl-C, so its child starts with
+    # the default disposition whatever the suite inherited
     proc = subprocess.Popen([sys.executable, "-m", "flightctl", "study", "--json", str(out)], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 180.0
         seen = []

@@ -81,6 +81,21 @@ class InstanceLock:
             self._f = None
 
 
+def stop_process_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
+    """SIGTERM to the process group ``proc`` leads (started with ``start_new_session``), SIGKILL after
+    ``grace_s`` [s]; nothing if it has already exited."""
+    try:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5.0)
+    except ProcessLookupError:
+        pass
+
+
 @dataclass
 class Px4Instance:
     """A running PX4 SIH: its process, instance number, work folder, the URL the companion listens on and its
@@ -107,15 +122,7 @@ class Px4Instance:
     def stop(self) -> None:
         """SIGTERM to its process group, SIGKILL after 2 s; releases the instance number (idempotent)."""
         try:
-            if self.proc.poll() is None:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-                try:
-                    self.proc.wait(2.0)
-                except subprocess.TimeoutExpired:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                    self.proc.wait(5.0)
-        except ProcessLookupError:
-            pass
+            stop_process_group(self.proc)
         finally:
             if self.lock is not None:
                 self.lock.release()

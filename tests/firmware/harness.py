@@ -21,18 +21,17 @@ TCP 5760+10·n (serial0), 5762+10·n (serial1, unless it is given a UART) and 57
 
 from __future__ import annotations
 
-import fcntl
 import os
-import signal
 import subprocess
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flightctl.campaign.firmware import InstanceLock, stop_process_group
+
 REPO = Path(__file__).resolve().parents[2]
 SHARED = REPO.parent / "shared" / "firmware"
-MAX_INSTANCES = 16
 
 
 @dataclass(frozen=True)
@@ -96,23 +95,8 @@ def missing_reason(kind: str) -> str:
             f"{SHARED} does not exist either")
 
 
-class _InstanceLock:
-    """An instance number held for this process's lifetime (an flock on a file in /tmp)."""
-
-    def __init__(self, kind: str, first: int = 0) -> None:
-        for n in range(first, MAX_INSTANCES):
-            f = open(f"/tmp/flightctl-fw-{kind}-{n}.lock", "w")
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                f.close()
-                continue
-            self.n, self._f = n, f
-            return
-        raise RuntimeError(f"no free {kind} instance number below {MAX_INSTANCES}")
-
-    def release(self) -> None:
-        self._f.close()
+#: the product's instance lock (the same /tmp lock files, so campaigns and tests never collide)
+_InstanceLock = InstanceLock
 
 
 @dataclass
@@ -142,15 +126,7 @@ class FirmwareProcess:
     def stop(self) -> None:
         """SIGTERM, then SIGKILL after 2 s; releases the instance number."""
         try:
-            if self.proc.poll() is None:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-                try:
-                    self.proc.wait(2.0)
-                except subprocess.TimeoutExpired:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                    self.proc.wait(5.0)
-        except ProcessLookupError:
-            pass
+            stop_process_group(self.proc)
         finally:
             if self._lock is not None:
                 self._lock.release()

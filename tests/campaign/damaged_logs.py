@@ -165,6 +165,13 @@ def warm_up(logs: list) -> None:
     from flightctl.config import load_config
     from flightctl.replay.run import ReplayOptions, replay_file
 
+    # the comparison figure's matplotlib import is 0.8 s of CPU; a child should not pay it for each copy
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    fig.subplots(1, 1).plot([0.0, 1.0])
+    fig.savefig(io.BytesIO(), format="png")
     with tempfile.TemporaryDirectory() as d:
         for log in logs:
             try:
@@ -251,6 +258,20 @@ def summarise(results: dict, cpu_limit_s: float = CPU_LIMIT_S) -> dict:
     return out
 
 
+def _commit() -> str:
+    """The checkout's commit (and "+dirty" when it has local changes), so a result names its code."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (head or "unknown") + ("+dirty" if dirty else "")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.campaign.damaged_logs", description=__doc__.split("\n")[0])
     ap.add_argument("--copies", type=int, default=1000, help="damaged copies per log (default 1000)")
@@ -274,7 +295,7 @@ def main(argv=None) -> int:
     def save(res: dict) -> None:
         if args.json is not None:
             args.json.write_text(json.dumps({"summary": summarise(res), "results": res, "seed": args.seed,
-                                             "copies_asked": args.copies}, indent=1))
+                                             "copies_asked": args.copies, "commit": _commit()}, indent=1))
 
     with tempfile.TemporaryDirectory(prefix="damaged-logs-") as d:
         res = campaign(logs, args.copies, args.seed, Path(d), jobs=args.jobs,

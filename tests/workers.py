@@ -9,9 +9,9 @@ waiting. So ``python -m pytest`` with no paths (the README's and CI's command) r
   ArduCopter SITL, tests/firmware/shared.py, and fly one at a time) and, after them, whatever is left;
 - **worker two** takes the other test modules, one module at a time (a module's fixtures are set up once);
   the long-running directories first, so that the end of the run is short tests that balance the two workers;
-- a worker lowers its own CPU priority (nice :data:`COMPUTE_NICE`) before its first test that is not a firmware
+- a worker lowers its own CPU priority (by :data:`COMPUTE_NICE`) before its first test that is not a firmware
   test, so that the flights, which cannot wait, get the CPU first when both want it. The firmware worker
-  never runs a firmware test after it has done so (the firmware unit is its first).
+  never runs a firmware test after that (the firmware unit is the first it is given).
 
 A run given paths (``python -m pytest tests/unit/test_x.py``) stays in one process, and ``-n 0`` (or
 ``-p no:xdist``) runs the whole suite in one process as before; an explicit ``-n N`` keeps this scheduler.
@@ -30,8 +30,9 @@ FIRMWARE_UNIT = "firmware"
 #: the other directories, longest-running first (a module of real-time SITL flights before a module of
 #: sub-second unit tests): the last units handed out are short, so neither worker is left with a long tail
 ORDER = ("tests/integration/", "tests/campaign/", "tests/sitl/", "tests/unit/")
-#: the niceness of a worker once it runs tests that compute (the firmware flights keep 0)
-COMPUTE_NICE = 10
+#: the niceness of a worker once it runs tests that compute (the firmware flights keep theirs);
+#: ``FLIGHTCTL_TEST_NICE=0`` keeps it (to time the suite beside other work at normal priority)
+COMPUTE_NICE = int(os.environ.get("FLIGHTCTL_TEST_NICE", "10"))
 #: workers when the whole suite runs
 WORKERS = 2
 
@@ -72,13 +73,14 @@ def choose_workers(config: pytest.Config) -> None:
 
 
 def lower_priority_for(item: pytest.Item) -> None:
-    """In an xdist worker, before a test that is not a firmware test: lower this process's CPU priority to
-    :data:`COMPUTE_NICE` (once; children it starts inherit it)."""
-    if not hasattr(item.config, "workerinput") or is_firmware(item.nodeid):
+    """In an xdist worker, before its first test that is not a firmware test: lower this process's CPU priority
+    by :data:`COMPUTE_NICE` (once; the processes its tests start inherit it)."""
+    if not hasattr(item.config, "workerinput") or is_firmware(item.nodeid) \
+            or getattr(item.config, "_flightctl_niced", False):
         return
-    now = os.getpriority(os.PRIO_PROCESS, 0)
-    if now < COMPUTE_NICE:
-        os.nice(COMPUTE_NICE - now)
+    item.config._flightctl_niced = True
+    if COMPUTE_NICE > 0:
+        os.nice(COMPUTE_NICE)
 
 
 try:

@@ -7,8 +7,9 @@ build the firmware comparison skips with the harness's reason; the probe of the 
 (a probe that breaks on the imitation fails here).
 
 Per personality: the firmware is started first (PX4 SIH afresh; ArduCopter is the session's shared instance,
-tests/firmware/shared.py, which needs about 40 s before it can arm the first time), and the imitation is probed
-in a subprocess while the firmware boots and is probed. Each probe takes about a minute of real time.
+tests/firmware/shared.py, which needs about 40 s before it can arm the first time: it is started when PX4's probe
+starts, so that it boots meanwhile), and the imitation is probed in a subprocess while the firmware boots and is
+probed. Each probe takes about a minute of real time.
 """
 
 from __future__ import annotations
@@ -96,6 +97,9 @@ def probed(request, tmp_path_factory, arducopter_pool):
     shared = arducopter_pool if personality == "ardupilot" else None
     build = targets.find_build(personality) if personality == "px4" else None
     fw = None
+    if arducopter_pool is not None and personality == "px4" and _arducopter_leased_later(request.session):
+        # the shared ArduCopter boots (about 40 s to armable) while PX4 is probed, not after
+        arducopter_pool.start()
     try:
         if shared is not None:
             shared.start()
@@ -120,6 +124,16 @@ def probed(request, tmp_path_factory, arducopter_pool):
         if fw is not None:
             fw.stop()
             assert not fw.alive()
+
+
+def _arducopter_leased_later(session) -> bool:
+    """Whether a selected test leases the shared ArduCopter: the ArduPilot probe, or a test with the
+    ``arducopter`` fixture."""
+    for item in session.items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if params.get("probed") == "ardupilot" or "arducopter" in getattr(item, "fixturenames", ()):
+            return True
+    return False
 
 
 def harness_reason(personality: str) -> str:

@@ -110,3 +110,19 @@ def test_the_first_worker_gets_every_firmware_test_in_order_and_the_units_go_out
                      "tests/sitl/test_autopilot.py", "tests/unit/test_mixer.py", "tests/unit/test_config.py"]
     assert sent[4][1] == OTHER[:4]                         # a module's tests go out together
     assert not sched.tests_finished                        # the firmware unit is still running
+
+
+def test_a_worker_lowers_its_priority_once_before_its_first_test_that_is_not_a_firmware_test(monkeypatch):
+    calls = []
+    monkeypatch.setattr(workers.os, "nice", lambda inc: calls.append(inc))
+    monkeypatch.setattr(workers, "COMPUTE_NICE", 10)
+    cfg = types.SimpleNamespace(workerinput={"workerid": "gw0"})
+    item = lambda nodeid: types.SimpleNamespace(config=cfg, nodeid=nodeid)  # noqa: E731
+    workers.lower_priority_for(item(FW[0]))
+    assert calls == []                                      # a firmware flight keeps the priority
+    workers.lower_priority_for(item(OTHER[0]))
+    workers.lower_priority_for(item(OTHER[1]))
+    assert calls == [10]                                     # once
+    serial = types.SimpleNamespace()                         # not a worker: never
+    workers.lower_priority_for(types.SimpleNamespace(config=serial, nodeid=OTHER[0]))
+    assert calls == [10]

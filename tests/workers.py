@@ -9,9 +9,12 @@ waiting. So ``python -m pytest`` with no paths (the README's and CI's command) r
   ArduCopter SITL, tests/firmware/shared.py, and fly one at a time) and, after them, whatever is left;
 - **worker two** takes the other test modules, one module at a time (a module's fixtures are set up once);
   the long-running directories first, so that the end of the run is short tests that balance the two workers;
-- a worker lowers its own CPU priority (by :data:`COMPUTE_NICE`) before its first test that is not a firmware
-  test, so that the flights, which cannot wait, get the CPU first when both want it. The firmware worker
-  never runs a firmware test after that (the firmware unit is the first it is given).
+- a worker lowers its own CPU priority (by :data:`COMPUTE_NICE`) before its first test in :data:`NICE_DIRS`
+  (tests/unit/: pure computation, no wall clock), so that the flights, which cannot wait, get the CPU first when
+  both want it. Those modules are handed out last, so a worker never runs a firmware test or a wall-clock test
+  (a real-time SITL in tests/sitl/, tests/integration/) after it lowered its priority: a process can lower its
+  priority but not raise it again, and a lowered wall-clock test starves beside other work at normal priority
+  (on a shared machine: the SITL server's real-time tests failed so at nice 10 beside a load of 9).
 
 A run given paths (``python -m pytest tests/unit/test_x.py``) stays in one process, and ``-n 0`` (or
 ``-p no:xdist``) runs the whole suite in one process as before; an explicit ``-n N`` keeps this scheduler.
@@ -28,8 +31,11 @@ FIRMWARE_DIRS = ("tests/firmware/", "tests/conformance/")
 #: the name of their work unit
 FIRMWARE_UNIT = "firmware"
 #: the other directories, longest-running first (a module of real-time SITL flights before a module of
-#: sub-second unit tests): the last units handed out are short, so neither worker is left with a long tail
+#: sub-second unit tests): the last units handed out are short, so neither worker is left with a long tail;
+#: :data:`NICE_DIRS` last
 ORDER = ("tests/integration/", "tests/campaign/", "tests/sitl/", "tests/unit/")
+#: the directories whose tests only compute: a worker lowers its priority before the first of them
+NICE_DIRS = ("tests/unit/",)
 #: the niceness of a worker once it runs tests that compute (the firmware flights keep theirs);
 #: ``FLIGHTCTL_TEST_NICE=0`` keeps it (to time the suite beside other work at normal priority)
 COMPUTE_NICE = int(os.environ.get("FLIGHTCTL_TEST_NICE", "10"))
@@ -73,9 +79,9 @@ def choose_workers(config: pytest.Config) -> None:
 
 
 def lower_priority_for(item: pytest.Item) -> None:
-    """In an xdist worker, before its first test that is not a firmware test: lower this process's CPU priority
-    by :data:`COMPUTE_NICE` (once; the processes its tests start inherit it)."""
-    if not hasattr(item.config, "workerinput") or is_firmware(item.nodeid) \
+    """In an xdist worker, before its first test in :data:`NICE_DIRS`: lower this process's CPU priority by
+    :data:`COMPUTE_NICE` (once; the processes its tests start inherit it)."""
+    if not hasattr(item.config, "workerinput") or not item.nodeid.startswith(NICE_DIRS) \
             or getattr(item.config, "_flightctl_niced", False):
         return
     item.config._flightctl_niced = True

@@ -112,17 +112,23 @@ def test_the_first_worker_gets_every_firmware_test_in_order_and_the_units_go_out
     assert not sched.tests_finished                        # the firmware unit is still running
 
 
-def test_a_worker_lowers_its_priority_once_before_its_first_test_that_is_not_a_firmware_test(monkeypatch):
+def test_a_worker_lowers_its_priority_once_before_its_first_unit_test(monkeypatch):
     calls = []
     monkeypatch.setattr(workers.os, "nice", lambda inc: calls.append(inc))
     monkeypatch.setattr(workers, "COMPUTE_NICE", 10)
     cfg = types.SimpleNamespace(workerinput={"workerid": "gw0"})
     item = lambda nodeid: types.SimpleNamespace(config=cfg, nodeid=nodeid)  # noqa: E731
-    workers.lower_priority_for(item(FW[0]))
-    assert calls == []                                      # a firmware flight keeps the priority
+    for nodeid in FW + OTHER[5:]:
+        workers.lower_priority_for(item(nodeid))
+    assert calls == []                         # firmware flights and wall-clock modules keep the priority
     workers.lower_priority_for(item(OTHER[0]))
-    workers.lower_priority_for(item(OTHER[1]))
-    assert calls == [10]                                     # once
-    serial = types.SimpleNamespace()                         # not a worker: never
+    workers.lower_priority_for(item(OTHER[4]))
+    assert calls == [10]                       # before the first unit test, once
+    serial = types.SimpleNamespace()           # not a worker: never
     workers.lower_priority_for(types.SimpleNamespace(config=serial, nodeid=OTHER[0]))
     assert calls == [10]
+
+
+def test_the_directories_that_lower_the_priority_go_out_last():
+    last = max(workers.unit_rank(d + "test_x.py", 1) for d in workers.ORDER if not d.startswith(workers.NICE_DIRS))
+    assert all(workers.unit_rank(d + "test_x.py", 1000) > last for d in workers.NICE_DIRS)

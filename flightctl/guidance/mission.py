@@ -96,6 +96,13 @@ class MissionReference:
                 return p1
         return self.start
 
+    @property
+    def waypoints_ned_m(self) -> tuple:
+        """The start and the end point of each segment, in order [m, NED]. Each segment moves monotonically
+        from its start to its end (a smooth step, or a descent to the ground), so the box of these points holds
+        the whole reference path."""
+        return (self.start, *(p1 for _, _, _, p1 in self._segments))
+
     def reference(self, t_s: float) -> Reference:
         """Reference at mission time t_s [s] (see module docstring)."""
         pos, vel, acc, landing, rest, tilt, rate, accel, yaw = compiled_reference_values(

@@ -27,11 +27,16 @@ NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot
 NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
 NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
 NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 5.10 s old > 5.00 s"
+NOMINAL   engaged and the estimate's time more than             LAND      "estimate clock: 1000.03 s ahead of the
+          stale_estimate_s from the tick's (either way)                   autopilot's > 1.00 s"
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
 NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
           (:func:`estimate_fault`)
 NOMINAL   armed and altitude above home > geofence_max_alt_m    LAND      "geofence: altitude 10.4 m > 10.0 m"
 NOMINAL   armed and distance from home > geofence_max_radius_m  LAND      "geofence: 20.3 m from home > 20.0 m"
+NOMINAL   engaged and the estimate outside the mission's box    LAND      "left the mission's box by 0.51 m (north;
+          by more than its limit (``excursion``,                          limit 0.50 m)"
+          flightctl.safety.limits.box_excursion)
 NOMINAL   otherwise                                             NOMINAL   None
 LAND      landed and not armed                                  EXIT      "landed and disarmed after: <LAND reason>"
 LAND      armed, land mode seen, now neither land nor offboard  HANDBACK  "pilot took over during landing: mode POSCTL"
@@ -48,6 +53,17 @@ telemetry's because autopilots send HEARTBEAT at 1 Hz: 5 s is five lost in a row
 once in 3,000 windows). The plausibility row catches an estimate that is
 finite but impossible (a runaway filter once reported roll and pitch of 1e5-3e8 rad while its covariance
 test still passed): see :func:`estimate_fault` for the bounds.
+
+The estimate's clock has its own row: a sample dated far ahead (a damaged or jumped timestamp) moves a filter
+to that time, and from then on it drops every real sample as older than itself, so the estimate stops while the
+telemetry still arrives fresh and the covariance test still passes (a hostile link's 1000 s jump froze it for 1 s
+while the vehicle tipped). The tick's time is the autopilot's clock from TIMESYNC (or the simulator's period),
+independent of the samples, so an estimate dated more than ``stale_estimate_s`` from it either way is not an
+estimate of now. The limit is twice the telemetry's: a 0.4 s freeze of an autopilot whose clock jumps over it
+dates its samples 0.4 s ahead until the next TIMESYNC exchange, and 200 ms of latency puts the filter 0.2-0.3 s
+behind. The mission's box is the limit ``completed`` is judged by (flightctl.safety.limits): once the estimate has
+left the box by more than that, the mission can no longer end completed, and flying on only takes the vehicle
+further (60 % datagram loss once carried it 1.2 m past its target); the autopilot's land mode stops it there.
 
 Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
 enters LAND, and on entering EXIT from a second stop request (the land command is still sent
@@ -90,6 +106,8 @@ class FailsafeConfig:
         Largest plausible speed of the estimate [m/s].
     max_distance_m : float
         Largest plausible distance of the estimate from home [m].
+    stale_estimate_s : float
+        The estimate's time further than this from the tick's autopilot time, either way, triggers LAND [s].
     """
 
     stale_attitude_s: float = 0.5
@@ -100,10 +118,11 @@ class FailsafeConfig:
     max_rate_rad_s: float = 35.0
     max_speed_m_s: float = 30.0
     max_distance_m: float = 1000.0
+    stale_estimate_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m",
-                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m"):
+                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m", "stale_estimate_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
@@ -143,6 +162,12 @@ class FailsafeInputs:
         Age of the autopilot's last HEARTBEAT [s]; None = not known (no check).
     estimate_fault : str or None
         Why the estimate is implausible (:func:`estimate_fault`), None = plausible.
+    estimate_age_s : float or None
+        The tick's autopilot time minus the estimate's time [s] (negative: the estimate is dated ahead);
+        None = no estimate yet (no check).
+    excursion : str or None
+        How far the estimate is outside the mission's box, when by more than the mission's limit
+        (:func:`flightctl.safety.limits.box_excursion`); None = inside, or not checked.
     """
 
     now_us: int
@@ -159,6 +184,8 @@ class FailsafeInputs:
     crash: str | None = None
     heartbeat_age_s: float | None = None
     estimate_fault: str | None = None
+    estimate_age_s: float | None = None
+    excursion: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -259,6 +286,8 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         return LAND, stale
     if inp.armed and inp.heartbeat_age_s is not None and not inp.heartbeat_age_s <= cfg.stale_heartbeat_s:
         return LAND, f"heartbeat stale: {inp.heartbeat_age_s:.2f} s old > {cfg.stale_heartbeat_s:.2f} s"
+    if engaged and inp.estimate_age_s is not None and not abs(inp.estimate_age_s) <= cfg.stale_estimate_s:
+        return LAND, _estimate_clock(inp.estimate_age_s, cfg.stale_estimate_s)
     if engaged and not inp.estimator_converged:
         return LAND, "estimator not converged"
     if engaged and inp.estimate_fault:
@@ -267,7 +296,15 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         reason = _geofence(inp.pos_from_home_ned_m, cfg)
         if reason:
             return LAND, reason
+    if engaged and inp.excursion:
+        return LAND, inp.excursion
     return NOMINAL, None
+
+
+def _estimate_clock(age_s: float, limit_s: float) -> str:
+    if age_s < 0.0:
+        return f"estimate clock: {-age_s:.2f} s ahead of the autopilot's > {limit_s:.2f} s"
+    return f"estimate clock: {age_s:.2f} s behind the autopilot's > {limit_s:.2f} s"    # (also NaN)
 
 
 def estimate_fault(euler_rad, euler_rates_rad_s, pos_from_home_ned_m, vel_ned_m_s, cfg: FailsafeConfig) -> str | None:

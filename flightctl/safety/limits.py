@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MissionLimits", "limits_breach", "GROUND_M"]
+__all__ = ["MissionLimits", "limits_breach", "box_excursion", "GROUND_M"]
 
 #: a reference less than this above its lowest point is on the ground [m]
 GROUND_M = 0.05
@@ -105,8 +105,7 @@ def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
     out = np.maximum(lo - pos, pos - hi).max(axis=0)       # per axis: how far outside the box [m]
     axis = int(np.argmax(out))
     if out[axis] > limits.max_excursion_m:
-        name = ("north", "east", "down")[axis]
-        return f"left the mission's box by {out[axis]:.2f} m ({name}; limit {limits.max_excursion_m:.2f} m)"
+        return _left_box(float(out[axis]), axis, limits.max_excursion_m)
     for start, stop in _holds(ref):
         point = ref[start]
         closest = float(np.linalg.norm(pos[start:stop] - point, axis=1).min())
@@ -114,6 +113,38 @@ def limits_breach(pos_ned_m, ref_ned_m, peak_tilt_deg: float | None,
             where = ", ".join(f"{v:.2f}" for v in point)
             return (f"never came within {limits.max_miss_m:.2f} m of the hold point ({where}) m: "
                     f"closest {closest:.2f} m")
+    return None
+
+
+def _left_box(out_m: float, axis: int, limit_m: float) -> str:
+    return f"left the mission's box by {out_m:.2f} m ({('north', 'east', 'down')[axis]}; limit {limit_m:.2f} m)"
+
+
+def box_excursion(pos_ned_m, lo_ned_m, hi_ned_m, limits: MissionLimits = MissionLimits()) -> str | None:
+    """The excursion limit checked at one tick of the flight (the in-flight form of :func:`limits_breach`'s
+    first row), as its one line; None when the position is within ``max_excursion_m`` of the box.
+
+    Parameters
+    ----------
+    pos_ned_m : 3 floats
+        The vehicle's position, NED [m] (a non-finite one is not judged here: None).
+    lo_ned_m, hi_ned_m : 3 floats each
+        The box's corners, NED [m]: the smallest and largest value of each axis over the mission's path.
+    limits : MissionLimits
+
+    The caller judges only ticks where the reference is in the air, as :func:`limits_breach` does; with a box
+    that holds the whole path (the corners of its segments' end points: each segment moves monotonically between
+    them), a flight this trips would also fail :func:`limits_breach` at its end, so no flight that would end
+    completed is stopped by it.
+    """
+    worst, axis = 0.0, 0
+    for i in range(3):
+        p = pos_ned_m[i]
+        out = max(lo_ned_m[i] - p, p - hi_ned_m[i])
+        if out > worst:                    # (False for NaN: a non-finite estimate is another row's business)
+            worst, axis = out, i
+    if worst > limits.max_excursion_m:
+        return _left_box(worst, axis, limits.max_excursion_m)
     return None
 
 

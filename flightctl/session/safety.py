@@ -12,6 +12,7 @@ from flightctl.frozen import maker
 from flightctl.safety.commands import EXPIRED
 from flightctl.safety.failsafe import (EXIT, HANDBACK, LAND, NOMINAL, FailsafeDecision, FailsafeInputs,
                                        estimate_fault)
+from flightctl.safety.limits import GROUND_M, box_excursion
 from flightctl.session.options import LANDED_ON_GROUND
 
 _make_failsafe_inputs = maker(FailsafeInputs)
@@ -38,12 +39,15 @@ class SafetyActions:
         att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
         now = self._now_us
         hb_age = None if self._hb_rx_us is None or self._lockstep else (now - self._hb_rx_us) * 1e-6
-        fault = None
+        fault = est_age = excursion = None
         if self.mission_started and self.last_tick is not None and origin is not None:
-            est = self.last_tick[1].est
+            tick = self.last_tick[1]
+            est = tick.est
             p = est.pos_ned_m
             fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin[0], p[1] - origin[1],
                                    p[2] - origin[2]), est.vel_ned_m_s, self.opts.failsafe)
+            est_age = (t_us - est.t_us) * 1e-6
+            excursion = self._excursion(tick)
         # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
         # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
         # and the dataclass's own constructor twice what flightctl.frozen.maker's does
@@ -51,7 +55,7 @@ class SafetyActions:
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
-            self.crash.reason, hb_age, fault))
+            self.crash.reason, hb_age, fault, est_age, excursion))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
@@ -64,6 +68,26 @@ class SafetyActions:
                 self._send_disarm()
         self.decision = d
         return d
+
+    def _excursion(self, tick) -> str | None:
+        """How far the tick's estimate is outside the mission's box, when by more than the mission's limit
+        (:func:`flightctl.safety.limits.box_excursion`); judged, as the mission's end check judges it, only while
+        the reference is in the air, and not for a setpoint source (which judges its own flight)."""
+        core = self.core
+        if self.opts.setpoints is not None or core is None:
+            return None
+        box = self._mission_box
+        if box is None or box[0] is not core:          # (a new core: the mission moved to where the vehicle is)
+            pts = core.mission.waypoints_ned_m
+            lo, hi = tuple(min(q[i] for q in pts) for i in range(3)), tuple(max(q[i] for q in pts) for i in range(3))
+            self._mission_box = box = (core, lo, hi)
+        _, lo, hi = box
+        if not tick.ref.pos_ned_m[2] < hi[2] - GROUND_M:       # (NED down: the ground is the largest down)
+            return None
+        return box_excursion(tick.est.pos_ned_m, lo, hi, self.opts.mission_limits)
+
+    #: (core, lo, hi) of the mission's box, NED [m] (:meth:`_excursion`)
+    _mission_box = None
 
     def _converged(self) -> bool:
         """Estimator health: before take-off, position and attitude known to 5 cm / 0.05 rad (the

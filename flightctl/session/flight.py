@@ -290,7 +290,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         if t_us is None or core is None:
             self._advance_lockstep()
             return None
-        if self._precise_altitude and self.mission_started and not self._airborne_said:
+        if self.mission_started and not self._airborne_said and (self._precise_altitude or not self.opts.dry_run):
             self._check_liftoff(core)
         try:
             core.on_samples(self._release_samples())

@@ -72,6 +72,8 @@ ALTITUDE_SOURCES = ((141, "ALTITUDE", "ALTITUDE (141) altitude_local"),
 PRECISE_ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 #: with one of them, the height above the pad that means lift-off [m]
 LIFTOFF_MEASURED_M = 0.08
+#: without one, the autopilot's fused position this far above the pad means the estimator missed the lift-off [m]
+LIFTOFF_BACKSTOP_M = 0.15
 #: samples this much older than the newest, when the filter starts, are a link's backlog: dropped [us]
 STALE_BACKLOG_US = 1_000_000
 #: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
-from flightctl.session.options import LIFTOFF_MEASURED_M
+from flightctl.session.options import LIFTOFF_BACKSTOP_M, LIFTOFF_MEASURED_M
 
 
 class SetpointOutput:
@@ -24,12 +24,31 @@ class SetpointOutput:
         est = core.estimator
         if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
             return
+        if not self._precise_altitude:
+            self._liftoff_backstop(est)
+            return
         if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
             self._airborne_said = True
             self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
             if est.declare_airborne():
                 self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
                          "above the pad: estimator leaves its ground model")
+
+    def _liftoff_backstop(self, est) -> None:
+        """With a barometer-grade altitude source (PX4's ALTITUDE), a flight (not a dry run) still has the
+        autopilot's fused position (LOCAL_POSITION_NED): once it reads LIFTOFF_BACKSTOP_M above the pad while the
+        estimator still holds the vehicle on the ground, the estimator's own test has missed the lift-off, so
+        it is told. With 60 % of the datagrams lost each way that test once lagged the real lift-off by 0.8 s:
+        the estimate stayed on the pad while the vehicle climbed 0.65 m, the position loop wound its thrust up
+        to 1.8 times the weight and its tilt to 16 deg, and the vehicle flew 1.2 m past its target. The margin
+        is well above the test's own 0.1 m of estimated height, which it meets first in a flight without
+        faults (the vehicle then is still within a centimetre of the pad)."""
+        h_m = self.origin[2] - self.pos_ned[2]
+        if h_m > LIFTOFF_BACKSTOP_M:
+            self._airborne_said = True
+            if est.declare_airborne():
+                self.log(f"lift-off missed by the estimator: the autopilot's position reads {h_m:.2f} m above the "
+                         "pad: estimator leaves its ground model")
 
     def _ardupilot_target(self, t_us: int) -> tuple:
         """ArduPilot's attitude target at t_us (autopilot clock) [quaternion w, x, y, z]: the newest

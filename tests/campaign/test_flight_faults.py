@@ -78,12 +78,6 @@ KNOWN: dict = {
                                "90 deg) before the estimate-implausible failsafe landed it. Seeds 1-3 crash 1-2 of 3 "
                                "whatever the PX4 rate limit (45 deg: seeds 1, 3; 30 deg: 2, 3; none: 3). "
                                "docs/reliability.md, flights under faults",
-    ("loss 60 %", "px4"): "open: with 60 % of the datagrams lost each way this flight landed safely but left the "
-                          "mission's box by 1.16 m (north; limit 0.5 m), so it is not completed (exit 1). The same "
-                          "with and without the rate limit: since flightctl also sets COM_OF_LOSS_T before arming, "
-                          "the handshake shifts the random draws (armed at 9.3 s) and this seed flies another "
-                          "realisation; before, seeds 1-3 gave completed 1, landing failsafe 2. "
-                          "docs/reliability.md, flights under faults",
 }
 
 

@@ -14,12 +14,6 @@ from tests.campaign.hostile import CI_SCENARIOS, SCENARIOS, SetpointChecker, fly
 
 #: scenarios that fail today, each with its reason; strict, so the fix flips them (and they stay visible)
 KNOWN: dict = {
-    "everything-px4": (
-        "actuator output, every fault at once: after the kf's long prediction steps became finite and exact "
-        "(d09ed18; before, Van Loan's block overflowed for steps over ~0.1 s on the ground and the filter never "
-        "re-converged, so the flight ended in AUTO.LAND early), the flight flies on through the injected time "
-        "jumps, the estimator-not-converged failsafe comes after the vehicle has tipped, and it crashes in "
-        "OFFBOARD (seed 1; seeds 3-4 tip to 81-82 deg and are caught by the crash failsafe). Issue 17 open."),
 }
 
 

@@ -110,6 +110,47 @@ def test_row_geofence_radius_lands():
     assert engaged().update(replace(FLYING, pos_from_home_ned_m=None)).state == NOMINAL
 
 
+def test_row_estimate_clock_ahead_lands():
+    """A sample dated 1000 s ahead moved the filter there (hostile everything-px4): the estimate is not of now."""
+    d = engaged().update(replace(FLYING, estimate_age_s=-1000.03))
+    assert (d.state, d.reason) == (LAND, "estimate clock: 1000.03 s ahead of the autopilot's > 1.00 s")
+    assert d.command_land and not d.stream_setpoints
+
+
+def test_row_estimate_clock_behind_lands():
+    d = engaged().update(replace(FLYING, estimate_age_s=1.2))
+    assert (d.state, d.reason) == (LAND, "estimate clock: 1.20 s behind the autopilot's > 1.00 s")
+    assert engaged().update(replace(FLYING, estimate_age_s=float("nan"))).state == LAND
+
+
+def test_estimate_clock_within_its_limit_or_unknown_or_not_engaged_flies_on():
+    # a 0.4 s clock-jump freeze dates samples 0.4 s ahead until TIMESYNC follows; 200 ms latency: 0.25 s behind
+    for age in (-0.4, -1.0, 0.25, 1.0, None):
+        assert engaged().update(replace(FLYING, estimate_age_s=age)).state == NOMINAL, age
+    assert Failsafe().update(replace(FLYING, in_offboard=False, estimate_age_s=-1000.0)).state == NOMINAL
+    fs = Failsafe(FailsafeConfig(stale_estimate_s=0.2))
+    fs.update(FLYING)
+    assert fs.update(replace(FLYING, estimate_age_s=0.25)).state == LAND
+    with pytest.raises(ValueError, match="stale_estimate_s"):
+        FailsafeConfig(stale_estimate_s=0.0)
+
+
+def test_row_mission_box_lands():
+    why = "left the mission's box by 0.51 m (north; limit 0.50 m)"
+    d = engaged().update(replace(FLYING, excursion=why))
+    assert (d.state, d.reason) == (LAND, why) and d.command_land and not d.stream_setpoints
+    assert engaged().update(replace(FLYING, excursion=None)).state == NOMINAL
+    # not engaged (before the mission, on the pad): no box yet
+    assert Failsafe().update(replace(FLYING, in_offboard=False, excursion=why)).state == NOMINAL
+
+
+def test_priority_geofence_before_the_mission_box_and_the_estimate_clock_before_not_converged():
+    d = engaged().update(replace(FLYING, pos_from_home_ned_m=(12.0, 16.4, -2.0), excursion="left the box"))
+    assert d.reason.startswith("geofence")
+    d = engaged().update(replace(FLYING, estimator_converged=False, estimate_age_s=-1000.0))
+    assert d.reason.startswith("estimate clock")
+
+
 def test_priority_handback_wins_over_stale_and_stop_wins_over_all():
     d = engaged().update(replace(FLYING, mode="POSCTL", in_offboard=False, attitude_age_s=3.0))
     assert d.state == HANDBACK

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flightctl.safety.crash import CrashDetector
-from flightctl.safety.limits import MissionLimits, limits_breach
+from flightctl.safety.limits import MissionLimits, box_excursion, limits_breach
 
 
 def _profile(n=200):
@@ -105,3 +105,32 @@ def test_a_moving_reference_has_no_hold_point():
     ref = np.clip(np.linspace(-0.2, 1.0, 200), 0, None)[:, None] * np.array([1.0, 0.0, -1.0])
     pos = ref * 0.7                         # lags, inside the box, never at any point the reference held
     assert limits_breach(pos, ref, 5.0) is None
+
+
+# ------------------------------------------------------------------------------------ in flight: box_excursion
+LO, HI = (0.0, 0.0, -1.0), (1.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("pos,want", [
+    ((1.51, 0.5, -0.5), "left the mission's box by 0.51 m (north; limit 0.50 m)"),
+    ((0.5, -0.62, -0.5), "left the mission's box by 0.62 m (east; limit 0.50 m)"),
+    ((0.5, 0.5, -1.7), "left the mission's box by 0.70 m (down; limit 0.50 m)"),
+    ((1.49, -0.49, -1.49), None),            # within the limit on every axis
+    ((float("nan"), 0.5, -0.5), None),       # a non-finite estimate is the plausibility row's
+])
+def test_box_excursion_per_axis(pos, want):
+    assert box_excursion(pos, LO, HI) == want
+
+
+def test_box_excursion_takes_the_worst_axis_and_the_limit():
+    assert box_excursion((1.6, 1.8, -0.5), LO, HI).endswith("0.80 m (east; limit 0.50 m)")
+    assert box_excursion((1.3, 0.5, -0.5), LO, HI, MissionLimits(max_excursion_m=0.2)) is not None
+
+
+def test_a_tick_out_of_the_box_fails_the_flight_at_its_end_too():
+    """What the in-flight row lands on, the end check reports: so no flight that would end completed is stopped."""
+    ref = np.array([[0.0, 0.0, -0.5], [0.5, 0.5, -1.0], [1.0, 1.0, -1.0]])
+    pos = ref.copy()
+    pos[1] = (0.5, 1.6, -1.0)
+    assert box_excursion(pos[1], ref.min(axis=0), ref.max(axis=0)) is not None
+    assert limits_breach(pos, ref, 10.0).startswith("left the mission's box by 0.60 m (east")

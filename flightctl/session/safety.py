@@ -55,7 +55,7 @@ class SafetyActions:
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
-            self.crash.reason, hb_age, fault, est_age, excursion))
+            self.crash.reason, hb_age, fault, estimate_age_s=est_age, excursion=excursion))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):

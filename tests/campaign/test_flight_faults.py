@@ -73,11 +73,6 @@ def outcome(r) -> tuple:
 
 #: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
 KNOWN: dict = {
-    ("latency 100 ms", "px4"): "open: from 100 ms of one-way latency the companion's Kalman estimate runs away "
-                               "(pitch +-1.6 rad while the vehicle tilts far less); this flight crashed (peak tilt "
-                               "90 deg) before the estimate-implausible failsafe landed it. Seeds 1-3 crash 1-2 of 3 "
-                               "whatever the PX4 rate limit (45 deg: seeds 1, 3; 30 deg: 2, 3; none: 3). "
-                               "docs/reliability.md, flights under faults",
 }
 
 

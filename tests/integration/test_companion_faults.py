@@ -37,12 +37,28 @@ def test_a_frozen_autopilot_does_not_lose_control(seed):
 
 def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
     """F4: a crash that ends with the vehicle disarmed on the ground (the autopilot stops the motors) was
-    reported 'mission completed: landed and disarmed', exit 0. Here: 60 % thrust lost on rotor 1, the
-    vehicle flips on take-off (lockstep, through the CLI). PX4 itself neither reports the impact nor stops
-    the motors (as real PX4 SIH), so the companion must see the crash in the telemetry. With actuator output:
-    the companion's torques go straight to the mixer; on rate or attitude setpoints the autopilot's allocation
-    gives roll and pitch priority over thrust (sitl.loops.roll_pitch_priority) and the weak rotor keeps the
-    vehicle on the pad ('mission not flown', exit 1)."""
+    reported 'mission completed: landed and disarmed', exit 0. Here: rotor 1 dead, the vehicle drifts off,
+    the failsafe lands it and it crashes in the landing (lockstep, through the CLI). PX4 itself neither reports
+    the impact nor stops the motors (as real PX4 SIH), so the companion must see the crash in the telemetry.
+    With actuator output: the companion's torques go straight to the mixer; on rate or attitude setpoints the
+    autopilot's allocation gives roll and pitch priority over thrust (sitl.loops.roll_pitch_priority) and the
+    weak rotor keeps the vehicle on the pad ('mission not flown', exit 1). (With 60 % of rotor 1's thrust lost
+    the vehicle flipped on take-off until the mission-box failsafe: now it lands it first, below.)"""
+    import json
+
+    from flightctl.cli import main
+
+    out = tmp_path / "s.json"
+    rc = main(["--profile", "short", "--no-record", "--output", "actuator", "--json", str(out), "--set",
+               "sitl.faults.motor_thrust_loss=[1.0,0,0,0]"])
+    s = json.loads(out.read_text())
+    assert rc == 3 and s["crashed"] and not s["completed"] and s["failsafe"], s
+
+
+def test_a_weak_rotor_that_pushes_the_vehicle_out_of_the_mission_box_is_landed_before_it_flips(tmp_path):
+    """60 % of rotor 1's thrust lost (actuator output): the vehicle drifted east and flipped on take-off (the
+    crash failsafe, after the tilt passed 80 deg). The mission-box row lands it once it is 0.5 m out of the box,
+    and PX4's land mode sets it down without a crash."""
     import json
 
     from flightctl.cli import main
@@ -51,8 +67,9 @@ def test_a_crash_is_reported_as_a_crash_not_success(tmp_path):
     rc = main(["--profile", "short", "--no-record", "--output", "actuator", "--json", str(out), "--set",
                "sitl.faults.motor_thrust_loss=[0.6,0,0,0]"])
     s = json.loads(out.read_text())
-    assert rc == 3 and s["crashed"] and not s["completed"], s
-    assert s["failsafe"].startswith("crash: ")
+    assert rc == 3 and not s["crashed"] and not s["completed"], s
+    assert s["failsafe"].startswith("left the mission's box by"), s["failsafe"]
+    assert s["message"].endswith("landed and disarmed"), s["message"]
 
 
 def test_crash_statustext_after_the_landing_is_not_completed(monkeypatch):

@@ -264,14 +264,22 @@ class FlightSequence:
         leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
         t_arm = self._now_us
         self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
-        ok = yield Wait(self.opts.step_timeout_s + 5.0,
-                        lambda: apm.free_to_move(self.hb.armed, self.landed_state), "spooling up")
+        ok = yield Wait(self.opts.step_timeout_s + 5.0, self._free_to_move, "spooling up")
         self._idle_thrust = 0.0
         if not ok:
             raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.opts.step_timeout_s + 5.0:.0f} s "
                                  f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")
         self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
                  "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
+
+    def _free_to_move(self) -> bool:
+        """ArduPilot armed on the pad has left ON_GROUND. Stream requests lost on the link are sent again
+        meanwhile too: EXTENDED_SYS_STATE is not needed to arm, so the telemetry's wait may end before it comes,
+        and with 60 % of the datagrams lost each way its request was lost and the vehicle waited, armed on the
+        pad, until this wait gave up."""
+        if self._stream_order is None and self._streams_sent_us:
+            self._request_missing_streams()
+        return apm.free_to_move(self.hb.armed, self.landed_state)
 
     def _land_with_autopilot(self):
         """The last centimetres in the autopilot's own land mode (ArduPilot LAND, PX4 AUTO.LAND: see

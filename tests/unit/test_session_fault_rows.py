@@ -109,3 +109,23 @@ def test_the_liftoff_backstop_is_silent_when_the_estimator_saw_the_liftoff_itsel
     s.pos_ned = (0.0, 0.0, -0.5)
     s._check_liftoff(s.core)
     assert s._airborne_said and not any("lift-off" in ln for ln in s.lines)
+
+
+def test_arducopter_armed_on_the_pad_asks_again_for_a_stream_whose_request_was_lost():
+    """60 % loss each way, ArduPilot seeds 2-3: EXTENDED_SYS_STATE's request was lost; the telemetry's wait ended
+    without it (it is not needed to arm), and the vehicle waited armed on the pad until the spool-up wait gave up
+    ("did not leave ON_GROUND"). The spool-up wait now sends lost stream requests again."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    s = FlightSession(load_config(), CompanionOptions(tick_source="wall"), log=lambda _: None, now_us=T_US)
+    s.hb = ev.Heartbeat(1, 1, "ArduPilot", 3, 2, 129, 20, 4, True, "GUIDED_NOGPS")
+    s._ardupilot, s._stream_order, s._streams_sent_us = True, None, T_US - 5_000_000
+    s.stream_results = {}
+    for name in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED", "ALTITUDE", "SYS_STATUS"):
+        s.codec.stats.rx_by_type[name] = 1
+    assert not s._free_to_move()
+    parser = mavlink.MAVLink(None)
+    asked = [int(m.param1) for d in s.take_outbox() for m in parser.parse_buffer(d) or []
+             if m.get_type() == "COMMAND_LONG" and m.command == 511]
+    assert 245 in asked, asked          # EXTENDED_SYS_STATE
+    assert 30 not in asked              # (ATTITUDE came: not asked again)

@@ -3,7 +3,7 @@
 A driver hands the flight session the autopilot's time of each tick (``FlightSession.tick(now_us,
 autopilot_now_us)``). In lockstep that is the simulator's period marker. On a live link it is this module's:
 
-* ``clock='timesync'`` (the default): our clock plus the offset of TIMESYNC exchanges, one request a second
+* ``clock='timesync'`` (the default): our clock plus the offset of TIMESYNC exchanges, four requests a second
   (:class:`flightctl.mavlink.timesync.TimesyncEstimator`: the quickest of the last 16 round trips), once the
   autopilot has answered one;
 * ``clock='telemetry'``, or before the first answer: the telemetry clock, the newest message timestamp plus the
@@ -11,6 +11,11 @@ autopilot_now_us)``). In lockstep that is the simulator's period marker. On a li
   docs/real-drone.md §6).
 
 The tick's time is kept increasing: a quicker round trip may move the offset back a little.
+
+The same round trips measure the link's delay (:func:`one_way_delay_us`), which the failsafe's link-delay row
+and the pre-arm check act on (flightctl.safety.failsafe). Four requests a second (MAVROS's default is ten) so
+that a link slowing down in flight is seen within about a second: from 100 ms of one-way delay the estimate ran
+away 1.3-2 s after the onset (docs/reliability.md). Each exchange is two 30-byte frames.
 """
 
 from __future__ import annotations
@@ -18,6 +23,20 @@ from __future__ import annotations
 import numpy as np
 
 from flightctl.mavlink.timesync import TimesyncEstimator
+
+#: time between two TIMESYNC requests [us] (module docstring)
+TIMESYNC_INTERVAL_US = 250_000
+#: round trips the link delay is taken from: the quickest of the last three (a freeze or a host's hiccup
+#: slows one or two exchanges; a slower link, all of them) [-]
+DELAY_WINDOW = 3
+
+
+def one_way_delay_us(rtt_ns, window: int = DELAY_WINDOW) -> int | None:
+    """The link's one-way delay [us]: half the quickest of the last ``window`` TIMESYNC round trips [ns] (newest
+    last; a symmetric link: queueing only adds delay), None without any. Unlike the telemetry's age on the
+    TIMESYNC clock, a round trip cannot be faked by a step of the autopilot's clock (e.g. after a freeze)."""
+    recent = list(rtt_ns[-window:])
+    return int(min(recent) // 2000) if recent else None
 
 
 class AutopilotClock:
@@ -33,7 +52,7 @@ class AutopilotClock:
     def __init__(self, mode: str, wall_offset_us: int) -> None:
         self.mode = mode
         self.wall_offset_us = int(wall_offset_us)
-        self.timesync = TimesyncEstimator()
+        self.timesync = TimesyncEstimator(interval_us=TIMESYNC_INTERVAL_US)
         #: how far the telemetry clock ran behind the TIMESYNC one at each answer [us]
         self.lag_us: list = []
 
@@ -48,6 +67,10 @@ class AutopilotClock:
         unix_us = self.wall_offset_us + now_us
         if tc1_ns > 0 and self.timesync.on_reply(tc1_ns, ts1_ns, unix_us) and telemetry_now_us is not None:
             self.lag_us.append(self.timesync.autopilot_now_us(unix_us) - telemetry_now_us)
+
+    def delay_us(self) -> int | None:
+        """The link's one-way delay now [us] (:func:`one_way_delay_us`), None before the first answer."""
+        return one_way_delay_us(self.timesync.rtt_ns)
 
     def tick_time_us(self, now_us: int, telemetry_now_us: int | None, last_tick_us: int | None) -> int | None:
         """The autopilot's time [us] of a tick at our snapshot now_us [us] (None: no telemetry yet), later than

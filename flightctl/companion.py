@@ -234,7 +234,7 @@ class Companion:
                 self._mark_tick(t_us)
                 s.link_upkeep()
                 if s.hb is not None and not self.opts.dry_run:
-                    # measure the link: one TIMESYNC request a second (its answer: _on_timesync)
+                    # measure the link: four TIMESYNC requests a second (its answer: _on_timesync)
                     ts1_ns = self.autopilot_clock.request(now)
                     if ts1_ns is not None:
                         s._emit(s.codec.timesync(0, ts1_ns))
@@ -270,6 +270,7 @@ class Companion:
         now = s._now_us
         self.autopilot_clock.on_timesync(e.tc1_ns, e.ts1_ns, now, s.telemetry_clock_us(now))
         s.uplink_us = apm.uplink_delay_us(self.autopilot_clock.timesync.rtt_ns)    # (half the quickest round trip)
+        s.link_delay_us = self.autopilot_clock.delay_us()      # (the failsafe's link-delay row, the pre-arm check)
 
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when

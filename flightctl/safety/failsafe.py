@@ -27,6 +27,8 @@ NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot
 NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
 NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
 NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 5.10 s old > 5.00 s"
+NOMINAL   armed and the link's one-way delay > max_link_delay_s LAND      "link too slow: one-way delay 0.107 s > 0.060 s"
+          (:func:`link_delay_fault`)
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
 NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
           (:func:`estimate_fault`)
@@ -48,6 +50,15 @@ telemetry's because autopilots send HEARTBEAT at 1 Hz: 5 s is five lost in a row
 once in 3,000 windows). The plausibility row catches an estimate that is
 finite but impossible (a runaway filter once reported roll and pitch of 1e5-3e8 rad while its covariance
 test still passed): see :func:`estimate_fault` for the bounds.
+
+The link-delay row: the companion's control loop closes over the link, so every millisecond of delay each way
+is phase lag in it; past ``max_link_delay_s`` the loop is no longer stable (its estimate runs away and the
+vehicle may hit the ground before the plausibility row sees it), while the autopilot's own land mode flies its
+loops on board, with no link in them. The delay is measured by round trips (TIMESYNC: half the quickest of the
+last few, :func:`flightctl.autopilot_clock.one_way_delay_us`), which a clock offset cannot fake; unknown (None:
+lockstep, a replay, no answer yet) is no check. The same test refuses arming (``arm_block_reason``), and the
+sequence refuses to arm on it with one line. The bound and how it was measured: docs/reliability.md (flights
+under faults, latency).
 
 Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
 enters LAND, and on entering EXIT from a second stop request (the land command is still sent
@@ -90,6 +101,8 @@ class FailsafeConfig:
         Largest plausible speed of the estimate [m/s].
     max_distance_m : float
         Largest plausible distance of the estimate from home [m].
+    max_link_delay_s : float
+        Largest one-way link delay the control loop is flown with [s] (measured, docs/reliability.md).
     """
 
     stale_attitude_s: float = 0.5
@@ -100,10 +113,11 @@ class FailsafeConfig:
     max_rate_rad_s: float = 35.0
     max_speed_m_s: float = 30.0
     max_distance_m: float = 1000.0
+    max_link_delay_s: float = 0.060
 
     def __post_init__(self) -> None:
         for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m",
-                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m"):
+                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m", "max_link_delay_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
@@ -143,6 +157,9 @@ class FailsafeInputs:
         Age of the autopilot's last HEARTBEAT [s]; None = not known (no check).
     estimate_fault : str or None
         Why the estimate is implausible (:func:`estimate_fault`), None = plausible.
+    link_delay_s : float or None
+        The link's measured one-way delay [s] (half the quickest recent TIMESYNC round trip); None = not
+        known (no check).
     """
 
     now_us: int
@@ -159,6 +176,7 @@ class FailsafeInputs:
     crash: str | None = None
     heartbeat_age_s: float | None = None
     estimate_fault: str | None = None
+    link_delay_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -259,6 +277,10 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         return LAND, stale
     if inp.armed and inp.heartbeat_age_s is not None and not inp.heartbeat_age_s <= cfg.stale_heartbeat_s:
         return LAND, f"heartbeat stale: {inp.heartbeat_age_s:.2f} s old > {cfg.stale_heartbeat_s:.2f} s"
+    if inp.armed:
+        slow = link_delay_fault(inp.link_delay_s, cfg)
+        if slow:
+            return LAND, slow
     if engaged and not inp.estimator_converged:
         return LAND, "estimator not converged"
     if engaged and inp.estimate_fault:
@@ -268,6 +290,19 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         if reason:
             return LAND, reason
     return NOMINAL, None
+
+
+def link_delay_fault(delay_s: float | None, cfg: FailsafeConfig) -> str | None:
+    """Why the link is too slow to fly on, or None.
+
+    Parameters
+    ----------
+    delay_s : the link's measured one-way delay [s] (None: not known, no check; NaN counts as too slow).
+    cfg : the bound (``max_link_delay_s``).
+    """
+    if delay_s is None or delay_s <= cfg.max_link_delay_s:
+        return None
+    return f"link too slow: one-way delay {delay_s:.3f} s > {cfg.max_link_delay_s:.3f} s"
 
 
 def estimate_fault(euler_rad, euler_rates_rad_s, pos_from_home_ned_m, vel_ned_m_s, cfg: FailsafeConfig) -> str | None:
@@ -305,12 +340,13 @@ def _stale_reason(inp: FailsafeInputs, cfg: FailsafeConfig) -> str | None:
             or _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude"))
 
 
-def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, stale: str | None) -> str | None:
+def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, stale: str | None,
+               cfg: FailsafeConfig) -> str | None:
     if state != NOMINAL:
         return f"failsafe {state}: {reason}"
     if not inp.estimator_converged:
         return "estimator not converged"
-    return stale
+    return stale or link_delay_fault(inp.link_delay_s, cfg)
 
 
 def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig) -> tuple:
@@ -357,7 +393,7 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
                                  since_us=inp.now_us if changed else mem.since_us)
     else:
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
-    block = _arm_block(inp, state, reason, stale)
+    block = _arm_block(inp, state, reason, stale, cfg)
     # in field order (t_us, state, reason, changed, stream_setpoints, command_land, request_disarm,
     # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step, and the
     # dataclass's own constructor twice what flightctl.frozen.maker's does

@@ -160,6 +160,9 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         #: the link's delay from us to the autopilot [us]: a live driver sets it from its TIMESYNC round trips
         #: (ArduPilot's attitude target is predicted for when a setpoint arrives); 0 in lockstep
         self.uplink_us = 0
+        #: the link's one-way delay [us] for the failsafe's link-delay row and the pre-arm check: a live driver
+        #: sets it from its TIMESYNC round trips (flightctl.autopilot_clock.one_way_delay_us); None: not known
+        self.link_delay_us = None
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
         self._airborne_said = False

@@ -51,7 +51,8 @@ class SafetyActions:
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
             self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
-            self.crash.reason, hb_age, fault))
+            self.crash.reason, hb_age, fault,
+            None if self.link_delay_us is None or self._lockstep else self.link_delay_us * 1e-6))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
             if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):

@@ -12,7 +12,8 @@ when the autopilot refuses):
    ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
    levels the vehicle), on PX4 COM_OF_LOSS_T (0.3 s: losing the companion hands over to PX4's failsafe),
    each checked by its PARAM_VALUE;
-3. wait until every telemetry stream is fresh and the estimator has converged;
+3. wait until every telemetry stream is fresh and the estimator has converged; refuse to arm when the link is
+   already slower than the control loop is flown with (the failsafe's link-delay bound, measured by TIMESYNC);
 4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
 5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
 6. fly the mission profile (mission time 0 = the tick offboard is confirmed);
@@ -28,7 +29,7 @@ import math
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND
+from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, link_delay_fault
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
                                        GUID_TIMEOUT_S, LANDED_ON_GROUND, MAV_CMD_COMPONENT_ARM_DISARM,
                                        MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS,
@@ -177,6 +178,7 @@ class FlightSequence:
             yield from self._check_px4_output()
         if self.prearm_ok is False:
             raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self._last_status())
+        self._check_link_delay()
         self.streaming = True
         yield Wait(o.stream_before_offboard_s, None, "streaming setpoints")
         self._check_one_autopilot()            # the first window: from the first heartbeat to arming
@@ -244,6 +246,18 @@ class FlightSequence:
         self._check_flown()
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
+
+    def _check_link_delay(self) -> None:
+        """Refuse to arm (one line, exit 1) when the link is already too slow to fly on: the failsafe's link-delay
+        bound (flightctl.safety.failsafe.link_delay_fault), on the TIMESYNC-measured delay; none measured (lockstep,
+        a replay, no answer yet): no check."""
+        if self._lockstep or self.link_delay_us is None:
+            return
+        slow = link_delay_fault(self.link_delay_us * 1e-6, self.failsafe.cfg)
+        if slow:
+            raise CompanionError(f"refusing to arm: {slow} (half the quickest recent TIMESYNC round trip; the "
+                                 "control loop closes over the link and is not flown beyond that bound: the "
+                                 "autopilot's own modes fly without it)")
 
     def _arm_when_ready(self, arm):
         """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take

@@ -23,6 +23,9 @@ Faults on top of the SITL's link faults:
   :meth:`flightctl.api.Flight.stop`'s first call) is done while the companion waits, as a signal arrives
   during its ``select`` (the wait goes on, PEP 475, and the companion sees the stop when it returns), or with
   ``stop_in='send'`` as the companion sends (a signal arriving in the middle of its work, e.g. of a tick).
+* **latency onset** ``latency_onset=(start_s, latency_s, jitter_s)``: from ``start_s`` after arming on, every
+  datagram both ways is delayed by ``latency_s`` plus up to ``jitter_s`` (the SITL's link-fault latency, set
+  mid-flight: a link that slows down in the air, after the companion's pre-arm check saw a fast one).
 * **chosen uplink loss** ``uplink_drop``: a callable ``f(datagram) -> bool``; a datagram of the companion's
   for which it is true is lost on the way (on top of the SITL's random loss), e.g. the first PARAM_SET of a
   parameter, so that a retry is exercised whatever the random draws.
@@ -50,8 +53,22 @@ class FaultFlight:
     exit_code: int | None
 
 
+def _latency_onset(link, start_s: float, latency_s: float, jitter_s: float):
+    """A per-period hook of ``link`` (its ``extra_sources``: it delivers nothing) that sets the SITL's link-fault
+    latency and jitter once ``start_s`` after arming has come."""
+    def hook(_now_us: int) -> list:
+        s = link._since_armed_s()
+        faults = link.server.faults
+        if s is not None and s >= start_s and faults.latency_us == 0:
+            faults.latency_us = int(round(latency_s * 1e6))
+            faults.jitter_us = int(round(jitter_s * 1e6))
+        return []
+    return hook
+
+
 def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=(), profile: str | None = "short",
-        opts_kw: dict | None = None, after_s: float = 0.0, after_kill_s: float = 8.0, **link_kw) -> FaultFlight:
+        opts_kw: dict | None = None, after_s: float = 0.0, after_kill_s: float = 8.0, latency_onset=None,
+        **link_kw) -> FaultFlight:
     """Fly the companion against the bundled SITL on a virtual clock (module docstring) and return what
     happened. ``overrides``: --set style parameter overrides (e.g. ``sitl.faults.latency_s=0.2``)."""
     from flightctl.companion import ATTITUDE_OUTPUT_GAINS, Companion, CompanionOptions
@@ -62,6 +79,8 @@ def fly(autopilot: str = "px4", output: str = "rates", seed: int = 1, overrides=
         ov = list(ATTITUDE_OUTPUT_GAINS) + ov
     cfg = load_config(overrides=ov)
     link = VirtualTimeLink(cfg, seed=seed, **link_kw)
+    if latency_onset is not None:
+        link.extra_sources += (_latency_onset(link, *latency_onset),)
     lines: list = []
     kw = dict(output=output, tick_source="wall", profile=profile, tau_rate_s=mapping_lag_s(cfg.sitl))
     kw.update(opts_kw or {})

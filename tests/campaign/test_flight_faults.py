@@ -6,7 +6,8 @@ Faults: autopilot freezes of 0.1-5 s (the SITL stopped and continued, its clock 
 blackouts up to 5 s, one-way latency up to 200 ms, datagram loss up to 60 % each way, and the companion killed
 (kill -9) at take-off, mid-mission and landing. Each flight must end **completed**, or in a **landing failsafe**
 (landed and disarmed, the reason given), never crashed; a killed companion leaves the vehicle landed or level
-and holding. The figures are in docs/reliability.md ("Flights under faults"); reproduce them with
+and holding; a link already slower than the failsafe's link-delay bound before arming is refused (nothing arms:
+:data:`LATENCY_CASES`). The figures are in docs/reliability.md ("Flights under faults"); reproduce them with
 ``python -m tests.campaign.test_flight_faults`` (prints one line per flight).
 """
 
@@ -29,9 +30,6 @@ SCENARIOS = [
     ("freeze 5 s, clock jumps", dict(freeze=(6.0, 5.0), freeze_clock="jump", after_s=15.0)),
     ("blackout 1.5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=1.5"])),
     ("blackout 5 s", dict(overrides=["sitl.faults.blackout_start_s=8", "sitl.faults.blackout_duration_s=5"])),
-    ("latency 50 ms", dict(overrides=["sitl.faults.latency_s=0.05", "sitl.faults.jitter_s=0.005"])),
-    ("latency 100 ms", dict(overrides=["sitl.faults.latency_s=0.1", "sitl.faults.jitter_s=0.01"])),
-    ("latency 200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"])),
     ("loss 20 %", dict(overrides=["sitl.faults.uplink_loss=0.2", "sitl.faults.downlink_loss=0.2"])),
     ("loss 60 %", dict(overrides=["sitl.faults.uplink_loss=0.6", "sitl.faults.downlink_loss=0.6"])),
     ("kill at take-off", dict(kill_s=0.7)),
@@ -73,11 +71,6 @@ def outcome(r) -> tuple:
 
 #: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
 KNOWN: dict = {
-    ("latency 100 ms", "px4"): "open: from 100 ms of one-way latency the companion's Kalman estimate runs away "
-                               "(pitch +-1.6 rad while the vehicle tilts far less); this flight crashed (peak tilt "
-                               "90 deg) before the estimate-implausible failsafe landed it. Seeds 1-3 crash 1-2 of 3 "
-                               "whatever the PX4 rate limit (45 deg: seeds 1, 3; 30 deg: 2, 3; none: 3). "
-                               "docs/reliability.md, flights under faults",
     ("loss 60 %", "px4"): "open: with 60 % of the datagrams lost each way this flight landed safely but left the "
                           "mission's box by 1.16 m (north; limit 0.5 m), so it is not completed (exit 1). The same "
                           "with and without the rate limit: since flightctl also sets COM_OF_LOSS_T before arming, "
@@ -85,6 +78,47 @@ KNOWN: dict = {
                           "realisation; before, seeds 1-3 gave completed 1, landing failsafe 2. "
                           "docs/reliability.md, flights under faults",
 }
+
+
+#: one-way latency (+ jitter up to a tenth of it) each way: (name, fly() keywords, the outcome it must have). Up to
+#: the failsafe's link-delay bound (0.060 s measured: half the quickest of the last three TIMESYNC round trips)
+#: the companion flies the mission; a link already slower than that before arming is refused (one line, exit 1,
+#: nothing armed); a link that slows down past it in flight (the onset 6 s after arming) lands in the autopilot's
+#: own land mode, whose loops have no link in them. Before the bound, 100 ms from the start crashed PX4 seeds 1
+#: and 3 and ArduPilot seed 3 (the estimate ran away first). docs/reliability.md, flights under faults (latency)
+LATENCY_CASES = [
+    ("50 ms", dict(overrides=["sitl.faults.latency_s=0.05", "sitl.faults.jitter_s=0.005"]), "completed"),
+    ("100 ms", dict(overrides=["sitl.faults.latency_s=0.1", "sitl.faults.jitter_s=0.01"]), "refused before arming"),
+    ("150 ms", dict(overrides=["sitl.faults.latency_s=0.15", "sitl.faults.jitter_s=0.015"]), "refused before arming"),
+    ("200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"]), "refused before arming"),
+    ("100 ms from 6 s", dict(latency_onset=(6.0, 0.1, 0.01)), "landing failsafe"),
+    ("150 ms from 6 s", dict(latency_onset=(6.0, 0.15, 0.015)), "landing failsafe"),
+    ("200 ms from 6 s", dict(latency_onset=(6.0, 0.2, 0.02)), "landing failsafe"),
+]
+
+
+def check_latency_outcome(r, expected: str) -> str:
+    """The assertion of a latency case (:data:`LATENCY_CASES`) on a flight ``r``; returns its detail line."""
+    kind, detail = outcome(r)
+    assert r.truth.crashes == 0, f"crashed: {r.truth}"
+    assert kind == expected, f"{kind}: {detail}; truth {r.truth}"
+    if expected == "refused before arming":
+        assert detail.startswith("refusing to arm: link too slow: one-way delay"), detail
+        assert not r.truth.armed_seen and r.truth.max_alt_m < 0.05 and r.exit_code == 1
+    elif expected == "landing failsafe":
+        # the link-delay row, not a later one (the runaway estimate's): the autopilot's land mode flew it down
+        assert detail.startswith("link too slow: one-way delay"), detail
+        assert r.truth.max_tilt_deg < 60.0, r.truth
+    else:
+        assert r.summary.failsafe is None and r.truth.max_tilt_deg < 45.0, (r.summary.failsafe, r.truth)
+    return detail
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+@pytest.mark.parametrize("name,kw,expected", LATENCY_CASES, ids=[c[0] for c in LATENCY_CASES])
+def test_latency_flies_within_the_bound_and_lands_or_refuses_beyond_it(autopilot, name, kw, expected):
+    r = fly(autopilot=autopilot, seed=1, profile=None, **kw)
+    check_latency_outcome(r, expected)
 
 
 def _cases():
@@ -140,6 +174,18 @@ def main(seeds=(1, 2, 3)) -> None:
                 tally[kind] += 1
                 print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "
                       f"(peak tilt {r.truth.max_tilt_deg:.0f} deg, {time.perf_counter() - t0:.1f} s)", flush=True)
+    for autopilot in AUTOPILOTS:
+        for name, kw, expected in LATENCY_CASES:
+            for seed in seeds:
+                r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
+                kind, detail = outcome(r)
+                try:
+                    check_latency_outcome(r, expected)
+                except AssertionError as exc:
+                    kind, detail = "FAILED", f"expected {expected}: {exc}"
+                tally[kind] += 1
+                print(f"{autopilot:9s} latency {name:20s} seed {seed}: {kind:20s} {detail} "
+                      f"(peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
     for phase, kill_s in PX4_RATE_MODEL_KILLS:
         for seed in seeds:
             r = fly(autopilot="px4", seed=seed, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])

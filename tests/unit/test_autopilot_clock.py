@@ -70,3 +70,25 @@ def test_the_live_driver_takes_timesync_answers_and_the_session_does_not():
     lock.session.on_event(AttitudeSample(50_000, (0.0, 0.0, 0.0)))
     lock.session.on_event(ev.Timesync(0, 25_000_000))
     assert lock.session.marker_pending and lock._tick_time_us(0) == 25_000
+
+
+def test_the_link_delay_is_half_the_quickest_of_the_last_three_round_trips():
+    """One slow exchange (a freeze, a host's hiccup) does not move it; a link that slowed down does, by the
+    third exchange, so the failsafe's link-delay row sees it within about a second (four requests a second)."""
+    from flightctl.autopilot_clock import TIMESYNC_INTERVAL_US, one_way_delay_us
+
+    assert TIMESYNC_INTERVAL_US == 250_000
+    c = AutopilotClock("timesync", wall_offset_us=0)
+    assert c.delay_us() is None
+    now = 0
+    for rtt_us in (2_000, 2_400, 400_000, 2_200, 220_000, 230_000):      # a 0.4 s freeze, then 110 ms each way
+        ts1 = c.request(now)
+        assert ts1 is not None and c.request(now + TIMESYNC_INTERVAL_US - 1) is None
+        c.on_timesync(5_000_000_000, ts1, now + rtt_us, telemetry_now_us=None)
+        now += TIMESYNC_INTERVAL_US
+    delays = [one_way_delay_us(c.timesync.rtt_ns[:k + 1]) for k in range(6)]
+    assert delays == [1_000, 1_000, 1_000, 1_100, 1_100, 1_100]
+    ts1 = c.request(now)
+    c.on_timesync(5_000_000_000, ts1, now + 216_000, telemetry_now_us=None)
+    assert c.delay_us() == 108_000
+    assert one_way_delay_us([]) is None and one_way_delay_us([5_000_000], window=1) == 2_500

@@ -285,3 +285,43 @@ def test_estimate_fault_bounds(euler, rates, pos, vel, expected):
     from flightctl.safety.failsafe import estimate_fault
 
     assert estimate_fault(euler, rates, pos, vel, CFG) == expected
+
+
+def test_row_slow_link_lands():
+    """The link's measured one-way delay past the bound the control loop is flown with: land (the autopilot's
+    land mode flies its loops on board, with no link in them)."""
+    d = engaged().update(replace(FLYING, link_delay_s=0.107))
+    assert (d.state, d.reason) == (LAND, "link too slow: one-way delay 0.107 s > 0.060 s")
+    assert d.command_land and not d.stream_setpoints
+    assert engaged().update(replace(FLYING, link_delay_s=0.060)).state == NOMINAL      # (inclusive)
+    assert engaged().update(replace(FLYING, link_delay_s=None)).state == NOMINAL       # not known: no check
+    assert engaged().update(replace(FLYING, link_delay_s=float("nan"))).state == LAND
+    fs = Failsafe(FailsafeConfig(max_link_delay_s=0.2))
+    assert fs.update(replace(FLYING, link_delay_s=0.107)).state == NOMINAL
+    # the heartbeat's and the telemetry's staleness say more (the link is gone, not slow): they come first
+    d = engaged().update(replace(FLYING, link_delay_s=0.2, attitude_age_s=0.7))
+    assert d.reason.startswith("telemetry stale")
+    # and it comes before the runaway estimate it causes
+    d = engaged().update(replace(FLYING, link_delay_s=0.2, estimate_fault="pitch 1.6 rad"))
+    assert d.reason.startswith("link too slow")
+
+
+def test_slow_link_blocks_arming_and_never_lands_a_disarmed_vehicle():
+    d = Failsafe().update(replace(PAD, link_delay_s=0.11))
+    assert d.state == NOMINAL and not d.command_land
+    assert not d.arm_allowed and d.arm_block_reason == "link too slow: one-way delay 0.110 s > 0.060 s"
+    assert Failsafe().update(replace(PAD, link_delay_s=0.05)).arm_allowed
+    with pytest.raises(ValueError, match="max_link_delay_s"):
+        FailsafeConfig(max_link_delay_s=0.0)
+
+
+@pytest.mark.parametrize("delay_s,expected", [
+    (None, None), (0.0, None), (0.0599, None), (0.060, None),
+    (0.0601, "link too slow: one-way delay 0.060 s > 0.060 s"),
+    (0.2, "link too slow: one-way delay 0.200 s > 0.060 s"),
+    (float("inf"), "link too slow: one-way delay inf s > 0.060 s"),
+])
+def test_link_delay_fault_bound(delay_s, expected):
+    from flightctl.safety.failsafe import link_delay_fault
+
+    assert link_delay_fault(delay_s, CFG) == expected

@@ -3,7 +3,7 @@
 A driver hands the flight session the autopilot's time of each tick (``FlightSession.tick(now_us,
 autopilot_now_us)``). In lockstep that is the simulator's period marker. On a live link it is this module's:
 
-* ``clock='timesync'`` (the default): our clock plus the offset of TIMESYNC exchanges, four requests a second
+* ``clock='timesync'`` (the default): our clock plus the offset of TIMESYNC exchanges, one request a second
   (:class:`flightctl.mavlink.timesync.TimesyncEstimator`: the quickest of the last 16 round trips), once the
   autopilot has answered one;
 * ``clock='telemetry'``, or before the first answer: the telemetry clock, the newest message timestamp plus the
@@ -13,9 +13,13 @@ autopilot_now_us)``). In lockstep that is the simulator's period marker. On a li
 The tick's time is kept increasing: a quicker round trip may move the offset back a little.
 
 The same round trips measure the link's delay (:func:`one_way_delay_us`), which the failsafe's link-delay row
-and the pre-arm check act on (flightctl.safety.failsafe). Four requests a second (MAVROS's default is ten) so
-that a link slowing down in flight is seen within about a second: from 100 ms of one-way delay the estimate ran
-away 1.3-2 s after the onset (docs/reliability.md). Each exchange is two 30-byte frames.
+and the pre-arm check act on (flightctl.safety.failsafe). Once a second is too slow to see a link slowing down
+in flight in time (from 100 ms of one-way delay the estimate ran away 1.3-2 s after the onset, before the
+second slow round trip: docs/reliability.md), and a faster schedule would change what a replay of an earlier
+recording must send. So the telemetry's own age on the TIMESYNC clock (``probe_lag_us``: the newest sample's
+timestamp against the autopilot's time now) asks for a round trip at once, at most four a second, while it is
+over the bound: a round trip, not that age, decides (a step of the autopilot's clock, as after a freeze of a
+paused SITL, ages the telemetry just as a slower link would until TIMESYNC follows it).
 """
 
 from __future__ import annotations
@@ -24,11 +28,13 @@ import numpy as np
 
 from flightctl.mavlink.timesync import TimesyncEstimator
 
-#: time between two TIMESYNC requests [us] (module docstring)
-TIMESYNC_INTERVAL_US = 250_000
-#: round trips the link delay is taken from: the quickest of the last three (a freeze or a host's hiccup
-#: slows one or two exchanges; a slower link, all of them) [-]
-DELAY_WINDOW = 3
+#: time between two scheduled TIMESYNC requests [us] (module docstring)
+TIMESYNC_INTERVAL_US = 1_000_000
+#: shortest time between two extra requests while the telemetry looks late (module docstring) [us]
+PROBE_INTERVAL_US = 250_000
+#: round trips the link delay is taken from: the quickest of the last two (a freeze or a host's hiccup
+#: slows one exchange; a slower link, all of them) [-]
+DELAY_WINDOW = 2
 
 
 def one_way_delay_us(rtt_ns, window: int = DELAY_WINDOW) -> int | None:
@@ -47,19 +53,34 @@ class AutopilotClock:
     mode : 'timesync' | 'telemetry'.
     wall_offset_us : Unix time of the driver's clock 0 [us]: TIMESYNC times are Unix time, the .tlog records'
         base, so that a replay of the recording sends the same bytes.
+    probe_lag_us : telemetry older than this on the TIMESYNC clock asks for a round trip at once (module
+        docstring) [us]; None: only the scheduled ones.
     """
 
-    def __init__(self, mode: str, wall_offset_us: int) -> None:
+    def __init__(self, mode: str, wall_offset_us: int, probe_lag_us: int | None = None) -> None:
         self.mode = mode
+        self.probe_lag_us = probe_lag_us
+        self._probe_us: int | None = None        # our time of the last extra request [us]
+        self.probes = 0                          # extra requests sent
         self.wall_offset_us = int(wall_offset_us)
         self.timesync = TimesyncEstimator(interval_us=TIMESYNC_INTERVAL_US)
         #: how far the telemetry clock ran behind the TIMESYNC one at each answer [us]
         self.lag_us: list = []
 
-    def request(self, now_us: int) -> int | None:
-        """The ts1 [ns] of the TIMESYNC request due at our clock snapshot now_us [us], or None (one a second)."""
+    def request(self, now_us: int, telemetry_now_us: int | None = None) -> int | None:
+        """The ts1 [ns] of the TIMESYNC request due at our clock snapshot now_us [us], or None: one a second, and
+        at most every ``PROBE_INTERVAL_US`` while the telemetry clock then, ``telemetry_now_us`` [us], runs behind
+        the TIMESYNC one by more than ``probe_lag_us`` (module docstring)."""
         unix_us = self.wall_offset_us + now_us
-        return self.timesync.request(unix_us) if self.timesync.due(unix_us) else None
+        ts = self.timesync
+        if (self.probe_lag_us is not None and telemetry_now_us is not None and ts.offset_ns is not None
+                and ts.autopilot_now_us(unix_us) - telemetry_now_us > self.probe_lag_us
+                and (self._probe_us is None or now_us - self._probe_us >= PROBE_INTERVAL_US)
+                and not ts.due(unix_us)):
+            self._probe_us = now_us
+            self.probes += 1
+            ts.request_now()
+        return ts.request(unix_us) if ts.due(unix_us) else None
 
     def on_timesync(self, tc1_ns: int, ts1_ns: int, now_us: int, telemetry_now_us: int | None) -> None:
         """A TIMESYNC that came at our snapshot now_us [us]: an answer to one of our requests (tc1 > 0) moves

@@ -123,7 +123,8 @@ class Companion:
         self.forwarder = forwarder
         self._lockstep = opts.tick_source == "telemetry"
         #: a live link: the autopilot's clock (TIMESYNC, else the telemetry's), whose answers the driver takes
-        self.autopilot_clock = None if self._lockstep else AutopilotClock(opts.clock, self.wall_offset_us)
+        self.autopilot_clock = None if self._lockstep else AutopilotClock(
+            opts.clock, self.wall_offset_us, probe_lag_us=int(opts.failsafe.max_link_delay_s * 1e6))
         if self.autopilot_clock is not None:
             s.route(Timesync, self._on_timesync)
         self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
@@ -234,8 +235,9 @@ class Companion:
                 self._mark_tick(t_us)
                 s.link_upkeep()
                 if s.hb is not None and not self.opts.dry_run:
-                    # measure the link: four TIMESYNC requests a second (its answer: _on_timesync)
-                    ts1_ns = self.autopilot_clock.request(now)
+                    # measure the link: one TIMESYNC request a second, more while the telemetry looks late
+                    # (its answer: _on_timesync)
+                    ts1_ns = self.autopilot_clock.request(now, s.telemetry_clock_us(now))
                     if ts1_ns is not None:
                         s._emit(s.codec.timesync(0, ts1_ns))
                 self._flush()

@@ -72,23 +72,46 @@ def test_the_live_driver_takes_timesync_answers_and_the_session_does_not():
     assert lock.session.marker_pending and lock._tick_time_us(0) == 25_000
 
 
-def test_the_link_delay_is_half_the_quickest_of_the_last_three_round_trips():
-    """One slow exchange (a freeze, a host's hiccup) does not move it; a link that slowed down does, by the
-    third exchange, so the failsafe's link-delay row sees it within about a second (four requests a second)."""
-    from flightctl.autopilot_clock import TIMESYNC_INTERVAL_US, one_way_delay_us
 
-    assert TIMESYNC_INTERVAL_US == 250_000
+def test_the_link_delay_is_half_the_quickest_of_the_last_two_round_trips():
+    """One slow exchange (a freeze, a host's hiccup) does not move it; a link that slowed down does, at its second
+    slow exchange."""
+    from flightctl.autopilot_clock import DELAY_WINDOW, one_way_delay_us
+
+    assert DELAY_WINDOW == 2
     c = AutopilotClock("timesync", wall_offset_us=0)
     assert c.delay_us() is None
     now = 0
     for rtt_us in (2_000, 2_400, 400_000, 2_200, 220_000, 230_000):      # a 0.4 s freeze, then 110 ms each way
+        c.timesync.request_now()
         ts1 = c.request(now)
-        assert ts1 is not None and c.request(now + TIMESYNC_INTERVAL_US - 1) is None
         c.on_timesync(5_000_000_000, ts1, now + rtt_us, telemetry_now_us=None)
-        now += TIMESYNC_INTERVAL_US
-    delays = [one_way_delay_us(c.timesync.rtt_ns[:k + 1]) for k in range(6)]
-    assert delays == [1_000, 1_000, 1_000, 1_100, 1_100, 1_100]
-    ts1 = c.request(now)
-    c.on_timesync(5_000_000_000, ts1, now + 216_000, telemetry_now_us=None)
-    assert c.delay_us() == 108_000
+        now += 1_000_000
+    assert [one_way_delay_us(c.timesync.rtt_ns[:k + 1]) for k in range(6)] == [1_000, 1_000, 1_200, 1_100, 1_100,
+                                                                               110_000]
+    assert c.delay_us() == 110_000
     assert one_way_delay_us([]) is None and one_way_delay_us([5_000_000], window=1) == 2_500
+
+
+def test_late_telemetry_asks_for_round_trips_at_most_four_a_second_and_only_then():
+    """Once a second is the schedule (what a replay of an earlier recording sends); telemetry older than the bound
+    on the TIMESYNC clock asks for one at once, every 0.25 s while it stays late."""
+    from flightctl.autopilot_clock import PROBE_INTERVAL_US, TIMESYNC_INTERVAL_US
+
+    assert (TIMESYNC_INTERVAL_US, PROBE_INTERVAL_US) == (1_000_000, 250_000)
+    c = AutopilotClock("timesync", wall_offset_us=0, probe_lag_us=60_000)
+    ts1 = c.request(0, telemetry_now_us=None)
+    c.on_timesync(1_000_000_000, ts1, 2_000, telemetry_now_us=None)        # offset: autopilot = ours + 999 ms
+    fresh = lambda now: now + 999_000 - 10_000                              # noqa: E731 (10 ms old)
+    late = lambda now: now + 999_000 - 110_000                              # noqa: E731 (110 ms old)
+    sent = [now for now in range(5_000, 1_000_000, 5_000) if c.request(now, fresh(now)) is not None]
+    assert sent == [] and c.probes == 0                                    # fresh: the schedule only
+    c2 = AutopilotClock("timesync", wall_offset_us=0, probe_lag_us=60_000)
+    ts1 = c2.request(0, telemetry_now_us=None)
+    c2.on_timesync(1_000_000_000, ts1, 2_000, telemetry_now_us=None)
+    sent = [now for now in range(300_000, 1_000_000, 5_000) if c2.request(now, late(now)) is not None]
+    assert sent == [300_000, 550_000, 800_000] and c2.probes == 3
+    none = AutopilotClock("timesync", wall_offset_us=0)                    # no probe_lag_us: the schedule only
+    ts1 = none.request(0)
+    none.on_timesync(1_000_000_000, ts1, 2_000, telemetry_now_us=None)
+    assert all(none.request(now, late(now)) is None for now in range(5_000, 1_000_000, 5_000))

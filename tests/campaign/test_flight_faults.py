@@ -196,5 +196,26 @@ def main(seeds=(1, 2, 3)) -> None:
     print(dict(tally))
 
 
+def latency_bound(seeds=(1, 2, 3), latencies_s=(0.05, 0.055, 0.06, 0.075, 0.1)) -> None:
+    """Where the link-delay bound comes from: each latency (+ a tenth of it as jitter) from the start, with the
+    bound lifted (``max_link_delay_s`` 1 s), on both personalities; one line per flight with the measured delay
+    (half the quickest TIMESYNC round trip) and what the loop did."""
+    from flightctl.safety.failsafe import FailsafeConfig
+
+    lifted = dict(failsafe=FailsafeConfig(max_link_delay_s=1.0))
+    for autopilot in AUTOPILOTS:
+        for lat in latencies_s:
+            for seed in seeds:
+                r = fly(autopilot=autopilot, seed=seed, profile=None, opts_kw=lifted,
+                        overrides=[f"sitl.faults.latency_s={lat}", f"sitl.faults.jitter_s={lat / 10}"])
+                kind, detail = outcome(r)
+                rtt = (r.summary.link.get("timesync") or {}).get("rtt_ms_p50") if r.summary is not None else None
+                measured = f"{rtt / 2:.1f} ms" if rtt is not None else "?"
+                print(f"{autopilot:9s} {lat * 1e3:4.0f} ms (measured {measured}) seed {seed}: {kind:18s} "
+                      f"{detail[:90]} (peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    latency_bound() if sys.argv[1:] == ["latency-bound"] else main()

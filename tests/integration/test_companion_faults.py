@@ -88,8 +88,12 @@ def test_ardupilot_lost_land_command_is_retried_until_the_mode_shows_it():
 
 def test_landed_but_armed_disarm_is_rate_limited():
     """Disarm spam: with 200 ms latency the failsafe lands and asks for a disarm while the autopilot still
-    says 'not landed'; it used to be sent on every tick (10 in 30 ms, up to 204 a flight), now once a second."""
-    r = fly(seed=1, profile=None, overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"])
+    says 'not landed'; it used to be sent on every tick (10 in 30 ms, up to 204 a flight), now once a second.
+    (The link-delay bound lifted: with it, this link is refused before arming.)"""
+    from flightctl.safety.failsafe import FailsafeConfig
+
+    r = fly(seed=1, profile=None, overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"],
+            opts_kw=dict(failsafe=FailsafeConfig(max_link_delay_s=1.0)))
     s = r.summary
     assert r.exit_code in (0, 3) and not s.crashed, s.message
     n = _disarms_sent(r.link)

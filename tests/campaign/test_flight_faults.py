@@ -174,6 +174,24 @@ def main(seeds=(1, 2, 3)) -> None:
                 tally[kind] += 1
                 print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "
                       f"(peak tilt {r.truth.max_tilt_deg:.0f} deg, {time.perf_counter() - t0:.1f} s)", flush=True)
+    latency_cases(seeds, tally)
+    for phase, kill_s in PX4_RATE_MODEL_KILLS:
+        for seed in seeds:
+            r = fly(autopilot="px4", seed=seed, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
+            kind, detail = outcome(r)
+            tally[kind] += 1
+            print(f"px4       kill at {phase:10s} (PX4 rate model) seed {seed}: {kind:20s} {detail} "
+                  f"(peak tilt after the kill {r.truth.max_tilt_after_kill_deg:.0f} deg)", flush=True)
+    print(dict(tally))
+
+
+def latency_cases(seeds=(1, 2, 3), tally=None) -> None:
+    """Fly :data:`LATENCY_CASES` on both personalities for each seed; one line per flight (FAILED: not the
+    outcome the case must have), and the tally when none is given."""
+    import collections
+
+    own = tally is None
+    tally = collections.Counter() if own else tally
     for autopilot in AUTOPILOTS:
         for name, kw, expected in LATENCY_CASES:
             for seed in seeds:
@@ -184,16 +202,10 @@ def main(seeds=(1, 2, 3)) -> None:
                 except AssertionError as exc:
                     kind, detail = "FAILED", f"expected {expected}: {exc}"
                 tally[kind] += 1
-                print(f"{autopilot:9s} latency {name:20s} seed {seed}: {kind:20s} {detail} "
+                print(f"{autopilot:9s} latency {name:16s} seed {seed}: {kind:20s} {detail[:80]} "
                       f"(peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
-    for phase, kill_s in PX4_RATE_MODEL_KILLS:
-        for seed in seeds:
-            r = fly(autopilot="px4", seed=seed, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
-            kind, detail = outcome(r)
-            tally[kind] += 1
-            print(f"px4       kill at {phase:10s} (PX4 rate model) seed {seed}: {kind:20s} {detail} "
-                  f"(peak tilt after the kill {r.truth.max_tilt_after_kill_deg:.0f} deg)", flush=True)
-    print(dict(tally))
+    if own:
+        print(dict(tally))
 
 
 def latency_bound(seeds=(1, 2, 3), latencies_s=(0.05, 0.055, 0.06, 0.075, 0.1)) -> None:
@@ -218,4 +230,5 @@ def latency_bound(seeds=(1, 2, 3), latencies_s=(0.05, 0.055, 0.06, 0.075, 0.1)) 
 if __name__ == "__main__":
     import sys
 
-    latency_bound() if sys.argv[1:] == ["latency-bound"] else main()
+    # (no argument: every case; 'latency': the latency cases; 'latency-bound': where the bound comes from)
+    {"latency": latency_cases, "latency-bound": latency_bound}.get(" ".join(sys.argv[1:]), main)()

@@ -71,12 +71,6 @@ def outcome(r) -> tuple:
 
 #: (scenario, autopilot) that fail today, each with its reason; strict, so the fix flips them
 KNOWN: dict = {
-    ("loss 60 %", "px4"): "open: with 60 % of the datagrams lost each way this flight landed safely but left the "
-                          "mission's box by 1.16 m (north; limit 0.5 m), so it is not completed (exit 1). The same "
-                          "with and without the rate limit: since flightctl also sets COM_OF_LOSS_T before arming, "
-                          "the handshake shifts the random draws (armed at 9.3 s) and this seed flies another "
-                          "realisation; before, seeds 1-3 gave completed 1, landing failsafe 2. "
-                          "docs/reliability.md, flights under faults",
 }
 
 

@@ -53,14 +53,10 @@ _HOVER_LEARN_TILT_RAD = math.radians(5.0)
 #: LAND_CHECK_LARGE_ANGLE_CD: an angle target above 15 deg keeps the throttle mix up (not when landing)
 _LAND_LARGE_ANGLE_RAD = math.radians(15.0)
 
-#: messages ArduPilot has no ap_message for (a request is DENIED, with a STATUSTEXT). ArduCopter has no
-#: ALTITUDE (141) either, but the SITL still streams it for now. Without it flightctl takes its altitude from
-#: LOCAL_POSITION_NED, the autopilot's own estimate (raw sensors, or as smooth as ArduCopter's: sitl.estimate), then
-#: holds the vehicle level on the pad until that reads 8 cm (right on real ArduCopter, whose rate integrators
-#: wind up on the ground); on the default (paper) controller, whose tilt clamp is 30 deg, the release after
-#: 0.7 s of held 1 m steps peaks at 32 deg and north settles in 4.7 s (with the hold off: 12 deg, 1.85 s).
-#: 141 joins this set when the companion's release is settled (docs/sitl.md, differences).
-MISSING_MSG_IDS: frozenset = frozenset()
+#: messages ArduPilot has no ap_message for (a request is DENIED, REQUEST_MESSAGE FAILED, with a STATUSTEXT;
+#: GCS_MAVLink's mavlink_id_to_ap_message_id has no entry for them): ALTITUDE (141) on ArduCopter. A companion
+#: takes its altitude from LOCAL_POSITION_NED instead, as on the real firmware.
+MISSING_MSG_IDS: frozenset = frozenset({141})
 
 
 def missing_message_text(msg_id: int) -> str:

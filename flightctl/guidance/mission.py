@@ -21,7 +21,7 @@ import numpy as np
 
 from flightctl.frames import wrap_pi
 from flightctl.frozen import maker
-from flightctl.guidance.segments import compiled_reference_values, segment_table
+from flightctl.guidance.segments import HOLD, compiled_reference_values, segment_table
 from flightctl.guidance.trajectory import duration_for_accel
 from flightctl.jit import JIT
 from flightctl.types import Reference
@@ -95,6 +95,33 @@ class MissionReference:
             if seg.kind == "goto":
                 return p1
         return self.start
+
+    def _first_goto(self) -> int | None:
+        for i, (_, seg, _, _) in enumerate(self._segments):
+            if seg.kind == "goto":
+                return i
+        return None
+
+    def hold_horizontal(self) -> None:
+        """The first goto's north/east motion waits at its start point (its climb does not) until
+        :meth:`release_horizontal`: a vehicle still on the pad cannot move sideways, and a reference that ran
+        ahead meanwhile would be caught up at the tilt clamp once it lifts off."""
+        i = self._first_goto()
+        if i is not None:
+            self._table[i, HOLD] = math.inf
+
+    def release_horizontal(self, t_s: float) -> None:
+        """The first goto's north/east motion starts at mission time t_s [s] (after :meth:`hold_horizontal`),
+        along the same smooth step as it would have from the segment's start."""
+        i = self._first_goto()
+        if i is not None and math.isinf(self._table[i, HOLD]):
+            self._table[i, HOLD] = max(0.0, float(t_s) - self._segments[i][0])
+
+    @property
+    def horizontal_held(self) -> bool:
+        """The first goto's north/east motion is waiting (:meth:`hold_horizontal`)."""
+        i = self._first_goto()
+        return i is not None and math.isinf(self._table[i, HOLD])
 
     def reference(self, t_s: float) -> Reference:
         """Reference at mission time t_s [s] (see module docstring)."""

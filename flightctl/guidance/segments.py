@@ -10,7 +10,9 @@ so the values are CPython's bit for bit (``tests/unit/test_tick_kernels.py``).
 
 Table columns: 0 t0 (segment start) [s], 1 end [s], 2 landing (1.0) or goto (0.0), 3 smoothing time
 of a goto [s], 4 descent rate of a landing [m/s], 5-7 the segment's start point p0 and 8-10 its end
-point p1, NED [m]; a field the kind does not use is NaN. Mission time t [s].
+point p1, NED [m], 11 the delay of a goto's north/east motion after its start [s] (0: none; inf: it waits
+until told, :meth:`flightctl.guidance.mission.MissionReference.hold_horizontal`); a field the kind does not
+use is NaN. Mission time t [s].
 
 The heading is ``heading = (yaw0 [rad], turn [rad], turn time [s])``: psi_d(t) = yaw0 + turn * s(t / T)
 with the same smooth step, wrapped to (-pi, pi] (:func:`heading_at`); turn = 0 is a constant heading.
@@ -26,8 +28,8 @@ from flightctl import compiled, frames
 from flightctl.guidance import trajectory
 from flightctl.jit import jit, jit_calling
 
-T0, END, LAND, SMOOTH, DESCENT, P0, P1 = 0, 1, 2, 3, 4, 5, 8
-COLUMNS = 11
+T0, END, LAND, SMOOTH, DESCENT, P0, P1, HOLD = 0, 1, 2, 3, 4, 5, 8, 11
+COLUMNS = 12
 
 
 def segment_table(rows) -> np.ndarray:
@@ -41,13 +43,14 @@ def segment_table(rows) -> np.ndarray:
                         num(seg.descent_rate_m_s))
         table[i, P0:P0 + 3] = p0
         table[i, P1:P1 + 3] = p1
+        table[i, HOLD] = 0.0
     return table
 
 
 def kinematics(table, t_s):
     """Reference position, velocity and acceleration, NED [m, m/s, m/s^2], and the landing flag at t_s:
-    a goto follows the smooth step from p0 to p1 (:func:`flightctl.guidance.trajectory.smooth_step`), a
-    landing descends from p0 at its rate down to p1's down coordinate (the ground) and stays there. After
+    a goto follows the smooth step from p0 to p1 (:func:`flightctl.guidance.trajectory.smooth_step`), north
+    and east delayed by its HOLD column (inf: they stay at p0), a landing descends from p0 at its rate down to p1's down coordinate (the ground) and stays there. After
     the last segment its end state holds."""
     n = table.shape[0]
     i = n - 1
@@ -61,8 +64,11 @@ def kinematics(table, t_s):
     if table[i, LAND] == 0.0:
         s, ds, dds = smooth_step(tau, table[i, SMOOTH])
         dn, de, dd = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-        return ((p0[0] + s * dn, p0[1] + s * de, p0[2] + s * dd), (ds * dn, ds * de, ds * dd),
-                (dds * dn, dds * de, dds * dd), False)
+        sh, dsh, ddsh = s, ds, dds
+        if table[i, HOLD] != 0.0:
+            sh, dsh, ddsh = smooth_step(tau - table[i, HOLD], table[i, SMOOTH])
+        return ((p0[0] + sh * dn, p0[1] + sh * de, p0[2] + s * dd), (dsh * dn, dsh * de, ds * dd),
+                (ddsh * dn, ddsh * de, dds * dd), False)
     ground = p1[2]
     descent = table[i, DESCENT]
     d = min(ground, p0[2] + descent * max(tau, 0.0))
@@ -71,12 +77,16 @@ def kinematics(table, t_s):
 
 
 def rest_segment(table, t_s):
-    """Index of the segment whose reference has no acceleration at t_s (a goto after its transition, or a
-    landing: vertical motion at constant rate; after the end, a final landing), else -1."""
+    """Index of the segment whose reference has no acceleration at t_s (a goto after its transition, its
+    north/east one too unless they still wait, or a landing: vertical motion at constant rate; after the end, a
+    final landing), else -1."""
     n = table.shape[0]
     for k in range(n):
         if t_s < table[k, END]:
-            if table[k, LAND] != 0.0 or t_s - table[k, T0] >= table[k, SMOOTH]:
+            tau = t_s - table[k, T0]
+            hold = table[k, HOLD]
+            if table[k, LAND] != 0.0 or (tau >= table[k, SMOOTH]
+                                         and (hold == 0.0 or math.isinf(hold) or tau - hold >= table[k, SMOOTH])):
                 return k
             return -1
     return n - 1 if n > 0 and table[n - 1, LAND] != 0.0 else -1

@@ -50,7 +50,7 @@ from flightctl.session.handlers import (_EVENT_HANDLERS, _SAMPLE, _SAMPLES, _UNR
                                         SessionEvents, _resolve_event_type)
 from flightctl.session.landing import Landing
 from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, OUTPUTS,
-                                       CompanionOptions, FlightSummary, needed_telemetry)
+                                       CompanionOptions, FlightSummary, RunningStats, needed_telemetry)
 from flightctl.session.output import SetpointOutput
 from flightctl.session.records import FlightRecords
 from flightctl.session.safety import SafetyActions
@@ -163,6 +163,8 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
         self._airborne_said = False
+        #: the height above the first position sample while on the pad, before the mission [m]
+        self._pad_height = RunningStats()
         #: ArduPilot, a live PX4: the landing was handed to the autopilot's land mode for the last centimetres
         self._land_handover = False
         self.pending: list = []
@@ -291,7 +293,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
             self._advance_lockstep()
             return None
         if self._precise_altitude and self.mission_started and not self._airborne_said:
-            self._check_liftoff(core)
+            self._check_liftoff(core, t_us)
         try:
             core.on_samples(self._release_samples())
             tick = core.step(t_us, predict=lockstep)
@@ -353,7 +355,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         u_est = u_app
         output = self.opts.output
         euler_des = out.euler_des_rad
-        if self._ardupilot and self._precise_altitude and not self._airborne_said:
+        if self._holds_on_pad():
             # still on the pad: level. A tilt asked for on the ground only winds up ArduPilot's rate
             # integrators (the vehicle cannot tilt), and they throw it over at lift-off
             euler_des = (0.0, 0.0, euler_des[2])

@@ -30,6 +30,8 @@ class SessionEvents:
         self.pos_ned = e.pos_ned_m
         if self.origin is None:
             self.origin = e.pos_ned_m
+        if not self.mission_started:
+            self._pad_height.add(self.origin[2] - e.pos_ned_m[2])   # (how still the pad reads: lift-off's test)
         self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:

@@ -72,6 +72,36 @@ ALTITUDE_SOURCES = ((141, "ALTITUDE", "ALTITUDE (141) altitude_local"),
 PRECISE_ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 #: with one of them, the height above the pad that means lift-off [m]
 LIFTOFF_MEASURED_M = 0.08
+#: ... or this many times the standard deviation of that height on the pad, if larger: a source as noisy as a
+#: barometer (the bundled SITL's raw sensors: 5 cm) read 8 cm on its noise in the first ticks [-]
+LIFTOFF_PAD_SIGMAS = 4.0
+
+
+class RunningStats:
+    """Mean and (population) standard deviation of a stream of numbers, by Welford's update."""
+
+    __slots__ = ("n", "mean", "_m2")
+
+    def __init__(self) -> None:
+        self.n, self.mean, self._m2 = 0, 0.0, 0.0
+
+    def add(self, x: float) -> None:
+        """Take one more value."""
+        self.n += 1
+        d = x - self.mean
+        self.mean += d / self.n
+        self._m2 += d * (x - self.mean)
+
+    @property
+    def std(self) -> float:
+        """The standard deviation of the values so far (0 with fewer than two)."""
+        return (self._m2 / self.n) ** 0.5 if self.n > 1 else 0.0
+
+
+def liftoff_height_m(pad_std_m: float) -> float:
+    """The height above the pad's mean [m] at which the autopilot's fused altitude means lift-off, given that
+    height's standard deviation on the pad [m] (ArduCopter's EKF: 0.03 mm; 8 cm applies)."""
+    return max(LIFTOFF_MEASURED_M, LIFTOFF_PAD_SIGMAS * pad_std_m)
 #: samples this much older than the newest, when the filter starts, are a link's backlog: dropped [us]
 STALE_BACKLOG_US = 1_000_000
 #: a chosen altitude source that sends nothing for this long, while other telemetry comes, is given up [s]

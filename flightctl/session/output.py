@@ -10,24 +10,36 @@ from __future__ import annotations
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
-from flightctl.session.options import LIFTOFF_MEASURED_M
+from flightctl.session.options import liftoff_height_m
 
 
 class SetpointOutput:
     """The setpoint mapping's helpers of a :class:`~flightctl.session.flight.FlightSession` (module docstring)."""
 
-    def _check_liftoff(self, core) -> None:
+    def _holds_on_pad(self) -> bool:
+        """The vehicle is held level on the pad until lift-off (ArduPilot, with its fused altitude): a tilt asked
+        for on the ground only winds up ArduPilot's rate integrators, which throw the vehicle over at lift-off."""
+        return self._ardupilot and self._precise_altitude and not self._airborne_said
+
+    def _check_liftoff(self, core, t_us: int) -> None:
         """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
-        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad:
+        centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad
+        (or 4 standard deviations of its reading on the pad, if larger: :func:`liftoff_height_m`):
         tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
-        by half a second on ArduPilot, where the vehicle climbs slowly off the pad."""
+        by half a second on ArduPilot, where the vehicle climbs slowly off the pad; and start the mission's
+        north/east steps if they waited for it (t_us: this tick's time on the autopilot's clock [us])."""
         est = core.estimator
-        if not hasattr(est, "declare_airborne") or self.pos_ned is None or self.origin is None:
+        if self.pos_ned is None or self.origin is None:
             return
-        if self.origin[2] - self.pos_ned[2] > LIFTOFF_MEASURED_M:
+        pad = self._pad_height
+        if self.origin[2] - self.pos_ned[2] - pad.mean > liftoff_height_m(pad.std):
             self._airborne_said = True
-            self.log(f"lift-off at mission time {(self.last_tick[0] - self.mission_t0_us) * 1e-6 if self.last_tick else 0:.2f} s")
-            if est.declare_airborne():
+            t_s = (t_us - self.mission_t0_us) * 1e-6
+            self.log(f"lift-off at mission time {t_s:.2f} s")
+            if core.mission.horizontal_held:
+                core.mission.release_horizontal(t_s)
+                self.log(f"lift-off: the north/east steps start now, at mission time {t_s:.2f} s")
+            if hasattr(est, "declare_airborne") and est.declare_airborne():
                 self.log(f"lift-off: {self.altitude_source} reads {self.origin[2] - self.pos_ned[2]:.3f} m "
                          "above the pad: estimator leaves its ground model")
 

@@ -209,6 +209,9 @@ class FlightSequence:
         o = self.opts
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
+        if self._holds_on_pad() and o.setpoints is None:
+            # held level on the pad until lift-off (flightctl.session.output): the north/east steps wait for it
+            self.core.mission.hold_horizontal()
         self.mission_started = True
         self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
                  if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")

@@ -220,11 +220,10 @@ def test_takeoff_without_an_altitude_is_refused():
 
 
 # ------------------------------------------------------------------------------------------------ link
-def test_a_message_arducopter_lacks_is_denied_with_its_text_and_never_streamed(monkeypatch):
-    """The mechanism for messages ArduPilot has no ap_message for (ALTITUDE on ArduCopter; the SITL still
-    streams ALTITUDE for now, see sitl.ardupilot_rules.MISSING_MSG_IDS): a request is DENIED with its text,
-    REQUEST_MESSAGE FAILED, and asking for every stream does not bring it."""
-    monkeypatch.setattr(apr, "MISSING_MSG_IDS", frozenset({141}))
+def test_altitude_is_denied_with_its_text_and_never_streamed():
+    """ArduCopter has no ap_message for ALTITUDE (141): a request is DENIED with its text, REQUEST_MESSAGE
+    FAILED, and asking for every stream does not bring it (the imitation streamed it until 2026-12-24)."""
+    assert 141 in apr.MISSING_MSG_IDS
     h = Harness("sitl.autopilot=ardupilot")
     _, out = h.command(511, 141, 20_000)
     assert of(out, ACK)[0].result == 2

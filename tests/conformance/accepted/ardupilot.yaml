@@ -61,24 +61,6 @@ autopilot_version.capabilities.terrain:
   reason: Real ArduCopter has this capability (missions, fence, rally, FTP, terrain, termination, compass calibration,
     global position targets); the imitation does not implement it (docs/sitl.md, differences), so it must not claim
     it.
-command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.ack:
-  imitation: ACCEPTED
-  firmware: FAILED
-  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
-    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
-    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
-    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
-command.MAV_CMD_REQUEST_MESSAGE.ALTITUDE.answered:
-  imitation: true
-  firmware: false
-  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
-    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
-    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
-    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
 command.MAV_CMD_REQUEST_MESSAGE.AVAILABLE_MODES.ack:
   imitation: FAILED
   firmware: ACCEPTED
@@ -172,21 +154,3 @@ param.count:
   firmware: 500-5000
   reason: 'Real ArduCopter has about 1350 parameters; the imitation has the few a companion and its tests use. Accepted:
     the imitation does not emulate the full parameter set.'
-stream.ALTITUDE.at_50hz.ack:
-  imitation: ACCEPTED
-  firmware: DENIED
-  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
-    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
-    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
-    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'
-stream.ALTITUDE.at_50hz.rate:
-  imitation: 40-70Hz
-  firmware: absent
-  reason: 'ArduPilot has no ALTITUDE message (REQUEST_MESSAGE and SET_MESSAGE_INTERVAL refused, ''No ap_message
-    for mavlink id (141)''); the imitation still sends it on purpose for now. Without it the companion takes its
-    altitude from LOCAL_POSITION_NED (as on real ArduCopter) and holds the vehicle level on the pad until that reads
-    8 cm; on the default vehicle''s controller (30 deg tilt clamp) the release then peaks at 32 deg and north settles
-    in 4.7 s, failing three companion tests. The imitation''s LOCAL_POSITION_NED is not the cause (as smooth as the
-    firmware''s, opt-in, it ends the same). To remove once the companion''s release from the pad is settled.'

@@ -75,6 +75,8 @@ LIFTOFF_MEASURED_M = 0.08
 #: ... or this many times the standard deviation of that height on the pad, if larger: a source as noisy as a
 #: barometer (the bundled SITL's raw sensors: 5 cm) read 8 cm on its noise in the first ticks [-]
 LIFTOFF_PAD_SIGMAS = 4.0
+#: without one, the autopilot's fused position this far above the pad means the estimator missed the lift-off [m]
+LIFTOFF_BACKSTOP_M = 0.15
 
 
 class RunningStats:

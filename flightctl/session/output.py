@@ -21,13 +21,14 @@ class SetpointOutput:
         for on the ground only winds up ArduPilot's rate integrators, which throw the vehicle over at lift-off."""
         return self._ardupilot and self._precise_altitude and not self._airborne_said
 
-    def _check_liftoff(self, core, t_us: int) -> None:
+    def _check_liftoff(self, core, t_us: int | None = None) -> None:
         """With the autopilot's own fused altitude as the measurement (LOCAL_POSITION_NED, GLOBAL_POSITION_INT:
         centimetres, not a barometer's decimetres), lift-off is when it reads LIFTOFF_MEASURED_M above the pad
         (or 4 standard deviations of its reading on the pad, if larger: :func:`liftoff_height_m`):
         tell the estimator, whose own test (thrust against the measured climb, or 0.3 m of barometer) lags it
         by half a second on ArduPilot, where the vehicle climbs slowly off the pad; and start the mission's
-        north/east steps if they waited for it (t_us: this tick's time on the autopilot's clock [us])."""
+        north/east steps if they waited for it (t_us: this tick's time on the autopilot's clock [us]; None: the
+        last tick's)."""
         est = core.estimator
         if self.pos_ned is None or self.origin is None:
             return
@@ -38,6 +39,8 @@ class SetpointOutput:
         pad = self._pad_height
         if self.origin[2] - self.pos_ned[2] - pad.mean > liftoff_height_m(pad.std):
             self._airborne_said = True
+            if t_us is None:
+                t_us = self.last_tick[0] if self.last_tick else self.mission_t0_us
             t_s = (t_us - self.mission_t0_us) * 1e-6
             self.log(f"lift-off at mission time {t_s:.2f} s")
             if core.mission.horizontal_held:

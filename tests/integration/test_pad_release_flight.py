@@ -52,3 +52,12 @@ def test_lift_off_is_not_read_in_a_noisy_altitudes_noise(tmp_path, capsys):
     rc, s, log = _fly(tmp_path, capsys, "--output", "rates")
     assert rc == 0 and s["completed"], s["message"]
     assert _liftoff_s(log) > 0.3
+
+
+def test_lift_off_is_read_with_an_estimator_that_has_no_ground_model(tmp_path, capsys):
+    """The raw-sensor estimator has no ground model to leave: lift-off was read only for an estimator that had
+    one, so on ArduPilot without ALTITUDE this flight stayed held level, its north/east steps never started."""
+    rc, s, log = _fly(tmp_path, capsys, "--output", "rates", "--estimator", "sensor_ekf")
+    assert "lift-off: the north/east steps start now" in log
+    assert 0.3 < _liftoff_s(log) < 1.2
+    assert rc == 0 and s["completed"], s["message"]

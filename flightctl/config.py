@@ -498,6 +498,17 @@ class StreamRatesConfig:
     timesync_hz: float = _f("Hz", "TIMESYNC (requests from the vehicle)", 0, 1000)
     gps_raw_int_hz: float = _f("Hz", "GPS_RAW_INT (PX4; ArduPilot sends it only when asked)", 0, 1000)
     vfr_hud_hz: float = _f("Hz", "VFR_HUD (PX4; ArduPilot sends it only when asked)", 0, 1000)
+    # PX4 only (the onboard profile streams them, as real PX4's onboard mode does; sitl.telemetry.PX4_EXTRA_STREAMS)
+    odometry_hz: float = _f("Hz", "ODOMETRY (PX4 only)", 0, 1000, default=0.0, optional=True)
+    attitude_target_hz: float = _f("Hz", "ATTITUDE_TARGET (PX4 only here; ArduPilot: on request)", 0, 1000,
+                                   default=0.0, optional=True)
+    position_target_local_ned_hz: float = _f("Hz", "POSITION_TARGET_LOCAL_NED (PX4 only)", 0, 1000, default=0.0,
+                                             optional=True)
+    servo_output_raw_hz: float = _f("Hz", "SERVO_OUTPUT_RAW (PX4 only)", 0, 1000, default=0.0, optional=True)
+    estimator_status_hz: float = _f("Hz", "ESTIMATOR_STATUS (PX4 only)", 0, 1000, default=0.0, optional=True)
+    system_time_hz: float = _f("Hz", "SYSTEM_TIME (PX4 only)", 0, 1000, default=0.0, optional=True)
+    mission_current_hz: float = _f("Hz", "MISSION_CURRENT (PX4 only)", 0, 1000, default=0.0, optional=True)
+    vibration_hz: float = _f("Hz", "VIBRATION (PX4 only)", 0, 1000, default=0.0, optional=True)
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,14 @@ streams:                           # default rates [Hz], as PX4's mavlink 'onboa
     timesync_hz: 1.0
     gps_raw_int_hz: 10.0             # PX4 'onboard': every fix of the receiver (10 Hz here); ArduPilot: on request
     vfr_hud_hz: 10.0
+    odometry_hz: 30.0                # PX4 'onboard' also streams these (real PX4 main: 25-40, 7-15, 7-15, 7-15, 1, 1, 1 Hz, slow)
+    attitude_target_hz: 10.0
+    position_target_local_ned_hz: 10.0
+    servo_output_raw_hz: 10.0
+    estimator_status_hz: 1.0
+    system_time_hz: 1.0
+    mission_current_hz: 1.0
+    vibration_hz: 0.5
   normal:
     heartbeat_hz: 1.0
     sys_status_hz: 1.0

@@ -51,7 +51,7 @@ from sitl import px4_rules
 from sitl.apparams import ParamError
 from sitl.autopilot import MavResult, Severity, StatusText
 from sitl.modes import Personality, find_mode, px4_mode_from_command
-from sitl.telemetry import (ARDUPILOT_EXTRA_STREAMS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView,
+from sitl.telemetry import (ARDUPILOT_EXTRA_STREAMS, PX4_EXTRA_STREAMS, MSG_AUTOPILOT_VERSION, STREAM_IDS, STREAMS, LinkView,
                             encode_autopilot_version, encode_stream)
 
 __all__ = ["VehicleEndpoint", "LinkCounters", "CommandEvent", "SetpointEvent", "ParamEvent", "SETPOINT_MSG_IDS",
@@ -254,7 +254,11 @@ class VehicleEndpoint:
         self._link = LinkView()
         self._default_iv = {msg_id: _interval_us(getattr(streams, key)) for key, msg_id, _ in STREAMS}
         self._stream_ids = STREAM_IDS
-        if not self.px4:
+        if self.px4:
+            # PX4's extra streams (its onboard mode's ODOMETRY, ATTITUDE_TARGET, ...), at the profile's rates
+            self._stream_ids = STREAM_IDS + tuple(m for _, m, _ in PX4_EXTRA_STREAMS)
+            self._default_iv.update({m: _interval_us(getattr(streams, key)) for key, m, _ in PX4_EXTRA_STREAMS})
+        else:
             # ArduPilot sends only HEARTBEAT until asked; ALTITUDE is left out when it is in MISSING_MSG_IDS, and it has
             # ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN (sitl.ardupilot_rules)
             ids = [m for m in STREAM_IDS if m not in apr.MISSING_MSG_IDS] + [m for m, _ in ARDUPILOT_EXTRA_STREAMS]

@@ -33,7 +33,7 @@ from sitl import px4_rules
 __all__ = ["STREAMS", "STREAM_IDS", "MSG_AUTOPILOT_VERSION", "MSG_HOME_POSITION", "MSG_GPS_RAW_INT", "MSG_VFR_HUD",
            "EARTH_RADIUS_M",
            "ned_to_geodetic", "isa_pressure_pa", "isa_temperature_c", "encode_stream", "encode_autopilot_version",
-           "LinkView", "ARDUPILOT_EXTRA_STREAMS"]
+           "LinkView", "ARDUPILOT_EXTRA_STREAMS", "PX4_EXTRA_STREAMS"]
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -341,12 +341,76 @@ def _timesync(vehicle, now_us: int, mav, link: LinkView):
     return mav.timesync_encode(0, now_us * 1000)
 
 
+_NAN21 = [math.nan] + [0.0] * 20
+#: MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, MAV_ESTIMATOR_TYPE_AUTOPILOT
+_FRAME_LOCAL_NED, _FRAME_BODY_FRD, _ESTIMATOR_AUTOPILOT = 1, 12, 8
+#: ESTIMATOR_STATUS flags of a healthy estimate: attitude, horizontal and vertical velocity, relative and absolute
+#: horizontal position, absolute vertical position, constant position mode off, predicted position good
+_ESTIMATOR_OK = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+
+
+def _odometry(vehicle, now_us: int, mav, link: LinkView):
+    # PX4: the estimate in the local NED frame, its velocity in the body (FRD) frame
+    s = vehicle.sensed
+    (n, e), h, v = s.reported_position()
+    r = rotation_body_to_ned(*s.euler_rad)
+    v_body = tuple(r[0][i] * v[0] + r[1][i] * v[1] + r[2][i] * v[2] for i in range(3))
+    q = euler_to_quaternion(*s.euler_rad)
+    g = s.gyro_rad_s
+    t = max(s.pos_t_us, s.baro_t_us, s.att_t_us, 0)
+    return mav.odometry_encode(t, _FRAME_LOCAL_NED, _FRAME_BODY_FRD, n, e, -h, list(q), *v_body, g[0], g[1], g[2],
+                               _NAN21, _NAN21, 0, _ESTIMATOR_AUTOPILOT, 100)
+
+
+def _position_target_local_ned(vehicle, now_us: int, mav, link: LinkView):
+    # PX4's trajectory setpoint: in offboard attitude or rate control there is none (every field ignored, NaN)
+    nan = math.nan
+    return mav.position_target_local_ned_encode(_u32(now_us // 1000), _FRAME_LOCAL_NED, 0xFFF, nan, nan, nan, nan, nan,
+                                                nan, nan, nan, nan, nan, nan)
+
+
+def _servo_output_raw(vehicle, now_us: int, mav, link: LinkView):
+    # the four motors as PWM: 1000 us at rest (disarmed), 1000-2000 us over the rotors' speed range
+    w_max = vehicle.cfg.vehicle.max_speed_rad_s
+    armed = vehicle.autopilot.armed
+    pwm = [int(round(1000 + 1000 * min(1.0, max(0.0, w / w_max)))) if armed and w_max > 0 else 1000
+           for w in vehicle.rotor_rad_s]
+    return mav.servo_output_raw_encode(_u32(now_us), 0, *pwm, 0, 0, 0, 0)
+
+
+def _estimator_status(vehicle, now_us: int, mav, link: LinkView):
+    return mav.estimator_status_encode(now_us, _ESTIMATOR_OK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _system_time(vehicle, now_us: int, mav, link: LinkView):
+    # no wall clock in a simulation that must be reproducible: unix time unknown (0), as PX4 without a GPS time
+    return mav.system_time_encode(0, _u32(now_us // 1000))
+
+
+def _mission_current(vehicle, now_us: int, mav, link: LinkView):
+    return mav.mission_current_encode(0, 0, 1, 0)       # no mission (MISSION_STATE_NO_MISSION)
+
+
+def _vibration(vehicle, now_us: int, mav, link: LinkView):
+    return mav.vibration_encode(now_us, 0.0, 0.0, 0.0, 0, 0, 0)
+
+
 _ENCODERS = {0: _heartbeat, 1: _sys_status, 105: _highres_imu, 30: _attitude, 31: _attitude_quaternion,
              32: _local_position_ned, 33: _global_position_int, 141: _altitude, 132: _distance_sensor,
              29: _scaled_pressure, 242: _home_position, 245: _extended_sys_state, 147: _battery_status,
-             111: _timesync, 24: _gps_raw_int, 74: _vfr_hud, 83: _attitude_target, 49: _gps_global_origin}
+             111: _timesync, 24: _gps_raw_int, 74: _vfr_hud, 83: _attitude_target, 49: _gps_global_origin,
+             331: _odometry, 85: _position_target_local_ned, 36: _servo_output_raw, 230: _estimator_status,
+             2: _system_time, 42: _mission_current, 241: _vibration}
 #: ArduPilot only: (message id, name) streamed in addition to :data:`STREAMS` (never by default)
 ARDUPILOT_EXTRA_STREAMS: tuple[tuple[int, str], ...] = ((83, "ATTITUDE_TARGET"), (49, "GPS_GLOBAL_ORIGIN"))
+#: PX4 only: (stream-rate field, message id, name) streamed in addition to :data:`STREAMS`, by default on the
+#: onboard profile, as real PX4's onboard mode does (the extra traffic a companion must skip)
+PX4_EXTRA_STREAMS: tuple[tuple[str, int, str], ...] = (
+    ("odometry_hz", 331, "ODOMETRY"), ("attitude_target_hz", 83, "ATTITUDE_TARGET"),
+    ("position_target_local_ned_hz", 85, "POSITION_TARGET_LOCAL_NED"), ("servo_output_raw_hz", 36, "SERVO_OUTPUT_RAW"),
+    ("estimator_status_hz", 230, "ESTIMATOR_STATUS"), ("system_time_hz", 2, "SYSTEM_TIME"),
+    ("mission_current_hz", 42, "MISSION_CURRENT"), ("vibration_hz", 241, "VIBRATION"),
+)
 
 
 def encode_stream(msg_id: int, vehicle, now_us: int, mav, link: LinkView):

@@ -86,10 +86,10 @@ streams:                           # default rates [Hz], as PX4's mavlink 'onboa
     global_position_int_hz: 50.0
     altitude_hz: 10.0
     distance_sensor_hz: 10.0
-    scaled_pressure_hz: 10.0
+    scaled_pressure_hz: 1.0          # real PX4 'onboard': 1 Hz
     home_position_hz: 0.5
     extended_sys_state_hz: 5.0
-    battery_status_hz: 1.0
+    battery_status_hz: 0.5           # real PX4 'onboard': 0.5 Hz
     timesync_hz: 1.0
     gps_raw_int_hz: 10.0             # PX4 'onboard': every fix of the receiver (10 Hz here); ArduPilot: on request
     vfr_hud_hz: 10.0

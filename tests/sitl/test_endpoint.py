@@ -95,7 +95,8 @@ def test_heartbeat_is_1hz_and_default_streams_follow_the_profile():
     assert len(of(msgs, "ATTITUDE")) == 400  # onboard profile: 100 Hz
     assert len(of(msgs, "HIGHRES_IMU")) == 200
     assert len(of(msgs, "LOCAL_POSITION_NED")) == pytest.approx(120, abs=1)
-    assert len(of(msgs, "BATTERY_STATUS")) == 4
+    assert len(of(msgs, "BATTERY_STATUS")) == 2               # 0.5 Hz, as real PX4's onboard mode
+    assert len(of(msgs, "SCALED_PRESSURE")) == 4              # 1 Hz, likewise (was 10 Hz)
 
 
 # ------------------------------------------------------------------------------------------------ commands

@@ -67,96 +67,32 @@ command.MAV_CMD_REQUEST_MESSAGE.PROTOCOL_VERSION.ack:
   firmware: ACCEPTED
   reason: Real PX4 answers this REQUEST_MESSAGE; the imitation denies it (it does not implement the message). No
     flightctl code path asks for it; to add in the imitation.
-default_stream.ATTITUDE_TARGET:
-  imitation: absent
-  firmware: 7-15Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.BATTERY_STATUS:
-  imitation: 0.7-1.5Hz
-  firmware: slow
-  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
-    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
-    profile.'
 default_stream.CURRENT_MODE:
   imitation: absent
   firmware: slow
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.ESTIMATOR_STATUS:
-  imitation: absent
-  firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.MISSION_CURRENT:
-  imitation: absent
-  firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.ODOMETRY:
-  imitation: absent
-  firmware: 25-40Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
+  reason: Real PX4's onboard link streams CURRENT_MODE (436) by default; pymavlink's dialect, which the imitation
+    encodes with, does not define it, so it cannot send it. Extra traffic a companion must skip.
 default_stream.OPEN_DRONE_ID_LOCATION:
   imitation: absent
   firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
+  reason: Real PX4's onboard link streams its Remote ID (OPEN_DRONE_ID_*) messages by default; the imitation has
+    no Remote ID. Extra traffic a companion must skip.
 default_stream.OPEN_DRONE_ID_SYSTEM:
   imitation: absent
   firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
+  reason: Real PX4's onboard link streams its Remote ID (OPEN_DRONE_ID_*) messages by default; the imitation has
+    no Remote ID. Extra traffic a companion must skip.
 default_stream.PING:
   imitation: absent
   firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.POSITION_TARGET_LOCAL_NED:
-  imitation: absent
-  firmware: 7-15Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.SCALED_PRESSURE:
-  imitation: 7-15Hz
-  firmware: 0.7-1.5Hz
-  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
-    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
-    profile.'
-default_stream.SERVO_OUTPUT_RAW:
-  imitation: absent
-  firmware: 7-15Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
-default_stream.SYSTEM_TIME:
-  imitation: absent
-  firmware: 0.7-1.5Hz
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
+  reason: Real PX4 sends PING requests at 1 Hz on the onboard link; the imitation answers a client's PING but sends
+    none of its own (in lockstep each request would wait for a period). A companion may answer or ignore them.
 default_stream.TIMESYNC:
   imitation: 0.7-1.5Hz
   firmware: 7-15Hz
-  reason: 'The default rate differs: real PX4''s onboard link sends BATTERY_STATUS at 0.5 Hz, SCALED_PRESSURE at
-    1 Hz and its own TIMESYNC requests at 10 Hz; the imitation uses other rates. To align in the imitation''s onboard
-    profile.'
-default_stream.VIBRATION:
-  imitation: absent
-  firmware: slow
-  reason: Real PX4's onboard link streams this message by default; the imitation's onboard profile does not (its
-    list is shorter). Extra traffic a companion must tolerate and skip, not read; to add to the imitation's default
-    streams.
+  reason: 'Real PX4 sends its own TIMESYNC requests at 10 Hz on the onboard link; the imitation keeps 1 Hz on purpose:
+    in lockstep a TIMESYNC with tc1 = 0 is the period marker''s form, and ten a second would each look like one to a
+    lockstep client. A companion must answer or ignore them at any rate.'
 param.MC_PITCH_P.value:
   imitation: 6.5
   firmware: 4

@@ -266,6 +266,10 @@ class VehicleEndpoint:
             self._default_iv = {m: _interval_us(apr.DEFAULT_RATES_HZ.get(m, 0.0)) for m in ids}
         self._iv = dict(self._default_iv)
         self._due = {msg_id: 0 for msg_id in self._stream_ids}
+        #: hold each COMMAND_ACK (and what follows it) until :meth:`release_held` (set by a paced PX4 server:
+        #: real PX4 acknowledges after about 4 ms, sitl.px4_rules.COMMAND_ACK_DELAY_S)
+        self.hold_acks = False
+        self._held: list[bytes] = []
         self._home_seq = vehicle.autopilot.home_seq
         self._text_id = 0
         self._handlers = {
@@ -430,10 +434,26 @@ class VehicleEndpoint:
         self.counters.commands += 1
         result, reason, follow = self._execute(command, p, now_us)
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        frames = self._out.frames
+        n0 = len(frames)
         self.mav.send(self.mav.command_ack_encode(command, int(result), 0, 0, src_sys, src_comp))
         for msg_id in follow:
             self._send_message(msg_id, now_us)
+        if self.hold_acks:
+            self._held += frames[n0:]
+            del frames[n0:]
         return [CommandEvent(command, int(result), reason, src_sys, src_comp)]
+
+    @property
+    def holds(self) -> bool:
+        """A COMMAND_ACK is held (:attr:`hold_acks`)."""
+        return bool(self._held)
+
+    def release_held(self) -> None:
+        """Queue the held COMMAND_ACKs (and their follow-ups) for sending, in order."""
+        if self._held:
+            self._out.frames += self._held
+            self._held = []
 
     def _execute(self, command: int, p: tuple, now_us: int) -> tuple:
         """(MAV_RESULT, reason, message ids to send after the ACK) of one command."""

@@ -53,6 +53,11 @@ CAPABILITIES = _PARAM_FLOAT | _COMMAND_INT | _PARAM_ENCODE_BYTEWISE | _SET_ATTIT
 #: so 200 Hz asked is delivered at about 125 Hz (measured 124 Hz); 100 Hz and below are met.
 MIN_STREAM_INTERVAL_US = 8000
 
+#: How long real PX4 takes to acknowledge a command [s]: commander handles the vehicle_command on its own cycle and
+#: MAVLink sends its vehicle_command_ack on the next pass of its loop; measured about 4 ms on PX4 SITL (SIH).
+#: The imitation holds a PX4 COMMAND_ACK this long when it runs paced (the command itself acts at once).
+COMMAND_ACK_DELAY_S = 0.004
+
 #: Modes that need a manual control signal (RC or a MAVLink joystick); the SITL has none, so they cannot run.
 MANUAL_CONTROL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL"})
 #: Modes that need an uploaded mission; the SITL keeps none.

@@ -50,6 +50,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from sitl import px4_rules
 from sitl.endpoint import SETPOINT_MSG_IDS, VehicleEndpoint
 from sitl.linkfaults import LinkFaults
 from sitl.vehicle import SimVehicle
@@ -186,6 +187,7 @@ class SitlServer:
         self.tcp_port = 0
         self._tcp_listener: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
+        self._hold_acks = False            # paced PX4: COMMAND_ACKs wait COMMAND_ACK_DELAY_S
         self._stop = threading.Event()
         self._up_q: list = []
         self._down_q: list = []
@@ -333,14 +335,25 @@ class SitlServer:
         sim0 = v.t_us
         next_stats = wall0 + self.stats_interval_s
         warned = False
+        ack_delay_s = 0.0
+        if self.speed > 0.0 and v.personality.value == "px4":
+            # real PX4 acknowledges a command about 4 ms after it came, in wall time (sitl.px4_rules)
+            ack_delay_s = px4_rules.COMMAND_ACK_DELAY_S / self.speed
+            self._hold_acks = True
+            for link in self.links:
+                link.endpoint.hold_acks = True
+        release_at: dict = {}                     # link -> wall time its held ACKs go out
         while not self._stop.is_set() and not self._done():
             if self.speed > 0.0:
                 deadline = wall0 + (v.t_us + period_us - sim0) * 1e-6 / self.speed
                 while not self._stop.is_set():
-                    timeout = deadline - time.monotonic()
-                    if timeout <= 0.0:
+                    now = time.monotonic()
+                    if ack_delay_s:
+                        self._release_acks(release_at, now, ack_delay_s)
+                    timeout = min([deadline, *release_at.values()]) - now
+                    if deadline - now <= 0.0:
                         break
-                    self._poll_io(min(timeout, 0.1))
+                    self._poll_io(min(max(timeout, 0.0), 0.1))
                 late = time.monotonic() - deadline
                 if late > 0.25:
                     wall0 += late
@@ -360,6 +373,22 @@ class SitlServer:
                 if now >= next_stats:
                     next_stats = now + self.stats_interval_s
                     self._log_stats(now - wall0)
+
+    def _release_acks(self, release_at: dict, now: float, delay_s: float) -> None:
+        """Send the held COMMAND_ACKs of each link whose delay has passed; start the delay of newly held ones."""
+        due = False
+        for link in self.links:
+            ep = link.endpoint
+            if not ep.holds:
+                release_at.pop(link, None)
+            elif link not in release_at:
+                release_at[link] = now + delay_s
+            elif now >= release_at[link]:
+                ep.release_held()
+                del release_at[link]
+                due = True
+        if due:
+            self._flush()
 
     def start_in_process(self) -> "SitlServer":
         """Open (no thread, no loop) and send the telemetry of t = 0: the way to serve memory links in
@@ -477,6 +506,7 @@ class SitlServer:
                              name=f"tcp{self._tcp_count}", signing_key=self.signing_key,
                              signing_timestamp=signing_timestamp_now() if self.signing_key is not None else None,
                              signing_link_id=min(100 + self._tcp_count, 255))
+        ep.hold_acks = self._hold_acks
         link = _Link(ep.name, "tcp", sock, addr, ep)
         self.links.append(link)
         self._sel.register(sock, selectors.EVENT_READ, link)

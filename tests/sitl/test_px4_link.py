@@ -59,3 +59,52 @@ def test_odometry_is_the_reported_position_with_body_frame_velocity():
 def test_servo_outputs_idle_at_1000_us_disarmed():
     s = of(Harness().step(0.2), "SERVO_OUTPUT_RAW")[-1]
     assert (s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw) == (1000, 1000, 1000, 1000)
+
+
+# ------------------------------------------------------------------------------------------------ COMMAND_ACK latency
+def _ack_latencies_s(autopilot: str, n: int = 12) -> tuple[list, list]:
+    """Send n REQUEST_MESSAGE(AUTOPILOT_VERSION) to a paced SITL over loopback UDP: the wall time from each send to
+    its COMMAND_ACK [s], and per command the order of what answered it."""
+    import time
+
+    from tests.sitl.helpers import UdpClient, config, sitl_server
+
+    c = UdpClient()
+    try:
+        with sitl_server(config(f"sitl.autopilot={autopilot}"), c.port, speed=1.0):
+            assert c.wait_type("HEARTBEAT", 5.0) is not None
+            lat, orders = [], []
+            for _ in range(n):
+                c.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+                t0 = time.monotonic()
+                c.send()
+                got = []
+                ack = None
+                while ack is None and time.monotonic() - t0 < 2.0:
+                    for m in c.pump(0.2):
+                        if m.get_type() in ("COMMAND_ACK", "AUTOPILOT_VERSION"):
+                            got.append(m.get_type())
+                        if m.get_type() == "COMMAND_ACK" and ack is None:
+                            ack = time.monotonic() - t0
+                assert ack is not None, "no COMMAND_ACK"
+                got += [m.get_type() for m in c.pump(0.05) if m.get_type() == "AUTOPILOT_VERSION"]
+                lat.append(ack)
+                orders.append(got)
+            return lat, orders
+    finally:
+        c.close()
+
+
+def test_px4_acknowledges_a_command_after_about_4_ms_paced():
+    """Real PX4 SITL acknowledged commands about 4 ms after they came; the imitation answered within the same
+    call (under 1 ms). Now a paced PX4 holds its ACK COMMAND_ACK_DELAY_S (the command acts at once), and the
+    message a REQUEST_MESSAGE asks for still follows its ACK. (Lockstep and the ArduPilot personality answer at
+    once: lockstep holds replies for the next period anyway.)"""
+    from sitl import px4_rules
+
+    lat, orders = _ack_latencies_s("px4")
+    assert min(lat) >= px4_rules.COMMAND_ACK_DELAY_S, lat
+    assert sorted(lat)[len(lat) // 2] < 0.05, lat          # (a loose bound: a loaded machine wakes late)
+    assert all(o[:2] == ["COMMAND_ACK", "AUTOPILOT_VERSION"] for o in orders), orders
+    lat_ap, _ = _ack_latencies_s("ardupilot")
+    assert min(lat_ap) < px4_rules.COMMAND_ACK_DELAY_S, lat_ap

@@ -29,7 +29,7 @@ import math
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, link_delay_fault
+from flightctl.safety.failsafe import EXIT, HANDBACK, NOMINAL, link_delay_fault
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
                                        GUID_TIMEOUT_S, LANDED_ON_GROUND, MAV_CMD_COMPONENT_ARM_DISARM,
                                        MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS,
@@ -128,6 +128,11 @@ class FlightSequence:
             yield from self._dry_run()
             return
         yield from self._arm_and_engage()
+        if self.decision is not None and self.decision.state != NOMINAL:
+            # the failsafe took over before the mission could start (e.g. a link that slowed down past its
+            # bound while ArduPilot spooled up on the pad): its ending, as in the mission
+            yield from self._failsafe_ending()
+            return
         yield from self._mission()
 
     def _preflight(self):
@@ -217,16 +222,8 @@ class FlightSequence:
         duration = self.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = (yield Wait(limit, self._mission_over, "flying the mission"))
-        state = self.decision.state
-        if state == EXIT and self._stops_seen >= 2:
-            self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
-            return
-        if state == HANDBACK:
-            raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
-        if state == LAND or state == EXIT:
-            yield Wait(o.land_timeout_s, lambda: not self.hb.armed, "landing")
-            self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
-                ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
+        if self.decision.state != NOMINAL:
+            yield from self._failsafe_ending()
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
@@ -259,6 +256,19 @@ class FlightSequence:
                                  "control loop closes over the link and is not flown beyond that bound: the "
                                  "autopilot's own modes fly without it)")
 
+    def _failsafe_ending(self):
+        """The flight's end once the failsafe has left NOMINAL: a second stop exits now, a handback hands back,
+        a landing is waited for until the vehicle is disarmed (the summary says which)."""
+        state = self.decision.state
+        if state == EXIT and self._stops_seen >= 2:
+            self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
+            return
+        if state == HANDBACK:
+            raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
+        yield Wait(self.opts.land_timeout_s, lambda: not self.hb.armed, "landing")
+        self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
+            ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
+
     def _arm_when_ready(self, arm):
         """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take
         tens of seconds after boot), up to ``opts.prearm_timeout_s``; the last refusal is the error."""
@@ -278,9 +288,13 @@ class FlightSequence:
         leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
         t_arm = self._now_us
         self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
+        # (or until the failsafe takes over: then its landing, not this wait's timeout, ends the flight)
         ok = yield Wait(self.opts.step_timeout_s + 5.0,
-                        lambda: apm.free_to_move(self.hb.armed, self.landed_state), "spooling up")
+                        lambda: apm.free_to_move(self.hb.armed, self.landed_state)
+                        or (self.decision is not None and self.decision.state != NOMINAL), "spooling up")
         self._idle_thrust = 0.0
+        if self.decision is not None and self.decision.state != NOMINAL:
+            return
         if not ok:
             raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.opts.step_timeout_s + 5.0:.0f} s "
                                  f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")

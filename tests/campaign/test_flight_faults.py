@@ -85,6 +85,9 @@ LATENCY_CASES = [
     ("100 ms", dict(overrides=["sitl.faults.latency_s=0.1", "sitl.faults.jitter_s=0.01"]), "refused before arming"),
     ("150 ms", dict(overrides=["sitl.faults.latency_s=0.15", "sitl.faults.jitter_s=0.015"]), "refused before arming"),
     ("200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"]), "refused before arming"),
+    # (1 s after arming: ArduPilot still spools up on the pad, and once waited there for its timeout, 15 s, then
+    # ended "did not leave ON_GROUND" though the failsafe had landed it)
+    ("200 ms from 1 s", dict(latency_onset=(1.0, 0.2, 0.02)), "landing failsafe"),
     ("100 ms from 6 s", dict(latency_onset=(6.0, 0.1, 0.01)), "landing failsafe"),
     ("150 ms from 6 s", dict(latency_onset=(6.0, 0.15, 0.015)), "landing failsafe"),
     ("200 ms from 6 s", dict(latency_onset=(6.0, 0.2, 0.02)), "landing failsafe"),

@@ -75,7 +75,7 @@ KNOWN: dict = {
 
 
 #: one-way latency (+ jitter up to a tenth of it) each way: (name, fly() keywords, the outcome it must have). Up to
-#: the failsafe's link-delay bound (0.060 s measured: half the quickest of the last three TIMESYNC round trips)
+#: the failsafe's link-delay bound (0.060 s measured: half the quicker of the last two TIMESYNC round trips)
 #: the companion flies the mission; a link already slower than that before arming is refused (one line, exit 1,
 #: nothing armed); a link that slows down past it in flight (the onset 6 s after arming) lands in the autopilot's
 #: own land mode, whose loops have no link in them. Before the bound, 100 ms from the start crashed PX4 seeds 1

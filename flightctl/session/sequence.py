@@ -216,6 +216,9 @@ class FlightSequence:
         o = self.opts
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
+        if self._holds_on_pad() and o.setpoints is None:
+            # held level on the pad until lift-off (flightctl.session.output): the north/east steps wait for it
+            self.core.mission.hold_horizontal()
         self.mission_started = True
         self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
                  if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
@@ -290,8 +293,8 @@ class FlightSequence:
         self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
         # (or until the failsafe takes over: then its landing, not this wait's timeout, ends the flight)
         ok = yield Wait(self.opts.step_timeout_s + 5.0,
-                        lambda: apm.free_to_move(self.hb.armed, self.landed_state)
-                        or (self.decision is not None and self.decision.state != NOMINAL), "spooling up")
+                        lambda: self._free_to_move() or (self.decision is not None and self.decision.state != NOMINAL),
+                        "spooling up")
         self._idle_thrust = 0.0
         if self.decision is not None and self.decision.state != NOMINAL:
             return
@@ -300,6 +303,15 @@ class FlightSequence:
                                  f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")
         self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
                  "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
+
+    def _free_to_move(self) -> bool:
+        """ArduPilot armed on the pad has left ON_GROUND. Stream requests lost on the link are sent again
+        meanwhile too: EXTENDED_SYS_STATE is not needed to arm, so the telemetry's wait may end before it comes,
+        and with 60 % of the datagrams lost each way its request was lost and the vehicle waited, armed on the
+        pad, until this wait gave up."""
+        if self._stream_order is None and self._streams_sent_us:
+            self._request_missing_streams()
+        return apm.free_to_move(self.hb.armed, self.landed_state)
 
     def _land_with_autopilot(self):
         """The last centimetres in the autopilot's own land mode (ArduPilot LAND, PX4 AUTO.LAND: see

@@ -168,18 +168,7 @@ def main(seeds=(1, 2, 3)) -> None:
                 tally[kind] += 1
                 print(f"{autopilot:9s} {name:28s} seed {seed}: {kind:20s} {detail} "
                       f"(peak tilt {r.truth.max_tilt_deg:.0f} deg, {time.perf_counter() - t0:.1f} s)", flush=True)
-    for autopilot in AUTOPILOTS:
-        for name, kw, expected in LATENCY_CASES:
-            for seed in seeds:
-                r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
-                kind, detail = outcome(r)
-                try:
-                    check_latency_outcome(r, expected)
-                except AssertionError as exc:
-                    kind, detail = "FAILED", f"expected {expected}: {exc}"
-                tally[kind] += 1
-                print(f"{autopilot:9s} latency {name:20s} seed {seed}: {kind:20s} {detail} "
-                      f"(peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
+    latency_cases(seeds, tally)
     for phase, kill_s in PX4_RATE_MODEL_KILLS:
         for seed in seeds:
             r = fly(autopilot="px4", seed=seed, profile=None, kill_s=kill_s, overrides=["sitl.px4.rate_model=px4"])
@@ -190,5 +179,50 @@ def main(seeds=(1, 2, 3)) -> None:
     print(dict(tally))
 
 
+def latency_cases(seeds=(1, 2, 3), tally=None) -> None:
+    """Fly :data:`LATENCY_CASES` on both personalities for each seed; one line per flight (FAILED: not the
+    outcome the case must have), and the tally when none is given."""
+    import collections
+
+    own = tally is None
+    tally = collections.Counter() if own else tally
+    for autopilot in AUTOPILOTS:
+        for name, kw, expected in LATENCY_CASES:
+            for seed in seeds:
+                r = fly(autopilot=autopilot, seed=seed, profile=None, **kw)
+                kind, detail = outcome(r)
+                try:
+                    check_latency_outcome(r, expected)
+                except AssertionError as exc:
+                    kind, detail = "FAILED", f"expected {expected}: {exc}"
+                tally[kind] += 1
+                print(f"{autopilot:9s} latency {name:16s} seed {seed}: {kind:20s} {detail[:80]} "
+                      f"(peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
+    if own:
+        print(dict(tally))
+
+
+def latency_bound(seeds=(1, 2, 3), latencies_s=(0.05, 0.055, 0.06, 0.075, 0.1)) -> None:
+    """Where the link-delay bound comes from: each latency (+ a tenth of it as jitter) from the start, with the
+    bound lifted (``max_link_delay_s`` 1 s), on both personalities; one line per flight with the measured delay
+    (half the quickest TIMESYNC round trip) and what the loop did."""
+    from flightctl.safety.failsafe import FailsafeConfig
+
+    lifted = dict(failsafe=FailsafeConfig(max_link_delay_s=1.0))
+    for autopilot in AUTOPILOTS:
+        for lat in latencies_s:
+            for seed in seeds:
+                r = fly(autopilot=autopilot, seed=seed, profile=None, opts_kw=lifted,
+                        overrides=[f"sitl.faults.latency_s={lat}", f"sitl.faults.jitter_s={lat / 10}"])
+                kind, detail = outcome(r)
+                rtt = (r.summary.link.get("timesync") or {}).get("rtt_ms_p50") if r.summary is not None else None
+                measured = f"{rtt / 2:.1f} ms" if rtt is not None else "?"
+                print(f"{autopilot:9s} {lat * 1e3:4.0f} ms (measured {measured}) seed {seed}: {kind:18s} "
+                      f"{detail[:90]} (peak tilt {r.truth.max_tilt_deg:.0f} deg)", flush=True)
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    # (no argument: every case; 'latency': the latency cases; 'latency-bound': where the bound comes from)
+    {"latency": latency_cases, "latency-bound": latency_bound}.get(" ".join(sys.argv[1:]), main)()

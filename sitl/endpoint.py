@@ -634,7 +634,9 @@ class VehicleEndpoint:
 
     def _on_timesync(self, msg, now_us: int) -> list:
         if msg.tc1 == 0:
-            self.mav.send(self.mav.timesync_encode(now_us * 1000, msg.ts1))
+            # PX4 answers with its clock in whole milliseconds (sitl.px4_rules.TIMESYNC_QUANTUM_US)
+            q = px4_rules.TIMESYNC_QUANTUM_US if self.px4 else 1
+            self.mav.send(self.mav.timesync_encode((now_us // q) * q * 1000, msg.ts1))
         return []
 
     def _on_ping(self, msg, now_us: int) -> list:

@@ -57,6 +57,9 @@ MIN_STREAM_INTERVAL_US = 8000
 #: MAVLink sends its vehicle_command_ack on the next pass of its loop; measured about 4 ms on PX4 SITL (SIH).
 #: The imitation holds a PX4 COMMAND_ACK this long when it runs paced (the command itself acts at once).
 COMMAND_ACK_DELAY_S = 0.004
+#: The resolution of PX4's TIMESYNC answer (tc1) [us]: whole milliseconds, as measured on PX4 SITL (SIH). The paced
+#: imitation answers with the time within the current period (not the period's start, a 5 ms quantum).
+TIMESYNC_QUANTUM_US = 1000
 
 #: Modes that need a manual control signal (RC or a MAVLink joystick); the SITL has none, so they cannot run.
 MANUAL_CONTROL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL"})

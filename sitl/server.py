@@ -188,6 +188,7 @@ class SitlServer:
         self._tcp_listener: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
         self._hold_acks = False            # paced PX4: COMMAND_ACKs wait COMMAND_ACK_DELAY_S
+        self._pace: list | None = None     # paced: [wall time, simulation time [us]] of the schedule's origin
         self._stop = threading.Event()
         self._up_q: list = []
         self._down_q: list = []
@@ -343,6 +344,7 @@ class SitlServer:
             for link in self.links:
                 link.endpoint.hold_acks = True
         release_at: dict = {}                     # link -> wall time its held ACKs go out
+        self._pace = [wall0, sim0]
         while not self._stop.is_set() and not self._done():
             if self.speed > 0.0:
                 deadline = wall0 + (v.t_us + period_us - sim0) * 1e-6 / self.speed
@@ -357,6 +359,7 @@ class SitlServer:
                 late = time.monotonic() - deadline
                 if late > 0.25:
                     wall0 += late
+                    self._pace[0] = wall0
                     if not warned:
                         logger.warning("falling behind real time x%g by %.2f s; re-basing the schedule",
                                        self.speed, late)
@@ -554,6 +557,9 @@ class SitlServer:
             link.remote = addr
         v = self.vehicle
         for msg in msgs:
+            if self._pace is not None and msg.get_msgId() == _MSG_TIMESYNC:
+                ep.handle(msg, self._paced_now_us())    # (a TIMESYNC answer tells the time within the period)
+                continue
             ep.handle(msg, v.t_us)
             if self.lockstep and msg.get_msgId() in SETPOINT_MSG_IDS:
                 self._drain_events()
@@ -564,6 +570,14 @@ class SitlServer:
         if not (self.lockstep and v.t_us > 0) or any(msg.get_msgId() == _MSG_TIMESYNC for msg in msgs):
             self._drain_events()
             self._flush()
+
+    def _paced_now_us(self) -> int:
+        """Paced, the simulation time now [us]: the current period's start plus the wall time since, at the
+        schedule's speed, short of the next period (the telemetry and commands keep the period's time)."""
+        v = self.vehicle
+        wall0, sim0 = self._pace
+        now = sim0 + int((time.monotonic() - wall0) * self.speed * 1e6)
+        return min(max(now, v.t_us), v.t_us + v.control_period_us - 1)
 
     def _deliver_due(self) -> None:
         t = self.vehicle.t_us

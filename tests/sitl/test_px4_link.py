@@ -108,3 +108,44 @@ def test_px4_acknowledges_a_command_after_about_4_ms_paced():
     assert all(o[:2] == ["COMMAND_ACK", "AUTOPILOT_VERSION"] for o in orders), orders
     lat_ap, _ = _ack_latencies_s("ardupilot")
     assert min(lat_ap) < px4_rules.COMMAND_ACK_DELAY_S, lat_ap
+
+
+# ------------------------------------------------------------------------------------------------ TIMESYNC
+def _timesync_answers_ns(autopilot: str, n: int = 40) -> list:
+    import random
+    import time
+
+    from tests.sitl.helpers import UdpClient, config, sitl_server
+
+    rng = random.Random(1)
+    c = UdpClient()
+    try:
+        with sitl_server(config(f"sitl.autopilot={autopilot}"), c.port, speed=1.0):
+            assert c.wait_type("HEARTBEAT", 5.0) is not None
+            out = []
+            for k in range(n):
+                time.sleep(rng.uniform(0.0, 0.006))            # anywhere within a 5 ms period
+                m = None
+                for _ in range(3):                           # (a loaded machine may lose a datagram)
+                    c.mav.timesync_send(0, 1000 + k)
+                    c.send()
+                    m = c.wait_type("TIMESYNC", 2.0, lambda m, k=k: m.tc1 != 0 and m.ts1 == 1000 + k)
+                    if m is not None:
+                        break
+                assert m is not None, "no TIMESYNC answer"
+
+                out.append(m.tc1)
+            return out
+    finally:
+        c.close()
+
+
+def test_timesync_answer_is_the_time_within_the_period_in_whole_milliseconds_on_px4():
+    """Real PX4 answers TIMESYNC with its clock in whole milliseconds; the paced imitation answered with the
+    current period's start, a 5 ms quantum (every answer a multiple of 5 ms). ArduPilot answers in microseconds."""
+    px4 = _timesync_answers_ns("px4")
+    assert all(t % 1_000_000 == 0 for t in px4), px4
+    assert sum(t % 5_000_000 != 0 for t in px4) >= len(px4) // 2, px4     # (4 in 5 expected)
+    assert px4 == sorted(px4)
+    ap = _timesync_answers_ns("ardupilot")
+    assert sum(t % 1_000_000 != 0 for t in ap) >= len(ap) // 2, ap

@@ -17,9 +17,10 @@ as throttle, altitude and climb rate. On the ArduPilot personality with ``sitl.a
 > 0, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and VFR_HUD report the autopilot's fused estimate instead
 (:mod:`sitl.estimate`: the sensors' error, low-passed, on the truth), smooth as ArduCopter's EKF output is.
 Geodetic positions use a flat Earth about the configured home (WGS84 equatorial radius). The ArduPilot
-personality streams only what is asked for (:mod:`sitl.ardupilot_rules`, :mod:`sitl.endpoint`), still serves
-ALTITUDE (which ArduCopter does not have; see ``MISSING_MSG_IDS`` there), adds ATTITUDE_TARGET and
-GPS_GLOBAL_ORIGIN, and scales HIGHRES_IMU's magnetometer as ArduPilot does.
+personality streams only what is asked for (:mod:`sitl.ardupilot_rules`, :mod:`sitl.endpoint`), has no
+ALTITUDE (as ArduCopter: ``MISSING_MSG_IDS`` there), adds ATTITUDE_TARGET and GPS_GLOBAL_ORIGIN, and scales
+HIGHRES_IMU's magnetometer as ArduPilot does. The PX4 personality adds the extra streams of PX4's onboard mode
+(:data:`PX4_EXTRA_STREAMS`).
 """
 
 from __future__ import annotations

@@ -53,6 +53,14 @@ CAPABILITIES = _PARAM_FLOAT | _COMMAND_INT | _PARAM_ENCODE_BYTEWISE | _SET_ATTIT
 #: so 200 Hz asked is delivered at about 125 Hz (measured 124 Hz); 100 Hz and below are met.
 MIN_STREAM_INTERVAL_US = 8000
 
+#: How long real PX4 takes to acknowledge a command [s]: commander handles the vehicle_command on its own cycle and
+#: MAVLink sends its vehicle_command_ack on the next pass of its loop; measured about 4 ms on PX4 SITL (SIH).
+#: The imitation holds a PX4 COMMAND_ACK this long when it runs paced (the command itself acts at once).
+COMMAND_ACK_DELAY_S = 0.004
+#: The resolution of PX4's TIMESYNC answer (tc1) [us]: whole milliseconds, as measured on PX4 SITL (SIH). The paced
+#: imitation answers with the time within the current period (not the period's start, a 5 ms quantum).
+TIMESYNC_QUANTUM_US = 1000
+
 #: Modes that need a manual control signal (RC or a MAVLink joystick); the SITL has none, so they cannot run.
 MANUAL_CONTROL_MODES = frozenset({"MANUAL", "ACRO", "STABILIZED", "ALTCTL", "POSCTL"})
 #: Modes that need an uploaded mission; the SITL keeps none.

@@ -27,11 +27,18 @@ NOMINAL   engaged and not in_offboard (pilot / autopilot        HANDBACK  "pilot
 NOMINAL   armed and attitude age > stale_attitude_s, or none    LAND      "telemetry stale: attitude 0.62 s old > 0.50 s"
 NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telemetry stale: altitude 0.71 s old > 0.50 s"
 NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 5.10 s old > 5.00 s"
+NOMINAL   engaged and the estimate's time more than             LAND      "estimate clock: 1000.03 s ahead of the
+          stale_estimate_s from the tick's (either way)                   autopilot's > 1.00 s"
+NOMINAL   armed and the link's one-way delay > max_link_delay_s LAND      "link too slow: one-way delay 0.107 s > 0.060 s"
+          (:func:`link_delay_fault`)
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
 NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
           (:func:`estimate_fault`)
 NOMINAL   armed and altitude above home > geofence_max_alt_m    LAND      "geofence: altitude 10.4 m > 10.0 m"
 NOMINAL   armed and distance from home > geofence_max_radius_m  LAND      "geofence: 20.3 m from home > 20.0 m"
+NOMINAL   engaged and the estimate outside the mission's box    LAND      "left the mission's box by 0.51 m (north;
+          by more than its limit (``excursion``,                          limit 0.50 m)"
+          flightctl.safety.limits.box_excursion)
 NOMINAL   otherwise                                             NOMINAL   None
 LAND      landed and not armed                                  EXIT      "landed and disarmed after: <LAND reason>"
 LAND      armed, land mode seen, now neither land nor offboard  HANDBACK  "pilot took over during landing: mode POSCTL"
@@ -48,6 +55,26 @@ telemetry's because autopilots send HEARTBEAT at 1 Hz: 5 s is five lost in a row
 once in 3,000 windows). The plausibility row catches an estimate that is
 finite but impossible (a runaway filter once reported roll and pitch of 1e5-3e8 rad while its covariance
 test still passed): see :func:`estimate_fault` for the bounds.
+
+The estimate's clock has its own row: a sample dated far ahead (a damaged or jumped timestamp) moves a filter
+to that time, and from then on it drops every real sample as older than itself, so the estimate stops while the
+telemetry still arrives fresh and the covariance test still passes (a hostile link's 1000 s jump froze it for 1 s
+while the vehicle tipped). The tick's time is the autopilot's clock from TIMESYNC (or the simulator's period),
+independent of the samples, so an estimate dated more than ``stale_estimate_s`` from it either way is not an
+estimate of now. The limit is twice the telemetry's: a 0.4 s freeze of an autopilot whose clock jumps over it
+dates its samples 0.4 s ahead until the next TIMESYNC exchange, and 200 ms of latency puts the filter 0.2-0.3 s
+behind. The mission's box is the limit ``completed`` is judged by (flightctl.safety.limits): once the estimate has
+left the box by more than that, the mission can no longer end completed, and flying on only takes the vehicle
+further (60 % datagram loss once carried it 1.2 m past its target); the autopilot's land mode stops it there.
+
+The link-delay row: the companion's control loop closes over the link, so every millisecond of delay each way
+is phase lag in it; past ``max_link_delay_s`` the loop is no longer stable (its estimate runs away and the
+vehicle may hit the ground before the plausibility row sees it), while the autopilot's own land mode flies its
+loops on board, with no link in them. The delay is measured by round trips (TIMESYNC: half the quickest of the
+last few, :func:`flightctl.autopilot_clock.one_way_delay_us`), which a clock offset cannot fake; unknown (None:
+lockstep, a replay, no answer yet) is no check. The same test refuses arming (``arm_block_reason``), and the
+sequence refuses to arm on it with one line. The bound and how it was measured: docs/reliability.md (flights
+under faults, latency).
 
 Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
 enters LAND, and on entering EXIT from a second stop request (the land command is still sent
@@ -90,6 +117,10 @@ class FailsafeConfig:
         Largest plausible speed of the estimate [m/s].
     max_distance_m : float
         Largest plausible distance of the estimate from home [m].
+    stale_estimate_s : float
+        The estimate's time further than this from the tick's autopilot time, either way, triggers LAND [s].
+    max_link_delay_s : float
+        Largest one-way link delay the control loop is flown with [s] (measured, docs/reliability.md).
     """
 
     stale_attitude_s: float = 0.5
@@ -100,10 +131,13 @@ class FailsafeConfig:
     max_rate_rad_s: float = 35.0
     max_speed_m_s: float = 30.0
     max_distance_m: float = 1000.0
+    stale_estimate_s: float = 1.0
+    max_link_delay_s: float = 0.060
 
     def __post_init__(self) -> None:
         for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m",
-                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m"):
+                     "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m", "stale_estimate_s",
+                     "max_link_delay_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
@@ -143,6 +177,15 @@ class FailsafeInputs:
         Age of the autopilot's last HEARTBEAT [s]; None = not known (no check).
     estimate_fault : str or None
         Why the estimate is implausible (:func:`estimate_fault`), None = plausible.
+    estimate_age_s : float or None
+        The tick's autopilot time minus the estimate's time [s] (negative: the estimate is dated ahead);
+        None = no estimate yet (no check).
+    excursion : str or None
+        How far the estimate is outside the mission's box, when by more than the mission's limit
+        (:func:`flightctl.safety.limits.box_excursion`); None = inside, or not checked.
+    link_delay_s : float or None
+        The link's measured one-way delay [s] (half the quickest recent TIMESYNC round trip); None = not
+        known (no check).
     """
 
     now_us: int
@@ -159,6 +202,9 @@ class FailsafeInputs:
     crash: str | None = None
     heartbeat_age_s: float | None = None
     estimate_fault: str | None = None
+    estimate_age_s: float | None = None
+    excursion: str | None = None
+    link_delay_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -259,6 +305,12 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         return LAND, stale
     if inp.armed and inp.heartbeat_age_s is not None and not inp.heartbeat_age_s <= cfg.stale_heartbeat_s:
         return LAND, f"heartbeat stale: {inp.heartbeat_age_s:.2f} s old > {cfg.stale_heartbeat_s:.2f} s"
+    if engaged and inp.estimate_age_s is not None and not abs(inp.estimate_age_s) <= cfg.stale_estimate_s:
+        return LAND, _estimate_clock(inp.estimate_age_s, cfg.stale_estimate_s)
+    if inp.armed:
+        slow = link_delay_fault(inp.link_delay_s, cfg)
+        if slow:
+            return LAND, slow
     if engaged and not inp.estimator_converged:
         return LAND, "estimator not converged"
     if engaged and inp.estimate_fault:
@@ -267,7 +319,28 @@ def _nominal_trigger(inp: FailsafeInputs, engaged: bool, cfg: FailsafeConfig, st
         reason = _geofence(inp.pos_from_home_ned_m, cfg)
         if reason:
             return LAND, reason
+    if engaged and inp.excursion:
+        return LAND, inp.excursion
     return NOMINAL, None
+
+
+def _estimate_clock(age_s: float, limit_s: float) -> str:
+    if age_s < 0.0:
+        return f"estimate clock: {-age_s:.2f} s ahead of the autopilot's > {limit_s:.2f} s"
+    return f"estimate clock: {age_s:.2f} s behind the autopilot's > {limit_s:.2f} s"    # (also NaN)
+
+
+def link_delay_fault(delay_s: float | None, cfg: FailsafeConfig) -> str | None:
+    """Why the link is too slow to fly on, or None.
+
+    Parameters
+    ----------
+    delay_s : the link's measured one-way delay [s] (None: not known, no check; NaN counts as too slow).
+    cfg : the bound (``max_link_delay_s``).
+    """
+    if delay_s is None or delay_s <= cfg.max_link_delay_s:
+        return None
+    return f"link too slow: one-way delay {delay_s:.3f} s > {cfg.max_link_delay_s:.3f} s"
 
 
 def estimate_fault(euler_rad, euler_rates_rad_s, pos_from_home_ned_m, vel_ned_m_s, cfg: FailsafeConfig) -> str | None:
@@ -305,12 +378,13 @@ def _stale_reason(inp: FailsafeInputs, cfg: FailsafeConfig) -> str | None:
             or _stale(inp.altitude_age_s, cfg.stale_altitude_s, "altitude"))
 
 
-def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, stale: str | None) -> str | None:
+def _arm_block(inp: FailsafeInputs, state: str, reason: str | None, stale: str | None,
+               cfg: FailsafeConfig) -> str | None:
     if state != NOMINAL:
         return f"failsafe {state}: {reason}"
     if not inp.estimator_converged:
         return "estimator not converged"
-    return stale
+    return stale or link_delay_fault(inp.link_delay_s, cfg)
 
 
 def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig) -> tuple:
@@ -357,7 +431,7 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
                                  since_us=inp.now_us if changed else mem.since_us)
     else:
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
-    block = _arm_block(inp, state, reason, stale)
+    block = _arm_block(inp, state, reason, stale, cfg)
     # in field order (t_us, state, reason, changed, stream_setpoints, command_land, request_disarm,
     # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step, and the
     # dataclass's own constructor twice what flightctl.frozen.maker's does

@@ -12,7 +12,8 @@ when the autopilot refuses):
    ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
    levels the vehicle), on PX4 COM_OF_LOSS_T (0.3 s: losing the companion hands over to PX4's failsafe),
    each checked by its PARAM_VALUE;
-3. wait until every telemetry stream is fresh and the estimator has converged;
+3. wait until every telemetry stream is fresh and the estimator has converged; refuse to arm when the link is
+   already slower than the control loop is flown with (the failsafe's link-delay bound, measured by TIMESYNC);
 4. start streaming setpoints (idle thrust) before any mode switch, as PX4 requires;
 5. arm, then switch to OFFBOARD (PX4) or GUIDED_NOGPS (ArduPilot);
 6. fly the mission profile (mission time 0 = the tick offboard is confirmed);
@@ -28,7 +29,7 @@ import math
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
-from flightctl.safety.failsafe import EXIT, HANDBACK, LAND
+from flightctl.safety.failsafe import EXIT, HANDBACK, NOMINAL, link_delay_fault
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
                                        GUID_TIMEOUT_S, LANDED_ON_GROUND, MAV_CMD_COMPONENT_ARM_DISARM,
                                        MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS,
@@ -127,6 +128,11 @@ class FlightSequence:
             yield from self._dry_run()
             return
         yield from self._arm_and_engage()
+        if self.decision is not None and self.decision.state != NOMINAL:
+            # the failsafe took over before the mission could start (e.g. a link that slowed down past its
+            # bound while ArduPilot spooled up on the pad): its ending, as in the mission
+            yield from self._failsafe_ending()
+            return
         yield from self._mission()
 
     def _preflight(self):
@@ -177,6 +183,7 @@ class FlightSequence:
             yield from self._check_px4_output()
         if self.prearm_ok is False:
             raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self._last_status())
+        self._check_link_delay()
         self.streaming = True
         yield Wait(o.stream_before_offboard_s, None, "streaming setpoints")
         self._check_one_autopilot()            # the first window: from the first heartbeat to arming
@@ -209,22 +216,17 @@ class FlightSequence:
         o = self.opts
         self.mission_t0_us = self._mission_t0()
         self.core.start_mission(self.mission_t0_us)
+        if self._holds_on_pad() and o.setpoints is None:
+            # held level on the pad until lift-off (flightctl.session.output): the north/east steps wait for it
+            self.core.mission.hold_horizontal()
         self.mission_started = True
         self.log(f"offboard: flying profile '{o.profile or self.cfg.mission.default}' with {o.output} setpoints"
                  if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
         duration = self.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
         done = (yield Wait(limit, self._mission_over, "flying the mission"))
-        state = self.decision.state
-        if state == EXIT and self._stops_seen >= 2:
-            self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
-            return
-        if state == HANDBACK:
-            raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
-        if state == LAND or state == EXIT:
-            yield Wait(o.land_timeout_s, lambda: not self.hb.armed, "landing")
-            self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
-                ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
+        if self.decision.state != NOMINAL:
+            yield from self._failsafe_ending()
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
@@ -245,6 +247,31 @@ class FlightSequence:
         self.summary.completed = True
         self.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
+    def _check_link_delay(self) -> None:
+        """Refuse to arm (one line, exit 1) when the link is already too slow to fly on: the failsafe's link-delay
+        bound (flightctl.safety.failsafe.link_delay_fault), on the TIMESYNC-measured delay; none measured (lockstep,
+        a replay, no answer yet): no check."""
+        if self._lockstep or self.link_delay_us is None:
+            return
+        slow = link_delay_fault(self.link_delay_us * 1e-6, self.failsafe.cfg)
+        if slow:
+            raise CompanionError(f"refusing to arm: {slow} (half the quickest recent TIMESYNC round trip; the "
+                                 "control loop closes over the link and is not flown beyond that bound: the "
+                                 "autopilot's own modes fly without it)")
+
+    def _failsafe_ending(self):
+        """The flight's end once the failsafe has left NOMINAL: a second stop exits now, a handback hands back,
+        a landing is waited for until the vehicle is disarmed (the summary says which)."""
+        state = self.decision.state
+        if state == EXIT and self._stops_seen >= 2:
+            self.summary.message = f"operator stop twice: land commanded, exiting now ({self.summary.failsafe})"
+            return
+        if state == HANDBACK:
+            raise HandbackError(f"handed back to the autopilot: {self.decision.reason}")
+        yield Wait(self.opts.land_timeout_s, lambda: not self.hb.armed, "landing")
+        self.summary.message = f"failsafe: {self.summary.failsafe}; " + \
+            ("landed and disarmed" if not self.hb.armed else "still armed after the land timeout")
+
     def _arm_when_ready(self, arm):
         """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take
         tens of seconds after boot), up to ``opts.prearm_timeout_s``; the last refusal is the error."""
@@ -264,14 +291,27 @@ class FlightSequence:
         leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
         t_arm = self._now_us
         self._idle_thrust = min(0.1, 0.5 * self.thrust.hover_thrust_norm)   # well below hover: no lift-off
+        # (or until the failsafe takes over: then its landing, not this wait's timeout, ends the flight)
         ok = yield Wait(self.opts.step_timeout_s + 5.0,
-                        lambda: apm.free_to_move(self.hb.armed, self.landed_state), "spooling up")
+                        lambda: self._free_to_move() or (self.decision is not None and self.decision.state != NOMINAL),
+                        "spooling up")
         self._idle_thrust = 0.0
+        if self.decision is not None and self.decision.state != NOMINAL:
+            return
         if not ok:
             raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.opts.step_timeout_s + 5.0:.0f} s "
                                  f"of arming (landed_state {self.landed_state}; is EXTENDED_SYS_STATE streamed?)")
         self.log(f"ArduPilot free to move {(self._now_us - t_arm) * 1e-6:.2f} s after arming "
                  "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
+
+    def _free_to_move(self) -> bool:
+        """ArduPilot armed on the pad has left ON_GROUND. Stream requests lost on the link are sent again
+        meanwhile too: EXTENDED_SYS_STATE is not needed to arm, so the telemetry's wait may end before it comes,
+        and with 60 % of the datagrams lost each way its request was lost and the vehicle waited, armed on the
+        pad, until this wait gave up."""
+        if self._stream_order is None and self._streams_sent_us:
+            self._request_missing_streams()
+        return apm.free_to_move(self.hb.armed, self.landed_state)
 
     def _land_with_autopilot(self):
         """The last centimetres in the autopilot's own land mode (ArduPilot LAND, PX4 AUTO.LAND: see

@@ -58,7 +58,7 @@ ardupilot:
   disarm_delay_s: 10               # DISARM_DELAY [s]
   pilot_takeoff_alt_m: 2.5         # PILOT_TKOFF_ALT (250 cm) [m]
   rtl_alt_m: 15.0                  # RTL_ALT (1500 cm) [m]
-  ekf_time_constant_s: 0.0         # LOCAL_POSITION_NED / GLOBAL_POSITION_INT / VFR_HUD: 0 = the raw sensors; > 0 = truth + the sensors' error low-passed with this tau, as ArduCopter's EKF output (5 s; opt-in for now, docs/sitl.md) [s]
+  ekf_time_constant_s: 5.0         # LOCAL_POSITION_NED / GLOBAL_POSITION_INT / VFR_HUD: 0 = the raw sensors; > 0 = truth + the sensors' error low-passed with this tau, as ArduCopter's EKF output (docs/sitl.md) [s]
 battery:                           # 4S 5000 mAh LiPo
   cells: 4
   capacity_mah: 5000.0             # [mAh]

@@ -14,6 +14,8 @@ from flightctl.cli import main
 AXES = ("north", "east", "alt")
 #: ArduCopter's EKF-like position output of the imitation (sitl.estimate), as smooth as the firmware's
 FUSED = "sitl.ardupilot.ekf_time_constant_s=5"
+#: its raw sensors instead (a barometer's 5 cm of noise in LOCAL_POSITION_NED)
+RAW = "sitl.ardupilot.ekf_time_constant_s=0"
 
 
 def _fly(tmp_path, capsys, *args):
@@ -46,10 +48,10 @@ def test_release_from_the_pad_meets_the_targets_on_the_smooth_estimate(tmp_path,
 
 
 def test_lift_off_is_not_read_in_a_noisy_altitudes_noise(tmp_path, capsys):
-    """The imitation's default LOCAL_POSITION_NED is its raw barometer (5 cm of noise): 8 cm above the first
+    """With its raw sensors the imitation's LOCAL_POSITION_NED is a barometer (5 cm of noise): 8 cm above the first
     sample was read at mission time 0.03 s, with the vehicle on the pad. Judged against the pad's own noise
     (4 sigma), lift-off is read once the vehicle climbs (0.80 s)."""
-    rc, s, log = _fly(tmp_path, capsys, "--output", "rates")
+    rc, s, log = _fly(tmp_path, capsys, "--output", "rates", "--set", RAW)
     assert rc == 0 and s["completed"], s["message"]
     assert _liftoff_s(log) > 0.3
 

@@ -235,7 +235,7 @@ def test_altitude_is_denied_with_its_text_and_never_streamed():
     assert of(msgs, "LOCAL_POSITION_NED") and not of(msgs, "ALTITUDE")
 
 
-#: the fused estimate of ArduCopter's EKF output (opt-in for now: docs/sitl.md)
+#: the fused estimate of ArduCopter's EKF output (the default since 2026-12-24: docs/sitl.md)
 FUSED = "sitl.ardupilot.ekf_time_constant_s=5"
 
 
@@ -251,10 +251,10 @@ def test_local_position_is_the_autopilots_smooth_estimate_not_its_raw_sensors():
     """ArduCopter's LOCAL_POSITION_NED is its EKF's output: on the pad it held still to 0.03 mm, in flight it
     moved 0.1 mm per sample beyond what its velocity explains. The SITL sent the raw barometer (5 cm of noise)
     and position sensor (2 cm) instead; a companion trusting it as the autopilot's estimate saw lift-off on the
-    pad (sitl.estimate; opt-in for now, ``sitl.ardupilot.ekf_time_constant_s``)."""
+    pad (sitl.estimate, ``sitl.ardupilot.ekf_time_constant_s``: the default now)."""
     import numpy as np
 
-    p = _positions(Harness("sitl.autopilot=ardupilot", FUSED), 3.0)
+    p = _positions(Harness("sitl.autopilot=ardupilot"), 3.0)
     assert len(p) == pytest.approx(150, abs=3)
     assert p[:, :3].std(axis=0).max() < 0.005                # before: 0.02 / 0.02 / 0.05 m
     d2 = p[2:, :3] - 2 * p[1:-1, :3] + p[:-2, :3]             # sample-to-sample noise
@@ -267,14 +267,14 @@ def test_local_position_is_the_autopilots_smooth_estimate_not_its_raw_sensors():
 def test_the_estimate_follows_a_sensors_bias_slowly_and_the_raw_sensors_stay_raw():
     """The estimate's error is the sensors' error low-passed: a 0.5 m barometer bias shows after a few time
     constants (as an EKF comes to trust its barometer), its noise does not; SCALED_PRESSURE is still the
-    barometer. tau 0 (the default for now) gives the raw sensors back."""
+    barometer. tau 0 gives the raw sensors back (the default until 2026-12-24)."""
     h = Harness("sitl.autopilot=ardupilot", FUSED, "sensors.barometer.bias=[0.5]")
     h.command(511, 29, 20_000)
     early = _positions(h, 1.0)
     assert abs(early[:, 2].mean()) < 0.1                    # (it starts on the truth)
     late = _positions(h, 30.0)[-50:]
     assert late[:, 2].mean() == pytest.approx(-0.5, abs=0.05) and late[:, 2].std() < 0.01
-    raw = _positions(Harness("sitl.autopilot=ardupilot"), 1.0)
+    raw = _positions(Harness("sitl.autopilot=ardupilot", "sitl.ardupilot.ekf_time_constant_s=0"), 1.0)
     assert raw[:, 2].std() > 0.02                          # the barometer's 5 cm
 
 

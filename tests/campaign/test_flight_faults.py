@@ -75,7 +75,7 @@ KNOWN: dict = {
 
 
 #: one-way latency (+ jitter up to a tenth of it) each way: (name, fly() keywords, the outcome it must have). Up to
-#: the failsafe's link-delay bound (0.060 s measured: half the quickest of the last three TIMESYNC round trips)
+#: the failsafe's link-delay bound (0.060 s measured: half the quicker of the last two TIMESYNC round trips)
 #: the companion flies the mission; a link already slower than that before arming is refused (one line, exit 1,
 #: nothing armed); a link that slows down past it in flight (the onset 6 s after arming) lands in the autopilot's
 #: own land mode, whose loops have no link in them. Before the bound, 100 ms from the start crashed PX4 seeds 1
@@ -85,6 +85,9 @@ LATENCY_CASES = [
     ("100 ms", dict(overrides=["sitl.faults.latency_s=0.1", "sitl.faults.jitter_s=0.01"]), "refused before arming"),
     ("150 ms", dict(overrides=["sitl.faults.latency_s=0.15", "sitl.faults.jitter_s=0.015"]), "refused before arming"),
     ("200 ms", dict(overrides=["sitl.faults.latency_s=0.2", "sitl.faults.jitter_s=0.02"]), "refused before arming"),
+    # (1 s after arming: ArduPilot still spools up on the pad, and once waited there for its timeout, 15 s, then
+    # ended "did not leave ON_GROUND" though the failsafe had landed it)
+    ("200 ms from 1 s", dict(latency_onset=(1.0, 0.2, 0.02)), "landing failsafe"),
     ("100 ms from 6 s", dict(latency_onset=(6.0, 0.1, 0.01)), "landing failsafe"),
     ("150 ms from 6 s", dict(latency_onset=(6.0, 0.15, 0.015)), "landing failsafe"),
     ("200 ms from 6 s", dict(latency_onset=(6.0, 0.2, 0.02)), "landing failsafe"),

@@ -78,7 +78,12 @@ under faults, latency).
 
 Actions in the decision: ``stream_setpoints`` only in NOMINAL; ``command_land`` on the tick that
 enters LAND, and on entering EXIT from a second stop request (the land command is still sent
-first), in both cases only while armed; ``request_disarm`` in LAND once landed but still armed.
+first), in both cases only while armed; ``request_disarm`` in LAND once landed but still armed, the landed
+report unbroken for ``landed_confirm_s`` since LAND was entered. An autopilot's land detector says "on the
+ground" for a while after a take-off (a hostile flight entered LAND 0.12 m up, just after lift-off, while PX4
+still said so, and the disarm it asked for at once was accepted: the vehicle dropped); the landed report that
+counts is one that has held while the autopilot's own landing had time to bring the vehicle down, or to find
+it in the air.
 """
 
 from __future__ import annotations
@@ -121,6 +126,9 @@ class FailsafeConfig:
         The estimate's time further than this from the tick's autopilot time, either way, triggers LAND [s].
     max_link_delay_s : float
         Largest one-way link delay the control loop is flown with [s] (measured, docs/reliability.md).
+    landed_confirm_s : float
+        In LAND, how long the landed report must hold, unbroken and since LAND was entered, before the companion
+        asks for a disarm [s] (module docstring).
     """
 
     stale_attitude_s: float = 0.5
@@ -133,11 +141,12 @@ class FailsafeConfig:
     max_distance_m: float = 1000.0
     stale_estimate_s: float = 1.0
     max_link_delay_s: float = 0.060
+    landed_confirm_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("stale_attitude_s", "stale_altitude_s", "geofence_max_alt_m", "geofence_max_radius_m",
                      "stale_heartbeat_s", "max_rate_rad_s", "max_speed_m_s", "max_distance_m", "stale_estimate_s",
-                     "max_link_delay_s"):
+                     "max_link_delay_s", "landed_confirm_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"FailsafeConfig.{name} must be a positive finite number, got {v!r}")
@@ -223,6 +232,9 @@ class FailsafeMemory:
         Armed and in offboard have been seen together.
     land_mode_seen : bool
         The autopilot's land mode has been seen since LAND was entered.
+    landed_since_us : int or None
+        ``now_us`` of the first tick of the current unbroken landed report in LAND (counted from LAND's entry);
+        None: not landed, or not in LAND.
     """
 
     state: str = NOMINAL
@@ -230,6 +242,7 @@ class FailsafeMemory:
     since_us: int | None = None
     engaged: bool = False
     land_mode_seen: bool = False
+    landed_since_us: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -426,9 +439,13 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
     changed = state != mem.state
     if changed and state == LAND:
         land_mode_seen = inp.in_land_mode
-    if changed or reason != mem.reason or engaged != mem.engaged or land_mode_seen != mem.land_mode_seen:
+    landed_since = None
+    if state == LAND and inp.landed:
+        landed_since = inp.now_us if changed or mem.landed_since_us is None else mem.landed_since_us
+    if (changed or reason != mem.reason or engaged != mem.engaged or land_mode_seen != mem.land_mode_seen
+            or landed_since != mem.landed_since_us):
         new_mem = FailsafeMemory(state=state, reason=reason, engaged=engaged, land_mode_seen=land_mode_seen,
-                                 since_us=inp.now_us if changed else mem.since_us)
+                                 since_us=inp.now_us if changed else mem.since_us, landed_since_us=landed_since)
     else:
         new_mem = mem           # nothing to remember anew (the usual tick): the memory is immutable
     block = _arm_block(inp, state, reason, stale, cfg)
@@ -436,7 +453,9 @@ def failsafe_step(mem: FailsafeMemory, inp: FailsafeInputs, cfg: FailsafeConfig)
     # arm_allowed, arm_block_reason, engaged): ten keywords cost more than the rest of the step, and the
     # dataclass's own constructor twice what flightctl.frozen.maker's does
     decision = _make_decision(inp.now_us, state, reason, changed, state == NOMINAL, command_land,
-                                state == LAND and inp.landed and inp.armed, block is None, block, engaged)
+                                state == LAND and inp.armed and landed_since is not None
+                                and inp.now_us - landed_since >= cfg.landed_confirm_s * 1e6,
+                                block is None, block, engaged)
     return new_mem, decision
 
 

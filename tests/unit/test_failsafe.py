@@ -188,8 +188,11 @@ def test_row_land_is_latched_even_when_everything_recovers():
 
 def test_row_land_landed_and_disarmed_exits():
     fs = landing()
-    d = fs.update(replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True, landed=True))
-    assert d.state == LAND and d.request_disarm  # landed but still armed: disarm
+    ground = replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True, landed=True)
+    d = fs.update(ground)
+    assert d.state == LAND and not d.request_disarm      # landed, but not yet for landed_confirm_s
+    d = fs.update(replace(ground, now_us=FLYING.now_us + 1_000_000))
+    assert d.state == LAND and d.request_disarm  # landed (unbroken for 1 s) but still armed: disarm
     d = fs.update(replace(FLYING, mode="AUTO.LAND", in_offboard=False, in_land_mode=True, landed=True, armed=False))
     assert d.state == EXIT and d.changed and not d.request_disarm
     assert d.reason == "landed and disarmed after: telemetry stale: attitude 0.90 s old > 0.50 s"
@@ -366,3 +369,28 @@ def test_link_delay_fault_bound(delay_s, expected):
     from flightctl.safety.failsafe import link_delay_fault
 
     assert link_delay_fault(delay_s, CFG) == expected
+
+
+def test_land_asks_for_a_disarm_only_after_the_landed_report_held_since_land_was_entered():
+    """A land detector still saying "on the ground" just after a take-off is not a landing: a hostile flight
+    entered LAND 0.12 m up while PX4 still said so, and a disarm asked for at once dropped the vehicle."""
+    fs = engaged()
+    t0 = FLYING.now_us
+    # on the ground report already there when LAND is entered: the count starts at LAND's entry
+    d = fs.update(replace(FLYING, now_us=t0, attitude_age_s=0.9, landed=True))
+    assert d.state == LAND and d.changed and not d.request_disarm
+    assert fs.memory.landed_since_us == t0
+    d = fs.update(replace(FLYING, now_us=t0 + 999_000, mode="AUTO.LAND", in_offboard=False, in_land_mode=True,
+                          landed=True))
+    assert not d.request_disarm                          # 0.999 s: not yet
+    # the detector finds the vehicle in the air: the count starts again at the next landed report
+    d = fs.update(replace(FLYING, now_us=t0 + 1_100_000, mode="AUTO.LAND", in_offboard=False, in_land_mode=True))
+    assert not d.request_disarm and fs.memory.landed_since_us is None
+    d = fs.update(replace(FLYING, now_us=t0 + 3_000_000, mode="AUTO.LAND", in_offboard=False, in_land_mode=True,
+                          landed=True))
+    assert not d.request_disarm and fs.memory.landed_since_us == t0 + 3_000_000
+    d = fs.update(replace(FLYING, now_us=t0 + 4_000_000, mode="AUTO.LAND", in_offboard=False, in_land_mode=True,
+                          landed=True))
+    assert d.state == LAND and d.request_disarm          # unbroken for 1 s: disarm
+    with pytest.raises(ValueError, match="landed_confirm_s"):
+        FailsafeConfig(landed_confirm_s=0.0)

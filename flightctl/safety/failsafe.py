@@ -29,8 +29,8 @@ NOMINAL   armed and altitude age > stale_altitude_s, or none    LAND      "telem
 NOMINAL   armed and heartbeat age > stale_heartbeat_s           LAND      "heartbeat stale: 5.10 s old > 5.00 s"
 NOMINAL   engaged and the estimate's time more than             LAND      "estimate clock: 1000.03 s ahead of the
           stale_estimate_s from the tick's (either way)                   autopilot's > 1.00 s"
-NOMINAL   armed and the link's one-way delay > max_link_delay_s LAND      "link too slow: one-way delay 0.107 s > 0.060 s"
-          (:func:`link_delay_fault`)
+NOMINAL   armed and the link's one-way delay >                  LAND      "link too slow: one-way delay 0.107 s >
+          max_link_delay_s (:func:`link_delay_fault`)                     0.060 s"
 NOMINAL   engaged and not estimator_converged                   LAND      "estimator not converged"
 NOMINAL   engaged and the estimate implausible                  LAND      "estimate implausible: roll 1e+05 rad"
           (:func:`estimate_fault`)

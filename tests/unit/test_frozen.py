@@ -39,7 +39,7 @@ def test_maker_takes_every_field_positionally():
     make = maker(FailsafeMemory)
     with pytest.raises(TypeError):
         make("NOMINAL")                                       # no defaults: every field is passed
-    _same(make("LAND", "x", 3, True, False), FailsafeMemory("LAND", "x", 3, True, False))
+    _same(make("LAND", "x", 3, True, False, 4), FailsafeMemory("LAND", "x", 3, True, False, 4))
 
 
 def test_maker_refuses_what_it_cannot_stand_in_for():

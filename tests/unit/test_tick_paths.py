@@ -17,7 +17,7 @@ from flightctl.config import load_config
 from flightctl.control import mapping
 from flightctl.control.controller import SmcController
 from flightctl.guidance.mission import MissionReference
-from flightctl.safety.failsafe import FailsafeConfig, FailsafeInputs, FailsafeMemory, failsafe_step
+from flightctl.safety.failsafe import LAND, FailsafeConfig, FailsafeInputs, FailsafeMemory, failsafe_step
 from flightctl.types import ActuatorSetpoint, AttitudeSetpoint, ControlOutput, Estimate, SetpointError
 from tests.unit.bits import bits
 
@@ -146,8 +146,12 @@ def test_failsafe_memory_is_the_replaced_memory(seq):
     cfg, mem = FailsafeConfig(), FailsafeMemory()
     for inp in seq:
         new, d = failsafe_step(mem, inp, cfg)
+        # the landed report's start in LAND: from LAND's entry, and only while the report holds
+        landed_since = None
+        if d.state == LAND and inp.landed:
+            landed_since = inp.now_us if d.changed or mem.landed_since_us is None else mem.landed_since_us
         want = replace(mem, state=d.state, reason=d.reason, engaged=d.engaged, land_mode_seen=new.land_mode_seen,
-                       since_us=inp.now_us if d.changed else mem.since_us)
+                       since_us=inp.now_us if d.changed else mem.since_us, landed_since_us=landed_since)
         assert new == want
         assert (new is mem) == (want == mem)
         assert d.changed == (d.state != mem.state)

@@ -12,7 +12,10 @@ Run (niced; figures in docs/reliability.md)::
     nice -n 15 python -m tests.campaign.damaged_logs --copies 1000 --jobs 2 --json damaged.json
 
 ``--copies`` per log; ``--logs`` to choose the files (default: every log in tests/data/logs, and the
-golden .tlog flights for the .tlog format).
+golden .tlog flights for the .tlog format). ``--resume`` with ``--json FILE`` continues a run that stopped: the
+copies already in FILE are drawn again (the damage is seeded, so they are the same copies) but not replayed.
+It refuses a FILE made by other code: the digest of the code a replay runs (flightctl's source and the bundled
+params, :func:`code_digest`) must be the same, as must the seed and the logs.
 """
 
 from __future__ import annotations
@@ -183,18 +186,63 @@ def warm_up(logs: list) -> None:
                 pass
 
 
+def code_digest() -> str:
+    """A digest of the code a replay runs: every .py file of flightctl and every file of params/ (the bundled
+    defaults), by path and content; the tests and docs are not in it."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for top, pattern in (("flightctl", "*.py"), ("params", "*")):
+        for f in sorted((ROOT / top).rglob(pattern)):
+            if f.is_file() and "__pycache__" not in f.parts:
+                h.update(f.relative_to(ROOT).as_posix().encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+class ResumeError(ValueError):
+    """A --resume file that this run cannot continue (the message says why)."""
+
+
+def previous_results(path: Path, seed: int, logs: list, code: str) -> dict:
+    """The results of the run in ``path`` (a --json file) to continue, checked against this run: the same
+    seed, the same logs and the same :func:`code_digest`; raises ResumeError naming what differs."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ResumeError(f"--resume {path}: cannot read it ({e})") from None
+    if old.get("seed") != seed:
+        raise ResumeError(f"--resume {path}: made with seed {old.get('seed')}, not {seed}")
+    if old.get("code") != code:
+        raise ResumeError(f"--resume {path}: made by other code (digest {old.get('code')}, this code {code}); "
+                          "start a new file")
+    res = old.get("results", {})
+    if sorted(res) != sorted(p.name for p in logs):
+        raise ResumeError(f"--resume {path}: made on the logs {sorted(res)}, not {sorted(p.name for p in logs)}")
+    return res
+
+
 def campaign(logs: list, copies: int, seed: int, work: Path, progress=print, kinds=KINDS, checkpoint=None,
-             cycle: bool = False, jobs: int = 1) -> dict:
+             cycle: bool = False, jobs: int = 1, previous: dict | None = None) -> dict:
     """Replay ``copies`` damaged copies of each log (seeded; one copy of each log in turn, so that a run
     stopped early has as many copies of every log), plus each log undamaged as the baseline.
     ``checkpoint(results)`` is called every 10 rounds. ``cycle``: copy i gets damage kind i mod len(kinds)
     (every kind on every log), else a kind drawn at random. ``jobs`` children replay at once; the damage
-    drawn does not depend on it, and each child's CPU time and peak memory are its own."""
+    drawn does not depend on it, and each child's CPU time and peak memory are its own. ``previous``: the
+    results of an earlier run of the same campaign (:func:`previous_results`), whose baselines and copies are
+    kept and not replayed again (their damage is still drawn, so every later copy is the one a whole run
+    makes)."""
     results: dict = {}
     data, rngs = {}, {}
+    done: set = set()
     for log in logs:
         data[log.name] = log.read_bytes()
         rngs[log.name] = random.Random(f"{seed}:{log.name}")
+        if previous is not None:
+            results[log.name] = {"baseline": previous[log.name]["baseline"],
+                                 "runs": list(previous[log.name]["runs"])}
+            done.update((log.name, r["copy"]) for r in previous[log.name]["runs"])
+            continue
         rc, cpu, rss, text, wall = replay_measured(log, work / "base")
         base = {"rc": rc, "cpu_s": cpu, "maxrss_kb": rss, "wall_s": wall, "traceback": "Traceback" in text}
         results[log.name] = {"baseline": base, "runs": []}
@@ -214,6 +262,8 @@ def campaign(logs: list, copies: int, seed: int, work: Path, progress=print, kin
         for log in logs:
             rng = rngs[log.name]
             bad, what = damage(data[log.name], rng, kinds[i % len(kinds)] if cycle else rng.choice(kinds))
+            if (log.name, i) in done:
+                continue
             while not free:
                 reap()
             slot = free.pop()
@@ -279,6 +329,9 @@ def main(argv=None) -> int:
     ap.add_argument("--logs", type=Path, nargs="*", default=None, help="logs to damage (default: tests/data/logs)")
     ap.add_argument("--json", type=Path, default=None, help="write every run and the summary here")
     ap.add_argument("--jobs", type=int, default=1, help="replays at once (default 1)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the run in --json FILE (same seed, logs and code), replaying only the copies "
+                         "it does not hold")
     args = ap.parse_args(argv)
     if args.copies < 1:
         ap.error("--copies must be at least 1")
@@ -290,16 +343,27 @@ def main(argv=None) -> int:
             ap.error(f"{p}: no such file")
     if args.json is not None and args.json.is_dir():
         ap.error(f"--json {args.json}: is a directory")
+    code = code_digest()
+    previous = None
+    if args.resume:
+        if args.json is None or not args.json.is_file():
+            ap.error("--resume needs --json FILE of the run to continue")
+        try:
+            previous = previous_results(args.json, args.seed, logs, code)
+        except ResumeError as e:
+            print(f"damaged_logs: {e}", file=sys.stderr)
+            return 2
     warm_up(logs)
     t0 = time.monotonic()
     def save(res: dict) -> None:
         if args.json is not None:
             args.json.write_text(json.dumps({"summary": summarise(res), "results": res, "seed": args.seed,
-                                             "copies_asked": args.copies, "commit": _commit()}, indent=1))
+                                             "copies_asked": args.copies, "commit": _commit(), "code": code},
+                                            indent=1))
 
     with tempfile.TemporaryDirectory(prefix="damaged-logs-") as d:
         res = campaign(logs, args.copies, args.seed, Path(d), jobs=args.jobs,
-                       progress=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=save)
+                       progress=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=save, previous=previous)
     summ = summarise(res)
     for name, s in summ.items():
         print(f"{name}: {s['copies']} copies, {s['tracebacks']} tracebacks, exit codes {s['exit_codes']}, "

@@ -41,3 +41,46 @@ def test_a_seeded_sample_of_damaged_logs_ends_as_documented(tmp_path):
     for r in res.values():                                         # every copy once, in order
         assert [x["copy"] for x in r["runs"]] == list(range(len(dl.KINDS)))
         assert [x["damage"].split()[0] for x in r["runs"]] == list(dl.KINDS)
+
+
+def test_resume_replays_only_the_missing_copies_and_they_are_the_same_copies(tmp_path, monkeypatch):
+    """A run continued with ``previous`` draws every copy's damage again (seeded) but replays only those the
+    earlier run does not hold; the result is the whole run's."""
+    import os
+
+    replayed = tmp_path / "replayed.txt"
+
+    def fake_child(path, out_dir, cpu_limit_s, mem_limit_bytes):      # a replay that says what it was given
+        size = path.stat().st_size
+        (out_dir / "output.txt").write_text(f"{path.name} {size} bytes\n")
+        with open(replayed, "a") as f:
+            f.write(f"{size}\n")
+        os._exit(0)
+
+    monkeypatch.setattr(dl, "_child", fake_child)
+    log = tmp_path / "x.tlog"
+    log.write_bytes(bytes(range(256)) * 200)
+    full = dl.campaign([log], 6, seed=3, work=tmp_path / "a", progress=None)
+    part = {"x.tlog": {"baseline": full["x.tlog"]["baseline"], "runs": full["x.tlog"]["runs"][:2]}}
+    replayed.unlink()
+    res = dl.campaign([log], 6, seed=3, work=tmp_path / "b", progress=None, previous=part)
+    assert len(replayed.read_text().splitlines()) == 4          # copies 2-5 only, no baseline
+    same = lambda runs: [(r["copy"], r["damage"], r["last_line"]) for r in runs]     # noqa: E731
+    assert same(res["x.tlog"]["runs"]) == same(full["x.tlog"]["runs"])
+
+
+def test_resume_refuses_a_file_of_another_seed_other_code_or_other_logs(tmp_path):
+    import json
+
+    f = tmp_path / "d.json"
+    f.write_text(json.dumps({"seed": 1, "code": "abc", "results": {"x.tlog": {"runs": []}}}))
+    logs = [tmp_path / "x.tlog"]
+    assert dl.previous_results(f, 1, logs, "abc") == {"x.tlog": {"runs": []}}
+    for seed, code, lg, what in ((2, "abc", logs, "seed 1"), (1, "abd", logs, "other code"),
+                                 (1, "abc", [tmp_path / "y.tlog"], "logs")):
+        with pytest.raises(dl.ResumeError, match=what):
+            dl.previous_results(f, seed, lg, code)
+    with pytest.raises(dl.ResumeError, match="cannot read"):
+        dl.previous_results(tmp_path / "none.json", 1, logs, "abc")
+    d = dl.code_digest()
+    assert d == dl.code_digest() and len(d) == 16

@@ -101,7 +101,9 @@ def test_verbose_and_quiet(capsys):
 
 def test_a_flight_outside_the_missions_limits_is_not_completed():
     """The same lockstep flight completes within the default limits and does not with a 1 mm box margin: its
-    small overshoot then leaves the box, and the summary says so (flightctl.safety.limits); exit code 1."""
+    small overshoot then leaves the box. The failsafe's mission-box row sees it in flight (the same limit,
+    flightctl.safety.limits.box_excursion) and lands the vehicle, and the summary says so; exit code 3 (a
+    failsafe)."""
     from flightctl.safety.limits import MissionLimits
 
     summaries = []
@@ -111,5 +113,6 @@ def test_a_flight_outside_the_missions_limits_is_not_completed():
     ok, tight = summaries
     assert ok.completed, ok.message
     assert not tight.completed and not tight.crashed
-    assert "not flown within its limits: left the mission's box by" in tight.message
-    assert api.exit_code(tight) == 1
+    assert tight.failsafe.startswith("left the mission's box by"), tight.failsafe
+    assert tight.message.startswith("failsafe: left the mission's box by") and "landed and disarmed" in tight.message
+    assert api.exit_code(tight) == 3

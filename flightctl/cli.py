@@ -535,6 +535,9 @@ def _cmd_replay(args) -> int:
               f"float tolerance, {sp['mismatched']} different, "
               f"{sp['missed']} missing, {sp['extra']} extra" + (f"; first: {sp['first_difference']}"
                                                                  if sp["first_difference"] else ""))
+        if sp.get("after_end"):
+            print(f"warning: the recording ends before the flight does (cut short?): {sp['after_end']} packet(s) "
+                  "the replay sent after its last record were not compared", file=sys.stderr)
     cmp = compare_result(res)        # always: a diverging or unconverged estimate is reported (docs/replay.md)
     if args.compare:
         print(format_compare(cmp))

@@ -92,13 +92,17 @@ class LockstepReplay(_ReplayDriver):
         Sent packets identical to the recorded ones; equal within float tolerance (:func:`packets_close`:
         another CPU's floating point may round the last bit differently); different; recorded but not sent;
         sent but not recorded.
+    after_end : int
+        Sent after the replay had run past the recording's last record, waiting on records that never came:
+        the recording ends before the flight does (a file cut at a record boundary reads clean), so these are
+        not compared (not ``extra``).
     first_difference : str or None: where the replay first departed from the recording.
     """
 
     def __init__(self, cfg, opts, records: list, is_ours, log=print, session_cls=None, start_us: int = 0) -> None:
         self.records = records
         self.i = 0
-        self.matched = self.close = self.mismatched = self.missed = self.extra = 0
+        self.matched = self.close = self.mismatched = self.missed = self.extra = self.after_end = 0
         self.first_difference = None
         # 'rx', 'tx', or the kind of one of the companion's marker records ('tick', 'timeout', 'stop')
         self.kind = [("tx" if r.msgid != _MSG_TIMESYNC or (mk := marker_kind(r.packet)) is None else mk)
@@ -110,7 +114,8 @@ class LockstepReplay(_ReplayDriver):
     def comparison(self) -> dict:
         """What the replayed session sent against the recording."""
         return {"compared": "bytes", "matched": self.matched, "close": self.close, "mismatched": self.mismatched,
-                "missed": self.missed, "extra": self.extra, "first_difference": self.first_difference,
+                "missed": self.missed, "extra": self.extra, "after_end": self.after_end,
+                "first_difference": self.first_difference,
                 "recorded": self.kind.count("tx")}          # the companion's records that are not markers
 
     def _at_ours(self) -> bool:
@@ -169,6 +174,8 @@ class LockstepReplay(_ReplayDriver):
                 self.mismatched += 1
                 self._note(f"record at byte {r.offset}: sent packet differs from the recorded one "
                            f"(message id {r.msgid} recorded, {msgid_of(data)} sent)")
+        elif self.eof:
+            self.after_end += 1           # (the recording has ended: nothing to compare with)
         else:
             self.extra += 1
             self._note(f"a packet (message id {msgid_of(data)}) was sent in the replay that the recording does not "

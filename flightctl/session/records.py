@@ -67,6 +67,8 @@ class FlightRecords:
         window = tuple(self.core.profile.metrics_window_s)
         if rec.t_s[-1] < window[1]:
             window = (window[0], float(rec.t_s[-1]))
+        if not (window[1] > window[0] and np.any((rec.t_s >= window[0]) & (rec.t_s <= window[1]))):
+            return {}         # the records end before the metrics window opens (a damaged recording's clock)
         m = compute_metrics(rec, window_s=window)
         m.pop("sat_frac", None)      # unknown: the autopilot's mixer is not reported here
         m["truth"] = "estimate"

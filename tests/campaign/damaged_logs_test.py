@@ -84,3 +84,36 @@ def test_resume_refuses_a_file_of_another_seed_other_code_or_other_logs(tmp_path
         dl.previous_results(tmp_path / "none.json", 1, logs, "abc")
     d = dl.code_digest()
     assert d == dl.code_digest() and len(d) == 16
+
+
+def _golden_copy(i: int, tmp_path):
+    """Copy i of the campaign's damage of the golden .tlog (seed 2026, as ``python -m tests.campaign.damaged_logs``
+    draws it), with its meta file, in tmp_path."""
+    log = dl.GOLDEN / "nominal" / "flight.tlog"
+    data, rng = log.read_bytes(), random.Random(f"2026:{log.name}")
+    for _ in range(i + 1):
+        bad, what = dl.damage(data, rng, rng.choice(dl.KINDS))
+    (tmp_path / log.name).write_bytes(bad)
+    (tmp_path / "flight.meta.json").write_bytes((log.parent / "flight.meta.json").read_bytes())
+    return tmp_path / log.name, what
+
+
+@pytest.mark.parametrize("copy,damage,line", [
+    # the campaign's run on the night's final code found both (copies 284 and 275 of the golden .tlog)
+    (284, "splice move 329535+19940 -> 41136", "departs from the recorded setpoints"),   # was a traceback
+    (275, "truncate at 312697", "the recording ends before the flight does"),            # was exit 1
+])
+def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path, copy, damage, line):
+    """A splice that dated the records before the metrics window raised out of the flight's metrics (a
+    traceback, exit 1); a cut exactly at a record boundary (so the file reads clean) made the replay's one
+    packet after the recording's end count as a difference (exit 1, "does not reproduce"). Both are damage:
+    warnings and exit 0 (docs/replay.md)."""
+    import subprocess
+    import sys
+
+    path, what = _golden_copy(copy, tmp_path)
+    assert what == damage
+    p = subprocess.run([sys.executable, "-m", "flightctl", "replay", str(path), "--quiet", "--out", str(tmp_path / "o")],
+                       cwd=dl.ROOT, capture_output=True, text=True, timeout=300)
+    assert "Traceback" not in p.stderr and p.returncode == 0, p.stderr[-2000:]
+    assert line in p.stderr

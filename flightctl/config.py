@@ -193,6 +193,16 @@ class TranslationalFilterConfig:
     position_meas_std_m: float = _f("m", "R of the horizontal position fix", 0, lo_open=True)
     baro_meas_std_m: float = _f("m", "R of the barometric altitude", 0, lo_open=True)
     initial_std: tuple[float, ...] = _f("m, m/s, m/s^2", "P0 sqrt-diagonal", 0, lo_open=True, length=3)
+    thrust_scale: bool = _f(None, "estimate the thrust scale k (true thrust per mass over the model's) from the "
+                            "body-z accelerometer, and fly with it", default=False, optional=True)
+    thrust_scale_initial_std: float = _f("-", "P0 sigma of the thrust scale k", 0, 1, lo_open=True, default=0.3,
+                                         optional=True)
+    thrust_scale_accel_std_m_s2: float = _f("m/s^2", "R of the body-z specific force in the thrust-scale filter",
+                                            0, lo_open=True, default=0.3, optional=True)
+    thrust_scale_transfer: bool = _f(None, "keep the model's acceleration at the current thrust when k moves "
+                                     "(w takes the difference)", default=True, optional=True)
+    thrust_scale_rate_noise: float = _f("1/sqrt(s)", "density of the thrust scale's random walk (0: constant)", 0,
+                                        1, default=0.0, optional=True)
 
 
 @dataclass(frozen=True)

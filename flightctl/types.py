@@ -59,7 +59,8 @@ class Estimate:
 
     pos_ned_m, vel_ned_m_s : NED [m], [m/s]; accel_dist_ned_m_s2 : estimated unmodelled
     acceleration w (NED) [m/s^2], zeros when the estimator has none; euler_rad : ZYX [rad];
-    euler_rates_rad_s : (phi_dot, theta_dot, psi_dot) [rad/s].
+    euler_rates_rad_s : (phi_dot, theta_dot, psi_dot) [rad/s]; thrust_scale : estimated true thrust per mass
+    over the design model's, k [-] (1 when the estimator has none; :mod:`flightctl.estimation.thrust_scale`).
     """
 
     t_us: int
@@ -68,6 +69,7 @@ class Estimate:
     accel_dist_ned_m_s2: tuple
     euler_rad: tuple
     euler_rates_rad_s: tuple
+    thrust_scale: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)

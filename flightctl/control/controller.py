@@ -10,6 +10,7 @@ finite takes the plain laws (:meth:`SmcController._update_python`), as CPython's
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from flightctl.control.smc import attitude_law, position_law
 from flightctl.control.smc_kernel import constants, law_code, smc_laws
@@ -38,6 +39,9 @@ class SmcController:
         self.cfg = controller_cfg
         self.law = controller_cfg.switching
         self.model = DesignModel.from_vehicle(vehicle)
+        self._nominal_model = self.model
+        #: the thrust scale k the laws fly with (the estimate's; 1: the configured mass)
+        self.thrust_scale = 1.0
         self.max_tilt_rad = math.radians(controller_cfg.max_tilt_deg)
         self.idle_below_m = idle_below_m
         self.ground_down_m = ground_down_m
@@ -72,6 +76,8 @@ class SmcController:
                 self._idle_out = (ref, ControlOutput(self.model.u1_min_n, 0.0, 0.0, 0.0,
                                                      (0.0, 0.0, ref.yaw_rad), (0.0, 0.0, 0.0), True))
             return self._idle_out[1]
+        if est.thrust_scale != self.thrust_scale:
+            self._set_thrust_scale(est.thrust_scale)
         cfg = self.cfg
         if cfg.attitude_feedforward:
             rate_d = (ref.tilt_rate_ff_rad_s[0], ref.tilt_rate_ff_rad_s[1], ref.yaw_rate_rad_s)
@@ -88,6 +94,14 @@ class SmcController:
             return self._update_python(est, ref, rate_d, acc_d, omega_r_rad_s, dt_s)
         self.sta_pos, self.sta_att = sta_pos, sta_att
         return _make_output(u1, u2, u3, u4, (roll_d, pitch_d, ref.yaw_rad), nu, False)
+
+    def _set_thrust_scale(self, k: float) -> None:
+        """Fly the laws with the thrust scale k [-] (:mod:`flightctl.estimation.thrust_scale`): the thrust that
+        gives an acceleration is U1 = (m / k) a (:func:`flightctl.control.smc.position_law`), so the design
+        model's mass becomes m / k; the rotors' thrust limits do not change with the mass."""
+        self.thrust_scale = k
+        self.model = replace(self._nominal_model, mass_kg=self._nominal_model.mass_kg / k)
+        self._consts = constants(self.cfg.axes, self.model, self.max_tilt_rad, self.cfg.min_vertical_accel_g)
 
     def _update_python(self, est: Estimate, ref: Reference, rate_d: tuple, acc_d: tuple, omega_r_rad_s: float,
                        dt_s: float) -> ControlOutput:

@@ -51,6 +51,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightctl.estimation import kalman_kernels as kk
+from flightctl.estimation import thrust_scale as ts
 from flightctl.estimation.kalman_kernels import GROUP_BITS, NX, TOUCHDOWN_HEIGHT_M
 from flightctl.estimation.linalg import discretize
 from flightctl.frames import wrap_pi
@@ -202,6 +203,18 @@ class KalmanEstimator:
         self._consts = kk.constants(self.model, self.m, self.g, self.drag, self.gate2, self._r_by_group,
                                     self._ground_d)
         kk.warm_up(self._consts)     # compiled now (once per process), not in the first tick of a flight
+        # the thrust scale k (flightctl.estimation.thrust_scale): off, k stays 1 and self.m the configured mass
+        self.m_nominal = self.m
+        self.thrust_scale = 1.0
+        self._ts_on = bool(tt.thrust_scale)
+        self._ts_var = tt.thrust_scale_initial_std ** 2
+        self._ts_r = tt.thrust_scale_accel_std_m_s2 ** 2
+        self._ts_q = tt.thrust_scale_rate_noise
+        self._ts_tau_s = vehicle.motor_time_constant_s
+        self._u1_lag_n = self.u_applied[0]          # the thrust the rotors deliver (first-order lag) [N]
+        self._ts_t_us = None                        # time of the last IMU sample the thrust scale saw
+        self.thrust_scale_rejected = 0
+        self._ts_transfer = bool(getattr(tt, "thrust_scale_transfer", True))
 
     # ----------------------------------------------------------------- model matrices
     def _matrices(self, dt_us: int, landed: bool) -> tuple:
@@ -496,6 +509,8 @@ class KalmanEstimator:
             self._last_pos = pos
         if baro is not None:
             self._last_baro = baro
+        if imu is not None and self._ts_on:
+            self._thrust_scale_step(imu)
         dt_us = t_us - self.t_us
         q = self._inputs
         if dt_us > 0 and not (q and q[0][0] <= t_us):
@@ -514,6 +529,47 @@ class KalmanEstimator:
                 return
         self.predict_to(t_us)
         self._update_group(imu, att, pos, baro)
+
+    def _thrust_scale_step(self, imu) -> None:
+        """Learn the thrust scale k from one IMU sample (:func:`thrust_scale.update`) before the joint filter
+        takes the sample, and fly the joint filter's model with it (mass m / k): its accelerometer rows then see
+        the sample's innovation without the mass error, so w is left the slow, small rest. The thrust compared
+        is the one in force at the sample's time through the rotors' lag; on the ground nothing is learned (the
+        ground reaction is in the specific force)."""
+        t = imu.t_us
+        last = self._ts_t_us
+        if last is not None and t <= last:
+            return
+        self._ts_t_us = t
+        dt_s = (t - last) * 1e-6 if last is not None else 0.0
+        u1 = self.u_applied[0]
+        for t_in, u_in, _ in self._inputs:          # the input in force at t (queued ones stamped up to it)
+            if t_in > t:
+                break
+            u1 = u_in[0]
+        self._u1_lag_n = ts.lag_thrust(self._u1_lag_n, u1, dt_s, self._ts_tau_s)
+        if self._landed:
+            return
+        self._ts_var = ts.predict_variance(self._ts_var, dt_s, self._ts_q)
+        x = self.kf.x
+        r = kk.rotation_body_to_ned(x[0], x[2], x[_YAW])
+        drag_z = ts.drag_along((r[0][2], r[1][2], r[2][2]), (x[7], x[10], x[13]), self.drag)
+        k, var, used = ts.update(self.thrust_scale, self._ts_var, imu.accel_frd_m_s2[2], self._u1_lag_n,
+                                 self.m_nominal, self.g, drag_z, self._ts_r, self.gate2)
+        if not used:
+            self.thrust_scale_rejected += 1
+            return
+        self._ts_var = var
+        if k != self.thrust_scale:
+            if self._ts_transfer:
+                # the joint filter's acceleration model at this thrust stays as it was: what k takes from the
+                # thrust term, w gives back (ts.transfer_to_w), so only the model's slope in the thrust changes
+                w = ts.transfer_to_w((x[8], x[11], x[14]), k - self.thrust_scale, u1 / self.m_nominal,
+                                     (r[0][2], r[1][2], r[2][2]))
+                x[8], x[11], x[14] = w
+            self.thrust_scale = k
+            self.m = self.m_nominal / k
+            self._consts = kk.with_mass(self._consts, self.m)
 
     def _update_group(self, imu, att, pos, baro) -> None:
         """One stacked, gated update with the samples of one timestamp, one (or None) of each kind: the
@@ -722,7 +778,7 @@ class KalmanEstimator:
         # positional, in Estimate's field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad,
         # euler_rates_rad_s): keyword matching costs more than the rest of the call
         return _make_estimate(t_us, (x[6], x[9], x[12]), (x[7], x[10], x[13]), (x[8], x[11], x[14]),
-                              (x[0], x[2], x[4]), (x[1], x[3], x[5]))
+                              (x[0], x[2], x[4]), (x[1], x[3], x[5]), self.thrust_scale)
 
 
 def warm_up(est_cfg, vehicle) -> None:

@@ -396,6 +396,15 @@ def constants(model, m_kg: float, g_m_s2: float, drag, gate2: float, r_by_group,
     return np.array(values, dtype=np.float64) if JIT else tuple(values)
 
 
+def with_mass(consts, m_kg: float):
+    """consts (:func:`constants`) with the mass replaced by m_kg [kg] (the thrust scale's effective mass): the
+    array changed in place, a tuple rebuilt."""
+    if isinstance(consts, tuple):
+        return consts[:_M] + (float(m_kg),) + consts[_M + 1:]
+    consts[_M] = m_kg
+    return consts
+
+
 @jit
 def _model(c):
     return Model((c[_J], c[_J + 1], c[_J + 2]), c[_A1], c[_A1 + 1], c[_A1 + 2], c[_A1 + 3], c[_A1 + 4],

@@ -127,7 +127,7 @@ def _estimate_of(t_us: int, e: tuple) -> Estimate:
     if not JIT:                               # the kernel run by CPython reads numpy scalars: plain floats
         e = tuple(float(v) for v in e)
     # in field order (t_us, pos_ned_m, vel_ned_m_s, accel_dist_ned_m_s2, euler_rad, euler_rates_rad_s)
-    return _make_estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6])
+    return _make_estimate(t_us, e[6:9], e[9:12], _ZERO3, e[0:3], e[3:6], 1.0)
 
 
 def _inv2(s: np.ndarray) -> np.ndarray:

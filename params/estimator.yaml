@@ -6,6 +6,17 @@ translational:                     # one 3-state filter per NED axis: [position 
   position_meas_std_m: 0.02        # R of the horizontal position fix [m]
   baro_meas_std_m: 0.08            # R of the barometric altitude [m]; the sensor's 0.05 inflated by tuning (seeds 1-8)
   initial_std: [0.001, 0.001, 1.0]  # P0 sqrt-diagonal [m, m/s, m/s^2]: the pad start is known, w is not
+  # Thrust scale k = (true thrust per mass) / (the model's): a vehicle 20 % lighter has k = 1.25. Off, w alone
+  # stands for a mass error, and w (a slow random walk) lags it whenever the thrust changes, because the error
+  # k U1/m - U1/m moves with U1: the estimate then runs 2-7 cm off the truth for seconds, and mass x0.8 / x1.2
+  # settle within 5 % in 3.6 / 8 s (docs/results.md §3). On, k is learnt from the body-z accelerometer in flight
+  # (the specific force there is k U1/m whatever the attitude) within about 0.1 s, the filter and the controller
+  # fly m/k, and w keeps only the slow rest (flightctl/estimation/thrust_scale.py).
+  thrust_scale: false              # estimate k and fly with it [-]
+  thrust_scale_initial_std: 0.3    # P0 sigma of k [-]: a mass (or thrust coefficient) known to +-30 %
+  thrust_scale_accel_std_m_s2: 0.3  # R of the body-z specific force [m/s^2]; the sensor's 0.2 plus rotor vibration margin
+  thrust_scale_transfer: true      # when k moves, w takes the difference at the current thrust (w has the barometer's evidence, k only the accelerometer's)
+  thrust_scale_rate_noise: 0.0     # density of k's random walk [1/sqrt(s)]; 0: a constant (a mass does not drift in flight)
 attitude:                          # one 2-state filter per Euler angle: [angle rad, Euler rate rad/s]
   angular_accel_noise_rad_s2: 5.0  # sigma_u of the model angular acceleration [rad/s^2]
   angle_meas_std_rad: 0.01         # R of the AHRS angle [rad]

@@ -3,7 +3,7 @@ the hover hold that flies between the doublets, and the safety limits.
 
 The flight: spool up until the vehicle leaves the ground, climb at ``climb_m_s`` to ``hover_alt_m``,
 settle and hold (the hover-thrust measurement), then thrust doublets and roll / pitch / yaw rate
-doublets, each followed by a rest, then land (the autopilot's own land mode, commanded by the
+doublets, then a second of attitude setpoints and roll / pitch attitude doublets, each followed by a rest, then land (the autopilot's own land mode, commanded by the
 runner). Any limit (tilt, altitude band, horizontal drift, no lift-off) ends it early in the land.
 
 Commands are body rates (FRD, rad/s) and normalised thrust (0..1): the level hold is a proportional
@@ -21,6 +21,13 @@ from flightctl.identify.fit import doublet
 AXES = ("roll", "pitch", "yaw")
 #: the attitude doublets' segments (attitude setpoints: the autopilot's own attitude loop answers)
 ATTITUDE_AXES = ("roll_att", "pitch_att")
+#: the segment before them that already flies attitude setpoints (the level hold's attitude, no doublet): on
+#: PX4 SIH the first attitude doublet after the switch from body-rate setpoints was answered slowly (roll reached
+#: 3.5 of 6.5 deg in 0.5 s, a fit of that doublet alone gave gain 0.64-0.93, R^2 0.76-0.98, against 0.96-1.08,
+#: R^2 0.99-1.00 for the next), which made the roll attitude fit, whose window opens 0.3 s before it, unreliable
+ATTITUDE_LEAD_IN = "att_hold"
+#: every segment flown with attitude setpoints
+ATTITUDE_SEGMENTS = (ATTITUDE_LEAD_IN,) + ATTITUDE_AXES
 #: how far the climb's altitude reference may lead the vehicle [m]
 ALT_LEAD_M = 0.3
 
@@ -49,6 +56,7 @@ class IdentifyPlan:
     attitude_amp_rad: float = 0.07           # attitude doublet height, roll / pitch (4 deg: under the 10 deg limit with the hold's 5) [rad]
     attitude_half_s: float = 0.5             # [s]
     attitude_count: int = 2
+    attitude_lead_in_s: float = 1.0          # attitude setpoints with no doublet before the first doublet [s]
     max_tilt_deg: float = 10.0
     alt_band_m: float = 0.5                  # |altitude - hover_alt| while holding / exciting [m]
     max_drift_m: float = 2.0                 # horizontal distance from the start [m]
@@ -72,6 +80,9 @@ class IdentifyPlan:
             raise ValueError(f"max_tilt_deg must be within (0, 30] deg, got {self.max_tilt_deg!r}")
         if self.thrust_count < 1 or self.rate_count < 1 or self.attitude_count < 1:
             raise ValueError("thrust_count, rate_count and attitude_count must be >= 1")
+        if self.attitude_lead_in_s < 0.3:
+            raise ValueError(f"attitude_lead_in_s must be >= 0.3 s (the attitude fits' window opens 0.3 s before "
+                             f"the first doublet), got {self.attitude_lead_in_s!r}")
 
 
 @dataclass(frozen=True)
@@ -93,8 +104,10 @@ def schedule(plan: IdentifyPlan) -> tuple:
     tuple of Segment
         'hold' (settle + hold, no excitation), then one segment per doublet: ``thrust_count`` 'thrust'
         doublets (amplitude as a fraction of the hover thrust), then ``rate_count`` each of 'roll',
-        'pitch', 'yaw' (amplitude [rad/s]), then ``attitude_count`` each of 'roll_att', 'pitch_att'
-        (attitude doublets, amplitude [rad]); each doublet segment is 2 half periods plus the rest.
+        'pitch', 'yaw' (amplitude [rad/s]), then 'att_hold' (``attitude_lead_in_s`` of attitude setpoints
+        with no doublet: the autopilot has switched to attitude control before the first doublet), then
+        ``attitude_count`` each of 'roll_att', 'pitch_att' (attitude doublets, amplitude [rad]); each doublet
+        segment is 2 half periods plus the rest.
     """
     segs = [Segment("hold", 0.0, plan.settle_s + plan.hold_s)]
     t = segs[0].end_s
@@ -107,6 +120,8 @@ def schedule(plan: IdentifyPlan) -> tuple:
             end = t + 2 * plan.rate_half_s[i] + plan.rest_s
             segs.append(Segment(axis, t, end, plan.rate_amp_rad_s[i], plan.rate_half_s[i]))
             t = end
+    segs.append(Segment(ATTITUDE_LEAD_IN, t, t + plan.attitude_lead_in_s))
+    t = segs[-1].end_s
     for axis in ATTITUDE_AXES:
         for _ in range(plan.attitude_count):
             end = t + 2 * plan.attitude_half_s + plan.rest_s
@@ -127,8 +142,8 @@ def excitation(segments, t_s: float) -> tuple:
     """
     for s in segments:
         if s.start_s <= t_s < s.end_s:
-            if s.name == "hold":
-                return "hold", 0.0, (0.0, 0.0, 0.0)
+            if s.name in ("hold", ATTITUDE_LEAD_IN):
+                return s.name, 0.0, (0.0, 0.0, 0.0)
             d = doublet(t_s, s.amplitude, s.half_s, s.start_s)
             if s.name == "thrust":
                 return "thrust", d, (0.0, 0.0, 0.0)
@@ -168,7 +183,7 @@ class HoldState:
     segment: str = ""
     #: the desired attitude (roll, pitch, yaw) [rad] of this tick: the level hold's, plus an attitude doublet
     attitude_rad: tuple = (0.0, 0.0, 0.0)
-    #: this tick flies an attitude setpoint (an attitude doublet segment), not the body rates
+    #: this tick flies an attitude setpoint (an attitude doublet, or the lead-in before them), not the body rates
     attitude_output: bool = False
     last_t_s: float | None = None
     history: list = field(default_factory=list)    # (t_s, phase) transitions
@@ -220,8 +235,9 @@ def hold_step(plan: IdentifyPlan, segments, st: HoldState, t_s: float, m: Measur
         Body-rate setpoint FRD [rad/s] and normalised thrust [-] to send; the excitation segment
         ('' outside the excite phase). After a limit or the schedule's end ``st.phase`` is 'land'
         (``st.abort`` says why, for a limit) and the commands hold level at the last thrust. In an
-        attitude doublet segment ``st.attitude_output`` is True and ``st.attitude_rad`` (the level hold's
-        desired attitude plus the doublet) is what to send; the rates returned are then not flown.
+        attitude segment (a doublet or the lead-in) ``st.attitude_output`` is True and ``st.attitude_rad``
+        (the level hold's desired attitude plus the doublet) is what to send; the rates returned are then not
+        flown.
     """
     dt = 0.0 if st.last_t_s is None else max(0.0, min(t_s - st.last_t_s, 0.1))
     st.last_t_s = t_s
@@ -282,7 +298,7 @@ def hold_step(plan: IdentifyPlan, segments, st: HoldState, t_s: float, m: Measur
         lim = math.radians(plan.max_hold_tilt_deg)
         pitch_d = max(-lim, min(lim, -(an * c + ae * s) / g_m_s2))
         roll_d = max(-lim, min(lim, (-an * s + ae * c) / g_m_s2))
-    st.attitude_output = exc_name in ATTITUDE_AXES
+    st.attitude_output = exc_name in ATTITUDE_SEGMENTS
     if st.attitude_output:
         roll_d, pitch_d = roll_d + exc_rates[0], pitch_d + exc_rates[1]
         exc_rates = (0.0, 0.0, 0.0)

@@ -1,6 +1,6 @@
 """Refit an identify flight's body-rate responses from its records, as recorded and with the records
 degraded (command stamps late, samples dropped, stamps jittered), to see what a fit's figures are sensitive
-to (docs/real-drone.md §9; the PX4 identify test's expected failure):
+to (docs/real-drone.md §9: how the roll attitude fit on PX4 was traced to the first doublet after the switch):
 
     python -m tests.firmware.identify_refit REC/identify.npz [--axis roll] [--attitude]
 

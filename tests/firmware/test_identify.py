@@ -48,16 +48,6 @@ def _check(rc, s, out, autopilot, hover_range, tau_range):
     return r
 
 
-@pytest.mark.xfail(strict=False, reason="intermittent: the roll ATTITUDE fit (attitude setpoints, not the body-rate "
-                   "fit) is poorly conditioned on PX4 SIH and lands near either gain bound. It failed in 2 full runs on "
-                   "2026-12-24 with tau 462-463 ms, delay 0, gain 1.42-1.43, R^2 0.75-0.76 (bound 1.3), where pitch's "
-                   "attitude fit gave tau 155-156 ms, delay 90-91 ms, gain 1.00-1.01, R^2 0.99-1.00; two passing runs "
-                   "gave roll tau 129 ms, delay 96 ms, gain 0.78, R^2 0.78 (bound 0.7) and tau 140 ms, delay 104 ms, "
-                   "gain 0.95, R^2 0.99 (its refit doublet by doublet: 0.93 and 0.96). The roll attitude doublets come "
-                   "right after the yaw-rate doublets (their window opens 0.3 s before the first); pitch's after "
-                   "roll's. Cause not found; python -m tests.firmware.identify_refit REC/identify.npz --attitude refits "
-                   "the attitude response by window and by doublet. A failing run's records are in its tmp_path, rec/identify.npz. Every bound is unchanged: a "
-                   "pass shows as XPASS")
 def test_identify_px4_sih(px4_build, tmp_path):
     with harness.start_px4(px4_build, tmp_path / "px4") as fw:
         rc, s, out = _identify(tmp_path, fw.url)

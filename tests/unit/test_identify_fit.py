@@ -115,7 +115,7 @@ def test_schedule_order_and_excitation():
     segs = schedule(plan)
     names = [s.name for s in segs]
     assert names == (["hold"] + ["thrust"] * 3 + ["roll"] * 3 + ["pitch"] * 3 + ["yaw"] * 3
-                     + ["roll_att"] * 2 + ["pitch_att"] * 2)
+                     + ["att_hold"] + ["roll_att"] * 2 + ["pitch_att"] * 2)
     assert all(a.end_s == pytest.approx(b.start_s) for a, b in zip(segs, segs[1:]))
     roll0 = segs[4]
     name, dthr, rates = excitation(segs, roll0.start_s + 0.01)
@@ -141,6 +141,26 @@ def test_an_attitude_doublet_is_flown_as_an_attitude_setpoint_on_the_level_hold(
     assert st.attitude_rad == pytest.approx((plan.attitude_amp_rad, 0.0, 0.3))
     hold_step(plan, segs, st, roll_att.start_s + plan.attitude_half_s + 0.01, m, 0.5)
     assert st.attitude_rad[0] == pytest.approx(-plan.attitude_amp_rad)
+
+
+def test_the_autopilot_flies_attitude_setpoints_for_a_second_before_the_first_attitude_doublet():
+    # on PX4 SIH the first attitude doublet right after the switch from body-rate setpoints was answered slowly,
+    # which spoilt the roll attitude fit: the switch now comes attitude_lead_in_s before it, with no doublet
+    plan = IdentifyPlan()
+    segs = schedule(plan)
+    lead = next(s for s in segs if s.name == "att_hold")
+    first = next(s for s in segs if s.name == "roll_att")
+    assert lead.end_s == pytest.approx(first.start_s) and lead.end_s - lead.start_s == pytest.approx(1.0)
+    assert segs[segs.index(lead) - 1].name == "yaw"
+    st = HoldState(phase="excite", t_phase_s=0.0, alt_ref_m=1.5)
+    m = Measured((0.0, 0.0, -1.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.3))
+    hold_step(plan, segs, st, 1.0, m, 0.5)
+    _, _, name = hold_step(plan, segs, st, lead.start_s + 0.01, m, 0.5)
+    assert name == "att_hold" and st.attitude_output
+    assert st.attitude_rad == pytest.approx((0.0, 0.0, 0.3))      # the level hold's attitude, no doublet
+    # the fit's window opens 0.3 s before the first doublet: it must fall inside the lead-in
+    with pytest.raises(ValueError, match="attitude_lead_in_s"):
+        IdentifyPlan(attitude_lead_in_s=0.2)
 
 
 def _m(alt=1.5, roll_deg=0.0, north=0.0, climb=0.0):

@@ -25,7 +25,7 @@ class TruthRecorder:
 
     def __init__(self, instance: int) -> None:
         self.instance = instance
-        self.truth: list = []     # (host s, lat 1e-7 deg, lon 1e-7 deg, alt mm)
+        self.truth: list = []     # (host s, lat 1e-7 deg, lon 1e-7 deg, alt mm, true attitude w x y z, PX4 time us)
         self.lpos: list = []      # (host s, time_boot s, x, y, z [m], vx, vy, vz [m/s], NED)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -44,7 +44,7 @@ class TruthRecorder:
         for m in px4_gcs_messages(self.instance, {115: 20_000, 32: 20_000},
                                   ["HIL_STATE_QUATERNION", "LOCAL_POSITION_NED"], self._stop.is_set):
             if m.get_type() == "HIL_STATE_QUATERNION":
-                self.truth.append((time.monotonic(), m.lat, m.lon, m.alt))
+                self.truth.append((time.monotonic(), m.lat, m.lon, m.alt, *m.attitude_quaternion, m.time_usec))
             else:
                 self.lpos.append((time.monotonic(), m.time_boot_ms * 1e-3, m.x, m.y, m.z, m.vx, m.vy, m.vz))
 

@@ -3,8 +3,8 @@ the hover hold that flies between the doublets, and the safety limits.
 
 The flight: spool up until the vehicle leaves the ground, climb at ``climb_m_s`` to ``hover_alt_m``,
 settle and hold (the hover-thrust measurement), then thrust doublets and roll / pitch / yaw rate
-doublets, then a second of attitude setpoints and roll / pitch attitude doublets, each followed by a rest, then land (the autopilot's own land mode, commanded by the
-runner). Any limit (tilt, altitude band, horizontal drift, no lift-off) ends it early in the land.
+doublets, then a second of attitude setpoints and roll / pitch attitude doublets, each followed by a rest,
+then land (the autopilot's own land mode, commanded by the runner). Any limit (tilt, altitude band, horizontal drift, no lift-off) ends it early in the land.
 
 Commands are body rates (FRD, rad/s) and normalised thrust (0..1): the level hold is a proportional
 attitude loop on the autopilot's attitude (the rate setpoint it gives is the input the fit sees,

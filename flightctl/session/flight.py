@@ -50,7 +50,8 @@ from flightctl.session.handlers import (_EVENT_HANDLERS, _SAMPLE, _SAMPLES, _UNR
                                         SessionEvents, _resolve_event_type)
 from flightctl.session.landing import Landing
 from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, OUTPUTS,
-                                       CompanionOptions, FlightSummary, RunningStats, needed_telemetry)
+                                       UPLINK_COMPENSATION_MAX_US, CompanionOptions, FlightSummary, RunningStats,
+                                       needed_telemetry)
 from flightctl.session.output import SetpointOutput
 from flightctl.session.records import FlightRecords
 from flightctl.session.safety import SafetyActions
@@ -299,7 +300,9 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
             self._check_liftoff(core, t_us)
         try:
             core.on_samples(self._release_samples())
-            tick = core.step(t_us, predict=lockstep)
+            # this tick's setpoint acts when it arrives: control the estimate for then (a dry run sends none)
+            lead_us = 0 if lockstep or self.opts.dry_run else min(self.uplink_us, UPLINK_COMPENSATION_MAX_US)
+            tick = core.step(t_us + lead_us, predict=lockstep)
             if tick.ref.landing and not tick.out.idle and self.mission_started and self.opts.setpoints is None:
                 self._touchdown_check(tick, t_us)       # (a setpoint source, e.g. identify, lands its own way)
             self.last_tick = last = (t_us, tick)
@@ -332,7 +335,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
             # nothing is sent, so our U is not what the vehicle applies: the model-based filter assumes
             # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
             u_applied = self._hover_u
-        core.on_actuators(u_applied, 0.0, t_us)
+        core.on_actuators(u_applied, 0.0, t_us + lead_us)     # in force from its arrival
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
         self.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)

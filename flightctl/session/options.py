@@ -77,6 +77,12 @@ LIFTOFF_MEASURED_M = 0.08
 LIFTOFF_PAD_SIGMAS = 4.0
 #: without one, the autopilot's fused position this far above the pad means the estimator missed the lift-off [m]
 LIFTOFF_BACKSTOP_M = 0.15
+#: on a live link a setpoint sent at t acts from t + the uplink's delay (half the quickest TIMESYNC round trip):
+#: the controller acts on the estimate for then, and the estimator takes the input as in force from then, up to
+#: this much [us]. Beyond it the whole extrapolation (the fusion horizon, the downlink's delay and this) would
+#: pass the estimator's 100 ms bound, and it then gives a stale state for the time asked: on the bundled SITL
+#: compensating 55 ms in full made two flights of two leave the mission box (docs/real-drone.md §6)
+UPLINK_COMPENSATION_MAX_US = 30_000
 
 
 class RunningStats:

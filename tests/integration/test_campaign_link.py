@@ -75,3 +75,15 @@ def test_an_outage_calls_for_its_failsafe_and_the_target_says_so():
     assert (out["failsafe_as_called"]["k"], out["no_failsafe"]["k"]) == (1, 0)
     lossy = s[f"flight kf_sat link={FAULTS}"]["targets"]
     assert (lossy["failsafe_as_called"]["k"], lossy["no_failsafe"]["k"]) == (1, 1)
+
+
+def test_a_setpoint_acts_on_the_estimate_for_its_arrival_so_20_ms_of_latency_settles(serial):
+    # the companion controls the estimate for when this tick's setpoint arrives (the uplink's delay, from
+    # TIMESYNC) and dates its input there: with 20 ms +- 10 ms each way and 10 % loss the flights settle in the
+    # 5 % band by 3 s, as on a clean link (before, north and east never settled: overshoot 16-21 %)
+    by = {(r["spec.link"], r["spec.seed"]): r for r in serial.values()}
+    for seed in (1, 2):
+        r = by[(FAULTS, seed)]
+        assert r["completed"] and r["failsafe"] is None
+        settle = [r[f"settle_5pct_s.{a}"] for a in ("north", "east", "alt")]
+        assert all(s is not None and s == s and s <= 3.0 for s in settle), settle

@@ -37,30 +37,30 @@ from __future__ import annotations
 
 from collections import deque
 
-from flightctl.autopilots import ardupilot as apm
-from flightctl.autopilots import px4
-from flightctl.control import mapping, mapping_kernel
+from flightctl.control import mapping
 from flightctl.core import FlightCore
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec, signing_timestamp
-from flightctl.safety.commands import RetriedCommand
 from flightctl.safety.crash import CrashDetector
-from flightctl.safety.failsafe import Failsafe
+from flightctl.frozen import maker
+from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeInputs
 from flightctl.session.handlers import (_EVENT_HANDLERS, _SAMPLE, _SAMPLES, _UNRESOLVED,  # noqa: F401 (drivers')
                                         SessionEvents, _resolve_event_type)
-from flightctl.session.landing import Landing
-from flightctl.session.options import (_SAFETY_RETRY_US, CLOCKS, COMPANION_SYSID, GUID_TIMEOUT_S, OUTPUTS,
-                                       CompanionOptions, FlightSummary, RunningStats, needed_telemetry)
-from flightctl.session.output import SetpointOutput
-from flightctl.session.records import FlightRecords
-from flightctl.session.safety import SafetyActions
+from flightctl.session.landing import HANDOVER, IDLE, Touchdown, hands_over_landing
+from flightctl.session.options import (CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND, OUTPUTS,
+                                       TOUCHDOWN_FRESH_US, TOUCHDOWN_STALL_S, CompanionOptions, FlightSummary, Send,
+                                       needed_telemetry)
+from flightctl.session.output import ArduPilotTarget, Liftoff, SetpointMapper
+from flightctl.session.records import FlightRecord
+from flightctl.session.safety import NO_FAILSAFE, EstimateCheck, SafetyCommands
 from flightctl.session.samples import CoreSamples, flight_core, warm_up  # noqa: F401 (the drivers')
 from flightctl.session.sequence import FlightSequence
-from flightctl.session.telemetry import TelemetryRequests
+from flightctl.session.telemetry import StreamRequests
+
+_make_failsafe_inputs = maker(FailsafeInputs)
 
 
-class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, Landing, FlightSequence,
-                    TelemetryRequests, FlightRecords):
+class FlightSession(SessionEvents, CoreSamples, FlightSequence):
     """One flight's decisions (module docstring).
 
     Parameters
@@ -107,20 +107,17 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self._lockstep = opts.tick_source == "telemetry"
         self._reorder_us = int(opts.reorder_s * 1e6)
         v = cfg.vehicle
-        #: the vehicle and loop constants of the rate-mode mapping (mapping.body_rate_setpoint's arguments)
-        self._rate_map = (v.inertia_kg_m2, v.rotor_inertia_kg_m2, 1.0 if v.front_rear_spin_cw else -1.0,
-                          opts.tau_rate_s, self.period_s, opts.limits.rate_max_rad_s)
+        self.mapper = SetpointMapper(cfg, opts, self.period_s)
         #: the U a dry run tells the estimator: hover thrust, no torque
         self._hover_u = (v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0)
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
         self.crash = CrashDetector()
         self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
-        self._disarm_requested = False     # we asked for a disarm or the land mode (a disarm then is no crash sign)
         self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
-        #: the failsafe's land and disarm, re-sent until the heartbeat confirms them (flightctl.safety.commands)
-        self._land_cmd = RetriedCommand("land", _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
-        self._disarm_cmd = RetriedCommand("disarm", 2 * _SAFETY_RETRY_US, int(opts.land_timeout_s * 1e6))
+        #: the failsafe's land and disarm, re-sent until the heartbeat confirms them; the estimate's faults
+        self.safety = SafetyCommands(self.codec, self._emit, log, opts.land_timeout_s)
+        self.estimate_check = EstimateCheck(opts.failsafe, opts.mission_limits)
         self._stops_seen = 0               # operator stops the session has taken (take_stops)
         self._aborting = False             # landing after a failed sequence (FlightSequence.flight)
         self.core: FlightCore | None = None
@@ -141,22 +138,11 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self.prearm_ok: bool | None = None
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
         self._ardupilot = False
-        #: SET_MESSAGE_INTERVAL results by message id (MAV_RESULT; None: no ack came)
-        self.stream_results: dict = {}
-        self._stream_order = None          # the stream requests awaiting their acks (message ids, in order)
-        self._stream_acks: list = []
-        self._streams_sent_us = 0
-        self._stream_retry_us = 0       # ArduPilot: the last re-request of streams that have not come
-        #: the altitude source in use (a codec baro_from name), the ones given up, when it was chosen [us]
-        self.altitude_source: str | None = None
-        self._precise_altitude = False
-        self._altitude_given_up: list = []
-        self._altitude_chosen_us = 0
-        self._imu_fallback_sent = False
-        #: ArduPilot: the newest ATTITUDE_TARGET, and the body rates sent since (t_us, (p, q, r))
-        self.attitude_target: ev.AttitudeTarget | None = None
-        self._rates_sent: deque = deque(maxlen=400)
-        self._target_fallback = None       # (q, t_us): own integration when no ATTITUDE_TARGET comes
+        #: the telemetry's requests, their acks, the altitude source
+        self.streams = StreamRequests(self.codec, opts.estimator, lambda data: self._emit(data, request=True),
+                                      self.log)
+        #: ArduPilot: its attitude target (the newest ATTITUDE_TARGET and the body rates sent since)
+        self.ap_target = ArduPilotTarget(self.log)
         #: the link's delay from us to the autopilot [us]: a live driver sets it from its TIMESYNC round trips
         #: (ArduPilot's attitude target is predicted for when a setpoint arrives); 0 in lockstep
         self.uplink_us = 0
@@ -165,11 +151,8 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self.link_delay_us = None
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
-        self._airborne_said = False
-        #: the height above the first position sample while on the pad, before the mission [m]
-        self._pad_height = RunningStats()
-        #: ArduPilot, a live PX4: the landing was handed to the autopilot's land mode for the last centimetres
-        self._land_handover = False
+        self.liftoff = Liftoff(self.log)
+        self.touchdown = Touchdown()
         self.pending: list = []
         #: the pending samples are in time order (each arrived no older than the newest before it)
         self._pending_sorted = True
@@ -186,17 +169,24 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         self.marker_pending = False
         #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
         self._next_heartbeat_us = None
-        self._stall_since_us = None        # landing: when the descent stalled (_touchdown_check)
         self._heartbeat_us = int(1e6 / opts.heartbeat_hz) if opts.heartbeat_hz > 0 else 0
         self.heartbeats_sent = 0
         self.mission_started = False
         self.mission_t0_us = None
-        self.tick_times: list = []
         self.last_tick = None              # (t_us, Tick) of the latest control tick
         #: every control tick's (t_us, Tick) when a list (a replay's per-tick record), else not kept
         self.tick_log: list | None = None
-        self.records: dict = {k: [] for k in ("t", "pos", "ref", "eul", "des", "u")}
+        self.record = FlightRecord()
         self.last_setpoint = None          # the latest tick's setpoint (the driver's status line)
+
+    #: (views of the collaborators' state, under the names the drivers and tests read)
+    records = property(lambda self: self.record.rows)
+    tick_times = property(lambda self: self.record.tick_times)
+    _airborne_said = property(lambda self: self.liftoff.said)
+    _land_handover = property(lambda self: self.touchdown.handover)
+    _precise_altitude = property(lambda self: self.streams.precise_altitude)
+    altitude_source = property(lambda self: self.streams.altitude_source)
+    stream_results = property(lambda self: self.streams.results)
 
     # ------------------------------------------------------------------------------ output
     def _emit(self, data: bytes, request: bool = False) -> None:
@@ -284,7 +274,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         """
         self._now_us = now_us
         record = self._tick_body(autopilot_now_us)
-        self._poll_commands()
+        self.safety.poll(self._command_now_us(), self.hb)
         return self.take_outbox(), record
 
     def _tick_body(self, t_us: int | None):
@@ -295,7 +285,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         if t_us is None or core is None:
             self._advance_lockstep()
             return None
-        if self.mission_started and not self._airborne_said and (self._precise_altitude or not self.opts.dry_run):
+        if self.mission_started and not self.liftoff.said and (self._precise_altitude or not self.opts.dry_run):
             self._check_liftoff(core, t_us)
         try:
             core.on_samples(self._release_samples())
@@ -325,7 +315,7 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
             self._emit(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
             if self._ardupilot and sp.kind == "rates":
-                self._rates_sent.append((t_us, sp.body_rates_frd_rad_s))
+                self.ap_target.on_sent(t_us, sp.body_rates_frd_rad_s)
         elif lockstep:
             self._advance_lockstep()
         if self.opts.dry_run:
@@ -335,61 +325,115 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         core.on_actuators(u_applied, 0.0, t_us)
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)
+        self.record.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)
         self.last_setpoint = sp
         if self.mission_started:
-            self._record(tick)
+            self.record.add(tick)
             return tick, sp, decision.state
         return None
 
     def _setpoint(self, tick, t_us):
-        """Map the controller output to a Setpoint; return it and the U the estimator should assume."""
-        out = tick.out
+        """Map the controller output to a Setpoint; return it and the U the estimator should assume
+        (:class:`~flightctl.session.output.SetpointMapper`; before the mission, the idle setpoint)."""
         if not self.mission_started:
             idle = mapping.rates_setpoint((0.0, 0.0, 0.0), self._idle_thrust, t_us)
             return idle, (0.0, 0.0, 0.0, 0.0)
         if self.opts.setpoints is not None:
             return self.opts.setpoints.setpoint(self, tick, t_us)
-        u_app = (out.u1_n, out.u2_nm, out.u3_nm, out.u4_nm)
-        # The estimator assumes the SMC's U was applied: ours in actuator mode; in rates mode the rate
-        # setpoint is built so that the autopilot's rate loop produces the SMC's angular acceleration
-        # (docs/model.md §10b); in attitude mode it is the acceleration the SMC expects the autopilot's
-        # attitude loop to need (a zero-torque model tracked worse: 4.6-6.0 s against 1.8 s to 5 %).
-        u_est = u_app
-        output = self.opts.output
-        euler_des = out.euler_des_rad
-        if self._holds_on_pad():
-            # still on the pad: level. A tilt asked for on the ground only winds up ArduPilot's rate
-            # integrators (the vehicle cannot tilt), and they throw it over at lift-off
-            euler_des = (0.0, 0.0, euler_des[2])
-        if output == "rates" and self._ardupilot:
-            # ArduPilot integrates body rates into its attitude target: move that target to the SMC's
-            # desired attitude (flightctl.autopilots.ardupilot)
-            q_d = mapping.attitude_quaternion(*euler_des)
-            rates = apm.rates_toward_attitude(self._ardupilot_target(t_us), q_d, apm.TARGET_TC_S,
-                                              apm.held_rate_limit(GUID_TIMEOUT_S, self.opts.limits.rate_max_rad_s))
-            return mapping.rates_setpoint(rates, self.thrust.normalize(out.u1_n), t_us), u_est
-        if output == "rates":
-            if out.idle:
-                # landed, motors idling: hold zero body rates. The torque mapping would send the measured
-                # rate back (zero torque = keep turning as you are), and on the ground that tipped real PX4
-                # SIH over while its land detector was still deciding (a roll past 150 deg at idle thrust)
-                return mapping.rates_setpoint((0.0, 0.0, 0.0), self.thrust.normalize(out.u1_n), t_us), u_est
-            est = tick.est
-            rates, thrust = mapping_kernel.rate_command(est.euler_rad, est.euler_rates_rad_s, out.u1_n, u_app[1:],
-                                                        0.0, self.thrust, *self._rate_map)
-            if not self._lockstep and self.hb is not None and self.hb.autopilot == "PX4":
-                # PX4 holds the last rate for COM_OF_LOSS_T if we die: it must not tip the vehicle meanwhile
-                rates = px4.clamp_rates(rates, px4.held_rate_limit(px4.OFFBOARD_LOSS_TIMEOUT_S,
-                                                                   self.opts.limits.rate_max_rad_s))
-            return mapping.rates_setpoint(rates, thrust, t_us), u_est
-        if output == "attitude":
-            # the heading reference's rate as the yaw-rate feed-forward (non-zero while psi_d turns)
-            return mapping.attitude_setpoint(euler_des, self.thrust.normalize(out.u1_n), t_us,
-                                             tick.ref.yaw_rate_rad_s), u_est
-        v = self.cfg.vehicle
-        controls = mapping.actuator_controls(*u_app, v.u1_max_n, v.u2_max_nm, v.u3_max_nm, v.u4_max_nm)
-        return mapping.actuator_setpoint(controls, t_us), u_app
+        target = self._ardupilot_target if self._ardupilot else None
+        px4_live = not self._lockstep and self.hb is not None and self.hb.autopilot == "PX4"
+        return self.mapper.setpoint(tick, t_us, self.thrust, self._holds_on_pad(), target, px4_live)
+
+    def _ardupilot_target(self, t_us: int) -> tuple:
+        """ArduPilot's attitude target at t_us [quaternion w, x, y, z] (:class:`ArduPilotTarget`)."""
+        last = self.last_tick
+        return self.ap_target.at(t_us, 0 if self._lockstep else self.uplink_us,
+                                 last[1].est.euler_rad if last is not None else (0.0, 0.0, 0.0))
+
+    def _holds_on_pad(self) -> bool:
+        """The vehicle is held level on the pad until lift-off (ArduPilot, with its fused altitude): a tilt asked
+        for on the ground only winds up ArduPilot's rate integrators, which throw the vehicle over at lift-off."""
+        return self._ardupilot and self._precise_altitude and not self.liftoff.said
+
+    def _check_liftoff(self, core, t_us: int | None = None) -> None:
+        """Lift-off from the autopilot's altitude, told to the estimator and the mission (:class:`Liftoff`;
+        t_us: this tick's time on the autopilot's clock [us]; None: the last tick's)."""
+        if self.pos_ned is None or self.origin is None:
+            return
+
+        def mission_t_s():
+            t = t_us if t_us is not None else self.last_tick[0] if self.last_tick else self.mission_t0_us
+            return (t - self.mission_t0_us) * 1e-6
+        self.liftoff.check(core.estimator, core.mission, self.origin[2] - self.pos_ned[2], self._precise_altitude,
+                           mission_t_s, self.altitude_source)
+
+    def _advance_lockstep(self) -> None:
+        """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
+        the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
+        if self._lockstep:
+            t = self.marker_us or 0
+            self._emit(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
+
+    # ------------------------------------------------------------------------------ landing
+    def _touchdown_check(self, tick, t_us: int) -> None:
+        """Landing: a descent stalled above the landing reference is a touchdown (:class:`Touchdown`): the
+        motors idle, or the autopilot's land mode takes it."""
+        pos = self.last_t_us.get("PositionSample")
+        fresh = pos is not None and self._now_us - pos[1] < TOUCHDOWN_FRESH_US
+        verdict = self.touchdown.step(tick.est, tick.ref, t_us, fresh, self._hands_over_landing())
+        if verdict is None:
+            return
+        gap_m = tick.ref.pos_ned_m[2] - tick.est.pos_ned_m[2]
+        if verdict == IDLE:
+            self.core.controller.idle = True
+        self.log(f"touchdown: not descending for {TOUCHDOWN_STALL_S:.1f} s, {gap_m:.2f} m above the landing "
+                 "reference: " + ("handing over" if verdict == HANDOVER else "motors to idle"))
+
+    def _hands_over_landing(self) -> bool:
+        return hands_over_landing(self._ardupilot, None if self.hb is None else self.hb.autopilot, self._lockstep)
+
+    def _mission_over(self) -> bool:
+        """The mission is over: the failsafe left nominal, the landing was handed to the autopilot's land mode,
+        the setpoint source says so, or the motors idle on the ground."""
+        d = self.decision
+        if d is not None and d.state != NOMINAL:
+            return True
+        if self.touchdown.handover:
+            return True
+        if self._hands_over_landing() and self.last_tick is not None and \
+                self.touchdown.below_handover(self.last_tick[1], self.core.controller):
+            return True
+        if self.opts.setpoints is not None:
+            return self.opts.setpoints.over(self)
+        if not self.core.controller.idle:
+            return False
+        on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
+        return on_ground or not self.hb.armed
+
+    # ------------------------------------------------------------------------------ the flight's end
+    def finish(self) -> None:
+        """The summary's figures once the flight has ended (a crash is never a completed mission, however it
+        ended: flightctl.safety.crash); the driver adds its link's own (forwarding) after this."""
+        s = self.summary
+        if self.crash.crashed:
+            s.crashed, s.completed = True, False
+            s.failsafe = s.failsafe or self.crash.reason
+        rate_hz, jitter = self.record.timing(self.period_s)
+        if rate_hz is not None:
+            s.loop_rate_hz, s.tick_jitter_ms = rate_hz, jitter
+        st = self.codec.stats
+        s.link = {"rx_messages": st.rx_messages, "rx_dropped": st.rx_dropped, "rx_wrong_system": st.rx_wrong_system,
+                  "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
+        if self.core is not None:
+            est = self.core.estimator
+            s.estimator_rejected = {**est.rejected, "late": est.late, "duplicate": getattr(est, "duplicates", 0)}
+        s.metrics = self.record.metrics(self.core, self.rate_hz)
+
+    def _check_flown(self) -> None:
+        """Raise CompanionError unless the mission was flown within its limits (:meth:`FlightRecord.check_flown`);
+        a setpoint source (identify) judges its own flight."""
+        if self.opts.setpoints is None:
+            self.record.check_flown(self.origin, self.crash.peak_tilt_deg, self.opts.mission_limits)
 
     def _maybe_heartbeat(self) -> None:
         """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
@@ -421,9 +465,9 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         return needed_telemetry(self.opts.estimator)
 
     def _telemetry_ready(self) -> bool:
-        self._take_stream_acks()
-        self._check_altitude_stream()
-        if self._ardupilot and self._stream_order is None and self._streams_sent_us:
+        self.streams.take_acks(self._now_us)
+        self.streams.check_streams(self._now_us, self.last_t_us)
+        if self._ardupilot and self.streams.settled:
             self._request_missing_streams()
         return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
 
@@ -433,3 +477,72 @@ class FlightSession(SessionEvents, CoreSamples, SetpointOutput, SafetyActions, L
         if not self._lockstep and self.last_tick is not None:
             return self.last_tick[0]
         return self.lockstep_time_us() if self._lockstep else self.telemetry_clock_us(self._now_us)
+
+    def _request_streams(self, streams: dict):
+        """The telemetry requests as Send steps (:meth:`StreamRequests.request`), all at once."""
+        for data in self.streams.request(streams):
+            yield Send(data, request=True)
+        self.streams.sent_at(self._now_us)
+
+    def _request_missing_streams(self) -> None:
+        """ArduPilot: stream requests lost on the link, sent again (:meth:`StreamRequests.request_missing`)."""
+        self.streams.request_missing(self._now_us, self.hb.autopilot, self.codec.stats.rx_by_type)
+
+    # ------------------------------------------------------------------------------ safety
+    def _failsafe_step(self, t_us: int, ap_now_us: int | None):
+        """The failsafe's decision at the tick of time t_us [us] (autopilot clock), and its actions (land,
+        disarm); ap_now_us: the autopilot's clock now (read once for the tick) [us]."""
+        if self.mission_done and self.decision is not None:
+            return self.decision          # landed and idle: leaving offboard now is expected
+        if not self.opts.failsafe_enabled:
+            self.decision = d = NO_FAILSAFE
+            return d
+        hb = self.hb
+        pos, origin = self.pos_ned, self.origin
+        home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
+        altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
+        att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
+        hb_age = None if self._hb_rx_us is None or self._lockstep else (self._now_us - self._hb_rx_us) * 1e-6
+        fault = est_age = excursion = None
+        if self.mission_started and self.last_tick is not None and origin is not None:
+            fault, est_age, excursion = self.estimate_check.judge(
+                self.last_tick[1], t_us, origin, self.core if self.opts.setpoints is None else None)
+        # FailsafeInputs in field order (now_us, attitude_age_s, altitude_age_s, estimator_converged, mode,
+        # in_offboard, armed, landed, pos_from_home_ned_m, stop_requests, in_land_mode): keywords cost 0.6 us,
+        # and the dataclass's own constructor twice what flightctl.frozen.maker's does
+        d = self.failsafe.update(_make_failsafe_inputs(
+            t_us, att_age, alt_age, self._converged(),
+            hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
+            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            self.crash.reason, hb_age, fault, estimate_age_s=est_age, excursion=excursion,
+            link_delay_s=None if self.link_delay_us is None or self._lockstep else self.link_delay_us * 1e-6))
+        if d.changed and d.state != NOMINAL:
+            self.log(f"failsafe {d.state}: {d.reason}")
+            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
+                self.summary.failsafe = self.summary.failsafe or d.reason
+        if d.command_land:
+            self._command_land()
+        if d.request_disarm:
+            self.safety.disarm(self._command_now_us())
+        self.decision = d
+        return d
+
+    def _converged(self) -> bool:
+        """Estimator health: before take-off, position and attitude known to 5 cm / 0.05 rad (the
+        arming condition); in flight, only a diverged filter (non-finite, or position sigma over
+        1 m) counts, so that a telemetry gap is reported by the staleness watchdog as what it is."""
+        core = self.core
+        if core is None or self._estimator_failed:
+            return False
+        return bool(core.estimator.converged(in_flight=self.mission_started))
+
+    def _command_land(self) -> None:
+        """Command the autopilot's land mode now, re-sent until the heartbeat shows it (:class:`SafetyCommands`)."""
+        self.safety.land(self._command_now_us(), self.hb)
+
+    def _command_now_us(self) -> int:
+        """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a
+        lockstep flight stays deterministic), else the clock snapshot."""
+        if self._lockstep:
+            return self.marker_us or 0
+        return self._now_us

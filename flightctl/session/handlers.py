@@ -31,7 +31,7 @@ class SessionEvents:
         if self.origin is None:
             self.origin = e.pos_ned_m
         if not self.mission_started:
-            self._pad_height.add(self.origin[2] - e.pos_ned_m[2])   # (how still the pad reads: lift-off's test)
+            self.liftoff.on_pad(self.origin[2] - e.pos_ned_m[2])   # (how still the pad reads: lift-off's test)
         self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
 
     def _on_heartbeat(self, e: ev.Heartbeat) -> None:
@@ -50,7 +50,7 @@ class SessionEvents:
             # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
             fresh = (self._hb_rx_us is not None and now - self._hb_rx_us < 1_500_000 and pos is not None
                      and now - pos[1] < 500_000)
-            self.crash.on_armed(e.armed, on_ground, self._disarm_requested, fresh)
+            self.crash.on_armed(e.armed, on_ground, self.safety.disarm_requested, fresh)
             self.hb = e
             self._hb_rx_us = now
 
@@ -82,8 +82,8 @@ class SessionEvents:
     def _on_command_ack(self, e: ev.CommandAck) -> None:
         if e.target_system not in (0, COMPANION_SYSID):
             return          # the answer to another system's command (a ground station's, with --forward)
-        if e.command == MAV_CMD_SET_MESSAGE_INTERVAL and self._stream_order is not None:
-            self._stream_acks.append(e.result)
+        if e.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.streams.on_ack(e.result)
         self.acks[e.command] = e
 
     def _on_statustext(self, e: ev.StatusText) -> None:
@@ -107,8 +107,7 @@ class SessionEvents:
         self.prearm_ok = e.prearm_ok
 
     def _on_attitude_target(self, e: ev.AttitudeTarget) -> None:
-        if self.attitude_target is None or e.t_us >= self.attitude_target.t_us:
-            self.attitude_target = e
+        self.ap_target.on_report(e)
 
     def _on_timesync(self, e: ev.Timesync) -> None:
         # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due. (On a live link

@@ -105,7 +105,7 @@ class FlightSequence:
         self.summary.failsafe = self.summary.failsafe or "operator stop twice: exit now"
         self.log(f"flightctl: {exc}")
         self.streaming = False
-        if self.hb is not None and self.hb.armed and not self.opts.dry_run and not self._land_cmd.pending:
+        if self.hb is not None and self.hb.armed and not self.opts.dry_run and not self.safety.land_cmd.pending:
             self._command_land()
 
     def stop_check(self, what: str) -> CompanionError | None:
@@ -236,7 +236,7 @@ class FlightSequence:
         self.mission_done = True
         self.streaming = False
         if self.hb.armed:
-            self._disarm_requested = True
+            self.safety.disarm_requested = True
             yield from self._command(self.codec.disarm(), MAV_CMD_COMPONENT_ARM_DISARM, "disarming",
                                      accept=lambda: not self.hb.armed)
         if self.crash.crashed:       # seen after the landing's last tick (e.g. the autopilot's crash report)
@@ -309,7 +309,7 @@ class FlightSequence:
         meanwhile too: EXTENDED_SYS_STATE is not needed to arm, so the telemetry's wait may end before it comes,
         and with 60 % of the datagrams lost each way its request was lost and the vehicle waited, armed on the
         pad, until this wait gave up."""
-        if self._stream_order is None and self._streams_sent_us:
+        if self.streams.settled:
             self._request_missing_streams()
         return apm.free_to_move(self.hb.armed, self.landed_state)
 
@@ -319,7 +319,7 @@ class FlightSequence:
         o = self.opts
         self.mission_done = True          # leaving offboard / GUIDED_NOGPS for the land mode is ours, not a pilot's
         self.streaming = False
-        self._disarm_requested = True     # the land mode disarms by itself on touchdown
+        self.safety.disarm_requested = True     # the land mode disarms by itself on touchdown
         name = "LAND" if self._ardupilot else "AUTO.LAND"
         self.log(f"landing: below {apm.LAND_HANDOVER_M:.2f} m, handing over to {self.hb.autopilot}'s {name} mode")
         if self._ardupilot:
@@ -336,17 +336,6 @@ class FlightSequence:
         self.summary.completed = True
         self.summary.message = (f"mission completed: landed and disarmed ({self.hb.autopilot} {name} for the last "
                                 "centimetres)")     # (the caller prints the summary)
-
-    def _request_streams(self, streams: dict):
-        """SET_MESSAGE_INTERVAL for each stream, all at once. An ack does not say which message it answers, but
-        an autopilot answers one link's commands in order: the acks are matched to the requests by order when
-        all of them came (:meth:`_take_stream_acks`), else the results stay unknown (and a stream that never
-        comes is noticed by its absence, :meth:`_check_altitude_stream`)."""
-        self._stream_order = list(streams)
-        self._stream_acks = []
-        for mid, us in streams.items():
-            yield Send(self.codec.set_message_interval(mid, us), request=True)
-        self._streams_sent_us = self._now_us
 
     def _check_px4_output(self):
         """PX4: may this output mode fly on this version? Asks for AUTOPILOT_VERSION (3 tries, 1 s each) and

@@ -107,23 +107,23 @@ def _companion(**opts):
 
 def test_altitude_source_falls_back_when_denied_and_says_so_in_one_line():
     comp, lines = _companion()
-    comp.stream_results = {141: 2, 32: 0}
-    comp._choose_altitude_source()
+    comp.streams.results = {141: 2, 32: 0}
+    comp.streams.choose_altitude_source(comp._now_us)
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
 
 
 def test_altitude_source_that_never_comes_is_given_up():
     comp, lines = _companion(dry_run=True)
-    comp.stream_results = {141: 0, 32: 0}
-    comp._choose_altitude_source()
+    comp.streams.results = {141: 0, 32: 0}
+    comp.streams.choose_altitude_source(comp._now_us)
     assert comp.codec.baro_from == "ALTITUDE" and lines == []
     comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
     comp._now_us = 4000 + 1_000_000
-    comp._check_altitude_stream()
+    comp.streams.check_streams(comp._now_us, comp.last_t_us)
     assert comp.codec.baro_from == "ALTITUDE"            # 1 s: not yet
     comp._now_us = 4000 + 2_100_000
-    comp._check_altitude_stream()
+    comp.streams.check_streams(comp._now_us, comp.last_t_us)
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: no ALTITUDE in 2 s: using LOCAL_POSITION_NED (32) -z"]
 
@@ -159,10 +159,10 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
     list(comp._request_streams({105: 5000, 141: 20000, 32: 20000}))
     for result in (0, 2):
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
-    comp._take_stream_acks()
+    comp.streams.take_acks(comp._now_us)
     assert comp.codec.baro_from == "ALTITUDE" and comp.stream_results == {}     # one ack still due
     comp._on_event(ev.CommandAck(1, 1, 511, 0, "", 0, 0, 245, 191))
-    comp._take_stream_acks()
+    comp.streams.take_acks(comp._now_us)
     assert comp.stream_results == {105: 0, 141: 2, 32: 0}
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
@@ -172,8 +172,8 @@ def test_stream_results_unknown_when_an_ack_is_lost():
     comp, lines = _companion(dry_run=True)
     list(comp._request_streams({105: 5000, 141: 20000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
-    comp._now_us = comp._streams_sent_us + 1_100_000
-    comp._take_stream_acks()
+    comp._now_us = comp.streams.sent_us + 1_100_000
+    comp.streams.take_acks(comp._now_us)
     assert comp.stream_results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"
 
 
@@ -198,11 +198,11 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
     sent.run(comp._request_streams({105: 5000, 30: 5000, 32: 20000}))
     for result in (2, 0, 0):                   # HIGHRES_IMU denied
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
-    comp._take_stream_acks()
+    comp.streams.take_acks(comp._now_us)
     assert sent.intervals()[-2:] == [26.0, 29.0]
     assert lines[-1] == ("IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) "
                          "instead")
-    comp._check_altitude_stream()
+    comp.streams.check_streams(comp._now_us, comp.last_t_us)
     assert sent.intervals().count(26.0) == 1          # once
 
 
@@ -212,10 +212,10 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
     sent.run(comp._request_streams({105: 5000, 30: 5000}))
     comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
     comp._now_us += 1_000_000
-    comp._check_altitude_stream()
+    comp.streams.check_streams(comp._now_us, comp.last_t_us)
     assert 26.0 not in sent.intervals()                # 1 s: not yet
     comp._now_us += 1_100_000
-    comp._check_altitude_stream()
+    comp.streams.check_streams(comp._now_us, comp.last_t_us)
     assert sent.intervals()[-2:] == [26.0, 29.0]
     assert any(line.startswith("IMU: no IMU sample in 2 s") for line in lines)
 
@@ -225,7 +225,7 @@ def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     sent = _Sent(comp)
     sent.run(comp._request_streams({105: 5000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
-    comp._take_stream_acks()
+    comp.streams.take_acks(comp._now_us)
     assert 26.0 not in sent.intervals() and not any(line.startswith("IMU:") for line in lines)
 
 

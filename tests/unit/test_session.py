@@ -258,7 +258,7 @@ def test_one_rate_sets_the_tick_and_the_controllers_step():
     s = FlightSession(cfg, CompanionOptions(tick_source="telemetry"), log=lambda _: None)
     core = flight_core(cfg, "kf", None, "rates", [], (0.0, 0.0, 0.0), 0)
     assert s.period_us == 10_000 and s.period_s == core.dt_s == 0.01
-    assert s._rate_map[4] == 0.01          # the rate mapping's dt
+    assert s.mapper.rate_map[4] == 0.01      # the rate mapping's dt
     FlightSession(cfg, CompanionOptions(rate_hz=100.0), log=lambda _: None)     # the same value: fine
     with pytest.raises(ValueError, match="sim.control_rate_hz"):
         FlightSession(cfg, CompanionOptions(rate_hz=200.0), log=lambda _: None)

@@ -93,7 +93,7 @@ def test_the_liftoff_backstop_tells_an_estimator_that_missed_the_liftoff():
     """PX4's ALTITUDE is the altitude source (barometer-grade): the autopilot's fused position above the pad by
     more than LIFTOFF_BACKSTOP_M while the estimator still holds the vehicle on the ground is a missed lift-off."""
     s = _flying()
-    s._precise_altitude = False
+    s.streams.precise_altitude = False
     s.pos_ned = (0.0, 0.0, -(LIFTOFF_BACKSTOP_M - 0.01))
     s._check_liftoff(s.core)
     assert s.core.estimator.declared == 0 and not s._airborne_said
@@ -105,7 +105,7 @@ def test_the_liftoff_backstop_tells_an_estimator_that_missed_the_liftoff():
 
 def test_the_liftoff_backstop_is_silent_when_the_estimator_saw_the_liftoff_itself():
     s = _flying()
-    s._precise_altitude, s.core = False, _core(landed=False)
+    s.streams.precise_altitude, s.core = False, _core(landed=False)
     s.pos_ned = (0.0, 0.0, -0.5)
     s._check_liftoff(s.core)
     assert s._airborne_said and not any("lift-off" in ln for ln in s.lines)
@@ -119,8 +119,7 @@ def test_arducopter_armed_on_the_pad_asks_again_for_a_stream_whose_request_was_l
 
     s = FlightSession(load_config(), CompanionOptions(tick_source="wall"), log=lambda _: None, now_us=T_US)
     s.hb = ev.Heartbeat(1, 1, "ArduPilot", 3, 2, 129, 20, 4, True, "GUIDED_NOGPS")
-    s._ardupilot, s._stream_order, s._streams_sent_us = True, None, T_US - 5_000_000
-    s.stream_results = {}
+    s._ardupilot, s.streams.sent_us = True, T_US - 5_000_000
     for name in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED", "ALTITUDE", "SYS_STATUS"):
         s.codec.stats.rx_by_type[name] = 1
     assert not s._free_to_move()

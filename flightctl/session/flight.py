@@ -26,41 +26,50 @@ replay's clock; unused in lockstep, where simulation time is the period marker `
 (``autopilot_now_us``, message timestamps) is in microseconds of the autopilot's clock; the driver gives the
 tick's (flightctl.autopilot_clock on a live link: TIMESYNC; :meth:`lockstep_time_us` in lockstep).
 
-The jobs beside the tick are mixins, one module each: :mod:`~flightctl.session.handlers` (what each event
-does), :mod:`~flightctl.session.samples` (the core, its samples), :mod:`~flightctl.session.output` (ArduPilot's
-attitude target, lift-off), :mod:`~flightctl.session.safety` (failsafe, retried commands),
-:mod:`~flightctl.session.landing`, :mod:`~flightctl.session.sequence`, :mod:`~flightctl.session.telemetry`,
-:mod:`~flightctl.session.records`.
+The jobs beside the tick are collaborators, each owning its own state, with a narrow interface and no I/O, and
+each testable alone (tests/unit/test_session_collaborators.py): :class:`~flightctl.session.autopilot.AutopilotState`
+(what the autopilot said), :class:`~flightctl.session.samples.SampleQueue` (the samples not yet fused, the
+telemetry clock), :class:`~flightctl.session.telemetry.StreamRequests` (the telemetry asked for, the altitude
+source), :class:`~flightctl.session.output.SetpointMapper`, :class:`~flightctl.session.output.ArduPilotTarget` and
+:class:`~flightctl.session.output.Liftoff` (the setpoint and what it needs), :class:`~flightctl.session.safety.SafetyCommands`
+and :class:`~flightctl.session.safety.EstimateCheck` (the failsafe's commands and the estimate's faults),
+:class:`~flightctl.session.landing.Touchdown`, :class:`~flightctl.session.records.FlightRecord`; and the sequence,
+:class:`~flightctl.session.sequence.FlightSequence`, the script of the flight's steps over the session's state.
 """
 
 from __future__ import annotations
 
-from collections import deque
-
 from flightctl.control import mapping
 from flightctl.core import FlightCore
+from flightctl.frozen import maker
 from flightctl.mavlink import events as ev
 from flightctl.mavlink.codec import Codec, signing_timestamp
 from flightctl.safety.crash import CrashDetector
-from flightctl.frozen import maker
 from flightctl.safety.failsafe import EXIT, HANDBACK, LAND, NOMINAL, Failsafe, FailsafeInputs
-from flightctl.session.handlers import (_EVENT_HANDLERS, _SAMPLE, _SAMPLES, _UNRESOLVED,  # noqa: F401 (drivers')
-                                        SessionEvents, _resolve_event_type)
+from flightctl.session import samples
+from flightctl.session.autopilot import AutopilotState
+from flightctl.session.dispatch import _SAMPLE, _SAMPLE_NAMES, _SAMPLES, _UNRESOLVED, _resolve_event_type  # noqa: F401
 from flightctl.session.landing import HANDOVER, IDLE, Touchdown, hands_over_landing
 from flightctl.session.options import (CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND, OUTPUTS,
-                                       TOUCHDOWN_FRESH_US, TOUCHDOWN_STALL_S, CompanionOptions, FlightSummary, Send,
-                                       needed_telemetry)
+                                       MAV_CMD_SET_MESSAGE_INTERVAL, TOUCHDOWN_FRESH_US, TOUCHDOWN_STALL_S,
+                                       CompanionOptions, FlightSummary, Send, needed_telemetry)
 from flightctl.session.output import ArduPilotTarget, Liftoff, SetpointMapper
 from flightctl.session.records import FlightRecord
 from flightctl.session.safety import NO_FAILSAFE, EstimateCheck, SafetyCommands
-from flightctl.session.samples import CoreSamples, flight_core, warm_up  # noqa: F401 (the drivers')
+from flightctl.session.samples import SampleQueue, flight_core, warm_up  # noqa: F401 (the drivers')
 from flightctl.session.sequence import FlightSequence
 from flightctl.session.telemetry import StreamRequests
 
 _make_failsafe_inputs = maker(FailsafeInputs)
 
 
-class FlightSession(SessionEvents, CoreSamples, FlightSequence):
+def _view(owner: str, name: str) -> property:
+    """The attribute ``name`` of the session's collaborator ``owner``, read and set under the session's name."""
+    return property(lambda self: getattr(getattr(self, owner), name),
+                    lambda self, value: setattr(getattr(self, owner), name, value))
+
+
+class FlightSession:
     """One flight's decisions (module docstring).
 
     Parameters
@@ -105,7 +114,8 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         self.period_s = 1.0 / rate_hz
         self.period_us = int(round(1e6 / rate_hz))
         self._lockstep = opts.tick_source == "telemetry"
-        self._reorder_us = int(opts.reorder_s * 1e6)
+        #: every pending sample is due at each tick (lockstep, or no fusion horizon: SampleQueue.release)
+        self._fuse_all = self._lockstep or opts.reorder_s <= 0
         v = cfg.vehicle
         self.mapper = SetpointMapper(cfg, opts, self.period_s)
         #: the U a dry run tells the estimator: hover thrust, no torque
@@ -113,29 +123,21 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         self.summary = FlightSummary(output=opts.output)
         self.failsafe = Failsafe(opts.failsafe)
         self.crash = CrashDetector()
-        self._hb_rx_us = None              # clock snapshot of the newest autopilot HEARTBEAT [us]
-        self._arm_sent = False             # we asked for arming (only then may a failure land the vehicle)
         #: the failsafe's land and disarm, re-sent until the heartbeat confirms them; the estimate's faults
         self.safety = SafetyCommands(self.codec, self._emit, log, opts.land_timeout_s)
         self.estimate_check = EstimateCheck(opts.failsafe, opts.mission_limits)
         self._stops_seen = 0               # operator stops the session has taken (take_stops)
-        self._aborting = False             # landing after a failed sequence (FlightSequence.flight)
         self.core: FlightCore | None = None
         self.thrust = mapping.ThrustCalibration.from_model(v.mass_kg, v.gravity_m_s2, v.u1_max_n)
         self._init_state()
+        #: the pre-flight and flight sequence (:meth:`flight`)
+        self.sequence = FlightSequence(self)
 
     def _init_state(self) -> None:
         """The flight's state before anything is heard (what the autopilot said, the telemetry, the mission)."""
         opts = self.opts
-        self.hb: ev.Heartbeat | None = None
-        self.acks: dict = {}
-        self.params: dict = {}
-        self.statustext: deque = deque(maxlen=20)
-        #: PX4's EVENT messages (its status reports to a link that sent no GCS heartbeat): the newest few
-        self.autopilot_events: deque = deque(maxlen=20)
-        self.autopilot_version: ev.AutopilotVersion | None = None
-        self.landed_state: int | None = None
-        self.prearm_ok: bool | None = None
+        #: what the autopilot said (its heartbeat, acks, parameters, reports)
+        self.autopilot = AutopilotState(self.codec, opts.target_system, opts.target_component)
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
         self._ardupilot = False
         #: the telemetry's requests, their acks, the altitude source
@@ -153,11 +155,8 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         self._idle_thrust = 0.0
         self.liftoff = Liftoff(self.log)
         self.touchdown = Touchdown()
-        self.pending: list = []
-        #: the pending samples are in time order (each arrived no older than the newest before it)
-        self._pending_sorted = True
-        self.last_t_us: dict = {}          # sample kind -> (newest message timestamp [us], its arrival now_us)
-        self.ap_clock = None               # (autopilot t_us, arrival snapshot [us]) of the newest sample
+        #: the samples not yet fused, each kind's newest time, the telemetry clock
+        self.samples = SampleQueue(int(opts.reorder_s * 1e6))
         self.origin = None                 # first LOCAL_POSITION_NED: the mission's start point
         self.pos_ned = None
         self.streaming = False
@@ -187,6 +186,16 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
     _precise_altitude = property(lambda self: self.streams.precise_altitude)
     altitude_source = property(lambda self: self.streams.altitude_source)
     stream_results = property(lambda self: self.streams.results)
+    hb = _view("autopilot", "hb")
+    _hb_rx_us = _view("autopilot", "hb_rx_us")
+    acks = _view("autopilot", "acks")
+    params = _view("autopilot", "params")
+    statustext = _view("autopilot", "statustext")
+    landed_state = _view("autopilot", "landed_state")
+    prearm_ok = _view("autopilot", "prearm_ok")
+    pending = _view("samples", "pending")
+    last_t_us = _view("samples", "last_t_us")
+    ap_clock = _view("samples", "ap_clock")
 
     # ------------------------------------------------------------------------------ output
     def _emit(self, data: bytes, request: bool = False) -> None:
@@ -203,6 +212,14 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         """The queued packets, in order (the outbox is emptied)."""
         out, self.outbox = self.outbox, []
         return out
+
+    def flight(self):
+        """The flight, as a generator of Wait and Send steps (:meth:`FlightSequence.flight`)."""
+        return self.sequence.flight()
+
+    def stop_check(self, what: str):
+        """The error an operator stop ends a wait with, or None (:meth:`FlightSequence.stop_check`)."""
+        return self.sequence.stop_check(what)
 
     def take_stops(self, n: int) -> bool:
         """The driver's count of operator stop requests (Ctrl-C, SIGTERM), handed over at its next step;
@@ -234,18 +251,69 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         self._take_sample(e, name)
 
     def _take_sample(self, e, name: str) -> None:
-        """A sample of kind ``name``: pending for the estimator; its kind's newest time and the telemetry
-        clock (the newest sample time, with our clock snapshot at its arrival) [us]."""
-        now = self._now_us
-        t = e.t_us
-        self.last_t_us[name] = (t, now)
+        """A sample of kind ``name``: to the queue (:class:`SampleQueue`), an attitude to the crash detector."""
         if name == "AttitudeSample":
-            self.crash.on_attitude(t, e.euler_rad[0], e.euler_rad[1])
-        if self.ap_clock is None or t >= self.ap_clock[0]:
-            self.ap_clock = (t, now)
-        else:
-            self._pending_sorted = False      # older than a sample before it (:meth:`_release_samples`)
-        self.pending.append(e)
+            self.crash.on_attitude(e.t_us, e.euler_rad[0], e.euler_rad[1])
+        self.samples.take(e, name, self._now_us)
+
+    def _on_local_position(self, e: ev.LocalPosition) -> None:
+        self.pos_ned = e.pos_ned_m
+        if self.origin is None:
+            self.origin = e.pos_ned_m
+        if not self.mission_started:
+            self.liftoff.on_pad(self.origin[2] - e.pos_ned_m[2])   # (how still the pad reads: lift-off's test)
+        self.crash.on_position(e.t_us, self.origin[2] - e.pos_ned_m[2], e.vel_ned_m_s[2])
+
+    def _on_heartbeat(self, e: ev.Heartbeat) -> None:
+        ap = self.autopilot
+        if not ap.follows(e):
+            return
+        h = self.crash.height_m
+        on_ground = ap.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
+        now = self._now_us
+        pos = self.samples.last_t_us.get("PositionSample")
+        # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
+        fresh = (ap.hb_rx_us is not None and now - ap.hb_rx_us < 1_500_000 and pos is not None
+                 and now - pos[1] < 500_000)
+        self.crash.on_armed(e.armed, on_ground, self.safety.disarm_requested, fresh)
+        ap.heard(e, now)
+
+    def _on_command_ack(self, e: ev.CommandAck) -> None:
+        if self.autopilot.on_ack(e) and e.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.streams.on_ack(e.result)
+
+    def _on_statustext(self, e: ev.StatusText) -> None:
+        self.autopilot.statustext.append(e.text)
+        self.log(f"autopilot: {e.text}")
+        self.crash.on_statustext(e.text)
+
+    def _on_timesync(self, e: ev.Timesync) -> None:
+        # lockstep end-of-period marker (docs/sitl.md): simulation time in ns; one tick is due. (On a live link
+        # the driver takes the TIMESYNC answers for its clock: flightctl.autopilot_clock, :meth:`route`.)
+        if self._lockstep and e.tc1_ns == 0:
+            self.marker_us = e.ts1_ns // 1000
+            self.marker_pending = True
+
+    def route(self, kind: type, handler) -> None:
+        """Events of type ``kind`` go to the driver's ``handler(event)`` instead of the session's own handler
+        (a live driver takes the TIMESYNC answers for its autopilot clock)."""
+        self._event_handlers = {**self._event_handlers, kind: lambda _self, e: handler(e)}
+
+    def lockstep_time_us(self) -> int | None:
+        """In lockstep, the autopilot's clock now [us]: the period marker's time (the newest sample's before the
+        first marker; None before any sample). A live driver has its own (flightctl.autopilot_clock)."""
+        ap = self.samples.ap_clock
+        if ap is None:
+            return None
+        return self.marker_us if self.marker_us is not None else ap[0]
+
+    def telemetry_clock_us(self, now_us: int) -> int | None:
+        """The telemetry clock at our time now_us [us] (:meth:`SampleQueue.telemetry_clock_us`)."""
+        return self.samples.telemetry_clock_us(now_us)
+
+    def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
+        """Ages [s] of the newest samples of two kinds (:meth:`SampleQueue.ages_s`; the failsafe's)."""
+        return self.samples.ages_s(kind_a, kind_b, ap_now_us, self._now_us, self._lockstep)
 
     #: (the name the drivers and tests used before the session was split out)
     _on_event = on_event
@@ -331,6 +399,32 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
             self.record.add(tick)
             return tick, sp, decision.state
         return None
+
+    def _release_samples(self) -> list:
+        """Samples due for fusion (:meth:`SampleQueue.release`: all of them in lockstep)."""
+        return self.samples.release(self._fuse_all)
+
+    def _maybe_make_core(self) -> None:
+        """The core, at the first tick that knows the vehicle's position, the autopilot's clock and (but for the
+        raw-sensor estimator) its heading: the mission's heading is the vehicle's newest attitude; without one it
+        would be the profile's, and the vehicle would turn to it at take-off."""
+        q = self.samples
+        if self.origin is None or q.ap_clock is None:
+            return
+        if self.opts.estimator != "sensor_ekf" and "AttitudeSample" not in q.last_t_us:
+            return
+        # a link's backlog: the filter must not start from it (an 11 s prediction on the ground overflowed its
+        # covariance), nor the mission from an old position
+        if q.drop_backlog() and self.pos_ned is not None:
+            self.origin = self.pos_ned
+        self.core = self._new_core()
+
+    def _new_core(self) -> FlightCore:
+        """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
+        return samples.flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output,
+                                   self.samples.pending, self.origin, self.samples.ap_clock[0],
+                                   switching=self.opts.switching, ardupilot=self._ardupilot,
+                                   explicit=self.opts.param_overrides)
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume
@@ -449,17 +543,6 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
 
     # ------------------------------------------------------------------------------ what the sequence waits for
 
-    def _last_status(self) -> str:
-        """The autopilot's last status text, for a refusal's message. PX4 sends STATUSTEXT only to a link that
-        sent a GCS heartbeat (we announce as an onboard controller): then its last EVENT ids (the texts are in
-        the firmware's event metadata, which flightctl does not read)."""
-        if self.statustext:
-            return self.statustext[-1]
-        if self.autopilot_events:
-            ids = ", ".join(f"0x{e.event_id:08x}" for e in list(self.autopilot_events)[-3:])
-            return f"no STATUSTEXT (PX4 reports to onboard links by EVENT only; last event ids {ids})"
-        return "no STATUSTEXT"
-
     def _needed_telemetry(self) -> tuple:
         """Sample kinds the estimator needs before arming (:func:`needed_telemetry`)."""
         return needed_telemetry(self.opts.estimator)
@@ -546,3 +629,17 @@ class FlightSession(SessionEvents, CoreSamples, FlightSequence):
         if self._lockstep:
             return self.marker_us or 0
         return self._now_us
+
+
+#: event type -> what FlightSession.on_event does with it (None: nothing; BodyRates, which the codec of a
+#: session does not even make, and the events no branch takes); a subclass may take other tables (a replay's taps)
+_EVENT_HANDLERS = {
+    ev.LocalPosition: FlightSession._on_local_position, ev.Heartbeat: FlightSession._on_heartbeat,
+    ev.CommandAck: FlightSession._on_command_ack, ev.StatusText: FlightSession._on_statustext,
+    ev.Timesync: FlightSession._on_timesync, ev.AttitudeTarget: lambda s, e: s.ap_target.on_report(e),
+    ev.ParamValue: lambda s, e: s.autopilot.params.__setitem__(e.name, e),
+    ev.ExtendedSysState: lambda s, e: setattr(s.autopilot, "landed_state", e.landed_state),
+    ev.SysStatus: lambda s, e: setattr(s.autopilot, "prearm_ok", e.prearm_ok),
+    ev.AutopilotVersion: lambda s, e: setattr(s.autopilot, "version", e),
+    ev.AutopilotEvent: lambda s, e: s.autopilot.events.append(e), ev.BodyRates: None}
+FlightSession._sample_names, FlightSession._event_handlers = dict(_SAMPLE_NAMES), _EVENT_HANDLERS

@@ -1,9 +1,10 @@
 """From a flight session's samples to its core: the FlightCore made, the samples released to it.
 
 :func:`flight_core` makes the core (estimator, guidance, controller) at the first tick that knows the vehicle's
-local position and heading; :func:`warm_up` compiles its kernels before the link matters. The mixin of
-:class:`flightctl.session.flight.FlightSession` drops a link's stale backlog before the filter starts and
-releases the pending samples older than the fusion horizon (all of them in lockstep), in time order.
+local position and heading; :func:`warm_up` compiles its kernels before the link matters.
+:class:`SampleQueue` keeps the samples received and not yet fused, each kind's newest time and the telemetry
+clock; it drops a link's stale backlog before the filter starts and releases the pending samples older than the
+fusion horizon (all of them in lockstep), in time order.
 """
 
 from __future__ import annotations
@@ -68,52 +69,86 @@ def warm_up(cfg, estimator: str) -> None:
     mapping_kernel.warm_up()
 
 
-class CoreSamples:
-    """The core and its samples in a :class:`~flightctl.session.flight.FlightSession` (module docstring)."""
+class SampleQueue:
+    """The samples received and not yet fused, and each kind's newest time (module docstring). No I/O: the
+    driver's clock snapshot at each sample's arrival is passed in.
 
-    def _release_samples(self) -> list:
-        """Samples due for fusion. Lockstep: all of them. A live link: those older than the newest
-        by ``reorder_s`` (the fusion horizon), so datagrams delayed by jitter are fused in timestamp
-        order rather than dropped as late; the controller uses the estimate extrapolated to now."""
+    Parameters
+    ----------
+    reorder_us : the fusion horizon on a live link [us] (0: every sample is due at once, as in lockstep).
+    """
+
+    def __init__(self, reorder_us: int = 0) -> None:
+        self.reorder_us = reorder_us
+        self.pending: list = []
+        #: the pending samples are in time order (each arrived no older than the newest before it)
+        self.in_order = True
+        #: sample kind -> (newest message timestamp [us, autopilot clock], its arrival snapshot [us])
+        self.last_t_us: dict = {}
+        #: (autopilot t_us, arrival snapshot [us]) of the newest sample (None before any)
+        self.ap_clock = None
+
+    def take(self, e, name: str, now_us: int) -> None:
+        """A sample of kind ``name`` arrived at the snapshot now_us [us]: pending for the estimator; its kind's
+        newest time and the telemetry clock (the newest sample time, with its arrival)."""
+        t = e.t_us
+        self.last_t_us[name] = (t, now_us)
+        ap = self.ap_clock
+        if ap is None or t >= ap[0]:
+            self.ap_clock = (t, now_us)
+        else:
+            self.in_order = False      # older than a sample before it (:meth:`release`)
+        self.pending.append(e)
+
+    def release(self, every: bool) -> list:
+        """Samples due for fusion: all of them when ``every`` (lockstep, or no horizon); else those older
+        than the newest by the horizon, so that datagrams delayed by jitter are fused in timestamp order rather
+        than dropped as late (the controller uses the estimate extrapolated to now)."""
         pending = self.pending
-        if self._lockstep or self.opts.reorder_s <= 0 or not pending:
+        if every or not pending:
             self.pending = []
-            self._pending_sorted = True
+            self.in_order = True
             return pending
         # the newest sample received is pending (with a horizon > 0 it is never due), so this is
         # max(t_us of pending) - horizon
-        cutoff = self.ap_clock[0] - self._reorder_us
-        if self._pending_sorted:           # (the usual case, e.g. a replayed log): the due ones are a prefix
+        cutoff = self.ap_clock[0] - self.reorder_us
+        if self.in_order:            # (the usual case, e.g. a replayed log): the due ones are a prefix
             k = bisect_right(pending, cutoff, key=_T_US)
             self.pending = pending[k:]
             return pending[:k]
         times = [e.t_us for e in pending]
         keep = [t for t in times if t > cutoff]
-        self._pending_sorted = keep == sorted(keep)
+        self.in_order = keep == sorted(keep)
         self.pending = [e for e, t in zip(pending, times) if t > cutoff]
         return [e for e, t in zip(pending, times) if t <= cutoff]
 
-    def _maybe_make_core(self) -> None:
-        if self.origin is None or self.ap_clock is None:
-            return
-        if self.opts.estimator != "sensor_ekf" and "AttitudeSample" not in self.last_t_us:
-            # the mission's heading is the vehicle's (the newest attitude): without one yet it would be the
-            # profile's, and the vehicle would turn to it at take-off (a position may come first, e.g. a
-            # stream another client asked for)
-            return
-        # A link's backlog: ArduPilot keeps writing a TCP/serial port while no client reads it, and a new client
-        # first gets those old bytes (seconds-old samples). The filter must not start from them (an 11 s
-        # prediction on the ground overflowed its covariance), nor the mission from an old position.
+    def drop_backlog(self) -> bool:
+        """Drop the samples older than the newest by STALE_BACKLOG_US (a link's backlog: ArduPilot keeps writing
+        a TCP/serial port while no client reads it, and a new client first gets those old bytes); True if any."""
         cutoff = self.ap_clock[0] - STALE_BACKLOG_US
-        if any(e.t_us < cutoff for e in self.pending):
-            self.pending = [e for e in self.pending if e.t_us >= cutoff]
-            self._pending_sorted = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
-            if self.pos_ned is not None:
-                self.origin = self.pos_ned
-        self.core = self._new_core()
+        if not any(e.t_us < cutoff for e in self.pending):
+            return False
+        self.pending = [e for e in self.pending if e.t_us >= cutoff]
+        self.in_order = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
+        return True
 
-    def _new_core(self) -> FlightCore:
-        """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
-        return flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output, self.pending,
-                           self.origin, self.ap_clock[0], switching=self.opts.switching, ardupilot=self._ardupilot,
-                           explicit=self.opts.param_overrides)
+    def telemetry_clock_us(self, now_us: int) -> int | None:
+        """The telemetry clock (the newest message timestamp plus the time since it came) at our time
+        now_us [us] (None before any telemetry)."""
+        if self.ap_clock is None:
+            return None
+        t_us, at = self.ap_clock
+        return t_us + (now_us - at)
+
+    def ages_s(self, kind_a: str, kind_b: str, ap_now_us: int | None, now_us: int, on_sim_time: bool) -> tuple:
+        """Ages [s] of the newest samples of two kinds (None: none yet, or no autopilot clock): on simulation
+        time (lockstep: against the autopilot's clock now, ``ap_now_us`` [us]), else since their arrival
+        (against the snapshot now_us [us])."""
+        if ap_now_us is None:
+            return None, None
+        last = self.last_t_us
+        va, vb = last.get(kind_a), last.get(kind_b)
+        if on_sim_time:
+            return (None if va is None else max(0.0, (ap_now_us - va[0]) * 1e-6),
+                    None if vb is None else max(0.0, (ap_now_us - vb[0]) * 1e-6))
+        return None if va is None else (now_us - va[1]) * 1e-6, None if vb is None else (now_us - vb[1]) * 1e-6

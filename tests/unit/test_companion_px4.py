@@ -49,10 +49,10 @@ def test_reanchor_only_when_the_autopilot_position_moved_on_the_pad():
     orig = c.flight_core
     c.flight_core = lambda *a, **k: made.append(a[5]) or object()
     try:
-        assert list(comp._reanchor_if_drifted()) == []          # no wait: nothing moved
+        assert list(comp.sequence._reanchor_if_drifted()) == []          # no wait: nothing moved
         assert made == [] and comp.origin == (0.0, 0.0, 0.0)
         comp.pos_ned = (0.0, 0.0, 0.15)          # PX4 SIH's EKF2 moved its height 0.15 m on the pad
-        steps = comp._reanchor_if_drifted()
+        steps = comp.sequence._reanchor_if_drifted()
         wait = next(steps)                        # a new core, and a wait for it to converge
         assert made == [(0.0, 0.0, 0.15)] and comp.origin == (0.0, 0.0, 0.15)
         assert wait.until == comp._converged and "re-converging" in wait.what

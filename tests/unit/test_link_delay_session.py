@@ -19,18 +19,18 @@ def _session(tick_source: str = "wall") -> FlightSession:
 
 def test_arming_is_refused_on_a_link_slower_than_the_bound():
     s = _session()
-    s._check_link_delay()                      # not measured yet: no check
+    s.sequence._check_link_delay()                      # not measured yet: no check
     s.link_delay_us = 60_000
-    s._check_link_delay()                      # at the bound: flown
+    s.sequence._check_link_delay()                      # at the bound: flown
     s.link_delay_us = 107_000
     with pytest.raises(CompanionError, match=r"^refusing to arm: link too slow: one-way delay 0\.107 s > 0\.060 s "):
-        s._check_link_delay()
+        s.sequence._check_link_delay()
 
 
 def test_lockstep_has_no_link_delay_check():
     s = _session("telemetry")
     s.link_delay_us = 500_000                   # (nothing sets it in lockstep; even so, no check)
-    s._check_link_delay()
+    s.sequence._check_link_delay()
 
 
 @pytest.mark.parametrize("tick_source,expected", [("wall", 0.107), ("telemetry", None)])

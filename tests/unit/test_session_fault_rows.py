@@ -122,7 +122,7 @@ def test_arducopter_armed_on_the_pad_asks_again_for_a_stream_whose_request_was_l
     s._ardupilot, s.streams.sent_us = True, T_US - 5_000_000
     for name in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED", "ALTITUDE", "SYS_STATUS"):
         s.codec.stats.rx_by_type[name] = 1
-    assert not s._free_to_move()
+    assert not s.sequence._free_to_move()
     parser = mavlink.MAVLink(None)
     asked = [int(m.param1) for d in s.take_outbox() for m in parser.parse_buffer(d) or []
              if m.get_type() == "COMMAND_LONG" and m.command == 511]

@@ -52,13 +52,13 @@ from flightctl.session.dispatch import _SAMPLE, _SAMPLE_NAMES, _SAMPLES, _UNRESO
 from flightctl.session.landing import HANDOVER, IDLE, Touchdown, hands_over_landing
 from flightctl.session.options import (CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND, OUTPUTS,
                                        MAV_CMD_SET_MESSAGE_INTERVAL, TOUCHDOWN_FRESH_US, TOUCHDOWN_STALL_S,
-                                       CompanionOptions, FlightSummary, Send, needed_telemetry)
+                                       CompanionOptions, FlightSummary, needed_telemetry)
 from flightctl.session.output import ArduPilotTarget, Liftoff, SetpointMapper
 from flightctl.session.records import FlightRecord
 from flightctl.session.safety import NO_FAILSAFE, EstimateCheck, SafetyCommands
 from flightctl.session.samples import SampleQueue, flight_core, warm_up  # noqa: F401 (the drivers')
 from flightctl.session.sequence import FlightSequence
-from flightctl.session.telemetry import StreamRequests
+from flightctl.session.telemetry import HeartbeatSchedule, StreamRequests
 
 _make_failsafe_inputs = maker(FailsafeInputs)
 
@@ -166,10 +166,7 @@ class FlightSession:
         self.marker_us = None              # lockstep: simulation time of the last period marker [us]
         #: lockstep: a period marker came since the driver last ticked (the driver clears it)
         self.marker_pending = False
-        #: our next HEARTBEAT, Unix time [us] (None: at the first tick after anything was received)
-        self._next_heartbeat_us = None
-        self._heartbeat_us = int(1e6 / opts.heartbeat_hz) if opts.heartbeat_hz > 0 else 0
-        self.heartbeats_sent = 0
+        self.heartbeat = HeartbeatSchedule(opts.heartbeat_hz)         # our HEARTBEAT's
         self.mission_started = False
         self.mission_t0_us = None
         self.last_tick = None              # (t_us, Tick) of the latest control tick
@@ -321,9 +318,10 @@ class FlightSession:
     # ------------------------------------------------------------------------------ the tick
     def link_upkeep(self) -> None:
         """A live link, at a tick that knows the autopilot's clock (after its tick marker): our HEARTBEAT, when
-        it is due, to the outbox (the driver adds its TIMESYNC request)."""
-        if self._heartbeat_us:
-            self._maybe_heartbeat()
+        it is due (:class:`HeartbeatSchedule`, on Unix time: the tick's snapshot, so that a replay of the .tlog
+        sends it at the same ticks), to the outbox (the driver adds its TIMESYNC request)."""
+        if self.heartbeat.due(self.wall_offset_us + self._now_us):
+            self._emit(self.codec.heartbeat())
 
     def tick(self, now_us: int, autopilot_now_us: int | None) -> tuple:
         """One control tick: estimator, controller, mapping, clamps, failsafe, the safety commands' retries.
@@ -486,24 +484,6 @@ class FlightSession:
     def _hands_over_landing(self) -> bool:
         return hands_over_landing(self._ardupilot, None if self.hb is None else self.hb.autopilot, self._lockstep)
 
-    def _mission_over(self) -> bool:
-        """The mission is over: the failsafe left nominal, the landing was handed to the autopilot's land mode,
-        the setpoint source says so, or the motors idle on the ground."""
-        d = self.decision
-        if d is not None and d.state != NOMINAL:
-            return True
-        if self.touchdown.handover:
-            return True
-        if self._hands_over_landing() and self.last_tick is not None and \
-                self.touchdown.below_handover(self.last_tick[1], self.core.controller):
-            return True
-        if self.opts.setpoints is not None:
-            return self.opts.setpoints.over(self)
-        if not self.core.controller.idle:
-            return False
-        on_ground = self.landed_state == LANDED_ON_GROUND if self.landed_state is not None else True
-        return on_ground or not self.hb.armed
-
     # ------------------------------------------------------------------------------ the flight's end
     def finish(self) -> None:
         """The summary's figures once the flight has ended (a crash is never a completed mission, however it
@@ -523,53 +503,11 @@ class FlightSession:
             s.estimator_rejected = {**est.rejected, "late": est.late, "duplicate": getattr(est, "duplicates", 0)}
         s.metrics = self.record.metrics(self.core, self.rate_hz)
 
-    def _check_flown(self) -> None:
-        """Raise CompanionError unless the mission was flown within its limits (:meth:`FlightRecord.check_flown`);
-        a setpoint source (identify) judges its own flight."""
-        if self.opts.setpoints is None:
-            self.record.check_flown(self.origin, self.crash.peak_tilt_deg, self.opts.mission_limits)
-
-    def _maybe_heartbeat(self) -> None:
-        """Announce ourselves at ``opts.heartbeat_hz`` (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as
-        every MAVLink component does: routers route by it and autopilots keep per-link state with it.
-        On a live link only (a lockstep simulator advances on setpoints), from the first tick that knows
-        the autopilot's clock, after its tick marker (so that a replay of the .tlog sends it at the same
-        ticks), on the tick's clock snapshot."""
-        unix_us = self.wall_offset_us + self._now_us
-        if self._next_heartbeat_us is None or unix_us >= self._next_heartbeat_us:
-            self._next_heartbeat_us = unix_us + self._heartbeat_us
-            self._emit(self.codec.heartbeat())
-            self.heartbeats_sent += 1
-
     # ------------------------------------------------------------------------------ what the sequence waits for
 
     def _needed_telemetry(self) -> tuple:
         """Sample kinds the estimator needs before arming (:func:`needed_telemetry`)."""
         return needed_telemetry(self.opts.estimator)
-
-    def _telemetry_ready(self) -> bool:
-        self.streams.take_acks(self._now_us)
-        self.streams.check_streams(self._now_us, self.last_t_us)
-        if self._ardupilot and self.streams.settled:
-            self._request_missing_streams()
-        return all(k in self.last_t_us for k in self._needed_telemetry()) and self._converged()
-
-    def _mission_t0(self) -> int:
-        """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
-        last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
-        if not self._lockstep and self.last_tick is not None:
-            return self.last_tick[0]
-        return self.lockstep_time_us() if self._lockstep else self.telemetry_clock_us(self._now_us)
-
-    def _request_streams(self, streams: dict):
-        """The telemetry requests as Send steps (:meth:`StreamRequests.request`), all at once."""
-        for data in self.streams.request(streams):
-            yield Send(data, request=True)
-        self.streams.sent_at(self._now_us)
-
-    def _request_missing_streams(self) -> None:
-        """ArduPilot: stream requests lost on the link, sent again (:meth:`StreamRequests.request_missing`)."""
-        self.streams.request_missing(self._now_us, self.hb.autopilot, self.codec.stats.rx_by_type)
 
     # ------------------------------------------------------------------------------ safety
     def _failsafe_step(self, t_us: int, ap_now_us: int | None):

@@ -175,10 +175,10 @@ class FlightSequence:
             self.s.codec.rate_fields_all_or_none = True     # ArduCopter drops partly used rate fields
         # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
         # asking commands nothing (a dry run sends nothing else)
-        yield from self.s._request_streams(streams_for(self.s.hb.autopilot))
+        yield from self._request_streams(streams_for(self.s.hb.autopilot))
         if not o.dry_run:
             yield from self._calibrate_thrust()
-        if not (yield Wait(o.telemetry_timeout_s, self.s._telemetry_ready, "waiting for telemetry")):
+        if not (yield Wait(o.telemetry_timeout_s, self._telemetry_ready, "waiting for telemetry")):
             missing = [k for k in self.s._needed_telemetry() if k not in self.s.last_t_us]
             raise CompanionError(f"telemetry incomplete after {o.telemetry_timeout_s:.0f} s: missing "
                                  f"{', '.join(missing) or 'estimator convergence'}")
@@ -225,7 +225,7 @@ class FlightSequence:
     def _mission(self):
         """Steps 6-7: fly the profile from mission time 0, then land (or the failsafe's landing) and disarm."""
         o = self.s.opts
-        self.s.mission_t0_us = self.s._mission_t0()
+        self.s.mission_t0_us = self._mission_t0()
         self.s.core.start_mission(self.s.mission_t0_us)
         if self.s._holds_on_pad() and o.setpoints is None:
             # held level on the pad until lift-off (flightctl.session.output): the north/east steps wait for it
@@ -235,7 +235,7 @@ class FlightSequence:
                  if o.setpoints is None else f"offboard: flying {type(o.setpoints).__name__} with {o.output} setpoints")
         duration = self.s.core.profile.duration_s
         limit = o.mission_timeout_s or duration * 3 + 30.0
-        done = (yield Wait(limit, self.s._mission_over, "flying the mission"))
+        done = (yield Wait(limit, self._mission_over, "flying the mission"))
         if self.s.decision.state != NOMINAL:
             yield from self._failsafe_ending()
             return
@@ -254,7 +254,7 @@ class FlightSequence:
             self.s.summary.failsafe = self.s.summary.failsafe or self.s.crash.reason
             self.s.summary.message = f"failsafe: {self.s.crash.reason}; disarmed"
             return
-        self.s._check_flown()
+        self._check_flown()
         self.s.summary.completed = True
         self.s.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
@@ -321,7 +321,7 @@ class FlightSequence:
         and with 60 % of the datagrams lost each way its request was lost and the vehicle waited, armed on the
         pad, until this wait gave up."""
         if self.s.streams.settled:
-            self.s._request_missing_streams()
+            self._request_missing_streams()
         return apm.free_to_move(self.s.hb.armed, self.s.landed_state)
 
     def _land_with_autopilot(self):
@@ -343,7 +343,7 @@ class FlightSequence:
         if not (yield Wait(o.land_timeout_s, landed, f"landing in {name} mode")):
             raise CompanionError(f"{name} mode: not on the ground and disarmed within {o.land_timeout_s:.0f} s "
                                  f"(landed_state {self.s.landed_state}, {'armed' if self.s.hb.armed else 'disarmed'})")
-        self.s._check_flown()
+        self._check_flown()
         self.s.summary.completed = True
         self.s.summary.message = (f"mission completed: landed and disarmed ({self.s.hb.autopilot} {name} for the last "
                                 "centimetres)")     # (the caller prints the summary)
@@ -432,7 +432,7 @@ class FlightSequence:
     def _dry_run(self):
         """Listen, estimate, compute and print; send nothing but the telemetry requests."""
         self.s.autopilot.check_one()            # (which vehicle a dry run watches must not be a guess either)
-        self.s.mission_t0_us = self.s._mission_t0()
+        self.s.mission_t0_us = self._mission_t0()
         self.s.core.start_mission(self.s.mission_t0_us)
         self.s.mission_started = True
         limit = self.s.opts.dry_run_duration_s or 1e9
@@ -458,3 +458,52 @@ class FlightSequence:
         self.s.core = self.s._new_core()
         if not (yield Wait(self.s.opts.telemetry_timeout_s, self.s._converged, "re-converging the estimator")):
             raise CompanionError("estimator did not converge again after the start point moved")
+
+    # ------------------------------------------------------------------------------ what the sequence waits for
+    def _mission_over(self) -> bool:
+        """The mission is over: the failsafe left nominal, the landing was handed to the autopilot's land mode,
+        the setpoint source says so, or the motors idle on the ground."""
+        d = self.s.decision
+        if d is not None and d.state != NOMINAL:
+            return True
+        if self.s.touchdown.handover:
+            return True
+        if self.s._hands_over_landing() and self.s.last_tick is not None and \
+                self.s.touchdown.below_handover(self.s.last_tick[1], self.s.core.controller):
+            return True
+        if self.s.opts.setpoints is not None:
+            return self.s.opts.setpoints.over(self.s)
+        if not self.s.core.controller.idle:
+            return False
+        on_ground = self.s.landed_state == LANDED_ON_GROUND if self.s.landed_state is not None else True
+        return on_ground or not self.s.hb.armed
+
+    def _check_flown(self) -> None:
+        """Raise CompanionError unless the mission was flown within its limits (:meth:`FlightRecord.check_flown`);
+        a setpoint source (identify) judges its own flight."""
+        if self.s.opts.setpoints is None:
+            self.s.record.check_flown(self.s.origin, self.s.crash.peak_tilt_deg, self.s.opts.mission_limits)
+
+    def _telemetry_ready(self) -> bool:
+        self.s.streams.take_acks(self.s._now_us)
+        self.s.streams.check_streams(self.s._now_us, self.s.last_t_us)
+        if self.s._ardupilot and self.s.streams.settled:
+            self._request_missing_streams()
+        return all(k in self.s.last_t_us for k in self.s._needed_telemetry()) and self.s._converged()
+
+    def _mission_t0(self) -> int:
+        """Mission time 0 [us, autopilot clock]: now in lockstep (the period marker); on a live link the
+        last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
+        if not self.s._lockstep and self.s.last_tick is not None:
+            return self.s.last_tick[0]
+        return self.s.lockstep_time_us() if self.s._lockstep else self.s.telemetry_clock_us(self.s._now_us)
+
+    def _request_streams(self, streams: dict):
+        """The telemetry requests as Send steps (:meth:`StreamRequests.request`), all at once."""
+        for data in self.s.streams.request(streams):
+            yield Send(data, request=True)
+        self.s.streams.sent_at(self.s._now_us)
+
+    def _request_missing_streams(self) -> None:
+        """ArduPilot: stream requests lost on the link, sent again (:meth:`StreamRequests.request_missing`)."""
+        self.s.streams.request_missing(self.s._now_us, self.s.hb.autopilot, self.s.codec.stats.rx_by_type)

@@ -141,3 +141,26 @@ class StreamRequests:
             return
         self.given_up.append(self.altitude_source)
         self.choose_altitude_source(now_us, f"no {self.altitude_source} in {ALTITUDE_SOURCE_WAIT_S:.0f} s")
+
+
+class HeartbeatSchedule:
+    """When our HEARTBEAT is due (MAV_TYPE_ONBOARD_CONTROLLER, MAV_STATE_ACTIVE), as every MAVLink component
+    sends one: routers route by it and autopilots keep per-link state with it.
+
+    Parameters
+    ----------
+    heartbeat_hz : its rate [Hz] (0: none, e.g. in lockstep, where the simulator advances on setpoints).
+    """
+
+    def __init__(self, heartbeat_hz: float) -> None:
+        self.period_us = int(1e6 / heartbeat_hz) if heartbeat_hz > 0 else 0
+        self.next_us = None         # the next one, Unix time [us] (None: at the first call)
+        self.sent = 0
+
+    def due(self, unix_us: int) -> bool:
+        """Whether one is due at Unix time unix_us [us] (then it counts as sent, and the next is scheduled)."""
+        if not self.period_us or (self.next_us is not None and unix_us < self.next_us):
+            return False
+        self.next_us = unix_us + self.period_us
+        self.sent += 1
+        return True

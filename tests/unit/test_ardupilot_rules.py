@@ -134,7 +134,7 @@ def test_no_altitude_measurement_is_not_ready():
               PositionSample(10_000, 0.0, 0.0)):
         comp._on_event(e)
     assert "BaroSample" in comp._needed_telemetry()
-    assert not comp._telemetry_ready()
+    assert not comp.sequence._telemetry_ready()
 
 
 def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
@@ -156,7 +156,7 @@ def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
 
 def test_stream_acks_are_matched_to_the_requests_by_order():
     comp, lines = _companion(dry_run=True)
-    list(comp._request_streams({105: 5000, 141: 20000, 32: 20000}))
+    list(comp.sequence._request_streams({105: 5000, 141: 20000, 32: 20000}))
     for result in (0, 2):
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp.streams.take_acks(comp._now_us)
@@ -170,7 +170,7 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
 
 def test_stream_results_unknown_when_an_ack_is_lost():
     comp, lines = _companion(dry_run=True)
-    list(comp._request_streams({105: 5000, 141: 20000}))
+    list(comp.sequence._request_streams({105: 5000, 141: 20000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp._now_us = comp.streams.sent_us + 1_100_000
     comp.streams.take_acks(comp._now_us)
@@ -195,7 +195,7 @@ class _Sent:
 def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
     comp, lines = _companion(dry_run=True, estimator="sensor_ekf")
     sent = _Sent(comp)
-    sent.run(comp._request_streams({105: 5000, 30: 5000, 32: 20000}))
+    sent.run(comp.sequence._request_streams({105: 5000, 30: 5000, 32: 20000}))
     for result in (2, 0, 0):                   # HIGHRES_IMU denied
         comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp.streams.take_acks(comp._now_us)
@@ -209,7 +209,7 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
 def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
     comp, lines = _companion(dry_run=True, estimator="sensor_ekf")
     sent = _Sent(comp)
-    sent.run(comp._request_streams({105: 5000, 30: 5000}))
+    sent.run(comp.sequence._request_streams({105: 5000, 30: 5000}))
     comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
     comp._now_us += 1_000_000
     comp.streams.check_streams(comp._now_us, comp.last_t_us)
@@ -223,7 +223,7 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
 def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     comp, lines = _companion(dry_run=True)
     sent = _Sent(comp)
-    sent.run(comp._request_streams({105: 5000}))
+    sent.run(comp.sequence._request_streams({105: 5000}))
     comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp.streams.take_acks(comp._now_us)
     assert 26.0 not in sent.intervals() and not any(line.startswith("IMU:") for line in lines)

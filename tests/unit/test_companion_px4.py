@@ -111,5 +111,5 @@ def test_touchdown_on_a_live_px4_hands_the_landing_to_auto_land():
     for k in range(220):
         _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000)
     assert comp._land_handover and not comp.core.controller.idle
-    assert comp._mission_over()
+    assert comp.sequence._mission_over()
     assert any(ln.endswith("handing over") for ln in lines)

@@ -172,3 +172,112 @@ def test_the_mapper_limits_a_live_px4s_rates_to_what_it_may_hold():
     free, _ = m.setpoint(fast, 1_000_000, _thrust(), False)
     held, _ = m.setpoint(fast, 1_000_000, _thrust(), False, px4_live=True)
     assert max(map(abs, held.body_rates_frd_rad_s)) < max(map(abs, free.body_rates_frd_rad_s))
+
+
+# ------------------------------------------------------------------------------------------ SampleQueue
+def test_the_queue_releases_every_sample_at_once_in_lockstep_and_by_the_horizon_on_a_live_link():
+    from flightctl.session.samples import SampleQueue
+    from flightctl.types import BaroSample
+
+    q = SampleQueue(reorder_us=20_000)
+    for t in (1_000, 30_000, 10_000, 40_000):                       # one out of order
+        q.take(BaroSample(t, 0.0), "BaroSample", t + 7)
+    assert q.ap_clock == (40_000, 40_007) and q.last_t_us["BaroSample"] == (40_000, 40_007) and not q.in_order
+    assert [e.t_us for e in q.release(False)] == [1_000, 10_000]     # older than 40 ms - 20 ms
+    assert [e.t_us for e in q.pending] == [30_000, 40_000] and q.in_order
+    assert [e.t_us for e in q.release(True)] == [30_000, 40_000] and q.pending == []
+    assert q.telemetry_clock_us(50_007) == 50_000
+
+
+def test_the_queue_drops_a_links_backlog_and_ages_the_newest_samples():
+    from flightctl.session.options import STALE_BACKLOG_US
+    from flightctl.session.samples import SampleQueue
+    from flightctl.types import AttitudeSample, BaroSample
+
+    q = SampleQueue()
+    q.take(BaroSample(0, 0.0), "BaroSample", 100)
+    q.take(AttitudeSample(STALE_BACKLOG_US + 5, (0.0, 0.0, 0.0)), "AttitudeSample", 200)
+    assert q.drop_backlog() and [type(e).__name__ for e in q.pending] == ["AttitudeSample"]
+    assert not q.drop_backlog()
+    # lockstep: against the autopilot's clock; live: since arrival
+    assert q.ages_s("AttitudeSample", "BaroSample", STALE_BACKLOG_US + 1_000_005, 0, True) == pytest.approx(
+        (1.0, (STALE_BACKLOG_US + 1_000_005) * 1e-6))
+    assert q.ages_s("AttitudeSample", "ImuSample", 0, 500_200, False) == pytest.approx((0.5, None))
+    assert q.ages_s("AttitudeSample", "BaroSample", None, 0, True) == (None, None)
+
+
+# ------------------------------------------------------------------------------------------ AutopilotState
+def _hb(sysid=1, compid=1, mav_type=2, autopilot="PX4", armed=False):
+    return ev.Heartbeat(sysid, compid, autopilot, 12 if autopilot == "PX4" else 3, mav_type, 129 if armed else 1,
+                        6 << 16, 4, armed, "OFFBOARD")
+
+
+def test_the_first_rotorcraft_autopilot_is_followed_and_another_refused():
+    from flightctl.session.options import TargetError
+    from flightctl.mavlink.codec import Codec
+    from flightctl.session.autopilot import AutopilotState
+
+    codec = Codec(source_system=191, auto_target=False)
+    ap = AutopilotState(codec)
+    assert not ap.follows(_hb(compid=190, mav_type=6, autopilot="none"))      # a ground station
+    assert ap.follows(_hb(sysid=3)) and (codec.target_system, codec.target_component) == (3, 1)
+    ap.heard(_hb(sysid=3), 1000)
+    assert not ap.follows(_hb(sysid=4))                                       # another one: not followed
+    codec.heard.update({(3, 1): (12, 2), (4, 1): (12, 2)})
+    with pytest.raises(TargetError, match="systems 3, 4"):
+        ap.check_one()
+    named = AutopilotState(codec, target_system=4)
+    assert not named.is_target(_hb(sysid=3)) and named.is_target(_hb(sysid=4)) and named.heard_autopilots() == []
+
+
+def test_acks_to_another_system_are_not_ours_and_refusals_name_the_last_report():
+    from flightctl.mavlink.codec import Codec
+    from flightctl.session.autopilot import AutopilotState
+
+    ap = AutopilotState(Codec(source_system=191, auto_target=False))
+    assert not ap.on_ack(ev.CommandAck(1, 1, 400, 0, "ACCEPTED", 0, 0, 255, 190))     # a GCS's command
+    assert ap.on_ack(ev.CommandAck(1, 1, 400, 0, "ACCEPTED", 0, 0, 245, 191)) and 400 in ap.acks
+    assert ap.last_status() == "no STATUSTEXT"
+    ap.statustext.append("Preflight Fail: baro")
+    assert ap.last_status() == "Preflight Fail: baro"
+
+
+# ------------------------------------------------------------------------------------------ SafetyCommands
+def test_the_land_command_is_resent_until_the_heartbeat_shows_it():
+    from flightctl.mavlink.codec import Codec
+    from flightctl.session.options import _SAFETY_RETRY_US
+    from flightctl.session.safety import SafetyCommands
+
+    sent, lines = [], []
+    cmds = SafetyCommands(Codec(source_system=191, target_system=1, target_component=1, auto_target=False),
+                          sent.append, lines.append, 5.0)
+    hb = SimpleNamespace(autopilot="PX4", armed=True, in_land_mode=False)
+    cmds.land(0, hb)
+    assert len(sent) == 1 and cmds.disarm_requested and cmds.land_cmd.pending
+    cmds.poll(_SAFETY_RETRY_US - 1, hb)
+    assert len(sent) == 1                                 # not due yet
+    cmds.poll(_SAFETY_RETRY_US, hb)
+    assert len(sent) == 2                                 # due, not confirmed: again
+    cmds.poll(2 * _SAFETY_RETRY_US, SimpleNamespace(autopilot="PX4", armed=True, in_land_mode=True))
+    assert len(sent) == 2 and not cmds.land_cmd.pending   # confirmed by the mode
+
+
+# ------------------------------------------------------------------------------------------ StreamRequests
+def test_the_stream_acks_are_matched_by_order_and_a_refused_altitude_source_is_replaced():
+    from flightctl.mavlink.codec import Codec
+    from flightctl.session.telemetry import StreamRequests
+
+    sent, lines = [], []
+    codec = Codec(source_system=191, target_system=1, target_component=1, auto_target=False)
+    st = StreamRequests(codec, "kf", sent.append, lines.append)
+    assert len(st.request({105: 5000, 141: 20000, 32: 20000})) == 3 and not st.settled
+    st.sent_at(1000)
+    st.on_ack(0)
+    st.on_ack(2)                       # ALTITUDE denied
+    st.take_acks(2000)
+    assert st.results == {} and not st.settled           # one ack still due
+    st.on_ack(0)
+    st.take_acks(3000)
+    assert st.settled and st.results == {105: 0, 141: 2, 32: 0}
+    assert st.altitude_source == codec.baro_from == "LOCAL_POSITION_NED" and st.precise_altitude
+    assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]

@@ -368,8 +368,51 @@ def replay_file(path, cfg_loader, opts: ReplayOptions = ReplayOptions(), log=lam
         return _replay_file(Path(path), cfg_loader, opts, log)
 
 
+@dataclass
+class _Source:
+    """What a log holds for its replay, as read (:func:`_read_source`), before anything is replayed."""
+
+    fmt: str                         # 'tlog' | 'ulog' | 'dataflash'
+    mode: str                        # 'lockstep' | 'timed' | 'dry-run'
+    estimator: str
+    output: str
+    make: object                     # callable(cfg, CompanionOptions, session class) -> the replay driver
+    n_items: int                     # the records or events to deliver
+    span_s: float
+    damaged: bool
+    imu_rate_hz: float | None
+    imu_source: str | None
+    warnings: list
+    meta: dict = field(default_factory=dict)
+    reference: dict | None = None    # the log's own attitude and altitude (None: the .tlog's taps give it)
+    imu_gaps: list = field(default_factory=list)
+    logdata: object = None           # a ULog's or DataFlash log's flightctl.logs data (None for a .tlog)
+
+
 def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResult:
-    from flightctl.logs import LogFormatError, detect_format, read_log
+    src = _read_source(path, opts, log)
+    cfg = _replay_config(cfg_loader, src.meta, opts)
+    copts = _companion_options(src, cfg, opts)
+    not_run = _imu_too_slow(src, cfg)
+    if not_run:
+        src.warnings.append(not_run)
+    cls = _TlogReplayCompanion if src.fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
+    if copts.dry_run and src.estimator == "kf":
+        cls = _with_thrust_tap(cls)
+    driver = src.make(cfg, copts, cls)
+    comp = driver.session
+    comp._mass_kg = cfg.vehicle.mass_kg
+    trim = _prepare_log_session(src, comp) if src.fmt != "tlog" else None
+    if opts.watch is not None:
+        opts.watch(lambda: (driver.i, src.n_items))
+    summary = driver.run()
+    return _result(src, driver, summary, copts, opts, trim, not_run)
+
+
+def _read_source(path: Path, opts: ReplayOptions, log) -> _Source:
+    """The log read and judged: its format, how it is replayed, with which estimator and output, and what it
+    holds (ReplayError when nothing usable)."""
+    from flightctl.logs import detect_format
 
     try:
         data = path.read_bytes()
@@ -378,117 +421,138 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
     fmt = detect_format(path)
     if fmt is None:
         raise ReplayError(f"{path}: not a .tlog, ULog or DataFlash log (first bytes {data[:8].hex(' ') or 'none'})")
-    warnings: list = []
+    return _tlog_source(path, data, opts, log) if fmt == "tlog" else _log_source(path, fmt, opts, log)
+
+
+def _tlog_source(path: Path, data: bytes, opts: ReplayOptions, log) -> _Source:
+    """A .tlog: a flightctl recording in lockstep (its period markers), one on the wall clock, or another's
+    (a dry run); the recording's options from its meta file."""
+    scan = scan_tlog(data)
+    warnings = list(scan.warnings)
+    if not scan.records:
+        raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
+    records = _drop_time_jumps(scan.records, warnings)
+    damaged = not scan.clean or len(records) != len(scan.records)
+    ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
+    markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
     meta: dict = {}
-    if fmt == "tlog":
-        scan = scan_tlog(data)
-        warnings += scan.warnings
-        if not scan.records:
-            raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
-        records = _drop_time_jumps(scan.records, warnings)
-        damaged = not scan.clean or len(records) != len(scan.records)
-        ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
-        markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
-        if ours:
-            meta = _read_meta(path)
-            if meta is None:
-                meta = {}
-                warnings.append(
-                    f"no {META_NAME} next to {path.name} (a flightctl recording): replayed with the default options "
-                    "(profile, rate, estimator, failsafe limits, --set overrides), so where the flight used others the "
-                    "setpoints depart from the recorded ones; keep the meta file with its .tlog, or give --profile, "
-                    "--output, --rate and --estimator")
-        # (a recording's meta may carry an old estimator name: accepted without a warning, it cannot be changed)
-        est = canonical(opts.estimator) if opts.estimator else canonical(meta.get("estimator", "kf"), warn=False)
-        if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
-            mode = "lockstep"
-            make = lambda cfg, copts, cls: LockstepReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
-        elif ours:
-            mode = "timed"
-            make = lambda cfg, copts, cls: RecordedReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
-        else:
-            mode = "dry-run"
-            make = lambda cfg, copts, cls: TimedReplay(cfg, copts, [(r.t_us, r.packet) for r in records], log=log,  # noqa: E731
-                                                       session_cls=cls)
-        output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
-        n_items = len(records)
-        reference = None
-        imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
-        imu_gaps = []
-        span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
+    if ours:
+        meta = _read_meta(path)
+        if meta is None:
+            meta = {}
+            warnings.append(
+                f"no {META_NAME} next to {path.name} (a flightctl recording): replayed with the default options "
+                "(profile, rate, estimator, failsafe limits, --set overrides), so where the flight used others the "
+                "setpoints depart from the recorded ones; keep the meta file with its .tlog, or give --profile, "
+                "--output, --rate and --estimator")
+    # (a recording's meta may carry an old estimator name: accepted without a warning, it cannot be changed)
+    est = canonical(opts.estimator) if opts.estimator else canonical(meta.get("estimator", "kf"), warn=False)
+    if ours and markers and meta.get("tick_source", "telemetry") == "telemetry":
+        mode = "lockstep"
+        make = lambda cfg, copts, cls: LockstepReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
+    elif ours:
+        mode = "timed"
+        make = lambda cfg, copts, cls: RecordedReplay(cfg, copts, records, _is_ours, log=log, session_cls=cls)  # noqa: E731
     else:
-        try:
-            logdata = read_log(path, t_start_s=opts.t_start_s, t_end_s=opts.t_end_s)
-        except LogFormatError as exc:
-            raise ReplayError(str(exc)) from None
-        warnings += list(logdata.warnings)
-        damaged = log_is_damaged(logdata.info, logdata.warnings)
-        if not logdata.events:
-            raise ReplayError(f"{path}: no samples in the log")
-        mode, est, output = "dry-run", canonical(opts.estimator or "kf"), opts.output or "rates"
-        make = lambda cfg, copts, cls: TimedReplay(  # noqa: E731
-            cfg, copts, list(zip(logdata.event_t_us.tolist(), logdata.events)), events=True, log=log, session_cls=cls)
-        n_items = len(logdata.events)
-        reference = dict(logdata.reference)
-        imu_rate_hz, imu_source = logdata.imu_rate_hz, logdata.info.get("sources", {}).get("ImuSample")
-        imu_gaps = list(logdata.info.get("imu_gaps", []))
-        span_s = logdata.duration_s
+        mode = "dry-run"
+        make = lambda cfg, copts, cls: TimedReplay(cfg, copts, [(r.t_us, r.packet) for r in records], log=log,  # noqa: E731
+                                                   session_cls=cls)
+    output = opts.output or meta.get("output") or (_infer_output(records) if ours else "rates")
+    imu_rate_hz, imu_source = tlog_imu_rate_hz(records)
+    span_s = (records[-1].t_us - records[0].t_us) * 1e-6 if records else 0.0
+    return _Source("tlog", mode, est, output, make, len(records), span_s, damaged, imu_rate_hz, imu_source,
+                   warnings, meta=meta)
+
+
+def _log_source(path: Path, fmt: str, opts: ReplayOptions, log) -> _Source:
+    """A ULog or a DataFlash log: a dry run on its decoded events, with its own attitude and altitude as the
+    reference."""
+    from flightctl.logs import LogFormatError, read_log
+
+    try:
+        logdata = read_log(path, t_start_s=opts.t_start_s, t_end_s=opts.t_end_s)
+    except LogFormatError as exc:
+        raise ReplayError(str(exc)) from None
+    warnings = list(logdata.warnings)
+    damaged = log_is_damaged(logdata.info, logdata.warnings)
+    if not logdata.events:
+        raise ReplayError(f"{path}: no samples in the log")
+    make = lambda cfg, copts, cls: TimedReplay(  # noqa: E731
+        cfg, copts, list(zip(logdata.event_t_us.tolist(), logdata.events)), events=True, log=log, session_cls=cls)
+    return _Source(fmt, "dry-run", canonical(opts.estimator or "kf"), opts.output or "rates", make,
+                   len(logdata.events), logdata.duration_s, damaged, logdata.imu_rate_hz,
+                   logdata.info.get("sources", {}).get("ImuSample"), warnings, reference=dict(logdata.reference),
+                   imu_gaps=list(logdata.info.get("imu_gaps", [])), logdata=logdata)
+
+
+def _replay_config(cfg_loader, meta: dict, opts: ReplayOptions):
+    """The params of the replay: the recording's (:func:`load_replay_config`) at the rate flown or asked for."""
     cfg = load_replay_config(cfg_loader, meta)
     rate_hz = opts.rate_hz or meta.get("rate_hz")
     if rate_hz is not None and float(rate_hz) != cfg.sim.control_rate_hz:
         # the recorded rate is the params' control rate (one value: the tick and the controller's step);
         # a recording's --set overrides may not say it (the CLI's --rate is one of them): set it
         cfg = cfg_loader(list(meta.get("param_overrides", [])) + [f"sim.control_rate_hz={float(rate_hz)!r}"])
+    return cfg
+
+
+def _companion_options(src: _Source, cfg, opts: ReplayOptions) -> CompanionOptions:
+    """The session's options: the recording's (its meta file), else the defaults of the flight's time."""
+    meta, mode = src.meta, src.mode
     tau = meta.get("tau_rate_s")
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
-    copts = CompanionOptions(
-        output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
+    return CompanionOptions(
+        output=src.output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
         tick_source="telemetry" if mode == "lockstep" else "wall",
         clock=meta.get("clock", "telemetry"),           # recordings before the TIMESYNC clock used telemetry
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),
-        profile=opts.profile or meta.get("profile"), estimator=est, reorder_s=meta.get("reorder_s", 0.025),
+        profile=opts.profile or meta.get("profile"), estimator=src.estimator, reorder_s=meta.get("reorder_s", 0.025),
         record_dir=opts.out_dir, record_tlog=False, table_name="replay.csv",
         heartbeat_hz=meta.get("heartbeat_hz", 0.0),     # recordings before flightctl sent its own HEARTBEAT
         failsafe=FailsafeConfig(**meta["failsafe"]) if "failsafe" in meta else FailsafeConfig(),
         # a dry run waits as long as the log lasts (the companion's messages then name the log's span)
-        heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(span_s),
-        telemetry_timeout_s=_log_wait_s(span_s) if mode == "dry-run" else 10.0,
+        heartbeat_timeout_s=10.0 if mode != "dry-run" else _log_wait_s(src.span_s),
+        telemetry_timeout_s=_log_wait_s(src.span_s) if mode == "dry-run" else 10.0,
         # the vehicle that was flown: a recording names it; a ULog's or DataFlash log's synthesised heartbeat is
         # system 1, component 1 whatever the airframe (a VTOL's MAV_TYPE is no rotorcraft to the chooser)
-        target_system=int(meta.get("target_system", 1 if fmt != "tlog" else 0)),
-        target_component=int(meta.get("target_component", 1 if fmt != "tlog" else 0)))
-    not_run = None
-    need_hz = needed_imu_rate_hz(est, cfg)
-    if need_hz and imu_rate_hz and imu_rate_hz < need_hz:
-        not_run = (f"IMU rate {imu_rate_hz:.1f} Hz ({imu_source or 'IMU'}) is too low for the '{est}' estimator, "
-                   f"which needs at least {need_hz:.0f} Hz: its estimate is not compared")
-        warnings.append(not_run)
-    cls = _TlogReplayCompanion if fmt == "tlog" else _ReplayCompanion   # a log's own reference: no event tap
-    if copts.dry_run and est == "kf":
-        cls = _with_thrust_tap(cls)
-    driver = make(cfg, copts, cls)
-    comp = driver.session
-    comp._mass_kg = cfg.vehicle.mass_kg
-    trim = None
-    if fmt != "tlog":
-        params = logdata.info.get("params", {}) or {}
-        if "AHRS_TRIM_X" in params or "AHRS_TRIM_Y" in params:
-            trim = (float(params.get("AHRS_TRIM_X", 0.0)), float(params.get("AHRS_TRIM_Y", 0.0)))
-        comp.available = {k for k, n in logdata.counts.items() if n}
-        if not logdata.counts.get("BaroSample"):
-            # without a barometer the altitude estimate is unobservable (the raw estimator integrates
-            # the accelerometer): comparing it with the autopilot's would measure nothing useful
-            reference = {**reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
-            warnings.append("altitude not compared: the log has no barometer")
-    if opts.watch is not None:
-        opts.watch(lambda: (driver.i, n_items))
-    summary = driver.run()
+        target_system=int(meta.get("target_system", 1 if src.fmt != "tlog" else 0)),
+        target_component=int(meta.get("target_component", 1 if src.fmt != "tlog" else 0)))
+
+
+def _imu_too_slow(src: _Source, cfg) -> str | None:
+    """Why the estimate is not compared when the log's IMU is slower than the estimator needs (None: it is)."""
+    need_hz = needed_imu_rate_hz(src.estimator, cfg)
+    if need_hz and src.imu_rate_hz and src.imu_rate_hz < need_hz:
+        return (f"IMU rate {src.imu_rate_hz:.1f} Hz ({src.imu_source or 'IMU'}) is too low for the '{src.estimator}' "
+                f"estimator, which needs at least {need_hz:.0f} Hz: its estimate is not compared")
+    return None
+
+
+def _prepare_log_session(src: _Source, comp) -> tuple | None:
+    """A ULog's or DataFlash log's session: the sample kinds the log has, and no altitude reference without a
+    barometer; returns ArduPilot's AHRS trim (roll, pitch) [rad] from the log's params (None: none)."""
+    logdata, trim = src.logdata, None
+    params = logdata.info.get("params", {}) or {}
+    if "AHRS_TRIM_X" in params or "AHRS_TRIM_Y" in params:
+        trim = (float(params.get("AHRS_TRIM_X", 0.0)), float(params.get("AHRS_TRIM_Y", 0.0)))
+    comp.available = {k for k, n in logdata.counts.items() if n}
+    if not logdata.counts.get("BaroSample"):
+        # without a barometer the altitude estimate is unobservable (the raw estimator integrates
+        # the accelerometer): comparing it with the autopilot's would measure nothing useful
+        src.reference = {**src.reference, "alt_t_us": np.zeros(0, dtype=np.int64), "alt_m": np.zeros(0)}
+        src.warnings.append("altitude not compared: the log has no barometer")
+    return trim
+
+
+def _result(src: _Source, driver, summary, copts, opts: ReplayOptions, trim, not_run) -> ReplayResult:
+    """The replay's result once the driver has run: the packets compared, the ticks, the reference, and the
+    warnings about what the log lacked."""
+    comp, est, warnings = driver.session, src.estimator, src.warnings
     if not comp.taps_events:        # no event tap: the arming time from the delivered events
         comp.t_armed_us = _first_armed_ap_clock_us(driver.delivered())
     setpoints = driver.comparison()
-    if reference is None:
-        reference = _reference_from_taps(comp)
+    reference = src.reference if src.reference is not None else _reference_from_taps(comp)
     ticks = comp.tick_series()
     table = (Path(opts.out_dir) / "replay.csv") if opts.out_dir is not None else None
     missing = [k for k in needed_telemetry(est) if k not in comp.last_t_us]
@@ -497,13 +561,13 @@ def _replay_file(path: Path, cfg_loader, opts: ReplayOptions, log) -> ReplayResu
         if "ImuSample" in missing or str(summary.message).startswith("telemetry incomplete"):
             # (a ULog or DataFlash log starts with the kinds it has: without a barometer the attitude still runs)
             not_run = not_run or f"the '{est}' estimator did not run (no {', '.join(missing)} in the log)"
-    return ReplayResult(fmt=fmt, mode=mode, summary=summary, warnings=warnings, setpoints=setpoints, ticks=ticks,
-                        reference=reference, table=table, messages=n_items,
-                        info={"estimator": est, "output": output, "mission_t0_us": comp.mission_t0_us,
-                              "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": imu_rate_hz,
-                              "imu_source": imu_source, "estimator_not_run": not_run,
-                              "never_converged": not comp.ever_converged and not not_run, "span_s": span_s,
-                              "damaged": damaged, "imu_gaps": imu_gaps, "dry_run": copts.dry_run},
+    return ReplayResult(fmt=src.fmt, mode=src.mode, summary=summary, warnings=warnings, setpoints=setpoints,
+                        ticks=ticks, reference=reference, table=table, messages=src.n_items,
+                        info={"estimator": est, "output": src.output, "mission_t0_us": comp.mission_t0_us,
+                              "t_armed_us": comp.t_armed_us, "trim_rad": trim, "imu_rate_hz": src.imu_rate_hz,
+                              "imu_source": src.imu_source, "estimator_not_run": not_run,
+                              "never_converged": not comp.ever_converged and not not_run, "span_s": src.span_s,
+                              "damaged": src.damaged, "imu_gaps": src.imu_gaps, "dry_run": copts.dry_run},
                         sent=list(driver.sent))
 
 

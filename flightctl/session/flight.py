@@ -39,6 +39,8 @@ and :class:`~flightctl.session.safety.EstimateCheck` (the failsafe's commands an
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 from flightctl.control import mapping
 from flightctl.core import FlightCore
 from flightctl.frozen import maker
@@ -64,9 +66,9 @@ _make_failsafe_inputs = maker(FailsafeInputs)
 
 
 def _view(owner: str, name: str) -> property:
-    """The attribute ``name`` of the session's collaborator ``owner``, read and set under the session's name."""
-    return property(lambda self: getattr(getattr(self, owner), name),
-                    lambda self, value: setattr(getattr(self, owner), name, value))
+    """The attribute ``name`` of the session's collaborator ``owner``, read and set under the session's name
+    (for the drivers and the tests; the session's own hot paths read the collaborator)."""
+    return property(attrgetter(f"{owner}.{name}"), lambda self, value: setattr(getattr(self, owner), name, value))
 
 
 class FlightSession:
@@ -176,13 +178,13 @@ class FlightSession:
         self.last_setpoint = None          # the latest tick's setpoint (the driver's status line)
 
     #: (views of the collaborators' state, under the names the drivers and tests read)
-    records = property(lambda self: self.record.rows)
-    tick_times = property(lambda self: self.record.tick_times)
-    _airborne_said = property(lambda self: self.liftoff.said)
-    _land_handover = property(lambda self: self.touchdown.handover)
-    _precise_altitude = property(lambda self: self.streams.precise_altitude)
-    altitude_source = property(lambda self: self.streams.altitude_source)
-    stream_results = property(lambda self: self.streams.results)
+    records = _view("record", "rows")
+    tick_times = _view("record", "tick_times")
+    _airborne_said = _view("liftoff", "said")
+    _land_handover = _view("touchdown", "handover")
+    _precise_altitude = _view("streams", "precise_altitude")
+    altitude_source = _view("streams", "altitude_source")
+    stream_results = _view("streams", "results")
     hb = _view("autopilot", "hb")
     _hb_rx_us = _view("autopilot", "hb_rx_us")
     acks = _view("autopilot", "acks")
@@ -245,13 +247,18 @@ class FlightSession:
                 if handler is not None:
                     handler(self, e)
                 return
-        self._take_sample(e, name)
+        if name == "AttitudeSample":       # (as _take_sample, written out: the hot path of a replay)
+            self.crash.on_attitude(e.t_us, e.euler_rad[0], e.euler_rad[1])
+        self.samples.take(e, name, self._now_us)
 
     def _take_sample(self, e, name: str) -> None:
         """A sample of kind ``name``: to the queue (:class:`SampleQueue`), an attitude to the crash detector."""
         if name == "AttitudeSample":
             self.crash.on_attitude(e.t_us, e.euler_rad[0], e.euler_rad[1])
         self.samples.take(e, name, self._now_us)
+
+    #: (the name the drivers and tests used before the session was split out)
+    _on_event = on_event
 
     def _on_local_position(self, e: ev.LocalPosition) -> None:
         self.pos_ned = e.pos_ned_m
@@ -305,22 +312,17 @@ class FlightSession:
         return self.marker_us if self.marker_us is not None else ap[0]
 
     def telemetry_clock_us(self, now_us: int) -> int | None:
-        """The telemetry clock at our time now_us [us] (:meth:`SampleQueue.telemetry_clock_us`)."""
-        return self.samples.telemetry_clock_us(now_us)
-
-    def _ages_at_s(self, ap_now_us: int | None, kind_a: str, kind_b: str) -> tuple:
-        """Ages [s] of the newest samples of two kinds (:meth:`SampleQueue.ages_s`; the failsafe's)."""
-        return self.samples.ages_s(kind_a, kind_b, ap_now_us, self._now_us, self._lockstep)
-
-    #: (the name the drivers and tests used before the session was split out)
-    _on_event = on_event
+        """The telemetry clock (the newest sample's timestamp plus the time since it came,
+        :attr:`SampleQueue.ap_clock`) at our time now_us [us] (None before any telemetry)."""
+        ap = self.samples.ap_clock
+        return None if ap is None else ap[0] + (now_us - ap[1])
 
     # ------------------------------------------------------------------------------ the tick
     def link_upkeep(self) -> None:
         """A live link, at a tick that knows the autopilot's clock (after its tick marker): our HEARTBEAT, when
         it is due (:class:`HeartbeatSchedule`, on Unix time: the tick's snapshot, so that a replay of the .tlog
         sends it at the same ticks), to the outbox (the driver adds its TIMESYNC request)."""
-        if self.heartbeat.due(self.wall_offset_us + self._now_us):
+        if self.heartbeat.period_us and self.heartbeat.due(self.wall_offset_us + self._now_us):
             self._emit(self.codec.heartbeat())
 
     def tick(self, now_us: int, autopilot_now_us: int | None) -> tuple:
@@ -340,7 +342,7 @@ class FlightSession:
         """
         self._now_us = now_us
         record = self._tick_body(autopilot_now_us)
-        self.safety.poll(self._command_now_us(), self.hb)
+        self.safety.poll(self._command_now_us(), self.autopilot.hb)
         return self.take_outbox(), record
 
     def _tick_body(self, t_us: int | None):
@@ -351,10 +353,10 @@ class FlightSession:
         if t_us is None or core is None:
             self._advance_lockstep()
             return None
-        if self.mission_started and not self.liftoff.said and (self._precise_altitude or not self.opts.dry_run):
+        if self.mission_started and not self.liftoff.said and (self.streams.precise_altitude or not self.opts.dry_run):
             self._check_liftoff(core, t_us)
         try:
-            core.on_samples(self._release_samples())
+            core.on_samples(self.samples.release(self._fuse_all))
             tick = core.step(t_us, predict=lockstep)
             if tick.ref.landing and not tick.out.idle and self.mission_started and self.opts.setpoints is None:
                 self._touchdown_check(tick, t_us)       # (a setpoint source, e.g. identify, lands its own way)
@@ -433,7 +435,8 @@ class FlightSession:
         if self.opts.setpoints is not None:
             return self.opts.setpoints.setpoint(self, tick, t_us)
         target = self._ardupilot_target if self._ardupilot else None
-        px4_live = not self._lockstep and self.hb is not None and self.hb.autopilot == "PX4"
+        hb = self.autopilot.hb
+        px4_live = not self._lockstep and hb is not None and hb.autopilot == "PX4"
         return self.mapper.setpoint(tick, t_us, self.thrust, self._holds_on_pad(), target, px4_live)
 
     def _ardupilot_target(self, t_us: int) -> tuple:
@@ -445,7 +448,7 @@ class FlightSession:
     def _holds_on_pad(self) -> bool:
         """The vehicle is held level on the pad until lift-off (ArduPilot, with its fused altitude): a tilt asked
         for on the ground only winds up ArduPilot's rate integrators, which throw the vehicle over at lift-off."""
-        return self._ardupilot and self._precise_altitude and not self.liftoff.said
+        return self._ardupilot and self.streams.precise_altitude and not self.liftoff.said
 
     def _check_liftoff(self, core, t_us: int | None = None) -> None:
         """Lift-off from the autopilot's altitude, told to the estimator and the mission (:class:`Liftoff`;
@@ -456,8 +459,8 @@ class FlightSession:
         def mission_t_s():
             t = t_us if t_us is not None else self.last_tick[0] if self.last_tick else self.mission_t0_us
             return (t - self.mission_t0_us) * 1e-6
-        self.liftoff.check(core.estimator, core.mission, self.origin[2] - self.pos_ned[2], self._precise_altitude,
-                           mission_t_s, self.altitude_source)
+        self.liftoff.check(core.estimator, core.mission, self.origin[2] - self.pos_ned[2],
+                           self.streams.precise_altitude, mission_t_s, self.streams.altitude_source)
 
     def _advance_lockstep(self) -> None:
         """In lockstep, a tick that streams no setpoint still lets simulation time advance: send
@@ -470,7 +473,7 @@ class FlightSession:
     def _touchdown_check(self, tick, t_us: int) -> None:
         """Landing: a descent stalled above the landing reference is a touchdown (:class:`Touchdown`): the
         motors idle, or the autopilot's land mode takes it."""
-        pos = self.last_t_us.get("PositionSample")
+        pos = self.samples.last_t_us.get("PositionSample")
         fresh = pos is not None and self._now_us - pos[1] < TOUCHDOWN_FRESH_US
         verdict = self.touchdown.step(tick.est, tick.ref, t_us, fresh, self._hands_over_landing())
         if verdict is None:
@@ -482,7 +485,8 @@ class FlightSession:
                  "reference: " + ("handing over" if verdict == HANDOVER else "motors to idle"))
 
     def _hands_over_landing(self) -> bool:
-        return hands_over_landing(self._ardupilot, None if self.hb is None else self.hb.autopilot, self._lockstep)
+        hb = self.autopilot.hb
+        return hands_over_landing(self._ardupilot, None if hb is None else hb.autopilot, self._lockstep)
 
     # ------------------------------------------------------------------------------ the flight's end
     def finish(self) -> None:
@@ -518,12 +522,14 @@ class FlightSession:
         if not self.opts.failsafe_enabled:
             self.decision = d = NO_FAILSAFE
             return d
-        hb = self.hb
+        ap = self.autopilot
+        hb = ap.hb
         pos, origin = self.pos_ned, self.origin
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
-        altitude = "BaroSample" if "BaroSample" in self.last_t_us else "PositionSample"
-        att_age, alt_age = self._ages_at_s(ap_now_us, "AttitudeSample", altitude)
-        hb_age = None if self._hb_rx_us is None or self._lockstep else (self._now_us - self._hb_rx_us) * 1e-6
+        q = self.samples
+        altitude = "BaroSample" if "BaroSample" in q.last_t_us else "PositionSample"
+        att_age, alt_age = q.ages_s("AttitudeSample", altitude, ap_now_us, self._now_us, self._lockstep)
+        hb_age = None if ap.hb_rx_us is None or self._lockstep else (self._now_us - ap.hb_rx_us) * 1e-6
         fault = est_age = excursion = None
         if self.mission_started and self.last_tick is not None and origin is not None:
             fault, est_age, excursion = self.estimate_check.judge(
@@ -534,7 +540,7 @@ class FlightSession:
         d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            self.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            ap.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
             self.crash.reason, hb_age, fault, estimate_age_s=est_age, excursion=excursion,
             link_delay_s=None if self.link_delay_us is None or self._lockstep else self.link_delay_us * 1e-6))
         if d.changed and d.state != NOMINAL:
@@ -559,7 +565,7 @@ class FlightSession:
 
     def _command_land(self) -> None:
         """Command the autopilot's land mode now, re-sent until the heartbeat shows it (:class:`SafetyCommands`)."""
-        self.safety.land(self._command_now_us(), self.hb)
+        self.safety.land(self._command_now_us(), self.autopilot.hb)
 
     def _command_now_us(self) -> int:
         """The time the safety commands' schedules run on [us]: simulation time in lockstep (so that a

@@ -96,12 +96,11 @@ class EstimateCheck:
         p = est.pos_ned_m
         fault = estimate_fault(est.euler_rad, est.euler_rates_rad_s, (p[0] - origin_ned_m[0], p[1] - origin_ned_m[1],
                                p[2] - origin_ned_m[2]), est.vel_ned_m_s, self.cfg)
-        return fault, (t_us - est.t_us) * 1e-6, None if core is None else self.excursion(tick, core)
-
-    def excursion(self, tick, core) -> str | None:
-        """How far the tick's estimate is outside the mission's box, when by more than the mission's limit
-        (:func:`flightctl.safety.limits.box_excursion`); judged, as the mission's end check judges it, only while
-        the reference is in the air."""
+        age_s = (t_us - est.t_us) * 1e-6
+        if core is None:
+            return fault, age_s, None
+        # how far outside the mission's box, when by more than the mission's limit (box_excursion); judged, as
+        # the mission's end check judges it, only while the reference is in the air
         box = self._box
         if box is None or box[0] is not core:          # (a new core: the mission moved to where the vehicle is)
             pts = core.mission.waypoints_ned_m
@@ -109,5 +108,5 @@ class EstimateCheck:
             self._box = box = (core, lo, hi)
         _, lo, hi = box
         if not tick.ref.pos_ned_m[2] < hi[2] - GROUND_M:       # (NED down: the ground is the largest down)
-            return None
-        return box_excursion(tick.est.pos_ned_m, lo, hi, self.limits)
+            return fault, age_s, None
+        return fault, age_s, box_excursion(p, lo, hi, self.limits)

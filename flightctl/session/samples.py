@@ -3,7 +3,7 @@
 :func:`flight_core` makes the core (estimator, guidance, controller) at the first tick that knows the vehicle's
 local position and heading; :func:`warm_up` compiles its kernels before the link matters.
 :class:`SampleQueue` keeps the samples received and not yet fused, each kind's newest time and the telemetry
-clock; it drops a link's stale backlog before the filter starts and releases the pending samples older than the
+clock's base; it drops a link's stale backlog before the filter starts and releases the pending samples older than the
 fusion horizon (all of them in lockstep), in time order.
 """
 
@@ -85,7 +85,8 @@ class SampleQueue:
         self.in_order = True
         #: sample kind -> (newest message timestamp [us, autopilot clock], its arrival snapshot [us])
         self.last_t_us: dict = {}
-        #: (autopilot t_us, arrival snapshot [us]) of the newest sample (None before any)
+        #: (autopilot t_us, arrival snapshot [us]) of the newest sample (None before any): the telemetry clock
+        #: is its time plus the time since it came (FlightSession.telemetry_clock_us)
         self.ap_clock = None
 
     def take(self, e, name: str, now_us: int) -> None:
@@ -131,14 +132,6 @@ class SampleQueue:
         self.pending = [e for e in self.pending if e.t_us >= cutoff]
         self.in_order = all(a.t_us <= b.t_us for a, b in zip(self.pending, self.pending[1:]))
         return True
-
-    def telemetry_clock_us(self, now_us: int) -> int | None:
-        """The telemetry clock (the newest message timestamp plus the time since it came) at our time
-        now_us [us] (None before any telemetry)."""
-        if self.ap_clock is None:
-            return None
-        t_us, at = self.ap_clock
-        return t_us + (now_us - at)
 
     def ages_s(self, kind_a: str, kind_b: str, ap_now_us: int | None, now_us: int, on_sim_time: bool) -> tuple:
         """Ages [s] of the newest samples of two kinds (None: none yet, or no autopilot clock): on simulation

@@ -162,7 +162,8 @@ class FlightSequence:
         if self.s.hb.armed and not o.target_system:
             # an armed vehicle may be another one flying nearby: listen a heartbeat period for a second
             # autopilot, so that the refusal says what is wrong
-            yield Wait(_TARGET_WINDOW_S, lambda: len(self.s.autopilot.heard_autopilots()) > 1, "listening for autopilots")
+            yield Wait(_TARGET_WINDOW_S, lambda: len(self.s.autopilot.heard_autopilots()) > 1,
+                       "listening for autopilots")
             self.s.autopilot.check_one()
         if self.s.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
@@ -193,7 +194,8 @@ class FlightSequence:
             # whose PX4 personality is 1.13, and the study's MAVLink runner mirrors its packets)
             yield from self._check_px4_output()
         if self.s.prearm_ok is False:
-            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: " + self.s.autopilot.last_status())
+            raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
+                                 + self.s.autopilot.last_status())
         self._check_link_delay()
         self.s.streaming = True
         yield Wait(o.stream_before_offboard_s, None, "streaming setpoints")
@@ -206,7 +208,8 @@ class FlightSequence:
                                      accept=lambda: self.s.hb is not None and self.s.hb.armed)
         if not ardupilot:
             yield from arm()           # PX4: stream, arm, then OFFBOARD
-        offboard = self.s.codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else self.s.codec.set_mode_px4("OFFBOARD")
+        codec = self.s.codec
+        offboard = codec.set_mode_ardupilot("GUIDED_NOGPS") if ardupilot else codec.set_mode_px4("OFFBOARD")
         try:
             yield from self._command(offboard, MAV_CMD_DO_SET_MODE, "offboard", accept=lambda: self.s.hb.in_offboard)
         except OperatorStop:
@@ -304,7 +307,8 @@ class FlightSequence:
         self.s._idle_thrust = min(0.1, 0.5 * self.s.thrust.hover_thrust_norm)   # well below hover: no lift-off
         # (or until the failsafe takes over: then its landing, not this wait's timeout, ends the flight)
         ok = yield Wait(self.s.opts.step_timeout_s + 5.0,
-                        lambda: self._free_to_move() or (self.s.decision is not None and self.s.decision.state != NOMINAL),
+                        lambda: self._free_to_move() or (self.s.decision is not None
+                                                         and self.s.decision.state != NOMINAL),
                         "spooling up")
         self.s._idle_thrust = 0.0
         if self.s.decision is not None and self.s.decision.state != NOMINAL:
@@ -382,7 +386,8 @@ class FlightSequence:
             # (flightctl.autopilots.px4.OFFBOARD_LOSS_TIMEOUT_S; the rate setpoints are limited to match)
             self.s.params.pop("COM_OF_LOSS_T", None)
             t_s = px4.OFFBOARD_LOSS_TIMEOUT_S
-            ok = lambda: px4.loss_timeout_confirmed(getattr(self.s.params.get("COM_OF_LOSS_T"), "value", None))  # noqa: E731
+            params = self.s.params
+            ok = lambda: px4.loss_timeout_confirmed(getattr(params.get("COM_OF_LOSS_T"), "value", None))  # noqa: E731
             yield from self._set_param_confirmed("COM_OF_LOSS_T", t_s, 9, ok, f"at {t_s} s")
             self.s.log(f"PX4 COM_OF_LOSS_T {t_s} s (read back): losing flightctl hands over within {t_s} s")
         ident = getattr(self.s.cfg.vehicle, "identification", None)
@@ -390,8 +395,8 @@ class FlightSequence:
             # a vehicle file written by flightctl identify: its measured hover thrust, on the autopilot it
             # was measured on (another autopilot's figures say nothing about this one)
             if ident.autopilot.lower() == self.s.hb.autopilot.lower():
-                self.s.thrust = mapping.ThrustCalibration.from_measurement(ident.hover_thrust, self.s.cfg.vehicle.mass_kg,
-                                                                         self.s.cfg.vehicle.gravity_m_s2)
+                self.s.thrust = mapping.ThrustCalibration.from_measurement(ident.hover_thrust, veh.mass_kg,
+                                                                           veh.gravity_m_s2)
             else:
                 self.s.log(f"vehicle identified on {ident.autopilot}, not on this {self.s.hb.autopilot}: its "
                          "measurements are not used")
@@ -402,7 +407,8 @@ class FlightSequence:
             for pname, value, ptype, why in apm.REQUIRED_PARAMS:
                 self.s.params.pop(pname, None)
                 if pname == "GUID_OPTIONS":
-                    ok = lambda: "GUID_OPTIONS" in self.s.params and int(self.s.params["GUID_OPTIONS"].value) & 8  # noqa: E731
+                    params = self.s.params
+                    ok = lambda: "GUID_OPTIONS" in params and int(params["GUID_OPTIONS"].value) & 8  # noqa: E731
                 else:
                     ok = lambda n=pname, v=value: n in self.s.params and self.s.params[n].value == v  # noqa: E731
                 yield from self._set_param_confirmed(pname, value, ptype, ok, f"as {value} ({why})")

@@ -1,5 +1,6 @@
 """The flight session's collaborators, each driven alone (no session, no link): the records, the touchdown, the
-lift-off, ArduPilot's attitude target, the setpoint mapping."""
+lift-off, ArduPilot's attitude target, the setpoint mapping, the sample queue, the autopilot's state, the safety
+commands, the stream requests, the estimate's check."""
 
 from __future__ import annotations
 
@@ -186,7 +187,6 @@ def test_the_queue_releases_every_sample_at_once_in_lockstep_and_by_the_horizon_
     assert [e.t_us for e in q.release(False)] == [1_000, 10_000]     # older than 40 ms - 20 ms
     assert [e.t_us for e in q.pending] == [30_000, 40_000] and q.in_order
     assert [e.t_us for e in q.release(True)] == [30_000, 40_000] and q.pending == []
-    assert q.telemetry_clock_us(50_007) == 50_000
 
 
 def test_the_queue_drops_a_links_backlog_and_ages_the_newest_samples():
@@ -281,3 +281,21 @@ def test_the_stream_acks_are_matched_by_order_and_a_refused_altitude_source_is_r
     assert st.settled and st.results == {105: 0, 141: 2, 32: 0}
     assert st.altitude_source == codec.baro_from == "LOCAL_POSITION_NED" and st.precise_altitude
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
+
+
+# ------------------------------------------------------------------------------------------ EstimateCheck
+def test_the_estimate_check_judges_the_box_only_in_the_air_and_not_for_a_setpoint_source():
+    from flightctl.safety.failsafe import FailsafeConfig
+    from flightctl.session.safety import EstimateCheck
+    from flightctl.types import Estimate
+
+    chk = EstimateCheck(FailsafeConfig(), MissionLimits())
+    core = SimpleNamespace(mission=SimpleNamespace(waypoints_ned_m=((0.0, 0.0, 0.0), (1.0, 1.0, -1.0))))
+
+    def tick(pos, ref_down, est_t_us=1_000_000):
+        est = Estimate(est_t_us, pos, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        return SimpleNamespace(est=est, ref=SimpleNamespace(pos_ned_m=(0.0, 0.0, ref_down)))
+    fault, age_s, out = chk.judge(tick((2.0, 0.5, -1.0), -1.0), 1_500_000, (0.0, 0.0, 0.0), core)
+    assert fault is None and age_s == pytest.approx(0.5) and out.startswith("left the mission's box by 1.00 m")
+    assert chk.judge(tick((2.0, 0.5, -1.0), 0.0), 1_000_000, (0.0, 0.0, 0.0), core)[2] is None   # on the pad
+    assert chk.judge(tick((2.0, 0.5, -1.0), -1.0), 1_000_000, (0.0, 0.0, 0.0), None)[2] is None  # no core

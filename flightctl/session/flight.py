@@ -54,7 +54,8 @@ from flightctl.session.dispatch import _SAMPLE, _SAMPLE_NAMES, _SAMPLES, _UNRESO
 from flightctl.session.landing import HANDOVER, IDLE, Touchdown, hands_over_landing
 from flightctl.session.options import (CLOCKS, COMPANION_SYSID, LANDED_ON_GROUND, OUTPUTS,
                                        MAV_CMD_SET_MESSAGE_INTERVAL, TOUCHDOWN_FRESH_US, TOUCHDOWN_STALL_S,
-                                       CompanionOptions, FlightSummary, needed_telemetry)
+                                       UPLINK_COMPENSATION_MAX_US, CompanionOptions, FlightSummary,
+                                       needed_telemetry)
 from flightctl.session.output import ArduPilotTarget, Liftoff, SetpointMapper
 from flightctl.session.records import FlightRecord
 from flightctl.session.safety import NO_FAILSAFE, EstimateCheck, SafetyCommands
@@ -357,7 +358,9 @@ class FlightSession:
             self._check_liftoff(core, t_us)
         try:
             core.on_samples(self.samples.release(self._fuse_all))
-            tick = core.step(t_us, predict=lockstep)
+            # this tick's setpoint acts when it arrives: control the estimate for then (a dry run sends none)
+            lead_us = 0 if lockstep or self.opts.dry_run else min(self.uplink_us, UPLINK_COMPENSATION_MAX_US)
+            tick = core.step(t_us + lead_us, predict=lockstep)
             if tick.ref.landing and not tick.out.idle and self.mission_started and self.opts.setpoints is None:
                 self._touchdown_check(tick, t_us)       # (a setpoint source, e.g. identify, lands its own way)
             self.last_tick = last = (t_us, tick)
@@ -390,7 +393,7 @@ class FlightSession:
             # nothing is sent, so our U is not what the vehicle applies: the model-based filter assumes
             # hover thrust and no torque (the accelerometer and the autopilot's attitude then carry it)
             u_applied = self._hover_u
-        core.on_actuators(u_applied, 0.0, t_us)
+        core.on_actuators(u_applied, 0.0, t_us + lead_us)     # in force from its arrival
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
         self.record.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)

@@ -49,10 +49,10 @@ def test_reanchor_only_when_the_autopilot_position_moved_on_the_pad():
     orig = c.flight_core
     c.flight_core = lambda *a, **k: made.append(a[5]) or object()
     try:
-        assert list(comp._reanchor_if_drifted()) == []          # no wait: nothing moved
+        assert list(comp.sequence._reanchor_if_drifted()) == []          # no wait: nothing moved
         assert made == [] and comp.origin == (0.0, 0.0, 0.0)
         comp.pos_ned = (0.0, 0.0, 0.15)          # PX4 SIH's EKF2 moved its height 0.15 m on the pad
-        steps = comp._reanchor_if_drifted()
+        steps = comp.sequence._reanchor_if_drifted()
         wait = next(steps)                        # a new core, and a wait for it to converge
         assert made == [(0.0, 0.0, 0.15)] and comp.origin == (0.0, 0.0, 0.15)
         assert wait.until == comp._converged and "re-converging" in wait.what
@@ -111,5 +111,5 @@ def test_touchdown_on_a_live_px4_hands_the_landing_to_auto_land():
     for k in range(220):
         _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000)
     assert comp._land_handover and not comp.core.controller.idle
-    assert comp._mission_over()
+    assert comp.sequence._mission_over()
     assert any(ln.endswith("handing over") for ln in lines)

@@ -97,9 +97,10 @@ def test_replay_progress_lines_when_not_a_terminal(monkeypatch, capsys, recordin
 def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, recording, tmp_path):
     rec = recording
     capsys.readouterr()
-    from flightctl.session.flight import FlightSession
+    from flightctl.session.records import FlightRecord
 
-    _interrupt_on_call(monkeypatch, FlightSession, "_record", 200)
+    # the 200th mission tick's record raises: its row is never written, the 199 before it are
+    _interrupt_on_call(monkeypatch, FlightRecord, "add", 200)
     out = tmp_path / "replay"
     rc = main(["replay", str(rec / "flight.tlog"), "--out", str(out), "--json", str(tmp_path / "r.json")])
     cap = capsys.readouterr()

@@ -205,7 +205,7 @@ class Vehicle:
 
             tau = mapping_lag_s(cfg.sitl)
         estimator = canonical(estimator)
-        opts = CompanionOptions(failsafe=failsafe, output=output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
+        opts = CompanionOptions(failsafe=failsafe, output=output, tau_rate_s=tau,
                                 tick_source=self.tick_source, dry_run=dry_run, dry_run_duration_s=dry_run_duration_s,
                                 record_dir=None if record_dir is None else Path(record_dir), clock=clock,
                                 profile=profile, status_line=status_line, estimator=estimator,

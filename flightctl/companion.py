@@ -36,6 +36,7 @@ from flightctl.autopilots import ardupilot as apm
 from flightctl.io.clock import monotonic, wait_readable
 from flightctl.io.clock import wall_us as unix_us
 from flightctl.io.flightlog import FlightTableWriter
+from flightctl.io.link import LinkSpec
 from flightctl.io.tlog import TlogWriter
 from flightctl.mavlink.events import Timesync
 from flightctl.safety.failsafe import NOMINAL
@@ -47,12 +48,16 @@ from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, 
                                        STREAMS_US, VEHICLE_TYPES, CompanionError, CompanionOptions, FlightSummary,
                                        HandbackError, OperatorExit, OutputRefused, Send, TargetError, Wait,
                                        needed_telemetry, streams_for)
+from flightctl.types import ActuatorSetpoint
 
 
 @runtime_checkable
 class Link(Protocol):
-    """What the driver needs of every link: bytes in and out, and a file descriptor to wait on (-1: none).
+    """What the driver needs of every link: what it is (``spec``, for messages and for datagram framing),
+    bytes in and out, and a file descriptor to wait on (-1: none).
     :class:`flightctl.io.link.Link`, :class:`sitl.inprocess.InProcessLink`."""
+
+    spec: LinkSpec
 
     def recv(self) -> bytes | None: ...
 
@@ -115,8 +120,8 @@ class Companion:
         self._tick_start_us = now
         #: clock snapshot of the first valid message received (the .tlog's first record) [us]
         self._first_rx_us = None
-        spec = getattr(link, "spec", None)          # (a LinkSpec: what the link is, for messages)
-        self._device = getattr(spec, "device", "the link")
+        spec = None if link is None else link.spec          # (a replay driver has no link)
+        self._device = "the link" if spec is None else spec.device
         self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
         self._link_waits = isinstance(link, WaitingLink)
         self._accept_peer = link.accept_peer if isinstance(link, PeerLink) else None
@@ -155,7 +160,7 @@ class Companion:
         """Send (and record) one encoded message; outside a tick, take a clock snapshot after it."""
         self.link.send(data)
         if not self._in_tick:
-            self.session._now_us = self._snapshot()
+            self.session.now_us = self._snapshot()
         if self.tlog is not None:
             self.tlog.write(data, self._tlog_time_us())
 
@@ -173,7 +178,7 @@ class Companion:
             ap = s.ap_clock
             sim_us = max(s.marker_us or 0, ap[0] if ap is not None else 0)
             return self._sim_epoch_us + sim_us
-        return self.wall_offset_us + s._now_us
+        return self.wall_offset_us + s.now_us
 
     def _snapshot(self) -> int:
         """The clock now [us], rounded down to 4 us (the .tlog's resolution)."""
@@ -198,7 +203,7 @@ class Companion:
                 break
             if fwd is not None:
                 fwd.queue(data)          # sent after the next tick (flightctl.io.forward)
-            s._now_us = now = int(clock_us()) & ~3       # self._snapshot()
+            s.now_us = now = int(clock_us()) & ~3       # self._snapshot()
             before = st.rx_messages
             events = codec.feed(data, datagram=datagrams)
             if st.rx_messages > before:
@@ -226,7 +231,7 @@ class Companion:
         """One control tick on one clock snapshot, taken here: the tick marker and our HEARTBEAT and TIMESYNC
         request (a live link), the operator's stops, then the session's tick; its packets to the link."""
         s = self.session
-        s._now_us = now = self._snapshot()
+        s.now_us = now = self._snapshot()
         self._tick_start_us = now
         self._in_tick = True
         try:
@@ -239,7 +244,7 @@ class Companion:
                     # (its answer: _on_timesync)
                     ts1_ns = self.autopilot_clock.request(now, s.telemetry_clock_us(now))
                     if ts1_ns is not None:
-                        s._emit(s.codec.timesync(0, ts1_ns))
+                        s.emit(s.codec.timesync(0, ts1_ns))
                 self._flush()
             self._collect_stops()
             packets, record = s.tick(now, t_us)
@@ -247,7 +252,7 @@ class Companion:
                 self._send(data)
             if record is not None and self.table is not None:
                 tick, sp, state = record
-                thrust = getattr(sp, "thrust_norm", 0.0)     # (an actuator setpoint has no thrust field)
+                thrust = 0.0 if isinstance(sp, ActuatorSetpoint) else sp.thrust_norm   # (actuators: no thrust field)
                 self.table.write(tick.t_s, tick.est, tick.ref, tick.out, thrust, tick.ref.phase,
                                  state if state != NOMINAL else "", sp=sp, t_autopilot_us=tick.est.t_us)
             if self.opts.status_line and s.last_setpoint is not None and len(s.tick_times) % 20 == 0:
@@ -269,7 +274,7 @@ class Companion:
     def _on_timesync(self, e: Timesync) -> None:
         """A TIMESYNC on a live link (routed here by the session): an answer to our request moves the clock."""
         s = self.session
-        now = s._now_us
+        now = s.now_us
         self.autopilot_clock.on_timesync(e.tc1_ns, e.ts1_ns, now, s.telemetry_clock_us(now))
         s.uplink_us = apm.uplink_delay_us(self.autopilot_clock.timesync.rtt_ns)    # (half the quickest round trip)
         s.link_delay_us = self.autopilot_clock.delay_us()      # (the failsafe's link-delay row, the pre-arm check)
@@ -279,12 +284,12 @@ class Companion:
         each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that (a replay
         checks its tick against the recorded marker here instead)."""
         if self.tlog is not None:        # encoded only when recording (pymavlink's pack costs ~25 us)
-            self.tlog.write(self.session.codec.tick_marker(t_us), self.wall_offset_us + self.session._now_us)
+            self.tlog.write(self.session.codec.tick_marker(t_us), self.wall_offset_us + self.session.now_us)
 
     def _collect_stops(self) -> None:
         """At a step (a wait's turn, a tick): the operator's stops to the session if their count changed (a
         replay gives the recorded stops back here)."""
-        if self.stop_requests != self.session._stops_seen:
+        if self.stop_requests != self.session.stops_seen:
             self._observe_stops()
 
     def _observe_stops(self) -> None:
@@ -295,7 +300,7 @@ class Companion:
         s = self.session
         if s.take_stops(n) and self.tlog is not None:
             if not self._in_tick:
-                s._now_us = self._snapshot()
+                s.now_us = self._snapshot()
             self.tlog.write(s.codec.stop_marker(n), self._tlog_time_us())
 
     def _mark_timeout(self) -> None:
@@ -304,9 +309,9 @@ class Companion:
         if self._lockstep:
             return
         s = self.session
-        s._now_us = self._snapshot()
+        s.now_us = self._snapshot()
         if self.tlog is not None:
-            self.tlog.write(s.codec.timeout_marker(), self.wall_offset_us + s._now_us)
+            self.tlog.write(s.codec.timeout_marker(), self.wall_offset_us + s.now_us)
 
     # ------------------------------------------------------------------------------ waiting
     def _run_for(self, seconds: float, until=None, what: str = "") -> bool:
@@ -333,7 +338,7 @@ class Companion:
         """At a wait's step: the operator's stops to the session, and the error that ends the wait, if one does."""
         s = self.session
         self._collect_stops()
-        if s._stops_seen:
+        if s.stops_seen:
             stop = s.stop_check(what)
             if stop is not None:
                 raise stop
@@ -369,7 +374,7 @@ class Companion:
         from the last clock snapshot (what a replay of the .tlog knows), so that a replay computes the very same
         schedule (flightctl.replay.driver)."""
         s = self.session
-        start_us = s._now_us
+        start_us = s.now_us
         end_us = start_us + int(round(seconds * 1e6))
         next_tick_us = start_us
         unanchored = self._first_rx_us is None
@@ -408,7 +413,7 @@ class Companion:
             # estimator step; the heartbeat wait counts from a snapshot taken after it (a replay's clock has
             # not moved)
             warm_up(self.cfg, self.opts.estimator)
-            s._now_us = self._snapshot()
+            s.now_us = self._snapshot()
             self.log(f"waiting for an autopilot heartbeat on {self._device}")
             self._drive(s.flight())
         finally:
@@ -440,7 +445,7 @@ class Companion:
     def land_now(self) -> None:
         """Command the autopilot's land mode now (after the flight loop has ended, e.g. interrupted before the
         signal handlers were in place), retried by the session's ticks if any follow."""
-        self.session._command_land()
+        self.session.command_land()
         self._flush()
 
     def _status(self, tick, sp) -> None:
@@ -483,18 +488,17 @@ class Companion:
 
 META_NAME = "flight.meta.json"
 #: options a replay needs to run the recorded flight's companion again (flightctl replay)
-META_KEYS = ("output", "rate_hz", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
+META_KEYS = ("output", "tau_rate_s", "tick_source", "clock", "dry_run", "profile", "estimator",
              "reorder_s", "param_overrides", "target_system", "target_component", "heartbeat_hz")
 
 
-def write_meta(path: Path, opts: CompanionOptions, rate_hz: float | None = None) -> None:
+def write_meta(path: Path, opts: CompanionOptions, rate_hz: float) -> None:
     """Write the options of a recorded flight next to its .tlog (read back by ``flightctl replay``);
-    ``rate_hz``: the control rate flown [Hz] (the params' sim.control_rate_hz; default: ``opts.rate_hz``)."""
+    ``rate_hz``: the control rate flown [Hz] (the params' sim.control_rate_hz)."""
     import json
 
     d = {k: getattr(opts, k) for k in META_KEYS}
-    if rate_hz is not None:
-        d["rate_hz"] = float(rate_hz)
+    d["rate_hz"] = float(rate_hz)
     d["param_overrides"] = list(d["param_overrides"])
     d["failsafe"] = asdict(opts.failsafe)
     Path(path).write_text(json.dumps({"format": "flightctl-flight-meta", "version": 1, "options": d}, indent=1))

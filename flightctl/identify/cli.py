@@ -105,7 +105,7 @@ def run(args) -> int:
     src = IdentifySource(plan, hover_prior=args.hover_prior, g_m_s2=cfg.vehicle.gravity_m_s2)
     # estimator 'measured': the flight holds on the autopilot's own telemetry, so the identification does
     # not depend on flightctl's filters being set up for this vehicle yet
-    opts = CompanionOptions(output="rates", estimator="measured", rate_hz=cfg.sim.control_rate_hz, tick_source=tick_source, record_dir=record,
+    opts = CompanionOptions(output="rates", estimator="measured", tick_source=tick_source, record_dir=record,
                             status_line=False, setpoints=src, param_overrides=tuple(overrides),
                             mission_timeout_s=plan_mod.plan_duration_s(plan) + 60.0)
     comp = Companion(cfg, link, opts, log=lambda line: print(f"  | {line}"))

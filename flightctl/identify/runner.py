@@ -72,7 +72,7 @@ class IdentifySource:
             self.started = True
             if self.hover_prior is None:
                 self.hover_prior = comp.thrust.hover_thrust_norm
-            comp._send(comp.codec.request_message(MAV_CMD_REQUEST_MESSAGE_AUTOPILOT_VERSION))
+            comp.emit(comp.codec.request_message(MAV_CMD_REQUEST_MESSAGE_AUTOPILOT_VERSION))
             if self.lpos:
                 # heights count from where the vehicle stands now, not from the first position heard (an
                 # autopilot's altitude estimate drifts on the ground: 0.2 m before arming on PX4 SIH)
@@ -117,7 +117,7 @@ class IdentifySource:
             raise HandbackError(f"handed back to the autopilot during the identification's landing: mode {hb.mode}")
         if self.land_sent_s is None or t_s - self.land_sent_s >= _LAND_RETRY_S:
             self.land_sent_s = t_s
-            comp._command_land()         # retried until the heartbeat shows the land mode
+            comp.command_land()         # retried until the heartbeat shows the land mode
 
     def over(self, comp) -> bool:
         """The flight is over: landed (the autopilot disarmed) after the land phase began."""

@@ -56,7 +56,7 @@ class _ReplayDriver(Companion):
         """Capture (and compare) a packet the session sends; outside a tick, a snapshot after it."""
         self._sent(data)
         if not self._in_tick:
-            self.session._now_us = self.t_us & ~3
+            self.session.now_us = self.t_us & ~3
 
     def _pump(self, timeout_s: float) -> None:
         """Wait up to timeout_s (:meth:`_wait`: the replay's time moves), then up to 64 recorded packets whose
@@ -69,7 +69,7 @@ class _ReplayDriver(Companion):
             data = recv()
             if not data:
                 break
-            s._now_us = now = self.t_us & ~3
+            s.now_us = now = self.t_us & ~3
             before = st.rx_messages
             events = codec.feed_packet(data)
             if st.rx_messages > before and self._first_rx_us is None:
@@ -306,7 +306,7 @@ class RecordedReplay(LockstepReplay):
         schedule in integer microseconds from the last snapshot, as live; a tick runs where its marker is and
         the wait expires where its marker is."""
         s = self.session
-        next_tick_us = s._now_us
+        next_tick_us = s.now_us
         unanchored = self._first_rx_us is None
         period_us = s.period_us
         while True:
@@ -394,7 +394,7 @@ class TimedReplay(_ReplayDriver):
         times, i, now = self._times, self.i, self.t_us
         n = len(times)
         s = self.session
-        s._now_us = snap = now & ~3
+        s.now_us = snap = now & ~3
         if i >= n or times[i] > now:
             return
         j = i + 1
@@ -410,8 +410,8 @@ class TimedReplay(_ReplayDriver):
     def _wait_wall(self, seconds: float, until, what: str) -> bool:
         """The live driver's wait (:meth:`Companion._wait_wall`) on the log's times; the log's end ends it."""
         s = self.session
-        end_us = s._now_us + int(round(seconds * 1e6))
-        next_tick_us = s._now_us
+        end_us = s.now_us + int(round(seconds * 1e6))
+        next_tick_us = s.now_us
         unanchored = self._first_rx_us is None
         period_us, events = s.period_us, self._events
         while True:

@@ -204,7 +204,7 @@ _TlogReplayCompanion._event_handlers = {**FlightSession._event_handlers, ev.Hear
 def _first_armed_ap_clock_us(events) -> int | None:
     """The autopilot's clock (:attr:`FlightSession.ap_clock`: the newest sample timestamp so far [us]) at the
     first armed Heartbeat that comes after a sample, among the delivered ``events`` in delivery order:
-    what :meth:`_TlogReplayCompanion._on_event` takes as it goes, found afterwards."""
+    what :meth:`_TlogReplayCompanion.on_event` takes as it goes, found afterwards."""
     newest = None
     for e in events:
         kind = type(e)
@@ -503,7 +503,7 @@ def _companion_options(src: _Source, cfg, opts: ReplayOptions) -> CompanionOptio
     if tau is None:
         tau = cfg.sitl.inner_loops.rate_time_constant_s if hasattr(cfg, "sitl") else 0.05
     return CompanionOptions(
-        output=src.output, rate_hz=cfg.sim.control_rate_hz, tau_rate_s=tau,
+        output=src.output, tau_rate_s=tau,
         tick_source="telemetry" if mode == "lockstep" else "wall",
         clock=meta.get("clock", "telemetry"),           # recordings before the TIMESYNC clock used telemetry
         dry_run=(mode == "dry-run") or bool(meta.get("dry_run", False)),

@@ -62,6 +62,7 @@ from flightctl.session.safety import NO_FAILSAFE, EstimateCheck, SafetyCommands
 from flightctl.session.samples import SampleQueue, flight_core, warm_up  # noqa: F401 (the drivers')
 from flightctl.session.sequence import FlightSequence
 from flightctl.session.telemetry import HeartbeatSchedule, StreamRequests
+from flightctl.types import RatesSetpoint
 
 _make_failsafe_inputs = maker(FailsafeInputs)
 
@@ -94,7 +95,9 @@ class FlightSession:
         if opts.tick_source not in ("wall", "telemetry"):
             raise ValueError(f"tick_source must be 'wall' or 'telemetry', got {opts.tick_source!r}")
         self.cfg, self.opts, self.log = cfg, opts, log
-        self._now_us = now_us
+        #: the driver's clock snapshot [us]: the driver sets it before :meth:`on_event` and the sequence's
+        #: steps, and :meth:`tick` sets it from its argument (the session reads no clock of its own)
+        self.now_us = now_us
         self.wall_offset_us = wall_offset_us
         #: packets decided outside a tick or a Send step, for the driver to send next (module docstring)
         self.outbox: list = []
@@ -109,11 +112,8 @@ class FlightSession:
                                      opts.signing_link_id)
         self._event_tap = getattr(opts.setpoints, "on_event", None)
         #: the control rate [Hz]: the tick's and the controller's time step are one value, the params'
-        #: sim.control_rate_hz (``flightctl --rate`` sets it); an opts.rate_hz that differs is refused
+        #: sim.control_rate_hz (``flightctl --rate`` sets it; the options have no rate of their own)
         self.rate_hz = rate_hz = float(cfg.sim.control_rate_hz)
-        if opts.rate_hz is not None and float(opts.rate_hz) != rate_hz:
-            raise ValueError(f"rate_hz {opts.rate_hz:g} Hz differs from the params' sim.control_rate_hz {rate_hz:g} Hz "
-                             "(the tick and the controller's time step are one value)")
         self.period_s = 1.0 / rate_hz
         self.period_us = int(round(1e6 / rate_hz))
         self._lockstep = opts.tick_source == "telemetry"
@@ -127,9 +127,9 @@ class FlightSession:
         self.failsafe = Failsafe(opts.failsafe)
         self.crash = CrashDetector()
         #: the failsafe's land and disarm, re-sent until the heartbeat confirms them; the estimate's faults
-        self.safety = SafetyCommands(self.codec, self._emit, log, opts.land_timeout_s)
+        self.safety = SafetyCommands(self.codec, self.emit, log, opts.land_timeout_s)
         self.estimate_check = EstimateCheck(opts.failsafe, opts.mission_limits)
-        self._stops_seen = 0               # operator stops the session has taken (take_stops)
+        self.stops_seen = 0               # operator stops the session has taken (take_stops)
         self.core: FlightCore | None = None
         self.thrust = mapping.ThrustCalibration.from_model(v.mass_kg, v.gravity_m_s2, v.u1_max_n)
         self._init_state()
@@ -144,7 +144,7 @@ class FlightSession:
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
         self._ardupilot = False
         #: the telemetry's requests, their acks, the altitude source
-        self.streams = StreamRequests(self.codec, opts.estimator, lambda data: self._emit(data, request=True),
+        self.streams = StreamRequests(self.codec, opts.estimator, lambda data: self.emit(data, request=True),
                                       self.log)
         #: ArduPilot: its attitude target (the newest ATTITUDE_TARGET and the body rates sent since)
         self.ap_target = ArduPilotTarget(self.log)
@@ -198,15 +198,12 @@ class FlightSession:
     ap_clock = _view("samples", "ap_clock")
 
     # ------------------------------------------------------------------------------ output
-    def _emit(self, data: bytes, request: bool = False) -> None:
+    def emit(self, data: bytes, request: bool = False) -> None:
         """Queue one encoded message for the driver; a dry run sends nothing but telemetry requests
         (``request``: SET_MESSAGE_INTERVAL, which commands no flight)."""
         if (self.opts.dry_run and not request) or not data:
             return
         self.outbox.append(data)
-
-    #: (the name a setpoint source, flightctl.identify, sends by)
-    _send = _emit
 
     def take_outbox(self) -> list:
         """The queued packets, in order (the outbox is emptied)."""
@@ -224,9 +221,9 @@ class FlightSession:
     def take_stops(self, n: int) -> bool:
         """The driver's count of operator stop requests (Ctrl-C, SIGTERM), handed over at its next step;
         everything decides with the count taken here. True when it is new (the driver records a stop marker)."""
-        if n == self._stops_seen:
+        if n == self.stops_seen:
             return False
-        self._stops_seen = n
+        self.stops_seen = n
         return True
 
     # ------------------------------------------------------------------------------ events
@@ -250,16 +247,13 @@ class FlightSession:
                 return
         if name == "AttitudeSample":       # (as _take_sample, written out: the hot path of a replay)
             self.crash.on_attitude(e.t_us, e.euler_rad[0], e.euler_rad[1])
-        self.samples.take(e, name, self._now_us)
+        self.samples.take(e, name, self.now_us)
 
     def _take_sample(self, e, name: str) -> None:
         """A sample of kind ``name``: to the queue (:class:`SampleQueue`), an attitude to the crash detector."""
         if name == "AttitudeSample":
             self.crash.on_attitude(e.t_us, e.euler_rad[0], e.euler_rad[1])
-        self.samples.take(e, name, self._now_us)
-
-    #: (the name the drivers and tests used before the session was split out)
-    _on_event = on_event
+        self.samples.take(e, name, self.now_us)
 
     def _on_local_position(self, e: ev.LocalPosition) -> None:
         self.pos_ned = e.pos_ned_m
@@ -275,7 +269,7 @@ class FlightSession:
             return
         h = self.crash.height_m
         on_ground = ap.landed_state == LANDED_ON_GROUND or (h is not None and h < self.crash.cfg.air_height_m)
-        now = self._now_us
+        now = self.now_us
         pos = self.samples.last_t_us.get("PositionSample")
         # (a heartbeat within 1.5 s before, and a position within 0.5 s: no gap in which it could have landed)
         fresh = (ap.hb_rx_us is not None and now - ap.hb_rx_us < 1_500_000 and pos is not None
@@ -323,8 +317,8 @@ class FlightSession:
         """A live link, at a tick that knows the autopilot's clock (after its tick marker): our HEARTBEAT, when
         it is due (:class:`HeartbeatSchedule`, on Unix time: the tick's snapshot, so that a replay of the .tlog
         sends it at the same ticks), to the outbox (the driver adds its TIMESYNC request)."""
-        if self.heartbeat.period_us and self.heartbeat.due(self.wall_offset_us + self._now_us):
-            self._emit(self.codec.heartbeat())
+        if self.heartbeat.period_us and self.heartbeat.due(self.wall_offset_us + self.now_us):
+            self.emit(self.codec.heartbeat())
 
     def tick(self, now_us: int, autopilot_now_us: int | None) -> tuple:
         """One control tick: estimator, controller, mapping, clamps, failsafe, the safety commands' retries.
@@ -341,7 +335,7 @@ class FlightSession:
             The encoded messages to send, in order; and the tick's row ``(tick, setpoint, failsafe state)``
             once the mission has started (for the per-tick table), else None.
         """
-        self._now_us = now_us
+        self.now_us = now_us
         record = self._tick_body(autopilot_now_us)
         self.safety.poll(self._command_now_us(), self.autopilot.hb)
         return self.take_outbox(), record
@@ -383,9 +377,9 @@ class FlightSession:
                 fired[name] = fired.get(name, 0) + 1
         decision = self._failsafe_step(t_us, t_us)
         if self.streaming and (decision.stream_setpoints or not self.mission_started):
-            self._emit(self.codec.encode_setpoint(sp))
+            self.emit(self.codec.encode_setpoint(sp))
             self.summary.setpoints_sent += 1
-            if self._ardupilot and sp.kind == "rates":
+            if self._ardupilot and isinstance(sp, RatesSetpoint):
                 self.ap_target.on_sent(t_us, sp.body_rates_frd_rad_s)
         elif lockstep:
             self._advance_lockstep()
@@ -396,7 +390,7 @@ class FlightSession:
         core.on_actuators(u_applied, 0.0, t_us + lead_us)     # in force from its arrival
         # loop timing: wall time on a live link; simulation time in lockstep (where wall time only
         # says how fast the simulator runs)
-        self.record.tick_times.append(t_us * 1e-6 if lockstep else self._now_us * 1e-6)
+        self.record.tick_times.append(t_us * 1e-6 if lockstep else self.now_us * 1e-6)
         self.last_setpoint = sp
         if self.mission_started:
             self.record.add(tick)
@@ -470,14 +464,14 @@ class FlightSession:
         the null setpoint (type_mask 0xC7: attitude, rates and thrust ignored; docs/sitl.md)."""
         if self._lockstep:
             t = self.marker_us or 0
-            self._emit(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
+            self.emit(self.codec.set_attitude_target(t // 1000, 0xC7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0))
 
     # ------------------------------------------------------------------------------ landing
     def _touchdown_check(self, tick, t_us: int) -> None:
         """Landing: a descent stalled above the landing reference is a touchdown (:class:`Touchdown`): the
         motors idle, or the autopilot's land mode takes it."""
         pos = self.samples.last_t_us.get("PositionSample")
-        fresh = pos is not None and self._now_us - pos[1] < TOUCHDOWN_FRESH_US
+        fresh = pos is not None and self.now_us - pos[1] < TOUCHDOWN_FRESH_US
         verdict = self.touchdown.step(tick.est, tick.ref, t_us, fresh, self._hands_over_landing())
         if verdict is None:
             return
@@ -531,8 +525,8 @@ class FlightSession:
         home = None if pos is None or origin is None else (pos[0] - origin[0], pos[1] - origin[1], pos[2] - origin[2])
         q = self.samples
         altitude = "BaroSample" if "BaroSample" in q.last_t_us else "PositionSample"
-        att_age, alt_age = q.ages_s("AttitudeSample", altitude, ap_now_us, self._now_us, self._lockstep)
-        hb_age = None if ap.hb_rx_us is None or self._lockstep else (self._now_us - ap.hb_rx_us) * 1e-6
+        att_age, alt_age = q.ages_s("AttitudeSample", altitude, ap_now_us, self.now_us, self._lockstep)
+        hb_age = None if ap.hb_rx_us is None or self._lockstep else (self.now_us - ap.hb_rx_us) * 1e-6
         fault = est_age = excursion = None
         if self.mission_started and self.last_tick is not None and origin is not None:
             fault, est_age, excursion = self.estimate_check.judge(
@@ -543,15 +537,15 @@ class FlightSession:
         d = self.failsafe.update(_make_failsafe_inputs(
             t_us, att_age, alt_age, self._converged(),
             hb.mode if hb else "", bool(hb and hb.in_offboard), bool(hb and hb.armed),
-            ap.landed_state == LANDED_ON_GROUND, home, self._stops_seen, bool(hb and hb.in_land_mode),
+            ap.landed_state == LANDED_ON_GROUND, home, self.stops_seen, bool(hb and hb.in_land_mode),
             self.crash.reason, hb_age, fault, estimate_age_s=est_age, excursion=excursion,
             link_delay_s=None if self.link_delay_us is None or self._lockstep else self.link_delay_us * 1e-6))
         if d.changed and d.state != NOMINAL:
             self.log(f"failsafe {d.state}: {d.reason}")
-            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self._stops_seen >= 2):
+            if d.state in (LAND, HANDBACK) or (d.state == EXIT and self.stops_seen >= 2):
                 self.summary.failsafe = self.summary.failsafe or d.reason
         if d.command_land:
-            self._command_land()
+            self.command_land()
         if d.request_disarm:
             self.safety.disarm(self._command_now_us())
         self.decision = d
@@ -566,7 +560,7 @@ class FlightSession:
             return False
         return bool(core.estimator.converged(in_flight=self.mission_started))
 
-    def _command_land(self) -> None:
+    def command_land(self) -> None:
         """Command the autopilot's land mode now, re-sent until the heartbeat shows it (:class:`SafetyCommands`)."""
         self.safety.land(self._command_now_us(), self.autopilot.hb)
 
@@ -575,7 +569,7 @@ class FlightSession:
         lockstep flight stays deterministic), else the clock snapshot."""
         if self._lockstep:
             return self.marker_us or 0
-        return self._now_us
+        return self.now_us
 
 
 #: event type -> what FlightSession.on_event does with it (None: nothing; BodyRates, which the codec of a

@@ -171,9 +171,6 @@ class CompanionOptions:
     """Options of a companion run (units in the names)."""
 
     output: str = "rates"
-    #: the control rate [Hz]: None = the params' sim.control_rate_hz, which is also the controller's time step;
-    #: a value given must equal it (FlightSession refuses two rates)
-    rate_hz: float | None = None
     tau_rate_s: float = 0.05
     tick_source: str = "wall"
     #: live link: the autopilot's clock from TIMESYNC ('timesync') or from the telemetry's timestamps

@@ -39,7 +39,11 @@ class SafetyCommands:
 
     def land(self, now_us: int, hb) -> None:
         """Command the autopilot's land mode now (``hb``: its newest heartbeat, None: not heard), and keep
-        re-sending it until the heartbeat shows it (:meth:`poll`)."""
+        re-sending it until the heartbeat shows it (:meth:`poll`). Nothing is sent while the heartbeat already
+        shows the land mode (the state confirms it: e.g. an operator stop during the landing after a failure)."""
+        if hb is not None and hb.armed and hb.in_land_mode:
+            self.disarm_requested = True      # (as _send_land: the land mode's own disarm is no crash sign)
+            return
         self.land_cmd.start(now_us)
         self._send_land(hb)
 

@@ -104,7 +104,7 @@ class FlightSequence:
             # land only a vehicle we armed: one armed before us (another's, or a pilot's) is left alone
             if self._arm_sent and self.s.hb is not None and self.s.hb.armed and not self.s.opts.dry_run:
                 self._aborting = True         # (a first operator stop does not end this wait)
-                self.s._command_land()
+                self.s.command_land()
                 try:
                     yield Wait(self.s.opts.land_timeout_s, lambda: not (self.s.hb and self.s.hb.armed), "landing")
                 except OperatorExit as stop:
@@ -117,16 +117,16 @@ class FlightSequence:
         self.s.log(f"flightctl: {exc}")
         self.s.streaming = False
         if self.s.hb is not None and self.s.hb.armed and not self.s.opts.dry_run and not self.s.safety.land_cmd.pending:
-            self.s._command_land()
+            self.s.command_land()
 
     def stop_check(self, what: str) -> CompanionError | None:
         """What the operator's stops (:meth:`take_stops`) end at a wait's next step, as the error the driver
         throws into :meth:`flight` there (None: go on). A second stop ends any wait (:class:`OperatorExit`:
         land commanded, exit at once). A first one ends the pre-flight: a vehicle we armed is then landed (not
         flown into offboard after the land command); in the mission the failsafe lands it."""
-        if self.s._stops_seen >= 2:
+        if self.s.stops_seen >= 2:
             return OperatorExit("operator stop twice: land commanded, exited at once")
-        if self.s._stops_seen and not self.s.mission_started and not self._aborting:
+        if self.s.stops_seen and not self.s.mission_started and not self._aborting:
             if self.s.hb is not None and self.s.hb.armed:
                 return OperatorStop(f"stopped by the operator while {what or 'waiting'}: landing")
             return OperatorStop(f"stopped by the operator while {what or 'waiting'}")
@@ -277,7 +277,7 @@ class FlightSequence:
         """The flight's end once the failsafe has left NOMINAL: a second stop exits now, a handback hands back,
         a landing is waited for until the vehicle is disarmed (the summary says which)."""
         state = self.s.decision.state
-        if state == EXIT and self.s._stops_seen >= 2:
+        if state == EXIT and self.s.stops_seen >= 2:
             self.s.summary.message = f"operator stop twice: land commanded, exiting now ({self.s.summary.failsafe})"
             return
         if state == HANDBACK:
@@ -289,13 +289,13 @@ class FlightSequence:
     def _arm_when_ready(self, arm):
         """ArduPilot: arm, retrying once a second while it refuses (its pre-arm checks, e.g. the EKF, can take
         tens of seconds after boot), up to ``opts.prearm_timeout_s``; the last refusal is the error."""
-        start = self.s._now_us
+        start = self.s.now_us
         while True:
             try:
                 yield from arm()
                 return
             except CompanionError as exc:
-                if "denied" not in str(exc) or (self.s._now_us - start) * 1e-6 >= self.s.opts.prearm_timeout_s:
+                if "denied" not in str(exc) or (self.s.now_us - start) * 1e-6 >= self.s.opts.prearm_timeout_s:
                     raise
                 self.s.log(f"{exc}: retrying (pre-arm checks may still be settling)")
                 yield Wait(1.0, None, "waiting to arm")
@@ -303,7 +303,7 @@ class FlightSequence:
     def _wait_free_to_move(self):
         """ArduPilot: stream a small thrust (motors spool only with a positive one) until EXTENDED_SYS_STATE
         leaves ON_GROUND, which it does once ARMING_DELAY and the spool-up are over: the mission starts then."""
-        t_arm = self.s._now_us
+        t_arm = self.s.now_us
         self.s._idle_thrust = min(0.1, 0.5 * self.s.thrust.hover_thrust_norm)   # well below hover: no lift-off
         # (or until the failsafe takes over: then its landing, not this wait's timeout, ends the flight)
         ok = yield Wait(self.s.opts.step_timeout_s + 5.0,
@@ -316,7 +316,7 @@ class FlightSequence:
         if not ok:
             raise CompanionError(f"ArduPilot did not leave ON_GROUND within {self.s.opts.step_timeout_s + 5.0:.0f} s "
                                  f"of arming (landed_state {self.s.landed_state}; is EXTENDED_SYS_STATE streamed?)")
-        self.s.log(f"ArduPilot free to move {(self.s._now_us - t_arm) * 1e-6:.2f} s after arming "
+        self.s.log(f"ArduPilot free to move {(self.s.now_us - t_arm) * 1e-6:.2f} s after arming "
                  "(EXTENDED_SYS_STATE left ON_GROUND): mission starts")
 
     def _free_to_move(self) -> bool:
@@ -442,7 +442,7 @@ class FlightSequence:
         self.s.core.start_mission(self.s.mission_t0_us)
         self.s.mission_started = True
         limit = self.s.opts.dry_run_duration_s or 1e9
-        yield Wait(limit, lambda: self.s._stops_seen > 0, "dry run")
+        yield Wait(limit, lambda: self.s.stops_seen > 0, "dry run")
         self.s.summary.completed = True
         self.s.summary.message = "dry run: nothing was sent but the telemetry requests"
 
@@ -491,8 +491,8 @@ class FlightSequence:
             self.s.record.check_flown(self.s.origin, self.s.crash.peak_tilt_deg, self.s.opts.mission_limits)
 
     def _telemetry_ready(self) -> bool:
-        self.s.streams.take_acks(self.s._now_us)
-        self.s.streams.check_streams(self.s._now_us, self.s.last_t_us)
+        self.s.streams.take_acks(self.s.now_us)
+        self.s.streams.check_streams(self.s.now_us, self.s.last_t_us)
         if self.s._ardupilot and self.s.streams.settled:
             self._request_missing_streams()
         return all(k in self.s.last_t_us for k in self.s._needed_telemetry()) and self.s._converged()
@@ -502,14 +502,14 @@ class FlightSequence:
         last control tick's time, so that it is a time the tick schedule (and a replay) knows."""
         if not self.s._lockstep and self.s.last_tick is not None:
             return self.s.last_tick[0]
-        return self.s.lockstep_time_us() if self.s._lockstep else self.s.telemetry_clock_us(self.s._now_us)
+        return self.s.lockstep_time_us() if self.s._lockstep else self.s.telemetry_clock_us(self.s.now_us)
 
     def _request_streams(self, streams: dict):
         """The telemetry requests as Send steps (:meth:`StreamRequests.request`), all at once."""
         for data in self.s.streams.request(streams):
             yield Send(data, request=True)
-        self.s.streams.sent_at(self.s._now_us)
+        self.s.streams.sent_at(self.s.now_us)
 
     def _request_missing_streams(self) -> None:
         """ArduPilot: stream requests lost on the link, sent again (:meth:`StreamRequests.request_missing`)."""
-        self.s.streams.request_missing(self.s._now_us, self.s.hb.autopilot, self.s.codec.stats.rx_by_type)
+        self.s.streams.request_missing(self.s.now_us, self.s.hb.autopilot, self.s.codec.stats.rx_by_type)

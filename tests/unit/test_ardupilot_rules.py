@@ -101,14 +101,14 @@ def test_codec_decodes_attitude_target_and_global_position_int_altitude():
 def _companion(**opts):
     lines = []
     comp = FlightSession(CFG, CompanionOptions(**opts), log=lines.append)
-    comp._now_us = 4000
+    comp.now_us = 4000
     return comp, lines
 
 
 def test_altitude_source_falls_back_when_denied_and_says_so_in_one_line():
     comp, lines = _companion()
     comp.streams.results = {141: 2, 32: 0}
-    comp.streams.choose_altitude_source(comp._now_us)
+    comp.streams.choose_altitude_source(comp.now_us)
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
 
@@ -116,14 +116,14 @@ def test_altitude_source_falls_back_when_denied_and_says_so_in_one_line():
 def test_altitude_source_that_never_comes_is_given_up():
     comp, lines = _companion(dry_run=True)
     comp.streams.results = {141: 0, 32: 0}
-    comp.streams.choose_altitude_source(comp._now_us)
+    comp.streams.choose_altitude_source(comp.now_us)
     assert comp.codec.baro_from == "ALTITUDE" and lines == []
-    comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
-    comp._now_us = 4000 + 1_000_000
-    comp.streams.check_streams(comp._now_us, comp.last_t_us)
+    comp.on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
+    comp.now_us = 4000 + 1_000_000
+    comp.streams.check_streams(comp.now_us, comp.last_t_us)
     assert comp.codec.baro_from == "ALTITUDE"            # 1 s: not yet
-    comp._now_us = 4000 + 2_100_000
-    comp.streams.check_streams(comp._now_us, comp.last_t_us)
+    comp.now_us = 4000 + 2_100_000
+    comp.streams.check_streams(comp.now_us, comp.last_t_us)
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: no ALTITUDE in 2 s: using LOCAL_POSITION_NED (32) -z"]
 
@@ -132,7 +132,7 @@ def test_no_altitude_measurement_is_not_ready():
     comp, _ = _companion()
     for e in (ImuSample(10_000, (0, 0, 0), (0, 0, -9.81)), AttitudeSample(10_000, (0.0, 0.0, 0.0)),
               PositionSample(10_000, 0.0, 0.0)):
-        comp._on_event(e)
+        comp.on_event(e)
     assert "BaroSample" in comp._needed_telemetry()
     assert not comp.sequence._telemetry_ready()
 
@@ -140,13 +140,13 @@ def test_no_altitude_measurement_is_not_ready():
 def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
     comp, _ = _companion()
     old_pos = ev.LocalPosition(1_000_000, (5.0, 5.0, -2.0), (0.0, 0.0, 0.0))
-    comp._on_event(old_pos)
-    comp._on_event(PositionSample(1_000_000, 5.0, 5.0))
+    comp.on_event(old_pos)
+    comp.on_event(PositionSample(1_000_000, 5.0, 5.0))
     comp._maybe_make_core()
     assert comp.core is None                   # a position, no attitude: the heading is not known yet
-    comp._on_event(PositionSample(12_000_000, 1.0, 2.0))
-    comp._on_event(ev.LocalPosition(12_000_000, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0)))
-    comp._on_event(AttitudeSample(12_000_000, (0.0, 0.0, 0.7)))
+    comp.on_event(PositionSample(12_000_000, 1.0, 2.0))
+    comp.on_event(ev.LocalPosition(12_000_000, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0)))
+    comp.on_event(AttitudeSample(12_000_000, (0.0, 0.0, 0.7)))
     comp._maybe_make_core()
     assert comp.core is not None
     assert all(e.t_us >= 11_000_000 for e in comp.pending)          # the 11 s old backlog is gone
@@ -158,11 +158,11 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
     comp, lines = _companion(dry_run=True)
     list(comp.sequence._request_streams({105: 5000, 141: 20000, 32: 20000}))
     for result in (0, 2):
-        comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
-    comp.streams.take_acks(comp._now_us)
+        comp.on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
+    comp.streams.take_acks(comp.now_us)
     assert comp.codec.baro_from == "ALTITUDE" and comp.stream_results == {}     # one ack still due
-    comp._on_event(ev.CommandAck(1, 1, 511, 0, "", 0, 0, 245, 191))
-    comp.streams.take_acks(comp._now_us)
+    comp.on_event(ev.CommandAck(1, 1, 511, 0, "", 0, 0, 245, 191))
+    comp.streams.take_acks(comp.now_us)
     assert comp.stream_results == {105: 0, 141: 2, 32: 0}
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
@@ -171,9 +171,9 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
 def test_stream_results_unknown_when_an_ack_is_lost():
     comp, lines = _companion(dry_run=True)
     list(comp.sequence._request_streams({105: 5000, 141: 20000}))
-    comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
-    comp._now_us = comp.streams.sent_us + 1_100_000
-    comp.streams.take_acks(comp._now_us)
+    comp.on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
+    comp.now_us = comp.streams.sent_us + 1_100_000
+    comp.streams.take_acks(comp.now_us)
     assert comp.stream_results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"
 
 
@@ -197,12 +197,12 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_highres_imu_is_refused():
     sent = _Sent(comp)
     sent.run(comp.sequence._request_streams({105: 5000, 30: 5000, 32: 20000}))
     for result in (2, 0, 0):                   # HIGHRES_IMU denied
-        comp._on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
-    comp.streams.take_acks(comp._now_us)
+        comp.on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
+    comp.streams.take_acks(comp.now_us)
     assert sent.intervals()[-2:] == [26.0, 29.0]
     assert lines[-1] == ("IMU: HIGHRES_IMU (105) request DENIED: requesting SCALED_IMU (26) and SCALED_PRESSURE (29) "
                          "instead")
-    comp.streams.check_streams(comp._now_us, comp.last_t_us)
+    comp.streams.check_streams(comp.now_us, comp.last_t_us)
     assert sent.intervals().count(26.0) == 1          # once
 
 
@@ -210,12 +210,12 @@ def test_raw_estimator_asks_for_the_scaled_imu_when_no_imu_sample_comes():
     comp, lines = _companion(dry_run=True, estimator="sensor_ekf")
     sent = _Sent(comp)
     sent.run(comp.sequence._request_streams({105: 5000, 30: 5000}))
-    comp._on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
-    comp._now_us += 1_000_000
-    comp.streams.check_streams(comp._now_us, comp.last_t_us)
+    comp.on_event(AttitudeSample(10_000, (0.0, 0.0, 0.0)))
+    comp.now_us += 1_000_000
+    comp.streams.check_streams(comp.now_us, comp.last_t_us)
     assert 26.0 not in sent.intervals()                # 1 s: not yet
-    comp._now_us += 1_100_000
-    comp.streams.check_streams(comp._now_us, comp.last_t_us)
+    comp.now_us += 1_100_000
+    comp.streams.check_streams(comp.now_us, comp.last_t_us)
     assert sent.intervals()[-2:] == [26.0, 29.0]
     assert any(line.startswith("IMU: no IMU sample in 2 s") for line in lines)
 
@@ -224,8 +224,8 @@ def test_the_kf_estimator_does_not_ask_for_the_scaled_imu():
     comp, lines = _companion(dry_run=True)
     sent = _Sent(comp)
     sent.run(comp.sequence._request_streams({105: 5000}))
-    comp._on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
-    comp.streams.take_acks(comp._now_us)
+    comp.on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
+    comp.streams.take_acks(comp.now_us)
     assert 26.0 not in sent.intervals() and not any(line.startswith("IMU:") for line in lines)
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from flightctl.autopilot_clock import AutopilotClock
 from flightctl.companion import Companion, CompanionOptions
 from flightctl.config import load_config
+from flightctl.io.link import LinkSpec
 from flightctl.mavlink import events as ev
 from flightctl.types import AttitudeSample
 
@@ -39,6 +40,8 @@ def test_the_telemetry_clock_mode_never_takes_the_offset():
 
 
 class _NoLink:
+    spec = LinkSpec("no link", 0, "memory")
+
     def recv(self):
         return None
 
@@ -56,10 +59,10 @@ def test_the_live_driver_takes_timesync_answers_and_the_session_does_not():
     comp = Companion(CFG, _NoLink(), CompanionOptions(), clock=lambda: t[0] * 1e-6, wall_us=lambda: t[0],
                      clock_us=lambda: t[0], log=lambda _: None)
     s = comp.session
-    s._now_us = 1_000_000
+    s.now_us = 1_000_000
     s.on_event(AttitudeSample(50_000, (0.0, 0.0, 0.0)))
     ts1 = comp.autopilot_clock.request(1_000_000)
-    s._now_us = 1_004_000
+    s.now_us = 1_004_000
     s.on_event(ev.Timesync(60_000_000, ts1))
     assert comp.autopilot_clock.timesync.rtt_ns == [4_000_000] and s.marker_us is None
     # the autopilot read 60 ms at the exchange's midpoint, 2 ms ago: the offset's time, not the telemetry's

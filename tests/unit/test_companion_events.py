@@ -21,7 +21,7 @@ CFG = load_config()
 def _companion(tick_source: str = "wall") -> tuple:
     lines: list = []
     comp = FlightSession(CFG, CompanionOptions(tick_source=tick_source), log=lines.append)
-    comp._now_us = 4000
+    comp.now_us = 4000
     return comp, lines
 
 
@@ -43,28 +43,28 @@ LPOS = ev.LocalPosition(5000, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
 
 def test_each_event_type_changes_what_it_should():
     comp, lines = _companion()
-    comp._on_event(HB_GCS)
+    comp.on_event(HB_GCS)
     assert comp.hb is None                        # not an autopilot
-    comp._on_event(HB_PX4)
-    comp._on_event(ACK)
-    comp._on_event(TEXT)
-    comp._on_event(PARAM)
-    comp._on_event(ESS)
-    comp._on_event(SYS)
-    comp._on_event(LPOS)
-    comp._on_event(replace(LPOS, pos_ned_m=(5.0, 5.0, -5.0)))
+    comp.on_event(HB_PX4)
+    comp.on_event(ACK)
+    comp.on_event(TEXT)
+    comp.on_event(PARAM)
+    comp.on_event(ESS)
+    comp.on_event(SYS)
+    comp.on_event(LPOS)
+    comp.on_event(replace(LPOS, pos_ned_m=(5.0, 5.0, -5.0)))
     assert comp.hb is HB_PX4 and comp.acks == {400: ACK} and list(comp.statustext) == ["ready"]
     assert lines == ["autopilot: ready"]
     assert comp.params == {"MPC_THR_HOVER": PARAM} and comp.landed_state == 1 and comp.prearm_ok is True
     assert comp.pos_ned == (5.0, 5.0, -5.0) and comp.origin == (1.0, 2.0, -3.0)   # the first one is the origin
     before = _state(comp)
-    comp._on_event(ev.Timesync(7, 123))           # a TIMESYNC on a live link: the driver's (autopilot_clock)
-    comp._on_event(ev.Timesync(0, 123))           # (no period marker on a live link)
+    comp.on_event(ev.Timesync(7, 123))           # a TIMESYNC on a live link: the driver's (autopilot_clock)
+    comp.on_event(ev.Timesync(0, 123))           # (no period marker on a live link)
     assert _state(comp) == before and comp.marker_us is None
     samples = [ImuSample(9000, (0.0,) * 3, (0.0, 0.0, -9.8)), MagSample(9000, (0.2, 0.0, 0.4)),
                AttitudeSample(8000, (0.0, 0.0, 0.1)), PositionSample(7000, 1.0, 2.0), BaroSample(9500, 3.0)]
     for s in samples:
-        comp._on_event(s)
+        comp.on_event(s)
     assert comp.pending == samples
     assert comp.last_t_us == {type(s).__name__: (s.t_us, 4000) for s in samples}
     assert comp.ap_clock == (9500, 4000)          # the newest sample's time, never going back
@@ -73,10 +73,10 @@ def test_each_event_type_changes_what_it_should():
 def test_lockstep_marker_and_body_rates():
     comp, _ = _companion("telemetry")
     before = _state(comp)
-    comp._on_event(ev.BodyRates(5000, (0.1, 0.2, 0.3)))    # used by no branch
-    comp._on_event(ev.Timesync(5, 77_000))                  # a reply: no marker in lockstep
+    comp.on_event(ev.BodyRates(5000, (0.1, 0.2, 0.3)))    # used by no branch
+    comp.on_event(ev.Timesync(5, 77_000))                  # a reply: no marker in lockstep
     assert _state(comp) == before
-    comp._on_event(ev.Timesync(0, 25_000_000))
+    comp.on_event(ev.Timesync(0, 25_000_000))
     assert comp.marker_us == 25_000 and comp.marker_pending
 
 
@@ -97,13 +97,13 @@ def test_subclasses_are_taken_as_their_base_type_and_unknown_events_ignored(repe
     comp, _ = _companion()
     for _ in range(repeat):
         p = _Param2("X", 1.0, 9, 1, 0, b"\x00\x00\x80?")
-        comp._on_event(p)
+        comp.on_event(p)
         assert comp.params["X"] is p
         s = _Imu2(100, (0.0,) * 3, (0.0,) * 3)
-        comp._on_event(s)
+        comp.on_event(s)
         assert comp.pending[-1] is s and comp.last_t_us["_Imu2"] == (100, 4000)   # the type's own name
         before = _state(comp)
-        comp._on_event(_Other())
+        comp.on_event(_Other())
         assert _state(comp) == before
 
 
@@ -121,7 +121,7 @@ def test_released_samples_are_those_older_than_the_newest_by_the_horizon(batches
     for batch in batches:
         for t in batch:
             s = BaroSample(t, 0.0)
-            comp._on_event(s)
+            comp.on_event(s)
             model.append(s)
         if not model:
             assert comp._release_samples() == []

@@ -18,7 +18,7 @@ CFG = load_config()
 def _companion():
     lines: list = []
     comp = FlightSession(CFG, CompanionOptions(output="rates"), log=lines.append)
-    comp._now_us = 4000
+    comp.now_us = 4000
     return comp, lines
 
 
@@ -71,7 +71,7 @@ def _land_tick(t_s, est_down_m, ref_down_m, vd_m_s):
 
 def _check(comp, tick, t_us, fresh=True):
     """One touchdown check at t_us, with a position sample received now (fresh) or 1 s ago."""
-    comp._now_us = t_us
+    comp.now_us = t_us
     comp.last_t_us["PositionSample"] = (t_us, t_us if fresh else t_us - 1_000_000)
     comp._touchdown_check(tick, t_us)
 

@@ -204,10 +204,10 @@ def test_the_companion_ignores_acks_addressed_to_a_ground_station():
     from flightctl.session.flight import FlightSession
 
     comp = FlightSession(load_config(), CompanionOptions(), log=lambda line: None)
-    comp._on_event(ev.CommandAck(1, 1, 176, 0, "ACCEPTED", 0, 0, 255, 190))
+    comp.on_event(ev.CommandAck(1, 1, 176, 0, "ACCEPTED", 0, 0, 255, 190))
     assert comp.acks == {}
     ours = ev.CommandAck(1, 1, 176, 0, "ACCEPTED", 0, 0, 245, 191)
-    comp._on_event(ours)
+    comp.on_event(ours)
     broadcast = ev.CommandAck(1, 1, 400, 0, "ACCEPTED", 0, 0, 0, 0)     # an autopilot that names no target
-    comp._on_event(broadcast)
+    comp.on_event(broadcast)
     assert comp.acks == {176: ours, 400: broadcast}

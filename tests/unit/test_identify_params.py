@@ -86,7 +86,7 @@ class _Comp:
         self.hb = _Hb("OFFBOARD")
         self.lands = 0
 
-    def _command_land(self):
+    def command_land(self):
         self.lands += 1
 
 

@@ -3,7 +3,8 @@
 A scripted PX4 (:class:`_Px4`) answers the session's commands with events, and a loop of a dozen lines runs
 the session's sequence as a lockstep driver does (:class:`_Run`: a Wait looks at its condition on entry and
 after each 5 ms tick of simulated time). Each test is one branch of the sequence: a lost ACK, a refused mode,
-heartbeats that stop, an operator stop in each phase.
+heartbeats that stop, an operator stop in each phase (waiting for the autopilot, reading a parameter, streaming
+before arming, arming, in flight, landing after a failure, a dry run).
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ class _Run:
         s, start = self.s, self.t_us
         while True:
             s.take_stops(sum(1 for t in self.stop_at_us if t <= self.t_us))
-            stop = s.stop_check(w.what) if s._stops_seen else None
+            stop = s.stop_check(w.what) if s.stops_seen else None
             if stop is not None:
                 raise stop
             if w.until is not None and w.until():
@@ -109,7 +110,7 @@ class _Run:
             if self.t_us - start >= w.timeout_s * 1e6:
                 return False
             self.t_us += PERIOD_US
-            s._now_us = self.t_us              # (our clock: the autopilot's, here)
+            s.now_us = self.t_us              # (our clock: the autopilot's, here)
             for e in self.ap.step(self.t_us):
                 s.on_event(e)
             packets, _ = s.tick(self.t_us, s.lockstep_time_us())
@@ -234,6 +235,48 @@ def test_a_second_stop_while_arming_exits_at_once_with_the_land_commanded():
     assert run.sent(176)[-1][2] == "AUTO.LAND" and run.t_us < 6_200_000 and not run.s.mission_started
 
 
+def test_a_stop_while_reading_the_hover_thrust_ends_the_flight_unarmed():
+    # (the scripted PX4 never answers PARAM_REQUEST_READ: the read waits its 2 s, from 1 s to 3 s)
+    run = _Run(_Px4(), stop_at_us=[2_000_000])
+    summary = run.fly()
+    assert summary.message == "stopped by the operator while reading MPC_THR_HOVER"
+    assert run.sent(400) == [] and run.sent(176) == [] and run.t_us < 2_100_000
+
+
+def test_a_first_stop_does_not_end_the_landing_after_a_failure():
+    # offboard refused at 4.51 s: the session lands what it armed and waits for the disarm (1 s later here)
+    run = _Run(_Px4(refuse={"OFFBOARD": 2}), stop_at_us=[5_000_000])
+    summary = run.fly()
+    assert summary.message.startswith("offboard rejected") and not run.ap.armed
+    assert [c[2] for c in run.sent(176)] == ["OFFBOARD", "AUTO.LAND"] and run.t_us >= 5_500_000
+
+
+def test_a_second_stop_during_the_landing_after_a_failure_exits_at_once():
+    run = _Run(_Px4(refuse={"OFFBOARD": 2}), stop_at_us=[5_000_000, 5_100_000])
+    run.ap.land_at_us = None
+    run.ap.hear = _never_lands(run.ap.hear, run.ap)
+    summary = run.fly()
+    assert summary.message == "operator stop twice: land commanded, exited at once"
+    assert [c[2] for c in run.sent(176)] == ["OFFBOARD", "AUTO.LAND"]     # the land already pending: not again
+    assert run.ap.armed and run.t_us < 5_200_000
+
+
+def test_a_stop_ends_a_dry_run_that_sent_only_telemetry_requests():
+    run = _Run(_Px4(), stop_at_us=[7_000_000], dry_run=True)
+    summary = run.fly()
+    assert summary.message == "dry run: nothing was sent but the telemetry requests"
+    assert {c[1] for c in run.ap.commands} == {511}                  # SET_MESSAGE_INTERVAL only
+    assert 7_000_000 <= run.t_us < 7_100_000 and not run.ap.armed
+
+
+def _never_lands(hear, ap):
+    """The autopilot takes AUTO.LAND but never touches down (the landing wait runs to its timeout)."""
+    def heard(data, t_us):
+        hear(data, t_us)
+        ap.land_at_us = None
+    return heard
+
+
 def test_nothing_is_sent_from_outside_a_step():
     """Ctrl-C as a request: counting a stop changes nothing until the session's next step takes it."""
     s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="measured"), log=lambda _: None)
@@ -249,7 +292,7 @@ def _without_position(step):
 
 def test_one_rate_sets_the_tick_and_the_controllers_step():
     """``flightctl --rate 100`` sets sim.control_rate_hz (api.load_params); the session's tick period and the
-    controller's time step both come from it, and a second, different rate is refused (before this, the
+    controller's time step both come from it, and the options cannot give a second one (before this, the
     options' rate_hz set the tick while the params' set the controller's dt: 200 Hz ticks with a 100 Hz dt)."""
     from flightctl import api
     from flightctl.session.flight import flight_core
@@ -259,6 +302,5 @@ def test_one_rate_sets_the_tick_and_the_controllers_step():
     core = flight_core(cfg, "kf", None, "rates", [], (0.0, 0.0, 0.0), 0)
     assert s.period_us == 10_000 and s.period_s == core.dt_s == 0.01
     assert s.mapper.rate_map[4] == 0.01      # the rate mapping's dt
-    FlightSession(cfg, CompanionOptions(rate_hz=100.0), log=lambda _: None)     # the same value: fine
-    with pytest.raises(ValueError, match="sim.control_rate_hz"):
-        FlightSession(cfg, CompanionOptions(rate_hz=200.0), log=lambda _: None)
+    with pytest.raises(TypeError, match="rate_hz"):
+        CompanionOptions(rate_hz=200.0)

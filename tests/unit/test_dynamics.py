@@ -9,6 +9,7 @@ import pytest
 
 from flightctl.config import load_config
 from sitl.dynamics import QuadDynamics
+from tests.unit.bits import assert_close
 
 VEHICLE = load_config().vehicle
 M = VEHICLE.mass_kg
@@ -262,7 +263,8 @@ def test_mirror_spin_set_flips_yaw_torque_and_gyroscopic_terms():
 
 
 def test_jit_matches_python(monkeypatch):
-    """The numba-compiled RK4 step and the same functions run by CPython agree bit for bit."""
+    """The numba-compiled RK4 step and the same functions run by CPython agree to 1e-12 (a twin is compared with
+    a tolerance: LLVM may contract or reorder floating-point operations, tests.unit.bits.assert_close)."""
     import random
 
     from sitl import dynamics
@@ -278,12 +280,13 @@ def test_jit_matches_python(monkeypatch):
         x = tuple(rng.uniform(-1.0, 1.0) for _ in range(12))
         args = (x, rng.uniform(1e5, 4e5), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4), rng.uniform(-1e4, 1e4),
                 rng.uniform(-100.0, 100.0), rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-1, 1), c, 0.001)
-        assert compiled(*args) == compiled.py_func(*args)
+        assert_close(compiled(*args), compiled.py_func(*args))
 
 
 def test_compiled_hold_loop_matches_python(monkeypatch):
     """The compiled control-period loop (motor lag, RK4, ground contact, yaw wrap, crash test) and the same
-    function run by CPython agree bit for bit, on the ground, in flight, with and without motor lag."""
+    function run by CPython agree to 1e-12 (the ground and crash flags exactly), on the ground, in flight, with
+    and without motor lag."""
     import random
 
     import numpy as np
@@ -307,4 +310,4 @@ def test_compiled_hold_loop_matches_python(monkeypatch):
         cmd = tuple(rng.uniform(0.0, 550.0) for _ in range(4))
         winds = np.array([[rng.uniform(-3, 3) for _ in range(3)] for _ in range(5)])
         args = (x, w, cmd, 0.02 if k % 2 else 0.0, winds, d._c, 1e-3, d.kt, d.m * d.g, 2.0, k % 3 == 0, False)
-        assert compiled(*args) == compiled.py_func(*args)
+        assert_close(compiled(*args), compiled.py_func(*args), where=f"case {k}")

@@ -33,7 +33,7 @@ import struct
 from collections import Counter
 from dataclasses import dataclass
 
-from flightctl.mavlink.wire import MAGIC_V1, MAGIC_V2, crc_extras, crc_ok, parse_header
+from flightctl.mavlink.wire import FRAME, GARBAGE, crc_extras, scan
 
 __all__ = ["Forwarder", "ForwardError", "ForwardTarget", "parse_forward_url", "gcs_verdict", "GCS_MESSAGES",
            "GCS_COMMANDS"]
@@ -223,30 +223,33 @@ class Forwarder:
         return out
 
     def _filter(self, data: bytes) -> tuple[bytes, bool]:
-        """(the frames of a datagram that pass :func:`gcs_verdict`, joined; whether any frame was valid)."""
+        """(the frames of a datagram that pass :func:`gcs_verdict`, joined; whether any frame was valid).
+
+        Framed by :func:`flightctl.mavlink.wire.scan`, the one framer: bytes before a start marker are garbage;
+        a marker that does not begin a whole frame with a good CRC is one garbage byte, and the search goes on
+        from the next byte (a false marker must not swallow a real frame behind it)."""
         keep = []
         valid = False
         i, n = 0, len(data)
+        crcs = self._crcs
         while i < n:
-            b = data[i]
-            if b != MAGIC_V2 and b != MAGIC_V1:
-                self.garbage_bytes += 1
-                i += 1
+            what, size, msgid, _, hlen = scan(data, i, n, crcs)
+            if what == GARBAGE:
+                self.garbage_bytes += size
+                i += size
                 continue
-            h = parse_header(data, i)
-            if h is None or i + h.size > n or not crc_ok(data, i, h.header_len, h.msgid, self._crcs):
+            if what != FRAME:
                 self.garbage_bytes += 1
                 i += 1
                 continue
             valid = True
-            payload = data[i + h.header_len:i + h.header_len + data[i + 1]]
-            why = gcs_verdict(h.msgid, payload)
+            why = gcs_verdict(msgid, data[i + hlen:i + hlen + data[i + 1]])
             if why is None:
-                keep.append(data[i:i + h.size])
+                keep.append(data[i:i + size])
                 self.from_gcs_frames += 1
             else:
                 self.blocked[why] += 1
-            i += h.size
+            i += size
         return b"".join(keep), valid
 
     def stats(self) -> dict:

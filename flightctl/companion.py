@@ -255,7 +255,7 @@ class Companion:
                 thrust = 0.0 if isinstance(sp, ActuatorSetpoint) else sp.thrust_norm   # (actuators: no thrust field)
                 self.table.write(tick.t_s, tick.est, tick.ref, tick.out, thrust, tick.ref.phase,
                                  state if state != NOMINAL else "", sp=sp, t_autopilot_us=tick.est.t_us)
-            if self.opts.status_line and s.last_setpoint is not None and len(s.tick_times) % 20 == 0:
+            if self.opts.status_line and s.last_setpoint is not None and len(s.record.tick_times) % 20 == 0:
                 self._status(s.last_tick[1], s.last_setpoint)
         finally:
             self._in_tick = False
@@ -456,7 +456,7 @@ class Companion:
         s = self.session
         ts = self.autopilot_clock.timesync if self.autopilot_clock is not None else None
         e, o = tick.est, tick.out
-        t = s.tick_times[-21:]
+        t = s.record.tick_times[-21:]
         jitter_ms = max(abs(b - a - s.period_s) for a, b in zip(t, t[1:])) * 1e3 if len(t) > 1 else 0.0
         rx, now_s = s.codec.stats.rx_messages, t[-1]
         prev = self._status_prev

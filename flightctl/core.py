@@ -14,6 +14,7 @@ from flightctl.control.controller import SmcController
 from flightctl.estimation.kalman import KalmanEstimator
 from flightctl.estimation.measured import MeasuredEstimator
 from flightctl.estimation.names import canonical
+from flightctl.estimation.protocols import Extrapolating, Predicting
 from flightctl.frozen import maker
 from flightctl.guidance.mission import MissionReference
 from flightctl.types import ControlOutput, Estimate, Reference
@@ -86,8 +87,8 @@ class FlightCore:
         else:
             self.estimator = MeasuredEstimator(start, yaw0, t0_us, start_measured=origin_ned_m is not None)
         #: what the estimator can do besides estimate(): propagate itself, extrapolate its estimate
-        self._predicts = hasattr(self.estimator, "predict_to")
-        self._extrapolates = hasattr(self.estimator, "estimate_at")
+        self._predicts = isinstance(self.estimator, Predicting)
+        self._extrapolates = isinstance(self.estimator, Extrapolating)
         land = [s for s in self.profile.segments if s.kind == "land"]
         idle_below = land[0].idle_below_m if land else 0.05
         self.controller = SmcController(ctrl_cfg, cfg.vehicle, idle_below, use_disturbance=(estimator != "measured"),

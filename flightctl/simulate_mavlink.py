@@ -92,7 +92,7 @@ def simulate_mavlink(cfg, estimator: str, switching: str | None, scenario, name:
         meta={"config": name, "estimator": estimator, "switching": switching or cfg.controller.switching,
               "seed": seed, "wind": wind_cfg.kind, "noise_scale": scenario.noise_scale,
               "mass_scale": scenario.mass_scale, "duration_s": duration, "link": "mavlink",
-              "mission_t0_us": run.session.mission_t0_us, "rejected": dict(getattr(core.estimator, "rejected", {}))},
+              "mission_t0_us": run.session.mission_t0_us, "rejected": dict(core.estimator.rejected)},
     )
 
 

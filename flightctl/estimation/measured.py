@@ -29,6 +29,7 @@ class MeasuredEstimator:
         self._last_baro = None
         self.rejected: dict = {}
         self.late = 0
+        self.duplicates = 0                    # (it keeps the newest of each kind: nothing is a duplicate)
 
     def set_actuators(self, u_applied, omega_r_rad_s, t_us=None) -> None:
         """Unused: raw measurements need no model input."""

@@ -176,6 +176,7 @@ class SensorEstimator:
         self.gate_resets: Counter = Counter()
         self._consecutive: Counter = Counter()
         self.late = 0
+        self.duplicates = 0                    # (a repeated sample is fused again: none is counted here)
         self.gaps = 0
         self.reinits = 0                       # re-initialisations after a gap, a restart or a tumble
         self.tumbles = 0                       # ... of them after a tumble (flightctl.estimation.tumble)

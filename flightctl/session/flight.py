@@ -180,19 +180,11 @@ class FlightSession:
 
     #: (views of the collaborators' state, under the names the drivers and tests read)
     records = _view("record", "rows")
-    tick_times = _view("record", "tick_times")
-    _airborne_said = _view("liftoff", "said")
-    _land_handover = _view("touchdown", "handover")
-    _precise_altitude = _view("streams", "precise_altitude")
-    altitude_source = _view("streams", "altitude_source")
-    stream_results = _view("streams", "results")
     hb = _view("autopilot", "hb")
-    _hb_rx_us = _view("autopilot", "hb_rx_us")
     acks = _view("autopilot", "acks")
     params = _view("autopilot", "params")
     statustext = _view("autopilot", "statustext")
     landed_state = _view("autopilot", "landed_state")
-    prearm_ok = _view("autopilot", "prearm_ok")
     pending = _view("samples", "pending")
     last_t_us = _view("samples", "last_t_us")
     ap_clock = _view("samples", "ap_clock")
@@ -501,7 +493,7 @@ class FlightSession:
                   "rx_bad_crc": st.rx_bad_crc, "rx_garbage_bytes": st.rx_garbage_bytes}
         if self.core is not None:
             est = self.core.estimator
-            s.estimator_rejected = {**est.rejected, "late": est.late, "duplicate": getattr(est, "duplicates", 0)}
+            s.estimator_rejected = {**est.rejected, "late": est.late, "duplicate": est.duplicates}
         s.metrics = self.record.metrics(self.core, self.rate_hz)
 
     # ------------------------------------------------------------------------------ what the sequence waits for

@@ -17,6 +17,7 @@ from collections import deque
 from flightctl.autopilots import ardupilot as apm
 from flightctl.autopilots import px4
 from flightctl.control import mapping, mapping_kernel
+from flightctl.estimation.protocols import GroundModel
 from flightctl.session.options import GUID_TIMEOUT_S, LIFTOFF_BACKSTOP_M, RunningStats, liftoff_height_m
 
 
@@ -170,7 +171,7 @@ class Liftoff:
         off the pad; and start the ``mission``'s north/east steps if they waited for it (``mission_t_s()``: the
         mission time now [s], for the log). Without it, the backstop (:meth:`_backstop`)."""
         if not precise:
-            if hasattr(est, "declare_airborne"):
+            if isinstance(est, GroundModel):
                 self._backstop(est, height_m)
             return
         pad = self.pad
@@ -181,7 +182,7 @@ class Liftoff:
             if mission.horizontal_held:
                 mission.release_horizontal(t_s)
                 self.log(f"lift-off: the north/east steps start now, at mission time {t_s:.2f} s")
-            if hasattr(est, "declare_airborne") and est.declare_airborne():
+            if isinstance(est, GroundModel) and est.declare_airborne():
                 self.log(f"lift-off: {source} reads {height_m:.3f} m above the pad: estimator leaves its ground model")
 
     def _backstop(self, est, height_m: float) -> None:

@@ -193,7 +193,7 @@ class FlightSequence:
             # before anything is armed or streamed (live links: a lockstep simulator is the bundled SITL,
             # whose PX4 personality is 1.13, and the study's MAVLink runner mirrors its packets)
             yield from self._check_px4_output()
-        if self.s.prearm_ok is False:
+        if self.s.autopilot.prearm_ok is False:
             raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
                                  + self.s.autopilot.last_status())
         self._check_link_delay()
@@ -244,7 +244,7 @@ class FlightSequence:
             return
         if not done:
             raise CompanionError(f"mission not finished within {limit:.0f} s")
-        if self.s._land_handover:
+        if self.s.touchdown.handover:
             yield from self._land_with_autopilot()
             return
         self.s.mission_done = True

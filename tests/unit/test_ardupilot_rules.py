@@ -160,10 +160,10 @@ def test_stream_acks_are_matched_to_the_requests_by_order():
     for result in (0, 2):
         comp.on_event(ev.CommandAck(1, 1, 511, result, "", 0, 0, 245, 191))
     comp.streams.take_acks(comp.now_us)
-    assert comp.codec.baro_from == "ALTITUDE" and comp.stream_results == {}     # one ack still due
+    assert comp.codec.baro_from == "ALTITUDE" and comp.streams.results == {}     # one ack still due
     comp.on_event(ev.CommandAck(1, 1, 511, 0, "", 0, 0, 245, 191))
     comp.streams.take_acks(comp.now_us)
-    assert comp.stream_results == {105: 0, 141: 2, 32: 0}
+    assert comp.streams.results == {105: 0, 141: 2, 32: 0}
     assert comp.codec.baro_from == "LOCAL_POSITION_NED"
     assert lines == ["altitude: ALTITUDE request DENIED: using LOCAL_POSITION_NED (32) -z"]
 
@@ -174,7 +174,7 @@ def test_stream_results_unknown_when_an_ack_is_lost():
     comp.on_event(ev.CommandAck(1, 1, 511, 2, "", 0, 0, 245, 191))
     comp.now_us = comp.streams.sent_us + 1_100_000
     comp.streams.take_acks(comp.now_us)
-    assert comp.stream_results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"
+    assert comp.streams.results == {105: None, 141: None} and comp.codec.baro_from == "ALTITUDE"
 
 
 class _Sent:

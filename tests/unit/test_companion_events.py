@@ -27,7 +27,7 @@ def _companion(tick_source: str = "wall") -> tuple:
 
 def _state(comp) -> tuple:
     return (comp.pos_ned, comp.origin, comp.hb, dict(comp.acks), list(comp.statustext), dict(comp.params),
-            comp.landed_state, comp.prearm_ok, comp.marker_us, comp.marker_pending, list(comp.pending),
+            comp.landed_state, comp.autopilot.prearm_ok, comp.marker_us, comp.marker_pending, list(comp.pending),
             dict(comp.last_t_us), comp.ap_clock)
 
 
@@ -55,7 +55,7 @@ def test_each_event_type_changes_what_it_should():
     comp.on_event(replace(LPOS, pos_ned_m=(5.0, 5.0, -5.0)))
     assert comp.hb is HB_PX4 and comp.acks == {400: ACK} and list(comp.statustext) == ["ready"]
     assert lines == ["autopilot: ready"]
-    assert comp.params == {"MPC_THR_HOVER": PARAM} and comp.landed_state == 1 and comp.prearm_ok is True
+    assert comp.params == {"MPC_THR_HOVER": PARAM} and comp.landed_state == 1 and comp.autopilot.prearm_ok is True
     assert comp.pos_ned == (5.0, 5.0, -5.0) and comp.origin == (1.0, 2.0, -3.0)   # the first one is the origin
     before = _state(comp)
     comp.on_event(ev.Timesync(7, 123))           # a TIMESYNC on a live link: the driver's (autopilot_clock)

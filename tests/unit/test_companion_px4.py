@@ -100,7 +100,7 @@ def test_touchdown_is_not_judged_on_stale_position_telemetry():
     comp.core = SimpleNamespace(controller=SimpleNamespace(idle=False))
     for k in range(400):
         _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000, fresh=False)
-    assert not comp.core.controller.idle and not comp._land_handover
+    assert not comp.core.controller.idle and not comp.touchdown.handover
 
 
 def test_touchdown_on_a_live_px4_hands_the_landing_to_auto_land():
@@ -110,6 +110,6 @@ def test_touchdown_on_a_live_px4_hands_the_landing_to_auto_land():
     comp._lockstep = False
     for k in range(220):
         _check(comp, _land_tick(0, -0.1, 0.3, 0.01), 2_000_000 + k * 5000)
-    assert comp._land_handover and not comp.core.controller.idle
+    assert comp.touchdown.handover and not comp.core.controller.idle
     assert comp.sequence._mission_over()
     assert any(ln.endswith("handing over") for ln in lines)

@@ -45,7 +45,7 @@ def _flying(**opts) -> FlightSession:
     lines = []
     s = FlightSession(load_config(), CompanionOptions(tick_source="wall", **opts), log=lines.append, now_us=T_US)
     s.lines = lines
-    s.hb, s._hb_rx_us = HB, T_US
+    s.hb, s.autopilot.hb_rx_us = HB, T_US
     s.mission_started = True
     s.origin, s.pos_ned = (0.0, 0.0, 0.0), (0.5, 0.5, -1.0)
     s.last_t_us = {"AttitudeSample": (T_US, T_US), "BaroSample": (T_US, T_US), "PositionSample": (T_US, T_US)}
@@ -96,10 +96,10 @@ def test_the_liftoff_backstop_tells_an_estimator_that_missed_the_liftoff():
     s.streams.precise_altitude = False
     s.pos_ned = (0.0, 0.0, -(LIFTOFF_BACKSTOP_M - 0.01))
     s._check_liftoff(s.core)
-    assert s.core.estimator.declared == 0 and not s._airborne_said
+    assert s.core.estimator.declared == 0 and not s.liftoff.said
     s.pos_ned = (0.0, 0.0, -(LIFTOFF_BACKSTOP_M + 0.01))
     s._check_liftoff(s.core)
-    assert s.core.estimator.declared == 1 and s._airborne_said
+    assert s.core.estimator.declared == 1 and s.liftoff.said
     assert any("lift-off missed by the estimator" in ln for ln in s.lines)
 
 
@@ -108,7 +108,7 @@ def test_the_liftoff_backstop_is_silent_when_the_estimator_saw_the_liftoff_itsel
     s.streams.precise_altitude, s.core = False, _core(landed=False)
     s.pos_ned = (0.0, 0.0, -0.5)
     s._check_liftoff(s.core)
-    assert s._airborne_said and not any("lift-off" in ln for ln in s.lines)
+    assert s.liftoff.said and not any("lift-off" in ln for ln in s.lines)
 
 
 def test_arducopter_armed_on_the_pad_asks_again_for_a_stream_whose_request_was_lost():

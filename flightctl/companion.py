@@ -48,6 +48,7 @@ from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, 
                                        STREAMS_US, VEHICLE_TYPES, CompanionError, CompanionOptions, FlightSummary,
                                        HandbackError, OperatorExit, OutputRefused, Send, TargetError, Wait,
                                        needed_telemetry, streams_for)
+from flightctl.session.schedule import TickSchedule
 from flightctl.types import ActuatorSetpoint
 
 
@@ -376,9 +377,8 @@ class Companion:
         s = self.session
         start_us = s.now_us
         end_us = start_us + int(round(seconds * 1e6))
-        next_tick_us = start_us
-        unanchored = self._first_rx_us is None
-        clock_us, pump, period_us = self._clock_us, self._pump, s.period_us
+        sched = TickSchedule(start_us, s.period_us, self._first_rx_us is not None)
+        clock_us, pump = self._clock_us, self._pump
         while True:
             self._take_stops(what)
             if until is not None and until():
@@ -387,22 +387,16 @@ class Companion:
             if now_us >= end_us:
                 self._mark_timeout()
                 return False
-            pump(max(0, min(next_tick_us, end_us) - now_us) * 1e-6)
-            if unanchored and self._first_rx_us is not None:
-                # The schedule of a wait that began before anything was received restarts at the
-                # first message: the clock before it is in no record, so a replay could not know
-                # the phase of ticks counted from it (and ticks with no telemetry do nothing).
-                next_tick_us, unanchored = self._first_rx_us, False
-            if int(clock_us()) >= next_tick_us:
+            pump(max(0, min(sched.next_us, end_us) - now_us) * 1e-6)
+            sched.anchor(self._first_rx_us)
+            if int(clock_us()) >= sched.next_us:
                 # What this pump received may have ended the wait: look before ticking, so that a
                 # tick never depends on whether the data came just before or just after it was due
                 # (which the recording cannot tell a replay).
                 if until is not None and until():
                     return True
                 self._tick()
-                next_tick_us += period_us
-                if next_tick_us < self._tick_start_us - period_us:
-                    next_tick_us = self._tick_start_us       # fell behind: do not burst
+                sched.ticked(self._tick_start_us)
 
     # ------------------------------------------------------------------------------ the flight
     def run(self) -> FlightSummary:

@@ -28,6 +28,7 @@ import math
 from flightctl.companion import Companion
 from flightctl.mavlink.codec import MARKER_TC1
 from flightctl.mavlink.wire import msgid_of, parse_header
+from flightctl.session.schedule import TickSchedule
 
 _MSG_TIMESYNC = 111
 _MARKER_KIND = {tc1: kind for kind, tc1 in MARKER_TC1.items()}
@@ -306,9 +307,7 @@ class RecordedReplay(LockstepReplay):
         schedule in integer microseconds from the last snapshot, as live; a tick runs where its marker is and
         the wait expires where its marker is."""
         s = self.session
-        next_tick_us = s.now_us
-        unanchored = self._first_rx_us is None
-        period_us = s.period_us
+        sched = TickSchedule(s.now_us, s.period_us, self._first_rx_us is not None)
         while True:
             if self.eof:
                 return bool(until is not None and until())    # the recording has ended
@@ -319,19 +318,16 @@ class RecordedReplay(LockstepReplay):
             if self._timeout_due():
                 self._mark_timeout()
                 return False
-            due_us = self._recorded_tick_us(next_tick_us)
+            due_us = self._recorded_tick_us(sched.next_us)
             # (the records stop the time at the next one whatever the timeout: give it room)
             self._pump(max(0, min(due_us - now_us, 1_000_000)) * 1e-6)
-            if unanchored and self._first_rx_us is not None:
-                next_tick_us, unanchored = self._first_rx_us, False      # as live: see Companion._wait_wall
-            due_us = self._recorded_tick_us(next_tick_us)
+            sched.anchor(self._first_rx_us)
+            due_us = self._recorded_tick_us(sched.next_us)
             if self.t_us >= due_us:
                 if until is not None and until():
                     return True
                 self._tick()
-                next_tick_us += period_us
-                if next_tick_us < self._tick_start_us - period_us:
-                    next_tick_us = self._tick_start_us
+                sched.ticked(self._tick_start_us)
 
 
 class TimedReplay(_ReplayDriver):
@@ -411,9 +407,8 @@ class TimedReplay(_ReplayDriver):
         """The live driver's wait (:meth:`Companion._wait_wall`) on the log's times; the log's end ends it."""
         s = self.session
         end_us = s.now_us + int(round(seconds * 1e6))
-        next_tick_us = s.now_us
-        unanchored = self._first_rx_us is None
-        period_us, events = s.period_us, self._events
+        sched = TickSchedule(s.now_us, s.period_us, self._first_rx_us is not None)
+        events = self._events
         while True:
             if self.eof:
                 return bool(until is not None and until())    # the log has ended
@@ -424,20 +419,17 @@ class TimedReplay(_ReplayDriver):
             if now_us >= end_us:
                 self._mark_timeout()
                 return False
-            if events and not unanchored:
-                if self._pump_times(min(next_tick_us, end_us), now_us, until):
+            if events and sched.anchored:
+                if self._pump_times(min(sched.next_us, end_us), now_us, until):
                     return True
             else:
-                self._pump(max(0, min(next_tick_us, end_us) - now_us) * 1e-6)
-            if unanchored and self._first_rx_us is not None:
-                next_tick_us, unanchored = self._first_rx_us, False      # as live: see Companion._wait_wall
-            if self.t_us >= next_tick_us:
+                self._pump(max(0, min(sched.next_us, end_us) - now_us) * 1e-6)
+            sched.anchor(self._first_rx_us)
+            if self.t_us >= sched.next_us:
                 if until is not None and until():
                     return True
                 self._tick()
-                next_tick_us += period_us
-                if next_tick_us < self._tick_start_us - period_us:
-                    next_tick_us = self._tick_start_us
+                sched.ticked(self._tick_start_us)
 
     def _pump_times(self, target_us: int, now_us: int, until) -> bool:
         """:meth:`_wait_wall`'s pumps towards ``target_us`` [us] (the next tick or the wait's end; ``now_us``:

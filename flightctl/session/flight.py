@@ -154,6 +154,8 @@ class FlightSession:
         #: the link's one-way delay [us] for the failsafe's link-delay row and the pre-arm check: a live driver
         #: sets it from its TIMESYNC round trips (flightctl.autopilot_clock.one_way_delay_us); None: not known
         self.link_delay_us = None
+        #: TIMESYNC round trips answered so far (the driver's count; the pre-arm check waits for two)
+        self.link_round_trips = 0
         #: pre-mission thrust: 0, or on ArduPilot after arming a small one that lets it spool up
         self._idle_thrust = 0.0
         self.liftoff = Liftoff(self.log)

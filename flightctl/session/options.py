@@ -83,6 +83,11 @@ LIFTOFF_BACKSTOP_M = 0.15
 #: pass the estimator's 100 ms bound, and it then gives a stale state for the time asked: on the bundled SITL
 #: compensating 55 ms in full made two flights of two leave the mission box (docs/real-drone.md §6)
 UPLINK_COMPENSATION_MAX_US = 30_000
+#: TIMESYNC round trips the pre-arm link-delay check waits for before it judges (flightctl.autopilot_clock's
+#: DELAY_WINDOW, which the delay is the quickest of: one slow exchange, an autopilot busy at connect, is not a
+#: slow link); and how long it waits for them [s] before judging on what it has
+LINK_DELAY_ROUND_TRIPS = 2
+LINK_DELAY_WAIT_S = 3.0
 
 
 class RunningStats:

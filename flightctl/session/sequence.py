@@ -31,7 +31,8 @@ from flightctl.autopilots import ardupilot as apm
 from flightctl.control import mapping
 from flightctl.safety.failsafe import EXIT, HANDBACK, NOMINAL, link_delay_fault
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
-                                       GUID_TIMEOUT_S, LANDED_ON_GROUND, MAV_CMD_COMPONENT_ARM_DISARM,
+                                       GUID_TIMEOUT_S, LANDED_ON_GROUND, LINK_DELAY_ROUND_TRIPS, LINK_DELAY_WAIT_S,
+                                       MAV_CMD_COMPONENT_ARM_DISARM,
                                        MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS,
                                        REANCHOR_DRIFT_M, REANCHOR_SETTLE_S, CompanionError, HandbackError,
                                        OperatorExit, OperatorStop, OutputRefused, Send, TargetError, Wait, streams_for)
@@ -196,7 +197,7 @@ class FlightSequence:
         if self.s.autopilot.prearm_ok is False:
             raise CompanionError("arming denied: autopilot reports pre-arm checks failing: "
                                  + self.s.autopilot.last_status())
-        self._check_link_delay()
+        yield from self._check_link_delay()
         self.s.streaming = True
         yield Wait(o.stream_before_offboard_s, None, "streaming setpoints")
         self.s.autopilot.check_one()            # the first window: from the first heartbeat to arming
@@ -261,13 +262,21 @@ class FlightSequence:
         self.s.summary.completed = True
         self.s.summary.message = "mission completed: landed and disarmed"     # (the caller prints the summary)
 
-    def _check_link_delay(self) -> None:
+    def _check_link_delay(self):
         """Refuse to arm (one line, exit 1) when the link is already too slow to fly on: the failsafe's link-delay
-        bound (flightctl.safety.failsafe.link_delay_fault), on the TIMESYNC-measured delay; none measured (lockstep,
-        a replay, no answer yet): no check."""
+        bound (flightctl.safety.failsafe.link_delay_fault), on the TIMESYNC-measured delay. A refusal waits for
+        LINK_DELAY_ROUND_TRIPS round trips (at most LINK_DELAY_WAIT_S), since the delay is the quicker of the last
+        two and a single first exchange can be slow on a fast link (real ArduCopter answered one in 154 ms on
+        loopback while it took the stream requests); a delay within the bound needs no second one (a quicker
+        round trip can only lower it). None measured (lockstep, a replay, no answer yet): no check."""
         if self.s._lockstep or self.s.link_delay_us is None:
             return
-        slow = link_delay_fault(self.s.link_delay_us * 1e-6, self.s.failsafe.cfg)
+        cfg = self.s.failsafe.cfg
+        slow = link_delay_fault(self.s.link_delay_us * 1e-6, cfg)
+        if slow and self.s.link_round_trips < LINK_DELAY_ROUND_TRIPS:
+            yield Wait(LINK_DELAY_WAIT_S, lambda: self.s.link_round_trips >= LINK_DELAY_ROUND_TRIPS,
+                       "measuring the link's delay")
+            slow = link_delay_fault(self.s.link_delay_us * 1e-6, cfg)
         if slow:
             raise CompanionError(f"refusing to arm: {slow} (half the quickest recent TIMESYNC round trip; the "
                                  "control loop closes over the link and is not flown beyond that bound: the "

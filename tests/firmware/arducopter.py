@@ -145,14 +145,15 @@ def target_failures(s: dict | None) -> list:
     return bad
 
 
-def autopilot_figures(rec_dir: Path) -> dict:
+def autopilot_figures(rec_dir: Path) -> dict | None:
     """The flight judged by the autopilot itself: its own position (LOCAL_POSITION_NED) and attitude
     (ATTITUDE) from the flight's .tlog, on its own timestamps (time_boot_ms), over the mission's metrics window
     (mission time 0 and the reference from the companion's flight table, put on the autopilot's clock). The
     companion's scheduling on a loaded machine (late ticks, extrapolated estimates) does not enter these.
 
     Returns {"settle_5pct_s": {north, east, alt}, "overshoot_pct": {...}, "peak_tilt_deg": float}, with
-    None for an axis that did not settle in the window."""
+    None for an axis that did not settle in the window; None in all when the flight table has no rows (a flight
+    refused before its mission)."""
     import csv
     import math
 
@@ -163,6 +164,8 @@ def autopilot_figures(rec_dir: Path) -> dict:
 
     with open(rec_dir / "flight.csv", newline="") as f:
         rows = list(csv.DictReader(f))
+    if not rows:
+        return None                  # a flight that never started its mission (e.g. refused before arming)
     t0_us = int(rows[0]["t_autopilot_us"]) - float(rows[0]["t_s"]) * 1e6
     ref = np.array([[float(r[k]) for k in ("ref_north_m", "ref_east_m", "ref_down_m")] for r in rows])
     t_rows = np.array([float(r["t_s"]) for r in rows])
@@ -227,7 +230,11 @@ def main(argv=None) -> int:
     p.add_argument("--starve", metavar="GAP_S,MIN_MS,MAX_MS", default=None,
                    help="starve the companion of CPU as a loaded machine does: stop it for MIN_MS-MAX_MS after "
                         "random gaps of mean GAP_S, all through each flight (e.g. 0.1,5,40)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a flightctl --set override for every flight (repeatable), e.g. "
+                        "estimator.translational.thrust_scale=true")
     args = p.parse_args(argv)
+    extra = tuple(a for kv in args.overrides for a in ("--set", kv))
     starve = None
     if args.starve:
         try:
@@ -245,7 +252,7 @@ def main(argv=None) -> int:
         print(f"ArduCopter instance {fw.instance} on {fw.url}; armable after {wait_armable(fw.extra['serial1_url']):.0f} s")
         for output in args.outputs.split(","):
             for i in range(args.flights):
-                rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}",
+                rc, s, text = fly(fw.url, output, args.out / f"{output}-{i + 1}", extra=extra,
                                   stall=None if starve is None else (*starve, i))
                 bad = target_failures(s)
                 ap = None

@@ -17,20 +17,37 @@ def _session(tick_source: str = "wall") -> FlightSession:
     return FlightSession(CFG, CompanionOptions(tick_source=tick_source), log=lambda line: None)
 
 
+def _check(s) -> list:
+    """Run the pre-arm check (a generator of the sequence's steps) to its end; the steps it yielded."""
+    return list(s.sequence._check_link_delay())
+
+
 def test_arming_is_refused_on_a_link_slower_than_the_bound():
     s = _session()
-    s.sequence._check_link_delay()                      # not measured yet: no check
-    s.link_delay_us = 60_000
-    s.sequence._check_link_delay()                      # at the bound: flown
-    s.link_delay_us = 107_000
+    assert _check(s) == []                              # not measured yet: no check
+    s.link_delay_us, s.link_round_trips = 60_000, 1
+    assert _check(s) == []                              # at the bound: flown, on one round trip
+    s.link_delay_us, s.link_round_trips = 107_000, 2
     with pytest.raises(CompanionError, match=r"^refusing to arm: link too slow: one-way delay 0\.107 s > 0\.060 s "):
-        s.sequence._check_link_delay()
+        _check(s)
+
+
+def test_one_slow_round_trip_waits_for_a_second_before_refusing():
+    s = _session()
+    s.link_delay_us, s.link_round_trips = 107_000, 1
+    steps = s.sequence._check_link_delay()
+    wait = next(steps)                                  # one exchange says too slow: ask for a second opinion
+    assert wait.what == "measuring the link's delay" and wait.timeout_s == 3.0 and not wait.until()
+    s.link_delay_us, s.link_round_trips = 2_000, 2      # the second round trip was quick
+    assert wait.until()
+    with pytest.raises(StopIteration):
+        steps.send(True)                                # flown
 
 
 def test_lockstep_has_no_link_delay_check():
     s = _session("telemetry")
     s.link_delay_us = 500_000                   # (nothing sets it in lockstep; even so, no check)
-    s.sequence._check_link_delay()
+    assert _check(s) == []
 
 
 @pytest.mark.parametrize("tick_source,expected", [("wall", 0.107), ("telemetry", None)])

@@ -277,6 +277,30 @@ def _never_lands(hear, ap):
     return heard
 
 
+@pytest.mark.parametrize("second_rtt_ms, refused", [(2.0, False), (150.0, True)])
+def test_the_link_delay_check_judges_two_round_trips_not_one_slow_first(second_rtt_ms, refused):
+    """Real ArduCopter once answered its first TIMESYNC in 154 ms on loopback (busy with the stream requests):
+    the pre-arm check then refused a fast link on that one exchange. It now waits for the second round trip
+    (the delay is half the quicker of the last two) and judges on both: a quick second one arms, two slow
+    ones refuse with the line. (The driver sets these from its TIMESYNC answers; here they are scripted.)"""
+    run = _Run(_Px4(), tick_source="wall", stop_at_us=[9_000_000])
+    step, s = run.ap.step, run.s
+
+    def step_with_timesync(t_us):
+        if t_us == 1_000_000:
+            s.link_delay_us, s.link_round_trips = 77_000, 1                      # 154 ms
+        elif t_us == 5_000_000:
+            s.link_delay_us, s.link_round_trips = int(min(154.0, second_rtt_ms) * 500), 2
+        return step(t_us)
+    run.ap.step = step_with_timesync
+    summary = run.fly()
+    if refused:
+        assert summary.message.startswith("refusing to arm: link too slow: one-way delay 0.075 s > 0.060 s")
+        assert run.sent(400) == [] and run.t_us >= 5_000_000
+    else:
+        assert run.sent(400, 1.0)[0][0] > 5_000_000 and "link too slow" not in summary.message
+
+
 def test_nothing_is_sent_from_outside_a_step():
     """Ctrl-C as a request: counting a stop changes nothing until the session's next step takes it."""
     s = FlightSession(CFG, CompanionOptions(tick_source="telemetry", estimator="measured"), log=lambda _: None)

@@ -186,6 +186,14 @@ def warm_up(logs: list) -> None:
                 pass
 
 
+def write_checkpoint(path: Path, payload: dict) -> None:
+    """Write the run's JSON to ``path``: beside it first, then renamed over it, so that a run stopped in the
+    middle of a write (a machine shut down) keeps its last whole checkpoint for ``--resume``."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=1))
+    os.replace(tmp, path)
+
+
 def code_digest() -> str:
     """A digest of the code a replay runs: every .py file of flightctl and every file of params/ (the bundled
     defaults), by path and content; the tests and docs are not in it."""
@@ -357,9 +365,8 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     def save(res: dict) -> None:
         if args.json is not None:
-            args.json.write_text(json.dumps({"summary": summarise(res), "results": res, "seed": args.seed,
-                                             "copies_asked": args.copies, "commit": _commit(), "code": code},
-                                            indent=1))
+            write_checkpoint(args.json, {"summary": summarise(res), "results": res, "seed": args.seed,
+                                         "copies_asked": args.copies, "commit": _commit(), "code": code})
 
     with tempfile.TemporaryDirectory(prefix="damaged-logs-") as d:
         res = campaign(logs, args.copies, args.seed, Path(d), jobs=args.jobs,

@@ -5,6 +5,7 @@ undamaged replay's peak memory."""
 
 from __future__ import annotations
 
+import json
 import random
 
 import pytest
@@ -117,3 +118,25 @@ def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path,
                        cwd=dl.ROOT, capture_output=True, text=True, timeout=300)
     assert "Traceback" not in p.stderr and p.returncode == 0, p.stderr[-2000:]
     assert line in p.stderr
+
+
+def test_a_checkpoint_cut_short_leaves_the_last_whole_one(tmp_path, monkeypatch):
+    """The run's JSON is rewritten every few rounds; a write that dies half-way (the machine shut down) must
+    leave the previous checkpoint whole, or ``--resume`` has nothing to continue."""
+    from pathlib import Path
+
+    path = tmp_path / "run.json"
+    dl.write_checkpoint(path, {"round": 1})
+    real = Path.write_text
+
+    def dies_half_way(self, text, *a, **kw):        # what a kill mid-write leaves: half a file
+        real(self, text[: len(text) // 2], *a, **kw)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Path, "write_text", dies_half_way)
+    with pytest.raises(KeyboardInterrupt):
+        dl.write_checkpoint(path, {"round": 2, "more": list(range(100))})
+    monkeypatch.setattr(Path, "write_text", real)
+    assert json.loads(path.read_text()) == {"round": 1}
+    dl.write_checkpoint(path, {"round": 3})
+    assert json.loads(path.read_text()) == {"round": 3}

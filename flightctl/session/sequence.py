@@ -7,7 +7,8 @@ the summary (and a landing of a vehicle we armed). The sequence (each step with 
 when the autopilot refuses):
 
 1. wait for an autopilot HEARTBEAT (the --target-system, else the first rotorcraft autopilot as component 1;
-   a second one heard before arming stops the flight), identify PX4 / ArduPilot;
+   a second one heard before arming stops the flight), identify PX4 / ArduPilot; refuse an output mode the
+   autopilot does not take, or rates output whose roll/pitch law is unstable on the rate loop identify measured;
 2. request the telemetry rates, read the hover thrust (MPC_THR_HOVER / MOT_THST_HOVER) and, on
    ArduPilot, set GUID_OPTIONS bit 3 (thrust is thrust) and GUID_TIMEOUT (0.2 s: losing the companion
    levels the vehicle), on PX4 COM_OF_LOSS_T (0.3 s: losing the companion hands over to PX4's failsafe),
@@ -28,7 +29,7 @@ from __future__ import annotations
 import math
 
 from flightctl.autopilots import ardupilot as apm
-from flightctl.control import mapping
+from flightctl.control import loop_margin, mapping
 from flightctl.safety.failsafe import EXIT, HANDBACK, NOMINAL, link_delay_fault
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
                                        GUID_TIMEOUT_S, LANDED_ON_GROUND, LINK_DELAY_ROUND_TRIPS, LINK_DELAY_WAIT_S,
@@ -175,6 +176,8 @@ class FlightSequence:
                 self.s.summary.refused = True
                 raise OutputRefused(refusal)
             self.s.codec.rate_fields_all_or_none = True     # ArduCopter drops partly used rate fields
+        elif o.output == "rates":
+            self._check_rate_law()
         # the telemetry requests go out on a dry run too: ArduPilot streams only HEARTBEAT until asked, and
         # asking commands nothing (a dry run sends nothing else)
         yield from self._request_streams(streams_for(self.s.hb.autopilot))
@@ -360,6 +363,32 @@ class FlightSequence:
         self.s.summary.completed = True
         self.s.summary.message = (f"mission completed: landed and disarmed ({self.s.hb.autopilot} {name} for the last "
                                 "centimetres)")     # (the caller prints the summary)
+
+    def _check_rate_law(self) -> None:
+        """Rates output with a vehicle file identify wrote on this autopilot (not ArduPilot, whose rate commands
+        feed its attitude target, not a rate loop): refuse before arming, with one line, when the roll or pitch
+        law is unstable on the rate loop identify measured (flightctl.control.loop_margin: one axis, linear,
+        the most favourable loop delay, half a tick). The default (paper-vehicle) gains are, on real PX4 SIH's
+        loop, which is how its first flights grew an oscillation and flipped."""
+        ident = self.s.cfg.vehicle.identification
+        ctl = self.s.cfg.controller
+        if ident is None or ident.autopilot.lower() != self.s.hb.autopilot.lower() or ctl.switching != "sat":
+            return      # (sign has no linear region; super-twisting is not this law)
+        lead_s = mapping.rate_lead_s(self.s.opts.tau_rate_s, self.s.period_s)
+        for i, name in enumerate(("roll", "pitch")):
+            g = getattr(ctl.axes, name)
+            loop = loop_margin.first_order_loop(ident.rate_tau_s[i], ident.rate_delay_s[i], ident.rate_gain[i])
+            law = loop_margin.smc_rate_law(lead_s, g.lambda_per_s, g.k, g.boundary_layer)
+            pole = loop_margin.max_pole_real(loop, law, 0.5 * self.s.period_s)
+            if pole >= 0.0:
+                self.s.summary.refused = True
+                raise OutputRefused(
+                    f"--output rates refused: the {name} law (lambda {g.lambda_per_s:g} /s, k {g.k:g}, Phi "
+                    f"{g.boundary_layer:g}, rate-mapping lead {lead_s:.3f} s) is unstable on the rate loop identified "
+                    f"on {ident.autopilot} ({1e3 * ident.rate_tau_s[i]:.0f} ms + {1e3 * ident.rate_delay_s[i]:.0f} ms "
+                    f"dead time, gain {ident.rate_gain[i]:.2f}; slowest pole {pole:+.1f} /s): fly a controller for "
+                    "this loop (--params-file controller=FILE, e.g. params/vehicles/px4-sih-quadx-controller.yaml) "
+                    "or --output attitude")
 
     def _check_px4_output(self):
         """PX4: may this output mode fly on this version? Asks for AUTOPILOT_VERSION (3 tries, 1 s each) and

@@ -1,4 +1,5 @@
-"""The rate-loop margin analysis (tests/firmware/rate_margin.py) against closed forms. No firmware needed."""
+"""The rate-loop margin (flightctl.control.loop_margin) against closed forms, and the figures of its table
+(tests/firmware/rate_margin.py, docs/real-drone.md §11)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import math
 
 import pytest
 
-from tests.firmware import rate_margin as rm
+from flightctl.control import loop_margin as rm
+from tests.firmware import rate_margin as table
 
 
 @pytest.mark.parametrize("gain", [2.0, 6.5, 20.0])
@@ -43,7 +45,7 @@ def test_the_pade_delay_matches_the_exponential_where_the_margins_are_decided():
 def test_the_default_law_is_unstable_on_real_px4s_identified_loop_and_the_px4_controller_is_not():
     """What real PX4 SIH showed (the default flight flipped; the PX4 SIH controller flies): the linear axis
     agrees, on the loop identify measured."""
-    px4 = rm.LOOPS["real PX4 SIH, identified (roll 56 ms + 33 ms, gain 1.10)"]
-    assert rm.max_pole_real(px4, rm.LAWS["default, lead 0.090 s (PX4 SIH's tau + delay)"], rm.TICK_HOLD_S) > 0
-    assert rm.delay_margin_s(px4, rm.LAWS["PX4 SIH controller (lambda 8, k 7, Phi 1.0), lead 0.1 s"],
-                             rm.TICK_HOLD_S) > 0.1
+    px4 = table.LOOPS["real PX4 SIH, identified (roll 56 ms + 33 ms, gain 1.10)"]
+    assert rm.max_pole_real(px4, table.LAWS["default, lead 0.090 s (PX4 SIH's tau + delay)"], table.TICK_HOLD_S) > 0
+    assert rm.delay_margin_s(px4, table.LAWS["PX4 SIH controller (lambda 8, k 7, Phi 1.0), lead 0.1 s"],
+                             table.TICK_HOLD_S) > 0.1

@@ -1,5 +1,5 @@
 """flightctl against real PX4 SITL (SIH quadrotor x): the paper's profile in each output mode PX4 accepts,
-the refusal of the one it does not, and what the companion sees of PX4's link (its own heartbeat heard, no
+the refusal of the one it does not and of a rates law unstable on PX4's identified rate loop, and what the companion sees of PX4's link (its own heartbeat heard, no
 STATUSTEXT on an onboard link, PX4's extra messages framed, not garbage).
 
 The firmware is found as tests/firmware/harness.py says (FLIGHTCTL_PX4_BIN, FLIGHTCTL_FIRMWARE_DIR,
@@ -72,6 +72,19 @@ def test_actuator_output_refused_before_arming_naming_firmware_and_mode(px4, tmp
             texts += 1
     assert ours >= 1 and texts == 0, (ours, texts)
     assert s["link"]["rx_garbage_bytes"] == 0
+
+
+def test_rates_with_a_law_unstable_on_px4s_identified_loop_refused_before_arming(px4, tmp_path):
+    """The PX4 SIH vehicle file (its identified rate loop) with the default controller, whose roll law is unstable
+    on that loop (flightctl.control.loop_margin; PX4's first flights with it flipped): refused on real PX4
+    before anything is armed or streamed, one line, exit 2."""
+    proc, s = _fly(px4, tmp_path, "--output", "rates", *VEHICLE[:2], timeout_s=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("flightctl: --output rates refused")]
+    assert len(lines) == 1, proc.stdout
+    assert "roll law" in lines[0] and "identified on PX4" in lines[0] and "unstable" in lines[0]
+    assert s is not None and not s["completed"] and s["refused"] and s["setpoints_sent"] == 0
+    assert "Arming" not in px4.log() and "armed" not in px4.log().lower().replace("disarmed", "")
 
 
 @pytest.fixture(scope="module", params=["rates", "attitude"])

@@ -12,9 +12,11 @@ One axis, small angles, every law in its linear region (inside the boundary laye
   estimator's lag), to the setpoint:
   - the sliding-mode law through the rate mapping (docs/model.md §10b): ``omega_sp = omega + L alpha`` with
     ``alpha = lambda e' + k sat(s / Phi)``, ``s = e' + lambda e``; inside the boundary layer
-    ``C(s) = (L (lambda + k/Phi) - 1) + L k lambda / (Phi s)`` on the angle error (the measured rate fed back
-    with gain ``L (lambda + k/Phi) - 1``, the angle with ``L k lambda / Phi``);
+    ``omega_sp = -C(s) omega`` (regulating to zero) with ``C(s) = (L (lambda + k/Phi) - 1) + L k lambda / (Phi s)``:
+    the measured rate fed back with gain ``L (lambda + k/Phi) - 1``, the angle with ``L k lambda / Phi``;
   - an attitude-error-to-rate law ``omega_sp = K e`` (PX4's and ArduPilot's own): ``C(s) = K / s``.
+
+The loop is then ``e^{-T s} G(s) C(s)``, closed with negative feedback.
 
 Each delay is an order-8 Padé approximant; the closed loop's poles are polynomial roots, and the delay margin
 is the largest extra delay with every pole in the left half-plane (bisection). docs/real-drone.md §11 has the
@@ -55,15 +57,15 @@ def second_order_loop(wn_rad_s: float, zeta: float, delay_s: float = 0.0) -> Rat
 
 def smc_rate_law(lead_s: float, lambda_per_s: float, k: float, boundary_layer: float) -> tuple:
     """The sliding-mode law through the rate mapping with lead ``lead_s`` [s], inside its boundary layer, as
-    ``(num, den)`` of C(s) on the angle error (lowest power first): ``(L k lambda/Phi + (L (lambda + k/Phi) - 1) s) / s``.
-    lambda [1/s], k [rad/s^2], boundary_layer Phi [rad/s]."""
+    ``(num, den)`` of C(s), from the measured rate to the rate setpoint (lowest power first):
+    ``(L k lambda/Phi + (L (lambda + k/Phi) - 1) s) / s``. lambda [1/s], k [rad/s^2], boundary_layer Phi [rad/s]."""
     a = lead_s * (lambda_per_s + k / boundary_layer) - 1.0
     b = lead_s * k * lambda_per_s / boundary_layer
     return (b, a), (0.0, 1.0)
 
 
 def attitude_rate_law(gain_per_s: float) -> tuple:
-    """``omega_sp = K e`` on the rate, as ``(num, den)`` of C(s) on the angle error: ``K / s`` (K [1/s])."""
+    """``omega_sp = K e`` (K [1/s]) as ``(num, den)`` of C(s), from the measured rate to the rate setpoint: ``K / s``."""
     return (gain_per_s,), (0.0, 1.0)
 
 

@@ -45,7 +45,7 @@ px4:
   mc_rate_max_deg_s: [220.0, 220.0, 200.0]  # MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [deg/s]
   mpc_tiltmax_air_deg: 45.0        # MPC_TILTMAX_AIR (PX4 default) [deg]
   stream_min_interval_us: 8000     # PX4 SITL's MAVLink loop: 200 Hz asked is delivered at 125 Hz (0 = no cap) [us]
-  rate_model: first_order          # body-rate response: first_order (inner_loops tau) | px4 (dead time + 2nd order, as PX4 SIH; opt-in: three companion fault flights still fail with it, docs/sitl.md)
+  rate_model: px4                  # PX4 body-rate response: px4 (dead time + 2nd order, as PX4 SIH) | first_order (inner_loops tau, as ArduPilot's; docs/sitl.md)
   rate_delay_s: [0.0, 0.0, 0.09]              # 'px4': dead time roll / pitch / yaw [s]
   rate_natural_freq_rad_s: [17.0, 17.0, 12.0] # 'px4': natural frequency [rad/s]
   rate_damping: [0.65, 0.65, 2.0]             # 'px4': damping ratio [-]

@@ -116,3 +116,36 @@ def held_rate_limit(loss_timeout_s: float, rate_max_rad_s) -> tuple:
 def clamp_rates(rates_frd_rad_s, limits_rad_s) -> tuple:
     """Body rates (p, q, r) [rad/s, FRD] clamped per axis to +-limits."""
     return tuple(min(max(float(w), -m), m) for w, m in zip(rates_frd_rad_s, limits_rad_s))
+
+
+#: The controller gains flightctl flies rates output to PX4 with, in place of the bundled controller's (the
+#: paper vehicle's, for a loop that applies the SMC's torque at once); a controller file of the user's own, and
+#: any gain changed from its default (--set), win. PX4's rate loop answers a body-rate setpoint in about 0.09 s
+#: (52-57 ms plus 32-36 ms of dead time, identified on PX4 SIH), and the SMC's roll/pitch law through the rate
+#: mapping feeds the measured rate back with gain L (lambda + k/Phi) - 1, 6.5 with the paper's gains: on PX4
+#: SIH's loop that is unstable (the first flights there grew an oscillation and flipped), and on the bundled
+#: SITL's model of PX4's loop it leaves under 6 ms of delay margin, so no flight behind 20 ms + 10 % loss or
+#: 50 ms of latency settled (docs/sitl.md, docs/real-drone.md §11). These are PX4 SIH's controller file's
+#: (params/vehicles/px4-sih-quadx-controller.yaml): roll/pitch lambda 8 /s, k 7, Phi 1.0 (that gain 0.5);
+#: north/east slower than the attitude loop; the tilt capped at 14 deg; no disturbance feed-forward.
+RATE_LOOP_GAINS = (
+    "controller.axes.roll.lambda_per_s=8.0", "controller.axes.roll.k=7.0", "controller.axes.roll.boundary_layer=1.0",
+    "controller.axes.pitch.lambda_per_s=8.0", "controller.axes.pitch.k=7.0",
+    "controller.axes.pitch.boundary_layer=1.0",
+    "controller.axes.yaw.k=2.4",
+    "controller.axes.north.lambda_per_s=1.0", "controller.axes.north.k=1.5",
+    "controller.axes.north.boundary_layer=0.5",
+    "controller.axes.east.lambda_per_s=1.0", "controller.axes.east.k=1.5", "controller.axes.east.boundary_layer=0.5",
+    "controller.max_tilt_deg=14.0", "controller.disturbance_feedforward=false",
+)
+
+
+def flies_rate_loop_gains(output: str, controller_source, default_controllers) -> bool:
+    """True when a flight to PX4 with ``output`` takes :data:`RATE_LOOP_GAINS`: rates output, with the controller
+    section read from a default params directory's file (``controller_source`` one of the paths
+    ``default_controllers``), not from a controller file given for the flight."""
+    if output != "rates" or controller_source is None:
+        return False
+    from pathlib import Path
+
+    return Path(controller_source).resolve() in {Path(p).resolve() for p in default_controllers}

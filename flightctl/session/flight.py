@@ -143,6 +143,8 @@ class FlightSession:
         self.autopilot = AutopilotState(self.codec, opts.target_system, opts.target_component)
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
         self._ardupilot = False
+        #: PX4 (from the first heartbeat): its rules in flightctl.autopilots.px4
+        self._px4 = False
         #: the telemetry's requests, their acks, the altitude source
         self.streams = StreamRequests(self.codec, opts.estimator, lambda data: self.emit(data, request=True),
                                       self.log)
@@ -400,8 +402,8 @@ class FlightSession:
         raw-sensor estimator) its heading: the mission's heading is the vehicle's newest attitude; without one it
         would be the profile's, and the vehicle would turn to it at take-off."""
         q = self.samples
-        if self.origin is None or q.ap_clock is None:
-            return
+        if self.origin is None or q.ap_clock is None or self.hb is None:
+            return      # (and the autopilot's rules for the core, samples.flight_config, need its heartbeat)
         if self.opts.estimator != "sensor_ekf" and "AttitudeSample" not in q.last_t_us:
             return
         # a link's backlog: the filter must not start from it (an 11 s prediction on the ground overflowed its
@@ -410,12 +412,17 @@ class FlightSession:
             self.origin = self.pos_ned
         self.core = self._new_core()
 
+    def _is_px4(self) -> bool:
+        """The autopilot is PX4: by the sequence's choice of autopilot, or before it by the heartbeat heard (PX4
+        streams its telemetry unasked, so the core is often made before the sequence has looked)."""
+        return self._px4 or (self.hb is not None and self.hb.autopilot.lower() == "px4")
+
     def _new_core(self) -> FlightCore:
         """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""
         return samples.flight_core(self.cfg, self.opts.estimator, self.opts.profile, self.opts.output,
                                    self.samples.pending, self.origin, self.samples.ap_clock[0],
                                    switching=self.opts.switching, ardupilot=self._ardupilot,
-                                   explicit=self.opts.param_overrides)
+                                   explicit=self.opts.param_overrides, px4=self._is_px4())
 
     def _setpoint(self, tick, t_us):
         """Map the controller output to a Setpoint; return it and the U the estimator should assume

@@ -10,9 +10,12 @@ fusion horizon (all of them in lockstep), in time order.
 from __future__ import annotations
 
 from bisect import bisect_right
+from functools import lru_cache
 from operator import attrgetter
 
 from flightctl.autopilots import ardupilot as apm
+from flightctl.autopilots import px4 as px4_rules
+from flightctl.config import bundled_params_dir, default_params_dir, load_config
 from flightctl.control import mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
@@ -23,8 +26,42 @@ from flightctl.types import AttitudeSample
 _T_US = attrgetter("t_us")
 
 
+def flight_config(cfg, output: str, ardupilot: bool = False, px4: bool = False, explicit=()):
+    """``cfg`` with the autopilot's rules for ``output`` applied (the flight's --set overrides ``explicit`` win):
+    ArduPilot's rates output, flown by its attitude controller, takes attitude output's slower outer loop
+    (flightctl.autopilots.ardupilot; attitude output has it already, from its options); PX4's rates output with
+    the default params' controller (not a file given for the flight) takes the gains for PX4's rate loop
+    (:data:`flightctl.autopilots.px4.RATE_LOOP_GAINS`), each one still at its default value."""
+    if ardupilot and output != "attitude" and apm.softened_outer_loop(output):
+        return apm.with_overrides(cfg, ATTITUDE_OUTPUT_GAINS, explicit)
+    if px4 and px4_rules.flies_rate_loop_gains(output, cfg.sources.get("controller"),
+                                               (default_params_dir() / "controller.yaml",
+                                                bundled_params_dir() / "controller.yaml")):
+        # only the gains still at the default params' values: one changed anywhere (--set, a campaign's
+        # overrides) is the user's, and wins
+        base = _default_config()
+        unchanged = [o for o in px4_rules.RATE_LOOP_GAINS
+                     if _dotted(cfg, o.split("=", 1)[0]) == _dotted(base, o.split("=", 1)[0])]
+        return apm.with_overrides(cfg, unchanged, explicit)
+    return cfg
+
+
+@lru_cache(maxsize=1)
+def _default_config():
+    """The default params' Config (what a key holds when nobody changed it)."""
+    return load_config()
+
+
+def _dotted(cfg, key: str):
+    """The value of ``key`` ("controller.axes.roll.k") in ``cfg``."""
+    v = cfg
+    for part in key.split("."):
+        v = getattr(v, part)
+    return v
+
+
 def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, origin_ned_m, newest_t_us: int,
-                switching: str | None = None, ardupilot: bool = False, explicit=()) -> FlightCore:
+                switching: str | None = None, ardupilot: bool = False, explicit=(), px4: bool = False) -> FlightCore:
     """The FlightCore of a flight over MAVLink, made at the first tick that knows the vehicle's local position.
 
     Parameters
@@ -36,14 +73,13 @@ def flight_core(cfg, estimator: str, profile: str | None, output: str, pending, 
     newest_t_us : timestamp of the newest sample received [us] (autopilot clock).
     ardupilot : the vehicle is an ArduPilot one (its rules for the tilt's heading and the outer loop's gains:
         flightctl.autopilots.ardupilot). explicit : the flight's --set overrides (they win over those rules).
+    px4 : the vehicle is a PX4 one (its rate loop's gains: :func:`flight_config`).
 
     The heading is the newest pending attitude sample's yaw [rad] (else the profile's); mission time 0 is
     put far in the future until :meth:`FlightCore.start_mission`; the filter starts at the oldest pending
     sample. The companion and the study's MAVLink runner (:mod:`flightctl.simulate_mavlink`) both use this.
     """
-    if ardupilot and output != "attitude" and apm.softened_outer_loop(output):
-        # (attitude output has them already, from its options)
-        cfg = apm.with_overrides(cfg, ATTITUDE_OUTPUT_GAINS, explicit)
+    cfg = flight_config(cfg, output, ardupilot, px4, explicit)
     yaw0 = None
     att = [e for e in pending if isinstance(e, AttitudeSample)]
     if att:

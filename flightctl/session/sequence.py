@@ -31,6 +31,7 @@ import math
 from flightctl.autopilots import ardupilot as apm
 from flightctl.control import loop_margin, mapping
 from flightctl.safety.failsafe import EXIT, HANDBACK, NOMINAL, link_delay_fault
+from flightctl.session import samples
 from flightctl.session.options import (_COMMAND_ATTEMPTS, _PARAM_SET_ATTEMPTS, _STATE_WAIT_S, _TARGET_WINDOW_S,
                                        GUID_TIMEOUT_S, LANDED_ON_GROUND, LINK_DELAY_ROUND_TRIPS, LINK_DELAY_WAIT_S,
                                        MAV_CMD_COMPONENT_ARM_DISARM,
@@ -170,6 +171,7 @@ class FlightSequence:
         if self.s.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
         self.s._ardupilot = self.s.hb.autopilot.lower() == "ardupilot"
+        self.s._px4 = self.s.hb.autopilot.lower() == "px4"
         if self.s._ardupilot:
             refusal = apm.refuse_output(o.output)
             if refusal is not None:
@@ -371,7 +373,8 @@ class FlightSequence:
         the most favourable loop delay, half a tick). The default (paper-vehicle) gains are, on real PX4 SIH's
         loop, which is how its first flights grew an oscillation and flipped."""
         ident = self.s.cfg.vehicle.identification
-        ctl = self.s.cfg.controller
+        ctl = samples.flight_config(self.s.cfg, "rates", self.s._ardupilot, self.s._px4,
+                                    self.s.opts.param_overrides).controller
         if ident is None or ident.autopilot.lower() != self.s.hb.autopilot.lower() or ctl.switching != "sat":
             return      # (sign has no linear region; super-twisting is not this law)
         lead_s = mapping.rate_lead_s(self.s.opts.tau_rate_s, self.s.period_s)

@@ -87,24 +87,40 @@ def test_resume_refuses_a_file_of_another_seed_other_code_or_other_logs(tmp_path
     assert d == dl.code_digest() and len(d) == 16
 
 
-def _golden_copy(i: int, tmp_path):
-    """Copy i of the campaign's damage of the golden .tlog (seed 2026, as ``python -m tests.campaign.damaged_logs``
-    draws it), with its meta file, in tmp_path."""
+def _record_ends(data: bytes) -> list:
+    """The byte offsets at which the .tlog records of ``data`` end (each an 8-byte time and one MAVLink 1 or 2
+    frame, signed or not)."""
+    i, ends = 0, []
+    while i + 10 < len(data):
+        magic, n = data[i + 8], data[i + 9]
+        i += 8 + (10 + n + 2 + (13 if data[i + 10] & 1 else 0) if magic == 0xFD else 6 + n + 2)
+        ends.append(i)
+    return ends
+
+
+def _golden_damaged(kind: str, tmp_path):
+    """The golden .tlog damaged as two copies of the campaign's run of 2026-12-24 (on the golden of then)
+    damaged it, with its meta file, in tmp_path: ``splice`` the same block moved (bytes 329535+19940 to 41136),
+    ``cut`` cut at the first record boundary from byte 312697 on (that copy's cut fell on one)."""
     log = dl.GOLDEN / "nominal" / "flight.tlog"
-    data, rng = log.read_bytes(), random.Random(f"2026:{log.name}")
-    for _ in range(i + 1):
-        bad, what = dl.damage(data, rng, rng.choice(dl.KINDS))
-    (tmp_path / log.name).write_bytes(bad)
+    data = bytearray(log.read_bytes())
+    if kind == "splice":
+        chunk = data[329535:329535 + 19940]
+        del data[329535:329535 + 19940]
+        data[41136:41136] = chunk
+    else:
+        del data[next(e for e in _record_ends(bytes(data)) if e >= 312697):]
+    (tmp_path / log.name).write_bytes(bytes(data))
     (tmp_path / "flight.meta.json").write_bytes((log.parent / "flight.meta.json").read_bytes())
-    return tmp_path / log.name, what
+    return tmp_path / log.name
 
 
-@pytest.mark.parametrize("copy,damage,line", [
+@pytest.mark.parametrize("kind,line", [
     # the campaign's run on the night's final code found both (copies 284 and 275 of the golden .tlog)
-    (284, "splice move 329535+19940 -> 41136", "departs from the recorded setpoints"),   # was a traceback
-    (275, "truncate at 312697", "the recording ends before the flight does"),            # was exit 1
+    ("splice", "departs from the recorded setpoints"),              # was a traceback: empty metrics window
+    ("cut", "the recording ends before the flight does"),           # was exit 1
 ])
-def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path, copy, damage, line):
+def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path, kind, line):
     """A splice that dated the records before the metrics window raised out of the flight's metrics (a
     traceback, exit 1); a cut exactly at a record boundary (so the file reads clean) made the replay's one
     packet after the recording's end count as a difference (exit 1, "does not reproduce"). Both are damage:
@@ -112,8 +128,7 @@ def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path,
     import subprocess
     import sys
 
-    path, what = _golden_copy(copy, tmp_path)
-    assert what == damage
+    path = _golden_damaged(kind, tmp_path)
     p = subprocess.run([sys.executable, "-m", "flightctl", "replay", str(path), "--quiet", "--out", str(tmp_path / "o")],
                        cwd=dl.ROOT, capture_output=True, text=True, timeout=300)
     assert "Traceback" not in p.stderr and p.returncode == 0, p.stderr[-2000:]

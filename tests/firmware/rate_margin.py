@@ -28,6 +28,7 @@ LAWS = {
     "default, lead 0.0785 s (the PX4 model's lag)": smc_rate_law(0.0785, 16.0, 20.0, 0.3),
     "default, lead 0.090 s (PX4 SIH's tau + delay)": smc_rate_law(0.090, 16.0, 20.0, 0.3),
     "PX4 SIH controller (lambda 8, k 7, Phi 1.0), lead 0.1 s": smc_rate_law(0.1, 8.0, 7.0, 1.0),
+    "the same, lead 0.0785 s (flightctl's gains on PX4)": smc_rate_law(0.0785, 8.0, 7.0, 1.0),
     "attitude error to rate, K 4 /s": attitude_rate_law(4.0),
     "attitude error to rate, K 6.5 /s (PX4's MC_ROLL_P)": attitude_rate_law(6.5),
 }

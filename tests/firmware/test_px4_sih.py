@@ -74,11 +74,17 @@ def test_actuator_output_refused_before_arming_naming_firmware_and_mode(px4, tmp
     assert s["link"]["rx_garbage_bytes"] == 0
 
 
+#: the paper vehicle's roll law, the bundled controller's (flightctl flies PX4's rate loop with other gains)
+PAPER_ROLL_LAW = ("--set", "controller.axes.roll.lambda_per_s=16", "--set", "controller.axes.roll.k=20",
+                  "--set", "controller.axes.roll.boundary_layer=0.3")
+
+
 def test_rates_with_a_law_unstable_on_px4s_identified_loop_refused_before_arming(px4, tmp_path):
-    """The PX4 SIH vehicle file (its identified rate loop) with the default controller, whose roll law is unstable
-    on that loop (flightctl.control.loop_margin; PX4's first flights with it flipped): refused on real PX4
-    before anything is armed or streamed, one line, exit 2."""
-    proc, s = _fly(px4, tmp_path, "--output", "rates", *VEHICLE[:2], timeout_s=60)
+    """The PX4 SIH vehicle file (its identified rate loop) with the paper vehicle's roll law set explicitly (it
+    wins over the gains flightctl flies PX4's rate loop with), which is unstable on that loop
+    (flightctl.control.loop_margin; PX4's first flights with it flipped): refused on real PX4 before anything
+    is armed or streamed, one line, exit 2."""
+    proc, s = _fly(px4, tmp_path, "--output", "rates", *VEHICLE[:2], *PAPER_ROLL_LAW, timeout_s=60)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("flightctl: --output rates refused")]
     assert len(lines) == 1, proc.stdout

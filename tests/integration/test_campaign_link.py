@@ -12,8 +12,9 @@ from flightctl.campaign.table import ResultsTable, read_table
 from flightctl.config import load_config
 
 FAULTS = "latency_s=0.02,jitter_s=0.01,loss=0.1"
-# the 10 s hop (profile short) keeps each flight to about 2-3 s of CPU
-CAMPAIGN = campaign_from_options("flight", "1-2", link=f"virtual;{FAULTS}", profile="short", batch=1)
+# the paper's profile (its targets are the ones checked below; on PX4's rate loop the short hop's north/east,
+# flown with PX4's rate-loop gains, settle in 3.1-4.1 s even on a clean link): about 5 s of CPU a flight
+CAMPAIGN = campaign_from_options("flight", "1-2", link=f"virtual;{FAULTS}", batch=1)
 
 
 def _rows(path):

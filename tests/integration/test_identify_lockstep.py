@@ -107,21 +107,26 @@ def test_a_flight_takes_the_identified_hover_thrust(tmp_path):
 
 
 def test_rates_output_whose_law_is_unstable_on_the_identified_loop_is_refused_before_arming(tmp_path, capsys):
-    """The PX4 SIH vehicle file (its rate loop identified on PX4: 56 ms + 33 ms) flown with the default
-    (paper-vehicle) controller: that law is unstable on that loop (flightctl.control.loop_margin; real PX4 SIH
-    flipped with it), so the flight is refused before arming with one line naming the axis, the law and the
-    loop, exit 2; with attitude output, which the mapping does not touch, the same file flies."""
+    """The PX4 SIH vehicle file (its rate loop identified on PX4: 56 ms + 33 ms) flown with the paper vehicle's
+    roll law set explicitly (--set wins over the gains flightctl flies PX4's rate loop with): that law is
+    unstable on that loop (flightctl.control.loop_margin; real PX4 SIH flipped with it), so the flight is
+    refused before arming with one line naming the axis, the law and the loop, exit 2; with attitude output,
+    which the mapping does not touch, the same file flies, and so do rates with PX4's rate-loop gains."""
     repo = Path(__file__).resolve().parents[2]
     vehicle = f"vehicle={repo / 'params' / 'vehicles' / 'px4-sih-quadx.yaml'}"
     out = tmp_path / "summary.json"
-    rc = main(["--params-file", vehicle, "--no-record", "--json", str(out)])
+    paper_roll = ["--set", "controller.axes.roll.lambda_per_s=16", "--set", "controller.axes.roll.k=20",
+                  "--set", "controller.axes.roll.boundary_layer=0.3"]
+    rc = main(["--params-file", vehicle, *paper_roll, "--no-record", "--json", str(out)])
     s = json.loads(out.read_text())
     text = capsys.readouterr().out
     lines = [ln for ln in text.splitlines() if ln.startswith("flightctl: --output rates refused")]
     assert rc == 2 and len(lines) == 1, (rc, text)
     assert "roll law (lambda 16 /s, k 20, Phi 0.3" in lines[0] and "identified on PX4 (56 ms + 33 ms" in lines[0]
     assert not s["completed"] and s["refused"] and s["setpoints_sent"] == 0
-    rc = main(["--params-file", vehicle, "--output", "attitude", "--no-record", "--json", str(out)])
+    rc = main(["--params-file", vehicle, *paper_roll, "--output", "attitude", "--no-record", "--json", str(out)])
+    assert rc == 0, json.loads(out.read_text())["message"]
+    rc = main(["--params-file", vehicle, "--no-record", "--json", str(out)])
     assert rc == 0, json.loads(out.read_text())["message"]
 
 

@@ -64,6 +64,6 @@ def test_first_order_option_keeps_the_old_loop():
 
 def test_the_companion_assumes_the_models_lag():
     assert mapping_lag_s(config("sitl.px4.rate_model=px4").sitl) == pytest.approx(2 * 0.65 / 17.0)
-    assert mapping_lag_s(config().sitl) == 0.05       # the default is the first-order loop
+    assert mapping_lag_s(config().sitl) == pytest.approx(2 * 0.65 / 17.0)     # the PX4 model is the default
     assert mapping_lag_s(config("sitl.px4.rate_model=first_order").sitl) == 0.05
     assert mapping_lag_s(config("sitl.autopilot=ardupilot").sitl) == 0.05

@@ -137,13 +137,22 @@ def test_no_altitude_measurement_is_not_ready():
     assert not comp.sequence._telemetry_ready()
 
 
-def test_the_core_waits_for_an_attitude_and_drops_a_stale_backlog():
+def test_the_core_waits_for_a_heartbeat_and_an_attitude_and_drops_a_stale_backlog():
     comp, _ = _companion()
     old_pos = ev.LocalPosition(1_000_000, (5.0, 5.0, -2.0), (0.0, 0.0, 0.0))
     comp.on_event(old_pos)
     comp.on_event(PositionSample(1_000_000, 5.0, 5.0))
+    comp.on_event(AttitudeSample(1_000_000, (0.0, 0.0, 0.3)))
     comp._maybe_make_core()
-    assert comp.core is None                   # a position, no attitude: the heading is not known yet
+    assert comp.core is None                   # no heartbeat: which autopilot's rules the core takes is not known
+    comp.on_event(ev.Heartbeat(1, 1, "PX4", 12, 2, 1, 0, 3, False, "MANUAL"))
+    comp2, _ = _companion()
+    comp2.on_event(ev.Heartbeat(1, 1, "PX4", 12, 2, 1, 0, 3, False, "MANUAL"))
+    comp2.on_event(old_pos)
+    comp2.on_event(PositionSample(1_000_000, 5.0, 5.0))
+    comp2._maybe_make_core()
+    assert comp2.core is None                  # a position, no attitude: the heading is not known yet
+    comp = comp2
     comp.on_event(PositionSample(12_000_000, 1.0, 2.0))
     comp.on_event(ev.LocalPosition(12_000_000, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0)))
     comp.on_event(AttitudeSample(12_000_000, (0.0, 0.0, 0.7)))

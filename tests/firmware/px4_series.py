@@ -34,7 +34,7 @@ def _fmt(v, spec=".2f"):
 
 
 def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth: bool = False,
-             mocap: bool = False) -> dict:
+             mocap: bool = False, vehicle=VEHICLE) -> dict:
     saved = {k: os.environ.get(k) for k in (f"PX4_PARAM_{p}" for p in MOCAP_PX4_PARAMS)}
     if mocap:           # PX4 reads PX4_PARAM_* at boot (its rcS); the harness passes the environment on
         os.environ.update({f"PX4_PARAM_{k}": v for k, v in MOCAP_PX4_PARAMS.items()})
@@ -54,7 +54,7 @@ def fly_once(build, output: str, settle_s: float, out_dir: Path, extra=(), truth
             time.sleep(settle_s)
             proc = subprocess.run([sys.executable, "-m", "flightctl", "--connect", fw.url, "--output", output,
                                    "--record", str(out_dir / "flight"), "--json", str(out_dir / "s.json"),
-                                   *VEHICLE, *extra], capture_output=True, text=True, timeout=180, cwd=harness.REPO)
+                                   *vehicle, *extra], capture_output=True, text=True, timeout=180, cwd=harness.REPO)
     finally:
         fw.stop()
     (out_dir / "output.txt").write_text(proc.stdout + proc.stderr)
@@ -142,6 +142,8 @@ def main(argv=None) -> int:
                     help="a labelled scenario, not SIH's default: PX4's EKF2 takes SIH's truth as an external "
                          "(motion-capture) position instead of SIH's GPS (implies --truth)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to flightctl")
+    ap.add_argument("--defaults", action="store_true",
+                    help="fly flightctl's defaults: none of the PX4 SIH vehicle, controller and estimator files")
     a = ap.parse_args(argv)
     build = harness.find_px4()
     if build is None:
@@ -155,7 +157,8 @@ def main(argv=None) -> int:
     for i in range(1, a.flights + 1):
         d = base / f"{a.output}-{i}"
         d.mkdir(parents=True, exist_ok=True)
-        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth, mocap=a.mocap))
+        results.append(fly_once(build, a.output, a.settle, d, extra, truth=a.truth, mocap=a.mocap,
+                                vehicle=() if a.defaults else VEHICLE))
         print(row(i, results[-1]), flush=True)
     if a.truth or a.mocap:
         print("\nPX4's LOCAL_POSITION_NED minus SIH's truth, N / E / up: peak to peak [m] (largest change [m/s]) "

@@ -94,9 +94,9 @@ class LockstepReplay(_ReplayDriver):
         another CPU's floating point may round the last bit differently); different; recorded but not sent;
         sent but not recorded.
     after_end : int
-        Sent after the replay had run past the recording's last record, waiting on records that never came:
-        the recording ends before the flight does (a file cut at a record boundary reads clean), so these are
-        not compared (not ``extra``).
+        Sent once the replay had delivered the recording's last record: the recording ends before the flight
+        does (a file cut at a record boundary reads clean), so these are not compared (not ``extra``); an
+        undamaged recording has none.
     first_difference : str or None: where the replay first departed from the recording.
     """
 
@@ -175,8 +175,10 @@ class LockstepReplay(_ReplayDriver):
                 self.mismatched += 1
                 self._note(f"record at byte {r.offset}: sent packet differs from the recorded one "
                            f"(message id {r.msgid} recorded, {msgid_of(data)} sent)")
-        elif self.eof:
-            self.after_end += 1           # (the recording has ended: nothing to compare with)
+        elif self.eof or self.i >= len(self.records):
+            # the recording has ended (every record delivered): nothing to compare with. A file cut at a record
+            # boundary reads clean, and its next setpoint can go out before the session waits on the end
+            self.after_end += 1
         else:
             self.extra += 1
             self._note(f"a packet (message id {msgid_of(data)}) was sent in the replay that the recording does not "

@@ -99,15 +99,19 @@ def _record_ends(data: bytes) -> list:
 
 
 def _golden_damaged(kind: str, tmp_path):
-    """The golden .tlog damaged as two copies of the campaign's run of 2026-12-24 (on the golden of then)
-    damaged it, with its meta file, in tmp_path: ``splice`` the same block moved (bytes 329535+19940 to 41136),
-    ``cut`` cut at the first record boundary from byte 312697 on (that copy's cut fell on one)."""
+    """The golden .tlog damaged as copies of the campaign's runs damaged it, with its meta file, in tmp_path:
+    ``splice`` the block of copy 284 of the run of 2026-12-24 (on the golden of then) moved (bytes 329535+19940
+    to 41136); ``cut`` cut at the first record boundary from byte 312697 on (that run's copy 275 fell on one);
+    ``cut 438190`` copy 3 of run 12 (2026-12-25), cut at the record boundary at byte 438190."""
     log = dl.GOLDEN / "nominal" / "flight.tlog"
     data = bytearray(log.read_bytes())
     if kind == "splice":
         chunk = data[329535:329535 + 19940]
         del data[329535:329535 + 19940]
         data[41136:41136] = chunk
+    elif kind == "cut 438190":
+        assert 438190 in _record_ends(bytes(data))
+        del data[438190:]
     else:
         del data[next(e for e in _record_ends(bytes(data)) if e >= 312697):]
     (tmp_path / log.name).write_bytes(bytes(data))
@@ -119,6 +123,9 @@ def _golden_damaged(kind: str, tmp_path):
     # the campaign's run on the night's final code found both (copies 284 and 275 of the golden .tlog)
     ("splice", "departs from the recorded setpoints"),              # was a traceback: empty metrics window
     ("cut", "the recording ends before the flight does"),           # was exit 1
+    # run 12's copy 3: the cut recording's next setpoint went out before the replay waited on the end, and
+    # counted as sent but not recorded (exit 1, "does not reproduce")
+    ("cut 438190", "the recording ends before the flight does"),
 ])
 def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path, kind, line):
     """A splice that dated the records before the metrics window raised out of the flight's metrics (a

@@ -56,7 +56,7 @@ def test_lockstep_recording_is_reproduced_bit_for_bit(replays, name):
     sp = res.setpoints
     assert sp["recorded"] == len(recorded_tx) > 1000
     # every packet identical, or equal within float tolerance where another CPU rounds a last bit otherwise
-    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (len(recorded_tx), 0, 0, 0), sp
+    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"], sp["after_end"]) == (len(recorded_tx), 0, 0, 0, 0), sp
     assert len(res.sent) == len(recorded_tx)
 
 
@@ -103,7 +103,7 @@ def test_realtime_recording_is_reproduced_bit_for_bit(replays):
     assert res.mode == "timed"
     sp = res.setpoints
     assert sp["recorded"] > 1000
-    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
+    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"], sp["after_end"]) == (sp["recorded"], 0, 0, 0, 0), sp
     assert sp["ticks_matched"] > 2000 and sp["ticks_mismatched"] == 0
 
 
@@ -185,6 +185,6 @@ def test_flight_stopped_by_sigint_replays_identically(tmp_path, stop_in):
     assert res.mode == "timed"
     sp = res.setpoints
     assert sp["recorded"] > 500, sp
-    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"]) == (sp["recorded"], 0, 0, 0), sp
+    assert (sp["matched"] + sp["close"], sp["mismatched"], sp["missed"], sp["extra"], sp["after_end"]) == (sp["recorded"], 0, 0, 0, 0), sp
     assert sp["ticks_mismatched"] == 0, sp
     assert res.summary.failsafe == live.failsafe

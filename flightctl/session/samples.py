@@ -15,7 +15,7 @@ from operator import attrgetter
 
 from flightctl.autopilots import ardupilot as apm
 from flightctl.autopilots import px4 as px4_rules
-from flightctl.config import bundled_params_dir, default_params_dir, load_config
+from flightctl.config import ConfigError, bundled_params_dir, default_params_dir, load_config
 from flightctl.control import mapping_kernel, smc_kernel
 from flightctl.core import FlightCore
 from flightctl.estimation import kalman, sensor_kernels
@@ -34,9 +34,7 @@ def flight_config(cfg, output: str, ardupilot: bool = False, px4: bool = False, 
     (:data:`flightctl.autopilots.px4.RATE_LOOP_GAINS`), each one still at its default value."""
     if ardupilot and output != "attitude" and apm.softened_outer_loop(output):
         return apm.with_overrides(cfg, ATTITUDE_OUTPUT_GAINS, explicit)
-    if px4 and px4_rules.flies_rate_loop_gains(output, cfg.sources.get("controller"),
-                                               (default_params_dir() / "controller.yaml",
-                                                bundled_params_dir() / "controller.yaml")):
+    if px4 and px4_rules.flies_rate_loop_gains(output, cfg.sources.get("controller"), _default_controllers()):
         # only the gains still at the default params' values: one changed anywhere (--set, a campaign's
         # overrides) is the user's, and wins
         base = _default_config()
@@ -44,6 +42,18 @@ def flight_config(cfg, output: str, ardupilot: bool = False, px4: bool = False, 
                      if _dotted(cfg, o.split("=", 1)[0]) == _dotted(base, o.split("=", 1)[0])]
         return apm.with_overrides(cfg, unchanged, explicit)
     return cfg
+
+
+def _default_controllers() -> tuple:
+    """The default params' controller files: the params directory's and the installed package's (none that
+    cannot be found: a broken or zipped install has no bundled directory, so no controller came from it)."""
+    out = []
+    for where in (default_params_dir, bundled_params_dir):
+        try:
+            out.append(where() / "controller.yaml")
+        except ConfigError:
+            pass
+    return tuple(out)
 
 
 @lru_cache(maxsize=1)

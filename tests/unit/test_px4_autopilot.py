@@ -100,3 +100,20 @@ def test_a_gain_changed_by_any_override_is_the_users():
     cfg = load_config(overrides=["controller.axes.north.lambda_per_s=1.3"])
     c = flight_config(cfg, "rates", px4=True).controller
     assert c.axes.north.lambda_per_s == 1.3 and c.axes.north.k == 1.5 and c.axes.roll.k == 7.0
+
+
+def test_no_bundled_params_directory_is_no_default_controller(monkeypatch):
+    """A broken or zipped install has no bundled params directory (bundled_params_dir raises ConfigError): the
+    rule then looks only at the params directory in use, and the flight goes on (no exception at the core)."""
+    from flightctl.config import ConfigError, load_config
+    from flightctl.session import samples
+
+    cfg = load_config()
+
+    def broken():
+        raise ConfigError("flightctl.params: not a directory on disk")
+
+    monkeypatch.setattr(samples, "bundled_params_dir", broken)
+    assert samples.flight_config(cfg, "rates", px4=True).controller.axes.roll.k == 7.0    # the checkout's params
+    monkeypatch.setattr(samples, "default_params_dir", broken)
+    assert samples.flight_config(cfg, "rates", px4=True).controller == cfg.controller

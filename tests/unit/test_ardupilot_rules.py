@@ -145,14 +145,12 @@ def test_the_core_waits_for_a_heartbeat_and_an_attitude_and_drops_a_stale_backlo
     comp.on_event(AttitudeSample(1_000_000, (0.0, 0.0, 0.3)))
     comp._maybe_make_core()
     assert comp.core is None                   # no heartbeat: which autopilot's rules the core takes is not known
+    comp, _ = _companion()                     # a heartbeat first, then a position without an attitude
     comp.on_event(ev.Heartbeat(1, 1, "PX4", 12, 2, 1, 0, 3, False, "MANUAL"))
-    comp2, _ = _companion()
-    comp2.on_event(ev.Heartbeat(1, 1, "PX4", 12, 2, 1, 0, 3, False, "MANUAL"))
-    comp2.on_event(old_pos)
-    comp2.on_event(PositionSample(1_000_000, 5.0, 5.0))
-    comp2._maybe_make_core()
-    assert comp2.core is None                  # a position, no attitude: the heading is not known yet
-    comp = comp2
+    comp.on_event(old_pos)
+    comp.on_event(PositionSample(1_000_000, 5.0, 5.0))
+    comp._maybe_make_core()
+    assert comp.core is None                   # a position, no attitude: the heading is not known yet
     comp.on_event(PositionSample(12_000_000, 1.0, 2.0))
     comp.on_event(ev.LocalPosition(12_000_000, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0)))
     comp.on_event(AttitudeSample(12_000_000, (0.0, 0.0, 0.7)))

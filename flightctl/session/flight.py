@@ -143,8 +143,6 @@ class FlightSession:
         self.autopilot = AutopilotState(self.codec, opts.target_system, opts.target_component)
         #: ArduPilot (from the first heartbeat): its rules in flightctl.autopilots.ardupilot
         self._ardupilot = False
-        #: PX4 (from the first heartbeat): its rules in flightctl.autopilots.px4
-        self._px4 = False
         #: the telemetry's requests, their acks, the altitude source
         self.streams = StreamRequests(self.codec, opts.estimator, lambda data: self.emit(data, request=True),
                                       self.log)
@@ -413,9 +411,9 @@ class FlightSession:
         self.core = self._new_core()
 
     def _is_px4(self) -> bool:
-        """The autopilot is PX4: by the sequence's choice of autopilot, or before it by the heartbeat heard (PX4
-        streams its telemetry unasked, so the core is often made before the sequence has looked)."""
-        return self._px4 or (self.hb is not None and self.hb.autopilot.lower() == "px4")
+        """The autopilot is PX4, by its heartbeat (its rules: flightctl.autopilots.px4). Read from the heartbeat,
+        not from the sequence's choice: PX4 streams its telemetry unasked, so the core is often made first."""
+        return self.hb is not None and self.hb.autopilot.lower() == "px4"
 
     def _new_core(self) -> FlightCore:
         """A new FlightCore from the pending samples and the mission's start point (:func:`flight_core`)."""

@@ -171,7 +171,6 @@ class FlightSequence:
         if self.s.hb.armed and not o.dry_run:
             raise CompanionError("the vehicle is already armed: refusing to take over a flying vehicle")
         self.s._ardupilot = self.s.hb.autopilot.lower() == "ardupilot"
-        self.s._px4 = self.s.hb.autopilot.lower() == "px4"
         if self.s._ardupilot:
             refusal = apm.refuse_output(o.output)
             if refusal is not None:
@@ -373,7 +372,7 @@ class FlightSequence:
         the most favourable loop delay, half a tick). The default (paper-vehicle) gains are, on real PX4 SIH's
         loop, which is how its first flights grew an oscillation and flipped."""
         ident = self.s.cfg.vehicle.identification
-        ctl = samples.flight_config(self.s.cfg, "rates", self.s._ardupilot, self.s._px4,
+        ctl = samples.flight_config(self.s.cfg, "rates", self.s._ardupilot, self.s._is_px4(),
                                     self.s.opts.param_overrides).controller
         if ident is None or ident.autopilot.lower() != self.s.hb.autopilot.lower() or ctl.switching != "sat":
             return      # (sign has no linear region; super-twisting is not this law)

@@ -1,23 +1,26 @@
-"""The offboard companion's driver: fly a :class:`flightctl.session.flight.FlightSession` over a MAVLink link.
+"""The offboard companion's live and lockstep driver: fly a :class:`flightctl.session.flight.FlightSession` over
+a MAVLink link.
 
-The session makes every decision of the flight (the sequence, the tick, the failsafe) and does no I/O; this
-module is the only place of the flight that reads the clock, waits on the link, writes the .tlog and the
-per-tick table, and prints the status line. It runs the session's sequence (``FlightSession.flight``), a
-generator of ``Wait`` and ``Send`` steps: a Send goes to the link (and the .tlog); a Wait pumps and ticks until
-its condition holds or its time is up (:meth:`Companion._run_for`).
+The session makes every decision of the flight (the sequence, the tick, the failsafe) and does no I/O. How a
+driver runs it (the sequence's ``Wait`` and ``Send`` steps, the tick and its table, the operator's stops, the
+summary) is :class:`flightctl.driver.FlightDriver`, which this driver shares with the replays
+(:mod:`flightctl.replay.driver`). What this one owns is the live side: the link (:class:`Link`), the wall clock
+(read through :mod:`flightctl.io.clock`, in snapshots of integer microseconds [us] rounded down to 4 us), the
+.tlog with its marker records, forwarding to ground stations, and the status line. A Send goes to the link and
+the .tlog; a Wait pumps the link and ticks until its condition holds or its time is up.
 
 What ticks (``opts.tick_source``):
 
-* ``'wall'``: the wall clock at ``rate_hz`` (a real vehicle, the SITL in real time). Each tick is stamped with
-  the autopilot's time from TIMESYNC exchanges (one request a second; :class:`TimesyncEstimator`) or, with
-  ``clock='telemetry'`` or before the first reply, from the newest telemetry timestamp plus its age.
+* ``'wall'``: the wall clock at ``rate_hz`` (a real vehicle, the SITL in real time; :meth:`Companion._wait_wall`).
+  Each tick is stamped with the autopilot's time from TIMESYNC exchanges (one request a second;
+  :class:`flightctl.autopilot_clock.AutopilotClock`) or, with ``clock='telemetry'`` or before the first reply,
+  from the newest telemetry timestamp plus its age.
 * ``'telemetry'``: lockstep, the simulator's end-of-period marker (docs/sitl.md); waits are measured in
-  simulation time, so a lockstep flight is deterministic.
+  simulation time, so a lockstep flight is deterministic (:meth:`FlightDriver._wait_lockstep`).
 
-A replay (:mod:`flightctl.replay.driver`) is a driver of its own built on this one: it shares the sequence
-runner, the tick and the table, and replaces the clock, the link and the waits with the recorded records and
-their times, so that a recording is checked packet for packet (docs/replay.md). Either way the core is fed the
-message timestamps, never the arrival time.
+On the wall clock every decision taken from the clock (a tick, an expired wait, an operator stop) leaves a
+marker record in the .tlog, so that a replay takes it at the same point (docs/replay.md). Either way the core is
+fed the message timestamps, never the arrival time.
 
 Operator stops (Ctrl-C, SIGTERM): the signal handler only counts them (``stop_requests``); the driver hands the
 count to the session at its next step, which lands or hands back (``FlightSession.take_stops``).
@@ -31,15 +34,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
-from flightctl.autopilot_clock import LOCKSTEP_SUMMARY, AutopilotClock
-from flightctl.autopilots import ardupilot as apm
+from flightctl.driver import FlightDriver
 from flightctl.io.clock import monotonic, wait_readable
 from flightctl.io.clock import wall_us as unix_us
-from flightctl.io.flightlog import FlightTableWriter
 from flightctl.io.link import LinkSpec
 from flightctl.io.tlog import TlogWriter
-from flightctl.mavlink.events import Timesync
-from flightctl.safety.failsafe import NOMINAL
 from flightctl.session.flight import _EVENT_HANDLERS, _SAMPLES, FlightSession, flight_core, warm_up  # noqa: F401
 from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, CLOCKS, COMPANION_SYSID,  # noqa: F401
                                        GUID_TIMEOUT_S, IMU_FALLBACK_STREAMS_US, LANDED_ON_GROUND,
@@ -49,7 +48,6 @@ from flightctl.session.options import (ALTITUDE_SOURCES, ATTITUDE_OUTPUT_GAINS, 
                                        HandbackError, OperatorExit, OutputRefused, Send, TargetError, Wait,
                                        needed_telemetry, streams_for)
 from flightctl.session.schedule import TickSchedule
-from flightctl.types import ActuatorSetpoint
 
 
 @runtime_checkable
@@ -82,8 +80,8 @@ class WaitingLink(Protocol):
     def wait(self, timeout_s: float) -> None: ...
 
 
-class Companion:
-    """One flight over a :class:`Link`: the driver of a :class:`FlightSession` (module docstring).
+class Companion(FlightDriver):
+    """One flight over a :class:`Link`: the live and lockstep driver of a :class:`FlightSession` (module docstring).
 
     Parameters
     ----------
@@ -96,7 +94,7 @@ class Companion:
     forwarder : flightctl.io.forward.Forwarder, optional
         Ground stations (``--forward``): every read from the link is copied to them, and what they send passes
         its filter to the link, after each tick.
-    session_cls : the FlightSession class (a replay's, with its taps: flightctl.replay.driver).
+    session_cls : the FlightSession class.
 
     Time on a live link: the clock is read once per received datagram, once per control tick and once after
     each packet sent outside a tick (a *snapshot*, in whole microseconds rounded down to 4 us, the .tlog's
@@ -108,53 +106,29 @@ class Companion:
     def __init__(self, cfg, link, opts: CompanionOptions = CompanionOptions(), clock=monotonic,
                  wall_us=unix_us, log=print, clock_us=None, forwarder=None,
                  session_cls=FlightSession) -> None:
-        self.cfg, self.link, self.opts = cfg, link, opts
-        self.clock, self.wall_us, self.log = clock, wall_us, log
+        self.link = link
+        self.clock, self.wall_us = clock, wall_us
         self._clock_us = clock_us if clock_us is not None else (lambda: int(clock() * 1e6))
         now = self._snapshot()
-        #: Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
-        self.wall_offset_us = (int(wall_us()) - now) & ~3
+        # Unix time of clock 0 [us], a multiple of 4 so that tlog times are exactly offset + snapshot
+        wall_offset_us = (int(wall_us()) - now) & ~3
         #: lockstep: Unix time of simulated time 0 in the .tlog (the flight's start) [us]
-        self._sim_epoch_us = (self.wall_offset_us + now) & ~3
-        self.session = s = session_cls(cfg, opts, log=log, wall_offset_us=self.wall_offset_us, now_us=now)
-        self._in_tick = False
-        self._tick_start_us = now
-        #: clock snapshot of the first valid message received (the .tlog's first record) [us]
-        self._first_rx_us = None
-        spec = None if link is None else link.spec          # (a replay driver has no link)
-        self._device = "the link" if spec is None else spec.device
-        self._datagrams = spec is not None and spec.kind in ("udpin", "udpout", "memory")
+        self._sim_epoch_us = (wall_offset_us + now) & ~3
+        super().__init__(cfg, opts, log, session_cls, wall_offset_us, now)
+        s = self.session
+        spec = link.spec
+        self._device = spec.device
+        self._datagrams = spec.kind in ("udpin", "udpout", "memory")
         self._link_waits = isinstance(link, WaitingLink)
         self._accept_peer = link.accept_peer if isinstance(link, PeerLink) else None
         self.forwarder = forwarder
-        self._lockstep = opts.tick_source == "telemetry"
-        #: a live link: the autopilot's clock (TIMESYNC, else the telemetry's), whose answers the driver takes
-        self.autopilot_clock = None if self._lockstep else AutopilotClock(
-            opts.clock, self.wall_offset_us, probe_lag_us=int(opts.failsafe.max_link_delay_s * 1e6))
-        if self.autopilot_clock is not None:
-            s.route(Timesync, self._on_timesync)
-        self.stop_requests = 0             # operator stops (SIGINT/SIGTERM), counted by the signal handler
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
-        self.table = self.tlog = None
-        if opts.record_dir is not None:
+        self.tlog = None
+        if opts.record_dir is not None and opts.record_tlog:
             d = Path(opts.record_dir)
-            d.mkdir(parents=True, exist_ok=True)
-            self.table = FlightTableWriter(d / opts.table_name)
-            if opts.record_tlog:
-                self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
-                write_meta(d / META_NAME, opts, rate_hz=s.rate_hz)
-                s.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
-
-    # the session's state, read by the CLI, the API and the tests
-    core = property(lambda self: self.session.core)
-    summary = property(lambda self: self.session.summary)
-    hb = property(lambda self: self.session.hb)
-    codec = property(lambda self: self.session.codec)
-    clock_lag_us = property(lambda self: self.autopilot_clock.lag_us if self.autopilot_clock is not None else [])
-    mission_t0_us = property(lambda self: self.session.mission_t0_us)
-    last_t_us = property(lambda self: self.session.last_t_us)
-    mission_started = property(lambda self: self.session.mission_started)
-    period_s = property(lambda self: self.session.period_s)
+            self.tlog = TlogWriter(d / "flight.tlog", max_bytes=opts.tlog_max_bytes)
+            write_meta(d / META_NAME, opts, rate_hz=s.rate_hz)
+            s.codec.on_message_bytes = lambda b: self.tlog.write(b, self._tlog_time_us())
 
     # ------------------------------------------------------------------------------ link I/O
     def _send(self, data: bytes) -> None:
@@ -164,11 +138,6 @@ class Companion:
             self.session.now_us = self._snapshot()
         if self.tlog is not None:
             self.tlog.write(data, self._tlog_time_us())
-
-    def _flush(self) -> None:
-        """Send what the session queued outside a tick or a Send step (FlightSession.outbox)."""
-        for data in self.session.take_outbox():
-            self._send(data)
 
     def _tlog_time_us(self) -> int:
         """Time of a .tlog record [us, Unix]: on a live link our clock snapshot (Unix time = snapshot + a fixed
@@ -229,58 +198,15 @@ class Companion:
 
     # ------------------------------------------------------------------------------ the tick
     def _tick(self) -> None:
-        """One control tick on one clock snapshot, taken here: the tick marker and our HEARTBEAT and TIMESYNC
-        request (a live link), the operator's stops, then the session's tick; its packets to the link."""
+        """One control tick (:meth:`FlightDriver._tick`), then the status line and forwarding."""
+        super()._tick()
         s = self.session
-        s.now_us = now = self._snapshot()
-        self._tick_start_us = now
-        self._in_tick = True
-        try:
-            t_us = self._tick_time_us(now)     # (the same all through the tick: one snapshot, no events)
-            if t_us is not None and not self._lockstep:
-                self._mark_tick(t_us)
-                s.link_upkeep()
-                if s.hb is not None and not self.opts.dry_run:
-                    # measure the link: one TIMESYNC request a second, more while the telemetry looks late
-                    # (its answer: _on_timesync)
-                    ts1_ns = self.autopilot_clock.request(now, s.telemetry_clock_us(now))
-                    if ts1_ns is not None:
-                        s.emit(s.codec.timesync(0, ts1_ns))
-                self._flush()
-            self._collect_stops()
-            packets, record = s.tick(now, t_us)
-            for data in packets:
-                self._send(data)
-            if record is not None and self.table is not None:
-                tick, sp, state = record
-                thrust = 0.0 if isinstance(sp, ActuatorSetpoint) else sp.thrust_norm   # (actuators: no thrust field)
-                self.table.write(tick.t_s, tick.est, tick.ref, tick.out, thrust, tick.ref.phase,
-                                 state if state != NOMINAL else "", sp=sp, t_autopilot_us=tick.est.t_us)
-            if self.opts.status_line and s.last_setpoint is not None and len(s.record.tick_times) % 20 == 0:
-                self._status(s.last_tick[1], s.last_setpoint)
-        finally:
-            self._in_tick = False
+        if self.opts.status_line and s.last_setpoint is not None and len(s.record.tick_times) % 20 == 0:
+            self._status(s.last_tick[1], s.last_setpoint)
         if self.forwarder is not None:
             self._forward()
 
-    def _tick_time_us(self, now_us: int) -> int | None:
-        """The autopilot's time of a tick at the snapshot now_us [us] (None: unknown yet): in lockstep the
-        period marker's; on a live link the autopilot clock's (flightctl.autopilot_clock)."""
-        s = self.session
-        if self._lockstep:
-            return s.lockstep_time_us()
-        return self.autopilot_clock.tick_time_us(now_us, s.telemetry_clock_us(now_us),
-                                                 s.last_tick[0] if s.last_tick is not None else None)
-
-    def _on_timesync(self, e: Timesync) -> None:
-        """A TIMESYNC on a live link (routed here by the session): an answer to our request moves the clock."""
-        s = self.session
-        now = s.now_us
-        self.autopilot_clock.on_timesync(e.tc1_ns, e.ts1_ns, now, s.telemetry_clock_us(now))
-        s.uplink_us = apm.uplink_delay_us(self.autopilot_clock.timesync.rtt_ns)    # (half the quickest round trip)
-        s.link_delay_us = self.autopilot_clock.delay_us()      # (the failsafe's link-delay row, the pre-arm check)
-        s.link_round_trips = len(self.autopilot_clock.timesync.rtt_ns)
-
+    # ------------------------------------------------------------------------------ the .tlog's markers
     def _mark_tick(self, t_us: int) -> None:
         """Write a tick marker into the .tlog (not sent): on the wall clock, the replay needs to know when
         each tick ran, and its time (the record's) and t_us (the marker's ts1) say exactly that (a replay
@@ -288,19 +214,11 @@ class Companion:
         if self.tlog is not None:        # encoded only when recording (pymavlink's pack costs ~25 us)
             self.tlog.write(self.session.codec.tick_marker(t_us), self.wall_offset_us + self.session.now_us)
 
-    def _collect_stops(self) -> None:
-        """At a step (a wait's turn, a tick): the operator's stops to the session if their count changed (a
-        replay gives the recorded stops back here)."""
-        if self.stop_requests != self.session.stops_seen:
-            self._observe_stops()
-
-    def _observe_stops(self) -> None:
-        """Hand the operator's stops to the session (they arrive asynchronously, from the signal handler;
-        everything decides with the count it took); where it takes a new count, a stop marker goes into the
-        .tlog (not sent), where a replay finds it again."""
-        n = self.stop_requests
-        s = self.session
-        if s.take_stops(n) and self.tlog is not None:
+    def _mark_stop(self, n: int) -> None:
+        """The session took a new count of operator stops: a stop marker goes into the .tlog (not sent), where a
+        replay finds it again."""
+        if self.tlog is not None:
+            s = self.session
             if not self._in_tick:
                 s.now_us = self._snapshot()
             self.tlog.write(s.codec.stop_marker(n), self._tlog_time_us())
@@ -308,69 +226,11 @@ class Companion:
     def _mark_timeout(self) -> None:
         """A wait on the wall clock expired: take a clock snapshot and write a timeout marker into the
         .tlog (not sent), so that a replay expires the same wait at the same point."""
-        if self._lockstep:
-            return
-        s = self.session
-        s.now_us = self._snapshot()
-        if self.tlog is not None:
-            self.tlog.write(s.codec.timeout_marker(), self.wall_offset_us + s.now_us)
+        super()._mark_timeout()
+        if self.tlog is not None and not self._lockstep:
+            self.tlog.write(self.session.codec.timeout_marker(), self.wall_offset_us + self.session.now_us)
 
     # ------------------------------------------------------------------------------ waiting
-    def _run_for(self, seconds: float, until=None, what: str = "") -> bool:
-        """Pump and tick for up to ``seconds``; return True as soon as ``until()`` holds (a Wait step).
-
-        On a live link ``seconds`` is wall time. In lockstep it is simulation time (so that the same
-        seed gives the same flight), with a wall-clock guard of 10x + 5 s in case the simulator stalls.
-        An operator stop that ends the wait (``FlightSession.stop_check``) is raised here.
-        """
-        s = self.session
-        if until is not None:
-            cond = until
-
-            def until():
-                held = cond()
-                if s.outbox:       # (what the condition decided to send, e.g. a new altitude stream request)
-                    self._flush()
-                return held
-        if self._lockstep:
-            return self._wait_lockstep(seconds, until, what)
-        return self._wait_wall(seconds, until, what)
-
-    def _take_stops(self, what: str) -> None:
-        """At a wait's step: the operator's stops to the session, and the error that ends the wait, if one does."""
-        s = self.session
-        self._collect_stops()
-        if s.stops_seen:
-            stop = s.stop_check(what)
-            if stop is not None:
-                raise stop
-
-    def _wait_lockstep(self, seconds: float, until, what: str) -> bool:
-        """:meth:`_run_for` in lockstep: a tick at each period marker. The condition is looked at on entry and
-        after each tick only: the simulator's output comes in bursts that end with the period marker, and a
-        condition looked at after part of a burst (however much the socket happened to hold) would make the
-        flight depend on thread timing."""
-        s = self.session
-        start_wall = self.clock()
-        start_sim = s.marker_us
-        check = True
-        while True:
-            self._take_stops(what)
-            if check and until is not None and until():
-                return True
-            if start_sim is None:
-                start_sim = s.marker_us
-            if start_sim is not None and s.marker_us - start_sim >= seconds * 1e6:
-                return False
-            if self.clock() - start_wall >= 10.0 * seconds + 5.0:
-                return False
-            self._pump(0.005)
-            check = False
-            if s.marker_pending:
-                s.marker_pending = False
-                self._tick()
-                check = True
-
     def _wait_wall(self, seconds: float, until, what: str) -> bool:
         """:meth:`_run_for` on the wall clock: ticks every period, the schedule in integer microseconds counted
         from the last clock snapshot (what a replay of the .tlog knows), so that a replay computes the very same
@@ -400,43 +260,6 @@ class Companion:
                 sched.ticked(self._tick_start_us)
 
     # ------------------------------------------------------------------------------ the flight
-    def run(self) -> FlightSummary:
-        """Fly the mission; return the summary (also on failure, with the reason in ``message``)."""
-        s = self.session
-        try:
-            # numba compiles the kernels once per install (~20 s): before the link matters, not at the first
-            # estimator step; the heartbeat wait counts from a snapshot taken after it (a replay's clock has
-            # not moved)
-            warm_up(self.cfg, self.opts.estimator)
-            s.now_us = self._snapshot()
-            self.log(f"waiting for an autopilot heartbeat on {self._device}")
-            self._drive(s.flight())
-        finally:
-            self._flush()          # (a land command the flight's end decided)
-            s.finish()
-            self._finish()
-        return s.summary
-
-    def _drive(self, steps) -> None:
-        """Run the session's steps: a Send to the link, a Wait through :meth:`_run_for` (its result, or the
-        operator stop that ended it, back into the sequence)."""
-        result, thrown = None, None
-        while True:
-            try:
-                step = steps.send(result) if thrown is None else steps.throw(thrown)
-            except StopIteration:
-                return
-            result = thrown = None
-            self._flush()
-            if type(step) is Send:
-                if step.request or not self.opts.dry_run:     # (a dry run sends telemetry requests only)
-                    self._send(step.data)
-                continue
-            try:
-                result = self._run_for(step.timeout_s, step.until, step.what)
-            except CompanionError as exc:
-                thrown = exc
-
     def land_now(self) -> None:
         """Command the autopilot's land mode now (after the flight loop has ended, e.g. interrupted before the
         signal handlers were in place), retried by the session's ticks if any follow."""
@@ -468,15 +291,13 @@ class Companion:
         sys.stderr.flush()
 
     def _finish(self) -> None:
-        """The link's own figures (the clock's TIMESYNC, forwarding) into the summary; close the .tlog and the table."""
-        clock = self.autopilot_clock
-        self.session.summary.link["timesync"] = dict(LOCKSTEP_SUMMARY) if clock is None else clock.summary()
+        """The summary (:meth:`FlightDriver._finish`) with forwarding's figures; close the .tlog."""
+        super()._finish()
         if self.forwarder is not None:
             self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)
             self.session.summary.link["forward"] = self.forwarder.stats()
-        for w in (self.table, self.tlog):
-            if w is not None:
-                w.close()
+        if self.tlog is not None:
+            self.tlog.close()
         if self.opts.status_line:
             sys.stderr.write("\n")
 

@@ -1,8 +1,10 @@
 """The replay drivers: a recorded log fed to a :class:`flightctl.session.flight.FlightSession`, with the log's time.
 
-A replay is the third kind of driver (after the live and the lockstep one, :mod:`flightctl.companion`, whose
-sequence runner, tick and table it shares): it reads no clock and no socket. Its time is a plain integer,
-``t_us``, that moves only to the times of the records it delivers; the records go to the session's codec (a
+A replay is the second kind of driver (the first: the live and lockstep one, :mod:`flightctl.companion`). Both
+are a :class:`flightctl.driver.FlightDriver`, which runs the session's sequence, the tick and its table, the
+operator's stops and the summary; a replay is not the live companion and has none of its link, wall clock,
+.tlog or forwarding. It reads no clock and no socket. Its time is a plain integer, ``t_us`` [us], that moves
+only to the times of the records it delivers; the records go to the session's codec (a
 .tlog's packets) or straight to ``on_event`` (a ULog's or DataFlash log's decoded samples), and what the
 session sends is captured (and, for a flightctl recording, compared with what the live companion sent),
 never transmitted. Three schedules:
@@ -25,9 +27,10 @@ from __future__ import annotations
 
 import math
 
-from flightctl.companion import Companion
+from flightctl.driver import FlightDriver
 from flightctl.mavlink.codec import MARKER_TC1
 from flightctl.mavlink.wire import msgid_of, parse_header
+from flightctl.session.flight import FlightSession
 from flightctl.session.schedule import TickSchedule
 
 _MSG_TIMESYNC = 111
@@ -40,18 +43,27 @@ def _advance_us(t_us: int, dt_s: float) -> int:
     return t_us + max(0, math.ceil(dt_s * 1e6 - 1e-3))
 
 
-class _ReplayDriver(Companion):
+class _ReplayDriver(FlightDriver):
     """What every replay driver shares: the replay's time ``t_us`` as the driver's clock, no link, and the
-    pump of whole recorded packets into the codec (the wait before it is each schedule's ``_wait``)."""
+    pump of whole recorded packets into the codec (the wait before it is each schedule's ``_wait``).
+
+    ``t_us`` is already the records' Unix time, so the driver's time 0 is Unix time 0 (``wall_offset_us`` 0, as
+    the live driver's arithmetic gives for a clock that reads Unix time)."""
 
     def __init__(self, cfg, opts, start_us: int = 0, log=print, session_cls=None) -> None:
         #: the replay's time [us]: the records' times (Unix microseconds), or a log's timestamps
         self.t_us = int(start_us)
         self.eof = False          # every record was delivered and the session waited for more
         self.sent: list = []
-        kw = {} if session_cls is None else {"session_cls": session_cls}
-        super().__init__(cfg, None, opts, clock=lambda: self.t_us * 1e-6, wall_us=lambda: self.t_us, log=log,
-                         clock_us=lambda: self.t_us, **kw)
+        super().__init__(cfg, opts, log, session_cls or FlightSession, 0, self._snapshot())
+
+    def _snapshot(self) -> int:
+        """The replay's time [us], rounded down to 4 us (the .tlog's resolution, as live)."""
+        return self.t_us & ~3
+
+    def clock(self) -> float:
+        """The replay's time [s] (the lockstep wait's stall guard)."""
+        return self.t_us * 1e-6
 
     def _send(self, data: bytes) -> None:
         """Capture (and compare) a packet the session sends; outside a tick, a snapshot after it."""
@@ -175,37 +187,15 @@ class LockstepReplay(_ReplayDriver):
                 self.mismatched += 1
                 self._note(f"record at byte {r.offset}: sent packet differs from the recorded one "
                            f"(message id {r.msgid} recorded, {msgid_of(data)} sent)")
-        elif self.eof or self.i >= len(self.records):
-            # the recording has ended (every record delivered): nothing to compare with. A file cut at a record
-            # boundary reads clean, and its next setpoint can go out before the session waits on the end
+        elif self.i >= len(self.records):
+            # the recording has ended (every record delivered; ``eof`` implies it, as the cursor never moves
+            # back): nothing to compare with. A file cut at a record boundary reads clean, and its next setpoint
+            # can go out before the session waits on the end
             self.after_end += 1
         else:
             self.extra += 1
             self._note(f"a packet (message id {msgid_of(data)}) was sent in the replay that the recording does not "
-                       f"have before byte {self.records[self.i].offset if self.i < len(self.records) else 'end'}")
-
-    def _wait_lockstep(self, seconds: float, until, what: str) -> bool:
-        """The lockstep driver's wait (:meth:`Companion._wait_lockstep`) on the records: ends at their end."""
-        s = self.session
-        start_wall, start_sim, check = self.t_us * 1e-6, s.marker_us, True
-        while True:
-            if self.eof:
-                return bool(until is not None and until())    # the recording has ended
-            self._take_stops(what)
-            if check and until is not None and until():
-                return True
-            if start_sim is None:
-                start_sim = s.marker_us
-            if start_sim is not None and s.marker_us - start_sim >= seconds * 1e6:
-                return False
-            if self.t_us * 1e-6 - start_wall >= 10.0 * seconds + 5.0:
-                return False
-            self._pump(0.005)
-            check = False
-            if s.marker_pending:
-                s.marker_pending = False
-                self._tick()
-                check = True
+                       f"have before byte {self.records[self.i].offset}")
 
 
 class RecordedReplay(LockstepReplay):
@@ -305,7 +295,7 @@ class RecordedReplay(LockstepReplay):
             self._note("a control tick ran in the replay where the recording has none")
 
     def _wait_wall(self, seconds: float, until, what: str) -> bool:
-        """The live driver's wait (:meth:`Companion._wait_wall`) with the recorded ticks and timeouts: the
+        """The live driver's wait (``Companion._wait_wall``) with the recorded ticks and timeouts: the
         schedule in integer microseconds from the last snapshot, as live; a tick runs where its marker is and
         the wait expires where its marker is."""
         s = self.session
@@ -406,7 +396,7 @@ class TimedReplay(_ReplayDriver):
             on_event(e)
 
     def _wait_wall(self, seconds: float, until, what: str) -> bool:
-        """The live driver's wait (:meth:`Companion._wait_wall`) on the log's times; the log's end ends it."""
+        """The live driver's wait (``Companion._wait_wall``) on the log's times; the log's end ends it."""
         s = self.session
         end_us = s.now_us + int(round(seconds * 1e6))
         sched = TickSchedule(s.now_us, s.period_us, self._first_rx_us is not None)

@@ -6,6 +6,7 @@
 * Sockets, ``select`` and the wall clock only in ``flightctl/io`` and the CLI: everything else is given its
   time, so that replay and lockstep run the same code.
 * The flight session does no I/O (no ``flightctl.io``, no files, no ``sys``).
+* The replay drivers are not the live companion: they and it share only their base, ``flightctl/driver.py``.
 * The pure layers (maths, core, protocol, session) import no clock, socket, thread or ``sys``.
 * The simulator never uses the companion's estimator, controller, guidance, core, safety or session (it
   could cheat), and flightctl imports sitl only in the in-process runners, the API and the CLI.
@@ -26,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: the bottom layer: types, conventions, the shared vehicle model, their compiled twins, the params
 BASE = {"types", "frames", "model", "compiled", "jit", "frozen", "config", "records"}
 #: the flightctl units each layer may import (besides itself); a unit not listed here is a driver
-#: (io, logs, companion, replay, simulate*, study, plots, api, cli, campaign, identify) and may import any
+#: (io, logs, driver, companion, replay, simulate*, study, plots, api, cli, campaign, identify) and may import any
 MAY_IMPORT = {
     "types": set(), "frames": set(), "model": set(), "jit": set(), "frozen": set(), "config": set(),
     "records": set(),
@@ -159,6 +160,14 @@ def test_pure_layers_read_no_clock_and_open_no_sockets():
         for f in files(sub):
             bad = [m for m in imports(f) if m.split(".")[0] in CLOCK_OR_IO]
             assert not bad, f"{_rel(f)} imports {bad}"
+
+
+def test_the_replay_drivers_are_not_the_live_companion():
+    # the replays and the live driver share their base (flightctl/driver.py), and only it: a replay carries no
+    # link, wall clock or .tlog, and the base knows neither kind of driver
+    for rel, banned in (("flightctl/replay/driver.py", {"companion"}), ("flightctl/driver.py", {"companion", "replay"})):
+        bad = sorted(m for m in imports(ROOT / rel) if _unit(m) in banned)
+        assert not bad, f"{rel} imports {bad}"
 
 
 def test_the_flight_session_imports_no_io():

@@ -60,6 +60,7 @@ def _pymavlink_parse(path: Path) -> int:
 #: (object, attribute, stage label) of the functions the --stages split times
 def _stage_targets() -> list:
     from flightctl import companion as C
+    from flightctl import driver as FD
     from flightctl import logs
     from flightctl.control import controller, mapping
     from flightctl.core import FlightCore
@@ -86,13 +87,14 @@ def _stage_targets() -> list:
          (F, "_release_samples", "session: _release_samples"), (F, "on_event", "session: on_event"),
          (F, "_converged", "session: _converged (own)"), (F, "_tick_body", "session: _tick_body (own)"),
          (F, "tick", "session: tick (own)"),
-         (C.Companion, "_tick", "companion: _tick (own)"),
-         (C.Companion, "_pump", "companion: _pump (own)"), (C.Companion, "_run_for", "companion: _run_for loop (own)"),
+         (FD.FlightDriver, "_tick", "driver: _tick (own)"), (C.Companion, "_pump", "companion: _pump (own)"),
+         (FD.FlightDriver, "_run_for", "driver: _run_for (own)"),
+         (FD.FlightDriver, "_wait_lockstep", "driver: _wait_lockstep loop (own)"),
          (F, "_take_sample", "session: _take_sample")]
     for name in ("process", "predict_to", "estimate", "estimate_at", "converged", "set_actuators"):
         t.append((K.KalmanEstimator, name, f"kf estimator: {name}"))
         t.append((S.SensorEstimator, name, f"raw estimator: {name}"))
-    for cls in (D.LockstepReplay, D.RecordedReplay, D.TimedReplay):
+    for cls in (D._ReplayDriver, D.LockstepReplay, D.RecordedReplay, D.TimedReplay):
         for name in ("_wait", "_recv", "_pump", "_pump_times", "_sent", "_wait_wall", "_wait_lockstep"):
             if name in cls.__dict__:
                 t.append((cls, name, f"replay driver: {cls.__name__}.{name}"))

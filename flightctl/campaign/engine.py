@@ -9,22 +9,28 @@
   a worker that dies loses only its task, which the scheduler gives to another worker.
 * **Warm-up.** Every worker compiles (or loads from numba's cache) the kernels once before its first
   run (:func:`flightctl.campaign.runner.warm`), and reports its code version, which must be ours.
+* **Real time** (kind ``firmware``): before the first flight, each worker's heap is frozen
+  (:class:`RealTimeHeap`), so that the collector's full passes stop walking it while a 200 Hz loop flies.
 * **Results.** As each task finishes, its rows go into the results table (:mod:`flightctl.campaign.table`);
   runs already in the table (same key: spec, params and code version) are skipped.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 from dataclasses import dataclass, field
 from typing import Callable
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from flightctl.campaign import runner
 from flightctl.campaign.spec import Campaign, expand, run_key
 from flightctl.io import clock
 
-__all__ = ["CampaignRun", "batch_size", "plan", "run_campaign", "start_client", "EngineError"]
+__all__ = ["CampaignRun", "batch_size", "plan", "run_campaign", "start_client", "EngineError", "freeze_heap",
+           "RealTimeHeap"]
 
 
 class EngineError(RuntimeError):
@@ -92,6 +98,40 @@ def start_client(scheduler: str | None = None, workers: int | None = None, dashb
     return Client(cluster), cluster
 
 
+def freeze_heap() -> int:
+    """Prepare this process for a real-time flight: import what a firmware flight uses, collect, and move every
+    object left into the collector's permanent generation (:func:`gc.freeze`). Returns how many were frozen.
+
+    Why: a warmed Dask worker holds about 150,000 objects the collector tracks (Dask, numba, the flight's
+    modules), and a full pass over them costs 50-100 ms of CPU, in whichever thread allocates (mostly the
+    worker's event loop), holding the interpreter lock all the while: the flight's loop cannot tick. Beside
+    other work on a 2-core machine that pass took 290-480 ms of wall time, longer than the 0.3 s PX4 waits
+    for a setpoint (COM_OF_LOSS_T) before its offboard-loss failsafe; frozen, a full pass walks only what was
+    allocated since (about 12,000 objects after a flight, 5 ms). Objects frozen are never collected: undo
+    it with :func:`gc.unfreeze` when the flights are done (a worker that exits need not)."""
+    from flightctl import api  # noqa: F401  (the flight's modules: imported before the freeze, not during the flight)
+    from flightctl.campaign import firmware  # noqa: F401
+    from flightctl.io import link  # noqa: F401
+
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
+class RealTimeHeap(WorkerPlugin):
+    """A worker plugin for firmware campaigns: :func:`freeze_heap` on each worker when registered (after the
+    warm-up, so the compiled kernels are frozen too) and on each worker that joins later (a restarted one
+    before its warm-up); :func:`gc.unfreeze` when unregistered."""
+
+    name = "flightctl-real-time-heap"
+
+    def setup(self, worker) -> None:
+        freeze_heap()
+
+    def teardown(self, worker) -> None:
+        gc.unfreeze()
+
+
 def _warm_workers(client, cfg, code: str) -> dict:
     """Warm every worker now (in parallel); check that each runs our code version."""
     try:
@@ -130,14 +170,21 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
         res.errors += sum(r["error"] is not None for r in rows)
         on_rows(rows)
 
+    real_time = campaign.kind == "firmware"
     if workers == 0:
         res.workers = 0
+        frozen = False
         try:
             for item in todo:
+                if real_time and not frozen:    # warmed first, so that the kernels are frozen too (as on Dask)
+                    runner.warm(cfg)
+                    frozen = bool(freeze_heap())
                 take(runner.run_batch([item], cfg, digest, code))
         except KeyboardInterrupt:
             res.interrupted = True
         finally:
+            if frozen:                          # this process goes on (a test, a notebook): collect it again
+                gc.unfreeze()
             table.flush()
             res.wall_s = clock.perf_counter() - t0
         return res
@@ -147,6 +194,7 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
     own = client is None
     cluster = None
     futures = []
+    plugin = None
     try:
         if own:
             client, cluster = start_client(scheduler, workers, dashboard)
@@ -159,6 +207,9 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             client.wait_for_workers(1, timeout=60)
             res.workers = len(client.scheduler_info().get("workers", {}))
         _warm_workers(client, cfg, code)
+        if real_time:
+            client.register_plugin(RealTimeHeap())
+            plugin = RealTimeHeap.name
         # a firmware run is half a minute of real time: one per task, so the workers share them evenly
         size = batch_size(len(todo), res.workers, campaign.batch or (1 if campaign.kind == "firmware" else None))
         batches = [todo[i:i + size] for i in range(0, len(todo), size)]
@@ -181,6 +232,11 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             try:
                 client.cancel(futures)
             except Exception:           # the cluster is being torn down anyway
+                pass
+        if plugin is not None and not own:     # someone else's workers go on: collect their heaps again
+            try:
+                client.unregister_worker_plugin(plugin)
+            except Exception:           # a worker lost meanwhile: nothing of ours is left to undo there
                 pass
         if own and client is not None:
             client.close()

@@ -1,6 +1,7 @@
 """flightctl campaign, kind firmware: real-time companion flights against real PX4 SIH, one fresh instance per
 run, on 2 Dask workers at once, each on its own instance number (skipped, with the reason, without a PX4
-build). Real time: run it un-niced, on a machine that is not busy.
+build). Real time: run it un-niced; beside other work it relies on the campaign's frozen worker heaps
+(flightctl.campaign.engine.RealTimeHeap, docs/real-drone.md §13).
 
 What this checks is the campaign's side: each run is a real flight of the whole profile against its own PX4
 instance, both at the same time, landed and disarmed, never crashed. Whether PX4 SIH's flights stay within the
@@ -34,7 +35,11 @@ def test_two_firmware_runs_on_two_workers_fly_px4_sih_on_distinct_instances(px4_
         assert "offboard: flying profile 'paper'" in log, log
         # the whole profile flown (to its landing, handed to PX4's AUTO.LAND), landed and disarmed, no failsafe
         assert "landing: below" in log and r["setpoints_sent"] > 0, log
-        assert "landed and disarmed" in r["message"] and not r["crashed"] and r["failsafe"] is None, (r["message"], log)
+        # (the loop's rate and its longest tick against 5 ms: a stall past PX4's COM_OF_LOSS_T, 0.3 s, is its
+        # offboard-loss failsafe; engine.RealTimeHeap removed the garbage collector's share of them)
+        timing = (r.get("loop_rate_hz"), r.get("tick_jitter_ms.max"))
+        assert "landed and disarmed" in r["message"] and not r["crashed"] and r["failsafe"] is None, \
+            (r["message"], timing, log)
     # one instance per worker, flown at the same time: distinct instance numbers (distinct ports)
     assert rows[0]["firmware.instance"] != rows[1]["firmware.instance"]
     (a0, a1), (b0, b1) = rows[0]["firmware.flight_unix_s"], rows[1]["firmware.flight_unix_s"]

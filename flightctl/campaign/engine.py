@@ -208,8 +208,12 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
             res.workers = len(client.scheduler_info().get("workers", {}))
         _warm_workers(client, cfg, code)
         if real_time:
-            client.register_plugin(RealTimeHeap())
-            plugin = RealTimeHeap.name
+            try:
+                client.register_plugin(RealTimeHeap())
+                plugin = RealTimeHeap.name
+            except Exception as exc:    # e.g. a worker's older flightctl (engine.py is not in the code version)
+                res.notes.append(f"the workers' heaps are not frozen ({type(exc).__name__}: {exc}): a flight may "
+                                 "stall for a full garbage collection (docs/campaigns.md §1.2)")
         # a firmware run is half a minute of real time: one per task, so the workers share them evenly
         size = batch_size(len(todo), res.workers, campaign.batch or (1 if campaign.kind == "firmware" else None))
         batches = [todo[i:i + size] for i in range(0, len(todo), size)]

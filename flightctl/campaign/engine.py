@@ -173,10 +173,11 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
     real_time = campaign.kind == "firmware"
     if workers == 0:
         res.workers = 0
-        frozen = False
+        # (a process that froze its heap itself keeps its freeze: this one would be undone with it)
+        freeze, frozen = real_time and not gc.get_freeze_count(), False
         try:
             for item in todo:
-                if real_time and not frozen:    # warmed first, so that the kernels are frozen too (as on Dask)
+                if freeze and not frozen:       # warmed first, so that the kernels are frozen too (as on Dask)
                     runner.warm(cfg)
                     frozen = bool(freeze_heap())
                 take(runner.run_batch([item], cfg, digest, code))

@@ -103,13 +103,14 @@ def freeze_heap() -> int:
     object left into the collector's permanent generation (:func:`gc.freeze`). Returns how many were frozen.
 
     Why: a warmed Dask worker holds about 150,000 objects the collector tracks (Dask, numba, the flight's
-    modules), and a full pass over them costs 50-100 ms of CPU, in whichever thread allocates (mostly the
+    modules), and a full pass over them costs 70-100 ms of CPU, in whichever thread allocates (mostly the
     worker's event loop), holding the interpreter lock all the while: the flight's loop cannot tick. Beside
     other work on a 2-core machine that pass took 290-480 ms of wall time, longer than the 0.3 s PX4 waits
     for a setpoint (COM_OF_LOSS_T) before its offboard-loss failsafe; frozen, a full pass walks only what was
     allocated since (about 12,000 objects after a flight, 5 ms). Objects frozen are never collected: undo
     it with :func:`gc.unfreeze` when the flights are done (a worker that exits need not)."""
-    from flightctl import api  # noqa: F401  (the flight's modules: imported before the freeze, not during the flight)
+    # the flight's modules, imported before the freeze rather than during the first flight
+    from flightctl import api  # noqa: F401
     from flightctl.campaign import firmware  # noqa: F401
     from flightctl.io import link  # noqa: F401
 

@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import math
 import sys
+from contextlib import ExitStack
 from dataclasses import asdict
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from flightctl.driver import FlightDriver
 from flightctl.io.clock import monotonic, wait_readable
+from flightctl.io.heap import frozen_heap
 from flightctl.io.clock import wall_us as unix_us
 from flightctl.io.link import LinkSpec
 from flightctl.io.tlog import TlogWriter
@@ -122,6 +124,7 @@ class Companion(FlightDriver):
         self._link_waits = isinstance(link, WaitingLink)
         self._accept_peer = link.accept_peer if isinstance(link, PeerLink) else None
         self.forwarder = forwarder
+        self._heap = ExitStack()           # the heap's freeze for a wall-clock flight (_warmed, _finish)
         self._status_prev = None           # (messages received, tick time [s]) at the last status line
         self.tlog = None
         if opts.record_dir is not None and opts.record_tlog:
@@ -290,8 +293,14 @@ class Companion(FlightDriver):
         sys.stderr.write(line)
         sys.stderr.flush()
 
+    def _warmed(self) -> None:
+        """On the wall clock, freeze the heap for the flight (:mod:`flightctl.io.heap`: a full collector pass
+        over the warmed process would hold the loop for 40-150 ms or more; thawed in :meth:`_finish`)."""
+        self._heap.enter_context(frozen_heap(not self._lockstep))
+
     def _finish(self) -> None:
-        """The summary (:meth:`FlightDriver._finish`) with forwarding's figures; close the .tlog."""
+        """The summary (:meth:`FlightDriver._finish`) with forwarding's figures; close the .tlog; thaw the heap."""
+        self._heap.close()
         super()._finish()
         if self.forwarder is not None:
             self.forwarder.flush()           # the last reads to the ground stations (theirs no longer go on)

@@ -256,6 +256,7 @@ class FlightDriver:
             # estimator step; the heartbeat wait counts from a snapshot taken after it (a replay's clock has
             # not moved)
             warm_up(self.cfg, self.opts.estimator)
+            self._warmed()
             s.now_us = self._snapshot()
             self.log(f"waiting for an autopilot heartbeat on {self._device}")
             self._drive(s.flight())
@@ -264,6 +265,10 @@ class FlightDriver:
             s.finish()
             self._finish()
         return s.summary
+
+    def _warmed(self) -> None:
+        """Called once the kernels are compiled, before the heartbeat wait (the live driver readies the process
+        for real time there); nothing here."""
 
     def _drive(self, steps) -> None:
         """Run the session's steps: a Send to :meth:`_send`, a Wait through :meth:`_run_for` (its result, or the

@@ -27,7 +27,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from flightctl.campaign import runner
 from flightctl.campaign.spec import Campaign, expand, run_key
-from flightctl.io import clock
+from flightctl.io import clock, heap
 
 __all__ = ["CampaignRun", "batch_size", "plan", "run_campaign", "start_client", "EngineError", "freeze_heap",
            "RealTimeHeap"]
@@ -114,9 +114,7 @@ def freeze_heap() -> int:
     from flightctl.campaign import firmware  # noqa: F401
     from flightctl.io import link  # noqa: F401
 
-    gc.collect()
-    gc.freeze()
-    return gc.get_freeze_count()
+    return heap.freeze_heap()
 
 
 class RealTimeHeap(WorkerPlugin):

@@ -76,8 +76,9 @@ class LogData:
         'mag_declination_rad' for both), 'baro_offset_m' and 'baro_datum' (see :func:`align_baro`),
         'message_counts' (messages per type in the file), 'corrupt_regions' ([(start, end), ...]
         byte offsets, end exclusive), 'bytes_skipped', 'truncated_at' (offset where the data of a cut
-        file ends, or None), 'dropped_backwards' and 'dropped_nonfinite' (samples dropped per stream),
-        'sources' (where each kind came from).
+        file ends, or None), 'dropped_backwards', 'dropped_nonfinite', 'dropped_jumps' and
+        'dropped_implausible' (samples dropped per stream: back in time, non-finite, isolated by a time
+        jump, physically impossible or marked valid by damage), 'sources' (where each kind came from).
     event_t_us : np.ndarray
         (len(events),) int64: the time of each event [us], heartbeats included (a Heartbeat carries no
         time of its own).
@@ -112,6 +113,8 @@ class Streams:
     '<name>_missing' to why it is missing, e.g. 'the log has no IMU messages'.
     ``derived`` names streams taken from another one (PositionSample from the local position): they
     are cleaned the same way, but their dropped samples are not warned about twice.
+    ``implausible`` maps a stream name to the number of samples the reader already dropped as damage
+    its format cannot flag (e.g. a validity flag set by a flipped bit); the reader warns about them.
     """
 
     imu: tuple | None = None
@@ -125,6 +128,7 @@ class Streams:
     offsets: dict = field(default_factory=dict)
     source: dict = field(default_factory=dict)
     derived: set = field(default_factory=set)
+    implausible: dict = field(default_factory=dict)
 
 
 _STREAM_KIND = {"imu": "ImuSample", "mag": "MagSample", "baro": "BaroSample", "att": "AttitudeSample",
@@ -215,6 +219,23 @@ ISOLATED_MAX = 3
 #: an IMU gap this long [us] (and over GAP_INTERVALS median intervals) is warned about
 GAP_MIN_US = 500_000
 GAP_INTERVALS = 20
+
+
+#: no IMU measures beyond these (the widest MEMS full-scale ranges are about +-4000 deg/s = 70 rad/s and
+#: +-64 g = 630 m/s^2; log171's crash saturates its MPU6000 at 35.3 rad/s and reads up to 105 m/s^2): a
+#: component beyond them is a damaged value, not a measurement [rad/s], [m/s^2]
+IMU_GYRO_LIMIT_RAD_S = 100.0
+IMU_ACCEL_LIMIT_M_S2 = 1000.0
+
+
+def imu_out_of_range(gyro: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """Boolean mask of the IMU samples (gyro (n, 3) [rad/s], accel (n, 3) [m/s^2]) with a component beyond
+    any IMU's measuring range (:data:`IMU_GYRO_LIMIT_RAD_S`, :data:`IMU_ACCEL_LIMIT_M_S2`): a flipped
+    exponent bit, or a record whose fields are another record's bytes (a duplicated piece of a DataFlash
+    log that still frames). Non-finite values are not flagged here (they are dropped as non-finite)."""
+    g = np.abs(np.asarray(gyro, dtype=float).reshape(-1, 3))
+    a = np.abs(np.asarray(accel, dtype=float).reshape(-1, 3))
+    return np.any(g > IMU_GYRO_LIMIT_RAD_S, axis=1) | np.any(a > IMU_ACCEL_LIMIT_M_S2, axis=1)
 
 
 def median_interval_us(t: np.ndarray) -> float:
@@ -332,8 +353,9 @@ def align_baro(baro_t: np.ndarray, baro_alt: np.ndarray, lpos_t: np.ndarray | No
 
 # ------------------------------------------------------------------------------------- assembly
 def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict, dropped_nan: dict,
-           what: str, dropped_jump: dict | None = None, locate=None) -> tuple:
-    """Drop samples whose time goes backwards (longest monotonic run kept), hold non-finite values, or
+           what: str, dropped_jump: dict | None = None, locate=None, dropped_range: dict | None = None) -> tuple:
+    """Drop samples whose time goes backwards (longest monotonic run kept), hold non-finite values, are
+    (IMU only, when ``dropped_range`` is given) beyond any IMU's range (:func:`imu_out_of_range`), or
     are isolated by a forward time jump (:func:`isolated_jumps`); each with a warning. ``locate(t_us)``
     gives the byte offset of a sample when ``offsets`` is None (or None)."""
     dropped_jump = {} if dropped_jump is None else dropped_jump
@@ -366,6 +388,24 @@ def _clean(name: str, arrays: tuple, offsets, warnings: list, dropped_back: dict
         arrays = tuple(a[fin] for a in arrays)
         if offsets is not None:
             offsets = np.asarray(offsets)[fin]
+    if name == "imu" and dropped_range is not None:
+        out = imu_out_of_range(arrays[1], arrays[2])
+        nr = int(out.sum())
+        if nr:
+            t = arrays[0]
+            where = []
+            for i in np.flatnonzero(out)[:MAX_LISTED].tolist():
+                ofs = int(offsets[i]) if offsets is not None else (locate(int(t[i])) if locate else None)
+                where.append(f"t={fmt_t(int(t[i]))}" + (f" at byte offset {ofs}" if ofs is not None else ""))
+            if nr > MAX_LISTED:
+                where.append(f"... ({nr - MAX_LISTED} more)")
+            warnings.append(f"{what}: dropped {nr} sample(s) beyond any IMU's measuring range (|gyro| > "
+                            f"{IMU_GYRO_LIMIT_RAD_S:g} rad/s or |accel| > {IMU_ACCEL_LIMIT_M_S2:g} m/s^2; damage: "
+                            f"{'; '.join(where)})")
+            dropped_range[name] = nr
+            arrays = tuple(a[~out] for a in arrays)
+            if offsets is not None:
+                offsets = np.asarray(offsets)[~out]
     t = arrays[0]
     jump = isolated_jumps(t)
     nj = int(jump.sum())
@@ -452,14 +492,15 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
              t_start_s: float | None = None, t_end_s: float | None = None, mav_type: int = 2) -> LogData:
     """Build a :class:`LogData` from decoded ``streams``.
 
-    Steps: per stream, drop samples going back in time (:func:`monotonic_keep`) or non-finite (each
-    with a warning); put the baro in the local-position datum (:func:`align_baro`, on the whole log);
-    keep t_start_s <= t <= t_end_s [s on the log clock, inclusive; None = open]; synthesize the
+    Steps: per stream, drop samples going back in time (:func:`monotonic_keep`), non-finite, beyond any
+    IMU's range (:func:`imu_out_of_range`) or isolated by a time jump (each with a warning); put the baro
+    in the local-position datum (:func:`align_baro`, on the whole log); keep t_start_s <= t <= t_end_s [s on the log clock, inclusive; None = open]; synthesize the
     heartbeats; sort. Raises LogFormatError when no sensor sample of any kind is left.
     """
     dropped_back: dict = {}
     dropped_nan: dict = {}
     dropped_jump: dict = {}
+    dropped_range: dict = dict(streams.implausible)
     clean: dict = {}
     labels = streams.source
     file_bytes: list = []
@@ -483,7 +524,7 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
         what = labels.get(name, name)
         sink = [] if name in streams.derived else warnings
         arrs, _ = _clean(name, arrs, streams.offsets.get(name), sink, dropped_back, dropped_nan, what,
-                         dropped_jump, locate)
+                         dropped_jump, locate, dropped_range)
         if len(arrs[0]):
             clean[name] = arrs
     _drop_outside_span(clean, streams, labels, warnings, dropped_jump, locate)
@@ -589,6 +630,7 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
     info["dropped_backwards"] = dropped_back
     info["dropped_nonfinite"] = dropped_nan
     info["dropped_jumps"] = dropped_jump
+    info["dropped_implausible"] = dropped_range
     info["sources"] = {_STREAM_KIND.get(k, k): v for k, v in labels.items() if not k.endswith("_missing")}
     return LogData(path=Path(path), fmt=fmt, autopilot=autopilot, events=events, reference=reference,
                    warnings=warnings, counts=counts, imu_rate_hz=imu_rate, t0_us=int(t0),

@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from flightctl.jit import JIT, jit
-from flightctl.logs.common import (LogData, LogFormatError, Streams, assemble, fmt_list, quaternions_to_euler,
-                                   region_warnings)
+from flightctl.logs.common import (ISOLATED_MAX, MAX_LISTED, LogData, LogFormatError, Streams, assemble,
+                                   find_timestamp_offset, fmt_list, fmt_t, quaternions_to_euler, region_warnings)
 from flightctl.mavlink.codec import decode_px4_mode, px4_custom_mode
 
 MAGIC = b"ULog\x01\x12\x35"
@@ -47,6 +47,7 @@ MAX_REGION_WARNINGS = 20      # corrupt regions warned one by one; the rest in o
 MAX_MSG_SIZE = 10000          # pyulog's limit for a sane message
 MAX_TEXT_SIZE = 2048          # a logged text message (PX4 strings are < 128 characters)
 RELATIVE_TIMESTAMP_INVALID = 0x7FFFFFFF
+VALID_MIN_MESSAGES = 1000     # sensor_combined messages needed to judge a sensor's valid readings as isolated
 
 TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_local_position", "vehicle_status",
           "vehicle_air_data", "vehicle_magnetometer"]
@@ -705,7 +706,7 @@ def read_ulog(path, *, t_start_s: float | None = None, t_end_s: float | None = N
                             f"does not know): not used")
         else:
             data[d.name] = d.data
-    streams = _streams(data, warnings)
+    streams = _streams(data, warnings, buf)
     params = dict(ulog.initial_parameters)
     info = _info(ulog, params, res, buf)
     try:
@@ -724,15 +725,30 @@ def _later_than_all_before(t: np.ndarray) -> np.ndarray:
     return new
 
 
-def _relative_stream(sc, rel_key: str, keys: list):
+def _isolated_valid(ok: np.ndarray) -> bool:
+    """Whether the valid readings ``ok`` (one flag per sensor_combined message) are too few to be a sensor:
+    at most max(ISOLATED_MAX, n // 1000) of n >= VALID_MIN_MESSAGES messages. A real sensor is valid at its
+    own rate (a 10 Hz barometer in 1 of 25 messages of a 250 Hz log); one flipped bit turns one
+    RELATIVE_TIMESTAMP_INVALID (0x7FFFFFFF) into a valid-looking time (0xFFFFFFFF = -1 us), and a replay
+    then had one barometer sample in a log without a barometer."""
+    n = len(ok)
+    return n >= VALID_MIN_MESSAGES and not ok.all() and int(ok.sum()) <= max(ISOLATED_MAX, n // 1000)
+
+
+def _relative_stream(sc, rel_key: str, keys: list, damage: list | None = None):
     """(times [us], values (n, len(keys))) of a sensor_combined field sampled at its own rate: each reading
     is stamped timestamp + ``rel_key`` (invalid ones dropped) and repeated until the next one, so only the
-    readings later than all before are kept. None when sensor_combined lacks the fields or none is valid."""
+    readings later than all before are kept. None when sensor_combined lacks the fields or none is valid,
+    or (with ``damage``, a list) when the valid ones are isolated (:func:`_isolated_valid`): they are damage,
+    and (rel_key, message timestamps [us]) is appended to ``damage``."""
     if sc is None or rel_key not in sc or any(k not in sc for k in keys):
         return None
     rel = sc[rel_key].astype(np.int64)
     ok = rel != RELATIVE_TIMESTAMP_INVALID
     if not ok.any():
+        return None
+    if damage is not None and _isolated_valid(ok):
+        damage.append((rel_key, sc["timestamp"].astype(np.int64)[ok]))
         return None
     t = sc["timestamp"].astype(np.int64)[ok] + rel[ok]
     v = _arr(sc, keys)[ok]
@@ -740,9 +756,12 @@ def _relative_stream(sc, rel_key: str, keys: list):
     return t[new], v[new]
 
 
-def _streams(data: dict, warnings: list) -> Streams:
+def _streams(data: dict, warnings: list, buf=None) -> Streams:
+    """The streams of the decoded topics ``data``; warnings appended to ``warnings``; ``buf`` (the file's
+    bytes) only to name the byte offsets of damage."""
     st = Streams()
     src = st.source
+    damage: list = []                     # (relative-time field, message times) of isolated valid readings
     sc = data.get("sensor_combined")
     if sc is not None:
         t = sc["timestamp"].astype(np.int64)
@@ -754,7 +773,9 @@ def _streams(data: dict, warnings: list) -> Streams:
 
     # magnetometer
     st.mag = _relative_stream(sc, "magnetometer_timestamp_relative",
-                              ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"])
+                              ["magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"], damage)
+    if damage:
+        st.implausible["mag"] = len(damage[-1][1])
     if st.mag is not None:
         src["mag"] = "sensor_combined.magnetometer_ga"
     if st.mag is None and "vehicle_magnetometer" in data:
@@ -766,7 +787,10 @@ def _streams(data: dict, warnings: list) -> Streams:
         src["mag_missing"] = "no magnetometer data (no valid sensor_combined.magnetometer_ga, no vehicle_magnetometer)"
 
     # barometer
-    baro = _relative_stream(sc, "baro_timestamp_relative", ["baro_alt_meter"])
+    nd = len(damage)
+    baro = _relative_stream(sc, "baro_timestamp_relative", ["baro_alt_meter"], damage)
+    if len(damage) > nd:
+        st.implausible["baro"] = len(damage[-1][1])
     if baro is not None:
         st.baro = (baro[0], baro[1][:, 0])
         src["baro"] = "sensor_combined.baro_alt_meter"
@@ -775,8 +799,19 @@ def _streams(data: dict, warnings: list) -> Streams:
         st.baro = (ad["timestamp"].astype(np.int64), np.asarray(ad["baro_alt_meter"], dtype=float))
         src["baro"] = "vehicle_air_data.baro_alt_meter"
     if st.baro is None:
-        src["baro_missing"] = ("no barometer data (sensor_combined.baro_timestamp_relative never valid, "
-                               "no vehicle_air_data)")
+        why = "valid only in damaged messages" if "baro" in st.implausible else "never valid"
+        src["baro_missing"] = f"no barometer data (sensor_combined.baro_timestamp_relative {why}, no vehicle_air_data)"
+    for key, t_msg in damage:
+        where = []
+        for t in t_msg[:MAX_LISTED].tolist():
+            ofs = find_timestamp_offset(buf, int(t))
+            where.append(f"t={fmt_t(int(t))}" + (f", the message's timestamp at byte offset {ofs}" if ofs is not None
+                                                 else ""))
+        if len(t_msg) > MAX_LISTED:
+            where.append(f"... ({len(t_msg) - MAX_LISTED} more)")
+        warnings.append(f"sensor_combined.{key}: ignored {len(t_msg)} valid reading(s) among {len(sc['timestamp'])} "
+                        f"messages marked invalid (too few to be a sensor: damage, e.g. a flipped bit in "
+                        f"the invalid marker 0x7FFFFFFF; {'; '.join(where)})")
 
     va = data.get("vehicle_attitude")
     if va is not None:

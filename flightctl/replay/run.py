@@ -278,9 +278,11 @@ def tlog_imu_rate_hz(records: list) -> tuple:
 
 def log_is_damaged(info: dict, warnings: list) -> bool:
     """A ULog or DataFlash log read with damage: corrupt or skipped bytes, a cut end, or samples dropped
-    (time going back, non-finite, isolated by a time jump). Gaps and missing kinds are not damage."""
+    (time going back, non-finite, isolated by a time jump, physically impossible or marked valid by damage:
+    ``dropped_implausible``). Gaps and missing kinds are not damage."""
     return bool(info.get("corrupt_regions") or info.get("bytes_skipped") or info.get("truncated_at") is not None
                 or info.get("dropped_backwards") or info.get("dropped_nonfinite") or info.get("dropped_jumps")
+                or info.get("dropped_implausible")
                 or any(w.startswith(("corrupt data", "truncated file", "skipped well-formed")) for w in warnings))
 
 

@@ -142,6 +142,48 @@ def test_damaged_golden_copies_the_campaign_found_replay_as_documented(tmp_path,
     assert line in p.stderr
 
 
+def _real_damaged(kind: str, tmp_path):
+    """A real log damaged as a copy of the campaign's 1,000-copy run damaged it (issue 17), in tmp_path:
+    ``duplicate`` log171.bin's copy 840 ("duplicate 2241263+43": 43 bytes duplicated in place, exactly one IMU
+    record's length, so the records still frame and one IMU record carries another record's bytes as its
+    accelerometer, -6.8e6 m/s^2); ``bitflip`` sample.ulg's copy 897 ("bitflip 1010552:7,681513:7": the second
+    flip makes one sensor_combined.baro_timestamp_relative 0x7FFFFFFF read -1, a barometer reading valid in a
+    log without one; the first falls in sensor_preflight, a topic the reader does not use)."""
+    if kind == "duplicate":
+        log, at, k = dl.LOGS / "ardupilot_copter33_pixhawk_dkla_log171.bin", 2241263, 43
+        data = bytearray(log.read_bytes())
+        data[at + k:at + k] = data[at:at + k]
+    else:
+        log = dl.LOGS / "px4_auavx21_handheld_pyulog_sample.ulg"
+        data = bytearray(log.read_bytes())
+        for at, bit in ((1010552, 7), (681513, 7)):
+            data[at] ^= 1 << bit
+    path = tmp_path / log.name
+    path.write_bytes(bytes(data))
+    return path
+
+
+@pytest.mark.parametrize("kind,line", [
+    ("duplicate", "IMU: dropped 1 sample(s) beyond any IMU's measuring range"),
+    ("bitflip", "sensor_combined.baro_timestamp_relative: ignored 1 valid reading(s)"),
+])
+def test_damaged_real_log_copies_the_campaign_found_replay_as_documented(tmp_path, kind, line):
+    """Both copies ended with exit 1, "the estimate failed on this log", an altitude FAULT (peaks 7335.4 m and
+    11.7 m), and were not flagged as damaged: the IMU sample beyond any IMU's range, and the one barometer
+    reading of a log without a barometer, reached the estimator. The reader now drops them as damage (a
+    warning), so the replay exits 0, as the campaign runs it (docs/replay.md)."""
+    import subprocess
+    import sys
+
+    path = _real_damaged(kind, tmp_path)
+    p = subprocess.run([sys.executable, "-m", "flightctl", "replay", str(path), "--quiet", "--estimator", "sensor_ekf",
+                        "--compare", "--out", str(tmp_path / "o"), "--json", str(tmp_path / "s.json")],
+                       cwd=dl.ROOT, capture_output=True, text=True, timeout=600)
+    assert "Traceback" not in p.stderr and p.returncode == 0, p.stderr[-2000:]
+    assert line in p.stderr
+    assert any(w.startswith(line) for w in json.loads((tmp_path / "s.json").read_text())["warnings"])
+
+
 def test_a_checkpoint_cut_short_leaves_the_last_whole_one(tmp_path, monkeypatch):
     """The run's JSON is rewritten every few rounds; a write that dies half-way (the machine shut down) must
     leave the previous checkpoint whole, or ``--resume`` has nothing to continue."""

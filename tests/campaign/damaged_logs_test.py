@@ -184,6 +184,30 @@ def test_damaged_real_log_copies_the_campaign_found_replay_as_documented(tmp_pat
     assert any(w.startswith(line) for w in json.loads((tmp_path / "s.json").read_text())["warnings"])
 
 
+def test_the_plausibility_rules_drop_nothing_of_an_undamaged_log_and_the_damage_of_a_copy():
+    """The rules behind the two copies above (an IMU value beyond any IMU's range; a sensor_combined reading valid
+    in too few messages to be a sensor) must leave every undamaged real log whole, and drop exactly the damaged
+    sample of each copy (by its time)."""
+    import numpy as np
+
+    from flightctl.logs import read_log
+    from flightctl.logs.common import imu_out_of_range
+    from flightctl.logs.ulog import _isolated_valid
+
+    for log in dl.default_logs():
+        if log.suffix in (".ulg", ".bin"):
+            d = read_log(log)
+            assert d.info["dropped_implausible"] == {}, log.name
+    assert imu_out_of_range(np.array([[35.3, 0, 0], [0, 0, 101.0]]), np.array([[105.0, 0, 0], [0, 0, 0]])).tolist() \
+        == [False, True]
+    assert imu_out_of_range(np.zeros((1, 3)), np.array([[0, -6841249.5, 0]])).tolist() == [True]
+    ok = np.zeros(17070, dtype=bool)
+    ok[2741] = True
+    assert _isolated_valid(ok) and not _isolated_valid(ok[:999])
+    ok[::25] = True                                                  # a 10 Hz sensor in a 250 Hz log
+    assert not _isolated_valid(ok)
+
+
 def test_a_checkpoint_cut_short_leaves_the_last_whole_one(tmp_path, monkeypatch):
     """The run's JSON is rewritten every few rounds; a write that dies half-way (the machine shut down) must
     leave the previous checkpoint whole, or ``--resume`` has nothing to continue."""

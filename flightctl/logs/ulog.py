@@ -18,6 +18,10 @@ valid data messages, nearly all of a file, are walked by a small numba kernel (:
 same checks as the Python loop, which handles every other message and any data message the kernel stops
 at; without numba the Python loop does it all).
 
+A ULog has no checksums, so a flipped bit that still parses is caught by plausibility only: a
+sensor_combined field valid in too few messages to be a sensor (:func:`_isolated_valid`) is dropped as
+damage here, an IMU value beyond any IMU's range in :func:`flightctl.logs.common.assemble`.
+
 Topics used: sensor_combined (IMU; magnetometer and baro too in old logs, when their relative
 timestamps are valid), vehicle_magnetometer and vehicle_air_data (newer logs), vehicle_attitude
 (q -> ZYX Euler), vehicle_local_position (x, y, z, vx, vy, vz; PositionSample only where xy_valid),

@@ -495,7 +495,8 @@ def assemble(path: Path, fmt: str, autopilot: str, streams: Streams, warnings: l
     Steps: per stream, drop samples going back in time (:func:`monotonic_keep`), non-finite, beyond any
     IMU's range (:func:`imu_out_of_range`) or isolated by a time jump (each with a warning); put the baro
     in the local-position datum (:func:`align_baro`, on the whole log); keep t_start_s <= t <= t_end_s
-    [s on the log clock, inclusive; None = open]; synthesize the heartbeats; sort. Raises LogFormatError when no sensor sample of any kind is left.
+    [s on the log clock, inclusive; None = open]; synthesize the heartbeats; sort. Raises LogFormatError
+    when no sensor sample of any kind is left.
     """
     dropped_back: dict = {}
     dropped_nan: dict = {}

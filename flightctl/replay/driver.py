@@ -460,6 +460,63 @@ def marker_kind(packet: bytes) -> str | None:
     return _MARKER_KIND.get(_timesync_fields(packet)[0])
 
 
+#: at most this many sequence breaks are listed one by one (then their count)
+MAX_SEQ_BREAKS_LISTED = 10
+
+
+def packet_seq(packet: bytes) -> int:
+    """The MAVLink sequence number (0..255) of a raw v1 or v2 packet."""
+    return packet[4] if packet[0] == 0xFD else packet[2]
+
+
+def own_sequence_breaks(records: list, is_ours) -> list:
+    """Where the companion's own packets in a flightctl recording do not follow each other: damage.
+
+    The live companion writes every packet it sends into its .tlog, in the order of its sequence numbers, and
+    every marker record (encoded by its own MAVLink object, so a second gapless sequence); neither is subject to
+    link loss. A step other than +1 (mod 256) in either sequence between two consecutive records of that stream
+    is therefore records missing from the file (cut out) or moved or duplicated within it; the autopilot's
+    sequence is not checked, as a lossy link leaves gaps in it. A break across bytes the scan could not read
+    (a gap in the records' byte offsets: a bad CRC, an unreadable region) is already reported and not listed
+    again. A cut of a multiple of 256 packets of each stream goes unseen.
+
+    Parameters
+    ----------
+    records : the file's valid records (flightctl.io.tlog.TlogRecord), in file order.
+    is_ours : callable(record) -> bool: True for the companion's own records.
+
+    Returns
+    -------
+    list of (offset [byte], previous seq, seq, stream) per break, stream 'sent' or 'marker'.
+    """
+    last: dict = {}            # stream -> (seq, holes before its record)
+    holes, end, out = 0, None, []
+    for r in records:
+        if end is not None and r.offset != end:
+            holes += 1          # unreadable bytes between two records: reported by the scan
+        end = r.offset + 8 + len(r.packet)
+        if not is_ours(r):
+            continue
+        stream = "marker" if marker_kind(r.packet) is not None else "sent"
+        seq = packet_seq(r.packet)
+        prev = last.get(stream)
+        if prev is not None and (seq - prev[0]) & 0xFF != 1 and prev[1] == holes:
+            out.append((r.offset, prev[0], seq, stream))
+        last[stream] = (seq, holes)
+    return out
+
+
+def sequence_break_warnings(breaks: list) -> list:
+    """The warnings of :func:`own_sequence_breaks` ``breaks``, each with its byte offset."""
+    what = {"sent": "packet the companion sent", "marker": "marker record of the companion's"}
+    w = [f"record at byte {o}: {what[k]} has sequence number {b} after {a} ({(a + 1) & 0xFF} expected; every one "
+         "is recorded): records are missing here (cut out of the file) or moved (damage)"
+         for o, a, b, k in breaks[:MAX_SEQ_BREAKS_LISTED]]
+    if len(breaks) > MAX_SEQ_BREAKS_LISTED:
+        w.append(f"{len(breaks)} breaks in all in the companion's sequence numbers (damage)")
+    return w
+
+
 _DECODER = None
 
 

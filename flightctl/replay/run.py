@@ -42,7 +42,8 @@ from flightctl.io.tlog import scan_tlog
 from flightctl.mavlink import events as ev
 from flightctl.records import rows_array
 from flightctl.safety.failsafe import FailsafeConfig
-from flightctl.replay.driver import LockstepReplay, RecordedReplay, TimedReplay
+from flightctl.replay.driver import (LockstepReplay, RecordedReplay, TimedReplay, own_sequence_breaks,
+                                     sequence_break_warnings)
 from flightctl.types import AttitudeSample, ImuSample
 
 COMPANION_SYSID, COMPANION_COMPID = 245, 191
@@ -433,8 +434,11 @@ def _tlog_source(path: Path, data: bytes, opts: ReplayOptions, log) -> _Source:
     warnings = list(scan.warnings)
     if not scan.records:
         raise ReplayError(f"{path}: no readable MAVLink record in {len(data)} bytes")
+    # (before the time jumps' drop: a record dropped there is reported there, not as a break too)
+    breaks = own_sequence_breaks(scan.records, _is_ours)
+    warnings += sequence_break_warnings(breaks)
     records = _drop_time_jumps(scan.records, warnings)
-    damaged = not scan.clean or len(records) != len(scan.records)
+    damaged = not scan.clean or len(records) != len(scan.records) or bool(breaks)
     ours = any(map(_is_ours, records))       # (both stop at the first such record, early in a flight)
     markers = any(r.msgid == _MSG_TIMESYNC and not _is_ours(r) for r in records)   # lockstep periods
     meta: dict = {}

@@ -508,7 +508,7 @@ def own_sequence_breaks(records: list, is_ours) -> list:
 
 def sequence_break_warnings(breaks: list) -> list:
     """The warnings of :func:`own_sequence_breaks` ``breaks``, each with its byte offset."""
-    what = {"sent": "packet the companion sent", "marker": "marker record of the companion's"}
+    what = {"sent": "a packet the companion sent", "marker": "a marker record of the companion's"}
     w = [f"record at byte {o}: {what[k]} has sequence number {b} after {a} ({(a + 1) & 0xFF} expected; every one "
          "is recorded): records are missing here (cut out of the file) or moved (damage)"
          for o, a, b, k in breaks[:MAX_SEQ_BREAKS_LISTED]]

@@ -228,3 +228,25 @@ def test_a_checkpoint_cut_short_leaves_the_last_whole_one(tmp_path, monkeypatch)
     assert json.loads(path.read_text()) == {"round": 1}
     dl.write_checkpoint(path, {"round": 3})
     assert json.loads(path.read_text()) == {"round": 3}
+
+
+def test_golden_copy_822_with_records_cut_out_of_its_middle_is_damage(tmp_path):
+    """Run 14's copy 822 of the golden .tlog (docs/reliability.md): bytes 261999..404364 cut out and the ends
+    joined. The cut falls inside two timestamps with the same upper bytes, so the file reads clean, about 2.5 s
+    of the flight missing; the replay called it a regression (exit 1, "does not reproduce", no warning). The
+    companion's own sequence numbers jump there (every packet it sent is recorded): damage, a warning naming
+    the byte, exit 0 (docs/replay.md)."""
+    import subprocess
+    import sys
+
+    log = dl.GOLDEN / "nominal" / "flight.tlog"
+    data = log.read_bytes()
+    path = tmp_path / log.name
+    path.write_bytes(data[:261999] + data[404364:])
+    (tmp_path / "flight.meta.json").write_bytes((log.parent / "flight.meta.json").read_bytes())
+    p = subprocess.run([sys.executable, "-m", "flightctl", "replay", str(path), "--quiet", "--compare",
+                        "--out", str(tmp_path / "o")], cwd=dl.ROOT, capture_output=True, text=True, timeout=300)
+    assert "Traceback" not in p.stderr and p.returncode == 0, p.stderr[-2000:]
+    assert "record at byte 262028: a packet the companion sent has sequence number 170 after 176" in p.stderr
+    assert "records are missing here" in p.stderr
+    assert "the replay departs from the recorded setpoints (expected after the warnings above)" in p.stderr

@@ -59,8 +59,9 @@ def serial(cfg, tmp_path_factory):
     return _metrics(path)
 
 
-@pytest.fixture(scope="module")
-def local_client():
+def two_local_workers():
+    """A client of an embedded cluster of 2 single-threaded worker processes, closed with the generator (a
+    fixture's body: this module's and tests/integration/test_campaign_realtime.py's)."""
     from dask.distributed import Client, LocalCluster
 
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
@@ -70,6 +71,11 @@ def local_client():
     finally:
         client.close()
         cluster.close()
+
+
+@pytest.fixture(scope="module")
+def local_client():
+    yield from two_local_workers()
 
 
 def test_tune_trials_run_in_parallel_on_the_cluster_with_the_serial_costs(cfg, local_client, tmp_path):

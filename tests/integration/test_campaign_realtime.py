@@ -13,6 +13,7 @@ from flightctl.campaign import engine
 from flightctl.campaign.spec import campaign_from_options
 from flightctl.campaign.table import ResultsTable
 from flightctl.config import load_config
+from tests.integration.test_campaign_dask import two_local_workers
 
 FIRMWARE = campaign_from_options("firmware", "1-2")
 STUDY = campaign_from_options("study", "1-2", configs="kf_sat", duration_s=0.5, batch=1)
@@ -32,15 +33,7 @@ def no_px4(monkeypatch):
 
 @pytest.fixture
 def client(no_px4):
-    from dask.distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
-    c = Client(cluster)
-    try:
-        yield c
-    finally:
-        c.close()
-        cluster.close()
+    yield from two_local_workers()
 
 
 def test_firmware_runs_on_dask_workers_see_a_frozen_heap_which_is_thawed_after(client, tmp_path):

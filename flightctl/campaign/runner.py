@@ -140,7 +140,7 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
         params = api.Params(rcfg, _overrides(spec))
         mode = "in-process" if (spec.get("link") or "none") == "none" else "virtual-time"
         with api.connect(params, sitl=mode, seed=spec["seed"]) as vehicle:
-            summary = vehicle.fly(spec["profile"], log=lambda line: None)
+            summary = _simulated_flight(vehicle.flight(spec["profile"], log=lambda line: None))
             # what the link's faults did (datagrams lost each way, in the outage): the fault shows in the row
             faults = vehicle.link.fault_counts() if mode == "virtual-time" else {}
         d = api.summary_dict(summary)
@@ -152,6 +152,40 @@ def run_one(spec: dict, cfg, digest: str) -> dict:
     if spec["kind"] == "firmware":
         return _firmware_run(spec, rcfg)
     raise ValueError(f"unknown run kind {spec['kind']!r}")
+
+
+def _simulated_flight(flight):
+    """Fly a campaign's simulated flight (the bundled SITL, no aircraft) and return its summary; an operator stop
+    (SIGINT, SIGTERM) during it raises KeyboardInterrupt once the flight has unwound.
+
+    Why: a flight run alone treats Ctrl-C as an operator stop and lands (:meth:`flightctl.api.Flight.run`). In a
+    campaign that landing would come back as a finished run (not completed, failsafe "operator stop") and go into
+    the table as a result, and the campaign would fly on to the next run. An interrupted simulated flight is no
+    result: the campaign stops there and keeps only the runs that finished (the stop still lands the simulated
+    vehicle first, so the SITL is left as after any flight). Only in the main thread (a serial campaign): a Dask
+    worker's runs are stopped by their cluster."""
+    import signal
+    import threading
+
+    stops = []
+
+    def on_signal(signum, frame):
+        stops.append(signum)
+        flight.stop()
+
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        # (a signal the process ignores, as a shell's background job ignores SIGINT, stays ignored)
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)
+               if signal.getsignal(s) is not signal.SIG_IGN}
+    try:
+        summary = flight.run(handle_signals=False)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if stops:
+        raise KeyboardInterrupt(f"signal {stops[0]} during a campaign flight")
+    return summary
 
 
 #: after PX4 SIH says 'Ready for takeoff', EKF2's height still settles for about 10 s (on the pad its z moves

@@ -143,3 +143,42 @@ def test_sigint_stops_a_study_cleanly(tmp_path):
     part = json.loads((tmp_path / "m.partial.json").read_text())
     assert part["partial"] is True and 1 <= len(part["results"]) < 5
     assert not out.exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_a_serial_flight_campaign_and_keeps_only_finished_runs(tmp_path, sig):
+    """Ctrl-C (or SIGTERM) during a serial campaign's lockstep flight stops the campaign (exit 130). The flight
+    it cut short is not a result: it is not in the table (before the fix it went in, "operator stop: landing",
+    and the campaign flew on to the next seed); the runs that finished are, and a rerun flies the rest."""
+    from flightctl.campaign.table import read_table
+
+    out = tmp_path / "c"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "flightctl", "campaign", "--kind", "flight", "--seeds", "1-4", "--workers", "0",
+           "--out", str(out), "--no-figures"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 240.0
+        seen = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            seen.append(line)
+            if "1/4 runs" in line or not line:
+                break
+        assert "1/4 runs" in seen[-1], "".join(seen)
+        time.sleep(1.0)                  # into the second flight (a lockstep flight takes a few seconds)
+        proc.send_signal(sig)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(seen) + rest
+    assert proc.returncode == 130, text[-3000:]
+    assert "Traceback" not in text and "interrupted" in text
+    rows = read_table(out / "runs.parquet").to_dict("records")
+    assert 1 <= len(rows) < 4, text[-3000:]
+    for r in rows:                       # only flights that finished: none cut short by the signal
+        assert r["completed"] and "operator stop" not in str(r["message"]), (r["spec.seed"], r["message"])

@@ -109,12 +109,16 @@ def freeze_heap() -> int:
     for a setpoint (COM_OF_LOSS_T) before its offboard-loss failsafe; frozen, a full pass walks only what was
     allocated since (about 12,000 objects after a flight, 5 ms). Objects frozen are never collected: undo
     it with :func:`gc.unfreeze` when the flights are done (a worker that exits need not)."""
-    # the flight's modules, imported before the freeze rather than during the first flight
+    _import_flight_modules()
+    return heap.freeze_heap()
+
+
+def _import_flight_modules() -> None:
+    """Import the modules a firmware flight uses, so that they are frozen with the heap, not loaded during the
+    first flight."""
     from flightctl import api  # noqa: F401
     from flightctl.campaign import firmware  # noqa: F401
     from flightctl.io import link  # noqa: F401
-
-    return heap.freeze_heap()
 
 
 class RealTimeHeap(WorkerPlugin):
@@ -172,19 +176,18 @@ def run_campaign(campaign: Campaign, cfg, table, *, scheduler: str | None = None
     real_time = campaign.kind == "firmware"
     if workers == 0:
         res.workers = 0
-        # (a process that froze its heap itself keeps its freeze: this one would be undone with it)
-        freeze, frozen = real_time and not gc.get_freeze_count(), False
+        real_time = real_time and bool(todo)
         try:
-            for item in todo:
-                if freeze and not frozen:       # warmed first, so that the kernels are frozen too (as on Dask)
-                    runner.warm(cfg)
-                    frozen = bool(freeze_heap())
-                take(runner.run_batch([item], cfg, digest, code))
+            if real_time:                       # warmed first, so that the kernels are frozen too (as on Dask)
+                runner.warm(cfg)
+                _import_flight_modules()
+            # thawed after, as this process goes on (a test, a notebook); one that froze its heap itself keeps it
+            with heap.frozen_heap(real_time):
+                for item in todo:
+                    take(runner.run_batch([item], cfg, digest, code))
         except KeyboardInterrupt:
             res.interrupted = True
         finally:
-            if frozen:                          # this process goes on (a test, a notebook): collect it again
-                gc.unfreeze()
             table.flush()
             res.wall_s = clock.perf_counter() - t0
         return res

@@ -113,33 +113,43 @@ def test_replay_interrupted_marks_its_table_partial(monkeypatch, capsys, recordi
     assert not (tmp_path / "r.json").exists()
 
 
-def test_sigint_stops_a_study_cleanly(tmp_path):
-    out = tmp_path / "m.json"
+def _signal_after(args, cwd, marker, sig, wait_s=180.0, settle_s=0.0):
+    """Run ``python -m flightctl ARGS`` in ``cwd``, send it ``sig`` once a line of its output contains ``marker``
+    (and ``settle_s`` later); return (exit code, its whole output, stdout and stderr together). Killed at the
+    end if still running.
+
+    A shell starts a background job (`pytest … &`) with SIGINT ignored, and a Python child then keeps it
+    ignored, as a background job should: these tests are about Ctrl-C, so the child starts with the default
+    disposition whatever the suite inherited."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    # a shell starts a background job (`pytest … &`) with SIGINT ignored, and a Python child then keeps it
-    # ignored, as a background job should: this test is about the study's Ctrl-C, so its child starts with
-    # the default disposition whatever the suite inherited
-    proc = subprocess.Popen([sys.executable, "-m", "flightctl", "study", "--json", str(out)], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl", *args], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        deadline = time.monotonic() + 180.0
+        deadline = time.monotonic() + wait_s
         seen = []
         while time.monotonic() < deadline:
-            line = proc.stderr.readline()
+            line = proc.stdout.readline()
             seen.append(line)
-            if line.startswith("study: 1/5 runs") or not line:
+            if marker in line or not line:
                 break
-        assert seen[-1].startswith("study: 1/5 runs"), "".join(seen)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        assert marker in seen[-1], "".join(seen)
+        time.sleep(settle_s)
+        proc.send_signal(sig)
+        rest, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and "interrupted after" in stderr
+    return proc.returncode, "".join(seen) + rest
+
+
+def test_sigint_stops_a_study_cleanly(tmp_path):
+    out = tmp_path / "m.json"
+    rc, text = _signal_after(["study", "--json", str(out)], tmp_path, "study: 1/5 runs", signal.SIGINT)
+    assert rc == 130, text
+    assert "Traceback" not in text and "interrupted after" in text
     part = json.loads((tmp_path / "m.partial.json").read_text())
     assert part["partial"] is True and 1 <= len(part["results"]) < 5
     assert not out.exists()
@@ -149,34 +159,14 @@ def test_sigint_stops_a_study_cleanly(tmp_path):
 def test_a_signal_stops_a_serial_flight_campaign_and_keeps_only_finished_runs(tmp_path, sig):
     """Ctrl-C (or SIGTERM) during a serial campaign's lockstep flight stops the campaign (exit 130). The flight
     it cut short is not a result: it is not in the table (before the fix it went in, "operator stop: landing",
-    and the campaign flew on to the next seed); the runs that finished are, and a rerun flies the rest."""
+    and the campaign flew on to the next seed); the runs that finished are."""
     from flightctl.campaign.table import read_table
 
     out = tmp_path / "c"
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env.update(PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "flightctl", "campaign", "--kind", "flight", "--seeds", "1-4", "--workers", "0",
-           "--out", str(out), "--no-figures"]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        deadline = time.monotonic() + 240.0
-        seen = []
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            seen.append(line)
-            if "1/4 runs" in line or not line:
-                break
-        assert "1/4 runs" in seen[-1], "".join(seen)
-        time.sleep(1.0)                  # into the second flight (a lockstep flight takes a few seconds)
-        proc.send_signal(sig)
-        rest, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    text = "".join(seen) + rest
-    assert proc.returncode == 130, text[-3000:]
+    # (1 s after the first run: into the second flight, a lockstep flight taking a few seconds)
+    rc, text = _signal_after(["campaign", "--kind", "flight", "--seeds", "1-4", "--workers", "0", "--out", str(out),
+                              "--no-figures"], tmp_path, "1/4 runs", sig, wait_s=240.0, settle_s=1.0)
+    assert rc == 130, text[-3000:]
     assert "Traceback" not in text and "interrupted" in text
     rows = read_table(out / "runs.parquet").to_dict("records")
     assert 1 <= len(rows) < 4, text[-3000:]
